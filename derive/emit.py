@@ -1,0 +1,242 @@
+"""From kernels to files: common-subexpression elimination, printing, templates, output folder.
+
+Each kernel body is split at its checks; every run of assignments (and, last, the outputs) is
+passed through SymPy's CSE, and assignments nobody reads are dropped.  The lowered program is
+printed by :mod:`derive.printers` into the Jinja templates under ``templates/``.  The output
+folder is written elsewhere and swapped in whole.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import jinja2
+import sympy as sp
+
+from . import __version__
+from .kernels import STATUSES, Kernel, Let, Require, Workspace
+from .printers import CPrinter, PythonPrinter, count_ops
+
+ROOT = Path(__file__).resolve().parent.parent
+TEMPLATES = ROOT / "templates"
+C_OPS = ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")
+
+
+@dataclass
+class Lowered:
+    """A kernel after CSE: statements in order, then stores (arg name, index, expr)."""
+
+    kernel: Kernel
+    statements: list
+    stores: list
+
+    @property
+    def ops(self) -> Counter:
+        total = Counter()
+        for st in self.statements:
+            if isinstance(st, Let):
+                total += count_ops(st.expr)
+            elif isinstance(st, (Require, Workspace)):
+                for c in st.conds:
+                    total += count_ops(c.lhs) + count_ops(c.rhs)
+        for _, _, e in self.stores:
+            total += count_ops(e)
+        return total
+
+
+def lower(k: Kernel) -> Lowered:
+    fresh = sp.numbered_symbols("t", real=True)
+    out, group = [], []
+
+    def flush(final_exprs=()):
+        nonlocal group
+        exprs = [_numeric_constants(lt.expr) for lt in group] + [_numeric_constants(e) for e in final_exprs]
+        if not exprs:
+            return []
+        reps, reduced = sp.cse(exprs, symbols=fresh, order="canonical")
+        out.extend(_in_dependency_order(reps + [(lt.sym, e) for lt, e in zip(group, reduced)]))
+        group = []
+        return reduced[len(reduced) - len(final_exprs):] if final_exprs else []
+
+    for st in k.body:
+        if isinstance(st, Let):
+            group.append(st)
+        else:
+            flush()
+            out.append(st)
+    finals = [e for arg in k.outputs for e in arg.symbols]
+    reduced = flush(finals)
+    stores, i = [], 0
+    for arg in k.outputs:
+        for j in range(arg.size):
+            stores.append((arg.name, j, reduced[i]))
+            i += 1
+    return Lowered(k, _drop_unused(out, stores), stores)
+
+
+def _numeric_constants(expr):
+    """Evaluate constant subexpressions such as sqrt(3) once, at generation time."""
+    return sp.sympify(expr).replace(
+        lambda e: e.is_number and not e.is_Rational and not e.is_Float, lambda e: e.evalf(20))
+
+
+def _in_dependency_order(pairs):
+    """Order assignments so that each comes after those it reads, otherwise keeping order."""
+    defined = {s for s, _ in pairs}
+    done, ordered, pending = set(), [], list(pairs)
+    while pending:
+        for i, (sym, expr) in enumerate(pending):
+            if (expr.free_symbols & defined) <= done:
+                ordered.append(Let(sym, expr))
+                done.add(sym)
+                del pending[i]
+                break
+        else:
+            raise ValueError(f"cyclic assignments: {pending}")
+    return ordered
+
+
+def _drop_unused(statements, stores):
+    needed = set()
+    for _, _, e in stores:
+        needed |= e.free_symbols
+    kept = []
+    for st in reversed(statements):
+        if isinstance(st, Let):
+            if st.sym not in needed:
+                continue
+            needed |= st.expr.free_symbols
+        else:
+            for c in st.conds:
+                needed |= c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols
+        kept.append(st)
+    return kept[::-1]
+
+
+# --- rendering ----------------------------------------------------------------------------
+
+def environment() -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(TEMPLATES)),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
+
+
+def _cond_text(c, pr, finite_fn: str) -> str:
+    if c.op == "finite":
+        return f"{finite_fn}({pr.doprint(c.lhs)})"
+    return f"{pr.doprint(c.lhs)} {c.op} {pr.doprint(c.rhs)}"
+
+
+def _view(low: Lowered, pr, finite_fn: str, joiner: str, wrap: bool):
+    """What a template needs of one lowered kernel, printed for one backend."""
+    stmts = []
+    for st in low.statements:
+        if isinstance(st, Let):
+            stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
+        else:
+            parts = [_cond_text(c, pr, finite_fn) for c in st.conds]
+            if wrap:
+                parts = [f"({p})" for p in parts]
+            stmts.append({
+                "kind": "require" if isinstance(st, Require) else "workspace",
+                "cond": joiner.join(parts),
+                "status": getattr(st, "status", ""),
+                "why": getattr(st, "why", ""),
+            })
+    k = low.kernel
+    used = set()
+    for st in low.statements:
+        used |= {x.name for x in (st.expr.free_symbols if isinstance(st, Let) else
+                                  set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds)))}
+    for _, _, e in low.stores:
+        used |= {x.name for x in e.free_symbols}
+    stores = [{"arg": a, "index": j, "expr": pr.doprint(e)} for a, j, e in low.stores]
+    return {
+        "name": k.name, "summary": k.summary, "equation": k.equation,
+        "inputs": k.inputs, "outputs": k.outputs, "statements": stmts, "stores": stores, "used": used,
+        "ops": {op: low.ops.get(op, 0) for op in C_OPS},
+    }
+
+
+def banner_context(geo) -> dict:
+    """What every template's banner and header needs."""
+    return {
+        "name": geo.name, "NAME": geo.name.upper(), "version": __version__, "geometry": geo,
+        "geometry_hash": geo.sha256, "geometry_file": Path(geo.source).name if geo.source else "(inline)",
+        "statuses": STATUSES, "ops_columns": C_OPS,
+        "geometry_json": json.dumps(geo.canonical(), sort_keys=True),
+    }
+
+
+def ops_table(lowered: list[Lowered]) -> list[dict]:
+    return [{"name": lw.kernel.name, "ops": {op: lw.ops.get(op, 0) for op in C_OPS}} for lw in lowered]
+
+
+def render(geo, lowered: list[Lowered], report_md: str) -> dict[str, str]:
+    """All generated files as {relative path: text}."""
+    env = environment()
+    name = geo.name
+    cpr = CPrinter(name)
+    common = banner_context(geo)
+    c_views = [_view(low, cpr, "isfinite", " && ", False) for low in lowered]
+    py_views = [_view(low, PythonPrinter(), "np.isfinite", " & ", True) for low in lowered]
+    files = {
+        f"c/{name}.h": env.get_template("c/header.h.j2").render(kernels=c_views, **common),
+        f"c/{name}.c": env.get_template("c/source.c.j2").render(kernels=c_views, **common),
+        f"python/{name}.py": env.get_template("python/module.py.j2").render(kernels=py_views, **common),
+        "REPORT.md": report_md,
+    }
+    manifest = {
+        "generator": f"derive {__version__}",
+        "geometry": {"name": name, "sha256": geo.sha256, "file": common["geometry_file"]},
+        "functions": {v["name"]: v["ops"] for v in c_views},
+        "files": {p: hashlib.sha256(t.encode()).hexdigest() for p, t in sorted(files.items())},
+    }
+    files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
+    return files
+
+
+def write_tree(files: dict[str, str], out: Path) -> None:
+    """Write ``files`` to a fresh folder beside ``out`` and swap it in; on failure, leave ``out``."""
+    out = Path(out).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+    old = None
+    try:
+        for rel, text in files.items():
+            path = tmp / rel
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text, encoding="utf-8", newline="\n")
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+            os.rmdir(old)
+            os.rename(out, old)
+        os.rename(tmp, out)
+    except BaseException:
+        if old is not None and old.exists() and not out.exists():
+            os.rename(old, out)
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def read_tree(folder: Path) -> dict[str, bytes]:
+    folder = Path(folder)
+    if not folder.is_dir():
+        return {}
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and "__pycache__" not in p.parts
+    }

@@ -1,0 +1,349 @@
+"""The kernels of the generated API, as straight-line programs over the model's expressions.
+
+Each kernel is a small intermediate representation that both the C and the Python backends
+print: assignments (``Let``), checks that end the call with a status (``Require``), a
+workspace test that only flags the result (``Workspace``) and the stored outputs.  The
+expressions come from :mod:`derive.model`; this module only rewrites them into a form worth
+computing:
+
+* functions of p are trig-free: with rho = sqrt(p_x^2 + p_z^2) and r = |p|,
+  sin(alpha) = p_x/rho, cos(alpha) = p_z/rho, sin(beta) = p_y/r, cos(beta) = rho/r;
+* each leg length is one square root and its reciprocal one division, shared by all entries;
+* the 3x3 inverse is the adjugate times one reciprocal of the determinant.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from . import model as M
+from .algebra import name_radicals
+from .geometry import Geometry
+
+# --- the intermediate representation ---------------------------------------------------
+
+OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = (
+    "OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
+STATUSES = (OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED)
+
+
+@dataclass(frozen=True)
+class Cond:
+    """``lhs op rhs``, or ``finite(lhs)`` when op is 'finite'."""
+
+    lhs: sp.Expr
+    op: str
+    rhs: sp.Expr = sp.Integer(0)
+
+
+@dataclass(frozen=True)
+class Let:
+    sym: sp.Symbol
+    expr: sp.Expr
+
+
+@dataclass(frozen=True)
+class Require:
+    conds: tuple
+    status: str
+    why: str
+
+
+@dataclass(frozen=True)
+class Workspace:
+    conds: tuple
+
+
+@dataclass(frozen=True)
+class Arg:
+    name: str
+    symbols: tuple          # the scalars the kernel reads (inputs) or the output expressions
+    doc: str
+    shape: tuple = (3,)     # () scalar, (3,) vector, (3, 3) row-major matrix
+
+    @property
+    def size(self) -> int:
+        return math.prod(self.shape)
+
+
+@dataclass
+class Kernel:
+    name: str
+    summary: str
+    equation: str
+    inputs: list
+    outputs: list = field(default_factory=list)
+    body: list = field(default_factory=list)
+
+    def let(self, name: str, expr, **assumptions) -> sp.Symbol:
+        sym = sp.Symbol(name, real=True, **assumptions)
+        self.body.append(Let(sym, sp.sympify(expr)))
+        return sym
+
+    def require(self, conds, status: str, why: str):
+        self.body.append(Require(tuple(conds), status, why))
+
+    def output(self, name: str, exprs, doc: str, shape=(3,)):
+        self.outputs.append(Arg(name, tuple(sp.sympify(e) for e in exprs), doc, shape))
+
+
+def _vec(prefix: str, n: int = 3):
+    return tuple(sp.Symbol(f"{prefix}{i}", real=True) for i in range(n))
+
+
+def finite(*syms):
+    return [Cond(s, "finite") for s in syms]
+
+
+# --- rewriting the model's expressions --------------------------------------------------
+
+@dataclass(frozen=True)
+class Spherical:
+    """The symbols standing for r, sin/cos of alpha and beta inside one kernel."""
+
+    subs: dict                 # model symbol or trig call -> kernel expression
+    powers: dict               # base symbol -> (square symbol or None, reciprocal symbol or None)
+
+    def __call__(self, expr, powers=None):
+        e = sp.sympify(expr).xreplace(M.TRIG).xreplace(self.subs)
+        left = e.free_symbols & {M.alpha, M.beta, M.px, M.py, M.pz}
+        if left:
+            raise ValueError(f"expression still depends on {left}: {e}")
+        return _normalise_powers(e, self.powers if powers is None else powers)
+
+
+def _normalise_powers(expr, powers):
+    """r**n -> r2**(n//2) * r**(n%2), r**-n -> ir**n, for the bases that have those symbols."""
+
+    def match(e):
+        return e.is_Pow and e.base in powers and e.exp.is_Integer and (e.exp < 0 or e.exp >= 2)
+
+    def rewrite(e):
+        square, recip = powers[e.base]
+        n = int(e.exp)
+        if n < 0:
+            return recip ** (-n) if recip is not None else e
+        if square is None:
+            return e
+        return square ** (n // 2) * e.base ** (n % 2)
+
+    return expr.replace(match, rewrite)
+
+
+class Builder:
+    """Builds the kernels of one geometry from its derivation."""
+
+    def __init__(self, deriv: M.Derivation):
+        self.geo: Geometry = deriv.geometry
+        self.model: M.Model = deriv.numeric
+
+    # -- preludes ---------------------------------------------------------------------
+
+    def from_p(self, k: Kernel, p_syms):
+        """Validate p, compute r and rho once, flag the workspace; return the rewriter."""
+        X, Y, Z = p_syms
+        k.require(finite(X, Y, Z), INVALID, "p must be finite")
+        rho2 = k.let("rho2", X**2 + Z**2, nonnegative=True)
+        r2 = k.let("r2", rho2 + Y**2, nonnegative=True)
+        k.require([Cond(rho2, ">"), Cond(r2, "finite")], INVALID,
+                  "p on the y axis (alpha undefined) or too large")
+        rho = k.let("rho", sp.sqrt(rho2), positive=True)
+        r = k.let("r", sp.sqrt(r2), positive=True)
+        irho = k.let("irho", 1 / rho, positive=True)
+        ir = k.let("ir", 1 / r, positive=True)
+        g = self.geo
+        ta_lo, ta_hi = (sp.Float(math.tan(v), 17) for v in g.alpha_range)
+        tb_lo, tb_hi = (sp.Float(math.tan(v), 17) for v in g.beta_range)
+        k.body.append(Workspace((
+            Cond(r2, ">=", _f(g.r_range[0] ** 2)), Cond(r2, "<=", _f(g.r_range[1] ** 2)),
+            Cond(Z, ">"), Cond(X, ">=", ta_lo * Z), Cond(X, "<=", ta_hi * Z),
+            Cond(Y, ">=", tb_lo * rho), Cond(Y, "<=", tb_hi * rho),
+        )))
+        subs = {M.r: r, M.sa: X / rho, M.ca: Z / rho, M.sb: Y / r, M.cb: rho / r}
+        return Spherical(subs, {r: (r2, ir), rho: (rho2, irho)})
+
+    def from_x(self, k: Kernel, x_syms):
+        """Validate x, take the four sines and cosines; return the rewriter."""
+        R, A, B = x_syms
+        k.require(finite(R, A, B), INVALID, "x must be finite")
+        k.require([Cond(R, ">")], INVALID, "r must be > 0")
+        s_a, c_a = k.let("sa", sp.sin(A)), k.let("ca", sp.cos(A))
+        s_b, c_b = k.let("sb", sp.sin(B)), k.let("cb", sp.cos(B), positive=True)
+        k.require([Cond(c_b, ">")], INVALID, "cos(beta) must be > 0 (|beta| < 90 deg)")
+        g = self.geo
+        k.body.append(Workspace((
+            Cond(R, ">=", _f(g.r_range[0])), Cond(R, "<=", _f(g.r_range[1])),
+            Cond(A, ">=", _f(g.alpha_range[0])), Cond(A, "<=", _f(g.alpha_range[1])),
+            Cond(B, ">=", _f(g.beta_range[0])), Cond(B, "<=", _f(g.beta_range[1])),
+        )))
+        return Spherical({M.r: R, M.sa: s_a, M.ca: c_a, M.sb: s_b, M.cb: c_b}, {})
+
+    def legs(self, k: Kernel, sph: Spherical, reciprocal: bool = True):
+        """Leg lengths q_i = sqrt(Q_i), with 1/q_i; returns the rewriter extended by them."""
+        Qs = [k.let(f"Q{i}", sph(self.model.Q[i])) for i in range(3)]
+        op = ">" if reciprocal else ">="
+        k.require([Cond(Q, op) for Q in Qs] + finite(*Qs), SINGULAR, "a leg length is zero")
+        qs = [k.let(f"q{i}", sp.sqrt(Q), positive=True) for i, Q in enumerate(Qs)]
+        radicals = [(q, self.model.Q[i]) for i, q in enumerate(qs)]
+        powers = dict(sph.powers)
+        if reciprocal:
+            iqs = [k.let(f"iq{i}", 1 / q, positive=True) for i, q in enumerate(qs)]
+            powers.update({q: (Q, iq) for q, Q, iq in zip(qs, Qs, iqs)})
+
+        def rewrite(expr):
+            return sph(name_radicals(expr, radicals), powers)
+
+        return qs, rewrite
+
+    def jinv_lets(self, k: Kernel, rewrite, prefix="Ji"):
+        return [[k.let(f"{prefix}{3 * i + j}", rewrite(self.model.jinv[i, j])) for j in range(3)] for i in range(3)]
+
+    def inverse(self, k: Kernel, m):
+        """Adjugate and one reciprocal of the determinant, after a scale-free singularity test."""
+        adj = sp.Matrix(m).adjugate()
+        det = k.let("det", sum(m[0][j] * adj[j, 0] for j in range(3)))
+        norms = [k.let(f"n{i}", sum(e**2 for e in m[i]), nonnegative=True) for i in range(3)]
+        # Hadamard: |det| <= n0 n1 n2 (row norms); the ratio is 0 when singular, 1 when orthogonal
+        k.require([Cond(det**2, ">", SINGULAR_TOL2 * norms[0] * norms[1] * norms[2])], SINGULAR,
+                  "J^-1 is singular here (|det| below the tolerance times the product of row norms)")
+        idet = k.let("idet", 1 / det)
+        return [[adj[i, j] * idet for j in range(3)] for i in range(3)]
+
+    # -- the API ---------------------------------------------------------------------
+
+    def all(self) -> list[Kernel]:
+        return [self.p_of_x(), self.x_of_p(), self.rotation(), self.ik_x(), self.ik_p(),
+                self.jinv_analytic(), self.ta(), self.jinv(), self.jacobian(), self.statics(),
+                self.cldk_step("inverse"), self.cldk_step("transpose")]
+
+    def p_of_x(self):
+        xs = _vec("x")
+        k = Kernel("p_of_x", "Position of O_3 from the spherical coordinates", "2", [Arg("x", xs, X_DOC)])
+        sph = self.from_x(k, xs)
+        k.output("p", [sph(e) for e in self.model.p], P_DOC)
+        return k
+
+    def x_of_p(self):
+        ps = _vec("p")
+        k = Kernel("x_of_p", "Spherical coordinates from the position (the inverse of p_of_x)", "2",
+                   [Arg("p", ps, P_DOC)])
+        self.from_p(k, ps)
+        r, rho = _sym(k, "r"), _sym(k, "rho")
+        k.output("x", [r, ATAN2(ps[0], ps[2]), ATAN2(ps[1], rho)], X_DOC)
+        return k
+
+    def rotation(self):
+        xs = _vec("x")
+        k = Kernel("rotation", "Orientation R_3^0 of the mobile base", "3", [Arg("x", xs, X_DOC)])
+        sph = self.from_x(k, xs)
+        k.output("R", [sph(e) for e in self.model.R], "rotation matrix R_3^0, row-major", (3, 3))
+        return k
+
+    def ik_x(self):
+        xs = _vec("x")
+        k = Kernel("ik_x", "Inverse kinematics: leg lengths from x", "4", [Arg("x", xs, X_DOC)])
+        qs, _ = self.legs(k, self.from_x(k, xs), reciprocal=False)
+        k.output("q", qs, Q_DOC)
+        return k
+
+    def ik_p(self):
+        ps = _vec("p")
+        k = Kernel("ik_p", "Inverse kinematics: leg lengths from p", "4", [Arg("p", ps, P_DOC)])
+        qs, _ = self.legs(k, self.from_p(k, ps), reciprocal=False)
+        k.output("q", qs, Q_DOC)
+        return k
+
+    def jinv_analytic(self):
+        xs = _vec("x")
+        k = Kernel("jinv_analytic", "Analytic inverse Jacobian J_A^-1 = dq/dx", "6", [Arg("x", xs, X_DOC)])
+        _, rw = self.legs(k, self.from_x(k, xs))
+        k.output("JAinv", [rw(e) for e in self.model.jinv_analytic], "J_A^-1, row-major (rows: legs)", (3, 3))
+        return k
+
+    def ta(self):
+        ps = _vec("p")
+        k = Kernel("ta", "Transformation T_A = dx/dp", "9", [Arg("p", ps, P_DOC)])
+        sph = self.from_p(k, ps)
+        k.output("TA", [sph(e) for e in self.model.ta], "T_A, row-major (rows: r, alpha, beta)", (3, 3))
+        return k
+
+    def jinv(self):
+        ps = _vec("p")
+        k = Kernel("jinv", "Geometric inverse Jacobian J^-1 = J_A^-1 T_A = dq/dp", "8", [Arg("p", ps, P_DOC)])
+        _, rw = self.legs(k, self.from_p(k, ps))
+        k.output("Jinv", [rw(e) for e in self.model.jinv], "J^-1, row-major (rows: legs)", (3, 3))
+        return k
+
+    def jacobian(self):
+        ps = _vec("p")
+        k = Kernel("jacobian", "Geometric Jacobian J = (J^-1)^-1", "8", [Arg("p", ps, P_DOC)])
+        _, rw = self.legs(k, self.from_p(k, ps))
+        jac = self.inverse(k, self.jinv_lets(k, rw))
+        k.output("J", [e for row in jac for e in row], "J, row-major (rows: x, y, z)", (3, 3))
+        return k
+
+    def statics(self):
+        ps, taus = _vec("p"), _vec("tau")
+        k = Kernel("statics", "Statics f = J^-T tau", "11", [Arg("p", ps, P_DOC), Arg("tau", taus, TAU_DOC)])
+        k.require(finite(*taus), INVALID, "tau must be finite")
+        _, rw = self.legs(k, self.from_p(k, ps))
+        m = self.jinv_lets(k, rw)
+        k.output("f", [sum(m[i][j] * taus[i] for i in range(3)) for j in range(3)], F_DOC)
+        return k
+
+    def cldk_step(self, law: str):
+        ps, qd, qdd, K = _vec("p"), _vec("qd"), _vec("qd_dot"), _vec("K", 9)
+        dt = sp.Symbol("dt", real=True)
+        eq = "20" if law == "inverse" else "22"
+        how = "v = J (qd_dot + K e)" if law == "inverse" else "v = J^-T K e"
+        k = Kernel(f"cldk_step_{law}", f"One CLDK step, {how}, then p_next = p + dt v", eq, [
+            Arg("p", ps, P_DOC), Arg("qd", qd, "desired leg lengths q_d (mm)"),
+            Arg("qd_dot", qdd, "desired leg velocities (mm/s)"),
+            Arg("K", K, "gain matrix (1/s), row-major; positive definite for convergence", (3, 3)),
+            Arg("dt", (dt,), "integration step (s), > 0", ()),
+        ])
+        k.require(finite(*qd, *qdd, *K, dt), INVALID, "qd, qd_dot, K and dt must be finite")
+        k.require([Cond(dt, ">")], INVALID, "dt must be > 0")
+        qs, rw = self.legs(k, self.from_p(k, ps))
+        e = [k.let(f"e{i}", qd[i] - qs[i]) for i in range(3)]
+        Ke = [sum(K[3 * i + j] * e[j] for j in range(3)) for i in range(3)]
+        m = self.jinv_lets(k, rw)
+        if law == "inverse":
+            jac = self.inverse(k, m)
+            w = [qdd[i] + Ke[i] for i in range(3)]
+            v = [sum(jac[i][j] * w[j] for j in range(3)) for i in range(3)]
+        else:
+            Kes = [k.let(f"Ke{i}", Ke[i]) for i in range(3)]
+            v = [sum(m[j][i] * Kes[j] for j in range(3)) for i in range(3)]
+        vs = [k.let(f"v{i}", v[i]) for i in range(3)]
+        k.output("p_next", [ps[i] + dt * vs[i] for i in range(3)], "the next pose estimate (mm)")
+        k.output("v", vs, "the mobile base's velocity estimate (mm/s)")
+        k.output("e", e, "the tracking error q_d - q(p) (mm)")
+        return k
+
+
+def _f(value: float):
+    return sp.Float(value, 17)
+
+
+def _sym(k: Kernel, name: str) -> sp.Symbol:
+    return next(s.sym for s in k.body if isinstance(s, Let) and s.sym.name == name)
+
+
+# atan2 kept unevaluated (SymPy would turn atan2(y, positive) into atan(y/x)).
+ATAN2 = sp.Function("atan2", real=True)
+
+# A symbol the backends print as the configurable tolerance macro (see templates).
+SINGULAR_TOL2 = sp.Symbol("SINGULAR_TOL2", positive=True)
+
+X_DOC = "spherical coordinates {r (mm), alpha (rad), beta (rad)}"
+P_DOC = "position {x, y, z} of O_3 in frame 0 (mm)"
+Q_DOC = "leg lengths {q1, q2, q3} (mm)"
+TAU_DOC = "leg forces {tau1, tau2, tau3} (N)"
+F_DOC = "force {fx, fy, fz} on the mobile base (N)"
+
+
+def build(deriv: M.Derivation) -> list[Kernel]:
+    return Builder(deriv).all()

@@ -1,0 +1,144 @@
+"""The paper's printed equations, transcribed once, exactly as they stand in the source text.
+
+Source: B. Siciliano, "The Tricept robot: inverse kinematics, manipulability analysis and
+closed-loop direct kinematics algorithm" (text in shared/seeds/000_cfe15a0378357ae8.txt).
+
+Nothing here is corrected: a typesetting error is transcribed as printed, so that the check
+can find it.  An entry whose text cannot be read as a formula is marked unreadable, with the
+text as it stands.  Each entry keeps the LaTeX of the source beside its SymPy reading.
+The symbols are the model's: x, y, z of the paper are p_x, p_y, p_z; q_i are leg lengths.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from .model import a, alpha, b, beta, px, py, pz, r
+
+q1, q2, q3 = sp.symbols("q_1 q_2 q_3", positive=True)
+LEG_SYMBOLS = (q1, q2, q3)
+
+s3 = sp.sqrt(3)
+sa, ca, sb, cb = sp.sin(alpha), sp.cos(alpha), sp.sin(beta), sp.cos(beta)
+x, y, z = px, py, pz
+R1 = sp.sqrt(x**2 + y**2 + z**2)   # sqrt(x^2 + y^2 + z^2)
+R2 = sp.sqrt(x**2 + z**2)          # sqrt(x^2 + z^2)
+half = sp.Rational(1, 2)
+third = sp.Rational(1, 3)
+
+
+@dataclass(frozen=True)
+class Printed:
+    """One printed entry. ``expr`` is None when the source text is unreadable."""
+
+    equation: str                 # the paper's equation number
+    entry: tuple | None           # 1-based (row,) or (row, col); None for a scalar
+    latex: str                    # as it stands in the source text
+    expr: sp.Expr | None
+    note: str = ""
+    reading: sp.Expr | None = None   # for an unreadable entry: the most plausible reading
+
+
+def _reading(entries, entry, expr):
+    """Attach a plausible reading to an unreadable entry (it is checked, but stays unreadable)."""
+    return [Printed(p.equation, p.entry, p.latex, p.expr, p.note, expr) if p.entry == entry else p for p in entries]
+
+
+def _v(equation, items, note_of=None):
+    note_of = note_of or {}
+    return [Printed(equation, (i + 1,), tex, e, note_of.get(i + 1, "")) for i, (tex, e) in enumerate(items)]
+
+
+def _m(equation, rows, note_of=None):
+    note_of = note_of or {}
+    out = []
+    for i, row in enumerate(rows):
+        for j, (tex, e) in enumerate(row):
+            out.append(Printed(equation, (i + 1, j + 1), tex, e, note_of.get((i + 1, j + 1), "")))
+    return out
+
+
+# (2): O_0O_3 = [x y z]^T = [r s_a c_b, r s_b, r c_a c_b]^T
+EQ2 = _v("2", [
+    (r"rs_{\alpha} c_{\beta}", r * sa * cb),
+    (r"rs_{\beta}", r * sb),
+    (r"rc_{\alpha} c_{\beta}", r * ca * cb),
+])
+
+# (3): R_3^0
+EQ3 = _m("3", [
+    [(r"c_{\alpha}", ca), (r"-s_{\alpha}s_{\beta}", -sa * sb), (r"s_{\alpha}", sa)],
+    [(r"0", sp.Integer(0)), (r"c_{\beta}", cb), (r"s_{\beta}", sb)],
+    [(r"-s_{\alpha}", -sa), (r"-c_{\alpha}s_{\beta}", -ca * sb), (r"c_{\alpha}c_{\beta}", ca * cb)],
+])
+
+# (4): q_i^2, compared with the derived squared leg lengths
+EQ4 = _v("4", [
+    (r"q_{1}^{2} = \frac{1}{3}a^{2} + \frac{1}{3}b^{2} + r^{2} - \frac{2}{3}abc_{\alpha} - \frac{2}{\sqrt{3}}ars_{\alpha}c_{\beta}",
+     third * a**2 + third * b**2 + r**2 - sp.Rational(2, 3) * a * b * ca - 2 / s3 * a * r * sa * cb),
+    (r"q_{2}^{2} = \frac{1}{3}a^{2} + \frac{1}{3}b^{2} + r^{2} - \frac{1}{2}ab\left(\frac{1}{3}c_{\alpha} + \frac{1}{\sqrt{3}}s_{\alpha}s_{\beta} + c_{\beta}\right) +ar\left(\frac{1}{\sqrt{3}}s_{\alpha}c_{\beta} - s_{\beta}\right)",
+     third * a**2 + third * b**2 + r**2 - half * a * b * (third * ca + sa * sb / s3 + cb) + a * r * (sa * cb / s3 - sb)),
+    (r"q_{3}^{2} = \frac{1}{3}a^{2} + \frac{1}{3}b^{2} + r^{2} - \frac{1}{2}ab\left(\frac{1}{3}c_{\alpha} - \frac{1}{\sqrt{3}}s_{\alpha}s_{\beta} + c_{\beta}\right) +ar\left(\frac{1}{\sqrt{3}}s_{\alpha}c_{\beta} + s_{\beta}\right)",
+     third * a**2 + third * b**2 + r**2 - half * a * b * (third * ca - sa * sb / s3 + cb) + a * r * (sa * cb / s3 + sb)),
+])
+
+_SA_NOTE = "printed s_a / c_a read as s_alpha / c_alpha (the subscript alpha set as a)"
+
+# (6): J_A^{-1}
+EQ6 = _m("6", [
+    [
+        (r"\frac{r - \frac{a}{\sqrt{3}} s_{a}c_{\beta}}{q_{1}}", (r - a / s3 * sa * cb) / q1),
+        (r"\frac{\frac{ab}{3}s_{\alpha} - \frac{ar}{\sqrt{3}} c_{a}c_{\beta}}{q_{1}}", (a * b / 3 * sa - a * r / s3 * ca * cb) / q1),
+        (r"\frac{\frac{ar}{\sqrt{3}} s_{\alpha}s_{\beta}}{q_{1}}", (a * r / s3 * sa * sb) / q1),
+    ],
+    [
+        (r"\frac{2r + \frac{a}{\sqrt{3}} s_{a}c_{\beta} - as_{\beta}}{2q_{2}}", (2 * r + a / s3 * sa * cb - a * sb) / (2 * q2)),
+        (r"\frac{\frac{ab}{6} s_{\alpha} - \frac{ab}{2\sqrt{3}} c_{\alpha}s_{\beta} + \frac{ar}{\sqrt{3}} c_{\alpha}c_{\beta}}{2q_{2}}",
+         (a * b / 6 * sa - a * b / (2 * s3) * ca * sb + a * r / s3 * ca * cb) / (2 * q2)),
+        (r"\frac{2p_{\beta}}{2} - \frac{ab}{2\sqrt{3}} s_{\alpha}c_{\beta} - arc_{\beta} - \frac{ar}{\sqrt{3}} s_{\alpha}s_{\beta}}{2q_{2}}", None),
+    ],
+    [
+        (r"\frac{2r + \frac{a}{\sqrt{3}} s_{\alpha}c_{\beta} + as_{\beta}}{2q_{3}}", (2 * r + a / s3 * sa * cb + a * sb) / (2 * q3)),
+        (r"\frac{\frac{ab}{6} s_{\alpha} + \frac{ab}{2\sqrt{3}} c_{\alpha}s_{\beta} + \frac{ar}{\sqrt{3}} c_{\alpha}c_{\beta}}{2q_{3}}",
+         (a * b / 6 * sa + a * b / (2 * s3) * ca * sb + a * r / s3 * ca * cb) / (2 * q3)),
+        (r"\frac{\frac{ab}{2} s_{\beta} + \frac{ab}{2\sqrt{3}} s_{\alpha}c_{\beta} + arc_{\beta} - \frac{ar}{\sqrt{3}} s_{\alpha}s_{\beta}}{2q_{3}}",
+         (a * b / 2 * sb + a * b / (2 * s3) * sa * cb + a * r * cb - a * r / s3 * sa * sb) / (2 * q3)),
+    ],
+], note_of={
+    (1, 1): _SA_NOTE, (1, 2): _SA_NOTE, (2, 1): _SA_NOTE,
+    (2, 3): "the numerator opens with a garbled '\\frac{2p_{\\beta}}{2}' and an unbalanced brace; "
+            "the first term cannot be read",
+})
+
+# (2,3) as entry (3,3) suggests it was meant: first term (ab/2) s_beta
+EQ6 = _reading(EQ6, (2, 3), (a * b / 2 * sb - a * b / (2 * s3) * sa * cb - a * r * cb - a * r / s3 * sa * sb) / (2 * q2))
+
+# (9): T_A
+EQ9 = _m("9", [
+    [(r"\frac{x}{\sqrt{x^{2} + y^{2} + z^{2}}}", x / R1), (r"\frac{y}{\sqrt{x^{2} + y^{2} + z^{2}}}", y / R1),
+     (r"\frac{z}{\sqrt{x^{2} + y^{2} + z^{2}}}", z / R1)],
+    [(r"\frac{z}{x^{2} + z^{2}}", z / (x**2 + z**2)), (r"0", sp.Integer(0)), (r"-\frac{x}{x^{2} + z^{2}}", -x / (x**2 + z**2))],
+    [(r"-\frac{xy}{(x^{2} + y^{2} + z^{2})\sqrt{x^{2} + z^{2}}}", -x * y / (R1**2 * R2)),
+     (r"\frac{x^{2} + z^{2}}{(x^{2} + y^{2} + z^{2})\sqrt{x^{2} + z^{2}}}", (x**2 + z**2) / (R1**2 * R2)),
+     (r"\frac{yz}{-(x^{2} + y^{2} + z^{2})\sqrt{x^{2} + z^{2}}}", y * z / (-(R1**2) * R2))],
+])
+
+# (10): the workspace limits (1) in Cartesian coordinates, for r in [930, 1530] and
+# alpha, beta in [-pi/3, pi/3].  Entries: (coordinate, bound) as (1, 1) = x_min ... (3, 2) = z_max.
+EQ10 = _m("10", [
+    [(r"-765\sqrt{3}", -765 * s3), (r"765\sqrt{3}", 765 * s3)],
+    [(r"-765\sqrt{3}", -765 * s3), (r"765\sqrt{3}", 765 * s3)],
+    [(r"382.5", sp.Rational(765, 2)), (r"1530", sp.Integer(1530))],
+])
+EQ10_WORKSPACE = {"r": (930, 1530), "alpha": (-sp.pi / 3, sp.pi / 3), "beta": (-sp.pi / 3, sp.pi / 3)}
+
+EQUATIONS = {"2": EQ2, "3": EQ3, "4": EQ4, "6": EQ6, "9": EQ9, "10": EQ10}
+TITLES = {
+    "2": "Position of O_3 in frame 0",
+    "3": "Rotation matrix R_3^0",
+    "4": "Inverse kinematics (squared leg lengths)",
+    "6": "Analytic inverse Jacobian J_A^{-1}",
+    "9": "Transformation T_A = dx/dp",
+    "10": "Cartesian extent of the workspace (1)",
+}

@@ -1,0 +1,151 @@
+"""Expression printers for the two backends, and the operation counter that matches them.
+
+Both print integer powers as products and half-integer powers as square roots, so no
+``pow()`` call is ever emitted; any other power is an error.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+import sympy as sp
+from sympy.printing.c import C99CodePrinter
+from sympy.printing.numpy import NumPyPrinter
+
+MAX_INLINE_POWER = 8
+
+
+def _float_text(value) -> str:
+    text = repr(float(value))
+    return text if any(c in text for c in ".enN") else text + ".0"
+
+
+def _check_power(expr):
+    exp = expr.exp
+    if exp.is_Integer and abs(int(exp)) <= MAX_INLINE_POWER:
+        return
+    if exp.is_Rational and exp.q == 2 and abs(exp.p) == 1:
+        return
+    raise ValueError(f"power {expr} cannot be printed without pow()")
+
+
+class CPrinter(C99CodePrinter):
+    """C99 with the real type's literal and math macros of the generated file."""
+
+    def __init__(self, prefix: str):
+        super().__init__({"strict": True})
+        self.macro = prefix.upper()
+
+    def _lit(self, value) -> str:
+        return f"{self.macro}_R({_float_text(value)})"
+
+    def _print_Float(self, expr):
+        return self._lit(expr)
+
+    def _print_Rational(self, expr):
+        return self._lit(float(expr))
+
+    def _print_Integer(self, expr):
+        return self._lit(int(expr)) if abs(int(expr)) > 2**24 else str(int(expr))
+
+    def _print_Symbol(self, expr):
+        if expr.name == "SINGULAR_TOL2":
+            return f"{self.macro}_SINGULAR_TOL2"
+        return expr.name
+
+    def _print_Pow(self, expr):
+        _check_power(expr)
+        base, exp = self.parenthesize(expr.base, sp.printing.precedence.PRECEDENCE["Mul"] + 1), expr.exp
+        if exp.is_Integer:
+            n = int(exp)
+            prod = "*".join([base] * abs(n))
+            if n > 0:
+                return prod if n == 1 else f"({prod})"
+            return f"{self._lit(1)}/{base if n == -1 else '(' + prod + ')'}"
+        root = f"{self.macro}_SQRT({self._print(expr.base)})"
+        return root if exp > 0 else f"{self._lit(1)}/{root}"
+
+    def _print_Function(self, expr):
+        name = type(expr).__name__
+        if name in ("sin", "cos", "atan2"):
+            return f"{self.macro}_{name.upper()}({', '.join(self._print(a) for a in expr.args)})"
+        raise ValueError(f"no C mapping for {name}")
+
+    _print_sin = _print_cos = _print_atan2 = _print_Function
+
+
+class PythonPrinter(NumPyPrinter):
+    """numpy expressions over arrays; ``np`` is the module alias in the generated file."""
+
+    def __init__(self):
+        super().__init__({"fully_qualified_modules": True, "strict": True})
+        self.module_imports.clear()
+
+    def _module_format(self, fqn, register=True):
+        return fqn.replace("numpy.", "np.")
+
+    def _print_Float(self, expr):
+        return _float_text(expr)
+
+    def _print_Rational(self, expr):
+        return _float_text(float(expr))
+
+    def _print_Symbol(self, expr):
+        return expr.name
+
+    def _print_Function(self, expr):
+        name = type(expr).__name__
+        if name == "atan2":
+            return f"np.arctan2({', '.join(self._print(a) for a in expr.args)})"
+        return super()._print_Function(expr)
+
+    def _print_Pow(self, expr, rational=False):
+        _check_power(expr)
+        base, exp = self.parenthesize(expr.base, sp.printing.precedence.PRECEDENCE["Mul"] + 1), expr.exp
+        if exp.is_Integer:
+            n = int(exp)
+            prod = "*".join([base] * abs(n))
+            if n > 0:
+                return prod if n == 1 else f"({prod})"
+            return f"1.0/{base if n == -1 else '(' + prod + ')'}"
+        root = f"np.sqrt({self._print(expr.base)})"
+        return root if exp > 0 else f"1.0/{root}"
+
+
+def count_ops(expr) -> Counter:
+    """Operations as the printers emit them: add, mul, div, sqrt and each libm function."""
+    c = Counter()
+
+    def walk(e):
+        if e.is_Atom:
+            return
+        if e.is_Add:
+            c["add"] += len(e.args) - 1
+        elif e.is_Mul:
+            num = [f for f in e.args if not (f.is_Pow and f.exp.is_negative) and f != -1]
+            den = [f for f in e.args if f.is_Pow and f.exp.is_negative]
+            c["mul"] += max(len(num) - 1, 0)
+            if den:
+                c["div"] += 1
+                c["mul"] += len(den) - 1
+                for f in den:
+                    walk(1 / f)
+                for f in num:
+                    walk(f)
+                return
+        elif e.is_Pow:
+            n = e.exp
+            if n.is_Integer:
+                c["mul"] += abs(int(n)) - 1
+                if n < 0:
+                    c["div"] += 1
+            else:
+                c["sqrt"] += 1
+                if n < 0:
+                    c["div"] += 1
+        elif isinstance(e, sp.Function):
+            c[type(e).__name__] += 1
+        for arg in e.args:
+            walk(arg)
+
+    walk(sp.sympify(expr))
+    return c

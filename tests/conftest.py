@@ -1,0 +1,47 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from derive import geometry, pipeline, verify
+
+ROOT = Path(__file__).resolve().parent.parent
+GENERATED = ROOT / "generated"
+SKEWED = Path(__file__).parent / "geometries" / "skewed.toml"
+
+
+def run_cli(*args, cwd=ROOT, env=None):
+    """Run `python -m derive ...` as a user would; returns the CompletedProcess."""
+    return subprocess.run([sys.executable, "-m", "derive", *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True)
+
+
+@pytest.fixture(scope="session")
+def hp1():
+    return geometry.load(geometry.DEFAULT_GEOMETRY)
+
+
+@pytest.fixture(scope="session")
+def hp1_generated(hp1):
+    return pipeline.generate(hp1)
+
+
+@pytest.fixture(scope="session")
+def py_kernels():
+    return verify.import_python(GENERATED / "python" / "tricept.py")
+
+
+@pytest.fixture(scope="session")
+def c_build(tmp_path_factory):
+    return tmp_path_factory.mktemp("c-build")
+
+
+@pytest.fixture(scope="session")
+def c_kernels(hp1_generated, c_build):
+    """The committed generated C, compiled with the strict warning set, in double and float."""
+    out = {}
+    for prec in ("double", "float"):
+        lib = verify.build_c(GENERATED / "c" / "tricept.c", prec, c_build)
+        out[prec] = verify.CKernels(lib, "tricept", hp1_generated.kernels, prec)
+    return out
