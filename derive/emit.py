@@ -160,7 +160,8 @@ def _view(low: Lowered, pr, finite_fn: str, joiner: str, wrap: bool):
                                   set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds)))}
     for _, _, e in low.stores:
         used |= {x.name for x in e.free_symbols}
-    stores = [{"arg": a, "index": j, "expr": pr.doprint(e)} for a, j, e in low.stores]
+    shaped = {a.name: bool(a.shape) for a in k.outputs}
+    stores = [{"arg": a, "index": j, "array": shaped[a], "expr": pr.doprint(e)} for a, j, e in low.stores]
     return {
         "name": k.name, "summary": k.summary, "equation": k.equation,
         "inputs": k.inputs, "outputs": k.outputs, "statements": stmts, "stores": stores, "used": used,

@@ -97,6 +97,12 @@ def finite(*syms):
     return [Cond(s, "finite") for s in syms]
 
 
+def select(cond, if_true, if_false):
+    """``if_true`` where ``cond`` holds, else ``if_false`` (C: a ternary; Python: np.where).
+    Both branches may be evaluated: neither may trap (no division by a possible zero)."""
+    return sp.Piecewise((if_true, cond), (if_false, True))
+
+
 # --- rewriting the model's expressions --------------------------------------------------
 
 @dataclass(frozen=True)
@@ -216,7 +222,7 @@ class Builder:
     def all(self) -> list[Kernel]:
         return [self.p_of_x(), self.x_of_p(), self.rotation(), self.ik_x(), self.ik_p(),
                 self.jinv_analytic(), self.ta(), self.jinv(), self.jacobian(), self.statics(),
-                self.cldk_step("inverse"), self.cldk_step("transpose")]
+                self.cldk_step("inverse"), self.cldk_step("transpose"), self.ratios(), self.manipulability()]
 
     def p_of_x(self):
         xs = _vec("x")
@@ -322,6 +328,88 @@ class Builder:
         k.output("v", vs, "the mobile base's velocity estimate (mm/s)")
         k.output("e", e, "the tracking error q_d - q(p) (mm)")
         return k
+
+
+    # -- manipulability (Section 3: eqs. (13)-(17)) -----------------------------------
+
+    def ratios(self):
+        ps, us = _vec("p"), _vec("u")
+        k = Kernel("ratios", "Transformation ratios nu (velocity) and phi (force) along u", "16, 17",
+                   [Arg("p", ps, P_DOC), Arg("u", us, "direction {ux, uy, uz}; need not be unit, must be nonzero")])
+        # (J J^T)^-1 = J^-T J^-1, so u^T (J J^T)^-1 u = |J^-1 u|^2 and u^T J J^T u = |J^T u|^2:
+        # nu = |u| / |J^-1 u| needs no inverse, phi = |u| / |J^T u| needs J.
+        k.require(finite(*us), INVALID, "u must be finite")
+        uu = k.let("uu", sum(c**2 for c in us), nonnegative=True)
+        k.require([Cond(uu, ">"), Cond(uu, "finite")], INVALID, "u must be nonzero (and |u|^2 finite)")
+        _, rw = self.legs(k, self.from_p(k, ps))
+        m = self.jinv_lets(k, rw)
+        jac = self.inverse(k, m)
+        ji_u = [k.let(f"Jiu{i}", sum(m[i][j] * us[j] for j in range(3))) for i in range(3)]
+        jt_u = [k.let(f"Jtu{j}", sum(jac[i][j] * us[i] for i in range(3))) for j in range(3)]
+        k.output("nu", [sp.sqrt(uu / sum(c**2 for c in ji_u))],
+                 "velocity transformation ratio (u^T (J J^T)^-1 u / |u|^2)^-1/2, eq. (16)", ())
+        k.output("phi", [sp.sqrt(uu / sum(c**2 for c in jt_u))],
+                 "force transformation ratio (u^T J J^T u / |u|^2)^-1/2, eq. (17)", ())
+        return k
+
+    def manipulability(self):
+        ps = _vec("p")
+        k = Kernel("manipulability", "Yoshikawa index |det J| and inverse condition number 1/cond_2(J)", "13",
+                   [Arg("p", ps, P_DOC)])
+        _, rw = self.legs(k, self.from_p(k, ps))
+        m = self.jinv_lets(k, rw)
+        self.inverse(k, m)
+        idet = _sym(k, "idet")
+        k.output("w", [select(sp.Ge(idet, 0), idet, -idet)],
+                 "Yoshikawa manipulability w = sqrt(det(J J^T)) = |det J| = 1/|det J^-1|", ())
+        # cond_2(J) = cond_2(J^-1) = sqrt(lmax / lmin), l the eigenvalues of the Gram matrix
+        # J^-1 J^-T (its entries are dot products of the rows of J^-1).
+        gram = [[sum(m[i][c] * m[j][c] for c in range(3)) for j in range(3)] for i in range(3)]
+        lam = symmetric_eigenvalues(k, gram)
+        lo = k.let("lmin01", select(sp.Le(lam[0], lam[1]), lam[0], lam[1]))
+        hi = k.let("lmax01", select(sp.Ge(lam[0], lam[1]), lam[0], lam[1]))
+        lmin = k.let("lmin", select(sp.Le(lo, lam[2]), lo, lam[2]))
+        lmax = k.let("lmax", select(sp.Ge(hi, lam[2]), hi, lam[2]))
+        k.output("inv_cond", [sp.sqrt(lmin / lmax)],
+                 "inverse condition number 1/cond_2(J) = sigma_min / sigma_max, in (0, 1]", ())
+        return k
+
+
+JACOBI_SWEEPS = 4
+
+
+def symmetric_eigenvalues(k: Kernel, a, sweeps: int = JACOBI_SWEEPS, prefix: str = "g"):
+    """Eigenvalues of a symmetric 3x3 by a fixed number of cyclic Jacobi sweeps (no trig, no loop).
+
+    Each rotation annihilates one off-diagonal entry with the small-angle choice
+    t = tan(theta) = 2 a_pq / (d + sign(d) h), d = a_qq - a_pp, h = sqrt(d^2 + 4 a_pq^2), |theta| <= pi/4
+    (Golub and Van Loan, Sec. 8.5), which keeps convergence quadratic.  Four sweeps (twelve
+    rotations) reach the double rounding floor for any symmetric 3x3, including double and
+    triple eigenvalues: measured on 10^5 random matrices of condition up to 10^4 and clusters
+    down to 10^-9, three sweeps already do over the workspace.  Jacobi's eigenvalues carry an
+    absolute error of a few u |A|, so 1/cond from them is accurate to a few u cond absolutely.
+    """
+    e = {(i, j): sp.sympify(a[i][j]) for i in range(3) for j in range(i, 3)}
+    e = {key: k.let(f"{prefix}{key[0]}{key[1]}", v) for key, v in e.items()}
+    at = lambda i, j: e[(min(i, j), max(i, j))]  # noqa: E731
+    for s in range(sweeps):
+        for p, q in ((0, 1), (0, 2), (1, 2)):
+            r = 3 - p - q
+            tag = f"{s}{p}{q}"
+            app, aqq, apq, arp, arq = at(p, p), at(q, q), at(p, q), at(r, p), at(r, q)
+            d = k.let(f"jd{tag}", aqq - app)
+            h = k.let(f"jh{tag}", sp.sqrt(d**2 + 4 * apq**2), nonnegative=True)
+            den = k.let(f"jden{tag}", d + select(sp.Ge(d, 0), h, -h))
+            # den = 0 only where d = apq = 0: then t = 0 (no rotation); the guard keeps 1/den finite
+            t = k.let(f"jt{tag}", 2 * apq / select(sp.Ne(den, 0), den, 1))
+            c = k.let(f"jc{tag}", 1 / sp.sqrt(1 + t**2), positive=True)
+            sn = k.let(f"js{tag}", t * c)
+            e[(p, p)] = k.let(f"{prefix}{p}{p}_{tag}", app - t * apq)
+            e[(q, q)] = k.let(f"{prefix}{q}{q}_{tag}", aqq + t * apq)
+            e[(p, q)] = sp.Integer(0)
+            e[(min(r, p), max(r, p))] = k.let(f"{prefix}{min(r, p)}{max(r, p)}_{tag}", c * arp - sn * arq)
+            e[(min(r, q), max(r, q))] = k.let(f"{prefix}{min(r, q)}{max(r, q)}_{tag}", sn * arp + c * arq)
+    return [e[(i, i)] for i in range(3)]
 
 
 def _f(value: float):

@@ -72,6 +72,17 @@ class CPrinter(C99CodePrinter):
 
     _print_sin = _print_cos = _print_atan2 = _print_Function
 
+    def _print_Piecewise(self, expr):
+        return _select(expr, self._print, lambda c, a, b: f"(({c}) ? ({a}) : ({b}))")
+
+
+def _select(expr, pr, fmt):
+    """A two-way Piecewise((a, cond), (b, True)), the only kind the kernels build."""
+    if len(expr.args) != 2 or expr.args[1].cond != sp.true:
+        raise ValueError(f"only two-way selections can be printed: {expr}")
+    (a, cond), (b, _) = expr.args
+    return fmt(pr(cond), pr(a), pr(b))
+
 
 class PythonPrinter(NumPyPrinter):
     """numpy expressions over arrays; ``np`` is the module alias in the generated file."""
@@ -97,6 +108,9 @@ class PythonPrinter(NumPyPrinter):
         if name == "atan2":
             return f"np.arctan2({', '.join(self._print(a) for a in expr.args)})"
         return super()._print_Function(expr)
+
+    def _print_Piecewise(self, expr):
+        return _select(expr, self._print, lambda c, a, b: f"np.where({c}, {a}, {b})")
 
     def _print_Pow(self, expr, rational=False):
         _check_power(expr)

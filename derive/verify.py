@@ -63,6 +63,8 @@ def random_inputs(geo, n: int, seed: int = 20261213, spill: float = 0.05) -> dic
         "qd_offset": rng.uniform(-20.0, 20.0, (n, 3)),        # mm, added to q(p)
         "qd_dot": rng.uniform(-200.0, 200.0, (n, 3)),         # mm/s
         "K": K, "dt": np.full(n, 1e-3),
+        # directions of random length 1e-3 .. 1e3 (the ratios normalise u themselves)
+        "u": rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-3, 3, (n, 1)),
     }
 
 
@@ -124,6 +126,25 @@ class Reference:
         if fn == "jacobian":
             return [_flat(J)], [_norm(_flat(J))], kappa, x
         mp = lambda name: mpmath.matrix([mpmath.mpf(float(c)) for c in np.ravel(inp[name])])  # noqa: E731
+        if fn == "ratios":
+            # nu = |u| / |J^-1 u|: the product's rounding, relative to |J^-1| |u|, gives
+            # |d nu| <= u nu^2 |J^-1|; phi = |u| / |J^T u| likewise with |J|, and J carries kappa.
+            u = mp("u")
+            nu = mpmath.norm(u) / mpmath.norm(Ji * u)
+            phi = mpmath.norm(u) / mpmath.norm(J.T * u)
+            return ([[nu], [phi]], [nu**2 * mpmath.mnorm(Ji, "inf"), phi**2 * mpmath.mnorm(J, "inf")], kappa, x)
+        if fn == "manipulability":
+            # w = 1/|det J^-1|: det's rounding is relative to the product of the row norms (Hadamard);
+            # inv_cond in (0, 1] absolutely: Jacobi's eigenvalues of the Gram matrix are accurate to
+            # u lmax, so 1/cond = sqrt(lmin/lmax) to u cond / 2 (cond = kappa within a factor 3).
+            det = mpmath.det(Ji)
+            w = 1 / abs(det)
+            rows = mpmath.mpf(1)
+            for i in range(3):
+                rows *= sum(abs(Ji[i, j]) for j in range(3))
+            sv = mpmath.svd_r(Ji, compute_uv=False)
+            inv_cond = min(sv) / max(sv)
+            return [[w], [inv_cond]], [w**2 * rows, 1], kappa, x
         if fn == "statics":
             tau = mp("tau")
             return [list(Ji.T * tau)], [mpmath.mnorm(Ji, "inf") * _norm(list(tau))], 1.0, x

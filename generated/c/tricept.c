@@ -17,6 +17,8 @@
  *   statics                49  104    5    5    0    0    0
  *   cldk_step_inverse      84  159    6    5    0    0    0
  *   cldk_step_transpose    61  116    5    5    0    0    0
+ *   ratios                 81  165    8    8    0    0    0
+ *   manipulability        139  251   30   29    0    0    0
  */
 #include "tricept.h"
 
@@ -850,6 +852,350 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     e[0] = e0;
     e[1] = e1;
     e[2] = e2;
+    return status;
+}
+
+/* Transformation ratios nu (velocity) and phi (force) along u, eq. (16, 17). */
+tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], tricept_real *nu, tricept_real *phi)
+{
+    tricept_status status = TRICEPT_OK;
+    const tricept_real p0 = p[0];
+    const tricept_real p1 = p[1];
+    const tricept_real p2 = p[2];
+    const tricept_real u0 = u[0];
+    const tricept_real u1 = u[1];
+    const tricept_real u2 = u[2];
+    if (!(isfinite(u0) && isfinite(u1) && isfinite(u2))) {
+        return TRICEPT_INVALID_INPUT; /* u must be finite */
+    }
+    const tricept_real uu = (u0*u0) + (u1*u1) + (u2*u2);
+    if (!(uu > 0 && isfinite(uu))) {
+        return TRICEPT_INVALID_INPUT; /* u must be nonzero (and |u|^2 finite) */
+    }
+    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+        return TRICEPT_INVALID_INPUT; /* p must be finite */
+    }
+    const tricept_real rho2 = (p0*p0) + (p2*p2);
+    const tricept_real r2 = (p1*p1) + rho2;
+    if (!(rho2 > 0 && isfinite(r2))) {
+        return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
+    }
+    const tricept_real rho = TRICEPT_SQRT(rho2);
+    const tricept_real r = TRICEPT_SQRT(r2);
+    const tricept_real irho = TRICEPT_R(1.0)/rho;
+    const tricept_real ir = TRICEPT_R(1.0)/r;
+    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+        status = TRICEPT_OUTSIDE_WORKSPACE;
+    }
+    const tricept_real t0 = irho*p2;
+    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t2 = 17300*t0;
+    const tricept_real t3 = 51900*ir*rho;
+    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+        return TRICEPT_SINGULAR; /* a leg length is zero */
+    }
+    const tricept_real t5 = ir*p0;
+    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
+    const tricept_real t8 = (irho*irho);
+    const tricept_real t9 = p2*t8;
+    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
+    const tricept_real t11 = irho*p0;
+    const tricept_real t14 = (ir*ir);
+    const tricept_real t15 = (p1*p1)*t14;
+    const tricept_real t16 = p1*t14;
+    const tricept_real t17 = ir*p1;
+    const tricept_real t18 = p0*t8;
+    const tricept_real t19 = 300*t17;
+    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
+    const tricept_real t21 = -t19 + t20;
+    const tricept_real t23 = irho*p2;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
+    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
+    const tricept_real t27 = p1*t11;
+    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
+    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
+    const tricept_real t31 = t14*t27;
+    const tricept_real t32 = rho*t14;
+    const tricept_real t33 = t16*t23;
+    const tricept_real t34 = t19 + t20;
+    const tricept_real q0 = TRICEPT_SQRT(Q0);
+    const tricept_real q1 = TRICEPT_SQRT(Q1);
+    const tricept_real q2 = TRICEPT_SQRT(Q2);
+    const tricept_real iq0 = TRICEPT_R(1.0)/q0;
+    const tricept_real t7 = iq0*t6;
+    const tricept_real t12 = iq0*(-t10 + 34600*t11);
+    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
+    const tricept_real iq1 = TRICEPT_R(1.0)/q1;
+    const tricept_real t22 = iq1*t21;
+    const tricept_real t26 = iq1*(-t24 + t25);
+    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
+    const tricept_real iq2 = TRICEPT_R(1.0)/q2;
+    const tricept_real t35 = iq2*t34;
+    const tricept_real t36 = iq2*(t24 + t25);
+    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
+    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
+    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
+    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
+    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
+    const tricept_real Ji4 = t17*t22 + t30*t32;
+    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
+    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
+    const tricept_real Ji7 = t17*t35 + t32*t37;
+    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
+    const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
+    const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
+    const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+        return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
+    }
+    const tricept_real t41 = TRICEPT_SQRT(uu);
+    const tricept_real idet = TRICEPT_R(1.0)/det;
+    const tricept_real t38 = idet*u0;
+    const tricept_real t39 = idet*u1;
+    const tricept_real t40 = idet*u2;
+    const tricept_real Jiu0 = Ji0*u0 + Ji1*u1 + Ji2*u2;
+    const tricept_real Jiu1 = Ji3*u0 + Ji4*u1 + Ji5*u2;
+    const tricept_real Jiu2 = Ji6*u0 + Ji7*u1 + Ji8*u2;
+    const tricept_real Jtu0 = t38*(Ji4*Ji8 - Ji5*Ji7) + t39*(-Ji3*Ji8 + Ji5*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real Jtu1 = t38*(-Ji1*Ji8 + Ji2*Ji7) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji0*Ji7 + Ji1*Ji6);
+    const tricept_real Jtu2 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji0*Ji5 + Ji2*Ji3) + t40*(Ji0*Ji4 - Ji1*Ji3);
+    *nu = t41/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
+    *phi = t41/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
+    return status;
+}
+
+/* Yoshikawa index |det J| and inverse condition number 1/cond_2(J), eq. (13). */
+tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, tricept_real *inv_cond)
+{
+    tricept_status status = TRICEPT_OK;
+    const tricept_real p0 = p[0];
+    const tricept_real p1 = p[1];
+    const tricept_real p2 = p[2];
+    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+        return TRICEPT_INVALID_INPUT; /* p must be finite */
+    }
+    const tricept_real rho2 = (p0*p0) + (p2*p2);
+    const tricept_real r2 = (p1*p1) + rho2;
+    if (!(rho2 > 0 && isfinite(r2))) {
+        return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
+    }
+    const tricept_real rho = TRICEPT_SQRT(rho2);
+    const tricept_real r = TRICEPT_SQRT(r2);
+    const tricept_real irho = TRICEPT_R(1.0)/rho;
+    const tricept_real ir = TRICEPT_R(1.0)/r;
+    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+        status = TRICEPT_OUTSIDE_WORKSPACE;
+    }
+    const tricept_real t0 = irho*p2;
+    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t2 = 17300*t0;
+    const tricept_real t3 = 51900*ir*rho;
+    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+        return TRICEPT_SINGULAR; /* a leg length is zero */
+    }
+    const tricept_real t5 = ir*p0;
+    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
+    const tricept_real t8 = (irho*irho);
+    const tricept_real t9 = p2*t8;
+    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
+    const tricept_real t11 = irho*p0;
+    const tricept_real t14 = (ir*ir);
+    const tricept_real t15 = (p1*p1)*t14;
+    const tricept_real t16 = p1*t14;
+    const tricept_real t17 = ir*p1;
+    const tricept_real t18 = p0*t8;
+    const tricept_real t19 = 300*t17;
+    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
+    const tricept_real t21 = -t19 + t20;
+    const tricept_real t23 = irho*p2;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
+    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
+    const tricept_real t27 = p1*t11;
+    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
+    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
+    const tricept_real t31 = t14*t27;
+    const tricept_real t32 = rho*t14;
+    const tricept_real t33 = t16*t23;
+    const tricept_real t34 = t19 + t20;
+    const tricept_real q0 = TRICEPT_SQRT(Q0);
+    const tricept_real q1 = TRICEPT_SQRT(Q1);
+    const tricept_real q2 = TRICEPT_SQRT(Q2);
+    const tricept_real iq0 = TRICEPT_R(1.0)/q0;
+    const tricept_real t7 = iq0*t6;
+    const tricept_real t12 = iq0*(-t10 + 34600*t11);
+    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
+    const tricept_real iq1 = TRICEPT_R(1.0)/q1;
+    const tricept_real t22 = iq1*t21;
+    const tricept_real t26 = iq1*(-t24 + t25);
+    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
+    const tricept_real iq2 = TRICEPT_R(1.0)/q2;
+    const tricept_real t35 = iq2*t34;
+    const tricept_real t36 = iq2*(t24 + t25);
+    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
+    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
+    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
+    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
+    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
+    const tricept_real Ji4 = t17*t22 + t30*t32;
+    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
+    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
+    const tricept_real Ji7 = t17*t35 + t32*t37;
+    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
+    const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
+    const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
+    const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+        return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
+    }
+    const tricept_real idet = TRICEPT_R(1.0)/det;
+    const tricept_real g00 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
+    const tricept_real g01 = Ji0*Ji3 + Ji1*Ji4 + Ji2*Ji5;
+    const tricept_real g02 = Ji0*Ji6 + Ji1*Ji7 + Ji2*Ji8;
+    const tricept_real g11 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
+    const tricept_real g12 = Ji3*Ji6 + Ji4*Ji7 + Ji5*Ji8;
+    const tricept_real g22 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    const tricept_real jd001 = -g00 + g11;
+    const tricept_real jh001 = TRICEPT_SQRT(4*(g01*g01) + (jd001*jd001));
+    const tricept_real jden001 = jd001 + ((jd001 >= 0) ? (jh001) : (-jh001));
+    const tricept_real jt001 = 2*g01*((jden001 != 0) ? (TRICEPT_R(1.0)/jden001) : (1));
+    const tricept_real t38 = g01*jt001;
+    const tricept_real jc001 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt001*jt001) + 1);
+    const tricept_real js001 = jc001*jt001;
+    const tricept_real g00_001 = g00 - t38;
+    const tricept_real g11_001 = g11 + t38;
+    const tricept_real g02_001 = g02*jc001 - g12*js001;
+    const tricept_real g12_001 = g02*js001 + g12*jc001;
+    const tricept_real jd002 = -g00_001 + g22;
+    const tricept_real jh002 = TRICEPT_SQRT(4*(g02_001*g02_001) + (jd002*jd002));
+    const tricept_real jden002 = jd002 + ((jd002 >= 0) ? (jh002) : (-jh002));
+    const tricept_real jt002 = 2*g02_001*((jden002 != 0) ? (TRICEPT_R(1.0)/jden002) : (1));
+    const tricept_real t39 = g02_001*jt002;
+    const tricept_real jc002 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt002*jt002) + 1);
+    const tricept_real js002 = jc002*jt002;
+    const tricept_real g00_002 = g00_001 - t39;
+    const tricept_real g22_002 = g22 + t39;
+    const tricept_real g01_002 = -g12_001*js002;
+    const tricept_real g12_002 = g12_001*jc002;
+    const tricept_real jd012 = -g11_001 + g22_002;
+    const tricept_real jh012 = TRICEPT_SQRT(4*(g12_002*g12_002) + (jd012*jd012));
+    const tricept_real jden012 = jd012 + ((jd012 >= 0) ? (jh012) : (-jh012));
+    const tricept_real jt012 = 2*g12_002*((jden012 != 0) ? (TRICEPT_R(1.0)/jden012) : (1));
+    const tricept_real t40 = g12_002*jt012;
+    const tricept_real jc012 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt012*jt012) + 1);
+    const tricept_real js012 = jc012*jt012;
+    const tricept_real g11_012 = g11_001 - t40;
+    const tricept_real g22_012 = g22_002 + t40;
+    const tricept_real g01_012 = g01_002*jc012;
+    const tricept_real g02_012 = g01_002*js012;
+    const tricept_real jd101 = -g00_002 + g11_012;
+    const tricept_real jh101 = TRICEPT_SQRT(4*(g01_012*g01_012) + (jd101*jd101));
+    const tricept_real jden101 = jd101 + ((jd101 >= 0) ? (jh101) : (-jh101));
+    const tricept_real jt101 = 2*g01_012*((jden101 != 0) ? (TRICEPT_R(1.0)/jden101) : (1));
+    const tricept_real t41 = g01_012*jt101;
+    const tricept_real jc101 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt101*jt101) + 1);
+    const tricept_real js101 = jc101*jt101;
+    const tricept_real g00_101 = g00_002 - t41;
+    const tricept_real g11_101 = g11_012 + t41;
+    const tricept_real g02_101 = g02_012*jc101;
+    const tricept_real g12_101 = g02_012*js101;
+    const tricept_real jd102 = -g00_101 + g22_012;
+    const tricept_real jh102 = TRICEPT_SQRT(4*(g02_101*g02_101) + (jd102*jd102));
+    const tricept_real jden102 = jd102 + ((jd102 >= 0) ? (jh102) : (-jh102));
+    const tricept_real jt102 = 2*g02_101*((jden102 != 0) ? (TRICEPT_R(1.0)/jden102) : (1));
+    const tricept_real t42 = g02_101*jt102;
+    const tricept_real jc102 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt102*jt102) + 1);
+    const tricept_real js102 = jc102*jt102;
+    const tricept_real g00_102 = g00_101 - t42;
+    const tricept_real g22_102 = g22_012 + t42;
+    const tricept_real g01_102 = -g12_101*js102;
+    const tricept_real g12_102 = g12_101*jc102;
+    const tricept_real jd112 = -g11_101 + g22_102;
+    const tricept_real jh112 = TRICEPT_SQRT(4*(g12_102*g12_102) + (jd112*jd112));
+    const tricept_real jden112 = jd112 + ((jd112 >= 0) ? (jh112) : (-jh112));
+    const tricept_real jt112 = 2*g12_102*((jden112 != 0) ? (TRICEPT_R(1.0)/jden112) : (1));
+    const tricept_real t43 = g12_102*jt112;
+    const tricept_real jc112 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt112*jt112) + 1);
+    const tricept_real js112 = jc112*jt112;
+    const tricept_real g11_112 = g11_101 - t43;
+    const tricept_real g22_112 = g22_102 + t43;
+    const tricept_real g01_112 = g01_102*jc112;
+    const tricept_real g02_112 = g01_102*js112;
+    const tricept_real jd201 = -g00_102 + g11_112;
+    const tricept_real jh201 = TRICEPT_SQRT(4*(g01_112*g01_112) + (jd201*jd201));
+    const tricept_real jden201 = jd201 + ((jd201 >= 0) ? (jh201) : (-jh201));
+    const tricept_real jt201 = 2*g01_112*((jden201 != 0) ? (TRICEPT_R(1.0)/jden201) : (1));
+    const tricept_real t44 = g01_112*jt201;
+    const tricept_real jc201 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt201*jt201) + 1);
+    const tricept_real js201 = jc201*jt201;
+    const tricept_real g00_201 = g00_102 - t44;
+    const tricept_real g11_201 = g11_112 + t44;
+    const tricept_real g02_201 = g02_112*jc201;
+    const tricept_real g12_201 = g02_112*js201;
+    const tricept_real jd202 = -g00_201 + g22_112;
+    const tricept_real jh202 = TRICEPT_SQRT(4*(g02_201*g02_201) + (jd202*jd202));
+    const tricept_real jden202 = jd202 + ((jd202 >= 0) ? (jh202) : (-jh202));
+    const tricept_real jt202 = 2*g02_201*((jden202 != 0) ? (TRICEPT_R(1.0)/jden202) : (1));
+    const tricept_real t45 = g02_201*jt202;
+    const tricept_real jc202 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt202*jt202) + 1);
+    const tricept_real js202 = jc202*jt202;
+    const tricept_real g00_202 = g00_201 - t45;
+    const tricept_real g22_202 = g22_112 + t45;
+    const tricept_real g01_202 = -g12_201*js202;
+    const tricept_real g12_202 = g12_201*jc202;
+    const tricept_real jd212 = -g11_201 + g22_202;
+    const tricept_real jh212 = TRICEPT_SQRT(4*(g12_202*g12_202) + (jd212*jd212));
+    const tricept_real jden212 = jd212 + ((jd212 >= 0) ? (jh212) : (-jh212));
+    const tricept_real jt212 = 2*g12_202*((jden212 != 0) ? (TRICEPT_R(1.0)/jden212) : (1));
+    const tricept_real t46 = g12_202*jt212;
+    const tricept_real jc212 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt212*jt212) + 1);
+    const tricept_real js212 = jc212*jt212;
+    const tricept_real g11_212 = g11_201 - t46;
+    const tricept_real g22_212 = g22_202 + t46;
+    const tricept_real g01_212 = g01_202*jc212;
+    const tricept_real g02_212 = g01_202*js212;
+    const tricept_real jd301 = -g00_202 + g11_212;
+    const tricept_real jh301 = TRICEPT_SQRT(4*(g01_212*g01_212) + (jd301*jd301));
+    const tricept_real jden301 = jd301 + ((jd301 >= 0) ? (jh301) : (-jh301));
+    const tricept_real jt301 = 2*g01_212*((jden301 != 0) ? (TRICEPT_R(1.0)/jden301) : (1));
+    const tricept_real t47 = g01_212*jt301;
+    const tricept_real jc301 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt301*jt301) + 1);
+    const tricept_real js301 = jc301*jt301;
+    const tricept_real g00_301 = g00_202 - t47;
+    const tricept_real g11_301 = g11_212 + t47;
+    const tricept_real g02_301 = g02_212*jc301;
+    const tricept_real g12_301 = g02_212*js301;
+    const tricept_real jd302 = -g00_301 + g22_212;
+    const tricept_real jh302 = TRICEPT_SQRT(4*(g02_301*g02_301) + (jd302*jd302));
+    const tricept_real jden302 = jd302 + ((jd302 >= 0) ? (jh302) : (-jh302));
+    const tricept_real jt302 = 2*g02_301*((jden302 != 0) ? (TRICEPT_R(1.0)/jden302) : (1));
+    const tricept_real t48 = g02_301*jt302;
+    const tricept_real jc302 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt302*jt302) + 1);
+    const tricept_real g00_302 = g00_301 - t48;
+    const tricept_real g22_302 = g22_212 + t48;
+    const tricept_real g12_302 = g12_301*jc302;
+    const tricept_real jd312 = -g11_301 + g22_302;
+    const tricept_real jh312 = TRICEPT_SQRT(4*(g12_302*g12_302) + (jd312*jd312));
+    const tricept_real jden312 = jd312 + ((jd312 >= 0) ? (jh312) : (-jh312));
+    const tricept_real jt312 = 2*g12_302*((jden312 != 0) ? (TRICEPT_R(1.0)/jden312) : (1));
+    const tricept_real t49 = g12_302*jt312;
+    const tricept_real g11_312 = g11_301 - t49;
+    const tricept_real g22_312 = g22_302 + t49;
+    const tricept_real lmin01 = ((g00_302 <= g11_312) ? (g00_302) : (g11_312));
+    const tricept_real lmax01 = ((g00_302 >= g11_312) ? (g00_302) : (g11_312));
+    const tricept_real lmin = ((g22_312 >= lmin01) ? (lmin01) : (g22_312));
+    const tricept_real lmax = ((g22_312 <= lmax01) ? (lmax01) : (g22_312));
+    *w = ((idet >= 0) ? (idet) : (-idet));
+    *inv_cond = TRICEPT_SQRT(lmin/lmax);
     return status;
 }
 

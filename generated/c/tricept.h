@@ -17,6 +17,8 @@
  *   statics                49  104    5    5    0    0    0
  *   cldk_step_inverse      84  159    6    5    0    0    0
  *   cldk_step_transpose    61  116    5    5    0    0    0
+ *   ratios                 81  165    8    8    0    0    0
+ *   manipulability        139  251   30   29    0    0    0
  */
 #ifndef TRICEPT_H
 #define TRICEPT_H
@@ -136,5 +138,20 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
  *   out e       the tracking error q_d - q(p) (mm)
  */
 tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricept_real qd[3], const tricept_real qd_dot[3], const tricept_real K[9], tricept_real dt, tricept_real p_next[3], tricept_real v[3], tricept_real e[3]);
+
+/* Transformation ratios nu (velocity) and phi (force) along u (paper eq. (16, 17)).
+ *   in  p       position {x, y, z} of O_3 in frame 0 (mm)
+ *   in  u       direction {ux, uy, uz}; need not be unit, must be nonzero
+ *   out nu      velocity transformation ratio (u^T (J J^T)^-1 u / |u|^2)^-1/2, eq. (16)
+ *   out phi     force transformation ratio (u^T J J^T u / |u|^2)^-1/2, eq. (17)
+ */
+tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], tricept_real *nu, tricept_real *phi);
+
+/* Yoshikawa index |det J| and inverse condition number 1/cond_2(J) (paper eq. (13)).
+ *   in  p       position {x, y, z} of O_3 in frame 0 (mm)
+ *   out w       Yoshikawa manipulability w = sqrt(det(J J^T)) = |det J| = 1/|det J^-1|
+ *   out inv_cond inverse condition number 1/cond_2(J) = sigma_min / sigma_max, in (0, 1]
+ */
+tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, tricept_real *inv_cond);
 
 #endif /* TRICEPT_H */

@@ -16,6 +16,8 @@
 #   statics                49  104    5    5    0    0    0
 #   cldk_step_inverse      84  159    6    5    0    0    0
 #   cldk_step_transpose    61  116    5    5    0    0    0
+#   ratios                 81  165    8    8    0    0    0
+#   manipulability        139  251   30   29    0    0    0
 """Kinematics of the Tricept parallel structure for the geometry "tricept" (numpy only).
 
 Units: lengths in mm, angles in rad, time in s.  x = (r, alpha, beta), p = (x, y, z).
@@ -880,3 +882,383 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
             (e0, e1, e2, ),
         )
     return _finish(status, outside, outputs, ((3,), (3,), (3,), ), return_status)
+
+
+def ratios(p, u, return_status=False):
+    """Transformation ratios nu (velocity) and phi (force) along u (paper eq. (16, 17)).
+
+    p: position {x, y, z} of O_3 in frame 0 (mm), shape (..., 3)
+    u: direction {ux, uy, uz}; need not be unit, must be nonzero, shape (..., 3)
+    Returns nu (velocity transformation ratio (u^T (J J^T)^-1 u / |u|^2)^-1/2, eq. (16)), phi (force transformation ratio (u^T J J^T u / |u|^2)^-1/2, eq. (17)).
+    """
+    p = _vector(p, 3, "p")
+    p0 = p[..., 0]
+    p1 = p[..., 1]
+    p2 = p[..., 2]
+    u = _vector(u, 3, "u")
+    u0 = u[..., 0]
+    u1 = u[..., 1]
+    u2 = u[..., 2]
+    shape = np.broadcast_shapes(p.shape[:-1], u.shape[:-1], )
+    status = np.zeros(shape, dtype=np.int8)
+    outside = np.zeros(shape, dtype=bool)
+    with np.errstate(all="ignore"):
+        # u must be finite
+        status = np.where((status == Status.OK) & ~((np.isfinite(u0)) & (np.isfinite(u1)) & (np.isfinite(u2))), np.int8(Status.INVALID_INPUT), status)
+        uu = (u0*u0) + (u1*u1) + (u2*u2)
+        # u must be nonzero (and |u|^2 finite)
+        status = np.where((status == Status.OK) & ~((uu > 0) & (np.isfinite(uu))), np.int8(Status.INVALID_INPUT), status)
+        # p must be finite
+        status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
+        rho2 = (p0*p0) + (p2*p2)
+        r2 = (p1*p1) + rho2
+        # p on the y axis (alpha undefined) or too large
+        status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
+        rho = np.sqrt(rho2)
+        r = np.sqrt(r2)
+        irho = 1.0/rho
+        ir = 1.0/r
+        outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
+        t0 = irho*p2
+        t1 = -r2 - 129976.33333333333
+        t2 = 17300*t0
+        t3 = 51900*ir*rho
+        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
+        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
+        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
+        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        # a leg length is zero
+        status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
+        t5 = ir*p0
+        t6 = r - 346.41016151377545*t5
+        t8 = (irho*irho)
+        t9 = p2*t8
+        t10 = 346.41016151377545*p2
+        t11 = irho*p0
+        t14 = (ir*ir)
+        t15 = (p1*p1)*t14
+        t16 = p1*t14
+        t17 = ir*p1
+        t18 = p0*t8
+        t19 = 300*t17
+        t20 = r + 173.20508075688772*t5
+        t21 = -t19 + t20
+        t23 = irho*p2
+        t24 = 14982.239485470789*t17*t23
+        t25 = 173.20508075688772*p2 + 8650*t11
+        t27 = p1*t11
+        t28 = 173.20508075688772*t27
+        t29 = 300*rho + 14982.239485470789*t5
+        t31 = t14*t27
+        t32 = rho*t14
+        t33 = t16*t23
+        t34 = t19 + t20
+        q0 = np.sqrt(Q0)
+        q1 = np.sqrt(Q1)
+        q2 = np.sqrt(Q2)
+        iq0 = 1.0/q0
+        t7 = iq0*t6
+        t12 = iq0*(-t10 + 34600*t11)
+        t13 = 346.41016151377545*iq0
+        iq1 = 1.0/q1
+        t22 = iq1*t21
+        t26 = iq1*(-t24 + t25)
+        t30 = iq1*(25950*ir*p1 - t28 - t29)
+        iq2 = 1.0/q2
+        t35 = iq2*t34
+        t36 = iq2*(t24 + t25)
+        t37 = iq2*(25950*t17 - t28 + t29)
+        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
+        Ji1 = p0*t13*t16 + t17*t7
+        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
+        Ji3 = t22*t5 + t26*t9 - t30*t31
+        Ji4 = t17*t22 + t30*t32
+        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
+        Ji6 = -t31*t37 + t35*t5 + t36*t9
+        Ji7 = t17*t35 + t32*t37
+        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
+        det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6)
+        n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
+        n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
+        n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
+        # J^-1 is singular here (|det| below the tolerance times the product of row norms)
+        status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
+        t41 = np.sqrt(uu)
+        idet = 1.0/det
+        t38 = idet*u0
+        t39 = idet*u1
+        t40 = idet*u2
+        Jiu0 = Ji0*u0 + Ji1*u1 + Ji2*u2
+        Jiu1 = Ji3*u0 + Ji4*u1 + Ji5*u2
+        Jiu2 = Ji6*u0 + Ji7*u1 + Ji8*u2
+        Jtu0 = t38*(Ji4*Ji8 - Ji5*Ji7) + t39*(-Ji3*Ji8 + Ji5*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6)
+        Jtu1 = t38*(-Ji1*Ji8 + Ji2*Ji7) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji0*Ji7 + Ji1*Ji6)
+        Jtu2 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji0*Ji5 + Ji2*Ji3) + t40*(Ji0*Ji4 - Ji1*Ji3)
+        outputs = (
+            (t41/np.sqrt((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2)), ),
+            (t41/np.sqrt((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2)), ),
+        )
+    return _finish(status, outside, outputs, ((), (), ), return_status)
+
+
+def manipulability(p, return_status=False):
+    """Yoshikawa index |det J| and inverse condition number 1/cond_2(J) (paper eq. (13)).
+
+    p: position {x, y, z} of O_3 in frame 0 (mm), shape (..., 3)
+    Returns w (Yoshikawa manipulability w = sqrt(det(J J^T)) = |det J| = 1/|det J^-1|), inv_cond (inverse condition number 1/cond_2(J) = sigma_min / sigma_max, in (0, 1]).
+    """
+    p = _vector(p, 3, "p")
+    p0 = p[..., 0]
+    p1 = p[..., 1]
+    p2 = p[..., 2]
+    shape = np.broadcast_shapes(p.shape[:-1], )
+    status = np.zeros(shape, dtype=np.int8)
+    outside = np.zeros(shape, dtype=bool)
+    with np.errstate(all="ignore"):
+        # p must be finite
+        status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
+        rho2 = (p0*p0) + (p2*p2)
+        r2 = (p1*p1) + rho2
+        # p on the y axis (alpha undefined) or too large
+        status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
+        rho = np.sqrt(rho2)
+        r = np.sqrt(r2)
+        irho = 1.0/rho
+        ir = 1.0/r
+        outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
+        t0 = irho*p2
+        t1 = -r2 - 129976.33333333333
+        t2 = 17300*t0
+        t3 = 51900*ir*rho
+        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
+        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
+        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
+        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        # a leg length is zero
+        status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
+        t5 = ir*p0
+        t6 = r - 346.41016151377545*t5
+        t8 = (irho*irho)
+        t9 = p2*t8
+        t10 = 346.41016151377545*p2
+        t11 = irho*p0
+        t14 = (ir*ir)
+        t15 = (p1*p1)*t14
+        t16 = p1*t14
+        t17 = ir*p1
+        t18 = p0*t8
+        t19 = 300*t17
+        t20 = r + 173.20508075688772*t5
+        t21 = -t19 + t20
+        t23 = irho*p2
+        t24 = 14982.239485470789*t17*t23
+        t25 = 173.20508075688772*p2 + 8650*t11
+        t27 = p1*t11
+        t28 = 173.20508075688772*t27
+        t29 = 300*rho + 14982.239485470789*t5
+        t31 = t14*t27
+        t32 = rho*t14
+        t33 = t16*t23
+        t34 = t19 + t20
+        q0 = np.sqrt(Q0)
+        q1 = np.sqrt(Q1)
+        q2 = np.sqrt(Q2)
+        iq0 = 1.0/q0
+        t7 = iq0*t6
+        t12 = iq0*(-t10 + 34600*t11)
+        t13 = 346.41016151377545*iq0
+        iq1 = 1.0/q1
+        t22 = iq1*t21
+        t26 = iq1*(-t24 + t25)
+        t30 = iq1*(25950*ir*p1 - t28 - t29)
+        iq2 = 1.0/q2
+        t35 = iq2*t34
+        t36 = iq2*(t24 + t25)
+        t37 = iq2*(25950*t17 - t28 + t29)
+        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
+        Ji1 = p0*t13*t16 + t17*t7
+        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
+        Ji3 = t22*t5 + t26*t9 - t30*t31
+        Ji4 = t17*t22 + t30*t32
+        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
+        Ji6 = -t31*t37 + t35*t5 + t36*t9
+        Ji7 = t17*t35 + t32*t37
+        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
+        det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6)
+        n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
+        n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
+        n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
+        # J^-1 is singular here (|det| below the tolerance times the product of row norms)
+        status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
+        idet = 1.0/det
+        g00 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
+        g01 = Ji0*Ji3 + Ji1*Ji4 + Ji2*Ji5
+        g02 = Ji0*Ji6 + Ji1*Ji7 + Ji2*Ji8
+        g11 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
+        g12 = Ji3*Ji6 + Ji4*Ji7 + Ji5*Ji8
+        g22 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
+        jd001 = -g00 + g11
+        jh001 = np.sqrt(4*(g01*g01) + (jd001*jd001))
+        jden001 = jd001 + np.where(np.greater_equal(jd001, 0), jh001, -jh001)
+        jt001 = 2*g01*np.where(np.not_equal(jden001, 0), 1.0/jden001, 1)
+        t38 = g01*jt001
+        jc001 = 1.0/np.sqrt((jt001*jt001) + 1)
+        js001 = jc001*jt001
+        g00_001 = g00 - t38
+        g11_001 = g11 + t38
+        g02_001 = g02*jc001 - g12*js001
+        g12_001 = g02*js001 + g12*jc001
+        jd002 = -g00_001 + g22
+        jh002 = np.sqrt(4*(g02_001*g02_001) + (jd002*jd002))
+        jden002 = jd002 + np.where(np.greater_equal(jd002, 0), jh002, -jh002)
+        jt002 = 2*g02_001*np.where(np.not_equal(jden002, 0), 1.0/jden002, 1)
+        t39 = g02_001*jt002
+        jc002 = 1.0/np.sqrt((jt002*jt002) + 1)
+        js002 = jc002*jt002
+        g00_002 = g00_001 - t39
+        g22_002 = g22 + t39
+        g01_002 = -g12_001*js002
+        g12_002 = g12_001*jc002
+        jd012 = -g11_001 + g22_002
+        jh012 = np.sqrt(4*(g12_002*g12_002) + (jd012*jd012))
+        jden012 = jd012 + np.where(np.greater_equal(jd012, 0), jh012, -jh012)
+        jt012 = 2*g12_002*np.where(np.not_equal(jden012, 0), 1.0/jden012, 1)
+        t40 = g12_002*jt012
+        jc012 = 1.0/np.sqrt((jt012*jt012) + 1)
+        js012 = jc012*jt012
+        g11_012 = g11_001 - t40
+        g22_012 = g22_002 + t40
+        g01_012 = g01_002*jc012
+        g02_012 = g01_002*js012
+        jd101 = -g00_002 + g11_012
+        jh101 = np.sqrt(4*(g01_012*g01_012) + (jd101*jd101))
+        jden101 = jd101 + np.where(np.greater_equal(jd101, 0), jh101, -jh101)
+        jt101 = 2*g01_012*np.where(np.not_equal(jden101, 0), 1.0/jden101, 1)
+        t41 = g01_012*jt101
+        jc101 = 1.0/np.sqrt((jt101*jt101) + 1)
+        js101 = jc101*jt101
+        g00_101 = g00_002 - t41
+        g11_101 = g11_012 + t41
+        g02_101 = g02_012*jc101
+        g12_101 = g02_012*js101
+        jd102 = -g00_101 + g22_012
+        jh102 = np.sqrt(4*(g02_101*g02_101) + (jd102*jd102))
+        jden102 = jd102 + np.where(np.greater_equal(jd102, 0), jh102, -jh102)
+        jt102 = 2*g02_101*np.where(np.not_equal(jden102, 0), 1.0/jden102, 1)
+        t42 = g02_101*jt102
+        jc102 = 1.0/np.sqrt((jt102*jt102) + 1)
+        js102 = jc102*jt102
+        g00_102 = g00_101 - t42
+        g22_102 = g22_012 + t42
+        g01_102 = -g12_101*js102
+        g12_102 = g12_101*jc102
+        jd112 = -g11_101 + g22_102
+        jh112 = np.sqrt(4*(g12_102*g12_102) + (jd112*jd112))
+        jden112 = jd112 + np.where(np.greater_equal(jd112, 0), jh112, -jh112)
+        jt112 = 2*g12_102*np.where(np.not_equal(jden112, 0), 1.0/jden112, 1)
+        t43 = g12_102*jt112
+        jc112 = 1.0/np.sqrt((jt112*jt112) + 1)
+        js112 = jc112*jt112
+        g11_112 = g11_101 - t43
+        g22_112 = g22_102 + t43
+        g01_112 = g01_102*jc112
+        g02_112 = g01_102*js112
+        jd201 = -g00_102 + g11_112
+        jh201 = np.sqrt(4*(g01_112*g01_112) + (jd201*jd201))
+        jden201 = jd201 + np.where(np.greater_equal(jd201, 0), jh201, -jh201)
+        jt201 = 2*g01_112*np.where(np.not_equal(jden201, 0), 1.0/jden201, 1)
+        t44 = g01_112*jt201
+        jc201 = 1.0/np.sqrt((jt201*jt201) + 1)
+        js201 = jc201*jt201
+        g00_201 = g00_102 - t44
+        g11_201 = g11_112 + t44
+        g02_201 = g02_112*jc201
+        g12_201 = g02_112*js201
+        jd202 = -g00_201 + g22_112
+        jh202 = np.sqrt(4*(g02_201*g02_201) + (jd202*jd202))
+        jden202 = jd202 + np.where(np.greater_equal(jd202, 0), jh202, -jh202)
+        jt202 = 2*g02_201*np.where(np.not_equal(jden202, 0), 1.0/jden202, 1)
+        t45 = g02_201*jt202
+        jc202 = 1.0/np.sqrt((jt202*jt202) + 1)
+        js202 = jc202*jt202
+        g00_202 = g00_201 - t45
+        g22_202 = g22_112 + t45
+        g01_202 = -g12_201*js202
+        g12_202 = g12_201*jc202
+        jd212 = -g11_201 + g22_202
+        jh212 = np.sqrt(4*(g12_202*g12_202) + (jd212*jd212))
+        jden212 = jd212 + np.where(np.greater_equal(jd212, 0), jh212, -jh212)
+        jt212 = 2*g12_202*np.where(np.not_equal(jden212, 0), 1.0/jden212, 1)
+        t46 = g12_202*jt212
+        jc212 = 1.0/np.sqrt((jt212*jt212) + 1)
+        js212 = jc212*jt212
+        g11_212 = g11_201 - t46
+        g22_212 = g22_202 + t46
+        g01_212 = g01_202*jc212
+        g02_212 = g01_202*js212
+        jd301 = -g00_202 + g11_212
+        jh301 = np.sqrt(4*(g01_212*g01_212) + (jd301*jd301))
+        jden301 = jd301 + np.where(np.greater_equal(jd301, 0), jh301, -jh301)
+        jt301 = 2*g01_212*np.where(np.not_equal(jden301, 0), 1.0/jden301, 1)
+        t47 = g01_212*jt301
+        jc301 = 1.0/np.sqrt((jt301*jt301) + 1)
+        js301 = jc301*jt301
+        g00_301 = g00_202 - t47
+        g11_301 = g11_212 + t47
+        g02_301 = g02_212*jc301
+        g12_301 = g02_212*js301
+        jd302 = -g00_301 + g22_212
+        jh302 = np.sqrt(4*(g02_301*g02_301) + (jd302*jd302))
+        jden302 = jd302 + np.where(np.greater_equal(jd302, 0), jh302, -jh302)
+        jt302 = 2*g02_301*np.where(np.not_equal(jden302, 0), 1.0/jden302, 1)
+        t48 = g02_301*jt302
+        jc302 = 1.0/np.sqrt((jt302*jt302) + 1)
+        g00_302 = g00_301 - t48
+        g22_302 = g22_212 + t48
+        g12_302 = g12_301*jc302
+        jd312 = -g11_301 + g22_302
+        jh312 = np.sqrt(4*(g12_302*g12_302) + (jd312*jd312))
+        jden312 = jd312 + np.where(np.greater_equal(jd312, 0), jh312, -jh312)
+        jt312 = 2*g12_302*np.where(np.not_equal(jden312, 0), 1.0/jden312, 1)
+        t49 = g12_302*jt312
+        g11_312 = g11_301 - t49
+        g22_312 = g22_302 + t49
+        lmin01 = np.where(np.less_equal(g00_302, g11_312), g00_302, g11_312)
+        lmax01 = np.where(np.greater_equal(g00_302, g11_312), g00_302, g11_312)
+        lmin = np.where(np.greater_equal(g22_312, lmin01), lmin01, g22_312)
+        lmax = np.where(np.less_equal(g22_312, lmax01), lmax01, g22_312)
+        outputs = (
+            (np.where(np.greater_equal(idet, 0), idet, -idet), ),
+            (np.sqrt(lmin/lmax), ),
+        )
+    return _finish(status, outside, outputs, ((), (), ), return_status)
+
+
+def ellipsoids(p, return_status=False):
+    """Principal axes of the velocity and force manipulability ellipsoids, eqs. (13) and (15).
+
+    The velocity ellipsoid v^T (J J^T)^-1 v = 1 (images of unit joint velocities) and the force
+    ellipsoid f^T J J^T f = 1 (forces balanced by unit joint forces) share their axes; their
+    semi-axis lengths are reciprocal.  From the SVD J^-1 = U S V^T: the axes are the columns
+    of V, the velocity semi-axes 1/S (mm/s per mm/s) and the force semi-axes S (N per N).
+
+    p: position {x, y, z} of O_3 in frame 0 (mm), shape (..., 3)
+    Returns velocity_lengths (..., 3) in descending order, force_lengths (..., 3) (ascending,
+    force_lengths = 1 / velocity_lengths) and directions (..., 3, 3), whose column k is the
+    unit axis of both k-th semi-axes in frame 0.  Where J^-1 is not available (INVALID_INPUT,
+    SINGULAR) all three are NaN.
+    """
+    jinv_m, status = jinv(p, return_status=True)
+    bad = (status == Status.INVALID_INPUT) | (status == Status.SINGULAR)
+    safe = np.where(bad[..., None, None], np.eye(3), jinv_m)
+    _, s, vt = np.linalg.svd(safe)
+    with np.errstate(divide="ignore"):
+        velocity = 1.0 / s[..., ::-1]
+    force = s[..., ::-1].copy()
+    directions = np.swapaxes(vt, -1, -2)[..., ::-1].copy()
+    bad = bad | (s[..., -1] <= SINGULAR_TOL * s[..., 0])
+    status = np.where(bad & (status < Status.SINGULAR), np.int8(Status.SINGULAR), status)
+    velocity[bad], force[bad], directions[bad] = np.nan, np.nan, np.nan
+    if return_status:
+        return velocity, force, directions, status
+    return velocity, force, directions
