@@ -6,10 +6,12 @@ GEOMETRY ?= derive/geometries/tricept_hp1.toml
 OUT      ?= generated
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate check test clean venv
+.PHONY: help regenerate figures table1 workspace check test clean venv
 
 help: ## list the targets
 	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels (default OUT=generated)"
+	@echo "make figures [GEOMETRY=...] [OUT=...]          draw OUT/figures (regenerate also redraws them)"
+	@echo "make table1 / make workspace                   Table I recomputed; the whole-workspace sweep"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
 	@echo "make test                                      the check, then the test suite"
 	@echo "make venv                                      create .venv from the pinned requirements"
@@ -25,6 +27,15 @@ $(VENV)/.installed: pyproject.toml
 
 regenerate: $(VENV)/.installed
 	$(PY) -m derive regenerate --geometry $(GEOMETRY) --out $(OUT)
+
+figures: $(VENV)/.installed
+	$(PY) -m derive figures --geometry $(GEOMETRY) --out $(OUT)
+
+table1: $(VENV)/.installed
+	$(PY) -m derive table1 --geometry $(GEOMETRY) --out $(OUT)
+
+workspace: $(VENV)/.installed
+	$(PY) -m derive workspace --geometry $(GEOMETRY) --out $(OUT)
 
 check: $(VENV)/.installed
 	$(PY) -m derive check --geometry $(GEOMETRY) --out $(OUT)

@@ -1,4 +1,4 @@
-"""Command line: python -m derive {regenerate,check} [options]."""
+"""Command line: python -m derive {regenerate,check,figures,table1,workspace} [options]."""
 from __future__ import annotations
 
 import argparse
@@ -27,10 +27,38 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                        help="output folder (default: generated)")
 
-    p = sub.add_parser("regenerate", help="derive and write OUT/{c,python}, REPORT.md and manifest.json",
+    p = sub.add_parser("regenerate", help="derive and write OUT/{c,python}, REPORT.md and manifest.json, "
+                                          "then redraw OUT/figures",
                        description="Derive the model from the geometry and replace the output folder whole "
-                                   "(written elsewhere, then swapped in; a failed run leaves it untouched).")
+                                   "(written elsewhere, then swapped in; a failed run leaves it untouched). "
+                                   "OUT/figures belongs to 'figures': it is kept, then redrawn from the new kernels.")
     geometry_opts(p)
+    p.add_argument("--no-figures", action="store_true", help="keep OUT/figures as it is (check then flags it stale "
+                                                             "if the kernels changed)")
+
+    p = sub.add_parser("figures", help="draw the paper's Figs. 2, 5, 6 and workspace maps into OUT/figures",
+                       description="Draw the figures (PNG, matplotlib Agg) from OUT's generated Python kernels "
+                                   "and replace OUT/figures whole; manifest.json there names the kernels used.")
+    geometry_opts(p)
+
+    p = sub.add_parser("table1", help="recompute Table I (transformation ratios) beside the printed values",
+                       description="Every cell of Table I from OUT's generated kernels, with the difference, a "
+                                   "verdict and, where a printed value disagrees beyond its rounding, the "
+                                   "alternatives tested and those that reproduce it.")
+    geometry_opts(p)
+    p.add_argument("--json", action="store_true", help="print JSON: a list of {p, u, nu, phi, printed_nu, "
+                                                       "printed_phi, status, x, cells}")
+
+    p = sub.add_parser("workspace", help="sweep the (r, alpha, beta) box: singularities, bounds, strokes, claims",
+                       description="Evaluate OUT's vectorised Python kernels on a grid of the workspace box "
+                                   "(bounds included) and check the paper's claims of Section 3 at every pose. "
+                                   "A progress bar goes to stderr.")
+    geometry_opts(p)
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    for name, default, what in (("r", 61, "radii"), ("alpha", 121, "alpha values"), ("beta", 121, "beta values")):
+        p.add_argument(f"--n-{name}", type=int, default=default, metavar="N",
+                       help=f"grid {what}, including both bounds (default: {default}, at least 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("check", help="compare the paper with the derivation, check identities, kernels, freshness",
                        description="Paper discrepancies are reported and never fail; a failed identity, a kernel "
@@ -50,23 +78,66 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.command == "regenerate":
-        return _regenerate(geo, args.out)
-    return _check(geo, args)
+        return _regenerate(geo, args.out, not args.no_figures)
+    if args.command == "check":
+        return _check(geo, args)
+    kernel_file = args.out / "python" / f"{geo.name}.py"
+    if not kernel_file.is_file():
+        print(f"error: --out: {kernel_file} not found (run: python -m derive regenerate)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.command == "figures":
+        return _figures(geo, args.out)
+    if args.command == "table1":
+        return _table1(kernel_file, args)
+    return _workspace(geo, kernel_file, args)
 
 
-def _regenerate(geo, out: Path) -> int:
+def _regenerate(geo, out: Path, figures: bool = True) -> int:
     from .emit import write_tree
+    from .figures import FOLDER
     from .pipeline import generate
 
     t0 = time.perf_counter()
     gen = generate(geo)
-    write_tree(gen.files, out)
+    write_tree(gen.files, out, keep=(FOLDER,))
     print(f"wrote {len(gen.files)} files for geometry '{geo.name}' to {out}/ in {time.perf_counter() - t0:.2f} s")
+    return _figures(geo, out) if figures else EXIT_OK
+
+
+def _figures(geo, out: Path) -> int:
+    from . import figures
+
+    t0 = time.perf_counter()
+    names = figures.write(out, geo)
+    print(f"drew {len(names) - 1} figures into {out}/{figures.FOLDER}/ in {time.perf_counter() - t0:.2f} s")
+    return EXIT_OK
+
+
+def _table1(kernel_file: Path, args) -> int:
+    from . import table1
+    from .verify import import_python
+
+    rows = table1.compute(import_python(kernel_file))
+    print(json.dumps(rows, indent=2) if args.json else table1.text(rows))
+    return EXIT_OK
+
+
+def _workspace(geo, kernel_file: Path, args) -> int:
+    from . import analysis
+    from .verify import import_python
+
+    for name in ("r", "alpha", "beta"):
+        if getattr(args, f"n_{name}") < 2:
+            print(f"error: --n-{name}: at least 2 grid values (both bounds)", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    res = analysis.sweep(import_python(kernel_file), geo, args.n_r, args.n_alpha, args.n_beta,
+                         progress=not args.quiet)
+    print(json.dumps(res, indent=2) if args.json else analysis.text(res))
     return EXIT_OK
 
 
 def _check(geo, args) -> int:
-    from . import check, verify
+    from . import check, figures, verify
     from .emit import read_tree
     from .pipeline import generate
 
@@ -89,13 +160,17 @@ def _check(geo, args) -> int:
     for i in identities:
         print(f"  {'pass' if i.passed else 'FAIL'}  {i.name}  [{i.method}{'; ' + i.detail if i.detail else ''}]")
 
-    on_disk = read_tree(args.out)
+    on_disk = read_tree(args.out, skip=(figures.FOLDER,))
     fresh = on_disk == {p: t.encode() for p, t in gen.files.items()}
     print(f"Freshness: {args.out}/ {'equals' if fresh else 'DIFFERS FROM'} a fresh regeneration")
     if not fresh:
         changed = sorted(set(on_disk) ^ set(gen.files) |
                          {p for p in gen.files if p in on_disk and on_disk[p] != gen.files[p].encode()})
         print(f"  stale or missing: {', '.join(changed)} (run: make regenerate)")
+    figure_problems = figures.stale(args.out, geo, gen.files[f"python/{geo.name}.py"])
+    print(f"Figures: {args.out}/{figures.FOLDER}/ " + ("drawn from these kernels" if not figure_problems else
+          f"STALE: {'; '.join(figure_problems)} (run: make figures)"))
+    fresh = fresh and not figure_problems
 
     print(f"Kernels against the model in mpmath ({args.points} random points):")
     try:

@@ -207,8 +207,9 @@ def render(geo, lowered: list[Lowered], report_md: str) -> dict[str, str]:
     return files
 
 
-def write_tree(files: dict[str, str], out: Path) -> None:
-    """Write ``files`` to a fresh folder beside ``out`` and swap it in; on failure, leave ``out``."""
+def write_tree(files: dict[str, str | bytes], out: Path, keep: tuple = ()) -> None:
+    """Write ``files`` to a fresh folder beside ``out`` and swap it in; on failure, leave ``out``.
+    The subfolders named in ``keep`` (owned by another command) are carried over from ``out``."""
     out = Path(out).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
@@ -217,7 +218,13 @@ def write_tree(files: dict[str, str], out: Path) -> None:
         for rel, text in files.items():
             path = tmp / rel
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(text, encoding="utf-8", newline="\n")
+            if isinstance(text, bytes):
+                path.write_bytes(text)
+            else:
+                path.write_text(text, encoding="utf-8", newline="\n")
+        for sub in keep:
+            if (out / sub).is_dir() and not (tmp / sub).exists():
+                shutil.copytree(out / sub, tmp / sub)
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
             os.rmdir(old)
@@ -232,12 +239,14 @@ def write_tree(files: dict[str, str], out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def read_tree(folder: Path) -> dict[str, bytes]:
+def read_tree(folder: Path, skip: tuple = ()) -> dict[str, bytes]:
+    """Every file under ``folder`` by relative path, except in the top-level subfolders ``skip``."""
     folder = Path(folder)
     if not folder.is_dir():
         return {}
-    return {
-        p.relative_to(folder).as_posix(): p.read_bytes()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file() and "__pycache__" not in p.parts
-    }
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        rel = p.relative_to(folder)
+        if p.is_file() and "__pycache__" not in p.parts and rel.parts[0] not in skip:
+            out[rel.as_posix()] = p.read_bytes()
+    return out

@@ -142,3 +142,19 @@ TITLES = {
     "9": "Transformation T_A = dx/dp",
     "10": "Cartesian extent of the workspace (1)",
 }
+
+# Table I: transformation ratios (16), (17) at certain configurations along given directions,
+# as printed (p in mm; u as printed, which for the last row is p/|p| rounded to three digits).
+TABLE1 = (
+    {"p": (0.0, 0.0, 1530.0), "u": (0.0, 0.0, 1.0), "nu": "0.584", "phi": "1.710"},
+    {"p": (0.0, 0.0, 1530.0), "u": (0.0, -1.0, 0.0), "nu": "3.653", "phi": "0.274"},
+    {"p": (0.0, 0.0, 1050.0), "u": (0.0, 0.0, 1.0), "nu": "0.593", "phi": "1.686"},
+    {"p": (662.5, 1325.0, 382.5), "u": (0.0, 0.0, 1.0), "nu": "2.389", "phi": "0.064"},
+    {"p": (662.5, 1325.0, 382.5), "u": (0.0, -1.0, 0.0), "nu": "0.669", "phi": "0.294"},
+    {"p": (662.5, 1325.0, 382.5), "u": (0.433, 0.866, 0.25), "nu": "0.583", "phi": "1.633"},
+)
+
+# Section 3's statements about the figures and the table, checked over the whole workspace.
+FIG6_POSES = ((0.0, 0.0, 1530.0), (0.0, -930.0, 600.0))
+FIG5_Z = 1000.0          # det T_A over x, y at z = 1000 mm
+FIG5_R = 1000.0          # det J_A^-1 over alpha, beta at r = 1000 mm

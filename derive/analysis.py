@@ -1,0 +1,307 @@
+"""Manipulability and workspace analysis with the generated, vectorised Python kernels.
+
+``sweep`` evaluates a dense grid of the (r, alpha, beta) box and checks the paper's claims of
+Section 3 everywhere; the ``fig*`` functions give the data behind the figures (drawn by
+:mod:`derive.figures`).  Everything is computed by the generated module (``p_of_x``, ``ta``,
+``jinv_analytic``, ``jinv``, ``ik_x``, ``ratios``, ``manipulability``, ``ellipsoids``);
+``numpy.linalg.det`` only takes determinants of the matrices the kernels return.
+Units: mm, rad (degrees only where a name says deg).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import check, paper
+
+E_X, E_Y, E_Z = np.eye(3)
+
+
+def grid_x(geo, r, n_alpha: int, n_beta: int):
+    """Poses x = (r, alpha, beta) on an alpha x beta grid (alpha along axis 0) at one or more r."""
+    al = np.linspace(*geo.alpha_range, n_alpha)
+    be = np.linspace(*geo.beta_range, n_beta)
+    R, A, B = np.meshgrid(np.atleast_1d(r), al, be, indexing="ij")
+    return np.stack([R, A, B], axis=-1), al, be
+
+
+def radial(p):
+    return p / np.linalg.norm(p, axis=-1, keepdims=True)
+
+
+# --- the sweep --------------------------------------------------------------------------------
+
+@dataclass
+class Extreme:
+    """Running minimum and maximum of a field over the grid, with where they occur."""
+
+    name: str
+    unit: str
+    lo: float = math.inf
+    hi: float = -math.inf
+    x_lo: tuple = ()
+    x_hi: tuple = ()
+
+    def update(self, values, x):
+        values = np.asarray(values).ravel()
+        xs = x.reshape(-1, 3)
+        i, j = int(np.nanargmin(values)), int(np.nanargmax(values))
+        if values[i] < self.lo:
+            self.lo, self.x_lo = float(values[i]), tuple(map(float, xs[i]))
+        if values[j] > self.hi:
+            self.hi, self.x_hi = float(values[j]), tuple(map(float, xs[j]))
+
+    def as_json(self):
+        return {"name": self.name, "unit": self.unit, "min": self.lo, "max": self.hi,
+                "min_at": _where(self.x_lo), "max_at": _where(self.x_hi)}
+
+
+def _where(x):
+    r, al, be = x
+    p = [r * math.sin(al) * math.cos(be), r * math.sin(be), r * math.cos(al) * math.cos(be)]
+    return {"r": r, "alpha_deg": math.degrees(al), "beta_deg": math.degrees(be), "p": p}
+
+
+TILT_BINS_DEG = (0, 10, 20, 30, 40, 50, 60, 70, 80)
+
+
+def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progress: bool = True) -> dict:
+    """The whole workspace box on an n_r x n_alpha x n_beta grid (bounds included)."""
+    t0 = time.perf_counter()
+    rs = np.linspace(*geo.r_range, n_r)
+    fields = {k: Extreme(k, u) for k, u in (
+        ("det_TA", "1/mm^2"), ("det_JA_inv", "mm^2"), ("det_J_inv", "1"), ("w", "1"), ("inv_cond", "1"),
+        ("q1", "mm"), ("q2", "mm"), ("q3", "mm"), ("x", "mm"), ("y", "mm"), ("z", "mm"),
+        ("phi_radial", "1"), ("nu_radial", "1"), ("phi_vertical", "1"), ("nu_vertical", "1"),
+        ("force_axis_to_radial_deg", "deg"))}
+    statuses = np.zeros(5, dtype=np.int64)
+    horizontal_faster = horizontal_points = 0
+    radial_best = 0                       # phi along the radial link >= phi along x, y and z
+    tilt_sum = np.zeros(len(TILT_BINS_DEG)); tilt_min = np.full(len(TILT_BINS_DEG), np.inf)
+    tilt_n = np.zeros(len(TILT_BINS_DEG))
+    prev = None                           # nu_z, phi_z at the previous r, for the trend in r
+    trend = {"nu_z_up_as_r_down": 0, "phi_z_down_as_r_down": 0, "pairs": 0}
+    for k, r in enumerate(rs):
+        x, _, _ = grid_x(geo, r, n_alpha, n_beta)
+        x = x[0]
+        p, st = kern.p_of_x(x, return_status=True)
+        statuses += np.bincount(st.ravel(), minlength=5)
+        fields["x"].update(p[..., 0], x); fields["y"].update(p[..., 1], x); fields["z"].update(p[..., 2], x)
+        fields["det_TA"].update(np.abs(np.linalg.det(kern.ta(p))), x)
+        fields["det_JA_inv"].update(np.abs(np.linalg.det(kern.jinv_analytic(x))), x)
+        fields["det_J_inv"].update(np.abs(np.linalg.det(kern.jinv(p))), x)
+        w, inv_cond = kern.manipulability(p)
+        fields["w"].update(w, x); fields["inv_cond"].update(inv_cond, x)
+        q = kern.ik_x(x)
+        for i in range(3):
+            fields[f"q{i + 1}"].update(q[..., i], x)
+        ur = radial(p)
+        nu_r, phi_r = kern.ratios(p, ur)
+        nu_z, phi_z = kern.ratios(p, E_Z)
+        nu_x, phi_x = kern.ratios(p, E_X)
+        nu_y, phi_y = kern.ratios(p, E_Y)
+        for name, v in (("phi_radial", phi_r), ("nu_radial", nu_r), ("phi_vertical", phi_z), ("nu_vertical", nu_z)):
+            fields[name].update(v, x)
+        horizontal_faster += int(np.sum((nu_x > nu_z) & (nu_y > nu_z)))
+        horizontal_points += nu_z.size
+        radial_best += int(np.sum((phi_r >= phi_x) & (phi_r >= phi_y) & (phi_r >= phi_z)))
+        _, _, axes = kern.ellipsoids(p)
+        strongest = axes[..., :, 2]                     # the force ellipsoid's major axis
+        angle = np.degrees(np.arccos(np.clip(np.abs(np.sum(strongest * ur, axis=-1)), 0, 1)))
+        fields["force_axis_to_radial_deg"].update(angle, x)
+        tilt = np.degrees(np.arccos(np.clip(p[..., 2] / np.linalg.norm(p, axis=-1), -1, 1)))
+        b = np.clip(np.searchsorted(TILT_BINS_DEG, tilt, side="right") - 1, 0, len(TILT_BINS_DEG) - 1)
+        np.add.at(tilt_sum, b, phi_r); np.add.at(tilt_n, b, 1); np.minimum.at(tilt_min, b, phi_r)
+        if k == n_r - 1:    # the paper's comparison (rows 1, 2 against 4 to 6) is at the largest r
+            s_max, n_max = np.zeros(len(TILT_BINS_DEG)), np.zeros(len(TILT_BINS_DEG))
+            np.add.at(s_max, b, phi_r); np.add.at(n_max, b, 1)
+            tilt_at_rmax = [float(a / c) if c else None for a, c in zip(s_max, n_max)]
+        if prev is not None:        # r grows with k: compare this r with the previous, smaller one
+            trend["nu_z_up_as_r_down"] += int(np.sum(prev[0] > nu_z))
+            trend["phi_z_down_as_r_down"] += int(np.sum(prev[1] < phi_z))
+            trend["pairs"] += nu_z.size
+        prev = (nu_z, phi_z)
+        if progress:
+            _progress(k + 1, n_r, t0)
+    elapsed = time.perf_counter() - t0
+    n = n_r * n_alpha * n_beta
+    exact = check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
+    printed = [[float(e.expr) for e in paper.EQ10[2 * i:2 * i + 2]] for i in range(3)]
+    legs = {f"q{i + 1}": {"min": fields[f"q{i + 1}"].lo, "max": fields[f"q{i + 1}"].hi,
+                          "stroke": fields[f"q{i + 1}"].hi - fields[f"q{i + 1}"].lo} for i in range(3)}
+    return {
+        "grid": {"r": [*geo.r_range, n_r], "alpha_deg": [*geo.alpha_deg, n_alpha], "beta_deg": [*geo.beta_deg, n_beta],
+                 "points": n, "step_r_mm": float(rs[1] - rs[0]),
+                 "step_alpha_deg": (geo.alpha_deg[1] - geo.alpha_deg[0]) / (n_alpha - 1),
+                 "step_beta_deg": (geo.beta_deg[1] - geo.beta_deg[0]) / (n_beta - 1),
+                 "seconds": elapsed, "statuses": {s: int(c) for s, c in zip(
+                     ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED"), statuses)}},
+        "fields": {k: f.as_json() for k, f in fields.items()},
+        "bounds": [{"axis": ax, "printed_eq10": printed[i] if _same_box(geo) else None,
+                    "exact": [float(v) for v in exact[i]], "grid": [fields[ax].lo, fields[ax].hi]}
+                   for i, ax in enumerate("xyz")],
+        "legs": legs,
+        "claims": {
+            "T_A nonsingular in the workspace": {"holds": fields["det_TA"].lo > 0, "min_abs_det": fields["det_TA"].lo},
+            "J_A^-1 nonsingular in the workspace": {"holds": fields["det_JA_inv"].lo > 0,
+                                                  "min_abs_det": fields["det_JA_inv"].lo},
+            "faster horizontally than vertically (nu_x, nu_y > nu_z)": {
+                "fraction_of_poses": horizontal_faster / horizontal_points},
+            "largest force along the radial link (phi_radial >= phi_x, phi_y, phi_z)": {
+                "fraction_of_poses": radial_best / horizontal_points,
+                "max_angle_force_axis_to_radial_deg": fields["force_axis_to_radial_deg"].hi},
+            "radial force capability improves as the link turns vertical": {
+                "tilt_bins_deg": list(TILT_BINS_DEG),
+                "phi_radial_mean": [float(s / c) if c else None for s, c in zip(tilt_sum, tilt_n)],
+                "phi_radial_min": [float(m) if np.isfinite(m) else None for m in tilt_min],
+                "phi_radial_mean_at_r_max": tilt_at_rmax,
+                "points": [int(c) for c in tilt_n]},
+            "as z decreases nu_z increases and phi_z decreases (along each radial line, r decreasing)": {
+                "fraction_nu_z_increases": trend["nu_z_up_as_r_down"] / trend["pairs"],
+                "fraction_phi_z_decreases": trend["phi_z_down_as_r_down"] / trend["pairs"],
+                "axis": axis_trend(kern, geo)},
+        },
+    }
+
+
+def _same_box(geo) -> bool:
+    return tuple(geo.r_range) == (930.0, 1530.0) and tuple(geo.alpha_deg) == (-60.0, 60.0) \
+        and tuple(geo.beta_deg) == (-60.0, 60.0)
+
+
+def axis_trend(kern, geo, n: int = 601) -> dict:
+    """nu and phi along the vertical on the axis x = y = 0, z over the r range."""
+    z = np.linspace(*geo.r_range, n)
+    p = np.stack([np.zeros(n), np.zeros(n), z], axis=-1)
+    nu, phi = kern.ratios(p, E_Z)
+    return {"z_mm": [float(z[0]), float(z[-1])], "nu_z": [float(nu[0]), float(nu[-1])],
+            "phi_z": [float(phi[0]), float(phi[-1])],
+            "nu_z_decreasing_in_z": bool(np.all(np.diff(nu) < 0)),
+            "phi_z_increasing_in_z": bool(np.all(np.diff(phi) > 0))}
+
+
+def _progress(done: int, total: int, t0: float) -> None:
+    width = 30
+    filled = int(width * done / total)
+    sys.stderr.write(f"\rsweep [{'#' * filled}{'.' * (width - filled)}] {done}/{total} r-slices "
+                     f"{time.perf_counter() - t0:5.1f} s")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def text(res: dict) -> str:
+    g = res["grid"]
+    lines = [f"Workspace grid: r {g['r'][0]:g}..{g['r'][1]:g} mm x {g['r'][2]}, alpha {g['alpha_deg'][0]:g}..{g['alpha_deg'][1]:g} deg x "
+             f"{g['alpha_deg'][2]}, beta {g['beta_deg'][0]:g}..{g['beta_deg'][1]:g} deg x {g['beta_deg'][2]} = {g['points']} poses "
+             f"(steps {g['step_r_mm']:g} mm, {g['step_alpha_deg']:g} deg, {g['step_beta_deg']:g} deg) in {g['seconds']:.1f} s"]
+    lines.append("Extremes (|det| of the kernels' matrices; where: r mm, alpha deg, beta deg):")
+    for f in res["fields"].values():
+        at = lambda w: f"r {w['r']:.0f}, alpha {w['alpha_deg']:+.0f}, beta {w['beta_deg']:+.0f}"  # noqa: E731
+        lines.append(f"  {f['name']:26s} min {f['min']:11.5g} at ({at(f['min_at'])})   max {f['max']:11.5g} at ({at(f['max_at'])}) {f['unit']}")
+    lines.append("Cartesian bounds (mm): printed eq. (10) | exact over the box | grid")
+    for b in res["bounds"]:
+        pr = f"[{b['printed_eq10'][0]:.1f}, {b['printed_eq10'][1]:.1f}]" if b["printed_eq10"] else "(other box)"
+        flag = ""
+        if b["printed_eq10"] and any(abs(x - y) > 1e-6 for x, y in zip(b["printed_eq10"], b["exact"])):
+            flag = "  <- printed bound is wrong"
+        lines.append(f"  {b['axis']}: {pr:>22s} | [{b['exact'][0]:.1f}, {b['exact'][1]:.1f}] | "
+                     f"[{b['grid'][0]:.1f}, {b['grid'][1]:.1f}]{flag}")
+    lines.append("Leg lengths over the workspace (mm; grid values):")
+    for name, leg in res["legs"].items():
+        lines.append(f"  {name}: {leg['min']:.1f} .. {leg['max']:.1f}, stroke {leg['stroke']:.1f}")
+    lines.append("Claims of Section 3, checked at every grid pose:")
+    for claim, v in res["claims"].items():
+        lines.append(f"  {claim}:")
+        for key, val in v.items():
+            lines.append(f"    {key}: {_fmt(val)}")
+    return "\n".join(lines)
+
+
+def _fmt(val):
+    if isinstance(val, float):
+        return f"{val:.6g}"
+    if isinstance(val, list):
+        return "[" + ", ".join(_fmt(v) for v in val) + "]"
+    if isinstance(val, dict):
+        return "{" + ", ".join(f"{k}: {_fmt(v)}" for k, v in val.items()) + "}"
+    return str(val)
+
+
+# --- the data behind the figures ------------------------------------------------------------
+
+def fig2_workspace(kern, geo, n: int = 61) -> dict:
+    """Points on the six faces of the (r, alpha, beta) box, in Cartesian coordinates (mm)."""
+    t = np.linspace(0.0, 1.0, n)
+    lo = np.array([geo.r_range[0], geo.alpha_range[0], geo.beta_range[0]])
+    hi = np.array([geo.r_range[1], geo.alpha_range[1], geo.beta_range[1]])
+    faces = []
+    for fixed in range(3):
+        free = [i for i in range(3) if i != fixed]
+        U, V = np.meshgrid(t, t, indexing="ij")
+        for end in (lo[fixed], hi[fixed]):
+            x = np.empty(U.shape + (3,))
+            x[..., fixed] = end
+            x[..., free[0]] = lo[free[0]] + U * (hi[free[0]] - lo[free[0]])
+            x[..., free[1]] = lo[free[1]] + V * (hi[free[1]] - lo[free[1]])
+            faces.append(x.reshape(-1, 3))
+    x = np.concatenate(faces)
+    return {"x": x, "p": kern.p_of_x(x)}
+
+
+def fig5_dets(kern, geo, n: int = 161) -> dict:
+    """det T_A over x, y at z = FIG5_Z (NaN outside the workspace); det J_A^-1 over alpha, beta at r = FIG5_R."""
+    extent = check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
+    xs = np.linspace(float(extent[0][0]), float(extent[0][1]), n)
+    ys = np.linspace(float(extent[1][0]), float(extent[1][1]), n)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    p = np.stack([X, Y, np.full_like(X, paper.FIG5_Z)], axis=-1)
+    ta, st = kern.ta(p, return_status=True)
+    det_ta = np.where(st == 0, np.linalg.det(ta), np.nan)
+    x, al, be = grid_x(geo, paper.FIG5_R, n, n)
+    det_ja = np.linalg.det(kern.jinv_analytic(x[0]))
+    return {"x": xs, "y": ys, "z": paper.FIG5_Z, "det_TA": det_ta,
+            "alpha": al, "beta": be, "r": paper.FIG5_R, "det_JA_inv": det_ja}
+
+
+PLANES = {"yz": (1, 2), "xz": (0, 2)}
+
+
+def ellipse_sections(kern, p, plane: str, n: int = 361) -> dict:
+    """The sections of the velocity (13) and force (15) ellipsoids at p by a coordinate plane
+    through p: points (n, 2) in the plane's coordinates, relative to p."""
+    i, j = PLANES[plane]
+    J = kern.jacobian(np.asarray(p, float))
+    JJt = J @ J.T
+    t = np.linspace(0.0, 2 * np.pi, n)
+    dirs = np.stack([np.cos(t), np.sin(t)], axis=-1)
+    out = {}
+    for name, m in (("velocity", np.linalg.inv(JJt)), ("force", JJt)):
+        sub = m[np.ix_([i, j], [i, j])]
+        radius = 1.0 / np.sqrt(np.einsum("ni,ij,nj->n", dirs, sub, dirs))
+        out[name] = dirs * radius[:, None]
+    return out
+
+
+def fig6_ellipses(kern) -> list[dict]:
+    return [{"p": np.array(p), "plane": plane, **ellipse_sections(kern, p, plane)}
+            for p in paper.FIG6_POSES for plane in PLANES]
+
+
+MAP_RADII = (930.0, 1230.0, 1530.0)
+
+
+def maps(kern, geo, n: int = 121) -> dict:
+    """inv_cond, w and the ratios along the vertical and the radial link over (alpha, beta)
+    at the radii MAP_RADII (axis 0: r, 1: alpha, 2: beta)."""
+    x, al, be = grid_x(geo, np.array(MAP_RADII), n, n)
+    p = kern.p_of_x(x)
+    w, inv_cond = kern.manipulability(p)
+    nu_z, phi_z = kern.ratios(p, E_Z)
+    nu_r, phi_r = kern.ratios(p, radial(p))
+    return {"r": np.array(MAP_RADII), "alpha": al, "beta": be, "w": w, "inv_cond": inv_cond,
+            "nu_vertical": nu_z, "phi_vertical": phi_z, "nu_radial": nu_r, "phi_radial": phi_r}

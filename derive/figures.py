@@ -1,0 +1,176 @@
+"""The paper's figures 2, 5 and 6, and maps of the whole workspace, drawn from the generated
+Python kernels into ``<out>/figures/`` (matplotlib, Agg, fixed dpi, no timestamps: the PNGs are
+byte-stable for the pinned matplotlib and pillow).
+
+The folder belongs to this module: ``python -m derive regenerate`` keeps it when it swaps the
+kernels in and then redraws it; ``python -m derive figures`` redraws it alone.  Its
+``manifest.json`` names the sha256 of the kernel module the figures were drawn from, so that
+``check`` can tell stale figures without drawing them.  The data are in :mod:`derive.analysis`.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import analysis, paper
+
+FOLDER = "figures"
+DPI = 100
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"font.size": 9, "axes.titlesize": 9, "figure.dpi": DPI})
+    return plt
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
+    _pyplot().close(fig)
+    return buf.getvalue()
+
+
+def fig2(plt, kern, geo) -> bytes:
+    d = analysis.fig2_workspace(kern, geo)
+    p = d["p"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), layout="constrained")
+    for ax, (i, j, title) in zip(axes, ((0, 2, "side view (x, z)"), (1, 2, "side view (y, z)"), (0, 1, "top view (x, y)"))):
+        ax.scatter(p[:, i], p[:, j], s=0.6, c="0.45", linewidths=0, rasterized=True)
+        ax.set_aspect("equal")
+        ax.set_xlabel("xyz"[i] + " (mm)")
+        ax.set_ylabel("xyz"[j] + " (mm)")
+        ax.set_title(title)
+        if j == 2:
+            zmin = float(np.min(p[:, 2]))
+            ax.axhline(zmin, color="tab:blue", lw=0.8, label=f"true z min = {zmin:.1f}")
+            ax.axhline(float(paper.EQ10[4].expr), color="tab:red", lw=0.8, ls="--", label="eq. (10): z min = 382.5")
+            ax.legend(loc="upper right", fontsize=7)
+    fig.suptitle(f"Fig. 2: workspace of '{geo.name}' (surface of the r, alpha, beta box), projected")
+    return _png(fig)
+
+
+def fig5(plt, kern, geo) -> bytes:
+    d = analysis.fig5_dets(kern, geo)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.6), layout="constrained")
+    m = a.pcolormesh(d["x"], d["y"], d["det_TA"].T, shading="auto", cmap="viridis")
+    fig.colorbar(m, ax=a, label="det T_A (1/mm^2)")
+    a.set_aspect("equal")
+    a.set_title(f"det T_A over x, y at z = {d['z']:g} mm (blank: outside the workspace)")
+    a.set_xlabel("x (mm)"); a.set_ylabel("y (mm)")
+    m = b.pcolormesh(np.degrees(d["alpha"]), np.degrees(d["beta"]), d["det_JA_inv"].T, shading="auto", cmap="viridis")
+    fig.colorbar(m, ax=b, label="det J_A^-1 (mm^2)")
+    b.set_title(f"det J_A^-1 over alpha, beta at r = {d['r']:g} mm")
+    b.set_xlabel("alpha (deg)"); b.set_ylabel("beta (deg)")
+    fig.suptitle("Fig. 5: neither determinant vanishes")
+    return _png(fig)
+
+
+ELLIPSE_SCALE = 100.0   # mm of the drawing per unit of transformation ratio
+
+
+def fig6(plt, kern) -> bytes:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.2), layout="constrained")
+    for ax, plane in zip(axes, analysis.PLANES):
+        i, j = analysis.PLANES[plane]
+        for e in analysis.fig6_ellipses(kern):
+            if e["plane"] != plane:
+                continue
+            c = e["p"][[i, j]]
+            v, f = e["velocity"] * ELLIPSE_SCALE + c, e["force"] * ELLIPSE_SCALE + c
+            ax.plot(v[:, 0], v[:, 1], color="tab:blue", lw=1.2)
+            ax.plot(f[:, 0], f[:, 1], color="tab:red", lw=1.2, ls="--")
+            ax.plot(*c, "k.", ms=4)
+            ax.annotate(f"p = [{' '.join(f'{x:g}' for x in e['p'])}]", c, textcoords="offset points",
+                        xytext=(6, -12), fontsize=7)
+        ax.plot([], [], color="tab:blue", label="velocity (13)")
+        ax.plot([], [], color="tab:red", ls="--", label="force (15)")
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"{plane[0]} (mm)"); ax.set_ylabel(f"{plane[1]} (mm)")
+        ax.set_title(f"in plane {plane} ({ELLIPSE_SCALE:g} mm per unit ratio)")
+        ax.legend(loc="upper right", fontsize=7)
+    fig.suptitle("Fig. 6: sections of the force and velocity manipulability ellipsoids")
+    return _png(fig)
+
+
+def _map_grid(plt, d, rows, title):
+    fig, axes = plt.subplots(len(rows), len(d["r"]), figsize=(4.0 * len(d["r"]), 3.3 * len(rows)),
+                             layout="constrained", squeeze=False)
+    al, be = np.degrees(d["alpha"]), np.degrees(d["beta"])
+    for row, (key, label) in zip(axes, rows):
+        values = d[key]
+        lo, hi = float(np.min(values)), float(np.max(values))
+        for k, ax in enumerate(row):
+            m = ax.pcolormesh(al, be, values[k].T, shading="auto", cmap="viridis", vmin=lo, vmax=hi)
+            cs = ax.contour(al, be, values[k].T, levels=6, colors="w", linewidths=0.5)
+            ax.clabel(cs, fontsize=6, fmt="%.3g")
+            ax.set_title(f"{label}, r = {d['r'][k]:g} mm")
+            ax.set_xlabel("alpha (deg)"); ax.set_ylabel("beta (deg)")
+        fig.colorbar(m, ax=row, label=label)
+    fig.suptitle(title)
+    return _png(fig)
+
+
+def maps(plt, kern, geo) -> dict[str, bytes]:
+    d = analysis.maps(kern, geo)
+    return {
+        "map_manipulability.png": _map_grid(plt, d, (("inv_cond", "1/cond(J)"), ("w", "Yoshikawa w = |det J|")),
+                                            "Manipulability over the workspace"),
+        "map_ratios.png": _map_grid(plt, d, (
+            ("nu_vertical", "nu along z"), ("phi_vertical", "phi along z"),
+            ("nu_radial", "nu along the radial link"), ("phi_radial", "phi along the radial link")),
+            "Transformation ratios (16), (17) along the vertical and along the radial link"),
+    }
+
+
+def render(kern, geo) -> dict[str, bytes]:
+    plt = _pyplot()
+    files = {"fig2_workspace.png": fig2(plt, kern, geo), "fig5_determinants.png": fig5(plt, kern, geo),
+             "fig6_ellipses.png": fig6(plt, kern)}
+    files.update(maps(plt, kern, geo))
+    return files
+
+
+def _sha(data) -> str:
+    return hashlib.sha256(data if isinstance(data, bytes) else data.encode()).hexdigest()
+
+
+def manifest(geo, module_text: str, files: dict) -> str:
+    return json.dumps({"drawn_from": {f"python/{geo.name}.py": _sha(module_text), "geometry_sha256": geo.sha256},
+                       "files": {k: _sha(v) for k, v in sorted(files.items())}}, indent=2, sort_keys=True) + "\n"
+
+
+def write(out: Path, geo) -> list[str]:
+    """Draw every figure from ``out``'s Python kernels and swap ``out/figures`` in whole."""
+    from .emit import write_tree
+    from .verify import import_python
+
+    module = Path(out) / "python" / f"{geo.name}.py"
+    files = render(import_python(module), geo)
+    files["manifest.json"] = manifest(geo, module.read_text(encoding="utf-8"), files)
+    write_tree(files, Path(out) / FOLDER)
+    return sorted(files)
+
+
+def stale(out: Path, geo, module_text: str) -> list[str]:
+    """Why ``out/figures`` does not belong to the kernels ``module_text`` (empty when it does)."""
+    folder = Path(out) / FOLDER
+    try:
+        man = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return [f"{folder}/manifest.json missing or unreadable"]
+    problems = []
+    if man.get("drawn_from") != json.loads(manifest(geo, module_text, {}))["drawn_from"]:
+        problems.append("drawn from other kernels or another geometry")
+    on_disk = {p.name: _sha(p.read_bytes()) for p in folder.iterdir() if p.is_file() and p.name != "manifest.json"}
+    if on_disk != man.get("files"):
+        problems.append("files differ from the manifest")
+    return problems

@@ -1,0 +1,222 @@
+"""The ratio and manipulability kernels, Table I, the workspace sweep and the data behind the figures.
+
+The kernels are compared with an independent computation: J^-1 by central finite differences
+of the inverse kinematics (``ik_p``), then numpy's linear algebra.  With a step of h = 1e-3 mm
+the truncation error is h^2/6 |q'''| ~ 1e-13 (|q'''| ~ 1/q^2 ~ 1e-6 /mm^2) and the rounding
+error u q / h ~ 2e-10, so the finite-difference J^-1 is good to ~1e-9 relative; the ratios,
+through at most cond(J) ~ 30, to ~3e-8.  The tolerance 1e-6 leaves a thirtyfold margin and still
+catches any wrong formula (which shows as an O(1) difference).  Never the paper's numbers.
+"""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from derive import analysis, figures, paper, table1
+from tests.conftest import GENERATED, run_cli
+
+FD_STEP = 1e-3      # mm
+FD_RTOL = 1e-6
+
+
+def fd_jinv(kern, p):
+    """dq/dp by central differences of the generated inverse kinematics, shape (..., 3, 3)."""
+    cols = []
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = FD_STEP
+        cols.append((kern.ik_p(p + e) - kern.ik_p(p - e)) / (2 * FD_STEP))
+    return np.stack(cols, axis=-1)
+
+
+def workspace_points(geo, n, seed, spill=0.0):
+    rng = np.random.default_rng(seed)
+    span = lambda lo, hi: rng.uniform(lo - spill * (hi - lo), hi + spill * (hi - lo), n)  # noqa: E731
+    r, al, be = span(*geo.r_range), span(*geo.alpha_range), span(*geo.beta_range)
+    return np.stack([r * np.sin(al) * np.cos(be), r * np.sin(be), r * np.cos(al) * np.cos(be)], axis=-1)
+
+
+@pytest.fixture(scope="module")
+def poses(hp1):
+    return workspace_points(hp1, 300, seed=3)
+
+
+def test_ratios_match_finite_differences(py_kernels, poses):
+    rng = np.random.default_rng(4)
+    u = rng.normal(size=poses.shape) * 10.0 ** rng.uniform(-2, 2, (len(poses), 1))   # not unit
+    ji = fd_jinv(py_kernels, poses)
+    j = np.linalg.inv(ji)
+    un = np.linalg.norm(u, axis=-1)
+    nu_fd = un / np.linalg.norm(np.einsum("nij,nj->ni", ji, u), axis=-1)
+    phi_fd = un / np.linalg.norm(np.einsum("nji,nj->ni", j, u), axis=-1)
+    # and eqs. (16), (17) as printed, with J J^T formed explicitly and a unit u
+    uh = u / un[:, None]
+    jjt = j @ np.swapaxes(j, 1, 2)
+    nu_eq = np.einsum("ni,nij,nj->n", uh, np.linalg.inv(jjt), uh) ** -0.5
+    phi_eq = np.einsum("ni,nij,nj->n", uh, jjt, uh) ** -0.5
+    nu, phi, status = py_kernels.ratios(poses, u, return_status=True)
+    assert np.all(status == 0)
+    np.testing.assert_allclose(nu, nu_fd, rtol=FD_RTOL)
+    np.testing.assert_allclose(phi, phi_fd, rtol=FD_RTOL)
+    np.testing.assert_allclose(nu, nu_eq, rtol=FD_RTOL)
+    np.testing.assert_allclose(phi, phi_eq, rtol=FD_RTOL)
+
+
+def test_manipulability_matches_finite_differences(py_kernels, poses):
+    ji = fd_jinv(py_kernels, poses)
+    s = np.linalg.svd(ji, compute_uv=False)
+    w, inv_cond = py_kernels.manipulability(poses)
+    np.testing.assert_allclose(w, 1 / np.abs(np.linalg.det(ji)), rtol=FD_RTOL)
+    np.testing.assert_allclose(inv_cond, s[:, -1] / s[:, 0], rtol=FD_RTOL)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_inv_cond_far_outside_the_workspace(py_kernels, c_kernels, hp1, precision):
+    """The bounded Jacobi sweeps are exact for any symmetric 3x3, not only the workspace's: poses
+    over a box three times as wide (angles to +-85 deg, r from 310 to 4590 mm), against numpy's
+    SVD of the kernel's own J^-1.  Jacobi's eigenvalues are accurate to a few u |A|, so 1/cond
+    to a few u cond absolutely; 2^7 u cond bounds it (cond here reaches ~1e3)."""
+    wide = workspace_points(hp1, 400, seed=5, spill=1.0)
+    wide = wide[np.abs(py_kernels.x_of_p(wide)[:, 1:]).max(axis=1) < math.radians(85)]
+    u = 2.0**-53 if precision == "double" else 2.0**-24
+    worst = 0.0
+    for p in wide:
+        status, (w, inv_cond) = c_kernels[precision].call("manipulability", {"p": p})
+        ji = py_kernels.jinv(p)
+        if status not in (0, 1) or not np.all(np.isfinite(ji)):
+            continue
+        s = np.linalg.svd(ji, compute_uv=False)
+        worst = max(worst, abs(inv_cond[0] - s[-1] / s[0]) / (u * s[0] / s[-1]))
+    assert 0 < worst <= 2.0**7
+
+
+def test_ratios_reject_bad_directions(py_kernels, c_kernels):
+    p = np.array([0.0, 0.0, 1200.0])
+    for u in ([0.0, 0.0, 0.0], [np.nan, 0.0, 1.0], [np.inf, 0.0, 0.0]):
+        nu, phi, status = py_kernels.ratios(p, u, return_status=True)
+        assert status == 3 and np.isnan(nu) and np.isnan(phi)
+        for prec in ("double", "float"):
+            st, outs = c_kernels[prec].call("ratios", {"p": p, "u": np.array(u)})
+            assert st == 3 and all(o[0] == 12345.0 for o in outs)   # outputs untouched
+
+
+def test_scalar_outputs_in_the_c_api():
+    header = (GENERATED / "c" / "tricept.h").read_text()
+    assert ("tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], "
+            "tricept_real *nu, tricept_real *phi);") in header
+    assert "tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, tricept_real *inv_cond);" in header
+
+
+def test_ellipsoid_axes(py_kernels, poses):
+    vel, force, axes = py_kernels.ellipsoids(poses)
+    ji = py_kernels.jinv(poses)
+    np.testing.assert_allclose(axes.swapaxes(1, 2) @ axes, np.broadcast_to(np.eye(3), axes.shape), atol=1e-12)
+    np.testing.assert_allclose(vel * force, 1.0, rtol=1e-12)
+    assert np.all(np.diff(vel, axis=-1) <= 0)
+    for k in range(3):
+        a = axes[..., k]
+        # the end of each velocity semi-axis needs unit joint speed (13); each force semi-axis is
+        # balanced by unit joint forces (15): |J^T f| = 1 with J^T = (J^-1)^-T
+        np.testing.assert_allclose(np.linalg.norm(np.einsum("nij,nj->ni", ji, vel[:, k, None] * a), axis=-1), 1, rtol=1e-10)
+        f = force[:, k, None] * a
+        np.testing.assert_allclose(np.linalg.norm(np.linalg.solve(np.swapaxes(ji, 1, 2), f[..., None])[..., 0], axis=-1),
+                                   1, rtol=1e-10)
+    # the ratios along the axes are the semi-axis lengths
+    nu, phi = py_kernels.ratios(poses, axes[..., 0])
+    np.testing.assert_allclose(nu, vel[:, 0], rtol=1e-10)
+    np.testing.assert_allclose(phi, force[:, 0], rtol=1e-10)
+
+
+# --- Table I ----------------------------------------------------------------------------------
+
+def test_table1_cells_come_from_the_kernels(py_kernels):
+    rows = table1.compute(py_kernels)
+    assert len(rows) == len(paper.TABLE1)
+    for row in rows:
+        p, u = np.array(row["p"]), np.array(row["u"])
+        ji = fd_jinv(py_kernels, p)
+        assert row["nu"] == pytest.approx(np.linalg.norm(u) / np.linalg.norm(ji @ u), rel=FD_RTOL)
+        assert row["phi"] == pytest.approx(np.linalg.norm(u) / np.linalg.norm(np.linalg.inv(ji).T @ u), rel=FD_RTOL)
+        for name in ("nu", "phi"):
+            cell = row["cells"][name]
+            agrees = f"{row[name]:.3f}" == cell["printed"]
+            assert (cell["verdict"] == "agrees") == agrees
+            assert agrees or cell["cause"]
+
+
+def test_table1_cli_json_shape():
+    res = run_cli("table1", "--json")
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(res.stdout)
+    for row in rows:
+        assert {"p", "u", "nu", "phi", "printed_nu", "printed_phi"} <= set(row)
+        assert len(row["p"]) == 3 and len(row["u"]) == 3
+
+
+def test_table1_cause_tests_are_honest():
+    assert table1._rounds_to(0.58479, "0.585") and not table1._rounds_to(0.58479, "0.584")
+    assert table1._truncates_to(0.58479, "0.584")
+    assert table1._one_digit_off(1.66314, "1.633") and not table1._one_digit_off(0.58479, "0.584")
+
+
+# --- the workspace sweep and the figures' data ------------------------------------------------
+
+def test_small_sweep(py_kernels, hp1):
+    res = analysis.sweep(py_kernels, hp1, 4, 9, 9, progress=False)
+    assert res["grid"]["points"] == 4 * 9 * 9
+    assert res["grid"]["statuses"]["OK"] == res["grid"]["points"]
+    # T_A = dx/dp and det(dp/dx) = r^2 cos(beta): the smallest |det T_A| is at r max, beta = 0
+    f = res["fields"]["det_TA"]
+    assert f["min"] == pytest.approx(1 / hp1.r_range[1] ** 2, rel=1e-12)
+    assert f["max"] == pytest.approx(1 / (hp1.r_range[0] ** 2 * math.cos(hp1.beta_range[1])), rel=1e-12)
+    z = next(b for b in res["bounds"] if b["axis"] == "z")
+    assert z["exact"][0] == pytest.approx(232.5) and z["grid"][0] == pytest.approx(232.5)
+    q = py_kernels.ik_x(analysis.grid_x(hp1, np.linspace(*hp1.r_range, 4), 9, 9)[0])
+    assert res["legs"]["q1"]["min"] == pytest.approx(q[..., 0].min())
+    assert res["legs"]["q3"]["stroke"] == pytest.approx(q[..., 2].max() - q[..., 2].min())
+
+
+def test_workspace_cli_rejects_a_one_point_grid():
+    res = run_cli("workspace", "--n-r", "1")
+    assert res.returncode == 2 and "--n-r" in res.stderr
+
+
+def test_fig5_data(py_kernels, hp1):
+    d = analysis.fig5_dets(py_kernels, hp1, n=21)
+    X, Y = np.meshgrid(d["x"], d["y"], indexing="ij")
+    inside = np.isfinite(d["det_TA"])
+    r2 = X**2 + Y**2 + d["z"] ** 2
+    # det T_A = 1/(r^2 cos beta) with cos beta = sqrt(x^2 + z^2)/r
+    np.testing.assert_allclose(d["det_TA"][inside], (1 / (np.sqrt(r2) * np.sqrt(X**2 + d["z"] ** 2)))[inside], rtol=1e-12)
+    assert inside.any() and not inside.all()
+    assert np.all(np.abs(d["det_JA_inv"]) > 0)
+
+
+def test_fig6_sections_lie_on_the_ellipsoids(py_kernels):
+    for e in analysis.fig6_ellipses(py_kernels):
+        i, j = analysis.PLANES[e["plane"]]
+        ji = fd_jinv(py_kernels, e["p"])
+        for name, pts in (("velocity", e["velocity"]), ("force", e["force"])):
+            v = np.zeros((len(pts), 3))
+            v[:, i], v[:, j] = pts[:, 0], pts[:, 1]
+            if name == "velocity":      # v^T (J J^T)^-1 v = |J^-1 v|^2 = 1
+                val = np.linalg.norm(v @ ji.T, axis=-1)
+            else:                       # f^T J J^T f = |J^T f|^2 = 1
+                val = np.linalg.norm(np.linalg.solve(ji.T, v.T).T, axis=-1)
+            np.testing.assert_allclose(val, 1, rtol=FD_RTOL)
+
+
+def test_maps_data(py_kernels, hp1):
+    d = analysis.maps(py_kernels, hp1, n=7)
+    assert d["inv_cond"].shape == (len(analysis.MAP_RADII), 7, 7)
+    assert np.all((d["inv_cond"] > 0) & (d["inv_cond"] <= 1))
+    x = analysis.grid_x(hp1, np.array(analysis.MAP_RADII), 7, 7)[0]
+    ji = fd_jinv(py_kernels, py_kernels.p_of_x(x))
+    np.testing.assert_allclose(d["w"], 1 / np.abs(np.linalg.det(ji)), rtol=FD_RTOL)
+
+
+def test_committed_figures_belong_to_the_committed_kernels(hp1):
+    module = (GENERATED / "python" / "tricept.py").read_text(encoding="utf-8")
+    assert figures.stale(GENERATED, hp1, module) == []
+    assert figures.stale(GENERATED, hp1, module + "# changed\n") != []
