@@ -9,8 +9,8 @@ square roots of known radicands (leg lengths, |p|, sqrt(x^2 + z^2)).  The test
 3. clears denominators and reduces every power of each radical symbol modulo s^2 = radicand.
 
 What is left is a polynomial in the radical symbols of degree <= 1 in each, with rational
-coefficients over Q(sqrt(3)); it is zero exactly when its expansion is.  Where the symbolic
-route is not taken (``symbolic=False``), the fallback evaluates exactly at rational points.
+coefficients over Q(sqrt(3)); it is zero exactly when its expansion is (assuming, as holds for
+the model's radicands, that no radicand is a perfect square).
 """
 from __future__ import annotations
 
@@ -41,11 +41,39 @@ def name_radicals(expr, radicals):
 
 
 def _rationalise_trig(expr):
-    return sp.sympify(expr).xreplace(_WEIERSTRASS)
+    return sp.expand_trig(sp.sympify(expr)).xreplace(_WEIERSTRASS)
 
 
 def is_zero(expr, radicals=()) -> bool:
-    """Decide whether ``expr`` vanishes identically (see the module docstring)."""
+    """Whether ``expr`` vanishes identically: the symbolic test, confirmed where it says no."""
+    return decide(expr, radicals)[0]
+
+
+def decide(expr, radicals=()) -> tuple[bool, str]:
+    """(is zero, how it was decided).  A 'no' of the symbolic test is confirmed by evaluation at
+    rational points (60 digits): the reduction could only err towards 'no', if a radicand were a
+    perfect square, and a true non-zero shows at once as a value far above the working precision."""
+    if symbolic_zero(expr, radicals):
+        return True, "symbolic"
+    if evaluates_to_zero(expr, radicals):
+        return True, "rational points"
+    return False, "symbolic, confirmed at rational points"
+
+
+def evaluates_to_zero(expr, radicals=(), points: int = 5, digits: int = 60, seed: int = 3) -> bool:
+    e = sp.sympify(expr).xreplace({sym: sp.sqrt(rad) for sym, rad in radicals})
+    rng = random.Random(seed)
+    syms = sorted(e.free_symbols, key=str)
+    with mpmath.workdps(digits):
+        for _ in range(points):
+            point = {s: sp.Rational(rng.randint(101, 999), rng.randint(101, 999)) for s in syms}
+            if abs(sp.N(e.subs(point), digits)) > sp.Float(10) ** (20 - digits):
+                return False
+    return True
+
+
+def symbolic_zero(expr, radicals=()) -> bool:
+    """The decision procedure of the module docstring."""
     e = _rationalise_trig(name_radicals(expr, radicals))
     rads = [(s, _rationalise_trig(rad)) for s, rad in radicals]
     num = sp.numer(sp.together(e))

@@ -14,7 +14,7 @@ import sympy as sp
 
 from . import model as M
 from . import paper
-from .algebra import is_zero, name_radicals, witness
+from .algebra import decide, is_zero, name_radicals, witness
 
 R1, R2 = sp.symbols("R_1 R_2", positive=True)
 P_RADICALS = [(R1, M.px**2 + M.py**2 + M.pz**2), (R2, M.px**2 + M.pz**2)]
@@ -31,6 +31,7 @@ class Finding:
     derived_expr: str = ""
     note: str = ""
     witness: dict = field(default_factory=dict)
+    method: str = ""
 
     def witness_text(self) -> str:
         """The side-by-side values of an inconsistent entry, as a sentence."""
@@ -48,7 +49,7 @@ class Finding:
             "equation": self.equation, "entry": list(self.entry) if self.entry else None,
             "status": self.status, "printed": self.printed, "derived": self.derived,
             "printed_sympy": self.printed_expr, "derived_sympy": self.derived_expr,
-            "note": self.note, **({"witness": self.witness} if self.witness else {}),
+            "note": self.note, "method": self.method, **({"witness": self.witness} if self.witness else {}),
         }
 
 
@@ -116,9 +117,9 @@ def compare_paper(model: M.Model | None = None) -> list[Finding]:
                 out.append(Finding(pe.equation, pe.entry, "unreadable", pe.latex, dtex,
                                    derived_expr=str(derived), note=note))
                 continue
-            ok = is_zero(pe.expr - derived, radicals)
+            ok, method = decide(pe.expr - derived, radicals)
             f = Finding(pe.equation, pe.entry, "consistent" if ok else "inconsistent", pe.latex, dtex,
-                        str(pe.expr), str(derived), pe.note)
+                        str(pe.expr), str(derived), pe.note, method=method)
             if not ok:
                 f.witness = _extent_witness(pe) if pe.equation == "10" else _witness(pe.expr, derived, radicals)
             out.append(f)
@@ -236,6 +237,15 @@ def casadi_identities(model: M.Model, geo, n: int = 200, seed: int = 11) -> list
         Identity("AD of x(p) = T_A (eq. (9))", worst["x"] < 1e-11, method, f"max {worst['x']:.2e}"),
         Identity("AD of q(p) = J_A^-1 T_A (eq. (8))", worst["qp"] < 1e-11, method, f"max {worst['qp']:.2e}"),
     ]
+
+
+def freshness(files: dict[str, str], out) -> list[str]:
+    """Paths where ``out`` differs from a fresh regeneration (missing, extra or changed)."""
+    from .emit import read_tree
+
+    on_disk = read_tree(out)
+    fresh = {p: t.encode() for p, t in files.items()}
+    return sorted(p for p in set(on_disk) | set(fresh) if on_disk.get(p) != fresh.get(p))
 
 
 def errata(findings: list[Finding]) -> list[Finding]:

@@ -67,7 +67,6 @@ def _regenerate(geo, out: Path) -> int:
 
 def _check(geo, args) -> int:
     from . import check, verify
-    from .emit import read_tree
     from .pipeline import generate
 
     if args.points < 1000:
@@ -89,13 +88,11 @@ def _check(geo, args) -> int:
     for i in identities:
         print(f"  {'pass' if i.passed else 'FAIL'}  {i.name}  [{i.method}{'; ' + i.detail if i.detail else ''}]")
 
-    on_disk = read_tree(args.out)
-    fresh = on_disk == {p: t.encode() for p, t in gen.files.items()}
+    stale = check.freshness(gen.files, args.out)
+    fresh = not stale
     print(f"Freshness: {args.out}/ {'equals' if fresh else 'DIFFERS FROM'} a fresh regeneration")
-    if not fresh:
-        changed = sorted(set(on_disk) ^ set(gen.files) |
-                         {p for p in gen.files if p in on_disk and on_disk[p] != gen.files[p].encode()})
-        print(f"  stale or missing: {', '.join(changed)} (run: make regenerate)")
+    if stale:
+        print(f"  stale, missing or extra: {', '.join(stale)} (run: make regenerate)")
 
     print(f"Kernels against the model in mpmath ({args.points} random points):")
     try:

@@ -174,7 +174,7 @@ def banner_context(geo) -> dict:
         "name": geo.name, "NAME": geo.name.upper(), "version": __version__, "geometry": geo,
         "geometry_hash": geo.sha256, "geometry_file": Path(geo.source).name if geo.source else "(inline)",
         "statuses": STATUSES, "ops_columns": C_OPS,
-        "geometry_json": json.dumps(geo.canonical(), sort_keys=True),
+        "geometry_py": repr(geo.canonical()),
     }
 
 

@@ -1,0 +1,106 @@
+"""The paper check: every printed entry is judged, the zero test can fail, errata are stable."""
+import json
+
+import pytest
+import sympy as sp
+
+from derive import algebra, check, model as M, paper
+from tests.conftest import GENERATED, run_cli
+
+NOT_CONSISTENT = {("3", (1, 3)): "inconsistent", ("6", (2, 3)): "unreadable", ("10", (3, 1)): "inconsistent"}
+
+
+@pytest.fixture(scope="module")
+def findings():
+    return check.compare_paper()
+
+
+def test_every_transcribed_entry_is_judged(findings):
+    expected = sum(len(v) for v in paper.EQUATIONS.values())
+    assert len(findings) == expected == 3 + 9 + 3 + 9 + 9 + 6
+    assert {f.status for f in findings} <= {"consistent", "inconsistent", "unreadable"}
+
+
+def test_the_errata_found(findings):
+    """Which entries disagree is a finding of the check; this pins it so that a regression shows."""
+    found = {(f.equation, f.entry): f.status for f in findings if f.status != "consistent"}
+    assert found == NOT_CONSISTENT
+
+
+def test_eq3_entry_13_witness_shows_the_missing_cos_beta(findings):
+    f = next(f for f in findings if (f.equation, f.entry) == ("3", (1, 3)))
+    w = f.witness
+    # the derived entry is the printed one times cos(beta), evaluated at the witness point
+    assert w["derived"] == pytest.approx(w["printed"] * sp.cos(w["at"]["beta"]), rel=1e-12)
+
+
+def test_unreadable_entry_agrees_under_its_plausible_reading(findings):
+    f = next(f for f in findings if (f.equation, f.entry) == ("6", (2, 3)))
+    assert "agrees with the derivation" in f.note
+
+
+def test_eq10_true_minimum_of_z(findings):
+    f = next(f for f in findings if (f.equation, f.entry) == ("10", (3, 1)))
+    # z = r cos(alpha) cos(beta) is least at r_min and the largest |alpha|, |beta|
+    assert f.witness["at"]["r"] == 930.0
+    assert abs(f.witness["at"]["alpha_deg"]) == 60.0 and abs(f.witness["at"]["beta_deg"]) == 60.0
+    assert f.witness["derived"] == pytest.approx(930.0 * 0.5 * 0.5)
+
+
+_MUTANTS = [pe for eq in paper.EQUATIONS.values() for pe in eq if pe.expr is not None]
+
+
+@pytest.mark.parametrize("pe", _MUTANTS, ids=lambda pe: f"eq{pe.equation}-{pe.entry}")
+def test_zero_test_rejects_a_perturbed_entry(pe):
+    """The check is not vacuous: a small change to any printed entry is found."""
+    model = M.symbolic_equilateral()
+    derived, radicals = check._derived_entry(model, pe)
+    bump = {"2": M.b * sp.sin(M.beta) / 7, "3": sp.sin(M.alpha) * sp.sin(M.beta) / 3, "4": M.a * M.b / 5,
+            "6": sp.cos(M.alpha) / (3 * paper.q1), "9": M.px / (M.px**2 + M.py**2 + M.pz**2),
+            "10": sp.Rational(1, 2)}[pe.equation]
+    assert algebra.is_zero(pe.expr - derived, radicals) == ((pe.equation, pe.entry) not in NOT_CONSISTENT)
+    assert not algebra.is_zero(pe.expr + bump - derived, radicals)
+
+
+def test_zero_test_on_known_identities():
+    s, c = sp.sin(M.alpha), sp.cos(M.alpha)
+    assert algebra.is_zero(s**2 + c**2 - 1)
+    assert algebra.is_zero(sp.sin(2 * M.alpha) - 2 * s * c)
+    assert not algebra.is_zero(s**2 - c**2)
+    R = sp.Symbol("R", positive=True)
+    rad = M.px**2 + M.pz**2
+    assert algebra.is_zero(sp.sqrt(rad) ** 3 - rad * sp.sqrt(rad), [(R, rad)])
+    assert not algebra.is_zero(sp.sqrt(rad) - M.px, [(R, rad)])
+
+
+def test_identities_hold(hp1_generated):
+    assert all(i.passed for i in hp1_generated.identities)
+    assert len(hp1_generated.identities) == 5
+
+
+def test_report_lists_errata_and_every_equation():
+    text = (GENERATED / "REPORT.md").read_text()
+    assert "## Errata found" in text and "DO NOT EDIT" in text
+    for number in paper.EQUATIONS:
+        assert f"## Eq. ({number})" in text
+    assert "2 inconsistent, 1 unreadable" in text
+
+
+@pytest.fixture(scope="module")
+def check_json(tmp_path_factory):
+    path = tmp_path_factory.mktemp("check") / "check.json"
+    res = run_cli("check", "--json", path)
+    return res, json.loads(path.read_text())
+
+
+def test_check_passes_and_writes_the_json_contract(check_json):
+    res, data = check_json
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert set(data) >= {"paper", "identities", "kernels", "fresh"} and data["fresh"] is True
+    e = next(d for d in data["paper"] if d["equation"] == "3" and d["entry"] == [1, 3])
+    assert e["status"] == "inconsistent" and e["printed"] == r"s_{\alpha}" and r"c_{\beta}" in e["derived"]
+    assert all(set(d) >= {"equation", "entry", "status", "printed", "derived"} for d in data["paper"])
+    assert all(d["status"] == "pass" for d in data["identities"] + data["kernels"])
+    assert {k["language"] for k in data["kernels"]} == {"c", "python"}
+    assert {k["precision"] for k in data["kernels"]} == {"double", "float"}
+    assert all(k["points"] >= 1000 for k in data["kernels"])

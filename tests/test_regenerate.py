@@ -1,0 +1,110 @@
+"""Regeneration: deterministic, atomic, fresh, and for any geometry (not only the paper's)."""
+import os
+import shutil
+
+import pytest
+
+from derive import check, emit
+from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
+
+
+def _tree(folder):
+    return emit.read_tree(folder)
+
+
+def test_committed_output_is_fresh(hp1_generated):
+    assert check.freshness(hp1_generated.files, GENERATED) == []
+
+
+def test_regeneration_is_byte_identical_across_processes(tmp_path):
+    """Two runs in separate interpreters with different hash seeds write the same bytes."""
+    outs = []
+    for seed in ("1", "4242"):
+        out = tmp_path / f"out{seed}"
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        res = run_cli("regenerate", "--out", out, env=env)
+        assert res.returncode == 0, res.stderr
+        outs.append(_tree(out))
+    assert outs[0] == outs[1]
+    assert outs[0] == _tree(GENERATED)
+    assert sorted(outs[0]) == ["REPORT.md", "c/tricept.c", "c/tricept.h", "manifest.json", "python/tricept.py"]
+
+
+def test_freshness_names_what_is_stale(hp1_generated, tmp_path):
+    out = tmp_path / "gen"
+    shutil.copytree(GENERATED, out)
+    assert check.freshness(hp1_generated.files, out) == []
+    path = out / "c" / "tricept.c"
+    path.write_text(path.read_text().replace("TRICEPT_R(1.0)", "TRICEPT_R(1.00)", 1))
+    (out / "python" / "tricept.py").unlink()
+    (out / "extra.txt").write_text("x")
+    assert check.freshness(hp1_generated.files, out) == ["c/tricept.c", "extra.txt", "python/tricept.py"]
+
+
+def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_generated):
+    out = tmp_path / "gen"
+    out.mkdir()
+    (out / "old.txt").write_text("previous")
+    calls = {"n": 0}
+    real = type(out).write_text
+
+    def flaky(self, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise OSError("disk full")
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(type(out), "write_text", flaky)
+    with pytest.raises(OSError, match="disk full"):
+        emit.write_tree(hp1_generated.files, out)
+    monkeypatch.undo()
+    assert _tree(out) == {"old.txt": b"previous"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]      # no temporary folders left
+
+
+def test_a_successful_write_replaces_the_folder_whole(tmp_path, hp1_generated):
+    out = tmp_path / "gen"
+    out.mkdir()
+    (out / "old.txt").write_text("previous")
+    emit.write_tree(hp1_generated.files, out)
+    assert sorted(_tree(out)) == sorted(hp1_generated.files)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]
+
+
+def test_non_equilateral_geometry_regenerates_and_passes_the_check(tmp_path):
+    out = tmp_path / "skewed"
+    res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
+    assert res.returncode == 0, res.stderr
+    assert sorted(_tree(out)) == ["REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py"]
+    header = (out / "c" / "skewed.h").read_text()
+    assert "skewed_status skewed_jinv(" in header and "SKEWED_USE_FLOAT" in header
+    res = run_cli("check", "--geometry", SKEWED, "--out", out, "--json", tmp_path / "skewed.json")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "check: passed" in res.stdout
+
+
+def test_check_fails_on_stale_output(tmp_path):
+    out = tmp_path / "gen"
+    shutil.copytree(GENERATED, out)
+    (out / "REPORT.md").write_text("edited by hand\n")
+    res = run_cli("check", "--out", out)
+    assert res.returncode == 1
+    assert "stale, missing or extra: REPORT.md" in res.stdout and "check: FAILED" in res.stdout
+
+
+def test_cli_help_and_usage():
+    res = run_cli("--help")
+    assert res.returncode == 0 and "regenerate" in res.stdout and "check" in res.stdout
+    for sub in ("regenerate", "check"):
+        res = run_cli(sub, "--help")
+        assert res.returncode == 0 and "--geometry" in res.stdout and "--out" in res.stdout
+    res = run_cli("check", "--points", "10")
+    assert res.returncode == 2 and "--points" in res.stderr
+    res = run_cli("frobnicate")
+    assert res.returncode == 2
+
+
+def test_makefile_targets_exist():
+    text = (ROOT / "Makefile").read_text()
+    for target in ("regenerate:", "check:", "test:", "help:"):
+        assert target in text
