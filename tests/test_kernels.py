@@ -289,3 +289,13 @@ def test_generated_files_have_the_banner():
         head = "\n".join((GENERATED / rel).read_text().splitlines()[:12])
         assert "DO NOT EDIT" in head and "tricept_hp1.toml" in head and "sha256" in head, rel
         assert "Operations per call" in head, rel
+
+
+@pytest.mark.parametrize("flags", [[], ["-DTRICEPT_USE_FLOAT"]])
+def test_readme_embedding_example_compiles(tmp_path, flags):
+    from tests.conftest import ROOT
+    text = (ROOT / "README.md").read_text()
+    example = text.split("```c\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "example.c").write_text(example)
+    subprocess.run(["gcc", *verify.STRICT_FLAGS, *flags, "-I", str(GENERATED / "c"), "-c", str(tmp_path / "example.c"),
+                    "-o", str(tmp_path / "example.o")], check=True)
