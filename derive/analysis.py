@@ -141,7 +141,7 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
                  "seconds": elapsed, "statuses": {s: int(c) for s, c in zip(
                      ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED"), statuses)}},
         "fields": {k: f.as_json() for k, f in fields.items()},
-        "bounds": [{"axis": ax, "printed_eq10": printed[i] if _same_box(geo) else None,
+        "bounds": [{"axis": ax, "printed_eq10": printed[i] if same_box_as_paper(geo) else None,
                     "exact": [float(v) for v in exact[i]], "grid": [fields[ax].lo, fields[ax].hi]}
                    for i, ax in enumerate("xyz")],
         "legs": legs,
@@ -168,7 +168,7 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
     }
 
 
-def _same_box(geo) -> bool:
+def same_box_as_paper(geo) -> bool:
     return tuple(geo.r_range) == (930.0, 1530.0) and tuple(geo.alpha_deg) == (-60.0, 60.0) \
         and tuple(geo.beta_deg) == (-60.0, 60.0)
 

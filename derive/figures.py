@@ -52,7 +52,8 @@ def fig2(plt, kern, geo) -> bytes:
         if j == 2:
             zmin = float(np.min(p[:, 2]))
             ax.axhline(zmin, color="tab:blue", lw=0.8, label=f"true z min = {zmin:.1f}")
-            ax.axhline(float(paper.EQ10[4].expr), color="tab:red", lw=0.8, ls="--", label="eq. (10): z min = 382.5")
+            if analysis.same_box_as_paper(geo):
+                ax.axhline(float(paper.EQ10[4].expr), color="tab:red", lw=0.8, ls="--", label="eq. (10): z min = 382.5")
             ax.legend(loc="upper right", fontsize=7)
     fig.suptitle(f"Fig. 2: workspace of '{geo.name}' (surface of the r, alpha, beta box), projected")
     return _png(fig)
@@ -64,7 +65,7 @@ def fig5(plt, kern, geo) -> bytes:
     m = a.pcolormesh(d["x"], d["y"], d["det_TA"].T, shading="auto", cmap="viridis")
     fig.colorbar(m, ax=a, label="det T_A (1/mm^2)")
     a.set_aspect("equal")
-    a.set_title(f"det T_A over x, y at z = {d['z']:g} mm (blank: outside the workspace)")
+    a.set_title(f"det T_A over x, y at z = {d['z']:g} mm (blank: outside)")
     a.set_xlabel("x (mm)"); a.set_ylabel("y (mm)")
     m = b.pcolormesh(np.degrees(d["alpha"]), np.degrees(d["beta"]), d["det_JA_inv"].T, shading="auto", cmap="viridis")
     fig.colorbar(m, ax=b, label="det J_A^-1 (mm^2)")

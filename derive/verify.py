@@ -142,8 +142,9 @@ class Reference:
             rows = mpmath.mpf(1)
             for i in range(3):
                 rows *= sum(abs(Ji[i, j]) for j in range(3))
-            sv = mpmath.svd_r(Ji, compute_uv=False)
-            inv_cond = min(sv) / max(sv)
+            if "inv_cond" not in B:
+                B["inv_cond"] = inverse_condition(Ji)
+            inv_cond = B["inv_cond"]
             return [[w], [inv_cond]], [w**2 * rows, 1], kappa, x
         if fn == "statics":
             tau = mp("tau")
@@ -164,6 +165,25 @@ class Reference:
             kap = 1.0
         pn = p + dt * v
         return [list(pn), list(v), list(e)], [_norm(list(p)) + dt * sv, sv, _norm(q)], kap, x
+
+
+def inverse_condition(m) -> mpmath.mpf:
+    """sigma_min / sigma_max of a real 3x3 in mpmath, from the eigenvalues of its Gram matrix in
+    closed form (trigonometric solution of the characteristic cubic).  At the working 40 digits the
+    only loss is at a repeated eigenvalue, where acos near +-1 costs half the digits: still 1e-20,
+    far below the double rounding the kernels are held to.  Four times faster than mpmath.svd_r,
+    against which tests/test_manipulability.py checks it."""
+    g = m * m.T
+    mean = (g[0, 0] + g[1, 1] + g[2, 2]) / 3
+    b = g - mean * mpmath.eye(3)
+    p = mpmath.sqrt(sum(b[i, j] ** 2 for i in range(3) for j in range(3)) / 6)
+    if p == 0:
+        return mpmath.mpf(1)
+    c = max(-1, min(1, mpmath.det(b) / (2 * p**3)))
+    angle = mpmath.acos(c) / 3
+    lmax = mean + 2 * p * mpmath.cos(angle)
+    lmin = mean + 2 * p * mpmath.cos(angle + 2 * mpmath.pi / 3)
+    return mpmath.sqrt(lmin / lmax)
 
 
 def _flat(m):

@@ -220,3 +220,21 @@ def test_committed_figures_belong_to_the_committed_kernels(hp1):
     module = (GENERATED / "python" / "tricept.py").read_text(encoding="utf-8")
     assert figures.stale(GENERATED, hp1, module) == []
     assert figures.stale(GENERATED, hp1, module + "# changed\n") != []
+
+
+def test_reference_inverse_condition_against_mpmath_svd(py_kernels):
+    """verify's closed-form reference for 1/cond against mpmath's SVD, on the axis (two equal
+    singular values), at a corner and at random matrices; both at 40 digits."""
+    import mpmath
+
+    from derive import verify
+
+    rng = np.random.default_rng(8)
+    mats = [py_kernels.jinv([0.0, 0.0, 1530.0]), py_kernels.jinv([662.5, 1325.0, 382.5])] + \
+        list(rng.normal(size=(20, 3, 3))) + [np.diag([1.0, 1.0, 1.0]), np.diag([2.0, 1.0, 1.0])]
+    with mpmath.workdps(40):
+        for m in mats:
+            mm = mpmath.matrix(m.tolist())
+            sv = mpmath.svd_r(mm, compute_uv=False)
+            ref = min(sv) / max(sv)
+            assert abs(verify.inverse_condition(mm) - ref) <= mpmath.mpf(10) ** -18 * ref
