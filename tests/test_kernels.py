@@ -189,7 +189,7 @@ def test_good_inputs_are_ok(c_kernels, precision):
                                      ("x", [np.nan, 0, 0]), ("x", [-1000, 0, 0]), ("x", [1000, 0, math.pi / 2 + 0.1]),
                                      ("tau", [np.nan, 0, 0]), ("qd", [1500, np.inf, 0]), ("K", [np.nan] * 9),
                                      ("dt", 0.0), ("dt", -1e-3), ("dt", np.nan),
-                                     ("u", [0, 0, 0]), ("u", [np.nan, 0, 1]), ("u", [1e200, 0, 0])])
+                                     ("u", [0, 0, 0]), ("u", [np.nan, 0, 1])])
 def test_invalid_input_leaves_outputs_untouched(c_kernels, precision, key, bad):
     args = _good_args()
     args[key] = np.array(bad, dtype=float) if key != "dt" else bad

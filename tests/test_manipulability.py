@@ -101,6 +101,15 @@ def test_ratios_reject_bad_directions(py_kernels, c_kernels):
             assert st == 3 and all(o[0] == 12345.0 for o in outs)   # outputs untouched
 
 
+@pytest.mark.parametrize("precision,big", [("double", 1e160), ("float", 1e30)])
+def test_ratios_reject_a_direction_whose_square_overflows(c_kernels, precision, big):
+    """|u|^2 must be finite in the working precision (u itself is: 1e30 is a float)."""
+    st, outs = c_kernels[precision].call("ratios", {"p": np.array([0.0, 0.0, 1200.0]), "u": np.array([big, big, 0.0])})
+    assert st == 3 and all(o[0] == 12345.0 for o in outs)
+    st, _ = c_kernels[precision].call("ratios", {"p": np.array([0.0, 0.0, 1200.0]), "u": np.array([big, 0.0, 0.0]) * 1e-20})
+    assert st == 0
+
+
 def test_scalar_outputs_in_the_c_api():
     header = (GENERATED / "c" / "tricept.h").read_text()
     assert ("tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], "
