@@ -247,3 +247,15 @@ def test_reference_inverse_condition_against_mpmath_svd(py_kernels):
             sv = mpmath.svd_r(mm, compute_uv=False)
             ref = min(sv) / max(sv)
             assert abs(verify.inverse_condition(mm) - ref) <= mpmath.mpf(10) ** -18 * ref
+
+
+def test_fig2_data_spans_the_exact_extent(py_kernels, hp1):
+    from derive import check
+
+    d = analysis.fig2_workspace(py_kernels, hp1, n=13)
+    exact = check.workspace_extent({"r": hp1.r_range, "alpha": hp1.alpha_range, "beta": hp1.beta_range})
+    for i in range(3):
+        assert d["p"][:, i].min() == pytest.approx(float(exact[i][0]), abs=1e-9)
+        assert d["p"][:, i].max() == pytest.approx(float(exact[i][1]), abs=1e-9)
+    _, status = py_kernels.ik_x(d["x"], return_status=True)   # the box's own surface: inside (inclusive)
+    assert np.all(status == 0)
