@@ -242,8 +242,9 @@ def casadi_identities(model: M.Model, geo, n: int = 200, seed: int = 11) -> list
 def freshness(files: dict[str, str], out) -> list[str]:
     """Paths where ``out`` differs from a fresh regeneration (missing, extra or changed)."""
     from .emit import read_tree
+    from .figures import FOLDER    # owned by `figures`, checked by figures.stale
 
-    on_disk = read_tree(out)
+    on_disk = read_tree(out, skip=(FOLDER,))
     fresh = {p: t.encode() for p, t in files.items()}
     return sorted(p for p in set(on_disk) | set(fresh) if on_disk.get(p) != fresh.get(p))
 

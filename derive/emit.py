@@ -160,7 +160,8 @@ def _view(low: Lowered, pr, finite_fn: str, joiner: str, wrap: bool):
                                   set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds)))}
     for _, _, e in low.stores:
         used |= {x.name for x in e.free_symbols}
-    stores = [{"arg": a, "index": j, "expr": pr.doprint(e)} for a, j, e in low.stores]
+    shaped = {a.name: bool(a.shape) for a in k.outputs}
+    stores = [{"arg": a, "index": j, "array": shaped[a], "expr": pr.doprint(e)} for a, j, e in low.stores]
     return {
         "name": k.name, "summary": k.summary, "equation": k.equation,
         "inputs": k.inputs, "outputs": k.outputs, "statements": stmts, "stores": stores, "used": used,
@@ -206,8 +207,9 @@ def render(geo, lowered: list[Lowered], report_md: str) -> dict[str, str]:
     return files
 
 
-def write_tree(files: dict[str, str], out: Path) -> None:
-    """Write ``files`` to a fresh folder beside ``out`` and swap it in; on failure, leave ``out``."""
+def write_tree(files: dict[str, str | bytes], out: Path, keep: tuple = ()) -> None:
+    """Write ``files`` to a fresh folder beside ``out`` and swap it in; on failure, leave ``out``.
+    The subfolders named in ``keep`` (owned by another command) are carried over from ``out``."""
     out = Path(out).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
@@ -216,7 +218,13 @@ def write_tree(files: dict[str, str], out: Path) -> None:
         for rel, text in files.items():
             path = tmp / rel
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(text, encoding="utf-8", newline="\n")
+            if isinstance(text, bytes):
+                path.write_bytes(text)
+            else:
+                path.write_text(text, encoding="utf-8", newline="\n")
+        for sub in keep:
+            if (out / sub).is_dir() and not (tmp / sub).exists():
+                shutil.copytree(out / sub, tmp / sub)
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
             os.rmdir(old)
@@ -231,12 +239,14 @@ def write_tree(files: dict[str, str], out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def read_tree(folder: Path) -> dict[str, bytes]:
+def read_tree(folder: Path, skip: tuple = ()) -> dict[str, bytes]:
+    """Every file under ``folder`` by relative path, except in the top-level subfolders ``skip``."""
     folder = Path(folder)
     if not folder.is_dir():
         return {}
-    return {
-        p.relative_to(folder).as_posix(): p.read_bytes()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file() and "__pycache__" not in p.parts
-    }
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        rel = p.relative_to(folder)
+        if p.is_file() and "__pycache__" not in p.parts and rel.parts[0] not in skip:
+            out[rel.as_posix()] = p.read_bytes()
+    return out

@@ -174,7 +174,7 @@ def _call_all(ck, args):
 
 def _good_args():
     return {"p": P0.copy(), "x": np.array([1200.0, 0.2, -0.1]), "tau": np.ones(3), "qd": np.full(3, 1500.0),
-            "qd_dot": np.zeros(3), "K": 500 * np.eye(3).ravel(), "dt": 1e-3}
+            "qd_dot": np.zeros(3), "K": 500 * np.eye(3).ravel(), "dt": 1e-3, "u": np.array([0.3, -0.2, 1.0])}
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
@@ -188,7 +188,8 @@ def test_good_inputs_are_ok(c_kernels, precision):
 @pytest.mark.parametrize("key,bad", [("p", [np.nan, 0, 1000]), ("p", [0, np.inf, 1000]), ("p", [0, 1000, 0]),
                                      ("x", [np.nan, 0, 0]), ("x", [-1000, 0, 0]), ("x", [1000, 0, math.pi / 2 + 0.1]),
                                      ("tau", [np.nan, 0, 0]), ("qd", [1500, np.inf, 0]), ("K", [np.nan] * 9),
-                                     ("dt", 0.0), ("dt", -1e-3), ("dt", np.nan)])
+                                     ("dt", 0.0), ("dt", -1e-3), ("dt", np.nan),
+                                     ("u", [0, 0, 0]), ("u", [np.nan, 0, 1])])
 def test_invalid_input_leaves_outputs_untouched(c_kernels, precision, key, bad):
     args = _good_args()
     args[key] = np.array(bad, dtype=float) if key != "dt" else bad
@@ -238,7 +239,7 @@ def test_singular_status_leaves_outputs_untouched(hp1_generated, tmp_path):
     ck = verify.CKernels(lib, "tricept", hp1_generated.kernels, "double")
     res = _call_all(ck, _good_args())
     for name, (st, outs) in res.items():
-        inverts = name in ("jacobian", "cldk_step_inverse")
+        inverts = name in ("jacobian", "cldk_step_inverse", "ratios", "manipulability")
         assert st == (SINGULAR if inverts else OK), name
         if inverts:
             assert all(np.all(o == SENTINEL) for o in outs)
@@ -276,7 +277,7 @@ def _function_bodies(text):
 
 def test_c_is_pow_free_and_trig_free_in_p():
     bodies = _function_bodies((GENERATED / "c" / "tricept.c").read_text())
-    assert len(bodies) == 12
+    assert len(bodies) == 14
     for name, body in bodies.items():
         assert "pow(" not in body and "malloc" not in body and "static " not in body, name
         trig = any(f"TRICEPT_{f}(" in body for f in ("SIN", "COS", "ATAN2"))

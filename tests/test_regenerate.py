@@ -25,9 +25,11 @@ def test_regeneration_is_byte_identical_across_processes(tmp_path):
         res = run_cli("regenerate", "--out", out, env=env)
         assert res.returncode == 0, res.stderr
         outs.append(_tree(out))
-    assert outs[0] == outs[1]
+    assert outs[0] == outs[1]            # the figures too: their PNGs are byte-stable
     assert outs[0] == _tree(GENERATED)
-    assert sorted(outs[0]) == ["REPORT.md", "c/tricept.c", "c/tricept.h", "manifest.json", "python/tricept.py"]
+    kernels = sorted(p for p in outs[0] if not p.startswith("figures/"))
+    assert kernels == ["REPORT.md", "c/tricept.c", "c/tricept.h", "manifest.json", "python/tricept.py"]
+    assert "figures/manifest.json" in outs[0] and "figures/fig6_ellipses.png" in outs[0]
 
 
 def test_freshness_names_what_is_stale(hp1_generated, tmp_path):
@@ -75,7 +77,8 @@ def test_non_equilateral_geometry_regenerates_and_passes_the_check(tmp_path):
     out = tmp_path / "skewed"
     res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
     assert res.returncode == 0, res.stderr
-    assert sorted(_tree(out)) == ["REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py"]
+    assert sorted(emit.read_tree(out, skip=("figures",))) == [
+        "REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py"]
     header = (out / "c" / "skewed.h").read_text()
     assert "skewed_status skewed_jinv(" in header and "SKEWED_USE_FLOAT" in header
     res = run_cli("check", "--geometry", SKEWED, "--out", out, "--json", tmp_path / "skewed.json")
