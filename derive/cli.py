@@ -1,4 +1,4 @@
-"""Command line: python -m derive {regenerate,check} [options]."""
+"""Command line: python -m derive {regenerate,check,simulate,dk} [options]."""
 from __future__ import annotations
 
 import argparse
@@ -39,7 +39,51 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON to PATH")
     p.add_argument("--points", type=int, default=1000, metavar="N",
                    help="random workspace points for the kernel check (default: 1000, at least 1000)")
+    _direct_kinematics_parsers(sub, geometry_opts)
     return ap
+
+
+def _direct_kinematics_parsers(sub, geometry_opts):
+    """`simulate` (the CLDK algorithm over a trajectory) and `dk` (every direct-kinematics solution)."""
+    p = sub.add_parser(
+        "simulate", help="run the CLDK algorithm (eq. (20) or (22)) over a joint trajectory on the generated kernels",
+        description="Run the closed-loop direct kinematics of Section 4 on the generated kernels.  By default the "
+                    "paper's case study as printed: q_d(t) the cubics for 0 <= t <= 2 s, then [891, 838, 1337] mm; "
+                    "p0 = [0, 0, 1479.6] mm; K = 500 I; explicit Euler at dt = 1 ms to t = 4 s.  Warnings go to "
+                    "stderr.  Exit 0 when every step ran, 1 when a step failed (singular or invalid), 2 bad input.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    geometry_opts(p)
+    p.add_argument("--law", choices=("inverse", "transpose"), default="inverse",
+                   help="inverse: eq. (20), v = J (qd_dot + K e); transpose: eq. (22), v = J^-T K e")
+    p.add_argument("--backend", choices=("c", "python"), default="c",
+                   help="c: the generated C through ctypes, built into build/ on first use; python: the generated module")
+    p.add_argument("--gain", type=float, default=500.0, help="K = GAIN * I (1/s)")
+    p.add_argument("--dt", type=float, default=1e-3, help="Euler step (s)")
+    p.add_argument("--t-end", type=float, default=None,
+                   help="last sample time (s); default 4 for the case study, the log's length for --trajectory")
+    p.add_argument("--p0", default=None, metavar="X,Y,Z|dk",
+                   help="initial pose estimate in mm, or 'dk' to solve it from q_d(0) with dk_newton "
+                        "(default: the printed [0,0,1479.6])")
+    p.add_argument("--trajectory", type=Path, default=None, metavar="FILE.csv",
+                   help="replay a logged joint trajectory: CSV header t,q1,q2,q3[,qd1,qd2,qd3] (s, mm, mm/s), "
+                        "resampled at k*dt by linear interpolation; velocities differentiated when absent")
+    p.add_argument("--csv", type=Path, default=None, metavar="FILE",
+                   help="write t,x,y,z,vx,vy,vz,e1,e2,e3,e_norm: row k is t_k = k dt, p_k, and the v_k, e_k of the "
+                        "step from p_k")
+    p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
+                   help="draw position, velocity and tracking-error norm against time (the paper's Figs. 9, 10)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    p = sub.add_parser(
+        "dk", help="every real direct-kinematics solution for given leg lengths (complete, by elimination)",
+        description="Every real solution (r of either sign, alpha and beta over the whole circle, both branches of "
+                    "the universal joint) of q(x) = Q, found by eliminating r and beta from the derived equations "
+                    "down to one polynomial in tan(alpha'/2), isolating all its real roots exactly, and polishing "
+                    "each candidate with Newton.  Exit 0 on success, 2 bad input.")
+    geometry_opts(p)
+    p.add_argument("--q", required=True, metavar="Q1,Q2,Q3", help="leg lengths (mm), each > 0")
+    p.add_argument("--json", action="store_true",
+                   help='print {"count": n, "solutions": [{"p", "x", "in_workspace", "residual"}]}')
 
 
 def main(argv=None) -> int:
@@ -51,6 +95,12 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     if args.command == "regenerate":
         return _regenerate(geo, args.out)
+    if args.command == "simulate":
+        from . import simulate
+        return simulate.main(args, geo)
+    if args.command == "dk":
+        from . import allsolutions
+        return allsolutions.main(args, geo)
     return _check(geo, args)
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import jinja2
 import sympy as sp
 
-from . import __version__
+from . import __version__, dk_newton
 from .kernels import STATUSES, Kernel, Let, Require, Workspace
 from .printers import CPrinter, PythonPrinter, count_ops
 
@@ -175,6 +175,7 @@ def banner_context(geo) -> dict:
         "geometry_hash": geo.sha256, "geometry_file": Path(geo.source).name if geo.source else "(inline)",
         "statuses": STATUSES, "ops_columns": C_OPS,
         "geometry_json": json.dumps(geo.canonical(), sort_keys=True),
+        "dk": dk_newton.template_context(geo, geo.name.upper()),
     }
 
 

@@ -170,14 +170,17 @@ def kernel_inputs(k: Kernel, inputs: dict, i: int, ik_q) -> dict:
     return out
 
 
-def build_c(c_file: Path, precision: str, out_dir: Path) -> Path:
-    """Compile the generated C into a shared library, with the strict warning set."""
+def build_c(c_file: Path, precision: str, out_dir: Path, extra_sources=(), lib_name: str | None = None) -> Path:
+    """Compile the generated C into a shared library, with the strict warning set.
+
+    ``extra_sources`` (e.g. a driver loop) are compiled into the same library, with the
+    generated folder on the include path."""
     name = c_file.stem
-    lib = out_dir / f"lib{name}_{precision}.so"
-    flags = STRICT_FLAGS + ["-O2", "-fPIC", "-shared"]
+    lib = out_dir / (lib_name or f"lib{name}_{precision}.so")
+    flags = STRICT_FLAGS + ["-O2", "-fPIC", "-shared", f"-I{c_file.parent}"]
     if precision == "float":
         flags.append(f"-D{name.upper()}_USE_FLOAT")
-    cmd = ["gcc", *flags, "-o", str(lib), str(c_file), "-lm"]
+    cmd = ["gcc", *flags, "-o", str(lib), str(c_file), *map(str, extra_sources), "-lm"]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"gcc failed on {c_file}:\n{res.stderr}")

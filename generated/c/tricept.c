@@ -853,3 +853,120 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     return status;
 }
 
+/* Direct kinematics by damped Newton (see the header).  Uses ik_p and jacobian only, so it
+ * needs no libm call beyond sqrt; the loops are bounded by max_iter and TRICEPT_DK_HALVINGS. */
+#define TRICEPT_DK_HALVINGS 30
+#define TRICEPT_DK_MAX_STEP TRICEPT_R(300.0)
+
+static tricept_real tricept_dk_residual(const tricept_real q[3], const tricept_real qp[3],
+    tricept_real e[3], tricept_real *emax)
+{
+    tricept_real sum = TRICEPT_R(0.0);
+    int i;
+    *emax = TRICEPT_R(0.0);
+    for (i = 0; i < 3; ++i) {
+        e[i] = q[i] - qp[i];
+        sum += e[i] * e[i];
+        if (e[i] > *emax) {
+            *emax = e[i];
+        } else if (-e[i] > *emax) {
+            *emax = -e[i];
+        }
+    }
+    return sum;
+}
+
+static int tricept_dk_defined(tricept_status status)
+{
+    return status == TRICEPT_OK || status == TRICEPT_OUTSIDE_WORKSPACE;
+}
+
+tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_seed[3], int max_iter,
+    tricept_real tol, tricept_real p[3], int *iterations)
+{
+    const tricept_real centre[3] = {TRICEPT_R(0.0), TRICEPT_R(0.0), TRICEPT_R(1230.0)};
+    const tricept_real *seed = p_seed != 0 ? p_seed : centre;
+    tricept_real x[3], qx[3], e[3], J[9], step[3], trial[3], qt[3], et[3];
+    tricept_real sum, emax, len2, lambda, sum_t, emax_t;
+    tricept_status status, status_t;
+    int it, h, i, accepted;
+
+    if (iterations != 0) {
+        *iterations = 0;
+    }
+    if (q == 0 || p == 0) {
+        return TRICEPT_INVALID_INPUT;
+    }
+    for (i = 0; i < 3; ++i) {
+        if (!(isfinite(q[i]) && q[i] > TRICEPT_R(0.0) && isfinite(seed[i]))) {
+            return TRICEPT_INVALID_INPUT; /* q must be finite and > 0, the seed finite */
+        }
+        x[i] = seed[i];
+    }
+    if (!(isfinite(tol) && tol > TRICEPT_R(0.0)) || max_iter < 1) {
+        return TRICEPT_INVALID_INPUT;
+    }
+    status = tricept_ik_p(x, qx);
+    if (!tricept_dk_defined(status)) {
+        return TRICEPT_INVALID_INPUT; /* q(p) is undefined at the seed */
+    }
+    sum = tricept_dk_residual(q, qx, e, &emax);
+    for (it = 0; emax > tol; ++it) {
+        if (it == max_iter) {
+            if (iterations != 0) {
+                *iterations = it;
+            }
+            return TRICEPT_NOT_CONVERGED;
+        }
+        if (tricept_jacobian(x, J) == TRICEPT_SINGULAR) {
+            if (iterations != 0) {
+                *iterations = it;
+            }
+            return TRICEPT_SINGULAR;
+        }
+        len2 = TRICEPT_R(0.0);
+        for (i = 0; i < 3; ++i) {
+            step[i] = J[3 * i] * e[0] + J[3 * i + 1] * e[1] + J[3 * i + 2] * e[2];
+            len2 += step[i] * step[i];
+        }
+        lambda = TRICEPT_R(1.0);
+        if (len2 > TRICEPT_DK_MAX_STEP * TRICEPT_DK_MAX_STEP) {
+            lambda = TRICEPT_DK_MAX_STEP / TRICEPT_SQRT(len2);
+        }
+        accepted = 0;
+        sum_t = sum;
+        emax_t = emax;
+        status_t = status;
+        for (h = 0; h <= TRICEPT_DK_HALVINGS && !accepted; ++h) {
+            for (i = 0; i < 3; ++i) {
+                trial[i] = x[i] + lambda * step[i];
+            }
+            status_t = tricept_ik_p(trial, qt);
+            if (tricept_dk_defined(status_t)) {
+                sum_t = tricept_dk_residual(q, qt, et, &emax_t);
+                accepted = sum_t < sum;
+            }
+            lambda *= TRICEPT_R(0.5);
+        }
+        if (!accepted) {
+            if (iterations != 0) {
+                *iterations = it + 1;
+            }
+            return TRICEPT_NOT_CONVERGED; /* no step along the Newton direction lowers the residual */
+        }
+        for (i = 0; i < 3; ++i) {
+            x[i] = trial[i];
+            e[i] = et[i];
+        }
+        sum = sum_t;
+        emax = emax_t;
+        status = status_t;
+    }
+    if (iterations != 0) {
+        *iterations = it;
+    }
+    for (i = 0; i < 3; ++i) {
+        p[i] = x[i];
+    }
+    return status;
+}

@@ -137,4 +137,33 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
  */
 tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricept_real qd[3], const tricept_real qd_dot[3], const tricept_real K[9], tricept_real dt, tricept_real p_next[3], tricept_real v[3], tricept_real e[3]);
 
+/* Direct kinematics from the leg lengths (the start-up pose from the encoders): damped Newton
+ * on the geometric Jacobian, p <- p + lambda J(p) (q - q(p)), with the step clamped to
+ * 300.0 mm and lambda halved (at most 30 times) until the squared residual
+ * |q - q(p)|^2 decreases.  Each of the at most max_iter steps costs one jacobian and one or
+ * more ik_p calls; nothing is allocated.  It finds the solution on the physical branch
+ * (r > 0, |beta| < 90 deg) that the seed leads to; for every solution see `python -m derive dk`.
+ *   in  q          leg lengths {q1, q2, q3} (mm), each finite and > 0
+ *   in  p_seed     first estimate (mm), or NULL for the workspace centre
+ *                  p(x_mid) = {0.0, 0.0, 1230.0}, x_mid the middle of the r, alpha and beta ranges
+ *   in  max_iter   most Newton steps allowed, >= 1 (TRICEPT_DK_MAX_ITER is a good value)
+ *   in  tol        converged when max_i |q_i - q_i(p)| <= tol (mm), > 0; it must exceed the
+ *                  rounding of q(p): TRICEPT_DK_TOL is 1e-9 mm in double and 1e-3 mm in float
+ *   out p          the pose {x, y, z} (mm); written only on OK and OUTSIDE_WORKSPACE
+ *   out iterations Newton steps taken (may be NULL); written on every return
+ * Returns OK; OUTSIDE_WORKSPACE when converged to a pose outside the workspace box;
+ * NOT_CONVERGED when tol is not met within max_iter steps, or a step cannot decrease the
+ * residual (q unreachable, or tol below what rounding allows); SINGULAR when J^-1 is singular
+ * at an iterate; INVALID_INPUT for NaN/inf, q_i <= 0, tol <= 0, max_iter < 1, NULL q or p, or
+ * a seed where q(p) is undefined.  Never a pose that does not meet tol.
+ */
+#define TRICEPT_DK_MAX_ITER 50
+#ifdef TRICEPT_USE_FLOAT
+#define TRICEPT_DK_TOL 1.0e-3f
+#else
+#define TRICEPT_DK_TOL 1.0e-9
+#endif
+tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_seed[3], int max_iter,
+    tricept_real tol, tricept_real p[3], int *iterations);
+
 #endif /* TRICEPT_H */

@@ -880,3 +880,91 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
             (e0, e1, e2, ),
         )
     return _finish(status, outside, outputs, ((3,), (3,), (3,), ), return_status)
+
+
+# --- direct kinematics by damped Newton: the twin of tricept_dk_newton in the C API ---------
+
+# The workspace centre p(x_mid), x_mid the middle of the r, alpha and beta ranges (mm).
+DK_SEED = np.array([0.0, 0.0, 1230.0])
+DK_MAX_STEP = 300.0    # mm, longest Newton step
+DK_HALVINGS = 30      # step halvings allowed per iteration
+DK_MAX_ITER = 50
+DK_TOL = 1.0e-9        # mm
+
+
+def _dk_residual(q, qp):
+    e = q - qp
+    total = e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1] + e[..., 2] * e[..., 2]
+    return e, total, np.max(np.abs(e), axis=-1)
+
+
+def dk_newton(q, p_seed=None, max_iter=DK_MAX_ITER, tol=DK_TOL, return_status=False):
+    """Direct kinematics from the leg lengths by damped Newton (the C API's dk_newton).
+
+    q: leg lengths {q1, q2, q3} (mm), shape (..., 3), each finite and > 0
+    p_seed: first estimate (mm), shape (..., 3); None for DK_SEED, the workspace centre
+    max_iter: most Newton steps (>= 1); tol: max_i |q_i - q_i(p)| to reach (mm, > 0)
+    Returns p (mm; NaN unless the status is OK or OUTSIDE_WORKSPACE) and iterations (the
+    Newton steps taken), and with return_status=True also the status codes.
+    """
+    q = _vector(q, 3, "q")
+    seed = DK_SEED if p_seed is None else _vector(p_seed, 3, "p_seed")
+    shape = np.broadcast_shapes(q.shape[:-1], seed.shape[:-1])
+    q = np.broadcast_to(q, shape + (3,)).reshape(-1, 3)
+    x = np.array(np.broadcast_to(seed, shape + (3,)).reshape(-1, 3))
+    n = q.shape[0]
+    status = np.zeros(n, dtype=np.int8)
+    iterations = np.zeros(n, dtype=np.int64)
+    with np.errstate(all="ignore"):
+        valid_args = bool(np.isfinite(tol) and tol > 0 and max_iter >= 1)
+        bad = ~np.all(np.isfinite(q) & (q > 0) & np.isfinite(x), axis=-1) | (not valid_args)
+        qx, ws = ik_p(x, return_status=True)
+        bad |= (ws != Status.OK) & (ws != Status.OUTSIDE_WORKSPACE)
+        status[bad] = Status.INVALID_INPUT
+        e, total, emax = _dk_residual(q, qx)
+        status[~bad] = ws[~bad]
+        active = ~bad & ~(emax <= tol)
+        for it in range(int(max_iter) + 1 if valid_args else 0):
+            idx = np.flatnonzero(active)
+            if idx.size == 0:
+                break
+            if it == max_iter:
+                status[idx], iterations[idx] = Status.NOT_CONVERGED, it
+                break
+            J, sj = jacobian(x[idx], return_status=True)
+            singular = sj == Status.SINGULAR
+            status[idx[singular]], iterations[idx[singular]] = Status.SINGULAR, it
+            active[idx[singular]] = False
+            idx, J = idx[~singular], J[~singular]
+            ei = e[idx]
+            step = np.stack([J[:, i, 0] * ei[:, 0] + J[:, i, 1] * ei[:, 1] + J[:, i, 2] * ei[:, 2]
+                             for i in range(3)], axis=-1)
+            len2 = step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1] + step[:, 2] * step[:, 2]
+            lam = np.where(len2 > DK_MAX_STEP * DK_MAX_STEP, DK_MAX_STEP / np.sqrt(len2), 1.0)
+            accepted = np.zeros(idx.size, dtype=bool)
+            for _ in range(DK_HALVINGS + 1):
+                todo = np.flatnonzero(~accepted)
+                if todo.size == 0:
+                    break
+                k = idx[todo]
+                trial = x[k] + lam[todo, None] * step[todo]
+                qt, st = ik_p(trial, return_status=True)
+                et, total_t, emax_t = _dk_residual(q[k], qt)
+                ok = ((st == Status.OK) | (st == Status.OUTSIDE_WORKSPACE)) & (total_t < total[k])
+                win = todo[ok]
+                accepted[win] = True
+                kw = idx[win]
+                x[kw], e[kw], total[kw], emax[kw], status[kw] = trial[ok], et[ok], total_t[ok], emax_t[ok], st[ok]
+                lam *= 0.5
+            stuck = idx[~accepted]
+            status[stuck], iterations[stuck] = Status.NOT_CONVERGED, it + 1
+            active[stuck] = False
+            done = idx[accepted][emax[idx[accepted]] <= tol]
+            iterations[done] = it + 1
+            active[done] = False
+    good = (status == Status.OK) | (status == Status.OUTSIDE_WORKSPACE)
+    p = np.where(good[:, None], x, np.nan).reshape(shape + (3,))
+    iterations = iterations.reshape(shape)
+    if return_status:
+        return p, iterations, status.reshape(shape)
+    return p, iterations

@@ -1,0 +1,395 @@
+"""The CLDK algorithm of Section 4 run over a joint trajectory: `python -m derive simulate`.
+
+The default is the paper's case study as printed: q_d(t) the cubics for 0 <= t <= 2 s and the
+constant [891, 838, 1337] mm for t > 2 s, p0 = [0, 0, 1479.6] mm, K = 500 I (printed as
+"diag{500, 500}", with two entries for a 3x3 gain), explicit Euler at dt = 1 ms to t = 4 s.
+Each step is one call of the generated kernel (``cldk_step_inverse``, eq. (20), or
+``cldk_step_transpose``, eq. (22)); the C backend runs the whole loop in one call of a driver
+compiled next to the generated C (see :mod:`derive.cbackend`).
+
+Row k of the result holds t_k = k dt, the pose p_k and the v_k and e_k that the step computes
+from p_k before updating it, for k = 0 .. t_end/dt.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import cbackend, verify
+
+# --- the case study as printed (Section 4) -----------------------------------------------
+CASE_CUBICS = np.array([[152.0, -456.0, 0.0, 1500.0],      # q_d,i(t) = c3 t^3 + c2 t^2 + c1 t + c0, mm
+                        [165.0, -495.0, 0.0, 1500.0],
+                        [41.0, -123.0, 0.0, 1500.0]])
+CASE_SWITCH = 2.0                                           # s: the cubics hold for 0 <= t <= 2
+CASE_HOLD = np.array([891.0, 838.0, 1337.0])               # mm, for t > 2
+CASE_P0 = np.array([0.0, 0.0, 1479.6])                     # mm, "corresponding to q = [1500 1500 1500]"
+CASE_GAIN, CASE_DT, CASE_T_END = 500.0, 1e-3, 4.0          # 1/s, s, s
+
+# A step of q_d that its velocity does not explain by more than this is reported as a jump (mm).
+JUMP_TOL = 1e-2
+CONVERGED = 1e-3                                           # mm: "below 1 um"
+CSV_COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "e1", "e2", "e3", "e_norm")
+
+
+class InputError(ValueError):
+    """A bad option or file; the message names it."""
+
+
+@dataclass
+class Trajectory:
+    t: np.ndarray          # (n,) s
+    qd: np.ndarray         # (n, 3) mm
+    qd_dot: np.ndarray     # (n, 3) mm/s
+    source: str
+
+
+@dataclass
+class Run:
+    law: str
+    backend: str
+    gain: float
+    dt: float
+    trajectory: Trajectory
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    e: np.ndarray
+    status: np.ndarray
+    rows: int                       # rows computed; < len(t) when a step failed
+    warnings: list = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return self.rows == len(self.trajectory.t)
+
+    @property
+    def e_norm(self) -> np.ndarray:
+        return np.linalg.norm(self.e[: self.rows], axis=-1)
+
+
+def sample_times(dt: float, t_end: float) -> np.ndarray:
+    if not (math.isfinite(dt) and dt > 0):
+        raise InputError(f"--dt: must be > 0 s, got {dt}")
+    if not (math.isfinite(t_end) and t_end >= 0):
+        raise InputError(f"--t-end: must be >= 0 s, got {t_end}")
+    n = round(t_end / dt)
+    if abs(n * dt - t_end) > 1e-9 * max(1.0, t_end):
+        raise InputError(f"--t-end: {t_end} s is not a whole number of steps of --dt {dt} s")
+    return np.arange(n + 1) * dt
+
+
+def case_study(t: np.ndarray) -> Trajectory:
+    """q_d and its derivative at the times t, as printed."""
+    c = CASE_CUBICS
+    cubic = np.stack([((c[i, 0] * t + c[i, 1]) * t + c[i, 2]) * t + c[i, 3] for i in range(3)], axis=-1)
+    slope = np.stack([(3 * c[i, 0] * t + 2 * c[i, 1]) * t + c[i, 2] for i in range(3)], axis=-1)
+    late = (t > CASE_SWITCH)[:, None]
+    return Trajectory(t, np.where(late, CASE_HOLD, cubic), np.where(late, 0.0, slope), "paper case study")
+
+
+def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
+    """A logged joint trajectory (CSV with a header t,q1,q2,q3[,qd1,qd2,qd3]; s, mm, mm/s),
+    sampled at k dt by linear interpolation; velocities differentiated when absent."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise InputError(f"--trajectory: cannot read {path}: {exc.strerror}") from None
+    if not rows:
+        raise InputError(f"--trajectory: {path} is empty")
+    header = [h.strip() for h in rows[0]]
+    need, optional = ["t", "q1", "q2", "q3"], ["qd1", "qd2", "qd3"]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise InputError(f"--trajectory: {path}: missing column(s) {', '.join(missing)} (header: {','.join(header)})")
+    has_v = [c in header for c in optional]
+    if any(has_v) and not all(has_v):
+        raise InputError(f"--trajectory: {path}: give all of qd1,qd2,qd3 or none")
+    cols = need + (optional if all(has_v) else [])
+    idx = [header.index(c) for c in cols]
+    data = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        try:
+            vals = [float(row[i]) for i in idx]
+        except (ValueError, IndexError):
+            raise InputError(f"--trajectory: {path} line {line}: expected numbers in {','.join(cols)}") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise InputError(f"--trajectory: {path} line {line}: values must be finite")
+        data.append(vals)
+    if len(data) < 2:
+        raise InputError(f"--trajectory: {path}: needs at least two samples")
+    data = np.array(data)
+    tl = data[:, 0]
+    if np.any(np.diff(tl) <= 0):
+        raise InputError(f"--trajectory: {path}: column t must increase strictly")
+    if np.any(data[:, 1:4] <= 0):
+        raise InputError(f"--trajectory: {path}: leg lengths q1..q3 must be > 0 mm")
+    span = tl[-1] - tl[0]
+    t_end = span if t_end is None else t_end
+    if t_end > span * (1 + 1e-12):
+        raise InputError(f"--t-end: {t_end} s runs past the end of {path} ({span:g} s of data)")
+    t = sample_times(dt, t_end)
+    if len(t) > 1 and t[-1] > span:          # rounding of the last sample
+        t[-1] = span
+    q = data[:, 1:4]
+    v = data[:, 4:7] if data.shape[1] == 7 else np.gradient(q, tl, axis=0)
+    ts = tl[0] + t
+    qd = np.stack([np.interp(ts, tl, q[:, i]) for i in range(3)], axis=-1)
+    qdd = np.stack([np.interp(ts, tl, v[:, i]) for i in range(3)], axis=-1)
+    return Trajectory(t, qd, qdd, str(path))
+
+
+# --- running ----------------------------------------------------------------------------
+
+def python_run(module, law: str, p0, traj: Trajectory, K, dt: float):
+    """The run through the generated Python kernels, one call per step."""
+    step = getattr(module, f"cldk_step_{law}")
+    n = len(traj.t)
+    p, v, e = (np.full((n, 3), np.nan) for _ in range(3))
+    status = np.full(n, -1, dtype=np.int8)
+    cur = np.array(p0, dtype=np.float64)
+    for k in range(n):
+        p[k] = cur
+        nxt, v[k], e[k], st = step(cur, traj.qd[k], traj.qd_dot[k], K, dt, return_status=True)
+        status[k] = int(st)
+        if status[k] not in (0, 1):
+            return k, p, v, e, status
+        cur = nxt
+    return n, p, v, e, status
+
+
+def simulate(traj: Trajectory, p0, gain: float, law: str, backend: str, generated: Path, name: str,
+             module=None, c=None) -> Run:
+    K = gain * np.eye(3)
+    dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else CASE_DT
+    if backend == "c":
+        c = c or cbackend.CBackend(generated, name)
+        rows, p, v, e, status = c.cldk_run(law, p0, traj.qd, traj.qd_dot, K, dt)
+    else:
+        module = module or verify.import_python(Path(generated) / "python" / f"{name}.py")
+        rows, p, v, e, status = python_run(module, law, p0, traj, K, dt)
+    return Run(law, backend, gain, dt, traj, traj.t, p, v, e, status, rows)
+
+
+# --- what the run reveals ---------------------------------------------------------------
+
+def jumps(traj: Trajectory, tol: float = JUMP_TOL):
+    """Steps where q_d moves by more than its velocity explains (trapezoidal rule), in mm."""
+    if len(traj.t) < 2:
+        return []
+    dt = np.diff(traj.t)[:, None]
+    mismatch = np.diff(traj.qd, axis=0) - 0.5 * dt * (traj.qd_dot[1:] + traj.qd_dot[:-1])
+    worst = np.max(np.abs(mismatch), axis=-1)
+    return [(k, np.diff(traj.qd, axis=0)[k]) for k in np.flatnonzero(worst > tol)]
+
+
+def conditioning(module, p: np.ndarray) -> np.ndarray:
+    """cond_2(J^-1) at each pose (inf where undefined)."""
+    jinv = module.jinv(p)
+    with np.errstate(all="ignore"):
+        out = np.linalg.cond(np.nan_to_num(jinv, nan=0.0))
+    return np.where(np.all(np.isfinite(jinv), axis=(-2, -1)), out, np.inf)
+
+
+def workspace_worst_conditioning(module, n: int = 21) -> float:
+    """The largest cond_2(J^-1) over a grid of the workspace box (its design envelope)."""
+    g = module.GEOMETRY
+    r = np.linspace(*g["r"], n)
+    al = np.radians(np.linspace(*g["alpha_deg"], n))
+    be = np.radians(np.linspace(*g["beta_deg"], n))
+    x = np.stack(np.meshgrid(r, al, be, indexing="ij"), axis=-1).reshape(-1, 3)
+    return float(np.max(conditioning(module, module.p_of_x(x))))
+
+
+def diagnose(run: Run, module) -> list[str]:
+    """The warnings of a run: workspace exits, q_d jumps, conditioning worse than the workspace's."""
+    out = []
+    n = run.rows
+    t = run.t
+    outside = np.flatnonzero(run.status[:n] == 1)
+    if outside.size:
+        k = outside[0]
+        out.append(f"the estimate is outside the workspace at {outside.size} of {n} steps, "
+                   f"first at t = {t[k]:.6g} s (p = {_vec(run.p[k])} mm)")
+    for k, dq in jumps(run.trajectory):
+        out.append(f"q_d jumps by {_vec(dq)} mm between t = {t[k]:.6g} s and {t[k + 1]:.6g} s "
+                   f"(more than its velocity explains; the tracking error jumps with it)")
+    cond = conditioning(module, run.p[:n])
+    limit = workspace_worst_conditioning(module)
+    bad = np.flatnonzero(cond > limit)
+    if bad.size:
+        k = bad[0]
+        out.append(f"cond(J^-1) reaches {np.max(cond):.4g} (worst on the workspace box: {limit:.4g}), "
+                   f"first above it at t = {t[k]:.6g} s")
+    if not run.complete:
+        out.append(f"the run stopped at t = {t[n]:.6g} s: status {_STATUS[int(run.status[n])]} at p = {_vec(run.p[n])} mm")
+    return out
+
+
+def summary(run: Run) -> dict:
+    en = run.e_norm
+    t = run.t[: run.rows]
+    out = {"law": run.law, "backend": run.backend, "gain": run.gain, "dt": run.dt,
+           "steps": int(run.rows), "complete": run.complete,
+           "e_max": float(en.max()), "t_e_max": float(t[np.argmax(en)]), "e_final": float(en[-1]),
+           "p_final": run.p[run.rows - 1].tolist()}
+    for when in (2.0, 4.0):
+        k = int(round(when / run.dt))
+        if k < run.rows:
+            out[f"p_at_{when:g}s"] = run.p[k].tolist()
+            out[f"e_at_{when:g}s"] = float(en[k])
+    below = en < CONVERGED
+    out["t_first_below_1um"] = float(t[np.argmax(below)]) if below.any() else None
+    # from when on it stays below 1 um to the end of the run
+    above = np.flatnonzero(~below)
+    out["t_settled_below_1um"] = (float(t[0]) if above.size == 0 else
+                                  float(t[above[-1] + 1]) if above[-1] + 1 < len(t) else None)
+    return out
+
+
+def write_csv(run: Run, path: Path) -> None:
+    n = run.rows
+    table = np.column_stack([run.t[:n], run.p[:n], run.v[:n], run.e[:n], run.e_norm])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        fh.write(",".join(CSV_COLUMNS) + "\n")
+        np.savetxt(fh, table, delimiter=",", fmt="%.17g")
+    tmp.replace(path)
+
+
+def plot(run: Run, path: Path, title: str | None = None) -> None:
+    """Figs. 9 and 10 of the paper: position, velocity and tracking-error norm against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = run.rows
+    t = run.t[:n]
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 8.0), sharex=True, constrained_layout=True)
+    for ax, data, label in ((axes[0], run.p[:n], "position (mm)"), (axes[1], run.v[:n], "velocity (mm/s)")):
+        for i, comp in enumerate("xyz"):
+            ax.plot(t, data[:, i], label=comp)
+        ax.set_ylabel(label)
+        ax.legend(loc="best")
+        ax.grid(True, alpha=0.3)
+    en = np.maximum(run.e_norm, 1e-16)
+    axes[2].semilogy(t, en, color="k")
+    axes[2].axhline(CONVERGED, color="gray", ls="--", lw=0.8, label="1 um")
+    axes[2].set_ylabel("|e| (mm)")
+    axes[2].set_xlabel("t (s)")
+    axes[2].legend(loc="best")
+    axes[2].grid(True, which="both", alpha=0.3)
+    eq = "(20), v = J (qd_dot + K e)" if run.law == "inverse" else "(22), v = J^-T K e"
+    fig.suptitle(title or f"CLDK with eq. {eq}, K = {run.gain:g} I, dt = {run.dt:g} s ({run.backend})")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    tmp.replace(path)
+
+
+_STATUS = ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
+
+
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{c:.6g}" for c in v) + "]"
+
+
+def parse_p0(text: str):
+    """--p0: 'dk' or three numbers x,y,z (mm)."""
+    if text.strip().lower() == "dk":
+        return "dk"
+    try:
+        vals = [float(c) for c in text.split(",")]
+    except ValueError:
+        raise InputError(f"--p0: expected x,y,z in mm or 'dk', got {text!r}") from None
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise InputError(f"--p0: expected three finite numbers x,y,z (mm) or 'dk', got {text!r}")
+    return np.array(vals)
+
+
+def solve_p0(traj: Trajectory, backend: str, module, c) -> tuple[np.ndarray, int]:
+    """--p0 dk: the start-up pose from q_d(0) by the generated dk_newton (default seed)."""
+    q0 = traj.qd[0]
+    if backend == "c":
+        status, p, iters = c.dk_newton(q0)
+    else:
+        p, iters, status = module.dk_newton(q0, return_status=True)
+        status, iters = int(status), int(iters)
+    if status not in (0, 1):
+        raise RuntimeError(f"--p0 dk: dk_newton found no pose for q_d(0) = {_vec(q0)} mm: status {_STATUS[status]}")
+    return np.asarray(p, dtype=np.float64), iters
+
+
+def main(args, geo) -> int:
+    """The `simulate` command (see cli.py for the options); returns the exit status."""
+    import sys
+
+    name = geo.name
+    generated = Path(args.out)
+    try:
+        _check_generated(generated, geo)
+        if args.trajectory is not None:
+            traj = load_trajectory(args.trajectory, args.dt, args.t_end)
+        else:
+            traj = case_study(sample_times(args.dt, CASE_T_END if args.t_end is None else args.t_end))
+        if not (math.isfinite(args.gain) and args.gain > 0):
+            raise InputError(f"--gain: must be > 0 (1/s), got {args.gain}")
+        p0 = CASE_P0 if args.p0 is None else parse_p0(args.p0)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    module = verify.import_python(generated / "python" / f"{name}.py")
+    c = cbackend.CBackend(generated, name) if args.backend == "c" else None
+    if isinstance(p0, str):
+        try:
+            p0, iters = solve_p0(traj, args.backend, module, c)
+        except RuntimeError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        print(f"p0 from dk_newton on q_d(0): {_vec(p0)} mm in {iters} iterations")
+    run = simulate(traj, p0, args.gain, args.law, args.backend, generated, name, module=module, c=c)
+    run.warnings = diagnose(run, module)
+    for w in run.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    s = summary(run)
+    if args.csv:
+        write_csv(run, args.csv)
+    if args.plot:
+        plot(run, args.plot)
+    if args.json:
+        print(json.dumps(s, indent=2))
+    else:
+        print(f"CLDK eq. ({'20' if run.law == 'inverse' else '22'}), {traj.source}, K = {run.gain:g} I, "
+              f"dt = {run.dt:g} s, {run.rows} steps, {args.backend} backend")
+        for key in ("p_at_2s", "p_at_4s", "p_final"):
+            if key in s:
+                print(f"  {key:22s} {_vec(s[key])} mm")
+        print(f"  {'max |e|':22s} {s['e_max']:.6g} mm at t = {s['t_e_max']:.6g} s")
+        print(f"  {'final |e|':22s} {s['e_final']:.6g} mm")
+        for key in ("t_first_below_1um", "t_settled_below_1um"):
+            print(f"  {key:22s} {'never' if s[key] is None else f'{s[key]:.6g} s'}")
+    return 0 if run.complete else 1
+
+
+def _check_generated(generated: Path, geo) -> None:
+    manifest = generated / "manifest.json"
+    try:
+        data = json.loads(manifest.read_text())
+    except (OSError, ValueError):
+        raise InputError(f"--out: {manifest} is missing or unreadable (run: python -m derive regenerate)") from None
+    if data.get("geometry", {}).get("sha256") != geo.sha256:
+        raise InputError(f"--out: {generated}/ was generated for another geometry than {geo.source or geo.name} "
+                         f"(run: python -m derive regenerate --geometry ... --out {generated})")
