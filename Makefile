@@ -6,13 +6,14 @@ GEOMETRY ?= derive/geometries/tricept_hp1.toml
 OUT      ?= generated
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate check test clean venv
+.PHONY: help regenerate check test clean venv simulate-figures
 
 help: ## list the targets
 	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels (default OUT=generated)"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
 	@echo "make test                                      the check, then the test suite"
 	@echo "make venv                                      create .venv from the pinned requirements"
+	@echo "make simulate-figures                          the CLDK case study, both laws, into OUT/figures/"
 	@echo "make clean                                     remove .venv, build/ and caches"
 
 venv: $(VENV)/.installed
@@ -31,6 +32,10 @@ check: $(VENV)/.installed
 
 test: $(VENV)/.installed check
 	$(PY) -m pytest -q
+
+simulate-figures: $(VENV)/.installed
+	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law inverse --plot $(OUT)/figures/cldk_inverse.png
+	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law transpose --plot $(OUT)/figures/cldk_transpose.png
 
 clean:
 	rm -rf $(VENV) build .pytest_cache *.egg-info

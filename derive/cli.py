@@ -115,6 +115,19 @@ def _regenerate(geo, out: Path) -> int:
     return EXIT_OK
 
 
+def _check_dk_newton(out, geo) -> list:
+    from . import check, dk_newton
+
+    print("Start-up direct kinematics (dk_newton):")
+    try:
+        results = dk_newton.verify(out, geo)
+    except (OSError, RuntimeError, AttributeError) as exc:
+        results = [check.Identity("dk_newton builds and runs", False, "gcc + ctypes", str(exc))]
+    for i in results:
+        print(f"  {'pass' if i.passed else 'FAIL'}  {i.name}  [{i.method}{'; ' + i.detail if i.detail else ''}]")
+    return results
+
+
 def _check(geo, args) -> int:
     from . import check, verify
     from .emit import read_tree
@@ -155,6 +168,8 @@ def _check(geo, args) -> int:
         kernels = []
     for line in verify.main_report(kernels).splitlines():
         print("  " + line)
+    dk_results = _check_dk_newton(args.out, geo)
+    identities = identities + dk_results
     ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
     if args.json:
         result = {"paper": [f.as_json() for f in findings], "identities": [i.as_json() for i in identities],

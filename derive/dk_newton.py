@@ -46,3 +46,63 @@ def template_context(geo: Geometry, macro: str) -> dict:
         "halvings": HALVINGS,
         "max_iter": MAX_ITER,
     }
+
+
+# --- verification, for `make check` -------------------------------------------------------
+
+def verify(out_dir, geo: Geometry, n: int = 21) -> list:
+    """dk_newton in C (double, float) and Python on an n^3 grid over the workspace box, from the
+    default seed, and its statuses on bad and unreachable q.  Returns check.Identity results."""
+    import tempfile
+    from pathlib import Path
+
+    import numpy as np
+
+    from . import cbackend
+    from . import verify as kv
+    from .check import Identity
+
+    py = kv.import_python(Path(out_dir) / "python" / f"{geo.name}.py")
+    span = lambda lo, hi: np.linspace(lo, hi, n)  # noqa: E731
+    x = np.stack(np.meshgrid(span(*geo.r_range), span(*geo.alpha_range), span(*geo.beta_range), indexing="ij"),
+                 axis=-1).reshape(-1, 3)
+    p = py.p_of_x(x)
+    q = py.ik_p(p)
+    bad_q = {"NaN": ([1500.0, float("nan"), 1500.0], 3), "a negative length": ([1500.0, -1500.0, 1500.0], 3),
+             "a zero length": ([0.0, 1500.0, 1500.0], 3), "unreachable q = 100 mm": ([100.0, 100.0, 100.0], 4)}
+    out = []
+    py_p, py_it, py_st = py.dk_newton(q, return_status=True)
+    with tempfile.TemporaryDirectory(prefix="derive-dk-") as tmp:
+        runs = {"python": (py_st, py_it, py_p, 1e-9)}
+        for prec, tol in (("double", 1e-9), ("float", 1e-3)):
+            c = cbackend.CBackend(Path(out_dir), geo.name, prec, cache=Path(tmp))
+            res = [c.dk_newton(qi, None, MAX_ITER, tol) for qi in q]
+            runs[f"c {prec}"] = (np.array([r[0] for r in res]), np.array([r[2] for r in res]),
+                                 np.array([r[1] if r[1] is not None else [np.nan] * 3 for r in res]), tol)
+            runs[f"c {prec}"] += (c,)
+        for lang, (st, it, got, tol, *c) in runs.items():
+            conv = (st == 0) | (st == 1)
+            resid = float(np.max(np.abs(py.ik_p(got[conv]) - q[conv]))) if conv.any() else float("inf")
+            # float: q itself is rounded to float (u q ~ 1e-4 mm) before the solve
+            ok = bool(conv.all()) and resid <= (tol if lang != "c float" else tol + 1e-3)
+            out.append(Identity(f"dk_newton ({lang}) converges from the default seed on the {n}^3 workspace grid",
+                                ok, f"{len(q)} poses, tol {tol:g} mm",
+                                f"worst {int(it.max())} iterations, mean {float(it.mean()):.2f}, "
+                                f"max |q - q(p)| {resid:.2g} mm, max |p - p_true| {float(np.nanmax(np.abs(got - p))):.2g} mm"))
+            statuses = {}
+            for what, (qb, want) in bad_q.items():
+                if lang == "python":
+                    pb, _, sb = py.dk_newton(qb, return_status=True)
+                    statuses[what] = (int(sb), want, bool(np.all(np.isnan(pb))))
+                else:
+                    sb, pb, _ = c[0].dk_newton(qb, None, MAX_ITER, tol)
+                    statuses[what] = (sb, want, pb is None)
+            out.append(Identity(f"dk_newton ({lang}) fails with the right status", all(
+                s == w and untouched for s, w, untouched in statuses.values()), "INVALID_INPUT / NOT_CONVERGED, no pose",
+                "; ".join(f"{k}: {s}" for k, (s, _w, _u) in statuses.items())))
+        st, it, got, _tol, _c = runs["c double"]
+        same = bool(np.array_equal(st, py_st) and np.array_equal(it, py_it)
+                    and np.nanmax(np.abs(got - py_p)) <= 1e-9)
+        out.append(Identity("dk_newton: the Python twin matches the C (double) step for step", same,
+                            "same statuses and iteration counts, poses within 1e-9 mm"))
+    return out

@@ -26,6 +26,9 @@ from .printers import CPrinter, PythonPrinter, count_ops
 ROOT = Path(__file__).resolve().parent.parent
 TEMPLATES = ROOT / "templates"
 C_OPS = ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")
+# generated/figures/ is written by `make simulate-figures` (and other figure targets), not by
+# regenerate: regenerate keeps it, and the freshness check skips it.
+FIGURES = "figures"
 
 
 @dataclass
@@ -218,6 +221,8 @@ def write_tree(files: dict[str, str], out: Path) -> None:
             path = tmp / rel
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(text, encoding="utf-8", newline="\n")
+        if (out / FIGURES).is_dir() and not any(rel.startswith(FIGURES + "/") for rel in files):
+            shutil.copytree(out / FIGURES, tmp / FIGURES)   # drawn by separate make targets; kept
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
             os.rmdir(old)
@@ -233,11 +238,12 @@ def write_tree(files: dict[str, str], out: Path) -> None:
 
 
 def read_tree(folder: Path) -> dict[str, bytes]:
+    """The generated files under ``folder``, without the figures (drawn by their own targets)."""
     folder = Path(folder)
     if not folder.is_dir():
         return {}
     return {
         p.relative_to(folder).as_posix(): p.read_bytes()
         for p in sorted(folder.rglob("*"))
-        if p.is_file() and "__pycache__" not in p.parts
+        if p.is_file() and "__pycache__" not in p.parts and p.relative_to(folder).parts[0] != FIGURES
     }
