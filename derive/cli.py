@@ -21,11 +21,12 @@ def _parser() -> argparse.ArgumentParser:
         epilog="Exit status: 0 success, 1 a check failed, 2 bad input (the message names the key).")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def geometry_opts(p):
+    def geometry_opts(p, out=True):
         p.add_argument("--geometry", type=Path, default=DEFAULT_GEOMETRY, metavar="FILE",
                        help=f"geometry TOML (default: {DEFAULT_GEOMETRY.relative_to(DEFAULT_GEOMETRY.parents[2])})")
-        p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
-                       help="output folder (default: generated)")
+        if out:
+            p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
+                           help="output folder (default: generated)")
 
     p = sub.add_parser("regenerate", help="derive and write OUT/{c,python}, REPORT.md and manifest.json",
                        description="Derive the model from the geometry and replace the output folder whole "
@@ -80,7 +81,7 @@ def _direct_kinematics_parsers(sub, geometry_opts):
                     "the universal joint) of q(x) = Q, found by eliminating r and beta from the derived equations "
                     "down to one polynomial in tan(alpha'/2), isolating all its real roots exactly, and polishing "
                     "each candidate with Newton.  Exit 0 on success, 2 bad input.")
-    geometry_opts(p)
+    geometry_opts(p, out=False)
     p.add_argument("--q", required=True, metavar="Q1,Q2,Q3", help="leg lengths (mm), each > 0")
     p.add_argument("--json", action="store_true",
                    help='print {"count": n, "solutions": [{"p", "x", "in_workspace", "residual"}]}')

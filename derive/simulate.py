@@ -238,8 +238,10 @@ def summary(run: Run) -> dict:
     en = run.e_norm
     t = run.t[: run.rows]
     out = {"law": run.law, "backend": run.backend, "gain": run.gain, "dt": run.dt,
-           "steps": int(run.rows), "complete": run.complete,
-           "e_max": float(en.max()), "t_e_max": float(t[np.argmax(en)]), "e_final": float(en[-1]),
+           "steps": int(run.rows), "complete": run.complete}
+    if run.rows == 0:
+        return out
+    out |= {"e_max": float(en.max()), "t_e_max": float(t[np.argmax(en)]), "e_final": float(en[-1]),
            "p_final": run.p[run.rows - 1].tolist()}
     for when in (2.0, 4.0):
         k = int(round(when / run.dt))
@@ -303,8 +305,8 @@ def plot(run: Run, path: Path, title: str | None = None) -> None:
 _STATUS = ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
 
 
-def _vec(v) -> str:
-    return "[" + ", ".join(f"{c:.6g}" for c in v) + "]"
+def _vec(v, digits: int = 6) -> str:
+    return "[" + ", ".join(f"{c:.{digits}g}" for c in v) + "]"
 
 
 def parse_p0(text: str):
@@ -352,19 +354,26 @@ def main(args, geo) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     module = verify.import_python(generated / "python" / f"{name}.py")
-    c = cbackend.CBackend(generated, name) if args.backend == "c" else None
+    try:
+        c = cbackend.CBackend(generated, name) if args.backend == "c" else None
+    except (OSError, RuntimeError) as exc:
+        print(f"error: cannot build or load the C backend ({exc}); --backend python needs no compiler",
+              file=sys.stderr)
+        return 1
+    iters = None
     if isinstance(p0, str):
         try:
             p0, iters = solve_p0(traj, args.backend, module, c)
         except RuntimeError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
-        print(f"p0 from dk_newton on q_d(0): {_vec(p0)} mm in {iters} iterations")
     run = simulate(traj, p0, args.gain, args.law, args.backend, generated, name, module=module, c=c)
     run.warnings = diagnose(run, module)
     for w in run.warnings:
         print(f"warning: {w}", file=sys.stderr)
     s = summary(run)
+    s["p0"] = [float(v) for v in p0]
+    s["p0_dk_newton_iterations"] = iters
     if args.csv:
         write_csv(run, args.csv)
     if args.plot:
@@ -374,13 +383,16 @@ def main(args, geo) -> int:
     else:
         print(f"CLDK eq. ({'20' if run.law == 'inverse' else '22'}), {traj.source}, K = {run.gain:g} I, "
               f"dt = {run.dt:g} s, {run.rows} steps, {args.backend} backend")
+        how = "as given" if iters is None else f"from dk_newton on q_d(0), {iters} iterations"
+        print(f"  {'p0':22s} {_vec(p0, 10)} mm ({how})")
         for key in ("p_at_2s", "p_at_4s", "p_final"):
             if key in s:
                 print(f"  {key:22s} {_vec(s[key])} mm")
-        print(f"  {'max |e|':22s} {s['e_max']:.6g} mm at t = {s['t_e_max']:.6g} s")
-        print(f"  {'final |e|':22s} {s['e_final']:.6g} mm")
-        for key in ("t_first_below_1um", "t_settled_below_1um"):
-            print(f"  {key:22s} {'never' if s[key] is None else f'{s[key]:.6g} s'}")
+        if run.rows:
+            print(f"  {'max |e|':22s} {s['e_max']:.6g} mm at t = {s['t_e_max']:.6g} s")
+            print(f"  {'final |e|':22s} {s['e_final']:.6g} mm")
+            for key in ("t_first_below_1um", "t_settled_below_1um"):
+                print(f"  {key:22s} {'never' if s[key] is None else f'{s[key]:.6g} s'}")
     return 0 if run.complete else 1
 
 

@@ -190,7 +190,8 @@ def test_simulate_p0_dk_and_replayed_trajectory(tmp_path, py_kernels, cb):
                header="t,q1,q2,q3,qd1,qd2,qd3", comments="")
     res = run_cli("simulate", "--trajectory", log, "--p0", "dk", "--json")
     assert res.returncode == 0, res.stderr
-    s = json.loads(res.stdout.split("\n", 1)[1])
+    s = json.loads(res.stdout)
+    assert s["p0_dk_newton_iterations"] == 3 and s["p0"][2] == pytest.approx(1479.6025367, abs=1e-6)
     assert s["steps"] == 1001 and s["e_max"] < 2e-3          # starts on the exact pose; Euler's lag
     replay = simulate.load_trajectory(log, 1e-3, None)
     assert np.max(np.abs(replay.qd - traj.qd)) < 1e-9 and np.max(np.abs(replay.qd_dot - traj.qd_dot)) < 1e-9
@@ -345,3 +346,38 @@ def test_random_smooth_trajectories_stay_on_their_branch(hp1, py_kernels, cb, hp
                                 c=cb["double"])
         assert run.complete
         _check_branch(run, hp1_solutions, range(0, 1001, 200))
+
+
+def test_c_build_cache_is_keyed_by_the_generated_files(tmp_path):
+    gen = tmp_path / "gen"
+    (gen / "c").mkdir(parents=True)
+    for f in ("tricept.c", "tricept.h"):
+        (gen / "c" / f).write_bytes((GENERATED / "c" / f).read_bytes())
+    cache = tmp_path / "cache"
+    first = cbackend.build(gen, "tricept", "double", cache)
+    assert cbackend.build(gen, "tricept", "double", cache) == first        # reused, not rebuilt
+    (gen / "c" / "tricept.c").write_text((gen / "c" / "tricept.c").read_text() + "\n/* changed */\n")
+    second = cbackend.build(gen, "tricept", "double", cache)
+    assert second != first and second.exists() and first.exists()
+    assert not any(p.name.startswith(".build-") for p in second.parent.iterdir())
+
+
+def test_simulate_failed_step_exits_1_with_the_rows_so_far(tmp_path):
+    out = tmp_path / "x.csv"
+    res = run_cli("simulate", "--p0", "0,1000,0", "--csv", out)      # p on the y axis: alpha undefined
+    assert res.returncode == 1 and "status INVALID_INPUT" in res.stderr
+    assert out.read_text().splitlines() == ["t,x,y,z,vx,vy,vz,e1,e2,e3,e_norm"]
+
+
+def test_conditioning_warning(py_kernels):
+    """A pose where J^-1 is worse conditioned than anywhere on the workspace box is reported."""
+    x = np.array([[1200.0, 0.0, 0.0], [2000.0, 1.4, 1.4]])
+    p = py_kernels.p_of_x(x)
+    assert simulate.conditioning(py_kernels, p[1:])[0] > 10 * simulate.workspace_worst_conditioning(py_kernels)
+    q = py_kernels.ik_p(p)
+    traj = simulate.Trajectory(np.array([0.0, 1e-3]), q, np.zeros((2, 3)), "test")
+    run = simulate.Run("inverse", "python", 500.0, 1e-3, traj, traj.t, p, np.zeros((2, 3)), np.zeros((2, 3)),
+                       np.array([0, 1], dtype=np.int8), 2)
+    warnings = simulate.diagnose(run, py_kernels)
+    assert any("cond(J^-1) reaches" in w and "t = 0.001 s" in w for w in warnings)
+    assert any("outside the workspace at 1 of 2 steps" in w for w in warnings)
