@@ -67,7 +67,8 @@ def _direct_kinematics_parsers(sub, geometry_opts):
                         "(default: the printed [0,0,1479.6])")
     p.add_argument("--trajectory", type=Path, default=None, metavar="FILE.csv",
                    help="replay a logged joint trajectory: CSV header t,q1,q2,q3[,qd1,qd2,qd3] (s, mm, mm/s), "
-                        "resampled at k*dt by linear interpolation; velocities differentiated when absent")
+                        "resampled at k*dt from its first sample by linear interpolation; velocities differentiated "
+                        "(np.gradient) when absent")
     p.add_argument("--csv", type=Path, default=None, metavar="FILE",
                    help="write t,x,y,z,vx,vy,vz,e1,e2,e3,e_norm: row k is t_k = k dt, p_k, and the v_k, e_k of the "
                         "step from p_k")

@@ -381,3 +381,26 @@ def test_conditioning_warning(py_kernels):
     warnings = simulate.diagnose(run, py_kernels)
     assert any("cond(J^-1) reaches" in w and "t = 0.001 s" in w for w in warnings)
     assert any("outside the workspace at 1 of 2 steps" in w for w in warnings)
+
+
+def test_dk_on_a_skewed_geometry():
+    """Nothing assumes the paper's layout: scalene triangles, joints off z = 0 (no mirror symmetry)."""
+    import sympy as sp
+
+    from derive import geometry
+    from derive import model as M
+    from tests.conftest import SKEWED
+
+    geo = geometry.load(SKEWED)
+    mod = M.Model(tuple(M.numeric_points(geo.base_points)), tuple(M.numeric_points(geo.platform_points)))
+    q_of_x = sp.lambdify([M.X], list(mod.q), "numpy")
+    el = allsolutions.elimination(geo)
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        x = np.array([rng.uniform(*geo.r_range), rng.uniform(*geo.alpha_range), rng.uniform(*geo.beta_range)])
+        q = np.array(q_of_x(x), dtype=float)
+        res = allsolutions.solve(geo, q)
+        assert res.eliminant_degree == 28
+        assert any(np.allclose(s.x, x, atol=1e-7) for s in res.solutions)
+        for s in res.solutions:
+            assert np.max(np.abs(np.sqrt(el.Q(np.array(s.x))) - q)) < 1e-8
