@@ -6,7 +6,7 @@ GEOMETRY ?= derive/geometries/tricept_hp1.toml
 OUT      ?= generated
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace check test clean venv
+.PHONY: help regenerate figures table1 workspace simulate check test clean venv
 
 help: ## list the targets
 	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels (default OUT=generated)"
@@ -15,6 +15,7 @@ help: ## list the targets
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
 	@echo "make test                                      the check, then the test suite"
 	@echo "make venv                                      create .venv from the pinned requirements"
+	@echo "make simulate                                  the CLDK case study (python -m derive simulate --help)"
 	@echo "make clean                                     remove .venv, build/ and caches"
 
 venv: $(VENV)/.installed
@@ -42,6 +43,10 @@ check: $(VENV)/.installed
 
 test: $(VENV)/.installed check
 	$(PY) -m pytest -q
+
+simulate: $(VENV)/.installed
+	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law inverse
+	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law transpose
 
 clean:
 	rm -rf $(VENV) build .pytest_cache *.egg-info

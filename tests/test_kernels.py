@@ -275,9 +275,9 @@ def _function_bodies(text):
     return bodies
 
 
-def test_c_is_pow_free_and_trig_free_in_p():
+def test_c_is_pow_free_and_trig_free_in_p(hp1_generated):
     bodies = _function_bodies((GENERATED / "c" / "tricept.c").read_text())
-    assert len(bodies) == 14
+    assert set(bodies) == {k.name for k in hp1_generated.kernels} | {"dk_newton"}   # dk_newton: templates/c
     for name, body in bodies.items():
         assert "pow(" not in body and "malloc" not in body and "static " not in body, name
         trig = any(f"TRICEPT_{f}(" in body for f in ("SIN", "COS", "ATAN2"))
