@@ -6,12 +6,13 @@ GEOMETRY ?= derive/geometries/tricept_hp1.toml
 OUT      ?= generated
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate check test clean venv
+.PHONY: help regenerate check test bench clean venv
 
 help: ## list the targets
 	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels (default OUT=generated)"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
 	@echo "make test                                      the check, then the test suite"
+	@echo "make bench                                     time our kernels against CasADi, SymPy (build/bench/results.md)"
 	@echo "make venv                                      create .venv from the pinned requirements"
 	@echo "make clean                                     remove .venv, build/ and caches"
 
@@ -31,6 +32,9 @@ check: $(VENV)/.installed
 
 test: $(VENV)/.installed check
 	$(PY) -m pytest -q
+
+bench: $(VENV)/.installed
+	$(PY) -m derive.bench --geometry $(GEOMETRY) --generated $(OUT)
 
 clean:
 	rm -rf $(VENV) build .pytest_cache *.egg-info

@@ -1,0 +1,314 @@
+"""The whole benchmark run: inputs, rivals, builds, timings, agreement, targets, table.
+
+Everything is measured in this one run on the same inputs; ratios are taken within a run,
+pass by pass (the median of the per-pass ratios), so a machine shared with other work shifts
+both sides of a ratio alike.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import emit, geometry, kernels, model, verify
+from ..printers import CPrinter
+from . import harness, objcount, python_side, rivals
+
+DEFAULT_FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose")
+BATCH_FUNCTIONS = ("jinv", "ik_p")
+GENERATORS = ("ours", "casadi", "sympy")
+# Ratio to CasADi at -O2 (upper bounds), from the issue.
+TARGETS = {"cldk_step_inverse": 0.7, "cldk_step_transpose": 0.75, "jinv": 0.8, "ik_p": 1.0}
+REGENERATE_LIMIT_S, CASE_STUDY_LIMIT_MS = 10.0, 20.0
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog="python -m derive.bench", description=(
+        "Time our generated C against CasADi's generated C and SymPy's cse+ccode on the same random workspace "
+        "inputs, batches of poses from Python, the paper's 4001-step case study through C, and make regenerate; "
+        "print a markdown table and check the targets."))
+    ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE")
+    ap.add_argument("--generated", type=Path, default=emit.ROOT / "generated", metavar="DIR",
+                    help="the generated folder to time (default: generated)")
+    ap.add_argument("--out", type=Path, default=emit.ROOT / "build" / "bench", metavar="DIR",
+                    help="build folder; results.md and results.json are written there (default: build/bench)")
+    ap.add_argument("--functions", nargs="+", default=list(DEFAULT_FUNCTIONS), metavar="NAME")
+    ap.add_argument("--points", type=int, default=1024, help="input poses in the C harness (default: 1024)")
+    ap.add_argument("--passes", type=int, default=31, help="interleaved C timing passes (default: 31, at least 5)")
+    ap.add_argument("--target-ms", type=float, default=2.0, help="length of one C timing (default: 2 ms)")
+    ap.add_argument("--batch", type=int, default=10**6, help="poses per Python batch (default: 10^6)")
+    ap.add_argument("--batch-passes", type=int, default=5, help="interleaved Python batch passes (default: 5)")
+    ap.add_argument("--seed", type=int, default=20261213)
+    ap.add_argument("--c-only", action="store_true",
+                    help="only the C timings, op counts and agreement (no batches, case study or regenerate)")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if args.passes < 5 or args.batch_passes < 1:
+        print("error: --passes must be at least 5", file=sys.stderr)
+        return 2
+    t_start = time.perf_counter()
+    results = run(args)
+    text = table(results)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.md").write_text(text)
+    (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    print(text)
+    print(f"(bench took {time.perf_counter() - t_start:.0f} s; written to {args.out}/results.md and results.json)")
+    return 0
+
+
+def log(msg):
+    print(f"[bench] {msg}", file=sys.stderr, flush=True)
+
+
+def make_inputs(geo, py_module, n: int, seed: int) -> dict:
+    """Random poses inside the workspace with CLDK and statics inputs: q_d = q(p) + offset."""
+    raw = verify.random_inputs(geo, n, seed, spill=0.0)
+    q = py_module.ik_p(raw["p"])
+    return {"x": raw["x"], "p": raw["p"], "tau": raw["tau"], "qd": q + raw["qd_offset"], "qd_dot": raw["qd_dot"],
+            "K": raw["K"], "dt": raw["dt"]}
+
+
+def run(args) -> dict:
+    geo = geometry.load(args.geometry)
+    prefix = geo.name
+    deriv = model.derive(geo)
+    all_kernels = {k.name: k for k in kernels.build(deriv)}
+    missing = [f for f in args.functions if f not in all_kernels]
+    if missing:
+        log(f"skipping functions this generator does not have: {', '.join(missing)}")
+    ks = [all_kernels[f] for f in args.functions if f in all_kernels]
+    manifest = json.loads((args.generated / "manifest.json").read_text())
+    if manifest["geometry"]["sha256"] != geo.sha256:
+        raise SystemExit(f"error: {args.generated}/ was generated from another geometry than {args.geometry} "
+                         "(run make regenerate first)")
+    py_module = verify.import_python(args.generated / "python" / f"{prefix}.py")
+
+    log("generating the rivals")
+    gen_time, ir_ops, rival_src, casadi_sizes = {}, {}, {"casadi": {}, "sympy": {}}, {}
+    printer = CPrinter(prefix)
+    for k in ks:
+        t0 = time.perf_counter()
+        low = emit.lower(k)
+        emit._view(low, printer, "isfinite", " && ", False)
+        gen_time[("ours", k.name)] = time.perf_counter() - t0
+        ir_ops[k.name] = dict(low.ops)
+        cas, casadi_sizes[k.name] = rivals.casadi_rival(k)
+        sym = rivals.sympy_rival(k)
+        rival_src["casadi"][k.name], rival_src["sympy"][k.name] = cas, sym
+        gen_time[("casadi", k.name)], gen_time[("sympy", k.name)] = cas.seconds, sym.seconds
+
+    inputs = make_inputs(geo, py_module, args.points, args.seed)
+    src = harness.write_sources(args.out / "src", prefix, args.generated / "c", ks, rival_src, casadi_sizes, inputs)
+    log("compiling (-O2, -O3 -march=native, shared -O2)")
+    builds = {flags: harness.build(src, flags) for flags in harness.FLAG_SETS}
+    shared = harness.build(src, "-O2", shared=True)
+
+    timing = {}
+    for flags, b in builds.items():
+        log(f"timing C at {flags}: {args.passes} interleaved passes of {len(ks) * 5} timings")
+        timing[flags] = summarise(harness.run_timing(b, src.inputs, args.passes, args.target_ms))
+
+    log("op counts from the -O2 objects; agreement between generators")
+    obj_ops = {}
+    for k in ks:
+        for gen, symbol in (("ours", f"{prefix}_{k.name}"), ("casadi", f"casadi_{k.name}"),
+                            ("sympy", f"sympy_{k.name}")):
+            obj = next(o for o in builds["-O2"].objects[gen] if gen != "casadi" or o.stem == f"casadi_{k.name}")
+            obj_ops[(gen, k.name)] = dict(objcount.count(obj, symbol))
+    lib = harness.BatchLibrary(shared.executable, ks)
+    agreement = {}
+    for k in ks:
+        args_k = {a.name: inputs[a.name].reshape(args.points, -1) for a in k.inputs}
+        ref, status = lib("ours", k.name, args_k)
+        assert np.all(status <= 1), f"{k.name}: our kernel refused a workspace input"
+        for gen in ("casadi", "sympy"):
+            agreement[(gen, k.name)] = max_difference(ref, lib(gen, k.name, args_k)[0])
+
+    batches, case, regen = {}, {}, [float("nan")]
+    if not args.c_only:
+        batches, case, regen = python_runs(args, geo, prefix, all_kernels, ks, py_module, lib, src)
+    return {
+        "machine": machine(), "geometry": str(args.geometry), "points": args.points, "passes": args.passes,
+        "batch": args.batch, "batch_passes": args.batch_passes, "functions": [k.name for k in ks],
+        "timing": timing, "ir_ops": ir_ops,
+        "object_ops": {f"{g}/{f}": v for (g, f), v in obj_ops.items()},
+        "generation_s": {f"{g}/{f}": v for (g, f), v in gen_time.items()},
+        "agreement": {f"{g}/{f}": v for (g, f), v in agreement.items()},
+        "batches": batches, "case_study": case,
+        "regenerate_s": {"median": statistics.median(regen), "all": regen},
+    }
+
+
+def python_runs(args, geo, prefix, all_kernels, ks, py_module, lib, src):
+    """Batches of poses from Python, the case study through C, and make regenerate."""
+    batches = {}
+    big = make_inputs(geo, py_module, args.batch, args.seed + 1) if args.batch else None
+    for fn in BATCH_FUNCTIONS if args.batch else ():
+        if fn not in all_kernels or fn not in [k.name for k in ks]:
+            continue
+        k = all_kernels[fn]
+        log(f"Python batches of {args.batch} {fn}: {args.batch_passes} interleaved passes")
+        methods = python_side.batch_methods(k, py_module, lib, python_side.batch_inputs(k, big, args.batch))
+        med, all_times, outs = python_side.time_batches(methods, args.batch_passes)
+        ref = outs["ours (C via ctypes)"]
+        batches[fn] = {m: {"seconds": med[m], "all": all_times[m], "max_difference": max_difference(ref, outs[m])}
+                       for m in methods}
+    del big
+
+    log("the 4001-step case study through C (ctypes, one call per step)")
+    case = {}
+    case_lib = verify.build_c(args.generated / "c" / f"{prefix}.c", "double", src.folder)
+    for law in ("inverse", "transpose"):
+        if f"cldk_step_{law}" in all_kernels:
+            runs = [python_side.case_study(case_lib, prefix, law) for _ in range(5)]
+            case[law] = {"ms": statistics.median(r[0] for r in runs) * 1e3, "all_ms": [r[0] * 1e3 for r in runs],
+                         "final_error_mm": runs[0][1], "worst_status": runs[0][2]}
+
+    log("make regenerate (python -m derive regenerate into the build folder), 3 runs")
+    regen = [time_regenerate(args.geometry, args.out / "regenerated") for _ in range(3)]
+    return batches, case, regen
+
+
+def summarise(raw: dict) -> dict:
+    """Median ns per call per variant; ratios to CasADi as medians of per-pass ratios."""
+    by = {}
+    for b in raw["benches"]:
+        by.setdefault(b["function"], {})[b["variant"]] = b["ns"]
+    out = {}
+    for fn, v in by.items():
+        cas = v["casadi"]
+        out[fn] = {
+            "ns": {name: statistics.median(ns) for name, ns in v.items()},
+            "spread": {name: (min(ns), max(ns)) for name, ns in v.items()},
+            "ratio": {name: statistics.median(a / c for a, c in zip(ns, cas)) for name, ns in v.items()},
+        }
+    return out
+
+
+def max_difference(ref: list, other: list) -> float:
+    """Largest |ref - other| over the outputs, relative to each output vector's max-norm."""
+    worst = 0.0
+    for r, o in zip(ref, other):
+        r, o = np.reshape(r, (r.shape[0], -1)), np.reshape(o, (r.shape[0], -1))
+        scale = np.max(np.abs(r), axis=1, keepdims=True)
+        worst = max(worst, float(np.max(np.abs(r - o) / scale)))
+    return worst
+
+
+def time_regenerate(geometry_file: Path, out: Path) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "derive", "regenerate", "--geometry", str(geometry_file), "--out", str(out)],
+                   check=True, capture_output=True, cwd=emit.ROOT)
+    return time.perf_counter() - t0
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    gcc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
+    import casadi
+    import sympy
+    return {"cpu": cpu, "cores": os.cpu_count(), "load_average": os.getloadavg(), "gcc": gcc,
+            "python": platform.python_version(), "numpy": np.__version__, "casadi": casadi.__version__,
+            "sympy": sympy.__version__, "kernel": platform.release(),
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+
+
+# --- the table --------------------------------------------------------------------------------
+
+def _fmt(x, digits=1):
+    return f"{x:.{digits}f}"
+
+
+def table(res: dict) -> str:
+    m = res["machine"]
+    lines = [f"### Benchmark results ({m['date']})", "",
+             f"Machine: {m['cpu']}, {m['cores']} cores, load average at the start "
+             f"{', '.join(f'{x:.2f}' for x in m['load_average'])}; {m['gcc']}; Python {m['python']}, numpy "
+             f"{m['numpy']}, CasADi {m['casadi']}, SymPy {m['sympy']}.",
+             f"C: {res['points']} random workspace poses, {res['passes']} interleaved passes, median; the ratio is "
+             "the median of the per-pass ratios to CasADi. `floor` is an empty kernel with the same signature "
+             "(ours / CasADi's calling convention).", ""]
+    for flags, t in res["timing"].items():
+        lines += [f"#### C at `{flags}` (ns per call; ratio to CasADi)", "",
+                  "| function | ours | CasADi | SymPy cse+ccode | floor (ours / CasADi conv.) | target |",
+                  "| --- | ---: | ---: | ---: | ---: | --- |"]
+        for fn, v in t.items():
+            ns, ra = v["ns"], v["ratio"]
+            target = ""
+            if flags == "-O2" and fn in TARGETS:
+                target = f"<= {TARGETS[fn]}: {'met' if ra['ours'] <= TARGETS[fn] else 'MISSED'}"
+            lines.append(f"| `{fn}` | {_fmt(ns['ours'])} ({ra['ours']:.2f}) | {_fmt(ns['casadi'])} (1.00) | "
+                         f"{_fmt(ns['sympy'])} ({ra['sympy']:.2f}) | {_fmt(ns['empty'])} / {_fmt(ns['empty_casadi'])} "
+                         f"| {target} |")
+        lines.append("")
+    lines += ["#### Operations, generation time, agreement", "",
+              "Object-file counts are instructions in the `-O2` object (add = add/sub, fma counts as both; "
+              "`libm` = calls left, e.g. sqrt's errno fallback, pow). IR counts are ours before the compiler "
+              "(manifest.json). Max difference: largest |ours - other| over the outputs, relative to the output's "
+              "max-norm, on the C harness inputs.", "",
+              "| function | generator | add | mul | div | sqrt | libm calls | IR add/mul/div/sqrt | generation (ms) "
+              "| max difference to ours |",
+              "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |"]
+    for fn in res["functions"]:
+        for gen in GENERATORS:
+            o = res["object_ops"][f"{gen}/{fn}"]
+            calls = ", ".join(f"{k[5:]} {v}" for k, v in sorted(o.items()) if k.startswith("call:"))
+            ir = res["ir_ops"][fn] if gen == "ours" else None
+            irs = f"{ir.get('add', 0)}/{ir.get('mul', 0)}/{ir.get('div', 0)}/{ir.get('sqrt', 0)}" if ir else ""
+            diff = "" if gen == "ours" else f"{res['agreement'][f'{gen}/{fn}']:.1e}"
+            lines.append(f"| `{fn}` | {gen} | {o.get('add', 0)} | {o.get('mul', 0)} | {o.get('div', 0)} | "
+                         f"{o.get('sqrt', 0)} | {o.get('libm', 0)}{' (' + calls + ')' if calls else ''} | {irs} | "
+                         f"{res['generation_s'][f'{gen}/{fn}'] * 1e3:.0f} | {diff} |")
+    lines.append("")
+    if res["batches"]:
+        lines += [f"#### Python batches of {res['batch']} poses ({res['batch_passes']} interleaved passes, median)", "",
+                  "| function | method | ms per batch | ns per pose | vs Function.map | max difference to ours (C) |",
+                  "| --- | --- | ---: | ---: | ---: | ---: |"]
+        for fn, methods in res["batches"].items():
+            ref = methods["CasADi Function.map"]["seconds"]
+            for meth, v in methods.items():
+                lines.append(f"| `{fn}` | {meth} | {v['seconds'] * 1e3:.0f} | {v['seconds'] / res['batch'] * 1e9:.0f} | "
+                             f"{v['seconds'] / ref:.2f} | {v['max_difference']:.1e} |")
+        lines.append("")
+    lines += ["#### Targets", "", "| measure | target | measured | |", "| --- | --- | ---: | --- |"]
+    t2 = res["timing"].get("-O2", {})
+    for fn, lim in TARGETS.items():
+        if fn in t2:
+            r = t2[fn]["ratio"]["ours"]
+            lines.append(f"| `{fn}` at -O2, ratio to CasADi | <= {lim} | {r:.2f} | {'met' if r <= lim else 'MISSED'} |")
+    if "jinv" in res["batches"]:
+        b = res["batches"]["jinv"]
+        best = min(("ours (numpy)", "ours (C via ctypes)"), key=lambda m: b[m]["seconds"])
+        r = b[best]["seconds"] / b["CasADi Function.map"]["seconds"]
+        lines.append(f"| Python batch of {res['batch']} `jinv`, {best} / Function.map | <= 1 | {r:.2f} | "
+                     f"{'met' if r <= 1 else 'MISSED'} |")
+        rn = b["ours (numpy)"]["seconds"] / b["CasADi Function.map"]["seconds"]
+        lines.append(f"| (the same with our numpy kernel) | <= 1 | {rn:.2f} | {'met' if rn <= 1 else 'MISSED'} |")
+    rg = res["regenerate_s"]["median"]
+    if rg == rg:
+        lines.append(f"| `make regenerate` (default geometry, median of 3) | < {REGENERATE_LIMIT_S:.0f} s | {rg:.1f} s | "
+                     f"{'met' if rg < REGENERATE_LIMIT_S else 'MISSED'} |")
+    for law, c in res["case_study"].items():
+        lines.append(f"| 4001-step case study, `cldk_step_{law}` from Python via ctypes (median of 5) | "
+                     f"< {CASE_STUDY_LIMIT_MS:.0f} ms | {c['ms']:.1f} ms | {'met' if c['ms'] < CASE_STUDY_LIMIT_MS else 'MISSED'} |")
+    lines.append("")
+    return "\n".join(lines)

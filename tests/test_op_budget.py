@@ -1,0 +1,55 @@
+"""Op-count budget: divisions, square roots and libm calls per generated function may not grow.
+
+The counts are those of the lowered IR of a fresh generation (manifest.json "functions",
+computed by derive.emit), so the test is deterministic and times nothing.  Budgets live in
+tests/op_budget.json; `make bench` measures what the counts cost.
+"""
+import json
+from pathlib import Path
+
+import pytest
+
+BUDGET_FILE = Path(__file__).with_name("op_budget.json")
+COUNTED = ("div", "sqrt", "libm")
+NOT_LIBM = ("add", "mul", "div", "sqrt")
+
+
+def _budgets():
+    return {k: v for k, v in json.loads(BUDGET_FILE.read_text()).items() if not k.startswith("_")}
+
+
+def _counts(ops: dict) -> dict:
+    return {"div": ops.get("div", 0), "sqrt": ops.get("sqrt", 0),
+            "libm": sum(n for op, n in ops.items() if op not in NOT_LIBM)}
+
+
+@pytest.fixture(scope="module")
+def functions(hp1_generated):
+    return json.loads(hp1_generated.files["manifest.json"])["functions"]
+
+
+def test_every_function_has_a_budget(functions):
+    missing = sorted(set(functions) - set(_budgets()))
+    assert not missing, f"no op budget for {missing}: record their div/sqrt/libm counts in {BUDGET_FILE.name}"
+
+
+def test_counts_within_budget(functions):
+    budgets = _budgets()
+    over = []
+    for fn, ops in sorted(functions.items()):
+        got, allowed = _counts(ops), budgets.get(fn)
+        if allowed is None:
+            continue
+        over += [f"{fn}: {op} {got[op]} > budget {allowed[op]}" for op in COUNTED if got[op] > allowed[op]]
+    assert not over, "op counts grew past the budget in tests/op_budget.json:\n  " + "\n  ".join(over)
+
+
+def test_budget_counts_what_the_printer_emits():
+    """The counter behind the manifest sees a division in 1/x, a square root and a libm call."""
+    import sympy as sp
+
+    from derive.printers import count_ops
+
+    x, y = sp.symbols("x y", positive=True)
+    c = count_ops(1 / sp.sqrt(x) + sp.sin(y) / x)
+    assert _counts(dict(c)) == {"div": 2, "sqrt": 1, "libm": 1}
