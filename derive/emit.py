@@ -1,7 +1,7 @@
 """From kernels to files: common-subexpression elimination, printing, templates, output folder.
 
-Each kernel body is split at its checks; every run of assignments (and, last, the outputs) is
-passed through SymPy's CSE, and assignments nobody reads are dropped.  The lowered program is
+Each kernel body (its assignments and outputs) goes through SymPy's CSE once; each temporary
+is placed between the checks where it is first read, and assignments nobody reads are dropped.  The lowered program is
 printed by :mod:`derive.printers` into the Jinja templates under ``templates/``.  The output
 folder is written elsewhere and swapped in whole.
 """
@@ -51,31 +51,51 @@ class Lowered:
 
 
 def lower(k: Kernel) -> Lowered:
+    """One CSE over the whole kernel (assignments and outputs), then each new temporary is
+    placed in the run of assignments, between two checks, where it is first read: what the
+    runs share is computed once, and an early return still skips what only later runs need."""
     fresh = sp.numbered_symbols("t", real=True)
-    out, group = [], []
-
-    def flush(final_exprs=()):
-        nonlocal group
-        exprs = [_numeric_constants(lt.expr) for lt in group] + [_numeric_constants(e) for e in final_exprs]
-        if not exprs:
-            return []
-        reps, reduced = sp.cse(exprs, symbols=fresh, order="canonical")
-        out.extend(_in_dependency_order(reps + [(lt.sym, e) for lt, e in zip(group, reduced)]))
-        group = []
-        return reduced[len(reduced) - len(final_exprs):] if final_exprs else []
-
+    lets = [st for st in k.body if isinstance(st, Let)]
+    finals = [e for arg in k.outputs for e in arg.symbols]
+    run_of, run = [], 0                       # run index of each Let; checks separate the runs
     for st in k.body:
         if isinstance(st, Let):
-            group.append(st)
+            run_of.append(run)
         else:
-            flush()
+            run += 1
+    last = run
+    exprs = [_numeric_constants(lt.expr) for lt in lets] + [_numeric_constants(e) for e in finals]
+    reps, reduced = sp.cse(exprs, symbols=fresh, order="canonical")
+    temps = {sym for sym, _ in reps}
+    first = {}
+
+    def read_in(expr, where):
+        for s in expr.free_symbols & temps:
+            first[s] = min(first.get(s, where), where)
+
+    for e, where in zip(reduced, run_of + [last] * len(finals)):
+        read_in(e, where)
+    for sym, e in reversed(reps):             # a temporary is read only by later ones
+        if sym in first:
+            read_in(e, first[sym])
+    runs = [[] for _ in range(last + 1)]
+    for sym, e in reps:
+        if sym in first:
+            runs[first[sym]].append((sym, e))
+    for lt, e, where in zip(lets, reduced, run_of):
+        runs[where].append((lt.sym, e))
+    out, run = [], 0
+    for st in k.body:
+        if not isinstance(st, Let):
+            out.extend(_in_dependency_order(runs[run]))
             out.append(st)
-    finals = [e for arg in k.outputs for e in arg.symbols]
-    reduced = flush(finals)
+            run += 1
+    out.extend(_in_dependency_order(runs[last]))
     stores, i = [], 0
+    outs = reduced[len(lets):]
     for arg in k.outputs:
         for j in range(arg.size):
-            stores.append((arg.name, j, reduced[i]))
+            stores.append((arg.name, j, outs[i]))
             i += 1
     return Lowered(k, _drop_unused(out, stores), stores)
 

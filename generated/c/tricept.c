@@ -10,13 +10,13 @@
  *   rotation                0    4    0    0    2    2    0
  *   ik_x                   13   15    0    3    2    2    0
  *   ik_p                   15   20    2    5    0    0    0
- *   jinv_analytic          26   44    3    3    2    2    0
+ *   jinv_analytic          26   42    3    3    2    2    0
  *   ta                      2   19    2    2    0    0    0
- *   jinv                   43   95    5    5    0    0    0
- *   jacobian               63  144    6    5    0    0    0
- *   statics                49  104    5    5    0    0    0
- *   cldk_step_inverse      84  159    6    5    0    0    0
- *   cldk_step_transpose    61  116    5    5    0    0    0
+ *   jinv                   43   89    5    5    0    0    0
+ *   jacobian               60  132    6    5    0    0    0
+ *   statics                49   98    5    5    0    0    0
+ *   cldk_step_inverse      81  147    6    5    0    0    0
+ *   cldk_step_transpose    61  110    5    5    0    0    0
  */
 #include "tricept.h"
 
@@ -244,43 +244,44 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = cb*sa*x0;
+    const tricept_real t0 = cb*sa;
     const tricept_real t1 = (x0*x0);
     const tricept_real t2 = -t1 + TRICEPT_R(-129976.33333333333);
     const tricept_real t3 = 17300*ca;
     const tricept_real t4 = 51900*cb;
-    const tricept_real t5 = TRICEPT_R(29964.478970941578)*sa*sb + 600*sb*x0;
-    const tricept_real Q0 = -69200*ca - TRICEPT_R(692.8203230275509)*t0 - t2;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t5;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*t0 + t1 - t3 - t4 + t5 + TRICEPT_R(129976.33333333333);
+    const tricept_real t5 = sb*x0;
+    const tricept_real t6 = TRICEPT_R(29964.478970941578)*sa*sb + 600*t5;
+    const tricept_real t7 = TRICEPT_R(346.41016151377545)*t0;
+    const tricept_real Q0 = -69200*ca - TRICEPT_R(692.8203230275509)*t0*x0 - t2;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t6;
+    const tricept_real Q2 = t1 - t3 - t4 + t6 + t7*x0 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t6 = cb*sa;
-    const tricept_real t7 = cb*x0;
-    const tricept_real t8 = ca*t7;
-    const tricept_real t9 = sa*sb*x0;
-    const tricept_real t10 = 300*sb;
-    const tricept_real t11 = TRICEPT_R(173.20508075688772)*t6 + x0;
-    const tricept_real t12 = TRICEPT_R(14982.239485470789)*ca*sb;
-    const tricept_real t13 = 8650*sa + TRICEPT_R(173.20508075688772)*t8;
-    const tricept_real t14 = TRICEPT_R(173.20508075688772)*t9;
-    const tricept_real t15 = TRICEPT_R(14982.239485470789)*t6 + 300*t7;
+    const tricept_real t8 = cb*x0;
+    const tricept_real t9 = ca*t8;
+    const tricept_real t10 = sa*t5;
+    const tricept_real t11 = 300*sb;
+    const tricept_real t12 = TRICEPT_R(173.20508075688772)*t0 + x0;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*ca*sb;
+    const tricept_real t14 = 8650*sa + TRICEPT_R(173.20508075688772)*t9;
+    const tricept_real t15 = TRICEPT_R(173.20508075688772)*t10;
+    const tricept_real t16 = TRICEPT_R(14982.239485470789)*t0 + 300*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    JAinv[0] = iq0*(-TRICEPT_R(346.41016151377545)*t6 + x0);
-    JAinv[1] = iq0*(34600*sa - TRICEPT_R(346.41016151377545)*t8);
-    JAinv[2] = TRICEPT_R(346.41016151377545)*iq0*t9;
-    JAinv[3] = iq1*(-t10 + t11);
-    JAinv[4] = iq1*(-t12 + t13);
-    JAinv[5] = iq1*(25950*sb - t14 - t15);
-    JAinv[6] = iq2*(t10 + t11);
-    JAinv[7] = iq2*(t12 + t13);
-    JAinv[8] = iq2*(25950*sb - t14 + t15);
+    JAinv[0] = iq0*(-t7 + x0);
+    JAinv[1] = iq0*(34600*sa - TRICEPT_R(346.41016151377545)*t9);
+    JAinv[2] = TRICEPT_R(346.41016151377545)*iq0*t10;
+    JAinv[3] = iq1*(-t11 + t12);
+    JAinv[4] = iq1*(-t13 + t14);
+    JAinv[5] = iq1*(25950*sb - t15 - t16);
+    JAinv[6] = iq2*(t11 + t12);
+    JAinv[7] = iq2*(t13 + t14);
+    JAinv[8] = iq2*(25950*sb - t15 + t16);
     return status;
 }
 
@@ -331,8 +332,10 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p1*p1);
+    const tricept_real rho2 = (p2*p2) + t0;
+    const tricept_real r2 = rho2 + t1;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -343,65 +346,64 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    const tricept_real t2 = irho*p2;
+    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t4 = 17300*t2;
+    const tricept_real t5 = 51900*ir*rho;
+    const tricept_real t6 = irho*p0;
+    const tricept_real t7 = ir*p1;
+    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
+    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
+    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
+    const tricept_real t10 = ir*p0;
+    const tricept_real t11 = -ir*t9 + r;
+    const tricept_real t13 = (irho*irho);
+    const tricept_real t14 = p2*t13;
+    const tricept_real t16 = (ir*ir);
+    const tricept_real t19 = p0*t13;
+    const tricept_real t20 = 300*t7;
+    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
+    const tricept_real t22 = -t20 + t21;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
+    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
+    const tricept_real t27 = p1*t6;
     const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
+    const tricept_real t32 = rho*t16;
+    const tricept_real t33 = p1*t2;
+    const tricept_real t34 = t20 + t21;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
+    const tricept_real t12 = iq0*t11;
+    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
+    const tricept_real t17 = iq0*t16;
+    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
+    const tricept_real t23 = iq1*t22;
     const tricept_real t26 = iq1*(-t24 + t25);
     const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
+    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
     const tricept_real t35 = iq2*t34;
     const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
-    Jinv[0] = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    Jinv[1] = p0*t13*t16 + t17*t7;
-    Jinv[2] = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    Jinv[3] = t22*t5 + t26*t9 - t30*t31;
-    Jinv[4] = t17*t22 + t30*t32;
-    Jinv[5] = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    Jinv[6] = -t31*t37 + t35*t5 + t36*t9;
-    Jinv[7] = t17*t35 + t32*t37;
-    Jinv[8] = iq2*ir*p2*t34 - t18*t36 - t33*t37;
+    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
+    const tricept_real t38 = t16*t37;
+    Jinv[0] = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
+    Jinv[1] = p1*t18 + t12*t7;
+    Jinv[2] = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
+    Jinv[3] = t10*t23 + t14*t26 - t27*t31;
+    Jinv[4] = t23*t7 + t30*t32;
+    Jinv[5] = iq1*ir*p2*t22 - t19*t26 - t31*t33;
+    Jinv[6] = t10*t35 + t14*t36 - t27*t38;
+    Jinv[7] = t32*t37 + t35*t7;
+    Jinv[8] = iq2*ir*p2*t34 - t19*t36 - t33*t38;
     return status;
 }
 
@@ -415,8 +417,10 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p1*p1);
+    const tricept_real rho2 = (p2*p2) + t0;
+    const tricept_real r2 = rho2 + t1;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -427,66 +431,68 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    const tricept_real t2 = irho*p2;
+    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t4 = 17300*t2;
+    const tricept_real t5 = 51900*ir*rho;
+    const tricept_real t6 = irho*p0;
+    const tricept_real t7 = ir*p1;
+    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
+    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
+    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
+    const tricept_real t10 = ir*p0;
+    const tricept_real t11 = -ir*t9 + r;
+    const tricept_real t13 = (irho*irho);
+    const tricept_real t14 = p2*t13;
+    const tricept_real t16 = (ir*ir);
+    const tricept_real t19 = p0*t13;
+    const tricept_real t20 = 300*t7;
+    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
+    const tricept_real t22 = -t20 + t21;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
+    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
+    const tricept_real t27 = p1*t6;
     const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
+    const tricept_real t32 = rho*t16;
+    const tricept_real t33 = p1*t2;
+    const tricept_real t34 = t20 + t21;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
+    const tricept_real t12 = iq0*t11;
+    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
+    const tricept_real t17 = iq0*t16;
+    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
+    const tricept_real t23 = iq1*t22;
     const tricept_real t26 = iq1*(-t24 + t25);
     const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
+    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
     const tricept_real t35 = iq2*t34;
     const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
-    const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
+    const tricept_real t38 = t16*t37;
+    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
+    const tricept_real Ji1 = p1*t18 + t12*t7;
+    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
+    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
+    const tricept_real Ji4 = t23*t7 + t30*t32;
+    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
+    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
+    const tricept_real Ji7 = t32*t37 + t35*t7;
+    const tricept_real t41 = Ji3*Ji7 - Ji4*Ji6;
+    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
+    const tricept_real t39 = Ji4*Ji8 - Ji5*Ji7;
+    const tricept_real t40 = -Ji3*Ji8 + Ji5*Ji6;
+    const tricept_real det = Ji0*t39 + Ji1*t40 + Ji2*t41;
     const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
     const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
     const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
@@ -494,13 +500,13 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    J[0] = idet*(Ji4*Ji8 - Ji5*Ji7);
+    J[0] = idet*t39;
     J[1] = idet*(-Ji1*Ji8 + Ji2*Ji7);
     J[2] = idet*(Ji1*Ji5 - Ji2*Ji4);
-    J[3] = idet*(-Ji3*Ji8 + Ji5*Ji6);
+    J[3] = idet*t40;
     J[4] = idet*(Ji0*Ji8 - Ji2*Ji6);
     J[5] = idet*(-Ji0*Ji5 + Ji2*Ji3);
-    J[6] = idet*(Ji3*Ji7 - Ji4*Ji6);
+    J[6] = idet*t41;
     J[7] = idet*(-Ji0*Ji7 + Ji1*Ji6);
     J[8] = idet*(Ji0*Ji4 - Ji1*Ji3);
     return status;
@@ -522,8 +528,10 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p1*p1);
+    const tricept_real rho2 = (p2*p2) + t0;
+    const tricept_real r2 = rho2 + t1;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -534,65 +542,64 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    const tricept_real t2 = irho*p2;
+    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t4 = 17300*t2;
+    const tricept_real t5 = 51900*ir*rho;
+    const tricept_real t6 = irho*p0;
+    const tricept_real t7 = ir*p1;
+    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
+    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
+    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
+    const tricept_real t10 = ir*p0;
+    const tricept_real t11 = -ir*t9 + r;
+    const tricept_real t13 = (irho*irho);
+    const tricept_real t14 = p2*t13;
+    const tricept_real t16 = (ir*ir);
+    const tricept_real t19 = p0*t13;
+    const tricept_real t20 = 300*t7;
+    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
+    const tricept_real t22 = -t20 + t21;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
+    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
+    const tricept_real t27 = p1*t6;
     const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
+    const tricept_real t32 = rho*t16;
+    const tricept_real t33 = p1*t2;
+    const tricept_real t34 = t20 + t21;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
+    const tricept_real t12 = iq0*t11;
+    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
+    const tricept_real t17 = iq0*t16;
+    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
+    const tricept_real t23 = iq1*t22;
     const tricept_real t26 = iq1*(-t24 + t25);
     const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
+    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
     const tricept_real t35 = iq2*t34;
     const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
+    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
+    const tricept_real t38 = t16*t37;
+    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
+    const tricept_real Ji1 = p1*t18 + t12*t7;
+    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
+    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
+    const tricept_real Ji4 = t23*t7 + t30*t32;
+    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
+    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
+    const tricept_real Ji7 = t32*t37 + t35*t7;
+    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
     f[0] = Ji0*tau0 + Ji3*tau1 + Ji6*tau2;
     f[1] = Ji1*tau0 + Ji4*tau1 + Ji7*tau2;
     f[2] = Ji2*tau0 + Ji5*tau1 + Ji8*tau2;
@@ -630,8 +637,10 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p1*p1);
+    const tricept_real rho2 = (p2*p2) + t0;
+    const tricept_real r2 = rho2 + t1;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -642,69 +651,71 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    const tricept_real t2 = irho*p2;
+    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t4 = 17300*t2;
+    const tricept_real t5 = 51900*ir*rho;
+    const tricept_real t6 = irho*p0;
+    const tricept_real t7 = ir*p1;
+    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
+    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
+    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
+    const tricept_real t10 = ir*p0;
+    const tricept_real t11 = -ir*t9 + r;
+    const tricept_real t13 = (irho*irho);
+    const tricept_real t14 = p2*t13;
+    const tricept_real t16 = (ir*ir);
+    const tricept_real t19 = p0*t13;
+    const tricept_real t20 = 300*t7;
+    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
+    const tricept_real t22 = -t20 + t21;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
+    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
+    const tricept_real t27 = p1*t6;
     const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
+    const tricept_real t32 = rho*t16;
+    const tricept_real t33 = p1*t2;
+    const tricept_real t34 = t20 + t21;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
+    const tricept_real t12 = iq0*t11;
+    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
+    const tricept_real t17 = iq0*t16;
+    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
+    const tricept_real t23 = iq1*t22;
     const tricept_real t26 = iq1*(-t24 + t25);
     const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
+    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
     const tricept_real t35 = iq2*t34;
     const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
+    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
+    const tricept_real t38 = t16*t37;
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
-    const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
+    const tricept_real Ji1 = p1*t18 + t12*t7;
+    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
+    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
+    const tricept_real Ji4 = t23*t7 + t30*t32;
+    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
+    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
+    const tricept_real Ji7 = t32*t37 + t35*t7;
+    const tricept_real t41 = Ji3*Ji7 - Ji4*Ji6;
+    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
+    const tricept_real t39 = Ji4*Ji8 - Ji5*Ji7;
+    const tricept_real t40 = -Ji3*Ji8 + Ji5*Ji6;
+    const tricept_real det = Ji0*t39 + Ji1*t40 + Ji2*t41;
     const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
     const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
     const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
@@ -712,12 +723,12 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real t38 = idet*(K6*e0 + K7*e1 + K8*e2 + qd_dot2);
-    const tricept_real t39 = idet*(K3*e0 + K4*e1 + K5*e2 + qd_dot1);
-    const tricept_real t40 = idet*(K0*e0 + K1*e1 + K2*e2 + qd_dot0);
-    const tricept_real v0 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji1*Ji8 + Ji2*Ji7) + t40*(Ji4*Ji8 - Ji5*Ji7);
-    const tricept_real v1 = t38*(-Ji0*Ji5 + Ji2*Ji3) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji3*Ji8 + Ji5*Ji6);
-    const tricept_real v2 = t38*(Ji0*Ji4 - Ji1*Ji3) + t39*(-Ji0*Ji7 + Ji1*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real t42 = idet*(K6*e0 + K7*e1 + K8*e2 + qd_dot2);
+    const tricept_real t43 = idet*(K3*e0 + K4*e1 + K5*e2 + qd_dot1);
+    const tricept_real t44 = idet*(K0*e0 + K1*e1 + K2*e2 + qd_dot0);
+    const tricept_real v0 = t39*t44 + t42*(Ji1*Ji5 - Ji2*Ji4) + t43*(-Ji1*Ji8 + Ji2*Ji7);
+    const tricept_real v1 = t40*t44 + t42*(-Ji0*Ji5 + Ji2*Ji3) + t43*(Ji0*Ji8 - Ji2*Ji6);
+    const tricept_real v2 = t41*t44 + t42*(Ji0*Ji4 - Ji1*Ji3) + t43*(-Ji0*Ji7 + Ji1*Ji6);
     p_next[0] = dt*v0 + p0;
     p_next[1] = dt*v1 + p1;
     p_next[2] = dt*v2 + p2;
@@ -761,8 +772,10 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p1*p1);
+    const tricept_real rho2 = (p2*p2) + t0;
+    const tricept_real r2 = rho2 + t1;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -773,68 +786,67 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    const tricept_real t2 = irho*p2;
+    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t4 = 17300*t2;
+    const tricept_real t5 = 51900*ir*rho;
+    const tricept_real t6 = irho*p0;
+    const tricept_real t7 = ir*p1;
+    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
+    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
+    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
+    const tricept_real t10 = ir*p0;
+    const tricept_real t11 = -ir*t9 + r;
+    const tricept_real t13 = (irho*irho);
+    const tricept_real t14 = p2*t13;
+    const tricept_real t16 = (ir*ir);
+    const tricept_real t19 = p0*t13;
+    const tricept_real t20 = 300*t7;
+    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
+    const tricept_real t22 = -t20 + t21;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
+    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
+    const tricept_real t27 = p1*t6;
     const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
+    const tricept_real t32 = rho*t16;
+    const tricept_real t33 = p1*t2;
+    const tricept_real t34 = t20 + t21;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
+    const tricept_real t12 = iq0*t11;
+    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
+    const tricept_real t17 = iq0*t16;
+    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
+    const tricept_real t23 = iq1*t22;
     const tricept_real t26 = iq1*(-t24 + t25);
     const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
+    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
     const tricept_real t35 = iq2*t34;
     const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
+    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
+    const tricept_real t38 = t16*t37;
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
+    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
+    const tricept_real Ji1 = p1*t18 + t12*t7;
+    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
+    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
+    const tricept_real Ji4 = t23*t7 + t30*t32;
+    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
+    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
+    const tricept_real Ji7 = t32*t37 + t35*t7;
+    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
     const tricept_real Ke0 = K0*e0 + K1*e1 + K2*e2;
     const tricept_real Ke1 = K3*e0 + K4*e1 + K5*e2;
     const tricept_real Ke2 = K6*e0 + K7*e1 + K8*e2;

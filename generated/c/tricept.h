@@ -10,13 +10,13 @@
  *   rotation                0    4    0    0    2    2    0
  *   ik_x                   13   15    0    3    2    2    0
  *   ik_p                   15   20    2    5    0    0    0
- *   jinv_analytic          26   44    3    3    2    2    0
+ *   jinv_analytic          26   42    3    3    2    2    0
  *   ta                      2   19    2    2    0    0    0
- *   jinv                   43   95    5    5    0    0    0
- *   jacobian               63  144    6    5    0    0    0
- *   statics                49  104    5    5    0    0    0
- *   cldk_step_inverse      84  159    6    5    0    0    0
- *   cldk_step_transpose    61  116    5    5    0    0    0
+ *   jinv                   43   89    5    5    0    0    0
+ *   jacobian               60  132    6    5    0    0    0
+ *   statics                49   98    5    5    0    0    0
+ *   cldk_step_inverse      81  147    6    5    0    0    0
+ *   cldk_step_transpose    61  110    5    5    0    0    0
  */
 #ifndef TRICEPT_H
 #define TRICEPT_H

@@ -9,13 +9,13 @@
 #   rotation                0    4    0    0    2    2    0
 #   ik_x                   13   15    0    3    2    2    0
 #   ik_p                   15   20    2    5    0    0    0
-#   jinv_analytic          26   44    3    3    2    2    0
+#   jinv_analytic          26   42    3    3    2    2    0
 #   ta                      2   19    2    2    0    0    0
-#   jinv                   43   95    5    5    0    0    0
-#   jacobian               63  144    6    5    0    0    0
-#   statics                49  104    5    5    0    0    0
-#   cldk_step_inverse      84  159    6    5    0    0    0
-#   cldk_step_transpose    61  116    5    5    0    0    0
+#   jinv                   43   89    5    5    0    0    0
+#   jacobian               60  132    6    5    0    0    0
+#   statics                49   98    5    5    0    0    0
+#   cldk_step_inverse      81  147    6    5    0    0    0
+#   cldk_step_transpose    61  110    5    5    0    0    0
 """Kinematics of the Tricept parallel structure for the geometry "tricept" (numpy only).
 
 Units: lengths in mm, angles in rad, time in s.  x = (r, alpha, beta), p = (x, y, z).
@@ -282,27 +282,28 @@ def jinv_analytic(x, return_status=False):
         # cos(beta) must be > 0 (|beta| < 90 deg)
         status = np.where((status == Status.OK) & ~((cb > 0)), np.int8(Status.INVALID_INPUT), status)
         outside = outside | ~((x0 >= 930.0) & (x0 <= 1530.0) & (x1 >= -1.0471975511965976) & (x1 <= 1.0471975511965976) & (x2 >= -1.0471975511965976) & (x2 <= 1.0471975511965976))
-        t0 = cb*sa*x0
+        t0 = cb*sa
         t1 = (x0*x0)
         t2 = -t1 - 129976.33333333333
         t3 = 17300*ca
         t4 = 51900*cb
-        t5 = 29964.478970941578*sa*sb + 600*sb*x0
-        Q0 = -69200*ca - 692.8203230275509*t0 - t2
-        Q1 = 346.41016151377545*cb*sa*x0 - t2 - t3 - t4 - t5
-        Q2 = 346.41016151377545*t0 + t1 - t3 - t4 + t5 + 129976.33333333333
+        t5 = sb*x0
+        t6 = 29964.478970941578*sa*sb + 600*t5
+        t7 = 346.41016151377545*t0
+        Q0 = -69200*ca - 692.8203230275509*t0*x0 - t2
+        Q1 = 346.41016151377545*cb*sa*x0 - t2 - t3 - t4 - t6
+        Q2 = t1 - t3 - t4 + t6 + t7*x0 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t6 = cb*sa
-        t7 = cb*x0
-        t8 = ca*t7
-        t9 = sa*sb*x0
-        t10 = 300*sb
-        t11 = 173.20508075688772*t6 + x0
-        t12 = 14982.239485470789*ca*sb
-        t13 = 8650*sa + 173.20508075688772*t8
-        t14 = 173.20508075688772*t9
-        t15 = 14982.239485470789*t6 + 300*t7
+        t8 = cb*x0
+        t9 = ca*t8
+        t10 = sa*t5
+        t11 = 300*sb
+        t12 = 173.20508075688772*t0 + x0
+        t13 = 14982.239485470789*ca*sb
+        t14 = 8650*sa + 173.20508075688772*t9
+        t15 = 173.20508075688772*t10
+        t16 = 14982.239485470789*t0 + 300*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
@@ -310,7 +311,7 @@ def jinv_analytic(x, return_status=False):
         iq1 = 1.0/q1
         iq2 = 1.0/q2
         outputs = (
-            (iq0*(-346.41016151377545*t6 + x0), iq0*(34600*sa - 346.41016151377545*t8), 346.41016151377545*iq0*t9, iq1*(-t10 + t11), iq1*(-t12 + t13), iq1*(25950*sb - t14 - t15), iq2*(t10 + t11), iq2*(t12 + t13), iq2*(25950*sb - t14 + t15), ),
+            (iq0*(-t7 + x0), iq0*(34600*sa - 346.41016151377545*t9), 346.41016151377545*iq0*t10, iq1*(-t11 + t12), iq1*(-t13 + t14), iq1*(25950*sb - t15 - t16), iq2*(t11 + t12), iq2*(t13 + t14), iq2*(25950*sb - t15 + t16), ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -365,8 +366,10 @@ def jinv(p, return_status=False):
     with np.errstate(all="ignore"):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p1*p1)
+        rho2 = (p2*p2) + t0
+        r2 = rho2 + t1
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -374,57 +377,56 @@ def jinv(p, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t2 = irho*p2
+        t3 = -r2 - 129976.33333333333
+        t4 = 17300*t2
+        t5 = 51900*ir*rho
+        t6 = irho*p0
+        t7 = ir*p1
+        t8 = 600*p1 + 29964.478970941578*t6*t7
+        t9 = 346.41016151377545*p0
+        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
+        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
+        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
+        t10 = ir*p0
+        t11 = -ir*t9 + r
+        t13 = (irho*irho)
+        t14 = p2*t13
+        t16 = (ir*ir)
+        t19 = p0*t13
+        t20 = 300*t7
+        t21 = r + 173.20508075688772*t10
+        t22 = -t20 + t21
+        t24 = 14982.239485470789*t2*t7
+        t25 = 173.20508075688772*p2 + 8650*t6
+        t27 = p1*t6
         t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t29 = 300*rho + 14982.239485470789*t10
+        t32 = rho*t16
+        t33 = p1*t2
+        t34 = t20 + t21
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
+        t12 = iq0*t11
+        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
+        t17 = iq0*t16
+        t18 = t17*t9
         iq1 = 1.0/q1
-        t22 = iq1*t21
+        t23 = iq1*t22
         t26 = iq1*(-t24 + t25)
         t30 = iq1*(25950*ir*p1 - t28 - t29)
+        t31 = t16*t30
         iq2 = 1.0/q2
         t35 = iq2*t34
         t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
+        t37 = iq2*(-t28 + t29 + 25950*t7)
+        t38 = t16*t37
         outputs = (
-            (-(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7, p0*t13*t16 + t17*t7, iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18, t22*t5 + t26*t9 - t30*t31, t17*t22 + t30*t32, iq1*ir*p2*t21 - t18*t26 - t30*t33, -t31*t37 + t35*t5 + t36*t9, t17*t35 + t32*t37, iq2*ir*p2*t34 - t18*t36 - t33*t37, ),
+            (-346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15, p1*t18 + t12*t7, iq0*ir*p2*t11 - t1*t14*t18 - t15*t19, t10*t23 + t14*t26 - t27*t31, t23*t7 + t30*t32, iq1*ir*p2*t22 - t19*t26 - t31*t33, t10*t35 + t14*t36 - t27*t38, t32*t37 + t35*t7, iq2*ir*p2*t34 - t19*t36 - t33*t38, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -445,8 +447,10 @@ def jacobian(p, return_status=False):
     with np.errstate(all="ignore"):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p1*p1)
+        rho2 = (p2*p2) + t0
+        r2 = rho2 + t1
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -454,65 +458,67 @@ def jacobian(p, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t2 = irho*p2
+        t3 = -r2 - 129976.33333333333
+        t4 = 17300*t2
+        t5 = 51900*ir*rho
+        t6 = irho*p0
+        t7 = ir*p1
+        t8 = 600*p1 + 29964.478970941578*t6*t7
+        t9 = 346.41016151377545*p0
+        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
+        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
+        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
+        t10 = ir*p0
+        t11 = -ir*t9 + r
+        t13 = (irho*irho)
+        t14 = p2*t13
+        t16 = (ir*ir)
+        t19 = p0*t13
+        t20 = 300*t7
+        t21 = r + 173.20508075688772*t10
+        t22 = -t20 + t21
+        t24 = 14982.239485470789*t2*t7
+        t25 = 173.20508075688772*p2 + 8650*t6
+        t27 = p1*t6
         t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t29 = 300*rho + 14982.239485470789*t10
+        t32 = rho*t16
+        t33 = p1*t2
+        t34 = t20 + t21
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
+        t12 = iq0*t11
+        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
+        t17 = iq0*t16
+        t18 = t17*t9
         iq1 = 1.0/q1
-        t22 = iq1*t21
+        t23 = iq1*t22
         t26 = iq1*(-t24 + t25)
         t30 = iq1*(25950*ir*p1 - t28 - t29)
+        t31 = t16*t30
         iq2 = 1.0/q2
         t35 = iq2*t34
         t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
-        det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6)
+        t37 = iq2*(-t28 + t29 + 25950*t7)
+        t38 = t16*t37
+        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
+        Ji1 = p1*t18 + t12*t7
+        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
+        Ji3 = t10*t23 + t14*t26 - t27*t31
+        Ji4 = t23*t7 + t30*t32
+        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
+        Ji6 = t10*t35 + t14*t36 - t27*t38
+        Ji7 = t32*t37 + t35*t7
+        t41 = Ji3*Ji7 - Ji4*Ji6
+        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
+        t39 = Ji4*Ji8 - Ji5*Ji7
+        t40 = -Ji3*Ji8 + Ji5*Ji6
+        det = Ji0*t39 + Ji1*t40 + Ji2*t41
         n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
         n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
         n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
@@ -520,7 +526,7 @@ def jacobian(p, return_status=False):
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
         idet = 1.0/det
         outputs = (
-            (idet*(Ji4*Ji8 - Ji5*Ji7), idet*(-Ji1*Ji8 + Ji2*Ji7), idet*(Ji1*Ji5 - Ji2*Ji4), idet*(-Ji3*Ji8 + Ji5*Ji6), idet*(Ji0*Ji8 - Ji2*Ji6), idet*(-Ji0*Ji5 + Ji2*Ji3), idet*(Ji3*Ji7 - Ji4*Ji6), idet*(-Ji0*Ji7 + Ji1*Ji6), idet*(Ji0*Ji4 - Ji1*Ji3), ),
+            (idet*t39, idet*(-Ji1*Ji8 + Ji2*Ji7), idet*(Ji1*Ji5 - Ji2*Ji4), idet*t40, idet*(Ji0*Ji8 - Ji2*Ji6), idet*(-Ji0*Ji5 + Ji2*Ji3), idet*t41, idet*(-Ji0*Ji7 + Ji1*Ji6), idet*(Ji0*Ji4 - Ji1*Ji3), ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -548,8 +554,10 @@ def statics(p, tau, return_status=False):
         status = np.where((status == Status.OK) & ~((np.isfinite(tau0)) & (np.isfinite(tau1)) & (np.isfinite(tau2))), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p1*p1)
+        rho2 = (p2*p2) + t0
+        r2 = rho2 + t1
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -557,64 +565,63 @@ def statics(p, tau, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t2 = irho*p2
+        t3 = -r2 - 129976.33333333333
+        t4 = 17300*t2
+        t5 = 51900*ir*rho
+        t6 = irho*p0
+        t7 = ir*p1
+        t8 = 600*p1 + 29964.478970941578*t6*t7
+        t9 = 346.41016151377545*p0
+        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
+        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
+        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
+        t10 = ir*p0
+        t11 = -ir*t9 + r
+        t13 = (irho*irho)
+        t14 = p2*t13
+        t16 = (ir*ir)
+        t19 = p0*t13
+        t20 = 300*t7
+        t21 = r + 173.20508075688772*t10
+        t22 = -t20 + t21
+        t24 = 14982.239485470789*t2*t7
+        t25 = 173.20508075688772*p2 + 8650*t6
+        t27 = p1*t6
         t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t29 = 300*rho + 14982.239485470789*t10
+        t32 = rho*t16
+        t33 = p1*t2
+        t34 = t20 + t21
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
+        t12 = iq0*t11
+        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
+        t17 = iq0*t16
+        t18 = t17*t9
         iq1 = 1.0/q1
-        t22 = iq1*t21
+        t23 = iq1*t22
         t26 = iq1*(-t24 + t25)
         t30 = iq1*(25950*ir*p1 - t28 - t29)
+        t31 = t16*t30
         iq2 = 1.0/q2
         t35 = iq2*t34
         t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
+        t37 = iq2*(-t28 + t29 + 25950*t7)
+        t38 = t16*t37
+        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
+        Ji1 = p1*t18 + t12*t7
+        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
+        Ji3 = t10*t23 + t14*t26 - t27*t31
+        Ji4 = t23*t7 + t30*t32
+        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
+        Ji6 = t10*t35 + t14*t36 - t27*t38
+        Ji7 = t32*t37 + t35*t7
+        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
         outputs = (
             (Ji0*tau0 + Ji3*tau1 + Ji6*tau2, Ji1*tau0 + Ji4*tau1 + Ji7*tau2, Ji2*tau0 + Ji5*tau1 + Ji8*tau2, ),
         )
@@ -664,8 +671,10 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p1*p1)
+        rho2 = (p2*p2) + t0
+        r2 = rho2 + t1
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -673,80 +682,82 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t2 = irho*p2
+        t3 = -r2 - 129976.33333333333
+        t4 = 17300*t2
+        t5 = 51900*ir*rho
+        t6 = irho*p0
+        t7 = ir*p1
+        t8 = 600*p1 + 29964.478970941578*t6*t7
+        t9 = 346.41016151377545*p0
+        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
+        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
+        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
+        t10 = ir*p0
+        t11 = -ir*t9 + r
+        t13 = (irho*irho)
+        t14 = p2*t13
+        t16 = (ir*ir)
+        t19 = p0*t13
+        t20 = 300*t7
+        t21 = r + 173.20508075688772*t10
+        t22 = -t20 + t21
+        t24 = 14982.239485470789*t2*t7
+        t25 = 173.20508075688772*p2 + 8650*t6
+        t27 = p1*t6
         t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t29 = 300*rho + 14982.239485470789*t10
+        t32 = rho*t16
+        t33 = p1*t2
+        t34 = t20 + t21
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
+        t12 = iq0*t11
+        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
+        t17 = iq0*t16
+        t18 = t17*t9
         iq1 = 1.0/q1
-        t22 = iq1*t21
+        t23 = iq1*t22
         t26 = iq1*(-t24 + t25)
         t30 = iq1*(25950*ir*p1 - t28 - t29)
+        t31 = t16*t30
         iq2 = 1.0/q2
         t35 = iq2*t34
         t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
+        t37 = iq2*(-t28 + t29 + 25950*t7)
+        t38 = t16*t37
         e0 = -q0 + qd0
         e1 = -q1 + qd1
         e2 = -q2 + qd2
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
-        det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6)
+        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
+        Ji1 = p1*t18 + t12*t7
+        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
+        Ji3 = t10*t23 + t14*t26 - t27*t31
+        Ji4 = t23*t7 + t30*t32
+        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
+        Ji6 = t10*t35 + t14*t36 - t27*t38
+        Ji7 = t32*t37 + t35*t7
+        t41 = Ji3*Ji7 - Ji4*Ji6
+        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
+        t39 = Ji4*Ji8 - Ji5*Ji7
+        t40 = -Ji3*Ji8 + Ji5*Ji6
+        det = Ji0*t39 + Ji1*t40 + Ji2*t41
         n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
         n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
         n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
         idet = 1.0/det
-        t38 = idet*(K6*e0 + K7*e1 + K8*e2 + qd_dot2)
-        t39 = idet*(K3*e0 + K4*e1 + K5*e2 + qd_dot1)
-        t40 = idet*(K0*e0 + K1*e1 + K2*e2 + qd_dot0)
-        v0 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji1*Ji8 + Ji2*Ji7) + t40*(Ji4*Ji8 - Ji5*Ji7)
-        v1 = t38*(-Ji0*Ji5 + Ji2*Ji3) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji3*Ji8 + Ji5*Ji6)
-        v2 = t38*(Ji0*Ji4 - Ji1*Ji3) + t39*(-Ji0*Ji7 + Ji1*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6)
+        t42 = idet*(K6*e0 + K7*e1 + K8*e2 + qd_dot2)
+        t43 = idet*(K3*e0 + K4*e1 + K5*e2 + qd_dot1)
+        t44 = idet*(K0*e0 + K1*e1 + K2*e2 + qd_dot0)
+        v0 = t39*t44 + t42*(Ji1*Ji5 - Ji2*Ji4) + t43*(-Ji1*Ji8 + Ji2*Ji7)
+        v1 = t40*t44 + t42*(-Ji0*Ji5 + Ji2*Ji3) + t43*(Ji0*Ji8 - Ji2*Ji6)
+        v2 = t41*t44 + t42*(Ji0*Ji4 - Ji1*Ji3) + t43*(-Ji0*Ji7 + Ji1*Ji6)
         outputs = (
             (dt*v0 + p0, dt*v1 + p1, dt*v2 + p2, ),
             (v0, v1, v2, ),
@@ -798,8 +809,10 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p1*p1)
+        rho2 = (p2*p2) + t0
+        r2 = rho2 + t1
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -807,67 +820,66 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t2 = irho*p2
+        t3 = -r2 - 129976.33333333333
+        t4 = 17300*t2
+        t5 = 51900*ir*rho
+        t6 = irho*p0
+        t7 = ir*p1
+        t8 = 600*p1 + 29964.478970941578*t6*t7
+        t9 = 346.41016151377545*p0
+        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
+        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
+        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
+        t10 = ir*p0
+        t11 = -ir*t9 + r
+        t13 = (irho*irho)
+        t14 = p2*t13
+        t16 = (ir*ir)
+        t19 = p0*t13
+        t20 = 300*t7
+        t21 = r + 173.20508075688772*t10
+        t22 = -t20 + t21
+        t24 = 14982.239485470789*t2*t7
+        t25 = 173.20508075688772*p2 + 8650*t6
+        t27 = p1*t6
         t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t29 = 300*rho + 14982.239485470789*t10
+        t32 = rho*t16
+        t33 = p1*t2
+        t34 = t20 + t21
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
+        t12 = iq0*t11
+        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
+        t17 = iq0*t16
+        t18 = t17*t9
         iq1 = 1.0/q1
-        t22 = iq1*t21
+        t23 = iq1*t22
         t26 = iq1*(-t24 + t25)
         t30 = iq1*(25950*ir*p1 - t28 - t29)
+        t31 = t16*t30
         iq2 = 1.0/q2
         t35 = iq2*t34
         t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
+        t37 = iq2*(-t28 + t29 + 25950*t7)
+        t38 = t16*t37
         e0 = -q0 + qd0
         e1 = -q1 + qd1
         e2 = -q2 + qd2
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
+        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
+        Ji1 = p1*t18 + t12*t7
+        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
+        Ji3 = t10*t23 + t14*t26 - t27*t31
+        Ji4 = t23*t7 + t30*t32
+        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
+        Ji6 = t10*t35 + t14*t36 - t27*t38
+        Ji7 = t32*t37 + t35*t7
+        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
         Ke0 = K0*e0 + K1*e1 + K2*e2
         Ke1 = K3*e0 + K4*e1 + K5*e2
         Ke2 = K6*e0 + K7*e1 + K8*e2
