@@ -157,6 +157,23 @@ def _cond_text(c, pr, finite_fn: str) -> str:
     return f"{pr.doprint(c.lhs)} {c.op} {pr.doprint(c.rhs)}"
 
 
+def _conds_text(conds, pr, finite_fn: str) -> list[str]:
+    """The conditions of one check; several finiteness tests become one where the printer can
+    (``all_finite``), at the place of the first."""
+    finite = [c.lhs for c in conds if c.op == "finite"]
+    group = getattr(pr, "all_finite", None)
+    if group is None or len(finite) < 2:
+        return [_cond_text(c, pr, finite_fn) for c in conds]
+    parts, placed = [], False
+    for c in conds:
+        if c.op != "finite":
+            parts.append(_cond_text(c, pr, finite_fn))
+        elif not placed:
+            parts.append(group(finite))
+            placed = True
+    return parts
+
+
 def _view(low: Lowered, pr, finite_fn: str, joiner: str, wrap: bool):
     """What a template needs of one lowered kernel, printed for one backend."""
     stmts = []
@@ -164,7 +181,7 @@ def _view(low: Lowered, pr, finite_fn: str, joiner: str, wrap: bool):
         if isinstance(st, Let):
             stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
         else:
-            parts = [_cond_text(c, pr, finite_fn) for c in st.conds]
+            parts = _conds_text(st.conds, pr, finite_fn)
             if wrap:
                 parts = [f"({p})" for p in parts]
             stmts.append({

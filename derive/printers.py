@@ -64,6 +64,15 @@ class CPrinter(C99CodePrinter):
         root = f"{self.macro}_SQRT({self._print(expr.base)})"
         return root if exp > 0 else f"{self._lit(1)}/{root}"
 
+    def all_finite(self, exprs) -> str:
+        """One test that every value is finite: x - x is +0 exactly when x is finite and NaN
+        otherwise, so a pairwise sum of those is 0 only when all are (one branch, no libm)."""
+        terms = [f"({self._print(e)} - {self._print(e)})" for e in exprs]
+        while len(terms) > 1:
+            terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
+                     for i in range(0, len(terms), 2)]
+        return f"{terms[0]} == 0"
+
     def _print_Function(self, expr):
         name = type(expr).__name__
         if name in ("sin", "cos", "atan2"):

@@ -41,6 +41,9 @@
 #define TRICEPT_SINGULAR_TOL TRICEPT_R(1.0e-10)
 #endif
 #endif
+/* Several values are tested finite at once as ((a - a) + (b - b) + ...) == 0: x - x is +0 exactly
+ * when x is finite and NaN otherwise (so do not compile with -ffinite-math-only or -ffast-math,
+ * which would drop this test as they drop isfinite). */
 /* J^-1 counts as singular when |det J^-1| <= TOL * (product of its row norms). */
 #define TRICEPT_SINGULAR_TOL2 (TRICEPT_SINGULAR_TOL * TRICEPT_SINGULAR_TOL)
 
@@ -51,7 +54,7 @@ tricept_status tricept_p_of_x(const tricept_real x[3], tricept_real p[3])
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!(isfinite(x0) && isfinite(x1) && isfinite(x2))) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
     if (!(x0 > 0)) {
@@ -81,7 +84,7 @@ tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
@@ -107,7 +110,7 @@ tricept_status tricept_rotation(const tricept_real x[3], tricept_real R[9])
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!(isfinite(x0) && isfinite(x1) && isfinite(x2))) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
     if (!(x0 > 0)) {
@@ -142,7 +145,7 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!(isfinite(x0) && isfinite(x1) && isfinite(x2))) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
     if (!(x0 > 0)) {
@@ -167,7 +170,7 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     const tricept_real Q0 = -69200*ca - TRICEPT_R(692.8203230275509)*t0 - t2;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t5;
     const tricept_real Q2 = TRICEPT_R(346.41016151377545)*t0 + t1 - t3 - t4 + t5 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real q0 = TRICEPT_SQRT(Q0);
@@ -186,7 +189,7 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
@@ -209,7 +212,7 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
     const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
     const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real q0 = TRICEPT_SQRT(Q0);
@@ -228,7 +231,7 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!(isfinite(x0) && isfinite(x1) && isfinite(x2))) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
     if (!(x0 > 0)) {
@@ -255,7 +258,7 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     const tricept_real Q0 = -69200*ca - TRICEPT_R(692.8203230275509)*t0*x0 - t2;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t6;
     const tricept_real Q2 = t1 - t3 - t4 + t6 + t7*x0 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t8 = cb*x0;
@@ -292,7 +295,7 @@ tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
@@ -329,7 +332,7 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -357,7 +360,7 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
     const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = ir*p0;
@@ -414,7 +417,7 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -442,7 +445,7 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
     const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = ir*p0;
@@ -522,10 +525,10 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real tau0 = tau[0];
     const tricept_real tau1 = tau[1];
     const tricept_real tau2 = tau[2];
-    if (!(isfinite(tau0) && isfinite(tau1) && isfinite(tau2))) {
+    if (!((((tau0 - tau0) + (tau1 - tau1)) + (tau2 - tau2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* tau must be finite */
     }
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -553,7 +556,7 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
     const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = ir*p0;
@@ -628,13 +631,13 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real K6 = K[6];
     const tricept_real K7 = K[7];
     const tricept_real K8 = K[8];
-    if (!(isfinite(qd0) && isfinite(qd1) && isfinite(qd2) && isfinite(qd_dot0) && isfinite(qd_dot1) && isfinite(qd_dot2) && isfinite(K0) && isfinite(K1) && isfinite(K2) && isfinite(K3) && isfinite(K4) && isfinite(K5) && isfinite(K6) && isfinite(K7) && isfinite(K8) && isfinite(dt))) {
+    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
         return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
     }
     if (!(dt > 0)) {
         return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -662,7 +665,7 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
     const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = ir*p0;
@@ -763,13 +766,13 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real K6 = K[6];
     const tricept_real K7 = K[7];
     const tricept_real K8 = K[8];
-    if (!(isfinite(qd0) && isfinite(qd1) && isfinite(qd2) && isfinite(qd_dot0) && isfinite(qd_dot1) && isfinite(qd_dot2) && isfinite(K0) && isfinite(K1) && isfinite(K2) && isfinite(K3) && isfinite(K4) && isfinite(K5) && isfinite(K6) && isfinite(K7) && isfinite(K8) && isfinite(dt))) {
+    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
         return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
     }
     if (!(dt > 0)) {
         return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -797,7 +800,7 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
     const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = ir*p0;
