@@ -304,9 +304,11 @@ class Builder:
             Arg("K", K, "gain matrix (1/s), row-major; positive definite for convergence", (3, 3)),
             Arg("dt", (dt,), "integration step (s), > 0", ()),
         ])
+        sph = self.from_p(k, ps)
+        # after the checks of p (the same status), so that qd, K, ... are loaded where they are used
         k.require(finite(*qd, *qdd, *K, dt), INVALID, "qd, qd_dot, K and dt must be finite")
         k.require([Cond(dt, ">")], INVALID, "dt must be > 0")
-        qs, rw = self.legs(k, self.from_p(k, ps))
+        qs, rw = self.legs(k, sph)
         e = [k.let(f"e{i}", qd[i] - qs[i]) for i in range(3)]
         Ke = [sum(K[3 * i + j] * e[j] for j in range(3)) for i in range(3)]
         m = self.jinv_lets(k, rw)

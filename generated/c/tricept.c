@@ -631,12 +631,6 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real K6 = K[6];
     const tricept_real K7 = K[7];
     const tricept_real K8 = K[8];
-    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
-        return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
-    }
-    if (!(dt > 0)) {
-        return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
-    }
     if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
@@ -653,6 +647,12 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real ir = TRICEPT_R(1.0)/r;
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
+    }
+    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
+    }
+    if (!(dt > 0)) {
+        return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
     const tricept_real t2 = irho*p2;
     const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
@@ -766,12 +766,6 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real K6 = K[6];
     const tricept_real K7 = K[7];
     const tricept_real K8 = K[8];
-    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
-        return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
-    }
-    if (!(dt > 0)) {
-        return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
-    }
     if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
@@ -788,6 +782,12 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real ir = TRICEPT_R(1.0)/r;
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
+    }
+    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
+    }
+    if (!(dt > 0)) {
+        return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
     const tricept_real t2 = irho*p2;
     const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);

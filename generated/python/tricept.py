@@ -665,10 +665,6 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
     status = np.zeros(shape, dtype=np.int8)
     outside = np.zeros(shape, dtype=bool)
     with np.errstate(all="ignore"):
-        # qd, qd_dot, K and dt must be finite
-        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
-        # dt must be > 0
-        status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
         t0 = (p0*p0)
@@ -682,6 +678,10 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
+        # qd, qd_dot, K and dt must be finite
+        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
+        # dt must be > 0
+        status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         t2 = irho*p2
         t3 = -r2 - 129976.33333333333
         t4 = 17300*t2
@@ -803,10 +803,6 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
     status = np.zeros(shape, dtype=np.int8)
     outside = np.zeros(shape, dtype=bool)
     with np.errstate(all="ignore"):
-        # qd, qd_dot, K and dt must be finite
-        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
-        # dt must be > 0
-        status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
         t0 = (p0*p0)
@@ -820,6 +816,10 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
+        # qd, qd_dot, K and dt must be finite
+        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
+        # dt must be > 0
+        status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         t2 = irho*p2
         t3 = -r2 - 129976.33333333333
         t4 = 17300*t2
