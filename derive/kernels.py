@@ -135,9 +135,12 @@ def _normalise_powers(expr, powers):
 class Builder:
     """Builds the kernels of one geometry from its derivation."""
 
-    def __init__(self, deriv: M.Derivation):
+    def __init__(self, deriv: M.Derivation, structured: bool = True):
+        """``structured=False`` builds J^-1 from the model's J_A^-1 T_A entry by entry, rewritten
+        trig-free (the benchmark gives that formulation to the rival generators)."""
         self.geo: Geometry = deriv.geometry
         self.model: M.Model = deriv.numeric
+        self.structured = structured
 
     # -- preludes ---------------------------------------------------------------------
 
@@ -196,6 +199,28 @@ class Builder:
             return sph(name_radicals(expr, radicals), powers)
 
         return qs, rewrite
+
+    def half_dq_dp(self, k: Kernel, sph: Spherical, ps, prefix="M"):
+        """Lets of M = diag(q) J^-1 = (1/2) dQ/dp, by the chain rule through the kernel's own
+        assignments (Q_i in p, and rho, r, 1/rho, 1/r in p).  J^-1 = diag(1/q) M, and
+        J = M^-1 diag(q): the leg lengths' reciprocals enter only as one factor per row, or not
+        at all, and M is ready as soon as the prelude is, while the square roots of Q_i run."""
+        lets = {st.sym: st.expr for st in k.body if isinstance(st, Let)}
+        radicals = [(_sym(k, "rho"), _sym(k, "rho2")), (_sym(k, "r"), _sym(k, "r2"))]
+        Qs = [_sym(k, f"Q{i}") for i in range(3)]
+        rows = []
+        for i, Q in enumerate(Qs):
+            rows.append([k.let(f"{prefix}{3 * i + j}",
+                               sph(name_radicals(sp.expand(total_derivative(lets[Q], p, lets) / 2), radicals)))
+                         for j, p in enumerate(ps)])
+        return rows
+
+    def jinv_factors(self, k: Kernel, sph: Spherical, ps, rewrite):
+        """J^-1 = diag(d) m and J = m^-1 diag(1/d), after ``legs`` (which gave ``rewrite``):
+        (m, d, 1/d) = (M, 1/q, q) when structured, else (J^-1, 1, 1)."""
+        if self.structured:
+            return self.half_dq_dp(k, sph, ps), _legs_reciprocals(k), [_sym(k, f"q{i}") for i in range(3)]
+        return self.jinv_lets(k, rewrite), [1] * 3, [1] * 3
 
     def jinv_lets(self, k: Kernel, rewrite, prefix="Ji"):
         return [[k.let(f"{prefix}{3 * i + j}", rewrite(self.model.jinv[i, j])) for j in range(3)] for i in range(3)]
@@ -272,25 +297,29 @@ class Builder:
     def jinv(self):
         ps = _vec("p")
         k = Kernel("jinv", "Geometric inverse Jacobian J^-1 = J_A^-1 T_A = dq/dp", "8", [Arg("p", ps, P_DOC)])
-        _, rw = self.legs(k, self.from_p(k, ps))
-        k.output("Jinv", [rw(e) for e in self.model.jinv], "J^-1, row-major (rows: legs)", (3, 3))
+        sph = self.from_p(k, ps)
+        m, d, _ = self.jinv_factors(k, sph, ps, self.legs(k, sph)[1])
+        k.output("Jinv", [d[i] * m[i][j] for i in range(3) for j in range(3)], "J^-1, row-major (rows: legs)", (3, 3))
         return k
 
     def jacobian(self):
         ps = _vec("p")
         k = Kernel("jacobian", "Geometric Jacobian J = (J^-1)^-1", "8", [Arg("p", ps, P_DOC)])
-        _, rw = self.legs(k, self.from_p(k, ps))
-        jac = self.inverse(k, self.jinv_lets(k, rw))
-        k.output("J", [e for row in jac for e in row], "J, row-major (rows: x, y, z)", (3, 3))
+        sph = self.from_p(k, ps)
+        m, _, dinv = self.jinv_factors(k, sph, ps, self.legs(k, sph)[1])
+        # J = m^-1 diag(1/d); the singularity test of m is that of J^-1 (it is invariant to row scaling)
+        inv = self.inverse(k, m)
+        k.output("J", [inv[i][j] * dinv[j] for i in range(3) for j in range(3)], "J, row-major (rows: x, y, z)", (3, 3))
         return k
 
     def statics(self):
         ps, taus = _vec("p"), _vec("tau")
         k = Kernel("statics", "Statics f = J^-T tau", "11", [Arg("p", ps, P_DOC), Arg("tau", taus, TAU_DOC)])
         k.require(finite(*taus), INVALID, "tau must be finite")
-        _, rw = self.legs(k, self.from_p(k, ps))
-        m = self.jinv_lets(k, rw)
-        k.output("f", [sum(m[i][j] * taus[i] for i in range(3)) for j in range(3)], F_DOC)
+        sph = self.from_p(k, ps)
+        m, d, _ = self.jinv_factors(k, sph, ps, self.legs(k, sph)[1])
+        t = [k.let(f"tq{i}", taus[i] * d[i]) for i in range(3)]
+        k.output("f", [sum(m[i][j] * t[i] for i in range(3)) for j in range(3)], F_DOC)
         return k
 
     def cldk_step(self, law: str):
@@ -311,13 +340,15 @@ class Builder:
         qs, rw = self.legs(k, sph)
         e = [k.let(f"e{i}", qd[i] - qs[i]) for i in range(3)]
         Ke = [sum(K[3 * i + j] * e[j] for j in range(3)) for i in range(3)]
-        m = self.jinv_lets(k, rw)
+        m, d, dinv = self.jinv_factors(k, sph, ps, rw)
         if law == "inverse":
-            jac = self.inverse(k, m)
-            w = [qdd[i] + Ke[i] for i in range(3)]
-            v = [sum(jac[i][j] * w[j] for j in range(3)) for i in range(3)]
+            # v = J w = m^-1 (w / d): structured, no reciprocal of a leg length at all
+            inv = self.inverse(k, m)
+            qw = [k.let(f"qw{i}", dinv[i] * (qdd[i] + Ke[i])) for i in range(3)]
+            v = [sum(inv[i][j] * qw[j] for j in range(3)) for i in range(3)]
         else:
-            Kes = [k.let(f"Ke{i}", Ke[i]) for i in range(3)]
+            # v = J^-T K e = m^T (d K e)
+            Kes = [k.let(f"Ke{i}", Ke[i] * d[i]) for i in range(3)]
             v = [sum(m[j][i] * Kes[j] for j in range(3)) for i in range(3)]
         vs = [k.let(f"v{i}", v[i]) for i in range(3)]
         k.output("p_next", [ps[i] + dt * vs[i] for i in range(3)], "the next pose estimate (mm)")
@@ -326,12 +357,33 @@ class Builder:
         return k
 
 
+def total_derivative(expr, wrt, lets: dict):
+    """d expr / d wrt, where the symbols assigned in ``lets`` (symbol -> expression) are
+    functions of ``wrt`` through their expressions (the chain rule over a kernel's assignments)."""
+    memo = {}
+
+    def total(e):
+        out = sp.diff(e, wrt)
+        for s in sorted(e.free_symbols & lets.keys(), key=lambda x: x.name):
+            if s not in memo:
+                memo[s] = total(lets[s])
+            if memo[s] != 0:
+                out += sp.diff(e, s) * memo[s]
+        return out
+
+    return total(sp.sympify(expr))
+
+
 def _f(value: float):
     return sp.Float(value, 17)
 
 
 def _sym(k: Kernel, name: str) -> sp.Symbol:
     return next(s.sym for s in k.body if isinstance(s, Let) and s.sym.name == name)
+
+
+def _legs_reciprocals(k: Kernel) -> list:
+    return [_sym(k, f"iq{i}") for i in range(3)]
 
 
 # atan2 kept unevaluated (SymPy would turn atan2(y, positive) into atan(y/x)).
@@ -347,5 +399,5 @@ TAU_DOC = "leg forces {tau1, tau2, tau3} (N)"
 F_DOC = "force {fx, fy, fz} on the mobile base (N)"
 
 
-def build(deriv: M.Derivation) -> list[Kernel]:
-    return Builder(deriv).all()
+def build(deriv: M.Derivation, structured: bool = True) -> list[Kernel]:
+    return Builder(deriv, structured).all()

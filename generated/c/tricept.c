@@ -12,11 +12,11 @@
  *   ik_p                   15   20    2    5    0    0    0
  *   jinv_analytic          26   42    3    3    2    2    0
  *   ta                      2   19    2    2    0    0    0
- *   jinv                   43   89    5    5    0    0    0
- *   jacobian               60  132    6    5    0    0    0
- *   statics                49   98    5    5    0    0    0
- *   cldk_step_inverse      81  147    6    5    0    0    0
- *   cldk_step_transpose    61  110    5    5    0    0    0
+ *   jinv                   47   74    5    5    0    0    0
+ *   jacobian               64  111    3    5    0    0    0
+ *   statics                53   77    5    5    0    0    0
+ *   cldk_step_inverse      85  126    3    5    0    0    0
+ *   cldk_step_transpose    65   89    5    5    0    0    0
  */
 #include "tricept.h"
 
@@ -336,9 +336,10 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
-    const tricept_real t1 = (p1*p1);
-    const tricept_real rho2 = (p2*p2) + t0;
-    const tricept_real r2 = rho2 + t1;
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -349,64 +350,63 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t2 = irho*p2;
-    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t4 = 17300*t2;
-    const tricept_real t5 = 51900*ir*rho;
-    const tricept_real t6 = irho*p0;
-    const tricept_real t7 = ir*p1;
-    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
-    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
-    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t10 = ir*p0;
-    const tricept_real t11 = -ir*t9 + r;
-    const tricept_real t13 = (irho*irho);
-    const tricept_real t14 = p2*t13;
-    const tricept_real t16 = (ir*ir);
-    const tricept_real t19 = p0*t13;
-    const tricept_real t20 = 300*t7;
-    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
-    const tricept_real t22 = -t20 + t21;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
-    const tricept_real t27 = p1*t6;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
-    const tricept_real t32 = rho*t16;
-    const tricept_real t33 = p1*t2;
-    const tricept_real t34 = t20 + t21;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t12 = iq0*t11;
-    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
-    const tricept_real t17 = iq0*t16;
-    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t23 = iq1*t22;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
-    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
-    const tricept_real t38 = t16*t37;
-    Jinv[0] = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
-    Jinv[1] = p1*t18 + t12*t7;
-    Jinv[2] = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
-    Jinv[3] = t10*t23 + t14*t26 - t27*t31;
-    Jinv[4] = t23*t7 + t30*t32;
-    Jinv[5] = iq1*ir*p2*t22 - t19*t26 - t31*t33;
-    Jinv[6] = t10*t35 + t14*t36 - t27*t38;
-    Jinv[7] = t32*t37 + t35*t7;
-    Jinv[8] = iq2*ir*p2*t34 - t19*t36 - t33*t38;
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    Jinv[0] = M0*iq0;
+    Jinv[1] = M1*iq0;
+    Jinv[2] = M2*iq0;
+    Jinv[3] = M3*iq1;
+    Jinv[4] = M4*iq1;
+    Jinv[5] = M5*iq1;
+    Jinv[6] = M6*iq2;
+    Jinv[7] = M7*iq2;
+    Jinv[8] = M8*iq2;
     return status;
 }
 
@@ -421,9 +421,10 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
-    const tricept_real t1 = (p1*p1);
-    const tricept_real rho2 = (p2*p2) + t0;
-    const tricept_real r2 = rho2 + t1;
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -434,84 +435,74 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t2 = irho*p2;
-    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t4 = 17300*t2;
-    const tricept_real t5 = 51900*ir*rho;
-    const tricept_real t6 = irho*p0;
-    const tricept_real t7 = ir*p1;
-    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
-    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
-    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t10 = ir*p0;
-    const tricept_real t11 = -ir*t9 + r;
-    const tricept_real t13 = (irho*irho);
-    const tricept_real t14 = p2*t13;
-    const tricept_real t16 = (ir*ir);
-    const tricept_real t19 = p0*t13;
-    const tricept_real t20 = 300*t7;
-    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
-    const tricept_real t22 = -t20 + t21;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
-    const tricept_real t27 = p1*t6;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
-    const tricept_real t32 = rho*t16;
-    const tricept_real t33 = p1*t2;
-    const tricept_real t34 = t20 + t21;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t12 = iq0*t11;
-    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
-    const tricept_real t17 = iq0*t16;
-    const tricept_real t18 = t17*t9;
-    const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t23 = iq1*t22;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
-    const tricept_real t31 = t16*t30;
-    const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
-    const tricept_real t38 = t16*t37;
-    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
-    const tricept_real Ji1 = p1*t18 + t12*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
-    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
-    const tricept_real Ji4 = t23*t7 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
-    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
-    const tricept_real Ji7 = t32*t37 + t35*t7;
-    const tricept_real t41 = Ji3*Ji7 - Ji4*Ji6;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
-    const tricept_real t39 = Ji4*Ji8 - Ji5*Ji7;
-    const tricept_real t40 = -Ji3*Ji8 + Ji5*Ji6;
-    const tricept_real det = Ji0*t39 + Ji1*t40 + Ji2*t41;
-    const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
-    const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
-    const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real t32 = M3*M7 - M4*M6;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real t30 = M4*M8 - M5*M7;
+    const tricept_real t31 = -M3*M8 + M5*M6;
+    const tricept_real det = M0*t30 + M1*t31 + M2*t32;
+    const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
+    const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
+    const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
     if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    J[0] = idet*t39;
-    J[1] = idet*(-Ji1*Ji8 + Ji2*Ji7);
-    J[2] = idet*(Ji1*Ji5 - Ji2*Ji4);
-    J[3] = idet*t40;
-    J[4] = idet*(Ji0*Ji8 - Ji2*Ji6);
-    J[5] = idet*(-Ji0*Ji5 + Ji2*Ji3);
-    J[6] = idet*t41;
-    J[7] = idet*(-Ji0*Ji7 + Ji1*Ji6);
-    J[8] = idet*(Ji0*Ji4 - Ji1*Ji3);
+    const tricept_real t33 = idet*q0;
+    const tricept_real t34 = idet*q1;
+    const tricept_real t35 = idet*q2;
+    J[0] = t30*t33;
+    J[1] = t34*(-M1*M8 + M2*M7);
+    J[2] = t35*(M1*M5 - M2*M4);
+    J[3] = t31*t33;
+    J[4] = t34*(M0*M8 - M2*M6);
+    J[5] = t35*(-M0*M5 + M2*M3);
+    J[6] = t32*t33;
+    J[7] = t34*(-M0*M7 + M1*M6);
+    J[8] = t35*(M0*M4 - M1*M3);
     return status;
 }
 
@@ -532,9 +523,10 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
-    const tricept_real t1 = (p1*p1);
-    const tricept_real rho2 = (p2*p2) + t0;
-    const tricept_real r2 = rho2 + t1;
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -545,67 +537,60 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t2 = irho*p2;
-    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t4 = 17300*t2;
-    const tricept_real t5 = 51900*ir*rho;
-    const tricept_real t6 = irho*p0;
-    const tricept_real t7 = ir*p1;
-    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
-    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
-    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t10 = ir*p0;
-    const tricept_real t11 = -ir*t9 + r;
-    const tricept_real t13 = (irho*irho);
-    const tricept_real t14 = p2*t13;
-    const tricept_real t16 = (ir*ir);
-    const tricept_real t19 = p0*t13;
-    const tricept_real t20 = 300*t7;
-    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
-    const tricept_real t22 = -t20 + t21;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
-    const tricept_real t27 = p1*t6;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
-    const tricept_real t32 = rho*t16;
-    const tricept_real t33 = p1*t2;
-    const tricept_real t34 = t20 + t21;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t12 = iq0*t11;
-    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
-    const tricept_real t17 = iq0*t16;
-    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t23 = iq1*t22;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
-    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
-    const tricept_real t38 = t16*t37;
-    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
-    const tricept_real Ji1 = p1*t18 + t12*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
-    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
-    const tricept_real Ji4 = t23*t7 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
-    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
-    const tricept_real Ji7 = t32*t37 + t35*t7;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
-    f[0] = Ji0*tau0 + Ji3*tau1 + Ji6*tau2;
-    f[1] = Ji1*tau0 + Ji4*tau1 + Ji7*tau2;
-    f[2] = Ji2*tau0 + Ji5*tau1 + Ji8*tau2;
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real tq0 = iq0*tau0;
+    const tricept_real tq1 = iq1*tau1;
+    const tricept_real tq2 = iq2*tau2;
+    f[0] = M0*tq0 + M3*tq1 + M6*tq2;
+    f[1] = M1*tq0 + M4*tq1 + M7*tq2;
+    f[2] = M2*tq0 + M5*tq1 + M8*tq2;
     return status;
 }
 
@@ -635,9 +620,10 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
-    const tricept_real t1 = (p1*p1);
-    const tricept_real rho2 = (p2*p2) + t0;
-    const tricept_real r2 = rho2 + t1;
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -654,84 +640,74 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     if (!(dt > 0)) {
         return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
-    const tricept_real t2 = irho*p2;
-    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t4 = 17300*t2;
-    const tricept_real t5 = 51900*ir*rho;
-    const tricept_real t6 = irho*p0;
-    const tricept_real t7 = ir*p1;
-    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
-    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
-    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t10 = ir*p0;
-    const tricept_real t11 = -ir*t9 + r;
-    const tricept_real t13 = (irho*irho);
-    const tricept_real t14 = p2*t13;
-    const tricept_real t16 = (ir*ir);
-    const tricept_real t19 = p0*t13;
-    const tricept_real t20 = 300*t7;
-    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
-    const tricept_real t22 = -t20 + t21;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
-    const tricept_real t27 = p1*t6;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
-    const tricept_real t32 = rho*t16;
-    const tricept_real t33 = p1*t2;
-    const tricept_real t34 = t20 + t21;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t12 = iq0*t11;
-    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
-    const tricept_real t17 = iq0*t16;
-    const tricept_real t18 = t17*t9;
-    const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t23 = iq1*t22;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
-    const tricept_real t31 = t16*t30;
-    const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
-    const tricept_real t38 = t16*t37;
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
-    const tricept_real Ji1 = p1*t18 + t12*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
-    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
-    const tricept_real Ji4 = t23*t7 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
-    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
-    const tricept_real Ji7 = t32*t37 + t35*t7;
-    const tricept_real t41 = Ji3*Ji7 - Ji4*Ji6;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
-    const tricept_real t39 = Ji4*Ji8 - Ji5*Ji7;
-    const tricept_real t40 = -Ji3*Ji8 + Ji5*Ji6;
-    const tricept_real det = Ji0*t39 + Ji1*t40 + Ji2*t41;
-    const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
-    const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
-    const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real t32 = M3*M7 - M4*M6;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real t30 = M4*M8 - M5*M7;
+    const tricept_real t31 = -M3*M8 + M5*M6;
+    const tricept_real det = M0*t30 + M1*t31 + M2*t32;
+    const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
+    const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
+    const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
     if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real t42 = idet*(K6*e0 + K7*e1 + K8*e2 + qd_dot2);
-    const tricept_real t43 = idet*(K3*e0 + K4*e1 + K5*e2 + qd_dot1);
-    const tricept_real t44 = idet*(K0*e0 + K1*e1 + K2*e2 + qd_dot0);
-    const tricept_real v0 = t39*t44 + t42*(Ji1*Ji5 - Ji2*Ji4) + t43*(-Ji1*Ji8 + Ji2*Ji7);
-    const tricept_real v1 = t40*t44 + t42*(-Ji0*Ji5 + Ji2*Ji3) + t43*(Ji0*Ji8 - Ji2*Ji6);
-    const tricept_real v2 = t41*t44 + t42*(Ji0*Ji4 - Ji1*Ji3) + t43*(-Ji0*Ji7 + Ji1*Ji6);
+    const tricept_real qw0 = q0*(K0*e0 + K1*e1 + K2*e2 + qd_dot0);
+    const tricept_real t33 = idet*qw0;
+    const tricept_real qw1 = q1*(K3*e0 + K4*e1 + K5*e2 + qd_dot1);
+    const tricept_real t34 = idet*qw1;
+    const tricept_real qw2 = q2*(K6*e0 + K7*e1 + K8*e2 + qd_dot2);
+    const tricept_real t35 = idet*qw2;
+    const tricept_real v0 = t30*t33 + t34*(-M1*M8 + M2*M7) + t35*(M1*M5 - M2*M4);
+    const tricept_real v1 = t31*t33 + t34*(M0*M8 - M2*M6) + t35*(-M0*M5 + M2*M3);
+    const tricept_real v2 = t32*t33 + t34*(-M0*M7 + M1*M6) + t35*(M0*M4 - M1*M3);
     p_next[0] = dt*v0 + p0;
     p_next[1] = dt*v1 + p1;
     p_next[2] = dt*v2 + p2;
@@ -770,9 +746,10 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
-    const tricept_real t1 = (p1*p1);
-    const tricept_real rho2 = (p2*p2) + t0;
-    const tricept_real r2 = rho2 + t1;
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -789,73 +766,63 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     if (!(dt > 0)) {
         return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
-    const tricept_real t2 = irho*p2;
-    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t4 = 17300*t2;
-    const tricept_real t5 = 51900*ir*rho;
-    const tricept_real t6 = irho*p0;
-    const tricept_real t7 = ir*p1;
-    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
-    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
-    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t10 = ir*p0;
-    const tricept_real t11 = -ir*t9 + r;
-    const tricept_real t13 = (irho*irho);
-    const tricept_real t14 = p2*t13;
-    const tricept_real t16 = (ir*ir);
-    const tricept_real t19 = p0*t13;
-    const tricept_real t20 = 300*t7;
-    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
-    const tricept_real t22 = -t20 + t21;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
-    const tricept_real t27 = p1*t6;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
-    const tricept_real t32 = rho*t16;
-    const tricept_real t33 = p1*t2;
-    const tricept_real t34 = t20 + t21;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t12 = iq0*t11;
-    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
-    const tricept_real t17 = iq0*t16;
-    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t23 = iq1*t22;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
-    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
-    const tricept_real t38 = t16*t37;
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
-    const tricept_real Ji1 = p1*t18 + t12*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
-    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
-    const tricept_real Ji4 = t23*t7 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
-    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
-    const tricept_real Ji7 = t32*t37 + t35*t7;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
-    const tricept_real Ke0 = K0*e0 + K1*e1 + K2*e2;
-    const tricept_real Ke1 = K3*e0 + K4*e1 + K5*e2;
-    const tricept_real Ke2 = K6*e0 + K7*e1 + K8*e2;
-    const tricept_real v0 = Ji0*Ke0 + Ji3*Ke1 + Ji6*Ke2;
-    const tricept_real v1 = Ji1*Ke0 + Ji4*Ke1 + Ji7*Ke2;
-    const tricept_real v2 = Ji2*Ke0 + Ji5*Ke1 + Ji8*Ke2;
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real Ke0 = iq0*(K0*e0 + K1*e1 + K2*e2);
+    const tricept_real Ke1 = iq1*(K3*e0 + K4*e1 + K5*e2);
+    const tricept_real Ke2 = iq2*(K6*e0 + K7*e1 + K8*e2);
+    const tricept_real v0 = Ke0*M0 + Ke1*M3 + Ke2*M6;
+    const tricept_real v1 = Ke0*M1 + Ke1*M4 + Ke2*M7;
+    const tricept_real v2 = Ke0*M2 + Ke1*M5 + Ke2*M8;
     p_next[0] = dt*v0 + p0;
     p_next[1] = dt*v1 + p1;
     p_next[2] = dt*v2 + p2;

@@ -12,11 +12,11 @@
  *   ik_p                   15   20    2    5    0    0    0
  *   jinv_analytic          26   42    3    3    2    2    0
  *   ta                      2   19    2    2    0    0    0
- *   jinv                   43   89    5    5    0    0    0
- *   jacobian               60  132    6    5    0    0    0
- *   statics                49   98    5    5    0    0    0
- *   cldk_step_inverse      81  147    6    5    0    0    0
- *   cldk_step_transpose    61  110    5    5    0    0    0
+ *   jinv                   47   74    5    5    0    0    0
+ *   jacobian               64  111    3    5    0    0    0
+ *   statics                53   77    5    5    0    0    0
+ *   cldk_step_inverse      85  126    3    5    0    0    0
+ *   cldk_step_transpose    65   89    5    5    0    0    0
  */
 #ifndef TRICEPT_H
 #define TRICEPT_H

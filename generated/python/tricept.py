@@ -11,11 +11,11 @@
 #   ik_p                   15   20    2    5    0    0    0
 #   jinv_analytic          26   42    3    3    2    2    0
 #   ta                      2   19    2    2    0    0    0
-#   jinv                   43   89    5    5    0    0    0
-#   jacobian               60  132    6    5    0    0    0
-#   statics                49   98    5    5    0    0    0
-#   cldk_step_inverse      81  147    6    5    0    0    0
-#   cldk_step_transpose    61  110    5    5    0    0    0
+#   jinv                   47   74    5    5    0    0    0
+#   jacobian               64  111    3    5    0    0    0
+#   statics                53   77    5    5    0    0    0
+#   cldk_step_inverse      85  126    3    5    0    0    0
+#   cldk_step_transpose    65   89    5    5    0    0    0
 """Kinematics of the Tricept parallel structure for the geometry "tricept" (numpy only).
 
 Units: lengths in mm, angles in rad, time in s.  x = (r, alpha, beta), p = (x, y, z).
@@ -367,9 +367,10 @@ def jinv(p, return_status=False):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
         t0 = (p0*p0)
-        t1 = (p1*p1)
-        rho2 = (p2*p2) + t0
-        r2 = rho2 + t1
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -377,56 +378,55 @@ def jinv(p, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t2 = irho*p2
-        t3 = -r2 - 129976.33333333333
-        t4 = 17300*t2
-        t5 = 51900*ir*rho
-        t6 = irho*p0
-        t7 = ir*p1
-        t8 = 600*p1 + 29964.478970941578*t6*t7
-        t9 = 346.41016151377545*p0
-        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
-        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
-        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t10 = ir*p0
-        t11 = -ir*t9 + r
-        t13 = (irho*irho)
-        t14 = p2*t13
-        t16 = (ir*ir)
-        t19 = p0*t13
-        t20 = 300*t7
-        t21 = r + 173.20508075688772*t10
-        t22 = -t20 + t21
-        t24 = 14982.239485470789*t2*t7
-        t25 = 173.20508075688772*p2 + 8650*t6
-        t27 = p1*t6
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t10
-        t32 = rho*t16
-        t33 = p1*t2
-        t34 = t20 + t21
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t12 = iq0*t11
-        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
-        t17 = iq0*t16
-        t18 = t17*t9
         iq1 = 1.0/q1
-        t23 = iq1*t22
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
-        t31 = t16*t30
         iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(-t28 + t29 + 25950*t7)
-        t38 = t16*t37
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
         outputs = (
-            (-346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15, p1*t18 + t12*t7, iq0*ir*p2*t11 - t1*t14*t18 - t15*t19, t10*t23 + t14*t26 - t27*t31, t23*t7 + t30*t32, iq1*ir*p2*t22 - t19*t26 - t31*t33, t10*t35 + t14*t36 - t27*t38, t32*t37 + t35*t7, iq2*ir*p2*t34 - t19*t36 - t33*t38, ),
+            (M0*iq0, M1*iq0, M2*iq0, M3*iq1, M4*iq1, M5*iq1, M6*iq2, M7*iq2, M8*iq2, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -448,9 +448,10 @@ def jacobian(p, return_status=False):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
         t0 = (p0*p0)
-        t1 = (p1*p1)
-        rho2 = (p2*p2) + t0
-        r2 = rho2 + t1
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -458,75 +459,65 @@ def jacobian(p, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t2 = irho*p2
-        t3 = -r2 - 129976.33333333333
-        t4 = 17300*t2
-        t5 = 51900*ir*rho
-        t6 = irho*p0
-        t7 = ir*p1
-        t8 = 600*p1 + 29964.478970941578*t6*t7
-        t9 = 346.41016151377545*p0
-        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
-        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
-        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t10 = ir*p0
-        t11 = -ir*t9 + r
-        t13 = (irho*irho)
-        t14 = p2*t13
-        t16 = (ir*ir)
-        t19 = p0*t13
-        t20 = 300*t7
-        t21 = r + 173.20508075688772*t10
-        t22 = -t20 + t21
-        t24 = 14982.239485470789*t2*t7
-        t25 = 173.20508075688772*p2 + 8650*t6
-        t27 = p1*t6
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t10
-        t32 = rho*t16
-        t33 = p1*t2
-        t34 = t20 + t21
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
-        iq0 = 1.0/q0
-        t12 = iq0*t11
-        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
-        t17 = iq0*t16
-        t18 = t17*t9
-        iq1 = 1.0/q1
-        t23 = iq1*t22
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
-        t31 = t16*t30
-        iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(-t28 + t29 + 25950*t7)
-        t38 = t16*t37
-        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
-        Ji1 = p1*t18 + t12*t7
-        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
-        Ji3 = t10*t23 + t14*t26 - t27*t31
-        Ji4 = t23*t7 + t30*t32
-        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
-        Ji6 = t10*t35 + t14*t36 - t27*t38
-        Ji7 = t32*t37 + t35*t7
-        t41 = Ji3*Ji7 - Ji4*Ji6
-        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
-        t39 = Ji4*Ji8 - Ji5*Ji7
-        t40 = -Ji3*Ji8 + Ji5*Ji6
-        det = Ji0*t39 + Ji1*t40 + Ji2*t41
-        n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
-        n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
-        n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        t32 = M3*M7 - M4*M6
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        t30 = M4*M8 - M5*M7
+        t31 = -M3*M8 + M5*M6
+        det = M0*t30 + M1*t31 + M2*t32
+        n0 = (M0*M0) + (M1*M1) + (M2*M2)
+        n1 = (M3*M3) + (M4*M4) + (M5*M5)
+        n2 = (M6*M6) + (M7*M7) + (M8*M8)
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
         idet = 1.0/det
+        t33 = idet*q0
+        t34 = idet*q1
+        t35 = idet*q2
         outputs = (
-            (idet*t39, idet*(-Ji1*Ji8 + Ji2*Ji7), idet*(Ji1*Ji5 - Ji2*Ji4), idet*t40, idet*(Ji0*Ji8 - Ji2*Ji6), idet*(-Ji0*Ji5 + Ji2*Ji3), idet*t41, idet*(-Ji0*Ji7 + Ji1*Ji6), idet*(Ji0*Ji4 - Ji1*Ji3), ),
+            (t30*t33, t34*(-M1*M8 + M2*M7), t35*(M1*M5 - M2*M4), t31*t33, t34*(M0*M8 - M2*M6), t35*(-M0*M5 + M2*M3), t32*t33, t34*(-M0*M7 + M1*M6), t35*(M0*M4 - M1*M3), ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -555,9 +546,10 @@ def statics(p, tau, return_status=False):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
         t0 = (p0*p0)
-        t1 = (p1*p1)
-        rho2 = (p2*p2) + t0
-        r2 = rho2 + t1
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -565,65 +557,58 @@ def statics(p, tau, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t2 = irho*p2
-        t3 = -r2 - 129976.33333333333
-        t4 = 17300*t2
-        t5 = 51900*ir*rho
-        t6 = irho*p0
-        t7 = ir*p1
-        t8 = 600*p1 + 29964.478970941578*t6*t7
-        t9 = 346.41016151377545*p0
-        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
-        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
-        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t10 = ir*p0
-        t11 = -ir*t9 + r
-        t13 = (irho*irho)
-        t14 = p2*t13
-        t16 = (ir*ir)
-        t19 = p0*t13
-        t20 = 300*t7
-        t21 = r + 173.20508075688772*t10
-        t22 = -t20 + t21
-        t24 = 14982.239485470789*t2*t7
-        t25 = 173.20508075688772*p2 + 8650*t6
-        t27 = p1*t6
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t10
-        t32 = rho*t16
-        t33 = p1*t2
-        t34 = t20 + t21
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t12 = iq0*t11
-        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
-        t17 = iq0*t16
-        t18 = t17*t9
         iq1 = 1.0/q1
-        t23 = iq1*t22
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
-        t31 = t16*t30
         iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(-t28 + t29 + 25950*t7)
-        t38 = t16*t37
-        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
-        Ji1 = p1*t18 + t12*t7
-        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
-        Ji3 = t10*t23 + t14*t26 - t27*t31
-        Ji4 = t23*t7 + t30*t32
-        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
-        Ji6 = t10*t35 + t14*t36 - t27*t38
-        Ji7 = t32*t37 + t35*t7
-        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        tq0 = iq0*tau0
+        tq1 = iq1*tau1
+        tq2 = iq2*tau2
         outputs = (
-            (Ji0*tau0 + Ji3*tau1 + Ji6*tau2, Ji1*tau0 + Ji4*tau1 + Ji7*tau2, Ji2*tau0 + Ji5*tau1 + Ji8*tau2, ),
+            (M0*tq0 + M3*tq1 + M6*tq2, M1*tq0 + M4*tq1 + M7*tq2, M2*tq0 + M5*tq1 + M8*tq2, ),
         )
     return _finish(status, outside, outputs, ((3,), ), return_status)
 
@@ -668,9 +653,10 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
         t0 = (p0*p0)
-        t1 = (p1*p1)
-        rho2 = (p2*p2) + t0
-        r2 = rho2 + t1
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -682,82 +668,72 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
         # dt must be > 0
         status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
-        t2 = irho*p2
-        t3 = -r2 - 129976.33333333333
-        t4 = 17300*t2
-        t5 = 51900*ir*rho
-        t6 = irho*p0
-        t7 = ir*p1
-        t8 = 600*p1 + 29964.478970941578*t6*t7
-        t9 = 346.41016151377545*p0
-        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
-        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
-        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t10 = ir*p0
-        t11 = -ir*t9 + r
-        t13 = (irho*irho)
-        t14 = p2*t13
-        t16 = (ir*ir)
-        t19 = p0*t13
-        t20 = 300*t7
-        t21 = r + 173.20508075688772*t10
-        t22 = -t20 + t21
-        t24 = 14982.239485470789*t2*t7
-        t25 = 173.20508075688772*p2 + 8650*t6
-        t27 = p1*t6
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t10
-        t32 = rho*t16
-        t33 = p1*t2
-        t34 = t20 + t21
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
-        iq0 = 1.0/q0
-        t12 = iq0*t11
-        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
-        t17 = iq0*t16
-        t18 = t17*t9
-        iq1 = 1.0/q1
-        t23 = iq1*t22
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
-        t31 = t16*t30
-        iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(-t28 + t29 + 25950*t7)
-        t38 = t16*t37
         e0 = -q0 + qd0
         e1 = -q1 + qd1
         e2 = -q2 + qd2
-        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
-        Ji1 = p1*t18 + t12*t7
-        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
-        Ji3 = t10*t23 + t14*t26 - t27*t31
-        Ji4 = t23*t7 + t30*t32
-        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
-        Ji6 = t10*t35 + t14*t36 - t27*t38
-        Ji7 = t32*t37 + t35*t7
-        t41 = Ji3*Ji7 - Ji4*Ji6
-        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
-        t39 = Ji4*Ji8 - Ji5*Ji7
-        t40 = -Ji3*Ji8 + Ji5*Ji6
-        det = Ji0*t39 + Ji1*t40 + Ji2*t41
-        n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
-        n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
-        n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        t32 = M3*M7 - M4*M6
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        t30 = M4*M8 - M5*M7
+        t31 = -M3*M8 + M5*M6
+        det = M0*t30 + M1*t31 + M2*t32
+        n0 = (M0*M0) + (M1*M1) + (M2*M2)
+        n1 = (M3*M3) + (M4*M4) + (M5*M5)
+        n2 = (M6*M6) + (M7*M7) + (M8*M8)
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
         idet = 1.0/det
-        t42 = idet*(K6*e0 + K7*e1 + K8*e2 + qd_dot2)
-        t43 = idet*(K3*e0 + K4*e1 + K5*e2 + qd_dot1)
-        t44 = idet*(K0*e0 + K1*e1 + K2*e2 + qd_dot0)
-        v0 = t39*t44 + t42*(Ji1*Ji5 - Ji2*Ji4) + t43*(-Ji1*Ji8 + Ji2*Ji7)
-        v1 = t40*t44 + t42*(-Ji0*Ji5 + Ji2*Ji3) + t43*(Ji0*Ji8 - Ji2*Ji6)
-        v2 = t41*t44 + t42*(Ji0*Ji4 - Ji1*Ji3) + t43*(-Ji0*Ji7 + Ji1*Ji6)
+        qw0 = q0*(K0*e0 + K1*e1 + K2*e2 + qd_dot0)
+        t33 = idet*qw0
+        qw1 = q1*(K3*e0 + K4*e1 + K5*e2 + qd_dot1)
+        t34 = idet*qw1
+        qw2 = q2*(K6*e0 + K7*e1 + K8*e2 + qd_dot2)
+        t35 = idet*qw2
+        v0 = t30*t33 + t34*(-M1*M8 + M2*M7) + t35*(M1*M5 - M2*M4)
+        v1 = t31*t33 + t34*(M0*M8 - M2*M6) + t35*(-M0*M5 + M2*M3)
+        v2 = t32*t33 + t34*(-M0*M7 + M1*M6) + t35*(M0*M4 - M1*M3)
         outputs = (
             (dt*v0 + p0, dt*v1 + p1, dt*v2 + p2, ),
             (v0, v1, v2, ),
@@ -806,9 +782,10 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
         t0 = (p0*p0)
-        t1 = (p1*p1)
-        rho2 = (p2*p2) + t0
-        r2 = rho2 + t1
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -820,72 +797,62 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
         # dt must be > 0
         status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
-        t2 = irho*p2
-        t3 = -r2 - 129976.33333333333
-        t4 = 17300*t2
-        t5 = 51900*ir*rho
-        t6 = irho*p0
-        t7 = ir*p1
-        t8 = 600*p1 + 29964.478970941578*t6*t7
-        t9 = 346.41016151377545*p0
-        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
-        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
-        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t10 = ir*p0
-        t11 = -ir*t9 + r
-        t13 = (irho*irho)
-        t14 = p2*t13
-        t16 = (ir*ir)
-        t19 = p0*t13
-        t20 = 300*t7
-        t21 = r + 173.20508075688772*t10
-        t22 = -t20 + t21
-        t24 = 14982.239485470789*t2*t7
-        t25 = 173.20508075688772*p2 + 8650*t6
-        t27 = p1*t6
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t10
-        t32 = rho*t16
-        t33 = p1*t2
-        t34 = t20 + t21
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t12 = iq0*t11
-        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
-        t17 = iq0*t16
-        t18 = t17*t9
         iq1 = 1.0/q1
-        t23 = iq1*t22
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
-        t31 = t16*t30
         iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(-t28 + t29 + 25950*t7)
-        t38 = t16*t37
         e0 = -q0 + qd0
         e1 = -q1 + qd1
         e2 = -q2 + qd2
-        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
-        Ji1 = p1*t18 + t12*t7
-        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
-        Ji3 = t10*t23 + t14*t26 - t27*t31
-        Ji4 = t23*t7 + t30*t32
-        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
-        Ji6 = t10*t35 + t14*t36 - t27*t38
-        Ji7 = t32*t37 + t35*t7
-        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
-        Ke0 = K0*e0 + K1*e1 + K2*e2
-        Ke1 = K3*e0 + K4*e1 + K5*e2
-        Ke2 = K6*e0 + K7*e1 + K8*e2
-        v0 = Ji0*Ke0 + Ji3*Ke1 + Ji6*Ke2
-        v1 = Ji1*Ke0 + Ji4*Ke1 + Ji7*Ke2
-        v2 = Ji2*Ke0 + Ji5*Ke1 + Ji8*Ke2
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        Ke0 = iq0*(K0*e0 + K1*e1 + K2*e2)
+        Ke1 = iq1*(K3*e0 + K4*e1 + K5*e2)
+        Ke2 = iq2*(K6*e0 + K7*e1 + K8*e2)
+        v0 = Ke0*M0 + Ke1*M3 + Ke2*M6
+        v1 = Ke0*M1 + Ke1*M4 + Ke2*M7
+        v2 = Ke0*M2 + Ke1*M5 + Ke2*M8
         outputs = (
             (dt*v0 + p0, dt*v1 + p1, dt*v2 + p2, ),
             (v0, v1, v2, ),
