@@ -58,23 +58,26 @@ def _function_view(k: Kernel, casadi_sizes: dict) -> dict:
 
 def write_sources(folder: Path, prefix: str, generated_c: Path, kernels: list[Kernel], rivals: dict,
                   casadi_sizes: dict, inputs: dict) -> Sources:
-    """rivals: {generator: {function: Rival}}; inputs: {arg name: (N, size) array}."""
+    """rivals: {generator: {function: Rival}}; casadi_sizes: {(generator, function): work sizes};
+    inputs: {arg name: (N, size) array}."""
     folder.mkdir(parents=True, exist_ok=True)
     include = folder / "include"
     include.mkdir(exist_ok=True)
     shutil.copy(generated_c / f"{prefix}.h", include / f"{prefix}.h")
     ours = folder / f"{prefix}.c"
     shutil.copy(generated_c / f"{prefix}.c", ours)
-    units = {"ours": [ours], "casadi": [], "sympy": []}
-    for k in kernels:
-        path = folder / f"casadi_{k.name}.c"
-        path.write_text(rivals["casadi"][k.name].source)
-        units["casadi"].append(path)
+    units = {"ours": [ours], "casadi": [], "casadi_ir": [], "sympy": []}
+    for gen in ("casadi", "casadi_ir"):
+        for k in kernels:
+            path = folder / f"{gen}_{k.name}.c"
+            path.write_text(rivals[gen][k.name].source)
+            units[gen].append(path)
     sym = folder / "sympy_kernels.c"
     sym.write_text("/* SymPy's plain route: cse + ccode, assembled by derive/bench/rivals.py */\n"
                    "#include <math.h>\n\n" + "\n".join(rivals["sympy"][k.name].source for k in kernels))
     units["sympy"].append(sym)
-    views = [_function_view(k, casadi_sizes[k.name]) for k in kernels]
+    views = [_function_view(k, {gen: casadi_sizes[(gen, k.name)] for gen in ("casadi", "casadi_ir")})
+             for k in kernels]
     names = []
     for k in kernels:
         for a in k.inputs:

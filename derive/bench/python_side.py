@@ -22,13 +22,15 @@ def batch_inputs(k: Kernel, inputs: dict, n: int) -> dict:
     return {a.name: inputs[a.name][:n] for a in k.inputs}
 
 
-def batch_methods(k: Kernel, py_module, lib, args: dict):
-    """{method: zero-argument callable returning a list of (n, size) outputs}."""
+def batch_methods(k: Kernel, reference: Kernel, py_module, lib, args: dict):
+    """{method: zero-argument callable returning a list of (n, size) outputs}.  ``reference`` is
+    the kernel in the model's formulation, given to CasADi and lambdify; CasADi also gets ``k``."""
     n = next(iter(args.values())).shape[0]
     names = [a.name for a in k.inputs]
     py_fn = getattr(py_module, k.name)
-    cas = rivals.casadi_function(k).map(n)
-    lam = rivals.lambdified(k)
+    maps = {"CasADi Function.map": rivals.casadi_function(reference).map(n),
+            "CasADi Function.map (our IR)": rivals.casadi_function(k).map(n)}
+    lam = rivals.lambdified(reference)
     columns = []
     for a in k.inputs:
         flat = np.ascontiguousarray(args[a.name]).reshape(n, -1)
@@ -44,10 +46,12 @@ def batch_methods(k: Kernel, py_module, lib, args: dict):
     def ours_c():
         return lib("ours", k.name, {a: args[a].reshape(n, -1) for a in names})[0]
 
-    def casadi_map():
-        res = cas(*cas_args)
-        res = res if isinstance(res, (list, tuple)) else [res]
-        return [np.asarray(r).T.reshape(n, -1) for r in res]
+    def casadi_map(cas):
+        def call():
+            res = cas(*cas_args)
+            res = res if isinstance(res, (list, tuple)) else [res]
+            return [np.asarray(r).T.reshape(n, -1) for r in res]
+        return call
 
     def sympy_lambdify():
         flat = lam(*columns)
@@ -57,20 +61,22 @@ def batch_methods(k: Kernel, py_module, lib, args: dict):
             i += s
         return out
 
-    return {"ours (numpy)": ours_numpy, "ours (C via ctypes)": ours_c, "CasADi Function.map": casadi_map,
-            "SymPy lambdify": sympy_lambdify}
+    return {"ours (numpy)": ours_numpy, "ours (C via ctypes)": ours_c,
+            **{name: casadi_map(f) for name, f in maps.items()}, "SymPy lambdify": sympy_lambdify}
 
 
 def time_batches(methods: dict, passes: int) -> dict:
-    """Median seconds per method over interleaved passes, and each method's outputs."""
+    """Median CPU seconds of this thread per method over interleaved passes (preemption by other
+    processes on a shared machine is not counted; numpy, CasADi's serial map and lambdify run in
+    this thread), all passes, and each method's outputs."""
     times = {m: [] for m in methods}
     outputs = {}
     order = list(methods)
     for p in range(passes):
         for m in order[p % len(order):] + order[:p % len(order)]:
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             outputs[m] = methods[m]()
-            times[m].append(time.perf_counter() - t0)
+            times[m].append(time.thread_time() - t0)
     return {m: statistics.median(t) for m, t in times.items()}, times, outputs
 
 
@@ -90,13 +96,13 @@ def case_study(lib_path, prefix: str, law: str, steps: int = 4001, dt: float = 1
     """Euler CLDK over ``steps`` samples, one ctypes call per step into ``<prefix>_cldk_step_<law>``.
 
     The whole run is timed as a caller pays for it: the trajectory, the history arrays and
-    the loop.  Returns (seconds, final |e| in mm, worst status)."""
+    the loop.  Returns (CPU seconds of this thread, wall seconds, final |e| in mm, worst status)."""
     lib = ctypes.CDLL(str(lib_path))
     f = getattr(lib, f"{prefix}_cldk_step_{law}")
     f.restype = ctypes.c_int
     vp = ctypes.c_void_p
     f.argtypes = [vp, vp, vp, vp, ctypes.c_double, vp, vp, vp]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     t = np.arange(steps) * dt
     qd, qd_dot = desired_legs(t)
     K = np.ascontiguousarray(500.0 * np.eye(3))
@@ -113,5 +119,5 @@ def case_study(lib_path, prefix: str, law: str, steps: int = 4001, dt: float = 1
             worst = st
             if st > 1:
                 break
-    seconds = time.perf_counter() - t0
-    return seconds, float(np.linalg.norm(E[-1])), worst
+    cpu, wall = time.thread_time() - c0, time.perf_counter() - t0
+    return cpu, wall, float(np.linalg.norm(E[-1])), worst

@@ -59,16 +59,16 @@ def casadi_function(k: Kernel, name: str | None = None) -> ca.Function:
                        {"cse": True})
 
 
-def casadi_rival(k: Kernel) -> tuple[Rival, dict]:
-    """CasADi's generated C for kernel ``k`` (function ``casadi_<name>``), and its work sizes."""
+def casadi_rival(k: Kernel, generator: str = "casadi") -> tuple[Rival, dict]:
+    """CasADi's generated C for kernel ``k`` (function ``<generator>_<name>``), and its work sizes."""
     t0 = time.perf_counter()
-    f = casadi_function(k, f"casadi_{k.name}")
-    cg = ca.CodeGenerator(f"casadi_{k.name}.c", {"with_header": False, "casadi_int": "long long int"})
+    f = casadi_function(k, f"{generator}_{k.name}")
+    cg = ca.CodeGenerator(f"{generator}_{k.name}.c", {"with_header": False, "casadi_int": "long long int"})
     cg.add(f)
     text = cg.dump()
     seconds = time.perf_counter() - t0
     sizes = {"arg": f.sz_arg(), "res": f.sz_res(), "iw": f.sz_iw(), "w": f.sz_w()}
-    return Rival("casadi", k.name, text, seconds), sizes
+    return Rival(generator, k.name, text, seconds), sizes
 
 
 # --- SymPy's plain route -----------------------------------------------------------------
@@ -85,19 +85,14 @@ def sympy_rival(k: Kernel) -> Rival:
     used = set().union(*(e.free_symbols for _, e in reps), *(e.free_symbols for e in reduced))
     lines = [f"int sympy_{k.name}({', '.join(params)})", "{"]
     for a in k.inputs:
-        if not a.shape:
-            continue
-        for j, s in enumerate(a.symbols):
-            lines.append(f"    const double {s.name} = {a.name}[{j}];" if s in used else f"    (void){a.name};")
-    for sym, e in reps:
-        lines.append(f"    const double {sym} = {pr.doprint(e)};")
-    i = 0
-    for a in k.outputs:
-        for j in range(a.size):
-            lines.append(f"    {a.name}[{j}] = {pr.doprint(reduced[i])};")
-            i += 1
+        if a.shape:
+            loads = [f"    const double {s.name} = {a.name}[{j}];" for j, s in enumerate(a.symbols) if s in used]
+            lines += loads or [f"    (void){a.name};"]
+    lines += [f"    const double {sym} = {pr.doprint(e)};" for sym, e in reps]
+    flat_outputs = [(a.name, j) for a in k.outputs for j in range(a.size)]
+    lines += [f"    {name}[{j}] = {pr.doprint(e)};" for (name, j), e in zip(flat_outputs, reduced)]
     lines += ["    return 0;", "}", ""]
-    body = "\n".join(dict.fromkeys(lines))    # one (void) per unused array
+    body = "\n".join(lines)
     return Rival("sympy", k.name, body, time.perf_counter() - t0)
 
 

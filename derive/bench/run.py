@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -24,7 +25,7 @@ from . import harness, objcount, python_side, rivals
 
 DEFAULT_FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose")
 BATCH_FUNCTIONS = ("jinv", "ik_p")
-GENERATORS = ("ours", "casadi", "sympy")
+GENERATORS = ("ours", "casadi", "casadi_ir", "sympy")
 # Ratio to CasADi at -O2 (upper bounds), from the issue.
 TARGETS = {"cldk_step_inverse": 0.7, "cldk_step_transpose": 0.75, "jinv": 0.8, "ik_p": 1.0}
 REGENERATE_LIMIT_S, CASE_STUDY_LIMIT_MS = 10.0, 20.0
@@ -96,7 +97,11 @@ def run(args) -> dict:
     py_module = verify.import_python(args.generated / "python" / f"{prefix}.py")
 
     log("generating the rivals")
-    gen_time, ir_ops, rival_src, casadi_sizes = {}, {}, {"casadi": {}, "sympy": {}}, {}
+    # CasADi and SymPy get the model's formulation (J^-1 = J_A^-1 T_A entry by entry, trig-free);
+    # casadi_ir gets exactly our kernels' expressions, to separate formulation from code generation
+    reference = {k.name: k for k in kernels.build(deriv, structured=False)}
+    gen_time, ir_ops, casadi_sizes = {}, {}, {}
+    rival_src = {"casadi": {}, "casadi_ir": {}, "sympy": {}}
     printer = CPrinter(prefix)
     for k in ks:
         t0 = time.perf_counter()
@@ -104,10 +109,12 @@ def run(args) -> dict:
         emit._view(low, printer, "isfinite", " && ", False)
         gen_time[("ours", k.name)] = time.perf_counter() - t0
         ir_ops[k.name] = dict(low.ops)
-        cas, casadi_sizes[k.name] = rivals.casadi_rival(k)
-        sym = rivals.sympy_rival(k)
-        rival_src["casadi"][k.name], rival_src["sympy"][k.name] = cas, sym
-        gen_time[("casadi", k.name)], gen_time[("sympy", k.name)] = cas.seconds, sym.seconds
+        made = {"sympy": rivals.sympy_rival(reference[k.name])}
+        made["casadi"], casadi_sizes[("casadi", k.name)] = rivals.casadi_rival(reference[k.name])
+        made["casadi_ir"], casadi_sizes[("casadi_ir", k.name)] = rivals.casadi_rival(k, "casadi_ir")
+        for gen, rv in made.items():
+            rival_src[gen][k.name] = rv
+            gen_time[(gen, k.name)] = rv.seconds
 
     inputs = make_inputs(geo, py_module, args.points, args.seed)
     src = harness.write_sources(args.out / "src", prefix, args.generated / "c", ks, rival_src, casadi_sizes, inputs)
@@ -123,9 +130,9 @@ def run(args) -> dict:
     log("op counts from the -O2 objects; agreement between generators")
     obj_ops = {}
     for k in ks:
-        for gen, symbol in (("ours", f"{prefix}_{k.name}"), ("casadi", f"casadi_{k.name}"),
-                            ("sympy", f"sympy_{k.name}")):
-            obj = next(o for o in builds["-O2"].objects[gen] if gen != "casadi" or o.stem == f"casadi_{k.name}")
+        for gen in GENERATORS:
+            symbol = f"{prefix}_{k.name}" if gen == "ours" else f"{gen}_{k.name}"
+            obj = next(o for o in builds["-O2"].objects[gen] if len(builds["-O2"].objects[gen]) == 1 or o.stem == symbol)
             obj_ops[(gen, k.name)] = dict(objcount.count(obj, symbol))
     lib = harness.BatchLibrary(shared.executable, ks)
     agreement = {}
@@ -133,12 +140,12 @@ def run(args) -> dict:
         args_k = {a.name: inputs[a.name].reshape(args.points, -1) for a in k.inputs}
         ref, status = lib("ours", k.name, args_k)
         assert np.all(status <= 1), f"{k.name}: our kernel refused a workspace input"
-        for gen in ("casadi", "sympy"):
+        for gen in GENERATORS[1:]:
             agreement[(gen, k.name)] = max_difference(ref, lib(gen, k.name, args_k)[0])
 
-    batches, case, regen = {}, {}, [float("nan")]
+    batches, case, regen = {}, {}, [(float("nan"), float("nan"))]
     if not args.c_only:
-        batches, case, regen = python_runs(args, geo, prefix, all_kernels, ks, py_module, lib, src)
+        batches, case, regen = python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, src)
     return {
         "machine": machine(), "geometry": str(args.geometry), "points": args.points, "passes": args.passes,
         "batch": args.batch, "batch_passes": args.batch_passes, "functions": [k.name for k in ks],
@@ -147,11 +154,12 @@ def run(args) -> dict:
         "generation_s": {f"{g}/{f}": v for (g, f), v in gen_time.items()},
         "agreement": {f"{g}/{f}": v for (g, f), v in agreement.items()},
         "batches": batches, "case_study": case,
-        "regenerate_s": {"median": statistics.median(regen), "all": regen},
+        "regenerate_s": {"cpu": statistics.median(r[0] for r in regen), "wall": statistics.median(r[1] for r in regen),
+                         "all": regen},
     }
 
 
-def python_runs(args, geo, prefix, all_kernels, ks, py_module, lib, src):
+def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, src):
     """Batches of poses from Python, the case study through C, and make regenerate."""
     batches = {}
     big = make_inputs(geo, py_module, args.batch, args.seed + 1) if args.batch else None
@@ -160,7 +168,8 @@ def python_runs(args, geo, prefix, all_kernels, ks, py_module, lib, src):
             continue
         k = all_kernels[fn]
         log(f"Python batches of {args.batch} {fn}: {args.batch_passes} interleaved passes")
-        methods = python_side.batch_methods(k, py_module, lib, python_side.batch_inputs(k, big, args.batch))
+        methods = python_side.batch_methods(k, reference[fn], py_module, lib,
+                                            python_side.batch_inputs(k, big, args.batch))
         med, all_times, outs = python_side.time_batches(methods, args.batch_passes)
         ref = outs["ours (C via ctypes)"]
         batches[fn] = {m: {"seconds": med[m], "all": all_times[m], "max_difference": max_difference(ref, outs[m])}
@@ -173,8 +182,9 @@ def python_runs(args, geo, prefix, all_kernels, ks, py_module, lib, src):
     for law in ("inverse", "transpose"):
         if f"cldk_step_{law}" in all_kernels:
             runs = [python_side.case_study(case_lib, prefix, law) for _ in range(5)]
-            case[law] = {"ms": statistics.median(r[0] for r in runs) * 1e3, "all_ms": [r[0] * 1e3 for r in runs],
-                         "final_error_mm": runs[0][1], "worst_status": runs[0][2]}
+            case[law] = {"ms": statistics.median(r[0] for r in runs) * 1e3,
+                         "wall_ms": statistics.median(r[1] for r in runs) * 1e3,
+                         "all_ms": [r[0] * 1e3 for r in runs], "final_error_mm": runs[0][2], "worst_status": runs[0][3]}
 
     log("make regenerate (python -m derive regenerate into the build folder), 3 runs")
     regen = [time_regenerate(args.geometry, args.out / "regenerated") for _ in range(3)]
@@ -207,11 +217,15 @@ def max_difference(ref: list, other: list) -> float:
     return worst
 
 
-def time_regenerate(geometry_file: Path, out: Path) -> float:
+def time_regenerate(geometry_file: Path, out: Path) -> tuple[float, float]:
+    """(CPU seconds, wall seconds) of `make regenerate GEOMETRY=... OUT=...`."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "derive", "regenerate", "--geometry", str(geometry_file), "--out", str(out)],
+    subprocess.run(["make", "-s", "regenerate", f"GEOMETRY={geometry_file}", f"OUT={out}"],
                    check=True, capture_output=True, cwd=emit.ROOT)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, wall
 
 
 def machine() -> dict:
@@ -238,36 +252,44 @@ def _fmt(x, digits=1):
     return f"{x:.{digits}f}"
 
 
+GENERATOR_TITLES = {"ours": "ours", "casadi": "CasADi", "casadi_ir": "CasADi on our IR", "sympy": "SymPy cse+ccode"}
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "MISSED"
+
+
 def table(res: dict) -> str:
     m = res["machine"]
     lines = [f"### Benchmark results ({m['date']})", "",
-             f"Machine: {m['cpu']}, {m['cores']} cores, load average at the start "
-             f"{', '.join(f'{x:.2f}' for x in m['load_average'])}; {m['gcc']}; Python {m['python']}, numpy "
-             f"{m['numpy']}, CasADi {m['casadi']}, SymPy {m['sympy']}.",
-             f"C: {res['points']} random workspace poses, {res['passes']} interleaved passes, median; the ratio is "
-             "the median of the per-pass ratios to CasADi. `floor` is an empty kernel with the same signature "
-             "(ours / CasADi's calling convention).", ""]
+             f"Machine: {m['cpu']}, {m['cores']} cores (KVM guest, shared: load average at the start "
+             f"{', '.join(f'{x:.2f}' for x in m['load_average'])}); {m['gcc']}; Python {m['python']}, numpy "
+             f"{m['numpy']}, CasADi {m['casadi']}, SymPy {m['sympy']}.", "",
+             f"C: {res['points']} random workspace poses, {res['passes']} interleaved passes, median of the thread's "
+             "CPU time per call; a ratio is the median of the per-pass ratios to CasADi. CasADi and SymPy are given "
+             "the model's J^-1 = J_A^-1 T_A rewritten trig-free (what a user would write); *CasADi on our IR* is "
+             "given exactly our kernels' expressions. `floor`: an empty kernel with the same signature (ours / "
+             "CasADi's calling convention).", ""]
     for flags, t in res["timing"].items():
-        lines += [f"#### C at `{flags}` (ns per call; ratio to CasADi)", "",
-                  "| function | ours | CasADi | SymPy cse+ccode | floor (ours / CasADi conv.) | target |",
-                  "| --- | ---: | ---: | ---: | ---: | --- |"]
+        lines += [f"#### C at `{flags}`: ns per call (ratio to CasADi)", "",
+                  "| function | ours | CasADi | CasADi on our IR | SymPy cse+ccode | floor | target |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
         for fn, v in t.items():
             ns, ra = v["ns"], v["ratio"]
             target = ""
             if flags == "-O2" and fn in TARGETS:
-                target = f"<= {TARGETS[fn]}: {'met' if ra['ours'] <= TARGETS[fn] else 'MISSED'}"
-            lines.append(f"| `{fn}` | {_fmt(ns['ours'])} ({ra['ours']:.2f}) | {_fmt(ns['casadi'])} (1.00) | "
-                         f"{_fmt(ns['sympy'])} ({ra['sympy']:.2f}) | {_fmt(ns['empty'])} / {_fmt(ns['empty_casadi'])} "
-                         f"| {target} |")
+                target = f"<= {TARGETS[fn]}: {_met(ra['ours'] <= TARGETS[fn])}"
+            cells = " | ".join(f"{ns[g]:.1f} ({ra[g]:.2f})" for g in GENERATORS)
+            lines.append(f"| `{fn}` | {cells} | {ns['empty']:.1f} / {ns['empty_casadi']:.1f} | {target} |")
         lines.append("")
     lines += ["#### Operations, generation time, agreement", "",
-              "Object-file counts are instructions in the `-O2` object (add = add/sub, fma counts as both; "
-              "`libm` = calls left, e.g. sqrt's errno fallback, pow). IR counts are ours before the compiler "
-              "(manifest.json). Max difference: largest |ours - other| over the outputs, relative to the output's "
-              "max-norm, on the C harness inputs.", "",
+              "Object-file counts are instructions in the `-O2` object (add = add/sub, an fma counts as both; "
+              "`libm` = calls left, e.g. sqrt's errno fallback, pow). Ours include the status checks, which the "
+              "rivals do not have. IR: our counts before the compiler (manifest.json). Max difference: largest "
+              "|ours - other| over the outputs, relative to the output's max-norm, on the C harness inputs.", "",
               "| function | generator | add | mul | div | sqrt | libm calls | IR add/mul/div/sqrt | generation (ms) "
               "| max difference to ours |",
-              "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |"]
+              "| --- | --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: |"]
     for fn in res["functions"]:
         for gen in GENERATORS:
             o = res["object_ops"][f"{gen}/{fn}"]
@@ -275,12 +297,13 @@ def table(res: dict) -> str:
             ir = res["ir_ops"][fn] if gen == "ours" else None
             irs = f"{ir.get('add', 0)}/{ir.get('mul', 0)}/{ir.get('div', 0)}/{ir.get('sqrt', 0)}" if ir else ""
             diff = "" if gen == "ours" else f"{res['agreement'][f'{gen}/{fn}']:.1e}"
-            lines.append(f"| `{fn}` | {gen} | {o.get('add', 0)} | {o.get('mul', 0)} | {o.get('div', 0)} | "
-                         f"{o.get('sqrt', 0)} | {o.get('libm', 0)}{' (' + calls + ')' if calls else ''} | {irs} | "
-                         f"{res['generation_s'][f'{gen}/{fn}'] * 1e3:.0f} | {diff} |")
+            lines.append(f"| `{fn}` | {GENERATOR_TITLES[gen]} | {o.get('add', 0)} | {o.get('mul', 0)} | "
+                         f"{o.get('div', 0)} | {o.get('sqrt', 0)} | {o.get('libm', 0)}{' (' + calls + ')' if calls else ''}"
+                         f" | {irs} | {res['generation_s'][f'{gen}/{fn}'] * 1e3:.0f} | {diff} |")
     lines.append("")
     if res["batches"]:
-        lines += [f"#### Python batches of {res['batch']} poses ({res['batch_passes']} interleaved passes, median)", "",
+        lines += [f"#### Python batches of {res['batch']} poses ({res['batch_passes']} interleaved passes, median CPU "
+                  "time)", "",
                   "| function | method | ms per batch | ns per pose | vs Function.map | max difference to ours (C) |",
                   "| --- | --- | ---: | ---: | ---: | ---: |"]
         for fn, methods in res["batches"].items():
@@ -293,22 +316,23 @@ def table(res: dict) -> str:
     t2 = res["timing"].get("-O2", {})
     for fn, lim in TARGETS.items():
         if fn in t2:
-            r = t2[fn]["ratio"]["ours"]
-            lines.append(f"| `{fn}` at -O2, ratio to CasADi | <= {lim} | {r:.2f} | {'met' if r <= lim else 'MISSED'} |")
+            r, r_ir = t2[fn]["ratio"]["ours"], t2[fn]["ratio"]["ours"] / t2[fn]["ratio"]["casadi_ir"]
+            lines.append(f"| `{fn}` at -O2, ratio to CasADi (to CasADi on our IR: {r_ir:.2f}) | <= {lim} | {r:.2f} | "
+                         f"{_met(r <= lim)} |")
     if "jinv" in res["batches"]:
         b = res["batches"]["jinv"]
-        best = min(("ours (numpy)", "ours (C via ctypes)"), key=lambda m: b[m]["seconds"])
-        r = b[best]["seconds"] / b["CasADi Function.map"]["seconds"]
-        lines.append(f"| Python batch of {res['batch']} `jinv`, {best} / Function.map | <= 1 | {r:.2f} | "
-                     f"{'met' if r <= 1 else 'MISSED'} |")
-        rn = b["ours (numpy)"]["seconds"] / b["CasADi Function.map"]["seconds"]
-        lines.append(f"| (the same with our numpy kernel) | <= 1 | {rn:.2f} | {'met' if rn <= 1 else 'MISSED'} |")
-    rg = res["regenerate_s"]["median"]
-    if rg == rg:
-        lines.append(f"| `make regenerate` (default geometry, median of 3) | < {REGENERATE_LIMIT_S:.0f} s | {rg:.1f} s | "
-                     f"{'met' if rg < REGENERATE_LIMIT_S else 'MISSED'} |")
+        fastest_map = min(v["seconds"] for meth, v in b.items() if meth.startswith("CasADi"))
+        for meth in ("ours (C via ctypes)", "ours (numpy)"):
+            r = b[meth]["seconds"] / fastest_map
+            lines.append(f"| Python batch of {res['batch']} `jinv`, {meth} / the faster Function.map | <= 1 | {r:.2f} | "
+                         f"{_met(r <= 1)} |")
+    rg = res["regenerate_s"]
+    if rg["cpu"] == rg["cpu"]:
+        lines.append(f"| `make regenerate` (default geometry; median of 3, CPU time; wall {rg['wall']:.1f} s) | "
+                     f"< {REGENERATE_LIMIT_S:.0f} s | {rg['cpu']:.1f} s | {_met(rg['cpu'] < REGENERATE_LIMIT_S)} |")
     for law, c in res["case_study"].items():
-        lines.append(f"| 4001-step case study, `cldk_step_{law}` from Python via ctypes (median of 5) | "
-                     f"< {CASE_STUDY_LIMIT_MS:.0f} ms | {c['ms']:.1f} ms | {'met' if c['ms'] < CASE_STUDY_LIMIT_MS else 'MISSED'} |")
+        lines.append(f"| 4001-step case study, `cldk_step_{law}` from Python, one ctypes call per step (median of 5, "
+                     f"CPU time; wall {c['wall_ms']:.1f} ms) | < {CASE_STUDY_LIMIT_MS:.0f} ms | {c['ms']:.1f} ms | "
+                     f"{_met(c['ms'] < CASE_STUDY_LIMIT_MS)} |")
     lines.append("")
     return "\n".join(lines)
