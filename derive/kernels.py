@@ -9,6 +9,8 @@ computing:
 * functions of p are trig-free: with rho = sqrt(p_x^2 + p_z^2) and r = |p|,
   sin(alpha) = p_x/rho, cos(alpha) = p_z/rho, sin(beta) = p_y/r, cos(beta) = rho/r;
 * each leg length is one square root and its reciprocal one division, shared by all entries;
+* J^-1 = diag(1/q) M with M = (1/2) dQ/dp, by the chain rule through rho, r, 1/rho, 1/r, so
+  J = M^-1 diag(q) needs no reciprocal of a leg length and M is ready before the q_i are;
 * the 3x3 inverse is the adjugate times one reciprocal of the determinant.
 """
 from __future__ import annotations
