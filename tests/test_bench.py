@@ -4,6 +4,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from derive import kernels
 from derive.bench import objcount, rivals
 from derive.bench.run import make_inputs, max_difference
 
@@ -15,9 +16,16 @@ def inputs(hp1, py_kernels):
     return make_inputs(hp1, py_kernels, 20, seed=7)
 
 
+@pytest.fixture(scope="module")
+def reference_kernels(hp1_generated):
+    """The model's formulation, which the benchmark gives to CasADi and SymPy."""
+    return kernels.build(hp1_generated.derivation, structured=False)
+
+
+@pytest.mark.parametrize("structured", (True, False), ids=("our-ir", "model"))
 @pytest.mark.parametrize("fn", FUNCTIONS)
-def test_rivals_agree_with_our_kernel(fn, hp1_generated, py_kernels, inputs):
-    k = next(k for k in hp1_generated.kernels if k.name == fn)
+def test_rivals_agree_with_our_kernel(fn, structured, hp1_generated, reference_kernels, py_kernels, inputs):
+    k = next(k for k in (hp1_generated.kernels if structured else reference_kernels) if k.name == fn)
     n = 20
     ours = getattr(py_kernels, fn)(*[inputs[a.name] for a in k.inputs])
     ours = [np.reshape(o, (n, -1)) for o in (ours if isinstance(ours, tuple) else (ours,))]
