@@ -1,4 +1,5 @@
 """The benchmark's rivals compute what our kernels compute, and its op counter reads objects right."""
+import platform
 import subprocess
 
 import numpy as np
@@ -48,6 +49,7 @@ def test_rivals_agree_with_our_kernel(fn, structured, hp1_generated, reference_k
     assert max_difference(ours, out) < 1e-11
 
 
+@pytest.mark.skipif(platform.machine() != "x86_64", reason="the counter reads x86-64 SSE/AVX mnemonics")
 def test_object_counter(tmp_path):
     c = tmp_path / "t.c"
     c.write_text("#include <math.h>\ndouble f(double x, double y) { return sqrt(x) / y + x * y - 1.0; }\n")

@@ -23,6 +23,8 @@ from ..kernels import Kernel
 BENCH_TEMPLATES = ROOT / "tests" / "bench"
 FLAG_SETS = {"-O2": ["-O2"], "-O3 -march=native": ["-O3", "-march=native"]}
 COMMON_FLAGS = ["-std=c99", "-fno-lto"]
+# what the harness times for each function, in this order within a pass (rotated pass by pass)
+VARIANTS = ("ours", "casadi", "casadi_ir", "sympy", "empty", "empty_casadi")
 
 
 @dataclass
@@ -85,7 +87,7 @@ def write_sources(folder: Path, prefix: str, generated_c: Path, kernels: list[Ke
                 names.append(a.name)
     arrays = [{"name": n, "size": int(np.prod(inputs[n].shape[1:], dtype=int))} for n in names]
     env = _env()
-    ctx = {"prefix": prefix, "PREFIX": prefix.upper(), "functions": views, "arrays": arrays}
+    ctx = {"prefix": prefix, "PREFIX": prefix.upper(), "functions": views, "arrays": arrays, "variants": VARIANTS}
     harness = folder / "harness.c"
     harness.write_text(env.get_template("harness.c.j2").render(**ctx))
     support = folder / "support.c"

@@ -4,7 +4,7 @@ Counts are of instructions in the disassembly (objdump), so every generator is m
 same way, after the compiler: scalar and packed forms count once each, a fused multiply-add
 counts as one multiply and one add.  A function's count includes the local functions it calls
 (CasADi's static helpers); calls to anything outside the object (sqrt's errno fallback, pow,
-sin, ...) are the libm calls left in it.
+sin, ...) are the libm calls left in it.  x86-64 only (SSE/AVX mnemonics, ELF relocations).
 """
 from __future__ import annotations
 

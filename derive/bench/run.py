@@ -124,7 +124,7 @@ def run(args) -> dict:
 
     timing = {}
     for flags, b in builds.items():
-        log(f"timing C at {flags}: {args.passes} interleaved passes of {len(ks) * 5} timings")
+        log(f"timing C at {flags}: {args.passes} interleaved passes of {len(ks) * len(harness.VARIANTS)} timings")
         timing[flags] = summarise(harness.run_timing(b, src.inputs, args.passes, args.target_ms))
 
     log("op counts from the -O2 objects; agreement between generators")
