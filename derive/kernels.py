@@ -23,6 +23,7 @@ import sympy as sp
 from . import model as M
 from .algebra import name_radicals
 from .geometry import Geometry
+from .printers import count_ops
 
 # --- the intermediate representation ---------------------------------------------------
 
@@ -203,19 +204,22 @@ class Builder:
         return qs, rewrite
 
     def half_dq_dp(self, k: Kernel, sph: Spherical, ps, prefix="M"):
-        """Lets of M = diag(q) J^-1 = (1/2) dQ/dp, by the chain rule through the kernel's own
-        assignments (Q_i in p, and rho, r, 1/rho, 1/r in p).  J^-1 = diag(1/q) M, and
-        J = M^-1 diag(q): the leg lengths' reciprocals enter only as one factor per row, or not
-        at all, and M is ready as soon as the prelude is, while the square roots of Q_i run."""
+        """Lets of M = diag(q) J^-1 = (1/2) dQ/dp.  J^-1 = diag(1/q) M and J = M^-1 diag(q): the leg
+        lengths' reciprocals enter only as one factor per row, or not at all, and M is ready as
+        soon as the prelude is, while the square roots of Q_i run.
+
+        Two derivations of M, whichever is cheaper after CSE for this geometry: the chain rule
+        on Q_i(p) through the kernel's own assignments (rho, r, 1/rho, 1/r; compact when the
+        attachment points are planar and p . R b_i = 0 leaves few terms), or the model's
+        (1/2) dQ/dx T_A rewritten in p (compact for general points)."""
         lets = {st.sym: st.expr for st in k.body if isinstance(st, Let)}
         radicals = [(_sym(k, "rho"), _sym(k, "rho2")), (_sym(k, "r"), _sym(k, "r2"))]
-        Qs = [_sym(k, f"Q{i}") for i in range(3)]
-        rows = []
-        for i, Q in enumerate(Qs):
-            rows.append([k.let(f"{prefix}{3 * i + j}",
-                               sph(name_radicals(sp.expand(total_derivative(lets[Q], p, lets) / 2), radicals)))
-                         for j, p in enumerate(ps)])
-        return rows
+        Qs = [lets[_sym(k, f"Q{i}")] for i in range(3)]
+        chain = [[sph(name_radicals(sp.expand(total_derivative(Q, p, lets) / 2), radicals)) for p in ps] for Q in Qs]
+        half_dq_dx_ta = self.model.Q.jacobian(M.X) * self.model.ta / 2
+        direct = [[sph(half_dq_dx_ta[i, j]) for j in range(3)] for i in range(3)]
+        best = min((chain, direct), key=_cse_cost)
+        return [[k.let(f"{prefix}{3 * i + j}", best[i][j]) for j in range(3)] for i in range(3)]
 
     def jinv_factors(self, k: Kernel, sph: Spherical, ps, rewrite):
         """J^-1 = diag(d) m and J = m^-1 diag(1/d), after ``legs`` (which gave ``rewrite``):
@@ -382,6 +386,12 @@ def _f(value: float):
 
 def _sym(k: Kernel, name: str) -> sp.Symbol:
     return next(s.sym for s in k.body if isinstance(s, Let) and s.sym.name == name)
+
+
+def _cse_cost(rows) -> int:
+    """Operations left in a matrix of expressions after CSE (to choose between derivations)."""
+    reps, reduced = sp.cse([e for row in rows for e in row], order="canonical")
+    return sum(sum(count_ops(e).values()) for e in [e for _, e in reps] + list(reduced))
 
 
 def _legs_reciprocals(k: Kernel) -> list:
