@@ -6,7 +6,7 @@ GEOMETRY ?= derive/geometries/tricept_hp1.toml
 OUT      ?= generated
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check test clean venv
+.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv
 
 help: ## list the targets
 	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels (default OUT=generated)"
@@ -14,6 +14,7 @@ help: ## list the targets
 	@echo "make table1 / make workspace                   Table I recomputed; the whole-workspace sweep"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
 	@echo "make test                                      the check, then the test suite"
+	@echo "make bench                                     time our kernels against CasADi, SymPy (build/bench/results.md)"
 	@echo "make venv                                      create .venv from the pinned requirements"
 	@echo "make simulate                                  the CLDK case study (python -m derive simulate --help)"
 	@echo "make clean                                     remove .venv, build/ and caches"
@@ -47,6 +48,9 @@ test: $(VENV)/.installed check
 simulate: $(VENV)/.installed
 	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law inverse
 	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law transpose
+
+bench: $(VENV)/.installed
+	$(PY) -m derive.bench --geometry $(GEOMETRY) --generated $(OUT)
 
 clean:
 	rm -rf $(VENV) build .pytest_cache *.egg-info

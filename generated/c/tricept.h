@@ -10,15 +10,15 @@
  *   rotation                0    4    0    0    2    2    0
  *   ik_x                   13   15    0    3    2    2    0
  *   ik_p                   15   20    2    5    0    0    0
- *   jinv_analytic          26   44    3    3    2    2    0
+ *   jinv_analytic          26   42    3    3    2    2    0
  *   ta                      2   19    2    2    0    0    0
- *   jinv                   43   95    5    5    0    0    0
- *   jacobian               63  144    6    5    0    0    0
- *   statics                49  104    5    5    0    0    0
- *   cldk_step_inverse      84  159    6    5    0    0    0
- *   cldk_step_transpose    61  116    5    5    0    0    0
- *   ratios                 81  165    8    8    0    0    0
- *   manipulability        139  251   30   29    0    0    0
+ *   jinv                   47   74    5    5    0    0    0
+ *   jacobian               64  111    3    5    0    0    0
+ *   statics                53   77    5    5    0    0    0
+ *   cldk_step_inverse      85  126    3    5    0    0    0
+ *   cldk_step_transpose    65   89    5    5    0    0    0
+ *   ratios                 78  153    8    8    0    0    0
+ *   manipulability        133  236   30   29    0    0    0
  */
 #ifndef TRICEPT_H
 #define TRICEPT_H
@@ -169,9 +169,9 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
  *   out p          the pose {x, y, z} (mm); written only on OK and OUTSIDE_WORKSPACE
  *   out iterations Newton steps taken (may be NULL); written on every return
  * Returns OK; OUTSIDE_WORKSPACE when converged to a pose outside the workspace box;
- * NOT_CONVERGED when tol is not met within max_iter steps, or a step cannot decrease the
- * residual (q unreachable, or tol below what rounding allows); SINGULAR when J^-1 is singular
- * at an iterate; INVALID_INPUT for NaN/inf, q_i <= 0, tol <= 0, max_iter < 1, NULL q or p, or
+ * NOT_CONVERGED when tol is not met within max_iter steps, a step cannot decrease the
+ * residual, or an iterate reaches a singular pose (q unreachable, or tol below what rounding
+ * allows); SINGULAR when J^-1 is singular at the seed; INVALID_INPUT for NaN/inf, q_i <= 0, tol <= 0, max_iter < 1, NULL q or p, or
  * a seed where q(p) is undefined.  Never a pose that does not meet tol.
  */
 #define TRICEPT_DK_MAX_ITER 50
