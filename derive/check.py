@@ -239,12 +239,12 @@ def casadi_identities(model: M.Model, geo, n: int = 200, seed: int = 11) -> list
     ]
 
 
-def freshness(files: dict[str, str], out) -> list[str]:
+def freshness(files: dict[str, str | bytes], out) -> list[str]:
     """Paths where ``out`` differs from a fresh regeneration (missing, extra or changed)."""
-    from .emit import read_tree
+    from .emit import as_bytes, read_tree
 
     on_disk = read_tree(out)
-    fresh = {p: t.encode() for p, t in files.items()}
+    fresh = {p: as_bytes(t) for p, t in files.items()}
     return sorted(p for p in set(on_disk) | set(fresh) if on_disk.get(p) != fresh.get(p))
 
 

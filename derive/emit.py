@@ -182,8 +182,8 @@ def ops_table(lowered: list[Lowered]) -> list[dict]:
     return [{"name": lw.kernel.name, "ops": {op: lw.ops.get(op, 0) for op in C_OPS}} for lw in lowered]
 
 
-def render(geo, lowered: list[Lowered], report_md: str) -> dict[str, str]:
-    """All generated files as {relative path: text}."""
+def render(geo, lowered: list[Lowered], report_md: str, binary: dict[str, bytes] | None = None) -> dict[str, str | bytes]:
+    """All generated files as {relative path: text}, plus the ``binary`` ones as bytes."""
     env = environment()
     name = geo.name
     cpr = CPrinter(name)
@@ -195,18 +195,24 @@ def render(geo, lowered: list[Lowered], report_md: str) -> dict[str, str]:
         f"c/{name}.c": env.get_template("c/source.c.j2").render(kernels=c_views, **common),
         f"python/{name}.py": env.get_template("python/module.py.j2").render(kernels=py_views, **common),
         "REPORT.md": report_md,
+        **(binary or {}),
     }
     manifest = {
         "generator": f"derive {__version__}",
         "geometry": {"name": name, "sha256": geo.sha256, "file": common["geometry_file"]},
         "functions": {v["name"]: v["ops"] for v in c_views},
-        "files": {p: hashlib.sha256(t.encode()).hexdigest() for p, t in sorted(files.items())},
+        "files": {p: hashlib.sha256(as_bytes(t)).hexdigest() for p, t in sorted(files.items())},
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     return files
 
 
-def write_tree(files: dict[str, str], out: Path) -> None:
+def as_bytes(content: str | bytes) -> bytes:
+    """A generated file's bytes on disk (text is UTF-8 with LF line ends)."""
+    return content if isinstance(content, bytes) else content.encode("utf-8")
+
+
+def write_tree(files: dict[str, str | bytes], out: Path) -> None:
     """Write ``files`` to a fresh folder beside ``out`` and swap it in; on failure, leave ``out``."""
     out = Path(out).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -216,7 +222,10 @@ def write_tree(files: dict[str, str], out: Path) -> None:
         for rel, text in files.items():
             path = tmp / rel
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(text, encoding="utf-8", newline="\n")
+            if isinstance(text, bytes):
+                path.write_bytes(text)
+            else:
+                path.write_text(text, encoding="utf-8", newline="\n")
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
             os.rmdir(old)

@@ -4,7 +4,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 
-from . import check, emit, kernels, model, paper
+from . import casadi_export, check, emit, kernels, model, paper
 from .geometry import Geometry
 
 
@@ -24,7 +24,8 @@ def generate(geo: Geometry) -> Generated:
     identities = check.symbolic_identities(deriv.numeric)
     lowered = [emit.lower(k) for k in ks]
     report = render_report(geo, lowered, findings, identities)
-    return Generated(deriv, ks, findings, identities, emit.render(geo, lowered, report))
+    exported = casadi_export.files(deriv, {low.kernel.name: low for low in lowered})
+    return Generated(deriv, ks, findings, identities, emit.render(geo, lowered, report, exported))
 
 
 def render_report(geo, lowered, findings, identities) -> str:

@@ -4,12 +4,16 @@ import shutil
 
 import pytest
 
-from derive import check, emit
+from derive import casadi_export, check, emit
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
 
 
 def _tree(folder):
     return emit.read_tree(folder)
+
+
+def _casadi_files(name):
+    return [f"casadi/{name}_{fn}.casadi" for fn in casadi_export.EXPORTED]
 
 
 def test_committed_output_is_fresh(hp1_generated):
@@ -27,7 +31,8 @@ def test_regeneration_is_byte_identical_across_processes(tmp_path):
         outs.append(_tree(out))
     assert outs[0] == outs[1]
     assert outs[0] == _tree(GENERATED)
-    assert sorted(outs[0]) == ["REPORT.md", "c/tricept.c", "c/tricept.h", "manifest.json", "python/tricept.py"]
+    assert sorted(outs[0]) == sorted(["REPORT.md", "c/tricept.c", "c/tricept.h", "manifest.json", "python/tricept.py",
+                                      *_casadi_files("tricept")])
 
 
 def test_freshness_names_what_is_stale(hp1_generated, tmp_path):
@@ -75,7 +80,8 @@ def test_non_equilateral_geometry_regenerates_and_passes_the_check(tmp_path):
     out = tmp_path / "skewed"
     res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
     assert res.returncode == 0, res.stderr
-    assert sorted(_tree(out)) == ["REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py"]
+    assert sorted(_tree(out)) == sorted(["REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py",
+                                         *_casadi_files("skewed")])
     header = (out / "c" / "skewed.h").read_text()
     assert "skewed_status skewed_jinv(" in header and "SKEWED_USE_FLOAT" in header
     res = run_cli("check", "--geometry", SKEWED, "--out", out, "--json", tmp_path / "skewed.json")

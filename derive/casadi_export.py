@@ -1,0 +1,173 @@
+"""The generated kernels as differentiable CasADi functions, saved with ``Function.save``.
+
+Each function is the kernel's own lowered program (:func:`derive.emit.lower`: the ordered
+``Let`` statements, then the stores) translated node by node into CasADi SX with
+:func:`derive.casadi_model.to_sx`, so it computes what the C computes, in the same order;
+nothing is written a second time.  What differs from the C API:
+
+* no status: the checks (``Require``) and the workspace flag are dropped, so each function is a
+  smooth expression of its inputs.  Where the C returns OK or OUTSIDE_WORKSPACE the values agree;
+  where it returns INVALID_INPUT or SINGULAR the CasADi value is whatever the arithmetic gives
+  (NaN, inf or a huge number).  Test the status with the C or Python kernels when it matters.
+* 3x3 arguments are CasADi 3x3 matrices: entry (i, j) is element ``[3*i + j]`` of the C array
+  (K, J, J^-1, T_A).  Vectors are 3x1 columns, the scalar ``dt`` and the ratios are 1x1.
+* the names are the C names without prefix for inputs and outputs (``p``, ``q``, ``Jinv``...),
+  and ``<name>_<function>`` for the function, so ``f(p=...)["q"]`` works.
+
+Besides the C API's kernels there is ``ratios(p, u) -> (nu, phi)``, the transformation ratios
+of eqs. (16)-(17) along a direction u (any nonzero length): since (J J^T)^-1 = J^-T J^-1,
+
+    nu  = |u| / |J^-1 u|     (velocity),        phi = |u| / |J^T u|     (force).
+
+Geometry as an input (:func:`geometry_functions`): the same kernels built from a
+:class:`derive.model.Model` whose attachment points are symbols, either the two sides a, b of
+the equilateral layout (inputs ``a``, ``b`` in mm) or all six points (inputs ``base`` and
+``platform``, 3x3 matrices whose row i is the point a_i or b_i in mm, 18 numbers).  The
+workspace limits enter none of these functions (they only set the C API's OUTSIDE_WORKSPACE
+flag); they matter for the design problem of :mod:`derive.design`, which takes them as its own
+variables.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import sympy as sp
+
+from . import emit
+from . import model as M
+from .casadi_model import to_sx
+from .kernels import INVALID, P_DOC, Arg, Builder, Cond, Kernel, Let, _vec, finite
+
+# The exported functions, in the order of the C API (ratios last: it is not in the C API here).
+EXPORTED = ("ik_x", "ik_p", "ta", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose", "ratios")
+GEOMETRY_KINDS = ("sides", "points")
+
+
+def ratios_kernel(b: Builder) -> Kernel:
+    """nu = |u| / |J^-1 u| and phi = |u| / |J^T u| at p, built from the API kernels' preludes."""
+    ps, us = _vec("p"), _vec("u")
+    k = Kernel("ratios", "Transformation ratios nu = |u|/|J^-1 u| (velocity), phi = |u|/|J^T u| (force)",
+               "16, 17", [Arg("p", ps, P_DOC), Arg("u", us, "direction (any nonzero length)")])
+    k.require(finite(*us), INVALID, "u must be finite")
+    u2 = k.let("u2", sum(c**2 for c in us), nonnegative=True)
+    k.require([Cond(u2, ">")], INVALID, "u must be nonzero")
+    _, rw = b.legs(k, b.from_p(k, ps))
+    m = b.jinv_lets(k, rw)
+    jac = b.inverse(k, m)
+    w = [k.let(f"w{i}", sum(m[i][j] * us[j] for j in range(3))) for i in range(3)]      # J^-1 u
+    z = [k.let(f"z{j}", sum(jac[i][j] * us[i] for i in range(3))) for j in range(3)]    # J^T u
+    un = k.let("un", sp.sqrt(u2), nonnegative=True)
+    k.output("nu", [un / sp.sqrt(sum(c**2 for c in w))], "velocity transformation ratio (mm/s per mm/s)", ())
+    k.output("phi", [un / sp.sqrt(sum(c**2 for c in z))], "force transformation ratio (N per N)", ())
+    return k
+
+
+def build_kernel(builder: Builder, name: str) -> Kernel:
+    """One exported function's kernel IR, by its C API name (or ``ratios``)."""
+    if name == "ratios":
+        return ratios_kernel(builder)
+    if name.startswith("cldk_step_"):
+        return builder.cldk_step(name.removeprefix("cldk_step_"))
+    return getattr(builder, name)()
+
+
+def _symbolic_input(arg: Arg):
+    """An SX input of the argument's shape, and its entries in the kernel's (row-major) order."""
+    if arg.shape == (3, 3):
+        mat = ca.SX.sym(arg.name, 3, 3)
+        return mat, [mat[i, j] for i in range(3) for j in range(3)]
+    sym = ca.SX.sym(arg.name, arg.size)
+    return sym, [sym[i] for i in range(arg.size)]
+
+
+def _shaped(entries, shape):
+    if shape == (3, 3):
+        return ca.vertcat(*[ca.horzcat(*entries[3 * i:3 * i + 3]) for i in range(3)])
+    return ca.vertcat(*entries)
+
+
+def to_function(low: emit.Lowered, name: str, params: list[tuple[str, ca.SX, dict]] = ()) -> ca.Function:
+    """The lowered kernel as an SX function; ``params`` adds (input name, SX, {sympy symbol: SX
+    entry}) inputs after the kernel's own, for the geometry symbols the expressions contain."""
+    env, inputs, names = {}, [], []
+    for arg in low.kernel.inputs:
+        sx, entries = _symbolic_input(arg)
+        env.update(zip(arg.symbols, entries))
+        inputs.append(sx)
+        names.append(arg.name)
+    for pname, sx, mapping in params:
+        env.update(mapping)
+        inputs.append(sx)
+        names.append(pname)
+    for st in low.statements:
+        if isinstance(st, Let):          # Require and Workspace: no status here (see the module doc)
+            env[st.sym] = to_sx(st.expr, env)
+    values = {}
+    for arg_name, _, expr in low.stores:
+        values.setdefault(arg_name, []).append(to_sx(expr, env))
+    outputs = [_shaped(values[arg.name], arg.shape) for arg in low.kernel.outputs]
+    return ca.Function(name, inputs, outputs, names, [arg.name for arg in low.kernel.outputs])
+
+
+def functions(deriv: M.Derivation, lowered: dict[str, emit.Lowered] | None = None) -> dict[str, ca.Function]:
+    """The exported functions of one geometry.  ``lowered`` may hold the pipeline's already
+    lowered API kernels by name (they are lowered here otherwise)."""
+    lowered = dict(lowered or {})
+    builder = Builder(deriv)
+    out = {}
+    for name in EXPORTED:
+        low = lowered.get(name) or emit.lower(build_kernel(builder, name))
+        out[name] = to_function(low, f"{deriv.geometry.name}_{name}")
+    return out
+
+
+def saved(fn: ca.Function) -> bytes:
+    """``Function.save`` output as bytes (CasADi writes only to a file)."""
+    with tempfile.TemporaryDirectory(prefix="derive-casadi-") as tmp:
+        path = os.path.join(tmp, "f.casadi")
+        fn.save(path)
+        return Path(path).read_bytes()
+
+
+def files(deriv: M.Derivation, lowered: dict[str, emit.Lowered] | None = None) -> dict[str, bytes]:
+    """{``casadi/<name>_<function>.casadi``: serialised function} for the output folder."""
+    return {f"casadi/{fn.name()}.casadi": saved(fn) for fn in functions(deriv, lowered).values()}
+
+
+# --- the geometry as an input ---------------------------------------------------------------
+
+def symbolic_points():
+    """Six symbolic attachment points: a_i = (a{i}x, a{i}y, a{i}z), b_i likewise (mm)."""
+    def three(c):
+        return tuple(sp.Matrix(sp.symbols(f"{c}{i}x {c}{i}y {c}{i}z", real=True)) for i in range(1, 4))
+    return three("a"), three("b")
+
+
+def geometry_model(kind: str) -> tuple[M.Model, list]:
+    """The model with symbolic geometry, and the parameter inputs: (name, SX, {symbol: entry})."""
+    if kind == "sides":
+        a, b = ca.SX.sym("a"), ca.SX.sym("b")
+        return M.symbolic_equilateral(), [("a", a, {M.a: a}), ("b", b, {M.b: b})]
+    if kind == "points":
+        base, platform = symbolic_points()
+        params = []
+        for pname, pts in (("base", base), ("platform", platform)):
+            sx = ca.SX.sym(pname, 3, 3)
+            params.append((pname, sx, {pts[i][j]: sx[i, j] for i in range(3) for j in range(3)}))
+        return M.Model(base, platform), params
+    raise ValueError(f"geometry kind must be one of {GEOMETRY_KINDS}, got {kind!r}")
+
+
+def geometry_functions(geo, kind: str = "sides", names=EXPORTED) -> dict[str, ca.Function]:
+    """The exported functions with the geometry as extra inputs after the kernel's own:
+    ``(…, a, b)`` for ``kind="sides"``, ``(…, base, platform)`` for ``kind="points"``.
+    ``geo`` supplies only the name (and the workspace, which these functions do not use)."""
+    sym_model, params = geometry_model(kind)
+    builder = Builder(M.Derivation(geo, sym_model, None))
+    out = {}
+    for name in names:
+        out[name] = to_function(emit.lower(build_kernel(builder, name)), f"{geo.name}_{name}_{kind}", params)
+    return out
