@@ -1,4 +1,4 @@
-"""Command line: python -m derive {regenerate,check} [options]."""
+"""Command line: python -m derive {regenerate,check,optimize} [options]."""
 from __future__ import annotations
 
 import argparse
@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 
 from .geometry import DEFAULT_GEOMETRY, GeometryError, load
+
+OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")    # as derive.design.OBJECTIVES
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 DEFAULT_OUT = Path("generated")
@@ -27,7 +29,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                        help="output folder (default: generated)")
 
-    p = sub.add_parser("regenerate", help="derive and write OUT/{c,python}, REPORT.md and manifest.json",
+    p = sub.add_parser("regenerate", help="derive and write OUT/{c,python,casadi}, REPORT.md and manifest.json",
                        description="Derive the model from the geometry and replace the output folder whole "
                                    "(written elsewhere, then swapped in; a failed run leaves it untouched).")
     geometry_opts(p)
@@ -39,6 +41,31 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON to PATH")
     p.add_argument("--points", type=int, default=1000, metavar="N",
                    help="random workspace points for the kernel check (default: 1000, at least 1000)")
+
+    p = sub.add_parser("optimize", help="choose the sides a, b (and optionally the radial range) for isotropy",
+                       description="Maximise the inverse condition number of J over a grid of the workspace with "
+                                   "IPOPT, seeded from the geometry, within leg-stroke limits and a minimum force "
+                                   "ratio along the radial link; write the optimum as a geometry TOML (only when "
+                                   "the solver succeeded and the optimality checks passed).",
+                       epilog="Exit status: 0 solved and checked, 1 the solver or a check failed (no file written), "
+                              "2 bad input.")
+    p.add_argument("--geometry", type=Path, default=DEFAULT_GEOMETRY, metavar="FILE",
+                   help="the seed, an equilateral geometry TOML (default: the HP1)")
+    p.add_argument("--objective", choices=OBJECTIVES, default=OBJECTIVES[0],
+                   help="the worst (default) or the mean of 1/kappa over the grid")
+    p.add_argument("--stroke", metavar="QMIN,QMAX", help="leg length limits in mm "
+                   "(default: the seed's shortest and longest leg over the grid)")
+    p.add_argument("--min-radial-force-ratio", type=float, metavar="PHI",
+                   help="lower bound on phi along the radial link (default: the seed's minimum over the grid)")
+    p.add_argument("--free-radial-range", action="store_true",
+                   help="also choose r_min and r_max (keeping at least the seed's radial travel)")
+    p.add_argument("--side-bounds", metavar="LO,HI", default="0.25,4",
+                   help="each design variable within these multiples of the seed (default: 0.25,4)")
+    p.add_argument("--grid", metavar="NR,NA,NB", default="5,6,6",
+                   help="workspace grid: radii, alpha and beta values (default: 5,6,6; NA and NB even)")
+    p.add_argument("--name", help="name of the optimised geometry (default: the seed's name + '_opt')")
+    p.add_argument("--toml", type=Path, metavar="FILE", help="where to write it (default: build/NAME.toml)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON instead of the text report")
     return ap
 
 
@@ -51,6 +78,9 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     if args.command == "regenerate":
         return _regenerate(geo, args.out)
+    if args.command == "optimize":
+        from .design import run
+        return run(geo, args)
     return _check(geo, args)
 
 

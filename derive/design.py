@@ -1,0 +1,518 @@
+"""Geometry design by optimisation: the sides a, b (and optionally the radial range) that make the
+structure most isotropic over its workspace, within leg-stroke limits and a minimum force ratio
+along the radial link.
+
+Measures (the CasADi counterparts of issue 4's manipulability measures, from the same model):
+
+* the inverse condition number of the Jacobian, 1/kappa = sigma_min / sigma_max of J^-1 (equal
+  for J); 1 means isotropic, 0 singular.  J^-1 = dq/dp is dimensionless (mm/mm), so kappa is too;
+* the force transformation ratio along the radial link, phi(p, u = p/|p|) = 1/|J^T u| (eq. (17)):
+  the force along the link per unit joint force; the paper's design argument is that it is large;
+* the leg lengths q (for the stroke limits).
+
+All are taken on a grid of the workspace box: r at ``n_r`` equally spaced values over [r_min,
+r_max] (which move with the radial range when it is a variable) times ``n_alpha`` x ``n_beta``
+equally spaced angles over the alpha and beta ranges.  With even angle counts the grid avoids
+alpha = beta = 0, where for an equilateral design two singular values coincide (the rotational
+symmetry about z) and the eigenvalue bounds below would lose their constraint qualification.
+
+The smooth formulation.  With M = J^-T J^-1 (eigenvalues sigma^2), sigma_min^2 / sigma_max^2 >= t
+holds exactly when some s has  M - t s I >= 0 and s I - M >= 0  (positive semidefinite), and a
+3x3 symmetric matrix is positive semidefinite exactly when all seven of its principal minors are
+>= 0: smooth polynomial constraints, one auxiliary s_k per grid point.
+
+* worst-inverse-condition: maximise t subject to the minors at every point (an epigraph of the
+  min over the grid); the optimum's worst 1/kappa is sqrt(t);
+* mean-inverse-condition: one t_k per point, maximise mean_k sqrt(t_k) = mean 1/kappa.
+
+The decision variables are scaled by the seed (a/a0, b/b0, r/r_max0) and bounded to [1/4, 4]
+times the seed.  The leg-stroke limits q_min <= q_i <= q_max and phi >= phi_min hold at every
+grid point; the free radial range keeps at least the seed's length r_max - r_min.  Defaults:
+the stroke and phi_min are the seed's own extremes over the grid, so the seed is feasible and
+the optimum fits the seed's actuators and is no weaker along the radial link.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import casadi_export
+from .geometry import Geometry
+
+OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
+DEFAULT_GRID = (5, 6, 6)            # n_r, n_alpha, n_beta
+VALIDATION_GRID = (9, 14, 14)       # a finer grid for the report, also without alpha = beta = 0
+SCALE_BOUNDS = (0.25, 4.0)          # default: each design variable within these multiples of the seed
+FD_STEP = 1e-6                      # central differences in the scaled variables (O(1))
+
+
+# --- the workspace grid and the measures ----------------------------------------------------
+
+@dataclass(frozen=True)
+class Grid:
+    directions: np.ndarray          # (n_dir, 3) unit vectors R(alpha, beta) e_z
+    fractions: np.ndarray           # (n_r,) positions in [0, 1] along [r_min, r_max]
+    shape: tuple
+
+    @classmethod
+    def over(cls, geo: Geometry, shape=DEFAULT_GRID) -> "Grid":
+        n_r, n_a, n_b = shape
+        dirs = [(math.sin(al) * math.cos(be), math.sin(be), math.cos(al) * math.cos(be))
+                for al in np.linspace(*geo.alpha_range, n_a) for be in np.linspace(*geo.beta_range, n_b)]
+        return cls(np.array(dirs), np.linspace(0.0, 1.0, n_r), tuple(shape))
+
+    def points(self, r_range) -> np.ndarray:
+        """(n_r * n_dir, 3) positions p (mm)."""
+        radii = r_range[0] + self.fractions * (r_range[1] - r_range[0])
+        return np.concatenate([r * self.directions for r in radii])
+
+    @property
+    def size(self) -> int:
+        return len(self.fractions) * len(self.directions)
+
+
+@dataclass
+class Design:
+    a: float                        # base side (mm)
+    b: float                        # platform side (mm)
+    r_range: tuple                  # (r_min, r_max) (mm)
+
+
+@dataclass
+class Measures:
+    worst_inverse_condition: float
+    mean_inverse_condition: float
+    min_radial_force_ratio: float
+    q_min: float
+    q_max: float
+    grid: tuple
+    points: int
+
+
+def model_functions(geo: Geometry) -> dict[str, ca.Function]:
+    """q, J^-1 and the ratios with the sides a, b as inputs (see derive.casadi_export)."""
+    return casadi_export.geometry_functions(geo, "sides", ("ik_p", "jinv", "ratios"))
+
+
+def measures(fns, design: Design, grid: Grid) -> Measures:
+    """The design's measures on a grid, evaluated numerically (SVD for the condition number)."""
+    P = grid.points(design.r_range)
+    n = len(P)
+    qm = np.array(fns["ik_p"].map(n)(P.T, design.a, design.b))
+    ji = np.array(fns["jinv"].map(n)(P.T, design.a, design.b)).reshape(3, n, 3).transpose(1, 0, 2)
+    _, phi = fns["ratios"].map(n)(P.T, P.T, design.a, design.b)
+    sv = np.linalg.svd(ji, compute_uv=False)
+    ic = sv[:, -1] / sv[:, 0]
+    return Measures(float(ic.min()), float(ic.mean()), float(np.array(phi).min()), float(qm.min()), float(qm.max()),
+                    tuple(grid.shape), n)
+
+
+def psd_minors(A) -> list:
+    """The seven principal minors of a symmetric 3x3 matrix: all >= 0 iff it is PSD."""
+    m2 = lambda i, j: A[i, i] * A[j, j] - A[i, j] ** 2  # noqa: E731
+    return [A[0, 0], A[1, 1], A[2, 2], m2(0, 1), m2(0, 2), m2(1, 2), ca.det(A)]
+
+
+# --- the problem ----------------------------------------------------------------------------
+
+@dataclass
+class Settings:
+    objective: str = OBJECTIVES[0]
+    stroke: tuple | None = None             # (q_min, q_max) mm; None: the seed's extremes on the grid
+    min_radial_force_ratio: float | None = None   # None: the seed's minimum on the grid
+    free_radial_range: bool = False
+    grid: tuple = DEFAULT_GRID
+    side_bounds: tuple = SCALE_BOUNDS       # each design variable within these multiples of the seed
+
+
+@dataclass
+class Checks:
+    gradient_max_rel_error: float           # AD gradient of f and Jacobian of g against differences
+    stationarity: float                     # |grad f + J_g^T lam_g + lam_x|_inf, scaled by |grad f|_inf
+    primal_infeasibility: float             # largest bound violation of g and x
+    complementarity: float                  # largest |lam| * distance to its bound
+    epigraph_gap: float                     # objective from t against the measure computed by SVD
+
+    @property
+    def passed(self) -> bool:
+        return (self.gradient_max_rel_error <= 1e-5 and self.stationarity <= 1e-6
+                and self.primal_infeasibility <= 1e-6 and self.complementarity <= 1e-6 and self.epigraph_gap <= 1e-6)
+
+
+@dataclass
+class Result:
+    settings: dict
+    seed: Design
+    optimum: Design
+    seed_measures: Measures
+    optimum_measures: Measures
+    seed_validation: Measures
+    optimum_validation: Measures
+    solver_status: str
+    success: bool
+    iterations: int
+    seconds: float
+    objective_value: float
+    checks: Checks
+    constraints: dict = field(default_factory=dict)
+    active: list = field(default_factory=list)      # bounds and constraint families that hold with equality
+
+    def as_json(self) -> dict:
+        out = asdict(self)
+        out["checks"]["passed"] = self.checks.passed
+        out["passed"] = self.passed
+        return out
+
+    @property
+    def passed(self) -> bool:
+        return self.success and self.checks.passed
+
+
+class Problem:
+    """The NLP in scaled variables w = [a/a0, b/b0, (r_min, r_max)/r_max0, t or t_k, s_k]."""
+
+    def __init__(self, seed: Geometry, settings: Settings):
+        if not seed.equilateral:
+            raise ValueError("the seed geometry must be equilateral (base.side and platform.side)")
+        if settings.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}")
+        self.seed_geo, self.settings = seed, settings
+        self.fns = model_functions(seed)
+        self.grid = Grid.over(seed, settings.grid)
+        self.seed = Design(seed.base_side, seed.platform_side, tuple(seed.r_range))
+        self.seed_measures = measures(self.fns, self.seed, self.grid)
+        sm = self.seed_measures
+        self.stroke = tuple(settings.stroke) if settings.stroke else (sm.q_min, sm.q_max)
+        self.phi_min = settings.min_radial_force_ratio if settings.min_radial_force_ratio is not None \
+            else sm.min_radial_force_ratio
+        self.scale = np.array([seed.base_side, seed.platform_side] +
+                              ([seed.r_range[1]] * 2 if settings.free_radial_range else []))
+        self._build()
+
+    # the design variables, unscaled, from the scaled vector (numeric or symbolic)
+    def design_of(self, y):
+        a, b = y[0] * self.scale[0], y[1] * self.scale[1]
+        r = (y[2] * self.scale[2], y[3] * self.scale[3]) if self.settings.free_radial_range else self.seed.r_range
+        return a, b, r
+
+    def _build(self):
+        n_design = len(self.scale)
+        n = self.grid.size
+        worst = self.settings.objective == OBJECTIVES[0]
+        n_t = 1 if worst else n
+        w = ca.SX.sym("w", n_design + n_t + n)
+        y, t, s = w[:n_design], w[n_design:n_design + n_t], w[n_design + n_t:]
+        a, b, (r_lo, r_hi) = self.design_of(y)
+        # one grid point as a function, mapped over the grid
+        d, frac, tk, sk = ca.SX.sym("d", 3), ca.SX.sym("frac"), ca.SX.sym("t"), ca.SX.sym("s")
+        av, bv, rl, rh = (ca.SX.sym(nm) for nm in ("a", "b", "rl", "rh"))
+        p = (rl + frac * (rh - rl)) * d
+        q = self.fns["ik_p"](p, av, bv)
+        ji = self.fns["jinv"](p, av, bv)
+        _, phi = self.fns["ratios"](p, p, av, bv)
+        M = ji.T @ ji
+        g_point = ca.vertcat(q / self.stroke[1], phi / self.phi_min,
+                             *psd_minors(sk * M - tk * ca.SX.eye(3)), *psd_minors(ca.SX.eye(3) - sk * M))
+        point = ca.Function("point", [d, frac, av, bv, rl, rh, tk, sk], [g_point])
+        dirs = np.tile(self.grid.directions.T, (1, len(self.grid.fractions)))
+        fracs = np.repeat(self.grid.fractions, len(self.grid.directions))[None, :]
+        t_all = ca.repmat(t, 1, n) if worst else t.T
+        G = point.map(n)(dirs, fracs, a, b, r_lo, r_hi, t_all, s.T)
+        g = [ca.vec(G)]
+        per_point = g_point.numel()
+        lo_pt = [self.stroke[0] / self.stroke[1]] * 3 + [1.0] + [0.0] * 14
+        hi_pt = [1.0] * 3 + [ca.inf] * 15
+        lbg, ubg = lo_pt * n, hi_pt * n
+        if self.settings.free_radial_range:      # keep at least the seed's radial travel
+            span0 = (self.seed.r_range[1] - self.seed.r_range[0]) / self.scale[2]
+            g.append(y[3] - y[2])
+            lbg.append(span0)
+            ubg.append(ca.inf)
+        assert per_point == len(lo_pt)
+        seed = self.seed_measures
+        f = -t[0] / seed.worst_inverse_condition**2 if worst else \
+            -ca.sum1(ca.sqrt(t)) / n / seed.mean_inverse_condition
+        self.nlp = {"x": w, "f": f, "g": ca.vertcat(*g)}
+        self.lbg, self.ubg = np.array(lbg, dtype=float), np.array(ubg, dtype=float)
+        lo, hi = self.settings.side_bounds
+        self.lbx = np.array([lo] * n_design + [0.0] * n_t + [0.0] * n)
+        self.ubx = np.array([hi] * n_design + [1.0] * n_t + [ca.inf] * n)
+        self.n_design, self.n_t, self.worst = n_design, n_t, worst
+        self.fg = ca.Function("fg", [w], [f, self.nlp["g"]])
+        self.fg_derivatives = ca.Function("fg_derivatives", [w], [ca.gradient(f, w), ca.jacobian(self.nlp["g"], w)])
+
+    def initial_guess(self) -> np.ndarray:
+        """The seed, with s_k just above sigma_max^2 and t just below the ratio: strictly feasible."""
+        P = self.grid.points(self.seed.r_range)
+        n = len(P)
+        ji = np.array(self.fns["jinv"].map(n)(P.T, self.seed.a, self.seed.b)).reshape(3, n, 3).transpose(1, 0, 2)
+        lam = np.linalg.eigvalsh(np.einsum("kji,kjl->kil", ji, ji))
+        s = 1.0 / (1.01 * lam[:, -1])
+        ratio = lam[:, 0] * s
+        t = np.array([0.99 * ratio.min()]) if self.worst else 0.99 * ratio
+        y = self.seed_scaled()
+        return np.concatenate([y, t, s])
+
+    def seed_scaled(self) -> np.ndarray:
+        y = [1.0, 1.0]
+        if self.settings.free_radial_range:
+            y += [self.seed.r_range[0] / self.scale[2], self.seed.r_range[1] / self.scale[3]]
+        return np.array(y)
+
+    def solve(self) -> Result:
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
+                "ipopt.max_iter": 500, "ipopt.bound_relax_factor": 0.0}
+        solver = ca.nlpsol("design", "ipopt", self.nlp, opts)
+        t0 = time.perf_counter()
+        sol = solver(x0=self.initial_guess(), lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        seconds = time.perf_counter() - t0
+        stats = solver.stats()
+        w = np.ravel(np.array(sol["x"]))
+        a, b, r = self.design_of(w)
+        optimum = Design(float(a), float(b), (float(r[0]), float(r[1])))
+        opt_measures = measures(self.fns, optimum, self.grid)
+        value = -float(sol["f"]) * (self.seed_measures.worst_inverse_condition**2 if self.worst
+                                    else self.seed_measures.mean_inverse_condition)
+        measured = opt_measures.worst_inverse_condition if self.worst else opt_measures.mean_inverse_condition
+        reported = math.sqrt(value) if self.worst else value
+        checks = Checks(
+            gradient_max_rel_error=self.derivative_check(w),
+            **kkt_residuals(self, w, np.ravel(np.array(sol["g"])), np.ravel(np.array(sol["lam_g"])),
+                            np.ravel(np.array(sol["lam_x"]))),
+            epigraph_gap=abs(reported - measured) / measured,
+        )
+        validation = Grid.over(self.seed_geo, VALIDATION_GRID)
+        return Result(
+            settings={**asdict(self.settings), "stroke": list(self.stroke), "min_radial_force_ratio": self.phi_min},
+            seed=self.seed, optimum=optimum, seed_measures=self.seed_measures, optimum_measures=opt_measures,
+            seed_validation=measures(self.fns, self.seed, validation),
+            optimum_validation=measures(self.fns, optimum, validation),
+            solver_status=stats["return_status"], success=bool(stats["success"]), iterations=int(stats["iter_count"]),
+            seconds=seconds, objective_value=reported, checks=checks,
+            constraints={"variables": int(w.size), "constraints": int(self.lbg.size), "grid_points": self.grid.size},
+            active=self.active_set(w, np.ravel(np.array(sol["g"]))),
+        )
+
+    def active_set(self, w, g, tol: float = 1e-7) -> list[str]:
+        """Which design bounds and which constraint families are active at w (within tol)."""
+        out = []
+        names = ["a", "b"] + (["r_min", "r_max"] if self.settings.free_radial_range else [])
+        lo, hi = self.settings.side_bounds
+        for name, y in zip(names, w[:self.n_design]):
+            for side, bound in (("lower", lo), ("upper", hi)):
+                if abs(y - bound) <= tol:
+                    out.append(f"{name} at its {side} bound ({bound:g} x seed)")
+        per_point = g[:18 * self.grid.size].reshape(self.grid.size, 18)
+        q_lo = self.stroke[0] / self.stroke[1]
+        if np.any(np.abs(per_point[:, :3] - q_lo) <= tol):
+            out.append(f"shortest leg at the stroke's minimum {self.stroke[0]:.6g} mm")
+        if np.any(np.abs(per_point[:, :3] - 1.0) <= tol):
+            out.append(f"longest leg at the stroke's maximum {self.stroke[1]:.6g} mm")
+        if np.any(np.abs(per_point[:, 3] - 1.0) <= tol):
+            out.append(f"radial force ratio at its minimum {self.phi_min:.6g}")
+        if self.settings.free_radial_range and abs(g[-1] - self.lbg[-1]) <= tol:
+            out.append("radial range at its minimum length")
+        return out
+
+    def derivative_check(self, w) -> float:
+        """Largest difference between the AD derivatives of f and g (what IPOPT used) and central
+        differences, relative to the largest entry of each row.  With a step of 1e-6 in O(1)
+        variables, truncation (~1e-12) and rounding (~1e-10) errors are far below the 1e-5 pass
+        mark; a wrong derivative is off by O(1)."""
+        grad, jac = (np.array(ca.densify(v)) for v in self.fg_derivatives(w))
+        fd_grad, fd_jac = np.zeros_like(grad.ravel()), np.zeros_like(jac)
+        for j in range(w.size):
+            step = np.zeros(w.size)
+            step[j] = FD_STEP
+            fp, gp = self.fg(w + step)
+            fm, gm = self.fg(w - step)
+            fd_grad[j] = (float(fp) - float(fm)) / (2 * FD_STEP)
+            fd_jac[:, j] = np.ravel(np.array(gp) - np.array(gm)) / (2 * FD_STEP)
+        rows = np.vstack([grad.ravel()[None, :], jac])
+        fd_rows = np.vstack([fd_grad[None, :], fd_jac])
+        scale = np.maximum(np.max(np.abs(rows), axis=1, keepdims=True), 1e-12)
+        return float(np.max(np.abs(rows - fd_rows) / scale))
+
+
+def kkt_residuals(problem: Problem, w, g, lam_g, lam_x) -> dict:
+    """The first-order optimality conditions at IPOPT's solution, recomputed here.
+
+    CasADi's Lagrangian is f + lam_g^T g + lam_x^T w, with lam > 0 at an active upper bound
+    and lam < 0 at an active lower bound."""
+    grad, jac = (np.array(ca.densify(v)) for v in problem.fg_derivatives(w))
+    grad = grad.ravel()
+    stat = grad + jac.T @ lam_g + lam_x
+    viol_g = np.maximum(np.maximum(problem.lbg - g, g - problem.ubg), 0.0)
+    viol_x = np.maximum(np.maximum(problem.lbx - w, w - problem.ubx), 0.0)
+
+    def comp(lam, v, lo, hi):
+        """|lam| times the distance to the nearer finite bound (0 when the bound is active)."""
+        dist = np.minimum(np.where(np.isfinite(lo), v - lo, np.inf), np.where(np.isfinite(hi), hi - v, np.inf))
+        return float(np.max(np.abs(lam) * np.minimum(np.abs(dist), 1e300), initial=0.0))
+
+    return {
+        "stationarity": float(np.max(np.abs(stat)) / max(np.max(np.abs(grad)), 1e-12)),
+        "primal_infeasibility": float(max(viol_g.max(initial=0.0), viol_x.max(initial=0.0))),
+        "complementarity": max(comp(lam_g, g, problem.lbg, problem.ubg), comp(lam_x, w, problem.lbx, problem.ubx)),
+    }
+
+
+def optimise(seed: Geometry, settings: Settings) -> Result:
+    return Problem(seed, settings).solve()
+
+
+# --- output -----------------------------------------------------------------------------------
+
+def geometry_toml(result: Result, seed: Geometry, name: str) -> str:
+    """The optimum as a geometry file that `make regenerate GEOMETRY=...` accepts."""
+    o, m = result.optimum, result.optimum_measures
+    s = result.settings
+    return "\n".join([
+        f"# Optimised by `python -m derive optimize` from {seed.name} "
+        f"({Path(seed.source).name if seed.source else 'inline'}):",
+        f"# objective {s['objective']}, leg stroke [{s['stroke'][0]:.6g}, {s['stroke'][1]:.6g}] mm,",
+        f"# radial force ratio >= {s['min_radial_force_ratio']:.6g}, grid {tuple(s['grid'])};",
+        f"# worst 1/kappa {m.worst_inverse_condition:.4f}, mean {m.mean_inverse_condition:.4f} "
+        f"(seed {result.seed_measures.worst_inverse_condition:.4f}, {result.seed_measures.mean_inverse_condition:.4f}).",
+        "# Lengths in mm, angles in degrees (keys ending in _deg).",
+        f'name = "{name}"',
+        "",
+        "[base]",
+        f"side = {o.a!r}",
+        "",
+        "[platform]",
+        f"side = {o.b!r}",
+        "",
+        "[workspace]",
+        f"r = [{float(o.r_range[0])!r}, {float(o.r_range[1])!r}]",
+        f"alpha_deg = [{seed.alpha_deg[0]!r}, {seed.alpha_deg[1]!r}]",
+        f"beta_deg = [{seed.beta_deg[0]!r}, {seed.beta_deg[1]!r}]",
+        "",
+    ])
+
+
+def report(result: Result) -> str:
+    """The optimum beside the seed, the solver's outcome and the optimality checks, as text."""
+    s, c = result.settings, result.checks
+    rows = [
+        ("base side a (mm)", result.seed.a, result.optimum.a),
+        ("platform side b (mm)", result.seed.b, result.optimum.b),
+        ("r_min (mm)", result.seed.r_range[0], result.optimum.r_range[0]),
+        ("r_max (mm)", result.seed.r_range[1], result.optimum.r_range[1]),
+    ]
+    for label, key in (("worst 1/kappa", "worst_inverse_condition"), ("mean 1/kappa", "mean_inverse_condition"),
+                       ("min radial force ratio phi", "min_radial_force_ratio"),
+                       ("shortest leg q_min (mm)", "q_min"), ("longest leg q_max (mm)", "q_max")):
+        rows.append((f"{label}, grid {'x'.join(map(str, s['grid']))}", getattr(result.seed_measures, key),
+                     getattr(result.optimum_measures, key)))
+        rows.append((f"{label}, grid {'x'.join(map(str, VALIDATION_GRID))}", getattr(result.seed_validation, key),
+                     getattr(result.optimum_validation, key)))
+    width = max(len(r[0]) for r in rows)
+    lines = [f"Design optimisation: {s['objective']}",
+             f"  constraints: leg stroke {s['stroke'][0]:.6g} <= q <= {s['stroke'][1]:.6g} mm, "
+             f"radial force ratio phi >= {s['min_radial_force_ratio']:.6g}, "
+             f"radial range {'free (length >= seed)' if s['free_radial_range'] else 'fixed'}",
+             f"  {'':{width}s}  {'seed':>12s}  {'optimum':>12s}"]
+    lines += [f"  {label:{width}s}  {a:12.6g}  {b:12.6g}" for label, a, b in rows]
+    lines.append(f"  active at the optimum: {'; '.join(result.active) if result.active else 'none'}")
+    lines += [
+        f"Solver: IPOPT {result.solver_status}, {result.iterations} iterations, {result.seconds:.2f} s "
+        f"({result.constraints['variables']} variables, {result.constraints['constraints']} constraints)",
+        "Optimality checks:",
+        f"  AD gradient and constraint Jacobian vs central differences: max rel. error {c.gradient_max_rel_error:.2e}",
+        f"  KKT: stationarity {c.stationarity:.2e}, primal infeasibility {c.primal_infeasibility:.2e}, "
+        f"complementarity {c.complementarity:.2e}",
+        f"  objective from the epigraph vs the measure by SVD: rel. gap {c.epigraph_gap:.2e}",
+        f"  {'passed' if c.passed else 'FAILED'}",
+    ]
+    return "\n".join(lines)
+
+
+# --- the command line: python -m derive optimize -------------------------------------------
+
+class UsageError(ValueError):
+    """A bad option value; the message names the option."""
+
+
+def _numbers(text: str, count: int, option: str, kind=float) -> tuple:
+    try:
+        values = tuple(kind(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{option}: expected {count} comma-separated numbers, got {text!r}") from None
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise UsageError(f"{option}: expected {count} comma-separated finite numbers, got {text!r}")
+    return values
+
+
+def settings_from_args(args) -> Settings:
+    stroke = None
+    if args.stroke is not None:
+        stroke = _numbers(args.stroke, 2, "--stroke")
+        if not 0 < stroke[0] < stroke[1]:
+            raise UsageError(f"--stroke: need 0 < QMIN < QMAX (mm), got {args.stroke!r}")
+    bounds = _numbers(args.side_bounds, 2, "--side-bounds")
+    if not 0 < bounds[0] <= 1 <= bounds[1]:
+        raise UsageError(f"--side-bounds: need 0 < LO <= 1 <= HI (the seed must lie inside), got {args.side_bounds!r}")
+    grid = _numbers(args.grid, 3, "--grid", int)
+    if min(grid) < 2 or grid[1] % 2 or grid[2] % 2:
+        raise UsageError(f"--grid: need NR, NA, NB >= 2 with NA and NB even (no point at alpha = beta = 0), "
+                         f"got {args.grid!r}")
+    phi = args.min_radial_force_ratio
+    if phi is not None and not (math.isfinite(phi) and phi > 0):
+        raise UsageError(f"--min-radial-force-ratio: must be > 0, got {phi}")
+    return Settings(objective=args.objective, stroke=stroke, min_radial_force_ratio=phi,
+                    free_radial_range=args.free_radial_range, grid=grid, side_bounds=bounds)
+
+
+def write_geometry(text: str, path: Path, source: str) -> None:
+    """Validate the file as a geometry, then write it whole (temporary file, then rename)."""
+    import os
+    import tomllib
+
+    from .geometry import from_dict
+
+    from_dict(tomllib.loads(text), source)          # raises GeometryError naming the key
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def run(seed: Geometry, args) -> int:
+    """`python -m derive optimize`: 0 solved and checked, 1 failed, 2 bad input."""
+    import json
+    import sys
+
+    from .geometry import GeometryError
+
+    name = args.name or f"{seed.name}_opt"
+    try:
+        settings = settings_from_args(args)
+        if not seed.equilateral:
+            raise UsageError(f"--geometry: {seed.source}: base and platform must be given by 'side' "
+                             "(the design variables are the sides a and b)")
+        problem = Problem(seed, settings)
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    result = problem.solve()
+    path = args.toml or Path("build") / f"{name}.toml"
+    written = None
+    if result.passed:
+        try:
+            write_geometry(geometry_toml(result, seed, name), path, str(path))
+            written = str(path)
+        except GeometryError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    if args.json:
+        print(json.dumps({**result.as_json(), "geometry_file": written}, indent=2))
+    else:
+        print(report(result))
+        print(f"wrote {written}" if written else "no geometry written: the solver or a check failed")
+    return 0 if written else 1
