@@ -9,7 +9,8 @@ from pathlib import Path
 
 from .geometry import DEFAULT_GEOMETRY, GeometryError, load
 
-OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")    # as derive.design.OBJECTIVES
+# as derive.design.OBJECTIVES (repeated here so that parsing imports no CasADi; a test keeps them equal)
+OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 DEFAULT_OUT = Path("generated")

@@ -334,3 +334,47 @@ def test_side_sensitivities_match_differences_of_rebuilt_geometries(sides, hp1, 
             ad = np.ravel(np.array(probe(theta)[1])[:, j])
             fd = (plus - minus) / (2 * h)
             assert np.max(np.abs(ad - fd)) <= 1e-6 * np.max(np.abs(fd)), (key, ad, fd)
+
+
+# --- the README's examples ----------------------------------------------------------------------
+
+def _readme_casadi_block(fence: str) -> str:
+    from tests.conftest import ROOT
+    section = (ROOT / "README.md").read_text().split("## CasADi", 1)[1]
+    return section.split(f"```{fence}\n", 1)[1].split("```", 1)[0]
+
+
+def test_readme_python_example_runs(monkeypatch):
+    from tests.conftest import ROOT
+    monkeypatch.chdir(ROOT)
+    scope = {}
+    exec(compile(_readme_casadi_block("python"), "README.md", "exec"), scope)
+    assert abs(float(scope["nu"]) - 0.584797) < 1e-6 and abs(float(scope["phi"]) - 1.70999) < 1e-5
+    assert scope["dJ_dp"].size_out(0) == (9, 3) and isinstance(scope["q"], ca.MX)
+
+
+def test_readme_cpp_example_builds_and_runs(tmp_path):
+    """Against the pip wheel's libcasadi (g++ is installed by .ci/run)."""
+    import os
+    import shutil
+    import subprocess
+
+    from tests.conftest import ROOT
+    if shutil.which("g++") is None:
+        pytest.skip("g++ not installed (.ci/run installs it)")
+    casadi_dir = os.path.dirname(ca.__file__)
+    (tmp_path / "main.cpp").write_text(_readme_casadi_block("cpp"))
+    subprocess.run(["g++", "-std=c++17", f"-I{casadi_dir}/include", str(tmp_path / "main.cpp"), f"-L{casadi_dir}",
+                    "-lcasadi", f"-Wl,-rpath,{casadi_dir}", "-o", str(tmp_path / "main")], check=True)
+    out = subprocess.run([str(tmp_path / "main")], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    assert "nu = 0.584797, phi = 1.70999" in out and "dJ/dp" in out
+
+
+def test_saved_bytes_do_not_depend_on_earlier_casadi_use(hp1_generated):
+    """Function.save numbers nodes within the function, not by process-wide counters: the files
+    made after unrelated SX work equal the committed ones byte for byte."""
+    noise = [ca.SX.sym(f"z{i}", 4) for i in range(500)]
+    ca.Function("noise", [noise[0], noise[1]], [ca.sin(noise[0]) * noise[1]])
+    files = casadi_export.files(hp1_generated.derivation)
+    assert files == {rel: (GENERATED / rel).read_bytes() for rel in files}
+    assert len(files) == len(casadi_export.EXPORTED)

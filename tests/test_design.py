@@ -1,0 +1,115 @@
+"""`derive optimize`: the smooth formulation, a real run end to end (its geometry file regenerates
+into kernels that pass the kernel check, and the generated kernels confirm the reported measures
+and constraints), the checks, and bad input."""
+import json
+
+import numpy as np
+import pytest
+
+from derive import design, emit, geometry, pipeline, verify
+from tests.conftest import SKEWED, run_cli
+
+
+def test_principal_minors_characterise_semidefiniteness():
+    """All seven principal minors >= 0 exactly when the smallest eigenvalue is >= 0, on random
+    symmetric matrices with eigenvalues of both signs and of different sizes (so that a leading-
+    minors-only test, which is not enough for semidefiniteness, would fail here)."""
+    rng = np.random.default_rng(1)
+    seen = {True: 0, False: 0}
+    for _ in range(3000):
+        Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        lam = rng.uniform(-1, 1, 3) * rng.choice([1e-2, 1.0], 3)
+        if np.min(np.abs(lam)) < 1e-6:
+            continue
+        A = Q @ np.diag(lam) @ Q.T
+        psd = bool(lam.min() > 0)
+        assert (min(float(m) for m in design.psd_minors(A)) >= 0) == psd, lam
+        seen[psd] += 1
+    assert min(seen.values()) > 100
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("optimize")
+    toml = tmp / "opt.toml"
+    res = run_cli("optimize", "--json", "--toml", toml)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout), toml, tmp
+
+
+def test_optimize_solves_and_its_checks_pass(cli_run):
+    result, toml, _ = cli_run
+    assert result["solver_status"] == "Solve_Succeeded" and result["success"] and result["passed"]
+    assert 0 < result["iterations"] < 200
+    c = result["checks"]
+    assert c["passed"] and c["gradient_max_rel_error"] <= 1e-5 and c["stationarity"] <= 1e-6
+    assert c["primal_infeasibility"] <= 1e-6 and c["complementarity"] <= 1e-6 and c["epigraph_gap"] <= 1e-6
+    # the seed is feasible, so the optimum is at least as good on the objective's own grid
+    assert result["optimum_measures"]["worst_inverse_condition"] >= result["seed_measures"]["worst_inverse_condition"]
+    assert result["geometry_file"] == str(toml) and toml.exists()
+
+
+def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
+    """The TOML loads, regenerates, and its C (double) passes the kernel check; the generated Python
+    kernels, evaluated on the design grid, confirm the reported worst 1/kappa, the leg stroke and the
+    radial force ratio, independently of the optimiser's CasADi model."""
+    result, toml, tmp = cli_run
+    geo = geometry.load(toml)
+    assert geo.name == "tricept_opt" and geo.equilateral
+    assert (geo.base_side, geo.platform_side) == (result["optimum"]["a"], result["optimum"]["b"])
+    gen = pipeline.generate(geo)
+    out = tmp / "generated"
+    emit.write_tree(gen.files, out)
+    checked = verify.verify(out, gen.derivation, gen.kernels, n=1000, languages=("c",), precisions=("double",))
+    assert checked and all(r.passed for r in checked), verify.main_report(checked)
+
+    py = verify.import_python(out / "python" / "tricept_opt.py")
+    grid = design.Grid.over(geo, tuple(result["settings"]["grid"]))
+    P = grid.points(geo.r_range)
+    q, st = py.ik_p(P, return_status=True)
+    assert np.all(st <= 1)          # OK, or OUTSIDE_WORKSPACE by rounding on the grid's boundary points
+    sv = np.linalg.svd(py.jinv(P), compute_uv=False)
+    worst = float(np.min(sv[:, -1] / sv[:, 0]))
+    assert abs(worst - result["optimum_measures"]["worst_inverse_condition"]) <= 1e-9 * worst
+    qmin, qmax = result["settings"]["stroke"]
+    assert q.min() >= qmin * (1 - 1e-9) and q.max() <= qmax * (1 + 1e-9)
+    u = P / np.linalg.norm(P, axis=1, keepdims=True)
+    phi = 1.0 / np.linalg.norm(np.einsum("kji,kj->ki", py.jacobian(P), u), axis=1)   # |u| / |J^T u|
+    assert phi.min() >= result["settings"]["min_radial_force_ratio"] * (1 - 1e-9)
+
+
+def test_mean_objective_with_a_free_radial_range(hp1):
+    settings = design.Settings(objective="mean-inverse-condition", stroke=(450.0, 2000.0), free_radial_range=True)
+    res = design.optimise(hp1, settings)
+    assert res.passed, design.report(res)
+    assert res.optimum_measures.mean_inverse_condition > res.seed_measures.mean_inverse_condition
+    lo, hi = res.optimum.r_range
+    assert hi - lo >= (hp1.r_range[1] - hp1.r_range[0]) * (1 - 1e-9)
+    assert 450.0 * (1 - 1e-9) <= res.optimum_validation.q_min and res.optimum_validation.q_max <= 2000.0 * (1 + 1e-9)
+    assert "mean 1/kappa" in design.report(res)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--stroke", "600"], "--stroke"),
+    (["--stroke", "2000,600"], "--stroke"),
+    (["--grid", "5,5,5"], "--grid"),
+    (["--side-bounds", "2,4"], "--side-bounds"),
+    (["--min-radial-force-ratio", "-1"], "--min-radial-force-ratio"),
+    (["--geometry", SKEWED], "side"),
+])
+def test_bad_input_exits_2_naming_the_option(args, message, tmp_path):
+    res = run_cli("optimize", *args, "--toml", tmp_path / "x.toml")
+    assert res.returncode == 2 and message in res.stderr, res.stderr
+    assert not (tmp_path / "x.toml").exists()
+
+
+def test_optimize_help():
+    res = run_cli("optimize", "--help")
+    assert res.returncode == 0
+    for opt in ("--objective", "worst-inverse-condition", "mean-inverse-condition", "--stroke", "--json"):
+        assert opt in res.stdout
+
+
+def test_cli_lists_the_same_objectives():
+    from derive import cli
+    assert cli.OBJECTIVES == design.OBJECTIVES      # kept in cli.py so that --help needs no CasADi
