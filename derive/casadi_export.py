@@ -171,3 +171,18 @@ def geometry_functions(geo, kind: str = "sides", names=EXPORTED) -> dict[str, ca
     for name in names:
         out[name] = to_function(emit.lower(build_kernel(builder, name)), f"{geo.name}_{name}_{kind}", params)
     return out
+
+
+
+def load_saved(out_dir, name: str) -> dict[str, ca.Function]:
+    """The saved functions of an output folder, by function name (for derive.verify)."""
+    folder = Path(out_dir) / "casadi"
+    return {fn: ca.Function.load(str(folder / f"{name}_{fn}.casadi")) for fn in EXPORTED}
+
+
+def call_flat(f: ca.Function, args: dict) -> list:
+    """Call with the C API's flat arguments (K as 9 row-major numbers); outputs flat, row-major."""
+    import numpy as np
+
+    res = f(**{k: (np.reshape(v, (3, 3)) if k == "K" else v) for k, v in args.items()})
+    return [np.ravel(np.array(res[o]), order="C") for o in f.name_out()]

@@ -127,7 +127,8 @@ def _check(geo, args) -> int:
 
     print(f"Kernels against the model in mpmath ({args.points} random points):")
     try:
-        kernels = verify.verify(args.out, gen.derivation, gen.kernels, n=args.points)
+        kernels = verify.verify(args.out, gen.derivation, gen.kernels, n=args.points,
+                                languages=("c", "python", "casadi"))
     except (OSError, RuntimeError) as exc:
         print(f"  FAIL  could not build or load the kernels: {exc}")
         kernels = []

@@ -17,16 +17,17 @@ alpha = beta = 0, where for an equilateral design two singular values coincide (
 symmetry about z) and the eigenvalue bounds below would lose their constraint qualification.
 
 The smooth formulation.  With M = J^-T J^-1 (eigenvalues sigma^2), sigma_min^2 / sigma_max^2 >= t
-holds exactly when some s has  M - t s I >= 0 and s I - M >= 0  (positive semidefinite), and a
-3x3 symmetric matrix is positive semidefinite exactly when all seven of its principal minors are
->= 0: smooth polynomial constraints, one auxiliary s_k per grid point.
+holds exactly when some s > 0 has  s M - t I >= 0  and  I - s M >= 0  (positive semidefinite:
+s <= 1 / sigma_max^2 and s sigma_min^2 >= t), and a 3x3 symmetric matrix is positive semidefinite
+exactly when all seven of its principal minors are >= 0: smooth polynomial constraints, with one
+auxiliary s_k per grid point, whose eigenvalues stay within [0, 1] (well scaled for IPOPT).
 
 * worst-inverse-condition: maximise t subject to the minors at every point (an epigraph of the
   min over the grid); the optimum's worst 1/kappa is sqrt(t);
 * mean-inverse-condition: one t_k per point, maximise mean_k sqrt(t_k) = mean 1/kappa.
 
-The decision variables are scaled by the seed (a/a0, b/b0, r/r_max0) and bounded to [1/4, 4]
-times the seed.  The leg-stroke limits q_min <= q_i <= q_max and phi >= phi_min hold at every
+The decision variables are scaled by the seed (a/a0, b/b0, r/r_max0) and bounded, by default,
+to [1/4, 4] times the seed.  The leg-stroke limits q_min <= q_i <= q_max and phi >= phi_min hold at every
 grid point; the free radial range keeps at least the seed's length r_max - r_min.  Defaults:
 the stroke and phi_min are the seed's own extremes over the grid, so the seed is feasible and
 the optimum fits the seed's actuators and is no weaker along the radial link.
@@ -174,7 +175,8 @@ class Result:
 
 
 class Problem:
-    """The NLP in scaled variables w = [a/a0, b/b0, (r_min, r_max)/r_max0, t or t_k, s_k]."""
+    """The NLP in scaled variables w = [a/a0, b/b0, (r_min, r_max)/r_max0, t or t_k, s_k]; the
+    objective is scaled by the seed's value, so that it is O(1) against IPOPT's barrier terms."""
 
     def __init__(self, seed: Geometry, settings: Settings):
         if not seed.equilateral:
@@ -247,7 +249,8 @@ class Problem:
         self.fg_derivatives = ca.Function("fg_derivatives", [w], [ca.gradient(f, w), ca.jacobian(self.nlp["g"], w)])
 
     def initial_guess(self) -> np.ndarray:
-        """The seed, with s_k just above sigma_max^2 and t just below the ratio: strictly feasible."""
+        """The seed, with s_k just below 1/sigma_max^2 and t just below s_k sigma_min^2: strictly
+        inside the eigenvalue constraints."""
         P = self.grid.points(self.seed.r_range)
         n = len(P)
         ji = np.array(self.fns["jinv"].map(n)(P.T, self.seed.a, self.seed.b)).reshape(3, n, 3).transpose(1, 0, 2)

@@ -256,12 +256,17 @@ def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1
                 runners.append(("c", prec, CKernels(lib, name, kernels, prec)))
         if "python" in languages:
             runners.append(("python", "double", import_python(Path(out_dir) / "python" / f"{name}.py")))
+        if "casadi" in languages:     # the saved CasADi functions: no status, only some kernels
+            from .casadi_export import load_saved
+            runners.append(("casadi", "double", load_saved(out_dir, name)))
         for lang, prec, runner in runners:
             u = UNIT_ROUNDOFF[prec]
             cast = np.float32 if prec == "float" else np.float64
             # q(p) at each point, for q_d = q(p) + offset
             ik_q = np.array([[float(c) for c in ref.evaluate("ik_p", {"p": cast(inputs["p"][i])})[0][0]] for i in range(n)])
             for k in kernels:
+                if lang == "casadi" and k.name not in runner:
+                    continue
                 worst, mismatches = 0.0, 0
                 calls = [{key: cast(v) for key, v in kernel_inputs(k, inputs, i, ik_q).items()} for i in range(n)]
                 got_all = _run(lang, runner, k, calls)
@@ -270,9 +275,9 @@ def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1
                     refs, scales, kappa, x = ref.evaluate(k.name, args)
                     inside, margin = ref.inside(x)
                     expect = STATUSES.index("OK" if inside else "OUTSIDE_WORKSPACE")
-                    if margin > 1e3 * u and status != expect:
+                    if status is not None and margin > 1e3 * u and status != expect:
                         mismatches += 1
-                    if status not in (0, 1):
+                    if status is not None and status not in (0, 1):
                         continue
                     for g, rv, sc in zip(got, refs, scales):
                         sc = np.broadcast_to(np.array([float(s) for s in np.ravel([sc])]), g.shape)
@@ -285,6 +290,9 @@ def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1
 def _run(lang, runner, k: Kernel, calls):
     if lang == "c":
         return [runner.call(k.name, args) for args in calls]
+    if lang == "casadi":
+        from .casadi_export import call_flat
+        return [(None, call_flat(runner[k.name], args)) for args in calls]
     fn = getattr(runner, k.name)
     stacked = {}
     for a in k.inputs:

@@ -29,10 +29,7 @@ def _unit(rng, n):
     return u / np.linalg.norm(u, axis=1, keepdims=True)
 
 
-def _call(f, args: dict):
-    """Outputs of a CasADi function as numpy arrays of the C API's flat (row-major) layout."""
-    res = f(**{k: (np.reshape(v, (3, 3)) if k == "K" else v) for k, v in args.items()})
-    return [np.ravel(np.array(res[name]), order="C") for name in f.name_out()]
+_call = casadi_export.call_flat      # flat, row-major arguments and outputs, as the C API's
 
 
 def test_every_file_loads_with_the_c_api_signature(loaded, hp1_generated):
