@@ -420,7 +420,7 @@ def report(result: Result) -> str:
              f"  constraints: leg stroke {s['stroke'][0]:.6g} <= q <= {s['stroke'][1]:.6g} mm, "
              f"radial force ratio phi >= {s['min_radial_force_ratio']:.6g}, "
              f"radial range {'free (length >= seed)' if s['free_radial_range'] else 'fixed'}",
-             f"  {'':{width}s}  {'seed':>12s}  {'optimum':>12s}"]
+             f"  {'':{width}s}  {'seed':>12s}  {'optimum' if result.success else 'last iterate':>12s}"]
     lines += [f"  {label:{width}s}  {a:12.6g}  {b:12.6g}" for label, a, b in rows]
     lines.append(f"  active at the optimum: {'; '.join(result.active) if result.active else 'none'}")
     lines += [

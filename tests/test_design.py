@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from derive import design, emit, geometry, pipeline, verify
+from derive import check, design, geometry, pipeline, verify
 from tests.conftest import SKEWED, run_cli
 
 
@@ -57,9 +57,11 @@ def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
     geo = geometry.load(toml)
     assert geo.name == "tricept_opt" and geo.equilateral
     assert (geo.base_side, geo.platform_side) == (result["optimum"]["a"], result["optimum"]["b"])
-    gen = pipeline.generate(geo)
     out = tmp / "generated"
-    emit.write_tree(gen.files, out)
+    res = run_cli("regenerate", "--geometry", toml, "--out", out)      # what `make regenerate GEOMETRY=` runs
+    assert res.returncode == 0, res.stderr
+    gen = pipeline.generate(geo)
+    assert check.freshness(gen.files, out) == []
     checked = verify.verify(out, gen.derivation, gen.kernels, n=1000, languages=("c",), precisions=("double",))
     assert checked and all(r.passed for r in checked), verify.main_report(checked)
 
@@ -87,6 +89,14 @@ def test_mean_objective_with_a_free_radial_range(hp1):
     assert hi - lo >= (hp1.r_range[1] - hp1.r_range[0]) * (1 - 1e-9)
     assert 450.0 * (1 - 1e-9) <= res.optimum_validation.q_min and res.optimum_validation.q_max <= 2000.0 * (1 + 1e-9)
     assert "mean 1/kappa" in design.report(res)
+
+
+def test_an_infeasible_stroke_fails_and_writes_nothing(tmp_path):
+    """A stroke shorter than the radial travel needs: IPOPT says so, the command exits 1."""
+    res = run_cli("optimize", "--stroke", "1000,1100", "--toml", tmp_path / "x.toml")
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert "Infeasible_Problem_Detected" in res.stdout and "no geometry written" in res.stdout
+    assert not (tmp_path / "x.toml").exists()
 
 
 @pytest.mark.parametrize("args, message", [
