@@ -135,9 +135,13 @@ def _check(geo, args) -> int:
     for line in verify.main_report(kernels).splitlines():
         print("  " + line)
     ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
+    # the saved CasADi functions are reported under their own key: "kernels" keeps C and Python only
+    exports = [k for k in kernels if k.language == "casadi"]
+    kernels = [k for k in kernels if k.language != "casadi"]
     if args.json:
         result = {"paper": [f.as_json() for f in findings], "identities": [i.as_json() for i in identities],
-                  "kernels": [k.as_json() for k in kernels], "fresh": fresh}
+                  "kernels": [k.as_json() for k in kernels], "casadi": [k.as_json() for k in exports],
+                  "fresh": fresh}
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     print("check: " + ("passed" if ok else "FAILED"))

@@ -375,3 +375,4 @@ def test_saved_bytes_do_not_depend_on_earlier_casadi_use(hp1_generated):
     files = casadi_export.files(hp1_generated.derivation)
     assert files == {rel: (GENERATED / rel).read_bytes() for rel in files}
     assert len(files) == len(casadi_export.EXPORTED)
+

@@ -104,3 +104,7 @@ def test_check_passes_and_writes_the_json_contract(check_json):
     assert {k["language"] for k in data["kernels"]} == {"c", "python"}
     assert {k["precision"] for k in data["kernels"]} == {"double", "float"}
     assert all(k["points"] >= 1000 for k in data["kernels"])
+    # the saved CasADi functions, under their own key (ratios has no C counterpart: tests/test_casadi.py)
+    assert {k["function"] for k in data["casadi"]} == {"ik_x", "ik_p", "ta", "jinv", "jacobian",
+                                                       "cldk_step_inverse", "cldk_step_transpose"}
+    assert all(k["status"] == "pass" and k["points"] >= 1000 for k in data["casadi"])
