@@ -1,4 +1,4 @@
-"""Command line: python -m derive {regenerate,check,figures,table1,workspace,simulate,dk} [options]."""
+"""Command line: python -m derive {regenerate,check,figures,table1,workspace,simulate,dk,optimize}."""
 from __future__ import annotations
 
 import argparse
@@ -8,6 +8,9 @@ import time
 from pathlib import Path
 
 from .geometry import DEFAULT_GEOMETRY, GeometryError, load
+
+# as derive.design.OBJECTIVES (repeated here so that parsing imports no CasADi; a test keeps them equal)
+OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 DEFAULT_OUT = Path("generated")
@@ -28,7 +31,7 @@ def _parser() -> argparse.ArgumentParser:
             p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                            help="output folder (default: generated)")
 
-    p = sub.add_parser("regenerate", help="derive and write OUT/{c,python}, REPORT.md and manifest.json, "
+    p = sub.add_parser("regenerate", help="derive and write OUT/{c,python,casadi}, REPORT.md and manifest.json, "
                                           "then redraw OUT/figures",
                        description="Derive the model from the geometry and replace the output folder whole "
                                    "(written elsewhere, then swapped in; a failed run leaves it untouched). "
@@ -69,6 +72,31 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--points", type=int, default=1000, metavar="N",
                    help="random workspace points for the kernel check (default: 1000, at least 1000)")
     _direct_kinematics_parsers(sub, geometry_opts)
+
+    p = sub.add_parser("optimize", help="choose the sides a, b (and optionally the radial range) for isotropy",
+                       description="Maximise the inverse condition number of J over a grid of the workspace with "
+                                   "IPOPT, seeded from the geometry, within leg-stroke limits and a minimum force "
+                                   "ratio along the radial link; write the optimum as a geometry TOML (only when "
+                                   "the solver succeeded and the optimality checks passed).",
+                       epilog="Exit status: 0 solved and checked, 1 the solver or a check failed (no file written), "
+                              "2 bad input.")
+    p.add_argument("--geometry", type=Path, default=DEFAULT_GEOMETRY, metavar="FILE",
+                   help="the seed, an equilateral geometry TOML (default: the HP1)")
+    p.add_argument("--objective", choices=OBJECTIVES, default=OBJECTIVES[0],
+                   help="the worst (default) or the mean of 1/kappa over the grid")
+    p.add_argument("--stroke", metavar="QMIN,QMAX", help="leg length limits in mm "
+                   "(default: the seed's shortest and longest leg over the grid)")
+    p.add_argument("--min-radial-force-ratio", type=float, metavar="PHI",
+                   help="lower bound on phi along the radial link (default: the seed's minimum over the grid)")
+    p.add_argument("--free-radial-range", action="store_true",
+                   help="also choose r_min and r_max (keeping at least the seed's radial travel)")
+    p.add_argument("--side-bounds", metavar="LO,HI", default="0.25,4",
+                   help="each design variable within these multiples of the seed (default: 0.25,4)")
+    p.add_argument("--grid", metavar="NR,NA,NB", default="5,6,6",
+                   help="workspace grid: radii, alpha and beta values (default: 5,6,6; NA and NB even)")
+    p.add_argument("--name", help="name of the optimised geometry (default: the seed's name + '_opt')")
+    p.add_argument("--toml", type=Path, metavar="FILE", help="where to write it (default: build/NAME.toml)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON instead of the text report")
     return ap
 
 
@@ -127,6 +155,9 @@ def main(argv=None) -> int:
         return _regenerate(geo, args.out, not args.no_figures)
     if args.command == "check":
         return _check(geo, args)
+    if args.command == "optimize":
+        from .design import run
+        return run(geo, args)
     if args.command == "dk":
         from . import allsolutions
         return allsolutions.main(args, geo)
@@ -236,7 +267,8 @@ def _check(geo, args) -> int:
 
     print(f"Kernels against the model in mpmath ({args.points} random points):")
     try:
-        kernels = verify.verify(args.out, gen.derivation, gen.kernels, n=args.points)
+        kernels = verify.verify(args.out, gen.derivation, gen.kernels, n=args.points,
+                                languages=("c", "python", "casadi"))
     except (OSError, RuntimeError) as exc:
         print(f"  FAIL  could not build or load the kernels: {exc}")
         kernels = []
@@ -245,9 +277,13 @@ def _check(geo, args) -> int:
     dk_results = _check_dk_newton(args.out, geo)
     identities = identities + dk_results
     ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
+    # the saved CasADi functions are reported under their own key: "kernels" keeps C and Python only
+    exports = [k for k in kernels if k.language == "casadi"]
+    kernels = [k for k in kernels if k.language != "casadi"]
     if args.json:
         result = {"paper": [f.as_json() for f in findings], "identities": [i.as_json() for i in identities],
-                  "kernels": [k.as_json() for k in kernels], "fresh": fresh}
+                  "kernels": [k.as_json() for k in kernels], "casadi": [k.as_json() for k in exports],
+                  "fresh": fresh}
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     print("check: " + ("passed" if ok else "FAILED"))
