@@ -45,6 +45,24 @@ def to_sx(expr, env: dict):
                 out = base ** int(exp)
             else:
                 out = base ** walk(exp)
+        elif isinstance(e, sp.Piecewise):
+            (a, cond), (b, _) = e.args
+            out = ca.if_else(walk(cond), walk(a), walk(b))
+        elif isinstance(e, sp.logic.boolalg.ITE):
+            out = ca.if_else(*[walk(a) for a in e.args])
+        elif isinstance(e, (sp.And, sp.Or)):
+            join = ca.logic_and if isinstance(e, sp.And) else ca.logic_or
+            out = walk(e.args[0])
+            for arg in e.args[1:]:
+                out = join(out, walk(arg))
+        elif isinstance(e, sp.Not):
+            out = ca.logic_not(walk(e.args[0]))
+        elif e is sp.true or e is sp.false:
+            out = ca.SX(1.0 if e is sp.true else 0.0)
+        elif e.is_Relational:
+            lhs, rhs = walk(e.lhs), walk(e.rhs)
+            out = {">=": lhs >= rhs, "<=": lhs <= rhs, ">": lhs > rhs, "<": lhs < rhs,
+                   "!=": lhs != rhs, "==": lhs == rhs}[e.rel_op]
         elif type(e) in _FUNCTIONS or e.func in _FUNCTIONS:
             out = _FUNCTIONS[e.func](*[walk(a) for a in e.args])
         else:

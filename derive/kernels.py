@@ -374,12 +374,20 @@ class Builder:
     def ratios(self):
         ps, us = _vec("p"), _vec("u")
         k = Kernel("ratios", "Transformation ratios nu (velocity) and phi (force) along u", "16, 17",
-                   [Arg("p", ps, P_DOC), Arg("u", us, "direction {ux, uy, uz}; need not be unit, must be nonzero")])
+                   [Arg("p", ps, P_DOC), Arg("u", us, "direction {ux, uy, uz}; need not be unit, must be nonzero (and not subnormal)")])
         # (J J^T)^-1 = J^-T J^-1, so u^T (J J^T)^-1 u = |J^-1 u|^2 and u^T J J^T u = |J^T u|^2:
         # nu = |u| / |J^-1 u| needs no inverse, phi = |u| / |J^T u| needs J.
+        # nu and phi do not change with |u|: scale u to max |u_i| = 1 first, so that no square of a
+        # tiny or huge u underflows or overflows (|w|^2 lies in [1, 3]).
         k.require(finite(*us), INVALID, "u must be finite")
-        uu = k.let("uu", sum(c**2 for c in us), nonnegative=True)
-        k.require([Cond(uu, ">"), Cond(uu, "finite")], INVALID, "u must be nonzero (and |u|^2 finite)")
+        mags = [k.let(f"ua{i}", select(sp.Ge(c, 0), c, -c), nonnegative=True) for i, c in enumerate(us)]
+        m01 = k.let("umax01", select(sp.Ge(mags[0], mags[1]), mags[0], mags[1]), nonnegative=True)
+        umax = k.let("umax", select(sp.Ge(m01, mags[2]), m01, mags[2]), nonnegative=True)
+        k.require([Cond(umax, ">")], INVALID, "u must be nonzero")
+        # (for a subnormal umax the reciprocal overflows: the outputs' finiteness check then says
+        # INVALID_INPUT)
+        us = [k.let(f"w{i}", c / umax) for i, c in enumerate(us)]
+        uu = k.let("uu", sum(c**2 for c in us), positive=True)
         _, rw = self.legs(k, self.from_p(k, ps))
         m = self.jinv_lets(k, rw)
         jac = self.inverse(k, m)

@@ -17,7 +17,7 @@
  *   statics                53   77    5    5    0    0    0
  *   cldk_step_inverse      85  126    3    5    0    0    0
  *   cldk_step_transpose    65   89    5    5    0    0    0
- *   ratios                 78  153    8    8    0    0    0
+ *   ratios                 78  156    9    8    0    0    0
  *   manipulability        133  236   30   29    0    0    0
  */
 #include "tricept.h"
@@ -850,17 +850,26 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     if (!((((u0 - u0) + (u1 - u1)) + (u2 - u2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* u must be finite */
     }
-    const tricept_real uu = (u0*u0) + (u1*u1) + (u2*u2);
-    if (!(uu > 0 && isfinite(uu))) {
-        return TRICEPT_INVALID_INPUT; /* u must be nonzero (and |u|^2 finite) */
+    const tricept_real ua0 = ((u0 >= 0) ? (u0) : (-u0));
+    const tricept_real ua1 = ((u1 >= 0) ? (u1) : (-u1));
+    const tricept_real ua2 = ((u2 >= 0) ? (u2) : (-u2));
+    const tricept_real umax01 = ((ua0 >= ua1) ? (ua0) : (ua1));
+    const tricept_real umax = ((ua2 <= umax01) ? (umax01) : (ua2));
+    if (!(umax > 0)) {
+        return TRICEPT_INVALID_INPUT; /* u must be nonzero */
     }
+    const tricept_real t0 = TRICEPT_R(1.0)/umax;
+    const tricept_real w0 = t0*u0;
+    const tricept_real w1 = t0*u1;
+    const tricept_real w2 = t0*u2;
+    const tricept_real uu = (w0*w0) + (w1*w1) + (w2*w2);
     if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real t0 = (p0*p0);
-    const tricept_real t1 = (p1*p1);
-    const tricept_real rho2 = (p2*p2) + t0;
-    const tricept_real r2 = rho2 + t1;
+    const tricept_real t1 = (p0*p0);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = (p2*p2) + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -871,87 +880,87 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t2 = irho*p2;
-    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t4 = 17300*t2;
-    const tricept_real t5 = 51900*ir*rho;
-    const tricept_real t6 = irho*p0;
-    const tricept_real t7 = ir*p1;
-    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
-    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
-    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = irho*p0;
+    const tricept_real t8 = ir*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p0;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = r2 + t10 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
     if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t10 = ir*p0;
-    const tricept_real t11 = -ir*t9 + r;
-    const tricept_real t13 = (irho*irho);
-    const tricept_real t14 = p2*t13;
-    const tricept_real t16 = (ir*ir);
-    const tricept_real t19 = p0*t13;
-    const tricept_real t20 = 300*t7;
-    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
-    const tricept_real t22 = -t20 + t21;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
-    const tricept_real t27 = p1*t6;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
-    const tricept_real t32 = rho*t16;
-    const tricept_real t33 = p1*t2;
-    const tricept_real t34 = t20 + t21;
+    const tricept_real t11 = ir*p0;
+    const tricept_real t12 = -ir*t10 + r;
+    const tricept_real t14 = (irho*irho);
+    const tricept_real t15 = p2*t14;
+    const tricept_real t17 = (ir*ir);
+    const tricept_real t20 = p0*t14;
+    const tricept_real t21 = 300*t8;
+    const tricept_real t22 = r + TRICEPT_R(173.20508075688772)*t11;
+    const tricept_real t23 = -t21 + t22;
+    const tricept_real t25 = TRICEPT_R(14982.239485470789)*t3*t8;
+    const tricept_real t26 = TRICEPT_R(173.20508075688772)*p2 + 8650*t7;
+    const tricept_real t28 = p1*t7;
+    const tricept_real t29 = TRICEPT_R(173.20508075688772)*t28;
+    const tricept_real t30 = 300*rho + TRICEPT_R(14982.239485470789)*t11;
+    const tricept_real t33 = rho*t17;
+    const tricept_real t34 = p1*t3;
+    const tricept_real t35 = t21 + t22;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t12 = iq0*t11;
-    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
-    const tricept_real t17 = iq0*t16;
-    const tricept_real t18 = t17*t9;
+    const tricept_real t13 = iq0*t12;
+    const tricept_real t16 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t7);
+    const tricept_real t18 = iq0*t17;
+    const tricept_real t19 = t10*t18;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t23 = iq1*t22;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
-    const tricept_real t31 = t16*t30;
+    const tricept_real t24 = iq1*t23;
+    const tricept_real t27 = iq1*(-t25 + t26);
+    const tricept_real t31 = iq1*(25950*ir*p1 - t29 - t30);
+    const tricept_real t32 = t17*t31;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
-    const tricept_real t38 = t16*t37;
-    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
-    const tricept_real Ji1 = p1*t18 + t12*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
-    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
-    const tricept_real Ji4 = t23*t7 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
-    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
-    const tricept_real Ji7 = t32*t37 + t35*t7;
-    const tricept_real t41 = Ji3*Ji7 - Ji4*Ji6;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
-    const tricept_real t39 = Ji4*Ji8 - Ji5*Ji7;
-    const tricept_real t40 = -Ji3*Ji8 + Ji5*Ji6;
-    const tricept_real det = Ji0*t39 + Ji1*t40 + Ji2*t41;
+    const tricept_real t36 = iq2*t35;
+    const tricept_real t37 = iq2*(t25 + t26);
+    const tricept_real t38 = iq2*(-t29 + t30 + 25950*t8);
+    const tricept_real t39 = t17*t38;
+    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t1*t14*t18*t2 + t11*t13 + t15*t16;
+    const tricept_real Ji1 = p1*t19 + t13*t8;
+    const tricept_real Ji2 = iq0*ir*p2*t12 - t15*t19*t2 - t16*t20;
+    const tricept_real Ji3 = t11*t24 + t15*t27 - t28*t32;
+    const tricept_real Ji4 = t24*t8 + t31*t33;
+    const tricept_real Ji5 = iq1*ir*p2*t23 - t20*t27 - t32*t34;
+    const tricept_real Ji6 = t11*t36 + t15*t37 - t28*t39;
+    const tricept_real Ji7 = t33*t38 + t36*t8;
+    const tricept_real t42 = Ji3*Ji7 - Ji4*Ji6;
+    const tricept_real Ji8 = iq2*ir*p2*t35 - t20*t37 - t34*t39;
+    const tricept_real t40 = Ji4*Ji8 - Ji5*Ji7;
+    const tricept_real t41 = -Ji3*Ji8 + Ji5*Ji6;
+    const tricept_real det = Ji0*t40 + Ji1*t41 + Ji2*t42;
     const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
     const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
     const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
     if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
-    const tricept_real t45 = TRICEPT_SQRT(uu);
+    const tricept_real t46 = TRICEPT_SQRT(uu);
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real t42 = idet*u0;
-    const tricept_real t43 = idet*u1;
-    const tricept_real t44 = idet*u2;
-    const tricept_real Jiu0 = Ji0*u0 + Ji1*u1 + Ji2*u2;
-    const tricept_real Jiu1 = Ji3*u0 + Ji4*u1 + Ji5*u2;
-    const tricept_real Jiu2 = Ji6*u0 + Ji7*u1 + Ji8*u2;
-    const tricept_real Jtu0 = t39*t42 + t40*t43 + t41*t44;
-    const tricept_real Jtu1 = t42*(-Ji1*Ji8 + Ji2*Ji7) + t43*(Ji0*Ji8 - Ji2*Ji6) + t44*(-Ji0*Ji7 + Ji1*Ji6);
-    const tricept_real Jtu2 = t42*(Ji1*Ji5 - Ji2*Ji4) + t43*(-Ji0*Ji5 + Ji2*Ji3) + t44*(Ji0*Ji4 - Ji1*Ji3);
-    *nu = t45/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
-    *phi = t45/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
+    const tricept_real t43 = idet*w0;
+    const tricept_real t44 = idet*w1;
+    const tricept_real t45 = idet*w2;
+    const tricept_real Jiu0 = Ji0*w0 + Ji1*w1 + Ji2*w2;
+    const tricept_real Jiu1 = Ji3*w0 + Ji4*w1 + Ji5*w2;
+    const tricept_real Jiu2 = Ji6*w0 + Ji7*w1 + Ji8*w2;
+    const tricept_real Jtu0 = t40*t43 + t41*t44 + t42*t45;
+    const tricept_real Jtu1 = t43*(-Ji1*Ji8 + Ji2*Ji7) + t44*(Ji0*Ji8 - Ji2*Ji6) + t45*(-Ji0*Ji7 + Ji1*Ji6);
+    const tricept_real Jtu2 = t43*(Ji1*Ji5 - Ji2*Ji4) + t44*(-Ji0*Ji5 + Ji2*Ji3) + t45*(Ji0*Ji4 - Ji1*Ji3);
+    *nu = t46/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
+    *phi = t46/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
     return status;
 }
 

@@ -17,7 +17,7 @@
  *   statics                53   77    5    5    0    0    0
  *   cldk_step_inverse      85  126    3    5    0    0    0
  *   cldk_step_transpose    65   89    5    5    0    0    0
- *   ratios                 78  153    8    8    0    0    0
+ *   ratios                 78  156    9    8    0    0    0
  *   manipulability        133  236   30   29    0    0    0
  */
 #ifndef TRICEPT_H
@@ -141,7 +141,7 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
 
 /* Transformation ratios nu (velocity) and phi (force) along u (paper eq. (16, 17)).
  *   in  p       position {x, y, z} of O_3 in frame 0 (mm)
- *   in  u       direction {ux, uy, uz}; need not be unit, must be nonzero
+ *   in  u       direction {ux, uy, uz}; need not be unit, must be nonzero (and not subnormal)
  *   out nu      velocity transformation ratio (u^T (J J^T)^-1 u / |u|^2)^-1/2, eq. (16)
  *   out phi     force transformation ratio (u^T J J^T u / |u|^2)^-1/2, eq. (17)
  */

@@ -16,7 +16,7 @@
 #   statics                53   77    5    5    0    0    0
 #   cldk_step_inverse      85  126    3    5    0    0    0
 #   cldk_step_transpose    65   89    5    5    0    0    0
-#   ratios                 78  153    8    8    0    0    0
+#   ratios                 78  156    9    8    0    0    0
 #   manipulability        133  236   30   29    0    0    0
 """Kinematics of the Tricept parallel structure for the geometry "tricept" (numpy only).
 
@@ -867,7 +867,7 @@ def ratios(p, u, return_status=False):
     """Transformation ratios nu (velocity) and phi (force) along u (paper eq. (16, 17)).
 
     p: position {x, y, z} of O_3 in frame 0 (mm), shape (..., 3)
-    u: direction {ux, uy, uz}; need not be unit, must be nonzero, shape (..., 3)
+    u: direction {ux, uy, uz}; need not be unit, must be nonzero (and not subnormal), shape (..., 3)
     Returns nu (velocity transformation ratio (u^T (J J^T)^-1 u / |u|^2)^-1/2, eq. (16)), phi (force transformation ratio (u^T J J^T u / |u|^2)^-1/2, eq. (17)).
     """
     p = _vector(p, 3, "p")
@@ -884,15 +884,24 @@ def ratios(p, u, return_status=False):
     with np.errstate(all="ignore"):
         # u must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(u0)) & (np.isfinite(u1)) & (np.isfinite(u2))), np.int8(Status.INVALID_INPUT), status)
-        uu = (u0*u0) + (u1*u1) + (u2*u2)
-        # u must be nonzero (and |u|^2 finite)
-        status = np.where((status == Status.OK) & ~((uu > 0) & (np.isfinite(uu))), np.int8(Status.INVALID_INPUT), status)
+        ua0 = np.where(np.greater_equal(u0, 0), u0, -u0)
+        ua1 = np.where(np.greater_equal(u1, 0), u1, -u1)
+        ua2 = np.where(np.greater_equal(u2, 0), u2, -u2)
+        umax01 = np.where(np.greater_equal(ua0, ua1), ua0, ua1)
+        umax = np.where(np.less_equal(ua2, umax01), umax01, ua2)
+        # u must be nonzero
+        status = np.where((status == Status.OK) & ~((umax > 0)), np.int8(Status.INVALID_INPUT), status)
+        t0 = 1.0/umax
+        w0 = t0*u0
+        w1 = t0*u1
+        w2 = t0*u2
+        uu = (w0*w0) + (w1*w1) + (w2*w2)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        t0 = (p0*p0)
-        t1 = (p1*p1)
-        rho2 = (p2*p2) + t0
-        r2 = rho2 + t1
+        t1 = (p0*p0)
+        t2 = (p1*p1)
+        rho2 = (p2*p2) + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -900,86 +909,86 @@ def ratios(p, u, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t2 = irho*p2
-        t3 = -r2 - 129976.33333333333
-        t4 = 17300*t2
-        t5 = 51900*ir*rho
-        t6 = irho*p0
-        t7 = ir*p1
-        t8 = 600*p1 + 29964.478970941578*t6*t7
-        t9 = 346.41016151377545*p0
-        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
-        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
-        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = irho*p0
+        t8 = ir*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        t10 = 346.41016151377545*p0
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = r2 + t10 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t10 = ir*p0
-        t11 = -ir*t9 + r
-        t13 = (irho*irho)
-        t14 = p2*t13
-        t16 = (ir*ir)
-        t19 = p0*t13
-        t20 = 300*t7
-        t21 = r + 173.20508075688772*t10
-        t22 = -t20 + t21
-        t24 = 14982.239485470789*t2*t7
-        t25 = 173.20508075688772*p2 + 8650*t6
-        t27 = p1*t6
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t10
-        t32 = rho*t16
-        t33 = p1*t2
-        t34 = t20 + t21
+        t11 = ir*p0
+        t12 = -ir*t10 + r
+        t14 = (irho*irho)
+        t15 = p2*t14
+        t17 = (ir*ir)
+        t20 = p0*t14
+        t21 = 300*t8
+        t22 = r + 173.20508075688772*t11
+        t23 = -t21 + t22
+        t25 = 14982.239485470789*t3*t8
+        t26 = 173.20508075688772*p2 + 8650*t7
+        t28 = p1*t7
+        t29 = 173.20508075688772*t28
+        t30 = 300*rho + 14982.239485470789*t11
+        t33 = rho*t17
+        t34 = p1*t3
+        t35 = t21 + t22
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t12 = iq0*t11
-        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
-        t17 = iq0*t16
-        t18 = t17*t9
+        t13 = iq0*t12
+        t16 = iq0*(-346.41016151377545*p2 + 34600*t7)
+        t18 = iq0*t17
+        t19 = t10*t18
         iq1 = 1.0/q1
-        t23 = iq1*t22
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
-        t31 = t16*t30
+        t24 = iq1*t23
+        t27 = iq1*(-t25 + t26)
+        t31 = iq1*(25950*ir*p1 - t29 - t30)
+        t32 = t17*t31
         iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(-t28 + t29 + 25950*t7)
-        t38 = t16*t37
-        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
-        Ji1 = p1*t18 + t12*t7
-        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
-        Ji3 = t10*t23 + t14*t26 - t27*t31
-        Ji4 = t23*t7 + t30*t32
-        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
-        Ji6 = t10*t35 + t14*t36 - t27*t38
-        Ji7 = t32*t37 + t35*t7
-        t41 = Ji3*Ji7 - Ji4*Ji6
-        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
-        t39 = Ji4*Ji8 - Ji5*Ji7
-        t40 = -Ji3*Ji8 + Ji5*Ji6
-        det = Ji0*t39 + Ji1*t40 + Ji2*t41
+        t36 = iq2*t35
+        t37 = iq2*(t25 + t26)
+        t38 = iq2*(-t29 + t30 + 25950*t8)
+        t39 = t17*t38
+        Ji0 = -346.41016151377545*t1*t14*t18*t2 + t11*t13 + t15*t16
+        Ji1 = p1*t19 + t13*t8
+        Ji2 = iq0*ir*p2*t12 - t15*t19*t2 - t16*t20
+        Ji3 = t11*t24 + t15*t27 - t28*t32
+        Ji4 = t24*t8 + t31*t33
+        Ji5 = iq1*ir*p2*t23 - t20*t27 - t32*t34
+        Ji6 = t11*t36 + t15*t37 - t28*t39
+        Ji7 = t33*t38 + t36*t8
+        t42 = Ji3*Ji7 - Ji4*Ji6
+        Ji8 = iq2*ir*p2*t35 - t20*t37 - t34*t39
+        t40 = Ji4*Ji8 - Ji5*Ji7
+        t41 = -Ji3*Ji8 + Ji5*Ji6
+        det = Ji0*t40 + Ji1*t41 + Ji2*t42
         n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
         n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
         n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
-        t45 = np.sqrt(uu)
+        t46 = np.sqrt(uu)
         idet = 1.0/det
-        t42 = idet*u0
-        t43 = idet*u1
-        t44 = idet*u2
-        Jiu0 = Ji0*u0 + Ji1*u1 + Ji2*u2
-        Jiu1 = Ji3*u0 + Ji4*u1 + Ji5*u2
-        Jiu2 = Ji6*u0 + Ji7*u1 + Ji8*u2
-        Jtu0 = t39*t42 + t40*t43 + t41*t44
-        Jtu1 = t42*(-Ji1*Ji8 + Ji2*Ji7) + t43*(Ji0*Ji8 - Ji2*Ji6) + t44*(-Ji0*Ji7 + Ji1*Ji6)
-        Jtu2 = t42*(Ji1*Ji5 - Ji2*Ji4) + t43*(-Ji0*Ji5 + Ji2*Ji3) + t44*(Ji0*Ji4 - Ji1*Ji3)
+        t43 = idet*w0
+        t44 = idet*w1
+        t45 = idet*w2
+        Jiu0 = Ji0*w0 + Ji1*w1 + Ji2*w2
+        Jiu1 = Ji3*w0 + Ji4*w1 + Ji5*w2
+        Jiu2 = Ji6*w0 + Ji7*w1 + Ji8*w2
+        Jtu0 = t40*t43 + t41*t44 + t42*t45
+        Jtu1 = t43*(-Ji1*Ji8 + Ji2*Ji7) + t44*(Ji0*Ji8 - Ji2*Ji6) + t45*(-Ji0*Ji7 + Ji1*Ji6)
+        Jtu2 = t43*(Ji1*Ji5 - Ji2*Ji4) + t44*(-Ji0*Ji5 + Ji2*Ji3) + t45*(Ji0*Ji4 - Ji1*Ji3)
         outputs = (
-            (t45/np.sqrt((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2)), ),
-            (t45/np.sqrt((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2)), ),
+            (t46/np.sqrt((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2)), ),
+            (t46/np.sqrt((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2)), ),
         )
     return _finish(status, outside, outputs, ((), (), ), return_status)
 
