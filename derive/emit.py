@@ -20,7 +20,7 @@ import jinja2
 import sympy as sp
 
 from . import __version__
-from .kernels import STATUSES, Kernel, Let, Require, Workspace
+from .kernels import INVALID, STATUSES, Kernel, Let, Require, Workspace, finite
 from .printers import CPrinter, PythonPrinter, count_ops
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,12 +72,36 @@ def lower(k: Kernel) -> Lowered:
             out.append(st)
     finals = [e for arg in k.outputs for e in arg.symbols]
     reduced = flush(finals)
+    reduced = _require_finite_outputs(k, reduced, out)
     stores, i = [], 0
     for arg in k.outputs:
         for j in range(arg.size):
             stores.append((arg.name, j, reduced[i]))
             i += 1
     return Lowered(k, _drop_unused(out, stores), stores)
+
+
+def _require_finite_outputs(k: Kernel, reduced, out) -> list:
+    """Name every computed output and end the call with INVALID_INPUT, outputs untouched, unless
+    all are finite: finite inputs far outside any machine (a gain of 1e300, p of 1e-160 mm) can
+    overflow, and a caller must never receive inf or NaN with OK or OUTSIDE_WORKSPACE."""
+    named, checked = [], []
+    for arg in k.outputs:
+        for j in range(arg.size):
+            e = reduced[len(named)]
+            if e.is_number:
+                named.append(e)
+                continue
+            if not e.is_Symbol:
+                sym = sp.Symbol(f"out_{arg.name}{j}", real=True)
+                out.append(Let(sym, e))
+                e = sym
+            named.append(e)
+            checked.append(e)
+    if checked:
+        out.append(Require(tuple(finite(*checked)), INVALID,
+                           "the inputs are finite but so large (or small) that a result overflows"))
+    return named
 
 
 def _numeric_constants(expr):

@@ -221,6 +221,39 @@ def import_python(py_file: Path):
     return mod
 
 
+def reference_ik_q(ref: Reference, inputs: dict, cast) -> np.ndarray:
+    """q(p) at each point (at p rounded by ``cast``), for q_d = q(p) + offset."""
+    n = len(inputs["p"])
+    return np.array([[float(c) for c in ref.evaluate("ik_p", {"p": cast(inputs["p"][i])})[0][0]] for i in range(n)])
+
+
+def point_calls(k: Kernel, inputs: dict, ik_q, cast) -> list[dict]:
+    """The arguments of ``k`` at every test point, rounded to the precision by ``cast``."""
+    return [{key: cast(v) for key, v in kernel_inputs(k, inputs, i, ik_q).items()} for i in range(len(ik_q))]
+
+
+@dataclass
+class Expected:
+    """What a correct kernel returns for one call: outputs and per-element scales (float64 arrays,
+    one per output argument), kappa, the status, and whether the status must match (the point is
+    not within rounding distance of a workspace bound)."""
+
+    refs: list
+    scales: list
+    kappa: float
+    status: int
+    strict: bool
+
+
+def expected(ref: Reference, k: Kernel, args: dict, u: float) -> Expected:
+    refs, scales, kappa, x = ref.evaluate(k.name, args)
+    inside, margin = ref.inside(x)
+    rv = [np.array([float(c) for c in r], dtype=np.float64) for r in refs]
+    sc = [np.broadcast_to(np.array([float(s) for s in np.ravel([s_])]), r.shape).astype(np.float64)
+          for s_, r in zip(scales, rv)]
+    return Expected(rv, sc, float(kappa), STATUSES.index("OK" if inside else "OUTSIDE_WORKSPACE"), margin > 1e3 * u)
+
+
 @dataclass
 class KernelResult:
     function: str
@@ -259,25 +292,21 @@ def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1
         for lang, prec, runner in runners:
             u = UNIT_ROUNDOFF[prec]
             cast = np.float32 if prec == "float" else np.float64
-            # q(p) at each point, for q_d = q(p) + offset
-            ik_q = np.array([[float(c) for c in ref.evaluate("ik_p", {"p": cast(inputs["p"][i])})[0][0]] for i in range(n)])
+            ik_q = reference_ik_q(ref, inputs, cast)
             for k in kernels:
                 worst, mismatches = 0.0, 0
-                calls = [{key: cast(v) for key, v in kernel_inputs(k, inputs, i, ik_q).items()} for i in range(n)]
+                calls = point_calls(k, inputs, ik_q, cast)
                 got_all = _run(lang, runner, k, calls)
                 for i, args in enumerate(calls):
                     status, got = got_all[i]
-                    refs, scales, kappa, x = ref.evaluate(k.name, args)
-                    inside, margin = ref.inside(x)
-                    expect = STATUSES.index("OK" if inside else "OUTSIDE_WORKSPACE")
-                    if margin > 1e3 * u and status != expect:
+                    want = expected(ref, k, args, u)
+                    if want.strict and status != want.status:
                         mismatches += 1
                     if status not in (0, 1):
                         continue
-                    for g, rv, sc in zip(got, refs, scales):
-                        sc = np.broadcast_to(np.array([float(s) for s in np.ravel([sc])]), g.shape)
-                        err = np.max(np.abs(g - np.array([float(c) for c in rv])) / sc)
-                        worst = max(worst, float(err) / (u * kappa))
+                    for g, rv, sc in zip(got, want.refs, want.scales):
+                        err = np.max(np.abs(g - rv) / sc)
+                        worst = max(worst, float(err) / (u * want.kappa))
                 results.append(KernelResult(k.name, lang, prec, n, worst, ERROR_GROWTH, mismatches))
     return results
 

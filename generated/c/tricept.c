@@ -68,9 +68,15 @@ tricept_status tricept_p_of_x(const tricept_real x[3], tricept_real p[3])
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = cb*x0;
-    p[0] = sa*t0;
-    p[1] = sb*x0;
-    p[2] = ca*t0;
+    const tricept_real out_p0 = sa*t0;
+    const tricept_real out_p1 = sb*x0;
+    const tricept_real out_p2 = ca*t0;
+    if (!(isfinite(out_p0) && isfinite(out_p1) && isfinite(out_p2))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    p[0] = out_p0;
+    p[1] = out_p1;
+    p[2] = out_p2;
     return status;
 }
 
@@ -94,9 +100,14 @@ tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
+    const tricept_real out_x1 = TRICEPT_ATAN2(p0, p2);
+    const tricept_real out_x2 = TRICEPT_ATAN2(p1, rho);
+    if (!(isfinite(r) && isfinite(out_x1) && isfinite(out_x2))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
     x[0] = r;
-    x[1] = TRICEPT_ATAN2(p0, p2);
-    x[2] = TRICEPT_ATAN2(p1, rho);
+    x[1] = out_x1;
+    x[2] = out_x2;
     return status;
 }
 
@@ -123,15 +134,23 @@ tricept_status tricept_rotation(const tricept_real x[3], tricept_real R[9])
     if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
+    const tricept_real out_R1 = -sa*sb;
+    const tricept_real out_R2 = cb*sa;
+    const tricept_real out_R6 = -sa;
+    const tricept_real out_R7 = -ca*sb;
+    const tricept_real out_R8 = ca*cb;
+    if (!(isfinite(ca) && isfinite(out_R1) && isfinite(out_R2) && isfinite(cb) && isfinite(sb) && isfinite(out_R6) && isfinite(out_R7) && isfinite(out_R8))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
     R[0] = ca;
-    R[1] = -sa*sb;
-    R[2] = cb*sa;
+    R[1] = out_R1;
+    R[2] = out_R2;
     R[3] = 0;
     R[4] = cb;
     R[5] = sb;
-    R[6] = -sa;
-    R[7] = -ca*sb;
-    R[8] = ca*cb;
+    R[6] = out_R6;
+    R[7] = out_R7;
+    R[8] = out_R8;
     return status;
 }
 
@@ -173,6 +192,9 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
+    if (!(isfinite(q0) && isfinite(q1) && isfinite(q2))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
     q[0] = q0;
     q[1] = q1;
     q[2] = q2;
@@ -215,6 +237,9 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
+    if (!(isfinite(q0) && isfinite(q1) && isfinite(q2))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
     q[0] = q0;
     q[1] = q1;
     q[2] = q2;
@@ -272,15 +297,27 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    JAinv[0] = iq0*(-TRICEPT_R(346.41016151377545)*t6 + x0);
-    JAinv[1] = iq0*(34600*sa - TRICEPT_R(346.41016151377545)*t8);
-    JAinv[2] = TRICEPT_R(346.41016151377545)*iq0*t9;
-    JAinv[3] = iq1*(-t10 + t11);
-    JAinv[4] = iq1*(-t12 + t13);
-    JAinv[5] = iq1*(25950*sb - t14 - t15);
-    JAinv[6] = iq2*(t10 + t11);
-    JAinv[7] = iq2*(t12 + t13);
-    JAinv[8] = iq2*(25950*sb - t14 + t15);
+    const tricept_real out_JAinv0 = iq0*(-TRICEPT_R(346.41016151377545)*t6 + x0);
+    const tricept_real out_JAinv1 = iq0*(34600*sa - TRICEPT_R(346.41016151377545)*t8);
+    const tricept_real out_JAinv2 = TRICEPT_R(346.41016151377545)*iq0*t9;
+    const tricept_real out_JAinv3 = iq1*(-t10 + t11);
+    const tricept_real out_JAinv4 = iq1*(-t12 + t13);
+    const tricept_real out_JAinv5 = iq1*(25950*sb - t14 - t15);
+    const tricept_real out_JAinv6 = iq2*(t10 + t11);
+    const tricept_real out_JAinv7 = iq2*(t12 + t13);
+    const tricept_real out_JAinv8 = iq2*(25950*sb - t14 + t15);
+    if (!(isfinite(out_JAinv0) && isfinite(out_JAinv1) && isfinite(out_JAinv2) && isfinite(out_JAinv3) && isfinite(out_JAinv4) && isfinite(out_JAinv5) && isfinite(out_JAinv6) && isfinite(out_JAinv7) && isfinite(out_JAinv8))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    JAinv[0] = out_JAinv0;
+    JAinv[1] = out_JAinv1;
+    JAinv[2] = out_JAinv2;
+    JAinv[3] = out_JAinv3;
+    JAinv[4] = out_JAinv4;
+    JAinv[5] = out_JAinv5;
+    JAinv[6] = out_JAinv6;
+    JAinv[7] = out_JAinv7;
+    JAinv[8] = out_JAinv8;
     return status;
 }
 
@@ -309,15 +346,26 @@ tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
     const tricept_real t0 = (irho*irho);
     const tricept_real t1 = (ir*ir);
     const tricept_real t2 = irho*p1*t1;
-    TA[0] = ir*p0;
-    TA[1] = ir*p1;
-    TA[2] = ir*p2;
-    TA[3] = p2*t0;
+    const tricept_real out_TA0 = ir*p0;
+    const tricept_real out_TA1 = ir*p1;
+    const tricept_real out_TA2 = ir*p2;
+    const tricept_real out_TA3 = p2*t0;
+    const tricept_real out_TA5 = -p0*t0;
+    const tricept_real out_TA6 = -p0*t2;
+    const tricept_real out_TA7 = rho*t1;
+    const tricept_real out_TA8 = -p2*t2;
+    if (!(isfinite(out_TA0) && isfinite(out_TA1) && isfinite(out_TA2) && isfinite(out_TA3) && isfinite(out_TA5) && isfinite(out_TA6) && isfinite(out_TA7) && isfinite(out_TA8))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    TA[0] = out_TA0;
+    TA[1] = out_TA1;
+    TA[2] = out_TA2;
+    TA[3] = out_TA3;
     TA[4] = 0;
-    TA[5] = -p0*t0;
-    TA[6] = -p0*t2;
-    TA[7] = rho*t1;
-    TA[8] = -p2*t2;
+    TA[5] = out_TA5;
+    TA[6] = out_TA6;
+    TA[7] = out_TA7;
+    TA[8] = out_TA8;
     return status;
 }
 
@@ -393,15 +441,27 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real t35 = iq2*t34;
     const tricept_real t36 = iq2*(t24 + t25);
     const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
-    Jinv[0] = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    Jinv[1] = p0*t13*t16 + t17*t7;
-    Jinv[2] = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    Jinv[3] = t22*t5 + t26*t9 - t30*t31;
-    Jinv[4] = t17*t22 + t30*t32;
-    Jinv[5] = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    Jinv[6] = -t31*t37 + t35*t5 + t36*t9;
-    Jinv[7] = t17*t35 + t32*t37;
-    Jinv[8] = iq2*ir*p2*t34 - t18*t36 - t33*t37;
+    const tricept_real out_Jinv0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
+    const tricept_real out_Jinv1 = p0*t13*t16 + t17*t7;
+    const tricept_real out_Jinv2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
+    const tricept_real out_Jinv3 = t22*t5 + t26*t9 - t30*t31;
+    const tricept_real out_Jinv4 = t17*t22 + t30*t32;
+    const tricept_real out_Jinv5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
+    const tricept_real out_Jinv6 = -t31*t37 + t35*t5 + t36*t9;
+    const tricept_real out_Jinv7 = t17*t35 + t32*t37;
+    const tricept_real out_Jinv8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
+    if (!(isfinite(out_Jinv0) && isfinite(out_Jinv1) && isfinite(out_Jinv2) && isfinite(out_Jinv3) && isfinite(out_Jinv4) && isfinite(out_Jinv5) && isfinite(out_Jinv6) && isfinite(out_Jinv7) && isfinite(out_Jinv8))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    Jinv[0] = out_Jinv0;
+    Jinv[1] = out_Jinv1;
+    Jinv[2] = out_Jinv2;
+    Jinv[3] = out_Jinv3;
+    Jinv[4] = out_Jinv4;
+    Jinv[5] = out_Jinv5;
+    Jinv[6] = out_Jinv6;
+    Jinv[7] = out_Jinv7;
+    Jinv[8] = out_Jinv8;
     return status;
 }
 
@@ -494,15 +554,27 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    J[0] = idet*(Ji4*Ji8 - Ji5*Ji7);
-    J[1] = idet*(-Ji1*Ji8 + Ji2*Ji7);
-    J[2] = idet*(Ji1*Ji5 - Ji2*Ji4);
-    J[3] = idet*(-Ji3*Ji8 + Ji5*Ji6);
-    J[4] = idet*(Ji0*Ji8 - Ji2*Ji6);
-    J[5] = idet*(-Ji0*Ji5 + Ji2*Ji3);
-    J[6] = idet*(Ji3*Ji7 - Ji4*Ji6);
-    J[7] = idet*(-Ji0*Ji7 + Ji1*Ji6);
-    J[8] = idet*(Ji0*Ji4 - Ji1*Ji3);
+    const tricept_real out_J0 = idet*(Ji4*Ji8 - Ji5*Ji7);
+    const tricept_real out_J1 = idet*(-Ji1*Ji8 + Ji2*Ji7);
+    const tricept_real out_J2 = idet*(Ji1*Ji5 - Ji2*Ji4);
+    const tricept_real out_J3 = idet*(-Ji3*Ji8 + Ji5*Ji6);
+    const tricept_real out_J4 = idet*(Ji0*Ji8 - Ji2*Ji6);
+    const tricept_real out_J5 = idet*(-Ji0*Ji5 + Ji2*Ji3);
+    const tricept_real out_J6 = idet*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real out_J7 = idet*(-Ji0*Ji7 + Ji1*Ji6);
+    const tricept_real out_J8 = idet*(Ji0*Ji4 - Ji1*Ji3);
+    if (!(isfinite(out_J0) && isfinite(out_J1) && isfinite(out_J2) && isfinite(out_J3) && isfinite(out_J4) && isfinite(out_J5) && isfinite(out_J6) && isfinite(out_J7) && isfinite(out_J8))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    J[0] = out_J0;
+    J[1] = out_J1;
+    J[2] = out_J2;
+    J[3] = out_J3;
+    J[4] = out_J4;
+    J[5] = out_J5;
+    J[6] = out_J6;
+    J[7] = out_J7;
+    J[8] = out_J8;
     return status;
 }
 
@@ -593,9 +665,15 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
     const tricept_real Ji7 = t17*t35 + t32*t37;
     const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
-    f[0] = Ji0*tau0 + Ji3*tau1 + Ji6*tau2;
-    f[1] = Ji1*tau0 + Ji4*tau1 + Ji7*tau2;
-    f[2] = Ji2*tau0 + Ji5*tau1 + Ji8*tau2;
+    const tricept_real out_f0 = Ji0*tau0 + Ji3*tau1 + Ji6*tau2;
+    const tricept_real out_f1 = Ji1*tau0 + Ji4*tau1 + Ji7*tau2;
+    const tricept_real out_f2 = Ji2*tau0 + Ji5*tau1 + Ji8*tau2;
+    if (!(isfinite(out_f0) && isfinite(out_f1) && isfinite(out_f2))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    f[0] = out_f0;
+    f[1] = out_f1;
+    f[2] = out_f2;
     return status;
 }
 
@@ -718,9 +796,15 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real v0 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji1*Ji8 + Ji2*Ji7) + t40*(Ji4*Ji8 - Ji5*Ji7);
     const tricept_real v1 = t38*(-Ji0*Ji5 + Ji2*Ji3) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji3*Ji8 + Ji5*Ji6);
     const tricept_real v2 = t38*(Ji0*Ji4 - Ji1*Ji3) + t39*(-Ji0*Ji7 + Ji1*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6);
-    p_next[0] = dt*v0 + p0;
-    p_next[1] = dt*v1 + p1;
-    p_next[2] = dt*v2 + p2;
+    const tricept_real out_p_next0 = dt*v0 + p0;
+    const tricept_real out_p_next1 = dt*v1 + p1;
+    const tricept_real out_p_next2 = dt*v2 + p2;
+    if (!(isfinite(out_p_next0) && isfinite(out_p_next1) && isfinite(out_p_next2) && isfinite(v0) && isfinite(v1) && isfinite(v2) && isfinite(e0) && isfinite(e1) && isfinite(e2))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    p_next[0] = out_p_next0;
+    p_next[1] = out_p_next1;
+    p_next[2] = out_p_next2;
     v[0] = v0;
     v[1] = v1;
     v[2] = v2;
@@ -841,9 +925,15 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real v0 = Ji0*Ke0 + Ji3*Ke1 + Ji6*Ke2;
     const tricept_real v1 = Ji1*Ke0 + Ji4*Ke1 + Ji7*Ke2;
     const tricept_real v2 = Ji2*Ke0 + Ji5*Ke1 + Ji8*Ke2;
-    p_next[0] = dt*v0 + p0;
-    p_next[1] = dt*v1 + p1;
-    p_next[2] = dt*v2 + p2;
+    const tricept_real out_p_next0 = dt*v0 + p0;
+    const tricept_real out_p_next1 = dt*v1 + p1;
+    const tricept_real out_p_next2 = dt*v2 + p2;
+    if (!(isfinite(out_p_next0) && isfinite(out_p_next1) && isfinite(out_p_next2) && isfinite(v0) && isfinite(v1) && isfinite(v2) && isfinite(e0) && isfinite(e1) && isfinite(e2))) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    p_next[0] = out_p_next0;
+    p_next[1] = out_p_next1;
+    p_next[2] = out_p_next2;
     v[0] = v0;
     v[1] = v1;
     v[2] = v2;

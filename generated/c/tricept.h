@@ -48,7 +48,7 @@ typedef enum {
   TRICEPT_OK = 0,
   TRICEPT_OUTSIDE_WORKSPACE = 1, /* outputs written; the pose is outside the geometry's workspace */
   TRICEPT_SINGULAR = 2,          /* outputs untouched: a matrix to invert is singular here */
-  TRICEPT_INVALID_INPUT = 3,     /* outputs untouched: NaN/inf, or a pose the parametrisation excludes */
+  TRICEPT_INVALID_INPUT = 3,     /* outputs untouched: NaN/inf, a pose the parametrisation excludes, or a result that would overflow */
   TRICEPT_NOT_CONVERGED = 4      /* iterative solvers */
 } tricept_status;
 

@@ -102,8 +102,13 @@ def p_of_x(x, return_status=False):
         status = np.where((status == Status.OK) & ~((cb > 0)), np.int8(Status.INVALID_INPUT), status)
         outside = outside | ~((x0 >= 930.0) & (x0 <= 1530.0) & (x1 >= -1.0471975511965976) & (x1 <= 1.0471975511965976) & (x2 >= -1.0471975511965976) & (x2 <= 1.0471975511965976))
         t0 = cb*x0
+        out_p0 = sa*t0
+        out_p1 = sb*x0
+        out_p2 = ca*t0
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_p0)) & (np.isfinite(out_p1)) & (np.isfinite(out_p2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (sa*t0, sb*x0, ca*t0, ),
+            (out_p0, out_p1, out_p2, ),
         )
     return _finish(status, outside, outputs, ((3,), ), return_status)
 
@@ -131,8 +136,12 @@ def x_of_p(p, return_status=False):
         rho = np.sqrt(rho2)
         r = np.sqrt(r2)
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
+        out_x1 = np.arctan2(p0, p2)
+        out_x2 = np.arctan2(p1, rho)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(r)) & (np.isfinite(out_x1)) & (np.isfinite(out_x2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (r, np.arctan2(p0, p2), np.arctan2(p1, rho), ),
+            (r, out_x1, out_x2, ),
         )
     return _finish(status, outside, outputs, ((3,), ), return_status)
 
@@ -162,8 +171,15 @@ def rotation(x, return_status=False):
         # cos(beta) must be > 0 (|beta| < 90 deg)
         status = np.where((status == Status.OK) & ~((cb > 0)), np.int8(Status.INVALID_INPUT), status)
         outside = outside | ~((x0 >= 930.0) & (x0 <= 1530.0) & (x1 >= -1.0471975511965976) & (x1 <= 1.0471975511965976) & (x2 >= -1.0471975511965976) & (x2 <= 1.0471975511965976))
+        out_R1 = -sa*sb
+        out_R2 = cb*sa
+        out_R6 = -sa
+        out_R7 = -ca*sb
+        out_R8 = ca*cb
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(ca)) & (np.isfinite(out_R1)) & (np.isfinite(out_R2)) & (np.isfinite(cb)) & (np.isfinite(sb)) & (np.isfinite(out_R6)) & (np.isfinite(out_R7)) & (np.isfinite(out_R8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (ca, -sa*sb, cb*sa, 0, cb, sb, -sa, -ca*sb, ca*cb, ),
+            (ca, out_R1, out_R2, 0, cb, sb, out_R6, out_R7, out_R8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -207,6 +223,8 @@ def ik_x(x, return_status=False):
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(q0)) & (np.isfinite(q1)) & (np.isfinite(q2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (q0, q1, q2, ),
         )
@@ -251,6 +269,8 @@ def ik_p(p, return_status=False):
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(q0)) & (np.isfinite(q1)) & (np.isfinite(q2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (q0, q1, q2, ),
         )
@@ -309,8 +329,19 @@ def jinv_analytic(x, return_status=False):
         iq0 = 1.0/q0
         iq1 = 1.0/q1
         iq2 = 1.0/q2
+        out_JAinv0 = iq0*(-346.41016151377545*t6 + x0)
+        out_JAinv1 = iq0*(34600*sa - 346.41016151377545*t8)
+        out_JAinv2 = 346.41016151377545*iq0*t9
+        out_JAinv3 = iq1*(-t10 + t11)
+        out_JAinv4 = iq1*(-t12 + t13)
+        out_JAinv5 = iq1*(25950*sb - t14 - t15)
+        out_JAinv6 = iq2*(t10 + t11)
+        out_JAinv7 = iq2*(t12 + t13)
+        out_JAinv8 = iq2*(25950*sb - t14 + t15)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_JAinv0)) & (np.isfinite(out_JAinv1)) & (np.isfinite(out_JAinv2)) & (np.isfinite(out_JAinv3)) & (np.isfinite(out_JAinv4)) & (np.isfinite(out_JAinv5)) & (np.isfinite(out_JAinv6)) & (np.isfinite(out_JAinv7)) & (np.isfinite(out_JAinv8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (iq0*(-346.41016151377545*t6 + x0), iq0*(34600*sa - 346.41016151377545*t8), 346.41016151377545*iq0*t9, iq1*(-t10 + t11), iq1*(-t12 + t13), iq1*(25950*sb - t14 - t15), iq2*(t10 + t11), iq2*(t12 + t13), iq2*(25950*sb - t14 + t15), ),
+            (out_JAinv0, out_JAinv1, out_JAinv2, out_JAinv3, out_JAinv4, out_JAinv5, out_JAinv6, out_JAinv7, out_JAinv8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -343,8 +374,18 @@ def ta(p, return_status=False):
         t0 = (irho*irho)
         t1 = (ir*ir)
         t2 = irho*p1*t1
+        out_TA0 = ir*p0
+        out_TA1 = ir*p1
+        out_TA2 = ir*p2
+        out_TA3 = p2*t0
+        out_TA5 = -p0*t0
+        out_TA6 = -p0*t2
+        out_TA7 = rho*t1
+        out_TA8 = -p2*t2
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_TA0)) & (np.isfinite(out_TA1)) & (np.isfinite(out_TA2)) & (np.isfinite(out_TA3)) & (np.isfinite(out_TA5)) & (np.isfinite(out_TA6)) & (np.isfinite(out_TA7)) & (np.isfinite(out_TA8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (ir*p0, ir*p1, ir*p2, p2*t0, 0, -p0*t0, -p0*t2, rho*t1, -p2*t2, ),
+            (out_TA0, out_TA1, out_TA2, out_TA3, 0, out_TA5, out_TA6, out_TA7, out_TA8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -423,8 +464,19 @@ def jinv(p, return_status=False):
         t35 = iq2*t34
         t36 = iq2*(t24 + t25)
         t37 = iq2*(25950*t17 - t28 + t29)
+        out_Jinv0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
+        out_Jinv1 = p0*t13*t16 + t17*t7
+        out_Jinv2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
+        out_Jinv3 = t22*t5 + t26*t9 - t30*t31
+        out_Jinv4 = t17*t22 + t30*t32
+        out_Jinv5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
+        out_Jinv6 = -t31*t37 + t35*t5 + t36*t9
+        out_Jinv7 = t17*t35 + t32*t37
+        out_Jinv8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_Jinv0)) & (np.isfinite(out_Jinv1)) & (np.isfinite(out_Jinv2)) & (np.isfinite(out_Jinv3)) & (np.isfinite(out_Jinv4)) & (np.isfinite(out_Jinv5)) & (np.isfinite(out_Jinv6)) & (np.isfinite(out_Jinv7)) & (np.isfinite(out_Jinv8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (-(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7, p0*t13*t16 + t17*t7, iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18, t22*t5 + t26*t9 - t30*t31, t17*t22 + t30*t32, iq1*ir*p2*t21 - t18*t26 - t30*t33, -t31*t37 + t35*t5 + t36*t9, t17*t35 + t32*t37, iq2*ir*p2*t34 - t18*t36 - t33*t37, ),
+            (out_Jinv0, out_Jinv1, out_Jinv2, out_Jinv3, out_Jinv4, out_Jinv5, out_Jinv6, out_Jinv7, out_Jinv8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -519,8 +571,19 @@ def jacobian(p, return_status=False):
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
         idet = 1.0/det
+        out_J0 = idet*(Ji4*Ji8 - Ji5*Ji7)
+        out_J1 = idet*(-Ji1*Ji8 + Ji2*Ji7)
+        out_J2 = idet*(Ji1*Ji5 - Ji2*Ji4)
+        out_J3 = idet*(-Ji3*Ji8 + Ji5*Ji6)
+        out_J4 = idet*(Ji0*Ji8 - Ji2*Ji6)
+        out_J5 = idet*(-Ji0*Ji5 + Ji2*Ji3)
+        out_J6 = idet*(Ji3*Ji7 - Ji4*Ji6)
+        out_J7 = idet*(-Ji0*Ji7 + Ji1*Ji6)
+        out_J8 = idet*(Ji0*Ji4 - Ji1*Ji3)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_J0)) & (np.isfinite(out_J1)) & (np.isfinite(out_J2)) & (np.isfinite(out_J3)) & (np.isfinite(out_J4)) & (np.isfinite(out_J5)) & (np.isfinite(out_J6)) & (np.isfinite(out_J7)) & (np.isfinite(out_J8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (idet*(Ji4*Ji8 - Ji5*Ji7), idet*(-Ji1*Ji8 + Ji2*Ji7), idet*(Ji1*Ji5 - Ji2*Ji4), idet*(-Ji3*Ji8 + Ji5*Ji6), idet*(Ji0*Ji8 - Ji2*Ji6), idet*(-Ji0*Ji5 + Ji2*Ji3), idet*(Ji3*Ji7 - Ji4*Ji6), idet*(-Ji0*Ji7 + Ji1*Ji6), idet*(Ji0*Ji4 - Ji1*Ji3), ),
+            (out_J0, out_J1, out_J2, out_J3, out_J4, out_J5, out_J6, out_J7, out_J8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -615,8 +678,13 @@ def statics(p, tau, return_status=False):
         Ji6 = -t31*t37 + t35*t5 + t36*t9
         Ji7 = t17*t35 + t32*t37
         Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
+        out_f0 = Ji0*tau0 + Ji3*tau1 + Ji6*tau2
+        out_f1 = Ji1*tau0 + Ji4*tau1 + Ji7*tau2
+        out_f2 = Ji2*tau0 + Ji5*tau1 + Ji8*tau2
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_f0)) & (np.isfinite(out_f1)) & (np.isfinite(out_f2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (Ji0*tau0 + Ji3*tau1 + Ji6*tau2, Ji1*tau0 + Ji4*tau1 + Ji7*tau2, Ji2*tau0 + Ji5*tau1 + Ji8*tau2, ),
+            (out_f0, out_f1, out_f2, ),
         )
     return _finish(status, outside, outputs, ((3,), ), return_status)
 
@@ -747,8 +815,13 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         v0 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji1*Ji8 + Ji2*Ji7) + t40*(Ji4*Ji8 - Ji5*Ji7)
         v1 = t38*(-Ji0*Ji5 + Ji2*Ji3) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji3*Ji8 + Ji5*Ji6)
         v2 = t38*(Ji0*Ji4 - Ji1*Ji3) + t39*(-Ji0*Ji7 + Ji1*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6)
+        out_p_next0 = dt*v0 + p0
+        out_p_next1 = dt*v1 + p1
+        out_p_next2 = dt*v2 + p2
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2)) & (np.isfinite(v0)) & (np.isfinite(v1)) & (np.isfinite(v2)) & (np.isfinite(e0)) & (np.isfinite(e1)) & (np.isfinite(e2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (dt*v0 + p0, dt*v1 + p1, dt*v2 + p2, ),
+            (out_p_next0, out_p_next1, out_p_next2, ),
             (v0, v1, v2, ),
             (e0, e1, e2, ),
         )
@@ -874,8 +947,13 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         v0 = Ji0*Ke0 + Ji3*Ke1 + Ji6*Ke2
         v1 = Ji1*Ke0 + Ji4*Ke1 + Ji7*Ke2
         v2 = Ji2*Ke0 + Ji5*Ke1 + Ji8*Ke2
+        out_p_next0 = dt*v0 + p0
+        out_p_next1 = dt*v1 + p1
+        out_p_next2 = dt*v2 + p2
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2)) & (np.isfinite(v0)) & (np.isfinite(v1)) & (np.isfinite(v2)) & (np.isfinite(e0)) & (np.isfinite(e1)) & (np.isfinite(e2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (dt*v0 + p0, dt*v1 + p1, dt*v2 + p2, ),
+            (out_p_next0, out_p_next1, out_p_next2, ),
             (v0, v1, v2, ),
             (e0, e1, e2, ),
         )
