@@ -6,7 +6,9 @@ GEOMETRY ?= derive/geometries/tricept_hp1.toml
 OUT      ?= generated
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate check test clean venv
+.PHONY: help regenerate check test clean venv firmware emulate sanitize fuzz cppcheck
+FIRMWARE     := $(PY) tests/firmware/firmware.py
+FUZZ_SECONDS ?= 60
 
 help: ## list the targets
 	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels (default OUT=generated)"
@@ -14,6 +16,11 @@ help: ## list the targets
 	@echo "make test                                      the check, then the test suite"
 	@echo "make venv                                      create .venv from the pinned requirements"
 	@echo "make clean                                     remove .venv, build/ and caches"
+	@echo "make firmware                                  Cortex-M4F (float) and M7 (double) builds: binary check, size and stack table"
+	@echo "make emulate                                   the test vectors on both targets under qemu-system-arm"
+	@echo "make sanitize                                  the C tests under ASan and UBSan"
+	@echo "make fuzz [FUZZ_SECONDS=60]                    libFuzzer over every public function, float and double"
+	@echo "make cppcheck                                  cppcheck at warning level, MISRA addon summary (advisory)"
 
 venv: $(VENV)/.installed
 
@@ -31,6 +38,12 @@ check: $(VENV)/.installed
 
 test: $(VENV)/.installed check
 	$(PY) -m pytest -q
+
+firmware emulate sanitize cppcheck: $(VENV)/.installed
+	$(FIRMWARE) $(subst firmware,build,$@)
+
+fuzz: $(VENV)/.installed
+	$(FIRMWARE) fuzz --seconds $(FUZZ_SECONDS)
 
 clean:
 	rm -rf $(VENV) build .pytest_cache *.egg-info

@@ -23,7 +23,6 @@
 #include <math.h>
 
 #ifdef TRICEPT_USE_FLOAT
-#define TRICEPT_R(x) x##f
 #define TRICEPT_SQRT sqrtf
 #define TRICEPT_SIN sinf
 #define TRICEPT_COS cosf
@@ -32,7 +31,6 @@
 #define TRICEPT_SINGULAR_TOL TRICEPT_R(1.0e-5)
 #endif
 #else
-#define TRICEPT_R(x) x
 #define TRICEPT_SQRT sqrt
 #define TRICEPT_SIN sin
 #define TRICEPT_COS cos

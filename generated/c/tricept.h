@@ -40,8 +40,10 @@
 
 #ifdef TRICEPT_USE_FLOAT
 typedef float tricept_real;
+#define TRICEPT_R(x) x##f /* a floating literal of tricept_real: TRICEPT_R(0.001) */
 #else
 typedef double tricept_real;
+#define TRICEPT_R(x) x
 #endif
 
 typedef enum {

@@ -1,0 +1,109 @@
+"""Firmware-grade checks of the generated C (tests/firmware/firmware.py does the work).
+
+Each step runs as a user would run it (`python tests/firmware/firmware.py STEP`).  A step whose
+tools are missing exits 77 and is skipped here, but only outside CI: with CI=true the driver
+itself turns a missing tool into a failure.
+"""
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from derive import kernels
+
+ROOT = Path(__file__).resolve().parent.parent
+FIRMWARE = ROOT / "tests" / "firmware"
+DRIVER = FIRMWARE / "firmware.py"
+SKIPPED = 77
+
+
+def _driver(*args):
+    res = subprocess.run([sys.executable, DRIVER, *args], cwd=ROOT, capture_output=True, text=True)
+    if res.returncode == SKIPPED:
+        assert os.environ.get("CI", "").lower() != "true", "a step may not be skipped under CI"
+        pytest.skip(res.stdout.strip().splitlines()[-1])
+    assert res.returncode == 0, res.stdout[-6000:] + res.stderr[-3000:]
+    return res.stdout
+
+
+def _module(name):
+    sys.path.insert(0, str(FIRMWARE))
+    spec = importlib.util.spec_from_file_location(name, FIRMWARE / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_cross_builds_pass_binary_check_and_stack_budget():
+    out = _driver("build")
+    assert "Cortex-M4F (float)" in out and "Cortex-M7 (double)" in out
+    assert "FAIL" not in out and "OVER" not in out
+
+
+def test_vectors_pass_on_emulated_targets():
+    out = _driver("emulate")
+    assert out.count("under qemu-system-arm") == 2 and out.count(" vectors, 0 failures") == 2, out
+
+
+def test_c_tests_under_asan_and_ubsan():
+    out = _driver("sanitize")
+    assert out.count("ok  ASan+UBSan") == 6, out
+
+
+def test_fuzz_every_public_function():
+    seconds = os.environ.get("FUZZ_SECONDS", "60")
+    out = _driver("fuzz", "--seconds", seconds)
+    assert out.count("findings: none") == 2, out
+
+
+def test_cppcheck_clean_at_warning_level():
+    out = _driver("cppcheck")
+    assert "MISRA C:2012 addon (advisory)" in out
+
+
+def test_cldk_case_study_in_float_and_double():
+    out = _driver("cldk")
+    assert "| inverse | float |" in out and "| transpose | float |" in out
+
+
+def test_servo_loop_example_builds_and_runs_on_both_targets():
+    out = _driver("servo")
+    assert out.count("ok  servo loop example") == 2, out
+
+
+def test_harness_calls_every_public_function(hp1_generated):
+    harness = _module("harness")
+    text = harness.calls_header("tricept", hp1_generated.kernels)
+    names = [k.name for k in hp1_generated.kernels]
+    assert names == [k.name for k in kernels.Builder(hp1_generated.derivation).all()]
+    for name in names:
+        assert f"h_call_{name}(const h_real *in, h_real *out)" in text
+        assert f"return tricept_{name}(" in text
+    assert f"#define H_N_FNS {len(names)}u" in text
+
+
+def test_binary_check_rejects_double_in_a_float_build(tmp_path):
+    fw = _module("firmware")
+    try:
+        fw.need("arm-none-eabi-gcc", "arm-none-eabi-nm")
+    except fw.ToolMissing as exc:
+        if os.environ.get("CI", "").lower() == "true":
+            raise
+        pytest.skip(str(exc))
+    src = tmp_path / "promotes.c"
+    # sqrt (not sqrtf) of a float and a double literal: both must show in the binary check
+    src.write_text("#include <math.h>\nfloat f(float x);\nfloat f(float x) { return (float)sqrt((double)x * 1.5); }\n")
+    obj = tmp_path / "promotes.o"
+    fw.cross_compile(fw.TARGETS["m4f"], src, obj)
+    problems = fw.binary_problems(fw.TARGETS["m4f"], obj)
+    assert any("__aeabi_f2d" in p for p in problems), problems
+    assert any("__aeabi_d" in p and "double-precision" in p for p in problems), problems
+
+
+def test_readme_embeds_the_compiled_servo_example():
+    readme = (ROOT / "README.md").read_text()
+    example = (FIRMWARE / "servo_loop.c").read_text()
+    assert example in readme, "README's servo-loop listing differs from tests/firmware/servo_loop.c"
