@@ -263,6 +263,7 @@ class KernelResult:
     max_error: float          # in units of the tolerance's u * kappa * scale, i.e. err / (u kappa)
     tolerance: float          # ERROR_GROWTH: the bound on max_error
     status_mismatches: int
+    max_relative_error: float = 0.0   # max err itself (normwise, relative to scale)
 
     @property
     def passed(self) -> bool:
@@ -271,7 +272,8 @@ class KernelResult:
     def as_json(self):
         return {"function": self.function, "language": self.language, "precision": self.precision,
                 "points": self.points, "max_error_ulps": self.max_error, "tolerance_ulps": self.tolerance,
-                "status_mismatches": self.status_mismatches, "status": "pass" if self.passed else "fail"}
+                "status_mismatches": self.status_mismatches, "max_relative_error": self.max_relative_error,
+                "status": "pass" if self.passed else "fail"}
 
 
 def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1000, seed: int = 20261213,
@@ -294,7 +296,7 @@ def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1
             cast = np.float32 if prec == "float" else np.float64
             ik_q = reference_ik_q(ref, inputs, cast)
             for k in kernels:
-                worst, mismatches = 0.0, 0
+                worst, worst_rel, mismatches = 0.0, 0.0, 0
                 calls = point_calls(k, inputs, ik_q, cast)
                 got_all = _run(lang, runner, k, calls)
                 for i, args in enumerate(calls):
@@ -307,7 +309,8 @@ def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1
                     for g, rv, sc in zip(got, want.refs, want.scales):
                         err = np.max(np.abs(g - rv) / sc)
                         worst = max(worst, float(err) / (u * want.kappa))
-                results.append(KernelResult(k.name, lang, prec, n, worst, ERROR_GROWTH, mismatches))
+                        worst_rel = max(worst_rel, float(err))
+                results.append(KernelResult(k.name, lang, prec, n, worst, ERROR_GROWTH, mismatches, worst_rel))
     return results
 
 

@@ -33,6 +33,7 @@ def _module(name):
     sys.path.insert(0, str(FIRMWARE))
     spec = importlib.util.spec_from_file_location(name, FIRMWARE / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod          # dataclasses look their module up while the class is built
     spec.loader.exec_module(mod)
     return mod
 

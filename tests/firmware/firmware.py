@@ -1,7 +1,7 @@
 """Firmware checks of the generated C: cross-builds, binary check, size and stack table, on-target
 tests under QEMU, sanitizers, libFuzzer, cppcheck, the CLDK case study in float and double.
 
-    python tests/firmware/firmware.py {build,emulate,sanitize,fuzz,cppcheck,cldk,servo,all} [--seconds S]
+    python tests/firmware/firmware.py {build,emulate,sanitize,fuzz,cppcheck,cldk,servo,accuracy,all} [--seconds S]
 
 Each step prints its table and exits 1 when a check fails.  When a tool is missing the step is
 skipped with exit status 77, except under CI (CI=true), where a missing tool is a failure: CI
@@ -192,7 +192,8 @@ def build() -> bool:
 def print_table(table: dict) -> None:
     keys = list(table)
     fns = list(next(iter(table.values()))["functions"])
-    head = "| function | " + " | ".join(f"{table[k]['cpu']} {table[k]['precision']}: text (B) | stack (B)" for k in keys) + " |"
+    head = "| function | " + " | ".join(f"{table[k]['cpu']} {table[k]['precision']}: text (B) | "
+                                     f"{table[k]['cpu']} stack (B)" for k in keys) + " |"
     print(head)
     print("|" + "---|" * (1 + 2 * len(keys)))
     for fn in fns:
@@ -420,6 +421,40 @@ def cldk() -> bool:
     return ok
 
 
+# --- float accuracy per kernel -----------------------------------------------------------------
+
+def accuracy(points: int = 1000) -> bool:
+    """The host check's comparison with mpmath (derive/verify.py), C in float and double, plus the
+    range of kappa = cond_inf(J^-1) over the same points for the kernels that invert J^-1."""
+    need("gcc")
+    import numpy as np
+
+    from derive import kernels as K, model
+    geo = geometry.load(geometry.DEFAULT_GEOMETRY)
+    deriv = model.derive(geo)
+    ks = K.build(deriv)
+    results = verify.verify(ROOT / "generated", deriv, ks, n=points, languages=("c",))
+    py = verify.import_python(ROOT / "generated" / "python" / f"{geo.name}.py")
+    p = verify.random_inputs(geo, points)["p"]
+    Ji = py.jinv(p)
+    kappa = np.linalg.norm(Ji, np.inf, axis=(-2, -1)) * np.linalg.norm(np.linalg.inv(Ji), np.inf, axis=(-2, -1))
+    table = {}
+    for r in results:
+        table.setdefault(r.function, {})[r.precision] = {
+            "u_kappa": r.max_error, "relative": r.max_relative_error, "passed": r.passed}
+    print(f"{points} random points over the workspace widened by 5 %; kappa = cond_inf(J^-1) in "
+          f"[{kappa.min():.2f}, {kappa.max():.2f}] (median {np.median(kappa):.2f})")
+    print("| function | float: max err (u kappa) | float: max normwise relative error | "
+          "double: max err (u kappa) | double: max normwise relative error |")
+    print("|---|---|---|---|---|")
+    for fn, row in table.items():
+        f, d = row["float"], row["double"]
+        print(f"| `{fn}` | {f['u_kappa']:.2f} | {f['relative']:.1e} | {d['u_kappa']:.2f} | {d['relative']:.1e} |")
+    record("accuracy", {"points": points, "kappa": [float(kappa.min()), float(np.median(kappa)), float(kappa.max())],
+                        "functions": table})
+    return all(r.passed for r in results)
+
+
 # --- the servo-loop example ------------------------------------------------------------------
 
 def servo() -> bool:
@@ -437,7 +472,7 @@ def servo() -> bool:
 
 
 STEPS = {"build": build, "emulate": emulate, "sanitize": sanitize, "cppcheck": cppcheck, "cldk": cldk,
-         "servo": servo}
+         "servo": servo, "accuracy": accuracy}
 
 
 def main(argv=None) -> int:
