@@ -39,8 +39,12 @@ check: $(VENV)/.installed
 test: $(VENV)/.installed check
 	$(PY) -m pytest -q
 
-firmware emulate sanitize cppcheck: $(VENV)/.installed
+firmware emulate sanitize: $(VENV)/.installed
 	$(FIRMWARE) $(subst firmware,build,$@)
+
+cppcheck: $(VENV)/.installed
+	$(FIRMWARE) cppcheck
+	$(FIRMWARE) misra
 
 fuzz: $(VENV)/.installed
 	$(FIRMWARE) fuzz --seconds $(FUZZ_SECONDS)

@@ -62,7 +62,7 @@ def test_fuzz_every_public_function():
 
 def test_cppcheck_clean_at_warning_level():
     out = _driver("cppcheck")
-    assert "MISRA C:2012 addon (advisory)" in out
+    assert "ok  cppcheck --enable=warning,portability (double and float)" in out
 
 
 def test_cldk_case_study_in_float_and_double():
@@ -108,3 +108,15 @@ def test_readme_embeds_the_compiled_servo_example():
     readme = (ROOT / "README.md").read_text()
     example = (FIRMWARE / "servo_loop.c").read_text()
     assert example in readme, "README's servo-loop listing differs from tests/firmware/servo_loop.c"
+
+
+@pytest.mark.parametrize("ci,expected", [("", SKIPPED), ("true", 1)])
+def test_missing_tools_skip_outside_ci_and_fail_under_ci(tmp_path, ci, expected):
+    env = {k: v for k, v in os.environ.items() if k != "CI"}
+    env["PATH"] = str(tmp_path)                     # no compiler, no emulator, nothing
+    if ci:
+        env["CI"] = ci
+    for step in ("build", "emulate", "fuzz", "cppcheck"):
+        res = subprocess.run([sys.executable, DRIVER, step], cwd=ROOT, env=env, capture_output=True, text=True)
+        assert res.returncode == expected, (step, res.stdout, res.stderr)
+        assert "missing tools" in res.stdout

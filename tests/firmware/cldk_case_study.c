@@ -6,7 +6,7 @@
  * and prints, every 50 ms of the last second and at t_end,
  *   pose <law> <t> <p0> <p1> <p2>
  * (t in s, p in mm, the pose the next step would start from), then
- *   summary <law> <max |e|_inf over the run, mm> <steps flagged OUTSIDE_WORKSPACE>
+ *   summary <law> <max |e|_inf for t < 2 s> <max |e|_inf for t >= 2 s> <steps flagged OUTSIDE_WORKSPACE>
  * with e as the kernel computed it.  tests/firmware/firmware.py runs the float and double
  * builds and evaluates the true errors of these poses in double.
  */
@@ -27,7 +27,7 @@ static int run(const char *law, cldk_step step, double t_end)
     const tricept_real K[9] = {g, 0, 0, 0, g, 0, 0, 0, g};
     const long n = (long)(t_end / PAPER_DT + 0.5);
     tricept_real p[3], v[3], e[3], qd[3], qd_dot[3];
-    double max_e = 0.0;
+    double max_e[2] = {0.0, 0.0}; /* while q_d moves, and from the jump at 2 s on */
     long k, not_ok = 0;
     unsigned i;
     for (i = 0; i < 3; ++i) {
@@ -53,13 +53,13 @@ static int run(const char *law, cldk_step step, double t_end)
         for (i = 0; i < 3; ++i) {
             norm = fabs((double)e[i]) > norm ? fabs((double)e[i]) : norm;
         }
-        max_e = norm > max_e ? norm : max_e;
+        max_e[t >= 2.0] = norm > max_e[t >= 2.0] ? norm : max_e[t >= 2.0];
         if ((k + 1) % 50 == 0 && k + 1 >= n - 1000) {
             printf("pose %s %.3f %.17g %.17g %.17g\n", law, (double)(k + 1) * PAPER_DT, (double)p[0], (double)p[1],
                    (double)p[2]);
         }
     }
-    printf("summary %s %.6g %ld\n", law, max_e, not_ok);
+    printf("summary %s %.6g %.6g %ld\n", law, max_e[0], max_e[1], not_ok);
     return 0;
 }
 

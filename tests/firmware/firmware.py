@@ -1,7 +1,7 @@
 """Firmware checks of the generated C: cross-builds, binary check, size and stack table, on-target
 tests under QEMU, sanitizers, libFuzzer, cppcheck, the CLDK case study in float and double.
 
-    python tests/firmware/firmware.py {build,emulate,sanitize,fuzz,cppcheck,cldk,servo,accuracy,all} [--seconds S]
+    python tests/firmware/firmware.py {build,emulate,sanitize,fuzz,cppcheck,misra,cldk,servo,accuracy,all} [--seconds S]
 
 Each step prints its table and exits 1 when a check fails.  When a tool is missing the step is
 skipped with exit status 77, except under CI (CI=true), where a missing tool is a failure: CI
@@ -333,16 +333,23 @@ def fuzz(seconds: float) -> bool:
 
 def cppcheck() -> bool:
     need("cppcheck")
-    ok, report = True, {}
-    base = ["cppcheck", "--std=c99", "--enable=warning,portability", "--inline-suppr", "--error-exitcode=1",
-            "--quiet", f"-I{GENERATED_C}"]
-    for prec in ("double", "float"):
-        res = run([*base, *precision_define(prec), source()])
-        print(f"{'ok' if res.returncode == 0 else 'FAIL'}  cppcheck --enable=warning,portability ({prec})"
-              f"{': ' + res.stderr.strip() if res.stderr.strip() else ''}")
-        ok &= res.returncode == 0
-    # MISRA C:2012 addon: advisory only (no rule texts ship with Debian's cppcheck: numbers only).
-    res = run(["cppcheck", "--std=c99", "--addon=misra", "--quiet", f"-I{GENERATED_C}", source()])
+    ok = True
+    # Without -D cppcheck checks every configuration of the #ifdefs: double and TRICEPT_USE_FLOAT.
+    res = run(["cppcheck", "--std=c99", "--enable=warning,portability", "--error-exitcode=1", "--quiet",
+               f"-I{GENERATED_C}", source()])
+    print(f"{'ok' if res.returncode == 0 else 'FAIL'}  cppcheck --enable=warning,portability (double and float)"
+          f"{': ' + res.stderr.strip() if res.stderr.strip() else ''}")
+    ok &= res.returncode == 0
+    return ok
+
+
+def misra() -> bool:
+    """The MISRA C:2012 addon: advisory only, never fails (Debian's cppcheck ships no rule texts,
+    so findings are rule numbers).  One configuration: float differs only in the macros."""
+    need("cppcheck")
+    report = {}
+    res = run(["cppcheck", "--std=c99", "--addon=misra", "--quiet", f"-U{name().upper()}_USE_FLOAT",
+               f"-I{GENERATED_C}", source()])
     rules: dict[str, int] = {}
     for m in re.finditer(r"misra-c2012-(\d+\.\d+)", res.stderr):
         rules[m.group(1)] = rules.get(m.group(1), 0) + 1
@@ -350,7 +357,7 @@ def cppcheck() -> bool:
     print("MISRA C:2012 addon (advisory): " + (", ".join(f"rule {r}: {rules[r]}" for r in order) or "no findings"))
     report["misra"] = {r: rules[r] for r in order}
     record("cppcheck", report)
-    return ok
+    return True
 
 
 # --- the CLDK case study in float and double -------------------------------------------------
@@ -371,7 +378,7 @@ def cldk() -> bool:
                 if parts[0] == "pose":
                     runs.setdefault((prec, t_end, parts[1]), []).append([float(v) for v in parts[2:]])
                 elif parts[0] == "summary":
-                    runs[(prec, t_end, parts[1], "summary")] = (float(parts[2]), int(parts[3]))
+                    runs[(prec, t_end, parts[1], "summary")] = (float(parts[2]), float(parts[3]), int(parts[4]))
     qd_final = np.array([891.0, 838.0, 1337.0])
     out, ok = {}, True
     for law in ("inverse", "transpose"):
@@ -387,8 +394,9 @@ def cldk() -> bool:
                 "pose_error_4s_vs_exact_mm": float(np.max(np.abs(p4 - exact))),
                 "floor_leg_error_mm": leg_floor,
                 "floor_pose_error_vs_exact_mm": float(np.max(np.abs(tail - exact))),
-                "max_tracking_error_mm": runs[(prec, "4", law, "summary")][0],
-                "steps_outside_workspace": runs[(prec, "4", law, "summary")][1],
+                "max_tracking_error_moving_mm": runs[(prec, "4", law, "summary")][0],
+                "max_tracking_error_after_2s_mm": runs[(prec, "4", law, "summary")][1],
+                "steps_outside_workspace": runs[(prec, "4", law, "summary")][2],
             }
         row["float_vs_double_4s_mm"] = float(np.max(np.abs(np.array(row["float"]["p_4s"]) - np.array(row["double"]["p_4s"]))))
         out[law] = row
@@ -408,10 +416,12 @@ def cldk() -> bool:
             print(f"| {law} | {prec} | {', '.join(f'{v:.5f}' for v in r['p_4s'])} | {r['leg_error_4s_mm']:.2e} | "
                   f"{r['pose_error_4s_vs_exact_mm']:.2e} | {r['floor_leg_error_mm']:.2e} | "
                   f"{r['floor_pose_error_vs_exact_mm']:.2e} |")
-        print(f"float vs double pose at 4 s, {law}: {out[law]['float_vs_double_4s_mm']:.2e} mm; largest |e| during "
-              f"the run {out[law]['float']['max_tracking_error_mm']:.3g} mm (float), "
-              f"{out[law]['double']['max_tracking_error_mm']:.3g} mm (double); steps flagged OUTSIDE_WORKSPACE "
-              f"{out[law]['float']['steps_outside_workspace']} of 4000")
+        f, d = out[law]["float"], out[law]["double"]
+        print(f"float vs double pose at 4 s, {law}: {out[law]['float_vs_double_4s_mm']:.2e} mm; largest |e| while "
+              f"q_d moves (t < 2 s) {f['max_tracking_error_moving_mm']:.3g} mm float, "
+              f"{d['max_tracking_error_moving_mm']:.3g} mm double; from the jump at 2 s on "
+              f"{f['max_tracking_error_after_2s_mm']:.3g} / {d['max_tracking_error_after_2s_mm']:.3g} mm; "
+              f"steps flagged OUTSIDE_WORKSPACE {f['steps_outside_workspace']} of 4000")
         fl = out[law]["float"]
         ok &= fl["floor_leg_error_mm"] <= leg_bound
     print(f"exact final pose (double, inverse law, 30 s): {out['exact_final_pose_mm']}; "
@@ -472,7 +482,7 @@ def servo() -> bool:
 
 
 STEPS = {"build": build, "emulate": emulate, "sanitize": sanitize, "cppcheck": cppcheck, "cldk": cldk,
-         "servo": servo, "accuracy": accuracy}
+         "servo": servo, "accuracy": accuracy, "misra": misra}
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,92 @@
+"""Regression tests for what the fuzzer found (tests/firmware/fuzz_target.c), C and Python.
+
+Before the fix, finite inputs far outside any machine gave inf or NaN outputs with status OK or
+OUTSIDE_WORKSPACE: p with tiny x and z (1/rho^2 overflows) in ta and jinv, huge tau in statics,
+huge K, dt or qd in both CLDK steps.  Every kernel now ends with INVALID_INPUT, outputs untouched,
+unless all of its outputs are finite.  The invariants checked here are the fuzz target's.
+"""
+import numpy as np
+import pytest
+
+from derive import kernels as K
+
+OK, OUTSIDE, SINGULAR, INVALID = (K.STATUSES.index(s) for s in (K.OK, K.OUTSIDE, K.SINGULAR, K.INVALID))
+SENTINEL = 12345.0
+TINY = {"double": 1e-160, "float": 1e-20}     # rho^2 is subnormal: 1/rho^2 overflows
+HUGE = {"double": 1e300, "float": 1e37}
+
+
+def _base():
+    return {"p": np.array([100.0, -50.0, 1400.0]), "x": np.array([1200.0, 0.2, -0.1]),
+            "tau": np.array([100.0, -20.0, 5.0]), "qd": np.array([1500.0, 1490.0, 1510.0]),
+            "qd_dot": np.array([10.0, 0.0, -10.0]), "K": 500 * np.eye(3).ravel(), "dt": 1e-3}
+
+
+def _cases(precision):
+    t, h = TINY[precision], HUGE[precision]
+    return [
+        ("tiny p", {"p": np.array([t, 0.0, t])}),
+        ("tiny p, large y", {"p": np.array([t, 1000.0, t])}),
+        ("huge p", {"p": np.array([h, h, h])}),
+        ("huge tau", {"tau": np.array([h, -h, h])}),
+        ("huge K", {"K": np.full(9, h)}),
+        ("huge dt", {"dt": h}),
+        ("huge qd", {"qd": np.array([h, 0.0, -h])}),
+        ("huge qd_dot", {"qd_dot": np.array([h, h, h])}),
+        ("subnormal dt", {"dt": 1e-310 if precision == "double" else 1e-42}),
+        ("indefinite K", {"K": -500 * np.eye(3).ravel()}),
+        ("zero K", {"K": np.zeros(9)}),
+        ("huge x", {"x": np.array([h, h, h])}),
+    ]
+
+
+def _check(name, status, outs):
+    assert status in (OK, OUTSIDE, SINGULAR, INVALID), (name, status)
+    if status in (OK, OUTSIDE):
+        assert all(np.all(np.isfinite(o)) for o in outs), (name, status, outs)
+    else:
+        assert all(np.all(o == SENTINEL) for o in outs), (name, status, outs)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_c_kernels_keep_the_invariants_on_extreme_inputs(c_kernels, precision):
+    ck = c_kernels[precision]
+    for label, change in _cases(precision):
+        args = {**_base(), **change}
+        for name, k in ck.kernels.items():
+            if not set(change) & {a.name for a in k.inputs}:
+                continue
+            with np.errstate(over="ignore"):
+                st, outs = ck.call(name, {a.name: args[a.name] for a in k.inputs}, sentinel=SENTINEL)
+            _check(f"{name} ({label})", st, outs)
+
+
+def test_python_kernels_keep_the_invariants_on_extreme_inputs(py_kernels, hp1_generated):
+    for label, change in _cases("double"):
+        args = {**_base(), **change}
+        args["K"] = np.reshape(args["K"], (3, 3))
+        for k in hp1_generated.kernels:
+            if not set(change) & {a.name for a in k.inputs}:
+                continue
+            res = getattr(py_kernels, k.name)(*[args[a.name] for a in k.inputs], return_status=True)
+            *outs, status = res
+            if status in (OK, OUTSIDE):
+                assert all(np.all(np.isfinite(o)) for o in outs), (k.name, label)
+            else:
+                assert status in (SINGULAR, INVALID) and all(np.all(np.isnan(o)) for o in outs), (k.name, label)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_found_by_fuzzing_overflow_is_invalid_input(c_kernels, precision):
+    ck = c_kernels[precision]
+    t, h = TINY[precision], HUGE[precision]
+    base = _base()
+    assert ck.call("ta", {"p": [t, 0.0, t]}, sentinel=SENTINEL)[0] == INVALID
+    assert ck.call("jinv", {"p": [t, -1000.0, t]}, sentinel=SENTINEL)[0] == INVALID
+    big = float(np.finfo(np.float32 if precision == "float" else np.float64).max) / 2   # f sums three of them
+    assert ck.call("statics", {"p": base["p"], "tau": [big, big, big]}, sentinel=SENTINEL)[0] == INVALID
+    for law in ("inverse", "transpose"):
+        args = {**base, "K": np.full(9, big)}
+        st, outs = ck.call(f"cldk_step_{law}", {a.name: args[a.name] for a in ck.kernels[f"cldk_step_{law}"].inputs},
+                           sentinel=SENTINEL)
+        assert st == INVALID and all(np.all(o == SENTINEL) for o in outs), law
