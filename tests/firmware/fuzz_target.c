@@ -10,7 +10,9 @@
  *   - the status is one of the enum's values;
  *   - SINGULAR and INVALID_INPUT leave the outputs untouched (bit for bit);
  *   - OK and OUTSIDE_WORKSPACE give finite outputs;
- *   - the call is deterministic (a second call returns the same status and bits).
+ *   - the call is deterministic (a second call returns the same status and bits);
+ *   - outputs may alias inputs (the header says so): written over the inputs of their size, they
+ *     carry the same bits, and untouched statuses leave those inputs as they were.
  */
 #include <math.h>
 #include <stdint.h>
@@ -36,7 +38,7 @@ static void fail(const char *fn, const char *what, const h_real *in, unsigned n_
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
     const h_fn *f;
-    h_real in[H_MAX_IN];
+    h_real in[H_MAX_IN], io[H_MAX_IN];
     h_real out[H_MAX_OUT], again[H_MAX_OUT], sentinel[H_MAX_OUT];
     size_t n;
     unsigned i;
@@ -69,6 +71,20 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     st2 = f->call(in, again);
     if (st2 != st || memcmp(out, again, f->n_out * sizeof out[0]) != 0) {
         fail(f->name, "two calls with the same inputs differ", in, f->n_in);
+    }
+    /* outputs written over the inputs of their size (the header allows aliasing) */
+    memcpy(io, in, sizeof io);
+    memcpy(again, sentinel, sizeof again);
+    if (f->call_aliased(io, again) != st) {
+        fail(f->name, "the aliased call returns another status", in, f->n_in);
+    }
+    for (i = 0; i < f->n_out; ++i) {
+        const int a = f->alias[i];
+        const h_real *got = a >= 0 ? &io[a] : &again[i];
+        const h_real *want = h_untouched[st] ? (a >= 0 ? &in[a] : &sentinel[i]) : &out[i];
+        if (memcmp(got, want, sizeof *got) != 0) {
+            fail(f->name, "the call with outputs aliasing inputs gives other bits", in, f->n_in);
+        }
     }
     return 0;
 }

@@ -43,6 +43,21 @@ def layout(k: K.Kernel):
     return ins, n_in, outs, off
 
 
+def aliasing(k: K.Kernel):
+    """Pair each output with the first unused input array of the same size: its offset in the
+    flat input (or None), and per output element the flat input index it lands on (or -1)."""
+    ins, _, outs, _ = layout(k)
+    free = [(a, o) for a, o in ins if a.shape]
+    targets, alias = [], []
+    for a, _ in outs:
+        match = next(((b, o) for b, o in free if b.size == a.size), None)
+        if match:
+            free.remove(match)
+        targets.append(match[1] if match else None)
+        alias += [match[1] + j for j in range(a.size)] if match else [-1] * a.size
+    return targets, alias
+
+
 def calls_header(name: str, ks: list[K.Kernel]) -> str:
     """The call table: one wrapper per public function, plus the status constants."""
     N = name.upper()
@@ -64,6 +79,11 @@ def calls_header(name: str, ks: list[K.Kernel]) -> str:
         "typedef struct {",
         "    const char *name;",
         "    h_status (*call)(const h_real *in, h_real *out);",
+        "    /* the same call with every output that can alias an input of its size (the header allows",
+        "       it) written over that input in io; alias[j] is the io index of output element j, or -1",
+        "       when it goes to out[j] */",
+        "    h_status (*call_aliased)(h_real *io, h_real *out);",
+        "    const signed char *alias;",
         "    unsigned n_in, n_out;",
         "} h_fn;", "",
     ]
@@ -74,10 +94,16 @@ def calls_header(name: str, ks: list[K.Kernel]) -> str:
         args = [f"in + {o}" if a.shape else f"in[{o}]" for a, o in ins] + [f"out + {o}" for _, o in outs]
         lines.append(f"static h_status h_call_{k.name}(const h_real *in, h_real *out)")
         lines.append(f"{{\n    return {name}_{k.name}({', '.join(args)});\n}}")
+        targets, alias = aliasing(k)
+        io_args = [f"io + {o}" if a.shape else f"io[{o}]" for a, o in ins]
+        out_args = [f"io + {t}" if t is not None else f"out + {o}" for (_, o), t in zip(outs, targets)]
+        lines.append(f"static const signed char h_alias_{k.name}[] = {{{', '.join(map(str, alias))}}};")
+        lines.append(f"static h_status h_call_aliased_{k.name}(h_real *io, h_real *out)")
+        lines.append(f"{{\n    (void)out;\n    return {name}_{k.name}({', '.join(io_args + out_args)});\n}}")
     lines += ["", "static const h_fn h_fns[] = {"]
     for k in ks:
         _, n_in, _, n_out = layout(k)
-        lines.append(f'    {{"{k.name}", h_call_{k.name}, {n_in}u, {n_out}u}},')
+        lines.append(f'    {{"{k.name}", h_call_{k.name}, h_call_aliased_{k.name}, h_alias_{k.name}, {n_in}u, {n_out}u}},')
     lines += ["};",
               f"#define H_N_FNS {len(ks)}u",
               f"#define H_MAX_IN {max_in}u",

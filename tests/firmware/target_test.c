@@ -8,8 +8,9 @@
  * workspace bound) and, for OK and OUTSIDE_WORKSPACE, the normwise error
  *     err = max_i |out_i - ref_i| / scale_i
  * stays below H_ERROR_GROWTH * u * kappa: the same tolerance, justified in derive/verify.py,
- * as on the host.  Each function is also called with NaN and inf inputs, which must give
- * INVALID_INPUT with the outputs untouched.
+ * as on the host.  Each call is repeated with the outputs aliasing the inputs (allowed by the
+ * header), which must give the same bits.  Each function is also called with NaN and -inf
+ * inputs, which must give INVALID_INPUT with the outputs untouched.
  *
  * Build: -I build/firmware -I generated/c -DVECTORS='"vectors_float.h"' (or double), plus
  * -D<NAME>_USE_FLOAT for float.  Exit status 0 when every vector passes.
@@ -36,6 +37,30 @@ static int untouched(const h_real *out, unsigned n)
     return 1;
 }
 
+/* The header allows outputs to alias inputs: the same call with the outputs written over the
+   inputs of their size must give the same status and the same bits. */
+static int aliased_differs(const h_fn *f, const h_real *in, h_status st, const h_real *out)
+{
+    h_real io[H_MAX_IN];
+    h_real rest[H_MAX_OUT];
+    unsigned i;
+    memcpy(io, in, f->n_in * sizeof io[0]);
+    for (i = 0; i < f->n_out; ++i) {
+        rest[i] = SENTINEL;
+    }
+    if (f->call_aliased(io, rest) != st) {
+        return 1;
+    }
+    for (i = 0; i < f->n_out; ++i) {
+        const h_real *got = f->alias[i] >= 0 ? &io[f->alias[i]] : &rest[i];
+        if (h_untouched[st] ? (f->alias[i] >= 0 ? memcmp(got, &in[f->alias[i]], sizeof *got) != 0 : *got != SENTINEL)
+                            : memcmp(got, &out[i], sizeof *got) != 0) {
+            return 1;
+        }
+    }
+    return 0;
+}
+
 static void check_vector(const h_vector *v)
 {
     const h_fn *f = &h_fns[v->fn];
@@ -57,6 +82,10 @@ static void check_vector(const h_vector *v)
     }
     if (h_untouched[st] && !untouched(out, f->n_out)) {
         printf("FAIL %s: status %d but outputs written\n", f->name, (int)st);
+        failures[v->fn]++;
+    }
+    if (aliased_differs(f, v->in, st, out)) {
+        printf("FAIL %s: the call with outputs aliasing inputs differs\n", f->name);
         failures[v->fn]++;
     }
     if (st != H_OK && st != H_OUTSIDE_WORKSPACE) {
