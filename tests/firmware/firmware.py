@@ -314,13 +314,15 @@ def fuzz(seconds: float) -> bool:
         log = res.stdout + res.stderr
         execs = re.search(r"stat::number_of_executed_units:\s*(\d+)", log)
         corp = re.findall(r"corp: (\d+)/", log)
+        cov = re.findall(r"cov: (\d+)", log)
         crashes = sorted(p.name for p in artifacts.iterdir())
         s = {"seconds": per, "executions": int(execs.group(1)) if execs else 0,
-             "corpus_units": int(corp[-1]) if corp else 0, "seeds": len(list((BUILD / f"seed_{prec}").iterdir())),
+             "corpus_units": int(corp[-1]) if corp else 0, "coverage_edges": int(cov[-1]) if cov else 0, "seeds": len(list((BUILD / f"seed_{prec}").iterdir())),
              "new_units_written": len(list(corpus.iterdir())), "findings": crashes, "exit": res.returncode}
         stats[prec] = s
         print(f"{'ok' if res.returncode == 0 and not crashes else 'FAIL'}  libFuzzer {prec}: {s['executions']} executions "
-              f"in {per} s, corpus {s['corpus_units']} units ({s['seeds']} seeds, {s['new_units_written']} new), "
+              f"in {per} s, corpus {s['corpus_units']} units at the end ({s['seeds']} seeds in, {s['new_units_written']} "
+              f"new inputs written), {s['coverage_edges']} edges covered, "
               f"findings: {', '.join(crashes) or 'none'}")
         if res.returncode != 0 or crashes:
             print("\n".join(l for l in log.splitlines() if not l.startswith("#"))[-4000:])
