@@ -8,7 +8,7 @@ unless all of its outputs are finite.  The invariants checked here are the fuzz 
 import numpy as np
 import pytest
 
-from derive import kernels as K
+from derive import kernels as K, verify
 
 OK, OUTSIDE, SINGULAR, INVALID = (K.STATUSES.index(s) for s in (K.OK, K.OUTSIDE, K.SINGULAR, K.INVALID))
 SENTINEL = 12345.0
@@ -16,10 +16,17 @@ TINY = {"double": 1e-160, "float": 1e-20}     # rho^2 is subnormal: 1/rho^2 over
 HUGE = {"double": 1e300, "float": 1e37}
 
 
-def _base():
-    return {"p": np.array([100.0, -50.0, 1400.0]), "x": np.array([1200.0, 0.2, -0.1]),
-            "tau": np.array([100.0, -20.0, 5.0]), "qd": np.array([1500.0, 1490.0, 1510.0]),
-            "qd_dot": np.array([10.0, 0.0, -10.0]), "K": 500 * np.eye(3).ravel(), "dt": 1e-3}
+@pytest.fixture(scope="module")
+def base(hp1, hp1_generated, py_kernels):
+    """One valid set of arguments for every input name of every kernel, built as the host check
+    builds them (derive.verify), so that kernels added later get theirs without touching this file."""
+    inputs = verify.random_inputs(hp1, 1, seed=7)
+    inputs["p"] = np.array([[100.0, -50.0, 1400.0]])                  # well inside the workspace
+    ik_q = py_kernels.ik_p(inputs["p"])
+    args = {}
+    for k in hp1_generated.kernels:
+        args.update({n: np.asarray(v, dtype=float) for n, v in verify.kernel_inputs(k, inputs, 0, ik_q).items()})
+    return args
 
 
 def _cases(precision):
@@ -37,6 +44,8 @@ def _cases(precision):
         ("indefinite K", {"K": -500 * np.eye(3).ravel()}),
         ("zero K", {"K": np.zeros(9)}),
         ("huge x", {"x": np.array([h, h, h])}),
+        ("huge u", {"u": np.array([h, -h, h])}),
+        ("tiny u", {"u": np.array([t * t, 0.0, 0.0])}),
     ]
 
 
@@ -49,10 +58,10 @@ def _check(name, status, outs):
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_c_kernels_keep_the_invariants_on_extreme_inputs(c_kernels, precision):
+def test_c_kernels_keep_the_invariants_on_extreme_inputs(c_kernels, base, precision):
     ck = c_kernels[precision]
     for label, change in _cases(precision):
-        args = {**_base(), **change}
+        args = {**base, **change}
         for name, k in ck.kernels.items():
             if not set(change) & {a.name for a in k.inputs}:
                 continue
@@ -61,9 +70,9 @@ def test_c_kernels_keep_the_invariants_on_extreme_inputs(c_kernels, precision):
             _check(f"{name} ({label})", st, outs)
 
 
-def test_python_kernels_keep_the_invariants_on_extreme_inputs(py_kernels, hp1_generated):
+def test_python_kernels_keep_the_invariants_on_extreme_inputs(py_kernels, hp1_generated, base):
     for label, change in _cases("double"):
-        args = {**_base(), **change}
+        args = {**base, **change}
         args["K"] = np.reshape(args["K"], (3, 3))
         for k in hp1_generated.kernels:
             if not set(change) & {a.name for a in k.inputs}:
@@ -77,10 +86,9 @@ def test_python_kernels_keep_the_invariants_on_extreme_inputs(py_kernels, hp1_ge
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_found_by_fuzzing_overflow_is_invalid_input(c_kernels, precision):
+def test_found_by_fuzzing_overflow_is_invalid_input(c_kernels, base, precision):
     ck = c_kernels[precision]
-    t, h = TINY[precision], HUGE[precision]
-    base = _base()
+    t = TINY[precision]
     assert ck.call("ta", {"p": [t, 0.0, t]}, sentinel=SENTINEL)[0] == INVALID
     assert ck.call("jinv", {"p": [t, -1000.0, t]}, sentinel=SENTINEL)[0] == INVALID
     big = float(np.finfo(np.float32 if precision == "float" else np.float64).max) / 2   # f sums three of them
