@@ -6,7 +6,7 @@ GEOMETRY ?= derive/geometries/tricept_hp1.toml
 OUT      ?= generated
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace check test clean venv firmware emulate sanitize fuzz cppcheck
+.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv firmware emulate sanitize fuzz cppcheck
 FIRMWARE     := $(PY) tests/firmware/firmware.py
 FUZZ_SECONDS ?= 60
 
@@ -16,7 +16,9 @@ help: ## list the targets
 	@echo "make table1 / make workspace                   Table I recomputed; the whole-workspace sweep"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
 	@echo "make test                                      the check, then the test suite"
+	@echo "make bench                                     time our kernels against CasADi, SymPy (build/bench/results.md)"
 	@echo "make venv                                      create .venv from the pinned requirements"
+	@echo "make simulate                                  the CLDK case study (python -m derive simulate --help)"
 	@echo "make clean                                     remove .venv, build/ and caches"
 	@echo "make firmware                                  Cortex-M4F (float) and M7 (double) builds: binary check, size and stack table"
 	@echo "make emulate                                   the test vectors on both targets under qemu-system-arm"
@@ -49,6 +51,13 @@ check: $(VENV)/.installed
 
 test: $(VENV)/.installed check
 	$(PY) -m pytest -q
+
+simulate: $(VENV)/.installed
+	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law inverse
+	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law transpose
+
+bench: $(VENV)/.installed
+	$(PY) -m derive.bench --geometry $(GEOMETRY) --generated $(OUT)
 
 firmware emulate sanitize: $(VENV)/.installed
 	$(FIRMWARE) $(subst firmware,build,$@)

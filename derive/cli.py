@@ -1,4 +1,4 @@
-"""Command line: python -m derive {regenerate,check,figures,table1,workspace} [options]."""
+"""Command line: python -m derive {regenerate,check,figures,table1,workspace,simulate,dk,optimize}."""
 from __future__ import annotations
 
 import argparse
@@ -8,6 +8,9 @@ import time
 from pathlib import Path
 
 from .geometry import DEFAULT_GEOMETRY, GeometryError, load
+
+# as derive.design.OBJECTIVES (repeated here so that parsing imports no CasADi; a test keeps them equal)
+OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 DEFAULT_OUT = Path("generated")
@@ -21,13 +24,14 @@ def _parser() -> argparse.ArgumentParser:
         epilog="Exit status: 0 success, 1 a check failed, 2 bad input (the message names the key).")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def geometry_opts(p):
+    def geometry_opts(p, out=True):
         p.add_argument("--geometry", type=Path, default=DEFAULT_GEOMETRY, metavar="FILE",
                        help=f"geometry TOML (default: {DEFAULT_GEOMETRY.relative_to(DEFAULT_GEOMETRY.parents[2])})")
-        p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
-                       help="output folder (default: generated)")
+        if out:
+            p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
+                           help="output folder (default: generated)")
 
-    p = sub.add_parser("regenerate", help="derive and write OUT/{c,python}, REPORT.md and manifest.json, "
+    p = sub.add_parser("regenerate", help="derive and write OUT/{c,python,casadi}, REPORT.md and manifest.json, "
                                           "then redraw OUT/figures",
                        description="Derive the model from the geometry and replace the output folder whole "
                                    "(written elsewhere, then swapped in; a failed run leaves it untouched). "
@@ -67,7 +71,77 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON to PATH")
     p.add_argument("--points", type=int, default=1000, metavar="N",
                    help="random workspace points for the kernel check (default: 1000, at least 1000)")
+    _direct_kinematics_parsers(sub, geometry_opts)
+
+    p = sub.add_parser("optimize", help="choose the sides a, b (and optionally the radial range) for isotropy",
+                       description="Maximise the inverse condition number of J over a grid of the workspace with "
+                                   "IPOPT, seeded from the geometry, within leg-stroke limits and a minimum force "
+                                   "ratio along the radial link; write the optimum as a geometry TOML (only when "
+                                   "the solver succeeded and the optimality checks passed).",
+                       epilog="Exit status: 0 solved and checked, 1 the solver or a check failed (no file written), "
+                              "2 bad input.")
+    p.add_argument("--geometry", type=Path, default=DEFAULT_GEOMETRY, metavar="FILE",
+                   help="the seed, an equilateral geometry TOML (default: the HP1)")
+    p.add_argument("--objective", choices=OBJECTIVES, default=OBJECTIVES[0],
+                   help="the worst (default) or the mean of 1/kappa over the grid")
+    p.add_argument("--stroke", metavar="QMIN,QMAX", help="leg length limits in mm "
+                   "(default: the seed's shortest and longest leg over the grid)")
+    p.add_argument("--min-radial-force-ratio", type=float, metavar="PHI",
+                   help="lower bound on phi along the radial link (default: the seed's minimum over the grid)")
+    p.add_argument("--free-radial-range", action="store_true",
+                   help="also choose r_min and r_max (keeping at least the seed's radial travel)")
+    p.add_argument("--side-bounds", metavar="LO,HI", default="0.25,4",
+                   help="each design variable within these multiples of the seed (default: 0.25,4)")
+    p.add_argument("--grid", metavar="NR,NA,NB", default="5,6,6",
+                   help="workspace grid: radii, alpha and beta values (default: 5,6,6; NA and NB even)")
+    p.add_argument("--name", help="name of the optimised geometry (default: the seed's name + '_opt')")
+    p.add_argument("--toml", type=Path, metavar="FILE", help="where to write it (default: build/NAME.toml)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON instead of the text report")
     return ap
+
+
+def _direct_kinematics_parsers(sub, geometry_opts):
+    """`simulate` (the CLDK algorithm over a trajectory) and `dk` (every direct-kinematics solution)."""
+    p = sub.add_parser(
+        "simulate", help="run the CLDK algorithm (eq. (20) or (22)) over a joint trajectory on the generated kernels",
+        description="Run the closed-loop direct kinematics of Section 4 on the generated kernels.  By default the "
+                    "paper's case study as printed: q_d(t) the cubics for 0 <= t <= 2 s, then [891, 838, 1337] mm; "
+                    "p0 = [0, 0, 1479.6] mm; K = 500 I; explicit Euler at dt = 1 ms to t = 4 s.  Warnings go to "
+                    "stderr.  Exit 0 when every step ran, 1 when a step failed (singular or invalid), 2 bad input.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    geometry_opts(p)
+    p.add_argument("--law", choices=("inverse", "transpose"), default="inverse",
+                   help="inverse: eq. (20), v = J (qd_dot + K e); transpose: eq. (22), v = J^-T K e")
+    p.add_argument("--backend", choices=("c", "python"), default="c",
+                   help="c: the generated C through ctypes, built into build/ on first use; python: the generated module")
+    p.add_argument("--gain", type=float, default=500.0, help="K = GAIN * I (1/s)")
+    p.add_argument("--dt", type=float, default=1e-3, help="Euler step (s)")
+    p.add_argument("--t-end", type=float, default=None,
+                   help="last sample time (s); default 4 for the case study, the log's length for --trajectory")
+    p.add_argument("--p0", default=None, metavar="X,Y,Z|dk",
+                   help="initial pose estimate in mm, or 'dk' to solve it from q_d(0) with dk_newton "
+                        "(default: the printed [0,0,1479.6])")
+    p.add_argument("--trajectory", type=Path, default=None, metavar="FILE.csv",
+                   help="replay a logged joint trajectory: CSV header t,q1,q2,q3[,qd1,qd2,qd3] (s, mm, mm/s), "
+                        "resampled at k*dt from its first sample by linear interpolation; velocities differentiated "
+                        "(np.gradient) when absent")
+    p.add_argument("--csv", type=Path, default=None, metavar="FILE",
+                   help="write t,x,y,z,vx,vy,vz,e1,e2,e3,e_norm: row k is t_k = k dt, p_k, and the v_k, e_k of the "
+                        "step from p_k")
+    p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
+                   help="draw position, velocity and tracking-error norm against time (the paper's Figs. 9, 10)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    p = sub.add_parser(
+        "dk", help="every real direct-kinematics solution for given leg lengths (complete, by elimination)",
+        description="Every real solution (r of either sign, alpha and beta over the whole circle, both branches of "
+                    "the universal joint) of q(x) = Q, found by eliminating r and beta from the derived equations "
+                    "down to one polynomial in tan(alpha'/2), isolating all its real roots exactly, and polishing "
+                    "each candidate with Newton.  Exit 0 on success, 2 bad input.")
+    geometry_opts(p, out=False)
+    p.add_argument("--q", required=True, metavar="Q1,Q2,Q3", help="leg lengths (mm), each > 0")
+    p.add_argument("--json", action="store_true",
+                   help='print {"count": n, "solutions": [{"p", "x", "in_workspace", "residual"}]}')
 
 
 def main(argv=None) -> int:
@@ -81,6 +155,15 @@ def main(argv=None) -> int:
         return _regenerate(geo, args.out, not args.no_figures)
     if args.command == "check":
         return _check(geo, args)
+    if args.command == "optimize":
+        from .design import run
+        return run(geo, args)
+    if args.command == "dk":
+        from . import allsolutions
+        return allsolutions.main(args, geo)
+    if args.command == "simulate":
+        from . import simulate
+        return simulate.main(args, geo)
     kernel_file = args.out / "python" / f"{geo.name}.py"
     if not kernel_file.is_file():
         print(f"error: --out: {kernel_file} not found (run: python -m derive regenerate)", file=sys.stderr)
@@ -136,6 +219,19 @@ def _workspace(geo, kernel_file: Path, args) -> int:
     return EXIT_OK
 
 
+def _check_dk_newton(out, geo) -> list:
+    from . import check, dk_newton
+
+    print("Start-up direct kinematics (dk_newton):")
+    try:
+        results = dk_newton.verify(out, geo)
+    except (OSError, RuntimeError, AttributeError) as exc:
+        results = [check.Identity("dk_newton builds and runs", False, "gcc + ctypes", str(exc))]
+    for i in results:
+        print(f"  {'pass' if i.passed else 'FAIL'}  {i.name}  [{i.method}{'; ' + i.detail if i.detail else ''}]")
+    return results
+
+
 def _check(geo, args) -> int:
     from . import check, figures, verify
     from .pipeline import generate
@@ -171,16 +267,23 @@ def _check(geo, args) -> int:
 
     print(f"Kernels against the model in mpmath ({args.points} random points):")
     try:
-        kernels = verify.verify(args.out, gen.derivation, gen.kernels, n=args.points)
+        kernels = verify.verify(args.out, gen.derivation, gen.kernels, n=args.points,
+                                languages=("c", "python", "casadi"))
     except (OSError, RuntimeError) as exc:
         print(f"  FAIL  could not build or load the kernels: {exc}")
         kernels = []
     for line in verify.main_report(kernels).splitlines():
         print("  " + line)
+    dk_results = _check_dk_newton(args.out, geo)
+    identities = identities + dk_results
     ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
+    # the saved CasADi functions are reported under their own key: "kernels" keeps C and Python only
+    exports = [k for k in kernels if k.language == "casadi"]
+    kernels = [k for k in kernels if k.language != "casadi"]
     if args.json:
         result = {"paper": [f.as_json() for f in findings], "identities": [i.as_json() for i in identities],
-                  "kernels": [k.as_json() for k in kernels], "fresh": fresh}
+                  "kernels": [k.as_json() for k in kernels], "casadi": [k.as_json() for k in exports],
+                  "fresh": fresh}
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     print("check: " + ("passed" if ok else "FAILED"))

@@ -1,7 +1,7 @@
 """From kernels to files: common-subexpression elimination, printing, templates, output folder.
 
-Each kernel body is split at its checks; every run of assignments (and, last, the outputs) is
-passed through SymPy's CSE, and assignments nobody reads are dropped.  The lowered program is
+Each kernel body (its assignments and outputs) goes through SymPy's CSE once; each temporary
+is placed between the checks where it is first read, and assignments nobody reads are dropped.  The lowered program is
 printed by :mod:`derive.printers` into the Jinja templates under ``templates/``.  The output
 folder is written elsewhere and swapped in whole.
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 import jinja2
 import sympy as sp
 
-from . import __version__
+from . import __version__, dk_newton
 from .kernels import INVALID, STATUSES, Kernel, Let, Require, Workspace, finite
 from .printers import CPrinter, PythonPrinter, count_ops
 
@@ -51,32 +51,51 @@ class Lowered:
 
 
 def lower(k: Kernel) -> Lowered:
+    """One CSE over the whole kernel (assignments and outputs), then each new temporary is
+    placed in the run of assignments, between two checks, where it is first read: what the
+    runs share is computed once, and an early return still skips what only later runs need."""
     fresh = sp.numbered_symbols("t", real=True)
-    out, group = [], []
-
-    def flush(final_exprs=()):
-        nonlocal group
-        exprs = [_numeric_constants(lt.expr) for lt in group] + [_numeric_constants(e) for e in final_exprs]
-        if not exprs:
-            return []
-        reps, reduced = sp.cse(exprs, symbols=fresh, order="canonical")
-        out.extend(_in_dependency_order(reps + [(lt.sym, e) for lt, e in zip(group, reduced)]))
-        group = []
-        return reduced[len(reduced) - len(final_exprs):] if final_exprs else []
-
+    lets = [st for st in k.body if isinstance(st, Let)]
+    finals = [e for arg in k.outputs for e in arg.symbols]
+    run_of, run = [], 0                       # run index of each Let; checks separate the runs
     for st in k.body:
         if isinstance(st, Let):
-            group.append(st)
+            run_of.append(run)
         else:
-            flush()
+            run += 1
+    last = run
+    exprs = [_numeric_constants(lt.expr) for lt in lets] + [_numeric_constants(e) for e in finals]
+    reps, reduced = sp.cse(exprs, symbols=fresh, order="canonical")
+    temps = {sym for sym, _ in reps}
+    first = {}
+
+    def read_in(expr, where):
+        for s in expr.free_symbols & temps:
+            first[s] = min(first.get(s, where), where)
+
+    for e, where in zip(reduced, run_of + [last] * len(finals)):
+        read_in(e, where)
+    for sym, e in reversed(reps):             # a temporary is read only by later ones
+        if sym in first:
+            read_in(e, first[sym])
+    runs = [[] for _ in range(last + 1)]
+    for sym, e in reps:
+        if sym in first:
+            runs[first[sym]].append((sym, e))
+    for lt, e, where in zip(lets, reduced, run_of):
+        runs[where].append((lt.sym, e))
+    out, run = [], 0
+    for st in k.body:
+        if not isinstance(st, Let):
+            out.extend(_in_dependency_order(runs[run]))
             out.append(st)
-    finals = [e for arg in k.outputs for e in arg.symbols]
-    reduced = flush(finals)
-    reduced = _require_finite_outputs(k, reduced, out)
+            run += 1
+    out.extend(_in_dependency_order(runs[last]))
+    outs = _require_finite_outputs(k, reduced[len(lets):], out)
     stores, i = [], 0
     for arg in k.outputs:
         for j in range(arg.size):
-            stores.append((arg.name, j, reduced[i]))
+            stores.append((arg.name, j, outs[i]))
             i += 1
     return Lowered(k, _drop_unused(out, stores), stores)
 
@@ -161,6 +180,23 @@ def _cond_text(c, pr, finite_fn: str) -> str:
     return f"{pr.doprint(c.lhs)} {c.op} {pr.doprint(c.rhs)}"
 
 
+def _conds_text(conds, pr, finite_fn: str) -> list[str]:
+    """The conditions of one check; several finiteness tests become one where the printer can
+    (``all_finite``), at the place of the first."""
+    finite = [c.lhs for c in conds if c.op == "finite"]
+    group = getattr(pr, "all_finite", None)
+    if group is None or len(finite) < 2:
+        return [_cond_text(c, pr, finite_fn) for c in conds]
+    parts, placed = [], False
+    for c in conds:
+        if c.op != "finite":
+            parts.append(_cond_text(c, pr, finite_fn))
+        elif not placed:
+            parts.append(group(finite))
+            placed = True
+    return parts
+
+
 def _view(low: Lowered, pr, finite_fn: str, joiner: str, wrap: bool):
     """What a template needs of one lowered kernel, printed for one backend."""
     stmts = []
@@ -168,7 +204,7 @@ def _view(low: Lowered, pr, finite_fn: str, joiner: str, wrap: bool):
         if isinstance(st, Let):
             stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
         else:
-            parts = [_cond_text(c, pr, finite_fn) for c in st.conds]
+            parts = _conds_text(st.conds, pr, finite_fn)
             if wrap:
                 parts = [f"({p})" for p in parts]
             stmts.append({
@@ -200,6 +236,7 @@ def banner_context(geo) -> dict:
         "geometry_hash": geo.sha256, "geometry_file": Path(geo.source).name if geo.source else "(inline)",
         "statuses": STATUSES, "ops_columns": C_OPS,
         "geometry_py": repr(geo.canonical()),
+        "dk": dk_newton.template_context(geo, geo.name.upper()),
     }
 
 
@@ -207,8 +244,8 @@ def ops_table(lowered: list[Lowered]) -> list[dict]:
     return [{"name": lw.kernel.name, "ops": {op: lw.ops.get(op, 0) for op in C_OPS}} for lw in lowered]
 
 
-def render(geo, lowered: list[Lowered], report_md: str) -> dict[str, str]:
-    """All generated files as {relative path: text}."""
+def render(geo, lowered: list[Lowered], report_md: str, binary: dict[str, bytes] | None = None) -> dict[str, str | bytes]:
+    """All generated files as {relative path: text}, plus the ``binary`` ones as bytes."""
     env = environment()
     name = geo.name
     cpr = CPrinter(name)
@@ -220,15 +257,21 @@ def render(geo, lowered: list[Lowered], report_md: str) -> dict[str, str]:
         f"c/{name}.c": env.get_template("c/source.c.j2").render(kernels=c_views, **common),
         f"python/{name}.py": env.get_template("python/module.py.j2").render(kernels=py_views, **common),
         "REPORT.md": report_md,
+        **(binary or {}),
     }
     manifest = {
         "generator": f"derive {__version__}",
         "geometry": {"name": name, "sha256": geo.sha256, "file": common["geometry_file"]},
         "functions": {v["name"]: v["ops"] for v in c_views},
-        "files": {p: hashlib.sha256(t.encode()).hexdigest() for p, t in sorted(files.items())},
+        "files": {p: hashlib.sha256(as_bytes(t)).hexdigest() for p, t in sorted(files.items())},
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     return files
+
+
+def as_bytes(content: str | bytes) -> bytes:
+    """A generated file's bytes on disk (text is UTF-8 with LF line ends)."""
+    return content if isinstance(content, bytes) else content.encode("utf-8")
 
 
 def write_tree(files: dict[str, str | bytes], out: Path, keep: tuple = ()) -> None:
@@ -242,10 +285,7 @@ def write_tree(files: dict[str, str | bytes], out: Path, keep: tuple = ()) -> No
         for rel, text in files.items():
             path = tmp / rel
             path.parent.mkdir(parents=True, exist_ok=True)
-            if isinstance(text, bytes):
-                path.write_bytes(text)
-            else:
-                path.write_text(text, encoding="utf-8", newline="\n")
+            path.write_bytes(as_bytes(text))
         for sub in keep:
             if (out / sub).is_dir() and not (tmp / sub).exists():
                 shutil.copytree(out / sub, tmp / sub)

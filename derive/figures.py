@@ -1,4 +1,4 @@
-"""The paper's figures 2, 5 and 6, and maps of the whole workspace, drawn from the generated
+"""The paper's figures 2, 5, 6, 9 and 10, and maps of the whole workspace, drawn from the generated
 Python kernels into ``<out>/figures/`` (matplotlib, Agg, fixed dpi, no timestamps: the PNGs are
 byte-stable for the pinned matplotlib and pillow).
 
@@ -132,11 +132,29 @@ def maps(plt, kern, geo) -> dict[str, bytes]:
     }
 
 
+def cldk(kern, geo) -> dict[str, bytes]:
+    """Figs. 9 and 10: the paper's CLDK case study with both laws, through the Python kernels.
+    Drawn only for the paper's machine (a = 600, b = 173, workspace (1)): the printed trajectory
+    and start pose belong to it."""
+    from . import simulate
+
+    if not (geo.equilateral and (geo.base_side, geo.platform_side) == (600.0, 173.0)
+            and analysis.same_box_as_paper(geo)):
+        return {}
+    traj = simulate.case_study(simulate.sample_times(simulate.CASE_DT, simulate.CASE_T_END))
+    out = {}
+    for law in ("inverse", "transpose"):
+        run = simulate.simulate(traj, simulate.CASE_P0, simulate.CASE_GAIN, law, "python", None, geo.name, module=kern)
+        out[f"cldk_{law}.png"] = _png(simulate.figure(run))
+    return out
+
+
 def render(kern, geo) -> dict[str, bytes]:
     plt = _pyplot()
     files = {"fig2_workspace.png": fig2(plt, kern, geo), "fig5_determinants.png": fig5(plt, kern, geo),
              "fig6_ellipses.png": fig6(plt, kern)}
     files.update(maps(plt, kern, geo))
+    files.update(cldk(kern, geo))
     return files
 
 

@@ -211,14 +211,17 @@ def kernel_inputs(k: Kernel, inputs: dict, i: int, ik_q) -> dict:
     return out
 
 
-def build_c(c_file: Path, precision: str, out_dir: Path) -> Path:
-    """Compile the generated C into a shared library, with the strict warning set."""
+def build_c(c_file: Path, precision: str, out_dir: Path, extra_sources=(), lib_name: str | None = None) -> Path:
+    """Compile the generated C into a shared library, with the strict warning set.
+
+    ``extra_sources`` (e.g. a driver loop) are compiled into the same library, with the
+    generated folder on the include path."""
     name = c_file.stem
-    lib = out_dir / f"lib{name}_{precision}.so"
-    flags = STRICT_FLAGS + ["-O2", "-fPIC", "-shared"]
+    lib = out_dir / (lib_name or f"lib{name}_{precision}.so")
+    flags = STRICT_FLAGS + ["-O2", "-fPIC", "-shared", f"-I{c_file.parent}"]
     if precision == "float":
         flags.append(f"-D{name.upper()}_USE_FLOAT")
-    cmd = ["gcc", *flags, "-o", str(lib), str(c_file), "-lm"]
+    cmd = ["gcc", *flags, "-o", str(lib), str(c_file), *map(str, extra_sources), "-lm"]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"gcc failed on {c_file}:\n{res.stderr}")
@@ -332,20 +335,25 @@ def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1
                 runners.append(("c", prec, CKernels(lib, name, kernels, prec)))
         if "python" in languages:
             runners.append(("python", "double", import_python(Path(out_dir) / "python" / f"{name}.py")))
+        if "casadi" in languages:     # the saved CasADi functions: no status, only some kernels
+            from .casadi_export import load_saved
+            runners.append(("casadi", "double", load_saved(out_dir, name)))
         for lang, prec, runner in runners:
             u = UNIT_ROUNDOFF[prec]
             cast = np.float32 if prec == "float" else np.float64
             ik_q = reference_ik_q(ref, inputs, cast)
             for k in kernels:
+                if lang == "casadi" and k.name not in runner:
+                    continue
                 worst, worst_rel, mismatches = 0.0, 0.0, 0
                 calls = point_calls(k, inputs, ik_q, cast)
                 got_all = _run(lang, runner, k, calls)
                 for i, args in enumerate(calls):
                     status, got = got_all[i]
                     want = expected(ref, k, args, u)
-                    if want.strict and status != want.status:
+                    if status is not None and want.strict and status != want.status:
                         mismatches += 1
-                    if status not in (0, 1):
+                    if status is not None and status not in (0, 1):
                         continue
                     for g, rv, sc in zip(got, want.refs, want.scales):
                         err = np.max(np.abs(g - rv) / sc)
@@ -358,6 +366,9 @@ def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1
 def _run(lang, runner, k: Kernel, calls):
     if lang == "c":
         return [runner.call(k.name, args) for args in calls]
+    if lang == "casadi":
+        from .casadi_export import call_flat
+        return [(None, call_flat(runner[k.name], args)) for args in calls]
     fn = getattr(runner, k.name)
     stacked = {}
     for a in k.inputs:

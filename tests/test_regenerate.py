@@ -4,12 +4,16 @@ import shutil
 
 import pytest
 
-from derive import check, emit
+from derive import casadi_export, check, emit
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
 
 
 def _tree(folder):
     return emit.read_tree(folder)
+
+
+def _casadi_files(name):
+    return [f"casadi/{name}_{fn}.casadi" for fn in casadi_export.EXPORTED]
 
 
 def test_committed_output_is_fresh(hp1_generated):
@@ -28,7 +32,8 @@ def test_regeneration_is_byte_identical_across_processes(tmp_path):
     assert outs[0] == outs[1]            # the figures too: their PNGs are byte-stable
     assert outs[0] == _tree(GENERATED)
     kernels = sorted(p for p in outs[0] if not p.startswith("figures/"))
-    assert kernels == ["REPORT.md", "c/tricept.c", "c/tricept.h", "manifest.json", "python/tricept.py"]
+    assert kernels == sorted(["REPORT.md", "c/tricept.c", "c/tricept.h", "manifest.json", "python/tricept.py",
+                              *_casadi_files("tricept")])
     assert "figures/manifest.json" in outs[0] and "figures/fig6_ellipses.png" in outs[0]
 
 
@@ -48,7 +53,7 @@ def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_g
     out.mkdir()
     (out / "old.txt").write_text("previous")
     calls = {"n": 0}
-    real = type(out).write_text
+    real = type(out).write_bytes
 
     def flaky(self, *a, **kw):
         calls["n"] += 1
@@ -56,7 +61,7 @@ def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_g
             raise OSError("disk full")
         return real(self, *a, **kw)
 
-    monkeypatch.setattr(type(out), "write_text", flaky)
+    monkeypatch.setattr(type(out), "write_bytes", flaky)
     with pytest.raises(OSError, match="disk full"):
         emit.write_tree(hp1_generated.files, out)
     monkeypatch.undo()
@@ -77,8 +82,8 @@ def test_non_equilateral_geometry_regenerates_and_passes_the_check(tmp_path):
     out = tmp_path / "skewed"
     res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
     assert res.returncode == 0, res.stderr
-    assert sorted(emit.read_tree(out, skip=("figures",))) == [
-        "REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py"]
+    assert sorted(emit.read_tree(out, skip=("figures",))) == sorted([
+        "REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py", *_casadi_files("skewed")])
     header = (out / "c" / "skewed.h").read_text()
     assert "skewed_status skewed_jinv(" in header and "SKEWED_USE_FLOAT" in header
     res = run_cli("check", "--geometry", SKEWED, "--out", out, "--json", tmp_path / "skewed.json")

@@ -10,15 +10,15 @@
  *   rotation                0    4    0    0    2    2    0
  *   ik_x                   13   15    0    3    2    2    0
  *   ik_p                   15   20    2    5    0    0    0
- *   jinv_analytic          26   44    3    3    2    2    0
+ *   jinv_analytic          26   42    3    3    2    2    0
  *   ta                      2   19    2    2    0    0    0
- *   jinv                   43   95    5    5    0    0    0
- *   jacobian               63  144    6    5    0    0    0
- *   statics                49  104    5    5    0    0    0
- *   cldk_step_inverse      84  159    6    5    0    0    0
- *   cldk_step_transpose    61  116    5    5    0    0    0
- *   ratios                 81  165    8    8    0    0    0
- *   manipulability        139  251   30   29    0    0    0
+ *   jinv                   47   74    5    5    0    0    0
+ *   jacobian               64  111    3    5    0    0    0
+ *   statics                53   77    5    5    0    0    0
+ *   cldk_step_inverse      85  126    3    5    0    0    0
+ *   cldk_step_transpose    65   89    5    5    0    0    0
+ *   ratios                 78  153    8    8    0    0    0
+ *   manipulability        133  236   30   29    0    0    0
  */
 #include "tricept.h"
 
@@ -41,6 +41,9 @@
 #define TRICEPT_SINGULAR_TOL TRICEPT_R(1.0e-10)
 #endif
 #endif
+/* Several values are tested finite at once as ((a - a) + (b - b) + ...) == 0: x - x is +0 exactly
+ * when x is finite and NaN otherwise (so do not compile with -ffinite-math-only or -ffast-math,
+ * which would drop this test as they drop isfinite). */
 /* J^-1 counts as singular when |det J^-1| <= TOL * (product of its row norms). */
 #define TRICEPT_SINGULAR_TOL2 (TRICEPT_SINGULAR_TOL * TRICEPT_SINGULAR_TOL)
 
@@ -51,7 +54,7 @@ tricept_status tricept_p_of_x(const tricept_real x[3], tricept_real p[3])
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!(isfinite(x0) && isfinite(x1) && isfinite(x2))) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
     if (!(x0 > 0)) {
@@ -71,7 +74,7 @@ tricept_status tricept_p_of_x(const tricept_real x[3], tricept_real p[3])
     const tricept_real out_p0 = sa*t0;
     const tricept_real out_p1 = sb*x0;
     const tricept_real out_p2 = ca*t0;
-    if (!(isfinite(out_p0) && isfinite(out_p1) && isfinite(out_p2))) {
+    if (!((((out_p0 - out_p0) + (out_p1 - out_p1)) + (out_p2 - out_p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     p[0] = out_p0;
@@ -87,7 +90,7 @@ tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
@@ -102,7 +105,7 @@ tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
     }
     const tricept_real out_x1 = TRICEPT_ATAN2(p0, p2);
     const tricept_real out_x2 = TRICEPT_ATAN2(p1, rho);
-    if (!(isfinite(r) && isfinite(out_x1) && isfinite(out_x2))) {
+    if (!((((r - r) + (out_x1 - out_x1)) + (out_x2 - out_x2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     x[0] = r;
@@ -118,7 +121,7 @@ tricept_status tricept_rotation(const tricept_real x[3], tricept_real R[9])
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!(isfinite(x0) && isfinite(x1) && isfinite(x2))) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
     if (!(x0 > 0)) {
@@ -139,7 +142,7 @@ tricept_status tricept_rotation(const tricept_real x[3], tricept_real R[9])
     const tricept_real out_R6 = -sa;
     const tricept_real out_R7 = -ca*sb;
     const tricept_real out_R8 = ca*cb;
-    if (!(isfinite(ca) && isfinite(out_R1) && isfinite(out_R2) && isfinite(cb) && isfinite(sb) && isfinite(out_R6) && isfinite(out_R7) && isfinite(out_R8))) {
+    if (!(((((ca - ca) + (out_R1 - out_R1)) + ((out_R2 - out_R2) + (cb - cb))) + (((sb - sb) + (out_R6 - out_R6)) + ((out_R7 - out_R7) + (out_R8 - out_R8)))) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     R[0] = ca;
@@ -161,7 +164,7 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!(isfinite(x0) && isfinite(x1) && isfinite(x2))) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
     if (!(x0 > 0)) {
@@ -186,13 +189,13 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     const tricept_real Q0 = -69200*ca - TRICEPT_R(692.8203230275509)*t0 - t2;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t5;
     const tricept_real Q2 = TRICEPT_R(346.41016151377545)*t0 + t1 - t3 - t4 + t5 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    if (!(isfinite(q0) && isfinite(q1) && isfinite(q2))) {
+    if (!((((q0 - q0) + (q1 - q1)) + (q2 - q2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     q[0] = q0;
@@ -208,7 +211,7 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
@@ -231,13 +234,13 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
     const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
     const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
     const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    if (!(isfinite(q0) && isfinite(q1) && isfinite(q2))) {
+    if (!((((q0 - q0) + (q1 - q1)) + (q2 - q2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     q[0] = q0;
@@ -253,7 +256,7 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!(isfinite(x0) && isfinite(x1) && isfinite(x2))) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
     if (!(x0 > 0)) {
@@ -269,44 +272,45 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = cb*sa*x0;
+    const tricept_real t0 = cb*sa;
     const tricept_real t1 = (x0*x0);
     const tricept_real t2 = -t1 + TRICEPT_R(-129976.33333333333);
     const tricept_real t3 = 17300*ca;
     const tricept_real t4 = 51900*cb;
-    const tricept_real t5 = TRICEPT_R(29964.478970941578)*sa*sb + 600*sb*x0;
-    const tricept_real Q0 = -69200*ca - TRICEPT_R(692.8203230275509)*t0 - t2;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t5;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*t0 + t1 - t3 - t4 + t5 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    const tricept_real t5 = sb*x0;
+    const tricept_real t6 = TRICEPT_R(29964.478970941578)*sa*sb + 600*t5;
+    const tricept_real t7 = TRICEPT_R(346.41016151377545)*t0;
+    const tricept_real Q0 = -69200*ca - TRICEPT_R(692.8203230275509)*t0*x0 - t2;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t6;
+    const tricept_real Q2 = t1 - t3 - t4 + t6 + t7*x0 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t6 = cb*sa;
-    const tricept_real t7 = cb*x0;
-    const tricept_real t8 = ca*t7;
-    const tricept_real t9 = sa*sb*x0;
-    const tricept_real t10 = 300*sb;
-    const tricept_real t11 = TRICEPT_R(173.20508075688772)*t6 + x0;
-    const tricept_real t12 = TRICEPT_R(14982.239485470789)*ca*sb;
-    const tricept_real t13 = 8650*sa + TRICEPT_R(173.20508075688772)*t8;
-    const tricept_real t14 = TRICEPT_R(173.20508075688772)*t9;
-    const tricept_real t15 = TRICEPT_R(14982.239485470789)*t6 + 300*t7;
+    const tricept_real t8 = cb*x0;
+    const tricept_real t9 = ca*t8;
+    const tricept_real t10 = sa*t5;
+    const tricept_real t11 = 300*sb;
+    const tricept_real t12 = TRICEPT_R(173.20508075688772)*t0 + x0;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*ca*sb;
+    const tricept_real t14 = 8650*sa + TRICEPT_R(173.20508075688772)*t9;
+    const tricept_real t15 = TRICEPT_R(173.20508075688772)*t10;
+    const tricept_real t16 = TRICEPT_R(14982.239485470789)*t0 + 300*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real out_JAinv0 = iq0*(-TRICEPT_R(346.41016151377545)*t6 + x0);
-    const tricept_real out_JAinv1 = iq0*(34600*sa - TRICEPT_R(346.41016151377545)*t8);
-    const tricept_real out_JAinv2 = TRICEPT_R(346.41016151377545)*iq0*t9;
-    const tricept_real out_JAinv3 = iq1*(-t10 + t11);
-    const tricept_real out_JAinv4 = iq1*(-t12 + t13);
-    const tricept_real out_JAinv5 = iq1*(25950*sb - t14 - t15);
-    const tricept_real out_JAinv6 = iq2*(t10 + t11);
-    const tricept_real out_JAinv7 = iq2*(t12 + t13);
-    const tricept_real out_JAinv8 = iq2*(25950*sb - t14 + t15);
-    if (!(isfinite(out_JAinv0) && isfinite(out_JAinv1) && isfinite(out_JAinv2) && isfinite(out_JAinv3) && isfinite(out_JAinv4) && isfinite(out_JAinv5) && isfinite(out_JAinv6) && isfinite(out_JAinv7) && isfinite(out_JAinv8))) {
+    const tricept_real out_JAinv0 = iq0*(-t7 + x0);
+    const tricept_real out_JAinv1 = iq0*(34600*sa - TRICEPT_R(346.41016151377545)*t9);
+    const tricept_real out_JAinv2 = TRICEPT_R(346.41016151377545)*iq0*t10;
+    const tricept_real out_JAinv3 = iq1*(-t11 + t12);
+    const tricept_real out_JAinv4 = iq1*(-t13 + t14);
+    const tricept_real out_JAinv5 = iq1*(25950*sb - t15 - t16);
+    const tricept_real out_JAinv6 = iq2*(t11 + t12);
+    const tricept_real out_JAinv7 = iq2*(t13 + t14);
+    const tricept_real out_JAinv8 = iq2*(25950*sb - t15 + t16);
+    if (!((((((out_JAinv0 - out_JAinv0) + (out_JAinv1 - out_JAinv1)) + ((out_JAinv2 - out_JAinv2) + (out_JAinv3 - out_JAinv3))) + (((out_JAinv4 - out_JAinv4) + (out_JAinv5 - out_JAinv5)) + ((out_JAinv6 - out_JAinv6) + (out_JAinv7 - out_JAinv7)))) + (out_JAinv8 - out_JAinv8)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     JAinv[0] = out_JAinv0;
@@ -328,7 +332,7 @@ tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
@@ -354,7 +358,7 @@ tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
     const tricept_real out_TA6 = -p0*t2;
     const tricept_real out_TA7 = rho*t1;
     const tricept_real out_TA8 = -p2*t2;
-    if (!(isfinite(out_TA0) && isfinite(out_TA1) && isfinite(out_TA2) && isfinite(out_TA3) && isfinite(out_TA5) && isfinite(out_TA6) && isfinite(out_TA7) && isfinite(out_TA8))) {
+    if (!(((((out_TA0 - out_TA0) + (out_TA1 - out_TA1)) + ((out_TA2 - out_TA2) + (out_TA3 - out_TA3))) + (((out_TA5 - out_TA5) + (out_TA6 - out_TA6)) + ((out_TA7 - out_TA7) + (out_TA8 - out_TA8)))) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     TA[0] = out_TA0;
@@ -376,11 +380,14 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -391,66 +398,64 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
-    const tricept_real out_Jinv0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real out_Jinv1 = p0*t13*t16 + t17*t7;
-    const tricept_real out_Jinv2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real out_Jinv3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real out_Jinv4 = t17*t22 + t30*t32;
-    const tricept_real out_Jinv5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real out_Jinv6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real out_Jinv7 = t17*t35 + t32*t37;
-    const tricept_real out_Jinv8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
-    if (!(isfinite(out_Jinv0) && isfinite(out_Jinv1) && isfinite(out_Jinv2) && isfinite(out_Jinv3) && isfinite(out_Jinv4) && isfinite(out_Jinv5) && isfinite(out_Jinv6) && isfinite(out_Jinv7) && isfinite(out_Jinv8))) {
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real out_Jinv0 = M0*iq0;
+    const tricept_real out_Jinv1 = M1*iq0;
+    const tricept_real out_Jinv2 = M2*iq0;
+    const tricept_real out_Jinv3 = M3*iq1;
+    const tricept_real out_Jinv4 = M4*iq1;
+    const tricept_real out_Jinv5 = M5*iq1;
+    const tricept_real out_Jinv6 = M6*iq2;
+    const tricept_real out_Jinv7 = M7*iq2;
+    const tricept_real out_Jinv8 = M8*iq2;
+    if (!((((((out_Jinv0 - out_Jinv0) + (out_Jinv1 - out_Jinv1)) + ((out_Jinv2 - out_Jinv2) + (out_Jinv3 - out_Jinv3))) + (((out_Jinv4 - out_Jinv4) + (out_Jinv5 - out_Jinv5)) + ((out_Jinv6 - out_Jinv6) + (out_Jinv7 - out_Jinv7)))) + (out_Jinv8 - out_Jinv8)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     Jinv[0] = out_Jinv0;
@@ -472,11 +477,14 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -487,83 +495,75 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
-    const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
-    const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
-    const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
-    const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
-    const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
-    const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real t32 = M3*M7 - M4*M6;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real t30 = M4*M8 - M5*M7;
+    const tricept_real t31 = -M3*M8 + M5*M6;
+    const tricept_real det = M0*t30 + M1*t31 + M2*t32;
+    const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
+    const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
+    const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
     if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real out_J0 = idet*(Ji4*Ji8 - Ji5*Ji7);
-    const tricept_real out_J1 = idet*(-Ji1*Ji8 + Ji2*Ji7);
-    const tricept_real out_J2 = idet*(Ji1*Ji5 - Ji2*Ji4);
-    const tricept_real out_J3 = idet*(-Ji3*Ji8 + Ji5*Ji6);
-    const tricept_real out_J4 = idet*(Ji0*Ji8 - Ji2*Ji6);
-    const tricept_real out_J5 = idet*(-Ji0*Ji5 + Ji2*Ji3);
-    const tricept_real out_J6 = idet*(Ji3*Ji7 - Ji4*Ji6);
-    const tricept_real out_J7 = idet*(-Ji0*Ji7 + Ji1*Ji6);
-    const tricept_real out_J8 = idet*(Ji0*Ji4 - Ji1*Ji3);
-    if (!(isfinite(out_J0) && isfinite(out_J1) && isfinite(out_J2) && isfinite(out_J3) && isfinite(out_J4) && isfinite(out_J5) && isfinite(out_J6) && isfinite(out_J7) && isfinite(out_J8))) {
+    const tricept_real t33 = idet*q0;
+    const tricept_real t34 = idet*q1;
+    const tricept_real t35 = idet*q2;
+    const tricept_real out_J0 = t30*t33;
+    const tricept_real out_J1 = t34*(-M1*M8 + M2*M7);
+    const tricept_real out_J2 = t35*(M1*M5 - M2*M4);
+    const tricept_real out_J3 = t31*t33;
+    const tricept_real out_J4 = t34*(M0*M8 - M2*M6);
+    const tricept_real out_J5 = t35*(-M0*M5 + M2*M3);
+    const tricept_real out_J6 = t32*t33;
+    const tricept_real out_J7 = t34*(-M0*M7 + M1*M6);
+    const tricept_real out_J8 = t35*(M0*M4 - M1*M3);
+    if (!((((((out_J0 - out_J0) + (out_J1 - out_J1)) + ((out_J2 - out_J2) + (out_J3 - out_J3))) + (((out_J4 - out_J4) + (out_J5 - out_J5)) + ((out_J6 - out_J6) + (out_J7 - out_J7)))) + (out_J8 - out_J8)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     J[0] = out_J0;
@@ -588,14 +588,17 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real tau0 = tau[0];
     const tricept_real tau1 = tau[1];
     const tricept_real tau2 = tau[2];
-    if (!(isfinite(tau0) && isfinite(tau1) && isfinite(tau2))) {
+    if (!((((tau0 - tau0) + (tau1 - tau1)) + (tau2 - tau2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* tau must be finite */
     }
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -606,69 +609,61 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
-    const tricept_real out_f0 = Ji0*tau0 + Ji3*tau1 + Ji6*tau2;
-    const tricept_real out_f1 = Ji1*tau0 + Ji4*tau1 + Ji7*tau2;
-    const tricept_real out_f2 = Ji2*tau0 + Ji5*tau1 + Ji8*tau2;
-    if (!(isfinite(out_f0) && isfinite(out_f1) && isfinite(out_f2))) {
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real tq0 = iq0*tau0;
+    const tricept_real tq1 = iq1*tau1;
+    const tricept_real tq2 = iq2*tau2;
+    const tricept_real out_f0 = M0*tq0 + M3*tq1 + M6*tq2;
+    const tricept_real out_f1 = M1*tq0 + M4*tq1 + M7*tq2;
+    const tricept_real out_f2 = M2*tq0 + M5*tq1 + M8*tq2;
+    if (!((((out_f0 - out_f0) + (out_f1 - out_f1)) + (out_f2 - out_f2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     f[0] = out_f0;
@@ -699,17 +694,14 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real K6 = K[6];
     const tricept_real K7 = K[7];
     const tricept_real K8 = K[8];
-    if (!(isfinite(qd0) && isfinite(qd1) && isfinite(qd2) && isfinite(qd_dot0) && isfinite(qd_dot1) && isfinite(qd_dot2) && isfinite(K0) && isfinite(K1) && isfinite(K2) && isfinite(K3) && isfinite(K4) && isfinite(K5) && isfinite(K6) && isfinite(K7) && isfinite(K8) && isfinite(dt))) {
-        return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
-    }
-    if (!(dt > 0)) {
-        return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
-    }
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -720,86 +712,84 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
+    }
+    if (!(dt > 0)) {
+        return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
+    }
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
-    const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
-    const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
-    const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
-    const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
-    const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
-    const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real t32 = M3*M7 - M4*M6;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real t30 = M4*M8 - M5*M7;
+    const tricept_real t31 = -M3*M8 + M5*M6;
+    const tricept_real det = M0*t30 + M1*t31 + M2*t32;
+    const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
+    const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
+    const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
     if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real t38 = idet*(K6*e0 + K7*e1 + K8*e2 + qd_dot2);
-    const tricept_real t39 = idet*(K3*e0 + K4*e1 + K5*e2 + qd_dot1);
-    const tricept_real t40 = idet*(K0*e0 + K1*e1 + K2*e2 + qd_dot0);
-    const tricept_real v0 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji1*Ji8 + Ji2*Ji7) + t40*(Ji4*Ji8 - Ji5*Ji7);
-    const tricept_real v1 = t38*(-Ji0*Ji5 + Ji2*Ji3) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji3*Ji8 + Ji5*Ji6);
-    const tricept_real v2 = t38*(Ji0*Ji4 - Ji1*Ji3) + t39*(-Ji0*Ji7 + Ji1*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real qw0 = q0*(K0*e0 + K1*e1 + K2*e2 + qd_dot0);
+    const tricept_real t33 = idet*qw0;
+    const tricept_real qw1 = q1*(K3*e0 + K4*e1 + K5*e2 + qd_dot1);
+    const tricept_real t34 = idet*qw1;
+    const tricept_real qw2 = q2*(K6*e0 + K7*e1 + K8*e2 + qd_dot2);
+    const tricept_real t35 = idet*qw2;
+    const tricept_real v0 = t30*t33 + t34*(-M1*M8 + M2*M7) + t35*(M1*M5 - M2*M4);
+    const tricept_real v1 = t31*t33 + t34*(M0*M8 - M2*M6) + t35*(-M0*M5 + M2*M3);
+    const tricept_real v2 = t32*t33 + t34*(-M0*M7 + M1*M6) + t35*(M0*M4 - M1*M3);
     const tricept_real out_p_next0 = dt*v0 + p0;
     const tricept_real out_p_next1 = dt*v1 + p1;
     const tricept_real out_p_next2 = dt*v2 + p2;
-    if (!(isfinite(out_p_next0) && isfinite(out_p_next1) && isfinite(out_p_next2) && isfinite(v0) && isfinite(v1) && isfinite(v2) && isfinite(e0) && isfinite(e1) && isfinite(e2))) {
+    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     p_next[0] = out_p_next0;
@@ -836,17 +826,14 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real K6 = K[6];
     const tricept_real K7 = K[7];
     const tricept_real K8 = K[8];
-    if (!(isfinite(qd0) && isfinite(qd1) && isfinite(qd2) && isfinite(qd_dot0) && isfinite(qd_dot1) && isfinite(qd_dot2) && isfinite(K0) && isfinite(K1) && isfinite(K2) && isfinite(K3) && isfinite(K4) && isfinite(K5) && isfinite(K6) && isfinite(K7) && isfinite(K8) && isfinite(dt))) {
-        return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
-    }
-    if (!(dt > 0)) {
-        return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
-    }
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -857,78 +844,73 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
+    }
+    if (!(dt > 0)) {
+        return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
+    }
+    const tricept_real t3 = irho*p2;
+    const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t5 = 17300*t3;
+    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t7 = ir*irho;
+    const tricept_real t8 = p0*p1;
+    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
-    const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t10 = (irho*irho*irho);
+    const tricept_real t11 = p0*p2*t10;
+    const tricept_real t12 = t1*t10;
+    const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+    const tricept_real t14 = p1*t13;
+    const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+    const tricept_real t16 = ir*t10*t15;
+    const tricept_real t17 = (ir*ir*ir);
+    const tricept_real t18 = irho*t17;
+    const tricept_real t19 = t15*t18;
+    const tricept_real t20 = 25950*p0;
+    const tricept_real t21 = rho*t17;
+    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0*t13;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+    const tricept_real t25 = 25950*t21;
+    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t27 = 8650*irho;
+    const tricept_real t28 = 25950*ir*t3;
+    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
-    const tricept_real t26 = iq1*(-t24 + t25);
-    const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real t35 = iq2*t34;
-    const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
-    const tricept_real Ke0 = K0*e0 + K1*e1 + K2*e2;
-    const tricept_real Ke1 = K3*e0 + K4*e1 + K5*e2;
-    const tricept_real Ke2 = K6*e0 + K7*e1 + K8*e2;
-    const tricept_real v0 = Ji0*Ke0 + Ji3*Ke1 + Ji6*Ke2;
-    const tricept_real v1 = Ji1*Ke0 + Ji4*Ke1 + Ji7*Ke2;
-    const tricept_real v2 = Ji2*Ke0 + Ji5*Ke1 + Ji8*Ke2;
+    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M1 = p1;
+    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M3 = -t14 + t16 + t19 + t22;
+    const tricept_real M4 = -t23 + t24 + t26 - 300;
+    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M6 = t14 - t16 - t19 + t22;
+    const tricept_real M7 = t23 - t24 + t26 + 300;
+    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real Ke0 = iq0*(K0*e0 + K1*e1 + K2*e2);
+    const tricept_real Ke1 = iq1*(K3*e0 + K4*e1 + K5*e2);
+    const tricept_real Ke2 = iq2*(K6*e0 + K7*e1 + K8*e2);
+    const tricept_real v0 = Ke0*M0 + Ke1*M3 + Ke2*M6;
+    const tricept_real v1 = Ke0*M1 + Ke1*M4 + Ke2*M7;
+    const tricept_real v2 = Ke0*M2 + Ke1*M5 + Ke2*M8;
     const tricept_real out_p_next0 = dt*v0 + p0;
     const tricept_real out_p_next1 = dt*v1 + p1;
     const tricept_real out_p_next2 = dt*v2 + p2;
-    if (!(isfinite(out_p_next0) && isfinite(out_p_next1) && isfinite(out_p_next2) && isfinite(v0) && isfinite(v1) && isfinite(v2) && isfinite(e0) && isfinite(e1) && isfinite(e2))) {
+    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     p_next[0] = out_p_next0;
@@ -953,18 +935,20 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real u0 = u[0];
     const tricept_real u1 = u[1];
     const tricept_real u2 = u[2];
-    if (!(isfinite(u0) && isfinite(u1) && isfinite(u2))) {
+    if (!((((u0 - u0) + (u1 - u1)) + (u2 - u2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* u must be finite */
     }
     const tricept_real uu = (u0*u0) + (u1*u1) + (u2*u2);
     if (!(uu > 0 && isfinite(uu))) {
         return TRICEPT_INVALID_INPUT; /* u must be nonzero (and |u|^2 finite) */
     }
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p1*p1);
+    const tricept_real rho2 = (p2*p2) + t0;
+    const tricept_real r2 = rho2 + t1;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -975,86 +959,88 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    const tricept_real t2 = irho*p2;
+    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t4 = 17300*t2;
+    const tricept_real t5 = 51900*ir*rho;
+    const tricept_real t6 = irho*p0;
+    const tricept_real t7 = ir*p1;
+    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
+    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
+    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
+    const tricept_real t10 = ir*p0;
+    const tricept_real t11 = -ir*t9 + r;
+    const tricept_real t13 = (irho*irho);
+    const tricept_real t14 = p2*t13;
+    const tricept_real t16 = (ir*ir);
+    const tricept_real t19 = p0*t13;
+    const tricept_real t20 = 300*t7;
+    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
+    const tricept_real t22 = -t20 + t21;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
+    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
+    const tricept_real t27 = p1*t6;
     const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
+    const tricept_real t32 = rho*t16;
+    const tricept_real t33 = p1*t2;
+    const tricept_real t34 = t20 + t21;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
+    const tricept_real t12 = iq0*t11;
+    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
+    const tricept_real t17 = iq0*t16;
+    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
+    const tricept_real t23 = iq1*t22;
     const tricept_real t26 = iq1*(-t24 + t25);
     const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
+    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
     const tricept_real t35 = iq2*t34;
     const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
-    const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
+    const tricept_real t38 = t16*t37;
+    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
+    const tricept_real Ji1 = p1*t18 + t12*t7;
+    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
+    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
+    const tricept_real Ji4 = t23*t7 + t30*t32;
+    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
+    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
+    const tricept_real Ji7 = t32*t37 + t35*t7;
+    const tricept_real t41 = Ji3*Ji7 - Ji4*Ji6;
+    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
+    const tricept_real t39 = Ji4*Ji8 - Ji5*Ji7;
+    const tricept_real t40 = -Ji3*Ji8 + Ji5*Ji6;
+    const tricept_real det = Ji0*t39 + Ji1*t40 + Ji2*t41;
     const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
     const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
     const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
     if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
-    const tricept_real t41 = TRICEPT_SQRT(uu);
+    const tricept_real t45 = TRICEPT_SQRT(uu);
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real t38 = idet*u0;
-    const tricept_real t39 = idet*u1;
-    const tricept_real t40 = idet*u2;
+    const tricept_real t42 = idet*u0;
+    const tricept_real t43 = idet*u1;
+    const tricept_real t44 = idet*u2;
     const tricept_real Jiu0 = Ji0*u0 + Ji1*u1 + Ji2*u2;
     const tricept_real Jiu1 = Ji3*u0 + Ji4*u1 + Ji5*u2;
     const tricept_real Jiu2 = Ji6*u0 + Ji7*u1 + Ji8*u2;
-    const tricept_real Jtu0 = t38*(Ji4*Ji8 - Ji5*Ji7) + t39*(-Ji3*Ji8 + Ji5*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6);
-    const tricept_real Jtu1 = t38*(-Ji1*Ji8 + Ji2*Ji7) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji0*Ji7 + Ji1*Ji6);
-    const tricept_real Jtu2 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji0*Ji5 + Ji2*Ji3) + t40*(Ji0*Ji4 - Ji1*Ji3);
-    const tricept_real out_nu0 = t41/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
-    const tricept_real out_phi0 = t41/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
-    if (!(isfinite(out_nu0) && isfinite(out_phi0))) {
+    const tricept_real Jtu0 = t39*t42 + t40*t43 + t41*t44;
+    const tricept_real Jtu1 = t42*(-Ji1*Ji8 + Ji2*Ji7) + t43*(Ji0*Ji8 - Ji2*Ji6) + t44*(-Ji0*Ji7 + Ji1*Ji6);
+    const tricept_real Jtu2 = t42*(Ji1*Ji5 - Ji2*Ji4) + t43*(-Ji0*Ji5 + Ji2*Ji3) + t44*(Ji0*Ji4 - Ji1*Ji3);
+    const tricept_real out_nu0 = t45/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
+    const tricept_real out_phi0 = t45/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
+    if (!(((out_nu0 - out_nu0) + (out_phi0 - out_phi0)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     *nu = out_nu0;
@@ -1069,11 +1055,13 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!(isfinite(p0) && isfinite(p1) && isfinite(p2))) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
-    const tricept_real rho2 = (p0*p0) + (p2*p2);
-    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p1*p1);
+    const tricept_real rho2 = (p2*p2) + t0;
+    const tricept_real r2 = rho2 + t1;
     if (!(rho2 > 0 && isfinite(r2))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
@@ -1084,212 +1072,214 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && isfinite(Q0) && isfinite(Q1) && isfinite(Q2))) {
+    const tricept_real t2 = irho*p2;
+    const tricept_real t3 = -r2 + TRICEPT_R(-129976.33333333333);
+    const tricept_real t4 = 17300*t2;
+    const tricept_real t5 = 51900*ir*rho;
+    const tricept_real t6 = irho*p0;
+    const tricept_real t7 = ir*p1;
+    const tricept_real t8 = 600*p1 + TRICEPT_R(29964.478970941578)*t6*t7;
+    const tricept_real t9 = TRICEPT_R(346.41016151377545)*p0;
+    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t2 - t3;
+    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t3 - t4 - t5 - t8;
+    const tricept_real Q2 = r2 - t4 - t5 + t8 + t9 + TRICEPT_R(129976.33333333333);
+    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t5 = ir*p0;
-    const tricept_real t6 = r - TRICEPT_R(346.41016151377545)*t5;
-    const tricept_real t8 = (irho*irho);
-    const tricept_real t9 = p2*t8;
-    const tricept_real t10 = TRICEPT_R(346.41016151377545)*p2;
-    const tricept_real t11 = irho*p0;
-    const tricept_real t14 = (ir*ir);
-    const tricept_real t15 = (p1*p1)*t14;
-    const tricept_real t16 = p1*t14;
-    const tricept_real t17 = ir*p1;
-    const tricept_real t18 = p0*t8;
-    const tricept_real t19 = 300*t17;
-    const tricept_real t20 = r + TRICEPT_R(173.20508075688772)*t5;
-    const tricept_real t21 = -t19 + t20;
-    const tricept_real t23 = irho*p2;
-    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t17*t23;
-    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t11;
-    const tricept_real t27 = p1*t11;
+    const tricept_real t10 = ir*p0;
+    const tricept_real t11 = -ir*t9 + r;
+    const tricept_real t13 = (irho*irho);
+    const tricept_real t14 = p2*t13;
+    const tricept_real t16 = (ir*ir);
+    const tricept_real t19 = p0*t13;
+    const tricept_real t20 = 300*t7;
+    const tricept_real t21 = r + TRICEPT_R(173.20508075688772)*t10;
+    const tricept_real t22 = -t20 + t21;
+    const tricept_real t24 = TRICEPT_R(14982.239485470789)*t2*t7;
+    const tricept_real t25 = TRICEPT_R(173.20508075688772)*p2 + 8650*t6;
+    const tricept_real t27 = p1*t6;
     const tricept_real t28 = TRICEPT_R(173.20508075688772)*t27;
-    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t5;
-    const tricept_real t31 = t14*t27;
-    const tricept_real t32 = rho*t14;
-    const tricept_real t33 = t16*t23;
-    const tricept_real t34 = t19 + t20;
+    const tricept_real t29 = 300*rho + TRICEPT_R(14982.239485470789)*t10;
+    const tricept_real t32 = rho*t16;
+    const tricept_real t33 = p1*t2;
+    const tricept_real t34 = t20 + t21;
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
-    const tricept_real t7 = iq0*t6;
-    const tricept_real t12 = iq0*(-t10 + 34600*t11);
-    const tricept_real t13 = TRICEPT_R(346.41016151377545)*iq0;
+    const tricept_real t12 = iq0*t11;
+    const tricept_real t15 = iq0*(-TRICEPT_R(346.41016151377545)*p2 + 34600*t6);
+    const tricept_real t17 = iq0*t16;
+    const tricept_real t18 = t17*t9;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
-    const tricept_real t22 = iq1*t21;
+    const tricept_real t23 = iq1*t22;
     const tricept_real t26 = iq1*(-t24 + t25);
     const tricept_real t30 = iq1*(25950*ir*p1 - t28 - t29);
+    const tricept_real t31 = t16*t30;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
     const tricept_real t35 = iq2*t34;
     const tricept_real t36 = iq2*(t24 + t25);
-    const tricept_real t37 = iq2*(25950*t17 - t28 + t29);
-    const tricept_real Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7;
-    const tricept_real Ji1 = p0*t13*t16 + t17*t7;
-    const tricept_real Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18;
-    const tricept_real Ji3 = t22*t5 + t26*t9 - t30*t31;
-    const tricept_real Ji4 = t17*t22 + t30*t32;
-    const tricept_real Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33;
-    const tricept_real Ji6 = -t31*t37 + t35*t5 + t36*t9;
-    const tricept_real Ji7 = t17*t35 + t32*t37;
-    const tricept_real Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37;
+    const tricept_real t37 = iq2*(-t28 + t29 + 25950*t7);
+    const tricept_real t38 = t16*t37;
+    const tricept_real Ji0 = -TRICEPT_R(346.41016151377545)*t0*t1*t13*t17 + t10*t12 + t14*t15;
+    const tricept_real Ji1 = p1*t18 + t12*t7;
+    const tricept_real Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19;
+    const tricept_real t39 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
+    const tricept_real Ji3 = t10*t23 + t14*t26 - t27*t31;
+    const tricept_real Ji4 = t23*t7 + t30*t32;
+    const tricept_real Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33;
+    const tricept_real t40 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
+    const tricept_real Ji6 = t10*t35 + t14*t36 - t27*t38;
+    const tricept_real Ji7 = t32*t37 + t35*t7;
+    const tricept_real Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38;
+    const tricept_real t41 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
     const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
-    const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
-    const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
-    const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    const tricept_real n0 = t39;
+    const tricept_real n1 = t40;
+    const tricept_real n2 = t41;
     if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real g00 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
+    const tricept_real g00 = t39;
     const tricept_real g01 = Ji0*Ji3 + Ji1*Ji4 + Ji2*Ji5;
     const tricept_real g02 = Ji0*Ji6 + Ji1*Ji7 + Ji2*Ji8;
-    const tricept_real g11 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
+    const tricept_real g11 = t40;
     const tricept_real g12 = Ji3*Ji6 + Ji4*Ji7 + Ji5*Ji8;
-    const tricept_real g22 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    const tricept_real g22 = t41;
     const tricept_real jd001 = -g00 + g11;
     const tricept_real jh001 = TRICEPT_SQRT(4*(g01*g01) + (jd001*jd001));
     const tricept_real jden001 = jd001 + ((jd001 >= 0) ? (jh001) : (-jh001));
     const tricept_real jt001 = 2*g01*((jden001 != 0) ? (TRICEPT_R(1.0)/jden001) : (1));
-    const tricept_real t38 = g01*jt001;
+    const tricept_real t42 = g01*jt001;
     const tricept_real jc001 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt001*jt001) + 1);
     const tricept_real js001 = jc001*jt001;
-    const tricept_real g00_001 = g00 - t38;
-    const tricept_real g11_001 = g11 + t38;
+    const tricept_real g00_001 = g00 - t42;
+    const tricept_real g11_001 = g11 + t42;
     const tricept_real g02_001 = g02*jc001 - g12*js001;
     const tricept_real g12_001 = g02*js001 + g12*jc001;
     const tricept_real jd002 = -g00_001 + g22;
     const tricept_real jh002 = TRICEPT_SQRT(4*(g02_001*g02_001) + (jd002*jd002));
     const tricept_real jden002 = jd002 + ((jd002 >= 0) ? (jh002) : (-jh002));
     const tricept_real jt002 = 2*g02_001*((jden002 != 0) ? (TRICEPT_R(1.0)/jden002) : (1));
-    const tricept_real t39 = g02_001*jt002;
+    const tricept_real t43 = g02_001*jt002;
     const tricept_real jc002 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt002*jt002) + 1);
     const tricept_real js002 = jc002*jt002;
-    const tricept_real g00_002 = g00_001 - t39;
-    const tricept_real g22_002 = g22 + t39;
+    const tricept_real g00_002 = g00_001 - t43;
+    const tricept_real g22_002 = g22 + t43;
     const tricept_real g01_002 = -g12_001*js002;
     const tricept_real g12_002 = g12_001*jc002;
     const tricept_real jd012 = -g11_001 + g22_002;
     const tricept_real jh012 = TRICEPT_SQRT(4*(g12_002*g12_002) + (jd012*jd012));
     const tricept_real jden012 = jd012 + ((jd012 >= 0) ? (jh012) : (-jh012));
     const tricept_real jt012 = 2*g12_002*((jden012 != 0) ? (TRICEPT_R(1.0)/jden012) : (1));
-    const tricept_real t40 = g12_002*jt012;
+    const tricept_real t44 = g12_002*jt012;
     const tricept_real jc012 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt012*jt012) + 1);
     const tricept_real js012 = jc012*jt012;
-    const tricept_real g11_012 = g11_001 - t40;
-    const tricept_real g22_012 = g22_002 + t40;
+    const tricept_real g11_012 = g11_001 - t44;
+    const tricept_real g22_012 = g22_002 + t44;
     const tricept_real g01_012 = g01_002*jc012;
     const tricept_real g02_012 = g01_002*js012;
     const tricept_real jd101 = -g00_002 + g11_012;
     const tricept_real jh101 = TRICEPT_SQRT(4*(g01_012*g01_012) + (jd101*jd101));
     const tricept_real jden101 = jd101 + ((jd101 >= 0) ? (jh101) : (-jh101));
     const tricept_real jt101 = 2*g01_012*((jden101 != 0) ? (TRICEPT_R(1.0)/jden101) : (1));
-    const tricept_real t41 = g01_012*jt101;
+    const tricept_real t45 = g01_012*jt101;
     const tricept_real jc101 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt101*jt101) + 1);
     const tricept_real js101 = jc101*jt101;
-    const tricept_real g00_101 = g00_002 - t41;
-    const tricept_real g11_101 = g11_012 + t41;
+    const tricept_real g00_101 = g00_002 - t45;
+    const tricept_real g11_101 = g11_012 + t45;
     const tricept_real g02_101 = g02_012*jc101;
     const tricept_real g12_101 = g02_012*js101;
     const tricept_real jd102 = -g00_101 + g22_012;
     const tricept_real jh102 = TRICEPT_SQRT(4*(g02_101*g02_101) + (jd102*jd102));
     const tricept_real jden102 = jd102 + ((jd102 >= 0) ? (jh102) : (-jh102));
     const tricept_real jt102 = 2*g02_101*((jden102 != 0) ? (TRICEPT_R(1.0)/jden102) : (1));
-    const tricept_real t42 = g02_101*jt102;
+    const tricept_real t46 = g02_101*jt102;
     const tricept_real jc102 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt102*jt102) + 1);
     const tricept_real js102 = jc102*jt102;
-    const tricept_real g00_102 = g00_101 - t42;
-    const tricept_real g22_102 = g22_012 + t42;
+    const tricept_real g00_102 = g00_101 - t46;
+    const tricept_real g22_102 = g22_012 + t46;
     const tricept_real g01_102 = -g12_101*js102;
     const tricept_real g12_102 = g12_101*jc102;
     const tricept_real jd112 = -g11_101 + g22_102;
     const tricept_real jh112 = TRICEPT_SQRT(4*(g12_102*g12_102) + (jd112*jd112));
     const tricept_real jden112 = jd112 + ((jd112 >= 0) ? (jh112) : (-jh112));
     const tricept_real jt112 = 2*g12_102*((jden112 != 0) ? (TRICEPT_R(1.0)/jden112) : (1));
-    const tricept_real t43 = g12_102*jt112;
+    const tricept_real t47 = g12_102*jt112;
     const tricept_real jc112 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt112*jt112) + 1);
     const tricept_real js112 = jc112*jt112;
-    const tricept_real g11_112 = g11_101 - t43;
-    const tricept_real g22_112 = g22_102 + t43;
+    const tricept_real g11_112 = g11_101 - t47;
+    const tricept_real g22_112 = g22_102 + t47;
     const tricept_real g01_112 = g01_102*jc112;
     const tricept_real g02_112 = g01_102*js112;
     const tricept_real jd201 = -g00_102 + g11_112;
     const tricept_real jh201 = TRICEPT_SQRT(4*(g01_112*g01_112) + (jd201*jd201));
     const tricept_real jden201 = jd201 + ((jd201 >= 0) ? (jh201) : (-jh201));
     const tricept_real jt201 = 2*g01_112*((jden201 != 0) ? (TRICEPT_R(1.0)/jden201) : (1));
-    const tricept_real t44 = g01_112*jt201;
+    const tricept_real t48 = g01_112*jt201;
     const tricept_real jc201 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt201*jt201) + 1);
     const tricept_real js201 = jc201*jt201;
-    const tricept_real g00_201 = g00_102 - t44;
-    const tricept_real g11_201 = g11_112 + t44;
+    const tricept_real g00_201 = g00_102 - t48;
+    const tricept_real g11_201 = g11_112 + t48;
     const tricept_real g02_201 = g02_112*jc201;
     const tricept_real g12_201 = g02_112*js201;
     const tricept_real jd202 = -g00_201 + g22_112;
     const tricept_real jh202 = TRICEPT_SQRT(4*(g02_201*g02_201) + (jd202*jd202));
     const tricept_real jden202 = jd202 + ((jd202 >= 0) ? (jh202) : (-jh202));
     const tricept_real jt202 = 2*g02_201*((jden202 != 0) ? (TRICEPT_R(1.0)/jden202) : (1));
-    const tricept_real t45 = g02_201*jt202;
+    const tricept_real t49 = g02_201*jt202;
     const tricept_real jc202 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt202*jt202) + 1);
     const tricept_real js202 = jc202*jt202;
-    const tricept_real g00_202 = g00_201 - t45;
-    const tricept_real g22_202 = g22_112 + t45;
+    const tricept_real g00_202 = g00_201 - t49;
+    const tricept_real g22_202 = g22_112 + t49;
     const tricept_real g01_202 = -g12_201*js202;
     const tricept_real g12_202 = g12_201*jc202;
     const tricept_real jd212 = -g11_201 + g22_202;
     const tricept_real jh212 = TRICEPT_SQRT(4*(g12_202*g12_202) + (jd212*jd212));
     const tricept_real jden212 = jd212 + ((jd212 >= 0) ? (jh212) : (-jh212));
     const tricept_real jt212 = 2*g12_202*((jden212 != 0) ? (TRICEPT_R(1.0)/jden212) : (1));
-    const tricept_real t46 = g12_202*jt212;
+    const tricept_real t50 = g12_202*jt212;
     const tricept_real jc212 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt212*jt212) + 1);
     const tricept_real js212 = jc212*jt212;
-    const tricept_real g11_212 = g11_201 - t46;
-    const tricept_real g22_212 = g22_202 + t46;
+    const tricept_real g11_212 = g11_201 - t50;
+    const tricept_real g22_212 = g22_202 + t50;
     const tricept_real g01_212 = g01_202*jc212;
     const tricept_real g02_212 = g01_202*js212;
     const tricept_real jd301 = -g00_202 + g11_212;
     const tricept_real jh301 = TRICEPT_SQRT(4*(g01_212*g01_212) + (jd301*jd301));
     const tricept_real jden301 = jd301 + ((jd301 >= 0) ? (jh301) : (-jh301));
     const tricept_real jt301 = 2*g01_212*((jden301 != 0) ? (TRICEPT_R(1.0)/jden301) : (1));
-    const tricept_real t47 = g01_212*jt301;
+    const tricept_real t51 = g01_212*jt301;
     const tricept_real jc301 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt301*jt301) + 1);
     const tricept_real js301 = jc301*jt301;
-    const tricept_real g00_301 = g00_202 - t47;
-    const tricept_real g11_301 = g11_212 + t47;
+    const tricept_real g00_301 = g00_202 - t51;
+    const tricept_real g11_301 = g11_212 + t51;
     const tricept_real g02_301 = g02_212*jc301;
     const tricept_real g12_301 = g02_212*js301;
     const tricept_real jd302 = -g00_301 + g22_212;
     const tricept_real jh302 = TRICEPT_SQRT(4*(g02_301*g02_301) + (jd302*jd302));
     const tricept_real jden302 = jd302 + ((jd302 >= 0) ? (jh302) : (-jh302));
     const tricept_real jt302 = 2*g02_301*((jden302 != 0) ? (TRICEPT_R(1.0)/jden302) : (1));
-    const tricept_real t48 = g02_301*jt302;
+    const tricept_real t52 = g02_301*jt302;
     const tricept_real jc302 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt302*jt302) + 1);
-    const tricept_real g00_302 = g00_301 - t48;
-    const tricept_real g22_302 = g22_212 + t48;
+    const tricept_real g00_302 = g00_301 - t52;
+    const tricept_real g22_302 = g22_212 + t52;
     const tricept_real g12_302 = g12_301*jc302;
     const tricept_real jd312 = -g11_301 + g22_302;
     const tricept_real jh312 = TRICEPT_SQRT(4*(g12_302*g12_302) + (jd312*jd312));
     const tricept_real jden312 = jd312 + ((jd312 >= 0) ? (jh312) : (-jh312));
     const tricept_real jt312 = 2*g12_302*((jden312 != 0) ? (TRICEPT_R(1.0)/jden312) : (1));
-    const tricept_real t49 = g12_302*jt312;
-    const tricept_real g11_312 = g11_301 - t49;
-    const tricept_real g22_312 = g22_302 + t49;
+    const tricept_real t53 = g12_302*jt312;
+    const tricept_real g11_312 = g11_301 - t53;
+    const tricept_real g22_312 = g22_302 + t53;
     const tricept_real lmin01 = ((g00_302 <= g11_312) ? (g00_302) : (g11_312));
     const tricept_real lmax01 = ((g00_302 >= g11_312) ? (g00_302) : (g11_312));
     const tricept_real lmin = ((g22_312 >= lmin01) ? (lmin01) : (g22_312));
     const tricept_real lmax = ((g22_312 <= lmax01) ? (lmax01) : (g22_312));
     const tricept_real out_w0 = ((idet >= 0) ? (idet) : (-idet));
     const tricept_real out_inv_cond0 = TRICEPT_SQRT(lmin/lmax);
-    if (!(isfinite(out_w0) && isfinite(out_inv_cond0))) {
+    if (!(((out_w0 - out_w0) + (out_inv_cond0 - out_inv_cond0)) == 0)) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     *w = out_w0;
@@ -1297,3 +1287,122 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     return status;
 }
 
+/* Direct kinematics by damped Newton (see the header).  Uses ik_p and jacobian only, so it
+ * needs no libm call beyond sqrt; the loops are bounded by max_iter and TRICEPT_DK_HALVINGS. */
+#define TRICEPT_DK_HALVINGS 30
+#define TRICEPT_DK_MAX_STEP TRICEPT_R(300.0)
+
+static tricept_real tricept_dk_residual(const tricept_real q[3], const tricept_real qp[3],
+    tricept_real e[3], tricept_real *emax)
+{
+    tricept_real sum = TRICEPT_R(0.0);
+    int i;
+    *emax = TRICEPT_R(0.0);
+    for (i = 0; i < 3; ++i) {
+        e[i] = q[i] - qp[i];
+        sum += e[i] * e[i];
+        if (e[i] > *emax) {
+            *emax = e[i];
+        } else if (-e[i] > *emax) {
+            *emax = -e[i];
+        }
+    }
+    return sum;
+}
+
+static int tricept_dk_defined(tricept_status status)
+{
+    return status == TRICEPT_OK || status == TRICEPT_OUTSIDE_WORKSPACE;
+}
+
+tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_seed[3], int max_iter,
+    tricept_real tol, tricept_real p[3], int *iterations)
+{
+    const tricept_real centre[3] = {TRICEPT_R(0.0), TRICEPT_R(0.0), TRICEPT_R(1230.0)};
+    const tricept_real *seed = p_seed != 0 ? p_seed : centre;
+    tricept_real x[3], qx[3], e[3], J[9], step[3], trial[3], qt[3], et[3];
+    tricept_real sum, emax, len2, lambda, sum_t, emax_t;
+    tricept_status status, status_t;
+    int it, h, i, accepted;
+
+    if (iterations != 0) {
+        *iterations = 0;
+    }
+    if (q == 0 || p == 0) {
+        return TRICEPT_INVALID_INPUT;
+    }
+    for (i = 0; i < 3; ++i) {
+        if (!(isfinite(q[i]) && q[i] > TRICEPT_R(0.0) && isfinite(seed[i]))) {
+            return TRICEPT_INVALID_INPUT; /* q must be finite and > 0, the seed finite */
+        }
+        x[i] = seed[i];
+    }
+    if (!(isfinite(tol) && tol > TRICEPT_R(0.0)) || max_iter < 1) {
+        return TRICEPT_INVALID_INPUT;
+    }
+    status = tricept_ik_p(x, qx);
+    if (!tricept_dk_defined(status)) {
+        return TRICEPT_INVALID_INPUT; /* q(p) is undefined at the seed */
+    }
+    sum = tricept_dk_residual(q, qx, e, &emax);
+    for (it = 0; emax > tol; ++it) {
+        if (it == max_iter) {
+            if (iterations != 0) {
+                *iterations = it;
+            }
+            return TRICEPT_NOT_CONVERGED;
+        }
+        if (tricept_jacobian(x, J) == TRICEPT_SINGULAR) {
+            if (iterations != 0) {
+                *iterations = it;
+            }
+            /* at the seed: SINGULAR; reached later, the iteration ran into a singular pose before
+             * matching q (typically q unreachable, where the residual is least): NOT_CONVERGED */
+            return it == 0 ? TRICEPT_SINGULAR : TRICEPT_NOT_CONVERGED;
+        }
+        len2 = TRICEPT_R(0.0);
+        for (i = 0; i < 3; ++i) {
+            step[i] = J[3 * i] * e[0] + J[3 * i + 1] * e[1] + J[3 * i + 2] * e[2];
+            len2 += step[i] * step[i];
+        }
+        lambda = TRICEPT_R(1.0);
+        if (len2 > TRICEPT_DK_MAX_STEP * TRICEPT_DK_MAX_STEP) {
+            lambda = TRICEPT_DK_MAX_STEP / TRICEPT_SQRT(len2);
+        }
+        accepted = 0;
+        sum_t = sum;
+        emax_t = emax;
+        status_t = status;
+        for (h = 0; h <= TRICEPT_DK_HALVINGS && !accepted; ++h) {
+            for (i = 0; i < 3; ++i) {
+                trial[i] = x[i] + lambda * step[i];
+            }
+            status_t = tricept_ik_p(trial, qt);
+            if (tricept_dk_defined(status_t)) {
+                sum_t = tricept_dk_residual(q, qt, et, &emax_t);
+                accepted = sum_t < sum;
+            }
+            lambda *= TRICEPT_R(0.5);
+        }
+        if (!accepted) {
+            if (iterations != 0) {
+                *iterations = it + 1;
+            }
+            return TRICEPT_NOT_CONVERGED; /* no step along the Newton direction lowers the residual */
+        }
+        for (i = 0; i < 3; ++i) {
+            x[i] = trial[i];
+            e[i] = et[i];
+        }
+        sum = sum_t;
+        emax = emax_t;
+        status = status_t;
+    }
+    if (iterations != 0) {
+        *iterations = it;
+    }
+    for (i = 0; i < 3; ++i) {
+        p[i] = x[i];
+    }
+    return status;
+}

@@ -9,15 +9,15 @@
 #   rotation                0    4    0    0    2    2    0
 #   ik_x                   13   15    0    3    2    2    0
 #   ik_p                   15   20    2    5    0    0    0
-#   jinv_analytic          26   44    3    3    2    2    0
+#   jinv_analytic          26   42    3    3    2    2    0
 #   ta                      2   19    2    2    0    0    0
-#   jinv                   43   95    5    5    0    0    0
-#   jacobian               63  144    6    5    0    0    0
-#   statics                49  104    5    5    0    0    0
-#   cldk_step_inverse      84  159    6    5    0    0    0
-#   cldk_step_transpose    61  116    5    5    0    0    0
-#   ratios                 81  165    8    8    0    0    0
-#   manipulability        139  251   30   29    0    0    0
+#   jinv                   47   74    5    5    0    0    0
+#   jacobian               64  111    3    5    0    0    0
+#   statics                53   77    5    5    0    0    0
+#   cldk_step_inverse      85  126    3    5    0    0    0
+#   cldk_step_transpose    65   89    5    5    0    0    0
+#   ratios                 78  153    8    8    0    0    0
+#   manipulability        133  236   30   29    0    0    0
 """Kinematics of the Tricept parallel structure for the geometry "tricept" (numpy only).
 
 Units: lengths in mm, angles in rad, time in s.  x = (r, alpha, beta), p = (x, y, z).
@@ -304,42 +304,43 @@ def jinv_analytic(x, return_status=False):
         # cos(beta) must be > 0 (|beta| < 90 deg)
         status = np.where((status == Status.OK) & ~((cb > 0)), np.int8(Status.INVALID_INPUT), status)
         outside = outside | ~((x0 >= 930.0) & (x0 <= 1530.0) & (x1 >= -1.0471975511965976) & (x1 <= 1.0471975511965976) & (x2 >= -1.0471975511965976) & (x2 <= 1.0471975511965976))
-        t0 = cb*sa*x0
+        t0 = cb*sa
         t1 = (x0*x0)
         t2 = -t1 - 129976.33333333333
         t3 = 17300*ca
         t4 = 51900*cb
-        t5 = 29964.478970941578*sa*sb + 600*sb*x0
-        Q0 = -69200*ca - 692.8203230275509*t0 - t2
-        Q1 = 346.41016151377545*cb*sa*x0 - t2 - t3 - t4 - t5
-        Q2 = 346.41016151377545*t0 + t1 - t3 - t4 + t5 + 129976.33333333333
+        t5 = sb*x0
+        t6 = 29964.478970941578*sa*sb + 600*t5
+        t7 = 346.41016151377545*t0
+        Q0 = -69200*ca - 692.8203230275509*t0*x0 - t2
+        Q1 = 346.41016151377545*cb*sa*x0 - t2 - t3 - t4 - t6
+        Q2 = t1 - t3 - t4 + t6 + t7*x0 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t6 = cb*sa
-        t7 = cb*x0
-        t8 = ca*t7
-        t9 = sa*sb*x0
-        t10 = 300*sb
-        t11 = 173.20508075688772*t6 + x0
-        t12 = 14982.239485470789*ca*sb
-        t13 = 8650*sa + 173.20508075688772*t8
-        t14 = 173.20508075688772*t9
-        t15 = 14982.239485470789*t6 + 300*t7
+        t8 = cb*x0
+        t9 = ca*t8
+        t10 = sa*t5
+        t11 = 300*sb
+        t12 = 173.20508075688772*t0 + x0
+        t13 = 14982.239485470789*ca*sb
+        t14 = 8650*sa + 173.20508075688772*t9
+        t15 = 173.20508075688772*t10
+        t16 = 14982.239485470789*t0 + 300*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
         iq1 = 1.0/q1
         iq2 = 1.0/q2
-        out_JAinv0 = iq0*(-346.41016151377545*t6 + x0)
-        out_JAinv1 = iq0*(34600*sa - 346.41016151377545*t8)
-        out_JAinv2 = 346.41016151377545*iq0*t9
-        out_JAinv3 = iq1*(-t10 + t11)
-        out_JAinv4 = iq1*(-t12 + t13)
-        out_JAinv5 = iq1*(25950*sb - t14 - t15)
-        out_JAinv6 = iq2*(t10 + t11)
-        out_JAinv7 = iq2*(t12 + t13)
-        out_JAinv8 = iq2*(25950*sb - t14 + t15)
+        out_JAinv0 = iq0*(-t7 + x0)
+        out_JAinv1 = iq0*(34600*sa - 346.41016151377545*t9)
+        out_JAinv2 = 346.41016151377545*iq0*t10
+        out_JAinv3 = iq1*(-t11 + t12)
+        out_JAinv4 = iq1*(-t13 + t14)
+        out_JAinv5 = iq1*(25950*sb - t15 - t16)
+        out_JAinv6 = iq2*(t11 + t12)
+        out_JAinv7 = iq2*(t13 + t14)
+        out_JAinv8 = iq2*(25950*sb - t15 + t16)
         # the inputs are finite but so large (or small) that a result overflows
         status = np.where((status == Status.OK) & ~((np.isfinite(out_JAinv0)) & (np.isfinite(out_JAinv1)) & (np.isfinite(out_JAinv2)) & (np.isfinite(out_JAinv3)) & (np.isfinite(out_JAinv4)) & (np.isfinite(out_JAinv5)) & (np.isfinite(out_JAinv6)) & (np.isfinite(out_JAinv7)) & (np.isfinite(out_JAinv8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
@@ -408,8 +409,11 @@ def jinv(p, return_status=False):
     with np.errstate(all="ignore"):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -417,64 +421,62 @@ def jinv(p, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
         iq1 = 1.0/q1
-        t22 = iq1*t21
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
         iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
-        out_Jinv0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        out_Jinv1 = p0*t13*t16 + t17*t7
-        out_Jinv2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        out_Jinv3 = t22*t5 + t26*t9 - t30*t31
-        out_Jinv4 = t17*t22 + t30*t32
-        out_Jinv5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        out_Jinv6 = -t31*t37 + t35*t5 + t36*t9
-        out_Jinv7 = t17*t35 + t32*t37
-        out_Jinv8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        out_Jinv0 = M0*iq0
+        out_Jinv1 = M1*iq0
+        out_Jinv2 = M2*iq0
+        out_Jinv3 = M3*iq1
+        out_Jinv4 = M4*iq1
+        out_Jinv5 = M5*iq1
+        out_Jinv6 = M6*iq2
+        out_Jinv7 = M7*iq2
+        out_Jinv8 = M8*iq2
         # the inputs are finite but so large (or small) that a result overflows
         status = np.where((status == Status.OK) & ~((np.isfinite(out_Jinv0)) & (np.isfinite(out_Jinv1)) & (np.isfinite(out_Jinv2)) & (np.isfinite(out_Jinv3)) & (np.isfinite(out_Jinv4)) & (np.isfinite(out_Jinv5)) & (np.isfinite(out_Jinv6)) & (np.isfinite(out_Jinv7)) & (np.isfinite(out_Jinv8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
@@ -499,8 +501,11 @@ def jacobian(p, return_status=False):
     with np.errstate(all="ignore"):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -508,80 +513,72 @@ def jacobian(p, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
-        iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
-        iq1 = 1.0/q1
-        t22 = iq1*t21
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
-        iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
-        det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6)
-        n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
-        n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
-        n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        t32 = M3*M7 - M4*M6
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        t30 = M4*M8 - M5*M7
+        t31 = -M3*M8 + M5*M6
+        det = M0*t30 + M1*t31 + M2*t32
+        n0 = (M0*M0) + (M1*M1) + (M2*M2)
+        n1 = (M3*M3) + (M4*M4) + (M5*M5)
+        n2 = (M6*M6) + (M7*M7) + (M8*M8)
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
         idet = 1.0/det
-        out_J0 = idet*(Ji4*Ji8 - Ji5*Ji7)
-        out_J1 = idet*(-Ji1*Ji8 + Ji2*Ji7)
-        out_J2 = idet*(Ji1*Ji5 - Ji2*Ji4)
-        out_J3 = idet*(-Ji3*Ji8 + Ji5*Ji6)
-        out_J4 = idet*(Ji0*Ji8 - Ji2*Ji6)
-        out_J5 = idet*(-Ji0*Ji5 + Ji2*Ji3)
-        out_J6 = idet*(Ji3*Ji7 - Ji4*Ji6)
-        out_J7 = idet*(-Ji0*Ji7 + Ji1*Ji6)
-        out_J8 = idet*(Ji0*Ji4 - Ji1*Ji3)
+        t33 = idet*q0
+        t34 = idet*q1
+        t35 = idet*q2
+        out_J0 = t30*t33
+        out_J1 = t34*(-M1*M8 + M2*M7)
+        out_J2 = t35*(M1*M5 - M2*M4)
+        out_J3 = t31*t33
+        out_J4 = t34*(M0*M8 - M2*M6)
+        out_J5 = t35*(-M0*M5 + M2*M3)
+        out_J6 = t32*t33
+        out_J7 = t34*(-M0*M7 + M1*M6)
+        out_J8 = t35*(M0*M4 - M1*M3)
         # the inputs are finite but so large (or small) that a result overflows
         status = np.where((status == Status.OK) & ~((np.isfinite(out_J0)) & (np.isfinite(out_J1)) & (np.isfinite(out_J2)) & (np.isfinite(out_J3)) & (np.isfinite(out_J4)) & (np.isfinite(out_J5)) & (np.isfinite(out_J6)) & (np.isfinite(out_J7)) & (np.isfinite(out_J8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
@@ -613,8 +610,11 @@ def statics(p, tau, return_status=False):
         status = np.where((status == Status.OK) & ~((np.isfinite(tau0)) & (np.isfinite(tau1)) & (np.isfinite(tau2))), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -622,67 +622,59 @@ def statics(p, tau, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
         iq1 = 1.0/q1
-        t22 = iq1*t21
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
         iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
-        out_f0 = Ji0*tau0 + Ji3*tau1 + Ji6*tau2
-        out_f1 = Ji1*tau0 + Ji4*tau1 + Ji7*tau2
-        out_f2 = Ji2*tau0 + Ji5*tau1 + Ji8*tau2
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        tq0 = iq0*tau0
+        tq1 = iq1*tau1
+        tq2 = iq2*tau2
+        out_f0 = M0*tq0 + M3*tq1 + M6*tq2
+        out_f1 = M1*tq0 + M4*tq1 + M7*tq2
+        out_f2 = M2*tq0 + M5*tq1 + M8*tq2
         # the inputs are finite but so large (or small) that a result overflows
         status = np.where((status == Status.OK) & ~((np.isfinite(out_f0)) & (np.isfinite(out_f1)) & (np.isfinite(out_f2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
@@ -728,14 +720,13 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
     status = np.zeros(shape, dtype=np.int8)
     outside = np.zeros(shape, dtype=bool)
     with np.errstate(all="ignore"):
-        # qd, qd_dot, K and dt must be finite
-        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
-        # dt must be > 0
-        status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -743,80 +734,76 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        # qd, qd_dot, K and dt must be finite
+        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
+        # dt must be > 0
+        status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
-        iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
-        iq1 = 1.0/q1
-        t22 = iq1*t21
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
-        iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
         e0 = -q0 + qd0
         e1 = -q1 + qd1
         e2 = -q2 + qd2
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
-        det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6)
-        n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
-        n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
-        n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        t32 = M3*M7 - M4*M6
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        t30 = M4*M8 - M5*M7
+        t31 = -M3*M8 + M5*M6
+        det = M0*t30 + M1*t31 + M2*t32
+        n0 = (M0*M0) + (M1*M1) + (M2*M2)
+        n1 = (M3*M3) + (M4*M4) + (M5*M5)
+        n2 = (M6*M6) + (M7*M7) + (M8*M8)
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
         idet = 1.0/det
-        t38 = idet*(K6*e0 + K7*e1 + K8*e2 + qd_dot2)
-        t39 = idet*(K3*e0 + K4*e1 + K5*e2 + qd_dot1)
-        t40 = idet*(K0*e0 + K1*e1 + K2*e2 + qd_dot0)
-        v0 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji1*Ji8 + Ji2*Ji7) + t40*(Ji4*Ji8 - Ji5*Ji7)
-        v1 = t38*(-Ji0*Ji5 + Ji2*Ji3) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji3*Ji8 + Ji5*Ji6)
-        v2 = t38*(Ji0*Ji4 - Ji1*Ji3) + t39*(-Ji0*Ji7 + Ji1*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6)
+        qw0 = q0*(K0*e0 + K1*e1 + K2*e2 + qd_dot0)
+        t33 = idet*qw0
+        qw1 = q1*(K3*e0 + K4*e1 + K5*e2 + qd_dot1)
+        t34 = idet*qw1
+        qw2 = q2*(K6*e0 + K7*e1 + K8*e2 + qd_dot2)
+        t35 = idet*qw2
+        v0 = t30*t33 + t34*(-M1*M8 + M2*M7) + t35*(M1*M5 - M2*M4)
+        v1 = t31*t33 + t34*(M0*M8 - M2*M6) + t35*(-M0*M5 + M2*M3)
+        v2 = t32*t33 + t34*(-M0*M7 + M1*M6) + t35*(M0*M4 - M1*M3)
         out_p_next0 = dt*v0 + p0
         out_p_next1 = dt*v1 + p1
         out_p_next2 = dt*v2 + p2
@@ -867,14 +854,13 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
     status = np.zeros(shape, dtype=np.int8)
     outside = np.zeros(shape, dtype=bool)
     with np.errstate(all="ignore"):
-        # qd, qd_dot, K and dt must be finite
-        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
-        # dt must be > 0
-        status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p2*p2)
+        t2 = (p1*p1)
+        rho2 = t0 + t1
+        r2 = rho2 + t2
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -882,73 +868,66 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        # qd, qd_dot, K and dt must be finite
+        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
+        # dt must be > 0
+        status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
+        t3 = irho*p2
+        t4 = -r2 - 129976.33333333333
+        t5 = 17300*t3
+        t6 = 51900*ir*rho
+        t7 = ir*irho
+        t8 = p0*p1
+        t9 = 600*p1 + 29964.478970941578*t7*t8
+        Q0 = -692.8203230275509*p0 - 69200*t3 - t4
+        Q1 = 346.41016151377545*p0 - t4 - t5 - t6 - t9
+        Q2 = 346.41016151377545*p0 + r2 - t5 - t6 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
-        t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t10 = (irho*irho*irho)
+        t11 = p0*p2*t10
+        t12 = t1*t10
+        t13 = 14982.239485470789*t7
+        t14 = p1*t13
+        t15 = 14982.239485470789*p1*t0
+        t16 = ir*t10*t15
+        t17 = (ir*ir*ir)
+        t18 = irho*t17
+        t19 = t15*t18
+        t20 = 25950*p0
+        t21 = rho*t17
+        t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + 173.20508075688772
+        t23 = p0*t13
+        t24 = 14982.239485470789*p0*t18*t2
+        t25 = 25950*t21
+        t26 = p1*t25 + p1
+        t27 = 8650*irho
+        t28 = 25950*ir*t3
+        t29 = 14982.239485470789*ir*p1*t11 + 14982.239485470789*t17*t3*t8
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
         iq1 = 1.0/q1
-        t22 = iq1*t21
-        t26 = iq1*(-t24 + t25)
-        t30 = iq1*(25950*ir*p1 - t28 - t29)
         iq2 = 1.0/q2
-        t35 = iq2*t34
-        t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
         e0 = -q0 + qd0
         e1 = -q1 + qd1
         e2 = -q2 + qd2
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
-        Ke0 = K0*e0 + K1*e1 + K2*e2
-        Ke1 = K3*e0 + K4*e1 + K5*e2
-        Ke2 = K6*e0 + K7*e1 + K8*e2
-        v0 = Ji0*Ke0 + Ji3*Ke1 + Ji6*Ke2
-        v1 = Ji1*Ke0 + Ji4*Ke1 + Ji7*Ke2
-        v2 = Ji2*Ke0 + Ji5*Ke1 + Ji8*Ke2
+        M0 = p0 + 34600*t11 - 346.41016151377545
+        M1 = p1
+        M2 = -34600*irho + p2 + 34600*t12
+        M3 = -t14 + t16 + t19 + t22
+        M4 = -t23 + t24 + t26 - 300
+        M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29
+        M6 = t14 - t16 - t19 + t22
+        M7 = t23 - t24 + t26 + 300
+        M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        Ke0 = iq0*(K0*e0 + K1*e1 + K2*e2)
+        Ke1 = iq1*(K3*e0 + K4*e1 + K5*e2)
+        Ke2 = iq2*(K6*e0 + K7*e1 + K8*e2)
+        v0 = Ke0*M0 + Ke1*M3 + Ke2*M6
+        v1 = Ke0*M1 + Ke1*M4 + Ke2*M7
+        v2 = Ke0*M2 + Ke1*M5 + Ke2*M8
         out_p_next0 = dt*v0 + p0
         out_p_next1 = dt*v1 + p1
         out_p_next2 = dt*v2 + p2
@@ -988,8 +967,10 @@ def ratios(p, u, return_status=False):
         status = np.where((status == Status.OK) & ~((uu > 0) & (np.isfinite(uu))), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p1*p1)
+        rho2 = (p2*p2) + t0
+        r2 = rho2 + t1
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -997,83 +978,85 @@ def ratios(p, u, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t2 = irho*p2
+        t3 = -r2 - 129976.33333333333
+        t4 = 17300*t2
+        t5 = 51900*ir*rho
+        t6 = irho*p0
+        t7 = ir*p1
+        t8 = 600*p1 + 29964.478970941578*t6*t7
+        t9 = 346.41016151377545*p0
+        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
+        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
+        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
+        t10 = ir*p0
+        t11 = -ir*t9 + r
+        t13 = (irho*irho)
+        t14 = p2*t13
+        t16 = (ir*ir)
+        t19 = p0*t13
+        t20 = 300*t7
+        t21 = r + 173.20508075688772*t10
+        t22 = -t20 + t21
+        t24 = 14982.239485470789*t2*t7
+        t25 = 173.20508075688772*p2 + 8650*t6
+        t27 = p1*t6
         t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t29 = 300*rho + 14982.239485470789*t10
+        t32 = rho*t16
+        t33 = p1*t2
+        t34 = t20 + t21
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
+        t12 = iq0*t11
+        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
+        t17 = iq0*t16
+        t18 = t17*t9
         iq1 = 1.0/q1
-        t22 = iq1*t21
+        t23 = iq1*t22
         t26 = iq1*(-t24 + t25)
         t30 = iq1*(25950*ir*p1 - t28 - t29)
+        t31 = t16*t30
         iq2 = 1.0/q2
         t35 = iq2*t34
         t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
-        det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6)
+        t37 = iq2*(-t28 + t29 + 25950*t7)
+        t38 = t16*t37
+        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
+        Ji1 = p1*t18 + t12*t7
+        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
+        Ji3 = t10*t23 + t14*t26 - t27*t31
+        Ji4 = t23*t7 + t30*t32
+        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
+        Ji6 = t10*t35 + t14*t36 - t27*t38
+        Ji7 = t32*t37 + t35*t7
+        t41 = Ji3*Ji7 - Ji4*Ji6
+        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
+        t39 = Ji4*Ji8 - Ji5*Ji7
+        t40 = -Ji3*Ji8 + Ji5*Ji6
+        det = Ji0*t39 + Ji1*t40 + Ji2*t41
         n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
         n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
         n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
-        t41 = np.sqrt(uu)
+        t45 = np.sqrt(uu)
         idet = 1.0/det
-        t38 = idet*u0
-        t39 = idet*u1
-        t40 = idet*u2
+        t42 = idet*u0
+        t43 = idet*u1
+        t44 = idet*u2
         Jiu0 = Ji0*u0 + Ji1*u1 + Ji2*u2
         Jiu1 = Ji3*u0 + Ji4*u1 + Ji5*u2
         Jiu2 = Ji6*u0 + Ji7*u1 + Ji8*u2
-        Jtu0 = t38*(Ji4*Ji8 - Ji5*Ji7) + t39*(-Ji3*Ji8 + Ji5*Ji6) + t40*(Ji3*Ji7 - Ji4*Ji6)
-        Jtu1 = t38*(-Ji1*Ji8 + Ji2*Ji7) + t39*(Ji0*Ji8 - Ji2*Ji6) + t40*(-Ji0*Ji7 + Ji1*Ji6)
-        Jtu2 = t38*(Ji1*Ji5 - Ji2*Ji4) + t39*(-Ji0*Ji5 + Ji2*Ji3) + t40*(Ji0*Ji4 - Ji1*Ji3)
-        out_nu0 = t41/np.sqrt((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2))
-        out_phi0 = t41/np.sqrt((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2))
+        Jtu0 = t39*t42 + t40*t43 + t41*t44
+        Jtu1 = t42*(-Ji1*Ji8 + Ji2*Ji7) + t43*(Ji0*Ji8 - Ji2*Ji6) + t44*(-Ji0*Ji7 + Ji1*Ji6)
+        Jtu2 = t42*(Ji1*Ji5 - Ji2*Ji4) + t43*(-Ji0*Ji5 + Ji2*Ji3) + t44*(Ji0*Ji4 - Ji1*Ji3)
+        out_nu0 = t45/np.sqrt((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2))
+        out_phi0 = t45/np.sqrt((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2))
         # the inputs are finite but so large (or small) that a result overflows
         status = np.where((status == Status.OK) & ~((np.isfinite(out_nu0)) & (np.isfinite(out_phi0))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
@@ -1099,8 +1082,10 @@ def manipulability(p, return_status=False):
     with np.errstate(all="ignore"):
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
-        rho2 = (p0*p0) + (p2*p2)
-        r2 = (p1*p1) + rho2
+        t0 = (p0*p0)
+        t1 = (p1*p1)
+        rho2 = (p2*p2) + t0
+        r2 = rho2 + t1
         # p on the y axis (alpha undefined) or too large
         status = np.where((status == Status.OK) & ~((rho2 > 0) & (np.isfinite(r2))), np.int8(Status.INVALID_INPUT), status)
         rho = np.sqrt(rho2)
@@ -1108,203 +1093,205 @@ def manipulability(p, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        t0 = irho*p2
-        t1 = -r2 - 129976.33333333333
-        t2 = 17300*t0
-        t3 = 51900*ir*rho
-        t4 = 29964.478970941578*ir*irho*p0*p1 + 600*p1
-        Q0 = -692.8203230275509*p0 - 69200*t0 - t1
-        Q1 = 346.41016151377545*p0 - t1 - t2 - t3 - t4
-        Q2 = 346.41016151377545*p0 + r2 - t2 - t3 + t4 + 129976.33333333333
+        t2 = irho*p2
+        t3 = -r2 - 129976.33333333333
+        t4 = 17300*t2
+        t5 = 51900*ir*rho
+        t6 = irho*p0
+        t7 = ir*p1
+        t8 = 600*p1 + 29964.478970941578*t6*t7
+        t9 = 346.41016151377545*p0
+        Q0 = -692.8203230275509*p0 - 69200*t2 - t3
+        Q1 = 346.41016151377545*p0 - t3 - t4 - t5 - t8
+        Q2 = r2 - t4 - t5 + t8 + t9 + 129976.33333333333
         # a leg length is zero
         status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
-        t5 = ir*p0
-        t6 = r - 346.41016151377545*t5
-        t8 = (irho*irho)
-        t9 = p2*t8
-        t10 = 346.41016151377545*p2
-        t11 = irho*p0
-        t14 = (ir*ir)
-        t15 = (p1*p1)*t14
-        t16 = p1*t14
-        t17 = ir*p1
-        t18 = p0*t8
-        t19 = 300*t17
-        t20 = r + 173.20508075688772*t5
-        t21 = -t19 + t20
-        t23 = irho*p2
-        t24 = 14982.239485470789*t17*t23
-        t25 = 173.20508075688772*p2 + 8650*t11
-        t27 = p1*t11
+        t10 = ir*p0
+        t11 = -ir*t9 + r
+        t13 = (irho*irho)
+        t14 = p2*t13
+        t16 = (ir*ir)
+        t19 = p0*t13
+        t20 = 300*t7
+        t21 = r + 173.20508075688772*t10
+        t22 = -t20 + t21
+        t24 = 14982.239485470789*t2*t7
+        t25 = 173.20508075688772*p2 + 8650*t6
+        t27 = p1*t6
         t28 = 173.20508075688772*t27
-        t29 = 300*rho + 14982.239485470789*t5
-        t31 = t14*t27
-        t32 = rho*t14
-        t33 = t16*t23
-        t34 = t19 + t20
+        t29 = 300*rho + 14982.239485470789*t10
+        t32 = rho*t16
+        t33 = p1*t2
+        t34 = t20 + t21
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
         iq0 = 1.0/q0
-        t7 = iq0*t6
-        t12 = iq0*(-t10 + 34600*t11)
-        t13 = 346.41016151377545*iq0
+        t12 = iq0*t11
+        t15 = iq0*(-346.41016151377545*p2 + 34600*t6)
+        t17 = iq0*t16
+        t18 = t17*t9
         iq1 = 1.0/q1
-        t22 = iq1*t21
+        t23 = iq1*t22
         t26 = iq1*(-t24 + t25)
         t30 = iq1*(25950*ir*p1 - t28 - t29)
+        t31 = t16*t30
         iq2 = 1.0/q2
         t35 = iq2*t34
         t36 = iq2*(t24 + t25)
-        t37 = iq2*(25950*t17 - t28 + t29)
-        Ji0 = -(p0*p0)*t13*t15*t8 + t12*t9 + t5*t7
-        Ji1 = p0*t13*t16 + t17*t7
-        Ji2 = iq0*ir*p2*t6 - iq0*t10*t15*t18 - t12*t18
-        Ji3 = t22*t5 + t26*t9 - t30*t31
-        Ji4 = t17*t22 + t30*t32
-        Ji5 = iq1*ir*p2*t21 - t18*t26 - t30*t33
-        Ji6 = -t31*t37 + t35*t5 + t36*t9
-        Ji7 = t17*t35 + t32*t37
-        Ji8 = iq2*ir*p2*t34 - t18*t36 - t33*t37
+        t37 = iq2*(-t28 + t29 + 25950*t7)
+        t38 = t16*t37
+        Ji0 = -346.41016151377545*t0*t1*t13*t17 + t10*t12 + t14*t15
+        Ji1 = p1*t18 + t12*t7
+        Ji2 = iq0*ir*p2*t11 - t1*t14*t18 - t15*t19
+        t39 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
+        Ji3 = t10*t23 + t14*t26 - t27*t31
+        Ji4 = t23*t7 + t30*t32
+        Ji5 = iq1*ir*p2*t22 - t19*t26 - t31*t33
+        t40 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
+        Ji6 = t10*t35 + t14*t36 - t27*t38
+        Ji7 = t32*t37 + t35*t7
+        Ji8 = iq2*ir*p2*t34 - t19*t36 - t33*t38
+        t41 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
         det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6)
-        n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
-        n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
-        n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
+        n0 = t39
+        n1 = t40
+        n2 = t41
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
         status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
         idet = 1.0/det
-        g00 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2)
+        g00 = t39
         g01 = Ji0*Ji3 + Ji1*Ji4 + Ji2*Ji5
         g02 = Ji0*Ji6 + Ji1*Ji7 + Ji2*Ji8
-        g11 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5)
+        g11 = t40
         g12 = Ji3*Ji6 + Ji4*Ji7 + Ji5*Ji8
-        g22 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8)
+        g22 = t41
         jd001 = -g00 + g11
         jh001 = np.sqrt(4*(g01*g01) + (jd001*jd001))
         jden001 = jd001 + np.where(np.greater_equal(jd001, 0), jh001, -jh001)
         jt001 = 2*g01*np.where(np.not_equal(jden001, 0), 1.0/jden001, 1)
-        t38 = g01*jt001
+        t42 = g01*jt001
         jc001 = 1.0/np.sqrt((jt001*jt001) + 1)
         js001 = jc001*jt001
-        g00_001 = g00 - t38
-        g11_001 = g11 + t38
+        g00_001 = g00 - t42
+        g11_001 = g11 + t42
         g02_001 = g02*jc001 - g12*js001
         g12_001 = g02*js001 + g12*jc001
         jd002 = -g00_001 + g22
         jh002 = np.sqrt(4*(g02_001*g02_001) + (jd002*jd002))
         jden002 = jd002 + np.where(np.greater_equal(jd002, 0), jh002, -jh002)
         jt002 = 2*g02_001*np.where(np.not_equal(jden002, 0), 1.0/jden002, 1)
-        t39 = g02_001*jt002
+        t43 = g02_001*jt002
         jc002 = 1.0/np.sqrt((jt002*jt002) + 1)
         js002 = jc002*jt002
-        g00_002 = g00_001 - t39
-        g22_002 = g22 + t39
+        g00_002 = g00_001 - t43
+        g22_002 = g22 + t43
         g01_002 = -g12_001*js002
         g12_002 = g12_001*jc002
         jd012 = -g11_001 + g22_002
         jh012 = np.sqrt(4*(g12_002*g12_002) + (jd012*jd012))
         jden012 = jd012 + np.where(np.greater_equal(jd012, 0), jh012, -jh012)
         jt012 = 2*g12_002*np.where(np.not_equal(jden012, 0), 1.0/jden012, 1)
-        t40 = g12_002*jt012
+        t44 = g12_002*jt012
         jc012 = 1.0/np.sqrt((jt012*jt012) + 1)
         js012 = jc012*jt012
-        g11_012 = g11_001 - t40
-        g22_012 = g22_002 + t40
+        g11_012 = g11_001 - t44
+        g22_012 = g22_002 + t44
         g01_012 = g01_002*jc012
         g02_012 = g01_002*js012
         jd101 = -g00_002 + g11_012
         jh101 = np.sqrt(4*(g01_012*g01_012) + (jd101*jd101))
         jden101 = jd101 + np.where(np.greater_equal(jd101, 0), jh101, -jh101)
         jt101 = 2*g01_012*np.where(np.not_equal(jden101, 0), 1.0/jden101, 1)
-        t41 = g01_012*jt101
+        t45 = g01_012*jt101
         jc101 = 1.0/np.sqrt((jt101*jt101) + 1)
         js101 = jc101*jt101
-        g00_101 = g00_002 - t41
-        g11_101 = g11_012 + t41
+        g00_101 = g00_002 - t45
+        g11_101 = g11_012 + t45
         g02_101 = g02_012*jc101
         g12_101 = g02_012*js101
         jd102 = -g00_101 + g22_012
         jh102 = np.sqrt(4*(g02_101*g02_101) + (jd102*jd102))
         jden102 = jd102 + np.where(np.greater_equal(jd102, 0), jh102, -jh102)
         jt102 = 2*g02_101*np.where(np.not_equal(jden102, 0), 1.0/jden102, 1)
-        t42 = g02_101*jt102
+        t46 = g02_101*jt102
         jc102 = 1.0/np.sqrt((jt102*jt102) + 1)
         js102 = jc102*jt102
-        g00_102 = g00_101 - t42
-        g22_102 = g22_012 + t42
+        g00_102 = g00_101 - t46
+        g22_102 = g22_012 + t46
         g01_102 = -g12_101*js102
         g12_102 = g12_101*jc102
         jd112 = -g11_101 + g22_102
         jh112 = np.sqrt(4*(g12_102*g12_102) + (jd112*jd112))
         jden112 = jd112 + np.where(np.greater_equal(jd112, 0), jh112, -jh112)
         jt112 = 2*g12_102*np.where(np.not_equal(jden112, 0), 1.0/jden112, 1)
-        t43 = g12_102*jt112
+        t47 = g12_102*jt112
         jc112 = 1.0/np.sqrt((jt112*jt112) + 1)
         js112 = jc112*jt112
-        g11_112 = g11_101 - t43
-        g22_112 = g22_102 + t43
+        g11_112 = g11_101 - t47
+        g22_112 = g22_102 + t47
         g01_112 = g01_102*jc112
         g02_112 = g01_102*js112
         jd201 = -g00_102 + g11_112
         jh201 = np.sqrt(4*(g01_112*g01_112) + (jd201*jd201))
         jden201 = jd201 + np.where(np.greater_equal(jd201, 0), jh201, -jh201)
         jt201 = 2*g01_112*np.where(np.not_equal(jden201, 0), 1.0/jden201, 1)
-        t44 = g01_112*jt201
+        t48 = g01_112*jt201
         jc201 = 1.0/np.sqrt((jt201*jt201) + 1)
         js201 = jc201*jt201
-        g00_201 = g00_102 - t44
-        g11_201 = g11_112 + t44
+        g00_201 = g00_102 - t48
+        g11_201 = g11_112 + t48
         g02_201 = g02_112*jc201
         g12_201 = g02_112*js201
         jd202 = -g00_201 + g22_112
         jh202 = np.sqrt(4*(g02_201*g02_201) + (jd202*jd202))
         jden202 = jd202 + np.where(np.greater_equal(jd202, 0), jh202, -jh202)
         jt202 = 2*g02_201*np.where(np.not_equal(jden202, 0), 1.0/jden202, 1)
-        t45 = g02_201*jt202
+        t49 = g02_201*jt202
         jc202 = 1.0/np.sqrt((jt202*jt202) + 1)
         js202 = jc202*jt202
-        g00_202 = g00_201 - t45
-        g22_202 = g22_112 + t45
+        g00_202 = g00_201 - t49
+        g22_202 = g22_112 + t49
         g01_202 = -g12_201*js202
         g12_202 = g12_201*jc202
         jd212 = -g11_201 + g22_202
         jh212 = np.sqrt(4*(g12_202*g12_202) + (jd212*jd212))
         jden212 = jd212 + np.where(np.greater_equal(jd212, 0), jh212, -jh212)
         jt212 = 2*g12_202*np.where(np.not_equal(jden212, 0), 1.0/jden212, 1)
-        t46 = g12_202*jt212
+        t50 = g12_202*jt212
         jc212 = 1.0/np.sqrt((jt212*jt212) + 1)
         js212 = jc212*jt212
-        g11_212 = g11_201 - t46
-        g22_212 = g22_202 + t46
+        g11_212 = g11_201 - t50
+        g22_212 = g22_202 + t50
         g01_212 = g01_202*jc212
         g02_212 = g01_202*js212
         jd301 = -g00_202 + g11_212
         jh301 = np.sqrt(4*(g01_212*g01_212) + (jd301*jd301))
         jden301 = jd301 + np.where(np.greater_equal(jd301, 0), jh301, -jh301)
         jt301 = 2*g01_212*np.where(np.not_equal(jden301, 0), 1.0/jden301, 1)
-        t47 = g01_212*jt301
+        t51 = g01_212*jt301
         jc301 = 1.0/np.sqrt((jt301*jt301) + 1)
         js301 = jc301*jt301
-        g00_301 = g00_202 - t47
-        g11_301 = g11_212 + t47
+        g00_301 = g00_202 - t51
+        g11_301 = g11_212 + t51
         g02_301 = g02_212*jc301
         g12_301 = g02_212*js301
         jd302 = -g00_301 + g22_212
         jh302 = np.sqrt(4*(g02_301*g02_301) + (jd302*jd302))
         jden302 = jd302 + np.where(np.greater_equal(jd302, 0), jh302, -jh302)
         jt302 = 2*g02_301*np.where(np.not_equal(jden302, 0), 1.0/jden302, 1)
-        t48 = g02_301*jt302
+        t52 = g02_301*jt302
         jc302 = 1.0/np.sqrt((jt302*jt302) + 1)
-        g00_302 = g00_301 - t48
-        g22_302 = g22_212 + t48
+        g00_302 = g00_301 - t52
+        g22_302 = g22_212 + t52
         g12_302 = g12_301*jc302
         jd312 = -g11_301 + g22_302
         jh312 = np.sqrt(4*(g12_302*g12_302) + (jd312*jd312))
         jden312 = jd312 + np.where(np.greater_equal(jd312, 0), jh312, -jh312)
         jt312 = 2*g12_302*np.where(np.not_equal(jden312, 0), 1.0/jden312, 1)
-        t49 = g12_302*jt312
-        g11_312 = g11_301 - t49
-        g22_312 = g22_302 + t49
+        t53 = g12_302*jt312
+        g11_312 = g11_301 - t53
+        g22_312 = g22_302 + t53
         lmin01 = np.where(np.less_equal(g00_302, g11_312), g00_302, g11_312)
         lmax01 = np.where(np.greater_equal(g00_302, g11_312), g00_302, g11_312)
         lmin = np.where(np.greater_equal(g22_312, lmin01), lmin01, g22_312)
@@ -1348,3 +1335,96 @@ def ellipsoids(p, return_status=False):
     if return_status:
         return velocity, force, directions, status
     return velocity, force, directions
+
+
+
+
+# --- direct kinematics by damped Newton: the twin of tricept_dk_newton in the C API ---------
+
+# The workspace centre p(x_mid), x_mid the middle of the r, alpha and beta ranges (mm).
+DK_SEED = np.array([0.0, 0.0, 1230.0])
+DK_MAX_STEP = 300.0    # mm, longest Newton step
+DK_HALVINGS = 30      # step halvings allowed per iteration
+DK_MAX_ITER = 50
+DK_TOL = 1.0e-9        # mm
+
+
+def _dk_residual(q, qp):
+    e = q - qp
+    total = e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1] + e[..., 2] * e[..., 2]
+    return e, total, np.max(np.abs(e), axis=-1)
+
+
+def dk_newton(q, p_seed=None, max_iter=DK_MAX_ITER, tol=DK_TOL, return_status=False):
+    """Direct kinematics from the leg lengths by damped Newton (the C API's dk_newton).
+
+    q: leg lengths {q1, q2, q3} (mm), shape (..., 3), each finite and > 0
+    p_seed: first estimate (mm), shape (..., 3); None for DK_SEED, the workspace centre
+    max_iter: most Newton steps (>= 1); tol: max_i |q_i - q_i(p)| to reach (mm, > 0)
+    Returns p (mm; NaN unless the status is OK or OUTSIDE_WORKSPACE) and iterations (the
+    Newton steps taken), and with return_status=True also the status codes.
+    """
+    q = _vector(q, 3, "q")
+    seed = DK_SEED if p_seed is None else _vector(p_seed, 3, "p_seed")
+    shape = np.broadcast_shapes(q.shape[:-1], seed.shape[:-1])
+    q = np.broadcast_to(q, shape + (3,)).reshape(-1, 3)
+    x = np.array(np.broadcast_to(seed, shape + (3,)).reshape(-1, 3))
+    n = q.shape[0]
+    status = np.zeros(n, dtype=np.int8)
+    iterations = np.zeros(n, dtype=np.int64)
+    with np.errstate(all="ignore"):
+        valid_args = bool(np.isfinite(tol) and tol > 0 and max_iter >= 1)
+        bad = ~np.all(np.isfinite(q) & (q > 0) & np.isfinite(x), axis=-1) | (not valid_args)
+        qx, ws = ik_p(x, return_status=True)
+        bad |= (ws != Status.OK) & (ws != Status.OUTSIDE_WORKSPACE)
+        status[bad] = Status.INVALID_INPUT
+        e, total, emax = _dk_residual(q, qx)
+        status[~bad] = ws[~bad]
+        active = ~bad & ~(emax <= tol)
+        for it in range(int(max_iter) + 1 if valid_args else 0):
+            idx = np.flatnonzero(active)
+            if idx.size == 0:
+                break
+            if it == max_iter:
+                status[idx], iterations[idx] = Status.NOT_CONVERGED, it
+                break
+            J, sj = jacobian(x[idx], return_status=True)
+            singular = sj == Status.SINGULAR
+            # singular at the seed: SINGULAR; reached later: the iteration ran into a singular
+            # pose before matching q (typically q unreachable, the residual's minimum): NOT_CONVERGED
+            status[idx[singular]] = Status.SINGULAR if it == 0 else Status.NOT_CONVERGED
+            iterations[idx[singular]] = it
+            active[idx[singular]] = False
+            idx, J = idx[~singular], J[~singular]
+            ei = e[idx]
+            step = np.stack([J[:, i, 0] * ei[:, 0] + J[:, i, 1] * ei[:, 1] + J[:, i, 2] * ei[:, 2]
+                             for i in range(3)], axis=-1)
+            len2 = step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1] + step[:, 2] * step[:, 2]
+            lam = np.where(len2 > DK_MAX_STEP * DK_MAX_STEP, DK_MAX_STEP / np.sqrt(len2), 1.0)
+            accepted = np.zeros(idx.size, dtype=bool)
+            for _ in range(DK_HALVINGS + 1):
+                todo = np.flatnonzero(~accepted)
+                if todo.size == 0:
+                    break
+                k = idx[todo]
+                trial = x[k] + lam[todo, None] * step[todo]
+                qt, st = ik_p(trial, return_status=True)
+                et, total_t, emax_t = _dk_residual(q[k], qt)
+                ok = ((st == Status.OK) | (st == Status.OUTSIDE_WORKSPACE)) & (total_t < total[k])
+                win = todo[ok]
+                accepted[win] = True
+                kw = idx[win]
+                x[kw], e[kw], total[kw], emax[kw], status[kw] = trial[ok], et[ok], total_t[ok], emax_t[ok], st[ok]
+                lam *= 0.5
+            stuck = idx[~accepted]
+            status[stuck], iterations[stuck] = Status.NOT_CONVERGED, it + 1
+            active[stuck] = False
+            done = idx[accepted][emax[idx[accepted]] <= tol]
+            iterations[done] = it + 1
+            active[done] = False
+    good = (status == Status.OK) | (status == Status.OUTSIDE_WORKSPACE)
+    p = np.where(good[:, None], x, np.nan).reshape(shape + (3,))
+    iterations = iterations.reshape(shape)
+    if return_status:
+        return p, iterations, status.reshape(shape)
+    return p, iterations
