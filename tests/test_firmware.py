@@ -6,13 +6,12 @@ itself turns a missing tool into a failure.
 """
 import importlib.util
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-
-from derive import kernels
 
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / "tests" / "firmware"
@@ -76,14 +75,19 @@ def test_servo_loop_example_builds_and_runs_on_both_targets():
 
 
 def test_harness_calls_every_public_function(hp1_generated):
+    """Every function the generated header declares is in the call table that the on-target
+    test and the fuzzer iterate over (the kernels of the list, and dk_newton by hand)."""
     harness = _module("harness")
-    text = harness.calls_header("tricept", hp1_generated.kernels)
-    names = [k.name for k in hp1_generated.kernels]
-    assert names == [k.name for k in kernels.Builder(hp1_generated.derivation).all()]
-    for name in names:
-        assert f"h_call_{name}(const h_real *in, h_real *out)" in text
-        assert f"return tricept_{name}(" in text
-    assert f"#define H_N_FNS {len(names)}u" in text
+    header = (ROOT / "generated" / "c" / "tricept.h").read_text()
+    text = harness.calls_header("tricept", hp1_generated.kernels, header)
+    declared = re.findall(r"^tricept_status tricept_(\w+)\(", header, re.M)
+    assert len(declared) >= len(hp1_generated.kernels) and set(k.name for k in hp1_generated.kernels) <= set(declared)
+    for name in declared:
+        assert re.search(rf"^static h_status h_call_{name}\w*\(const h_real \*in, h_real \*out\)", text, re.M), name
+        assert f"return tricept_{name}(" in text or f"= tricept_{name}(" in text, name
+    entries = harness.entries("tricept", hp1_generated.kernels, header)
+    assert f"#define H_N_FNS {len(entries)}u" in text
+    assert [e.name for e in entries][:len(hp1_generated.kernels)] == [k.name for k in hp1_generated.kernels]
 
 
 def test_binary_check_rejects_double_in_a_float_build(tmp_path):

@@ -34,14 +34,16 @@ STRICT = verify.STRICT_FLAGS
 EXIT_SKIPPED = 77
 QEMU_TIMEOUT_S = 60
 
-# Per-function stack budget (bytes, the frame -fstack-usage reports; every frame must also be
-# static, i.e. of fixed size).  Leaves room in a 2 KiB RTOS task stack for the caller and libm.
-STACK_BUDGET = {"m4f": 256, "m7": 512}
+# Stack budget per public function (bytes): its worst call chain inside the generated code, each
+# frame as -fstack-usage reports it, the chain from -fcallgraph-info (dk_newton calls ik_p and
+# jacobian); every frame must be static (fixed size).  Leaves room in a 2 KiB RTOS task stack for
+# the caller and for libm's trig, which comes on top.
+STACK_BUDGET = {"m4f": 384, "m7": 768}
 # -fno-math-errno lets sqrtf/sqrt become one vsqrt instruction (the kernels test the argument
 # before every square root, so errno could never be set anyway).  No loops today, but a zeroing
 # loop must never turn into a memset call.
 FIRMWARE_FLAGS = ["-O2", "-fno-math-errno", "-fno-tree-loop-distribute-patterns", "-ffunction-sections",
-                  "-fdata-sections", "-fstack-usage"]
+                  "-fdata-sections", "-fstack-usage", "-fcallgraph-info=su"]
 # The only library calls a kernel object may make: trig where the formulation needs it (x-kernels).
 ALLOWED_CALLS = {"float": {"sinf", "cosf", "atan2f"}, "double": {"sin", "cos", "atan2"}}
 
@@ -161,6 +163,23 @@ def stack_usage(su: Path) -> dict[str, tuple[int, str]]:
     return usage
 
 
+def call_graph(ci: Path) -> dict[str, list[str]]:
+    """caller -> callees, from gcc's -fcallgraph-info (VCG) file."""
+    graph: dict[str, list[str]] = {}
+    for m in re.finditer(r'edge: \{ sourcename: "(\w+)" targetname: "(\w+)"', ci.read_text()):
+        graph.setdefault(m.group(1), []).append(m.group(2))
+    return graph
+
+
+def chain_stack(fn: str, frames: dict, graph: dict, seen=()) -> int:
+    """The frame of ``fn`` plus the deepest chain of the generated functions it calls (library
+    calls excluded); recursion would make the stack unbounded and is an error."""
+    if fn in seen:
+        raise CheckFailed(f"recursion through {fn}: the stack is unbounded")
+    callees = [g for g in graph.get(fn, []) if g in frames]
+    return frames[fn][0] + max((chain_stack(g, frames, graph, (*seen, fn)) for g in callees), default=0)
+
+
 def build() -> bool:
     need("arm-none-eabi-gcc", "arm-none-eabi-nm", "arm-none-eabi-size")
     BUILD.mkdir(parents=True, exist_ok=True)
@@ -177,12 +196,15 @@ def build() -> bool:
             print(f"  FAIL binary check: {p}")
         ok &= not problems
         sizes, stack = function_sizes(obj, prefix), stack_usage(obj.with_suffix(".su"))
+        graph = call_graph(obj.with_suffix(".ci"))
         table[t.key] = {"cpu": t.cpu, "precision": t.precision, "calls": calls, "problems": problems,
                         "budget": STACK_BUDGET[t.key], "functions": {}}
         for fn in sorted(set(sizes) | set(stack), key=lambda f: list(stack).index(f) if f in stack else 99):
             st, kind = stack.get(fn, (-1, "missing"))
-            over = st > STACK_BUDGET[t.key] or kind != "static"
-            table[t.key]["functions"][fn] = {"text": sizes.get(fn, 0), "stack": st, "kind": kind}
+            chain = chain_stack(fn, stack, graph) if fn in stack else -1
+            over = chain > STACK_BUDGET[t.key] or kind != "static"
+            table[t.key]["functions"][fn] = {"text": sizes.get(fn, 0), "stack": st, "kind": kind, "chain": chain,
+                                             "calls": sorted(set(graph.get(fn, [])))}
             ok &= not over
     print_table(table)
     record("firmware", table)
@@ -192,19 +214,19 @@ def build() -> bool:
 def print_table(table: dict) -> None:
     keys = list(table)
     fns = list(next(iter(table.values()))["functions"])
-    head = "| function | " + " | ".join(f"{table[k]['cpu']} {table[k]['precision']}: text (B) | "
-                                     f"{table[k]['cpu']} stack (B)" for k in keys) + " |"
+    head = "| function | " + " | ".join(f"{table[k]['cpu']} {table[k]['precision']}: text (B) | frame (B) | "
+                                     f"worst chain (B)" for k in keys) + " |"
     print(head)
-    print("|" + "---|" * (1 + 2 * len(keys)))
+    print("|" + "---|" * (1 + 3 * len(keys)))
     for fn in fns:
         cells = []
         for k in keys:
-            f = table[k]["functions"].get(fn, {"text": 0, "stack": -1, "kind": "missing"})
-            flag = "" if f["stack"] <= table[k]["budget"] and f["kind"] == "static" else f" OVER ({f['kind']})"
-            cells += [str(f["text"]), f"{f['stack']}{flag}"]
+            f = table[k]["functions"].get(fn, {"text": 0, "stack": -1, "kind": "missing", "chain": -1})
+            flag = "" if f["chain"] <= table[k]["budget"] and f["kind"] == "static" else f" OVER ({f['kind']})"
+            cells += [str(f["text"]), str(f["stack"]), f"{f['chain']}{flag}"]
         print(f"| `{fn}` | " + " | ".join(cells) + " |")
     totals = [str(sum(f["text"] for f in table[k]["functions"].values())) for k in keys]
-    print("| total | " + " | ".join(f"{t} | budget {table[k]['budget']}" for t, k in zip(totals, keys)) + " |")
+    print("| total (budget) | " + " | ".join(f"{t} | | ({table[k]['budget']})" for t, k in zip(totals, keys)) + " |")
 
 
 # --- on-target tests under QEMU --------------------------------------------------------------

@@ -8,7 +8,8 @@
  *
  * Invariants (abort() on violation, besides ASan and UBSan's own):
  *   - the status is one of the enum's values;
- *   - SINGULAR and INVALID_INPUT leave the outputs untouched (bit for bit);
+ *   - SINGULAR and INVALID_INPUT leave the outputs untouched, bit for bit (dk_newton: p, also
+ *     after NOT_CONVERGED; its iteration count is written on every return);
  *   - OK and OUTSIDE_WORKSPACE give finite outputs;
  *   - the call is deterministic (a second call returns the same status and bits);
  *   - outputs may alias inputs (the header says so): written over the inputs of their size, they
@@ -58,7 +59,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     if ((unsigned)st >= (unsigned)H_N_STATUS) { /* also catches negatives */
         fail(f->name, "status outside the enum", in, f->n_in);
     }
-    if (h_untouched[st] && memcmp(out, sentinel, f->n_out * sizeof out[0]) != 0) {
+    if (f->untouched[st] && memcmp(out, sentinel, f->n_guarded * sizeof out[0]) != 0) {
         fail(f->name, "outputs written although the status says untouched", in, f->n_in);
     }
     if (st == H_OK || st == H_OUTSIDE_WORKSPACE) {
@@ -81,7 +82,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     for (i = 0; i < f->n_out; ++i) {
         const int a = f->alias[i];
         const h_real *got = a >= 0 ? &io[a] : &again[i];
-        const h_real *want = h_untouched[st] ? (a >= 0 ? &in[a] : &sentinel[i]) : &out[i];
+        const h_real *want = f->untouched[st] && i < f->n_guarded ? (a >= 0 ? &in[a] : &sentinel[i]) : &out[i];
         if (memcmp(got, want, sizeof *got) != 0) {
             fail(f->name, "the call with outputs aliasing inputs gives other bits", in, f->n_in);
         }

@@ -52,9 +52,13 @@ static int aliased_differs(const h_fn *f, const h_real *in, h_status st, const h
         return 1;
     }
     for (i = 0; i < f->n_out; ++i) {
-        const h_real *got = f->alias[i] >= 0 ? &io[f->alias[i]] : &rest[i];
-        if (h_untouched[st] ? (f->alias[i] >= 0 ? memcmp(got, &in[f->alias[i]], sizeof *got) != 0 : *got != SENTINEL)
-                            : memcmp(got, &out[i], sizeof *got) != 0) {
+        const int a = f->alias[i];
+        const h_real *got = a >= 0 ? &io[a] : &rest[i];
+        if (f->untouched[st] && i < f->n_guarded) {
+            if (a >= 0 ? memcmp(got, &in[a], sizeof *got) != 0 : *got != SENTINEL) {
+                return 1;
+            }
+        } else if (memcmp(got, &out[i], sizeof *got) != 0) {
             return 1;
         }
     }
@@ -80,7 +84,7 @@ static void check_vector(const h_vector *v)
         printf("FAIL %s: status %d, expected %u\n", f->name, (int)st, v->status);
         failures[v->fn]++;
     }
-    if (h_untouched[st] && !untouched(out, f->n_out)) {
+    if (f->untouched[st] && !untouched(out, f->n_guarded)) {
         printf("FAIL %s: status %d but outputs written\n", f->name, (int)st);
         failures[v->fn]++;
     }
@@ -121,9 +125,9 @@ static void check_non_finite(unsigned fn, const h_real *valid)
                 out[i] = SENTINEL;
             }
             st = f->call(in, out);
-            if (st != H_INVALID_INPUT || !untouched(out, f->n_out)) {
+            if (st != H_INVALID_INPUT || !untouched(out, f->n_guarded)) {
                 printf("FAIL %s: input %u = %s gave status %d%s\n", f->name, j, b ? "-inf" : "NaN", (int)st,
-                       untouched(out, f->n_out) ? "" : ", outputs written");
+                       untouched(out, f->n_guarded) ? "" : ", outputs written");
                 failures[fn]++;
             }
         }
