@@ -6,7 +6,9 @@ GEOMETRY ?= derive/geometries/tricept_hp1.toml
 OUT      ?= generated
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv
+.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv firmware emulate sanitize fuzz cppcheck
+FIRMWARE     := $(PY) tests/firmware/firmware.py
+FUZZ_SECONDS ?= 60
 
 help: ## list the targets
 	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels (default OUT=generated)"
@@ -18,6 +20,11 @@ help: ## list the targets
 	@echo "make venv                                      create .venv from the pinned requirements"
 	@echo "make simulate                                  the CLDK case study (python -m derive simulate --help)"
 	@echo "make clean                                     remove .venv, build/ and caches"
+	@echo "make firmware                                  Cortex-M4F (float) and M7 (double) builds: binary check, size and stack table"
+	@echo "make emulate                                   the test vectors on both targets under qemu-system-arm"
+	@echo "make sanitize                                  the C tests under ASan and UBSan"
+	@echo "make fuzz [FUZZ_SECONDS=60]                    libFuzzer over every public function, float and double"
+	@echo "make cppcheck                                  cppcheck at warning level, MISRA addon summary (advisory)"
 
 venv: $(VENV)/.installed
 
@@ -51,6 +58,16 @@ simulate: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) -m derive.bench --geometry $(GEOMETRY) --generated $(OUT)
+
+firmware emulate sanitize: $(VENV)/.installed
+	$(FIRMWARE) $(subst firmware,build,$@)
+
+cppcheck: $(VENV)/.installed
+	$(FIRMWARE) cppcheck
+	$(FIRMWARE) misra
+
+fuzz: $(VENV)/.installed
+	$(FIRMWARE) fuzz --seconds $(FUZZ_SECONDS)
 
 clean:
 	rm -rf $(VENV) build .pytest_cache *.egg-info

@@ -25,7 +25,6 @@
 #include <math.h>
 
 #ifdef TRICEPT_USE_FLOAT
-#define TRICEPT_R(x) x##f
 #define TRICEPT_SQRT sqrtf
 #define TRICEPT_SIN sinf
 #define TRICEPT_COS cosf
@@ -34,7 +33,6 @@
 #define TRICEPT_SINGULAR_TOL TRICEPT_R(1.0e-5)
 #endif
 #else
-#define TRICEPT_R(x) x
 #define TRICEPT_SQRT sqrt
 #define TRICEPT_SIN sin
 #define TRICEPT_COS cos
@@ -73,9 +71,15 @@ tricept_status tricept_p_of_x(const tricept_real x[3], tricept_real p[3])
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = cb*x0;
-    p[0] = sa*t0;
-    p[1] = sb*x0;
-    p[2] = ca*t0;
+    const tricept_real out_p0 = sa*t0;
+    const tricept_real out_p1 = sb*x0;
+    const tricept_real out_p2 = ca*t0;
+    if (!((((out_p0 - out_p0) + (out_p1 - out_p1)) + (out_p2 - out_p2)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    p[0] = out_p0;
+    p[1] = out_p1;
+    p[2] = out_p2;
     return status;
 }
 
@@ -99,9 +103,14 @@ tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
     if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
+    const tricept_real out_x1 = TRICEPT_ATAN2(p0, p2);
+    const tricept_real out_x2 = TRICEPT_ATAN2(p1, rho);
+    if (!((((r - r) + (out_x1 - out_x1)) + (out_x2 - out_x2)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
     x[0] = r;
-    x[1] = TRICEPT_ATAN2(p0, p2);
-    x[2] = TRICEPT_ATAN2(p1, rho);
+    x[1] = out_x1;
+    x[2] = out_x2;
     return status;
 }
 
@@ -128,15 +137,23 @@ tricept_status tricept_rotation(const tricept_real x[3], tricept_real R[9])
     if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
+    const tricept_real out_R1 = -sa*sb;
+    const tricept_real out_R2 = cb*sa;
+    const tricept_real out_R6 = -sa;
+    const tricept_real out_R7 = -ca*sb;
+    const tricept_real out_R8 = ca*cb;
+    if (!(((((ca - ca) + (out_R1 - out_R1)) + ((out_R2 - out_R2) + (cb - cb))) + (((sb - sb) + (out_R6 - out_R6)) + ((out_R7 - out_R7) + (out_R8 - out_R8)))) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
     R[0] = ca;
-    R[1] = -sa*sb;
-    R[2] = cb*sa;
+    R[1] = out_R1;
+    R[2] = out_R2;
     R[3] = 0;
     R[4] = cb;
     R[5] = sb;
-    R[6] = -sa;
-    R[7] = -ca*sb;
-    R[8] = ca*cb;
+    R[6] = out_R6;
+    R[7] = out_R7;
+    R[8] = out_R8;
     return status;
 }
 
@@ -178,6 +195,9 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
+    if (!((((q0 - q0) + (q1 - q1)) + (q2 - q2)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
     q[0] = q0;
     q[1] = q1;
     q[2] = q2;
@@ -220,6 +240,9 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
+    if (!((((q0 - q0) + (q1 - q1)) + (q2 - q2)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
     q[0] = q0;
     q[1] = q1;
     q[2] = q2;
@@ -278,15 +301,27 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    JAinv[0] = iq0*(-t7 + x0);
-    JAinv[1] = iq0*(34600*sa - TRICEPT_R(346.41016151377545)*t9);
-    JAinv[2] = TRICEPT_R(346.41016151377545)*iq0*t10;
-    JAinv[3] = iq1*(-t11 + t12);
-    JAinv[4] = iq1*(-t13 + t14);
-    JAinv[5] = iq1*(25950*sb - t15 - t16);
-    JAinv[6] = iq2*(t11 + t12);
-    JAinv[7] = iq2*(t13 + t14);
-    JAinv[8] = iq2*(25950*sb - t15 + t16);
+    const tricept_real out_JAinv0 = iq0*(-t7 + x0);
+    const tricept_real out_JAinv1 = iq0*(34600*sa - TRICEPT_R(346.41016151377545)*t9);
+    const tricept_real out_JAinv2 = TRICEPT_R(346.41016151377545)*iq0*t10;
+    const tricept_real out_JAinv3 = iq1*(-t11 + t12);
+    const tricept_real out_JAinv4 = iq1*(-t13 + t14);
+    const tricept_real out_JAinv5 = iq1*(25950*sb - t15 - t16);
+    const tricept_real out_JAinv6 = iq2*(t11 + t12);
+    const tricept_real out_JAinv7 = iq2*(t13 + t14);
+    const tricept_real out_JAinv8 = iq2*(25950*sb - t15 + t16);
+    if (!((((((out_JAinv0 - out_JAinv0) + (out_JAinv1 - out_JAinv1)) + ((out_JAinv2 - out_JAinv2) + (out_JAinv3 - out_JAinv3))) + (((out_JAinv4 - out_JAinv4) + (out_JAinv5 - out_JAinv5)) + ((out_JAinv6 - out_JAinv6) + (out_JAinv7 - out_JAinv7)))) + (out_JAinv8 - out_JAinv8)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    JAinv[0] = out_JAinv0;
+    JAinv[1] = out_JAinv1;
+    JAinv[2] = out_JAinv2;
+    JAinv[3] = out_JAinv3;
+    JAinv[4] = out_JAinv4;
+    JAinv[5] = out_JAinv5;
+    JAinv[6] = out_JAinv6;
+    JAinv[7] = out_JAinv7;
+    JAinv[8] = out_JAinv8;
     return status;
 }
 
@@ -315,15 +350,26 @@ tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
     const tricept_real t0 = (irho*irho);
     const tricept_real t1 = (ir*ir);
     const tricept_real t2 = irho*p1*t1;
-    TA[0] = ir*p0;
-    TA[1] = ir*p1;
-    TA[2] = ir*p2;
-    TA[3] = p2*t0;
+    const tricept_real out_TA0 = ir*p0;
+    const tricept_real out_TA1 = ir*p1;
+    const tricept_real out_TA2 = ir*p2;
+    const tricept_real out_TA3 = p2*t0;
+    const tricept_real out_TA5 = -p0*t0;
+    const tricept_real out_TA6 = -p0*t2;
+    const tricept_real out_TA7 = rho*t1;
+    const tricept_real out_TA8 = -p2*t2;
+    if (!(((((out_TA0 - out_TA0) + (out_TA1 - out_TA1)) + ((out_TA2 - out_TA2) + (out_TA3 - out_TA3))) + (((out_TA5 - out_TA5) + (out_TA6 - out_TA6)) + ((out_TA7 - out_TA7) + (out_TA8 - out_TA8)))) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    TA[0] = out_TA0;
+    TA[1] = out_TA1;
+    TA[2] = out_TA2;
+    TA[3] = out_TA3;
     TA[4] = 0;
-    TA[5] = -p0*t0;
-    TA[6] = -p0*t2;
-    TA[7] = rho*t1;
-    TA[8] = -p2*t2;
+    TA[5] = out_TA5;
+    TA[6] = out_TA6;
+    TA[7] = out_TA7;
+    TA[8] = out_TA8;
     return status;
 }
 
@@ -400,15 +446,27 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real M6 = t14 - t16 - t19 + t22;
     const tricept_real M7 = t23 - t24 + t26 + 300;
     const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
-    Jinv[0] = M0*iq0;
-    Jinv[1] = M1*iq0;
-    Jinv[2] = M2*iq0;
-    Jinv[3] = M3*iq1;
-    Jinv[4] = M4*iq1;
-    Jinv[5] = M5*iq1;
-    Jinv[6] = M6*iq2;
-    Jinv[7] = M7*iq2;
-    Jinv[8] = M8*iq2;
+    const tricept_real out_Jinv0 = M0*iq0;
+    const tricept_real out_Jinv1 = M1*iq0;
+    const tricept_real out_Jinv2 = M2*iq0;
+    const tricept_real out_Jinv3 = M3*iq1;
+    const tricept_real out_Jinv4 = M4*iq1;
+    const tricept_real out_Jinv5 = M5*iq1;
+    const tricept_real out_Jinv6 = M6*iq2;
+    const tricept_real out_Jinv7 = M7*iq2;
+    const tricept_real out_Jinv8 = M8*iq2;
+    if (!((((((out_Jinv0 - out_Jinv0) + (out_Jinv1 - out_Jinv1)) + ((out_Jinv2 - out_Jinv2) + (out_Jinv3 - out_Jinv3))) + (((out_Jinv4 - out_Jinv4) + (out_Jinv5 - out_Jinv5)) + ((out_Jinv6 - out_Jinv6) + (out_Jinv7 - out_Jinv7)))) + (out_Jinv8 - out_Jinv8)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    Jinv[0] = out_Jinv0;
+    Jinv[1] = out_Jinv1;
+    Jinv[2] = out_Jinv2;
+    Jinv[3] = out_Jinv3;
+    Jinv[4] = out_Jinv4;
+    Jinv[5] = out_Jinv5;
+    Jinv[6] = out_Jinv6;
+    Jinv[7] = out_Jinv7;
+    Jinv[8] = out_Jinv8;
     return status;
 }
 
@@ -496,15 +554,27 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real t33 = idet*q0;
     const tricept_real t34 = idet*q1;
     const tricept_real t35 = idet*q2;
-    J[0] = t30*t33;
-    J[1] = t34*(-M1*M8 + M2*M7);
-    J[2] = t35*(M1*M5 - M2*M4);
-    J[3] = t31*t33;
-    J[4] = t34*(M0*M8 - M2*M6);
-    J[5] = t35*(-M0*M5 + M2*M3);
-    J[6] = t32*t33;
-    J[7] = t34*(-M0*M7 + M1*M6);
-    J[8] = t35*(M0*M4 - M1*M3);
+    const tricept_real out_J0 = t30*t33;
+    const tricept_real out_J1 = t34*(-M1*M8 + M2*M7);
+    const tricept_real out_J2 = t35*(M1*M5 - M2*M4);
+    const tricept_real out_J3 = t31*t33;
+    const tricept_real out_J4 = t34*(M0*M8 - M2*M6);
+    const tricept_real out_J5 = t35*(-M0*M5 + M2*M3);
+    const tricept_real out_J6 = t32*t33;
+    const tricept_real out_J7 = t34*(-M0*M7 + M1*M6);
+    const tricept_real out_J8 = t35*(M0*M4 - M1*M3);
+    if (!((((((out_J0 - out_J0) + (out_J1 - out_J1)) + ((out_J2 - out_J2) + (out_J3 - out_J3))) + (((out_J4 - out_J4) + (out_J5 - out_J5)) + ((out_J6 - out_J6) + (out_J7 - out_J7)))) + (out_J8 - out_J8)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    J[0] = out_J0;
+    J[1] = out_J1;
+    J[2] = out_J2;
+    J[3] = out_J3;
+    J[4] = out_J4;
+    J[5] = out_J5;
+    J[6] = out_J6;
+    J[7] = out_J7;
+    J[8] = out_J8;
     return status;
 }
 
@@ -590,9 +660,15 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real tq0 = iq0*tau0;
     const tricept_real tq1 = iq1*tau1;
     const tricept_real tq2 = iq2*tau2;
-    f[0] = M0*tq0 + M3*tq1 + M6*tq2;
-    f[1] = M1*tq0 + M4*tq1 + M7*tq2;
-    f[2] = M2*tq0 + M5*tq1 + M8*tq2;
+    const tricept_real out_f0 = M0*tq0 + M3*tq1 + M6*tq2;
+    const tricept_real out_f1 = M1*tq0 + M4*tq1 + M7*tq2;
+    const tricept_real out_f2 = M2*tq0 + M5*tq1 + M8*tq2;
+    if (!((((out_f0 - out_f0) + (out_f1 - out_f1)) + (out_f2 - out_f2)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    f[0] = out_f0;
+    f[1] = out_f1;
+    f[2] = out_f2;
     return status;
 }
 
@@ -710,9 +786,15 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real v0 = t30*t33 + t34*(-M1*M8 + M2*M7) + t35*(M1*M5 - M2*M4);
     const tricept_real v1 = t31*t33 + t34*(M0*M8 - M2*M6) + t35*(-M0*M5 + M2*M3);
     const tricept_real v2 = t32*t33 + t34*(-M0*M7 + M1*M6) + t35*(M0*M4 - M1*M3);
-    p_next[0] = dt*v0 + p0;
-    p_next[1] = dt*v1 + p1;
-    p_next[2] = dt*v2 + p2;
+    const tricept_real out_p_next0 = dt*v0 + p0;
+    const tricept_real out_p_next1 = dt*v1 + p1;
+    const tricept_real out_p_next2 = dt*v2 + p2;
+    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    p_next[0] = out_p_next0;
+    p_next[1] = out_p_next1;
+    p_next[2] = out_p_next2;
     v[0] = v0;
     v[1] = v1;
     v[2] = v2;
@@ -825,9 +907,15 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real v0 = Ke0*M0 + Ke1*M3 + Ke2*M6;
     const tricept_real v1 = Ke0*M1 + Ke1*M4 + Ke2*M7;
     const tricept_real v2 = Ke0*M2 + Ke1*M5 + Ke2*M8;
-    p_next[0] = dt*v0 + p0;
-    p_next[1] = dt*v1 + p1;
-    p_next[2] = dt*v2 + p2;
+    const tricept_real out_p_next0 = dt*v0 + p0;
+    const tricept_real out_p_next1 = dt*v1 + p1;
+    const tricept_real out_p_next2 = dt*v2 + p2;
+    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    p_next[0] = out_p_next0;
+    p_next[1] = out_p_next1;
+    p_next[2] = out_p_next2;
     v[0] = v0;
     v[1] = v1;
     v[2] = v2;
@@ -959,8 +1047,13 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real Jtu0 = t40*t43 + t41*t44 + t42*t45;
     const tricept_real Jtu1 = t43*(-Ji1*Ji8 + Ji2*Ji7) + t44*(Ji0*Ji8 - Ji2*Ji6) + t45*(-Ji0*Ji7 + Ji1*Ji6);
     const tricept_real Jtu2 = t43*(Ji1*Ji5 - Ji2*Ji4) + t44*(-Ji0*Ji5 + Ji2*Ji3) + t45*(Ji0*Ji4 - Ji1*Ji3);
-    *nu = t46/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
-    *phi = t46/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
+    const tricept_real out_nu0 = t46/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
+    const tricept_real out_phi0 = t46/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
+    if (!(((out_nu0 - out_nu0) + (out_phi0 - out_phi0)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    *nu = out_nu0;
+    *phi = out_phi0;
     return status;
 }
 
@@ -1193,8 +1286,13 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real lmax01 = ((g00_302 >= g11_312) ? (g00_302) : (g11_312));
     const tricept_real lmin = ((g22_312 >= lmin01) ? (lmin01) : (g22_312));
     const tricept_real lmax = ((g22_312 <= lmax01) ? (lmax01) : (g22_312));
-    *w = ((idet >= 0) ? (idet) : (-idet));
-    *inv_cond = TRICEPT_SQRT(lmin/lmax);
+    const tricept_real out_w0 = ((idet >= 0) ? (idet) : (-idet));
+    const tricept_real out_inv_cond0 = TRICEPT_SQRT(lmin/lmax);
+    if (!(((out_w0 - out_w0) + (out_inv_cond0 - out_inv_cond0)) == 0)) {
+        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+    }
+    *w = out_w0;
+    *inv_cond = out_inv_cond0;
     return status;
 }
 

@@ -42,15 +42,17 @@
 
 #ifdef TRICEPT_USE_FLOAT
 typedef float tricept_real;
+#define TRICEPT_R(x) x##f /* a floating literal of tricept_real: TRICEPT_R(0.001) */
 #else
 typedef double tricept_real;
+#define TRICEPT_R(x) x
 #endif
 
 typedef enum {
   TRICEPT_OK = 0,
   TRICEPT_OUTSIDE_WORKSPACE = 1, /* outputs written; the pose is outside the geometry's workspace */
   TRICEPT_SINGULAR = 2,          /* outputs untouched: a matrix to invert is singular here */
-  TRICEPT_INVALID_INPUT = 3,     /* outputs untouched: NaN/inf, or a pose the parametrisation excludes */
+  TRICEPT_INVALID_INPUT = 3,     /* outputs untouched: NaN/inf, a pose the parametrisation excludes, or a result that would overflow */
   TRICEPT_NOT_CONVERGED = 4      /* iterative solvers */
 } tricept_status;
 

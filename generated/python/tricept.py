@@ -104,8 +104,13 @@ def p_of_x(x, return_status=False):
         status = np.where((status == Status.OK) & ~((cb > 0)), np.int8(Status.INVALID_INPUT), status)
         outside = outside | ~((x0 >= 930.0) & (x0 <= 1530.0) & (x1 >= -1.0471975511965976) & (x1 <= 1.0471975511965976) & (x2 >= -1.0471975511965976) & (x2 <= 1.0471975511965976))
         t0 = cb*x0
+        out_p0 = sa*t0
+        out_p1 = sb*x0
+        out_p2 = ca*t0
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_p0)) & (np.isfinite(out_p1)) & (np.isfinite(out_p2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (sa*t0, sb*x0, ca*t0, ),
+            (out_p0, out_p1, out_p2, ),
         )
     return _finish(status, outside, outputs, ((3,), ), return_status)
 
@@ -133,8 +138,12 @@ def x_of_p(p, return_status=False):
         rho = np.sqrt(rho2)
         r = np.sqrt(r2)
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
+        out_x1 = np.arctan2(p0, p2)
+        out_x2 = np.arctan2(p1, rho)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(r)) & (np.isfinite(out_x1)) & (np.isfinite(out_x2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (r, np.arctan2(p0, p2), np.arctan2(p1, rho), ),
+            (r, out_x1, out_x2, ),
         )
     return _finish(status, outside, outputs, ((3,), ), return_status)
 
@@ -164,8 +173,15 @@ def rotation(x, return_status=False):
         # cos(beta) must be > 0 (|beta| < 90 deg)
         status = np.where((status == Status.OK) & ~((cb > 0)), np.int8(Status.INVALID_INPUT), status)
         outside = outside | ~((x0 >= 930.0) & (x0 <= 1530.0) & (x1 >= -1.0471975511965976) & (x1 <= 1.0471975511965976) & (x2 >= -1.0471975511965976) & (x2 <= 1.0471975511965976))
+        out_R1 = -sa*sb
+        out_R2 = cb*sa
+        out_R6 = -sa
+        out_R7 = -ca*sb
+        out_R8 = ca*cb
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(ca)) & (np.isfinite(out_R1)) & (np.isfinite(out_R2)) & (np.isfinite(cb)) & (np.isfinite(sb)) & (np.isfinite(out_R6)) & (np.isfinite(out_R7)) & (np.isfinite(out_R8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (ca, -sa*sb, cb*sa, 0, cb, sb, -sa, -ca*sb, ca*cb, ),
+            (ca, out_R1, out_R2, 0, cb, sb, out_R6, out_R7, out_R8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -209,6 +225,8 @@ def ik_x(x, return_status=False):
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(q0)) & (np.isfinite(q1)) & (np.isfinite(q2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (q0, q1, q2, ),
         )
@@ -253,6 +271,8 @@ def ik_p(p, return_status=False):
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
         q2 = np.sqrt(Q2)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(q0)) & (np.isfinite(q1)) & (np.isfinite(q2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (q0, q1, q2, ),
         )
@@ -312,8 +332,19 @@ def jinv_analytic(x, return_status=False):
         iq0 = 1.0/q0
         iq1 = 1.0/q1
         iq2 = 1.0/q2
+        out_JAinv0 = iq0*(-t7 + x0)
+        out_JAinv1 = iq0*(34600*sa - 346.41016151377545*t9)
+        out_JAinv2 = 346.41016151377545*iq0*t10
+        out_JAinv3 = iq1*(-t11 + t12)
+        out_JAinv4 = iq1*(-t13 + t14)
+        out_JAinv5 = iq1*(25950*sb - t15 - t16)
+        out_JAinv6 = iq2*(t11 + t12)
+        out_JAinv7 = iq2*(t13 + t14)
+        out_JAinv8 = iq2*(25950*sb - t15 + t16)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_JAinv0)) & (np.isfinite(out_JAinv1)) & (np.isfinite(out_JAinv2)) & (np.isfinite(out_JAinv3)) & (np.isfinite(out_JAinv4)) & (np.isfinite(out_JAinv5)) & (np.isfinite(out_JAinv6)) & (np.isfinite(out_JAinv7)) & (np.isfinite(out_JAinv8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (iq0*(-t7 + x0), iq0*(34600*sa - 346.41016151377545*t9), 346.41016151377545*iq0*t10, iq1*(-t11 + t12), iq1*(-t13 + t14), iq1*(25950*sb - t15 - t16), iq2*(t11 + t12), iq2*(t13 + t14), iq2*(25950*sb - t15 + t16), ),
+            (out_JAinv0, out_JAinv1, out_JAinv2, out_JAinv3, out_JAinv4, out_JAinv5, out_JAinv6, out_JAinv7, out_JAinv8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -346,8 +377,18 @@ def ta(p, return_status=False):
         t0 = (irho*irho)
         t1 = (ir*ir)
         t2 = irho*p1*t1
+        out_TA0 = ir*p0
+        out_TA1 = ir*p1
+        out_TA2 = ir*p2
+        out_TA3 = p2*t0
+        out_TA5 = -p0*t0
+        out_TA6 = -p0*t2
+        out_TA7 = rho*t1
+        out_TA8 = -p2*t2
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_TA0)) & (np.isfinite(out_TA1)) & (np.isfinite(out_TA2)) & (np.isfinite(out_TA3)) & (np.isfinite(out_TA5)) & (np.isfinite(out_TA6)) & (np.isfinite(out_TA7)) & (np.isfinite(out_TA8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (ir*p0, ir*p1, ir*p2, p2*t0, 0, -p0*t0, -p0*t2, rho*t1, -p2*t2, ),
+            (out_TA0, out_TA1, out_TA2, out_TA3, 0, out_TA5, out_TA6, out_TA7, out_TA8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -427,8 +468,19 @@ def jinv(p, return_status=False):
         M6 = t14 - t16 - t19 + t22
         M7 = t23 - t24 + t26 + 300
         M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29
+        out_Jinv0 = M0*iq0
+        out_Jinv1 = M1*iq0
+        out_Jinv2 = M2*iq0
+        out_Jinv3 = M3*iq1
+        out_Jinv4 = M4*iq1
+        out_Jinv5 = M5*iq1
+        out_Jinv6 = M6*iq2
+        out_Jinv7 = M7*iq2
+        out_Jinv8 = M8*iq2
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_Jinv0)) & (np.isfinite(out_Jinv1)) & (np.isfinite(out_Jinv2)) & (np.isfinite(out_Jinv3)) & (np.isfinite(out_Jinv4)) & (np.isfinite(out_Jinv5)) & (np.isfinite(out_Jinv6)) & (np.isfinite(out_Jinv7)) & (np.isfinite(out_Jinv8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (M0*iq0, M1*iq0, M2*iq0, M3*iq1, M4*iq1, M5*iq1, M6*iq2, M7*iq2, M8*iq2, ),
+            (out_Jinv0, out_Jinv1, out_Jinv2, out_Jinv3, out_Jinv4, out_Jinv5, out_Jinv6, out_Jinv7, out_Jinv8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -518,8 +570,19 @@ def jacobian(p, return_status=False):
         t33 = idet*q0
         t34 = idet*q1
         t35 = idet*q2
+        out_J0 = t30*t33
+        out_J1 = t34*(-M1*M8 + M2*M7)
+        out_J2 = t35*(M1*M5 - M2*M4)
+        out_J3 = t31*t33
+        out_J4 = t34*(M0*M8 - M2*M6)
+        out_J5 = t35*(-M0*M5 + M2*M3)
+        out_J6 = t32*t33
+        out_J7 = t34*(-M0*M7 + M1*M6)
+        out_J8 = t35*(M0*M4 - M1*M3)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_J0)) & (np.isfinite(out_J1)) & (np.isfinite(out_J2)) & (np.isfinite(out_J3)) & (np.isfinite(out_J4)) & (np.isfinite(out_J5)) & (np.isfinite(out_J6)) & (np.isfinite(out_J7)) & (np.isfinite(out_J8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (t30*t33, t34*(-M1*M8 + M2*M7), t35*(M1*M5 - M2*M4), t31*t33, t34*(M0*M8 - M2*M6), t35*(-M0*M5 + M2*M3), t32*t33, t34*(-M0*M7 + M1*M6), t35*(M0*M4 - M1*M3), ),
+            (out_J0, out_J1, out_J2, out_J3, out_J4, out_J5, out_J6, out_J7, out_J8, ),
         )
     return _finish(status, outside, outputs, ((3, 3), ), return_status)
 
@@ -609,8 +672,13 @@ def statics(p, tau, return_status=False):
         tq0 = iq0*tau0
         tq1 = iq1*tau1
         tq2 = iq2*tau2
+        out_f0 = M0*tq0 + M3*tq1 + M6*tq2
+        out_f1 = M1*tq0 + M4*tq1 + M7*tq2
+        out_f2 = M2*tq0 + M5*tq1 + M8*tq2
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_f0)) & (np.isfinite(out_f1)) & (np.isfinite(out_f2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (M0*tq0 + M3*tq1 + M6*tq2, M1*tq0 + M4*tq1 + M7*tq2, M2*tq0 + M5*tq1 + M8*tq2, ),
+            (out_f0, out_f1, out_f2, ),
         )
     return _finish(status, outside, outputs, ((3,), ), return_status)
 
@@ -736,8 +804,13 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         v0 = t30*t33 + t34*(-M1*M8 + M2*M7) + t35*(M1*M5 - M2*M4)
         v1 = t31*t33 + t34*(M0*M8 - M2*M6) + t35*(-M0*M5 + M2*M3)
         v2 = t32*t33 + t34*(-M0*M7 + M1*M6) + t35*(M0*M4 - M1*M3)
+        out_p_next0 = dt*v0 + p0
+        out_p_next1 = dt*v1 + p1
+        out_p_next2 = dt*v2 + p2
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2)) & (np.isfinite(v0)) & (np.isfinite(v1)) & (np.isfinite(v2)) & (np.isfinite(e0)) & (np.isfinite(e1)) & (np.isfinite(e2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (dt*v0 + p0, dt*v1 + p1, dt*v2 + p2, ),
+            (out_p_next0, out_p_next1, out_p_next2, ),
             (v0, v1, v2, ),
             (e0, e1, e2, ),
         )
@@ -855,8 +928,13 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         v0 = Ke0*M0 + Ke1*M3 + Ke2*M6
         v1 = Ke0*M1 + Ke1*M4 + Ke2*M7
         v2 = Ke0*M2 + Ke1*M5 + Ke2*M8
+        out_p_next0 = dt*v0 + p0
+        out_p_next1 = dt*v1 + p1
+        out_p_next2 = dt*v2 + p2
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2)) & (np.isfinite(v0)) & (np.isfinite(v1)) & (np.isfinite(v2)) & (np.isfinite(e0)) & (np.isfinite(e1)) & (np.isfinite(e2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (dt*v0 + p0, dt*v1 + p1, dt*v2 + p2, ),
+            (out_p_next0, out_p_next1, out_p_next2, ),
             (v0, v1, v2, ),
             (e0, e1, e2, ),
         )
@@ -986,9 +1064,13 @@ def ratios(p, u, return_status=False):
         Jtu0 = t40*t43 + t41*t44 + t42*t45
         Jtu1 = t43*(-Ji1*Ji8 + Ji2*Ji7) + t44*(Ji0*Ji8 - Ji2*Ji6) + t45*(-Ji0*Ji7 + Ji1*Ji6)
         Jtu2 = t43*(Ji1*Ji5 - Ji2*Ji4) + t44*(-Ji0*Ji5 + Ji2*Ji3) + t45*(Ji0*Ji4 - Ji1*Ji3)
+        out_nu0 = t46/np.sqrt((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2))
+        out_phi0 = t46/np.sqrt((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2))
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_nu0)) & (np.isfinite(out_phi0))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (t46/np.sqrt((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2)), ),
-            (t46/np.sqrt((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2)), ),
+            (out_nu0, ),
+            (out_phi0, ),
         )
     return _finish(status, outside, outputs, ((), (), ), return_status)
 
@@ -1223,9 +1305,13 @@ def manipulability(p, return_status=False):
         lmax01 = np.where(np.greater_equal(g00_302, g11_312), g00_302, g11_312)
         lmin = np.where(np.greater_equal(g22_312, lmin01), lmin01, g22_312)
         lmax = np.where(np.less_equal(g22_312, lmax01), lmax01, g22_312)
+        out_w0 = np.where(np.greater_equal(idet, 0), idet, -idet)
+        out_inv_cond0 = np.sqrt(lmin/lmax)
+        # the inputs are finite but so large (or small) that a result overflows
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_w0)) & (np.isfinite(out_inv_cond0))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
-            (np.where(np.greater_equal(idet, 0), idet, -idet), ),
-            (np.sqrt(lmin/lmax), ),
+            (out_w0, ),
+            (out_inv_cond0, ),
         )
     return _finish(status, outside, outputs, ((), (), ), return_status)
 

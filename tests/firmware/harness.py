@@ -1,0 +1,331 @@
+"""C test harness generated from the kernel list: call table and test vectors.
+
+Every C test program of ours (the on-target test under QEMU, its host and sanitizer builds, the
+libFuzzer target) reaches the kernels only through the table written here, built from
+``derive.kernels.Builder``: a kernel added there is called, checked and fuzzed without touching
+the C.  Each entry flattens a kernel's arguments into one input array and one output array, in
+the order of the C signature.
+
+The test vectors are the host check's own (``derive.verify``: same random workspace points,
+inputs rounded to the precision, references from the model in mpmath, normwise scales, kappa,
+expected status).  They are written per precision, since the reference is evaluated at the
+rounded inputs.  Outputs go under build/ and are never committed.
+
+    python tests/firmware/harness.py --out build/firmware [--points N]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from derive import dk_newton, geometry, kernels as K, model, verify
+
+ROOT = Path(__file__).resolve().parents[2]
+# Statuses after which the C API promises that the outputs are untouched (see the header).
+UNTOUCHED = (K.SINGULAR, K.INVALID)
+DEFAULT_POINTS = 96
+
+
+def layout(k: K.Kernel):
+    """Offsets of each argument in the flat input and output arrays."""
+    ins, off = [], 0
+    for a in k.inputs:
+        ins.append((a, off))
+        off += a.size
+    n_in = off
+    outs, off = [], 0
+    for a in k.outputs:
+        outs.append((a, off))
+        off += a.size
+    return ins, n_in, outs, off
+
+
+def aliasing(k: K.Kernel):
+    """Pair each output with the first unused input array of the same size: its offset in the
+    flat input (or None), and per output element the flat input index it lands on (or -1)."""
+    ins, _, outs, _ = layout(k)
+    free = [(a, o) for a, o in ins if a.shape]
+    targets, alias = [], []
+    for a, _ in outs:
+        match = next(((b, o) for b, o in free if b.size == a.size), None)
+        if match:
+            free.remove(match)
+        targets.append(match[1] if match else None)
+        alias += [match[1] + j for j in range(a.size)] if match else [-1] * a.size
+    return targets, alias
+
+
+@dataclass
+class Entry:
+    """One public function in the call table: its C wrappers and how its outputs behave."""
+
+    name: str
+    n_in: int
+    n_out: int
+    code: str                    # h_call_<name> and h_call_aliased_<name>
+    alias: list                  # per output element: the input index it is written over, or -1
+    untouched: tuple = UNTOUCHED  # statuses after which the guarded outputs are untouched
+    n_guarded: int | None = None  # the leading outputs that promise holds for (default: all)
+
+
+def kernel_entry(name: str, k: K.Kernel) -> Entry:
+    ins, n_in, outs, n_out = layout(k)
+    args = [f"in + {o}" if a.shape else f"in[{o}]" for a, o in ins] + [f"out + {o}" for _, o in outs]
+    targets, alias = aliasing(k)
+    io_args = [f"io + {o}" if a.shape else f"io[{o}]" for a, o in ins]
+    out_args = [f"io + {t}" if t is not None else f"out + {o}" for (_, o), t in zip(outs, targets)]
+    code = (f"static h_status h_call_{k.name}(const h_real *in, h_real *out)\n"
+            f"{{\n    return {name}_{k.name}({', '.join(args)});\n}}\n"
+            f"static h_status h_call_aliased_{k.name}(h_real *io, h_real *out)\n"
+            f"{{\n    (void)out;\n    return {name}_{k.name}({', '.join(io_args + out_args)});\n}}")
+    return Entry(k.name, n_in, n_out, code, alias)
+
+
+DK_SEEDS = {"dk_newton": "in + 3", "dk_newton_default_seed": "0"}
+
+
+def dk_newton_entries(name: str) -> list[Entry]:
+    """dk_newton is an iteration written in a template (templates/c/dk_newton.c.j2), not a kernel
+    of the list: two hand-written entries, with an explicit seed and with NULL (the workspace
+    centre).  in = q[3], (p_seed[3],) max_iter, tol; out = p[3], iterations.  max_iter arrives as a
+    real and is clamped to [-1, 64] before the conversion to int (converting an arbitrary real is
+    undefined).  p is written only on OK and OUTSIDE_WORKSPACE; iterations on every return."""
+    entries = []
+    for fn, seed in DK_SEEDS.items():
+        k = 3 if seed == "0" else 6
+        call = lambda src, p: (f"{name}_dk_newton({src}, {seed.replace('in', src)}, h_dk_iter({src}[{k}]), "  # noqa: E731
+                               f"{src}[{k + 1}], {p}, &it)")
+        code = (f"static h_status h_call_{fn}(const h_real *in, h_real *out)\n"
+                f"{{\n    int it = -7;\n    const h_status st = {call('in', 'out')};\n"
+                f"    out[3] = (h_real)it;\n    return st;\n}}\n"
+                f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
+                f"{{\n    int it = -7;\n    const h_status st = {call('io', 'io')}; /* p over q */\n"
+                f"    out[3] = (h_real)it;\n    return st;\n}}")
+        entries.append(Entry(fn, k + 2, 4, code, [0, 1, 2, -1], (K.SINGULAR, K.INVALID, K.NOT_CONVERGED), 3))
+    return entries
+
+
+def entries(name: str, ks: list[K.Kernel], header_text: str = "") -> list[Entry]:
+    """Every public function: the kernels of the list, then dk_newton when the header has it."""
+    out = [kernel_entry(name, k) for k in ks]
+    if f"{name}_dk_newton(" in header_text and "dk_newton" not in {k.name for k in ks}:
+        out += dk_newton_entries(name)
+    return out
+
+
+def calls_header(name: str, ks: list[K.Kernel], header_text: str = "") -> str:
+    """The call table: one wrapper per public function, plus the status constants."""
+    N = name.upper()
+    es = entries(name, ks, header_text)
+    lines = [
+        "/* Generated by tests/firmware/harness.py from the kernel list: DO NOT EDIT. */",
+        "#ifndef HARNESS_CALLS_H", "#define HARNESS_CALLS_H",
+        f'#include "{name}.h"', "",
+        f"typedef {name}_real h_real;",
+        f"typedef {name}_status h_status;",
+    ]
+    for i, s in enumerate(K.STATUSES):
+        lines.append(f"#define H_{s} {N}_{s} /* {i} */")
+    lines += [
+        f"#define H_N_STATUS {len(K.STATUSES)}",
+        "",
+        "typedef struct {",
+        "    const char *name;",
+        "    h_status (*call)(const h_real *in, h_real *out);",
+        "    /* the same call with every output that can alias an input of its size (the header allows",
+        "       it) written over that input in io; alias[j] is the io index of output element j, or -1",
+        "       when it goes to out[j] */",
+        "    h_status (*call_aliased)(h_real *io, h_real *out);",
+        "    const signed char *alias;",
+        "    const unsigned char *untouched; /* per status: 1 when the guarded outputs stay untouched */",
+        "    unsigned n_in, n_out, n_guarded;",
+        "} h_fn;", "",
+        "static int h_dk_iter(h_real m)",
+        "{",
+        "    return m >= (h_real)64 ? 64 : (m >= (h_real)-1 ? (int)m : -1); /* NaN: -1 */",
+        "}", "",
+    ]
+    for e in es:
+        lines.append(e.code)
+        lines.append(f"static const signed char h_alias_{e.name}[] = {{{', '.join(map(str, e.alias))}}};")
+        lines.append(f"static const unsigned char h_untouched_{e.name}[H_N_STATUS] = {{"
+                     + ", ".join("1" if s in e.untouched else "0" for s in K.STATUSES) + "};")
+    lines += ["", "static const h_fn h_fns[] = {"]
+    for e in es:
+        guarded = e.n_out if e.n_guarded is None else e.n_guarded
+        lines.append(f'    {{"{e.name}", h_call_{e.name}, h_call_aliased_{e.name}, h_alias_{e.name}, '
+                     f'h_untouched_{e.name}, {e.n_in}u, {e.n_out}u, {guarded}u}},')
+    lines += ["};",
+              f"#define H_N_FNS {len(es)}u",
+              f"#define H_MAX_IN {max(e.n_in for e in es)}u",
+              f"#define H_MAX_OUT {max(e.n_out for e in es)}u",
+              "", "#endif", ""]
+    return "\n".join(lines)
+
+
+def _hex(v: float, suffix: str) -> str:
+    return float(v).hex() + suffix
+
+
+@dataclass
+class Case:
+    """One test vector: a call of entry ``fn`` and what a correct result is."""
+
+    fn: int
+    tag: str
+    inputs: np.ndarray
+    ref: np.ndarray
+    scale: np.ndarray
+    kappa: float
+    status: int
+    strict: bool
+
+
+def cases(deriv, ks: list[K.Kernel], es: list[Entry], precision: str, n: int, seed: int = 20261213) -> list[Case]:
+    """The host check's points for every kernel (derive/verify.py), and for dk_newton the leg
+    lengths of those points' poses, to be solved back from the workspace centre."""
+    geo = deriv.geometry
+    ref = verify.Reference(deriv.numeric, geo)
+    inputs = verify.random_inputs(geo, n, seed)
+    u = verify.UNIT_ROUNDOFF[precision]
+    cast = np.float32 if precision == "float" else np.float64
+    ik_q = verify.reference_ik_q(ref, inputs, cast)
+    index = {e.name: i for i, e in enumerate(es)}
+    out = []
+    for k in ks:
+        for i, args in enumerate(verify.point_calls(k, inputs, ik_q, cast)):
+            want = verify.expected(ref, k, args, u)
+            flat_in = np.concatenate([np.ravel(np.asarray(args[a.name], dtype=np.float64)) for a in k.inputs])
+            out.append(Case(index[k.name], f"{k.name}_{i}", flat_in, np.concatenate(want.refs),
+                            np.concatenate(want.scales), want.kappa, want.status, want.strict))
+    for name in DK_SEEDS:
+        if name in index:
+            out += _dk_cases(ref, inputs, index[name], name, precision, cast)
+    return out
+
+
+def _dk_cases(ref, inputs, fi, name, precision, cast) -> list[Case]:
+    """q = q(p_true) rounded to the precision, solved from the workspace centre with the default
+    bound and tolerance.  The pose is right when |p - p_true| <= ||J||_inf (tol + 2^7 u |q|): the
+    tolerance met on q(p) as the kernels compute it, whose own error is within 2^7 u |q| (the
+    verified bound of ik_p), mapped through J.  As a case: kappa 1, and the scale chosen so that
+    err <= 2^7 u is that inequality.  The iteration count is not compared (scale 1e300)."""
+    u = verify.UNIT_ROUNDOFF[precision]
+    tol = 1e-3 if precision == "float" else 1e-9           # TRICEPT_DK_TOL, templates/c/dk_newton.h.j2
+    centre = dk_newton.centre(ref.geo)
+    out = []
+    for i, p in enumerate(inputs["p"]):
+        base = ref.base(("p", tuple(float(c) for c in p)))
+        q = np.array([float(c) for c in base["q"]])
+        q_in = q.astype(cast).astype(np.float64)
+        J = base["J"]
+        norm_j = max(sum(abs(float(J[r, c])) for c in range(3)) for r in range(3))
+        bound = norm_j * (tol + verify.ERROR_GROWTH * u * float(np.max(q)))
+        inside, margin = ref.inside(base["x"])
+        seed_part = [] if name == "dk_newton_default_seed" else list(centre)
+        flat_in = np.array([*q_in, *seed_part, float(dk_newton.MAX_ITER), tol])
+        scale = np.array([bound / (verify.ERROR_GROWTH * u)] * 3 + [1e300])
+        out.append(Case(fi, f"{name}_{i}", flat_in, np.array([*map(float, p), 0.0]), scale, 1.0,
+                        K.STATUSES.index(K.OK if inside else K.OUTSIDE), margin > 1e-4))
+    return out
+
+
+def vectors_header(all_cases: list[Case], precision: str, n: int, seed: int = 20261213) -> str:
+    """Inputs, references, scales, kappa and expected status of every case, as C arrays."""
+    u = verify.UNIT_ROUNDOFF[precision]
+    suffix = "f" if precision == "float" else ""
+    lines = [
+        f"/* Generated by tests/firmware/harness.py ({precision}, {n} points per function, seed {seed}):"
+        " DO NOT EDIT. */",
+        "#ifndef HARNESS_VECTORS_H", "#define HARNESS_VECTORS_H",
+        '#include "harness_calls.h"', "",
+        f"#define H_PRECISION \"{precision}\"",
+        f"#define H_UNIT_ROUNDOFF {u!r} /* u of {precision} */",
+        f"#define H_ERROR_GROWTH {verify.ERROR_GROWTH!r} /* the bound on err / (u kappa), derive/verify.py */",
+        f"#define H_POINTS {n}u", "",
+        "typedef struct {",
+        "    unsigned fn;                 /* index into h_fns */",
+        "    unsigned char status;        /* expected status */",
+        "    unsigned char strict;        /* the status must match (not within rounding of a bound) */",
+        "    double kappa;",
+        "    const h_real *in;",
+        "    const double *ref, *scale;   /* per output element */",
+        "} h_vector;", "",
+    ]
+    table = []
+    for c in all_cases:
+        lines.append(f"static const h_real in_{c.tag}[] = {{{', '.join(_hex(v, suffix) for v in c.inputs)}}};")
+        lines.append(f"static const double ref_{c.tag}[] = {{{', '.join(_hex(v, '') for v in c.ref)}}};")
+        lines.append(f"static const double sc_{c.tag}[] = {{{', '.join(_hex(v, '') for v in c.scale)}}};")
+        table.append(f"    {{{c.fn}u, {c.status}u, {int(c.strict)}u, {_hex(c.kappa, '')}, "
+                     f"in_{c.tag}, ref_{c.tag}, sc_{c.tag}}},")
+    lines += ["", "static const h_vector h_vectors[] = {", *table, "};",
+              f"#define H_N_VECTORS {len(table)}u", "", "#endif", ""]
+    return "\n".join(lines)
+
+
+def seed_corpus(all_cases: list[Case], precision: str) -> dict[str, bytes]:
+    """libFuzzer seeds: byte 0 the function's index, then its inputs' bit patterns (the test points)."""
+    cast = np.float32 if precision == "float" else np.float64
+    return {c.tag: bytes([c.fn]) + c.inputs.astype(cast).tobytes() for c in all_cases}
+
+
+def fuzz_dictionary(precision: str) -> str:
+    """Bit patterns worth splicing in: NaN, infinities, zeros, subnormals, extremes, workspace sizes."""
+    cast = np.float32 if precision == "float" else np.float64
+    info = np.finfo(cast)
+    values = [np.nan, np.inf, -np.inf, 0.0, -0.0, info.smallest_subnormal, info.tiny, info.max, -info.max,
+              info.eps, 1.0, -1.0, 1e-3, 930.0, 1530.0, 1500.0, 500.0, -500.0, 1.0471975511965976]
+    lines = [f"# special values, {precision}"]
+    for v in values:
+        raw = np.array([v], dtype=cast).tobytes()
+        lines.append('"' + "".join(f"\\x{b:02X}" for b in raw) + '"')
+    return "\n".join(lines) + "\n"
+
+
+def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: int = DEFAULT_POINTS,
+          precisions=("double", "float")) -> dict:
+    """Write harness_calls.h, vectors_<precision>.h, fuzz_<precision>.dict and the seed corpora
+    seed_<precision>/ under ``out``; returns {name: path}."""
+    geo = geometry.load(geometry_file)
+    deriv = model.derive(geo)
+    ks = K.build(deriv)
+    header = (ROOT / "generated" / "c" / f"{geo.name}.h").read_text()
+    es = entries(geo.name, ks, header)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"harness_calls.h": calls_header(geo.name, ks, header)}
+    all_cases = {prec: cases(deriv, ks, es, prec, points) for prec in precisions}
+    for prec in precisions:
+        files[f"vectors_{prec}.h"] = vectors_header(all_cases[prec], prec, points)
+        files[f"fuzz_{prec}.dict"] = fuzz_dictionary(prec)
+    paths = {}
+    for rel, text in files.items():
+        path = out / rel
+        path.write_text(text, encoding="utf-8")
+        paths[rel] = path
+    for prec in precisions:
+        folder = out / f"seed_{prec}"
+        folder.mkdir(exist_ok=True)
+        for stem, data in seed_corpus(all_cases[prec], prec).items():
+            (folder / stem).write_bytes(data)
+        paths[f"seed_{prec}"] = folder
+    return paths
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="Write the C harness (call table, test vectors) under OUT.")
+    ap.add_argument("--out", type=Path, default=ROOT / "build" / "firmware", metavar="DIR")
+    ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE")
+    ap.add_argument("--points", type=int, default=DEFAULT_POINTS, metavar="N", help="points per function")
+    args = ap.parse_args(argv)
+    for rel, path in write(args.out, args.geometry, args.points).items():
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
