@@ -101,13 +101,22 @@ def test_ratios_reject_bad_directions(py_kernels, c_kernels):
             assert st == 3 and all(o[0] == 12345.0 for o in outs)   # outputs untouched
 
 
-@pytest.mark.parametrize("precision,big", [("double", 1e160), ("float", 1e30)])
-def test_ratios_reject_a_direction_whose_square_overflows(c_kernels, precision, big):
-    """|u|^2 must be finite in the working precision (u itself is: 1e30 is a float)."""
-    st, outs = c_kernels[precision].call("ratios", {"p": np.array([0.0, 0.0, 1200.0]), "u": np.array([big, big, 0.0])})
-    assert st == 3 and all(o[0] == 12345.0 for o in outs)
-    st, _ = c_kernels[precision].call("ratios", {"p": np.array([0.0, 0.0, 1200.0]), "u": np.array([big, 0.0, 0.0]) * 1e-20})
+@pytest.mark.parametrize("precision,scales", [("double", (1e-300, 1e-162, 1e160, 1e300)),
+                                              ("float", (1e-35, 1e-20, 1e20, 1e35))])
+def test_ratios_do_not_depend_on_the_length_of_u(c_kernels, precision, scales):
+    """nu and phi are scale-invariant in u; the kernel scales u to max |u_i| = 1 before squaring,
+    so lengths whose squares would underflow or overflow give the same ratios (review finding:
+    |u| ~ 1e-162 used to return nu = inf with status OK)."""
+    p, u = np.array([0.0, 0.0, 1200.0]), np.array([0.433, -0.866, 0.25])
+    st, (nu, phi) = c_kernels[precision].call("ratios", {"p": p, "u": u})
     assert st == 0
+    for s in scales:
+        st, (nu_s, phi_s) = c_kernels[precision].call("ratios", {"p": p, "u": u * s})
+        assert st == 0 and nu_s[0] == pytest.approx(nu[0], rel=1e-6) and phi_s[0] == pytest.approx(phi[0], rel=1e-6)
+    # a subnormal direction: the reciprocal of max |u_i| overflows, and the status says so
+    tiny = 1e-320 if precision == "double" else 1e-44
+    st, outs = c_kernels[precision].call("ratios", {"p": p, "u": np.array([tiny, 0.0, 0.0])})
+    assert st == 3 and all(o[0] == 12345.0 for o in outs)
 
 
 def test_scalar_outputs_in_the_c_api():
