@@ -28,10 +28,10 @@ help: ## list the targets
 
 venv: $(VENV)/.installed
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml .ci/constraints.txt
 	$(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/pip install --quiet --upgrade pip
-	$(VENV)/bin/pip install --quiet -e ".[test]"
+	$(VENV)/bin/pip install --quiet pip==26.3
+	$(VENV)/bin/pip install --quiet -c .ci/constraints.txt -e ".[test]"
 	touch $@
 
 regenerate: $(VENV)/.installed

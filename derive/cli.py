@@ -182,9 +182,17 @@ def _regenerate(geo, out: Path, figures: bool = True) -> int:
 
     t0 = time.perf_counter()
     gen = generate(geo)
-    write_tree(gen.files, out, keep=(FOLDER,))
-    print(f"wrote {len(gen.files)} files for geometry '{geo.name}' to {out}/ in {time.perf_counter() - t0:.2f} s")
-    return _figures(geo, out) if figures else EXIT_OK
+    files = dict(gen.files)
+    t1 = time.perf_counter()
+    if figures:   # drawn before the swap, so that kernels and figures change together or not at all
+        from . import figures as figs
+        drawn = figs.tree(geo, gen.files[f"python/{geo.name}.py"])
+        files.update({f"{FOLDER}/{rel}": data for rel, data in drawn.items()})
+    t2 = time.perf_counter()
+    write_tree(files, out, keep=() if figures else (FOLDER,))
+    print(f"wrote {len(gen.files)} files for geometry '{geo.name}' to {out}/ in {t1 - t0:.2f} s"
+          + (f", and {len(drawn) - 1} figures in {t2 - t1:.2f} s" if figures else " (figures kept as they were)"))
+    return EXIT_OK
 
 
 def _figures(geo, out: Path) -> int:

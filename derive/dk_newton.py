@@ -50,6 +50,23 @@ def template_context(geo: Geometry, macro: str) -> dict:
 
 # --- verification, for `make check` -------------------------------------------------------
 
+def _float_residual(c, name: str, poses, q) -> float:
+    """max |fl(q) - ik_p(p)| with the float library's own ik_p, as dk_newton measures it."""
+    import ctypes
+
+    import numpy as np
+
+    f = getattr(c.lib, f"{name}_ik_p")
+    f.restype = ctypes.c_int
+    f.argtypes = [ctypes.POINTER(ctypes.c_float)] * 2
+    worst = 0.0
+    for pi, qi in zip(poses, q):
+        pa, out = np.ascontiguousarray(pi, dtype=np.float32), np.empty(3, dtype=np.float32)
+        f(c._ptr(pa), c._ptr(out))
+        worst = max(worst, float(np.max(np.abs(out - np.asarray(qi, dtype=np.float32)))))
+    return worst
+
+
 def verify(out_dir, geo: Geometry, n: int = 21) -> list:
     """dk_newton in C (double, float) and Python on an n^3 grid over the workspace box, from the
     default seed, and its statuses on bad and unreachable q.  Returns check.Identity results."""
@@ -82,9 +99,14 @@ def verify(out_dir, geo: Geometry, n: int = 21) -> list:
             runs[f"c {prec}"] += (c,)
         for lang, (st, it, got, tol, *c) in runs.items():
             conv = (st == 0) | (st == 1)
-            resid = float(np.max(np.abs(py.ik_p(got[conv]) - q[conv]))) if conv.any() else float("inf")
-            # float: q itself is rounded to float (u q ~ 1e-4 mm) before the solve
-            ok = bool(conv.all()) and resid <= (tol if lang != "c float" else tol + 1e-3)
+            if not conv.any():
+                resid = float("inf")
+            elif lang == "c float":
+                # what the function guarantees: its own float residual |fl(q) - ik_p(p)| <= tol
+                resid = _float_residual(c[0], geo.name, got[conv], q[conv])
+            else:
+                resid = float(np.max(np.abs(py.ik_p(got[conv]) - q[conv])))
+            ok = bool(conv.all()) and resid <= tol
             out.append(Identity(f"dk_newton ({lang}) converges from the default seed on the {n}^3 workspace grid",
                                 ok, f"{len(q)} poses, tol {tol:g} mm",
                                 f"worst {int(it.max())} iterations, mean {float(it.mean()):.2f}, "

@@ -162,19 +162,42 @@ def _sha(data) -> str:
     return hashlib.sha256(data if isinstance(data, bytes) else data.encode()).hexdigest()
 
 
+def drawn_from(geo, module_text: str) -> dict:
+    """What the figures depend on: the kernels, the geometry, the drawing code and matplotlib."""
+    import matplotlib
+
+    from . import simulate
+
+    sources = {f"derive/{Path(f).name}": _sha(Path(f).read_bytes()) for f in (analysis.__file__, simulate.__file__, __file__)}
+    return {f"python/{geo.name}.py": _sha(module_text), "geometry_sha256": geo.sha256,
+            "matplotlib": matplotlib.__version__, **sources}
+
+
 def manifest(geo, module_text: str, files: dict) -> str:
-    return json.dumps({"drawn_from": {f"python/{geo.name}.py": _sha(module_text), "geometry_sha256": geo.sha256},
+    return json.dumps({"drawn_from": drawn_from(geo, module_text),
                        "files": {k: _sha(v) for k, v in sorted(files.items())}}, indent=2, sort_keys=True) + "\n"
+
+
+def tree(geo, module_text: str) -> dict[str, bytes | str]:
+    """Every figure and the manifest, drawn from the kernel module's text (not yet on disk)."""
+    import tempfile
+
+    from .verify import import_python
+
+    with tempfile.TemporaryDirectory(prefix="derive-figures-") as tmp:
+        path = Path(tmp) / f"{geo.name}.py"
+        path.write_text(module_text, encoding="utf-8")
+        files = render(import_python(path), geo)
+    files["manifest.json"] = manifest(geo, module_text, files)
+    return files
 
 
 def write(out: Path, geo) -> list[str]:
     """Draw every figure from ``out``'s Python kernels and swap ``out/figures`` in whole."""
     from .emit import write_tree
-    from .verify import import_python
 
     module = Path(out) / "python" / f"{geo.name}.py"
-    files = render(import_python(module), geo)
-    files["manifest.json"] = manifest(geo, module.read_text(encoding="utf-8"), files)
+    files = tree(geo, module.read_text(encoding="utf-8"))
     write_tree(files, Path(out) / FOLDER)
     return sorted(files)
 
@@ -187,8 +210,8 @@ def stale(out: Path, geo, module_text: str) -> list[str]:
     except (OSError, ValueError):
         return [f"{folder}/manifest.json missing or unreadable"]
     problems = []
-    if man.get("drawn_from") != json.loads(manifest(geo, module_text, {}))["drawn_from"]:
-        problems.append("drawn from other kernels or another geometry")
+    if man.get("drawn_from") != drawn_from(geo, module_text):
+        problems.append("drawn from other kernels, another geometry, other drawing code or another matplotlib")
     on_disk = {p.name: _sha(p.read_bytes()) for p in folder.iterdir() if p.is_file() and p.name != "manifest.json"}
     if on_disk != man.get("files"):
         problems.append("files differ from the manifest")

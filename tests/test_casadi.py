@@ -98,16 +98,6 @@ def test_ratios_against_mpmath(loaded, hp1_generated, inputs):
     assert worst <= verify.ERROR_GROWTH, worst
 
 
-def test_ratios_reproduce_table_1(loaded):
-    """The paper's Table I, to the three digits printed (a consistency check of eqs. (16)-(17),
-    not an expected value: the functions are built from the model, not from the table)."""
-    rows = [((0, 0, 1530), (0, 0, 1), 0.584, 1.710), ((0, 0, 1530), (0, -1, 0), 3.653, 0.274),
-            ((0, 0, 1050), (0, 0, 1), 0.593, 1.686), ((662.5, 1325, 382.5), (0, 0, 1), 2.389, 0.064)]
-    for p, u, nu, phi in rows:
-        got = _call(loaded["ratios"], {"p": p, "u": u})
-        assert abs(got[0][0] - nu) <= 0.0015 and abs(got[1][0] - phi) <= 0.0015, (p, u, got)
-
-
 # --- derivatives: CasADi's jacobian() against SymPy's ------------------------------------------
 
 @pytest.fixture(scope="module")

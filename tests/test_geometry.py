@@ -102,19 +102,30 @@ def test_vanishing_leg_is_found_exactly():
     geometry.from_dict(data)
 
 
-@pytest.mark.parametrize("case,text,key,problem", [BAD[0], BAD[3], BAD[11], BAD[-1]], ids=lambda v: str(v)[:20])
-def test_cli_refuses_bad_geometry_and_leaves_output_untouched(tmp_path, case, text, key, problem):
+@pytest.mark.parametrize("case,text,key,problem", BAD, ids=[b[0] for b in BAD])
+def test_cli_refuses_bad_geometry_and_leaves_output_untouched(tmp_path, capsys, case, text, key, problem):
+    """Every kind of bad geometry through the command line (in process, for speed): exit 2, one
+    line naming the key, and the output folder as it was."""
+    from derive import cli
+
     bad = tmp_path / "bad.toml"
     bad.write_text(text)
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("previous output")
-    res = run_cli("regenerate", "--geometry", bad, "--out", out)
-    assert res.returncode == 2
-    assert key in res.stderr and problem in res.stderr
-    assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert cli.main(["regenerate", "--geometry", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert key in err and problem in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
     assert (out / "keep.txt").read_text() == "previous output"
+
+
+def test_cli_exit_status_in_a_real_process(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(BAD[11][1])
+    res = run_cli("regenerate", "--geometry", bad, "--out", tmp_path / "out")
+    assert res.returncode == 2 and "base.side" in res.stderr and not (tmp_path / "out").exists()
 
 
 def test_unreadable_file(tmp_path):
