@@ -28,6 +28,20 @@ def _check_power(expr):
     raise ValueError(f"power {expr} cannot be printed without pow()")
 
 
+def _power(printer, expr, one: str, sqrt: str) -> str:
+    """x**n as a product, x**-n as one over it, x**(+-1/2) through ``sqrt``: never pow()."""
+    _check_power(expr)
+    base, exp = printer.parenthesize(expr.base, sp.printing.precedence.PRECEDENCE["Mul"] + 1), expr.exp
+    if exp.is_Integer:
+        n = int(exp)
+        prod = "*".join([base] * abs(n))
+        if n > 0:
+            return prod if n == 1 else f"({prod})"
+        return f"{one}/{base if n == -1 else '(' + prod + ')'}"
+    root = f"{sqrt}({printer._print(expr.base)})"
+    return root if exp > 0 else f"{one}/{root}"
+
+
 class CPrinter(C99CodePrinter):
     """C99 with the real type's literal and math macros of the generated file."""
 
@@ -53,16 +67,7 @@ class CPrinter(C99CodePrinter):
         return expr.name
 
     def _print_Pow(self, expr):
-        _check_power(expr)
-        base, exp = self.parenthesize(expr.base, sp.printing.precedence.PRECEDENCE["Mul"] + 1), expr.exp
-        if exp.is_Integer:
-            n = int(exp)
-            prod = "*".join([base] * abs(n))
-            if n > 0:
-                return prod if n == 1 else f"({prod})"
-            return f"{self._lit(1)}/{base if n == -1 else '(' + prod + ')'}"
-        root = f"{self.macro}_SQRT({self._print(expr.base)})"
-        return root if exp > 0 else f"{self._lit(1)}/{root}"
+        return _power(self, expr, self._lit(1), f"{self.macro}_SQRT")
 
     def all_finite(self, exprs) -> str:
         """One test that every value is finite: x - x is +0 exactly when x is finite and NaN
@@ -122,16 +127,7 @@ class PythonPrinter(NumPyPrinter):
         return _select(expr, self._print, lambda c, a, b: f"np.where({c}, {a}, {b})")
 
     def _print_Pow(self, expr, rational=False):
-        _check_power(expr)
-        base, exp = self.parenthesize(expr.base, sp.printing.precedence.PRECEDENCE["Mul"] + 1), expr.exp
-        if exp.is_Integer:
-            n = int(exp)
-            prod = "*".join([base] * abs(n))
-            if n > 0:
-                return prod if n == 1 else f"({prod})"
-            return f"1.0/{base if n == -1 else '(' + prod + ')'}"
-        root = f"np.sqrt({self._print(expr.base)})"
-        return root if exp > 0 else f"1.0/{root}"
+        return _power(self, expr, "1.0", "np.sqrt")
 
 
 def count_ops(expr) -> Counter:
