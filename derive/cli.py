@@ -35,7 +35,8 @@ def _parser() -> argparse.ArgumentParser:
                                           "then redraw OUT/figures",
                        description="Derive the model from the geometry and replace the output folder whole "
                                    "(written elsewhere, then swapped in; a failed run leaves it untouched). "
-                                   "OUT/figures belongs to 'figures': it is kept, then redrawn from the new kernels.")
+                                   "The figures are drawn from the new kernels before the swap, so kernels and "
+                                   "figures change together.")
     geometry_opts(p)
     p.add_argument("--no-figures", action="store_true", help="keep OUT/figures as it is (check then flags it stale "
                                                              "if the kernels changed)")

@@ -234,6 +234,11 @@ class Builder:
             return self.half_dq_dp(k, sph, ps), _legs_reciprocals(k), [_sym(k, f"q{i}") for i in range(3)]
         return self.jinv_lets(k, rewrite), [1] * 3, [1] * 3
 
+    def jinv_matrix(self, k: Kernel, sph: Spherical, ps, rewrite, prefix="Ji"):
+        """Lets of the entries of J^-1 = diag(d) m, in the formulation of ``jinv_factors``."""
+        m, d, _ = self.jinv_factors(k, sph, ps, rewrite)
+        return [[k.let(f"{prefix}{3 * i + j}", d[i] * m[i][j]) for j in range(3)] for i in range(3)]
+
     def jinv_lets(self, k: Kernel, rewrite, prefix="Ji"):
         return [[k.let(f"{prefix}{3 * i + j}", rewrite(self.model.jinv[i, j])) for j in range(3)] for i in range(3)]
 
@@ -388,8 +393,8 @@ class Builder:
         # INVALID_INPUT)
         us = [k.let(f"w{i}", c / umax) for i, c in enumerate(us)]
         uu = k.let("uu", sum(c**2 for c in us), positive=True)
-        _, rw = self.legs(k, self.from_p(k, ps))
-        m = self.jinv_lets(k, rw)
+        sph = self.from_p(k, ps)
+        m = self.jinv_matrix(k, sph, ps, self.legs(k, sph)[1])
         jac = self.inverse(k, m)
         ji_u = [k.let(f"Jiu{i}", sum(m[i][j] * us[j] for j in range(3))) for i in range(3)]
         jt_u = [k.let(f"Jtu{j}", sum(jac[i][j] * us[i] for i in range(3))) for j in range(3)]
@@ -403,8 +408,8 @@ class Builder:
         ps = _vec("p")
         k = Kernel("manipulability", "Yoshikawa index |det J| and inverse condition number 1/cond_2(J)", "13",
                    [Arg("p", ps, P_DOC)])
-        _, rw = self.legs(k, self.from_p(k, ps))
-        m = self.jinv_lets(k, rw)
+        sph = self.from_p(k, ps)
+        m = self.jinv_matrix(k, sph, ps, self.legs(k, sph)[1])
         self.inverse(k, m)
         idet = _sym(k, "idet")
         k.output("w", [select(sp.Ge(idet, 0), idet, -idet)],

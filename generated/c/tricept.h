@@ -17,8 +17,8 @@
  *   statics                53   77    5    5    0    0    0
  *   cldk_step_inverse      85  126    3    5    0    0    0
  *   cldk_step_transpose    65   89    5    5    0    0    0
- *   ratios                 78  156    9    8    0    0    0
- *   manipulability        133  236   30   29    0    0    0
+ *   ratios                 82  141    9    8    0    0    0
+ *   manipulability        137  221   30   29    0    0    0
  */
 #ifndef TRICEPT_H
 #define TRICEPT_H
