@@ -3,7 +3,9 @@ PYTHON   ?= python3
 VENV     := .venv
 PY       := $(VENV)/bin/python
 GEOMETRY ?= derive/geometries/tricept_hp1.toml
-OUT      ?= generated
+# OUT empty: generated/ for the default geometry, build/NAME/ for any other (the CLI decides)
+OUT      ?=
+OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
 .PHONY: help regenerate figures table1 workspace simulate check test bench clean venv firmware emulate sanitize fuzz cppcheck
@@ -11,7 +13,9 @@ FIRMWARE     := $(PY) tests/firmware/firmware.py
 FUZZ_SECONDS ?= 60
 
 help: ## list the targets
-	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels (default OUT=generated)"
+	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels; OUT defaults to generated/"
+	@echo "                                               for the default geometry and to build/NAME/ for any other;"
+	@echo "                                               a folder is written only when new, empty or made by derive"
 	@echo "make figures [GEOMETRY=...] [OUT=...]          draw OUT/figures (regenerate also redraws them)"
 	@echo "make table1 / make workspace                   Table I recomputed; the whole-workspace sweep"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
@@ -30,34 +34,37 @@ venv: $(VENV)/.installed
 
 $(VENV)/.installed: pyproject.toml .ci/constraints.txt
 	$(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/pip install --quiet pip==26.3
-	$(VENV)/bin/pip install --quiet -c .ci/constraints.txt -e ".[test]"
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check pip==26.3
+	@# the install must be silent: a warning fails it (a newcomer reads warnings as failure)
+	@log=$$($(VENV)/bin/pip install --disable-pip-version-check -c .ci/constraints.txt -e ".[test]" 2>&1) \
+	  || { echo "$$log"; exit 1; }; \
+	  if echo "$$log" | grep -qi warning; then echo "$$log"; echo "pip install printed a warning"; exit 1; fi
 	touch $@
 
 regenerate: $(VENV)/.installed
-	$(PY) -m derive regenerate --geometry $(GEOMETRY) --out $(OUT)
+	$(PY) -m derive regenerate --geometry $(GEOMETRY) $(OUTOPT)
 
 figures: $(VENV)/.installed
-	$(PY) -m derive figures --geometry $(GEOMETRY) --out $(OUT)
+	$(PY) -m derive figures --geometry $(GEOMETRY) $(OUTOPT)
 
 table1: $(VENV)/.installed
-	$(PY) -m derive table1 --geometry $(GEOMETRY) --out $(OUT)
+	$(PY) -m derive table1 --geometry $(GEOMETRY) $(OUTOPT)
 
 workspace: $(VENV)/.installed
-	$(PY) -m derive workspace --geometry $(GEOMETRY) --out $(OUT)
+	$(PY) -m derive workspace --geometry $(GEOMETRY) $(OUTOPT)
 
 check: $(VENV)/.installed
-	$(PY) -m derive check --geometry $(GEOMETRY) --out $(OUT)
+	$(PY) -m derive check --geometry $(GEOMETRY) $(OUTOPT)
 
 test: $(VENV)/.installed check
 	$(PY) -m pytest -q
 
 simulate: $(VENV)/.installed
-	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law inverse
-	$(PY) -m derive simulate --geometry $(GEOMETRY) --out $(OUT) --law transpose
+	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law inverse
+	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law transpose
 
 bench: $(VENV)/.installed
-	$(PY) -m derive.bench --geometry $(GEOMETRY) --generated $(OUT)
+	$(PY) -m derive.bench --geometry $(GEOMETRY) $(if $(OUT),--generated $(OUT))
 
 firmware emulate sanitize: $(VENV)/.installed
 	$(FIRMWARE) $(subst firmware,build,$@)

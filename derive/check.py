@@ -241,7 +241,7 @@ def casadi_identities(model: M.Model, geo, n: int = 200, seed: int = 11) -> list
 
 def freshness(files: dict[str, str | bytes], out) -> list[str]:
     """Paths where ``out`` differs from a fresh regeneration (missing, extra or changed)."""
-    from .emit import as_bytes, read_tree
+    from .output import as_bytes, read_tree
     from .figures import FOLDER    # owned by `figures`, checked by figures.stale
 
     on_disk = read_tree(out, skip=(FOLDER,))

@@ -7,13 +7,38 @@ import sys
 import time
 from pathlib import Path
 
-from .geometry import DEFAULT_GEOMETRY, GeometryError, load
+from . import output
+from .errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, UsageError
+from .geometry import DEFAULT_GEOMETRY, load
+from .output import manifest_of
 
 # as derive.design.OBJECTIVES (repeated here so that parsing imports no CasADi; a test keeps them equal)
 OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 DEFAULT_OUT = Path("generated")
+OUT_HELP = ("output folder (default: generated for the default geometry, build/NAME for any other; "
+            "written only when new, empty or made by this generator)")
+# options whose value is a comma list of numbers: '--q -5,1,2' must not be read as an option
+NUMBER_LISTS = ("--q", "--p0", "--stroke", "--side-bounds", "--grid")
+
+
+def default_out(geometry_file: Path, geo) -> Path:
+    """generated/ for the default geometry, build/<name>/ for any other."""
+    same = Path(geometry_file).resolve() == DEFAULT_GEOMETRY.resolve()
+    return DEFAULT_OUT if same else Path("build") / geo.name
+
+
+def _joined_number_lists(argv: list[str]) -> list[str]:
+    """'--q', '-5,1500,1500' -> '--q=-5,1500,1500' (argparse takes a leading '-' for an option)."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in NUMBER_LISTS and i + 1 < len(argv) and argv[i + 1][:1] == "-" and argv[i + 1][1:2] in ".0123456789":
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -28,8 +53,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--geometry", type=Path, default=DEFAULT_GEOMETRY, metavar="FILE",
                        help=f"geometry TOML (default: {DEFAULT_GEOMETRY.relative_to(DEFAULT_GEOMETRY.parents[2])})")
         if out:
-            p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
-                           help="output folder (default: generated)")
+            p.add_argument("--out", type=Path, default=None, metavar="DIR", help=OUT_HELP)
 
     p = sub.add_parser("regenerate", help="derive and write OUT/{c,python,casadi}, REPORT.md and manifest.json, "
                                           "then redraw OUT/figures",
@@ -146,14 +170,32 @@ def _direct_kinematics_parsers(sub, geometry_opts):
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    args = _parser().parse_args(_joined_number_lists(list(sys.argv[1:] if argv is None else argv)))
     try:
         geo = load(args.geometry)
-    except GeometryError as exc:
+        if getattr(args, "out", False) is None:
+            args.out = default_out(args.geometry, geo)
+        return _dispatch(args, geo)
+    except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+
+
+def require_generated(out: Path, geo, geometry_file: Path) -> None:
+    """UsageError unless ``out`` holds this generator's output for ``geo`` (checked in
+    milliseconds, before any derivation)."""
+    hint = f"run: make regenerate GEOMETRY={geometry_file} OUT={out}"
+    man = manifest_of(out)
+    if man is None:
+        raise UsageError(f"--out {out}: no generated output here (no manifest.json of this generator); {hint}")
+    if man.get("geometry", {}).get("sha256") != geo.sha256:
+        raise UsageError(f"--out {out}: generated from another geometry than {geometry_file} "
+                         f"('{man.get('geometry', {}).get('name')}'); {hint}")
+
+
+def _dispatch(args, geo) -> int:
     if args.command == "regenerate":
-        return _regenerate(geo, args.out, not args.no_figures)
+        return _regenerate(geo, args.out, not args.no_figures, args.geometry)
     if args.command == "check":
         return _check(geo, args)
     if args.command == "optimize":
@@ -165,10 +207,8 @@ def main(argv=None) -> int:
     if args.command == "simulate":
         from . import simulate
         return simulate.main(args, geo)
+    require_generated(args.out, geo, args.geometry)
     kernel_file = args.out / "python" / f"{geo.name}.py"
-    if not kernel_file.is_file():
-        print(f"error: --out: {kernel_file} not found (run: python -m derive regenerate)", file=sys.stderr)
-        return EXIT_BAD_INPUT
     if args.command == "figures":
         return _figures(geo, args.out)
     if args.command == "table1":
@@ -176,11 +216,12 @@ def main(argv=None) -> int:
     return _workspace(geo, kernel_file, args)
 
 
-def _regenerate(geo, out: Path, figures: bool = True) -> int:
-    from .emit import write_tree
+def _regenerate(geo, out: Path, figures: bool = True, geometry_file: Path = DEFAULT_GEOMETRY) -> int:
     from .figures import FOLDER
     from .pipeline import generate
 
+    protected = {"the geometry file": geometry_file, "the derive package": Path(__file__).parent}
+    output.check_folder(out, protected=protected)     # refuse before any work
     t0 = time.perf_counter()
     gen = generate(geo)
     files = dict(gen.files)
@@ -190,7 +231,7 @@ def _regenerate(geo, out: Path, figures: bool = True) -> int:
         drawn = figs.tree(geo, gen.files[f"python/{geo.name}.py"])
         files.update({f"{FOLDER}/{rel}": data for rel, data in drawn.items()})
     t2 = time.perf_counter()
-    write_tree(files, out, keep=() if figures else (FOLDER,))
+    output.write_tree(files, out, keep=() if figures else (FOLDER,), protected=protected)
     print(f"wrote {len(gen.files)} files for geometry '{geo.name}' to {out}/ in {t1 - t0:.2f} s"
           + (f", and {len(drawn) - 1} figures in {t2 - t1:.2f} s" if figures else " (figures kept as they were)"))
     return EXIT_OK
@@ -241,6 +282,13 @@ def _check_dk_newton(out, geo) -> list:
     return results
 
 
+def _our_json(data: bytes) -> bool:
+    try:
+        return json.loads(data).get("made_by") == output.MARKER
+    except (ValueError, AttributeError):
+        return False
+
+
 def _check(geo, args) -> int:
     from . import check, figures, verify
     from .pipeline import generate
@@ -248,6 +296,11 @@ def _check(geo, args) -> int:
     if args.points < 1000:
         print("error: --points: at least 1000 points are checked", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if not args.out.is_dir() or manifest_of(args.out) is None:
+        raise UsageError(f"--out {args.out}: no generated output here to check; "
+                         f"run: make regenerate GEOMETRY={args.geometry} OUT={args.out}")
+    if args.json is not None:
+        output.check_file(args.json, "--json", _our_json)
     gen = generate(geo)
     findings = gen.findings
     print("Paper (printed beside derived):")
@@ -290,10 +343,9 @@ def _check(geo, args) -> int:
     exports = [k for k in kernels if k.language == "casadi"]
     kernels = [k for k in kernels if k.language != "casadi"]
     if args.json:
-        result = {"paper": [f.as_json() for f in findings], "identities": [i.as_json() for i in identities],
-                  "kernels": [k.as_json() for k in kernels], "casadi": [k.as_json() for k in exports],
-                  "fresh": fresh}
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        result = {"made_by": output.MARKER, "paper": [f.as_json() for f in findings],
+                  "identities": [i.as_json() for i in identities], "kernels": [k.as_json() for k in kernels],
+                  "casadi": [k.as_json() for k in exports], "fresh": fresh}
+        output.write_file(args.json, json.dumps(result, indent=2) + "\n", "--json", _our_json)
     print("check: " + ("passed" if ok else "FAILED"))
     return EXIT_OK if ok else EXIT_FAILED

@@ -376,7 +376,7 @@ def geometry_toml(result: Result, seed: Geometry, name: str) -> str:
     o, m = result.optimum, result.optimum_measures
     s = result.settings
     return "\n".join([
-        f"# Optimised by `python -m derive optimize` from {seed.name} "
+        f"{TOML_HEADER} from {seed.name} "
         f"({Path(seed.source).name if seed.source else 'inline'}):",
         f"# objective {s['objective']}, leg stroke [{s['stroke'][0]:.6g}, {s['stroke'][1]:.6g}] mm,",
         f"# radial force ratio >= {s['min_radial_force_ratio']:.6g}, grid {tuple(s['grid'])};",
@@ -472,18 +472,23 @@ def settings_from_args(args) -> Settings:
                     free_radial_range=args.free_radial_range, grid=grid, side_bounds=bounds)
 
 
+TOML_HEADER = "# Optimised by `python -m derive optimize`"
+
+
 def write_geometry(text: str, path: Path, source: str) -> None:
-    """Validate the file as a geometry, then write it whole (temporary file, then rename)."""
-    import os
+    """Validate the file as a geometry, then write it whole (only where no other file than an
+    earlier optimum of this command stands)."""
     import tomllib
 
     from .geometry import from_dict
+    from .output import write_file
 
     from_dict(tomllib.loads(text), source)          # raises GeometryError naming the key
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    write_file(path, text, "--toml", _our_toml)
+
+
+def _our_toml(data: bytes) -> bool:
+    return data.startswith(TOML_HEADER.encode())
 
 
 def run(seed: Geometry, args) -> int:
@@ -492,6 +497,7 @@ def run(seed: Geometry, args) -> int:
     import sys
 
     from .geometry import GeometryError
+    from .output import OutputRefused, check_file
 
     name = args.name or f"{seed.name}_opt"
     try:
@@ -499,12 +505,13 @@ def run(seed: Geometry, args) -> int:
         if not seed.equilateral:
             raise UsageError(f"--geometry: {seed.source}: base and platform must be given by 'side' "
                              "(the design variables are the sides a and b)")
+        path = args.toml or Path("build") / f"{name}.toml"
+        check_file(path, "--toml", _our_toml)          # refuse before solving
         problem = Problem(seed, settings)
-    except UsageError as exc:
+    except (UsageError, OutputRefused) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     result = problem.solve()
-    path = args.toml or Path("build") / f"{name}.toml"
     written = None
     if result.passed:
         try:

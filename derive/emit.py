@@ -2,16 +2,13 @@
 
 Each kernel body (its assignments and outputs) goes through SymPy's CSE once; each temporary
 is placed between the checks where it is first read, and assignments nobody reads are dropped.  The lowered program is
-printed by :mod:`derive.printers` into the Jinja templates under ``templates/``.  The output
-folder is written elsewhere and swapped in whole.
+printed by :mod:`derive.printers` into the Jinja templates under ``templates/``; the files are
+written by :mod:`derive.output`.
 """
 from __future__ import annotations
 
 import hashlib
 import json
-import os
-import shutil
-import tempfile
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +18,7 @@ import sympy as sp
 
 from . import __version__, dk_newton
 from .kernels import INVALID, STATUSES, Kernel, Let, Require, Workspace, finite
+from .output import MARKER, as_bytes
 from .printers import CPrinter, PythonPrinter, count_ops
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -260,6 +258,7 @@ def render(geo, lowered: list[Lowered], report_md: str, binary: dict[str, bytes]
         **(binary or {}),
     }
     manifest = {
+        "made_by": MARKER,
         "generator": f"derive {__version__}",
         "geometry": {"name": name, "sha256": geo.sha256, "file": common["geometry_file"]},
         "functions": {v["name"]: v["ops"] for v in c_views},
@@ -267,50 +266,3 @@ def render(geo, lowered: list[Lowered], report_md: str, binary: dict[str, bytes]
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     return files
-
-
-def as_bytes(content: str | bytes) -> bytes:
-    """A generated file's bytes on disk (text is UTF-8 with LF line ends)."""
-    return content if isinstance(content, bytes) else content.encode("utf-8")
-
-
-def write_tree(files: dict[str, str | bytes], out: Path, keep: tuple = ()) -> None:
-    """Write ``files`` to a fresh folder beside ``out`` and swap it in; on failure, leave ``out``.
-    The subfolders named in ``keep`` (owned by another command) are carried over from ``out``."""
-    out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
-    old = None
-    try:
-        for rel, text in files.items():
-            path = tmp / rel
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(as_bytes(text))
-        for sub in keep:
-            if (out / sub).is_dir() and not (tmp / sub).exists():
-                shutil.copytree(out / sub, tmp / sub)
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-            os.rmdir(old)
-            os.rename(out, old)
-        os.rename(tmp, out)
-    except BaseException:
-        if old is not None and old.exists() and not out.exists():
-            os.rename(old, out)
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
-def read_tree(folder: Path, skip: tuple = ()) -> dict[str, bytes]:
-    """Every file under ``folder`` by relative path, except in the top-level subfolders ``skip``."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        return {}
-    out = {}
-    for p in sorted(folder.rglob("*")):
-        rel = p.relative_to(folder)
-        if p.is_file() and "__pycache__" not in p.parts and rel.parts[0] not in skip:
-            out[rel.as_posix()] = p.read_bytes()
-    return out

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis, paper
+from .output import MARKER, write_tree
 
 FOLDER = "figures"
 DPI = 100
@@ -174,7 +175,7 @@ def drawn_from(geo, module_text: str) -> dict:
 
 
 def manifest(geo, module_text: str, files: dict) -> str:
-    return json.dumps({"drawn_from": drawn_from(geo, module_text),
+    return json.dumps({"made_by": MARKER, "drawn_from": drawn_from(geo, module_text),
                        "files": {k: _sha(v) for k, v in sorted(files.items())}}, indent=2, sort_keys=True) + "\n"
 
 
@@ -194,8 +195,6 @@ def tree(geo, module_text: str) -> dict[str, bytes | str]:
 
 def write(out: Path, geo) -> list[str]:
     """Draw every figure from ``out``'s Python kernels and swap ``out/figures`` in whole."""
-    from .emit import write_tree
-
     module = Path(out) / "python" / f"{geo.name}.py"
     files = tree(geo, module.read_text(encoding="utf-8"))
     write_tree(files, Path(out) / FOLDER)

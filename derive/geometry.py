@@ -14,6 +14,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import UsageError
+
 DEFAULT_GEOMETRY = Path(__file__).parent / "geometries" / "tricept_hp1.toml"
 
 _C_KEYWORDS = frozenset(
@@ -29,7 +31,7 @@ _WORKSPACE_KEYS = {"r", "alpha_deg", "beta_deg"}
 _DEGENERATE = 1e-9
 
 
-class GeometryError(ValueError):
+class GeometryError(UsageError):
     """A geometry file that cannot be used; ``key`` names the offending entry."""
 
     def __init__(self, key: str, problem: str, source: str = ""):

@@ -13,6 +13,7 @@ from p_k before updating it, for k = 0 .. t_end/dt.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -20,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cbackend, verify
+from . import cbackend, output, verify
 
 # --- the case study as printed (Section 4) -----------------------------------------------
 CASE_CUBICS = np.array([[152.0, -456.0, 0.0, 1500.0],      # q_d,i(t) = c3 t^3 + c2 t^2 + c1 t + c0, mm
@@ -34,6 +35,7 @@ CASE_GAIN, CASE_DT, CASE_T_END = 500.0, 1e-3, 4.0          # 1/s, s, s
 # A step of q_d that its velocity does not explain by more than this is reported as a jump (mm).
 JUMP_TOL = 1e-2
 CONVERGED = 1e-3                                           # mm: "below 1 um"
+PNG_SOFTWARE = f"{output.MARKER} simulate"      # the PNG's Software text: how a later run knows its plot
 CSV_COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "e1", "e2", "e3", "e_norm")
 
 
@@ -257,16 +259,22 @@ def summary(run: Run) -> dict:
     return out
 
 
+def _our_csv(data: bytes) -> bool:
+    return data.split(b"\n", 1)[0] == ",".join(CSV_COLUMNS).encode()
+
+
+def _our_png(data: bytes) -> bool:
+    return PNG_SOFTWARE.encode() in data[:4096]
+
+
 def write_csv(run: Run, path: Path) -> None:
+    """The run as CSV (written only where no other file than an earlier run's stands)."""
     n = run.rows
     table = np.column_stack([run.t[:n], run.p[:n], run.v[:n], run.e[:n], run.e_norm])
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
-        fh.write(",".join(CSV_COLUMNS) + "\n")
-        np.savetxt(fh, table, delimiter=",", fmt="%.17g")
-    tmp.replace(path)
+    buf = io.StringIO()
+    buf.write(",".join(CSV_COLUMNS) + "\n")
+    np.savetxt(buf, table, delimiter=",", fmt="%.17g")
+    output.write_file(path, buf.getvalue(), "--csv", _our_csv)
 
 
 def figure(run: Run, title: str | None = None):
@@ -298,16 +306,16 @@ def figure(run: Run, title: str | None = None):
 
 
 def plot(run: Run, path: Path, title: str | None = None) -> None:
-    """Draw :func:`figure` into ``path`` (PNG), written beside it and renamed."""
+    """Draw :func:`figure` into ``path`` (PNG; written only where no other file than an earlier
+    plot of this command stands)."""
     import matplotlib.pyplot as plt
 
+    output.check_file(path, "--plot", _our_png)
     fig = figure(run, title)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=100, metadata={"Software": None})
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": PNG_SOFTWARE})
     plt.close(fig)
-    tmp.replace(path)
+    output.write_file(path, buf.getvalue(), "--plot", _our_png)
 
 
 _STATUS = ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
@@ -351,6 +359,10 @@ def main(args, geo) -> int:
     generated = Path(args.out)
     try:
         _check_generated(generated, geo)
+        if args.csv:
+            output.check_file(args.csv, "--csv", _our_csv)      # refuse before running
+        if args.plot:
+            output.check_file(args.plot, "--plot", _our_png)
         if args.trajectory is not None:
             traj = load_trajectory(args.trajectory, args.dt, args.t_end)
         else:

@@ -4,12 +4,16 @@ import shutil
 
 import pytest
 
-from derive import casadi_export, check, emit
+from derive import casadi_export, check, output
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
 
 
+# an earlier output folder of ours: its manifest lists what it holds
+PREVIOUS = {"manifest.json": b'{"made_by": "tricept-derive", "files": {"old.txt": ""}}\n', "old.txt": b"previous"}
+
+
 def _tree(folder):
-    return emit.read_tree(folder)
+    return output.read_tree(folder)
 
 
 def _casadi_files(name):
@@ -50,8 +54,7 @@ def test_freshness_names_what_is_stale(hp1_generated, tmp_path):
 
 def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_generated):
     out = tmp_path / "gen"
-    out.mkdir()
-    (out / "old.txt").write_text("previous")
+    output.write_tree(PREVIOUS, out)
     calls = {"n": 0}
     real = type(out).write_bytes
 
@@ -63,17 +66,16 @@ def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_g
 
     monkeypatch.setattr(type(out), "write_bytes", flaky)
     with pytest.raises(OSError, match="disk full"):
-        emit.write_tree(hp1_generated.files, out)
+        output.write_tree(hp1_generated.files, out)
     monkeypatch.undo()
-    assert _tree(out) == {"old.txt": b"previous"}
+    assert _tree(out) == PREVIOUS
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]      # no temporary folders left
 
 
 def test_a_successful_write_replaces_the_folder_whole(tmp_path, hp1_generated):
     out = tmp_path / "gen"
-    out.mkdir()
-    (out / "old.txt").write_text("previous")
-    emit.write_tree(hp1_generated.files, out)
+    output.write_tree(PREVIOUS, out)
+    output.write_tree(hp1_generated.files, out)
     assert sorted(_tree(out)) == sorted(hp1_generated.files)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]
 
@@ -82,7 +84,7 @@ def test_non_equilateral_geometry_regenerates_and_passes_the_check(tmp_path):
     out = tmp_path / "skewed"
     res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
     assert res.returncode == 0, res.stderr
-    assert sorted(emit.read_tree(out, skip=("figures",))) == sorted([
+    assert sorted(output.read_tree(out, skip=("figures",))) == sorted([
         "REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py", *_casadi_files("skewed")])
     header = (out / "c" / "skewed.h").read_text()
     assert "skewed_status skewed_jinv(" in header and "SKEWED_USE_FLOAT" in header
