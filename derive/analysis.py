@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import check, paper
+from . import paper, paper_check
 
 E_X, E_Y, E_Z = np.eye(3)
 
@@ -129,7 +129,7 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
             _progress(k + 1, n_r, t0)
     elapsed = time.perf_counter() - t0
     n = n_r * n_alpha * n_beta
-    exact = check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
+    exact = paper_check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
     printed = [[float(e.expr) for e in paper.EQ10[2 * i:2 * i + 2]] for i in range(3)]
     legs = {f"q{i + 1}": {"min": fields[f"q{i + 1}"].lo, "max": fields[f"q{i + 1}"].hi,
                           "stroke": fields[f"q{i + 1}"].hi - fields[f"q{i + 1}"].lo} for i in range(3)}
@@ -255,7 +255,7 @@ def fig2_workspace(kern, geo, n: int = 61) -> dict:
 
 def fig5_dets(kern, geo, n: int = 161) -> dict:
     """det T_A over x, y at z = FIG5_Z (NaN outside the workspace); det J_A^-1 over alpha, beta at r = FIG5_R."""
-    extent = check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
+    extent = paper_check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
     xs = np.linspace(float(extent[0][0]), float(extent[0][1]), n)
     ys = np.linspace(float(extent[1][0]), float(extent[1][1]), n)
     X, Y = np.meshgrid(xs, ys, indexing="ij")

@@ -248,7 +248,7 @@ def _figures(geo, out: Path) -> int:
 
 def _table1(kernel_file: Path, args) -> int:
     from . import table1
-    from .verify import import_python
+    from .runtime import import_python
 
     rows = table1.compute(import_python(kernel_file))
     print(json.dumps(rows, indent=2) if args.json else table1.text(rows))
@@ -257,7 +257,7 @@ def _table1(kernel_file: Path, args) -> int:
 
 def _workspace(geo, kernel_file: Path, args) -> int:
     from . import analysis
-    from .verify import import_python
+    from .runtime import import_python
 
     for name in ("r", "alpha", "beta"):
         if getattr(args, f"n_{name}") < 2:
@@ -270,13 +270,14 @@ def _workspace(geo, kernel_file: Path, args) -> int:
 
 
 def _check_dk_newton(out, geo) -> list:
-    from . import check, dk_newton
+    from .paper_check import Identity
+    from .verification import dk_newton
 
     print("Start-up direct kinematics (dk_newton):")
     try:
         results = dk_newton.verify(out, geo)
     except (OSError, RuntimeError, AttributeError) as exc:
-        results = [check.Identity("dk_newton builds and runs", False, "gcc + ctypes", str(exc))]
+        results = [Identity("dk_newton builds and runs", False, "gcc + ctypes", str(exc))]
     for i in results:
         print(f"  {'pass' if i.passed else 'FAIL'}  {i.name}  [{i.method}{'; ' + i.detail if i.detail else ''}]")
     return results
@@ -290,8 +291,9 @@ def _our_json(data: bytes) -> bool:
 
 
 def _check(geo, args) -> int:
-    from . import check, figures, verify
+    from . import figures, verification
     from .pipeline import generate
+    from .verification import identities as numeric
 
     if args.points < 1000:
         print("error: --points: at least 1000 points are checked", file=sys.stderr)
@@ -311,13 +313,13 @@ def _check(geo, args) -> int:
     n_ok = sum(f.status == "consistent" for f in findings)
     print(f"  {n_ok} of {len(findings)} entries consistent (discrepancies are the paper's and do not fail)")
 
-    identities = gen.identities + check.numeric_identities(gen.derivation.numeric, geo) + \
-        check.casadi_identities(gen.derivation.numeric, geo)
+    identities = gen.identities + numeric.numeric_identities(gen.derivation.numeric, geo) + \
+        numeric.casadi_identities(gen.derivation.numeric, geo)
     print("Identities:")
     for i in identities:
         print(f"  {'pass' if i.passed else 'FAIL'}  {i.name}  [{i.method}{'; ' + i.detail if i.detail else ''}]")
 
-    stale = check.freshness(gen.files, args.out)
+    stale = output.differences(gen.files, args.out, skip=(figures.FOLDER,))
     fresh = not stale
     print(f"Freshness: {args.out}/ {'equals' if fresh else 'DIFFERS FROM'} a fresh regeneration")
     if stale:
@@ -329,12 +331,12 @@ def _check(geo, args) -> int:
 
     print(f"Kernels against the model in mpmath ({args.points} random points):")
     try:
-        kernels = verify.verify(args.out, gen.derivation, gen.kernels, n=args.points,
+        kernels = verification.verify(args.out, gen.derivation, gen.kernels, n=args.points,
                                 languages=("c", "python", "casadi"))
     except (OSError, RuntimeError) as exc:
         print(f"  FAIL  could not build or load the kernels: {exc}")
         kernels = []
-    for line in verify.main_report(kernels).splitlines():
+    for line in verification.main_report(kernels).splitlines():
         print("  " + line)
     dk_results = _check_dk_newton(args.out, geo)
     identities = identities + dk_results

@@ -42,7 +42,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import casadi_export
+from .backends import casadi as casadi_export
 from .geometry import Geometry
 
 OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")

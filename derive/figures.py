@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analysis, paper
+from . import analysis, paper, runtime
 from .output import MARKER, write_tree
 
 FOLDER = "figures"
@@ -183,12 +183,10 @@ def tree(geo, module_text: str) -> dict[str, bytes | str]:
     """Every figure and the manifest, drawn from the kernel module's text (not yet on disk)."""
     import tempfile
 
-    from .verify import import_python
-
     with tempfile.TemporaryDirectory(prefix="derive-figures-") as tmp:
         path = Path(tmp) / f"{geo.name}.py"
         path.write_text(module_text, encoding="utf-8")
-        files = render(import_python(path), geo)
+        files = render(runtime.import_python(path), geo)
     files["manifest.json"] = manifest(geo, module_text, files)
     return files
 

@@ -1,7 +1,12 @@
-"""Load and validate a Tricept geometry file (TOML).
+"""Load and validate a Tricept geometry file (TOML), and the geometry's plain-number API.
 
 Units: lengths in mm, angles in rad, except keys whose name ends in ``_deg``.
 Every problem is reported as a :class:`GeometryError` that names the key.
+
+The API every module uses for the spherical coordinates x = (r, alpha, beta) of the mobile
+base's origin and its position p (eq. (2) of the paper), vectorised over leading dimensions:
+:func:`p_of_x`, :func:`x_of_p`, :func:`wrap`, :meth:`Geometry.contains`, and the equilateral
+layout :func:`equilateral_points`.  (The tests keep an independent oracle on purpose.)
 """
 from __future__ import annotations
 
@@ -13,6 +18,8 @@ import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from .errors import UsageError
 
@@ -60,6 +67,29 @@ class Geometry:
     def equilateral(self) -> bool:
         return self.base_side is not None and self.platform_side is not None
 
+    @property
+    def lower_x(self) -> np.ndarray:
+        return np.array([self.r_range[0], self.alpha_range[0], self.beta_range[0]])
+
+    @property
+    def upper_x(self) -> np.ndarray:
+        return np.array([self.r_range[1], self.alpha_range[1], self.beta_range[1]])
+
+    @property
+    def centre_x(self) -> np.ndarray:
+        """The middle of the (r, alpha, beta) box."""
+        return 0.5 * (self.lower_x + self.upper_x)
+
+    def contains(self, x, slack: float = 0.0):
+        """Whether x = (r, alpha, beta) (shape (..., 3)) lies in the workspace box, bounds
+        included, each bound widened by ``slack`` (mm for r, rad for the angles)."""
+        x = np.asarray(x, dtype=float)
+        return np.all((x >= self.lower_x - slack) & (x <= self.upper_x + slack), axis=-1)
+
+    def contains_p(self, p, slack: float = 0.0):
+        """Whether positions p (shape (..., 3)) lie in the workspace box."""
+        return self.contains(x_of_p(p), slack)
+
     def canonical(self) -> dict:
         """The geometry as plain data: what the hash covers and `GEOMETRY` holds."""
         return {
@@ -79,18 +109,40 @@ class Geometry:
         return hashlib.sha256(text.encode()).hexdigest()
 
 
-def equilateral_points(side: float) -> tuple[tuple[float, float, float], ...]:
-    """Vertices at 0, 120, 240 degrees about z, distance side/sqrt(3), point 1 on +x."""
-    rad = side / math.sqrt(3.0)
-    pts = []
-    for k in range(3):
-        ang = 2.0 * math.pi * k / 3.0
-        pts.append((rad * math.cos(ang), rad * math.sin(ang), 0.0))
-    # exact values where they are known, so that the file's numbers stay clean
-    pts[0] = (rad, 0.0, 0.0)
-    pts[1] = (-rad / 2.0, side / 2.0, 0.0)
-    pts[2] = (-rad / 2.0, -side / 2.0, 0.0)
-    return tuple(pts)
+def equilateral_points(side, sqrt=math.sqrt, zero=0.0):
+    """The equilateral layout: vertices at 0, 120, 240 degrees about z at distance side/sqrt(3),
+    point 1 on +x.  ``sqrt`` and ``zero`` choose the arithmetic (floats by default; SymPy's for
+    a symbolic side)."""
+    rad = side / sqrt(3)
+    return ((rad, zero, zero), (-rad / 2, side / 2, zero), (-rad / 2, -side / 2, zero))
+
+
+def p_of_x(x) -> np.ndarray:
+    """p = r (sin(alpha) cos(beta), sin(beta), cos(alpha) cos(beta)), eq. (2); x of shape (..., 3)."""
+    x = np.asarray(x, dtype=float)
+    r, al, be = x[..., 0], x[..., 1], x[..., 2]
+    return np.stack([r * np.sin(al) * np.cos(be), r * np.sin(be), r * np.cos(al) * np.cos(be)], axis=-1)
+
+
+def x_of_p(p) -> np.ndarray:
+    """The inverse of :func:`p_of_x` on the physical branch (r > 0, |beta| < 90 deg)."""
+    p = np.asarray(p, dtype=float)
+    X, Y, Z = p[..., 0], p[..., 1], p[..., 2]
+    return np.stack([np.sqrt(X * X + Y * Y + Z * Z), np.arctan2(X, Z), np.arctan2(Y, np.hypot(X, Z))], axis=-1)
+
+
+def rotation(x) -> np.ndarray:
+    """R = R_y(alpha) R_x(-beta), the mobile base's orientation (eq. (3)); shape (..., 3, 3)."""
+    x = np.asarray(x, dtype=float)
+    sa, ca, sb, cb = np.sin(x[..., 1]), np.cos(x[..., 1]), np.sin(x[..., 2]), np.cos(x[..., 2])
+    zero = np.zeros_like(sa)
+    rows = [[ca, -sa * sb, sa * cb], [zero, cb, sb], [-sa, -ca * sb, ca * cb]]
+    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
+
+
+def wrap(angle):
+    """An angle (rad) wrapped into [-pi, pi]."""
+    return np.arctan2(np.sin(angle), np.cos(angle))
 
 
 def load(path: str | Path) -> Geometry:
@@ -260,29 +312,16 @@ def _zero_length_poses(a, b):
         for al in alphas:
             u3 = math.sin(al) * ax + math.cos(al) * az
             be = math.atan2(wz, wy) - math.atan2(u3, ay)
-            x = (r, _wrap(al), _wrap(be))
+            x = (r, float(wrap(al)), float(wrap(be)))
             if _leg_length(a, b, x) <= 1e-6 * max(1.0, math.dist(a, (0, 0, 0))):
                 poses.append(x)
     return poses
 
 
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
-
-
 def _leg_length(a, b, x) -> float:
-    r, al, be = x
-    sa, ca, sb, cb = math.sin(al), math.cos(al), math.sin(be), math.cos(be)
-    rot = ((ca, -sa * sb, sa * cb), (0.0, cb, sb), (-sa, -ca * sb, ca * cb))
-    d = [sum(rot[k][j] * (b[j] + (r if j == 2 else 0.0)) for j in range(3)) - a[k] for k in range(3)]
-    return math.hypot(*d)
+    """|p + R b - a| = |R (b + r e_z) - a|."""
+    return float(np.linalg.norm(rotation(x) @ (np.array(b) + [0.0, 0.0, x[0]]) - np.array(a)))
 
 
 def _in_box(geo: Geometry, x) -> bool:
-    r, al, be = x
-    slack = 1e-12
-    return (
-        geo.r_range[0] - slack <= r <= geo.r_range[1] + slack
-        and geo.alpha_range[0] - slack <= al <= geo.alpha_range[1] + slack
-        and geo.beta_range[0] - slack <= be <= geo.beta_range[1] + slack
-    )
+    return bool(geo.contains(x, slack=1e-12))

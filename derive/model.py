@@ -20,7 +20,7 @@ from functools import cached_property
 
 import sympy as sp
 
-from .geometry import Geometry
+from .geometry import Geometry, equilateral_points
 
 r = sp.Symbol("r", positive=True)
 alpha, beta = sp.symbols("alpha beta", real=True)
@@ -56,9 +56,8 @@ def pythagorean_reduce(expr):
 
 
 def symbolic_triangle(side):
-    """The equilateral layout with a symbolic side: 0, 120, 240 deg, point 1 on +x."""
-    rad = side / sp.sqrt(3)
-    return [sp.Matrix([rad, 0, 0]), sp.Matrix([-rad / 2, side / 2, 0]), sp.Matrix([-rad / 2, -side / 2, 0])]
+    """The equilateral layout (:func:`derive.geometry.equilateral_points`) with a symbolic side."""
+    return [sp.Matrix(pt) for pt in equilateral_points(side, sp.sqrt, sp.Integer(0))]
 
 
 def exact(value: float):

@@ -258,6 +258,14 @@ def write_file(path: Path, content: str | bytes, option: str, ours: Callable[[by
                 os.unlink(tmp)
 
 
+def differences(files: dict[str, str | bytes], folder: Path, skip: tuple = ()) -> list[str]:
+    """Paths where ``folder`` differs from ``files`` (missing, extra or changed), outside the
+    top-level subfolders ``skip``."""
+    on_disk = read_tree(folder, skip=skip)
+    fresh = {p: as_bytes(t) for p, t in files.items()}
+    return sorted(p for p in set(on_disk) | set(fresh) if on_disk.get(p) != fresh.get(p))
+
+
 def read_tree(folder: Path, skip: tuple = ()) -> dict[str, bytes]:
     """Every file under ``folder`` by relative path, except in the top-level subfolders ``skip``
     and bytecode caches."""

@@ -1,17 +1,23 @@
-"""The whole pipeline for one geometry: derive, rewrite into kernels, compare, render files."""
+"""The whole pipeline for one geometry: derive, build the kernels, lower them, render every
+default backend's files and the manifest that lists them."""
 from __future__ import annotations
 
-from collections import Counter
+import hashlib
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
-from . import casadi_export, check, emit, kernels, model, paper
+from . import __version__, backends, kernels, model, paper_check
 from .geometry import Geometry
+from .lowering import Lowered, lower
+from .output import MANIFEST, MARKER, as_bytes
 
 
 @dataclass
 class Generated:
     derivation: model.Derivation
     kernels: list
+    lowered: list[Lowered]
     findings: list
     identities: list
     files: dict
@@ -20,17 +26,22 @@ class Generated:
 def generate(geo: Geometry) -> Generated:
     deriv = model.derive(geo)
     ks = kernels.build(deriv)
-    findings = check.compare_paper()
-    identities = check.symbolic_identities(deriv.numeric)
-    lowered = [emit.lower(k) for k in ks]
-    report = render_report(geo, lowered, findings, identities)
-    exported = casadi_export.files(deriv, {low.kernel.name: low for low in lowered})
-    return Generated(deriv, ks, findings, identities, emit.render(geo, lowered, report, exported))
+    lowered = [lower(k) for k in ks]
+    ctx = backends.RenderContext(geo, lowered, deriv, paper_check.compare_paper(),
+                                 paper_check.symbolic_identities(deriv.numeric))
+    files = backends.render(ctx)
+    files[MANIFEST] = manifest(geo, lowered, files)
+    return Generated(deriv, ks, lowered, ctx.findings, ctx.identities, files)
 
 
-def render_report(geo, lowered, findings, identities) -> str:
-    counts = Counter(f.status for f in findings)
-    return emit.environment().get_template("report/REPORT.md.j2").render(
-        **emit.banner_context(geo), kernels=emit.ops_table(lowered), findings=findings, errata=check.errata(findings),
-        counts={s: counts.get(s, 0) for s in ("consistent", "inconsistent", "unreadable")},
-        titles=list(paper.TITLES.items()), identities=identities)
+def manifest(geo: Geometry, lowered: list[Lowered], files: dict) -> str:
+    """What made the folder, from which geometry, each function's operation counts, each file's hash."""
+    data = {
+        "made_by": MARKER,
+        "generator": f"derive {__version__}",
+        "geometry": {"name": geo.name, "sha256": geo.sha256,
+                     "file": Path(geo.source).name if geo.source else "(inline)"},
+        "functions": {low.kernel.name: low.op_counts() for low in lowered},
+        "files": {p: hashlib.sha256(as_bytes(t)).hexdigest() for p, t in sorted(files.items())},
+    }
+    return json.dumps(data, indent=2, sort_keys=True) + "\n"

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cbackend, output, verify
+from . import output, runtime
 
 # --- the case study as printed (Section 4) -----------------------------------------------
 CASE_CUBICS = np.array([[152.0, -456.0, 0.0, 1500.0],      # q_d,i(t) = c3 t^3 + c2 t^2 + c1 t + c0, mm
@@ -173,10 +173,10 @@ def simulate(traj: Trajectory, p0, gain: float, law: str, backend: str, generate
     K = gain * np.eye(3)
     dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else CASE_DT
     if backend == "c":
-        c = c or cbackend.CBackend(generated, name)
+        c = c or runtime.load_c(generated, name)
         rows, p, v, e, status = c.cldk_run(law, p0, traj.qd, traj.qd_dot, K, dt)
     else:
-        module = module or verify.import_python(Path(generated) / "python" / f"{name}.py")
+        module = module or runtime.load_python(generated, name)
         rows, p, v, e, status = python_run(module, law, p0, traj, K, dt)
     return Run(law, backend, gain, dt, traj, traj.t, p, v, e, status, rows)
 
@@ -373,9 +373,9 @@ def main(args, geo) -> int:
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    module = verify.import_python(generated / "python" / f"{name}.py")
+    module = runtime.load_python(generated, name)
     try:
-        c = cbackend.CBackend(generated, name) if args.backend == "c" else None
+        c = runtime.load_c(generated, name) if args.backend == "c" else None
     except (OSError, RuntimeError) as exc:
         print(f"error: cannot build or load the C backend ({exc}); --backend python needs no compiler",
               file=sys.stderr)

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from derive import geometry, pipeline, verify
+from derive import geometry, pipeline, runtime
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
@@ -29,7 +29,7 @@ def hp1_generated(hp1):
 
 @pytest.fixture(scope="session")
 def py_kernels():
-    return verify.import_python(GENERATED / "python" / "tricept.py")
+    return runtime.import_python(GENERATED / "python" / "tricept.py")
 
 
 @pytest.fixture(scope="session")
@@ -42,6 +42,6 @@ def c_kernels(hp1_generated, c_build):
     """The committed generated C, compiled with the strict warning set, in double and float."""
     out = {}
     for prec in ("double", "float"):
-        lib = verify.build_c(GENERATED / "c" / "tricept.c", prec, c_build)
-        out[prec] = verify.CKernels(lib, "tricept", hp1_generated.kernels, prec)
+        lib = runtime.compile_library(GENERATED / "c" / "tricept.c", prec, c_build)
+        out[prec] = runtime.CLibrary(lib, "tricept", hp1_generated.kernels, prec)
     return out

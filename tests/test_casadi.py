@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from derive import casadi_export, geometry, model as M, verify
+from derive import geometry, model as M, verification
+from derive.backends import casadi as casadi_export
 from tests.conftest import GENERATED, SKEWED
 
-U = verify.UNIT_ROUNDOFF["double"]
+U = verification.UNIT_ROUNDOFF["double"]
 N_POINTS = 300
 
 
@@ -21,7 +22,7 @@ def loaded():
 
 @pytest.fixture(scope="module")
 def inputs(hp1):
-    return verify.random_inputs(hp1, N_POINTS, seed=606)
+    return verification.random_inputs(hp1, N_POINTS, seed=606)
 
 
 def _unit(rng, n):
@@ -47,9 +48,9 @@ def test_every_file_loads_with_the_c_api_signature(loaded, hp1_generated):
 
 def test_against_the_c_and_python_kernels_and_mpmath(loaded, hp1_generated, inputs, c_kernels, py_kernels):
     """At random points (5 % of them outside the workspace, where the kernels still compute), each
-    CasADi output is within the kernels' own bound 2^7 u kappa (see derive.verify) of the model in
+    CasADi output is within the kernels' own bound 2^7 u kappa (see derive.verification) of the model in
     mpmath, and so within twice that of the C (double) and Python kernels."""
-    ref = verify.Reference(hp1_generated.derivation.numeric, hp1_generated.derivation.geometry)
+    ref = verification.Reference(hp1_generated.derivation.numeric, hp1_generated.derivation.geometry)
     ik_q = np.array([_call(loaded["ik_p"], {"p": p})[0] for p in inputs["p"]])
     worst = {}
     for k in hp1_generated.kernels:
@@ -57,7 +58,7 @@ def test_against_the_c_and_python_kernels_and_mpmath(loaded, hp1_generated, inpu
             continue
         py_fn = getattr(py_kernels, k.name)
         for i in range(N_POINTS):
-            args = verify.kernel_inputs(k, inputs, i, ik_q)
+            args = verification.kernel_inputs(k, inputs, i, ik_q)
             got = _call(loaded[k.name], args)
             status, c_out = c_kernels["double"].call(k.name, args)
             py_args = [np.reshape(args[a.name], (3, 3)) if a.name == "K" else args[a.name] for a in k.inputs]
@@ -67,26 +68,26 @@ def test_against_the_c_and_python_kernels_and_mpmath(loaded, hp1_generated, inpu
             refs, scales, kappa, _ = ref.evaluate(k.name, args)
             for g, c, py, rv, sc in zip(got, c_out, py_out, refs, scales):
                 sc = np.broadcast_to(np.array([float(s) for s in np.ravel([sc])]), g.shape)
-                bound = verify.ERROR_GROWTH * U * kappa
+                bound = verification.ERROR_GROWTH * U * kappa
                 to_ref = np.max(np.abs(g - np.array([float(v) for v in rv])) / sc) / bound
                 assert to_ref <= 1, (k.name, i, to_ref)
                 assert np.max(np.abs(g - c) / sc) <= 2 * bound and np.max(np.abs(g - py) / sc) <= 2 * bound
                 worst[k.name] = max(worst.get(k.name, 0.0), to_ref)
     assert set(worst) == set(casadi_export.EXPORTED)
-    print({k: f"{v * verify.ERROR_GROWTH:.2f} u kappa" for k, v in worst.items()})
+    print({k: f"{v * verification.ERROR_GROWTH:.2f} u kappa" for k, v in worst.items()})
 
 
 def test_ratios_against_mpmath(loaded, hp1_generated, inputs):
     """nu = |u|/|J^-1 u| and phi = |u|/|J^T u|.  Normwise, the computed J^-1 u is off by some
     u |J^-1| |u| and |J^-1 u| >= sigma_min |u|, so the relative error of nu is below ~u kappa; phi,
     through the inverse, likewise; the bound is the kernels' 2^7 u kappa."""
-    ref = verify.Reference(hp1_generated.derivation.numeric, hp1_generated.derivation.geometry)
+    ref = verification.Reference(hp1_generated.derivation.numeric, hp1_generated.derivation.geometry)
     rng = np.random.default_rng(3)
     us = _unit(rng, N_POINTS) * rng.uniform(0.1, 10.0, (N_POINTS, 1))
     worst = 0.0
     for p, u in zip(inputs["p"], us):
         nu, phi = _call(loaded["ratios"], {"p": p, "u": u})
-        with mpmath.workdps(verify.DIGITS):
+        with mpmath.workdps(verification.DIGITS):
             B = ref.base(("p", tuple(float(c) for c in p)))
             um = mpmath.matrix([mpmath.mpf(float(c)) for c in u])
             kappa = float(mpmath.mnorm(B["Ji"], "inf") * mpmath.mnorm(B["J"], "inf"))
@@ -95,7 +96,7 @@ def test_ratios_against_mpmath(loaded, hp1_generated, inputs):
         for got, want in ((nu, nu_ref), (phi, phi_ref)):
             err = abs(float(got[0]) - float(want)) / float(want) / (U * kappa)
             worst = max(worst, err)
-    assert worst <= verify.ERROR_GROWTH, worst
+    assert worst <= verification.ERROR_GROWTH, worst
 
 
 # --- derivatives: CasADi's jacobian() against SymPy's ------------------------------------------
@@ -192,17 +193,17 @@ def test_jacobian_of_every_function_matches_sympy(loaded, hp1_generated, inputs,
             if fn == "ratios":
                 args = {"p": inputs["p"][i], "u": us[i]}
             else:
-                args = verify.kernel_inputs(by_name[fn], inputs, i, ik_q)
+                args = verification.kernel_inputs(by_name[fn], inputs, i, ik_q)
             kappa = np.linalg.cond(symbolic["Jd"](inputs["p"][i]), np.inf)
             got, want = _casadi_jacobians(f, args), _reference_derivatives(fn, args, symbolic)
             assert set(want) <= set(got)
             for key, ref_block in want.items():
                 scale = max(np.max(np.abs(ref_block)), np.max(np.abs(got[key])), 1e-300)
                 err = np.max(np.abs(got[key] - ref_block)) / scale / (U * kappa**2)
-                assert err <= verify.ERROR_GROWTH, (fn, key, i, err)
+                assert err <= verification.ERROR_GROWTH, (fn, key, i, err)
                 worst[fn] = max(worst.get(fn, 0.0), err)
     assert set(worst) == set(casadi_export.EXPORTED)
-    print({k: f"{v:.3f} (limit {verify.ERROR_GROWTH:.0f}) u kappa^2" for k, v in worst.items()})
+    print({k: f"{v:.3f} (limit {verification.ERROR_GROWTH:.0f}) u kappa^2" for k, v in worst.items()})
 
 
 # --- the geometry as an input -------------------------------------------------------------------
@@ -268,7 +269,7 @@ def test_points_variant_equals_a_non_equilateral_geometry():
     numeric = casadi_export.functions(M.derive(skewed))
     pts = casadi_export.geometry_functions(skewed, "points", ("ik_p", "jinv"))
     base, plat = np.array(skewed.base_points), np.array(skewed.platform_points)
-    for p in verify.random_inputs(skewed, 30, seed=4)["p"]:
+    for p in verification.random_inputs(skewed, 30, seed=4)["p"]:
         for name in ("ik_p", "jinv"):
             want, got = np.array(numeric[name](p)), np.array(pts[name](p, base, plat))
             assert np.max(np.abs(got - want)) <= 1e-12 * max(np.max(np.abs(want)), 1.0)

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from derive import check, design, geometry, pipeline, verify
+from derive import design, geometry, output, pipeline, runtime, verification
 from tests.conftest import SKEWED, run_cli
 
 
@@ -61,11 +61,11 @@ def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
     res = run_cli("regenerate", "--geometry", toml, "--out", out)      # what `make regenerate GEOMETRY=` runs
     assert res.returncode == 0, res.stderr
     gen = pipeline.generate(geo)
-    assert check.freshness(gen.files, out) == []
-    checked = verify.verify(out, gen.derivation, gen.kernels, n=1000, languages=("c",), precisions=("double",))
-    assert checked and all(r.passed for r in checked), verify.main_report(checked)
+    assert output.differences(gen.files, out, skip=("figures",)) == []
+    checked = verification.verify(out, gen.derivation, gen.kernels, n=1000, languages=("c",), precisions=("double",))
+    assert checked and all(r.passed for r in checked), verification.main_report(checked)
 
-    py = verify.import_python(out / "python" / "tricept_opt.py")
+    py = runtime.import_python(out / "python" / "tricept_opt.py")
     grid = design.Grid.over(geo, tuple(result["settings"]["grid"]))
     P = grid.points(geo.r_range)
     q, st = py.ik_p(P, return_status=True)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from derive import allsolutions, cbackend, simulate
+from derive import allsolutions, runtime, simulate
 from tests.conftest import GENERATED, run_cli
 
 OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = range(5)
@@ -19,7 +19,7 @@ WORST_ITERATIONS = 10
 @pytest.fixture(scope="session")
 def cb(tmp_path_factory):
     """The generated C with the simulation driver, built through the cache (a fresh one here)."""
-    return {prec: cbackend.CBackend(GENERATED, "tricept", prec, cache=tmp_path_factory.mktemp("cache"))
+    return {prec: runtime.load_c(GENERATED, "tricept", prec, cache=tmp_path_factory.mktemp("cache"))
             for prec in ("double", "float")}
 
 
@@ -354,10 +354,10 @@ def test_c_build_cache_is_keyed_by_the_generated_files(tmp_path):
     for f in ("tricept.c", "tricept.h"):
         (gen / "c" / f).write_bytes((GENERATED / "c" / f).read_bytes())
     cache = tmp_path / "cache"
-    first = cbackend.build(gen, "tricept", "double", cache)
-    assert cbackend.build(gen, "tricept", "double", cache) == first        # reused, not rebuilt
+    first = runtime.cached_library(gen, "tricept", "double", cache)
+    assert runtime.cached_library(gen, "tricept", "double", cache) == first        # reused, not rebuilt
     (gen / "c" / "tricept.c").write_text((gen / "c" / "tricept.c").read_text() + "\n/* changed */\n")
-    second = cbackend.build(gen, "tricept", "double", cache)
+    second = runtime.cached_library(gen, "tricept", "double", cache)
     assert second != first and second.exists() and first.exists()
     assert not any(p.name.startswith(".build-") for p in second.parent.iterdir())
 

@@ -8,9 +8,10 @@ unless all of its outputs are finite.  The invariants checked here are the fuzz 
 import numpy as np
 import pytest
 
-from derive import kernels as K, verify
+from derive import verification
+from derive.status import Status
 
-OK, OUTSIDE, SINGULAR, INVALID = (K.STATUSES.index(s) for s in (K.OK, K.OUTSIDE, K.SINGULAR, K.INVALID))
+OK, OUTSIDE, SINGULAR, INVALID = Status.OK, Status.OUTSIDE_WORKSPACE, Status.SINGULAR, Status.INVALID_INPUT
 SENTINEL = 12345.0
 TINY = {"double": 1e-160, "float": 1e-20}     # rho^2 is subnormal: 1/rho^2 overflows
 HUGE = {"double": 1e300, "float": 1e37}
@@ -19,13 +20,13 @@ HUGE = {"double": 1e300, "float": 1e37}
 @pytest.fixture(scope="module")
 def base(hp1, hp1_generated, py_kernels):
     """One valid set of arguments for every input name of every kernel, built as the host check
-    builds them (derive.verify), so that kernels added later get theirs without touching this file."""
-    inputs = verify.random_inputs(hp1, 1, seed=7)
+    builds them (derive.verification), so that kernels added later get theirs without touching this file."""
+    inputs = verification.random_inputs(hp1, 1, seed=7)
     inputs["p"] = np.array([[100.0, -50.0, 1400.0]])                  # well inside the workspace
     ik_q = py_kernels.ik_p(inputs["p"])
     args = {}
     for k in hp1_generated.kernels:
-        args.update({n: np.asarray(v, dtype=float) for n, v in verify.kernel_inputs(k, inputs, 0, ik_q).items()})
+        args.update({n: np.asarray(v, dtype=float) for n, v in verification.kernel_inputs(k, inputs, 0, ik_q).items()})
     return args
 
 

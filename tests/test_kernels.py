@@ -6,7 +6,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from derive import verify
+from derive import runtime, verification
 from tests.conftest import GENERATED
 
 OK, OUTSIDE, SINGULAR, INVALID = 0, 1, 2, 3
@@ -17,11 +17,11 @@ P0 = np.array([0.0, 0.0, 1479.6])  # the case study's start pose
 
 @pytest.fixture(scope="module")
 def ten_thousand(hp1_generated):
-    return verify.verify(GENERATED, hp1_generated.derivation, hp1_generated.kernels, n=10_000, seed=99)
+    return verification.verify(GENERATED, hp1_generated.derivation, hp1_generated.kernels, n=10_000, seed=99)
 
 
 def test_every_kernel_matches_mpmath_at_10000_points(ten_thousand):
-    report = verify.main_report(ten_thousand)
+    report = verification.main_report(ten_thousand)
     print("\n" + report)
     assert {(r.language, r.precision) for r in ten_thousand} == {("c", "double"), ("c", "float"), ("python", "double")}
     assert all(r.points == 10_000 for r in ten_thousand)
@@ -31,14 +31,14 @@ def test_every_kernel_matches_mpmath_at_10000_points(ten_thousand):
 def test_tolerance_is_not_vacuous(hp1_generated, c_kernels):
     """A kernel that is off by a few ulps in one output entry is caught by the normwise bound."""
     k = next(k for k in hp1_generated.kernels if k.name == "ik_p")
-    ref = verify.Reference(hp1_generated.derivation.numeric, hp1_generated.derivation.geometry)
+    ref = verification.Reference(hp1_generated.derivation.numeric, hp1_generated.derivation.geometry)
     refs, scales, kappa, _ = ref.evaluate("ik_p", {"p": P0})
     status, got = c_kernels["double"].call("ik_p", {"p": P0})
     err = np.max(np.abs(got[0] - np.array([float(c) for c in refs[0]]))) / float(scales[0])
-    assert status == OK and err / verify.UNIT_ROUNDOFF["double"] <= verify.ERROR_GROWTH
-    bumped = got[0] * (1 + 300 * verify.UNIT_ROUNDOFF["double"])
+    assert status == OK and err / verification.UNIT_ROUNDOFF["double"] <= verification.ERROR_GROWTH
+    bumped = got[0] * (1 + 300 * verification.UNIT_ROUNDOFF["double"])
     err = np.max(np.abs(bumped - np.array([float(c) for c in refs[0]]))) / float(scales[0])
-    assert err / verify.UNIT_ROUNDOFF["double"] > verify.ERROR_GROWTH
+    assert err / verification.UNIT_ROUNDOFF["double"] > verification.ERROR_GROWTH
     assert k.inputs[0].name == "p"
 
 
@@ -234,9 +234,9 @@ def test_singular_status_leaves_outputs_untouched(hp1_generated, tmp_path):
     """With the tolerance set to 2 (above the Hadamard bound of 1) every J^-1 counts as singular:
     the functions that invert it must return SINGULAR and leave their outputs alone."""
     lib = tmp_path / "libtricept_sing.so"
-    subprocess.run(["gcc", *verify.STRICT_FLAGS, "-O2", "-fPIC", "-shared", "-DTRICEPT_SINGULAR_TOL=2.0",
+    subprocess.run(["gcc", *runtime.STRICT_FLAGS, "-O2", "-fPIC", "-shared", "-DTRICEPT_SINGULAR_TOL=2.0",
                     "-o", str(lib), str(GENERATED / "c" / "tricept.c"), "-lm"], check=True)
-    ck = verify.CKernels(lib, "tricept", hp1_generated.kernels, "double")
+    ck = runtime.CLibrary(lib, "tricept", hp1_generated.kernels, "double")
     res = _call_all(ck, _good_args())
     for name, (st, outs) in res.items():
         inverts = name in ("jacobian", "cldk_step_inverse", "ratios", "manipulability")
@@ -249,7 +249,7 @@ def test_singular_status_leaves_outputs_untouched(hp1_generated, tmp_path):
 
 @pytest.mark.parametrize("flags", [["-O0"], ["-O2"], ["-O3"], ["-O2", "-DTRICEPT_USE_FLOAT"], ["-Os", "-DTRICEPT_USE_FLOAT"]])
 def test_c_builds_warning_free(tmp_path, flags):
-    subprocess.run(["gcc", *verify.STRICT_FLAGS, *flags, "-c", str(GENERATED / "c" / "tricept.c"),
+    subprocess.run(["gcc", *runtime.STRICT_FLAGS, *flags, "-c", str(GENERATED / "c" / "tricept.c"),
                     "-o", str(tmp_path / "t.o")], check=True)
 
 
@@ -257,7 +257,7 @@ def test_header_is_self_contained(tmp_path):
     src = tmp_path / "use.c"
     src.write_text('#include "tricept.h"\nint main(void) { tricept_real q[3]; const tricept_real p[3] = {0, 0, 1479.6};\n'
                    "  return tricept_ik_p(p, q) == TRICEPT_OK ? 0 : 1; }\n")
-    subprocess.run(["gcc", *verify.STRICT_FLAGS, "-I", str(GENERATED / "c"), str(src), str(GENERATED / "c" / "tricept.c"),
+    subprocess.run(["gcc", *runtime.STRICT_FLAGS, "-I", str(GENERATED / "c"), str(src), str(GENERATED / "c" / "tricept.c"),
                     "-lm", "-o", str(tmp_path / "use")], check=True)
     subprocess.run([str(tmp_path / "use")], check=True)
 
@@ -298,5 +298,5 @@ def test_readme_embedding_example_compiles(tmp_path, flags):
     text = (ROOT / "README.md").read_text()
     example = text.split("```c\n", 1)[1].split("```", 1)[0]
     (tmp_path / "example.c").write_text(example)
-    subprocess.run(["gcc", *verify.STRICT_FLAGS, *flags, "-I", str(GENERATED / "c"), "-c", str(tmp_path / "example.c"),
+    subprocess.run(["gcc", *runtime.STRICT_FLAGS, *flags, "-I", str(GENERATED / "c"), "-c", str(tmp_path / "example.c"),
                     "-o", str(tmp_path / "example.o")], check=True)

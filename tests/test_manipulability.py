@@ -245,7 +245,7 @@ def test_reference_inverse_condition_against_mpmath_svd(py_kernels):
     singular values), at a corner and at random matrices; both at 40 digits."""
     import mpmath
 
-    from derive import verify
+    from derive import verification
 
     rng = np.random.default_rng(8)
     mats = [py_kernels.jinv([0.0, 0.0, 1530.0]), py_kernels.jinv([662.5, 1325.0, 382.5])] + \
@@ -255,14 +255,14 @@ def test_reference_inverse_condition_against_mpmath_svd(py_kernels):
             mm = mpmath.matrix(m.tolist())
             sv = mpmath.svd_r(mm, compute_uv=False)
             ref = min(sv) / max(sv)
-            assert abs(verify.inverse_condition(mm) - ref) <= mpmath.mpf(10) ** -18 * ref
+            assert abs(verification.inverse_condition(mm) - ref) <= mpmath.mpf(10) ** -18 * ref
 
 
 def test_fig2_data_spans_the_exact_extent(py_kernels, hp1):
-    from derive import check
+    from derive import paper_check
 
     d = analysis.fig2_workspace(py_kernels, hp1, n=13)
-    exact = check.workspace_extent({"r": hp1.r_range, "alpha": hp1.alpha_range, "beta": hp1.beta_range})
+    exact = paper_check.workspace_extent({"r": hp1.r_range, "alpha": hp1.alpha_range, "beta": hp1.beta_range})
     for i in range(3):
         assert d["p"][:, i].min() == pytest.approx(float(exact[i][0]), abs=1e-9)
         assert d["p"][:, i].max() == pytest.approx(float(exact[i][1]), abs=1e-9)

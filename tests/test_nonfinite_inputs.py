@@ -3,20 +3,21 @@ outputs untouched (the finiteness tests are printed as one sum of x - x; this pi
 import numpy as np
 import pytest
 
-from derive import kernels, verify
+from derive import verification
+from derive.status import Status
 
 BAD = (float("nan"), float("inf"), -float("inf"))
-INVALID = kernels.STATUSES.index(kernels.INVALID)
+INVALID = Status.INVALID_INPUT
 SENTINEL = 12345.0
 
 
 @pytest.mark.parametrize("precision", ("double", "float"))
 def test_non_finite_input_is_invalid(precision, hp1, hp1_generated, c_kernels, py_kernels):
     lib = c_kernels[precision]
-    inputs = verify.random_inputs(hp1, 3, seed=11, spill=0.0)
+    inputs = verification.random_inputs(hp1, 3, seed=11, spill=0.0)
     ik_q = py_kernels.ik_p(inputs["p"])
     for k in hp1_generated.kernels:
-        good = verify.kernel_inputs(k, inputs, 0, ik_q)
+        good = verification.kernel_inputs(k, inputs, 0, ik_q)
         status, _ = lib.call(k.name, good)
         assert status in (0, 1), f"{k.name} refused a workspace point"
         for a in k.inputs:

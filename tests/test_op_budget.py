@@ -1,7 +1,7 @@
 """Op-count budget: divisions, square roots and libm calls per generated function may not grow.
 
 The counts are those of the lowered IR of a fresh generation (manifest.json "functions",
-computed by derive.emit), so the test is deterministic and times nothing.  Budgets live in
+computed by derive.lowering), so the test is deterministic and times nothing.  Budgets live in
 tests/op_budget.json; `make bench` measures what the counts cost.
 """
 import json
@@ -48,7 +48,7 @@ def test_budget_counts_what_the_printer_emits():
     """The counter behind the manifest sees a division in 1/x, a square root and a libm call."""
     import sympy as sp
 
-    from derive.printers import count_ops
+    from derive.kernels.ops import count_ops
 
     x, y = sp.symbols("x y", positive=True)
     c = count_ops(1 / sp.sqrt(x) + sp.sin(y) / x)

@@ -4,7 +4,7 @@ import json
 import pytest
 import sympy as sp
 
-from derive import algebra, check, model as M, paper
+from derive import algebra, model as M, paper, paper_check as check
 from tests.conftest import GENERATED, run_cli
 
 NOT_CONSISTENT = {("3", (1, 3)): "inconsistent", ("6", (2, 3)): "unreadable", ("10", (3, 1)): "inconsistent"}

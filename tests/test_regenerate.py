@@ -4,7 +4,8 @@ import shutil
 
 import pytest
 
-from derive import casadi_export, check, output
+from derive import output
+from derive.backends import casadi as casadi_export
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
 
 
@@ -21,7 +22,7 @@ def _casadi_files(name):
 
 
 def test_committed_output_is_fresh(hp1_generated):
-    assert check.freshness(hp1_generated.files, GENERATED) == []
+    assert output.differences(hp1_generated.files, GENERATED, skip=("figures",)) == []
 
 
 def test_regeneration_is_byte_identical_across_processes(tmp_path):
@@ -44,12 +45,12 @@ def test_regeneration_is_byte_identical_across_processes(tmp_path):
 def test_freshness_names_what_is_stale(hp1_generated, tmp_path):
     out = tmp_path / "gen"
     shutil.copytree(GENERATED, out)
-    assert check.freshness(hp1_generated.files, out) == []
+    assert output.differences(hp1_generated.files, out, skip=("figures",)) == []
     path = out / "c" / "tricept.c"
     path.write_text(path.read_text().replace("TRICEPT_R(1.0)", "TRICEPT_R(1.00)", 1))
     (out / "python" / "tricept.py").unlink()
     (out / "extra.txt").write_text("x")
-    assert check.freshness(hp1_generated.files, out) == ["c/tricept.c", "extra.txt", "python/tricept.py"]
+    assert output.differences(hp1_generated.files, out, skip=("figures",)) == ["c/tricept.c", "extra.txt", "python/tricept.py"]
 
 
 def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_generated):

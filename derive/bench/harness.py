@@ -17,10 +17,10 @@ from pathlib import Path
 import jinja2
 import numpy as np
 
-from ..emit import ROOT
+from ..backends.common import TEMPLATES
 from ..kernels import Kernel
 
-BENCH_TEMPLATES = ROOT / "tests" / "bench"
+BENCH_TEMPLATES = TEMPLATES / "bench"
 FLAG_SETS = {"-O2": ["-O2"], "-O3 -march=native": ["-O3", "-march=native"]}
 COMMON_FLAGS = ["-std=c99", "-fno-lto"]
 # what the harness times for each function, in this order within a pass (rotated pass by pass)

@@ -15,7 +15,7 @@ import casadi as ca
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-from ..casadi_model import to_sx
+from ..backends.casadi import to_sx
 from ..kernels import Kernel, Let
 
 

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import emit, geometry, kernels, model, verify
-from ..printers import CPrinter
+from .. import geometry, kernels, lowering, model, runtime, verification
+from ..backends.c import CPrinter
+from ..backends.common import kernel_view
 from . import harness, objcount, python_side, rivals
 
 DEFAULT_FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose")
@@ -37,9 +38,9 @@ def _parser():
         "inputs, batches of poses from Python, the paper's 4001-step case study through C, and make regenerate; "
         "print a markdown table and check the targets."))
     ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE")
-    ap.add_argument("--generated", type=Path, default=emit.ROOT / "generated", metavar="DIR",
+    ap.add_argument("--generated", type=Path, default=Path("generated"), metavar="DIR",
                     help="the generated folder to time (default: generated)")
-    ap.add_argument("--out", type=Path, default=emit.ROOT / "build" / "bench", metavar="DIR",
+    ap.add_argument("--out", type=Path, default=Path("build") / "bench", metavar="DIR",
                     help="build folder; results.md and results.json are written there (default: build/bench)")
     ap.add_argument("--functions", nargs="+", default=list(DEFAULT_FUNCTIONS), metavar="NAME")
     ap.add_argument("--points", type=int, default=1024, help="input poses in the C harness (default: 1024)")
@@ -75,7 +76,7 @@ def log(msg):
 
 def make_inputs(geo, py_module, n: int, seed: int) -> dict:
     """Random poses inside the workspace with CLDK and statics inputs: q_d = q(p) + offset."""
-    raw = verify.random_inputs(geo, n, seed, spill=0.0)
+    raw = verification.random_inputs(geo, n, seed, spill=0.0)
     q = py_module.ik_p(raw["p"])
     return {"x": raw["x"], "p": raw["p"], "tau": raw["tau"], "qd": q + raw["qd_offset"], "qd_dot": raw["qd_dot"],
             "K": raw["K"], "dt": raw["dt"]}
@@ -94,7 +95,7 @@ def run(args) -> dict:
     if manifest["geometry"]["sha256"] != geo.sha256:
         raise SystemExit(f"error: {args.generated}/ was generated from another geometry than {args.geometry} "
                          "(run make regenerate first)")
-    py_module = verify.import_python(args.generated / "python" / f"{prefix}.py")
+    py_module = runtime.load_python(args.generated, prefix)
 
     log("generating the rivals")
     # CasADi and SymPy get the model's formulation (J^-1 = J_A^-1 T_A entry by entry, trig-free);
@@ -105,8 +106,8 @@ def run(args) -> dict:
     printer = CPrinter(prefix)
     for k in ks:
         t0 = time.perf_counter()
-        low = emit.lower(k)
-        emit._view(low, printer, "isfinite", " && ", False)
+        low = lowering.lower(k)
+        kernel_view(low, printer)
         gen_time[("ours", k.name)] = time.perf_counter() - t0
         ir_ops[k.name] = dict(low.ops)
         made = {"sympy": rivals.sympy_rival(reference[k.name])}
@@ -178,7 +179,7 @@ def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, s
 
     log("the 4001-step case study through C (ctypes, one call per step)")
     case = {}
-    case_lib = verify.build_c(args.generated / "c" / f"{prefix}.c", "double", src.folder)
+    case_lib = runtime.compile_library(args.generated / "c" / f"{prefix}.c", "double", src.folder)
     for law in ("inverse", "transpose"):
         if f"cldk_step_{law}" in all_kernels:
             runs = [python_side.case_study(case_lib, prefix, law) for _ in range(5)]
@@ -222,7 +223,7 @@ def time_regenerate(geometry_file: Path, out: Path) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(["make", "-s", "regenerate", f"GEOMETRY={geometry_file}", f"OUT={out}"],
-                   check=True, capture_output=True, cwd=emit.ROOT)
+                   check=True, capture_output=True)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, wall

@@ -30,7 +30,7 @@ from derive import geometry, verify  # noqa: E402
 
 BUILD = ROOT / "build" / "firmware"
 GENERATED_C = ROOT / "generated" / "c"
-STRICT = verify.STRICT_FLAGS
+STRICT = runtime.STRICT_FLAGS
 EXIT_SKIPPED = 77
 QEMU_TIMEOUT_S = 60
 
@@ -105,7 +105,7 @@ def precision_define(precision: str) -> list[str]:
 def ensure_harness() -> None:
     """The call table, vectors and seeds, regenerated when the generated C or the harness changed."""
     stamp = BUILD / "harness_calls.h"
-    inputs = [source(), HERE / "harness.py", ROOT / "derive" / "verify.py", ROOT / "derive" / "kernels.py"]
+    inputs = [source(), HERE / "harness.py", ROOT / "derive" / "verification.py", ROOT / "derive" / "kernels.py"]
     if stamp.exists() and all(stamp.stat().st_mtime >= p.stat().st_mtime for p in inputs):
         return
     harness.write(BUILD)
@@ -391,7 +391,7 @@ def cldk() -> bool:
     need("gcc")
     import numpy as np
 
-    py = verify.import_python(ROOT / "generated" / "python" / f"{name()}.py")
+    py = runtime.import_python(ROOT / "generated" / "python" / f"{name()}.py")
     runs = {}
     for prec in ("double", "float"):
         exe = host_program(HERE / "cldk_case_study.c", prec, BUILD / f"cldk_case_study_{prec}", flags=["-O2"])
@@ -428,8 +428,8 @@ def cldk() -> bool:
     # Bound on the float floor: the float pose can stall where |dt v| < ulp(p)/2 and q(p) carries
     # the kernel's rounding (<= ERROR_GROWTH u |q|); mapped to the pose through ||J||_inf.
     J = py.jacobian(np.array(out["exact_final_pose_mm"]))
-    u = verify.UNIT_ROUNDOFF["float"]
-    leg_bound = verify.ERROR_GROWTH * u * float(np.max(qd_final))
+    u = verification.UNIT_ROUNDOFF["float"]
+    leg_bound = verification.ERROR_GROWTH * u * float(np.max(qd_final))
     out["float_leg_floor_bound_mm"] = leg_bound
     print("| law | precision | pose at 4 s (mm) | leg error at 4 s (mm) | pose error vs exact at 4 s (mm) "
           "| steady-state leg error floor (mm) | steady-state pose error vs exact (mm) |")
@@ -458,7 +458,7 @@ def cldk() -> bool:
 # --- float accuracy per kernel -----------------------------------------------------------------
 
 def accuracy(points: int = 1000) -> bool:
-    """The host check's comparison with mpmath (derive/verify.py), C in float and double, plus the
+    """The host check's comparison with mpmath (derive/verification.py), C in float and double, plus the
     range of kappa = cond_inf(J^-1) over the same points for the kernels that invert J^-1."""
     need("gcc")
     import numpy as np
@@ -467,9 +467,9 @@ def accuracy(points: int = 1000) -> bool:
     geo = geometry.load(geometry.DEFAULT_GEOMETRY)
     deriv = model.derive(geo)
     ks = K.build(deriv)
-    results = verify.verify(ROOT / "generated", deriv, ks, n=points, languages=("c",))
-    py = verify.import_python(ROOT / "generated" / "python" / f"{geo.name}.py")
-    p = verify.random_inputs(geo, points)["p"]
+    results = verification.verify(ROOT / "generated", deriv, ks, n=points, languages=("c",))
+    py = runtime.import_python(ROOT / "generated" / "python" / f"{geo.name}.py")
+    p = verification.random_inputs(geo, points)["p"]
     Ji = py.jinv(p)
     kappa = np.linalg.norm(Ji, np.inf, axis=(-2, -1)) * np.linalg.norm(np.linalg.inv(Ji), np.inf, axis=(-2, -1))
     table = {}

@@ -1,15 +1,14 @@
-"""The consistency check: the paper beside the derivation, identities, kernels, freshness.
+"""The paper beside the derivation: every printed entry judged against the symbolic model, and
+the derivation's symbolic identities (both rendered into REPORT.md).
 
-Paper discrepancies are findings about the paper and never fail the check; a failed identity,
-a kernel out of tolerance or a stale ``generated/`` does.
+Paper discrepancies are findings about the paper and never fail the check; a failed identity
+does.  The numerical checks (identities in mpmath and CasADi, the kernels, freshness) are in
+:mod:`derive.verification`.
 """
 from __future__ import annotations
 
-import random
 from dataclasses import dataclass, field
 
-import mpmath
-import numpy as np
 import sympy as sp
 
 from . import model as M
@@ -183,70 +182,6 @@ def symbolic_identities(model: M.Model) -> list[Identity]:
         ("T_A(x) = (dp/dx)^-1: T_A(x) dp/dx = I", model.ta * model.dp_dx - sp.eye(3), []),
     ]
     return [Identity(name, all(is_zero(e, rads) for e in m), "symbolic zero test") for name, m, rads in checks]
-
-
-def numeric_identities(model: M.Model, geo, n: int = 100, digits: int = 50, seed: int = 7) -> list[Identity]:
-    """Identities whose symbolic test would nest radicals: at random workspace points, in mpmath."""
-    rng = random.Random(seed)
-    lam = lambda m, v: sp.lambdify(v, m, modules="mpmath", cse=True)  # noqa: E731
-    jinv, direct = lam(model.jinv, M.X), lam(model.jinv_direct, M.P)
-    ta_x, ta_p, p_of_x = lam(model.ta, M.X), lam(model.ta_p, M.P), lam(model.p, M.X)
-    worst = {"jinv": mpmath.mpf(0), "ta": mpmath.mpf(0)}
-    with mpmath.workdps(digits):
-        for _ in range(n):
-            x = [mpmath.mpf(rng.uniform(*geo.r_range)), mpmath.mpf(rng.uniform(*geo.alpha_range)),
-                 mpmath.mpf(rng.uniform(*geo.beta_range))]
-            p = list(p_of_x(*x))
-            for key, lhs, rhs in (("jinv", jinv(*x), direct(*p)), ("ta", ta_x(*x), ta_p(*p))):
-                worst[key] = max(worst[key], mpmath.mnorm(lhs - rhs, "inf") / mpmath.mnorm(rhs, "inf"))
-    limit = mpmath.mpf(10) ** (-(digits - 10))
-    method = f"mpmath at {digits} digits, {n} random workspace points, relative error < 1e-{digits - 10}"
-    return [
-        Identity("J_A^-1 T_A = dq/dp (eq. (8) against direct differentiation)", worst["jinv"] < limit, method,
-                 f"max relative difference {mpmath.nstr(worst['jinv'], 3)}"),
-        Identity("T_A(x) = T_A(p(x)) (both derivations of eq. (9))", worst["ta"] < limit, method,
-                 f"max relative difference {mpmath.nstr(worst['ta'], 3)}"),
-    ]
-
-
-def casadi_identities(model: M.Model, geo, n: int = 200, seed: int = 11) -> list[Identity]:
-    """SymPy's Jacobians against CasADi's automatic differentiation of the same expressions.
-
-    Both sides are double evaluations of expressions of about a hundred operations, so they agree
-    to some 1e-14 relative; the bound 1e-11 leaves a thousandfold margin and still catches any
-    wrong derivative (which shows as an O(1) difference)."""
-    from .casadi_model import functions
-
-    f = functions(model)
-    rng = np.random.default_rng(seed)
-    worst = {"q": 0.0, "x": 0.0, "qp": 0.0}
-    for _ in range(n):
-        x = np.array([rng.uniform(*geo.r_range), rng.uniform(*geo.alpha_range), rng.uniform(*geo.beta_range)])
-        p = x[0] * np.array([np.sin(x[1]) * np.cos(x[2]), np.sin(x[2]), np.cos(x[1]) * np.cos(x[2])])
-        pairs = {
-            "q": (f["ik_x_jacobian"](x), f["jinv_analytic"](x)),
-            "x": (f["x_of_p_jacobian"](p), f["ta_p"](p)),
-            "qp": (f["ik_p_jacobian"](p), f["jinv"](x)),
-        }
-        for key, (ad, sym) in pairs.items():
-            ad, sym = np.array(ad), np.array(sym)
-            worst[key] = max(worst[key], float(np.max(np.abs(ad - sym)) / np.max(np.abs(sym))))
-    method = f"CasADi SX jacobian() at {n} random workspace points, double, relative error < 1e-11"
-    return [
-        Identity("AD of q(x) = J_A^-1 (eq. (6))", worst["q"] < 1e-11, method, f"max {worst['q']:.2e}"),
-        Identity("AD of x(p) = T_A (eq. (9))", worst["x"] < 1e-11, method, f"max {worst['x']:.2e}"),
-        Identity("AD of q(p) = J_A^-1 T_A (eq. (8))", worst["qp"] < 1e-11, method, f"max {worst['qp']:.2e}"),
-    ]
-
-
-def freshness(files: dict[str, str | bytes], out) -> list[str]:
-    """Paths where ``out`` differs from a fresh regeneration (missing, extra or changed)."""
-    from .output import as_bytes, read_tree
-    from .figures import FOLDER    # owned by `figures`, checked by figures.stale
-
-    on_disk = read_tree(out, skip=(FOLDER,))
-    fresh = {p: as_bytes(t) for p, t in files.items()}
-    return sorted(p for p in set(on_disk) | set(fresh) if on_disk.get(p) != fresh.get(p))
 
 
 def errata(findings: list[Finding]) -> list[Finding]:

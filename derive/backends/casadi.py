@@ -1,8 +1,10 @@
-"""The generated kernels as differentiable CasADi functions, saved with ``Function.save``.
+"""The CasADi backend: the generated kernels as differentiable CasADi functions, saved with
+``Function.save`` (``casadi/<name>_<function>.casadi``), and :func:`to_sx`, the printer of SymPy
+expressions into CasADi SX that every CasADi user of the model shares.
 
-Each function is the kernel's own lowered program (:func:`derive.emit.lower`: the ordered
+Each function is the kernel's own lowered program (:func:`derive.lowering.lower`: the ordered
 ``Let`` statements, then the stores) translated node by node into CasADi SX with
-:func:`derive.casadi_model.to_sx`, so it computes what the C computes, in the same order;
+:func:`to_sx`, so it computes what the C computes, in the same order;
 nothing is written a second time.  What differs from the C API:
 
 * no status: the checks (``Require``) and the workspace flag are dropped, so each function is a
@@ -34,23 +36,94 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 import sympy as sp
 
-from . import emit
-from . import model as M
-from .casadi_model import to_sx
-from .kernels import Arg, Builder, Kernel, Let
+from .. import model as M
+from ..kernels import BY_NAME, SPECS, Arg, Builder, Kernel, Let
+from ..lowering import Lowered, lower
+from .common import RenderContext
 
+NAME = "casadi"
 # The exported functions, in the order of the C API.
-EXPORTED = ("ik_x", "ik_p", "ta", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose", "ratios")
+EXPORTED = tuple(s.name for s in SPECS if s.casadi)
 GEOMETRY_KINDS = ("sides", "points")
 
 
 def build_kernel(builder: Builder, name: str) -> Kernel:
     """One exported function's kernel IR, by its C API name."""
-    if name.startswith("cldk_step_"):
-        return builder.cldk_step(name.removeprefix("cldk_step_"))
-    return getattr(builder, name)()
+    return BY_NAME[name].build(builder)
+
+
+# --- SymPy to SX ------------------------------------------------------------------------------
+
+_FUNCTIONS = {sp.sin: ca.sin, sp.cos: ca.cos, sp.atan2: ca.atan2, sp.tan: ca.tan}
+
+
+def to_sx(expr, env: dict):
+    """Translate one SymPy expression into SX, with ``env`` mapping SymPy symbols to SX."""
+    memo = {}
+
+    def walk(e):
+        if e in memo:
+            return memo[e]
+        if e.is_Symbol:
+            out = env[e]
+        elif e.is_Number:
+            out = ca.SX(float(e))
+        elif e is sp.pi:
+            out = ca.SX(ca.pi)
+        elif e.is_Add:
+            out = walk(e.args[0])
+            for arg in e.args[1:]:
+                out = out + walk(arg)
+        elif e.is_Mul:
+            out = walk(e.args[0])
+            for arg in e.args[1:]:
+                out = out * walk(arg)
+        elif e.is_Pow:
+            base, exp = walk(e.base), e.exp
+            if exp == sp.Rational(1, 2):
+                out = ca.sqrt(base)
+            elif exp == -sp.Rational(1, 2):
+                out = 1 / ca.sqrt(base)
+            elif exp.is_Integer:
+                out = base ** int(exp)
+            else:
+                out = base ** walk(exp)
+        elif isinstance(e, sp.Piecewise):
+            (a, cond), (b, _) = e.args
+            out = ca.if_else(walk(cond), walk(a), walk(b))
+        elif isinstance(e, sp.logic.boolalg.ITE):
+            out = ca.if_else(*[walk(a) for a in e.args])
+        elif isinstance(e, (sp.And, sp.Or)):
+            join = ca.logic_and if isinstance(e, sp.And) else ca.logic_or
+            out = walk(e.args[0])
+            for arg in e.args[1:]:
+                out = join(out, walk(arg))
+        elif isinstance(e, sp.Not):
+            out = ca.logic_not(walk(e.args[0]))
+        elif e is sp.true or e is sp.false:
+            out = ca.SX(1.0 if e is sp.true else 0.0)
+        elif e.is_Relational:
+            lhs, rhs = walk(e.lhs), walk(e.rhs)
+            out = {">=": lhs >= rhs, "<=": lhs <= rhs, ">": lhs > rhs, "<": lhs < rhs,
+                   "!=": lhs != rhs, "==": lhs == rhs}[e.rel_op]
+        elif type(e) in _FUNCTIONS or e.func in _FUNCTIONS:
+            out = _FUNCTIONS[e.func](*[walk(a) for a in e.args])
+        else:
+            raise ValueError(f"no CasADi translation for {e.func}")
+        memo[e] = out
+        return out
+
+    return walk(sp.sympify(expr))
+
+
+def matrix_to_sx(mat: sp.Matrix, env: dict) -> ca.SX:
+    rows = [[to_sx(mat[i, j], env) for j in range(mat.cols)] for i in range(mat.rows)]
+    return ca.vertcat(*[ca.horzcat(*row) for row in rows])
+
+
 
 
 def _symbolic_input(arg: Arg):
@@ -68,7 +141,7 @@ def _shaped(entries, shape):
     return ca.vertcat(*entries)
 
 
-def to_function(low: emit.Lowered, name: str, params: list[tuple[str, ca.SX, dict]] = ()) -> ca.Function:
+def to_function(low: Lowered, name: str, params: list[tuple[str, ca.SX, dict]] = ()) -> ca.Function:
     """The lowered kernel as an SX function; ``params`` adds (input name, SX, {sympy symbol: SX
     entry}) inputs after the kernel's own, for the geometry symbols the expressions contain."""
     env, inputs, names = {}, [], []
@@ -91,14 +164,14 @@ def to_function(low: emit.Lowered, name: str, params: list[tuple[str, ca.SX, dic
     return ca.Function(name, inputs, outputs, names, [arg.name for arg in low.kernel.outputs])
 
 
-def functions(deriv: M.Derivation, lowered: dict[str, emit.Lowered] | None = None) -> dict[str, ca.Function]:
+def functions(deriv: M.Derivation, lowered: dict[str, Lowered] | None = None) -> dict[str, ca.Function]:
     """The exported functions of one geometry.  ``lowered`` may hold the pipeline's already
     lowered API kernels by name (they are lowered here otherwise)."""
     lowered = dict(lowered or {})
     builder = Builder(deriv)
     out = {}
     for name in EXPORTED:
-        low = lowered.get(name) or emit.lower(build_kernel(builder, name))
+        low = lowered.get(name) or lower(build_kernel(builder, name))
         out[name] = to_function(low, f"{deriv.geometry.name}_{name}")
     return out
 
@@ -111,9 +184,13 @@ def saved(fn: ca.Function) -> bytes:
         return Path(path).read_bytes()
 
 
-def files(deriv: M.Derivation, lowered: dict[str, emit.Lowered] | None = None) -> dict[str, bytes]:
+def files(deriv: M.Derivation, lowered: dict[str, Lowered] | None = None) -> dict[str, bytes]:
     """{``casadi/<name>_<function>.casadi``: serialised function} for the output folder."""
     return {f"casadi/{fn.name()}.casadi": saved(fn) for fn in functions(deriv, lowered).values()}
+
+
+def render(ctx: RenderContext) -> dict[str, bytes]:
+    return files(ctx.derivation, ctx.by_name)
 
 
 # --- the geometry as an input ---------------------------------------------------------------
@@ -148,20 +225,18 @@ def geometry_functions(geo, kind: str = "sides", names=EXPORTED) -> dict[str, ca
     builder = Builder(M.Derivation(geo, sym_model, None))
     out = {}
     for name in names:
-        out[name] = to_function(emit.lower(build_kernel(builder, name)), f"{geo.name}_{name}_{kind}", params)
+        out[name] = to_function(lower(build_kernel(builder, name)), f"{geo.name}_{name}_{kind}", params)
     return out
 
 
 
 def load_saved(out_dir, name: str) -> dict[str, ca.Function]:
-    """The saved functions of an output folder, by function name (for derive.verify)."""
+    """The saved functions of an output folder, by function name (for derive.verification)."""
     folder = Path(out_dir) / "casadi"
     return {fn: ca.Function.load(str(folder / f"{name}_{fn}.casadi")) for fn in EXPORTED}
 
 
 def call_flat(f: ca.Function, args: dict) -> list:
     """Call with the C API's flat arguments (K as 9 row-major numbers); outputs flat, row-major."""
-    import numpy as np
-
     res = f(**{k: (np.reshape(v, (3, 3)) if k == "K" else v) for k, v in args.items()})
     return [np.ravel(np.array(res[o]), order="C") for o in f.name_out()]

@@ -1,9 +1,7 @@
-"""The kernels of the generated API, as straight-line programs over the model's expressions.
+"""The kernels of the generated API built as straight-line programs (:mod:`derive.kernels.ir`)
+over the model's expressions.
 
-Each kernel is a small intermediate representation that both the C and the Python backends
-print: assignments (``Let``), checks that end the call with a status (``Require``), a
-workspace test that only flags the result (``Workspace``) and the stored outputs.  The
-expressions come from :mod:`derive.model`; this module only rewrites them into a form worth
+The expressions come from :mod:`derive.model`; this module only rewrites them into a form worth
 computing:
 
 * functions of p are trig-free: with rho = sqrt(p_x^2 + p_z^2) and r = |p|,
@@ -20,91 +18,13 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from . import model as M
-from .algebra import name_radicals
-from .geometry import Geometry
-from .printers import count_ops
-
-# --- the intermediate representation ---------------------------------------------------
-
-OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = (
-    "OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
-STATUSES = (OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED)
-
-
-@dataclass(frozen=True)
-class Cond:
-    """``lhs op rhs``, or ``finite(lhs)`` when op is 'finite'."""
-
-    lhs: sp.Expr
-    op: str
-    rhs: sp.Expr = sp.Integer(0)
-
-
-@dataclass(frozen=True)
-class Let:
-    sym: sp.Symbol
-    expr: sp.Expr
-
-
-@dataclass(frozen=True)
-class Require:
-    conds: tuple
-    status: str
-    why: str
-
-
-@dataclass(frozen=True)
-class Workspace:
-    conds: tuple
-
-
-@dataclass(frozen=True)
-class Arg:
-    name: str
-    symbols: tuple          # the scalars the kernel reads (inputs) or the output expressions
-    doc: str
-    shape: tuple = (3,)     # () scalar, (3,) vector, (3, 3) row-major matrix
-
-    @property
-    def size(self) -> int:
-        return math.prod(self.shape)
-
-
-@dataclass
-class Kernel:
-    name: str
-    summary: str
-    equation: str
-    inputs: list
-    outputs: list = field(default_factory=list)
-    body: list = field(default_factory=list)
-
-    def let(self, name: str, expr, **assumptions) -> sp.Symbol:
-        sym = sp.Symbol(name, real=True, **assumptions)
-        self.body.append(Let(sym, sp.sympify(expr)))
-        return sym
-
-    def require(self, conds, status: str, why: str):
-        self.body.append(Require(tuple(conds), status, why))
-
-    def output(self, name: str, exprs, doc: str, shape=(3,)):
-        self.outputs.append(Arg(name, tuple(sp.sympify(e) for e in exprs), doc, shape))
-
-
-def _vec(prefix: str, n: int = 3):
-    return tuple(sp.Symbol(f"{prefix}{i}", real=True) for i in range(n))
-
-
-def finite(*syms):
-    return [Cond(s, "finite") for s in syms]
-
-
-def select(cond, if_true, if_false):
-    """``if_true`` where ``cond`` holds, else ``if_false`` (C: a ternary; Python: np.where).
-    Both branches may be evaluated: neither may trap (no division by a possible zero)."""
-    return sp.Piecewise((if_true, cond), (if_false, True))
-
+from .. import model as M
+from ..algebra import name_radicals
+from ..geometry import Geometry
+from ..status import Status
+from .ir import (ATAN2, F_DOC, P_DOC, Q_DOC, SINGULAR_TOL2, TAU_DOC, X_DOC, Arg, Cond, Kernel, Let, Workspace,
+                 _vec, finite, select)
+from .ops import count_ops
 
 # --- rewriting the model's expressions --------------------------------------------------
 
@@ -156,10 +76,10 @@ class Builder:
     def from_p(self, k: Kernel, p_syms):
         """Validate p, compute r and rho once, flag the workspace; return the rewriter."""
         X, Y, Z = p_syms
-        k.require(finite(X, Y, Z), INVALID, "p must be finite")
+        k.require(finite(X, Y, Z), Status.INVALID_INPUT, "p must be finite")
         rho2 = k.let("rho2", X**2 + Z**2, nonnegative=True)
         r2 = k.let("r2", rho2 + Y**2, nonnegative=True)
-        k.require([Cond(rho2, ">"), Cond(r2, "finite")], INVALID,
+        k.require([Cond(rho2, ">"), Cond(r2, "finite")], Status.INVALID_INPUT,
                   "p on the y axis (alpha undefined) or too large")
         rho = k.let("rho", sp.sqrt(rho2), positive=True)
         r = k.let("r", sp.sqrt(r2), positive=True)
@@ -179,11 +99,11 @@ class Builder:
     def from_x(self, k: Kernel, x_syms):
         """Validate x, take the four sines and cosines; return the rewriter."""
         R, A, B = x_syms
-        k.require(finite(R, A, B), INVALID, "x must be finite")
-        k.require([Cond(R, ">")], INVALID, "r must be > 0")
+        k.require(finite(R, A, B), Status.INVALID_INPUT, "x must be finite")
+        k.require([Cond(R, ">")], Status.INVALID_INPUT, "r must be > 0")
         s_a, c_a = k.let("sa", sp.sin(A)), k.let("ca", sp.cos(A))
         s_b, c_b = k.let("sb", sp.sin(B)), k.let("cb", sp.cos(B), positive=True)
-        k.require([Cond(c_b, ">")], INVALID, "cos(beta) must be > 0 (|beta| < 90 deg)")
+        k.require([Cond(c_b, ">")], Status.INVALID_INPUT, "cos(beta) must be > 0 (|beta| < 90 deg)")
         g = self.geo
         k.body.append(Workspace((
             Cond(R, ">=", _f(g.r_range[0])), Cond(R, "<=", _f(g.r_range[1])),
@@ -196,7 +116,7 @@ class Builder:
         """Leg lengths q_i = sqrt(Q_i), with 1/q_i; returns the rewriter extended by them."""
         Qs = [k.let(f"Q{i}", sph(self.model.Q[i])) for i in range(3)]
         op = ">" if reciprocal else ">="
-        k.require([Cond(Q, op) for Q in Qs] + finite(*Qs), SINGULAR, "a leg length is zero")
+        k.require([Cond(Q, op) for Q in Qs] + finite(*Qs), Status.SINGULAR, "a leg length is zero")
         qs = [k.let(f"q{i}", sp.sqrt(Q), positive=True) for i, Q in enumerate(Qs)]
         radicals = [(q, self.model.Q[i]) for i, q in enumerate(qs)]
         powers = dict(sph.powers)
@@ -248,17 +168,12 @@ class Builder:
         det = k.let("det", sum(m[0][j] * adj[j, 0] for j in range(3)))
         norms = [k.let(f"n{i}", sum(e**2 for e in m[i]), nonnegative=True) for i in range(3)]
         # Hadamard: |det| <= n0 n1 n2 (row norms); the ratio is 0 when singular, 1 when orthogonal
-        k.require([Cond(det**2, ">", SINGULAR_TOL2 * norms[0] * norms[1] * norms[2])], SINGULAR,
+        k.require([Cond(det**2, ">", SINGULAR_TOL2 * norms[0] * norms[1] * norms[2])], Status.SINGULAR,
                   "J^-1 is singular here (|det| below the tolerance times the product of row norms)")
         idet = k.let("idet", 1 / det)
         return [[adj[i, j] * idet for j in range(3)] for i in range(3)]
 
-    # -- the API ---------------------------------------------------------------------
-
-    def all(self) -> list[Kernel]:
-        return [self.p_of_x(), self.x_of_p(), self.rotation(), self.ik_x(), self.ik_p(),
-                self.jinv_analytic(), self.ta(), self.jinv(), self.jacobian(), self.statics(),
-                self.cldk_step("inverse"), self.cldk_step("transpose"), self.ratios(), self.manipulability()]
+    # -- the API (the list and its order: derive.kernels.registry) --------------------
 
     def p_of_x(self):
         xs = _vec("x")
@@ -332,7 +247,7 @@ class Builder:
     def statics(self):
         ps, taus = _vec("p"), _vec("tau")
         k = Kernel("statics", "Statics f = J^-T tau", "11", [Arg("p", ps, P_DOC), Arg("tau", taus, TAU_DOC)])
-        k.require(finite(*taus), INVALID, "tau must be finite")
+        k.require(finite(*taus), Status.INVALID_INPUT, "tau must be finite")
         sph = self.from_p(k, ps)
         m, d, _ = self.jinv_factors(k, sph, ps, self.legs(k, sph)[1])
         t = [k.let(f"tq{i}", taus[i] * d[i]) for i in range(3)]
@@ -352,8 +267,8 @@ class Builder:
         ])
         sph = self.from_p(k, ps)
         # after the checks of p (the same status), so that qd, K, ... are loaded where they are used
-        k.require(finite(*qd, *qdd, *K, dt), INVALID, "qd, qd_dot, K and dt must be finite")
-        k.require([Cond(dt, ">")], INVALID, "dt must be > 0")
+        k.require(finite(*qd, *qdd, *K, dt), Status.INVALID_INPUT, "qd, qd_dot, K and dt must be finite")
+        k.require([Cond(dt, ">")], Status.INVALID_INPUT, "dt must be > 0")
         qs, rw = self.legs(k, sph)
         e = [k.let(f"e{i}", qd[i] - qs[i]) for i in range(3)]
         Ke = [sum(K[3 * i + j] * e[j] for j in range(3)) for i in range(3)]
@@ -384,11 +299,11 @@ class Builder:
         # nu = |u| / |J^-1 u| needs no inverse, phi = |u| / |J^T u| needs J.
         # nu and phi do not change with |u|: scale u to max |u_i| = 1 first, so that no square of a
         # tiny or huge u underflows or overflows (|w|^2 lies in [1, 3]).
-        k.require(finite(*us), INVALID, "u must be finite")
+        k.require(finite(*us), Status.INVALID_INPUT, "u must be finite")
         mags = [k.let(f"ua{i}", select(sp.Ge(c, 0), c, -c), nonnegative=True) for i, c in enumerate(us)]
         m01 = k.let("umax01", select(sp.Ge(mags[0], mags[1]), mags[0], mags[1]), nonnegative=True)
         umax = k.let("umax", select(sp.Ge(m01, mags[2]), m01, mags[2]), nonnegative=True)
-        k.require([Cond(umax, ">")], INVALID, "u must be nonzero")
+        k.require([Cond(umax, ">")], Status.INVALID_INPUT, "u must be nonzero")
         # (for a subnormal umax the reciprocal overflows: the outputs' finiteness check then says
         # INVALID_INPUT)
         us = [k.let(f"w{i}", c / umax) for i, c in enumerate(us)]
@@ -497,20 +412,3 @@ def _cse_cost(rows) -> int:
 
 def _legs_reciprocals(k: Kernel) -> list:
     return [_sym(k, f"iq{i}") for i in range(3)]
-
-
-# atan2 kept unevaluated (SymPy would turn atan2(y, positive) into atan(y/x)).
-ATAN2 = sp.Function("atan2", real=True)
-
-# A symbol the backends print as the configurable tolerance macro (see templates).
-SINGULAR_TOL2 = sp.Symbol("SINGULAR_TOL2", positive=True)
-
-X_DOC = "spherical coordinates {r (mm), alpha (rad), beta (rad)}"
-P_DOC = "position {x, y, z} of O_3 in frame 0 (mm)"
-Q_DOC = "leg lengths {q1, q2, q3} (mm)"
-TAU_DOC = "leg forces {tau1, tau2, tau3} (N)"
-F_DOC = "force {fx, fy, fz} on the mobile base (N)"
-
-
-def build(deriv: M.Derivation, structured: bool = True) -> list[Kernel]:
-    return Builder(deriv, structured).all()

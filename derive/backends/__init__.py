@@ -1,0 +1,33 @@
+"""The backends: each output kind is one module here plus its template folder ``templates/<name>/``.
+
+A backend module defines ``NAME`` and ``render(ctx: RenderContext) -> {relative path: text or
+bytes}``; a module setting ``DEFAULT = False`` is rendered only by its own command (as LinuxCNC's
+is, by ``python -m derive linuxcnc``).  Backends are found by scanning this package, so adding
+one touches only its module and its template folder.
+"""
+from __future__ import annotations
+
+import importlib
+import pkgutil
+
+from .common import RenderContext
+
+_SHARED = {"common", "printing"}
+
+
+def discover() -> list:
+    """Every backend module of this package, by name (deterministic order)."""
+    names = sorted(m.name for m in pkgutil.iter_modules(__path__) if m.name not in _SHARED)
+    return [importlib.import_module(f"{__name__}.{n}") for n in names]
+
+
+def render(ctx: RenderContext, only=None) -> dict[str, str | bytes]:
+    """The files of every default backend (or of the backends named in ``only``)."""
+    files = {}
+    for backend in discover():
+        if (only is None and getattr(backend, "DEFAULT", True)) or (only is not None and backend.NAME in only):
+            files.update(backend.render(ctx))
+    return files
+
+
+__all__ = ["RenderContext", "discover", "render"]

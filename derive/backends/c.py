@@ -1,0 +1,69 @@
+"""The C backend: C99 firmware kernels (``c/<name>.h``, ``c/<name>.c``) from
+``templates/c/``, printed by :class:`CPrinter`."""
+from __future__ import annotations
+
+from sympy.printing.c import C99CodePrinter
+
+from .common import RenderContext, environment, kernel_views
+from .printing import StatementPrinting, float_text, power, select
+
+NAME = "c"
+
+
+class CPrinter(StatementPrinting, C99CodePrinter):
+    """C99 with the real type's literal and math macros of the generated file."""
+
+    def __init__(self, prefix: str):
+        super().__init__({"strict": True})
+        self.macro = prefix.upper()
+
+    def _lit(self, value) -> str:
+        return f"{self.macro}_R({float_text(value)})"
+
+    def _print_Float(self, expr):
+        return self._lit(expr)
+
+    def _print_Rational(self, expr):
+        return self._lit(float(expr))
+
+    def _print_Integer(self, expr):
+        return self._lit(int(expr)) if abs(int(expr)) > 2**24 else str(int(expr))
+
+    def _print_Symbol(self, expr):
+        if expr.name == "SINGULAR_TOL2":
+            return f"{self.macro}_SINGULAR_TOL2"
+        return expr.name
+
+    def _print_Pow(self, expr):
+        return power(self, expr, self._lit(1), f"{self.macro}_SQRT")
+
+    def all_finite(self, exprs) -> str:
+        """One test that every value is finite: x - x is +0 exactly when x is finite and NaN
+        otherwise, so a pairwise sum of those is 0 only when all are (one branch, no libm)."""
+        terms = [f"({self._print(e)} - {self._print(e)})" for e in exprs]
+        while len(terms) > 1:
+            terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
+                     for i in range(0, len(terms), 2)]
+        return f"{terms[0]} == 0"
+
+    def _print_Function(self, expr):
+        name = type(expr).__name__
+        if name in ("sin", "cos", "atan2"):
+            return f"{self.macro}_{name.upper()}({', '.join(self._print(a) for a in expr.args)})"
+        raise ValueError(f"no C mapping for {name}")
+
+    _print_sin = _print_cos = _print_atan2 = _print_Function
+
+    def _print_Piecewise(self, expr):
+        return select(expr, self._print, lambda c, a, b: f"(({c}) ? ({a}) : ({b}))")
+
+
+def render(ctx: RenderContext) -> dict[str, str]:
+    env = environment()
+    views = kernel_views(ctx.lowered, CPrinter(ctx.geo.name))
+    common = ctx.template_context(views)
+    name = ctx.geo.name
+    return {
+        f"c/{name}.h": env.get_template("c/header.h.j2").render(**common),
+        f"c/{name}.c": env.get_template("c/source.c.j2").render(**common),
+    }

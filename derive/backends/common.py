@@ -1,0 +1,94 @@
+"""What every backend shares: the render context, the templates and the printed view of a
+lowered kernel that the templates read."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jinja2
+import sympy as sp
+
+from .. import __version__
+from ..geometry import Geometry
+from ..kernels import Let, Require, dk_newton
+from ..lowering import OPS_COLUMNS, Lowered
+from ..status import Status
+
+# the top-level templates/ folder, shipped inside the package as derive/templates
+TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
+
+
+@dataclass
+class RenderContext:
+    """Everything a backend may render from: the geometry, its lowered kernels, the derivation,
+    and the paper check's findings and identities (for the report)."""
+
+    geo: Geometry
+    lowered: list[Lowered]
+    derivation: object = None
+    findings: list = field(default_factory=list)
+    identities: list = field(default_factory=list)
+
+    @property
+    def by_name(self) -> dict[str, Lowered]:
+        return {low.kernel.name: low for low in self.lowered}
+
+    def template_context(self, kernels: list[dict] | None = None) -> dict:
+        """The banner's and headers' values, plus ``kernels`` (printed views, or the operation
+        table when a backend prints no kernel)."""
+        geo = self.geo
+        return {
+            "name": geo.name, "NAME": geo.name.upper(), "version": __version__, "geometry": geo,
+            "geometry_hash": geo.sha256, "geometry_file": Path(geo.source).name if geo.source else "(inline)",
+            "statuses": list(Status), "ops_columns": OPS_COLUMNS,
+            "geometry_py": repr(geo.canonical()),
+            "dk": dk_newton.template_context(geo, geo.name.upper()),
+            "kernels": kernels if kernels is not None else ops_table(self.lowered),
+        }
+
+
+def environment(root: Path = TEMPLATES) -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(root)),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
+
+
+def ops_table(lowered: list[Lowered]) -> list[dict]:
+    return [{"name": low.kernel.name, "ops": low.op_counts()} for low in lowered]
+
+
+def kernel_views(lowered: list[Lowered], printer) -> list[dict]:
+    return [kernel_view(low, printer) for low in lowered]
+
+
+def kernel_view(low: Lowered, pr) -> dict:
+    """What a template needs of one lowered kernel, printed by ``pr``."""
+    stmts = []
+    for st in low.statements:
+        if isinstance(st, Let):
+            stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
+        else:
+            stmts.append({
+                "kind": "require" if isinstance(st, Require) else "workspace",
+                "cond": pr.conditions(st.conds),
+                "status": st.status.name if isinstance(st, Require) else "",
+                "why": getattr(st, "why", ""),
+            })
+    k = low.kernel
+    used = set()
+    for st in low.statements:
+        used |= {x.name for x in (st.expr.free_symbols if isinstance(st, Let) else
+                                  set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds)))}
+    for _, _, e in low.stores:
+        used |= {x.name for x in e.free_symbols}
+    shaped = {a.name: bool(a.shape) for a in k.outputs}
+    stores = [{"arg": a, "index": j, "array": shaped[a], "expr": pr.doprint(e)} for a, j, e in low.stores]
+    return {
+        "name": k.name, "summary": k.summary, "equation": k.equation,
+        "inputs": k.inputs, "outputs": k.outputs, "statements": stmts, "stores": stores, "used": used,
+        "ops": low.op_counts(),
+    }

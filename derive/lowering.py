@@ -1,0 +1,159 @@
+"""Lowering a kernel for the backends: one common-subexpression elimination over the whole
+kernel, each temporary placed between the checks where it is first read, unread assignments
+dropped, and every output named and tested finite before it is stored.
+
+The result (:class:`Lowered`) is what every backend prints; its operation counts are those of
+the banners, the manifest and the op budget.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import sympy as sp
+
+from .kernels import Kernel, Let, Require, Workspace, finite
+from .kernels.ops import count_ops
+from .status import Status
+
+# the operations every banner and the manifest count, in their column order
+OPS_COLUMNS = ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")
+
+
+@dataclass
+class Lowered:
+    """A kernel after CSE: statements in order, then stores (arg name, index, expr)."""
+
+    kernel: Kernel
+    statements: list
+    stores: list
+
+    @property
+    def ops(self) -> Counter:
+        total = Counter()
+        for st in self.statements:
+            if isinstance(st, Let):
+                total += count_ops(st.expr)
+            elif isinstance(st, (Require, Workspace)):
+                for c in st.conds:
+                    total += count_ops(c.lhs) + count_ops(c.rhs)
+        for _, _, e in self.stores:
+            total += count_ops(e)
+        return total
+
+    def op_counts(self) -> dict:
+        """The counts in the column order of :data:`OPS_COLUMNS`."""
+        ops = self.ops
+        return {op: ops.get(op, 0) for op in OPS_COLUMNS}
+
+
+def lower(k: Kernel) -> Lowered:
+    """One CSE over the whole kernel (assignments and outputs), then each new temporary is
+    placed in the run of assignments, between two checks, where it is first read: what the
+    runs share is computed once, and an early return still skips what only later runs need."""
+    fresh = sp.numbered_symbols("t", real=True)
+    lets = [st for st in k.body if isinstance(st, Let)]
+    finals = [e for arg in k.outputs for e in arg.symbols]
+    run_of, run = [], 0                       # run index of each Let; checks separate the runs
+    for st in k.body:
+        if isinstance(st, Let):
+            run_of.append(run)
+        else:
+            run += 1
+    last = run
+    exprs = [_numeric_constants(lt.expr) for lt in lets] + [_numeric_constants(e) for e in finals]
+    reps, reduced = sp.cse(exprs, symbols=fresh, order="canonical")
+    temps = {sym for sym, _ in reps}
+    first = {}
+
+    def read_in(expr, where):
+        for s in expr.free_symbols & temps:
+            first[s] = min(first.get(s, where), where)
+
+    for e, where in zip(reduced, run_of + [last] * len(finals)):
+        read_in(e, where)
+    for sym, e in reversed(reps):             # a temporary is read only by later ones
+        if sym in first:
+            read_in(e, first[sym])
+    runs = [[] for _ in range(last + 1)]
+    for sym, e in reps:
+        if sym in first:
+            runs[first[sym]].append((sym, e))
+    for lt, e, where in zip(lets, reduced, run_of):
+        runs[where].append((lt.sym, e))
+    out, run = [], 0
+    for st in k.body:
+        if not isinstance(st, Let):
+            out.extend(_in_dependency_order(runs[run]))
+            out.append(st)
+            run += 1
+    out.extend(_in_dependency_order(runs[last]))
+    outs = _require_finite_outputs(k, reduced[len(lets):], out)
+    stores, i = [], 0
+    for arg in k.outputs:
+        for j in range(arg.size):
+            stores.append((arg.name, j, outs[i]))
+            i += 1
+    return Lowered(k, _drop_unused(out, stores), stores)
+
+
+def _require_finite_outputs(k: Kernel, reduced, out) -> list:
+    """Name every computed output and end the call with INVALID_INPUT, outputs untouched, unless
+    all are finite: finite inputs far outside any machine (a gain of 1e300, p of 1e-160 mm) can
+    overflow, and a caller must never receive inf or NaN with OK or OUTSIDE_WORKSPACE."""
+    named, checked = [], []
+    for arg in k.outputs:
+        for j in range(arg.size):
+            e = reduced[len(named)]
+            if e.is_number:
+                named.append(e)
+                continue
+            if not e.is_Symbol:
+                sym = sp.Symbol(f"out_{arg.name}{j}", real=True)
+                out.append(Let(sym, e))
+                e = sym
+            named.append(e)
+            checked.append(e)
+    if checked:
+        out.append(Require(tuple(finite(*checked)), Status.INVALID_INPUT,
+                           "the inputs are finite but so large (or small) that a result overflows"))
+    return named
+
+
+def _numeric_constants(expr):
+    """Evaluate constant subexpressions such as sqrt(3) once, at generation time."""
+    return sp.sympify(expr).replace(
+        lambda e: e.is_number and not e.is_Rational and not e.is_Float, lambda e: e.evalf(20))
+
+
+def _in_dependency_order(pairs):
+    """Order assignments so that each comes after those it reads, otherwise keeping order."""
+    defined = {s for s, _ in pairs}
+    done, ordered, pending = set(), [], list(pairs)
+    while pending:
+        for i, (sym, expr) in enumerate(pending):
+            if (expr.free_symbols & defined) <= done:
+                ordered.append(Let(sym, expr))
+                done.add(sym)
+                del pending[i]
+                break
+        else:
+            raise ValueError(f"cyclic assignments: {pending}")
+    return ordered
+
+
+def _drop_unused(statements, stores):
+    needed = set()
+    for _, _, e in stores:
+        needed |= e.free_symbols
+    kept = []
+    for st in reversed(statements):
+        if isinstance(st, Let):
+            if st.sym not in needed:
+                continue
+            needed |= st.expr.free_symbols
+        else:
+            for c in st.conds:
+                needed |= c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols
+        kept.append(st)
+    return kept[::-1]

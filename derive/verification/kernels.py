@@ -1,0 +1,163 @@
+"""Numerical verification of generated kernels against the symbolic model in high precision.
+
+The reference evaluates the model's own expressions (trig form, before any rewriting, CSE or
+printing) with mpmath at 40 significant digits, at the very inputs the kernel received
+(already rounded to the kernel's precision).  The error of each output is normwise,
+
+    err = max |kernel - reference| / scale,
+
+and must stay below ``C * u * kappa``: u is the unit roundoff of the precision (2^-53 for
+double, 2^-24 for float), kappa is 1 for kernels that evaluate an expression and cond(J^-1)
+for those that invert J^-1 (J and the inverse CLDK law), and C = 2^7 bounds the error growth
+of a straight-line program of a few hundred operations whose partial sums are of the size of
+``scale`` (the classic gamma_n = n u / (1 - n u) bound, with n the depth of the longest
+dependency chain, under 60 here, and a factor 2 for the rounding of the input-independent
+constants).  ``scale`` is the size of what is summed, not of the result: for e = q_d - q it is
+|q|, for v and p_next it includes the terms that form them.
+"""
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import model as M
+from .. import runtime
+from ..backends import casadi as casadi_backend
+from ..kernels import Kernel
+from ..status import DEFINED, Status
+from .inputs import kernel_inputs, random_inputs
+from .reference import DIGITS, Reference  # noqa: F401  (DIGITS: part of this module's interface)
+
+ERROR_GROWTH = 2.0**7
+UNIT_ROUNDOFF = {"double": 2.0**-53, "float": 2.0**-24}
+
+
+# --- calling the kernels ----------------------------------------------------------------------
+
+def reference_ik_q(ref: Reference, inputs: dict, cast) -> np.ndarray:
+    """q(p) at each point (at p rounded by ``cast``), for q_d = q(p) + offset."""
+    n = len(inputs["p"])
+    return np.array([[float(c) for c in ref.evaluate("ik_p", {"p": cast(inputs["p"][i])})[0][0]] for i in range(n)])
+
+
+def point_calls(k: Kernel, inputs: dict, ik_q, cast) -> list[dict]:
+    """The arguments of ``k`` at every test point, rounded to the precision by ``cast``."""
+    return [{key: cast(v) for key, v in kernel_inputs(k, inputs, i, ik_q).items()} for i in range(len(ik_q))]
+
+
+@dataclass
+class Expected:
+    """What a correct kernel returns for one call: outputs and per-element scales (float64 arrays,
+    one per output argument), kappa, the status, and whether the status must match (the point is
+    not within rounding distance of a workspace bound)."""
+
+    refs: list
+    scales: list
+    kappa: float
+    status: int
+    strict: bool
+
+
+def expected(ref: Reference, k: Kernel, args: dict, u: float) -> Expected:
+    refs, scales, kappa, x = ref.evaluate(k.name, args)
+    inside, margin = ref.inside(x)
+    rv = [np.array([float(c) for c in r], dtype=np.float64) for r in refs]
+    sc = [np.broadcast_to(np.array([float(s) for s in np.ravel([s_])]), r.shape).astype(np.float64)
+          for s_, r in zip(scales, rv)]
+    return Expected(rv, sc, float(kappa), Status.OK if inside else Status.OUTSIDE_WORKSPACE, margin > 1e3 * u)
+
+
+@dataclass
+class KernelResult:
+    function: str
+    language: str
+    precision: str
+    points: int
+    max_error: float          # in units of the tolerance's u * kappa * scale, i.e. err / (u kappa)
+    tolerance: float          # ERROR_GROWTH: the bound on max_error
+    status_mismatches: int
+    max_relative_error: float = 0.0   # max err itself (normwise, relative to scale)
+
+    @property
+    def passed(self) -> bool:
+        return self.max_error <= self.tolerance and self.status_mismatches == 0
+
+    def as_json(self):
+        return {"function": self.function, "language": self.language, "precision": self.precision,
+                "points": self.points, "max_error_ulps": self.max_error, "tolerance_ulps": self.tolerance,
+                "status_mismatches": self.status_mismatches, "max_relative_error": self.max_relative_error,
+                "status": "pass" if self.passed else "fail"}
+
+
+def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1000, seed: int = 20261213,
+           languages=("c", "python"), precisions=("double", "float")) -> list[KernelResult]:
+    return list(results(out_dir, deriv, kernels, n, seed, languages, precisions))
+
+
+def results(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1000, seed: int = 20261213,
+            languages=("c", "python"), precisions=("double", "float")):
+    """Each kernel of ``out_dir`` against the model at ``n`` random points, one
+    :class:`KernelResult` per kernel, language and precision, yielded as soon as it is known."""
+    geo = deriv.geometry
+    ref = Reference(deriv.numeric, geo)
+    inputs = random_inputs(geo, n, seed)
+    name = geo.name
+    with tempfile.TemporaryDirectory(prefix="derive-verify-") as tmp:
+        runners = []
+        if "c" in languages:
+            for prec in precisions:
+                lib = runtime.compile_library(Path(out_dir) / "c" / f"{name}.c", prec, Path(tmp))
+                runners.append(("c", prec, runtime.CLibrary(lib, name, kernels, prec)))
+        if "python" in languages:
+            runners.append(("python", "double", runtime.load_python(out_dir, name)))
+        if "casadi" in languages:     # the saved CasADi functions: no status, only some kernels
+            runners.append(("casadi", "double", casadi_backend.load_saved(out_dir, name)))
+        for lang, prec, runner in runners:
+            u = UNIT_ROUNDOFF[prec]
+            cast = np.float32 if prec == "float" else np.float64
+            ik_q = reference_ik_q(ref, inputs, cast)
+            for k in kernels:
+                if lang == "casadi" and k.name not in runner:
+                    continue
+                worst, worst_rel, mismatches = 0.0, 0.0, 0
+                calls = point_calls(k, inputs, ik_q, cast)
+                got_all = _run(lang, runner, k, calls)
+                for i, args in enumerate(calls):
+                    status, got = got_all[i]
+                    want = expected(ref, k, args, u)
+                    if status is not None and want.strict and status != want.status:
+                        mismatches += 1
+                    if status is not None and status not in DEFINED:
+                        continue
+                    for g, rv, sc in zip(got, want.refs, want.scales):
+                        err = np.max(np.abs(g - rv) / sc)
+                        worst = max(worst, float(err) / (u * want.kappa))
+                        worst_rel = max(worst_rel, float(err))
+                yield KernelResult(k.name, lang, prec, n, worst, ERROR_GROWTH, mismatches, worst_rel)
+
+
+def _run(lang, runner, k: Kernel, calls):
+    if lang == "c":
+        return [runner.call(k.name, args) for args in calls]
+    if lang == "casadi":
+        return [(None, casadi_backend.call_flat(runner[k.name], args)) for args in calls]
+    fn = getattr(runner, k.name)
+    stacked = {a.name: np.array([c[a.name] for c in calls], dtype=np.float64).reshape((len(calls),) + a.shape)
+               for a in k.inputs}
+    res = fn(*[stacked[a.name] for a in k.inputs], return_status=True)
+    *outs, status = res if isinstance(res, tuple) else (res,)
+    return [(int(status[i]), [np.ravel(o[i]) for o in outs]) for i in range(len(calls))]
+
+
+def report_line(r) -> str:
+    return (f"{r.function:22s} {r.language:6s} {r.precision:6s} n={r.points:<6d} "
+            f"max err {r.max_error:8.2f} u*kappa (limit {r.tolerance:.0f})"
+            f"{'' if r.status_mismatches == 0 else f'  status mismatches {r.status_mismatches}'}"
+            f"  {'ok' if r.passed else 'FAIL'}")
+
+
+def main_report(results) -> str:
+    return "\n".join(report_line(r) for r in results)
