@@ -11,7 +11,7 @@ import keyword
 import math
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import UsageError
@@ -25,6 +25,7 @@ _C_KEYWORDS = frozenset(
 )
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _TOP_KEYS = {"name", "base", "platform", "workspace"}
+_MACHINE_KEYS = {"wrist", "tool"}      # optional: the whole machine, see "the wrist and the tool" below
 _TRIANGLE_KEYS = {"side", "points"}
 _WORKSPACE_KEYS = {"r", "alpha_deg", "beta_deg"}
 # Relative size below which two points coincide or three are collinear.
@@ -55,6 +56,9 @@ class Geometry:
     alpha_deg: tuple[float, float]
     beta_deg: tuple[float, float]
     source: str = ""
+    # the optional [wrist] and [tool] sections (None: the 3-dof parallel machine)
+    wrist: tuple[WristAxis, ...] | None = field(default=None, kw_only=True)
+    tool: Tool | None = field(default=None, kw_only=True)
 
     @property
     def equilateral(self) -> bool:
@@ -71,6 +75,7 @@ class Geometry:
             "r": list(self.r_range),
             "alpha_deg": list(self.alpha_deg),
             "beta_deg": list(self.beta_deg),
+            **machine_canonical(self),
         }
 
     @property
@@ -113,7 +118,7 @@ def from_dict(data: dict, source: str = "") -> Geometry:
     def fail(key: str, problem: str):
         raise GeometryError(key, problem, source)
 
-    _check_keys(data, _TOP_KEYS, "", fail)
+    _check_keys(data, _TOP_KEYS | _MACHINE_KEYS, "", fail, required=_TOP_KEYS)
     name = data["name"]
     if not isinstance(name, str):
         fail("name", f"must be a string, got {_kind(name)}")
@@ -135,6 +140,7 @@ def from_dict(data: dict, source: str = "") -> Geometry:
     for key, rng in (("workspace.alpha_deg", a_deg), ("workspace.beta_deg", b_deg)):
         if max(abs(rng[0]), abs(rng[1])) >= 90.0:
             fail(key, f"|angle| must be < 90 deg, got {list(rng)}")
+    wrist, tool = machine_sections(data, r_rng, fail)
 
     geo = Geometry(
         name=name,
@@ -148,6 +154,8 @@ def from_dict(data: dict, source: str = "") -> Geometry:
         alpha_deg=a_deg,
         beta_deg=b_deg,
         source=source,
+        wrist=wrist,
+        tool=tool,
     )
     hit = vanishing_leg(geo)
     if hit is not None:
@@ -286,3 +294,201 @@ def _in_box(geo: Geometry, x) -> bool:
         and geo.alpha_range[0] - slack <= al <= geo.alpha_range[1] + slack
         and geo.beta_range[0] - slack <= be <= geo.beta_range[1] + slack
     )
+
+
+# --- the wrist and the tool (optional sections: the whole machine) ----------------------
+#
+# [wrist] axes = [{point, direction, limits_deg}, ...]: joints 4.. from the platform outward, in
+# frame 3 at zero angles; [tool] position (mm), rotation (optional, row-major): the tool frame in
+# frame 3 at zero wrist angles.  T_tool(p, theta) = T_3(p) E_1(theta_1) ... E_n(theta_n) T_tool0
+# (derive.machine has the mathematics).  The closed-form inverse kinematics needs a spherical
+# wrist, and what it needs is checked here, each failure naming the key:
+#
+# * n = 2 or 3 axes, each with a nonzero finite direction and limits min < max;
+# * consecutive axes not parallel: their directions at least PARALLEL_TOL rad apart (Paden-Kahan
+#   subproblem 2 divides by |w_j x w_j+1|^2; two parallel axes are one degree of freedom);
+# * all axes through one point c = (0, 0, h) on the platform's z axis, to MEET_TOL relative to the
+#   largest coordinate (at least 1 mm): h is where the first axis not along z meets that z axis;
+# * h > -r_min, so that the wrist centre W = p (1 + h/r) never reaches the base joint O_0 and
+#   p = W (|W| - h) / |W| is the one solution inside the workspace;
+# * a [tool] whenever there is a [wrist] (the frame that tool_pose and tool_ik speak of), its
+#   rotation orthonormal (max |R^T R - I| <= ORTHONORMAL_TOL) with det = +1;
+# * n = 2: the tool's z axis not parallel to the second axis (else that axis cannot tilt it), and
+#   the tool point on the line through c along the tool's z axis (only that axis can be aimed).
+
+WRIST_AXES = (2, 3)
+PARALLEL_TOL = 1e-6
+MEET_TOL = 1e-9
+ORTHONORMAL_TOL = 1e-9
+_WRIST_KEYS = {"axes"}
+_AXIS_KEYS = {"point", "direction", "limits_deg"}
+_TOOL_KEYS = {"position", "rotation"}
+_IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class WristAxis:
+    """One revolute wrist joint: the line through ``point`` along ``direction`` (as written; the
+    unit vector is :attr:`unit`), in frame 3 at zero wrist angles, and its limits."""
+
+    point: tuple[float, float, float]        # mm
+    direction: tuple[float, float, float]
+    limits_deg: tuple[float, float]
+
+    @property
+    def unit(self) -> tuple[float, float, float]:
+        n = math.hypot(*self.direction)
+        return tuple(c / n for c in self.direction)
+
+    @property
+    def limits(self) -> tuple[float, float]:
+        return (math.radians(self.limits_deg[0]), math.radians(self.limits_deg[1]))
+
+
+@dataclass(frozen=True)
+class Tool:
+    """The tool frame in frame 3 at zero wrist angles: origin (mm) and rotation (row-major)."""
+
+    position: tuple[float, float, float]
+    rotation: tuple[tuple[float, float, float], ...] = _IDENTITY
+
+    @property
+    def z_axis(self) -> tuple[float, float, float]:
+        return tuple(row[2] for row in self.rotation)
+
+
+def machine_canonical(geo) -> dict:
+    """The [wrist] and [tool] entries of ``Geometry.canonical()``, only for the sections present
+    (so that a file without them hashes as before)."""
+    out = {}
+    if geo.wrist is not None:
+        out["wrist"] = [{"point": list(a.point), "direction": list(a.direction), "limits_deg": list(a.limits_deg)}
+                        for a in geo.wrist]
+    if geo.tool is not None:
+        out["tool"] = {"position": list(geo.tool.position), "rotation": [list(row) for row in geo.tool.rotation]}
+    return out
+
+
+def wrist_centre(axes) -> tuple[float, int]:
+    """(h, k): the centre c = (0, 0, h) is where axis k, the first not along z, comes closest to the
+    platform's z axis.  Raises ValueError when every axis is along z."""
+    for k, ax in enumerate(axes):
+        w, q = ax.unit, ax.point
+        if math.hypot(w[0], w[1]) > PARALLEL_TOL:
+            t = (w[2] * q[2] - _dot(w, q)) / (1.0 - w[2] * w[2])
+            return q[2] + t * w[2], k
+    raise ValueError("every wrist axis is along z")
+
+
+def _dot(u, v) -> float:
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+def _cross(u, v):
+    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+
+
+def _miss(point, unit, c) -> float:
+    """Distance from c to the line through ``point`` along the unit vector ``unit``."""
+    return math.hypot(*_cross([c[i] - point[i] for i in range(3)], unit))
+
+
+def _vector3(value, key: str, fail) -> tuple[float, float, float]:
+    if not isinstance(value, list) or len(value) != 3:
+        fail(key, "must be a list of three numbers [x, y, z]")
+    return tuple(_number(c, f"{key}[{i}]", fail) for i, c in enumerate(value))
+
+
+def machine_sections(data: dict, r_range, fail):
+    """Parse and validate [wrist] and [tool]; returns (wrist axes or None, Tool or None)."""
+    wrist = _wrist(data["wrist"], r_range, fail) if "wrist" in data else None
+    if wrist is not None and "tool" not in data:
+        fail("tool", "missing: a [wrist] needs a [tool] (the frame that tool_pose and tool_ik refer to)")
+    tool = _tool(data["tool"], fail) if "tool" in data else None
+    if wrist is not None and len(wrist) == 2:
+        _two_axis_tool(wrist, tool, fail)
+    return wrist, tool
+
+
+def _wrist(table, r_range, fail) -> tuple[WristAxis, ...]:
+    if not isinstance(table, dict):
+        fail("wrist", f"must be a table, got {_kind(table)}")
+    _check_keys(table, _WRIST_KEYS, "wrist.", fail)
+    raw = table["axes"]
+    if not isinstance(raw, list):
+        fail("wrist.axes", f"must be a list of axis tables, got {_kind(raw)}")
+    if len(raw) not in WRIST_AXES:
+        fail("wrist.axes", f"needs 2 or 3 axes, got {len(raw)}")
+    axes = []
+    for j, ax in enumerate(raw):
+        key = f"wrist.axes[{j}]"
+        if not isinstance(ax, dict):
+            fail(key, f"must be a table {{point, direction, limits_deg}}, got {_kind(ax)}")
+        _check_keys(ax, _AXIS_KEYS, key + ".", fail)
+        point = _vector3(ax["point"], f"{key}.point", fail)
+        direction = _vector3(ax["direction"], f"{key}.direction", fail)
+        if math.hypot(*direction) == 0.0:
+            fail(f"{key}.direction", "must be nonzero")
+        limits = _interval(ax["limits_deg"], f"{key}.limits_deg", fail)
+        axes.append(WristAxis(point, direction, limits))
+    for j in range(1, len(axes)):
+        sine = math.hypot(*_cross(axes[j - 1].unit, axes[j].unit))
+        if sine < PARALLEL_TOL:
+            fail(f"wrist.axes[{j}].direction",
+                 f"parallel to wrist.axes[{j - 1}] (sine of the angle {sine:.3g}): the closed form needs "
+                 f"consecutive axes at least {PARALLEL_TOL:g} rad apart")
+    scale = max([1.0] + [abs(c) for ax in axes for c in ax.point])
+    h, k = wrist_centre(axes)
+    centre = (0.0, 0.0, h)
+    gap = _miss(axes[k].point, axes[k].unit, centre)
+    if gap > MEET_TOL * scale:
+        fail(f"wrist.axes[{k}].point",
+             f"the axis misses the platform's z axis by {gap:.6g} mm: a spherical wrist's axes meet at one "
+             f"point on it (the closed-form inverse kinematics needs that)")
+    for j, ax in enumerate(axes):
+        gap = _miss(ax.point, ax.unit, centre)
+        if gap > MEET_TOL * scale:
+            fail(f"wrist.axes[{j}].point",
+                 f"the axis misses the wrist centre (0, 0, {h:.6g}) mm, where wrist.axes[{k}] meets the "
+                 f"platform's z axis, by {gap:.6g} mm: the axes of a spherical wrist meet at one point")
+    if not h > -r_range[0]:
+        fail("wrist.axes",
+             f"the wrist centre (0, 0, {h:.6g}) mm must have z > -r_min = {-r_range[0]:.6g} mm: else the "
+             f"centre W = p (1 + z/r) reaches the base joint inside the workspace and does not determine p")
+    return tuple(axes)
+
+
+def _tool(table, fail) -> Tool:
+    if not isinstance(table, dict):
+        fail("tool", f"must be a table, got {_kind(table)}")
+    _check_keys(table, _TOOL_KEYS, "tool.", fail, required={"position"})
+    position = _vector3(table["position"], "tool.position", fail)
+    if "rotation" not in table:
+        return Tool(position)
+    raw = table["rotation"]
+    if not isinstance(raw, list) or len(raw) != 3:
+        fail("tool.rotation", "must be a 3x3 matrix, row-major: [[r11, r12, r13], [r21, ...], [r31, ...]]")
+    rot = tuple(_vector3(row, f"tool.rotation[{i}]", fail) for i, row in enumerate(raw))
+    cols = [tuple(rot[i][j] for i in range(3)) for j in range(3)]
+    worst = max(abs(_dot(cols[i], cols[j]) - (1.0 if i == j else 0.0)) for i in range(3) for j in range(3))
+    if worst > ORTHONORMAL_TOL:
+        fail("tool.rotation", f"not orthonormal: max |R^T R - I| = {worst:.3g} > {ORTHONORMAL_TOL:g}")
+    if _dot(_cross(cols[0], cols[1]), cols[2]) < 0:
+        fail("tool.rotation", "det = -1: a reflection, not a rotation")
+    return Tool(position, rot)
+
+
+def _two_axis_tool(axes, tool: Tool, fail):
+    u = tool.z_axis
+    sine = math.hypot(*_cross(axes[1].unit, u))
+    if sine < PARALLEL_TOL:
+        fail("tool.rotation",
+             f"the tool's z axis (third column) is parallel to wrist.axes[1] (sine {sine:.3g}): the second axis "
+             f"cannot tilt it, and the closed form needs them at least {PARALLEL_TOL:g} rad apart")
+    h, _ = wrist_centre(axes)
+    scale = max([1.0] + [abs(c) for ax in axes for c in ax.point] + [abs(c) for c in tool.position])
+    gap = _miss(tool.position, u, (0.0, 0.0, h))
+    if gap > MEET_TOL * scale:
+        fail("tool.position",
+             f"a two-axis wrist aims only the tool's z axis: the tool point must lie on the line through the "
+             f"wrist centre (0, 0, {h:.6g}) mm along it, and misses it by {gap:.6g} mm")
