@@ -846,3 +846,89 @@ def test_mpmath_jacobian_against_mpmath_differences(refs):
             om = [S[2, 1], S[0, 2], S[1, 0]]
             assert max(abs(dP[a] - col[a]) for a in range(3)) < mpmath.mpf(10) ** -20
             assert max(abs(om[a] - col[3 + a]) for a in range(3)) < mpmath.mpf(10) ** -20
+
+
+def test_expanded_branch_is_an_expression_of_T(refs, nms):
+    """InverseKinematics.expanded substitutes the steps: the A/C head's A angle as one expression
+    of T0..T11, evaluated directly, equals the reference's branch."""
+    import sympy as sp
+    ref, nm = refs["ac"], nms["ac"]
+    ik = ref.machine.inverse_kinematics
+    branch = ik.branches[0]
+    e = ik.expanded(branch.joints[4], branch)
+    assert e.free_symbols <= set(ik.inputs)
+    f = sp.lambdify(list(ik.inputs), e, modules="mpmath")
+    T = nm.tool_pose(np.array([100.0, 200.0, 1200.0]), np.array([0.3, 0.5]))
+    with mpmath.workdps(40):
+        assert abs(f(*[mpmath.mpf(float(c)) for c in T]) - ref.tool_ik_branches(T)[0][4]) < mpmath.mpf(10) ** -35
+
+
+def test_two_axis_wrist_ignores_the_rotation_about_the_tool_axis(nms):
+    """n = 2 matches the tool point and z axis only: turning the target about its own z axis
+    changes nothing; a rigid tool matches the point only: any finite rotation entries do."""
+    nm = nms["ac"]
+    p, theta = _random_poses(nm, 50, seed=111)
+    T = nm.tool_pose(p, theta)
+    phi = np.random.default_rng(5).uniform(-np.pi, np.pi, 50)
+    c, s = np.cos(phi), np.sin(phi)
+    Rz = np.zeros((50, 3, 3))
+    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -s, s, c, 1.0
+    Rt = T[:, 3:].reshape(-1, 3, 3) @ Rz
+    T2 = np.concatenate([T[:, :3], Rt.reshape(-1, 9)], -1)
+    np.testing.assert_allclose(nm.tool_ik(T2), nm.tool_ik(T), rtol=0, atol=1e-12)
+    rig = nms["rigid"]
+    T = rig.tool_pose(p)
+    T2 = np.concatenate([T[:, :3], np.random.default_rng(6).normal(size=(50, 9))], -1)
+    np.testing.assert_array_equal(rig.tool_ik(T2), rig.tool_ik(T))
+
+
+def test_a_bare_geometry_is_not_a_machine(hp1):
+    for cls in (MM.Machine, MM.NumpyMachine):
+        with pytest.raises(ValueError, match="neither"):
+            cls(hp1)
+
+
+def _random_rotations(rng, n):
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                     2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                     2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1).reshape(n, 3, 3)
+
+
+@pytest.mark.parametrize("which", ["wrist", "ac", "skew", "limited"])
+def test_any_target_either_round_trips_or_is_invalid(nms, which):
+    """Random targets anywhere (positions in a 4 m box, uniformly random rotations), with random
+    refs: whatever the status but INVALID_INPUT, the joints reproduce T; OK exactly when p is in
+    the box and every angle within its limits; INVALID_INPUT only where no solution exists."""
+    nm = nms[which]
+    rng = np.random.default_rng(121)
+    n = 4000
+    T = np.concatenate([rng.uniform(-2000.0, 2000.0, (n, 3)), _random_rotations(rng, n).reshape(n, 9)], -1)
+    ref = np.concatenate([np.zeros((n, 3)), rng.uniform(-7.0, 7.0, (n, nm.n))], -1)
+    j, st = nm.tool_ik(T, ref, return_status=True)
+    counts = np.bincount(st, minlength=5)
+    good = st != MM.INVALID_INPUT
+    assert np.all(np.isnan(j[~good])) and np.all(np.isfinite(j[good]))
+    sol = nm.tool_ik_branches(T)
+    p = sol["p"][good]
+    T2, st_pose = nm.tool_pose(p, j[good, 3:], return_status=True)
+    e_pos, e_rot = _pose_error(nm, T[good], T2, axis_only=nm.n == 2)
+    L = 2000.0 * math.sqrt(3) + _length_scale(nm)
+    assert e_pos <= GROWTH * U * L and e_rot <= GROWTH * U, (e_pos / (U * L), e_rot / U)
+    np.testing.assert_array_equal(st[good] == MM.OK, st_pose == MM.OK)
+    np.testing.assert_allclose(j[good, :3], nm.legs(p), rtol=1e-13)
+    # INVALID_INPUT: |W| <= max(h, 0) or, for the skew wrist, the orientation out of reach
+    W = T[:, :3] - (np.einsum("nij,j->ni", T[:, 3:].reshape(-1, 3, 3), nm.d) if nm.n == 3 else nm.ell * T[:, [5, 8, 11]])
+    unreachable_centre = np.linalg.norm(W, axis=-1) <= max(nm.h, 0.0)
+    if which == "skew":
+        # u = w_3 = e_x is orthogonal to w_2 = (0, 1, 1)/sqrt(2), so z = Rot_2 u stays orthogonal to
+        # w_2, and w_1 . z = w_1 . v can reach at most sqrt(1 - (w_1 . w_2)^2) = sqrt(1/2) in size
+        reach = np.abs(sol["v"] @ nm.w[0]) <= math.sqrt(0.5)
+        assert counts[MM.INVALID_INPUT] > 0.1 * n
+        np.testing.assert_array_equal(~good, unreachable_centre | ~reach)
+    else:
+        np.testing.assert_array_equal(~good, unreachable_centre)
+
+    print(f"\n{which}: statuses of random targets {dict(zip(MM.STATUS_NAMES, counts.tolist()))}")
