@@ -115,7 +115,10 @@ Conventions of the numpy reference (and of the C API to come)
   rotation but it must be finite); |W| <= max(h, 0); W on the y axis; the orientation out of the
   wrist's reach (N < -REACH_TOL = 1e-12); rigid tool: no physical branch.
 * OUTSIDE_WORKSPACE (outputs written): p outside the (r, alpha, beta) box, or a wrist angle
-  outside its limits on the branch returned (no branch fits them).
+  outside its limits on the branch returned (no branch fits them).  tool_pose, tool_jacobian and
+  tool_fk test the angles as given (no multiple of 2 pi is taken off).
+* tool_jacobian: INVALID_INPUT for NaN/inf or p on the y axis; SINGULAR when J^-1 is, by the
+  kernels' test |det J^-1| <= JINV_SINGULAR_TOL (1e-10) times the product of its row norms.
 * Angles.  Branch angles come from atan2 in (-pi, pi].  Relative to ref, an angle is reported as
   ref + wrap(theta - ref) (wrap to [-pi, pi)), the representative nearest ref; without ref as the
   principal value.  If that lies outside the joint's limits and a shift by a multiple of 2 pi
@@ -128,7 +131,19 @@ Conventions of the numpy reference (and of the C API to come)
 * At a singularity the one solution is returned with theta_1 = ref's theta_1 exactly (0 without
   ref), the other angles represented as above, status SINGULAR (before OUTSIDE_WORKSPACE).
 * ref holds N entries; the legs' entries are not used but must be finite.
+
+For the kernel builder
+----------------------
+:attr:`Machine.inverse_kinematics` is a straight-line program: ``steps`` (shared), ``checks`` (each
+placed after the steps it reads), per branch its own ``steps`` and ``joints``.  The regular wrist
+branches use sqrt and exactly one atan2 per wrist angle, and one two-way select (the guard of a
+normaliser that vanishes only where the singular branch is taken); the singular branch takes
+theta_1 as an input (``THETA_FREE``) and calls sin and cos of it.  tool_pose and the Jacobian
+(:attr:`Machine.jacobian`) need sin and cos of each wrist angle, nothing else beyond sqrt.  The
+branch choice, the representation relative to ref and the limits are selects on the branches'
+values (see :class:`NumpyMachine`, which is the executable specification).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -181,13 +196,8 @@ def subproblem1(w, a, b):
     return w.dot(ap.cross(bp)), ap.dot(bp)
 
 
-def rotation_of_direction(v) -> sp.Matrix:
-    """R = R_y(alpha) R_x(-beta) of the platform whose z axis is v / |v| (trig-free in v)."""
-    rho, n = sp.sqrt(v[0] ** 2 + v[2] ** 2), sp.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
-    return _rotation(v[0] / rho, v[2] / rho, v[1] / n, rho / n)
-
-
 def _rotation(sa, ca, sb, cb) -> sp.Matrix:
+    """R = R_y(alpha) R_x(-beta) from the sines and cosines (eq. (3) with entry (1,3) corrected)."""
     return sp.Matrix([[ca, -sa * sb, sa * cb], [0, cb, sb], [-sa, -ca * sb, ca * cb]])
 
 
@@ -224,8 +234,10 @@ class Step:
 
 @dataclass(frozen=True)
 class Check:
-    """The call goes on only while ``expr op bound`` holds (op: '>', '>=', '<=', 'abs<=', 'finite');
-    otherwise it ends with ``status`` (for SINGULAR: switches to the singular branch)."""
+    """The call goes on only while ``expr op bound`` holds (op: '>', '>=', 'abs<=', 'finite');
+    otherwise it ends with ``status``, except SINGULAR, which selects the singular branch (outputs
+    written).  ``expr`` reads inputs and step symbols: a kernel places the check after the last
+    step it reads, as kernels.Require."""
 
     name: str
     expr: sp.Expr
@@ -446,7 +458,9 @@ class Machine:
             Y1, X1 = let(f"Y1_{tag}", Y1), let(f"X1_{tag}", X1)
             angles = [sp.atan2(Y1, X1), sp.atan2(Y2, X2)]
             if n == 3:
-                n1 = let(f"n1_{tag}", sp.sqrt(X1**2 + Y1**2))
+                # n1 = |z'| |v'| vanishes at the singularity, where this branch is not selected: the
+                # guard keeps the division finite when both branches are computed and one selected
+                n1 = let(f"n1_{tag}", sp.Piecewise((sp.sqrt(X1**2 + Y1**2), X1**2 + Y1**2 > 0), (1, True)))
                 n2_ = let(f"n2_{tag}", sp.sqrt(X2**2 + Y2**2))
                 rot1 = rodrigues(w[0], X1 / n1, Y1 / n1)
                 rot2 = rodrigues(w[1], X2 / n2_, Y2 / n2_)
@@ -502,7 +516,9 @@ class Machine:
                    Check("reach_beta", D, ">=", 0, INVALID_INPUT, "P_x^2 + P_z^2 < t_x^2: out of reach"),
                    Check("axis", rhoP2, ">", 0, INVALID_INPUT, "P on the y axis")]
         rS, rD = let("rS", sp.sqrt(S)), let("rD", sp.sqrt(D))
-        L = let("L", ty**2 + S)
+        L = let("L", ty**2 + S, "t_y^2 + (r + t_z)^2")
+        checks.append(Check("reach_L", L, ">", 0, INVALID_INPUT, "|P| = |t_x| with t_y = 0: beta undefined"))
+
         base = steps.copy()
         branches = []
         for eps in (1, -1):

@@ -735,7 +735,8 @@ def test_symbolic_ik_is_straight_line_and_trig_free(refs):
                 assert sp.sympify(jt).free_symbols <= known
             atan2 = sum(isinstance(jt, sp.atan2) for jt in br.joints)
             assert atan2 == (m.n if br.free is None else m.n - 1)
-            assert funcs <= ({"cos", "sin"} if br.free is not None else set()), funcs
+            # Piecewise: the guard of n1 (a two-way select); no other function call
+            assert funcs <= {"Piecewise"} | ({"cos", "sin"} if br.free is not None else set()), funcs
         assert {c.name for c in ik.checks} >= {"finite", "det", "axis", "reach", "singular"}
 
 
