@@ -933,3 +933,16 @@ def test_any_target_either_round_trips_or_is_invalid(nms, which):
         np.testing.assert_array_equal(~good, unreachable_centre)
 
     print(f"\n{which}: statuses of random targets {dict(zip(MM.STATUS_NAMES, counts.tolist()))}")
+
+
+def test_singularity_measure_of_the_orthogonal_wrists(nms):
+    """For z-y-z and C-then-A, s = |w_1 x v| / |v| is |sin theta_2|, which is also |det| of the
+    wrist's angular Jacobian [omega_1 omega_2 omega_3] (n = 3)."""
+    for which in ("wrist", "ac"):
+        nm = nms[which]
+        p, theta = _random_poses(nm, 300, seed=131)
+        sol = nm.tool_ik_branches(nm.tool_pose(p, theta))
+        np.testing.assert_allclose(sol["s"], np.abs(np.sin(theta[:, 1])), rtol=0, atol=1e-14)
+        if nm.n == 3:
+            J = nm.tool_jacobian(p, theta)
+            np.testing.assert_allclose(np.abs(np.linalg.det(J[:, 3:, 3:])), sol["s"], rtol=0, atol=1e-14)
