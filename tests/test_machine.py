@@ -812,6 +812,11 @@ def test_mpmath_reference_against_numpy_reference(refs, nms, which):
                 b = np.array([float(c) for c in br])
                 e = np.r_[np.abs(sol["q"][i] - b[:3]) / L, np.abs(MM.wrap(sol["theta"][i, k] - b[3:]))]
                 worst["ik"] = max(worst["ik"], float(np.max(e)) / U)
+        else:     # the rigid tool: the legs of the one physical branch
+            (b,) = [b for b in ref.tool_ik_branches(T[i]) if b["physical"]]
+            q = nm.tool_ik(T[i])
+            worst["ik"] = max(worst["ik"], float(np.max(np.abs(q - np.array([float(c) for c in b["joints"]])))) / (U * L))
+
     print(f"\n{which}: numpy vs mpmath, in u: " + ", ".join(f"{k} {v:.2f}" for k, v in worst.items()))
     assert all(v <= GROWTH for v in worst.values()), worst
 
