@@ -6,7 +6,9 @@ backends and the verifier take it as their input later.  It offers, for a geomet
 
 (i)   :class:`Machine`: the SymPy model: T_3(p) (trig-free in p, and in x), the wrist's
       exponentials, T_tool(p, theta), the closed-form inverse kinematics as straight-line steps with
-      every branch explicit (:class:`InverseKinematics`), and the 6 x N Jacobian (:class:`MachineJacobian`);
+      every branch explicit (:class:`InverseKinematics`), the 6 x N Jacobian (:class:`MachineJacobian`)
+      and the wrist's singular set in the joints (:meth:`Machine.wrist_singularity`);
+
 (ii)  :class:`Reference`: those expressions evaluated in mpmath at 40 digits (for the verifier);
 (iii) :class:`NumpyMachine`: a plain numpy reference implementation of ``tool_pose``, ``tool_ik``,
       ``tool_jacobian`` and ``tool_fk`` with the semantics of the C API to come.
@@ -542,7 +544,20 @@ class Machine:
                                        (r, sa, ca, sb, cb)))
         return InverseKinematics(T_IN, tuple(base), tuple(checks), None, (), tuple(branches), None, 0)
 
+    def wrist_singularity(self) -> sp.Expr:
+        """s^2 as a function of the joints: sin^2 of the angle between the first axis and the last
+        axis (n = 3) or the tool axis (n = 2), |w_1 x Rot_2(theta_2) u|^2 / |u|^2 (Rot_1 turns both
+        alike and Rot_3 fixes w_3, so only theta_2 enters).  The wrist is singular where it is 0:
+        there theta_1 (n = 3: only theta_1 + theta_3 matters) is undetermined."""
+        if self.n == 0:
+            raise ValueError("a rigid tool has no wrist")
+        u = self.w[2] if self.n == 3 else self.R0[:, 2]
+        rot2 = rodrigues(self.w[1], sp.cos(self.theta[1]), sp.sin(self.theta[1]))
+        x = self.w[0].cross(rot2 * u)
+        return x.dot(x) / u.dot(u)
+
     # -- the Jacobian -------------------------------------------------------------------------
+
 
     @cached_property
     def jacobian(self) -> MachineJacobian:

@@ -951,3 +951,19 @@ def test_singularity_measure_of_the_orthogonal_wrists(nms):
         if nm.n == 3:
             J = nm.tool_jacobian(p, theta)
             np.testing.assert_allclose(np.abs(np.linalg.det(J[:, 3:, 3:])), sol["s"], rtol=0, atol=1e-14)
+
+
+def test_wrist_singularity_in_the_joints(refs, nms):
+    """Machine.wrist_singularity: sin^2 theta_2 for the shipped orthogonal wrists (symbolically), and
+    for the skew wrist the tool_ik measure s^2 at the pose's own joints."""
+    import sympy as sp
+    t2 = MM.THETA[1]
+    for which in ("wrist", "ac"):
+        assert sp.simplify(refs[which].machine.wrist_singularity() - sp.sin(t2) ** 2) == 0
+    m, nm = refs["skew"].machine, nms["skew"]
+    f = sp.lambdify([t2], m.wrist_singularity())
+    p, theta = _random_poses(nm, 50, seed=141)
+    sol = nm.tool_ik_branches(nm.tool_pose(p, theta))
+    np.testing.assert_allclose(sol["s"] ** 2, f(theta[:, 1]), rtol=0, atol=1e-14)
+    with pytest.raises(ValueError):
+        refs["rigid"].machine.wrist_singularity()
