@@ -24,7 +24,9 @@ _C_KEYWORDS = frozenset(
     "typedef union unsigned void volatile while _Bool _Complex _Imaginary".split()
 )
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-_TOP_KEYS = {"name", "base", "platform", "workspace"}
+_TOP_KEYS = {"name", "base", "platform", "workspace", "legs"}
+_REQUIRED_TOP_KEYS = _TOP_KEYS - {"legs"}
+_LEGS_KEYS = {"offset"}
 _TRIANGLE_KEYS = {"side", "points"}
 _WORKSPACE_KEYS = {"r", "alpha_deg", "beta_deg"}
 # Relative size below which two points coincide or three are collinear.
@@ -55,14 +57,17 @@ class Geometry:
     alpha_deg: tuple[float, float]
     beta_deg: tuple[float, float]
     source: str = ""
+    # [legs] offset: encoder zero offsets o_i (mm); the joint value is the reading q_i = |d_i| - o_i
+    leg_offsets: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def equilateral(self) -> bool:
         return self.base_side is not None and self.platform_side is not None
 
     def canonical(self) -> dict:
-        """The geometry as plain data: what the hash covers and `GEOMETRY` holds."""
-        return {
+        """The geometry as plain data: what the hash covers and `GEOMETRY` holds.  The leg offsets
+        appear only when one is nonzero, so that every geometry without them keeps its hash."""
+        out = {
             "name": self.name,
             "base_points": [list(p) for p in self.base_points],
             "platform_points": [list(p) for p in self.platform_points],
@@ -72,6 +77,9 @@ class Geometry:
             "alpha_deg": list(self.alpha_deg),
             "beta_deg": list(self.beta_deg),
         }
+        if any(self.leg_offsets):
+            out["leg_offsets"] = [float(o) for o in self.leg_offsets]
+        return out
 
     @property
     def sha256(self) -> str:
@@ -113,7 +121,7 @@ def from_dict(data: dict, source: str = "") -> Geometry:
     def fail(key: str, problem: str):
         raise GeometryError(key, problem, source)
 
-    _check_keys(data, _TOP_KEYS, "", fail)
+    _check_keys(data, _TOP_KEYS, "", fail, required=_REQUIRED_TOP_KEYS)
     name = data["name"]
     if not isinstance(name, str):
         fail("name", f"must be a string, got {_kind(name)}")
@@ -148,6 +156,7 @@ def from_dict(data: dict, source: str = "") -> Geometry:
         alpha_deg=a_deg,
         beta_deg=b_deg,
         source=source,
+        leg_offsets=_leg_offsets(data.get("legs", {}), fail),
     )
     hit = vanishing_leg(geo)
     if hit is not None:
@@ -188,6 +197,17 @@ def _interval(value, key: str, fail) -> tuple[float, float]:
     if not lo < hi:
         fail(key, f"bounds reversed or empty: min {lo} must be < max {hi}")
     return lo, hi
+
+
+def _leg_offsets(table, fail) -> tuple[float, float, float]:
+    """[legs] offset = [o1, o2, o3]: finite numbers in mm, default zeros."""
+    if not isinstance(table, dict):
+        fail("legs", f"must be a table, got {_kind(table)}")
+    _check_keys(table, _LEGS_KEYS, "legs.", fail, required=set())
+    raw = table.get("offset", [0.0, 0.0, 0.0])
+    if not isinstance(raw, list) or len(raw) != 3:
+        fail("legs.offset", "must be a list of three numbers [o1, o2, o3] (mm)")
+    return tuple(_number(v, f"legs.offset[{i}]", fail) + 0.0 for i, v in enumerate(raw))
 
 
 def _triangle(table, key: str, fail):
