@@ -1,4 +1,4 @@
-"""Command line: python -m derive {regenerate,check,figures,table1,workspace,simulate,dk,optimize}."""
+"""Command line: python -m derive {regenerate,check,figures,table1,workspace,simulate,dk,optimize,calibrate}."""
 from __future__ import annotations
 
 import argparse
@@ -19,7 +19,7 @@ DEFAULT_OUT = Path("generated")
 OUT_HELP = ("output folder (default: generated for the default geometry, build/NAME for any other; "
             "written only when new, empty or made by this generator)")
 # options whose value is a comma list of numbers: '--q -5,1,2' must not be read as an option
-NUMBER_LISTS = ("--q", "--p0", "--stroke", "--side-bounds", "--grid")
+NUMBER_LISTS = ("--q", "--p0", "--stroke", "--side-bounds", "--grid", "--target")
 
 
 def default_out(geometry_file: Path, geo) -> Path:
@@ -122,6 +122,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--name", help="name of the optimised geometry (default: the seed's name + '_opt')")
     p.add_argument("--toml", type=Path, metavar="FILE", help="where to write it (default: build/NAME.toml)")
     p.add_argument("--json", action="store_true", help="print the result as JSON instead of the text report")
+    from . import calibration
+    calibration.add_parser(sub, geometry_opts)
     return ap
 
 
@@ -207,6 +209,9 @@ def _dispatch(args, geo) -> int:
     if args.command == "simulate":
         from . import simulate
         return simulate.main(args, geo)
+    if args.command == "calibrate":
+        from . import calibration
+        return calibration.main(args, geo)
     require_generated(args.out, geo, args.geometry)
     kernel_file = args.out / "python" / f"{geo.name}.py"
     if args.command == "figures":
