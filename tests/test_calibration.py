@@ -150,6 +150,7 @@ def test_identifiability_of_this_structure(model, hp1):
             w = idn.direction(j)
             big = {n for n, c in zip(ms.NAMES, w) if abs(c) >= 0.3}
             assert big <= weak and any(n.startswith("o") for n in big) and any(n.startswith("b") for n in big)
+        assert all(share > 0.99 for share in crun.named_shares(idn).values())     # b_iz + o_i: unseen
     line = crun.spherical_to_p(np.stack([np.linspace(*hp1.r_range, 30), np.full(30, 0.3), np.full(30, -0.2)], 1))
     idl = sv.identify(design.blocks(model, line, t))
     assert np.sum(idl.relative > 1e-12) == 9 and idl.k <= 9       # rank 3 per leg, 12 exact nulls
@@ -378,7 +379,9 @@ def test_suggest_prints_well_conditioned_poses_inside_the_workspace(hp1, model, 
     assert crun.in_reach(hp1, P, margin=0.0).all()
     assert np.allclose(q, model.readings(P, ms.theta_of(hp1)), atol=1e-5)
     assert len({tuple(p) for p in P}) == n
-    cond = sv.identify(design.blocks(model, P, np.zeros(3))).condition_all
+    idn = sv.identify(design.blocks(model, P, np.zeros(3)))
+    assert idn.k == 18                       # the b_iz + o_i combinations stay below the threshold
+    cond = idn.condition_all
     random_conds = [sv.identify(design.blocks(model, _poses(hp1, n, 100 + s), np.zeros(3))).condition_all
                     for s in range(10)]
     assert cond < min(random_conds) and cond < np.median(random_conds) / 2
@@ -395,3 +398,58 @@ def test_modes_and_their_options(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:                   # argparse: exactly one mode
         _cli(["calibrate", "--suggest", "30", "--simulate", "3"])
     assert exc.value.code == 2
+
+
+# --- the docs page's numbers ------------------------------------------------------------------------------
+
+DOCS = ROOT / "docs" / "calibration.md"
+EXAMPLE = "docs/calibration-example"
+
+
+def _at(obj, key):
+    for part in key.split("."):
+        obj = obj[int(part)] if isinstance(obj, list) else obj[part]
+    return obj
+
+
+def _docs_table():
+    import re
+    rows = re.findall(r"^\| ([^|]+?) \| (-?[0-9][0-9.e+-]*) \| `([^`]+)`( \(count\))? \|$", DOCS.read_text(), re.M)
+    assert len(rows) >= 30
+    return rows
+
+
+def _shown(value, count):
+    if count:
+        return str(len(value))
+    return str(value) if isinstance(value, int) else f"{value:.4g}"
+
+
+def test_docs_numbers_are_the_reports():
+    """Every number of the worked example is report.json's, to the digits printed."""
+    report = json.loads((ROOT / EXAMPLE / "report.json").read_text())
+    for label, value, key, count in _docs_table():
+        assert _shown(_at(report, key), count) == value, (label, key)
+
+
+def test_documented_commands_reproduce_the_example(tmp_path, capsys):
+    """The worked example's two commands, run again into a temporary folder, give the committed data
+    and the same numbers."""
+    import re
+    import shlex
+
+    block = DOCS.read_text().split("## Worked example")[1].split("```sh\n")[1].split("```")[0]
+    commands = [shlex.split(c) for c in block.replace("\\\n", " ").strip().splitlines()]
+    assert len(commands) == 2 and all(c[:3] == ["python", "-m", "derive"] for c in commands)
+    for c in commands:
+        assert _cli([a.replace(EXAMPLE, str(tmp_path)) for a in c[3:]]) == 0
+    capsys.readouterr()
+    for rel in ("data/measured.csv", "data/truth.toml"):
+        assert (tmp_path / rel).read_bytes() == (ROOT / EXAMPLE / rel).read_bytes()
+    fresh = json.loads((tmp_path / "report.json").read_text())
+    committed = json.loads((ROOT / EXAMPLE / "report.json").read_text())
+    for _label, _value, key, count in _docs_table():
+        a, b = _at(fresh, key), _at(committed, key)
+        assert (len(a) == len(b)) if count else a == pytest.approx(b, rel=1e-6, abs=1e-12), key
+    assert re.sub(EXAMPLE, "", (ROOT / EXAMPLE / "calibrated.toml").read_text()) == \
+        (tmp_path / "calibrated.toml").read_text()

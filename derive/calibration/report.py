@@ -145,6 +145,9 @@ def markdown(res: dict, inputs: dict) -> str:
         lines += ["Kept at their nominal values (changes of the parameters, in mm, that the data do not see):", ""]
         lines += [f"* {u['relative_singular_value']:.3g}: {u['text']}" for u in idn["unidentified"]]
         lines.append("")
+    if idn["unidentified"]:
+        lines += ["Share of each named combination that lies in the unidentified subspace (scaled coordinates): " +
+                  "; ".join(f"{k} {v:.3f}" for k, v in idn["unidentified_share_of"].items()) + ".", ""]
     if idn["weakest_identified"]:
         w = idn["weakest_identified"]
         lines += [f"Weakest identified: {w['relative_singular_value']:.3g}: {w['text']}.", ""]

@@ -110,6 +110,23 @@ def _combo(idn: sv.Identification, j: int) -> dict:
             "combination": {n: round(float(c), 4) for n, c in zip(ms.NAMES, w) if abs(c) >= 1e-3}}
 
 
+# the weak combinations this structure is expected to have (docs/calibration.md): platform point i
+# moved along the radial link (z_3) together with the same encoder offset
+NAMED = {f"b{i}z + o{i}": {f"b{i}z": 1.0, f"o{i}": 1.0} for i in (1, 2, 3)}
+
+
+def named_shares(idn: sv.Identification) -> dict:
+    """For each named combination c, the share of it that lies in the unidentified subspace:
+    |projection of D c onto the unidentified v_j| / |D c| (1: entirely unseen, 0: fully identified)."""
+    out = {}
+    for label, coefs in NAMED.items():
+        c = np.array([coefs.get(n, 0.0) for n in ms.NAMES])
+        zeta = idn.scale * c
+        un = idn.V[idn.k:]
+        out[label] = float(np.linalg.norm(un @ zeta) / np.linalg.norm(zeta)) if len(un) else 0.0
+    return out
+
+
 def _involved(idn: sv.Identification, cut: float = 0.1) -> np.ndarray:
     """Which parameters take part (|coefficient| >= cut, largest 1) in an unidentified combination."""
     out = np.zeros(ms.N_PARAMS, dtype=bool)
@@ -208,6 +225,7 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
             "condition_number_identified": idn.condition_identified,
             "unidentified": [_combo(idn, j) for j in idn.unidentified()],
             "weakest_identified": _combo(idn, idn.k - 1) if idn.k else None,
+            "unidentified_share_of": named_shares(idn),
             "leg_angle_to_radial_link_deg": leg_angles(model, theta0, seeds[use]),
         },
         "residuals": {
