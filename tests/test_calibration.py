@@ -208,7 +208,8 @@ def test_calibrated_kernels_predict_held_out_poses(recovered, seed, model, hp1):
     held_out = sv.rms(pred - m)
     m_true = model.evaluate(p_true, theta_true, run["target"])["m"]
     assert held_out <= 3 * NOISE
-    assert sv.rms(pred - m_true) <= NOISE                  # against the noise-free truth
+    against_truth = sv.rms(pred - m_true)
+    assert against_truth <= NOISE                          # against the noise-free truth
     nominal = verify.import_python(GENERATED / "python" / "tricept.py")
     pn, _, sn = nominal.dk_newton(kernel_legs(q, nominal), return_status=True)
     nominal_rms = sv.rms(pn + nominal.rotation(nominal.x_of_p(pn)) @ run["target"] - m)
@@ -217,7 +218,8 @@ def test_calibrated_kernels_predict_held_out_poses(recovered, seed, model, hp1):
     assert res["residuals"]["after"]["rms"] <= 3 * NOISE < res["residuals"]["before"]["rms"] / 10
     assert res["cross_validation"]["rms"] <= 3 * NOISE
     assert res["identifiability"]["identified"] == 18 and not res["outliers"]
-    print(f"seed {seed}: held-out RMS {held_out:.4f} mm (nominal {nominal_rms:.3f} mm), "
+    print(f"seed {seed}: held-out RMS {held_out:.4f} mm (against the truth {against_truth:.4f} mm; nominal "
+          f"{nominal_rms:.3f} mm), "
           f"fit {res['residuals']['after']['rms']:.4f} mm, CV {res['cross_validation']['rms']:.4f} mm")
 
 
