@@ -33,6 +33,7 @@ _C_KEYWORDS = frozenset(
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _TOP_KEYS = {"name", "base", "platform", "workspace"}
 _MACHINE_KEYS = {"wrist", "tool"}      # optional: the whole machine, see "the wrist and the tool" below
+_LEGS_KEYS = {"offset"}                # optional [legs]: encoder zero offsets
 _TRIANGLE_KEYS = {"side", "points"}
 _WORKSPACE_KEYS = {"r", "alpha_deg", "beta_deg"}
 # Relative size below which two points coincide or three are collinear.
@@ -63,6 +64,8 @@ class Geometry:
     alpha_deg: tuple[float, float]
     beta_deg: tuple[float, float]
     source: str = ""
+    # [legs] offset: encoder zero offsets o_i (mm); the joint value is the reading q_i = |d_i| - o_i
+    leg_offsets: tuple[float, float, float] = (0.0, 0.0, 0.0)
     # the optional [wrist] and [tool] sections (None: the 3-dof parallel machine)
     wrist: tuple[WristAxis, ...] | None = field(default=None, kw_only=True)
     tool: Tool | None = field(default=None, kw_only=True)
@@ -95,8 +98,9 @@ class Geometry:
         return self.contains(x_of_p(p), slack)
 
     def canonical(self) -> dict:
-        """The geometry as plain data: what the hash covers and `GEOMETRY` holds."""
-        return {
+        """The geometry as plain data: what the hash covers and `GEOMETRY` holds.  The leg offsets
+        appear only when one is nonzero, so that every geometry without them keeps its hash."""
+        out = {
             "name": self.name,
             "base_points": [list(p) for p in self.base_points],
             "platform_points": [list(p) for p in self.platform_points],
@@ -107,6 +111,9 @@ class Geometry:
             "beta_deg": list(self.beta_deg),
             **machine_canonical(self),
         }
+        if any(self.leg_offsets):
+            out["leg_offsets"] = [float(o) for o in self.leg_offsets]
+        return out
 
     @property
     def sha256(self) -> str:
@@ -170,7 +177,7 @@ def from_dict(data: dict, source: str = "") -> Geometry:
     def fail(key: str, problem: str):
         raise GeometryError(key, problem, source)
 
-    _check_keys(data, _TOP_KEYS | _MACHINE_KEYS, "", fail, required=_TOP_KEYS)
+    _check_keys(data, _TOP_KEYS | _MACHINE_KEYS | {"legs"}, "", fail, required=_TOP_KEYS)
     name = data["name"]
     if not isinstance(name, str):
         fail("name", f"must be a string, got {_kind(name)}")
@@ -206,6 +213,7 @@ def from_dict(data: dict, source: str = "") -> Geometry:
         alpha_deg=a_deg,
         beta_deg=b_deg,
         source=source,
+        leg_offsets=_leg_offsets(data.get("legs", {}), fail),
         wrist=wrist,
         tool=tool,
     )
@@ -248,6 +256,17 @@ def _interval(value, key: str, fail) -> tuple[float, float]:
     if not lo < hi:
         fail(key, f"bounds reversed or empty: min {lo} must be < max {hi}")
     return lo, hi
+
+
+def _leg_offsets(table, fail) -> tuple[float, float, float]:
+    """[legs] offset = [o1, o2, o3]: finite numbers in mm, default zeros."""
+    if not isinstance(table, dict):
+        fail("legs", f"must be a table, got {_kind(table)}")
+    _check_keys(table, _LEGS_KEYS, "legs.", fail, required=set())
+    raw = table.get("offset", [0.0, 0.0, 0.0])
+    if not isinstance(raw, list) or len(raw) != 3:
+        fail("legs.offset", "must be a list of three numbers [o1, o2, o3] (mm)")
+    return tuple(_number(v, f"legs.offset[{i}]", fail) + 0.0 for i, v in enumerate(raw))
 
 
 def _triangle(table, key: str, fail):
