@@ -2,7 +2,8 @@
 
 Counts are of instructions in the disassembly (objdump), so every generator is measured the
 same way, after the compiler: scalar and packed forms count once each, a fused multiply-add
-counts as one multiply and one add.  A function's count includes the local functions it calls
+counts as one multiply and one add (and once under ``fma``, so that add + mul - fma is the
+number of instructions).  A function's count includes the local functions it calls
 (CasADi's static helpers); calls to anything outside the object (sqrt's errno fallback, pow,
 sin, ...) are the libm calls left in it.  x86-64 only (SSE/AVX mnemonics, ELF relocations).
 """
@@ -71,6 +72,7 @@ def count(obj: Path, symbol: str) -> Counter:
             for kind, rx in _KINDS:
                 if rx.match(mnemonic):
                     if kind == "fma":
+                        c["fma"] += 1
                         c["mul"] += 1
                         c["add"] += 1
                     else:

@@ -13,23 +13,28 @@ import time
 
 import numpy as np
 
-from ..kernels import Kernel
-from . import rivals
+from . import pipeline_access as pa
+from . import formulations, rivals
 
 
-def batch_inputs(k: Kernel, inputs: dict, n: int) -> dict:
+def batch_inputs(k: pa.Kernel, inputs: dict, n: int) -> dict:
     """The kernel's arguments as (n, size) float64 arrays (K as n x 3 x 3 for numpy)."""
     return {a.name: inputs[a.name][:n] for a in k.inputs}
 
 
-def batch_methods(k: Kernel, reference: Kernel, py_module, lib, args: dict):
+def batch_methods(k: pa.Kernel, reference: pa.Kernel, py_module, lib, args: dict, trig_free=None):
     """{method: zero-argument callable returning a list of (n, size) outputs}.  ``reference`` is
-    the kernel in the model's formulation, given to CasADi and lambdify; CasADi also gets ``k``."""
+    the kernel in the model's formulation, given to CasADi and lambdify; CasADi also gets ``k``
+    and, with ``trig_free``, the trig-free q(p) by automatic differentiation."""
     n = next(iter(args.values())).shape[0]
     names = [a.name for a in k.inputs]
     py_fn = getattr(py_module, k.name)
     maps = {"CasADi Function.map": rivals.casadi_function(reference).map(n),
             "CasADi Function.map (our IR)": rivals.casadi_function(k).map(n)}
+    if trig_free is not None:
+        for inverse in formulations.variants(k.name):
+            label = "CasADi Function.map (AD" + (f", {inverse})" if inverse else ")")
+            maps[label] = rivals.casadi_ad_function(trig_free, k, inverse).map(n)
     lam = rivals.lambdified(reference)
     columns = []
     for a in k.inputs:

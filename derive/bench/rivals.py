@@ -1,50 +1,64 @@
-"""The same kernels written the ways a user could instead: CasADi's C code generator, SymPy's
-plain ``cse`` + ``ccode``, and ``lambdify``.
+"""The same functions written the ways a user could instead, each rival in each of its natural
+formulations.
 
-Every rival is built from the kernel's own trig-free expressions (:mod:`derive.kernels`), so
-all generators compute the same outputs from the same formulas: nothing is retyped.  The
-checks of our kernels (``Require``/``Workspace``) have no counterpart in the rivals, which
-only compute the outputs.
+* CasADi's C code generator (``cse: True``):
+  - ``casadi``: the model's formulation, J^-1 = J_A^-1 T_A rewritten in p entry by entry
+    (``build_kernels(structured=False)``);
+  - ``casadi_ir``: exactly our kernels' expressions (what our formulation buys, apart from what
+    our code generation buys);
+  - ``casadi_ad_solve`` / ``casadi_ad_adj``: the trig-free q(p) built from the attachment points
+    (:mod:`derive.bench.formulations`), J^-1 by ``ca.jacobian``, J by ``ca.solve`` or by an
+    explicit adjugate times one reciprocal of ``ca.det`` (``casadi_ad`` where no J is needed).
+* SymPy's plain route (``sympy``): the model's formulation substituted into functions of the
+  inputs, ``sympy.cse``, ``ccode``.
+* SymForce: :mod:`derive.bench.symforce_rival` (run in its own process).
+* ``ours_nochecks``: our lowered kernels with every check dropped (for the benchmark only).
+
+The checks of our kernels (``Require``/``Workspace``, the outputs' finiteness) have no
+counterpart in the rivals, which only compute the outputs.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
+import jinja2
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-from ..casadi_model import to_sx
-from ..kernels import Kernel, Let
+from . import formulations
+from . import pipeline_access as pa
 
 
 @dataclass
 class Rival:
     """One function as one rival generator produced it."""
 
-    generator: str
+    variant: str              # e.g. casadi_ad_adj; the C symbol is <variant>_<function>
     function: str
-    source: str               # C text ("" for Python-only rivals)
-    seconds: float            # generation time, from the kernel's expressions to C text
+    source: str               # C (or C++) text; "" for Python-only rivals
+    seconds: float            # generation time, from the expressions to the source text
+    convention: str = "plain"  # plain: int f(inputs..., outputs...) like ours; casadi: f(arg, res, iw, w, mem)
+    sizes: dict = field(default_factory=dict)   # CasADi's work sizes
 
 
-def outputs_in_inputs(k: Kernel) -> list:
+def outputs_in_inputs(k: pa.Kernel) -> list:
     """The kernel's outputs with every assignment substituted: functions of the inputs only."""
     env = {}
     for st in k.body:
-        if isinstance(st, Let):
+        if isinstance(st, pa.Let):
             env[st.sym] = st.expr.xreplace(env)
     return [e.xreplace(env) for arg in k.outputs for e in arg.symbols]
 
 
-def input_symbols(k: Kernel) -> list:
+def input_symbols(k: pa.Kernel) -> list:
     return [s for a in k.inputs for s in a.symbols]
 
 
 # --- CasADi -------------------------------------------------------------------------------
 
-def casadi_function(k: Kernel, name: str | None = None) -> ca.Function:
+def casadi_function(k: pa.Kernel, name: str | None = None) -> ca.Function:
     """The kernel as a CasADi SX Function: one SX input and one output per argument.
 
     Each assignment is translated once and its SX node reused wherever it is read, so the
@@ -52,38 +66,94 @@ def casadi_function(k: Kernel, name: str | None = None) -> ca.Function:
     ins = [ca.SX.sym(a.name, a.size) for a in k.inputs]
     env = {s: ins[i][j] for i, a in enumerate(k.inputs) for j, s in enumerate(a.symbols)}
     for st in k.body:
-        if isinstance(st, Let):
-            env[st.sym] = to_sx(st.expr, env)
-    outs = [ca.vertcat(*[to_sx(e, env) for e in a.symbols]) for a in k.outputs]
+        if isinstance(st, pa.Let):
+            env[st.sym] = pa.to_sx(st.expr, env)
+    outs = [ca.vertcat(*[pa.to_sx(e, env) for e in a.symbols]) for a in k.outputs]
     return ca.Function(name or k.name, ins, outs, [a.name for a in k.inputs], [a.name for a in k.outputs],
                        {"cse": True})
 
 
-def casadi_rival(k: Kernel, generator: str = "casadi") -> tuple[Rival, dict]:
-    """CasADi's generated C for kernel ``k`` (function ``<generator>_<name>``), and its work sizes."""
-    t0 = time.perf_counter()
-    f = casadi_function(k, f"{generator}_{k.name}")
-    cg = ca.CodeGenerator(f"{generator}_{k.name}.c", {"with_header": False, "casadi_int": "long long int"})
+def _row_major(m: ca.SX) -> ca.SX:
+    return ca.vertcat(*[m[i, j] for i in range(m.shape[0]) for j in range(m.shape[1])])
+
+
+def casadi_ad_function(tf: formulations.TrigFree, k: pa.Kernel, inverse: str, name: str | None = None) -> ca.Function:
+    """The trig-free formulation in CasADi: q(p) from the attachment points, J^-1 = ca.jacobian(q, p),
+    J by ``ca.solve`` (inverse="solve") or by ``ca.adj`` times 1/``ca.det`` (inverse="adj").
+    Inputs and outputs as those of kernel ``k`` (matrices row-major)."""
+    ins = {a.name: ca.SX.sym(a.name, a.size) for a in k.inputs}
+    p = ins["p"]
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    for sym, expr in tf.lets:
+        env[sym] = pa.to_sx(expr, env)
+    R = ca.vertcat(*[ca.horzcat(*[pa.to_sx(tf.R[i, j], env) for j in range(3)]) for i in range(3)])
+    q = ca.vertcat(*[ca.norm_2(p + R @ ca.DM(b) - ca.DM(a)) for a, b in zip(tf.base, tf.platform)])
+    outs = {}
+    if k.name == "ik_p":
+        outs["q"] = q
+    else:
+        Ji = ca.jacobian(q, p)
+
+        def solve(rhs):
+            if inverse == "solve":
+                return ca.solve(Ji, rhs)
+            return ca.mtimes(ca.adj(Ji), rhs) * (1 / ca.det(Ji))
+
+        if k.name == "jinv":
+            outs["Jinv"] = _row_major(Ji)
+        elif k.name == "jacobian":
+            outs["J"] = _row_major(solve(ca.SX.eye(3)))
+        elif k.name in ("cldk_step_inverse", "cldk_step_transpose"):
+            e = ins["qd"] - q
+            K = ca.reshape(ins["K"], 3, 3).T                 # row-major input
+            if k.name == "cldk_step_inverse":
+                v = solve(ins["qd_dot"] + ca.mtimes(K, e))
+            else:
+                v = ca.mtimes(Ji.T, ca.mtimes(K, e))
+            outs.update({"p_next": p + ins["dt"] * v, "v": v, "e": e})
+        else:
+            raise ValueError(f"the trig-free formulation has no {k.name}")
+    return ca.Function(name or k.name, list(ins.values()), [outs[a.name] for a in k.outputs],
+                       list(ins), [a.name for a in k.outputs], {"cse": True})
+
+
+def casadi_c(f: ca.Function) -> tuple[str, dict]:
+    cg = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False, "casadi_int": "long long int"})
     cg.add(f)
-    text = cg.dump()
-    seconds = time.perf_counter() - t0
-    sizes = {"arg": f.sz_arg(), "res": f.sz_res(), "iw": f.sz_iw(), "w": f.sz_w()}
-    return Rival(generator, k.name, text, seconds), sizes
+    return cg.dump(), {"arg": f.sz_arg(), "res": f.sz_res(), "iw": f.sz_iw(), "w": f.sz_w()}
+
+
+def casadi_rival(k: pa.Kernel, variant: str = "casadi") -> Rival:
+    """CasADi's generated C for kernel ``k`` (function ``<variant>_<name>``)."""
+    t0 = time.perf_counter()
+    text, sizes = casadi_c(casadi_function(k, f"{variant}_{k.name}"))
+    return Rival(variant, k.name, text, time.perf_counter() - t0, "casadi", sizes)
+
+
+def casadi_ad_rival(tf: formulations.TrigFree, k: pa.Kernel, inverse: str) -> Rival:
+    variant = "casadi_ad" + (f"_{inverse}" if inverse else "")
+    t0 = time.perf_counter()
+    text, sizes = casadi_c(casadi_ad_function(tf, k, inverse, f"{variant}_{k.name}"))
+    return Rival(variant, k.name, text, time.perf_counter() - t0, "casadi", sizes)
 
 
 # --- SymPy's plain route -----------------------------------------------------------------
 
-def sympy_rival(k: Kernel) -> Rival:
+def c_params(k: pa.Kernel, real: str = "double") -> str:
+    params = [f"const {real} {a.name}[{a.size}]" if a.shape else f"{real} {a.name}" for a in k.inputs]
+    params += [f"{real} {a.name}[{a.size}]" for a in k.outputs]
+    return ", ".join(params)
+
+
+def sympy_rival(k: pa.Kernel) -> Rival:
     """``cse`` over the substituted outputs, each printed by ``ccode``, assembled into a C function
     ``int sympy_<name>(inputs..., outputs...)`` with the same argument order as ours."""
     t0 = time.perf_counter()
     exprs = outputs_in_inputs(k)
     reps, reduced = sp.cse(exprs)
     pr = C99CodePrinter()
-    params = [f"const double {a.name}[{a.size}]" if a.shape else f"double {a.name}" for a in k.inputs]
-    params += [f"double {a.name}[{a.size}]" for a in k.outputs]
     used = set().union(*(e.free_symbols for _, e in reps), *(e.free_symbols for e in reduced))
-    lines = [f"int sympy_{k.name}({', '.join(params)})", "{"]
+    lines = [f"int sympy_{k.name}({c_params(k)})", "{"]
     for a in k.inputs:
         if a.shape:
             loads = [f"    const double {s.name} = {a.name}[{j}];" for j, s in enumerate(a.symbols) if s in used]
@@ -92,10 +162,38 @@ def sympy_rival(k: Kernel) -> Rival:
     flat_outputs = [(a.name, j) for a in k.outputs for j in range(a.size)]
     lines += [f"    {name}[{j}] = {pr.doprint(e)};" for (name, j), e in zip(flat_outputs, reduced)]
     lines += ["    return 0;", "}", ""]
-    body = "\n".join(lines)
-    return Rival("sympy", k.name, body, time.perf_counter() - t0)
+    return Rival("sympy", k.name, "\n".join(lines), time.perf_counter() - t0)
 
 
-def lambdified(k: Kernel):
+def lambdified(k: pa.Kernel):
     """SymPy's ``lambdify`` of the substituted outputs (numpy, with CSE): f(*input scalars)."""
     return sp.lambdify(input_symbols(k), outputs_in_inputs(k), modules="numpy", cse=True)
+
+
+# --- ours without the checks (measured, never shipped) -----------------------------------------
+
+def stripped(k: pa.Kernel) -> pa.Kernel:
+    """Kernel ``k`` with its checks (Require, Workspace) dropped: only the assignments and outputs."""
+    return pa.Kernel(k.name, k.summary, k.equation, list(k.inputs), list(k.outputs),
+                     [st for st in k.body if isinstance(st, pa.Let)])
+
+
+def ours_nochecks_view(k: pa.Kernel, prefix: str) -> dict:
+    """The lowered kernel without any check (the outputs' finiteness test that lowering adds is
+    dropped too), as the C template prints it; the same CSE and printer as ours."""
+    low = pa.lower(stripped(k))
+    low.statements = [st for st in low.statements if isinstance(st, pa.Let)]
+    view = pa.c_view(low, prefix)
+    assert all(st["kind"] == "let" for st in view["statements"])
+    return view
+
+
+def ours_nochecks_source(ks: list, prefix: str, env: jinja2.Environment) -> tuple[str, dict]:
+    """One C unit with ``int ours_nochecks_<name>(...)`` for each kernel; generation seconds."""
+    seconds, views = {}, []
+    for k in ks:
+        t0 = time.perf_counter()
+        views.append(ours_nochecks_view(k, prefix))
+        seconds[k.name] = time.perf_counter() - t0
+    text = env.get_template("ours_nochecks.c.j2").render(prefix=prefix, PREFIX=prefix.upper(), kernels=views)
+    return text, seconds

@@ -1,47 +1,65 @@
-"""The whole benchmark run: inputs, rivals, builds, timings, agreement, targets, table.
+"""The whole benchmark run: inputs, rivals, builds, timings, lower bounds, agreement, targets.
 
 Everything is measured in this one run on the same inputs; ratios are taken within a run,
 pass by pass (the median of the per-pass ratios), so a machine shared with other work shifts
-both sides of a ratio alike.
+both sides of a ratio alike.  Each function's ratio is to its fastest rival: the rival variant
+(generator and formulation) with the smallest median time at those flags.
+
+Where it writes: the build folder ``--out`` (default build/bench) only, whole at the end (built
+in a temporary folder beside it, then swapped in), and only when it is new, empty or made by
+this generator (it carries a manifest.json of ours); with ``--docs DIR``, DIR/benchmarks.json and
+DIR/benchmarks.md, each only when new or written by this command.
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .. import emit, geometry, kernels, model, verify
-from ..printers import CPrinter
-from . import harness, objcount, python_side, rivals
+from . import bounds, formulations, harness, objcount, python_side, report, rivals
+from . import pipeline_access as pa
 
-DEFAULT_FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose")
+DEFAULT_FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose",
+                     "tool_ik", "tool_pose", "tool_jacobian")
 BATCH_FUNCTIONS = ("jinv", "ik_p")
-GENERATORS = ("ours", "casadi", "casadi_ir", "sympy")
-# Ratio to CasADi at -O2 (upper bounds), from the issue.
-TARGETS = {"cldk_step_inverse": 0.7, "cldk_step_transpose": 0.75, "jinv": 0.8, "ik_p": 1.0}
+# Ratio of ours (with its checks) to the fastest rival at -O2, upper bounds, from the issue.  The
+# whole-machine kernels apply when the geometry's kernels have them.
+TARGETS = {"cldk_step_inverse": 0.70, "cldk_step_transpose": 0.75, "jinv": 0.70, "ik_p": 0.90,
+           "tool_ik": 0.8, "tool_pose": 0.8, "tool_jacobian": 0.8}
+TARGET_FLAGS = "-O2"
 REGENERATE_LIMIT_S, CASE_STUDY_LIMIT_MS = 10.0, 20.0
+NOT_RIVALS = ("ours", "ours_nochecks", "empty", "empty_casadi")
 
 
 def _parser():
     ap = argparse.ArgumentParser(prog="python -m derive.bench", description=(
-        "Time our generated C against CasADi's generated C and SymPy's cse+ccode on the same random workspace "
-        "inputs, batches of poses from Python, the paper's 4001-step case study through C, and make regenerate; "
-        "print a markdown table and check the targets."))
-    ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE")
-    ap.add_argument("--generated", type=Path, default=emit.ROOT / "generated", metavar="DIR",
+        "Time our generated C against every rival formulation (CasADi: the model's, our IR, automatic "
+        "differentiation of the trig-free q(p); SymForce's C++; SymPy cse+ccode) on the same random workspace "
+        "inputs, with the lower bound of each kernel from a micro-benchmark of this CPU; batches of poses from "
+        "Python, the paper's 4001-step case study through C, and make regenerate; check the targets."))
+    ap.add_argument("--geometry", type=Path, default=pa.geometry.DEFAULT_GEOMETRY, metavar="FILE")
+    ap.add_argument("--generated", type=Path, default=pa.ROOT / "generated", metavar="DIR",
                     help="the generated folder to time (default: generated)")
-    ap.add_argument("--out", type=Path, default=emit.ROOT / "build" / "bench", metavar="DIR",
-                    help="build folder; results.md and results.json are written there (default: build/bench)")
-    ap.add_argument("--functions", nargs="+", default=list(DEFAULT_FUNCTIONS), metavar="NAME")
+    ap.add_argument("--out", type=Path, default=pa.ROOT / "build" / "bench", metavar="DIR",
+                    help="build folder; results.md and results.json are written there (default: build/bench; "
+                         "written only when new, empty or made by this generator)")
+    ap.add_argument("--docs", type=Path, default=None, metavar="DIR",
+                    help="also write DIR/benchmarks.json and DIR/benchmarks.md (the docs page) from this run "
+                         "(make bench: docs)")
+    ap.add_argument("--functions", nargs="+", default=list(DEFAULT_FUNCTIONS), metavar="NAME",
+                    help="functions to time; those the geometry's kernels lack are skipped")
     ap.add_argument("--points", type=int, default=1024, help="input poses in the C harness (default: 1024)")
     ap.add_argument("--passes", type=int, default=31, help="interleaved C timing passes (default: 31, at least 5)")
     ap.add_argument("--target-ms", type=float, default=2.0, help="length of one C timing (default: 2 ms)")
@@ -49,23 +67,55 @@ def _parser():
     ap.add_argument("--batch-passes", type=int, default=5, help="interleaved Python batch passes (default: 5)")
     ap.add_argument("--seed", type=int, default=20261213)
     ap.add_argument("--c-only", action="store_true",
-                    help="only the C timings, op counts and agreement (no batches, case study or regenerate)")
+                    help="only the C timings, bounds, op counts and agreement (no batches, case study or regenerate)")
+    ap.add_argument("--quick", action="store_true",
+                    help="a smoke run: --c-only, 5 passes of 0.3 ms, -O2 only (the numbers are not for reading)")
     return ap
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if args.quick:
+        args.c_only, args.passes, args.target_ms = True, 5, 0.3
     if args.passes < 5 or args.batch_passes < 1:
-        print("error: --passes must be at least 5", file=sys.stderr)
+        print("error: --passes must be at least 5 and --batch-passes at least 1", file=sys.stderr)
         return 2
+    out = pa.check_folder(args.out, "--out")          # refuse before any work
+    docs = None
+    if args.docs is not None:
+        docs = (pa.check_file(args.docs / "benchmarks.json", "--docs", report.is_ours_json),
+                pa.check_file(args.docs / "benchmarks.md", "--docs", report.is_ours_page))
     t_start = time.perf_counter()
-    results = run(args)
-    text = table(results)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.md").write_text(text)
-    (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.derive-tmp-", dir=out.parent))
+    try:
+        results = run(args, work)
+        results["bench_seconds"] = time.perf_counter() - t_start
+        blob = report.docs_json(results)
+        (work / "results.json").write_text(blob)
+        results = json.loads(blob)
+        failure = None
+        try:
+            text = report.render(results, "build")
+            (work / "results.md").write_text(text)
+        except Exception as exc:        # keep the measurements (results.json) even so
+            failure = exc
+        files = pa.read_tree(work)
+        files["manifest.json"] = json.dumps({
+            "made_by": pa.MARKER, "generator": "derive.bench",
+            "files": {p: hashlib.sha256(b).hexdigest() for p, b in sorted(files.items())}}, indent=2) + "\n"
+        pa.write_tree(files, out, option="--out")
+        if failure is not None:
+            raise failure
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    if docs is not None:
+        pa.write_file(docs[0], report.docs_json(results), "--docs", report.is_ours_json)
+        pa.write_file(docs[1], report.render(results, "docs"), "--docs",
+                      report.is_ours_page)
     print(text)
-    print(f"(bench took {time.perf_counter() - t_start:.0f} s; written to {args.out}/results.md and results.json)")
+    print(f"(bench took {time.perf_counter() - t_start:.0f} s; written to {args.out}/results.md and results.json"
+          + (f", {args.docs}/benchmarks.md and benchmarks.json" if docs else "") + ")")
     return 0
 
 
@@ -75,91 +125,137 @@ def log(msg):
 
 def make_inputs(geo, py_module, n: int, seed: int) -> dict:
     """Random poses inside the workspace with CLDK and statics inputs: q_d = q(p) + offset."""
-    raw = verify.random_inputs(geo, n, seed, spill=0.0)
+    raw = pa.random_inputs(geo, n, seed, spill=0.0)
     q = py_module.ik_p(raw["p"])
     return {"x": raw["x"], "p": raw["p"], "tau": raw["tau"], "qd": q + raw["qd_offset"], "qd_dot": raw["qd_dot"],
             "K": raw["K"], "dt": raw["dt"]}
 
 
-def run(args) -> dict:
-    geo = geometry.load(args.geometry)
+def symforce_spec(geometry_file: Path, ks: list) -> dict:
+    return {"geometry": str(geometry_file), "functions": {
+        k.name: {"inputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.inputs],
+                 "outputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.outputs]}
+        for k in ks if k.name in formulations.FUNCTIONS}}
+
+
+def symforce_rivals(geometry_file: Path, ks: list, folder: Path) -> dict:
+    """SymForce's generated C++ and its wrappers, made by a child process (see symforce_rival)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    spec = folder / "spec.json"
+    spec.write_text(json.dumps(symforce_spec(geometry_file, ks), indent=1))
+    res = subprocess.run([sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(folder)],
+                         capture_output=True, text=True, cwd=pa.ROOT)
+    if res.returncode != 0:
+        raise SystemExit(f"error: SymForce's code generation failed (is the test extra installed? make venv):\n"
+                         f"{res.stderr[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def run(args, work: Path) -> dict:
+    geo = pa.geometry.load(args.geometry)
     prefix = geo.name
-    deriv = model.derive(geo)
-    all_kernels = {k.name: k for k in kernels.build(deriv)}
-    missing = [f for f in args.functions if f not in all_kernels]
-    if missing:
-        log(f"skipping functions this generator does not have: {', '.join(missing)}")
+    deriv = pa.model.derive(geo)
+    all_kernels = {k.name: k for k in pa.build_kernels(deriv)}
+    absent = [f for f in args.functions if f not in all_kernels]
+    if absent:
+        log(f"skipping functions the kernels of {geo.name} do not have: {', '.join(absent)}")
     ks = [all_kernels[f] for f in args.functions if f in all_kernels]
     manifest = json.loads((args.generated / "manifest.json").read_text())
     if manifest["geometry"]["sha256"] != geo.sha256:
         raise SystemExit(f"error: {args.generated}/ was generated from another geometry than {args.geometry} "
                          "(run make regenerate first)")
-    py_module = verify.import_python(args.generated / "python" / f"{prefix}.py")
+    py_module = pa.import_python(args.generated / "python" / f"{prefix}.py")
 
-    log("generating the rivals")
-    # CasADi and SymPy get the model's formulation (J^-1 = J_A^-1 T_A entry by entry, trig-free);
-    # casadi_ir gets exactly our kernels' expressions, to separate formulation from code generation
-    reference = {k.name: k for k in kernels.build(deriv, structured=False)}
-    gen_time, ir_ops, casadi_sizes = {}, {}, {}
-    rival_src = {"casadi": {}, "casadi_ir": {}, "sympy": {}}
-    printer = CPrinter(prefix)
+    log("generating the rivals (CasADi: model, our IR, AD; SymPy; SymForce in a child process)")
+    reference = {k.name: k for k in pa.build_kernels(deriv, structured=False)}
+    tf = formulations.trig_free(deriv)
+    gen_time, ir_ops, lowered = {}, {}, {}
+    made = {}
     for k in ks:
         t0 = time.perf_counter()
-        low = emit.lower(k)
-        emit._view(low, printer, "isfinite", " && ", False)
-        gen_time[("ours", k.name)] = time.perf_counter() - t0
+        low = pa.lower(k)
+        pa.c_view(low, prefix)
+        gen_time[f"ours/{k.name}"] = time.perf_counter() - t0
         ir_ops[k.name] = dict(low.ops)
-        made = {"sympy": rivals.sympy_rival(reference[k.name])}
-        made["casadi"], casadi_sizes[("casadi", k.name)] = rivals.casadi_rival(reference[k.name])
-        made["casadi_ir"], casadi_sizes[("casadi_ir", k.name)] = rivals.casadi_rival(k, "casadi_ir")
-        for gen, rv in made.items():
-            rival_src[gen][k.name] = rv
-            gen_time[(gen, k.name)] = rv.seconds
+        lowered[k.name] = pa.lower(rivals.stripped(k))
+        made[k.name] = [rivals.casadi_rival(reference[k.name], "casadi"), rivals.casadi_rival(k, "casadi_ir")]
+        if k.name in formulations.FUNCTIONS:
+            made[k.name] += [rivals.casadi_ad_rival(tf, k, inv) for inv in formulations.variants(k.name)]
+        made[k.name].append(rivals.sympy_rival(reference[k.name]))
+        for rv in made[k.name]:
+            gen_time[f"{rv.variant}/{k.name}"] = rv.seconds
+    nochecks, nochecks_s = rivals.ours_nochecks_source(ks, prefix, harness.environment())
+    for fn, s in nochecks_s.items():
+        gen_time[f"ours_nochecks/{fn}"] = s
+    sf = symforce_rivals(args.geometry, ks, work / "src" / "symforce")
+    for fn, variants in sf["functions"].items():
+        for v in variants:
+            gen_time[f"{v['variant']}/{fn}"] = v["seconds"]
 
     inputs = make_inputs(geo, py_module, args.points, args.seed)
-    src = harness.write_sources(args.out / "src", prefix, args.generated / "c", ks, rival_src, casadi_sizes, inputs)
-    log("compiling (-O2, -O3 -march=native, shared -O2)")
-    builds = {flags: harness.build(src, flags) for flags in harness.FLAG_SETS}
+    src = harness.write_sources(work / "src", prefix, args.generated / "c", ks, made, nochecks, sf, inputs)
+    flag_sets = ["-O2"] if args.quick else list(harness.FLAG_SETS)
+    log(f"compiling ({', '.join(flag_sets)}, shared -O2)")
+    builds = {flags: harness.build(src, flags) for flags in flag_sets}
     shared = harness.build(src, "-O2", shared=True)
 
-    timing = {}
+    timing, ops = {}, {}
     for flags, b in builds.items():
-        log(f"timing C at {flags}: {args.passes} interleaved passes of {len(ks) * len(harness.VARIANTS)} timings")
+        n_var = sum(len(v) for v in src.variants.values())
+        log(f"timing C at {flags}: {args.passes} interleaved passes of {n_var} timings; the operation micro-benchmark")
         timing[flags] = summarise(harness.run_timing(b, src.inputs, args.passes, args.target_ms))
+        ops[flags] = bounds.run_ops(work / "ops", flags, 5 if args.quick else 11)
 
-    log("op counts from the -O2 objects; agreement between generators")
-    obj_ops = {}
-    for k in ks:
-        for gen in GENERATORS:
-            symbol = f"{prefix}_{k.name}" if gen == "ours" else f"{gen}_{k.name}"
-            obj = next(o for o in builds["-O2"].objects[gen] if len(builds["-O2"].objects[gen]) == 1 or o.stem == symbol)
-            obj_ops[(gen, k.name)] = dict(objcount.count(obj, symbol))
+    log("op counts from the objects; lower bounds; agreement between generators")
+    obj_ops, lower_bound = {}, {}
+    for flags, b in builds.items():
+        obj_ops[flags], lower_bound[flags] = {}, {}
+        for k in ks:
+            for v in src.variants[k.name]:
+                if v.unit is None:
+                    continue
+                symbol = f"{prefix}_{k.name}" if v.key == "ours" else f"{v.key}_{k.name}"
+                obj = harness.object_of(b, src, v, k.name)
+                obj_ops[flags][f"{v.key}/{k.name}"] = dict(objcount.count(obj, _object_symbol(obj, symbol)))
+            lower_bound[flags][k.name] = {
+                **bounds.bound(obj_ops[flags][f"ours_nochecks/{k.name}"], ops[flags]),
+                "critical_path_ns": bounds.critical_path(lowered[k.name], ops[flags])}
     lib = harness.BatchLibrary(shared.executable, ks)
     agreement = {}
     for k in ks:
         args_k = {a.name: inputs[a.name].reshape(args.points, -1) for a in k.inputs}
         ref, status = lib("ours", k.name, args_k)
         assert np.all(status <= 1), f"{k.name}: our kernel refused a workspace input"
-        for gen in GENERATORS[1:]:
-            agreement[(gen, k.name)] = max_difference(ref, lib(gen, k.name, args_k)[0])
+        for v in src.variants[k.name]:
+            if v.unit is not None and v.key != "ours":
+                agreement[f"{v.key}/{k.name}"] = max_difference(ref, lib(v.key, k.name, args_k)[0])
 
     batches, case, regen = {}, {}, [(float("nan"), float("nan"))]
     if not args.c_only:
-        batches, case, regen = python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, src)
+        batches, case, regen = python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, work, tf)
     return {
-        "machine": machine(), "geometry": str(args.geometry), "points": args.points, "passes": args.passes,
-        "batch": args.batch, "batch_passes": args.batch_passes, "functions": [k.name for k in ks],
-        "timing": timing, "ir_ops": ir_ops,
-        "object_ops": {f"{g}/{f}": v for (g, f), v in obj_ops.items()},
-        "generation_s": {f"{g}/{f}": v for (g, f), v in gen_time.items()},
-        "agreement": {f"{g}/{f}": v for (g, f), v in agreement.items()},
+        "made_by": pa.MARKER, "command": "python -m derive.bench " + " ".join(sys.argv[1:]),
+        "machine": machine(sf["version"]), "geometry": os.path.relpath(args.geometry, pa.ROOT),
+        "points": args.points, "passes": args.passes, "target_ms": args.target_ms,
+        "batch": args.batch, "batch_passes": args.batch_passes, "c_only": args.c_only, "quick": args.quick,
+        "functions": [k.name for k in ks], "absent": absent,
+        "variants": {k.name: [{"key": v.key, "conv": v.conv} for v in src.variants[k.name]] for k in ks},
+        "targets": {fn: lim for fn, lim in TARGETS.items()}, "target_flags": TARGET_FLAGS,
+        "timing": timing, "ops": ops, "lower_bound": lower_bound, "ir_ops": ir_ops,
+        "object_ops": obj_ops, "generation_s": gen_time, "agreement": agreement,
         "batches": batches, "case_study": case,
         "regenerate_s": {"cpu": statistics.median(r[0] for r in regen), "wall": statistics.median(r[1] for r in regen),
                          "all": regen},
+        "limits": {"regenerate_s": REGENERATE_LIMIT_S, "case_study_ms": CASE_STUDY_LIMIT_MS},
     }
 
 
-def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, src):
+def _object_symbol(obj: Path, symbol: str) -> str:
+    """C symbols are as named; SymForce's extern "C" wrappers too (they inline SymForce's template)."""
+    return symbol
+
+
+def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, work, tf):
     """Batches of poses from Python, the case study through C, and make regenerate."""
     batches = {}
     big = make_inputs(geo, py_module, args.batch, args.seed + 1) if args.batch else None
@@ -169,7 +265,7 @@ def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, s
         k = all_kernels[fn]
         log(f"Python batches of {args.batch} {fn}: {args.batch_passes} interleaved passes")
         methods = python_side.batch_methods(k, reference[fn], py_module, lib,
-                                            python_side.batch_inputs(k, big, args.batch))
+                                            python_side.batch_inputs(k, big, args.batch), tf)
         med, all_times, outs = python_side.time_batches(methods, args.batch_passes)
         ref = outs["ours (C via ctypes)"]
         batches[fn] = {m: {"seconds": med[m], "all": all_times[m], "max_difference": max_difference(ref, outs[m])}
@@ -178,7 +274,7 @@ def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, s
 
     log("the 4001-step case study through C (ctypes, one call per step)")
     case = {}
-    case_lib = verify.build_c(args.generated / "c" / f"{prefix}.c", "double", src.folder)
+    case_lib = pa.build_c(args.generated / "c" / f"{prefix}.c", "double", work / "src")
     for law in ("inverse", "transpose"):
         if f"cldk_step_{law}" in all_kernels:
             runs = [python_side.case_study(case_lib, prefix, law) for _ in range(5)]
@@ -187,22 +283,25 @@ def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, s
                          "all_ms": [r[0] * 1e3 for r in runs], "final_error_mm": runs[0][2], "worst_status": runs[0][3]}
 
     log("make regenerate (python -m derive regenerate into the build folder), 3 runs")
-    regen = [time_regenerate(args.geometry, args.out / "regenerated") for _ in range(3)]
+    regen = [time_regenerate(args.geometry, work / "regenerated") for _ in range(3)]
     return batches, case, regen
 
 
 def summarise(raw: dict) -> dict:
-    """Median ns per call per variant; ratios to CasADi as medians of per-pass ratios."""
+    """Per function: median ns per variant, every pass, the fastest rival (by median), and each
+    variant's ratio to it as the median of the per-pass ratios."""
     by = {}
     for b in raw["benches"]:
         by.setdefault(b["function"], {})[b["variant"]] = b["ns"]
     out = {}
     for fn, v in by.items():
-        cas = v["casadi"]
+        ns = {name: statistics.median(t) for name, t in v.items()}
+        rivals_ = [name for name in v if name not in NOT_RIVALS]
+        fastest = min(rivals_, key=lambda name: ns[name])
         out[fn] = {
-            "ns": {name: statistics.median(ns) for name, ns in v.items()},
-            "spread": {name: (min(ns), max(ns)) for name, ns in v.items()},
-            "ratio": {name: statistics.median(a / c for a, c in zip(ns, cas)) for name, ns in v.items()},
+            "ns": ns, "fastest": fastest,
+            "ratio": {name: statistics.median(a / c for a, c in zip(t, v[fastest])) for name, t in v.items()},
+            "passes": v,
         }
     return out
 
@@ -222,13 +321,13 @@ def time_regenerate(geometry_file: Path, out: Path) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(["make", "-s", "regenerate", f"GEOMETRY={geometry_file}", f"OUT={out}"],
-                   check=True, capture_output=True, cwd=emit.ROOT)
+                   check=True, capture_output=True, cwd=pa.ROOT)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, wall
 
 
-def machine() -> dict:
+def machine(symforce_version: str) -> dict:
     cpu = "unknown"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -237,102 +336,24 @@ def machine() -> dict:
                 break
     except OSError:
         pass
-    gcc = subprocess.run(["gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
+    first = lambda cmd: subprocess.run(cmd, capture_output=True, text=True).stdout.splitlines()[0]  # noqa: E731
     import casadi
     import sympy
-    return {"cpu": cpu, "cores": os.cpu_count(), "load_average": os.getloadavg(), "gcc": gcc,
-            "python": platform.python_version(), "numpy": np.__version__, "casadi": casadi.__version__,
-            "sympy": sympy.__version__, "kernel": platform.release(),
+    return {"cpu": cpu, "cores": os.cpu_count(), "load_average": os.getloadavg(), "gcc": first(["gcc", "--version"]),
+            "gxx": first(["g++", "--version"]), "python": platform.python_version(), "numpy": np.__version__,
+            "casadi": casadi.__version__, "sympy": sympy.__version__, "symforce": symforce_version,
+            "eigen": _eigen_version(), "kernel": platform.release(),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
 
 
-# --- the table --------------------------------------------------------------------------------
-
-def _fmt(x, digits=1):
-    return f"{x:.{digits}f}"
-
-
-GENERATOR_TITLES = {"ours": "ours", "casadi": "CasADi", "casadi_ir": "CasADi on our IR", "sympy": "SymPy cse+ccode"}
-
-
-def _met(ok: bool) -> str:
-    return "met" if ok else "MISSED"
-
-
-def table(res: dict) -> str:
-    m = res["machine"]
-    lines = [f"### Benchmark results ({m['date']})", "",
-             f"Machine: {m['cpu']}, {m['cores']} cores (KVM guest, shared: load average at the start "
-             f"{', '.join(f'{x:.2f}' for x in m['load_average'])}); {m['gcc']}; Python {m['python']}, numpy "
-             f"{m['numpy']}, CasADi {m['casadi']}, SymPy {m['sympy']}.", "",
-             f"C: {res['points']} random workspace poses, {res['passes']} interleaved passes, median of the thread's "
-             "CPU time per call; a ratio is the median of the per-pass ratios to CasADi. CasADi and SymPy are given "
-             "the model's J^-1 = J_A^-1 T_A rewritten trig-free (what a user would write); *CasADi on our IR* is "
-             "given exactly our kernels' expressions. `floor`: an empty kernel with the same signature (ours / "
-             "CasADi's calling convention).", ""]
-    for flags, t in res["timing"].items():
-        lines += [f"#### C at `{flags}`: ns per call (ratio to CasADi)", "",
-                  "| function | ours | CasADi | CasADi on our IR | SymPy cse+ccode | floor | target |",
-                  "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
-        for fn, v in t.items():
-            ns, ra = v["ns"], v["ratio"]
-            target = ""
-            if flags == "-O2" and fn in TARGETS:
-                target = f"<= {TARGETS[fn]}: {_met(ra['ours'] <= TARGETS[fn])}"
-            cells = " | ".join(f"{ns[g]:.1f} ({ra[g]:.2f})" for g in GENERATORS)
-            lines.append(f"| `{fn}` | {cells} | {ns['empty']:.1f} / {ns['empty_casadi']:.1f} | {target} |")
-        lines.append("")
-    lines += ["#### Operations, generation time, agreement", "",
-              "Object-file counts are instructions in the `-O2` object (add = add/sub, an fma counts as both; "
-              "`libm` = calls left, e.g. sqrt's errno fallback, pow). Ours include the status checks, which the "
-              "rivals do not have. IR: our counts before the compiler (manifest.json). Max difference: largest "
-              "|ours - other| over the outputs, relative to the output's max-norm, on the C harness inputs.", "",
-              "| function | generator | add | mul | div | sqrt | libm calls | IR add/mul/div/sqrt | generation (ms) "
-              "| max difference to ours |",
-              "| --- | --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: |"]
-    for fn in res["functions"]:
-        for gen in GENERATORS:
-            o = res["object_ops"][f"{gen}/{fn}"]
-            calls = ", ".join(f"{k[5:]} {v}" for k, v in sorted(o.items()) if k.startswith("call:"))
-            ir = res["ir_ops"][fn] if gen == "ours" else None
-            irs = f"{ir.get('add', 0)}/{ir.get('mul', 0)}/{ir.get('div', 0)}/{ir.get('sqrt', 0)}" if ir else ""
-            diff = "" if gen == "ours" else f"{res['agreement'][f'{gen}/{fn}']:.1e}"
-            lines.append(f"| `{fn}` | {GENERATOR_TITLES[gen]} | {o.get('add', 0)} | {o.get('mul', 0)} | "
-                         f"{o.get('div', 0)} | {o.get('sqrt', 0)} | {o.get('libm', 0)}{' (' + calls + ')' if calls else ''}"
-                         f" | {irs} | {res['generation_s'][f'{gen}/{fn}'] * 1e3:.0f} | {diff} |")
-    lines.append("")
-    if res["batches"]:
-        lines += [f"#### Python batches of {res['batch']} poses ({res['batch_passes']} interleaved passes, median CPU "
-                  "time)", "",
-                  "| function | method | ms per batch | ns per pose | vs Function.map | max difference to ours (C) |",
-                  "| --- | --- | ---: | ---: | ---: | ---: |"]
-        for fn, methods in res["batches"].items():
-            ref = methods["CasADi Function.map"]["seconds"]
-            for meth, v in methods.items():
-                lines.append(f"| `{fn}` | {meth} | {v['seconds'] * 1e3:.0f} | {v['seconds'] / res['batch'] * 1e9:.0f} | "
-                             f"{v['seconds'] / ref:.2f} | {v['max_difference']:.1e} |")
-        lines.append("")
-    lines += ["#### Targets", "", "| measure | target | measured | |", "| --- | --- | ---: | --- |"]
-    t2 = res["timing"].get("-O2", {})
-    for fn, lim in TARGETS.items():
-        if fn in t2:
-            r, r_ir = t2[fn]["ratio"]["ours"], t2[fn]["ratio"]["ours"] / t2[fn]["ratio"]["casadi_ir"]
-            lines.append(f"| `{fn}` at -O2, ratio to CasADi (to CasADi on our IR: {r_ir:.2f}) | <= {lim} | {r:.2f} | "
-                         f"{_met(r <= lim)} |")
-    if "jinv" in res["batches"]:
-        b = res["batches"]["jinv"]
-        fastest_map = min(v["seconds"] for meth, v in b.items() if meth.startswith("CasADi"))
-        for meth in ("ours (C via ctypes)", "ours (numpy)"):
-            r = b[meth]["seconds"] / fastest_map
-            lines.append(f"| Python batch of {res['batch']} `jinv`, {meth} / the faster Function.map | <= 1 | {r:.2f} | "
-                         f"{_met(r <= 1)} |")
-    rg = res["regenerate_s"]
-    if rg["cpu"] == rg["cpu"]:
-        lines.append(f"| `make regenerate` (default geometry; median of 3, CPU time; wall {rg['wall']:.1f} s) | "
-                     f"< {REGENERATE_LIMIT_S:.0f} s | {rg['cpu']:.1f} s | {_met(rg['cpu'] < REGENERATE_LIMIT_S)} |")
-    for law, c in res["case_study"].items():
-        lines.append(f"| 4001-step case study, `cldk_step_{law}` from Python, one ctypes call per step (median of 5, "
-                     f"CPU time; wall {c['wall_ms']:.1f} ms) | < {CASE_STUDY_LIMIT_MS:.0f} ms | {c['ms']:.1f} ms | "
-                     f"{_met(c['ms'] < CASE_STUDY_LIMIT_MS)} |")
-    lines.append("")
-    return "\n".join(lines)
+def _eigen_version() -> str:
+    try:
+        text = (harness.EIGEN_INCLUDE / "Eigen" / "src" / "Core" / "util" / "Macros.h").read_text()
+    except OSError:
+        return "unknown"
+    v = {}
+    for key in ("WORLD", "MAJOR", "MINOR"):
+        for line in text.splitlines():
+            if line.startswith(f"#define EIGEN_{key}_VERSION"):
+                v[key] = line.split()[-1]
+    return ".".join(v.get(k, "?") for k in ("WORLD", "MAJOR", "MINOR"))

@@ -1,0 +1,45 @@
+"""The benchmark's one door into the generator: every internal of ``derive`` that the bench uses.
+
+The rest of ``derive.bench`` imports the pipeline only through this module, so that a change of
+the generator's layout (module names, where the C printer or the runtime loader live) needs new
+import lines here and nowhere else.  What each name is:
+
+ROOT, TEMPLATES       the repository root; the bench's templates (``templates/bench/``)
+MARKER                the ``made_by`` value of a folder or file this generator wrote
+geometry, model       loading a geometry file; the SymPy derivation
+build_kernels         the kernels' IR, ours (``structured=True``) or in the model's formulation
+Kernel, Arg, Let, ... the IR's statements
+lower, c_view         CSE and scheduling of one kernel; what the C template prints of it
+random_inputs         random workspace poses with matching CLDK inputs
+import_python         import a generated Python module from its path
+build_c               compile a generated C file into a shared library
+to_sx                 SymPy expression -> CasADi SX
+check_folder, ...     the output-safety rule of ``derive.output``
+"""
+from __future__ import annotations
+
+from .. import emit, geometry, model  # noqa: F401  (re-exported)
+from ..casadi_model import to_sx  # noqa: F401
+from ..kernels import Arg, Builder, Kernel, Let, Require, Spherical, Workspace  # noqa: F401
+from ..kernels import build as build_kernels  # noqa: F401
+from ..output import MARKER, check_file, check_folder, read_tree, write_file, write_tree  # noqa: F401
+from ..printers import CPrinter
+from ..verify import build_c, import_python, random_inputs  # noqa: F401
+
+ROOT = emit.ROOT
+TEMPLATES = ROOT / "templates" / "bench"
+lower = emit.lower
+
+
+def c_view(low, prefix: str) -> dict:
+    """What the C template prints of a lowered kernel (statements, stores, inputs read)."""
+    return emit._view(low, CPrinter(prefix), "isfinite", " && ", False)
+
+
+def spherical(deriv, p_syms) -> tuple[Spherical, dict]:
+    """The kernels' own trig-free rewriter for functions of p (sin/cos of alpha and beta, and r, in
+    terms of p, rho and r), and the assignments that define rho and r ({symbol: expression}, in
+    order: rho2, r2, rho, r, ...), taken from the prelude every p-kernel starts with."""
+    k = Kernel("scratch", "", "", [Arg("p", tuple(p_syms), "")])
+    sph = Builder(deriv).from_p(k, p_syms)
+    return sph, {st.sym: st.expr for st in k.body if isinstance(st, Let)}

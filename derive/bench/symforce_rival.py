@@ -1,0 +1,163 @@
+"""SymForce's C++ code generation of the trig-free model, run in a process of its own.
+
+    python -m derive.bench.symforce_rival SPEC.json OUT_DIR
+
+SymForce is imported only here, in a child process of the benchmark (or of the tests), so that it
+never shares an interpreter with the generation of the project's own files.  SPEC.json names the
+geometry and, for each function, its inputs and outputs (name, size, shape) as our kernels have
+them.  For each function and variant this writes SymForce's header (``sym::<Name><Scalar>``,
+header-only, templated on the scalar) and one C++ unit, ``symforce_kernels.cc``, of ``extern "C"``
+wrappers with our argument order (``int symforce_<variant>_<function>(const double p[3], ...,
+double out[...])``): the wrappers copy the arrays into the ``Eigen::Matrix`` arguments SymForce's
+functions take and the results back, which is part of the cost of the call, as CasADi's calling
+convention is part of its.  It prints a JSON summary (variants, generation seconds) on stdout.
+
+What a SymForce user writes: p, q_d, qd_dot as ``sf.V3``, K as ``sf.Matrix33``, dt as a scalar;
+rho = sqrt(x^2 + z^2), r = ``p.norm()``; R(p) (from the derivation, see
+:mod:`derive.bench.formulations`); q_i = ``(p + R b_i - a_i).norm()``; J^-1 = ``q.jacobian(p)``;
+J by ``Jinv.inv()`` (variant ``symforce_inv``) or by the explicit adjugate times one reciprocal of
+the determinant (``symforce_adj``); outputs as ``sf.V3`` / ``sf.Matrix33``.  Code generation:
+``codegen.CppConfig()`` defaults (SymForce's CSE, clang-format, Eigen types), with the default
+epsilon 0 allowed (the outputs must equal ours, so no epsilon is added to the norms).
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import jinja2
+
+
+def _to_sf(expr, env, sf):
+    """A SymPy expression as a SymForce (SymEngine) expression."""
+    memo = {}
+
+    def walk(e):
+        if e in memo:
+            return memo[e]
+        if e.is_Symbol:
+            out = env[e]
+        elif e.is_Number:
+            out = sf.S(float(e)) if not e.is_Integer else sf.S(int(e))
+        elif e.is_Add:
+            out = walk(e.args[0])
+            for a in e.args[1:]:
+                out = out + walk(a)
+        elif e.is_Mul:
+            out = walk(e.args[0])
+            for a in e.args[1:]:
+                out = out * walk(a)
+        elif e.is_Pow:
+            base = walk(e.base)
+            if e.exp == 0.5 or (e.exp.is_Rational and e.exp.p == 1 and e.exp.q == 2):
+                out = sf.sqrt(base)
+            elif e.exp.is_Integer:
+                out = base ** int(e.exp)
+            else:
+                raise ValueError(f"no SymForce translation for {e}")
+        else:
+            raise ValueError(f"no SymForce translation for {e.func}")
+        memo[e] = out
+        return out
+
+    return walk(expr)
+
+
+def adjugate(m, sf):
+    """The adjugate of a 3x3 sf.Matrix (the transposed cofactors)."""
+    c = lambda i, j: (m[(i + 1) % 3, (j + 1) % 3] * m[(i + 2) % 3, (j + 2) % 3]  # noqa: E731
+                      - m[(i + 1) % 3, (j + 2) % 3] * m[(i + 2) % 3, (j + 1) % 3])
+    return sf.Matrix33([[c(j, i) for j in range(3)] for i in range(3)])
+
+
+def outputs(tf, fn: str, ins: dict, inverse: str, sf):
+    """{output name: sf.Matrix} of function ``fn`` in the trig-free formulation."""
+    p = ins["p"]
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    for sym, expr in tf.lets:
+        env[sym] = _to_sf(expr, env, sf)
+    R = sf.Matrix33([[_to_sf(tf.R[i, j], env, sf) for j in range(3)] for i in range(3)])
+    q = sf.V3([(p + R * sf.V3(b) - sf.V3(a)).norm() for a, b in zip(tf.base, tf.platform)])
+    if fn == "ik_p":
+        return {"q": q}
+    Ji = q.jacobian(p)
+
+    def solve(rhs):
+        if inverse == "inv":
+            return Ji.inv() * rhs
+        return adjugate(Ji, sf) * rhs * (1 / Ji.det())
+
+    if fn == "jinv":
+        return {"Jinv": Ji}
+    if fn == "jacobian":
+        return {"J": solve(sf.Matrix33.eye())}
+    e = ins["qd"] - q
+    K = ins["K"]
+    if fn == "cldk_step_inverse":
+        v = solve(ins["qd_dot"] + K * e)
+    elif fn == "cldk_step_transpose":
+        v = Ji.T * (K * e)
+    else:
+        raise ValueError(f"the trig-free formulation has no {fn}")
+    return {"p_next": p + ins["dt"] * v, "v": v, "e": e}
+
+
+def generate(spec: dict, out_dir: Path) -> dict:
+    import symforce
+
+    symforce.set_log_level("error")
+    import symforce.symbolic as sf
+    from symforce import codegen, python_util
+    from symforce.codegen.codegen_config import ZeroEpsilonBehavior
+    from symforce.values import Values
+
+    from . import formulations
+    from . import pipeline_access as pa
+
+    deriv = pa.model.derive(pa.geometry.load(spec["geometry"]))
+    tf = formulations.trig_free(deriv)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    made, wrappers = {}, []
+    for fn, f in spec["functions"].items():
+        for inverse in ("inv", "adj") if fn in formulations.NEEDS_INVERSE else ("",):
+            variant = "symforce" + (f"_{inverse}" if inverse else "")
+            t0 = time.perf_counter()
+            ins = Values()
+            for a in f["inputs"]:
+                shape = a["shape"]
+                if not shape:
+                    ins[a["name"]] = sf.Symbol(a["name"])
+                elif len(shape) == 1:
+                    ins[a["name"]] = sf.V3.symbolic(a["name"])
+                else:
+                    ins[a["name"]] = sf.Matrix33.symbolic(a["name"])
+            outs = outputs(tf, fn, {a["name"]: ins[a["name"]] for a in f["inputs"]}, inverse, sf)
+            name = f"{variant}_{fn}"
+            config = codegen.CppConfig(zero_epsilon_behavior=ZeroEpsilonBehavior.ALLOW)
+            cg = codegen.Codegen(inputs=ins, outputs=Values(**{o["name"]: outs[o["name"]] for o in f["outputs"]}),
+                                 config=config, name=name)
+            cg.generate_function(output_dir=out_dir, skip_directory_nesting=True)
+            made.setdefault(fn, []).append({"variant": variant, "seconds": time.perf_counter() - t0})
+            wrappers.append({"function": fn, "variant": variant, "header": f"{name}.h",
+                             "cpp_name": python_util.snakecase_to_camelcase(name),
+                             "inputs": f["inputs"], "outputs": f["outputs"]})
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(pa.TEMPLATES)), undefined=jinja2.StrictUndefined,
+                             trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
+    (out_dir / "symforce_kernels.cc").write_text(env.get_template("symforce_wrappers.cc.j2").render(wrappers=wrappers))
+    return {"version": symforce.__version__, "functions": made, "unit": str(out_dir / "symforce_kernels.cc")}
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 2:
+        print(__doc__.splitlines()[2].strip(), file=sys.stderr)
+        return 2
+    spec = json.loads(Path(argv[0]).read_text())
+    print(json.dumps(generate(spec, Path(argv[1]))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
