@@ -20,7 +20,8 @@ help: ## list the targets
 	@echo "make table1 / make workspace                   Table I recomputed; the whole-workspace sweep"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
 	@echo "make test                                      the check, then the test suite"
-	@echo "make bench                                     time our kernels against CasADi, SymPy (build/bench/results.md)"
+	@echo "make bench                                     time our kernels against every rival formulation (CasADi,"
+	@echo "                                               SymForce, SymPy), with lower bounds: build/bench/, docs/benchmarks.md"
 	@echo "make venv                                      create .venv from the pinned requirements"
 	@echo "make simulate                                  the CLDK case study (python -m derive simulate --help)"
 	@echo "make clean                                     remove .venv, build/ and caches"
@@ -63,8 +64,9 @@ simulate: $(VENV)/.installed
 	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law inverse
 	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law transpose
 
+# the default geometry's full run also writes the docs page (docs/benchmarks.md, from docs/benchmarks.json)
 bench: $(VENV)/.installed
-	$(PY) -m derive.bench --geometry $(GEOMETRY) $(if $(OUT),--generated $(OUT))
+	$(PY) -m derive.bench --geometry $(GEOMETRY) $(if $(OUT),--generated $(OUT),--docs docs)
 
 firmware emulate sanitize: $(VENV)/.installed
 	$(FIRMWARE) $(subst firmware,build,$@)

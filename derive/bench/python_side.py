@@ -32,9 +32,9 @@ def batch_methods(k: pa.Kernel, reference: pa.Kernel, py_module, lib, args: dict
     maps = {"CasADi Function.map": rivals.casadi_function(reference).map(n),
             "CasADi Function.map (our IR)": rivals.casadi_function(k).map(n)}
     if trig_free is not None:
-        for inverse in formulations.variants(k.name):
-            label = "CasADi Function.map (AD" + (f", {inverse})" if inverse else ")")
-            maps[label] = rivals.casadi_ad_function(trig_free, k, inverse).map(n)
+        for key, form, inverse in formulations.variants(k.name, "casadi"):
+            label = f"CasADi Function.map (AD, R {form}" + (f", {inverse})" if inverse else ")")
+            maps[label] = rivals.casadi_ad_function(trig_free, k, form, inverse).map(n)
     lam = rivals.lambdified(reference)
     columns = []
     for a in k.inputs:

@@ -6,9 +6,9 @@ formulations.
     (``build_kernels(structured=False)``);
   - ``casadi_ir``: exactly our kernels' expressions (what our formulation buys, apart from what
     our code generation buys);
-  - ``casadi_ad_solve`` / ``casadi_ad_adj``: the trig-free q(p) built from the attachment points
-    (:mod:`derive.bench.formulations`), J^-1 by ``ca.jacobian``, J by ``ca.solve`` or by an
-    explicit adjugate times one reciprocal of ``ca.det`` (``casadi_ad`` where no J is needed).
+  - ``casadi_ad[_sc][_solve|_adj]``: the trig-free q(p) built from the attachment points
+    (:mod:`derive.bench.formulations`; ``_sc``: R from sine and cosine values), J^-1 by
+    ``ca.jacobian``, J by ``ca.solve`` or by an explicit adjugate times one reciprocal of ``ca.det``.
 * SymPy's plain route (``sympy``): the model's formulation substituted into functions of the
   inputs, ``sympy.cse``, ``ccode``.
 * SymForce: :mod:`derive.bench.symforce_rival` (run in its own process).
@@ -77,16 +77,16 @@ def _row_major(m: ca.SX) -> ca.SX:
     return ca.vertcat(*[m[i, j] for i in range(m.shape[0]) for j in range(m.shape[1])])
 
 
-def casadi_ad_function(tf: formulations.TrigFree, k: pa.Kernel, inverse: str, name: str | None = None) -> ca.Function:
-    """The trig-free formulation in CasADi: q(p) from the attachment points, J^-1 = ca.jacobian(q, p),
-    J by ``ca.solve`` (inverse="solve") or by ``ca.adj`` times 1/``ca.det`` (inverse="adj").
-    Inputs and outputs as those of kernel ``k`` (matrices row-major)."""
+def casadi_ad_function(tf: formulations.TrigFree, k: pa.Kernel, form: str, inverse: str,
+                       name: str | None = None) -> ca.Function:
+    """The trig-free formulation in CasADi: R(p) in ``form`` ("expanded" or "sincos"), q(p) from the
+    attachment points, J^-1 = ca.jacobian(q, p), J by ``ca.solve`` (inverse="solve") or by ``ca.adj``
+    times 1/``ca.det`` (inverse="adj").  Inputs and outputs as those of kernel ``k`` (matrices
+    row-major)."""
     ins = {a.name: ca.SX.sym(a.name, a.size) for a in k.inputs}
     p = ins["p"]
     env = {s: p[i] for i, s in enumerate(tf.p)}
-    for sym, expr in tf.lets:
-        env[sym] = pa.to_sx(expr, env)
-    R = ca.vertcat(*[ca.horzcat(*[pa.to_sx(tf.R[i, j], env) for j in range(3)]) for i in range(3)])
+    R = ca.vertcat(*[ca.horzcat(*row) for row in formulations.rotation(tf, form, env, pa.to_sx)])
     q = ca.vertcat(*[ca.norm_2(p + R @ ca.DM(b) - ca.DM(a)) for a, b in zip(tf.base, tf.platform)])
     outs = {}
     if k.name == "ik_p":
@@ -130,10 +130,14 @@ def casadi_rival(k: pa.Kernel, variant: str = "casadi") -> Rival:
     return Rival(variant, k.name, text, time.perf_counter() - t0, "casadi", sizes)
 
 
-def casadi_ad_rival(tf: formulations.TrigFree, k: pa.Kernel, inverse: str) -> Rival:
-    variant = "casadi_ad" + (f"_{inverse}" if inverse else "")
+def casadi_ad_rivals(tf: formulations.TrigFree, k: pa.Kernel) -> list[Rival]:
+    return [casadi_ad_rival(tf, k, variant, form, inverse)
+            for variant, form, inverse in formulations.variants(k.name, "casadi")]
+
+
+def casadi_ad_rival(tf: formulations.TrigFree, k: pa.Kernel, variant: str, form: str, inverse: str) -> Rival:
     t0 = time.perf_counter()
-    text, sizes = casadi_c(casadi_ad_function(tf, k, inverse, f"{variant}_{k.name}"))
+    text, sizes = casadi_c(casadi_ad_function(tf, k, form, inverse, f"{variant}_{k.name}"))
     return Rival(variant, k.name, text, time.perf_counter() - t0, "casadi", sizes)
 
 

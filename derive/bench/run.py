@@ -180,7 +180,7 @@ def run(args, work: Path) -> dict:
         lowered[k.name] = pa.lower(rivals.stripped(k))
         made[k.name] = [rivals.casadi_rival(reference[k.name], "casadi"), rivals.casadi_rival(k, "casadi_ir")]
         if k.name in formulations.FUNCTIONS:
-            made[k.name] += [rivals.casadi_ad_rival(tf, k, inv) for inv in formulations.variants(k.name)]
+            made[k.name] += rivals.casadi_ad_rivals(tf, k)
         made[k.name].append(rivals.sympy_rival(reference[k.name]))
         for rv in made[k.name]:
             gen_time[f"{rv.variant}/{k.name}"] = rv.seconds

@@ -15,8 +15,9 @@ convention is part of its.  It prints a JSON summary (variants, generation secon
 What a SymForce user writes: p, q_d, qd_dot as ``sf.V3``, K as ``sf.Matrix33``, dt as a scalar;
 rho = sqrt(x^2 + z^2), r = ``p.norm()``; R(p) (from the derivation, see
 :mod:`derive.bench.formulations`); q_i = ``(p + R b_i - a_i).norm()``; J^-1 = ``q.jacobian(p)``;
-J by ``Jinv.inv()`` (variant ``symforce_inv``) or by the explicit adjugate times one reciprocal of
-the determinant (``symforce_adj``); outputs as ``sf.V3`` / ``sf.Matrix33``.  Code generation:
+J by ``Jinv.inv()`` (variant ``symforce[_sc]_inv``) or by the explicit adjugate times one
+reciprocal of the determinant (``symforce[_sc]_adj``); ``_sc``: R from the sine and cosine values
+(see :mod:`derive.bench.formulations`); outputs as ``sf.V3`` / ``sf.Matrix33``.  Code generation:
 ``codegen.CppConfig()`` defaults (SymForce's CSE, clang-format, Eigen types), with the default
 epsilon 0 allowed (the outputs must equal ours, so no epsilon is added to the norms).
 """
@@ -72,13 +73,13 @@ def adjugate(m, sf):
     return sf.Matrix33([[c(j, i) for j in range(3)] for i in range(3)])
 
 
-def outputs(tf, fn: str, ins: dict, inverse: str, sf):
-    """{output name: sf.Matrix} of function ``fn`` in the trig-free formulation."""
+def outputs(tf, fn: str, ins: dict, form: str, inverse: str, sf):
+    """{output name: sf.Matrix} of function ``fn`` in the trig-free formulation, R in ``form``."""
+    from . import formulations
+
     p = ins["p"]
     env = {s: p[i] for i, s in enumerate(tf.p)}
-    for sym, expr in tf.lets:
-        env[sym] = _to_sf(expr, env, sf)
-    R = sf.Matrix33([[_to_sf(tf.R[i, j], env, sf) for j in range(3)] for i in range(3)])
+    R = sf.Matrix33(formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf)))
     q = sf.V3([(p + R * sf.V3(b) - sf.V3(a)).norm() for a, b in zip(tf.base, tf.platform)])
     if fn == "ik_p":
         return {"q": q}
@@ -121,8 +122,7 @@ def generate(spec: dict, out_dir: Path) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     made, wrappers = {}, []
     for fn, f in spec["functions"].items():
-        for inverse in ("inv", "adj") if fn in formulations.NEEDS_INVERSE else ("",):
-            variant = "symforce" + (f"_{inverse}" if inverse else "")
+        for variant, form, inverse in formulations.variants(fn, "symforce"):
             t0 = time.perf_counter()
             ins = Values()
             for a in f["inputs"]:
@@ -133,7 +133,7 @@ def generate(spec: dict, out_dir: Path) -> dict:
                     ins[a["name"]] = sf.V3.symbolic(a["name"])
                 else:
                     ins[a["name"]] = sf.Matrix33.symbolic(a["name"])
-            outs = outputs(tf, fn, {a["name"]: ins[a["name"]] for a in f["inputs"]}, inverse, sf)
+            outs = outputs(tf, fn, {a["name"]: ins[a["name"]] for a in f["inputs"]}, form, inverse, sf)
             name = f"{variant}_{fn}"
             config = codegen.CppConfig(zero_epsilon_behavior=ZeroEpsilonBehavior.ALLOW)
             cg = codegen.Codegen(inputs=ins, outputs=Values(**{o["name"]: outs[o["name"]] for o in f["outputs"]}),
