@@ -226,3 +226,32 @@ def test_docs_page_is_the_rendering_of_its_results_file():
     # a full run: every default function that exists, both flag sets, the Python side
     assert not results["c_only"] and not results["quick"] and set(results["timing"]) == set(harness.FLAG_SETS)
     assert results["absent"] == [f for f in results["targets"] if f not in results["functions"]]
+
+
+def test_a_quick_run_end_to_end(tmp_path):
+    """`--quick` on one function: every variant is timed and checked against ours, the lower bound
+    and the page are there, and the build folder is ours (manifest) and holds only what it lists."""
+    out = tmp_path / "bench"
+    res = subprocess.run([sys.executable, "-m", "derive.bench", "--quick", "--functions", "ik_p", "tool_ik",
+                          "--out", str(out)], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    r = json.loads((out / "results.json").read_text())
+    assert r["functions"] == ["ik_p"] and r["absent"] == ["tool_ik"]
+    t = r["timing"]["-O2"]["ik_p"]
+    keys = [v["key"] for v in r["variants"]["ik_p"]]
+    assert set(t["ns"]) == set(keys) and t["fastest"] not in ("ours", "ours_nochecks", "empty", "empty_casadi")
+    assert {"casadi", "casadi_ir", "casadi_ad", "casadi_ad_sc", "symforce", "symforce_sc", "sympy"} <= set(keys)
+    assert all(r["agreement"][f"{k}/ik_p"] < RELATIVE for k in keys if not k.startswith("empty") and k != "ours")
+    lb = r["lower_bound"]["-O2"]["ik_p"]
+    assert lb["n_sqrt"] == 5 and lb["ns"] > 0 and lb["critical_path_ns"] > 0
+    assert (out / "results.md").read_text() == report.render(r, "build")
+    from derive import output
+    assert output.foreign_entries(out) == []
+    # a folder that is not ours is refused before any work
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    res = subprocess.run([sys.executable, "-m", "derive.bench", "--quick", "--out", str(foreign)],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode != 0 and "not made by this generator" in res.stderr
+    assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]

@@ -14,12 +14,13 @@ random_inputs         random workspace poses with matching CLDK inputs
 import_python         import a generated Python module from its path
 build_c               compile a generated C file into a shared library
 to_sx                 SymPy expression -> CasADi SX
-check_folder, ...     the output-safety rule of ``derive.output``
+check_folder, ...     the output-safety rule of ``derive.output``; UsageError, EXIT_BAD_INPUT
 """
 from __future__ import annotations
 
 from .. import emit, geometry, model  # noqa: F401  (re-exported)
 from ..casadi_model import to_sx  # noqa: F401
+from ..errors import EXIT_BAD_INPUT, UsageError  # noqa: F401
 from ..kernels import Arg, Builder, Kernel, Let, Require, Spherical, Workspace  # noqa: F401
 from ..kernels import build as build_kernels  # noqa: F401
 from ..output import MARKER, check_file, check_folder, read_tree, write_file, write_tree  # noqa: F401

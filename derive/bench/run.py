@@ -74,6 +74,14 @@ def _parser():
 
 
 def main(argv=None) -> int:
+    try:
+        return _main(argv)
+    except pa.UsageError as exc:            # e.g. an --out folder that is not ours
+        print(f"error: {exc}", file=sys.stderr)
+        return pa.EXIT_BAD_INPUT
+
+
+def _main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.quick:
         args.c_only, args.passes, args.target_ms = True, 5, 0.3
