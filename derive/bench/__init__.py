@@ -1,8 +1,13 @@
-"""`make bench`: our generated kernels against the generators a user would pick instead.
+"""`make bench`: our generated kernels against every formulation of the generators a user would pick.
 
-rivals       CasADi's C code generator, SymPy's cse + ccode, lambdify, from the kernels' expressions
-harness      renders tests/bench/*.c.j2, builds every generator's C with the same flags, runs the timing
-objcount     divisions, square roots, libm calls left in the object files
-python_side  batches of 10^6 poses from Python, and the paper's 4001-step case study through C
-run          the whole run and its markdown table
+pipeline_access  the bench's only door into the generator's internals (kernels, lowering, printer, ...)
+formulations     the trig-free q(p) from the attachment points, built once from the derivation
+rivals           CasADi (model, our IR, AD), SymPy's cse + ccode, lambdify; ours without checks
+symforce_rival   SymForce's C++ code generation, run in a child process, with extern "C" wrappers
+harness          renders templates/bench/*.j2, builds every unit with the same flags, runs the timing
+bounds           the operation micro-benchmark and each kernel's lower bound and critical path
+objcount         divisions, square roots, flops, libm calls left in the object files
+python_side      batches of 10^6 poses from Python, and the paper's 4001-step case study through C
+report           the page (build/bench/results.md, docs/benchmarks.md) rendered from the results file
+run              the whole run
 """

@@ -68,6 +68,9 @@ def _parser():
     ap.add_argument("--seed", type=int, default=20261213)
     ap.add_argument("--c-only", action="store_true",
                     help="only the C timings, bounds, op counts and agreement (no batches, case study or regenerate)")
+    ap.add_argument("--render", type=Path, default=None, metavar="DIR",
+                    help="only render DIR/benchmarks.md again from DIR/benchmarks.json (after a change of the page's "
+                         "template); runs nothing")
     ap.add_argument("--quick", action="store_true",
                     help="a smoke run: --c-only, 5 passes of 0.3 ms, -O2 only (the numbers are not for reading)")
     return ap
@@ -83,6 +86,11 @@ def main(argv=None) -> int:
 
 def _main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if args.render is not None:
+        results = json.loads((args.render / "benchmarks.json").read_text())
+        pa.write_file(args.render / "benchmarks.md", report.render(results, "docs"), "--render", report.is_ours_page)
+        print(f"rendered {args.render}/benchmarks.md from {args.render}/benchmarks.json")
+        return 0
     if args.quick:
         args.c_only, args.passes, args.target_ms = True, 5, 0.3
     if args.passes < 5 or args.batch_passes < 1:
