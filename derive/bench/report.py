@@ -1,0 +1,65 @@
+"""The benchmark's page: results.json rendered by templates/bench/benchmarks.md.j2.
+
+The same rendering gives build/bench/results.md and docs/benchmarks.md (from docs/benchmarks.json,
+the results file of the run that wrote it); every number on the page comes from that file.
+"""
+from __future__ import annotations
+
+import json
+
+from . import harness
+from . import pipeline_access as pa
+
+PAGE_HEADER = "<!-- Written by `make bench` (python -m derive.bench) from {source}; do not edit by hand. -->"
+DOCS_SOURCE, BUILD_SOURCE = "docs/benchmarks.json", "results.json"
+
+TITLES = {
+    "ours": "ours", "ours_nochecks": "ours, no checks", "casadi": "CasADi, model", "casadi_ir": "CasADi, our IR",
+    "sympy": "SymPy cse+ccode, model", "empty": "empty (ours)", "empty_casadi": "empty (CasADi)",
+}
+WAYS = {"solve": "J by solve", "inv": "J by inv()", "adj": "J by adjugate"}
+
+
+def title(key: str) -> str:
+    """A variant's name on the page: casadi_ad_sc_adj -> CasADi AD, R from sin/cos, J by adjugate."""
+    if key in TITLES:
+        return TITLES[key]
+    parts = key.split("_")
+    tool = "CasADi AD" if key.startswith("casadi_ad") else "SymForce"
+    rest = parts[2:] if tool == "CasADi AD" else parts[1:]
+    words = [tool, "R from sin/cos" if rest[:1] == ["sc"] else "R expanded"]
+    rest = rest[1:] if rest[:1] == ["sc"] else rest
+    if rest:
+        words.append(WAYS[rest[0]])
+    return ", ".join(words)
+
+
+def is_ours_page(data: bytes) -> bool:
+    return data.startswith(b"<!-- Written by `make bench`")
+
+
+def is_ours_json(data: bytes) -> bool:
+    try:
+        return json.loads(data).get("made_by") == pa.MARKER
+    except (ValueError, AttributeError):
+        return False
+
+
+def docs_json(results: dict) -> str:
+    return json.dumps(results, indent=1) + "\n"
+
+
+def render(results: dict, where: str) -> str:
+    """The page (``where``: "docs" for docs/benchmarks.md, "build" for results.md)."""
+    env = harness.environment()
+    env.tests["startingwith"] = lambda s, prefix: str(s).startswith(prefix)
+    env.filters["f1"] = lambda x: f"{x:.1f}"
+    env.filters["f2"] = lambda x: f"{x:.2f}"
+    env.filters["f3"] = lambda x: f"{x:.3f}"
+    env.filters["e1"] = lambda x: f"{x:.1e}"
+    env.filters["ms"] = lambda x: f"{x * 1e3:.0f}"
+    env.filters["title"] = title
+    env.filters["met"] = lambda ok: "met" if ok else "**MISSED**"
+    header = PAGE_HEADER.format(source=DOCS_SOURCE if where == "docs" else BUILD_SOURCE)
+    return env.get_template("benchmarks.md.j2").render(
+        r=results, header=header)
