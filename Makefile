@@ -8,7 +8,7 @@ OUT      ?=
 OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv firmware emulate sanitize fuzz cppcheck
+.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv firmware emulate sanitize fuzz cppcheck linuxcnc
 FIRMWARE     := $(PY) tests/firmware/firmware.py
 FUZZ_SECONDS ?= 60
 
@@ -29,6 +29,8 @@ help: ## list the targets
 	@echo "make sanitize                                  the C tests under ASan and UBSan"
 	@echo "make fuzz [FUZZ_SECONDS=60]                    libFuzzer over every public function, float and double"
 	@echo "make cppcheck                                  cppcheck at warning level, MISRA addon summary (advisory)"
+	@echo "make linuxcnc [GEOMETRY=...] [OUT=...]         LinuxCNC kinematics module and simulation config into OUT/linuxcnc"
+	@echo "                                               (default: from the geometry's kernels into build/NAME/linuxcnc)"
 
 venv: $(VENV)/.installed
 
@@ -62,6 +64,9 @@ test: $(VENV)/.installed check
 simulate: $(VENV)/.installed
 	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law inverse
 	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law transpose
+
+linuxcnc: $(VENV)/.installed
+	$(PY) -m derive linuxcnc --geometry $(GEOMETRY) $(OUTOPT)
 
 bench: $(VENV)/.installed
 	$(PY) -m derive.bench --geometry $(GEOMETRY) $(if $(OUT),--generated $(OUT))

@@ -1,4 +1,4 @@
-"""Command line: python -m derive {regenerate,check,figures,table1,workspace,simulate,dk,optimize}."""
+"""Command line: python -m derive {regenerate,check,figures,table1,workspace,simulate,dk,optimize,linuxcnc}."""
 from __future__ import annotations
 
 import argparse
@@ -122,6 +122,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--name", help="name of the optimised geometry (default: the seed's name + '_opt')")
     p.add_argument("--toml", type=Path, metavar="FILE", help="where to write it (default: build/NAME.toml)")
     p.add_argument("--json", action="store_true", help="print the result as JSON instead of the text report")
+
+    p = sub.add_parser("linuxcnc", help="write a LinuxCNC kinematics module and simulation configuration",
+                       description="Read the generated C and Python kernels and write OUT/linuxcnc/: the "
+                                   "kinematics module NAMEkins.c for halcompile, NAME.ini, NAME.hal, the tool "
+                                   "table, the parameter file and a README (see derive/linuxcnc.py).")
+    geometry_opts(p, out=False)
+    p.add_argument("--out", type=Path, default=argparse.SUPPRESS, metavar="DIR",
+                   help="read DIR/c and DIR/python, write DIR/linuxcnc (default: the geometry's kernels, "
+                        "generated/ or build/NAME, and build/NAME/linuxcnc)")
     return ap
 
 
@@ -207,6 +216,9 @@ def _dispatch(args, geo) -> int:
     if args.command == "simulate":
         from . import simulate
         return simulate.main(args, geo)
+    if args.command == "linuxcnc":
+        from . import linuxcnc
+        return linuxcnc.main(args, geo)
     require_generated(args.out, geo, args.geometry)
     kernel_file = args.out / "python" / f"{geo.name}.py"
     if args.command == "figures":
