@@ -1,0 +1,572 @@
+"""The LinuxCNC backend (derive/linuxcnc.py): the files it writes, the limits it computes, and
+LinuxCNC 2.9 itself running the generated module and configuration, for the HP1 and the skewed
+geometry.
+
+The tests that need LinuxCNC (halcompile, the `linuxcnc` and `hal` Python modules of
+/usr/bin/python3, root for `halcompile --install`) skip with the reason where it is missing,
+but fail under CI=true (.ci/run installs it).  Their measurements go to
+build/linuxcnc/results.json, which docs/linuxcnc.md quotes.
+"""
+import configparser
+import ctypes
+import fcntl
+import hashlib
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from derive import geometry, linuxcnc, output, pipeline, verify
+from derive.errors import UsageError
+from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
+
+sys.path.insert(0, str(Path(__file__).parent / "linuxcnc"))
+import lcnc  # noqa: E402  (tests/linuxcnc/lcnc.py)
+
+HERE = Path(__file__).parent / "linuxcnc"
+PATH_PROGRAM = HERE / "path.ngc"
+OUTSIDE_PROGRAM = HERE / "outside.ngc"
+OUTSIDE_ARC_PROGRAM = HERE / "outside_arc.ngc"
+RESULTS = ROOT / "build" / "linuxcnc" / "results.json"
+NAMES = ("tricept", "skewed")
+TOL_MM = 1e-6
+
+
+# --- the generated folders (no LinuxCNC needed) ---------------------------------------------------
+
+class Config:
+    def __init__(self, geo, out: Path, source: Path, files: dict):
+        self.geo, self.out, self.source, self.files = geo, out, source, files
+        self.name = geo.name
+        self.module = f"{geo.name}kins"
+        self.folder = out / linuxcnc.FOLDER
+        self.py = verify.import_python(source / "python" / f"{geo.name}.py")
+        self.ini = _ini(self.folder / f"{geo.name}.ini")
+
+    def axis_box(self):
+        lo = np.array([float(self.ini[f"AXIS_{a}"]["MIN_LIMIT"]) for a in "XYZ"])
+        hi = np.array([float(self.ini[f"AXIS_{a}"]["MAX_LIMIT"]) for a in "XYZ"])
+        return lo, hi
+
+    def joint_limits(self):
+        lo = np.array([float(self.ini[f"JOINT_{j}"]["MIN_LIMIT"]) for j in range(3)])
+        hi = np.array([float(self.ini[f"JOINT_{j}"]["MAX_LIMIT"]) for j in range(3)])
+        return lo, hi
+
+    def home(self):
+        return np.array([float(v) for v in self.ini["TRAJ"]["HOME"].split()])
+
+
+def _ini(path):
+    ini = configparser.ConfigParser(strict=False, interpolation=None, comment_prefixes=("#", ";"))
+    ini.optionxform = str
+    ini.read(path)
+    return ini
+
+
+@pytest.fixture(scope="module")
+def configs(tmp_path_factory):
+    """OUT/linuxcnc for the HP1 (kernels from the committed generated/) and the skewed geometry
+    (regenerated into a scratch OUT), written by linuxcnc.write."""
+    hp1 = geometry.load(geometry.DEFAULT_GEOMETRY)
+    hp1_out = tmp_path_factory.mktemp("lcnc-hp1") / "out"
+    files = linuxcnc.write(hp1, hp1_out, source=GENERATED)
+    out = {"tricept": Config(hp1, hp1_out, GENERATED, files)}
+    skewed = geometry.load(SKEWED)
+    sk_out = tmp_path_factory.mktemp("lcnc-skewed") / "out"
+    output.write_tree(pipeline.generate(skewed).files, sk_out)
+    files = linuxcnc.write(skewed, sk_out)
+    out["skewed"] = Config(skewed, sk_out, sk_out, files)
+    return out
+
+
+def _record(name: str, key: str, value) -> None:
+    """Merge one measurement into build/linuxcnc/results.json (under a lock: xdist-safe)."""
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    with open(RESULTS.with_suffix(".lock"), "a+") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            data = json.loads(RESULTS.read_text())
+        except (OSError, ValueError):
+            data = {}
+        data.setdefault("geometries", {}).setdefault(name, {})[key] = value
+        data["environment"] = _environment()
+        RESULTS.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def _environment():
+    version = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "linuxcnc-uspace"], capture_output=True,
+                             text=True).stdout.strip() if shutil.which("dpkg-query") else ""
+    cpu = ""
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        cpu = platform.processor()
+    return {"linuxcnc-uspace": version, "cpu": cpu, "cores": os.cpu_count()}
+
+
+def test_folder_holds_the_module_the_configuration_and_the_kernels_verbatim(configs):
+    for cfg in configs.values():
+        n = cfg.name
+        assert sorted(cfg.files) == sorted([f"{n}kins.c", f"{n}.h", f"{n}.c", f"{n}.ini", f"{n}.hal", f"{n}.tbl",
+                                            f"{n}.var", "README.md", "manifest.json"])
+        assert output.read_tree(cfg.folder) == {p: output.as_bytes(t) for p, t in cfg.files.items()}
+        for ext in ("h", "c"):
+            assert (cfg.folder / f"{n}.{ext}").read_bytes() == (cfg.source / "c" / f"{n}.{ext}").read_bytes()
+        man = json.loads(cfg.files["manifest.json"])
+        assert man["made_by"] == output.MARKER and man["geometry"]["sha256"] == cfg.geo.sha256
+        assert man["files"] == {p: hashlib.sha256(t).hexdigest() for p, t in cfg.files.items() if p != "manifest.json"}
+        assert man["kernels"] == {f"c/{n}.{e}": hashlib.sha256((cfg.source / "c" / f"{n}.{e}").read_bytes()).hexdigest()
+                                  for e in ("h", "c")}
+        for rel, data in cfg.files.items():
+            if rel in (f"{n}.h", f"{n}.c", "manifest.json"):
+                continue
+            head = data.decode()[:600]
+            assert "Generated by derive" in head and "(python -m derive linuxcnc): DO NOT EDIT." in head, rel
+            assert cfg.geo.sha256 in head and man["kernels"][f"c/{n}.c"] in head, rel
+
+
+def test_cli_writes_the_same_bytes_in_another_process(configs, tmp_path):
+    """`python -m derive linuxcnc --out OUT` under another hash seed gives byte-identical files."""
+    cfg = configs["skewed"]
+    out = tmp_path / "out"
+    shutil.copytree(cfg.out, out)
+    shutil.rmtree(out / linuxcnc.FOLDER)
+    res = run_cli("linuxcnc", "--geometry", SKEWED, "--out", out, env={**os.environ, "PYTHONHASHSEED": "7"})
+    assert res.returncode == 0, res.stderr
+    assert f"to {out / 'linuxcnc'}/" in res.stdout
+    assert output.read_tree(out / linuxcnc.FOLDER) == output.read_tree(cfg.folder)
+
+
+def test_linuxcnc_is_an_owned_subfolder_and_nothing_else_is_overwritten(configs, tmp_path):
+    cfg = configs["skewed"]
+    out = tmp_path / "out"
+    shutil.copytree(cfg.out, out)
+    assert output.foreign_entries(out) == []            # regenerate may still replace OUT whole
+    linuxcnc.write(cfg.geo, out)                        # ours: replaced
+    (out / "linuxcnc" / "notes.txt").write_text("mine")
+    before = output.read_tree(out)
+    with pytest.raises(output.OutputRefused, match="notes.txt"):
+        linuxcnc.write(cfg.geo, out)
+    assert output.read_tree(out) == before
+    (out / "linuxcnc" / "notes.txt").unlink()
+    c_file = out / "c" / "skewed.c"
+    c_file.write_bytes(c_file.read_bytes() + b"/* edited */\n")
+    with pytest.raises(UsageError, match="c/skewed.c differs from what was generated"):
+        linuxcnc.write(cfg.geo, out)
+    with pytest.raises(UsageError, match="another geometry"):
+        linuxcnc.write(configs["tricept"].geo, out)
+    with pytest.raises(UsageError, match="no generated output"):
+        linuxcnc.write(cfg.geo, tmp_path / "empty")
+
+
+def test_default_folders():
+    hp1, skewed = geometry.load(geometry.DEFAULT_GEOMETRY), geometry.load(SKEWED)
+    # generated/ holds what `make regenerate` writes (make check compares it): linuxcnc/ goes to build/
+    assert linuxcnc.default_folders(geometry.DEFAULT_GEOMETRY, hp1, None) == (Path("generated"), Path("build/tricept"))
+    assert linuxcnc.default_folders(SKEWED, skewed, None) == (Path("build/skewed"), Path("build/skewed"))
+    assert linuxcnc.default_folders(SKEWED, skewed, Path("x")) == (Path("x"), Path("x"))
+    with pytest.raises(UsageError, match="make check"):
+        linuxcnc.default_folders(geometry.DEFAULT_GEOMETRY, hp1, GENERATED)
+    res = run_cli("linuxcnc", "--out", "generated")
+    assert res.returncode == 2 and "--out generated: generated/ holds exactly" in res.stderr
+
+
+def test_makefile_target_and_cli_help():
+    res = subprocess.run(["make", "-n", "linuxcnc", "GEOMETRY=g.toml", "OUT=o"], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0 and "-m derive linuxcnc --geometry g.toml --out o" in res.stdout, res.stdout + res.stderr
+    assert "make linuxcnc" in subprocess.run(["make", "help"], cwd=ROOT, capture_output=True, text=True).stdout
+    res = run_cli("linuxcnc", "--help")
+    assert res.returncode == 0 and "--out DIR" in res.stdout
+
+
+def test_ini_and_hal_agree_with_the_machine(configs):
+    for cfg in configs.values():
+        ini, n = cfg.ini, cfg.name
+        assert ini["KINS"]["KINEMATICS"] == cfg.module and ini["KINS"]["JOINTS"] == "3"
+        assert ini["TRAJ"]["COORDINATES"] == "X Y Z" and ini["TRAJ"]["LINEAR_UNITS"] == "mm"
+        for key, section in (("HALFILE", "HAL"), ("TOOL_TABLE", "EMCIO"), ("PARAMETER_FILE", "RS274NGC")):
+            assert (cfg.folder / ini[section][key]).is_file()
+        home = cfg.home()
+        np.testing.assert_array_equal(home, linuxcnc.dk_newton.centre(cfg.geo))
+        q_home = cfg.py.ik_p(home)
+        lo, hi = cfg.joint_limits()
+        for j in range(3):
+            sec = ini[f"JOINT_{j}"]
+            assert float(sec["HOME"]) == float(sec["HOME_OFFSET"]) == q_home[j]        # exactly
+            assert sec["HOME_SEARCH_VEL"] == "0.0" and lo[j] < q_home[j] < hi[j]
+        hal = (cfg.folder / f"{n}.hal").read_text()
+        assert "loadrt [KINS]KINEMATICS" in hal
+        for j in range(3):
+            assert re.search(rf"^net \S+ joint\.{j}\.motor-pos-cmd => joint\.{j}\.motor-pos-fb$", hal, re.M)
+
+
+def test_joint_limits_hold_every_leg_length_of_the_workspace(configs):
+    """Leg lengths at 100,000 random poses of the (r, alpha, beta) box and on a 31 x 61 x 61 grid
+    with its bounds (the extremes lie on edges) are within the limits minus the margin, and the
+    limits are no more than 0.05 mm wider than that."""
+    rng = np.random.default_rng(5)
+    for cfg in configs.values():
+        geo = cfg.geo
+        lo_x = np.array([geo.r_range[0], geo.alpha_range[0], geo.beta_range[0]])
+        hi_x = np.array([geo.r_range[1], geo.alpha_range[1], geo.beta_range[1]])
+        grid = np.stack(np.meshgrid(*(np.linspace(a, b, n) for a, b, n in zip(lo_x, hi_x, (31, 61, 61))),
+                                    indexing="ij"), axis=-1).reshape(-1, 3)
+        x = np.vstack([lo_x + (hi_x - lo_x) * rng.random((100_000, 3)), grid])
+        q = cfg.py.ik_x(x)
+        lo, hi = cfg.joint_limits()
+        m = linuxcnc.JOINT_MARGIN_MM
+        assert np.all(lo <= q.min(axis=0) - m) and np.all(q.max(axis=0) + m <= hi), cfg.name
+        assert np.all(q.min(axis=0) - m - lo < 0.05) and np.all(hi - (q.max(axis=0) + m) < 0.05), cfg.name
+
+
+def _faces(lo, hi, n=41):
+    """Points on the six faces of the box, n x n each."""
+    t = np.linspace(0.0, 1.0, n)
+    u, v = (g.ravel() for g in np.meshgrid(t, t, indexing="ij"))
+    pts = []
+    for k in range(3):
+        i, j = [a for a in range(3) if a != k]
+        for side in (lo[k], hi[k]):
+            p = np.empty((u.size, 3))
+            p[:, k], p[:, i], p[:, j] = side, lo[i] + u * (hi[i] - lo[i]), lo[j] + v * (hi[j] - lo[j])
+            pts.append(p)
+    return np.vstack(pts)
+
+
+def test_axis_box_lies_inside_the_workspace_around_the_home_pose(configs):
+    for cfg in configs.values():
+        lo, hi = cfg.axis_box()
+        grown_lo, grown_hi = lo - linuxcnc.AXIS_CHECK_MM, hi + linuxcnc.AXIS_CHECK_MM
+        _, status = cfg.py.ik_p(_faces(grown_lo, grown_hi), return_status=True)
+        assert np.all(status == 0), cfg.name
+        rng = np.random.default_rng(3)
+        _, status = cfg.py.ik_p(lo + (hi - lo) * rng.random((20_000, 3)), return_status=True)
+        assert np.all(status == 0), cfg.name
+        home = cfg.home()
+        assert np.all(lo + linuxcnc.HOME_CLEARANCE_MM <= home) and np.all(home <= hi - linuxcnc.HOME_CLEARANCE_MM)
+        # as large as the margins allow: grown past them, the box leaves the workspace
+        slack = linuxcnc.AXIS_MARGIN_MM + linuxcnc.AXIS_ROUND_MM + 0.5
+        assert not linuxcnc.box_inside(cfg.py, lo - slack, hi + slack), cfg.name
+
+
+def test_box_test_is_sound_and_not_conservative(configs):
+    """box_inside (27 points per box) over 150 random boxes near the workspace's boundary: when
+    it says inside, 6 x 31 x 31 points on the faces and 2000 within are all inside; when those
+    points of the box grown by 1 mm are all inside, it says inside."""
+    rng = np.random.default_rng(11)
+    for cfg in configs.values():
+        lo, hi = cfg.axis_box()
+        centre, half = (lo + hi) / 2, (hi - lo) / 2
+        counts = {True: 0, False: 0}
+        for _ in range(150):
+            c = centre + half * rng.uniform(-1.6, 1.6, 3)
+            h = half * rng.uniform(0.05, 0.8, 3)
+            exact = bool(linuxcnc.box_inside(cfg.py, c - h, c + h))
+            counts[exact] += 1
+            pts = np.vstack([_faces(c - h, c + h, 31), c - h + 2 * h * rng.random((2000, 3))])
+            _, status = cfg.py.ik_p(pts, return_status=True)
+            if exact:
+                assert np.all(status == 0), (cfg.name, c - h, c + h)
+            _, grown = cfg.py.ik_p(_faces(c - h - 1.0, c + h + 1.0, 31), return_status=True)
+            if np.all(grown == 0):
+                assert exact, (cfg.name, c - h, c + h)
+        assert min(counts.values()) > 10, counts
+
+
+# --- the built module, called directly -----------------------------------------------------------
+
+def _need_linuxcnc():
+    reason = lcnc.missing()
+    if reason:
+        assert os.environ.get("CI", "").lower() != "true", f"LinuxCNC tests may not be skipped under CI: {reason}"
+        pytest.skip(reason)
+
+
+@pytest.fixture(scope="module")
+def installed(configs):
+    """Both modules built and installed with halcompile --install; their output and time."""
+    _need_linuxcnc()
+    built = {}
+    with lcnc.one_at_a_time():
+        for name, cfg in configs.items():
+            res, seconds = lcnc.install(cfg.folder, cfg.module)
+            built[name] = (res, seconds)
+    return built
+
+
+def test_module_builds_with_halcompile_without_warnings(installed, configs, tmp_path):
+    for name, (res, seconds) in installed.items():
+        cfg = configs[name]
+        text = res.stdout + res.stderr
+        assert res.returncode == 0, text
+        assert "warning" not in text.lower() and "error" not in text.lower(), text
+        assert (lcnc.MODULES / f"{cfg.module}.so").is_file()
+        # and with a strict warning set on top of halcompile's own flags
+        flags = lcnc.modinc_flags(tmp_path)
+        strict = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes",
+                  "-Werror"]
+        cc = subprocess.run(["gcc", *flags, f"-I{cfg.folder}", *strict, "-c", str(cfg.folder / f"{cfg.module}.c"),
+                             "-o", str(tmp_path / f"{cfg.module}.o")], capture_output=True, text=True)
+        assert cc.returncode == 0, cc.stderr
+        _record(name, "build", {"halcompile_install_seconds": round(seconds, 2)})
+
+
+class EmcPose(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_double) for n in ("x", "y", "z", "a", "b", "c", "u", "v", "w")]
+
+
+class Module:
+    """kinematicsForward / kinematicsInverse of an installed .so, through ctypes."""
+
+    def __init__(self, path: Path):
+        self.lib = ctypes.CDLL(str(path), mode=os.RTLD_LAZY)
+        self.fwd, self.inv = self.lib.kinematicsForward, self.lib.kinematicsInverse
+        self.fwd.restype = self.inv.restype = ctypes.c_int
+        flags = ctypes.POINTER(ctypes.c_ulong)
+        self.fwd.argtypes = [ctypes.POINTER(ctypes.c_double), ctypes.POINTER(EmcPose), flags, flags]
+        self.inv.argtypes = [ctypes.POINTER(EmcPose), ctypes.POINTER(ctypes.c_double), flags, flags]
+        self.lib.kinematicsType.restype = ctypes.c_int
+        self.flags = (ctypes.c_ulong(0), ctypes.c_ulong(0))
+
+    def inverse(self, p, fill=-7.0):
+        q = (ctypes.c_double * 9)(*([fill] * 9))
+        r = self.inv(ctypes.byref(EmcPose(*p, 0, 0, 0, 0, 0, 0)), q, ctypes.byref(self.flags[0]),
+                     ctypes.byref(self.flags[1]))
+        return r, np.array(q[:3])
+
+    def forward(self, q, seed):
+        w = EmcPose(*seed, 1, 2, 3, 4, 5, 6)
+        joints = (ctypes.c_double * 9)(*q, 0, 0, 0, 0, 0, 0)
+        r = self.fwd(joints, ctypes.byref(w), ctypes.byref(self.flags[0]), ctypes.byref(self.flags[1]))
+        return r, np.array([w.x, w.y, w.z]), (w.a, w.b, w.c, w.u, w.v, w.w)
+
+
+def _poses(cfg, n, rng):
+    """Random poses of the workspace box (through p_of_x), half of them widened by 10 %."""
+    geo = cfg.geo
+    lo = np.array([geo.r_range[0], geo.alpha_range[0], geo.beta_range[0]])
+    hi = np.array([geo.r_range[1], geo.alpha_range[1], geo.beta_range[1]])
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    x = mid + half * rng.uniform(-1.0, 1.0, (n, 3)) * np.where(np.arange(n)[:, None] % 2, 1.1, 1.0)
+    return cfg.py.p_of_x(x)
+
+
+def test_module_matches_the_python_kernels(installed, configs):
+    """kinematicsInverse = ik_p where ik_p says OK, else -1 with the joints untouched;
+    kinematicsForward from a seed 1 mm off, from an unusable seed and from a far one gives the
+    pose back (<= 1e-6 mm) with the leg lengths met to 1e-9 mm; impossible joints give -1 and
+    leave the pose as it was."""
+    rng = np.random.default_rng(2)
+    for name, cfg in configs.items():
+        mod = Module(lcnc.MODULES / f"{cfg.module}.so")
+        assert mod.lib.kinematicsType() == 4                       # KINEMATICS_BOTH
+        poses = _poses(cfg, 2000, rng)
+        q_py, st = cfg.py.ik_p(poses, return_status=True)
+        inside, q_c = [], []
+        for i, p in enumerate(poses):
+            r, q = mod.inverse(p)
+            if st[i] != 0:
+                assert r == -1 and np.all(q == -7.0), (name, p, st[i])
+            else:
+                assert r == 0
+                inside.append(i)
+                q_c.append(q)
+        inside, q_c = np.array(inside), np.array(q_c)
+        worst = {"inverse": float(np.max(np.abs(q_c - q_py[inside])))}
+        seeds = {"near": poses[inside] + rng.normal(0, 1.0 / np.sqrt(3), (len(inside), 3)),
+                 "cold": np.zeros((len(inside), 3)), "far": poses[np.roll(inside, 1)]}
+        for kind, seed in seeds.items():
+            got = []
+            for q, s0 in zip(q_c, seed):
+                r, p, rest = mod.forward(q, s0)
+                assert r == 0 and rest == (0, 0, 0, 0, 0, 0), (name, kind, q, s0)
+                got.append(p)
+            got = np.array(got)
+            assert np.max(np.abs(cfg.py.ik_p(got) - q_c)) <= 1e-9, (name, kind)
+            worst[kind] = float(np.max(np.abs(got - poses[inside])))
+        n_ok = len(inside)
+        assert n_ok > 1000
+        assert worst["inverse"] <= 1e-9 and max(worst.values()) <= TOL_MM, (name, worst)
+        for bad in ([0.0, 0.0, 0.0], [1500.0, -1.0, 1500.0], [np.nan, 1500.0, 1500.0], [1.0, 1.0, 1.0]):
+            r, got, rest = mod.forward(bad, (11.0, 12.0, 13.0))
+            assert r == -1 and list(got) == [11.0, 12.0, 13.0] and rest == (1, 2, 3, 4, 5, 6), (name, bad)
+        for bad in ([np.nan, 0.0, 1000.0], [0.0, 500.0, 0.0], [0.0, 0.0, 1e6]):
+            r, q = mod.inverse(bad)
+            assert r == -1 and np.all(q == -7.0), (name, bad)
+        _record(name, "direct_calls", {"poses": len(poses), "inside": n_ok,
+                                       "max_deviation_mm": {k: float(f"{v:.3g}") for k, v in worst.items()}})
+
+
+def test_time_per_call(installed, configs, tmp_path):
+    """ns per call of the installed module (tests/linuxcnc/timing.c, dlopen): inverse, forward
+    warm-started along a helix at the configuration's top speed (one servo cycle per step), from
+    an unusable seed, and on unreachable joints (every attempt runs)."""
+    exe = tmp_path / "timing"
+    cc = subprocess.run(["gcc", "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", str(HERE / "timing.c"), "-o", str(exe),
+                         "-ldl"], capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr
+    rng = np.random.default_rng(4)
+    for name, cfg in configs.items():
+        lo, hi = cfg.axis_box()
+        (lo + (hi - lo) * rng.random((2000, 3))).astype("<f8").tofile(tmp_path / "random.bin")
+        v, dt = float(cfg.ini["TRAJ"]["MAX_LINEAR_VELOCITY"]), float(cfg.ini["EMCMOT"]["SERVO_PERIOD"]) * 1e-9
+        c, half = (lo + hi) / 2, (hi - lo) / 2
+        radius = 0.8 * min(half[0], half[1])
+        t = np.arange(5000) * dt
+        path = np.stack([c[0] + radius * np.cos(v * t / radius), c[1] + radius * np.sin(v * t / radius),
+                         c[2] + 0.8 * half[2] * np.sin(2 * np.pi * t / t[-1])], axis=-1)
+        path.astype("<f8").tofile(tmp_path / "path.bin")
+        res = subprocess.run([str(exe), str(lcnc.MODULES / f"{cfg.module}.so"), str(tmp_path / "random.bin"),
+                              str(tmp_path / "path.bin")], capture_output=True, text=True)
+        assert res.returncode == 0, res.stdout + res.stderr
+        timing = json.loads(res.stdout)
+        assert timing["ok"] is True
+        assert timing["forward_warm_ns"] < 50_000 and timing["inverse_ns"] < 5_000, timing
+        del timing["sink"], timing["ok"]
+        _record(name, "time_per_call_ns", timing)
+
+
+# --- LinuxCNC itself -----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def runs(installed, configs, tmp_path_factory):
+    """One headless LinuxCNC run per geometry: home, then the path, the program leaving the
+    axis box, and the arc leaving the workspace."""
+    out = {}
+    for name, cfg in configs.items():
+        scratch = tmp_path_factory.mktemp(f"run-{name}")
+        data, facts = lcnc.run(cfg.folder, name, [PATH_PROGRAM, OUTSIDE_PROGRAM, OUTSIDE_ARC_PROGRAM], scratch)
+        assert facts["returncode"] == 0 and "driver_error" not in data, \
+            (facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
+        out[name] = (data, facts)
+    return out
+
+
+def _table(program: dict) -> dict:
+    s = np.array(program["samples"], dtype=float)
+    return {col: s[:, i] for i, col in enumerate(program["columns"])}
+
+
+def _stack(t, fmt, keys):
+    return np.stack([t[fmt.format(k)] for k in keys], axis=-1)
+
+
+def _motion_lines(path: Path) -> set[int]:
+    lines = path.read_text().splitlines()
+    return {i + 1 for i, line in enumerate(lines) if re.match(r"^(G18 )?G[0-3] ", line)}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_headless_linuxcnc_follows_the_inverse_kinematics_along_the_path(name, runs, configs):
+    """Every servo cycle of the committed path: the joints' coarse commands are the generated
+    ik_p of the commanded point, the joint commands are LinuxCNC's cubic smoothing of them, the
+    forward kinematics gives back the pose of the fed-back joints, all within 1e-6 mm; and at rest
+    the reported position equals the command and the program's end point."""
+    cfg = configs[name]
+    data, facts = runs[name]
+    prog = data["programs"][0]
+    assert prog["errors"] == [] and prog["overruns"] == 0
+    t = _table(prog)
+    assert np.all(np.diff(t["sampleno"]) == 1), "samples lost"
+    kins = cfg.module
+    assert np.all(np.diff(t[f"{kins}.fwd-calls"]) == 1), "one forward call per servo cycle"
+    p = _stack(t, "axis.{}.pos-cmd", "xyz")
+    coarse = _stack(t, "joint.{}.coarse-pos-cmd", range(3))
+    cmd = _stack(t, "joint.{}.pos-cmd", range(3))
+    fb = _stack(t, "joint.{}.pos-fb", range(3))
+    fwd = _stack(t, kins + ".fwd-{}", "xyz")
+    q, st = cfg.py.ik_p(p, return_status=True)
+    assert np.all(st == 0)
+    dev = {"coarse_cmd_vs_ik": float(np.max(np.abs(coarse - q)))}
+    # motion's cubic interpolator at one trajectory point per servo cycle:
+    # pos-cmd(k) = (c(k-3) + 4 c(k-2) + c(k-1)) / 6, c the coarse points
+    smooth = (q[:-3] + 4 * q[1:-2] + q[2:-1]) / 6
+    dev["cmd_vs_smoothed_ik"] = float(np.max(np.abs(cmd[3:] - smooth)))
+    dev["cmd_vs_ik_two_cycles_before"] = float(np.max(np.abs(cmd[2:] - q[:-2])))
+    dev["fb_vs_cmd_one_cycle_before"] = float(np.max(np.abs(fb[1:] - cmd[:-1])))
+    p_true, _, st_true = cfg.py.dk_newton(fb, return_status=True)
+    assert np.all(st_true == 0)
+    dev["forward_vs_python_dk"] = float(np.max(np.abs(fwd - p_true)))
+    final = prog["final"]
+    lo, hi = cfg.axis_box()
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    end = np.array([mid[0], mid[1], mid[2] + 0.5 * half[2]])
+    dev["reported_vs_commanded_at_rest"] = float(np.max(np.abs(np.subtract(final["actual_position"], final["position"]))))
+    dev["commanded_vs_program_end"] = float(np.max(np.abs(np.subtract(final["position"], end))))
+    assert max(v for k, v in dev.items() if k != "cmd_vs_ik_two_cycles_before") <= TOL_MM, dev
+    assert dev["cmd_vs_ik_two_cycles_before"] < 0.05, dev
+    assert np.all(t[kins + ".fwd-status"] == 0) and np.ptp(t[kins + ".fwd-failures"]) == 0
+    assert final["pins"]["fwd-fallbacks"] == data["home"]["after"]["pins"]["fwd-fallbacks"]
+    # the path: every motion line ran, inside the axis box and the joint limits, spread over the box
+    assert _motion_lines(PATH_PROGRAM) <= set(int(v) for v in t["motion.program-line"])
+    assert np.all(p >= lo - 1e-9) and np.all(p <= hi + 1e-9)
+    jlo, jhi = cfg.joint_limits()
+    assert np.all(cmd >= jlo) and np.all(cmd <= jhi)
+    spread = (p.max(axis=0) - p.min(axis=0)) / (hi - lo)
+    assert np.all(spread >= 0.75), spread
+    # Newton steps per call while moving (the pin, sampled every cycle)
+    moving = np.any(np.abs(np.diff(fb, axis=0)) > 0, axis=1)
+    it = t[kins + ".fwd-iterations"][1:][moving].astype(int)
+    assert it.max() <= 3, np.unique(it, return_counts=True)          # as the module's documentation says
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / 1e-3
+    _record(name, "linuxcnc_path", {
+        "samples": len(p), "motion_seconds": round(prog["seconds"], 2), "max_speed_mm_s": round(float(speed.max()), 1),
+        "iterations_while_moving": {str(k): int(np.sum(it == k)) for k in range(it.max() + 1)},
+        "iterations_max": int(it.max()), "iterations_mean": round(float(it.mean()), 3),
+        "fallbacks": final["pins"]["fwd-fallbacks"], "failures_before_homing": data["home"]["after"]["pins"]["fwd-failures"],
+        "max_deviation_mm": {k: float(f"{v:.3g}") for k, v in dev.items()},
+        "linuxcnc_run_seconds": round(facts["seconds"], 2)})
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_move_leaving_the_axis_box_is_refused_before_any_motion_towards_it(name, runs, configs):
+    cfg = configs[name]
+    data, _ = runs[name]
+    prog = data["programs"][1]
+    assert any("would exceed Z's positive limit" in e for e in prog["errors"]), prog["errors"]
+    t = _table(prog)
+    p = _stack(t, "axis.{}.pos-cmd", "xyz")
+    lo, hi = cfg.axis_box()
+    assert np.all(p >= lo - 1e-9) and np.all(p <= hi + 1e-9)
+    mid = (lo + hi) / 2
+    assert np.max(np.abs(np.subtract(prog["final"]["position"], mid))) <= TOL_MM    # where the first move ended
+    assert np.max(np.abs(np.subtract(prog["final"]["actual_position"], mid))) <= TOL_MM
+    _record(name, "linuxcnc_outside_line", {"errors": prog["errors"]})
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_an_arc_leaving_the_workspace_is_stopped_at_its_boundary(name, runs, configs):
+    """LinuxCNC 2.9 checks only an arc's end points; the module refuses the first pose outside
+    the workspace box and LinuxCNC stops: no joint command ever belongs to a pose outside."""
+    cfg = configs[name]
+    data, _ = runs[name]
+    prog = data["programs"][2]
+    assert "kinematicsInverse failed" in prog["errors"], prog["errors"]
+    t = _table(prog)
+    p = _stack(t, "axis.{}.pos-cmd", "xyz")
+    coarse = _stack(t, "joint.{}.coarse-pos-cmd", range(3))
+    cmd = _stack(t, "joint.{}.pos-cmd", range(3))
+    _, st = cfg.py.ik_p(p, return_status=True)
+    first = int(np.argmax(st != 0))
+    assert st[first] == 1 and np.all(st[:first] == 0)
+    assert np.all(coarse[first:] == coarse[first - 1]), "the joints hold from the refused cycle on"
+    for joints in (coarse, cmd):
+        _, _, st_j = cfg.py.dk_newton(joints, return_status=True)
+        assert np.all(st_j == 0), "a joint command outside the workspace"
+    lo, hi = cfg.axis_box()
+    assert np.max(p[:first, 1]) > hi[1] + 10, "the arc did leave the axis box before leaving the workspace"
+    _, st_final = cfg.py.ik_p(np.array(prog["final"]["position"]), return_status=True)
+    assert st_final == 0
+    _record(name, "linuxcnc_outside_arc", {"errors": prog["errors"],
+                                           "max_y_commanded_mm": round(float(np.max(p[:first, 1])), 3),
+                                           "axis_y_max_mm": float(hi[1])})
