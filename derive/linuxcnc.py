@@ -14,9 +14,17 @@ writes, into its owned subfolder ``linuxcnc/`` (its own ``manifest.json``):
   :func:`machine` computes from the geometry with the generated Python kernels.
 * ``README.md``: installing the module into one's own LinuxCNC and adapting the configuration.
 
-The module is written for the 3-axis machine (the parallel structure).  What the wrist axes
-A, B, C will add is kept in one place, :class:`Machine` (its joints and axes), so that the
-templates iterate over them and the kinematics template is the only one that needs new code.
+The module is written for the 3-axis machine (the parallel structure).  The wrist axes, once
+their kernels exist, extend it in these places:
+
+* :class:`Machine`: more :class:`Joint` entries (``kind="ANGULAR"``, degrees, limits from the
+  wrist's ranges) and :class:`Axis` entries A, B, C; the INI and HAL templates already iterate
+  over both, and ``coordinates`` follows the axes;
+* ``templates/linuxcnc/kins.c.j2``: A, B, C in degrees with R_tool = Rz(C) Ry(B) Rx(A) (a
+  three-axis wrist; a two-axis head takes the tool axis from A and B), X, Y, Z the tool point and
+  a tool-length pin when the geometry has a ``[tool]``, and the wrist branch chosen nearest the
+  previous joints, which LinuxCNC passes in ``kinematicsInverse``'s ``joint`` array;
+* tests/test_linuxcnc.py and tests/linuxcnc/path.ngc: A, B, C moves on the whole machine.
 """
 from __future__ import annotations
 
