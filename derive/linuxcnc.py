@@ -254,8 +254,8 @@ def _deg(x):
 
 def _num(v: float, digits: int = 3) -> str:
     """A limit for the INI file: fixed decimals, no negative zero."""
-    text = f"{v + 0.0:.{digits}f}"
-    return "0." + "0" * digits if text == "-0." + "0" * digits else text
+    text = f"{v:.{digits}f}"
+    return text.lstrip("-") if float(text) == 0.0 else text
 
 
 def _exact(v: float) -> str:
