@@ -1,4 +1,4 @@
-"""Command line: python -m derive {regenerate,check,figures,table1,workspace,simulate,dk,optimize,calibrate}."""
+"""Command line: python -m derive {regenerate,check,figures,table1,workspace,simulate,dk,optimize,calibrate,linuxcnc}."""
 from __future__ import annotations
 
 import argparse
@@ -124,6 +124,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the result as JSON instead of the text report")
     from . import calibration
     calibration.add_parser(sub, geometry_opts)
+
+    p = sub.add_parser("linuxcnc", help="write a LinuxCNC kinematics module and simulation configuration",
+                       description="Read the generated C and Python kernels and write OUT/linuxcnc/: the "
+                                   "kinematics module NAMEkins.c for halcompile, NAME.ini, NAME.hal, the tool "
+                                   "table, the parameter file and a README (see derive/linuxcnc.py).")
+    geometry_opts(p)
     return ap
 
 
@@ -212,6 +218,8 @@ def _dispatch(args, geo) -> int:
     if args.command == "calibrate":
         from . import calibration
         return calibration.main(args, geo)
+    if args.command == "linuxcnc":
+        return _linuxcnc(geo, args)
     require_generated(args.out, geo, args.geometry)
     kernel_file = args.out / "python" / f"{geo.name}.py"
     if args.command == "figures":
@@ -219,6 +227,19 @@ def _dispatch(args, geo) -> int:
     if args.command == "table1":
         return _table1(kernel_file, args)
     return _workspace(geo, kernel_file, args)
+
+
+def _linuxcnc(geo, args) -> int:
+    from .backends.linuxcnc import FOLDER
+    from .pipeline import generate
+
+    require_generated(args.out, geo, args.geometry)
+    output.check_folder(args.out / FOLDER)          # refuse before any work
+    t0 = time.perf_counter()
+    files = generate(geo, only=(FOLDER,)).files
+    output.write_tree({k.removeprefix(FOLDER + "/"): v for k, v in files.items()}, args.out / FOLDER)
+    print(f"wrote {len(files)} files for geometry '{geo.name}' to {args.out / FOLDER}/ in {time.perf_counter() - t0:.2f} s")
+    return EXIT_OK
 
 
 def _regenerate(geo, out: Path, figures: bool = True, geometry_file: Path = DEFAULT_GEOMETRY) -> int:

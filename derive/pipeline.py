@@ -23,14 +23,18 @@ class Generated:
     files: dict
 
 
-def generate(geo: Geometry) -> Generated:
+def generate(geo: Geometry, only=None) -> Generated:
+    """Every default backend's files and the manifest; with ``only`` (backend names), just those
+    backends' files."""
     deriv = model.derive(geo)
     ks = kernels.build(deriv)
     lowered = [lower(k) for k in ks]
-    ctx = backends.RenderContext(geo, lowered, deriv, paper_check.compare_paper(),
-                                 paper_check.symbolic_identities(deriv.numeric))
-    files = backends.render(ctx)
-    files[MANIFEST] = manifest(geo, lowered, files)
+    report = only is None or "report" in only
+    ctx = backends.RenderContext(geo, lowered, deriv, paper_check.compare_paper() if report else [],
+                                 paper_check.symbolic_identities(deriv.numeric) if report else [])
+    files = backends.render(ctx, only)
+    if only is None:
+        files[MANIFEST] = manifest(geo, lowered, files)
     return Generated(deriv, ks, lowered, ctx.findings, ctx.identities, files)
 
 
