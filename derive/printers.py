@@ -59,7 +59,10 @@ class CPrinter(C99CodePrinter):
         return self._lit(float(expr))
 
     def _print_Integer(self, expr):
-        return self._lit(int(expr)) if abs(int(expr)) > 2**24 else str(int(expr))
+        # Every number in a kernel is a real, so an integer is printed as a real literal (MISRA C
+        # rules 10.3 and 10.4: no int operand in a real expression or comparison).  The compiler
+        # converted the int at compile time before, so the object code is the same.
+        return self._lit(int(expr))
 
     def _print_Symbol(self, expr):
         if expr.name == "SINGULAR_TOL2":
@@ -76,7 +79,7 @@ class CPrinter(C99CodePrinter):
         while len(terms) > 1:
             terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
                      for i in range(0, len(terms), 2)]
-        return f"{terms[0]} == 0"
+        return f"{terms[0]} == {self._lit(0)}"
 
     def _print_Function(self, expr):
         name = type(expr).__name__
