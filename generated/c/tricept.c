@@ -23,6 +23,8 @@
 #include "tricept.h"
 
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
 
 #ifdef TRICEPT_USE_FLOAT
 #define TRICEPT_SQRT sqrtf
@@ -1314,39 +1316,57 @@ static tricept_real tricept_dk_residual(const tricept_real q[3], const tricept_r
             *emax = e[i];
         } else if (-e[i] > *emax) {
             *emax = -e[i];
+        } else {
+            /* |e[i]| <= *emax: the largest so far stands */
         }
     }
     return sum;
 }
 
-static int tricept_dk_defined(tricept_status status)
+static bool tricept_dk_defined(tricept_status status)
 {
-    return status == TRICEPT_OK || status == TRICEPT_OUTSIDE_WORKSPACE;
+    return (status == TRICEPT_OK) || (status == TRICEPT_OUTSIDE_WORKSPACE);
 }
 
 tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_seed[3], int max_iter,
     tricept_real tol, tricept_real p[3], int *iterations)
 {
     const tricept_real centre[3] = {TRICEPT_R(0.0), TRICEPT_R(0.0), TRICEPT_R(1230.0)};
-    const tricept_real *seed = p_seed != 0 ? p_seed : centre;
-    tricept_real x[3], qx[3], e[3], J[9], step[3], trial[3], qt[3], et[3];
-    tricept_real sum, emax, len2, lambda, sum_t, emax_t;
-    tricept_status status, status_t;
-    int it, h, i, accepted;
+    const tricept_real *seed = (p_seed != NULL) ? p_seed : centre;
+    tricept_real x[3];
+    tricept_real qx[3];
+    tricept_real e[3];
+    tricept_real J[9];
+    tricept_real step[3];
+    tricept_real trial[3];
+    tricept_real qt[3];
+    tricept_real et[3];
+    tricept_real sum;
+    tricept_real emax;
+    tricept_real len2;
+    tricept_real lambda;
+    tricept_real sum_t;
+    tricept_real emax_t;
+    tricept_status status;
+    tricept_status status_t;
+    int it;
+    int h;
+    int i;
+    bool accepted;
 
-    if (iterations != 0) {
+    if (iterations != NULL) {
         *iterations = 0;
     }
-    if (q == 0 || p == 0) {
+    if ((q == NULL) || (p == NULL)) {
         return TRICEPT_INVALID_INPUT;
     }
     for (i = 0; i < 3; ++i) {
-        if (!(isfinite(q[i]) && q[i] > TRICEPT_R(0.0) && isfinite(seed[i]))) {
+        if (!(isfinite(q[i]) && (q[i] > TRICEPT_R(0.0)) && isfinite(seed[i]))) {
             return TRICEPT_INVALID_INPUT; /* q must be finite and > 0, the seed finite */
         }
         x[i] = seed[i];
     }
-    if (!(isfinite(tol) && tol > TRICEPT_R(0.0)) || max_iter < 1) {
+    if (!(isfinite(tol) && (tol > TRICEPT_R(0.0))) || (max_iter < 1)) {
         return TRICEPT_INVALID_INPUT;
     }
     status = tricept_ik_p(x, qx);
@@ -1354,37 +1374,35 @@ tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_s
         return TRICEPT_INVALID_INPUT; /* q(p) is undefined at the seed */
     }
     sum = tricept_dk_residual(q, qx, e, &emax);
-    for (it = 0; emax > tol; ++it) {
-        if (it == max_iter) {
-            if (iterations != 0) {
-                *iterations = it;
-            }
-            return TRICEPT_NOT_CONVERGED;
+    /* the int counter controls the loop; the real residual only ends it early */
+    for (it = 0; it < max_iter; ++it) {
+        if (!(emax > tol)) {
+            break; /* converged */
         }
         if (tricept_jacobian(x, J) == TRICEPT_SINGULAR) {
-            if (iterations != 0) {
+            if (iterations != NULL) {
                 *iterations = it;
             }
             /* at the seed: SINGULAR; reached later, the iteration ran into a singular pose before
              * matching q (typically q unreachable, where the residual is least): NOT_CONVERGED */
-            return it == 0 ? TRICEPT_SINGULAR : TRICEPT_NOT_CONVERGED;
+            return (it == 0) ? TRICEPT_SINGULAR : TRICEPT_NOT_CONVERGED;
         }
         len2 = TRICEPT_R(0.0);
         for (i = 0; i < 3; ++i) {
-            step[i] = J[3 * i] * e[0] + J[3 * i + 1] * e[1] + J[3 * i + 2] * e[2];
+            step[i] = (J[3 * i] * e[0]) + (J[(3 * i) + 1] * e[1]) + (J[(3 * i) + 2] * e[2]);
             len2 += step[i] * step[i];
         }
         lambda = TRICEPT_R(1.0);
-        if (len2 > TRICEPT_DK_MAX_STEP * TRICEPT_DK_MAX_STEP) {
+        if (len2 > (TRICEPT_DK_MAX_STEP * TRICEPT_DK_MAX_STEP)) {
             lambda = TRICEPT_DK_MAX_STEP / TRICEPT_SQRT(len2);
         }
-        accepted = 0;
+        accepted = false;
         sum_t = sum;
         emax_t = emax;
         status_t = status;
-        for (h = 0; h <= TRICEPT_DK_HALVINGS && !accepted; ++h) {
+        for (h = 0; (h <= TRICEPT_DK_HALVINGS) && !accepted; ++h) {
             for (i = 0; i < 3; ++i) {
-                trial[i] = x[i] + lambda * step[i];
+                trial[i] = x[i] + (lambda * step[i]);
             }
             status_t = tricept_ik_p(trial, qt);
             if (tricept_dk_defined(status_t)) {
@@ -1394,7 +1412,7 @@ tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_s
             lambda *= TRICEPT_R(0.5);
         }
         if (!accepted) {
-            if (iterations != 0) {
+            if (iterations != NULL) {
                 *iterations = it + 1;
             }
             return TRICEPT_NOT_CONVERGED; /* no step along the Newton direction lowers the residual */
@@ -1407,8 +1425,11 @@ tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_s
         emax = emax_t;
         status = status_t;
     }
-    if (iterations != 0) {
+    if (iterations != NULL) {
         *iterations = it;
+    }
+    if (emax > tol) {
+        return TRICEPT_NOT_CONVERGED; /* tol not met within max_iter steps */
     }
     for (i = 0; i < 3; ++i) {
         p[i] = x[i];
