@@ -177,7 +177,8 @@ def environment() -> jinja2.Environment:
 def _cond_text(c, pr, finite_fn: str) -> str:
     if c.op == "finite":
         return f"{finite_fn}({pr.doprint(c.lhs)})"
-    return f"{pr.doprint(c.lhs)} {c.op} {pr.doprint(c.rhs)}"
+    operand = getattr(pr, "operand", pr.doprint)      # C: an operation in parentheses
+    return f"{operand(c.lhs)} {c.op} {operand(c.rhs)}"
 
 
 def _conds_text(conds, pr, finite_fn: str) -> list[str]:
@@ -197,15 +198,17 @@ def _conds_text(conds, pr, finite_fn: str) -> list[str]:
     return parts
 
 
-def _view(low: Lowered, pr, finite_fn: str, joiner: str, wrap: bool):
-    """What a template needs of one lowered kernel, printed for one backend."""
+def _view(low: Lowered, pr, finite_fn: str, joiner: str, wrap: str):
+    """What a template needs of one lowered kernel, printed for one backend.  ``wrap`` puts each
+    condition of a check in parentheses: "always" (numpy's & binds tighter than comparisons) or
+    "joined" (C, where only conditions joined by && need them, for MISRA C rule 12.1)."""
     stmts = []
     for st in low.statements:
         if isinstance(st, Let):
             stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
         else:
             parts = _conds_text(st.conds, pr, finite_fn)
-            if wrap:
+            if wrap == "always" or (wrap == "joined" and len(parts) > 1):
                 parts = [f"({p})" for p in parts]
             stmts.append({
                 "kind": "require" if isinstance(st, Require) else "workspace",
@@ -250,8 +253,8 @@ def render(geo, lowered: list[Lowered], report_md: str, binary: dict[str, bytes]
     name = geo.name
     cpr = CPrinter(name)
     common = banner_context(geo)
-    c_views = [_view(low, cpr, "isfinite", " && ", False) for low in lowered]
-    py_views = [_view(low, PythonPrinter(), "np.isfinite", " & ", True) for low in lowered]
+    c_views = [_view(low, cpr, "isfinite", " && ", "joined") for low in lowered]
+    py_views = [_view(low, PythonPrinter(), "np.isfinite", " & ", "always") for low in lowered]
     files = {
         f"c/{name}.h": env.get_template("c/header.h.j2").render(kernels=c_views, **common),
         f"c/{name}.c": env.get_template("c/source.c.j2").render(kernels=c_views, **common),

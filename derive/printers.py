@@ -42,8 +42,26 @@ def _power(printer, expr, one: str, sqrt: str) -> str:
     return root if exp > 0 else f"{one}/{root}"
 
 
+def _has_operator(text: str) -> bool:
+    """Whether printed C has a binary operator outside parentheses (a leading minus is unary)."""
+    depth = 0
+    for i, ch in enumerate(text):
+        if ch == "(":
+            depth += 1
+        elif ch == ")":
+            depth -= 1
+        elif depth == 0 and ch in "*/+-<>=!&|?" and not (i == 0 and ch == "-"):
+            return True
+    return False
+
+
 class CPrinter(C99CodePrinter):
-    """C99 with the real type's literal and math macros of the generated file."""
+    """C99 with the real type's literal and math macros of the generated file.
+
+    Every operand that is itself an operation is parenthesised (``(a*b) + c``, ``(x >= c) &&
+    ...``), so that no expression relies on operator precedence (MISRA C rule 12.1); the
+    parentheses only spell out the parse C makes anyway, so the object code is the same.
+    """
 
     def __init__(self, prefix: str):
         super().__init__({"strict": True})
@@ -63,6 +81,30 @@ class CPrinter(C99CodePrinter):
         # rules 10.3 and 10.4: no int operand in a real expression or comparison).  The compiler
         # converted the int at compile time before, so the object code is the same.
         return self._lit(int(expr))
+
+    def operand(self, expr) -> str:
+        """``expr`` printed as an operand: in parentheses when it is an operation."""
+        text = self._print(expr)
+        return f"({text})" if _has_operator(text) else text
+
+    def _print_Add(self, expr, order=None):
+        # as SymPy's, with each term that is a product or quotient in parentheses; a leading
+        # minus stays with its term, -a*b as (-a*b), which C reads as (-a)*b as before
+        parts = []
+        for term in self._as_ordered_terms(expr, order=order):
+            t = self._print(term)
+            sign = "+"
+            if t.startswith("-") and not term.is_Add:
+                sign, t = "-", t[1:]
+            if term.is_Add or _has_operator(t):
+                t = f"({sign}{t})" if not parts and sign == "-" else f"({t})"
+                if not parts:
+                    sign = "+"
+            parts += [sign, t]
+        return ("" if parts[0] == "+" else parts[0]) + " ".join(parts[1:])
+
+    def _print_Relational(self, expr):
+        return f"{self.operand(expr.lhs)} {expr.rel_op} {self.operand(expr.rhs)}"
 
     def _print_Symbol(self, expr):
         if expr.name == "SINGULAR_TOL2":

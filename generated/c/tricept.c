@@ -69,7 +69,7 @@ tricept_status tricept_p_of_x(const tricept_real x[3], tricept_real p[3])
     if (!(cb > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* cos(beta) must be > 0 (|beta| < 90 deg) */
     }
-    if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
+    if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = cb*x0;
@@ -97,12 +97,12 @@ tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
     const tricept_real r2 = (p1*p1) + rho2;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real out_x1 = TRICEPT_ATAN2(p0, p2);
@@ -136,7 +136,7 @@ tricept_status tricept_rotation(const tricept_real x[3], tricept_real R[9])
     if (!(cb > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* cos(beta) must be > 0 (|beta| < 90 deg) */
     }
-    if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
+    if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real out_R1 = -sa*sb;
@@ -179,7 +179,7 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     if (!(cb > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* cos(beta) must be > 0 (|beta| < 90 deg) */
     }
-    if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
+    if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = cb*sa*x0;
@@ -187,11 +187,11 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     const tricept_real t2 = -t1 + TRICEPT_R(-129976.33333333333);
     const tricept_real t3 = TRICEPT_R(17300.0)*ca;
     const tricept_real t4 = TRICEPT_R(51900.0)*cb;
-    const tricept_real t5 = TRICEPT_R(29964.478970941578)*sa*sb + TRICEPT_R(600.0)*sb*x0;
-    const tricept_real Q0 = -TRICEPT_R(69200.0)*ca - TRICEPT_R(692.8203230275509)*t0 - t2;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t5;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*t0 + t1 - t3 - t4 + t5 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 >= TRICEPT_R(0.0) && Q1 >= TRICEPT_R(0.0) && Q2 >= TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real t5 = (TRICEPT_R(29964.478970941578)*sa*sb) + (TRICEPT_R(600.0)*sb*x0);
+    const tricept_real Q0 = (-TRICEPT_R(69200.0)*ca) - (TRICEPT_R(692.8203230275509)*t0) - t2;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*cb*sa*x0) - t2 - t3 - t4 - t5;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*t0) + t1 - t3 - t4 + t5 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 >= TRICEPT_R(0.0)) && (Q1 >= TRICEPT_R(0.0)) && (Q2 >= TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real q0 = TRICEPT_SQRT(Q0);
@@ -218,25 +218,25 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
     const tricept_real r2 = (p1*p1) + rho2;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = irho*p2;
     const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
     const tricept_real t2 = TRICEPT_R(17300.0)*t0;
     const tricept_real t3 = TRICEPT_R(51900.0)*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + TRICEPT_R(600.0)*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - TRICEPT_R(69200.0)*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 >= TRICEPT_R(0.0) && Q1 >= TRICEPT_R(0.0) && Q2 >= TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real t4 = (TRICEPT_R(29964.478970941578)*ir*irho*p0*p1) + (TRICEPT_R(600.0)*p1);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t3 - t4;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 >= TRICEPT_R(0.0)) && (Q1 >= TRICEPT_R(0.0)) && (Q2 >= TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real q0 = TRICEPT_SQRT(Q0);
@@ -271,7 +271,7 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     if (!(cb > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* cos(beta) must be > 0 (|beta| < 90 deg) */
     }
-    if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
+    if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = cb*sa;
@@ -280,23 +280,23 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     const tricept_real t3 = TRICEPT_R(17300.0)*ca;
     const tricept_real t4 = TRICEPT_R(51900.0)*cb;
     const tricept_real t5 = sb*x0;
-    const tricept_real t6 = TRICEPT_R(29964.478970941578)*sa*sb + TRICEPT_R(600.0)*t5;
+    const tricept_real t6 = (TRICEPT_R(29964.478970941578)*sa*sb) + (TRICEPT_R(600.0)*t5);
     const tricept_real t7 = TRICEPT_R(346.41016151377545)*t0;
-    const tricept_real Q0 = -TRICEPT_R(69200.0)*ca - TRICEPT_R(692.8203230275509)*t0*x0 - t2;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t6;
-    const tricept_real Q2 = t1 - t3 - t4 + t6 + t7*x0 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > TRICEPT_R(0.0) && Q1 > TRICEPT_R(0.0) && Q2 > TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real Q0 = (-TRICEPT_R(69200.0)*ca) - (TRICEPT_R(692.8203230275509)*t0*x0) - t2;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*cb*sa*x0) - t2 - t3 - t4 - t6;
+    const tricept_real Q2 = t1 - t3 - t4 + t6 + (t7*x0) + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t8 = cb*x0;
     const tricept_real t9 = ca*t8;
     const tricept_real t10 = sa*t5;
     const tricept_real t11 = TRICEPT_R(300.0)*sb;
-    const tricept_real t12 = TRICEPT_R(173.20508075688772)*t0 + x0;
+    const tricept_real t12 = (TRICEPT_R(173.20508075688772)*t0) + x0;
     const tricept_real t13 = TRICEPT_R(14982.239485470789)*ca*sb;
-    const tricept_real t14 = TRICEPT_R(8650.0)*sa + TRICEPT_R(173.20508075688772)*t9;
+    const tricept_real t14 = (TRICEPT_R(8650.0)*sa) + (TRICEPT_R(173.20508075688772)*t9);
     const tricept_real t15 = TRICEPT_R(173.20508075688772)*t10;
-    const tricept_real t16 = TRICEPT_R(14982.239485470789)*t0 + TRICEPT_R(300.0)*t8;
+    const tricept_real t16 = (TRICEPT_R(14982.239485470789)*t0) + (TRICEPT_R(300.0)*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
@@ -304,14 +304,14 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
     const tricept_real out_JAinv0 = iq0*(-t7 + x0);
-    const tricept_real out_JAinv1 = iq0*(TRICEPT_R(34600.0)*sa - TRICEPT_R(346.41016151377545)*t9);
+    const tricept_real out_JAinv1 = iq0*((TRICEPT_R(34600.0)*sa) - (TRICEPT_R(346.41016151377545)*t9));
     const tricept_real out_JAinv2 = TRICEPT_R(346.41016151377545)*iq0*t10;
     const tricept_real out_JAinv3 = iq1*(-t11 + t12);
     const tricept_real out_JAinv4 = iq1*(-t13 + t14);
-    const tricept_real out_JAinv5 = iq1*(TRICEPT_R(25950.0)*sb - t15 - t16);
+    const tricept_real out_JAinv5 = iq1*((TRICEPT_R(25950.0)*sb) - t15 - t16);
     const tricept_real out_JAinv6 = iq2*(t11 + t12);
     const tricept_real out_JAinv7 = iq2*(t13 + t14);
-    const tricept_real out_JAinv8 = iq2*(TRICEPT_R(25950.0)*sb - t15 + t16);
+    const tricept_real out_JAinv8 = iq2*((TRICEPT_R(25950.0)*sb) - t15 + t16);
     if (!((((((out_JAinv0 - out_JAinv0) + (out_JAinv1 - out_JAinv1)) + ((out_JAinv2 - out_JAinv2) + (out_JAinv3 - out_JAinv3))) + (((out_JAinv4 - out_JAinv4) + (out_JAinv5 - out_JAinv5)) + ((out_JAinv6 - out_JAinv6) + (out_JAinv7 - out_JAinv7)))) + (out_JAinv8 - out_JAinv8)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
@@ -339,14 +339,14 @@ tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
     const tricept_real r2 = (p1*p1) + rho2;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = (irho*irho);
@@ -390,14 +390,14 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t3 = irho*p2;
@@ -406,11 +406,11 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = TRICEPT_R(600.0)*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - TRICEPT_R(69200.0)*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > TRICEPT_R(0.0) && Q1 > TRICEPT_R(0.0) && Q2 > TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -425,29 +425,29 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real t19 = t15*t18;
     const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + TRICEPT_R(8650.0)*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
     const tricept_real t25 = TRICEPT_R(25950.0)*t21;
-    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t26 = (p1*t25) + p1;
     const tricept_real t27 = TRICEPT_R(8650.0)*irho;
     const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real M0 = p0 + TRICEPT_R(34600.0)*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -TRICEPT_R(34600.0)*irho + p2 + TRICEPT_R(34600.0)*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
     const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
-    const tricept_real M5 = p2*t25 + p2 + TRICEPT_R(8650.0)*t12 - t27 - t28 + t29;
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
     const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
-    const tricept_real M8 = TRICEPT_R(25950.0)*p2*rho*t17 + p2 + TRICEPT_R(8650.0)*t1*t10 - t27 - t28 - t29;
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
     const tricept_real out_Jinv0 = M0*iq0;
     const tricept_real out_Jinv1 = M1*iq0;
     const tricept_real out_Jinv2 = M2*iq0;
@@ -487,14 +487,14 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t3 = irho*p2;
@@ -503,11 +503,11 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = TRICEPT_R(600.0)*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - TRICEPT_R(69200.0)*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > TRICEPT_R(0.0) && Q1 > TRICEPT_R(0.0) && Q2 > TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -522,34 +522,34 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real t19 = t15*t18;
     const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + TRICEPT_R(8650.0)*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
     const tricept_real t25 = TRICEPT_R(25950.0)*t21;
-    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t26 = (p1*t25) + p1;
     const tricept_real t27 = TRICEPT_R(8650.0)*irho;
     const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    const tricept_real M0 = p0 + TRICEPT_R(34600.0)*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -TRICEPT_R(34600.0)*irho + p2 + TRICEPT_R(34600.0)*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
     const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
-    const tricept_real M5 = p2*t25 + p2 + TRICEPT_R(8650.0)*t12 - t27 - t28 + t29;
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
     const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
-    const tricept_real t32 = M3*M7 - M4*M6;
-    const tricept_real M8 = TRICEPT_R(25950.0)*p2*rho*t17 + p2 + TRICEPT_R(8650.0)*t1*t10 - t27 - t28 - t29;
-    const tricept_real t30 = M4*M8 - M5*M7;
-    const tricept_real t31 = -M3*M8 + M5*M6;
-    const tricept_real det = M0*t30 + M1*t31 + M2*t32;
+    const tricept_real t32 = (M3*M7) - (M4*M6);
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
+    const tricept_real t30 = (M4*M8) - (M5*M7);
+    const tricept_real t31 = (-M3*M8) + (M5*M6);
+    const tricept_real det = (M0*t30) + (M1*t31) + (M2*t32);
     const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
     const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
     const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
-    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+    if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
@@ -557,14 +557,14 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real t34 = idet*q1;
     const tricept_real t35 = idet*q2;
     const tricept_real out_J0 = t30*t33;
-    const tricept_real out_J1 = t34*(-M1*M8 + M2*M7);
-    const tricept_real out_J2 = t35*(M1*M5 - M2*M4);
+    const tricept_real out_J1 = t34*((-M1*M8) + (M2*M7));
+    const tricept_real out_J2 = t35*((M1*M5) - (M2*M4));
     const tricept_real out_J3 = t31*t33;
-    const tricept_real out_J4 = t34*(M0*M8 - M2*M6);
-    const tricept_real out_J5 = t35*(-M0*M5 + M2*M3);
+    const tricept_real out_J4 = t34*((M0*M8) - (M2*M6));
+    const tricept_real out_J5 = t35*((-M0*M5) + (M2*M3));
     const tricept_real out_J6 = t32*t33;
-    const tricept_real out_J7 = t34*(-M0*M7 + M1*M6);
-    const tricept_real out_J8 = t35*(M0*M4 - M1*M3);
+    const tricept_real out_J7 = t34*((-M0*M7) + (M1*M6));
+    const tricept_real out_J8 = t35*((M0*M4) - (M1*M3));
     if (!((((((out_J0 - out_J0) + (out_J1 - out_J1)) + ((out_J2 - out_J2) + (out_J3 - out_J3))) + (((out_J4 - out_J4) + (out_J5 - out_J5)) + ((out_J6 - out_J6) + (out_J7 - out_J7)))) + (out_J8 - out_J8)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
@@ -601,14 +601,14 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t3 = irho*p2;
@@ -617,11 +617,11 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = TRICEPT_R(600.0)*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - TRICEPT_R(69200.0)*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > TRICEPT_R(0.0) && Q1 > TRICEPT_R(0.0) && Q2 > TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -636,35 +636,35 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real t19 = t15*t18;
     const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + TRICEPT_R(8650.0)*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
     const tricept_real t25 = TRICEPT_R(25950.0)*t21;
-    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t26 = (p1*t25) + p1;
     const tricept_real t27 = TRICEPT_R(8650.0)*irho;
     const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real M0 = p0 + TRICEPT_R(34600.0)*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -TRICEPT_R(34600.0)*irho + p2 + TRICEPT_R(34600.0)*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
     const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
-    const tricept_real M5 = p2*t25 + p2 + TRICEPT_R(8650.0)*t12 - t27 - t28 + t29;
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
     const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
-    const tricept_real M8 = TRICEPT_R(25950.0)*p2*rho*t17 + p2 + TRICEPT_R(8650.0)*t1*t10 - t27 - t28 - t29;
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
     const tricept_real tq0 = iq0*tau0;
     const tricept_real tq1 = iq1*tau1;
     const tricept_real tq2 = iq2*tau2;
-    const tricept_real out_f0 = M0*tq0 + M3*tq1 + M6*tq2;
-    const tricept_real out_f1 = M1*tq0 + M4*tq1 + M7*tq2;
-    const tricept_real out_f2 = M2*tq0 + M5*tq1 + M8*tq2;
+    const tricept_real out_f0 = (M0*tq0) + (M3*tq1) + (M6*tq2);
+    const tricept_real out_f1 = (M1*tq0) + (M4*tq1) + (M7*tq2);
+    const tricept_real out_f2 = (M2*tq0) + (M5*tq1) + (M8*tq2);
     if (!((((out_f0 - out_f0) + (out_f1 - out_f1)) + (out_f2 - out_f2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
@@ -704,14 +704,14 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
@@ -726,11 +726,11 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = TRICEPT_R(600.0)*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - TRICEPT_R(69200.0)*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > TRICEPT_R(0.0) && Q1 > TRICEPT_R(0.0) && Q2 > TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -745,52 +745,52 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real t19 = t15*t18;
     const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + TRICEPT_R(8650.0)*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
     const tricept_real t25 = TRICEPT_R(25950.0)*t21;
-    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t26 = (p1*t25) + p1;
     const tricept_real t27 = TRICEPT_R(8650.0)*irho;
     const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real M0 = p0 + TRICEPT_R(34600.0)*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -TRICEPT_R(34600.0)*irho + p2 + TRICEPT_R(34600.0)*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
     const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
-    const tricept_real M5 = p2*t25 + p2 + TRICEPT_R(8650.0)*t12 - t27 - t28 + t29;
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
     const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
-    const tricept_real t32 = M3*M7 - M4*M6;
-    const tricept_real M8 = TRICEPT_R(25950.0)*p2*rho*t17 + p2 + TRICEPT_R(8650.0)*t1*t10 - t27 - t28 - t29;
-    const tricept_real t30 = M4*M8 - M5*M7;
-    const tricept_real t31 = -M3*M8 + M5*M6;
-    const tricept_real det = M0*t30 + M1*t31 + M2*t32;
+    const tricept_real t32 = (M3*M7) - (M4*M6);
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
+    const tricept_real t30 = (M4*M8) - (M5*M7);
+    const tricept_real t31 = (-M3*M8) + (M5*M6);
+    const tricept_real det = (M0*t30) + (M1*t31) + (M2*t32);
     const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
     const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
     const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
-    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+    if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real qw0 = q0*(K0*e0 + K1*e1 + K2*e2 + qd_dot0);
+    const tricept_real qw0 = q0*((K0*e0) + (K1*e1) + (K2*e2) + qd_dot0);
     const tricept_real t33 = idet*qw0;
-    const tricept_real qw1 = q1*(K3*e0 + K4*e1 + K5*e2 + qd_dot1);
+    const tricept_real qw1 = q1*((K3*e0) + (K4*e1) + (K5*e2) + qd_dot1);
     const tricept_real t34 = idet*qw1;
-    const tricept_real qw2 = q2*(K6*e0 + K7*e1 + K8*e2 + qd_dot2);
+    const tricept_real qw2 = q2*((K6*e0) + (K7*e1) + (K8*e2) + qd_dot2);
     const tricept_real t35 = idet*qw2;
-    const tricept_real v0 = t30*t33 + t34*(-M1*M8 + M2*M7) + t35*(M1*M5 - M2*M4);
-    const tricept_real v1 = t31*t33 + t34*(M0*M8 - M2*M6) + t35*(-M0*M5 + M2*M3);
-    const tricept_real v2 = t32*t33 + t34*(-M0*M7 + M1*M6) + t35*(M0*M4 - M1*M3);
-    const tricept_real out_p_next0 = dt*v0 + p0;
-    const tricept_real out_p_next1 = dt*v1 + p1;
-    const tricept_real out_p_next2 = dt*v2 + p2;
+    const tricept_real v0 = (t30*t33) + (t34*((-M1*M8) + (M2*M7))) + (t35*((M1*M5) - (M2*M4)));
+    const tricept_real v1 = (t31*t33) + (t34*((M0*M8) - (M2*M6))) + (t35*((-M0*M5) + (M2*M3)));
+    const tricept_real v2 = (t32*t33) + (t34*((-M0*M7) + (M1*M6))) + (t35*((M0*M4) - (M1*M3)));
+    const tricept_real out_p_next0 = (dt*v0) + p0;
+    const tricept_real out_p_next1 = (dt*v1) + p1;
+    const tricept_real out_p_next2 = (dt*v2) + p2;
     if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
@@ -836,14 +836,14 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
@@ -858,11 +858,11 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = TRICEPT_R(600.0)*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - TRICEPT_R(69200.0)*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > TRICEPT_R(0.0) && Q1 > TRICEPT_R(0.0) && Q2 > TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -877,14 +877,14 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real t19 = t15*t18;
     const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + TRICEPT_R(8650.0)*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
     const tricept_real t25 = TRICEPT_R(25950.0)*t21;
-    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t26 = (p1*t25) + p1;
     const tricept_real t27 = TRICEPT_R(8650.0)*irho;
     const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
@@ -894,24 +894,24 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real M0 = p0 + TRICEPT_R(34600.0)*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -TRICEPT_R(34600.0)*irho + p2 + TRICEPT_R(34600.0)*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
     const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
-    const tricept_real M5 = p2*t25 + p2 + TRICEPT_R(8650.0)*t12 - t27 - t28 + t29;
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
     const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
-    const tricept_real M8 = TRICEPT_R(25950.0)*p2*rho*t17 + p2 + TRICEPT_R(8650.0)*t1*t10 - t27 - t28 - t29;
-    const tricept_real Ke0 = iq0*(K0*e0 + K1*e1 + K2*e2);
-    const tricept_real Ke1 = iq1*(K3*e0 + K4*e1 + K5*e2);
-    const tricept_real Ke2 = iq2*(K6*e0 + K7*e1 + K8*e2);
-    const tricept_real v0 = Ke0*M0 + Ke1*M3 + Ke2*M6;
-    const tricept_real v1 = Ke0*M1 + Ke1*M4 + Ke2*M7;
-    const tricept_real v2 = Ke0*M2 + Ke1*M5 + Ke2*M8;
-    const tricept_real out_p_next0 = dt*v0 + p0;
-    const tricept_real out_p_next1 = dt*v1 + p1;
-    const tricept_real out_p_next2 = dt*v2 + p2;
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
+    const tricept_real Ke0 = iq0*((K0*e0) + (K1*e1) + (K2*e2));
+    const tricept_real Ke1 = iq1*((K3*e0) + (K4*e1) + (K5*e2));
+    const tricept_real Ke2 = iq2*((K6*e0) + (K7*e1) + (K8*e2));
+    const tricept_real v0 = (Ke0*M0) + (Ke1*M3) + (Ke2*M6);
+    const tricept_real v1 = (Ke0*M1) + (Ke1*M4) + (Ke2*M7);
+    const tricept_real v2 = (Ke0*M2) + (Ke1*M5) + (Ke2*M8);
+    const tricept_real out_p_next0 = (dt*v0) + p0;
+    const tricept_real out_p_next1 = (dt*v1) + p1;
+    const tricept_real out_p_next2 = (dt*v2) + p2;
     if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
@@ -961,14 +961,14 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real t3 = (p1*p1);
     const tricept_real rho2 = t1 + t2;
     const tricept_real r2 = rho2 + t3;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t4 = irho*p2;
@@ -977,11 +977,11 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real t7 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t8 = ir*irho;
     const tricept_real t9 = p0*p1;
-    const tricept_real t10 = TRICEPT_R(600.0)*p1 + TRICEPT_R(29964.478970941578)*t8*t9;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - TRICEPT_R(69200.0)*t4 - t5;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t10 - t5 - t6 - t7;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 + t10 - t6 - t7 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > TRICEPT_R(0.0) && Q1 > TRICEPT_R(0.0) && Q2 > TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real t10 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t8*t9);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t4) - t5;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t10 - t5 - t6 - t7;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 + t10 - t6 - t7 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t11 = (irho*irho*irho);
@@ -996,29 +996,29 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real t20 = t16*t19;
     const tricept_real t21 = TRICEPT_R(25950.0)*p0;
     const tricept_real t22 = rho*t18;
-    const tricept_real t23 = p0 + TRICEPT_R(8650.0)*t12 + t21*t22 - t21*t8 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0 + (TRICEPT_R(8650.0)*t12) + (t21*t22) - (t21*t8) + TRICEPT_R(173.20508075688772);
     const tricept_real t24 = p0*t14;
     const tricept_real t25 = TRICEPT_R(14982.239485470789)*p0*t19*t3;
     const tricept_real t26 = TRICEPT_R(25950.0)*t22;
-    const tricept_real t27 = p1*t26 + p1;
+    const tricept_real t27 = (p1*t26) + p1;
     const tricept_real t28 = TRICEPT_R(8650.0)*irho;
     const tricept_real t29 = TRICEPT_R(25950.0)*ir*t4;
-    const tricept_real t30 = TRICEPT_R(14982.239485470789)*ir*p1*t12 + TRICEPT_R(14982.239485470789)*t18*t4*t9;
+    const tricept_real t30 = (TRICEPT_R(14982.239485470789)*ir*p1*t12) + (TRICEPT_R(14982.239485470789)*t18*t4*t9);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real M0 = p0 + TRICEPT_R(34600.0)*t12 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t12) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -TRICEPT_R(34600.0)*irho + p2 + TRICEPT_R(34600.0)*t13;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t13);
     const tricept_real M3 = -t15 + t17 + t20 + t23;
     const tricept_real M4 = -t24 + t25 + t27 + TRICEPT_R(-300.0);
-    const tricept_real M5 = p2*t26 + p2 + TRICEPT_R(8650.0)*t13 - t28 - t29 + t30;
+    const tricept_real M5 = (p2*t26) + p2 + (TRICEPT_R(8650.0)*t13) - t28 - t29 + t30;
     const tricept_real M6 = t15 - t17 - t20 + t23;
     const tricept_real M7 = t24 - t25 + t27 + TRICEPT_R(300.0);
-    const tricept_real M8 = TRICEPT_R(25950.0)*p2*rho*t18 + p2 + TRICEPT_R(8650.0)*t11*t2 - t28 - t29 - t30;
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t18) + p2 + (TRICEPT_R(8650.0)*t11*t2) - t28 - t29 - t30;
     const tricept_real Ji0 = M0*iq0;
     const tricept_real Ji1 = M1*iq0;
     const tricept_real Ji2 = M2*iq0;
@@ -1027,15 +1027,15 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real Ji5 = M5*iq1;
     const tricept_real Ji6 = M6*iq2;
     const tricept_real Ji7 = M7*iq2;
-    const tricept_real t33 = Ji3*Ji7 - Ji4*Ji6;
+    const tricept_real t33 = (Ji3*Ji7) - (Ji4*Ji6);
     const tricept_real Ji8 = M8*iq2;
-    const tricept_real t31 = Ji4*Ji8 - Ji5*Ji7;
-    const tricept_real t32 = -Ji3*Ji8 + Ji5*Ji6;
-    const tricept_real det = Ji0*t31 + Ji1*t32 + Ji2*t33;
+    const tricept_real t31 = (Ji4*Ji8) - (Ji5*Ji7);
+    const tricept_real t32 = (-Ji3*Ji8) + (Ji5*Ji6);
+    const tricept_real det = (Ji0*t31) + (Ji1*t32) + (Ji2*t33);
     const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
     const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
     const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
-    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+    if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real t37 = TRICEPT_SQRT(uu);
@@ -1043,12 +1043,12 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real t34 = idet*w0;
     const tricept_real t35 = idet*w1;
     const tricept_real t36 = idet*w2;
-    const tricept_real Jiu0 = Ji0*w0 + Ji1*w1 + Ji2*w2;
-    const tricept_real Jiu1 = Ji3*w0 + Ji4*w1 + Ji5*w2;
-    const tricept_real Jiu2 = Ji6*w0 + Ji7*w1 + Ji8*w2;
-    const tricept_real Jtu0 = t31*t34 + t32*t35 + t33*t36;
-    const tricept_real Jtu1 = t34*(-Ji1*Ji8 + Ji2*Ji7) + t35*(Ji0*Ji8 - Ji2*Ji6) + t36*(-Ji0*Ji7 + Ji1*Ji6);
-    const tricept_real Jtu2 = t34*(Ji1*Ji5 - Ji2*Ji4) + t35*(-Ji0*Ji5 + Ji2*Ji3) + t36*(Ji0*Ji4 - Ji1*Ji3);
+    const tricept_real Jiu0 = (Ji0*w0) + (Ji1*w1) + (Ji2*w2);
+    const tricept_real Jiu1 = (Ji3*w0) + (Ji4*w1) + (Ji5*w2);
+    const tricept_real Jiu2 = (Ji6*w0) + (Ji7*w1) + (Ji8*w2);
+    const tricept_real Jtu0 = (t31*t34) + (t32*t35) + (t33*t36);
+    const tricept_real Jtu1 = (t34*((-Ji1*Ji8) + (Ji2*Ji7))) + (t35*((Ji0*Ji8) - (Ji2*Ji6))) + (t36*((-Ji0*Ji7) + (Ji1*Ji6)));
+    const tricept_real Jtu2 = (t34*((Ji1*Ji5) - (Ji2*Ji4))) + (t35*((-Ji0*Ji5) + (Ji2*Ji3))) + (t36*((Ji0*Ji4) - (Ji1*Ji3)));
     const tricept_real out_nu0 = t37/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
     const tricept_real out_phi0 = t37/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
     if (!(((out_nu0 - out_nu0) + (out_phi0 - out_phi0)) == TRICEPT_R(0.0))) {
@@ -1074,14 +1074,14 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > TRICEPT_R(0.0) && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > TRICEPT_R(0.0) && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t3 = irho*p2;
@@ -1090,11 +1090,11 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = TRICEPT_R(600.0)*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - TRICEPT_R(69200.0)*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > TRICEPT_R(0.0) && Q1 > TRICEPT_R(0.0) && Q2 > TRICEPT_R(0.0) && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0))) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -1109,29 +1109,29 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real t19 = t15*t18;
     const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + TRICEPT_R(8650.0)*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
     const tricept_real t25 = TRICEPT_R(25950.0)*t21;
-    const tricept_real t26 = p1*t25 + p1;
+    const tricept_real t26 = (p1*t25) + p1;
     const tricept_real t27 = TRICEPT_R(8650.0)*irho;
     const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real M0 = p0 + TRICEPT_R(34600.0)*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -TRICEPT_R(34600.0)*irho + p2 + TRICEPT_R(34600.0)*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
     const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
-    const tricept_real M5 = p2*t25 + p2 + TRICEPT_R(8650.0)*t12 - t27 - t28 + t29;
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
     const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
-    const tricept_real M8 = TRICEPT_R(25950.0)*p2*rho*t17 + p2 + TRICEPT_R(8650.0)*t1*t10 - t27 - t28 - t29;
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
     const tricept_real Ji0 = M0*iq0;
     const tricept_real Ji1 = M1*iq0;
     const tricept_real Ji2 = M2*iq0;
@@ -1144,22 +1144,22 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real Ji7 = M7*iq2;
     const tricept_real Ji8 = M8*iq2;
     const tricept_real t32 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
-    const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real det = (Ji0*((Ji4*Ji8) - (Ji5*Ji7))) + (Ji1*((-Ji3*Ji8) + (Ji5*Ji6))) + (Ji2*((Ji3*Ji7) - (Ji4*Ji6)));
     const tricept_real n0 = t30;
     const tricept_real n1 = t31;
     const tricept_real n2 = t32;
-    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+    if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
     const tricept_real g00 = t30;
-    const tricept_real g01 = Ji0*Ji3 + Ji1*Ji4 + Ji2*Ji5;
-    const tricept_real g02 = Ji0*Ji6 + Ji1*Ji7 + Ji2*Ji8;
+    const tricept_real g01 = (Ji0*Ji3) + (Ji1*Ji4) + (Ji2*Ji5);
+    const tricept_real g02 = (Ji0*Ji6) + (Ji1*Ji7) + (Ji2*Ji8);
     const tricept_real g11 = t31;
-    const tricept_real g12 = Ji3*Ji6 + Ji4*Ji7 + Ji5*Ji8;
+    const tricept_real g12 = (Ji3*Ji6) + (Ji4*Ji7) + (Ji5*Ji8);
     const tricept_real g22 = t32;
     const tricept_real jd001 = -g00 + g11;
-    const tricept_real jh001 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g01*g01) + (jd001*jd001));
+    const tricept_real jh001 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01*g01)) + (jd001*jd001));
     const tricept_real jden001 = jd001 + ((jd001 >= TRICEPT_R(0.0)) ? (jh001) : (-jh001));
     const tricept_real jt001 = TRICEPT_R(2.0)*g01*((jden001 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden001) : (TRICEPT_R(1.0)));
     const tricept_real t33 = g01*jt001;
@@ -1167,10 +1167,10 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real js001 = jc001*jt001;
     const tricept_real g00_001 = g00 - t33;
     const tricept_real g11_001 = g11 + t33;
-    const tricept_real g02_001 = g02*jc001 - g12*js001;
-    const tricept_real g12_001 = g02*js001 + g12*jc001;
+    const tricept_real g02_001 = (g02*jc001) - (g12*js001);
+    const tricept_real g12_001 = (g02*js001) + (g12*jc001);
     const tricept_real jd002 = -g00_001 + g22;
-    const tricept_real jh002 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g02_001*g02_001) + (jd002*jd002));
+    const tricept_real jh002 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_001*g02_001)) + (jd002*jd002));
     const tricept_real jden002 = jd002 + ((jd002 >= TRICEPT_R(0.0)) ? (jh002) : (-jh002));
     const tricept_real jt002 = TRICEPT_R(2.0)*g02_001*((jden002 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden002) : (TRICEPT_R(1.0)));
     const tricept_real t34 = g02_001*jt002;
@@ -1181,7 +1181,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g01_002 = -g12_001*js002;
     const tricept_real g12_002 = g12_001*jc002;
     const tricept_real jd012 = -g11_001 + g22_002;
-    const tricept_real jh012 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g12_002*g12_002) + (jd012*jd012));
+    const tricept_real jh012 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_002*g12_002)) + (jd012*jd012));
     const tricept_real jden012 = jd012 + ((jd012 >= TRICEPT_R(0.0)) ? (jh012) : (-jh012));
     const tricept_real jt012 = TRICEPT_R(2.0)*g12_002*((jden012 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden012) : (TRICEPT_R(1.0)));
     const tricept_real t35 = g12_002*jt012;
@@ -1192,7 +1192,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g01_012 = g01_002*jc012;
     const tricept_real g02_012 = g01_002*js012;
     const tricept_real jd101 = -g00_002 + g11_012;
-    const tricept_real jh101 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g01_012*g01_012) + (jd101*jd101));
+    const tricept_real jh101 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01_012*g01_012)) + (jd101*jd101));
     const tricept_real jden101 = jd101 + ((jd101 >= TRICEPT_R(0.0)) ? (jh101) : (-jh101));
     const tricept_real jt101 = TRICEPT_R(2.0)*g01_012*((jden101 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden101) : (TRICEPT_R(1.0)));
     const tricept_real t36 = g01_012*jt101;
@@ -1203,7 +1203,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g02_101 = g02_012*jc101;
     const tricept_real g12_101 = g02_012*js101;
     const tricept_real jd102 = -g00_101 + g22_012;
-    const tricept_real jh102 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g02_101*g02_101) + (jd102*jd102));
+    const tricept_real jh102 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_101*g02_101)) + (jd102*jd102));
     const tricept_real jden102 = jd102 + ((jd102 >= TRICEPT_R(0.0)) ? (jh102) : (-jh102));
     const tricept_real jt102 = TRICEPT_R(2.0)*g02_101*((jden102 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden102) : (TRICEPT_R(1.0)));
     const tricept_real t37 = g02_101*jt102;
@@ -1214,7 +1214,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g01_102 = -g12_101*js102;
     const tricept_real g12_102 = g12_101*jc102;
     const tricept_real jd112 = -g11_101 + g22_102;
-    const tricept_real jh112 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g12_102*g12_102) + (jd112*jd112));
+    const tricept_real jh112 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_102*g12_102)) + (jd112*jd112));
     const tricept_real jden112 = jd112 + ((jd112 >= TRICEPT_R(0.0)) ? (jh112) : (-jh112));
     const tricept_real jt112 = TRICEPT_R(2.0)*g12_102*((jden112 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden112) : (TRICEPT_R(1.0)));
     const tricept_real t38 = g12_102*jt112;
@@ -1225,7 +1225,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g01_112 = g01_102*jc112;
     const tricept_real g02_112 = g01_102*js112;
     const tricept_real jd201 = -g00_102 + g11_112;
-    const tricept_real jh201 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g01_112*g01_112) + (jd201*jd201));
+    const tricept_real jh201 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01_112*g01_112)) + (jd201*jd201));
     const tricept_real jden201 = jd201 + ((jd201 >= TRICEPT_R(0.0)) ? (jh201) : (-jh201));
     const tricept_real jt201 = TRICEPT_R(2.0)*g01_112*((jden201 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden201) : (TRICEPT_R(1.0)));
     const tricept_real t39 = g01_112*jt201;
@@ -1236,7 +1236,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g02_201 = g02_112*jc201;
     const tricept_real g12_201 = g02_112*js201;
     const tricept_real jd202 = -g00_201 + g22_112;
-    const tricept_real jh202 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g02_201*g02_201) + (jd202*jd202));
+    const tricept_real jh202 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_201*g02_201)) + (jd202*jd202));
     const tricept_real jden202 = jd202 + ((jd202 >= TRICEPT_R(0.0)) ? (jh202) : (-jh202));
     const tricept_real jt202 = TRICEPT_R(2.0)*g02_201*((jden202 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden202) : (TRICEPT_R(1.0)));
     const tricept_real t40 = g02_201*jt202;
@@ -1247,7 +1247,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g01_202 = -g12_201*js202;
     const tricept_real g12_202 = g12_201*jc202;
     const tricept_real jd212 = -g11_201 + g22_202;
-    const tricept_real jh212 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g12_202*g12_202) + (jd212*jd212));
+    const tricept_real jh212 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_202*g12_202)) + (jd212*jd212));
     const tricept_real jden212 = jd212 + ((jd212 >= TRICEPT_R(0.0)) ? (jh212) : (-jh212));
     const tricept_real jt212 = TRICEPT_R(2.0)*g12_202*((jden212 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden212) : (TRICEPT_R(1.0)));
     const tricept_real t41 = g12_202*jt212;
@@ -1258,7 +1258,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g01_212 = g01_202*jc212;
     const tricept_real g02_212 = g01_202*js212;
     const tricept_real jd301 = -g00_202 + g11_212;
-    const tricept_real jh301 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g01_212*g01_212) + (jd301*jd301));
+    const tricept_real jh301 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01_212*g01_212)) + (jd301*jd301));
     const tricept_real jden301 = jd301 + ((jd301 >= TRICEPT_R(0.0)) ? (jh301) : (-jh301));
     const tricept_real jt301 = TRICEPT_R(2.0)*g01_212*((jden301 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden301) : (TRICEPT_R(1.0)));
     const tricept_real t42 = g01_212*jt301;
@@ -1269,7 +1269,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g02_301 = g02_212*jc301;
     const tricept_real g12_301 = g02_212*js301;
     const tricept_real jd302 = -g00_301 + g22_212;
-    const tricept_real jh302 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g02_301*g02_301) + (jd302*jd302));
+    const tricept_real jh302 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_301*g02_301)) + (jd302*jd302));
     const tricept_real jden302 = jd302 + ((jd302 >= TRICEPT_R(0.0)) ? (jh302) : (-jh302));
     const tricept_real jt302 = TRICEPT_R(2.0)*g02_301*((jden302 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden302) : (TRICEPT_R(1.0)));
     const tricept_real t43 = g02_301*jt302;
@@ -1278,7 +1278,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real g22_302 = g22_212 + t43;
     const tricept_real g12_302 = g12_301*jc302;
     const tricept_real jd312 = -g11_301 + g22_302;
-    const tricept_real jh312 = TRICEPT_SQRT(TRICEPT_R(4.0)*(g12_302*g12_302) + (jd312*jd312));
+    const tricept_real jh312 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_302*g12_302)) + (jd312*jd312));
     const tricept_real jden312 = jd312 + ((jd312 >= TRICEPT_R(0.0)) ? (jh312) : (-jh312));
     const tricept_real jt312 = TRICEPT_R(2.0)*g12_302*((jden312 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden312) : (TRICEPT_R(1.0)));
     const tricept_real t44 = g12_302*jt312;
