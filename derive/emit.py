@@ -258,6 +258,7 @@ def render(geo, lowered: list[Lowered], report_md: str, binary: dict[str, bytes]
     files = {
         f"c/{name}.h": env.get_template("c/header.h.j2").render(kernels=c_views, **common),
         f"c/{name}.c": env.get_template("c/source.c.j2").render(kernels=c_views, **common),
+        "c/CMakeLists.txt": env.get_template("c/CMakeLists.txt.j2").render(kernels=c_views, **common),
         f"python/{name}.py": env.get_template("python/module.py.j2").render(kernels=py_views, **common),
         "REPORT.md": report_md,
         **(binary or {}),

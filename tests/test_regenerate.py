@@ -32,8 +32,8 @@ def test_regeneration_is_byte_identical_across_processes(tmp_path):
     assert outs[0] == outs[1]            # the figures too: their PNGs are byte-stable
     assert outs[0] == _tree(GENERATED)
     kernels = sorted(p for p in outs[0] if not p.startswith("figures/"))
-    assert kernels == sorted(["REPORT.md", "c/tricept.c", "c/tricept.h", "manifest.json", "python/tricept.py",
-                              *_casadi_files("tricept")])
+    assert kernels == sorted(["REPORT.md", "c/CMakeLists.txt", "c/tricept.c", "c/tricept.h", "manifest.json",
+                              "python/tricept.py", *_casadi_files("tricept")])
     assert "figures/manifest.json" in outs[0] and "figures/fig6_ellipses.png" in outs[0]
 
 
@@ -83,7 +83,8 @@ def test_non_equilateral_geometry_regenerates_and_passes_the_check(tmp_path):
     res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
     assert res.returncode == 0, res.stderr
     assert sorted(emit.read_tree(out, skip=("figures",))) == sorted([
-        "REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py", *_casadi_files("skewed")])
+        "REPORT.md", "c/CMakeLists.txt", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py",
+        *_casadi_files("skewed")])
     header = (out / "c" / "skewed.h").read_text()
     assert "skewed_status skewed_jinv(" in header and "SKEWED_USE_FLOAT" in header
     res = run_cli("check", "--geometry", SKEWED, "--out", out, "--json", tmp_path / "skewed.json")

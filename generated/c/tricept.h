@@ -37,8 +37,12 @@
  *   beta  in [-60.0, 60.0] deg
  *
  * Define TRICEPT_USE_FLOAT before including this header (and when compiling tricept.c)
- * to compute in float instead of double.
+ * to compute in float instead of double.  C++ may include this header; tricept.c is C99.
  */
+
+#ifdef __cplusplus
+extern "C" {
+#endif
 
 #ifdef TRICEPT_USE_FLOAT
 typedef float tricept_real;
@@ -185,4 +189,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
 tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_seed[3], int max_iter,
     tricept_real tol, tricept_real p[3], int *iterations);
 
+#ifdef __cplusplus
+}
+#endif
 #endif /* TRICEPT_H */
