@@ -6,8 +6,8 @@ GEOMETRY ?= derive/geometries/tricept_hp1.toml
 OUT      ?= generated
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv firmware emulate sanitize fuzz cppcheck
-FIRMWARE     := $(PY) tests/firmware/firmware.py
+.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv firmware emulate sanitize fuzz cppcheck consumers
+FIRMWARE     := $(PY) tests/firmware/firmware.py --geometry $(GEOMETRY) --out $(OUT)
 FUZZ_SECONDS ?= 60
 
 help: ## list the targets
@@ -20,11 +20,12 @@ help: ## list the targets
 	@echo "make venv                                      create .venv from the pinned requirements"
 	@echo "make simulate                                  the CLDK case study (python -m derive simulate --help)"
 	@echo "make clean                                     remove .venv, build/ and caches"
-	@echo "make firmware                                  Cortex-M4F (float) and M7 (double) builds: binary check, size and stack table"
-	@echo "make emulate                                   the test vectors on both targets under qemu-system-arm"
-	@echo "make sanitize                                  the C tests under ASan and UBSan"
-	@echo "make fuzz [FUZZ_SECONDS=60]                    libFuzzer over every public function, float and double"
-	@echo "make cppcheck                                  cppcheck at warning level, MISRA addon summary (advisory)"
+	@echo "make firmware [GEOMETRY=...] [OUT=...]         Cortex-M4F (float) and M7 (double) builds of OUT/c: binary check, size and stack table"
+	@echo "make emulate [GEOMETRY=...] [OUT=...]          the test vectors on both targets under qemu-system-arm"
+	@echo "make sanitize [GEOMETRY=...] [OUT=...]         the C tests under ASan and UBSan"
+	@echo "make fuzz [FUZZ_SECONDS=60] [GEOMETRY=...]     libFuzzer over every public function, float and double"
+	@echo "make cppcheck [GEOMETRY=...] [OUT=...]         cppcheck at warning level and MISRA C:2012 (fails on a required rule)"
+	@echo "make consumers [GEOMETRY=...] [OUT=...]        OUT/c from C++17, and through OUT/c/CMakeLists.txt (host, Cortex-M4F)"
 
 venv: $(VENV)/.installed
 
@@ -64,7 +65,10 @@ firmware emulate sanitize: $(VENV)/.installed
 
 cppcheck: $(VENV)/.installed
 	$(FIRMWARE) cppcheck
-	$(FIRMWARE) misra
+
+consumers: $(VENV)/.installed
+	$(FIRMWARE) cxx
+	$(FIRMWARE) cmake
 
 fuzz: $(VENV)/.installed
 	$(FIRMWARE) fuzz --seconds $(FUZZ_SECONDS)

@@ -1,10 +1,12 @@
 """Firmware-grade checks of the generated C (tests/firmware/firmware.py does the work).
 
-Each step runs as a user would run it (`python tests/firmware/firmware.py STEP`).  A step whose
-tools are missing exits 77 and is skipped here, but only outside CI: with CI=true the driver
-itself turns a missing tool into a failure.
+Each step runs as a user would run it (`python tests/firmware/firmware.py [--geometry F --out D]
+STEP`), on the committed generated/ (the paper's geometry) and on the skewed test geometry,
+regenerated into a temporary folder.  A step whose tools are missing exits 77 and is skipped
+here, but only outside CI: with CI=true the driver itself turns a missing tool into a failure.
 """
 import importlib.util
+import json
 import os
 import re
 import subprocess
@@ -13,19 +15,48 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import SKEWED, run_cli
+
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / "tests" / "firmware"
 DRIVER = FIRMWARE / "firmware.py"
 SKIPPED = 77
+# What the MISRA C:2012 addon still reports on the generated C, all under advisory rules (the
+# README's firmware section gives the reasons); a finding under any other rule, or one more or
+# one less of these, fails the test so that it is looked at.
+MISRA_ADVISORY = {"2.5": 2, "8.7": 1, "12.1": 12, "15.5": 74, "20.10": 1}
 
 
-def _driver(*args):
-    res = subprocess.run([sys.executable, DRIVER, *args], cwd=ROOT, capture_output=True, text=True)
+def _driver(*args, geometry=None, out=None):
+    where = [] if geometry is None else ["--geometry", str(geometry), "--out", str(out)]
+    res = subprocess.run([sys.executable, DRIVER, *where, *args], cwd=ROOT, capture_output=True, text=True)
     if res.returncode == SKIPPED:
         assert os.environ.get("CI", "").lower() != "true", "a step may not be skipped under CI"
         pytest.skip(res.stdout.strip().splitlines()[-1])
     assert res.returncode == 0, res.stdout[-6000:] + res.stderr[-3000:]
     return res.stdout
+
+
+@pytest.fixture(scope="module")
+def skewed_out(tmp_path_factory):
+    """The skewed geometry's generated folder (no figures: the firmware steps test the C)."""
+    out = tmp_path_factory.mktemp("skewed") / "out"
+    res = run_cli("regenerate", "--geometry", SKEWED, "--out", out, "--no-figures")
+    assert res.returncode == 0, res.stdout + res.stderr
+    return out
+
+
+def _skewed(*args, out):
+    return _driver(*args, geometry=SKEWED, out=out)
+
+
+def _misra(out: str) -> tuple[dict, dict]:
+    """(mandatory and required findings, advisory findings) per rule, from the cppcheck step."""
+    def rules(line):
+        return {r: int(n) for r, n in re.findall(r"rule (\d+\.\d+): (\d+)", line)}
+    required = next(l for l in out.splitlines() if "mandatory and required rules" in l)
+    advisory = next(l for l in out.splitlines() if "advisory rules:" in l)
+    return rules(required), rules(advisory)
 
 
 def _module(name):
@@ -59,9 +90,54 @@ def test_fuzz_every_public_function():
     assert out.count("findings: none") == 2, out
 
 
-def test_cppcheck_clean_at_warning_level():
+def test_cppcheck_clean_and_no_misra_required_rule_finding():
     out = _driver("cppcheck")
     assert "ok  cppcheck --enable=warning,portability (double and float)" in out
+    required, advisory = _misra(out)
+    assert required == {} and "mandatory and required rules: no findings" in out, out
+    assert advisory == MISRA_ADVISORY, out
+
+
+def test_misra_categories_are_those_of_misra_c_2012():
+    """16 mandatory, 110 required, 32 advisory rules (2012 edition with Amendments 1 and 2); the
+    addon's findings of the rules named in the issue; every rule the installed addon checks."""
+    fw = _module("firmware")
+    cats = list(fw.MISRA_CATEGORY.values())
+    assert (cats.count("mandatory"), cats.count("required"), cats.count("advisory")) == (16, 110, 32)
+    for rule in ("10.3", "10.4", "10.8", "11.9", "14.1", "14.4", "15.6", "15.7", "21.1", "21.2", "1.4", "21.21"):
+        assert fw.misra_category(rule) == "required", rule
+    for rule in ("2.5", "8.7", "8.9", "12.1", "12.3", "13.4", "15.5", "17.8", "18.4", "19.2", "20.10"):
+        assert fw.misra_category(rule) == "advisory", rule
+    for rule in ("9.1", "13.6", "17.3", "17.4", "21.13", "22.2"):
+        assert fw.misra_category(rule) == "mandatory", rule
+    assert fw.misra_category("23.1") == "unknown" and fw.misra_category("15.8") == "unknown"
+    addon = Path("/usr/lib/x86_64-linux-gnu/cppcheck/addons/misra.py")
+    if addon.is_file():
+        checked = {f"{a}.{b}" for a, b in re.findall(r"def misra_(\d+)_(\d+)\(", addon.read_text())}
+        assert checked and checked <= set(fw.MISRA_CATEGORY), sorted(checked - set(fw.MISRA_CATEGORY))
+
+
+def test_misra_step_fails_on_a_required_rule_finding(tmp_path):
+    """A generated folder whose C compares a real with an int literal (rule 10.4, required) fails
+    the step, which names the rule; a small stand-in for tricept.c keeps cppcheck quick."""
+    fw = _module("firmware")
+    try:
+        fw.need("cppcheck")
+    except fw.ToolMissing as exc:
+        if os.environ.get("CI", "").lower() == "true":
+            raise
+        pytest.skip(str(exc))
+    out = tmp_path / "gen"
+    (out / "c").mkdir(parents=True)
+    (out / "manifest.json").write_text((ROOT / "generated" / "manifest.json").read_text())
+    (out / "c" / "tricept.h").write_text("#ifndef TRICEPT_H\n#define TRICEPT_H\ntypedef double tricept_real;\n"
+                                         "_Bool tricept_positive(tricept_real a);\n#endif\n")
+    (out / "c" / "tricept.c").write_text('#include "tricept.h"\n_Bool tricept_positive(tricept_real a)\n{\n'
+                                         "    return a > 0;\n}\n")
+    res = subprocess.run([sys.executable, DRIVER, "--out", out, "cppcheck"], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 1, res.stdout
+    assert re.search(r"FAIL  MISRA C:2012 addon, mandatory and required rules: .*rule 10\.4: 1\b", res.stdout), res.stdout
+    assert "[rule 10.4: required]" in res.stdout, res.stdout
 
 
 def test_cldk_case_study_in_float_and_double():
@@ -120,7 +196,130 @@ def test_missing_tools_skip_outside_ci_and_fail_under_ci(tmp_path, ci, expected)
     env["PATH"] = str(tmp_path)                     # no compiler, no emulator, nothing
     if ci:
         env["CI"] = ci
-    for step in ("build", "emulate", "fuzz", "cppcheck"):
+    for step in ("build", "emulate", "fuzz", "cppcheck", "cxx", "cmake"):
         res = subprocess.run([sys.executable, DRIVER, step], cwd=ROOT, env=env, capture_output=True, text=True)
         assert res.returncode == expected, (step, res.stdout, res.stderr)
         assert "missing tools" in res.stdout
+
+
+# --- C++ and CMake consumers -------------------------------------------------------------------
+
+def test_cxx17_consumer_links_against_the_c_object():
+    out = _driver("cxx")
+    assert out.count("ok  C++17 consumer") == 2, out
+    assert "1536 calls of the 16 public functions from C++17 (double), 0 failures" in out, out
+
+
+def test_cxx_link_fails_without_the_extern_c_guards(tmp_path):
+    """The check above can fail: with the guards taken out of the header, g++ finds no symbol."""
+    fw = _module("firmware")
+    try:
+        fw.need("gcc", "g++")
+    except fw.ToolMissing as exc:
+        if os.environ.get("CI", "").lower() == "true":
+            raise
+        pytest.skip(str(exc))
+    header = (ROOT / "generated" / "c" / "tricept.h").read_text()
+    guards = re.findall(r'#ifdef __cplusplus\n(?:extern "C" \{|\})\n#endif\n', header)
+    assert len(guards) == 2, "the header must open and close an extern \"C\" block"
+    for g in guards:
+        header = header.replace(g, "")
+    (tmp_path / "tricept.h").write_text(header)
+    (tmp_path / "use.cpp").write_text('#include "tricept.h"\nint main() { const tricept_real p[3] = {0.0, 0.0, 1300.0};\n'
+                                      "  tricept_real q[3]; return tricept_ik_p(p, q) == TRICEPT_OK ? 0 : 1; }\n")
+    subprocess.run(["gcc", "-c", ROOT / "generated" / "c" / "tricept.c", "-o", tmp_path / "t.o"], check=True)
+    res = subprocess.run(["g++", "-std=c++17", f"-I{tmp_path}", tmp_path / "use.cpp", tmp_path / "t.o", "-lm",
+                          "-o", tmp_path / "use"], capture_output=True, text=True)
+    assert res.returncode != 0 and "tricept_ik_p" in res.stderr, res.stderr
+
+
+def test_cmake_consumer_builds_and_runs_on_the_host_and_cross_builds_for_cortex_m4f():
+    out = _driver("cmake")
+    assert out.count("ok  CMake consumer on the host") == 4, out
+    assert "ok  CMake consumer cross-built for the Cortex-M4F (float)" in out, out
+
+
+@pytest.mark.parametrize("name", ["tricept", "skewed"])
+def test_generated_cmakelists(name, skewed_out):
+    folder = ROOT / "generated" if name == "tricept" else skewed_out
+    text = (folder / "c" / "CMakeLists.txt").read_text()
+    head = "\n".join(text.splitlines()[:3])
+    assert "DO NOT EDIT" in head and "sha256" in head and f"Geometry: {name} from" in head, head
+    N = name.upper()
+    assert f"add_library({name} STATIC {name}.c {name}.h)" in text
+    assert f'target_include_directories({name} PUBLIC "${{CMAKE_CURRENT_SOURCE_DIR}}")' in text
+    assert f'option({N}_USE_FLOAT "' in text and f"target_compile_definitions({name} PUBLIC {N}_USE_FLOAT)" in text
+    assert "if(NOT MSVC)" in text and f"target_link_libraries({name} PRIVATE m)" in text
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert "c/CMakeLists.txt" in manifest["files"]
+
+
+# --- the same steps for another geometry -------------------------------------------------------
+
+def test_skewed_cross_builds_pass_binary_check_and_stack_budget(skewed_out):
+    out = _skewed("build", out=skewed_out)
+    assert "skewed_m4f.o built with -Werror" in out and "skewed_m7.o built with -Werror" in out, out
+    assert "`skewed_dk_newton`" in out and "FAIL" not in out and "OVER" not in out, out
+
+
+def test_skewed_vectors_pass_on_emulated_targets(skewed_out):
+    out = _skewed("emulate", out=skewed_out)
+    assert out.count(" vectors, 0 failures") == 2, out
+    calls = (ROOT / "build" / "firmware" / "skewed" / "harness_calls.h").read_text()
+    assert '#include "skewed.h"' in calls and "tricept" not in calls      # its own build folder
+
+
+def test_skewed_c_tests_under_asan_and_ubsan(skewed_out):
+    out = _skewed("sanitize", out=skewed_out)
+    assert out.count("ok  ASan+UBSan target_test.c") == 2, out
+    assert "skipped cldk_case_study.c and servo_sim.c: the paper's case study" in out, out
+
+
+def test_skewed_cppcheck_and_misra(skewed_out):
+    out = _skewed("cppcheck", out=skewed_out)
+    assert "ok  cppcheck --enable=warning,portability (double and float)" in out
+    required, advisory = _misra(out)
+    assert required == {} and advisory == MISRA_ADVISORY, out
+
+
+def test_skewed_fuzz_briefly(skewed_out):
+    out = _skewed("fuzz", "--seconds", "2", out=skewed_out)
+    assert out.count("findings: none") == 2, out
+    dictionary = (ROOT / "build" / "firmware" / "skewed" / "fuzz_double.dict").read_text()
+    assert "workspace sizes" in dictionary
+
+
+def test_fuzz_dictionary_holds_the_geometry_own_workspace():
+    harness = _module("harness")
+    from derive import geometry, model
+    values = harness.workspace_values(model.derive(geometry.load(SKEWED)))
+    assert {800.0, 1400.0} <= set(values) and 930.0 not in values and 1530.0 not in values
+    assert any(abs(v - 0.9599310885968813) < 1e-15 for v in values)          # alpha_max = 55 deg
+
+
+@pytest.mark.parametrize("step", ["cldk", "servo"])
+def test_paper_only_steps_say_why_they_skip_for_another_geometry(skewed_out, step):
+    res = subprocess.run([sys.executable, DRIVER, "--geometry", SKEWED, "--out", skewed_out, step],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == SKIPPED, res.stdout + res.stderr
+    assert f"skipped {step}: the paper's case study" in res.stdout and "skewed.toml is another machine" in res.stdout
+
+
+def test_firmware_refuses_a_folder_generated_from_another_geometry():
+    res = subprocess.run([sys.executable, DRIVER, "--geometry", SKEWED, "--out", ROOT / "generated", "build"],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 1 and "or its header is missing" in res.stdout, res.stdout
+    res = subprocess.run([sys.executable, DRIVER, "--out", ROOT / "build" / "no-such-folder", "build"],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 1 and "python -m derive regenerate" in res.stdout, res.stdout
+
+
+def test_firmware_refuses_c_whose_manifest_names_another_geometry(skewed_out, tmp_path):
+    out = tmp_path / "gen"
+    (out / "c").mkdir(parents=True)
+    for f in ("skewed.c", "skewed.h"):
+        (out / "c" / f).write_text((skewed_out / "c" / f).read_text())
+    (out / "manifest.json").write_text((ROOT / "generated" / "manifest.json").read_text())
+    res = subprocess.run([sys.executable, DRIVER, "--geometry", SKEWED, "--out", out, "build"],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 1 and "was not generated from" in res.stdout, res.stdout

@@ -1,16 +1,24 @@
 """Firmware checks of the generated C: cross-builds, binary check, size and stack table, on-target
-tests under QEMU, sanitizers, libFuzzer, cppcheck, the CLDK case study in float and double.
+tests under QEMU, sanitizers, libFuzzer, cppcheck with the MISRA C:2012 addon, C++ and CMake
+consumers, the CLDK case study in float and double.
 
-    python tests/firmware/firmware.py {build,emulate,sanitize,fuzz,cppcheck,misra,cldk,servo,accuracy,all} [--seconds S]
+    python tests/firmware/firmware.py [--geometry FILE] [--out DIR] STEP [--seconds S]
+    STEP: build, emulate, sanitize, fuzz, cppcheck, cxx, cmake, cldk, servo, accuracy, all
 
-Each step prints its table and exits 1 when a check fails.  When a tool is missing the step is
-skipped with exit status 77, except under CI (CI=true), where a missing tool is a failure: CI
-must never pass by skipping.  Everything is written under build/firmware/; the numbers of the
-last run are collected in build/firmware/results.json (the README quotes them).
+Every step tests the generated folder DIR (default generated/: DIR/c/<name>.c, <name> the
+geometry's name), which must have been generated from FILE (default the paper's HP1).  Each step
+prints its table and exits 1 when a check fails.  When a tool is missing the step is skipped with
+exit status 77, except under CI (CI=true), where a missing tool is a failure: CI must never pass
+by skipping.  The paper's case study (cldk) and the servo example, whose encoders follow the
+paper's trajectory, run for the paper's geometry only; for another one they are skipped (exit
+77), also under CI, with the reason.  Everything is written under build/firmware/<name>/; the
+numbers of the last run are collected in build/firmware/<name>/results.json (the README quotes
+them).
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import re
@@ -28,8 +36,7 @@ sys.path.insert(0, str(ROOT))
 import harness  # noqa: E402
 from derive import geometry, verify  # noqa: E402
 
-BUILD = ROOT / "build" / "firmware"
-GENERATED_C = ROOT / "generated" / "c"
+BUILD_ROOT = ROOT / "build" / "firmware"
 STRICT = verify.STRICT_FLAGS
 EXIT_SKIPPED = 77
 QEMU_TIMEOUT_S = 60
@@ -90,32 +97,83 @@ def must(cmd, what: str, **kw) -> subprocess.CompletedProcess:
     return res
 
 
-def name() -> str:
-    return geometry.load(geometry.DEFAULT_GEOMETRY).name
+class NotApplicable(RuntimeError):
+    """A step that does not apply to this geometry (the paper's case study on another machine)."""
 
 
-def source() -> Path:
-    return GENERATED_C / f"{name()}.c"
+@dataclass(frozen=True)
+class Setup:
+    """What the steps test: the folder ``out`` generated from ``geometry``."""
+
+    geometry: Path
+    out: Path
+    name: str
+    paper: bool              # the paper's machine: its case study and the servo example apply
+
+    @property
+    def c_dir(self) -> Path:
+        return self.out / "c"
+
+    @property
+    def source(self) -> Path:
+        return self.c_dir / f"{self.name}.c"
+
+    @property
+    def header(self) -> Path:
+        return self.c_dir / f"{self.name}.h"
+
+    @property
+    def build(self) -> Path:
+        """Per geometry, so that two geometries never mix their harness files."""
+        return BUILD_ROOT / self.name
+
+
+def configure(geometry_file: Path = geometry.DEFAULT_GEOMETRY, out: Path = ROOT / "generated",
+              validate: bool = True) -> Setup:
+    """The setup for ``out`` generated from ``geometry_file``; with ``validate``, refuses a folder
+    that lacks the C or was generated from another geometry (its manifest says which)."""
+    geo = geometry.load(geometry_file)
+    paper = geo.sha256 == geometry.load(geometry.DEFAULT_GEOMETRY).sha256
+    setup = Setup(Path(geometry_file).resolve(), Path(out).resolve(), geo.name, paper)
+    if validate:
+        regen = f"python -m derive regenerate --geometry {geometry_file} --out {out}"
+        if not setup.source.is_file() or not setup.header.is_file():
+            raise CheckFailed(f"{setup.source} or its header is missing: run {regen}")
+        manifest = setup.out / "manifest.json"
+        made = json.loads(manifest.read_text()).get("geometry", {}) if manifest.is_file() else {}
+        if made.get("sha256") != geo.sha256:
+            raise CheckFailed(f"{setup.out} was not generated from {geometry_file} "
+                              f"(manifest.json: {made.get('file', 'missing')}): run {regen}")
+    return setup
+
+
+S = configure(validate=False)        # the paper's geometry in generated/; main() sets the one asked for
 
 
 def precision_define(precision: str) -> list[str]:
-    return [f"-D{name().upper()}_USE_FLOAT"] if precision == "float" else []
+    return [f"-D{S.name.upper()}_USE_FLOAT"] if precision == "float" else []
 
 
 def ensure_harness() -> None:
-    """The call table, vectors and seeds, regenerated when the generated C or the harness changed."""
-    stamp = BUILD / "harness_calls.h"
-    inputs = [source(), HERE / "harness.py", ROOT / "derive" / "verify.py", ROOT / "derive" / "kernels.py"]
-    if stamp.exists() and all(stamp.stat().st_mtime >= p.stat().st_mtime for p in inputs):
+    """The call table, vectors and seeds under S.build, rewritten unless they were made from the
+    same geometry, generated C and harness code (a digest of all of them is kept beside)."""
+    digest = hashlib.sha256()
+    inputs = [S.geometry, S.source, S.header, HERE / "harness.py", *sorted((ROOT / "derive").glob("*.py"))]
+    for path in inputs:
+        digest.update(path.read_bytes())
+    key = digest.hexdigest()
+    stamp = S.build / "harness.sha256"
+    if stamp.is_file() and stamp.read_text() == key and (S.build / "harness_calls.h").is_file():
         return
-    harness.write(BUILD)
+    harness.write(S.build, S.geometry, c_dir=S.c_dir)
+    stamp.write_text(key)
 
 
 def record(key: str, value) -> None:
-    path = BUILD / "results.json"
+    path = S.build / "results.json"
     data = json.loads(path.read_text()) if path.exists() else {}
     data[key] = value
-    BUILD.mkdir(parents=True, exist_ok=True)
+    S.build.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
@@ -182,13 +240,13 @@ def chain_stack(fn: str, frames: dict, graph: dict, seen=()) -> int:
 
 def build() -> bool:
     need("arm-none-eabi-gcc", "arm-none-eabi-nm", "arm-none-eabi-size")
-    BUILD.mkdir(parents=True, exist_ok=True)
-    prefix = name()
+    S.build.mkdir(parents=True, exist_ok=True)
+    prefix = S.name
     ok = True
     table = {}
     for t in TARGETS.values():
-        obj = BUILD / f"{prefix}_{t.key}.o"
-        cross_compile(t, source(), obj)
+        obj = S.build / f"{prefix}_{t.key}.o"
+        cross_compile(t, S.source, obj)
         problems = binary_problems(t, obj)
         calls = sorted(undefined_symbols(obj))
         print(f"{t.cpu} ({t.precision}): {obj.name} built with -Werror; library calls: {', '.join(calls) or 'none'}")
@@ -234,9 +292,9 @@ def print_table(table: dict) -> None:
 def target_image(t: Target, program: Path, out: Path, extra=()) -> Path:
     ensure_harness()
     must(["arm-none-eabi-gcc", *t.flags, *STRICT, *FIRMWARE_FLAGS, *precision_define(t.precision),
-          f"-I{BUILD}", f"-I{GENERATED_C}", f"-I{HERE}", *extra, program, HERE / "startup.c", source(),
+          f"-I{S.build}", f"-I{S.c_dir}", f"-I{HERE}", *extra, program, HERE / "startup.c", S.source,
           "--specs=rdimon.specs", "-nostartfiles", "-T", HERE / "link.ld", "-Wl,--gc-sections", "-lm", "-o", out],
-         f"{t.cpu} image {out.name}", cwd=BUILD)
+         f"{t.cpu} image {out.name}", cwd=S.build)
     return out
 
 
@@ -252,7 +310,7 @@ def emulate() -> bool:
     need("arm-none-eabi-gcc", "qemu-system-arm", "timeout")
     ok, summary = True, {}
     for t in TARGETS.values():
-        elf = target_image(t, HERE / "target_test.c", BUILD / f"target_test_{t.key}.elf",
+        elf = target_image(t, HERE / "target_test.c", S.build / f"target_test_{t.key}.elf",
                            [f'-DVECTORS="vectors_{t.precision}.h"'])
         res = qemu(t, elf)
         print(f"== {t.cpu} ({t.precision}) under qemu-system-arm -M {t.machine}: exit {res.returncode}")
@@ -281,23 +339,32 @@ SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-o
 
 def host_program(program: Path, precision: str, out: Path, extra=(), cc="gcc", flags=()) -> Path:
     ensure_harness()
-    must([cc, *STRICT, *flags, *precision_define(precision), f"-I{BUILD}", f"-I{GENERATED_C}", f"-I{HERE}", *extra,
-          program, source(), "-lm", "-o", out], f"host build {out.name}")
+    must([cc, *STRICT, *flags, *precision_define(precision), f"-I{S.build}", f"-I{S.c_dir}", f"-I{HERE}", *extra,
+          program, S.source, "-lm", "-o", out], f"host build {out.name}")
     return out
+
+
+PAPER_ONLY = ("the paper's case study (its trajectory, and the prefix tricept_ in the C): "
+              "run for the paper's geometry only")
+
+
+def paper_only(step: str) -> None:
+    if not S.paper:
+        raise NotApplicable(f"{step}: {PAPER_ONLY}; {S.geometry.name} is another machine")
 
 
 def sanitize() -> bool:
     need("gcc")
     ok = True
     env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:abort_on_error=1", UBSAN_OPTIONS="print_stacktrace=1")
+    if not S.paper:
+        print(f"skipped cldk_case_study.c and servo_sim.c: {PAPER_ONLY}")
     for prec in ("double", "float"):
-        progs = [
-            (HERE / "target_test.c", [f'-DVECTORS="vectors_{prec}.h"'], []),
-            (HERE / "cldk_case_study.c", [], []),
-            (HERE / "servo_sim.c", [], [HERE / "servo_loop.c"]),
-        ]
+        progs = [(HERE / "target_test.c", [f'-DVECTORS="vectors_{prec}.h"'], [])]
+        if S.paper:
+            progs += [(HERE / "cldk_case_study.c", [], []), (HERE / "servo_sim.c", [], [HERE / "servo_loop.c"])]
         for prog, defs, more in progs:
-            exe = BUILD / f"asan_{prog.stem}_{prec}"
+            exe = S.build / f"asan_{prog.stem}_{prec}"
             host_program(prog, prec, exe, [*defs, *more], flags=SANITIZE)
             res = run([exe], env=env)
             status = "ok" if res.returncode == 0 else "FAIL"
@@ -316,7 +383,7 @@ def fuzz(seconds: float) -> bool:
     ok, stats = True, {}
     per = max(1, int(seconds / 2))
     for prec in ("double", "float"):
-        exe = BUILD / f"fuzz_{prec}"
+        exe = S.build / f"fuzz_{prec}"
         try:
             host_program(HERE / "fuzz_target.c", prec, exe, cc="clang",
                          flags=["-g", "-O1", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all"])
@@ -324,22 +391,22 @@ def fuzz(seconds: float) -> bool:
             if "libclang_rt" in str(exc) or "cannot find" in str(exc):
                 raise ToolMissing(f"clang cannot link libFuzzer (install libclang-rt-14-dev): {exc}") from exc
             raise
-        corpus = BUILD / f"corpus_{prec}"
+        corpus = S.build / f"corpus_{prec}"
         shutil.rmtree(corpus, ignore_errors=True)
         corpus.mkdir()
-        artifacts = BUILD / f"fuzz_artifacts_{prec}"
+        artifacts = S.build / f"fuzz_artifacts_{prec}"
         shutil.rmtree(artifacts, ignore_errors=True)
         artifacts.mkdir()
         res = run(["timeout", str(per + 60), exe, f"-max_total_time={per}", "-print_final_stats=1",
-                   f"-dict={BUILD / f'fuzz_{prec}.dict'}", f"-artifact_prefix={artifacts}/", "-seed=1",
-                   corpus, BUILD / f"seed_{prec}"])
+                   f"-dict={S.build / f'fuzz_{prec}.dict'}", f"-artifact_prefix={artifacts}/", "-seed=1",
+                   corpus, S.build / f"seed_{prec}"])
         log = res.stdout + res.stderr
         execs = re.search(r"stat::number_of_executed_units:\s*(\d+)", log)
         corp = re.findall(r"corp: (\d+)/", log)
         cov = re.findall(r"cov: (\d+)", log)
         crashes = sorted(p.name for p in artifacts.iterdir())
         s = {"seconds": per, "executions": int(execs.group(1)) if execs else 0,
-             "corpus_units": int(corp[-1]) if corp else 0, "coverage_edges": int(cov[-1]) if cov else 0, "seeds": len(list((BUILD / f"seed_{prec}").iterdir())),
+             "corpus_units": int(corp[-1]) if corp else 0, "coverage_edges": int(cov[-1]) if cov else 0, "seeds": len(list((S.build / f"seed_{prec}").iterdir())),
              "new_units_written": len(list(corpus.iterdir())), "findings": crashes, "exit": res.returncode}
         stats[prec] = s
         print(f"{'ok' if res.returncode == 0 and not crashes else 'FAIL'}  libFuzzer {prec}: {s['executions']} executions "
@@ -353,48 +420,84 @@ def fuzz(seconds: float) -> bool:
     return ok
 
 
-# --- cppcheck ------------------------------------------------------------------------------------
+# --- cppcheck and the MISRA C:2012 addon -------------------------------------------------------
+
+# The category of every MISRA C:2012 rule (first edition, with the rules of Amendments 1 and 2);
+# Debian's cppcheck ships no rule texts, so its addon reports only the numbers.  A finding under a
+# mandatory or required rule fails the step, and so does one under a rule missing here.
+MISRA_MANDATORY = {"9.1", "12.5", "13.6", "17.3", "17.4", "17.6", "19.1", "21.13", "21.17", "21.18",
+                   "21.19", "21.20", "22.2", "22.4", "22.5", "22.6"}
+MISRA_ADVISORY = {"1.2", "2.3", "2.4", "2.5", "2.6", "2.7", "4.2", "5.9", "8.7", "8.9", "8.11", "8.13",
+                  "10.5", "11.4", "11.5", "12.1", "12.3", "12.4", "13.3", "13.4", "15.1", "15.4", "15.5",
+                  "17.5", "17.8", "18.4", "18.5", "19.2", "20.1", "20.5", "20.10", "21.12"}
+MISRA_RULES = {
+    1: 4, 2: 7, 3: 2, 4: 2, 5: 9, 6: 2, 7: 4, 8: 14, 9: 5, 10: 8, 11: 9, 12: 5, 13: 6, 14: 4, 15: 7,
+    16: 7, 17: 8, 18: 8, 19: 2, 20: 14, 21: 21, 22: 10,
+}   # rules per section; every rule neither mandatory nor advisory is required
+MISRA_CATEGORY = {f"{sec}.{n}": ("mandatory" if f"{sec}.{n}" in MISRA_MANDATORY else
+                                 "advisory" if f"{sec}.{n}" in MISRA_ADVISORY else "required")
+                  for sec, count in MISRA_RULES.items() for n in range(1, count + 1)}
+CPPCHECK_TEMPLATE = "{file}:{line}:{column}:{severity}:{id}:{message}"
+
+
+def misra_category(rule: str) -> str:
+    """mandatory, required or advisory; "unknown" for a number MISRA C:2012 does not have."""
+    return MISRA_CATEGORY.get(rule, "unknown")
+
 
 def cppcheck() -> bool:
+    """One cppcheck run over every configuration of the #ifdefs (double and <NAME>_USE_FLOAT):
+    --enable=warning,portability must find nothing, and the MISRA C:2012 addon nothing under a
+    mandatory or required rule.  The advisory findings are counted per rule (the README lists
+    them with their reasons; tests/test_firmware.py keeps their exact set)."""
     need("cppcheck")
-    ok = True
-    # Without -D cppcheck checks every configuration of the #ifdefs: double and TRICEPT_USE_FLOAT.
-    res = run(["cppcheck", "--std=c99", "--enable=warning,portability", "--error-exitcode=1", "--quiet",
-               f"-I{GENERATED_C}", source()])
-    print(f"{'ok' if res.returncode == 0 else 'FAIL'}  cppcheck --enable=warning,portability (double and float)"
-          f"{': ' + res.stderr.strip() if res.stderr.strip() else ''}")
-    ok &= res.returncode == 0
-    return ok
-
-
-def misra() -> bool:
-    """The MISRA C:2012 addon: advisory only, never fails (Debian's cppcheck ships no rule texts,
-    so findings are rule numbers).  One configuration: float differs only in the macros."""
-    need("cppcheck")
-    report = {}
-    res = run(["cppcheck", "--std=c99", "--addon=misra", "--quiet", f"-U{name().upper()}_USE_FLOAT",
-               f"-I{GENERATED_C}", source()])
-    rules: dict[str, int] = {}
-    for m in re.finditer(r"misra-c2012-(\d+\.\d+)", res.stderr):
-        rules[m.group(1)] = rules.get(m.group(1), 0) + 1
+    res = run(["cppcheck", "--std=c99", "--enable=warning,portability", "--addon=misra", "--quiet",
+               f"--template={CPPCHECK_TEMPLATE}", f"-I{S.c_dir}", S.source])
+    warnings, rules, failing, other = [], {}, [], []
+    for line in (res.stdout + res.stderr).splitlines():
+        parts = line.split(":", 5)
+        if len(parts) < 6 or not parts[1].isdigit():
+            if line.strip():
+                other.append(line)
+            continue
+        m = re.fullmatch(r"misra-c2012-(\d+\.\d+)", parts[4])
+        if not m:
+            warnings.append(line)
+            continue
+        rule = m.group(1)
+        rules[rule] = rules.get(rule, 0) + 1
+        if misra_category(rule) != "advisory":
+            failing.append(f"{line} [rule {rule}: {misra_category(rule)}]")
+    ok = not warnings and not failing and not other and res.returncode == 0
+    print(f"{'ok' if not warnings else 'FAIL'}  cppcheck --enable=warning,portability (double and float)"
+          + "".join(f"\n  {w}" for w in warnings))
     order = sorted(rules, key=lambda r: tuple(int(x) for x in r.split(".")))
-    print("MISRA C:2012 addon (advisory): " + (", ".join(f"rule {r}: {rules[r]}" for r in order) or "no findings"))
-    report["misra"] = {r: rules[r] for r in order}
-    record("cppcheck", report)
-    return True
+    by_cat = {c: {r: rules[r] for r in order if misra_category(r) == c}
+              for c in ("mandatory", "required", "advisory", "unknown")}
+    print(f"{'ok' if not failing else 'FAIL'}  MISRA C:2012 addon, mandatory and required rules: "
+          + (", ".join(f"rule {r}: {n}" for c in ("mandatory", "required", "unknown")
+                       for r, n in by_cat[c].items()) or "no findings")
+          + "".join(f"\n  {f}" for f in failing[:40]))
+    print("MISRA C:2012 addon, advisory rules: "
+          + (", ".join(f"rule {r}: {n}" for r, n in by_cat["advisory"].items()) or "no findings"))
+    if other or res.returncode != 0:
+        print(f"FAIL  cppcheck exit {res.returncode}, unexpected output:\n" + "\n".join(other[-20:]))
+    record("cppcheck", {"warnings": warnings, "misra": {c: by_cat[c] for c in by_cat if by_cat[c]}})
+    return ok
 
 
 # --- the CLDK case study in float and double -------------------------------------------------
 
 def cldk() -> bool:
     """Final pose error float vs double at 4 s, and the steady-state floor (run to 30 s)."""
+    paper_only("cldk")
     need("gcc")
     import numpy as np
 
-    py = verify.import_python(ROOT / "generated" / "python" / f"{name()}.py")
+    py = verify.import_python(S.out / "python" / f"{S.name}.py")
     runs = {}
     for prec in ("double", "float"):
-        exe = host_program(HERE / "cldk_case_study.c", prec, BUILD / f"cldk_case_study_{prec}", flags=["-O2"])
+        exe = host_program(HERE / "cldk_case_study.c", prec, S.build / f"cldk_case_study_{prec}", flags=["-O2"])
         for t_end in ("4", "30"):
             res = must([exe, t_end], "CLDK case study")
             for line in res.stdout.splitlines():
@@ -464,11 +567,11 @@ def accuracy(points: int = 1000) -> bool:
     import numpy as np
 
     from derive import kernels as K, model
-    geo = geometry.load(geometry.DEFAULT_GEOMETRY)
+    geo = geometry.load(S.geometry)
     deriv = model.derive(geo)
     ks = K.build(deriv)
-    results = verify.verify(ROOT / "generated", deriv, ks, n=points, languages=("c",))
-    py = verify.import_python(ROOT / "generated" / "python" / f"{geo.name}.py")
+    results = verify.verify(S.out, deriv, ks, n=points, languages=("c",))
+    py = verify.import_python(S.out / "python" / f"{geo.name}.py")
     p = verify.random_inputs(geo, points)["p"]
     Ji = py.jinv(p)
     kappa = np.linalg.norm(Ji, np.inf, axis=(-2, -1)) * np.linalg.norm(np.linalg.inv(Ji), np.inf, axis=(-2, -1))
@@ -492,12 +595,13 @@ def accuracy(points: int = 1000) -> bool:
 # --- the servo-loop example ------------------------------------------------------------------
 
 def servo() -> bool:
-    """The README's 1 kHz example: strict-flag builds for both targets, then run under QEMU (M4F)."""
+    """The README's 1 kHz example: strict-flag builds for both targets, then run under QEMU."""
+    paper_only("servo")
     need("arm-none-eabi-gcc", "qemu-system-arm", "timeout")
     ok = True
     for t in TARGETS.values():
-        cross_compile(t, HERE / "servo_loop.c", BUILD / f"servo_loop_{t.key}.o", [f"-I{GENERATED_C}"])
-        elf = target_image(t, HERE / "servo_sim.c", BUILD / f"servo_{t.key}.elf", [HERE / "servo_loop.c"])
+        cross_compile(t, HERE / "servo_loop.c", S.build / f"servo_loop_{t.key}.o", [f"-I{S.c_dir}"])
+        elf = target_image(t, HERE / "servo_sim.c", S.build / f"servo_{t.key}.elf", [HERE / "servo_loop.c"])
         res = qemu(t, elf)
         print(f"{'ok' if res.returncode == 0 else 'FAIL'}  servo loop example on {t.cpu} ({t.precision}): "
               f"exit {res.returncode}\n{res.stdout.strip()}")
@@ -505,15 +609,99 @@ def servo() -> bool:
     return ok
 
 
-STEPS = {"build": build, "emulate": emulate, "sanitize": sanitize, "cppcheck": cppcheck, "cldk": cldk,
-         "servo": servo, "accuracy": accuracy, "misra": misra}
+# --- C++ and CMake consumers ------------------------------------------------------------------
+
+CXX_FLAGS = ["-std=c++17", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+CMAKE_CONSUMER = ROOT / "tests" / "cmake_consumer"
+ARM_TOOLCHAIN = HERE / "arm-none-eabi.cmake"
+
+
+def cxx() -> bool:
+    """A C++17 program that includes the generated header (through the call table) and calls every
+    public function, linked with g++ against <name>.o compiled by gcc as C99: it links only if the
+    header's extern "C" guards are right.  It runs every test vector, double and float."""
+    need("gcc", "g++")
+    ensure_harness()
+    ok = True
+    for prec in ("double", "float"):
+        c_obj = S.build / f"cxx_{S.name}_{prec}.o"
+        must(["gcc", *STRICT, "-O2", *precision_define(prec), "-c", S.source, "-o", c_obj], f"gcc {S.source.name}")
+        cxx_obj = S.build / f"cxx_consumer_{prec}.o"
+        must(["g++", *CXX_FLAGS, "-O2", *precision_define(prec), f'-DVECTORS="vectors_{prec}.h"', f"-I{S.build}",
+              f"-I{S.c_dir}", "-c", HERE / "cxx_consumer.cpp", "-o", cxx_obj], "g++ -std=c++17 cxx_consumer.cpp")
+        exe = S.build / f"cxx_consumer_{prec}"
+        must(["g++", cxx_obj, c_obj, "-lm", "-o", exe], "g++ link against the C object")
+        res = run([exe])
+        print(f"{'ok' if res.returncode == 0 else 'FAIL'}  C++17 consumer ({prec}): {res.stdout.strip()}")
+        ok &= res.returncode == 0
+    return ok
+
+
+def cmake_build(name: str, defines: dict, toolchain: Path | None = None) -> Path:
+    """Configure and build tests/cmake_consumer (add_subdirectory of S.c_dir) in a fresh folder."""
+    folder = S.build / f"cmake_{name}"
+    shutil.rmtree(folder, ignore_errors=True)
+    args = [f"-D{k}={v}" for k, v in {"KINEMATICS_DIR": S.c_dir, "KINEMATICS_NAME": S.name,
+                                       "HARNESS_DIR": S.build, **defines}.items()]
+    if toolchain is not None:
+        args.append(f"-DCMAKE_TOOLCHAIN_FILE={toolchain}")
+    must(["cmake", "-S", CMAKE_CONSUMER, "-B", folder, *args], f"cmake configure ({name})")
+    must(["cmake", "--build", folder, "--parallel", "2"], f"cmake build ({name})")
+    return folder
+
+
+def cmake() -> bool:
+    """The generated c/CMakeLists.txt used as the README says (add_subdirectory, the target named
+    after the geometry, <NAME>_USE_FLOAT): the consumer project builds and runs the vector test and
+    the C++17 consumer on the host, in double and float, and cross-builds the vector test for the
+    Cortex-M4F in float with the toolchain file tests/firmware/arm-none-eabi.cmake (compiled and
+    linked, not run: the emulate step runs the same program on the targets)."""
+    need("cmake", "gcc", "g++")
+    ensure_harness()
+    ok = True
+    upper = S.name.upper()
+    strict = ";".join(STRICT)                     # the strict warnings and -Werror, for every C file
+    for prec in ("double", "float"):
+        folder = cmake_build(f"host_{prec}", {f"{upper}_USE_FLOAT": "ON" if prec == "float" else "OFF",
+                                              "CONSUMER_CXX": "ON", "CONSUMER_C_FLAGS": strict})
+        for exe in ("vector_test", "cxx_consumer"):
+            res = run([folder / exe])
+            last = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else res.stderr.strip()[-300:]
+            print(f"{'ok' if res.returncode == 0 else 'FAIL'}  CMake consumer on the host ({prec}): {exe}: {last}")
+            ok &= res.returncode == 0
+    need("arm-none-eabi-gcc")
+    t = TARGETS["m4f"]
+    folder = cmake_build("m4f", {f"{upper}_USE_FLOAT": "ON", "CONSUMER_C_FLAGS": strict}, ARM_TOOLCHAIN)
+    elf = folder / "vector_test"
+    attrs = must(["arm-none-eabi-readelf", "-h", "-A", elf], "readelf").stdout
+    want = ('Machine:                           ARM', 'Tag_CPU_name: "7E-M"', "Tag_FP_arch: VFPv4-D16",
+            "Tag_ABI_VFP_args: VFP registers")
+    arm = all(w in attrs for w in want)
+    print(f"{'ok' if arm else 'FAIL'}  CMake consumer cross-built for the {t.cpu} ({t.precision}) with "
+          f"{ARM_TOOLCHAIN.name}: {elf.name} is an ARMv7E-M executable with VFPv4-D16 hard-float calls"
+          + ("" if arm else f"\n{attrs}"))
+    return ok and arm
+
+
+STEPS = {"build": build, "emulate": emulate, "sanitize": sanitize, "cppcheck": cppcheck, "cxx": cxx,
+         "cmake": cmake, "cldk": cldk, "servo": servo, "accuracy": accuracy}
 
 
 def main(argv=None) -> int:
+    global S
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("step", choices=[*STEPS, "fuzz", "all"])
+    ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE",
+                    help="the geometry DIR was generated from (default: the paper's HP1)")
+    ap.add_argument("--out", type=Path, default=ROOT / "generated", metavar="DIR",
+                    help="the generated folder to test: DIR/c/<name>.c (default: generated)")
     ap.add_argument("--seconds", type=float, default=60.0, help="total libFuzzer time, split over float and double")
     args = ap.parse_args(argv)
+    try:
+        S = configure(args.geometry, args.out)
+    except (CheckFailed, geometry.GeometryError, OSError) as exc:
+        print(f"FAIL: {exc}")
+        return 1
     steps = [*STEPS, "fuzz"] if args.step == "all" else [args.step]
     ci = os.environ.get("CI", "").lower() == "true"
     status = 0
@@ -527,6 +715,11 @@ def main(argv=None) -> int:
                 continue
             print(f"skipped {step}: {exc}")
             status = status or EXIT_SKIPPED
+            continue
+        except NotApplicable as exc:
+            print(f"skipped {exc}")
+            if args.step != "all":
+                status = status or EXIT_SKIPPED
             continue
         except CheckFailed as exc:
             print(f"FAIL {step}: {exc}")

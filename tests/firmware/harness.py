@@ -9,13 +9,16 @@ the order of the C signature.
 The test vectors are the host check's own (``derive.verify``: same random workspace points,
 inputs rounded to the precision, references from the model in mpmath, normwise scales, kappa,
 expected status).  They are written per precision, since the reference is evaluated at the
-rounded inputs.  Outputs go under build/ and are never committed.
+rounded inputs.  The call table follows the generated header of the folder tested (``--c-dir``,
+OUT/c), for any geometry.  Outputs go under build/ and are never committed.
 
-    python tests/firmware/harness.py --out build/firmware [--points N]
+    python tests/firmware/harness.py --out build/firmware/NAME [--geometry FILE] [--c-dir OUT/c] [--points N]
 """
 from __future__ import annotations
 
 import argparse
+import math
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -274,13 +277,25 @@ def seed_corpus(all_cases: list[Case], precision: str) -> dict[str, bytes]:
     return {c.tag: bytes([c.fn]) + c.inputs.astype(cast).tobytes() for c in all_cases}
 
 
-def fuzz_dictionary(precision: str) -> str:
-    """Bit patterns worth splicing in: NaN, infinities, zeros, subnormals, extremes, workspace sizes."""
+def workspace_values(deriv) -> list[float]:
+    """Sizes of this geometry's own workspace: the bounds of r, alpha and beta (both signs of the
+    angles), the centre pose p and its leg lengths q."""
+    geo = deriv.geometry
+    p = dk_newton.centre(geo)
+    q = verify.Reference(deriv.numeric, geo).base(("p", tuple(float(c) for c in p)))["q"]
+    angles = [*geo.alpha_range, *geo.beta_range]
+    values = [*geo.r_range, *angles, *(-a for a in angles), *p, *(float(c) for c in q)]
+    return list(dict.fromkeys(float(v) for v in values if math.isfinite(float(v))))
+
+
+def fuzz_dictionary(precision: str, workspace: list[float]) -> str:
+    """Bit patterns worth splicing in: NaN, infinities, zeros, subnormals, extremes, a time step,
+    gains of both signs, and the sizes of the geometry's workspace (``workspace_values``)."""
     cast = np.float32 if precision == "float" else np.float64
     info = np.finfo(cast)
     values = [np.nan, np.inf, -np.inf, 0.0, -0.0, info.smallest_subnormal, info.tiny, info.max, -info.max,
-              info.eps, 1.0, -1.0, 1e-3, 930.0, 1530.0, 1500.0, 500.0, -500.0, 1.0471975511965976]
-    lines = [f"# special values, {precision}"]
+              info.eps, 1.0, -1.0, 1e-3, 500.0, -500.0, *workspace]
+    lines = [f"# special values and workspace sizes, {precision}"]
     for v in values:
         raw = np.array([v], dtype=cast).tobytes()
         lines.append('"' + "".join(f"\\x{b:02X}" for b in raw) + '"')
@@ -288,20 +303,21 @@ def fuzz_dictionary(precision: str) -> str:
 
 
 def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: int = DEFAULT_POINTS,
-          precisions=("double", "float")) -> dict:
+          precisions=("double", "float"), c_dir: Path = ROOT / "generated" / "c") -> dict:
     """Write harness_calls.h, vectors_<precision>.h, fuzz_<precision>.dict and the seed corpora
-    seed_<precision>/ under ``out``; returns {name: path}."""
+    seed_<precision>/ under ``out``, for the header <name>.h in ``c_dir``; returns {name: path}."""
     geo = geometry.load(geometry_file)
     deriv = model.derive(geo)
     ks = K.build(deriv)
-    header = (ROOT / "generated" / "c" / f"{geo.name}.h").read_text()
+    header = (Path(c_dir) / f"{geo.name}.h").read_text()
     es = entries(geo.name, ks, header)
     out.mkdir(parents=True, exist_ok=True)
     files = {"harness_calls.h": calls_header(geo.name, ks, header)}
     all_cases = {prec: cases(deriv, ks, es, prec, points) for prec in precisions}
+    workspace = workspace_values(deriv)
     for prec in precisions:
         files[f"vectors_{prec}.h"] = vectors_header(all_cases[prec], prec, points)
-        files[f"fuzz_{prec}.dict"] = fuzz_dictionary(prec)
+        files[f"fuzz_{prec}.dict"] = fuzz_dictionary(prec, workspace)
     paths = {}
     for rel, text in files.items():
         path = out / rel
@@ -309,7 +325,8 @@ def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: in
         paths[rel] = path
     for prec in precisions:
         folder = out / f"seed_{prec}"
-        folder.mkdir(exist_ok=True)
+        shutil.rmtree(folder, ignore_errors=True)         # no seeds left from an earlier kernel list
+        folder.mkdir()
         for stem, data in seed_corpus(all_cases[prec], prec).items():
             (folder / stem).write_bytes(data)
         paths[f"seed_{prec}"] = folder
@@ -318,11 +335,13 @@ def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: in
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Write the C harness (call table, test vectors) under OUT.")
-    ap.add_argument("--out", type=Path, default=ROOT / "build" / "firmware", metavar="DIR")
+    ap.add_argument("--out", type=Path, default=ROOT / "build" / "firmware" / "tricept", metavar="DIR")
     ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE")
+    ap.add_argument("--c-dir", type=Path, default=ROOT / "generated" / "c", metavar="DIR",
+                    help="the generated C folder whose header the call table follows (OUT/c)")
     ap.add_argument("--points", type=int, default=DEFAULT_POINTS, metavar="N", help="points per function")
     args = ap.parse_args(argv)
-    for rel, path in write(args.out, args.geometry, args.points).items():
+    for rel, path in write(args.out, args.geometry, args.points, c_dir=args.c_dir).items():
         print(f"wrote {path}")
     return 0
 
