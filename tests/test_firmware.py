@@ -134,7 +134,8 @@ def test_misra_step_fails_on_a_required_rule_finding(tmp_path):
                                          "_Bool tricept_positive(tricept_real a);\n#endif\n")
     (out / "c" / "tricept.c").write_text('#include "tricept.h"\n_Bool tricept_positive(tricept_real a)\n{\n'
                                          "    return a > 0;\n}\n")
-    res = subprocess.run([sys.executable, DRIVER, "--out", out, "cppcheck"], cwd=ROOT, capture_output=True, text=True)
+    res = subprocess.run([sys.executable, DRIVER, "--out", out, "--build", tmp_path / "build", "cppcheck"], cwd=ROOT,
+                         capture_output=True, text=True)
     assert res.returncode == 1, res.stdout
     assert re.search(r"FAIL  MISRA C:2012 addon, mandatory and required rules: .*rule 10\.4: 1\b", res.stdout), res.stdout
     assert "[rule 10.4: required]" in res.stdout, res.stdout

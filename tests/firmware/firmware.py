@@ -2,7 +2,7 @@
 tests under QEMU, sanitizers, libFuzzer, cppcheck with the MISRA C:2012 addon, C++ and CMake
 consumers, the CLDK case study in float and double.
 
-    python tests/firmware/firmware.py [--geometry FILE] [--out DIR] STEP [--seconds S]
+    python tests/firmware/firmware.py [--geometry FILE] [--out DIR] [--build DIR] STEP [--seconds S]
     STEP: build, emulate, sanitize, fuzz, cppcheck, cxx, cmake, cldk, servo, accuracy, all
 
 Every step tests the generated folder DIR (default generated/: DIR/c/<name>.c, <name> the
@@ -11,8 +11,8 @@ prints its table and exits 1 when a check fails.  When a tool is missing the ste
 exit status 77, except under CI (CI=true), where a missing tool is a failure: CI must never pass
 by skipping.  The paper's case study (cldk) and the servo example, whose encoders follow the
 paper's trajectory, run for the paper's geometry only; for another one they are skipped (exit
-77), also under CI, with the reason.  Everything is written under build/firmware/<name>/; the
-numbers of the last run are collected in build/firmware/<name>/results.json (the README quotes
+77), also under CI, with the reason.  Everything is written under build/firmware/<name>/ (or
+--build DIR); the numbers of the last run are collected in results.json there (the README quotes
 them).
 """
 from __future__ import annotations
@@ -109,6 +109,7 @@ class Setup:
     out: Path
     name: str
     paper: bool              # the paper's machine: its case study and the servo example apply
+    build_dir: Path | None = None
 
     @property
     def c_dir(self) -> Path:
@@ -124,17 +125,18 @@ class Setup:
 
     @property
     def build(self) -> Path:
-        """Per geometry, so that two geometries never mix their harness files."""
-        return BUILD_ROOT / self.name
+        """Per geometry by default, so that two geometries never mix their harness files."""
+        return self.build_dir or BUILD_ROOT / self.name
 
 
 def configure(geometry_file: Path = geometry.DEFAULT_GEOMETRY, out: Path = ROOT / "generated",
-              validate: bool = True) -> Setup:
+              validate: bool = True, build: Path | None = None) -> Setup:
     """The setup for ``out`` generated from ``geometry_file``; with ``validate``, refuses a folder
     that lacks the C or was generated from another geometry (its manifest says which)."""
     geo = geometry.load(geometry_file)
     paper = geo.sha256 == geometry.load(geometry.DEFAULT_GEOMETRY).sha256
-    setup = Setup(Path(geometry_file).resolve(), Path(out).resolve(), geo.name, paper)
+    setup = Setup(Path(geometry_file).resolve(), Path(out).resolve(), geo.name, paper,
+                  Path(build).resolve() if build else None)
     if validate:
         regen = f"python -m derive regenerate --geometry {geometry_file} --out {out}"
         if not setup.source.is_file() or not setup.header.is_file():
@@ -695,10 +697,12 @@ def main(argv=None) -> int:
                     help="the geometry DIR was generated from (default: the paper's HP1)")
     ap.add_argument("--out", type=Path, default=ROOT / "generated", metavar="DIR",
                     help="the generated folder to test: DIR/c/<name>.c (default: generated)")
+    ap.add_argument("--build", type=Path, metavar="DIR",
+                    help="where the step writes (default: build/firmware/<name>)")
     ap.add_argument("--seconds", type=float, default=60.0, help="total libFuzzer time, split over float and double")
     args = ap.parse_args(argv)
     try:
-        S = configure(args.geometry, args.out)
+        S = configure(args.geometry, args.out, build=args.build)
     except (CheckFailed, geometry.GeometryError, OSError) as exc:
         print(f"FAIL: {exc}")
         return 1
