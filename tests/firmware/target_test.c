@@ -12,7 +12,7 @@
  * header), which must give the same bits.  Each function is also called with NaN and -inf
  * inputs, which must give INVALID_INPUT with the outputs untouched.
  *
- * Build: -I build/firmware -I generated/c -DVECTORS='"vectors_float.h"' (or double), plus
+ * Build: -I build/firmware/<name> -I OUT/c -DVECTORS='"vectors_float.h"' (or double), plus
  * -D<NAME>_USE_FLOAT for float.  Exit status 0 when every vector passes.
  */
 #include <math.h>
