@@ -47,17 +47,22 @@ def select(expr, pr, fmt):
 
 class StatementPrinting:
     """The checks of a kernel printed as one condition: each backend's printer sets how a value
-    is tested finite (``finite_fn``), how conditions are joined (``joiner``) and whether each is
-    parenthesised (``wrap_conditions``), and may test several values at once (``all_finite``)."""
+    is tested finite (``finite_fn``), how conditions are joined (``joiner``), when each is
+    parenthesised (``wrap_conditions``: "always", as numpy's & binds tighter than comparisons, or
+    "joined", only when several are joined, as MISRA C rule 12.1 asks), and may test several
+    values at once (``all_finite``) or print comparison operands its own way (``operand``)."""
 
     finite_fn = "isfinite"
     joiner = " && "
-    wrap_conditions = False
+    wrap_conditions = "joined"
+
+    def operand(self, expr) -> str:
+        return self.doprint(expr)
 
     def condition(self, c) -> str:
         if c.op == "finite":
             return f"{self.finite_fn}({self.doprint(c.lhs)})"
-        return f"{self.doprint(c.lhs)} {c.op} {self.doprint(c.rhs)}"
+        return f"{self.operand(c.lhs)} {c.op} {self.operand(c.rhs)}"
 
     def conditions(self, conds) -> str:
         """The conditions of one check, several finiteness tests as one where the printer can
@@ -74,6 +79,6 @@ class StatementPrinting:
                 elif not placed:
                     parts.append(group(finite))
                     placed = True
-        if self.wrap_conditions:
+        if self.wrap_conditions == "always" or (self.wrap_conditions == "joined" and len(parts) > 1):
             parts = [f"({p})" for p in parts]
         return self.joiner.join(parts)

@@ -15,7 +15,7 @@ class PythonPrinter(StatementPrinting, NumPyPrinter):
 
     finite_fn = "np.isfinite"
     joiner = " & "
-    wrap_conditions = True
+    wrap_conditions = "always"
 
     def __init__(self):
         super().__init__({"fully_qualified_modules": True, "strict": True})

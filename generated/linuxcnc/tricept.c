@@ -23,6 +23,8 @@
 #include "tricept.h"
 
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
 
 #ifdef TRICEPT_USE_FLOAT
 #define TRICEPT_SQRT sqrtf
@@ -54,27 +56,27 @@ tricept_status tricept_p_of_x(const tricept_real x[3], tricept_real p[3])
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
-    if (!(x0 > 0)) {
+    if (!(x0 > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* r must be > 0 */
     }
     const tricept_real sa = TRICEPT_SIN(x1);
     const tricept_real ca = TRICEPT_COS(x1);
     const tricept_real sb = TRICEPT_SIN(x2);
     const tricept_real cb = TRICEPT_COS(x2);
-    if (!(cb > 0)) {
+    if (!(cb > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* cos(beta) must be > 0 (|beta| < 90 deg) */
     }
-    if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
+    if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = cb*x0;
     const tricept_real out_p0 = sa*t0;
     const tricept_real out_p1 = sb*x0;
     const tricept_real out_p2 = ca*t0;
-    if (!((((out_p0 - out_p0) + (out_p1 - out_p1)) + (out_p2 - out_p2)) == 0)) {
+    if (!((((out_p0 - out_p0) + (out_p1 - out_p1)) + (out_p2 - out_p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     p[0] = out_p0;
@@ -90,22 +92,22 @@ tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
     const tricept_real r2 = (p1*p1) + rho2;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real out_x1 = TRICEPT_ATAN2(p0, p2);
     const tricept_real out_x2 = TRICEPT_ATAN2(p1, rho);
-    if (!((((r - r) + (out_x1 - out_x1)) + (out_x2 - out_x2)) == 0)) {
+    if (!((((r - r) + (out_x1 - out_x1)) + (out_x2 - out_x2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     x[0] = r;
@@ -121,20 +123,20 @@ tricept_status tricept_rotation(const tricept_real x[3], tricept_real R[9])
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
-    if (!(x0 > 0)) {
+    if (!(x0 > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* r must be > 0 */
     }
     const tricept_real sa = TRICEPT_SIN(x1);
     const tricept_real ca = TRICEPT_COS(x1);
     const tricept_real sb = TRICEPT_SIN(x2);
     const tricept_real cb = TRICEPT_COS(x2);
-    if (!(cb > 0)) {
+    if (!(cb > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* cos(beta) must be > 0 (|beta| < 90 deg) */
     }
-    if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
+    if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real out_R1 = -sa*sb;
@@ -142,13 +144,13 @@ tricept_status tricept_rotation(const tricept_real x[3], tricept_real R[9])
     const tricept_real out_R6 = -sa;
     const tricept_real out_R7 = -ca*sb;
     const tricept_real out_R8 = ca*cb;
-    if (!(((((ca - ca) + (out_R1 - out_R1)) + ((out_R2 - out_R2) + (cb - cb))) + (((sb - sb) + (out_R6 - out_R6)) + ((out_R7 - out_R7) + (out_R8 - out_R8)))) == 0)) {
+    if (!(((((ca - ca) + (out_R1 - out_R1)) + ((out_R2 - out_R2) + (cb - cb))) + (((sb - sb) + (out_R6 - out_R6)) + ((out_R7 - out_R7) + (out_R8 - out_R8)))) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     R[0] = ca;
     R[1] = out_R1;
     R[2] = out_R2;
-    R[3] = 0;
+    R[3] = TRICEPT_R(0.0);
     R[4] = cb;
     R[5] = sb;
     R[6] = out_R6;
@@ -164,38 +166,38 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
-    if (!(x0 > 0)) {
+    if (!(x0 > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* r must be > 0 */
     }
     const tricept_real sa = TRICEPT_SIN(x1);
     const tricept_real ca = TRICEPT_COS(x1);
     const tricept_real sb = TRICEPT_SIN(x2);
     const tricept_real cb = TRICEPT_COS(x2);
-    if (!(cb > 0)) {
+    if (!(cb > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* cos(beta) must be > 0 (|beta| < 90 deg) */
     }
-    if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
+    if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = cb*sa*x0;
     const tricept_real t1 = (x0*x0);
     const tricept_real t2 = -t1 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t3 = 17300*ca;
-    const tricept_real t4 = 51900*cb;
-    const tricept_real t5 = TRICEPT_R(29964.478970941578)*sa*sb + 600*sb*x0;
-    const tricept_real Q0 = -69200*ca - TRICEPT_R(692.8203230275509)*t0 - t2;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t5;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*t0 + t1 - t3 - t4 + t5 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real t3 = TRICEPT_R(17300.0)*ca;
+    const tricept_real t4 = TRICEPT_R(51900.0)*cb;
+    const tricept_real t5 = (TRICEPT_R(29964.478970941578)*sa*sb) + (TRICEPT_R(600.0)*sb*x0);
+    const tricept_real Q0 = (-TRICEPT_R(69200.0)*ca) - (TRICEPT_R(692.8203230275509)*t0) - t2;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*cb*sa*x0) - t2 - t3 - t4 - t5;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*t0) + t1 - t3 - t4 + t5 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 >= TRICEPT_R(0.0)) && (Q1 >= TRICEPT_R(0.0)) && (Q2 >= TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    if (!((((q0 - q0) + (q1 - q1)) + (q2 - q2)) == 0)) {
+    if (!((((q0 - q0) + (q1 - q1)) + (q2 - q2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     q[0] = q0;
@@ -211,36 +213,36 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
     const tricept_real r2 = (p1*p1) + rho2;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = irho*p2;
     const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = 17300*t0;
-    const tricept_real t3 = 51900*ir*rho;
-    const tricept_real t4 = TRICEPT_R(29964.478970941578)*ir*irho*p0*p1 + 600*p1;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t0 - t1;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 >= 0 && Q1 >= 0 && Q2 >= 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real t2 = TRICEPT_R(17300.0)*t0;
+    const tricept_real t3 = TRICEPT_R(51900.0)*ir*rho;
+    const tricept_real t4 = (TRICEPT_R(29964.478970941578)*ir*irho*p0*p1) + (TRICEPT_R(600.0)*p1);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t3 - t4;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 >= TRICEPT_R(0.0)) && (Q1 >= TRICEPT_R(0.0)) && (Q2 >= TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    if (!((((q0 - q0) + (q1 - q1)) + (q2 - q2)) == 0)) {
+    if (!((((q0 - q0) + (q1 - q1)) + (q2 - q2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     q[0] = q0;
@@ -256,45 +258,45 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     const tricept_real x0 = x[0];
     const tricept_real x1 = x[1];
     const tricept_real x2 = x[2];
-    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == 0)) {
+    if (!((((x0 - x0) + (x1 - x1)) + (x2 - x2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* x must be finite */
     }
-    if (!(x0 > 0)) {
+    if (!(x0 > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* r must be > 0 */
     }
     const tricept_real sa = TRICEPT_SIN(x1);
     const tricept_real ca = TRICEPT_COS(x1);
     const tricept_real sb = TRICEPT_SIN(x2);
     const tricept_real cb = TRICEPT_COS(x2);
-    if (!(cb > 0)) {
+    if (!(cb > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* cos(beta) must be > 0 (|beta| < 90 deg) */
     }
-    if (!(x0 >= TRICEPT_R(930.0) && x0 <= TRICEPT_R(1530.0) && x1 >= TRICEPT_R(-1.0471975511965976) && x1 <= TRICEPT_R(1.0471975511965976) && x2 >= TRICEPT_R(-1.0471975511965976) && x2 <= TRICEPT_R(1.0471975511965976))) {
+    if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = cb*sa;
     const tricept_real t1 = (x0*x0);
     const tricept_real t2 = -t1 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t3 = 17300*ca;
-    const tricept_real t4 = 51900*cb;
+    const tricept_real t3 = TRICEPT_R(17300.0)*ca;
+    const tricept_real t4 = TRICEPT_R(51900.0)*cb;
     const tricept_real t5 = sb*x0;
-    const tricept_real t6 = TRICEPT_R(29964.478970941578)*sa*sb + 600*t5;
+    const tricept_real t6 = (TRICEPT_R(29964.478970941578)*sa*sb) + (TRICEPT_R(600.0)*t5);
     const tricept_real t7 = TRICEPT_R(346.41016151377545)*t0;
-    const tricept_real Q0 = -69200*ca - TRICEPT_R(692.8203230275509)*t0*x0 - t2;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*cb*sa*x0 - t2 - t3 - t4 - t6;
-    const tricept_real Q2 = t1 - t3 - t4 + t6 + t7*x0 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real Q0 = (-TRICEPT_R(69200.0)*ca) - (TRICEPT_R(692.8203230275509)*t0*x0) - t2;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*cb*sa*x0) - t2 - t3 - t4 - t6;
+    const tricept_real Q2 = t1 - t3 - t4 + t6 + (t7*x0) + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t8 = cb*x0;
     const tricept_real t9 = ca*t8;
     const tricept_real t10 = sa*t5;
-    const tricept_real t11 = 300*sb;
-    const tricept_real t12 = TRICEPT_R(173.20508075688772)*t0 + x0;
+    const tricept_real t11 = TRICEPT_R(300.0)*sb;
+    const tricept_real t12 = (TRICEPT_R(173.20508075688772)*t0) + x0;
     const tricept_real t13 = TRICEPT_R(14982.239485470789)*ca*sb;
-    const tricept_real t14 = 8650*sa + TRICEPT_R(173.20508075688772)*t9;
+    const tricept_real t14 = (TRICEPT_R(8650.0)*sa) + (TRICEPT_R(173.20508075688772)*t9);
     const tricept_real t15 = TRICEPT_R(173.20508075688772)*t10;
-    const tricept_real t16 = TRICEPT_R(14982.239485470789)*t0 + 300*t8;
+    const tricept_real t16 = (TRICEPT_R(14982.239485470789)*t0) + (TRICEPT_R(300.0)*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
@@ -302,15 +304,15 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
     const tricept_real out_JAinv0 = iq0*(-t7 + x0);
-    const tricept_real out_JAinv1 = iq0*(34600*sa - TRICEPT_R(346.41016151377545)*t9);
+    const tricept_real out_JAinv1 = iq0*((TRICEPT_R(34600.0)*sa) - (TRICEPT_R(346.41016151377545)*t9));
     const tricept_real out_JAinv2 = TRICEPT_R(346.41016151377545)*iq0*t10;
     const tricept_real out_JAinv3 = iq1*(-t11 + t12);
     const tricept_real out_JAinv4 = iq1*(-t13 + t14);
-    const tricept_real out_JAinv5 = iq1*(25950*sb - t15 - t16);
+    const tricept_real out_JAinv5 = iq1*((TRICEPT_R(25950.0)*sb) - t15 - t16);
     const tricept_real out_JAinv6 = iq2*(t11 + t12);
     const tricept_real out_JAinv7 = iq2*(t13 + t14);
-    const tricept_real out_JAinv8 = iq2*(25950*sb - t15 + t16);
-    if (!((((((out_JAinv0 - out_JAinv0) + (out_JAinv1 - out_JAinv1)) + ((out_JAinv2 - out_JAinv2) + (out_JAinv3 - out_JAinv3))) + (((out_JAinv4 - out_JAinv4) + (out_JAinv5 - out_JAinv5)) + ((out_JAinv6 - out_JAinv6) + (out_JAinv7 - out_JAinv7)))) + (out_JAinv8 - out_JAinv8)) == 0)) {
+    const tricept_real out_JAinv8 = iq2*((TRICEPT_R(25950.0)*sb) - t15 + t16);
+    if (!((((((out_JAinv0 - out_JAinv0) + (out_JAinv1 - out_JAinv1)) + ((out_JAinv2 - out_JAinv2) + (out_JAinv3 - out_JAinv3))) + (((out_JAinv4 - out_JAinv4) + (out_JAinv5 - out_JAinv5)) + ((out_JAinv6 - out_JAinv6) + (out_JAinv7 - out_JAinv7)))) + (out_JAinv8 - out_JAinv8)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     JAinv[0] = out_JAinv0;
@@ -332,19 +334,19 @@ tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real rho2 = (p0*p0) + (p2*p2);
     const tricept_real r2 = (p1*p1) + rho2;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = (irho*irho);
@@ -358,14 +360,14 @@ tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
     const tricept_real out_TA6 = -p0*t2;
     const tricept_real out_TA7 = rho*t1;
     const tricept_real out_TA8 = -p2*t2;
-    if (!(((((out_TA0 - out_TA0) + (out_TA1 - out_TA1)) + ((out_TA2 - out_TA2) + (out_TA3 - out_TA3))) + (((out_TA5 - out_TA5) + (out_TA6 - out_TA6)) + ((out_TA7 - out_TA7) + (out_TA8 - out_TA8)))) == 0)) {
+    if (!(((((out_TA0 - out_TA0) + (out_TA1 - out_TA1)) + ((out_TA2 - out_TA2) + (out_TA3 - out_TA3))) + (((out_TA5 - out_TA5) + (out_TA6 - out_TA6)) + ((out_TA7 - out_TA7) + (out_TA8 - out_TA8)))) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     TA[0] = out_TA0;
     TA[1] = out_TA1;
     TA[2] = out_TA2;
     TA[3] = out_TA3;
-    TA[4] = 0;
+    TA[4] = TRICEPT_R(0.0);
     TA[5] = out_TA5;
     TA[6] = out_TA6;
     TA[7] = out_TA7;
@@ -380,7 +382,7 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -388,27 +390,27 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t3 = irho*p2;
     const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t5 = 17300*t3;
-    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t5 = TRICEPT_R(17300.0)*t3;
+    const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -421,31 +423,31 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real t17 = (ir*ir*ir);
     const tricept_real t18 = irho*t17;
     const tricept_real t19 = t15*t18;
-    const tricept_real t20 = 25950*p0;
+    const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
-    const tricept_real t25 = 25950*t21;
-    const tricept_real t26 = p1*t25 + p1;
-    const tricept_real t27 = 8650*irho;
-    const tricept_real t28 = 25950*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t25 = TRICEPT_R(25950.0)*t21;
+    const tricept_real t26 = (p1*t25) + p1;
+    const tricept_real t27 = TRICEPT_R(8650.0)*irho;
+    const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
-    const tricept_real M4 = -t23 + t24 + t26 - 300;
-    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
-    const tricept_real M7 = t23 - t24 + t26 + 300;
-    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
     const tricept_real out_Jinv0 = M0*iq0;
     const tricept_real out_Jinv1 = M1*iq0;
     const tricept_real out_Jinv2 = M2*iq0;
@@ -455,7 +457,7 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     const tricept_real out_Jinv6 = M6*iq2;
     const tricept_real out_Jinv7 = M7*iq2;
     const tricept_real out_Jinv8 = M8*iq2;
-    if (!((((((out_Jinv0 - out_Jinv0) + (out_Jinv1 - out_Jinv1)) + ((out_Jinv2 - out_Jinv2) + (out_Jinv3 - out_Jinv3))) + (((out_Jinv4 - out_Jinv4) + (out_Jinv5 - out_Jinv5)) + ((out_Jinv6 - out_Jinv6) + (out_Jinv7 - out_Jinv7)))) + (out_Jinv8 - out_Jinv8)) == 0)) {
+    if (!((((((out_Jinv0 - out_Jinv0) + (out_Jinv1 - out_Jinv1)) + ((out_Jinv2 - out_Jinv2) + (out_Jinv3 - out_Jinv3))) + (((out_Jinv4 - out_Jinv4) + (out_Jinv5 - out_Jinv5)) + ((out_Jinv6 - out_Jinv6) + (out_Jinv7 - out_Jinv7)))) + (out_Jinv8 - out_Jinv8)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     Jinv[0] = out_Jinv0;
@@ -477,7 +479,7 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -485,27 +487,27 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t3 = irho*p2;
     const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t5 = 17300*t3;
-    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t5 = TRICEPT_R(17300.0)*t3;
+    const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -518,36 +520,36 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real t17 = (ir*ir*ir);
     const tricept_real t18 = irho*t17;
     const tricept_real t19 = t15*t18;
-    const tricept_real t20 = 25950*p0;
+    const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
-    const tricept_real t25 = 25950*t21;
-    const tricept_real t26 = p1*t25 + p1;
-    const tricept_real t27 = 8650*irho;
-    const tricept_real t28 = 25950*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t25 = TRICEPT_R(25950.0)*t21;
+    const tricept_real t26 = (p1*t25) + p1;
+    const tricept_real t27 = TRICEPT_R(8650.0)*irho;
+    const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
-    const tricept_real M4 = -t23 + t24 + t26 - 300;
-    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
-    const tricept_real M7 = t23 - t24 + t26 + 300;
-    const tricept_real t32 = M3*M7 - M4*M6;
-    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
-    const tricept_real t30 = M4*M8 - M5*M7;
-    const tricept_real t31 = -M3*M8 + M5*M6;
-    const tricept_real det = M0*t30 + M1*t31 + M2*t32;
+    const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
+    const tricept_real t32 = (M3*M7) - (M4*M6);
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
+    const tricept_real t30 = (M4*M8) - (M5*M7);
+    const tricept_real t31 = (-M3*M8) + (M5*M6);
+    const tricept_real det = (M0*t30) + (M1*t31) + (M2*t32);
     const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
     const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
     const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
-    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+    if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
@@ -555,15 +557,15 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     const tricept_real t34 = idet*q1;
     const tricept_real t35 = idet*q2;
     const tricept_real out_J0 = t30*t33;
-    const tricept_real out_J1 = t34*(-M1*M8 + M2*M7);
-    const tricept_real out_J2 = t35*(M1*M5 - M2*M4);
+    const tricept_real out_J1 = t34*((-M1*M8) + (M2*M7));
+    const tricept_real out_J2 = t35*((M1*M5) - (M2*M4));
     const tricept_real out_J3 = t31*t33;
-    const tricept_real out_J4 = t34*(M0*M8 - M2*M6);
-    const tricept_real out_J5 = t35*(-M0*M5 + M2*M3);
+    const tricept_real out_J4 = t34*((M0*M8) - (M2*M6));
+    const tricept_real out_J5 = t35*((-M0*M5) + (M2*M3));
     const tricept_real out_J6 = t32*t33;
-    const tricept_real out_J7 = t34*(-M0*M7 + M1*M6);
-    const tricept_real out_J8 = t35*(M0*M4 - M1*M3);
-    if (!((((((out_J0 - out_J0) + (out_J1 - out_J1)) + ((out_J2 - out_J2) + (out_J3 - out_J3))) + (((out_J4 - out_J4) + (out_J5 - out_J5)) + ((out_J6 - out_J6) + (out_J7 - out_J7)))) + (out_J8 - out_J8)) == 0)) {
+    const tricept_real out_J7 = t34*((-M0*M7) + (M1*M6));
+    const tricept_real out_J8 = t35*((M0*M4) - (M1*M3));
+    if (!((((((out_J0 - out_J0) + (out_J1 - out_J1)) + ((out_J2 - out_J2) + (out_J3 - out_J3))) + (((out_J4 - out_J4) + (out_J5 - out_J5)) + ((out_J6 - out_J6) + (out_J7 - out_J7)))) + (out_J8 - out_J8)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     J[0] = out_J0;
@@ -588,10 +590,10 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real tau0 = tau[0];
     const tricept_real tau1 = tau[1];
     const tricept_real tau2 = tau[2];
-    if (!((((tau0 - tau0) + (tau1 - tau1)) + (tau2 - tau2)) == 0)) {
+    if (!((((tau0 - tau0) + (tau1 - tau1)) + (tau2 - tau2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* tau must be finite */
     }
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -599,27 +601,27 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t3 = irho*p2;
     const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t5 = 17300*t3;
-    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t5 = TRICEPT_R(17300.0)*t3;
+    const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -632,38 +634,38 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     const tricept_real t17 = (ir*ir*ir);
     const tricept_real t18 = irho*t17;
     const tricept_real t19 = t15*t18;
-    const tricept_real t20 = 25950*p0;
+    const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
-    const tricept_real t25 = 25950*t21;
-    const tricept_real t26 = p1*t25 + p1;
-    const tricept_real t27 = 8650*irho;
-    const tricept_real t28 = 25950*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t25 = TRICEPT_R(25950.0)*t21;
+    const tricept_real t26 = (p1*t25) + p1;
+    const tricept_real t27 = TRICEPT_R(8650.0)*irho;
+    const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
-    const tricept_real M4 = -t23 + t24 + t26 - 300;
-    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
-    const tricept_real M7 = t23 - t24 + t26 + 300;
-    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
     const tricept_real tq0 = iq0*tau0;
     const tricept_real tq1 = iq1*tau1;
     const tricept_real tq2 = iq2*tau2;
-    const tricept_real out_f0 = M0*tq0 + M3*tq1 + M6*tq2;
-    const tricept_real out_f1 = M1*tq0 + M4*tq1 + M7*tq2;
-    const tricept_real out_f2 = M2*tq0 + M5*tq1 + M8*tq2;
-    if (!((((out_f0 - out_f0) + (out_f1 - out_f1)) + (out_f2 - out_f2)) == 0)) {
+    const tricept_real out_f0 = (M0*tq0) + (M3*tq1) + (M6*tq2);
+    const tricept_real out_f1 = (M1*tq0) + (M4*tq1) + (M7*tq2);
+    const tricept_real out_f2 = (M2*tq0) + (M5*tq1) + (M8*tq2);
+    if (!((((out_f0 - out_f0) + (out_f1 - out_f1)) + (out_f2 - out_f2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     f[0] = out_f0;
@@ -694,7 +696,7 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real K6 = K[6];
     const tricept_real K7 = K[7];
     const tricept_real K8 = K[8];
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -702,33 +704,33 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
+    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
     }
-    if (!(dt > 0)) {
+    if (!(dt > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
     const tricept_real t3 = irho*p2;
     const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t5 = 17300*t3;
-    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t5 = TRICEPT_R(17300.0)*t3;
+    const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -741,55 +743,55 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real t17 = (ir*ir*ir);
     const tricept_real t18 = irho*t17;
     const tricept_real t19 = t15*t18;
-    const tricept_real t20 = 25950*p0;
+    const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
-    const tricept_real t25 = 25950*t21;
-    const tricept_real t26 = p1*t25 + p1;
-    const tricept_real t27 = 8650*irho;
-    const tricept_real t28 = 25950*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t25 = TRICEPT_R(25950.0)*t21;
+    const tricept_real t26 = (p1*t25) + p1;
+    const tricept_real t27 = TRICEPT_R(8650.0)*irho;
+    const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
-    const tricept_real M4 = -t23 + t24 + t26 - 300;
-    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
-    const tricept_real M7 = t23 - t24 + t26 + 300;
-    const tricept_real t32 = M3*M7 - M4*M6;
-    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
-    const tricept_real t30 = M4*M8 - M5*M7;
-    const tricept_real t31 = -M3*M8 + M5*M6;
-    const tricept_real det = M0*t30 + M1*t31 + M2*t32;
+    const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
+    const tricept_real t32 = (M3*M7) - (M4*M6);
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
+    const tricept_real t30 = (M4*M8) - (M5*M7);
+    const tricept_real t31 = (-M3*M8) + (M5*M6);
+    const tricept_real det = (M0*t30) + (M1*t31) + (M2*t32);
     const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
     const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
     const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
-    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+    if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real qw0 = q0*(K0*e0 + K1*e1 + K2*e2 + qd_dot0);
+    const tricept_real qw0 = q0*((K0*e0) + (K1*e1) + (K2*e2) + qd_dot0);
     const tricept_real t33 = idet*qw0;
-    const tricept_real qw1 = q1*(K3*e0 + K4*e1 + K5*e2 + qd_dot1);
+    const tricept_real qw1 = q1*((K3*e0) + (K4*e1) + (K5*e2) + qd_dot1);
     const tricept_real t34 = idet*qw1;
-    const tricept_real qw2 = q2*(K6*e0 + K7*e1 + K8*e2 + qd_dot2);
+    const tricept_real qw2 = q2*((K6*e0) + (K7*e1) + (K8*e2) + qd_dot2);
     const tricept_real t35 = idet*qw2;
-    const tricept_real v0 = t30*t33 + t34*(-M1*M8 + M2*M7) + t35*(M1*M5 - M2*M4);
-    const tricept_real v1 = t31*t33 + t34*(M0*M8 - M2*M6) + t35*(-M0*M5 + M2*M3);
-    const tricept_real v2 = t32*t33 + t34*(-M0*M7 + M1*M6) + t35*(M0*M4 - M1*M3);
-    const tricept_real out_p_next0 = dt*v0 + p0;
-    const tricept_real out_p_next1 = dt*v1 + p1;
-    const tricept_real out_p_next2 = dt*v2 + p2;
-    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == 0)) {
+    const tricept_real v0 = (t30*t33) + (t34*((-M1*M8) + (M2*M7))) + (t35*((M1*M5) - (M2*M4)));
+    const tricept_real v1 = (t31*t33) + (t34*((M0*M8) - (M2*M6))) + (t35*((-M0*M5) + (M2*M3)));
+    const tricept_real v2 = (t32*t33) + (t34*((-M0*M7) + (M1*M6))) + (t35*((M0*M4) - (M1*M3)));
+    const tricept_real out_p_next0 = (dt*v0) + p0;
+    const tricept_real out_p_next1 = (dt*v1) + p1;
+    const tricept_real out_p_next2 = (dt*v2) + p2;
+    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     p_next[0] = out_p_next0;
@@ -826,7 +828,7 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real K6 = K[6];
     const tricept_real K7 = K[7];
     const tricept_real K8 = K[8];
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -834,33 +836,33 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == 0)) {
+    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
     }
-    if (!(dt > 0)) {
+    if (!(dt > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
     const tricept_real t3 = irho*p2;
     const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t5 = 17300*t3;
-    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t5 = TRICEPT_R(17300.0)*t3;
+    const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -873,16 +875,16 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real t17 = (ir*ir*ir);
     const tricept_real t18 = irho*t17;
     const tricept_real t19 = t15*t18;
-    const tricept_real t20 = 25950*p0;
+    const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
-    const tricept_real t25 = 25950*t21;
-    const tricept_real t26 = p1*t25 + p1;
-    const tricept_real t27 = 8650*irho;
-    const tricept_real t28 = 25950*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t25 = TRICEPT_R(25950.0)*t21;
+    const tricept_real t26 = (p1*t25) + p1;
+    const tricept_real t27 = TRICEPT_R(8650.0)*irho;
+    const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
@@ -892,25 +894,25 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
-    const tricept_real M4 = -t23 + t24 + t26 - 300;
-    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
-    const tricept_real M7 = t23 - t24 + t26 + 300;
-    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
-    const tricept_real Ke0 = iq0*(K0*e0 + K1*e1 + K2*e2);
-    const tricept_real Ke1 = iq1*(K3*e0 + K4*e1 + K5*e2);
-    const tricept_real Ke2 = iq2*(K6*e0 + K7*e1 + K8*e2);
-    const tricept_real v0 = Ke0*M0 + Ke1*M3 + Ke2*M6;
-    const tricept_real v1 = Ke0*M1 + Ke1*M4 + Ke2*M7;
-    const tricept_real v2 = Ke0*M2 + Ke1*M5 + Ke2*M8;
-    const tricept_real out_p_next0 = dt*v0 + p0;
-    const tricept_real out_p_next1 = dt*v1 + p1;
-    const tricept_real out_p_next2 = dt*v2 + p2;
-    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == 0)) {
+    const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
+    const tricept_real Ke0 = iq0*((K0*e0) + (K1*e1) + (K2*e2));
+    const tricept_real Ke1 = iq1*((K3*e0) + (K4*e1) + (K5*e2));
+    const tricept_real Ke2 = iq2*((K6*e0) + (K7*e1) + (K8*e2));
+    const tricept_real v0 = (Ke0*M0) + (Ke1*M3) + (Ke2*M6);
+    const tricept_real v1 = (Ke0*M1) + (Ke1*M4) + (Ke2*M7);
+    const tricept_real v2 = (Ke0*M2) + (Ke1*M5) + (Ke2*M8);
+    const tricept_real out_p_next0 = (dt*v0) + p0;
+    const tricept_real out_p_next1 = (dt*v1) + p1;
+    const tricept_real out_p_next2 = (dt*v2) + p2;
+    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     p_next[0] = out_p_next0;
@@ -935,15 +937,15 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real u0 = u[0];
     const tricept_real u1 = u[1];
     const tricept_real u2 = u[2];
-    if (!((((u0 - u0) + (u1 - u1)) + (u2 - u2)) == 0)) {
+    if (!((((u0 - u0) + (u1 - u1)) + (u2 - u2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* u must be finite */
     }
-    const tricept_real ua0 = ((u0 >= 0) ? (u0) : (-u0));
-    const tricept_real ua1 = ((u1 >= 0) ? (u1) : (-u1));
-    const tricept_real ua2 = ((u2 >= 0) ? (u2) : (-u2));
+    const tricept_real ua0 = ((u0 >= TRICEPT_R(0.0)) ? (u0) : (-u0));
+    const tricept_real ua1 = ((u1 >= TRICEPT_R(0.0)) ? (u1) : (-u1));
+    const tricept_real ua2 = ((u2 >= TRICEPT_R(0.0)) ? (u2) : (-u2));
     const tricept_real umax01 = ((ua0 >= ua1) ? (ua0) : (ua1));
     const tricept_real umax = ((ua2 <= umax01) ? (umax01) : (ua2));
-    if (!(umax > 0)) {
+    if (!(umax > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* u must be nonzero */
     }
     const tricept_real t0 = TRICEPT_R(1.0)/umax;
@@ -951,7 +953,7 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real w1 = t0*u1;
     const tricept_real w2 = t0*u2;
     const tricept_real uu = (w0*w0) + (w1*w1) + (w2*w2);
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t1 = (p0*p0);
@@ -959,27 +961,27 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real t3 = (p1*p1);
     const tricept_real rho2 = t1 + t2;
     const tricept_real r2 = rho2 + t3;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t4 = irho*p2;
     const tricept_real t5 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t6 = 17300*t4;
-    const tricept_real t7 = 51900*ir*rho;
+    const tricept_real t6 = TRICEPT_R(17300.0)*t4;
+    const tricept_real t7 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t8 = ir*irho;
     const tricept_real t9 = p0*p1;
-    const tricept_real t10 = 600*p1 + TRICEPT_R(29964.478970941578)*t8*t9;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t4 - t5;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t10 - t5 - t6 - t7;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 + t10 - t6 - t7 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real t10 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t8*t9);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t4) - t5;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t10 - t5 - t6 - t7;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 + t10 - t6 - t7 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t11 = (irho*irho*irho);
@@ -992,31 +994,31 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real t18 = (ir*ir*ir);
     const tricept_real t19 = irho*t18;
     const tricept_real t20 = t16*t19;
-    const tricept_real t21 = 25950*p0;
+    const tricept_real t21 = TRICEPT_R(25950.0)*p0;
     const tricept_real t22 = rho*t18;
-    const tricept_real t23 = p0 + 8650*t12 + t21*t22 - t21*t8 + TRICEPT_R(173.20508075688772);
+    const tricept_real t23 = p0 + (TRICEPT_R(8650.0)*t12) + (t21*t22) - (t21*t8) + TRICEPT_R(173.20508075688772);
     const tricept_real t24 = p0*t14;
     const tricept_real t25 = TRICEPT_R(14982.239485470789)*p0*t19*t3;
-    const tricept_real t26 = 25950*t22;
-    const tricept_real t27 = p1*t26 + p1;
-    const tricept_real t28 = 8650*irho;
-    const tricept_real t29 = 25950*ir*t4;
-    const tricept_real t30 = TRICEPT_R(14982.239485470789)*ir*p1*t12 + TRICEPT_R(14982.239485470789)*t18*t4*t9;
+    const tricept_real t26 = TRICEPT_R(25950.0)*t22;
+    const tricept_real t27 = (p1*t26) + p1;
+    const tricept_real t28 = TRICEPT_R(8650.0)*irho;
+    const tricept_real t29 = TRICEPT_R(25950.0)*ir*t4;
+    const tricept_real t30 = (TRICEPT_R(14982.239485470789)*ir*p1*t12) + (TRICEPT_R(14982.239485470789)*t18*t4*t9);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real M0 = p0 + 34600*t12 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t12) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -34600*irho + p2 + 34600*t13;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t13);
     const tricept_real M3 = -t15 + t17 + t20 + t23;
-    const tricept_real M4 = -t24 + t25 + t27 - 300;
-    const tricept_real M5 = p2*t26 + p2 + 8650*t13 - t28 - t29 + t30;
+    const tricept_real M4 = -t24 + t25 + t27 + TRICEPT_R(-300.0);
+    const tricept_real M5 = (p2*t26) + p2 + (TRICEPT_R(8650.0)*t13) - t28 - t29 + t30;
     const tricept_real M6 = t15 - t17 - t20 + t23;
-    const tricept_real M7 = t24 - t25 + t27 + 300;
-    const tricept_real M8 = 25950*p2*rho*t18 + p2 + 8650*t11*t2 - t28 - t29 - t30;
+    const tricept_real M7 = t24 - t25 + t27 + TRICEPT_R(300.0);
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t18) + p2 + (TRICEPT_R(8650.0)*t11*t2) - t28 - t29 - t30;
     const tricept_real Ji0 = M0*iq0;
     const tricept_real Ji1 = M1*iq0;
     const tricept_real Ji2 = M2*iq0;
@@ -1025,15 +1027,15 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real Ji5 = M5*iq1;
     const tricept_real Ji6 = M6*iq2;
     const tricept_real Ji7 = M7*iq2;
-    const tricept_real t33 = Ji3*Ji7 - Ji4*Ji6;
+    const tricept_real t33 = (Ji3*Ji7) - (Ji4*Ji6);
     const tricept_real Ji8 = M8*iq2;
-    const tricept_real t31 = Ji4*Ji8 - Ji5*Ji7;
-    const tricept_real t32 = -Ji3*Ji8 + Ji5*Ji6;
-    const tricept_real det = Ji0*t31 + Ji1*t32 + Ji2*t33;
+    const tricept_real t31 = (Ji4*Ji8) - (Ji5*Ji7);
+    const tricept_real t32 = (-Ji3*Ji8) + (Ji5*Ji6);
+    const tricept_real det = (Ji0*t31) + (Ji1*t32) + (Ji2*t33);
     const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
     const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
     const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
-    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+    if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real t37 = TRICEPT_SQRT(uu);
@@ -1041,15 +1043,15 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real t34 = idet*w0;
     const tricept_real t35 = idet*w1;
     const tricept_real t36 = idet*w2;
-    const tricept_real Jiu0 = Ji0*w0 + Ji1*w1 + Ji2*w2;
-    const tricept_real Jiu1 = Ji3*w0 + Ji4*w1 + Ji5*w2;
-    const tricept_real Jiu2 = Ji6*w0 + Ji7*w1 + Ji8*w2;
-    const tricept_real Jtu0 = t31*t34 + t32*t35 + t33*t36;
-    const tricept_real Jtu1 = t34*(-Ji1*Ji8 + Ji2*Ji7) + t35*(Ji0*Ji8 - Ji2*Ji6) + t36*(-Ji0*Ji7 + Ji1*Ji6);
-    const tricept_real Jtu2 = t34*(Ji1*Ji5 - Ji2*Ji4) + t35*(-Ji0*Ji5 + Ji2*Ji3) + t36*(Ji0*Ji4 - Ji1*Ji3);
+    const tricept_real Jiu0 = (Ji0*w0) + (Ji1*w1) + (Ji2*w2);
+    const tricept_real Jiu1 = (Ji3*w0) + (Ji4*w1) + (Ji5*w2);
+    const tricept_real Jiu2 = (Ji6*w0) + (Ji7*w1) + (Ji8*w2);
+    const tricept_real Jtu0 = (t31*t34) + (t32*t35) + (t33*t36);
+    const tricept_real Jtu1 = (t34*((-Ji1*Ji8) + (Ji2*Ji7))) + (t35*((Ji0*Ji8) - (Ji2*Ji6))) + (t36*((-Ji0*Ji7) + (Ji1*Ji6)));
+    const tricept_real Jtu2 = (t34*((Ji1*Ji5) - (Ji2*Ji4))) + (t35*((-Ji0*Ji5) + (Ji2*Ji3))) + (t36*((Ji0*Ji4) - (Ji1*Ji3)));
     const tricept_real out_nu0 = t37/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
     const tricept_real out_phi0 = t37/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
-    if (!(((out_nu0 - out_nu0) + (out_phi0 - out_phi0)) == 0)) {
+    if (!(((out_nu0 - out_nu0) + (out_phi0 - out_phi0)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     *nu = out_nu0;
@@ -1064,7 +1066,7 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real p0 = p[0];
     const tricept_real p1 = p[1];
     const tricept_real p2 = p[2];
-    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == 0)) {
+    if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
     const tricept_real t0 = (p0*p0);
@@ -1072,27 +1074,27 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real t2 = (p1*p1);
     const tricept_real rho2 = t0 + t1;
     const tricept_real r2 = rho2 + t2;
-    if (!(rho2 > 0 && isfinite(r2))) {
+    if (!((rho2 > TRICEPT_R(0.0)) && (isfinite(r2)))) {
         return TRICEPT_INVALID_INPUT; /* p on the y axis (alpha undefined) or too large */
     }
     const tricept_real rho = TRICEPT_SQRT(rho2);
     const tricept_real r = TRICEPT_SQRT(r2);
     const tricept_real irho = TRICEPT_R(1.0)/rho;
     const tricept_real ir = TRICEPT_R(1.0)/r;
-    if (!(r2 >= TRICEPT_R(864900.0) && r2 <= TRICEPT_R(2340900.0) && p2 > 0 && p0 >= -TRICEPT_R(1.7320508075688767)*p2 && p0 <= TRICEPT_R(1.7320508075688767)*p2 && p1 >= -TRICEPT_R(1.7320508075688767)*rho && p1 <= TRICEPT_R(1.7320508075688767)*rho)) {
+    if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t3 = irho*p2;
     const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t5 = 17300*t3;
-    const tricept_real t6 = 51900*ir*rho;
+    const tricept_real t5 = TRICEPT_R(17300.0)*t3;
+    const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
     const tricept_real t7 = ir*irho;
     const tricept_real t8 = p0*p1;
-    const tricept_real t9 = 600*p1 + TRICEPT_R(29964.478970941578)*t7*t8;
-    const tricept_real Q0 = -TRICEPT_R(692.8203230275509)*p0 - 69200*t3 - t4;
-    const tricept_real Q1 = TRICEPT_R(346.41016151377545)*p0 - t4 - t5 - t6 - t9;
-    const tricept_real Q2 = TRICEPT_R(346.41016151377545)*p0 + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
-    if (!(Q0 > 0 && Q1 > 0 && Q2 > 0 && (((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == 0)) {
+    const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+    if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = (irho*irho*irho);
@@ -1105,31 +1107,31 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real t17 = (ir*ir*ir);
     const tricept_real t18 = irho*t17;
     const tricept_real t19 = t15*t18;
-    const tricept_real t20 = 25950*p0;
+    const tricept_real t20 = TRICEPT_R(25950.0)*p0;
     const tricept_real t21 = rho*t17;
-    const tricept_real t22 = p0 + 8650*t11 + t20*t21 - t20*t7 + TRICEPT_R(173.20508075688772);
+    const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
     const tricept_real t23 = p0*t13;
     const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
-    const tricept_real t25 = 25950*t21;
-    const tricept_real t26 = p1*t25 + p1;
-    const tricept_real t27 = 8650*irho;
-    const tricept_real t28 = 25950*ir*t3;
-    const tricept_real t29 = TRICEPT_R(14982.239485470789)*ir*p1*t11 + TRICEPT_R(14982.239485470789)*t17*t3*t8;
+    const tricept_real t25 = TRICEPT_R(25950.0)*t21;
+    const tricept_real t26 = (p1*t25) + p1;
+    const tricept_real t27 = TRICEPT_R(8650.0)*irho;
+    const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
+    const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real M0 = p0 + 34600*t11 + TRICEPT_R(-346.41016151377545);
+    const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
-    const tricept_real M2 = -34600*irho + p2 + 34600*t12;
+    const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
     const tricept_real M3 = -t14 + t16 + t19 + t22;
-    const tricept_real M4 = -t23 + t24 + t26 - 300;
-    const tricept_real M5 = p2*t25 + p2 + 8650*t12 - t27 - t28 + t29;
+    const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
+    const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
     const tricept_real M6 = t14 - t16 - t19 + t22;
-    const tricept_real M7 = t23 - t24 + t26 + 300;
-    const tricept_real M8 = 25950*p2*rho*t17 + p2 + 8650*t1*t10 - t27 - t28 - t29;
+    const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
+    const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
     const tricept_real Ji0 = M0*iq0;
     const tricept_real Ji1 = M1*iq0;
     const tricept_real Ji2 = M2*iq0;
@@ -1142,143 +1144,143 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real Ji7 = M7*iq2;
     const tricept_real Ji8 = M8*iq2;
     const tricept_real t32 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
-    const tricept_real det = Ji0*(Ji4*Ji8 - Ji5*Ji7) + Ji1*(-Ji3*Ji8 + Ji5*Ji6) + Ji2*(Ji3*Ji7 - Ji4*Ji6);
+    const tricept_real det = (Ji0*((Ji4*Ji8) - (Ji5*Ji7))) + (Ji1*((-Ji3*Ji8) + (Ji5*Ji6))) + (Ji2*((Ji3*Ji7) - (Ji4*Ji6)));
     const tricept_real n0 = t30;
     const tricept_real n1 = t31;
     const tricept_real n2 = t32;
-    if (!((det*det) > TRICEPT_SINGULAR_TOL2*n0*n1*n2)) {
+    if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
     const tricept_real g00 = t30;
-    const tricept_real g01 = Ji0*Ji3 + Ji1*Ji4 + Ji2*Ji5;
-    const tricept_real g02 = Ji0*Ji6 + Ji1*Ji7 + Ji2*Ji8;
+    const tricept_real g01 = (Ji0*Ji3) + (Ji1*Ji4) + (Ji2*Ji5);
+    const tricept_real g02 = (Ji0*Ji6) + (Ji1*Ji7) + (Ji2*Ji8);
     const tricept_real g11 = t31;
-    const tricept_real g12 = Ji3*Ji6 + Ji4*Ji7 + Ji5*Ji8;
+    const tricept_real g12 = (Ji3*Ji6) + (Ji4*Ji7) + (Ji5*Ji8);
     const tricept_real g22 = t32;
     const tricept_real jd001 = -g00 + g11;
-    const tricept_real jh001 = TRICEPT_SQRT(4*(g01*g01) + (jd001*jd001));
-    const tricept_real jden001 = jd001 + ((jd001 >= 0) ? (jh001) : (-jh001));
-    const tricept_real jt001 = 2*g01*((jden001 != 0) ? (TRICEPT_R(1.0)/jden001) : (1));
+    const tricept_real jh001 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01*g01)) + (jd001*jd001));
+    const tricept_real jden001 = jd001 + ((jd001 >= TRICEPT_R(0.0)) ? (jh001) : (-jh001));
+    const tricept_real jt001 = TRICEPT_R(2.0)*g01*((jden001 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden001) : (TRICEPT_R(1.0)));
     const tricept_real t33 = g01*jt001;
-    const tricept_real jc001 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt001*jt001) + 1);
+    const tricept_real jc001 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt001*jt001) + TRICEPT_R(1.0));
     const tricept_real js001 = jc001*jt001;
     const tricept_real g00_001 = g00 - t33;
     const tricept_real g11_001 = g11 + t33;
-    const tricept_real g02_001 = g02*jc001 - g12*js001;
-    const tricept_real g12_001 = g02*js001 + g12*jc001;
+    const tricept_real g02_001 = (g02*jc001) - (g12*js001);
+    const tricept_real g12_001 = (g02*js001) + (g12*jc001);
     const tricept_real jd002 = -g00_001 + g22;
-    const tricept_real jh002 = TRICEPT_SQRT(4*(g02_001*g02_001) + (jd002*jd002));
-    const tricept_real jden002 = jd002 + ((jd002 >= 0) ? (jh002) : (-jh002));
-    const tricept_real jt002 = 2*g02_001*((jden002 != 0) ? (TRICEPT_R(1.0)/jden002) : (1));
+    const tricept_real jh002 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_001*g02_001)) + (jd002*jd002));
+    const tricept_real jden002 = jd002 + ((jd002 >= TRICEPT_R(0.0)) ? (jh002) : (-jh002));
+    const tricept_real jt002 = TRICEPT_R(2.0)*g02_001*((jden002 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden002) : (TRICEPT_R(1.0)));
     const tricept_real t34 = g02_001*jt002;
-    const tricept_real jc002 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt002*jt002) + 1);
+    const tricept_real jc002 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt002*jt002) + TRICEPT_R(1.0));
     const tricept_real js002 = jc002*jt002;
     const tricept_real g00_002 = g00_001 - t34;
     const tricept_real g22_002 = g22 + t34;
     const tricept_real g01_002 = -g12_001*js002;
     const tricept_real g12_002 = g12_001*jc002;
     const tricept_real jd012 = -g11_001 + g22_002;
-    const tricept_real jh012 = TRICEPT_SQRT(4*(g12_002*g12_002) + (jd012*jd012));
-    const tricept_real jden012 = jd012 + ((jd012 >= 0) ? (jh012) : (-jh012));
-    const tricept_real jt012 = 2*g12_002*((jden012 != 0) ? (TRICEPT_R(1.0)/jden012) : (1));
+    const tricept_real jh012 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_002*g12_002)) + (jd012*jd012));
+    const tricept_real jden012 = jd012 + ((jd012 >= TRICEPT_R(0.0)) ? (jh012) : (-jh012));
+    const tricept_real jt012 = TRICEPT_R(2.0)*g12_002*((jden012 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden012) : (TRICEPT_R(1.0)));
     const tricept_real t35 = g12_002*jt012;
-    const tricept_real jc012 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt012*jt012) + 1);
+    const tricept_real jc012 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt012*jt012) + TRICEPT_R(1.0));
     const tricept_real js012 = jc012*jt012;
     const tricept_real g11_012 = g11_001 - t35;
     const tricept_real g22_012 = g22_002 + t35;
     const tricept_real g01_012 = g01_002*jc012;
     const tricept_real g02_012 = g01_002*js012;
     const tricept_real jd101 = -g00_002 + g11_012;
-    const tricept_real jh101 = TRICEPT_SQRT(4*(g01_012*g01_012) + (jd101*jd101));
-    const tricept_real jden101 = jd101 + ((jd101 >= 0) ? (jh101) : (-jh101));
-    const tricept_real jt101 = 2*g01_012*((jden101 != 0) ? (TRICEPT_R(1.0)/jden101) : (1));
+    const tricept_real jh101 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01_012*g01_012)) + (jd101*jd101));
+    const tricept_real jden101 = jd101 + ((jd101 >= TRICEPT_R(0.0)) ? (jh101) : (-jh101));
+    const tricept_real jt101 = TRICEPT_R(2.0)*g01_012*((jden101 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden101) : (TRICEPT_R(1.0)));
     const tricept_real t36 = g01_012*jt101;
-    const tricept_real jc101 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt101*jt101) + 1);
+    const tricept_real jc101 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt101*jt101) + TRICEPT_R(1.0));
     const tricept_real js101 = jc101*jt101;
     const tricept_real g00_101 = g00_002 - t36;
     const tricept_real g11_101 = g11_012 + t36;
     const tricept_real g02_101 = g02_012*jc101;
     const tricept_real g12_101 = g02_012*js101;
     const tricept_real jd102 = -g00_101 + g22_012;
-    const tricept_real jh102 = TRICEPT_SQRT(4*(g02_101*g02_101) + (jd102*jd102));
-    const tricept_real jden102 = jd102 + ((jd102 >= 0) ? (jh102) : (-jh102));
-    const tricept_real jt102 = 2*g02_101*((jden102 != 0) ? (TRICEPT_R(1.0)/jden102) : (1));
+    const tricept_real jh102 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_101*g02_101)) + (jd102*jd102));
+    const tricept_real jden102 = jd102 + ((jd102 >= TRICEPT_R(0.0)) ? (jh102) : (-jh102));
+    const tricept_real jt102 = TRICEPT_R(2.0)*g02_101*((jden102 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden102) : (TRICEPT_R(1.0)));
     const tricept_real t37 = g02_101*jt102;
-    const tricept_real jc102 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt102*jt102) + 1);
+    const tricept_real jc102 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt102*jt102) + TRICEPT_R(1.0));
     const tricept_real js102 = jc102*jt102;
     const tricept_real g00_102 = g00_101 - t37;
     const tricept_real g22_102 = g22_012 + t37;
     const tricept_real g01_102 = -g12_101*js102;
     const tricept_real g12_102 = g12_101*jc102;
     const tricept_real jd112 = -g11_101 + g22_102;
-    const tricept_real jh112 = TRICEPT_SQRT(4*(g12_102*g12_102) + (jd112*jd112));
-    const tricept_real jden112 = jd112 + ((jd112 >= 0) ? (jh112) : (-jh112));
-    const tricept_real jt112 = 2*g12_102*((jden112 != 0) ? (TRICEPT_R(1.0)/jden112) : (1));
+    const tricept_real jh112 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_102*g12_102)) + (jd112*jd112));
+    const tricept_real jden112 = jd112 + ((jd112 >= TRICEPT_R(0.0)) ? (jh112) : (-jh112));
+    const tricept_real jt112 = TRICEPT_R(2.0)*g12_102*((jden112 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden112) : (TRICEPT_R(1.0)));
     const tricept_real t38 = g12_102*jt112;
-    const tricept_real jc112 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt112*jt112) + 1);
+    const tricept_real jc112 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt112*jt112) + TRICEPT_R(1.0));
     const tricept_real js112 = jc112*jt112;
     const tricept_real g11_112 = g11_101 - t38;
     const tricept_real g22_112 = g22_102 + t38;
     const tricept_real g01_112 = g01_102*jc112;
     const tricept_real g02_112 = g01_102*js112;
     const tricept_real jd201 = -g00_102 + g11_112;
-    const tricept_real jh201 = TRICEPT_SQRT(4*(g01_112*g01_112) + (jd201*jd201));
-    const tricept_real jden201 = jd201 + ((jd201 >= 0) ? (jh201) : (-jh201));
-    const tricept_real jt201 = 2*g01_112*((jden201 != 0) ? (TRICEPT_R(1.0)/jden201) : (1));
+    const tricept_real jh201 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01_112*g01_112)) + (jd201*jd201));
+    const tricept_real jden201 = jd201 + ((jd201 >= TRICEPT_R(0.0)) ? (jh201) : (-jh201));
+    const tricept_real jt201 = TRICEPT_R(2.0)*g01_112*((jden201 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden201) : (TRICEPT_R(1.0)));
     const tricept_real t39 = g01_112*jt201;
-    const tricept_real jc201 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt201*jt201) + 1);
+    const tricept_real jc201 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt201*jt201) + TRICEPT_R(1.0));
     const tricept_real js201 = jc201*jt201;
     const tricept_real g00_201 = g00_102 - t39;
     const tricept_real g11_201 = g11_112 + t39;
     const tricept_real g02_201 = g02_112*jc201;
     const tricept_real g12_201 = g02_112*js201;
     const tricept_real jd202 = -g00_201 + g22_112;
-    const tricept_real jh202 = TRICEPT_SQRT(4*(g02_201*g02_201) + (jd202*jd202));
-    const tricept_real jden202 = jd202 + ((jd202 >= 0) ? (jh202) : (-jh202));
-    const tricept_real jt202 = 2*g02_201*((jden202 != 0) ? (TRICEPT_R(1.0)/jden202) : (1));
+    const tricept_real jh202 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_201*g02_201)) + (jd202*jd202));
+    const tricept_real jden202 = jd202 + ((jd202 >= TRICEPT_R(0.0)) ? (jh202) : (-jh202));
+    const tricept_real jt202 = TRICEPT_R(2.0)*g02_201*((jden202 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden202) : (TRICEPT_R(1.0)));
     const tricept_real t40 = g02_201*jt202;
-    const tricept_real jc202 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt202*jt202) + 1);
+    const tricept_real jc202 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt202*jt202) + TRICEPT_R(1.0));
     const tricept_real js202 = jc202*jt202;
     const tricept_real g00_202 = g00_201 - t40;
     const tricept_real g22_202 = g22_112 + t40;
     const tricept_real g01_202 = -g12_201*js202;
     const tricept_real g12_202 = g12_201*jc202;
     const tricept_real jd212 = -g11_201 + g22_202;
-    const tricept_real jh212 = TRICEPT_SQRT(4*(g12_202*g12_202) + (jd212*jd212));
-    const tricept_real jden212 = jd212 + ((jd212 >= 0) ? (jh212) : (-jh212));
-    const tricept_real jt212 = 2*g12_202*((jden212 != 0) ? (TRICEPT_R(1.0)/jden212) : (1));
+    const tricept_real jh212 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_202*g12_202)) + (jd212*jd212));
+    const tricept_real jden212 = jd212 + ((jd212 >= TRICEPT_R(0.0)) ? (jh212) : (-jh212));
+    const tricept_real jt212 = TRICEPT_R(2.0)*g12_202*((jden212 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden212) : (TRICEPT_R(1.0)));
     const tricept_real t41 = g12_202*jt212;
-    const tricept_real jc212 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt212*jt212) + 1);
+    const tricept_real jc212 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt212*jt212) + TRICEPT_R(1.0));
     const tricept_real js212 = jc212*jt212;
     const tricept_real g11_212 = g11_201 - t41;
     const tricept_real g22_212 = g22_202 + t41;
     const tricept_real g01_212 = g01_202*jc212;
     const tricept_real g02_212 = g01_202*js212;
     const tricept_real jd301 = -g00_202 + g11_212;
-    const tricept_real jh301 = TRICEPT_SQRT(4*(g01_212*g01_212) + (jd301*jd301));
-    const tricept_real jden301 = jd301 + ((jd301 >= 0) ? (jh301) : (-jh301));
-    const tricept_real jt301 = 2*g01_212*((jden301 != 0) ? (TRICEPT_R(1.0)/jden301) : (1));
+    const tricept_real jh301 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01_212*g01_212)) + (jd301*jd301));
+    const tricept_real jden301 = jd301 + ((jd301 >= TRICEPT_R(0.0)) ? (jh301) : (-jh301));
+    const tricept_real jt301 = TRICEPT_R(2.0)*g01_212*((jden301 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden301) : (TRICEPT_R(1.0)));
     const tricept_real t42 = g01_212*jt301;
-    const tricept_real jc301 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt301*jt301) + 1);
+    const tricept_real jc301 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt301*jt301) + TRICEPT_R(1.0));
     const tricept_real js301 = jc301*jt301;
     const tricept_real g00_301 = g00_202 - t42;
     const tricept_real g11_301 = g11_212 + t42;
     const tricept_real g02_301 = g02_212*jc301;
     const tricept_real g12_301 = g02_212*js301;
     const tricept_real jd302 = -g00_301 + g22_212;
-    const tricept_real jh302 = TRICEPT_SQRT(4*(g02_301*g02_301) + (jd302*jd302));
-    const tricept_real jden302 = jd302 + ((jd302 >= 0) ? (jh302) : (-jh302));
-    const tricept_real jt302 = 2*g02_301*((jden302 != 0) ? (TRICEPT_R(1.0)/jden302) : (1));
+    const tricept_real jh302 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_301*g02_301)) + (jd302*jd302));
+    const tricept_real jden302 = jd302 + ((jd302 >= TRICEPT_R(0.0)) ? (jh302) : (-jh302));
+    const tricept_real jt302 = TRICEPT_R(2.0)*g02_301*((jden302 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden302) : (TRICEPT_R(1.0)));
     const tricept_real t43 = g02_301*jt302;
-    const tricept_real jc302 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt302*jt302) + 1);
+    const tricept_real jc302 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt302*jt302) + TRICEPT_R(1.0));
     const tricept_real g00_302 = g00_301 - t43;
     const tricept_real g22_302 = g22_212 + t43;
     const tricept_real g12_302 = g12_301*jc302;
     const tricept_real jd312 = -g11_301 + g22_302;
-    const tricept_real jh312 = TRICEPT_SQRT(4*(g12_302*g12_302) + (jd312*jd312));
-    const tricept_real jden312 = jd312 + ((jd312 >= 0) ? (jh312) : (-jh312));
-    const tricept_real jt312 = 2*g12_302*((jden312 != 0) ? (TRICEPT_R(1.0)/jden312) : (1));
+    const tricept_real jh312 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_302*g12_302)) + (jd312*jd312));
+    const tricept_real jden312 = jd312 + ((jd312 >= TRICEPT_R(0.0)) ? (jh312) : (-jh312));
+    const tricept_real jt312 = TRICEPT_R(2.0)*g12_302*((jden312 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden312) : (TRICEPT_R(1.0)));
     const tricept_real t44 = g12_302*jt312;
     const tricept_real g11_312 = g11_301 - t44;
     const tricept_real g22_312 = g22_302 + t44;
@@ -1286,9 +1288,9 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     const tricept_real lmax01 = ((g00_302 >= g11_312) ? (g00_302) : (g11_312));
     const tricept_real lmin = ((g22_312 >= lmin01) ? (lmin01) : (g22_312));
     const tricept_real lmax = ((g22_312 <= lmax01) ? (lmax01) : (g22_312));
-    const tricept_real out_w0 = ((idet >= 0) ? (idet) : (-idet));
+    const tricept_real out_w0 = ((idet >= TRICEPT_R(0.0)) ? (idet) : (-idet));
     const tricept_real out_inv_cond0 = TRICEPT_SQRT(lmin/lmax);
-    if (!(((out_w0 - out_w0) + (out_inv_cond0 - out_inv_cond0)) == 0)) {
+    if (!(((out_w0 - out_w0) + (out_inv_cond0 - out_inv_cond0)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     *w = out_w0;
@@ -1314,39 +1316,57 @@ static tricept_real tricept_dk_residual(const tricept_real q[3], const tricept_r
             *emax = e[i];
         } else if (-e[i] > *emax) {
             *emax = -e[i];
+        } else {
+            /* |e[i]| <= *emax: the largest so far stands */
         }
     }
     return sum;
 }
 
-static int tricept_dk_defined(tricept_status status)
+static bool tricept_dk_defined(tricept_status status)
 {
-    return status == TRICEPT_OK || status == TRICEPT_OUTSIDE_WORKSPACE;
+    return (status == TRICEPT_OK) || (status == TRICEPT_OUTSIDE_WORKSPACE);
 }
 
 tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_seed[3], int max_iter,
     tricept_real tol, tricept_real p[3], int *iterations)
 {
     const tricept_real centre[3] = {TRICEPT_R(0.0), TRICEPT_R(0.0), TRICEPT_R(1230.0)};
-    const tricept_real *seed = p_seed != 0 ? p_seed : centre;
-    tricept_real x[3], qx[3], e[3], J[9], step[3], trial[3], qt[3], et[3];
-    tricept_real sum, emax, len2, lambda, sum_t, emax_t;
-    tricept_status status, status_t;
-    int it, h, i, accepted;
+    const tricept_real *seed = (p_seed != NULL) ? p_seed : centre;
+    tricept_real x[3];
+    tricept_real qx[3];
+    tricept_real e[3];
+    tricept_real J[9];
+    tricept_real step[3];
+    tricept_real trial[3];
+    tricept_real qt[3];
+    tricept_real et[3];
+    tricept_real sum;
+    tricept_real emax;
+    tricept_real len2;
+    tricept_real lambda;
+    tricept_real sum_t;
+    tricept_real emax_t;
+    tricept_status status;
+    tricept_status status_t;
+    int it;
+    int h;
+    int i;
+    bool accepted;
 
-    if (iterations != 0) {
+    if (iterations != NULL) {
         *iterations = 0;
     }
-    if (q == 0 || p == 0) {
+    if ((q == NULL) || (p == NULL)) {
         return TRICEPT_INVALID_INPUT;
     }
     for (i = 0; i < 3; ++i) {
-        if (!(isfinite(q[i]) && q[i] > TRICEPT_R(0.0) && isfinite(seed[i]))) {
+        if (!(isfinite(q[i]) && (q[i] > TRICEPT_R(0.0)) && isfinite(seed[i]))) {
             return TRICEPT_INVALID_INPUT; /* q must be finite and > 0, the seed finite */
         }
         x[i] = seed[i];
     }
-    if (!(isfinite(tol) && tol > TRICEPT_R(0.0)) || max_iter < 1) {
+    if (!(isfinite(tol) && (tol > TRICEPT_R(0.0))) || (max_iter < 1)) {
         return TRICEPT_INVALID_INPUT;
     }
     status = tricept_ik_p(x, qx);
@@ -1354,37 +1374,35 @@ tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_s
         return TRICEPT_INVALID_INPUT; /* q(p) is undefined at the seed */
     }
     sum = tricept_dk_residual(q, qx, e, &emax);
-    for (it = 0; emax > tol; ++it) {
-        if (it == max_iter) {
-            if (iterations != 0) {
-                *iterations = it;
-            }
-            return TRICEPT_NOT_CONVERGED;
+    /* the int counter controls the loop; the real residual only ends it early */
+    for (it = 0; it < max_iter; ++it) {
+        if (!(emax > tol)) {
+            break; /* converged */
         }
         if (tricept_jacobian(x, J) == TRICEPT_SINGULAR) {
-            if (iterations != 0) {
+            if (iterations != NULL) {
                 *iterations = it;
             }
             /* at the seed: SINGULAR; reached later, the iteration ran into a singular pose before
              * matching q (typically q unreachable, where the residual is least): NOT_CONVERGED */
-            return it == 0 ? TRICEPT_SINGULAR : TRICEPT_NOT_CONVERGED;
+            return (it == 0) ? TRICEPT_SINGULAR : TRICEPT_NOT_CONVERGED;
         }
         len2 = TRICEPT_R(0.0);
         for (i = 0; i < 3; ++i) {
-            step[i] = J[3 * i] * e[0] + J[3 * i + 1] * e[1] + J[3 * i + 2] * e[2];
+            step[i] = (J[3 * i] * e[0]) + (J[(3 * i) + 1] * e[1]) + (J[(3 * i) + 2] * e[2]);
             len2 += step[i] * step[i];
         }
         lambda = TRICEPT_R(1.0);
-        if (len2 > TRICEPT_DK_MAX_STEP * TRICEPT_DK_MAX_STEP) {
+        if (len2 > (TRICEPT_DK_MAX_STEP * TRICEPT_DK_MAX_STEP)) {
             lambda = TRICEPT_DK_MAX_STEP / TRICEPT_SQRT(len2);
         }
-        accepted = 0;
+        accepted = false;
         sum_t = sum;
         emax_t = emax;
         status_t = status;
-        for (h = 0; h <= TRICEPT_DK_HALVINGS && !accepted; ++h) {
+        for (h = 0; (h <= TRICEPT_DK_HALVINGS) && !accepted; ++h) {
             for (i = 0; i < 3; ++i) {
-                trial[i] = x[i] + lambda * step[i];
+                trial[i] = x[i] + (lambda * step[i]);
             }
             status_t = tricept_ik_p(trial, qt);
             if (tricept_dk_defined(status_t)) {
@@ -1394,7 +1412,7 @@ tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_s
             lambda *= TRICEPT_R(0.5);
         }
         if (!accepted) {
-            if (iterations != 0) {
+            if (iterations != NULL) {
                 *iterations = it + 1;
             }
             return TRICEPT_NOT_CONVERGED; /* no step along the Newton direction lowers the residual */
@@ -1407,8 +1425,11 @@ tricept_status tricept_dk_newton(const tricept_real q[3], const tricept_real p_s
         emax = emax_t;
         status = status_t;
     }
-    if (iterations != 0) {
+    if (iterations != NULL) {
         *iterations = it;
+    }
+    if (emax > tol) {
+        return TRICEPT_NOT_CONVERGED; /* tol not met within max_iter steps */
     }
     for (i = 0; i < 3; ++i) {
         p[i] = x[i];

@@ -9,24 +9,29 @@ the order of the C signature.
 The test vectors are the host check's own (``derive.verification``: same random workspace points,
 inputs rounded to the precision, references from the model in mpmath, normwise scales, kappa,
 expected status).  They are written per precision, since the reference is evaluated at the
-rounded inputs.  Outputs go under build/ and are never committed.
+rounded inputs.  The call table follows the generated header of the folder tested (``--c-dir``,
+OUT/c), for any geometry.  Outputs go under build/ and are never committed.
 
-    python tests/firmware/harness.py --out build/firmware [--points N]
+    python tests/firmware/harness.py --out build/firmware/NAME [--geometry FILE] [--c-dir OUT/c] [--points N]
 """
 from __future__ import annotations
 
 import argparse
+import math
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from derive import dk_newton, geometry, kernels as K, model, verify
+from derive import geometry, kernels as K, model, verification
+from derive.kernels import dk_newton
+from derive.status import Status
 
 ROOT = Path(__file__).resolve().parents[2]
 # Statuses after which the C API promises that the outputs are untouched (see the header).
-UNTOUCHED = (K.SINGULAR, K.INVALID)
+UNTOUCHED = (Status.SINGULAR, Status.INVALID_INPUT)
 DEFAULT_POINTS = 96
 
 
@@ -105,7 +110,7 @@ def dk_newton_entries(name: str) -> list[Entry]:
                 f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
                 f"{{\n    int it = -7;\n    const h_status st = {call('io', 'io')}; /* p over q */\n"
                 f"    out[3] = (h_real)it;\n    return st;\n}}")
-        entries.append(Entry(fn, k + 2, 4, code, [0, 1, 2, -1], (K.SINGULAR, K.INVALID, K.NOT_CONVERGED), 3))
+        entries.append(Entry(fn, k + 2, 4, code, [0, 1, 2, -1], (Status.SINGULAR, Status.INVALID_INPUT, Status.NOT_CONVERGED), 3))
     return entries
 
 
@@ -128,10 +133,10 @@ def calls_header(name: str, ks: list[K.Kernel], header_text: str = "") -> str:
         f"typedef {name}_real h_real;",
         f"typedef {name}_status h_status;",
     ]
-    for i, s in enumerate(K.STATUSES):
-        lines.append(f"#define H_{s} {N}_{s} /* {i} */")
+    for s in Status:
+        lines.append(f"#define H_{s.name} {N}_{s.name} /* {s.value} */")
     lines += [
-        f"#define H_N_STATUS {len(K.STATUSES)}",
+        f"#define H_N_STATUS {len(Status)}",
         "",
         "typedef struct {",
         "    const char *name;",
@@ -153,7 +158,7 @@ def calls_header(name: str, ks: list[K.Kernel], header_text: str = "") -> str:
         lines.append(e.code)
         lines.append(f"static const signed char h_alias_{e.name}[] = {{{', '.join(map(str, e.alias))}}};")
         lines.append(f"static const unsigned char h_untouched_{e.name}[H_N_STATUS] = {{"
-                     + ", ".join("1" if s in e.untouched else "0" for s in K.STATUSES) + "};")
+                     + ", ".join("1" if s in e.untouched else "0" for s in Status) + "};")
     lines += ["", "static const h_fn h_fns[] = {"]
     for e in es:
         guarded = e.n_out if e.n_guarded is None else e.n_guarded
@@ -186,7 +191,7 @@ class Case:
 
 
 def cases(deriv, ks: list[K.Kernel], es: list[Entry], precision: str, n: int, seed: int = 20261213) -> list[Case]:
-    """The host check's points for every kernel (derive/verification.py), and for dk_newton the leg
+    """The host check's points for every kernel (derive/verification), and for dk_newton the leg
     lengths of those points' poses, to be solved back from the workspace centre."""
     geo = deriv.geometry
     ref = verification.Reference(deriv.numeric, geo)
@@ -230,7 +235,7 @@ def _dk_cases(ref, inputs, fi, name, precision, cast) -> list[Case]:
         flat_in = np.array([*q_in, *seed_part, float(dk_newton.MAX_ITER), tol])
         scale = np.array([bound / (verification.ERROR_GROWTH * u)] * 3 + [1e300])
         out.append(Case(fi, f"{name}_{i}", flat_in, np.array([*map(float, p), 0.0]), scale, 1.0,
-                        K.STATUSES.index(K.OK if inside else K.OUTSIDE), margin > 1e-4))
+                        Status.OK if inside else Status.OUTSIDE_WORKSPACE, margin > 1e-4))
     return out
 
 
@@ -274,13 +279,25 @@ def seed_corpus(all_cases: list[Case], precision: str) -> dict[str, bytes]:
     return {c.tag: bytes([c.fn]) + c.inputs.astype(cast).tobytes() for c in all_cases}
 
 
-def fuzz_dictionary(precision: str) -> str:
-    """Bit patterns worth splicing in: NaN, infinities, zeros, subnormals, extremes, workspace sizes."""
+def workspace_values(deriv) -> list[float]:
+    """Sizes of this geometry's own workspace: the bounds of r, alpha and beta (both signs of the
+    angles), the centre pose p and its leg lengths q."""
+    geo = deriv.geometry
+    p = dk_newton.centre(geo)
+    q = verification.Reference(deriv.numeric, geo).base(("p", tuple(float(c) for c in p)))["q"]
+    angles = [*geo.alpha_range, *geo.beta_range]
+    values = [*geo.r_range, *angles, *(-a for a in angles), *p, *(float(c) for c in q)]
+    return list(dict.fromkeys(float(v) for v in values if math.isfinite(float(v))))
+
+
+def fuzz_dictionary(precision: str, workspace: list[float]) -> str:
+    """Bit patterns worth splicing in: NaN, infinities, zeros, subnormals, extremes, a time step,
+    gains of both signs, and the sizes of the geometry's workspace (``workspace_values``)."""
     cast = np.float32 if precision == "float" else np.float64
     info = np.finfo(cast)
     values = [np.nan, np.inf, -np.inf, 0.0, -0.0, info.smallest_subnormal, info.tiny, info.max, -info.max,
-              info.eps, 1.0, -1.0, 1e-3, 930.0, 1530.0, 1500.0, 500.0, -500.0, 1.0471975511965976]
-    lines = [f"# special values, {precision}"]
+              info.eps, 1.0, -1.0, 1e-3, 500.0, -500.0, *workspace]
+    lines = [f"# special values and workspace sizes, {precision}"]
     for v in values:
         raw = np.array([v], dtype=cast).tobytes()
         lines.append('"' + "".join(f"\\x{b:02X}" for b in raw) + '"')
@@ -288,20 +305,21 @@ def fuzz_dictionary(precision: str) -> str:
 
 
 def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: int = DEFAULT_POINTS,
-          precisions=("double", "float")) -> dict:
+          precisions=("double", "float"), c_dir: Path = ROOT / "generated" / "c") -> dict:
     """Write harness_calls.h, vectors_<precision>.h, fuzz_<precision>.dict and the seed corpora
-    seed_<precision>/ under ``out``; returns {name: path}."""
+    seed_<precision>/ under ``out``, for the header <name>.h in ``c_dir``; returns {name: path}."""
     geo = geometry.load(geometry_file)
     deriv = model.derive(geo)
     ks = K.build(deriv)
-    header = (ROOT / "generated" / "c" / f"{geo.name}.h").read_text()
+    header = (Path(c_dir) / f"{geo.name}.h").read_text()
     es = entries(geo.name, ks, header)
     out.mkdir(parents=True, exist_ok=True)
     files = {"harness_calls.h": calls_header(geo.name, ks, header)}
     all_cases = {prec: cases(deriv, ks, es, prec, points) for prec in precisions}
+    workspace = workspace_values(deriv)
     for prec in precisions:
         files[f"vectors_{prec}.h"] = vectors_header(all_cases[prec], prec, points)
-        files[f"fuzz_{prec}.dict"] = fuzz_dictionary(prec)
+        files[f"fuzz_{prec}.dict"] = fuzz_dictionary(prec, workspace)
     paths = {}
     for rel, text in files.items():
         path = out / rel
@@ -309,7 +327,8 @@ def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: in
         paths[rel] = path
     for prec in precisions:
         folder = out / f"seed_{prec}"
-        folder.mkdir(exist_ok=True)
+        shutil.rmtree(folder, ignore_errors=True)         # no seeds left from an earlier kernel list
+        folder.mkdir()
         for stem, data in seed_corpus(all_cases[prec], prec).items():
             (folder / stem).write_bytes(data)
         paths[f"seed_{prec}"] = folder
@@ -318,11 +337,13 @@ def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: in
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Write the C harness (call table, test vectors) under OUT.")
-    ap.add_argument("--out", type=Path, default=ROOT / "build" / "firmware", metavar="DIR")
+    ap.add_argument("--out", type=Path, default=ROOT / "build" / "firmware" / "tricept", metavar="DIR")
     ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE")
+    ap.add_argument("--c-dir", type=Path, default=ROOT / "generated" / "c", metavar="DIR",
+                    help="the generated C folder whose header the call table follows (OUT/c)")
     ap.add_argument("--points", type=int, default=DEFAULT_POINTS, metavar="N", help="points per function")
     args = ap.parse_args(argv)
-    for rel, path in write(args.out, args.geometry, args.points).items():
+    for rel, path in write(args.out, args.geometry, args.points, c_dir=args.c_dir).items():
         print(f"wrote {path}")
     return 0
 
