@@ -6,6 +6,15 @@ Section 3 everywhere; the ``fig*`` functions give the data behind the figures (d
 ``jinv_analytic``, ``jinv``, ``ik_x``, ``ratios``, ``manipulability``, ``ellipsoids``);
 ``numpy.linalg.det`` only takes determinants of the matrices the kernels return.
 Units: mm, rad (degrees only where a name says deg).
+
+The figures' slices and poses belong to the geometry drawn.  On the paper's robot
+(:func:`derive.paper.is_paper_geometry`) they are the paper's: Fig. 5 at z = 1000 mm and
+r = 1000 mm, Fig. 6 at p = [0 0 1530] and [0 -930 600] mm, the maps at r = 930, 1230 and
+1530 mm.  On any other geometry each is taken at the same place relative to its workspace
+(the rule in :mod:`derive.paper`): radii and poses by ``paper.map_radius`` and
+``paper.map_pose`` (so the maps are at r_min, the middle and r_max), and Fig. 5's plane
+z = 1000 mm affinely from the exact z extent of the paper's box, [232.5, 1530] mm, to the
+geometry's.  :func:`figure_records` lists them per figure for ``figures/manifest.json``.
 """
 from __future__ import annotations
 
@@ -141,7 +150,7 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
                  "seconds": elapsed, "statuses": {s: int(c) for s, c in zip(
                      ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED"), statuses)}},
         "fields": {k: f.as_json() for k, f in fields.items()},
-        "bounds": [{"axis": ax, "printed_eq10": printed[i] if same_box_as_paper(geo) else None,
+        "bounds": [{"axis": ax, "printed_eq10": printed[i] if paper.is_paper_geometry(geo) else None,
                     "exact": [float(v) for v in exact[i]], "grid": [fields[ax].lo, fields[ax].hi]}
                    for i, ax in enumerate("xyz")],
         "legs": legs,
@@ -168,15 +177,13 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
     }
 
 
-def same_box_as_paper(geo) -> bool:
-    return tuple(geo.r_range) == (930.0, 1530.0) and tuple(geo.alpha_deg) == (-60.0, 60.0) \
-        and tuple(geo.beta_deg) == (-60.0, 60.0)
-
-
 def axis_trend(kern, geo, n: int = 601) -> dict:
-    """nu and phi along the vertical on the axis x = y = 0, z over the r range."""
-    z = np.linspace(*geo.r_range, n)
-    p = np.stack([np.zeros(n), np.zeros(n), z], axis=-1)
+    """nu and phi along the vertical on the workspace's axis, over the r range: the radial line
+    through the middle of the alpha and beta ranges (x = y = 0 for the paper's box, where the
+    paper compares rows 1 and 3 of Table I)."""
+    d = paper.p_of((1.0, sum(geo.alpha_range) / 2, sum(geo.beta_range) / 2))
+    p = np.linspace(*geo.r_range, n)[:, None] * d
+    z = p[:, 2]
     nu, phi = kern.ratios(p, E_Z)
     return {"z_mm": [float(z[0]), float(z[-1])], "nu_z": [float(nu[0]), float(nu[-1])],
             "phi_z": [float(phi[0]), float(phi[-1])],
@@ -205,7 +212,7 @@ def text(res: dict) -> str:
         lines.append(f"  {f['name']:26s} min {f['min']:11.5g} at ({at(f['min_at'])})   max {f['max']:11.5g} at ({at(f['max_at'])}) {f['unit']}")
     lines.append("Cartesian bounds (mm): printed eq. (10) | exact over the box | grid")
     for b in res["bounds"]:
-        pr = f"[{b['printed_eq10'][0]:.1f}, {b['printed_eq10'][1]:.1f}]" if b["printed_eq10"] else "(other box)"
+        pr = f"[{b['printed_eq10'][0]:.1f}, {b['printed_eq10'][1]:.1f}]" if b["printed_eq10"] else "(not the paper's robot)"
         flag = ""
         if b["printed_eq10"] and any(abs(x - y) > 1e-6 for x, y in zip(b["printed_eq10"], b["exact"])):
             flag = "  <- printed bound is wrong"
@@ -253,19 +260,35 @@ def fig2_workspace(kern, geo, n: int = 61) -> dict:
     return {"x": x, "p": kern.p_of_x(x)}
 
 
+def fig5_slices(geo) -> tuple[float, float]:
+    """Fig. 5's plane z (left panel) and radius r (right panel), mm."""
+    if paper.is_paper_geometry(geo):
+        return paper.FIG5_Z, paper.FIG5_R
+    own = [float(v) for v in _extent(geo)[2]]
+    theirs = [float(v) for v in check.workspace_extent(paper.EQ10_WORKSPACE)[2]]
+    z = own[0] + (paper.FIG5_Z - theirs[0]) / (theirs[1] - theirs[0]) * (own[1] - own[0])
+    return z, paper.map_radius(geo, paper.FIG5_R)
+
+
+def _extent(geo):
+    return check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
+
+
 def fig5_dets(kern, geo, n: int = 161) -> dict:
-    """det T_A over x, y at z = FIG5_Z (NaN outside the workspace); det J_A^-1 over alpha, beta at r = FIG5_R."""
-    extent = check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
+    """det T_A over x, y in the plane z (NaN outside the workspace); det J_A^-1 over alpha, beta
+    at the radius r (both from :func:`fig5_slices`)."""
+    z, r = fig5_slices(geo)
+    extent = _extent(geo)
     xs = np.linspace(float(extent[0][0]), float(extent[0][1]), n)
     ys = np.linspace(float(extent[1][0]), float(extent[1][1]), n)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
-    p = np.stack([X, Y, np.full_like(X, paper.FIG5_Z)], axis=-1)
+    p = np.stack([X, Y, np.full_like(X, z)], axis=-1)
     ta, st = kern.ta(p, return_status=True)
     det_ta = np.where(st == 0, np.linalg.det(ta), np.nan)
-    x, al, be = grid_x(geo, paper.FIG5_R, n, n)
+    x, al, be = grid_x(geo, r, n, n)
     det_ja = np.linalg.det(kern.jinv_analytic(x[0]))
-    return {"x": xs, "y": ys, "z": paper.FIG5_Z, "det_TA": det_ta,
-            "alpha": al, "beta": be, "r": paper.FIG5_R, "det_JA_inv": det_ja}
+    return {"x": xs, "y": ys, "z": z, "det_TA": det_ta,
+            "alpha": al, "beta": be, "r": r, "det_JA_inv": det_ja}
 
 
 PLANES = {"yz": (1, 2), "xz": (0, 2)}
@@ -287,21 +310,55 @@ def ellipse_sections(kern, p, plane: str, n: int = 361) -> dict:
     return out
 
 
-def fig6_ellipses(kern) -> list[dict]:
-    return [{"p": np.array(p), "plane": plane, **ellipse_sections(kern, p, plane)}
-            for p in paper.FIG6_POSES for plane in PLANES]
+def fig6_poses(geo) -> list[np.ndarray]:
+    """Fig. 6's poses (mm): the printed ones on the paper's robot, else mapped into the box."""
+    if paper.is_paper_geometry(geo):
+        return [np.array(p) for p in paper.FIG6_POSES]
+    return [paper.map_pose(geo, p) for p in paper.FIG6_POSES]
 
 
-MAP_RADII = (930.0, 1230.0, 1530.0)
+def fig6_ellipses(kern, geo) -> list[dict]:
+    return [{"p": p, "plane": plane, **ellipse_sections(kern, p, plane)}
+            for p in fig6_poses(geo) for plane in PLANES]
+
+
+MAP_RADII = (930.0, 1230.0, 1530.0)     # the paper's r_min, middle and r_max
+
+
+def map_radii(geo) -> tuple[float, ...]:
+    """The maps' radii: MAP_RADII on the paper's robot, else r_min, the middle and r_max."""
+    if paper.is_paper_geometry(geo):
+        return MAP_RADII
+    return tuple(paper.map_radius(geo, r) for r in MAP_RADII)
 
 
 def maps(kern, geo, n: int = 121) -> dict:
     """inv_cond, w and the ratios along the vertical and the radial link over (alpha, beta)
-    at the radii MAP_RADII (axis 0: r, 1: alpha, 2: beta)."""
-    x, al, be = grid_x(geo, np.array(MAP_RADII), n, n)
+    at the radii :func:`map_radii` (axis 0: r, 1: alpha, 2: beta)."""
+    radii = np.array(map_radii(geo))
+    x, al, be = grid_x(geo, radii, n, n)
     p = kern.p_of_x(x)
     w, inv_cond = kern.manipulability(p)
     nu_z, phi_z = kern.ratios(p, E_Z)
     nu_r, phi_r = kern.ratios(p, radial(p))
-    return {"r": np.array(MAP_RADII), "alpha": al, "beta": be, "w": w, "inv_cond": inv_cond,
+    return {"r": radii, "alpha": al, "beta": be, "w": w, "inv_cond": inv_cond,
             "nu_vertical": nu_z, "phi_vertical": phi_z, "nu_radial": nu_r, "phi_radial": phi_r}
+
+
+def _record(r=(), p=(), z=()) -> dict:
+    return {"r_mm": [float(v) for v in r], "p_mm": [[float(c) for c in v] for v in p], "z_mm": [float(v) for v in z]}
+
+
+def figure_records(geo, cldk_poses=()) -> dict:
+    """Per figure file, the radii (r_mm), fixed poses (p_mm) and planes z (z_mm) it is drawn at;
+    Fig. 2 draws the box's surface, recorded by the radii of its two spherical faces; ``cldk_poses``
+    are the start poses of Figs. 9 and 10 (drawn for the paper's robot only)."""
+    z, r = fig5_slices(geo)
+    out = {"fig2_workspace.png": _record(r=geo.r_range), "fig5_determinants.png": _record(r=[r], z=[z]),
+           "fig6_ellipses.png": _record(p=fig6_poses(geo))}
+    for name in ("map_manipulability.png", "map_ratios.png"):
+        out[name] = _record(r=map_radii(geo))
+    for name in ("cldk_inverse.png", "cldk_transpose.png"):
+        if cldk_poses:
+            out[name] = _record(p=cldk_poses)
+    return out

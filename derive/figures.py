@@ -5,7 +5,15 @@ byte-stable for the pinned matplotlib and pillow).
 The folder belongs to this module: ``python -m derive regenerate`` keeps it when it swaps the
 kernels in and then redraws it; ``python -m derive figures`` redraws it alone.  Its
 ``manifest.json`` names the sha256 of the kernel module the figures were drawn from, so that
-``check`` can tell stale figures without drawing them.  The data are in :mod:`derive.analysis`.
+``check`` can tell stale figures without drawing them, and records per figure the radii
+(``r_mm``), fixed poses (``p_mm``) and planes z (``z_mm``) it was drawn at.  The data are in
+:mod:`derive.analysis`.
+
+Every figure belongs to the geometry drawn: on the paper's robot its slices and poses are the
+paper's; on another they are taken at the same place relative to its workspace (the rule in
+:mod:`derive.paper`).  Figs. 9 and 10 reproduce the paper's case study and are drawn for the
+paper's robot only; on another robot ``python -m derive simulate --plot FILE.png`` draws the
+case study mapped into its workspace (:func:`derive.simulate.mapped_case_study`).
 """
 from __future__ import annotations
 
@@ -52,7 +60,7 @@ def fig2(plt, kern, geo) -> bytes:
         if j == 2:
             zmin = float(np.min(p[:, 2]))
             ax.axhline(zmin, color="tab:blue", lw=0.8, label=f"true z min = {zmin:.1f}")
-            if analysis.same_box_as_paper(geo):
+            if paper.is_paper_geometry(geo):
                 ax.axhline(float(paper.EQ10[4].expr), color="tab:red", lw=0.8, ls="--", label="eq. (10): z min = 382.5")
             ax.legend(loc="upper right", fontsize=7)
     fig.suptitle(f"Fig. 2: workspace of '{geo.name}' (surface of the r, alpha, beta box), projected")
@@ -78,11 +86,11 @@ def fig5(plt, kern, geo) -> bytes:
 ELLIPSE_SCALE = 100.0   # mm of the drawing per unit of transformation ratio
 
 
-def fig6(plt, kern) -> bytes:
+def fig6(plt, kern, geo) -> bytes:
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.2), layout="constrained")
     for ax, plane in zip(axes, analysis.PLANES):
         i, j = analysis.PLANES[plane]
-        for e in analysis.fig6_ellipses(kern):
+        for e in analysis.fig6_ellipses(kern, geo):
             if e["plane"] != plane:
                 continue
             c = e["p"][[i, j]]
@@ -132,30 +140,31 @@ def maps(plt, kern, geo) -> dict[str, bytes]:
     }
 
 
-def cldk(kern, geo) -> dict[str, bytes]:
-    """Figs. 9 and 10: the paper's CLDK case study with both laws, through the Python kernels.
-    Drawn only for the paper's machine (a = 600, b = 173, workspace (1)): the printed trajectory
-    and start pose belong to it."""
+def cldk(kern, geo) -> tuple[dict[str, bytes], list]:
+    """Figs. 9 and 10: the paper's CLDK case study with both laws, through the Python kernels, and
+    the poses it is drawn at (its start pose).  Drawn only for the paper's robot: the printed
+    trajectory and start pose belong to it (``simulate`` maps them into another workspace)."""
     from . import simulate
 
-    if not (geo.equilateral and (geo.base_side, geo.platform_side) == (600.0, 173.0)
-            and analysis.same_box_as_paper(geo)):
-        return {}
+    if not paper.is_paper_geometry(geo):
+        return {}, []
     traj = simulate.case_study(simulate.sample_times(simulate.CASE_DT, simulate.CASE_T_END))
     out = {}
     for law in ("inverse", "transpose"):
         run = simulate.simulate(traj, simulate.CASE_P0, simulate.CASE_GAIN, law, "python", None, geo.name, module=kern)
         out[f"cldk_{law}.png"] = _png(simulate.figure(run))
-    return out
+    return out, [simulate.CASE_P0]
 
 
-def render(kern, geo) -> dict[str, bytes]:
+def render(kern, geo) -> tuple[dict[str, bytes], dict]:
+    """Every figure's PNG, and per figure the radii and poses it is drawn at."""
     plt = _pyplot()
     files = {"fig2_workspace.png": fig2(plt, kern, geo), "fig5_determinants.png": fig5(plt, kern, geo),
-             "fig6_ellipses.png": fig6(plt, kern)}
+             "fig6_ellipses.png": fig6(plt, kern, geo)}
     files.update(maps(plt, kern, geo))
-    files.update(cldk(kern, geo))
-    return files
+    drawn, poses = cldk(kern, geo)
+    files.update(drawn)
+    return files, analysis.figure_records(geo, poses)
 
 
 def _sha(data) -> str:
@@ -173,9 +182,10 @@ def drawn_from(geo, module_text: str) -> dict:
             "matplotlib": matplotlib.__version__, **sources}
 
 
-def manifest(geo, module_text: str, files: dict) -> str:
+def manifest(geo, module_text: str, files: dict, records: dict) -> str:
     return json.dumps({"drawn_from": drawn_from(geo, module_text),
-                       "files": {k: _sha(v) for k, v in sorted(files.items())}}, indent=2, sort_keys=True) + "\n"
+                       "files": {k: _sha(v) for k, v in sorted(files.items())},
+                       "figures": records}, indent=2, sort_keys=True) + "\n"
 
 
 def tree(geo, module_text: str) -> dict[str, bytes | str]:
@@ -187,8 +197,8 @@ def tree(geo, module_text: str) -> dict[str, bytes | str]:
     with tempfile.TemporaryDirectory(prefix="derive-figures-") as tmp:
         path = Path(tmp) / f"{geo.name}.py"
         path.write_text(module_text, encoding="utf-8")
-        files = render(import_python(path), geo)
-    files["manifest.json"] = manifest(geo, module_text, files)
+        files, records = render(import_python(path), geo)
+    files["manifest.json"] = manifest(geo, module_text, files, records)
     return files
 
 

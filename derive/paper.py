@@ -7,10 +7,31 @@ Nothing here is corrected: a typesetting error is transcribed as printed, so tha
 can find it.  An entry whose text cannot be read as a formula is marked unreadable, with the
 text as it stands.  Each entry keeps the LaTeX of the source beside its SymPy reading.
 The symbols are the model's: x, y, z of the paper are p_x, p_y, p_z; q_i are leg lengths.
+
+The paper's machine, and where its poses land in another workspace.  Everything the paper
+prints beyond the equations (Table I, the poses and slices of Figs. 5 and 6, the case study of
+Section 4) belongs to one robot, the Comau Tricept HP1: equilateral, a = 600 mm, b = 173 mm,
+workspace (1) r in [930, 1530] mm, alpha and beta in [-60, 60] deg.  :func:`is_paper_geometry`
+is the one test of "this is the paper's robot"; on it every analysis uses the printed poses and
+slices as they stand.  On any other geometry they are taken at the same place relative to that
+geometry's workspace box (:func:`map_x`): in spherical coordinates, each of r, alpha and beta
+is mapped affinely from the paper's range to the geometry's,
+
+    r'     = r_min + (r - 930) / (1530 - 930) * (r_max - r_min)
+    alpha' = alpha_mid + alpha / 60 deg * alpha_half       (alpha_mid, alpha_half: middle and
+    beta'  = beta_mid  + beta  / 60 deg * beta_half         half-width of the geometry's range)
+
+so the paper's axis alpha = beta = 0 goes to the middle of the box, its corners to the box's
+corners, and on the paper's own box the map is the identity.  A mapped pose is then clamped
+into the box, INSET of each range inside its bounds, so that rounding in p -> x cannot put it
+outside (the kernels' status is OK).  Slices (radii) are mapped the same way without the inset.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
+import numpy as np
 
 import sympy as sp
 
@@ -158,3 +179,55 @@ TABLE1 = (
 FIG6_POSES = ((0.0, 0.0, 1530.0), (0.0, -930.0, 600.0))
 FIG5_Z = 1000.0          # det T_A over x, y at z = 1000 mm
 FIG5_R = 1000.0          # det J_A^-1 over alpha, beta at r = 1000 mm
+
+
+# --- the paper's machine, and its poses mapped into another workspace (see the docstring) ----
+PAPER_SIDES = (600.0, 173.0)            # base side a, platform side b (mm): the Comau Tricept HP1
+PAPER_R = (930.0, 1530.0)               # workspace (1): r (mm)
+PAPER_ANGLES_DEG = (-60.0, 60.0)        # workspace (1): alpha and beta (deg)
+INSET = 1e-9                            # a mapped pose stays this fraction of each range inside
+
+
+def is_paper_geometry(geo) -> bool:
+    """The paper's robot: equilateral with a = 600 mm and b = 173 mm, and the workspace box (1)."""
+    return (geo.equilateral and (geo.base_side, geo.platform_side) == PAPER_SIDES
+            and tuple(geo.r_range) == PAPER_R and tuple(geo.alpha_deg) == PAPER_ANGLES_DEG
+            and tuple(geo.beta_deg) == PAPER_ANGLES_DEG)
+
+
+def _affine(value: float, source: tuple, target: tuple, inset: float) -> float:
+    lo, hi = target
+    mapped = lo + (value - source[0]) / (source[1] - source[0]) * (hi - lo)
+    margin = inset * (hi - lo)
+    return min(max(mapped, lo + margin), hi - margin)
+
+
+def map_radius(geo, r: float) -> float:
+    """A radius (a slice) of the paper's workspace at the same place in the geometry's r range."""
+    return _affine(float(r), PAPER_R, tuple(geo.r_range), 0.0)
+
+
+def map_x(geo, x) -> np.ndarray:
+    """A pose x = (r, alpha, beta) (mm, rad) of the paper's workspace at the same place in the
+    geometry's box, INSET inside it."""
+    paper_angles = tuple(math.radians(v) for v in PAPER_ANGLES_DEG)
+    return np.array([_affine(float(x[0]), PAPER_R, tuple(geo.r_range), INSET),
+                     _affine(float(x[1]), paper_angles, tuple(geo.alpha_range), INSET),
+                     _affine(float(x[2]), paper_angles, tuple(geo.beta_range), INSET)])
+
+
+def x_of(p) -> np.ndarray:
+    """x = (r, alpha, beta) of p = r (s_alpha c_beta, s_beta, c_alpha c_beta) (eq. (2))."""
+    px_, py_, pz_ = (float(v) for v in p)
+    r_ = math.sqrt(px_ * px_ + py_ * py_ + pz_ * pz_)
+    return np.array([r_, math.atan2(px_, pz_), math.asin(py_ / r_)])
+
+
+def p_of(x) -> np.ndarray:
+    r_, al, be = (float(v) for v in x)
+    return np.array([r_ * math.sin(al) * math.cos(be), r_ * math.sin(be), r_ * math.cos(al) * math.cos(be)])
+
+
+def map_pose(geo, p) -> np.ndarray:
+    """A printed pose p (mm) of the paper's robot at the same place in the geometry's box."""
+    return p_of(map_x(geo, x_of(p)))

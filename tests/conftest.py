@@ -45,3 +45,23 @@ def c_kernels(hp1_generated, c_build):
         lib = verify.build_c(GENERATED / "c" / "tricept.c", prec, c_build)
         out[prec] = verify.CKernels(lib, "tricept", hp1_generated.kernels, prec)
     return out
+
+
+@pytest.fixture(scope="session")
+def skewed():
+    return geometry.load(SKEWED)
+
+
+@pytest.fixture(scope="session")
+def skewed_out(tmp_path_factory):
+    """tests/geometries/skewed.toml regenerated once, kernels and figures, as a user would (into a
+    folder that does not exist yet)."""
+    out = tmp_path_factory.mktemp("skewed") / "generated"
+    res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def skewed_kernels(skewed_out):
+    return verify.import_python(skewed_out / "python" / "skewed.py")

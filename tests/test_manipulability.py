@@ -211,8 +211,8 @@ def test_fig5_data(py_kernels, hp1):
     assert np.all(np.abs(d["det_JA_inv"]) > 0)
 
 
-def test_fig6_sections_lie_on_the_ellipsoids(py_kernels):
-    for e in analysis.fig6_ellipses(py_kernels):
+def test_fig6_sections_lie_on_the_ellipsoids(py_kernels, hp1):
+    for e in analysis.fig6_ellipses(py_kernels, hp1):
         i, j = analysis.PLANES[e["plane"]]
         ji = fd_jinv(py_kernels, e["p"])
         for name, pts in (("velocity", e["velocity"]), ("force", e["force"])):
@@ -268,3 +268,57 @@ def test_fig2_data_spans_the_exact_extent(py_kernels, hp1):
         assert d["p"][:, i].max() == pytest.approx(float(exact[i][1]), abs=1e-9)
     _, status = py_kernels.ik_x(d["x"], return_status=True)   # the box's own surface: inside (inclusive)
     assert np.all(status == 0)
+
+
+# --- every analysis belongs to the geometry it was given ----------------------------------------
+
+def _inside(kern, p):
+    """The generated kernels' own verdict: status OK (0) for each pose."""
+    _, status = kern.ik_p(np.atleast_2d(np.asarray(p, float)), return_status=True)
+    return status == 0
+
+
+def test_figure_records_of_the_paper_robot_are_the_papers(hp1):
+    """On the HP1 the committed manifest records the printed slices and poses (byte-identical PNGs
+    are checked by make check through the manifest's hashes)."""
+    from derive import simulate
+
+    man = json.loads((GENERATED / "figures" / "manifest.json").read_text())
+    rec = man["figures"]
+    assert set(rec) == set(man["files"])
+    assert rec["fig2_workspace.png"]["r_mm"] == list(hp1.r_range)
+    assert rec["fig5_determinants.png"]["r_mm"] == [paper.FIG5_R] and rec["fig5_determinants.png"]["z_mm"] == [paper.FIG5_Z]
+    assert rec["fig6_ellipses.png"]["p_mm"] == [list(p) for p in paper.FIG6_POSES]
+    for name in ("map_manipulability.png", "map_ratios.png"):
+        assert rec[name]["r_mm"] == list(analysis.MAP_RADII)
+    for name in ("cldk_inverse.png", "cldk_transpose.png"):
+        assert rec[name]["p_mm"] == [list(simulate.CASE_P0)]
+    assert rec == analysis.figure_records(hp1, [simulate.CASE_P0])
+
+
+def test_figures_of_another_geometry_lie_inside_its_workspace(skewed, skewed_out, skewed_kernels):
+    """Every radius, pose and plane recorded for the skewed geometry's figures lies in its own
+    workspace (poses by its generated kernels' status); the figures are drawn at them."""
+    from derive import check
+
+    man = json.loads((skewed_out / "figures" / "manifest.json").read_text())
+    rec = man["figures"]
+    assert set(rec) == set(man["files"]) and "cldk_inverse.png" not in rec     # Figs. 9, 10: the paper's robot only
+    lo, hi = skewed.r_range
+    z_lo, z_hi = (float(v) for v in check.workspace_extent(
+        {"r": skewed.r_range, "alpha": skewed.alpha_range, "beta": skewed.beta_range})[2])
+    poses = [p for r in rec.values() for p in r["p_mm"]]
+    assert len(poses) == 2                       # Fig. 6's
+    assert np.all(_inside(skewed_kernels, poses))
+    for name, r in rec.items():
+        assert all(lo <= v <= hi for v in r["r_mm"]), name
+        assert all(z_lo < v < z_hi for v in r["z_mm"]), name
+    assert rec["fig2_workspace.png"]["r_mm"] == [lo, hi]
+    assert rec["map_ratios.png"]["r_mm"] == [lo, (lo + hi) / 2, hi]
+    # the data behind the figures are taken at the recorded places
+    d5 = analysis.fig5_dets(skewed_kernels, skewed, n=21)
+    assert [d5["r"]] == rec["fig5_determinants.png"]["r_mm"] and [d5["z"]] == rec["fig5_determinants.png"]["z_mm"]
+    assert np.isfinite(d5["det_TA"]).sum() > 100          # the plane z cuts the workspace
+    assert [list(e["p"]) for e in analysis.fig6_ellipses(skewed_kernels, skewed)[::2]] == rec["fig6_ellipses.png"]["p_mm"]
+    assert list(analysis.maps(skewed_kernels, skewed, n=5)["r"]) == rec["map_manipulability.png"]["r_mm"]
+

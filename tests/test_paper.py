@@ -5,7 +5,7 @@ import pytest
 import sympy as sp
 
 from derive import algebra, check, model as M, paper
-from tests.conftest import GENERATED, run_cli
+from tests.conftest import GENERATED, SKEWED, run_cli
 
 NOT_CONSISTENT = {("3", (1, 3)): "inconsistent", ("6", (2, 3)): "unreadable", ("10", (3, 1)): "inconsistent"}
 
@@ -108,3 +108,53 @@ def test_check_passes_and_writes_the_json_contract(check_json):
     assert {k["function"] for k in data["casadi"]} == {"ik_x", "ik_p", "ta", "jinv", "jacobian",
                                                        "cldk_step_inverse", "cldk_step_transpose", "ratios"}
     assert all(k["status"] == "pass" and k["points"] >= 1000 for k in data["casadi"])
+
+
+# --- the paper's robot, and its poses in another workspace ---------------------------------------
+
+def _geo(**change):
+    from derive import geometry
+
+    data = {"name": "g", "base": {"side": 600.0}, "platform": {"side": 173.0},
+            "workspace": {"r": [930.0, 1530.0], "alpha_deg": [-60.0, 60.0], "beta_deg": [-60.0, 60.0]}}
+    for key, value in change.items():
+        section, field = key.split("__")
+        data[section] = {**data[section], field: value} if field != "points" else {"points": value}
+    return geometry.from_dict(data)
+
+
+def test_is_paper_geometry_decides_in_one_place(hp1):
+    from derive import geometry
+
+    assert paper.is_paper_geometry(hp1) and paper.is_paper_geometry(_geo())
+    assert not paper.is_paper_geometry(geometry.load(SKEWED))
+    for change in ({"base__side": 601.0}, {"platform__side": 172.0}, {"workspace__r": [930.0, 1500.0]},
+                   {"workspace__alpha_deg": [-60.0, 55.0]}, {"workspace__beta_deg": [-59.0, 60.0]},
+                   {"base__points": [list(v) for v in geometry.equilateral_points(600.0)]}):
+        assert not paper.is_paper_geometry(_geo(**change)), change
+
+
+def test_the_mapping_keeps_places_in_the_box(hp1):
+    """On the paper's box the map is the identity; on another its corners, middle and r range go
+    to that box's, and every pose of the paper's box lands inside it."""
+    import math
+
+    import numpy as np
+
+    rng = np.random.default_rng(2)
+    deg = np.radians
+    x = np.stack([rng.uniform(930, 1530, 200), deg(rng.uniform(-60, 60, 200)), deg(rng.uniform(-60, 60, 200))], -1)
+    for xi in x:
+        np.testing.assert_allclose(paper.map_x(hp1, xi), xi, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(paper.x_of(paper.p_of(xi)), xi, rtol=1e-12, atol=1e-12)
+    other = _geo(base__side=800.0, workspace__r=[1100.0, 1900.0], workspace__alpha_deg=[-20.0, 50.0],
+                 workspace__beta_deg=[-45.0, 15.0])
+    lo = np.array([1100.0, deg(-20.0), deg(-45.0)])
+    hi = np.array([1900.0, deg(50.0), deg(15.0)])
+    np.testing.assert_allclose(paper.map_x(other, (930.0, -math.pi / 3, -math.pi / 3)), lo, rtol=1e-8)
+    np.testing.assert_allclose(paper.map_x(other, (1530.0, math.pi / 3, math.pi / 3)), hi, rtol=1e-8)
+    np.testing.assert_allclose(paper.map_x(other, (1230.0, 0.0, 0.0)), (lo + hi) / 2, rtol=1e-12)
+    assert [paper.map_radius(other, r) for r in (930.0, 1230.0, 1530.0)] == [1100.0, 1500.0, 1900.0]
+    mapped = np.array([paper.map_x(other, xi) for xi in x] + [paper.map_x(other, (2000.0, 1.2, -1.2))])
+    assert np.all(mapped > lo) and np.all(mapped < hi)          # strictly inside, also from outside (clamped)
+
