@@ -49,7 +49,10 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("table1", help="recompute Table I (transformation ratios) beside the printed values",
                        description="Every cell of Table I from OUT's generated kernels, with the difference, a "
                                    "verdict and, where a printed value disagrees beyond its rounding, the "
-                                   "alternatives tested and those that reproduce it.")
+                                   "alternatives tested and those that reproduce it.  The printed values belong to "
+                                   "the paper's robot: on another geometry the table's configurations are taken at "
+                                   "the same places relative to its workspace and nothing is compared (printed "
+                                   "values null).")
     geometry_opts(p)
     p.add_argument("--json", action="store_true", help="print JSON: a list of {p, u, nu, phi, printed_nu, "
                                                        "printed_phi, status, x, cells}")
@@ -172,7 +175,7 @@ def main(argv=None) -> int:
     if args.command == "figures":
         return _figures(geo, args.out)
     if args.command == "table1":
-        return _table1(kernel_file, args)
+        return _table1(geo, kernel_file, args)
     return _workspace(geo, kernel_file, args)
 
 
@@ -205,12 +208,12 @@ def _figures(geo, out: Path) -> int:
     return EXIT_OK
 
 
-def _table1(kernel_file: Path, args) -> int:
+def _table1(geo, kernel_file: Path, args) -> int:
     from . import table1
     from .verify import import_python
 
-    rows = table1.compute(import_python(kernel_file))
-    print(json.dumps(rows, indent=2) if args.json else table1.text(rows))
+    rows = table1.compute(import_python(kernel_file), geo)
+    print(json.dumps(rows, indent=2) if args.json else table1.text(rows, geo))
     return EXIT_OK
 
 

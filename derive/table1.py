@@ -8,6 +8,16 @@ alternatives a reader might suspect are evaluated (truncation instead of roundin
 pose the printed p stands for, u not normalised, u exactly radial, nu and phi swapped, another
 row's pose or direction, the analytic Jacobian J_A in place of J, a one-digit misprint) and
 those that reproduce the printed value are reported.
+
+The printed values belong to the paper's robot (:func:`derive.paper.is_paper_geometry`).  On
+any other geometry Table I's configurations are taken at the same places relative to that
+geometry's workspace (the rule in :mod:`derive.paper`: r, alpha and beta of each printed pose
+mapped affinely from the paper's ranges into the geometry's, clamped inside the box), so that
+row 1 is at r_max in the middle of the angle ranges, row 3 at r_min + 0.2 (r_max - r_min) there,
+and rows 4 to 6 next to the corner (r_max, alpha_max, beta_max).  The directions e_z and -e_y
+stay; row 6's direction, printed as p/|p| to three digits, is the mapped pose's own radial
+direction.  The ratios are computed with the geometry's kernels; ``printed_nu``, ``printed_phi``
+and ``cells`` are null (nothing is compared), and ``paper_row`` names the row mapped.
 """
 from __future__ import annotations
 
@@ -108,8 +118,44 @@ def _cell(kern, name, value, printed, alternatives):
     return cell
 
 
-def compute(kern) -> list[dict]:
-    """Every row of Table I: the inputs, the computed and printed cells, verdicts and causes."""
+def _is_axis(u) -> bool:
+    return sorted(abs(c) for c in u) == [0.0, 0.0, 1.0]
+
+
+def mapped_configurations(geo) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Table I's (p, u) at the same places in another geometry's workspace (module docstring)."""
+    out = []
+    for row in paper.TABLE1:
+        p = paper.map_pose(geo, row["p"])
+        u = np.array(row["u"], float) if _is_axis(row["u"]) else p / np.linalg.norm(p)
+        out.append((p, u))
+    return out
+
+
+def _x_json(kern, p) -> dict:
+    x = kern.x_of_p(np.asarray(p, float))
+    return {"r": float(x[0]), "alpha_deg": math.degrees(x[1]), "beta_deg": math.degrees(x[2])}
+
+
+def compute_mapped(kern, geo) -> list[dict]:
+    """Table I's configurations mapped into ``geo``'s workspace, computed with its kernels."""
+    out = []
+    for i, (p, u) in enumerate(mapped_configurations(geo)):
+        nu, phi, status = _ratios(kern, p, u)
+        out.append({"p": [float(c) for c in p], "u": [float(c) for c in u], "nu": nu, "phi": phi,
+                    "printed_nu": None, "printed_phi": None, "status": _STATUS[status], "x": _x_json(kern, p),
+                    "cells": None, "paper_row": i + 1})
+    return out
+
+
+_STATUS = ["OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED"]
+
+
+def compute(kern, geo) -> list[dict]:
+    """Every row of Table I: the inputs, the computed and printed cells, verdicts and causes; on
+    a geometry other than the paper's, the configurations mapped (:func:`compute_mapped`)."""
+    if not paper.is_paper_geometry(geo):
+        return compute_mapped(kern, geo)
     rows = paper.TABLE1
     out = []
     for i, row in enumerate(rows):
@@ -127,7 +173,25 @@ def compute(kern) -> list[dict]:
     return out
 
 
-def text(rows) -> str:
+def text_mapped(rows, geo) -> str:
+    lines = [f"Table I's configurations mapped into the workspace of '{geo.name}' (r, alpha, beta at the same "
+             "places relative to its box; row 6's u is its pose's radial direction), from its generated kernels.",
+             "The printed nu and phi belong to the paper's robot (the Comau Tricept HP1: a = 600 mm, b = 173 mm, "
+             "workspace (1)); they are not this robot's and are not compared.",
+             f"{'row':>3s} {'p (mm)':>28s} {'u':>24s} | {'r (mm)':>8s} {'alpha':>7s} {'beta':>7s} | "
+             f"{'nu':>7s} {'phi':>7s}  status"]
+    for r in rows:
+        p = "[" + " ".join(f"{c:.1f}" for c in r["p"]) + "]"
+        u = "[" + " ".join(f"{c:.3g}" for c in r["u"]) + "]"
+        x = r["x"]
+        lines.append(f"{r['paper_row']:3d} {p:>28s} {u:>24s} | {x['r']:8.1f} {x['alpha_deg']:7.2f} {x['beta_deg']:7.2f} | "
+                     f"{r['nu']:7.4f} {r['phi']:7.4f}  {r['status']}")
+    return "\n".join(lines)
+
+
+def text(rows, geo=None) -> str:
+    if rows and rows[0]["printed_nu"] is None:
+        return text_mapped(rows, geo)
     lines = ["Table I: transformation ratios, computed by the generated kernels beside the printed values",
              f"{'p (mm)':>24s} {'u':>20s} | {'nu':>7s} {'printed':>7s} {'verdict':>10s} | "
              f"{'phi':>7s} {'printed':>7s} {'verdict':>10s}"]

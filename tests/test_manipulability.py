@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from derive import analysis, figures, paper, table1
-from tests.conftest import GENERATED, run_cli
+from tests.conftest import GENERATED, SKEWED as SKEWED_TOML, run_cli
 
 FD_STEP = 1e-3      # mm
 FD_RTOL = 1e-6
@@ -148,8 +148,8 @@ def test_ellipsoid_axes(py_kernels, poses):
 
 # --- Table I ----------------------------------------------------------------------------------
 
-def test_table1_cells_come_from_the_kernels(py_kernels):
-    rows = table1.compute(py_kernels)
+def test_table1_cells_come_from_the_kernels(py_kernels, hp1):
+    rows = table1.compute(py_kernels, hp1)
     assert len(rows) == len(paper.TABLE1)
     for row in rows:
         p, u = np.array(row["p"]), np.array(row["u"])
@@ -322,3 +322,36 @@ def test_figures_of_another_geometry_lie_inside_its_workspace(skewed, skewed_out
     assert [list(e["p"]) for e in analysis.fig6_ellipses(skewed_kernels, skewed)[::2]] == rec["fig6_ellipses.png"]["p_mm"]
     assert list(analysis.maps(skewed_kernels, skewed, n=5)["r"]) == rec["map_manipulability.png"]["r_mm"]
 
+
+def test_table1_on_another_geometry_maps_the_configurations(skewed, skewed_out, skewed_kernels):
+    """Table I on the skewed geometry: poses inside its box at the places the mapping rule gives,
+    the printed values null, the ratios its kernels' (against finite differences)."""
+    res = run_cli("table1", "--geometry", SKEWED_TOML, "--out", skewed_out, "--json")
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(res.stdout)
+    assert len(rows) == len(paper.TABLE1)
+    assert all(r["printed_nu"] is None and r["printed_phi"] is None and r["cells"] is None for r in rows)
+    p = np.array([r["p"] for r in rows])
+    assert np.all(_inside(skewed_kernels, p)) and all(r["status"] == "OK" for r in rows)
+    (r_lo, r_hi), (a_lo, a_hi), (b_lo, b_hi) = skewed.r_range, skewed.alpha_deg, skewed.beta_deg
+    x = [(r["x"]["r"], r["x"]["alpha_deg"], r["x"]["beta_deg"]) for r in rows]
+    for row, xi in zip(paper.TABLE1, x):     # the rule, written out: each coordinate at the same fraction
+        px, py, pz = row["p"]
+        r = math.sqrt(px * px + py * py + pz * pz)
+        frac = ((r - 930.0) / 600.0, (math.degrees(math.atan2(px, pz)) + 60.0) / 120.0,
+                (math.degrees(math.asin(py / r)) + 60.0) / 120.0)
+        want = [lo + min(max(f, 0.0), 1.0) * (hi - lo) for f, (lo, hi) in zip(frac, (skewed.r_range, (a_lo, a_hi), (b_lo, b_hi)))]
+        np.testing.assert_allclose(xi, want, rtol=1e-8, atol=1e-6)
+    mid = ((a_lo + a_hi) / 2, (b_lo + b_hi) / 2)
+    np.testing.assert_allclose(x[0], (r_hi, *mid), atol=1e-5)             # the top of the workspace's axis
+    np.testing.assert_allclose(x[3], (r_hi, a_hi, b_hi), rtol=1e-4)        # next to the corner
+    assert x[0][0] < r_hi and x[3][0] < r_hi and x[3][1] < a_hi and x[3][2] < b_hi
+    u = np.array([r["u"] for r in rows])
+    assert np.array_equal(u[[0, 2, 3]], np.tile([0.0, 0.0, 1.0], (3, 1))) and np.array_equal(u[[1, 4]], np.tile([0.0, -1.0, 0.0], (2, 1)))
+    np.testing.assert_allclose(u[5], p[5] / np.linalg.norm(p[5]), rtol=1e-15)
+    for r, pi, ui in zip(rows, p, u):
+        ji = fd_jinv(skewed_kernels, pi)
+        assert r["nu"] == pytest.approx(1 / np.linalg.norm(ji @ ui), rel=FD_RTOL)
+        assert r["phi"] == pytest.approx(1 / np.linalg.norm(np.linalg.inv(ji).T @ ui), rel=FD_RTOL)
+    text = table1.text(rows, skewed)
+    assert "belong to the paper's robot" in text and "not compared" in text and "agree" not in text
