@@ -108,9 +108,14 @@ def _direct_kinematics_parsers(sub, geometry_opts):
     """`simulate` (the CLDK algorithm over a trajectory) and `dk` (every direct-kinematics solution)."""
     p = sub.add_parser(
         "simulate", help="run the CLDK algorithm (eq. (20) or (22)) over a joint trajectory on the generated kernels",
-        description="Run the closed-loop direct kinematics of Section 4 on the generated kernels.  By default the "
-                    "paper's case study as printed: q_d(t) the cubics for 0 <= t <= 2 s, then [891, 838, 1337] mm; "
-                    "p0 = [0, 0, 1479.6] mm; K = 500 I; explicit Euler at dt = 1 ms to t = 4 s.  Warnings go to "
+        description="Run the closed-loop direct kinematics of Section 4 on the generated kernels.  By default, on "
+                    "the paper's robot (a = 600, b = 173 mm, workspace (1)), the case study as printed: q_d(t) the "
+                    "cubics for 0 <= t <= 2 s, then [891, 838, 1337] mm; p0 = [0, 0, 1479.6] mm; K = 500 I; "
+                    "explicit Euler at dt = 1 ms to t = 4 s.  On any other robot, the case study mapped into its "
+                    "workspace: the printed start pose and the pose where the cubics end taken at the same place "
+                    "relative to the workspace box (r, alpha, beta mapped affinely from the paper's ranges), q_d "
+                    "the rest-to-rest cubic between their leg lengths for 0 <= t <= 2 s, then held, p0 the mapped "
+                    "start pose (q_d(0) = q(p0)); same gain, step and duration.  Warnings go to "
                     "stderr.  Exit 0 when every step ran, 1 when a step failed (singular or invalid), 2 bad input.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     geometry_opts(p)
@@ -124,7 +129,8 @@ def _direct_kinematics_parsers(sub, geometry_opts):
                    help="last sample time (s); default 4 for the case study, the log's length for --trajectory")
     p.add_argument("--p0", default=None, metavar="X,Y,Z|dk",
                    help="initial pose estimate in mm, or 'dk' to solve it from q_d(0) with dk_newton "
-                        "(default: the printed [0,0,1479.6])")
+                        "(default: the printed [0,0,1479.6] on the paper's robot; on another robot the mapped case "
+                        "study's start pose, or dk with --trajectory)")
     p.add_argument("--trajectory", type=Path, default=None, metavar="FILE.csv",
                    help="replay a logged joint trajectory: CSV header t,q1,q2,q3[,qd1,qd2,qd3] (s, mm, mm/s), "
                         "resampled at k*dt from its first sample by linear interpolation; velocities differentiated "

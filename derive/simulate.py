@@ -1,8 +1,19 @@
 """The CLDK algorithm of Section 4 run over a joint trajectory: `python -m derive simulate`.
 
-The default is the paper's case study as printed: q_d(t) the cubics for 0 <= t <= 2 s and the
-constant [891, 838, 1337] mm for t > 2 s, p0 = [0, 0, 1479.6] mm, K = 500 I (printed as
-"diag{500, 500}", with two entries for a 3x3 gain), explicit Euler at dt = 1 ms to t = 4 s.
+The default on the paper's robot (:func:`derive.paper.is_paper_geometry`) is the case study as
+printed: q_d(t) the cubics for 0 <= t <= 2 s and the constant [891, 838, 1337] mm for t > 2 s,
+p0 = [0, 0, 1479.6] mm, K = 500 I (printed as "diag{500, 500}", with two entries for a 3x3
+gain), explicit Euler at dt = 1 ms to t = 4 s.
+
+On any other robot the printed trajectory means nothing (its leg lengths are the HP1's, and its
+start pose need not even lie in the other workspace), so the default is the case study mapped
+into that robot's workspace (:func:`mapped_case_study`): the paper's start pose [0, 0, 1479.6]
+mm and the pose where its cubics end (q_d(2 s) = [892, 840, 1336] mm on the HP1, CASE_END_X)
+are both taken at the same place relative to the workspace (the rule in :mod:`derive.paper`),
+and q_d moves between their leg lengths with the rest-to-rest cubic the printed coefficients
+round (q_d(t) = q_0 + (q_1 - q_0)(3 s^2 - 2 s^3), s = t / 2 s), then holds q_1; p0 = the mapped
+start pose, so that q_d(0) = q(p0) exactly.  Same gain, step and duration.  With
+``--trajectory`` and no ``--p0`` on another robot the start pose is solved from q_d(0) (dk).
 Each step is one call of the generated kernel (``cldk_step_inverse``, eq. (20), or
 ``cldk_step_transpose``, eq. (22)); the C backend runs the whole loop in one call of a driver
 compiled next to the generated C (see :mod:`derive.cbackend`).
@@ -20,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cbackend, verify
+from . import cbackend, paper, verify
 
 # --- the case study as printed (Section 4) -----------------------------------------------
 CASE_CUBICS = np.array([[152.0, -456.0, 0.0, 1500.0],      # q_d,i(t) = c3 t^3 + c2 t^2 + c1 t + c0, mm
@@ -30,6 +41,10 @@ CASE_SWITCH = 2.0                                           # s: the cubics hold
 CASE_HOLD = np.array([891.0, 838.0, 1337.0])               # mm, for t > 2
 CASE_P0 = np.array([0.0, 0.0, 1479.6])                     # mm, "corresponding to q = [1500 1500 1500]"
 CASE_GAIN, CASE_DT, CASE_T_END = 500.0, 1e-3, 4.0          # 1/s, s, s
+# The pose where the printed cubics end, q_d(2 s) = [892, 840, 1336] mm, on the paper's robot, as
+# x = (r, alpha, beta) (mm, rad; alpha = 58.44 deg, beta = 59.57 deg): dk_newton on the generated
+# kernels of the HP1 (tests/test_direct_kinematics.py checks q(x) against the cubics' end).
+CASE_END_X = (1000.5211833266715, 1.0199745991329623, 1.0397361234319409)
 
 # A step of q_d that its velocity does not explain by more than this is reported as a jump (mm).
 JUMP_TOL = 1e-2
@@ -91,6 +106,24 @@ def case_study(t: np.ndarray) -> Trajectory:
     slope = np.stack([(3 * c[i, 0] * t + 2 * c[i, 1]) * t + c[i, 2] for i in range(3)], axis=-1)
     late = (t > CASE_SWITCH)[:, None]
     return Trajectory(t, np.where(late, CASE_HOLD, cubic), np.where(late, 0.0, slope), "paper case study")
+
+
+def mapped_case_study(module, geo, t: np.ndarray) -> tuple[Trajectory, np.ndarray, np.ndarray]:
+    """The case study taken into another robot's workspace (see the module's docstring), at the
+    times t, through that robot's generated kernels ``module``: (q_d, start pose, end pose)."""
+    p0 = paper.map_pose(geo, CASE_P0)
+    p1 = paper.p_of(paper.map_x(geo, CASE_END_X))
+    q, status = module.ik_p(np.stack([p0, p1]), return_status=True)
+    if np.any(status != 0):
+        raise RuntimeError(f"the mapped case study's poses {_vec(p0)}, {_vec(p1)} mm are not inside the workspace "
+                           f"of '{geo.name}' (status {[_STATUS[int(v)] for v in status]})")
+    s = np.clip(t / CASE_SWITCH, 0.0, 1.0)
+    shape = (3.0 - 2.0 * s) * s * s
+    slope = 6.0 * (1.0 - s) * s / CASE_SWITCH
+    dq = q[1] - q[0]
+    traj = Trajectory(t, q[0] + shape[:, None] * dq, slope[:, None] * dq,
+                      f"the paper's case study mapped into the workspace of '{geo.name}'")
+    return traj, p0, p1
 
 
 def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
@@ -349,19 +382,28 @@ def main(args, geo) -> int:
 
     name = geo.name
     generated = Path(args.out)
+    ours = paper.is_paper_geometry(geo)
     try:
         _check_generated(generated, geo)
+        module = verify.import_python(generated / "python" / f"{name}.py")
         if args.trajectory is not None:
             traj = load_trajectory(args.trajectory, args.dt, args.t_end)
-        else:
+            default_p0 = CASE_P0 if ours else "dk"
+        elif ours:
             traj = case_study(sample_times(args.dt, CASE_T_END if args.t_end is None else args.t_end))
+            default_p0 = CASE_P0
+        else:
+            traj, default_p0, _ = mapped_case_study(
+                module, geo, sample_times(args.dt, CASE_T_END if args.t_end is None else args.t_end))
         if not (math.isfinite(args.gain) and args.gain > 0):
             raise InputError(f"--gain: must be > 0 (1/s), got {args.gain}")
-        p0 = CASE_P0 if args.p0 is None else parse_p0(args.p0)
+        p0 = default_p0 if args.p0 is None else parse_p0(args.p0)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    module = verify.import_python(generated / "python" / f"{name}.py")
+    except RuntimeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     try:
         c = cbackend.CBackend(generated, name) if args.backend == "c" else None
     except (OSError, RuntimeError) as exc:
@@ -392,6 +434,8 @@ def main(args, geo) -> int:
         print(f"CLDK eq. ({'20' if run.law == 'inverse' else '22'}), {traj.source}, K = {run.gain:g} I, "
               f"dt = {run.dt:g} s, {run.rows} steps, {args.backend} backend")
         how = "as given" if iters is None else f"from dk_newton on q_d(0), {iters} iterations"
+        if iters is None and args.p0 is None and args.trajectory is None and not ours:
+            how = "the mapped case study's start pose, q(p0) = q_d(0)"
         print(f"  {'p0':22s} {_vec(p0, 10)} mm ({how})")
         for key in ("p_at_2s", "p_at_4s", "p_final"):
             if key in s:

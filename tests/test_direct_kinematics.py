@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from derive import allsolutions, cbackend, simulate
-from tests.conftest import GENERATED, run_cli
+from tests.conftest import GENERATED, SKEWED, run_cli
 
 OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = range(5)
 # Worst Newton iterations from the default seed on the 41^3 grid, measured (see README); the
@@ -404,3 +404,41 @@ def test_dk_on_a_skewed_geometry():
         assert any(np.allclose(s.x, x, atol=1e-7) for s in res.solutions)
         for s in res.solutions:
             assert np.max(np.abs(np.sqrt(el.Q(np.array(s.x))) - q)) < 1e-8
+
+
+# --- the case study on another robot ----------------------------------------------------------
+
+def test_case_end_x_is_where_the_printed_cubics_end(py_kernels):
+    q_end = simulate.case_study(np.array([simulate.CASE_SWITCH])).qd[0]
+    q, status = py_kernels.ik_x(np.array(simulate.CASE_END_X), return_status=True)
+    assert status == OK and np.max(np.abs(q - q_end)) < 1e-9
+
+
+def test_mapped_case_study_starts_and_ends_inside_the_workspace(skewed, skewed_kernels):
+    """On another robot q_d runs between two poses of its own workspace: q_d(0) = q(p0) exactly,
+    q_d(2 s) = q(p_end), rest to rest (no jump), held after."""
+    t = simulate.sample_times(simulate.CASE_DT, simulate.CASE_T_END)
+    traj, p0, p_end = simulate.mapped_case_study(skewed_kernels, skewed, t)
+    q, status = skewed_kernels.ik_p(np.stack([p0, p_end]), return_status=True)
+    assert np.all(status == OK)
+    k2 = int(round(simulate.CASE_SWITCH / simulate.CASE_DT))
+    assert np.array_equal(traj.qd[0], q[0]) and np.max(np.abs(traj.qd[k2:] - q[1])) < 1e-9
+    assert np.all(traj.qd_dot[[0, k2]] == 0) and np.all(traj.qd_dot[k2:] == 0)
+    assert simulate.jumps(traj) == []
+    assert np.max(np.abs(q[1] - q[0])) > 100          # it moves
+
+
+def test_simulate_on_another_robot_runs_the_mapped_case_study(tmp_path, skewed_out, skewed_kernels):
+    out = tmp_path / "run.csv"
+    res = run_cli("simulate", "--geometry", SKEWED, "--out", skewed_out, "--backend", "python", "--t-end", "2.5",
+                  "--csv", out, "--json")
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert s["steps"] == len(rows) == 2501
+    assert rows[0, -1] < 1e-9                          # starts on the pose of q_d(0): |e| = 0
+    assert np.all(skewed_kernels.ik_p(rows[:, 1:4], return_status=True)[1] == OK)     # never leaves the box
+    assert "outside the workspace" not in res.stderr and "jumps" not in res.stderr
+    assert s["e_max"] < 2e-3                           # law (20): Euler's lag only
+    res = run_cli("simulate", "--geometry", SKEWED, "--out", skewed_out, "--help")
+    assert "mapped" in res.stdout
