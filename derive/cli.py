@@ -250,6 +250,25 @@ def _check_dk_newton(out, geo) -> list:
     return results
 
 
+def _paper_section(geo, findings) -> list[str]:
+    """The check's paper section: the printed entries that are not consistent, and on a robot
+    other than the paper's the sentence that they concern the printed paper, not this robot."""
+    from . import paper
+
+    lines = ["Paper (printed beside derived):"]
+    for f in findings:
+        if f.status != "consistent":
+            entry = f"({', '.join(map(str, f.entry))})" if f.entry else ""
+            lines.append(f"  eq. ({f.equation}) {entry}: {f.status}: printed {f.printed!s} | derived {f.derived}")
+    n_ok = sum(f.status == "consistent" for f in findings)
+    lines.append(f"  {n_ok} of {len(findings)} entries consistent (discrepancies are the paper's and do not fail)")
+    if not paper.is_paper_geometry(geo):
+        lines.append(f"  These concern the printed paper, not '{geo.name}': they are found on the paper's equilateral "
+                     "layout with symbolic sides a, b (its robot, the Comau Tricept HP1), whatever the geometry; "
+                     f"they are not faults of '{geo.name}', whose kernels are checked below.")
+    return lines
+
+
 def _check(geo, args) -> int:
     from . import check, figures, verify
     from .pipeline import generate
@@ -259,13 +278,7 @@ def _check(geo, args) -> int:
         return EXIT_BAD_INPUT
     gen = generate(geo)
     findings = gen.findings
-    print("Paper (printed beside derived):")
-    for f in findings:
-        if f.status != "consistent":
-            entry = f"({', '.join(map(str, f.entry))})" if f.entry else ""
-            print(f"  eq. ({f.equation}) {entry}: {f.status}: printed {f.printed!s} | derived {f.derived}")
-    n_ok = sum(f.status == "consistent" for f in findings)
-    print(f"  {n_ok} of {len(findings)} entries consistent (discrepancies are the paper's and do not fail)")
+    print("\n".join(_paper_section(geo, findings)))
 
     identities = gen.identities + check.numeric_identities(gen.derivation.numeric, geo) + \
         check.casadi_identities(gen.derivation.numeric, geo)

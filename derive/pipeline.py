@@ -33,4 +33,4 @@ def render_report(geo, lowered, findings, identities) -> str:
     return emit.environment().get_template("report/REPORT.md.j2").render(
         **emit.banner_context(geo), kernels=emit.ops_table(lowered), findings=findings, errata=check.errata(findings),
         counts={s: counts.get(s, 0) for s in ("consistent", "inconsistent", "unreadable")},
-        titles=list(paper.TITLES.items()), identities=identities)
+        titles=list(paper.TITLES.items()), identities=identities, paper_geometry=paper.is_paper_geometry(geo))

@@ -158,3 +158,18 @@ def test_the_mapping_keeps_places_in_the_box(hp1):
     mapped = np.array([paper.map_x(other, xi) for xi in x] + [paper.map_x(other, (2000.0, 1.2, -1.2))])
     assert np.all(mapped > lo) and np.all(mapped < hi)          # strictly inside, also from outside (clamped)
 
+
+def test_report_says_the_errata_concern_the_paper_on_another_robot(skewed_out):
+    own = (skewed_out / "REPORT.md").read_text()
+    assert "The errata below concern the printed paper, not the robot `skewed`" in own
+    assert "concern the printed paper" not in (GENERATED / "REPORT.md").read_text()
+
+
+def test_check_paper_section_says_whose_errata_they_are(findings, hp1):
+    from derive import cli, geometry
+
+    ours = cli._paper_section(hp1, findings)
+    assert ours[0] == "Paper (printed beside derived):" and "36 of 39 entries consistent" in ours[-1]
+    other = cli._paper_section(geometry.load(SKEWED), findings)
+    assert other[:-1] == ours
+    assert other[-1].startswith("  These concern the printed paper, not 'skewed'") and "not faults of 'skewed'" in other[-1]

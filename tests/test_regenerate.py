@@ -78,10 +78,8 @@ def test_a_successful_write_replaces_the_folder_whole(tmp_path, hp1_generated):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]
 
 
-def test_non_equilateral_geometry_regenerates_and_passes_the_check(tmp_path):
-    out = tmp_path / "skewed"
-    res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
-    assert res.returncode == 0, res.stderr
+def test_non_equilateral_geometry_regenerates_and_passes_the_check(skewed_out, tmp_path):
+    out = skewed_out          # `regenerate --geometry skewed.toml`, run once for the session (conftest.py)
     assert sorted(emit.read_tree(out, skip=("figures",))) == sorted([
         "REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py", *_casadi_files("skewed")])
     header = (out / "c" / "skewed.h").read_text()
@@ -89,6 +87,7 @@ def test_non_equilateral_geometry_regenerates_and_passes_the_check(tmp_path):
     res = run_cli("check", "--geometry", SKEWED, "--out", out, "--json", tmp_path / "skewed.json")
     assert res.returncode == 0, res.stdout + res.stderr
     assert "check: passed" in res.stdout
+    assert "These concern the printed paper, not 'skewed'" in res.stdout       # the errata are the paper's
 
 
 def test_check_fails_on_stale_output(tmp_path):
