@@ -31,6 +31,23 @@ to [1/4, 4] times the seed.  The leg-stroke limits q_min <= q_i <= q_max and phi
 grid point; the free radial range keeps at least the seed's length r_max - r_min.  Defaults:
 the stroke and phi_min are the seed's own extremes over the grid, so the seed is feasible and
 the optimum fits the seed's actuators and is no weaker along the radial link.
+
+Never worse than the seed.  With those defaults the seed lies on the boundary of the feasible
+set (its shortest leg and its weakest radial force ratio are the limits), and for some
+geometries it is already a local maximum there, a corner where the stroke and force-ratio
+constraints meet: e.g. base 800 / platform 250 mm, r in [1100, 1900] mm, alpha, beta in [-45, 45]
+deg, where along the stroke limit the worst 1/kappa falls from the seed's 0.08119 (b = 250 mm)
+to 0.08058 (b ~ 365 mm) and rises again to a second corner, 0.08076 at b = 430.5 mm.  IPOPT's
+default start (initial barrier parameter mu_init = 0.1, large beside the O(1) objective and
+thousands of log-barrier terms) first moves deep into the feasible set, away from the seed, and
+may then converge to that other, worse KKT point.  So a run is accepted only when its optimum
+beats the seed on the objective's own grid by more than IMPROVEMENT_TOL (relative) and is not
+worse on the validation grid; when the default start does not, IPOPT is restarted from the seed
+with mu_init = RESTART_MU_INIT, which keeps the iterates next to the seed, and the better KKT
+point is taken.  If neither beats the seed (the seed is then a local optimum under the
+constraints) the command says so, exits 1 and writes nothing.  A seed that violates constraints
+the user set (``--stroke``, ``--min-radial-force-ratio``) is not a candidate: the report names
+its violations and the optimum is not compared with it.
 """
 from __future__ import annotations
 
@@ -50,6 +67,9 @@ DEFAULT_GRID = (5, 6, 6)            # n_r, n_alpha, n_beta
 VALIDATION_GRID = (9, 14, 14)       # a finer grid for the report, also without alpha = beta = 0
 SCALE_BOUNDS = (0.25, 4.0)          # default: each design variable within these multiples of the seed
 FD_STEP = 1e-6                      # central differences in the scaled variables (O(1))
+IMPROVEMENT_TOL = 1e-8              # relative: an optimum must beat the seed by more than this (IPOPT tol 1e-10)
+RESTART_MU_INIT = 1e-6              # IPOPT's initial barrier parameter for the restart next to the seed
+FEASIBILITY_RTOL = 1e-9             # the seed's constraints are checked to this relative tolerance
 
 
 # --- the workspace grid and the measures ----------------------------------------------------
@@ -162,16 +182,49 @@ class Result:
     checks: Checks
     constraints: dict = field(default_factory=dict)
     active: list = field(default_factory=list)      # bounds and constraint families that hold with equality
+    objective_measure: str = ""                     # the Measures field the objective maximises
+    improvement: float = 0.0                        # (optimum - seed) / seed of it, on the design grid
+    validation_improvement: float = 0.0             # the same on the validation grid
+    seed_violations: list = field(default_factory=list)   # the constraints the seed violates (none by default)
+    attempts: list = field(default_factory=list)    # each IPOPT run: start, status, iterations, design, measure
 
     def as_json(self) -> dict:
         out = asdict(self)
         out["checks"]["passed"] = self.checks.passed
         out["passed"] = self.passed
+        out["verdict"] = self.verdict
         return out
 
     @property
+    def seed_feasible(self) -> bool:
+        return not self.seed_violations
+
+    @property
+    def verdict(self) -> str:
+        """Why the optimum is not accepted ("" when it is)."""
+        if not self.success:
+            return f"IPOPT did not succeed ({self.solver_status})"
+        if not self.checks.passed:
+            return "an optimality check failed"
+        name = self.objective_measure.replace("_", " ").replace("inverse condition", "1/kappa")
+        seed, opt = getattr(self.seed_measures, self.objective_measure), getattr(self.optimum_measures,
+                                                                                 self.objective_measure)
+        if self.seed_feasible and self.improvement <= IMPROVEMENT_TOL:
+            restarted = len(self.attempts) > 1
+            return (f"no design better than the seed found: {name} {opt:.6g} against the seed's {seed:.6g} on the "
+                    f"{'x'.join(map(str, self.settings['grid']))} grid ({self.improvement:+.2e} relative)"
+                    + (f", also after a restart from the seed with mu_init = {RESTART_MU_INIT:g}: the seed is a local "
+                       "optimum under these constraints" if restarted else ""))
+        if self.seed_feasible and self.validation_improvement < -IMPROVEMENT_TOL:
+            vs = getattr(self.seed_validation, self.objective_measure)
+            vo = getattr(self.optimum_validation, self.objective_measure)
+            return (f"better than the seed on the design grid but worse on the validation grid "
+                    f"{'x'.join(map(str, VALIDATION_GRID))} ({name} {vo:.6g} against {vs:.6g}): use a finer --grid")
+        return ""
+
+    @property
     def passed(self) -> bool:
-        return self.success and self.checks.passed
+        return not self.verdict
 
 
 class Problem:
@@ -267,21 +320,54 @@ class Problem:
             y += [self.seed.r_range[0] / self.scale[2], self.seed.r_range[1] / self.scale[3]]
         return np.array(y)
 
-    def solve(self) -> Result:
+    def _ipopt(self, extra: dict | None = None):
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-                "ipopt.max_iter": 500, "ipopt.bound_relax_factor": 0.0}
+                "ipopt.max_iter": 500, "ipopt.bound_relax_factor": 0.0, **(extra or {})}
         solver = ca.nlpsol("design", "ipopt", self.nlp, opts)
         t0 = time.perf_counter()
         sol = solver(x0=self.initial_guess(), lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         seconds = time.perf_counter() - t0
-        stats = solver.stats()
         w = np.ravel(np.array(sol["x"]))
         a, b, r = self.design_of(w)
-        optimum = Design(float(a), float(b), (float(r[0]), float(r[1])))
-        opt_measures = measures(self.fns, optimum, self.grid)
+        design = Design(float(a), float(b), (float(r[0]), float(r[1])))
+        return {"sol": sol, "stats": solver.stats(), "seconds": seconds, "w": w, "design": design,
+                "measures": measures(self.fns, design, self.grid)}
+
+    @property
+    def objective_measure(self) -> str:
+        return "worst_inverse_condition" if self.worst else "mean_inverse_condition"
+
+    def _improvement(self, m: Measures, seed: Measures) -> float:
+        key = self.objective_measure
+        return (getattr(m, key) - getattr(seed, key)) / getattr(seed, key)
+
+    def seed_violations(self) -> list[str]:
+        """The constraints the seed violates on the design grid (none with the default stroke and
+        force ratio, which are the seed's own extremes)."""
+        sm, (q_lo, q_hi), tol = self.seed_measures, self.stroke, FEASIBILITY_RTOL
+        out = []
+        if sm.q_min < q_lo * (1 - tol):
+            out.append(f"shortest leg {sm.q_min:.6g} mm < stroke minimum {q_lo:.6g} mm")
+        if sm.q_max > q_hi * (1 + tol):
+            out.append(f"longest leg {sm.q_max:.6g} mm > stroke maximum {q_hi:.6g} mm")
+        if sm.min_radial_force_ratio < self.phi_min * (1 - tol):
+            out.append(f"radial force ratio {sm.min_radial_force_ratio:.6g} < {self.phi_min:.6g}")
+        return out
+
+    def solve(self) -> Result:
+        """IPOPT from the seed; if that does not beat a feasible seed, once more from the seed with
+        a small initial barrier parameter (see the module's docstring), keeping the better."""
+        violations = self.seed_violations()
+        runs = [dict(self._ipopt(), start="the seed (IPOPT's default mu_init = 0.1)")]
+        if not violations and self._improvement(runs[0]["measures"], self.seed_measures) <= IMPROVEMENT_TOL:
+            runs.append(dict(self._ipopt({"ipopt.mu_init": RESTART_MU_INIT}),
+                             start=f"the seed, restarted with mu_init = {RESTART_MU_INIT:g}"))
+        ok = [r for r in runs if r["stats"]["success"]] or runs
+        best = max(ok, key=lambda r: getattr(r["measures"], self.objective_measure))
+        sol, stats, w, optimum, opt_measures = best["sol"], best["stats"], best["w"], best["design"], best["measures"]
         value = -float(sol["f"]) * (self.seed_measures.worst_inverse_condition**2 if self.worst
                                     else self.seed_measures.mean_inverse_condition)
-        measured = opt_measures.worst_inverse_condition if self.worst else opt_measures.mean_inverse_condition
+        measured = getattr(opt_measures, self.objective_measure)
         reported = math.sqrt(value) if self.worst else value
         checks = Checks(
             gradient_max_rel_error=self.derivative_check(w),
@@ -290,15 +376,25 @@ class Problem:
             epigraph_gap=abs(reported - measured) / measured,
         )
         validation = Grid.over(self.seed_geo, VALIDATION_GRID)
+        seed_validation = measures(self.fns, self.seed, validation)
+        optimum_validation = measures(self.fns, optimum, validation)
+        attempts = [{"start": r["start"], "solver_status": r["stats"]["return_status"],
+                     "success": bool(r["stats"]["success"]), "iterations": int(r["stats"]["iter_count"]),
+                     "seconds": r["seconds"], "design": asdict(r["design"]),
+                     self.objective_measure: getattr(r["measures"], self.objective_measure),
+                     "chosen": r is best} for r in runs]
         return Result(
             settings={**asdict(self.settings), "stroke": list(self.stroke), "min_radial_force_ratio": self.phi_min},
             seed=self.seed, optimum=optimum, seed_measures=self.seed_measures, optimum_measures=opt_measures,
-            seed_validation=measures(self.fns, self.seed, validation),
-            optimum_validation=measures(self.fns, optimum, validation),
+            seed_validation=seed_validation, optimum_validation=optimum_validation,
             solver_status=stats["return_status"], success=bool(stats["success"]), iterations=int(stats["iter_count"]),
-            seconds=seconds, objective_value=reported, checks=checks,
+            seconds=sum(r["seconds"] for r in runs), objective_value=reported, checks=checks,
             constraints={"variables": int(w.size), "constraints": int(self.lbg.size), "grid_points": self.grid.size},
             active=self.active_set(w, np.ravel(np.array(sol["g"]))),
+            objective_measure=self.objective_measure,
+            improvement=self._improvement(opt_measures, self.seed_measures),
+            validation_improvement=self._improvement(optimum_validation, seed_validation),
+            seed_violations=violations, attempts=attempts,
         )
 
     def active_set(self, w, g, tol: float = 1e-7) -> list[str]:
@@ -420,18 +516,34 @@ def report(result: Result) -> str:
              f"  constraints: leg stroke {s['stroke'][0]:.6g} <= q <= {s['stroke'][1]:.6g} mm, "
              f"radial force ratio phi >= {s['min_radial_force_ratio']:.6g}, "
              f"radial range {'free (length >= seed)' if s['free_radial_range'] else 'fixed'}",
-             f"  {'':{width}s}  {'seed':>12s}  {'optimum' if result.success else 'last iterate':>12s}"]
+             f"  {'':{width}s}  {'seed':>12s}  {'optimum' if result.passed else 'result':>12s}"]
     lines += [f"  {label:{width}s}  {a:12.6g}  {b:12.6g}" for label, a, b in rows]
     lines.append(f"  active at the optimum: {'; '.join(result.active) if result.active else 'none'}")
     lines += [
-        f"Solver: IPOPT {result.solver_status}, {result.iterations} iterations, {result.seconds:.2f} s "
+        f"Solver: IPOPT {result.solver_status}, {result.iterations} iterations, {result.seconds:.2f} s in IPOPT "
         f"({result.constraints['variables']} variables, {result.constraints['constraints']} constraints)",
+    ]
+    key = result.objective_measure
+    label = key.replace("_", " ").replace("inverse condition", "1/kappa")
+    for run in result.attempts:
+        d = run["design"]
+        lines.append(f"  from {run['start']}: {run['solver_status']}, {run['iterations']} iterations, {label} "
+                     f"{run[key]:.6g} (a = {d['a']:.6g}, b = {d['b']:.6g}, r = {d['r_range'][0]:.6g} .. "
+                     f"{d['r_range'][1]:.6g} mm){' <- taken' if run['chosen'] and len(result.attempts) > 1 else ''}")
+    if result.seed_feasible:
+        lines.append(f"Against the seed: {label} {100 * result.improvement:+.4g} % on the "
+                     f"{'x'.join(map(str, s['grid']))} grid, {100 * result.validation_improvement:+.4g} % on "
+                     f"{'x'.join(map(str, VALIDATION_GRID))}")
+    else:
+        lines.append(f"Against the seed: not compared, the seed violates the constraints ({'; '.join(result.seed_violations)})")
+    lines += [
         "Optimality checks:",
         f"  AD gradient and constraint Jacobian vs central differences: max rel. error {c.gradient_max_rel_error:.2e}",
         f"  KKT: stationarity {c.stationarity:.2e}, primal infeasibility {c.primal_infeasibility:.2e}, "
         f"complementarity {c.complementarity:.2e}",
         f"  objective from the epigraph vs the measure by SVD: rel. gap {c.epigraph_gap:.2e}",
         f"  {'passed' if c.passed else 'FAILED'}",
+        f"Outcome: {'accepted' if result.passed else 'not accepted: ' + result.verdict}",
     ]
     return "\n".join(lines)
 
@@ -517,5 +629,5 @@ def run(seed: Geometry, args) -> int:
         print(json.dumps({**result.as_json(), "geometry_file": written}, indent=2))
     else:
         print(report(result))
-        print(f"wrote {written}" if written else "no geometry written: the solver or a check failed")
+        print(f"wrote {written}" if written else f"no geometry written: {result.verdict}")
     return 0 if written else 1

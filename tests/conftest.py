@@ -9,6 +9,8 @@ from derive import geometry, pipeline, verify
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
 SKEWED = Path(__file__).parent / "geometries" / "skewed.toml"
+LARGE = Path(__file__).parent / "geometries" / "large.toml"         # equilateral, a = 800, b = 250 mm
+COMPACT = Path(__file__).parent / "geometries" / "compact.toml"     # equilateral, asymmetric angle ranges
 
 
 def run_cli(*args, cwd=ROOT, env=None):

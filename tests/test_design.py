@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from derive import check, design, geometry, pipeline, verify
-from tests.conftest import SKEWED, run_cli
+from tests.conftest import COMPACT, LARGE, SKEWED, run_cli
 
 
 def test_principal_minors_characterise_semidefiniteness():
@@ -44,8 +44,11 @@ def test_optimize_solves_and_its_checks_pass(cli_run):
     c = result["checks"]
     assert c["passed"] and c["gradient_max_rel_error"] <= 1e-5 and c["stationarity"] <= 1e-6
     assert c["primal_infeasibility"] <= 1e-6 and c["complementarity"] <= 1e-6 and c["epigraph_gap"] <= 1e-6
-    # the seed is feasible, so the optimum is at least as good on the objective's own grid
-    assert result["optimum_measures"]["worst_inverse_condition"] >= result["seed_measures"]["worst_inverse_condition"]
+    # the seed is feasible, so the optimum must beat it on the objective's own grid and the finer one
+    assert result["seed_violations"] == [] and result["verdict"] == ""
+    assert result["optimum_measures"]["worst_inverse_condition"] > result["seed_measures"]["worst_inverse_condition"]
+    assert result["improvement"] > design.IMPROVEMENT_TOL and result["validation_improvement"] > 0
+    assert len(result["attempts"]) == 1 and result["attempts"][0]["chosen"]
     assert result["geometry_file"] == str(toml) and toml.exists()
 
 
@@ -58,7 +61,8 @@ def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
     assert geo.name == "tricept_opt" and geo.equilateral
     assert (geo.base_side, geo.platform_side) == (result["optimum"]["a"], result["optimum"]["b"])
     out = tmp / "generated"
-    res = run_cli("regenerate", "--geometry", toml, "--out", out)      # what `make regenerate GEOMETRY=` runs
+    # what `make regenerate GEOMETRY=` runs, without the figures (drawn for another geometry by conftest.skewed_out)
+    res = run_cli("regenerate", "--geometry", toml, "--out", out, "--no-figures")
     assert res.returncode == 0, res.stderr
     gen = pipeline.generate(geo)
     assert check.freshness(gen.files, out) == []
@@ -91,12 +95,75 @@ def test_mean_objective_with_a_free_radial_range(hp1):
     assert "mean 1/kappa" in design.report(res)
 
 
-def test_an_infeasible_stroke_fails_and_writes_nothing(tmp_path):
+def _optimize(capsys, *args):
+    """`python -m derive optimize ARGS` in this process (its parsing, exit status and output)."""
+    from derive import cli
+
+    status = cli.main(["optimize", *map(str, args)])
+    out = capsys.readouterr()
+    return status, out.out, out.err
+
+
+def test_an_infeasible_stroke_fails_and_writes_nothing(tmp_path, capsys):
     """A stroke shorter than the radial travel needs: IPOPT says so, the command exits 1."""
-    res = run_cli("optimize", "--stroke", "1000,1100", "--toml", tmp_path / "x.toml")
-    assert res.returncode == 1, res.stdout + res.stderr
-    assert "Infeasible_Problem_Detected" in res.stdout and "no geometry written" in res.stdout
+    status, out, err = _optimize(capsys, "--stroke", "1000,1100", "--toml", tmp_path / "x.toml")
+    assert status == 1, out + err
+    assert "Infeasible_Problem_Detected" in out and "no geometry written: IPOPT did not succeed" in out
     assert not (tmp_path / "x.toml").exists()
+
+
+def test_a_seed_that_is_already_optimal_is_not_reported_as_an_optimum(tmp_path, capsys):
+    """Base 800 / platform 250 mm, r in [1100, 1900] mm, alpha, beta in [-45, 45] deg: with the seed's
+    own stroke and force ratio the seed is a corner of the feasible set and a local maximum there,
+    and IPOPT's default start converges to another, worse corner (measured: 0.080762 against the
+    seed's 0.081190).  The command restarts from the seed, finds nothing better, says so, exits 1
+    and writes nothing."""
+    toml = tmp_path / "large_opt.toml"
+    status, out, err = _optimize(capsys, "--geometry", LARGE, "--toml", toml, "--json")
+    assert status == 1, out + err
+    assert not toml.exists()
+    r = json.loads(out)
+    seed = r["seed_measures"]["worst_inverse_condition"]
+    assert r["passed"] is False and r["geometry_file"] is None and r["seed_violations"] == []
+    assert "no design better than the seed" in r["verdict"] and "local optimum" in r["verdict"]
+    assert len(r["attempts"]) == 2 and all(a["success"] for a in r["attempts"])
+    assert all(a["worst_inverse_condition"] <= seed * (1 + design.IMPROVEMENT_TOL) for a in r["attempts"])
+    taken = next(a for a in r["attempts"] if a["chosen"])
+    assert taken["worst_inverse_condition"] == max(a["worst_inverse_condition"] for a in r["attempts"])
+    assert r["optimum_measures"]["worst_inverse_condition"] == taken["worst_inverse_condition"]
+
+
+@pytest.fixture(scope="module")
+def compact():
+    return geometry.load(COMPACT)
+
+
+def test_another_geometry_improves_on_its_seed(compact):
+    """An asymmetric workspace box with a longer stroke than the seed's own: the optimum beats the
+    seed on both grids and is accepted; were it worse on the validation grid, it would not be."""
+    res = design.optimise(compact, design.Settings(stroke=(400.0, 2000.0)))
+    assert res.passed, design.report(res)
+    assert res.seed_violations == [] and res.improvement > 0.01 and res.validation_improvement > 0.01
+    assert res.optimum_measures.worst_inverse_condition > res.seed_measures.worst_inverse_condition
+    assert "Outcome: accepted" in design.report(res)
+    # a worse result on the validation grid is refused too
+    import dataclasses
+
+    worse = dataclasses.replace(res, optimum_validation=dataclasses.replace(
+        res.optimum_validation, worst_inverse_condition=0.999 * res.seed_validation.worst_inverse_condition),
+        validation_improvement=-1e-3)
+    assert not worse.passed and "worse on the validation grid" in worse.verdict
+    assert "Outcome: not accepted: better than the seed on the design grid but worse" in design.report(worse)
+
+
+def test_a_seed_outside_the_given_stroke_is_not_compared(compact):
+    """--stroke 450,2000 excludes the seed (its shortest leg is 435 mm): the report says so, and the
+    optimum, feasible, is accepted without a comparison with the infeasible seed."""
+    res = design.optimise(compact, design.Settings(stroke=(450.0, 2000.0)))
+    assert res.seed_violations and "shortest leg" in res.seed_violations[0]
+    assert res.passed, design.report(res)
+    assert res.optimum_validation.q_min >= 450.0 * (1 - 1e-9)
+    assert "not compared, the seed violates the constraints" in design.report(res)
 
 
 @pytest.mark.parametrize("args, message", [
@@ -107,9 +174,9 @@ def test_an_infeasible_stroke_fails_and_writes_nothing(tmp_path):
     (["--min-radial-force-ratio", "-1"], "--min-radial-force-ratio"),
     (["--geometry", SKEWED], "side"),
 ])
-def test_bad_input_exits_2_naming_the_option(args, message, tmp_path):
-    res = run_cli("optimize", *args, "--toml", tmp_path / "x.toml")
-    assert res.returncode == 2 and message in res.stderr, res.stderr
+def test_bad_input_exits_2_naming_the_option(args, message, tmp_path, capsys):
+    status, _, err = _optimize(capsys, *args, "--toml", tmp_path / "x.toml")
+    assert status == 2 and message in err, err
     assert not (tmp_path / "x.toml").exists()
 
 
