@@ -11,8 +11,8 @@ into that robot's workspace (:func:`mapped_case_study`): the paper's start pose 
 mm and the pose where its cubics end (q_d(2 s) = [892, 840, 1336] mm on the HP1, CASE_END_X)
 are both taken at the same place relative to the workspace (the rule in :mod:`derive.paper`),
 and q_d moves between their leg lengths with the rest-to-rest cubic the printed coefficients
-round (q_d(t) = q_0 + (q_1 - q_0)(3 s^2 - 2 s^3), s = t / 2 s), then holds q_1; p0 = the mapped
-start pose, so that q_d(0) = q(p0) exactly.  Same gain, step and duration.  With
+round (q_d(t) = q_0 + (q_1 - q_0)(3 s^2 - 2 s^3), s = t / (2 s)), then holds q_1; p0 = the
+mapped start pose, so that q_d(0) = q(p0).  Same gain, step and duration.  With
 ``--trajectory`` and no ``--p0`` on another robot the start pose is solved from q_d(0) (dk).
 Each step is one call of the generated kernel (``cldk_step_inverse``, eq. (20), or
 ``cldk_step_transpose``, eq. (22)); the C backend runs the whole loop in one call of a driver
