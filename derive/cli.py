@@ -73,7 +73,10 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("table1", help="recompute Table I (transformation ratios) beside the printed values",
                        description="Every cell of Table I from OUT's generated kernels, with the difference, a "
                                    "verdict and, where a printed value disagrees beyond its rounding, the "
-                                   "alternatives tested and those that reproduce it.")
+                                   "alternatives tested and those that reproduce it.  The printed values belong to "
+                                   "the paper's robot: on another geometry the table's configurations are taken at "
+                                   "the same places relative to its workspace and nothing is compared (printed "
+                                   "values null).")
     geometry_opts(p)
     p.add_argument("--json", action="store_true", help="print JSON: a list of {p, u, nu, phi, printed_nu, "
                                                        "printed_phi, status, x, cells}")
@@ -137,9 +140,14 @@ def _direct_kinematics_parsers(sub, geometry_opts):
     """`simulate` (the CLDK algorithm over a trajectory) and `dk` (every direct-kinematics solution)."""
     p = sub.add_parser(
         "simulate", help="run the CLDK algorithm (eq. (20) or (22)) over a joint trajectory on the generated kernels",
-        description="Run the closed-loop direct kinematics of Section 4 on the generated kernels.  By default the "
-                    "paper's case study as printed: q_d(t) the cubics for 0 <= t <= 2 s, then [891, 838, 1337] mm; "
-                    "p0 = [0, 0, 1479.6] mm; K = 500 I; explicit Euler at dt = 1 ms to t = 4 s.  Warnings go to "
+        description="Run the closed-loop direct kinematics of Section 4 on the generated kernels.  By default, on "
+                    "the paper's robot (a = 600, b = 173 mm, workspace (1)), the case study as printed: q_d(t) the "
+                    "cubics for 0 <= t <= 2 s, then [891, 838, 1337] mm; p0 = [0, 0, 1479.6] mm; K = 500 I; "
+                    "explicit Euler at dt = 1 ms to t = 4 s.  On any other robot, the case study mapped into its "
+                    "workspace: the printed start pose and the pose where the cubics end taken at the same place "
+                    "relative to the workspace box (r, alpha, beta mapped affinely from the paper's ranges), q_d "
+                    "the rest-to-rest cubic between their leg lengths for 0 <= t <= 2 s, then held, p0 the mapped "
+                    "start pose (q_d(0) = q(p0)); same gain, step and duration.  Warnings go to "
                     "stderr.  Exit 0 when every step ran, 1 when a step failed (singular or invalid), 2 bad input.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     geometry_opts(p)
@@ -153,7 +161,8 @@ def _direct_kinematics_parsers(sub, geometry_opts):
                    help="last sample time (s); default 4 for the case study, the log's length for --trajectory")
     p.add_argument("--p0", default=None, metavar="X,Y,Z|dk",
                    help="initial pose estimate in mm, or 'dk' to solve it from q_d(0) with dk_newton "
-                        "(default: the printed [0,0,1479.6])")
+                        "(default: the printed [0,0,1479.6] on the paper's robot; on another robot the mapped case "
+                        "study's start pose, or dk with --trajectory)")
     p.add_argument("--trajectory", type=Path, default=None, metavar="FILE.csv",
                    help="replay a logged joint trajectory: CSV header t,q1,q2,q3[,qd1,qd2,qd3] (s, mm, mm/s), "
                         "resampled at k*dt from its first sample by linear interpolation; velocities differentiated "
@@ -225,7 +234,7 @@ def _dispatch(args, geo) -> int:
     if args.command == "figures":
         return _figures(geo, args.out)
     if args.command == "table1":
-        return _table1(kernel_file, args)
+        return _table1(geo, kernel_file, args)
     return _workspace(geo, kernel_file, args)
 
 
@@ -272,12 +281,12 @@ def _figures(geo, out: Path) -> int:
     return EXIT_OK
 
 
-def _table1(kernel_file: Path, args) -> int:
+def _table1(geo, kernel_file: Path, args) -> int:
     from . import table1
     from .runtime import import_python
 
-    rows = table1.compute(import_python(kernel_file))
-    print(json.dumps(rows, indent=2) if args.json else table1.text(rows))
+    rows = table1.compute(import_python(kernel_file), geo)
+    print(json.dumps(rows, indent=2) if args.json else table1.text(rows, geo))
     return EXIT_OK
 
 
@@ -316,6 +325,25 @@ def _our_json(data: bytes) -> bool:
         return False
 
 
+def _paper_section(geo, findings) -> list[str]:
+    """The check's paper section: the printed entries that are not consistent, and on a robot
+    other than the paper's the sentence that they concern the printed paper, not this robot."""
+    from . import paper
+
+    lines = ["Paper (printed beside derived):"]
+    for f in findings:
+        if f.status != "consistent":
+            entry = f"({', '.join(map(str, f.entry))})" if f.entry else ""
+            lines.append(f"  eq. ({f.equation}) {entry}: {f.status}: printed {f.printed!s} | derived {f.derived}")
+    n_ok = sum(f.status == "consistent" for f in findings)
+    lines.append(f"  {n_ok} of {len(findings)} entries consistent (discrepancies are the paper's and do not fail)")
+    if not paper.is_paper_geometry(geo):
+        lines.append(f"  These concern the printed paper, not '{geo.name}': they are found on the paper's equilateral "
+                     "layout with symbolic sides a, b (its robot, the Comau Tricept HP1), whatever the geometry; "
+                     f"they are not faults of '{geo.name}', whose kernels are checked below.")
+    return lines
+
+
 def _check(geo, args) -> int:
     from . import figures, verification
     from .pipeline import generate
@@ -331,13 +359,7 @@ def _check(geo, args) -> int:
         output.check_file(args.json, "--json", _our_json)
     gen = generate(geo)
     findings = gen.findings
-    print("Paper (printed beside derived):")
-    for f in findings:
-        if f.status != "consistent":
-            entry = f"({', '.join(map(str, f.entry))})" if f.entry else ""
-            print(f"  eq. ({f.equation}) {entry}: {f.status}: printed {f.printed!s} | derived {f.derived}")
-    n_ok = sum(f.status == "consistent" for f in findings)
-    print(f"  {n_ok} of {len(findings)} entries consistent (discrepancies are the paper's and do not fail)")
+    print("\n".join(_paper_section(geo, findings)))
 
     identities = gen.identities + numeric.numeric_identities(gen.derivation.numeric, geo) + \
         numeric.casadi_identities(gen.derivation.numeric, geo)

@@ -9,6 +9,8 @@ from derive import geometry, pipeline, runtime
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
 SKEWED = Path(__file__).parent / "geometries" / "skewed.toml"
+LARGE = Path(__file__).parent / "geometries" / "large.toml"         # equilateral, a = 800, b = 250 mm
+COMPACT = Path(__file__).parent / "geometries" / "compact.toml"     # equilateral, asymmetric angle ranges
 
 
 def run_cli(*args, cwd=ROOT, env=None):
@@ -45,3 +47,23 @@ def c_kernels(hp1_generated, c_build):
         lib = runtime.compile_library(GENERATED / "c" / "tricept.c", prec, c_build)
         out[prec] = runtime.CLibrary(lib, "tricept", hp1_generated.kernels, prec)
     return out
+
+
+@pytest.fixture(scope="session")
+def skewed():
+    return geometry.load(SKEWED)
+
+
+@pytest.fixture(scope="session")
+def skewed_out(tmp_path_factory):
+    """tests/geometries/skewed.toml regenerated once, kernels and figures, as a user would (into a
+    folder that does not exist yet)."""
+    out = tmp_path_factory.mktemp("skewed") / "generated"
+    res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def skewed_kernels(skewed_out):
+    return runtime.import_python(skewed_out / "python" / "skewed.py")

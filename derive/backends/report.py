@@ -15,5 +15,6 @@ def render(ctx: RenderContext) -> dict[str, str]:
     text = environment().get_template("report/REPORT.md.j2").render(
         **ctx.template_context(), findings=ctx.findings, errata=paper_check.errata(ctx.findings),
         counts={s: counts.get(s, 0) for s in ("consistent", "inconsistent", "unreadable")},
-        titles=list(paper.TITLES.items()), identities=ctx.identities)
+        titles=list(paper.TITLES.items()), identities=ctx.identities,
+        paper_geometry=paper.is_paper_geometry(ctx.geo))
     return {"REPORT.md": text}
