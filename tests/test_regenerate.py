@@ -36,9 +36,10 @@ def test_regeneration_is_byte_identical_across_processes(tmp_path):
         outs.append(_tree(out))
     assert outs[0] == outs[1]            # the figures too: their PNGs are byte-stable
     assert outs[0] == _tree(GENERATED)
-    kernels = sorted(p for p in outs[0] if not p.startswith("figures/"))
+    kernels = sorted(p for p in outs[0] if not p.startswith(("figures/", "linuxcnc/")))
     assert kernels == sorted(["REPORT.md", "c/CMakeLists.txt", "c/tricept.c", "c/tricept.h", "manifest.json",
                               "python/tricept.py", *_casadi_files("tricept")])
+    assert "linuxcnc/triceptkins.c" in outs[0] and "linuxcnc/manifest.json" in outs[0]
     assert "figures/manifest.json" in outs[0] and "figures/fig6_ellipses.png" in outs[0]
 
 
