@@ -1,4 +1,4 @@
-"""Every real direct-kinematics solution for given leg lengths: `python -m derive dk`.
+"""Every real direct-kinematics solution for given leg lengths (the command: ``python -m derive dk``).
 
 The unknowns are x = (r, alpha, beta) over the whole configuration space: r of either sign,
 alpha and beta over the whole circle (cos(beta) < 0 is the universal joint's other branch).
@@ -30,7 +30,6 @@ paper's "up to eight" is set against it in the README.
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -39,7 +38,7 @@ import numpy as np
 import sympy as sp
 
 from . import model as M
-from .geometry import Geometry
+from .geometry import Geometry, wrap
 
 TA, TB = sp.symbols("t_a t_b")
 QSQ = sp.symbols("Q1:4")                              # q_i^2, the parameters
@@ -127,7 +126,7 @@ class Solution:
 
 
 @dataclass
-class Result:
+class Solutions:
     q: tuple
     solutions: list
     resultant_degree: int
@@ -183,7 +182,7 @@ def _angle(t: float, shift) -> float:
 
 
 def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
+    return float(wrap(a))
 
 
 def _newton(el: Elimination, x, qsq, iters: int = 40):
@@ -220,7 +219,7 @@ def _candidate_tb(el: Elimination, Fq, Gq, ta: float):
     return out
 
 
-def solve(geo: Geometry, q) -> Result:
+def solve(geo: Geometry, q) -> Solutions:
     """Every real solution x of Q(x) = q^2 (see the module docstring)."""
     import flint
 
@@ -266,7 +265,7 @@ def solve(geo: Geometry, q) -> Result:
                 p = tuple(float(v) for v in el.p_of_x(x))
                 found.append(Solution(tuple(float(v) for v in x), p, _inside(geo, x), resid))
     found.sort(key=lambda s: (not s.in_workspace, -s.x[0], s.x[1], s.x[2]))
-    return Result(q, found, res.degree(), el.bezout, info)
+    return Solutions(q, found, res.degree(), el.bezout, info)
 
 
 def _r_candidates(el: Elimination, al: float, be: float, qsq) -> list[float]:
@@ -294,46 +293,4 @@ def _same(x, y) -> bool:
 
 
 def _inside(geo: Geometry, x) -> bool:
-    r, al, be = x
-    return bool(geo.r_range[0] <= r <= geo.r_range[1] and geo.alpha_range[0] <= al <= geo.alpha_range[1]
-            and geo.beta_range[0] <= be <= geo.beta_range[1])
-
-
-def parse_q(text: str):
-    try:
-        vals = [float(c) for c in text.split(",")]
-    except ValueError:
-        raise ValueError(f"--q: expected Q1,Q2,Q3 in mm, got {text!r}") from None
-    if len(vals) != 3 or not all(math.isfinite(v) and v > 0 for v in vals):
-        raise ValueError(f"--q: expected three finite leg lengths > 0 mm, got {text!r}")
-    return vals
-
-
-def main(args, geo) -> int:
-    import sys
-
-    try:
-        q = parse_q(args.q)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    result = solve(geo, q)
-    if args.json:
-        print(json.dumps({"count": len(result.solutions), "solutions": [s.as_json() for s in result.solutions]},
-                         indent=2))
-        return 0
-    c = result.counts()
-    print(f"q = {list(q)} mm: {c['real']} real solutions; {c['r_positive']} with r > 0, "
-          f"{c['physical_branch']} on the physical branch (cos beta > 0), "
-          f"{c['r_positive_and_physical_branch']} with both, {c['in_workspace']} inside the workspace")
-    spur = sum(d * m for d, m, _n, s in result.factors if s)
-    print(f"elimination: resultant in tan(alpha'/2) of degree {result.resultant_degree} (Bezout bound "
-          f"{result.bezout}); spurious factors (r undetermined, or 1 + t^2) of total degree {spur}; eliminant "
-          f"degree {result.eliminant_degree}: at most {result.eliminant_degree} complex solutions, "
-          f"{sum(n for _d, _m, n, s in result.factors if not s)} real roots")
-    for s in result.solutions:
-        r, al, be = s.x
-        print(f"  p = [{s.p[0]:11.4f}, {s.p[1]:11.4f}, {s.p[2]:11.4f}] mm   r = {r:10.4f} mm, "
-              f"alpha = {math.degrees(al):9.4f} deg, beta = {math.degrees(be):9.4f} deg   "
-              f"{'in workspace' if s.in_workspace else '            '}  residual {s.residual:.1e} mm")
-    return 0
+    return bool(geo.contains(x))

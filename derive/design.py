@@ -63,6 +63,7 @@ from .backends import casadi as casadi_export
 from .geometry import Geometry
 
 OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
+TOML_HEADER = "# Optimised by `python -m derive optimize`"   # the first line of every geometry it writes
 DEFAULT_GRID = (5, 6, 6)            # n_r, n_alpha, n_beta
 VALIDATION_GRID = (9, 14, 14)       # a finer grid for the report, also without alpha = beta = 0
 SCALE_BOUNDS = (0.25, 4.0)          # default: each design variable within these multiples of the seed
@@ -547,94 +548,3 @@ def report(result: Result) -> str:
     ]
     return "\n".join(lines)
 
-
-# --- the command line: python -m derive optimize -------------------------------------------
-
-class UsageError(ValueError):
-    """A bad option value; the message names the option."""
-
-
-def _numbers(text: str, count: int, option: str, kind=float) -> tuple:
-    try:
-        values = tuple(kind(v) for v in text.split(","))
-    except ValueError:
-        raise UsageError(f"{option}: expected {count} comma-separated numbers, got {text!r}") from None
-    if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise UsageError(f"{option}: expected {count} comma-separated finite numbers, got {text!r}")
-    return values
-
-
-def settings_from_args(args) -> Settings:
-    stroke = None
-    if args.stroke is not None:
-        stroke = _numbers(args.stroke, 2, "--stroke")
-        if not 0 < stroke[0] < stroke[1]:
-            raise UsageError(f"--stroke: need 0 < QMIN < QMAX (mm), got {args.stroke!r}")
-    bounds = _numbers(args.side_bounds, 2, "--side-bounds")
-    if not 0 < bounds[0] <= 1 <= bounds[1]:
-        raise UsageError(f"--side-bounds: need 0 < LO <= 1 <= HI (the seed must lie inside), got {args.side_bounds!r}")
-    grid = _numbers(args.grid, 3, "--grid", int)
-    if min(grid) < 2 or grid[1] % 2 or grid[2] % 2:
-        raise UsageError(f"--grid: need NR, NA, NB >= 2 with NA and NB even (no point at alpha = beta = 0), "
-                         f"got {args.grid!r}")
-    phi = args.min_radial_force_ratio
-    if phi is not None and not (math.isfinite(phi) and phi > 0):
-        raise UsageError(f"--min-radial-force-ratio: must be > 0, got {phi}")
-    return Settings(objective=args.objective, stroke=stroke, min_radial_force_ratio=phi,
-                    free_radial_range=args.free_radial_range, grid=grid, side_bounds=bounds)
-
-
-TOML_HEADER = "# Optimised by `python -m derive optimize`"
-
-
-def write_geometry(text: str, path: Path, source: str) -> None:
-    """Validate the file as a geometry, then write it whole (only where no other file than an
-    earlier optimum of this command stands)."""
-    import tomllib
-
-    from .geometry import from_dict
-    from .output import write_file
-
-    from_dict(tomllib.loads(text), source)          # raises GeometryError naming the key
-    write_file(path, text, "--toml", _our_toml)
-
-
-def _our_toml(data: bytes) -> bool:
-    return data.startswith(TOML_HEADER.encode())
-
-
-def run(seed: Geometry, args) -> int:
-    """`python -m derive optimize`: 0 solved and checked, 1 failed, 2 bad input."""
-    import json
-    import sys
-
-    from .geometry import GeometryError
-    from .output import OutputRefused, check_file
-
-    name = args.name or f"{seed.name}_opt"
-    try:
-        settings = settings_from_args(args)
-        if not seed.equilateral:
-            raise UsageError(f"--geometry: {seed.source}: base and platform must be given by 'side' "
-                             "(the design variables are the sides a and b)")
-        path = args.toml or Path("build") / f"{name}.toml"
-        check_file(path, "--toml", _our_toml)          # refuse before solving
-        problem = Problem(seed, settings)
-    except (UsageError, OutputRefused) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    result = problem.solve()
-    written = None
-    if result.passed:
-        try:
-            write_geometry(geometry_toml(result, seed, name), path, str(path))
-            written = str(path)
-        except GeometryError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-    if args.json:
-        print(json.dumps({**result.as_json(), "geometry_file": written}, indent=2))
-    else:
-        print(report(result))
-        print(f"wrote {written}" if written else f"no geometry written: {result.verdict}")
-    return 0 if written else 1

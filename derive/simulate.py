@@ -33,6 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from . import output, paper, runtime
+from .errors import UsageError
+from .status import DEFINED
+from .status import name as status_name
 
 # --- the case study as printed (Section 4) -----------------------------------------------
 CASE_CUBICS = np.array([[152.0, -456.0, 0.0, 1500.0],      # q_d,i(t) = c3 t^3 + c2 t^2 + c1 t + c0, mm
@@ -54,8 +57,7 @@ PNG_SOFTWARE = f"{output.MARKER} simulate"      # the PNG's Software text: how a
 CSV_COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "e1", "e2", "e3", "e_norm")
 
 
-class InputError(ValueError):
-    """A bad option or file; the message names it."""
+
 
 
 @dataclass
@@ -92,12 +94,12 @@ class Run:
 
 def sample_times(dt: float, t_end: float) -> np.ndarray:
     if not (math.isfinite(dt) and dt > 0):
-        raise InputError(f"--dt: must be > 0 s, got {dt}")
+        raise UsageError(f"--dt: must be > 0 s, got {dt}")
     if not (math.isfinite(t_end) and t_end >= 0):
-        raise InputError(f"--t-end: must be >= 0 s, got {t_end}")
+        raise UsageError(f"--t-end: must be >= 0 s, got {t_end}")
     n = round(t_end / dt)
     if abs(n * dt - t_end) > 1e-9 * max(1.0, t_end):
-        raise InputError(f"--t-end: {t_end} s is not a whole number of steps of --dt {dt} s")
+        raise UsageError(f"--t-end: {t_end} s is not a whole number of steps of --dt {dt} s")
     return np.arange(n + 1) * dt
 
 
@@ -118,7 +120,7 @@ def mapped_case_study(module, geo, t: np.ndarray) -> tuple[Trajectory, np.ndarra
     q, status = module.ik_p(np.stack([p0, p1]), return_status=True)
     if np.any(status != 0):
         raise RuntimeError(f"the mapped case study's poses {_vec(p0)}, {_vec(p1)} mm are not inside the workspace "
-                           f"of '{geo.name}' (status {[_STATUS[int(v)] for v in status]})")
+                           f"of '{geo.name}' (status {[status_name(v) for v in status]})")
     s = np.clip(t / CASE_SWITCH, 0.0, 1.0)
     shape = (3.0 - 2.0 * s) * s * s
     slope = 6.0 * (1.0 - s) * s / CASE_SWITCH
@@ -135,17 +137,17 @@ def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
         with open(path, newline="") as fh:
             rows = list(csv.reader(fh))
     except OSError as exc:
-        raise InputError(f"--trajectory: cannot read {path}: {exc.strerror}") from None
+        raise UsageError(f"--trajectory: cannot read {path}: {exc.strerror}") from None
     if not rows:
-        raise InputError(f"--trajectory: {path} is empty")
+        raise UsageError(f"--trajectory: {path} is empty")
     header = [h.strip() for h in rows[0]]
     need, optional = ["t", "q1", "q2", "q3"], ["qd1", "qd2", "qd3"]
     missing = [c for c in need if c not in header]
     if missing:
-        raise InputError(f"--trajectory: {path}: missing column(s) {', '.join(missing)} (header: {','.join(header)})")
+        raise UsageError(f"--trajectory: {path}: missing column(s) {', '.join(missing)} (header: {','.join(header)})")
     has_v = [c in header for c in optional]
     if any(has_v) and not all(has_v):
-        raise InputError(f"--trajectory: {path}: give all of qd1,qd2,qd3 or none")
+        raise UsageError(f"--trajectory: {path}: give all of qd1,qd2,qd3 or none")
     cols = need + (optional if all(has_v) else [])
     idx = [header.index(c) for c in cols]
     data = []
@@ -155,22 +157,22 @@ def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
         try:
             vals = [float(row[i]) for i in idx]
         except (ValueError, IndexError):
-            raise InputError(f"--trajectory: {path} line {line}: expected numbers in {','.join(cols)}") from None
+            raise UsageError(f"--trajectory: {path} line {line}: expected numbers in {','.join(cols)}") from None
         if not all(math.isfinite(v) for v in vals):
-            raise InputError(f"--trajectory: {path} line {line}: values must be finite")
+            raise UsageError(f"--trajectory: {path} line {line}: values must be finite")
         data.append(vals)
     if len(data) < 2:
-        raise InputError(f"--trajectory: {path}: needs at least two samples")
+        raise UsageError(f"--trajectory: {path}: needs at least two samples")
     data = np.array(data)
     tl = data[:, 0]
     if np.any(np.diff(tl) <= 0):
-        raise InputError(f"--trajectory: {path}: column t must increase strictly")
+        raise UsageError(f"--trajectory: {path}: column t must increase strictly")
     if np.any(data[:, 1:4] <= 0):
-        raise InputError(f"--trajectory: {path}: leg lengths q1..q3 must be > 0 mm")
+        raise UsageError(f"--trajectory: {path}: leg lengths q1..q3 must be > 0 mm")
     span = tl[-1] - tl[0]
     t_end = span if t_end is None else t_end
     if t_end > span * (1 + 1e-12):
-        raise InputError(f"--t-end: {t_end} s runs past the end of {path} ({span:g} s of data)")
+        raise UsageError(f"--t-end: {t_end} s runs past the end of {path} ({span:g} s of data)")
     t = sample_times(dt, t_end)
     if len(t) > 1 and t[-1] > span:          # rounding of the last sample
         t[-1] = span
@@ -265,7 +267,7 @@ def diagnose(run: Run, module) -> list[str]:
         out.append(f"cond(J^-1) reaches {np.max(cond):.4g} (worst on the workspace box: {limit:.4g}), "
                    f"first above it at t = {t[k]:.6g} s")
     if not run.complete:
-        out.append(f"the run stopped at t = {t[n]:.6g} s: status {_STATUS[int(run.status[n])]} at p = {_vec(run.p[n])} mm")
+        out.append(f"the run stopped at t = {t[n]:.6g} s: status {status_name(run.status[n])} at p = {_vec(run.p[n])} mm")
     return out
 
 
@@ -351,24 +353,8 @@ def plot(run: Run, path: Path, title: str | None = None) -> None:
     output.write_file(path, buf.getvalue(), "--plot", _our_png)
 
 
-_STATUS = ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
-
-
 def _vec(v, digits: int = 6) -> str:
     return "[" + ", ".join(f"{c:.{digits}g}" for c in v) + "]"
-
-
-def parse_p0(text: str):
-    """--p0: 'dk' or three numbers x,y,z (mm)."""
-    if text.strip().lower() == "dk":
-        return "dk"
-    try:
-        vals = [float(c) for c in text.split(",")]
-    except ValueError:
-        raise InputError(f"--p0: expected x,y,z in mm or 'dk', got {text!r}") from None
-    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
-        raise InputError(f"--p0: expected three finite numbers x,y,z (mm) or 'dk', got {text!r}")
-    return np.array(vals)
 
 
 def solve_p0(traj: Trajectory, backend: str, module, c) -> tuple[np.ndarray, int]:
@@ -379,93 +365,6 @@ def solve_p0(traj: Trajectory, backend: str, module, c) -> tuple[np.ndarray, int
     else:
         p, iters, status = module.dk_newton(q0, return_status=True)
         status, iters = int(status), int(iters)
-    if status not in (0, 1):
-        raise RuntimeError(f"--p0 dk: dk_newton found no pose for q_d(0) = {_vec(q0)} mm: status {_STATUS[status]}")
+    if status not in DEFINED:
+        raise RuntimeError(f"--p0 dk: dk_newton found no pose for q_d(0) = {_vec(q0)} mm: status {status_name(status)}")
     return np.asarray(p, dtype=np.float64), iters
-
-
-def main(args, geo) -> int:
-    """The `simulate` command (see cli.py for the options); returns the exit status."""
-    import sys
-
-    name = geo.name
-    generated = Path(args.out)
-    ours = paper.is_paper_geometry(geo)
-    try:
-        _check_generated(generated, geo)
-        if args.csv:
-            output.check_file(args.csv, "--csv", _our_csv)      # refuse before running
-        if args.plot:
-            output.check_file(args.plot, "--plot", _our_png)
-        module = runtime.load_python(generated, name)
-        if args.trajectory is not None:
-            traj = load_trajectory(args.trajectory, args.dt, args.t_end)
-            default_p0 = CASE_P0 if ours else "dk"
-        elif ours:
-            traj = case_study(sample_times(args.dt, CASE_T_END if args.t_end is None else args.t_end))
-            default_p0 = CASE_P0
-        else:
-            traj, default_p0, _ = mapped_case_study(
-                module, geo, sample_times(args.dt, CASE_T_END if args.t_end is None else args.t_end))
-        if not (math.isfinite(args.gain) and args.gain > 0):
-            raise InputError(f"--gain: must be > 0 (1/s), got {args.gain}")
-        p0 = default_p0 if args.p0 is None else parse_p0(args.p0)
-    except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    try:
-        c = runtime.load_c(generated, name) if args.backend == "c" else None
-    except (OSError, RuntimeError) as exc:
-        print(f"error: cannot build or load the C backend ({exc}); --backend python needs no compiler",
-              file=sys.stderr)
-        return 1
-    iters = None
-    if isinstance(p0, str):
-        try:
-            p0, iters = solve_p0(traj, args.backend, module, c)
-        except RuntimeError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
-    run = simulate(traj, p0, args.gain, args.law, args.backend, generated, name, module=module, c=c)
-    run.warnings = diagnose(run, module)
-    for w in run.warnings:
-        print(f"warning: {w}", file=sys.stderr)
-    s = summary(run)
-    s["p0"] = [float(v) for v in p0]
-    s["p0_dk_newton_iterations"] = iters
-    if args.csv:
-        write_csv(run, args.csv)
-    if args.plot:
-        plot(run, args.plot)
-    if args.json:
-        print(json.dumps(s, indent=2))
-    else:
-        print(f"CLDK eq. ({'20' if run.law == 'inverse' else '22'}), {traj.source}, K = {run.gain:g} I, "
-              f"dt = {run.dt:g} s, {run.rows} steps, {args.backend} backend")
-        how = "as given" if iters is None else f"from dk_newton on q_d(0), {iters} iterations"
-        if iters is None and args.p0 is None and args.trajectory is None and not ours:
-            how = "the mapped case study's start pose, q(p0) = q_d(0)"
-        print(f"  {'p0':22s} {_vec(p0, 10)} mm ({how})")
-        for key in ("p_at_2s", "p_at_4s", "p_final"):
-            if key in s:
-                print(f"  {key:22s} {_vec(s[key])} mm")
-        if run.rows:
-            print(f"  {'max |e|':22s} {s['e_max']:.6g} mm at t = {s['t_e_max']:.6g} s")
-            print(f"  {'final |e|':22s} {s['e_final']:.6g} mm")
-            for key in ("t_first_below_1um", "t_settled_below_1um"):
-                print(f"  {key:22s} {'never' if s[key] is None else f'{s[key]:.6g} s'}")
-    return 0 if run.complete else 1
-
-
-def _check_generated(generated: Path, geo) -> None:
-    manifest = generated / "manifest.json"
-    try:
-        data = json.loads(manifest.read_text())
-    except (OSError, ValueError):
-        raise InputError(f"--out: {manifest} is missing or unreadable (run: python -m derive regenerate)") from None
-    if data.get("geometry", {}).get("sha256") != geo.sha256:
-        raise InputError(f"--out: {generated}/ was generated for another geometry than {geo.source or geo.name} "
-                         f"(run: python -m derive regenerate --geometry ... --out {generated})")

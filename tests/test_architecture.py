@@ -1,9 +1,10 @@
 """The house: no import loops in derive/ (at module level or inside functions), the pipeline's
 dependencies point one way, and a backend is one module plus its template folder."""
 import ast
+import json
 from pathlib import Path
 
-from tests.conftest import ROOT
+from tests.conftest import GENERATED, ROOT
 
 PACKAGE = ROOT / "derive"
 
@@ -85,3 +86,46 @@ def test_the_cycle_finder_finds_a_cycle():
 def test_no_import_loops_in_derive():
     found = cycles(import_graph())
     assert not found, "import loops in derive/: " + "; ".join(" <-> ".join(c) for c in found)
+
+
+TOY_BACKEND = '''"""A toy backend: one text file listing each kernel's name and its operation counts."""
+from pathlib import Path
+
+from derive.backends.common import environment
+
+NAME = "toy"
+
+
+def render(ctx):
+    env = environment(Path(__file__).parent / "templates")
+    return {"toy/kernels.txt": env.get_template("toy/kernels.txt.j2").render(**ctx.template_context())}
+'''
+TOY_TEMPLATE = "{% for k in kernels %}{{ name }}_{{ k.name }} {{ k.ops.div }} {{ k.ops.sqrt }}\n{% endfor %}"
+
+
+def test_a_backend_is_one_module_and_its_template_folder(tmp_path, monkeypatch, hp1):
+    """Adding a backend touches only its module and its templates: dropped beside the others (here
+    in a folder added to the package's search path), it is found and rendered by the pipeline."""
+    from derive import backends, pipeline
+
+    (tmp_path / "toy.py").write_text(TOY_BACKEND)
+    (tmp_path / "templates" / "toy").mkdir(parents=True)
+    (tmp_path / "templates" / "toy" / "kernels.txt.j2").write_text(TOY_TEMPLATE)
+    monkeypatch.setattr(backends, "__path__", [*backends.__path__, str(tmp_path)])
+    assert "toy" in [b.NAME for b in backends.discover()]
+    gen = pipeline.generate(hp1)
+    lines = gen.files["toy/kernels.txt"].splitlines()
+    assert lines[0].startswith("tricept_p_of_x ") and len(lines) == len(gen.kernels)
+    assert "toy/kernels.txt" in json.loads(gen.files["manifest.json"])["files"]
+    for rel in ("c/tricept.c", "c/tricept.h", "python/tricept.py"):       # the other backends unchanged
+        assert gen.files[rel].encode() == (GENERATED / rel).read_bytes(), rel
+
+
+def test_every_backend_has_a_name_a_renderer_and_its_templates():
+    from derive import backends
+    from derive.backends.common import TEMPLATES
+
+    for b in backends.discover():
+        assert isinstance(b.NAME, str) and callable(b.render), b.__name__
+        if b.NAME != "casadi":                    # CasADi serialises functions: no templates
+            assert (TEMPLATES / b.NAME).is_dir(), b.NAME

@@ -188,5 +188,5 @@ def test_optimize_help():
 
 
 def test_cli_lists_the_same_objectives():
-    from derive import cli
-    assert cli.OBJECTIVES == design.OBJECTIVES      # kept in cli.py so that --help needs no CasADi
+    from derive.commands import optimize
+    assert optimize.OBJECTIVES == design.OBJECTIVES      # repeated there so that --help needs no CasADi

@@ -166,10 +166,11 @@ def test_report_says_the_errata_concern_the_paper_on_another_robot(skewed_out):
 
 
 def test_check_paper_section_says_whose_errata_they_are(findings, hp1):
-    from derive import cli, geometry
+    from derive import geometry
+    from derive.commands.check import paper_section
 
-    ours = cli._paper_section(hp1, findings)
+    ours = paper_section(hp1, findings)
     assert ours[0] == "Paper (printed beside derived):" and "36 of 39 entries consistent" in ours[-1]
-    other = cli._paper_section(geometry.load(SKEWED), findings)
+    other = paper_section(geometry.load(SKEWED), findings)
     assert other[:-1] == ours
     assert other[-1].startswith("  These concern the printed paper, not 'skewed'") and "not faults of 'skewed'" in other[-1]

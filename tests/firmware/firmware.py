@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 import harness  # noqa: E402
 from derive import geometry, runtime, verification  # noqa: E402
-from derive.cli import default_out  # noqa: E402
+from derive.commands.common import default_out  # noqa: E402
 
 BUILD_ROOT = ROOT / "build" / "firmware"
 STRICT = runtime.STRICT_FLAGS

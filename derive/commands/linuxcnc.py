@@ -1,0 +1,34 @@
+"""python -m derive linuxcnc: rewrite OUT/linuxcnc alone (regenerate writes it with the rest)."""
+from __future__ import annotations
+
+import time
+
+from .. import output
+from ..errors import EXIT_OK
+from .common import geometry_option, out_option, require_generated
+
+NAME = "linuxcnc"
+
+
+def parser(sub):
+    p = sub.add_parser(NAME, help="rewrite OUT/linuxcnc: the LinuxCNC kinematics module and simulation configuration",
+                       description="Write OUT/linuxcnc/ from the geometry's kernels: the kinematics module NAMEkins.c "
+                                   "for halcompile (with the generated C beside it), NAME.ini, NAME.hal, the tool "
+                                   "table, the parameter file and a README (docs/linuxcnc.md).  OUT must hold this "
+                                   "geometry's generated output (make regenerate writes linuxcnc/ with it).")
+    geometry_option(p)
+    out_option(p)
+    return p
+
+
+def run(args, geo) -> int:
+    from ..backends.linuxcnc import FOLDER
+    from ..pipeline import generate
+
+    require_generated(args.out, geo, args.geometry)
+    output.check_folder(args.out / FOLDER)          # refuse before any work
+    t0 = time.perf_counter()
+    files = generate(geo, only=(FOLDER,)).files
+    output.write_tree({k.removeprefix(FOLDER + "/"): v for k, v in files.items()}, args.out / FOLDER)
+    print(f"wrote {len(files)} files for geometry '{geo.name}' to {args.out / FOLDER}/ in {time.perf_counter() - t0:.2f} s")
+    return EXIT_OK
