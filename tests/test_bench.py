@@ -228,6 +228,7 @@ def test_docs_page_is_the_rendering_of_its_results_file():
     assert results["absent"] == [f for f in results["targets"] if f not in results["functions"]]
 
 
+@pytest.mark.thorough
 def test_a_quick_run_end_to_end(tmp_path):
     """`--quick` on one function: every variant is timed and checked against ours, the lower bound
     and the page are there, and the build folder is ours (manifest) and holds only what it lists."""

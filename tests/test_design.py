@@ -52,6 +52,7 @@ def test_optimize_solves_and_its_checks_pass(cli_run):
     assert result["geometry_file"] == str(toml) and toml.exists()
 
 
+@pytest.mark.thorough
 def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
     """The TOML loads, regenerates, and its C (double) passes the kernel check; the generated Python
     kernels, evaluated on the design grid, confirm the reported worst 1/kappa, the leg stroke and the
@@ -84,6 +85,7 @@ def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
     assert phi.min() >= result["settings"]["min_radial_force_ratio"] * (1 - 1e-9)
 
 
+@pytest.mark.thorough
 def test_mean_objective_with_a_free_radial_range(hp1):
     settings = design.Settings(objective="mean-inverse-condition", stroke=(450.0, 2000.0), free_radial_range=True)
     res = design.optimise(hp1, settings)

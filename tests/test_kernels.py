@@ -20,6 +20,7 @@ def ten_thousand(hp1_generated):
     return verification.verify(GENERATED, hp1_generated.derivation, hp1_generated.kernels, n=10_000, seed=99)
 
 
+@pytest.mark.thorough
 def test_every_kernel_matches_mpmath_at_10000_points(ten_thousand):
     report = verification.main_report(ten_thousand)
     print("\n" + report)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from derive import geometry, output, pipeline, runtime
+from derive import geometry, output, runtime
 from derive.backends import linuxcnc
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
 
@@ -74,15 +74,11 @@ def _ini(path):
 
 
 @pytest.fixture(scope="module")
-def configs(tmp_path_factory):
-    """OUT/linuxcnc for the HP1 (the committed generated/) and the skewed geometry (regenerated
-    into a scratch OUT): regenerate writes it with the kernels."""
-    out = {"tricept": Config(geometry.load(geometry.DEFAULT_GEOMETRY), GENERATED)}
-    skewed = geometry.load(SKEWED)
-    sk_out = tmp_path_factory.mktemp("lcnc-skewed") / "out"
-    output.write_tree(pipeline.generate(skewed).files, sk_out)
-    out["skewed"] = Config(skewed, sk_out)
-    return out
+def configs(skewed_out):
+    """OUT/linuxcnc for the HP1 (the committed generated/) and the skewed geometry (the session's
+    regeneration, conftest.skewed_out): regenerate writes it with the kernels."""
+    return {"tricept": Config(geometry.load(geometry.DEFAULT_GEOMETRY), GENERATED),
+            "skewed": Config(geometry.load(SKEWED), skewed_out)}
 
 
 def _record(name: str, key: str, value) -> None:

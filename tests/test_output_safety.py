@@ -240,6 +240,7 @@ def test_sigkill_at_every_stage_leaves_the_old_or_the_new_tree(tmp_path, two_tre
         assert [p.name for p in out.parent.iterdir()] == ["out"], at
 
 
+@pytest.mark.thorough
 def test_sigkill_at_random_moments_of_a_real_regenerate(tmp_path, hp1_tree, two_trees):
     """The command itself, killed at random moments late in its run (where it writes)."""
     out = tmp_path / "out"

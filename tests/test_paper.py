@@ -93,6 +93,7 @@ def check_json(tmp_path_factory):
     return res, json.loads(path.read_text())
 
 
+@pytest.mark.thorough
 def test_check_passes_and_writes_the_json_contract(check_json):
     res, data = check_json
     assert res.returncode == 0, res.stdout + res.stderr

@@ -25,6 +25,7 @@ def test_committed_output_is_fresh(hp1_generated):
     assert output.differences(hp1_generated.files, GENERATED, skip=("figures",)) == []
 
 
+@pytest.mark.thorough
 def test_regeneration_is_byte_identical_across_processes(tmp_path):
     """Two runs in separate interpreters with different hash seeds write the same bytes."""
     outs = []
@@ -82,6 +83,7 @@ def test_a_successful_write_replaces_the_folder_whole(tmp_path, hp1_generated):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]
 
 
+@pytest.mark.thorough
 def test_non_equilateral_geometry_regenerates_and_passes_the_check(skewed_out, tmp_path):
     out = skewed_out          # `regenerate --geometry skewed.toml`, run once for the session (conftest.py)
     assert sorted(output.read_tree(out, skip=("figures", "linuxcnc"))) == sorted([
@@ -95,6 +97,7 @@ def test_non_equilateral_geometry_regenerates_and_passes_the_check(skewed_out, t
     assert "These concern the printed paper, not 'skewed'" in res.stdout       # the errata are the paper's
 
 
+@pytest.mark.thorough
 def test_check_fails_on_stale_output(tmp_path):
     out = tmp_path / "gen"
     shutil.copytree(GENERATED, out)
