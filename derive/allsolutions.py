@@ -219,15 +219,18 @@ def _candidate_tb(el: Elimination, Fq, Gq, ta: float):
     return out
 
 
-def solve(geo: Geometry, q) -> Solutions:
-    """Every real solution x of Q(x) = q^2 (see the module docstring)."""
+def solve(geo: Geometry, readings) -> Solutions:
+    """Every real solution x of Q(x) = l^2, l = q + o the leg lengths of the joint values q (the
+    encoder readings of the geometry's [legs] offsets o; see the module docstring)."""
     import flint
 
-    q = tuple(float(v) for v in q)
+    readings = tuple(float(v) for v in readings)
+    exact = [sp.Rational(repr(v)) + sp.Rational(repr(float(o))) for v, o in zip(readings, geo.leg_offsets)]
+    q = tuple(float(v) for v in exact)
     if len(q) != 3 or not all(math.isfinite(v) and v > 0 for v in q):
         raise ValueError(f"--q: expected three finite leg lengths > 0 mm, got {q}")
     el = elimination(geo)
-    qsq_exact = [flint.fmpq(int(r.p), int(r.q)) for r in (sp.Rational(repr(v)) ** 2 for v in q)]
+    qsq_exact = [flint.fmpq(int(r.p), int(r.q)) for r in (e ** 2 for e in exact)]
     sub = dict(zip(("Q1", "Q2", "Q3"), qsq_exact))
     Fq, Gq = el.F.subs(sub), el.G.subs(sub)
     res = _univariate(Fq.resultant(Gq, "t_b"), el.ctx)
@@ -265,7 +268,7 @@ def solve(geo: Geometry, q) -> Solutions:
                 p = tuple(float(v) for v in el.p_of_x(x))
                 found.append(Solution(tuple(float(v) for v in x), p, _inside(geo, x), resid))
     found.sort(key=lambda s: (not s.in_workspace, -s.x[0], s.x[1], s.x[2]))
-    return Solutions(q, found, res.degree(), el.bezout, info)
+    return Solutions(readings, found, res.degree(), el.bezout, info)
 
 
 def _r_candidates(el: Elimination, al: float, be: float, qsq) -> list[float]:

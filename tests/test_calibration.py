@@ -60,7 +60,7 @@ def test_bad_offsets_name_the_key(legs, key, problem):
 
 from derive import cli, output, runtime  # noqa: E402
 from derive.calibration import data as cdata  # noqa: E402
-from derive.calibration import design, kernel_legs  # noqa: E402
+from derive.calibration import design  # noqa: E402
 from derive.calibration import measurement as ms  # noqa: E402
 from derive.calibration import report as creport  # noqa: E402
 from derive.calibration import run as crun  # noqa: E402
@@ -202,7 +202,7 @@ def test_calibrated_kernels_predict_held_out_poses(recovered, seed, model, hp1):
     mod = runtime.import_python(run["folder"] / "gen" / "python" / "tricept.py")
     calibrated = geometry.load(run["toml"])
     assert mod.GEOMETRY == calibrated.canonical()
-    p, _, status = mod.dk_newton(kernel_legs(q, mod), return_status=True)
+    p, _, status = mod.dk_newton(q, return_status=True)      # the kernels take the readings
     assert np.all((status == 0) | (status == 1))
     pred = p + mod.rotation(mod.x_of_p(p)) @ run["target"]
     held_out = sv.rms(pred - m)
@@ -211,7 +211,7 @@ def test_calibrated_kernels_predict_held_out_poses(recovered, seed, model, hp1):
     against_truth = sv.rms(pred - m_true)
     assert against_truth <= NOISE                          # against the noise-free truth
     nominal = runtime.import_python(GENERATED / "python" / "tricept.py")
-    pn, _, sn = nominal.dk_newton(kernel_legs(q, nominal), return_status=True)
+    pn, _, sn = nominal.dk_newton(q, return_status=True)
     nominal_rms = sv.rms(pn + nominal.rotation(nominal.x_of_p(pn)) @ run["target"] - m)
     assert nominal_rms >= 30 * NOISE
     res = run["json"]
@@ -223,16 +223,14 @@ def test_calibrated_kernels_predict_held_out_poses(recovered, seed, model, hp1):
           f"fit {res['residuals']['after']['rms']:.4f} mm, CV {res['cross_validation']['rms']:.4f} mm")
 
 
-def test_kernel_legs_adds_offsets_only_for_kernels_that_take_leg_lengths(recovered):
+def test_the_regenerated_kernels_take_the_calibrated_offsets(recovered):
     run = recovered[1]
     mod = runtime.import_python(run["folder"] / "gen" / "python" / "tricept.py")
-    off = np.array(mod.GEOMETRY["leg_offsets"])
-    assert np.array_equal(kernel_legs([1000.0, 1100.0, 1200.0], mod), np.array([1000.0, 1100.0, 1200.0]) + off)
-
-    class Honouring:                                 # what the follow-up's modules will declare
-        GEOMETRY = mod.GEOMETRY
-        LEG_OFFSETS = tuple(off)
-    assert np.array_equal(kernel_legs([1000.0, 1100.0, 1200.0], Honouring), [1000.0, 1100.0, 1200.0])
+    calibrated = geometry.load(run["toml"])
+    assert any(calibrated.leg_offsets) and tuple(mod.LEG_OFFSETS) == calibrated.leg_offsets
+    p = np.array([50.0, -30.0, 1250.0])
+    d = p[:, None] + mod.rotation(mod.x_of_p(p)) @ np.array(calibrated.platform_points).T - np.array(calibrated.base_points).T
+    np.testing.assert_allclose(mod.ik_p(p), np.linalg.norm(d, axis=0) - calibrated.leg_offsets, rtol=0, atol=1e-9)
 
 
 def test_calibrated_file_is_explicit_and_ours(recovered):

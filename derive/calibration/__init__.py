@@ -30,31 +30,17 @@ also needs p from m (solving m = p + R(p) t) inside the residual.  The direct ki
 is Newton's method on reading(p; theta) = q_k from the pose of the measured position; its
 derivative is the implicit function theorem's (see :mod:`derive.calibration.measurement`).
 
-Until the generated kernels honour ``[legs] offset`` (they take the leg length |d_i| today), use
-:func:`kernel_legs` to turn encoder readings into what a generated module expects.
+The calibrated file's ``[legs] offset`` is honoured by every generated kernel: their joint values
+are the encoder readings q_i = |d_i| - o_i.
 """
 from __future__ import annotations
 
 import hashlib
 from pathlib import Path
 
-import numpy as np
-
 N_PARAMS = 21
 SIMULATE_FILES = ("truth.toml", "measured.csv")
 DEFAULT_SEED = 0
-
-
-def kernel_legs(reading, module) -> np.ndarray:
-    """The joint values that a generated Python module's kernels take for encoder readings.
-
-    A module whose kernels honour ``[legs] offset`` declares the module constant ``LEG_OFFSETS``
-    and takes the readings as they are; an older one takes leg lengths |d_i| = reading_i + o_i,
-    with the offsets from its ``GEOMETRY["leg_offsets"]`` (absent when they are zero)."""
-    reading = np.asarray(reading, dtype=float)
-    if hasattr(module, "LEG_OFFSETS"):
-        return reading
-    return reading + np.asarray(module.GEOMETRY.get("leg_offsets", (0.0, 0.0, 0.0)), dtype=float)
 
 
 def shown(path) -> str:

@@ -213,7 +213,4 @@ def text(res: dict) -> str:
         t = res["truth"]
         out.append(f"  against the truth: parameter error max {t['max_parameter_error']:.4g} mm; grid prediction RMS "
                    f"{t['calibrated_grid_rms']:.4g} mm (nominal {t['nominal_grid_rms']:.4g} mm)")
-    if any(res["theta"][18:21]):
-        out.append("  note: kernels generated from this file take leg lengths q_i + o_i until the kernels honour "
-                   "[legs] offset (derive.calibration.kernel_legs converts)")
     return "\n".join(out)

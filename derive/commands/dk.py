@@ -18,7 +18,8 @@ def parser(sub):
                     "down to one polynomial in tan(alpha'/2), isolating all its real roots exactly, and polishing "
                     "each candidate with Newton.  Exit 0 on success, 2 bad input.")
     geometry_option(p)
-    p.add_argument("--q", required=True, metavar="Q1,Q2,Q3", help="leg lengths (mm), each > 0")
+    p.add_argument("--q", required=True, metavar="Q1,Q2,Q3",
+                   help="joint values (mm): the leg lengths, or with a [legs] offset the encoder readings")
     p.add_argument("--json", action="store_true",
                    help='print {"count": n, "solutions": [{"p", "x", "in_workspace", "residual"}]}')
     return p
@@ -28,8 +29,9 @@ def run(args, geo) -> int:
     from .. import allsolutions
 
     q = numbers(args.q, "--q", 3, what="leg lengths in mm")
-    if not all(v > 0 for v in q):
-        raise UsageError(f"--q: expected three finite leg lengths > 0 mm, got {args.q!r}")
+    if not all(v + o > 0 for v, o in zip(q, geo.leg_offsets)):
+        what = "leg lengths > 0 mm" if not any(geo.leg_offsets) else "readings whose legs q_i + o_i are > 0 mm"
+        raise UsageError(f"--q: expected three finite {what}, got {args.q!r}")
     result = allsolutions.solve(geo, q)
     if args.json:
         print(json.dumps({"count": len(result.solutions), "solutions": [s.as_json() for s in result.solutions]},

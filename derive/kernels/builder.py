@@ -71,6 +71,12 @@ class Builder:
         self.model: M.Model = deriv.numeric
         self.structured = structured
 
+    @property
+    def q_doc(self) -> str:
+        if any(self.geo.leg_offsets):
+            return "joint values {q1, q2, q3}: encoder readings |d_i| - o_i (mm), o_i the [legs] offsets"
+        return Q_DOC
+
     # -- preludes ---------------------------------------------------------------------
 
     def from_p(self, k: Kernel, p_syms):
@@ -128,6 +134,11 @@ class Builder:
             return sph(name_radicals(expr, radicals), powers)
 
         return qs, rewrite
+
+    def readings(self, qs) -> list:
+        """The joint values the API takes and gives for leg lengths ``qs``: the encoder readings
+        q_i = |d_i| - o_i of the geometry's [legs] offset (the lengths themselves when o_i = 0)."""
+        return [q - M.exact(o) if o else q for q, o in zip(qs, self.geo.leg_offsets)]
 
     def half_dq_dp(self, k: Kernel, sph: Spherical, ps, prefix="M"):
         """Lets of M = diag(q) J^-1 = (1/2) dQ/dp.  J^-1 = diag(1/q) M and J = M^-1 diag(q): the leg
@@ -202,14 +213,14 @@ class Builder:
         xs = _vec("x")
         k = Kernel("ik_x", "Inverse kinematics: leg lengths from x", "4", [Arg("x", xs, X_DOC)])
         qs, _ = self.legs(k, self.from_x(k, xs), reciprocal=False)
-        k.output("q", qs, Q_DOC)
+        k.output("q", self.readings(qs), self.q_doc)
         return k
 
     def ik_p(self):
         ps = _vec("p")
         k = Kernel("ik_p", "Inverse kinematics: leg lengths from p", "4", [Arg("p", ps, P_DOC)])
         qs, _ = self.legs(k, self.from_p(k, ps), reciprocal=False)
-        k.output("q", qs, Q_DOC)
+        k.output("q", self.readings(qs), self.q_doc)
         return k
 
     def jinv_analytic(self):
@@ -270,7 +281,7 @@ class Builder:
         k.require(finite(*qd, *qdd, *K, dt), Status.INVALID_INPUT, "qd, qd_dot, K and dt must be finite")
         k.require([Cond(dt, ">")], Status.INVALID_INPUT, "dt must be > 0")
         qs, rw = self.legs(k, sph)
-        e = [k.let(f"e{i}", qd[i] - qs[i]) for i in range(3)]
+        e = [k.let(f"e{i}", qd[i] - q) for i, q in enumerate(self.readings(qs))]
         Ke = [sum(K[3 * i + j] * e[j] for j in range(3)) for i in range(3)]
         m, d, dinv = self.jinv_factors(k, sph, ps, rw)
         if law == "inverse":

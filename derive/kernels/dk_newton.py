@@ -34,10 +34,15 @@ def _lit(v: float) -> str:
 
 def template_context(geo: Geometry, macro: str) -> dict:
     seed = centre(geo)
+    offsets = [float(o) for o in geo.leg_offsets]
     return {
         "seed_text": ", ".join(_lit(v) for v in seed),
         "seed_c": ", ".join(f"{macro}_R({_lit(v)})" for v in seed),
         "max_step": _lit(max_step(geo)),
         "halvings": HALVINGS,
         "max_iter": MAX_ITER,
+        # the [legs] offsets: a reading q_i is a leg of length q_i + o_i, which must be > 0
+        "offsets": offsets if any(offsets) else None,
+        "offsets_text": ", ".join(_lit(v) for v in offsets),
+        "offsets_c": ", ".join(f"{macro}_R({_lit(v)})" for v in offsets),
     }

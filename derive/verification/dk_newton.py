@@ -30,11 +30,12 @@ def _float_residual(c, name: str, poses, q) -> float:
 
 
 def unreachable_legs(geo: Geometry, q) -> list[float]:
-    """Leg lengths no pose reaches: d_1 - d_2 = R (b_1 - b_2) - (a_1 - a_2), so
-    |q_1 - q_2| <= |a_1 - a_2| + |b_1 - b_2|; q_2 is made longer than that allows."""
+    """Readings no pose reaches: d_1 - d_2 = R (b_1 - b_2) - (a_1 - a_2), so the lengths obey
+    |l_1 - l_2| <= |a_1 - a_2| + |b_1 - b_2|; leg 2 is made longer than that allows."""
     a, b = np.array(geo.base_points), np.array(geo.platform_points)
     reach = float(np.linalg.norm(a[0] - a[1]) + np.linalg.norm(b[0] - b[1]))
-    return [float(q[0]), float(q[0]) + 2.0 * reach, float(q[2])]
+    o = geo.leg_offsets
+    return [float(q[0]), float(q[0]) + o[0] - o[1] + 2.0 * reach, float(q[2])]
 
 
 def verify(out_dir, geo: Geometry, n: int = 21) -> list:
@@ -48,8 +49,10 @@ def verify(out_dir, geo: Geometry, n: int = 21) -> list:
     q = py.ik_p(p)
     invalid, not_converged = Status.INVALID_INPUT, Status.NOT_CONVERGED
     good = [float(v) for v in py.ik_p(p_of_x(geo.centre_x))]
-    bad_q = {"NaN": ([good[0], float("nan"), good[2]], invalid), "a negative length": ([good[0], -good[1], good[2]], invalid),
-             "a zero length": ([0.0, good[1], good[2]], invalid),
+    o = geo.leg_offsets         # a reading q_i stands for the length q_i + o_i
+    bad_q = {"NaN": ([good[0], float("nan"), good[2]], invalid),
+             "a negative length": ([good[0], -good[1] - 2.0 * o[1], good[2]], invalid),
+             "a zero length": ([-o[0], good[1], good[2]], invalid),
              "unreachable legs": (unreachable_legs(geo, good), not_converged)}
     out = []
     py_p, py_it, py_st = py.dk_newton(q, return_status=True)

@@ -49,7 +49,9 @@ class Reference:
                 Ji = self._Ji(*x)
                 J = Ji ** -1
                 self._cache[key] = ModelValues({
-                    "x": x, "p": list(self._p(*x)), "R": _flat(self._R(*x)), "q": _flat(self._q(*x)),
+                    # q: the joint values, encoder readings |d_i| - o_i (the lengths when o_i = 0)
+                    "x": x, "p": list(self._p(*x)), "R": _flat(self._R(*x)),
+                    "q": [qi - mpmath.mpf(repr(float(o))) for qi, o in zip(_flat(self._q(*x)), self.geo.leg_offsets)],
                     "JA": _flat(self._JA(*x)), "TA": _flat(self._TA(*x)), "Ji": Ji, "J": J,
                     "kappa": float(mpmath.mnorm(Ji, "inf") * mpmath.mnorm(J, "inf")),
                 })
