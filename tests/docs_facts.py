@@ -1,0 +1,169 @@
+"""The measured numbers of the docs, named, so that tests hold them to what the software computes.
+
+In a Markdown page (docs/*.md or README.md) a number that is a measured fact is followed, with
+nothing between, by an HTML comment that names it; a bracketed list counts as one fact:
+
+    36<!-- fact: paper.consistent --> of the 39<!-- fact: paper.entries --> entries
+    p at 4 s is [434.526, 866.622, 242.561]<!-- fact: cldk.inverse.p_4s --> mm
+
+and a table of measured values is preceded by a comment line that names it:
+
+    <!-- table: ops -->
+    | function | add | mul | ...
+
+A name may appear more than once (one fact quoted on two pages); every occurrence must then
+read the same.  A test compares a fact or a table with what the software computes now:
+
+    docs_facts.check("paper.consistent", n_consistent, "d")
+    docs_facts.check_table("ops", rows)          # rows: lists of cell texts, header excluded
+
+Names are written literally in the tests (``docs_facts.check("name", ...)``): tests/test_docs.py
+finds them there and fails on a marker that no test names.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+
+NAME = r"[A-Za-z0-9_.\-]+"
+NUMBER = r"[-+]?\d[\d,]*(?:\.\d+)?(?:e[-+]?\d+)?"
+FACT = re.compile(rf"(\[[^\[\]\n]*\]|{NUMBER})<!-- fact: ({NAME}) -->")
+MARKER = re.compile(rf"<!-- (fact|table): ({NAME}) -->")
+TABLE = re.compile(rf"^<!-- table: ({NAME}) -->\s*$")
+# how the tests name facts and tables: a literal first argument
+REFERENCE = re.compile(rf"docs_facts\.(?:check|check_table|fact|table)\(\s*[\"']({NAME})[\"']")
+
+
+def pages() -> list[Path]:
+    """Every page that may hold facts: docs/*.md and the top-level README."""
+    return sorted(DOCS.glob("*.md")) + [ROOT / "README.md"]
+
+
+@dataclass(frozen=True)
+class Table:
+    header: list
+    rows: list
+    where: str
+
+
+def _cells(line: str) -> list[str]:
+    """The cells of a Markdown table row; an escaped \\| stays inside its cell."""
+    inner = line.strip()
+    inner = inner[1:] if inner.startswith("|") else inner
+    inner = inner[:-1] if inner.endswith("|") and not inner.endswith("\\|") else inner
+    return [c.strip() for c in re.split(r"(?<!\\)\|", inner)]
+
+
+def _outside_code(text: str):
+    """(line number, line) of the lines outside fenced code blocks."""
+    fenced = False
+    for n, line in enumerate(text.splitlines(), 1):
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+            continue
+        if not fenced:
+            yield n, line
+
+
+@lru_cache(maxsize=None)
+def _parse(paths: tuple) -> tuple[dict, dict, list]:
+    """(facts: name -> [(text, where)], tables: name -> [Table], markers: [(kind, name, where)])."""
+    facts, tables, markers = {}, {}, []
+    for path in map(Path, paths):
+        text = path.read_text(encoding="utf-8")
+        lines = list(_outside_code(text))
+        for i, (n, line) in enumerate(lines):
+            where = f"{path.relative_to(ROOT)}:{n}"
+            markers += [(m.group(1), m.group(2), where) for m in MARKER.finditer(line)]
+            for m in FACT.finditer(line):
+                facts.setdefault(m.group(2), []).append((m.group(1), where))
+            t = TABLE.match(line)
+            if t:
+                body = []
+                for _n, row in lines[i + 1:]:
+                    if not row.strip() and not body:
+                        continue
+                    if not row.lstrip().startswith("|"):
+                        break
+                    body.append(_cells(row))
+                if len(body) < 2:
+                    raise ValueError(f"{where}: <!-- table: {t.group(1)} --> is not followed by a table")
+                tables.setdefault(t.group(1), []).append(Table(body[0], body[2:], where))
+    return facts, tables, markers
+
+
+def parsed():
+    return _parse(tuple(str(p) for p in pages()))
+
+
+def fact(name: str) -> str:
+    """The text of the fact ``name`` (the same at every occurrence)."""
+    facts = parsed()[0]
+    if name not in facts:
+        raise KeyError(f"no <!-- fact: {name} --> after a number in docs/*.md or README.md")
+    texts = {t for t, _ in facts[name]}
+    if len(texts) > 1:
+        raise AssertionError(f"fact {name} reads differently where it is quoted: {facts[name]}")
+    return facts[name][0][0]
+
+
+def where(name: str) -> str:
+    facts, tables, _ = parsed()
+    found = [w for _, w in facts.get(name, [])] + [t.where for t in tables.get(name, [])]
+    return ", ".join(found) or "nowhere"
+
+
+def table(name: str) -> Table:
+    tables = parsed()[1]
+    if name not in tables:
+        raise KeyError(f"no <!-- table: {name} --> before a table in docs/*.md or README.md")
+    first = tables[name][0]
+    for other in tables[name][1:]:
+        if other.rows != first.rows:
+            raise AssertionError(f"table {name} reads differently at {first.where} and {other.where}")
+    return first
+
+
+def render(value, fmt: str) -> str:
+    """A value as the docs write it: format(value, fmt), a sequence as [a, b, c]."""
+    if isinstance(value, str):
+        return value
+    if hasattr(value, "__len__"):
+        return "[" + ", ".join(render(v, fmt) for v in value) + "]"
+    text = format(value, fmt)
+    if text.startswith("-") and float(text.replace(",", "")) == 0:
+        text = text[1:]          # -0.000 reads 0.000
+    return text
+
+
+def check(name: str, value, fmt: str = "g") -> None:
+    """The fact reads as ``value`` rendered with ``fmt``."""
+    want, got = render(value, fmt), fact(name)
+    assert got == want, f"docs fact {name} ({where(name)}) reads {got}; the software gives {want}"
+
+
+def check_table(name: str, rows: list, header: list | None = None) -> None:
+    """The table's rows (and header, if given) are these, cell by cell."""
+    t = table(name)
+    rows = [[str(c) for c in r] for r in rows]
+    if header is not None:
+        assert t.header == list(header), f"docs table {name} ({t.where}): header {t.header}, expected {header}"
+    diff = [f"  docs:     | {' | '.join(a)} |\n  computed: | {' | '.join(b)} |"
+            for a, b in zip(t.rows, rows) if a != b]
+    assert len(t.rows) == len(rows) and not diff, (
+        f"docs table {name} ({t.where}) differs from what the software computes "
+        f"({len(t.rows)} rows in the docs, {len(rows)} computed):\n" + "\n".join(diff))
+
+
+def referenced() -> set[str]:
+    """Every fact and table name that a test under tests/ names literally."""
+    names = set()
+    for path in (ROOT / "tests").rglob("*.py"):
+        if path.resolve() != Path(__file__).resolve():          # not the examples above
+            names |= set(REFERENCE.findall(path.read_text(encoding="utf-8")))
+    return names
