@@ -52,3 +52,72 @@ def test_the_fact_parser():
         ("36", "t.a"), ("[1.5, -2]", "t.b"), ("2.9e-09", "t.c"), ("893,101", "t.d")]
     assert docs_facts.render([0.0, -0.0001, 1.25], ".3f") == "[0.000, 0.000, 1.250]"
     assert docs_facts._cells(r"| a \| b | c |") == [r"a \| b", "c"]
+
+
+# --- the paper and its errata, from the committed REPORT.md ----------------------------------------
+
+def _report():
+    return (GENERATED / "REPORT.md").read_text(encoding="utf-8")
+
+
+def test_paper_counts_are_the_reports():
+    m = re.search(r"\*\*(\d+) printed entries: (\d+) consistent, (\d+) inconsistent, (\d+) unreadable\.\*\*", _report())
+    total, ok, bad, unreadable = map(int, m.groups())
+    docs_facts.check("paper.entries", total, "d")
+    docs_facts.check("paper.consistent", ok, "d")
+    docs_facts.check("paper.inconsistent", bad, "d")
+    docs_facts.check("paper.unreadable", unreadable, "d")
+
+
+def test_identities_are_the_checks(hp1_generated, hp1):
+    """The identity table names what the check runs: the symbolic ones of REPORT.md and the
+    numerical ones, by name and method (neither depends on the points evaluated)."""
+    from derive.verification import identities as numeric
+
+    rows = [list(r) for r in re.findall(r"^\| (.+?) \| pass \| (symbolic zero test) \|$", _report(), re.M)]
+    model = hp1_generated.derivation.numeric
+    rows += [[i.name, i.method] for i in numeric.numeric_identities(model, hp1) + numeric.casadi_identities(model, hp1)]
+    docs_facts.check_table("identities", rows, ["identity", "method"])
+
+
+def _roundings(expr, env) -> int:
+    """Roundings along the longest dependency chain of an expression, counted pessimistically:
+    a sum or product of k terms as k - 1 roundings in a row, whatever order the printer takes."""
+    import sympy as sp
+
+    if expr.is_Symbol:
+        return env.get(expr, 0)
+    if expr.is_Number:
+        return 0
+    deepest = max((_roundings(a, env) for a in expr.args), default=0)
+    if isinstance(expr, (sp.Add, sp.Mul)):
+        return deepest + len(expr.args) - 1
+    if isinstance(expr, sp.Pow) and expr.exp.is_Integer and abs(expr.exp) > 1:
+        return deepest + abs(int(expr.exp))        # x**n as repeated products, at worst
+    return deepest + 1                              # sqrt, a reciprocal, a function call
+
+
+def test_error_bound_chain_lengths(hp1_generated):
+    """derivation.md's justification of 2^7: the longest chain of roundings of each kernel."""
+    from derive import lowering
+    from derive.kernels import Let
+
+    chain = {}
+    for k in hp1_generated.kernels:
+        low, env = lowering.lower(k), {}
+        for st in low.statements:
+            if isinstance(st, Let):
+                env[st.sym] = _roundings(st.expr, env)
+        chain[k.name] = max(_roundings(e, env) for _, _, e in low.stores)
+    longest = max(n for name, n in chain.items() if name != "manipulability")
+    assert 2 * longest < 2**7
+    docs_facts.check("kernels.max_chain", longest, "d")
+    docs_facts.check("kernels.manipulability_chain", chain["manipulability"], "d")
+
+
+def test_op_counts_are_the_manifests():
+    functions = json.loads((GENERATED / "manifest.json").read_text())["functions"]
+    order = [r[0].strip("`") for r in docs_facts.table("ops").rows]
+    assert set(order) == set(functions)
+    docs_facts.check_table("ops", [[f"`{fn}`", *(functions[fn][k] for k in ("add", "mul", "div", "sqrt", "sin", "cos",
+                                                                            "atan2"))] for fn in order])

@@ -5,6 +5,7 @@ import pytest
 import sympy as sp
 
 from derive import algebra, model as M, paper, paper_check as check
+from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED, run_cli
 
 NOT_CONSISTENT = {("3", (1, 3)): "inconsistent", ("6", (2, 3)): "unreadable", ("10", (3, 1)): "inconsistent"}
@@ -109,6 +110,20 @@ def test_check_passes_and_writes_the_json_contract(check_json):
     assert {k["function"] for k in data["casadi"]} == {"ik_x", "ik_p", "ta", "jinv", "jacobian",
                                                        "cldk_step_inverse", "cldk_step_transpose", "ratios"}
     assert all(k["status"] == "pass" and k["points"] >= 1000 for k in data["casadi"])
+    _docs_quote_the_check(data)
+
+
+def _docs_quote_the_check(data):
+    """docs/derivation.md quotes what this check printed (deterministic: fixed points, the
+    installed compilers)."""
+    err = {(k["function"], k["language"], k["precision"]): k["max_error_ulps"]
+           for k in data["kernels"] + data["casadi"]}
+    functions = list(dict.fromkeys(k["function"] for k in data["kernels"]))
+
+    def cell(key):
+        return f"{err[key]:.2f}" if key in err else "–"
+    docs_facts.check_table("accuracy", [[f"`{fn}`", *(cell((fn, lang, prec)) for lang, prec in (
+        ("c", "double"), ("c", "float"), ("python", "double"), ("casadi", "double")))] for fn in functions])
 
 
 # --- the paper's robot, and its poses in another workspace ---------------------------------------
