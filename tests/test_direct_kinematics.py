@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from derive import allsolutions, runtime, simulate
+from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED, run_cli
 
 OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = range(5)
-# Worst Newton iterations from the default seed on the 41^3 grid, measured (see README); the
-# test grid is coarser, so it must not need more.
+# Worst Newton iterations from the default seed on a 41^3 grid, measured; the test grid is
+# coarser, so it must not need more.
 WORST_ITERATIONS = 10
 
 
@@ -83,6 +84,8 @@ def test_dk_newton_from_many_seeds(py_kernels, hp1):
     on_true = converged & np.all(np.abs(got - p_true) < 1e-6, axis=-1)
     assert on_true.mean() == 1.0, f"{(~on_true).sum()} of {n} seeds went elsewhere"
     assert iters.max() <= 25
+    docs_facts.check("dk_newton.seeds.worst", int(iters.max()), "d")
+    docs_facts.check("dk_newton.seeds.mean", float(iters.mean()), ".2f")
 
 
 @pytest.mark.parametrize("q, expect", [
@@ -156,16 +159,53 @@ def test_rows_are_the_steps_from_p_k(case_runs, py_kernels, law):
 
 
 def test_case_study_outcomes(case_runs):
-    """What the README reports: (20) tracks to rounding before the jump of q_d at t = 2 s; (22)
-    lags by millimetres while q_d moves; both converge once it stops."""
+    """(20) tracks to rounding before the jump of q_d at t = 2 s; (22) lags by millimetres while
+    q_d moves; both converge once it stops."""
     inv, tr = simulate.summary(case_runs["inverse", "c"]), simulate.summary(case_runs["transpose", "c"])
     en = case_runs["inverse", "c"].e_norm
-    # while q_d is smooth, what is left is Euler's O(dt) lag: below 2 um (measured 1.41 um)
+    # while q_d is smooth, what is left is Euler's O(dt) lag: below 2 um
     assert en[5:2001].max() < 2e-3
     assert inv["t_e_max"] == pytest.approx(2.001)    # the printed q_d jumps by [-1, -2, 1] mm there
     assert inv["e_max"] == pytest.approx(math.sqrt(6), rel=1e-3)
     assert inv["e_final"] < 1e-9 and tr["e_final"] < 1e-2
     assert 1.0 < tr["e_max"] < 20.0
+
+
+def test_case_study_figures_in_the_docs(case_runs, py_kernels, cb):
+    """docs/direct-kinematics.md and docs/errata.md quote these runs (C backend, double)."""
+    runs = {law: case_runs[law, "c"] for law in ("inverse", "transpose")}
+    s = {law: simulate.summary(run) for law, run in runs.items()}
+    traj30 = simulate.case_study(simulate.sample_times(simulate.CASE_DT, 30.0))
+    tr30 = simulate.summary(simulate.simulate(traj30, simulate.CASE_P0, simulate.CASE_GAIN, "transpose", "c",
+                                              GENERATED, "tricept", c=cb["double"]))
+    smooth = {law: float(run.e_norm[5:2001].max()) for law, run in runs.items()}
+
+    def both(fmt, key):
+        return [fmt(s["inverse"][key]), fmt(s["transpose"][key])]
+    vec = lambda v: docs_facts.render(v, ".3f")   # noqa: E731
+    mm = lambda v: "0" if v == 0 else f"{v:.3g}" if v < 0.01 else f"{v:.3f}"   # noqa: E731
+    docs_facts.check_table("cldk.case", [
+        ["p at 2 s (mm)", *both(vec, "p_at_2s")],
+        ["p at 4 s (mm)", *both(vec, "p_at_4s")],
+        ["largest \\|e\\| (mm), at t (s)", *(f"{s[law]['e_max']:.3f} at {s[law]['t_e_max']:g}" for law in runs)],
+        ["largest \\|e\\| while q_d is smooth, 5 ms to 2 s (mm)", mm(smooth["inverse"]), mm(smooth["transpose"])],
+        ["\\|e\\| at 2 s (mm)", *both(mm, "e_at_2s")],
+        ["\\|e\\| at 4 s (mm)", *both(mm, "e_at_4s")],
+        ["\\|e\\| below 1 µm from t (s) on", f"{s['inverse']['t_settled_below_1um']:g}",
+         f"{tr30['t_settled_below_1um']:g} (run to 30 s)"]])
+    docs_facts.check("cldk.inverse.e_smooth_um", smooth["inverse"] * 1e3, ".2f")
+    docs_facts.check("cldk.transpose.e_max", s["transpose"]["e_max"], ".3f")
+    lag = np.linalg.norm(runs["transpose"].p - runs["inverse"].p, axis=-1)
+    docs_facts.check("cldk.lag_max", float(lag.max()), ".1f")
+    docs_facts.check("cldk.lag_max_t", float(runs["inverse"].t[np.argmax(lag)]), ".3f")
+    docs_facts.check("cldk.e0_um", float(runs["inverse"].e_norm[0]) * 1e3, ".2f")
+    first_outside = {law: float(run.t[np.flatnonzero(run.status == OUTSIDE)[0]]) for law, run in runs.items()}
+    docs_facts.check("cldk.inverse.t_outside", first_outside["inverse"], ".3f")
+    docs_facts.check("cldk.transpose.t_outside", first_outside["transpose"], ".3f")
+    cond = np.concatenate([simulate.conditioning(py_kernels, run.p) for run in runs.values()])
+    docs_facts.check("cldk.cond_min", float(cond.min()), ".1f")
+    docs_facts.check("cldk.cond_max", float(cond.max()), ".1f")
+    docs_facts.check("cldk.cond_workspace", simulate.workspace_worst_conditioning(py_kernels), ".1f")
 
 
 def test_simulate_cli_csv_and_warnings(tmp_path):
@@ -192,6 +232,7 @@ def test_simulate_p0_dk_and_replayed_trajectory(tmp_path, py_kernels, cb):
     assert res.returncode == 0, res.stderr
     s = json.loads(res.stdout)
     assert s["p0_dk_newton_iterations"] == 3 and s["p0"][2] == pytest.approx(1479.6025367, abs=1e-6)
+    docs_facts.check("cldk.p0_dk_iterations", s["p0_dk_newton_iterations"], "d")
     assert s["steps"] == 1001 and s["e_max"] < 2e-3          # starts on the exact pose; Euler's lag
     replay = simulate.load_trajectory(log, 1e-3, None)
     assert np.max(np.abs(replay.qd - traj.qd)) < 1e-9 and np.max(np.abs(replay.qd_dot - traj.qd_dot)) < 1e-9
@@ -239,6 +280,9 @@ def test_dk_finds_the_true_pose_and_only_solutions(hp1, hp1_solutions, py_kernel
     for xi, qi in zip(x, q):
         res = hp1_solutions(qi)
         assert res.resultant_degree == 48 and res.eliminant_degree == 28
+        docs_facts.check("dk.resultant_degree", res.resultant_degree, "d")
+        docs_facts.check("dk.eliminant_degree", res.eliminant_degree, "d")
+        docs_facts.check("dk.spurious_degree", sum(d * m for d, m, _n, spurious in res.factors if spurious), "d")
         assert any(np.allclose(s.x, xi, atol=1e-7) for s in res.solutions)
         for s in res.solutions:
             # ik(dk(q)) = q, with the model's equations over the whole configuration space
@@ -288,6 +332,15 @@ def test_dk_counts_on_fixed_cases(hp1_solutions, q, counts):
     assert hp1_solutions(q).counts() == counts
 
 
+def test_dk_counts_in_the_docs(hp1_solutions):
+    rows = []
+    for q, note in (((1500.0, 1500.0, 1500.0), ""), ((891.0, 838.0, 1337.0), " (the case study's hold)")):
+        c = hp1_solutions(q).counts()
+        rows.append([docs_facts.render(q, "g") + note, *(c[k] for k in (
+            "real", "r_positive", "physical_branch", "r_positive_and_physical_branch", "in_workspace"))])
+    docs_facts.check_table("dk.counts", rows)
+
+
 def test_dk_cli_json_shape():
     res = run_cli("dk", "--q", "1500,1500,1500", "--json")
     assert res.returncode == 0, res.stderr
@@ -315,7 +368,7 @@ def _check_branch(run, hp1_solutions, samples):
     cos(beta) > 0, so the solutions it can jump to are those with r > 0 and cos(beta) > 0
     (the other branches can lie close in p: at t = 0.25 s of the case study, the one with the
     platform turned half a turn about its axis is 48 mm from the true p)."""
-    start = None
+    start, closest = None, None
     for k in samples:
         sols = [s for s in hp1_solutions(run.trajectory.qd[k]).solutions if s.x[0] > 0 and math.cos(s.x[2]) > 0]
         d = np.array([np.linalg.norm(np.array(s.p) - run.p[k]) for s in sols])
@@ -325,11 +378,19 @@ def _check_branch(run, hp1_solutions, samples):
         start = start or _branch(near)
         assert _branch(near) == start == (True, True, True)
         assert [_branch(s) for s in sols].count(start) == 1
+        if closest is None or d.min() / gap > closest[1] / closest[2]:
+            closest = (k, float(d.min()), float(gap))
+    return closest     # the sample nearest to a jump: (step, distance to its solution, gap)
 
 
-@pytest.mark.parametrize("law", ["inverse", "transpose"])
-def test_case_study_stays_on_its_branch(case_runs, hp1_solutions, law):
-    _check_branch(case_runs[law, "c"], hp1_solutions, range(0, 4001, 250))
+def test_case_study_stays_on_its_branch(case_runs, hp1_solutions):
+    closest = {law: _check_branch(case_runs[law, "c"], hp1_solutions, range(0, 4001, 250))
+               for law in ("inverse", "transpose")}
+    # the docs name the closest call: law (22) at t = 2 s
+    law, (k, d, gap) = max(closest.items(), key=lambda item: item[1][1] / item[1][2])
+    assert law == "transpose" and k == 2000, closest
+    docs_facts.check("branch.closest_d", d, ".0f")
+    docs_facts.check("branch.closest_gap", gap, ".0f")
 
 
 def test_random_smooth_trajectories_stay_on_their_branch(hp1, py_kernels, cb, hp1_solutions):
@@ -426,6 +487,21 @@ def test_mapped_case_study_starts_and_ends_inside_the_workspace(skewed, skewed_k
     assert np.all(traj.qd_dot[[0, k2]] == 0) and np.all(traj.qd_dot[k2:] == 0)
     assert simulate.jumps(traj) == []
     assert np.max(np.abs(q[1] - q[0])) > 100          # it moves
+
+
+def test_mapped_case_study_figures_in_the_docs(skewed, skewed_out, skewed_kernels, tmp_path):
+    """docs/direct-kinematics.md quotes both laws on the skewed geometry's mapped case study."""
+    t = simulate.sample_times(simulate.CASE_DT, simulate.CASE_T_END)
+    traj, p0, _ = simulate.mapped_case_study(skewed_kernels, skewed, t)
+    c = runtime.load_c(skewed_out, "skewed", "double", cache=tmp_path)
+    runs = {law: simulate.simulate(traj, p0, simulate.CASE_GAIN, law, "c", skewed_out, "skewed", c=c)
+            for law in ("inverse", "transpose")}
+    assert all(run.complete and np.all(run.status == OK) for run in runs.values())
+    inv, tr = simulate.summary(runs["inverse"]), simulate.summary(runs["transpose"])
+    docs_facts.check("mapped.inverse.e_max_um", inv["e_max"] * 1e3, ".2f")
+    docs_facts.check("mapped.transpose.e_max", tr["e_max"], ".2f")
+    docs_facts.check("mapped.transpose.t_e_max", tr["t_e_max"], "g")
+    docs_facts.check("mapped.transpose.t_settled", tr["t_settled_below_1um"], "g")
 
 
 def test_simulate_on_another_robot_runs_the_mapped_case_study(tmp_path, skewed_out, skewed_kernels):

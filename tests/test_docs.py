@@ -121,3 +121,20 @@ def test_op_counts_are_the_manifests():
     assert set(order) == set(functions)
     docs_facts.check_table("ops", [[f"`{fn}`", *(functions[fn][k] for k in ("add", "mul", "div", "sqrt", "sin", "cos",
                                                                             "atan2"))] for fn in order])
+
+
+# --- the case study's printed inputs -----------------------------------------------------------------
+
+
+def test_case_end_pose():
+    """Where the printed cubics end (simulate.CASE_END_X; test_direct_kinematics checks it)."""
+    docs_facts.check("cldk.end_alpha_deg", math.degrees(simulate.CASE_END_X[1]), ".2f")
+    docs_facts.check("cldk.end_beta_deg", math.degrees(simulate.CASE_END_X[2]), ".2f")
+
+
+def test_mapped_case_study_poses():
+    """On another robot the case study runs between the printed start and end poses mapped into its
+    box (the kernels are not needed for the poses themselves)."""
+    skewed = geometry.load(SKEWED)
+    docs_facts.check("mapped.p_start", paper.map_pose(skewed, simulate.CASE_P0), ".3f")
+    docs_facts.check("mapped.p_end", paper.p_of(paper.map_x(skewed, simulate.CASE_END_X)), ".3f")

@@ -1,5 +1,6 @@
 """The paper check: every printed entry is judged, the zero test can fail, errata are stable."""
 import json
+import re
 
 import pytest
 import sympy as sp
@@ -114,8 +115,8 @@ def test_check_passes_and_writes_the_json_contract(check_json):
 
 
 def _docs_quote_the_check(data):
-    """docs/derivation.md quotes what this check printed (deterministic: fixed points, the
-    installed compilers)."""
+    """docs/derivation.md and docs/direct-kinematics.md quote what this check
+    printed (deterministic: fixed points, the installed compilers)."""
     err = {(k["function"], k["language"], k["precision"]): k["max_error_ulps"]
            for k in data["kernels"] + data["casadi"]}
     functions = list(dict.fromkeys(k["function"] for k in data["kernels"]))
@@ -124,6 +125,15 @@ def _docs_quote_the_check(data):
         return f"{err[key]:.2f}" if key in err else "–"
     docs_facts.check_table("accuracy", [[f"`{fn}`", *(cell((fn, lang, prec)) for lang, prec in (
         ("c", "double"), ("c", "float"), ("python", "double"), ("casadi", "double")))] for fn in functions])
+    rows = []
+    for lang, label in (("c double", "C double"), ("c float", "C float"), ("python", "Python twin")):
+        i = next(i for i in data["identities"] if i["name"].startswith(f"dk_newton ({lang}) converges"))
+        assert i["status"] == "pass", i
+        poses, tol = re.fullmatch(r"(\d+) poses, tol (\S+) mm", i["method"]).groups()
+        worst, mean, dp = re.search(r"worst (\d+) iterations, mean (\S+), .*max \|p - p_true\| (\S+) mm",
+                                    i["detail"]).groups()
+        rows.append([label, poses, tol, worst, mean, dp])
+    docs_facts.check_table("dk_newton.grid", rows)
 
 
 # --- the paper's robot, and its poses in another workspace ---------------------------------------
