@@ -123,6 +123,46 @@ def test_op_counts_are_the_manifests():
                                                                             "atan2"))] for fn in order])
 
 
+# --- Table I and the mapping onto another robot ------------------------------------------------------
+
+def test_table1_is_what_the_kernels_compute(py_kernels, hp1):
+    rows = table1.compute(py_kernels, hp1)
+
+    def printed(row, name):
+        cell = row["cells"][name]
+        note = {"agrees": "", "last digit": " (last digit)"}.get(cell["verdict"], " (disagrees)")
+        text = f"{cell['printed']}{note}"
+        return f"**{text}**" if cell["verdict"] not in ("agrees", "last digit") else text
+
+    docs_facts.check_table("table1", [[docs_facts.render(r["p"], "g"), docs_facts.render(r["u"], "g"),
+                                       f"{r['nu']:.5f}", printed(r, "nu"), f"{r['phi']:.5f}", printed(r, "phi")]
+                                      for r in rows])
+    agree = sum(r["cells"][n]["verdict"] == "agrees" for r in rows for n in ("nu", "phi"))
+    docs_facts.check("table1.agree", agree, "d")
+    docs_facts.check("table1.row6.phi3", rows[5]["phi"], ".3f")
+    corner = np.array(paper.TABLE1[3]["p"])
+    docs_facts.check("workspace.corner_tilt_deg", math.degrees(math.acos(corner[2] / np.linalg.norm(corner))), ".1f")
+
+
+def test_table1_mapped_onto_the_skewed_geometry():
+    skewed = geometry.load(SKEWED)
+    x = [paper.map_x(skewed, paper.x_of(row["p"])) for row in paper.TABLE1]
+    cells = [[f"{xi[0]:.0f}", f"{math.degrees(xi[1]):.0f}", f"{math.degrees(xi[2]):.0f}"] for xi in x]
+    assert cells[0] == cells[1] and cells[3] == cells[4] == cells[5]
+    docs_facts.check_table("table1.mapped", [["1, 2", *cells[0]], ["3", *cells[2]], ["4, 5, 6", *cells[3]]])
+
+
+def test_figure_records_of_the_skewed_geometry():
+    rec = analysis.figure_records(geometry.load(SKEWED))
+    docs_facts.check("figures.skewed.fig5_r", rec["fig5_determinants.png"]["r_mm"][0], "g")
+    docs_facts.check("figures.skewed.fig5_z", rec["fig5_determinants.png"]["z_mm"][0], ".1f")
+    p1, p2 = rec["fig6_ellipses.png"]["p_mm"]
+    docs_facts.check("figures.skewed.fig6_p1", p1, ".1f")
+    docs_facts.check("figures.skewed.fig6_p2", p2, ".1f")
+    assert rec["map_manipulability.png"]["r_mm"] == rec["map_ratios.png"]["r_mm"]
+    docs_facts.check("figures.skewed.map_r", rec["map_ratios.png"]["r_mm"], "g")
+
+
 # --- the case study's printed inputs -----------------------------------------------------------------
 
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from derive import analysis, figures, paper, table1
+from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED as SKEWED_TOML, run_cli
 
 FD_STEP = 1e-3      # mm
@@ -193,6 +194,50 @@ def test_small_sweep(py_kernels, hp1):
     q = py_kernels.ik_x(analysis.grid_x(hp1, np.linspace(*hp1.r_range, 4), 9, 9)[0])
     assert res["legs"]["q1"]["min"] == pytest.approx(q[..., 0].min())
     assert res["legs"]["q3"]["stroke"] == pytest.approx(q[..., 2].max() - q[..., 2].min())
+
+
+@pytest.mark.thorough
+def test_whole_workspace_sweep_as_the_docs_quote_it(py_kernels, hp1):
+    """The default sweep (python -m derive workspace) on the HP1: what docs/manipulability.md and
+    docs/errata.md quote of it."""
+    res = analysis.sweep(py_kernels, hp1, progress=False)
+    assert res["grid"]["statuses"]["OK"] == res["grid"]["points"]
+    docs_facts.check("workspace.points", res["grid"]["points"], ",")
+    f, claims = res["fields"], res["claims"]
+    fmt = {"det_TA": ".2e", "det_JA_inv": ".2e", "phi_radial": ".3f"}
+    labels = {"det_TA": "\\|det T_A\\| (1/mm^2)", "det_JA_inv": "\\|det J_A^-1\\| (mm^2)",
+              "det_J_inv": "\\|det J^-1\\|", "w": "w = \\|det J\\|", "inv_cond": "1/cond(J)",
+              "phi_radial": "phi along the radial link"}
+    docs_facts.check_table("workspace.extremes", [[label, format(f[k]["min"], fmt.get(k, ".3g")),
+                                                   format(f[k]["max"], fmt.get(k, ".3g"))]
+                                                  for k, label in labels.items()])
+    assert claims["T_A nonsingular in the workspace"]["holds"]
+    assert claims["J_A^-1 nonsingular in the workspace"]["holds"]
+    z = next(b for b in res["bounds"] if b["axis"] == "z")
+    assert z["grid"][0] == pytest.approx(z["exact"][0]) and z["printed_eq10"][0] == 382.5
+    docs_facts.check("workspace.z_min", z["exact"][0], "g")
+    docs_facts.check_table("workspace.legs", [[k, f"{v['min']:.1f}", f"{v['max']:.1f}", f"{v['stroke']:.1f}"]
+                                              for k, v in res["legs"].items()])
+    radial = claims["largest force along the radial link (phi_radial >= phi_x, phi_y, phi_z)"]
+    docs_facts.check("workspace.force_axis_deg", radial["max_angle_force_axis_to_radial_deg"], ".2f")
+    docs_facts.check("workspace.radial_best_pct", 100 * radial["fraction_of_poses"], ".0f")
+    tilt = claims["radial force capability improves as the link turns vertical"]
+    bins = tilt["tilt_bins_deg"]
+    means = {f"{a}-{b}": m for a, b, m in zip(bins, bins[1:], tilt["phi_radial_mean_at_r_max"]) if m is not None}
+    assert docs_facts.table("workspace.tilt").header[1:] == list(means)
+    row = ["mean phi_radial at r = 1530 mm", *(f"{m:.4f}" for m in means.values())]
+    docs_facts.check_table("workspace.tilt", [row])
+    faster = claims["faster horizontally than vertically (nu_x, nu_y > nu_z)"]["fraction_of_poses"]
+    docs_facts.check("workspace.faster_horizontally_pct", 100 * faster, ".0f")
+    trend = claims["as z decreases nu_z increases and phi_z decreases (along each radial line, r decreasing)"]
+    axis = trend["axis"]
+    assert axis["z_mm"] == [930.0, 1530.0] and axis["nu_z_decreasing_in_z"] and axis["phi_z_increasing_in_z"]
+    docs_facts.check("workspace.axis.nu_top", axis["nu_z"][1], ".4f")
+    docs_facts.check("workspace.axis.nu_bottom", axis["nu_z"][0], ".4f")
+    docs_facts.check("workspace.axis.phi_top", axis["phi_z"][1], ".4f")
+    docs_facts.check("workspace.axis.phi_bottom", axis["phi_z"][0], ".4f")
+    docs_facts.check("workspace.nu_z_up_pct", 100 * trend["fraction_nu_z_increases"], ".0f")
+    docs_facts.check("workspace.phi_z_down_pct", 100 * trend["fraction_phi_z_decreases"], ".2f")
 
 
 def test_workspace_cli_rejects_a_one_point_grid():
