@@ -69,6 +69,18 @@ def test_paper_counts_are_the_reports():
     docs_facts.check("paper.unreadable", unreadable, "d")
 
 
+def test_errata_of_the_equations_are_the_reports():
+    text = _report()
+    eq3 = re.search(r"Eq\. \(3\), entry \(1, 3\): inconsistent\..*?printed ([\d.]+), derived ([\d.]+)\.", text, re.S)
+    docs_facts.check("errata.eq3.printed", eq3.group(1))
+    docs_facts.check("errata.eq3.derived", eq3.group(2))
+    eq10 = re.search(r"Eq\. \(10\), entry \(3, 1\): inconsistent\..*?printed 382\.5, derived ([\d.]+)\. "
+                     r"The printed value is attained at .*?r = ([\d.]+)\.", text, re.S)
+    docs_facts.check("errata.eq10.derived", eq10.group(1))
+    docs_facts.check("errata.eq10.printed_r", eq10.group(2))
+    assert "Eq. (6), entry (2, 3): unreadable." in text
+
+
 def test_identities_are_the_checks(hp1_generated, hp1):
     """The identity table names what the check runs: the symbolic ones of REPORT.md and the
     numerical ones, by name and method (neither depends on the points evaluated)."""
@@ -144,6 +156,16 @@ def test_table1_is_what_the_kernels_compute(py_kernels, hp1):
     docs_facts.check("workspace.corner_tilt_deg", math.degrees(math.acos(corner[2] / np.linalg.norm(corner))), ".1f")
 
 
+def test_table1_row6_readings_that_do_not_give_the_printed_phi(py_kernels, hp1):
+    rows = table1.compute(py_kernels, hp1)
+    alt = {k: v[1] for k, v in table1._alternatives(py_kernels, 5, rows).items()}
+    assert all(f"{v:.3f}" != "1.633" for v in alt.values())
+    docs_facts.check("table1.row6.exact_pose", next(v for k, v in alt.items() if k.startswith("the exact pose")), ".5f")
+    docs_facts.check("table1.row6.radial_u", alt["u exactly along p (p/|p|)"], ".5f")
+    unnormalised = next(v for k, v in alt.items() if k.startswith("u as printed"))
+    docs_facts.check("table1.row6.unnormalised_u", unnormalised, ".5f")
+
+
 def test_table1_mapped_onto_the_skewed_geometry():
     skewed = geometry.load(SKEWED)
     x = [paper.map_x(skewed, paper.x_of(row["p"])) for row in paper.TABLE1]
@@ -164,6 +186,32 @@ def test_figure_records_of_the_skewed_geometry():
 
 
 # --- the case study's printed inputs -----------------------------------------------------------------
+
+def test_case_study_errata(py_kernels):
+    traj = simulate.case_study(simulate.sample_times(simulate.CASE_DT, simulate.CASE_T_END))
+    (k, step), = simulate.jumps(traj)
+    assert traj.t[k] == simulate.CASE_SWITCH
+    docs_facts.check("errata.case.jump", step, "g")
+    # q_d(t) = q0 + (q1 - q0)(3 s^2 - 2 s^3), s = t / T: t^3 coefficient -2 dq / T^3, t^2 3 dq / T^2
+    T, q0 = simulate.CASE_SWITCH, simulate.CASE_CUBICS[:, 3]
+    exact = []
+    for i in range(3):
+        dq = simulate.CASE_HOLD[i] - q0[i]
+        exact.append([-2 * dq / T**3, 3 * dq / T**2])
+        c3, c2 = simulate.CASE_CUBICS[i, :2]         # printed: integers near these, zero velocity at T
+        assert c2 == -3 * c3 and c3 == round(c3) and abs(c3 - exact[i][0]) < 1
+        assert simulate.CASE_HOLD[i] - (q0[i] + c3 * T**3 + c2 * T**2) == -4 * (exact[i][0] - c3)
+    docs_facts.check("errata.case.cubic1", exact[0], "g")
+    docs_facts.check("errata.case.cubic2", exact[1], "g")
+    docs_facts.check("errata.case.cubic3", exact[2], "g")
+    p, _, status = py_kernels.dk_newton(np.full(3, 1500.0), return_status=True)
+    assert status == 0 and p[0] == p[1] == 0
+    docs_facts.check("errata.case.p0_exact", p[2], ".5f")
+    p, _, status = py_kernels.dk_newton(simulate.CASE_HOLD, return_status=True)
+    x = py_kernels.x_of_p(p)
+    assert status == 1            # OUTSIDE_WORKSPACE
+    docs_facts.check("errata.case.alpha_end", math.degrees(x[1]), ".2f")
+    docs_facts.check("errata.case.beta_end", math.degrees(x[2]), ".2f")
 
 
 def test_case_end_pose():
