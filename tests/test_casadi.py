@@ -9,6 +9,7 @@ import sympy as sp
 
 from derive import geometry, model as M, verification
 from derive.backends import casadi as casadi_export
+from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED
 
 U = verification.UNIT_ROUNDOFF["double"]
@@ -204,6 +205,7 @@ def test_jacobian_of_every_function_matches_sympy(loaded, hp1_generated, inputs,
                 worst[fn] = max(worst.get(fn, 0.0), err)
     assert set(worst) == set(casadi_export.EXPORTED)
     print({k: f"{v:.3f} (limit {verification.ERROR_GROWTH:.0f}) u kappa^2" for k, v in worst.items()})
+    docs_facts.check("casadi.jacobian_err", max(worst.values()), ".1f")      # docs/casadi.md quotes it
 
 
 # --- the geometry as an input -------------------------------------------------------------------
@@ -324,24 +326,26 @@ def test_side_sensitivities_match_differences_of_rebuilt_geometries(sides, hp1, 
             assert np.max(np.abs(ad - fd)) <= 1e-6 * np.max(np.abs(fd)), (key, ad, fd)
 
 
-# --- the README's examples ----------------------------------------------------------------------
+# --- the examples of docs/casadi.md ----------------------------------------------------------------
 
-def _readme_casadi_block(fence: str) -> str:
+def _docs_casadi_block(fence: str) -> str:
+    """The first listing of that language in docs/casadi.md."""
     from tests.conftest import ROOT
-    section = (ROOT / "README.md").read_text().split("## CasADi", 1)[1]
-    return section.split(f"```{fence}\n", 1)[1].split("```", 1)[0]
+    page = (ROOT / "docs" / "casadi.md").read_text()
+    return page.split(f"```{fence}\n", 1)[1].split("```", 1)[0]
 
 
-def test_readme_python_example_runs(monkeypatch):
+def test_docs_python_example_runs(monkeypatch):
     from tests.conftest import ROOT
     monkeypatch.chdir(ROOT)
     scope = {}
-    exec(compile(_readme_casadi_block("python"), "README.md", "exec"), scope)
-    assert abs(float(scope["nu"]) - 0.584797) < 1e-6 and abs(float(scope["phi"]) - 1.70999) < 1e-5
+    exec(compile(_docs_casadi_block("python"), "docs/casadi.md", "exec"), scope)
+    docs_facts.check("casadi.nu", float(scope["nu"]), ".6f")
+    docs_facts.check("casadi.phi", float(scope["phi"]), ".6g")
     assert scope["dJ_dp"].size_out(0) == (9, 3) and isinstance(scope["q"], ca.MX)
 
 
-def test_readme_cpp_example_builds_and_runs(tmp_path):
+def test_docs_cpp_example_builds_and_runs(tmp_path):
     """Against the pip wheel's libcasadi (g++ is installed by .ci/run)."""
     import os
     import shutil
@@ -351,11 +355,11 @@ def test_readme_cpp_example_builds_and_runs(tmp_path):
     if shutil.which("g++") is None:
         pytest.skip("g++ not installed (.ci/run installs it)")
     casadi_dir = os.path.dirname(ca.__file__)
-    (tmp_path / "main.cpp").write_text(_readme_casadi_block("cpp"))
+    (tmp_path / "main.cpp").write_text(_docs_casadi_block("cpp"))
     subprocess.run(["g++", "-std=c++17", f"-I{casadi_dir}/include", str(tmp_path / "main.cpp"), f"-L{casadi_dir}",
                     "-lcasadi", f"-Wl,-rpath,{casadi_dir}", "-o", str(tmp_path / "main")], check=True)
     out = subprocess.run([str(tmp_path / "main")], cwd=ROOT, capture_output=True, text=True, check=True).stdout
-    assert "nu = 0.584797, phi = 1.70999" in out and "dJ/dp" in out
+    assert f"nu = {docs_facts.fact('casadi.nu')}, phi = {docs_facts.fact('casadi.phi')}" in out and "dJ/dp" in out
 
 
 def test_saved_bytes_do_not_depend_on_earlier_casadi_use(hp1_generated):

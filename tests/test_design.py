@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from derive import design, geometry, output, pipeline, runtime, verification
+from tests import docs_facts
 from tests.conftest import COMPACT, LARGE, SKEWED, run_cli
 
 
@@ -52,6 +53,29 @@ def test_optimize_solves_and_its_checks_pass(cli_run):
     assert result["geometry_file"] == str(toml) and toml.exists()
 
 
+def test_optimize_on_the_hp1_as_the_docs_quote_it(cli_run):
+    result, _, _ = cli_run
+    seed, opt = result["seed_measures"], result["optimum_measures"]
+    seed_v, opt_v = result["seed_validation"], result["optimum_validation"]
+    docs_facts.check("optimize.hp1.seed", seed["worst_inverse_condition"], ".6f")
+    docs_facts.check("optimize.hp1.optimum", opt["worst_inverse_condition"], ".6f")
+
+    def pair(a, b, fmt):
+        return f"{a:{fmt}} / {b:{fmt}}"
+    docs_facts.check_table("optimize.hp1", [
+        ["base side a (mm)", f"{result['seed']['a']:g}", f"{result['optimum']['a']:.3f}"],
+        ["platform side b (mm)", f"{result['seed']['b']:g}", f"{result['optimum']['b']:.2f}"],
+        ["worst 1/kappa (5x6x6 / 9x14x14)", *(pair(m["worst_inverse_condition"], v["worst_inverse_condition"], ".5f")
+                                               for m, v in ((seed, seed_v), (opt, opt_v)))],
+        ["mean 1/kappa (5x6x6 / 9x14x14)", *(pair(m["mean_inverse_condition"], v["mean_inverse_condition"], ".5f")
+                                              for m, v in ((seed, seed_v), (opt, opt_v)))],
+        ["min radial force ratio phi (5x6x6)", f"{seed['min_radial_force_ratio']:.4f}",
+         f"{opt['min_radial_force_ratio']:.4f}"],
+        ["leg length range (mm)", *(f"{m['q_min']:.6g} to {m['q_max']:.6g}" for m in (seed, opt))]])
+    assert any(a.startswith("b at its lower bound") for a in result["active"])
+    assert any(a.startswith("shortest leg at the stroke's minimum") for a in result["active"])
+
+
 @pytest.mark.thorough
 def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
     """The TOML loads, regenerates, and its C (double) passes the kernel check; the generated Python
@@ -95,6 +119,11 @@ def test_mean_objective_with_a_free_radial_range(hp1):
     assert hi - lo >= (hp1.r_range[1] - hp1.r_range[0]) * (1 - 1e-9)
     assert 450.0 * (1 - 1e-9) <= res.optimum_validation.q_min and res.optimum_validation.q_max <= 2000.0 * (1 + 1e-9)
     assert "mean 1/kappa" in design.report(res)
+    # docs/casadi.md quotes this run
+    docs_facts.check("optimize.mean.seed", res.seed_measures.mean_inverse_condition, ".5f")
+    docs_facts.check("optimize.mean.optimum", res.optimum_measures.mean_inverse_condition, ".5f")
+    docs_facts.check("optimize.mean.a", res.optimum.a, ".1f")
+    docs_facts.check("optimize.mean.r_range", res.optimum.r_range, ".1f")
 
 
 def _optimize(capsys, *args):
@@ -133,6 +162,12 @@ def test_a_seed_that_is_already_optimal_is_not_reported_as_an_optimum(tmp_path, 
     taken = next(a for a in r["attempts"] if a["chosen"])
     assert taken["worst_inverse_condition"] == max(a["worst_inverse_condition"] for a in r["attempts"])
     assert r["optimum_measures"]["worst_inverse_condition"] == taken["worst_inverse_condition"]
+    # docs/casadi.md: the default start ends worse, the restart at the seed
+    default, restart = r["attempts"]
+    assert "default" in default["start"] and "restarted" in restart["start"]
+    assert restart["worst_inverse_condition"] == pytest.approx(seed, rel=1e-8)
+    docs_facts.check("optimize.large.seed", seed, ".6f")
+    docs_facts.check("optimize.large.default_start", default["worst_inverse_condition"], ".6f")
 
 
 @pytest.fixture(scope="module")
@@ -148,6 +183,8 @@ def test_another_geometry_improves_on_its_seed(compact):
     assert res.seed_violations == [] and res.improvement > 0.01 and res.validation_improvement > 0.01
     assert res.optimum_measures.worst_inverse_condition > res.seed_measures.worst_inverse_condition
     assert "Outcome: accepted" in design.report(res)
+    docs_facts.check("optimize.compact.seed", res.seed_measures.worst_inverse_condition, ".6f")
+    docs_facts.check("optimize.compact.optimum", res.optimum_measures.worst_inverse_condition, ".6f")
     # a worse result on the validation grid is refused too
     import dataclasses
 
@@ -166,6 +203,8 @@ def test_a_seed_outside_the_given_stroke_is_not_compared(compact):
     assert res.passed, design.report(res)
     assert res.optimum_validation.q_min >= 450.0 * (1 - 1e-9)
     assert "not compared, the seed violates the constraints" in design.report(res)
+    docs_facts.check("optimize.compact.seed_q_min", res.seed_measures.q_min, ".1f")
+    docs_facts.check("optimize.compact.stroke450", res.optimum_measures.worst_inverse_condition, ".6f")
 
 
 @pytest.mark.parametrize("args, message", [
