@@ -226,3 +226,18 @@ def test_mapped_case_study_poses():
     skewed = geometry.load(SKEWED)
     docs_facts.check("mapped.p_start", paper.map_pose(skewed, simulate.CASE_P0), ".3f")
     docs_facts.check("mapped.p_end", paper.p_of(paper.map_x(skewed, simulate.CASE_END_X)), ".3f")
+
+
+# --- firmware numbers that are constants of the tests -------------------------------------------------
+
+def test_misra_advisory_table_is_the_asserted_set():
+    """The counts are the set tests/test_firmware.py asserts on cppcheck's output."""
+    from tests.test_firmware import MISRA_ADVISORY, _module
+
+    rows = docs_facts.table("misra.advisory").rows
+    assert {r[0].split()[0]: int(r[1]) for r in rows} == MISRA_ADVISORY
+    cats = list(_module("firmware").MISRA_CATEGORY.values())
+    docs_facts.check("misra.rules", len(cats), "d")
+    docs_facts.check("misra.mandatory", cats.count("mandatory"), "d")
+    docs_facts.check("misra.required", cats.count("required"), "d")
+    docs_facts.check("misra.advisory", cats.count("advisory"), "d")

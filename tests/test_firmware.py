@@ -15,14 +15,15 @@ from pathlib import Path
 
 import pytest
 
+from tests import docs_facts
 from tests.conftest import SKEWED, run_cli
 
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / "tests" / "firmware"
 DRIVER = FIRMWARE / "firmware.py"
 SKIPPED = 77
-# What the MISRA C:2012 addon still reports on the generated C, all under advisory rules (the
-# README's firmware section gives the reasons); a finding under any other rule, or one more or
+# What the MISRA C:2012 addon still reports on the generated C, all under advisory rules
+# (docs/firmware.md gives the reasons); a finding under any other rule, or one more or
 # one less of these, fails the test so that it is looked at.
 MISRA_ADVISORY = {"2.5": 2, "8.7": 1, "12.1": 12, "15.5": 74, "20.10": 1}
 
@@ -68,15 +69,32 @@ def _module(name):
     return mod
 
 
+def _table_rows(out: str, first: str) -> list[list[str]]:
+    """The rows of the Markdown table a step printed whose lines start with ``first``."""
+    return [docs_facts._cells(line) for line in out.splitlines() if line.startswith(first)]
+
+
 def test_cross_builds_pass_binary_check_and_stack_budget():
     out = _driver("build")
     assert "Cortex-M4F (float)" in out and "Cortex-M7 (double)" in out
     assert "FAIL" not in out and "OVER" not in out
+    # docs/firmware.md quotes the table (deterministic for the installed arm-none-eabi-gcc)
+    total = _table_rows(out, "| total (budget) |")[0]
+    totals = [["total", total[1], "", "", total[4], "", ""]]
+    docs_facts.check_table("firmware.sizes", _table_rows(out, "| `tricept_") + totals)
+    docs_facts.check("firmware.budget.m4f", int(total[3].strip("()")), "d")
+    docs_facts.check("firmware.budget.m7", int(total[6].strip("()")), "d")
 
 
 def test_vectors_pass_on_emulated_targets():
     out = _driver("emulate")
     assert out.count("under qemu-system-arm") == 2 and out.count(" vectors, 0 failures") == 2, out
+    # docs/firmware.md quotes the worst errors (deterministic: the same images, the same vectors)
+    m4f, m7 = (_module("firmware").parse_target_output(part) for part in out.split("== ")[1:])
+    assert list(m4f["max_err_u_kappa"]) == list(m7["max_err_u_kappa"]) and m4f["vectors"] == m7["vectors"]
+    docs_facts.check("firmware.vectors", m4f["vectors"], "d")
+    docs_facts.check_table("firmware.emulate", [[f"`{fn}`", f"{err:.2f}", f"{m7['max_err_u_kappa'][fn]:.2f}"]
+                                                for fn, err in m4f["max_err_u_kappa"].items()])
 
 
 def test_c_tests_under_asan_and_ubsan():
@@ -145,6 +163,13 @@ def test_misra_step_fails_on_a_required_rule_finding(tmp_path):
 def test_cldk_case_study_in_float_and_double():
     out = _driver("cldk")
     assert "| inverse | float |" in out and "| transpose | float |" in out
+    # docs/firmware.md quotes the table and the figures printed beside it
+    docs_facts.check_table("firmware.cldk", _table_rows(out, "| inverse |") + _table_rows(out, "| transpose |"))
+    f_vs_d = dict(re.findall(r"float vs double pose at 4 s, (\w+): (\S+) mm", out))
+    docs_facts.check("firmware.cldk.inverse.f_vs_d", f_vs_d["inverse"])
+    docs_facts.check("firmware.cldk.transpose.f_vs_d", f_vs_d["transpose"])
+    docs_facts.check("firmware.cldk.bound", re.search(r"float leg floor bound (\S+) mm", out).group(1))
+    docs_facts.check("firmware.cldk.jnorm", re.search(r"\|\|J\|\|_inf there (\S+)", out).group(1))
 
 
 def test_servo_loop_example_builds_and_runs_on_both_targets():
@@ -186,10 +211,10 @@ def test_binary_check_rejects_double_in_a_float_build(tmp_path):
     assert any("__aeabi_d" in p and "double-precision" in p for p in problems), problems
 
 
-def test_readme_embeds_the_compiled_servo_example():
-    readme = (ROOT / "README.md").read_text()
+def test_firmware_docs_embed_the_compiled_servo_example():
+    page = (ROOT / "docs" / "firmware.md").read_text()
     example = (FIRMWARE / "servo_loop.c").read_text()
-    assert example in readme, "README's servo-loop listing differs from tests/firmware/servo_loop.c"
+    assert example in page, "docs/firmware.md's servo-loop listing differs from tests/firmware/servo_loop.c"
 
 
 @pytest.mark.parametrize("ci,expected", [("", SKIPPED), ("true", 1)])

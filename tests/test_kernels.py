@@ -294,9 +294,10 @@ def test_generated_files_have_the_banner():
 
 
 @pytest.mark.parametrize("flags", [[], ["-DTRICEPT_USE_FLOAT"]])
-def test_readme_embedding_example_compiles(tmp_path, flags):
+def test_firmware_docs_embedding_example_compiles(tmp_path, flags):
+    """The first C listing of docs/firmware.md, the one-tick example."""
     from tests.conftest import ROOT
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "firmware.md").read_text()
     example = text.split("```c\n", 1)[1].split("```", 1)[0]
     (tmp_path / "example.c").write_text(example)
     subprocess.run(["gcc", *runtime.STRICT_FLAGS, *flags, "-I", str(GENERATED / "c"), "-c", str(tmp_path / "example.c"),

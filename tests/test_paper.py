@@ -115,7 +115,7 @@ def test_check_passes_and_writes_the_json_contract(check_json):
 
 
 def _docs_quote_the_check(data):
-    """docs/derivation.md and docs/direct-kinematics.md quote what this check
+    """docs/derivation.md, docs/direct-kinematics.md and docs/firmware.md quote what this check
     printed (deterministic: fixed points, the installed compilers)."""
     err = {(k["function"], k["language"], k["precision"]): k["max_error_ulps"]
            for k in data["kernels"] + data["casadi"]}
@@ -125,6 +125,9 @@ def _docs_quote_the_check(data):
         return f"{err[key]:.2f}" if key in err else "–"
     docs_facts.check_table("accuracy", [[f"`{fn}`", *(cell((fn, lang, prec)) for lang, prec in (
         ("c", "double"), ("c", "float"), ("python", "double"), ("casadi", "double")))] for fn in functions])
+    relative = next(k["max_relative_error"] for k in data["kernels"]
+                    if (k["function"], k["language"], k["precision"]) == ("ik_p", "c", "float"))
+    docs_facts.check("firmware.ik_p.float_relative", relative, ".1e")
     rows = []
     for lang, label in (("c double", "C double"), ("c float", "C float"), ("python", "Python twin")):
         i = next(i for i in data["identities"] if i["name"].startswith(f"dk_newton ({lang}) converges"))

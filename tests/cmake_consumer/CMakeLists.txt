@@ -1,4 +1,4 @@
-# A project that uses the generated kinematics as the README tells users to: add_subdirectory of
+# A project that uses the generated kinematics as docs/firmware.md tells users to: add_subdirectory of
 # the generated c/ folder, and the library target named after the geometry.  Its programs are the
 # firmware harness's own (tests/firmware): the vector test in C and, on the host, the C++17
 # consumer.  tests/firmware/firmware.py cmake configures it, for the host and for a Cortex-M4F.

@@ -12,7 +12,7 @@ exit status 77, except under CI (CI=true), where a missing tool is a failure: CI
 by skipping.  The paper's case study (cldk) and the servo example, whose encoders follow the
 paper's trajectory, run for the paper's geometry only; for another one they are skipped (exit
 77), also under CI, with the reason.  Everything is written under build/firmware/<name>/ (or
---build DIR); the numbers of the last run are collected in results.json there (the README quotes
+--build DIR); the numbers of the last run are collected in results.json there (docs/firmware.md quotes
 them).
 """
 from __future__ import annotations
@@ -451,7 +451,7 @@ def misra_category(rule: str) -> str:
 def cppcheck() -> bool:
     """One cppcheck run over every configuration of the #ifdefs (double and <NAME>_USE_FLOAT):
     --enable=warning,portability must find nothing, and the MISRA C:2012 addon nothing under a
-    mandatory or required rule.  The advisory findings are counted per rule (the README lists
+    mandatory or required rule.  The advisory findings are counted per rule (docs/firmware.md lists
     them with their reasons; tests/test_firmware.py keeps their exact set)."""
     need("cppcheck")
     res = run(["cppcheck", "--std=c99", "--enable=warning,portability", "--addon=misra", "--quiet",
@@ -598,7 +598,7 @@ def accuracy(points: int = 1000) -> bool:
 # --- the servo-loop example ------------------------------------------------------------------
 
 def servo() -> bool:
-    """The README's 1 kHz example: strict-flag builds for both targets, then run under QEMU."""
+    """The 1 kHz example of docs/firmware.md: strict-flag builds for both targets, then run under QEMU."""
     paper_only("servo")
     need("arm-none-eabi-gcc", "qemu-system-arm", "timeout")
     ok = True
@@ -654,7 +654,7 @@ def cmake_build(name: str, defines: dict, toolchain: Path | None = None) -> Path
 
 
 def cmake() -> bool:
-    """The generated c/CMakeLists.txt used as the README says (add_subdirectory, the target named
+    """The generated c/CMakeLists.txt used as docs/firmware.md says (add_subdirectory, the target named
     after the geometry, <NAME>_USE_FLOAT): the consumer project builds and runs the vector test and
     the C++17 consumer on the host, in double and float, and cross-builds the vector test for the
     Cortex-M4F in float with the toolchain file tests/firmware/arm-none-eabi.cmake (compiled and

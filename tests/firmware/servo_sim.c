@@ -1,5 +1,5 @@
 /*
- * A simulated board for servo_loop.c (the README's example): the "encoders" follow the paper's
+ * A simulated board for servo_loop.c (the example of docs/firmware.md): the "encoders" follow the paper's
  * case-study trajectory, and after 4 s the simulation checks that the estimated pose reproduces
  * the final leg lengths to the precision's tolerance (ERROR_GROWTH u |q|, derive/verify.py),
  * then ends the program.  Runs on the host, under the sanitizers and under QEMU.
