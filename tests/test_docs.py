@@ -20,9 +20,62 @@ from tests.conftest import GENERATED, SKEWED
 
 ROOT = docs_facts.ROOT
 DOCS = docs_facts.DOCS
+HISTORY = re.compile(r"this branch|that branch|issue [0-9]+|other engineers|before the merge|after the merge"
+                     r"|we tried|the review", re.IGNORECASE)
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def _prose(path: Path) -> str:
+    return "\n".join(line for _, line in docs_facts._outside_code(path.read_text(encoding="utf-8")))
 
 
 # --- the pages ------------------------------------------------------------------------------------
+
+def test_the_index_lists_every_page_and_every_listed_page_exists():
+    index = (DOCS / "README.md").read_text(encoding="utf-8")
+    listed = [m.group(1) for m in re.finditer(r"^- \[[^\]]+\]\(([^)]+\.md)\):", index, re.M)]
+    assert listed and len(listed) == len(set(listed))
+    for page in listed:
+        assert (DOCS / page).is_file(), f"docs/README.md lists {page}, which does not exist"
+    pages = {p.name for p in DOCS.glob("*.md")} - {"README.md"}
+    assert pages <= set(listed), f"docs/README.md does not list {sorted(pages - set(listed))}: add one line each"
+
+
+def _anchors(path: Path) -> set[str]:
+    """The anchors GitHub gives the headings of a Markdown page."""
+    heads = [line.lstrip("#").strip() for _, line in docs_facts._outside_code(path.read_text(encoding="utf-8"))
+             if line.startswith("#")]
+    return {re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in heads}
+
+
+@pytest.mark.parametrize("page", sorted(p.name for p in DOCS.glob("*.md")))
+def test_every_relative_link_resolves(page):
+    """A relative link names a file that exists; into a Markdown page, its #anchor a heading there."""
+    path = DOCS / page
+    broken = []
+    for target in LINK.findall(_prose(path)):
+        if re.match(r"^[a-z]+:", target):
+            continue
+        file, _, anchor = target.partition("#")
+        dest = path.parent / file if file else path
+        if not dest.exists() or (anchor and dest.suffix == ".md" and anchor not in _anchors(dest)):
+            broken.append(target)
+    assert not broken, f"docs/{page}: links to missing files or headings: {broken}"
+
+
+_PAGES = [pytest.param(p, id=str(p.relative_to(ROOT))) for p in sorted(DOCS.glob("*.md"))]
+# The README is rewritten to at most 300 lines, without its history, by its own change; until then
+# it still says "this branch" and "issue N".  strict: the test fails as soon as it passes, so that
+# the marker is removed with the history.
+_PAGES.append(pytest.param(ROOT / "README.md", id="README.md", marks=pytest.mark.xfail(
+    strict=True, reason="README.md still tells its history; remove this mark when it no longer does")))
+
+
+@pytest.mark.parametrize("path", _PAGES)
+def test_no_development_history(path):
+    text = path.read_text(encoding="utf-8")
+    found = sorted({m.group(0) for m in HISTORY.finditer(text)})
+    assert not found, f"{path.relative_to(ROOT)} tells the story of its making: {found}"
 
 
 def test_every_marker_is_checked_by_a_test_and_every_checked_name_is_a_marker():
