@@ -300,3 +300,20 @@ def test_readme_embedding_example_compiles(tmp_path, flags):
     (tmp_path / "example.c").write_text(example)
     subprocess.run(["gcc", *runtime.STRICT_FLAGS, *flags, "-I", str(GENERATED / "c"), "-c", str(tmp_path / "example.c"),
                     "-o", str(tmp_path / "example.o")], check=True)
+
+
+def test_c_loads_each_input_from_its_own_index(hp1):
+    """An input entry the kernel never reads leaves a gap: the entries after it are still loaded
+    from their own index (tool_ik for a two-axis wrist reads only part of T)."""
+    import sympy as sp
+
+    from derive.backends import RenderContext, c
+    from derive.kernels import Arg, Kernel
+    from derive.lowering import lower
+
+    v = sp.symbols("v0:3", real=True)
+    k = Kernel("gap", "Reads v[2] only", "-", [Arg("v", v, "a vector")])
+    k.output("w", [v[2] * 2], "twice v[2]", ())
+    text = c.render(RenderContext(hp1, [lower(k)]))["c/tricept.c"]
+    assert "const tricept_real v2 = v[2];" in text
+    assert "v[0]" not in text and "v[1]" not in text
