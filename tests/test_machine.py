@@ -684,7 +684,7 @@ def test_jacobian_statuses(nms, monkeypatch):
     assert np.all(np.isfinite(J[:2])) and np.all(np.isnan(J[2]))
     assert np.linalg.matrix_rank(J[0]) == 5                  # theta_2 = 0: one rank lost, the wrist's
     # a tolerance above the Hadamard bound makes every J^-1 singular: SINGULAR, NaN
-    monkeypatch.setattr(MM, "JINV_SINGULAR_TOL", 2.0)
+    monkeypatch.setattr(MM.numpy_reference, "JINV_SINGULAR_TOL", 2.0)   # where NumpyMachine reads it
     J, st = nm.tool_jacobian(p[:2], th[:2], return_status=True)
     assert st.tolist() == [MM.SINGULAR, MM.SINGULAR] and np.all(np.isnan(J))
 
