@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .kernels import Kernel, Let, Require, Workspace, finite
+from .kernels import Flag, Kernel, Let, Require, Workspace, finite
 from .kernels.ops import count_ops
 from .status import Status
 
@@ -34,7 +34,7 @@ class Lowered:
         for st in self.statements:
             if isinstance(st, Let):
                 total += count_ops(st.expr)
-            elif isinstance(st, (Require, Workspace)):
+            elif isinstance(st, (Require, Workspace, Flag)):
                 for c in st.conds:
                     total += count_ops(c.lhs) + count_ops(c.rhs)
         for _, _, e in self.stores:
@@ -95,6 +95,16 @@ def lower(k: Kernel) -> Lowered:
             stores.append((arg.name, j, outs[i]))
             i += 1
     return Lowered(k, _drop_unused(out, stores), stores)
+
+
+def _check_flag_order(k: Kernel) -> None:
+    """The backends print a workspace test as "status = OUTSIDE_WORKSPACE": after a flag that
+    would lower the status the flag set, so no workspace test may follow one."""
+    flagged = False
+    for st in k.body:
+        flagged |= isinstance(st, Flag)
+        if flagged and isinstance(st, Workspace):
+            raise ValueError(f"{k.name}: a workspace test after a Flag would overwrite its status")
 
 
 def _require_finite_outputs(k: Kernel, reduced, out) -> list:

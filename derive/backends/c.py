@@ -30,8 +30,8 @@ class CPrinter(StatementPrinting, C99CodePrinter):
         return self._lit(int(expr)) if abs(int(expr)) > 2**24 else str(int(expr))
 
     def _print_Symbol(self, expr):
-        if expr.name == "SINGULAR_TOL2":
-            return f"{self.macro}_SINGULAR_TOL2"
+        if expr.name in ("SINGULAR_TOL2", "ORTHONORMAL_TOL", "REACH_TOL"):
+            return f"{self.macro}_{expr.name}"
         return expr.name
 
     def _print_Pow(self, expr):
@@ -46,8 +46,20 @@ class CPrinter(StatementPrinting, C99CodePrinter):
                      for i in range(0, len(terms), 2)]
         return f"{terms[0]} == 0"
 
+    def _print_nearest(self, expr):
+        """x rounded to the nearest integer without libm (templates/c/machine_macros.c.j2): below
+        ROUND_MAGIC adding and subtracting it rounds the fraction away; above, x is an integer."""
+        (x,) = expr.args
+        if not x.is_Symbol:
+            raise ValueError(f"nearest() of an expression: name it first ({expr})")
+        x, m, zero = self._print(x), f"{self.macro}_ROUND_MAGIC", self._lit(0.0)
+        return (f"(({x} >= {zero}) ? (({x} < {m}) ? (({x} + {m}) - {m}) : {x}) : "
+                f"(({x} > -{m}) ? (({x} - {m}) + {m}) : {x}))")
+
     def _print_Function(self, expr):
         name = type(expr).__name__
+        if name == "nearest":
+            return self._print_nearest(expr)
         if name in ("sin", "cos", "atan2"):
             return f"{self.macro}_{name.upper()}({', '.join(self._print(a) for a in expr.args)})"
         raise ValueError(f"no C mapping for {name}")

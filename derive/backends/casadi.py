@@ -40,14 +40,21 @@ import numpy as np
 import sympy as sp
 
 from .. import model as M
-from ..kernels import BY_NAME, SPECS, Arg, Builder, Kernel, Let
+from ..kernels import (BY_NAME, NEAREST, ORTHONORMAL_TOL, REACH_TOL, SINGULAR_TOL2, SPECS, TOLERANCES, Arg, Builder,
+                       Kernel, Let, present, specs)
 from ..lowering import Lowered, lower
 from .common import RenderContext
 
 NAME = "casadi"
-# The exported functions, in the order of the C API.
-EXPORTED = tuple(s.name for s in SPECS if s.casadi)
+# The exported functions of the parallel structure (every geometry), in the order of the C API.
+EXPORTED = tuple(s.name for s in SPECS if s.casadi and s.machine is False)
 GEOMETRY_KINDS = ("sides", "points")
+
+
+def exported(geo) -> tuple:
+    """The exported functions of one geometry: with a [wrist] or [tool] also tool_pose, tool_ik
+    (ref required: the no-ref choice belongs to the C and Python API) and tool_jacobian."""
+    return tuple(s.name for s in specs(geo) if s.casadi)
 
 
 def build_kernel(builder: Builder, name: str) -> Kernel:
@@ -57,7 +64,8 @@ def build_kernel(builder: Builder, name: str) -> Kernel:
 
 # --- SymPy to SX ------------------------------------------------------------------------------
 
-_FUNCTIONS = {sp.sin: ca.sin, sp.cos: ca.cos, sp.atan2: ca.atan2, sp.tan: ca.tan}
+_FUNCTIONS = {sp.sin: ca.sin, sp.cos: ca.cos, sp.atan2: ca.atan2, sp.tan: ca.tan,
+              NEAREST: lambda x: ca.floor(x + 0.5)}    # ties differ from the C's (to even): measure zero
 
 
 def to_sx(expr, env: dict):
@@ -136,18 +144,24 @@ def _symbolic_input(arg: Arg):
 
 
 def _shaped(entries, shape):
-    if shape == (3, 3):
-        return ca.vertcat(*[ca.horzcat(*entries[3 * i:3 * i + 3]) for i in range(3)])
+    if len(shape) == 2:
+        rows, cols = shape
+        return ca.vertcat(*[ca.horzcat(*entries[cols * i:cols * i + cols]) for i in range(rows)])
     return ca.vertcat(*entries)
 
 
 def to_function(low: Lowered, name: str, params: list[tuple[str, ca.SX, dict]] = ()) -> ca.Function:
     """The lowered kernel as an SX function; ``params`` adds (input name, SX, {sympy symbol: SX
     entry}) inputs after the kernel's own, for the geometry symbols the expressions contain."""
-    env, inputs, names = {}, [], []
+    tol = {k: float(v) for k, v in TOLERANCES["double"].items()}
+    env = {SINGULAR_TOL2: ca.SX(tol["SINGULAR_TOL"] ** 2), ORTHONORMAL_TOL: ca.SX(tol["ORTHONORMAL_TOL"]),
+           REACH_TOL: ca.SX(tol["REACH_TOL"])}          # tool_ik's selects read them (double's values)
+    inputs, names = [], []
     for arg in low.kernel.inputs:
         sx, entries = _symbolic_input(arg)
         env.update(zip(arg.symbols, entries))
+        if arg.optional:                 # always given here: the choice without it is the C API's
+            env[present(arg.name)] = ca.SX(1.0)
         inputs.append(sx)
         names.append(arg.name)
     for pname, sx, mapping in params:
@@ -170,7 +184,7 @@ def functions(deriv: M.Derivation, lowered: dict[str, Lowered] | None = None) ->
     lowered = dict(lowered or {})
     builder = Builder(deriv)
     out = {}
-    for name in EXPORTED:
+    for name in exported(deriv.geometry):
         low = lowered.get(name) or lower(build_kernel(builder, name))
         out[name] = to_function(low, f"{deriv.geometry.name}_{name}")
     return out
@@ -230,10 +244,12 @@ def geometry_functions(geo, kind: str = "sides", names=EXPORTED) -> dict[str, ca
 
 
 
-def load_saved(out_dir, name: str) -> dict[str, ca.Function]:
-    """The saved functions of an output folder, by function name (for derive.verification)."""
+def load_saved(out_dir, name: str, geo=None) -> dict[str, ca.Function]:
+    """The saved functions of an output folder, by function name (for derive.verification): those
+    of ``geo`` (default: the parallel structure's)."""
     folder = Path(out_dir) / "casadi"
-    return {fn: ca.Function.load(str(folder / f"{name}_{fn}.casadi")) for fn in EXPORTED}
+    return {fn: ca.Function.load(str(folder / f"{name}_{fn}.casadi"))
+            for fn in (EXPORTED if geo is None else exported(geo))}
 
 
 def call_flat(f: ca.Function, args: dict) -> list:

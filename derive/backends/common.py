@@ -10,7 +10,7 @@ import sympy as sp
 
 from .. import __version__
 from ..geometry import Geometry
-from ..kernels import Let, Require, dk_newton
+from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated
 from ..lowering import OPS_COLUMNS, Lowered
 from ..status import Status
 
@@ -44,7 +44,17 @@ class RenderContext:
             "geometry_py": repr(geo.canonical()),
             "dk": dk_newton.template_context(geo, geo.name.upper()),
             "kernels": kernels if kernels is not None else ops_table(self.lowered),
+            "machine": machine_context(geo), "tolerances": TOLERANCES, "templated": templated(geo),
         }
+
+
+def machine_context(geo: Geometry) -> dict | None:
+    """What the templates print for the whole machine (None for the 3-dof parallel machine, whose
+    files stay as they were): the number of wrist axes and of joints."""
+    if geo.wrist is None and geo.tool is None:
+        return None
+    n = len(geo.wrist) if geo.wrist is not None else 0
+    return {"wrist_axes": n, "joints": 3 + n}
 
 
 def environment(root: Path = TEMPLATES) -> jinja2.Environment:
@@ -72,10 +82,11 @@ def kernel_view(low: Lowered, pr) -> dict:
         if isinstance(st, Let):
             stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
         else:
+            kind = "require" if isinstance(st, Require) else "flag" if isinstance(st, Flag) else "workspace"
             stmts.append({
-                "kind": "require" if isinstance(st, Require) else "workspace",
+                "kind": kind,
                 "cond": pr.conditions(st.conds),
-                "status": st.status.name if isinstance(st, Require) else "",
+                "status": st.status.name if kind != "workspace" else "",
                 "why": getattr(st, "why", ""),
             })
     k = low.kernel
@@ -90,5 +101,6 @@ def kernel_view(low: Lowered, pr) -> dict:
     return {
         "name": k.name, "summary": k.summary, "equation": k.equation,
         "inputs": k.inputs, "outputs": k.outputs, "statements": stmts, "stores": stores, "used": used,
-        "ops": low.op_counts(),
+        "ops": low.op_counts(), "notes": k.notes, "flags": any(st["kind"] == "flag" for st in stmts),
+        "written_on": [s.name for s in k.written_on],
     }

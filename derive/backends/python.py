@@ -37,6 +37,8 @@ class PythonPrinter(StatementPrinting, NumPyPrinter):
         name = type(expr).__name__
         if name == "atan2":
             return f"np.arctan2({', '.join(self._print(a) for a in expr.args)})"
+        if name == "nearest":
+            return f"np.rint({self._print(expr.args[0])})"
         return super()._print_Function(expr)
 
     def _print_Piecewise(self, expr):

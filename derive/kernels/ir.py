@@ -1,8 +1,13 @@
 """The intermediate representation of a generated function: a straight-line program.
 
 A :class:`Kernel` is what every backend prints: assignments (``Let``), checks that end the call
-with a status (``Require``), a workspace test that only flags the result (``Workspace``), and the
+with a status (``Require``), a workspace test that only flags the result (``Workspace``), a check
+that sets a status but still writes the outputs (``Flag``: tool_ik's wrist singularity), and the
 stored outputs (``Arg``).  Expressions are SymPy; statuses are :class:`derive.status.Status`.
+
+An input ``Arg`` may be ``optional``: a pointer that may be NULL in C (None in Python).  Its
+entries then read as 0, and the kernel's symbol :func:`present` (``has_<name>``) is 0, else 1;
+the kernel's expressions choose with it (tool_ik without ``ref``).
 """
 from __future__ import annotations
 
@@ -43,15 +48,31 @@ class Workspace:
 
 
 @dataclass(frozen=True)
+class Flag:
+    """Where a condition fails the status becomes ``status`` (unless a check ends the call with
+    a worse one) and the outputs are written all the same.  A kernel's flags come after its
+    workspace tests, which may only raise the status to OUTSIDE_WORKSPACE."""
+
+    conds: tuple
+    status: Status
+    why: str
+
+
+@dataclass(frozen=True)
 class Arg:
     name: str
     symbols: tuple          # the scalars the kernel reads (inputs) or the output expressions
     doc: str
     shape: tuple = (3,)     # () scalar, (3,) vector, (3, 3) row-major matrix
+    optional: bool = False  # an input that may be NULL (C) / None (Python): entries read as 0
+    size_text: str = ""     # the C declaration's size when not a number: "6 * {NAME}_JOINTS"
 
     @property
     def size(self) -> int:
         return math.prod(self.shape)
+
+    def c_size(self, macro: str) -> str:
+        return self.size_text.replace("{NAME}", macro) if self.size_text else str(self.size)
 
 
 @dataclass
@@ -62,6 +83,7 @@ class Kernel:
     inputs: list
     outputs: list = field(default_factory=list)
     body: list = field(default_factory=list)
+    notes: tuple = ()       # more lines for the C header's comment and the Python docstring
 
     def let(self, name: str, expr, **assumptions) -> sp.Symbol:
         sym = sp.Symbol(name, real=True, **assumptions)
@@ -71,8 +93,16 @@ class Kernel:
     def require(self, conds, status: Status, why: str):
         self.body.append(Require(tuple(conds), status, why))
 
-    def output(self, name: str, exprs, doc: str, shape=(3,)):
-        self.outputs.append(Arg(name, tuple(sp.sympify(e) for e in exprs), doc, shape))
+    def output(self, name: str, exprs, doc: str, shape=(3,), size_text: str = ""):
+        self.outputs.append(Arg(name, tuple(sp.sympify(e) for e in exprs), doc, shape, size_text=size_text))
+
+    def flag(self, conds, status: Status, why: str):
+        self.body.append(Flag(tuple(conds), status, why))
+
+    @property
+    def written_on(self) -> tuple:
+        """The statuses besides OK and OUTSIDE_WORKSPACE after which the outputs are written."""
+        return tuple(sorted({st.status for st in self.body if isinstance(st, Flag)}))
 
 
 def _vec(prefix: str, n: int = 3):
@@ -92,8 +122,29 @@ def select(cond, if_true, if_false):
 # atan2 kept unevaluated (SymPy would turn atan2(y, positive) into atan(y/x)).
 ATAN2 = sp.Function("atan2", real=True)
 
-# A symbol the backends print as the configurable tolerance macro (see templates).
+# x rounded to the nearest integer (ties to even), kept unevaluated: C computes it without libm
+# (adding and subtracting 2^52, or 2^23 in float), Python with np.rint.  Its argument is a symbol.
+NEAREST = sp.Function("nearest", real=True)
+
+# Symbols the backends print as the configurable tolerance macros (see templates).
 SINGULAR_TOL2 = sp.Symbol("SINGULAR_TOL2", positive=True)
+ORTHONORMAL_TOL = sp.Symbol("ORTHONORMAL_TOL", positive=True)
+REACH_TOL = sp.Symbol("REACH_TOL", positive=True)
+
+# Their values per precision (C: the macros' defaults, each overridable with -D; Python: double).
+# SINGULAR_TOL is the parallel kernels' test on J^-1 and the wrist's (sine of the angle between
+# its first and last axes); ORTHONORMAL_TOL bounds max |R^T R - I| of a target's rotation and
+# REACH_TOL how far below 0 the wrist's reach N may round.  Float gets wider ones: a rotation
+# written in float is orthonormal only to a few 1e-7, and N rounds at a few 1e-7.
+TOLERANCES = {
+    "double": {"SINGULAR_TOL": "1.0e-10", "ORTHONORMAL_TOL": "1.0e-6", "REACH_TOL": "1.0e-12"},
+    "float": {"SINGULAR_TOL": "1.0e-5", "ORTHONORMAL_TOL": "1.0e-4", "REACH_TOL": "1.0e-5"},
+}
+
+
+def present(name: str) -> sp.Symbol:
+    """1 when the optional input ``name`` was given, 0 when it is NULL (C) or None (Python)."""
+    return sp.Symbol(f"has_{name}", real=True)
 
 X_DOC = "spherical coordinates {r (mm), alpha (rad), beta (rad)}"
 P_DOC = "position {x, y, z} of O_3 in frame 0 (mm)"

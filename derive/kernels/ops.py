@@ -38,6 +38,8 @@ def count_ops(expr) -> Counter:
                 c["sqrt"] += 1
                 if n < 0:
                     c["div"] += 1
+        elif isinstance(e, sp.Function) and type(e).__name__ == "nearest":
+            c["add"] += 2          # (x + 2^52) - 2^52 and its selects: no libm
         elif isinstance(e, sp.Function):
             c[type(e).__name__] += 1
         for arg in e.args:

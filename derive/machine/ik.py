@@ -57,7 +57,7 @@ def wrist_ik(m) -> InverseKinematics:
     Rs = sp.Matrix(3, 3, [let(f"R{i}{j}", R[i, j]) for i in range(3) for j in range(3)])
     legs = [m.model.Q[i].xreplace(M.TRIG).xreplace({M.r: r, M.sa: sa, M.ca: ca, M.sb: sb, M.cb: cb})
             for i in range(3)]
-    qs = [let(f"q{i}", sp.sqrt(Q), "leg length (mm)") for i, Q in enumerate(legs)]
+    qs = [let(f"q{i}", sp.sqrt(nonnegative(let(f"Q{i}", Q))), "leg length (mm)") for i, Q in enumerate(legs)]
     if n == 3:
         Qd_expr = Rs.T * Rt * m.R0inv
         Qd = sp.Matrix(3, 3, [let(f"Qd{i}{j}", Qd_expr[i, j]) for i in range(3) for j in range(3)])
@@ -82,7 +82,7 @@ def wrist_ik(m) -> InverseKinematics:
     s2 = let("s2", x2 / v.dot(v), "singularity: sin^2 of the angle between w_1 and v")
     checks.append(Check("singular", s2, ">", SINGULAR_TOL**2, SINGULAR,
                         "the first axis and the last (tool) axis are aligned: theta_1 undetermined"))
-    g = let("g", sp.sqrt(N / den))
+    g = let("g", sp.sqrt(nonnegative(N) / den))
     w12 = w[0].cross(w[1])
     base = steps.copy()
     if n == 3:
@@ -122,7 +122,7 @@ def wrist_ik(m) -> InverseKinematics:
         rot2 = rodrigues(w[1], X2 / n2_, Y2 / n2_)
         angles.append(_theta3(let, "s", rot1, rot2, Qd, e, f))
     singular = Branch("singular", tuple(steps), tuple(qs) + tuple(angles), THETA_FREE)
-    ws = _workspace(m.geo, W, rho, r)
+    ws = box_conditions(m.geo, W, rho, r)
     return InverseKinematics(T_IN, tuple(base), tuple(checks), p, ws, tuple(branches), singular, n)
 
 def _theta3(let, tag, rot1, rot2, Qd, e, f):
@@ -130,7 +130,15 @@ def _theta3(let, tag, rot1, rot2, Qd, e, f):
     m = sp.Matrix([let(f"m3{i}_{tag}", m3e[i]) for i in range(3)])
     return sp.atan2(f.dot(m), e.dot(m))
 
-def _workspace(geo, direction, rho, r):
+
+def nonnegative(x):
+    """x where x > 0, else 0: the guard of a square root whose argument is a sum of squares (a leg,
+    N for the orthogonal wrists) or may round below 0 only where the solution is singular
+    (N >= -REACH_TOL): every branch is computed, and none may produce a NaN."""
+    return sp.Piecewise((x, x > 0), (0, True))
+
+
+def box_conditions(geo, direction, rho, r):
     """The (r, alpha, beta) box as conditions on r and on a vector along p."""
     g = geo
     X, Y, Z = direction
@@ -176,7 +184,7 @@ def rigid_ik(m) -> InverseKinematics:
             sa = let(f"sa_{tag}", (Px * u3 - Pz * tx) / rhoP2)
             legs = [m.model.Q[i].xreplace(M.TRIG).xreplace({M.r: r, M.sa: sa, M.ca: ca, M.sb: sb, M.cb: cb})
                     for i in range(3)]
-            qs = [let(f"q{i}_{tag}", sp.sqrt(Q)) for i, Q in enumerate(legs)]
+            qs = [let(f"q{i}_{tag}", sp.sqrt(nonnegative(let(f"Q{i}_{tag}", Q)))) for i, Q in enumerate(legs)]
             adm = (Check("r", r, ">", 0, INVALID_INPUT, "r > 0"), Check("cb", cb, ">", 0, INVALID_INPUT, "|beta| < 90 deg"),
                    Check("ca", ca, ">", 0, INVALID_INPUT, "|alpha| < 90 deg"))
             p = (r * sa * cb, r * sb, r * ca * cb)

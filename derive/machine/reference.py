@@ -83,6 +83,17 @@ class Reference:
     def platform_position(self, T):
         return self._ik_parts(T)[1]
 
+    def tool_ik_parts(self, T) -> dict:
+        """Everything of one evaluation at T: 'checks' (as :meth:`checks`), 'p' (wrist: the platform
+        position) and 'branches' (as :meth:`tool_ik_branches`)."""
+        parts = self._ik_parts(T)
+        out = {"checks": {c.name: v for c, v in zip(self._check_names, parts[0])}}
+        if self.machine.n:
+            out["p"], out["branches"] = parts[1], parts[2:]
+        else:
+            out["branches"] = [{"joints": v[:3], "physical": all(c > 0 for c in v[3:6]), "p": v[6:9], "P": v[9:12]}
+                               for v in parts[1:]]
+        return out
 
     def jinv(self, p):
         """J^-1 = J_A^-1(x(p)) T_A(p), in mpmath."""

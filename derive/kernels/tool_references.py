@@ -1,0 +1,265 @@
+"""What the whole machine's kernels must compute, in mpmath: the reference outputs of tool_pose,
+tool_ik and tool_jacobian at the very inputs a kernel received, with their scales, kappa, the
+status a correct kernel returns and whether that status (and, for tool_ik, the values) is decided
+beyond rounding.
+
+Each function takes ``mref``, the machine evaluated in mpmath (:class:`derive.machine.Reference`),
+``args`` (the call's arguments as lists of floats, None for an absent optional input) and the
+precision, and returns an :class:`Outcome`.  The rules are those of the generated code and of
+:class:`derive.machine.numpy_reference.NumpyMachine`, evaluated here on the exact branches:
+
+* tool_ik reports each angle as ref + wrap(theta - ref), shifted into its limits, and chooses a
+  branch; each of those is a decision with a threshold.  A decision within ``AMBIGUOUS`` u kappa
+  (times the size of the angle) of its threshold could go either way after rounding: the point
+  then counts for neither the status nor the values (``decided`` False).  Random test points meet
+  one with probability of the order of that width (below 1e-9 in double).
+* kappa: 1 for tool_pose; cond_inf(J^-1) for tool_jacobian (it inverts J^-1, as jacobian);
+  1/s for tool_ik away from the wrist singularity (s = |w_1 x v| / |v|: theta_1 and theta_3 move
+  by |dT| / s), 1 on the singular branch.
+* scales: positions sum lengths of the size |p| + |h| + |t0 - c| (the tool point) or
+  |P| + |q| (the legs from the tool point); angles of the size pi + |angle| (a reported angle is
+  ref + wrap(...) + 2 pi k); rotation entries and Jacobian blocks their own size.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mpmath
+
+from ..status import Status
+from .ir import TOLERANCES
+
+UNIT_ROUNDOFF = {"double": 2.0**-53, "float": 2.0**-24}
+AMBIGUOUS = 2.0**10       # decisions within this many u kappa (scaled) of a threshold are not judged
+
+
+@dataclass
+class Outcome:
+    refs: list | None           # one flat list per output argument (None: outputs untouched)
+    scales: list | None
+    kappa: float
+    status: int
+    strict: bool                # the status is decided beyond rounding
+    decided: bool = True        # the values are decided (tool_ik: every choice beyond rounding)
+
+
+def _tol(precision: str, key: str) -> float:
+    return float(TOLERANCES[precision][key])
+
+
+def _norm(v) -> mpmath.mpf:
+    return max(abs(c) for c in v)
+
+
+def box_margin(geo, p) -> tuple[bool, float]:
+    """p inside the workspace box, and the relative margin to its nearest bound (as the parallel
+    kernels' reference does on x)."""
+    X, Y, Z = (mpmath.mpf(c) for c in p)
+    rho = mpmath.sqrt(X * X + Z * Z)
+    x = (mpmath.sqrt(X * X + Y * Y + Z * Z), mpmath.atan2(X, Z), mpmath.atan2(Y, rho))
+    margins = []
+    for v, (lo, hi), s in ((x[0], geo.r_range, geo.r_range[1]), (x[1], geo.alpha_range, 1.0),
+                           (x[2], geo.beta_range, 1.0)):
+        margins.append(min(float(v - lo), float(hi - v)) / s)
+    return min(margins) >= 0, min(abs(m) for m in margins)
+
+
+def limit_margin(geo, theta) -> tuple[bool, float]:
+    """Every wrist angle (as given) within its limits, and the margin (rad) to the nearest limit."""
+    margins = [min(float(t - lo), float(hi - t)) for t, (lo, hi) in zip(theta, (a.limits for a in geo.wrist))]
+    return all(m >= 0 for m in margins), min((abs(m) for m in margins), default=float("inf"))
+
+
+def _frame_scale(mref, p) -> float:
+    m = mref.machine
+    centre = float(m.h) if m.n else 0.0
+    reach = max(abs(float(m.t0[i] - (m.c[i] if m.n else 0))) for i in range(3))
+    return float(_norm(p)) + abs(centre) + reach
+
+
+def tool_pose(mref, args, precision):
+    p, theta = args["p"], args.get("theta") or []
+    T = mref.tool_pose(p, theta)
+    u = UNIT_ROUNDOFF[precision]
+    inside, margin = box_margin(mref.machine.geo, p)
+    fits, lim = limit_margin(mref.machine.geo, theta) if theta else (True, float("inf"))
+    ok = inside and fits
+    strict = margin > 1e3 * u and lim > 1e3 * u
+    scales = [[_frame_scale(mref, p)] * 3 + [1.0] * 9]
+    return Outcome([T], scales, 1.0, Status.OK if ok else Status.OUTSIDE_WORKSPACE, strict)
+
+
+def tool_jacobian(mref, args, precision):
+    m = mref.machine
+    p, theta = args["p"], args["theta"]
+    u = UNIT_ROUNDOFF[precision]
+    full, kappa = mref.tool_jacobian(p, theta)
+    with mpmath.workdps(40):
+        Ji = mref.jinv(p)
+        ratio = abs(mpmath.det(Ji)) / mpmath.fprod(mpmath.norm(Ji[i, :], 2) for i in range(3))
+    singular = ratio <= _tol(precision, "SINGULAR_TOL")
+    inside, margin = box_margin(m.geo, p)
+    fits, lim = limit_margin(m.geo, theta)
+    T = mref.tool_pose(p, theta)
+    lever = max(abs(T[i] - mpmath.mpf(p[i])) for i in range(3))      # |P - p|
+    N = m.joints
+    block = lambda rows, cols: max(abs(full[i, j]) for i in rows for j in cols)  # noqa: E731
+    legs_v, legs_w = block(range(3), range(3)), block(range(3, 6), range(3))
+    # v of the legs is J - [P - p]x (Omega J): the second term's size is |P - p| |Omega J|
+    scale = {(0, 0): legs_v + 3 * lever * legs_w, (1, 0): legs_w,
+             (0, 1): block(range(3), range(3, N)), (1, 1): block(range(3, 6), range(3, N))}
+    scales = [[float(scale[(i // 3, 0 if j < 3 else 1)]) for i in range(6) for j in range(N)]]
+    status = Status.SINGULAR if singular else (Status.OK if inside and fits else Status.OUTSIDE_WORKSPACE)
+    strict = margin > 1e3 * u and lim > 1e3 * u and abs(float(ratio) - _tol(precision, "SINGULAR_TOL")) > 1e3 * u
+    refs = None if singular else [[full[i, j] for i in range(6) for j in range(N)]]
+    return Outcome(refs, None if singular else scales, float(kappa), status, strict)
+
+
+# --- tool_ik ----------------------------------------------------------------------------------
+
+TWO_PI = 2 * mpmath.pi
+
+
+def _wrap(x):
+    """x - 2 pi k in [-pi, pi), and the distance of x + pi from the nearest multiple of 2 pi."""
+    y = (x + mpmath.pi) / TWO_PI
+    return x - TWO_PI * mpmath.floor(y), abs(y - mpmath.nint(y)) * TWO_PI
+
+
+def _represent(th, ref, limits):
+    """(reported angle, fits, margin in rad to the nearest decision) of one principal angle."""
+    if ref is None:
+        rep, near = th, mpmath.pi - abs(th)                       # atan2's cut at +-pi
+    else:
+        d, near = _wrap(th - ref)
+        rep = ref + d
+    lo, hi = (mpmath.mpf(v) for v in limits)
+    if rep < lo:
+        k = mpmath.ceil((lo - rep) / TWO_PI)
+    elif rep > hi:
+        k = mpmath.floor((hi - rep) / TWO_PI)
+    else:
+        k = 0
+    shifted = rep + TWO_PI * k
+    fits = lo <= shifted <= hi
+    near = min(near, abs(rep - lo), abs(rep - hi), abs(shifted - lo), abs(shifted - hi))
+    return (shifted if fits else rep), fits, near
+
+
+def tool_ik(mref, args, precision):
+    m = mref.machine
+    return _wrist_ik(mref, args, precision) if m.n else _rigid_ik(mref, args, precision)
+
+
+def _checks_fail(mref, checks, precision) -> tuple[bool, bool]:
+    """(some INVALID_INPUT check of tool_ik fails, one is within rounding of its threshold), with
+    the tolerances of the precision as the kernel's macros set them."""
+    u = UNIT_ROUNDOFF[precision]
+    fail, near = False, False
+    for c in mref.ik.checks:
+        if c.op == "finite" or c.name == "singular":
+            continue
+        v = checks[c.name]
+        if isinstance(v, mpmath.mpc) or mpmath.isnan(v):
+            return True, False
+        if c.name.startswith("orthonormal"):
+            bound = mpmath.mpf(_tol(precision, "ORTHONORMAL_TOL"))
+        elif c.name == "reach":
+            bound = -mpmath.mpf(_tol(precision, "REACH_TOL"))
+        else:
+            bound = mpmath.mpf(float(c.bound))
+        holds = {"abs<=": abs(v) <= bound, ">": v > bound, ">=": v >= bound}[c.op]
+        fail |= not holds
+        near |= abs((abs(v) if c.op == "abs<=" else v) - bound) < 1e3 * u * max(1, abs(bound))
+    return fail, near
+
+
+def _wrist_ik(mref, args, precision):
+    m = mref.machine
+    u = UNIT_ROUNDOFF[precision]
+    T, ref = args["T"], args.get("ref")
+    parts = mref.tool_ik_parts(T)
+    fail, near = _checks_fail(mref, parts["checks"], precision)
+    if fail:
+        return Outcome(None, None, 1.0, Status.INVALID_INPUT, not near, False)
+    limits = [a.limits for a in m.geo.wrist]
+    wref = None if ref is None else [mpmath.mpf(c) for c in ref[3:]]
+    s = mpmath.sqrt(parts["checks"]["singular"])
+    tol = _tol(precision, "SINGULAR_TOL")
+    singular = s <= tol
+    near_singular = abs(s - tol) < AMBIGUOUS * u
+    kappa = 1.0 if singular else max(1.0, float(1 / s))
+    size = mpmath.pi + (0 if wref is None else max(abs(c) for c in wref))
+    eps = AMBIGUOUS * u * kappa * size
+    legs = parts["branches"][0][:3]
+    if singular:
+        free = 0 if wref is None else wref[0]
+        js = mref.tool_ik_singular(T, free)
+        angles, fits, margin = [free], [limits[0][0] <= free <= limits[0][1]], min(abs(free - limits[0][0]),
+                                                                                 abs(free - limits[0][1]))
+        for j in range(1, m.n):
+            out, fit, near_j = _represent(js[3 + j], None if wref is None else wref[j], limits[j])
+            angles.append(out)
+            fits.append(fit)
+            margin = min(margin, near_j)
+        fit, decided = all(fits), margin > eps
+    else:
+        cands = []
+        for br in parts["branches"]:
+            outs, fits, margin, dist = [], [], mpmath.inf, 0
+            for j in range(m.n):
+                out, fit, near_j = _represent(br[3 + j], None if wref is None else wref[j], limits[j])
+                outs.append(out)
+                fits.append(fit)
+                margin = min(margin, near_j)
+                if wref is not None:
+                    dist += _wrap(br[3 + j] - wref[j])[0] ** 2
+            key = dist if wref is not None else -br[4]
+            cands.append((outs, all(fits), margin, key, br[4]))
+        (op, fp, mp_, kp, t2p), (om, fm, mm, km, t2m) = cands
+        if fp != fm:
+            minus = fm
+        elif km != kp:
+            minus = km < kp
+        else:
+            minus = t2m > t2p
+        angles, fit = (om, fm) if minus else (op, fp)
+        # a choice between the branches is decided when their keys differ beyond rounding
+        key_gap = abs(km - kp) if fp == fm else mpmath.inf
+        decided = min(mp_, mm) > eps and key_gap > eps * (1 + 2 * size)
+    inside, box = box_margin(m.geo, parts["p"])
+    status = Status.SINGULAR if singular else (Status.OK if inside and fit else Status.OUTSIDE_WORKSPACE)
+    decided = decided and not near_singular and not near
+    strict = decided and box > 1e3 * u
+    P = [mpmath.mpf(c) for c in T[:3]]
+    scales = [[float(_norm(P) + _norm(legs))] * 3 + [float(size + abs(a)) for a in angles]]
+    return Outcome([list(legs) + angles], scales, kappa, status, strict, decided)
+
+
+def _rigid_ik(mref, args, precision):
+    m = mref.machine
+    u = UNIT_ROUNDOFF[precision]
+    T = args["T"]
+    parts = mref.tool_ik_parts(T)
+    fail, near = _checks_fail(mref, parts["checks"], precision)
+    if fail:
+        return Outcome(None, None, 1.0, Status.INVALID_INPUT, not near, False)
+    chosen, inside, margin = None, False, mpmath.inf
+    for want_box in (True, False):
+        for br in parts["branches"]:
+            if not br["physical"]:
+                continue
+            ins, box = box_margin(m.geo, br["p"])
+            margin = min(margin, box)
+            if ins or not want_box:
+                chosen, inside = br, ins
+                break
+        if chosen is not None:
+            break
+    if chosen is None:
+        return Outcome(None, None, 1.0, Status.INVALID_INPUT, True, False)
+    legs = chosen["joints"]
+    P = [mpmath.mpf(c) for c in T[:3]]
+    scales = [[float(_norm(P) + _norm(legs))] * 3]
+    decided = margin > 1e3 * u
+    return Outcome([list(legs)], scales, 1.0, Status.OK if inside else Status.OUTSIDE_WORKSPACE, decided, decided)
