@@ -309,6 +309,20 @@ def _check_dk_newton(out, geo) -> list:
     return results
 
 
+def _check_tool(out, geo, kernels) -> tuple[list, dict]:
+    from .paper_check import Identity
+    from .verification import tool
+
+    print("The whole machine (round trips, Jacobian against differences, the wrist singularity):")
+    try:
+        results, numbers = tool.verify(out, geo, kernels)
+    except (OSError, RuntimeError, AttributeError) as exc:
+        results, numbers = [Identity("the tool kernels build and run", False, "gcc + ctypes", str(exc))], {}
+    for i in results:
+        print(f"  {'pass' if i.passed else 'FAIL'}  {i.name}  [{i.method}{'; ' + i.detail if i.detail else ''}]")
+    return results, numbers
+
+
 def _our_json(data: bytes) -> bool:
     try:
         return json.loads(data).get("made_by") == output.MARKER
@@ -365,7 +379,8 @@ def _check(geo, args) -> int:
     for line in verification.main_report(kernels).splitlines():
         print("  " + line)
     dk_results = _check_dk_newton(args.out, geo)
-    identities = identities + dk_results
+    tool_results, tool_numbers = _check_tool(args.out, geo, gen.kernels) if geo.wrist is not None else ([], None)
+    identities = identities + dk_results + tool_results
     ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
     # the saved CasADi functions are reported under their own key: "kernels" keeps C and Python only
     exports = [k for k in kernels if k.language == "casadi"]
@@ -374,6 +389,8 @@ def _check(geo, args) -> int:
         result = {"made_by": output.MARKER, "paper": [f.as_json() for f in findings],
                   "identities": [i.as_json() for i in identities], "kernels": [k.as_json() for k in kernels],
                   "casadi": [k.as_json() for k in exports], "fresh": fresh}
+        if tool_numbers is not None:
+            result["tool"] = tool_numbers
         output.write_file(args.json, json.dumps(result, indent=2) + "\n", "--json", _our_json)
     print("check: " + ("passed" if ok else "FAILED"))
     return EXIT_OK if ok else EXIT_FAILED

@@ -92,6 +92,7 @@ class CLibrary:
                                                           ctypes.POINTER(ctypes.c_int)])
         self._run = self._bind("cldk_run", ctypes.c_long, [ctypes.c_int, ctypes.c_long, ptr, ptr, ptr, ptr, self.real,
                                                           ptr, ptr, ptr, ctypes.POINTER(ctypes.c_byte)])
+        self._tool_fk = self._bind("tool_fk", ctypes.c_int, [ptr, ptr, ptr, ctypes.POINTER(ctypes.c_int)])
 
     def _bind(self, fn: str, restype, argtypes):
         f = getattr(self.lib, f"{self.name}_{fn}", None)
@@ -107,7 +108,9 @@ class CLibrary:
         k = self.kernels[fn]
         cargs = []
         for a in k.inputs:
-            if a.shape:
+            if a.optional and args.get(a.name) is None:
+                cargs.append(None)                           # NULL
+            elif a.shape:
                 cargs.append((self.real * a.size)(*[self.real(v) for v in np.ravel(args[a.name]).astype(self.np_real)]))
             else:
                 cargs.append(self.real(float(self.np_real(args[a.name]))))
@@ -123,6 +126,16 @@ class CLibrary:
         iters = ctypes.c_int(-1)
         status = self._dk(self._ptr(qa), None if seed is None else self._ptr(seed), int(max_iter),
                           self.real(tol), self._ptr(out), ctypes.byref(iters))
+        return status, (out.astype(np.float64) if status in DEFINED else None), iters.value
+
+    def tool_fk(self, joints, p_seed=None):
+        """(status, T or None, iterations) of one call of tool_fk; ``p_seed`` None passes NULL."""
+        ja = np.ascontiguousarray(joints, dtype=self.np_real)
+        seed = None if p_seed is None else np.ascontiguousarray(p_seed, dtype=self.np_real)
+        out = np.full(12, np.nan, dtype=self.np_real)
+        iters = ctypes.c_int(-1)
+        status = self._tool_fk(self._ptr(ja), None if seed is None else self._ptr(seed), self._ptr(out),
+                               ctypes.byref(iters))
         return status, (out.astype(np.float64) if status in DEFINED else None), iters.value
 
     def cldk_run(self, law: str, p0, qd, qd_dot, K, dt: float):

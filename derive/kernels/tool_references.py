@@ -30,7 +30,7 @@ from ..status import Status
 from .ir import TOLERANCES
 
 UNIT_ROUNDOFF = {"double": 2.0**-53, "float": 2.0**-24}
-AMBIGUOUS = 2.0**10       # decisions within this many u kappa (scaled) of a threshold are not judged
+AMBIGUOUS = 2.0**7        # decisions within the error bound (u kappa, scaled) of a threshold: not judged
 
 
 @dataclass
@@ -126,8 +126,16 @@ def _wrap(x):
     return x - TWO_PI * mpmath.floor(y), abs(y - mpmath.nint(y)) * TWO_PI
 
 
+def _circle_distance(a, b):
+    """|a - b| modulo 2 pi (the distance on the circle)."""
+    return abs(_wrap(a - b)[0])
+
+
 def _represent(th, ref, limits):
-    """(reported angle, fits, margin in rad to the nearest decision) of one principal angle."""
+    """(reported angle, fits, margin of the value, margin of the fit) of one principal angle: the
+    value's margin (rad) is the distance to the nearest decision that changes it (the wrap of
+    th - ref, atan2's cut without ref, the turns into the limits), the fit's margin the distance of
+    th, modulo 2 pi, to a limit (the fit does not depend on the turns)."""
     if ref is None:
         rep, near = th, mpmath.pi - abs(th)                       # atan2's cut at +-pi
     else:
@@ -142,8 +150,9 @@ def _represent(th, ref, limits):
         k = 0
     shifted = rep + TWO_PI * k
     fits = lo <= shifted <= hi
-    near = min(near, abs(rep - lo), abs(rep - hi), abs(shifted - lo), abs(shifted - hi))
-    return (shifted if fits else rep), fits, near
+    near_fit = min(_circle_distance(th, lo), _circle_distance(th, hi))
+    near = min(near, abs(rep - lo), abs(rep - hi), near_fit)
+    return (shifted if fits else rep), fits, near, near_fit
 
 
 def tool_ik(mref, args, precision):
@@ -170,7 +179,7 @@ def _checks_fail(mref, checks, precision) -> tuple[bool, bool]:
             bound = mpmath.mpf(float(c.bound))
         holds = {"abs<=": abs(v) <= bound, ">": v > bound, ">=": v >= bound}[c.op]
         fail |= not holds
-        near |= abs((abs(v) if c.op == "abs<=" else v) - bound) < 1e3 * u * max(1, abs(bound))
+        near |= abs((abs(v) if c.op == "abs<=" else v) - bound) < AMBIGUOUS * u * max(1, abs(bound))
     return fail, near
 
 
@@ -195,10 +204,10 @@ def _wrist_ik(mref, args, precision):
     if singular:
         free = 0 if wref is None else wref[0]
         js = mref.tool_ik_singular(T, free)
-        angles, fits, margin = [free], [limits[0][0] <= free <= limits[0][1]], min(abs(free - limits[0][0]),
-                                                                                 abs(free - limits[0][1]))
+        lo, hi = (mpmath.mpf(v) for v in limits[0])
+        angles, fits, margin = [free], [lo <= free <= hi], min(abs(free - lo), abs(free - hi))
         for j in range(1, m.n):
-            out, fit, near_j = _represent(js[3 + j], None if wref is None else wref[j], limits[j])
+            out, fit, near_j, _ = _represent(js[3 + j], None if wref is None else wref[j], limits[j])
             angles.append(out)
             fits.append(fit)
             margin = min(margin, near_j)
@@ -206,27 +215,28 @@ def _wrist_ik(mref, args, precision):
     else:
         cands = []
         for br in parts["branches"]:
-            outs, fits, margin, dist = [], [], mpmath.inf, 0
+            outs, fits, value_margin, fit_margin, dist = [], [], mpmath.inf, mpmath.inf, 0
             for j in range(m.n):
-                out, fit, near_j = _represent(br[3 + j], None if wref is None else wref[j], limits[j])
+                out, fit, near_j, near_fit = _represent(br[3 + j], None if wref is None else wref[j], limits[j])
                 outs.append(out)
                 fits.append(fit)
-                margin = min(margin, near_j)
+                value_margin, fit_margin = min(value_margin, near_j), min(fit_margin, near_fit)
                 if wref is not None:
-                    dist += _wrap(br[3 + j] - wref[j])[0] ** 2
+                    dist += _wrap(br[3 + j] - wref[j])[0] ** 2    # wrap's +-pi ambiguity leaves d^2 alike
             key = dist if wref is not None else -br[4]
-            cands.append((outs, all(fits), margin, key, br[4]))
-        (op, fp, mp_, kp, t2p), (om, fm, mm, km, t2m) = cands
+            cut = mpmath.inf if wref is not None else mpmath.pi - abs(br[4])   # -theta_2 jumps at the cut
+            cands.append((outs, all(fits), value_margin, min(fit_margin, cut), key))
+        (op, fp, vp, fmp, kp), (om, fm, vm, fmm, km) = cands
         if fp != fm:
             minus = fm
         elif km != kp:
             minus = km < kp
         else:
-            minus = t2m > t2p
+            minus = parts["branches"][1][4] > parts["branches"][0][4]
         angles, fit = (om, fm) if minus else (op, fp)
-        # a choice between the branches is decided when their keys differ beyond rounding
+        # decided: the values of the branch returned, both fits, and the keys' order when it counts
         key_gap = abs(km - kp) if fp == fm else mpmath.inf
-        decided = min(mp_, mm) > eps and key_gap > eps * (1 + 2 * size)
+        decided = (vm if minus else vp) > eps and min(fmp, fmm) > eps and key_gap > eps * (1 + 4 * size)
     inside, box = box_margin(m.geo, parts["p"])
     status = Status.SINGULAR if singular else (Status.OK if inside and fit else Status.OUTSIDE_WORKSPACE)
     decided = decided and not near_singular and not near

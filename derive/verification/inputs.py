@@ -7,6 +7,7 @@ import numpy as np
 
 from ..geometry import p_of_x
 from ..kernels import Kernel
+from ..machine import NumpyMachine
 
 
 def random_inputs(geo, n: int, seed: int = 20261213, spill: float = 0.05) -> dict:
@@ -25,7 +26,8 @@ def random_inputs(geo, n: int, seed: int = 20261213, spill: float = 0.05) -> dic
     p = p_of_x(x)
     A = rng.normal(size=(n, 3, 3)) * 0.2
     K = 500.0 * (np.eye(3) + A @ np.swapaxes(A, 1, 2))      # symmetric positive definite, 1/s
-    return {
+    machine = machine_inputs(geo, p, seed, spill) if geo.wrist is not None or geo.tool is not None else {}
+    return machine | {
         "x": x, "p": p,
         "tau": rng.uniform(-1000.0, 1000.0, (n, 3)),          # N
         "qd_offset": rng.uniform(-20.0, 20.0, (n, 3)),        # mm, added to q(p)
@@ -36,14 +38,50 @@ def random_inputs(geo, n: int, seed: int = 20261213, spill: float = 0.05) -> dic
     }
 
 
+REF_KINDS = ("none", "near", "other branch", "anywhere")
+
+
+def machine_inputs(geo, p, seed: int, spill: float) -> dict:
+    """The whole machine's arguments at the poses p (drawn from a generator of their own, so the
+    parallel kernels' points stay as they were): wrist angles within their limits widened by
+    ``spill``, the target T = tool_pose(p, theta), and a ref of one of four kinds in turn: none
+    (NULL), near the generating angles (give or take a turn), near the other branch, anywhere
+    within the limits widened by 1 rad (the legs' entries are finite numbers tool_ik ignores)."""
+    nm = NumpyMachine(geo)
+    n = len(p)
+    rng = np.random.default_rng(seed + 12)
+    out = {}
+    if nm.n:
+        lo, hi = nm.limits[:, 0], nm.limits[:, 1]
+        w = (hi - lo) * spill
+        theta = rng.uniform(lo - w, hi + w, (n, nm.n))
+        out["theta"] = theta
+        out["T"] = nm.tool_pose(p, theta)
+        branches = nm.tool_ik_branches(out["T"])["theta"]                    # (n, 2, nw) principal
+        gen = np.argmin(np.sum(np.abs(np.cos(branches) - np.cos(theta)[:, None])
+                               + np.abs(np.sin(branches) - np.sin(theta)[:, None]), -1), -1)
+        other = branches[np.arange(n), 1 - gen]
+        kind = np.arange(n) % len(REF_KINDS)
+        near = theta + rng.normal(0.0, 0.05, theta.shape) + 2 * np.pi * rng.integers(-1, 2, theta.shape)
+        angles = np.where((kind == 1)[:, None], near, np.where((kind == 2)[:, None],
+                          other + rng.normal(0.0, 0.05, theta.shape), rng.uniform(lo - 1.0, hi + 1.0, theta.shape)))
+        out["ref"] = np.concatenate([rng.uniform(500.0, 2000.0, (n, 3)), angles], -1)
+        out["ref_none"] = kind == 0
+    else:
+        out["T"] = nm.tool_pose(p)
+    return out
+
+
 # arguments drawn relative to the pose's leg lengths rather than on their own
-DERIVED = {"qd": lambda inputs, i, ik_q: ik_q[i] + inputs["qd_offset"][i]}
+DERIVED = {"qd": lambda inputs, i, ik_q: ik_q[i] + inputs["qd_offset"][i],
+           "ref": lambda inputs, i, ik_q: None if inputs["ref_none"][i] else inputs["ref"][i]}
 
 
 def kernel_inputs(k: Kernel, inputs: dict, i: int, ik_q) -> dict:
-    """The arguments of kernel ``k`` at test point ``i``, flat as the C API takes them."""
+    """The arguments of kernel ``k`` at test point ``i``, flat as the C API takes them (None for an
+    optional argument left out: NULL)."""
     out = {}
     for a in k.inputs:
         v = DERIVED[a.name](inputs, i, ik_q) if a.name in DERIVED else inputs[a.name][i]
-        out[a.name] = np.reshape(v, a.size) if a.shape else v
+        out[a.name] = None if v is None else np.reshape(v, a.size) if a.shape else v
     return out

@@ -26,7 +26,7 @@ import numpy as np
 from .. import model as M
 from .. import runtime
 from ..backends import casadi as casadi_backend
-from ..kernels import Kernel
+from ..kernels import BY_NAME, Kernel
 from ..status import DEFINED, Status
 from .inputs import kernel_inputs, random_inputs
 from .reference import DIGITS, Reference  # noqa: F401  (DIGITS: part of this module's interface)
@@ -45,7 +45,8 @@ def reference_ik_q(ref: Reference, inputs: dict, cast) -> np.ndarray:
 
 def point_calls(k: Kernel, inputs: dict, ik_q, cast) -> list[dict]:
     """The arguments of ``k`` at every test point, rounded to the precision by ``cast``."""
-    return [{key: cast(v) for key, v in kernel_inputs(k, inputs, i, ik_q).items()} for i in range(len(ik_q))]
+    return [{key: None if v is None else cast(v) for key, v in kernel_inputs(k, inputs, i, ik_q).items()}
+            for i in range(len(ik_q))]
 
 
 @dataclass
@@ -59,9 +60,19 @@ class Expected:
     kappa: float
     status: int
     strict: bool
+    decided: bool = True      # the values are decided beyond rounding (tool_ik: the branch, the turns)
+
+
+PRECISION = {u: p for p, u in UNIT_ROUNDOFF.items()}
 
 
 def expected(ref: Reference, k: Kernel, args: dict, u: float) -> Expected:
+    if BY_NAME[k.name].machine:
+        o = ref.evaluate_tool(k.name, args, PRECISION[u])
+        rv = [np.array([float(c) for c in r], dtype=np.float64) for r in (o.refs or [])]
+        sc = [np.broadcast_to(np.array([float(s) for s in np.ravel([s_])]), r.shape).astype(np.float64)
+              for s_, r in zip(o.scales or [], rv)]
+        return Expected(rv, sc, float(o.kappa), o.status, o.strict, o.decided)
     refs, scales, kappa, x = ref.evaluate(k.name, args)
     inside, margin = ref.inside(x)
     rv = [np.array([float(c) for c in r], dtype=np.float64) for r in refs]
@@ -80,6 +91,7 @@ class KernelResult:
     tolerance: float          # ERROR_GROWTH: the bound on max_error
     status_mismatches: int
     max_relative_error: float = 0.0   # max err itself (normwise, relative to scale)
+    undecided: int = 0                # points within rounding of a choice (tool_ik): not judged
 
     @property
     def passed(self) -> bool:
@@ -89,7 +101,7 @@ class KernelResult:
         return {"function": self.function, "language": self.language, "precision": self.precision,
                 "points": self.points, "max_error_ulps": self.max_error, "tolerance_ulps": self.tolerance,
                 "status_mismatches": self.status_mismatches, "max_relative_error": self.max_relative_error,
-                "status": "pass" if self.passed else "fail"}
+                "undecided": self.undecided, "status": "pass" if self.passed else "fail"}
 
 
 def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1000, seed: int = 20261213,
@@ -114,7 +126,7 @@ def results(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 
         if "python" in languages:
             runners.append(("python", "double", runtime.load_python(out_dir, name)))
         if "casadi" in languages:     # the saved CasADi functions: no status, only some kernels
-            runners.append(("casadi", "double", casadi_backend.load_saved(out_dir, name)))
+            runners.append(("casadi", "double", casadi_backend.load_saved(out_dir, name, geo)))
         for lang, prec, runner in runners:
             u = UNIT_ROUNDOFF[prec]
             cast = np.float32 if prec == "float" else np.float64
@@ -122,40 +134,56 @@ def results(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 
             for k in kernels:
                 if lang == "casadi" and k.name not in runner:
                     continue
-                worst, worst_rel, mismatches = 0.0, 0.0, 0
+                worst, worst_rel, mismatches, undecided = 0.0, 0.0, 0, 0
                 calls = point_calls(k, inputs, ik_q, cast)
                 got_all = _run(lang, runner, k, calls)
+                written = DEFINED + k.written_on
                 for i, args in enumerate(calls):
                     status, got = got_all[i]
+                    if got is None:          # CasADi without an optional argument: not exported
+                        continue
                     want = expected(ref, k, args, u)
                     if status is not None and want.strict and status != want.status:
                         mismatches += 1
-                    if status is not None and status not in DEFINED:
+                    if status is not None and status not in written:
+                        continue
+                    if not want.decided:
+                        undecided += 1
                         continue
                     for g, rv, sc in zip(got, want.refs, want.scales):
                         err = np.max(np.abs(g - rv) / sc)
                         worst = max(worst, float(err) / (u * want.kappa))
                         worst_rel = max(worst_rel, float(err))
-                yield KernelResult(k.name, lang, prec, n, worst, ERROR_GROWTH, mismatches, worst_rel)
+                yield KernelResult(k.name, lang, prec, n, worst, ERROR_GROWTH, mismatches, worst_rel, undecided)
 
 
 def _run(lang, runner, k: Kernel, calls):
     if lang == "c":
         return [runner.call(k.name, args) for args in calls]
     if lang == "casadi":
-        return [(None, casadi_backend.call_flat(runner[k.name], args)) for args in calls]
+        return [(None, None) if any(v is None for v in args.values()) else
+                (None, casadi_backend.call_flat(runner[k.name], args)) for args in calls]
+    # vectorised, one call per pattern of optional arguments left out (None)
     fn = getattr(runner, k.name)
-    stacked = {a.name: np.array([c[a.name] for c in calls], dtype=np.float64).reshape((len(calls),) + a.shape)
-               for a in k.inputs}
-    res = fn(*[stacked[a.name] for a in k.inputs], return_status=True)
-    *outs, status = res if isinstance(res, tuple) else (res,)
-    return [(int(status[i]), [np.ravel(o[i]) for o in outs]) for i in range(len(calls))]
+    out = [None] * len(calls)
+    groups = {}
+    for i, c in enumerate(calls):
+        groups.setdefault(tuple(c[a.name] is None for a in k.inputs), []).append(i)
+    for absent, idx in groups.items():
+        args = [None if gone else np.array([calls[i][a.name] for i in idx], dtype=np.float64).reshape((len(idx),) + a.shape)
+                for a, gone in zip(k.inputs, absent)]
+        res = fn(*args, return_status=True)
+        *outs, status = res if isinstance(res, tuple) else (res,)
+        for j, i in enumerate(idx):
+            out[i] = (int(status[j]), [np.ravel(o[j]) for o in outs])
+    return out
 
 
 def report_line(r) -> str:
     return (f"{r.function:22s} {r.language:6s} {r.precision:6s} n={r.points:<6d} "
             f"max err {r.max_error:8.2f} u*kappa (limit {r.tolerance:.0f})"
             f"{'' if r.status_mismatches == 0 else f'  status mismatches {r.status_mismatches}'}"
+            f"{'' if not r.undecided else f'  ({r.undecided} within rounding of a choice)'}"
             f"  {'ok' if r.passed else 'FAIL'}")
 
 

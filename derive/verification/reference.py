@@ -14,6 +14,8 @@ import sympy as sp
 from .. import model as M
 from ..kernels import BY_NAME
 from ..kernels.references import flat as _flat
+from ..machine import Machine
+from ..machine import Reference as MachineReference
 
 DIGITS = 40
 
@@ -27,6 +29,20 @@ class Reference:
         self._cache = {}
         self._p, self._R, self._q = lam(model.p), lam(model.R), lam(model.q)
         self._JA, self._TA, self._Ji = lam(model.jinv_analytic), lam(model.ta), lam(model.jinv)
+        self._tool = None
+
+    @property
+    def tool(self) -> MachineReference:
+        """The whole machine in mpmath (geometries with a [wrist] or [tool]), made on first use."""
+        if self._tool is None:
+            self._tool = MachineReference(Machine(self.geo))
+        return self._tool
+
+    def evaluate_tool(self, fn: str, inp: dict, precision: str):
+        """What the whole-machine kernel ``fn`` must return for one call (a
+        :class:`derive.kernels.tool_references.Outcome`)."""
+        args = {name: None if v is None else [float(c) for c in np.ravel(v)] for name, v in inp.items()}
+        return BY_NAME[fn].reference(self.tool, args, precision)
 
     def x_of_p(self, p):
         X, Y, Z = (mpmath.mpf(float(c)) for c in p)
