@@ -122,6 +122,7 @@ def round_trips(out_dir: Path, geo: Geometry, kernels, n: int = 200, seed: int =
         # ref NULL: the branch with the larger principal theta_2 (>= 0 for the orthogonal wrists)
         larger = np.max(branches[:, :, 1], -1)
         null_ok = bool(np.all(np.abs(np.angle(np.exp(1j * (joints[:, 4] - larger)))) < 1e-3))
+        null_min = float(np.min(joints[:, 4]))
         dP, dR = pose_error(nm, pose(pc, joints[:, 3:]), Tc)
         worst["position_u_L"] = max(worst["position_u_L"], dP / (u * L))
         worst["rotation_u"] = max(worst["rotation_u"], dR / u)
@@ -133,7 +134,7 @@ def round_trips(out_dir: Path, geo: Geometry, kernels, n: int = 200, seed: int =
             f"bound {ERROR_GROWTH:.0f} u (positions in u L, L = {L:.0f} mm)",
             f"max |dP| {worst['position_u_L']:.2f} u L, max |dR| {worst['rotation_u']:.2f} u, legs "
             f"{worst['legs_u_L']:.2f} u L; wrong branch {wrong_branch}, other status {bad_status}, "
-            f"ref NULL gives theta_2 >= 0: {null_ok}"))
+            f"ref NULL gives the larger theta_2: {null_ok} (its least {null_min:.3g} rad)"))
         # tool_fk after tool_ik: dk_newton meets tol on the legs, so |dP| <= |J_tool| (tol + 2^7 u |q|)
         joints, _ = ik(Tc, None)
         Tf, iters, st = fk(joints)
@@ -149,7 +150,8 @@ def round_trips(out_dir: Path, geo: Geometry, kernels, n: int = 200, seed: int =
                                 f"{n} targets, dk_newton from the default seed to tol {tol:g} mm",
                                 f"max |dP| {dP:.2e} mm (bound {bound_P:.2e}), max |dR| {dR:.2e} "
                                 f"(bound {bound_R:.2e}), at most {int(np.max(iters))} iterations"))
-        numbers[f"{lang} {prec}"] = {**worst, "wrong_branch": wrong_branch, "tool_fk_position_mm": dP,
+        numbers[f"{lang} {prec}"] = {**worst, "wrong_branch": wrong_branch, "null_ref_theta2_min": null_min,
+                                     "tool_fk_position_mm": dP,
                                      "tool_fk_rotation": dR, "tool_fk_iterations_max": int(np.max(iters)),
                                      "points": n}
     return results, numbers
