@@ -62,7 +62,7 @@ def lower(k: Kernel) -> Lowered:
             run += 1
     last = run
     exprs = [_numeric_constants(lt.expr) for lt in lets] + [_numeric_constants(e) for e in finals]
-    reps, reduced = sp.cse(exprs, symbols=fresh, order="canonical")
+    reps, reduced = _inline_conditions(*sp.cse(exprs, symbols=fresh, order="canonical"))
     temps = {sym for sym, _ in reps}
     first = {}
 
@@ -95,6 +95,19 @@ def lower(k: Kernel) -> Lowered:
             stores.append((arg.name, j, outs[i]))
             i += 1
     return Lowered(k, _drop_unused(out, stores), stores)
+
+
+def _inline_conditions(reps, reduced):
+    """CSE may name a condition that several selections share; it is put back into each (a C
+    controlling expression stays Boolean, never a real temporary)."""
+    subs, kept = {}, []
+    for sym, e in reps:
+        e = e.xreplace(subs)
+        if isinstance(e, sp.logic.boolalg.Boolean):
+            subs[sym] = e
+        else:
+            kept.append((sym, e))
+    return kept, [e.xreplace(subs) for e in reduced]
 
 
 def _check_flag_order(k: Kernel) -> None:

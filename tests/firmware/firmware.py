@@ -2,6 +2,11 @@
 tests under QEMU, sanitizers, libFuzzer, cppcheck, the CLDK case study in float and double.
 
     python tests/firmware/firmware.py {build,emulate,sanitize,fuzz,cppcheck,misra,cldk,servo,accuracy,all} [--seconds S]
+        [--geometry FILE --generated DIR]
+
+--geometry and --generated run the steps on another geometry's generated C (a whole machine's,
+with the tool kernels: build/firmware-<DIR name>/ holds its harness); cldk, servo and accuracy
+are the default geometry's.
 
 Each step prints its table and exits 1 when a check fails.  When a tool is missing the step is
 skipped with exit status 77, except under CI (CI=true), where a missing tool is a failure: CI
@@ -26,10 +31,20 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 import harness  # noqa: E402
-from derive import geometry, verify  # noqa: E402
+from derive import geometry, runtime, verification  # noqa: E402
 
 BUILD = ROOT / "build" / "firmware"
 GENERATED_C = ROOT / "generated" / "c"
+GEOMETRY = geometry.DEFAULT_GEOMETRY
+
+
+def configure(geometry_file: Path, generated: Path) -> None:
+    """Run the steps on ``generated`` (made from ``geometry_file``) instead of generated/."""
+    global BUILD, GENERATED_C, GEOMETRY
+    GEOMETRY = Path(geometry_file)
+    GENERATED_C = Path(generated).resolve() / "c"
+    if GENERATED_C != (ROOT / "generated" / "c"):
+        BUILD = ROOT / "build" / f"firmware-{Path(generated).resolve().name}"
 STRICT = runtime.STRICT_FLAGS
 EXIT_SKIPPED = 77
 QEMU_TIMEOUT_S = 60
@@ -91,7 +106,7 @@ def must(cmd, what: str, **kw) -> subprocess.CompletedProcess:
 
 
 def name() -> str:
-    return geometry.load(geometry.DEFAULT_GEOMETRY).name
+    return geometry.load(GEOMETRY).name
 
 
 def source() -> Path:
@@ -105,10 +120,11 @@ def precision_define(precision: str) -> list[str]:
 def ensure_harness() -> None:
     """The call table, vectors and seeds, regenerated when the generated C or the harness changed."""
     stamp = BUILD / "harness_calls.h"
-    inputs = [source(), HERE / "harness.py", ROOT / "derive" / "verification.py", ROOT / "derive" / "kernels.py"]
+    inputs = [source(), HERE / "harness.py", *(ROOT / "derive" / "verification").glob("*.py"),
+              *(ROOT / "derive" / "kernels").glob("*.py")]
     if stamp.exists() and all(stamp.stat().st_mtime >= p.stat().st_mtime for p in inputs):
         return
-    harness.write(BUILD)
+    harness.write(BUILD, GEOMETRY, generated=GENERATED_C.parent)
 
 
 def record(key: str, value) -> None:
@@ -513,7 +529,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("step", choices=[*STEPS, "fuzz", "all"])
     ap.add_argument("--seconds", type=float, default=60.0, help="total libFuzzer time, split over float and double")
+    ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE",
+                    help="the geometry of --generated (default: the default geometry)")
+    ap.add_argument("--generated", type=Path, default=ROOT / "generated", metavar="DIR",
+                    help="the generated output folder whose C the steps check (default: generated/)")
     args = ap.parse_args(argv)
+    configure(args.geometry, args.generated)
     steps = [*STEPS, "fuzz"] if args.step == "all" else [args.step]
     ci = os.environ.get("CI", "").lower() == "true"
     status = 0

@@ -11,22 +11,33 @@ inputs rounded to the precision, references from the model in mpmath, normwise s
 expected status).  They are written per precision, since the reference is evaluated at the
 rounded inputs.  Outputs go under build/ and are never committed.
 
-    python tests/firmware/harness.py --out build/firmware [--points N]
+    python tests/firmware/harness.py --out build/firmware [--points N] [--geometry FILE --generated DIR]
+
+A kernel with an optional input (tool_ik's ref) gets a second entry that passes NULL for it
+(``tool_ik_null_ref``); the whole machine's tool_fk, written in a template like dk_newton, gets
+hand-written entries as dk_newton does.
 """
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from derive import dk_newton, geometry, kernels as K, model, verify
+from derive import geometry, model, verification
+from derive import kernels as K
+from derive.kernels import dk_newton
+from derive.status import Status
 
 ROOT = Path(__file__).resolve().parents[2]
+# The status names, in the order of their codes.
+STATUSES = tuple(s.name for s in Status)
+OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = STATUSES
 # Statuses after which the C API promises that the outputs are untouched (see the header).
-UNTOUCHED = (K.SINGULAR, K.INVALID)
+UNTOUCHED = (SINGULAR, INVALID)
 DEFAULT_POINTS = 96
 
 
@@ -72,17 +83,28 @@ class Entry:
     n_guarded: int | None = None  # the leading outputs that promise holds for (default: all)
 
 
-def kernel_entry(name: str, k: K.Kernel) -> Entry:
-    ins, n_in, outs, n_out = layout(k)
-    args = [f"in + {o}" if a.shape else f"in[{o}]" for a, o in ins] + [f"out + {o}" for _, o in outs]
-    targets, alias = aliasing(k)
-    io_args = [f"io + {o}" if a.shape else f"io[{o}]" for a, o in ins]
+def null_entry_name(k: K.Kernel) -> str:
+    """The entry that passes NULL for the kernel's optional inputs (tool_ik_null_ref)."""
+    return f"{k.name}_null_" + "_".join(a.name for a in k.inputs if a.optional)
+
+
+def kernel_entry(name: str, k: K.Kernel, null: bool = False) -> Entry:
+    """One kernel's entry; ``null``: its optional inputs passed as NULL (and left out of ``in``)."""
+    kept = K.Kernel(k.name, k.summary, k.equation, [a for a in k.inputs if not (null and a.optional)], k.outputs)
+    ins, n_in, outs, n_out = layout(kept)
+    place = {a.name: (f"in + {o}" if a.shape else f"in[{o}]") for a, o in ins}
+    io_place = {a.name: (f"io + {o}" if a.shape else f"io[{o}]") for a, o in ins}
+    args = [place.get(a.name, "NULL") for a in k.inputs] + [f"out + {o}" for _, o in outs]
+    targets, alias = aliasing(kept)
+    io_args = [io_place.get(a.name, "NULL") for a in k.inputs]
     out_args = [f"io + {t}" if t is not None else f"out + {o}" for (_, o), t in zip(outs, targets)]
-    code = (f"static h_status h_call_{k.name}(const h_real *in, h_real *out)\n"
+    fn = null_entry_name(k) if null else k.name
+    code = (f"static h_status h_call_{fn}(const h_real *in, h_real *out)\n"
             f"{{\n    return {name}_{k.name}({', '.join(args)});\n}}\n"
-            f"static h_status h_call_aliased_{k.name}(h_real *io, h_real *out)\n"
+            f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
             f"{{\n    (void)out;\n    return {name}_{k.name}({', '.join(io_args + out_args)});\n}}")
-    return Entry(k.name, n_in, n_out, code, alias)
+    written = {s.name for s in k.written_on}       # tool_ik writes its outputs on SINGULAR
+    return Entry(fn, n_in, n_out, code, alias, tuple(s for s in UNTOUCHED if s not in written))
 
 
 DK_SEEDS = {"dk_newton": "in + 3", "dk_newton_default_seed": "0"}
@@ -105,15 +127,45 @@ def dk_newton_entries(name: str) -> list[Entry]:
                 f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
                 f"{{\n    int it = -7;\n    const h_status st = {call('io', 'io')}; /* p over q */\n"
                 f"    out[3] = (h_real)it;\n    return st;\n}}")
-        entries.append(Entry(fn, k + 2, 4, code, [0, 1, 2, -1], (K.SINGULAR, K.INVALID, K.NOT_CONVERGED), 3))
+        entries.append(Entry(fn, k + 2, 4, code, [0, 1, 2, -1], (SINGULAR, INVALID, NOT_CONVERGED), 3))
+    return entries
+
+
+TOOL_FK_SEEDS = {"tool_fk": "in + J", "tool_fk_default_seed": "NULL"}
+
+
+def tool_fk_entries(name: str, joints: int) -> list[Entry]:
+    """tool_fk (templates/c/tool_fk.c.j2: dk_newton, then tool_pose) by hand, as dk_newton: with an
+    explicit seed and with NULL.  in = joints[N], (p_seed[3]); out = T[12], iterations.  T is
+    written only on OK and OUTSIDE_WORKSPACE; iterations on every return.  T has no input of its
+    size to alias: the aliased call writes it to out."""
+    entries = []
+    for fn, seed in TOOL_FK_SEEDS.items():
+        seed = seed.replace("J", str(joints))
+        n_in = joints + (0 if seed == "NULL" else 3)
+        code = (f"static h_status h_call_{fn}(const h_real *in, h_real *out)\n"
+                f"{{\n    int it = -7;\n    const h_status st = {name}_tool_fk(in, {seed}, out, &it);\n"
+                f"    out[12] = (h_real)it;\n    return st;\n}}\n"
+                f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
+                f"{{\n    int it = -7;\n    const h_status st = {name}_tool_fk(io, {seed.replace('in', 'io')}, out, &it);\n"
+                f"    out[12] = (h_real)it;\n    return st;\n}}")
+        entries.append(Entry(fn, n_in, 13, code, [-1] * 13, (SINGULAR, INVALID, NOT_CONVERGED), 12))
     return entries
 
 
 def entries(name: str, ks: list[K.Kernel], header_text: str = "") -> list[Entry]:
-    """Every public function: the kernels of the list, then dk_newton when the header has it."""
-    out = [kernel_entry(name, k) for k in ks]
+    """Every public function: the kernels of the list (and their NULL-input forms), then dk_newton
+    and tool_fk when the header has them."""
+    out = []
+    for k in ks:
+        out.append(kernel_entry(name, k))
+        if any(a.optional for a in k.inputs):
+            out.append(kernel_entry(name, k, null=True))
     if f"{name}_dk_newton(" in header_text and "dk_newton" not in {k.name for k in ks}:
         out += dk_newton_entries(name)
+    if f"{name}_tool_fk(" in header_text:
+        pose = next(k for k in ks if k.name == "tool_pose")
+        out += tool_fk_entries(name, 3 + pose.inputs[1].size)
     return out
 
 
@@ -124,14 +176,14 @@ def calls_header(name: str, ks: list[K.Kernel], header_text: str = "") -> str:
     lines = [
         "/* Generated by tests/firmware/harness.py from the kernel list: DO NOT EDIT. */",
         "#ifndef HARNESS_CALLS_H", "#define HARNESS_CALLS_H",
-        f'#include "{name}.h"', "",
+        f'#include "{name}.h"', "#include <stddef.h>", "",
         f"typedef {name}_real h_real;",
         f"typedef {name}_status h_status;",
     ]
-    for i, s in enumerate(K.STATUSES):
+    for i, s in enumerate(STATUSES):
         lines.append(f"#define H_{s} {N}_{s} /* {i} */")
     lines += [
-        f"#define H_N_STATUS {len(K.STATUSES)}",
+        f"#define H_N_STATUS {len(STATUSES)}",
         "",
         "typedef struct {",
         "    const char *name;",
@@ -153,7 +205,7 @@ def calls_header(name: str, ks: list[K.Kernel], header_text: str = "") -> str:
         lines.append(e.code)
         lines.append(f"static const signed char h_alias_{e.name}[] = {{{', '.join(map(str, e.alias))}}};")
         lines.append(f"static const unsigned char h_untouched_{e.name}[H_N_STATUS] = {{"
-                     + ", ".join("1" if s in e.untouched else "0" for s in K.STATUSES) + "};")
+                     + ", ".join("1" if s in e.untouched else "0" for s in STATUSES) + "};")
     lines += ["", "static const h_fn h_fns[] = {"]
     for e in es:
         guarded = e.n_out if e.n_guarded is None else e.n_guarded
@@ -186,8 +238,10 @@ class Case:
 
 
 def cases(deriv, ks: list[K.Kernel], es: list[Entry], precision: str, n: int, seed: int = 20261213) -> list[Case]:
-    """The host check's points for every kernel (derive/verification.py), and for dk_newton the leg
-    lengths of those points' poses, to be solved back from the workspace centre."""
+    """The host check's points for every kernel (derive/verification), and for dk_newton the leg
+    lengths of those points' poses, to be solved back from the workspace centre (tool_fk: the
+    joints of the poses, solved back to the tool pose).  A call that leaves an optional input out
+    goes to the NULL entry; a point within rounding of one of tool_ik's choices is not a vector."""
     geo = deriv.geometry
     ref = verification.Reference(deriv.numeric, geo)
     inputs = verification.random_inputs(geo, n, seed)
@@ -199,12 +253,22 @@ def cases(deriv, ks: list[K.Kernel], es: list[Entry], precision: str, n: int, se
     for k in ks:
         for i, args in enumerate(verification.point_calls(k, inputs, ik_q, cast)):
             want = verification.expected(ref, k, args, u)
-            flat_in = np.concatenate([np.ravel(np.asarray(args[a.name], dtype=np.float64)) for a in k.inputs])
-            out.append(Case(index[k.name], f"{k.name}_{i}", flat_in, np.concatenate(want.refs),
-                            np.concatenate(want.scales), want.kappa, want.status, want.strict))
+            if not want.decided and want.status != Status.INVALID_INPUT:
+                continue
+            given = [a for a in k.inputs if args[a.name] is not None]
+            fn = k.name if len(given) == len(k.inputs) else null_entry_name(k)
+            flat_in = np.concatenate([np.ravel(np.asarray(args[a.name], dtype=np.float64)) for a in given])
+            size = sum(a.size for a in k.outputs)
+            refs = np.concatenate(want.refs) if want.refs else np.zeros(size)
+            scales = np.concatenate(want.scales) if want.scales else np.ones(size)
+            out.append(Case(index[fn], f"{fn}_{i}", flat_in, refs, scales, want.kappa, int(want.status),
+                            want.strict))
     for name in DK_SEEDS:
         if name in index:
             out += _dk_cases(ref, inputs, index[name], name, precision, cast)
+    for name in TOOL_FK_SEEDS:
+        if name in index:
+            out += _tool_fk_cases(ref, inputs, index[name], name, precision, cast)
     return out
 
 
@@ -230,7 +294,38 @@ def _dk_cases(ref, inputs, fi, name, precision, cast) -> list[Case]:
         flat_in = np.array([*q_in, *seed_part, float(dk_newton.MAX_ITER), tol])
         scale = np.array([bound / (verification.ERROR_GROWTH * u)] * 3 + [1e300])
         out.append(Case(fi, f"{name}_{i}", flat_in, np.array([*map(float, p), 0.0]), scale, 1.0,
-                        K.STATUSES.index(K.OK if inside else K.OUTSIDE), margin > 1e-4))
+                        STATUSES.index(OK if inside else OUTSIDE), margin > 1e-4))
+    return out
+
+
+def _tool_fk_cases(ref, inputs, fi, name, precision, cast) -> list[Case]:
+    """joints = (q(p_true), theta) rounded to the precision, solved back from the workspace centre.
+    As for dk_newton: the pose is right when |T - T_true| <= ||J_tool||_inf (tol + 2^7 u |q|) plus
+    tool_pose's own 2^7 u L, J_tool the tool Jacobian's leg columns; the scale is chosen so that
+    err <= 2^7 u is that inequality.  The iteration count is not compared (scale 1e300)."""
+    u = verification.UNIT_ROUNDOFF[precision]
+    tol = 1e-3 if precision == "float" else 1e-9           # TRICEPT_DK_TOL, templates/c/dk_newton.h.j2
+    mref = ref.tool
+    centre = dk_newton.centre(ref.geo)
+    out = []
+    for i, (p, theta) in enumerate(zip(inputs["p"], inputs["theta"])):
+        base = ref.base(("p", tuple(float(c) for c in p)))
+        q = np.array([float(c) for c in base["q"]])
+        th_in = np.asarray(theta, dtype=cast).astype(np.float64)
+        T = np.array([float(c) for c in mref.tool_pose(p, th_in)])
+        J, _ = mref.tool_jacobian(p, th_in)
+        lever = max(sum(abs(float(J[r, c])) for c in range(3)) for r in range(6))
+        L = float(np.max(np.abs(p))) + abs(float(mref.machine.h)) + float(np.max(np.abs(T[:3] - p)))
+        bound = lever * (tol + verification.ERROR_GROWTH * u * float(np.max(q)))
+        inside, margin = ref.inside(base["x"])
+        fits = all(lo <= t <= hi for t, (lo, hi) in zip(th_in, (a.limits for a in ref.geo.wrist)))
+        seed_part = [] if name == "tool_fk_default_seed" else list(centre)
+        flat_in = np.array([*q.astype(cast).astype(np.float64), *th_in, *seed_part])
+        scale = np.array([(bound + verification.ERROR_GROWTH * u * L) / (verification.ERROR_GROWTH * u)] * 3
+                         + [(bound + verification.ERROR_GROWTH * u) / (verification.ERROR_GROWTH * u)] * 9 + [1e300])
+        limit_margin = min(min(abs(t - lo), abs(hi - t)) for t, (lo, hi) in zip(th_in, (a.limits for a in ref.geo.wrist)))
+        out.append(Case(fi, f"{name}_{i}", flat_in, np.array([*T, 0.0]), scale, 1.0,
+                        STATUSES.index(OK if inside and fits else OUTSIDE), margin > 1e-4 and limit_margin > 1e-4))
     return out
 
 
@@ -288,13 +383,14 @@ def fuzz_dictionary(precision: str) -> str:
 
 
 def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: int = DEFAULT_POINTS,
-          precisions=("double", "float")) -> dict:
+          precisions=("double", "float"), generated: Path = ROOT / "generated") -> dict:
     """Write harness_calls.h, vectors_<precision>.h, fuzz_<precision>.dict and the seed corpora
-    seed_<precision>/ under ``out``; returns {name: path}."""
+    seed_<precision>/ under ``out`` for the generated C in ``generated`` (made from
+    ``geometry_file``); returns {name: path}."""
     geo = geometry.load(geometry_file)
     deriv = model.derive(geo)
     ks = K.build(deriv)
-    header = (ROOT / "generated" / "c" / f"{geo.name}.h").read_text()
+    header = (Path(generated) / "c" / f"{geo.name}.h").read_text()
     es = entries(geo.name, ks, header)
     out.mkdir(parents=True, exist_ok=True)
     files = {"harness_calls.h": calls_header(geo.name, ks, header)}
@@ -309,7 +405,8 @@ def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: in
         paths[rel] = path
     for prec in precisions:
         folder = out / f"seed_{prec}"
-        folder.mkdir(exist_ok=True)
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir()
         for stem, data in seed_corpus(all_cases[prec], prec).items():
             (folder / stem).write_bytes(data)
         paths[f"seed_{prec}"] = folder
@@ -320,9 +417,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Write the C harness (call table, test vectors) under OUT.")
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "firmware", metavar="DIR")
     ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE")
+    ap.add_argument("--generated", type=Path, default=ROOT / "generated", metavar="DIR",
+                    help="the generated output folder of that geometry (default: generated/)")
     ap.add_argument("--points", type=int, default=DEFAULT_POINTS, metavar="N", help="points per function")
     args = ap.parse_args(argv)
-    for rel, path in write(args.out, args.geometry, args.points).items():
+    for rel, path in write(args.out, args.geometry, args.points, generated=args.generated).items():
         print(f"wrote {path}")
     return 0
 
