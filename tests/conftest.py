@@ -1,14 +1,23 @@
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
-from derive import geometry, pipeline, runtime
+from derive import geometry, output, pipeline, runtime
+from derive.machine import NumpyMachine
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
 SKEWED = Path(__file__).parent / "geometries" / "skewed.toml"
+# the whole machine: the two shipped wrists, a wrist with narrow limits, a rigid tool
+TOOL_GEOMETRIES = {
+    "wrist": ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml",
+    "ac": ROOT / "derive" / "geometries" / "tricept_hp1_ac_head.toml",
+    "limited": ROOT / "tests" / "geometries" / "limited_wrist.toml",
+    "rigid": ROOT / "tests" / "geometries" / "rigid_tool.toml",
+}
 
 
 def run_cli(*args, cwd=ROOT, env=None):
@@ -44,4 +53,39 @@ def c_kernels(hp1_generated, c_build):
     for prec in ("double", "float"):
         lib = runtime.compile_library(GENERATED / "c" / "tricept.c", prec, c_build)
         out[prec] = runtime.CLibrary(lib, "tricept", hp1_generated.kernels, prec)
+    return out
+
+
+@dataclass
+class Built:
+    geo: geometry.Geometry
+    gen: pipeline.Generated
+    folder: Path
+    c: dict
+    py: object
+    nm: NumpyMachine
+
+    @property
+    def name(self):
+        return self.geo.name
+
+    @property
+    def kernels(self):
+        return {k.name: k for k in self.gen.kernels}
+
+
+@pytest.fixture(scope="session")
+def tool_built(tmp_path_factory):
+    """Every geometry of TOOL_GEOMETRIES generated once (no figures) and compiled in double and float."""
+    out = {}
+    for key, path in TOOL_GEOMETRIES.items():
+        geo = geometry.load(path)
+        gen = pipeline.generate(geo)
+        folder = tmp_path_factory.mktemp(f"tool-{key}")
+        output.write_tree(gen.files, folder / "out")
+        folder = folder / "out"
+        c = {prec: runtime.CLibrary(runtime.compile_library(folder / "c" / f"{geo.name}.c", prec, folder),
+                                    geo.name, gen.kernels, prec) for prec in ("double", "float")}
+        py = runtime.load_python(folder, geo.name)
+        out[key] = Built(geo, gen, folder, c, py, NumpyMachine(geo, parallel=py))
     return out

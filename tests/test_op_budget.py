@@ -2,7 +2,10 @@
 
 The counts are those of the lowered IR of a fresh generation (manifest.json "functions",
 computed by derive.lowering), so the test is deterministic and times nothing.  Budgets live in
-tests/op_budget.json; `make bench` measures what the counts cost.
+tests/op_budget.json, one per function name: the default geometry's functions, and the whole
+machine's (tool_pose, tool_ik, tool_jacobian) over the shipped wrists, the narrow-limits wrist and
+the rigid tool (the budget of a name is the most any of them needs).  `make bench` measures what
+the counts cost.
 """
 import json
 from pathlib import Path
@@ -23,9 +26,10 @@ def _counts(ops: dict) -> dict:
             "libm": sum(n for op, n in ops.items() if op not in NOT_LIBM)}
 
 
-@pytest.fixture(scope="module")
-def functions(hp1_generated):
-    return json.loads(hp1_generated.files["manifest.json"])["functions"]
+@pytest.fixture(scope="module", params=["default", "wrist", "ac", "limited", "rigid"])
+def functions(request, hp1_generated):
+    gen = hp1_generated if request.param == "default" else request.getfixturevalue("tool_built")[request.param].gen
+    return json.loads(gen.files["manifest.json"])["functions"]
 
 
 def test_every_function_has_a_budget(functions):
@@ -42,6 +46,18 @@ def test_counts_within_budget(functions):
             continue
         over += [f"{fn}: {op} {got[op]} > budget {allowed[op]}" for op in COUNTED if got[op] > allowed[op]]
     assert not over, "op counts grew past the budget in tests/op_budget.json:\n  " + "\n  ".join(over)
+
+
+def test_tool_ik_libm_is_one_atan2_per_wrist_angle_per_branch(tool_built):
+    """tool_ik: atan2 once per wrist angle on each regular branch and on the singular branch's
+    computed angles, sin and cos once (of ref's theta_1, the singular branch's); the rigid form
+    none.  tool_pose and tool_jacobian: sin and cos of the wrist angles they need, nothing else."""
+    for key, b in tool_built.items():
+        ops = json.loads(b.gen.files["manifest.json"])["functions"]
+        n = b.nm.n
+        assert ops["tool_ik"]["atan2"] == (3 * n - 1 if n else 0), key
+        assert ops["tool_ik"]["sin"] == ops["tool_ik"]["cos"] == (1 if n else 0), key
+        assert ops["tool_pose"]["sin"] == ops["tool_pose"]["cos"] == n and ops["tool_pose"]["atan2"] == 0, key
 
 
 def test_budget_counts_what_the_printer_emits():
