@@ -124,3 +124,48 @@ def test_missing_tools_skip_outside_ci_and_fail_under_ci(tmp_path, ci, expected)
         res = subprocess.run([sys.executable, DRIVER, step], cwd=ROOT, env=env, capture_output=True, text=True)
         assert res.returncode == expected, (step, res.stdout, res.stderr)
         assert "missing tools" in res.stdout
+
+
+def test_harness_calls_every_tool_function(tool_built):
+    """A wrist geometry's call table has tool_pose, tool_ik (and its NULL-ref form), tool_jacobian
+    and tool_fk (hand-written, as dk_newton, with an explicit and a NULL seed); tool_ik's outputs
+    are untouched only on INVALID_INPUT (it writes them on SINGULAR), tool_fk's on SINGULAR,
+    INVALID_INPUT and NOT_CONVERGED."""
+    harness = _module("harness")
+    b = tool_built["wrist"]
+    header = (b.folder / "c" / "tricept.h").read_text()
+    entries = {e.name: e for e in harness.entries("tricept", b.gen.kernels, header)}
+    assert {"tool_pose", "tool_ik", "tool_ik_null_ref", "tool_jacobian", "tool_fk", "tool_fk_default_seed"} <= set(entries)
+    assert entries["tool_ik"].untouched == ("INVALID_INPUT",) and entries["tool_ik_null_ref"].n_in == 12
+    assert entries["tool_fk"].untouched == ("SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
+    text = harness.calls_header("tricept", b.gen.kernels, header)
+    assert "return tricept_tool_ik(in + 0, NULL, out + 0);" in text
+    assert "tricept_tool_fk(in, NULL, out, &it)" in text and "tricept_tool_fk(in, in + 6, out, &it)" in text
+    declared = re.findall(r"^tricept_status tricept_(\w+)\(", header, re.M)
+    for name in declared:
+        assert re.search(rf"^static h_status h_call_{name}\w*\(const h_real \*in, h_real \*out\)", text, re.M), name
+
+
+WRIST_OPTS = ("--geometry", "derive/geometries/tricept_hp1_wrist.toml")
+
+
+def _wrist_generated(tool_built):
+    return ("--generated", str(tool_built["wrist"].folder))
+
+
+@pytest.mark.thorough
+def test_tool_kernels_under_asan_and_ubsan(tool_built):
+    out = _driver("sanitize", *WRIST_OPTS, *_wrist_generated(tool_built))
+    assert out.count("ok  ASan+UBSan") == 6, out
+
+
+@pytest.mark.thorough
+def test_fuzz_every_tool_function(tool_built):
+    out = _driver("fuzz", "--seconds", os.environ.get("FUZZ_SECONDS", "60"), *WRIST_OPTS, *_wrist_generated(tool_built))
+    assert out.count("findings: none") == 2, out
+
+
+@pytest.mark.thorough
+def test_tool_vectors_pass_on_emulated_targets(tool_built):
+    out = _driver("emulate", *WRIST_OPTS, *_wrist_generated(tool_built))
+    assert out.count(" vectors, 0 failures") == 2 and "tool_fk_default_seed" in out, out

@@ -1,6 +1,8 @@
 """Regeneration: deterministic, atomic, fresh, and for any geometry (not only the paper's)."""
+import json
 import os
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -36,9 +38,10 @@ def test_regeneration_is_byte_identical_across_processes(tmp_path):
         outs.append(_tree(out))
     assert outs[0] == outs[1]            # the figures too: their PNGs are byte-stable
     assert outs[0] == _tree(GENERATED)
-    kernels = sorted(p for p in outs[0] if not p.startswith("figures/"))
+    kernels = sorted(p for p in outs[0] if not p.startswith(("figures/", "linuxcnc/")))
     assert kernels == sorted(["REPORT.md", "c/tricept.c", "c/tricept.h", "manifest.json", "python/tricept.py",
                               *_casadi_files("tricept")])
+    assert "linuxcnc/triceptkins.c" in outs[0]
     assert "figures/manifest.json" in outs[0] and "figures/fig6_ellipses.png" in outs[0]
 
 
@@ -85,13 +88,41 @@ def test_non_equilateral_geometry_regenerates_and_passes_the_check(tmp_path):
     out = tmp_path / "skewed"
     res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
     assert res.returncode == 0, res.stderr
-    assert sorted(output.read_tree(out, skip=("figures",))) == sorted([
+    assert sorted(output.read_tree(out, skip=("figures", "linuxcnc"))) == sorted([
         "REPORT.md", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py", *_casadi_files("skewed")])
     header = (out / "c" / "skewed.h").read_text()
     assert "skewed_status skewed_jinv(" in header and "SKEWED_USE_FLOAT" in header
     res = run_cli("check", "--geometry", SKEWED, "--out", out, "--json", tmp_path / "skewed.json")
     assert res.returncode == 0, res.stdout + res.stderr
     assert "check: passed" in res.stdout
+
+
+def _regenerate_and_check_machine(tmp_path, toml: str):
+    geometry_file = ROOT / "derive" / "geometries" / toml
+    out = tmp_path / Path(toml).stem
+    res = run_cli("regenerate", "--geometry", geometry_file, "--out", out)
+    assert res.returncode == 0, res.stderr
+    files = output.read_tree(out, skip=("figures", "linuxcnc"))
+    assert {f"casadi/tricept_{fn}.casadi" for fn in ("tool_pose", "tool_ik", "tool_jacobian")} <= set(files)
+    res = run_cli("check", "--geometry", geometry_file, "--out", out, "--json", tmp_path / "check.json")
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr
+    assert "check: passed" in res.stdout
+    data = json.loads((tmp_path / "check.json").read_text())
+    tool = [k for k in data["kernels"] if k["function"].startswith("tool_")]
+    assert {(k["function"], k["language"], k["precision"]) for k in tool} == {
+        (f, lang, prec) for f in ("tool_pose", "tool_ik", "tool_jacobian")
+        for lang, prec in (("c", "double"), ("c", "float"), ("python", "double"))}
+    assert all(k["status"] == "pass" for k in tool) and set(data["tool"]["round_trip"]) == {
+        "python double", "c double", "c float"}
+
+
+def test_the_shipped_three_axis_wrist_regenerates_and_passes_the_check(tmp_path):
+    _regenerate_and_check_machine(tmp_path, "tricept_hp1_wrist.toml")
+
+
+@pytest.mark.thorough
+def test_the_shipped_ac_head_regenerates_and_passes_the_check(tmp_path):
+    _regenerate_and_check_machine(tmp_path, "tricept_hp1_ac_head.toml")
 
 
 def test_check_fails_on_stale_output(tmp_path):
