@@ -164,6 +164,10 @@ def _direct_kinematics_parsers(sub, geometry_opts):
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
                    help="draw position, velocity and tracking-error norm against time (the paper's Figs. 9, 10)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--tool-path", type=Path, default=None, metavar="FILE.csv",
+                   help="instead, replay a five-axis tool path through tool_ik (a geometry with a [wrist]): CSV "
+                        "header t,x,y,z then r00..r22 (the tool's rotation, row-major) or ax,ay,az (the tool axis); "
+                        "reports joint speeds, the wrist singularity distance and limit margins (see derive/toolpath.py)")
 
     p = sub.add_parser(
         "dk", help="every real direct-kinematics solution for given leg lengths (complete, by elimination)",
@@ -212,6 +216,9 @@ def _dispatch(args, geo) -> int:
     if args.command == "dk":
         from . import allsolutions
         return allsolutions.main(args, geo)
+    if args.command == "simulate" and args.tool_path is not None:
+        from . import toolpath
+        return toolpath.main(args, geo)
     if args.command == "simulate":
         from . import simulate
         return simulate.main(args, geo)

@@ -1,0 +1,112 @@
+"""`python -m derive simulate --tool-path`: a five-axis tool path replayed through the generated
+tool_ik (derive/toolpath.py), on the shipped example path tests/toolpaths/circle_tilted.csv."""
+import json
+
+import numpy as np
+import pytest
+
+from derive import geometry, toolpath
+from derive.status import Status
+from tests.conftest import ROOT, TOOL_GEOMETRIES, run_cli
+
+PATH = ROOT / "tests" / "toolpaths" / "circle_tilted.csv"
+
+
+def _run(tool_built, key, *extra, path=PATH):
+    b = tool_built[key]
+    return run_cli("simulate", "--geometry", TOOL_GEOMETRIES[key], "--out", b.folder, "--tool-path", path, *extra)
+
+
+@pytest.mark.parametrize("backend", ("c", "python"))
+@pytest.mark.parametrize("key", ("wrist", "ac"))
+def test_the_example_path_replays(tool_built, tmp_path, key, backend):
+    """Every row solved; the joints reproduce the path (tool_fk back to the tool point and axis);
+    the report's speeds are those of the joints written; the plot is ours."""
+    b = tool_built[key]
+    csv, png = tmp_path / "joints.csv", tmp_path / "path.png"
+    res = _run(tool_built, key, "--backend", backend, "--json", "--csv", csv, "--plot", png)
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["statuses"] == {"OK": 151} and s["rows"] == 151 and s["form"] == "axis"
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    t, joints = rows[:, 0], rows[:, 1:1 + b.nm.N]
+    target = toolpath.load(PATH)
+    T, _, st = b.py.tool_fk(joints, return_status=True)
+    assert np.all(st == Status.OK)
+    assert np.max(np.abs(T[:, :3] - target.T[:, :3])) < 1e-7                   # mm: dk_newton's tol and more
+    assert np.max(np.abs(T[:, [5, 8, 11]] - target.T[:, [5, 8, 11]])) < 1e-9   # the tool axis
+    v = np.gradient(joints, t, axis=0)
+    assert s["speed"]["q1"]["max"] == pytest.approx(float(np.max(np.abs(v[:, 0]))), rel=1e-12)
+    assert s["speed"]["theta_1"]["max"] == pytest.approx(float(np.degrees(np.max(np.abs(v[:, 3])))), rel=1e-12)
+    # the path passes the shipped wrists' singularity (tool axis along the first axis) closely
+    assert s["singularity"]["min_s"] < 1e-3 and rows[:, -1].min() == pytest.approx(s["singularity"]["min_s"])
+    # continuity: ref = the previous row keeps every angle on one branch, no turn jumps
+    assert np.max(np.abs(np.diff(joints[:, 3:], axis=0))) < np.radians(5.0)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and toolpath._our_png(png.read_bytes())
+
+
+def test_rotation_form_gives_the_same_joints(tool_built, tmp_path):
+    """The same path written with its rotations (the transported frames) replays to the same joints."""
+    target = toolpath.load(PATH)
+    lines = ["t,x,y,z," + ",".join(toolpath.ROTATION)]
+    lines += [",".join(repr(float(v)) for v in (t, *T)) for t, T in zip(target.t, target.T)]
+    path = tmp_path / "rotations.csv"
+    path.write_text("\n".join(lines) + "\n")
+    out = {}
+    for name, p in (("axis", PATH), ("rotation", path)):
+        res = _run(tool_built, "wrist", "--json", "--csv", tmp_path / f"{name}.csv", path=p)
+        assert res.returncode == 0, res.stderr
+        out[name] = np.loadtxt(tmp_path / f"{name}.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(out["rotation"], out["axis"], rtol=0, atol=1e-12)
+
+
+def test_bad_tool_paths_exit_2(tool_built, tmp_path):
+    cases = {"header": "t,x,y,z,a,b,c\n0,1,2,3,0,0,1\n1,1,2,3,0,0,1\n",
+             "not numbers": "t,x,y,z,ax,ay,az\n0,1,2,3,0,0,1\n1,one,2,3,0,0,1\n",
+             "time runs back": "t,x,y,z,ax,ay,az\n1,0,0,1600,0,0,1\n0,0,0,1600,0,0,1\n",
+             "zero axis": "t,x,y,z,ax,ay,az\n0,0,0,1600,0,0,1\n1,0,0,1600,0,0,0\n",
+             "one row": "t,x,y,z,ax,ay,az\n0,0,0,1600,0,0,1\n"}
+    for what, text in cases.items():
+        path = tmp_path / "bad.csv"
+        path.write_text(text)
+        res = _run(tool_built, "wrist", path=path)
+        assert res.returncode == 2 and res.stderr.startswith("error: --tool-path"), (what, res.stderr)
+
+
+def test_refuses_a_geometry_without_a_wrist_and_a_foreign_plot(tool_built, tmp_path):
+    res = run_cli("simulate", "--geometry", TOOL_GEOMETRIES["rigid"], "--out", tool_built["rigid"].folder,
+                  "--tool-path", PATH)
+    assert res.returncode == 2 and "has no [wrist]" in res.stderr
+    foreign = tmp_path / "mine.png"
+    foreign.write_bytes(b"not a plot of ours")
+    res = _run(tool_built, "wrist", "--plot", foreign)
+    assert res.returncode == 2 and foreign.read_bytes() == b"not a plot of ours"
+
+
+def test_rows_without_a_solution_are_reported(tool_built, tmp_path):
+    """A target the machine cannot reach (INVALID_INPUT: the wrist centre inside |W| <= h) fails
+    that row, the replay goes on from the last solution, and the exit status is 1."""
+    text = PATH.read_text().splitlines()
+    head = [ln for ln in text if not ln.startswith("#")]
+    rows = head[1:]
+    rows[5] = "0.1,0,0,300,0,0,1"                 # |W| = 50 mm < h = 150 mm
+    path = tmp_path / "holes.csv"
+    path.write_text("\n".join([head[0], *rows]) + "\n")
+    res = _run(tool_built, "wrist", "--json", path=path)
+    assert res.returncode == 1 and "rows without a solution" in res.stderr
+    s = json.loads(res.stdout)
+    assert s["statuses"] == {"OK": 150, "INVALID_INPUT": 1} and s["first_not_ok"]["row"] == 7
+
+
+def test_parallel_transport_keeps_the_axis_and_twists_least():
+    axes = toolpath.load(PATH).T[:, [5, 8, 11]]
+    R = toolpath.transported_frames(axes)
+    np.testing.assert_allclose(R[:, :, 2], axes, atol=1e-15)
+    np.testing.assert_allclose(np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-14)
+    # between rows the frame turns about the axis by no more than the axis itself turns
+    for k in range(1, len(R)):
+        turn = np.arccos(np.clip((np.trace(R[k - 1].T @ R[k]) - 1) / 2, -1, 1))
+        assert turn <= np.arccos(np.clip(axes[k - 1] @ axes[k], -1, 1)) + 1e-12
+    flip = toolpath._smallest_turn(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0]))
+    np.testing.assert_allclose(flip @ [0.0, 0.0, 1.0], [0.0, 0.0, -1.0], atol=1e-15)
+    assert geometry.load(TOOL_GEOMETRIES["wrist"]).wrist is not None
