@@ -168,6 +168,8 @@ def _direct_kinematics_parsers(sub, geometry_opts):
                    help="instead, replay a five-axis tool path through tool_ik (a geometry with a [wrist]): CSV "
                         "header t,x,y,z then r00..r22 (the tool's rotation, row-major) or ax,ay,az (the tool axis); "
                         "reports joint speeds, the wrist singularity distance and limit margins (see derive/toolpath.py)")
+    p.add_argument("--machine-plot", type=Path, default=None, metavar="FILE.png",
+                   help="with --tool-path: draw the machine in 3-D at the path's first row, with the path")
 
     p = sub.add_parser(
         "dk", help="every real direct-kinematics solution for given leg lengths (complete, by elimination)",

@@ -14,7 +14,8 @@ continuously.  The report: the statuses, each joint's largest speed (legs mm/s, 
 central differences in t), the wrist singularity distance s = |w_1 x v| / |v| along the path
 (|sin theta_2| for the shipped wrists; SINGULAR where s <= 1e-10), each wrist joint's least
 margin to its limits, and the legs' range.  ``--plot`` draws them against t, ``--csv`` writes the
-joints row by row, ``--json`` prints the summary.
+joints row by row, ``--json`` prints the summary, ``--machine-plot`` draws the machine at the
+first row with the path (:mod:`derive.machine_figure`).
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import output, runtime
+from . import machine_figure, output, runtime
 from .errors import EXIT_FAILED, EXIT_OK, UsageError
 from .status import DEFINED, Status
 
@@ -289,11 +290,19 @@ def main(args, geo) -> int:
         output.check_file(args.plot, "--plot", _our_png)           # refused before any work
     if args.csv:
         output.check_file(args.csv, "--csv", _our_csv)
+    if args.machine_plot:
+        machine_figure.check(args.machine_plot)
     path = load(args.tool_path)
     run = replay(path, solver(Path(args.out), geo, args.backend), geo, args.backend)
     s = summary(run, geo)
     if args.plot:
         plot(run, geo, args.plot)
+    if args.machine_plot:
+        first = np.flatnonzero(np.all(np.isfinite(run.joints), -1))
+        if first.size == 0:
+            raise UsageError("--machine-plot: no row of the tool path has a solution to draw")
+        kern = runtime.load_python(Path(args.out), geo.name)
+        machine_figure.write(args.machine_plot, machine_figure.draw(kern, geo, run.joints[first[0]], path.T[:, :3]))
     if args.csv:
         write_csv(run, args.csv)
     print(json.dumps(s, indent=2) if args.json else text(s))

@@ -110,3 +110,27 @@ def test_parallel_transport_keeps_the_axis_and_twists_least():
     flip = toolpath._smallest_turn(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0]))
     np.testing.assert_allclose(flip @ [0.0, 0.0, 1.0], [0.0, 0.0, -1.0], atol=1e-15)
     assert geometry.load(TOOL_GEOMETRIES["wrist"]).wrist is not None
+
+
+def test_machine_figure(tool_built, tmp_path):
+    """--machine-plot draws the machine at the first row: what it draws is the pose of those joints
+    (legs of the right lengths, the wrist centre on the platform's axis at h, the tool point the
+    path's), the PNG is byte-stable and ours, and a foreign file is refused."""
+    from derive import machine_figure
+
+    b = tool_built["wrist"]
+    png = tmp_path / "machine.png"
+    res = _run(tool_built, "wrist", "--json", "--csv", tmp_path / "j.csv", "--machine-plot", png)
+    assert res.returncode == 0, res.stderr
+    joints = np.loadtxt(tmp_path / "j.csv", delimiter=",", skiprows=1)[0, 1:1 + b.nm.N]
+    g = machine_figure.geometry_of_pose(b.py, b.geo, joints)
+    np.testing.assert_allclose(np.linalg.norm(g["b"] - g["a"], axis=-1), joints[:3], rtol=1e-12)
+    np.testing.assert_allclose(g["W"], g["p"] * (1 + b.nm.h / np.linalg.norm(g["p"])), rtol=1e-12)
+    np.testing.assert_allclose(g["P"], toolpath.load(PATH).T[0, :3], atol=1e-7)
+    np.testing.assert_allclose(np.linalg.norm(g["omegas"], axis=-1), 1.0, rtol=1e-12)
+    first = png.read_bytes()
+    assert machine_figure._ours(first) and first == machine_figure.draw(b.py, b.geo, joints, toolpath.load(PATH).T[:, :3])
+    foreign = tmp_path / "foreign.png"
+    foreign.write_bytes(b"x")
+    res = _run(tool_built, "wrist", "--machine-plot", foreign)
+    assert res.returncode == 2 and foreign.read_bytes() == b"x"
