@@ -8,7 +8,7 @@ OUT      ?=
 OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv firmware emulate sanitize fuzz cppcheck linuxcnc
+.PHONY: help regenerate figures table1 workspace simulate check test bench clean venv firmware emulate sanitize fuzz cppcheck linuxcnc machine
 FIRMWARE     := $(PY) tests/firmware/firmware.py
 FUZZ_SECONDS ?= 60
 
@@ -30,6 +30,8 @@ help: ## list the targets
 	@echo "make sanitize                                  the C tests under ASan and UBSan"
 	@echo "make fuzz [FUZZ_SECONDS=60]                    libFuzzer over every public function, float and double"
 	@echo "make cppcheck                                  cppcheck at warning level, MISRA addon summary (advisory)"
+	@echo "make machine                                   the whole machine: both shipped wrist geometries regenerated into"
+	@echo "                                               build/<file stem>/ and checked (docs/machine.md)"
 	@echo "make linuxcnc [GEOMETRY=...] [OUT=...]         LinuxCNC kinematics module and simulation config into OUT/linuxcnc"
 	@echo "                                               (default: from the geometry's kernels into build/NAME/linuxcnc)"
 
@@ -68,6 +70,13 @@ simulate: $(VENV)/.installed
 
 linuxcnc: $(VENV)/.installed
 	$(PY) -m derive linuxcnc --geometry $(GEOMETRY) $(OUTOPT)
+
+MACHINES := tricept_hp1_wrist tricept_hp1_ac_head
+machine: $(VENV)/.installed
+	@for g in $(MACHINES); do \
+	  $(PY) -m derive regenerate --geometry derive/geometries/$$g.toml --out build/$$g && \
+	  $(PY) -m derive check --geometry derive/geometries/$$g.toml --out build/$$g || exit 1; \
+	done
 
 # the default geometry's full run also writes the docs page (docs/benchmarks.md, from docs/benchmarks.json)
 bench: $(VENV)/.installed

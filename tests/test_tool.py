@@ -645,3 +645,59 @@ def test_extreme_finite_inputs_keep_the_invariants(tool_built, key, precision):
                 out, st_py = res[0], int(res[-1])
                 assert st_py == st, (name, label, st_py, st)
                 assert np.all(np.isfinite(out)) if st in written else np.all(np.isnan(out)), (name, label)
+
+
+# --- docs/machine.md quotes measured numbers only ---------------------------------------------------
+
+DOCS = ROOT / "docs" / "machine.md"
+
+
+def _table(text, first_cell_pattern):
+    return [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in text.splitlines()
+            if ln.startswith("| ") and re.match(first_cell_pattern, ln.strip("| "))]
+
+
+def test_docs_numbers_are_the_checks():
+    """Every number of docs/machine.md's "Measured" tables is the one in the check's JSON that the
+    page names (written by python -m derive check ... --json), to the digits printed."""
+    import json
+
+    text = DOCS.read_text()
+    checks = {g: json.loads((ROOT / "docs" / "machine-check" / f"{g}.json").read_text())
+              for g in ("tricept_hp1_wrist", "tricept_hp1_ac_head")}
+    for d in checks.values():
+        assert d["made_by"] == "tricept-derive" and all(k["status"] == "pass" for k in d["kernels"] + d["casadi"])
+        assert all(i["status"] == "pass" for i in d["identities"])
+    errors = {(k["function"], f"{k['language']} {k['precision']}", g): k for g, d in checks.items()
+              for k in d["kernels"] + d["casadi"]}
+    rows = _table(text, r"`tool_\w+` \| (c|python|casadi) ")
+    assert len(rows) == 12
+    for fn, lp, wrist, ac in rows:
+        for g, cell in (("tricept_hp1_wrist", wrist), ("tricept_hp1_ac_head", ac)):
+            assert cell == f"{errors[(fn.strip('`'), lp, g)]['max_error_ulps']:.2f}", (fn, lp, g)
+    undecided = {g: errors[("tool_ik", "c float", g)]["undecided"] for g in checks}
+    assert f"In float {undecided['tricept_hp1_wrist']} (three-axis wrist) and {undecided['tricept_hp1_ac_head']} " \
+           "(A/C head) of the 1000 tool_ik points" in " ".join(text.split())
+    assert all(errors[(f, lp, g)]["undecided"] == 0 for f, lp, g in errors if lp != "c float")
+    fmt = {"position (u L)": ("position_u_L", "{:.2f}"), "rotation (u)": ("rotation_u", "{:.2f}"),
+           "legs (u L)": ("legs_u_L", "{:.2f}"), "tool_fk position (mm)": ("tool_fk_position_mm", "{:.2e}")}
+    trips = _table(text, r"tricept_hp1_(wrist|ac_head) \| [a-z]")
+    assert len(trips) == 8
+    for g, what, *cells in trips:
+        key, f = fmt[what]
+        for runner, cell in zip(("python double", "c double", "c float"), cells):
+            assert cell == f.format(checks[g]["tool"]["round_trip"][runner][key]), (g, what, runner)
+    flat = " ".join(text.split())
+    assert (f"{checks['tricept_hp1_wrist']['tool']['jacobian_vs_differences']:.2e} (three-axis wrist) and "
+            f"{checks['tricept_hp1_ac_head']['tool']['jacobian_vs_differences']:.2e} (A/C head)") in flat
+
+
+def test_docs_op_counts_are_the_manifests(tool_built):
+    import json
+
+    rows = _table(DOCS.read_text(), r"(tricept_hp1_wrist|tricept_hp1_ac_head|rigid_tool) \| `tool_")
+    assert len(rows) == 8
+    key = {"tricept_hp1_wrist": "wrist", "tricept_hp1_ac_head": "ac", "rigid_tool": "rigid"}
+    for g, fn, *counts in rows:
+        ops = json.loads(tool_built[key[g]].gen.files["manifest.json"])["functions"][fn.strip("`")]
+        assert [int(c) for c in counts] == [ops[o] for o in ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")], (g, fn)

@@ -134,3 +134,27 @@ def test_machine_figure(tool_built, tmp_path):
     foreign.write_bytes(b"x")
     res = _run(tool_built, "wrist", "--machine-plot", foreign)
     assert res.returncode == 2 and foreign.read_bytes() == b"x"
+
+
+def test_docs_numbers_are_the_replays(tool_built):
+    """docs/machine.md quotes docs/machine-toolpath.json, and a fresh replay (C backend, as the
+    page's command) gives that file's numbers."""
+    docs = " ".join((ROOT / "docs" / "machine.md").read_text().split())
+    saved = json.loads((ROOT / "docs" / "machine-toolpath.json").read_text())
+    res = _run(tool_built, "wrist", "--json")
+    fresh = json.loads(res.stdout)
+    for key in ("rows", "statuses", "first_not_ok"):
+        assert fresh[key] == saved[key]
+    for name, v in saved["speed"].items():
+        assert fresh["speed"][name]["max"] == pytest.approx(v["max"], rel=1e-9)
+    assert fresh["singularity"]["min_s"] == pytest.approx(saved["singularity"]["min_s"], rel=1e-6)
+    sp = saved["speed"]
+    assert (f"q1 {sp['q1']['max']:.1f} mm/s, q2 {sp['q2']['max']:.1f} mm/s, q3 {sp['q3']['max']:.1f} mm/s, "
+            f"theta_1 {sp['theta_1']['max']:.1f} deg/s, theta_2 {sp['theta_2']['max']:.1f} deg/s, "
+            f"theta_3 {sp['theta_3']['max']:.1f} deg/s") in docs
+    sing = saved["singularity"]
+    assert f"least s {sing['min_s']:.2e} at t = {sing['t']:g} s" in docs
+    m = saved["limit_margin"]
+    assert (f"theta_1 {m['theta_1']['min_deg']:.1f} deg, theta_2 {m['theta_2']['min_deg']:.1f} deg, "
+            f"theta_3 {m['theta_3']['min_deg']:.1f} deg") in docs
+    assert f"all {saved['statuses']['OK']} rows OK" in docs
