@@ -302,13 +302,15 @@ def _ik_notes(m: Machine) -> tuple:
     undetermined = ("the tool axis along the first axis (theta_1 undetermined)" if n == 2 else
                     "the first and last axes aligned (only theta_1 + theta_3 is determined)")
     return (
-        f"Matches {matched}.  Of the two branches the one whose angles fit their limits, then",
-        "the one nearest ref (angles compared modulo 2 pi: sum of wrap(theta_j - ref_j)^2), or with",
-        "ref NULL the one with the larger theta_2 (theta_2 >= 0 for an orthogonal wrist).  Each angle",
-        "is reported as ref + wrap(theta - ref) (wrap into [-pi, pi); without ref the principal value),",
-        "shifted by the smallest multiple of 2 pi that brings it into its limits when one does.",
-        f"SINGULAR, outputs WRITTEN: {undetermined}, |w_1 x v| <= {{NAME}}_SINGULAR_TOL; theta_1",
-        "is ref's (0 with ref NULL) and the other angles complete the pose.",
+        f"Matches {matched}.",
+        "Of the two branches the one whose angles fit their limits, then the one nearest ref (angles",
+        "compared modulo 2 pi: sum of wrap(theta_j - ref_j)^2), or with ref NULL the one with the larger",
+        "theta_2 (theta_2 >= 0 for an orthogonal wrist).  Each angle is reported as ref + wrap(theta - ref)",
+        "(wrap into [-pi, pi); without ref the principal value), shifted by the smallest multiple of",
+        "2 pi that brings it into its limits when one does.",
+        f"SINGULAR, outputs WRITTEN: {undetermined};",
+        "|w_1 x v| / |v| <= {NAME}_SINGULAR_TOL, v the last (tool) axis T asks for.  theta_1 is ref's",
+        "(0 with ref NULL) and the other angles complete the pose.",
         "OUTSIDE_WORKSPACE, outputs written: p outside the box, or no branch fits the wrist limits.",
         "INVALID_INPUT, untouched: NaN/inf in T or ref; the rotation not orthonormal (max |R^T R - I|",
         "> {NAME}_ORTHONORMAL_TOL) or det <= 0; the wrist centre W with |W| <= max(h, 0) or on the",
