@@ -8,7 +8,7 @@ OUT      ?=
 OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc
+.PHONY: help regenerate figures table1 workspace simulate check test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine
 FIRMWARE     := $(PY) tests/firmware/firmware.py --geometry $(GEOMETRY) $(OUTOPT)
 FUZZ_SECONDS ?= 60
 
@@ -33,6 +33,8 @@ help: ## list the targets
 	@echo "make cppcheck [GEOMETRY=...] [OUT=...]         cppcheck at warning level and MISRA C:2012 (fails on a required rule)"
 	@echo "make consumers [GEOMETRY=...] [OUT=...]        OUT/c from C++17, and through OUT/c/CMakeLists.txt (host, Cortex-M4F)"
 	@echo "make linuxcnc [GEOMETRY=...] [OUT=...]         rewrite OUT/linuxcnc: LinuxCNC kinematics module and simulation config"
+	@echo "make machine                                   the whole machine: both shipped wrist geometries regenerated into"
+	@echo "                                               build/<file stem>/ and checked (docs/machine.md)"
 
 venv: $(VENV)/.installed
 
@@ -73,6 +75,13 @@ simulate: $(VENV)/.installed
 
 linuxcnc: $(VENV)/.installed
 	$(PY) -m derive linuxcnc --geometry $(GEOMETRY) $(OUTOPT)
+
+MACHINES := tricept_hp1_wrist tricept_hp1_ac_head
+machine: $(VENV)/.installed
+	@for g in $(MACHINES); do \
+	  $(PY) -m derive regenerate --geometry derive/geometries/$$g.toml --out build/$$g && \
+	  $(PY) -m derive check --geometry derive/geometries/$$g.toml --out build/$$g || exit 1; \
+	done
 
 # the default geometry's full run also writes the docs page (docs/benchmarks.md, from docs/benchmarks.json)
 bench: $(VENV)/.installed

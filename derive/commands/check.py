@@ -115,6 +115,17 @@ def run(args, geo) -> int:
     for i in dk_results:
         _say(_identity_line(i))
     identities += dk_results
+    tool_numbers = None
+    if geo.wrist is not None:
+        from ..verification import tool
+        _say("The whole machine (round trips, Jacobian against differences, the wrist singularity):")
+        try:
+            tool_results, tool_numbers = tool.verify(args.out, geo, gen.kernels)
+        except (OSError, RuntimeError, AttributeError) as exc:
+            tool_results = [Identity("the tool kernels build and run", False, "gcc + ctypes", str(exc))]
+        for i in tool_results:
+            _say(_identity_line(i))
+        identities += tool_results
 
     ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
     # the saved CasADi functions are reported under their own key: "kernels" keeps C and Python only
@@ -124,6 +135,8 @@ def run(args, geo) -> int:
         result = {"made_by": output.MARKER, "paper": [f.as_json() for f in gen.findings],
                   "identities": [i.as_json() for i in identities], "kernels": [k.as_json() for k in kernels],
                   "casadi": [k.as_json() for k in exports], "fresh": fresh}
+        if tool_numbers is not None:
+            result["tool"] = tool_numbers
         output.write_file(args.json, json.dumps(result, indent=2) + "\n", "--json", our_json)
     _say("check: " + ("passed" if ok else "FAILED"))
     return EXIT_OK if ok else EXIT_FAILED

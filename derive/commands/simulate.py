@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import output
+from ..errors import UsageError
 from .common import geometry_option, numbers, out_option, positive, require_generated
 
 NAME = "simulate"
@@ -52,6 +53,12 @@ def parser(sub):
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
                    help="draw position, velocity and tracking-error norm against time (the paper's Figs. 9, 10)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--tool-path", type=Path, default=None, metavar="FILE.csv",
+                   help="instead, replay a five-axis tool path through tool_ik (a geometry with a [wrist]): CSV "
+                        "header t,x,y,z then r00..r22 (the tool's rotation, row-major) or ax,ay,az (the tool axis); "
+                        "reports joint speeds, the wrist singularity distance and limit margins (docs/machine.md)")
+    p.add_argument("--machine-plot", type=Path, default=None, metavar="FILE.png",
+                   help="with --tool-path: draw the machine in 3-D at the path's first row, with the path")
     return p
 
 
@@ -64,6 +71,11 @@ def parse_p0(text: str):
 
 def run(args, geo) -> int:
     """Exit 0 when every step ran, 1 when a step failed, 2 bad input."""
+    if args.tool_path is not None:
+        from .. import toolpath
+        return toolpath.main(args, geo)
+    if args.machine_plot is not None:
+        raise UsageError("--machine-plot: only with --tool-path")
     from .. import paper, runtime
     from .. import simulate as sim
 
