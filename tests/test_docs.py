@@ -48,10 +48,10 @@ def _anchors(path: Path) -> set[str]:
     return {re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in heads}
 
 
-@pytest.mark.parametrize("page", sorted(p.name for p in DOCS.glob("*.md")))
+@pytest.mark.parametrize("page", [*sorted(p.name for p in DOCS.glob("*.md")), "../README.md"])
 def test_every_relative_link_resolves(page):
     """A relative link names a file that exists; into a Markdown page, its #anchor a heading there."""
-    path = DOCS / page
+    path = (DOCS / page).resolve()
     broken = []
     for target in LINK.findall(_prose(path)):
         if re.match(r"^[a-z]+:", target):
@@ -64,11 +64,14 @@ def test_every_relative_link_resolves(page):
 
 
 _PAGES = [pytest.param(p, id=str(p.relative_to(ROOT))) for p in sorted(DOCS.glob("*.md"))]
-# The README is rewritten to at most 300 lines, without its history, by its own change; until then
-# it still says "this branch" and "issue N".  strict: the test fails as soon as it passes, so that
-# the marker is removed with the history.
-_PAGES.append(pytest.param(ROOT / "README.md", id="README.md", marks=pytest.mark.xfail(
-    strict=True, reason="README.md still tells its history; remove this mark when it no longer does")))
+_PAGES.append(pytest.param(ROOT / "README.md", id="README.md"))
+
+
+def test_the_readme_stays_short_and_gives_the_two_setup_commands():
+    """The README is the ten-minute introduction: detail lives in docs/."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 300
+    assert "make regenerate" in text and "make test" in text and "docs/README.md" in text
 
 
 @pytest.mark.parametrize("path", _PAGES)
