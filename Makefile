@@ -62,12 +62,13 @@ workspace: $(VENV)/.installed
 check: $(VENV)/.installed
 	$(PY) -m derive check --geometry $(GEOMETRY) $(OUTOPT)
 
-# the check, then the suite on both cores (-n 2); the expensive sweeps are in test-thorough
+# the check, then the suite on both cores (-n 2, idle workers steal queued tests); the expensive
+# sweeps are in test-thorough
 test: $(VENV)/.installed check
-	$(PY) -m pytest -q -n 2 -m "not thorough"
+	$(PY) -m pytest -q -n 2 --dist worksteal -m "not thorough"
 
 test-thorough: $(VENV)/.installed
-	$(PY) -m pytest -q -n 2 -m thorough
+	$(PY) -m pytest -q -n 2 --dist worksteal -m thorough
 
 simulate: $(VENV)/.installed
 	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law inverse

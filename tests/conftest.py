@@ -1,3 +1,6 @@
+import fcntl
+import os
+import pickle
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -63,14 +66,34 @@ def skewed():
     return geometry.load(SKEWED)
 
 
+def shared(tmp_path_factory, name: str, make):
+    """``make(folder)``'s result, made once per test session however many xdist workers ask: the
+    first makes it in a folder of the session's shared temporary root (under a lock) and pickles it
+    there, the others wait for it and load it.  For what is read only: generated trees, libraries."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    folder, done = root / name, root / f"{name}.pickle"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            folder.mkdir()
+            result = make(folder)
+            tmp = done.with_suffix(".tmp")
+            tmp.write_bytes(pickle.dumps(result))
+            tmp.rename(done)
+    return pickle.loads(done.read_bytes())
+
+
 @pytest.fixture(scope="session")
 def skewed_out(tmp_path_factory):
     """tests/geometries/skewed.toml regenerated once, kernels and figures, as a user would (into a
     folder that does not exist yet)."""
-    out = tmp_path_factory.mktemp("skewed") / "generated"
-    res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
-    assert res.returncode == 0, res.stderr
-    return out
+    def make(folder):
+        out = folder / "generated"
+        res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
+        assert res.returncode == 0, res.stderr
+        return out
+    return shared(tmp_path_factory, "skewed", make)
 
 
 @pytest.fixture(scope="session")
@@ -96,18 +119,26 @@ class Built:
         return {k.name: k for k in self.gen.kernels}
 
 
-@pytest.fixture(scope="session")
-def tool_built(tmp_path_factory):
-    """Every geometry of TOOL_GEOMETRIES generated once (no figures) and compiled in double and float."""
-    out = {}
+def _build_tools(root: Path) -> dict:
+    made = {}
     for key, path in TOOL_GEOMETRIES.items():
         geo = geometry.load(path)
         gen = pipeline.generate(geo)
-        folder = tmp_path_factory.mktemp(f"tool-{key}")
-        output.write_tree(gen.files, folder / "out")
-        folder = folder / "out"
-        c = {prec: runtime.CLibrary(runtime.compile_library(folder / "c" / f"{geo.name}.c", prec, folder),
-                                    geo.name, gen.kernels, prec) for prec in ("double", "float")}
+        folder = root / f"tool-{key}" / "out"
+        output.write_tree(gen.files, folder)
+        libs = {prec: runtime.compile_library(folder / "c" / f"{geo.name}.c", prec, folder)
+                for prec in ("double", "float")}
+        made[key] = (geo, gen, folder, libs)
+    return made
+
+
+@pytest.fixture(scope="session")
+def tool_built(tmp_path_factory):
+    """Every geometry of TOOL_GEOMETRIES generated once per session (no figures) and compiled in
+    double and float."""
+    out = {}
+    for key, (geo, gen, folder, libs) in shared(tmp_path_factory, "tool-built", _build_tools).items():
+        c = {prec: runtime.CLibrary(lib, geo.name, gen.kernels, prec) for prec, lib in libs.items()}
         py = runtime.load_python(folder, geo.name)
         out[key] = Built(geo, gen, folder, c, py, NumpyMachine(geo, parallel=py))
     return out

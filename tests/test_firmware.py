@@ -385,7 +385,8 @@ def _wrist_generated(tool_built):
 @pytest.mark.thorough
 def test_tool_kernels_under_asan_and_ubsan(tool_built):
     out = _driver("sanitize", *WRIST_OPTS, *_wrist_generated(tool_built))
-    assert out.count("ok  ASan+UBSan") == 6, out
+    # the harness (every tool function) in both precisions; the paper's case study is the HP1's alone
+    assert out.count("ok  ASan+UBSan target_test.c") == 2 and "skipped cldk_case_study.c" in out, out
 
 
 @pytest.mark.thorough

@@ -297,10 +297,10 @@ def test_commands_reading_out_need_a_generated_folder(tmp_path):
 
 
 def test_check_on_a_missing_out_fails_fast_with_a_hint(tmp_path):
-    t0 = time.perf_counter()
+    """Refused before any derivation: nothing of the check's report is printed."""
     res = run_cli("check", "--geometry", SKEWED, "--out", tmp_path / "nothing")
-    assert time.perf_counter() - t0 < 5.0      # a second of work; the rest is the interpreter's start
     _refused(res, "GEOMETRY=", "OUT=", str(tmp_path / "nothing"))
+    assert "Identities" not in res.stdout and "Kernels" not in res.stdout, res.stdout
 
 
 def test_negative_numbers_in_comma_lists_parse():

@@ -118,6 +118,7 @@ def _regenerate_and_check_machine(tmp_path, toml: str):
         "python double", "c double", "c float"}
 
 
+@pytest.mark.thorough
 def test_the_shipped_three_axis_wrist_regenerates_and_passes_the_check(tmp_path):
     _regenerate_and_check_machine(tmp_path, "tricept_hp1_wrist.toml")
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from derive import geometry, toolpath
+from derive.errors import UsageError
 from derive.status import Status
 from tests.conftest import ROOT, TOOL_GEOMETRIES, run_cli
 
@@ -17,8 +18,9 @@ def _run(tool_built, key, *extra, path=PATH):
     return run_cli("simulate", "--geometry", TOOL_GEOMETRIES[key], "--out", b.folder, "--tool-path", path, *extra)
 
 
-@pytest.mark.parametrize("backend", ("c", "python"))
-@pytest.mark.parametrize("key", ("wrist", "ac"))
+@pytest.mark.parametrize("key,backend", [("wrist", "c"), ("ac", "python"),
+                                         pytest.param("wrist", "python", marks=pytest.mark.thorough),
+                                         pytest.param("ac", "c", marks=pytest.mark.thorough)])
 def test_the_example_path_replays(tool_built, tmp_path, key, backend):
     """Every row solved; the joints reproduce the path (tool_fk back to the tool point and axis);
     the report's speeds are those of the joints written; the plot is ours."""
@@ -61,16 +63,21 @@ def test_rotation_form_gives_the_same_joints(tool_built, tmp_path):
 
 
 def test_bad_tool_paths_exit_2(tool_built, tmp_path):
-    cases = {"header": "t,x,y,z,a,b,c\n0,1,2,3,0,0,1\n1,1,2,3,0,0,1\n",
-             "not numbers": "t,x,y,z,ax,ay,az\n0,1,2,3,0,0,1\n1,one,2,3,0,0,1\n",
-             "time runs back": "t,x,y,z,ax,ay,az\n1,0,0,1600,0,0,1\n0,0,0,1600,0,0,1\n",
-             "zero axis": "t,x,y,z,ax,ay,az\n0,0,0,1600,0,0,1\n1,0,0,1600,0,0,0\n",
-             "one row": "t,x,y,z,ax,ay,az\n0,0,0,1600,0,0,1\n"}
-    for what, text in cases.items():
-        path = tmp_path / "bad.csv"
+    """Each bad file is refused naming the problem (toolpath.load, which the command calls first);
+    through the command, with exit status 2 and one line."""
+    cases = {"header": ("t,x,y,z,a,b,c\n0,1,2,3,0,0,1\n1,1,2,3,0,0,1\n", "the header must be"),
+             "not numbers": ("t,x,y,z,ax,ay,az\n0,1,2,3,0,0,1\n1,one,2,3,0,0,1\n", "is not a list of numbers"),
+             "time runs back": ("t,x,y,z,ax,ay,az\n1,0,0,1600,0,0,1\n0,0,0,1600,0,0,1\n", "t must increase"),
+             "zero axis": ("t,x,y,z,ax,ay,az\n0,0,0,1600,0,0,1\n1,0,0,1600,0,0,0\n", "the tool axis is zero"),
+             "one row": ("t,x,y,z,ax,ay,az\n0,0,0,1600,0,0,1\n", "at least two rows")}
+    for what, (text, why) in cases.items():
+        path = tmp_path / f"{what.replace(' ', '_')}.csv"
         path.write_text(text)
-        res = _run(tool_built, "wrist", path=path)
-        assert res.returncode == 2 and res.stderr.startswith("error: --tool-path"), (what, res.stderr)
+        with pytest.raises(UsageError, match=why):
+            toolpath.load(path)
+    res = _run(tool_built, "wrist", path=tmp_path / "header.csv")
+    assert res.returncode == 2 and res.stderr.startswith("error: --tool-path"), res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
 
 
 def test_refuses_a_geometry_without_a_wrist_and_a_foreign_plot(tool_built, tmp_path):
