@@ -90,7 +90,8 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
     statuses = np.zeros(5, dtype=np.int64)
     horizontal_faster = horizontal_points = 0
     radial_best = 0                       # phi along the radial link >= phi along x, y and z
-    tilt_sum = np.zeros(len(TILT_BINS_DEG)); tilt_min = np.full(len(TILT_BINS_DEG), np.inf)
+    tilt_sum = np.zeros(len(TILT_BINS_DEG))
+    tilt_min = np.full(len(TILT_BINS_DEG), np.inf)
     tilt_n = np.zeros(len(TILT_BINS_DEG))
     prev = None                           # nu_z, phi_z at the previous r, for the trend in r
     trend = {"nu_z_up_as_r_down": 0, "phi_z_down_as_r_down": 0, "pairs": 0}
@@ -99,12 +100,15 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
         x = x[0]
         p, st = kern.p_of_x(x, return_status=True)
         statuses += np.bincount(st.ravel(), minlength=5)
-        fields["x"].update(p[..., 0], x); fields["y"].update(p[..., 1], x); fields["z"].update(p[..., 2], x)
+        fields["x"].update(p[..., 0], x)
+        fields["y"].update(p[..., 1], x)
+        fields["z"].update(p[..., 2], x)
         fields["det_TA"].update(np.abs(np.linalg.det(kern.ta(p))), x)
         fields["det_JA_inv"].update(np.abs(np.linalg.det(kern.jinv_analytic(x))), x)
         fields["det_J_inv"].update(np.abs(np.linalg.det(kern.jinv(p))), x)
         w, inv_cond = kern.manipulability(p)
-        fields["w"].update(w, x); fields["inv_cond"].update(inv_cond, x)
+        fields["w"].update(w, x)
+        fields["inv_cond"].update(inv_cond, x)
         q = kern.ik_x(x)
         for i in range(3):
             fields[f"q{i + 1}"].update(q[..., i], x)
@@ -124,10 +128,13 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
         fields["force_axis_to_radial_deg"].update(angle, x)
         tilt = np.degrees(np.arccos(np.clip(p[..., 2] / np.linalg.norm(p, axis=-1), -1, 1)))
         b = np.clip(np.searchsorted(TILT_BINS_DEG, tilt, side="right") - 1, 0, len(TILT_BINS_DEG) - 1)
-        np.add.at(tilt_sum, b, phi_r); np.add.at(tilt_n, b, 1); np.minimum.at(tilt_min, b, phi_r)
+        np.add.at(tilt_sum, b, phi_r)
+        np.add.at(tilt_n, b, 1)
+        np.minimum.at(tilt_min, b, phi_r)
         if k == n_r - 1:    # the paper's comparison (rows 1, 2 against 4 to 6) is at the largest r
             s_max, n_max = np.zeros(len(TILT_BINS_DEG)), np.zeros(len(TILT_BINS_DEG))
-            np.add.at(s_max, b, phi_r); np.add.at(n_max, b, 1)
+            np.add.at(s_max, b, phi_r)
+            np.add.at(n_max, b, 1)
             tilt_at_rmax = [float(a / c) if c else None for a, c in zip(s_max, n_max)]
         if prev is not None:        # r grows with k: compare this r with the previous, smaller one
             trend["nu_z_up_as_r_down"] += int(np.sum(prev[0] > nu_z))
@@ -203,16 +210,20 @@ def _progress(done: int, total: int, t0: float) -> None:
 
 def text(res: dict) -> str:
     g = res["grid"]
-    lines = [f"Workspace grid: r {g['r'][0]:g}..{g['r'][1]:g} mm x {g['r'][2]}, alpha {g['alpha_deg'][0]:g}..{g['alpha_deg'][1]:g} deg x "
-             f"{g['alpha_deg'][2]}, beta {g['beta_deg'][0]:g}..{g['beta_deg'][1]:g} deg x {g['beta_deg'][2]} = {g['points']} poses "
-             f"(steps {g['step_r_mm']:g} mm, {g['step_alpha_deg']:g} deg, {g['step_beta_deg']:g} deg) in {g['seconds']:.1f} s"]
+    lines = [f"Workspace grid: r {g['r'][0]:g}..{g['r'][1]:g} mm x {g['r'][2]}, "
+             f"alpha {g['alpha_deg'][0]:g}..{g['alpha_deg'][1]:g} deg x {g['alpha_deg'][2]}, "
+             f"beta {g['beta_deg'][0]:g}..{g['beta_deg'][1]:g} deg x {g['beta_deg'][2]} = {g['points']} poses "
+             f"(steps {g['step_r_mm']:g} mm, {g['step_alpha_deg']:g} deg, {g['step_beta_deg']:g} deg) "
+             f"in {g['seconds']:.1f} s"]
     lines.append("Extremes (|det| of the kernels' matrices; where: r mm, alpha deg, beta deg):")
     for f in res["fields"].values():
         at = lambda w: f"r {w['r']:.0f}, alpha {w['alpha_deg']:+.0f}, beta {w['beta_deg']:+.0f}"  # noqa: E731
-        lines.append(f"  {f['name']:26s} min {f['min']:11.5g} at ({at(f['min_at'])})   max {f['max']:11.5g} at ({at(f['max_at'])}) {f['unit']}")
+        lines.append(f"  {f['name']:26s} min {f['min']:11.5g} at ({at(f['min_at'])})   "
+                     f"max {f['max']:11.5g} at ({at(f['max_at'])}) {f['unit']}")
     lines.append("Cartesian bounds (mm): printed eq. (10) | exact over the box | grid")
     for b in res["bounds"]:
-        pr = f"[{b['printed_eq10'][0]:.1f}, {b['printed_eq10'][1]:.1f}]" if b["printed_eq10"] else "(not the paper's robot)"
+        pr = (f"[{b['printed_eq10'][0]:.1f}, {b['printed_eq10'][1]:.1f}]" if b["printed_eq10"]
+              else "(not the paper's robot)")
         flag = ""
         if b["printed_eq10"] and any(abs(x - y) > 1e-6 for x, y in zip(b["printed_eq10"], b["exact"])):
             flag = "  <- printed bound is wrong"

@@ -34,7 +34,8 @@ def joined_number_lists(argv: list[str]) -> list[str]:
     """'--q', '-5,1500,1500' -> '--q=-5,1500,1500' (argparse takes a leading '-' for an option)."""
     out, i = [], 0
     while i < len(argv):
-        if argv[i] in NUMBER_LISTS and i + 1 < len(argv) and argv[i + 1][:1] == "-" and argv[i + 1][1:2] in ".0123456789":
+        if (argv[i] in NUMBER_LISTS and i + 1 < len(argv)
+                and argv[i + 1][:1] == "-" and argv[i + 1][1:2] in ".0123456789"):
             out.append(f"{argv[i]}={argv[i + 1]}")
             i += 2
         else:

@@ -478,7 +478,8 @@ def geometry_toml(result: Result, seed: Geometry, name: str) -> str:
         f"# objective {s['objective']}, leg stroke [{s['stroke'][0]:.6g}, {s['stroke'][1]:.6g}] mm,",
         f"# radial force ratio >= {s['min_radial_force_ratio']:.6g}, grid {tuple(s['grid'])};",
         f"# worst 1/kappa {m.worst_inverse_condition:.4f}, mean {m.mean_inverse_condition:.4f} "
-        f"(seed {result.seed_measures.worst_inverse_condition:.4f}, {result.seed_measures.mean_inverse_condition:.4f}).",
+        f"(seed {result.seed_measures.worst_inverse_condition:.4f}, "
+        f"{result.seed_measures.mean_inverse_condition:.4f}).",
         "# Lengths in mm, angles in degrees (keys ending in _deg).",
         f'name = "{name}"',
         "",
@@ -536,7 +537,8 @@ def report(result: Result) -> str:
                      f"{'x'.join(map(str, s['grid']))} grid, {100 * result.validation_improvement:+.4g} % on "
                      f"{'x'.join(map(str, VALIDATION_GRID))}")
     else:
-        lines.append(f"Against the seed: not compared, the seed violates the constraints ({'; '.join(result.seed_violations)})")
+        lines.append("Against the seed: not compared, the seed violates the constraints "
+                     f"({'; '.join(result.seed_violations)})")
     lines += [
         "Optimality checks:",
         f"  AD gradient and constraint Jacobian vs central differences: max rel. error {c.gradient_max_rel_error:.2e}",

@@ -52,7 +52,8 @@ def fig2(plt, kern, geo) -> bytes:
     d = analysis.fig2_workspace(kern, geo)
     p = d["p"]
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), layout="constrained")
-    for ax, (i, j, title) in zip(axes, ((0, 2, "side view (x, z)"), (1, 2, "side view (y, z)"), (0, 1, "top view (x, y)"))):
+    views = ((0, 2, "side view (x, z)"), (1, 2, "side view (y, z)"), (0, 1, "top view (x, y)"))
+    for ax, (i, j, title) in zip(axes, views):
         ax.scatter(p[:, i], p[:, j], s=0.6, c="0.45", linewidths=0, rasterized=True)
         ax.set_aspect("equal")
         ax.set_xlabel("xyz"[i] + " (mm)")
@@ -75,11 +76,13 @@ def fig5(plt, kern, geo) -> bytes:
     fig.colorbar(m, ax=a, label="det T_A (1/mm^2)")
     a.set_aspect("equal")
     a.set_title(f"det T_A over x, y at z = {d['z']:g} mm (blank: outside)")
-    a.set_xlabel("x (mm)"); a.set_ylabel("y (mm)")
+    a.set_xlabel("x (mm)")
+    a.set_ylabel("y (mm)")
     m = b.pcolormesh(np.degrees(d["alpha"]), np.degrees(d["beta"]), d["det_JA_inv"].T, shading="auto", cmap="viridis")
     fig.colorbar(m, ax=b, label="det J_A^-1 (mm^2)")
     b.set_title(f"det J_A^-1 over alpha, beta at r = {d['r']:g} mm")
-    b.set_xlabel("alpha (deg)"); b.set_ylabel("beta (deg)")
+    b.set_xlabel("alpha (deg)")
+    b.set_ylabel("beta (deg)")
     fig.suptitle("Fig. 5: neither determinant vanishes")
     return _png(fig)
 
@@ -104,7 +107,8 @@ def fig6(plt, kern, geo) -> bytes:
         ax.plot([], [], color="tab:blue", label="velocity (13)")
         ax.plot([], [], color="tab:red", ls="--", label="force (15)")
         ax.set_aspect("equal")
-        ax.set_xlabel(f"{plane[0]} (mm)"); ax.set_ylabel(f"{plane[1]} (mm)")
+        ax.set_xlabel(f"{plane[0]} (mm)")
+        ax.set_ylabel(f"{plane[1]} (mm)")
         ax.set_title(f"in plane {plane} ({ELLIPSE_SCALE:g} mm per unit ratio)")
         ax.legend(loc="upper right", fontsize=7)
     fig.suptitle("Fig. 6: sections of the force and velocity manipulability ellipsoids")
@@ -123,7 +127,8 @@ def _map_grid(plt, d, rows, title):
             cs = ax.contour(al, be, values[k].T, levels=6, colors="w", linewidths=0.5)
             ax.clabel(cs, fontsize=6, fmt="%.3g")
             ax.set_title(f"{label}, r = {d['r'][k]:g} mm")
-            ax.set_xlabel("alpha (deg)"); ax.set_ylabel("beta (deg)")
+            ax.set_xlabel("alpha (deg)")
+            ax.set_ylabel("beta (deg)")
         fig.colorbar(m, ax=row, label=label)
     fig.suptitle(title)
     return _png(fig)
@@ -178,7 +183,8 @@ def drawn_from(geo, module_text: str) -> dict:
 
     from . import simulate
 
-    sources = {f"derive/{Path(f).name}": _sha(Path(f).read_bytes()) for f in (analysis.__file__, simulate.__file__, __file__)}
+    sources = {f"derive/{Path(f).name}": _sha(Path(f).read_bytes())
+               for f in (analysis.__file__, simulate.__file__, __file__)}
     return {f"python/{geo.name}.py": _sha(module_text), "geometry_sha256": geo.sha256,
             "matplotlib": matplotlib.__version__, **sources}
 

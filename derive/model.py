@@ -160,4 +160,5 @@ def derive(geo: Geometry) -> Derivation:
         sym = symbolic_equilateral()
         num = sym.substitute({a: exact(geo.base_side), b: exact(geo.platform_side)})
         return Derivation(geo, num, sym)
-    return Derivation(geo, Model(tuple(numeric_points(geo.base_points)), tuple(numeric_points(geo.platform_points))), None)
+    model = Model(tuple(numeric_points(geo.base_points)), tuple(numeric_points(geo.platform_points)))
+    return Derivation(geo, model, None)

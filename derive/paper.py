@@ -96,12 +96,19 @@ EQ3 = _m("3", [
 
 # (4): q_i^2, compared with the derived squared leg lengths
 EQ4 = _v("4", [
-    (r"q_{1}^{2} = \frac{1}{3}a^{2} + \frac{1}{3}b^{2} + r^{2} - \frac{2}{3}abc_{\alpha} - \frac{2}{\sqrt{3}}ars_{\alpha}c_{\beta}",
+    (r"q_{1}^{2} = \frac{1}{3}a^{2} + \frac{1}{3}b^{2} + r^{2} - \frac{2}{3}abc_{\alpha}"
+     r" - \frac{2}{\sqrt{3}}ars_{\alpha}c_{\beta}",
      third * a**2 + third * b**2 + r**2 - sp.Rational(2, 3) * a * b * ca - 2 / s3 * a * r * sa * cb),
-    (r"q_{2}^{2} = \frac{1}{3}a^{2} + \frac{1}{3}b^{2} + r^{2} - \frac{1}{2}ab\left(\frac{1}{3}c_{\alpha} + \frac{1}{\sqrt{3}}s_{\alpha}s_{\beta} + c_{\beta}\right) +ar\left(\frac{1}{\sqrt{3}}s_{\alpha}c_{\beta} - s_{\beta}\right)",
-     third * a**2 + third * b**2 + r**2 - half * a * b * (third * ca + sa * sb / s3 + cb) + a * r * (sa * cb / s3 - sb)),
-    (r"q_{3}^{2} = \frac{1}{3}a^{2} + \frac{1}{3}b^{2} + r^{2} - \frac{1}{2}ab\left(\frac{1}{3}c_{\alpha} - \frac{1}{\sqrt{3}}s_{\alpha}s_{\beta} + c_{\beta}\right) +ar\left(\frac{1}{\sqrt{3}}s_{\alpha}c_{\beta} + s_{\beta}\right)",
-     third * a**2 + third * b**2 + r**2 - half * a * b * (third * ca - sa * sb / s3 + cb) + a * r * (sa * cb / s3 + sb)),
+    (r"q_{2}^{2} = \frac{1}{3}a^{2} + \frac{1}{3}b^{2} + r^{2}"
+     r" - \frac{1}{2}ab\left(\frac{1}{3}c_{\alpha} + \frac{1}{\sqrt{3}}s_{\alpha}s_{\beta} + c_{\beta}\right)"
+     r" +ar\left(\frac{1}{\sqrt{3}}s_{\alpha}c_{\beta} - s_{\beta}\right)",
+     third * a**2 + third * b**2 + r**2 - half * a * b * (third * ca + sa * sb / s3 + cb)
+     + a * r * (sa * cb / s3 - sb)),
+    (r"q_{3}^{2} = \frac{1}{3}a^{2} + \frac{1}{3}b^{2} + r^{2}"
+     r" - \frac{1}{2}ab\left(\frac{1}{3}c_{\alpha} - \frac{1}{\sqrt{3}}s_{\alpha}s_{\beta} + c_{\beta}\right)"
+     r" +ar\left(\frac{1}{\sqrt{3}}s_{\alpha}c_{\beta} + s_{\beta}\right)",
+     third * a**2 + third * b**2 + r**2 - half * a * b * (third * ca - sa * sb / s3 + cb)
+     + a * r * (sa * cb / s3 + sb)),
 ])
 
 _SA_NOTE = "printed s_a / c_a read as s_alpha / c_alpha (the subscript alpha set as a)"
@@ -110,20 +117,27 @@ _SA_NOTE = "printed s_a / c_a read as s_alpha / c_alpha (the subscript alpha set
 EQ6 = _m("6", [
     [
         (r"\frac{r - \frac{a}{\sqrt{3}} s_{a}c_{\beta}}{q_{1}}", (r - a / s3 * sa * cb) / q1),
-        (r"\frac{\frac{ab}{3}s_{\alpha} - \frac{ar}{\sqrt{3}} c_{a}c_{\beta}}{q_{1}}", (a * b / 3 * sa - a * r / s3 * ca * cb) / q1),
+        (r"\frac{\frac{ab}{3}s_{\alpha} - \frac{ar}{\sqrt{3}} c_{a}c_{\beta}}{q_{1}}",
+         (a * b / 3 * sa - a * r / s3 * ca * cb) / q1),
         (r"\frac{\frac{ar}{\sqrt{3}} s_{\alpha}s_{\beta}}{q_{1}}", (a * r / s3 * sa * sb) / q1),
     ],
     [
-        (r"\frac{2r + \frac{a}{\sqrt{3}} s_{a}c_{\beta} - as_{\beta}}{2q_{2}}", (2 * r + a / s3 * sa * cb - a * sb) / (2 * q2)),
-        (r"\frac{\frac{ab}{6} s_{\alpha} - \frac{ab}{2\sqrt{3}} c_{\alpha}s_{\beta} + \frac{ar}{\sqrt{3}} c_{\alpha}c_{\beta}}{2q_{2}}",
+        (r"\frac{2r + \frac{a}{\sqrt{3}} s_{a}c_{\beta} - as_{\beta}}{2q_{2}}",
+         (2 * r + a / s3 * sa * cb - a * sb) / (2 * q2)),
+        (r"\frac{\frac{ab}{6} s_{\alpha} - \frac{ab}{2\sqrt{3}} c_{\alpha}s_{\beta}"
+         r" + \frac{ar}{\sqrt{3}} c_{\alpha}c_{\beta}}{2q_{2}}",
          (a * b / 6 * sa - a * b / (2 * s3) * ca * sb + a * r / s3 * ca * cb) / (2 * q2)),
-        (r"\frac{2p_{\beta}}{2} - \frac{ab}{2\sqrt{3}} s_{\alpha}c_{\beta} - arc_{\beta} - \frac{ar}{\sqrt{3}} s_{\alpha}s_{\beta}}{2q_{2}}", None),
+        (r"\frac{2p_{\beta}}{2} - \frac{ab}{2\sqrt{3}} s_{\alpha}c_{\beta} - arc_{\beta}"
+         r" - \frac{ar}{\sqrt{3}} s_{\alpha}s_{\beta}}{2q_{2}}", None),
     ],
     [
-        (r"\frac{2r + \frac{a}{\sqrt{3}} s_{\alpha}c_{\beta} + as_{\beta}}{2q_{3}}", (2 * r + a / s3 * sa * cb + a * sb) / (2 * q3)),
-        (r"\frac{\frac{ab}{6} s_{\alpha} + \frac{ab}{2\sqrt{3}} c_{\alpha}s_{\beta} + \frac{ar}{\sqrt{3}} c_{\alpha}c_{\beta}}{2q_{3}}",
+        (r"\frac{2r + \frac{a}{\sqrt{3}} s_{\alpha}c_{\beta} + as_{\beta}}{2q_{3}}",
+         (2 * r + a / s3 * sa * cb + a * sb) / (2 * q3)),
+        (r"\frac{\frac{ab}{6} s_{\alpha} + \frac{ab}{2\sqrt{3}} c_{\alpha}s_{\beta}"
+         r" + \frac{ar}{\sqrt{3}} c_{\alpha}c_{\beta}}{2q_{3}}",
          (a * b / 6 * sa + a * b / (2 * s3) * ca * sb + a * r / s3 * ca * cb) / (2 * q3)),
-        (r"\frac{\frac{ab}{2} s_{\beta} + \frac{ab}{2\sqrt{3}} s_{\alpha}c_{\beta} + arc_{\beta} - \frac{ar}{\sqrt{3}} s_{\alpha}s_{\beta}}{2q_{3}}",
+        (r"\frac{\frac{ab}{2} s_{\beta} + \frac{ab}{2\sqrt{3}} s_{\alpha}c_{\beta} + arc_{\beta}"
+         r" - \frac{ar}{\sqrt{3}} s_{\alpha}s_{\beta}}{2q_{3}}",
          (a * b / 2 * sb + a * b / (2 * s3) * sa * cb + a * r * cb - a * r / s3 * sa * sb) / (2 * q3)),
     ],
 ], note_of={
@@ -133,13 +147,15 @@ EQ6 = _m("6", [
 })
 
 # (2,3) as entry (3,3) suggests it was meant: first term (ab/2) s_beta
-EQ6 = _reading(EQ6, (2, 3), (a * b / 2 * sb - a * b / (2 * s3) * sa * cb - a * r * cb - a * r / s3 * sa * sb) / (2 * q2))
+EQ6 = _reading(EQ6, (2, 3),
+               (a * b / 2 * sb - a * b / (2 * s3) * sa * cb - a * r * cb - a * r / s3 * sa * sb) / (2 * q2))
 
 # (9): T_A
 EQ9 = _m("9", [
     [(r"\frac{x}{\sqrt{x^{2} + y^{2} + z^{2}}}", x / R1), (r"\frac{y}{\sqrt{x^{2} + y^{2} + z^{2}}}", y / R1),
      (r"\frac{z}{\sqrt{x^{2} + y^{2} + z^{2}}}", z / R1)],
-    [(r"\frac{z}{x^{2} + z^{2}}", z / (x**2 + z**2)), (r"0", sp.Integer(0)), (r"-\frac{x}{x^{2} + z^{2}}", -x / (x**2 + z**2))],
+    [(r"\frac{z}{x^{2} + z^{2}}", z / (x**2 + z**2)), (r"0", sp.Integer(0)),
+     (r"-\frac{x}{x^{2} + z^{2}}", -x / (x**2 + z**2))],
     [(r"-\frac{xy}{(x^{2} + y^{2} + z^{2})\sqrt{x^{2} + z^{2}}}", -x * y / (R1**2 * R2)),
      (r"\frac{x^{2} + z^{2}}{(x^{2} + y^{2} + z^{2})\sqrt{x^{2} + z^{2}}}", (x**2 + z**2) / (R1**2 * R2)),
      (r"\frac{yz}{-(x^{2} + y^{2} + z^{2})\sqrt{x^{2} + z^{2}}}", y * z / (-(R1**2) * R2))],

@@ -131,7 +131,8 @@ def _extent_witness(pe: paper.Printed):
     pts, coords = _extent_candidates(paper.EQ10_WORKSPACE)
     pick = (min if j == 0 else max)(range(len(pts)), key=lambda k: float(coords[i][k]))
     at_printed = [pts[k] for k in range(len(pts)) if sp.simplify(coords[i][k] - pe.expr) == 0]
-    show = lambda pt: {"r": float(pt[0]), "alpha_deg": float(pt[1] * 180 / sp.pi), "beta_deg": float(pt[2] * 180 / sp.pi)}  # noqa: E731
+    show = lambda pt: {"r": float(pt[0]), "alpha_deg": float(pt[1] * 180 / sp.pi),  # noqa: E731
+                       "beta_deg": float(pt[2] * 180 / sp.pi)}
     out = {"at": show(pts[pick]), "derived": float(coords[i][pick]), "printed": float(pe.expr)}
     if at_printed:
         out["printed_value_is_attained_at"] = show(at_printed[0])

@@ -58,7 +58,8 @@ def cached_library(generated: Path, name: str, precision: str = "double", cache:
     header = c_file.with_suffix(".h")
     driver = environment().get_template(DRIVER_TEMPLATE).render(name=name, NAME=name.upper())
     digest = hashlib.sha256()
-    for part in (c_file.read_bytes(), header.read_bytes(), driver.encode(), " ".join(STRICT_FLAGS + [precision]).encode()):
+    for part in (c_file.read_bytes(), header.read_bytes(), driver.encode(),
+                 " ".join(STRICT_FLAGS + [precision]).encode()):
         digest.update(hashlib.sha256(part).digest())
     folder = Path(cache or cache_dir()) / f"c-{name}-{precision}-{digest.hexdigest()[:16]}"
     lib = folder / f"lib{name}_{precision}.so"

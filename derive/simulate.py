@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -267,7 +266,8 @@ def diagnose(run: Run, module) -> list[str]:
         out.append(f"cond(J^-1) reaches {np.max(cond):.4g} (worst on the workspace box: {limit:.4g}), "
                    f"first above it at t = {t[k]:.6g} s")
     if not run.complete:
-        out.append(f"the run stopped at t = {t[n]:.6g} s: status {status_name(run.status[n])} at p = {_vec(run.p[n])} mm")
+        out.append(f"the run stopped at t = {t[n]:.6g} s: status {status_name(run.status[n])} "
+                   f"at p = {_vec(run.p[n])} mm")
     return out
 
 

@@ -94,7 +94,8 @@ def _alternatives(kern, row_index: int, rows):
             continue
         for what, pp, uu in (("pose", other["p"], row["u"]), ("direction", row["p"], other["u"]),
                              ("pose and direction", other["p"], other["u"])):
-            if (what == "pose" and tuple(pp) == tuple(row["p"])) or (what == "direction" and tuple(uu) == tuple(row["u"])):
+            if ((what == "pose" and tuple(pp) == tuple(row["p"]))
+                    or (what == "direction" and tuple(uu) == tuple(row["u"]))):
                 continue
             alt[f"row {j + 1}'s {what}"] = _ratios(kern, pp, uu)[:2]
     return alt
@@ -184,7 +185,8 @@ def text_mapped(rows, geo) -> str:
         p = "[" + " ".join(f"{c:.1f}" for c in r["p"]) + "]"
         u = "[" + " ".join(f"{c:.3g}" for c in r["u"]) + "]"
         x = r["x"]
-        lines.append(f"{r['paper_row']:3d} {p:>28s} {u:>24s} | {x['r']:8.1f} {x['alpha_deg']:7.2f} {x['beta_deg']:7.2f} | "
+        lines.append(f"{r['paper_row']:3d} {p:>28s} {u:>24s} | "
+                     f"{x['r']:8.1f} {x['alpha_deg']:7.2f} {x['beta_deg']:7.2f} | "
                      f"{r['nu']:7.4f} {r['phi']:7.4f}  {r['status']}")
     return "\n".join(lines)
 

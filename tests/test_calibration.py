@@ -28,7 +28,8 @@ def test_offsets_default_to_zero_and_keep_every_hash(hp1):
     empty = geometry.from_dict(tomllib.loads(HP1_TEXT + "\n[legs]\n"))
     assert empty.sha256 == hp1.sha256
     skewed = geometry.load(SKEWED)
-    assert geometry.from_dict(tomllib.loads(SKEWED.read_text() + "[legs]\noffset = [0, 0, 0]\n")).sha256 == skewed.sha256
+    with_zero_offsets = tomllib.loads(SKEWED.read_text() + "[legs]\noffset = [0, 0, 0]\n")
+    assert geometry.from_dict(with_zero_offsets).sha256 == skewed.sha256
 
 
 def test_nonzero_offsets_are_read_and_hashed(hp1):
@@ -229,7 +230,8 @@ def test_the_regenerated_kernels_take_the_calibrated_offsets(recovered):
     calibrated = geometry.load(run["toml"])
     assert any(calibrated.leg_offsets) and tuple(mod.LEG_OFFSETS) == calibrated.leg_offsets
     p = np.array([50.0, -30.0, 1250.0])
-    d = p[:, None] + mod.rotation(mod.x_of_p(p)) @ np.array(calibrated.platform_points).T - np.array(calibrated.base_points).T
+    d = (p[:, None] + mod.rotation(mod.x_of_p(p)) @ np.array(calibrated.platform_points).T
+         - np.array(calibrated.base_points).T)
     np.testing.assert_allclose(mod.ik_p(p), np.linalg.norm(d, axis=0) - calibrated.leg_offsets, rtol=0, atol=1e-9)
 
 
@@ -317,7 +319,8 @@ def test_outputs_are_only_new_or_ours(good_csv, tmp_path, capsys):
     toml = tmp_path / "c.toml"
     assert _cli(["calibrate", "--data", csv_file, "--out", toml, "--json", toml]) == 2
     assert "the same file as --out" in capsys.readouterr().err and not toml.exists()
-    args = ["calibrate", "--data", csv_file, "--out", toml, "--json", tmp_path / "r.json", "--report", tmp_path / "r.md"]
+    args = ["calibrate", "--data", csv_file, "--out", toml, "--json", tmp_path / "r.json",
+            "--report", tmp_path / "r.md"]
     assert _cli(args) == 0 and _cli(args) == 0          # a second run replaces its own files
     capsys.readouterr()
     assert _cli(["calibrate", "--data", csv_file, "--out", tmp_path / "x.toml", "--report", foreign]) == 2

@@ -57,8 +57,8 @@ def _misra(out: str) -> tuple[dict, dict]:
     """(mandatory and required findings, advisory findings) per rule, from the cppcheck step."""
     def rules(line):
         return {r: int(n) for r, n in re.findall(r"rule (\d+\.\d+): (\d+)", line)}
-    required = next(l for l in out.splitlines() if "mandatory and required rules" in l)
-    advisory = next(l for l in out.splitlines() if "advisory rules:" in l)
+    required = next(line for line in out.splitlines() if "mandatory and required rules" in line)
+    advisory = next(line for line in out.splitlines() if "advisory rules:" in line)
     return rules(required), rules(advisory)
 
 
@@ -158,7 +158,8 @@ def test_misra_step_fails_on_a_required_rule_finding(tmp_path):
     res = subprocess.run([sys.executable, DRIVER, "--out", out, "--build", tmp_path / "build", "cppcheck"], cwd=ROOT,
                          capture_output=True, text=True)
     assert res.returncode == 1, res.stdout
-    assert re.search(r"FAIL  MISRA C:2012 addon, mandatory and required rules: .*rule 10\.4: 1\b", res.stdout), res.stdout
+    assert re.search(r"FAIL  MISRA C:2012 addon, mandatory and required rules: .*rule 10\.4: 1\b",
+                     res.stdout), res.stdout
     assert "[rule 10.4: required]" in res.stdout, res.stdout
 
 
@@ -254,7 +255,8 @@ def test_cxx_link_fails_without_the_extern_c_guards(tmp_path):
     for g in guards:
         header = header.replace(g, "")
     (tmp_path / "tricept.h").write_text(header)
-    (tmp_path / "use.cpp").write_text('#include "tricept.h"\nint main() { const tricept_real p[3] = {0.0, 0.0, 1300.0};\n'
+    (tmp_path / "use.cpp").write_text('#include "tricept.h"\n'
+                                      "int main() { const tricept_real p[3] = {0.0, 0.0, 1300.0};\n"
                                       "  tricept_real q[3]; return tricept_ik_p(p, q) == TRICEPT_OK ? 0 : 1; }\n")
     subprocess.run(["gcc", "-c", ROOT / "generated" / "c" / "tricept.c", "-o", tmp_path / "t.o"], check=True)
     res = subprocess.run(["g++", "-std=c++17", f"-I{tmp_path}", tmp_path / "use.cpp", tmp_path / "t.o", "-lm",
@@ -364,7 +366,8 @@ def test_harness_calls_every_tool_function(tool_built):
     b = tool_built["wrist"]
     header = (b.folder / "c" / "tricept.h").read_text()
     entries = {e.name: e for e in harness.entries("tricept", b.gen.kernels, header)}
-    assert {"tool_pose", "tool_ik", "tool_ik_null_ref", "tool_jacobian", "tool_fk", "tool_fk_default_seed"} <= set(entries)
+    assert {"tool_pose", "tool_ik", "tool_ik_null_ref", "tool_jacobian", "tool_fk",
+            "tool_fk_default_seed"} <= set(entries)
     assert entries["tool_ik"].untouched == (Status.INVALID_INPUT,) and entries["tool_ik_null_ref"].n_in == 12
     assert entries["tool_fk"].untouched == (Status.SINGULAR, Status.INVALID_INPUT, Status.NOT_CONVERGED)
     text = harness.calls_header("tricept", b.gen.kernels, header)

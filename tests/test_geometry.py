@@ -64,7 +64,8 @@ BAD = [
     ("collinear", GOOD.replace("side = 173.0", "points = [[0,0,0],[1,1,1],[2,2,2]]"),
      "platform.points", "collinear"),
     ("two points", GOOD.replace("side = 173.0", "points = [[0,0,0],[1,1,1]]"), "platform.points", "three points"),
-    ("short point", GOOD.replace("side = 173.0", "points = [[0,0],[1,0,0],[0,1,0]]"), "platform.points[0]", "[x, y, z]"),
+    ("short point", GOOD.replace("side = 173.0", "points = [[0,0],[1,0,0],[0,1,0]]"),
+     "platform.points[0]", "[x, y, z]"),
     ("reversed r", GOOD.replace("r = [930.0, 1530.0]", "r = [1530.0, 930.0]"), "workspace.r", "reversed"),
     ("reversed alpha", GOOD.replace("alpha_deg = [-60.0, 60.0]", "alpha_deg = [60.0, -60.0]"),
      "workspace.alpha_deg", "reversed"),
@@ -78,7 +79,8 @@ BAD = [
     ("name digit", GOOD.replace('name = "tricept"', 'name = "3d"'), "name", "not a C identifier"),
     # leg 1 of zero length at r = 1200, alpha = beta = 0: the base joint sits where the platform joint arrives
     ("vanishing leg", GOOD.replace("side = 600.0", "points = [[0.0,0.0,1200.0],[400.0,0.0,0.0],[-200.0,300.0,0.0]]")
-     .replace("side = 173.0", "points = [[0.0,0.0,0.0],[100.0,0.0,0.0],[0.0,100.0,0.0]]"), "base.points", "zero length"),
+     .replace("side = 173.0", "points = [[0.0,0.0,0.0],[100.0,0.0,0.0],[0.0,100.0,0.0]]"),
+     "base.points", "zero length"),
 ]
 
 

@@ -248,7 +248,8 @@ def test_singular_status_leaves_outputs_untouched(hp1_generated, tmp_path):
 
 # --- the C as firmware C -----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("flags", [["-O0"], ["-O2"], ["-O3"], ["-O2", "-DTRICEPT_USE_FLOAT"], ["-Os", "-DTRICEPT_USE_FLOAT"]])
+@pytest.mark.parametrize("flags", [["-O0"], ["-O2"], ["-O3"], ["-O2", "-DTRICEPT_USE_FLOAT"],
+                                   ["-Os", "-DTRICEPT_USE_FLOAT"]])
 def test_c_builds_warning_free(tmp_path, flags):
     subprocess.run(["gcc", *runtime.STRICT_FLAGS, *flags, "-c", str(GENERATED / "c" / "tricept.c"),
                     "-o", str(tmp_path / "t.o")], check=True)
@@ -256,10 +257,11 @@ def test_c_builds_warning_free(tmp_path, flags):
 
 def test_header_is_self_contained(tmp_path):
     src = tmp_path / "use.c"
-    src.write_text('#include "tricept.h"\nint main(void) { tricept_real q[3]; const tricept_real p[3] = {0, 0, 1479.6};\n'
+    src.write_text('#include "tricept.h"\n'
+                   "int main(void) { tricept_real q[3]; const tricept_real p[3] = {0, 0, 1479.6};\n"
                    "  return tricept_ik_p(p, q) == TRICEPT_OK ? 0 : 1; }\n")
-    subprocess.run(["gcc", *runtime.STRICT_FLAGS, "-I", str(GENERATED / "c"), str(src), str(GENERATED / "c" / "tricept.c"),
-                    "-lm", "-o", str(tmp_path / "use")], check=True)
+    subprocess.run(["gcc", *runtime.STRICT_FLAGS, "-I", str(GENERATED / "c"), str(src),
+                    str(GENERATED / "c" / "tricept.c"), "-lm", "-o", str(tmp_path / "use")], check=True)
     subprocess.run([str(tmp_path / "use")], check=True)
 
 

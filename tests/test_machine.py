@@ -120,7 +120,8 @@ def test_file_without_the_sections_hashes_as_before(hp1):
 def test_sections_enter_the_canonical_form(geos, hp1):
     g = geos["ac"]
     canon = g.canonical()
-    assert canon["wrist"][1] == {"point": [0.0, 0.0, 120.0], "direction": [1.0, 0.0, 0.0], "limits_deg": [-100.0, 100.0]}
+    assert canon["wrist"][1] == {"point": [0.0, 0.0, 120.0], "direction": [1.0, 0.0, 0.0],
+                                 "limits_deg": [-100.0, 100.0]}
     assert canon["tool"]["rotation"] == [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # omitted: identity
     assert {k: v for k, v in canon.items() if k not in ("wrist", "tool")} == hp1.canonical()
     assert g.sha256 != hp1.sha256 != geos["wrist"].sha256 != g.sha256
@@ -184,7 +185,8 @@ BAD = [
     ("unknown top key beside them", "mass = 1\n" + W3, "mass", "unknown key"),
     ("axes missing", "[wrist]\n[tool]\nposition = [0.0, 0.0, 1.0]\n", "wrist.axes", "missing"),
     ("axes not a list", "[wrist]\naxes = 3\n[tool]\nposition = [0.0, 0.0, 1.0]\n", "wrist.axes", "must be a list"),
-    ("one axis", f"[wrist]\naxes = [{AX[0]}]\n[tool]\nposition = [0.0, 0.0, 400.0]\n", "wrist.axes", "2 or 3 axes, got 1"),
+    ("one axis", f"[wrist]\naxes = [{AX[0]}]\n[tool]\nposition = [0.0, 0.0, 400.0]\n",
+     "wrist.axes", "2 or 3 axes, got 1"),
     ("four axes", f"[wrist]\naxes = [{AX[0]}, {AX[1]}, {AX[0]}, {AX[1]}]\n[tool]\nposition = [0.0, 0.0, 400.0]\n",
      "wrist.axes", "2 or 3 axes, got 4"),
     ("axis not a table", f"[wrist]\naxes = [{AX[0]}, 3]\n[tool]\nposition = [0.0, 0.0, 400.0]\n",
@@ -210,22 +212,26 @@ BAD = [
     ("axis misses the z axis", _axis(1, "point = [0.0, 0.0, 150.0]", "point = [5.0, 0.0, 150.0]"),
      "wrist.axes[1].point", "misses the platform's z axis by 5 mm"),
     ("axis misses the centre", _axis(2, "point = [0.0, 0.0, 150.0]", "point = [3.0, -4.0, 150.0]"),
-     "wrist.axes[2].point", "misses the wrist centre (0, 0, 150) mm, where wrist.axes[1] meets the platform's z axis, by 5 mm"),
+     "wrist.axes[2].point",
+     "misses the wrist centre (0, 0, 150) mm, where wrist.axes[1] meets the platform's z axis, by 5 mm"),
     ("centre behind the base joint", W3.replace("150.0", "-1000.0"), "wrist.axes", "must have z > -r_min = -930 mm"),
     ("wrist without tool", W3.split("[tool]")[0], "tool", "a [wrist] needs a [tool]"),
     ("tool not a table", "tool = [1.0]\n", "tool", "must be a table"),
     ("unknown tool key", W3.replace("[tool]\n", "[tool]\nmass = 3.0\n"), "tool.mass", "unknown key"),
-    ("tool position missing", W3.replace("position = [0.0, 0.0, 400.0]", "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]"),
+    ("tool position missing",
+     W3.replace("position = [0.0, 0.0, 400.0]", "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]"),
      "tool.position", "missing"),
     ("tool position nan", W3.replace("position = [0.0, 0.0, 400.0]", "position = [0.0, nan, 400.0]"),
      "tool.position[1]", "finite"),
     ("rotation not 3x3", W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]\n", "tool.rotation", "3x3"),
-    ("rotation short row", W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0], [0.0, 0.0, 1.0]]\n", "tool.rotation[1]", "three numbers"),
+    ("rotation short row", W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0], [0.0, 0.0, 1.0]]\n",
+     "tool.rotation[1]", "three numbers"),
     ("rotation not orthonormal", W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.000001]]\n",
      "tool.rotation", "not orthonormal"),
     ("rotation a reflection", W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]\n",
      "tool.rotation", "det = -1"),
-    ("rotation nan", W3 + "rotation = [[nan, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n", "tool.rotation[0][0]", "finite"),
+    ("rotation nan", W3 + "rotation = [[nan, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n",
+     "tool.rotation[0][0]", "finite"),
     ("n = 2: tool off the line", W2.replace("position = [0.0, 0.0, 420.0]", "position = [0.0, 7.0, 420.0]"),
      "tool.position", "misses it by 7 mm"),
     ("n = 2: tool axis along axis 2", W2 + "rotation = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]\n",
@@ -293,7 +299,7 @@ def _twist_exp(w, q, theta):
 
 
 def _platform_from_angles(p):
-    r, al, be = np.linalg.norm(p), math.atan2(p[0], p[2]), math.atan2(p[1], math.hypot(p[0], p[2]))
+    al, be = math.atan2(p[0], p[2]), math.atan2(p[1], math.hypot(p[0], p[2]))
     ca, sa, cb, sb = math.cos(al), math.sin(al), math.cos(be), math.sin(be)
     Ry = np.array([[ca, 0, sa], [0, 1, 0], [-sa, 0, ca]])
     Rx = np.array([[1, 0, 0], [0, cb, sb], [0, -sb, cb]])        # R_x(-beta)
@@ -326,7 +332,8 @@ def test_tool_pose_is_the_product_of_exponentials(nms, which, path_or_text):
 
 def test_tool_pose_statuses(nms):
     nm = nms["wrist"]
-    p = np.array([[0.0, 0.0, 1200.0], [0.0, 0.0, 1700.0], [0.0, 0.0, 1200.0], [np.nan, 0.0, 1200.0], [0.0, 1000.0, 0.0]])
+    p = np.array([[0.0, 0.0, 1200.0], [0.0, 0.0, 1700.0], [0.0, 0.0, 1200.0], [np.nan, 0.0, 1200.0],
+                  [0.0, 1000.0, 0.0]])
     th = np.array([[0.1, 0.2, 0.3], [0.1, 0.2, 0.3], [0.1, 2.0, 0.3], [0.1, 0.2, 0.3], [0.1, 0.2, 0.3]])
     T, st = nm.tool_pose(p, th, return_status=True)
     assert st.tolist() == [MM.OK, MM.OUTSIDE_WORKSPACE, MM.OUTSIDE_WORKSPACE, MM.INVALID_INPUT, MM.INVALID_INPUT]
@@ -560,7 +567,8 @@ def test_invalid_and_outside_statuses(nms):
 
 def test_statuses_are_the_kernels_codes():
     assert (MM.OK, MM.OUTSIDE_WORKSPACE, MM.SINGULAR, MM.INVALID_INPUT, MM.NOT_CONVERGED) == tuple(Status)
-    assert [getattr(MM, n) for n in ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")] == list(range(5))
+    names = ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
+    assert [getattr(MM, n) for n in names] == list(range(5))
 
 
 def test_vectorised_shapes(nms):
@@ -816,7 +824,8 @@ def test_mpmath_reference_against_numpy_reference(refs, nms, which):
         else:     # the rigid tool: the legs of the one physical branch
             (b,) = [b for b in ref.tool_ik_branches(T[i]) if b["physical"]]
             q = nm.tool_ik(T[i])
-            worst["ik"] = max(worst["ik"], float(np.max(np.abs(q - np.array([float(c) for c in b["joints"]])))) / (U * L))
+            worst["ik"] = max(worst["ik"],
+                              float(np.max(np.abs(q - np.array([float(c) for c in b["joints"]])))) / (U * L))
 
     print(f"\n{which}: numpy vs mpmath, in u: " + ", ".join(f"{k} {v:.2f}" for k, v in worst.items()))
     assert all(v <= GROWTH for v in worst.values()), worst
@@ -927,7 +936,8 @@ def test_any_target_either_round_trips_or_is_invalid(nms, which):
     np.testing.assert_array_equal(st[good] == MM.OK, st_pose == MM.OK)
     np.testing.assert_allclose(j[good, :3], nm.legs(p), rtol=1e-13)
     # INVALID_INPUT: |W| <= max(h, 0) or, for the skew wrist, the orientation out of reach
-    W = T[:, :3] - (np.einsum("nij,j->ni", T[:, 3:].reshape(-1, 3, 3), nm.d) if nm.n == 3 else nm.ell * T[:, [5, 8, 11]])
+    W = T[:, :3] - (np.einsum("nij,j->ni", T[:, 3:].reshape(-1, 3, 3), nm.d) if nm.n == 3
+                    else nm.ell * T[:, [5, 8, 11]])
     unreachable_centre = np.linalg.norm(W, axis=-1) <= max(nm.h, 0.0)
     if which == "skew":
         # u = w_3 = e_x is orthogonal to w_2 = (0, 1, 1)/sqrt(2), so z = Rot_2 u stays orthogonal to

@@ -124,7 +124,8 @@ def test_scalar_outputs_in_the_c_api():
     header = (GENERATED / "c" / "tricept.h").read_text()
     assert ("tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], "
             "tricept_real *nu, tricept_real *phi);") in header
-    assert "tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, tricept_real *inv_cond);" in header
+    assert ("tricept_status tricept_manipulability(const tricept_real p[3], "
+            "tricept_real *w, tricept_real *inv_cond);") in header
 
 
 def test_ellipsoid_axes(py_kernels, poses):
@@ -137,10 +138,11 @@ def test_ellipsoid_axes(py_kernels, poses):
         a = axes[..., k]
         # the end of each velocity semi-axis needs unit joint speed (13); each force semi-axis is
         # balanced by unit joint forces (15): |J^T f| = 1 with J^T = (J^-1)^-T
-        np.testing.assert_allclose(np.linalg.norm(np.einsum("nij,nj->ni", ji, vel[:, k, None] * a), axis=-1), 1, rtol=1e-10)
-        f = force[:, k, None] * a
-        np.testing.assert_allclose(np.linalg.norm(np.linalg.solve(np.swapaxes(ji, 1, 2), f[..., None])[..., 0], axis=-1),
+        np.testing.assert_allclose(np.linalg.norm(np.einsum("nij,nj->ni", ji, vel[:, k, None] * a), axis=-1),
                                    1, rtol=1e-10)
+        f = force[:, k, None] * a
+        np.testing.assert_allclose(
+            np.linalg.norm(np.linalg.solve(np.swapaxes(ji, 1, 2), f[..., None])[..., 0], axis=-1), 1, rtol=1e-10)
     # the ratios along the axes are the semi-axis lengths
     nu, phi = py_kernels.ratios(poses, axes[..., 0])
     np.testing.assert_allclose(nu, vel[:, 0], rtol=1e-10)
@@ -251,7 +253,8 @@ def test_fig5_data(py_kernels, hp1):
     inside = np.isfinite(d["det_TA"])
     r2 = X**2 + Y**2 + d["z"] ** 2
     # det T_A = 1/(r^2 cos beta) with cos beta = sqrt(x^2 + z^2)/r
-    np.testing.assert_allclose(d["det_TA"][inside], (1 / (np.sqrt(r2) * np.sqrt(X**2 + d["z"] ** 2)))[inside], rtol=1e-12)
+    np.testing.assert_allclose(d["det_TA"][inside], (1 / (np.sqrt(r2) * np.sqrt(X**2 + d["z"] ** 2)))[inside],
+                               rtol=1e-12)
     assert inside.any() and not inside.all()
     assert np.all(np.abs(d["det_JA_inv"]) > 0)
 
@@ -332,7 +335,8 @@ def test_figure_records_of_the_paper_robot_are_the_papers(hp1):
     rec = man["figures"]
     assert set(rec) == set(man["files"])
     assert rec["fig2_workspace.png"]["r_mm"] == list(hp1.r_range)
-    assert rec["fig5_determinants.png"]["r_mm"] == [paper.FIG5_R] and rec["fig5_determinants.png"]["z_mm"] == [paper.FIG5_Z]
+    assert (rec["fig5_determinants.png"]["r_mm"] == [paper.FIG5_R]
+            and rec["fig5_determinants.png"]["z_mm"] == [paper.FIG5_Z])
     assert rec["fig6_ellipses.png"]["p_mm"] == [list(p) for p in paper.FIG6_POSES]
     for name in ("map_manipulability.png", "map_ratios.png"):
         assert rec[name]["r_mm"] == list(analysis.MAP_RADII)
@@ -364,7 +368,8 @@ def test_figures_of_another_geometry_lie_inside_its_workspace(skewed, skewed_out
     d5 = analysis.fig5_dets(skewed_kernels, skewed, n=21)
     assert [d5["r"]] == rec["fig5_determinants.png"]["r_mm"] and [d5["z"]] == rec["fig5_determinants.png"]["z_mm"]
     assert np.isfinite(d5["det_TA"]).sum() > 100          # the plane z cuts the workspace
-    assert [list(e["p"]) for e in analysis.fig6_ellipses(skewed_kernels, skewed)[::2]] == rec["fig6_ellipses.png"]["p_mm"]
+    assert ([list(e["p"]) for e in analysis.fig6_ellipses(skewed_kernels, skewed)[::2]]
+            == rec["fig6_ellipses.png"]["p_mm"])
     assert list(analysis.maps(skewed_kernels, skewed, n=5)["r"]) == rec["map_manipulability.png"]["r_mm"]
 
 
@@ -378,21 +383,23 @@ def test_table1_on_another_geometry_maps_the_configurations(skewed, skewed_out, 
     assert all(r["printed_nu"] is None and r["printed_phi"] is None and r["cells"] is None for r in rows)
     p = np.array([r["p"] for r in rows])
     assert np.all(_inside(skewed_kernels, p)) and all(r["status"] == "OK" for r in rows)
-    (r_lo, r_hi), (a_lo, a_hi), (b_lo, b_hi) = skewed.r_range, skewed.alpha_deg, skewed.beta_deg
+    (_, r_hi), (a_lo, a_hi), (b_lo, b_hi) = skewed.r_range, skewed.alpha_deg, skewed.beta_deg
     x = [(r["x"]["r"], r["x"]["alpha_deg"], r["x"]["beta_deg"]) for r in rows]
     for row, xi in zip(paper.TABLE1, x):     # the rule, written out: each coordinate at the same fraction
         px, py, pz = row["p"]
         r = math.sqrt(px * px + py * py + pz * pz)
         frac = ((r - 930.0) / 600.0, (math.degrees(math.atan2(px, pz)) + 60.0) / 120.0,
                 (math.degrees(math.asin(py / r)) + 60.0) / 120.0)
-        want = [lo + min(max(f, 0.0), 1.0) * (hi - lo) for f, (lo, hi) in zip(frac, (skewed.r_range, (a_lo, a_hi), (b_lo, b_hi)))]
+        want = [lo + min(max(f, 0.0), 1.0) * (hi - lo)
+                for f, (lo, hi) in zip(frac, (skewed.r_range, (a_lo, a_hi), (b_lo, b_hi)))]
         np.testing.assert_allclose(xi, want, rtol=1e-8, atol=1e-6)
     mid = ((a_lo + a_hi) / 2, (b_lo + b_hi) / 2)
     np.testing.assert_allclose(x[0], (r_hi, *mid), atol=1e-5)             # the top of the workspace's axis
     np.testing.assert_allclose(x[3], (r_hi, a_hi, b_hi), rtol=1e-4)        # next to the corner
     assert x[0][0] < r_hi and x[3][0] < r_hi and x[3][1] < a_hi and x[3][2] < b_hi
     u = np.array([r["u"] for r in rows])
-    assert np.array_equal(u[[0, 2, 3]], np.tile([0.0, 0.0, 1.0], (3, 1))) and np.array_equal(u[[1, 4]], np.tile([0.0, -1.0, 0.0], (2, 1)))
+    assert (np.array_equal(u[[0, 2, 3]], np.tile([0.0, 0.0, 1.0], (3, 1)))
+            and np.array_equal(u[[1, 4]], np.tile([0.0, -1.0, 0.0], (2, 1))))
     np.testing.assert_allclose(u[5], p[5] / np.linalg.norm(p[5]), rtol=1e-15)
     for r, pi, ui in zip(rows, p, u):
         ji = fd_jinv(skewed_kernels, pi)

@@ -145,7 +145,8 @@ def test_new_empty_and_own_folders_are_written(tmp_path, hp1_tree):
 
 
 def test_default_out_is_generated_only_for_the_default_geometry(tmp_path):
-    res = subprocess.run([sys.executable, "-P", "-m", "derive", "regenerate", "--geometry", str(SKEWED), "--no-figures"],
+    res = subprocess.run([sys.executable, "-P", "-m", "derive", "regenerate", "--geometry", str(SKEWED),
+                          "--no-figures"],
                          cwd=tmp_path, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["build"]
@@ -227,7 +228,7 @@ def _kill_points(n_files):
 
 
 def test_sigkill_at_every_stage_leaves_the_old_or_the_new_tree(tmp_path, two_trees):
-    (old_file, old), (new_file, new) = two_trees["old"], two_trees["new"]
+    (_, old), (new_file, new) = two_trees["old"], two_trees["new"]
     for at in _kill_points(len(new)):
         out = tmp_path / at.replace(" ", "_") / "out"
         output.write_tree(old, out)

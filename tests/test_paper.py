@@ -202,4 +202,5 @@ def test_check_paper_section_says_whose_errata_they_are(findings, hp1):
     assert ours[0] == "Paper (printed beside derived):" and "36 of 39 entries consistent" in ours[-1]
     other = paper_section(geometry.load(SKEWED), findings)
     assert other[:-1] == ours
-    assert other[-1].startswith("  These concern the printed paper, not 'skewed'") and "not faults of 'skewed'" in other[-1]
+    assert (other[-1].startswith("  These concern the printed paper, not 'skewed'")
+            and "not faults of 'skewed'" in other[-1])

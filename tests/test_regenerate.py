@@ -54,7 +54,8 @@ def test_freshness_names_what_is_stale(hp1_generated, tmp_path):
     path.write_text(path.read_text().replace("TRICEPT_R(1.0)", "TRICEPT_R(1.00)", 1))
     (out / "python" / "tricept.py").unlink()
     (out / "extra.txt").write_text("x")
-    assert output.differences(hp1_generated.files, out, skip=("figures",)) == ["c/tricept.c", "extra.txt", "python/tricept.py"]
+    assert (output.differences(hp1_generated.files, out, skip=("figures",))
+            == ["c/tricept.c", "extra.txt", "python/tricept.py"])
 
 
 def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_generated):

@@ -245,7 +245,8 @@ def test_tool_jacobian_matches_finite_differences(tool_built, key, runner):
             (dp if k < 3 else dth)[k if k < 3 else k - 3] = h
             Tp, Tm = b.py.tool_pose(p[i] + dp, theta[i] + dth), b.py.tool_pose(p[i] - dp, theta[i] - dth)
             R = b.py.tool_pose(p[i], theta[i])[3:].reshape(3, 3)
-            cols.append(np.concatenate([(Tp[:3] - Tm[:3]) / (2 * h), _vee((Tp[3:] - Tm[3:]).reshape(3, 3) / (2 * h) @ R.T)]))
+            cols.append(np.concatenate([(Tp[:3] - Tm[:3]) / (2 * h),
+                                        _vee((Tp[3:] - Tm[3:]).reshape(3, 3) / (2 * h) @ R.T)]))
         fd = np.stack(cols, -1)
         fd = np.concatenate([fd[:, :3] @ Jpar[i], fd[:, 3:]], -1)
         bound = 1e-7 + (GROWTH * _u(runner) * kappa[i] if runner == "c float" else 0.0)
@@ -551,7 +552,8 @@ def test_header_declares_the_contract(tool_built):
         assert f"#define {M}_WRIST_AXES {n}\n" in h and f"#define {M}_JOINTS {N}\n" in h
         for decl in (
             f"{P}_status {P}_tool_pose(const {P}_real p[3], const {P}_real theta[{M}_WRIST_AXES], {P}_real T[12]);",
-            f"{P}_status {P}_tool_ik(const {P}_real T[12], const {P}_real ref[{M}_JOINTS], {P}_real joints[{M}_JOINTS]);",
+            f"{P}_status {P}_tool_ik(const {P}_real T[12], const {P}_real ref[{M}_JOINTS], "
+            f"{P}_real joints[{M}_JOINTS]);",
             f"{P}_status {P}_tool_jacobian(const {P}_real p[3], const {P}_real theta[{M}_WRIST_AXES], "
             f"{P}_real J[6 * {M}_JOINTS]);",
         ):
@@ -700,4 +702,5 @@ def test_docs_op_counts_are_the_manifests(tool_built):
     key = {"tricept_hp1_wrist": "wrist", "tricept_hp1_ac_head": "ac", "rigid_tool": "rigid"}
     for g, fn, *counts in rows:
         ops = json.loads(tool_built[key[g]].gen.files["manifest.json"])["functions"][fn.strip("`")]
-        assert [int(c) for c in counts] == [ops[o] for o in ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")], (g, fn)
+        assert ([int(c) for c in counts]
+                == [ops[o] for o in ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")]), (g, fn)

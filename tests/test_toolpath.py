@@ -129,7 +129,8 @@ def test_machine_figure(tool_built, tmp_path):
     np.testing.assert_allclose(g["P"], toolpath.load(PATH).T[0, :3], atol=1e-7)
     np.testing.assert_allclose(np.linalg.norm(g["omegas"], axis=-1), 1.0, rtol=1e-12)
     first = png.read_bytes()
-    assert machine_figure._ours(first) and first == machine_figure.draw(b.py, b.geo, joints, toolpath.load(PATH).T[:, :3])
+    assert (machine_figure._ours(first)
+            and first == machine_figure.draw(b.py, b.geo, joints, toolpath.load(PATH).T[:, :3]))
     foreign = tmp_path / "foreign.png"
     foreign.write_bytes(b"x")
     res = _run(tool_built, "wrist", "--machine-plot", foreign)

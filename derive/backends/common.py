@@ -92,8 +92,11 @@ def kernel_view(low: Lowered, pr) -> dict:
     k = low.kernel
     used = set()
     for st in low.statements:
-        used |= {x.name for x in (st.expr.free_symbols if isinstance(st, Let) else
-                                  set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds)))}
+        if isinstance(st, Let):
+            free = st.expr.free_symbols
+        else:
+            free = set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds))
+        used |= {x.name for x in free}
     for _, _, e in low.stores:
         used |= {x.name for x in e.free_symbols}
     shaped = {a.name: bool(a.shape) for a in k.outputs}

@@ -127,7 +127,8 @@ def markdown(res: dict, inputs: dict) -> str:
     ]
     if res["outliers"]:
         lines += ["| pose | line | residual (mm) | sigmas |", "| ---: | ---: | ---: | ---: |"]
-        lines += [f"| {o['pose']} | {o['line']} | {_f(o['residual'])} | {_f(o['sigmas'], 3)} |" for o in res["outliers"]]
+        lines += [f"| {o['pose']} | {o['line']} | {_f(o['residual'])} | {_f(o['sigmas'], 3)} |"
+                  for o in res["outliers"]]
     else:
         lines.append("None.")
     lines += [
@@ -151,15 +152,18 @@ def markdown(res: dict, inputs: dict) -> str:
     if idn["weakest_identified"]:
         w = idn["weakest_identified"]
         lines += [f"Weakest identified: {w['relative_singular_value']:.3g}: {w['text']}.", ""]
-    lines += ["Angle between each leg and the radial link over the poses (deg): " + "; ".join(
-        f"leg {i + 1} {lo:.2f} to {hi:.2f}" for i, (lo, hi) in enumerate(idn["leg_angle_to_radial_link_deg"])) + ".", ""]
+    leg_angles = "; ".join(f"leg {i + 1} {lo:.2f} to {hi:.2f}"
+                           for i, (lo, hi) in enumerate(idn["leg_angle_to_radial_link_deg"]))
+    lines += ["Angle between each leg and the radial link over the poses (deg): " + leg_angles + ".", ""]
     lines += [
         "## Parameters",
         "",
         "Standard deviations from sigma^2 (J^T J)^-1 in the identified subspace, with the unidentified combinations",
-        "held at their nominal values; a parameter marked * takes part in one of them (its std does not cover that part).",
+        "held at their nominal values; a parameter marked * takes part in one of them "
+        "(its std does not cover that part).",
         "",
-        "| parameter | nominal (mm) | estimate (mm) | change (mm) | std (mm) |" + (" error vs truth (mm) |" if "truth" in res else ""),
+        "| parameter | nominal (mm) | estimate (mm) | change (mm) | std (mm) |"
+        + (" error vs truth (mm) |" if "truth" in res else ""),
         "| --- | ---: | ---: | ---: | ---: |" + (" ---: |" if "truth" in res else ""),
     ]
     for p in res["parameters"]:

@@ -21,8 +21,8 @@ def default_out(geometry_file: Path, geo) -> Path:
 
 
 def geometry_option(p, help_text: str | None = None) -> None:
-    p.add_argument("--geometry", type=Path, default=DEFAULT_GEOMETRY, metavar="FILE",
-                   help=help_text or f"geometry TOML (default: {DEFAULT_GEOMETRY.relative_to(DEFAULT_GEOMETRY.parents[2])})")
+    help_text = help_text or f"geometry TOML (default: {DEFAULT_GEOMETRY.relative_to(DEFAULT_GEOMETRY.parents[2])})"
+    p.add_argument("--geometry", type=Path, default=DEFAULT_GEOMETRY, metavar="FILE", help=help_text)
 
 
 def out_option(p, help_text: str = OUT_HELP) -> None:

@@ -30,5 +30,6 @@ def run(args, geo) -> int:
     t0 = time.perf_counter()
     files = generate(geo, only=(FOLDER,)).files
     output.write_tree({k.removeprefix(FOLDER + "/"): v for k, v in files.items()}, args.out / FOLDER)
-    print(f"wrote {len(files)} files for geometry '{geo.name}' to {args.out / FOLDER}/ in {time.perf_counter() - t0:.2f} s")
+    print(f"wrote {len(files)} files for geometry '{geo.name}' to {args.out / FOLDER}/ "
+          f"in {time.perf_counter() - t0:.2f} s")
     return EXIT_OK

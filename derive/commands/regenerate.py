@@ -42,5 +42,6 @@ def run(args, geo) -> int:
     t2 = time.perf_counter()
     output.write_tree(files, args.out, keep=(figures.FOLDER,) if args.no_figures else (), protected=protected)
     print(f"wrote {len(gen.files)} files for geometry '{geo.name}' to {args.out}/ in {t1 - t0:.2f} s"
-          + (" (figures kept as they were)" if args.no_figures else f", and {len(drawn) - 1} figures in {t2 - t1:.2f} s"))
+          + (" (figures kept as they were)" if args.no_figures
+             else f", and {len(drawn) - 1} figures in {t2 - t1:.2f} s"))
     return EXIT_OK

@@ -305,7 +305,8 @@ class Builder:
     def ratios(self):
         ps, us = _vec("p"), _vec("u")
         k = Kernel("ratios", "Transformation ratios nu (velocity) and phi (force) along u", "16, 17",
-                   [Arg("p", ps, P_DOC), Arg("u", us, "direction {ux, uy, uz}; need not be unit, must be nonzero (and not subnormal)")])
+                   [Arg("p", ps, P_DOC),
+                    Arg("u", us, "direction {ux, uy, uz}; need not be unit, must be nonzero (and not subnormal)")])
         # (J J^T)^-1 = J^-T J^-1, so u^T (J J^T)^-1 u = |J^-1 u|^2 and u^T J J^T u = |J^T u|^2:
         # nu = |u| / |J^-1 u| needs no inverse, phi = |u| / |J^T u| needs J.
         # nu and phi do not change with |u|: scale u to max |u_i| = 1 first, so that no square of a

@@ -65,7 +65,8 @@ def wrist_ik(m) -> InverseKinematics:
     else:
         Qd = None
         vv = Rs.T * Rt[:, 2]
-    v = sp.Matrix([let(f"v{i}", vv[i], "the last axis (n = 3) or tool axis (n = 2) wanted in frame 3") for i in range(3)])
+    v = sp.Matrix([let(f"v{i}", vv[i], "the last axis (n = 3) or tool axis (n = 2) wanted in frame 3")
+                   for i in range(3)])
     c12 = w[0].dot(w[1])
     den = 1 - c12**2
     bu = w[1].dot(u)
@@ -185,7 +186,8 @@ def rigid_ik(m) -> InverseKinematics:
             legs = [m.model.Q[i].xreplace(M.TRIG).xreplace({M.r: r, M.sa: sa, M.ca: ca, M.sb: sb, M.cb: cb})
                     for i in range(3)]
             qs = [let(f"q{i}_{tag}", sp.sqrt(nonnegative(let(f"Q{i}_{tag}", Q)))) for i, Q in enumerate(legs)]
-            adm = (Check("r", r, ">", 0, INVALID_INPUT, "r > 0"), Check("cb", cb, ">", 0, INVALID_INPUT, "|beta| < 90 deg"),
+            adm = (Check("r", r, ">", 0, INVALID_INPUT, "r > 0"),
+                   Check("cb", cb, ">", 0, INVALID_INPUT, "|beta| < 90 deg"),
                    Check("ca", ca, ">", 0, INVALID_INPUT, "|alpha| < 90 deg"))
             p = (r * sa * cb, r * sb, r * ca * cb)
             branches.append(Branch(f"eps={eps:+d},kappa={kap:+d}", tuple(steps), tuple(qs), None, adm, p,

@@ -198,7 +198,8 @@ class NumpyMachine:
         p = np.broadcast_to(p, shape + (3,))
         theta = np.broadcast_to(theta, shape + (self.n,))
         with np.errstate(all="ignore"):
-            invalid = ~(np.all(np.isfinite(p), -1) & np.all(np.isfinite(theta), -1)) | (np.hypot(p[..., 0], p[..., 2]) == 0)
+            invalid = (~(np.all(np.isfinite(p), -1) & np.all(np.isfinite(theta), -1))
+                       | (np.hypot(p[..., 0], p[..., 2]) == 0))
         p = np.where(invalid[..., None], [0.0, 0.0, 1.0], p)
         theta = np.where(invalid[..., None], 0.0, theta)
         outside = ~self.in_box(p)
@@ -348,7 +349,8 @@ class NumpyMachine:
             theta = np.where(singular[:, None], rep, theta)
             fit = np.where(singular, fit_s, fit)
         outside = ~self.in_box(sol["p"]) | ~fit
-        status = np.where(invalid, INVALID_INPUT, np.where(singular, SINGULAR, np.where(outside, OUTSIDE_WORKSPACE, OK)))
+        status = np.where(invalid, INVALID_INPUT,
+                          np.where(singular, SINGULAR, np.where(outside, OUTSIDE_WORKSPACE, OK)))
         joints = np.concatenate([sol["q"], theta], -1)
         joints[invalid] = np.nan
         joints = joints.reshape(shape + (self.N,))

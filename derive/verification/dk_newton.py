@@ -77,7 +77,8 @@ def verify(out_dir, geo: Geometry, n: int = 21) -> list:
             out.append(Identity(f"dk_newton ({lang}) converges from the default seed on the {n}^3 workspace grid",
                                 ok, f"{len(q)} poses, tol {tol:g} mm",
                                 f"worst {int(it.max())} iterations, mean {float(it.mean()):.2f}, "
-                                f"max |q - q(p)| {resid:.2g} mm, max |p - p_true| {float(np.nanmax(np.abs(got - p))):.2g} mm"))
+                                f"max |q - q(p)| {resid:.2g} mm, "
+                                f"max |p - p_true| {float(np.nanmax(np.abs(got - p))):.2g} mm"))
             statuses = {}
             for what, (qb, want) in bad_q.items():
                 if lang == "python":
@@ -86,9 +87,10 @@ def verify(out_dir, geo: Geometry, n: int = 21) -> list:
                 else:
                     sb, pb, _ = c[0].dk_newton(qb, None, MAX_ITER, tol)
                     statuses[what] = (sb, want, pb is None)
-            out.append(Identity(f"dk_newton ({lang}) fails with the right status", all(
-                s == w and untouched for s, w, untouched in statuses.values()), "INVALID_INPUT / NOT_CONVERGED, no pose",
-                "; ".join(f"{k}: {s}" for k, (s, _w, _u) in statuses.items())))
+            out.append(Identity(f"dk_newton ({lang}) fails with the right status",
+                                all(s == w and untouched for s, w, untouched in statuses.values()),
+                                "INVALID_INPUT / NOT_CONVERGED, no pose",
+                                "; ".join(f"{k}: {s}" for k, (s, _w, _u) in statuses.items())))
         st, it, got, _tol, _c = runs["c double"]
         same = bool(np.array_equal(st, py_st) and np.array_equal(it, py_it)
                     and np.nanmax(np.abs(got - py_p)) <= 1e-9)

@@ -170,7 +170,8 @@ def _run(lang, runner, k: Kernel, calls):
     for i, c in enumerate(calls):
         groups.setdefault(tuple(c[a.name] is None for a in k.inputs), []).append(i)
     for absent, idx in groups.items():
-        args = [None if gone else np.array([calls[i][a.name] for i in idx], dtype=np.float64).reshape((len(idx),) + a.shape)
+        args = [None if gone else
+                np.array([calls[i][a.name] for i in idx], dtype=np.float64).reshape((len(idx),) + a.shape)
                 for a, gone in zip(k.inputs, absent)]
         res = fn(*args, return_status=True)
         *outs, status = res if isinstance(res, tuple) else (res,)

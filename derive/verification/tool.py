@@ -222,7 +222,8 @@ def singular_statuses(out_dir: Path, geo: Geometry, kernels):
             lines.append(f"{lang} {prec} ref {'NULL' if r is None else 'given'}: "
                          f"{'ok' if good else 'FAIL'} (|dP| {dP:.1e} mm, |dR| {dR:.1e})")
     return [Identity("tool_ik at the wrist singularity: SINGULAR, outputs written, theta_1 from ref (0 for NULL)",
-                     ok, "20 targets with theta_2 = 0; the pose reproduced to 2^7 u plus O(s) = 1e-9", "; ".join(lines))]
+                     ok, "20 targets with theta_2 = 0; the pose reproduced to 2^7 u plus O(s) = 1e-9",
+                     "; ".join(lines))]
 
 
 def verify(out_dir: Path, geo: Geometry, kernels, n: int = 200) -> tuple[list[Identity], dict]:

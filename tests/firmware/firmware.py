@@ -409,15 +409,16 @@ def fuzz(seconds: float) -> bool:
         cov = re.findall(r"cov: (\d+)", log)
         crashes = sorted(p.name for p in artifacts.iterdir())
         s = {"seconds": per, "executions": int(execs.group(1)) if execs else 0,
-             "corpus_units": int(corp[-1]) if corp else 0, "coverage_edges": int(cov[-1]) if cov else 0, "seeds": len(list((S.build / f"seed_{prec}").iterdir())),
+             "corpus_units": int(corp[-1]) if corp else 0, "coverage_edges": int(cov[-1]) if cov else 0,
+             "seeds": len(list((S.build / f"seed_{prec}").iterdir())),
              "new_units_written": len(list(corpus.iterdir())), "findings": crashes, "exit": res.returncode}
         stats[prec] = s
-        print(f"{'ok' if res.returncode == 0 and not crashes else 'FAIL'}  libFuzzer {prec}: {s['executions']} executions "
-              f"in {per} s, corpus {s['corpus_units']} units at the end ({s['seeds']} seeds in, {s['new_units_written']} "
-              f"new inputs written), {s['coverage_edges']} edges covered, "
-              f"findings: {', '.join(crashes) or 'none'}")
+        print(f"{'ok' if res.returncode == 0 and not crashes else 'FAIL'}  libFuzzer {prec}: "
+              f"{s['executions']} executions in {per} s, corpus {s['corpus_units']} units at the end "
+              f"({s['seeds']} seeds in, {s['new_units_written']} new inputs written), "
+              f"{s['coverage_edges']} edges covered, findings: {', '.join(crashes) or 'none'}")
         if res.returncode != 0 or crashes:
-            print("\n".join(l for l in log.splitlines() if not l.startswith("#"))[-4000:])
+            print("\n".join(line for line in log.splitlines() if not line.startswith("#"))[-4000:])
             ok = False
     record("fuzz", stats)
     return ok
@@ -528,7 +529,8 @@ def cldk() -> bool:
                 "max_tracking_error_after_2s_mm": runs[(prec, "4", law, "summary")][1],
                 "steps_outside_workspace": runs[(prec, "4", law, "summary")][2],
             }
-        row["float_vs_double_4s_mm"] = float(np.max(np.abs(np.array(row["float"]["p_4s"]) - np.array(row["double"]["p_4s"]))))
+        p_float, p_double = np.array(row["float"]["p_4s"]), np.array(row["double"]["p_4s"])
+        row["float_vs_double_4s_mm"] = float(np.max(np.abs(p_float - p_double)))
         out[law] = row
     out["exact_final_pose_mm"] = np.array(runs[("double", "30", "inverse")][-1][1:]).tolist()
     # Bound on the float floor: the float pose can stall where |dt v| < ulp(p)/2 and q(p) carries

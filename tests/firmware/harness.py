@@ -146,7 +146,8 @@ def tool_fk_entries(name: str, joints: int) -> list[Entry]:
                 f"{{\n    int it = -7;\n    const h_status st = {name}_tool_fk(in, {seed}, out, &it);\n"
                 f"    out[12] = (h_real)it;\n    return st;\n}}\n"
                 f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
-                f"{{\n    int it = -7;\n    const h_status st = {name}_tool_fk(io, {seed.replace('in', 'io')}, out, &it);\n"
+                f"{{\n    int it = -7;\n"
+                f"    const h_status st = {name}_tool_fk(io, {seed.replace('in', 'io')}, out, &it);\n"
                 f"    out[12] = (h_real)it;\n    return st;\n}}")
         entries.append(Entry(fn, n_in, 13, code, [-1] * 13, (SINGULAR, INVALID, NOT_CONVERGED), 12))
     return entries
@@ -322,7 +323,8 @@ def _tool_fk_cases(ref, inputs, fi, name, precision, cast) -> list[Case]:
         flat_in = np.array([*q.astype(cast).astype(np.float64), *th_in, *seed_part])
         scale = np.array([(bound + verification.ERROR_GROWTH * u * L) / (verification.ERROR_GROWTH * u)] * 3
                          + [(bound + verification.ERROR_GROWTH * u) / (verification.ERROR_GROWTH * u)] * 9 + [1e300])
-        limit_margin = min(min(abs(t - lo), abs(hi - t)) for t, (lo, hi) in zip(th_in, (a.limits for a in ref.geo.wrist)))
+        limit_margin = min(min(abs(t - lo), abs(hi - t))
+                           for t, (lo, hi) in zip(th_in, (a.limits for a in ref.geo.wrist)))
         out.append(Case(fi, f"{name}_{i}", flat_in, np.array([*T, 0.0]), scale, 1.0,
                         (OK if inside and fits else OUTSIDE), margin > 1e-4 and limit_margin > 1e-4))
     return out
@@ -339,7 +341,8 @@ def vectors_header(all_cases: list[Case], precision: str, n: int, seed: int = 20
         '#include "harness_calls.h"', "",
         f"#define H_PRECISION \"{precision}\"",
         f"#define H_UNIT_ROUNDOFF {u!r} /* u of {precision} */",
-        f"#define H_ERROR_GROWTH {verification.ERROR_GROWTH!r} /* the bound on err / (u kappa), derive/verification.py */",
+        f"#define H_ERROR_GROWTH {verification.ERROR_GROWTH!r} "
+        "/* the bound on err / (u kappa), derive/verification.py */",
         f"#define H_POINTS {n}u", "",
         "typedef struct {",
         "    unsigned fn;                 /* index into h_fns */",
