@@ -8,7 +8,7 @@ OUT      ?=
 OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine
+.PHONY: help regenerate figures table1 workspace simulate check lint test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine
 FIRMWARE     := $(PY) tests/firmware/firmware.py --geometry $(GEOMETRY) $(OUTOPT)
 FUZZ_SECONDS ?= 60
 
@@ -19,7 +19,8 @@ help: ## list the targets
 	@echo "make figures [GEOMETRY=...] [OUT=...]          draw OUT/figures (regenerate also redraws them)"
 	@echo "make table1 / make workspace                   Table I recomputed; the whole-workspace sweep"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
-	@echo "make test                                      the check, then the test suite (both cores, a few minutes)"
+	@echo "make lint                                      ruff over derive/ and tests/ (make test runs it first)"
+	@echo "make test                                      lint and the check, then the test suite (both cores, a few minutes)"
 	@echo "make test-thorough                             the expensive sweeps: 10,000-point mpmath pass, full fuzz, ..."
 	@echo "make bench                                     time our kernels against every rival formulation (CasADi,"
 	@echo "                                               SymForce, SymPy), with lower bounds: build/bench/, docs/benchmarks.md"
@@ -62,8 +63,12 @@ workspace: $(VENV)/.installed
 check: $(VENV)/.installed
 	$(PY) -m derive check --geometry $(GEOMETRY) $(OUTOPT)
 
-# the check, then the suite on both cores (-n 2); the expensive sweeps are in test-thorough
-test: $(VENV)/.installed check
+# ruff (pyproject.toml: E, F, W at 120 columns) over the package and the tests
+lint: $(VENV)/.installed
+	$(PY) -m ruff check derive tests
+
+# lint and the check, then the suite on both cores (-n 2); the expensive sweeps are in test-thorough
+test: $(VENV)/.installed lint check
 	$(PY) -m pytest -q -n 2 -m "not thorough"
 
 test-thorough: $(VENV)/.installed
