@@ -13,6 +13,17 @@
     transpose law (22): v = (J^-1)^T K e
     CLDK outputs: p_next = p + dt v, v, e = q_d - q(p); K full 3x3, row-major.
 
+The whole machine (a geometry with a ``[wrist]``), as a user composes it:
+
+    T(p, theta) = [R(p) p; 0 1] E_1(theta_1) .. E_n(theta_n) [R0 t0; 0 1],
+    E_j = [Rot_j, (I - Rot_j) c_j; 0 1],  Rot_j the rotation by theta_j about w_j (from sin/cos of
+    theta_j, or the tool's own rotation type), c_j a point of axis j
+    tool_pose:     T[12] = (P, R_tool row-major)
+    tool_jacobian: [dP/d(p, theta); omega_k = vee(dR_tool/dx_k R_tool^T)] blockdiag(J, I),
+                   J = (J^-1)^-1 of the legs as above (by solve/inv or the adjugate)
+    tool_ik:       the closed form of derive/machine/ik.py as our kernel states it (every branch,
+                   the same selection rule), given to the tools that can express a selection.
+
 Nothing is typed twice: R(p) comes from :mod:`derive.model` through the kernels' rewriter, the
 points from the geometry; each tool then does the vector algebra, the differentiation and the
 solve in its own API (:mod:`derive.bench.rivals`, :mod:`derive.bench.symforce_rival`).
@@ -27,7 +38,13 @@ from . import pipeline_access as pa
 
 # the functions the trig-free formulation defines, and which of them need J = (J^-1)^-1
 FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose")
-NEEDS_INVERSE = ("jacobian", "cldk_step_inverse")
+NEEDS_INVERSE = ("jacobian", "cldk_step_inverse", "tool_jacobian")
+# the whole machine's functions the product of exponentials defines (tool_ik: the closed form only)
+MACHINE_FUNCTIONS = ("tool_pose", "tool_jacobian")
+# rivals that cannot be built for a function, and why (the page says so)
+NOT_BUILT = {("sympy", "tool_ik"): "SymPy's plain route substitutes every assignment into the outputs; with "
+             "tool_ik's branch selection its Piecewise folding fails (Invalid NaN comparison), and "
+             "unevaluated it cannot cse the relations"}
 FORMS = ("expanded", "sincos")
 
 
@@ -61,6 +78,23 @@ def trig_free(deriv) -> TrigFree:
                     points(deriv.numeric.base), points(deriv.numeric.platform))
 
 
+@dataclass(frozen=True)
+class Wrist:
+    """The wrist and tool of a geometry with a [wrist], as float data a user types in."""
+
+    axes: tuple              # w_j, unit directions (frame 3 at zero angles)
+    points: tuple            # c_j, a point of each axis
+    t0: tuple                # the tool point at zero angles (frame 3)
+    R0: tuple                # the tool's rotation at zero angles, rows
+
+
+def wrist(geo) -> Wrist:
+    m = pa.Machine(geo)
+    vec = lambda v: tuple(float(c) for c in v)  # noqa: E731
+    return Wrist(tuple(vec(w) for w in m.w), tuple(vec(c) for c in m.points), vec(m.t0),
+                 tuple(tuple(float(m.R0[i, j]) for j in range(3)) for i in range(3)))
+
+
 def rotation(tf: TrigFree, form: str, env: dict, translate) -> list:
     """R(p) as rows of the tool's expressions: ``env`` maps p's symbols to the tool's inputs and gets
     rho2, r2, rho, r (and, in the "sincos" form, the sines and cosines) added; ``translate(expr, env)``
@@ -80,5 +114,12 @@ def variants(fn: str, tool: str) -> list[tuple[str, str, str]]:
     adjugate; ("", "") where no J is needed."""
     ways = {"casadi": ("solve", "adj"), "symforce": ("inv", "adj")}[tool] if fn in NEEDS_INVERSE else ("",)
     base = "casadi_ad" if tool == "casadi" else "symforce"
-    return [(base + ("_sc" if form == "sincos" else "") + (f"_{way}" if way else ""), form, way)
+    if fn in MACHINE_FUNCTIONS:
+        base += "_poe"
+    elif fn not in FUNCTIONS:
+        return []
+    made = [(base + ("_sc" if form == "sincos" else "") + (f"_{way}" if way else ""), form, way)
             for form in FORMS for way in ways]
+    if tool == "symforce" and fn == "tool_pose":
+        made.append(("symforce_rot3", "expanded", "rot3"))     # sf.Rot3.from_angle_axis compositions
+    return made

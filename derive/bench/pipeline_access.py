@@ -7,8 +7,9 @@ import lines here and nowhere else.  What each name is:
 ROOT, TEMPLATES       the repository root; the bench's templates (``templates/bench/``)
 MARKER                the ``made_by`` value of a folder or file this generator wrote
 geometry, model       loading a geometry file; the SymPy derivation
+Machine               the whole machine's model (wrist axes, tool) of a geometry with a [wrist]
 build_kernels         the kernels' IR, ours (``structured=True``) or in the model's formulation
-Kernel, Arg, Let, ... the IR's statements
+Kernel, Arg, Let, ... the IR's statements; NEAREST, present, the tolerance symbols and TOLERANCES
 lower, c_view         CSE and scheduling of one kernel; what the C template prints of it
 random_inputs         random workspace poses with matching CLDK inputs
 import_python         import a generated Python module from its path
@@ -27,9 +28,11 @@ from ..backends.common import TEMPLATES as _TEMPLATES
 from ..backends.common import kernel_view
 from ..errors import EXIT_BAD_INPUT, UsageError  # noqa: F401
 from ..kernels import Arg, Builder, Kernel, Let, Require, Workspace  # noqa: F401
+from ..kernels import ATAN2, NEAREST, ORTHONORMAL_TOL, REACH_TOL, SINGULAR_TOL2, TOLERANCES, present  # noqa: F401
 from ..kernels import build as build_kernels  # noqa: F401
 from ..kernels.builder import Spherical  # noqa: F401
 from ..lowering import lower  # noqa: F401
+from ..machine.model import Machine  # noqa: F401
 from ..output import MARKER, check_file, check_folder, read_tree, write_file, write_tree  # noqa: F401
 from ..runtime import compile_library as build_c  # noqa: F401
 from ..runtime import import_python  # noqa: F401
@@ -51,3 +54,13 @@ def spherical(deriv, p_syms) -> tuple[Spherical, dict]:
     k = Kernel("scratch", "", "", [Arg("p", tuple(p_syms), "")])
     sph = Builder(deriv).from_p(k, p_syms)
     return sph, {st.sym: st.expr for st in k.body if isinstance(st, Let)}
+
+
+def constants(k: Kernel) -> dict:
+    """{symbol: number} of what a kernel reads besides its inputs: the tolerance macros (double's
+    values) and ``has_<arg>`` = 1 of each optional input (the rivals are always given it)."""
+    tol = {n: float(v) for n, v in TOLERANCES["double"].items()}
+    out = {SINGULAR_TOL2: tol["SINGULAR_TOL"] ** 2, ORTHONORMAL_TOL: tol["ORTHONORMAL_TOL"],
+           REACH_TOL: tol["REACH_TOL"]}
+    out.update({present(a.name): 1.0 for a in k.inputs if getattr(a, "optional", False)})
+    return out

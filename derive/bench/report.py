@@ -24,9 +24,14 @@ def title(key: str) -> str:
     """A variant's name on the page: casadi_ad_sc_adj -> CasADi AD, R from sin/cos, J by adjugate."""
     if key in TITLES:
         return TITLES[key]
+    if key == "symforce_rot3":
+        return "SymForce, product of exponentials, sf.Rot3.from_angle_axis"
     parts = key.split("_")
     tool = "CasADi AD" if key.startswith("casadi_ad") else "SymForce"
     rest = parts[2:] if tool == "CasADi AD" else parts[1:]
+    if rest[:1] == ["poe"]:
+        tool = ("CasADi" if tool == "CasADi AD" else tool) + ", product of exponentials"
+        rest = rest[1:]
     words = [tool, "R from sin/cos" if rest[:1] == ["sc"] else "R expanded"]
     rest = rest[1:] if rest[:1] == ["sc"] else rest
     if rest:

@@ -45,7 +45,7 @@ class Rival:
 
 def outputs_in_inputs(k: pa.Kernel) -> list:
     """The kernel's outputs with every assignment substituted: functions of the inputs only."""
-    env = {}
+    env = {s: sp.Float(v, 17) for s, v in pa.constants(k).items()}
     for st in k.body:
         if isinstance(st, pa.Let):
             env[st.sym] = st.expr.xreplace(env)
@@ -65,6 +65,7 @@ def casadi_function(k: pa.Kernel, name: str | None = None) -> ca.Function:
     graph shares exactly what the kernel shares; CasADi's own CSE then runs on top."""
     ins = [ca.SX.sym(a.name, a.size) for a in k.inputs]
     env = {s: ins[i][j] for i, a in enumerate(k.inputs) for j, s in enumerate(a.symbols)}
+    env.update({s: ca.SX(v) for s, v in pa.constants(k).items()})
     for st in k.body:
         if isinstance(st, pa.Let):
             env[st.sym] = pa.to_sx(st.expr, env)
@@ -117,7 +118,69 @@ def casadi_ad_function(tf: formulations.TrigFree, k: pa.Kernel, form: str, inver
                        list(ins), [a.name for a in k.outputs], {"cse": True})
 
 
+def _rodrigues(w, c, s, eye, cross_matrix):
+    K = cross_matrix(w)
+    return eye + s * K + (1 - c) * (K @ K)
+
+
+def _sx_skew(w) -> ca.SX:
+    x, y, z = (float(v) for v in w)
+    return ca.SX(ca.DM([[0, -z, y], [z, 0, -x], [-y, x, 0]]))
+
+
+def casadi_poe(tf: formulations.TrigFree, wr: formulations.Wrist, p: ca.SX, theta: ca.SX, form: str):
+    """(P, R_tool) of the product of exponentials in CasADi: [R(p) p; 0 1] E_1 .. E_n [R0 t0; 0 1] as 4 x 4
+    SX products, Rot_j = I + sin(theta_j) [w_j]x + (1 - cos(theta_j)) [w_j]x^2."""
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    R = ca.vertcat(*[ca.horzcat(*row) for row in formulations.rotation(tf, form, env, pa.to_sx)])
+
+    def homogeneous(rot, t):
+        return ca.vertcat(ca.horzcat(rot, t), ca.SX(ca.DM([[0, 0, 0, 1]])))
+
+    eye = ca.SX.eye(3)
+    T = homogeneous(R, p)
+    for j, (w, c) in enumerate(zip(wr.axes, wr.points)):
+        rot = _rodrigues(w, ca.cos(theta[j]), ca.sin(theta[j]), eye, _sx_skew)
+        T = T @ homogeneous(rot, (eye - rot) @ ca.DM(c))
+    T = T @ homogeneous(ca.SX(ca.DM(wr.R0)), ca.SX(ca.DM(wr.t0)))
+    return T[0:3, 3], T[0:3, 0:3]
+
+
+def casadi_machine_function(tf: formulations.TrigFree, wr: formulations.Wrist, k: pa.Kernel, form: str,
+                            inverse: str, name: str | None = None) -> ca.Function:
+    """tool_pose or tool_jacobian from the product of exponentials (:func:`casadi_poe`); the Jacobian as
+    a CasADi user writes it: d(P, omega)/d(p, theta) by ``ca.jacobian`` (omega_k = vee(dR_tool/dx_k
+    R_tool^T)) times blockdiag(J, I), J of the legs by ``ca.solve`` or the adjugate of ``ca.jacobian(q, p)``."""
+    p, theta = ca.SX.sym("p", 3), ca.SX.sym("theta", len(wr.axes))
+    P, Rt = casadi_poe(tf, wr, p, theta, form)
+    if k.name == "tool_pose":
+        out = ca.vertcat(P, _row_major(Rt))
+    elif k.name == "tool_jacobian":
+        x = ca.vertcat(p, theta)
+        dP = ca.jacobian(P, x)
+        dR = ca.jacobian(ca.vec(Rt), x)           # column-major vec: entry (i, j) at 3 j + i
+        cols = []
+        for c in range(x.shape[0]):
+            S = ca.reshape(dR[:, c], 3, 3) @ Rt.T
+            cols.append(ca.vertcat(S[2, 1], S[0, 2], S[1, 0]))
+        D = ca.vertcat(dP, ca.horzcat(*cols))
+        env = {s: p[i] for i, s in enumerate(tf.p)}
+        R = ca.vertcat(*[ca.horzcat(*row) for row in formulations.rotation(tf, form, env, pa.to_sx)])
+        q = ca.vertcat(*[ca.norm_2(p + R @ ca.DM(b) - ca.DM(a)) for a, b in zip(tf.base, tf.platform)])
+        Ji = ca.jacobian(q, p)
+        J = ca.solve(Ji, ca.SX.eye(3)) if inverse == "solve" else ca.adj(Ji) * (1 / ca.det(Ji))
+        n = len(wr.axes)
+        out = _row_major(ca.horzcat(D[:, 0:3] @ J, D[:, 3:3 + n]))
+    else:
+        raise ValueError(f"the product of exponentials has no {k.name}")
+    # dense: the C API's layout (structural zeros of the wrist's columns are written, as ours writes them)
+    return ca.Function(name or k.name, [p, theta], [ca.densify(out)], ["p", "theta"], [k.outputs[0].name],
+                       {"cse": True})
+
+
 def casadi_c(f: ca.Function) -> tuple[str, dict]:
+    # the harness reads every output densely (a sparse one would be written compressed)
+    assert all(f.sparsity_out(i).is_dense() for i in range(f.n_out())), f"{f.name()}: a sparse output"
     cg = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False, "casadi_int": "long long int"})
     cg.add(f)
     return cg.dump(), {"arg": f.sz_arg(), "res": f.sz_res(), "iw": f.sz_iw(), "w": f.sz_w()}
@@ -130,14 +193,22 @@ def casadi_rival(k: pa.Kernel, variant: str = "casadi") -> Rival:
     return Rival(variant, k.name, text, time.perf_counter() - t0, "casadi", sizes)
 
 
-def casadi_ad_rivals(tf: formulations.TrigFree, k: pa.Kernel) -> list[Rival]:
-    return [casadi_ad_rival(tf, k, variant, form, inverse)
+def casadi_ad_rivals(tf: formulations.TrigFree, k: pa.Kernel, wr: formulations.Wrist | None = None) -> list[Rival]:
+    return [casadi_ad_rival(tf, k, variant, form, inverse, wr)
             for variant, form, inverse in formulations.variants(k.name, "casadi")]
 
 
-def casadi_ad_rival(tf: formulations.TrigFree, k: pa.Kernel, variant: str, form: str, inverse: str) -> Rival:
+def casadi_ad_function_of(tf, k, form, inverse, name=None, wr=None) -> ca.Function:
+    """The trig-free q(p) (parallel functions) or the product of exponentials (whole machine)."""
+    if k.name in formulations.MACHINE_FUNCTIONS:
+        return casadi_machine_function(tf, wr, k, form, inverse, name)
+    return casadi_ad_function(tf, k, form, inverse, name)
+
+
+def casadi_ad_rival(tf: formulations.TrigFree, k: pa.Kernel, variant: str, form: str, inverse: str,
+                    wr: formulations.Wrist | None = None) -> Rival:
     t0 = time.perf_counter()
-    text, sizes = casadi_c(casadi_ad_function(tf, k, form, inverse, f"{variant}_{k.name}"))
+    text, sizes = casadi_c(casadi_ad_function_of(tf, k, form, inverse, f"{variant}_{k.name}", wr))
     return Rival(variant, k.name, text, time.perf_counter() - t0, "casadi", sizes)
 
 

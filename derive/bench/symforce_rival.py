@@ -105,6 +105,61 @@ def outputs(tf, fn: str, ins: dict, form: str, inverse: str, sf):
     return {"p_next": p + ins["dt"] * v, "v": v, "e": e}
 
 
+def _rodrigues(w, c, s, sf):
+    K = sf.Matrix33([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    return sf.Matrix33.eye() + s * K + (1 - c) * (K * K)
+
+
+def machine_pose(tf, wr, p, theta, form: str, rotations: str, sf):
+    """(P, R_tool) of [R(p) p; 0 1] E_1 .. E_n [R0 t0; 0 1] composed as (rotation, translation)
+    pairs; Rot_j from sf.cos/sf.sin of theta_j (``rotations`` "matrix") or
+    ``sf.Rot3.from_angle_axis(theta_j, w_j)`` ("rot3", SymForce's own rotation type)."""
+    from . import formulations
+
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    R = sf.Matrix33(formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf)))
+    t = p
+    for j, (w, c) in enumerate(zip(wr.axes, wr.points)):
+        if rotations == "rot3":
+            rot = sf.Rot3.from_angle_axis(theta[j], sf.V3(w)).to_rotation_matrix()
+        else:
+            rot = _rodrigues(w, sf.cos(theta[j]), sf.sin(theta[j]), sf)
+        t = t + R * ((sf.Matrix33.eye() - rot) * sf.V3(c))
+        R = R * rot
+    return t + R * sf.V3(wr.t0), R * sf.Matrix33(wr.R0)
+
+
+def machine_outputs(tf, wr, fn: str, ins: dict, form: str, inverse: str, sf):
+    """tool_pose: T = (P, R_tool row-major); tool_jacobian: [P.jacobian(x); omega_k = vee(dR_tool/dx_k
+    R_tool^T)] blockdiag(J, I), x = (p, theta), J of the legs by ``inv()`` or the adjugate."""
+    p, theta = ins["p"], ins["theta"]
+    n = len(wr.axes)
+    P, Rt = machine_pose(tf, wr, p, theta, form, "rot3" if inverse == "rot3" else "matrix", sf)
+    if fn == "tool_pose":
+        return {"T": sf.Matrix([P[i] for i in range(3)] + [Rt[i, j] for i in range(3) for j in range(3)])}
+    xs = [p[i] for i in range(3)] + [theta[j] for j in range(n)]
+    rows = [[P[i].diff(x) for x in xs] for i in range(3)]
+    om = []
+    for x in xs:
+        S = Rt.diff(x) * Rt.T
+        om.append((S[2, 1], S[0, 2], S[1, 0]))
+    rows += [[om[c][i] for c in range(len(xs))] for i in range(3)]
+    D = sf.Matrix(rows)
+    q = _legs(tf, p, form, sf)
+    Ji = q.jacobian(p)
+    J = Ji.inv() if inverse == "inv" else adjugate(Ji, sf) * (1 / Ji.det())
+    legs = D[:, 0:3] * J
+    return {"J": sf.Matrix([[legs[i, j] for j in range(3)] + [D[i, 3 + j] for j in range(n)] for i in range(6)])}
+
+
+def _legs(tf, p, form, sf):
+    from . import formulations
+
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    R = sf.Matrix33(formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf)))
+    return sf.V3([(p + R * sf.V3(b) - sf.V3(a)).norm() for a, b in zip(tf.base, tf.platform)])
+
+
 def generate(spec: dict, out_dir: Path) -> dict:
     import symforce
 
@@ -117,8 +172,10 @@ def generate(spec: dict, out_dir: Path) -> dict:
     from . import formulations
     from . import pipeline_access as pa
 
-    deriv = pa.model.derive(pa.geometry.load(spec["geometry"]))
+    geo = pa.geometry.load(spec["geometry"])
+    deriv = pa.model.derive(geo)
     tf = formulations.trig_free(deriv)
+    wr = formulations.wrist(geo) if geo.wrist is not None else None
     out_dir.mkdir(parents=True, exist_ok=True)
     made, wrappers = {}, []
     for fn, f in spec["functions"].items():
@@ -130,10 +187,14 @@ def generate(spec: dict, out_dir: Path) -> dict:
                 if not shape:
                     ins[a["name"]] = sf.Symbol(a["name"])
                 elif len(shape) == 1:
-                    ins[a["name"]] = sf.V3.symbolic(a["name"])
+                    ins[a["name"]] = sf.Matrix(shape[0], 1).symbolic(a["name"])
                 else:
                     ins[a["name"]] = sf.Matrix33.symbolic(a["name"])
-            outs = outputs(tf, fn, {a["name"]: ins[a["name"]] for a in f["inputs"]}, form, inverse, sf)
+            given = {a["name"]: ins[a["name"]] for a in f["inputs"]}
+            if fn in formulations.MACHINE_FUNCTIONS:
+                outs = machine_outputs(tf, wr, fn, given, form, inverse, sf)
+            else:
+                outs = outputs(tf, fn, given, form, inverse, sf)
             name = f"{variant}_{fn}"
             config = codegen.CppConfig(zero_epsilon_behavior=ZeroEpsilonBehavior.ALLOW)
             cg = codegen.Codegen(inputs=ins, outputs=Values(**{o["name"]: outs[o["name"]] for o in f["outputs"]}),
