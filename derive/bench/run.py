@@ -66,6 +66,12 @@ def _parser():
     ap.add_argument("--batch", type=int, default=10**6, help="poses per Python batch (default: 10^6)")
     ap.add_argument("--batch-passes", type=int, default=5, help="interleaved Python batch passes (default: 5)")
     ap.add_argument("--seed", type=int, default=20261213)
+    ap.add_argument("--machine", type=Path, default=DEFAULT_MACHINE, metavar="FILE",
+                    help="a geometry with a [wrist] on which the whole machine's functions (tool_ik, tool_pose, "
+                         "tool_jacobian) are timed when --geometry has none (default: "
+                         "derive/geometries/tricept_hp1_wrist.toml)")
+    ap.add_argument("--no-machine", dest="machine", action="store_const", const=None,
+                    help="no whole-machine section")
     ap.add_argument("--c-only", action="store_true",
                     help="only the C timings, bounds, op counts and agreement (no batches, case study or regenerate)")
     ap.add_argument("--render", type=Path, default=None, metavar="DIR",
@@ -139,19 +145,56 @@ def log(msg):
     print(f"[bench] {msg}", file=sys.stderr, flush=True)
 
 
-def make_inputs(geo, py_module, n: int, seed: int) -> dict:
-    """Random poses inside the workspace with CLDK and statics inputs: q_d = q(p) + offset."""
+# The whole machine's inputs: wrist angles uniform within each axis's limits narrowed by this share
+# of the range at each end, away from the wrist singularity (sin^2 of the angle between the first
+# and last axes at least WRIST_MIN_S2); T = tool_pose(p, theta) by our generated Python; ref = the
+# joints (q(p), theta) with the wrist angles moved by normal noise of WRIST_REF_NOISE rad.
+WRIST_MARGIN, WRIST_MIN_S2, WRIST_REF_NOISE = 0.05, 0.05, 0.1
+WRIST_INPUTS = {"margin": WRIST_MARGIN, "min_s2": WRIST_MIN_S2, "ref_noise_rad": WRIST_REF_NOISE}
+SYMFORCE_TOOL_IK = ("not built: tool_ik's closed form selects among its branches (every branch computed, "
+                    "the answer chosen by comparisons, angles reduced modulo 2 pi by floor); SymForce's "
+                    "symbolic API has no select of its own (its logic helpers blend values arithmetically, "
+                    "which is not the same computation), so no faithful SymForce formulation is timed")
+
+
+def make_inputs(geo, py_module, n: int, seed: int, wrist: bool = False) -> dict:
+    """Random poses inside the workspace with CLDK and statics inputs: q_d = q(p) + offset; with
+    ``wrist``, also theta, the tool pose T and ref (see WRIST_INPUTS)."""
     raw = pa.random_inputs(geo, n, seed, spill=0.0)
     q = py_module.ik_p(raw["p"])
-    return {"x": raw["x"], "p": raw["p"], "tau": raw["tau"], "qd": q + raw["qd_offset"], "qd_dot": raw["qd_dot"],
-            "K": raw["K"], "dt": raw["dt"]}
+    out = {"x": raw["x"], "p": raw["p"], "tau": raw["tau"], "qd": q + raw["qd_offset"], "qd_dot": raw["qd_dot"],
+           "K": raw["K"], "dt": raw["dt"]}
+    if wrist:
+        out.update(wrist_inputs(geo, py_module, raw["p"], q, seed))
+    return out
+
+
+def wrist_inputs(geo, py_module, p, q, seed: int) -> dict:
+    import sympy as sp
+
+    m = pa.Machine(geo)
+    s2 = sp.lambdify(list(m.theta), m.wrist_singularity(), "numpy")
+    lo = np.array([a.limits[0] for a in geo.wrist])
+    hi = np.array([a.limits[1] for a in geo.wrist])
+    lo, hi = lo + WRIST_MARGIN * (hi - lo), hi - WRIST_MARGIN * (hi - lo)
+    rng = np.random.default_rng(seed + 99)
+    theta = np.empty((p.shape[0], len(geo.wrist)))
+    for i in range(p.shape[0]):
+        while True:
+            t = rng.uniform(lo, hi)
+            if float(s2(*t)) >= WRIST_MIN_S2:
+                break
+        theta[i] = t
+    T = py_module.tool_pose(p, theta)
+    ref = np.concatenate([q, theta + rng.normal(0.0, WRIST_REF_NOISE, theta.shape)], axis=1)
+    return {"theta": theta, "T": np.reshape(T, (p.shape[0], 12)), "ref": ref}
 
 
 def symforce_spec(geometry_file: Path, ks: list) -> dict:
     return {"geometry": str(geometry_file), "functions": {
         k.name: {"inputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.inputs],
                  "outputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.outputs]}
-        for k in ks if k.name in formulations.FUNCTIONS}}
+        for k in ks if k.name in formulations.FUNCTIONS + formulations.MACHINE_FUNCTIONS}}
 
 
 def symforce_rivals(geometry_file: Path, ks: list, folder: Path) -> dict:
@@ -167,25 +210,51 @@ def symforce_rivals(geometry_file: Path, ks: list, folder: Path) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+MACHINE_FUNCTIONS = ("tool_ik", "tool_pose", "tool_jacobian")
+DEFAULT_MACHINE = pa.ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
+# what the whole-machine section keeps of its own run (the machine and the targets are the main run's)
+MACHINE_KEYS = ("geometry", "functions", "variants", "timing", "ops", "lower_bound", "ir_ops", "object_ops",
+                "generation_s", "agreement", "not_built", "wrist_inputs")
+
+
 def run(args, work: Path) -> dict:
-    geo = pa.geometry.load(args.geometry)
+    """The run on ``--geometry``; when its kernels lack the whole machine's (no [wrist]) and
+    ``--machine`` names a geometry with one, the whole-machine functions asked for are timed on that
+    geometry too, generated into the build folder, and kept under ``whole_machine``."""
+    results = measure(args, work, args.geometry, args.generated, args.functions, python=not args.c_only)
+    wanted = [f for f in results["absent"] if f in MACHINE_FUNCTIONS]
+    if args.machine is not None and wanted:
+        log(f"the whole machine on {os.path.relpath(args.machine, pa.ROOT)}: generating its kernels")
+        gen = work / "machine" / "generated"
+        res = subprocess.run([sys.executable, "-m", "derive", "regenerate", "--geometry", str(args.machine),
+                              "--out", str(gen), "--no-figures"], capture_output=True, text=True, cwd=pa.ROOT)
+        if res.returncode != 0:
+            raise SystemExit(f"error: regenerating {args.machine} failed:\n{res.stderr[-3000:]}")
+        m = measure(args, work / "machine", args.machine, gen, wanted, python=False)
+        results["whole_machine"] = {key: m[key] for key in MACHINE_KEYS}
+    return results
+
+
+def measure(args, work: Path, geometry_file: Path, generated: Path, functions: list, python: bool) -> dict:
+    geo = pa.geometry.load(geometry_file)
     prefix = geo.name
     deriv = pa.model.derive(geo)
     all_kernels = {k.name: k for k in pa.build_kernels(deriv)}
-    absent = [f for f in args.functions if f not in all_kernels]
+    absent = [f for f in functions if f not in all_kernels]
     if absent:
         log(f"skipping functions the kernels of {geo.name} do not have: {', '.join(absent)}")
-    ks = [all_kernels[f] for f in args.functions if f in all_kernels]
-    manifest = json.loads((args.generated / "manifest.json").read_text())
+    ks = [all_kernels[f] for f in functions if f in all_kernels]
+    manifest = json.loads((generated / "manifest.json").read_text())
     if manifest["geometry"]["sha256"] != geo.sha256:
-        raise SystemExit(f"error: {args.generated}/ was generated from another geometry than {args.geometry} "
+        raise SystemExit(f"error: {generated}/ was generated from another geometry than {geometry_file} "
                          "(run make regenerate first)")
-    py_module = pa.import_python(args.generated / "python" / f"{prefix}.py")
+    py_module = pa.import_python(generated / "python" / f"{prefix}.py")
 
     log("generating the rivals (CasADi: model, our IR, AD; SymPy; SymForce in a child process)")
     reference = {k.name: k for k in pa.build_kernels(deriv, structured=False)}
     tf = formulations.trig_free(deriv)
-    gen_time, ir_ops, lowered = {}, {}, {}
+    wr = formulations.wrist(geo) if geo.wrist is not None else None
+    gen_time, ir_ops, lowered, not_built = {}, {}, {}, {}
     made = {}
     for k in ks:
         t0 = time.perf_counter()
@@ -195,21 +264,26 @@ def run(args, work: Path) -> dict:
         ir_ops[k.name] = dict(low.ops)
         lowered[k.name] = pa.lower(rivals.stripped(k))
         made[k.name] = [rivals.casadi_rival(reference[k.name], "casadi"), rivals.casadi_rival(k, "casadi_ir")]
-        if k.name in formulations.FUNCTIONS:
-            made[k.name] += rivals.casadi_ad_rivals(tf, k)
-        made[k.name].append(rivals.sympy_rival(reference[k.name]))
+        if k.name in formulations.FUNCTIONS or (wr is not None and k.name in formulations.MACHINE_FUNCTIONS):
+            made[k.name] += rivals.casadi_ad_rivals(tf, k, wr)
+        if ("sympy", k.name) in formulations.NOT_BUILT:
+            not_built[f"sympy/{k.name}"] = formulations.NOT_BUILT[("sympy", k.name)]
+        else:
+            made[k.name].append(rivals.sympy_rival(reference[k.name]))
+        if k.name == "tool_ik":
+            not_built[f"symforce/{k.name}"] = SYMFORCE_TOOL_IK
         for rv in made[k.name]:
             gen_time[f"{rv.variant}/{k.name}"] = rv.seconds
     nochecks, nochecks_s = rivals.ours_nochecks_source(ks, prefix, harness.environment())
     for fn, s in nochecks_s.items():
         gen_time[f"ours_nochecks/{fn}"] = s
-    sf = symforce_rivals(args.geometry, ks, work / "src" / "symforce")
+    sf = symforce_rivals(geometry_file, ks, work / "src" / "symforce")
     for fn, variants in sf["functions"].items():
         for v in variants:
             gen_time[f"{v['variant']}/{fn}"] = v["seconds"]
 
-    inputs = make_inputs(geo, py_module, args.points, args.seed)
-    src = harness.write_sources(work / "src", prefix, args.generated / "c", ks, made, nochecks, sf, inputs)
+    inputs = make_inputs(geo, py_module, args.points, args.seed, wrist=wr is not None)
+    src = harness.write_sources(work / "src", prefix, generated / "c", ks, made, nochecks, sf, inputs)
     flag_sets = ["-O2"] if args.quick else list(harness.FLAG_SETS)
     log(f"compiling ({', '.join(flag_sets)}, shared -O2)")
     builds = {flags: harness.build(src, flags) for flags in flag_sets}
@@ -247,18 +321,19 @@ def run(args, work: Path) -> dict:
                 agreement[f"{v.key}/{k.name}"] = max_difference(ref, lib(v.key, k.name, args_k)[0])
 
     batches, case, regen = {}, {}, [(float("nan"), float("nan"))]
-    if not args.c_only:
+    if python:
         batches, case, regen = python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, work, tf)
     return {
         "made_by": pa.MARKER, "command": "python -m derive.bench " + " ".join(sys.argv[1:]),
-        "machine": machine(sf["version"]), "geometry": os.path.relpath(args.geometry, pa.ROOT),
+        "machine": machine(sf["version"]), "geometry": os.path.relpath(geometry_file, pa.ROOT),
         "points": args.points, "passes": args.passes, "target_ms": args.target_ms,
         "batch": args.batch, "batch_passes": args.batch_passes, "c_only": args.c_only, "quick": args.quick,
         "functions": [k.name for k in ks], "absent": absent,
         "variants": {k.name: [{"key": v.key, "conv": v.conv} for v in src.variants[k.name]] for k in ks},
         "targets": {fn: lim for fn, lim in TARGETS.items()}, "target_flags": TARGET_FLAGS,
         "timing": timing, "ops": ops, "lower_bound": lower_bound, "ir_ops": ir_ops,
-        "object_ops": obj_ops, "generation_s": gen_time, "agreement": agreement,
+        "object_ops": obj_ops, "generation_s": gen_time, "agreement": agreement, "not_built": not_built,
+        "wrist_inputs": WRIST_INPUTS if wr is not None else None,
         "batches": batches, "case_study": case,
         "regenerate_s": {"cpu": statistics.median(r[0] for r in regen), "wall": statistics.median(r[1] for r in regen),
                          "all": regen},
