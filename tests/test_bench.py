@@ -218,6 +218,139 @@ def test_sympy_rival_is_plain_c(ours, tmp_path):
                    check=True)
 
 
+# --- the whole machine (a geometry with a [wrist]) -----------------------------------------------
+
+WRIST = ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
+MACHINE = ("tool_pose", "tool_jacobian", "tool_ik")
+
+
+@pytest.fixture(scope="module")
+def wrist(tmp_path_factory):
+    """The shipped three-axis wrist: its kernels, derivation, generated Python and the bench's inputs."""
+    from derive import geometry, output, pipeline, runtime
+    geo = geometry.load(WRIST)
+    gen = pipeline.generate(geo, only=("python",))
+    folder = tmp_path_factory.mktemp("wrist")
+    output.write_tree(gen.files, folder / "out")
+    py = runtime.load_python(folder / "out", geo.name)
+    ours = {k.name: k for k in gen.kernels if k.name in MACHINE}
+    reference = {k.name: k for k in kernels.build(gen.derivation, structured=False) if k.name in MACHINE}
+    return {"geo": geo, "deriv": gen.derivation, "py": py, "ours": ours, "reference": reference,
+            "inputs": make_inputs(geo, py, N, seed=7, wrist=True), "tf": formulations.trig_free(gen.derivation),
+            "wr": formulations.wrist(geo)}
+
+
+def test_wrist_inputs_are_regular_and_inside(wrist):
+    """tool_ik answers OK (inside the workspace and the limits, not singular) at every bench input, and
+    gives back the joints the pose was made from (ref is near them)."""
+    from derive.bench import run
+    inp, py = wrist["inputs"], wrist["py"]
+    joints, status = py.tool_ik(inp["T"], inp["ref"], return_status=True)
+    assert np.all(np.asarray(status) == 0)
+    assert np.max(np.abs(joints[:, 3:] - inp["theta"])) < 1e-9
+    assert np.max(np.abs(inp["ref"][:, 3:] - inp["theta"])) < 6 * run.WRIST_REF_NOISE
+    assert np.all(np.abs(inp["theta"][:, 1]) > 0.2)             # sin^2 theta_2 >= 0.05: away from theta_2 = 0
+
+
+@pytest.mark.parametrize("fn", MACHINE)
+def test_machine_casadi_rivals_agree_with_our_kernel(fn, wrist):
+    """CasADi on the model's and our IR's expressions (tool_ik: the closed form, branches by if_else),
+    and every product-of-exponentials variant, equal ours at the bench inputs."""
+    k, inp = wrist["ours"][fn], wrist["inputs"]
+    expected = _ours_outputs(wrist["py"], k, inp)
+    for kernel in (k, wrist["reference"][fn]):
+        assert max_difference(expected, _casadi_outputs(rivals.casadi_function(kernel), k, inp)) < RELATIVE
+    made = formulations.variants(fn, "casadi")
+    assert len(made) == {"tool_pose": 2, "tool_jacobian": 4, "tool_ik": 0}[fn]
+    for key, form, inverse in made:
+        f = rivals.casadi_ad_function_of(wrist["tf"], k, form, inverse, wr=wrist["wr"])
+        assert f.sparsity_out(0).is_dense(), key
+        assert max_difference(expected, _casadi_outputs(f, k, inp)) < RELATIVE, key
+
+
+def _build(tmp_path, name, text, cxx=False):
+    c = tmp_path / (name + (".cc" if cxx else ".c"))
+    c.write_text(text)
+    lib = tmp_path / f"lib{name}.so"
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-O2", "-fPIC", "-shared", "-o", str(lib), str(c), "-lm"],
+                   check=True)
+    return ctypes.CDLL(str(lib))
+
+
+def test_machine_sympy_and_ours_without_checks_agree(wrist, tmp_path):
+    """SymPy cse+ccode of the model's tool_pose and tool_jacobian (tool_ik: not built, recorded), and ours
+    without checks of all three, equal ours."""
+    inp, py = wrist["inputs"], wrist["py"]
+    assert ("sympy", "tool_ik") in formulations.NOT_BUILT
+    text = "#include <math.h>\n" + "\n".join(rivals.sympy_rival(wrist["reference"][fn]).source
+                                            for fn in ("tool_pose", "tool_jacobian"))
+    so = _build(tmp_path, "sympy", text)
+    for fn in ("tool_pose", "tool_jacobian"):
+        k = wrist["ours"][fn]
+        assert max_difference(_ours_outputs(py, k, inp), _plain_c_outputs(so, f"sympy_{fn}", k, inp)) < RELATIVE
+    ks = [wrist["ours"][fn] for fn in MACHINE]
+    text, _ = rivals.ours_nochecks_source(ks, "tricept", harness.environment())
+    assert "return TRICEPT" not in text and "isfinite" not in text and "if (" not in text
+    so = _build(tmp_path, "nochecks", text)
+    for k in ks:
+        assert max_difference(_ours_outputs(py, k, inp), _plain_c_outputs(so, f"ours_nochecks_{k.name}", k, inp)) \
+            < RELATIVE, k.name
+
+
+def test_machine_symforce_agrees_with_our_kernel(wrist, tmp_path):
+    """SymForce's products of exponentials (sf.Matrix33 Rodrigues, sf.Rot3.from_angle_axis) for tool_pose,
+    and its jacobian for tool_jacobian, equal ours (SymForce in its own process, as in the bench)."""
+    if not (harness.EIGEN_INCLUDE / "Eigen" / "Core").exists():
+        pytest.skip(f"Eigen's headers are missing ({harness.EIGEN_INCLUDE})")
+    ks = [wrist["ours"][fn] for fn in ("tool_pose", "tool_jacobian")]
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps(symforce_spec(WRIST, ks)))
+    res = subprocess.run([sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, check=True)
+    made = json.loads(res.stdout.strip().splitlines()[-1])
+    obj = tmp_path / "symforce_kernels.o"
+    harness.compile_unit(Path(made["unit"]), obj, ["-O2", "-fPIC"], [harness.EIGEN_INCLUDE], tmp_path)
+    subprocess.run(["g++", "-shared", "-o", str(tmp_path / "libsf.so"), str(obj), "-lm"], check=True)
+    lib = ctypes.CDLL(str(tmp_path / "libsf.so"))
+    for k in ks:
+        variants = [v["variant"] for v in made["functions"][k.name]]
+        assert variants == [key for key, _, _ in formulations.variants(k.name, "symforce")]
+        expected = _ours_outputs(wrist["py"], k, wrist["inputs"])
+        for v in variants:
+            got = _plain_c_outputs(lib, f"{v}_{k.name}", k, wrist["inputs"])
+            assert max_difference(expected, got) < RELATIVE, v
+
+
+def test_page_renders_the_whole_machine_section_only_when_present():
+    """An older results file (no whole_machine) renders as before; a section's rows, titles and
+    MISSED/met come from its own results."""
+    results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
+    assert "whole_machine" not in results or "## The whole machine" in report.render(results, "docs")
+    older = {k: v for k, v in results.items() if k != "whole_machine"}
+    assert "## The whole machine" not in report.render(older, "docs")
+    tf, fn = results["target_flags"], results["functions"][0]
+    t = results["timing"][tf][fn]
+    section = {"geometry": "derive/geometries/tricept_hp1_wrist.toml", "functions": ["tool_pose"],
+               "variants": {"tool_pose": results["variants"][fn]},
+               "timing": {flags: {"tool_pose": results["timing"][flags][fn]} for flags in results["timing"]},
+               "ops": results["ops"],
+               "lower_bound": {f: {"tool_pose": lb[fn]} for f, lb in results["lower_bound"].items()},
+               "ir_ops": {"tool_pose": results["ir_ops"][fn]},
+               "object_ops": {f: {k.replace(fn, "tool_pose"): v for k, v in o.items() if k.endswith("/" + fn)}
+                              for f, o in results["object_ops"].items()},
+               "generation_s": {k.replace(fn, "tool_pose"): v for k, v in results["generation_s"].items()
+                                if k.endswith("/" + fn)},
+               "agreement": {k.replace(fn, "tool_pose"): v for k, v in results["agreement"].items()
+                             if k.endswith("/" + fn)},
+               "not_built": {"symforce/tool_ik": "not built"},
+               "wrist_inputs": {"margin": 0.05, "min_s2": 0.05, "ref_noise_rad": 0.1}}
+    page = report.render({**older, "whole_machine": section}, "docs")
+    assert "## The whole machine: `tool_pose`" in page and "Not timed, `symforce/tool_ik`" in page
+    met = "met" if t["ratio"]["ours"] <= results["targets"]["tool_pose"] else "**MISSED**"
+    row = next(line for line in page.splitlines() if line.startswith("| `tool_pose` (whole machine"))
+    assert f"| {t['ratio']['ours']:.2f} | <= 0.8 | {met} |" in row
+
+
 def test_docs_page_is_the_rendering_of_its_results_file():
     results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
     page = (ROOT / "docs" / "benchmarks.md").read_text()
@@ -238,6 +371,12 @@ def test_a_quick_run_end_to_end(tmp_path):
     assert res.returncode == 0, res.stderr
     r = json.loads((out / "results.json").read_text())
     assert r["functions"] == ["ik_p"] and r["absent"] == ["tool_ik"]
+    # tool_ik, absent from the default geometry, timed on the shipped wrist in the whole-machine section
+    w = r["whole_machine"]
+    assert w["functions"] == ["tool_ik"] and w["geometry"] == "derive/geometries/tricept_hp1_wrist.toml"
+    assert {"casadi", "casadi_ir"} <= set(w["timing"]["-O2"]["tool_ik"]["ns"])
+    assert all(v < RELATIVE for v in w["agreement"].values())
+    assert "## The whole machine: `tool_ik`" in (out / "results.md").read_text()
     t = r["timing"]["-O2"]["ik_p"]
     keys = [v["key"] for v in r["variants"]["ik_p"]]
     assert set(t["ns"]) == set(keys) and t["fastest"] not in ("ours", "ours_nochecks", "empty", "empty_casadi")
