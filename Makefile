@@ -23,6 +23,7 @@ help: ## list the targets
 	@echo "make test-thorough                             the expensive sweeps: 10,000-point mpmath pass, full fuzz, ..."
 	@echo "make bench                                     time our kernels against every rival formulation (CasADi,"
 	@echo "                                               SymForce, SymPy), with lower bounds: build/bench/, docs/benchmarks.md"
+	@echo "                                               (the whole machine's kernels on the shipped 3-axis wrist too)"
 	@echo "make venv                                      create .venv from the pinned requirements"
 	@echo "make simulate                                  the CLDK case study (python -m derive simulate --help)"
 	@echo "make clean                                     remove .venv, build/ and caches"

@@ -1,5 +1,12 @@
 """The whole benchmark run: inputs, rivals, builds, timings, lower bounds, agreement, targets.
 
+The whole machine: when ``--geometry`` has no ``[wrist]`` (the default geometry), the functions
+asked for that its kernels lack (tool_ik, tool_pose, tool_jacobian) are timed on ``--machine``
+(default: the shipped derive/geometries/tricept_hp1_wrist.toml, regenerated into the build folder in
+the same run) with the same flags and harness, and kept under ``whole_machine`` in the results (the
+page's section "The whole machine" and its rows of the targets table); with ``--geometry`` a wrist
+geometry they are in the main tables.  ``--no-machine`` leaves the section out.
+
 Everything is measured in this one run on the same inputs; ratios are taken within a run,
 pass by pass (the median of the per-pass ratios), so a machine shared with other work shifts
 both sides of a ratio alike.  Each function's ratio is to its fastest rival: the rival variant

@@ -20,6 +20,13 @@ reciprocal of the determinant (``symforce[_sc]_adj``); ``_sc``: R from the sine 
 (see :mod:`derive.bench.formulations`); outputs as ``sf.V3`` / ``sf.Matrix33``.  Code generation:
 ``codegen.CppConfig()`` defaults (SymForce's CSE, clang-format, Eigen types), with the default
 epsilon 0 allowed (the outputs must equal ours, so no epsilon is added to the norms).
+
+The whole machine (a geometry with a [wrist]): tool_pose as [R(p) p; 0 1] E_1 .. E_n [R0 t0; 0 1]
+composed as (rotation, translation) pairs of ``sf.Matrix33``/``sf.V3``, Rot_j by Rodrigues from
+``sf.cos``/``sf.sin`` (``symforce_poe[_sc]``) or ``sf.Rot3.from_angle_axis`` (``symforce_rot3``);
+tool_jacobian as the rows ``P.jacobian`` and omega_k = vee(``R_tool.diff(x_k)`` R_tool^T) times
+blockdiag(J, I), J by ``inv()`` or the adjugate (``symforce_poe[_sc]_inv|_adj``).  tool_ik is not
+built (see derive/bench/run.py's SYMFORCE_TOOL_IK).
 """
 from __future__ import annotations
 
