@@ -299,10 +299,11 @@ def test_machine_sympy_and_ours_without_checks_agree(wrist, tmp_path):
 
 def test_machine_symforce_agrees_with_our_kernel(wrist, tmp_path):
     """SymForce's products of exponentials (sf.Matrix33 Rodrigues, sf.Rot3.from_angle_axis) for tool_pose,
-    and its jacobian for tool_jacobian, equal ours (SymForce in its own process, as in the bench)."""
+    its jacobian for tool_jacobian, and tool_ik's closed form with symforce.logic blends, equal ours
+    (SymForce in its own process, as in the bench)."""
     if not (harness.EIGEN_INCLUDE / "Eigen" / "Core").exists():
         pytest.skip(f"Eigen's headers are missing ({harness.EIGEN_INCLUDE})")
-    ks = [wrist["ours"][fn] for fn in ("tool_pose", "tool_jacobian")]
+    ks = [wrist["ours"][fn] for fn in MACHINE]
     spec = tmp_path / "spec.json"
     spec.write_text(json.dumps(symforce_spec(WRIST, ks)))
     res = subprocess.run([sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(tmp_path)],

@@ -114,6 +114,8 @@ def variants(fn: str, tool: str) -> list[tuple[str, str, str]]:
     adjugate; ("", "") where no J is needed."""
     ways = {"casadi": ("solve", "adj"), "symforce": ("inv", "adj")}[tool] if fn in NEEDS_INVERSE else ("",)
     base = "casadi_ad" if tool == "casadi" else "symforce"
+    if fn == "tool_ik":            # the closed form: our IR with its selections as each tool writes them
+        return [("symforce_ir", "", "ir")] if tool == "symforce" else []
     if fn in MACHINE_FUNCTIONS:
         base += "_poe"
     elif fn not in FUNCTIONS:

@@ -24,6 +24,8 @@ def title(key: str) -> str:
     """A variant's name on the page: casadi_ad_sc_adj -> CasADi AD, R from sin/cos, J by adjugate."""
     if key in TITLES:
         return TITLES[key]
+    if key == "symforce_ir":
+        return "SymForce, our IR (selections as symforce.logic blends)"
     if key == "symforce_rot3":
         return "SymForce, product of exponentials, sf.Rot3.from_angle_axis"
     parts = key.split("_")

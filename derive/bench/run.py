@@ -158,11 +158,6 @@ def log(msg):
 # joints (q(p), theta) with the wrist angles moved by normal noise of WRIST_REF_NOISE rad.
 WRIST_MARGIN, WRIST_MIN_S2, WRIST_REF_NOISE = 0.05, 0.05, 0.1
 WRIST_INPUTS = {"margin": WRIST_MARGIN, "min_s2": WRIST_MIN_S2, "ref_noise_rad": WRIST_REF_NOISE}
-SYMFORCE_TOOL_IK = ("not built: tool_ik's closed form selects among its branches (every branch computed, "
-                    "the answer chosen by comparisons, angles reduced modulo 2 pi by floor); SymForce's "
-                    "symbolic API has no select of its own (its logic helpers blend values arithmetically, "
-                    "which is not the same computation), so no faithful SymForce formulation is timed")
-
 
 def make_inputs(geo, py_module, n: int, seed: int, wrist: bool = False) -> dict:
     """Random poses inside the workspace with CLDK and statics inputs: q_d = q(p) + offset; with
@@ -201,7 +196,7 @@ def symforce_spec(geometry_file: Path, ks: list) -> dict:
     return {"geometry": str(geometry_file), "functions": {
         k.name: {"inputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.inputs],
                  "outputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.outputs]}
-        for k in ks if k.name in formulations.FUNCTIONS + formulations.MACHINE_FUNCTIONS}}
+        for k in ks if k.name in formulations.FUNCTIONS + formulations.MACHINE_FUNCTIONS + ("tool_ik",)}}
 
 
 def symforce_rivals(geometry_file: Path, ks: list, folder: Path) -> dict:
@@ -277,8 +272,6 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
             not_built[f"sympy/{k.name}"] = formulations.NOT_BUILT[("sympy", k.name)]
         else:
             made[k.name].append(rivals.sympy_rival(reference[k.name]))
-        if k.name == "tool_ik":
-            not_built[f"symforce/{k.name}"] = SYMFORCE_TOOL_IK
         for rv in made[k.name]:
             gen_time[f"{rv.variant}/{k.name}"] = rv.seconds
     nochecks, nochecks_s = rivals.ours_nochecks_source(ks, prefix, harness.environment())

@@ -25,8 +25,10 @@ The whole machine (a geometry with a [wrist]): tool_pose as [R(p) p; 0 1] E_1 ..
 composed as (rotation, translation) pairs of ``sf.Matrix33``/``sf.V3``, Rot_j by Rodrigues from
 ``sf.cos``/``sf.sin`` (``symforce_poe[_sc]``) or ``sf.Rot3.from_angle_axis`` (``symforce_rot3``);
 tool_jacobian as the rows ``P.jacobian`` and omega_k = vee(``R_tool.diff(x_k)`` R_tool^T) times
-blockdiag(J, I), J by ``inv()`` or the adjugate (``symforce_poe[_sc]_inv|_adj``).  tool_ik is not
-built (see derive/bench/run.py's SYMFORCE_TOOL_IK).
+blockdiag(J, I), J by ``inv()`` or the adjugate (``symforce_poe[_sc]_inv|_adj``).  tool_ik
+(``symforce_ir``): the closed form as our kernel states it, each assignment translated, its
+selections written as SymForce writes them (``symforce.logic``'s 0/1 conditions and blends, see
+:func:`_to_sf`), atan2 by ``sf.atan2``, the nearest integer by ``sf.floor``.
 """
 from __future__ import annotations
 
@@ -38,14 +40,35 @@ from pathlib import Path
 import jinja2
 
 
-def _to_sf(expr, env, sf):
-    """A SymPy expression as a SymForce (SymEngine) expression."""
+def _to_sf(expr, env, sf, selects: bool = False):
+    """A SymPy expression as a SymForce (SymEngine) expression.  With ``selects``, also the IR's
+    selections as SymForce writes them (``symforce.logic``: a condition is a 0/1 scalar from
+    ``sf.sign``/``sf.Max``, ``select(c, a, b)`` the blend c a + (1 - c) b, exact for 0/1 and finite a, b:
+    every branch of our kernels is finite by construction), sin, cos, atan2, and the nearest integer
+    as ``sf.floor(x + 1/2)``."""
+    from symforce import logic
+
     memo = {}
+    relations = {">": logic.greater, ">=": logic.greater_equal, "<": logic.less, "<=": logic.less_equal}
 
     def walk(e):
         if e in memo:
             return memo[e]
-        if e.is_Symbol:
+        if selects and e is sp_true():
+            out = sf.S(1)
+        elif selects and e.is_Relational:
+            out = relations[e.rel_op](walk(e.lhs), walk(e.rhs))
+        elif selects and type(e).__name__ == "And":
+            out = logic.logical_and(*[walk(a) for a in e.args], unsafe=True)
+        elif selects and type(e).__name__ == "Piecewise":
+            (a, cond), (b, _) = e.args
+            c = walk(cond)
+            out = c * walk(a) + (1 - c) * walk(b)
+        elif selects and type(e).__name__ in ("sin", "cos", "atan2", "nearest"):
+            args = [walk(a) for a in e.args]
+            out = {"sin": lambda x: sf.sin(x), "cos": lambda x: sf.cos(x), "atan2": lambda y, x: sf.atan2(y, x),
+                   "nearest": lambda x: sf.floor(x + sf.S(1) / 2)}[type(e).__name__](*args)
+        elif e.is_Symbol:
             out = env[e]
         elif e.is_Number:
             out = sf.S(float(e)) if not e.is_Integer else sf.S(int(e))
@@ -61,6 +84,8 @@ def _to_sf(expr, env, sf):
             base = walk(e.base)
             if e.exp == 0.5 or (e.exp.is_Rational and e.exp.p == 1 and e.exp.q == 2):
                 out = sf.sqrt(base)
+            elif e.exp.is_Rational and e.exp.p == -1 and e.exp.q == 2:
+                out = 1 / sf.sqrt(base)
             elif e.exp.is_Integer:
                 out = base ** int(e.exp)
             else:
@@ -71,6 +96,28 @@ def _to_sf(expr, env, sf):
         return out
 
     return walk(expr)
+
+
+def sp_true():
+    import sympy
+
+    return sympy.true
+
+
+def ir_outputs(kernel, ins: dict, sf) -> dict:
+    """{output name: sf.Matrix} of our kernel's assignments translated one by one (each read where it
+    is used, SymForce's CSE on top), the selections as ``symforce.logic`` blends; the constants it
+    reads (tolerances, has_ref = 1: the rivals are always given ref) as numbers."""
+    from . import pipeline_access as pa
+
+    env = {s: sf.S(float(v)) for s, v in pa.constants(kernel).items()}
+    for a in kernel.inputs:
+        for j, s in enumerate(a.symbols):
+            env[s] = ins[a.name][j]
+    for st in kernel.body:
+        if isinstance(st, pa.Let):
+            env[st.sym] = _to_sf(st.expr, env, sf, selects=True)
+    return {a.name: sf.Matrix([_to_sf(e, env, sf, selects=True) for e in a.symbols]) for a in kernel.outputs}
 
 
 def adjugate(m, sf):
@@ -183,6 +230,7 @@ def generate(spec: dict, out_dir: Path) -> dict:
     deriv = pa.model.derive(geo)
     tf = formulations.trig_free(deriv)
     wr = formulations.wrist(geo) if geo.wrist is not None else None
+    kernels = {k.name: k for k in pa.build_kernels(deriv)} if "tool_ik" in spec["functions"] else {}
     out_dir.mkdir(parents=True, exist_ok=True)
     made, wrappers = {}, []
     for fn, f in spec["functions"].items():
@@ -198,7 +246,9 @@ def generate(spec: dict, out_dir: Path) -> dict:
                 else:
                     ins[a["name"]] = sf.Matrix33.symbolic(a["name"])
             given = {a["name"]: ins[a["name"]] for a in f["inputs"]}
-            if fn in formulations.MACHINE_FUNCTIONS:
+            if inverse == "ir":
+                outs = ir_outputs(kernels[fn], given, sf)
+            elif fn in formulations.MACHINE_FUNCTIONS:
                 outs = machine_outputs(tf, wr, fn, given, form, inverse, sf)
             else:
                 outs = outputs(tf, fn, given, form, inverse, sf)
