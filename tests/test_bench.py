@@ -278,14 +278,13 @@ def _build(tmp_path, name, text, cxx=False):
 
 
 def test_machine_sympy_and_ours_without_checks_agree(wrist, tmp_path):
-    """SymPy cse+ccode of the model's tool_pose and tool_jacobian (tool_ik: not built, recorded), and ours
-    without checks of all three, equal ours."""
+    """SymPy cse+ccode of the model's tool_pose and tool_jacobian and of tool_ik's steps, and ours without
+    checks of all three, equal ours."""
     inp, py = wrist["inputs"], wrist["py"]
-    assert ("sympy", "tool_ik") in formulations.NOT_BUILT
-    text = "#include <math.h>\n" + "\n".join(rivals.sympy_rival(wrist["reference"][fn]).source
-                                            for fn in ("tool_pose", "tool_jacobian"))
-    so = _build(tmp_path, "sympy", text)
-    for fn in ("tool_pose", "tool_jacobian"):
+    made = [rivals.sympy_rival(wrist["reference"][fn]) for fn in ("tool_pose", "tool_jacobian")]
+    made.append(rivals.sympy_steps_rival(wrist["reference"]["tool_ik"]))
+    so = _build(tmp_path, "sympy", "#include <math.h>\n" + "\n".join(r.source for r in made))
+    for fn in MACHINE:
         k = wrist["ours"][fn]
         assert max_difference(_ours_outputs(py, k, inp), _plain_c_outputs(so, f"sympy_{fn}", k, inp)) < RELATIVE
     ks = [wrist["ours"][fn] for fn in MACHINE]
@@ -343,7 +342,7 @@ def test_page_renders_the_whole_machine_section_only_when_present():
                                 if k.endswith("/" + fn)},
                "agreement": {k.replace(fn, "tool_pose"): v for k, v in results["agreement"].items()
                              if k.endswith("/" + fn)},
-               "not_built": {"symforce/tool_ik": "not built"},
+               "not_built": {"symforce/tool_ik": "not built"},     # how a rival not built would read
                "wrist_inputs": {"margin": 0.05, "min_s2": 0.05, "ref_noise_rad": 0.1}}
     page = report.render({**older, "whole_machine": section}, "docs")
     assert "## The whole machine: `tool_pose`" in page and "Not timed, `symforce/tool_ik`" in page

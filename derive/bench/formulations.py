@@ -41,10 +41,8 @@ FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpo
 NEEDS_INVERSE = ("jacobian", "cldk_step_inverse", "tool_jacobian")
 # the whole machine's functions the product of exponentials defines (tool_ik: the closed form only)
 MACHINE_FUNCTIONS = ("tool_pose", "tool_jacobian")
-# rivals that cannot be built for a function, and why (the page says so)
-NOT_BUILT = {("sympy", "tool_ik"): "SymPy's plain route substitutes every assignment into the outputs; with "
-             "tool_ik's branch selection its Piecewise folding fails (Invalid NaN comparison), and "
-             "unevaluated it cannot cse the relations"}
+# rivals that cannot be built for a function, and why (the page says so): none at present
+NOT_BUILT: dict = {}
 FORMS = ("expanded", "sincos")
 
 

@@ -240,6 +240,49 @@ def sympy_rival(k: pa.Kernel) -> Rival:
     return Rival("sympy", k.name, "\n".join(lines), time.perf_counter() - t0)
 
 
+def sympy_steps_rival(k: pa.Kernel) -> Rival:
+    """SymPy's plain route for a straight-line program it cannot substitute (tool_ik, whose selections
+    SymPy's Piecewise folding rejects once substituted): ``sympy.cse`` over the kernel's own
+    assignments and outputs, each printed by ``ccode`` (selections as ternaries, the nearest integer as
+    ``floor(x + 1/2)``), in the program's order; ``int sympy_<name>(inputs..., outputs...)``."""
+    t0 = time.perf_counter()
+    env = {s: sp.Float(v, 17) for s, v in pa.constants(k).items()}
+    nearest = {pa.NEAREST: lambda x: sp.floor(x + sp.Rational(1, 2))}
+    lets = [(st.sym, st.expr.xreplace(env).replace(pa.NEAREST, nearest[pa.NEAREST]))
+            for st in k.body if isinstance(st, pa.Let)]
+    outs = [e.xreplace(env) for a in k.outputs for e in a.symbols]
+    live = set().union(*(e.free_symbols for e in outs))      # only what the outputs read (the checks' values go)
+    for sym, e in reversed(lets):
+        if sym in live:
+            live |= e.free_symbols
+    lets = [(sym, e) for sym, e in lets if sym in live]
+    reps, reduced = sp.cse([e for _, e in lets] + outs, symbols=sp.numbered_symbols("cse_"))
+    pr = C99CodePrinter()
+    rep_of = dict(reps)
+    emitted, lines = set(), [f"int sympy_{k.name}({c_params(k)})", "{"]
+    used = set().union(*(e.free_symbols for _, e in reps), *(e.free_symbols for e in reduced))
+    for a in k.inputs:
+        if a.shape:
+            lines += [f"    const double {s.name} = {a.name}[{j}];" for j, s in enumerate(a.symbols) if s in used]
+
+    def need(expr):                 # the common subexpressions expr reads, each once, dependencies first
+        for s in sorted(expr.free_symbols, key=lambda x: x.name):
+            if s in rep_of and s not in emitted:
+                need(rep_of[s])
+                emitted.add(s)
+                lines.append(f"    const double {s.name} = {pr.doprint(rep_of[s])};")
+
+    for (sym, _), e in zip(lets, reduced):
+        need(e)
+        lines.append(f"    const double {sym.name} = {pr.doprint(e)};")
+    flat_outputs = [(a.name, j) for a in k.outputs for j in range(a.size)]
+    for (name, j), e in zip(flat_outputs, reduced[len(lets):]):
+        need(e)
+        lines.append(f"    {name}[{j}] = {pr.doprint(e)};")
+    lines += ["    return 0;", "}", ""]
+    return Rival("sympy", k.name, "\n".join(lines), time.perf_counter() - t0)
+
+
 def lambdified(k: pa.Kernel):
     """SymPy's ``lambdify`` of the substituted outputs (numpy, with CSE): f(*input scalars)."""
     return sp.lambdify(input_symbols(k), outputs_in_inputs(k), modules="numpy", cse=True)

@@ -270,6 +270,8 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
             made[k.name] += rivals.casadi_ad_rivals(tf, k, wr)
         if ("sympy", k.name) in formulations.NOT_BUILT:
             not_built[f"sympy/{k.name}"] = formulations.NOT_BUILT[("sympy", k.name)]
+        elif k.name == "tool_ik":       # substituted, its selections defeat SymPy: cse over its steps
+            made[k.name].append(rivals.sympy_steps_rival(reference[k.name]))
         else:
             made[k.name].append(rivals.sympy_rival(reference[k.name]))
         for rv in made[k.name]:
