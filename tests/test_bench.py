@@ -351,6 +351,14 @@ def test_page_renders_the_whole_machine_section_only_when_present():
     assert f"| {t['ratio']['ours']:.2f} | <= 0.8 | {met} |" in row
 
 
+def test_machine_needs_a_wrist(tmp_path):
+    """--machine with a rigid [tool] (no wrist angles to draw) is refused before any work."""
+    res = subprocess.run([sys.executable, "-m", "derive.bench", "--quick", "--machine",
+                          "tests/geometries/rigid_tool.toml", "--out", str(tmp_path / "bench")],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 2 and "has no [wrist]" in res.stderr and not (tmp_path / "bench").exists()
+
+
 def test_docs_page_is_the_rendering_of_its_results_file():
     results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
     page = (ROOT / "docs" / "benchmarks.md").read_text()

@@ -74,9 +74,9 @@ def _parser():
     ap.add_argument("--batch-passes", type=int, default=5, help="interleaved Python batch passes (default: 5)")
     ap.add_argument("--seed", type=int, default=20261213)
     ap.add_argument("--machine", type=Path, default=DEFAULT_MACHINE, metavar="FILE",
-                    help="a geometry with a [wrist] on which the whole machine's functions (tool_ik, tool_pose, "
-                         "tool_jacobian) are timed when --geometry has none (default: "
-                         "derive/geometries/tricept_hp1_wrist.toml)")
+                    help="a geometry with a [wrist] (a rigid [tool] is not timed) on which the whole machine's "
+                         "functions (tool_ik, tool_pose, tool_jacobian) are timed when --geometry has none "
+                         "(default: derive/geometries/tricept_hp1_wrist.toml)")
     ap.add_argument("--no-machine", dest="machine", action="store_const", const=None,
                     help="no whole-machine section")
     ap.add_argument("--c-only", action="store_true",
@@ -108,6 +108,9 @@ def _main(argv=None) -> int:
         args.c_only, args.passes, args.target_ms = True, 5, 0.3
     if args.passes < 5 or args.batch_passes < 1:
         print("error: --passes must be at least 5 and --batch-passes at least 1", file=sys.stderr)
+        return 2
+    if args.machine is not None and pa.geometry.load(args.machine).wrist is None:
+        print(f"error: --machine {args.machine} has no [wrist]", file=sys.stderr)
         return 2
     out = pa.check_folder(args.out, "--out")          # refuse before any work
     docs = None
@@ -242,6 +245,8 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
     prefix = geo.name
     deriv = pa.model.derive(geo)
     all_kernels = {k.name: k for k in pa.build_kernels(deriv)}
+    if geo.wrist is None:               # a rigid [tool]: its tool kernels have no wrist inputs to time here
+        all_kernels = {n: k for n, k in all_kernels.items() if n not in MACHINE_FUNCTIONS}
     absent = [f for f in functions if f not in all_kernels]
     if absent:
         log(f"skipping functions the kernels of {geo.name} do not have: {', '.join(absent)}")
