@@ -20,6 +20,15 @@ reciprocal of the determinant (``symforce[_sc]_adj``); ``_sc``: R from the sine 
 (see :mod:`derive.bench.formulations`); outputs as ``sf.V3`` / ``sf.Matrix33``.  Code generation:
 ``codegen.CppConfig()`` defaults (SymForce's CSE, clang-format, Eigen types), with the default
 epsilon 0 allowed (the outputs must equal ours, so no epsilon is added to the norms).
+
+The whole machine (a geometry with a [wrist]): tool_pose as [R(p) p; 0 1] E_1 .. E_n [R0 t0; 0 1]
+composed as (rotation, translation) pairs of ``sf.Matrix33``/``sf.V3``, Rot_j by Rodrigues from
+``sf.cos``/``sf.sin`` (``symforce_poe[_sc]``) or ``sf.Rot3.from_angle_axis`` (``symforce_rot3``);
+tool_jacobian as the rows ``P.jacobian`` and omega_k = vee(``R_tool.diff(x_k)`` R_tool^T) times
+blockdiag(J, I), J by ``inv()`` or the adjugate (``symforce_poe[_sc]_inv|_adj``).  tool_ik
+(``symforce_ir``): the closed form as our kernel states it, each assignment translated, its
+selections written as SymForce writes them (``symforce.logic``'s 0/1 conditions and blends, see
+:func:`_to_sf`), atan2 by ``sf.atan2``, the nearest integer by ``sf.floor``.
 """
 from __future__ import annotations
 
@@ -31,14 +40,35 @@ from pathlib import Path
 import jinja2
 
 
-def _to_sf(expr, env, sf):
-    """A SymPy expression as a SymForce (SymEngine) expression."""
+def _to_sf(expr, env, sf, selects: bool = False):
+    """A SymPy expression as a SymForce (SymEngine) expression.  With ``selects``, also the IR's
+    selections as SymForce writes them (``symforce.logic``: a condition is a 0/1 scalar from
+    ``sf.sign``/``sf.Max``, ``select(c, a, b)`` the blend c a + (1 - c) b, exact for 0/1 and finite a, b:
+    every branch of our kernels is finite by construction), sin, cos, atan2, and the nearest integer
+    as ``sf.floor(x + 1/2)``."""
+    from symforce import logic
+
     memo = {}
+    relations = {">": logic.greater, ">=": logic.greater_equal, "<": logic.less, "<=": logic.less_equal}
 
     def walk(e):
         if e in memo:
             return memo[e]
-        if e.is_Symbol:
+        if selects and e is sp_true():
+            out = sf.S(1)
+        elif selects and e.is_Relational:
+            out = relations[e.rel_op](walk(e.lhs), walk(e.rhs))
+        elif selects and type(e).__name__ == "And":
+            out = logic.logical_and(*[walk(a) for a in e.args], unsafe=True)
+        elif selects and type(e).__name__ == "Piecewise":
+            (a, cond), (b, _) = e.args
+            c = walk(cond)
+            out = c * walk(a) + (1 - c) * walk(b)
+        elif selects and type(e).__name__ in ("sin", "cos", "atan2", "nearest"):
+            args = [walk(a) for a in e.args]
+            out = {"sin": lambda x: sf.sin(x), "cos": lambda x: sf.cos(x), "atan2": lambda y, x: sf.atan2(y, x),
+                   "nearest": lambda x: sf.floor(x + sf.S(1) / 2)}[type(e).__name__](*args)
+        elif e.is_Symbol:
             out = env[e]
         elif e.is_Number:
             out = sf.S(float(e)) if not e.is_Integer else sf.S(int(e))
@@ -54,6 +84,8 @@ def _to_sf(expr, env, sf):
             base = walk(e.base)
             if e.exp == 0.5 or (e.exp.is_Rational and e.exp.p == 1 and e.exp.q == 2):
                 out = sf.sqrt(base)
+            elif e.exp.is_Rational and e.exp.p == -1 and e.exp.q == 2:
+                out = 1 / sf.sqrt(base)
             elif e.exp.is_Integer:
                 out = base ** int(e.exp)
             else:
@@ -64,6 +96,28 @@ def _to_sf(expr, env, sf):
         return out
 
     return walk(expr)
+
+
+def sp_true():
+    import sympy
+
+    return sympy.true
+
+
+def ir_outputs(kernel, ins: dict, sf) -> dict:
+    """{output name: sf.Matrix} of our kernel's assignments translated one by one (each read where it
+    is used, SymForce's CSE on top), the selections as ``symforce.logic`` blends; the constants it
+    reads (tolerances, has_ref = 1: the rivals are always given ref) as numbers."""
+    from . import pipeline_access as pa
+
+    env = {s: sf.S(float(v)) for s, v in pa.constants(kernel).items()}
+    for a in kernel.inputs:
+        for j, s in enumerate(a.symbols):
+            env[s] = ins[a.name][j]
+    for st in kernel.body:
+        if isinstance(st, pa.Let):
+            env[st.sym] = _to_sf(st.expr, env, sf, selects=True)
+    return {a.name: sf.Matrix([_to_sf(e, env, sf, selects=True) for e in a.symbols]) for a in kernel.outputs}
 
 
 def adjugate(m, sf):
@@ -105,6 +159,61 @@ def outputs(tf, fn: str, ins: dict, form: str, inverse: str, sf):
     return {"p_next": p + ins["dt"] * v, "v": v, "e": e}
 
 
+def _rodrigues(w, c, s, sf):
+    K = sf.Matrix33([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    return sf.Matrix33.eye() + s * K + (1 - c) * (K * K)
+
+
+def machine_pose(tf, wr, p, theta, form: str, rotations: str, sf):
+    """(P, R_tool) of [R(p) p; 0 1] E_1 .. E_n [R0 t0; 0 1] composed as (rotation, translation)
+    pairs; Rot_j from sf.cos/sf.sin of theta_j (``rotations`` "matrix") or
+    ``sf.Rot3.from_angle_axis(theta_j, w_j)`` ("rot3", SymForce's own rotation type)."""
+    from . import formulations
+
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    R = sf.Matrix33(formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf)))
+    t = p
+    for j, (w, c) in enumerate(zip(wr.axes, wr.points)):
+        if rotations == "rot3":
+            rot = sf.Rot3.from_angle_axis(theta[j], sf.V3(w)).to_rotation_matrix()
+        else:
+            rot = _rodrigues(w, sf.cos(theta[j]), sf.sin(theta[j]), sf)
+        t = t + R * ((sf.Matrix33.eye() - rot) * sf.V3(c))
+        R = R * rot
+    return t + R * sf.V3(wr.t0), R * sf.Matrix33(wr.R0)
+
+
+def machine_outputs(tf, wr, fn: str, ins: dict, form: str, inverse: str, sf):
+    """tool_pose: T = (P, R_tool row-major); tool_jacobian: [P.jacobian(x); omega_k = vee(dR_tool/dx_k
+    R_tool^T)] blockdiag(J, I), x = (p, theta), J of the legs by ``inv()`` or the adjugate."""
+    p, theta = ins["p"], ins["theta"]
+    n = len(wr.axes)
+    P, Rt = machine_pose(tf, wr, p, theta, form, "rot3" if inverse == "rot3" else "matrix", sf)
+    if fn == "tool_pose":
+        return {"T": sf.Matrix([P[i] for i in range(3)] + [Rt[i, j] for i in range(3) for j in range(3)])}
+    xs = [p[i] for i in range(3)] + [theta[j] for j in range(n)]
+    rows = [[P[i].diff(x) for x in xs] for i in range(3)]
+    om = []
+    for x in xs:
+        S = Rt.diff(x) * Rt.T
+        om.append((S[2, 1], S[0, 2], S[1, 0]))
+    rows += [[om[c][i] for c in range(len(xs))] for i in range(3)]
+    D = sf.Matrix(rows)
+    q = _legs(tf, p, form, sf)
+    Ji = q.jacobian(p)
+    J = Ji.inv() if inverse == "inv" else adjugate(Ji, sf) * (1 / Ji.det())
+    legs = D[:, 0:3] * J
+    return {"J": sf.Matrix([[legs[i, j] for j in range(3)] + [D[i, 3 + j] for j in range(n)] for i in range(6)])}
+
+
+def _legs(tf, p, form, sf):
+    from . import formulations
+
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    R = sf.Matrix33(formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf)))
+    return sf.V3([(p + R * sf.V3(b) - sf.V3(a)).norm() for a, b in zip(tf.base, tf.platform)])
+
+
 def generate(spec: dict, out_dir: Path) -> dict:
     import symforce
 
@@ -117,8 +226,11 @@ def generate(spec: dict, out_dir: Path) -> dict:
     from . import formulations
     from . import pipeline_access as pa
 
-    deriv = pa.model.derive(pa.geometry.load(spec["geometry"]))
+    geo = pa.geometry.load(spec["geometry"])
+    deriv = pa.model.derive(geo)
     tf = formulations.trig_free(deriv)
+    wr = formulations.wrist(geo) if geo.wrist is not None else None
+    kernels = {k.name: k for k in pa.build_kernels(deriv)} if "tool_ik" in spec["functions"] else {}
     out_dir.mkdir(parents=True, exist_ok=True)
     made, wrappers = {}, []
     for fn, f in spec["functions"].items():
@@ -130,10 +242,16 @@ def generate(spec: dict, out_dir: Path) -> dict:
                 if not shape:
                     ins[a["name"]] = sf.Symbol(a["name"])
                 elif len(shape) == 1:
-                    ins[a["name"]] = sf.V3.symbolic(a["name"])
+                    ins[a["name"]] = sf.Matrix(shape[0], 1).symbolic(a["name"])
                 else:
                     ins[a["name"]] = sf.Matrix33.symbolic(a["name"])
-            outs = outputs(tf, fn, {a["name"]: ins[a["name"]] for a in f["inputs"]}, form, inverse, sf)
+            given = {a["name"]: ins[a["name"]] for a in f["inputs"]}
+            if inverse == "ir":
+                outs = ir_outputs(kernels[fn], given, sf)
+            elif fn in formulations.MACHINE_FUNCTIONS:
+                outs = machine_outputs(tf, wr, fn, given, form, inverse, sf)
+            else:
+                outs = outputs(tf, fn, given, form, inverse, sf)
             name = f"{variant}_{fn}"
             config = codegen.CppConfig(zero_epsilon_behavior=ZeroEpsilonBehavior.ALLOW)
             cg = codegen.Codegen(inputs=ins, outputs=Values(**{o["name"]: outs[o["name"]] for o in f["outputs"]}),
