@@ -3,14 +3,16 @@
 A backend module defines ``NAME`` and ``render(ctx: RenderContext) -> {relative path: text or
 bytes}``; a module setting ``DEFAULT = False`` is rendered only by its own command (as LinuxCNC's
 is, by ``python -m derive linuxcnc``).  Backends are found by scanning this package, so adding
-one touches only its module and its template folder.
+one touches only its module and its template folder.  A backend that cannot serve a geometry
+raises :class:`NotServed` (naming the key): the default render leaves its files out, a render of
+that backend alone (its own command) fails with the message.
 """
 from __future__ import annotations
 
 import importlib
 import pkgutil
 
-from .common import RenderContext
+from .common import NotServed, RenderContext
 
 _SHARED = {"common", "printing"}
 
@@ -26,8 +28,12 @@ def render(ctx: RenderContext, only=None) -> dict[str, str | bytes]:
     files = {}
     for backend in discover():
         if (only is None and getattr(backend, "DEFAULT", True)) or (only is not None and backend.NAME in only):
-            files.update(backend.render(ctx))
+            try:
+                files.update(backend.render(ctx))
+            except NotServed:
+                if only is not None:         # its own command says why (exit 2, naming the key)
+                    raise
     return files
 
 
-__all__ = ["RenderContext", "discover", "render"]
+__all__ = ["NotServed", "RenderContext", "discover", "render"]

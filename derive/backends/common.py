@@ -9,10 +9,14 @@ import jinja2
 import sympy as sp
 
 from .. import __version__
-from ..geometry import Geometry
+from ..geometry import Geometry, GeometryError
 from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated
 from ..lowering import OPS_COLUMNS, Lowered
 from ..status import Status
+
+class NotServed(GeometryError):
+    """A geometry a backend cannot serve; ``key`` names the reason (see backends.render)."""
+
 
 # the top-level templates/ folder, shipped inside the package as derive/templates
 TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
@@ -92,8 +96,9 @@ def kernel_view(low: Lowered, pr) -> dict:
     k = low.kernel
     used = set()
     for st in low.statements:
-        used |= {x.name for x in (st.expr.free_symbols if isinstance(st, Let) else
-                                  set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds)))}
+        free = (st.expr.free_symbols if isinstance(st, Let) else
+                set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds)))
+        used |= {x.name for x in free}
     for _, _, e in low.stores:
         used |= {x.name for x in e.free_symbols}
     shaped = {a.name: bool(a.shape) for a in k.outputs}

@@ -22,9 +22,10 @@ def parser(sub):
 
 
 def run(args, geo) -> int:
-    from ..backends.linuxcnc import FOLDER
+    from ..backends.linuxcnc import FOLDER, whole
     from ..pipeline import generate
 
+    whole.precheck(geo)                             # a geometry it cannot configure: exit 2, naming the key
     require_generated(args.out, geo, args.geometry)
     output.check_folder(args.out / FOLDER)          # refuse before any work
     t0 = time.perf_counter()

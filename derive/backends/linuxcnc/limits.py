@@ -1,56 +1,15 @@
-"""The LinuxCNC backend: a kinematics module and a simulation configuration in ``linuxcnc/``.
-
-``python -m derive regenerate`` writes it with the rest of the output folder; ``python -m
-derive linuxcnc`` rewrites it alone.  The folder has its own ``manifest.json``:
-
-* ``<name>kins.c``: a LinuxCNC 2.9 kinematics module for ``halcompile --install``, built on the
-  generated C kernels, which sit beside it byte for byte (``<name>.h``, ``<name>.c``) and which it
-  ``#include``s.  World X, Y, Z are the position of O_3 in frame 0 (mm), joints 0, 1, 2 the leg
-  lengths q1, q2, q3 (mm).  ``kinematicsInverse`` is ``<name>_ik_p``; ``kinematicsForward`` is
-  ``<name>_dk_newton`` warm-started from the pose LinuxCNC passes in (its previous result), then
-  from the workspace centre if that fails, each attempt at most :data:`FORWARD_MAX_ITER` steps.
-* ``<name>.ini``, ``<name>.hal``, ``<name>.tbl``, ``<name>.var``: a simulation configuration
-  (simulated motors: each joint's command loops back as its feedback), with the limits
-  :func:`machine` computes from the geometry with the generated Python kernels.
-* ``README.md``: installing the module into one's own LinuxCNC and adapting the configuration.
-
-The module is written for the 3-axis machine (the parallel structure).  The wrist axes, once
-their kernels exist, extend it in these places:
-
-* :class:`Machine`: more :class:`Joint` entries (``kind="ANGULAR"``, degrees, limits from the
-  wrist's ranges) and :class:`Axis` entries A, B, C; the INI and HAL templates already iterate
-  over both, and ``coordinates`` follows the axes;
-* ``templates/linuxcnc/kins.c.j2``: A, B, C in degrees with R_tool = Rz(C) Ry(B) Rx(A) (a
-  three-axis wrist; a two-axis head takes the tool axis from A and B), X, Y, Z the tool point and
-  a tool-length pin when the geometry has a ``[tool]``, and the wrist branch chosen nearest the
-  previous joints, which LinuxCNC passes in ``kinematicsInverse``'s ``joint`` array;
-* tests/test_linuxcnc.py and tests/linuxcnc/path.ngc: A, B, C moves on the whole machine.
-"""
+"""What the LinuxCNC configuration needs of a geometry: its joints, axes and home pose, with the
+limits computed from the generated Python kernels (:func:`machine`, the 3-axis machine; the whole
+machine's are in :mod:`.whole`, which builds on the box search here)."""
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from .. import __version__, runtime
-from ..errors import UsageError
-from ..kernels import dk_newton
-from ..output import MARKER, MANIFEST, as_bytes
-from . import c, python
-from .common import RenderContext, environment
-
-NAME = FOLDER = "linuxcnc"
-TEMPLATES = "linuxcnc"
-
-# Forward kinematics per call: at most this many Newton steps from the pose LinuxCNC passes in,
-# then as many from the workspace centre if needed.  Documented in the module's header comment,
-# the folder's README and docs/linuxcnc.md.
-FORWARD_MAX_ITER = dk_newton.MAX_ITER
+from ...errors import UsageError
+from ...kernels import dk_newton
 
 JOINT_MARGIN_MM = 1.0     # joint soft limits: the leg lengths' extremes over the workspace box, +- this
 AXIS_MARGIN_MM = 1.0      # axis limits: the largest box found, shrunk by this on every side, then
@@ -80,7 +39,7 @@ class Joint:
     home: float           # the joint value at the home pose (HOME = HOME_OFFSET)
     max_velocity: float
     max_acceleration: float
-    extremes: tuple       # (q_min, x at q_min, q_max, x at q_max) over the workspace box
+    extremes: tuple       # legs: (q_min, x at q_min, q_max, x at q_max) over the workspace box; wrist: ()
 
 
 @dataclass(frozen=True)
@@ -89,6 +48,7 @@ class Axis:
     min_limit: float
     max_limit: float
     home: float
+    angular: bool = False     # A, B, C: degrees
 
 
 @dataclass(frozen=True)
@@ -101,6 +61,7 @@ class Machine:
     home_x: tuple[float, float, float]       # (r mm, alpha deg, beta deg)
     velocity: float
     acceleration: float
+    whole: object = None                     # the whole machine's facts (whole.Whole), None for the 3-axis one
 
     @property
     def coordinates(self) -> str:
@@ -131,7 +92,8 @@ def _leg_extremes(geo, py):
             best_x, best = x[k], float(q[k, leg])
             step = step0.copy()
             for _ in range(12):
-                ax = [np.clip(np.linspace(best_x[i] - step[i], best_x[i] + step[i], 11), lo[i], hi[i]) for i in range(3)]
+                ax = [np.clip(np.linspace(best_x[i] - step[i], best_x[i] + step[i], 11), lo[i], hi[i])
+                      for i in range(3)]
                 y = np.stack(np.meshgrid(*ax, indexing="ij"), axis=-1).reshape(-1, 3)
                 qy = py.ik_x(y)[:, leg]
                 j = int(np.argmax(sign * qy))
@@ -165,17 +127,26 @@ def box_inside(py, lo, hi) -> np.ndarray:
     return np.all(status == 0, axis=-1)
 
 
-def _largest_box(geo, py, centre):
+def largest_box(geo, py, centre, inside=None, radial=0.0, shrink=None):
     """The largest axis-aligned box found of the form [cx -+ X] x [cy -+ Y] x [z_lo, z_hi] with the
     home pose c at least HOME_CLEARANCE_MM inside it after the margin and the rounding: a grid
     over z_lo, z_hi and the aspect X : Y, bisection on the size for each, then the same on a
-    finer grid around the best."""
+    finer grid around the best.
+
+    ``inside(lo, hi)`` decides the boxes (default: :func:`box_inside` of the platform position);
+    ``radial`` extends the r range by that much (the whole machine's wrist-centre space); with
+    ``shrink = (lo_cut, hi_cut)`` the box is the one that is largest once its faces have moved in
+    by those amounts, and the home clearance in z holds for that shrunk box."""
+    inside = inside or (lambda lo, hi: box_inside(py, lo, hi))
+    r_lo, r_hi = geo.r_range[0] + radial, geo.r_range[1] + radial
     # z is least at r_min and the largest |alpha|, |beta| (all below 90 deg)
-    z_floor = geo.r_range[0] * min(math.cos(a) for a in geo.alpha_range) * min(math.cos(b) for b in geo.beta_range)
-    z_ceil = geo.r_range[1]
+    z_floor = r_lo * min(math.cos(a) for a in geo.alpha_range) * min(math.cos(b) for b in geo.beta_range)
+    z_ceil = r_hi
     cx, cy, cz = centre
     keep = HOME_CLEARANCE_MM + AXIS_MARGIN_MM + AXIS_ROUND_MM    # the home pose stays inside after rounding
     z_below, z_above = cz - keep, cz + keep
+    if shrink is not None:
+        z_below, z_above = z_below - shrink[0][2], z_above + shrink[1][2]
     spans = ((z_floor, z_below), (z_above, z_ceil), (0.02, math.pi / 2 - 0.02))
     best = None
     for _ in range(2):
@@ -191,10 +162,10 @@ def _largest_box(geo, py, centre):
         a, b = np.zeros_like(ZL), np.full_like(ZL, 2.0 * z_ceil)
         for _ in range(BOX_BISECTIONS):
             m = 0.5 * (a + b)
-            ok = box_inside(py, *box(m))
+            ok = inside(*box(m))
             a, b = np.where(ok, m, a), np.where(ok, b, m)
         lo, hi = box(a)
-        vol = np.prod(hi - lo, axis=-1)
+        vol = np.prod(hi - lo if shrink is None else np.maximum(hi - lo - shrink[0] - shrink[1], 0.0), axis=-1)
         k = int(np.argmax(vol))
         if best is None or vol[k] > best[0]:
             best = (float(vol[k]), lo[k].copy(), hi[k].copy(), ZL[k], ZH[k], TH[k])
@@ -202,12 +173,13 @@ def _largest_box(geo, py, centre):
         dzl = (spans[0][1] - spans[0][0]) / (BOX_GRID_Z - 1)
         dzh = (spans[1][1] - spans[1][0]) / (BOX_GRID_Z - 1)
         dth = (spans[2][1] - spans[2][0]) / (BOX_GRID_ASPECT - 1)
-        spans = ((max(z_floor, zl_k - dzl), min(z_below, zl_k + dzl)), (max(z_above, zh_k - dzh), min(z_ceil, zh_k + dzh)),
+        spans = ((max(z_floor, zl_k - dzl), min(z_below, zl_k + dzl)),
+                 (max(z_above, zh_k - dzh), min(z_ceil, zh_k + dzh)),
                  (max(0.02, th_k - dth), min(math.pi / 2 - 0.02, th_k + dth)))
     return best[1], best[2]
 
 
-def _inward(lo, hi):
+def inward(lo, hi):
     lo = np.ceil((np.asarray(lo) + AXIS_MARGIN_MM) / AXIS_ROUND_MM) * AXIS_ROUND_MM
     hi = np.floor((np.asarray(hi) - AXIS_MARGIN_MM) / AXIS_ROUND_MM) * AXIS_ROUND_MM
     return lo + 0.0, hi + 0.0        # + 0.0: no negative zeros in the files
@@ -224,12 +196,21 @@ def machine(geo, py) -> Machine:
     q_home, st = py.ik_p(np.array(home), return_status=True)
     if int(st) != 0:
         raise UsageError(f"geometry '{geo.name}': the workspace centre {home} is not inside the workspace")
-    box_lo, box_hi = _largest_box(geo, py, home)
-    lo, hi = _inward(box_lo, box_hi)
+    box_lo, box_hi = largest_box(geo, py, home)
+    lo, hi = inward(box_lo, box_hi)
     inside = box_inside(py, lo - AXIS_CHECK_MM, hi + AXIS_CHECK_MM)
     if not (inside and np.all(lo + HOME_CLEARANCE_MM <= home) and np.all(np.array(home) <= hi - HOME_CLEARANCE_MM)):
-        raise UsageError(f"geometry '{geo.name}': no axis box with {AXIS_MARGIN_MM} mm margin fits around the home pose")
+        raise UsageError(f"geometry '{geo.name}': no axis box with {AXIS_MARGIN_MM} mm margin fits around the "
+                         "home pose")
 
+    joints = leg_joints(geo, py, q_home)
+    axes = tuple(Axis(letter, float(lo[k]), float(hi[k]), home[k]) for k, letter in enumerate("XYZ"))
+    x_home = py.x_of_p(np.array(home))
+    return Machine(tuple(joints), axes, home, _deg(x_home), SIM_VELOCITY, SIM_ACCELERATION)
+
+
+def leg_joints(geo, py, q_home) -> list[Joint]:
+    """Joints 0, 1, 2: the legs, with limits holding every leg length of the workspace box."""
     # joint speed: |dq_i/dt| <= |row i of J^-1| |v|; the rows' largest norm over the box
     x, _, _ = _box_grid(geo, (11, 21, 21))
     rows = np.linalg.norm(py.jinv(py.p_of_x(x)), axis=-1).max(axis=0)
@@ -244,64 +225,10 @@ def machine(geo, py) -> Machine:
             max_velocity=_ceil_to(1.2 * SIM_VELOCITY * rows[i], 10.0),
             max_acceleration=_ceil_to(1.2 * SIM_ACCELERATION * rows[i], 100.0),
             extremes=(qmin, _deg(xmin), qmax, _deg(xmax))))
-    axes = tuple(Axis(letter, float(lo[k]), float(hi[k]), home[k]) for k, letter in enumerate("XYZ"))
-    x_home = py.x_of_p(np.array(home))
-    return Machine(tuple(joints), axes, home, _deg(x_home), SIM_VELOCITY, SIM_ACCELERATION)
+    return joints
 
 
 def _deg(x):
     return (float(x[0]), math.degrees(float(x[1])), math.degrees(float(x[2])))
 
 
-# --- rendering ------------------------------------------------------------------------------------
-
-def _num(v: float, digits: int = 3) -> str:
-    """A limit for the INI file: fixed decimals, no negative zero."""
-    text = f"{v:.{digits}f}"
-    return text.lstrip("-") if float(text) == 0.0 else text
-
-
-def _exact(v: float) -> str:
-    """A value read back exactly (shortest repr)."""
-    return repr(float(v) + 0.0)
-
-
-def render(ctx: RenderContext) -> dict[str, bytes]:
-    """Every file of ``linuxcnc/``: the module and the configuration, on the C backend's kernels
-    (copied beside the module unchanged), with limits computed by the Python backend's module."""
-    with tempfile.TemporaryDirectory(prefix="derive-linuxcnc-") as tmp:
-        path = Path(tmp) / f"{ctx.geo.name}.py"
-        path.write_text(python.render(ctx)[f"python/{ctx.geo.name}.py"], encoding="utf-8")
-        kernels = runtime.import_python(path)
-    files = folder(ctx.geo, {k: as_bytes(v) for k, v in c.render(ctx).items()}, kernels, ctx.template_context([]))
-    return {f"{FOLDER}/{rel}": data for rel, data in files.items()}
-
-
-def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, bytes]:
-    """The files of the folder, from the generated C (``c_files``) and Python module (``kernels``)."""
-    name = geo.name
-    header, source = f"c/{name}.h", f"c/{name}.c"
-    mach = machine(geo, kernels)
-    env = environment()
-    ctx = dict(banner, machine=mach, num=_num, exact=_exact,
-               module=f"{name}kins", max_iter=FORWARD_MAX_ITER,
-               servo_period=SIM_SERVO_PERIOD_NS, joint_margin=JOINT_MARGIN_MM, axis_margin=AXIS_MARGIN_MM,
-               axis_round=AXIS_ROUND_MM, axis_check=AXIS_CHECK_MM, home_clearance=HOME_CLEARANCE_MM,
-               c_sha={p: hashlib.sha256(c_files[p]).hexdigest() for p in (header, source)})
-    files: dict[str, bytes] = {
-        f"{name}.h": c_files[header],
-        f"{name}.c": c_files[source],
-    }
-    for template, target in (("kins.c.j2", f"{name}kins.c"), ("machine.ini.j2", f"{name}.ini"),
-                             ("machine.hal.j2", f"{name}.hal"), ("tool.tbl.j2", f"{name}.tbl"),
-                             ("machine.var.j2", f"{name}.var"), ("README.md.j2", "README.md")):
-        files[target] = as_bytes(env.get_template(f"{TEMPLATES}/{template}").render(**ctx))
-    manifest = {
-        "made_by": MARKER,
-        "generator": f"derive {__version__}",
-        "geometry": {"name": name, "sha256": geo.sha256, "file": ctx["geometry_file"]},
-        "kernels": {p: ctx["c_sha"][p] for p in (header, source)},
-        "files": {p: hashlib.sha256(t).hexdigest() for p, t in sorted(files.items())},
-    }
-    files[MANIFEST] = as_bytes(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    return files

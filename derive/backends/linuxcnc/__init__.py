@@ -1,0 +1,108 @@
+"""The LinuxCNC backend: a kinematics module and a simulation configuration in ``linuxcnc/``.
+
+``python -m derive regenerate`` writes it with the rest of the output folder; ``python -m
+derive linuxcnc`` rewrites it alone.  The folder has its own ``manifest.json``:
+
+* ``<name>kins.c``: a LinuxCNC 2.9 kinematics module for ``halcompile --install``, built on the
+  generated C kernels, which sit beside it byte for byte (``<name>.h``, ``<name>.c``) and which it
+  ``#include``s.  Without a wrist: world X, Y, Z are the position of O_3 in frame 0 (mm), joints
+  0, 1, 2 the leg lengths q1, q2, q3 (mm).  ``kinematicsInverse`` is ``<name>_ik_p``; ``kinematicsForward`` is
+  ``<name>_dk_newton`` warm-started from the pose LinuxCNC passes in (its previous result), then
+  from the workspace centre if that fails, each attempt at most :data:`FORWARD_MAX_ITER` steps.
+* ``<name>.ini``, ``<name>.hal``, ``<name>.tbl``, ``<name>.var``: a simulation configuration
+  (simulated motors: each joint's command loops back as its feedback), with the limits
+  :func:`machine` computes from the geometry with the generated Python kernels.
+* ``README.md``: installing the module into one's own LinuxCNC and adapting the configuration.
+
+For a geometry with a ``[wrist]`` the folder configures the whole machine (:mod:`.whole`: joints,
+axes, home and the tool-point box; ``templates/linuxcnc/kins_machine.c.j2``: the module on
+``tool_ik`` and ``tool_fk``): X, Y, Z the tool point (moved by the ``<name>kins.tool-length`` pin
+along the tool axis), A, B, C in degrees with R_tool = Rz(C) Ry(B) Rx(A) for a three-axis wrist,
+A, B the tool axis Ry(B) Rx(A) e_z for a two-axis head, joints 3.. the wrist angles in degrees.
+The 3-axis machine's limits are in :mod:`.limits`.  A geometry it cannot configure (a rigid tool,
+a three-axis wrist whose first or last axis cannot turn a full circle, no box around the home
+pose) raises :class:`~derive.backends.common.NotServed` naming the key: ``regenerate`` leaves
+``linuxcnc/`` out, ``python -m derive linuxcnc`` exits 2.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tempfile
+from pathlib import Path
+
+from ... import __version__, runtime
+from ...kernels import dk_newton
+from ...output import MARKER, MANIFEST, as_bytes
+from .. import c, python
+from ..common import RenderContext, environment
+from . import whole
+from .limits import (AXIS_CHECK_MM, AXIS_MARGIN_MM, AXIS_ROUND_MM, HOME_CLEARANCE_MM, JOINT_MARGIN_MM,  # noqa: F401
+                     SIM_SERVO_PERIOD_NS, Axis, Joint, Machine, box_inside, machine)
+
+NAME = FOLDER = "linuxcnc"
+TEMPLATES = "linuxcnc"
+
+# Forward kinematics per call: at most this many Newton steps from the pose LinuxCNC passes in,
+# then as many from the workspace centre if needed.  Documented in the module's header comment,
+# the folder's README and docs/linuxcnc.md.
+FORWARD_MAX_ITER = dk_newton.MAX_ITER
+
+# --- rendering ------------------------------------------------------------------------------------
+
+def _num(v: float, digits: int = 3) -> str:
+    """A limit for the INI file: fixed decimals, no negative zero."""
+    text = f"{v:.{digits}f}"
+    return text.lstrip("-") if float(text) == 0.0 else text
+
+
+def _exact(v: float) -> str:
+    """A value read back exactly (shortest repr)."""
+    return repr(float(v) + 0.0)
+
+
+def render(ctx: RenderContext) -> dict[str, bytes]:
+    """Every file of ``linuxcnc/``: the module and the configuration, on the C backend's kernels
+    (copied beside the module unchanged), with limits computed by the Python backend's module.
+    Raises :class:`whole.NotServed` (naming the key) for a geometry it cannot configure."""
+    whole.precheck(ctx.geo)
+    with tempfile.TemporaryDirectory(prefix="derive-linuxcnc-") as tmp:
+        path = Path(tmp) / f"{ctx.geo.name}.py"
+        path.write_text(python.render(ctx)[f"python/{ctx.geo.name}.py"], encoding="utf-8")
+        kernels = runtime.import_python(path)
+    files = folder(ctx.geo, {k: as_bytes(v) for k, v in c.render(ctx).items()}, kernels, ctx.template_context([]))
+    return {f"{FOLDER}/{rel}": data for rel, data in files.items()}
+
+
+def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, bytes]:
+    """The files of the folder, from the generated C (``c_files``) and Python module (``kernels``)."""
+    name = geo.name
+    header, source = f"c/{name}.h", f"c/{name}.c"
+    mach = machine(geo, kernels) if geo.wrist is None else whole.machine(geo, kernels)
+    env = environment()
+    ctx = dict(banner, machine=mach, num=_num, exact=_exact,
+               module=f"{name}kins", max_iter=FORWARD_MAX_ITER,
+               servo_period=SIM_SERVO_PERIOD_NS, joint_margin=JOINT_MARGIN_MM, axis_margin=AXIS_MARGIN_MM,
+               axis_round=AXIS_ROUND_MM, axis_check=AXIS_CHECK_MM, home_clearance=HOME_CLEARANCE_MM,
+               c_sha={p: hashlib.sha256(c_files[p]).hexdigest() for p in (header, source)}, w=mach.whole,
+               w_angular_velocity=whole.SIM_ANGULAR_VELOCITY, w_angular_acceleration=whole.SIM_ANGULAR_ACCELERATION,
+               turn_deg=whole.TURN_LIMIT_DEG, turn_rad=math.radians(whole.TURN_LIMIT_DEG))
+    files: dict[str, bytes] = {
+        f"{name}.h": c_files[header],
+        f"{name}.c": c_files[source],
+    }
+    kins = "kins.c.j2" if mach.whole is None else "kins_machine.c.j2"
+    for template, target in ((kins, f"{name}kins.c"), ("machine.ini.j2", f"{name}.ini"),
+                             ("machine.hal.j2", f"{name}.hal"), ("tool.tbl.j2", f"{name}.tbl"),
+                             ("machine.var.j2", f"{name}.var"), ("README.md.j2", "README.md")):
+        files[target] = as_bytes(env.get_template(f"{TEMPLATES}/{template}").render(**ctx))
+    manifest = {
+        "made_by": MARKER,
+        "generator": f"derive {__version__}",
+        "geometry": {"name": name, "sha256": geo.sha256, "file": ctx["geometry_file"]},
+        "kernels": {p: ctx["c_sha"][p] for p in (header, source)},
+        "files": {p: hashlib.sha256(t).hexdigest() for p, t in sorted(files.items())},
+    }
+    files[MANIFEST] = as_bytes(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    return files
