@@ -1,4 +1,4 @@
-"""The LinuxCNC backend (derive/backends/linuxcnc.py): the files it writes, the limits it computes, and
+"""The LinuxCNC backend (derive/backends/linuxcnc/): the files it writes, the limits it computes, and
 LinuxCNC 2.9 itself running the generated module and configuration, for the HP1 and the skewed
 geometry.
 
@@ -18,14 +18,14 @@ import re
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from derive import geometry, output, runtime
+from derive import geometry, output, pipeline, runtime
 from derive.backends import linuxcnc
+from tests import docs_facts
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
 
 sys.path.insert(0, str(Path(__file__).parent / "linuxcnc"))
@@ -545,3 +545,423 @@ def test_an_arc_leaving_the_workspace_is_stopped_at_its_boundary(name, runs, con
     _record(name, "linuxcnc_outside_arc", {"errors": prog["errors"],
                                            "max_y_commanded_mm": round(float(np.max(p[:first, 1])), 3),
                                            "axis_y_max_mm": float(hi[1])})
+
+
+# --- the whole machine: a geometry with a [wrist] ------------------------------------------------
+
+WHOLE = {"hp1wrist": ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml",
+         "hp1head": ROOT / "derive" / "geometries" / "tricept_hp1_ac_head.toml"}
+WHOLE_PROGRAM = {"hp1wrist": HERE / "whole.ngc", "hp1head": HERE / "whole_head.ngc"}
+WHOLE_NAMES = ["hp1wrist", pytest.param("hp1head", marks=pytest.mark.thorough)]
+TOOL_LENGTH_MM = 10.0          # the headless runs set the tool-length pin to this (the home pose stays in the box)
+
+
+class WholeConfig(Config):
+    """A shipped wrist geometry renamed (its module must not replace the HP1's triceptkins.so)."""
+
+    def __init__(self, geo, out):
+        super().__init__(geo, out)
+        self.n = len(geo.wrist)
+        self.joints = 3 + self.n
+        self.letters = "xyzabc"[:self.joints]
+
+    def joint_limits(self):
+        lo = np.array([float(self.ini[f"JOINT_{j}"]["MIN_LIMIT"]) for j in range(self.joints)])
+        hi = np.array([float(self.ini[f"JOINT_{j}"]["MAX_LIMIT"]) for j in range(self.joints)])
+        return lo, hi
+
+    def rotation(self, angles):
+        """R of world angles (..., n) in degrees: Rz(C) Ry(B) Rx(A), or Ry(B) Rx(A) for the head."""
+        angles = np.asarray(angles, float)
+        c = angles[..., 2] if self.n == 3 else 0.0
+        return linuxcnc.whole.rotation(angles[..., 0], angles[..., 1], c)
+
+    def tool_pose(self, world, length=0.0):
+        """tool_ik's T of world poses (..., 3 + n): the tool point less length along the tool axis."""
+        world = np.asarray(world, float)
+        R = self.rotation(world[..., 3:])
+        point = world[..., :3] - length * R[..., :, 2]
+        return np.concatenate([point, R.reshape(R.shape[:-2] + (9,))], axis=-1)
+
+    def accepted(self, T, q, status):
+        """Where the module accepts tool_ik's result: OK, or SINGULAR with the joints written giving
+        an OK tool_pose (tool_ik reports SINGULAR before OUTSIDE_WORKSPACE)."""
+        h, d = linuxcnc.whole.tool_offset(self.geo)
+        W = T[..., :3] - np.einsum("...ij,j->...i", T[..., 3:].reshape(T.shape[:-1] + (3, 3)), d)
+        n = np.linalg.norm(W, axis=-1, keepdims=True)
+        _, pose = self.py.tool_pose(W * (n - h) / n, q[..., 3:], return_status=True)
+        return (status == 0) | ((status == 2) & (pose == 0))
+
+    def to_kernel(self, joints):
+        """LinuxCNC joints (mm, deg) -> the kernels' (mm, rad)."""
+        joints = np.array(joints, float)
+        joints[..., 3:] = np.radians(joints[..., 3:])
+        return joints
+
+
+def _shared(tmp_path_factory, key: str):
+    """A folder shared by the xdist workers of this session, and a lock to fill it once."""
+    root = tmp_path_factory.getbasetemp()
+    root = root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root
+    return root / key, root / f"{key}.lock"
+
+
+def _whole_generated(tmp_path_factory, name: str) -> WholeConfig:
+    folder, lock = _shared(tmp_path_factory, f"whole-{name}")
+    with open(lock, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        if not (folder / "done").exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir(parents=True)
+            text = WHOLE[name].read_text()
+            assert text.count('name = "tricept"') == 1
+            (folder / f"{name}.toml").write_text(text.replace('name = "tricept"', f'name = "{name}"'))
+            gen = pipeline.generate(geometry.load(folder / f"{name}.toml"))
+            output.write_tree(gen.files, folder / "out")
+            (folder / "done").write_text("")
+    return WholeConfig(geometry.load(folder / f"{name}.toml"), folder / "out")
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    """name -> WholeConfig, generated once per session (pipeline.generate, as regenerate does)."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = _whole_generated(tmp_path_factory, name)
+        return cache[name]
+    return get
+
+
+@pytest.mark.parametrize("name", WHOLE_NAMES)
+def test_whole_machine_configuration(name, whole):
+    """Coordinates, joints (legs LINEAR, wrist ANGULAR with the wrist's limits), axes, home,
+    loopback of every joint; [TRAJ] HOME is the Python tool_fk of the home joints."""
+    cfg = whole(name)
+    ini, n = cfg.ini, cfg.n
+    assert ini["KINS"]["JOINTS"] == str(cfg.joints)
+    assert ini["TRAJ"]["COORDINATES"] == " ".join(cfg.letters.upper()) and ini["TRAJ"]["ANGULAR_UNITS"] == "degree"
+    centre = np.array(linuxcnc.dk_newton.centre(cfg.geo))
+    q_home = cfg.py.ik_p(centre)
+    for j in range(cfg.joints):
+        sec = ini[f"JOINT_{j}"]
+        if j < 3:
+            assert sec["TYPE"] == "LINEAR" and float(sec["HOME"]) == q_home[j]
+        else:
+            axis = cfg.geo.wrist[j - 3]
+            assert sec["TYPE"] == "ANGULAR" and float(sec["HOME"]) == 0.0
+            assert (float(sec["MIN_LIMIT"]), float(sec["MAX_LIMIT"])) == tuple(axis.limits_deg)
+        assert sec["HOME"] == sec["HOME_OFFSET"] and sec["HOME_SEARCH_VEL"] == "0.0"
+    cone = linuxcnc.whole.CONE_DEG
+    for letter in "AB":
+        assert (float(ini[f"AXIS_{letter}"]["MIN_LIMIT"]), float(ini[f"AXIS_{letter}"]["MAX_LIMIT"])) == (-cone, cone)
+    assert ("AXIS_C" in ini) == (n == 3)
+    if n == 3:
+        assert (float(ini["AXIS_C"]["MIN_LIMIT"]), float(ini["AXIS_C"]["MAX_LIMIT"])) == linuxcnc.whole.C_LIMITS_DEG
+    T, _, st = cfg.py.tool_fk(np.r_[q_home, np.zeros(n)], return_status=True)
+    assert st == 0
+    home = cfg.home()
+    np.testing.assert_allclose(home[:3], T[:3], atol=1e-9)
+    np.testing.assert_allclose(cfg.rotation(home[3:]) @ [0, 0, 1], T[3:].reshape(3, 3)[:, 2], atol=1e-12)
+    hal = (cfg.folder / f"{name}.hal").read_text()
+    for j in range(cfg.joints):
+        assert re.search(rf"^net \S+ joint\.{j}\.motor-pos-cmd => joint\.{j}\.motor-pos-fb$", hal, re.M)
+    kins = cfg.files[f"{cfg.module}.c"].decode()
+    assert f"{name}_tool_ik(T, r, out)" in kins and '"%s.tool-length"' in kins
+    lo, hi = cfg.axis_box()
+    if n == 3:                   # docs/linuxcnc.md quotes the boxes
+        docs_facts.check("linuxcnc.wrist.x", [lo[0], hi[0]], "g")
+        docs_facts.check("linuxcnc.wrist.y", [lo[1], hi[1]], "g")
+        docs_facts.check("linuxcnc.wrist.z", [lo[2], hi[2]], "g")
+    else:
+        docs_facts.check("linuxcnc.head.x", [lo[0], hi[0]], "g")
+        docs_facts.check("linuxcnc.head.y", [lo[1], hi[1]], "g")
+        docs_facts.check("linuxcnc.head.z", [lo[2], hi[2]], "g")
+
+
+def _orientations(n, k_ab, k_c):
+    ab = np.linspace(-linuxcnc.whole.CONE_DEG, linuxcnc.whole.CONE_DEG, k_ab)
+    c = np.linspace(*linuxcnc.whole.C_LIMITS_DEG, k_c) if n == 3 else np.zeros(1)
+    A, B, C = (g.ravel() for g in np.meshgrid(ab, ab, c, indexing="ij"))
+    return np.stack([A, B, C][:n], axis=-1)
+
+
+@pytest.mark.parametrize("name", WHOLE_NAMES)
+def test_whole_machine_box_is_reachable_with_every_orientation(name, whole):
+    """The generated Python tool_ik at 6 x 9 x 9 points on the faces of the X, Y, Z box and 600
+    within, each with 7 x 7 (A, B) x 13 C orientations over the axis limits: OK, or SINGULAR (written
+    and accepted by the module).  The box is conservative (W's box is one inscribed in the
+    workspace, and the shifts R d are bounded componentwise): how far each face may move out
+    before the check (A, B at -+30 deg, C in 5 deg steps, 5 x 5 points on the moved face) fails,
+    in 10 mm steps, is recorded."""
+    cfg = whole(name)
+    lo, hi = cfg.axis_box()
+    rng = np.random.default_rng(8)
+    pts = np.vstack([_faces(lo, hi, 9), lo + (hi - lo) * rng.random((600, 3))])
+    R = cfg.rotation(_orientations(cfg.n, 7, 13))
+    st = linuxcnc.whole.reach(cfg.py, pts, R, cfg.n)
+    assert np.all(np.isin(st, (0, 2))), np.unique(st, return_counts=True)
+    corners = cfg.rotation(_orientations(cfg.n, 2, 73))
+    slack = {}
+    for k, axis in enumerate("xyz"):
+        for side, sign in (("min", -1.0), ("max", 1.0)):
+            grow = 0.0
+            while grow < 300.0:
+                g_lo, g_hi = lo.copy(), hi.copy()
+                moved = g_lo if sign < 0 else g_hi
+                moved[k] += sign * (grow + 10.0)
+                face = _faces(g_lo, g_hi, 5)
+                face = face[np.isclose(face[:, k], moved[k])]
+                if not np.all(np.isin(linuxcnc.whole.reach(cfg.py, face, corners, cfg.n), (0, 2))):
+                    break
+                grow += 10.0
+            slack[f"{axis}_{side}"] = grow
+    _record(name, "reach_check", {"points": len(pts), "orientations": len(R), "tool_ik_calls": int(st.size),
+                                  "singular": int(np.sum(st == 2)), "face_slack_mm": slack})
+    if cfg.n == 3:
+        docs_facts.check("linuxcnc.wrist.reach_calls", int(st.size), ",d")
+    else:
+        docs_facts.check("linuxcnc.head.reach_calls", int(st.size), ",d")
+
+
+def test_geometries_the_backend_cannot_configure_are_refused_naming_the_key(tmp_path, monkeypatch):
+    """A three-axis wrist whose first axis turns less than a circle, a rigid tool: `derive linuxcnc`
+    exits 2 naming the key before any work; regenerate (the default render) leaves linuxcnc/ out."""
+    from derive import backends
+
+    for path, key in ((ROOT / "tests" / "geometries" / "limited_wrist.toml", "wrist.axes[0].limits_deg"),
+                      (ROOT / "tests" / "geometries" / "rigid_tool.toml", "tool: a [tool] without a [wrist]")):
+        res = run_cli("linuxcnc", "--geometry", path, "--out", tmp_path / "nothing")
+        assert res.returncode == 2 and key in res.stderr, res.stderr
+        ctx = backends.RenderContext(geometry.load(path), [])
+        monkeypatch.setattr(backends, "discover", lambda: [linuxcnc])
+        assert backends.render(ctx) == {}
+        with pytest.raises(backends.NotServed, match=re.escape(key)):
+            backends.render(ctx, only=("linuxcnc",))
+        monkeypatch.undo()
+
+
+@pytest.fixture(scope="module")
+def whole_installed(whole, tmp_path_factory):
+    """name -> a private copy of the module built and installed with halcompile --install, once per
+    session (the xdist workers share it: reinstalling a .so another worker has loaded would change
+    its mapped code under it)."""
+    _need_linuxcnc()
+    done = {}
+
+    def get(name):
+        if name not in done:
+            cfg = whole(name)
+            folder, lock = _shared(tmp_path_factory, f"installed-{name}")
+            with open(lock, "a+") as fh:
+                fcntl.flock(fh, fcntl.LOCK_EX)
+                if not (folder / "done").exists():
+                    folder.mkdir(parents=True, exist_ok=True)
+                    with lcnc.one_at_a_time():
+                        res, _ = lcnc.install(cfg.folder, cfg.module)
+                    text = res.stdout + res.stderr
+                    assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
+                    (folder / "done").write_text("")
+            private = tmp_path_factory.mktemp(f"so-{name}") / f"{cfg.module}.so"
+            shutil.copy(lcnc.MODULES / f"{cfg.module}.so", private)
+            done[name] = private
+        return done[name]
+    return get
+
+
+class WholeModule(Module):
+    def inverse(self, pose, ref, fill=None):
+        q = (ctypes.c_double * 9)(*ref, *([0.0] * (9 - len(ref))))
+        r = self.inv(ctypes.byref(EmcPose(*pose, *([0.0] * (9 - len(pose))))), q, ctypes.byref(self.flags[0]),
+                     ctypes.byref(self.flags[1]))
+        return r, np.array(q[:len(ref)])
+
+    def forward(self, joints, seed):
+        w = EmcPose(*seed, *([0.0] * (9 - len(seed))))
+        q = (ctypes.c_double * 9)(*joints, *([0.0] * (9 - len(joints))))
+        r = self.fwd(q, ctypes.byref(w), ctypes.byref(self.flags[0]), ctypes.byref(self.flags[1]))
+        return r, np.array([w.x, w.y, w.z, w.a, w.b, w.c, w.u, w.v, w.w])
+
+
+def _random_world(cfg, m, rng):
+    lo, hi = cfg.axis_box()
+    cone = linuxcnc.whole.CONE_DEG
+    ang = np.column_stack([rng.uniform(-cone, cone, (m, 2)), rng.uniform(*linuxcnc.whole.C_LIMITS_DEG, m)])
+    return np.column_stack([lo + (hi - lo) * rng.random((m, 3)), ang[:, :cfg.n]])
+
+
+@pytest.mark.parametrize("name", WHOLE_NAMES)
+def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, tmp_path):
+    """The installed module through ctypes (pins NULL: tool length 0) at 1000 random poses of the
+    axis limits with random previous joints: kinematicsInverse = the Python tool_ik with ref = those
+    joints (degrees converted) wherever the module accepts, -1 with the joints untouched where
+    tool_ik's status is neither OK nor SINGULAR or a wrist joint would move over 181 deg;
+    kinematicsForward from the pose itself, from an all-zero pose and from another pose gives the
+    pose back, A, B, C continuous with the pose passed in (here shifted by whole turns)."""
+    cfg = whole(name)
+    mod = WholeModule(whole_installed(name))
+    assert mod.lib.kinematicsType() == 4
+    # and clean under a strict warning set with halcompile's own flags
+    strict = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes", "-Werror"]
+    cc = subprocess.run(["gcc", *lcnc.modinc_flags(tmp_path), f"-I{cfg.folder}", *strict, "-c",
+                         str(cfg.folder / f"{cfg.module}.c"), "-o", str(tmp_path / "m.o")],
+                        capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr
+    rng = np.random.default_rng(13)
+    N, n = cfg.joints, cfg.n
+    world = _random_world(cfg, 1000, rng)
+    jlo, jhi = cfg.joint_limits()
+    ref = np.column_stack([np.full((len(world), 3), 1200.0), rng.uniform(jlo[3:], jhi[3:], (len(world), n))])
+    T = cfg.tool_pose(world)
+    q_py, st = cfg.py.tool_ik(T, cfg.to_kernel(ref), return_status=True)
+    q_py_deg = q_py.copy()
+    q_py_deg[:, 3:] = np.degrees(q_py[:, 3:])
+    turned = np.any(np.abs(q_py_deg[:, 3:] - ref[:, 3:]) > linuxcnc.whole.TURN_LIMIT_DEG, axis=1)
+    accept = cfg.accepted(T, q_py, st) & ~turned
+    worst = {"inverse_mm": 0.0, "inverse_deg": 0.0}
+    got_joints = []
+    for i in range(len(world)):
+        r, q = mod.inverse(world[i], ref[i])
+        if accept[i]:
+            assert r == 0, (name, world[i], ref[i], st[i])
+            worst["inverse_mm"] = max(worst["inverse_mm"], float(np.max(np.abs(q[:3] - q_py_deg[i, :3]))))
+            worst["inverse_deg"] = max(worst["inverse_deg"], float(np.max(np.abs(q[3:] - q_py_deg[i, 3:]))))
+            got_joints.append((i, q))
+        else:
+            assert r == -1 and np.all(q == ref[i]), (name, world[i], st[i])
+    assert len(got_joints) > 500 and np.sum(turned) > 0
+    for kind in ("warm", "cold", "far", "turns"):
+        dev_mm = dev_deg = 0.0
+        for k, (i, q) in enumerate(got_joints):
+            seed = {"warm": world[i], "cold": np.zeros(3 + n), "far": world[got_joints[k - 1][0]],
+                    "turns": world[i] + np.r_[0, 0, 0, 360.0, -720.0, 360.0][:3 + n]}[kind]
+            r, w = mod.forward(q, seed)
+            assert r == 0 and np.all(w[3 + n:] == 0.0), (name, kind, q)
+            if kind == "turns":        # A, B, C kept continuous with the pose passed in
+                dev_deg = max(dev_deg, float(np.max(np.abs(w[3:3 + n] - seed[3:]))))
+            if kind in ("warm", "turns"):
+                dev_mm = max(dev_mm, float(np.max(np.abs(w[:3] - world[i, :3]))))
+            np.testing.assert_allclose(cfg.tool_pose(w[:3 + n]), T[i], atol=1e-6)
+        worst[f"forward_{kind}_mm"] = dev_mm
+        if kind == "turns":
+            worst["forward_turns_deg"] = dev_deg
+    assert max(worst.values()) <= TOL_MM, worst
+    # a non-finite joint array: ref is the last joints returned
+    i, q_first = got_joints[0]
+    assert mod.inverse(world[i], ref[i])[0] == 0
+    r, q = mod.inverse(world[i], [np.nan] * N)
+    assert r == 0 and np.max(np.abs(q - q_first)) < 1e-9, (q, q_first)
+    for bad in ([np.nan] + [1000.0] * (N - 1), [1000.0] * 3 + [np.inf] * n):
+        r, w = mod.forward(bad, [1.0] * 9)
+        assert r == -1 and np.all(w == 1.0), (name, bad)
+    for bad in ([np.nan, 0, 1500, 0, 0, 0], [0, 0, 1e6, 0, 0, 0], [0, 0, 1500, np.inf, 0, 0]):
+        r, q = mod.inverse(bad[:3 + n], [1200.0] * 3 + [0.0] * n)
+        assert r == -1 and np.all(q == [1200.0] * 3 + [0.0] * n), (name, bad)
+    _record(name, "direct_calls", {"poses": len(world), "accepted": len(got_joints),
+                                   "refused_turns": int(np.sum(turned)), "singular": int(np.sum(st == 2)),
+                                   "max_deviation": {k: float(f"{v:.3g}") for k, v in worst.items()}})
+
+
+@pytest.mark.parametrize("name", WHOLE_NAMES)
+def test_whole_module_refuses_a_roll_joint_going_the_long_way_round(name, whole, whole_installed):
+    """theta_1 at 179.5 deg asked for from ref -179 deg: the nearest representation, -180.5 deg,
+    lies outside the limits and tool_ik returns 179.5 deg, 358.5 deg away: refused; from ref 178 deg
+    it is taken."""
+    cfg = whole(name)
+    if cfg.geo.wrist[0].limits_deg[1] > 180.0:
+        pytest.skip("the first wrist axis turns more than a half turn each way: no wrap to refuse")
+    mod = WholeModule(whole_installed(name))
+    p = np.array(linuxcnc.dk_newton.centre(cfg.geo)) + [60.0, -40.0, 50.0]
+    theta = np.radians([179.5, 25.0, 10.0][:cfg.n])
+    T, st = cfg.py.tool_pose(p, theta, return_status=True)
+    assert st == 0
+    R = T[3:].reshape(3, 3)
+    ang = np.array([np.degrees(np.arctan2(R[2, 1], R[2, 2])), np.degrees(np.arcsin(-R[2, 0])),
+                    np.degrees(np.arctan2(R[1, 0], R[0, 0]))])
+    world = np.r_[T[:3], ang[:cfg.n]]
+    legs = list(cfg.py.ik_p(p))
+    r, q = mod.inverse(world, legs + [178.0, 25.0, 10.0][:cfg.n])
+    assert r == 0 and abs(q[3] - 179.5) < 1e-9, q
+    r, q = mod.inverse(world, legs + [-179.0, 25.0, 10.0][:cfg.n])
+    assert r == -1
+
+
+@pytest.fixture(scope="module")
+def whole_runs(whole, whole_installed, tmp_path_factory):
+    """name -> one headless LinuxCNC run: home, then the whole machine's program, with the
+    tool-length pin at TOOL_LENGTH_MM (set in the HAL file, before homing)."""
+    done = {}
+
+    def get(name):
+        if name not in done:
+            cfg = whole(name)
+            whole_installed(name)
+            scratch = tmp_path_factory.mktemp(f"run-{name}")
+            data, facts = lcnc.run(cfg.folder, name, [WHOLE_PROGRAM[name]], scratch, joints=cfg.joints,
+                                   axes=cfg.letters, hal_lines=(f"setp {cfg.module}.tool-length {TOOL_LENGTH_MM}",))
+            assert facts["returncode"] == 0 and "driver_error" not in data, \
+                (facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
+            done[name] = (data, facts)
+        return done[name]
+    return get
+
+
+@pytest.mark.parametrize("name", WHOLE_NAMES)
+def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whole, whole_runs):
+    """Every servo cycle of the program (X, Y, Z with A, B, C in G0, G1, G2, G3, from the home pose,
+    a wrist singularity, to another): each joint's coarse command is the Python tool_ik of the
+    commanded world pose (less the tool length along the tool axis) with ref = the previous
+    cycle's coarse commands; at rest the reported pose (forward kinematics of the fed-back
+    joints) equals the commanded one and the program's end; no forward call failed or fell back."""
+    cfg = whole(name)
+    data, facts = whole_runs(name)
+    prog = data["programs"][0]
+    assert prog["errors"] == [] and prog["overruns"] == 0, prog["errors"]
+    t = _table(prog)
+    assert np.all(np.diff(t["sampleno"]) == 1), "samples lost"
+    N, n, kins = cfg.joints, cfg.n, cfg.module
+    world = _stack(t, "axis.{}.pos-cmd", cfg.letters)
+    coarse = _stack(t, "joint.{}.coarse-pos-cmd", range(N))
+    fb = _stack(t, "joint.{}.pos-fb", range(N))
+    ref = cfg.to_kernel(np.vstack([coarse[:1], coarse[:-1]]))
+    q, st = cfg.py.tool_ik(cfg.tool_pose(world, TOOL_LENGTH_MM), ref, return_status=True)
+    assert np.all(np.isin(st, (0, 2))), np.unique(st, return_counts=True)
+    q_deg = q.copy()
+    q_deg[:, 3:] = np.degrees(q[:, 3:])
+    dev = {"coarse_vs_tool_ik_mm": float(np.max(np.abs(coarse[:, :3] - q_deg[:, :3]))),
+           "coarse_vs_tool_ik_deg": float(np.max(np.abs(coarse[:, 3:] - q_deg[:, 3:])))}
+    final = prog["final"]
+    lo, hi = cfg.axis_box()
+    end = np.r_[(lo + hi) / 2, np.zeros(n)]
+    at_rest = np.subtract(final["actual_position"], final["position"])
+    dev["reported_vs_commanded_at_rest"] = float(np.max(np.abs(at_rest)))
+    dev["commanded_vs_program_end"] = float(np.max(np.abs(np.subtract(final["position"], end))))
+    assert max(dev.values()) <= TOL_MM, dev
+    pins_home, pins_end = data["home"]["after"]["pins"], final["pins"]
+    assert pins_end["tool-length"] == TOOL_LENGTH_MM
+    for pin in ("fwd-failures", "fwd-fallbacks", "inv-failures", "inv-turns"):
+        assert pins_end[pin] == pins_home[pin], pin
+    assert _motion_lines(WHOLE_PROGRAM[name]) <= set(int(v) for v in t["motion.program-line"])
+    assert np.all(world[:, :3] >= lo - 1e-9) and np.all(world[:, :3] <= hi + 1e-9)
+    jlo, jhi = cfg.joint_limits()
+    assert np.all(coarse >= jlo) and np.all(coarse <= jhi)
+    cone = linuxcnc.whole.CONE_DEG
+    assert np.all(np.abs(world[:, 3:5]) <= cone + 1e-9)
+    spread = (world[:, :3].max(axis=0) - world[:, :3].min(axis=0)) / (hi - lo)
+    assert np.all(spread >= 0.75), spread
+    moving = np.any(np.abs(np.diff(fb, axis=0)) > 0, axis=1)
+    it = t[kins + ".fwd-iterations"][1:][moving].astype(int)
+    assert it.max() <= 4, np.unique(it, return_counts=True)
+    step = np.abs(np.diff(coarse, axis=0))
+    singular = int(np.sum(st == 2))
+    assert singular > 0, "the program starts at a singular pose"
+    _record(name, "linuxcnc_whole", {
+        "samples": len(world), "motion_seconds": round(prog["seconds"], 2), "tool_length_mm": TOOL_LENGTH_MM,
+        "iterations_while_moving": {str(k): int(np.sum(it == k)) for k in range(it.max() + 1)},
+        "iterations_max": int(it.max()), "iterations_mean": round(float(it.mean()), 3),
+        "singular_cycles": singular, "inv_singular_pin": pins_end["inv-singular"],
+        "max_leg_step_mm_per_cycle": round(float(step[:, :3].max()), 3),
+        "max_wrist_step_deg_per_cycle": round(float(step[:, 3:].max()), 3),
+        "max_deviation": {k: float(f"{v:.3g}") for k, v in dev.items()},
+        "linuxcnc_run_seconds": round(facts["seconds"], 2)})

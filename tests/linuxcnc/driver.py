@@ -4,7 +4,8 @@
     driver.py -ini FILE.ini SPEC.json
 
 SPEC.json: {"out": RESULT.json, "kins": module name, "cfg": the sampler's type string,
-"columns": [the sampled pins], "programs": [G-code files]} (a file, since LinuxCNC cuts long
+"columns": [the sampled pins], "programs": [G-code files], optionally "joints" and "axes": how
+many joints and world axes the status reports, 3 and 3 unless given} (a file, since LinuxCNC cuts long
 INI values).
 It runs under the Debian python (/usr/bin/python3), which has LinuxCNC's `linuxcnc` and `hal`
 modules.  It turns the machine on, homes all joints (no switches: they home at once), then for
@@ -53,6 +54,8 @@ class Run:
         self.stream = hal.stream(self.comp, hal.sampler_base, args.cfg)
         self.columns = list(args.columns)
         self.kins = args.kins
+        self.joints = getattr(args, "joints", 3)
+        self.axes = getattr(args, "axes", 3)
         self.errors = []
 
     def drain_errors(self):
@@ -65,15 +68,18 @@ class Run:
     def pins(self):
         names = ("fwd-calls", "fwd-failures", "fwd-fallbacks", "fwd-iterations-max", "fwd-status",
                  "inv-failures", "inv-status")
+        if self.joints > 3:
+            names += ("inv-singular", "inv-turns", "tool-length")
         return {n: hal.get_value(f"{self.kins}.{n}") for n in names}
 
     def status(self):
         s = self.stat
         s.poll()
-        return {"position": list(s.position[:3]), "actual_position": list(s.actual_position[:3]),
-                "joint_position": list(s.joint_position[:3]),
-                "joint_actual_position": list(s.joint_actual_position[:3]),
-                "homed": list(s.homed[:3]), "task_state": s.task_state, "interp_state": s.interp_state,
+        n, j = self.axes, self.joints
+        return {"position": list(s.position[:n]), "actual_position": list(s.actual_position[:n]),
+                "joint_position": list(s.joint_position[:j]),
+                "joint_actual_position": list(s.joint_actual_position[:j]),
+                "homed": list(s.homed[:j]), "task_state": s.task_state, "interp_state": s.interp_state,
                 "motion_mode": s.motion_mode, "pins": self.pins()}
 
     def wait(self, cond, timeout, what):
@@ -97,7 +103,7 @@ class Run:
         self.cmd.wait_complete()
         self.cmd.home(-1)
         self.cmd.wait_complete()
-        self.wait(lambda s: all(s.homed[:3]), HOME_TIMEOUT, "homing")
+        self.wait(lambda s: all(s.homed[:self.joints]), HOME_TIMEOUT, "homing")
         time.sleep(0.1)
         self.drain_errors()
         return {"before": before, "after": self.status(), "errors": list(self.errors)}

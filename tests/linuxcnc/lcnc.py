@@ -76,8 +76,18 @@ def modinc_flags(scratch: Path) -> list[str]:
 
 # --- running LinuxCNC ---------------------------------------------------------------------------
 
-def columns(module: str) -> list[tuple[str, str]]:
-    """(pin, sampler type) recorded every servo cycle: at most 20, sampler's limit."""
+def columns(module: str, joints: int = 3, axes: str = "xyz") -> list[tuple[str, str]]:
+    """(pin, sampler type) recorded every servo cycle: at most 20, sampler's limit.  The whole
+    machine (more joints or axes): each joint's coarse command and feedback, each axis's command,
+    the forward call's Newton steps and status and the program line."""
+    if joints != 3 or axes != "xyz":
+        cols = [(f"joint.{j}.coarse-pos-cmd", "f") for j in range(joints)]
+        cols += [(f"joint.{j}.pos-fb", "f") for j in range(joints)]
+        cols += [(f"axis.{a}.pos-cmd", "f") for a in axes]
+        cols += [(f"{module}.fwd-iterations", "s"), ("motion.program-line", "s")]
+        if len(cols) < 20:
+            cols.insert(-1, (f"{module}.fwd-status", "s"))
+        return cols
     cols = [(f"joint.{j}.pos-cmd", "f") for j in range(3)]
     cols += [(f"joint.{j}.coarse-pos-cmd", "f") for j in range(3)]
     cols += [(f"joint.{j}.pos-fb", "f") for j in range(3)]
@@ -111,20 +121,23 @@ def _ini_for_test(text: str, name: str, display: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def run(config: Path, name: str, programs: list[Path], scratch: Path, depth: int = 4000) -> tuple[dict, dict]:
+def run(config: Path, name: str, programs: list[Path], scratch: Path, depth: int = 4000, joints: int = 3,
+        axes: str = "xyz", hal_lines: tuple[str, ...] = ()) -> tuple[dict, dict]:
     """Run LinuxCNC on a copy of ``config`` with the driver executing ``programs``.  Returns
-    (the driver's result, facts about the run: exit code, seconds, output)."""
+    (the driver's result, facts about the run: exit code, seconds, output).  ``hal_lines`` are
+    added to the sampler's HAL file (e.g. a setp)."""
     module = f"{name}kins"
     work = scratch / "config"
     shutil.copytree(config, work)
-    cols = columns(module)
-    (work / "sampler.hal").write_text(_sampler_hal(cols, depth))
+    cols = columns(module, joints, axes)
+    (work / "sampler.hal").write_text(_sampler_hal(cols, depth) + "".join(line + "\n" for line in hal_lines))
     for p in programs:
         shutil.copy(p, work / p.name)
     result = scratch / "result.json"
     spec = scratch / "driver.json"
     spec.write_text(json.dumps({"out": str(result), "kins": module, "cfg": "".join(t for _, t in cols),
-                                "columns": [pin for pin, _ in cols], "programs": [str(work / p.name) for p in programs]}))
+                                "columns": [pin for pin, _ in cols], "programs": [str(work / p.name) for p in programs],
+                                "joints": joints, "axes": len(axes)}))
     display = f"{DRIVER} {spec}"
     ini = work / f"{name}.ini"
     ini.write_text(_ini_for_test(ini.read_text(), name, display))
