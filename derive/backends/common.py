@@ -9,10 +9,14 @@ import jinja2
 import sympy as sp
 
 from .. import __version__
-from ..geometry import Geometry
+from ..geometry import Geometry, GeometryError
 from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated
 from ..lowering import OPS_COLUMNS, Lowered
 from ..status import Status
+
+
+class NotServed(GeometryError):
+    """A geometry a backend cannot serve; ``key`` names the reason (see backends.render)."""
 
 # the top-level templates/ folder, shipped inside the package as derive/templates
 TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
