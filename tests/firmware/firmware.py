@@ -455,8 +455,13 @@ def cppcheck() -> bool:
     mandatory or required rule.  The advisory findings are counted per rule (docs/firmware.md lists
     them with their reasons; tests/test_firmware.py keeps their exact set)."""
     need("cppcheck")
+    # the addon writes <source>.dump beside the source: analyse a copy, never the folder tested
+    work = S.build / "cppcheck"
+    work.mkdir(parents=True, exist_ok=True)
+    for f in (S.source, S.header):
+        shutil.copyfile(f, work / f.name)
     res = run(["cppcheck", "--std=c99", "--enable=warning,portability", "--addon=misra", "--quiet",
-               f"--template={CPPCHECK_TEMPLATE}", f"-I{S.c_dir}", S.source])
+               f"--template={CPPCHECK_TEMPLATE}", f"-I{work}", work / S.source.name])
     warnings, rules, failing, other = [], {}, [], []
     for line in (res.stdout + res.stderr).splitlines():
         parts = line.split(":", 5)

@@ -58,10 +58,14 @@ def one_at_a_time():
 
 
 def install(folder: Path, module: str) -> tuple[subprocess.CompletedProcess, float]:
-    """halcompile --install folder/<module>.c; returns the process and the seconds it took."""
-    t0 = time.perf_counter()
-    res = subprocess.run(["halcompile", "--install", f"{module}.c"], cwd=folder, capture_output=True, text=True)
-    return res, time.perf_counter() - t0
+    """halcompile --install folder/<module>.c, from a copy of the folder (the tests never write into
+    a generated folder); returns the process and the seconds it took."""
+    with tempfile.TemporaryDirectory(prefix="derive-halcompile-") as tmp:
+        work = Path(tmp) / "linuxcnc"
+        shutil.copytree(folder, work)
+        t0 = time.perf_counter()
+        res = subprocess.run(["halcompile", "--install", f"{module}.c"], cwd=work, capture_output=True, text=True)
+        return res, time.perf_counter() - t0
 
 
 def modinc_flags(scratch: Path) -> list[str]:
