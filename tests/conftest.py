@@ -6,6 +6,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from derive import geometry, output, pipeline, runtime
@@ -142,3 +143,19 @@ def tool_built(tmp_path_factory):
         py = runtime.load_python(folder, geo.name)
         out[key] = Built(geo, gen, folder, c, py, NumpyMachine(geo, parallel=py))
     return out
+
+
+def machine_poses(nm, n, seed, spill=0.0):
+    """n random platform positions p inside the workspace box (widened by ``spill``, a fraction of
+    each range) and wrist angles inside the limits of the numpy reference ``nm``'s geometry."""
+    rng = np.random.default_rng(seed)
+    g = nm.geo
+
+    def span(lo, hi):
+        w = (hi - lo) * spill
+        return rng.uniform(lo - w, hi + w, n)
+
+    r, al, be = span(*g.r_range), span(*g.alpha_range), span(*g.beta_range)
+    p = np.stack([r * np.sin(al) * np.cos(be), r * np.sin(be), r * np.cos(al) * np.cos(be)], -1)
+    theta = rng.uniform(nm.limits[:, 0], nm.limits[:, 1], (n, nm.n)) if nm.n else None
+    return p, theta

@@ -18,7 +18,7 @@ import pytest
 from derive import geometry
 from derive.status import Status
 from derive import machine as MM
-from tests.conftest import GENERATED, ROOT
+from tests.conftest import GENERATED, ROOT, machine_poses as _random_poses
 
 U = 2.0**-53
 GROWTH = 2.0**7
@@ -82,21 +82,6 @@ def refs(geos):
 
 def _length_scale(nm):
     return nm.geo.r_range[1] + float(np.max(np.abs(nm.points), initial=0.0)) + float(np.linalg.norm(nm.t0))
-
-
-def _random_poses(nm, n, seed, spill=0.0):
-    """p inside the workspace box (widened by ``spill``) and wrist angles inside the limits."""
-    rng = np.random.default_rng(seed)
-    g = nm.geo
-
-    def span(lo, hi):
-        w = (hi - lo) * spill
-        return rng.uniform(lo - w, hi + w, n)
-
-    r, al, be = span(*g.r_range), span(*g.alpha_range), span(*g.beta_range)
-    p = np.stack([r * np.sin(al) * np.cos(be), r * np.sin(be), r * np.cos(al) * np.cos(be)], -1)
-    theta = rng.uniform(nm.limits[:, 0], nm.limits[:, 1], (n, nm.n)) if nm.n else None
-    return p, theta
 
 
 def _pose_error(nm, T1, T2, axis_only=False):

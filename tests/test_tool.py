@@ -20,7 +20,7 @@ import pytest
 from derive import runtime, verification
 from derive.machine import represent
 from derive.status import Status
-from tests.conftest import ROOT, TOOL_GEOMETRIES
+from tests.conftest import ROOT, TOOL_GEOMETRIES, machine_poses as _poses
 from tests.test_machine import _platform_from_angles, _twist_exp
 
 OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = (int(s) for s in Status)
@@ -34,21 +34,6 @@ RUNNERS = ("python", "c double", "c float")
 
 def _length(nm):
     return nm.geo.r_range[1] + abs(nm.h or 0.0) + float(np.max(np.abs(nm.t0 - (nm.c if nm.n else 0.0))))
-
-
-def _poses(nm, n, seed, spill=0.0):
-    """p inside the workspace box (widened by spill), wrist angles inside the limits."""
-    rng = np.random.default_rng(seed)
-    g = nm.geo
-
-    def span(lo, hi):
-        w = (hi - lo) * spill
-        return rng.uniform(lo - w, hi + w, n)
-
-    r, al, be = span(*g.r_range), span(*g.alpha_range), span(*g.beta_range)
-    p = np.stack([r * np.sin(al) * np.cos(be), r * np.sin(be), r * np.cos(al) * np.cos(be)], -1)
-    theta = rng.uniform(nm.limits[:, 0], nm.limits[:, 1], (n, nm.n)) if nm.n else None
-    return p, theta
 
 
 def _call(b, runner: str, fn: str, *args):
