@@ -733,12 +733,12 @@ def test_whole_machine_box_is_reachable_with_every_orientation(name, whole):
 
 
 def test_geometries_the_backend_cannot_configure_are_refused_naming_the_key(tmp_path, monkeypatch):
-    """A three-axis wrist whose first axis turns less than a circle, a rigid tool: `derive linuxcnc`
-    exits 2 naming the key before any work; regenerate (the default render) leaves linuxcnc/ out."""
+    """A three-axis wrist whose first axis turns less than a circle: `derive linuxcnc` exits 2
+    naming the key before any work; regenerate (the default render) leaves linuxcnc/ out.  (A
+    rigid tool is served: the tests under "a rigid tool" below.)"""
     from derive import backends
 
-    for path, key in ((ROOT / "tests" / "geometries" / "limited_wrist.toml", "wrist.axes[0].limits_deg"),
-                      (ROOT / "tests" / "geometries" / "rigid_tool.toml", "tool: a [tool] without a [wrist]")):
+    for path, key in ((ROOT / "tests" / "geometries" / "limited_wrist.toml", "wrist.axes[0].limits_deg"),):
         res = run_cli("linuxcnc", "--geometry", path, "--out", tmp_path / "nothing")
         assert res.returncode == 2 and key in res.stderr, res.stderr
         ctx = backends.RenderContext(geometry.load(path), [])
@@ -970,5 +970,225 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
         "singular_cycles": singular, "inv_singular_pin": pins_end["inv-singular"],
         "max_leg_step_mm_per_cycle": round(float(step[:, :3].max()), 3),
         "max_wrist_step_deg_per_cycle": round(float(step[:, 3:].max()), 3),
+        "max_deviation": {k: float(f"{v:.3g}") for k, v in dev.items()},
+        "linuxcnc_run_seconds": round(facts["seconds"], 2)})
+
+
+# --- a rigid tool: [tool] without [wrist] ---------------------------------------------------------
+
+RIGID = ROOT / "tests" / "geometries" / "rigid_tool.toml"
+RIGID_TOOL_LENGTH_MM = 10.0     # the headless run and part of the direct calls use this tool length
+
+
+def _rigid_T(points):
+    """The rigid tool_ik's T of tool points (..., 3): the point, then the identity (ignored)."""
+    points = np.asarray(points, float)
+    return np.concatenate([points, np.broadcast_to(np.eye(3).ravel(), points.shape[:-1] + (9,))], axis=-1)
+
+
+@pytest.fixture(scope="module")
+def rigid(tmp_path_factory):
+    """OUT for tests/geometries/rigid_tool.toml (pipeline.generate, as regenerate does), once per session."""
+    folder, lock = _shared(tmp_path_factory, "rigid")
+    with open(lock, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        if not (folder / "done").exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir(parents=True)
+            output.write_tree(pipeline.generate(geometry.load(RIGID)).files, folder / "out")
+            (folder / "done").write_text("")
+    return Config(geometry.load(RIGID), folder / "out")
+
+
+def test_rigid_tool_configuration(rigid):
+    """A rigid tool: XYZ = the tool point, three LINEAR joints (the leg readings, [legs] offsets
+    included), no A, B, C; kinematicsInverse on tool_ik, the tool-length pin; the home pose the
+    workspace centre, [TRAJ] HOME its tool point, each joint's HOME its reading there."""
+    cfg = rigid
+    assert set(cfg.files) >= {"rigidkins.c", "rigid.h", "rigid.c", "rigid.ini", "rigid.hal", "rigid.tbl", "README.md"}
+    ini, kins = cfg.ini, cfg.files["rigidkins.c"].decode()
+    assert ini["KINS"]["JOINTS"] == "3" and ini["TRAJ"]["COORDINATES"] == "X Y Z"
+    assert not any(s.startswith("AXIS_") and s[-1] in "ABC" for s in ini.sections()) and "JOINT_3" not in ini
+    assert all(ini[f"JOINT_{j}"]["TYPE"] == "LINEAR" for j in range(3))
+    assert "rigid_tool_ik(T, out)" in kins and '"%s.tool-length"' in kins and "rigid_tool_fk" not in kins
+    assert "inv-singular" not in kins and "fwd-a" not in kins
+    centre = np.array(linuxcnc.whole.dk_newton.centre(cfg.geo))
+    T_home = cfg.py.tool_pose(centre)
+    np.testing.assert_allclose(cfg.home(), T_home[:3], atol=1e-12)
+    q_home = [float(ini[f"JOINT_{j}"]["HOME"]) for j in range(3)]
+    np.testing.assert_allclose(q_home, cfg.py.ik_p(centre), atol=1e-12)
+    np.testing.assert_allclose(q_home, cfg.py.tool_ik(_rigid_T(cfg.home())), atol=1e-9)
+    assert not np.allclose(cfg.py.LEG_OFFSETS, 0.0)
+    lo, hi = cfg.axis_box()
+    assert np.all(lo < cfg.home()) and np.all(cfg.home() < hi)
+
+
+def test_rigid_tool_box_is_reachable(rigid):
+    """Every tool point of the axis box is reached by the rigid tool_ik inside the workspace box
+    (status OK): 41 x 41 points on each face, the 27 candidates and 20,000 random inner points."""
+    cfg = rigid
+    lo, hi = cfg.axis_box()
+    rng = np.random.default_rng(7)
+    pts = np.vstack([linuxcnc.whole.box_points(lo, hi, 41), lo + (hi - lo) * rng.random((20000, 3))])
+    _, st = cfg.py.tool_ik(_rigid_T(pts), return_status=True)
+    assert np.all(st == 0), pts[st != 0][:5]
+    # and the box is not needlessly small: 5 mm beyond it some face point is not reached
+    _, st = cfg.py.tool_ik(_rigid_T(linuxcnc.whole.box_points(lo - 5.0, hi + 5.0, 41)), return_status=True)
+    assert np.any(st != 0)
+
+
+@pytest.fixture(scope="module")
+def rigid_installed(rigid, tmp_path_factory):
+    """A private copy of the rigid tool's module, built and installed with halcompile --install once."""
+    _need_linuxcnc()
+    folder, lock = _shared(tmp_path_factory, "installed-rigid")
+    with open(lock, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        if not (folder / "done").exists():
+            folder.mkdir(parents=True, exist_ok=True)
+            with lcnc.one_at_a_time():
+                res, _ = lcnc.install(rigid.folder, rigid.module)
+            text = res.stdout + res.stderr
+            assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
+            (folder / "done").write_text("")
+    private = tmp_path_factory.mktemp("so-rigid") / f"{rigid.module}.so"
+    shutil.copy(lcnc.MODULES / f"{rigid.module}.so", private)
+    return private
+
+
+def _rigid_point(cfg, q, L):
+    """The tool point of leg readings q with the tool length L: dk_newton (from the centre), tool_pose, + L a."""
+    p, _, st = cfg.py.dk_newton(q, return_status=True)
+    assert int(st) == 0, (q, st)
+    T = cfg.py.tool_pose(p)
+    return T[:3] + L * T[[5, 8, 11]]
+
+
+def test_rigid_module_matches_the_python_kernels(rigid, rigid_installed, tmp_path):
+    """The installed rigid tool's module through ctypes at 1000 random tool points of the axis box
+    (and 100 beyond the workspace): kinematicsInverse = the Python tool_ik (L = 0, readings with
+    the [legs] offsets) or -1 with the joints untouched; kinematicsForward from the point itself,
+    from an all-zero pose and from another point gives the point back.  With the tool length
+    RIGID_TOOL_LENGTH_MM (the module's unpinned length, pins NULL): the inverse's joints put the
+    point L along the tool axis at the commanded point (dk_newton + tool_pose of the Python
+    module), and the forward gives it back."""
+    cfg = rigid
+    mod = Module(rigid_installed)
+    assert mod.lib.kinematicsType() == 4
+    strict = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes", "-Werror"]
+    cc = subprocess.run(["gcc", *lcnc.modinc_flags(tmp_path), f"-I{cfg.folder}", *strict, "-c",
+                         str(cfg.folder / f"{cfg.module}.c"), "-o", str(tmp_path / "m.o")],
+                        capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr
+    length = ctypes.c_double.in_dll(mod.lib, "rigid_kins_unpinned_length")
+    rng = np.random.default_rng(17)
+    lo, hi = cfg.axis_box()
+    world = lo + (hi - lo) * rng.random((1000, 3))
+    q_py, st = cfg.py.tool_ik(_rigid_T(world), return_status=True)
+    assert np.all(st == 0)
+    worst = {}
+    dev = 0.0
+    got = []
+    for i in range(len(world)):
+        r, q = mod.inverse(world[i])
+        assert r == 0, (world[i], st[i])
+        dev = max(dev, float(np.max(np.abs(q - q_py[i]))))
+        got.append(q)
+    worst["inverse_vs_tool_ik_mm"] = dev
+    for kind in ("warm", "cold", "far"):
+        dev = 0.0
+        for k, q in enumerate(got):
+            seed = {"warm": world[k], "cold": np.zeros(3), "far": world[k - 1]}[kind]
+            r, w, rest = mod.forward(q, seed)
+            assert r == 0 and rest == (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (kind, q, rest)
+            dev = max(dev, float(np.max(np.abs(w - world[k]))))
+        worst[f"forward_{kind}_mm"] = dev
+    # beyond the workspace: -1, the joints untouched
+    far = np.column_stack([rng.uniform(-3000, 3000, (100, 2)), rng.uniform(1800, 3000, 100)])
+    for P in far:
+        r, q = mod.inverse(P)
+        assert r == -1 and np.all(q == -7.0), P
+    for bad in ([np.nan, 0, 1500], [0, 0, 1e6], [0, 0, np.inf]):
+        r, q = mod.inverse(bad)
+        assert r == -1 and np.all(q == -7.0), bad
+    r, w, _ = mod.forward([np.nan, 1000.0, 1000.0], [1.0, 1.0, 1.0])
+    assert r == -1 and np.all(w == 1.0)
+    # the tool length: exact through the fixed-point solve, and back through the forward
+    L = RIGID_TOOL_LENGTH_MM
+    length.value = L
+    try:
+        dev_inv = dev_fwd = 0.0
+        for i in range(0, len(world), 5):
+            r, q = mod.inverse(world[i])
+            assert r == 0, world[i]
+            dev_inv = max(dev_inv, float(np.max(np.abs(_rigid_point(cfg, q, L) - world[i]))))
+            r, w, _ = mod.forward(q, world[i])
+            assert r == 0
+            dev_fwd = max(dev_fwd, float(np.max(np.abs(w - world[i]))))
+            r, w, _ = mod.forward(q, np.zeros(3))
+            assert r == 0
+            dev_fwd = max(dev_fwd, float(np.max(np.abs(w - world[i]))))
+        worst["inverse_tool_length_mm"], worst["forward_tool_length_mm"] = dev_inv, dev_fwd
+        length.value = float("nan")
+        assert mod.inverse(world[0])[0] == -1 and mod.forward(got[0], world[0])[0] == -1
+    finally:
+        length.value = 0.0
+    assert max(worst.values()) <= TOL_MM, worst
+    _record("rigid", "direct_calls", {"poses": len(world),
+                                      "max_deviation": {k: float(f"{v:.3g}") for k, v in worst.items()}})
+
+
+@pytest.fixture(scope="module")
+def rigid_run(rigid, rigid_installed, tmp_path_factory):
+    """One headless LinuxCNC run of the rigid tool: home, then the 3-axis test path, with the
+    tool-length pin at RIGID_TOOL_LENGTH_MM."""
+    scratch = tmp_path_factory.mktemp("run-rigid")
+    data, facts = lcnc.run(rigid.folder, rigid.name, [PATH_PROGRAM], scratch,
+                           hal_lines=(f"setp {rigid.module}.tool-length {RIGID_TOOL_LENGTH_MM}",))
+    assert facts["returncode"] == 0 and "driver_error" not in data, \
+        (facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
+    return data, facts
+
+
+def test_headless_linuxcnc_drives_the_rigid_tool_along_the_path(rigid, rigid_run):
+    """Every servo cycle of the test path: the joints' coarse commands put the tool point (the
+    [tool] position moved RIGID_TOOL_LENGTH_MM along the tool axis) at the commanded position
+    (dk_newton + tool_pose of the Python module); at rest the reported position equals the
+    commanded one; no forward call failed or fell back; at most 4 Newton steps per cycle."""
+    cfg = rigid
+    data, facts = rigid_run
+    prog = data["programs"][0]
+    assert prog["errors"] == [] and prog["overruns"] == 0, prog["errors"]
+    t = _table(prog)
+    assert np.all(np.diff(t["sampleno"]) == 1), "samples lost"
+    world = _stack(t, "axis.{}.pos-cmd", "xyz")
+    coarse = _stack(t, "joint.{}.coarse-pos-cmd", range(3))
+    fb = _stack(t, "joint.{}.pos-fb", range(3))
+    L = RIGID_TOOL_LENGTH_MM
+    p, _, st = cfg.py.dk_newton(coarse, return_status=True)
+    assert np.all(st == 0)
+    T = cfg.py.tool_pose(p)
+    point = T[:, :3] + L * T[:, [5, 8, 11]]
+    final = prog["final"]
+    dev = {"coarse_tool_point_vs_commanded_mm": float(np.max(np.abs(point - world))),
+           "reported_vs_commanded_at_rest": float(np.max(np.abs(np.subtract(final["actual_position"][:3],
+                                                                           final["position"][:3]))))}
+    assert max(dev.values()) <= TOL_MM, dev
+    pins_home, pins_end = data["home"]["after"]["pins"], final["pins"]
+    assert pins_end["tool-length"] == L
+    for pin in ("fwd-failures", "fwd-fallbacks", "inv-failures"):
+        assert pins_end[pin] == pins_home[pin], pin
+    lo, hi = cfg.axis_box()
+    assert np.all(world >= lo - 1e-9) and np.all(world <= hi + 1e-9)
+    jlo, jhi = cfg.joint_limits()
+    assert np.all(coarse >= jlo) and np.all(coarse <= jhi)
+    moving = np.any(np.abs(np.diff(fb, axis=0)) > 0, axis=1)
+    it = t[cfg.module + ".fwd-iterations"][1:][moving].astype(int)
+    assert it.max() <= 4, np.unique(it, return_counts=True)
+    _record("rigid", "linuxcnc_rigid", {
+        "samples": len(world), "motion_seconds": round(prog["seconds"], 2), "tool_length_mm": L,
+        "iterations_while_moving": {str(k): int(np.sum(it == k)) for k in range(it.max() + 1)},
+        "iterations_max": int(it.max()), "iterations_mean": round(float(it.mean()), 3),
+        "inv_steps_max_pin": pins_end.get("inv-steps-max"),
         "max_deviation": {k: float(f"{v:.3g}") for k, v in dev.items()},
         "linuxcnc_run_seconds": round(facts["seconds"], 2)})

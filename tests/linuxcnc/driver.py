@@ -70,7 +70,14 @@ class Run:
                  "inv-failures", "inv-status")
         if self.joints > 3:
             names += ("inv-singular", "inv-turns", "tool-length")
-        return {n: hal.get_value(f"{self.kins}.{n}") for n in names}
+        got = {n: hal.get_value(f"{self.kins}.{n}") for n in names}
+        for n in ("tool-length", "inv-steps-max"):    # a rigid tool's module has these, the 3-axis one not
+            if n not in got:
+                try:
+                    got[n] = hal.get_value(f"{self.kins}.{n}")
+                except Exception:   # noqa: BLE001  (hal raises a plain exception for a missing pin)
+                    pass
+        return got
 
     def status(self):
         s = self.stat

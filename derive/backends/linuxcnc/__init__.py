@@ -19,9 +19,13 @@ axes, home and the tool-point box; ``templates/linuxcnc/kins_machine.c.j2``: the
 ``tool_ik`` and ``tool_fk``): X, Y, Z the tool point (moved by the ``<name>kins.tool-length`` pin
 along the tool axis), A, B, C in degrees with R_tool = Rz(C) Ry(B) Rx(A) for a three-axis wrist,
 A, B the tool axis Ry(B) Rx(A) e_z for a two-axis head, joints 3.. the wrist angles in degrees.
-The 3-axis machine's limits are in :mod:`.limits`.  A geometry it cannot configure (a rigid tool,
-a three-axis wrist whose first or last axis cannot turn a full circle, no box around the home
-pose) raises :class:`~derive.backends.common.NotServed` naming the key: ``regenerate`` leaves
+For a rigid tool (a ``[tool]`` without a ``[wrist]``) the same module template serves with no
+wrist (:func:`.whole.rigid_machine`): X, Y, Z the tool point (the pin as above), three joints the
+leg readings, kinematicsInverse ``<name>_tool_ik`` (at a tool length L != 0 a fixed-point solve
+for the platform position, then ``<name>_ik_p``), kinematicsForward ``<name>_dk_newton`` then
+``<name>_tool_pose``.  The 3-axis machine's limits are in :mod:`.limits`.  A geometry it cannot
+configure (a three-axis wrist whose first or last axis cannot turn a full circle, no box around
+the home pose) raises :class:`~derive.backends.common.NotServed` naming the key: ``regenerate`` leaves
 ``linuxcnc/`` out, ``python -m derive linuxcnc`` exits 2.
 """
 from __future__ import annotations
@@ -79,7 +83,7 @@ def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, b
     """The files of the folder, from the generated C (``c_files``) and Python module (``kernels``)."""
     name = geo.name
     header, source = f"c/{name}.h", f"c/{name}.c"
-    mach = machine(geo, kernels) if geo.wrist is None else whole.machine(geo, kernels)
+    mach = machine(geo, kernels) if geo.wrist is None and geo.tool is None else whole.machine(geo, kernels)
     env = environment()
     ctx = dict(banner, machine=mach, num=_num, exact=_exact,
                module=f"{name}kins", max_iter=FORWARD_MAX_ITER,
@@ -87,7 +91,8 @@ def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, b
                axis_round=AXIS_ROUND_MM, axis_check=AXIS_CHECK_MM, home_clearance=HOME_CLEARANCE_MM,
                c_sha={p: hashlib.sha256(c_files[p]).hexdigest() for p in (header, source)}, w=mach.whole,
                w_angular_velocity=whole.SIM_ANGULAR_VELOCITY, w_angular_acceleration=whole.SIM_ANGULAR_ACCELERATION,
-               turn_deg=whole.TURN_LIMIT_DEG, turn_rad=math.radians(whole.TURN_LIMIT_DEG))
+               turn_deg=whole.TURN_LIMIT_DEG, turn_rad=math.radians(whole.TURN_LIMIT_DEG),
+               fp_max_iter=whole.RIGID_FP_MAX_ITER, fp_tol=whole.RIGID_FP_TOL)
     files: dict[str, bytes] = {
         f"{name}.h": c_files[header],
         f"{name}.c": c_files[source],

@@ -1,5 +1,6 @@
-"""The whole machine in LinuxCNC (a geometry with a ``[wrist]``): coordinates, joints, axes, home
-pose and the tool-point box, from the generated Python kernels.
+"""The whole machine in LinuxCNC (a geometry with a ``[wrist]``, or a rigid tool: ``[tool]``
+without ``[wrist]``, :func:`rigid_machine`): coordinates, joints, axes, home pose and the
+tool-point box, from the generated Python kernels.
 
 Conventions (repeated in the module's header comment, the folder's README and docs/linuxcnc.md):
 
@@ -42,16 +43,20 @@ SIM_ANGULAR_VELOCITY = 360.0   # deg/s, axes A, B, C (simulation values)
 SIM_ANGULAR_ACCELERATION = 3600.0
 SIM_WRIST_VELOCITY = 1440.0    # deg/s, wrist joints
 SIM_WRIST_ACCELERATION = 14400.0
+RIGID_CHECK_FACE = 21          # a rigid tool: face points per edge in the check of the box found
+RIGID_FP_MAX_ITER = 100        # a rigid tool with a tool length L != 0: fixed-point steps for p (at most)
+RIGID_FP_TOL = "1e-9"          # and their tolerance on the tool point (mm), as written in the C source
 
 
 @dataclass(frozen=True)
 class Whole:
     """The whole machine's facts for the templates."""
 
-    n: int                           # wrist axes: 2 or 3
+    n: int                           # wrist axes: 2 or 3; 0 for a rigid tool (no [wrist])
     letters: str                     # the orientation axes: "ABC" or "AB"
     h: float                         # the wrist centre (0, 0, h) in frame 3 (mm)
-    d: tuple[float, float, float]    # the tool point from the wrist centre, in the tool frame (mm)
+    d: tuple[float, float, float]    # the tool point from the wrist centre, in the tool frame (mm);
+                                     # for a rigid tool the [tool] position t0 in frame 3
     cone_deg: float
     c_limits: tuple[float, float] | None
     shift: tuple[tuple, tuple]       # componentwise min and max of R d over the orientations (mm)
@@ -155,12 +160,9 @@ def euler(R, n: int):
 
 
 def precheck(geo) -> None:
-    """What can be refused before any kernel is rendered: a rigid tool, a three-axis wrist whose
-    first or last axis cannot turn a full circle."""
+    """What can be refused before any kernel is rendered: a three-axis wrist whose first or last
+    axis cannot turn a full circle."""
     if geo.wrist is None:
-        if geo.tool is not None:
-            raise NotServed("tool", "a [tool] without a [wrist] (a rigid tool): the LinuxCNC backend configures "
-                            "the 3-axis machine without [tool] and the machine with a [wrist]", geo.source)
         return
     if len(geo.wrist) == 3:
         for k in (0, 2):
@@ -171,9 +173,51 @@ def precheck(geo) -> None:
                                 f"every tilt direction is reachable; got {[lo, hi]}", geo.source)
 
 
+def _rigid_ok(py, points):
+    """The rigid tool_ik's status is OK at every point (..., m, 3) (T's rotation: the identity)."""
+    T = np.concatenate([points, np.broadcast_to(np.eye(3).ravel(), points.shape[:-1] + (9,))], axis=-1)
+    _, status = py.tool_ik(T, return_status=True)
+    return np.all(status == 0, axis=-1)
+
+
+def rigid_machine(geo, py) -> Machine:
+    """Joints, axes and home of a rigid tool's configuration ([tool] without [wrist]): X, Y, Z the
+    tool point, joints the legs.  The box is the largest found (:func:`limits.largest_box`, the r
+    range shifted by the tool's z offset) whose 27 candidate points the rigid tool_ik reaches
+    (status OK), shrunk and rounded inward, then checked with tool_ik at the candidates and
+    RIGID_CHECK_FACE x RIGID_CHECK_FACE points on each face, of the box and of the box grown by
+    AXIS_CHECK_MM."""
+    centre = np.array(dk_newton.centre(geo))
+    q_home, st = py.ik_p(centre, return_status=True)
+    if int(st) != 0:
+        raise NotServed("workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source)
+    P_home = py.tool_pose(centre)[:3]
+    t0 = np.array(geo.tool.position, float)
+    w_lo, w_hi = largest_box(geo, py, P_home, inside=lambda lo, hi: _rigid_ok(py, _candidates(lo, hi)),
+                             radial=float(t0[2]))
+    lo, hi = inward(w_lo, w_hi)
+    points = box_points(lo, hi, RIGID_CHECK_FACE)
+    wide = box_points(lo - AXIS_CHECK_MM, hi + AXIS_CHECK_MM, RIGID_CHECK_FACE)
+    if not (_rigid_ok(py, points) and _rigid_ok(py, wide) and np.all(lo + HOME_CLEARANCE_MM <= P_home)
+            and np.all(P_home <= hi - HOME_CLEARANCE_MM)):
+        raise NotServed("workspace", f"no tool-point box with {AXIS_MARGIN_MM} mm margin fits around the home tool "
+                        f"point {P_home.round(3).tolist()}", geo.source)
+    joints = leg_joints(geo, py, q_home)
+    axes = [Axis(letter, float(lo[k]), float(hi[k]), float(P_home[k])) for k, letter in enumerate("XYZ")]
+    facts = Whole(n=0, letters="", h=0.0, d=tuple(float(v) for v in t0), cone_deg=0.0, c_limits=None,
+                  shift=((0.0,) * 3, (0.0,) * 3), wrist_box=(tuple(float(v) for v in lo), tuple(float(v) for v in hi)),
+                  home_joints=tuple(float(v) for v in q_home), home_world=tuple(a.home for a in axes),
+                  reach_checks=int(2 * len(points)))
+    home = tuple(float(v) for v in centre)
+    return Machine(tuple(joints), tuple(axes), home, _deg(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
+                   whole=facts)
+
+
 def machine(geo, py) -> Machine:
-    """Joints, axes and home of the whole machine's configuration."""
+    """Joints, axes and home of the whole machine's configuration (a rigid tool: :func:`rigid_machine`)."""
     precheck(geo)
+    if geo.wrist is None:
+        return rigid_machine(geo, py)
     n = len(geo.wrist)
     h, d = tool_offset(geo)
     centre = np.array(dk_newton.centre(geo))
