@@ -1021,6 +1021,9 @@ def test_rigid_tool_configuration(rigid):
     assert not np.allclose(cfg.py.LEG_OFFSETS, 0.0)
     lo, hi = cfg.axis_box()
     assert np.all(lo < cfg.home()) and np.all(cfg.home() < hi)
+    docs_facts.check("linuxcnc.rigid.x", [lo[0], hi[0]], "g")     # docs/linuxcnc.md quotes the box
+    docs_facts.check("linuxcnc.rigid.y", [lo[1], hi[1]], "g")
+    docs_facts.check("linuxcnc.rigid.z", [lo[2], hi[2]], "g")
 
 
 def test_rigid_tool_box_is_reachable(rigid):
@@ -1035,6 +1038,37 @@ def test_rigid_tool_box_is_reachable(rigid):
     # and the box is not needlessly small: 5 mm beyond it some face point is not reached
     _, st = cfg.py.tool_ik(_rigid_T(linuxcnc.whole.box_points(lo - 5.0, hi + 5.0, 41)), return_status=True)
     assert np.any(st != 0)
+
+
+def test_rigid_tool_length_solve_converges(rigid):
+    """The module's fixed-point step for a tool length L != 0, p <- p + (P - (T(p) + L a(p))) from
+    p = P (|P| - t0_z - L) / |P|, in Python on 20,000 random poses of the workspace box: it reaches
+    1e-9 mm within the module's 100 steps and gives the pose back (docs/linuxcnc.md quotes the
+    most steps)."""
+    cfg = rigid
+    geo, py = cfg.geo, cfg.py
+    rng = np.random.default_rng(1)
+    x = np.column_stack([rng.uniform(*geo.r_range, 20000), rng.uniform(*geo.alpha_range, 20000),
+                         rng.uniform(*geo.beta_range, 20000)])
+    p_true = py.p_of_x(x)
+    t0z = geo.tool.position[2]
+    most = {}
+    for L in (10.0, 300.0):
+        T = py.tool_pose(p_true)
+        P = T[:, :3] + L * T[:, [5, 8, 11]]
+        n = np.linalg.norm(P, axis=1, keepdims=True)
+        p = P * (n - t0z - L) / n
+        steps = np.full(len(p), -1)
+        for i in range(linuxcnc.whole.RIGID_FP_MAX_ITER + 1):
+            T = py.tool_pose(p)
+            Q = T[:, :3] + L * T[:, [5, 8, 11]]
+            done = (np.max(np.abs(P - Q), axis=1) <= float(linuxcnc.whole.RIGID_FP_TOL)) & (steps < 0)
+            steps[done] = i
+            p = p + (P - Q)
+        assert np.all(steps >= 0) and np.max(np.abs(p - p_true)) < 1e-9, L
+        most[L] = int(steps.max())
+    docs_facts.check("linuxcnc.rigid.fp_steps_10", most[10.0], "d")
+    docs_facts.check("linuxcnc.rigid.fp_steps_300", most[300.0], "d")
 
 
 @pytest.fixture(scope="module")
