@@ -111,6 +111,7 @@ def test_fuzz_every_public_function():
     assert out.count("findings: none") == 2, out
 
 
+@pytest.mark.thorough
 def test_cppcheck_clean_and_no_misra_required_rule_finding():
     out = _driver("cppcheck")
     assert "ok  cppcheck --enable=warning,portability (double and float)" in out
