@@ -221,7 +221,7 @@ def test_firmware_docs_embed_the_compiled_servo_example():
     assert example in page, "docs/firmware.md's servo-loop listing differs from tests/firmware/servo_loop.c"
 
 
-@pytest.mark.parametrize("ci,expected", [("", SKIPPED), ("true", 1)])
+@pytest.mark.parametrize("ci,expected", [pytest.param("", SKIPPED, marks=pytest.mark.thorough), ("true", 1)])
 def test_missing_tools_skip_outside_ci_and_fail_under_ci(tmp_path, ci, expected):
     env = {k: v for k, v in os.environ.items() if k != "CI"}
     env["PATH"] = str(tmp_path)                     # no compiler, no emulator, nothing
@@ -294,6 +294,7 @@ def test_skewed_cross_builds_pass_binary_check_and_stack_budget(skewed_out):
     assert "`skewed_dk_newton`" in out and "FAIL" not in out and "OVER" not in out, out
 
 
+@pytest.mark.thorough
 def test_skewed_vectors_pass_on_emulated_targets(skewed_out):
     out = _skewed("emulate", out=skewed_out)
     assert out.count(" vectors, 0 failures") == 2, out
@@ -301,6 +302,7 @@ def test_skewed_vectors_pass_on_emulated_targets(skewed_out):
     assert '#include "skewed.h"' in calls and "tricept" not in calls      # its own build folder
 
 
+@pytest.mark.thorough
 def test_skewed_c_tests_under_asan_and_ubsan(skewed_out):
     out = _skewed("sanitize", out=skewed_out)
     assert out.count("ok  ASan+UBSan target_test.c") == 2, out
@@ -315,6 +317,7 @@ def test_skewed_cppcheck_and_misra(skewed_out):
     assert required == {} and advisory == MISRA_ADVISORY, out
 
 
+@pytest.mark.thorough
 def test_skewed_fuzz_briefly(skewed_out):
     out = _skewed("fuzz", "--seconds", "2", out=skewed_out)
     assert out.count("findings: none") == 2, out

@@ -271,24 +271,21 @@ def _need_linuxcnc():
 
 
 @pytest.fixture(scope="module")
-def installed(configs):
-    """Both modules built and installed with halcompile --install; their output and time."""
+def installed(configs, tmp_path_factory):
+    """Both modules built and installed with halcompile --install: name -> (its output, its time,
+    a private copy of the .so for ctypes)."""
     _need_linuxcnc()
-    built = {}
-    with lcnc.one_at_a_time():
-        for name, cfg in configs.items():
-            res, seconds = lcnc.install(cfg.folder, cfg.module)
-            built[name] = (res, seconds)
-    return built
+    return {name: lcnc.install_private(cfg.folder, cfg.module, tmp_path_factory.mktemp(f"so-{name}"))
+            for name, cfg in configs.items()}
 
 
 def test_module_builds_with_halcompile_without_warnings(installed, configs, tmp_path):
-    for name, (res, seconds) in installed.items():
+    for name, (res, seconds, private) in installed.items():
         cfg = configs[name]
         text = res.stdout + res.stderr
         assert res.returncode == 0, text
         assert "warning" not in text.lower() and "error" not in text.lower(), text
-        assert (lcnc.MODULES / f"{cfg.module}.so").is_file()
+        assert (lcnc.MODULES / f"{cfg.module}.so").is_file() and private.is_file()
         # and with a strict warning set on top of halcompile's own flags
         flags = lcnc.modinc_flags(tmp_path)
         strict = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes",
@@ -346,7 +343,7 @@ def test_module_matches_the_python_kernels(installed, configs):
     leave the pose as it was."""
     rng = np.random.default_rng(2)
     for name, cfg in configs.items():
-        mod = Module(lcnc.MODULES / f"{cfg.module}.so")
+        mod = Module(installed[name][2])
         assert mod.lib.kinematicsType() == 4                       # KINEMATICS_BOTH
         poses = _poses(cfg, 2000, rng)
         q_py, st = cfg.py.ik_p(poses, return_status=True)
@@ -385,6 +382,7 @@ def test_module_matches_the_python_kernels(installed, configs):
                                        "max_deviation_mm": {k: float(f"{v:.3g}") for k, v in worst.items()}})
 
 
+@pytest.mark.thorough
 def test_time_per_call(installed, configs, tmp_path):
     """ns per call of the installed module (tests/linuxcnc/timing.c, dlopen): inverse, forward
     warm-started along a helix at the configuration's top speed (one servo cycle per step), from
@@ -405,7 +403,7 @@ def test_time_per_call(installed, configs, tmp_path):
         path = np.stack([c[0] + radius * np.cos(v * t / radius), c[1] + radius * np.sin(v * t / radius),
                          c[2] + 0.8 * half[2] * np.sin(2 * np.pi * t / t[-1])], axis=-1)
         path.astype("<f8").tofile(tmp_path / "path.bin")
-        res = subprocess.run([str(exe), str(lcnc.MODULES / f"{cfg.module}.so"), str(tmp_path / "random.bin"),
+        res = subprocess.run([str(exe), str(installed[name][2]), str(tmp_path / "random.bin"),
                               str(tmp_path / "path.bin")], capture_output=True, text=True)
         assert res.returncode == 0, res.stdout + res.stderr
         timing = json.loads(res.stdout)
@@ -760,18 +758,9 @@ def whole_installed(whole, tmp_path_factory):
     def get(name):
         if name not in done:
             cfg = whole(name)
-            folder, lock = _shared(tmp_path_factory, f"installed-{name}")
-            with open(lock, "a+") as fh:
-                fcntl.flock(fh, fcntl.LOCK_EX)
-                if not (folder / "done").exists():
-                    folder.mkdir(parents=True, exist_ok=True)
-                    with lcnc.one_at_a_time():
-                        res, _ = lcnc.install(cfg.folder, cfg.module)
-                    text = res.stdout + res.stderr
-                    assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
-                    (folder / "done").write_text("")
-            private = tmp_path_factory.mktemp(f"so-{name}") / f"{cfg.module}.so"
-            shutil.copy(lcnc.MODULES / f"{cfg.module}.so", private)
+            res, _, private = lcnc.install_private(cfg.folder, cfg.module, tmp_path_factory.mktemp(f"so-{name}"))
+            text = res.stdout + res.stderr
+            assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
             done[name] = private
         return done[name]
     return get
@@ -1073,20 +1062,11 @@ def test_rigid_tool_length_solve_converges(rigid):
 
 @pytest.fixture(scope="module")
 def rigid_installed(rigid, tmp_path_factory):
-    """A private copy of the rigid tool's module, built and installed with halcompile --install once."""
+    """A private copy of the rigid tool's module, built and installed with halcompile --install."""
     _need_linuxcnc()
-    folder, lock = _shared(tmp_path_factory, "installed-rigid")
-    with open(lock, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        if not (folder / "done").exists():
-            folder.mkdir(parents=True, exist_ok=True)
-            with lcnc.one_at_a_time():
-                res, _ = lcnc.install(rigid.folder, rigid.module)
-            text = res.stdout + res.stderr
-            assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
-            (folder / "done").write_text("")
-    private = tmp_path_factory.mktemp("so-rigid") / f"{rigid.module}.so"
-    shutil.copy(lcnc.MODULES / f"{rigid.module}.so", private)
+    res, _, private = lcnc.install_private(rigid.folder, rigid.module, tmp_path_factory.mktemp("so-rigid"))
+    text = res.stdout + res.stderr
+    assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
     return private
 
 
@@ -1184,6 +1164,7 @@ def rigid_run(rigid, rigid_installed, tmp_path_factory):
     return data, facts
 
 
+@pytest.mark.thorough
 def test_headless_linuxcnc_drives_the_rigid_tool_along_the_path(rigid, rigid_run):
     """Every servo cycle of the test path: the joints' coarse commands put the tool point (the
     [tool] position moved RIGID_TOOL_LENGTH_MM along the tool axis) at the commanded position

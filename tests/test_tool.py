@@ -80,8 +80,11 @@ def _mpmath_check(b, n, seed):
     assert all(r.undecided <= max(3, n // 100) for r in res), report
 
 
-@pytest.mark.parametrize("key", list(GEOMETRIES))
+@pytest.mark.parametrize("key", [k if k in ("wrist", "rigid") else pytest.param(k, marks=pytest.mark.thorough)
+                                 for k in GEOMETRIES])
 def test_tool_kernels_match_mpmath(tool_built, key):
+    """200 points per geometry; the A/C head and the narrow-limits wrist in the thorough tier, where
+    every geometry also gets 2000."""
     _mpmath_check(tool_built[key], 200, 31)
 
 

@@ -59,13 +59,27 @@ def one_at_a_time():
 
 def install(folder: Path, module: str) -> tuple[subprocess.CompletedProcess, float]:
     """halcompile --install folder/<module>.c, from a copy of the folder (the tests never write into
-    a generated folder); returns the process and the seconds it took."""
+    a generated folder); returns the process and the seconds it took.  The caller holds
+    :func:`one_at_a_time`: two geometries may share a module name (the HP1 and its wrist are both
+    'tricept'), so whoever installs a module uses it before anyone else installs."""
     with tempfile.TemporaryDirectory(prefix="derive-halcompile-") as tmp:
         work = Path(tmp) / "linuxcnc"
         shutil.copytree(folder, work)
         t0 = time.perf_counter()
         res = subprocess.run(["halcompile", "--install", f"{module}.c"], cwd=work, capture_output=True, text=True)
         return res, time.perf_counter() - t0
+
+
+def install_private(folder: Path, module: str, dest: Path) -> tuple[subprocess.CompletedProcess, float, Path]:
+    """:func:`install`, then a private copy of the installed .so in ``dest`` (for ctypes), taken
+    under the same lock so that it is this folder's module and no later install changes it."""
+    dest.mkdir(parents=True, exist_ok=True)
+    with one_at_a_time():
+        res, seconds = install(folder, module)
+        private = dest / f"{module}.so"
+        if res.returncode == 0:
+            shutil.copy(MODULES / f"{module}.so", private)
+    return res, seconds, private
 
 
 def modinc_flags(scratch: Path) -> list[str]:
@@ -158,6 +172,10 @@ def run(config: Path, name: str, programs: list[Path], scratch: Path, depth: int
            "--mount-proc", "--kill-child", "linuxcnc", "-r", str(ini)]
     try:
         with one_at_a_time():
+            # this configuration's own module, whatever another geometry of the same name installed
+            built, _ = install(config, module)
+            if built.returncode != 0:
+                raise RuntimeError(f"halcompile --install {module}.c failed:\n{built.stdout}{built.stderr}")
             t0 = time.perf_counter()
             proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True)
             seconds = time.perf_counter() - t0
