@@ -68,13 +68,14 @@ check: $(VENV)/.installed
 lint: $(VENV)/.installed
 	$(PY) -m ruff check derive tests
 
-# lint and the check, then the suite on both cores (-n 2, idle workers steal queued tests); the
+# lint and the check, then the suite in three workers on the two cores (the compilers and the
+# real-time LinuxCNC runs leave a core idle at times; idle workers steal queued tests); the
 # expensive sweeps are in test-thorough
 test: $(VENV)/.installed lint check
-	$(PY) -m pytest -q -n 2 --dist worksteal -m "not thorough"
+	$(PY) -m pytest -q -n 3 --dist worksteal -m "not thorough"
 
 test-thorough: $(VENV)/.installed
-	$(PY) -m pytest -q -n 2 --dist worksteal -m thorough
+	$(PY) -m pytest -q -n 3 --dist worksteal -m thorough
 
 simulate: $(VENV)/.installed
 	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law inverse

@@ -296,6 +296,7 @@ def test_machine_sympy_and_ours_without_checks_agree(wrist, tmp_path):
             < RELATIVE, k.name
 
 
+@pytest.mark.thorough
 def test_machine_symforce_agrees_with_our_kernel(wrist, tmp_path):
     """SymForce's products of exponentials (sf.Matrix33 Rodrigues, sf.Rot3.from_angle_axis) for tool_pose,
     its jacobian for tool_jacobian, and tool_ik's closed form with symforce.logic blends, equal ours

@@ -143,6 +143,7 @@ def test_an_infeasible_stroke_fails_and_writes_nothing(tmp_path, capsys):
     assert not (tmp_path / "x.toml").exists()
 
 
+@pytest.mark.thorough
 def test_a_seed_that_is_already_optimal_is_not_reported_as_an_optimum(tmp_path, capsys):
     """Base 800 / platform 250 mm, r in [1100, 1900] mm, alpha, beta in [-45, 45] deg: with the seed's
     own stroke and force ratio the seed is a corner of the feasible set and a local maximum there,

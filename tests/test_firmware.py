@@ -99,6 +99,7 @@ def test_vectors_pass_on_emulated_targets():
                                                 for fn, err in m4f["max_err_u_kappa"].items()])
 
 
+@pytest.mark.thorough
 def test_c_tests_under_asan_and_ubsan():
     out = _driver("sanitize")
     assert out.count("ok  ASan+UBSan") == 6, out
