@@ -859,14 +859,14 @@ def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, t
                                    "max_deviation": {k: float(f"{v:.3g}") for k, v in worst.items()}})
 
 
-@pytest.mark.parametrize("name", WHOLE_NAMES)
-def test_whole_module_refuses_a_roll_joint_going_the_long_way_round(name, whole, whole_installed):
+def test_whole_module_refuses_a_roll_joint_going_the_long_way_round(whole, whole_installed):
     """theta_1 at 179.5 deg asked for from ref -179 deg: the nearest representation, -180.5 deg,
     lies outside the limits and tool_ik returns 179.5 deg, 358.5 deg away: refused; from ref 178 deg
-    it is taken."""
+    it is taken.  (The three-axis wrist's roll is limited to -+180 deg; the A/C head's C turns
+    -+360 deg, so it has no such wrap.)"""
+    name = "hp1wrist"
     cfg = whole(name)
-    if cfg.geo.wrist[0].limits_deg[1] > 180.0:
-        pytest.skip("the first wrist axis turns more than a half turn each way: no wrap to refuse")
+    assert tuple(cfg.geo.wrist[0].limits_deg) == (-180.0, 180.0)
     mod = WholeModule(whole_installed(name))
     p = np.array(linuxcnc.dk_newton.centre(cfg.geo)) + [60.0, -40.0, 50.0]
     theta = np.radians([179.5, 25.0, 10.0][:cfg.n])
