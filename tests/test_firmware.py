@@ -18,7 +18,7 @@ import pytest
 from derive.status import Status
 
 from tests import docs_facts
-from tests.conftest import SKEWED, run_cli
+from tests.conftest import SKEWED
 
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / "tests" / "firmware"
@@ -38,15 +38,6 @@ def _driver(*args, geometry=None, out=None):
         pytest.skip(res.stdout.strip().splitlines()[-1])
     assert res.returncode == 0, res.stdout[-6000:] + res.stderr[-3000:]
     return res.stdout
-
-
-@pytest.fixture(scope="module")
-def skewed_out(tmp_path_factory):
-    """The skewed geometry's generated folder (no figures: the firmware steps test the C)."""
-    out = tmp_path_factory.mktemp("skewed") / "out"
-    res = run_cli("regenerate", "--geometry", SKEWED, "--out", out, "--no-figures")
-    assert res.returncode == 0, res.stdout + res.stderr
-    return out
 
 
 def _skewed(*args, out):
@@ -69,6 +60,16 @@ def _module(name):
     sys.modules[name] = mod          # dataclasses look their module up while the class is built
     spec.loader.exec_module(mod)
     return mod
+
+
+def _need(fw, *tools):
+    """Skip when a tool is missing, except under CI (CI=true), where that is a failure."""
+    try:
+        fw.need(*tools)
+    except fw.ToolMissing as exc:
+        if os.environ.get("CI", "").lower() == "true":
+            raise
+        pytest.skip(str(exc))
 
 
 def _table_rows(out: str, first: str) -> list[list[str]]:
@@ -144,12 +145,7 @@ def test_misra_step_fails_on_a_required_rule_finding(tmp_path):
     """A generated folder whose C compares a real with an int literal (rule 10.4, required) fails
     the step, which names the rule; a small stand-in for tricept.c keeps cppcheck quick."""
     fw = _module("firmware")
-    try:
-        fw.need("cppcheck")
-    except fw.ToolMissing as exc:
-        if os.environ.get("CI", "").lower() == "true":
-            raise
-        pytest.skip(str(exc))
+    _need(fw, "cppcheck")
     out = tmp_path / "gen"
     (out / "c").mkdir(parents=True)
     (out / "manifest.json").write_text((ROOT / "generated" / "manifest.json").read_text())
@@ -200,12 +196,7 @@ def test_harness_calls_every_public_function(hp1_generated):
 
 def test_binary_check_rejects_double_in_a_float_build(tmp_path):
     fw = _module("firmware")
-    try:
-        fw.need("arm-none-eabi-gcc", "arm-none-eabi-nm")
-    except fw.ToolMissing as exc:
-        if os.environ.get("CI", "").lower() == "true":
-            raise
-        pytest.skip(str(exc))
+    _need(fw, "arm-none-eabi-gcc", "arm-none-eabi-nm")
     src = tmp_path / "promotes.c"
     # sqrt (not sqrtf) of a float and a double literal: both must show in the binary check
     src.write_text("#include <math.h>\nfloat f(float x);\nfloat f(float x) { return (float)sqrt((double)x * 1.5); }\n")
@@ -245,12 +236,7 @@ def test_cxx17_consumer_links_against_the_c_object():
 def test_cxx_link_fails_without_the_extern_c_guards(tmp_path):
     """The check above can fail: with the guards taken out of the header, g++ finds no symbol."""
     fw = _module("firmware")
-    try:
-        fw.need("gcc", "g++")
-    except fw.ToolMissing as exc:
-        if os.environ.get("CI", "").lower() == "true":
-            raise
-        pytest.skip(str(exc))
+    _need(fw, "gcc", "g++")
     header = (ROOT / "generated" / "c" / "tricept.h").read_text()
     guards = re.findall(r'#ifdef __cplusplus\n(?:extern "C" \{|\})\n#endif\n', header)
     assert len(guards) == 2, "the header must open and close an extern \"C\" block"

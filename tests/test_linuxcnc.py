@@ -27,7 +27,7 @@ import pytest
 from derive import geometry, output, pipeline, runtime
 from derive.backends import linuxcnc
 from tests import docs_facts
-from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
+from tests.conftest import GENERATED, ROOT, SKEWED, run_cli, shared
 
 sys.path.insert(0, str(Path(__file__).parent / "linuxcnc"))
 import lcnc  # noqa: E402  (tests/linuxcnc/lcnc.py)
@@ -286,14 +286,19 @@ def test_module_builds_with_halcompile_without_warnings(installed, configs, tmp_
         assert res.returncode == 0, text
         assert "warning" not in text.lower() and "error" not in text.lower(), text
         assert (lcnc.MODULES / f"{cfg.module}.so").is_file() and private.is_file()
-        # and with a strict warning set on top of halcompile's own flags
-        flags = lcnc.modinc_flags(tmp_path)
-        strict = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes",
-                  "-Werror"]
-        cc = subprocess.run(["gcc", *flags, f"-I{cfg.folder}", *strict, "-c", str(cfg.folder / f"{cfg.module}.c"),
-                             "-o", str(tmp_path / f"{cfg.module}.o")], capture_output=True, text=True)
-        assert cc.returncode == 0, cc.stderr
+        _builds_strictly(cfg.folder, cfg.module, tmp_path)
         _record(name, "build", {"halcompile_install_seconds": round(seconds, 2)})
+
+
+STRICT = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes", "-Werror"]
+
+
+def _builds_strictly(folder: Path, module: str, tmp_path: Path) -> None:
+    """The module compiles with halcompile's own flags and a strict warning set on top."""
+    cc = subprocess.run(["gcc", *lcnc.modinc_flags(tmp_path), f"-I{folder}", *STRICT, "-c",
+                         str(folder / f"{module}.c"), "-o", str(tmp_path / f"{module}.o")],
+                        capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr
 
 
 class EmcPose(ctypes.Structure):
@@ -604,26 +609,15 @@ class WholeConfig(Config):
         return joints
 
 
-def _shared(tmp_path_factory, key: str):
-    """A folder shared by the xdist workers of this session, and a lock to fill it once."""
-    root = tmp_path_factory.getbasetemp()
-    root = root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root
-    return root / key, root / f"{key}.lock"
-
-
 def _whole_generated(tmp_path_factory, name: str) -> WholeConfig:
-    folder, lock = _shared(tmp_path_factory, f"whole-{name}")
-    with open(lock, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        if not (folder / "done").exists():
-            shutil.rmtree(folder, ignore_errors=True)
-            folder.mkdir(parents=True)
-            text = WHOLE[name].read_text()
-            assert text.count('name = "tricept"') == 1
-            (folder / f"{name}.toml").write_text(text.replace('name = "tricept"', f'name = "{name}"'))
-            gen = pipeline.generate(geometry.load(folder / f"{name}.toml"))
-            output.write_tree(gen.files, folder / "out")
-            (folder / "done").write_text("")
+    def make(folder):
+        text = WHOLE[name].read_text()
+        assert text.count('name = "tricept"') == 1
+        (folder / f"{name}.toml").write_text(text.replace('name = "tricept"', f'name = "{name}"'))
+        gen = pipeline.generate(geometry.load(folder / f"{name}.toml"))
+        output.write_tree(gen.files, folder / "out")
+        return folder
+    folder = shared(tmp_path_factory, f"whole-{name}", make)
     return WholeConfig(geometry.load(folder / f"{name}.toml"), folder / "out")
 
 
@@ -798,12 +792,7 @@ def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, t
     cfg = whole(name)
     mod = WholeModule(whole_installed(name))
     assert mod.lib.kinematicsType() == 4
-    # and clean under a strict warning set with halcompile's own flags
-    strict = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes", "-Werror"]
-    cc = subprocess.run(["gcc", *lcnc.modinc_flags(tmp_path), f"-I{cfg.folder}", *strict, "-c",
-                         str(cfg.folder / f"{cfg.module}.c"), "-o", str(tmp_path / "m.o")],
-                        capture_output=True, text=True)
-    assert cc.returncode == 0, cc.stderr
+    _builds_strictly(cfg.folder, cfg.module, tmp_path)
     rng = np.random.default_rng(13)
     N, n = cfg.joints, cfg.n
     world = _random_world(cfg, 1000, rng)
@@ -978,15 +967,10 @@ def _rigid_T(points):
 @pytest.fixture(scope="module")
 def rigid(tmp_path_factory):
     """OUT for tests/geometries/rigid_tool.toml (pipeline.generate, as regenerate does), once per session."""
-    folder, lock = _shared(tmp_path_factory, "rigid")
-    with open(lock, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        if not (folder / "done").exists():
-            shutil.rmtree(folder, ignore_errors=True)
-            folder.mkdir(parents=True)
-            output.write_tree(pipeline.generate(geometry.load(RIGID)).files, folder / "out")
-            (folder / "done").write_text("")
-    return Config(geometry.load(RIGID), folder / "out")
+    def make(folder):
+        output.write_tree(pipeline.generate(geometry.load(RIGID)).files, folder / "out")
+        return folder / "out"
+    return Config(geometry.load(RIGID), shared(tmp_path_factory, "rigid", make))
 
 
 def test_rigid_tool_configuration(rigid):
@@ -1089,11 +1073,7 @@ def test_rigid_module_matches_the_python_kernels(rigid, rigid_installed, tmp_pat
     cfg = rigid
     mod = Module(rigid_installed)
     assert mod.lib.kinematicsType() == 4
-    strict = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes", "-Werror"]
-    cc = subprocess.run(["gcc", *lcnc.modinc_flags(tmp_path), f"-I{cfg.folder}", *strict, "-c",
-                         str(cfg.folder / f"{cfg.module}.c"), "-o", str(tmp_path / "m.o")],
-                        capture_output=True, text=True)
-    assert cc.returncode == 0, cc.stderr
+    _builds_strictly(cfg.folder, cfg.module, tmp_path)
     length = ctypes.c_double.in_dll(mod.lib, "rigid_kins_unpinned_length")
     rng = np.random.default_rng(17)
     lo, hi = cfg.axis_box()

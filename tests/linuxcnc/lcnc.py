@@ -60,8 +60,8 @@ def one_at_a_time():
 def install(folder: Path, module: str) -> tuple[subprocess.CompletedProcess, float]:
     """halcompile --install folder/<module>.c, from a copy of the folder (the tests never write into
     a generated folder); returns the process and the seconds it took.  The caller holds
-    :func:`one_at_a_time`: two geometries may share a module name (the HP1 and its wrist are both
-    'tricept'), so whoever installs a module uses it before anyone else installs."""
+    :func:`one_at_a_time`: every xdist worker installs the modules it needs into the one system
+    folder, so whoever installs a module copies or runs it before anyone else installs."""
     with tempfile.TemporaryDirectory(prefix="derive-halcompile-") as tmp:
         work = Path(tmp) / "linuxcnc"
         shutil.copytree(folder, work)
