@@ -7,7 +7,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import __version__, backends, kernels, model, paper_check
+from . import __version__, backends, kernels
+from .model import parallel as model
+from .paper import check as paper_check
 from .geometry import Geometry
 from .lowering import Lowered, lower
 from .output import MANIFEST, MARKER, as_bytes

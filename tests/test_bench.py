@@ -96,7 +96,7 @@ def test_trig_free_rotation_is_the_models(hp1_generated, trig_free):
     """R(p) in both forms equals the model's R at x(p), and is orthogonal."""
     import sympy as sp
 
-    from derive import model as M
+    from derive.model import parallel as M
     p = (123.0, -210.0, 1300.0)
     x = [float(v) for v in hp1_generated.derivation.numeric.x_of_p.subs(dict(zip(M.P, p)))]
     R_model = np.array(hp1_generated.derivation.numeric.R.subs(dict(zip(M.X, x))).evalf(), dtype=float)

@@ -59,7 +59,8 @@ def test_bad_offsets_name_the_key(legs, key, problem):
 
 # --- the measurement model ----------------------------------------------------------------------------
 
-from derive import cli, output, runtime  # noqa: E402
+from derive import output, runtime  # noqa: E402
+from derive.commands import cli  # noqa: E402
 from derive.calibration import data as cdata  # noqa: E402
 from derive.calibration import design  # noqa: E402
 from derive.calibration import measurement as ms  # noqa: E402

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from derive import geometry, model as M, verification
+from derive import geometry, verification
+from derive.model import parallel as M
 from derive.backends import casadi as casadi_export
 from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED

@@ -6,7 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from derive import design, geometry, output, pipeline, runtime, verification
+from derive import geometry, output, pipeline, runtime, verification
+from derive.optimize import design
 from tests import docs_facts
 from tests.conftest import COMPACT, LARGE, SKEWED, run_cli
 
@@ -128,7 +129,7 @@ def test_mean_objective_with_a_free_radial_range(hp1):
 
 def _optimize(capsys, *args):
     """`python -m derive optimize ARGS` in this process (its parsing, exit status and output)."""
-    from derive import cli
+    from derive.commands import cli
 
     status = cli.main(["optimize", *map(str, args)])
     out = capsys.readouterr()

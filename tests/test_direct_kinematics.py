@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from derive import allsolutions, runtime, simulate
+from derive import runtime
+from derive.studies import all_solutions as allsolutions
+from derive.studies import simulate
 from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED, run_cli
 
@@ -449,7 +451,7 @@ def test_dk_on_a_skewed_geometry():
     import sympy as sp
 
     from derive import geometry
-    from derive import model as M
+    from derive.model import parallel as M
     from tests.conftest import SKEWED
 
     geo = geometry.load(SKEWED)

@@ -14,7 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from derive import analysis, geometry, paper, simulate, table1
+from derive import geometry
+from derive.studies import manipulability as analysis
+from derive.paper import equations as paper
+from derive.studies import simulate
+from derive.paper import table1
 from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED
 

@@ -314,7 +314,8 @@ def test_skewed_fuzz_briefly(skewed_out):
 
 def test_fuzz_dictionary_holds_the_geometry_own_workspace():
     harness = _module("harness")
-    from derive import geometry, model
+    from derive import geometry
+    from derive.model import parallel as model
     values = harness.workspace_values(model.derive(geometry.load(SKEWED)))
     assert {800.0, 1400.0} <= set(values) and 930.0 not in values and 1530.0 not in values
     assert any(abs(v - 0.9599310885968813) < 1e-15 for v in values)          # alpha_max = 55 deg

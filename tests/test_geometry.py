@@ -108,7 +108,7 @@ def test_vanishing_leg_is_found_exactly():
 def test_cli_refuses_bad_geometry_and_leaves_output_untouched(tmp_path, capsys, case, text, key, problem):
     """Every kind of bad geometry through the command line (in process, for speed): exit 2, one
     line naming the key, and the output folder as it was."""
-    from derive import cli
+    from derive.commands import cli
 
     bad = tmp_path / "bad.toml"
     bad.write_text(text)

@@ -3,7 +3,8 @@ the model in mpmath, and against the same machine without offsets."""
 import numpy as np
 import pytest
 
-from derive import allsolutions, geometry, output, pipeline, runtime, verification
+from derive import geometry, output, pipeline, runtime, verification
+from derive.studies import all_solutions as allsolutions
 from derive.status import Status
 from derive.verification import dk_newton as dk_check
 from tests.conftest import GENERATED

@@ -237,7 +237,7 @@ def test_bad_sections_are_refused(tmp_path, case, text, key, problem):
 @pytest.mark.parametrize("case,text,key,problem", BAD[::4], ids=[b[0] for b in BAD[::4]])
 def test_cli_refuses_bad_sections_and_leaves_output_untouched(tmp_path, capsys, case, text, key, problem):
     """Exit 2, one line naming the key, the output folder as it was (as any bad geometry)."""
-    from derive import cli
+    from derive.commands import cli
 
     bad = tmp_path / "bad.toml"
     bad.write_text(_with(text))
@@ -330,7 +330,7 @@ def test_tool_pose_statuses(nms):
 def test_symbolic_pose_in_x_and_in_p_agree(refs, geos):
     """The SymPy T_tool in x (sines and cosines) and trig-free in p, at 40 digits."""
     import sympy as sp
-    from derive import model as M
+    from derive.model import parallel as M
     m = refs["skew"].machine
     fx = sp.lambdify(list(M.X) + list(m.theta), list(m.tool_pose("x")), modules="mpmath")
     with mpmath.workdps(40):
@@ -738,7 +738,7 @@ def test_omega_and_jinv_of_the_symbolic_jacobian(refs):
     """Omega(p) (closed form) = vee(dR/dp_k R^T) (by definition), and MachineJacobian.jinv (the
     model's J_A^-1 T_A rewritten in p) = the reference's J^-1, at 40 digits."""
     import sympy as sp
-    from derive import model as M
+    from derive.model import parallel as M
     ref = refs["wrist"]
     m = ref.machine
     f = sp.lambdify(list(M.P), [m.omega(), m.omega_from_rotation(), m.jacobian.jinv], modules="mpmath")

@@ -13,7 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from derive import analysis, figures, paper, table1
+from derive.studies import manipulability as analysis
+from derive.studies import figures
+from derive.paper import equations as paper
+from derive.paper import table1
 from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED as SKEWED_TOML, run_cli
 
@@ -307,7 +310,7 @@ def test_reference_inverse_condition_against_mpmath_svd(py_kernels):
 
 
 def test_fig2_data_spans_the_exact_extent(py_kernels, hp1):
-    from derive import paper_check
+    from derive.paper import check as paper_check
 
     d = analysis.fig2_workspace(py_kernels, hp1, n=13)
     exact = paper_check.workspace_extent({"r": hp1.r_range, "alpha": hp1.alpha_range, "beta": hp1.beta_range})
@@ -329,7 +332,7 @@ def _inside(kern, p):
 def test_figure_records_of_the_paper_robot_are_the_papers(hp1):
     """On the HP1 the committed manifest records the printed slices and poses (byte-identical PNGs
     are checked by make check through the manifest's hashes)."""
-    from derive import simulate
+    from derive.studies import simulate
 
     man = json.loads((GENERATED / "figures" / "manifest.json").read_text())
     rec = man["figures"]
@@ -348,7 +351,7 @@ def test_figure_records_of_the_paper_robot_are_the_papers(hp1):
 def test_figures_of_another_geometry_lie_inside_its_workspace(skewed, skewed_out, skewed_kernels):
     """Every radius, pose and plane recorded for the skewed geometry's figures lies in its own
     workspace (poses by its generated kernels' status); the figures are drawn at them."""
-    from derive import paper_check
+    from derive.paper import check as paper_check
 
     man = json.loads((skewed_out / "figures" / "manifest.json").read_text())
     rec = man["figures"]

@@ -5,7 +5,10 @@ import re
 import pytest
 import sympy as sp
 
-from derive import algebra, model as M, paper, paper_check as check
+from derive.model import algebra
+from derive.model import parallel as M
+from derive.paper import equations as paper
+from derive.paper import check
 from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED, run_cli
 

@@ -1,11 +1,12 @@
 """`python -m derive simulate --tool-path`: a five-axis tool path replayed through the generated
-tool_ik (derive/toolpath.py), on the shipped example path tests/toolpaths/circle_tilted.csv."""
+tool_ik (derive/studies/toolpath.py), on the shipped example path tests/toolpaths/circle_tilted.csv."""
 import json
 
 import numpy as np
 import pytest
 
-from derive import geometry, toolpath
+from derive import geometry
+from derive.studies import toolpath
 from derive.errors import UsageError
 from derive.status import Status
 from tests.conftest import ROOT, TOOL_GEOMETRIES, run_cli
@@ -123,7 +124,7 @@ def test_machine_figure(tool_built, tmp_path):
     """--machine-plot draws the machine at the first row: what it draws is the pose of those joints
     (legs of the right lengths, the wrist centre on the platform's axis at h, the tool point the
     path's), the PNG is byte-stable and ours, and a foreign file is refused."""
-    from derive import machine_figure
+    from derive.studies import machine_figure
 
     b = tool_built["wrist"]
     png = tmp_path / "machine.png"

@@ -22,11 +22,11 @@ eqs. (16)-(17) along a direction u (any nonzero length): since (J J^T)^-1 = J^-T
     nu  = |u| / |J^-1 u|     (velocity),        phi = |u| / |J^T u|     (force).
 
 Geometry as an input (:func:`geometry_functions`): the same kernels built from a
-:class:`derive.model.Model` whose attachment points are symbols, either the two sides a, b of
+:class:`derive.model.parallel.Model` whose attachment points are symbols, either the two sides a, b of
 the equilateral layout (inputs ``a``, ``b`` in mm) or all six points (inputs ``base`` and
 ``platform``, 3x3 matrices whose row i is the point a_i or b_i in mm, 18 numbers).  The
 workspace limits enter none of these functions (they only set the C API's OUTSIDE_WORKSPACE
-flag); they matter for the design problem of :mod:`derive.design`, which takes them as its own
+flag); they matter for the design problem of :mod:`derive.optimize.design`, which takes them as its own
 variables.
 """
 from __future__ import annotations
@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from .. import model as M
+from ..model import parallel as M
 from ..kernels import (BY_NAME, NEAREST, ORTHONORMAL_TOL, REACH_TOL, SINGULAR_TOL2, SPECS, TOLERANCES, Arg, Builder,
                        Kernel, Let, present, specs)
 from ..lowering import Lowered, lower

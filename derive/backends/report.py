@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from collections import Counter
 
-from .. import paper, paper_check
+from ..paper import equations as paper
+from ..paper import check as paper_check
 from .common import RenderContext, environment
 
 NAME = "report"

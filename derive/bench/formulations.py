@@ -24,7 +24,7 @@ The whole machine (a geometry with a ``[wrist]``), as a user composes it:
     tool_ik:       the closed form of derive/machine/ik.py as our kernel states it (every branch,
                    the same selection rule), given to the tools that can express a selection.
 
-Nothing is typed twice: R(p) comes from :mod:`derive.model` through the kernels' rewriter, the
+Nothing is typed twice: R(p) comes from :mod:`derive.model.parallel` through the kernels' rewriter, the
 points from the geometry; each tool then does the vector algebra, the differentiation and the
 solve in its own API (:mod:`derive.bench.rivals`, :mod:`derive.bench.symforce_rival`).
 """

@@ -21,7 +21,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .. import geometry, model  # noqa: F401  (re-exported)
+from .. import geometry  # noqa: F401  (re-exported)
+from ..model import parallel as model  # noqa: F401  (re-exported)
 from ..backends.c import CPrinter
 from ..backends.casadi import to_sx  # noqa: F401
 from ..backends.common import TEMPLATES as _TEMPLATES

@@ -13,7 +13,7 @@ For a pose p (the position of O_3 in frame 0, mm) the model gives
 
 Nothing is retyped: |p + R b_i - a_i| is the generated ``ik_p`` kernel built with the six
 attachment points as inputs (:func:`derive.backends.casadi.geometry_functions`, kind ``"points"``),
-and R(p) is :attr:`derive.model.Model.R` with x replaced by :attr:`derive.model.Model.x_of_p`
+and R(p) is :attr:`derive.model.parallel.Model.R` with x replaced by :attr:`derive.model.parallel.Model.x_of_p`
 (trig-free in p), translated node by node into SX (:func:`derive.casadi_model.matrix_to_sx`).
 Every derivative below is CasADi's automatic differentiation of those expressions.
 
@@ -37,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from ..backends import casadi as casadi_export
-from .. import model as M
+from ..model import parallel as M
 from ..backends.casadi import matrix_to_sx
 from ..geometry import Geometry
 

@@ -37,7 +37,7 @@ def our_json(data: bytes) -> bool:
 def paper_section(geo, findings) -> list[str]:
     """The printed entries that are not consistent, and on a robot other than the paper's the
     sentence that they concern the printed paper, not this robot."""
-    from .. import paper
+    from ..paper import equations as paper
 
     lines = ["Paper (printed beside derived):"]
     for f in findings:
@@ -62,8 +62,9 @@ def _identity_line(i) -> str:
 
 
 def run(args, geo) -> int:
-    from .. import figures, verification
-    from ..paper_check import Identity
+    from .. import verification
+    from ..studies import figures
+    from ..paper.check import Identity
     from ..pipeline import generate
     from ..verification import dk_newton
     from ..verification import identities as numeric

@@ -26,7 +26,7 @@ def parser(sub):
 
 
 def run(args, geo) -> int:
-    from .. import allsolutions
+    from ..studies import all_solutions as allsolutions
 
     q = numbers(args.q, "--q", 3, what="leg lengths in mm")
     if not all(v + o > 0 for v, o in zip(q, geo.leg_offsets)):

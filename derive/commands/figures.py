@@ -20,7 +20,7 @@ def parser(sub):
 
 
 def run(args, geo) -> int:
-    from .. import figures
+    from ..studies import figures
 
     require_generated(args.out, geo, args.geometry)
     t0 = time.perf_counter()

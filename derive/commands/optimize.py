@@ -12,7 +12,7 @@ from ..geometry import from_dict
 from .common import geometry_option, numbers
 
 NAME = "optimize"
-# as derive.design.OBJECTIVES (repeated so that parsing imports no CasADi; a test keeps them equal)
+# as derive.optimize.design.OBJECTIVES (repeated so that parsing imports no CasADi; a test keeps them equal)
 OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
 
 
@@ -45,8 +45,8 @@ def parser(sub):
 
 
 def settings(args):
-    """The typed settings of derive.design from the options."""
-    from ..design import Settings
+    """The typed settings of derive.optimize.design from the options."""
+    from ..optimize.design import Settings
 
     stroke = None
     if args.stroke is not None:
@@ -68,14 +68,14 @@ def settings(args):
 
 
 def _our_toml(data: bytes) -> bool:
-    from ..design import TOML_HEADER
+    from ..optimize.design import TOML_HEADER
 
     return data.startswith(TOML_HEADER.encode())
 
 
 def run(args, seed) -> int:
     """0 solved and checked, 1 failed, 2 bad input."""
-    from .. import design
+    from ..optimize import design
 
     name = args.name or f"{seed.name}_opt"
     chosen = settings(args)

@@ -27,7 +27,7 @@ def parser(sub):
 
 
 def run(args, geo) -> int:
-    from .. import figures
+    from ..studies import figures
     from ..pipeline import generate
 
     protected = {"the geometry file": args.geometry, "the derive package": PACKAGE}

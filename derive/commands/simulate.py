@@ -72,12 +72,13 @@ def parse_p0(text: str):
 def run(args, geo) -> int:
     """Exit 0 when every step ran, 1 when a step failed, 2 bad input."""
     if args.tool_path is not None:
-        from .. import toolpath
+        from ..studies import toolpath
         return toolpath.main(args, geo)
     if args.machine_plot is not None:
         raise UsageError("--machine-plot: only with --tool-path")
-    from .. import paper, runtime
-    from .. import simulate as sim
+    from .. import runtime
+    from ..paper import equations as paper
+    from ..studies import simulate as sim
 
     name = geo.name
     generated = Path(args.out)

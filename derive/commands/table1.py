@@ -25,7 +25,8 @@ def parser(sub):
 
 
 def run(args, geo) -> int:
-    from .. import runtime, table1
+    from .. import runtime
+    from ..paper import table1
 
     require_generated(args.out, geo, args.geometry)
     rows = table1.compute(runtime.load_python(args.out, geo.name), geo)

@@ -25,7 +25,8 @@ def parser(sub):
 
 
 def run(args, geo) -> int:
-    from .. import analysis, runtime
+    from .. import runtime
+    from ..studies import manipulability as analysis
 
     for name in ("r", "alpha", "beta"):
         if getattr(args, f"n_{name}") < 2:

@@ -1,7 +1,7 @@
 """The kernels of the generated API built as straight-line programs (:mod:`derive.kernels.ir`)
 over the model's expressions.
 
-The expressions come from :mod:`derive.model`; this module only rewrites them into a form worth
+The expressions come from :mod:`derive.model.parallel`; this module only rewrites them into a form worth
 computing:
 
 * functions of p are trig-free: with rho = sqrt(p_x^2 + p_z^2) and r = |p|,
@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .. import model as M
-from ..algebra import name_radicals
+from ..model import parallel as M
+from ..model.algebra import name_radicals
 from ..geometry import Geometry
 from ..status import Status
 from .ir import (ATAN2, F_DOC, P_DOC, Q_DOC, SINGULAR_TOL2, TAU_DOC, X_DOC, Arg, Cond, Kernel, Let, Workspace,

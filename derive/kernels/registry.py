@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from .. import model as M
+from ..model import parallel as M
 from ..geometry import Geometry
 from . import references as ref
 from . import tool

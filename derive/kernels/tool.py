@@ -22,7 +22,7 @@ import math
 
 import sympy as sp
 
-from .. import model as M
+from ..model import parallel as M
 from ..machine import common as MC
 from ..machine.ik import box_conditions
 from ..machine.model import Machine

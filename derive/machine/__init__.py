@@ -14,7 +14,7 @@ for a geometry with a ``[wrist]`` and/or a ``[tool]`` (:mod:`derive.geometry` va
 (iii) :class:`NumpyMachine` (:mod:`.numpy_reference`): a plain numpy reference implementation of
       ``tool_pose``, ``tool_ik``, ``tool_jacobian`` and ``tool_fk`` with the semantics of the C API.
 
-Conventions (as in :mod:`derive.model`): mm and rad; R = R_y(alpha) R_x(-beta); p = r R e_z, so
+Conventions (as in :mod:`derive.model.parallel`): mm and rad; R = R_y(alpha) R_x(-beta); p = r R e_z, so
 R e_z = p / |p|; trig-free in p with rho = sqrt(x^2 + z^2), r = |p|, sin(alpha) = x/rho,
 cos(alpha) = z/rho, sin(beta) = y/r, cos(beta) = rho/r.  A pose T[12] is the position (mm, frame 0)
 then the rotation matrix, row-major.  Joints are {q1, q2, q3, theta_1 .. theta_n}, N = 3 + n.
@@ -102,7 +102,7 @@ both in frame 0)
 The platform turns with p: Rdot R^T = [omega_3]x, omega_3 = alpha_dot e_y + beta_dot (-c_alpha, 0, s_alpha),
 so omega_3 = Omega(p) p_dot with alpha_dot, beta_dot the rows of T_A = dx/dp (trig-free).  Per unit
 p_dot the tool twist is G(p, theta) = [I - [P - p]x Omega; Omega] (6 x 3), and the leg columns are
-G J, J = (J^-1)^-1 = dp/dq of the parallel structure (J^-1 = dq/dp, :mod:`derive.model`).  Wrist
+G J, J = (J^-1)^-1 = dp/dq of the parallel structure (J^-1 = dq/dp, :mod:`derive.model.parallel`).  Wrist
 column j: omega_j = R(p) Rot_1 ... Rot_(j-1) w_j, v_j = omega_j x (P - c_j) with c_j the axis'
 point in frame 0 (the wrist centre W for every j).  The wrist's singularity leaves this matrix
 well defined (rank 5); J^-1 singular makes it SINGULAR.

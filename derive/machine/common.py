@@ -6,7 +6,7 @@ import math
 
 import sympy as sp
 
-from .. import model as M
+from ..model import parallel as M
 from ..geometry import wrist_centre
 from ..status import Status
 

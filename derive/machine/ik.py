@@ -8,7 +8,7 @@ import math
 
 import sympy as sp
 
-from .. import model as M
+from ..model import parallel as M
 from .common import (INVALID_INPUT, ORTHONORMAL_TOL, REACH_TOL, SINGULAR, SINGULAR_TOL, T_IN, THETA_FREE,
                      rodrigues, rotation_of, subproblem1, unit)
 from .program import Branch, Check, InverseKinematics, Step

@@ -7,7 +7,7 @@ from functools import cached_property
 
 import sympy as sp
 
-from .. import model as M
+from ..model import parallel as M
 from ..geometry import Geometry, Tool
 from .common import THETA, exact_centre, exact_vector, homogeneous, rodrigues, skew, to_p, unit
 from .ik import rigid_ik, wrist_ik

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import model as M
+from ..model import parallel as M
 from ..geometry import Geometry, Tool, wrist_centre
 from .common import (INVALID_INPUT, JINV_SINGULAR_TOL, OK, ORTHONORMAL_TOL, OUTSIDE_WORKSPACE, REACH_TOL, SINGULAR,
                      SINGULAR_TOL, TWO_PI)

@@ -8,7 +8,7 @@ from functools import cached_property
 
 import sympy as sp
 
-from .. import model as M
+from ..model import parallel as M
 from .common import to_p
 
 @dataclass(frozen=True)
@@ -96,6 +96,6 @@ class MachineJacobian:
 
     @cached_property
     def jinv(self) -> sp.Matrix:
-        """J^-1 = J_A^-1 T_A = dq/dp of the parallel structure (derive.model), trig-free in p."""
+        """J^-1 = J_A^-1 T_A = dq/dp of the parallel structure (derive.model.parallel), trig-free in p."""
         return self.model.jinv.applyfunc(to_p)
 

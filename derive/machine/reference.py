@@ -6,7 +6,7 @@ import mpmath
 import numpy as np
 import sympy as sp
 
-from .. import model as M
+from ..model import parallel as M
 from .common import DIGITS, T_IN, rotation_of
 from .model import Machine
 

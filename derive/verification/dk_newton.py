@@ -12,7 +12,7 @@ import numpy as np
 from .. import runtime
 from ..geometry import Geometry, p_of_x
 from ..kernels.dk_newton import MAX_ITER
-from ..paper_check import Identity
+from ..paper.check import Identity
 from ..status import DEFINED, Status
 
 

@@ -10,10 +10,10 @@ import mpmath
 import numpy as np
 import sympy as sp
 
-from .. import model as M
+from ..model import parallel as M
 from ..backends.casadi import matrix_to_sx
 from ..geometry import p_of_x
-from ..paper_check import Identity
+from ..paper.check import Identity
 
 
 def numeric_identities(model: M.Model, geo, n: int = 100, digits: int = 50, seed: int = 7) -> list[Identity]:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import model as M
+from ..model import parallel as M
 from .. import runtime
 from ..backends import casadi as casadi_backend
 from ..kernels import BY_NAME, Kernel

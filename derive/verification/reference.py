@@ -11,7 +11,7 @@ import mpmath
 import numpy as np
 import sympy as sp
 
-from .. import model as M
+from ..model import parallel as M
 from ..kernels import BY_NAME
 from ..kernels.references import flat as _flat
 from ..machine import Machine

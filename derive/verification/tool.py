@@ -23,7 +23,7 @@ import numpy as np
 from .. import runtime
 from ..geometry import Geometry, p_of_x
 from ..machine import NumpyMachine
-from ..paper_check import Identity
+from ..paper.check import Identity
 from ..status import DEFINED, Status
 from .kernels import ERROR_GROWTH, UNIT_ROUNDOFF
 

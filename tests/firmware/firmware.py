@@ -576,7 +576,8 @@ def accuracy(points: int = 1000) -> bool:
     need("gcc")
     import numpy as np
 
-    from derive import kernels as K, model
+    from derive import kernels as K
+    from derive.model import parallel as model
     geo = geometry.load(S.geometry)
     deriv = model.derive(geo)
     ks = K.build(deriv)

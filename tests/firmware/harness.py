@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from derive import geometry, kernels as K, model, verification
+from derive import geometry, kernels as K, verification
+from derive.model import parallel as model
 from derive.kernels import dk_newton
 from derive.status import Status
 

@@ -35,7 +35,7 @@ import numpy as np
 
 import sympy as sp
 
-from .model import a, alpha, b, beta, px, py, pz, r
+from ..model.parallel import a, alpha, b, beta, px, py, pz, r
 
 q1, q2, q3 = sp.symbols("q_1 q_2 q_3", positive=True)
 LEG_SYMBOLS = (q1, q2, q3)

@@ -19,7 +19,7 @@ import random
 import mpmath
 import sympy as sp
 
-from .model import alpha, beta
+from .parallel import alpha, beta
 
 t_alpha, t_beta = sp.symbols("t_alpha t_beta", real=True)
 _WEIERSTRASS = {

@@ -20,7 +20,7 @@ from functools import cached_property
 
 import sympy as sp
 
-from .geometry import Geometry, equilateral_points
+from ..geometry import Geometry, equilateral_points
 
 r = sp.Symbol("r", positive=True)
 alpha, beta = sp.symbols("alpha beta", real=True)

@@ -9,10 +9,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .commands import COMMANDS
-from .commands.common import default_out
-from .errors import EXIT_BAD_INPUT, UsageError
-from .geometry import load
+from . import COMMANDS
+from .common import default_out
+from ..errors import EXIT_BAD_INPUT, UsageError
+from ..geometry import load
 
 # options whose value is a comma list of numbers: '--q -5,1,2' must not be read as an option
 NUMBER_LISTS = ("--q", "--p0", "--stroke", "--side-bounds", "--grid", "--target")

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from . import model as M
-from . import paper
-from .algebra import decide, is_zero, name_radicals, witness
+from ..model import parallel as M
+from . import equations as paper
+from ..model.algebra import decide, is_zero, name_radicals, witness
 
 R1, R2 = sp.symbols("R_1 R_2", positive=True)
 P_RADICALS = [(R1, M.px**2 + M.py**2 + M.pz**2), (R2, M.px**2 + M.pz**2)]

@@ -7,13 +7,13 @@ kernels in and then redraws it; ``python -m derive figures`` redraws it alone.  
 ``manifest.json`` names the sha256 of the kernel module the figures were drawn from, so that
 ``check`` can tell stale figures without drawing them, and records per figure the radii
 (``r_mm``), fixed poses (``p_mm``) and planes z (``z_mm``) it was drawn at.  The data are in
-:mod:`derive.analysis`.
+:mod:`derive.studies.manipulability`.
 
 Every figure belongs to the geometry drawn: on the paper's robot its slices and poses are the
 paper's; on another they are taken at the same place relative to its workspace (the rule in
-:mod:`derive.paper`).  Figs. 9 and 10 reproduce the paper's case study and are drawn for the
+:mod:`derive.paper.equations`).  Figs. 9 and 10 reproduce the paper's case study and are drawn for the
 paper's robot only; on another robot ``python -m derive simulate --plot FILE.png`` draws the
-case study mapped into its workspace (:func:`derive.simulate.mapped_case_study`).
+case study mapped into its workspace (:func:`derive.studies.simulate.mapped_case_study`).
 """
 from __future__ import annotations
 
@@ -24,8 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analysis, paper, runtime
-from .output import MARKER, write_tree
+from .. import runtime
+from . import manipulability as analysis
+from ..paper import equations as paper
+from ..output import MARKER, write_tree
 
 FOLDER = "figures"
 DPI = 100
@@ -183,7 +185,8 @@ def drawn_from(geo, module_text: str) -> dict:
 
     from . import simulate
 
-    sources = {f"derive/{Path(f).name}": _sha(Path(f).read_bytes())
+    package = Path(__file__).resolve().parents[1]
+    sources = {f"derive/{Path(f).resolve().relative_to(package).as_posix()}": _sha(Path(f).read_bytes())
                for f in (analysis.__file__, simulate.__file__, __file__)}
     return {f"python/{geo.name}.py": _sha(module_text), "geometry_sha256": geo.sha256,
             "matplotlib": matplotlib.__version__, **sources}

@@ -14,8 +14,8 @@ import io
 
 import numpy as np
 
-from . import output
-from .geometry import wrist_centre
+from .. import output
+from ..geometry import wrist_centre
 
 PNG_SOFTWARE = f"{output.MARKER} simulate --machine-plot"
 AXIS_LENGTH = 200.0      # mm: how long each wrist axis and tool-frame axis is drawn

@@ -9,9 +9,9 @@ pose the printed p stands for, u not normalised, u exactly radial, nu and phi sw
 row's pose or direction, the analytic Jacobian J_A in place of J, a one-digit misprint) and
 those that reproduce the printed value are reported.
 
-The printed values belong to the paper's robot (:func:`derive.paper.is_paper_geometry`).  On
+The printed values belong to the paper's robot (:func:`derive.paper.equations.is_paper_geometry`).  On
 any other geometry Table I's configurations are taken at the same places relative to that
-geometry's workspace (the rule in :mod:`derive.paper`: r, alpha and beta of each printed pose
+geometry's workspace (the rule in :mod:`derive.paper.equations`: r, alpha and beta of each printed pose
 mapped affinely from the paper's ranges into the geometry's, clamped inside the box), so that
 row 1 is at r_max in the middle of the angle ranges, row 3 at r_min + 0.2 (r_max - r_min) there,
 and rows 4 to 6 next to the corner (r_max, alpha_max, beta_max).  The directions e_z and -e_y
@@ -26,7 +26,7 @@ from decimal import Decimal
 
 import numpy as np
 
-from . import paper
+from . import equations as paper
 
 
 def _decimals(text: str) -> int:

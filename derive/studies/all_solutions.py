@@ -2,7 +2,7 @@
 
 The unknowns are x = (r, alpha, beta) over the whole configuration space: r of either sign,
 alpha and beta over the whole circle (cos(beta) < 0 is the universal joint's other branch).
-The equations are the model's own, Q_i(x) = q_i^2 (:mod:`derive.model`), with the geometry's
+The equations are the model's own, Q_i(x) = q_i^2 (:mod:`derive.model.parallel`), with the geometry's
 points as exact rationals.  The method is complete:
 
 1. With E_i = Q_i - q_i^2 = r^2 + B_i r + C_i (the r^2 coefficient is |R e_z|^2 = 1), the
@@ -37,8 +37,8 @@ from functools import lru_cache
 import numpy as np
 import sympy as sp
 
-from . import model as M
-from .geometry import Geometry, wrap
+from ..model import parallel as M
+from ..geometry import Geometry, wrap
 
 TA, TB = sp.symbols("t_a t_b")
 QSQ = sp.symbols("Q1:4")                              # q_i^2, the parameters

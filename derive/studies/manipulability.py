@@ -2,16 +2,16 @@
 
 ``sweep`` evaluates a dense grid of the (r, alpha, beta) box and checks the paper's claims of
 Section 3 everywhere; the ``fig*`` functions give the data behind the figures (drawn by
-:mod:`derive.figures`).  Everything is computed by the generated module (``p_of_x``, ``ta``,
+:mod:`derive.studies.figures`).  Everything is computed by the generated module (``p_of_x``, ``ta``,
 ``jinv_analytic``, ``jinv``, ``ik_x``, ``ratios``, ``manipulability``, ``ellipsoids``);
 ``numpy.linalg.det`` only takes determinants of the matrices the kernels return.
 Units: mm, rad (degrees only where a name says deg).
 
 The figures' slices and poses belong to the geometry drawn.  On the paper's robot
-(:func:`derive.paper.is_paper_geometry`) they are the paper's: Fig. 5 at z = 1000 mm and
+(:func:`derive.paper.equations.is_paper_geometry`) they are the paper's: Fig. 5 at z = 1000 mm and
 r = 1000 mm, Fig. 6 at p = [0 0 1530] and [0 -930 600] mm, the maps at r = 930, 1230 and
 1530 mm.  On any other geometry each is taken at the same place relative to its workspace
-(the rule in :mod:`derive.paper`): radii and poses by ``paper.map_radius`` and
+(the rule in :mod:`derive.paper.equations`): radii and poses by ``paper.map_radius`` and
 ``paper.map_pose`` (so the maps are at r_min, the middle and r_max), and Fig. 5's plane
 z = 1000 mm affinely from the exact z extent of the paper's box, [232.5, 1530] mm, to the
 geometry's.  :func:`figure_records` lists them per figure for ``figures/manifest.json``.
@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import paper, paper_check
+from ..paper import equations as paper
+from ..paper import check as paper_check
 
 E_X, E_Y, E_Z = np.eye(3)
 

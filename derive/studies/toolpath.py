@@ -15,7 +15,7 @@ central differences in t), the wrist singularity distance s = |w_1 x v| / |v| al
 (|sin theta_2| for the shipped wrists; SINGULAR where s <= 1e-10), each wrist joint's least
 margin to its limits, and the legs' range.  ``--plot`` draws them against t, ``--csv`` writes the
 joints row by row, ``--json`` prints the summary, ``--machine-plot`` draws the machine at the
-first row with the path (:mod:`derive.machine_figure`).
+first row with the path (:mod:`derive.studies.machine_figure`).
 """
 from __future__ import annotations
 
@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import machine_figure, output, runtime
-from .errors import EXIT_FAILED, EXIT_OK, UsageError
-from .status import DEFINED, Status
+from .. import output, runtime
+from . import machine_figure
+from ..errors import EXIT_FAILED, EXIT_OK, UsageError
+from ..status import DEFINED, Status
 
 ROTATION = ("r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22")
 AXIS = ("ax", "ay", "az")
@@ -121,7 +122,8 @@ def solver(out: Path, geo, backend: str):
     if backend == "python":
         py = runtime.load_python(out, geo.name)
         return lambda T, ref: (lambda r: (np.asarray(r[0]), int(r[1])))(py.tool_ik(T, ref, return_status=True))
-    from . import kernels, model
+    from .. import kernels
+    from ..model import parallel as model
 
     ks = kernels.build(model.derive(geo), names=("tool_ik",))
     c = runtime.load_c(out, geo.name, "double", ks)

@@ -59,8 +59,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .backends import casadi as casadi_export
-from .geometry import Geometry
+from ..backends import casadi as casadi_export
+from ..geometry import Geometry
 
 OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
 TOML_HEADER = "# Optimised by `python -m derive optimize`"   # the first line of every geometry it writes

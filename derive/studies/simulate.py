@@ -1,6 +1,6 @@
 """The CLDK algorithm of Section 4 run over a joint trajectory: `python -m derive simulate`.
 
-The default on the paper's robot (:func:`derive.paper.is_paper_geometry`) is the case study as
+The default on the paper's robot (:func:`derive.paper.equations.is_paper_geometry`) is the case study as
 printed: q_d(t) the cubics for 0 <= t <= 2 s and the constant [891, 838, 1337] mm for t > 2 s,
 p0 = [0, 0, 1479.6] mm, K = 500 I (printed as "diag{500, 500}", with two entries for a 3x3
 gain), explicit Euler at dt = 1 ms to t = 4 s.
@@ -9,7 +9,7 @@ On any other robot the printed trajectory means nothing (its leg lengths are the
 start pose need not even lie in the other workspace), so the default is the case study mapped
 into that robot's workspace (:func:`mapped_case_study`): the paper's start pose [0, 0, 1479.6]
 mm and the pose where its cubics end (q_d(2 s) = [892, 840, 1336] mm on the HP1, CASE_END_X)
-are both taken at the same place relative to the workspace (the rule in :mod:`derive.paper`),
+are both taken at the same place relative to the workspace (the rule in :mod:`derive.paper.equations`),
 and q_d moves between their leg lengths with the rest-to-rest cubic the printed coefficients
 round (q_d(t) = q_0 + (q_1 - q_0)(3 s^2 - 2 s^3), s = t / (2 s)), then holds q_1; p0 = the
 mapped start pose, so that q_d(0) = q(p0).  Same gain, step and duration.  With
@@ -31,10 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import output, paper, runtime
-from .errors import UsageError
-from .status import DEFINED
-from .status import name as status_name
+from .. import output, runtime
+from ..paper import equations as paper
+from ..errors import UsageError
+from ..status import DEFINED
+from ..status import name as status_name
 
 # --- the case study as printed (Section 4) -----------------------------------------------
 CASE_CUBICS = np.array([[152.0, -456.0, 0.0, 1500.0],      # q_d,i(t) = c3 t^3 + c2 t^2 + c1 t + c0, mm

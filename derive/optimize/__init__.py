@@ -1,0 +1,2 @@
+"""Design optimisation: the sides a, b (and the radial range) that make the structure most
+isotropic over its workspace, by IPOPT on the CasADi model."""
