@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .tolerances import GEOMETRY_MEET_TOL, GEOMETRY_ORTHONORMAL_TOL, GEOMETRY_PARALLEL_TOL
 from .errors import UsageError
 
 DEFAULT_GEOMETRY = Path(__file__).parent / "geometries" / "tricept_hp1.toml"
@@ -152,9 +153,24 @@ def rotation(x) -> np.ndarray:
     return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
 
 
+def rotation_of_p(v) -> np.ndarray:
+    """R(p) of :func:`rotation` from the direction of p (..., 3), trig-free: sin and cos of alpha and
+    beta are x/rho, z/rho, y/|p| and rho/|p| with rho = sqrt(x^2 + z^2); rho = 0 gives NaN."""
+    v = np.asarray(v, dtype=float)
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    rho = np.hypot(x, z)
+    n = np.hypot(rho, y)
+    with np.errstate(all="ignore"):
+        sa, ca, sb, cb = x / rho, z / rho, y / n, rho / n
+    zero = np.zeros_like(x)
+    return np.stack([np.stack([ca, -sa * sb, sa * cb], -1), np.stack([zero, cb, sb], -1),
+                     np.stack([-sa, -ca * sb, ca * cb], -1)], -2)
+
+
 def wrap(angle):
-    """An angle (rad) wrapped into [-pi, pi]."""
-    return np.arctan2(np.sin(angle), np.cos(angle))
+    """An angle (rad) wrapped into [-pi, pi): angle - 2 pi k for the integer k that puts it there.
+    The one range every module uses (the kernels' tool_ik reports ref + wrap(theta - ref))."""
+    return np.remainder(np.asarray(angle, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
 
 
 def load(path: str | Path) -> Geometry:
@@ -363,21 +379,18 @@ def _in_box(geo: Geometry, x) -> bool:
 # wrist, and what it needs is checked here, each failure naming the key:
 #
 # * n = 2 or 3 axes, each with a nonzero finite direction and limits min < max;
-# * consecutive axes not parallel: their directions at least PARALLEL_TOL rad apart (Paden-Kahan
+# * consecutive axes not parallel: their directions at least GEOMETRY_PARALLEL_TOL rad apart (Paden-Kahan
 #   subproblem 2 divides by |w_j x w_j+1|^2; two parallel axes are one degree of freedom);
-# * all axes through one point c = (0, 0, h) on the platform's z axis, to MEET_TOL relative to the
+# * all axes through one point c = (0, 0, h) on the platform's z axis, to GEOMETRY_MEET_TOL relative to the
 #   largest coordinate (at least 1 mm): h is where the first axis not along z meets that z axis;
 # * h > -r_min, so that the wrist centre W = p (1 + h/r) never reaches the base joint O_0 and
 #   p = W (|W| - h) / |W| is the one solution inside the workspace;
 # * a [tool] whenever there is a [wrist] (the frame that tool_pose and tool_ik speak of), its
-#   rotation orthonormal (max |R^T R - I| <= ORTHONORMAL_TOL) with det = +1;
+#   rotation orthonormal (max |R^T R - I| <= GEOMETRY_ORTHONORMAL_TOL) with det = +1;
 # * n = 2: the tool's z axis not parallel to the second axis (else that axis cannot tilt it), and
 #   the tool point on the line through c along the tool's z axis (only that axis can be aimed).
 
 WRIST_AXES = (2, 3)
-PARALLEL_TOL = 1e-6
-MEET_TOL = 1e-9
-ORTHONORMAL_TOL = 1e-9
 _WRIST_KEYS = {"axes"}
 _AXIS_KEYS = {"point", "direction", "limits_deg"}
 _TOOL_KEYS = {"position", "rotation"}
@@ -432,7 +445,7 @@ def wrist_centre(axes) -> tuple[float, int]:
     platform's z axis.  Raises ValueError when every axis is along z."""
     for k, ax in enumerate(axes):
         w, q = ax.unit, ax.point
-        if math.hypot(w[0], w[1]) > PARALLEL_TOL:
+        if math.hypot(w[0], w[1]) > GEOMETRY_PARALLEL_TOL:
             t = (w[2] * q[2] - _dot(w, q)) / (1.0 - w[2] * w[2])
             return q[2] + t * w[2], k
     raise ValueError("every wrist axis is along z")
@@ -491,21 +504,21 @@ def _wrist(table, r_range, fail) -> tuple[WristAxis, ...]:
         axes.append(WristAxis(point, direction, limits))
     for j in range(1, len(axes)):
         sine = math.hypot(*_cross(axes[j - 1].unit, axes[j].unit))
-        if sine < PARALLEL_TOL:
+        if sine < GEOMETRY_PARALLEL_TOL:
             fail(f"wrist.axes[{j}].direction",
                  f"parallel to wrist.axes[{j - 1}] (sine of the angle {sine:.3g}): the closed form needs "
-                 f"consecutive axes at least {PARALLEL_TOL:g} rad apart")
+                 f"consecutive axes at least {GEOMETRY_PARALLEL_TOL:g} rad apart")
     scale = max([1.0] + [abs(c) for ax in axes for c in ax.point])
     h, k = wrist_centre(axes)
     centre = (0.0, 0.0, h)
     gap = _miss(axes[k].point, axes[k].unit, centre)
-    if gap > MEET_TOL * scale:
+    if gap > GEOMETRY_MEET_TOL * scale:
         fail(f"wrist.axes[{k}].point",
              f"the axis misses the platform's z axis by {gap:.6g} mm: a spherical wrist's axes meet at one "
              f"point on it (the closed-form inverse kinematics needs that)")
     for j, ax in enumerate(axes):
         gap = _miss(ax.point, ax.unit, centre)
-        if gap > MEET_TOL * scale:
+        if gap > GEOMETRY_MEET_TOL * scale:
             fail(f"wrist.axes[{j}].point",
                  f"the axis misses the wrist centre (0, 0, {h:.6g}) mm, where wrist.axes[{k}] meets the "
                  f"platform's z axis, by {gap:.6g} mm: the axes of a spherical wrist meet at one point")
@@ -529,8 +542,8 @@ def _tool(table, fail) -> Tool:
     rot = tuple(_vector3(row, f"tool.rotation[{i}]", fail) for i, row in enumerate(raw))
     cols = [tuple(rot[i][j] for i in range(3)) for j in range(3)]
     worst = max(abs(_dot(cols[i], cols[j]) - (1.0 if i == j else 0.0)) for i in range(3) for j in range(3))
-    if worst > ORTHONORMAL_TOL:
-        fail("tool.rotation", f"not orthonormal: max |R^T R - I| = {worst:.3g} > {ORTHONORMAL_TOL:g}")
+    if worst > GEOMETRY_ORTHONORMAL_TOL:
+        fail("tool.rotation", f"not orthonormal: max |R^T R - I| = {worst:.3g} > {GEOMETRY_ORTHONORMAL_TOL:g}")
     if _dot(_cross(cols[0], cols[1]), cols[2]) < 0:
         fail("tool.rotation", "det = -1: a reflection, not a rotation")
     return Tool(position, rot)
@@ -539,14 +552,14 @@ def _tool(table, fail) -> Tool:
 def _two_axis_tool(axes, tool: Tool, fail):
     u = tool.z_axis
     sine = math.hypot(*_cross(axes[1].unit, u))
-    if sine < PARALLEL_TOL:
+    if sine < GEOMETRY_PARALLEL_TOL:
         fail("tool.rotation",
              f"the tool's z axis (third column) is parallel to wrist.axes[1] (sine {sine:.3g}): the second axis "
-             f"cannot tilt it, and the closed form needs them at least {PARALLEL_TOL:g} rad apart")
+             f"cannot tilt it, and the closed form needs them at least {GEOMETRY_PARALLEL_TOL:g} rad apart")
     h, _ = wrist_centre(axes)
     scale = max([1.0] + [abs(c) for ax in axes for c in ax.point] + [abs(c) for c in tool.position])
     gap = _miss(tool.position, u, (0.0, 0.0, h))
-    if gap > MEET_TOL * scale:
+    if gap > GEOMETRY_MEET_TOL * scale:
         fail("tool.position",
              f"a two-axis wrist aims only the tool's z axis: the tool point must lie on the line through the "
              f"wrist centre (0, 0, {h:.6g}) mm along it, and misses it by {gap:.6g} mm")

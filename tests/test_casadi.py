@@ -9,7 +9,8 @@ import sympy as sp
 
 from derive import geometry, verification
 from derive.model import parallel as M
-from derive.backends import casadi as casadi_export
+from derive.autodiff import sx as casadi_export
+from derive.backends import casadi as casadi_backend
 from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED
 
@@ -368,7 +369,7 @@ def test_saved_bytes_do_not_depend_on_earlier_casadi_use(hp1_generated):
     made after unrelated SX work equal the committed ones byte for byte."""
     noise = [ca.SX.sym(f"z{i}", 4) for i in range(500)]
     ca.Function("noise", [noise[0], noise[1]], [ca.sin(noise[0]) * noise[1]])
-    files = casadi_export.files(hp1_generated.derivation)
+    files = casadi_backend.files(hp1_generated.derivation)
     assert files == {rel: (GENERATED / rel).read_bytes() for rel in files}
     assert len(files) == len(casadi_export.EXPORTED)
 

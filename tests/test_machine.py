@@ -364,7 +364,7 @@ def test_every_branch_round_trips(nms, which):
     print(f"\n{which}: round trip on both branches, max |dP| = {worst[0]:.3g} mm ({worst[0] / (U * L):.2f} u L), "
           f"max |dR| = {worst[1]:.3g} ({worst[1] / U:.2f} u)")
     assert worst[0] <= GROWTH * U * L and worst[1] <= GROWTH * U
-    d = np.abs(MM.wrap(sol["theta"] - theta[:, None, :]))
+    d = np.abs(geometry.wrap(sol["theta"] - theta[:, None, :]))
     own = np.min(np.max(d, axis=-1), axis=-1)
     assert np.all(own <= 1e-9), own.max()      # angles: rounding u / s with s >= ~1e-5 here
 
@@ -406,9 +406,9 @@ def test_nearest_ref_modulo_two_pi(nms):
         ref = np.concatenate([sol["q"], ref_th], -1)
         j, st = nm.tool_ik(T, ref, return_status=True)
         assert np.all(st == MM.OK)
-        assert np.max(np.abs(MM.wrap(j[:, 3:] - other))) < 1e-9
+        assert np.max(np.abs(geometry.wrap(j[:, 3:] - other))) < 1e-9
         # each angle is the representative nearest ref, shifted only to fit the limits
-        rep = ref_th + MM.wrap(j[:, 3:] - ref_th)
+        rep = ref_th + geometry.wrap(j[:, 3:] - ref_th)
         inside = (rep >= nm.limits[:, 0]) & (rep <= nm.limits[:, 1])
         np.testing.assert_allclose(np.where(inside, j[:, 3:], rep), rep, atol=1e-12)
         assert np.all((j[:, 3:] >= nm.limits[:, 0]) & (j[:, 3:] <= nm.limits[:, 1]))
@@ -476,7 +476,7 @@ def test_represent_and_wrap():
     rep, fits = MM.represent(np.radians([100.0, 10.0, 0.0]), None, lim)      # no ref: principal values
     np.testing.assert_allclose(np.degrees(rep), [100.0, 10.0, 0.0], atol=1e-12)
     assert fits
-    np.testing.assert_allclose(MM.wrap(np.array([np.pi, -np.pi, 2.5 * np.pi, 0.0, -0.1])),
+    np.testing.assert_allclose(geometry.wrap(np.array([np.pi, -np.pi, 2.5 * np.pi, 0.0, -0.1])),
                                [-np.pi, -np.pi, 0.5 * np.pi, 0.0, -0.1], atol=1e-15)
 
 
@@ -541,7 +541,7 @@ def test_invalid_and_outside_statuses(nms):
     Qd = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])      # R_y(-90 deg): e_x (w_3) to e_z (w_1)
     assert np.allclose(Qd @ sk.w[2], sk.w[0])
     for Q, want in ((Qd, MM.INVALID_INPUT), (np.eye(3), MM.OK)):
-        Rt = MM._rot_of(W) @ Q @ sk.R0
+        Rt = geometry.rotation_of_p(W) @ Q @ sk.R0
         j, st = sk.tool_ik(np.concatenate([W + Rt @ sk.d, Rt.ravel()]), return_status=True)
         assert st == want
     with pytest.raises(ValueError, match=r"T must have shape \(\.\.\., 12\)"):
@@ -575,7 +575,7 @@ def test_rigid_tool(nms, refs):
     nm, ref = nms["rigid"], refs["rigid"]
     p, _ = _random_poses(nm, 2000, seed=51)
     T = nm.tool_pose(p)
-    R = MM._rot_of(p)
+    R = geometry.rotation_of_p(p)
     np.testing.assert_allclose(T[:, :3], p + np.einsum("nij,j->ni", R, nm.t0), atol=GROWTH * U * _length_scale(nm))
     np.testing.assert_allclose(T[:, 3:].reshape(-1, 3, 3), R @ nm.R0, atol=GROWTH * U)
     q, st = nm.tool_ik(T, return_status=True)
@@ -704,11 +704,6 @@ def test_tool_fk(nms, py_kernels):
     assert np.all(np.isnan(T2[:2])) and np.all(np.isfinite(T2[2]))
 
 
-def test_parallel_module_is_the_committed_one_for_the_hp1(geos, py_kernels):
-    mod = MM.parallel_module(geos["wrist"])
-    assert mod.GEOMETRY == MM.parallel_geometry(geos["wrist"]).canonical() == py_kernels.GEOMETRY
-
-
 # --- the symbolic model and the mpmath reference -----------------------------------------------------
 
 def test_symbolic_ik_is_straight_line_and_trig_free(refs):
@@ -804,7 +799,7 @@ def test_mpmath_reference_against_numpy_reference(refs, nms, which):
         if nm.n:
             for k, br in enumerate(ref.tool_ik_branches(T[i])):
                 b = np.array([float(c) for c in br])
-                e = np.r_[np.abs(sol["q"][i] - b[:3]) / L, np.abs(MM.wrap(sol["theta"][i, k] - b[3:]))]
+                e = np.r_[np.abs(sol["q"][i] - b[:3]) / L, np.abs(geometry.wrap(sol["theta"][i, k] - b[3:]))]
                 worst["ik"] = max(worst["ik"], float(np.max(e)) / U)
         else:     # the rigid tool: the legs of the one physical branch
             (b,) = [b for b in ref.tool_ik_branches(T[i]) if b["physical"]]

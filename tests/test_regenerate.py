@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from derive import output
-from derive.backends import casadi as casadi_export
+from derive.autodiff import sx as casadi_export
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
 
 

@@ -5,13 +5,8 @@ from __future__ import annotations
 
 import sympy as sp
 
+
 MAX_INLINE_POWER = 8
-
-
-def float_text(value) -> str:
-    """A float as the shortest text that reads back to it, always with a point or an exponent."""
-    text = repr(float(value))
-    return text if any(c in text for c in ".enN") else text + ".0"
 
 
 def _check_power(expr):

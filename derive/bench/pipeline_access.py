@@ -24,7 +24,7 @@ from pathlib import Path
 from .. import geometry  # noqa: F401  (re-exported)
 from ..model import parallel as model  # noqa: F401  (re-exported)
 from ..backends.c import CPrinter
-from ..backends.casadi import to_sx  # noqa: F401
+from ..autodiff.sx import to_sx  # noqa: F401
 from ..backends.common import TEMPLATES as _TEMPLATES
 from ..backends.common import kernel_view
 from ..errors import EXIT_BAD_INPUT, UsageError  # noqa: F401

@@ -12,7 +12,7 @@ For a pose p (the position of O_3 in frame 0, mm) the model gives
     m(p; t)             = p + R(p) t                           (where the target t, given in frame 3, is)
 
 Nothing is retyped: |p + R b_i - a_i| is the generated ``ik_p`` kernel built with the six
-attachment points as inputs (:func:`derive.backends.casadi.geometry_functions`, kind ``"points"``),
+attachment points as inputs (:func:`derive.autodiff.sx.geometry_functions`, kind ``"points"``),
 and R(p) is :attr:`derive.model.parallel.Model.R` with x replaced by :attr:`derive.model.parallel.Model.x_of_p`
 (trig-free in p), translated node by node into SX (:func:`derive.casadi_model.matrix_to_sx`).
 Every derivative below is CasADi's automatic differentiation of those expressions.
@@ -36,9 +36,9 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..backends import casadi as casadi_export
 from ..model import parallel as M
-from ..backends.casadi import matrix_to_sx
+from ..autodiff import sx as casadi_export
+from ..autodiff.sx import matrix_to_sx
 from ..geometry import Geometry
 
 N_PARAMS = 21

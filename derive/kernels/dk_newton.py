@@ -14,6 +14,7 @@ from the geometry:
 from __future__ import annotations
 
 from ..geometry import Geometry, p_of_x
+from .ir import float_text
 
 HALVINGS = 30          # the step shrinks at most to 2^-30 of the Newton step
 MAX_ITER = 50          # default bound; the measured worst case on a dense grid is in the README
@@ -27,22 +28,17 @@ def max_step(geo: Geometry) -> float:
     return 0.5 * (geo.r_range[1] - geo.r_range[0])
 
 
-def _lit(v: float) -> str:
-    text = repr(float(v))
-    return text if any(c in text for c in ".enN") else text + ".0"
-
-
 def template_context(geo: Geometry, macro: str) -> dict:
     seed = centre(geo)
     offsets = [float(o) for o in geo.leg_offsets]
     return {
-        "seed_text": ", ".join(_lit(v) for v in seed),
-        "seed_c": ", ".join(f"{macro}_R({_lit(v)})" for v in seed),
-        "max_step": _lit(max_step(geo)),
+        "seed_text": ", ".join(float_text(v) for v in seed),
+        "seed_c": ", ".join(f"{macro}_R({float_text(v)})" for v in seed),
+        "max_step": float_text(max_step(geo)),
         "halvings": HALVINGS,
         "max_iter": MAX_ITER,
         # the [legs] offsets: a reading q_i is a leg of length q_i + o_i, which must be > 0
         "offsets": offsets if any(offsets) else None,
-        "offsets_text": ", ".join(_lit(v) for v in offsets),
-        "offsets_c": ", ".join(f"{macro}_R({_lit(v)})" for v in offsets),
+        "offsets_text": ", ".join(float_text(v) for v in offsets),
+        "offsets_c": ", ".join(f"{macro}_R({float_text(v)})" for v in offsets),
     }

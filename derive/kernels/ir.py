@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
+from ..tolerances import KERNEL as KERNEL_TOLERANCES
+
 from ..status import Status
 
 # --- the intermediate representation ---------------------------------------------------
@@ -136,10 +138,14 @@ REACH_TOL = sp.Symbol("REACH_TOL", positive=True)
 # its first and last axes); ORTHONORMAL_TOL bounds max |R^T R - I| of a target's rotation and
 # REACH_TOL how far below 0 the wrist's reach N may round.  Float gets wider ones: a rotation
 # written in float is orthonormal only to a few 1e-7, and N rounds at a few 1e-7.
-TOLERANCES = {
-    "double": {"SINGULAR_TOL": "1.0e-10", "ORTHONORMAL_TOL": "1.0e-6", "REACH_TOL": "1.0e-12"},
-    "float": {"SINGULAR_TOL": "1.0e-5", "ORTHONORMAL_TOL": "1.0e-4", "REACH_TOL": "1.0e-5"},
-}
+TOLERANCES = KERNEL_TOLERANCES
+
+
+def float_text(value) -> str:
+    """A float as the shortest text that reads back to it, always with a point or an exponent: the
+    one literal form of every printer and template."""
+    text = repr(float(value))
+    return text if any(c in text for c in ".enN") else text + ".0"
 
 
 def present(name: str) -> sp.Symbol:

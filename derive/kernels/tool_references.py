@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import mpmath
 
 from ..status import Status
+from ..tolerances import UNIT_ROUNDOFF
 from .ir import TOLERANCES
 
-UNIT_ROUNDOFF = {"double": 2.0**-53, "float": 2.0**-24}
 AMBIGUOUS = 2.0**7        # decisions within the error bound (u kappa, scaled) of a threshold: not judged
 
 
@@ -120,15 +120,16 @@ def tool_jacobian(mref, args, precision):
 TWO_PI = 2 * mpmath.pi
 
 
-def _wrap(x):
-    """x - 2 pi k in [-pi, pi), and the distance of x + pi from the nearest multiple of 2 pi."""
+def wrap_with_margin(x):
+    """x - 2 pi k in [-pi, pi) (the range of :func:`derive.geometry.wrap`, in mpmath), and the
+    distance of x + pi from the nearest multiple of 2 pi."""
     y = (x + mpmath.pi) / TWO_PI
     return x - TWO_PI * mpmath.floor(y), abs(y - mpmath.nint(y)) * TWO_PI
 
 
 def _circle_distance(a, b):
     """|a - b| modulo 2 pi (the distance on the circle)."""
-    return abs(_wrap(a - b)[0])
+    return abs(wrap_with_margin(a - b)[0])
 
 
 def _represent(th, ref, limits):
@@ -139,7 +140,7 @@ def _represent(th, ref, limits):
     if ref is None:
         rep, near = th, mpmath.pi - abs(th)                       # atan2's cut at +-pi
     else:
-        d, near = _wrap(th - ref)
+        d, near = wrap_with_margin(th - ref)
         rep = ref + d
     lo, hi = (mpmath.mpf(v) for v in limits)
     if rep < lo:
@@ -228,7 +229,7 @@ def _wrist_ik(mref, args, precision):
                 fits.append(fit)
                 value_margin, fit_margin = min(value_margin, near_j), min(fit_margin, near_fit)
                 if wref is not None:
-                    dist += _wrap(br[3 + j] - wref[j])[0] ** 2    # wrap's +-pi ambiguity leaves d^2 alike
+                    dist += wrap_with_margin(br[3 + j] - wref[j])[0] ** 2    # wrap's +-pi ambiguity leaves d^2 alike
             key = dist if wref is not None else -br[4]
             cut = mpmath.inf if wref is not None else mpmath.pi - abs(br[4])   # -theta_2 jumps at the cut
             cands.append((outs, all(fits), value_margin, min(fit_margin, cut), key))

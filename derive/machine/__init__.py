@@ -151,11 +151,11 @@ from __future__ import annotations
 from .common import (DIGITS, INVALID_INPUT, JINV_SINGULAR_TOL, NOT_CONVERGED, OK, ORTHONORMAL_TOL, OUTSIDE_WORKSPACE,
                      REACH_TOL, SINGULAR, SINGULAR_TOL, T_IN, THETA, THETA_FREE, TWO_PI)
 from .model import Machine, parallel_geometry
-from .numpy_reference import NumpyMachine, _rot_of, parallel_module, represent, wrap
+from .numpy_reference import NumpyMachine, represent
 from .program import Branch, Check, InverseKinematics, MachineJacobian, Step
 from .reference import Reference
 
 __all__ = ["DIGITS", "INVALID_INPUT", "JINV_SINGULAR_TOL", "NOT_CONVERGED", "OK", "ORTHONORMAL_TOL",
            "OUTSIDE_WORKSPACE", "REACH_TOL", "SINGULAR", "SINGULAR_TOL", "THETA", "THETA_FREE", "TWO_PI", "T_IN",
            "Branch", "Check", "InverseKinematics", "Machine", "MachineJacobian", "NumpyMachine", "Reference", "Step",
-           "_rot_of", "parallel_geometry", "parallel_module", "represent", "wrap"]
+           "parallel_geometry", "represent"]

@@ -9,14 +9,16 @@ import sympy as sp
 from ..model import parallel as M
 from ..geometry import wrist_centre
 from ..status import Status
+from ..tolerances import REFERENCE_DIGITS, kernel
 
 OK, OUTSIDE_WORKSPACE, SINGULAR, INVALID_INPUT, NOT_CONVERGED = tuple(Status)
 
-ORTHONORMAL_TOL = 1e-6     # tool_ik: max |R_t^T R_t - I| accepted in the target's rotation
-SINGULAR_TOL = 1e-10       # wrist: SINGULAR when |w_1 x v| / |v| <= this (sine of an angle)
-REACH_TOL = 1e-12          # wrist: N >= -REACH_TOL counts as reachable (N is O(1), rounding ~1e-15)
-JINV_SINGULAR_TOL = 1e-10  # J^-1: |det| <= this times the product of its row norms (as the kernels)
-DIGITS = 40
+# The generated kernels' tolerances in double (derive.tolerances), as the references apply them:
+ORTHONORMAL_TOL = kernel("ORTHONORMAL_TOL")   # tool_ik: max |R_t^T R_t - I| accepted in the target's rotation
+SINGULAR_TOL = kernel("SINGULAR_TOL")         # wrist: SINGULAR when |w_1 x v| / |v| <= this (sine of an angle)
+REACH_TOL = kernel("REACH_TOL")               # wrist: N >= -REACH_TOL counts as reachable
+JINV_SINGULAR_TOL = kernel("SINGULAR_TOL")    # J^-1: |det| <= this times the product of its row norms
+DIGITS = REFERENCE_DIGITS
 
 THETA = sp.symbols("theta_1:4", real=True)
 T_IN = sp.symbols("T0:12", real=True)

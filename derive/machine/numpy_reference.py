@@ -3,23 +3,12 @@ vectorised, with the statuses and branch rules of the C API (the package docstri
 conventions); the executable specification the generated kernels are tested against."""
 from __future__ import annotations
 
-import importlib.util
-import math
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
-from ..model import parallel as M
-from ..geometry import Geometry, Tool, wrist_centre
+from ..geometry import Geometry, Tool, rotation_of_p, wrap, wrist_centre
 from .common import (INVALID_INPUT, JINV_SINGULAR_TOL, OK, ORTHONORMAL_TOL, OUTSIDE_WORKSPACE, REACH_TOL, SINGULAR,
                      SINGULAR_TOL, TWO_PI)
-from .model import parallel_geometry
-
-def wrap(angle):
-    """angle - 2 pi k in [-pi, pi)."""
-    return np.remainder(np.asarray(angle) + math.pi, TWO_PI) - math.pi
-
 
 def represent(theta, ref, limits):
     """The reported value of each angle (see the module's conventions) and whether it fits its
@@ -40,18 +29,6 @@ def _vec(value, size, name):
     if arr.ndim == 0 or arr.shape[-1] != size:
         raise ValueError(f"{name} must have shape (..., {size}), got {arr.shape}")
     return arr
-
-
-def _rot_of(v):
-    """R(v) for directions v (..., 3), trig-free; rho = 0 gives NaN."""
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    rho = np.hypot(x, z)
-    n = np.hypot(rho, y)
-    with np.errstate(all="ignore"):
-        sa, ca, sb, cb = x / rho, z / rho, y / n, rho / n
-    zero = np.zeros_like(x)
-    return np.stack([np.stack([ca, -sa * sb, sa * cb], -1), np.stack([zero, cb, sb], -1),
-                     np.stack([-sa, -ca * sb, ca * cb], -1)], -2)
 
 
 def _skew(w):
@@ -136,7 +113,7 @@ class NumpyMachine:
     def legs(self, p):
         """The legs' joint values at p as every kernel gives them: the encoder readings
         |d_i| - o_i (mm), the leg lengths when the [legs] offsets o_i are zero."""
-        R = _rot_of(p)
+        R = rotation_of_p(p)
         d = p[..., None, :] + np.einsum("...ij,kj->...ki", R, self.b) - self.a
         return np.linalg.norm(d, axis=-1) - self.offsets
 
@@ -153,7 +130,7 @@ class NumpyMachine:
 
     def jinv(self, p):
         """J^-1 = dq/dp: row i is d_i^T (I - [R b_i]x Omega) / q_i."""
-        R = _rot_of(p)
+        R = rotation_of_p(p)
         Om = self.omega(p)
         Rb = np.einsum("...ij,kj->...ki", R, self.b)
         d = p[..., None, :] + Rb - self.a
@@ -175,7 +152,7 @@ class NumpyMachine:
 
     def _chain(self, p, theta):
         """Frames along the chain: (P, R_tool, axis directions in frame 0, axis points in frame 0)."""
-        Rc = _rot_of(p)
+        Rc = rotation_of_p(p)
         tc = np.array(p, dtype=float)
         omegas, centres = [], []
         for j in range(self.n):
@@ -262,7 +239,7 @@ class NumpyMachine:
             W = np.where(invalid[:, None], [0.0, 0.0, abs(self.h) + 1.0], W)
             nW = np.linalg.norm(W, axis=-1)
             p = W * ((nW - self.h) / nW)[:, None]
-            R = _rot_of(W)
+            R = rotation_of_p(W)
             w1, w2 = self.w[0], self.w[1]
             if self.n == 3:
                 Qd = np.swapaxes(R, -1, -2) @ Rt @ self.R0.T
@@ -406,8 +383,9 @@ class NumpyMachine:
 
     @property
     def parallel(self):
+        """The generated Python kernels of the parallel structure (dk_newton), as given."""
         if self._parallel is None:
-            self._parallel = parallel_module(self.geo)
+            raise ValueError("tool_fk needs the generated parallel-structure kernels: NumpyMachine(geo, parallel=...)")
         return self._parallel
 
     def tool_fk(self, joints, p_seed=None, max_iter=None, tol=None, return_status=False):
@@ -427,30 +405,3 @@ class NumpyMachine:
         status = np.where(posed, np.maximum(st, st_pose), st).astype(np.int8)
         T = np.where(posed[..., None], T, np.nan)
         return (T, iterations, status) if return_status else (T, iterations)
-
-
-# --- the generated parallel-structure module, for tool_fk ------------------------------------------
-
-def parallel_module(geo: Geometry):
-    """The generated Python kernels of geo's parallel structure: the committed generated/ module when
-    its GEOMETRY is that structure, else rendered in memory (about 2 s) and imported."""
-    from .. import kernels, runtime
-    from ..backends import RenderContext, python
-    from ..lowering import lower
-
-    par = parallel_geometry(geo)
-    committed = Path(__file__).resolve().parents[2] / "generated" / "python" / f"{geo.name}.py"
-    if committed.exists():
-        mod = runtime.import_python(committed)
-        if getattr(mod, "GEOMETRY", None) == par.canonical():
-            return mod
-    deriv = M.derive(par)
-    lowered = [lower(k) for k in kernels.build(deriv)]
-    text = python.render(RenderContext(par, lowered, deriv))[f"python/{geo.name}.py"]
-    folder = Path(tempfile.mkdtemp(prefix="derive-machine-"))
-    path = folder / f"{geo.name}.py"
-    path.write_text(text)
-    spec = importlib.util.spec_from_file_location(f"_machine_parallel_{geo.name}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod

@@ -59,7 +59,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..backends import casadi as casadi_export
+from ..autodiff import sx as casadi_export
 from ..geometry import Geometry
 
 OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")

@@ -178,10 +178,10 @@ def _poly_in_tb(poly, ta: float) -> np.ndarray:
 
 def _angle(t: float, shift) -> float:
     c, s = (float(v) for v in shift)
-    return _wrap((math.pi if math.isinf(t) else 2.0 * math.atan(t)) + math.atan2(s, c))
+    return _wrapped((math.pi if math.isinf(t) else 2.0 * math.atan(t)) + math.atan2(s, c))
 
 
-def _wrap(a: float) -> float:
+def _wrapped(a: float) -> float:
     return float(wrap(a))
 
 
@@ -258,7 +258,7 @@ def solve(geo: Geometry, readings) -> Solutions:
                 x = _newton(el, (r0, al, be), qsq)
                 if x is None:
                     continue
-                x = np.array([x[0], _wrap(x[1]), _wrap(x[2])])
+                x = np.array([x[0], _wrapped(x[1]), _wrapped(x[2])])
                 Qv = np.array(el.Q(x))
                 if np.any(Qv < 0):
                     continue
@@ -291,7 +291,7 @@ def _r_candidates(el: Elimination, al: float, be: float, qsq) -> list[float]:
 
 
 def _same(x, y) -> bool:
-    d = [abs(x[0] - y[0]) / max(1.0, abs(x[0])), abs(_wrap(x[1] - y[1])), abs(_wrap(x[2] - y[2]))]
+    d = [abs(x[0] - y[0]) / max(1.0, abs(x[0])), abs(_wrapped(x[1] - y[1])), abs(_wrapped(x[2] - y[2]))]
     return max(d) < 1e-7
 
 

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..paper import equations as paper
 from ..paper import check as paper_check
+from ..status import Status
 
 E_X, E_Y, E_Z = np.eye(3)
 
@@ -296,7 +297,7 @@ def fig5_dets(kern, geo, n: int = 161) -> dict:
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     p = np.stack([X, Y, np.full_like(X, z)], axis=-1)
     ta, st = kern.ta(p, return_status=True)
-    det_ta = np.where(st == 0, np.linalg.det(ta), np.nan)
+    det_ta = np.where(st == Status.OK, np.linalg.det(ta), np.nan)
     x, al, be = grid_x(geo, r, n, n)
     det_ja = np.linalg.det(kern.jinv_analytic(x[0]))
     return {"x": xs, "y": ys, "z": z, "det_TA": det_ta,

@@ -34,7 +34,7 @@ import numpy as np
 from .. import output, runtime
 from ..paper import equations as paper
 from ..errors import UsageError
-from ..status import DEFINED
+from ..status import DEFINED, Status
 from ..status import name as status_name
 
 # --- the case study as printed (Section 4) -----------------------------------------------
@@ -118,7 +118,7 @@ def mapped_case_study(module, geo, t: np.ndarray) -> tuple[Trajectory, np.ndarra
     p0 = paper.map_pose(geo, CASE_P0)
     p1 = paper.p_of(paper.map_x(geo, CASE_END_X))
     q, status = module.ik_p(np.stack([p0, p1]), return_status=True)
-    if np.any(status != 0):
+    if np.any(status != Status.OK):
         raise RuntimeError(f"the mapped case study's poses {_vec(p0)}, {_vec(p1)} mm are not inside the workspace "
                            f"of '{geo.name}' (status {[status_name(v) for v in status]})")
     s = np.clip(t / CASE_SWITCH, 0.0, 1.0)
@@ -251,7 +251,7 @@ def diagnose(run: Run, module) -> list[str]:
     out = []
     n = run.rows
     t = run.t
-    outside = np.flatnonzero(run.status[:n] == 1)
+    outside = np.flatnonzero(run.status[:n] == Status.OUTSIDE_WORKSPACE)
     if outside.size:
         k = outside[0]
         out.append(f"the estimate is outside the workspace at {outside.size} of {n} steps, "

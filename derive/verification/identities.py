@@ -11,7 +11,7 @@ import numpy as np
 import sympy as sp
 
 from ..model import parallel as M
-from ..backends.casadi import matrix_to_sx
+from ..autodiff.sx import matrix_to_sx
 from ..geometry import p_of_x
 from ..paper.check import Identity
 

@@ -25,14 +25,15 @@ import numpy as np
 
 from ..model import parallel as M
 from .. import runtime
+from ..autodiff import sx as casadi_sx
 from ..backends import casadi as casadi_backend
 from ..kernels import BY_NAME, Kernel
 from ..status import DEFINED, Status
+from ..tolerances import UNIT_ROUNDOFF
 from .inputs import kernel_inputs, random_inputs
 from .reference import DIGITS, Reference  # noqa: F401  (DIGITS: part of this module's interface)
 
 ERROR_GROWTH = 2.0**7
-UNIT_ROUNDOFF = {"double": 2.0**-53, "float": 2.0**-24}
 
 
 # --- calling the kernels ----------------------------------------------------------------------
@@ -162,7 +163,7 @@ def _run(lang, runner, k: Kernel, calls):
         return [runner.call(k.name, args) for args in calls]
     if lang == "casadi":
         return [(None, None) if any(v is None for v in args.values()) else
-                (None, casadi_backend.call_flat(runner[k.name], args)) for args in calls]
+                (None, casadi_sx.call_flat(runner[k.name], args)) for args in calls]
     # vectorised, one call per pattern of optional arguments left out (None)
     fn = getattr(runner, k.name)
     out = [None] * len(calls)

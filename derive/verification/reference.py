@@ -14,10 +14,11 @@ import sympy as sp
 from ..model import parallel as M
 from ..kernels import BY_NAME
 from ..kernels.references import flat as _flat
+from ..tolerances import REFERENCE_DIGITS
 from ..machine import Machine
 from ..machine import Reference as MachineReference
 
-DIGITS = 40
+DIGITS = REFERENCE_DIGITS
 
 
 class Reference:

@@ -1,0 +1,1 @@
+"""The model's kernels as differentiable CasADi functions (:mod:`.sx`)."""
