@@ -5,7 +5,8 @@ from __future__ import annotations
 from sympy.printing.c import C99CodePrinter
 
 from .common import RenderContext, environment, kernel_views
-from .printing import StatementPrinting, float_text, power, select
+from ..kernels.ir import float_text
+from .printing import StatementPrinting, power, select
 
 NAME = "c"
 
