@@ -41,3 +41,6 @@ REFERENCE_DIGITS = 40
 GEOMETRY_PARALLEL_TOL = 1e-6       # wrist axes counted parallel (sine of their angle)
 GEOMETRY_MEET_TOL = 1e-9           # wrist axes counted as meeting in one point (mm per mm of size)
 GEOMETRY_ORTHONORMAL_TOL = 1e-9    # [tool] rotation: max |R^T R - I| accepted in the file
+
+# Calibration: |reading(p) - q| (mm) at which the per-pose Newton of the measurement model stops.
+CALIBRATION_POSE_TOL = 1e-10

@@ -129,3 +129,97 @@ def test_every_backend_has_a_name_a_renderer_and_its_templates():
         assert isinstance(b.NAME, str) and callable(b.render), b.__name__
         if b.NAME != "casadi":                    # CasADi serialises functions: no templates
             assert (TEMPLATES / b.NAME).is_dir(), b.NAME
+
+
+# --- the allowed dependencies between the package's units (tools/architecture.py) ----------------
+
+def _units_graph() -> dict[str, dict[str, list[str]]]:
+    from tools.architecture import unit_of
+
+    out: dict[str, dict[str, list[str]]] = {}
+    for mod, deps in import_graph().items():
+        for dep in deps:
+            a, b = unit_of(mod), unit_of(dep)
+            if a != b:
+                out.setdefault(a, {}).setdefault(b, []).append(f"{mod} -> {dep}")
+    return out
+
+
+def test_every_unit_of_the_package_is_in_the_dependency_table():
+    from tools.architecture import ALLOWED
+
+    units = {p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__"} | {"derive"}
+    units |= {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists()}
+    assert units - set(ALLOWED) == set(), "units missing from tools/architecture.py"
+    assert set(ALLOWED) - units == set(), "units in tools/architecture.py that do not exist"
+
+
+def test_imports_between_units_are_the_allowed_ones():
+    from tools.architecture import ALLOWED
+
+    bad = [edge for a, targets in _units_graph().items() for b, edges in targets.items()
+           if b not in ALLOWED[a] for edge in edges]
+    assert not bad, "imports the dependency table does not allow: " + "; ".join(bad)
+
+
+def test_the_allowed_dependencies_point_one_way():
+    from tools.architecture import ALLOWED
+
+    assert cycles(ALLOWED) == []
+
+
+def test_the_top_level_holds_at_most_ten_modules():
+    top = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert len(top) <= 10, top
+
+
+def test_docs_architecture_is_drawn_from_the_table():
+    from tools.architecture import PAGE, page_with_table
+
+    text = PAGE.read_text()
+    assert page_with_table(text) == text, "docs/architecture.md is stale: python tools/architecture.py --write"
+
+
+def test_no_private_name_crosses_a_module_boundary():
+    """No ``from x import _name`` and no ``module._name`` of another module of the package."""
+    modules = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    found = []
+    for name, path in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        aliases = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("derive")):
+                for a in node.names:
+                    if a.name.startswith("_") and not a.name.startswith("__"):
+                        found.append(f"{name}: imports {a.name}")
+                    aliases.add(a.asname or a.name)
+            elif isinstance(node, ast.Import):
+                aliases |= {a.asname or a.name.split(".")[0] for a in node.names if a.name.startswith("derive")}
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
+                    and node.attr.startswith("_") and not node.attr.startswith("__")):
+                found.append(f"{name}: {node.value.id}.{node.attr}")
+    assert not found, "; ".join(found)
+
+
+def test_every_tolerance_has_one_home():
+    """Each tolerance of derive/tolerances.py is given a value there and nowhere else: no Python
+    module assigns it a number, no template writes a number for its macro or constant."""
+    import re
+
+    from derive import tolerances
+
+    names = set(tolerances.KERNEL["double"]) | {n for n in vars(tolerances) if n.isupper() and n != "KERNEL"}
+    names |= {n.removeprefix("GEOMETRY_") for n in names if n.startswith("GEOMETRY_")}
+    names |= {"DIGITS", "JINV_SINGULAR_TOL"}
+    number = r"[-+(]*\s*(?:[A-Z_]+_R\()?[0-9.]+(?:e[-+]?[0-9]+)?"
+    found = []
+    for path in [*PACKAGE.rglob("*.py"), *(ROOT / "templates").rglob("*.j2")]:
+        if path.name == "tolerances.py":
+            continue
+        text = path.read_text(encoding="utf-8")
+        for name in sorted(names):
+            if re.search(rf"^\s*{name}\s*(?::[^=]+)?=\s*{number}", text, re.M) or \
+                    re.search(rf"#define\s+\S*{name}\s+{number}", text):
+                found.append(f"{path.relative_to(ROOT)}: {name}")
+    assert not found, "tolerances given a value outside derive/tolerances.py: " + "; ".join(found)

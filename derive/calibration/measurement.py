@@ -38,13 +38,13 @@ import numpy as np
 
 from ..model import parallel as M
 from ..autodiff import sx as casadi_export
+from ..tolerances import CALIBRATION_POSE_TOL
 from ..autodiff.sx import matrix_to_sx
 from ..geometry import Geometry
 
 N_PARAMS = 21
 NAMES = tuple([f"a{i}{c}" for i in (1, 2, 3) for c in "xyz"] + [f"b{i}{c}" for i in (1, 2, 3) for c in "xyz"]
               + ["o1", "o2", "o3"])
-DK_TOL = 1e-10          # mm: |reading(p) - q| at which the per-pose Newton stops
 DK_MAX_ITER = 50
 
 
@@ -115,7 +115,7 @@ class Model:
 
     # -- inverse problems by Newton, vectorised over poses -----------------------------------------
 
-    def direct(self, q, theta, seeds, tol: float = DK_TOL, max_iter: int = DK_MAX_ITER):
+    def direct(self, q, theta, seeds, tol: float = CALIBRATION_POSE_TOL, max_iter: int = DK_MAX_ITER):
         """p solving reading(p; theta) = q per pose (rows), by Newton from ``seeds``, with step
         halving when the residual does not decrease.  Returns (p, converged mask)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))

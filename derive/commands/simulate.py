@@ -86,9 +86,9 @@ def run(args, geo) -> int:
     require_generated(generated, geo, args.geometry)
     try:
         if args.csv:
-            output.check_file(args.csv, "--csv", sim._our_csv)      # refuse before running
+            output.check_file(args.csv, "--csv", sim.is_our_csv)      # refuse before running
         if args.plot:
-            output.check_file(args.plot, "--plot", sim._our_png)
+            output.check_file(args.plot, "--plot", sim.is_our_png)
         module = runtime.load_python(generated, name)
         if args.trajectory is not None:
             traj = sim.load_trajectory(args.trajectory, args.dt, args.t_end)
@@ -136,10 +136,10 @@ def run(args, geo) -> int:
         how = "as given" if iters is None else f"from dk_newton on q_d(0), {iters} iterations"
         if iters is None and args.p0 is None and args.trajectory is None and not ours:
             how = "the mapped case study's start pose, q(p0) = q_d(0)"
-        print(f"  {'p0':22s} {sim._vec(p0, 10)} mm ({how})")
+        print(f"  {'p0':22s} {sim.vec_text(p0, 10)} mm ({how})")
         for key in ("p_at_2s", "p_at_4s", "p_final"):
             if key in s:
-                print(f"  {key:22s} {sim._vec(s[key])} mm")
+                print(f"  {key:22s} {sim.vec_text(s[key])} mm")
         if run.rows:
             print(f"  {'max |e|':22s} {s['e_max']:.6g} mm at t = {s['t_e_max']:.6g} s")
             print(f"  {'final |e|':22s} {s['e_final']:.6g} mm")

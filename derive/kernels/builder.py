@@ -23,7 +23,7 @@ from ..model.algebra import name_radicals
 from ..geometry import Geometry
 from ..status import Status
 from .ir import (ATAN2, F_DOC, P_DOC, Q_DOC, SINGULAR_TOL2, TAU_DOC, X_DOC, Arg, Cond, Kernel, Let, Workspace,
-                 _vec, finite, select)
+                 symbols_of, finite, select)
 from .ops import count_ops
 
 # --- rewriting the model's expressions --------------------------------------------------
@@ -187,14 +187,14 @@ class Builder:
     # -- the API (the list and its order: derive.kernels.registry) --------------------
 
     def p_of_x(self):
-        xs = _vec("x")
+        xs = symbols_of("x")
         k = Kernel("p_of_x", "Position of O_3 from the spherical coordinates", "2", [Arg("x", xs, X_DOC)])
         sph = self.from_x(k, xs)
         k.output("p", [sph(e) for e in self.model.p], P_DOC)
         return k
 
     def x_of_p(self):
-        ps = _vec("p")
+        ps = symbols_of("p")
         k = Kernel("x_of_p", "Spherical coordinates from the position (the inverse of p_of_x)", "2",
                    [Arg("p", ps, P_DOC)])
         self.from_p(k, ps)
@@ -203,42 +203,42 @@ class Builder:
         return k
 
     def rotation(self):
-        xs = _vec("x")
+        xs = symbols_of("x")
         k = Kernel("rotation", "Orientation R_3^0 of the mobile base", "3", [Arg("x", xs, X_DOC)])
         sph = self.from_x(k, xs)
         k.output("R", [sph(e) for e in self.model.R], "rotation matrix R_3^0, row-major", (3, 3))
         return k
 
     def ik_x(self):
-        xs = _vec("x")
+        xs = symbols_of("x")
         k = Kernel("ik_x", "Inverse kinematics: leg lengths from x", "4", [Arg("x", xs, X_DOC)])
         qs, _ = self.legs(k, self.from_x(k, xs), reciprocal=False)
         k.output("q", self.readings(qs), self.q_doc)
         return k
 
     def ik_p(self):
-        ps = _vec("p")
+        ps = symbols_of("p")
         k = Kernel("ik_p", "Inverse kinematics: leg lengths from p", "4", [Arg("p", ps, P_DOC)])
         qs, _ = self.legs(k, self.from_p(k, ps), reciprocal=False)
         k.output("q", self.readings(qs), self.q_doc)
         return k
 
     def jinv_analytic(self):
-        xs = _vec("x")
+        xs = symbols_of("x")
         k = Kernel("jinv_analytic", "Analytic inverse Jacobian J_A^-1 = dq/dx", "6", [Arg("x", xs, X_DOC)])
         _, rw = self.legs(k, self.from_x(k, xs))
         k.output("JAinv", [rw(e) for e in self.model.jinv_analytic], "J_A^-1, row-major (rows: legs)", (3, 3))
         return k
 
     def ta(self):
-        ps = _vec("p")
+        ps = symbols_of("p")
         k = Kernel("ta", "Transformation T_A = dx/dp", "9", [Arg("p", ps, P_DOC)])
         sph = self.from_p(k, ps)
         k.output("TA", [sph(e) for e in self.model.ta], "T_A, row-major (rows: r, alpha, beta)", (3, 3))
         return k
 
     def jinv(self):
-        ps = _vec("p")
+        ps = symbols_of("p")
         k = Kernel("jinv", "Geometric inverse Jacobian J^-1 = J_A^-1 T_A = dq/dp", "8", [Arg("p", ps, P_DOC)])
         sph = self.from_p(k, ps)
         m, d, _ = self.jinv_factors(k, sph, ps, self.legs(k, sph)[1])
@@ -246,7 +246,7 @@ class Builder:
         return k
 
     def jacobian(self):
-        ps = _vec("p")
+        ps = symbols_of("p")
         k = Kernel("jacobian", "Geometric Jacobian J = (J^-1)^-1", "8", [Arg("p", ps, P_DOC)])
         sph = self.from_p(k, ps)
         m, _, dinv = self.jinv_factors(k, sph, ps, self.legs(k, sph)[1])
@@ -256,7 +256,7 @@ class Builder:
         return k
 
     def statics(self):
-        ps, taus = _vec("p"), _vec("tau")
+        ps, taus = symbols_of("p"), symbols_of("tau")
         k = Kernel("statics", "Statics f = J^-T tau", "11", [Arg("p", ps, P_DOC), Arg("tau", taus, TAU_DOC)])
         k.require(finite(*taus), Status.INVALID_INPUT, "tau must be finite")
         sph = self.from_p(k, ps)
@@ -266,7 +266,7 @@ class Builder:
         return k
 
     def cldk_step(self, law: str):
-        ps, qd, qdd, K = _vec("p"), _vec("qd"), _vec("qd_dot"), _vec("K", 9)
+        ps, qd, qdd, K = symbols_of("p"), symbols_of("qd"), symbols_of("qd_dot"), symbols_of("K", 9)
         dt = sp.Symbol("dt", real=True)
         eq = "20" if law == "inverse" else "22"
         how = "v = J (qd_dot + K e)" if law == "inverse" else "v = J^-T K e"
@@ -303,7 +303,7 @@ class Builder:
     # -- manipulability (Section 3: eqs. (13)-(17)) -----------------------------------
 
     def ratios(self):
-        ps, us = _vec("p"), _vec("u")
+        ps, us = symbols_of("p"), symbols_of("u")
         k = Kernel("ratios", "Transformation ratios nu (velocity) and phi (force) along u", "16, 17",
                    [Arg("p", ps, P_DOC),
                     Arg("u", us, "direction {ux, uy, uz}; need not be unit, must be nonzero (and not subnormal)")])
@@ -332,7 +332,7 @@ class Builder:
         return k
 
     def manipulability(self):
-        ps = _vec("p")
+        ps = symbols_of("p")
         k = Kernel("manipulability", "Yoshikawa index |det J| and inverse condition number 1/cond_2(J)", "13",
                    [Arg("p", ps, P_DOC)])
         sph = self.from_p(k, ps)

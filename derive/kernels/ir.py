@@ -107,7 +107,7 @@ class Kernel:
         return tuple(sorted({st.status for st in self.body if isinstance(st, Flag)}))
 
 
-def _vec(prefix: str, n: int = 3):
+def symbols_of(prefix: str, n: int = 3):
     return tuple(sp.Symbol(f"{prefix}{i}", real=True) for i in range(n))
 
 

@@ -29,7 +29,7 @@ from ..machine.model import Machine
 from ..status import Status
 from .builder import Builder
 from .ir import (NEAREST, ORTHONORMAL_TOL, P_DOC, REACH_TOL, SINGULAR_TOL2, Arg, Cond, Kernel, Workspace,
-                 _vec, finite, present, select)
+                 symbols_of, finite, present, select)
 
 TWO_PI = sp.Float(2.0 * math.pi, 17)
 INV_TWO_PI = sp.Float(1.0 / (2.0 * math.pi), 17)
@@ -63,7 +63,7 @@ def has_wrist(geo) -> bool:
 # --- the forward map -------------------------------------------------------------------------
 
 def _theta_arg(m: Machine) -> Arg:
-    return Arg("theta", _vec("theta", m.n), THETA_DOC, (m.n,), size_text="{NAME}_WRIST_AXES")
+    return Arg("theta", symbols_of("theta", m.n), THETA_DOC, (m.n,), size_text="{NAME}_WRIST_AXES")
 
 
 def _angles(k: Kernel, m: Machine, th) -> list:
@@ -98,7 +98,7 @@ def _frames(k: Kernel, b: Builder, m: Machine, sph, cs):
 
 def tool_pose(b: Builder) -> Kernel:
     m = machine(b)
-    ps = _vec("p")
+    ps = symbols_of("p")
     ins = [Arg("p", ps, P_DOC)] + ([_theta_arg(m)] if m.n else [])
     form = "T_3(p) E_1 .. E_n T_tool0" if m.n else "T_3(p) T_tool0 (a tool rigidly on the platform)"
     k = Kernel("tool_pose", f"Tool pose T = {form}", "", ins, notes=(
@@ -115,7 +115,7 @@ def tool_pose(b: Builder) -> Kernel:
 
 def tool_jacobian(b: Builder) -> Kernel:
     m = machine(b)
-    ps = _vec("p")
+    ps = symbols_of("p")
     th = _theta_arg(m)
     k = Kernel("tool_jacobian", "Tool Jacobian: the tool's twist per unit joint rate", "", [Arg("p", ps, P_DOC), th],
                notes=(
@@ -244,7 +244,7 @@ def tool_ik(b: Builder) -> Kernel:
 def _wrist_ik(b: Builder, m: Machine) -> Kernel:
     ik = m.inverse_kinematics
     n, N = m.n, m.joints
-    refs = _vec("ref", N)
+    refs = symbols_of("ref", N)
     has_ref = present("ref")
     k = Kernel("tool_ik", "Inverse kinematics of the whole machine: joints from the tool pose", "", [
         Arg("T", ik.inputs, T_DOC, (12,)),

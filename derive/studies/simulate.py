@@ -119,7 +119,7 @@ def mapped_case_study(module, geo, t: np.ndarray) -> tuple[Trajectory, np.ndarra
     p1 = paper.p_of(paper.map_x(geo, CASE_END_X))
     q, status = module.ik_p(np.stack([p0, p1]), return_status=True)
     if np.any(status != Status.OK):
-        raise RuntimeError(f"the mapped case study's poses {_vec(p0)}, {_vec(p1)} mm are not inside the workspace "
+        raise RuntimeError(f"the mapped case study's poses {vec_text(p0)}, {vec_text(p1)} mm are not inside the workspace "
                            f"of '{geo.name}' (status {[status_name(v) for v in status]})")
     s = np.clip(t / CASE_SWITCH, 0.0, 1.0)
     shape = (3.0 - 2.0 * s) * s * s
@@ -255,9 +255,9 @@ def diagnose(run: Run, module) -> list[str]:
     if outside.size:
         k = outside[0]
         out.append(f"the estimate is outside the workspace at {outside.size} of {n} steps, "
-                   f"first at t = {t[k]:.6g} s (p = {_vec(run.p[k])} mm)")
+                   f"first at t = {t[k]:.6g} s (p = {vec_text(run.p[k])} mm)")
     for k, dq in jumps(run.trajectory):
-        out.append(f"q_d jumps by {_vec(dq)} mm between t = {t[k]:.6g} s and {t[k + 1]:.6g} s "
+        out.append(f"q_d jumps by {vec_text(dq)} mm between t = {t[k]:.6g} s and {t[k + 1]:.6g} s "
                    f"(more than its velocity explains; the tracking error jumps with it)")
     cond = conditioning(module, run.p[:n])
     limit = workspace_worst_conditioning(module)
@@ -268,7 +268,7 @@ def diagnose(run: Run, module) -> list[str]:
                    f"first above it at t = {t[k]:.6g} s")
     if not run.complete:
         out.append(f"the run stopped at t = {t[n]:.6g} s: status {status_name(run.status[n])} "
-                   f"at p = {_vec(run.p[n])} mm")
+                   f"at p = {vec_text(run.p[n])} mm")
     return out
 
 
@@ -295,11 +295,11 @@ def summary(run: Run) -> dict:
     return out
 
 
-def _our_csv(data: bytes) -> bool:
+def is_our_csv(data: bytes) -> bool:
     return data.split(b"\n", 1)[0] == ",".join(CSV_COLUMNS).encode()
 
 
-def _our_png(data: bytes) -> bool:
+def is_our_png(data: bytes) -> bool:
     return PNG_SOFTWARE.encode() in data[:4096]
 
 
@@ -310,7 +310,7 @@ def write_csv(run: Run, path: Path) -> None:
     buf = io.StringIO()
     buf.write(",".join(CSV_COLUMNS) + "\n")
     np.savetxt(buf, table, delimiter=",", fmt="%.17g")
-    output.write_file(path, buf.getvalue(), "--csv", _our_csv)
+    output.write_file(path, buf.getvalue(), "--csv", is_our_csv)
 
 
 def figure(run: Run, title: str | None = None):
@@ -346,15 +346,15 @@ def plot(run: Run, path: Path, title: str | None = None) -> None:
     plot of this command stands)."""
     import matplotlib.pyplot as plt
 
-    output.check_file(path, "--plot", _our_png)
+    output.check_file(path, "--plot", is_our_png)
     fig = figure(run, title)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100, metadata={"Software": PNG_SOFTWARE})
     plt.close(fig)
-    output.write_file(path, buf.getvalue(), "--plot", _our_png)
+    output.write_file(path, buf.getvalue(), "--plot", is_our_png)
 
 
-def _vec(v, digits: int = 6) -> str:
+def vec_text(v, digits: int = 6) -> str:
     return "[" + ", ".join(f"{c:.{digits}g}" for c in v) + "]"
 
 
@@ -367,5 +367,5 @@ def solve_p0(traj: Trajectory, backend: str, module, c) -> tuple[np.ndarray, int
         p, iters, status = module.dk_newton(q0, return_status=True)
         status, iters = int(status), int(iters)
     if status not in DEFINED:
-        raise RuntimeError(f"--p0 dk: dk_newton found no pose for q_d(0) = {_vec(q0)} mm: status {status_name(status)}")
+        raise RuntimeError(f"--p0 dk: dk_newton found no pose for q_d(0) = {vec_text(q0)} mm: status {status_name(status)}")
     return np.asarray(p, dtype=np.float64), iters
