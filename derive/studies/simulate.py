@@ -119,8 +119,8 @@ def mapped_case_study(module, geo, t: np.ndarray) -> tuple[Trajectory, np.ndarra
     p1 = paper.p_of(paper.map_x(geo, CASE_END_X))
     q, status = module.ik_p(np.stack([p0, p1]), return_status=True)
     if np.any(status != Status.OK):
-        raise RuntimeError(f"the mapped case study's poses {vec_text(p0)}, {vec_text(p1)} mm are not inside the workspace "
-                           f"of '{geo.name}' (status {[status_name(v) for v in status]})")
+        raise RuntimeError(f"the mapped case study's poses {vec_text(p0)}, {vec_text(p1)} mm are not inside the "
+                           f"workspace of '{geo.name}' (status {[status_name(v) for v in status]})")
     s = np.clip(t / CASE_SWITCH, 0.0, 1.0)
     shape = (3.0 - 2.0 * s) * s * s
     slope = 6.0 * (1.0 - s) * s / CASE_SWITCH
@@ -367,5 +367,6 @@ def solve_p0(traj: Trajectory, backend: str, module, c) -> tuple[np.ndarray, int
         p, iters, status = module.dk_newton(q0, return_status=True)
         status, iters = int(status), int(iters)
     if status not in DEFINED:
-        raise RuntimeError(f"--p0 dk: dk_newton found no pose for q_d(0) = {vec_text(q0)} mm: status {status_name(status)}")
+        raise RuntimeError(f"--p0 dk: dk_newton found no pose for q_d(0) = {vec_text(q0)} mm: "
+                           f"status {status_name(status)}")
     return np.asarray(p, dtype=np.float64), iters
