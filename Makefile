@@ -9,7 +9,7 @@ OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
 .PHONY: help regenerate figures table1 workspace simulate check lint test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine
-FIRMWARE     := $(PY) tests/firmware/firmware.py --geometry $(GEOMETRY) $(OUTOPT)
+FIRMWARE     := $(PY) tools/firmware/firmware.py --geometry $(GEOMETRY) $(OUTOPT)
 FUZZ_SECONDS ?= 60
 
 help: ## list the targets
@@ -19,8 +19,8 @@ help: ## list the targets
 	@echo "make figures [GEOMETRY=...] [OUT=...]          draw OUT/figures (regenerate also redraws them)"
 	@echo "make table1 / make workspace                   Table I recomputed; the whole-workspace sweep"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
-	@echo "make lint                                      ruff over derive/ and tests/ (make test runs it first)"
-	@echo "make test                                      lint and the check, then the test suite (both cores, a few minutes)"
+	@echo "make lint                                      ruff (rules and format) and mypy on the core (make test runs it first)"
+	@echo "make test                                      lint and the check, then the test suite (a worker per core and one more, a few minutes)"
 	@echo "make test-thorough                             the expensive sweeps: 10,000-point mpmath pass, full fuzz, ..."
 	@echo "make bench                                     time our kernels against every rival formulation (CasADi,"
 	@echo "                                               SymForce, SymPy), with lower bounds: build/bench/, docs/benchmarks.md"
@@ -68,14 +68,16 @@ check: $(VENV)/.installed
 lint: $(VENV)/.installed
 	$(PY) -m ruff check derive tests
 
-# lint and the check, then the suite in three workers on the two cores (the compilers and the
-# real-time LinuxCNC runs leave a core idle at times; idle workers steal queued tests); the
-# expensive sweeps are in test-thorough
+# pytest workers: one more than the cores this process may use (the compilers and the LinuxCNC
+# runs leave a core idle at times; idle workers steal queued tests)
+WORKERS  ?= $(shell $(PYTHON) -c "import os; print(len(os.sched_getaffinity(0)) + 1)")
+
+# lint and the check, then the suite; the expensive sweeps are in test-thorough
 test: $(VENV)/.installed lint check
-	$(PY) -m pytest -q -n 3 --dist worksteal -m "not thorough"
+	$(PY) -m pytest -q -n $(WORKERS) --dist worksteal -m "not thorough"
 
 test-thorough: $(VENV)/.installed
-	$(PY) -m pytest -q -n 3 --dist worksteal -m thorough
+	$(PY) -m pytest -q -n $(WORKERS) --dist worksteal -m thorough
 
 simulate: $(VENV)/.installed
 	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law inverse

@@ -1,6 +1,6 @@
-"""Firmware-grade checks of the generated C (tests/firmware/firmware.py does the work).
+"""Firmware-grade checks of the generated C (tools/firmware/firmware.py does the work).
 
-Each step runs as a user would run it (`python tests/firmware/firmware.py [--geometry F --out D]
+Each step runs as a user would run it (`python tools/firmware/firmware.py [--geometry F --out D]
 STEP`), on the committed generated/ (the paper's geometry) and on the skewed test geometry,
 regenerated into a temporary folder.  A step whose tools are missing exits 77 and is skipped
 here, but only outside CI: with CI=true the driver itself turns a missing tool into a failure.
@@ -21,7 +21,7 @@ from tests import docs_facts
 from tests.conftest import SKEWED
 
 ROOT = Path(__file__).resolve().parent.parent
-FIRMWARE = ROOT / "tests" / "firmware"
+FIRMWARE = ROOT / "tools" / "firmware"
 DRIVER = FIRMWARE / "firmware.py"
 SKIPPED = 77
 # What the MISRA C:2012 addon still reports on the generated C, all under advisory rules
@@ -210,7 +210,7 @@ def test_binary_check_rejects_double_in_a_float_build(tmp_path):
 def test_firmware_docs_embed_the_compiled_servo_example():
     page = (ROOT / "docs" / "firmware.md").read_text()
     example = (FIRMWARE / "servo_loop.c").read_text()
-    assert example in page, "docs/firmware.md's servo-loop listing differs from tests/firmware/servo_loop.c"
+    assert example in page, "docs/firmware.md's servo-loop listing differs from tools/firmware/servo_loop.c"
 
 
 @pytest.mark.parametrize("ci,expected", [pytest.param("", SKIPPED, marks=pytest.mark.thorough), ("true", 1)])

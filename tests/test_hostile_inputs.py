@@ -1,4 +1,4 @@
-"""Regression tests for what the fuzzer found (tests/firmware/fuzz_target.c), C and Python.
+"""Regression tests for what the fuzzer found (tools/firmware/fuzz_target.c), C and Python.
 
 Before the fix, finite inputs far outside any machine gave inf or NaN outputs with status OK or
 OUTSIDE_WORKSPACE: p with tiny x and z (1/rho^2 overflows) in ta and jinv, huge tau in statics,

@@ -603,7 +603,7 @@ def _extreme_cases(precision):
 @pytest.mark.parametrize("precision", ("double", "float"))
 @pytest.mark.parametrize("key", list(GEOMETRIES))
 def test_extreme_finite_inputs_keep_the_invariants(tool_built, key, precision):
-    """The fuzz target's invariants (tests/firmware/fuzz_target.c) on finite inputs far outside any
+    """The fuzz target's invariants (tools/firmware/fuzz_target.c) on finite inputs far outside any
     machine: a status of the enum; OK and OUTSIDE_WORKSPACE (and tool_ik's SINGULAR) give finite
     outputs; every other status leaves them untouched.  The same in the Python twins (NaN)."""
     b = tool_built[key]

@@ -1,13 +1,13 @@
 # A project that uses the generated kinematics as docs/firmware.md tells users to: add_subdirectory of
 # the generated c/ folder, and the library target named after the geometry.  Its programs are the
-# firmware harness's own (tests/firmware): the vector test in C and, on the host, the C++17
-# consumer.  tests/firmware/firmware.py cmake configures it, for the host and for a Cortex-M4F.
+# firmware harness's own (tools/firmware): the vector test in C and, on the host, the C++17
+# consumer.  tools/firmware/firmware.py cmake configures it, for the host and for a Cortex-M4F.
 cmake_minimum_required(VERSION 3.13)
 project(kinematics_consumer LANGUAGES C)
 
 set(KINEMATICS_DIR "" CACHE PATH "the generated c/ folder (OUT/c)")
 set(KINEMATICS_NAME "" CACHE STRING "the geometry's name, i.e. the library target")
-set(HARNESS_DIR "" CACHE PATH "harness_calls.h and vectors_*.h (tests/firmware/harness.py)")
+set(HARNESS_DIR "" CACHE PATH "harness_calls.h and vectors_*.h (tools/firmware/harness.py)")
 set(CONSUMER_C_FLAGS "" CACHE STRING "flags for every C file, the library's too (a ;-list)")
 option(CONSUMER_CXX "also build the C++17 consumer" OFF)
 if(NOT KINEMATICS_DIR OR NOT KINEMATICS_NAME OR NOT HARNESS_DIR)

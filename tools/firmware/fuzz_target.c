@@ -1,6 +1,6 @@
 /*
  * libFuzzer target over every public function of the generated C (through the call table of
- * tests/firmware/harness.py, so every kernel of the list is covered).
+ * tools/firmware/harness.py, so every kernel of the list is covered).
  *
  * Input: byte 0 picks the function; the following bytes are the raw bit patterns of its input
  * scalars in signature order (missing bytes are zero), so NaN, inf, subnormals, huge and tiny

@@ -1,8 +1,8 @@
 # CMake toolchain file: bare-metal Cortex-M4F with a single-precision FPU, GNU Arm toolchain
 # (arm-none-eabi-gcc and newlib, as Debian's gcc-arm-none-eabi and libnewlib-arm-none-eabi).
-#   cmake -S . -B build-m4f -DCMAKE_TOOLCHAIN_FILE=tests/firmware/arm-none-eabi.cmake -DTRICEPT_USE_FLOAT=ON
+#   cmake -S . -B build-m4f -DCMAKE_TOOLCHAIN_FILE=tools/firmware/arm-none-eabi.cmake -DTRICEPT_USE_FLOAT=ON
 # Executables link with newlib's nosys stubs: they build, they do not run by themselves (a real
-# board brings its startup code and linker script; tests/firmware/startup.c and link.ld are ours
+# board brings its startup code and linker script; tools/firmware/startup.c and link.ld are ours
 # for QEMU).
 set(CMAKE_SYSTEM_NAME Generic)
 set(CMAKE_SYSTEM_PROCESSOR arm)

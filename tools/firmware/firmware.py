@@ -2,7 +2,7 @@
 tests under QEMU, sanitizers, libFuzzer, cppcheck with the MISRA C:2012 addon, C++ and CMake
 consumers, the CLDK case study in float and double.
 
-    python tests/firmware/firmware.py [--geometry FILE] [--out DIR] [--build DIR] STEP [--seconds S]
+    python tools/firmware/firmware.py [--geometry FILE] [--out DIR] [--build DIR] STEP [--seconds S]
     STEP: build, emulate, sanitize, fuzz, cppcheck, cxx, cmake, cldk, servo, accuracy, all
 
 Every step tests the generated folder DIR (default generated/: DIR/c/<name>.c, <name> the
@@ -665,7 +665,7 @@ def cmake() -> bool:
     """The generated c/CMakeLists.txt used as docs/firmware.md says (add_subdirectory, the target named
     after the geometry, <NAME>_USE_FLOAT): the consumer project builds and runs the vector test and
     the C++17 consumer on the host, in double and float, and cross-builds the vector test for the
-    Cortex-M4F in float with the toolchain file tests/firmware/arm-none-eabi.cmake (compiled and
+    Cortex-M4F in float with the toolchain file tools/firmware/arm-none-eabi.cmake (compiled and
     linked, not run: the emulate step runs the same program on the targets)."""
     need("cmake", "gcc", "g++")
     ensure_harness()

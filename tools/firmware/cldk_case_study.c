@@ -7,7 +7,7 @@
  *   pose <law> <t> <p0> <p1> <p2>
  * (t in s, p in mm, the pose the next step would start from), then
  *   summary <law> <max |e|_inf for t < 2 s> <max |e|_inf for t >= 2 s> <steps flagged OUTSIDE_WORKSPACE>
- * with e as the kernel computed it.  tests/firmware/firmware.py runs the float and double
+ * with e as the kernel computed it.  tools/firmware/firmware.py runs the float and double
  * builds and evaluates the true errors of these poses in double.
  */
 #include <math.h>
