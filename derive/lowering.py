@@ -51,31 +51,15 @@ def lower(k: Kernel) -> Lowered:
     """One CSE over the whole kernel (assignments and outputs), then each new temporary is
     placed in the run of assignments, between two checks, where it is first read: what the
     runs share is computed once, and an early return still skips what only later runs need."""
-    fresh = sp.numbered_symbols("t", real=True)
     lets = [st for st in k.body if isinstance(st, Let)]
     finals = [e for arg in k.outputs for e in arg.symbols]
-    run_of, run = [], 0                       # run index of each Let; checks separate the runs
-    for st in k.body:
-        if isinstance(st, Let):
-            run_of.append(run)
-        else:
-            run += 1
-    last = run
+    run_of = _runs_of_lets(k)
+    last = len(k.body) - len(lets)            # the run after the last check
     exprs = [_numeric_constants(lt.expr) for lt in lets] + [_numeric_constants(e) for e in finals]
+    fresh = sp.numbered_symbols("t", real=True)
     reps, reduced = _inline_conditions(*sp.cse(exprs, symbols=fresh, order="canonical"))
-    temps = {sym for sym, _ in reps}
-    first = {}
-
-    def read_in(expr, where):
-        for s in expr.free_symbols & temps:
-            first[s] = min(first.get(s, where), where)
-
-    for e, where in zip(reduced, run_of + [last] * len(finals)):
-        read_in(e, where)
-    for sym, e in reversed(reps):             # a temporary is read only by later ones
-        if sym in first:
-            read_in(e, first[sym])
-    runs = [[] for _ in range(last + 1)]
+    first = _first_reads(reps, reduced, run_of + [last] * len(finals))
+    runs: list[list] = [[] for _ in range(last + 1)]
     for sym, e in reps:
         if sym in first:
             runs[first[sym]].append((sym, e))
@@ -88,13 +72,37 @@ def lower(k: Kernel) -> Lowered:
             out.append(st)
             run += 1
     out.extend(_in_dependency_order(runs[last]))
-    outs = _require_finite_outputs(k, reduced[len(lets):], out)
-    stores, i = [], 0
-    for arg in k.outputs:
-        for j in range(arg.size):
-            stores.append((arg.name, j, outs[i]))
-            i += 1
+    outs = iter(_require_finite_outputs(k, reduced[len(lets):], out))
+    stores = [(arg.name, j, next(outs)) for arg in k.outputs for j in range(arg.size)]
     return Lowered(k, _drop_unused(out, stores), stores)
+
+
+def _runs_of_lets(k: Kernel) -> list[int]:
+    """The run index of each Let: the checks (every other statement) separate the runs."""
+    run_of, run = [], 0
+    for st in k.body:
+        if isinstance(st, Let):
+            run_of.append(run)
+        else:
+            run += 1
+    return run_of
+
+
+def _first_reads(reps, reduced, where_read) -> dict:
+    """{temporary: the first run that reads it}, directly or through a later temporary."""
+    temps = {sym for sym, _ in reps}
+    first: dict = {}
+
+    def read_in(expr, where):
+        for s in expr.free_symbols & temps:
+            first[s] = min(first.get(s, where), where)
+
+    for e, where in zip(reduced, where_read):
+        read_in(e, where)
+    for sym, e in reversed(reps):             # a temporary is read only by later ones
+        if sym in first:
+            read_in(e, first[sym])
+    return first
 
 
 def _inline_conditions(reps, reduced):

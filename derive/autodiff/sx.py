@@ -63,63 +63,77 @@ _FUNCTIONS = {sp.sin: ca.sin, sp.cos: ca.cos, sp.atan2: ca.atan2, sp.tan: ca.tan
               NEAREST: lambda x: ca.floor(x + 0.5)}    # ties differ from the C's (to even): measure zero
 
 
+_RELATIONS = {">=": lambda a, b: a >= b, "<=": lambda a, b: a <= b, ">": lambda a, b: a > b,
+              "<": lambda a, b: a < b, "!=": lambda a, b: a != b, "==": lambda a, b: a == b}
+
+
+def _fold(join, parts):
+    out = parts[0]
+    for part in parts[1:]:
+        out = join(out, part)
+    return out
+
+
+class _SX:
+    """One translation: each SymPy node kind by its own method, every subexpression once."""
+
+    def __init__(self, env: dict):
+        self.env, self.memo = env, {}
+
+    def walk(self, e):
+        if e not in self.memo:
+            self.memo[e] = self.node(e)
+        return self.memo[e]
+
+    def args(self, e) -> list:
+        return [self.walk(a) for a in e.args]
+
+    def node(self, e):
+        if e.is_Symbol:
+            return self.env[e]
+        if e.is_Number:
+            return ca.SX(float(e))
+        if e is sp.pi:
+            return ca.SX(ca.pi)
+        if e is sp.true or e is sp.false:
+            return ca.SX(1.0 if e is sp.true else 0.0)
+        if e.is_Add:
+            return _fold(lambda a, b: a + b, self.args(e))
+        if e.is_Mul:
+            return _fold(lambda a, b: a * b, self.args(e))
+        if e.is_Pow:
+            return self.power(e)
+        if e.is_Relational:
+            return _RELATIONS[e.rel_op](self.walk(e.lhs), self.walk(e.rhs))
+        return self.logic(e)
+
+    def power(self, e):
+        base, exp = self.walk(e.base), e.exp
+        if exp == sp.Rational(1, 2):
+            return ca.sqrt(base)
+        if exp == -sp.Rational(1, 2):
+            return 1 / ca.sqrt(base)
+        return base ** int(exp) if exp.is_Integer else base ** self.walk(exp)
+
+    def logic(self, e):
+        """Selections, connectives and the named functions."""
+        if isinstance(e, sp.Piecewise):
+            (a, cond), (b, _) = e.args
+            return ca.if_else(self.walk(cond), self.walk(a), self.walk(b))
+        if isinstance(e, sp.logic.boolalg.ITE):
+            return ca.if_else(*self.args(e))
+        if isinstance(e, (sp.And, sp.Or)):
+            return _fold(ca.logic_and if isinstance(e, sp.And) else ca.logic_or, self.args(e))
+        if isinstance(e, sp.Not):
+            return ca.logic_not(self.walk(e.args[0]))
+        if e.func in _FUNCTIONS:
+            return _FUNCTIONS[e.func](*self.args(e))
+        raise ValueError(f"no CasADi translation for {e.func}")
+
+
 def to_sx(expr, env: dict):
     """Translate one SymPy expression into SX, with ``env`` mapping SymPy symbols to SX."""
-    memo = {}
-
-    def walk(e):
-        if e in memo:
-            return memo[e]
-        if e.is_Symbol:
-            out = env[e]
-        elif e.is_Number:
-            out = ca.SX(float(e))
-        elif e is sp.pi:
-            out = ca.SX(ca.pi)
-        elif e.is_Add:
-            out = walk(e.args[0])
-            for arg in e.args[1:]:
-                out = out + walk(arg)
-        elif e.is_Mul:
-            out = walk(e.args[0])
-            for arg in e.args[1:]:
-                out = out * walk(arg)
-        elif e.is_Pow:
-            base, exp = walk(e.base), e.exp
-            if exp == sp.Rational(1, 2):
-                out = ca.sqrt(base)
-            elif exp == -sp.Rational(1, 2):
-                out = 1 / ca.sqrt(base)
-            elif exp.is_Integer:
-                out = base ** int(exp)
-            else:
-                out = base ** walk(exp)
-        elif isinstance(e, sp.Piecewise):
-            (a, cond), (b, _) = e.args
-            out = ca.if_else(walk(cond), walk(a), walk(b))
-        elif isinstance(e, sp.logic.boolalg.ITE):
-            out = ca.if_else(*[walk(a) for a in e.args])
-        elif isinstance(e, (sp.And, sp.Or)):
-            join = ca.logic_and if isinstance(e, sp.And) else ca.logic_or
-            out = walk(e.args[0])
-            for arg in e.args[1:]:
-                out = join(out, walk(arg))
-        elif isinstance(e, sp.Not):
-            out = ca.logic_not(walk(e.args[0]))
-        elif e is sp.true or e is sp.false:
-            out = ca.SX(1.0 if e is sp.true else 0.0)
-        elif e.is_Relational:
-            lhs, rhs = walk(e.lhs), walk(e.rhs)
-            out = {">=": lhs >= rhs, "<=": lhs <= rhs, ">": lhs > rhs, "<": lhs < rhs,
-                   "!=": lhs != rhs, "==": lhs == rhs}[e.rel_op]
-        elif type(e) in _FUNCTIONS or e.func in _FUNCTIONS:
-            out = _FUNCTIONS[e.func](*[walk(a) for a in e.args])
-        else:
-            raise ValueError(f"no CasADi translation for {e.func}")
-        memo[e] = out
-        return out
-
-    return walk(sp.sympify(expr))
+    return _SX(env).walk(sp.sympify(expr))
 
 
 def matrix_to_sx(mat: sp.Matrix, env: dict) -> ca.SX:
