@@ -13,52 +13,71 @@ from .common import (INVALID_INPUT, ORTHONORMAL_TOL, REACH_TOL, SINGULAR, SINGUL
                      rodrigues, rotation_of, subproblem1, unit)
 from .program import Branch, Check, InverseKinematics, Step
 
-def wrist_ik(m) -> InverseKinematics:
-    """tool_ik of a geometry with a [wrist], every branch explicit (see the package docstring)."""
-    n, w, h, c = m.n, m.w, m.h, m.c
-    steps: list[Step] = []
+class _Steps:
+    """The straight-line program being written: ``let`` appends a named step and returns its symbol."""
 
-    def let(name, expr, doc=""):
+    def __init__(self):
+        self.steps: list[Step] = []
+
+    def let(self, name, expr, doc=""):
         sym = sp.Symbol(name, real=True)
-        steps.append(Step(sym, sp.sympify(expr), doc))
+        self.steps.append(Step(sym, sp.sympify(expr), doc))
         return sym
 
-    T = T_IN
-    P = sp.Matrix(T[0:3])
-    Rt = sp.Matrix(3, 3, T[3:12])
-    checks = [Check("finite", sp.Matrix(T), "finite", None, INVALID_INPUT, "T must be finite")]
+    def take(self) -> tuple:
+        """The steps written since the last take."""
+        out, self.steps = tuple(self.steps), []
+        return out
+
+
+def _target_checks(Rt) -> list[Check]:
+    """T finite, its rotation orthonormal and proper."""
+    checks = [Check("finite", sp.Matrix(T_IN), "finite", None, INVALID_INPUT, "T must be finite")]
     gram = Rt.T * Rt - sp.eye(3)
     for i in range(3):
         for j in range(i, 3):
             checks.append(Check(f"orthonormal{i}{j}", gram[i, j], "abs<=", ORTHONORMAL_TOL, INVALID_INPUT,
                                 "the rotation of T is not orthonormal"))
     checks.append(Check("det", Rt.det(), ">", 0, INVALID_INPUT, "the rotation of T is a reflection"))
-    if n == 3:
-        u = w[2]
-        d = m.R0inv * (m.t0 - c)
-        Wv = P - Rt * d
+    return checks
+
+
+def _platform(m, prog: _Steps, P, Rt, checks: list):
+    """Steps 1-3: the wrist centre W, the platform's pose from it (p along W) and the legs.
+    Returns (u, W, rho, r, p, R, legs) with u the axis that the wrist turns onto the target."""
+    let = prog.let
+    if m.n == 3:
+        u = m.w[2]
+        Wv = P - Rt * (m.R0inv * (m.t0 - m.c))
     else:
         u = m.R0[:, 2]
-        ell = (m.t0 - c).dot(u) / u.dot(u)
+        ell = (m.t0 - m.c).dot(u) / u.dot(u)
         Wv = P - ell * Rt[:, 2]
     W = [let(f"W{i}", Wv[i], "wrist centre W (mm, frame 0)") for i in range(3)]
     rho2 = let("Wrho2", W[0] ** 2 + W[2] ** 2)
     n2 = let("Wn2", rho2 + W[1] ** 2)
     checks.append(Check("axis", rho2, ">", 0, INVALID_INPUT, "W on the y axis (alpha undefined)"))
-    if h > 0:
-        checks.append(Check("centre", n2, ">", h**2, INVALID_INPUT, "|W| <= h: no r > 0"))
+    if m.h > 0:
+        checks.append(Check("centre", n2, ">", m.h**2, INVALID_INPUT, "|W| <= h: no r > 0"))
     rho = let("Wrho", sp.sqrt(rho2))
     nW = let("Wn", sp.sqrt(n2))
     sa, ca = let("sa", W[0] / rho), let("ca", W[2] / rho)
     sb, cb = let("sb", W[1] / nW), let("cb", rho / nW)
-    r = let("r", nW - h, "radial length |p| = |W| - h")
+    r = let("r", nW - m.h, "radial length |p| = |W| - h")
     p = (r * sa * cb, r * sb, r * ca * cb)
     R = rotation_of(sa, ca, sb, cb)
     Rs = sp.Matrix(3, 3, [let(f"R{i}{j}", R[i, j]) for i in range(3) for j in range(3)])
     legs = [m.model.Q[i].xreplace(M.TRIG).xreplace({M.r: r, M.sa: sa, M.ca: ca, M.sb: sb, M.cb: cb})
             for i in range(3)]
     qs = [let(f"q{i}", sp.sqrt(nonnegative(let(f"Q{i}", Q))), "leg length (mm)") for i, Q in enumerate(legs)]
-    if n == 3:
+    return u, W, rho, r, p, Rs, qs
+
+
+def _reach(m, prog: _Steps, u, Rs, Rt, checks: list):
+    """Step 4: the axis v wanted in frame 3, the wrist's reach N and its singularity; the common
+    part (a, b, g) of both regular branches' intermediate axis z = a w_1 + b w_2 +- g w_1 x w_2."""
+    let, w = prog.let, m.w
+    if m.n == 3:
         Qd_expr = Rs.T * Rt * m.R0inv
         Qd = sp.Matrix(3, 3, [let(f"Qd{i}{j}", Qd_expr[i, j]) for i in range(3) for j in range(3)])
         vv = Qd * w[2]
@@ -84,33 +103,34 @@ def wrist_ik(m) -> InverseKinematics:
     checks.append(Check("singular", s2, ">", SINGULAR_TOL**2, SINGULAR,
                         "the first axis and the last (tool) axis are aligned: theta_1 undetermined"))
     g = let("g", sp.sqrt(nonnegative(N) / den))
-    w12 = w[0].cross(w[1])
-    base = steps.copy()
-    if n == 3:
-        e = unit(w[1] - w[1].dot(w[2]) * w[2])
-        f = w[2].cross(e)
-    branches = []
-    for sign, name in ((1, "+"), (-1, "-")):
-        steps.clear()
-        tag = "p" if sign > 0 else "m"
-        zv = a * w[0] + b * w[1] + sign * g * w12
-        z = sp.Matrix([let(f"z{i}_{tag}", zv[i]) for i in range(3)])
-        Y2, X2 = subproblem1(w[1], u, z)
-        Y2, X2 = let(f"Y2_{tag}", Y2), let(f"X2_{tag}", X2)
-        Y1, X1 = subproblem1(w[0], z, v)
-        Y1, X1 = let(f"Y1_{tag}", Y1), let(f"X1_{tag}", X1)
-        angles = [sp.atan2(Y1, X1), sp.atan2(Y2, X2)]
-        if n == 3:
-            # n1 = |z'| |v'| vanishes at the singularity, where this branch is not selected: the
-            # guard keeps the division finite when both branches are computed and one selected
-            n1 = let(f"n1_{tag}", sp.Piecewise((sp.sqrt(X1**2 + Y1**2), X1**2 + Y1**2 > 0), (1, True)))
-            n2_ = let(f"n2_{tag}", sp.sqrt(X2**2 + Y2**2))
-            rot1 = rodrigues(w[0], X1 / n1, Y1 / n1)
-            rot2 = rodrigues(w[1], X2 / n2_, Y2 / n2_)
-            angles.append(_theta3(let, tag, rot1, rot2, Qd, e, f))
-        branches.append(Branch(name, tuple(steps), tuple(qs) + tuple(angles)))
-    # the singular branch: theta_1 given (ref's), theta_2 by subproblem 1, theta_3 from M_3
-    steps.clear()
+    return v, Qd, a, b, g
+
+
+def _regular_branch(m, prog: _Steps, sign: int, u, v, Qd, a, b, g, ef, qs) -> Branch:
+    """One of the two regular branches: z, then theta_2 and theta_1 by subproblem 1 (and theta_3)."""
+    let, w = prog.let, m.w
+    tag = "p" if sign > 0 else "m"
+    zv = a * w[0] + b * w[1] + sign * g * w[0].cross(w[1])
+    z = sp.Matrix([let(f"z{i}_{tag}", zv[i]) for i in range(3)])
+    Y2, X2 = subproblem1(w[1], u, z)
+    Y2, X2 = let(f"Y2_{tag}", Y2), let(f"X2_{tag}", X2)
+    Y1, X1 = subproblem1(w[0], z, v)
+    Y1, X1 = let(f"Y1_{tag}", Y1), let(f"X1_{tag}", X1)
+    angles = [sp.atan2(Y1, X1), sp.atan2(Y2, X2)]
+    if m.n == 3:
+        # n1 = |z'| |v'| vanishes at the singularity, where this branch is not selected: the
+        # guard keeps the division finite when both branches are computed and one selected
+        n1 = let(f"n1_{tag}", sp.Piecewise((sp.sqrt(X1**2 + Y1**2), X1**2 + Y1**2 > 0), (1, True)))
+        n2_ = let(f"n2_{tag}", sp.sqrt(X2**2 + Y2**2))
+        rot1 = rodrigues(w[0], X1 / n1, Y1 / n1)
+        rot2 = rodrigues(w[1], X2 / n2_, Y2 / n2_)
+        angles.append(_theta3(let, tag, rot1, rot2, Qd, *ef))
+    return Branch("+" if sign > 0 else "-", prog.take(), tuple(qs) + tuple(angles))
+
+
+def _singular_branch(m, prog: _Steps, u, v, Qd, ef, qs) -> Branch:
+    """theta_1 given (ref's), theta_2 by subproblem 1, theta_3 from M_3."""
+    let, w = prog.let, m.w
     c1, s1 = let("c1_s", sp.cos(THETA_FREE)), let("s1_s", sp.sin(THETA_FREE))
     rot1 = rodrigues(w[0], c1, s1)
     v1e = rot1.T * v
@@ -118,13 +138,31 @@ def wrist_ik(m) -> InverseKinematics:
     Y2, X2 = subproblem1(w[1], u, v1)
     Y2, X2 = let("Y2_s", Y2), let("X2_s", X2)
     angles = [THETA_FREE, sp.atan2(Y2, X2)]
-    if n == 3:
+    if m.n == 3:
         n2_ = let("n2_s", sp.sqrt(X2**2 + Y2**2))
         rot2 = rodrigues(w[1], X2 / n2_, Y2 / n2_)
-        angles.append(_theta3(let, "s", rot1, rot2, Qd, e, f))
-    singular = Branch("singular", tuple(steps), tuple(qs) + tuple(angles), THETA_FREE)
+        angles.append(_theta3(let, "s", rot1, rot2, Qd, *ef))
+    return Branch("singular", prog.take(), tuple(qs) + tuple(angles), THETA_FREE)
+
+
+def wrist_ik(m) -> InverseKinematics:
+    """tool_ik of a geometry with a [wrist], every branch explicit (see the package docstring)."""
+    prog = _Steps()
+    P = sp.Matrix(T_IN[0:3])
+    Rt = sp.Matrix(3, 3, T_IN[3:12])
+    checks = _target_checks(Rt)
+    u, W, rho, r, p, Rs, qs = _platform(m, prog, P, Rt, checks)
+    v, Qd, a, b, g = _reach(m, prog, u, Rs, Rt, checks)
+    base = prog.take()
+    ef = None
+    if m.n == 3:
+        e = unit(m.w[1] - m.w[1].dot(m.w[2]) * m.w[2])
+        ef = (e, m.w[2].cross(e))
+    branches = tuple(_regular_branch(m, prog, sign, u, v, Qd, a, b, g, ef, qs) for sign in (1, -1))
+    singular = _singular_branch(m, prog, u, v, Qd, ef, qs)
     ws = box_conditions(m.geo, W, rho, r)
-    return InverseKinematics(T_IN, tuple(base), tuple(checks), p, ws, tuple(branches), singular, n)
+    return InverseKinematics(T_IN, base, tuple(checks), p, ws, branches, singular, m.n)
+
 
 def _theta3(let, tag, rot1, rot2, Qd, e, f):
     m3e = rot2.T * (rot1.T * (Qd * e))
