@@ -39,6 +39,18 @@ import hashlib
 from pathlib import Path
 
 N_PARAMS = 21
+# The fewest distinct poses `calibrate` accepts and `--suggest` proposes (docs/calibration.md
+# quotes it): one pose per parameter.  Each leg's seven parameters then meet 21 readings, three
+# per parameter, so that the noise is estimated with 3n - k = 45 degrees of freedom (k = 18), and
+# every cross-validation fit (four fifths of the poses, at least 16) still holds more than twice
+# the seven readings a leg's parameters need.
+MIN_POSES = 21
+# Two rows whose three encoder readings all agree within this (mm) are one pose measured twice
+# (or a copied row): above a linear encoder's resolution and a servo's repeatability at one
+# commanded pose, far below the spacing of any useful pose set (the `--suggest` grid's poses lie
+# tens of mm apart; two poses SAME_POSE_MM apart have residual Jacobians equal to ~1e-5
+# relatively, so the second adds nothing to the identification).  `calibrate` refuses them.
+SAME_POSE_MM = 0.01
 SIMULATE_FILES = ("truth.toml", "measured.csv")
 DEFAULT_SEED = 0
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UsageError
+from . import digits
 from . import measurement as ms
 
 COLUMNS = ("q1", "q2", "q3", "x", "y", "z")
@@ -101,8 +102,9 @@ def random_poses(geo, n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def perturbed_theta(geo, sigma: float, rng: np.random.Generator) -> np.ndarray:
-    """The nominal 21 parameters plus independent N(0, sigma^2) errors (mm) on each."""
-    return ms.theta_of(geo) + rng.normal(0.0, sigma, ms.N_PARAMS)
+    """The nominal 21 parameters plus independent N(0, sigma^2) errors (mm) on each, to the digits
+    of a written geometry (so that the truth file is the machine that made the data)."""
+    return digits.lengths(ms.theta_of(geo) + rng.normal(0.0, sigma, ms.N_PARAMS))
 
 
 def synthesise(model: ms.Model, theta_true: np.ndarray, n: int, noise: float, target, rng: np.random.Generator):

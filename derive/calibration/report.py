@@ -10,6 +10,7 @@ from pathlib import Path
 
 from .. import output
 from ..geometry import Geometry, from_dict
+from . import digits
 from . import measurement as ms
 
 TOML_HEADER = "# Calibrated by `python -m derive calibrate`"
@@ -35,11 +36,12 @@ def ours_json(data: bytes) -> bool:
 
 
 def geometry_toml(geo: Geometry, theta, header: list[str]) -> str:
-    """A geometry file with explicit points and [legs] offset; validated by derive.geometry."""
+    """A geometry file with explicit points and [legs] offset, every length to the digits of
+    derive.calibration.digits (the same file on every machine); validated by derive.geometry."""
     base, plat, off = ms.split(theta)
 
     def pts(rows):
-        return "[" + ", ".join("[" + ", ".join(repr(float(c) + 0.0) for c in row) + "]" for row in rows) + "]"
+        return "[" + ", ".join("[" + ", ".join(repr(digits.length(c)) for c in row) + "]" for row in rows) + "]"
     text = "\n".join([
         *header,
         "# Lengths in mm, angles in degrees (keys ending in _deg).",
@@ -52,7 +54,7 @@ def geometry_toml(geo: Geometry, theta, header: list[str]) -> str:
         f"points = {pts(plat)}",
         "",
         "[legs]          # encoder zero offsets: the joint value is the reading q_i = |d_i| - o_i",
-        f"offset = [{', '.join(repr(float(o) + 0.0) for o in off)}]",
+        f"offset = [{', '.join(repr(digits.length(o)) for o in off)}]",
         "",
         "[workspace]",
         f"r = [{geo.r_range[0]!r}, {geo.r_range[1]!r}]",
@@ -72,6 +74,9 @@ def calibrated_toml(geo: Geometry, res: dict, geometry_file, data_file) -> str:
         f"# {res['poses_used']} of {res['poses']} poses, target {res['target']} mm in frame 3; "
         f"{idn['identified']} of {idn['parameters']} parameter combinations identified "
         f"(threshold {idn['threshold']:g}, condition number {idn['condition_number_identified']:.4g});",
+        *([f"# PARTIAL (--allow-partial): {idn['identified']} of the {idn['identifiable']} combinations this target "
+           f"can identify; {len(idn['unidentified'])} kept at their nominal values (listed in the report)."]
+          if idn["partial"] else []),
         f"# residual RMS {r['before']['rms']:.4g} mm before, {r['after']['rms']:.4g} mm after "
         f"(max {r['before']['max']:.4g} -> {r['after']['max']:.4g} mm); "
         f"{res['cross_validation']['folds']}-fold prediction RMS {res['cross_validation']['rms']:.4g} mm.",
@@ -142,6 +147,10 @@ def markdown(res: dict, inputs: dict) -> str:
         "Relative singular values: " + ", ".join(f"{s:.3g}" for s in idn["singular_values_relative"]) + ".",
         "",
     ]
+    if idn["partial"]:
+        lines += [f"**Partial calibration** (--allow-partial): the data identify {idn['identified']} of the "
+                  f"{idn['identifiable']} combinations this target can identify on this geometry; every combination "
+                  "below stayed at its nominal value.", ""]
     if idn["unidentified"]:
         lines += ["Kept at their nominal values (changes of the parameters, in mm, that the data do not see):", ""]
         lines += [f"* {u['relative_singular_value']:.3g}: {u['text']}" for u in idn["unidentified"]]
@@ -206,6 +215,9 @@ def text(res: dict) -> str:
         f"  {cv['folds']}-fold prediction RMS {cv['rms']:.4g} mm, max {cv['max']:.4g} mm "
         f"(nominal {cv['nominal_rms']:.4g} mm)",
     ]
+    if idn["partial"]:
+        out.append(f"  PARTIAL (--allow-partial): {idn['identified']} of the {idn['identifiable']} combinations this "
+                   f"target can identify; {len(idn['unidentified'])} kept at their nominal values:")
     for u in idn["unidentified"]:
         out.append(f"  kept at nominal ({u['relative_singular_value']:.2g}): {u['text']}")
     for o in res["outliers"]:

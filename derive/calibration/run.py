@@ -1,6 +1,8 @@
 """The calibration from data to a result: checks, identification, robust solve, uncertainty,
 cross-validation.  Everything that can be wrong with the data is found here before anything is
-solved, and raised as :class:`derive.errors.UsageError` (one line)."""
+solved, and raised as :class:`derive.errors.UsageError` (one line); data that cannot identify
+what this target can identify on this geometry raise :class:`NotIdentified` (one line) unless a
+partial calibration is asked for."""
 from __future__ import annotations
 
 import math
@@ -9,6 +11,8 @@ import numpy as np
 
 from ..errors import UsageError
 from ..geometry import Geometry
+from . import MIN_POSES, SAME_POSE_MM
+from . import design, digits
 from . import measurement as ms
 from . import solve as sv
 
@@ -29,6 +33,49 @@ def in_reach(geo: Geometry, P: np.ndarray, margin: float = REACH_MARGIN) -> np.n
         w = (hi - lo) * margin
         ok &= (x[:, j] >= lo - w) & (x[:, j] <= hi + w)
     return ok
+
+
+class NotIdentified(Exception):
+    """The data identify fewer combinations than the target can on this geometry (one line)."""
+
+
+def repeated_poses(q: np.ndarray, tol: float = SAME_POSE_MM) -> list[tuple[int, int]]:
+    """(k, j) for every row k whose three readings all lie within tol (mm) of an earlier row j's
+    (the earliest such j): one pose measured twice, or a copied row."""
+    order = np.argsort(q[:, 0], kind="stable")
+    qs = q[order]
+    earlier: dict[int, int] = {}
+    for a in range(len(qs)):
+        b = a + 1
+        while b < len(qs) and qs[b, 0] - qs[a, 0] <= tol:
+            if np.all(np.abs(qs[b] - qs[a]) <= tol):
+                i, k = sorted((int(order[a]), int(order[b])))
+                earlier[k] = min(earlier.get(k, i), i)
+            b += 1
+    return sorted(earlier.items())
+
+
+def refuse_repeated_poses(data: ms.Data) -> None:
+    """UsageError naming the lines of rows that repeat a pose.  They are refused, not merged: a
+    copied row and a second measurement of one pose cannot be told apart in the file, and they
+    call for different fits (a copy counts once; repeated measurements average to one pose whose
+    noise is smaller than one measurement's), so the user decides (docs/calibration.md)."""
+    pairs = repeated_poses(data.q)
+    if not pairs:
+        return
+    shown_pairs = ", ".join(f"line {data.line(k)} repeats line {data.line(j)}" for k, j in pairs[:3])
+    more = f" and {len(pairs) - 3} more" if len(pairs) > 3 else ""
+    rows = f"{len(pairs)} rows repeat" if len(pairs) > 1 else "1 row repeats"
+    raise UsageError(f"--data {data.source}: {rows} an earlier pose (all three readings within {SAME_POSE_MM:g} mm): "
+                     f"{shown_pairs}{more}; keep one row per pose (average repeated measurements of a pose "
+                     "into one row)")
+
+
+def identifiable(model: ms.Model, t) -> int:
+    """How many combinations this target can identify on this geometry: those above the threshold
+    over the whole `--suggest` candidate grid (405 poses spanning the workspace).  For a tracked
+    position (three coordinates per pose) on this structure: 18 of 21 (docs/calibration.md)."""
+    return sv.identify(design.blocks(model, design.candidates(model.geo), t)).k
 
 
 def reach(model: ms.Model, data: ms.Data) -> np.ndarray:
@@ -168,16 +215,21 @@ def cross_validate(model, data, theta0, seeds, folds: int = sv.FOLDS) -> dict:
             "failed": int((~good).sum()), "nominal_rms": sv.rms(e_nom), "nominal_max": sv.max_norm(e_nom)}
 
 
-def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds: int = sv.FOLDS) -> dict:
-    """The whole calibration; returns the result (plain data, see derive.calibration.report)."""
+def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds: int = sv.FOLDS,
+              allow_partial: bool = False) -> dict:
+    """The whole calibration; returns the result (plain data, see derive.calibration.report), its
+    numbers rounded as the files write them (derive.calibration.digits)."""
     model = ms.Model(geo)
     theta0 = ms.theta_of(geo)
-    seeds = reach(model, data)
-    e_nom, J0, _, idn_all = _identify(model, data, theta0, seeds)
+    refuse_repeated_poses(data)
     n = len(data)
-    if n < idn_all.k:
-        raise UsageError(f"--data {data.source}: {n} pose{'s' if n != 1 else ''}, fewer than the "
-                         f"{idn_all.k} identifiable parameter combinations (give at least {idn_all.k})")
+    if n < MIN_POSES:
+        raise UsageError(f"--data {data.source}: {n} distinct pose{'s' if n != 1 else ''}, fewer than the {MIN_POSES} "
+                         f"that calibrate needs; `calibrate --suggest {MIN_POSES}` proposes poses")
+    seeds = reach(model, data)
+    target_k = identifiable(model, data.t)
+    e_nom, J0, _, idn_all = _identify(model, data, theta0, seeds)
+    _require(idn_all.k, target_k, n, allow_partial)
     # robust loop: fit, flag |e_k| > K sigma_robust, refit without the flagged, until stable
     use = np.ones(n, dtype=bool)
     flagged = np.zeros(n, dtype=bool)
@@ -189,7 +241,7 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
         new = ~ok_all | (np.linalg.norm(e_all, axis=1) > sv.K_OUTLIER * sigma_r)
         if np.array_equal(new, flagged):
             break
-        if n - new.sum() < max(idn_all.k, (n + 1) // 2):
+        if n - new.sum() < max(MIN_POSES, (n + 1) // 2):
             warnings.append(f"{int(new.sum())} of {n} poses exceed {sv.K_OUTLIER:g} sigma: too many to drop; "
                             "the fit keeps every pose (is the data consistent with the geometry?)")
             use[:] = True
@@ -203,8 +255,11 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
     else:                                   # the flags kept changing: the fit of the last flags
         fit, idn, _ = _fit(model, data.subset(use), theta0, seeds[use])
         e_all, _, _, _ = ms.residuals(model, data, fit.theta, seeds, jacobian=False)
+    _require(idn.k, target_k, int(use.sum()), allow_partial)
+    theta = digits.lengths(fit.theta)        # the report describes the file that is written
+    e_all, _, _, _ = ms.residuals(model, data, theta, seeds, jacobian=False)
     used = data.subset(use)
-    e_fit, J_fit, _, _ = ms.residuals(model, used, fit.theta, seeds[use])
+    e_fit, J_fit, _, _ = ms.residuals(model, used, theta, seeds[use])
     dof = 3 * int(use.sum()) - idn.k
     sigma = float(np.sqrt(np.sum(e_fit * e_fit) / dof)) if dof > 0 else float("nan")
     cov = sv.covariance(J_fit, idn.basis, sigma)
@@ -219,6 +274,8 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
             "column_scaling": "unit 2-norm columns (J D^-1, D = column norms at the nominal parameters)",
             "threshold": sv.TAU,
             "identified": idn.k,
+            "identifiable": target_k,
+            "partial": idn.k < target_k,
             "parameters": ms.N_PARAMS,
             "singular_values_relative": [float(s) for s in idn.relative],
             "condition_number": idn.condition_all,
@@ -239,7 +296,7 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
         },
         "parameters": [{"name": nm, "nominal": float(a), "estimate": float(b), "change": float(b - a),
                         "std": float(s), "in_unidentified": bool(u)}
-                       for nm, a, b, s, u in zip(ms.NAMES, theta0, fit.theta, std, _involved(idn))],
+                       for nm, a, b, s, u in zip(ms.NAMES, theta0, theta, std, _involved(idn))],
         "cross_validation": cv,
         "outliers": [{"pose": int(k) + 1, "line": data.line(int(k)),
                       "residual": float(np.linalg.norm(e_all[k])) if np.all(np.isfinite(e_all[k])) else None,
@@ -251,11 +308,18 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
                              "implicit function theorem", "iterations": fit.iterations, "converged": fit.converged,
                    "cost_before": float(np.sum(e_nom * e_nom)), "cost_after": float(np.sum(e_fit * e_fit))},
         "warnings": warnings,
-        "theta": [float(v) for v in fit.theta],
+        "theta": [float(v) for v in theta],
     }
     if truth is not None:
-        result["truth"] = compare_truth(model, theta0, fit.theta, truth, data.t, idn)
-    return result
+        result["truth"] = compare_truth(model, theta0, theta, truth, data.t, idn)
+    return digits.rounded(result)
+
+
+def _require(k: int, target_k: int, n: int, allow_partial: bool) -> None:
+    if k < target_k and not allow_partial:
+        raise NotIdentified(f"{n} distinct pose{'s' if n != 1 else ''} identif{'y' if n != 1 else 'ies'} {k} of "
+                            f"{target_k} combinations; `calibrate --suggest` proposes poses "
+                            "(or --allow-partial keeps the others at their nominal values)")
 
 
 def compare_truth(model, theta0, theta, truth: Geometry, t, idn: sv.Identification) -> dict:

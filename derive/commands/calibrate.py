@@ -5,10 +5,11 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import sys
 from pathlib import Path
 
-from ..calibration import DEFAULT_SEED, N_PARAMS, SIMULATE_FILES, file_sha256, shown
-from ..errors import EXIT_OK, UsageError
+from ..calibration import DEFAULT_SEED, MIN_POSES, SIMULATE_FILES, file_sha256, shown
+from ..errors import EXIT_FAILED, EXIT_OK, UsageError
 from .common import geometry_option
 
 NAME = "calibrate"
@@ -21,7 +22,9 @@ def parser(sub):
                     "measured target positions and encoder readings, and write a calibrated geometry file "
                     "(--data); or make synthetic data from a perturbed geometry (--simulate); or propose "
                     "well-conditioned poses (--suggest).",
-        epilog="Exit status: 0 done, 2 bad input or bad data (one line names the problem; nothing is written).")
+        epilog=f"Exit status: 0 done; 1 the data identify fewer parameter combinations than the target can on this "
+               f"geometry (one line; nothing is written unless --allow-partial); 2 bad input or bad data (one line "
+               f"names the problem; nothing is written).  The data need at least {MIN_POSES} distinct poses.")
     geometry_option(p)
     mode = p.add_mutually_exclusive_group(required=True)
     mode.add_argument("--data", type=Path, metavar="FILE.csv",
@@ -33,6 +36,9 @@ def parser(sub):
     p.add_argument("--target", metavar="X,Y,Z", help="the target point in frame 3 (mm; default: the origin O_3)")
     p.add_argument("--json", type=Path, metavar="PATH", help="--data: also write the result as JSON")
     p.add_argument("--report", type=Path, metavar="PATH.md", help="--data: also write the Markdown report")
+    p.add_argument("--allow-partial", action="store_true",
+                   help="--data: write a calibration even when the data identify fewer combinations than the target "
+                        "can (the others stay nominal; the report lists them)")
     p.add_argument("--truth", type=Path, metavar="FILE",
                    help="--data: a known geometry (the --simulate truth) to report the errors against")
     p.add_argument("--perturb", type=float, metavar="SIGMA_MM",
@@ -48,16 +54,16 @@ def run(args, geo) -> int:
         _refuse(args, "--data", ("perturb", "noise", "seed"))
         return _calibrate(args, geo)
     if args.simulate is not None:
-        _refuse(args, "--simulate", ("json", "report", "truth"))
+        _refuse(args, "--simulate", ("json", "report", "truth", "allow_partial"))
         return _simulate(args, geo)
-    _refuse(args, "--suggest", ("out_path", "json", "report", "truth", "perturb", "noise", "seed"))
+    _refuse(args, "--suggest", ("out_path", "json", "report", "truth", "perturb", "noise", "seed", "allow_partial"))
     return _suggest(args, geo)
 
 
 def _refuse(args, mode: str, names) -> None:
     for name in names:
-        if getattr(args, name) is not None:
-            opt = "--out" if name == "out_path" else f"--{name}"
+        if getattr(args, name) not in (None, False):
+            opt = "--out" if name == "out_path" else f"--{name.replace('_', '-')}"
             raise UsageError(f"{opt}: not an option of calibrate {mode}")
 
 
@@ -89,7 +95,11 @@ def _calibrate(args, geo) -> int:
     target = D.parse_target(args.target)
     data = D.read_csv(args.data, target)
     truth = load(args.truth) if args.truth is not None else None
-    res = calibration_run.calibrate(geo, data, truth)
+    try:
+        res = calibration_run.calibrate(geo, data, truth, allow_partial=args.allow_partial)
+    except calibration_run.NotIdentified as exc:
+        print(f"error: --data {args.data}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     toml_text = rep.calibrated_toml(geo, res, args.geometry, args.data)
     inputs = {"geometry": shown(args.geometry), "geometry_sha256": geo.sha256, "data": shown(args.data),
               "data_sha256": file_sha256(args.data), "target": [float(v) for v in target]}
@@ -156,20 +166,19 @@ def _simulate(args, geo) -> int:
 
 
 def _suggest(args, geo) -> int:
-    import sys
-
     import numpy as np
 
     from ..calibration import data as D
     from ..calibration import design
     from ..calibration import measurement as ms
+    from ..calibration import run as calibration_run
     from ..calibration import solve as sv
 
     n = args.suggest
     count = int(np.prod(design.GRID))
-    if not N_PARAMS <= n <= count:
-        raise UsageError(f"--suggest: between {N_PARAMS} (one pose per parameter; calibrate refuses fewer poses "
-                         f"than identifiable parameters) and {count} (the candidate grid) poses, got {n}")
+    if not MIN_POSES <= n <= count:
+        raise UsageError(f"--suggest: between {MIN_POSES} (the fewest distinct poses calibrate accepts) and {count} "
+                         f"(the candidate grid) poses, got {n}")
     target = D.parse_target(args.target)
     model = ms.Model(geo)
     P, info = design.suggest(model, n, target)
@@ -180,5 +189,6 @@ def _suggest(args, geo) -> int:
         print(",".join(f"{v:.6f}" for v in (*pi, *qi)))
     print(f"suggest: {n} poses from a {'x'.join(map(str, design.GRID))} grid of the workspace (inset "
           f"{design.INSET:.0%}); condition number {idn.condition_all:.4g} over all 21, "
-          f"{idn.k} combinations above the threshold {sv.TAU:g}", file=sys.stderr)
+          f"{idn.k} of the {calibration_run.identifiable(model, target)} combinations this target can identify "
+          f"above the threshold {sv.TAU:g}", file=sys.stderr)
     return EXIT_OK
