@@ -141,10 +141,35 @@ def render(value, fmt: str) -> str:
     return text
 
 
+# A computed float that lies within its last bits of a rounding boundary of the docs' digits rounds
+# the other way on another CPU or BLAS kernel (results of a solve differ there by ~1e-10 relatively
+# at most): the docs' number is then accepted when it is the value rounded to its digits within a
+# millionth of their last unit.
+BOUNDARY_SLACK = 1e-6
+
+
+def _last_unit(text: str) -> float:
+    """The unit of the last digit of a number as the docs write it (123.45 -> 0.01, 1.5e-05 -> 1e-06)."""
+    mantissa, _, exponent = text.replace(",", "").lower().partition("e")
+    decimals = len(mantissa.partition(".")[2])
+    return 10.0 ** (int(exponent or 0) - decimals)
+
+
+def _rounds_to(value, text: str) -> bool:
+    values = list(value) if hasattr(value, "__len__") else [value]
+    texts = re.findall(NUMBER, text)
+    if len(values) != len(texts) or not all(isinstance(v, float) for v in values):
+        return False
+    return all(abs(v - float(t.replace(",", ""))) <= 0.5 * _last_unit(t) * (1 + BOUNDARY_SLACK)
+               for v, t in zip(values, texts))
+
+
 def check(name: str, value, fmt: str = "g") -> None:
-    """The fact reads as ``value`` rendered with ``fmt``."""
+    """The fact reads as ``value`` rendered with ``fmt`` (a float: or as the value rounded to the
+    docs' digits, when it lies at a rounding boundary, see BOUNDARY_SLACK)."""
     want, got = render(value, fmt), fact(name)
-    assert got == want, f"docs fact {name} ({where(name)}) reads {got}; the software gives {want}"
+    assert got == want or _rounds_to(value, got), \
+        f"docs fact {name} ({where(name)}) reads {got}; the software gives {want}"
 
 
 def check_table(name: str, rows: list, header: list | None = None) -> None:

@@ -60,12 +60,16 @@ def test_bad_offsets_name_the_key(legs, key, problem):
 # --- the measurement model ----------------------------------------------------------------------------
 
 from derive import cli, output, runtime  # noqa: E402
+from derive import calibration  # noqa: E402
 from derive.calibration import data as cdata  # noqa: E402
+from derive.calibration import digits  # noqa: E402
+from derive.errors import UsageError  # noqa: E402
 from derive.calibration import design  # noqa: E402
 from derive.calibration import measurement as ms  # noqa: E402
 from derive.calibration import report as creport  # noqa: E402
 from derive.calibration import run as crun  # noqa: E402
 from derive.calibration import solve as sv  # noqa: E402
+from tests import docs_facts  # noqa: E402
 from tests.conftest import run_cli  # noqa: E402
 
 NOISE, PERTURB, N_POSES = 0.01, 0.5, 60
@@ -275,8 +279,18 @@ BAD_DATA = [
     ("inf", lambda t: _edit(t, 4, "q3", "-inf"), [], "line 4, column q3: not finite"),
     ("empty file", lambda t: "", [], "empty"),
     ("header only", lambda t: t.splitlines()[0] + "\n", [], "no poses"),
-    ("fewer poses than parameters", lambda t: "\n".join(t.splitlines()[:11]) + "\n", [],
-     "10 poses, fewer than the 18 identifiable parameter combinations"),
+    ("fewer poses than the minimum", lambda t: "\n".join(t.splitlines()[:11]) + "\n", [],
+     "10 distinct poses, fewer than the 21 that calibrate needs; `calibrate --suggest 21` proposes poses"),
+    ("ten copied rows", lambda t: t + "\n".join(t.splitlines()[1:11]) + "\n", [],
+     "10 rows repeat an earlier pose (all three readings within 0.01 mm): line 32 repeats line 2, line 33 repeats "
+     "line 3, line 34 repeats line 4 and 7 more; keep one row per pose"),
+    ("one pose thirty times", lambda t: t.splitlines()[0] + "\n" + (t.splitlines()[1] + "\n") * 30, [],
+     "29 rows repeat an earlier pose"),
+    ("a pose measured again", lambda t: t + _edit(t, 8, "x", "0").splitlines()[7] + "\n", [],
+     "1 row repeats an earlier pose (all three readings within 0.01 mm): line 32 repeats line 8;"),
+    ("readings within 0.01 mm", lambda t: t + ",".join(
+        f"{float(c) + (0.006 if i < 3 else 0.0):.6f}" for i, c in enumerate(t.splitlines()[4].split(","))) + "\n",
+     [], "line 32 repeats line 5"),
     ("unreachable readings", lambda t: t + "100,100,100,0,0,1200\n", [],
      "1 pose outside the reach of the nominal geometry"),
     ("position out of reach", lambda t: _edit(t, 9, "z", "4000"), [], "line 9 (the measured position is at r ="),
@@ -297,6 +311,58 @@ def test_bad_data_exits_2_with_one_line_and_writes_nothing(case, edit, extra, me
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("error: ") and message in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["measured.csv"]
+
+
+def _line_csv(model, hp1, n=30):
+    """n distinct poses on one line (alpha, beta fixed): they identify only 3 numbers per leg."""
+    P = crun.spherical_to_p(np.stack([np.linspace(950.0, 1500.0, n), np.full(n, 0.3), np.full(n, -0.2)], 1))
+    theta = ms.theta_of(hp1)
+    theta[18:] = [0.2, -0.1, 0.3]
+    m = model.target(P, np.zeros(3)) + np.random.default_rng(11).normal(0.0, NOISE, (n, 3))
+    return cdata.to_csv(model.readings(P, theta), m)
+
+
+def test_data_that_identify_less_than_the_target_can_exit_1(model, hp1, tmp_path, capsys):
+    """Distinct poses on one line identify 6 of the 18 combinations a tracked position identifies on
+    the HP1: exit 1, the one line the docs quote, nothing written; --allow-partial writes the
+    calibration and says that it is partial and what stayed nominal."""
+    csv_file = _write(tmp_path / "line.csv", _line_csv(model, hp1))
+    outs = [tmp_path / "c.toml", tmp_path / "r.json", tmp_path / "r.md"]
+    args = ["calibrate", "--data", csv_file, "--out", outs[0], "--json", outs[1], "--report", outs[2]]
+    assert _cli(args) == 1
+    err = capsys.readouterr().err
+    message = "30 distinct poses identify 6 of 18 combinations; `calibrate --suggest` proposes poses"
+    assert err.count("\n") == 1 and err.startswith(f"error: --data {csv_file}: {message}"), err
+    assert message in DOCS.read_text().replace("\n  ", " ")            # the docs quote this line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["line.csv"]
+    assert crun.identifiable(model, np.zeros(3)) == 18
+    docs_facts.check("calibration.identifiable", crun.identifiable(model, np.zeros(3)), "d")
+    assert _cli([*args, "--allow-partial"]) == 0
+    out = capsys.readouterr().out
+    assert "PARTIAL (--allow-partial): 6 of the 18 combinations this target can identify; 15 kept" in out
+    res = json.loads(outs[1].read_text())
+    idn = res["identifiability"]
+    assert idn["partial"] and idn["identified"] == 6 and idn["identifiable"] == 18 and len(idn["unidentified"]) == 15
+    assert "# PARTIAL (--allow-partial): 6 of the 18" in outs[0].read_text()
+    assert "**Partial calibration**" in outs[2].read_text()
+    assert _cli(["calibrate", "--suggest", 30, "--allow-partial"]) == 2
+    assert "--allow-partial: not an option of calibrate --suggest" in capsys.readouterr().err
+
+
+def test_the_minimum_and_the_tolerances_are_the_docs(good_csv, hp1, tmp_path):
+    """One minimum number of poses, stated once in code and quoted by the docs; the library
+    refuses copies as the command line does, so no cross-validation fold holds a copy of a pose
+    of its fit."""
+    docs_facts.check("calibration.min_poses", calibration.MIN_POSES, "d")
+    docs_facts.check("calibration.same_pose_mm", calibration.SAME_POSE_MM, "g")
+    docs_facts.check("calibration.length_decimals", digits.LENGTH_DECIMALS, "d")
+    docs_facts.check("calibration.report_digits", digits.REPORT_DIGITS, "d")
+    data = cdata.read_csv(_write(tmp_path / "c.csv", good_csv + good_csv.splitlines()[3] + "\n"), np.zeros(3))
+    with pytest.raises(UsageError, match="line 32 repeats line 4"):
+        crun.calibrate(hp1, data)
+    tol = calibration.SAME_POSE_MM
+    q = np.array([[1.0, 2.0, 3.0], [1.0, 2.0, 3.0 + 0.99 * tol], [1.0, 2.0, 3.0 + 2 * tol], [1.0, 2.0, 3.0]])
+    assert crun.repeated_poses(q) == [(1, 0), (3, 0)]
 
 
 def test_bad_data_through_the_real_command_line(good_csv, tmp_path):
@@ -388,7 +454,9 @@ def test_suggest_prints_well_conditioned_poses_inside_the_workspace(hp1, model, 
     random_conds = [sv.identify(design.blocks(model, _poses(hp1, n, 100 + s), np.zeros(3))).condition_all
                     for s in range(10)]
     assert cond < min(random_conds) and cond < np.median(random_conds) / 2
-    assert _cli(["calibrate", "--suggest", 5]) == 2 and "--suggest: between 21" in capsys.readouterr().err
+    assert _cli(["calibrate", "--suggest", calibration.MIN_POSES - 1]) == 2
+    assert f"--suggest: between {calibration.MIN_POSES} (the fewest distinct poses calibrate accepts)" in \
+        capsys.readouterr().err
 
 
 def test_modes_and_their_options(tmp_path, capsys):
@@ -435,10 +503,66 @@ def test_docs_numbers_are_the_reports():
         assert _shown(_at(report, key), count) == value, (label, key)
 
 
+# Tolerances of a number written to its stated digits (derive.calibration.digits): the value
+# computed on another CPU or BLAS kernel differs from this machine's in its last bits only (about
+# 1e-12 mm for the parameters), but where it lies that close to a rounding boundary it rounds the
+# other way, so two files agree to one unit of their last digit and no better.  The factor 1 + 1e-6
+# absorbs the binary representation of that decimal unit.
+LENGTH_UNIT = 10.0 ** -digits.LENGTH_DECIMALS * (1 + 1e-6)          # mm: 6 decimals
+REPORT_UNIT = 10.0 ** (1 - digits.REPORT_DIGITS) * (1 + 1e-6)       # relative: 6 significant digits
+CSV_UNIT = 1e-6 * (1 + 1e-6)                                        # mm: measured.csv's 6 decimals
+
+
+def _numbers(obj, key="", length=False):
+    """(path, value, is a length) of every number in a JSON value, lengths as digits.rounded has them."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _numbers(v, f"{key}.{k}", length or k in digits.LENGTH_KEYS)
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _numbers(v, f"{key}.{i}", length)
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        yield key, obj, length
+
+
+def _same_numbers(a, b, where):
+    """Two results agree: integers exactly, lengths within one unit of the 6th decimal, every
+    other number within one unit of its 6th significant digit."""
+    na, nb = list(_numbers(a)), list(_numbers(b))
+    assert [k for k, _, _ in na] == [k for k, _, _ in nb], where
+    for (key, x, is_length), (_, y, _) in zip(na, nb):
+        if isinstance(x, int) and isinstance(y, int):
+            assert x == y, (where, key)
+        elif is_length:
+            assert abs(x - y) <= LENGTH_UNIT, (where, key, x, y)
+        else:
+            assert abs(x - y) <= REPORT_UNIT * max(abs(x), abs(y)), (where, key, x, y)
+
+
+def _masked(text):
+    """A file's text with every number replaced: what must agree exactly between two machines."""
+    import re
+    return re.sub(r"-?\d+(\.\d+)?(e[-+]?\d+)?", "#", text)
+
+
+def test_written_numbers_carry_the_stated_digits(recovered):
+    """calibrated.toml's lengths are multiples of 1e-6 mm; report.json's other numbers have at most
+    6 significant digits (so that another machine writes the same file)."""
+    raw = tomllib.loads(recovered[1]["toml"].read_text())
+    values = [*np.ravel(raw["base"]["points"]), *np.ravel(raw["platform"]["points"]), *raw["legs"]["offset"]]
+    assert len(values) == 21 and all(digits.length(v) == v for v in values)
+    numbers = list(_numbers(recovered[1]["json"]))
+    assert sum(1 for _, v, _ in numbers if isinstance(v, float)) > 100
+    for key, v, is_length in numbers:
+        if isinstance(v, float):
+            assert (digits.length(v) if is_length else digits.significant(v)) == v, key
+    assert recovered[1]["json"]["theta"] == values
+
+
 def test_documented_commands_reproduce_the_example(tmp_path, capsys):
     """The worked example's two commands, run again into a temporary folder, give the committed data
-    and the same numbers."""
-    import re
+    and the same numbers, compared as numbers to the digits the files state (never as text: the
+    last digit may differ on another CPU, see LENGTH_UNIT)."""
     import shlex
 
     block = DOCS.read_text().split("## Worked example")[1].split("```sh\n")[1].split("```")[0]
@@ -447,12 +571,17 @@ def test_documented_commands_reproduce_the_example(tmp_path, capsys):
     for c in commands:
         assert _cli([a.replace(EXAMPLE, str(tmp_path)) for a in c[3:]]) == 0
     capsys.readouterr()
-    for rel in ("data/measured.csv", "data/truth.toml"):
-        assert (tmp_path / rel).read_bytes() == (ROOT / EXAMPLE / rel).read_bytes()
-    fresh = json.loads((tmp_path / "report.json").read_text())
-    committed = json.loads((ROOT / EXAMPLE / "report.json").read_text())
-    for _label, _value, key, count in _docs_table():
-        a, b = _at(fresh, key), _at(committed, key)
-        assert (len(a) == len(b)) if count else a == pytest.approx(b, rel=1e-6, abs=1e-12), key
-    assert re.sub(EXAMPLE, "", (ROOT / EXAMPLE / "calibrated.toml").read_text()) == \
-        (tmp_path / "calibrated.toml").read_text()
+    committed, fresh = ROOT / EXAMPLE, tmp_path
+    csv = [np.loadtxt(f / "data" / "measured.csv", delimiter=",", skiprows=1) for f in (committed, fresh)]
+    assert csv[0].shape == csv[1].shape == (60, 6) and np.max(np.abs(csv[0] - csv[1])) <= CSV_UNIT
+    for rel in ("data/truth.toml", "calibrated.toml"):
+        texts = [(f / rel).read_text() for f in (committed, fresh)]
+        assert _masked(texts[0]) == _masked(texts[1]), rel
+        geos = [geometry.load(f / rel) for f in (committed, fresh)]
+        assert np.max(np.abs(ms.theta_of(geos[0]) - ms.theta_of(geos[1]))) <= LENGTH_UNIT, rel
+        assert [(g.r_range, g.alpha_range, g.beta_range, g.name) for g in geos] == \
+            [(geos[0].r_range, geos[0].alpha_range, geos[0].beta_range, geos[0].name)] * 2, rel
+    reports = [json.loads((f / "report.json").read_text()) for f in (committed, fresh)]
+    for r in reports:
+        del r["inputs"], r["files"]        # paths and the CSV's hash (its last digit may differ, above)
+    _same_numbers(reports[0], reports[1], "report.json")        # the docs' table quotes these numbers
