@@ -3,9 +3,10 @@
 numpy's bundled OpenBLAS is built with DYNAMIC_ARCH: it picks a kernel per CPU at load time and
 honours OPENBLAS_CORETYPE.  Another kernel sums in another order (with or without fused
 multiply-adds), so its least-squares results differ from this machine's in their last bits, as on
-another CPU.  The calibration's tests (least squares, SVD, the written files) and the optimiser's
-(an SVD per pose) run again in a subprocess with a kernel other than the one this CPU gets, and
-must pass there too: they compare numbers with tolerances, never text or bits.
+another CPU.  The calibration's tests (least squares, SVD, the written files), the optimiser's and
+the workspace analysis's (an SVD or a condition number per pose) run again in a subprocess with a
+kernel other than the one this CPU gets, and must pass there too: they compare numbers with
+tolerances, never text or bits.
 """
 import ctypes
 import glob
@@ -21,7 +22,7 @@ from tests.conftest import ROOT
 
 pytestmark = pytest.mark.thorough
 
-BLAS_TESTS = ["tests/test_calibration.py", "tests/test_design.py"]
+BLAS_TESTS = ["tests/test_calibration.py", "tests/test_design.py", "tests/test_manipulability.py"]
 # kernels every CPU of the architecture runs (Prescott: SSE3, OpenBLAS's generic x86-64 kernels;
 # Nehalem: SSE4.2; ARMV8: the generic AArch64 kernels)
 KERNELS = {"x86_64": ("Prescott", "Nehalem"), "aarch64": ("ARMV8", "CORTEXA57")}

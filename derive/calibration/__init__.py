@@ -4,9 +4,12 @@
 are a contract):
 
 * ``--geometry nominal.toml --data measured.csv --out calibrated.toml [--target X,Y,Z]
-  [--json PATH] [--report PATH.md] [--truth truth.toml]``: identify and solve; write the
-  calibrated geometry (explicit points and ``[legs] offset``), and optionally the JSON and the
-  Markdown report.  ``--truth`` (synthetic data only) adds the errors against a known geometry.
+  [--json PATH] [--report PATH.md] [--truth truth.toml] [--allow-partial]``: identify and solve;
+  write the calibrated geometry (explicit points and ``[legs] offset``), and optionally the JSON
+  and the Markdown report.  ``--truth`` (synthetic data only) adds the errors against a known
+  geometry.  Rows that repeat a pose and fewer than MIN_POSES distinct poses exit 2; data that
+  identify fewer combinations than the target can on this geometry exit 1 (one line, nothing
+  written) unless ``--allow-partial``.  The numbers written: :mod:`derive.calibration.digits`.
 * ``--simulate N --perturb SIGMA_MM --noise SIGMA_MM [--seed K] --out DIR``: synthetic data from a
   randomly perturbed copy of the geometry: ``DIR/truth.toml``, ``DIR/measured.csv`` and our
   ``manifest.json``.
