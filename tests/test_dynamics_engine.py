@@ -82,6 +82,78 @@ def test_engine_bodies_sit_where_the_project_puts_them(engine):
             assert np.allclose(T[:3, :3].ravel(), T_project[3:], rtol=0.0, atol=1e-12)
 
 
+def _rodrigues(w, angle):
+    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+
+
+def contract_bodies(geo, dyn, s):
+    """[(mass, com in frame 0 (m), rotation of the inertia's axes, inertia (kg m^2))] of every body
+    at the state s, written from docs/dynamics.md's model alone (R trig-free in p; leg bodies with
+    the rotation None and their transverse inertia): no Pinocchio, no project kernel.  Algebraic in
+    s, so that a complex step differentiates it exactly."""
+    p = s[:3] * MM
+    rho, r = np.sqrt(p[0] ** 2 + p[2] ** 2), np.sqrt(p @ p)
+    sa, ca, sb, cb = p[0] / rho, p[2] / rho, p[1] / r, rho / r
+    R = np.array([[ca, -sa * sb, sa * cb], [0.0 * ca, cb, sb], [-sa, -ca * sb, ca * cb]])
+    bodies = [(dyn.moving.mass, p + R @ np.array(dyn.moving.com), R, np.array(dyn.moving.inertia)),
+              (dyn.tube.mass, R @ np.array(dyn.tube.com), R, np.array(dyn.tube.inertia))]
+    for a, b in zip(geo.base_points, geo.platform_points):
+        a = np.array(a) * MM
+        B = p + R @ (np.array(b) * MM)
+        d = B - a
+        u = d / np.sqrt(d @ d)
+        bodies.append((dyn.cylinder.mass, a + dyn.cylinder.com * u, u, dyn.cylinder.inertia))
+        bodies.append((dyn.piston.mass, B - dyn.piston.com * u, u, dyn.piston.inertia))
+    G = np.eye(4, dtype=s.dtype)
+    G[:3, :3], G[:3, 3] = R, p
+    for j, (axis, body) in enumerate(zip(geo.wrist or (), dyn.wrist)):
+        E = np.eye(4, dtype=s.dtype)
+        E[:3, :3] = _rodrigues(np.array(axis.unit), s[3 + j])
+        E[:3, 3] = (np.eye(3) - E[:3, :3]) @ (np.array(axis.point) * MM)
+        G = G @ E
+        bodies.append((body.mass, G[:3, :3] @ np.array(body.com) + G[:3, 3], G[:3, :3], np.array(body.inertia)))
+    return bodies
+
+
+def contract_energy(geo, dyn, s, s_dot) -> tuple[float, float]:
+    """(kinetic, potential) energy (J) of the contract's bodies: velocities by a complex step
+    along s_dot (exact to rounding), a leg body's angular velocity u x u_dot."""
+    step = 1e-30
+    moving = contract_bodies(geo, dyn, s + 1j * step * s_dot)
+    kinetic = potential = 0.0
+    for mass, com, axes, inertia in moving:
+        x, x_dot = com.real, com.imag / step
+        potential -= mass * np.dot(dyn.gravity, x)
+        kinetic += 0.5 * mass * x_dot @ x_dot
+        if axes.ndim == 1:                                  # a leg body: u and its rate
+            w = np.cross(axes.real, axes.imag / step)
+            kinetic += 0.5 * inertia * w @ w
+        else:
+            Q, Q_dot = axes.real, axes.imag / step
+            W = Q_dot @ Q.T                                 # [omega]x, frame 0
+            w = np.array([W[2, 1], W[0, 2], W[1, 0]])
+            kinetic += 0.5 * w @ (Q @ inertia @ Q.T) @ w
+    return kinetic, potential
+
+
+def test_engine_energy_is_the_contracts(engine):
+    """The engine's kinetic and potential energy at the configuration and velocity made from a
+    state equal those of docs/dynamics.md's bodies written out independently (contract_energy):
+    the engine models the contract's masses, centres of mass and inertias.  Tolerance: 1e-12
+    relative to the kinetic energy and to the potential's terms (m |g| |com|)."""
+    s, s_dot, _ = random_states(engine.geo, 20, seed=8)
+    scale = (sum(b[0] for b in contract_bodies(engine.geo, engine.dyn, s[0])) * np.linalg.norm(engine.dyn.gravity)
+             * engine.geo.r_range[1] * MM)
+    for si, sdi in zip(s, s_dot):
+        q = engine.configuration(si)
+        v = engine.velocity(q, sdi)
+        kinetic, potential = contract_energy(engine.geo, engine.dyn, si.astype(complex), sdi)
+        assert kinetic > 1.0
+        assert abs(pin.computeKineticEnergy(engine.model, engine.data, q, v) - kinetic) <= 1e-12 * kinetic
+        assert abs(pin.computePotentialEnergy(engine.model, engine.data, q) - potential) <= 1e-12 * scale
+
+
 def test_engine_mass_matrix_is_the_kinetic_energys(engine):
     """CRBA's mass matrix is the Hessian of Pinocchio's kinetic energy in v (by polarization: exact
     for a quadratic form), and M a + h equals RNEA: this guards the joints' numbering (Pinocchio's
@@ -145,10 +217,15 @@ def test_engine_statics_is_eq_11(py_kernels, wrist):
     eng = TriceptEngine(geo, Dynamics(tuple(gravity), moving, massless, leg, leg, (massless,) * n))
     s, _, _ = random_states(geo, 20, seed=4)
     weight = mass * gravity
+    zero = np.zeros(3 + n)
     for si in s:
-        tau = eng.inverse_dynamics(si, np.zeros(3 + n), np.zeros(3 + n))
+        tau = eng.inverse_dynamics(si, zero, zero)
         assert np.allclose(py_kernels.statics(si[:3], tau[:3]), -weight, rtol=0.0, atol=1e-10 * np.linalg.norm(weight))
         assert np.allclose(tau[3:], 0.0, rtol=0.0, atol=1e-10 * np.linalg.norm(weight) * geo.r_range[1] * MM)
+    # the engine's forward dynamics cannot take the massless bodies (Pinocchio factorises the
+    # joint-space mass matrix) and says so instead of answering
+    with pytest.raises(ValueError, match="massless body"):
+        eng.forward_dynamics(s[0], zero, tau)
 
 
 @pytest.mark.parametrize("path", [WRIST, SKEWED], ids=["wrist", "skewed"])

@@ -296,9 +296,15 @@ class TriceptEngine:
     # -- dynamics in the engine's coordinates --
 
     def joint_accelerations(self, q, v, tau) -> np.ndarray:
-        """Pinocchio's constraint dynamics: the joints' accelerations (SI)."""
-        return pin.constraintDynamics(self.model, self.data, q, v, self.generalized_forces(tau),
-                                      self.constraints, self.constraint_data, self.prox)
+        """Pinocchio's constraint dynamics: the joints' accelerations (SI).  Its factorisation needs
+        a positive-definite joint-space mass matrix: with a massless body (a leg, the tube) it gives
+        NaN, refused here (``inverse_dynamics`` inverts no mass matrix and takes massless bodies)."""
+        a = pin.constraintDynamics(self.model, self.data, q, v, self.generalized_forces(tau),
+                                   self.constraints, self.constraint_data, self.prox)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("Pinocchio's constraint dynamics gave a non-finite acceleration: a massless body "
+                             "makes the joint-space mass matrix singular")
+        return a
 
     def energy(self, q, v) -> float:
         """Kinetic plus potential energy (J), the potential zero at O_0."""
