@@ -273,11 +273,9 @@ def test_engine_conserves_energy(path):
 
 # --- the generated kernels against the engine ---------------------------------------------------
 
-@pytest.fixture(scope="module", params=sorted(GEOMETRIES))
-def kernels_and_engine(request, tmp_path_factory):
+def generated_dynamics(path, folder):
     """(the generated Python module of the geometry, the engine), or a skip while the generator
     does not take a [dynamics] table (any other refusal of the file fails the test)."""
-    path = GEOMETRIES[request.param]
     try:
         geo = geometry.load(path)
     except geometry.GeometryError as exc:
@@ -285,12 +283,16 @@ def kernels_and_engine(request, tmp_path_factory):
             pytest.skip("the geometry loader does not take [dynamics] yet")
         raise
     gen = pipeline.generate(geo)
-    folder = tmp_path_factory.mktemp(f"dynamics-{request.param}") / "out"
     output.write_tree(gen.files, folder)
     module = runtime.load_python(folder, geo.name)
     if not hasattr(module, "forward_dynamics"):
         pytest.skip("the generated module has no forward_dynamics yet")
     return module, engine_module.engine(path)
+
+
+@pytest.fixture(scope="module", params=sorted(GEOMETRIES))
+def kernels_and_engine(request, tmp_path_factory):
+    return generated_dynamics(GEOMETRIES[request.param], tmp_path_factory.mktemp(f"dynamics-{request.param}") / "out")
 
 
 def test_forward_dynamics_agrees_with_the_engine(kernels_and_engine):
@@ -332,3 +334,21 @@ def test_engine_reads_the_dynamics_table():
     assert dyn.gravity == (0.0, 0.0, -9.81)
     table = {k: v for k, v in engine_module.tomllib.loads(WRIST.read_text())["dynamics"].items() if k != "gravity"}
     assert engine_module.dynamics_of(table).gravity == engine_module.DEFAULT_GRAVITY
+
+
+def test_shipped_wrist_machine_agrees_with_the_engine_at_rest(tmp_path):
+    """The shipped wrist machine's own [dynamics] (with its friction): at rest friction vanishes
+    (b qdot + c sign(qdot) with qdot = 0), so there the generated forward_dynamics and
+    gravity_forces must agree with the engine, which has none: 1e-8 relative as above."""
+    path = geometry.DEFAULT_GEOMETRY.with_name("tricept_hp1_wrist.toml")
+    if "dynamics" not in engine_module.tomllib.loads(path.read_text(encoding="utf-8")):
+        pytest.skip(f"{path.name} has no [dynamics] table yet")
+    kernels, eng = generated_dynamics(path, tmp_path / "out")
+    s, _, tau = random_states(eng.geo, 30, seed=9)
+    zero = np.zeros_like(s)
+    got, held = kernels.forward_dynamics(s, zero, tau), kernels.gravity_forces(s)
+    for si, ti, gi, hi in zip(s, tau, got, held):
+        expected = eng.forward_dynamics(si, zero[0], ti)
+        assert np.abs(gi - expected).max() <= 1e-8 * np.abs(expected).max()
+        expected = eng.inverse_dynamics(si, zero[0], zero[0])
+        assert np.abs(hi - expected).max() <= 1e-8 * np.abs(expected).max()
