@@ -183,7 +183,7 @@ def test_engine_constraint_dynamics_keeps_the_loops_and_inverts(engine, engine_p
     """Pinocchio's constraint dynamics at random states: the pistons' ends and the platform points
     B_i have the same classical acceleration, and the engine's inverse dynamics (RNEA and the loops'
     reactions, no mass matrix inverted) gives back the efforts.  Tolerances: 1e-10 relative to the
-    accelerations and efforts: one KKT solve (21 x 21 with the wrist, 12 + 9 without) whose condition
+    accelerations and efforts: one KKT solve (24 x 24 with the three-axis wrist, 21 x 21 without) whose condition
     number is below 1e4 here, so rounding can cost 1e-12; measured 2e-14 and 5e-15."""
     s, s_dot, tau = random_states(engine.geo, 20, seed=3)
     for si, sdi, ti in zip(s, s_dot, tau):
