@@ -1,9 +1,11 @@
 """The Pinocchio model of tests/dynamics/pinocchio_tricept.py: first its own checks (the same
-bodies and frames as the project's kinematics, a consistent mass matrix, the loops closed at
-position, velocity and acceleration level, the statics of eq. (11), energy conservation), then the
-comparison that it exists for: the generated dynamics kernels against it.  The comparison runs for
+frames as the project's kinematics, the same energy as the contract's bodies written out
+independently, a consistent mass matrix, the loops closed at position, velocity and acceleration
+level, the statics of eq. (11), energy conservation), then the comparison that it exists for: the
+generated dynamics kernels against it.  The comparison runs for
 a geometry with and without a wrist, with friction off (the engine has no friction), and skips
 while the generator does not yet take a [dynamics] table."""
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -271,6 +273,17 @@ def test_engine_conserves_energy(path):
     assert gap <= 1e-9 * MM
 
 
+def test_engine_reads_the_dynamics_table():
+    """The engine's reading of [dynamics]: SI units, the default gravity, the wrist bodies in order."""
+    geo, dyn = engine_module.load(WRIST)
+    assert len(dyn.wrist) == len(geo.wrist) == 3
+    assert dyn.moving.mass == 95.0 and dyn.moving.com == pytest.approx((0.0, 0.0, -0.14), abs=1e-15)
+    assert dyn.cylinder.com == pytest.approx(0.35, abs=1e-15) and dyn.piston.inertia == 0.5
+    assert dyn.gravity == (0.0, 0.0, -9.81)
+    table = {k: v for k, v in tomllib.loads(WRIST.read_text())["dynamics"].items() if k != "gravity"}
+    assert engine_module.dynamics_of(table).gravity == engine_module.DEFAULT_GRAVITY
+
+
 # --- the generated kernels against the engine ---------------------------------------------------
 
 def generated_dynamics(path, folder):
@@ -298,7 +311,8 @@ def kernels_and_engine(request, tmp_path_factory):
 def test_forward_dynamics_agrees_with_the_engine(kernels_and_engine):
     """The generated forward_dynamics against Pinocchio's constraint dynamics at random workspace
     states, rates and efforts, friction off: 1e-8 relative to the acceleration's size (the issue's
-    bound; two independent formulations in double, each ~1e-13 from the exact value)."""
+    bound, for two independent formulations in double; the engine's own forward-inverse round trip
+    closes to 5e-15)."""
     kernels, eng = kernels_and_engine
     s, s_dot, tau = random_states(eng.geo, 50, seed=6)
     got = kernels.forward_dynamics(s, s_dot, tau)
@@ -325,23 +339,12 @@ def test_inverse_dynamics_and_gravity_agree_with_the_engine(kernels_and_engine):
         assert np.abs(hi - expected).max() <= 1e-8 * np.abs(expected).max()
 
 
-def test_engine_reads_the_dynamics_table():
-    """The engine's reading of [dynamics]: SI units, the default gravity, the wrist bodies in order."""
-    geo, dyn = engine_module.load(WRIST)
-    assert len(dyn.wrist) == len(geo.wrist) == 3
-    assert dyn.moving.mass == 95.0 and dyn.moving.com == pytest.approx((0.0, 0.0, -0.14), abs=1e-15)
-    assert dyn.cylinder.com == pytest.approx(0.35, abs=1e-15) and dyn.piston.inertia == 0.5
-    assert dyn.gravity == (0.0, 0.0, -9.81)
-    table = {k: v for k, v in engine_module.tomllib.loads(WRIST.read_text())["dynamics"].items() if k != "gravity"}
-    assert engine_module.dynamics_of(table).gravity == engine_module.DEFAULT_GRAVITY
-
-
 def test_shipped_wrist_machine_agrees_with_the_engine_at_rest(tmp_path):
     """The shipped wrist machine's own [dynamics] (with its friction): at rest friction vanishes
     (b qdot + c sign(qdot) with qdot = 0), so there the generated forward_dynamics and
     gravity_forces must agree with the engine, which has none: 1e-8 relative as above."""
     path = geometry.DEFAULT_GEOMETRY.with_name("tricept_hp1_wrist.toml")
-    if "dynamics" not in engine_module.tomllib.loads(path.read_text(encoding="utf-8")):
+    if "dynamics" not in tomllib.loads(path.read_text(encoding="utf-8")):
         pytest.skip(f"{path.name} has no [dynamics] table yet")
     kernels, eng = generated_dynamics(path, tmp_path / "out")
     s, _, tau = random_states(eng.geo, 30, seed=9)
