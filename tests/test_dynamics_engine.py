@@ -142,8 +142,9 @@ def contract_energy(geo, dyn, s, s_dot) -> tuple[float, float]:
 def test_engine_energy_is_the_contracts(engine):
     """The engine's kinetic and potential energy at the configuration and velocity made from a
     state equal those of docs/dynamics.md's bodies written out independently (contract_energy):
-    the engine models the contract's masses, centres of mass and inertias.  Tolerance: 1e-12
-    relative to the kinetic energy and to the potential's terms (m |g| |com|)."""
+    the engine models the contract's masses, centres of mass and inertias; and its inertia matrix
+    in s gives the same kinetic energy.  Tolerance: 1e-12 relative to the kinetic energy and to the
+    potential's terms (m |g| |com|) (measured: 1e-15)."""
     s, s_dot, _ = random_states(engine.geo, 20, seed=8)
     scale = (sum(b[0] for b in contract_bodies(engine.geo, engine.dyn, s[0])) * np.linalg.norm(engine.dyn.gravity)
              * engine.geo.r_range[1] * MM)
@@ -154,6 +155,10 @@ def test_engine_energy_is_the_contracts(engine):
         assert kinetic > 1.0
         assert abs(pin.computeKineticEnergy(engine.model, engine.data, q, v) - kinetic) <= 1e-12 * kinetic
         assert abs(pin.computePotentialEnergy(engine.model, engine.data, q) - potential) <= 1e-12 * scale
+        rate = np.concatenate([sdi[:3] * MM, sdi[3:]])             # SI
+        M = engine.inertia_matrix(si)
+        assert np.abs(M - M.T).max() <= 1e-12 * np.abs(M).max()
+        assert abs(0.5 * rate @ M @ rate - kinetic) <= 1e-12 * kinetic
 
 
 def test_engine_mass_matrix_is_the_kinetic_energys(engine):
@@ -318,6 +323,20 @@ def test_forward_dynamics_agrees_with_the_engine(kernels_and_engine):
     got = kernels.forward_dynamics(s, s_dot, tau)
     for si, sdi, ti, gi in zip(s, s_dot, tau, got):
         expected = eng.forward_dynamics(si, sdi, ti)
+        assert np.abs(gi - expected).max() <= 1e-8 * np.abs(expected).max()
+
+
+def test_inertia_matrix_agrees_with_the_engine(kernels_and_engine):
+    """The generated inertia_matrix (M(s) in SI, for computed-torque control), where it exists,
+    against the engine's (CRBA through the map from s_dot to the joints' velocities): 1e-8 relative
+    to its largest entry."""
+    kernels, eng = kernels_and_engine
+    if not hasattr(kernels, "inertia_matrix"):
+        pytest.skip("the generated module has no inertia_matrix")
+    s, _, _ = random_states(eng.geo, 20, seed=10)
+    got = kernels.inertia_matrix(s).reshape(len(s), eng.dof, eng.dof)
+    for si, gi in zip(s, got):
+        expected = eng.inertia_matrix(si)
         assert np.abs(gi - expected).max() <= 1e-8 * np.abs(expected).max()
 
 

@@ -342,6 +342,15 @@ class TriceptEngine:
         split = np.linalg.solve(np.hstack([actuated, self.loop_rows().T]), effort)
         return split[:self.dof]
 
+    def inertia_matrix(self, s) -> np.ndarray:
+        """M(s) of the Lagrangian in s, in SI (kg, kg m, kg m^2: the kinetic energy is
+        s_dot^T M s_dot / 2 with s_dot in m/s and rad/s): the joint-space mass matrix (CRBA) seen
+        through the map from the state's rates to the joints' velocities."""
+        q = self.configuration(s)
+        self._kinematics(q)
+        rates = np.linalg.solve(self._state_rows(), np.vstack([np.zeros((9, self.dof)), np.eye(self.dof)]))
+        return rates.T @ pin.crba(self.model, self.data, q) @ rates
+
     def tool_pose(self, s) -> np.ndarray:
         """The tool frame (position in mm, rotation) as a 4 x 4 matrix, from the engine's chain."""
         q = self.configuration(s)
