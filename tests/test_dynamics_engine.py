@@ -161,6 +161,43 @@ def test_engine_energy_is_the_contracts(engine):
         assert abs(0.5 * rate @ M @ rate - kinetic) <= 1e-12 * kinetic
 
 
+def complex_step_gradient(fn, x) -> np.ndarray:
+    """d fn / d x (a real function of a real vector, algebraic or analytic in x) by complex steps:
+    exact to rounding (no difference is taken)."""
+    step = 1e-30
+    return np.array([np.imag(fn(x + 1j * step * e)) / step for e in np.eye(len(x))]).T
+
+
+def test_engine_holding_efforts_are_the_potentials_gradient(engine):
+    """At rest the efforts that hold the machine (the engine's inverse dynamics at s_dot = s_ddot = 0)
+    balance gravity by virtual work, for every body with its mass: J^-T f = dV/dp and
+    tau_wrist = dV/dtheta, with V the contract's potential (contract_bodies) and J^-1 = dq/dp of the
+    leg lengths |p + R b_i - a_i|, both differentiated by complex steps, independently of
+    Pinocchio.  Tolerance: 1e-10 relative to the largest generalized force (J^-1's condition number
+    is at most 11 at these states and the complex steps are exact; measured 1e-15)."""
+    geo, dyn = engine.geo, engine.dyn
+    a, b = np.array(geo.base_points) * MM, np.array(geo.platform_points) * MM
+
+    def potential(s_si):
+        s = np.concatenate([s_si[:3] / MM, s_si[3:]])
+        return -sum(mass * np.dot(dyn.gravity, com) for mass, com, _, _ in contract_bodies(geo, dyn, s))
+
+    def legs(p_si):
+        R = contract_bodies(geo, dyn, np.concatenate([p_si / MM, np.zeros(engine.n, dtype=p_si.dtype)]))[0][2]
+        d = p_si + b @ R.T - a
+        return np.sqrt(np.sum(d * d, axis=-1))
+
+    s, _, _ = random_states(geo, 10, seed=12)
+    zero = np.zeros(engine.dof)
+    for si in s:
+        tau = engine.inverse_dynamics(si, zero, zero)
+        s_si = np.concatenate([si[:3] * MM, si[3:]])
+        dV = complex_step_gradient(lambda x: np.array([potential(x)]), s_si.astype(complex))[0]
+        jinv = complex_step_gradient(legs, s_si[:3].astype(complex))
+        generalized = np.concatenate([jinv.T @ tau[:3], tau[3:]])
+        assert np.allclose(generalized, dV, rtol=0.0, atol=1e-10 * np.abs(dV).max())
+
+
 def test_engine_mass_matrix_is_the_kinetic_energys(engine):
     """CRBA's mass matrix is the Hessian of Pinocchio's kinetic energy in v (by polarization: exact
     for a quadratic form), and M a + h equals RNEA: this guards the joints' numbering (Pinocchio's
