@@ -14,7 +14,7 @@ import pytest
 
 from derive import geometry, output, pipeline, runtime
 from derive.machine import NumpyMachine
-from tests.conftest import machine_poses
+from tests.conftest import machine_poses, shared
 from tests.dynamics import pinocchio_tricept as engine_module
 from tests.dynamics.pinocchio_tricept import MM, Dynamics, LegBody, RigidBody, TriceptEngine
 
@@ -328,18 +328,22 @@ def test_engine_reads_the_dynamics_table():
 
 # --- the generated kernels against the engine ---------------------------------------------------
 
-def generated_dynamics(path, folder):
-    """(the generated Python module of the geometry, the engine), or a skip while the generator
-    does not take a [dynamics] table (any other refusal of the file fails the test)."""
+def generated_dynamics(path, tmp_path_factory, name):
+    """(the generated Python module of the geometry, the engine), generated once per test session
+    (conftest.shared), or a skip while the generator does not take a [dynamics] table (any other
+    refusal of the file fails the test)."""
     try:
         geo = geometry.load(path)
     except geometry.GeometryError as exc:
         if exc.key == "dynamics" and "unknown key" in exc.problem:
             pytest.skip("the geometry loader does not take [dynamics] yet")
         raise
-    gen = pipeline.generate(geo)
-    output.write_tree(gen.files, folder)
-    module = runtime.load_python(folder, geo.name)
+
+    def make(folder):
+        output.write_tree(pipeline.generate(geo).files, folder / "out")
+        return folder / "out"
+
+    module = runtime.load_python(shared(tmp_path_factory, name, make), geo.name)
     if not hasattr(module, "forward_dynamics"):
         pytest.skip("the generated module has no forward_dynamics yet")
     return module, engine_module.engine(path)
@@ -347,7 +351,7 @@ def generated_dynamics(path, folder):
 
 @pytest.fixture(scope="module", params=sorted(GEOMETRIES))
 def kernels_and_engine(request, tmp_path_factory):
-    return generated_dynamics(GEOMETRIES[request.param], tmp_path_factory.mktemp(f"dynamics-{request.param}") / "out")
+    return generated_dynamics(GEOMETRIES[request.param], tmp_path_factory, f"dynamics-{request.param}")
 
 
 def test_forward_dynamics_agrees_with_the_engine(kernels_and_engine):
@@ -395,14 +399,14 @@ def test_inverse_dynamics_and_gravity_agree_with_the_engine(kernels_and_engine):
         assert np.abs(hi - expected).max() <= 1e-8 * np.abs(expected).max()
 
 
-def test_shipped_wrist_machine_agrees_with_the_engine_at_rest(tmp_path):
+def test_shipped_wrist_machine_agrees_with_the_engine_at_rest(tmp_path_factory):
     """The shipped wrist machine's own [dynamics] (with its friction): at rest friction vanishes
     (b qdot + c sign(qdot) with qdot = 0), so there the generated forward_dynamics and
     gravity_forces must agree with the engine, which has none: 1e-8 relative as above."""
     path = geometry.DEFAULT_GEOMETRY.with_name("tricept_hp1_wrist.toml")
     if "dynamics" not in tomllib.loads(path.read_text(encoding="utf-8")):
         pytest.skip(f"{path.name} has no [dynamics] table yet")
-    kernels, eng = generated_dynamics(path, tmp_path / "out")
+    kernels, eng = generated_dynamics(path, tmp_path_factory, "dynamics-shipped-wrist")
     s, _, tau = random_states(eng.geo, 30, seed=9)
     zero = np.zeros_like(s)
     got, held = kernels.forward_dynamics(s, zero, tau), kernels.gravity_forces(s)
