@@ -11,8 +11,8 @@ kinematic loops closed by the engine's constraints instead of by the project's k
   the rotated z axis) and a *piston* on a prismatic joint along the leg, whose origin is the leg's
   end; the cylinder's com at a_i + e_c u_i, the piston's at B_i - e_p u_i, each with the transverse
   inertia of the file and zero axial inertia (so the spin about the leg, which the Cardan joint
-  fixes and the contract neglects, carries no energy: the same kinetic energy as the contract's
-  u_i x u_i_dot);
+  ties to the leg's direction and the contract neglects, carries no energy: the same kinetic energy
+  as the contract's angular velocity u_i x u_i_dot);
 * *wrist body j* on a revolute joint about the line (c_j, w_j) of [wrist] (frame 3 at zero angles),
   child of body j - 1 (the moving body for j = 1): its pose is T_3 E_1 ... E_j as in derive.machine;
   the tool belongs to the last body (a frame ``tool`` marks the tool frame);
@@ -21,6 +21,15 @@ kinematic loops closed by the engine's constraints instead of by the project's k
 
 Actuation: f_i on leg i's prismatic joint (positive extending), tau_j on wrist joint j; gravity of
 [dynamics] gravity in frame 0.  Friction is not modelled (compare with friction off).
+
+A state s, s_dot becomes a configuration and a velocity of the 12 + n joints: the tube's angles and
+length from p (derive.geometry.x_of_p), each leg's Cardan angles and length from B_i - a_i, the wrist
+angles as they are; the velocity solves the square system "each piston's end moves with B_i, O_3
+moves with p_dot, the wrist joints turn at theta_dot".  ``forward_dynamics`` runs Pinocchio's
+constraint dynamics (constraintDynamics, the exact KKT solve: proximal mu = 0) and reads back the
+classical acceleration of O_3 in frame 0 and the wrist joints' accelerations; ``inverse_dynamics``
+takes the joints' accelerations from the same rows at acceleration level, RNEA's joint efforts, and
+splits them into the actuators' efforts and the loops' reactions (a square solve).
 
 Units: Pinocchio works in SI (m, kg, s); the functions of this module take and return the project's
 units: s = (p in mm, theta in rad), s_dot in mm/s and rad/s, s_ddot in mm/s^2 and rad/s^2, tau in N
@@ -42,7 +51,7 @@ from derive import geometry
 
 MM = 1e-3                       # m per mm
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
-_E_Y, _E_X, _E_Z = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
+_E_X, _E_Y = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
 
 
 # --- the [dynamics] table ----------------------------------------------------------------------
