@@ -91,9 +91,9 @@ def _rodrigues(w, angle):
 
 def contract_bodies(geo, dyn, s):
     """[(mass, com in frame 0 (m), rotation of the inertia's axes, inertia (kg m^2))] of every body
-    at the state s, written from docs/dynamics.md's model alone (R trig-free in p; leg bodies with
-    the rotation None and their transverse inertia): no Pinocchio, no project kernel.  Algebraic in
-    s, so that a complex step differentiates it exactly."""
+    at the state s (mm, rad), written from docs/dynamics.md's model alone (R trig-free in p; a leg
+    body carries its unit axis u instead of a rotation, and its transverse inertia): no Pinocchio,
+    no project kernel.  Algebraic in s, so that a complex step differentiates it exactly."""
     p = s[:3] * MM
     rho, r = np.sqrt(p[0] ** 2 + p[2] ** 2), np.sqrt(p @ p)
     sa, ca, sb, cb = p[0] / rho, p[2] / rho, p[1] / r, rho / r
