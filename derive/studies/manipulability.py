@@ -80,28 +80,33 @@ def _where(x):
 TILT_BINS_DEG = (0, 10, 20, 30, 40, 50, 60, 70, 80)
 
 
-def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progress: bool = True) -> dict:
-    """The whole workspace box on an n_r x n_alpha x n_beta grid (bounds included)."""
-    t0 = time.perf_counter()
-    rs = np.linspace(*geo.r_range, n_r)
-    fields = {k: Extreme(k, u) for k, u in (
-        ("det_TA", "1/mm^2"), ("det_JA_inv", "mm^2"), ("det_J_inv", "1"), ("w", "1"), ("inv_cond", "1"),
-        ("q1", "mm"), ("q2", "mm"), ("q3", "mm"), ("x", "mm"), ("y", "mm"), ("z", "mm"),
-        ("phi_radial", "1"), ("nu_radial", "1"), ("phi_vertical", "1"), ("nu_vertical", "1"),
-        ("force_axis_to_radial_deg", "deg"))}
-    statuses = np.zeros(5, dtype=np.int64)
-    horizontal_faster = horizontal_points = 0
-    radial_best = 0                       # phi along the radial link >= phi along x, y and z
-    tilt_sum = np.zeros(len(TILT_BINS_DEG))
-    tilt_min = np.full(len(TILT_BINS_DEG), np.inf)
-    tilt_n = np.zeros(len(TILT_BINS_DEG))
-    prev = None                           # nu_z, phi_z at the previous r, for the trend in r
-    trend = {"nu_z_up_as_r_down": 0, "phi_z_down_as_r_down": 0, "pairs": 0}
-    for k, r in enumerate(rs):
-        x, _, _ = grid_x(geo, r, n_alpha, n_beta)
-        x = x[0]
+FIELDS = (("det_TA", "1/mm^2"), ("det_JA_inv", "mm^2"), ("det_J_inv", "1"), ("w", "1"), ("inv_cond", "1"),
+          ("q1", "mm"), ("q2", "mm"), ("q3", "mm"), ("x", "mm"), ("y", "mm"), ("z", "mm"),
+          ("phi_radial", "1"), ("nu_radial", "1"), ("phi_vertical", "1"), ("nu_vertical", "1"),
+          ("force_axis_to_radial_deg", "deg"))
+STATUS_NAMES = ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
+
+
+class _Sweep:
+    """What the sweep accumulates over the slices of constant r (see :func:`sweep`)."""
+
+    def __init__(self, kern, n_r: int):
+        self.kern, self.n_r = kern, n_r
+        self.fields = {k: Extreme(k, u) for k, u in FIELDS}
+        self.statuses = np.zeros(5, dtype=np.int64)
+        self.horizontal_faster = self.horizontal_points = 0
+        self.radial_best = 0                  # phi along the radial link >= phi along x, y and z
+        bins = len(TILT_BINS_DEG)
+        self.tilt_sum, self.tilt_min, self.tilt_n = np.zeros(bins), np.full(bins, np.inf), np.zeros(bins)
+        self.tilt_at_rmax = None
+        self.prev = None                      # nu_z, phi_z at the previous r, for the trend in r
+        self.trend = {"nu_z_up_as_r_down": 0, "phi_z_down_as_r_down": 0, "pairs": 0}
+
+    def add(self, k: int, x) -> None:
+        """The slice k (of r increasing with k) at the spherical coordinates x."""
+        kern, fields = self.kern, self.fields
         p, st = kern.p_of_x(x, return_status=True)
-        statuses += np.bincount(st.ravel(), minlength=5)
+        self.statuses += np.bincount(st.ravel(), minlength=5)
         fields["x"].update(p[..., 0], x)
         fields["y"].update(p[..., 1], x)
         fields["z"].update(p[..., 2], x)
@@ -115,74 +120,98 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
         for i in range(3):
             fields[f"q{i + 1}"].update(q[..., i], x)
         ur = radial(p)
+        phi_r, nu_z, phi_z = self.add_ratios(p, ur, x)
+        _, _, axes = kern.ellipsoids(p)
+        strongest = axes[..., :, 2]                     # the force ellipsoid's major axis
+        angle = np.degrees(np.arccos(np.clip(np.abs(np.sum(strongest * ur, axis=-1)), 0, 1)))
+        fields["force_axis_to_radial_deg"].update(angle, x)
+        self.add_tilt(k, p, phi_r)
+        if self.prev is not None:   # r grows with k: compare this r with the previous, smaller one
+            self.trend["nu_z_up_as_r_down"] += int(np.sum(self.prev[0] > nu_z))
+            self.trend["phi_z_down_as_r_down"] += int(np.sum(self.prev[1] < phi_z))
+            self.trend["pairs"] += nu_z.size
+        self.prev = (nu_z, phi_z)
+
+    def add_ratios(self, p, ur, x):
+        """The transformation ratios along the radial link and the axes; (phi_r, nu_z, phi_z)."""
+        kern = self.kern
         nu_r, phi_r = kern.ratios(p, ur)
         nu_z, phi_z = kern.ratios(p, E_Z)
         nu_x, phi_x = kern.ratios(p, E_X)
         nu_y, phi_y = kern.ratios(p, E_Y)
         for name, v in (("phi_radial", phi_r), ("nu_radial", nu_r), ("phi_vertical", phi_z), ("nu_vertical", nu_z)):
-            fields[name].update(v, x)
-        horizontal_faster += int(np.sum((nu_x > nu_z) & (nu_y > nu_z)))
-        horizontal_points += nu_z.size
-        radial_best += int(np.sum((phi_r >= phi_x) & (phi_r >= phi_y) & (phi_r >= phi_z)))
-        _, _, axes = kern.ellipsoids(p)
-        strongest = axes[..., :, 2]                     # the force ellipsoid's major axis
-        angle = np.degrees(np.arccos(np.clip(np.abs(np.sum(strongest * ur, axis=-1)), 0, 1)))
-        fields["force_axis_to_radial_deg"].update(angle, x)
+            self.fields[name].update(v, x)
+        self.horizontal_faster += int(np.sum((nu_x > nu_z) & (nu_y > nu_z)))
+        self.horizontal_points += nu_z.size
+        self.radial_best += int(np.sum((phi_r >= phi_x) & (phi_r >= phi_y) & (phi_r >= phi_z)))
+        return phi_r, nu_z, phi_z
+
+    def add_tilt(self, k: int, p, phi_r) -> None:
+        """phi along the radial link binned by the link's tilt from the vertical."""
         tilt = np.degrees(np.arccos(np.clip(p[..., 2] / np.linalg.norm(p, axis=-1), -1, 1)))
         b = np.clip(np.searchsorted(TILT_BINS_DEG, tilt, side="right") - 1, 0, len(TILT_BINS_DEG) - 1)
-        np.add.at(tilt_sum, b, phi_r)
-        np.add.at(tilt_n, b, 1)
-        np.minimum.at(tilt_min, b, phi_r)
-        if k == n_r - 1:    # the paper's comparison (rows 1, 2 against 4 to 6) is at the largest r
+        np.add.at(self.tilt_sum, b, phi_r)
+        np.add.at(self.tilt_n, b, 1)
+        np.minimum.at(self.tilt_min, b, phi_r)
+        if k == self.n_r - 1:  # the paper's comparison (rows 1, 2 against 4 to 6) is at the largest r
             s_max, n_max = np.zeros(len(TILT_BINS_DEG)), np.zeros(len(TILT_BINS_DEG))
             np.add.at(s_max, b, phi_r)
             np.add.at(n_max, b, 1)
-            tilt_at_rmax = [float(a / c) if c else None for a, c in zip(s_max, n_max)]
-        if prev is not None:        # r grows with k: compare this r with the previous, smaller one
-            trend["nu_z_up_as_r_down"] += int(np.sum(prev[0] > nu_z))
-            trend["phi_z_down_as_r_down"] += int(np.sum(prev[1] < phi_z))
-            trend["pairs"] += nu_z.size
-        prev = (nu_z, phi_z)
+            self.tilt_at_rmax = [float(a / c) if c else None for a, c in zip(s_max, n_max)]
+
+    def claims(self, kern, geo) -> dict:
+        """The paper's claims of Section 3, as the sweep found them."""
+        fields, trend = self.fields, self.trend
+        return {
+            "T_A nonsingular in the workspace": {"holds": fields["det_TA"].lo > 0, "min_abs_det": fields["det_TA"].lo},
+            "J_A^-1 nonsingular in the workspace": {"holds": fields["det_JA_inv"].lo > 0,
+                                                  "min_abs_det": fields["det_JA_inv"].lo},
+            "faster horizontally than vertically (nu_x, nu_y > nu_z)": {
+                "fraction_of_poses": self.horizontal_faster / self.horizontal_points},
+            "largest force along the radial link (phi_radial >= phi_x, phi_y, phi_z)": {
+                "fraction_of_poses": self.radial_best / self.horizontal_points,
+                "max_angle_force_axis_to_radial_deg": fields["force_axis_to_radial_deg"].hi},
+            "radial force capability improves as the link turns vertical": {
+                "tilt_bins_deg": list(TILT_BINS_DEG),
+                "phi_radial_mean": [float(s / c) if c else None for s, c in zip(self.tilt_sum, self.tilt_n)],
+                "phi_radial_min": [float(m) if np.isfinite(m) else None for m in self.tilt_min],
+                "phi_radial_mean_at_r_max": self.tilt_at_rmax,
+                "points": [int(c) for c in self.tilt_n]},
+            "as z decreases nu_z increases and phi_z decreases (along each radial line, r decreasing)": {
+                "fraction_nu_z_increases": trend["nu_z_up_as_r_down"] / trend["pairs"],
+                "fraction_phi_z_decreases": trend["phi_z_down_as_r_down"] / trend["pairs"],
+                "axis": axis_trend(kern, geo)},
+        }
+
+
+def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progress: bool = True) -> dict:
+    """The whole workspace box on an n_r x n_alpha x n_beta grid (bounds included)."""
+    t0 = time.perf_counter()
+    rs = np.linspace(*geo.r_range, n_r)
+    acc = _Sweep(kern, n_r)
+    for k, r in enumerate(rs):
+        x, _, _ = grid_x(geo, r, n_alpha, n_beta)
+        acc.add(k, x[0])
         if progress:
             _progress(k + 1, n_r, t0)
     elapsed = time.perf_counter() - t0
-    n = n_r * n_alpha * n_beta
+    fields = acc.fields
     exact = paper_check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
     printed = [[float(e.expr) for e in paper.EQ10[2 * i:2 * i + 2]] for i in range(3)]
     legs = {f"q{i + 1}": {"min": fields[f"q{i + 1}"].lo, "max": fields[f"q{i + 1}"].hi,
                           "stroke": fields[f"q{i + 1}"].hi - fields[f"q{i + 1}"].lo} for i in range(3)}
     return {
         "grid": {"r": [*geo.r_range, n_r], "alpha_deg": [*geo.alpha_deg, n_alpha], "beta_deg": [*geo.beta_deg, n_beta],
-                 "points": n, "step_r_mm": float(rs[1] - rs[0]),
+                 "points": n_r * n_alpha * n_beta, "step_r_mm": float(rs[1] - rs[0]),
                  "step_alpha_deg": (geo.alpha_deg[1] - geo.alpha_deg[0]) / (n_alpha - 1),
                  "step_beta_deg": (geo.beta_deg[1] - geo.beta_deg[0]) / (n_beta - 1),
-                 "seconds": elapsed, "statuses": {s: int(c) for s, c in zip(
-                     ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED"), statuses)}},
+                 "seconds": elapsed, "statuses": {s: int(c) for s, c in zip(STATUS_NAMES, acc.statuses)}},
         "fields": {k: f.as_json() for k, f in fields.items()},
         "bounds": [{"axis": ax, "printed_eq10": printed[i] if paper.is_paper_geometry(geo) else None,
                     "exact": [float(v) for v in exact[i]], "grid": [fields[ax].lo, fields[ax].hi]}
                    for i, ax in enumerate("xyz")],
         "legs": legs,
-        "claims": {
-            "T_A nonsingular in the workspace": {"holds": fields["det_TA"].lo > 0, "min_abs_det": fields["det_TA"].lo},
-            "J_A^-1 nonsingular in the workspace": {"holds": fields["det_JA_inv"].lo > 0,
-                                                  "min_abs_det": fields["det_JA_inv"].lo},
-            "faster horizontally than vertically (nu_x, nu_y > nu_z)": {
-                "fraction_of_poses": horizontal_faster / horizontal_points},
-            "largest force along the radial link (phi_radial >= phi_x, phi_y, phi_z)": {
-                "fraction_of_poses": radial_best / horizontal_points,
-                "max_angle_force_axis_to_radial_deg": fields["force_axis_to_radial_deg"].hi},
-            "radial force capability improves as the link turns vertical": {
-                "tilt_bins_deg": list(TILT_BINS_DEG),
-                "phi_radial_mean": [float(s / c) if c else None for s, c in zip(tilt_sum, tilt_n)],
-                "phi_radial_min": [float(m) if np.isfinite(m) else None for m in tilt_min],
-                "phi_radial_mean_at_r_max": tilt_at_rmax,
-                "points": [int(c) for c in tilt_n]},
-            "as z decreases nu_z increases and phi_z decreases (along each radial line, r decreasing)": {
-                "fraction_nu_z_increases": trend["nu_z_up_as_r_down"] / trend["pairs"],
-                "fraction_phi_z_decreases": trend["phi_z_down_as_r_down"] / trend["pairs"],
-                "axis": axis_trend(kern, geo)},
-        },
+        "claims": acc.claims(kern, geo),
     }
 
 
