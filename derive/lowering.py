@@ -8,16 +8,22 @@ the banners, the manifest and the op budget.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import sympy as sp
 
 from .kernels import Flag, Kernel, Let, Require, Workspace, finite
-from .kernels.ops import count_ops
+from .kernels.ir import Statement
+from .kernels.ops import Ops, count_ops
 from .status import Status
 
 # the operations every banner and the manifest count, in their column order
 OPS_COLUMNS = ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")
+
+Store = tuple[str, int, Any]          # (output name, index, expression)
+Pairs = list[tuple[sp.Symbol, Any]]   # assignments (symbol, expression)
 
 
 @dataclass
@@ -25,12 +31,12 @@ class Lowered:
     """A kernel after CSE: statements in order, then stores (arg name, index, expr)."""
 
     kernel: Kernel
-    statements: list
-    stores: list
+    statements: list[Statement]
+    stores: list[Store]
 
     @property
-    def ops(self) -> Counter:
-        total = Counter()
+    def ops(self) -> Ops:
+        total: Ops = Counter()
         for st in self.statements:
             if isinstance(st, Let):
                 total += count_ops(st.expr)
@@ -41,7 +47,7 @@ class Lowered:
             total += count_ops(e)
         return total
 
-    def op_counts(self) -> dict:
+    def op_counts(self) -> dict[str, int]:
         """The counts in the column order of :data:`OPS_COLUMNS`."""
         ops = self.ops
         return {op: ops.get(op, 0) for op in OPS_COLUMNS}
@@ -59,13 +65,14 @@ def lower(k: Kernel) -> Lowered:
     fresh = sp.numbered_symbols("t", real=True)
     reps, reduced = _inline_conditions(*sp.cse(exprs, symbols=fresh, order="canonical"))
     first = _first_reads(reps, reduced, run_of + [last] * len(finals))
-    runs: list[list] = [[] for _ in range(last + 1)]
+    runs: list[list[tuple[sp.Symbol, Any]]] = [[] for _ in range(last + 1)]
     for sym, e in reps:
         if sym in first:
             runs[first[sym]].append((sym, e))
     for lt, e, where in zip(lets, reduced, run_of):
         runs[where].append((lt.sym, e))
-    out, run = [], 0
+    out: list[Statement] = []
+    run = 0
     for st in k.body:
         if not isinstance(st, Let):
             out.extend(_in_dependency_order(runs[run]))
@@ -88,12 +95,12 @@ def _runs_of_lets(k: Kernel) -> list[int]:
     return run_of
 
 
-def _first_reads(reps, reduced, where_read) -> dict:
+def _first_reads(reps: Pairs, reduced: Sequence[Any], where_read: Sequence[int]) -> dict[sp.Symbol, int]:
     """{temporary: the first run that reads it}, directly or through a later temporary."""
     temps = {sym for sym, _ in reps}
-    first: dict = {}
+    first: dict[sp.Symbol, int] = {}
 
-    def read_in(expr, where):
+    def read_in(expr: Any, where: int) -> None:
         for s in expr.free_symbols & temps:
             first[s] = min(first.get(s, where), where)
 
@@ -105,10 +112,11 @@ def _first_reads(reps, reduced, where_read) -> dict:
     return first
 
 
-def _inline_conditions(reps, reduced):
+def _inline_conditions(reps: Pairs, reduced: Sequence[Any]) -> tuple[Pairs, list[Any]]:
     """CSE may name a condition that several selections share; it is put back into each (a C
     controlling expression stays Boolean, never a real temporary)."""
-    subs, kept = {}, []
+    subs: dict[sp.Symbol, Any] = {}
+    kept: Pairs = []
     for sym, e in reps:
         e = e.xreplace(subs)
         if isinstance(e, sp.logic.boolalg.Boolean):
@@ -128,11 +136,12 @@ def _check_flag_order(k: Kernel) -> None:
             raise ValueError(f"{k.name}: a workspace test after a Flag would overwrite its status")
 
 
-def _require_finite_outputs(k: Kernel, reduced, out) -> list:
+def _require_finite_outputs(k: Kernel, reduced: Sequence[Any], out: list[Statement]) -> list[Any]:
     """Name every computed output and end the call with INVALID_INPUT, outputs untouched, unless
     all are finite: finite inputs far outside any machine (a gain of 1e300, p of 1e-160 mm) can
     overflow, and a caller must never receive inf or NaN with OK or OUTSIDE_WORKSPACE."""
-    named, checked = [], []
+    named: list[Any] = []
+    checked: list[Any] = []
     for arg in k.outputs:
         for j in range(arg.size):
             e = reduced[len(named)]
@@ -151,16 +160,18 @@ def _require_finite_outputs(k: Kernel, reduced, out) -> list:
     return named
 
 
-def _numeric_constants(expr):
+def _numeric_constants(expr: Any) -> Any:
     """Evaluate constant subexpressions such as sqrt(3) once, at generation time."""
     return sp.sympify(expr).replace(
         lambda e: e.is_number and not e.is_Rational and not e.is_Float, lambda e: e.evalf(20))
 
 
-def _in_dependency_order(pairs):
+def _in_dependency_order(pairs: Pairs) -> list[Let]:
     """Order assignments so that each comes after those it reads, otherwise keeping order."""
     defined = {s for s, _ in pairs}
-    done, ordered, pending = set(), [], list(pairs)
+    done: set[sp.Symbol] = set()
+    ordered: list[Let] = []
+    pending = list(pairs)
     while pending:
         for i, (sym, expr) in enumerate(pending):
             if (expr.free_symbols & defined) <= done:
@@ -173,11 +184,11 @@ def _in_dependency_order(pairs):
     return ordered
 
 
-def _drop_unused(statements, stores):
-    needed = set()
+def _drop_unused(statements: list[Statement], stores: list[Store]) -> list[Statement]:
+    needed: set[sp.Basic] = set()
     for _, _, e in stores:
         needed |= e.free_symbols
-    kept = []
+    kept: list[Statement] = []
     for st in reversed(statements):
         if isinstance(st, Let):
             if st.sym not in needed:

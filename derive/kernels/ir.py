@@ -12,13 +12,14 @@ the kernel's expressions choose with it (tool_ik without ``ref``).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 import sympy as sp
 
-from ..tolerances import KERNEL as KERNEL_TOLERANCES
-
 from ..status import Status
+from ..tolerances import KERNEL as KERNEL_TOLERANCES
 
 # --- the intermediate representation ---------------------------------------------------
 
@@ -39,14 +40,14 @@ class Let:
 
 @dataclass(frozen=True)
 class Require:
-    conds: tuple
+    conds: tuple[Cond, ...]
     status: Status
     why: str
 
 
 @dataclass(frozen=True)
 class Workspace:
-    conds: tuple
+    conds: tuple[Cond, ...]
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,7 @@ class Flag:
     a worse one) and the outputs are written all the same.  A kernel's flags come after its
     workspace tests, which may only raise the status to OUTSIDE_WORKSPACE."""
 
-    conds: tuple
+    conds: tuple[Cond, ...]
     status: Status
     why: str
 
@@ -63,9 +64,9 @@ class Flag:
 @dataclass(frozen=True)
 class Arg:
     name: str
-    symbols: tuple          # the scalars the kernel reads (inputs) or the output expressions
+    symbols: tuple[Any, ...]  # the scalars the kernel reads (inputs) or the output expressions
     doc: str
-    shape: tuple = (3,)     # () scalar, (3,) vector, (3, 3) row-major matrix
+    shape: tuple[int, ...] = (3,)  # () scalar, (3,) vector, (3, 3) row-major matrix
     optional: bool = False  # an input that may be NULL (C) / None (Python): entries read as 0
     size_text: str = ""     # the C declaration's size when not a number: "6 * {NAME}_JOINTS"
 
@@ -77,45 +78,49 @@ class Arg:
         return self.size_text.replace("{NAME}", macro) if self.size_text else str(self.size)
 
 
+Statement = Let | Require | Workspace | Flag
+
+
 @dataclass
 class Kernel:
     name: str
     summary: str
     equation: str
-    inputs: list
-    outputs: list = field(default_factory=list)
-    body: list = field(default_factory=list)
-    notes: tuple = ()       # more lines for the C header's comment and the Python docstring
+    inputs: list[Arg]
+    outputs: list[Arg] = field(default_factory=list)
+    body: list[Statement] = field(default_factory=list)
+    notes: tuple[str, ...] = ()  # more lines for the C header's comment and the Python docstring
 
-    def let(self, name: str, expr, **assumptions) -> sp.Symbol:
+    def let(self, name: str, expr: Any, **assumptions: bool) -> sp.Symbol:
         sym = sp.Symbol(name, real=True, **assumptions)
         self.body.append(Let(sym, sp.sympify(expr)))
         return sym
 
-    def require(self, conds, status: Status, why: str):
+    def require(self, conds: Iterable[Cond], status: Status, why: str) -> None:
         self.body.append(Require(tuple(conds), status, why))
 
-    def output(self, name: str, exprs, doc: str, shape=(3,), size_text: str = ""):
+    def output(self, name: str, exprs: Iterable[Any], doc: str, shape: tuple[int, ...] = (3,),
+               size_text: str = "") -> None:
         self.outputs.append(Arg(name, tuple(sp.sympify(e) for e in exprs), doc, shape, size_text=size_text))
 
-    def flag(self, conds, status: Status, why: str):
+    def flag(self, conds: Iterable[Cond], status: Status, why: str) -> None:
         self.body.append(Flag(tuple(conds), status, why))
 
     @property
-    def written_on(self) -> tuple:
+    def written_on(self) -> tuple[Status, ...]:
         """The statuses besides OK and OUTSIDE_WORKSPACE after which the outputs are written."""
         return tuple(sorted({st.status for st in self.body if isinstance(st, Flag)}))
 
 
-def symbols_of(prefix: str, n: int = 3):
+def symbols_of(prefix: str, n: int = 3) -> tuple[sp.Symbol, ...]:
     return tuple(sp.Symbol(f"{prefix}{i}", real=True) for i in range(n))
 
 
-def finite(*syms):
+def finite(*syms: Any) -> list[Cond]:
     return [Cond(s, "finite") for s in syms]
 
 
-def select(cond, if_true, if_false):
+def select(cond: Any, if_true: Any, if_false: Any) -> sp.Piecewise:
     """``if_true`` where ``cond`` holds, else ``if_false`` (C: a ternary; Python: np.where).
     Both branches may be evaluated: neither may trap (no division by a possible zero)."""
     return sp.Piecewise((if_true, cond), (if_false, True))
@@ -133,15 +138,11 @@ SINGULAR_TOL2 = sp.Symbol("SINGULAR_TOL2", positive=True)
 ORTHONORMAL_TOL = sp.Symbol("ORTHONORMAL_TOL", positive=True)
 REACH_TOL = sp.Symbol("REACH_TOL", positive=True)
 
-# Their values per precision (C: the macros' defaults, each overridable with -D; Python: double).
-# SINGULAR_TOL is the parallel kernels' test on J^-1 and the wrist's (sine of the angle between
-# its first and last axes); ORTHONORMAL_TOL bounds max |R^T R - I| of a target's rotation and
-# REACH_TOL how far below 0 the wrist's reach N may round.  Float gets wider ones: a rotation
-# written in float is orthonormal only to a few 1e-7, and N rounds at a few 1e-7.
+# Their values per precision, as the templates print them (derive.tolerances says what each is).
 TOLERANCES = KERNEL_TOLERANCES
 
 
-def float_text(value) -> str:
+def float_text(value: float | sp.Expr) -> str:
     """A float as the shortest text that reads back to it, always with a point or an exponent: the
     one literal form of every printer and template."""
     text = repr(float(value))

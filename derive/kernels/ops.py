@@ -3,11 +3,14 @@ manifest and the op budget."""
 from __future__ import annotations
 
 from collections import Counter
+from typing import Any
 
 import sympy as sp
 
+Ops = Counter[str]
 
-def _mul(e, c: Counter) -> list:
+
+def _mul(e: sp.Mul, c: Ops) -> list[Any]:
     """A product's multiplications and division; the factors to walk (each divisor as 1/f)."""
     num = [f for f in e.args if not (f.is_Pow and f.exp.is_negative) and f != -1]
     den = [f for f in e.args if f.is_Pow and f.exp.is_negative]
@@ -19,7 +22,7 @@ def _mul(e, c: Counter) -> list:
     return [1 / f for f in den] + num
 
 
-def _pow(e, c: Counter) -> None:
+def _pow(e: sp.Pow, c: Ops) -> None:
     n = e.exp
     if n.is_Integer:
         c["mul"] += abs(int(n)) - 1
@@ -29,7 +32,7 @@ def _pow(e, c: Counter) -> None:
         c["div"] += 1
 
 
-def _node(e, c: Counter) -> list:
+def _node(e: sp.Basic, c: Ops) -> list[Any]:
     """Count one node's operations; return the subexpressions to walk."""
     if e.is_Add:
         c["add"] += len(e.args) - 1
@@ -44,9 +47,9 @@ def _node(e, c: Counter) -> list:
     return list(e.args)
 
 
-def count_ops(expr) -> Counter:
+def count_ops(expr: Any) -> Ops:
     """Operations as the printers emit them: add, mul, div, sqrt and each libm function."""
-    c: Counter = Counter()
+    c: Ops = Counter()
     stack = [sp.sympify(expr)]
     while stack:
         e = stack.pop()
