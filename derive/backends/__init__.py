@@ -11,21 +11,23 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+from collections.abc import Collection
+from types import ModuleType
 
 from .common import NotServed, RenderContext
 
 _SHARED = {"common", "printing"}
 
 
-def discover() -> list:
+def discover() -> list[ModuleType]:
     """Every backend module of this package, by name (deterministic order)."""
     names = sorted(m.name for m in pkgutil.iter_modules(__path__) if m.name not in _SHARED)
     return [importlib.import_module(f"{__name__}.{n}") for n in names]
 
 
-def render(ctx: RenderContext, only=None) -> dict[str, str | bytes]:
+def render(ctx: RenderContext, only: Collection[str] | None = None) -> dict[str, str | bytes]:
     """The files of every default backend (or of the backends named in ``only``)."""
-    files = {}
+    files: dict[str, str | bytes] = {}
     for backend in discover():
         if (only is None and getattr(backend, "DEFAULT", True)) or (only is not None and backend.NAME in only):
             try:

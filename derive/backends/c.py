@@ -2,6 +2,9 @@
 ``templates/c/``, printed by :class:`CPrinter`."""
 from __future__ import annotations
 
+from typing import Any
+
+import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
 from .common import RenderContext, environment, kernel_views
@@ -32,34 +35,34 @@ class CPrinter(StatementPrinting, C99CodePrinter):
     parentheses only spell out the parse C makes anyway, so the object code is the same.
     """
 
-    def __init__(self, prefix: str):
+    def __init__(self, prefix: str) -> None:
         super().__init__({"strict": True})
         self.macro = prefix.upper()
 
-    def _lit(self, value) -> str:
+    def _lit(self, value: Any) -> str:
         return f"{self.macro}_R({float_text(value)})"
 
-    def _print_Float(self, expr):
+    def _print_Float(self, expr: Any) -> str:
         return self._lit(expr)
 
-    def _print_Rational(self, expr):
+    def _print_Rational(self, expr: Any) -> str:
         return self._lit(float(expr))
 
-    def _print_Integer(self, expr):
+    def _print_Integer(self, expr: Any) -> str:
         # Every number in a kernel is a real, so an integer is printed as a real literal (MISRA C
         # rules 10.3 and 10.4: no int operand in a real expression or comparison).  The compiler
         # converted the int at compile time before, so the object code is the same.
         return self._lit(int(expr))
 
-    def operand(self, expr) -> str:
+    def operand(self, expr: Any) -> str:
         """``expr`` printed as an operand: in parentheses when it is an operation."""
         text = self._print(expr)
         return f"({text})" if _has_operator(text) else text
 
-    def _print_Add(self, expr, order=None):
+    def _print_Add(self, expr: Any, order: str | None = None) -> str:
         # as SymPy's, with each term that is a product or quotient in parentheses; a leading
         # minus stays with its term, -a*b as (-a*b), which C reads as (-a)*b as before
-        parts = []
+        parts: list[str] = []
         for term in self._as_ordered_terms(expr, order=order):
             t = self._print(term)
             sign = "+"
@@ -72,18 +75,18 @@ class CPrinter(StatementPrinting, C99CodePrinter):
             parts += [sign, t]
         return ("" if parts[0] == "+" else parts[0]) + " ".join(parts[1:])
 
-    def _print_Relational(self, expr):
+    def _print_Relational(self, expr: Any) -> str:
         return f"{self.operand(expr.lhs)} {expr.rel_op} {self.operand(expr.rhs)}"
 
-    def _print_Symbol(self, expr):
+    def _print_Symbol(self, expr: sp.Symbol) -> str:
         if expr.name in ("SINGULAR_TOL2", "ORTHONORMAL_TOL", "REACH_TOL"):
             return f"{self.macro}_{expr.name}"
-        return expr.name
+        return str(expr.name)
 
-    def _print_Pow(self, expr):
+    def _print_Pow(self, expr: Any) -> str:
         return power(self, expr, self._lit(1), f"{self.macro}_SQRT")
 
-    def all_finite(self, exprs) -> str:
+    def all_finite(self, exprs: list[Any]) -> str:
         """One test that every value is finite: x - x is +0 exactly when x is finite and NaN
         otherwise, so a pairwise sum of those is 0 only when all are (one branch, no libm)."""
         terms = [f"({self._print(e)} - {self._print(e)})" for e in exprs]
@@ -92,7 +95,7 @@ class CPrinter(StatementPrinting, C99CodePrinter):
                      for i in range(0, len(terms), 2)]
         return f"{terms[0]} == {self._lit(0)}"
 
-    def _print_nearest(self, expr):
+    def _print_nearest(self, expr: Any) -> str:
         """x rounded to the nearest integer without libm (templates/c/machine_macros.c.j2): below
         ROUND_MAGIC adding and subtracting it rounds the fraction away; above, x is an integer."""
         (x,) = expr.args
@@ -102,7 +105,7 @@ class CPrinter(StatementPrinting, C99CodePrinter):
         return (f"(({x} >= {zero}) ? (({x} < {m}) ? (({x} + {m}) - {m}) : {x}) : "
                 f"(({x} > -{m}) ? (({x} - {m}) + {m}) : {x}))")
 
-    def _print_Function(self, expr):
+    def _print_Function(self, expr: Any) -> str:
         name = type(expr).__name__
         if name == "nearest":
             return self._print_nearest(expr)
@@ -112,7 +115,7 @@ class CPrinter(StatementPrinting, C99CodePrinter):
 
     _print_sin = _print_cos = _print_atan2 = _print_Function
 
-    def _print_Piecewise(self, expr):
+    def _print_Piecewise(self, expr: Any) -> str:
         return select(expr, self._print, lambda c, a, b: f"(({c}) ? ({a}) : ({b}))")
 
 

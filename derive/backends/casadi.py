@@ -11,6 +11,7 @@ import casadi as ca
 
 from ..autodiff.sx import EXPORTED, exported, functions
 from ..model import parallel as M
+from ..geometry import Geometry
 from ..lowering import Lowered
 from .common import RenderContext
 
@@ -34,7 +35,7 @@ def render(ctx: RenderContext) -> dict[str, bytes]:
     return files(ctx.derivation, ctx.by_name)
 
 
-def load_saved(out_dir, name: str, geo=None) -> dict[str, ca.Function]:
+def load_saved(out_dir: str | Path, name: str, geo: Geometry | None = None) -> dict[str, ca.Function]:
     """The saved functions of an output folder, by function name (for derive.verification): those
     of ``geo`` (default: the parallel structure's)."""
     folder = Path(out_dir) / "casadi"

@@ -3,13 +3,18 @@ two-way selections the kernels build.  Each backend's printer is a SymPy printer
 (``_print_X`` methods) in the backend's own module."""
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from typing import Any
+
 import sympy as sp
+
+from ..kernels.ir import Cond
 
 
 MAX_INLINE_POWER = 8
 
 
-def _check_power(expr):
+def _check_power(expr: Any) -> None:
     exp = expr.exp
     if exp.is_Integer and abs(int(exp)) <= MAX_INLINE_POWER:
         return
@@ -18,7 +23,7 @@ def _check_power(expr):
     raise ValueError(f"power {expr} cannot be printed without pow()")
 
 
-def power(printer, expr, one: str, sqrt: str) -> str:
+def power(printer: Any, expr: Any, one: str, sqrt: str) -> str:
     """x**n as a product, x**-n as one over it, x**(+-1/2) through ``sqrt``: never pow()."""
     _check_power(expr)
     base, exp = printer.parenthesize(expr.base, sp.printing.precedence.PRECEDENCE["Mul"] + 1), expr.exp
@@ -32,7 +37,7 @@ def power(printer, expr, one: str, sqrt: str) -> str:
     return root if exp > 0 else f"{one}/{root}"
 
 
-def select(expr, pr, fmt):
+def select(expr: Any, pr: Callable[[Any], str], fmt: Callable[[str, str, str], str]) -> str:
     """A two-way Piecewise((a, cond), (b, True)), the only kind the kernels build."""
     if len(expr.args) != 2 or expr.args[1].cond != sp.true:
         raise ValueError(f"only two-way selections can be printed: {expr}")
@@ -51,15 +56,17 @@ class StatementPrinting:
     joiner = " && "
     wrap_conditions = "joined"
 
-    def operand(self, expr) -> str:
+    doprint: Callable[[Any], str]      # the SymPy printer's (every backend's printer is one)
+
+    def operand(self, expr: Any) -> str:
         return self.doprint(expr)
 
-    def condition(self, c) -> str:
+    def condition(self, c: Cond) -> str:
         if c.op == "finite":
             return f"{self.finite_fn}({self.doprint(c.lhs)})"
         return f"{self.operand(c.lhs)} {c.op} {self.operand(c.rhs)}"
 
-    def conditions(self, conds) -> str:
+    def conditions(self, conds: Sequence[Cond]) -> str:
         """The conditions of one check, several finiteness tests as one where the printer can
         (``all_finite``), at the place of the first."""
         finite = [c.lhs for c in conds if c.op == "finite"]
