@@ -21,14 +21,15 @@ MAX_ITER = 50          # default bound; the measured worst case on a dense grid 
 
 
 def centre(geo: Geometry) -> tuple[float, float, float]:
-    return tuple(float(c) for c in p_of_x(geo.centre_x))
+    x, y, z = (float(c) for c in p_of_x(geo.centre_x))
+    return x, y, z
 
 
 def max_step(geo: Geometry) -> float:
     return 0.5 * (geo.r_range[1] - geo.r_range[0])
 
 
-def template_context(geo: Geometry, macro: str) -> dict:
+def template_context(geo: Geometry, macro: str) -> dict[str, object]:
     seed = centre(geo)
     offsets = [float(o) for o in geo.leg_offsets]
     return {

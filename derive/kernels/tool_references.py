@@ -23,9 +23,11 @@ precision, and returns an :class:`Outcome`.  The rules are those of the generate
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mpmath
 
+from ..geometry import Geometry
 from ..status import Status
 from ..tolerances import UNIT_ROUNDOFF
 from .ir import TOLERANCES
@@ -35,8 +37,8 @@ AMBIGUOUS = 2.0**7        # decisions within the error bound (u kappa, scaled) o
 
 @dataclass
 class Outcome:
-    refs: list | None           # one flat list per output argument (None: outputs untouched)
-    scales: list | None
+    refs: list[Any] | None           # one flat list per output argument (None: outputs untouched)
+    scales: list[Any] | None
     kappa: float
     status: int
     strict: bool                # the status is decided beyond rounding
@@ -47,11 +49,11 @@ def _tol(precision: str, key: str) -> float:
     return float(TOLERANCES[precision][key])
 
 
-def _norm(v) -> mpmath.mpf:
+def _norm(v: Any) -> Any:
     return max(abs(c) for c in v)
 
 
-def box_margin(geo, p) -> tuple[bool, float]:
+def box_margin(geo: Geometry, p: Any) -> tuple[bool, float]:
     """p inside the workspace box, and the relative margin to its nearest bound (as the parallel
     kernels' reference does on x)."""
     X, Y, Z = (mpmath.mpf(c) for c in p)
@@ -64,20 +66,20 @@ def box_margin(geo, p) -> tuple[bool, float]:
     return min(margins) >= 0, min(abs(m) for m in margins)
 
 
-def limit_margin(geo, theta) -> tuple[bool, float]:
+def limit_margin(geo: Geometry, theta: Any) -> tuple[bool, float]:
     """Every wrist angle (as given) within its limits, and the margin (rad) to the nearest limit."""
-    margins = [min(float(t - lo), float(hi - t)) for t, (lo, hi) in zip(theta, (a.limits for a in geo.wrist))]
+    margins = [min(float(t - lo), float(hi - t)) for t, (lo, hi) in zip(theta, (a.limits for a in geo.wrist or ()))]
     return all(m >= 0 for m in margins), min((abs(m) for m in margins), default=float("inf"))
 
 
-def _frame_scale(mref, p) -> float:
+def _frame_scale(mref: Any, p: Any) -> float:
     m = mref.machine
     centre = float(m.h) if m.n else 0.0
     reach = max(abs(float(m.t0[i] - (m.c[i] if m.n else 0))) for i in range(3))
     return float(_norm(p)) + abs(centre) + reach
 
 
-def tool_pose(mref, args, precision):
+def tool_pose(mref: Any, args: Any, precision: str) -> Outcome:
     p, theta = args["p"], args.get("theta") or []
     T = mref.tool_pose(p, theta)
     u = UNIT_ROUNDOFF[precision]
@@ -89,7 +91,7 @@ def tool_pose(mref, args, precision):
     return Outcome([T], scales, 1.0, Status.OK if ok else Status.OUTSIDE_WORKSPACE, strict)
 
 
-def tool_jacobian(mref, args, precision):
+def tool_jacobian(mref: Any, args: Any, precision: str) -> Outcome:
     m = mref.machine
     p, theta = args["p"], args["theta"]
     u = UNIT_ROUNDOFF[precision]
@@ -103,7 +105,10 @@ def tool_jacobian(mref, args, precision):
     T = mref.tool_pose(p, theta)
     lever = max(abs(T[i] - mpmath.mpf(p[i])) for i in range(3))      # |P - p|
     N = m.joints
-    block = lambda rows, cols: max(abs(full[i, j]) for i in rows for j in cols)  # noqa: E731
+
+    def block(rows: range, cols: range) -> Any:
+        return max(abs(full[i, j]) for i in rows for j in cols)
+
     legs_v, legs_w = block(range(3), range(3)), block(range(3, 6), range(3))
     # v of the legs is J - [P - p]x (Omega J): the second term's size is |P - p| |Omega J|
     scale = {(0, 0): legs_v + 3 * lever * legs_w, (1, 0): legs_w,
@@ -120,19 +125,19 @@ def tool_jacobian(mref, args, precision):
 TWO_PI = 2 * mpmath.pi
 
 
-def wrap_with_margin(x):
+def wrap_with_margin(x: Any) -> tuple[Any, Any]:
     """x - 2 pi k in [-pi, pi) (the range of :func:`derive.geometry.wrap`, in mpmath), and the
     distance of x + pi from the nearest multiple of 2 pi."""
     y = (x + mpmath.pi) / TWO_PI
     return x - TWO_PI * mpmath.floor(y), abs(y - mpmath.nint(y)) * TWO_PI
 
 
-def _circle_distance(a, b):
+def _circle_distance(a: Any, b: Any) -> Any:
     """|a - b| modulo 2 pi (the distance on the circle)."""
     return abs(wrap_with_margin(a - b)[0])
 
 
-def _represent(th, ref, limits):
+def _represent(th: Any, ref: Any, limits: Any) -> tuple[Any, ...]:
     """(reported angle, fits, margin of the value, margin of the fit) of one principal angle: the
     value's margin (rad) is the distance to the nearest decision that changes it (the wrap of
     th - ref, atan2's cut without ref, the turns into the limits), the fit's margin the distance of
@@ -156,12 +161,12 @@ def _represent(th, ref, limits):
     return (shifted if fits else rep), fits, near, near_fit
 
 
-def tool_ik(mref, args, precision):
+def tool_ik(mref: Any, args: Any, precision: str) -> Outcome:
     m = mref.machine
     return _wrist_ik(mref, args, precision) if m.n else _rigid_ik(mref, args, precision)
 
 
-def _checks_fail(mref, checks, precision) -> tuple[bool, bool]:
+def _checks_fail(mref: Any, checks: Any, precision: str) -> tuple[bool, bool]:
     """(some INVALID_INPUT check of tool_ik fails, one is within rounding of its threshold), with
     the tolerances of the precision as the kernel's macros set them."""
     u = UNIT_ROUNDOFF[precision]
@@ -184,12 +189,12 @@ def _checks_fail(mref, checks, precision) -> tuple[bool, bool]:
     return fail, near
 
 
-def _readings(geo, lengths) -> list:
+def _readings(geo: Geometry, lengths: Any) -> list[Any]:
     """The encoder readings |d_i| - o_i that tool_ik reports for the leg lengths (the [legs] offsets)."""
     return [q - mpmath.mpf(o) for q, o in zip(lengths, geo.leg_offsets)]
 
 
-def _wrist_ik(mref, args, precision):
+def _wrist_ik(mref: Any, args: Any, precision: str) -> Outcome:
     m = mref.machine
     u = UNIT_ROUNDOFF[precision]
     T, ref = args["T"], args.get("ref")
@@ -253,7 +258,7 @@ def _wrist_ik(mref, args, precision):
     return Outcome([list(legs) + angles], scales, kappa, status, strict, decided)
 
 
-def _rigid_ik(mref, args, precision):
+def _rigid_ik(mref: Any, args: Any, precision: str) -> Outcome:
     m = mref.machine
     u = UNIT_ROUNDOFF[precision]
     T = args["T"]
