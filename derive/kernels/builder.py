@@ -13,6 +13,8 @@ computing:
 """
 from __future__ import annotations
 
+from typing import Any
+
 import math
 from dataclasses import dataclass
 
@@ -32,10 +34,10 @@ from .ops import count_ops
 class Spherical:
     """The symbols standing for r, sin/cos of alpha and beta inside one kernel."""
 
-    subs: dict                 # model symbol or trig call -> kernel expression
-    powers: dict               # base symbol -> (square symbol or None, reciprocal symbol or None)
+    subs: dict[Any, Any]       # model symbol or trig call -> kernel expression
+    powers: dict[Any, Any]     # base symbol -> (square symbol or None, reciprocal symbol or None)
 
-    def __call__(self, expr, powers=None):
+    def __call__(self, expr: Any, powers: Any=None) -> Any:
         e = sp.sympify(expr).xreplace(M.TRIG).xreplace(self.subs)
         left = e.free_symbols & {M.alpha, M.beta, M.px, M.py, M.pz}
         if left:
@@ -43,13 +45,13 @@ class Spherical:
         return _normalise_powers(e, self.powers if powers is None else powers)
 
 
-def _normalise_powers(expr, powers):
+def _normalise_powers(expr: Any, powers: Any) -> Any:
     """r**n -> r2**(n//2) * r**(n%2), r**-n -> ir**n, for the bases that have those symbols."""
 
-    def match(e):
+    def match(e: Any) -> bool:
         return e.is_Pow and e.base in powers and e.exp.is_Integer and (e.exp < 0 or e.exp >= 2)
 
-    def rewrite(e):
+    def rewrite(e: Any) -> Any:
         square, recip = powers[e.base]
         n = int(e.exp)
         if n < 0:
@@ -64,7 +66,7 @@ def _normalise_powers(expr, powers):
 class Builder:
     """Builds the kernels of one geometry from its derivation."""
 
-    def __init__(self, deriv: M.Derivation, structured: bool = True):
+    def __init__(self, deriv: M.Derivation, structured: bool = True) -> None:
         """``structured=False`` builds J^-1 from the model's J_A^-1 T_A entry by entry, rewritten
         trig-free (the benchmark gives that formulation to the rival generators)."""
         self.geo: Geometry = deriv.geometry
@@ -79,7 +81,7 @@ class Builder:
 
     # -- preludes ---------------------------------------------------------------------
 
-    def from_p(self, k: Kernel, p_syms):
+    def from_p(self, k: Kernel, p_syms: Any) -> Any:
         """Validate p, compute r and rho once, flag the workspace; return the rewriter."""
         X, Y, Z = p_syms
         k.require(finite(X, Y, Z), Status.INVALID_INPUT, "p must be finite")
@@ -102,7 +104,7 @@ class Builder:
         subs = {M.r: r, M.sa: X / rho, M.ca: Z / rho, M.sb: Y / r, M.cb: rho / r}
         return Spherical(subs, {r: (r2, ir), rho: (rho2, irho)})
 
-    def from_x(self, k: Kernel, x_syms):
+    def from_x(self, k: Kernel, x_syms: Any) -> Any:
         """Validate x, take the four sines and cosines; return the rewriter."""
         R, A, B = x_syms
         k.require(finite(R, A, B), Status.INVALID_INPUT, "x must be finite")
@@ -118,7 +120,7 @@ class Builder:
         )))
         return Spherical({M.r: R, M.sa: s_a, M.ca: c_a, M.sb: s_b, M.cb: c_b}, {})
 
-    def legs(self, k: Kernel, sph: Spherical, reciprocal: bool = True):
+    def legs(self, k: Kernel, sph: Spherical, reciprocal: bool = True) -> Any:
         """Leg lengths q_i = sqrt(Q_i), with 1/q_i; returns the rewriter extended by them."""
         Qs = [k.let(f"Q{i}", sph(self.model.Q[i])) for i in range(3)]
         op = ">" if reciprocal else ">="
@@ -130,17 +132,17 @@ class Builder:
             iqs = [k.let(f"iq{i}", 1 / q, positive=True) for i, q in enumerate(qs)]
             powers.update({q: (Q, iq) for q, Q, iq in zip(qs, Qs, iqs)})
 
-        def rewrite(expr):
+        def rewrite(expr: Any) -> Any:
             return sph(name_radicals(expr, radicals), powers)
 
         return qs, rewrite
 
-    def readings(self, qs) -> list:
+    def readings(self, qs: Any) -> list[Any]:
         """The joint values the API takes and gives for leg lengths ``qs``: the encoder readings
         q_i = |d_i| - o_i of the geometry's [legs] offset (the lengths themselves when o_i = 0)."""
         return [q - M.exact(o) if o else q for q, o in zip(qs, self.geo.leg_offsets)]
 
-    def half_dq_dp(self, k: Kernel, sph: Spherical, ps, prefix="M"):
+    def half_dq_dp(self, k: Kernel, sph: Spherical, ps: Any, prefix: Any="M") -> Any:
         """Lets of M = diag(q) J^-1 = (1/2) dQ/dp.  J^-1 = diag(1/q) M and J = M^-1 diag(q): the leg
         lengths' reciprocals enter only as one factor per row, or not at all, and M is ready as
         soon as the prelude is, while the square roots of Q_i run.
@@ -158,22 +160,22 @@ class Builder:
         best = min((chain, direct), key=_cse_cost)
         return [[k.let(f"{prefix}{3 * i + j}", best[i][j]) for j in range(3)] for i in range(3)]
 
-    def jinv_factors(self, k: Kernel, sph: Spherical, ps, rewrite):
+    def jinv_factors(self, k: Kernel, sph: Spherical, ps: Any, rewrite: Any) -> Any:
         """J^-1 = diag(d) m and J = m^-1 diag(1/d), after ``legs`` (which gave ``rewrite``):
         (m, d, 1/d) = (M, 1/q, q) when structured, else (J^-1, 1, 1)."""
         if self.structured:
             return self.half_dq_dp(k, sph, ps), _legs_reciprocals(k), [_sym(k, f"q{i}") for i in range(3)]
         return self.jinv_lets(k, rewrite), [1] * 3, [1] * 3
 
-    def jinv_matrix(self, k: Kernel, sph: Spherical, ps, rewrite, prefix="Ji"):
+    def jinv_matrix(self, k: Kernel, sph: Spherical, ps: Any, rewrite: Any, prefix: Any="Ji") -> Any:
         """Lets of the entries of J^-1 = diag(d) m, in the formulation of ``jinv_factors``."""
         m, d, _ = self.jinv_factors(k, sph, ps, rewrite)
         return [[k.let(f"{prefix}{3 * i + j}", d[i] * m[i][j]) for j in range(3)] for i in range(3)]
 
-    def jinv_lets(self, k: Kernel, rewrite, prefix="Ji"):
+    def jinv_lets(self, k: Kernel, rewrite: Any, prefix: Any="Ji") -> Any:
         return [[k.let(f"{prefix}{3 * i + j}", rewrite(self.model.jinv[i, j])) for j in range(3)] for i in range(3)]
 
-    def inverse(self, k: Kernel, m):
+    def inverse(self, k: Kernel, m: Any) -> Any:
         """Adjugate and one reciprocal of the determinant, after a scale-free singularity test."""
         adj = sp.Matrix(m).adjugate()
         det = k.let("det", sum(m[0][j] * adj[j, 0] for j in range(3)))
@@ -186,14 +188,14 @@ class Builder:
 
     # -- the API (the list and its order: derive.kernels.registry) --------------------
 
-    def p_of_x(self):
+    def p_of_x(self) -> Kernel:
         xs = symbols_of("x")
         k = Kernel("p_of_x", "Position of O_3 from the spherical coordinates", "2", [Arg("x", xs, X_DOC)])
         sph = self.from_x(k, xs)
         k.output("p", [sph(e) for e in self.model.p], P_DOC)
         return k
 
-    def x_of_p(self):
+    def x_of_p(self) -> Kernel:
         ps = symbols_of("p")
         k = Kernel("x_of_p", "Spherical coordinates from the position (the inverse of p_of_x)", "2",
                    [Arg("p", ps, P_DOC)])
@@ -202,42 +204,42 @@ class Builder:
         k.output("x", [r, ATAN2(ps[0], ps[2]), ATAN2(ps[1], rho)], X_DOC)
         return k
 
-    def rotation(self):
+    def rotation(self) -> Kernel:
         xs = symbols_of("x")
         k = Kernel("rotation", "Orientation R_3^0 of the mobile base", "3", [Arg("x", xs, X_DOC)])
         sph = self.from_x(k, xs)
         k.output("R", [sph(e) for e in self.model.R], "rotation matrix R_3^0, row-major", (3, 3))
         return k
 
-    def ik_x(self):
+    def ik_x(self) -> Kernel:
         xs = symbols_of("x")
         k = Kernel("ik_x", "Inverse kinematics: leg lengths from x", "4", [Arg("x", xs, X_DOC)])
         qs, _ = self.legs(k, self.from_x(k, xs), reciprocal=False)
         k.output("q", self.readings(qs), self.q_doc)
         return k
 
-    def ik_p(self):
+    def ik_p(self) -> Kernel:
         ps = symbols_of("p")
         k = Kernel("ik_p", "Inverse kinematics: leg lengths from p", "4", [Arg("p", ps, P_DOC)])
         qs, _ = self.legs(k, self.from_p(k, ps), reciprocal=False)
         k.output("q", self.readings(qs), self.q_doc)
         return k
 
-    def jinv_analytic(self):
+    def jinv_analytic(self) -> Kernel:
         xs = symbols_of("x")
         k = Kernel("jinv_analytic", "Analytic inverse Jacobian J_A^-1 = dq/dx", "6", [Arg("x", xs, X_DOC)])
         _, rw = self.legs(k, self.from_x(k, xs))
         k.output("JAinv", [rw(e) for e in self.model.jinv_analytic], "J_A^-1, row-major (rows: legs)", (3, 3))
         return k
 
-    def ta(self):
+    def ta(self) -> Kernel:
         ps = symbols_of("p")
         k = Kernel("ta", "Transformation T_A = dx/dp", "9", [Arg("p", ps, P_DOC)])
         sph = self.from_p(k, ps)
         k.output("TA", [sph(e) for e in self.model.ta], "T_A, row-major (rows: r, alpha, beta)", (3, 3))
         return k
 
-    def jinv(self):
+    def jinv(self) -> Kernel:
         ps = symbols_of("p")
         k = Kernel("jinv", "Geometric inverse Jacobian J^-1 = J_A^-1 T_A = dq/dp", "8", [Arg("p", ps, P_DOC)])
         sph = self.from_p(k, ps)
@@ -245,7 +247,7 @@ class Builder:
         k.output("Jinv", [d[i] * m[i][j] for i in range(3) for j in range(3)], "J^-1, row-major (rows: legs)", (3, 3))
         return k
 
-    def jacobian(self):
+    def jacobian(self) -> Kernel:
         ps = symbols_of("p")
         k = Kernel("jacobian", "Geometric Jacobian J = (J^-1)^-1", "8", [Arg("p", ps, P_DOC)])
         sph = self.from_p(k, ps)
@@ -255,7 +257,7 @@ class Builder:
         k.output("J", [inv[i][j] * dinv[j] for i in range(3) for j in range(3)], "J, row-major (rows: x, y, z)", (3, 3))
         return k
 
-    def statics(self):
+    def statics(self) -> Kernel:
         ps, taus = symbols_of("p"), symbols_of("tau")
         k = Kernel("statics", "Statics f = J^-T tau", "11", [Arg("p", ps, P_DOC), Arg("tau", taus, TAU_DOC)])
         k.require(finite(*taus), Status.INVALID_INPUT, "tau must be finite")
@@ -265,7 +267,7 @@ class Builder:
         k.output("f", [sum(m[i][j] * t[i] for i in range(3)) for j in range(3)], F_DOC)
         return k
 
-    def cldk_step(self, law: str):
+    def cldk_step(self, law: str) -> Kernel:
         ps, qd, qdd, K = symbols_of("p"), symbols_of("qd"), symbols_of("qd_dot"), symbols_of("K", 9)
         dt = sp.Symbol("dt", real=True)
         eq = "20" if law == "inverse" else "22"
@@ -302,7 +304,7 @@ class Builder:
 
     # -- manipulability (Section 3: eqs. (13)-(17)) -----------------------------------
 
-    def ratios(self):
+    def ratios(self) -> Kernel:
         ps, us = symbols_of("p"), symbols_of("u")
         k = Kernel("ratios", "Transformation ratios nu (velocity) and phi (force) along u", "16, 17",
                    [Arg("p", ps, P_DOC),
@@ -318,20 +320,20 @@ class Builder:
         k.require([Cond(umax, ">")], Status.INVALID_INPUT, "u must be nonzero")
         # (for a subnormal umax the reciprocal overflows: the outputs' finiteness check then says
         # INVALID_INPUT)
-        us = [k.let(f"w{i}", c / umax) for i, c in enumerate(us)]
-        uu = k.let("uu", sum(c**2 for c in us), positive=True)
+        ws = [k.let(f"w{i}", c / umax) for i, c in enumerate(us)]
+        uu = k.let("uu", sum(c**2 for c in ws), positive=True)
         sph = self.from_p(k, ps)
         m = self.jinv_matrix(k, sph, ps, self.legs(k, sph)[1])
         jac = self.inverse(k, m)
-        ji_u = [k.let(f"Jiu{i}", sum(m[i][j] * us[j] for j in range(3))) for i in range(3)]
-        jt_u = [k.let(f"Jtu{j}", sum(jac[i][j] * us[i] for i in range(3))) for j in range(3)]
+        ji_u = [k.let(f"Jiu{i}", sum(m[i][j] * ws[j] for j in range(3))) for i in range(3)]
+        jt_u = [k.let(f"Jtu{j}", sum(jac[i][j] * ws[i] for i in range(3))) for j in range(3)]
         k.output("nu", [sp.sqrt(uu / sum(c**2 for c in ji_u))],
                  "velocity transformation ratio (u^T (J J^T)^-1 u / |u|^2)^-1/2, eq. (16)", ())
         k.output("phi", [sp.sqrt(uu / sum(c**2 for c in jt_u))],
                  "force transformation ratio (u^T J J^T u / |u|^2)^-1/2, eq. (17)", ())
         return k
 
-    def manipulability(self):
+    def manipulability(self) -> Kernel:
         ps = symbols_of("p")
         k = Kernel("manipulability", "Yoshikawa index |det J| and inverse condition number 1/cond_2(J)", "13",
                    [Arg("p", ps, P_DOC)])
@@ -357,7 +359,7 @@ class Builder:
 JACOBI_SWEEPS = 4
 
 
-def symmetric_eigenvalues(k: Kernel, a, sweeps: int = JACOBI_SWEEPS, prefix: str = "g"):
+def symmetric_eigenvalues(k: Kernel, a: Any, sweeps: int = JACOBI_SWEEPS, prefix: str = "g") -> Any:
     """Eigenvalues of a symmetric 3x3 by a fixed number of cyclic Jacobi sweeps (no trig, no loop).
 
     Each rotation annihilates one off-diagonal entry with the small-angle choice
@@ -370,7 +372,10 @@ def symmetric_eigenvalues(k: Kernel, a, sweeps: int = JACOBI_SWEEPS, prefix: str
     """
     e = {(i, j): sp.sympify(a[i][j]) for i in range(3) for j in range(i, 3)}
     e = {key: k.let(f"{prefix}{key[0]}{key[1]}", v) for key, v in e.items()}
-    at = lambda i, j: e[(min(i, j), max(i, j))]  # noqa: E731
+
+    def at(i: int, j: int) -> Any:
+        return e[(min(i, j), max(i, j))]
+
     for s in range(sweeps):
         for p, q in ((0, 1), (0, 2), (1, 2)):
             r = 3 - p - q
@@ -391,12 +396,12 @@ def symmetric_eigenvalues(k: Kernel, a, sweeps: int = JACOBI_SWEEPS, prefix: str
     return [e[(i, i)] for i in range(3)]
 
 
-def total_derivative(expr, wrt, lets: dict):
+def total_derivative(expr: Any, wrt: Any, lets: dict[Any, Any]) -> Any:
     """d expr / d wrt, where the symbols assigned in ``lets`` (symbol -> expression) are
     functions of ``wrt`` through their expressions (the chain rule over a kernel's assignments)."""
     memo = {}
 
-    def total(e):
+    def total(e: Any) -> Any:
         out = sp.diff(e, wrt)
         for s in sorted(e.free_symbols & lets.keys(), key=lambda x: x.name):
             if s not in memo:
@@ -408,7 +413,7 @@ def total_derivative(expr, wrt, lets: dict):
     return total(sp.sympify(expr))
 
 
-def _f(value: float):
+def _f(value: float) -> Any:
     return sp.Float(value, 17)
 
 
@@ -416,11 +421,11 @@ def _sym(k: Kernel, name: str) -> sp.Symbol:
     return next(s.sym for s in k.body if isinstance(s, Let) and s.sym.name == name)
 
 
-def _cse_cost(rows) -> int:
+def _cse_cost(rows: Any) -> int:
     """Operations left in a matrix of expressions after CSE (to choose between derivations)."""
     reps, reduced = sp.cse([e for row in rows for e in row], order="canonical")
     return sum(sum(count_ops(e).values()) for e in [e for _, e in reps] + list(reduced))
 
 
-def _legs_reciprocals(k: Kernel) -> list:
+def _legs_reciprocals(k: Kernel) -> list[Any]:
     return [_sym(k, f"iq{i}") for i in range(3)]

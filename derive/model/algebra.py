@@ -15,6 +15,8 @@ the model's radicands, that no radicand is a perfect square).
 from __future__ import annotations
 
 import random
+from collections.abc import Sequence
+from typing import Any
 
 import mpmath
 import sympy as sp
@@ -30,7 +32,7 @@ _WEIERSTRASS = {
 }
 
 
-def name_radicals(expr, radicals):
+def name_radicals(expr: Any, radicals: Sequence[tuple[Any, Any]]) -> Any:
     """Replace radicand**(k/2) by s**k for each (s, radicand) in ``radicals``."""
     bases = {sp.sympify(rad): sym for sym, rad in radicals}
 
