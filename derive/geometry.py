@@ -72,6 +72,11 @@ class Geometry:
     tool: Tool | None = field(default=None, kw_only=True)
 
     @property
+    def has_machine(self) -> bool:
+        """Whether the geometry is a whole machine: a [wrist], a [tool] or both."""
+        return self.wrist is not None or self.tool is not None
+
+    @property
     def equilateral(self) -> bool:
         return self.base_side is not None and self.platform_side is not None
 

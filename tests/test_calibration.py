@@ -78,7 +78,7 @@ OFFSET_TARGET = (40.0, -60.0, 150.0)
 
 @pytest.fixture(scope="module")
 def model(hp1):
-    return ms.Model(hp1)
+    return ms.MeasurementModel(hp1)
 
 
 def _cli(args):

@@ -77,7 +77,7 @@ def nms(geos, py_kernels):
 
 @pytest.fixture(scope="module")
 def refs(geos):
-    return {k: MM.Reference(MM.Machine(geos[k])) for k in ("wrist", "ac", "skew", "rigid")}
+    return {k: MM.MachineReference(MM.Machine(geos[k])) for k in ("wrist", "ac", "skew", "rigid")}
 
 
 def _length_scale(nm):

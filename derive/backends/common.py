@@ -55,7 +55,7 @@ class RenderContext:
 def machine_context(geo: Geometry) -> dict | None:
     """What the templates print for the whole machine (None for the 3-dof parallel machine, whose
     files stay as they were): the number of wrist axes and of joints."""
-    if geo.wrist is None and geo.tool is None:
+    if not geo.has_machine:
         return None
     n = len(geo.wrist) if geo.wrist is not None else 0
     return {"wrist_axes": n, "joints": 3 + n}

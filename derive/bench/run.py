@@ -332,7 +332,7 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         batches, case, regen = python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, work, tf)
     return {
         "made_by": pa.MARKER, "command": "python -m derive.bench " + " ".join(sys.argv[1:]),
-        "machine": machine(sf["version"]), "geometry": os.path.relpath(geometry_file, pa.ROOT),
+        "machine": host_info(sf["version"]), "geometry": os.path.relpath(geometry_file, pa.ROOT),
         "points": args.points, "passes": args.passes, "target_ms": args.target_ms,
         "batch": args.batch, "batch_passes": args.batch_passes, "c_only": args.c_only, "quick": args.quick,
         "functions": [k.name for k in ks], "absent": absent,
@@ -425,7 +425,7 @@ def time_regenerate(geometry_file: Path, out: Path) -> tuple[float, float]:
     return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, wall
 
 
-def machine(symforce_version: str) -> dict:
+def host_info(symforce_version: str) -> dict:
     cpu = "unknown"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

@@ -107,7 +107,8 @@ def perturbed_theta(geo, sigma: float, rng: np.random.Generator) -> np.ndarray:
     return digits.lengths(ms.theta_of(geo) + rng.normal(0.0, sigma, ms.N_PARAMS))
 
 
-def synthesise(model: ms.Model, theta_true: np.ndarray, n: int, noise: float, target, rng: np.random.Generator):
+def synthesise(model: ms.MeasurementModel, theta_true: np.ndarray, n: int, noise: float, target,
+               rng: np.random.Generator):
     """(q, m, p): exact readings of the machine theta_true at n random poses p, and the target's
     positions with N(0, noise^2) added to each coordinate."""
     P = random_poses(model.geo, n, rng)

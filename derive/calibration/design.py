@@ -35,7 +35,7 @@ def candidates(geo, grid=GRID, inset: float = INSET) -> np.ndarray:
     return np.stack([r * np.sin(al) * np.cos(be), r * np.sin(be), r * np.cos(al) * np.cos(be)], axis=1)
 
 
-def blocks(model: ms.Model, P: np.ndarray, t) -> np.ndarray:
+def blocks(model: ms.MeasurementModel, P: np.ndarray, t) -> np.ndarray:
     """J_k (n, 3, 21): the residual Jacobian at the nominal parameters at exact poses P."""
     theta = ms.theta_of(model.geo)
     ev = model.evaluate(P, theta, t)
@@ -46,7 +46,7 @@ def _lambda_min(M):
     return np.linalg.eigvalsh(M)[..., 0]
 
 
-def suggest(model: ms.Model, n: int, t) -> tuple[np.ndarray, dict]:
+def suggest(model: ms.MeasurementModel, n: int, t) -> tuple[np.ndarray, dict]:
     """n poses (n, 3) from the candidate grid, and a summary of the design."""
     P = candidates(model.geo)
     J = blocks(model, P, t)

@@ -81,7 +81,7 @@ def _functions(name: str, geo: Geometry):
     return pose
 
 
-class Model:
+class MeasurementModel:
     """The measurement model of one nominal geometry, evaluated over many poses at once."""
 
     def __init__(self, geo: Geometry):
@@ -199,7 +199,7 @@ class Data:
                     None if self.lines is None else self.lines[idx])
 
 
-def residuals(model: Model, data: Data, theta, seeds, jacobian: bool = True):
+def residuals(model: MeasurementModel, data: Data, theta, seeds, jacobian: bool = True):
     """e (n, 3) = m_measured - m(p(q; theta)); its Jacobian (n, 3, 21) by the implicit function
     theorem; the solved poses p (n, 3) and the converged mask."""
     p, ok = model.direct(data.q, theta, seeds)

@@ -71,14 +71,14 @@ def refuse_repeated_poses(data: ms.Data) -> None:
                      "into one row)")
 
 
-def identifiable(model: ms.Model, t) -> int:
+def identifiable(model: ms.MeasurementModel, t) -> int:
     """How many combinations this target can identify on this geometry: those above the threshold
     over the whole `--suggest` candidate grid (405 poses spanning the workspace).  For a tracked
     position (three coordinates per pose) on this structure: 18 of 21 (docs/calibration.md)."""
     return sv.identify(design.blocks(model, design.candidates(model.geo), t)).k
 
 
-def reach(model: ms.Model, data: ms.Data) -> np.ndarray:
+def reach(model: ms.MeasurementModel, data: ms.Data) -> np.ndarray:
     """The poses of the target's measured positions under the nominal geometry (the seeds of
     every direct kinematics below); UsageError naming the poses that the nominal geometry cannot
     reach: a measured position that is no pose of the target, or outside the widened workspace;
@@ -127,7 +127,7 @@ def spherical_to_p(x: np.ndarray) -> np.ndarray:
     return np.stack([r * np.sin(al) * np.cos(be), r * np.sin(be), r * np.cos(al) * np.cos(be)], axis=1)
 
 
-def leg_angles(model: ms.Model, theta, P) -> list[list[float]]:
+def leg_angles(model: ms.MeasurementModel, theta, P) -> list[list[float]]:
     """Per leg, the smallest and largest angle (deg) between the leg and the radial link (z_3)
     over the poses P: the less it varies, the less an offset differs from a shift of b_i along
     z_3 (the weak combinations of this structure)."""
@@ -219,7 +219,7 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
               allow_partial: bool = False) -> dict:
     """The whole calibration; returns the result (plain data, see derive.calibration.report), its
     numbers rounded as the files write them (derive.calibration.digits)."""
-    model = ms.Model(geo)
+    model = ms.MeasurementModel(geo)
     theta0 = ms.theta_of(geo)
     refuse_repeated_poses(data)
     n = len(data)

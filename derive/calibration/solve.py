@@ -109,7 +109,7 @@ class DirectKinematicsFailed(RuntimeError):
     pass
 
 
-def fit(model: ms.Model, data: ms.Data, theta0: np.ndarray, basis: np.ndarray, seeds: np.ndarray) -> Fit:
+def fit(model: ms.MeasurementModel, data: ms.Data, theta0: np.ndarray, basis: np.ndarray, seeds: np.ndarray) -> Fit:
     """Levenberg-Marquardt in theta = theta0 + basis z."""
     theta = np.array(theta0, dtype=float)
     e, J, p, ok = ms.residuals(model, data, theta, seeds)

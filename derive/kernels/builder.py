@@ -13,16 +13,17 @@ computing:
 """
 from __future__ import annotations
 
-from typing import Any
-
+import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import sympy as sp
 
 from ..model import parallel as M
 from ..model.algebra import name_radicals
 from ..geometry import Geometry
+from ..machine.model import Machine
 from ..status import Status
 from .ir import (ATAN2, F_DOC, P_DOC, Q_DOC, SINGULAR_TOL2, TAU_DOC, X_DOC, Arg, Cond, Kernel, Let, Workspace,
                  symbols_of, finite, select)
@@ -72,6 +73,11 @@ class Builder:
         self.geo: Geometry = deriv.geometry
         self.model: M.Model = deriv.numeric
         self.structured = structured
+
+    @functools.cached_property
+    def machine(self) -> Machine:
+        """The geometry's whole-machine model (wrist and tool), made once per builder."""
+        return Machine(self.geo)
 
     @property
     def q_doc(self) -> str:

@@ -23,6 +23,7 @@ import math
 import sympy as sp
 
 from ..model import parallel as M
+from ..geometry import Geometry
 from ..machine import common as MC
 from ..machine.ik import box_conditions
 from ..machine.model import Machine
@@ -44,16 +45,9 @@ J_DOC = ("6 x N, row-major: rows v (mm/s) then omega (rad/s) of the tool frame i
          "per unit joint rate (legs mm/s, wrist rad/s)")
 
 
-def machine(b: Builder) -> Machine:
-    """The geometry's whole-machine model, made once per builder."""
-    if getattr(b, "_machine", None) is None:
-        b._machine = Machine(b.geo)
-    return b._machine
-
-
-def applies(geo) -> bool:
+def applies(geo: Geometry) -> bool:
     """tool_pose and tool_ik exist for a [wrist] and for a rigid [tool]."""
-    return geo.wrist is not None or geo.tool is not None
+    return geo.has_machine
 
 
 def has_wrist(geo) -> bool:
@@ -97,7 +91,7 @@ def _frames(k: Kernel, b: Builder, m: Machine, sph, cs):
 
 
 def tool_pose(b: Builder) -> Kernel:
-    m = machine(b)
+    m = b.machine
     ps = symbols_of("p")
     ins = [Arg("p", ps, P_DOC)] + ([_theta_arg(m)] if m.n else [])
     form = "T_3(p) E_1 .. E_n T_tool0" if m.n else "T_3(p) T_tool0 (a tool rigidly on the platform)"
@@ -114,7 +108,7 @@ def tool_pose(b: Builder) -> Kernel:
 
 
 def tool_jacobian(b: Builder) -> Kernel:
-    m = machine(b)
+    m = b.machine
     ps = symbols_of("p")
     th = _theta_arg(m)
     k = Kernel("tool_jacobian", "Tool Jacobian: the tool's twist per unit joint rate", "", [Arg("p", ps, P_DOC), th],
@@ -237,7 +231,7 @@ def _candidate(k: Kernel, tag: str, principal, refs, has_ref, limits, keep_first
 
 
 def tool_ik(b: Builder) -> Kernel:
-    m = machine(b)
+    m = b.machine
     return _wrist_ik(b, m) if m.n else _rigid_ik(b, m)
 
 

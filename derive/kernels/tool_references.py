@@ -3,7 +3,7 @@ tool_ik and tool_jacobian at the very inputs a kernel received, with their scale
 status a correct kernel returns and whether that status (and, for tool_ik, the values) is decided
 beyond rounding.
 
-Each function takes ``mref``, the machine evaluated in mpmath (:class:`derive.machine.Reference`),
+Each function takes ``mref``, the machine evaluated in mpmath (:class:`derive.machine.MachineReference`),
 ``args`` (the call's arguments as lists of floats, None for an absent optional input) and the
 precision, and returns an :class:`Outcome`.  The rules are those of the generated code and of
 :class:`derive.machine.numpy_reference.NumpyMachine`, evaluated here on the exact branches:

@@ -9,7 +9,7 @@ for a geometry with a ``[wrist]`` and/or a ``[tool]`` (:mod:`derive.geometry` va
       steps with every branch explicit (:mod:`.ik`, as the data of :mod:`.program`), the 6 x N
       Jacobian (:class:`MachineJacobian`) and the wrist's singular set in the joints
       (:meth:`Machine.wrist_singularity`); the tolerances and small helpers are in :mod:`.common`;
-(ii)  :class:`Reference` (:mod:`.reference`): those expressions evaluated in mpmath at 40 digits
+(ii)  :class:`MachineReference` (:mod:`.reference`): those expressions evaluated in mpmath at 40 digits
       (for the verifier);
 (iii) :class:`NumpyMachine` (:mod:`.numpy_reference`): a plain numpy reference implementation of
       ``tool_pose``, ``tool_ik``, ``tool_jacobian`` and ``tool_fk`` with the semantics of the C API.
@@ -153,9 +153,9 @@ from .common import (DIGITS, INVALID_INPUT, JINV_SINGULAR_TOL, NOT_CONVERGED, OK
 from .model import Machine, parallel_geometry
 from .numpy_reference import NumpyMachine, represent
 from .program import Branch, Check, InverseKinematics, MachineJacobian, Step
-from .reference import Reference
+from .reference import MachineReference
 
 __all__ = ["DIGITS", "INVALID_INPUT", "JINV_SINGULAR_TOL", "NOT_CONVERGED", "OK", "ORTHONORMAL_TOL",
            "OUTSIDE_WORKSPACE", "REACH_TOL", "SINGULAR", "SINGULAR_TOL", "THETA", "THETA_FREE", "TWO_PI", "T_IN",
-           "Branch", "Check", "InverseKinematics", "Machine", "MachineJacobian", "NumpyMachine", "Reference", "Step",
-           "parallel_geometry", "represent"]
+           "Branch", "Check", "InverseKinematics", "Machine", "MachineJacobian", "MachineReference", "NumpyMachine",
+           "Step", "parallel_geometry", "represent"]

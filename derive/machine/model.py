@@ -18,7 +18,7 @@ class Machine:
     """The SymPy model of the whole machine for one geometry (with a [wrist] and/or a [tool])."""
 
     def __init__(self, geo: Geometry):
-        if geo.wrist is None and geo.tool is None:
+        if not geo.has_machine:
             raise ValueError(f"{geo.name}: the geometry has neither [wrist] nor [tool]")
         self.geo = geo
         self.n = 0 if geo.wrist is None else len(geo.wrist)

@@ -70,7 +70,7 @@ class NumpyMachine:
     rendered in memory."""
 
     def __init__(self, geo: Geometry, parallel=None):
-        if geo.wrist is None and geo.tool is None:
+        if not geo.has_machine:
             raise ValueError(f"{geo.name}: the geometry has neither [wrist] nor [tool]")
         self.geo = geo
         axes = geo.wrist or ()

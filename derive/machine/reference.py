@@ -10,7 +10,7 @@ from ..model import parallel as M
 from .common import DIGITS, T_IN, rotation_of
 from .model import Machine
 
-class Reference:
+class MachineReference:
     """The machine's SymPy expressions evaluated with mpmath at DIGITS significant digits, at the
     very (float) inputs given: tool_pose, every tool_ik branch, tool_jacobian."""
 

@@ -26,7 +26,7 @@ def random_inputs(geo, n: int, seed: int = 20261213, spill: float = 0.05) -> dic
     p = p_of_x(x)
     A = rng.normal(size=(n, 3, 3)) * 0.2
     K = 500.0 * (np.eye(3) + A @ np.swapaxes(A, 1, 2))      # symmetric positive definite, 1/s
-    machine = machine_inputs(geo, p, seed, spill) if geo.wrist is not None or geo.tool is not None else {}
+    machine = machine_inputs(geo, p, seed, spill) if geo.has_machine else {}
     return machine | {
         "x": x, "p": p,
         "tau": rng.uniform(-1000.0, 1000.0, (n, 3)),          # N

@@ -16,7 +16,7 @@ from ..kernels import BY_NAME
 from ..kernels.references import flat as _flat
 from ..tolerances import REFERENCE_DIGITS
 from ..machine import Machine
-from ..machine import Reference as MachineReference
+from ..machine import MachineReference
 
 DIGITS = REFERENCE_DIGITS
 

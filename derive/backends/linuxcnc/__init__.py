@@ -83,7 +83,7 @@ def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, b
     """The files of the folder, from the generated C (``c_files``) and Python module (``kernels``)."""
     name = geo.name
     header, source = f"c/{name}.h", f"c/{name}.c"
-    mach = machine(geo, kernels) if geo.wrist is None and geo.tool is None else whole.machine(geo, kernels)
+    mach = machine(geo, kernels) if not geo.has_machine else whole.machine(geo, kernels)
     env = environment()
     ctx = dict(banner, machine=mach, num=_num, exact=_exact,
                module=f"{name}kins", max_iter=FORWARD_MAX_ITER,
