@@ -3,7 +3,7 @@ LinuxCNC 2.9 itself running the generated module and configuration, for the HP1 
 geometry.
 
 The tests that need LinuxCNC (halcompile, the `linuxcnc` and `hal` Python modules of
-/usr/bin/python3, root for `halcompile --install`) skip with the reason where it is missing,
+/usr/bin/python3, root for the private worlds of derive/headless/world.py) skip with the reason where it is missing,
 but fail under CI=true (.ci/run installs it).  Their measurements go to
 build/linuxcnc/results.json, which docs/linuxcnc.md quotes.
 """
@@ -19,6 +19,7 @@ import re
 import shutil
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,7 @@ import pytest
 
 from derive import geometry, output, pipeline, runtime
 from derive.backends import linuxcnc
+from derive.headless import world
 from tests import docs_facts
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli, shared
 
@@ -272,10 +274,10 @@ def _need_linuxcnc():
 
 @pytest.fixture(scope="module")
 def installed(configs, tmp_path_factory):
-    """Both modules built and installed with halcompile --install: name -> (its output, its time,
-    a private copy of the .so for ctypes)."""
+    """Both modules built with halcompile --compile into private folders: name -> (its output, its
+    time, the .so, for ctypes and the headless runs)."""
     _need_linuxcnc()
-    return {name: lcnc.install_private(cfg.folder, cfg.module, tmp_path_factory.mktemp(f"so-{name}"))
+    return {name: lcnc.build(cfg.folder, cfg.module, tmp_path_factory.mktemp(f"so-{name}"))
             for name, cfg in configs.items()}
 
 
@@ -285,9 +287,9 @@ def test_module_builds_with_halcompile_without_warnings(installed, configs, tmp_
         text = res.stdout + res.stderr
         assert res.returncode == 0, text
         assert "warning" not in text.lower() and "error" not in text.lower(), text
-        assert (lcnc.MODULES / f"{cfg.module}.so").is_file() and private.is_file()
+        assert private.is_file()
         _builds_strictly(cfg.folder, cfg.module, tmp_path)
-        _record(name, "build", {"halcompile_install_seconds": round(seconds, 2)})
+        _record(name, "build", {"halcompile_seconds": round(seconds, 2)})
 
 
 STRICT = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes", "-Werror"]
@@ -306,7 +308,7 @@ class EmcPose(ctypes.Structure):
 
 
 class Module:
-    """kinematicsForward / kinematicsInverse of an installed .so, through ctypes."""
+    """kinematicsForward / kinematicsInverse of a built .so, through ctypes."""
 
     def __init__(self, path: Path):
         self.lib = ctypes.CDLL(str(path), mode=os.RTLD_LAZY)
@@ -389,7 +391,7 @@ def test_module_matches_the_python_kernels(installed, configs):
 
 @pytest.mark.thorough
 def test_time_per_call(installed, configs, tmp_path):
-    """ns per call of the installed module (tests/linuxcnc/timing.c, dlopen): inverse, forward
+    """ns per call of the built module (tests/linuxcnc/timing.c, dlopen): inverse, forward
     warm-started along a helix at the configuration's top speed (one servo cycle per step), from
     an unusable seed, and on unreachable joints (every attempt runs)."""
     exe = tmp_path / "timing"
@@ -428,7 +430,8 @@ def runs(installed, configs, tmp_path_factory):
     out = {}
     for name, cfg in configs.items():
         scratch = tmp_path_factory.mktemp(f"run-{name}")
-        data, facts = lcnc.run(cfg.folder, name, [PATH_PROGRAM, OUTSIDE_PROGRAM, OUTSIDE_ARC_PROGRAM], scratch)
+        data, facts = lcnc.run(cfg.folder, name, [PATH_PROGRAM, OUTSIDE_PROGRAM, OUTSIDE_ARC_PROGRAM], scratch,
+                               installed[name][2])
         assert facts["returncode"] == 0 and "driver_error" not in data, \
             (facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
         out[name] = (data, facts)
@@ -555,6 +558,94 @@ def test_an_arc_leaving_the_workspace_is_stopped_at_its_boundary(name, runs, con
     _record(name, "linuxcnc_outside_arc", {"errors": prog["errors"],
                                            "max_y_commanded_mm": round(float(np.max(p[:first, 1])), 3),
                                            "axis_y_max_mm": float(hi[1])})
+
+
+# --- the private worlds: a LinuxCNC beside the suite, the system's module folder ----------------
+
+def test_a_private_world_has_its_own_tmp_and_module_folder(installed, tmp_path):
+    """Inside a world: /tmp is empty but for the shared folder (seen and written at its own path)
+    and the world's own entries, the module folder holds the system's modules and the one given,
+    the PID namespace holds only the world's processes, and rtapi_app's fallback uid is set;
+    outside, the module folder and /tmp's listing are as before."""
+    so = installed["tricept"][2]
+    share = tmp_path / "share"
+    share.mkdir()
+    (share / "in.txt").write_text("from outside")
+    script = ('ls -A /tmp > "$1/tmp.txt"; ls -A /usr/lib/linuxcnc/modules > "$1/modules.txt"; '
+              'cmp -s "$1/in.txt" "$1/in.txt" && cat "$1/in.txt" > "$1/seen.txt"; '
+              'ls /proc | grep -c "^[0-9]" > "$1/pids.txt"; echo "$RTAPI_UID" > "$1/uid.txt"; '
+              'sha256sum /usr/lib/linuxcnc/modules/triceptkins.so > "$1/sha.txt"')
+    before, tmp_before = world.folder_digest(), set(os.listdir("/tmp"))
+    res = world.run(["sh", "-c", script, "sh", str(share)], share=[share], modules=[so], timeout=60)
+    assert res.returncode == 0, res.stderr
+    inside_tmp = set((share / "tmp.txt").read_text().split())
+    top = {share.parts[2]} if share.parts[1] == "tmp" else set()            # the shared folder's way in
+    assert inside_tmp == {".derive-modules", ".derive-rtapi"} | top, inside_tmp
+    assert set((share / "modules.txt").read_text().split()) == {k for k in before if "/" not in k} | {so.name}
+    assert (share / "seen.txt").read_text() == "from outside"
+    assert (share / "sha.txt").read_text().split()[0] == hashlib.sha256(so.read_bytes()).hexdigest()
+    assert int((share / "pids.txt").read_text()) <= 3          # sh, and ls | grep's two
+    assert (share / "uid.txt").read_text().strip() == str(world.NOBODY)
+    assert world.folder_digest() == before
+    assert not {".derive-modules", ".derive-rtapi"} & (set(os.listdir("/tmp")) - tmp_before)
+
+
+def _path_end(cfg) -> np.ndarray:
+    """Where tests/linuxcnc/path.ngc ends: the axis box's centre, raised by a quarter of its height."""
+    lo, hi = cfg.axis_box()
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    return np.array([mid[0], mid[1], mid[2] + 0.5 * half[2]])
+
+
+def test_a_linuxcnc_running_beside_keeps_running_and_the_module_folder_is_unchanged(installed, configs,
+                                                                                   tmp_path):
+    """A LinuxCNC started as a user's session is (lcnc.Bystander: the machine's /tmp, lock file,
+    SysV IPC, network and module folder), moving its X axis by MDI; beside it the HP1 and the
+    skewed geometry run the test path headless at the same time, each in its world.  Both runs
+    end where the path ends, without an error; the bystander keeps moving through them without
+    an error, its lock file /tmp/linuxcnc.lock stays, and it shuts down cleanly afterwards (exit
+    0, the lock file removed by its own shutdown).  The system's module folder has the same files
+    with the same hashes before and after."""
+    _need_linuxcnc()
+    if lcnc.MACHINE_LOCK.exists():
+        assert os.environ.get("CI", "").lower() != "true", f"{lcnc.MACHINE_LOCK} exists under CI"
+        pytest.skip(f"a LinuxCNC is running on this machine ({lcnc.MACHINE_LOCK}): the test starts one of its own")
+    before = world.folder_digest()
+    bystander = lcnc.Bystander(tmp_path)
+    try:
+        state = bystander.wait_moves(2)
+        assert state.get("moves", 0) >= 2 and "failure" not in state, (state, bystander.proc.poll())
+        assert lcnc.MACHINE_LOCK.exists()
+        moves_before = state["moves"]
+        results = {}
+
+        def one(name):
+            scratch = tmp_path / f"run-{name}"
+            scratch.mkdir()
+            results[name] = lcnc.run(configs[name].folder, name, [PATH_PROGRAM], scratch, installed[name][2])
+
+        threads = [threading.Thread(target=one, args=(name,)) for name in NAMES]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        during = bystander.read()
+        assert lcnc.MACHINE_LOCK.exists(), "a headless run removed the machine's LinuxCNC lock file"
+        after = bystander.wait_moves(during.get("moves", 0) + 2)
+    finally:
+        code, out = bystander.stop()
+    for name in NAMES:
+        data, facts = results[name]
+        assert facts["returncode"] == 0 and "driver_error" not in data, \
+            (name, facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
+        prog = data["programs"][0]
+        assert prog["errors"] == [] and prog["overruns"] == 0, (name, prog["errors"])
+        assert np.max(np.abs(np.subtract(prog["final"]["position"], _path_end(configs[name])))) <= TOL_MM
+    assert during.get("moves", 0) > moves_before and after["moves"] >= during["moves"] + 2, (during, after)
+    assert "failure" not in after and after["errors"] == [] and after["task_state"] == 4, after   # STATE_ON
+    assert code == 0 and "failure" not in bystander.read(), out[-3000:]
+    assert not lcnc.MACHINE_LOCK.exists(), out[-3000:]
+    assert world.folder_digest() == before
 
 
 # --- the whole machine: a geometry with a [wrist] ------------------------------------------------
@@ -743,16 +834,14 @@ def test_geometries_the_backend_cannot_configure_are_refused_naming_the_key(tmp_
 
 @pytest.fixture(scope="module")
 def whole_installed(whole, tmp_path_factory):
-    """name -> a private copy of the module built and installed with halcompile --install, once per
-    session (the xdist workers share it: reinstalling a .so another worker has loaded would change
-    its mapped code under it)."""
+    """name -> the module built with halcompile --compile into a private folder, once per module."""
     _need_linuxcnc()
     done = {}
 
     def get(name):
         if name not in done:
             cfg = whole(name)
-            res, _, private = lcnc.install_private(cfg.folder, cfg.module, tmp_path_factory.mktemp(f"so-{name}"))
+            res, _, private = lcnc.build(cfg.folder, cfg.module, tmp_path_factory.mktemp(f"so-{name}"))
             text = res.stdout + res.stderr
             assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
             done[name] = private
@@ -783,7 +872,7 @@ def _random_world(cfg, m, rng):
 
 @pytest.mark.parametrize("name", WHOLE_NAMES)
 def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, tmp_path):
-    """The installed module through ctypes (pins NULL: tool length 0) at 1000 random poses of the
+    """The built module through ctypes (pins NULL: tool length 0) at 1000 random poses of the
     axis limits with random previous joints: kinematicsInverse = the Python tool_ik with ref = those
     joints (degrees converted) wherever the module accepts, -1 with the joints untouched where
     tool_ik's status is neither OK nor SINGULAR or a wrist joint would move over 181 deg;
@@ -881,9 +970,9 @@ def whole_runs(whole, whole_installed, tmp_path_factory):
     def get(name):
         if name not in done:
             cfg = whole(name)
-            whole_installed(name)
             scratch = tmp_path_factory.mktemp(f"run-{name}")
-            data, facts = lcnc.run(cfg.folder, name, [WHOLE_PROGRAM[name]], scratch, joints=cfg.joints,
+            data, facts = lcnc.run(cfg.folder, name, [WHOLE_PROGRAM[name]], scratch, whole_installed(name),
+                                   joints=cfg.joints,
                                    axes=cfg.letters, hal_lines=(f"setp {cfg.module}.tool-length {TOOL_LENGTH_MM}",))
             assert facts["returncode"] == 0 and "driver_error" not in data, \
                 (facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
@@ -1046,9 +1135,9 @@ def test_rigid_tool_length_solve_converges(rigid):
 
 @pytest.fixture(scope="module")
 def rigid_installed(rigid, tmp_path_factory):
-    """A private copy of the rigid tool's module, built and installed with halcompile --install."""
+    """The rigid tool's module, built with halcompile --compile into a private folder."""
     _need_linuxcnc()
-    res, _, private = lcnc.install_private(rigid.folder, rigid.module, tmp_path_factory.mktemp("so-rigid"))
+    res, _, private = lcnc.build(rigid.folder, rigid.module, tmp_path_factory.mktemp("so-rigid"))
     text = res.stdout + res.stderr
     assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
     return private
@@ -1063,7 +1152,7 @@ def _rigid_point(cfg, q, L):
 
 
 def test_rigid_module_matches_the_python_kernels(rigid, rigid_installed, tmp_path):
-    """The installed rigid tool's module through ctypes at 1000 random tool points of the axis box
+    """The built rigid tool's module through ctypes at 1000 random tool points of the axis box
     (and 100 beyond the workspace): kinematicsInverse = the Python tool_ik (L = 0, readings with
     the [legs] offsets) or -1 with the joints untouched; kinematicsForward from the point itself,
     from an all-zero pose and from another point gives the point back.  With the tool length
@@ -1137,7 +1226,7 @@ def rigid_run(rigid, rigid_installed, tmp_path_factory):
     """One headless LinuxCNC run of the rigid tool: home, then the 3-axis test path, with the
     tool-length pin at RIGID_TOOL_LENGTH_MM."""
     scratch = tmp_path_factory.mktemp("run-rigid")
-    data, facts = lcnc.run(rigid.folder, rigid.name, [PATH_PROGRAM], scratch,
+    data, facts = lcnc.run(rigid.folder, rigid.name, [PATH_PROGRAM], scratch, rigid_installed,
                            hal_lines=(f"setp {rigid.module}.tool-length {RIGID_TOOL_LENGTH_MM}",))
     assert facts["returncode"] == 0 and "driver_error" not in data, \
         (facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))

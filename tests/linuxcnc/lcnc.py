@@ -1,19 +1,18 @@
-"""Building the generated LinuxCNC module and running LinuxCNC headless, for tests/test_linuxcnc.py.
+"""Building the generated LinuxCNC module and running LinuxCNC headless, for tests/test_linuxcnc.py,
+on the package's private worlds (derive/headless/world.py).
 
 * :func:`missing` says what this machine lacks to run the tests (None when nothing).
-* :func:`install` builds ``<name>kins.c`` with ``halcompile --install`` (root: it writes
-  /usr/lib/linuxcnc/modules, the only folder rtapi_app loads from).
+* :func:`build` compiles ``<name>kins.c`` with ``halcompile --compile`` into a private folder (for
+  ctypes and for the runs): the system's module folder is never written.
 * :func:`run` copies a generated configuration into a scratch folder, adds a HAL file that feeds
   the ``sampler`` FIFO, makes tests/linuxcnc/driver.py its [DISPLAY] program, and runs
-  ``linuxcnc`` in its own PID, IPC and mount namespaces under ``timeout``, as the note on
-  LinuxCNC 2.9 found necessary: rtapi_app refuses to run as root without a fallback uid
-  (RTAPI_UID) and a socket path that uid can write (RTAPI_FIFO_PATH); LinuxCNC's shutdown kills
-  its daemons by name machine-wide and uses fixed SysV keys and /tmp/linuxcnc.lock, hence the
-  namespaces and one instance at a time (an fcntl lock on /tmp/derive-linuxcnc.lock).
+  ``linuxcnc -r`` in a private world (its own PID, IPC, mount and network namespaces, /tmp and
+  view of the module folder, holding the module): no lock is needed, any number run at once.
+* :class:`Bystander` is a LinuxCNC started beside them as a user's session is: on the machine's
+  /tmp, SysV IPC, network and module folder.
 """
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 import re
@@ -21,65 +20,29 @@ import shutil
 import subprocess
 import tempfile
 import time
-from contextlib import contextmanager
 from pathlib import Path
+
+from derive.headless import world
 
 HERE = Path(__file__).resolve().parent
 DRIVER = HERE / "driver.py"
-SYSTEM_PYTHON = "/usr/bin/python3"        # Debian's python: the one with LinuxCNC's modules
-MODULES = Path("/usr/lib/linuxcnc/modules")
-LOCK = Path("/tmp/derive-linuxcnc.lock")
-NOBODY = 65534
-RUN_TIMEOUT = 120                         # s, the whole LinuxCNC run (timeout -k 10)
+BYSTANDER = HERE / "bystander"
+SYSTEM_PYTHON = world.SYSTEM_PYTHON
+MODULES = world.SYSTEM_MODULES
+RUN_TIMEOUT = 120                         # s, the whole LinuxCNC run (then killed whole)
+MACHINE_LOCK = Path("/tmp/linuxcnc.lock")  # LinuxCNC's own lock file: a LinuxCNC runs on the machine
 
 
 def missing() -> str | None:
     """Why the LinuxCNC tests cannot run here, or None."""
-    for tool in ("linuxcnc", "halcompile", "unshare", "timeout"):
-        if shutil.which(tool) is None:
-            return f"{tool} is not installed (apt-get install linuxcnc-uspace linuxcnc-uspace-dev)"
-    probe = subprocess.run([SYSTEM_PYTHON, "-c", "import linuxcnc, hal"], capture_output=True, text=True)
-    if probe.returncode != 0:
-        return f"{SYSTEM_PYTHON} cannot import LinuxCNC's linuxcnc and hal modules"
-    if os.geteuid() != 0:
-        return "not root: halcompile --install writes /usr/lib/linuxcnc/modules and linuxcnc needs namespaces"
-    return None
+    return world.missing()
 
 
-@contextmanager
-def one_at_a_time():
-    """Hold the machine-wide LinuxCNC lock (blocking)."""
-    with open(LOCK, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def install(folder: Path, module: str) -> tuple[subprocess.CompletedProcess, float]:
-    """halcompile --install folder/<module>.c, from a copy of the folder (the tests never write into
-    a generated folder); returns the process and the seconds it took.  The caller holds
-    :func:`one_at_a_time`: every xdist worker installs the modules it needs into the one system
-    folder, so whoever installs a module copies or runs it before anyone else installs."""
-    with tempfile.TemporaryDirectory(prefix="derive-halcompile-") as tmp:
-        work = Path(tmp) / "linuxcnc"
-        shutil.copytree(folder, work)
-        t0 = time.perf_counter()
-        res = subprocess.run(["halcompile", "--install", f"{module}.c"], cwd=work, capture_output=True, text=True)
-        return res, time.perf_counter() - t0
-
-
-def install_private(folder: Path, module: str, dest: Path) -> tuple[subprocess.CompletedProcess, float, Path]:
-    """:func:`install`, then a private copy of the installed .so in ``dest`` (for ctypes), taken
-    under the same lock so that it is this folder's module and no later install changes it."""
-    dest.mkdir(parents=True, exist_ok=True)
-    with one_at_a_time():
-        res, seconds = install(folder, module)
-        private = dest / f"{module}.so"
-        if res.returncode == 0:
-            shutil.copy(MODULES / f"{module}.so", private)
-    return res, seconds, private
+def build(folder: Path, module: str, dest: Path) -> tuple[subprocess.CompletedProcess, float, Path]:
+    """``halcompile --compile folder/<module>.c`` (in a scratch copy: the tests never write into a
+    generated folder), the .so in ``dest``; returns the process, the seconds it took and the .so."""
+    built = world.build(folder / f"{module}.c", dest)
+    return built.process, built.seconds, dest / f"{module}.so"
 
 
 def modinc_flags(scratch: Path) -> list[str]:
@@ -139,11 +102,11 @@ def _ini_for_test(text: str, name: str, display: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def run(config: Path, name: str, programs: list[Path], scratch: Path, depth: int = 4000, joints: int = 3,
-        axes: str = "xyz", hal_lines: tuple[str, ...] = ()) -> tuple[dict, dict]:
-    """Run LinuxCNC on a copy of ``config`` with the driver executing ``programs``.  Returns
-    (the driver's result, facts about the run: exit code, seconds, output).  ``hal_lines`` are
-    added to the sampler's HAL file (e.g. a setp)."""
+def run(config: Path, name: str, programs: list[Path], scratch: Path, so: Path, depth: int = 4000,
+        joints: int = 3, axes: str = "xyz", hal_lines: tuple[str, ...] = ()) -> tuple[dict, dict]:
+    """Run LinuxCNC on a copy of ``config`` with the driver executing ``programs``, the module ``so``
+    (from :func:`build`) loadable in its world.  Returns (the driver's result, facts about the run:
+    exit code, seconds, output).  ``hal_lines`` are added to the sampler's HAL file (e.g. a setp)."""
     module = f"{name}kins"
     work = scratch / "config"
     shutil.copytree(config, work)
@@ -159,31 +122,64 @@ def run(config: Path, name: str, programs: list[Path], scratch: Path, depth: int
     display = f"{DRIVER} {spec}"
     ini = work / f"{name}.ini"
     ini.write_text(_ini_for_test(ini.read_text(), name, display))
-    for path in [scratch, work, *work.iterdir()]:
-        os.chmod(path, 0o777 if path.is_dir() else 0o666)
-    # rtapi_app (as NOBODY) binds its socket here: a folder of its own directly under /tmp, since
-    # pytest's temporary folders are closed to other users
-    fifo = Path(tempfile.mkdtemp(prefix="derive-linuxcnc-", dir="/tmp"))
-    os.chown(fifo, NOBODY, -1)
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")}
-    env.update(RTAPI_UID=str(NOBODY), RTAPI_FIFO_PATH=str(fifo / "rtapi_fifo"),
-               PATH="/usr/sbin:/usr/bin:/sbin:/bin")
-    cmd = ["timeout", "-k", "10", str(RUN_TIMEOUT), "unshare", "--pid", "--ipc", "--mount", "--fork",
-           "--mount-proc", "--kill-child", "linuxcnc", "-r", str(ini)]
-    try:
-        with one_at_a_time():
-            # this configuration's own module, whatever another geometry of the same name installed
-            built, _ = install(config, module)
-            if built.returncode != 0:
-                raise RuntimeError(f"halcompile --install {module}.c failed:\n{built.stdout}{built.stderr}")
-            t0 = time.perf_counter()
-            proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True)
-            seconds = time.perf_counter() - t0
-    finally:
-        shutil.rmtree(fifo, ignore_errors=True)
+    t0 = time.perf_counter()
+    proc = world.run(["linuxcnc", "-r", str(ini)], share=[scratch], modules=[so], timeout=RUN_TIMEOUT, cwd=work)
+    seconds = time.perf_counter() - t0
     facts = {"returncode": proc.returncode, "seconds": seconds, "stdout": proc.stdout, "stderr": proc.stderr}
     try:
         data = json.loads(result.read_text())
     except (OSError, ValueError):
         data = {"driver_error": "no result written"}
     return data, facts
+
+
+class Bystander:
+    """A LinuxCNC running beside the tests as a user's session does: ``linuxcnc -r`` of
+    tests/linuxcnc/bystander/ (LinuxCNC's own trivkins, its display bystander.py moving X back and
+    forth) on the machine's /tmp (so its lock file is /tmp/linuxcnc.lock), SysV IPC, network and
+    module folder.  Only its PID namespace is its own: its shutdown stops LinuxCNC's daemons by
+    name, which from the machine's PID namespace would reach every headless run of the suite."""
+
+    def __init__(self, scratch: Path):
+        self.work = scratch / "bystander"
+        shutil.copytree(BYSTANDER, self.work)
+        self.state, self.stop_file = scratch / "bystander-state.json", scratch / "bystander-stop"
+        ini = self.work / "bystander.ini"
+        ini.write_text(ini.read_text().replace("DISPLAY = ./bystander.py",
+                                               f"DISPLAY = ./bystander.py {self.state} {self.stop_file}"))
+        # rtapi_app (as world.NOBODY) binds its socket here: a folder of its own directly under /tmp,
+        # since pytest's temporary folders are closed to other users
+        self.fifo = Path(tempfile.mkdtemp(prefix="derive-bystander-", dir="/tmp"))
+        os.chown(self.fifo, world.NOBODY, -1)
+        env = world.environment()
+        env.update(RTAPI_UID=str(world.NOBODY), RTAPI_FIFO_PATH=str(self.fifo / "rtapi_fifo"))
+        self.proc = subprocess.Popen(["timeout", "-k", "10", "600", "unshare", "--pid", "--fork", "--mount-proc",
+                                      "--kill-child", "linuxcnc", "-r", str(ini)], cwd=self.work, env=env,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    def read(self) -> dict:
+        try:
+            return json.loads(self.state.read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def wait_moves(self, n: int, timeout: float = 60.0) -> dict:
+        """Its state once it has made ``n`` moves (or failed, exited, or ``timeout`` s passed)."""
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            state = self.read()
+            if state.get("moves", 0) >= n or "failure" in state or self.proc.poll() is not None:
+                return state
+            time.sleep(0.1)
+        return self.read()
+
+    def stop(self) -> tuple[int, str]:
+        """Ask its display to exit (LinuxCNC then shuts down); its exit code and output."""
+        self.stop_file.touch()
+        try:
+            out, _ = self.proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        shutil.rmtree(self.fifo, ignore_errors=True)
+        return self.proc.returncode, out

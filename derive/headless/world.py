@@ -1,0 +1,134 @@
+"""A private world for one LinuxCNC run, so that it neither sees nor touches anything of another
+LinuxCNC on the machine (a user's session, another run beside it).
+
+LinuxCNC 2.9 is written for one instance per machine: its shutdown stops its daemons by name
+(``pidof``) across the machine, it keeps a fixed lock file ``/tmp/linuxcnc.lock`` (and, finding
+one, "cleans up the other instance" and deletes it), fixed SysV shared-memory keys, an NML server
+on TCP port 5005, and ``rtapi_app`` loads modules only from the system's folder
+(/usr/lib/linuxcnc/modules), where ``halcompile --install`` writes.  :func:`run` starts a command
+(``linuxcnc -r X.ini``) in fresh PID, IPC, mount and network namespaces under ``timeout``, whose
+first process (derive/headless/inside.py) gives it
+
+* an empty /tmp and /dev/shm of its own (tmpfs), with the ``share`` folders bound back at their
+  own paths (the configuration, the results);
+* its own view of the module folder: a copy of the system's with the given modules added;
+* the loopback interface of its own network namespace, and as root rtapi_app's fallback uid.
+
+Outside, nothing changes: no lock file, no shared memory, no module, no process is left, and
+every process of the world dies with it (a hung run is killed whole).  Any number of worlds can
+run at once.  :func:`build` compiles a module with ``halcompile --compile`` into a folder of the
+caller's, never into the system's.  Needs root (new mount namespaces), ``unshare`` and ``mount``
+(util-linux) and LinuxCNC 2.9 (uspace); :func:`missing` says what is lacking.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+SYSTEM_MODULES = Path("/usr/lib/linuxcnc/modules")     # the only folder rtapi_app loads modules from
+SYSTEM_PYTHON = "/usr/bin/python3"                     # the Debian python, with LinuxCNC's linuxcnc and hal
+NOBODY = 65534                                         # rtapi_app's fallback uid when we are root
+INSIDE = Path(__file__).with_name("inside.py")
+KILL_AFTER = 10                                        # s after the timeout's SIGTERM, SIGKILL
+# what a LinuxCNC run must not inherit: a display (the runs are headless), another Python's paths
+# (the [DISPLAY] program runs under the system python)
+UNINHERITED = ("DISPLAY", "PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")
+SYSTEM_PATH = "/usr/sbin:/usr/bin:/sbin:/bin"
+
+
+def missing() -> str | None:
+    """Why a private LinuxCNC world cannot be made here, or None."""
+    for tool in ("linuxcnc", "halcompile", "unshare", "mount", "timeout"):
+        if shutil.which(tool) is None:
+            return f"{tool} is not installed (apt-get install linuxcnc-uspace linuxcnc-uspace-dev util-linux)"
+    if not SYSTEM_MODULES.is_dir():
+        return f"{SYSTEM_MODULES} is missing (LinuxCNC 2.9 uspace installs it)"
+    probe = subprocess.run([SYSTEM_PYTHON, "-c", "import linuxcnc, hal"], capture_output=True, text=True)
+    if probe.returncode != 0:
+        return f"{SYSTEM_PYTHON} cannot import LinuxCNC's linuxcnc and hal modules"
+    if os.geteuid() != 0:
+        return "not root: a private LinuxCNC world needs new mount namespaces (run as root)"
+    return None
+
+
+@dataclass
+class Built:
+    """A module compiled by :func:`build`: halcompile's output, its seconds, the .so (None on failure)."""
+    process: subprocess.CompletedProcess
+    seconds: float
+    so: Path | None
+
+    @property
+    def output(self) -> str:
+        return self.process.stdout + self.process.stderr
+
+
+def build(source: Path, dest: Path) -> Built:
+    """``halcompile --compile`` ``source`` (a kinematics module's .c, with the headers beside it) in
+    a scratch copy of its folder, and the .so moved into ``dest`` (made if new).  Nothing is
+    written beside ``source`` nor into the system's module folder."""
+    source = Path(source)
+    dest.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="derive-halcompile-") as tmp:
+        work = Path(tmp) / "src"
+        shutil.copytree(source.parent, work)
+        t0 = time.perf_counter()
+        res = subprocess.run(["halcompile", "--compile", source.name], cwd=work, capture_output=True, text=True)
+        seconds = time.perf_counter() - t0
+        so = work / f"{source.stem}.so"
+        if res.returncode != 0 or not so.is_file():
+            return Built(res, seconds, None)
+        target = dest / so.name
+        shutil.move(so, target)
+    return Built(res, seconds, target)
+
+
+def environment(base: dict | None = None) -> dict:
+    """The environment for a headless LinuxCNC: ``base`` (os.environ) less :data:`UNINHERITED`,
+    with the system's PATH."""
+    env = {k: v for k, v in (os.environ if base is None else base).items() if k not in UNINHERITED}
+    env["PATH"] = SYSTEM_PATH
+    return env
+
+
+def command(argv: list[str], share: list[Path] = (), modules: list[Path] = (), timeout: float = 120.0,
+            network: bool = True) -> list[str]:
+    """The argv that runs ``argv`` in a private world (see the module's docstring)."""
+    spec = {"share": [str(Path(p).resolve()) for p in share], "modules": [str(Path(m).resolve()) for m in modules],
+            "system_modules": str(SYSTEM_MODULES), "nobody": NOBODY, "network": network}
+    ns = ["--pid", "--ipc", "--mount", *(["--net"] if network else []), "--fork", "--mount-proc", "--kill-child"]
+    return ["timeout", "-k", str(KILL_AFTER), str(timeout), "unshare", *ns,
+            sys.executable, str(INSIDE), json.dumps(spec), *map(str, argv)]
+
+
+def run(argv: list[str], share: list[Path] = (), modules: list[Path] = (), timeout: float = 120.0,
+        cwd: Path | None = None, env: dict | None = None, network: bool = True,
+        capture: bool = True) -> subprocess.CompletedProcess:
+    """Run ``argv`` (e.g. ``["linuxcnc", "-r", ini]``) in a private world and wait for it: the
+    folders ``share`` visible at their own paths, the ``modules`` (.so files) loadable by rtapi_app
+    beside the system's, killed whole after ``timeout`` s (exit status 124)."""
+    return subprocess.run(command(argv, share, modules, timeout, network), cwd=cwd,
+                          env=environment() if env is None else env, capture_output=capture, text=True)
+
+
+def folder_digest(folder: Path = SYSTEM_MODULES) -> dict[str, str]:
+    """Every entry under ``folder`` (the system's module folder unless given), by its relative
+    path: a file's sha256, a symbolic link's target, "folder" for a folder."""
+    out = {}
+    for p in sorted(Path(folder).rglob("*")):
+        rel = str(p.relative_to(folder))
+        if p.is_symlink():
+            out[rel] = "-> " + os.readlink(p)
+        elif p.is_dir():
+            out[rel] = "folder"
+        else:
+            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
