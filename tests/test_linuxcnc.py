@@ -580,14 +580,14 @@ def test_a_private_world_has_its_own_tmp_and_module_folder(installed, tmp_path):
     assert res.returncode == 0, res.stderr
     inside_tmp = set((share / "tmp.txt").read_text().split())
     top = {share.parts[2]} if share.parts[1] == "tmp" else set()            # the shared folder's way in
-    assert inside_tmp == {".derive-modules", ".derive-rtapi"} | top, inside_tmp
+    assert inside_tmp == {".derive-modules", ".derive-rtapi", ".derive-home"} | top, inside_tmp
     assert set((share / "modules.txt").read_text().split()) == {k for k in before if "/" not in k} | {so.name}
     assert (share / "seen.txt").read_text() == "from outside"
     assert (share / "sha.txt").read_text().split()[0] == hashlib.sha256(so.read_bytes()).hexdigest()
     assert int((share / "pids.txt").read_text()) <= 3          # sh, and ls | grep's two
     assert (share / "uid.txt").read_text().strip() == str(world.NOBODY)
     assert world.folder_digest() == before
-    assert not {".derive-modules", ".derive-rtapi"} & (set(os.listdir("/tmp")) - tmp_before)
+    assert not {".derive-modules", ".derive-rtapi", ".derive-home"} & (set(os.listdir("/tmp")) - tmp_before)
 
 
 def _path_end(cfg) -> np.ndarray:
@@ -646,6 +646,50 @@ def test_a_linuxcnc_running_beside_keeps_running_and_the_module_folder_is_unchan
     assert code == 0 and "failure" not in bystander.read(), out[-3000:]
     assert not lcnc.MACHINE_LOCK.exists(), out[-3000:]
     assert world.folder_digest() == before
+
+
+def test_headless_command_help_and_bad_input(tmp_path):
+    """python -m derive.headless: --help says what it does; bad input exits 2 with one line
+    naming it, before any LinuxCNC is started."""
+    res = subprocess.run([sys.executable, "-m", "derive.headless", "--help"], capture_output=True, text=True)
+    assert res.returncode == 0 and "private world" in res.stdout and "--gcode" in res.stdout, res.stdout
+    ini = GENERATED / "linuxcnc" / "tricept.ini"
+    for args, words in (([tmp_path / "none.ini", "--gcode", PATH_PROGRAM], "none.ini: no such INI file"),
+                        ([ini, "--gcode", tmp_path / "none.ngc"], "none.ngc: no such file"),
+                        ([ini, "--gcode", PATH_PROGRAM, "--display", "x"], "--display and --gcode"),
+                        ([ini, "--gcode", PATH_PROGRAM, "--timeout", "-1"], "--timeout")):
+        res = subprocess.run([sys.executable, "-m", "derive.headless", *map(str, args)], capture_output=True,
+                             text=True, env={k: v for k, v in os.environ.items() if k != "DISPLAY"})
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1 and words in lines[0], res.stderr
+
+
+def test_headless_command_runs_gcode_and_leaves_everything_as_it_was(configs, tmp_path):
+    """The documented command on the committed HP1 configuration: the path runs to its end (the
+    line printed for it ends where the path ends, no error), the program leaving the axis box is
+    refused (LinuxCNC's message printed, exit 1); the configuration's folder and the system's
+    module folder are unchanged and no log is left in $HOME."""
+    _need_linuxcnc()
+    cfg = configs["tricept"]
+    before, folder = world.folder_digest(), output.read_tree(cfg.folder)
+    home = tmp_path / "home"
+    home.mkdir()
+    res = subprocess.run([sys.executable, "-m", "derive.headless", str(cfg.folder / "tricept.ini"), "--gcode",
+                          str(PATH_PROGRAM), str(OUTSIDE_PROGRAM), "--timeout", "120"], cwd=tmp_path,
+                         capture_output=True, text=True,
+                         env={**{k: v for k, v in os.environ.items() if k != "DISPLAY"}, "HOME": str(home)})
+    assert res.returncode == 1, res.stdout[-3000:] + res.stderr[-3000:]
+    lines = {Path(m.group(1)).name: m for m in re.finditer(r"^(\S+): (\S+) in [0-9.]+ s, at (.*); (\d+) error",
+                                                             res.stdout, re.M)}
+    assert set(lines) == {"path.ngc", "outside.ngc"}, res.stdout[-3000:]
+    path = lines["path.ngc"]
+    assert path.group(2) == "done" and path.group(4) == "0", path.group(0)
+    at = [float(w[1:]) for w in path.group(3).split()]
+    # printed with 6 decimals (rounding <= 5e-7 mm) of a position within TOL_MM of the end
+    assert np.max(np.abs(np.subtract(at, _path_end(cfg)))) <= TOL_MM + 5e-7, path.group(0)
+    assert int(lines["outside.ngc"].group(4)) >= 1 and "would exceed Z's positive limit" in res.stdout
+    assert output.read_tree(cfg.folder) == folder and world.folder_digest() == before
+    assert list(home.iterdir()) == []
 
 
 # --- the whole machine: a geometry with a [wrist] ------------------------------------------------

@@ -15,6 +15,7 @@ when we are root, "network": true when the network namespace is new}.
   the system's folder (the only folder rtapi_app loads from): the system's folder is not written;
 * the loopback interface up in the new network namespace (emcsvr's NML port, TCP 5005, is then
   the world's);
+* HOME a folder of the private /tmp (LinuxCNC writes its logs there when a run fails);
 * as root, rtapi_app's fallback uid (RTAPI_UID) and a socket folder that uid may write.
 
 Nothing here outlives the world: the mounts belong to its mount namespace and go with it.
@@ -54,6 +55,9 @@ def main() -> None:
     if spec["network"] and shutil.which("ip"):
         subprocess.run(["ip", "link", "set", "lo", "up"], capture_output=True)
     env = dict(os.environ)
+    # LinuxCNC copies its logs to $HOME/linuxcnc_*.txt when a run fails: the world's own home
+    env["HOME"] = "/tmp/.derive-home"
+    os.mkdir(env["HOME"], 0o700)
     if os.geteuid() == 0:
         fifo = "/tmp/.derive-rtapi"
         os.mkdir(fifo, 0o700)

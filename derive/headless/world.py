@@ -12,7 +12,8 @@ first process (derive/headless/inside.py) gives it
 * an empty /tmp and /dev/shm of its own (tmpfs), with the ``share`` folders bound back at their
   own paths (the configuration, the results);
 * its own view of the module folder: a copy of the system's with the given modules added;
-* the loopback interface of its own network namespace, and as root rtapi_app's fallback uid.
+* the loopback interface of its own network namespace, HOME a folder of its /tmp (LinuxCNC
+  copies its logs to $HOME/linuxcnc_*.txt when a run fails), and as root rtapi_app's fallback uid.
 
 Outside, nothing changes: no lock file, no shared memory, no module, no process is left, and
 every process of the world dies with it (a hung run is killed whole).  Any number of worlds can
@@ -25,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -37,6 +39,7 @@ SYSTEM_MODULES = Path("/usr/lib/linuxcnc/modules")     # the only folder rtapi_a
 SYSTEM_PYTHON = "/usr/bin/python3"                     # the Debian python, with LinuxCNC's linuxcnc and hal
 NOBODY = 65534                                         # rtapi_app's fallback uid when we are root
 INSIDE = Path(__file__).with_name("inside.py")
+PRIVATE = (Path("/tmp"), Path("/dev/shm"))              # the world's own (tmpfs)
 KILL_AFTER = 10                                        # s after the timeout's SIGTERM, SIGKILL
 # what a LinuxCNC run must not inherit: a display (the runs are headless), another Python's paths
 # (the [DISPLAY] program runs under the system python)
@@ -99,24 +102,51 @@ def environment(base: dict | None = None) -> dict:
     return env
 
 
-def command(argv: list[str], share: list[Path] = (), modules: list[Path] = (), timeout: float = 120.0,
+def command(argv: list[str], share: list[Path] = (), modules: list[Path] = (), timeout: float | None = 120.0,
             network: bool = True) -> list[str]:
-    """The argv that runs ``argv`` in a private world (see the module's docstring)."""
-    spec = {"share": [str(Path(p).resolve()) for p in share], "modules": [str(Path(m).resolve()) for m in modules],
+    """The argv that runs ``argv`` in a private world (see the module's docstring); ``network``
+    False keeps the machine's network namespace (an X display over TCP needs it)."""
+    spec = {"share": [str(p) for p in hidden(share)], "modules": [str(Path(m).resolve()) for m in modules],
             "system_modules": str(SYSTEM_MODULES), "nobody": NOBODY, "network": network}
     ns = ["--pid", "--ipc", "--mount", *(["--net"] if network else []), "--fork", "--mount-proc", "--kill-child"]
-    return ["timeout", "-k", str(KILL_AFTER), str(timeout), "unshare", *ns,
-            sys.executable, str(INSIDE), json.dumps(spec), *map(str, argv)]
+    limit = ["timeout", "-k", str(KILL_AFTER), str(timeout)] if timeout is not None else []
+    return [*limit, "unshare", *ns, sys.executable, str(INSIDE), json.dumps(spec), *map(str, argv)]
 
 
-def run(argv: list[str], share: list[Path] = (), modules: list[Path] = (), timeout: float = 120.0,
+def hidden(share: list[Path]) -> list[Path]:
+    """Of the folders ``share``, those the world's own /tmp and /dev/shm would hide (the others
+    are seen as they are); ValueError for /tmp, /dev/shm or a folder holding them."""
+    out = []
+    for p in (Path(p).resolve() for p in share):
+        for private in PRIVATE:
+            if p == private or private.is_relative_to(p):
+                raise ValueError(f"{p}: cannot be shared into a world (it holds the world's own {private})")
+            if p.is_relative_to(private):
+                out.append(p)
+    return out
+
+
+def run(argv: list[str], share: list[Path] = (), modules: list[Path] = (), timeout: float | None = 120.0,
         cwd: Path | None = None, env: dict | None = None, network: bool = True,
         capture: bool = True) -> subprocess.CompletedProcess:
     """Run ``argv`` (e.g. ``["linuxcnc", "-r", ini]``) in a private world and wait for it: the
     folders ``share`` visible at their own paths, the ``modules`` (.so files) loadable by rtapi_app
-    beside the system's, killed whole after ``timeout`` s (exit status 124)."""
+    beside the system's, killed whole after ``timeout`` s (exit status 124; None: no limit)."""
     return subprocess.run(command(argv, share, modules, timeout, network), cwd=cwd,
                           env=environment() if env is None else env, capture_output=capture, text=True)
+
+
+def with_display(ini_text: str, display: str) -> str:
+    """An INI file's text with ``[DISPLAY] DISPLAY = display`` (the program LinuxCNC runs last, as
+    ``display -ini FILE``, and whose exit ends the run)."""
+    out, section = [], ""
+    for line in ini_text.splitlines():
+        if line.startswith("["):
+            section = line.strip()
+        if section == "[DISPLAY]" and re.match(r"^DISPLAY\s*=", line):
+            line = f"DISPLAY = {display}"
+        out.append(line)
+    return "\n".join(out) + "\n"
 
 
 def folder_digest(folder: Path = SYSTEM_MODULES) -> dict[str, str]:

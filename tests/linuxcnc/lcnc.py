@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import shutil
 import subprocess
 import tempfile
@@ -90,12 +89,8 @@ def _sampler_hal(cols, depth: int) -> str:
 
 def _ini_for_test(text: str, name: str, display: str) -> str:
     """The generated INI with the driver as [DISPLAY] DISPLAY and the sampler's HAL file added."""
-    out, section = [], ""
-    for line in text.splitlines():
-        if line.startswith("["):
-            section = line.strip()
-        if section == "[DISPLAY]" and re.match(r"^DISPLAY\s*=", line):
-            line = f"DISPLAY = {display}"
+    out = []
+    for line in world.with_display(text, display).splitlines():
         out.append(line)
         if line.strip() == f"HALFILE = {name}.hal":
             out.append("HALFILE = sampler.hal")
@@ -145,8 +140,7 @@ class Bystander:
         shutil.copytree(BYSTANDER, self.work)
         self.state, self.stop_file = scratch / "bystander-state.json", scratch / "bystander-stop"
         ini = self.work / "bystander.ini"
-        ini.write_text(ini.read_text().replace("DISPLAY = ./bystander.py",
-                                               f"DISPLAY = ./bystander.py {self.state} {self.stop_file}"))
+        ini.write_text(world.with_display(ini.read_text(), f"./bystander.py {self.state} {self.stop_file}"))
         # rtapi_app (as world.NOBODY) binds its socket here: a folder of its own directly under /tmp,
         # since pytest's temporary folders are closed to other users
         self.fifo = Path(tempfile.mkdtemp(prefix="derive-bystander-", dir="/tmp"))
