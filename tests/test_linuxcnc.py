@@ -1125,6 +1125,11 @@ def test_rigid_tool_configuration(rigid):
     np.testing.assert_allclose(q_home, cfg.py.ik_p(centre), atol=1e-12)
     np.testing.assert_allclose(q_home, cfg.py.tool_ik(_rigid_T(cfg.home())), atol=1e-9)
     assert not np.allclose(cfg.py.LEG_OFFSETS, 0.0)
+    # the README calls the joints what they are: encoder readings (the HP1's, without offsets, leg lengths)
+    readme = cfg.files["README.md"].decode()
+    assert "the encoder readings q1, q2, q3 in mm" in readme and "leg length" not in readme.replace("leg's length", "")
+    hp1 = (GENERATED / "linuxcnc" / "README.md").read_text()
+    assert "the leg lengths q1, q2, q3 in mm" in hp1 and "encoder" not in hp1
     lo, hi = cfg.axis_box()
     assert np.all(lo < cfg.home()) and np.all(cfg.home() < hi)
     docs_facts.check("linuxcnc.rigid.x", [lo[0], hi[0]], "g")     # docs/linuxcnc.md quotes the box
