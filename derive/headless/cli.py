@@ -39,8 +39,9 @@ def parser() -> argparse.ArgumentParser:
                "(its display program's); 2 bad input or a machine without what the world needs.")
     ap.add_argument("ini", metavar="INI", type=Path, help="the configuration's INI file")
     ap.add_argument("--display", metavar="PROGRAM",
-                    help="run PROGRAM as [DISPLAY] DISPLAY instead of the INI's (a command line; LinuxCNC appends "
-                         "'-ini FILE' and shuts down when it exits): headless. Without it, the INI's display (AXIS) "
+                    help="run PROGRAM as [DISPLAY] DISPLAY instead of the INI's (a command line, absolute or relative "
+                         "to the INI's folder; LinuxCNC runs 'PROGRAM -ini FILE ARGS' and shuts down when it exits): "
+                         "headless. Without it, the INI's display (AXIS) "
                          "on $DISPLAY, which then shares the machine's network")
     ap.add_argument("--gcode", metavar="FILE", type=Path, nargs="+",
                     help="headless: home, run each G-code FILE to its end and print where the machine stopped and "
@@ -69,6 +70,9 @@ def main(argv=None) -> int:
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:           # the world dies with its first process (unshare --kill-child)
+        print("interrupted: the LinuxCNC run was stopped", file=sys.stderr)
+        return 130
 
 
 def _run(args) -> int:

@@ -26,8 +26,6 @@ from derive.headless import world
 HERE = Path(__file__).resolve().parent
 DRIVER = HERE / "driver.py"
 BYSTANDER = HERE / "bystander"
-SYSTEM_PYTHON = world.SYSTEM_PYTHON
-MODULES = world.SYSTEM_MODULES
 RUN_TIMEOUT = 120                         # s, the whole LinuxCNC run (then killed whole)
 MACHINE_LOCK = Path("/tmp/linuxcnc.lock")  # LinuxCNC's own lock file: a LinuxCNC runs on the machine
 
