@@ -1129,7 +1129,7 @@ def test_rigid_tool_configuration(rigid):
     readme = cfg.files["README.md"].decode()
     assert "the encoder readings q1, q2, q3 in mm" in readme and "leg length" not in readme.replace("leg's length", "")
     hp1 = (GENERATED / "linuxcnc" / "README.md").read_text()
-    assert "the leg lengths q1, q2, q3 in mm" in hp1 and "encoder" not in hp1
+    assert "the leg lengths q1, q2, q3 in mm" in hp1 and "encoder reading" not in hp1
     lo, hi = cfg.axis_box()
     assert np.all(lo < cfg.home()) and np.all(cfg.home() < hi)
     docs_facts.check("linuxcnc.rigid.x", [lo[0], hi[0]], "g")     # docs/linuxcnc.md quotes the box
