@@ -36,6 +36,8 @@ UNITS: list[tuple[str, str, set[str]]] = [
     ("pipeline", "every stage for one geometry, and the manifest",
      {"derive", "backends", "geometry", "kernels", "lowering", "model", "output", "paper"}),
     ("runtime", "builds and loads generated C and Python", {"backends", "status"}),
+    ("headless", "LinuxCNC run headless in a private world (its own namespaces, /tmp and module folder)",
+     {"errors"}),
     ("verification", "every generated function against the model in mpmath",
      {"autodiff", "backends", "geometry", "kernels", "machine", "model", "paper", "runtime", "status", "tolerances"}),
     ("studies", "manipulability, figures, simulation, tool paths, every-solution direct kinematics",
