@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import ranges
 from .errors import UsageError
 
 DEFAULT_GEOMETRY = Path(__file__).parent / "geometries" / "tricept_hp1.toml"
@@ -194,11 +195,16 @@ def from_dict(data: dict, source: str = "") -> Geometry:
     r_rng = _interval(ws["r"], "workspace.r", fail)
     if r_rng[0] <= 0:
         fail("workspace.r", f"r_min must be > 0 mm, got {r_rng[0]}")
+    for i, v in enumerate(r_rng):
+        ranges.check(v, "length", f"workspace.r[{i}]", fail)
     a_deg = _interval(ws["alpha_deg"], "workspace.alpha_deg", fail)
     b_deg = _interval(ws["beta_deg"], "workspace.beta_deg", fail)
     for key, rng in (("workspace.alpha_deg", a_deg), ("workspace.beta_deg", b_deg)):
         if max(abs(rng[0]), abs(rng[1])) >= 90.0:
             fail(key, f"|angle| must be < 90 deg, got {list(rng)}")
+        for i, v in enumerate(rng):
+            ranges.check(v, "angle_deg", f"{key}[{i}]", fail)
+    _resolution(base_pts, plat_pts, r_rng[1], base_side is None, plat_side is None, fail)
     wrist, tool = machine_sections(data, r_rng, fail)
 
     geo = Geometry(
@@ -240,19 +246,23 @@ def _check_keys(table: dict, allowed: set[str], prefix: str, fail, required: set
         fail(prefix + key, "missing")
 
 
-def _number(value, key: str, fail) -> float:
+def _number(value, key: str, fail, kind: str | None = None) -> float:
+    """A finite number; with ``kind``, within that kind's range (derive.ranges)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         fail(key, f"must be a number, got {_kind(value)}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:                   # a TOML integer beyond double's range
+        fail(key, f"must be finite, got an integer of {len(str(abs(value)))} digits")
     if not math.isfinite(value):
         fail(key, f"must be finite, got {value}")
-    return value
+    return value if kind is None else ranges.check(value, kind, key, fail)
 
 
-def _interval(value, key: str, fail) -> tuple[float, float]:
+def _interval(value, key: str, fail, kind: str | None = None) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
         fail(key, "must be a list of two numbers [min, max]")
-    lo, hi = (_number(v, f"{key}[{i}]", fail) for i, v in enumerate(value))
+    lo, hi = (_number(v, f"{key}[{i}]", fail, kind) for i, v in enumerate(value))
     if not lo < hi:
         fail(key, f"bounds reversed or empty: min {lo} must be < max {hi}")
     return lo, hi
@@ -266,7 +276,7 @@ def _leg_offsets(table, fail) -> tuple[float, float, float]:
     raw = table.get("offset", [0.0, 0.0, 0.0])
     if not isinstance(raw, list) or len(raw) != 3:
         fail("legs.offset", "must be a list of three numbers [o1, o2, o3] (mm)")
-    return tuple(_number(v, f"legs.offset[{i}]", fail) + 0.0 for i, v in enumerate(raw))
+    return tuple(_number(v, f"legs.offset[{i}]", fail, "coordinate") + 0.0 for i, v in enumerate(raw))
 
 
 def _triangle(table, key: str, fail):
@@ -279,6 +289,7 @@ def _triangle(table, key: str, fail):
         side = _number(table["side"], f"{key}.side", fail)
         if side <= 0:
             fail(f"{key}.side", f"must be > 0 mm, got {side}")
+        ranges.check(side, "length", f"{key}.side", fail)
         return equilateral_points(side), side
     pts_raw = table["points"]
     pkey = f"{key}.points"
@@ -288,18 +299,34 @@ def _triangle(table, key: str, fail):
     for i, pt in enumerate(pts_raw):
         if not isinstance(pt, list) or len(pt) != 3:
             fail(f"{pkey}[{i}]", "must be a point [x, y, z]")
-        pts.append(tuple(_number(c, f"{pkey}[{i}][{j}]", fail) for j, c in enumerate(pt)))
+        pts.append(tuple(_number(c, f"{pkey}[{i}][{j}]", fail, "coordinate") for j, c in enumerate(pt)))
     scale = max(math.dist(p, q) for p in pts for q in pts)
     for i in range(3):
         for j in range(i + 1, 3):
-            if math.dist(pts[i], pts[j]) <= _DEGENERATE * max(scale, 1.0):
-                fail(pkey, f"points {i + 1} and {j + 1} coincide")
+            gap = math.dist(pts[i], pts[j])
+            if gap <= _DEGENERATE * max(scale, 1.0):
+                fail(pkey, f"points {i + 1} and {j + 1} coincide" + (
+                    f" ({gap:.3g} mm apart, within {_DEGENERATE:g} of the triangle's size {scale:.6g} mm)"
+                    if gap else ""))
     u = [pts[1][k] - pts[0][k] for k in range(3)]
     w = [pts[2][k] - pts[0][k] for k in range(3)]
     cross = (u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0])
     if math.hypot(*cross) <= _DEGENERATE * scale * scale:
         fail(pkey, "the three points are collinear")
     return tuple(pts), None
+
+
+def _resolution(base_pts, plat_pts, r_max: float, base_points: bool, plat_points: bool, fail) -> None:
+    """Each triangle's shortest side at least ranges.RESOLUTION of the geometry's largest length
+    (its coordinates and r_max): the differences p + R b_i - a_i keep 10 significant digits of it."""
+    largest = max([r_max] + [abs(c) for p in (*base_pts, *plat_pts) for c in p])
+    for key, pts, given in (("base", base_pts, base_points), ("platform", plat_pts, plat_points)):
+        shortest = min(math.dist(pts[i], pts[j]) for i in range(3) for j in range(i + 1, 3))
+        if shortest < ranges.RESOLUTION * largest:
+            fail(f"{key}.points" if given else f"{key}.side",
+                 f"the triangle's shortest side {shortest:.6g} mm is below {ranges.RESOLUTION:g} of the geometry's "
+                 f"largest length {largest:.6g} mm: differences at that scale keep fewer than 10 significant "
+                 f"digits in double")
 
 
 # --- leg lengths that vanish ------------------------------------------------------------
@@ -451,10 +478,10 @@ def _miss(point, unit, c) -> float:
     return math.hypot(*_cross([c[i] - point[i] for i in range(3)], unit))
 
 
-def _vector3(value, key: str, fail) -> tuple[float, float, float]:
+def _vector3(value, key: str, fail, kind: str) -> tuple[float, float, float]:
     if not isinstance(value, list) or len(value) != 3:
         fail(key, "must be a list of three numbers [x, y, z]")
-    return tuple(_number(c, f"{key}[{i}]", fail) for i, c in enumerate(value))
+    return tuple(_number(c, f"{key}[{i}]", fail, kind) for i, c in enumerate(value))
 
 
 def machine_sections(data: dict, r_range, fail):
@@ -483,11 +510,11 @@ def _wrist(table, r_range, fail) -> tuple[WristAxis, ...]:
         if not isinstance(ax, dict):
             fail(key, f"must be a table {{point, direction, limits_deg}}, got {_kind(ax)}")
         _check_keys(ax, _AXIS_KEYS, key + ".", fail)
-        point = _vector3(ax["point"], f"{key}.point", fail)
-        direction = _vector3(ax["direction"], f"{key}.direction", fail)
+        point = _vector3(ax["point"], f"{key}.point", fail, "coordinate")
+        direction = _vector3(ax["direction"], f"{key}.direction", fail, "direction")
         if math.hypot(*direction) == 0.0:
             fail(f"{key}.direction", "must be nonzero")
-        limits = _interval(ax["limits_deg"], f"{key}.limits_deg", fail)
+        limits = _interval(ax["limits_deg"], f"{key}.limits_deg", fail, "joint_limit_deg")
         axes.append(WristAxis(point, direction, limits))
     for j in range(1, len(axes)):
         sine = math.hypot(*_cross(axes[j - 1].unit, axes[j].unit))
@@ -520,13 +547,13 @@ def _tool(table, fail) -> Tool:
     if not isinstance(table, dict):
         fail("tool", f"must be a table, got {_kind(table)}")
     _check_keys(table, _TOOL_KEYS, "tool.", fail, required={"position"})
-    position = _vector3(table["position"], "tool.position", fail)
+    position = _vector3(table["position"], "tool.position", fail, "coordinate")
     if "rotation" not in table:
         return Tool(position)
     raw = table["rotation"]
     if not isinstance(raw, list) or len(raw) != 3:
         fail("tool.rotation", "must be a 3x3 matrix, row-major: [[r11, r12, r13], [r21, ...], [r31, ...]]")
-    rot = tuple(_vector3(row, f"tool.rotation[{i}]", fail) for i, row in enumerate(raw))
+    rot = tuple(_vector3(row, f"tool.rotation[{i}]", fail, "rotation") for i, row in enumerate(raw))
     cols = [tuple(rot[i][j] for i in range(3)) for j in range(3)]
     worst = max(abs(_dot(cols[i], cols[j]) - (1.0 if i == j else 0.0)) for i in range(3) for j in range(3))
     if worst > ORTHONORMAL_TOL:

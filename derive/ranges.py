@@ -1,0 +1,105 @@
+"""Where a number is meaningful in double: one table of ranges for every numeric value of a
+geometry file and of every command's options, used by the geometry loader and the commands.
+A value outside its range is a :class:`derive.errors.UsageError` whose message names the key or
+option and states the range.
+
+Why these ranges:
+
+* Lengths (mm): a nonzero magnitude in [1e-6, 1e6] (a nanometre to a kilometre), or exactly 0
+  where zero means something (a coordinate, an offset).  The kernels square lengths and multiply
+  them (the leg lengths q_i^2 = |p + R b_i - a_i|^2, r_max^2 in the workspace test, the Jacobian's
+  products); a product of up to six such lengths lies in [1e-36, 1e36], inside the normal range of
+  even float ([1.2e-38, 3.4e38], the kernels' TRICEPT_USE_FLOAT build), far inside double's.  A
+  double in the range is written by ``repr`` with at most 17 significant digits and a decimal
+  exponent within +-6, so the exact rationals that the derivation and ``dk`` make of the numbers
+  (:func:`derive.model.exact`) have at most a few dozen digits: the exact elimination's work is
+  bounded (a leg length of 1e100 mm makes ``dk``'s resultant run for minutes; 1e-300 likewise).
+* Relative resolution: the shortest side of either triangle is at least RESOLUTION = 1e-6 of the
+  geometry's largest length (its coordinates and r_max), so that the differences p + R b_i - a_i
+  keep at least 10 significant digits of it (double's 2.2e-16 / 1e-6); a point at 1e12 mm beside
+  points 1000 mm apart is refused by the length range before any such judgement.
+* Angles (deg): the workspace's |alpha|, |beta| < 90 (the geometry's own rule), wrist limits within
+  +-3600 (ten turns: their representation theta + 2 pi k keeps 1e-14 rad).  Rotation entries within
+  [-1, 1] (an orthonormal matrix's, to its test's 1e-9; larger ones overflow that test's products),
+  and 0 or at least 1e-20 in magnitude (rounding's 6e-17 in a cos(90 deg) stays valid; smaller
+  ones are zero for every purpose and would only lengthen the exact rationals).
+  A direction's components are lengths in the above sense (nonzero norm >= 1e-6, so that its unit
+  vector keeps full precision).
+* Time and gains (simulate): dt in [1e-6, 1] s, t_end in [0, 1e4] s with at most MAX_STEPS steps
+  (the arrays of a run stay below 100 MB), the gain K in [1e-6, 1e6] 1/s (K dt > 2 is the explicit
+  Euler step's own instability, which the run then shows; larger K has no meaning).
+* Counts: grid sizes and pose counts bounded so that one call stays within memory and minutes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import UsageError
+
+RESOLUTION = 1e-6          # smallest triangle side / largest length of the geometry
+MAX_STEPS = 1_000_000      # simulate: samples of a run (t_end / dt + 1)
+
+
+@dataclass(frozen=True)
+class Range:
+    """|value| in [lo, hi] (``signed``: either sign; ``zero``: exactly 0 allowed too)."""
+
+    lo: float
+    hi: float
+    unit: str = ""
+    signed: bool = False
+    zero: bool = False
+
+    def text(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        if self.signed:
+            mag = f"{self.lo:g} <= |value| <= {self.hi:g}{unit}" if self.lo > 0 else f"|value| <= {self.hi:g}{unit}"
+            return f"0 or {mag}" if self.zero and self.lo > 0 else mag
+        span = f"{self.lo:g} .. {self.hi:g}{unit}"
+        return f"0 or {span}" if self.zero and self.lo > 0 else span
+
+    def contains(self, value: float) -> bool:
+        if not math.isfinite(value):
+            return False
+        if value == 0.0 and (self.zero or self.lo == 0.0):
+            return True
+        mag = abs(value) if self.signed else value
+        return self.lo <= mag <= self.hi
+
+
+# kind -> range (the table; docs/geometry.md shows it)
+RANGES = {
+    "length": Range(1e-6, 1e6, "mm"),                        # sides, r, leg lengths, strokes
+    "coordinate": Range(1e-6, 1e6, "mm", signed=True, zero=True),   # points, offsets, tool position
+    "direction": Range(1e-6, 1e6, "", signed=True, zero=True),      # a wrist axis' components
+    "angle_deg": Range(1e-6, 90.0, "deg", signed=True, zero=True),  # the workspace's alpha, beta
+    "rotation": Range(1e-20, 1.0 + 1e-9, "", signed=True, zero=True),   # a rotation matrix' entries
+    "joint_limit_deg": Range(1e-6, 3600.0, "deg", signed=True, zero=True),
+    "noise": Range(0.0, 1e6, "mm"),                           # calibrate --perturb, --noise (0 allowed)
+    "gain": Range(1e-6, 1e6, "1/s"),
+    "dt": Range(1e-6, 1.0, "s"),
+    "t_end": Range(0.0, 1e4, "s"),
+    "ratio": Range(1e-6, 1e6),                                # optimize --min-radial-force-ratio
+    "side_bound": Range(1e-3, 1e3),                           # optimize --side-bounds (multiples of the seed)
+}
+
+
+def check(value, kind: str, name: str, key_error=None) -> float:
+    """``value`` as a float if it lies in the range of ``kind``; else ``key_error(name, problem)``
+    (the geometry loader's) or a UsageError naming ``name``."""
+    rng = RANGES[kind]
+    v = float(value)
+    if not rng.contains(v):
+        problem = f"must be {rng.text()} (where the computation is meaningful in double), got {v!r}"
+        if key_error is not None:
+            key_error(name, problem)
+        raise UsageError(f"{name}: {problem}")
+    return v + 0.0
+
+
+def count(value: int, name: str, lo: int, hi: int) -> int:
+    """An integer option within [lo, hi], or a UsageError naming it and the range."""
+    if not lo <= value <= hi:
+        raise UsageError(f"{name}: must be {lo} .. {hi}, got {value}")
+    return value
