@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 
+from .. import ranges
 from ..errors import EXIT_OK, UsageError
 from .common import geometry_option, numbers
 
@@ -25,13 +26,33 @@ def parser(sub):
     return p
 
 
-def run(args, geo) -> int:
-    from .. import allsolutions
+def reachable(geo, q) -> None:
+    """UsageError unless the legs l_i = q_i + o_i could belong to a pose: each a length in the range of
+    derive.ranges (which bounds the exact elimination's work), and no two differing by more than
+    |a_i - a_j| + |b_i - b_j| (d_i - d_j = R (b_i - b_j) - (a_i - a_j), so ||d_i| - |d_j|| cannot
+    exceed it: no pose, in or out of the workspace, has such legs)."""
+    legs = [v + o for v, o in zip(q, geo.leg_offsets)]
+    what = "leg" if not any(geo.leg_offsets) else "leg q_i + o_i"
+    for i, leg in enumerate(legs):
+        ranges.check(leg, "length", f"--q: {what} {i + 1}")
+    a, b = geo.base_points, geo.platform_points
+    for i in range(3):
+        for j in range(i + 1, 3):
+            reach = math.dist(a[i], a[j]) + math.dist(b[i], b[j])
+            if abs(legs[i] - legs[j]) > reach:
+                raise UsageError(f"--q: legs {i + 1} and {j + 1} differ by {abs(legs[i] - legs[j]):.6g} mm, more than "
+                                 f"|a_{i + 1} - a_{j + 1}| + |b_{i + 1} - b_{j + 1}| = {reach:.6g} mm: no pose has "
+                                 f"these legs")
 
+
+def run(args, geo) -> int:
     q = numbers(args.q, "--q", 3, what="leg lengths in mm")
     if not all(v + o > 0 for v, o in zip(q, geo.leg_offsets)):
         what = "leg lengths > 0 mm" if not any(geo.leg_offsets) else "readings whose legs q_i + o_i are > 0 mm"
         raise UsageError(f"--q: expected three finite {what}, got {args.q!r}")
+    reachable(geo, q)
+    from .. import allsolutions
+
     result = allsolutions.solve(geo, q)
     if args.json:
         print(json.dumps({"count": len(result.solutions), "solutions": [s.as_json() for s in result.solutions]},
