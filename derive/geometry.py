@@ -329,6 +329,48 @@ def _resolution(base_pts, plat_pts, r_max: float, base_points: bool, plat_points
                  f"digits in double")
 
 
+# --- leg lengths that no pose has -----------------------------------------------------------
+#
+# d_i - d_j = R (b_i - b_j) - (a_i - a_j) for every pose, so |d_i - d_j| lies between
+# ||a_i - a_j| - |b_i - b_j|| and |a_i - a_j| + |b_i - b_j|; and |d_i - d_j| lies between
+# |l_i - l_j| and l_i + l_j for legs of lengths l_i, l_j.  Legs whose intervals do not meet belong
+# to no pose, inside the workspace or out of it (necessary, not sufficient, for a pose to exist).
+
+_LEG_PAIRS = ((0, 1), (0, 2), (1, 2))
+
+
+def _pair_bounds(geo: Geometry):
+    for i, j in _LEG_PAIRS:
+        da = math.dist(geo.base_points[i], geo.base_points[j])
+        db = math.dist(geo.platform_points[i], geo.platform_points[j])
+        yield i, j, abs(da - db), da + db
+
+
+def unassemblable(geo: Geometry, legs) -> np.ndarray:
+    """Whether no pose has the leg lengths ``legs`` (shape (..., 3), mm): see above."""
+    legs = np.asarray(legs, dtype=float)
+    bad = np.zeros(legs.shape[:-1], dtype=bool)
+    for i, j, lo, hi in _pair_bounds(geo):
+        slack = 1e-12 * hi                   # rounding: a pose on the boundary stays possible
+        li, lj = legs[..., i], legs[..., j]
+        bad |= (np.abs(li - lj) > hi + slack) | (li + lj < lo - slack)
+    return bad
+
+
+def assembly_problem(geo: Geometry, legs) -> str | None:
+    """Why no pose has these three leg lengths (mm), or None when the test above passes."""
+    for i, j, lo, hi in _pair_bounds(geo):
+        li, lj = float(legs[i]), float(legs[j])
+        n, m = i + 1, j + 1
+        if abs(li - lj) > hi + 1e-12 * hi:
+            return (f"legs {n} and {m} differ by {abs(li - lj):.6g} mm, more than |a_{n} - a_{m}| + |b_{n} - b_{m}| "
+                    f"= {hi:.6g} mm: no pose has these legs")
+        if li + lj < lo - 1e-12 * hi:
+            return (f"legs {n} and {m} sum to {li + lj:.6g} mm, less than ||a_{n} - a_{m}| - |b_{n} - b_{m}|| = "
+                    f"{lo:.6g} mm: no pose has these legs")
+    return None
+
+
 # --- leg lengths that vanish ------------------------------------------------------------
 #
 # Leg i has zero length when p + R b_i = a_i.  With p = r R e_z this is R (b_i + r e_z) = a_i,

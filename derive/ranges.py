@@ -80,6 +80,8 @@ RANGES = {
     "gain": Range(1e-6, 1e6, "1/s"),
     "dt": Range(1e-6, 1.0, "s"),
     "t_end": Range(0.0, 1e4, "s"),
+    "speed": Range(0.0, 1e6, "mm/s", signed=True),           # a trajectory's qd1..qd3
+    "log_time": Range(0.0, 1e10, "s", signed=True),          # a trajectory's t (a Unix time keeps 2 us)
     "ratio": Range(1e-6, 1e6),                                # optimize --min-radial-force-ratio
     "side_bound": Range(1e-3, 1e3),                           # optimize --side-bounds (multiples of the seed)
 }

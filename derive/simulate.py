@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import output, paper, runtime
+from . import output, paper, ranges, runtime
 from .errors import UsageError
 from .status import DEFINED
 from .status import name as status_name
@@ -96,7 +96,11 @@ def sample_times(dt: float, t_end: float) -> np.ndarray:
         raise UsageError(f"--dt: must be > 0 s, got {dt}")
     if not (math.isfinite(t_end) and t_end >= 0):
         raise UsageError(f"--t-end: must be >= 0 s, got {t_end}")
+    ranges.check(dt, "dt", "--dt")
+    ranges.check(t_end, "t_end", "--t-end")
     n = round(t_end / dt)
+    if n + 1 > ranges.MAX_STEPS:
+        raise UsageError(f"--t-end: {t_end} s at --dt {dt} s is {n + 1} samples, more than {ranges.MAX_STEPS}")
     if abs(n * dt - t_end) > 1e-9 * max(1.0, t_end):
         raise UsageError(f"--t-end: {t_end} s is not a whole number of steps of --dt {dt} s")
     return np.arange(n + 1) * dt
@@ -159,6 +163,11 @@ def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
             raise UsageError(f"--trajectory: {path} line {line}: expected numbers in {','.join(cols)}") from None
         if not all(math.isfinite(v) for v in vals):
             raise UsageError(f"--trajectory: {path} line {line}: values must be finite")
+        for name, v in zip(cols, vals):
+            if name != "t" and v <= 0 and not name.startswith("qd"):
+                continue                     # the message below names the leg lengths' rule
+            ranges.check(v, "log_time" if name == "t" else "speed" if name.startswith("qd") else "length",
+                         f"--trajectory: {path} line {line}: {name}")
         data.append(vals)
     if len(data) < 2:
         raise UsageError(f"--trajectory: {path}: needs at least two samples")
@@ -217,6 +226,20 @@ def simulate(traj: Trajectory, p0, gain: float, law: str, backend: str, generate
 
 # --- what the run reveals ---------------------------------------------------------------
 
+def impossible(traj: Trajectory, geo) -> str | None:
+    """One line when some set-point q_d(t_k) belongs to no pose (derive.geometry.unassemblable, on
+    the legs q_d + o): how many, and the first, with the reason; None when all pass that test."""
+    from .geometry import assembly_problem, unassemblable
+
+    legs = traj.qd + np.array(geo.leg_offsets)
+    bad = np.flatnonzero(unassemblable(geo, legs))
+    if not bad.size:
+        return None
+    k = bad[0]
+    return (f"q_d is impossible at {bad.size} of {len(traj.t)} samples, first at t = {traj.t[k]:.6g} s "
+            f"(q_d = {_vec(traj.qd[k])} mm): {assembly_problem(geo, legs[k])}; nothing was simulated")
+
+
 def jumps(traj: Trajectory, tol: float = JUMP_TOL):
     """Steps where q_d moves by more than its velocity explains (trapezoidal rule), in mm."""
     if len(traj.t) < 2:
@@ -255,9 +278,13 @@ def diagnose(run: Run, module) -> list[str]:
         k = outside[0]
         out.append(f"the estimate is outside the workspace at {outside.size} of {n} steps, "
                    f"first at t = {t[k]:.6g} s (p = {_vec(run.p[k])} mm)")
-    for k, dq in jumps(run.trajectory):
+    found = jumps(run.trajectory)
+    if found:                                # one line however many: the largest, the count and the first
+        k, dq = max(found, key=lambda f: float(np.max(np.abs(f[1]))))
+        more = (f"; the largest of {len(found)} such steps, the first between t = {t[found[0][0]]:.6g} s and "
+                f"{t[found[0][0] + 1]:.6g} s" if len(found) > 1 else "")
         out.append(f"q_d jumps by {_vec(dq)} mm between t = {t[k]:.6g} s and {t[k + 1]:.6g} s "
-                   f"(more than its velocity explains; the tracking error jumps with it)")
+                   f"(more than its velocity explains; the tracking error jumps with it){more}")
     cond = conditioning(module, run.p[:n])
     limit = workspace_worst_conditioning(module)
     bad = np.flatnonzero(cond > limit)

@@ -518,3 +518,33 @@ def test_simulate_on_another_robot_runs_the_mapped_case_study(tmp_path, skewed_o
     assert s["e_max"] < 2e-3                           # law (20): Euler's lag only
     res = run_cli("simulate", "--geometry", SKEWED, "--out", skewed_out, "--help")
     assert "mapped" in res.stdout
+
+
+def test_simulate_stops_at_impossible_set_points_with_one_line(tmp_path):
+    """Legs of 10 mm belong to no pose of the HP1 (legs 1 and 2 must sum to at least
+    |a_1 - a_2| - |b_1 - b_2| = 600 - 173 mm): exit 1, one line with how many and where, no run."""
+    t = np.arange(0, 1.0001, 1e-3)
+    q = np.column_stack([1500 + 0 * t, 1500 + 0 * t, 1500 + 0 * t])
+    q[500:] = 10.0
+    log = tmp_path / "short.csv"
+    out = tmp_path / "run.csv"
+    np.savetxt(log, np.column_stack([t, q]), delimiter=",", fmt="%.17g", header="t,q1,q2,q3", comments="")
+    res = run_cli("simulate", "--trajectory", log, "--csv", out)
+    assert res.returncode == 1 and res.stdout == ""
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert "impossible at 501 of 1001 samples, first at t = 0.5 s" in lines[0] and "427 mm" in lines[0]
+    assert not out.exists()
+
+
+def test_many_q_d_jumps_are_one_warning(tmp_path):
+    t = np.arange(0, 0.2001, 1e-3)
+    q = np.column_stack([1500 + 0 * t, 1500 + 0 * t, 1500 + 0 * t])
+    q[1::2, 0] += 0.5                     # a jump at every step
+    v = np.zeros_like(q)
+    log = tmp_path / "noisy.csv"
+    np.savetxt(log, np.column_stack([t, q, v]), delimiter=",", fmt="%.17g", header="t,q1,q2,q3,qd1,qd2,qd3",
+               comments="")
+    res = run_cli("simulate", "--trajectory", log, "--p0", "dk")
+    jumps = [line for line in res.stderr.splitlines() if "q_d jumps" in line]
+    assert res.returncode == 0 and len(jumps) == 1 and "the largest of 200 such steps" in jumps[0], res.stderr

@@ -27,22 +27,18 @@ def parser(sub):
 
 
 def reachable(geo, q) -> None:
-    """UsageError unless the legs l_i = q_i + o_i could belong to a pose: each a length in the range of
-    derive.ranges (which bounds the exact elimination's work), and no two differing by more than
-    |a_i - a_j| + |b_i - b_j| (d_i - d_j = R (b_i - b_j) - (a_i - a_j), so ||d_i| - |d_j|| cannot
-    exceed it: no pose, in or out of the workspace, has such legs)."""
+    """UsageError unless the legs l_i = q_i + o_i could belong to a pose: each a length in the range
+    of derive.ranges (which bounds the exact elimination's work), and assemblable
+    (derive.geometry.assembly_problem: no pose, in or out of the workspace, has other legs)."""
+    from ..geometry import assembly_problem
+
     legs = [v + o for v, o in zip(q, geo.leg_offsets)]
     what = "leg" if not any(geo.leg_offsets) else "leg q_i + o_i"
     for i, leg in enumerate(legs):
         ranges.check(leg, "length", f"--q: {what} {i + 1}")
-    a, b = geo.base_points, geo.platform_points
-    for i in range(3):
-        for j in range(i + 1, 3):
-            reach = math.dist(a[i], a[j]) + math.dist(b[i], b[j])
-            if abs(legs[i] - legs[j]) > reach:
-                raise UsageError(f"--q: legs {i + 1} and {j + 1} differ by {abs(legs[i] - legs[j]):.6g} mm, more than "
-                                 f"|a_{i + 1} - a_{j + 1}| + |b_{i + 1} - b_{j + 1}| = {reach:.6g} mm: no pose has "
-                                 f"these legs")
+    problem = assembly_problem(geo, legs)
+    if problem is not None:
+        raise UsageError(f"--q: {problem}")
 
 
 def run(args, geo) -> int:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import output
+from .. import output, ranges
 from ..errors import UsageError
 from .common import geometry_option, numbers, out_option, positive, require_generated
 
@@ -66,7 +66,8 @@ def parse_p0(text: str):
     """--p0: 'dk' or three numbers x,y,z (mm)."""
     if text.strip().lower() == "dk":
         return "dk"
-    return np.array(numbers(text, "--p0", 3, what="numbers x,y,z in mm (or 'dk')"))
+    p0 = numbers(text, "--p0", 3, what="numbers x,y,z in mm (or 'dk')")
+    return np.array([ranges.check(v, "coordinate", "--p0") for v in p0])
 
 
 def run(args, geo) -> int:
@@ -99,9 +100,14 @@ def run(args, geo) -> int:
             traj, default_p0, _ = sim.mapped_case_study(
                 module, geo, sim.sample_times(args.dt, sim.CASE_T_END if args.t_end is None else args.t_end))
         positive(args.gain, "--gain", "(1/s)")
+        ranges.check(args.gain, "gain", "--gain")
         p0 = default_p0 if args.p0 is None else parse_p0(args.p0)
     except RuntimeError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    problem = sim.impossible(traj, geo)
+    if problem is not None:                  # stop before the first impossible set-point: one line
+        print(f"error: {problem}", file=sys.stderr)
         return 1
     try:
         c = runtime.load_c(generated, name) if args.backend == "c" else None
