@@ -494,7 +494,29 @@ def geometry_toml(result: Result, seed: Geometry, name: str) -> str:
         f"alpha_deg = [{seed.alpha_deg[0]!r}, {seed.alpha_deg[1]!r}]",
         f"beta_deg = [{seed.beta_deg[0]!r}, {seed.beta_deg[1]!r}]",
         "",
+        *kept_sections(seed),
     ])
+
+
+def _list(values) -> str:
+    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+
+
+def kept_sections(seed: Geometry) -> list[str]:
+    """The seed's sections that the optimisation does not change, as TOML lines: [legs] offset
+    (when one is nonzero), [wrist] and [tool]."""
+    lines = []
+    if any(seed.leg_offsets):
+        lines += ["[legs]", f"offset = {_list(seed.leg_offsets)}", ""]
+    if seed.wrist is not None:
+        lines += ["[wrist]", "axes = ["]
+        lines += [f"  {{ point = {_list(a.point)}, direction = {_list(a.direction)}, "
+                  f"limits_deg = {_list(a.limits_deg)} }}," for a in seed.wrist]
+        lines += ["]", ""]
+    if seed.tool is not None:
+        lines += ["[tool]", f"position = {_list(seed.tool.position)}",
+                  f"rotation = [{', '.join(_list(row) for row in seed.tool.rotation)}]", ""]
+    return lines
 
 
 def report(result: Result) -> str:

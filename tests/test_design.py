@@ -2,13 +2,14 @@
 into kernels that pass the kernel check, and the generated kernels confirm the reported measures
 and constraints), the checks, and bad input."""
 import json
+import math
 
 import numpy as np
 import pytest
 
 from derive import design, geometry, output, pipeline, runtime, verification
 from tests import docs_facts
-from tests.conftest import COMPACT, LARGE, SKEWED, run_cli
+from tests.conftest import COMPACT, LARGE, ROOT, SKEWED, run_cli
 
 
 def test_principal_minors_characterise_semidefiniteness():
@@ -232,3 +233,40 @@ def test_optimize_help():
 def test_cli_lists_the_same_objectives():
     from derive.commands import optimize
     assert optimize.OBJECTIVES == design.OBJECTIVES      # repeated there so that --help needs no CasADi
+
+
+WRIST_SEED = ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
+
+
+def test_the_written_geometry_keeps_every_section_optimize_does_not_change(tmp_path):
+    """[legs] offset, [wrist] and [tool] come through unchanged: the file written from the seed's
+    kept sections loads to the same offsets, axes and tool."""
+    import tomllib
+
+    text = WRIST_SEED.read_text().replace("[wrist]", "[legs]\noffset = [1.5, -2.25, 0.75]\n\n[wrist]")
+    seed = geometry.from_dict(tomllib.loads(text))
+    head = text.split("[wrist]")[0].split("[legs]")[0]
+    again = geometry.from_dict(tomllib.loads(head + "\n".join(design.kept_sections(seed))))
+    assert again.leg_offsets == seed.leg_offsets == (1.5, -2.25, 0.75)
+    assert again.wrist == seed.wrist and again.tool == seed.tool
+    assert design.kept_sections(geometry.load(geometry.DEFAULT_GEOMETRY)) == []
+
+
+@pytest.mark.thorough
+def test_optimize_writes_the_seeds_wrist_tool_and_offsets(tmp_path):
+    text = WRIST_SEED.read_text().replace("[wrist]", "[legs]\noffset = [1.5, -2.25, 0.75]\n\n[wrist]")
+    seed_file = tmp_path / "seed.toml"
+    seed_file.write_text(text)
+    res = run_cli("optimize", "--geometry", seed_file, "--toml", tmp_path / "opt.toml")
+    assert res.returncode == 0, res.stderr
+    seed, opt = geometry.load(seed_file), geometry.load(tmp_path / "opt.toml")
+    assert opt.leg_offsets == seed.leg_offsets and opt.wrist == seed.wrist and opt.tool == seed.tool
+
+
+def test_a_points_geometry_is_told_how_to_optimise(tmp_path, capsys):
+    status, _, err = _optimize(capsys, "--geometry", SKEWED, "--toml", tmp_path / "x.toml")
+    skewed = geometry.load(SKEWED)
+    mean = sum(math.dist(skewed.base_points[i], skewed.base_points[j]) for i, j in ((0, 1), (0, 2), (1, 2))) / 3
+    assert status == 2 and len(err.strip().splitlines()) == 1
+    assert "by 'points'" in err and f"side = {mean:.6g}" in err and "to optimise it" in err
+    assert not (tmp_path / "x.toml").exists()

@@ -6,7 +6,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from .. import output
+from .. import output, ranges
 from ..errors import UsageError
 from ..geometry import from_dict
 from .common import geometry_option, numbers
@@ -14,6 +14,9 @@ from .common import geometry_option, numbers
 NAME = "optimize"
 # as derive.design.OBJECTIVES (repeated so that parsing imports no CasADi; a test keeps them equal)
 OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
+# grid points of one problem at most (one auxiliary variable and seven minors each): the validation
+# grid's 1764 and some room; beyond it IPOPT's problem grows past minutes
+MAX_GRID = 2000
 
 
 def parser(sub):
@@ -53,18 +56,32 @@ def settings(args):
         stroke = numbers(args.stroke, "--stroke", 2)
         if not 0 < stroke[0] < stroke[1]:
             raise UsageError(f"--stroke: need 0 < QMIN < QMAX (mm), got {args.stroke!r}")
+        stroke = tuple(ranges.check(v, "length", "--stroke") for v in stroke)
     bounds = numbers(args.side_bounds, "--side-bounds", 2)
     if not 0 < bounds[0] <= 1 <= bounds[1]:
         raise UsageError(f"--side-bounds: need 0 < LO <= 1 <= HI (the seed must lie inside), got {args.side_bounds!r}")
+    bounds = tuple(ranges.check(v, "side_bound", "--side-bounds") for v in bounds)
     grid = numbers(args.grid, "--grid", 3, int)
     if min(grid) < 2 or grid[1] % 2 or grid[2] % 2:
         raise UsageError(f"--grid: need NR, NA, NB >= 2 with NA and NB even (no point at alpha = beta = 0), "
                          f"got {args.grid!r}")
+    ranges.count(grid[0] * grid[1] * grid[2], "--grid: NR * NA * NB", 8, MAX_GRID)
     phi = args.min_radial_force_ratio
     if phi is not None and not (math.isfinite(phi) and phi > 0):
         raise UsageError(f"--min-radial-force-ratio: must be > 0, got {phi}")
+    if phi is not None:
+        ranges.check(phi, "ratio", "--min-radial-force-ratio")
     return Settings(objective=args.objective, stroke=stroke, min_radial_force_ratio=phi,
                     free_radial_range=args.free_radial_range, grid=grid, side_bounds=bounds)
+
+
+def _given_by_points(geo) -> str:
+    which = [k for k, side in (("[base]", geo.base_side), ("[platform]", geo.platform_side)) if side is None]
+    return " and ".join(which)
+
+
+def _mean_side(points) -> float:
+    return sum(math.dist(points[i], points[j]) for i, j in ((0, 1), (0, 2), (1, 2))) / 3.0
 
 
 def _our_toml(data: bytes) -> bool:
@@ -80,8 +97,11 @@ def run(args, seed) -> int:
     name = args.name or f"{seed.name}_opt"
     chosen = settings(args)
     if not seed.equilateral:
-        raise UsageError(f"--geometry: {seed.source}: base and platform must be given by 'side' "
-                         "(the design variables are the sides a and b)")
+        raise UsageError(f"--geometry: {seed.source}: optimize varies the sides a, b of equilateral triangles, and "
+                         f"this geometry gives {_given_by_points(seed)} by 'points'; to optimise it, seed a copy "
+                         f"whose [base] and [platform] say side = {_mean_side(seed.base_points):.6g} and side = "
+                         f"{_mean_side(seed.platform_points):.6g} (its triangles' mean sides, mm) instead of "
+                         f"points, then carry the optimum's scale a/a0, b/b0 over to the points")
     path = args.toml or Path("build") / f"{name}.toml"
     output.check_file(path, "--toml", _our_toml)          # refuse before solving
     result = design.Problem(seed, chosen).solve()
