@@ -18,8 +18,16 @@ from .geometry import load
 NUMBER_LISTS = ("--q", "--p0", "--stroke", "--side-bounds", "--grid", "--target")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (exit 2), as every other bad input; the subcommands'
+    parsers are of the same class."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="python -m derive",
         description="Derive the Tricept kinematics from a geometry file, check them against the paper, "
                     "and generate verified C and Python kernels.",

@@ -8,10 +8,22 @@ import math
 from pathlib import Path
 
 from ..calibration import DEFAULT_SEED, N_PARAMS, SIMULATE_FILES, file_sha256, shown
+from .. import ranges
 from ..errors import EXIT_OK, UsageError
 from .common import geometry_option
 
 NAME = "calibrate"
+MAX_SIMULATED = 1_000_000       # synthetic poses of one --simulate (a CSV of about 100 MB)
+
+
+def _target(text):
+    """--target X,Y,Z (mm, frame 3), each coordinate within the ranges' coordinate range."""
+    from ..calibration import data as D
+
+    target = D.parse_target(text)
+    for v in target:
+        ranges.check(v, "coordinate", "--target")
+    return target
 
 
 def parser(sub):
@@ -86,7 +98,7 @@ def _calibrate(args, geo) -> int:
             raise UsageError(f"{opt} {path}: the same file as {seen[real]}")
         seen[real] = opt
         output.check_file(path, opt, ours)
-    target = D.parse_target(args.target)
+    target = _target(args.target)
     data = D.read_csv(args.data, target)
     truth = load(args.truth) if args.truth is not None else None
     res = calibration_run.calibrate(geo, data, truth)
@@ -114,7 +126,7 @@ def _nonnegative(value, option: str) -> float:
         raise UsageError(f"{option}: required with --simulate (mm)")
     if not (math.isfinite(value) and value >= 0):
         raise UsageError(f"{option}: must be a finite number >= 0 (mm), got {value}")
-    return float(value)
+    return ranges.check(value, "noise", option)
 
 
 def _simulate(args, geo) -> int:
@@ -130,14 +142,16 @@ def _simulate(args, geo) -> int:
     n = args.simulate
     if n < 1:
         raise UsageError(f"--simulate: at least 1 pose, got {n}")
+    ranges.count(n, "--simulate", 1, MAX_SIMULATED)
     perturb = _nonnegative(args.perturb, "--perturb")
     noise = _nonnegative(args.noise, "--noise")
     seed = DEFAULT_SEED if args.seed is None else args.seed
     if seed < 0:
         raise UsageError(f"--seed: must be >= 0, got {seed}")
+    ranges.count(seed, "--seed", 0, 2**63 - 1)
     protected = {"the geometry file": args.geometry, "the derive package": Path(__file__).resolve().parents[1]}
     output.check_folder(args.out_path, protected=protected)       # refuse before any work
-    target = D.parse_target(args.target)
+    target = _target(args.target)
     rng = np.random.default_rng(seed)
     model = ms.Model(geo)
     theta = D.perturbed_theta(geo, perturb, rng)
@@ -160,7 +174,6 @@ def _suggest(args, geo) -> int:
 
     import numpy as np
 
-    from ..calibration import data as D
     from ..calibration import design
     from ..calibration import measurement as ms
     from ..calibration import solve as sv
@@ -170,7 +183,7 @@ def _suggest(args, geo) -> int:
     if not N_PARAMS <= n <= count:
         raise UsageError(f"--suggest: between {N_PARAMS} (one pose per parameter; calibrate refuses fewer poses "
                          f"than identifiable parameters) and {count} (the candidate grid) poses, got {n}")
-    target = D.parse_target(args.target)
+    target = _target(args.target)
     model = ms.Model(geo)
     P, info = design.suggest(model, n, target)
     q = model.readings(P, ms.theta_of(geo))

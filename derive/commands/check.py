@@ -8,10 +8,12 @@ from pathlib import Path
 from .. import output
 from ..errors import EXIT_FAILED, EXIT_OK, UsageError
 from ..output import manifest_of
+from ..ranges import count
 from .common import geometry_option, out_option
 
 NAME = "check"
 MIN_POINTS = 1000
+MAX_POINTS = 1_000_000          # the mpmath reference takes about a millisecond a point
 
 
 def parser(sub):
@@ -70,6 +72,7 @@ def run(args, geo) -> int:
 
     if args.points < MIN_POINTS:
         raise UsageError(f"--points: at least {MIN_POINTS} points are checked")
+    count(args.points, "--points", MIN_POINTS, MAX_POINTS)
     if not args.out.is_dir() or manifest_of(args.out) is None:
         raise UsageError(f"--out {args.out}: no generated output here to check; "
                          f"run: make regenerate GEOMETRY={args.geometry} OUT={args.out}")

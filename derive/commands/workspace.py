@@ -4,9 +4,12 @@ from __future__ import annotations
 import json
 
 from ..errors import EXIT_OK, UsageError
+from ..ranges import count
 from .common import geometry_option, out_option, require_generated
 
 NAME = "workspace"
+# the sweep holds every pose's Jacobian at once: 4e6 poses are about 1 GB; the default is 893,101
+MAX_PER_AXIS, MAX_POSES = 10_001, 4_000_000
 
 
 def parser(sub):
@@ -30,6 +33,8 @@ def run(args, geo) -> int:
     for name in ("r", "alpha", "beta"):
         if getattr(args, f"n_{name}") < 2:
             raise UsageError(f"--n-{name}: at least 2 grid values (both bounds)")
+        count(getattr(args, f"n_{name}"), f"--n-{name}", 2, MAX_PER_AXIS)
+    count(args.n_r * args.n_alpha * args.n_beta, "--n-r * --n-alpha * --n-beta", 8, MAX_POSES)
     require_generated(args.out, geo, args.geometry)
     res = analysis.sweep(runtime.load_python(args.out, geo.name), geo, args.n_r, args.n_alpha, args.n_beta,
                          progress=not args.quiet)
