@@ -68,22 +68,39 @@ class Range:
         return self.lo <= mag <= self.hi
 
 
-# kind -> range (the table; docs/geometry.md shows it)
+# kind -> (range, what takes it): the table (docs/geometry.md shows it; a test keeps them equal)
 RANGES = {
-    "length": Range(1e-6, 1e6, "mm"),                        # sides, r, leg lengths, strokes
-    "coordinate": Range(1e-6, 1e6, "mm", signed=True, zero=True),   # points, offsets, tool position
-    "direction": Range(1e-6, 1e6, "", signed=True, zero=True),      # a wrist axis' components
-    "angle_deg": Range(1e-6, 90.0, "deg", signed=True, zero=True),  # the workspace's alpha, beta
-    "rotation": Range(1e-20, 1.0 + 1e-9, "", signed=True, zero=True),   # a rotation matrix' entries
+    "length": Range(1e-6, 1e6, "mm"),
+    "coordinate": Range(1e-6, 1e6, "mm", signed=True, zero=True),
+    "direction": Range(1e-6, 1e6, "", signed=True, zero=True),
+    "angle_deg": Range(1e-6, 90.0, "deg", signed=True, zero=True),
+    "rotation": Range(1e-20, 1.0 + 1e-9, "", signed=True, zero=True),
     "joint_limit_deg": Range(1e-6, 3600.0, "deg", signed=True, zero=True),
-    "noise": Range(0.0, 1e6, "mm"),                           # calibrate --perturb, --noise (0 allowed)
+    "noise": Range(0.0, 1e6, "mm"),
     "gain": Range(1e-6, 1e6, "1/s"),
     "dt": Range(1e-6, 1.0, "s"),
     "t_end": Range(0.0, 1e4, "s"),
-    "speed": Range(0.0, 1e6, "mm/s", signed=True),           # a trajectory's qd1..qd3
-    "log_time": Range(0.0, 1e10, "s", signed=True),          # a trajectory's t (a Unix time keeps 2 us)
-    "ratio": Range(1e-6, 1e6),                                # optimize --min-radial-force-ratio
-    "side_bound": Range(1e-3, 1e3),                           # optimize --side-bounds (multiples of the seed)
+    "speed": Range(0.0, 1e6, "mm/s", signed=True),
+    "log_time": Range(0.0, 1e10, "s", signed=True),
+    "ratio": Range(1e-6, 1e6),
+    "side_bound": Range(1e-3, 1e3),
+}
+USES = {
+    "length": "`side`, `r`, `dk --q` (the legs q_i + o_i), `optimize --stroke`, a trajectory's q1..q3",
+    "coordinate": "`points`, `[legs] offset`, a wrist axis' `point`, `[tool] position`, `simulate --p0`, "
+                  "`calibrate --target`",
+    "direction": "a wrist axis' `direction`",
+    "angle_deg": "`alpha_deg`, `beta_deg` (and |angle| < 90 deg)",
+    "rotation": "`[tool] rotation` (to its orthonormality test's 1e-9)",
+    "joint_limit_deg": "a wrist axis' `limits_deg`",
+    "noise": "`calibrate --perturb`, `--noise`",
+    "gain": "`simulate --gain`",
+    "dt": "`simulate --dt`",
+    "t_end": "`simulate --t-end`",
+    "speed": "a trajectory's qd1..qd3",
+    "log_time": "a trajectory's t",
+    "ratio": "`optimize --min-radial-force-ratio`",
+    "side_bound": "`optimize --side-bounds`",
 }
 
 

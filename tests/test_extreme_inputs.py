@@ -296,3 +296,19 @@ def test_the_reported_findings_give_one_line(argv, says):
     status, out, err = run_main(argv)
     assert status == 2 and out == "" and len(err.strip().splitlines()) == 1 and says in err, err
 
+
+
+def test_the_docs_show_the_ranges():
+    from tests import docs_facts
+
+    docs_facts.check_table("ranges", [[ranges.USES[k].replace("|", "\\|"), r.text().replace("|", "\\|")]
+                                      for k, r in ranges.RANGES.items()], header=["what", "range"])
+    from derive.commands import calibrate, check, optimize, workspace
+
+    docs_facts.check("ranges.check_points_min", check.MIN_POINTS, ",d")
+    docs_facts.check("ranges.check_points_max", check.MAX_POINTS, ",d")
+    docs_facts.check("ranges.workspace_axis_max", workspace.MAX_PER_AXIS, ",d")
+    docs_facts.check("ranges.workspace_poses_max", workspace.MAX_POSES, ",d")
+    docs_facts.check("ranges.optimize_grid_max", optimize.MAX_GRID, ",d")
+    docs_facts.check("ranges.simulated_max", calibrate.MAX_SIMULATED, ",d")
+    docs_facts.check("ranges.simulate_steps_max", ranges.MAX_STEPS, ",d")
