@@ -82,6 +82,7 @@ RANGES = {
     "t_end": Range(0.0, 1e4, "s"),
     "speed": Range(0.0, 1e6, "mm/s", signed=True),
     "log_time": Range(0.0, 1e10, "s", signed=True),
+    "path": Range(0.0, 1e6, "", signed=True),
     "ratio": Range(1e-6, 1e6),
     "side_bound": Range(1e-3, 1e3),
 }
@@ -98,7 +99,8 @@ USES = {
     "dt": "`simulate --dt`",
     "t_end": "`simulate --t-end`",
     "speed": "a trajectory's qd1..qd3",
-    "log_time": "a trajectory's t",
+    "log_time": "a trajectory's or a tool path's t",
+    "path": "a tool path's x, y, z (mm) and its axis or rotation entries",
     "ratio": "`optimize --min-radial-force-ratio`",
     "side_bound": "`optimize --side-bounds`",
 }

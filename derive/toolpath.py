@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import machine_figure, output, runtime
+from . import machine_figure, output, ranges, runtime
 from .errors import EXIT_FAILED, EXIT_OK, UsageError
 from .status import DEFINED, Status
 
@@ -67,6 +67,8 @@ def load(path: Path) -> ToolPath:
             raise UsageError(f"--tool-path {path}: row {i} is not a list of numbers: {ln.strip()!r}") from None
         if len(vals) != len(head) or not all(math.isfinite(v) for v in vals):
             raise UsageError(f"--tool-path {path}: row {i} needs {len(head)} finite numbers")
+        for name, v in zip(head, vals):
+            ranges.check(v, "log_time" if name == "t" else "path", f"--tool-path {path}: row {i}: {name}")
         rows.append(vals)
     if len(rows) < 2:
         raise UsageError(f"--tool-path {path}: at least two rows are needed (speeds are differences)")

@@ -312,3 +312,17 @@ def test_the_docs_show_the_ranges():
     docs_facts.check("ranges.optimize_grid_max", optimize.MAX_GRID, ",d")
     docs_facts.check("ranges.simulated_max", calibrate.MAX_SIMULATED, ",d")
     docs_facts.check("ranges.simulate_steps_max", ranges.MAX_STEPS, ",d")
+
+
+@pytest.mark.parametrize("value", [1e300, -1e7, 1e11])
+def test_a_tool_path_row_out_of_range_names_row_and_column(tmp_path, value):
+    from derive import toolpath
+    from derive.errors import UsageError
+
+    csv = tmp_path / "path.csv"
+    t = value if abs(value) > 1e10 else 0.0
+    x = value if t == 0.0 else 0.0
+    csv.write_text(f"t,x,y,z,ax,ay,az\n{t!r},{x!r},0,1500,0,0,1\n1e10,0,0,1500,0,0,1\n")
+    with pytest.raises(UsageError) as info:
+        toolpath.load(csv)
+    assert "row 2" in str(info.value) and ("x:" in str(info.value) or "t:" in str(info.value)), str(info.value)
