@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from derive import cli, geometry, ranges
-from tests.conftest import ROOT, SKEWED
+from tests.conftest import ROOT
 
 CALL_SECONDS = 20            # generous: the slowest in-range call here (a short simulate) takes ~1 s
 WRIST = ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
@@ -222,7 +222,8 @@ INTS = st.one_of(st.integers(max_value=3), st.integers(min_value=10**6, max_valu
                  st.sampled_from(["1e300", "nan", "inf", "-1", "0", "2.5"]))
 
 # (command line with {} for the value, strategy): the geometry and output folder default to the HP1
-# and generated/ (the commit's own output), other options keep each call short
+# and generated/ (the commit's own output), other options keep each call short; optimize's --toml is
+# a file of the user's, which it refuses after checking the options and before solving
 OPTIONS = {
     "dk --q": (["dk", "--q={},1500,1500"], NUMBERS),
     "dk --q all": (["dk", "--q={0},{0},{0}"], NUMBERS),
@@ -230,11 +231,11 @@ OPTIONS = {
     "simulate --dt": (["simulate", "--t-end", "0.5", "--dt", "{}"], NUMBERS),
     "simulate --t-end": (["simulate", "--dt", "0.01", "--t-end", "{}"], NUMBERS),
     "simulate --p0": (["simulate", "--t-end", "0.01", "--p0={},0,1479.6"], NUMBERS),
-    "optimize --stroke": (["optimize", "--geometry", SKEWED, "--stroke={},2000"], NUMBERS),
-    "optimize --side-bounds": (["optimize", "--geometry", SKEWED, "--side-bounds=0.5,{}"], NUMBERS),
-    "optimize --min-radial-force-ratio": (["optimize", "--geometry", SKEWED, "--min-radial-force-ratio={}"],
+    "optimize --stroke": (["optimize", "--toml", "{foreign}", "--stroke={},2000"], NUMBERS),
+    "optimize --side-bounds": (["optimize", "--toml", "{foreign}", "--side-bounds=0.5,{}"], NUMBERS),
+    "optimize --min-radial-force-ratio": (["optimize", "--toml", "{foreign}", "--min-radial-force-ratio={}"],
                                           NUMBERS),
-    "optimize --grid": (["optimize", "--geometry", SKEWED, "--grid=5,{},6"], INTS),
+    "optimize --grid": (["optimize", "--toml", "{foreign}", "--grid=5,{},6"], INTS),
     "workspace --n-r": (["workspace", "--quiet", "--n-alpha", "2", "--n-beta", "2", "--n-r", "{}"], INTS),
     "check --points": (["check", "--out", "{empty}", "--points", "{}"], INTS),
     "calibrate --perturb": (["calibrate", "--simulate", "3", "--noise", "0", "--out", "{fresh}", "--perturb={}"],
@@ -251,8 +252,10 @@ def _option_property(tmp_path, name, value):
     template, _ = OPTIONS[name]
     text = _number_text(value)
     (tmp_path / "empty").mkdir(exist_ok=True)
+    (tmp_path / "foreign.toml").write_text("# the user's own file\n")
     fresh = tmp_path / f"fresh{abs(hash((name, text)))}"
     argv = [str(a).replace("{empty}", str(tmp_path / "empty")).replace("{fresh}", str(fresh))
+            .replace("{foreign}", str(tmp_path / "foreign.toml"))
             .replace("{0}", text).replace("{}", text) for a in template]
     status, _, err = run_main(argv)
     assert_well_behaved(status, err, (name, text))

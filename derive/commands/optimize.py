@@ -92,18 +92,18 @@ def _our_toml(data: bytes) -> bool:
 
 def run(args, seed) -> int:
     """0 solved and checked, 1 failed, 2 bad input."""
-    from .. import design
-
-    name = args.name or f"{seed.name}_opt"
-    chosen = settings(args)
     if not seed.equilateral:
         raise UsageError(f"--geometry: {seed.source}: optimize varies the sides a, b of equilateral triangles, and "
                          f"this geometry gives {_given_by_points(seed)} by 'points'; to optimise it, seed a copy "
                          f"whose [base] and [platform] say side = {_mean_side(seed.base_points):.6g} and side = "
                          f"{_mean_side(seed.platform_points):.6g} (its triangles' mean sides, mm) instead of "
                          f"points, then carry the optimum's scale a/a0, b/b0 over to the points")
+    name = args.name or f"{seed.name}_opt"
+    chosen = settings(args)
     path = args.toml or Path("build") / f"{name}.toml"
     output.check_file(path, "--toml", _our_toml)          # refuse before solving
+    from .. import design
+
     result = design.Problem(seed, chosen).solve()
     written = None
     if result.passed:
