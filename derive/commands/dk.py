@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 
+from .. import ranges
 from ..errors import EXIT_OK, UsageError
 from .common import geometry_option, numbers
 
@@ -25,13 +26,29 @@ def parser(sub):
     return p
 
 
-def run(args, geo) -> int:
-    from .. import allsolutions
+def reachable(geo, q) -> None:
+    """UsageError unless the legs l_i = q_i + o_i could belong to a pose: each a length in the range
+    of derive.ranges (which bounds the exact elimination's work), and assemblable
+    (derive.geometry.assembly_problem: no pose, in or out of the workspace, has other legs)."""
+    from ..geometry import assembly_problem
 
+    legs = [v + o for v, o in zip(q, geo.leg_offsets)]
+    what = "leg" if not any(geo.leg_offsets) else "leg q_i + o_i"
+    for i, leg in enumerate(legs):
+        ranges.check(leg, "length", f"--q: {what} {i + 1}")
+    problem = assembly_problem(geo, legs)
+    if problem is not None:
+        raise UsageError(f"--q: {problem}")
+
+
+def run(args, geo) -> int:
     q = numbers(args.q, "--q", 3, what="leg lengths in mm")
     if not all(v + o > 0 for v, o in zip(q, geo.leg_offsets)):
         what = "leg lengths > 0 mm" if not any(geo.leg_offsets) else "readings whose legs q_i + o_i are > 0 mm"
         raise UsageError(f"--q: expected three finite {what}, got {args.q!r}")
+    reachable(geo, q)
+    from .. import allsolutions
+
     result = allsolutions.solve(geo, q)
     if args.json:
         print(json.dumps({"count": len(result.solutions), "solutions": [s.as_json() for s in result.solutions]},
