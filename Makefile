@@ -3,7 +3,7 @@ PYTHON   ?= python3
 VENV     := .venv
 PY       := $(VENV)/bin/python
 GEOMETRY ?= derive/geometries/tricept_hp1.toml
-# OUT empty: generated/ for the default geometry, build/NAME/ for any other (the CLI decides)
+# OUT empty: generated/ for the default geometry, build/<file stem>/ for any other (the CLI decides)
 OUT      ?=
 OUTOPT   := $(if $(OUT),--out $(OUT))
 
@@ -14,8 +14,9 @@ FUZZ_SECONDS ?= 60
 
 help: ## list the targets
 	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels; OUT defaults to generated/"
-	@echo "                                               for the default geometry and to build/NAME/ for any other;"
-	@echo "                                               a folder is written only when new, empty or made by derive"
+	@echo "                                               for the default geometry and to build/<file stem>/ for any"
+	@echo "                                               other (build/robot/ for robot.toml); a folder is written"
+	@echo "                                               only when new, empty or made by derive"
 	@echo "make figures [GEOMETRY=...] [OUT=...]          draw OUT/figures (regenerate also redraws them)"
 	@echo "make table1 / make workspace                   Table I recomputed; the whole-workspace sweep"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"

@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     try:
         geo = load(args.geometry)
         if getattr(args, "out", False) is None:
-            args.out = default_out(args.geometry, geo)
+            args.out = default_out(args.geometry)
         return args.run(args, geo)
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -19,6 +19,22 @@ read the same.  A test compares a fact or a table with what the software compute
 
 Names are written literally in the tests (``docs_facts.check("name", ...)``): tests/test_docs.py
 finds them there and fails on a marker that no test names.
+
+The shell commands of a page are held to the software the same way.  Every fenced block of shell
+(```sh) is preceded, on the line right before its fence, by a comment that says what a test does
+with it:
+
+    <!-- run -->               tests/test_docs.py runs it (the default tier: seconds)
+    <!-- run: thorough -->     tests/test_docs.py runs it in the thorough tier (minutes)
+    <!-- synopsis -->          a usage line with [optional] parts: every command, make target,
+                               make variable and --option it names must exist
+    <!-- not run: REASON -->   nothing runs it, for the reason given (root, a real machine, ...)
+
+The blocks a test runs run in page order, each in its own shell from the top of a fresh copy of
+the repository in a temporary folder (the thorough run of a page runs its quick blocks too, so a
+block may use what an earlier one wrote).  A block of another language preceded by
+``<!-- file: PATH -->`` is written to PATH in that copy first (a listing the commands compile).
+A command quoted in the prose (`python -m derive ...`, `make ...`) is checked as a synopsis is.
 """
 from __future__ import annotations
 
@@ -35,6 +51,9 @@ NUMBER = r"[-+]?\d[\d,]*(?:\.\d+)?(?:e[-+]?\d+)?"
 FACT = re.compile(rf"(\[[^\[\]\n]*\]|{NUMBER})<!-- fact: ({NAME}) -->")
 MARKER = re.compile(rf"<!-- (fact|table): ({NAME}) -->")
 TABLE = re.compile(rf"^<!-- table: ({NAME}) -->\s*$")
+# the comment before a fenced block; the fences that hold shell commands
+BLOCK_MARKER = re.compile(r"^<!-- (run|run: thorough|synopsis|not run: .*\S.*|file: \S+) -->\s*$")
+SHELL = ("sh", "bash", "shell", "console")
 # how the tests name facts and tables: a literal first argument
 REFERENCE = re.compile(rf"docs_facts\.(?:check|check_table|fact|table)\(\s*[\"']({NAME})[\"']")
 
@@ -167,3 +186,57 @@ def referenced() -> set[str]:
         if path.resolve() != Path(__file__).resolve():          # not the examples above
             names |= set(REFERENCE.findall(path.read_text(encoding="utf-8")))
     return names
+
+
+# --- the fenced blocks and the commands they show -------------------------------------------------
+
+@dataclass(frozen=True)
+class Block:
+    lang: str
+    marker: str | None        # the comment's text on the line before the fence ("run", "not run: ...")
+    text: str
+    where: str
+
+    @property
+    def kind(self) -> str | None:
+        """run, thorough, synopsis, not run, file or None (no marker)."""
+        if self.marker is None:
+            return None
+        head = self.marker.split(":")[0]
+        return "thorough" if self.marker == "run: thorough" else head
+
+    @property
+    def path(self) -> str:
+        """The file a ``file:`` block is written to."""
+        return self.marker.split(":", 1)[1].strip()
+
+
+def blocks(path: Path) -> list[Block]:
+    """Every fenced block of the page, with the marker (if any) on the line before its fence."""
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    found, i = [], 0
+    while i < len(lines):
+        fence = lines[i].strip()
+        if fence.startswith("```"):
+            end = next((j for j in range(i + 1, len(lines)) if lines[j].strip().startswith("```")), len(lines))
+            m = BLOCK_MARKER.match(lines[i - 1].strip()) if i else None
+            found.append(Block(fence[3:].strip(), m.group(1) if m else None, "\n".join(lines[i + 1:end]) + "\n",
+                               f"{Path(path).resolve().relative_to(ROOT)}:{i + 1}"))
+            i = end
+        i += 1
+    return found
+
+
+def commands(text: str) -> list[str]:
+    """The commands of a shell text: a backslash or an indented line continues the one above;
+    comments are dropped."""
+    out = []
+    for line in text.replace("\\\n", " ").splitlines():
+        code = re.sub(r"(^|\s)#.*$", "", line).rstrip()
+        if not code.strip():
+            continue
+        if line[:1].isspace() and out:
+            out[-1] += " " + code.strip()
+        else:
+            out.append(code.strip())
+    return out

@@ -297,3 +297,142 @@ def test_misra_advisory_table_is_the_asserted_set():
     docs_facts.check("misra.mandatory", cats.count("mandatory"), "d")
     docs_facts.check("misra.required", cats.count("required"), "d")
     docs_facts.check("misra.advisory", cats.count("advisory"), "d")
+
+
+# --- the shell commands the pages show (tests/docs_facts.py: the block markers) ----------------------
+
+COMMAND = re.compile(r"^(?:sudo |\$ )?(?:make|python3?|\.venv/bin/python|cd|g\+\+|gcc|halcompile|linuxcnc)(?:\s|$)")
+INLINE = re.compile(r"`((?:python -m derive|make) [^`]+)`")
+
+
+def _blocks():
+    return [(page, b) for page in docs_facts.pages() for b in docs_facts.blocks(page)]
+
+
+def test_every_shell_block_says_what_runs_it():
+    """A shell block carries a marker; a block that shows commands is labelled sh."""
+    unmarked = [b.where for _, b in _blocks()
+                if b.lang in docs_facts.SHELL and b.kind not in ("run", "thorough", "synopsis", "not run")]
+    assert not unmarked, f"shell blocks without <!-- run -->, <!-- run: thorough -->, <!-- synopsis --> or " \
+                         f"<!-- not run: REASON --> on the line before the fence: {unmarked}"
+    unlabelled = [b.where for _, b in _blocks() if not b.lang and any(COMMAND.match(c) for c in
+                                                                      docs_facts.commands(b.text))]
+    assert not unlabelled, f"blocks of commands not fenced as ```sh: {unlabelled}"
+    stray = [b.where for _, b in _blocks() if b.kind == "file" and b.lang in docs_facts.SHELL]
+    assert not stray, f"<!-- file: --> before a shell block (mark it run instead): {stray}"
+
+
+def _subcommands() -> dict:
+    import argparse
+
+    from derive import cli
+
+    action = next(a for a in cli.parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return {name: {o for a in sub._actions for o in a.option_strings} for name, sub in action.choices.items()}
+
+
+def _make_names() -> tuple[set, set]:
+    """The Makefile's targets and the variables it reads."""
+    text = (ROOT / "Makefile").read_text(encoding="utf-8")
+    targets = {t for line in re.findall(r"^([\w][\w .-]*?)\s*:(?!=)", text, re.M) for t in line.split()}
+    return targets, set(re.findall(r"\$\((\w+)\)", text))
+
+
+def _unknown_names(command: str, options: dict, targets: set, variables: set) -> list[str]:
+    """What a `python -m derive ...` or `make ...` command names that does not exist."""
+    words = command.split()
+    if words[:3] == ["python", "-m", "derive"]:
+        if len(words) < 4 or words[3].isupper():          # python -m derive COMMAND: a placeholder
+            return []
+        if words[3] not in options:
+            return [f"command {' '.join(words[3:4]) or '(none)'}"]
+        named = re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", command)
+        return [o for o in named if o not in options[words[3]] | {"--help"}]
+    if words[0] == "make":
+        bad = []
+        for w in words[1:]:
+            name = re.match(r"\[?([A-Za-z_][\w-]*)(=?)", w)
+            if name and name.group(2) and name.group(1) not in variables:
+                bad.append(f"variable {name.group(1)}")
+            elif name and not name.group(2) and w == name.group(1) and name.group(1) not in targets:
+                bad.append(f"target {w}")
+        return bad
+    return []
+
+
+def test_synopses_and_quoted_commands_name_what_exists():
+    """Every command, --option, make target and make variable of a synopsis block or of a command
+    quoted in the prose exists (a renamed option leaves no page behind)."""
+    options, (targets, variables) = _subcommands(), _make_names()
+    shown = [(b.where, c) for _, b in _blocks() if b.kind == "synopsis" for c in docs_facts.commands(b.text)]
+    for page in docs_facts.pages():
+        numbered = list(docs_facts._outside_code(page.read_text(encoding="utf-8")))
+        prose = "\n".join(line for _, line in numbered)            # a quoted command may span two lines
+        for m in INLINE.finditer(prose):
+            n = numbered[prose.count("\n", 0, m.start())][0]
+            shown.append((f"{page.relative_to(ROOT)}:{n}", " ".join(m.group(1).split())))
+    assert len(shown) > 40
+    bad = [(where, c, u) for where, c in shown if (u := _unknown_names(c, options, targets, variables))]
+    assert not bad, "commands in the docs that name what does not exist:\n" + "\n".join(map(str, bad))
+
+
+def _fresh_copy(tmp_path: Path) -> Path:
+    """The repository's files (no .git, build/, caches) in a temporary folder, with a .venv that
+    is this interpreter's, so that `make` and `python` there run the copy's code and never write
+    into the repository."""
+    import shutil
+    import sys
+
+    def skipped(folder, names):
+        top = Path(folder) == ROOT
+        return [n for n in names if n in ("__pycache__", ".pytest_cache", ".ruff_cache") or n.endswith(".egg-info")
+                or (top and n in (".git", ".venv", "build"))]
+
+    copy = tmp_path / "repo"
+    shutil.copytree(ROOT, copy, ignore=skipped, symlinks=True)
+    venv, prefix = copy / ".venv", Path(sys.prefix)
+    (venv / "bin").mkdir(parents=True)
+    for name in ("pyvenv.cfg",):
+        if (prefix / name).is_file():
+            shutil.copy(prefix / name, venv / name)
+    for name in ("lib", "lib64"):
+        if (prefix / name).exists():
+            (venv / name).symlink_to(prefix / name)
+    for name in ("python", "python3"):
+        (venv / "bin" / name).symlink_to(sys.executable)
+    (venv / ".installed").touch()            # newer than pyproject.toml: make never rebuilds it
+    return copy
+
+
+def _runs():
+    pages = {}
+    for page, b in _blocks():
+        pages.setdefault(page, []).append(b)
+    for page, bs in pages.items():
+        kinds = {b.kind for b in bs}
+        rel = str(page.relative_to(ROOT))
+        if "run" in kinds:
+            yield pytest.param(page, ("run",), id=rel)
+        if "thorough" in kinds:
+            yield pytest.param(page, ("run", "thorough"), id=f"{rel}-thorough", marks=pytest.mark.thorough)
+
+
+@pytest.mark.parametrize("page, kinds", list(_runs()))
+def test_the_shown_commands_run(tmp_path, page, kinds):
+    """The page's blocks marked run (and, in the thorough tier, run: thorough), in page order, each
+    in its own shell from the top of a fresh copy of the repository: exit status 0."""
+    import os
+    import subprocess
+
+    copy = _fresh_copy(tmp_path)
+    bs = docs_facts.blocks(page)
+    for b in bs:
+        if b.kind == "file":
+            (copy / b.path).write_text(b.text, encoding="utf-8")
+    env = {**os.environ, "PATH": f"{copy / '.venv' / 'bin'}{os.pathsep}{os.environ.get('PATH', '')}",
+           "PYTHONPATH": str(copy)}
+    for b in (b for b in bs if b.kind in kinds):
+        res = subprocess.run(["bash", "-euo", "pipefail", "-c", b.text], cwd=copy, env=env, capture_output=True,
+                             text=True, timeout=3600)
+        assert res.returncode == 0, (f"{b.where}: exit status {res.returncode}\n{b.text}\n"
+                                     f"{res.stdout[-3000:]}\n{res.stderr[-3000:]}")

@@ -145,18 +145,28 @@ def test_new_empty_and_own_folders_are_written(tmp_path, hp1_tree):
 
 
 def test_default_out_is_generated_only_for_the_default_geometry(tmp_path):
-    res = subprocess.run([sys.executable, "-P", "-m", "derive", "regenerate", "--geometry", str(SKEWED),
+    """Any other geometry goes to build/<file stem>/: a calibrated copy of a geometry keeps its
+    name (the C prefix) but not its folder, and the command says where it wrote."""
+    from derive.commands.common import default_out
+
+    (tmp_path / "skewed_calibrated.toml").write_bytes(SKEWED.read_bytes())           # name = "skewed"
+    res = subprocess.run([sys.executable, "-P", "-m", "derive", "regenerate", "--geometry", "skewed_calibrated.toml",
                           "--no-figures"],
                          cwd=tmp_path, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert res.returncode == 0, res.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["build"]
-    assert (tmp_path / "build" / "skewed" / "c" / "skewed.c").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["build", "skewed_calibrated.toml"]
+    assert sorted(p.name for p in (tmp_path / "build").iterdir()) == ["skewed_calibrated"]
+    assert (tmp_path / "build" / "skewed_calibrated" / "c" / "skewed.c").is_file()
+    assert f" to {Path('build') / 'skewed_calibrated'}/ " in res.stdout and len(res.stdout.splitlines()) == 1
+    wrists = [ROOT / "derive" / "geometries" / f"tricept_hp1_{w}.toml" for w in ("wrist", "ac_head")]
+    assert [default_out(w) for w in wrists] == [Path("build/tricept_hp1_wrist"), Path("build/tricept_hp1_ac_head")]
+    assert default_out(ROOT / "derive" / "geometries" / "tricept_hp1.toml") == Path("generated")
     make = subprocess.run(["make", "-n", "regenerate", f"GEOMETRY={SKEWED}"], cwd=ROOT, capture_output=True, text=True)
     line = next(li for li in make.stdout.splitlines() if "derive regenerate" in li)
     assert "--out" not in line                    # the CLI's default: build/skewed
     make = subprocess.run(["make", "-n", "regenerate", "OUT=generated"], cwd=ROOT, capture_output=True, text=True)
     assert "--out generated" in make.stdout
-    assert "build/NAME" in subprocess.run(["make", "help"], cwd=ROOT, capture_output=True, text=True).stdout
+    assert "build/<file stem>/" in subprocess.run(["make", "help"], cwd=ROOT, capture_output=True, text=True).stdout
 
 
 @pytest.mark.parametrize("mask", [0o022, 0o027])

@@ -10,14 +10,16 @@ from ..geometry import DEFAULT_GEOMETRY
 from ..output import manifest_of
 
 DEFAULT_OUT = Path("generated")
-OUT_HELP = ("output folder (default: generated for the default geometry, build/NAME for any other; "
-            "written only when new, empty or made by this generator)")
+OUT_HELP = ("output folder (default: generated for the default geometry, build/STEM for any other, STEM the "
+            "geometry file's name without .toml; written only when new, empty or made by this generator)")
 
 
-def default_out(geometry_file: Path, geo) -> Path:
-    """generated/ for the default geometry, build/<name>/ for any other."""
+def default_out(geometry_file: Path) -> Path:
+    """generated/ for the default geometry, build/<file stem>/ for any other: the file's stem, not
+    its ``name``, so that a calibrated copy (which keeps the name the firmware's API uses) and two
+    geometries of one name never share a folder."""
     same = Path(geometry_file).resolve() == DEFAULT_GEOMETRY.resolve()
-    return DEFAULT_OUT if same else Path("build") / geo.name
+    return DEFAULT_OUT if same else Path("build") / Path(geometry_file).stem
 
 
 def geometry_option(p, help_text: str | None = None) -> None:

@@ -705,13 +705,14 @@ def main(argv=None) -> int:
                     help="the geometry DIR was generated from (default: the paper's HP1)")
     ap.add_argument("--out", type=Path, default=None, metavar="DIR",
                     help="the generated folder to test: DIR/c/<name>.c (default: generated for the default "
-                         "geometry, build/NAME for any other, as make regenerate writes)")
+                         "geometry, build/STEM for any other (the file's name without .toml), as make regenerate "
+                         "writes)")
     ap.add_argument("--build", type=Path, metavar="DIR",
                     help="where the step writes (default: build/firmware/<name>)")
     ap.add_argument("--seconds", type=float, default=60.0, help="total libFuzzer time, split over float and double")
     args = ap.parse_args(argv)
     try:
-        out = args.out if args.out is not None else ROOT / default_out(args.geometry, geometry.load(args.geometry))
+        out = args.out if args.out is not None else ROOT / default_out(args.geometry)
         S = configure(args.geometry, out, build=args.build)
     except (CheckFailed, geometry.GeometryError, OSError) as exc:
         print(f"FAIL: {exc}")
