@@ -18,6 +18,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import fcntl
+import hashlib
 import json
 import os
 import shutil
@@ -84,6 +85,29 @@ def _foreign(root: Path, entry: Path, listed: set, prefixes: set) -> list[str]:
             return [f"{rel}/{sub}" for sub in foreign_entries(entry)]
         return [x for child in sorted(entry.iterdir()) for x in _foreign(root, child, listed, prefixes)]
     return [] if rel in listed else [rel]
+
+
+def edited_by_hand(folder: Path, skip: tuple = ()) -> list[str]:
+    """The files of our output folder whose bytes no longer have the SHA-256 that its manifest (or
+    an owned subfolder's) records, by relative path: edited by hand since we wrote them.  The
+    top-level subfolders ``skip`` are left out."""
+    folder = Path(folder)
+    man = manifest_of(folder)
+    if man is None:
+        return []
+    edited = set()
+    listed = man.get("files", {})
+    for rel, digest in (listed.items() if isinstance(listed, dict) else ()):
+        path = folder / rel
+        if (Path(rel).parts[0] in skip or not (isinstance(digest, str) and len(digest) == 64)
+                or path.is_symlink() or not path.is_file()):
+            continue
+        if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+            edited.add(rel)
+    for sub in sorted(folder.iterdir()):
+        if sub.is_dir() and not sub.is_symlink() and sub.name not in skip:
+            edited |= {f"{sub.name}/{rel}" for rel in edited_by_hand(sub)}
+    return sorted(edited)
 
 
 # --- refusing ------------------------------------------------------------------------------------

@@ -58,6 +58,39 @@ def test_freshness_names_what_is_stale(hp1_generated, tmp_path):
             == ["c/tricept.c", "extra.txt", "python/tricept.py"])
 
 
+def test_hand_edited_files_are_those_whose_hash_the_manifests_do_not_record(tmp_path):
+    out = tmp_path / "gen"
+    shutil.copytree(GENERATED, out)
+    assert output.edited_by_hand(out) == []
+    for rel in ("c/tricept.c", "linuxcnc/tricept.ini", "figures/fig2_workspace.png"):
+        (out / rel).write_bytes((out / rel).read_bytes() + b"\n")
+    (out / "python" / "tricept.py").unlink()                  # missing is not edited
+    assert output.edited_by_hand(out) == ["c/tricept.c", "figures/fig2_workspace.png", "linuxcnc/tricept.ini"]
+    assert output.edited_by_hand(out, skip=("figures",)) == ["c/tricept.c", "linuxcnc/tricept.ini"]
+    assert output.edited_by_hand(out / "linuxcnc") == ["tricept.ini"]
+    output.write_tree(PREVIOUS, tmp_path / "old")              # a manifest without hashes names nothing
+    assert output.edited_by_hand(tmp_path / "old") == [] and output.edited_by_hand(tmp_path) == []
+
+
+def test_regenerate_names_each_hand_edited_file_it_replaces(tmp_path):
+    """One line on stderr per edited file, before the folder is replaced; the kept figures are
+    neither named nor replaced."""
+    out = tmp_path / "gen"
+    shutil.copytree(GENERATED, out)
+    edited = {rel: (out / rel).read_bytes() + b"/* mine */\n" for rel in
+              ("c/tricept.c", "linuxcnc/tricept.hal", "figures/fig6_ellipses.png")}
+    for rel, data in edited.items():
+        (out / rel).write_bytes(data)
+    res = run_cli("regenerate", "--out", out, "--no-figures")
+    assert res.returncode == 0, res.stderr
+    notes = res.stderr.splitlines()
+    assert len(notes) == 2 and all(n.startswith("note: ") and "edited by hand" in n and "replaced" in n
+                                   for n in notes), res.stderr
+    assert str(out / "c" / "tricept.c") in notes[0] and str(out / "linuxcnc" / "tricept.hal") in notes[1]
+    assert _tree(out) == {**_tree(GENERATED), "figures/fig6_ellipses.png": edited["figures/fig6_ellipses.png"]}
+    assert output.edited_by_hand(out, skip=("figures",)) == []
+
+
 def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_generated):
     out = tmp_path / "gen"
     output.write_tree(PREVIOUS, out)

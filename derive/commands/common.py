@@ -1,8 +1,10 @@
 """What the commands share: the geometry and output options, the default output folder, the
-check that an output folder holds this generator's output, and number lists."""
+check that an output folder holds this generator's output, the note on hand-edited files it
+replaces, and number lists."""
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 from ..errors import UsageError
@@ -42,6 +44,14 @@ def require_generated(out: Path, geo, geometry_file: Path) -> None:
     if man.get("geometry", {}).get("sha256") != geo.sha256:
         raise UsageError(f"--out {out}: generated from another geometry than {geometry_file} "
                          f"('{man.get('geometry', {}).get('name')}'); {hint}")
+
+
+def say_hand_edits(folder: Path, edited: list[str]) -> None:
+    """One line on stderr for each file of ``folder`` (:func:`derive.output.edited_by_hand`) that
+    the command is about to replace."""
+    for rel in edited:
+        print(f"note: {Path(folder) / rel} was edited by hand (its SHA-256 is not the one its manifest.json "
+              f"records); replaced by the generated file", file=sys.stderr)
 
 
 def numbers(text: str, option: str, count: int, kind=float, what: str = "numbers") -> tuple:

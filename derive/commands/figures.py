@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import time
 
+from .. import output
 from ..errors import EXIT_OK
-from .common import geometry_option, out_option, require_generated
+from .common import geometry_option, out_option, require_generated, say_hand_edits
 
 NAME = "figures"
 
@@ -23,6 +24,8 @@ def run(args, geo) -> int:
     from .. import figures
 
     require_generated(args.out, geo, args.geometry)
+    output.check_folder(args.out / figures.FOLDER)          # refuse before any work
+    say_hand_edits(args.out / figures.FOLDER, output.edited_by_hand(args.out / figures.FOLDER))
     t0 = time.perf_counter()
     names = figures.write(args.out, geo)
     print(f"drew {len(names) - 1} figures into {args.out}/{figures.FOLDER}/ in {time.perf_counter() - t0:.2f} s")

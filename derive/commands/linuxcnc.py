@@ -5,7 +5,7 @@ import time
 
 from .. import output
 from ..errors import EXIT_OK
-from .common import geometry_option, out_option, require_generated
+from .common import geometry_option, out_option, require_generated, say_hand_edits
 
 NAME = "linuxcnc"
 
@@ -28,8 +28,10 @@ def run(args, geo) -> int:
     whole.precheck(geo)                             # a geometry it cannot configure: exit 2, naming the key
     require_generated(args.out, geo, args.geometry)
     output.check_folder(args.out / FOLDER)          # refuse before any work
+    edited = output.edited_by_hand(args.out / FOLDER)
     t0 = time.perf_counter()
     files = generate(geo, only=(FOLDER,)).files
+    say_hand_edits(args.out / FOLDER, edited)
     output.write_tree({k.removeprefix(FOLDER + "/"): v for k, v in files.items()}, args.out / FOLDER)
     print(f"wrote {len(files)} files for geometry '{geo.name}' to {args.out / FOLDER}/ "
           f"in {time.perf_counter() - t0:.2f} s")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from .. import output
 from ..errors import EXIT_OK
-from .common import geometry_option, out_option
+from .common import geometry_option, out_option, say_hand_edits
 
 NAME = "regenerate"
 PACKAGE = Path(__file__).resolve().parents[1]
@@ -32,6 +32,7 @@ def run(args, geo) -> int:
 
     protected = {"the geometry file": args.geometry, "the derive package": PACKAGE}
     output.check_folder(args.out, protected=protected)     # refuse before any work
+    edited = output.edited_by_hand(args.out, skip=(figures.FOLDER,) if args.no_figures else ())
     t0 = time.perf_counter()
     gen = generate(geo)
     files = dict(gen.files)
@@ -40,6 +41,7 @@ def run(args, geo) -> int:
         drawn = figures.tree(geo, gen.files[f"python/{geo.name}.py"])
         files.update({f"{figures.FOLDER}/{rel}": data for rel, data in drawn.items()})
     t2 = time.perf_counter()
+    say_hand_edits(args.out, edited)
     output.write_tree(files, args.out, keep=(figures.FOLDER,) if args.no_figures else (), protected=protected)
     print(f"wrote {len(gen.files)} files for geometry '{geo.name}' to {args.out}/ in {t1 - t0:.2f} s"
           + (" (figures kept as they were)" if args.no_figures
