@@ -431,8 +431,17 @@ def test_the_shown_commands_run(tmp_path, page, kinds):
             (copy / b.path).write_text(b.text, encoding="utf-8")
     env = {**os.environ, "PATH": f"{copy / '.venv' / 'bin'}{os.pathsep}{os.environ.get('PATH', '')}",
            "PYTHONPATH": str(copy)}
+    before = _stamps()
     for b in (b for b in bs if b.kind in kinds):
         res = subprocess.run(["bash", "-euo", "pipefail", "-c", b.text], cwd=copy, env=env, capture_output=True,
                              text=True, timeout=3600)
         assert res.returncode == 0, (f"{b.where}: exit status {res.returncode}\n{b.text}\n"
                                      f"{res.stdout[-3000:]}\n{res.stderr[-3000:]}")
+    assert _stamps() == before, "a command of the page wrote into the repository, not into its copy"
+
+
+def _stamps() -> dict:
+    """Size and modification time of each file of what the pages' commands write (generated/,
+    docs/) in the repository itself."""
+    return {p: (p.stat().st_size, p.stat().st_mtime_ns) for folder in (ROOT / "generated", DOCS)
+            for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
