@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import ranges
-from .tolerances import GEOMETRY_MEET_TOL, GEOMETRY_ORTHONORMAL_TOL, GEOMETRY_PARALLEL_TOL
-from .errors import UsageError
+from .conventions import ranges
+from .conventions.tolerances import GEOMETRY_MEET_TOL, GEOMETRY_ORTHONORMAL_TOL, GEOMETRY_PARALLEL_TOL
+from .conventions.errors import UsageError
 
 DEFAULT_GEOMETRY = Path(__file__).parent / "geometries" / "tricept_hp1.toml"
 
@@ -268,7 +268,7 @@ def _check_keys(table: dict, allowed: set[str], prefix: str, fail, required: set
 
 
 def _number(value, key: str, fail, kind: str | None = None) -> float:
-    """A finite number; with ``kind``, within that kind's range (derive.ranges)."""
+    """A finite number; with ``kind``, within that kind's range (derive.conventions.ranges)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         fail(key, f"must be a number, got {_kind(value)}")
     try:

@@ -17,7 +17,7 @@ import sympy as sp
 from .kernels import Flag, Kernel, Let, Require, Workspace, finite
 from .kernels.ir import Statement
 from .kernels.ops import Ops, count_ops
-from .status import Status
+from .conventions.status import Status
 
 # the operations every banner and the manifest count, in their column order
 OPS_COLUMNS = ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")

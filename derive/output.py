@@ -27,7 +27,7 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import UsageError
+from .conventions.errors import UsageError
 
 MARKER = "tricept-derive"
 MANIFEST = "manifest.json"

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .backends.common import environment
-from .status import DEFINED
+from .conventions.status import DEFINED
 
 STRICT_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion",
                 "-Wshadow", "-Werror"]

@@ -203,11 +203,11 @@ def test_no_private_name_crosses_a_module_boundary():
 
 
 def test_every_tolerance_has_one_home():
-    """Each tolerance of derive/tolerances.py is given a value there and nowhere else: no Python
+    """Each tolerance of derive/conventions/tolerances.py is given a value there and nowhere else: no Python
     module assigns it a number, no template writes a number for its macro or constant."""
     import re
 
-    from derive import tolerances
+    from derive.conventions import tolerances
 
     names = set(tolerances.KERNEL["double"]) | {n for n in vars(tolerances) if n.isupper() and n != "KERNEL"}
     names |= {n.removeprefix("GEOMETRY_") for n in names if n.startswith("GEOMETRY_")}
@@ -222,4 +222,4 @@ def test_every_tolerance_has_one_home():
             if re.search(rf"^\s*{name}\s*(?::[^=]+)?=\s*{number}", text, re.M) or \
                     re.search(rf"#define\s+\S*{name}\s+{number}", text):
                 found.append(f"{path.relative_to(ROOT)}: {name}")
-    assert not found, "tolerances given a value outside derive/tolerances.py: " + "; ".join(found)
+    assert not found, "tolerances given a value outside derive/conventions/tolerances.py: " + "; ".join(found)

@@ -63,7 +63,7 @@ from derive import calibration, output, runtime  # noqa: E402
 from derive.commands import cli  # noqa: E402
 from derive.calibration import data as cdata  # noqa: E402
 from derive.calibration import digits  # noqa: E402
-from derive.errors import UsageError  # noqa: E402
+from derive.conventions.errors import UsageError  # noqa: E402
 from derive.calibration import design  # noqa: E402
 from derive.calibration import measurement as ms  # noqa: E402
 from derive.calibration import report as creport  # noqa: E402

@@ -16,7 +16,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from derive import geometry, ranges
+from derive import geometry
+from derive.conventions import ranges
 from derive.commands import cli
 from tests.conftest import ROOT
 
@@ -321,7 +322,7 @@ def test_the_docs_show_the_ranges():
 @pytest.mark.parametrize("value", [1e300, -1e7, 1e11])
 def test_a_tool_path_row_out_of_range_names_row_and_column(tmp_path, value):
     from derive.studies import toolpath
-    from derive.errors import UsageError
+    from derive.conventions.errors import UsageError
 
     csv = tmp_path / "path.csv"
     t = value if abs(value) > 1e10 else 0.0

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from derive.status import Status
+from derive.conventions.status import Status
 
 from tests import docs_facts
 from tests.conftest import SKEWED

@@ -77,7 +77,7 @@ BAD = [
     ("name not identifier", GOOD.replace('name = "tricept"', 'name = "tri-cept"'), "name", "not a C identifier"),
     ("name keyword", GOOD.replace('name = "tricept"', 'name = "double"'), "name", "not a C identifier"),
     ("name digit", GOOD.replace('name = "tricept"', 'name = "3d"'), "name", "not a C identifier"),
-    # the ranges where double is meaningful (derive/ranges.py): the error states the range
+    # the ranges where double is meaningful (derive/conventions/ranges.py): the error states the range
     ("r huge", GOOD.replace("r = [930.0, 1530.0]", "r = [1000.0, 1e300]"), "workspace.r[1]", "1e-06 .. 1e+06 mm"),
     ("point far", GOOD.replace("side = 600.0", "points = [[1e12,0,0],[-300,519.6,0],[-300,-519.6,0]]"),
      "base.points[0][0]", "1e-06 <= |value| <= 1e+06 mm"),

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from derive import verification
-from derive.status import Status
+from derive.conventions.status import Status
 
 OK, OUTSIDE, SINGULAR, INVALID = Status.OK, Status.OUTSIDE_WORKSPACE, Status.SINGULAR, Status.INVALID_INPUT
 SENTINEL = 12345.0

@@ -5,7 +5,7 @@ import pytest
 
 from derive import geometry, output, pipeline, runtime, verification
 from derive.studies import all_solutions as allsolutions
-from derive.status import Status
+from derive.conventions.status import Status
 from derive.verification import dk_newton as dk_check
 from tests.conftest import GENERATED
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from derive import geometry
-from derive.status import Status
+from derive.conventions.status import Status
 from derive import machine as MM
 from tests.conftest import GENERATED, ROOT, machine_poses as _random_poses
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from derive import verification
-from derive.status import Status
+from derive.conventions.status import Status
 
 BAD = (float("nan"), float("inf"), -float("inf"))
 INVALID = Status.INVALID_INPUT

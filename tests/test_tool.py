@@ -19,7 +19,7 @@ import pytest
 
 from derive import runtime, verification
 from derive.machine import represent
-from derive.status import Status
+from derive.conventions.status import Status
 from tests.conftest import ROOT, TOOL_GEOMETRIES, machine_poses as _poses
 from tests.test_machine import _platform_from_angles, _twist_exp
 

@@ -7,8 +7,8 @@ import pytest
 
 from derive import geometry
 from derive.studies import toolpath
-from derive.errors import UsageError
-from derive.status import Status
+from derive.conventions.errors import UsageError
+from derive.conventions.status import Status
 from tests.conftest import ROOT, TOOL_GEOMETRIES, run_cli
 
 PATH = ROOT / "tests" / "toolpaths" / "circle_tilted.csv"

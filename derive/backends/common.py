@@ -12,7 +12,7 @@ from .. import __version__
 from ..geometry import Geometry, GeometryError
 from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated
 from ..lowering import OPS_COLUMNS, Lowered
-from ..status import Status
+from ..conventions.status import Status
 
 
 class NotServed(GeometryError):

@@ -27,7 +27,7 @@ from ..backends.c import CPrinter
 from ..autodiff.sx import to_sx  # noqa: F401
 from ..backends.common import TEMPLATES as _TEMPLATES
 from ..backends.common import kernel_view
-from ..errors import EXIT_BAD_INPUT, UsageError  # noqa: F401
+from ..conventions.errors import EXIT_BAD_INPUT, UsageError  # noqa: F401
 from ..kernels import Arg, Builder, Kernel, Let, Require, Workspace  # noqa: F401
 from ..kernels import ATAN2, NEAREST, ORTHONORMAL_TOL, REACH_TOL, SINGULAR_TOL2, TOLERANCES, present  # noqa: F401
 from ..kernels import build as build_kernels  # noqa: F401

@@ -2,7 +2,7 @@
 
 ``measured.csv``: a header naming the columns q1, q2, q3, x, y, z (in any order, nothing else),
 then one pose per line: the three encoder readings (mm) and the measured position (mm, frame 0)
-of the target.  Blank lines are skipped.  Each problem raises :class:`derive.errors.UsageError`
+of the target.  Blank lines are skipped.  Each problem raises :class:`derive.conventions.errors.UsageError`
 with one line naming the file, the line and the column.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UsageError
+from ..conventions.errors import UsageError
 from . import digits
 from . import measurement as ms
 

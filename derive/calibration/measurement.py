@@ -38,7 +38,7 @@ import numpy as np
 
 from ..model import parallel as M
 from ..autodiff import sx as casadi_export
-from ..tolerances import CALIBRATION_POSE_TOL
+from ..conventions.tolerances import CALIBRATION_POSE_TOL
 from ..autodiff.sx import matrix_to_sx
 from ..geometry import Geometry
 

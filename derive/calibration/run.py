@@ -1,6 +1,6 @@
 """The calibration from data to a result: checks, identification, robust solve, uncertainty,
 cross-validation.  Everything that can be wrong with the data is found here before anything is
-solved, and raised as :class:`derive.errors.UsageError` (one line); data that cannot identify
+solved, and raised as :class:`derive.conventions.errors.UsageError` (one line); data that cannot identify
 what this target can identify on this geometry raise :class:`NotIdentified` (one line) unless a
 partial calibration is asked for."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ..errors import UsageError
+from ..conventions.errors import UsageError
 from ..geometry import Geometry
 from . import MIN_POSES, SAME_POSE_MM
 from . import design, digits

@@ -8,9 +8,9 @@ import math
 import sys
 from pathlib import Path
 
-from .. import ranges
+from ..conventions import ranges
 from ..calibration import DEFAULT_SEED, MIN_POSES, SIMULATE_FILES, file_sha256, shown
-from ..errors import EXIT_FAILED, EXIT_OK, UsageError
+from ..conventions.errors import EXIT_FAILED, EXIT_OK, UsageError
 from .common import geometry_option
 
 NAME = "calibrate"

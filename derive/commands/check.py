@@ -6,9 +6,9 @@ import json
 from pathlib import Path
 
 from .. import output
-from ..errors import EXIT_FAILED, EXIT_OK, UsageError
+from ..conventions.errors import EXIT_FAILED, EXIT_OK, UsageError
 from ..output import manifest_of
-from ..ranges import count
+from ..conventions.ranges import count
 from .common import geometry_option, out_option
 
 NAME = "check"

@@ -1,7 +1,7 @@
 """The command line: ``python -m derive COMMAND`` (one module per command in :mod:`derive.commands`).
 
 Loads the geometry, fills in the default output folder, runs the command and turns every
-:class:`derive.errors.UsageError` (a bad geometry, option or output path) into one line on stderr
+:class:`derive.conventions.errors.UsageError` (a bad geometry, option or output path) into one line on stderr
 and exit status 2.
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ import sys
 
 from . import COMMANDS
 from .common import default_out
-from ..errors import EXIT_BAD_INPUT, UsageError
+from ..conventions.errors import EXIT_BAD_INPUT, UsageError
 from ..geometry import load
 
 # options whose value is a comma list of numbers: '--q -5,1,2' must not be read as an option

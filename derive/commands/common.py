@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from ..errors import UsageError
+from ..conventions.errors import UsageError
 from ..geometry import DEFAULT_GEOMETRY
 from ..output import manifest_of
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import json
 import math
 
-from .. import ranges
-from ..errors import EXIT_OK, UsageError
+from ..conventions import ranges
+from ..conventions.errors import EXIT_OK, UsageError
 from .common import geometry_option, numbers
 
 NAME = "dk"
@@ -28,7 +28,7 @@ def parser(sub):
 
 def reachable(geo, q) -> None:
     """UsageError unless the legs l_i = q_i + o_i could belong to a pose: each a length in the range
-    of derive.ranges (which bounds the exact elimination's work), and assemblable
+    of derive.conventions.ranges (which bounds the exact elimination's work), and assemblable
     (derive.geometry.assembly_problem: no pose, in or out of the workspace, has other legs)."""
     from ..geometry import assembly_problem
 

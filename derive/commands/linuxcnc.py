@@ -4,7 +4,7 @@ from __future__ import annotations
 import time
 
 from .. import output
-from ..errors import EXIT_OK
+from ..conventions.errors import EXIT_OK
 from .common import geometry_option, out_option, require_generated, say_hand_edits
 
 NAME = "linuxcnc"

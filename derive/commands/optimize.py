@@ -6,8 +6,9 @@ import math
 import tomllib
 from pathlib import Path
 
-from .. import output, ranges
-from ..errors import UsageError
+from .. import output
+from ..conventions import ranges
+from ..conventions.errors import UsageError
 from ..geometry import from_dict
 from .common import geometry_option, numbers
 

@@ -5,7 +5,7 @@ import time
 from pathlib import Path
 
 from .. import output
-from ..errors import EXIT_OK
+from ..conventions.errors import EXIT_OK
 from .common import geometry_option, out_option, say_hand_edits
 
 NAME = "regenerate"

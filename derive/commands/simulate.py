@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import output, ranges
-from ..errors import UsageError
+from .. import output
+from ..conventions import ranges
+from ..conventions.errors import UsageError
 from .common import geometry_option, numbers, out_option, positive, require_generated
 
 NAME = "simulate"

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from ..errors import EXIT_OK
+from ..conventions.errors import EXIT_OK
 from .common import geometry_option, out_option, require_generated
 
 NAME = "table1"

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import json
 
-from ..errors import EXIT_OK, UsageError
-from ..ranges import count
+from ..conventions.errors import EXIT_OK, UsageError
+from ..conventions.ranges import count
 from .common import geometry_option, out_option, require_generated
 
 NAME = "workspace"

@@ -18,7 +18,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ..errors import EXIT_BAD_INPUT, EXIT_FAILED, UsageError
+from ..conventions.errors import EXIT_BAD_INPUT, EXIT_FAILED, UsageError
 from . import world
 
 X11 = Path("/tmp/.X11-unix")        # the X server's sockets: shared into the world for a GUI

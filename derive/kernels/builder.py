@@ -24,7 +24,7 @@ from ..model import parallel as M
 from ..model.algebra import name_radicals
 from ..geometry import Geometry
 from ..machine.model import Machine
-from ..status import Status
+from ..conventions.status import Status
 from .ir import (ATAN2, F_DOC, P_DOC, Q_DOC, SINGULAR_TOL2, TAU_DOC, X_DOC, Arg, Cond, Kernel, Let, Workspace,
                  symbols_of, finite, select)
 from .ops import count_ops

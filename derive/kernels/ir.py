@@ -3,7 +3,7 @@
 A :class:`Kernel` is what every backend prints: assignments (``Let``), checks that end the call
 with a status (``Require``), a workspace test that only flags the result (``Workspace``), a check
 that sets a status but still writes the outputs (``Flag``: tool_ik's wrist singularity), and the
-stored outputs (``Arg``).  Expressions are SymPy; statuses are :class:`derive.status.Status`.
+stored outputs (``Arg``).  Expressions are SymPy; statuses are :class:`derive.conventions.status.Status`.
 
 An input ``Arg`` may be ``optional``: a pointer that may be NULL in C (None in Python).  Its
 entries then read as 0, and the kernel's symbol :func:`present` (``has_<name>``) is 0, else 1;
@@ -18,8 +18,8 @@ from typing import Any
 
 import sympy as sp
 
-from ..status import Status
-from ..tolerances import KERNEL as KERNEL_TOLERANCES
+from ..conventions.status import Status
+from ..conventions.tolerances import KERNEL as KERNEL_TOLERANCES
 
 # --- the intermediate representation ---------------------------------------------------
 
@@ -138,7 +138,7 @@ SINGULAR_TOL2 = sp.Symbol("SINGULAR_TOL2", positive=True)
 ORTHONORMAL_TOL = sp.Symbol("ORTHONORMAL_TOL", positive=True)
 REACH_TOL = sp.Symbol("REACH_TOL", positive=True)
 
-# Their values per precision, as the templates print them (derive.tolerances says what each is).
+# Their values per precision, as the templates print them (derive.conventions.tolerances says what each is).
 TOLERANCES = KERNEL_TOLERANCES
 
 

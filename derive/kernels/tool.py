@@ -27,7 +27,7 @@ from ..geometry import Geometry
 from ..machine import common as MC
 from ..machine.ik import box_conditions
 from ..machine.model import Machine
-from ..status import Status
+from ..conventions.status import Status
 from .builder import Builder
 from .ir import (NEAREST, ORTHONORMAL_TOL, P_DOC, REACH_TOL, SINGULAR_TOL2, Arg, Cond, Kernel, Workspace,
                  symbols_of, finite, present, select)

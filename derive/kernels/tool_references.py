@@ -28,8 +28,8 @@ from typing import Any
 import mpmath
 
 from ..geometry import Geometry
-from ..status import Status
-from ..tolerances import UNIT_ROUNDOFF
+from ..conventions.status import Status
+from ..conventions.tolerances import UNIT_ROUNDOFF
 from .ir import TOLERANCES
 
 AMBIGUOUS = 2.0**7        # decisions within the error bound (u kappa, scaled) of a threshold: not judged

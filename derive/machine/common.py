@@ -8,12 +8,12 @@ import sympy as sp
 
 from ..model import parallel as M
 from ..geometry import wrist_centre
-from ..status import Status
-from ..tolerances import REFERENCE_DIGITS, kernel
+from ..conventions.status import Status
+from ..conventions.tolerances import REFERENCE_DIGITS, kernel
 
 OK, OUTSIDE_WORKSPACE, SINGULAR, INVALID_INPUT, NOT_CONVERGED = tuple(Status)
 
-# The generated kernels' tolerances in double (derive.tolerances), as the references apply them:
+# The generated kernels' tolerances in double (derive.conventions.tolerances), as the references apply them:
 ORTHONORMAL_TOL = kernel("ORTHONORMAL_TOL")   # tool_ik: max |R_t^T R_t - I| accepted in the target's rotation
 SINGULAR_TOL = kernel("SINGULAR_TOL")         # wrist: SINGULAR when |w_1 x v| / |v| <= this (sine of an angle)
 REACH_TOL = kernel("REACH_TOL")               # wrist: N >= -REACH_TOL counts as reachable

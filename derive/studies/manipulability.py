@@ -27,7 +27,7 @@ import numpy as np
 
 from ..paper import equations as paper
 from ..paper import check as paper_check
-from ..status import Status
+from ..conventions.status import Status
 
 E_X, E_Y, E_Z = np.eye(3)
 

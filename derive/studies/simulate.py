@@ -31,11 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import output, ranges, runtime
+from .. import output, runtime
+from ..conventions import ranges
 from ..paper import equations as paper
-from ..errors import UsageError
-from ..status import DEFINED, Status
-from ..status import name as status_name
+from ..conventions.errors import UsageError
+from ..conventions.status import DEFINED, Status
+from ..conventions.status import name as status_name
 
 # --- the case study as printed (Section 4) -----------------------------------------------
 CASE_CUBICS = np.array([[152.0, -456.0, 0.0, 1500.0],      # q_d,i(t) = c3 t^3 + c2 t^2 + c1 t + c0, mm

@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import output, ranges, runtime
+from .. import output, runtime
+from ..conventions import ranges
 from . import machine_figure
-from ..errors import EXIT_FAILED, EXIT_OK, UsageError
-from ..status import DEFINED, Status
+from ..conventions.errors import EXIT_FAILED, EXIT_OK, UsageError
+from ..conventions.status import DEFINED, Status
 
 ROTATION = ("r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22")
 AXIS = ("ax", "ay", "az")

@@ -13,7 +13,7 @@ from .. import runtime
 from ..geometry import Geometry, p_of_x
 from ..kernels.dk_newton import MAX_ITER
 from ..paper.check import Identity
-from ..status import DEFINED, Status
+from ..conventions.status import DEFINED, Status
 
 
 def _float_residual(c, name: str, poses, q) -> float:

@@ -28,8 +28,8 @@ from .. import runtime
 from ..autodiff import sx as casadi_sx
 from ..backends import casadi as casadi_backend
 from ..kernels import BY_NAME, Kernel
-from ..status import DEFINED, Status
-from ..tolerances import UNIT_ROUNDOFF
+from ..conventions.status import DEFINED, Status
+from ..conventions.tolerances import UNIT_ROUNDOFF
 from .inputs import kernel_inputs, random_inputs
 from .reference import DIGITS, Reference  # noqa: F401  (DIGITS: part of this module's interface)
 

@@ -14,7 +14,7 @@ import sympy as sp
 from ..model import parallel as M
 from ..kernels import BY_NAME
 from ..kernels.references import flat as _flat
-from ..tolerances import REFERENCE_DIGITS
+from ..conventions.tolerances import REFERENCE_DIGITS
 from ..machine import Machine
 from ..machine import MachineReference
 

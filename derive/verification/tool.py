@@ -24,7 +24,7 @@ from .. import runtime
 from ..geometry import Geometry, p_of_x
 from ..machine import NumpyMachine
 from ..paper.check import Identity
-from ..status import DEFINED, Status
+from ..conventions.status import DEFINED, Status
 from .kernels import ERROR_GROWTH, UNIT_ROUNDOFF
 
 FD_STEP_P = 1e-3       # mm

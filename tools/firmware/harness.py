@@ -32,7 +32,7 @@ import numpy as np
 from derive import geometry, kernels as K, verification
 from derive.model import parallel as model
 from derive.kernels import dk_newton
-from derive.status import Status
+from derive.conventions.status import Status
 
 ROOT = Path(__file__).resolve().parents[2]
 OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = tuple(Status)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...errors import UsageError
+from ...conventions.errors import UsageError
 from ...kernels import dk_newton
 
 JOINT_MARGIN_MM = 1.0     # joint soft limits: the leg lengths' extremes over the workspace box, +- this

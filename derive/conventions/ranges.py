@@ -1,6 +1,6 @@
 """Where a number is meaningful in double: one table of ranges for every numeric value of a
 geometry file and of every command's options, used by the geometry loader and the commands.
-A value outside its range is a :class:`derive.errors.UsageError` whose message names the key or
+A value outside its range is a :class:`derive.conventions.errors.UsageError` whose message names the key or
 option and states the range.
 
 Why these ranges:
