@@ -82,14 +82,17 @@ def test_casadi_and_sympy_agree_with_our_kernel(fn, structured, ours, reference_
 
 @pytest.mark.parametrize("fn", FUNCTIONS)
 def test_casadi_ad_agrees_with_our_kernel(fn, ours, trig_free, py_kernels, inputs):
-    """Every CasADi AD variant (both forms of R(p), J by solve and by the adjugate)."""
+    """Every CasADi AD variant (both forms of R(p), J by solve and by the adjugate, q(p) from the points
+    and by the plane identity)."""
     k = ours[fn]
     expected = _ours_outputs(py_kernels, k, inputs)
-    made = formulations.variants(fn, "casadi")
-    assert len(made) == (4 if fn in formulations.NEEDS_INVERSE else 2)
-    for key, form, inverse in made:
-        got = _casadi_outputs(rivals.casadi_ad_function(trig_free, k, form, inverse), k, inputs)
-        assert max_difference(expected, got) < RELATIVE, key
+    assert trig_free.in_plane                       # the HP1: every platform point at z = 0 of frame 3
+    made = formulations.variants(fn, "casadi", trig_free.in_plane)
+    assert len(made) == (4 if fn in formulations.NEEDS_INVERSE else 2) * 2     # and each by the plane identity
+    assert sum(v.plane for v in made) == len(made) // 2
+    for v in made:
+        got = _casadi_outputs(rivals.casadi_ad_function(trig_free, k, v.form, v.inverse, plane=v.plane), k, inputs)
+        assert max_difference(expected, got) < RELATIVE, v.key
 
 
 def test_trig_free_rotation_is_the_models(hp1_generated, trig_free):
@@ -152,10 +155,106 @@ def test_symforce_agrees_with_our_kernel(fn, ours, symforce_lib, py_kernels, inp
     lib, made = symforce_lib
     k = ours[fn]
     variants = [v["variant"] for v in made["functions"][fn]]
-    assert variants == [key for key, _, _ in formulations.variants(fn, "symforce")]
+    assert variants == [v.key for v in formulations.variants(fn, "symforce", plane=True)]
     expected = _ours_outputs(py_kernels, k, inputs)
     for v in variants:
         assert max_difference(expected, _plain_c_outputs(lib, f"{v}_{fn}", k, inputs)) < RELATIVE, v
+
+
+def _need_wrenfold():
+    """wrenfold (the test extra) is a rival of the bench: skipped where it is missing, a failure under CI."""
+    try:
+        import wrenfold  # noqa: F401
+    except ImportError:
+        if os.environ.get("CI"):
+            pytest.fail("wrenfold is not installed (the test extra: make venv)")
+        pytest.skip("wrenfold is not installed (the test extra: make venv)")
+
+
+@pytest.fixture(scope="module")
+def wrenfold_lib(ours, trig_free, tmp_path_factory):
+    """wrenfold's C++ of every function and variant, each its own unit as in the bench, built with the
+    bench's C++ flags into one shared library."""
+    _need_wrenfold()
+    from derive.bench import wrenfold_rival
+    folder = tmp_path_factory.mktemp("wrenfold")
+    made, objs = {}, []
+    for fn in FUNCTIONS:
+        made[fn] = wrenfold_rival.rivals(trig_free, ours[fn])
+        for rv in made[fn]:
+            for rel, text in rv.headers.items():
+                (folder / "include" / rel).parent.mkdir(parents=True, exist_ok=True)
+                (folder / "include" / rel).write_text(text)
+            src = folder / f"{rv.variant}_{fn}{rv.suffix}"
+            src.write_text(rv.source)
+            objs.append(folder / f"{rv.variant}_{fn}.o")
+            harness.compile_unit(src, objs[-1], ["-O2", "-fPIC"], [folder / "include"], folder)
+    lib = folder / "libwrenfold.so"
+    subprocess.run(["g++", "-shared", "-o", str(lib), *map(str, objs), "-lm"], check=True)
+    return ctypes.CDLL(str(lib)), made
+
+
+@pytest.mark.parametrize("fn", FUNCTIONS)
+def test_wrenfold_agrees_with_our_kernel(fn, ours, wrenfold_lib, trig_free, py_kernels, inputs):
+    """Every wrenfold variant (both forms of R(p), q(p) from the points and by the plane identity, J by
+    the adjugate) equals ours; the options kept are among those tried."""
+    from derive.bench import wrenfold_rival
+    lib, made = wrenfold_lib
+    k = ours[fn]
+    assert [rv.variant for rv in made[fn]] == [v.key for v in formulations.variants(fn, "wrenfold", trig_free.in_plane)]
+    assert len(made[fn]) == 4                       # 2 forms of R x (q from the points, by the identity)
+    expected = _ours_outputs(py_kernels, k, inputs)
+    for rv in made[fn]:
+        assert (rv.options["factorization_passes"], rv.options["binarize_operations"]) in wrenfold_rival.OPTIONS
+        assert max_difference(expected, _plain_c_outputs(lib, f"{rv.variant}_{fn}", k, inputs)) < RELATIVE, rv.variant
+
+
+def test_wrenfold_keeps_its_cheapest_options():
+    """The cost read from wrenfold's operation-count comment: a division or a call weighs DIVISION_WEIGHT."""
+    from derive.bench import wrenfold_rival
+    code = "  // Operation counts:\n  // add: 9\n  // call: 1\n  // divide: 2\n  // multiply: 23\n  // total: 35\n"
+    assert wrenfold_rival.cost(code) == 35 + (wrenfold_rival.DIVISION_WEIGHT - 1) * 3
+
+
+@pytest.mark.parametrize("fn", FUNCTIONS)
+def test_sympy_plane_identity_agrees_with_our_kernel(fn, ours, trig_free, py_kernels, inputs, tmp_path):
+    """SymPy cse+ccode of the trig-free q(p) by the plane identity (its own C unit) equals ours."""
+    k = ours[fn]
+    rv = rivals.sympy_plane_rival(trig_free, k)
+    so = _build(tmp_path, f"sympy_pl_{fn}", rv.source)
+    assert max_difference(_ours_outputs(py_kernels, k, inputs), _plain_c_outputs(so, f"sympy_pl_{fn}", k, inputs)) \
+        < RELATIVE
+
+
+def test_plane_identity_only_where_every_platform_point_is_at_z0(hp1_generated, trig_free, inputs):
+    """The HP1's platform points are at z = 0 of frame 3: p . R(p) b_i = 0 at every bench input and the
+    identity's q equals |p + R b_i - a_i|; the skewed geometry (points off that plane) gets no such variant
+    and the identity refuses it."""
+    import dataclasses
+
+    import sympy as sp
+
+    from derive import geometry, model
+    rows = []
+    for p in inputs["p"]:
+        env = {s: sp.Float(v, 30) for s, v in zip(trig_free.p, p)}
+        R = np.array(formulations.rotation(trig_free, "expanded", env, lambda e, en: e.xreplace(en).evalf(30)),
+                     dtype=float)
+        b, a = np.array(trig_free.platform), np.array(trig_free.base)
+        # p . R b_i against its scale |p| |b_i|: zero but for the rounding of R's entries (about 1e-16)
+        assert np.max(np.abs((R @ b.T).T @ p) / (np.linalg.norm(p) * np.linalg.norm(b, axis=1))) < 1e-14
+        q = formulations.plane_leg_lengths(trig_free, list(p), R.tolist(), float(p @ p), np.sqrt)
+        rows.append(np.abs(np.array(q) / np.linalg.norm(p + (R @ b.T).T - a, axis=1) - 1))
+    assert np.max(rows) < 1e-12                     # the same lengths: cancellation in |d|^2 costs a few digits
+    skewed = formulations.trig_free(model.derive(geometry.load(ROOT / "tests" / "geometries" / "skewed.toml")))
+    assert not skewed.in_plane
+    assert not any(v.plane for tool in ("casadi", "symforce", "wrenfold") for fn in FUNCTIONS
+                   for v in formulations.variants(fn, tool, skewed.in_plane))
+    with pytest.raises(ValueError, match="z = 0"):
+        formulations.plane_leg_lengths(skewed, [1.0, 2.0, 3.0], np.eye(3).tolist(), 14.0, np.sqrt)
+    # one point off the plane is enough to lose the identity
+    lifted = dataclasses.replace(trig_free, platform=trig_free.platform[:2] + ((*trig_free.platform[2][:2], 1e-3),))
+    assert not lifted.in_plane
 
 
 def test_ours_without_checks_equals_ours(ours, py_kernels, inputs, tmp_path):
@@ -260,12 +359,14 @@ def test_machine_casadi_rivals_agree_with_our_kernel(fn, wrist):
     expected = _ours_outputs(wrist["py"], k, inp)
     for kernel in (k, wrist["reference"][fn]):
         assert max_difference(expected, _casadi_outputs(rivals.casadi_function(kernel), k, inp)) < RELATIVE
-    made = formulations.variants(fn, "casadi")
-    assert len(made) == {"tool_pose": 2, "tool_jacobian": 4, "tool_ik": 0}[fn]
-    for key, form, inverse in made:
-        f = rivals.casadi_ad_function_of(wrist["tf"], k, form, inverse, wr=wrist["wr"])
-        assert f.sparsity_out(0).is_dense(), key
-        assert max_difference(expected, _casadi_outputs(f, k, inp)) < RELATIVE, key
+    assert wrist["tf"].in_plane
+    made = formulations.variants(fn, "casadi", wrist["tf"].in_plane)
+    # tool_jacobian also with q by the plane identity
+    assert len(made) == {"tool_pose": 2, "tool_jacobian": 8, "tool_ik": 0}[fn]
+    for v in made:
+        f = rivals.casadi_ad_function_of(wrist["tf"], k, v.form, v.inverse, wr=wrist["wr"], plane=v.plane)
+        assert f.sparsity_out(0).is_dense(), v.key
+        assert max_difference(expected, _casadi_outputs(f, k, inp)) < RELATIVE, v.key
 
 
 def _build(tmp_path, name, text, cxx=False):
@@ -315,7 +416,7 @@ def test_machine_symforce_agrees_with_our_kernel(wrist, tmp_path):
     lib = ctypes.CDLL(str(tmp_path / "libsf.so"))
     for k in ks:
         variants = [v["variant"] for v in made["functions"][k.name]]
-        assert variants == [key for key, _, _ in formulations.variants(k.name, "symforce")]
+        assert variants == [v.key for v in formulations.variants(k.name, "symforce", plane=True)]
         expected = _ours_outputs(wrist["py"], k, wrist["inputs"])
         for v in variants:
             got = _plain_c_outputs(lib, f"{v}_{k.name}", k, wrist["inputs"])
@@ -389,7 +490,8 @@ def test_a_quick_run_end_to_end(tmp_path):
     t = r["timing"]["-O2"]["ik_p"]
     keys = [v["key"] for v in r["variants"]["ik_p"]]
     assert set(t["ns"]) == set(keys) and t["fastest"] not in ("ours", "ours_nochecks", "empty", "empty_casadi")
-    assert {"casadi", "casadi_ir", "casadi_ad", "casadi_ad_sc", "symforce", "symforce_sc", "sympy"} <= set(keys)
+    assert {"casadi", "casadi_ir", "casadi_ad", "casadi_ad_sc", "symforce", "symforce_sc", "sympy", "wrenfold",
+            "wrenfold_sc", "casadi_ad_pl", "symforce_pl", "wrenfold_pl", "sympy_pl"} <= set(keys)
     assert all(r["agreement"][f"{k}/ik_p"] < RELATIVE for k in keys if not k.startswith("empty") and k != "ours")
     lb = r["lower_bound"]["-O2"]["ik_p"]
     assert lb["n_sqrt"] == 5 and lb["ns"] > 0 and lb["critical_path_ns"] > 0

@@ -7,6 +7,8 @@
            "expanded": each entry a function of p, rho, r (z/rho, -x y/(rho r), x/r, ...);
            "sincos": the four sines and cosines as values of their own, R's entries products of them
     q_i(p) = |p + R(p) b_i - a_i|                     (from the attachment points)
+    the plane identity, where every b_i has z = 0 (frame 3): R e_z = p / r, so p . R b_i = r b_i,z = 0
+    and q_i(p) = sqrt(r^2 + |b_i|^2 + |a_i|^2 - 2 a_i . (p + R(p) b_i))   (variants "_pl")
     J^-1 = dq/dp                                      (by the tool's automatic differentiation)
     inverse law (20):   v = J (qd_dot + K e),  J = (J^-1)^-1 by the tool's solve or inverse, or by
                         an explicit adjugate and one reciprocal of the determinant
@@ -31,6 +33,7 @@ solve in its own API (:mod:`derive.bench.rivals`, :mod:`derive.bench.symforce_ri
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import sympy as sp
 
@@ -39,6 +42,11 @@ from . import pipeline_access as pa
 # the functions the trig-free formulation defines, and which of them need J = (J^-1)^-1
 FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose")
 NEEDS_INVERSE = ("jacobian", "cldk_step_inverse", "tool_jacobian")
+# the functions that read the legs' lengths q(p) (where the plane identity can change them)
+READS_LEGS = FUNCTIONS + ("tool_jacobian",)
+# the ways each tool forms J = (J^-1)^-1 (wrenfold has no symbolic inverse: the adjugate only)
+WAYS = {"casadi": ("solve", "adj"), "symforce": ("inv", "adj"), "wrenfold": ("adj",)}
+BASES = {"casadi": "casadi_ad", "symforce": "symforce", "wrenfold": "wrenfold"}
 # the whole machine's functions the product of exponentials defines (tool_ik: the closed form only)
 MACHINE_FUNCTIONS = ("tool_pose", "tool_jacobian")
 # rivals that cannot be built for a function, and why (the page says so): none at present
@@ -55,6 +63,11 @@ class TrigFree:
     sincos: tuple            # (symbol, expression in p, rho, r) of sin/cos of alpha and beta
     base: tuple              # a_i as float triples (frame 0)
     platform: tuple          # b_i as float triples (frame 3)
+
+    @property
+    def in_plane(self) -> bool:
+        """Every platform point in the plane z = 0 of frame 3: where the plane identity holds."""
+        return all(b[2] == 0.0 for b in self.platform)
 
 
 def trig_free(deriv) -> TrigFree:
@@ -106,20 +119,70 @@ def rotation(tf: TrigFree, form: str, env: dict, translate) -> list:
     return [[translate(R[i, j], env) for j in range(3)] for i in range(3)]
 
 
-def variants(fn: str, tool: str) -> list[tuple[str, str, str]]:
-    """(key, R form, way of forming J) of each trig-free variant of ``fn`` for ``tool`` ("casadi"
-    or "symforce"): CasADi's J by ``ca.solve`` or the adjugate, SymForce's by ``inv()`` or the
-    adjugate; ("", "") where no J is needed."""
-    ways = {"casadi": ("solve", "adj"), "symforce": ("inv", "adj")}[tool] if fn in NEEDS_INVERSE else ("",)
-    base = "casadi_ad" if tool == "casadi" else "symforce"
+class Formulation(NamedTuple):
+    key: str                 # the variant's name; its C symbol is <key>_<function>
+    form: str                # R(p)'s form (FORMS), "" for our IR
+    inverse: str             # the way J is formed (WAYS), "rot3", "ir", or "" where no J is needed
+    plane: bool = False      # q(p) by the plane identity
+
+
+def variants(fn: str, tool: str, plane: bool = False) -> list[Formulation]:
+    """Each trig-free variant of ``fn`` for ``tool`` ("casadi", "symforce" or "wrenfold"): both forms
+    of R(p), each way of forming J the tool has (WAYS), and, with ``plane`` (the geometry's
+    :attr:`TrigFree.in_plane`), the same again with q(p) by the plane identity ("_pl") for the
+    functions that read q (READS_LEGS)."""
+    ways = WAYS[tool] if fn in NEEDS_INVERSE else ("",)
+    base = BASES[tool]
     if fn == "tool_ik":            # the closed form: our IR with its selections as each tool writes them
-        return [("symforce_ir", "", "ir")] if tool == "symforce" else []
+        return [Formulation("symforce_ir", "", "ir")] if tool == "symforce" else []
     if fn in MACHINE_FUNCTIONS:
+        if tool == "wrenfold":
+            return []
         base += "_poe"
     elif fn not in FUNCTIONS:
         return []
-    made = [(base + ("_sc" if form == "sincos" else "") + (f"_{way}" if way else ""), form, way)
-            for form in FORMS for way in ways]
+    identities = (False, True) if plane and fn in READS_LEGS else (False,)
+    made = [Formulation(base + ("_sc" if form == "sincos" else "") + ("_pl" if pl else "") + (f"_{way}" if way else ""),
+                        form, way, pl)
+            for pl in identities for form in FORMS for way in ways]
     if tool == "symforce" and fn == "tool_pose":
-        made.append(("symforce_rot3", "expanded", "rot3"))     # sf.Rot3.from_angle_axis compositions
+        made.append(Formulation("symforce_rot3", "expanded", "rot3"))     # sf.Rot3.from_angle_axis compositions
     return made
+
+
+def adjugate3(m) -> list:
+    """The adjugate of a 3x3 matrix (the transposed cofactors) as rows, for any tool whose matrix is
+    indexed ``m[i, j]``; det(m) = sum_j m[0, j] adj[j][0]."""
+    c = lambda i, j: (m[(i + 1) % 3, (j + 1) % 3] * m[(i + 2) % 3, (j + 2) % 3]  # noqa: E731
+                      - m[(i + 1) % 3, (j + 2) % 3] * m[(i + 2) % 3, (j + 1) % 3])
+    return [[c(j, i) for j in range(3)] for i in range(3)]
+
+
+def r2_of(tf: TrigFree, env: dict):
+    """r^2 = |p|^2 as the tool's value, from ``env`` once :func:`rotation` has filled it."""
+    return env[next(s for s, _ in tf.lets if s.name == "r2")]
+
+
+def plane_leg_lengths(tf: TrigFree, p, R, r2, sqrt) -> list:
+    """q_i = sqrt(r^2 + |b_i|^2 + |a_i|^2 - 2 a_i . (p + R b_i)) as the tool's values (``p``: its three
+    entries, ``R``: rows of its entries, ``r2``: |p|^2, ``sqrt``: its square root), the products with a
+    zero coordinate of a_i or b_i left out as a user typing the constant vectors would.  Only where
+    every b_i has z = 0: then p . R b_i = r (R e_z) . (R b_i) = r b_i,z = 0 (R e_z = p / r: the
+    model's R = R_y(alpha) R_x(-beta) points frame 3's z axis along p)."""
+    if not tf.in_plane:
+        raise ValueError("the plane identity needs every platform point at z = 0 of frame 3")
+    out = []
+    for a, b in zip(tf.base, tf.platform):
+        dot = None
+        for k in range(3):
+            if a[k] == 0.0:
+                continue
+            term = p[k]
+            for j in range(2):                      # b_z = 0
+                if b[j] != 0.0:
+                    term = term + R[k][j] * b[j]
+            term = a[k] * term
+            dot = term if dot is None else dot + term
+        c = sum(x * x for x in a) + sum(x * x for x in b)
+        out.append(sqrt(r2 + c - 2 * dot) if dot is not None else sqrt(r2 + c))
+    return out

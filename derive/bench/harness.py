@@ -78,7 +78,8 @@ def _function_view(k: pa.Kernel, variants: list) -> dict:
 
 def write_sources(folder: Path, prefix: str, generated_c: Path, kernels: list, rivals: dict, nochecks: str,
                   symforce: dict | None, inputs: dict) -> Sources:
-    """rivals: {function: [Rival]} (CasADi and SymPy); nochecks: the C of ours without checks;
+    """rivals: {function: [Rival]} (CasADi, SymPy, wrenfold; each its own unit but SymPy's plain route,
+    with the headers it includes put in the include folder); nochecks: the C of ours without checks;
     symforce: the summary of :mod:`derive.bench.symforce_rival` (its unit, variants per function)
     or None; inputs: {arg name: (N, size) array}."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -99,8 +100,11 @@ def write_sources(folder: Path, prefix: str, generated_c: Path, kernels: list, r
                 sympy_parts.append(rv.source)
                 vs.append(Variant("sympy", "plain", "sympy"))
                 continue
-            path = folder / f"{rv.variant}_{k.name}.c"
+            path = folder / f"{rv.variant}_{k.name}{rv.suffix}"
             path.write_text(rv.source)
+            for rel, text in rv.headers.items():
+                (include / rel).parent.mkdir(parents=True, exist_ok=True)
+                (include / rel).write_text(text)
             units.setdefault(rv.variant, []).append(path)
             vs.append(Variant(rv.variant, rv.convention, rv.variant, rv.sizes))
         if symforce:

@@ -32,9 +32,10 @@ def batch_methods(k: pa.Kernel, reference: pa.Kernel, py_module, lib, args: dict
     maps = {"CasADi Function.map": rivals.casadi_function(reference).map(n),
             "CasADi Function.map (our IR)": rivals.casadi_function(k).map(n)}
     if trig_free is not None:
-        for key, form, inverse in formulations.variants(k.name, "casadi"):
-            label = f"CasADi Function.map (AD, R {form}" + (f", {inverse})" if inverse else ")")
-            maps[label] = rivals.casadi_ad_function(trig_free, k, form, inverse).map(n)
+        for v in formulations.variants(k.name, "casadi", trig_free.in_plane):
+            label = f"CasADi Function.map (AD, R {v.form}" + (", p . R b_i = 0" if v.plane else "") \
+                + (f", {v.inverse})" if v.inverse else ")")
+            maps[label] = rivals.casadi_ad_function(trig_free, k, v.form, v.inverse, plane=v.plane).map(n)
     lam = rivals.lambdified(reference)
     columns = []
     for a in k.inputs:

@@ -16,26 +16,32 @@ DOCS_SOURCE, BUILD_SOURCE = "docs/benchmarks.json", "results.json"
 TITLES = {
     "ours": "ours", "ours_nochecks": "ours, no checks", "casadi": "CasADi, model", "casadi_ir": "CasADi, our IR",
     "sympy": "SymPy cse+ccode, model", "empty": "empty (ours)", "empty_casadi": "empty (CasADi)",
+    "sympy_pl": "SymPy cse+ccode, trig-free, p . R b_i = 0",
 }
 WAYS = {"solve": "J by solve", "inv": "J by inv()", "adj": "J by adjugate"}
+TOOLS = (("casadi_ad", "CasADi AD"), ("symforce", "SymForce"), ("wrenfold", "wrenfold"))
+PLANE = "p . R b_i = 0"
 
 
 def title(key: str) -> str:
-    """A variant's name on the page: casadi_ad_sc_adj -> CasADi AD, R from sin/cos, J by adjugate."""
+    """A variant's name on the page: casadi_ad_sc_adj -> CasADi AD, R from sin/cos, J by adjugate;
+    ``_pl``: q(p) by the plane identity."""
     if key in TITLES:
         return TITLES[key]
     if key == "symforce_ir":
         return "SymForce, our IR (selections as symforce.logic blends)"
     if key == "symforce_rot3":
         return "SymForce, product of exponentials, sf.Rot3.from_angle_axis"
-    parts = key.split("_")
-    tool = "CasADi AD" if key.startswith("casadi_ad") else "SymForce"
-    rest = parts[2:] if tool == "CasADi AD" else parts[1:]
+    prefix, tool = next((p, t) for p, t in TOOLS if key == p or key.startswith(p + "_"))
+    rest = key[len(prefix):].split("_")[1:]
     if rest[:1] == ["poe"]:
         tool = ("CasADi" if tool == "CasADi AD" else tool) + ", product of exponentials"
         rest = rest[1:]
     words = [tool, "R from sin/cos" if rest[:1] == ["sc"] else "R expanded"]
     rest = rest[1:] if rest[:1] == ["sc"] else rest
+    if rest[:1] == ["pl"]:
+        words.append(PLANE)
+        rest = rest[1:]
     if rest:
         words.append(WAYS[rest[0]])
     return ", ".join(words)
@@ -68,5 +74,28 @@ def render(results: dict, where: str) -> str:
     env.filters["title"] = title
     env.filters["met"] = lambda ok: "met" if ok else "**MISSED**"
     header = PAGE_HEADER.format(source=DOCS_SOURCE if where == "docs" else BUILD_SOURCE)
+    machine = results.get("whole_machine", {})
     return env.get_template("benchmarks.md.j2").render(
-        r=results, header=header)
+        r=results, header=header, has_wrenfold=any(k.startswith("wrenfold") for k in _keys(results)),
+        has_plane=any(is_plane(k) for k in _keys(results)), machine_has_plane=any(is_plane(k) for k in _keys(machine)),
+        options=options_kept(results))
+
+
+def is_plane(key: str) -> bool:
+    """A variant whose q(p) is by the plane identity."""
+    return "pl" in key.split("_")
+
+
+def _keys(results: dict) -> set:
+    return {v["key"] for vs in results.get("variants", {}).values() for v in vs}
+
+
+def options_kept(results: dict) -> list:
+    """[(wrenfold's options, [function: variant, ...])] of the run's rivals, grouped by the options kept."""
+    groups = {}
+    for name, o in results.get("rival_options", {}).items():
+        key, fn = name.split("/")
+        label = (f"{o['factorization_passes']} factorisation passes, "
+                 + ("binary" if o["binarize_operations"] else "n-ary") + " operations")
+        groups.setdefault(label, []).append(f"`{fn}` {title(key)}")
+    return sorted(groups.items())

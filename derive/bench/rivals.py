@@ -10,8 +10,12 @@ formulations.
     (:mod:`derive.bench.formulations`; ``_sc``: R from sine and cosine values), J^-1 by
     ``ca.jacobian``, J by ``ca.solve`` or by an explicit adjugate times one reciprocal of ``ca.det``.
 * SymPy's plain route (``sympy``): the model's formulation substituted into functions of the
-  inputs, ``sympy.cse``, ``ccode``.
-* SymForce: :mod:`derive.bench.symforce_rival` (run in its own process).
+  inputs, ``sympy.cse``, ``ccode``; ``sympy_pl`` (where every platform point has z = 0): the trig-free
+  q(p) by the plane identity, differentiated by SymPy, J by the cofactors, then the same route.
+* SymForce: :mod:`derive.bench.symforce_rival` (run in its own process); wrenfold:
+  :mod:`derive.bench.wrenfold_rival`.
+* ``_pl`` variants (CasADi AD, SymForce, wrenfold, SymPy), where every platform point has z = 0: q(p)
+  by the plane identity p . R b_i = 0 (:func:`formulations.plane_leg_lengths`).
 * ``ours_nochecks``: our lowered kernels with every check dropped (for the benchmark only).
 
 The checks of our kernels (``Require``/``Workspace``, the outputs' finiteness) have no
@@ -41,6 +45,9 @@ class Rival:
     seconds: float            # generation time, from the expressions to the source text
     convention: str = "plain"  # plain: int f(inputs..., outputs...) like ours; casadi: f(arg, res, iw, w, mem)
     sizes: dict = field(default_factory=dict)   # CasADi's work sizes
+    suffix: str = ".c"        # the unit's language: ".c" or ".cc" (C++)
+    headers: dict = field(default_factory=dict)  # {path under the include folder: text} the unit includes
+    options: dict = field(default_factory=dict)  # the generator's options kept (wrenfold's best)
 
 
 def outputs_in_inputs(k: pa.Kernel) -> list:
@@ -78,17 +85,27 @@ def _row_major(m: ca.SX) -> ca.SX:
     return ca.vertcat(*[m[i, j] for i in range(m.shape[0]) for j in range(m.shape[1])])
 
 
+def casadi_legs(tf: formulations.TrigFree, p: ca.SX, form: str, plane: bool = False) -> ca.SX:
+    """q(p) in CasADi, R(p) in ``form``: ``ca.norm_2(p + R b_i - a_i)``, or with ``plane`` the plane
+    identity (:func:`formulations.plane_leg_lengths`, r^2 the value R's r is the root of)."""
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    R = formulations.rotation(tf, form, env, pa.to_sx)
+    if plane:
+        return ca.vertcat(*formulations.plane_leg_lengths(tf, [p[i] for i in range(3)], R,
+                                                          formulations.r2_of(tf, env), ca.sqrt))
+    R = ca.vertcat(*[ca.horzcat(*row) for row in R])
+    return ca.vertcat(*[ca.norm_2(p + R @ ca.DM(b) - ca.DM(a)) for a, b in zip(tf.base, tf.platform)])
+
+
 def casadi_ad_function(tf: formulations.TrigFree, k: pa.Kernel, form: str, inverse: str,
-                       name: str | None = None) -> ca.Function:
+                       name: str | None = None, plane: bool = False) -> ca.Function:
     """The trig-free formulation in CasADi: R(p) in ``form`` ("expanded" or "sincos"), q(p) from the
-    attachment points, J^-1 = ca.jacobian(q, p), J by ``ca.solve`` (inverse="solve") or by ``ca.adj``
-    times 1/``ca.det`` (inverse="adj").  Inputs and outputs as those of kernel ``k`` (matrices
-    row-major)."""
+    attachment points (with ``plane``, by the plane identity), J^-1 = ca.jacobian(q, p), J by
+    ``ca.solve`` (inverse="solve") or by ``ca.adj`` times 1/``ca.det`` (inverse="adj").  Inputs and
+    outputs as those of kernel ``k`` (matrices row-major)."""
     ins = {a.name: ca.SX.sym(a.name, a.size) for a in k.inputs}
     p = ins["p"]
-    env = {s: p[i] for i, s in enumerate(tf.p)}
-    R = ca.vertcat(*[ca.horzcat(*row) for row in formulations.rotation(tf, form, env, pa.to_sx)])
-    q = ca.vertcat(*[ca.norm_2(p + R @ ca.DM(b) - ca.DM(a)) for a, b in zip(tf.base, tf.platform)])
+    q = casadi_legs(tf, p, form, plane)
     outs = {}
     if k.name == "ik_p":
         outs["q"] = q
@@ -147,7 +164,7 @@ def casadi_poe(tf: formulations.TrigFree, wr: formulations.Wrist, p: ca.SX, thet
 
 
 def casadi_machine_function(tf: formulations.TrigFree, wr: formulations.Wrist, k: pa.Kernel, form: str,
-                            inverse: str, name: str | None = None) -> ca.Function:
+                            inverse: str, name: str | None = None, plane: bool = False) -> ca.Function:
     """tool_pose or tool_jacobian from the product of exponentials (:func:`casadi_poe`); the Jacobian as
     a CasADi user writes it: d(P, omega)/d(p, theta) by ``ca.jacobian`` (omega_k = vee(dR_tool/dx_k
     R_tool^T)) times blockdiag(J, I), J of the legs by ``ca.solve`` or the adjugate of ``ca.jacobian(q, p)``."""
@@ -164,10 +181,7 @@ def casadi_machine_function(tf: formulations.TrigFree, wr: formulations.Wrist, k
             S = ca.reshape(dR[:, c], 3, 3) @ Rt.T
             cols.append(ca.vertcat(S[2, 1], S[0, 2], S[1, 0]))
         D = ca.vertcat(dP, ca.horzcat(*cols))
-        env = {s: p[i] for i, s in enumerate(tf.p)}
-        R = ca.vertcat(*[ca.horzcat(*row) for row in formulations.rotation(tf, form, env, pa.to_sx)])
-        q = ca.vertcat(*[ca.norm_2(p + R @ ca.DM(b) - ca.DM(a)) for a, b in zip(tf.base, tf.platform)])
-        Ji = ca.jacobian(q, p)
+        Ji = ca.jacobian(casadi_legs(tf, p, form, plane), p)
         J = ca.solve(Ji, ca.SX.eye(3)) if inverse == "solve" else ca.adj(Ji) * (1 / ca.det(Ji))
         n = len(wr.axes)
         out = _row_major(ca.horzcat(D[:, 0:3] @ J, D[:, 3:3 + n]))
@@ -194,22 +208,21 @@ def casadi_rival(k: pa.Kernel, variant: str = "casadi") -> Rival:
 
 
 def casadi_ad_rivals(tf: formulations.TrigFree, k: pa.Kernel, wr: formulations.Wrist | None = None) -> list[Rival]:
-    return [casadi_ad_rival(tf, k, variant, form, inverse, wr)
-            for variant, form, inverse in formulations.variants(k.name, "casadi")]
+    return [casadi_ad_rival(tf, k, v, wr) for v in formulations.variants(k.name, "casadi", tf.in_plane)]
 
 
-def casadi_ad_function_of(tf, k, form, inverse, name=None, wr=None) -> ca.Function:
+def casadi_ad_function_of(tf, k, form, inverse, name=None, wr=None, plane=False) -> ca.Function:
     """The trig-free q(p) (parallel functions) or the product of exponentials (whole machine)."""
     if k.name in formulations.MACHINE_FUNCTIONS:
-        return casadi_machine_function(tf, wr, k, form, inverse, name)
-    return casadi_ad_function(tf, k, form, inverse, name)
+        return casadi_machine_function(tf, wr, k, form, inverse, name, plane)
+    return casadi_ad_function(tf, k, form, inverse, name, plane)
 
 
-def casadi_ad_rival(tf: formulations.TrigFree, k: pa.Kernel, variant: str, form: str, inverse: str,
+def casadi_ad_rival(tf: formulations.TrigFree, k: pa.Kernel, v: formulations.Formulation,
                     wr: formulations.Wrist | None = None) -> Rival:
     t0 = time.perf_counter()
-    text, sizes = casadi_c(casadi_ad_function_of(tf, k, form, inverse, f"{variant}_{k.name}", wr))
-    return Rival(variant, k.name, text, time.perf_counter() - t0, "casadi", sizes)
+    text, sizes = casadi_c(casadi_ad_function_of(tf, k, v.form, v.inverse, f"{v.key}_{k.name}", wr, v.plane))
+    return Rival(v.key, k.name, text, time.perf_counter() - t0, "casadi", sizes)
 
 
 # --- SymPy's plain route -----------------------------------------------------------------
@@ -224,11 +237,58 @@ def sympy_rival(k: pa.Kernel) -> Rival:
     """``cse`` over the substituted outputs, each printed by ``ccode``, assembled into a C function
     ``int sympy_<name>(inputs..., outputs...)`` with the same argument order as ours."""
     t0 = time.perf_counter()
-    exprs = outputs_in_inputs(k)
+    text = sympy_c("sympy", k, outputs_in_inputs(k))
+    return Rival("sympy", k.name, text, time.perf_counter() - t0)
+
+
+def sympy_plane_outputs(tf: formulations.TrigFree, k: pa.Kernel) -> list:
+    """The trig-free formulation in SymPy with q(p) by the plane identity, as a SymPy user writes it:
+    R(p) expanded (rho, r substituted), q_i = sqrt(r^2 + |b_i|^2 + |a_i|^2 - 2 a_i . (p + R b_i)),
+    J^-1 = ``q.jacobian(p)``, J = the adjugate (the cofactors) times one reciprocal of the determinant;
+    the outputs of kernel ``k`` (matrices row-major) in its input symbols."""
+    ins = {a.name: a.symbols for a in k.inputs}
+    p = sp.Matrix(ins["p"])
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    R = formulations.rotation(tf, "expanded", env, lambda e, en: e.xreplace(en))
+    q = sp.Matrix(formulations.plane_leg_lengths(tf, list(p), R, formulations.r2_of(tf, env), sp.sqrt))
+    outs = {}
+    if k.name == "ik_p":
+        outs["q"] = q
+    else:
+        Ji = q.jacobian(p)
+
+        def solve(rhs):         # the cofactors typed out: SymPy's adjugate() and det() expand for minutes
+            adj = sp.Matrix(formulations.adjugate3(Ji))
+            return adj * rhs * (1 / sum(Ji[0, j] * adj[j, 0] for j in range(3)))
+
+        if k.name == "jinv":
+            outs["Jinv"] = Ji
+        elif k.name == "jacobian":
+            outs["J"] = solve(sp.eye(3))
+        elif k.name in ("cldk_step_inverse", "cldk_step_transpose"):
+            e = sp.Matrix(ins["qd"]) - q
+            K = sp.Matrix(3, 3, ins["K"])                     # row-major input
+            v = solve(sp.Matrix(ins["qd_dot"]) + K * e) if k.name == "cldk_step_inverse" else Ji.T * (K * e)
+            outs.update({"p_next": p + ins["dt"][0] * v, "v": v, "e": e})
+        else:
+            raise ValueError(f"the trig-free formulation has no {k.name}")
+    return [x for a in k.outputs for x in outs[a.name]]      # sp.Matrix iterates row-major
+
+
+def sympy_plane_rival(tf: formulations.TrigFree, k: pa.Kernel) -> Rival:
+    """SymPy's cse + ccode of :func:`sympy_plane_outputs` (``int sympy_pl_<name>(...)``), a C unit of its own."""
+    t0 = time.perf_counter()
+    text = sympy_c("sympy_pl", k, sympy_plane_outputs(tf, k))
+    return Rival("sympy_pl", k.name, "#include <math.h>\n\n" + text, time.perf_counter() - t0)
+
+
+def sympy_c(prefix: str, k: pa.Kernel, exprs: list) -> str:
+    """``cse`` over the outputs ``exprs`` (functions of the inputs), each printed by ``ccode``, as a C
+    function ``int <prefix>_<name>(inputs..., outputs...)`` with the same argument order as ours."""
     reps, reduced = sp.cse(exprs)
     pr = C99CodePrinter()
     used = set().union(*(e.free_symbols for _, e in reps), *(e.free_symbols for e in reduced))
-    lines = [f"int sympy_{k.name}({c_params(k)})", "{"]
+    lines = [f"int {prefix}_{k.name}({c_params(k)})", "{"]
     for a in k.inputs:
         if a.shape:
             loads = [f"    const double {s.name} = {a.name}[{j}];" for j, s in enumerate(a.symbols) if s in used]
@@ -237,7 +297,7 @@ def sympy_rival(k: pa.Kernel) -> Rival:
     flat_outputs = [(a.name, j) for a in k.outputs for j in range(a.size)]
     lines += [f"    {name}[{j}] = {pr.doprint(e)};" for (name, j), e in zip(flat_outputs, reduced)]
     lines += ["    return 0;", "}", ""]
-    return Rival("sympy", k.name, "\n".join(lines), time.perf_counter() - t0)
+    return "\n".join(lines)
 
 
 def sympy_steps_rival(k: pa.Kernel) -> Rival:

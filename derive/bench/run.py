@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bounds, formulations, harness, objcount, python_side, report, rivals
+from . import bounds, formulations, harness, objcount, python_side, report, rivals, wrenfold_rival
 from . import pipeline_access as pa
 
 DEFAULT_FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose",
@@ -53,7 +53,8 @@ NOT_RIVALS = ("ours", "ours_nochecks", "empty", "empty_casadi")
 def _parser():
     ap = argparse.ArgumentParser(prog="python -m derive.bench", description=(
         "Time our generated C against every rival formulation (CasADi: the model's, our IR, automatic "
-        "differentiation of the trig-free q(p); SymForce's C++; SymPy cse+ccode) on the same random workspace "
+        "differentiation of the trig-free q(p); SymForce's and wrenfold's C++; SymPy cse+ccode; where every "
+        "platform point has z = 0 also q(p) by the plane identity p . R b_i = 0) on the same random workspace "
         "inputs, with the lower bound of each kernel from a micro-benchmark of this CPU; batches of poses from "
         "Python, the paper's 4001-step case study through C, and make regenerate; check the targets."))
     ap.add_argument("--geometry", type=Path, default=pa.geometry.DEFAULT_GEOMETRY, metavar="FILE")
@@ -195,6 +196,14 @@ def wrist_inputs(geo, py_module, p, q, seed: int) -> dict:
     return {"theta": theta, "T": np.reshape(T, (p.shape[0], 12)), "ref": ref}
 
 
+def wrenfold_rivals(tf: formulations.TrigFree, k) -> list:
+    """wrenfold's variants of ``k`` (see wrenfold_rival), refused with one line where it is missing."""
+    try:
+        return wrenfold_rival.rivals(tf, k)
+    except ImportError as exc:
+        raise SystemExit(f"error: wrenfold is not installed (is the test extra installed? make venv): {exc}") from None
+
+
 def symforce_spec(geometry_file: Path, ks: list) -> dict:
     return {"geometry": str(geometry_file), "functions": {
         k.name: {"inputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.inputs],
@@ -219,7 +228,7 @@ MACHINE_FUNCTIONS = ("tool_ik", "tool_pose", "tool_jacobian")
 DEFAULT_MACHINE = pa.ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
 # what the whole-machine section keeps of its own run (the machine and the targets are the main run's)
 MACHINE_KEYS = ("geometry", "functions", "variants", "timing", "ops", "lower_bound", "ir_ops", "object_ops",
-                "generation_s", "agreement", "not_built", "wrist_inputs")
+                "generation_s", "agreement", "not_built", "rival_options", "wrist_inputs")
 
 
 def run(args, work: Path) -> dict:
@@ -257,11 +266,11 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
                          "(run make regenerate first)")
     py_module = pa.import_python(generated / "python" / f"{prefix}.py")
 
-    log("generating the rivals (CasADi: model, our IR, AD; SymPy; SymForce in a child process)")
+    log("generating the rivals (CasADi: model, our IR, AD; wrenfold; SymPy; SymForce in a child process)")
     reference = {k.name: k for k in pa.build_kernels(deriv, structured=False)}
     tf = formulations.trig_free(deriv)
     wr = formulations.wrist(geo) if geo.wrist is not None else None
-    gen_time, ir_ops, lowered, not_built = {}, {}, {}, {}
+    gen_time, ir_ops, lowered, not_built, options = {}, {}, {}, {}, {}
     made = {}
     for k in ks:
         t0 = time.perf_counter()
@@ -273,6 +282,9 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         made[k.name] = [rivals.casadi_rival(reference[k.name], "casadi"), rivals.casadi_rival(k, "casadi_ir")]
         if k.name in formulations.FUNCTIONS or (wr is not None and k.name in formulations.MACHINE_FUNCTIONS):
             made[k.name] += rivals.casadi_ad_rivals(tf, k, wr)
+        made[k.name] += wrenfold_rivals(tf, k)
+        if tf.in_plane and k.name in formulations.FUNCTIONS:
+            made[k.name].append(rivals.sympy_plane_rival(tf, k))
         if ("sympy", k.name) in formulations.NOT_BUILT:
             not_built[f"sympy/{k.name}"] = formulations.NOT_BUILT[("sympy", k.name)]
         elif k.name == "tool_ik":       # substituted, its selections defeat SymPy: cse over its steps
@@ -281,6 +293,8 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
             made[k.name].append(rivals.sympy_rival(reference[k.name]))
         for rv in made[k.name]:
             gen_time[f"{rv.variant}/{k.name}"] = rv.seconds
+            if rv.options:
+                options[f"{rv.variant}/{k.name}"] = rv.options
     nochecks, nochecks_s = rivals.ours_nochecks_source(ks, prefix, harness.environment())
     for fn, s in nochecks_s.items():
         gen_time[f"ours_nochecks/{fn}"] = s
@@ -340,7 +354,7 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         "targets": {fn: lim for fn, lim in TARGETS.items()}, "target_flags": TARGET_FLAGS,
         "timing": timing, "ops": ops, "lower_bound": lower_bound, "ir_ops": ir_ops,
         "object_ops": obj_ops, "generation_s": gen_time, "agreement": agreement, "not_built": not_built,
-        "wrist_inputs": WRIST_INPUTS if wr is not None else None,
+        "rival_options": options, "wrist_inputs": WRIST_INPUTS if wr is not None else None,
         "batches": batches, "case_study": case,
         "regenerate_s": {"cpu": statistics.median(r[0] for r in regen), "wall": statistics.median(r[1] for r in regen),
                          "all": regen},
@@ -440,6 +454,7 @@ def machine(symforce_version: str) -> dict:
     return {"cpu": cpu, "cores": os.cpu_count(), "load_average": os.getloadavg(), "gcc": first(["gcc", "--version"]),
             "gxx": first(["g++", "--version"]), "python": platform.python_version(), "numpy": np.__version__,
             "casadi": casadi.__version__, "sympy": sympy.__version__, "symforce": symforce_version,
+            "wrenfold": wrenfold_rival.version(),
             "eigen": _eigen_version(), "kernel": platform.release(),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
 

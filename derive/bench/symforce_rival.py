@@ -17,7 +17,9 @@ rho = sqrt(x^2 + z^2), r = ``p.norm()``; R(p) (from the derivation, see
 :mod:`derive.bench.formulations`); q_i = ``(p + R b_i - a_i).norm()``; J^-1 = ``q.jacobian(p)``;
 J by ``Jinv.inv()`` (variant ``symforce[_sc]_inv``) or by the explicit adjugate times one
 reciprocal of the determinant (``symforce[_sc]_adj``); ``_sc``: R from the sine and cosine values
-(see :mod:`derive.bench.formulations`); outputs as ``sf.V3`` / ``sf.Matrix33``.  Code generation:
+(see :mod:`derive.bench.formulations`); ``_pl`` (where every platform point has z = 0): q by the plane
+identity, sqrt(r^2 + |b_i|^2 + |a_i|^2 - 2 a_i . (p + R b_i)), with r^2 the value r is the root of;
+outputs as ``sf.V3`` / ``sf.Matrix33``.  Code generation:
 ``codegen.CppConfig()`` defaults (SymForce's CSE, clang-format, Eigen types), with the default
 epsilon 0 allowed (the outputs must equal ours, so no epsilon is added to the norms).
 
@@ -122,19 +124,16 @@ def ir_outputs(kernel, ins: dict, sf) -> dict:
 
 def adjugate(m, sf):
     """The adjugate of a 3x3 sf.Matrix (the transposed cofactors)."""
-    c = lambda i, j: (m[(i + 1) % 3, (j + 1) % 3] * m[(i + 2) % 3, (j + 2) % 3]  # noqa: E731
-                      - m[(i + 1) % 3, (j + 2) % 3] * m[(i + 2) % 3, (j + 1) % 3])
-    return sf.Matrix33([[c(j, i) for j in range(3)] for i in range(3)])
-
-
-def outputs(tf, fn: str, ins: dict, form: str, inverse: str, sf):
-    """{output name: sf.Matrix} of function ``fn`` in the trig-free formulation, R in ``form``."""
     from . import formulations
 
+    return sf.Matrix33(formulations.adjugate3(m))
+
+
+def outputs(tf, fn: str, ins: dict, form: str, inverse: str, sf, plane: bool = False):
+    """{output name: sf.Matrix} of function ``fn`` in the trig-free formulation, R in ``form``, q(p)
+    with ``plane`` by the plane identity."""
     p = ins["p"]
-    env = {s: p[i] for i, s in enumerate(tf.p)}
-    R = sf.Matrix33(formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf)))
-    q = sf.V3([(p + R * sf.V3(b) - sf.V3(a)).norm() for a, b in zip(tf.base, tf.platform)])
+    q = _legs(tf, p, form, sf, plane)
     if fn == "ik_p":
         return {"q": q}
     Ji = q.jacobian(p)
@@ -183,7 +182,7 @@ def machine_pose(tf, wr, p, theta, form: str, rotations: str, sf):
     return t + R * sf.V3(wr.t0), R * sf.Matrix33(wr.R0)
 
 
-def machine_outputs(tf, wr, fn: str, ins: dict, form: str, inverse: str, sf):
+def machine_outputs(tf, wr, fn: str, ins: dict, form: str, inverse: str, sf, plane: bool = False):
     """tool_pose: T = (P, R_tool row-major); tool_jacobian: [P.jacobian(x); omega_k = vee(dR_tool/dx_k
     R_tool^T)] blockdiag(J, I), x = (p, theta), J of the legs by ``inv()`` or the adjugate."""
     p, theta = ins["p"], ins["theta"]
@@ -199,18 +198,24 @@ def machine_outputs(tf, wr, fn: str, ins: dict, form: str, inverse: str, sf):
         om.append((S[2, 1], S[0, 2], S[1, 0]))
     rows += [[om[c][i] for c in range(len(xs))] for i in range(3)]
     D = sf.Matrix(rows)
-    q = _legs(tf, p, form, sf)
+    q = _legs(tf, p, form, sf, plane)
     Ji = q.jacobian(p)
     J = Ji.inv() if inverse == "inv" else adjugate(Ji, sf) * (1 / Ji.det())
     legs = D[:, 0:3] * J
     return {"J": sf.Matrix([[legs[i, j] for j in range(3)] + [D[i, 3 + j] for j in range(n)] for i in range(6)])}
 
 
-def _legs(tf, p, form, sf):
+def _legs(tf, p, form, sf, plane: bool = False):
+    """q(p): ``(p + R b_i - a_i).norm()``, or with ``plane`` the plane identity
+    (:func:`formulations.plane_leg_lengths`, r^2 the value R's r is the root of)."""
     from . import formulations
 
     env = {s: p[i] for i, s in enumerate(tf.p)}
-    R = sf.Matrix33(formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf)))
+    rows = formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf))
+    if plane:
+        return sf.V3(formulations.plane_leg_lengths(tf, [p[i] for i in range(3)], rows, formulations.r2_of(tf, env),
+                                                    sf.sqrt))
+    R = sf.Matrix33(rows)
     return sf.V3([(p + R * sf.V3(b) - sf.V3(a)).norm() for a, b in zip(tf.base, tf.platform)])
 
 
@@ -234,7 +239,7 @@ def generate(spec: dict, out_dir: Path) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     made, wrappers = {}, []
     for fn, f in spec["functions"].items():
-        for variant, form, inverse in formulations.variants(fn, "symforce"):
+        for variant, form, inverse, plane in formulations.variants(fn, "symforce", tf.in_plane):
             t0 = time.perf_counter()
             ins = Values()
             for a in f["inputs"]:
@@ -249,9 +254,9 @@ def generate(spec: dict, out_dir: Path) -> dict:
             if inverse == "ir":
                 outs = ir_outputs(kernels[fn], given, sf)
             elif fn in formulations.MACHINE_FUNCTIONS:
-                outs = machine_outputs(tf, wr, fn, given, form, inverse, sf)
+                outs = machine_outputs(tf, wr, fn, given, form, inverse, sf, plane)
             else:
-                outs = outputs(tf, fn, given, form, inverse, sf)
+                outs = outputs(tf, fn, given, form, inverse, sf, plane)
             name = f"{variant}_{fn}"
             config = codegen.CppConfig(zero_epsilon_behavior=ZeroEpsilonBehavior.ALLOW)
             cg = codegen.Codegen(inputs=ins, outputs=Values(**{o["name"]: outs[o["name"]] for o in f["outputs"]}),
