@@ -423,6 +423,33 @@ def test_machine_symforce_agrees_with_our_kernel(wrist, tmp_path):
             assert max_difference(expected, got) < RELATIVE, v
 
 
+def test_machine_wrenfold_agrees_with_our_kernel(wrist, tmp_path):
+    """wrenfold's products of exponentials for tool_pose, and tool_jacobian from them (J of the legs by
+    the adjugate, q from the points and by the plane identity), each its own C++ unit, equal ours."""
+    _need_wrenfold()
+    from derive.bench import wrenfold_rival
+    objs, made = [], {}
+    for fn in ("tool_pose", "tool_jacobian"):
+        made[fn] = wrenfold_rival.rivals(wrist["tf"], wrist["ours"][fn], wrist["wr"])
+        assert [rv.variant for rv in made[fn]] == [v.key for v in formulations.variants(fn, "wrenfold", plane=True)]
+        for rv in made[fn]:
+            for rel, text in rv.headers.items():
+                (tmp_path / "include" / rel).parent.mkdir(parents=True, exist_ok=True)
+                (tmp_path / "include" / rel).write_text(text)
+            src = tmp_path / f"{rv.variant}_{fn}{rv.suffix}"
+            src.write_text(rv.source)
+            objs.append(tmp_path / f"{rv.variant}_{fn}.o")
+            harness.compile_unit(src, objs[-1], ["-O2", "-fPIC"], [tmp_path / "include"], tmp_path)
+    subprocess.run(["g++", "-shared", "-o", str(tmp_path / "libwf.so"), *map(str, objs), "-lm"], check=True)
+    lib = ctypes.CDLL(str(tmp_path / "libwf.so"))
+    for fn, rvs in made.items():
+        k = wrist["ours"][fn]
+        expected = _ours_outputs(wrist["py"], k, wrist["inputs"])
+        for rv in rvs:
+            got = _plain_c_outputs(lib, f"{rv.variant}_{fn}", k, wrist["inputs"])
+            assert max_difference(expected, got) < RELATIVE, rv.variant
+
+
 def test_page_renders_the_whole_machine_section_only_when_present():
     """An older results file (no whole_machine) renders as before; a section's rows, titles and
     MISSED/met come from its own results."""

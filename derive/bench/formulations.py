@@ -136,8 +136,6 @@ def variants(fn: str, tool: str, plane: bool = False) -> list[Formulation]:
     if fn == "tool_ik":            # the closed form: our IR with its selections as each tool writes them
         return [Formulation("symforce_ir", "", "ir")] if tool == "symforce" else []
     if fn in MACHINE_FUNCTIONS:
-        if tool == "wrenfold":
-            return []
         base += "_poe"
     elif fn not in FUNCTIONS:
         return []

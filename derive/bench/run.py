@@ -196,10 +196,10 @@ def wrist_inputs(geo, py_module, p, q, seed: int) -> dict:
     return {"theta": theta, "T": np.reshape(T, (p.shape[0], 12)), "ref": ref}
 
 
-def wrenfold_rivals(tf: formulations.TrigFree, k) -> list:
+def wrenfold_rivals(tf: formulations.TrigFree, k, wr) -> list:
     """wrenfold's variants of ``k`` (see wrenfold_rival), refused with one line where it is missing."""
     try:
-        return wrenfold_rival.rivals(tf, k)
+        return wrenfold_rival.rivals(tf, k, wr)
     except ImportError as exc:
         raise SystemExit(f"error: wrenfold is not installed (is the test extra installed? make venv): {exc}") from None
 
@@ -282,7 +282,7 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         made[k.name] = [rivals.casadi_rival(reference[k.name], "casadi"), rivals.casadi_rival(k, "casadi_ir")]
         if k.name in formulations.FUNCTIONS or (wr is not None and k.name in formulations.MACHINE_FUNCTIONS):
             made[k.name] += rivals.casadi_ad_rivals(tf, k, wr)
-        made[k.name] += wrenfold_rivals(tf, k)
+        made[k.name] += wrenfold_rivals(tf, k, wr)
         if tf.in_plane and k.name in formulations.FUNCTIONS:
             made[k.name].append(rivals.sympy_plane_rival(tf, k))
         if ("sympy", k.name) in formulations.NOT_BUILT:

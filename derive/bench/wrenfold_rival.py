@@ -6,7 +6,8 @@ scalar); R(p) from the derivation (:mod:`derive.bench.formulations`, both forms)
 ``(p + R b_i - a_i).norm()``, or where every platform point has z = 0 the plane identity q_i =
 sqrt(r^2 + |b_i|^2 + |a_i|^2 - 2 a_i . (p + R b_i)) (variants ``_pl``); J^-1 = ``q.jacobian(p)``; J as the
 adjugate times one reciprocal of ``det()`` (wrenfold has no symbolic inverse); the outputs as output
-arguments.  Code generation: ``transpile`` (its CSE, factorisation and control flow) and
+arguments.  The whole machine (tool_pose, tool_jacobian): the product of exponentials as SymForce's
+rival composes it (:func:`machine_outputs`).  Code generation: ``transpile`` (its CSE, factorisation and control flow) and
 ``CppGenerator`` with its default generic spans.
 
 wrenfold at its best:
@@ -128,7 +129,47 @@ def outputs(tf: formulations.TrigFree, fn: str, ins: dict, form: str, plane: boo
     return {"p_next": p + ins["dt"] * v, "v": v, "e": e}
 
 
-def _description(tf, k: pa.Kernel, name: str, form: str, plane: bool):
+def _rodrigues(w, theta):
+    from wrenfold import sym
+
+    K = sym.matrix([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    return sym.eye(3) + sym.sin(theta) * K + (1 - sym.cos(theta)) * (K * K)
+
+
+def machine_outputs(tf, wr: formulations.Wrist, fn: str, ins: dict, form: str, plane: bool) -> dict:
+    """The whole machine as SymForce's rival composes it (:func:`symforce_rival.machine_pose`):
+    [R(p) p; 0 1] E_1 .. E_n [R0 t0; 0 1] as (rotation, translation) pairs, Rot_j by Rodrigues from
+    ``sym.cos``/``sym.sin`` of theta_j; tool_pose: T = (P, R_tool row-major); tool_jacobian:
+    [P.jacobian(x); omega_k = vee(dR_tool/dx_k R_tool^T)] blockdiag(J, I), x = (p, theta), J of the legs
+    by the adjugate (q with ``plane`` by the plane identity)."""
+    from wrenfold import sym
+
+    p, theta = ins["p"], ins["theta"]
+    n = len(wr.axes)
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    R = sym.matrix(formulations.rotation(tf, form, env, to_wf))
+    t = p
+    for j, (w, c) in enumerate(zip(wr.axes, wr.points)):
+        rot = _rodrigues(w, theta[j])
+        t = t + R * ((sym.eye(3) - rot) * sym.vector(*c))
+        R = R * rot
+    P, Rt = t + R * sym.vector(*wr.t0), R * sym.matrix(wr.R0)
+    if fn == "tool_pose":
+        return {"T": sym.vector(*[P[i] for i in range(3)], *[Rt[i, j] for i in range(3) for j in range(3)])}
+    xs = [p[i] for i in range(3)] + [theta[j] for j in range(n)]
+    rows = [[P[i].diff(x) for x in xs] for i in range(3)]
+    om = []
+    for x in xs:
+        S = Rt.diff(x) * Rt.T
+        om.append((S[2, 1], S[0, 2], S[1, 0]))
+    rows += [[om[c][i] for c in range(len(xs))] for i in range(3)]
+    Ji = _legs(tf, p, form, plane).jacobian(p)
+    J = sym.matrix(formulations.adjugate3(Ji)) * (1 / Ji.det())
+    legs = sym.matrix([row[:3] for row in rows]) * J
+    return {"J": sym.matrix([[legs[i, j] for j in range(3)] + rows[i][3:] for i in range(6)])}
+
+
+def _description(tf, k: pa.Kernel, name: str, form: str, plane: bool, wr=None):
     import wrenfold as wf
     from wrenfold import type_info
 
@@ -140,7 +181,10 @@ def _description(tf, k: pa.Kernel, name: str, form: str, plane: bool):
         else:
             rows, cols = (tuple(a.shape) + (1,))[:2]
             ins[a.name] = desc.add_input_argument(a.name, type_info.MatrixType(rows, cols))
-    outs = outputs(tf, k.name, ins, form, plane)
+    if k.name in formulations.MACHINE_FUNCTIONS:
+        outs = machine_outputs(tf, wr, k.name, ins, form, plane)
+    else:
+        outs = outputs(tf, k.name, ins, form, plane)
     for a in k.outputs:
         desc.add_output_argument(a.name, False, outs[a.name])
     return desc
@@ -155,7 +199,7 @@ def cost(code: str) -> int:
     return counts.get("total", 0) + (DIVISION_WEIGHT - 1) * (counts.get("divide", 0) + counts.get("call", 0))
 
 
-def generate(tf, k: pa.Kernel, v: formulations.Formulation) -> tuple[str, dict]:
+def generate(tf, k: pa.Kernel, v: formulations.Formulation, wr=None) -> tuple[str, dict]:
     """(C++ of function ``v.key``_``k.name``'s implementation, the options kept) at wrenfold's best
     options (:data:`OPTIONS`, the first of the cheapest)."""
     import wrenfold as wf
@@ -164,7 +208,7 @@ def generate(tf, k: pa.Kernel, v: formulations.Formulation) -> tuple[str, dict]:
     for passes, binarize in OPTIONS:
         params = wf.OptimizationParams()
         params.factorization_passes, params.binarize_operations = passes, binarize
-        desc = _description(tf, k, f"{v.key}_{k.name}_impl", v.form, v.plane)
+        desc = _description(tf, k, f"{v.key}_{k.name}_impl", v.form, v.plane, wr)
         code = wf.CppGenerator().generate(wf.transpile(desc, optimization_params=params))
         if best is None or cost(code) < best[0]:
             best = (cost(code), code, {"factorization_passes": passes, "binarize_operations": binarize})
@@ -193,12 +237,15 @@ def unit(k: pa.Kernel, key: str, code: str) -> str:
         f"    {name}_gen::{name}_impl<double>({', '.join(args)});", "    return 0;", "}", ""])
 
 
-def rivals(tf: formulations.TrigFree, k: pa.Kernel) -> list[Rival]:
-    """wrenfold's variants of kernel ``k``'s function (none for a function it has no formulation of)."""
+def rivals(tf: formulations.TrigFree, k: pa.Kernel, wr: formulations.Wrist | None = None) -> list[Rival]:
+    """wrenfold's variants of kernel ``k``'s function (none for a function it has no formulation of;
+    the whole machine's with ``wr``, the geometry's wrist)."""
     made = []
+    if k.name in formulations.MACHINE_FUNCTIONS and wr is None:
+        return made
     for v in formulations.variants(k.name, "wrenfold", tf.in_plane):
         t0 = time.perf_counter()
-        code, options = generate(tf, k, v)
+        code, options = generate(tf, k, v, wr)
         text = unit(k, v.key, code)
         made.append(Rival(v.key, k.name, text, time.perf_counter() - t0, "plain", suffix=".cc",
                           headers=headers(), options=options))
