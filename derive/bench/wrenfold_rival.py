@@ -7,8 +7,8 @@ scalar); R(p) from the derivation (:mod:`derive.bench.formulations`, both forms)
 sqrt(r^2 + |b_i|^2 + |a_i|^2 - 2 a_i . (p + R b_i)) (variants ``_pl``); J^-1 = ``q.jacobian(p)``; J as the
 adjugate times one reciprocal of ``det()`` (wrenfold has no symbolic inverse); the outputs as output
 arguments.  The whole machine (tool_pose, tool_jacobian): the product of exponentials as SymForce's
-rival composes it (:func:`machine_outputs`).  Code generation: ``transpile`` (its CSE, factorisation and control flow) and
-``CppGenerator`` with its default generic spans.
+rival composes it (:func:`machine_outputs`).  Code generation: ``transpile`` (its CSE, factorisation
+and control flow) and ``CppGenerator`` with its default generic spans.
 
 wrenfold at its best:
 
