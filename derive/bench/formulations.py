@@ -49,8 +49,12 @@ WAYS = {"casadi": ("solve", "adj"), "symforce": ("inv", "adj"), "wrenfold": ("ad
 BASES = {"casadi": "casadi_ad", "symforce": "symforce", "wrenfold": "wrenfold"}
 # the whole machine's functions the product of exponentials defines (tool_ik: the closed form only)
 MACHINE_FUNCTIONS = ("tool_pose", "tool_jacobian")
-# rivals that cannot be built for a function, and why (the page says so): none at present
-NOT_BUILT: dict = {}
+# rivals that cannot be built for a function, and why (the page says so)
+NOT_BUILT: dict = {
+    ("wrenfold", "tool_ik"): "wrenfold 0.5.3's transpile of the closed form (our IR, its selections as `sym.where`, "
+                             "its default options) grew past 22 GB of memory (of 23 GB) when tried and was killed by "
+                             "the system",
+}
 FORMS = ("expanded", "sincos")
 
 

@@ -283,6 +283,8 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         if k.name in formulations.FUNCTIONS or (wr is not None and k.name in formulations.MACHINE_FUNCTIONS):
             made[k.name] += rivals.casadi_ad_rivals(tf, k, wr)
         made[k.name] += wrenfold_rivals(tf, k, wr)
+        if ("wrenfold", k.name) in formulations.NOT_BUILT:
+            not_built[f"wrenfold/{k.name}"] = formulations.NOT_BUILT[("wrenfold", k.name)]
         if tf.in_plane and k.name in formulations.FUNCTIONS:
             made[k.name].append(rivals.sympy_plane_rival(tf, k))
         if ("sympy", k.name) in formulations.NOT_BUILT:
