@@ -480,6 +480,47 @@ def test_page_renders_the_whole_machine_section_only_when_present():
     assert f"| {t['ratio']['ours']:.2f} | <= 0.8 | {met} |" in row
 
 
+def _with_variant(results: dict, fn: str, key: str, like: str) -> dict:
+    """A copy of a results file with variant ``key`` of ``fn`` added, its numbers those of ``like``."""
+    r = json.loads(json.dumps(results))
+    r["variants"][fn].append({"key": key, "conv": "plain"})
+    for flags, t in r["timing"].items():
+        for part in ("ns", "ratio", "passes"):
+            t[fn][part][key] = t[fn][part][like]
+        r["object_ops"][flags][f"{key}/{fn}"] = r["object_ops"][flags][f"{like}/{fn}"]
+    r["generation_s"][f"{key}/{fn}"] = r["generation_s"][f"{like}/{fn}"]
+    r["agreement"][f"{key}/{fn}"] = r["agreement"][f"{like}/{fn}"]
+    return r
+
+
+def test_page_lists_wrenfold_and_the_plane_identity_only_when_a_run_has_them():
+    """The committed results (no wrenfold, no plane identity) render without their bullets; a run with a
+    wrenfold variant by the identity names both, its version, its row and the options it kept."""
+    results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
+    old = report.render(results, "docs")
+    assert "**wrenfold**" not in old and "**p . R b_i = 0**" not in old and "wrenfold" not in old
+    r = _with_variant(results, "jinv", "wrenfold_pl", "casadi_ir")
+    r["machine"]["wrenfold"] = "0.5.3"
+    r["rival_options"] = {"wrenfold_pl/jinv": {"factorization_passes": 3, "binarize_operations": True}}
+    page = report.render(r, "docs")
+    assert "**wrenfold**" in page and "**p . R b_i = 0**" in page and ", wrenfold 0.5.3, Eigen" in page
+    assert "| `jinv` | wrenfold, R expanded, p . R b_i = 0 |" in page
+    assert "Kept 3 factorisation passes, binary operations: `jinv` wrenfold, R expanded, p . R b_i = 0." in page
+    r = _with_variant(results, "jinv", "casadi_ad_sc_pl", "casadi_ir")        # the identity without wrenfold
+    page = report.render(r, "docs")
+    assert "**p . R b_i = 0**" in page and "**wrenfold**" not in page
+    assert "| `jinv` | CasADi AD, R from sin/cos, p . R b_i = 0 |" in page
+
+
+def test_variant_titles():
+    assert report.title("casadi_ad_sc_pl_adj") == "CasADi AD, R from sin/cos, p . R b_i = 0, J by adjugate"
+    assert report.title("symforce_poe_pl_inv") == \
+        "SymForce, product of exponentials, R expanded, p . R b_i = 0, J by inv()"
+    assert report.title("wrenfold_sc") == "wrenfold, R from sin/cos"
+    assert report.title("sympy_pl") == "SymPy cse+ccode, trig-free, p . R b_i = 0"
+    assert report.title("casadi_ad_sc_adj") == "CasADi AD, R from sin/cos, J by adjugate"      # as before
+
+
 def test_machine_needs_a_wrist(tmp_path):
     """--machine with a rigid [tool] (no wrist angles to draw) is refused before any work."""
     res = subprocess.run([sys.executable, "-m", "derive.bench", "--quick", "--machine",
