@@ -505,7 +505,7 @@ def test_page_lists_wrenfold_and_the_plane_identity_only_when_a_run_has_them():
     page = report.render(r, "docs")
     assert "**wrenfold**" in page and "**p . R b_i = 0**" in page and ", wrenfold 0.5.3, Eigen" in page
     assert "| `jinv` | wrenfold, R expanded, p . R b_i = 0 |" in page
-    assert "Kept 3 factorisation passes, binary operations: `jinv` wrenfold, R expanded, p . R b_i = 0." in page
+    assert "Kept 3 factorisation passes, binary operations: `jinv` (R expanded, p . R b_i = 0)." in page
     r = _with_variant(results, "jinv", "casadi_ad_sc_pl", "casadi_ir")        # the identity without wrenfold
     page = report.render(r, "docs")
     assert "**p . R b_i = 0**" in page and "**wrenfold**" not in page

@@ -78,7 +78,8 @@ def render(results: dict, where: str) -> str:
     return env.get_template("benchmarks.md.j2").render(
         r=results, header=header, has_wrenfold=any(k.startswith("wrenfold") for k in _keys(results)),
         has_plane=any(is_plane(k) for k in _keys(results)), machine_has_plane=any(is_plane(k) for k in _keys(machine)),
-        options=options_kept(results))
+        options=options_kept(results), machine_has_wrenfold=any(k.startswith("wrenfold") for k in _keys(machine)),
+        machine_options=options_kept(machine))
 
 
 def is_plane(key: str) -> bool:
@@ -91,11 +92,13 @@ def _keys(results: dict) -> set:
 
 
 def options_kept(results: dict) -> list:
-    """[(wrenfold's options, [function: variant, ...])] of the run's rivals, grouped by the options kept."""
+    """[(wrenfold's options, "`fn` (variant; variant), ...")] of a run's rivals, grouped by the options kept."""
     groups = {}
     for name, o in results.get("rival_options", {}).items():
         key, fn = name.split("/")
-        label = (f"{o['factorization_passes']} factorisation passes, "
+        passes = o["factorization_passes"]
+        label = (f"{passes} factorisation pass{'' if passes == 1 else 'es'}, "
                  + ("binary" if o["binarize_operations"] else "n-ary") + " operations")
-        groups.setdefault(label, []).append(f"`{fn}` {title(key)}")
-    return sorted(groups.items())
+        groups.setdefault(label, {}).setdefault(fn, []).append(title(key).split(", ", 1)[1])
+    return [(label, ", ".join(f"`{fn}` ({'; '.join(ts)})" for fn, ts in fns.items()))
+            for label, fns in sorted(groups.items())]
