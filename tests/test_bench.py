@@ -234,7 +234,8 @@ def test_plane_identity_only_where_every_platform_point_is_at_z0(hp1_generated, 
 
     import sympy as sp
 
-    from derive import geometry, model
+    from derive import geometry
+    from derive.model import parallel as model
     rows = []
     for p in inputs["p"]:
         env = {s: sp.Float(v, 30) for s, v in zip(trig_free.p, p)}
