@@ -8,7 +8,7 @@ OUT      ?=
 OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check lint test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine
+.PHONY: help regenerate figures table1 workspace simulate check lint mypy test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine
 FIRMWARE     := $(PY) tools/firmware/firmware.py --geometry $(GEOMETRY) $(OUTOPT)
 FUZZ_SECONDS ?= 60
 
@@ -65,9 +65,15 @@ workspace: $(VENV)/.installed
 check: $(VENV)/.installed
 	$(PY) -m derive check --geometry $(GEOMETRY) $(OUTOPT)
 
-# ruff (pyproject.toml: E, F, W at 120 columns) over the package and the tests
+# ruff's rules and its formatter (pyproject.toml) over the package, the tests and the tools; mypy
+# strict on the core (pyproject.toml [tool.mypy])
 lint: $(VENV)/.installed
-	$(PY) -m ruff check derive tests
+	$(PY) -m ruff check derive tests tools
+	$(PY) -m ruff format --check derive tests tools
+	$(MAKE) -s mypy
+
+mypy: $(VENV)/.installed
+	$(PY) -m mypy
 
 # pytest workers: one more than the cores this process may use (the compilers and the LinuxCNC
 # runs leave a core idle at times; idle workers steal queued tests)

@@ -4,4 +4,5 @@ Pipeline: geometry (TOML) -> model (SymPy) -> kernels (straight-line programs) -
 (CSE, printers, Jinja templates) -> generated/.  The paper's printed equations live in
 ``paper`` and are set against the model by ``check``.
 """
+
 __version__ = "0.1.0"

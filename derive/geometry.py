@@ -8,6 +8,7 @@ base's origin and its position p (eq. (2) of the paper), vectorised over leading
 :func:`p_of_x`, :func:`x_of_p`, :func:`wrap`, :meth:`Geometry.contains`, and the equilateral
 layout :func:`equilateral_points`.  (The tests keep an independent oracle on purpose.)
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -22,20 +23,56 @@ from pathlib import Path
 import numpy as np
 
 from .conventions import ranges
-from .conventions.tolerances import GEOMETRY_MEET_TOL, GEOMETRY_ORTHONORMAL_TOL, GEOMETRY_PARALLEL_TOL
 from .conventions.errors import UsageError
+from .conventions.tolerances import GEOMETRY_MEET_TOL, GEOMETRY_ORTHONORMAL_TOL, GEOMETRY_PARALLEL_TOL
 
 DEFAULT_GEOMETRY = Path(__file__).parent / "geometries" / "tricept_hp1.toml"
 
 _C_KEYWORDS = frozenset(
-    "auto break case char const continue default do double else enum extern float for goto "
-    "if inline int long register restrict return short signed sizeof static struct switch "
-    "typedef union unsigned void volatile while _Bool _Complex _Imaginary".split()
+    [
+        "auto",
+        "break",
+        "case",
+        "char",
+        "const",
+        "continue",
+        "default",
+        "do",
+        "double",
+        "else",
+        "enum",
+        "extern",
+        "float",
+        "for",
+        "goto",
+        "if",
+        "inline",
+        "int",
+        "long",
+        "register",
+        "restrict",
+        "return",
+        "short",
+        "signed",
+        "sizeof",
+        "static",
+        "struct",
+        "switch",
+        "typedef",
+        "union",
+        "unsigned",
+        "void",
+        "volatile",
+        "while",
+        "_Bool",
+        "_Complex",
+        "_Imaginary",
+    ]
 )
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _TOP_KEYS = {"name", "base", "platform", "workspace"}
-_MACHINE_KEYS = {"wrist", "tool"}      # optional: the whole machine, see "the wrist and the tool" below
-_LEGS_KEYS = {"offset"}                # optional [legs]: encoder zero offsets
+_MACHINE_KEYS = {"wrist", "tool"}  # optional: the whole machine, see "the wrist and the tool" below
+_LEGS_KEYS = {"offset"}  # optional [legs]: encoder zero offsets
 _TRIANGLE_KEYS = {"side", "points"}
 _WORKSPACE_KEYS = {"r", "alpha_deg", "beta_deg"}
 # Relative size below which two points coincide or three are collinear.
@@ -56,13 +93,13 @@ class Geometry:
     """A validated geometry. Points are tuples of three floats in mm."""
 
     name: str
-    base_points: tuple[tuple[float, float, float], ...]      # a_i in frame 0
+    base_points: tuple[tuple[float, float, float], ...]  # a_i in frame 0
     platform_points: tuple[tuple[float, float, float], ...]  # b_i in frame 3
-    base_side: float | None      # set when the base was given as an equilateral side
+    base_side: float | None  # set when the base was given as an equilateral side
     platform_side: float | None
-    r_range: tuple[float, float]          # mm
-    alpha_range: tuple[float, float]      # rad
-    beta_range: tuple[float, float]       # rad
+    r_range: tuple[float, float]  # mm
+    alpha_range: tuple[float, float]  # rad
+    beta_range: tuple[float, float]  # rad
     alpha_deg: tuple[float, float]
     beta_deg: tuple[float, float]
     source: str = ""
@@ -169,8 +206,10 @@ def rotation_of_p(v) -> np.ndarray:
     with np.errstate(all="ignore"):
         sa, ca, sb, cb = x / rho, z / rho, y / n, rho / n
     zero = np.zeros_like(x)
-    return np.stack([np.stack([ca, -sa * sb, sa * cb], -1), np.stack([zero, cb, sb], -1),
-                     np.stack([-sa, -ca * sb, ca * cb], -1)], -2)
+    return np.stack(
+        [np.stack([ca, -sa * sb, sa * cb], -1), np.stack([zero, cb, sb], -1), np.stack([-sa, -ca * sb, ca * cb], -1)],
+        -2,
+    )
 
 
 def wrap(angle):
@@ -273,7 +312,7 @@ def _number(value, key: str, fail, kind: str | None = None) -> float:
         fail(key, f"must be a number, got {_kind(value)}")
     try:
         value = float(value)
-    except OverflowError:                   # a TOML integer beyond double's range
+    except OverflowError:  # a TOML integer beyond double's range
         fail(key, f"must be finite, got an integer of {len(str(abs(value)))} digits")
     if not math.isfinite(value):
         fail(key, f"must be finite, got {value}")
@@ -326,9 +365,15 @@ def _triangle(table, key: str, fail):
         for j in range(i + 1, 3):
             gap = math.dist(pts[i], pts[j])
             if gap <= _DEGENERATE * max(scale, 1.0):
-                fail(pkey, f"points {i + 1} and {j + 1} coincide" + (
-                    f" ({gap:.3g} mm apart, within {_DEGENERATE:g} of the triangle's size {scale:.6g} mm)"
-                    if gap else ""))
+                fail(
+                    pkey,
+                    f"points {i + 1} and {j + 1} coincide"
+                    + (
+                        f" ({gap:.3g} mm apart, within {_DEGENERATE:g} of the triangle's size {scale:.6g} mm)"
+                        if gap
+                        else ""
+                    ),
+                )
     u = [pts[1][k] - pts[0][k] for k in range(3)]
     w = [pts[2][k] - pts[0][k] for k in range(3)]
     cross = (u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0])
@@ -344,10 +389,12 @@ def _resolution(base_pts, plat_pts, r_max: float, base_points: bool, plat_points
     for key, pts, given in (("base", base_pts, base_points), ("platform", plat_pts, plat_points)):
         shortest = min(math.dist(pts[i], pts[j]) for i in range(3) for j in range(i + 1, 3))
         if shortest < ranges.RESOLUTION * largest:
-            fail(f"{key}.points" if given else f"{key}.side",
-                 f"the triangle's shortest side {shortest:.6g} mm is below {ranges.RESOLUTION:g} of the geometry's "
-                 f"largest length {largest:.6g} mm: differences at that scale keep fewer than 10 significant "
-                 f"digits in double")
+            fail(
+                f"{key}.points" if given else f"{key}.side",
+                f"the triangle's shortest side {shortest:.6g} mm is below {ranges.RESOLUTION:g} of the geometry's "
+                f"largest length {largest:.6g} mm: differences at that scale keep fewer than 10 significant "
+                f"digits in double",
+            )
 
 
 # --- leg lengths that no pose has -----------------------------------------------------------
@@ -372,7 +419,7 @@ def unassemblable(geo: Geometry, legs) -> np.ndarray:
     legs = np.asarray(legs, dtype=float)
     bad = np.zeros(legs.shape[:-1], dtype=bool)
     for i, j, lo, hi in _pair_bounds(geo):
-        slack = 1e-12 * hi                   # rounding: a pose on the boundary stays possible
+        slack = 1e-12 * hi  # rounding: a pose on the boundary stays possible
         li, lj = legs[..., i], legs[..., j]
         bad |= (np.abs(li - lj) > hi + slack) | (li + lj < lo - slack)
     return bad
@@ -384,11 +431,15 @@ def assembly_problem(geo: Geometry, legs) -> str | None:
         li, lj = float(legs[i]), float(legs[j])
         n, m = i + 1, j + 1
         if abs(li - lj) > hi + 1e-12 * hi:
-            return (f"legs {n} and {m} differ by {abs(li - lj):.6g} mm, more than |a_{n} - a_{m}| + |b_{n} - b_{m}| "
-                    f"= {hi:.6g} mm: no pose has these legs")
+            return (
+                f"legs {n} and {m} differ by {abs(li - lj):.6g} mm, more than |a_{n} - a_{m}| + |b_{n} - b_{m}| "
+                f"= {hi:.6g} mm: no pose has these legs"
+            )
         if li + lj < lo - 1e-12 * hi:
-            return (f"legs {n} and {m} sum to {li + lj:.6g} mm, less than ||a_{n} - a_{m}| - |b_{n} - b_{m}|| = "
-                    f"{lo:.6g} mm: no pose has these legs")
+            return (
+                f"legs {n} and {m} sum to {li + lj:.6g} mm, less than ||a_{n} - a_{m}| - |b_{n} - b_{m}|| = "
+                f"{lo:.6g} mm: no pose has these legs"
+            )
     return None
 
 
@@ -398,6 +449,7 @@ def assembly_problem(geo: Geometry, legs) -> str | None:
 # and R = R_y(alpha) R_x(-beta) preserves length, so |b_i + r e_z| = |a_i| fixes r (two
 # roots), the x-row fixes alpha (two roots) and the remaining planar rotation fixes beta.
 # This solves the equations exactly instead of sampling the workspace.
+
 
 def vanishing_leg(geo: Geometry):
     """Return (leg index, (r, alpha, beta)) of a zero-length leg inside the workspace, or None."""
@@ -476,7 +528,7 @@ class WristAxis:
     """One revolute wrist joint: the line through ``point`` along ``direction`` (as written; the
     unit vector is :attr:`unit`), in frame 3 at zero wrist angles, and its limits."""
 
-    point: tuple[float, float, float]        # mm
+    point: tuple[float, float, float]  # mm
     direction: tuple[float, float, float]
     limits_deg: tuple[float, float]
 
@@ -507,8 +559,10 @@ def machine_canonical(geo) -> dict:
     (so that a file without them hashes as before)."""
     out = {}
     if geo.wrist is not None:
-        out["wrist"] = [{"point": list(a.point), "direction": list(a.direction), "limits_deg": list(a.limits_deg)}
-                        for a in geo.wrist]
+        out["wrist"] = [
+            {"point": list(a.point), "direction": list(a.direction), "limits_deg": list(a.limits_deg)}
+            for a in geo.wrist
+        ]
     if geo.tool is not None:
         out["tool"] = {"position": list(geo.tool.position), "rotation": [list(row) for row in geo.tool.rotation]}
     return out
@@ -579,27 +633,35 @@ def _wrist(table, r_range, fail) -> tuple[WristAxis, ...]:
     for j in range(1, len(axes)):
         sine = math.hypot(*_cross(axes[j - 1].unit, axes[j].unit))
         if sine < GEOMETRY_PARALLEL_TOL:
-            fail(f"wrist.axes[{j}].direction",
-                 f"parallel to wrist.axes[{j - 1}] (sine of the angle {sine:.3g}): the closed form needs "
-                 f"consecutive axes at least {GEOMETRY_PARALLEL_TOL:g} rad apart")
+            fail(
+                f"wrist.axes[{j}].direction",
+                f"parallel to wrist.axes[{j - 1}] (sine of the angle {sine:.3g}): the closed form needs "
+                f"consecutive axes at least {GEOMETRY_PARALLEL_TOL:g} rad apart",
+            )
     scale = max([1.0] + [abs(c) for ax in axes for c in ax.point])
     h, k = wrist_centre(axes)
     centre = (0.0, 0.0, h)
     gap = _miss(axes[k].point, axes[k].unit, centre)
     if gap > GEOMETRY_MEET_TOL * scale:
-        fail(f"wrist.axes[{k}].point",
-             f"the axis misses the platform's z axis by {gap:.6g} mm: a spherical wrist's axes meet at one "
-             f"point on it (the closed-form inverse kinematics needs that)")
+        fail(
+            f"wrist.axes[{k}].point",
+            f"the axis misses the platform's z axis by {gap:.6g} mm: a spherical wrist's axes meet at one "
+            f"point on it (the closed-form inverse kinematics needs that)",
+        )
     for j, ax in enumerate(axes):
         gap = _miss(ax.point, ax.unit, centre)
         if gap > GEOMETRY_MEET_TOL * scale:
-            fail(f"wrist.axes[{j}].point",
-                 f"the axis misses the wrist centre (0, 0, {h:.6g}) mm, where wrist.axes[{k}] meets the "
-                 f"platform's z axis, by {gap:.6g} mm: the axes of a spherical wrist meet at one point")
+            fail(
+                f"wrist.axes[{j}].point",
+                f"the axis misses the wrist centre (0, 0, {h:.6g}) mm, where wrist.axes[{k}] meets the "
+                f"platform's z axis, by {gap:.6g} mm: the axes of a spherical wrist meet at one point",
+            )
     if not h > -r_range[0]:
-        fail("wrist.axes",
-             f"the wrist centre (0, 0, {h:.6g}) mm must have z > -r_min = {-r_range[0]:.6g} mm: else the "
-             f"centre W = p (1 + z/r) reaches the base joint inside the workspace and does not determine p")
+        fail(
+            "wrist.axes",
+            f"the wrist centre (0, 0, {h:.6g}) mm must have z > -r_min = {-r_range[0]:.6g} mm: else the "
+            f"centre W = p (1 + z/r) reaches the base joint inside the workspace and does not determine p",
+        )
     return tuple(axes)
 
 
@@ -627,13 +689,17 @@ def _two_axis_tool(axes, tool: Tool, fail):
     u = tool.z_axis
     sine = math.hypot(*_cross(axes[1].unit, u))
     if sine < GEOMETRY_PARALLEL_TOL:
-        fail("tool.rotation",
-             f"the tool's z axis (third column) is parallel to wrist.axes[1] (sine {sine:.3g}): the second axis "
-             f"cannot tilt it, and the closed form needs them at least {GEOMETRY_PARALLEL_TOL:g} rad apart")
+        fail(
+            "tool.rotation",
+            f"the tool's z axis (third column) is parallel to wrist.axes[1] (sine {sine:.3g}): the second axis "
+            f"cannot tilt it, and the closed form needs them at least {GEOMETRY_PARALLEL_TOL:g} rad apart",
+        )
     h, _ = wrist_centre(axes)
     scale = max([1.0] + [abs(c) for ax in axes for c in ax.point] + [abs(c) for c in tool.position])
     gap = _miss(tool.position, u, (0.0, 0.0, h))
     if gap > GEOMETRY_MEET_TOL * scale:
-        fail("tool.position",
-             f"a two-axis wrist aims only the tool's z axis: the tool point must lie on the line through the "
-             f"wrist centre (0, 0, {h:.6g}) mm along it, and misses it by {gap:.6g} mm")
+        fail(
+            "tool.position",
+            f"a two-axis wrist aims only the tool's z axis: the tool point must lie on the line through the "
+            f"wrist centre (0, 0, {h:.6g}) mm along it, and misses it by {gap:.6g} mm",
+        )

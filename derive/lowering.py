@@ -5,6 +5,7 @@ dropped, and every output named and tested finite before it is stored.
 The result (:class:`Lowered`) is what every backend prints; its operation counts are those of
 the banners, the manifest and the op budget.
 """
+
 from __future__ import annotations
 
 from collections import Counter
@@ -14,16 +15,16 @@ from typing import Any
 
 import sympy as sp
 
+from .conventions.status import Status
 from .kernels import Flag, Kernel, Let, Require, Workspace, finite
 from .kernels.ir import Statement
 from .kernels.ops import Ops, count_ops
-from .conventions.status import Status
 
 # the operations every banner and the manifest count, in their column order
 OPS_COLUMNS = ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")
 
-Store = tuple[str, int, Any]          # (output name, index, expression)
-Pairs = list[tuple[sp.Symbol, Any]]   # assignments (symbol, expression)
+Store = tuple[str, int, Any]  # (output name, index, expression)
+Pairs = list[tuple[sp.Symbol, Any]]  # assignments (symbol, expression)
 
 
 @dataclass
@@ -60,7 +61,7 @@ def lower(k: Kernel) -> Lowered:
     lets = [st for st in k.body if isinstance(st, Let)]
     finals = [e for arg in k.outputs for e in arg.symbols]
     run_of = _runs_of_lets(k)
-    last = len(k.body) - len(lets)            # the run after the last check
+    last = len(k.body) - len(lets)  # the run after the last check
     exprs = [_numeric_constants(lt.expr) for lt in lets] + [_numeric_constants(e) for e in finals]
     fresh = sp.numbered_symbols("t", real=True)
     reps, reduced = _inline_conditions(*sp.cse(exprs, symbols=fresh, order="canonical"))
@@ -79,7 +80,7 @@ def lower(k: Kernel) -> Lowered:
             out.append(st)
             run += 1
     out.extend(_in_dependency_order(runs[last]))
-    outs = iter(_require_finite_outputs(k, reduced[len(lets):], out))
+    outs = iter(_require_finite_outputs(k, reduced[len(lets) :], out))
     stores = [(arg.name, j, next(outs)) for arg in k.outputs for j in range(arg.size)]
     return Lowered(k, _drop_unused(out, stores), stores)
 
@@ -106,7 +107,7 @@ def _first_reads(reps: Pairs, reduced: Sequence[Any], where_read: Sequence[int])
 
     for e, where in zip(reduced, where_read):
         read_in(e, where)
-    for sym, e in reversed(reps):             # a temporary is read only by later ones
+    for sym, e in reversed(reps):  # a temporary is read only by later ones
         if sym in first:
             read_in(e, first[sym])
     return first
@@ -155,15 +156,21 @@ def _require_finite_outputs(k: Kernel, reduced: Sequence[Any], out: list[Stateme
             named.append(e)
             checked.append(e)
     if checked:
-        out.append(Require(tuple(finite(*checked)), Status.INVALID_INPUT,
-                           "the inputs are finite but so large (or small) that a result overflows"))
+        out.append(
+            Require(
+                tuple(finite(*checked)),
+                Status.INVALID_INPUT,
+                "the inputs are finite but so large (or small) that a result overflows",
+            )
+        )
     return named
 
 
 def _numeric_constants(expr: Any) -> Any:
     """Evaluate constant subexpressions such as sqrt(3) once, at generation time."""
     return sp.sympify(expr).replace(
-        lambda e: e.is_number and not e.is_Rational and not e.is_Float, lambda e: e.evalf(20))
+        lambda e: e.is_number and not e.is_Rational and not e.is_Float, lambda e: e.evalf(20)
+    )
 
 
 def _in_dependency_order(pairs: Pairs) -> list[Let]:

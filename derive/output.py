@@ -13,6 +13,7 @@ A folder is written whole: into a temporary folder beside it, then swapped in by
 the new one.  The temporary names start with ``.<name>.derive-tmp-``; a later run removes the ones
 a crash left behind.  Files and folders get the user's umask, as a compiler's output does.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -43,6 +44,7 @@ class OutputRefused(UsageError):
 
 
 # --- what is ours ---------------------------------------------------------------------------------
+
 
 def manifest_of(folder: Path) -> dict | None:
     """The folder's manifest when it is one of ours (made_by, or the generator field of older
@@ -97,10 +99,14 @@ def edited_by_hand(folder: Path, skip: tuple = ()) -> list[str]:
         return []
     edited = set()
     listed = man.get("files", {})
-    for rel, digest in (listed.items() if isinstance(listed, dict) else ()):
+    for rel, digest in listed.items() if isinstance(listed, dict) else ():
         path = folder / rel
-        if (Path(rel).parts[0] in skip or not (isinstance(digest, str) and len(digest) == 64)
-                or path.is_symlink() or not path.is_file()):
+        if (
+            Path(rel).parts[0] in skip
+            or not (isinstance(digest, str) and len(digest) == 64)
+            or path.is_symlink()
+            or not path.is_file()
+        ):
             continue
         if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
             edited.add(rel)
@@ -111,6 +117,7 @@ def edited_by_hand(folder: Path, skip: tuple = ()) -> list[str]:
 
 
 # --- refusing ------------------------------------------------------------------------------------
+
 
 def check_folder(out: Path, option: str = "--out", protected: dict | None = None) -> Path:
     """The absolute path of ``out`` when a command may replace it whole; else OutputRefused.
@@ -138,13 +145,17 @@ def check_folder(out: Path, option: str = "--out", protected: dict | None = None
     if not any(path.iterdir()):
         return path
     if manifest_of(path) is None:
-        raise OutputRefused(option, out, "is not empty and was not made by this generator (no manifest.json "
-                                         "of ours); choose a new or empty folder")
+        raise OutputRefused(
+            option,
+            out,
+            "is not empty and was not made by this generator (no manifest.json of ours); choose a new or empty folder",
+        )
     foreign = foreign_entries(path)
     if foreign:
         shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
-        raise OutputRefused(option, out, f"holds files this generator did not make ({shown}); "
-                                         "move them away or choose another folder")
+        raise OutputRefused(
+            option, out, f"holds files this generator did not make ({shown}); move them away or choose another folder"
+        )
     return path
 
 
@@ -162,8 +173,9 @@ def check_file(path: Path, option: str, ours: Callable[[bytes], bool]) -> Path:
         except OSError as exc:
             raise OutputRefused(option, path, f"cannot be read ({exc.strerror})") from None
         if not ours(data):
-            raise OutputRefused(option, path, "exists and was not written by this command; choose another "
-                                              "path or remove it")
+            raise OutputRefused(
+                option, path, "exists and was not written by this command; choose another path or remove it"
+            )
     return target
 
 
@@ -174,6 +186,7 @@ def _check_parents(path: Path, option: str) -> None:
 
 
 # --- writing -------------------------------------------------------------------------------------
+
 
 def _umask() -> int:
     mask = os.umask(0)
@@ -212,7 +225,7 @@ def _exchange(a: Path, b: Path) -> bool:
     if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
         return True
     err = ctypes.get_errno()
-    if err in (38, 22, 95):          # ENOSYS, EINVAL, EOPNOTSUPP: the kernel or file system lacks it
+    if err in (38, 22, 95):  # ENOSYS, EINVAL, EOPNOTSUPP: the kernel or file system lacks it
         return False
     raise OSError(err, os.strerror(err), str(b))
 
@@ -222,8 +235,9 @@ def as_bytes(content: str | bytes) -> bytes:
     return content if isinstance(content, bytes) else content.encode("utf-8")
 
 
-def write_tree(files: dict[str, str | bytes], out: Path, keep: tuple = (), option: str = "--out",
-               protected: dict | None = None) -> None:
+def write_tree(
+    files: dict[str, str | bytes], out: Path, keep: tuple = (), option: str = "--out", protected: dict | None = None
+) -> None:
     """Replace the folder ``out`` by ``files`` ({relative path: content}), after
     :func:`check_folder`.  The subfolders named in ``keep`` (owned by another command) are carried
     over from the old ``out``.  On any failure ``out`` is left as it was."""

@@ -1,5 +1,6 @@
 """The whole pipeline for one geometry: derive, build the kernels, lower them, render every
 default backend's files and the manifest that lists them."""
+
 from __future__ import annotations
 
 import hashlib
@@ -8,11 +9,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import __version__, backends, kernels
-from .model import parallel as model
-from .paper import check as paper_check
 from .geometry import Geometry
 from .lowering import Lowered, lower
+from .model import parallel as model
 from .output import MANIFEST, MARKER, as_bytes
+from .paper import check as paper_check
 
 
 @dataclass
@@ -32,8 +33,13 @@ def generate(geo: Geometry, only=None) -> Generated:
     ks = kernels.build(deriv)
     lowered = [lower(k) for k in ks]
     report = only is None or "report" in only
-    ctx = backends.RenderContext(geo, lowered, deriv, paper_check.compare_paper() if report else [],
-                                 paper_check.symbolic_identities(deriv.numeric) if report else [])
+    ctx = backends.RenderContext(
+        geo,
+        lowered,
+        deriv,
+        paper_check.compare_paper() if report else [],
+        paper_check.symbolic_identities(deriv.numeric) if report else [],
+    )
     files = backends.render(ctx, only)
     if only is None:
         files[MANIFEST] = manifest(geo, lowered, files)
@@ -45,8 +51,11 @@ def manifest(geo: Geometry, lowered: list[Lowered], files: dict) -> str:
     data = {
         "made_by": MARKER,
         "generator": f"derive {__version__}",
-        "geometry": {"name": geo.name, "sha256": geo.sha256,
-                     "file": Path(geo.source).name if geo.source else "(inline)"},
+        "geometry": {
+            "name": geo.name,
+            "sha256": geo.sha256,
+            "file": Path(geo.source).name if geo.source else "(inline)",
+        },
         "functions": {low.kernel.name: low.op_counts() for low in lowered},
         "files": {p: hashlib.sha256(as_bytes(t)).hexdigest() for p, t in sorted(files.items())},
     }

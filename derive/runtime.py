@@ -8,6 +8,7 @@ the flags (``$DERIVE_CACHE``, else ``$XDG_CACHE_HOME/tricept-derive``, else
 as is.  Builds go to a temporary name and are renamed into place, so a crash or a concurrent
 build never leaves half a library.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -23,10 +24,18 @@ import numpy as np
 from .backends.common import environment
 from .conventions.status import DEFINED
 
-STRICT_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion",
-                "-Wshadow", "-Werror"]
+STRICT_FLAGS = [
+    "-std=c99",
+    "-Wall",
+    "-Wextra",
+    "-Wpedantic",
+    "-Wconversion",
+    "-Wdouble-promotion",
+    "-Wshadow",
+    "-Werror",
+]
 LAWS = ("inverse", "transpose")
-DRIVER_TEMPLATE = "c/cldk_run.c.j2"     # the host-side CLDK loop (not part of the generated API)
+DRIVER_TEMPLATE = "c/cldk_run.c.j2"  # the host-side CLDK loop (not part of the generated API)
 
 
 def cache_dir() -> Path:
@@ -36,8 +45,9 @@ def cache_dir() -> Path:
     return Path(base) / "tricept-derive"
 
 
-def compile_library(c_file: Path, precision: str, out_dir: Path, extra_sources=(), lib_name: str | None = None,
-                    defines=()) -> Path:
+def compile_library(
+    c_file: Path, precision: str, out_dir: Path, extra_sources=(), lib_name: str | None = None, defines=()
+) -> Path:
     """Compile the generated C (and ``extra_sources``, with its folder on the include path) into a
     shared library, with the strict warning set; RuntimeError with gcc's message on failure."""
     name = Path(c_file).stem
@@ -58,8 +68,12 @@ def cached_library(generated: Path, name: str, precision: str = "double", cache:
     header = c_file.with_suffix(".h")
     driver = environment().get_template(DRIVER_TEMPLATE).render(name=name, NAME=name.upper())
     digest = hashlib.sha256()
-    for part in (c_file.read_bytes(), header.read_bytes(), driver.encode(),
-                 " ".join(STRICT_FLAGS + [precision]).encode()):
+    for part in (
+        c_file.read_bytes(),
+        header.read_bytes(),
+        driver.encode(),
+        " ".join(STRICT_FLAGS + [precision]).encode(),
+    ):
         digest.update(hashlib.sha256(part).digest())
     folder = Path(cache or cache_dir()) / f"c-{name}-{precision}-{digest.hexdigest()[:16]}"
     lib = folder / f"lib{name}_{precision}.so"
@@ -86,13 +100,18 @@ class CLibrary:
         for k in kernels:
             f = getattr(self.lib, f"{name}_{k.name}")
             f.restype = ctypes.c_int
-            f.argtypes = [self.real if not a.shape else ctypes.POINTER(self.real) for a in k.inputs] + \
-                         [ctypes.POINTER(self.real)] * len(k.outputs)
+            f.argtypes = [self.real if not a.shape else ctypes.POINTER(self.real) for a in k.inputs] + [
+                ctypes.POINTER(self.real)
+            ] * len(k.outputs)
         ptr = ctypes.POINTER(self.real)
-        self._dk = self._bind("dk_newton", ctypes.c_int, [ptr, ptr, ctypes.c_int, self.real, ptr,
-                                                          ctypes.POINTER(ctypes.c_int)])
-        self._run = self._bind("cldk_run", ctypes.c_long, [ctypes.c_int, ctypes.c_long, ptr, ptr, ptr, ptr, self.real,
-                                                          ptr, ptr, ptr, ctypes.POINTER(ctypes.c_byte)])
+        self._dk = self._bind(
+            "dk_newton", ctypes.c_int, [ptr, ptr, ctypes.c_int, self.real, ptr, ctypes.POINTER(ctypes.c_int)]
+        )
+        self._run = self._bind(
+            "cldk_run",
+            ctypes.c_long,
+            [ctypes.c_int, ctypes.c_long, ptr, ptr, ptr, ptr, self.real, ptr, ptr, ptr, ctypes.POINTER(ctypes.c_byte)],
+        )
         self._tool_fk = self._bind("tool_fk", ctypes.c_int, [ptr, ptr, ptr, ctypes.POINTER(ctypes.c_int)])
 
     def _bind(self, fn: str, restype, argtypes):
@@ -110,7 +129,7 @@ class CLibrary:
         cargs = []
         for a in k.inputs:
             if a.optional and args.get(a.name) is None:
-                cargs.append(None)                           # NULL
+                cargs.append(None)  # NULL
             elif a.shape:
                 cargs.append((self.real * a.size)(*[self.real(v) for v in np.ravel(args[a.name]).astype(self.np_real)]))
             else:
@@ -125,8 +144,14 @@ class CLibrary:
         seed = None if p_seed is None else np.ascontiguousarray(p_seed, dtype=self.np_real)
         out = np.full(3, np.nan, dtype=self.np_real)
         iters = ctypes.c_int(-1)
-        status = self._dk(self._ptr(qa), None if seed is None else self._ptr(seed), int(max_iter),
-                          self.real(tol), self._ptr(out), ctypes.byref(iters))
+        status = self._dk(
+            self._ptr(qa),
+            None if seed is None else self._ptr(seed),
+            int(max_iter),
+            self.real(tol),
+            self._ptr(out),
+            ctypes.byref(iters),
+        )
         return status, (out.astype(np.float64) if status in DEFINED else None), iters.value
 
     def tool_fk(self, joints, p_seed=None):
@@ -135,8 +160,9 @@ class CLibrary:
         seed = None if p_seed is None else np.ascontiguousarray(p_seed, dtype=self.np_real)
         out = np.full(12, np.nan, dtype=self.np_real)
         iters = ctypes.c_int(-1)
-        status = self._tool_fk(self._ptr(ja), None if seed is None else self._ptr(seed), self._ptr(out),
-                               ctypes.byref(iters))
+        status = self._tool_fk(
+            self._ptr(ja), None if seed is None else self._ptr(seed), self._ptr(out), ctypes.byref(iters)
+        )
         return status, (out.astype(np.float64) if status in DEFINED else None), iters.value
 
     def cldk_run(self, law: str, p0, qd, qd_dot, K, dt: float):
@@ -150,9 +176,19 @@ class CLibrary:
         Kc = np.ascontiguousarray(np.reshape(K, 9), dtype=self.np_real)
         p, v, e = (np.full((n, 3), np.nan, dtype=self.np_real) for _ in range(3))
         status = np.full(n, -1, dtype=np.int8)
-        done = self._run(LAWS.index(law), n, self._ptr(p0), self._ptr(qd), self._ptr(qdd), self._ptr(Kc),
-                         self.real(dt), self._ptr(p), self._ptr(v), self._ptr(e),
-                         status.ctypes.data_as(ctypes.POINTER(ctypes.c_byte)))
+        done = self._run(
+            LAWS.index(law),
+            n,
+            self._ptr(p0),
+            self._ptr(qd),
+            self._ptr(qdd),
+            self._ptr(Kc),
+            self.real(dt),
+            self._ptr(p),
+            self._ptr(v),
+            self._ptr(e),
+            status.ctypes.data_as(ctypes.POINTER(ctypes.c_byte)),
+        )
         return int(done), p.astype(np.float64), v.astype(np.float64), e.astype(np.float64), status
 
 

@@ -15,8 +15,8 @@ from derive.machine import NumpyMachine
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
 SKEWED = Path(__file__).parent / "geometries" / "skewed.toml"
-LARGE = Path(__file__).parent / "geometries" / "large.toml"         # equilateral, a = 800, b = 250 mm
-COMPACT = Path(__file__).parent / "geometries" / "compact.toml"     # equilateral, asymmetric angle ranges
+LARGE = Path(__file__).parent / "geometries" / "large.toml"  # equilateral, a = 800, b = 250 mm
+COMPACT = Path(__file__).parent / "geometries" / "compact.toml"  # equilateral, asymmetric angle ranges
 # the whole machine: the two shipped wrists, a wrist with narrow limits, a rigid tool
 TOOL_GEOMETRIES = {
     "wrist": ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml",
@@ -28,8 +28,9 @@ TOOL_GEOMETRIES = {
 
 def run_cli(*args, cwd=ROOT, env=None):
     """Run `python -m derive ...` as a user would; returns the CompletedProcess."""
-    return subprocess.run([sys.executable, "-m", "derive", *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True)
+    return subprocess.run(
+        [sys.executable, "-m", "derive", *map(str, args)], cwd=cwd, env=env, capture_output=True, text=True
+    )
 
 
 @pytest.fixture(scope="session")
@@ -89,11 +90,13 @@ def shared(tmp_path_factory, name: str, make):
 def skewed_out(tmp_path_factory):
     """tests/geometries/skewed.toml regenerated once, kernels and figures, as a user would (into a
     folder that does not exist yet)."""
+
     def make(folder):
         out = folder / "generated"
         res = run_cli("regenerate", "--geometry", SKEWED, "--out", out)
         assert res.returncode == 0, res.stderr
         return out
+
     return shared(tmp_path_factory, "skewed", make)
 
 
@@ -127,8 +130,9 @@ def _build_tools(root: Path) -> dict:
         gen = pipeline.generate(geo)
         folder = root / f"tool-{key}" / "out"
         output.write_tree(gen.files, folder)
-        libs = {prec: runtime.compile_library(folder / "c" / f"{geo.name}.c", prec, folder)
-                for prec in ("double", "float")}
+        libs = {
+            prec: runtime.compile_library(folder / "c" / f"{geo.name}.c", prec, folder) for prec in ("double", "float")
+        }
         made[key] = (geo, gen, folder, libs)
     return made
 

@@ -36,11 +36,12 @@ block may use what an earlier one wrote).  A block of another language preceded 
 ``<!-- file: PATH -->`` is written to PATH in that copy first (a listing the commands compile).
 A command quoted in the prose (`python -m derive ...`, `make ...`) is checked as a synopsis is.
 """
+
 from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -89,7 +90,7 @@ def _outside_code(text: str):
             yield n, line
 
 
-@lru_cache(maxsize=None)
+@cache
 def _parse(paths: tuple) -> tuple[dict, dict, list]:
     """(facts: name -> [(text, where)], tables: name -> [Table], markers: [(kind, name, where)])."""
     facts, tables, markers = {}, {}, []
@@ -104,7 +105,7 @@ def _parse(paths: tuple) -> tuple[dict, dict, list]:
             t = TABLE.match(line)
             if t:
                 body = []
-                for _n, row in lines[i + 1:]:
+                for _n, row in lines[i + 1 :]:
                     if not row.strip() and not body:
                         continue
                     if not row.lstrip().startswith("|"):
@@ -156,7 +157,7 @@ def render(value, fmt: str) -> str:
         return "[" + ", ".join(render(v, fmt) for v in value) + "]"
     text = format(value, fmt)
     if text.startswith("-") and float(text.replace(",", "")) == 0:
-        text = text[1:]          # -0.000 reads 0.000
+        text = text[1:]  # -0.000 reads 0.000
     return text
 
 
@@ -179,16 +180,18 @@ def _rounds_to(value, text: str) -> bool:
     texts = re.findall(NUMBER, text)
     if len(values) != len(texts) or not all(isinstance(v, float) for v in values):
         return False
-    return all(abs(v - float(t.replace(",", ""))) <= 0.5 * _last_unit(t) * (1 + BOUNDARY_SLACK)
-               for v, t in zip(values, texts))
+    return all(
+        abs(v - float(t.replace(",", ""))) <= 0.5 * _last_unit(t) * (1 + BOUNDARY_SLACK) for v, t in zip(values, texts)
+    )
 
 
 def check(name: str, value, fmt: str = "g") -> None:
     """The fact reads as ``value`` rendered with ``fmt`` (a float: or as the value rounded to the
     docs' digits, when it lies at a rounding boundary, see BOUNDARY_SLACK)."""
     want, got = render(value, fmt), fact(name)
-    assert got == want or _rounds_to(value, got), \
+    assert got == want or _rounds_to(value, got), (
         f"docs fact {name} ({where(name)}) reads {got}; the software gives {want}"
+    )
 
 
 def check_table(name: str, rows: list, header: list | None = None) -> None:
@@ -197,28 +200,29 @@ def check_table(name: str, rows: list, header: list | None = None) -> None:
     rows = [[str(c) for c in r] for r in rows]
     if header is not None:
         assert t.header == list(header), f"docs table {name} ({t.where}): header {t.header}, expected {header}"
-    diff = [f"  docs:     | {' | '.join(a)} |\n  computed: | {' | '.join(b)} |"
-            for a, b in zip(t.rows, rows) if a != b]
+    diff = [f"  docs:     | {' | '.join(a)} |\n  computed: | {' | '.join(b)} |" for a, b in zip(t.rows, rows) if a != b]
     assert len(t.rows) == len(rows) and not diff, (
         f"docs table {name} ({t.where}) differs from what the software computes "
-        f"({len(t.rows)} rows in the docs, {len(rows)} computed):\n" + "\n".join(diff))
+        f"({len(t.rows)} rows in the docs, {len(rows)} computed):\n" + "\n".join(diff)
+    )
 
 
 def referenced() -> set[str]:
     """Every fact and table name that a test under tests/ names literally."""
     names = set()
     for path in (ROOT / "tests").rglob("*.py"):
-        if path.resolve() != Path(__file__).resolve():          # not the examples above
+        if path.resolve() != Path(__file__).resolve():  # not the examples above
             names |= set(REFERENCE.findall(path.read_text(encoding="utf-8")))
     return names
 
 
 # --- the fenced blocks and the commands they show -------------------------------------------------
 
+
 @dataclass(frozen=True)
 class Block:
     lang: str
-    marker: str | None        # the comment's text on the line before the fence ("run", "not run: ...")
+    marker: str | None  # the comment's text on the line before the fence ("run", "not run: ...")
     text: str
     where: str
 
@@ -245,8 +249,14 @@ def blocks(path: Path) -> list[Block]:
         if fence.startswith("```"):
             end = next((j for j in range(i + 1, len(lines)) if lines[j].strip().startswith("```")), len(lines))
             m = BLOCK_MARKER.match(lines[i - 1].strip()) if i else None
-            found.append(Block(fence[3:].strip(), m.group(1) if m else None, "\n".join(lines[i + 1:end]) + "\n",
-                               f"{Path(path).resolve().relative_to(ROOT)}:{i + 1}"))
+            found.append(
+                Block(
+                    fence[3:].strip(),
+                    m.group(1) if m else None,
+                    "\n".join(lines[i + 1 : end]) + "\n",
+                    f"{Path(path).resolve().relative_to(ROOT)}:{i + 1}",
+                )
+            )
             i = end
         i += 1
     return found

@@ -1,5 +1,6 @@
 """The house: no import loops in derive/ (at module level or inside functions), the pipeline's
 dependencies point one way, and a backend is one module plus its template folder."""
+
 import ast
 import json
 from pathlib import Path
@@ -31,7 +32,7 @@ def import_graph() -> dict[str, set[str]]:
                 base = node.module or ""
                 if node.level:
                     anchor = package.split(".")
-                    anchor = anchor[:len(anchor) - node.level + 1]
+                    anchor = anchor[: len(anchor) - node.level + 1]
                     base = ".".join(anchor + ([base] if base else []))
                 # 'from X import m' depends on the module X.m when there is one, else on X
                 targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base for a in node.names]
@@ -117,7 +118,7 @@ def test_a_backend_is_one_module_and_its_template_folder(tmp_path, monkeypatch, 
     lines = gen.files["toy/kernels.txt"].splitlines()
     assert lines[0].startswith("tricept_p_of_x ") and len(lines) == len(gen.kernels)
     assert "toy/kernels.txt" in json.loads(gen.files["manifest.json"])["files"]
-    for rel in ("c/tricept.c", "c/tricept.h", "python/tricept.py"):       # the other backends unchanged
+    for rel in ("c/tricept.c", "c/tricept.h", "python/tricept.py"):  # the other backends unchanged
         assert gen.files[rel].encode() == (GENERATED / rel).read_bytes(), rel
 
 
@@ -127,11 +128,12 @@ def test_every_backend_has_a_name_a_renderer_and_its_templates():
 
     for b in backends.discover():
         assert isinstance(b.NAME, str) and callable(b.render), b.__name__
-        if b.NAME != "casadi":                    # CasADi serialises functions: no templates
+        if b.NAME != "casadi":  # CasADi serialises functions: no templates
             assert (TEMPLATES / b.NAME).is_dir(), b.NAME
 
 
 # --- the allowed dependencies between the package's units (tools/architecture.py) ----------------
+
 
 def _units_graph() -> dict[str, dict[str, list[str]]]:
     from tools.architecture import unit_of
@@ -157,8 +159,13 @@ def test_every_unit_of_the_package_is_in_the_dependency_table():
 def test_imports_between_units_are_the_allowed_ones():
     from tools.architecture import ALLOWED
 
-    bad = [edge for a, targets in _units_graph().items() for b, edges in targets.items()
-           if b not in ALLOWED[a] for edge in edges]
+    bad = [
+        edge
+        for a, targets in _units_graph().items()
+        for b, edges in targets.items()
+        if b not in ALLOWED[a]
+        for edge in edges
+    ]
     assert not bad, "imports the dependency table does not allow: " + "; ".join(bad)
 
 
@@ -196,8 +203,13 @@ def test_no_private_name_crosses_a_module_boundary():
             elif isinstance(node, ast.Import):
                 aliases |= {a.asname or a.name.split(".")[0] for a in node.names if a.name.startswith("derive")}
         for node in ast.walk(tree):
-            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
-                    and node.attr.startswith("_") and not node.attr.startswith("__")):
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in aliases
+                and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+            ):
                 found.append(f"{name}: {node.value.id}.{node.attr}")
     assert not found, "; ".join(found)
 
@@ -219,7 +231,8 @@ def test_every_tolerance_has_one_home():
             continue
         text = path.read_text(encoding="utf-8")
         for name in sorted(names):
-            if re.search(rf"^\s*{name}\s*(?::[^=]+)?=\s*{number}", text, re.M) or \
-                    re.search(rf"#define\s+\S*{name}\s+{number}", text):
+            if re.search(rf"^\s*{name}\s*(?::[^=]+)?=\s*{number}", text, re.M) or re.search(
+                rf"#define\s+\S*{name}\s+{number}", text
+            ):
                 found.append(f"{path.relative_to(ROOT)}: {name}")
     assert not found, "tolerances given a value outside derive/conventions/tolerances.py: " + "; ".join(found)

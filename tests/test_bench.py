@@ -1,5 +1,6 @@
 """The benchmark's rivals compute what our kernels compute, its op counter reads objects right, its
 lower bound is what it says, and the docs page is the rendering of its results file."""
+
 import ctypes
 import json
 import os
@@ -86,9 +87,9 @@ def test_casadi_ad_agrees_with_our_kernel(fn, ours, trig_free, py_kernels, input
     and by the plane identity)."""
     k = ours[fn]
     expected = _ours_outputs(py_kernels, k, inputs)
-    assert trig_free.in_plane                       # the HP1: every platform point at z = 0 of frame 3
+    assert trig_free.in_plane  # the HP1: every platform point at z = 0 of frame 3
     made = formulations.variants(fn, "casadi", trig_free.in_plane)
-    assert len(made) == (4 if fn in formulations.NEEDS_INVERSE else 2) * 2     # and each by the plane identity
+    assert len(made) == (4 if fn in formulations.NEEDS_INVERSE else 2) * 2  # and each by the plane identity
     assert sum(v.plane for v in made) == len(made) // 2
     for v in made:
         got = _casadi_outputs(rivals.casadi_ad_function(trig_free, k, v.form, v.inverse, plane=v.plane), k, inputs)
@@ -100,6 +101,7 @@ def test_trig_free_rotation_is_the_models(hp1_generated, trig_free):
     import sympy as sp
 
     from derive.model import parallel as M
+
     p = (123.0, -210.0, 1300.0)
     x = [float(v) for v in hp1_generated.derivation.numeric.x_of_p.subs(dict(zip(M.P, p)))]
     R_model = np.array(hp1_generated.derivation.numeric.R.subs(dict(zip(M.X, x))).evalf(), dtype=float)
@@ -121,10 +123,14 @@ def symforce_lib(ours, tmp_path_factory):
         pytest.skip(f"Eigen's headers are missing ({harness.EIGEN_INCLUDE}; Debian: libeigen3-dev)")
     folder = tmp_path_factory.mktemp("symforce")
     spec = folder / "spec.json"
-    spec.write_text(json.dumps(symforce_spec(Path("derive/geometries/tricept_hp1.toml"),
-                                             [ours[f] for f in FUNCTIONS])))
-    res = subprocess.run([sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(folder)],
-                         capture_output=True, text=True, cwd=ROOT, check=True)
+    spec.write_text(json.dumps(symforce_spec(Path("derive/geometries/tricept_hp1.toml"), [ours[f] for f in FUNCTIONS])))
+    res = subprocess.run(
+        [sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(folder)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=True,
+    )
     made = json.loads(res.stdout.strip().splitlines()[-1])
     obj = folder / "symforce_kernels.o"
     harness.compile_unit(Path(made["unit"]), obj, ["-O2", "-fPIC"], [harness.EIGEN_INCLUDE], folder)
@@ -177,6 +183,7 @@ def wrenfold_lib(ours, trig_free, tmp_path_factory):
     bench's C++ flags into one shared library."""
     _need_wrenfold()
     from derive.bench import wrenfold_rival
+
     folder = tmp_path_factory.mktemp("wrenfold")
     made, objs = {}, []
     for fn in FUNCTIONS:
@@ -199,10 +206,11 @@ def test_wrenfold_agrees_with_our_kernel(fn, ours, wrenfold_lib, trig_free, py_k
     """Every wrenfold variant (both forms of R(p), q(p) from the points and by the plane identity, J by
     the adjugate) equals ours; the options kept are among those tried."""
     from derive.bench import wrenfold_rival
+
     lib, made = wrenfold_lib
     k = ours[fn]
     assert [rv.variant for rv in made[fn]] == [v.key for v in formulations.variants(fn, "wrenfold", trig_free.in_plane)]
-    assert len(made[fn]) == 4                       # 2 forms of R x (q from the points, by the identity)
+    assert len(made[fn]) == 4  # 2 forms of R x (q from the points, by the identity)
     expected = _ours_outputs(py_kernels, k, inputs)
     for rv in made[fn]:
         assert (rv.options["factorization_passes"], rv.options["binarize_operations"]) in wrenfold_rival.OPTIONS
@@ -212,6 +220,7 @@ def test_wrenfold_agrees_with_our_kernel(fn, ours, wrenfold_lib, trig_free, py_k
 def test_wrenfold_keeps_its_cheapest_options():
     """The cost read from wrenfold's operation-count comment: a division or a call weighs DIVISION_WEIGHT."""
     from derive.bench import wrenfold_rival
+
     code = "  // Operation counts:\n  // add: 9\n  // call: 1\n  // divide: 2\n  // multiply: 23\n  // total: 35\n"
     assert wrenfold_rival.cost(code) == 35 + (wrenfold_rival.DIVISION_WEIGHT - 1) * 3
 
@@ -222,8 +231,10 @@ def test_sympy_plane_identity_agrees_with_our_kernel(fn, ours, trig_free, py_ker
     k = ours[fn]
     rv = rivals.sympy_plane_rival(trig_free, k)
     so = _build(tmp_path, f"sympy_pl_{fn}", rv.source)
-    assert max_difference(_ours_outputs(py_kernels, k, inputs), _plain_c_outputs(so, f"sympy_pl_{fn}", k, inputs)) \
+    assert (
+        max_difference(_ours_outputs(py_kernels, k, inputs), _plain_c_outputs(so, f"sympy_pl_{fn}", k, inputs))
         < RELATIVE
+    )
 
 
 def test_plane_identity_only_where_every_platform_point_is_at_z0(hp1_generated, trig_free, inputs):
@@ -236,21 +247,27 @@ def test_plane_identity_only_where_every_platform_point_is_at_z0(hp1_generated, 
 
     from derive import geometry
     from derive.model import parallel as model
+
     rows = []
     for p in inputs["p"]:
         env = {s: sp.Float(v, 30) for s, v in zip(trig_free.p, p)}
-        R = np.array(formulations.rotation(trig_free, "expanded", env, lambda e, en: e.xreplace(en).evalf(30)),
-                     dtype=float)
+        R = np.array(
+            formulations.rotation(trig_free, "expanded", env, lambda e, en: e.xreplace(en).evalf(30)), dtype=float
+        )
         b, a = np.array(trig_free.platform), np.array(trig_free.base)
         # p . R b_i against its scale |p| |b_i|: zero but for the rounding of R's entries (about 1e-16)
         assert np.max(np.abs((R @ b.T).T @ p) / (np.linalg.norm(p) * np.linalg.norm(b, axis=1))) < 1e-14
         q = formulations.plane_leg_lengths(trig_free, list(p), R.tolist(), float(p @ p), np.sqrt)
         rows.append(np.abs(np.array(q) / np.linalg.norm(p + (R @ b.T).T - a, axis=1) - 1))
-    assert np.max(rows) < 1e-12                     # the same lengths: cancellation in |d|^2 costs a few digits
+    assert np.max(rows) < 1e-12  # the same lengths: cancellation in |d|^2 costs a few digits
     skewed = formulations.trig_free(model.derive(geometry.load(ROOT / "tests" / "geometries" / "skewed.toml")))
     assert not skewed.in_plane
-    assert not any(v.plane for tool in ("casadi", "symforce", "wrenfold") for fn in FUNCTIONS
-                   for v in formulations.variants(fn, tool, skewed.in_plane))
+    assert not any(
+        v.plane
+        for tool in ("casadi", "symforce", "wrenfold")
+        for fn in FUNCTIONS
+        for v in formulations.variants(fn, tool, skewed.in_plane)
+    )
     with pytest.raises(ValueError, match="z = 0"):
         formulations.plane_leg_lengths(skewed, [1.0, 2.0, 3.0], np.eye(3).tolist(), 14.0, np.sqrt)
     # one point off the plane is enough to lose the identity
@@ -266,24 +283,31 @@ def test_ours_without_checks_equals_ours(ours, py_kernels, inputs, tmp_path):
     c = tmp_path / "ours_nochecks.c"
     c.write_text(text)
     lib = tmp_path / "libnochecks.so"
-    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-O2", "-fPIC", "-shared", "-o", str(lib), str(c), "-lm"],
-                   check=True)
+    subprocess.run(
+        ["gcc", "-std=c99", "-Wall", "-Werror", "-O2", "-fPIC", "-shared", "-o", str(lib), str(c), "-lm"], check=True
+    )
     so = ctypes.CDLL(str(lib))
     for k in ks:
-        assert max_difference(_ours_outputs(py_kernels, k, inputs),
-                              _plain_c_outputs(so, f"ours_nochecks_{k.name}", k, inputs)) < RELATIVE, k.name
+        assert (
+            max_difference(
+                _ours_outputs(py_kernels, k, inputs), _plain_c_outputs(so, f"ours_nochecks_{k.name}", k, inputs)
+            )
+            < RELATIVE
+        ), k.name
 
 
 @pytest.mark.skipif(platform.machine() != "x86_64", reason="the counter reads x86-64 SSE/AVX mnemonics")
 def test_object_counter(tmp_path):
     c = tmp_path / "t.c"
-    c.write_text("#include <math.h>\ndouble f(double x, double y) { return sqrt(x) / y + x * y - 1.0; }\n"
-                 "double g(double x, double y, double z) { return x * y + z; }\n")
+    c.write_text(
+        "#include <math.h>\ndouble f(double x, double y) { return sqrt(x) / y + x * y - 1.0; }\n"
+        "double g(double x, double y, double z) { return x * y + z; }\n"
+    )
     obj = tmp_path / "t.o"
     subprocess.run(["gcc", "-O2", "-c", str(c), "-o", str(obj)], check=True)
     got = objcount.count(obj, "f")
     assert (got["div"], got["sqrt"], got["mul"], got["add"], got["fma"]) == (1, 1, 1, 2, 0)
-    assert got["libm"] == 1 and got["call:sqrt"] == 1          # sqrt's errno fallback stays at -O2
+    assert got["libm"] == 1 and got["call:sqrt"] == 1  # sqrt's errno fallback stays at -O2
     subprocess.run(["gcc", "-O2", "-mfma", "-ffp-contract=fast", "-c", str(c), "-o", str(obj)], check=True)
     got = objcount.count(obj, "g")
     assert (got["mul"], got["add"], got["fma"]) == (1, 1, 1)  # one instruction: add + mul - fma = 1
@@ -301,12 +325,14 @@ def test_critical_path_follows_the_dependencies():
     import sympy as sp
 
     from derive.bench import pipeline_access as pa
+
     x, y, a, b = sp.symbols("x y a b", real=True)
     lat = {"ns": {"lat_add": 1.0, "lat_mul": 2.0, "lat_div": 10.0, "lat_sqrt": 20.0}}
 
     class Low:
         statements = [pa.Let(a, sp.sqrt(x * x + y)), pa.Let(b, 1 / a)]
         stores = [("o", 0, b + x), ("o", 1, x * y)]
+
     # x*x (2) + y (1) -> sqrt (20) -> 1/a (10) -> + x (1)
     assert bounds.critical_path(Low, lat) == 34.0
 
@@ -314,8 +340,9 @@ def test_critical_path_follows_the_dependencies():
 def test_sympy_rival_is_plain_c(ours, tmp_path):
     c = tmp_path / "s.c"
     c.write_text("#include <math.h>\n" + rivals.sympy_rival(ours["jinv"]).source)
-    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-O2", "-c", str(c), "-o", str(tmp_path / "s.o")],
-                   check=True)
+    subprocess.run(
+        ["gcc", "-std=c99", "-Wall", "-Werror", "-O2", "-c", str(c), "-o", str(tmp_path / "s.o")], check=True
+    )
 
 
 # --- the whole machine (a geometry with a [wrist]) -----------------------------------------------
@@ -328,6 +355,7 @@ MACHINE = ("tool_pose", "tool_jacobian", "tool_ik")
 def wrist(tmp_path_factory):
     """The shipped three-axis wrist: its kernels, derivation, generated Python and the bench's inputs."""
     from derive import geometry, output, pipeline, runtime
+
     geo = geometry.load(WRIST)
     gen = pipeline.generate(geo, only=("python",))
     folder = tmp_path_factory.mktemp("wrist")
@@ -335,21 +363,29 @@ def wrist(tmp_path_factory):
     py = runtime.load_python(folder / "out", geo.name)
     ours = {k.name: k for k in gen.kernels if k.name in MACHINE}
     reference = {k.name: k for k in kernels.build(gen.derivation, structured=False) if k.name in MACHINE}
-    return {"geo": geo, "deriv": gen.derivation, "py": py, "ours": ours, "reference": reference,
-            "inputs": make_inputs(geo, py, N, seed=7, wrist=True), "tf": formulations.trig_free(gen.derivation),
-            "wr": formulations.wrist(geo)}
+    return {
+        "geo": geo,
+        "deriv": gen.derivation,
+        "py": py,
+        "ours": ours,
+        "reference": reference,
+        "inputs": make_inputs(geo, py, N, seed=7, wrist=True),
+        "tf": formulations.trig_free(gen.derivation),
+        "wr": formulations.wrist(geo),
+    }
 
 
 def test_wrist_inputs_are_regular_and_inside(wrist):
     """tool_ik answers OK (inside the workspace and the limits, not singular) at every bench input, and
     gives back the joints the pose was made from (ref is near them)."""
     from derive.bench import run
+
     inp, py = wrist["inputs"], wrist["py"]
     joints, status = py.tool_ik(inp["T"], inp["ref"], return_status=True)
     assert np.all(np.asarray(status) == 0)
     assert np.max(np.abs(joints[:, 3:] - inp["theta"])) < 1e-9
     assert np.max(np.abs(inp["ref"][:, 3:] - inp["theta"])) < 6 * run.WRIST_REF_NOISE
-    assert np.all(np.abs(inp["theta"][:, 1]) > 0.2)             # sin^2 theta_2 >= 0.05: away from theta_2 = 0
+    assert np.all(np.abs(inp["theta"][:, 1]) > 0.2)  # sin^2 theta_2 >= 0.05: away from theta_2 = 0
 
 
 @pytest.mark.parametrize("fn", MACHINE)
@@ -374,8 +410,9 @@ def _build(tmp_path, name, text, cxx=False):
     c = tmp_path / (name + (".cc" if cxx else ".c"))
     c.write_text(text)
     lib = tmp_path / f"lib{name}.so"
-    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-O2", "-fPIC", "-shared", "-o", str(lib), str(c), "-lm"],
-                   check=True)
+    subprocess.run(
+        ["gcc", "-std=c99", "-Wall", "-Werror", "-O2", "-fPIC", "-shared", "-o", str(lib), str(c), "-lm"], check=True
+    )
     return ctypes.CDLL(str(lib))
 
 
@@ -394,8 +431,10 @@ def test_machine_sympy_and_ours_without_checks_agree(wrist, tmp_path):
     assert "return TRICEPT" not in text and "isfinite" not in text and "if (" not in text
     so = _build(tmp_path, "nochecks", text)
     for k in ks:
-        assert max_difference(_ours_outputs(py, k, inp), _plain_c_outputs(so, f"ours_nochecks_{k.name}", k, inp)) \
-            < RELATIVE, k.name
+        assert (
+            max_difference(_ours_outputs(py, k, inp), _plain_c_outputs(so, f"ours_nochecks_{k.name}", k, inp))
+            < RELATIVE
+        ), k.name
 
 
 @pytest.mark.thorough
@@ -408,8 +447,13 @@ def test_machine_symforce_agrees_with_our_kernel(wrist, tmp_path):
     ks = [wrist["ours"][fn] for fn in MACHINE]
     spec = tmp_path / "spec.json"
     spec.write_text(json.dumps(symforce_spec(WRIST, ks)))
-    res = subprocess.run([sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(tmp_path)],
-                         capture_output=True, text=True, cwd=ROOT, check=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=True,
+    )
     made = json.loads(res.stdout.strip().splitlines()[-1])
     obj = tmp_path / "symforce_kernels.o"
     harness.compile_unit(Path(made["unit"]), obj, ["-O2", "-fPIC"], [harness.EIGEN_INCLUDE], tmp_path)
@@ -429,6 +473,7 @@ def test_machine_wrenfold_agrees_with_our_kernel(wrist, tmp_path):
     the adjugate, q from the points and by the plane identity), each its own C++ unit, equal ours."""
     _need_wrenfold()
     from derive.bench import wrenfold_rival
+
     objs, made = [], {}
     for fn in ("tool_pose", "tool_jacobian"):
         made[fn] = wrenfold_rival.rivals(wrist["tf"], wrist["ours"][fn], wrist["wr"])
@@ -460,20 +505,25 @@ def test_page_renders_the_whole_machine_section_only_when_present():
     assert "## The whole machine" not in report.render(older, "docs")
     tf, fn = results["target_flags"], results["functions"][0]
     t = results["timing"][tf][fn]
-    section = {"geometry": "derive/geometries/tricept_hp1_wrist.toml", "functions": ["tool_pose"],
-               "variants": {"tool_pose": results["variants"][fn]},
-               "timing": {flags: {"tool_pose": results["timing"][flags][fn]} for flags in results["timing"]},
-               "ops": results["ops"],
-               "lower_bound": {f: {"tool_pose": lb[fn]} for f, lb in results["lower_bound"].items()},
-               "ir_ops": {"tool_pose": results["ir_ops"][fn]},
-               "object_ops": {f: {k.replace(fn, "tool_pose"): v for k, v in o.items() if k.endswith("/" + fn)}
-                              for f, o in results["object_ops"].items()},
-               "generation_s": {k.replace(fn, "tool_pose"): v for k, v in results["generation_s"].items()
-                                if k.endswith("/" + fn)},
-               "agreement": {k.replace(fn, "tool_pose"): v for k, v in results["agreement"].items()
-                             if k.endswith("/" + fn)},
-               "not_built": {"symforce/tool_ik": "not built"},     # how a rival not built would read
-               "wrist_inputs": {"margin": 0.05, "min_s2": 0.05, "ref_noise_rad": 0.1}}
+    section = {
+        "geometry": "derive/geometries/tricept_hp1_wrist.toml",
+        "functions": ["tool_pose"],
+        "variants": {"tool_pose": results["variants"][fn]},
+        "timing": {flags: {"tool_pose": results["timing"][flags][fn]} for flags in results["timing"]},
+        "ops": results["ops"],
+        "lower_bound": {f: {"tool_pose": lb[fn]} for f, lb in results["lower_bound"].items()},
+        "ir_ops": {"tool_pose": results["ir_ops"][fn]},
+        "object_ops": {
+            f: {k.replace(fn, "tool_pose"): v for k, v in o.items() if k.endswith("/" + fn)}
+            for f, o in results["object_ops"].items()
+        },
+        "generation_s": {
+            k.replace(fn, "tool_pose"): v for k, v in results["generation_s"].items() if k.endswith("/" + fn)
+        },
+        "agreement": {k.replace(fn, "tool_pose"): v for k, v in results["agreement"].items() if k.endswith("/" + fn)},
+        "not_built": {"symforce/tool_ik": "not built"},  # how a rival not built would read
+        "wrist_inputs": {"margin": 0.05, "min_s2": 0.05, "ref_noise_rad": 0.1},
+    }
     page = report.render({**older, "whole_machine": section}, "docs")
     assert "## The whole machine: `tool_pose`" in page and "Not timed, `symforce/tool_ik`" in page
     met = "met" if t["ratio"]["ours"] <= results["targets"]["tool_pose"] else "**MISSED**"
@@ -507,7 +557,7 @@ def test_page_lists_wrenfold_and_the_plane_identity_only_when_a_run_has_them():
     assert "**wrenfold**" in page and "**p . R b_i = 0**" in page and ", wrenfold 0.5.3, Eigen" in page
     assert "| `jinv` | wrenfold, R expanded, p . R b_i = 0 |" in page
     assert "Kept 3 factorisation passes, binary operations: `jinv` (R expanded, p . R b_i = 0)." in page
-    r = _with_variant(results, "jinv", "casadi_ad_sc_pl", "casadi_ir")        # the identity without wrenfold
+    r = _with_variant(results, "jinv", "casadi_ad_sc_pl", "casadi_ir")  # the identity without wrenfold
     page = report.render(r, "docs")
     assert "**p . R b_i = 0**" in page and "**wrenfold**" not in page
     assert "| `jinv` | CasADi AD, R from sin/cos, p . R b_i = 0 |" in page
@@ -515,18 +565,32 @@ def test_page_lists_wrenfold_and_the_plane_identity_only_when_a_run_has_them():
 
 def test_variant_titles():
     assert report.title("casadi_ad_sc_pl_adj") == "CasADi AD, R from sin/cos, p . R b_i = 0, J by adjugate"
-    assert report.title("symforce_poe_pl_inv") == \
-        "SymForce, product of exponentials, R expanded, p . R b_i = 0, J by inv()"
+    assert (
+        report.title("symforce_poe_pl_inv")
+        == "SymForce, product of exponentials, R expanded, p . R b_i = 0, J by inv()"
+    )
     assert report.title("wrenfold_sc") == "wrenfold, R from sin/cos"
     assert report.title("sympy_pl") == "SymPy cse+ccode, trig-free, p . R b_i = 0"
-    assert report.title("casadi_ad_sc_adj") == "CasADi AD, R from sin/cos, J by adjugate"      # as before
+    assert report.title("casadi_ad_sc_adj") == "CasADi AD, R from sin/cos, J by adjugate"  # as before
 
 
 def test_machine_needs_a_wrist(tmp_path):
     """--machine with a rigid [tool] (no wrist angles to draw) is refused before any work."""
-    res = subprocess.run([sys.executable, "-m", "derive.bench", "--quick", "--machine",
-                          "tests/geometries/rigid_tool.toml", "--out", str(tmp_path / "bench")],
-                         capture_output=True, text=True, cwd=ROOT)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "derive.bench",
+            "--quick",
+            "--machine",
+            "tests/geometries/rigid_tool.toml",
+            "--out",
+            str(tmp_path / "bench"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert res.returncode == 2 and "has no [wrist]" in res.stderr and not (tmp_path / "bench").exists()
 
 
@@ -545,8 +609,12 @@ def test_a_quick_run_end_to_end(tmp_path):
     """`--quick` on one function: every variant is timed and checked against ours, the lower bound
     and the page are there, and the build folder is ours (manifest) and holds only what it lists."""
     out = tmp_path / "bench"
-    res = subprocess.run([sys.executable, "-m", "derive.bench", "--quick", "--functions", "ik_p", "tool_ik",
-                          "--out", str(out)], capture_output=True, text=True, cwd=ROOT)
+    res = subprocess.run(
+        [sys.executable, "-m", "derive.bench", "--quick", "--functions", "ik_p", "tool_ik", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert res.returncode == 0, res.stderr
     r = json.loads((out / "results.json").read_text())
     assert r["functions"] == ["ik_p"] and r["absent"] == ["tool_ik"]
@@ -559,19 +627,37 @@ def test_a_quick_run_end_to_end(tmp_path):
     t = r["timing"]["-O2"]["ik_p"]
     keys = [v["key"] for v in r["variants"]["ik_p"]]
     assert set(t["ns"]) == set(keys) and t["fastest"] not in ("ours", "ours_nochecks", "empty", "empty_casadi")
-    assert {"casadi", "casadi_ir", "casadi_ad", "casadi_ad_sc", "symforce", "symforce_sc", "sympy", "wrenfold",
-            "wrenfold_sc", "casadi_ad_pl", "symforce_pl", "wrenfold_pl", "sympy_pl"} <= set(keys)
+    assert {
+        "casadi",
+        "casadi_ir",
+        "casadi_ad",
+        "casadi_ad_sc",
+        "symforce",
+        "symforce_sc",
+        "sympy",
+        "wrenfold",
+        "wrenfold_sc",
+        "casadi_ad_pl",
+        "symforce_pl",
+        "wrenfold_pl",
+        "sympy_pl",
+    } <= set(keys)
     assert all(r["agreement"][f"{k}/ik_p"] < RELATIVE for k in keys if not k.startswith("empty") and k != "ours")
     lb = r["lower_bound"]["-O2"]["ik_p"]
     assert lb["n_sqrt"] == 5 and lb["ns"] > 0 and lb["critical_path_ns"] > 0
     assert (out / "results.md").read_text() == report.render(r, "build")
     from derive import output
+
     assert output.foreign_entries(out) == []
     # a folder that is not ours is refused before any work
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
-    res = subprocess.run([sys.executable, "-m", "derive.bench", "--quick", "--out", str(foreign)],
-                         capture_output=True, text=True, cwd=ROOT)
+    res = subprocess.run(
+        [sys.executable, "-m", "derive.bench", "--quick", "--out", str(foreign)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert res.returncode != 0 and "not made by this generator" in res.stderr
     assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]

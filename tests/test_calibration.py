@@ -1,19 +1,30 @@
 """Calibration: the [legs] offset key, the measurement model and its derivatives, identification,
 the solve on synthetic data (the issue's done-when criterion), the command line's bad-data cases,
 --simulate and --suggest."""
+
 import json
 import tomllib
 
 import numpy as np
 import pytest
 
-from derive import geometry
-from tests.conftest import GENERATED, ROOT, SKEWED
+from derive import calibration, geometry, output, runtime
+from derive.calibration import data as cdata
+from derive.calibration import design, digits
+from derive.calibration import measurement as ms
+from derive.calibration import report as creport
+from derive.calibration import run as crun
+from derive.calibration import solve as sv
+from derive.commands import cli
+from derive.conventions.errors import UsageError
+from tests import docs_facts
+from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
 
 HP1_TEXT = geometry.DEFAULT_GEOMETRY.read_text()
 
 
 # --- [legs] offset in the geometry file ------------------------------------------------------------
+
 
 def test_offsets_default_to_zero_and_keep_every_hash(hp1):
     """No [legs] section, or zero offsets, leave canonical() and the sha256 as they were: the
@@ -39,19 +50,25 @@ def test_nonzero_offsets_are_read_and_hashed(hp1):
     assert geo.sha256 != hp1.sha256
 
 
-@pytest.mark.parametrize("legs, key, problem", [
-    ("[legs]\noffset = [1, 2]\n", "legs.offset", "three numbers"),
-    ("[legs]\noffset = 1.0\n", "legs.offset", "three numbers"),
-    ("[legs]\noffset = [1, nan, 2]\n", "legs.offset[1]", "finite"),
-    ("[legs]\noffset = [1, 2, inf]\n", "legs.offset[2]", "finite"),
-    ("[legs]\noffset = [1, \"2\", 3]\n", "legs.offset[1]", "must be a number"),
-    ("[legs]\noffset = [1, true, 3]\n", "legs.offset[1]", "must be a number"),
-    ("[legs]\nzero = [1, 2, 3]\n", "legs.zero", "unknown key"),
-    ("legs = 3\n", "legs", "must be a table"),
-])
+@pytest.mark.parametrize(
+    "legs, key, problem",
+    [
+        ("[legs]\noffset = [1, 2]\n", "legs.offset", "three numbers"),
+        ("[legs]\noffset = 1.0\n", "legs.offset", "three numbers"),
+        ("[legs]\noffset = [1, nan, 2]\n", "legs.offset[1]", "finite"),
+        ("[legs]\noffset = [1, 2, inf]\n", "legs.offset[2]", "finite"),
+        ('[legs]\noffset = [1, "2", 3]\n', "legs.offset[1]", "must be a number"),
+        ("[legs]\noffset = [1, true, 3]\n", "legs.offset[1]", "must be a number"),
+        ("[legs]\nzero = [1, 2, 3]\n", "legs.zero", "unknown key"),
+        ("legs = 3\n", "legs", "must be a table"),
+    ],
+)
 def test_bad_offsets_name_the_key(legs, key, problem):
-    text = HP1_TEXT.replace('name = "tricept"', 'name = "tricept"\n' + legs) if legs.startswith("legs =") \
+    text = (
+        HP1_TEXT.replace('name = "tricept"', 'name = "tricept"\n' + legs)
+        if legs.startswith("legs =")
         else HP1_TEXT + "\n" + legs
+    )
     with pytest.raises(geometry.GeometryError) as exc:
         geometry.from_dict(tomllib.loads(text))
     assert exc.value.key == key and problem in exc.value.problem
@@ -59,18 +76,6 @@ def test_bad_offsets_name_the_key(legs, key, problem):
 
 # --- the measurement model ----------------------------------------------------------------------------
 
-from derive import calibration, output, runtime  # noqa: E402
-from derive.commands import cli  # noqa: E402
-from derive.calibration import data as cdata  # noqa: E402
-from derive.calibration import digits  # noqa: E402
-from derive.conventions.errors import UsageError  # noqa: E402
-from derive.calibration import design  # noqa: E402
-from derive.calibration import measurement as ms  # noqa: E402
-from derive.calibration import report as creport  # noqa: E402
-from derive.calibration import run as crun  # noqa: E402
-from derive.calibration import solve as sv  # noqa: E402
-from tests import docs_facts  # noqa: E402
-from tests.conftest import run_cli  # noqa: E402
 
 NOISE, PERTURB, N_POSES = 0.01, 0.5, 60
 OFFSET_TARGET = (40.0, -60.0, 150.0)
@@ -135,10 +140,11 @@ def test_identification_jacobian_matches_finite_differences(model, hp1, target):
         assert okp.all() and okm.all()
         fd[:, :, j] = (ep - em) / (2 * h)
     assert np.max(np.abs(J - fd)) <= 1e-6 * np.max(np.abs(J))
-    assert np.max(np.abs(J[:, :, 18:] - fd[:, :, 18:])) < 1e-7    # offsets: exactly the IFT's J^-1 columns
+    assert np.max(np.abs(J[:, :, 18:] - fd[:, :, 18:])) < 1e-7  # offsets: exactly the IFT's J^-1 columns
 
 
 # --- identifiability -----------------------------------------------------------------------------------
+
 
 def test_identifiability_of_this_structure(model, hp1):
     """Poses spread over the workspace: all 21 parameters are structurally identifiable (every
@@ -149,21 +155,21 @@ def test_identifiability_of_this_structure(model, hp1):
     weak = {"b1z", "b2z", "b3z", "o1", "o2", "o3"}
     for seed in range(10):
         idn = sv.identify(design.blocks(model, _poses(hp1, 60, 8 + seed), t))
-        assert idn.relative[-1] > 1e-5                      # rank 21: nothing is exactly unobservable
-        assert idn.k == 18 and idn.relative[17] > 2 * sv.TAU and idn.relative[18] < sv.TAU / 1.5   # in the gap
+        assert idn.relative[-1] > 1e-5  # rank 21: nothing is exactly unobservable
+        assert idn.k == 18 and idn.relative[17] > 2 * sv.TAU and idn.relative[18] < sv.TAU / 1.5  # in the gap
         for j in idn.unidentified():
             w = idn.direction(j)
             big = {n for n, c in zip(ms.NAMES, w) if abs(c) >= 0.3}
             assert big <= weak and any(n.startswith("o") for n in big) and any(n.startswith("b") for n in big)
-        assert all(share > 0.99 for share in crun.named_shares(idn).values())     # b_iz + o_i: unseen
+        assert all(share > 0.99 for share in crun.named_shares(idn).values())  # b_iz + o_i: unseen
     line = crun.spherical_to_p(np.stack([np.linspace(*hp1.r_range, 30), np.full(30, 0.3), np.full(30, -0.2)], 1))
     idl = sv.identify(design.blocks(model, line, t))
-    assert np.sum(idl.relative > 1e-12) == 9 and idl.k <= 9       # rank 3 per leg, 12 exact nulls
+    assert np.sum(idl.relative > 1e-12) == 9 and idl.k <= 9  # rank 3 per leg, 12 exact nulls
 
 
 # --- the done-when criterion -----------------------------------------------------------------------------
 
-SEEDS = {1: None, 2: None, 3: OFFSET_TARGET}          # seed: target (None: O_3)
+SEEDS = {1: None, 2: None, 3: OFFSET_TARGET}  # seed: target (None: O_3)
 
 
 @pytest.fixture(scope="module")
@@ -178,16 +184,52 @@ def recovered(tmp_path_factory, hp1):
     for seed, target in SEEDS.items():
         folder = root / f"seed{seed}"
         tgt = [] if target is None else ["--target", ",".join(map(str, target))]
-        assert _cli(["calibrate", "--simulate", N_POSES, "--perturb", PERTURB, "--noise", NOISE, "--seed", seed,
-                         "--out", folder / "data", *tgt]) == 0
+        assert (
+            _cli(
+                [
+                    "calibrate",
+                    "--simulate",
+                    N_POSES,
+                    "--perturb",
+                    PERTURB,
+                    "--noise",
+                    NOISE,
+                    "--seed",
+                    seed,
+                    "--out",
+                    folder / "data",
+                    *tgt,
+                ]
+            )
+            == 0
+        )
         toml, js = folder / "calibrated.toml", folder / "result.json"
-        assert _cli(["calibrate", "--data", folder / "data" / "measured.csv", "--out", toml, "--json", js,
-                         *tgt]) == 0
-        procs.append(subprocess.Popen([sys.executable, "-m", "derive", "regenerate", "--geometry", str(toml),
-                                       "--out", str(folder / "gen"), "--no-figures"], cwd=ROOT,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
-        runs[seed] = {"folder": folder, "toml": toml, "json": json.loads(js.read_text()),
-                      "target": np.zeros(3) if target is None else np.array(target)}
+        assert _cli(["calibrate", "--data", folder / "data" / "measured.csv", "--out", toml, "--json", js, *tgt]) == 0
+        procs.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "derive",
+                    "regenerate",
+                    "--geometry",
+                    str(toml),
+                    "--out",
+                    str(folder / "gen"),
+                    "--no-figures",
+                ],
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
+        runs[seed] = {
+            "folder": folder,
+            "toml": toml,
+            "json": json.loads(js.read_text()),
+            "target": np.zeros(3) if target is None else np.array(target),
+        }
     for proc in procs:
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, err
@@ -206,15 +248,15 @@ def test_calibrated_kernels_predict_held_out_poses(recovered, seed, model, hp1):
     q, m, p_true = cdata.synthesise(model, theta_true, 40, NOISE, run["target"], rng)
     mod = runtime.import_python(run["folder"] / "gen" / "python" / "tricept.py")
     calibrated = geometry.load(run["toml"])
-    assert mod.GEOMETRY == calibrated.canonical()
-    p, _, status = mod.dk_newton(q, return_status=True)      # the kernels take the readings
+    assert calibrated.canonical() == mod.GEOMETRY
+    p, _, status = mod.dk_newton(q, return_status=True)  # the kernels take the readings
     assert np.all((status == 0) | (status == 1))
     pred = p + mod.rotation(mod.x_of_p(p)) @ run["target"]
     held_out = sv.rms(pred - m)
     m_true = model.evaluate(p_true, theta_true, run["target"])["m"]
     assert held_out <= 3 * NOISE
     against_truth = sv.rms(pred - m_true)
-    assert against_truth <= NOISE                          # against the noise-free truth
+    assert against_truth <= NOISE  # against the noise-free truth
     nominal = runtime.import_python(GENERATED / "python" / "tricept.py")
     pn, _, sn = nominal.dk_newton(q, return_status=True)
     nominal_rms = sv.rms(pn + nominal.rotation(nominal.x_of_p(pn)) @ run["target"] - m)
@@ -223,9 +265,11 @@ def test_calibrated_kernels_predict_held_out_poses(recovered, seed, model, hp1):
     assert res["residuals"]["after"]["rms"] <= 3 * NOISE < res["residuals"]["before"]["rms"] / 10
     assert res["cross_validation"]["rms"] <= 3 * NOISE
     assert res["identifiability"]["identified"] == 18 and not res["outliers"]
-    print(f"seed {seed}: held-out RMS {held_out:.4f} mm (against the truth {against_truth:.4f} mm; nominal "
-          f"{nominal_rms:.3f} mm), "
-          f"fit {res['residuals']['after']['rms']:.4f} mm, CV {res['cross_validation']['rms']:.4f} mm")
+    print(
+        f"seed {seed}: held-out RMS {held_out:.4f} mm (against the truth {against_truth:.4f} mm; nominal "
+        f"{nominal_rms:.3f} mm), "
+        f"fit {res['residuals']['after']['rms']:.4f} mm, CV {res['cross_validation']['rms']:.4f} mm"
+    )
 
 
 def test_the_regenerated_kernels_take_the_calibrated_offsets(recovered):
@@ -234,8 +278,11 @@ def test_the_regenerated_kernels_take_the_calibrated_offsets(recovered):
     calibrated = geometry.load(run["toml"])
     assert any(calibrated.leg_offsets) and tuple(mod.LEG_OFFSETS) == calibrated.leg_offsets
     p = np.array([50.0, -30.0, 1250.0])
-    d = (p[:, None] + mod.rotation(mod.x_of_p(p)) @ np.array(calibrated.platform_points).T
-         - np.array(calibrated.base_points).T)
+    d = (
+        p[:, None]
+        + mod.rotation(mod.x_of_p(p)) @ np.array(calibrated.platform_points).T
+        - np.array(calibrated.base_points).T
+    )
     np.testing.assert_allclose(mod.ik_p(p), np.linalg.norm(d, axis=0) - calibrated.leg_offsets, rtol=0, atol=1e-9)
 
 
@@ -251,11 +298,13 @@ def test_calibrated_file_is_explicit_and_ours(recovered):
 
 # --- bad data: exit 2, one line, nothing written ------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def good_csv(tmp_path_factory):
     folder = tmp_path_factory.mktemp("good") / "data"
-    assert _cli(["calibrate", "--simulate", 30, "--perturb", PERTURB, "--noise", NOISE, "--seed", 9,
-                     "--out", folder]) == 0
+    assert (
+        _cli(["calibrate", "--simulate", 30, "--perturb", PERTURB, "--noise", NOISE, "--seed", 9, "--out", folder]) == 0
+    )
     return (folder / "measured.csv").read_text()
 
 
@@ -270,8 +319,16 @@ def _edit(text, line, column, value):
 BAD_DATA = [
     ("missing column", lambda t: t.replace("q1,q2,q3,x,y,z", "q1,q2,q3,x,y,w"), [], "missing column z"),
     ("no header", lambda t: "\n".join(t.splitlines()[1:]) + "\n", [], "missing columns"),
-    ("unknown column", lambda t: t.replace("q1,q2,q3,x,y,z", "q1,q2,q3,x,y,z,w").replace("\n", ",0\n")
-     .replace("q1,q2,q3,x,y,z,w,0", "q1,q2,q3,x,y,z,w"), [], "unknown column 'w'"),
+    (
+        "unknown column",
+        lambda t: (
+            t.replace("q1,q2,q3,x,y,z", "q1,q2,q3,x,y,z,w")
+            .replace("\n", ",0\n")
+            .replace("q1,q2,q3,x,y,z,w,0", "q1,q2,q3,x,y,z,w")
+        ),
+        [],
+        "unknown column 'w'",
+    ),
     ("short row", lambda t: t + "1,2,3\n", [], "line 32: expected 6 values, got 3"),
     ("non-numeric", lambda t: _edit(t, 5, "y", "12,5".replace(",", ";")), [], "line 5, column y: not a number"),
     ("empty cell", lambda t: _edit(t, 7, "q2", ""), [], "line 7, column q2: not a number"),
@@ -279,20 +336,49 @@ BAD_DATA = [
     ("inf", lambda t: _edit(t, 4, "q3", "-inf"), [], "line 4, column q3: not finite"),
     ("empty file", lambda t: "", [], "empty"),
     ("header only", lambda t: t.splitlines()[0] + "\n", [], "no poses"),
-    ("fewer poses than the minimum", lambda t: "\n".join(t.splitlines()[:11]) + "\n", [],
-     "10 distinct poses, fewer than the 21 that calibrate needs; `calibrate --suggest 21` proposes poses"),
-    ("ten copied rows", lambda t: t + "\n".join(t.splitlines()[1:11]) + "\n", [],
-     "10 rows repeat an earlier pose (all three readings within 0.01 mm): line 32 repeats line 2, line 33 repeats "
-     "line 3, line 34 repeats line 4 and 7 more; keep one row per pose"),
-    ("one pose thirty times", lambda t: t.splitlines()[0] + "\n" + (t.splitlines()[1] + "\n") * 30, [],
-     "29 rows repeat an earlier pose"),
-    ("a pose measured again", lambda t: t + _edit(t, 8, "x", "0").splitlines()[7] + "\n", [],
-     "1 row repeats an earlier pose (all three readings within 0.01 mm): line 32 repeats line 8;"),
-    ("readings within 0.01 mm", lambda t: t + ",".join(
-        f"{float(c) + (0.006 if i < 3 else 0.0):.6f}" for i, c in enumerate(t.splitlines()[4].split(","))) + "\n",
-     [], "line 32 repeats line 5"),
-    ("unreachable readings", lambda t: t + "100,100,100,0,0,1200\n", [],
-     "1 pose outside the reach of the nominal geometry"),
+    (
+        "fewer poses than the minimum",
+        lambda t: "\n".join(t.splitlines()[:11]) + "\n",
+        [],
+        "10 distinct poses, fewer than the 21 that calibrate needs; `calibrate --suggest 21` proposes poses",
+    ),
+    (
+        "ten copied rows",
+        lambda t: t + "\n".join(t.splitlines()[1:11]) + "\n",
+        [],
+        "10 rows repeat an earlier pose (all three readings within 0.01 mm): line 32 repeats line 2, line 33 repeats "
+        "line 3, line 34 repeats line 4 and 7 more; keep one row per pose",
+    ),
+    (
+        "one pose thirty times",
+        lambda t: t.splitlines()[0] + "\n" + (t.splitlines()[1] + "\n") * 30,
+        [],
+        "29 rows repeat an earlier pose",
+    ),
+    (
+        "a pose measured again",
+        lambda t: t + _edit(t, 8, "x", "0").splitlines()[7] + "\n",
+        [],
+        "1 row repeats an earlier pose (all three readings within 0.01 mm): line 32 repeats line 8;",
+    ),
+    (
+        "readings within 0.01 mm",
+        lambda t: (
+            t
+            + ",".join(
+                f"{float(c) + (0.006 if i < 3 else 0.0):.6f}" for i, c in enumerate(t.splitlines()[4].split(","))
+            )
+            + "\n"
+        ),
+        [],
+        "line 32 repeats line 5",
+    ),
+    (
+        "unreachable readings",
+        lambda t: t + "100,100,100,0,0,1200\n",
+        [],
+        "1 pose outside the reach of the nominal geometry",
+    ),
     ("position out of reach", lambda t: _edit(t, 9, "z", "4000"), [], "line 9 (the measured position is at r ="),
     ("target not finite", lambda t: t, ["--target", "0,nan,0"], "--target: must be finite"),
     ("target infinite", lambda t: t, ["--target", "-1e999,0,0"], "--target: must be finite"),
@@ -305,8 +391,7 @@ def test_bad_data_exits_2_with_one_line_and_writes_nothing(case, edit, extra, me
     csv_file = tmp_path / "measured.csv"
     csv_file.write_text(edit(good_csv))
     outs = [tmp_path / "calibrated.toml", tmp_path / "result.json", tmp_path / "report.md"]
-    code = _cli(["calibrate", "--data", csv_file, "--out", outs[0], "--json", outs[1], "--report", outs[2],
-                     *extra])
+    code = _cli(["calibrate", "--data", csv_file, "--out", outs[0], "--json", outs[1], "--report", outs[2], *extra])
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("error: ") and message in err, err
@@ -333,7 +418,7 @@ def test_data_that_identify_less_than_the_target_can_exit_1(model, hp1, tmp_path
     err = capsys.readouterr().err
     message = "30 distinct poses identify 6 of 18 combinations; `calibrate --suggest` proposes poses"
     assert err.count("\n") == 1 and err.startswith(f"error: --data {csv_file}: {message}"), err
-    assert message in DOCS.read_text().replace("\n  ", " ")            # the docs quote this line
+    assert message in DOCS.read_text().replace("\n  ", " ")  # the docs quote this line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["line.csv"]
     assert crun.identifiable(model, np.zeros(3)) == 18
     docs_facts.check("calibration.identifiable", crun.identifiable(model, np.zeros(3)), "d")
@@ -385,9 +470,18 @@ def test_outputs_are_only_new_or_ours(good_csv, tmp_path, capsys):
     toml = tmp_path / "c.toml"
     assert _cli(["calibrate", "--data", csv_file, "--out", toml, "--json", toml]) == 2
     assert "the same file as --out" in capsys.readouterr().err and not toml.exists()
-    args = ["calibrate", "--data", csv_file, "--out", toml, "--json", tmp_path / "r.json",
-            "--report", tmp_path / "r.md"]
-    assert _cli(args) == 0 and _cli(args) == 0          # a second run replaces its own files
+    args = [
+        "calibrate",
+        "--data",
+        csv_file,
+        "--out",
+        toml,
+        "--json",
+        tmp_path / "r.json",
+        "--report",
+        tmp_path / "r.md",
+    ]
+    assert _cli(args) == 0 and _cli(args) == 0  # a second run replaces its own files
     capsys.readouterr()
     assert _cli(["calibrate", "--data", csv_file, "--out", tmp_path / "x.toml", "--report", foreign]) == 2
     assert not (tmp_path / "x.toml").exists()
@@ -410,10 +504,24 @@ def _write(path, text):
 
 # --- --simulate and --suggest --------------------------------------------------------------------------
 
+
 def test_simulate_writes_truth_and_measurements(tmp_path, capsys):
     out = tmp_path / "sim"
-    args = ["calibrate", "--simulate", 25, "--perturb", 0.3, "--noise", 0.02, "--seed", 4, "--out", out,
-            "--target", "-10,5,80"]
+    args = [
+        "calibrate",
+        "--simulate",
+        25,
+        "--perturb",
+        0.3,
+        "--noise",
+        0.02,
+        "--seed",
+        4,
+        "--out",
+        out,
+        "--target",
+        "-10,5,80",
+    ]
     assert _cli(args) == 0
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "measured.csv", "truth.toml"]
     man = output.manifest_of(out)
@@ -426,11 +534,13 @@ def test_simulate_writes_truth_and_measurements(tmp_path, capsys):
     rows = (out / "measured.csv").read_text().splitlines()
     assert rows[0] == "q1,q2,q3,x,y,z" and len(rows) == 26
     first = (out / "measured.csv").read_bytes()
-    assert _cli(args) == 0 and (out / "measured.csv").read_bytes() == first     # ours: replaced, same seed
+    assert _cli(args) == 0 and (out / "measured.csv").read_bytes() == first  # ours: replaced, same seed
     (out / "mine.txt").write_text("keep")
     assert _cli(args) == 2 and "did not make" in capsys.readouterr().err
-    for bad, message in ((["--perturb", "-1"], "--perturb: must be a finite number >= 0"),
-                         (["--noise", "nan"], "--noise: must be a finite number >= 0")):
+    for bad, message in (
+        (["--perturb", "-1"], "--perturb: must be a finite number >= 0"),
+        (["--noise", "nan"], "--noise: must be a finite number >= 0"),
+    ):
         a = list(map(str, args))
         a[a.index(bad[0]) + 1] = bad[1]
         assert _cli(a) == 2 and message in capsys.readouterr().err
@@ -449,14 +559,17 @@ def test_suggest_prints_well_conditioned_poses_inside_the_workspace(hp1, model, 
     assert np.allclose(q, model.readings(P, ms.theta_of(hp1)), atol=1e-5)
     assert len({tuple(p) for p in P}) == n
     idn = sv.identify(design.blocks(model, P, np.zeros(3)))
-    assert idn.k == 18                       # the b_iz + o_i combinations stay below the threshold
+    assert idn.k == 18  # the b_iz + o_i combinations stay below the threshold
     cond = idn.condition_all
-    random_conds = [sv.identify(design.blocks(model, _poses(hp1, n, 100 + s), np.zeros(3))).condition_all
-                    for s in range(10)]
+    random_conds = [
+        sv.identify(design.blocks(model, _poses(hp1, n, 100 + s), np.zeros(3))).condition_all for s in range(10)
+    ]
     assert cond < min(random_conds) and cond < np.median(random_conds) / 2
     assert _cli(["calibrate", "--suggest", calibration.MIN_POSES - 1]) == 2
-    assert f"--suggest: between {calibration.MIN_POSES} (the fewest distinct poses calibrate accepts)" in \
-        capsys.readouterr().err
+    assert (
+        f"--suggest: between {calibration.MIN_POSES} (the fewest distinct poses calibrate accepts)"
+        in capsys.readouterr().err
+    )
 
 
 def test_modes_and_their_options(tmp_path, capsys):
@@ -466,7 +579,7 @@ def test_modes_and_their_options(tmp_path, capsys):
     assert "--out: required with --data" in capsys.readouterr().err
     assert _cli(["calibrate", "--data", tmp_path / "none.csv", "--out", tmp_path / "c.toml"]) == 2
     assert "cannot read" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exc:                   # argparse: exactly one mode
+    with pytest.raises(SystemExit) as exc:  # argparse: exactly one mode
         _cli(["calibrate", "--suggest", "30", "--simulate", "3"])
     assert exc.value.code == 2
 
@@ -485,6 +598,7 @@ def _at(obj, key):
 
 def _docs_table():
     import re
+
     rows = re.findall(r"^\| ([^|]+?) \| (-?[0-9][0-9.e+-]*) \| `([^`]+)`( \(count\))? \|$", DOCS.read_text(), re.M)
     assert len(rows) >= 30
     return rows
@@ -508,9 +622,9 @@ def test_docs_numbers_are_the_reports():
 # 1e-12 mm for the parameters), but where it lies that close to a rounding boundary it rounds the
 # other way, so two files agree to one unit of their last digit and no better.  The factor 1 + 1e-6
 # absorbs the binary representation of that decimal unit.
-LENGTH_UNIT = 10.0 ** -digits.LENGTH_DECIMALS * (1 + 1e-6)          # mm: 6 decimals
-REPORT_UNIT = 10.0 ** (1 - digits.REPORT_DIGITS) * (1 + 1e-6)       # relative: 6 significant digits
-CSV_UNIT = 1e-6 * (1 + 1e-6)                                        # mm: measured.csv's 6 decimals
+LENGTH_UNIT = 10.0**-digits.LENGTH_DECIMALS * (1 + 1e-6)  # mm: 6 decimals
+REPORT_UNIT = 10.0 ** (1 - digits.REPORT_DIGITS) * (1 + 1e-6)  # relative: 6 significant digits
+CSV_UNIT = 1e-6 * (1 + 1e-6)  # mm: measured.csv's 6 decimals
 
 
 def _numbers(obj, key="", length=False):
@@ -542,6 +656,7 @@ def _same_numbers(a, b, where):
 def _masked(text):
     """A file's text with every number replaced: what must agree exactly between two machines."""
     import re
+
     return re.sub(r"-?\d+(\.\d+)?(e[-+]?\d+)?", "#", text)
 
 
@@ -579,9 +694,10 @@ def test_documented_commands_reproduce_the_example(tmp_path, capsys):
         assert _masked(texts[0]) == _masked(texts[1]), rel
         geos = [geometry.load(f / rel) for f in (committed, fresh)]
         assert np.max(np.abs(ms.theta_of(geos[0]) - ms.theta_of(geos[1]))) <= LENGTH_UNIT, rel
-        assert [(g.r_range, g.alpha_range, g.beta_range, g.name) for g in geos] == \
-            [(geos[0].r_range, geos[0].alpha_range, geos[0].beta_range, geos[0].name)] * 2, rel
+        assert [(g.r_range, g.alpha_range, g.beta_range, g.name) for g in geos] == [
+            (geos[0].r_range, geos[0].alpha_range, geos[0].beta_range, geos[0].name)
+        ] * 2, rel
     reports = [json.loads((f / "report.json").read_text()) for f in (committed, fresh)]
     for r in reports:
-        del r["inputs"], r["files"]        # paths and the CSV's hash (its last digit may differ, above)
-    _same_numbers(reports[0], reports[1], "report.json")        # the docs' table quotes these numbers
+        del r["inputs"], r["files"]  # paths and the CSV's hash (its last digit may differ, above)
+    _same_numbers(reports[0], reports[1], "report.json")  # the docs' table quotes these numbers

@@ -1,6 +1,7 @@
 """The exported CasADi functions: they load, agree with the C and Python kernels and with the
 model in mpmath, their derivatives agree with SymPy's, and the geometry-input variants give
 sensitivities that agree with finite differences."""
+
 import casadi as ca
 import mpmath
 import numpy as np
@@ -8,9 +9,9 @@ import pytest
 import sympy as sp
 
 from derive import geometry, verification
-from derive.model import parallel as M
 from derive.autodiff import sx as casadi_export
 from derive.backends import casadi as casadi_backend
+from derive.model import parallel as M
 from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED
 
@@ -33,7 +34,7 @@ def _unit(rng, n):
     return u / np.linalg.norm(u, axis=1, keepdims=True)
 
 
-_call = casadi_export.call_flat      # flat, row-major arguments and outputs, as the C API's
+_call = casadi_export.call_flat  # flat, row-major arguments and outputs, as the C API's
 
 
 def test_every_file_loads_with_the_c_api_signature(loaded, hp1_generated):
@@ -104,6 +105,7 @@ def test_ratios_against_mpmath(loaded, hp1_generated, inputs):
 
 # --- derivatives: CasADi's jacobian() against SymPy's ------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def symbolic(hp1_generated):
     """SymPy's dq/dp, dq/dx, d^2q/dp^2, T_A(p) and dT_A/dp, lambdified for numpy."""
@@ -113,8 +115,14 @@ def symbolic(hp1_generated):
         return sp.Array([[[sp.diff(mat[i, j], M.P[k]) for k in range(3)] for j in range(3)] for i in range(3)])
 
     lam = lambda e, v: (lambda f: lambda a: np.array(f(*a), dtype=float))(sp.lambdify(v, e, "numpy", cse=True))  # noqa: E731
-    return {"Jd": lam(m.jinv_direct, M.P), "JA": lam(m.jinv_analytic, M.X), "H": lam(d_by_p(m.jinv_direct), M.P),
-            "TA": lam(m.ta_p, M.P), "dTA": lam(d_by_p(m.ta_p), M.P), "q": lam(m.q_p, M.P)}
+    return {
+        "Jd": lam(m.jinv_direct, M.P),
+        "JA": lam(m.jinv_analytic, M.X),
+        "H": lam(d_by_p(m.jinv_direct), M.P),
+        "TA": lam(m.ta_p, M.P),
+        "dTA": lam(d_by_p(m.ta_p), M.P),
+        "q": lam(m.q_p, M.P),
+    }
 
 
 def _reference_derivatives(fn, args, s):
@@ -123,9 +131,9 @@ def _reference_derivatives(fn, args, s):
     if fn == "ik_x":
         return {("q", "x"): s["JA"](args["x"])}
     p = args["p"]
-    Jd, H = s["Jd"](p), s["H"](p)                    # H[i, j, k] = d Jd[i, j] / d p_k
+    Jd, H = s["Jd"](p), s["H"](p)  # H[i, j, k] = d Jd[i, j] / d p_k
     J = np.linalg.inv(Jd)
-    dJ = -np.einsum("ia,abk,bj->ijk", J, H, J)       # d J / d p_k = -J (d Jd / d p_k) J
+    dJ = -np.einsum("ia,abk,bj->ijk", J, H, J)  # d J / d p_k = -J (d Jd / d p_k) J
     if fn == "ik_p":
         return {("q", "p"): Jd}
     if fn == "jinv":
@@ -150,12 +158,22 @@ def _reference_derivatives(fn, args, s):
     if fn == "cldk_step_inverse":
         w = qdd + K @ e
         v = J @ w
-        dv = {"p": np.einsum("ijk,j->ik", dJ, w) - J @ K @ Jd, "qd": J @ K, "qd_dot": J,
-              "K": np.einsum("ia,b->iab", J, e), "dt": np.zeros(3)}
+        dv = {
+            "p": np.einsum("ijk,j->ik", dJ, w) - J @ K @ Jd,
+            "qd": J @ K,
+            "qd_dot": J,
+            "K": np.einsum("ia,b->iab", J, e),
+            "dt": np.zeros(3),
+        }
     else:
         v = Jd.T @ K @ e
-        dv = {"p": np.einsum("jik,j->ik", H, K @ e) - Jd.T @ K @ Jd, "qd": Jd.T @ K, "qd_dot": np.zeros((3, 3)),
-              "K": np.einsum("ai,b->iab", Jd, e), "dt": np.zeros(3)}
+        dv = {
+            "p": np.einsum("jik,j->ik", H, K @ e) - Jd.T @ K @ Jd,
+            "qd": Jd.T @ K,
+            "qd_dot": np.zeros((3, 3)),
+            "K": np.einsum("ai,b->iab", Jd, e),
+            "dt": np.zeros(3),
+        }
     de = {"p": -Jd, "qd": eye, "qd_dot": np.zeros((3, 3)), "K": np.zeros((3, 3, 3)), "dt": np.zeros(3)}
     out = {}
     for name in dv:
@@ -207,7 +225,7 @@ def test_jacobian_of_every_function_matches_sympy(loaded, hp1_generated, inputs,
                 worst[fn] = max(worst.get(fn, 0.0), err)
     assert set(worst) == set(casadi_export.EXPORTED)
     print({k: f"{v:.3f} (limit {verification.ERROR_GROWTH:.0f}) u kappa^2" for k, v in worst.items()})
-    docs_facts.check("casadi.jacobian_err", max(worst.values()), ".1f")      # docs/casadi.md quotes it
+    docs_facts.check("casadi.jacobian_err", max(worst.values()), ".1f")  # docs/casadi.md quotes it
 
 
 # --- the geometry as an input -------------------------------------------------------------------
@@ -234,7 +252,7 @@ def _geo_args(kind, theta):
     b_1..b_3 (18 numbers, row-major); theta may be numeric or SX."""
     if kind == "sides":
         return [theta[0], theta[1]]
-    return [ca.reshape(theta[9 * k:9 * k + 9], 3, 3).T for k in range(2)]
+    return [ca.reshape(theta[9 * k : 9 * k + 9], 3, 3).T for k in range(2)]
 
 
 def _probe(kind, fns, p, u):
@@ -262,8 +280,11 @@ def test_geometry_variants_equal_the_exported_functions(kind, sides, points, loa
     for p, u in zip(inputs["p"][:50], _unit(rng, 50)):
         for name in PROBES:
             args = (p, u) if name == "ratios" else (p,)
-            for got, want in zip(fns[name](*args, *geo), loaded[name](*args)) if name == "ratios" else \
-                    [(fns[name](*args, *geo), loaded[name](*args))]:
+            for got, want in (
+                zip(fns[name](*args, *geo), loaded[name](*args))
+                if name == "ratios"
+                else [(fns[name](*args, *geo), loaded[name](*args))]
+            ):
                 got, want = np.array(got), np.array(want)
                 assert np.max(np.abs(got - want)) <= 1e-12 * max(np.max(np.abs(want)), 1.0), name
 
@@ -301,15 +322,19 @@ def test_sensitivities_to_the_geometry_match_finite_differences(kind, sides, poi
         err = np.max(np.abs(ad - fd) / scale)
         print(f"{kind}: AD vs FD {err:.2e}")
         assert err <= 1e-6
-        assert np.max(np.abs(fd)) > 1e-4                 # the geometry does move these outputs
+        assert np.max(np.abs(fd)) > 1e-4  # the geometry does move these outputs
 
 
 def test_side_sensitivities_match_differences_of_rebuilt_geometries(sides, hp1, inputs):
     """The same sensitivities against central differences of functions built afresh from geometry
     files with a +- h and b +- h (the numeric pipeline, not the symbolic-parameter one)."""
     h = 1e-2
-    data = {"name": "probe", "base": {"side": hp1.base_side}, "platform": {"side": hp1.platform_side},
-            "workspace": {"r": list(hp1.r_range), "alpha_deg": list(hp1.alpha_deg), "beta_deg": list(hp1.beta_deg)}}
+    data = {
+        "name": "probe",
+        "base": {"side": hp1.base_side},
+        "platform": {"side": hp1.platform_side},
+        "workspace": {"r": list(hp1.r_range), "alpha_deg": list(hp1.alpha_deg), "beta_deg": list(hp1.beta_deg)},
+    }
     u = np.array([0.3, -0.5, 0.81])
     u /= np.linalg.norm(u)
     pts = inputs["p"][:5]
@@ -320,8 +345,18 @@ def test_side_sensitivities_match_differences_of_rebuilt_geometries(sides, hp1, 
         for sign in (1, -1):
             geo = geometry.from_dict({**data, key: {"side": theta[j] + sign * h}})
             fns = casadi_export.functions(M.derive(geo))
-            vals.append([np.concatenate([np.ravel(np.array(fns["ik_p"](p))), np.ravel(np.array(fns["jinv"](p))),
-                                         [float(v) for v in fns["ratios"](p, u)]]) for p in pts])
+            vals.append(
+                [
+                    np.concatenate(
+                        [
+                            np.ravel(np.array(fns["ik_p"](p))),
+                            np.ravel(np.array(fns["jinv"](p))),
+                            [float(v) for v in fns["ratios"](p, u)],
+                        ]
+                    )
+                    for p in pts
+                ]
+            )
         for probe, plus, minus in zip(probes, *vals):
             ad = np.ravel(np.array(probe(theta)[1])[:, j])
             fd = (plus - minus) / (2 * h)
@@ -330,15 +365,18 @@ def test_side_sensitivities_match_differences_of_rebuilt_geometries(sides, hp1, 
 
 # --- the examples of docs/casadi.md ----------------------------------------------------------------
 
+
 def _docs_casadi_block(fence: str) -> str:
     """The first listing of that language in docs/casadi.md."""
     from tests.conftest import ROOT
+
     page = (ROOT / "docs" / "casadi.md").read_text()
     return page.split(f"```{fence}\n", 1)[1].split("```", 1)[0]
 
 
 def test_docs_python_example_runs(monkeypatch):
     from tests.conftest import ROOT
+
     monkeypatch.chdir(ROOT)
     scope = {}
     exec(compile(_docs_casadi_block("python"), "docs/casadi.md", "exec"), scope)
@@ -354,12 +392,25 @@ def test_docs_cpp_example_builds_and_runs(tmp_path):
     import subprocess
 
     from tests.conftest import ROOT
+
     if shutil.which("g++") is None:
         pytest.skip("g++ not installed (.ci/run installs it)")
     casadi_dir = os.path.dirname(ca.__file__)
     (tmp_path / "main.cpp").write_text(_docs_casadi_block("cpp"))
-    subprocess.run(["g++", "-std=c++17", f"-I{casadi_dir}/include", str(tmp_path / "main.cpp"), f"-L{casadi_dir}",
-                    "-lcasadi", f"-Wl,-rpath,{casadi_dir}", "-o", str(tmp_path / "main")], check=True)
+    subprocess.run(
+        [
+            "g++",
+            "-std=c++17",
+            f"-I{casadi_dir}/include",
+            str(tmp_path / "main.cpp"),
+            f"-L{casadi_dir}",
+            "-lcasadi",
+            f"-Wl,-rpath,{casadi_dir}",
+            "-o",
+            str(tmp_path / "main"),
+        ],
+        check=True,
+    )
     out = subprocess.run([str(tmp_path / "main")], cwd=ROOT, capture_output=True, text=True, check=True).stdout
     assert f"nu = {docs_facts.fact('casadi.nu')}, phi = {docs_facts.fact('casadi.phi')}" in out and "dJ/dp" in out
 
@@ -372,4 +423,3 @@ def test_saved_bytes_do_not_depend_on_earlier_casadi_use(hp1_generated):
     files = casadi_backend.files(hp1_generated.derivation)
     assert files == {rel: (GENERATED / rel).read_bytes() for rel in files}
     assert len(files) == len(casadi_export.EXPORTED)
-

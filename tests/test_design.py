@@ -1,6 +1,7 @@
 """`derive optimize`: the smooth formulation, a real run end to end (its geometry file regenerates
 into kernels that pass the kernel check, and the generated kernels confirm the reported measures
 and constraints), the checks, and bad input."""
+
 import json
 import math
 
@@ -64,16 +65,34 @@ def test_optimize_on_the_hp1_as_the_docs_quote_it(cli_run):
 
     def pair(a, b, fmt):
         return f"{a:{fmt}} / {b:{fmt}}"
-    docs_facts.check_table("optimize.hp1", [
-        ["base side a (mm)", f"{result['seed']['a']:g}", f"{result['optimum']['a']:.3f}"],
-        ["platform side b (mm)", f"{result['seed']['b']:g}", f"{result['optimum']['b']:.2f}"],
-        ["worst 1/kappa (5x6x6 / 9x14x14)", *(pair(m["worst_inverse_condition"], v["worst_inverse_condition"], ".5f")
-                                               for m, v in ((seed, seed_v), (opt, opt_v)))],
-        ["mean 1/kappa (5x6x6 / 9x14x14)", *(pair(m["mean_inverse_condition"], v["mean_inverse_condition"], ".5f")
-                                              for m, v in ((seed, seed_v), (opt, opt_v)))],
-        ["min radial force ratio phi (5x6x6)", f"{seed['min_radial_force_ratio']:.4f}",
-         f"{opt['min_radial_force_ratio']:.4f}"],
-        ["leg length range (mm)", *(f"{m['q_min']:.6g} to {m['q_max']:.6g}" for m in (seed, opt))]])
+
+    docs_facts.check_table(
+        "optimize.hp1",
+        [
+            ["base side a (mm)", f"{result['seed']['a']:g}", f"{result['optimum']['a']:.3f}"],
+            ["platform side b (mm)", f"{result['seed']['b']:g}", f"{result['optimum']['b']:.2f}"],
+            [
+                "worst 1/kappa (5x6x6 / 9x14x14)",
+                *(
+                    pair(m["worst_inverse_condition"], v["worst_inverse_condition"], ".5f")
+                    for m, v in ((seed, seed_v), (opt, opt_v))
+                ),
+            ],
+            [
+                "mean 1/kappa (5x6x6 / 9x14x14)",
+                *(
+                    pair(m["mean_inverse_condition"], v["mean_inverse_condition"], ".5f")
+                    for m, v in ((seed, seed_v), (opt, opt_v))
+                ),
+            ],
+            [
+                "min radial force ratio phi (5x6x6)",
+                f"{seed['min_radial_force_ratio']:.4f}",
+                f"{opt['min_radial_force_ratio']:.4f}",
+            ],
+            ["leg length range (mm)", *(f"{m['q_min']:.6g} to {m['q_max']:.6g}" for m in (seed, opt))],
+        ],
+    )
     assert any(a.startswith("b at its lower bound") for a in result["active"])
     assert any(a.startswith("shortest leg at the stroke's minimum") for a in result["active"])
 
@@ -100,14 +119,14 @@ def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
     grid = design.Grid.over(geo, tuple(result["settings"]["grid"]))
     P = grid.points(geo.r_range)
     q, st = py.ik_p(P, return_status=True)
-    assert np.all(st <= 1)          # OK, or OUTSIDE_WORKSPACE by rounding on the grid's boundary points
+    assert np.all(st <= 1)  # OK, or OUTSIDE_WORKSPACE by rounding on the grid's boundary points
     sv = np.linalg.svd(py.jinv(P), compute_uv=False)
     worst = float(np.min(sv[:, -1] / sv[:, 0]))
     assert abs(worst - result["optimum_measures"]["worst_inverse_condition"]) <= 1e-9 * worst
     qmin, qmax = result["settings"]["stroke"]
     assert q.min() >= qmin * (1 - 1e-9) and q.max() <= qmax * (1 + 1e-9)
     u = P / np.linalg.norm(P, axis=1, keepdims=True)
-    phi = 1.0 / np.linalg.norm(np.einsum("kji,kj->ki", py.jacobian(P), u), axis=1)   # |u| / |J^T u|
+    phi = 1.0 / np.linalg.norm(np.einsum("kji,kj->ki", py.jacobian(P), u), axis=1)  # |u| / |J^T u|
     assert phi.min() >= result["settings"]["min_radial_force_ratio"] * (1 - 1e-9)
 
 
@@ -119,7 +138,7 @@ def test_mean_objective_with_a_free_radial_range(hp1):
     assert res.optimum_measures.mean_inverse_condition > res.seed_measures.mean_inverse_condition
     lo, hi = res.optimum.r_range
     assert hi - lo >= (hp1.r_range[1] - hp1.r_range[0]) * (1 - 1e-9)
-    assert 450.0 * (1 - 1e-9) <= res.optimum_validation.q_min and res.optimum_validation.q_max <= 2000.0 * (1 + 1e-9)
+    assert res.optimum_validation.q_min >= 450.0 * (1 - 1e-9) and res.optimum_validation.q_max <= 2000.0 * (1 + 1e-9)
     assert "mean 1/kappa" in design.report(res)
     # docs/casadi.md quotes this run
     docs_facts.check("optimize.mean.seed", res.seed_measures.mean_inverse_condition, ".5f")
@@ -191,9 +210,13 @@ def test_another_geometry_improves_on_its_seed(compact):
     # a worse result on the validation grid is refused too
     import dataclasses
 
-    worse = dataclasses.replace(res, optimum_validation=dataclasses.replace(
-        res.optimum_validation, worst_inverse_condition=0.999 * res.seed_validation.worst_inverse_condition),
-        validation_improvement=-1e-3)
+    worse = dataclasses.replace(
+        res,
+        optimum_validation=dataclasses.replace(
+            res.optimum_validation, worst_inverse_condition=0.999 * res.seed_validation.worst_inverse_condition
+        ),
+        validation_improvement=-1e-3,
+    )
     assert not worse.passed and "worse on the validation grid" in worse.verdict
     assert "Outcome: not accepted: better than the seed on the design grid but worse" in design.report(worse)
 
@@ -210,14 +233,17 @@ def test_a_seed_outside_the_given_stroke_is_not_compared(compact):
     docs_facts.check("optimize.compact.stroke450", res.optimum_measures.worst_inverse_condition, ".6f")
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--stroke", "600"], "--stroke"),
-    (["--stroke", "2000,600"], "--stroke"),
-    (["--grid", "5,5,5"], "--grid"),
-    (["--side-bounds", "2,4"], "--side-bounds"),
-    (["--min-radial-force-ratio", "-1"], "--min-radial-force-ratio"),
-    (["--geometry", SKEWED], "side"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--stroke", "600"], "--stroke"),
+        (["--stroke", "2000,600"], "--stroke"),
+        (["--grid", "5,5,5"], "--grid"),
+        (["--side-bounds", "2,4"], "--side-bounds"),
+        (["--min-radial-force-ratio", "-1"], "--min-radial-force-ratio"),
+        (["--geometry", SKEWED], "side"),
+    ],
+)
 def test_bad_input_exits_2_naming_the_option(args, message, tmp_path, capsys):
     status, _, err = _optimize(capsys, *args, "--toml", tmp_path / "x.toml")
     assert status == 2 and message in err, err
@@ -233,7 +259,8 @@ def test_optimize_help():
 
 def test_cli_lists_the_same_objectives():
     from derive.commands import optimize
-    assert optimize.OBJECTIVES == design.OBJECTIVES      # repeated there so that --help needs no CasADi
+
+    assert optimize.OBJECTIVES == design.OBJECTIVES  # repeated there so that --help needs no CasADi
 
 
 WRIST_SEED = ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"

@@ -1,5 +1,6 @@
 """Direct kinematics: dk_newton (C in double and float, and its Python twin), the CLDK
 simulation on both backends, every solution by elimination, and branch safety."""
+
 import ctypes
 import json
 import math
@@ -22,20 +23,25 @@ WORST_ITERATIONS = 10
 @pytest.fixture(scope="session")
 def cb(tmp_path_factory):
     """The generated C with the simulation driver, built through the cache (a fresh one here)."""
-    return {prec: runtime.load_c(GENERATED, "tricept", prec, cache=tmp_path_factory.mktemp("cache"))
-            for prec in ("double", "float")}
+    return {
+        prec: runtime.load_c(GENERATED, "tricept", prec, cache=tmp_path_factory.mktemp("cache"))
+        for prec in ("double", "float")
+    }
 
 
 def grid(py, n=17, inset=1e-6):
     """Poses on an n^3 grid over the workspace box, a hair inside so that the status is OK."""
     g = py.GEOMETRY
     span = lambda lo, hi: np.linspace(lo + inset * (hi - lo), hi - inset * (hi - lo), n)  # noqa: E731
-    x = np.stack(np.meshgrid(span(*g["r"]), np.radians(span(*g["alpha_deg"])), np.radians(span(*g["beta_deg"])),
-                             indexing="ij"), axis=-1).reshape(-1, 3)
+    x = np.stack(
+        np.meshgrid(span(*g["r"]), np.radians(span(*g["alpha_deg"])), np.radians(span(*g["beta_deg"])), indexing="ij"),
+        axis=-1,
+    ).reshape(-1, 3)
     return x, py.p_of_x(x)
 
 
 # --- dk_newton --------------------------------------------------------------------------
+
 
 def test_dk_newton_python_converges_on_the_workspace_grid(py_kernels):
     x, p = grid(py_kernels)
@@ -73,8 +79,10 @@ def test_dk_newton_from_many_seeds(py_kernels, hp1):
     rng = np.random.default_rng(3)
     n = 400
     g = hp1
+
     def box(m):
         return np.stack([rng.uniform(*g.r_range, m), rng.uniform(*g.alpha_range, m), rng.uniform(*g.beta_range, m)], -1)
+
     x_true, x_seed = box(n), box(n)
     p_true, p_seed = py_kernels.p_of_x(x_true), py_kernels.p_of_x(x_seed)
     q = py_kernels.ik_p(p_true)
@@ -90,14 +98,17 @@ def test_dk_newton_from_many_seeds(py_kernels, hp1):
     docs_facts.check("dk_newton.seeds.mean", float(iters.mean()), ".2f")
 
 
-@pytest.mark.parametrize("q, expect", [
-    ([1500.0, 1500.0, float("nan")], INVALID),
-    ([1500.0, float("inf"), 1500.0], INVALID),
-    ([1500.0, -1500.0, 1500.0], INVALID),
-    ([0.0, 1500.0, 1500.0], INVALID),
-    ([100.0, 100.0, 100.0], NOT_CONVERGED),      # shorter than any pose allows
-    ([3000.0, 500.0, 500.0], NOT_CONVERGED),     # no triangle of legs reaches
-])
+@pytest.mark.parametrize(
+    "q, expect",
+    [
+        ([1500.0, 1500.0, float("nan")], INVALID),
+        ([1500.0, float("inf"), 1500.0], INVALID),
+        ([1500.0, -1500.0, 1500.0], INVALID),
+        ([0.0, 1500.0, 1500.0], INVALID),
+        ([100.0, 100.0, 100.0], NOT_CONVERGED),  # shorter than any pose allows
+        ([3000.0, 500.0, 500.0], NOT_CONVERGED),  # no triangle of legs reaches
+    ],
+)
 def test_dk_newton_statuses(py_kernels, cb, q, expect):
     for prec in ("double", "float"):
         status, p, _ = cb[prec].dk_newton(q, None, 50, 1e-9 if prec == "double" else 1e-3)
@@ -128,14 +139,24 @@ def test_dk_newton_leaves_p_untouched_and_checks_its_arguments(cb):
 
 # --- simulation -------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="session")
 def case_runs(py_kernels, cb):
     traj = simulate.case_study(simulate.sample_times(simulate.CASE_DT, simulate.CASE_T_END))
     out = {}
     for law in ("inverse", "transpose"):
         for backend in ("c", "python"):
-            out[law, backend] = simulate.simulate(traj, simulate.CASE_P0, simulate.CASE_GAIN, law, backend,
-                                                  GENERATED, "tricept", module=py_kernels, c=cb["double"])
+            out[law, backend] = simulate.simulate(
+                traj,
+                simulate.CASE_P0,
+                simulate.CASE_GAIN,
+                law,
+                backend,
+                GENERATED,
+                "tricept",
+                module=py_kernels,
+                c=cb["double"],
+            )
     return out
 
 
@@ -167,7 +188,7 @@ def test_case_study_outcomes(case_runs):
     en = case_runs["inverse", "c"].e_norm
     # while q_d is smooth, what is left is Euler's O(dt) lag: below 2 um
     assert en[5:2001].max() < 2e-3
-    assert inv["t_e_max"] == pytest.approx(2.001)    # the printed q_d jumps by [-1, -2, 1] mm there
+    assert inv["t_e_max"] == pytest.approx(2.001)  # the printed q_d jumps by [-1, -2, 1] mm there
     assert inv["e_max"] == pytest.approx(math.sqrt(6), rel=1e-3)
     assert inv["e_final"] < 1e-9 and tr["e_final"] < 1e-2
     assert 1.0 < tr["e_max"] < 20.0
@@ -178,23 +199,34 @@ def test_case_study_figures_in_the_docs(case_runs, py_kernels, cb):
     runs = {law: case_runs[law, "c"] for law in ("inverse", "transpose")}
     s = {law: simulate.summary(run) for law, run in runs.items()}
     traj30 = simulate.case_study(simulate.sample_times(simulate.CASE_DT, 30.0))
-    tr30 = simulate.summary(simulate.simulate(traj30, simulate.CASE_P0, simulate.CASE_GAIN, "transpose", "c",
-                                              GENERATED, "tricept", c=cb["double"]))
+    tr30 = simulate.summary(
+        simulate.simulate(
+            traj30, simulate.CASE_P0, simulate.CASE_GAIN, "transpose", "c", GENERATED, "tricept", c=cb["double"]
+        )
+    )
     smooth = {law: float(run.e_norm[5:2001].max()) for law, run in runs.items()}
 
     def both(fmt, key):
         return [fmt(s["inverse"][key]), fmt(s["transpose"][key])]
-    vec = lambda v: docs_facts.render(v, ".3f")   # noqa: E731
-    mm = lambda v: "0" if v == 0 else f"{v:.3g}" if v < 0.01 else f"{v:.3f}"   # noqa: E731
-    docs_facts.check_table("cldk.case", [
-        ["p at 2 s (mm)", *both(vec, "p_at_2s")],
-        ["p at 4 s (mm)", *both(vec, "p_at_4s")],
-        ["largest \\|e\\| (mm), at t (s)", *(f"{s[law]['e_max']:.3f} at {s[law]['t_e_max']:g}" for law in runs)],
-        ["largest \\|e\\| while q_d is smooth, 5 ms to 2 s (mm)", mm(smooth["inverse"]), mm(smooth["transpose"])],
-        ["\\|e\\| at 2 s (mm)", *both(mm, "e_at_2s")],
-        ["\\|e\\| at 4 s (mm)", *both(mm, "e_at_4s")],
-        ["\\|e\\| below 1 µm from t (s) on", f"{s['inverse']['t_settled_below_1um']:g}",
-         f"{tr30['t_settled_below_1um']:g} (run to 30 s)"]])
+
+    vec = lambda v: docs_facts.render(v, ".3f")  # noqa: E731
+    mm = lambda v: "0" if v == 0 else f"{v:.3g}" if v < 0.01 else f"{v:.3f}"  # noqa: E731
+    docs_facts.check_table(
+        "cldk.case",
+        [
+            ["p at 2 s (mm)", *both(vec, "p_at_2s")],
+            ["p at 4 s (mm)", *both(vec, "p_at_4s")],
+            ["largest \\|e\\| (mm), at t (s)", *(f"{s[law]['e_max']:.3f} at {s[law]['t_e_max']:g}" for law in runs)],
+            ["largest \\|e\\| while q_d is smooth, 5 ms to 2 s (mm)", mm(smooth["inverse"]), mm(smooth["transpose"])],
+            ["\\|e\\| at 2 s (mm)", *both(mm, "e_at_2s")],
+            ["\\|e\\| at 4 s (mm)", *both(mm, "e_at_4s")],
+            [
+                "\\|e\\| below 1 µm from t (s) on",
+                f"{s['inverse']['t_settled_below_1um']:g}",
+                f"{tr30['t_settled_below_1um']:g} (run to 30 s)",
+            ],
+        ],
+    )
     docs_facts.check("cldk.inverse.e_smooth_um", smooth["inverse"] * 1e3, ".2f")
     docs_facts.check("cldk.transpose.e_max", s["transpose"]["e_max"], ".3f")
     lag = np.linalg.norm(runs["transpose"].p - runs["inverse"].p, axis=-1)
@@ -228,14 +260,20 @@ def test_simulate_cli_csv_and_warnings(tmp_path):
 def test_simulate_p0_dk_and_replayed_trajectory(tmp_path, py_kernels, cb):
     traj = simulate.case_study(simulate.sample_times(1e-3, 1.0))
     log = tmp_path / "log.csv"
-    np.savetxt(log, np.column_stack([traj.t, traj.qd, traj.qd_dot]), delimiter=",", fmt="%.17g",
-               header="t,q1,q2,q3,qd1,qd2,qd3", comments="")
+    np.savetxt(
+        log,
+        np.column_stack([traj.t, traj.qd, traj.qd_dot]),
+        delimiter=",",
+        fmt="%.17g",
+        header="t,q1,q2,q3,qd1,qd2,qd3",
+        comments="",
+    )
     res = run_cli("simulate", "--trajectory", log, "--p0", "dk", "--json")
     assert res.returncode == 0, res.stderr
     s = json.loads(res.stdout)
     assert s["p0_dk_newton_iterations"] == 3 and s["p0"][2] == pytest.approx(1479.6025367, abs=1e-6)
     docs_facts.check("cldk.p0_dk_iterations", s["p0_dk_newton_iterations"], "d")
-    assert s["steps"] == 1001 and s["e_max"] < 2e-3          # starts on the exact pose; Euler's lag
+    assert s["steps"] == 1001 and s["e_max"] < 2e-3  # starts on the exact pose; Euler's lag
     replay = simulate.load_trajectory(log, 1e-3, None)
     assert np.max(np.abs(replay.qd - traj.qd)) < 1e-9 and np.max(np.abs(replay.qd_dot - traj.qd_dot)) < 1e-9
     # without velocities they are differentiated: second-order accurate on the cubic
@@ -244,13 +282,16 @@ def test_simulate_p0_dk_and_replayed_trajectory(tmp_path, py_kernels, cb):
     assert np.max(np.abs(replay.qd_dot - traj.qd_dot)[1:-1]) < 1e-2
 
 
-@pytest.mark.parametrize("args, key", [
-    (["--dt", "0"], "--dt"),
-    (["--t-end", "0.0005"], "--t-end"),
-    (["--gain", "-1"], "--gain"),
-    (["--p0", "1,2"], "--p0"),
-    (["--trajectory", "/nonexistent.csv"], "--trajectory"),
-])
+@pytest.mark.parametrize(
+    "args, key",
+    [
+        (["--dt", "0"], "--dt"),
+        (["--t-end", "0.0005"], "--t-end"),
+        (["--gain", "-1"], "--gain"),
+        (["--p0", "1,2"], "--p0"),
+        (["--trajectory", "/nonexistent.csv"], "--trajectory"),
+    ],
+)
 def test_simulate_bad_input(args, key):
     res = run_cli("simulate", *args)
     assert res.returncode == 2 and key in res.stderr and res.stdout == ""
@@ -268,9 +309,10 @@ def test_simulate_reports_a_jump_in_a_replayed_log(tmp_path):
 
 # --- every solution ---------------------------------------------------------------------
 
+
 @pytest.fixture(scope="session")
 def hp1_solutions(hp1):
-    allsolutions.solve(hp1, (1500.0, 1500.0, 1500.0))      # build the elimination once
+    allsolutions.solve(hp1, (1500.0, 1500.0, 1500.0))  # build the elimination once
     return lambda q: allsolutions.solve(hp1, q)
 
 
@@ -323,13 +365,20 @@ def test_dk_agrees_with_a_dense_multistart(hp1, hp1_solutions):
             assert any(allsolutions._same(x, s.x) for s in sols), x
 
 
-@pytest.mark.parametrize("q, counts", [
-    # measured with this tool and asserted as regressions (the README explains them)
-    ((1500.0, 1500.0, 1500.0), {"real": 8, "r_positive": 4, "physical_branch": 4,
-                                "r_positive_and_physical_branch": 2, "in_workspace": 1}),
-    ((891.0, 838.0, 1337.0), {"real": 4, "r_positive": 2, "physical_branch": 4,
-                              "r_positive_and_physical_branch": 2, "in_workspace": 0}),
-])
+@pytest.mark.parametrize(
+    "q, counts",
+    [
+        # measured with this tool and asserted as regressions (the README explains them)
+        (
+            (1500.0, 1500.0, 1500.0),
+            {"real": 8, "r_positive": 4, "physical_branch": 4, "r_positive_and_physical_branch": 2, "in_workspace": 1},
+        ),
+        (
+            (891.0, 838.0, 1337.0),
+            {"real": 4, "r_positive": 2, "physical_branch": 4, "r_positive_and_physical_branch": 2, "in_workspace": 0},
+        ),
+    ],
+)
 def test_dk_counts_on_fixed_cases(hp1_solutions, q, counts):
     assert hp1_solutions(q).counts() == counts
 
@@ -338,8 +387,15 @@ def test_dk_counts_in_the_docs(hp1_solutions):
     rows = []
     for q, note in (((1500.0, 1500.0, 1500.0), ""), ((891.0, 838.0, 1337.0), " (the case study's hold)")):
         c = hp1_solutions(q).counts()
-        rows.append([docs_facts.render(q, "g") + note, *(c[k] for k in (
-            "real", "r_positive", "physical_branch", "r_positive_and_physical_branch", "in_workspace"))])
+        rows.append(
+            [
+                docs_facts.render(q, "g") + note,
+                *(
+                    c[k]
+                    for k in ("real", "r_positive", "physical_branch", "r_positive_and_physical_branch", "in_workspace")
+                ),
+            ]
+        )
     docs_facts.check_table("dk.counts", rows)
 
 
@@ -357,6 +413,7 @@ def test_dk_cli_json_shape():
 
 
 # --- branch safety ----------------------------------------------------------------------
+
 
 def _branch(s):
     """A solution's branch: the signs of r, cos(beta) and z (each solution set has one of each here)."""
@@ -382,12 +439,13 @@ def _check_branch(run, hp1_solutions, samples):
         assert [_branch(s) for s in sols].count(start) == 1
         if closest is None or d.min() / gap > closest[1] / closest[2]:
             closest = (k, float(d.min()), float(gap))
-    return closest     # the sample nearest to a jump: (step, distance to its solution, gap)
+    return closest  # the sample nearest to a jump: (step, distance to its solution, gap)
 
 
 def test_case_study_stays_on_its_branch(case_runs, hp1_solutions):
-    closest = {law: _check_branch(case_runs[law, "c"], hp1_solutions, range(0, 4001, 250))
-               for law in ("inverse", "transpose")}
+    closest = {
+        law: _check_branch(case_runs[law, "c"], hp1_solutions, range(0, 4001, 250)) for law in ("inverse", "transpose")
+    }
     # the docs name the closest call: law (22) at t = 2 s
     law, (k, d, gap) = max(closest.items(), key=lambda item: item[1][1] / item[1][2])
     assert law == "transpose" and k == 2000, closest
@@ -398,15 +456,17 @@ def test_case_study_stays_on_its_branch(case_runs, hp1_solutions):
 def test_random_smooth_trajectories_stay_on_their_branch(hp1, py_kernels, cb, hp1_solutions):
     rng = np.random.default_rng(8)
     t = simulate.sample_times(1e-3, 1.0)
-    s = 3 * t**2 - 2 * t**3              # smooth start and stop
+    s = 3 * t**2 - 2 * t**3  # smooth start and stop
     ds = 6 * t - 6 * t**2
     for _ in range(4):
-        x = np.stack([rng.uniform(*hp1.r_range, 2), rng.uniform(*hp1.alpha_range, 2),
-                      rng.uniform(*hp1.beta_range, 2)], -1)
+        x = np.stack(
+            [rng.uniform(*hp1.r_range, 2), rng.uniform(*hp1.alpha_range, 2), rng.uniform(*hp1.beta_range, 2)], -1
+        )
         q0, q1 = py_kernels.ik_x(x)
         traj = simulate.Trajectory(t, q0 + s[:, None] * (q1 - q0), ds[:, None] * (q1 - q0), "random")
-        run = simulate.simulate(traj, py_kernels.p_of_x(x[0]), 500.0, "inverse", "c", GENERATED, "tricept",
-                                c=cb["double"])
+        run = simulate.simulate(
+            traj, py_kernels.p_of_x(x[0]), 500.0, "inverse", "c", GENERATED, "tricept", c=cb["double"]
+        )
         assert run.complete
         _check_branch(run, hp1_solutions, range(0, 1001, 200))
 
@@ -418,7 +478,7 @@ def test_c_build_cache_is_keyed_by_the_generated_files(tmp_path):
         (gen / "c" / f).write_bytes((GENERATED / "c" / f).read_bytes())
     cache = tmp_path / "cache"
     first = runtime.cached_library(gen, "tricept", "double", cache)
-    assert runtime.cached_library(gen, "tricept", "double", cache) == first        # reused, not rebuilt
+    assert runtime.cached_library(gen, "tricept", "double", cache) == first  # reused, not rebuilt
     (gen / "c" / "tricept.c").write_text((gen / "c" / "tricept.c").read_text() + "\n/* changed */\n")
     second = runtime.cached_library(gen, "tricept", "double", cache)
     assert second != first and second.exists() and first.exists()
@@ -427,7 +487,7 @@ def test_c_build_cache_is_keyed_by_the_generated_files(tmp_path):
 
 def test_simulate_failed_step_exits_1_with_the_rows_so_far(tmp_path):
     out = tmp_path / "x.csv"
-    res = run_cli("simulate", "--p0", "0,1000,0", "--csv", out)      # p on the y axis: alpha undefined
+    res = run_cli("simulate", "--p0", "0,1000,0", "--csv", out)  # p on the y axis: alpha undefined
     assert res.returncode == 1 and "status INVALID_INPUT" in res.stderr
     assert out.read_text().splitlines() == ["t,x,y,z,vx,vy,vz,e1,e2,e3,e_norm"]
 
@@ -439,8 +499,19 @@ def test_conditioning_warning(py_kernels):
     assert simulate.conditioning(py_kernels, p[1:])[0] > 10 * simulate.workspace_worst_conditioning(py_kernels)
     q = py_kernels.ik_p(p)
     traj = simulate.Trajectory(np.array([0.0, 1e-3]), q, np.zeros((2, 3)), "test")
-    run = simulate.Run("inverse", "python", 500.0, 1e-3, traj, traj.t, p, np.zeros((2, 3)), np.zeros((2, 3)),
-                       np.array([0, 1], dtype=np.int8), 2)
+    run = simulate.Run(
+        "inverse",
+        "python",
+        500.0,
+        1e-3,
+        traj,
+        traj.t,
+        p,
+        np.zeros((2, 3)),
+        np.zeros((2, 3)),
+        np.array([0, 1], dtype=np.int8),
+        2,
+    )
     warnings = simulate.diagnose(run, py_kernels)
     assert any("cond(J^-1) reaches" in w and "t = 0.001 s" in w for w in warnings)
     assert any("outside the workspace at 1 of 2 steps" in w for w in warnings)
@@ -471,6 +542,7 @@ def test_dk_on_a_skewed_geometry():
 
 # --- the case study on another robot ----------------------------------------------------------
 
+
 def test_case_end_x_is_where_the_printed_cubics_end(py_kernels):
     q_end = simulate.case_study(np.array([simulate.CASE_SWITCH])).qd[0]
     q, status = py_kernels.ik_x(np.array(simulate.CASE_END_X), return_status=True)
@@ -488,7 +560,7 @@ def test_mapped_case_study_starts_and_ends_inside_the_workspace(skewed, skewed_k
     assert np.array_equal(traj.qd[0], q[0]) and np.max(np.abs(traj.qd[k2:] - q[1])) < 1e-9
     assert np.all(traj.qd_dot[[0, k2]] == 0) and np.all(traj.qd_dot[k2:] == 0)
     assert simulate.jumps(traj) == []
-    assert np.max(np.abs(q[1] - q[0])) > 100          # it moves
+    assert np.max(np.abs(q[1] - q[0])) > 100  # it moves
 
 
 def test_mapped_case_study_figures_in_the_docs(skewed, skewed_out, skewed_kernels, tmp_path):
@@ -496,8 +568,10 @@ def test_mapped_case_study_figures_in_the_docs(skewed, skewed_out, skewed_kernel
     t = simulate.sample_times(simulate.CASE_DT, simulate.CASE_T_END)
     traj, p0, _ = simulate.mapped_case_study(skewed_kernels, skewed, t)
     c = runtime.load_c(skewed_out, "skewed", "double", cache=tmp_path)
-    runs = {law: simulate.simulate(traj, p0, simulate.CASE_GAIN, law, "c", skewed_out, "skewed", c=c)
-            for law in ("inverse", "transpose")}
+    runs = {
+        law: simulate.simulate(traj, p0, simulate.CASE_GAIN, law, "c", skewed_out, "skewed", c=c)
+        for law in ("inverse", "transpose")
+    }
     assert all(run.complete and np.all(run.status == OK) for run in runs.values())
     inv, tr = simulate.summary(runs["inverse"]), simulate.summary(runs["transpose"])
     docs_facts.check("mapped.inverse.e_max_um", inv["e_max"] * 1e3, ".2f")
@@ -508,16 +582,28 @@ def test_mapped_case_study_figures_in_the_docs(skewed, skewed_out, skewed_kernel
 
 def test_simulate_on_another_robot_runs_the_mapped_case_study(tmp_path, skewed_out, skewed_kernels):
     out = tmp_path / "run.csv"
-    res = run_cli("simulate", "--geometry", SKEWED, "--out", skewed_out, "--backend", "python", "--t-end", "2.5",
-                  "--csv", out, "--json")
+    res = run_cli(
+        "simulate",
+        "--geometry",
+        SKEWED,
+        "--out",
+        skewed_out,
+        "--backend",
+        "python",
+        "--t-end",
+        "2.5",
+        "--csv",
+        out,
+        "--json",
+    )
     assert res.returncode == 0, res.stderr
     s = json.loads(res.stdout)
     rows = np.loadtxt(out, delimiter=",", skiprows=1)
     assert s["steps"] == len(rows) == 2501
-    assert rows[0, -1] < 1e-9                          # starts on the pose of q_d(0): |e| = 0
-    assert np.all(skewed_kernels.ik_p(rows[:, 1:4], return_status=True)[1] == OK)     # never leaves the box
+    assert rows[0, -1] < 1e-9  # starts on the pose of q_d(0): |e| = 0
+    assert np.all(skewed_kernels.ik_p(rows[:, 1:4], return_status=True)[1] == OK)  # never leaves the box
     assert "outside the workspace" not in res.stderr and "jumps" not in res.stderr
-    assert s["e_max"] < 2e-3                           # law (20): Euler's lag only
+    assert s["e_max"] < 2e-3  # law (20): Euler's lag only
     res = run_cli("simulate", "--geometry", SKEWED, "--out", skewed_out, "--help")
     assert "mapped" in res.stdout
 
@@ -542,11 +628,12 @@ def test_simulate_stops_at_impossible_set_points_with_one_line(tmp_path):
 def test_many_q_d_jumps_are_one_warning(tmp_path):
     t = np.arange(0, 0.2001, 1e-3)
     q = np.column_stack([1500 + 0 * t, 1500 + 0 * t, 1500 + 0 * t])
-    q[1::2, 0] += 0.5                     # a jump at every step
+    q[1::2, 0] += 0.5  # a jump at every step
     v = np.zeros_like(q)
     log = tmp_path / "noisy.csv"
-    np.savetxt(log, np.column_stack([t, q, v]), delimiter=",", fmt="%.17g", header="t,q1,q2,q3,qd1,qd2,qd3",
-               comments="")
+    np.savetxt(
+        log, np.column_stack([t, q, v]), delimiter=",", fmt="%.17g", header="t,q1,q2,q3,qd1,qd2,qd3", comments=""
+    )
     res = run_cli("simulate", "--trajectory", log, "--p0", "dk")
     jumps = [line for line in res.stderr.splitlines() if "q_d jumps" in line]
     assert res.returncode == 0 and len(jumps) == 1 and "the largest of 200 such steps" in jumps[0], res.stderr

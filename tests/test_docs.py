@@ -6,6 +6,7 @@ and in-process computations; a number that only an expensive run knows is compar
 that makes that run (tests/test_*.py, some of them in the thorough tier).  Every marker must be
 named by some test, and every name a test uses must be a marker.
 """
+
 import json
 import math
 import re
@@ -15,17 +16,20 @@ import numpy as np
 import pytest
 
 from derive import geometry
-from derive.studies import manipulability as analysis
 from derive.paper import equations as paper
-from derive.studies import simulate
 from derive.paper import table1
+from derive.studies import manipulability as analysis
+from derive.studies import simulate
 from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED
 
 ROOT = docs_facts.ROOT
 DOCS = docs_facts.DOCS
-HISTORY = re.compile(r"this branch|that branch|issue [0-9]+|other engineers|before the merge|after the merge"
-                     r"|we tried|the review", re.IGNORECASE)
+HISTORY = re.compile(
+    r"this branch|that branch|issue [0-9]+|other engineers|before the merge|after the merge"
+    r"|we tried|the review",
+    re.IGNORECASE,
+)
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
 
 
@@ -34,6 +38,7 @@ def _prose(path: Path) -> str:
 
 
 # --- the pages ------------------------------------------------------------------------------------
+
 
 def test_the_index_lists_every_page_and_every_listed_page_exists():
     index = (DOCS / "README.md").read_text(encoding="utf-8")
@@ -47,8 +52,11 @@ def test_the_index_lists_every_page_and_every_listed_page_exists():
 
 def _anchors(path: Path) -> set[str]:
     """The anchors GitHub gives the headings of a Markdown page."""
-    heads = [line.lstrip("#").strip() for _, line in docs_facts._outside_code(path.read_text(encoding="utf-8"))
-             if line.startswith("#")]
+    heads = [
+        line.lstrip("#").strip()
+        for _, line in docs_facts._outside_code(path.read_text(encoding="utf-8"))
+        if line.startswith("#")
+    ]
     return {re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in heads}
 
 
@@ -91,8 +99,9 @@ def test_every_marker_is_checked_by_a_test_and_every_checked_name_is_a_marker():
     unparsed = [(n, w) for kind, n, w in markers if kind == "fact" and n not in facts]
     assert not unparsed, f"fact markers not right after a number or [list]: {unparsed}"
     unchecked = sorted(named - docs_facts.referenced())
-    assert not unchecked, (f"markers that no test compares with the software: "
-                           f"{[(n, docs_facts.where(n)) for n in unchecked]}")
+    assert not unchecked, (
+        f"markers that no test compares with the software: {[(n, docs_facts.where(n)) for n in unchecked]}"
+    )
     missing = sorted(docs_facts.referenced() - named)
     assert not missing, f"tests name facts or tables that no page has: {missing}"
 
@@ -106,15 +115,21 @@ def test_repeated_facts_and_tables_read_the_same_everywhere():
 
 
 def test_the_fact_parser():
-    text = ("a 36<!-- fact: t.a --> b [1.5, -2]<!-- fact: t.b --> c 2.9e-09<!-- fact: t.c --> "
-            "d 893,101<!-- fact: t.d -->")
+    text = (
+        "a 36<!-- fact: t.a --> b [1.5, -2]<!-- fact: t.b --> c 2.9e-09<!-- fact: t.c --> d 893,101<!-- fact: t.d -->"
+    )
     assert [m.groups() for m in docs_facts.FACT.finditer(text)] == [
-        ("36", "t.a"), ("[1.5, -2]", "t.b"), ("2.9e-09", "t.c"), ("893,101", "t.d")]
+        ("36", "t.a"),
+        ("[1.5, -2]", "t.b"),
+        ("2.9e-09", "t.c"),
+        ("893,101", "t.d"),
+    ]
     assert docs_facts.render([0.0, -0.0001, 1.25], ".3f") == "[0.000, 0.000, 1.250]"
     assert docs_facts._cells(r"| a \| b | c |") == [r"a \| b", "c"]
 
 
 # --- the paper and its errata, from the committed REPORT.md ----------------------------------------
+
 
 def _report():
     return (GENERATED / "REPORT.md").read_text(encoding="utf-8")
@@ -134,8 +149,12 @@ def test_errata_of_the_equations_are_the_reports():
     eq3 = re.search(r"Eq\. \(3\), entry \(1, 3\): inconsistent\..*?printed ([\d.]+), derived ([\d.]+)\.", text, re.S)
     docs_facts.check("errata.eq3.printed", eq3.group(1))
     docs_facts.check("errata.eq3.derived", eq3.group(2))
-    eq10 = re.search(r"Eq\. \(10\), entry \(3, 1\): inconsistent\..*?printed 382\.5, derived ([\d.]+)\. "
-                     r"The printed value is attained at .*?r = ([\d.]+)\.", text, re.S)
+    eq10 = re.search(
+        r"Eq\. \(10\), entry \(3, 1\): inconsistent\..*?printed 382\.5, derived ([\d.]+)\. "
+        r"The printed value is attained at .*?r = ([\d.]+)\.",
+        text,
+        re.S,
+    )
     docs_facts.check("errata.eq10.derived", eq10.group(1))
     docs_facts.check("errata.eq10.printed_r", eq10.group(2))
     assert "Eq. (6), entry (2, 3): unreadable." in text
@@ -165,8 +184,8 @@ def _roundings(expr, env) -> int:
     if isinstance(expr, (sp.Add, sp.Mul)):
         return deepest + len(expr.args) - 1
     if isinstance(expr, sp.Pow) and expr.exp.is_Integer and abs(expr.exp) > 1:
-        return deepest + abs(int(expr.exp))        # x**n as repeated products, at worst
-    return deepest + 1                              # sqrt, a reciprocal, a function call
+        return deepest + abs(int(expr.exp))  # x**n as repeated products, at worst
+    return deepest + 1  # sqrt, a reciprocal, a function call
 
 
 def test_error_bound_chain_lengths(hp1_generated):
@@ -191,11 +210,17 @@ def test_op_counts_are_the_manifests():
     functions = json.loads((GENERATED / "manifest.json").read_text())["functions"]
     order = [r[0].strip("`") for r in docs_facts.table("ops").rows]
     assert set(order) == set(functions)
-    docs_facts.check_table("ops", [[f"`{fn}`", *(functions[fn][k] for k in ("add", "mul", "div", "sqrt", "sin", "cos",
-                                                                            "atan2"))] for fn in order])
+    docs_facts.check_table(
+        "ops",
+        [
+            [f"`{fn}`", *(functions[fn][k] for k in ("add", "mul", "div", "sqrt", "sin", "cos", "atan2"))]
+            for fn in order
+        ],
+    )
 
 
 # --- Table I and the mapping onto another robot ------------------------------------------------------
+
 
 def test_table1_is_what_the_kernels_compute(py_kernels, hp1):
     rows = table1.compute(py_kernels, hp1)
@@ -206,9 +231,20 @@ def test_table1_is_what_the_kernels_compute(py_kernels, hp1):
         text = f"{cell['printed']}{note}"
         return f"**{text}**" if cell["verdict"] not in ("agrees", "last digit") else text
 
-    docs_facts.check_table("table1", [[docs_facts.render(r["p"], "g"), docs_facts.render(r["u"], "g"),
-                                       f"{r['nu']:.5f}", printed(r, "nu"), f"{r['phi']:.5f}", printed(r, "phi")]
-                                      for r in rows])
+    docs_facts.check_table(
+        "table1",
+        [
+            [
+                docs_facts.render(r["p"], "g"),
+                docs_facts.render(r["u"], "g"),
+                f"{r['nu']:.5f}",
+                printed(r, "nu"),
+                f"{r['phi']:.5f}",
+                printed(r, "phi"),
+            ]
+            for r in rows
+        ],
+    )
     agree = sum(r["cells"][n]["verdict"] == "agrees" for r in rows for n in ("nu", "phi"))
     docs_facts.check("table1.agree", agree, "d")
     docs_facts.check("table1.row6.phi3", rows[5]["phi"], ".3f")
@@ -247,9 +283,10 @@ def test_figure_records_of_the_skewed_geometry():
 
 # --- the case study's printed inputs -----------------------------------------------------------------
 
+
 def test_case_study_errata(py_kernels):
     traj = simulate.case_study(simulate.sample_times(simulate.CASE_DT, simulate.CASE_T_END))
-    (k, step), = simulate.jumps(traj)
+    ((k, step),) = simulate.jumps(traj)
     assert traj.t[k] == simulate.CASE_SWITCH
     docs_facts.check("errata.case.jump", step, "g")
     # q_d(t) = q0 + (q1 - q0)(3 s^2 - 2 s^3), s = t / T: t^3 coefficient -2 dq / T^3, t^2 3 dq / T^2
@@ -258,7 +295,7 @@ def test_case_study_errata(py_kernels):
     for i in range(3):
         dq = simulate.CASE_HOLD[i] - q0[i]
         exact.append([-2 * dq / T**3, 3 * dq / T**2])
-        c3, c2 = simulate.CASE_CUBICS[i, :2]         # printed: integers near these, zero velocity at T
+        c3, c2 = simulate.CASE_CUBICS[i, :2]  # printed: integers near these, zero velocity at T
         assert c2 == -3 * c3 and c3 == round(c3) and abs(c3 - exact[i][0]) < 1
         assert simulate.CASE_HOLD[i] - (q0[i] + c3 * T**3 + c2 * T**2) == -4 * (exact[i][0] - c3)
     docs_facts.check("errata.case.cubic1", exact[0], "g")
@@ -269,7 +306,7 @@ def test_case_study_errata(py_kernels):
     docs_facts.check("errata.case.p0_exact", p[2], ".5f")
     p, _, status = py_kernels.dk_newton(simulate.CASE_HOLD, return_status=True)
     x = py_kernels.x_of_p(p)
-    assert status == 1            # OUTSIDE_WORKSPACE
+    assert status == 1  # OUTSIDE_WORKSPACE
     docs_facts.check("errata.case.alpha_end", math.degrees(x[1]), ".2f")
     docs_facts.check("errata.case.beta_end", math.degrees(x[2]), ".2f")
 
@@ -289,6 +326,7 @@ def test_mapped_case_study_poses():
 
 
 # --- firmware numbers that are constants of the tests -------------------------------------------------
+
 
 def test_misra_advisory_table_is_the_asserted_set():
     """The counts are the set tests/test_firmware.py asserts on cppcheck's output."""
@@ -315,12 +353,18 @@ def _blocks():
 
 def test_every_shell_block_says_what_runs_it():
     """A shell block carries a marker; a block that shows commands is labelled sh."""
-    unmarked = [b.where for _, b in _blocks()
-                if b.lang in docs_facts.SHELL and b.kind not in ("run", "thorough", "synopsis", "not run")]
-    assert not unmarked, f"shell blocks without <!-- run -->, <!-- run: thorough -->, <!-- synopsis --> or " \
-                         f"<!-- not run: REASON --> on the line before the fence: {unmarked}"
-    unlabelled = [b.where for _, b in _blocks() if not b.lang and any(COMMAND.match(c) for c in
-                                                                      docs_facts.commands(b.text))]
+    unmarked = [
+        b.where
+        for _, b in _blocks()
+        if b.lang in docs_facts.SHELL and b.kind not in ("run", "thorough", "synopsis", "not run")
+    ]
+    assert not unmarked, (
+        f"shell blocks without <!-- run -->, <!-- run: thorough -->, <!-- synopsis --> or "
+        f"<!-- not run: REASON --> on the line before the fence: {unmarked}"
+    )
+    unlabelled = [
+        b.where for _, b in _blocks() if not b.lang and any(COMMAND.match(c) for c in docs_facts.commands(b.text))
+    ]
     assert not unlabelled, f"blocks of commands not fenced as ```sh: {unlabelled}"
     stray = [b.where for _, b in _blocks() if b.kind == "file" and b.lang in docs_facts.SHELL]
     assert not stray, f"<!-- file: --> before a shell block (mark it run instead): {stray}"
@@ -346,7 +390,7 @@ def _unknown_names(command: str, options: dict, targets: set, variables: set) ->
     """What a `python -m derive ...` or `make ...` command names that does not exist."""
     words = command.split()
     if words[:3] == ["python", "-m", "derive"]:
-        if len(words) < 4 or words[3].isupper():          # python -m derive COMMAND: a placeholder
+        if len(words) < 4 or words[3].isupper():  # python -m derive COMMAND: a placeholder
             return []
         if words[3] not in options:
             return [f"command {' '.join(words[3:4]) or '(none)'}"]
@@ -371,7 +415,7 @@ def test_synopses_and_quoted_commands_name_what_exists():
     shown = [(b.where, c) for _, b in _blocks() if b.kind == "synopsis" for c in docs_facts.commands(b.text)]
     for page in docs_facts.pages():
         numbered = list(docs_facts._outside_code(page.read_text(encoding="utf-8")))
-        prose = "\n".join(line for _, line in numbered)            # a quoted command may span two lines
+        prose = "\n".join(line for _, line in numbered)  # a quoted command may span two lines
         for m in INLINE.finditer(prose):
             n = numbered[prose.count("\n", 0, m.start())][0]
             shown.append((f"{page.relative_to(ROOT)}:{n}", " ".join(m.group(1).split())))
@@ -389,8 +433,13 @@ def _fresh_copy(tmp_path: Path) -> Path:
 
     def skipped(folder, names):
         top = Path(folder) == ROOT
-        return [n for n in names if n in ("__pycache__", ".pytest_cache", ".ruff_cache") or n.endswith(".egg-info")
-                or (top and n in (".git", ".venv", "build"))]
+        return [
+            n
+            for n in names
+            if n in ("__pycache__", ".pytest_cache", ".ruff_cache")
+            or n.endswith(".egg-info")
+            or (top and n in (".git", ".venv", "build"))
+        ]
 
     copy = tmp_path / "repo"
     shutil.copytree(ROOT, copy, ignore=skipped, symlinks=True)
@@ -404,7 +453,7 @@ def _fresh_copy(tmp_path: Path) -> Path:
             (venv / name).symlink_to(prefix / name)
     for name in ("python", "python3"):
         (venv / "bin" / name).symlink_to(sys.executable)
-    (venv / ".installed").touch()            # newer than pyproject.toml: make never rebuilds it
+    (venv / ".installed").touch()  # newer than pyproject.toml: make never rebuilds it
     return copy
 
 
@@ -433,19 +482,28 @@ def test_the_shown_commands_run(tmp_path, page, kinds):
     for b in bs:
         if b.kind == "file":
             (copy / b.path).write_text(b.text, encoding="utf-8")
-    env = {**os.environ, "PATH": f"{copy / '.venv' / 'bin'}{os.pathsep}{os.environ.get('PATH', '')}",
-           "PYTHONPATH": str(copy)}
+    env = {
+        **os.environ,
+        "PATH": f"{copy / '.venv' / 'bin'}{os.pathsep}{os.environ.get('PATH', '')}",
+        "PYTHONPATH": str(copy),
+    }
     before = _stamps()
     for b in (b for b in bs if b.kind in kinds):
-        res = subprocess.run(["bash", "-euo", "pipefail", "-c", b.text], cwd=copy, env=env, capture_output=True,
-                             text=True, timeout=3600)
-        assert res.returncode == 0, (f"{b.where}: exit status {res.returncode}\n{b.text}\n"
-                                     f"{res.stdout[-3000:]}\n{res.stderr[-3000:]}")
+        res = subprocess.run(
+            ["bash", "-euo", "pipefail", "-c", b.text], cwd=copy, env=env, capture_output=True, text=True, timeout=3600
+        )
+        assert res.returncode == 0, (
+            f"{b.where}: exit status {res.returncode}\n{b.text}\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
+        )
     assert _stamps() == before, "a command of the page wrote into the repository, not into its copy"
 
 
 def _stamps() -> dict:
     """Size and modification time of each file of what the pages' commands write (generated/,
     docs/) in the repository itself."""
-    return {p: (p.stat().st_size, p.stat().st_mtime_ns) for folder in (ROOT / "generated", DOCS)
-            for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+    return {
+        p: (p.stat().st_size, p.stat().st_mtime_ns)
+        for folder in (ROOT / "generated", DOCS)
+        for p in folder.rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    }

@@ -5,6 +5,7 @@ level, the statics of eq. (11), energy conservation), then the comparison that i
 generated dynamics kernels against it.  The comparison runs for
 a geometry with and without a wrist, with friction off (the engine has no friction), and skips
 while the generator does not yet take a [dynamics] table."""
+
 import tomllib
 from pathlib import Path
 
@@ -19,8 +20,8 @@ from tests.dynamics import pinocchio_tricept as engine_module
 from tests.dynamics.pinocchio_tricept import MM, Dynamics, LegBody, RigidBody, TriceptEngine
 
 HERE = Path(__file__).parent / "geometries"
-WRIST = HERE / "dynamics_wrist.toml"        # the shipped wrist machine with the issue's bodies
-SKEWED = HERE / "dynamics_skewed.toml"      # scalene, no wrist, tilted gravity
+WRIST = HERE / "dynamics_wrist.toml"  # the shipped wrist machine with the issue's bodies
+SKEWED = HERE / "dynamics_skewed.toml"  # scalene, no wrist, tilted gravity
 GEOMETRIES = {"wrist": WRIST, "skewed": SKEWED}
 
 
@@ -54,6 +55,7 @@ def engine(engine_path):
 
 
 # --- the engine's own checks --------------------------------------------------------------------
+
 
 def test_engine_bodies_sit_where_the_project_puts_them(engine):
     """The configuration made from a state closes the three loops, gives the platform the
@@ -98,8 +100,10 @@ def contract_bodies(geo, dyn, s):
     rho, r = np.sqrt(p[0] ** 2 + p[2] ** 2), np.sqrt(p @ p)
     sa, ca, sb, cb = p[0] / rho, p[2] / rho, p[1] / r, rho / r
     R = np.array([[ca, -sa * sb, sa * cb], [0.0 * ca, cb, sb], [-sa, -ca * sb, ca * cb]])
-    bodies = [(dyn.moving.mass, p + R @ np.array(dyn.moving.com), R, np.array(dyn.moving.inertia)),
-              (dyn.tube.mass, R @ np.array(dyn.tube.com), R, np.array(dyn.tube.inertia))]
+    bodies = [
+        (dyn.moving.mass, p + R @ np.array(dyn.moving.com), R, np.array(dyn.moving.inertia)),
+        (dyn.tube.mass, R @ np.array(dyn.tube.com), R, np.array(dyn.tube.inertia)),
+    ]
     for a, b in zip(geo.base_points, geo.platform_points):
         a = np.array(a) * MM
         B = p + R @ (np.array(b) * MM)
@@ -128,12 +132,12 @@ def contract_energy(geo, dyn, s, s_dot) -> tuple[float, float]:
         x, x_dot = com.real, com.imag / step
         potential -= mass * np.dot(dyn.gravity, x)
         kinetic += 0.5 * mass * x_dot @ x_dot
-        if axes.ndim == 1:                                  # a leg body: u and its rate
+        if axes.ndim == 1:  # a leg body: u and its rate
             w = np.cross(axes.real, axes.imag / step)
             kinetic += 0.5 * inertia * w @ w
         else:
             Q, Q_dot = axes.real, axes.imag / step
-            W = Q_dot @ Q.T                                 # [omega]x, frame 0
+            W = Q_dot @ Q.T  # [omega]x, frame 0
             w = np.array([W[2, 1], W[0, 2], W[1, 0]])
             kinetic += 0.5 * w @ (Q @ inertia @ Q.T) @ w
     return kinetic, potential
@@ -146,8 +150,12 @@ def test_engine_energy_is_the_contracts(engine):
     in s gives the same kinetic energy.  Tolerance: 1e-12 relative to the kinetic energy and to the
     potential's terms (m |g| |com|) (measured: 1e-15)."""
     s, s_dot, _ = random_states(engine.geo, 20, seed=8)
-    scale = (sum(b[0] for b in contract_bodies(engine.geo, engine.dyn, s[0])) * np.linalg.norm(engine.dyn.gravity)
-             * engine.geo.r_range[1] * MM)
+    scale = (
+        sum(b[0] for b in contract_bodies(engine.geo, engine.dyn, s[0]))
+        * np.linalg.norm(engine.dyn.gravity)
+        * engine.geo.r_range[1]
+        * MM
+    )
     for si, sdi in zip(s, s_dot):
         q = engine.configuration(si)
         v = engine.velocity(q, sdi)
@@ -155,7 +163,7 @@ def test_engine_energy_is_the_contracts(engine):
         assert kinetic > 1.0
         assert abs(pin.computeKineticEnergy(engine.model, engine.data, q, v) - kinetic) <= 1e-12 * kinetic
         assert abs(pin.computePotentialEnergy(engine.model, engine.data, q) - potential) <= 1e-12 * scale
-        rate = np.concatenate([sdi[:3] * MM, sdi[3:]])             # SI
+        rate = np.concatenate([sdi[:3] * MM, sdi[3:]])  # SI
         M = engine.inertia_matrix(si)
         assert np.abs(M - M.T).max() <= 1e-12 * np.abs(M).max()
         assert abs(0.5 * rate @ M @ rate - kinetic) <= 1e-12 * kinetic
@@ -212,8 +220,12 @@ def test_engine_mass_matrix_is_the_kinetic_energys(engine):
         M = pin.crba(m, d, q).copy()
         eye = np.eye(m.nv)
         diag = np.array([2.0 * pin.computeKineticEnergy(m, d, q, eye[i]) for i in range(m.nv)])
-        polar = np.array([[pin.computeKineticEnergy(m, d, q, eye[i] + eye[j]) - 0.5 * (diag[i] + diag[j])
-                           for j in range(m.nv)] for i in range(m.nv)])
+        polar = np.array(
+            [
+                [pin.computeKineticEnergy(m, d, q, eye[i] + eye[j]) - 0.5 * (diag[i] + diag[j]) for j in range(m.nv)]
+                for i in range(m.nv)
+            ]
+        )
         np.fill_diagonal(polar, diag)
         scale = np.abs(M).max()
         assert np.abs(M - polar).max() <= 1e-12 * scale
@@ -250,8 +262,9 @@ def test_engine_statics_is_eq_11(py_kernels, wrist):
     balance the weight by virtual work: J^-T f = -m g, with the generated statics kernel (f = J^-T tau,
     eq. (11)) of the default geometry; the wrist torques vanish.  A tilted gravity, so that every
     component counts.  Tolerance: 1e-10 relative to the weight (two 3 x 3 solves)."""
-    geo = geometry.load(geometry.DEFAULT_GEOMETRY if not wrist else Path(geometry.DEFAULT_GEOMETRY).with_name(
-        "tricept_hp1_wrist.toml"))
+    geo = geometry.load(
+        geometry.DEFAULT_GEOMETRY if not wrist else Path(geometry.DEFAULT_GEOMETRY).with_name("tricept_hp1_wrist.toml")
+    )
     n = len(geo.wrist or ())
     massless = RigidBody(0.0, (0.0, 0.0, 0.0), ((0.0,) * 3,) * 3)
     gravity = np.array([1.5, -2.0, -9.5])
@@ -309,7 +322,7 @@ def test_engine_conserves_energy(path):
             worst = max(worst, abs(eng.energy(q, v) - e0))
     gap, _, _ = eng.loop_residual(q)
     end = eng.state(q, v)[0]
-    assert eng.geo.contains_p(end[:3])           # the run stays where the machine works
+    assert eng.geo.contains_p(end[:3])  # the run stays where the machine works
     assert np.linalg.norm(end[:3] - s[:3]) > 50.0  # and moves
     assert worst <= 1e-9 * kinetic
     assert gap <= 1e-9 * MM
@@ -327,6 +340,7 @@ def test_engine_reads_the_dynamics_table():
 
 
 # --- the generated kernels against the engine ---------------------------------------------------
+
 
 def generated_dynamics(path, tmp_path_factory, name):
     """(the generated Python module of the geometry, the engine), generated once per test session
@@ -388,7 +402,7 @@ def test_inverse_dynamics_and_gravity_agree_with_the_engine(kernels_and_engine):
     kernels, eng = kernels_and_engine
     s, s_dot, _ = random_states(eng.geo, 50, seed=7)
     rng = np.random.default_rng(7)
-    s_ddot = rng.uniform(-1.0, 1.0, s.shape) * np.array([5000.0] * 3 + [20.0] * eng.n)   # 5 m/s^2, 20 rad/s^2
+    s_ddot = rng.uniform(-1.0, 1.0, s.shape) * np.array([5000.0] * 3 + [20.0] * eng.n)  # 5 m/s^2, 20 rad/s^2
     got = kernels.inverse_dynamics(s, s_dot, s_ddot)
     held = kernels.gravity_forces(s)
     zero = np.zeros(eng.dof)

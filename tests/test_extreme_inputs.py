@@ -5,6 +5,7 @@ warning; and every call returns within CALL_SECONDS (an alarm, a bound on hangin
 of speed).  The commands run in this process (their ``main``) so that many examples stay cheap;
 the default tier runs a few dozen examples per property, the thorough tier many more.
 """
+
 import contextlib
 import io
 import math
@@ -17,19 +18,44 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from derive import geometry
-from derive.conventions import ranges
 from derive.commands import cli
+from derive.conventions import ranges
 from tests.conftest import ROOT
 
-CALL_SECONDS = 20            # generous: the slowest in-range call here (a short simulate) takes ~1 s
+CALL_SECONDS = 20  # generous: the slowest in-range call here (a short simulate) takes ~1 s
 WRIST = ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
-QUICK = settings(max_examples=25, deadline=None, derandomize=True, database=None,
-                 suppress_health_check=[HealthCheck.too_slow])
+QUICK = settings(
+    max_examples=25, deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow]
+)
 THOROUGH = settings(max_examples=400, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 
 # the values a user (or a fuzzer) writes that break naive code, beside arbitrary floats
-EXTREMES = [0.0, -0.0, 1.0, -1.0, 1e-300, -1e-300, 5e-324, 1e-7, 1e6, 1.0000001e6, 1e7, 1e12, 1e100, 1e300,
-            -1e300, 1.7976931348623157e308, math.nan, math.inf, -math.inf, 1e-20, 3600.0, 3601.0, 89.999, 90.0]
+EXTREMES = [
+    0.0,
+    -0.0,
+    1.0,
+    -1.0,
+    1e-300,
+    -1e-300,
+    5e-324,
+    1e-7,
+    1e6,
+    1.0000001e6,
+    1e7,
+    1e12,
+    1e100,
+    1e300,
+    -1e300,
+    1.7976931348623157e308,
+    math.nan,
+    math.inf,
+    -math.inf,
+    1e-20,
+    3600.0,
+    3601.0,
+    89.999,
+    90.0,
+]
 NUMBERS = st.one_of(st.sampled_from(EXTREMES), st.floats(allow_nan=True, allow_infinity=True))
 
 
@@ -40,6 +66,7 @@ class _Hung(Exception):
 @contextlib.contextmanager
 def time_bound(seconds=CALL_SECONDS):
     """Fail a call that does not return within ``seconds`` (SIGALRM; the tests run in the main thread)."""
+
     def ring(signum, frame):
         raise _Hung(f"no answer within {seconds} s")
 
@@ -61,7 +88,7 @@ def run_main(argv):
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:
                 status = cli.main([str(a) for a in argv])
-            except SystemExit as exc:             # argparse
+            except SystemExit as exc:  # argparse
                 status = exc.code
     assert not caught, [str(w.message) for w in caught]
     return status, out.getvalue(), err.getvalue()
@@ -76,6 +103,7 @@ def assert_well_behaved(status, err, what):
 
 
 # --- the geometry file --------------------------------------------------------------------
+
 
 def _seed() -> dict:
     """The whole machine with [legs] offsets and a base given by points: every kind of key."""
@@ -165,8 +193,13 @@ def test_geometry_loader_on_extreme_values_thorough(path, value):
     _loader_property(path, value)
 
 
-@settings(max_examples=15, deadline=None, derandomize=True, database=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=15,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 @given(st.sampled_from(PATHS), NUMBERS)
 def test_geometry_file_through_the_command_line(tmp_path, path, value):
     """The file through `python -m derive table1`: refused in one line naming the key, or accepted
@@ -178,15 +211,28 @@ def test_geometry_file_through_the_command_line(tmp_path, path, value):
     assert status == 2
 
 
-@pytest.mark.parametrize("value, key", [
-    (1e300, "workspace.r[1]"), (1e12, "base.points[0][0]"), (1e-300, "legs.offset[0]"), (1e7, "tool.position[2]"),
-    (4000.0, "wrist.axes[0].limits_deg[1]"), (1.5, "tool.rotation[0][0]"), (1e-30, "wrist.axes[1].direction[0]")])
+@pytest.mark.parametrize(
+    "value, key",
+    [
+        (1e300, "workspace.r[1]"),
+        (1e12, "base.points[0][0]"),
+        (1e-300, "legs.offset[0]"),
+        (1e7, "tool.position[2]"),
+        (4000.0, "wrist.axes[0].limits_deg[1]"),
+        (1.5, "tool.rotation[0][0]"),
+        (1e-30, "wrist.axes[1].direction[0]"),
+    ],
+)
 def test_the_message_names_the_key_and_the_range(value, key):
-    path = {"workspace.r[1]": ("workspace", "r", 1), "base.points[0][0]": ("base", "points", 0, 0),
-            "legs.offset[0]": ("legs", "offset", 0), "tool.position[2]": ("tool", "position", 2),
-            "wrist.axes[0].limits_deg[1]": ("wrist", "axes", 0, "limits_deg", 1),
-            "tool.rotation[0][0]": ("tool", "rotation", 0, 0),
-            "wrist.axes[1].direction[0]": ("wrist", "axes", 1, "direction", 0)}[key]
+    path = {
+        "workspace.r[1]": ("workspace", "r", 1),
+        "base.points[0][0]": ("base", "points", 0, 0),
+        "legs.offset[0]": ("legs", "offset", 0),
+        "tool.position[2]": ("tool", "position", 2),
+        "wrist.axes[0].limits_deg[1]": ("wrist", "axes", 0, "limits_deg", 1),
+        "tool.rotation[0][0]": ("tool", "rotation", 0, 0),
+        "wrist.axes[1].direction[0]": ("wrist", "axes", 1, "direction", 0),
+    }[key]
     with pytest.raises(geometry.GeometryError) as info:
         geometry.from_dict(_replace(SEED, path, value))
     assert info.value.key == key and "meaningful in double" in info.value.problem, str(info.value)
@@ -216,12 +262,16 @@ def test_every_range_states_itself():
 
 # --- the commands' numeric options ----------------------------------------------------------
 
+
 def _number_text(value) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
-INTS = st.one_of(st.integers(max_value=3), st.integers(min_value=10**6, max_value=10**30),
-                 st.sampled_from(["1e300", "nan", "inf", "-1", "0", "2.5"]))
+INTS = st.one_of(
+    st.integers(max_value=3),
+    st.integers(min_value=10**6, max_value=10**30),
+    st.sampled_from(["1e300", "nan", "inf", "-1", "0", "2.5"]),
+)
 
 # (command line with {} for the value, strategy): the geometry and output folder default to the HP1
 # and generated/ (the commit's own output), other options keep each call short; optimize's --toml is
@@ -235,17 +285,22 @@ OPTIONS = {
     "simulate --p0": (["simulate", "--t-end", "0.01", "--p0={},0,1479.6"], NUMBERS),
     "optimize --stroke": (["optimize", "--toml", "{foreign}", "--stroke={},2000"], NUMBERS),
     "optimize --side-bounds": (["optimize", "--toml", "{foreign}", "--side-bounds=0.5,{}"], NUMBERS),
-    "optimize --min-radial-force-ratio": (["optimize", "--toml", "{foreign}", "--min-radial-force-ratio={}"],
-                                          NUMBERS),
+    "optimize --min-radial-force-ratio": (["optimize", "--toml", "{foreign}", "--min-radial-force-ratio={}"], NUMBERS),
     "optimize --grid": (["optimize", "--toml", "{foreign}", "--grid=5,{},6"], INTS),
     "workspace --n-r": (["workspace", "--quiet", "--n-alpha", "2", "--n-beta", "2", "--n-r", "{}"], INTS),
     "check --points": (["check", "--out", "{empty}", "--points", "{}"], INTS),
-    "calibrate --perturb": (["calibrate", "--simulate", "3", "--noise", "0", "--out", "{fresh}", "--perturb={}"],
-                            NUMBERS),
-    "calibrate --noise": (["calibrate", "--simulate", "3", "--perturb", "0", "--out", "{fresh}", "--noise={}"],
-                          NUMBERS),
-    "calibrate --simulate": (["calibrate", "--perturb", "0", "--noise", "0", "--out", "{fresh}", "--simulate", "{}"],
-                             st.one_of(st.integers(max_value=20), st.integers(min_value=10**6 + 1))),
+    "calibrate --perturb": (
+        ["calibrate", "--simulate", "3", "--noise", "0", "--out", "{fresh}", "--perturb={}"],
+        NUMBERS,
+    ),
+    "calibrate --noise": (
+        ["calibrate", "--simulate", "3", "--perturb", "0", "--out", "{fresh}", "--noise={}"],
+        NUMBERS,
+    ),
+    "calibrate --simulate": (
+        ["calibrate", "--perturb", "0", "--noise", "0", "--out", "{fresh}", "--simulate", "{}"],
+        st.one_of(st.integers(max_value=20), st.integers(min_value=10**6 + 1)),
+    ),
     "calibrate --target": (["calibrate", "--suggest", "21", "--target={},0,0"], NUMBERS),
 }
 
@@ -256,9 +311,15 @@ def _option_property(tmp_path, name, value):
     (tmp_path / "empty").mkdir(exist_ok=True)
     (tmp_path / "foreign.toml").write_text("# the user's own file\n")
     fresh = tmp_path / f"fresh{abs(hash((name, text)))}"
-    argv = [str(a).replace("{empty}", str(tmp_path / "empty")).replace("{fresh}", str(fresh))
-            .replace("{foreign}", str(tmp_path / "foreign.toml"))
-            .replace("{0}", text).replace("{}", text) for a in template]
+    argv = [
+        str(a)
+        .replace("{empty}", str(tmp_path / "empty"))
+        .replace("{fresh}", str(fresh))
+        .replace("{foreign}", str(tmp_path / "foreign.toml"))
+        .replace("{0}", text)
+        .replace("{}", text)
+        for a in template
+    ]
     status, _, err = run_main(argv)
     assert_well_behaved(status, err, (name, text))
 
@@ -268,8 +329,9 @@ def test_command_options_on_extreme_values(tmp_path_factory, name):
     """Each option: a handful of examples (the default tier stays within about half a minute)."""
     tmp = tmp_path_factory.mktemp("opt")
 
-    @settings(max_examples=6, deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.too_slow])
+    @settings(
+        max_examples=6, deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow]
+    )
     @given(OPTIONS[name][1])
     def check(value):
         _option_property(tmp, name, value)
@@ -290,24 +352,29 @@ def test_command_options_on_extreme_values_thorough(tmp_path_factory, name):
     check()
 
 
-@pytest.mark.parametrize("argv, says", [
-    (["dk", "--q=1e100,1e100,1e100"], "--q: leg 1: must be 1e-06 .. 1e+06 mm"),
-    (["dk", "--q=1e300,1e300,1e300"], "--q: leg 1: must be 1e-06 .. 1e+06 mm"),
-    (["dk", "--q=10,10,10"], "no pose has these legs"),
-    (["simulate", "--gain", "1e300"], "--gain: must be 1e-06 .. 1e+06 1/s"),
-    (["workspace", "--n-r", "1e300"], "invalid int value"),
-])
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["dk", "--q=1e100,1e100,1e100"], "--q: leg 1: must be 1e-06 .. 1e+06 mm"),
+        (["dk", "--q=1e300,1e300,1e300"], "--q: leg 1: must be 1e-06 .. 1e+06 mm"),
+        (["dk", "--q=10,10,10"], "no pose has these legs"),
+        (["simulate", "--gain", "1e300"], "--gain: must be 1e-06 .. 1e+06 1/s"),
+        (["workspace", "--n-r", "1e300"], "invalid int value"),
+    ],
+)
 def test_the_reported_findings_give_one_line(argv, says):
     status, out, err = run_main(argv)
     assert status == 2 and out == "" and len(err.strip().splitlines()) == 1 and says in err, err
 
 
-
 def test_the_docs_show_the_ranges():
     from tests import docs_facts
 
-    docs_facts.check_table("ranges", [[ranges.USES[k].replace("|", "\\|"), r.text().replace("|", "\\|")]
-                                      for k, r in ranges.RANGES.items()], header=["what", "range"])
+    docs_facts.check_table(
+        "ranges",
+        [[ranges.USES[k].replace("|", "\\|"), r.text().replace("|", "\\|")] for k, r in ranges.RANGES.items()],
+        header=["what", "range"],
+    )
     from derive.commands import calibrate, check, optimize, workspace
 
     docs_facts.check("ranges.check_points_min", check.MIN_POINTS, ",d")
@@ -321,8 +388,8 @@ def test_the_docs_show_the_ranges():
 
 @pytest.mark.parametrize("value", [1e300, -1e7, 1e11])
 def test_a_tool_path_row_out_of_range_names_row_and_column(tmp_path, value):
-    from derive.studies import toolpath
     from derive.conventions.errors import UsageError
+    from derive.studies import toolpath
 
     csv = tmp_path / "path.csv"
     t = value if abs(value) > 1e10 else 0.0

@@ -5,6 +5,7 @@ STEP`), on the committed generated/ (the paper's geometry) and on the skewed tes
 regenerated into a temporary folder.  A step whose tools are missing exits 77 and is skipped
 here, but only outside CI: with CI=true the driver itself turns a missing tool into a failure.
 """
+
 import importlib.util
 import json
 import os
@@ -16,7 +17,6 @@ from pathlib import Path
 import pytest
 
 from derive.conventions.status import Status
-
 from tests import docs_facts
 from tests.conftest import SKEWED
 
@@ -46,8 +46,10 @@ def _skewed(*args, out):
 
 def _misra(out: str) -> tuple[dict, dict]:
     """(mandatory and required findings, advisory findings) per rule, from the cppcheck step."""
+
     def rules(line):
         return {r: int(n) for r, n in re.findall(r"rule (\d+\.\d+): (\d+)", line)}
+
     required = next(line for line in out.splitlines() if "mandatory and required rules" in line)
     advisory = next(line for line in out.splitlines() if "advisory rules:" in line)
     return rules(required), rules(advisory)
@@ -57,7 +59,7 @@ def _module(name):
     sys.path.insert(0, str(FIRMWARE))
     spec = importlib.util.spec_from_file_location(name, FIRMWARE / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod          # dataclasses look their module up while the class is built
+    sys.modules[name] = mod  # dataclasses look their module up while the class is built
     spec.loader.exec_module(mod)
     return mod
 
@@ -96,8 +98,10 @@ def test_vectors_pass_on_emulated_targets():
     m4f, m7 = (_module("firmware").parse_target_output(part) for part in out.split("== ")[1:])
     assert list(m4f["max_err_u_kappa"]) == list(m7["max_err_u_kappa"]) and m4f["vectors"] == m7["vectors"]
     docs_facts.check("firmware.vectors", m4f["vectors"], "d")
-    docs_facts.check_table("firmware.emulate", [[f"`{fn}`", f"{err:.2f}", f"{m7['max_err_u_kappa'][fn]:.2f}"]
-                                                for fn, err in m4f["max_err_u_kappa"].items()])
+    docs_facts.check_table(
+        "firmware.emulate",
+        [[f"`{fn}`", f"{err:.2f}", f"{m7['max_err_u_kappa'][fn]:.2f}"] for fn, err in m4f["max_err_u_kappa"].items()],
+    )
 
 
 @pytest.mark.thorough
@@ -149,15 +153,23 @@ def test_misra_step_fails_on_a_required_rule_finding(tmp_path):
     out = tmp_path / "gen"
     (out / "c").mkdir(parents=True)
     (out / "manifest.json").write_text((ROOT / "generated" / "manifest.json").read_text())
-    (out / "c" / "tricept.h").write_text("#ifndef TRICEPT_H\n#define TRICEPT_H\ntypedef double tricept_real;\n"
-                                         "_Bool tricept_positive(tricept_real a);\n#endif\n")
-    (out / "c" / "tricept.c").write_text('#include "tricept.h"\n_Bool tricept_positive(tricept_real a)\n{\n'
-                                         "    return a > 0;\n}\n")
-    res = subprocess.run([sys.executable, DRIVER, "--out", out, "--build", tmp_path / "build", "cppcheck"], cwd=ROOT,
-                         capture_output=True, text=True)
+    (out / "c" / "tricept.h").write_text(
+        "#ifndef TRICEPT_H\n#define TRICEPT_H\ntypedef double tricept_real;\n"
+        "_Bool tricept_positive(tricept_real a);\n#endif\n"
+    )
+    (out / "c" / "tricept.c").write_text(
+        '#include "tricept.h"\n_Bool tricept_positive(tricept_real a)\n{\n    return a > 0;\n}\n'
+    )
+    res = subprocess.run(
+        [sys.executable, DRIVER, "--out", out, "--build", tmp_path / "build", "cppcheck"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 1, res.stdout
-    assert re.search(r"FAIL  MISRA C:2012 addon, mandatory and required rules: .*rule 10\.4: 1\b",
-                     res.stdout), res.stdout
+    assert re.search(r"FAIL  MISRA C:2012 addon, mandatory and required rules: .*rule 10\.4: 1\b", res.stdout), (
+        res.stdout
+    )
     assert "[rule 10.4: required]" in res.stdout, res.stdout
 
 
@@ -191,7 +203,7 @@ def test_harness_calls_every_public_function(hp1_generated):
         assert f"return tricept_{name}(" in text or f"= tricept_{name}(" in text, name
     entries = harness.entries("tricept", hp1_generated.kernels, header)
     assert f"#define H_N_FNS {len(entries)}u" in text
-    assert [e.name for e in entries][:len(hp1_generated.kernels)] == [k.name for k in hp1_generated.kernels]
+    assert [e.name for e in entries][: len(hp1_generated.kernels)] == [k.name for k in hp1_generated.kernels]
 
 
 def test_binary_check_rejects_double_in_a_float_build(tmp_path):
@@ -216,16 +228,17 @@ def test_firmware_docs_embed_the_compiled_servo_example():
 @pytest.mark.parametrize("ci,expected", [pytest.param("", SKIPPED, marks=pytest.mark.thorough), ("true", 1)])
 def test_missing_tools_skip_outside_ci_and_fail_under_ci(tmp_path, ci, expected):
     env = {k: v for k, v in os.environ.items() if k != "CI"}
-    env["PATH"] = str(tmp_path)                     # no compiler, no emulator, nothing
+    env["PATH"] = str(tmp_path)  # no compiler, no emulator, nothing
     if ci:
         env["CI"] = ci
-    for step in ("build", "fuzz", "cxx"):          # a cross-compiler, clang, g++: each step's tool check
+    for step in ("build", "fuzz", "cxx"):  # a cross-compiler, clang, g++: each step's tool check
         res = subprocess.run([sys.executable, DRIVER, step], cwd=ROOT, env=env, capture_output=True, text=True)
         assert res.returncode == expected, (step, res.stdout, res.stderr)
         assert "missing tools" in res.stdout
 
 
 # --- C++ and CMake consumers -------------------------------------------------------------------
+
 
 def test_cxx17_consumer_links_against_the_c_object():
     out = _driver("cxx")
@@ -239,16 +252,21 @@ def test_cxx_link_fails_without_the_extern_c_guards(tmp_path):
     _need(fw, "gcc", "g++")
     header = (ROOT / "generated" / "c" / "tricept.h").read_text()
     guards = re.findall(r'#ifdef __cplusplus\n(?:extern "C" \{|\})\n#endif\n', header)
-    assert len(guards) == 2, "the header must open and close an extern \"C\" block"
+    assert len(guards) == 2, 'the header must open and close an extern "C" block'
     for g in guards:
         header = header.replace(g, "")
     (tmp_path / "tricept.h").write_text(header)
-    (tmp_path / "use.cpp").write_text('#include "tricept.h"\n'
-                                      "int main() { const tricept_real p[3] = {0.0, 0.0, 1300.0};\n"
-                                      "  tricept_real q[3]; return tricept_ik_p(p, q) == TRICEPT_OK ? 0 : 1; }\n")
+    (tmp_path / "use.cpp").write_text(
+        '#include "tricept.h"\n'
+        "int main() { const tricept_real p[3] = {0.0, 0.0, 1300.0};\n"
+        "  tricept_real q[3]; return tricept_ik_p(p, q) == TRICEPT_OK ? 0 : 1; }\n"
+    )
     subprocess.run(["gcc", "-c", ROOT / "generated" / "c" / "tricept.c", "-o", tmp_path / "t.o"], check=True)
-    res = subprocess.run(["g++", "-std=c++17", f"-I{tmp_path}", tmp_path / "use.cpp", tmp_path / "t.o", "-lm",
-                          "-o", tmp_path / "use"], capture_output=True, text=True)
+    res = subprocess.run(
+        ["g++", "-std=c++17", f"-I{tmp_path}", tmp_path / "use.cpp", tmp_path / "t.o", "-lm", "-o", tmp_path / "use"],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode != 0 and "tricept_ik_p" in res.stderr, res.stderr
 
 
@@ -275,6 +293,7 @@ def test_generated_cmakelists(name, skewed_out):
 
 # --- the same steps for another geometry -------------------------------------------------------
 
+
 def test_skewed_cross_builds_pass_binary_check_and_stack_budget(skewed_out):
     out = _skewed("build", out=skewed_out)
     assert "skewed_m4f.o built with -Werror" in out and "skewed_m7.o built with -Werror" in out, out
@@ -286,7 +305,7 @@ def test_skewed_vectors_pass_on_emulated_targets(skewed_out):
     out = _skewed("emulate", out=skewed_out)
     assert out.count(" vectors, 0 failures") == 2, out
     calls = (ROOT / "build" / "firmware" / "skewed" / "harness_calls.h").read_text()
-    assert '#include "skewed.h"' in calls and "tricept" not in calls      # its own build folder
+    assert '#include "skewed.h"' in calls and "tricept" not in calls  # its own build folder
 
 
 @pytest.mark.thorough
@@ -316,25 +335,38 @@ def test_fuzz_dictionary_holds_the_geometry_own_workspace():
     harness = _module("harness")
     from derive import geometry
     from derive.model import parallel as model
+
     values = harness.workspace_values(model.derive(geometry.load(SKEWED)))
     assert {800.0, 1400.0} <= set(values) and 930.0 not in values and 1530.0 not in values
-    assert any(abs(v - 0.9599310885968813) < 1e-15 for v in values)          # alpha_max = 55 deg
+    assert any(abs(v - 0.9599310885968813) < 1e-15 for v in values)  # alpha_max = 55 deg
 
 
 @pytest.mark.parametrize("step", ["cldk", "servo"])
 def test_paper_only_steps_say_why_they_skip_for_another_geometry(skewed_out, step):
-    res = subprocess.run([sys.executable, DRIVER, "--geometry", SKEWED, "--out", skewed_out, step],
-                         cwd=ROOT, capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, DRIVER, "--geometry", SKEWED, "--out", skewed_out, step],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == SKIPPED, res.stdout + res.stderr
     assert f"skipped {step}: the paper's case study" in res.stdout and "skewed.toml is another machine" in res.stdout
 
 
 def test_firmware_refuses_a_folder_generated_from_another_geometry():
-    res = subprocess.run([sys.executable, DRIVER, "--geometry", SKEWED, "--out", ROOT / "generated", "build"],
-                         cwd=ROOT, capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, DRIVER, "--geometry", SKEWED, "--out", ROOT / "generated", "build"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 1 and "or its header is missing" in res.stdout, res.stdout
-    res = subprocess.run([sys.executable, DRIVER, "--out", ROOT / "build" / "no-such-folder", "build"],
-                         cwd=ROOT, capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, DRIVER, "--out", ROOT / "build" / "no-such-folder", "build"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 1 and "python -m derive regenerate" in res.stdout, res.stdout
 
 
@@ -344,8 +376,9 @@ def test_firmware_refuses_c_whose_manifest_names_another_geometry(skewed_out, tm
     for f in ("skewed.c", "skewed.h"):
         (out / "c" / f).write_text((skewed_out / "c" / f).read_text())
     (out / "manifest.json").write_text((ROOT / "generated" / "manifest.json").read_text())
-    res = subprocess.run([sys.executable, DRIVER, "--geometry", SKEWED, "--out", out, "build"],
-                         cwd=ROOT, capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, DRIVER, "--geometry", SKEWED, "--out", out, "build"], cwd=ROOT, capture_output=True, text=True
+    )
     assert res.returncode == 1 and "was not generated from" in res.stdout, res.stdout
 
 
@@ -358,8 +391,9 @@ def test_harness_calls_every_tool_function(tool_built):
     b = tool_built["wrist"]
     header = (b.folder / "c" / "tricept.h").read_text()
     entries = {e.name: e for e in harness.entries("tricept", b.gen.kernels, header)}
-    assert {"tool_pose", "tool_ik", "tool_ik_null_ref", "tool_jacobian", "tool_fk",
-            "tool_fk_default_seed"} <= set(entries)
+    assert {"tool_pose", "tool_ik", "tool_ik_null_ref", "tool_jacobian", "tool_fk", "tool_fk_default_seed"} <= set(
+        entries
+    )
     assert entries["tool_ik"].untouched == (Status.INVALID_INPUT,) and entries["tool_ik_null_ref"].n_in == 12
     assert entries["tool_fk"].untouched == (Status.SINGULAR, Status.INVALID_INPUT, Status.NOT_CONVERGED)
     text = harness.calls_header("tricept", b.gen.kernels, header)

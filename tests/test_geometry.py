@@ -1,4 +1,5 @@
 """Geometry files: the default, explicit points, and every kind of bad input."""
+
 import math
 from pathlib import Path
 
@@ -40,12 +41,13 @@ def test_hash_is_stable_and_covers_values(hp1):
 
 def _parse(text):
     import tomllib
+
     return tomllib.loads(text)
 
 
 BAD = [
-    ("malformed", "name = \"tricept\"\n[base\nside = 600.0\n", "(file)", "malformed TOML"),
-    ("missing key", GOOD.replace('beta_deg = [-60.0, 60.0]\n', ''), "workspace.beta_deg", "missing"),
+    ("malformed", 'name = "tricept"\n[base\nside = 600.0\n', "(file)", "malformed TOML"),
+    ("missing key", GOOD.replace("beta_deg = [-60.0, 60.0]\n", ""), "workspace.beta_deg", "missing"),
     ("missing table", GOOD.split("[platform]")[0] + GOOD.split("side = 173.0\n")[1], "platform", "missing"),
     ("unknown key", GOOD.replace("[base]\n", "[base]\ncolour = 1\n"), "base.colour", "unknown key"),
     ("unknown top key", "mass = 3.0\n" + GOOD, "mass", "unknown key"),
@@ -57,38 +59,60 @@ BAD = [
     ("inf", GOOD.replace("r = [930.0, 1530.0]", "r = [930.0, inf]"), "workspace.r[1]", "finite"),
     ("side zero", GOOD.replace("side = 600.0", "side = 0.0"), "base.side", "> 0"),
     ("side negative", GOOD.replace("side = 173.0", "side = -173.0"), "platform.side", "> 0"),
-    ("both side and points", GOOD.replace("side = 600.0", "side = 600.0\npoints = [[1,0,0],[0,1,0],[0,0,1]]"),
-     "base", "exactly one"),
-    ("coincident", GOOD.replace("side = 600.0", "points = [[1.0,0,0],[1.0,0,0],[0,1,0]]"),
-     "base.points", "coincide"),
-    ("collinear", GOOD.replace("side = 173.0", "points = [[0,0,0],[1,1,1],[2,2,2]]"),
-     "platform.points", "collinear"),
+    (
+        "both side and points",
+        GOOD.replace("side = 600.0", "side = 600.0\npoints = [[1,0,0],[0,1,0],[0,0,1]]"),
+        "base",
+        "exactly one",
+    ),
+    ("coincident", GOOD.replace("side = 600.0", "points = [[1.0,0,0],[1.0,0,0],[0,1,0]]"), "base.points", "coincide"),
+    ("collinear", GOOD.replace("side = 173.0", "points = [[0,0,0],[1,1,1],[2,2,2]]"), "platform.points", "collinear"),
     ("two points", GOOD.replace("side = 173.0", "points = [[0,0,0],[1,1,1]]"), "platform.points", "three points"),
-    ("short point", GOOD.replace("side = 173.0", "points = [[0,0],[1,0,0],[0,1,0]]"),
-     "platform.points[0]", "[x, y, z]"),
+    (
+        "short point",
+        GOOD.replace("side = 173.0", "points = [[0,0],[1,0,0],[0,1,0]]"),
+        "platform.points[0]",
+        "[x, y, z]",
+    ),
     ("reversed r", GOOD.replace("r = [930.0, 1530.0]", "r = [1530.0, 930.0]"), "workspace.r", "reversed"),
-    ("reversed alpha", GOOD.replace("alpha_deg = [-60.0, 60.0]", "alpha_deg = [60.0, -60.0]"),
-     "workspace.alpha_deg", "reversed"),
+    (
+        "reversed alpha",
+        GOOD.replace("alpha_deg = [-60.0, 60.0]", "alpha_deg = [60.0, -60.0]"),
+        "workspace.alpha_deg",
+        "reversed",
+    ),
     ("r_min zero", GOOD.replace("r = [930.0, 1530.0]", "r = [0.0, 1530.0]"), "workspace.r", "r_min must be > 0"),
-    ("alpha 90", GOOD.replace("alpha_deg = [-60.0, 60.0]", "alpha_deg = [-90.0, 60.0]"),
-     "workspace.alpha_deg", "< 90 deg"),
-    ("beta 90", GOOD.replace("beta_deg = [-60.0, 60.0]", "beta_deg = [-60.0, 95.0]"),
-     "workspace.beta_deg", "< 90 deg"),
+    (
+        "alpha 90",
+        GOOD.replace("alpha_deg = [-60.0, 60.0]", "alpha_deg = [-90.0, 60.0]"),
+        "workspace.alpha_deg",
+        "< 90 deg",
+    ),
+    ("beta 90", GOOD.replace("beta_deg = [-60.0, 60.0]", "beta_deg = [-60.0, 95.0]"), "workspace.beta_deg", "< 90 deg"),
     ("name not identifier", GOOD.replace('name = "tricept"', 'name = "tri-cept"'), "name", "not a C identifier"),
     ("name keyword", GOOD.replace('name = "tricept"', 'name = "double"'), "name", "not a C identifier"),
     ("name digit", GOOD.replace('name = "tricept"', 'name = "3d"'), "name", "not a C identifier"),
     # the ranges where double is meaningful (derive/conventions/ranges.py): the error states the range
     ("r huge", GOOD.replace("r = [930.0, 1530.0]", "r = [1000.0, 1e300]"), "workspace.r[1]", "1e-06 .. 1e+06 mm"),
-    ("point far", GOOD.replace("side = 600.0", "points = [[1e12,0,0],[-300,519.6,0],[-300,-519.6,0]]"),
-     "base.points[0][0]", "1e-06 <= |value| <= 1e+06 mm"),
+    (
+        "point far",
+        GOOD.replace("side = 600.0", "points = [[1e12,0,0],[-300,519.6,0],[-300,-519.6,0]]"),
+        "base.points[0][0]",
+        "1e-06 <= |value| <= 1e+06 mm",
+    ),
     ("offset tiny", GOOD + "[legs]\noffset = [1e-300, 0.0, 0.0]\n", "legs.offset[0]", "0 or 1e-06"),
     ("side tiny", GOOD.replace("side = 173.0", "side = 1e-9"), "platform.side", "1e-06 .. 1e+06 mm"),
     ("integer beyond double", GOOD.replace("side = 600.0", "side = 9" + "9" * 400), "base.side", "finite"),
     ("sliver", GOOD.replace("side = 173.0", "side = 1e-3"), "platform.side", "10 significant digits"),
     # leg 1 of zero length at r = 1200, alpha = beta = 0: the base joint sits where the platform joint arrives
-    ("vanishing leg", GOOD.replace("side = 600.0", "points = [[0.0,0.0,1200.0],[400.0,0.0,0.0],[-200.0,300.0,0.0]]")
-     .replace("side = 173.0", "points = [[0.0,0.0,0.0],[100.0,0.0,0.0],[0.0,100.0,0.0]]"),
-     "base.points", "zero length"),
+    (
+        "vanishing leg",
+        GOOD.replace("side = 600.0", "points = [[0.0,0.0,1200.0],[400.0,0.0,0.0],[-200.0,300.0,0.0]]").replace(
+            "side = 173.0", "points = [[0.0,0.0,0.0],[100.0,0.0,0.0],[0.0,100.0,0.0]]"
+        ),
+        "base.points",
+        "zero length",
+    ),
 ]
 
 
@@ -108,7 +132,7 @@ def test_vanishing_leg_is_found_exactly():
     with pytest.raises(geometry.GeometryError) as info:
         geometry.from_dict(data)
     assert "r = 1200 mm, alpha = 0 deg, beta = 0 deg" in str(info.value)
-    data["base"]["points"][0] = [0.0, 0.0, 2000.0]          # beyond r_max = 1530: no zero inside
+    data["base"]["points"][0] = [0.0, 0.0, 2000.0]  # beyond r_max = 1530: no zero inside
     geometry.from_dict(data)
 
 
@@ -146,7 +170,8 @@ def test_unreadable_file(tmp_path):
 def test_explicit_points_equal_to_sides_give_the_same_points(tmp_path, hp1):
     pts = lambda ps: "[" + ", ".join("[" + ", ".join(repr(c) for c in p) + "]" for p in ps) + "]"  # noqa: E731
     text = GOOD.replace("side = 600.0", f"points = {pts(hp1.base_points)}").replace(
-        "side = 173.0", f"points = {pts(hp1.platform_points)}")
+        "side = 173.0", f"points = {pts(hp1.platform_points)}"
+    )
     (tmp_path / "g.toml").write_text(text)
     g = geometry.load(tmp_path / "g.toml")
     assert not g.equilateral and g.base_points == hp1.base_points
@@ -154,6 +179,7 @@ def test_explicit_points_equal_to_sides_give_the_same_points(tmp_path, hp1):
 
 def test_skewed_geometry_loads():
     from tests.conftest import SKEWED
+
     g = geometry.load(SKEWED)
     assert g.name == "skewed" and not g.equilateral
     assert Path(g.source).name == "skewed.toml"

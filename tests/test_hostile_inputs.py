@@ -5,6 +5,7 @@ OUTSIDE_WORKSPACE: p with tiny x and z (1/rho^2 overflows) in ta and jinv, huge 
 huge K, dt or qd in both CLDK steps.  Every kernel now ends with INVALID_INPUT, outputs untouched,
 unless all of its outputs are finite.  The invariants checked here are the fuzz target's.
 """
+
 import numpy as np
 import pytest
 
@@ -13,7 +14,7 @@ from derive.conventions.status import Status
 
 OK, OUTSIDE, SINGULAR, INVALID = Status.OK, Status.OUTSIDE_WORKSPACE, Status.SINGULAR, Status.INVALID_INPUT
 SENTINEL = 12345.0
-TINY = {"double": 1e-160, "float": 1e-20}     # rho^2 is subnormal: 1/rho^2 overflows
+TINY = {"double": 1e-160, "float": 1e-20}  # rho^2 is subnormal: 1/rho^2 overflows
 HUGE = {"double": 1e300, "float": 1e37}
 
 
@@ -22,7 +23,7 @@ def base(hp1, hp1_generated, py_kernels):
     """One valid set of arguments for every input name of every kernel, built as the host check
     builds them (derive.verification), so that kernels added later get theirs without touching this file."""
     inputs = verification.random_inputs(hp1, 1, seed=7)
-    inputs["p"] = np.array([[100.0, -50.0, 1400.0]])                  # well inside the workspace
+    inputs["p"] = np.array([[100.0, -50.0, 1400.0]])  # well inside the workspace
     ik_q = py_kernels.ik_p(inputs["p"])
     args = {}
     for k in hp1_generated.kernels:
@@ -92,10 +93,11 @@ def test_found_by_fuzzing_overflow_is_invalid_input(c_kernels, base, precision):
     t = TINY[precision]
     assert ck.call("ta", {"p": [t, 0.0, t]}, sentinel=SENTINEL)[0] == INVALID
     assert ck.call("jinv", {"p": [t, -1000.0, t]}, sentinel=SENTINEL)[0] == INVALID
-    big = float(np.finfo(np.float32 if precision == "float" else np.float64).max) / 2   # f sums three of them
+    big = float(np.finfo(np.float32 if precision == "float" else np.float64).max) / 2  # f sums three of them
     assert ck.call("statics", {"p": base["p"], "tau": [big, big, big]}, sentinel=SENTINEL)[0] == INVALID
     for law in ("inverse", "transpose"):
         args = {**base, "K": np.full(9, big)}
-        st, outs = ck.call(f"cldk_step_{law}", {a.name: args[a.name] for a in ck.kernels[f"cldk_step_{law}"].inputs},
-                           sentinel=SENTINEL)
+        st, outs = ck.call(
+            f"cldk_step_{law}", {a.name: args[a.name] for a in ck.kernels[f"cldk_step_{law}"].inputs}, sentinel=SENTINEL
+        )
         assert st == INVALID and all(np.all(o == SENTINEL) for o in outs), law

@@ -1,5 +1,6 @@
 """Generated kernels: against mpmath at 10,000 points, against an independent numpy model, and
 under invalid, outside-workspace and singular inputs."""
+
 import math
 import subprocess
 
@@ -14,6 +15,7 @@ P0 = np.array([0.0, 0.0, 1479.6])  # the case study's start pose
 
 
 # --- against the symbolic model in high precision -----------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def ten_thousand(hp1_generated):
@@ -45,10 +47,11 @@ def test_tolerance_is_not_vacuous(hp1_generated, c_kernels):
 
 # --- an independent numpy model, straight from the attachment points -------------------------------
 
+
 def _rot(al, be):
     ca, sa, cb, sb = np.cos(al), np.sin(al), np.cos(be), np.sin(be)
     Ry = np.array([[ca, 0, sa], [0, 1, 0], [-sa, 0, ca]])
-    Rx = np.array([[1, 0, 0], [0, cb, sb], [0, -sb, cb]])   # R_x(-beta)
+    Rx = np.array([[1, 0, 0], [0, cb, sb], [0, -sb, cb]])  # R_x(-beta)
     return Ry @ Rx
 
 
@@ -59,8 +62,9 @@ def _x_of_p(p):
 def _legs(geo, p):
     r, al, be = _x_of_p(p)
     R = _rot(al, be)
-    return np.array([np.linalg.norm(p + R @ np.array(b) - np.array(a))
-                     for a, b in zip(geo.base_points, geo.platform_points)])
+    return np.array(
+        [np.linalg.norm(p + R @ np.array(b) - np.array(a)) for a, b in zip(geo.base_points, geo.platform_points)]
+    )
 
 
 def _central(f, v, h):
@@ -75,10 +79,17 @@ def _central(f, v, h):
 @pytest.fixture(scope="module")
 def poses(hp1):
     rng = np.random.default_rng(5)
-    x = np.stack([rng.uniform(*hp1.r_range, 200), rng.uniform(*hp1.alpha_range, 200),
-                  rng.uniform(*hp1.beta_range, 200)], axis=-1)
-    p = np.stack([x[:, 0] * np.sin(x[:, 1]) * np.cos(x[:, 2]), x[:, 0] * np.sin(x[:, 2]),
-                  x[:, 0] * np.cos(x[:, 1]) * np.cos(x[:, 2])], axis=-1)
+    x = np.stack(
+        [rng.uniform(*hp1.r_range, 200), rng.uniform(*hp1.alpha_range, 200), rng.uniform(*hp1.beta_range, 200)], axis=-1
+    )
+    p = np.stack(
+        [
+            x[:, 0] * np.sin(x[:, 1]) * np.cos(x[:, 2]),
+            x[:, 0] * np.sin(x[:, 2]),
+            x[:, 0] * np.cos(x[:, 1]) * np.cos(x[:, 2]),
+        ],
+        axis=-1,
+    )
     return x, p
 
 
@@ -90,7 +101,7 @@ def test_case_study_start_pose(hp1, py_kernels, c_kernels):
     assert status == OK and st == OK
     np.testing.assert_allclose(q_py, q_direct, rtol=1e-13)
     np.testing.assert_allclose(q_c, q_direct, rtol=1e-13)
-    assert np.all(np.abs(q_py - 1500.0) < 0.5)   # the paper's claim, to its printed precision
+    assert np.all(np.abs(q_py - 1500.0) < 0.5)  # the paper's claim, to its printed precision
 
 
 def test_against_independent_numpy_model(hp1, py_kernels, poses):
@@ -174,8 +185,16 @@ def _call_all(ck, args):
 
 
 def _good_args():
-    return {"p": P0.copy(), "x": np.array([1200.0, 0.2, -0.1]), "tau": np.ones(3), "qd": np.full(3, 1500.0),
-            "qd_dot": np.zeros(3), "K": 500 * np.eye(3).ravel(), "dt": 1e-3, "u": np.array([0.3, -0.2, 1.0])}
+    return {
+        "p": P0.copy(),
+        "x": np.array([1200.0, 0.2, -0.1]),
+        "tau": np.ones(3),
+        "qd": np.full(3, 1500.0),
+        "qd_dot": np.zeros(3),
+        "K": 500 * np.eye(3).ravel(),
+        "dt": 1e-3,
+        "u": np.array([0.3, -0.2, 1.0]),
+    }
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
@@ -186,11 +205,25 @@ def test_good_inputs_are_ok(c_kernels, precision):
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-@pytest.mark.parametrize("key,bad", [("p", [np.nan, 0, 1000]), ("p", [0, np.inf, 1000]), ("p", [0, 1000, 0]),
-                                     ("x", [np.nan, 0, 0]), ("x", [-1000, 0, 0]), ("x", [1000, 0, math.pi / 2 + 0.1]),
-                                     ("tau", [np.nan, 0, 0]), ("qd", [1500, np.inf, 0]), ("K", [np.nan] * 9),
-                                     ("dt", 0.0), ("dt", -1e-3), ("dt", np.nan),
-                                     ("u", [0, 0, 0]), ("u", [np.nan, 0, 1])])
+@pytest.mark.parametrize(
+    "key,bad",
+    [
+        ("p", [np.nan, 0, 1000]),
+        ("p", [0, np.inf, 1000]),
+        ("p", [0, 1000, 0]),
+        ("x", [np.nan, 0, 0]),
+        ("x", [-1000, 0, 0]),
+        ("x", [1000, 0, math.pi / 2 + 0.1]),
+        ("tau", [np.nan, 0, 0]),
+        ("qd", [1500, np.inf, 0]),
+        ("K", [np.nan] * 9),
+        ("dt", 0.0),
+        ("dt", -1e-3),
+        ("dt", np.nan),
+        ("u", [0, 0, 0]),
+        ("u", [np.nan, 0, 1]),
+    ],
+)
 def test_invalid_input_leaves_outputs_untouched(c_kernels, precision, key, bad):
     args = _good_args()
     args[key] = np.array(bad, dtype=float) if key != "dt" else bad
@@ -206,14 +239,14 @@ def test_invalid_input_leaves_outputs_untouched(c_kernels, precision, key, bad):
 
 
 def test_outside_workspace_still_computes(c_kernels, py_kernels):
-    p = np.array([0.0, 0.0, 1700.0])      # r beyond r_max = 1530
+    p = np.array([0.0, 0.0, 1700.0])  # r beyond r_max = 1530
     for name in ("ik_p", "jinv", "jacobian", "ta"):
         st, (out,) = c_kernels["double"].call(name, {"p": p}, sentinel=SENTINEL)
         assert st == OUTSIDE and np.all(np.isfinite(out)), name
         py, status = getattr(py_kernels, name)(p, return_status=True)
         assert status == OUTSIDE
         np.testing.assert_allclose(np.ravel(py), out, rtol=1e-14)
-    x = np.array([1200.0, 1.2, 0.0])      # alpha beyond 60 deg
+    x = np.array([1200.0, 1.2, 0.0])  # alpha beyond 60 deg
     st, (out,) = c_kernels["double"].call("ik_x", {"x": x}, sentinel=SENTINEL)
     assert st == OUTSIDE and np.all(np.isfinite(out))
 
@@ -223,8 +256,9 @@ def test_python_reports_status_and_nan(py_kernels):
     jinv, status = py_kernels.jinv(p, return_status=True)
     assert status.tolist() == [OK, INVALID, INVALID, OUTSIDE]
     assert np.all(np.isfinite(jinv[[0, 3]])) and np.all(np.isnan(jinv[[1, 2]]))
-    pn, v, e, status = py_kernels.cldk_step_transpose(p[0], [1500.0] * 3, [0.0] * 3, 500 * np.eye(3), -1.0,
-                                                      return_status=True)
+    pn, v, e, status = py_kernels.cldk_step_transpose(
+        p[0], [1500.0] * 3, [0.0] * 3, 500 * np.eye(3), -1.0, return_status=True
+    )
     assert status == INVALID and np.all(np.isnan(pn))
     with pytest.raises(ValueError, match=r"p must have shape \(\.\.\., 3\)"):
         py_kernels.ik_p([1.0, 2.0])
@@ -235,8 +269,21 @@ def test_singular_status_leaves_outputs_untouched(hp1_generated, tmp_path):
     """With the tolerance set to 2 (above the Hadamard bound of 1) every J^-1 counts as singular:
     the functions that invert it must return SINGULAR and leave their outputs alone."""
     lib = tmp_path / "libtricept_sing.so"
-    subprocess.run(["gcc", *runtime.STRICT_FLAGS, "-O2", "-fPIC", "-shared", "-DTRICEPT_SINGULAR_TOL=2.0",
-                    "-o", str(lib), str(GENERATED / "c" / "tricept.c"), "-lm"], check=True)
+    subprocess.run(
+        [
+            "gcc",
+            *runtime.STRICT_FLAGS,
+            "-O2",
+            "-fPIC",
+            "-shared",
+            "-DTRICEPT_SINGULAR_TOL=2.0",
+            "-o",
+            str(lib),
+            str(GENERATED / "c" / "tricept.c"),
+            "-lm",
+        ],
+        check=True,
+    )
     ck = runtime.CLibrary(lib, "tricept", hp1_generated.kernels, "double")
     res = _call_all(ck, _good_args())
     for name, (st, outs) in res.items():
@@ -248,20 +295,38 @@ def test_singular_status_leaves_outputs_untouched(hp1_generated, tmp_path):
 
 # --- the C as firmware C -----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("flags", [["-O0"], ["-O2"], ["-O3"], ["-O2", "-DTRICEPT_USE_FLOAT"],
-                                   ["-Os", "-DTRICEPT_USE_FLOAT"]])
+
+@pytest.mark.parametrize(
+    "flags", [["-O0"], ["-O2"], ["-O3"], ["-O2", "-DTRICEPT_USE_FLOAT"], ["-Os", "-DTRICEPT_USE_FLOAT"]]
+)
 def test_c_builds_warning_free(tmp_path, flags):
-    subprocess.run(["gcc", *runtime.STRICT_FLAGS, *flags, "-c", str(GENERATED / "c" / "tricept.c"),
-                    "-o", str(tmp_path / "t.o")], check=True)
+    subprocess.run(
+        ["gcc", *runtime.STRICT_FLAGS, *flags, "-c", str(GENERATED / "c" / "tricept.c"), "-o", str(tmp_path / "t.o")],
+        check=True,
+    )
 
 
 def test_header_is_self_contained(tmp_path):
     src = tmp_path / "use.c"
-    src.write_text('#include "tricept.h"\n'
-                   "int main(void) { tricept_real q[3]; const tricept_real p[3] = {0, 0, 1479.6};\n"
-                   "  return tricept_ik_p(p, q) == TRICEPT_OK ? 0 : 1; }\n")
-    subprocess.run(["gcc", *runtime.STRICT_FLAGS, "-I", str(GENERATED / "c"), str(src),
-                    str(GENERATED / "c" / "tricept.c"), "-lm", "-o", str(tmp_path / "use")], check=True)
+    src.write_text(
+        '#include "tricept.h"\n'
+        "int main(void) { tricept_real q[3]; const tricept_real p[3] = {0, 0, 1479.6};\n"
+        "  return tricept_ik_p(p, q) == TRICEPT_OK ? 0 : 1; }\n"
+    )
+    subprocess.run(
+        [
+            "gcc",
+            *runtime.STRICT_FLAGS,
+            "-I",
+            str(GENERATED / "c"),
+            str(src),
+            str(GENERATED / "c" / "tricept.c"),
+            "-lm",
+            "-o",
+            str(tmp_path / "use"),
+        ],
+        check=True,
+    )
     subprocess.run([str(tmp_path / "use")], check=True)
 
 
@@ -280,7 +345,7 @@ def _function_bodies(text):
 
 def test_c_is_pow_free_and_trig_free_in_p(hp1_generated):
     bodies = _function_bodies((GENERATED / "c" / "tricept.c").read_text())
-    assert set(bodies) == {k.name for k in hp1_generated.kernels} | {"dk_newton"}   # dk_newton: templates/c
+    assert set(bodies) == {k.name for k in hp1_generated.kernels} | {"dk_newton"}  # dk_newton: templates/c
     for name, body in bodies.items():
         assert "pow(" not in body and "malloc" not in body and "static " not in body, name
         trig = any(f"TRICEPT_{f}(" in body for f in ("SIN", "COS", "ATAN2"))
@@ -299,11 +364,24 @@ def test_generated_files_have_the_banner():
 def test_firmware_docs_embedding_example_compiles(tmp_path, flags):
     """The first C listing of docs/firmware.md, the one-tick example."""
     from tests.conftest import ROOT
+
     text = (ROOT / "docs" / "firmware.md").read_text()
     example = text.split("```c\n", 1)[1].split("```", 1)[0]
     (tmp_path / "example.c").write_text(example)
-    subprocess.run(["gcc", *runtime.STRICT_FLAGS, *flags, "-I", str(GENERATED / "c"), "-c", str(tmp_path / "example.c"),
-                    "-o", str(tmp_path / "example.o")], check=True)
+    subprocess.run(
+        [
+            "gcc",
+            *runtime.STRICT_FLAGS,
+            *flags,
+            "-I",
+            str(GENERATED / "c"),
+            "-c",
+            str(tmp_path / "example.c"),
+            "-o",
+            str(tmp_path / "example.o"),
+        ],
+        check=True,
+    )
 
 
 def test_c_loads_each_input_from_its_own_index(hp1):

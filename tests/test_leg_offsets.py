@@ -1,15 +1,16 @@
 """[legs] offset: every kernel takes and gives encoder readings q_i = |d_i| - o_i, checked against
 the model in mpmath, and against the same machine without offsets."""
+
 import numpy as np
 import pytest
 
 from derive import geometry, output, pipeline, runtime, verification
-from derive.studies import all_solutions as allsolutions
 from derive.conventions.status import Status
+from derive.studies import all_solutions as allsolutions
 from derive.verification import dk_newton as dk_check
 from tests.conftest import GENERATED
 
-OFFSETS = (0.75, -1.25, 0.5)          # mm
+OFFSETS = (0.75, -1.25, 0.5)  # mm
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +45,7 @@ def test_kernels_give_and_take_readings(offset_out, py_kernels, hp1):
     # subtracting a constant: exact up to the rounding of the subtraction itself
     np.testing.assert_allclose(mod.ik_p(p), lengths - OFFSETS, rtol=0, atol=1e-12)
     np.testing.assert_allclose(mod.ik_x(x), py_kernels.ik_x(x) - OFFSETS, rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(mod.jinv(p), py_kernels.jinv(p))          # a constant does not move J
+    np.testing.assert_array_equal(mod.jinv(p), py_kernels.jinv(p))  # a constant does not move J
     got, _, st = mod.dk_newton(lengths - OFFSETS, return_status=True)
     assert np.all(st == Status.OK) and np.max(np.abs(got - p)) < 1e-7
     K = 500.0 * np.eye(3)

@@ -7,6 +7,7 @@ The tests that need LinuxCNC (halcompile, the `linuxcnc` and `hal` Python module
 but fail under CI=true (.ci/run installs it).  Their measurements go to
 build/linuxcnc/results.json, which docs/linuxcnc.md quotes.
 """
+
 import configparser
 import ctypes
 import fcntl
@@ -45,6 +46,7 @@ TOL_MM = 1e-6
 
 # --- the generated folders (no LinuxCNC needed) ---------------------------------------------------
 
+
 class Config:
     def __init__(self, geo, out: Path):
         self.geo, self.out, self.source = geo, out, out
@@ -80,8 +82,10 @@ def _ini(path):
 def configs(skewed_out):
     """OUT/linuxcnc for the HP1 (the committed generated/) and the skewed geometry (the session's
     regeneration, conftest.skewed_out): regenerate writes it with the kernels."""
-    return {"tricept": Config(geometry.load(geometry.DEFAULT_GEOMETRY), GENERATED),
-            "skewed": Config(geometry.load(SKEWED), skewed_out)}
+    return {
+        "tricept": Config(geometry.load(geometry.DEFAULT_GEOMETRY), GENERATED),
+        "skewed": Config(geometry.load(SKEWED), skewed_out),
+    }
 
 
 def _record(name: str, key: str, value) -> None:
@@ -99,12 +103,20 @@ def _record(name: str, key: str, value) -> None:
 
 
 def _environment():
-    version = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "linuxcnc-uspace"], capture_output=True,
-                             text=True).stdout.strip() if shutil.which("dpkg-query") else ""
+    version = (
+        subprocess.run(
+            ["dpkg-query", "-W", "-f=${Version}", "linuxcnc-uspace"], capture_output=True, text=True
+        ).stdout.strip()
+        if shutil.which("dpkg-query")
+        else ""
+    )
     cpu = ""
     try:
-        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                   if line.startswith("model name"))
+        cpu = next(
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        )
     except (OSError, StopIteration):
         cpu = platform.processor()
     return {"linuxcnc-uspace": version, "cpu": cpu, "cores": os.cpu_count()}
@@ -113,16 +125,28 @@ def _environment():
 def test_folder_holds_the_module_the_configuration_and_the_kernels_verbatim(configs):
     for cfg in configs.values():
         n = cfg.name
-        assert sorted(cfg.files) == sorted([f"{n}kins.c", f"{n}.h", f"{n}.c", f"{n}.ini", f"{n}.hal", f"{n}.tbl",
-                                            f"{n}.var", "README.md", "manifest.json"])
+        assert sorted(cfg.files) == sorted(
+            [
+                f"{n}kins.c",
+                f"{n}.h",
+                f"{n}.c",
+                f"{n}.ini",
+                f"{n}.hal",
+                f"{n}.tbl",
+                f"{n}.var",
+                "README.md",
+                "manifest.json",
+            ]
+        )
         assert output.read_tree(cfg.folder) == {p: output.as_bytes(t) for p, t in cfg.files.items()}
         for ext in ("h", "c"):
             assert (cfg.folder / f"{n}.{ext}").read_bytes() == (cfg.source / "c" / f"{n}.{ext}").read_bytes()
         man = json.loads(cfg.files["manifest.json"])
         assert man["made_by"] == output.MARKER and man["geometry"]["sha256"] == cfg.geo.sha256
         assert man["files"] == {p: hashlib.sha256(t).hexdigest() for p, t in cfg.files.items() if p != "manifest.json"}
-        assert man["kernels"] == {f"c/{n}.{e}": hashlib.sha256((cfg.source / "c" / f"{n}.{e}").read_bytes()).hexdigest()
-                                  for e in ("h", "c")}
+        assert man["kernels"] == {
+            f"c/{n}.{e}": hashlib.sha256((cfg.source / "c" / f"{n}.{e}").read_bytes()).hexdigest() for e in ("h", "c")
+        }
         for rel, data in cfg.files.items():
             if rel in (f"{n}.h", f"{n}.c", "manifest.json"):
                 continue
@@ -148,25 +172,29 @@ def test_linuxcnc_is_an_owned_subfolder_and_nothing_else_is_overwritten(configs,
     cfg = configs["skewed"]
     out = tmp_path / "out"
     shutil.copytree(cfg.out, out)
-    assert output.foreign_entries(out) == []            # regenerate may still replace OUT whole
-    assert run_cli("linuxcnc", "--geometry", SKEWED, "--out", out).returncode == 0     # ours: replaced
+    assert output.foreign_entries(out) == []  # regenerate may still replace OUT whole
+    assert run_cli("linuxcnc", "--geometry", SKEWED, "--out", out).returncode == 0  # ours: replaced
     (out / "linuxcnc" / "notes.txt").write_text("mine")
     before = output.read_tree(out)
-    for args, words in (((SKEWED, out), "notes.txt"), ((geometry.DEFAULT_GEOMETRY, out), "another geometry"),
-                        ((SKEWED, tmp_path / "empty"), "no generated output")):
+    for args, words in (
+        ((SKEWED, out), "notes.txt"),
+        ((geometry.DEFAULT_GEOMETRY, out), "another geometry"),
+        ((SKEWED, tmp_path / "empty"), "no generated output"),
+    ):
         res = run_cli("linuxcnc", "--geometry", args[0], "--out", args[1])
         assert res.returncode == 2 and words in res.stderr, res.stderr
     assert output.read_tree(out) == before
 
 
 def test_makefile_target_and_cli_help():
-    res = subprocess.run(["make", "-n", "linuxcnc", "GEOMETRY=g.toml", "OUT=o"], cwd=ROOT,
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        ["make", "-n", "linuxcnc", "GEOMETRY=g.toml", "OUT=o"], cwd=ROOT, capture_output=True, text=True
+    )
     assert res.returncode == 0 and "-m derive linuxcnc --geometry g.toml --out o" in res.stdout, res.stdout + res.stderr
     assert "make linuxcnc" in subprocess.run(["make", "help"], cwd=ROOT, capture_output=True, text=True).stdout
     res = run_cli("linuxcnc", "--help")
     assert res.returncode == 0 and "--out DIR" in res.stdout
-    assert "linuxcnc/tricept.ini" in output.read_tree(GENERATED)        # regenerate writes it
+    assert "linuxcnc/tricept.ini" in output.read_tree(GENERATED)  # regenerate writes it
 
 
 def test_ini_and_hal_agree_with_the_machine(configs):
@@ -182,7 +210,7 @@ def test_ini_and_hal_agree_with_the_machine(configs):
         lo, hi = cfg.joint_limits()
         for j in range(3):
             sec = ini[f"JOINT_{j}"]
-            assert float(sec["HOME"]) == float(sec["HOME_OFFSET"]) == q_home[j]        # exactly
+            assert float(sec["HOME"]) == float(sec["HOME_OFFSET"]) == q_home[j]  # exactly
             assert sec["HOME_SEARCH_VEL"] == "0.0" and lo[j] < q_home[j] < hi[j]
         hal = (cfg.folder / f"{n}.hal").read_text()
         assert "loadrt [KINS]KINEMATICS" in hal
@@ -199,8 +227,9 @@ def test_joint_limits_hold_every_leg_length_of_the_workspace(configs):
         geo = cfg.geo
         lo_x = np.array([geo.r_range[0], geo.alpha_range[0], geo.beta_range[0]])
         hi_x = np.array([geo.r_range[1], geo.alpha_range[1], geo.beta_range[1]])
-        grid = np.stack(np.meshgrid(*(np.linspace(a, b, n) for a, b, n in zip(lo_x, hi_x, (31, 61, 61))),
-                                    indexing="ij"), axis=-1).reshape(-1, 3)
+        grid = np.stack(
+            np.meshgrid(*(np.linspace(a, b, n) for a, b, n in zip(lo_x, hi_x, (31, 61, 61))), indexing="ij"), axis=-1
+        ).reshape(-1, 3)
         x = np.vstack([lo_x + (hi_x - lo_x) * rng.random((100_000, 3)), grid])
         q = cfg.py.ik_x(x)
         lo, hi = cfg.joint_limits()
@@ -265,6 +294,7 @@ def test_box_test_is_sound_and_not_conservative(configs):
 
 # --- the built module, called directly -----------------------------------------------------------
 
+
 def _need_linuxcnc():
     reason = lcnc.missing()
     if reason:
@@ -277,8 +307,9 @@ def installed(configs, tmp_path_factory):
     """Both modules built with halcompile --compile into private folders: name -> (its output, its
     time, the .so, for ctypes and the headless runs)."""
     _need_linuxcnc()
-    return {name: lcnc.build(cfg.folder, cfg.module, tmp_path_factory.mktemp(f"so-{name}"))
-            for name, cfg in configs.items()}
+    return {
+        name: lcnc.build(cfg.folder, cfg.module, tmp_path_factory.mktemp(f"so-{name}")) for name, cfg in configs.items()
+    }
 
 
 def test_module_builds_with_halcompile_without_warnings(installed, configs, tmp_path):
@@ -297,9 +328,20 @@ STRICT = ["-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wdouble-promotion", 
 
 def _builds_strictly(folder: Path, module: str, tmp_path: Path) -> None:
     """The module compiles with halcompile's own flags and a strict warning set on top."""
-    cc = subprocess.run(["gcc", *lcnc.modinc_flags(tmp_path), f"-I{folder}", *STRICT, "-c",
-                         str(folder / f"{module}.c"), "-o", str(tmp_path / f"{module}.o")],
-                        capture_output=True, text=True)
+    cc = subprocess.run(
+        [
+            "gcc",
+            *lcnc.modinc_flags(tmp_path),
+            f"-I{folder}",
+            *STRICT,
+            "-c",
+            str(folder / f"{module}.c"),
+            "-o",
+            str(tmp_path / f"{module}.o"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert cc.returncode == 0, cc.stderr
 
 
@@ -322,8 +364,9 @@ class Module:
 
     def inverse(self, p, fill=-7.0):
         q = (ctypes.c_double * 9)(*([fill] * 9))
-        r = self.inv(ctypes.byref(EmcPose(*p, 0, 0, 0, 0, 0, 0)), q, ctypes.byref(self.flags[0]),
-                     ctypes.byref(self.flags[1]))
+        r = self.inv(
+            ctypes.byref(EmcPose(*p, 0, 0, 0, 0, 0, 0)), q, ctypes.byref(self.flags[0]), ctypes.byref(self.flags[1])
+        )
         return r, np.array(q[:3])
 
     def forward(self, q, seed):
@@ -351,7 +394,7 @@ def test_module_matches_the_python_kernels(installed, configs):
     rng = np.random.default_rng(2)
     for name, cfg in configs.items():
         mod = Module(installed[name][2])
-        assert mod.lib.kinematicsType() == 4                       # KINEMATICS_BOTH
+        assert mod.lib.kinematicsType() == 4  # KINEMATICS_BOTH
         poses = _poses(cfg, 2000, rng)
         q_py, st = cfg.py.ik_p(poses, return_status=True)
         inside, q_c = [], []
@@ -365,8 +408,11 @@ def test_module_matches_the_python_kernels(installed, configs):
                 q_c.append(q)
         inside, q_c = np.array(inside), np.array(q_c)
         worst = {"inverse": float(np.max(np.abs(q_c - q_py[inside])))}
-        seeds = {"near": poses[inside] + rng.normal(0, 1.0 / np.sqrt(3), (len(inside), 3)),
-                 "cold": np.zeros((len(inside), 3)), "far": poses[np.roll(inside, 1)]}
+        seeds = {
+            "near": poses[inside] + rng.normal(0, 1.0 / np.sqrt(3), (len(inside), 3)),
+            "cold": np.zeros((len(inside), 3)),
+            "far": poses[np.roll(inside, 1)],
+        }
         for kind, seed in seeds.items():
             got = []
             for q, s0 in zip(q_c, seed):
@@ -385,8 +431,11 @@ def test_module_matches_the_python_kernels(installed, configs):
         for bad in ([np.nan, 0.0, 1000.0], [0.0, 500.0, 0.0], [0.0, 0.0, 1e6]):
             r, q = mod.inverse(bad)
             assert r == -1 and np.all(q == -7.0), (name, bad)
-        _record(name, "direct_calls", {"poses": len(poses), "inside": n_ok,
-                                       "max_deviation_mm": {k: float(f"{v:.3g}") for k, v in worst.items()}})
+        _record(
+            name,
+            "direct_calls",
+            {"poses": len(poses), "inside": n_ok, "max_deviation_mm": {k: float(f"{v:.3g}") for k, v in worst.items()}},
+        )
 
 
 @pytest.mark.thorough
@@ -395,9 +444,11 @@ def test_time_per_call(installed, configs, tmp_path):
     warm-started along a helix at the configuration's top speed (one servo cycle per step), from
     an unusable seed, and on unreachable joints (every attempt runs)."""
     exe = tmp_path / "timing"
-    cc = subprocess.run(["gcc", "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", str(HERE / "timing.c"),
-                         "-o", str(exe),
-                         "-ldl"], capture_output=True, text=True)
+    cc = subprocess.run(
+        ["gcc", "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", str(HERE / "timing.c"), "-o", str(exe), "-ldl"],
+        capture_output=True,
+        text=True,
+    )
     assert cc.returncode == 0, cc.stderr
     rng = np.random.default_rng(4)
     for name, cfg in configs.items():
@@ -407,11 +458,20 @@ def test_time_per_call(installed, configs, tmp_path):
         c, half = (lo + hi) / 2, (hi - lo) / 2
         radius = 0.8 * min(half[0], half[1])
         t = np.arange(5000) * dt
-        path = np.stack([c[0] + radius * np.cos(v * t / radius), c[1] + radius * np.sin(v * t / radius),
-                         c[2] + 0.8 * half[2] * np.sin(2 * np.pi * t / t[-1])], axis=-1)
+        path = np.stack(
+            [
+                c[0] + radius * np.cos(v * t / radius),
+                c[1] + radius * np.sin(v * t / radius),
+                c[2] + 0.8 * half[2] * np.sin(2 * np.pi * t / t[-1]),
+            ],
+            axis=-1,
+        )
         path.astype("<f8").tofile(tmp_path / "path.bin")
-        res = subprocess.run([str(exe), str(installed[name][2]), str(tmp_path / "random.bin"),
-                              str(tmp_path / "path.bin")], capture_output=True, text=True)
+        res = subprocess.run(
+            [str(exe), str(installed[name][2]), str(tmp_path / "random.bin"), str(tmp_path / "path.bin")],
+            capture_output=True,
+            text=True,
+        )
         assert res.returncode == 0, res.stdout + res.stderr
         timing = json.loads(res.stdout)
         assert timing["ok"] is True
@@ -423,6 +483,7 @@ def test_time_per_call(installed, configs, tmp_path):
 
 # --- LinuxCNC itself -----------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def runs(installed, configs, tmp_path_factory):
     """One headless LinuxCNC run per geometry: home, then the path, the program leaving the
@@ -430,10 +491,14 @@ def runs(installed, configs, tmp_path_factory):
     out = {}
     for name, cfg in configs.items():
         scratch = tmp_path_factory.mktemp(f"run-{name}")
-        data, facts = lcnc.run(cfg.folder, name, [PATH_PROGRAM, OUTSIDE_PROGRAM, OUTSIDE_ARC_PROGRAM], scratch,
-                               installed[name][2])
-        assert facts["returncode"] == 0 and "driver_error" not in data, \
-            (facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
+        data, facts = lcnc.run(
+            cfg.folder, name, [PATH_PROGRAM, OUTSIDE_PROGRAM, OUTSIDE_ARC_PROGRAM], scratch, installed[name][2]
+        )
+        assert facts["returncode"] == 0 and "driver_error" not in data, (
+            facts["stdout"][-3000:],
+            facts["stderr"][-3000:],
+            data.get("driver_error"),
+        )
         out[name] = (data, facts)
     return out
 
@@ -504,16 +569,24 @@ def test_headless_linuxcnc_follows_the_inverse_kinematics_along_the_path(name, r
     # Newton steps per call while moving (the pin, sampled every cycle)
     moving = np.any(np.abs(np.diff(fb, axis=0)) > 0, axis=1)
     it = t[kins + ".fwd-iterations"][1:][moving].astype(int)
-    assert it.max() <= 3, np.unique(it, return_counts=True)          # as the module's documentation says
+    assert it.max() <= 3, np.unique(it, return_counts=True)  # as the module's documentation says
     speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / 1e-3
-    _record(name, "linuxcnc_path", {
-        "samples": len(p), "motion_seconds": round(prog["seconds"], 2), "max_speed_mm_s": round(float(speed.max()), 1),
-        "iterations_while_moving": {str(k): int(np.sum(it == k)) for k in range(it.max() + 1)},
-        "iterations_max": int(it.max()), "iterations_mean": round(float(it.mean()), 3),
-        "fallbacks": final["pins"]["fwd-fallbacks"],
-        "failures_before_homing": data["home"]["after"]["pins"]["fwd-failures"],
-        "max_deviation_mm": {k: float(f"{v:.3g}") for k, v in dev.items()},
-        "linuxcnc_run_seconds": round(facts["seconds"], 2)})
+    _record(
+        name,
+        "linuxcnc_path",
+        {
+            "samples": len(p),
+            "motion_seconds": round(prog["seconds"], 2),
+            "max_speed_mm_s": round(float(speed.max()), 1),
+            "iterations_while_moving": {str(k): int(np.sum(it == k)) for k in range(it.max() + 1)},
+            "iterations_max": int(it.max()),
+            "iterations_mean": round(float(it.mean()), 3),
+            "fallbacks": final["pins"]["fwd-fallbacks"],
+            "failures_before_homing": data["home"]["after"]["pins"]["fwd-failures"],
+            "max_deviation_mm": {k: float(f"{v:.3g}") for k, v in dev.items()},
+            "linuxcnc_run_seconds": round(facts["seconds"], 2),
+        },
+    )
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -527,7 +600,7 @@ def test_a_move_leaving_the_axis_box_is_refused_before_any_motion_towards_it(nam
     lo, hi = cfg.axis_box()
     assert np.all(p >= lo - 1e-9) and np.all(p <= hi + 1e-9)
     mid = (lo + hi) / 2
-    assert np.max(np.abs(np.subtract(prog["final"]["position"], mid))) <= TOL_MM    # where the first move ended
+    assert np.max(np.abs(np.subtract(prog["final"]["position"], mid))) <= TOL_MM  # where the first move ended
     assert np.max(np.abs(np.subtract(prog["final"]["actual_position"], mid))) <= TOL_MM
     _record(name, "linuxcnc_outside_line", {"errors": prog["errors"]})
 
@@ -555,12 +628,19 @@ def test_an_arc_leaving_the_workspace_is_stopped_at_its_boundary(name, runs, con
     assert np.max(p[:first, 1]) > hi[1] + 10, "the arc did leave the axis box before leaving the workspace"
     _, st_final = cfg.py.ik_p(np.array(prog["final"]["position"]), return_status=True)
     assert st_final == 0
-    _record(name, "linuxcnc_outside_arc", {"errors": prog["errors"],
-                                           "max_y_commanded_mm": round(float(np.max(p[:first, 1])), 3),
-                                           "axis_y_max_mm": float(hi[1])})
+    _record(
+        name,
+        "linuxcnc_outside_arc",
+        {
+            "errors": prog["errors"],
+            "max_y_commanded_mm": round(float(np.max(p[:first, 1])), 3),
+            "axis_y_max_mm": float(hi[1]),
+        },
+    )
 
 
 # --- the private worlds: a LinuxCNC beside the suite, the system's module folder ----------------
+
 
 def test_a_private_world_has_its_own_tmp_and_module_folder(installed, tmp_path):
     """Inside a world: /tmp is empty but for the shared folder (seen and written at its own path)
@@ -571,20 +651,22 @@ def test_a_private_world_has_its_own_tmp_and_module_folder(installed, tmp_path):
     share = tmp_path / "share"
     share.mkdir()
     (share / "in.txt").write_text("from outside")
-    script = ('ls -A /tmp > "$1/tmp.txt"; ls -A /usr/lib/linuxcnc/modules > "$1/modules.txt"; '
-              'cmp -s "$1/in.txt" "$1/in.txt" && cat "$1/in.txt" > "$1/seen.txt"; '
-              'ls /proc | grep -c "^[0-9]" > "$1/pids.txt"; echo "$RTAPI_UID" > "$1/uid.txt"; '
-              'sha256sum /usr/lib/linuxcnc/modules/triceptkins.so > "$1/sha.txt"')
+    script = (
+        'ls -A /tmp > "$1/tmp.txt"; ls -A /usr/lib/linuxcnc/modules > "$1/modules.txt"; '
+        'cmp -s "$1/in.txt" "$1/in.txt" && cat "$1/in.txt" > "$1/seen.txt"; '
+        'ls /proc | grep -c "^[0-9]" > "$1/pids.txt"; echo "$RTAPI_UID" > "$1/uid.txt"; '
+        'sha256sum /usr/lib/linuxcnc/modules/triceptkins.so > "$1/sha.txt"'
+    )
     before, tmp_before = world.folder_digest(), set(os.listdir("/tmp"))
     res = world.run(["sh", "-c", script, "sh", str(share)], share=[share], modules=[so], timeout=60)
     assert res.returncode == 0, res.stderr
     inside_tmp = set((share / "tmp.txt").read_text().split())
-    top = {share.parts[2]} if share.parts[1] == "tmp" else set()            # the shared folder's way in
+    top = {share.parts[2]} if share.parts[1] == "tmp" else set()  # the shared folder's way in
     assert inside_tmp == {".derive-modules", ".derive-rtapi", ".derive-home"} | top, inside_tmp
     assert set((share / "modules.txt").read_text().split()) == {k for k in before if "/" not in k} | {so.name}
     assert (share / "seen.txt").read_text() == "from outside"
     assert (share / "sha.txt").read_text().split()[0] == hashlib.sha256(so.read_bytes()).hexdigest()
-    assert int((share / "pids.txt").read_text()) <= 3          # sh, and ls | grep's two
+    assert int((share / "pids.txt").read_text()) <= 3  # sh, and ls | grep's two
     assert (share / "uid.txt").read_text().strip() == str(world.NOBODY)
     assert world.folder_digest() == before
     assert not {".derive-modules", ".derive-rtapi", ".derive-home"} & (set(os.listdir("/tmp")) - tmp_before)
@@ -597,8 +679,7 @@ def _path_end(cfg) -> np.ndarray:
     return np.array([mid[0], mid[1], mid[2] + 0.5 * half[2]])
 
 
-def test_a_linuxcnc_running_beside_keeps_running_and_the_module_folder_is_unchanged(installed, configs,
-                                                                                   tmp_path):
+def test_a_linuxcnc_running_beside_keeps_running_and_the_module_folder_is_unchanged(installed, configs, tmp_path):
     """A LinuxCNC started as a user's session is (lcnc.Bystander: the machine's /tmp, lock file,
     SysV IPC, network and module folder), moving its X axis by MDI; beside it the HP1 and the
     skewed geometry run the test path headless at the same time, each in its world.  Both runs
@@ -636,13 +717,17 @@ def test_a_linuxcnc_running_beside_keeps_running_and_the_module_folder_is_unchan
         code, out = bystander.stop()
     for name in NAMES:
         data, facts = results[name]
-        assert facts["returncode"] == 0 and "driver_error" not in data, \
-            (name, facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
+        assert facts["returncode"] == 0 and "driver_error" not in data, (
+            name,
+            facts["stdout"][-3000:],
+            facts["stderr"][-3000:],
+            data.get("driver_error"),
+        )
         prog = data["programs"][0]
         assert prog["errors"] == [] and prog["overruns"] == 0, (name, prog["errors"])
         assert np.max(np.abs(np.subtract(prog["final"]["position"], _path_end(configs[name])))) <= TOL_MM
     assert during.get("moves", 0) > moves_before and after["moves"] >= during["moves"] + 2, (during, after)
-    assert "failure" not in after and after["errors"] == [] and after["task_state"] == 4, after   # STATE_ON
+    assert "failure" not in after and after["errors"] == [] and after["task_state"] == 4, after  # STATE_ON
     assert code == 0 and "failure" not in bystander.read(), out[-3000:]
     assert not lcnc.MACHINE_LOCK.exists(), out[-3000:]
     assert world.folder_digest() == before
@@ -654,12 +739,18 @@ def test_headless_command_help_and_bad_input(tmp_path):
     res = subprocess.run([sys.executable, "-m", "derive.headless", "--help"], capture_output=True, text=True)
     assert res.returncode == 0 and "private world" in res.stdout and "--gcode" in res.stdout, res.stdout
     ini = GENERATED / "linuxcnc" / "tricept.ini"
-    for args, words in (([tmp_path / "none.ini", "--gcode", PATH_PROGRAM], "none.ini: no such INI file"),
-                        ([ini, "--gcode", tmp_path / "none.ngc"], "none.ngc: no such file"),
-                        ([ini, "--gcode", PATH_PROGRAM, "--display", "x"], "--display and --gcode"),
-                        ([ini, "--gcode", PATH_PROGRAM, "--timeout", "-1"], "--timeout")):
-        res = subprocess.run([sys.executable, "-m", "derive.headless", *map(str, args)], capture_output=True,
-                             text=True, env={k: v for k, v in os.environ.items() if k != "DISPLAY"})
+    for args, words in (
+        ([tmp_path / "none.ini", "--gcode", PATH_PROGRAM], "none.ini: no such INI file"),
+        ([ini, "--gcode", tmp_path / "none.ngc"], "none.ngc: no such file"),
+        ([ini, "--gcode", PATH_PROGRAM, "--display", "x"], "--display and --gcode"),
+        ([ini, "--gcode", PATH_PROGRAM, "--timeout", "-1"], "--timeout"),
+    ):
+        res = subprocess.run(
+            [sys.executable, "-m", "derive.headless", *map(str, args)],
+            capture_output=True,
+            text=True,
+            env={k: v for k, v in os.environ.items() if k != "DISPLAY"},
+        )
         lines = res.stderr.strip().splitlines()
         assert res.returncode == 2 and len(lines) == 1 and words in lines[0], res.stderr
 
@@ -674,13 +765,28 @@ def test_headless_command_runs_gcode_and_leaves_everything_as_it_was(configs, tm
     before, folder = world.folder_digest(), output.read_tree(cfg.folder)
     home = tmp_path / "home"
     home.mkdir()
-    res = subprocess.run([sys.executable, "-m", "derive.headless", str(cfg.folder / "tricept.ini"), "--gcode",
-                          str(PATH_PROGRAM), str(OUTSIDE_PROGRAM), "--timeout", "120"], cwd=tmp_path,
-                         capture_output=True, text=True,
-                         env={**{k: v for k, v in os.environ.items() if k != "DISPLAY"}, "HOME": str(home)})
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "derive.headless",
+            str(cfg.folder / "tricept.ini"),
+            "--gcode",
+            str(PATH_PROGRAM),
+            str(OUTSIDE_PROGRAM),
+            "--timeout",
+            "120",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env={**{k: v for k, v in os.environ.items() if k != "DISPLAY"}, "HOME": str(home)},
+    )
     assert res.returncode == 1, res.stdout[-3000:] + res.stderr[-3000:]
-    lines = {Path(m.group(1)).name: m for m in re.finditer(r"^(\S+): (\S+) in [0-9.]+ s, at (.*); (\d+) error",
-                                                             res.stdout, re.M)}
+    lines = {
+        Path(m.group(1)).name: m
+        for m in re.finditer(r"^(\S+): (\S+) in [0-9.]+ s, at (.*); (\d+) error", res.stdout, re.M)
+    }
     assert set(lines) == {"path.ngc", "outside.ngc"}, res.stdout[-3000:]
     path = lines["path.ngc"]
     assert path.group(2) == "done" and path.group(4) == "0", path.group(0)
@@ -694,11 +800,13 @@ def test_headless_command_runs_gcode_and_leaves_everything_as_it_was(configs, tm
 
 # --- the whole machine: a geometry with a [wrist] ------------------------------------------------
 
-WHOLE = {"hp1wrist": ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml",
-         "hp1head": ROOT / "derive" / "geometries" / "tricept_hp1_ac_head.toml"}
+WHOLE = {
+    "hp1wrist": ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml",
+    "hp1head": ROOT / "derive" / "geometries" / "tricept_hp1_ac_head.toml",
+}
 WHOLE_PROGRAM = {"hp1wrist": HERE / "whole.ngc", "hp1head": HERE / "whole_head.ngc"}
 WHOLE_NAMES = ["hp1wrist", pytest.param("hp1head", marks=pytest.mark.thorough)]
-TOOL_LENGTH_MM = 10.0          # the headless runs set the tool-length pin to this (the home pose stays in the box)
+TOOL_LENGTH_MM = 10.0  # the headless runs set the tool-length pin to this (the home pose stays in the box)
 
 
 class WholeConfig(Config):
@@ -708,7 +816,7 @@ class WholeConfig(Config):
         super().__init__(geo, out)
         self.n = len(geo.wrist)
         self.joints = 3 + self.n
-        self.letters = "xyzabc"[:self.joints]
+        self.letters = "xyzabc"[: self.joints]
 
     def joint_limits(self):
         lo = np.array([float(self.ini[f"JOINT_{j}"]["MIN_LIMIT"]) for j in range(self.joints)])
@@ -752,6 +860,7 @@ def _whole_generated(tmp_path_factory, name: str) -> WholeConfig:
         gen = pipeline.generate(geometry.load(folder / f"{name}.toml"))
         output.write_tree(gen.files, folder / "out")
         return folder
+
     folder = shared(tmp_path_factory, f"whole-{name}", make)
     return WholeConfig(geometry.load(folder / f"{name}.toml"), folder / "out")
 
@@ -765,6 +874,7 @@ def whole(tmp_path_factory):
         if name not in cache:
             cache[name] = _whole_generated(tmp_path_factory, name)
         return cache[name]
+
     return get
 
 
@@ -804,7 +914,7 @@ def test_whole_machine_configuration(name, whole):
     kins = cfg.files[f"{cfg.module}.c"].decode()
     assert f"{name}_tool_ik(T, r, out)" in kins and '"%s.tool-length"' in kins
     lo, hi = cfg.axis_box()
-    if n == 3:                   # docs/linuxcnc.md quotes the boxes
+    if n == 3:  # docs/linuxcnc.md quotes the boxes
         docs_facts.check("linuxcnc.wrist.x", [lo[0], hi[0]], "g")
         docs_facts.check("linuxcnc.wrist.y", [lo[1], hi[1]], "g")
         docs_facts.check("linuxcnc.wrist.z", [lo[2], hi[2]], "g")
@@ -851,8 +961,17 @@ def test_whole_machine_box_is_reachable_with_every_orientation(name, whole):
                     break
                 grow += 10.0
             slack[f"{axis}_{side}"] = grow
-    _record(name, "reach_check", {"points": len(pts), "orientations": len(R), "tool_ik_calls": int(st.size),
-                                  "singular": int(np.sum(st == 2)), "face_slack_mm": slack})
+    _record(
+        name,
+        "reach_check",
+        {
+            "points": len(pts),
+            "orientations": len(R),
+            "tool_ik_calls": int(st.size),
+            "singular": int(np.sum(st == 2)),
+            "face_slack_mm": slack,
+        },
+    )
     if cfg.n == 3:
         docs_facts.check("linuxcnc.wrist.reach_calls", int(st.size), ",d")
     else:
@@ -890,15 +1009,20 @@ def whole_installed(whole, tmp_path_factory):
             assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
             done[name] = private
         return done[name]
+
     return get
 
 
 class WholeModule(Module):
     def inverse(self, pose, ref, fill=None):
         q = (ctypes.c_double * 9)(*ref, *([0.0] * (9 - len(ref))))
-        r = self.inv(ctypes.byref(EmcPose(*pose, *([0.0] * (9 - len(pose))))), q, ctypes.byref(self.flags[0]),
-                     ctypes.byref(self.flags[1]))
-        return r, np.array(q[:len(ref)])
+        r = self.inv(
+            ctypes.byref(EmcPose(*pose, *([0.0] * (9 - len(pose))))),
+            q,
+            ctypes.byref(self.flags[0]),
+            ctypes.byref(self.flags[1]),
+        )
+        return r, np.array(q[: len(ref)])
 
     def forward(self, joints, seed):
         w = EmcPose(*seed, *([0.0] * (9 - len(seed))))
@@ -911,7 +1035,7 @@ def _random_world(cfg, m, rng):
     lo, hi = cfg.axis_box()
     cone = linuxcnc.whole.CONE_DEG
     ang = np.column_stack([rng.uniform(-cone, cone, (m, 2)), rng.uniform(*linuxcnc.whole.C_LIMITS_DEG, m)])
-    return np.column_stack([lo + (hi - lo) * rng.random((m, 3)), ang[:, :cfg.n]])
+    return np.column_stack([lo + (hi - lo) * rng.random((m, 3)), ang[:, : cfg.n]])
 
 
 @pytest.mark.parametrize("name", WHOLE_NAMES)
@@ -952,15 +1076,19 @@ def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, t
     for kind in ("warm", "cold", "far", "turns"):
         dev_mm = dev_deg = 0.0
         for k, (i, q) in enumerate(got_joints):
-            seed = {"warm": world[i], "cold": np.zeros(3 + n), "far": world[got_joints[k - 1][0]],
-                    "turns": world[i] + np.r_[0, 0, 0, 360.0, -720.0, 360.0][:3 + n]}[kind]
+            seed = {
+                "warm": world[i],
+                "cold": np.zeros(3 + n),
+                "far": world[got_joints[k - 1][0]],
+                "turns": world[i] + np.r_[0, 0, 0, 360.0, -720.0, 360.0][: 3 + n],
+            }[kind]
             r, w = mod.forward(q, seed)
-            assert r == 0 and np.all(w[3 + n:] == 0.0), (name, kind, q)
-            if kind == "turns":        # A, B, C kept continuous with the pose passed in
-                dev_deg = max(dev_deg, float(np.max(np.abs(w[3:3 + n] - seed[3:]))))
+            assert r == 0 and np.all(w[3 + n :] == 0.0), (name, kind, q)
+            if kind == "turns":  # A, B, C kept continuous with the pose passed in
+                dev_deg = max(dev_deg, float(np.max(np.abs(w[3 : 3 + n] - seed[3:]))))
             if kind in ("warm", "turns"):
                 dev_mm = max(dev_mm, float(np.max(np.abs(w[:3] - world[i, :3]))))
-            np.testing.assert_allclose(cfg.tool_pose(w[:3 + n]), T[i], atol=1e-6)
+            np.testing.assert_allclose(cfg.tool_pose(w[: 3 + n]), T[i], atol=1e-6)
         worst[f"forward_{kind}_mm"] = dev_mm
         if kind == "turns":
             worst["forward_turns_deg"] = dev_deg
@@ -974,11 +1102,19 @@ def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, t
         r, w = mod.forward(bad, [1.0] * 9)
         assert r == -1 and np.all(w == 1.0), (name, bad)
     for bad in ([np.nan, 0, 1500, 0, 0, 0], [0, 0, 1e6, 0, 0, 0], [0, 0, 1500, np.inf, 0, 0]):
-        r, q = mod.inverse(bad[:3 + n], [1200.0] * 3 + [0.0] * n)
+        r, q = mod.inverse(bad[: 3 + n], [1200.0] * 3 + [0.0] * n)
         assert r == -1 and np.all(q == [1200.0] * 3 + [0.0] * n), (name, bad)
-    _record(name, "direct_calls", {"poses": len(world), "accepted": len(got_joints),
-                                   "refused_turns": int(np.sum(turned)), "singular": int(np.sum(st == 2)),
-                                   "max_deviation": {k: float(f"{v:.3g}") for k, v in worst.items()}})
+    _record(
+        name,
+        "direct_calls",
+        {
+            "poses": len(world),
+            "accepted": len(got_joints),
+            "refused_turns": int(np.sum(turned)),
+            "singular": int(np.sum(st == 2)),
+            "max_deviation": {k: float(f"{v:.3g}") for k, v in worst.items()},
+        },
+    )
 
 
 def test_whole_module_refuses_a_roll_joint_going_the_long_way_round(whole, whole_installed):
@@ -991,17 +1127,22 @@ def test_whole_module_refuses_a_roll_joint_going_the_long_way_round(whole, whole
     assert tuple(cfg.geo.wrist[0].limits_deg) == (-180.0, 180.0)
     mod = WholeModule(whole_installed(name))
     p = np.array(linuxcnc.dk_newton.centre(cfg.geo)) + [60.0, -40.0, 50.0]
-    theta = np.radians([179.5, 25.0, 10.0][:cfg.n])
+    theta = np.radians([179.5, 25.0, 10.0][: cfg.n])
     T, st = cfg.py.tool_pose(p, theta, return_status=True)
     assert st == 0
     R = T[3:].reshape(3, 3)
-    ang = np.array([np.degrees(np.arctan2(R[2, 1], R[2, 2])), np.degrees(np.arcsin(-R[2, 0])),
-                    np.degrees(np.arctan2(R[1, 0], R[0, 0]))])
-    world = np.r_[T[:3], ang[:cfg.n]]
+    ang = np.array(
+        [
+            np.degrees(np.arctan2(R[2, 1], R[2, 2])),
+            np.degrees(np.arcsin(-R[2, 0])),
+            np.degrees(np.arctan2(R[1, 0], R[0, 0])),
+        ]
+    )
+    world = np.r_[T[:3], ang[: cfg.n]]
     legs = list(cfg.py.ik_p(p))
-    r, q = mod.inverse(world, legs + [178.0, 25.0, 10.0][:cfg.n])
+    r, q = mod.inverse(world, legs + [178.0, 25.0, 10.0][: cfg.n])
     assert r == 0 and abs(q[3] - 179.5) < 1e-9, q
-    r, q = mod.inverse(world, legs + [-179.0, 25.0, 10.0][:cfg.n])
+    r, q = mod.inverse(world, legs + [-179.0, 25.0, 10.0][: cfg.n])
     assert r == -1
 
 
@@ -1015,13 +1156,24 @@ def whole_runs(whole, whole_installed, tmp_path_factory):
         if name not in done:
             cfg = whole(name)
             scratch = tmp_path_factory.mktemp(f"run-{name}")
-            data, facts = lcnc.run(cfg.folder, name, [WHOLE_PROGRAM[name]], scratch, whole_installed(name),
-                                   joints=cfg.joints,
-                                   axes=cfg.letters, hal_lines=(f"setp {cfg.module}.tool-length {TOOL_LENGTH_MM}",))
-            assert facts["returncode"] == 0 and "driver_error" not in data, \
-                (facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
+            data, facts = lcnc.run(
+                cfg.folder,
+                name,
+                [WHOLE_PROGRAM[name]],
+                scratch,
+                whole_installed(name),
+                joints=cfg.joints,
+                axes=cfg.letters,
+                hal_lines=(f"setp {cfg.module}.tool-length {TOOL_LENGTH_MM}",),
+            )
+            assert facts["returncode"] == 0 and "driver_error" not in data, (
+                facts["stdout"][-3000:],
+                facts["stderr"][-3000:],
+                data.get("driver_error"),
+            )
             done[name] = (data, facts)
         return done[name]
+
     return get
 
 
@@ -1047,8 +1199,10 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
     assert np.all(np.isin(st, (0, 2))), np.unique(st, return_counts=True)
     q_deg = q.copy()
     q_deg[:, 3:] = np.degrees(q[:, 3:])
-    dev = {"coarse_vs_tool_ik_mm": float(np.max(np.abs(coarse[:, :3] - q_deg[:, :3]))),
-           "coarse_vs_tool_ik_deg": float(np.max(np.abs(coarse[:, 3:] - q_deg[:, 3:])))}
+    dev = {
+        "coarse_vs_tool_ik_mm": float(np.max(np.abs(coarse[:, :3] - q_deg[:, :3]))),
+        "coarse_vs_tool_ik_deg": float(np.max(np.abs(coarse[:, 3:] - q_deg[:, 3:]))),
+    }
     final = prog["final"]
     lo, hi = cfg.axis_box()
     end = np.r_[(lo + hi) / 2, np.zeros(n)]
@@ -1074,21 +1228,30 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
     step = np.abs(np.diff(coarse, axis=0))
     singular = int(np.sum(st == 2))
     assert singular > 0, "the program starts at a singular pose"
-    _record(name, "linuxcnc_whole", {
-        "samples": len(world), "motion_seconds": round(prog["seconds"], 2), "tool_length_mm": TOOL_LENGTH_MM,
-        "iterations_while_moving": {str(k): int(np.sum(it == k)) for k in range(it.max() + 1)},
-        "iterations_max": int(it.max()), "iterations_mean": round(float(it.mean()), 3),
-        "singular_cycles": singular, "inv_singular_pin": pins_end["inv-singular"],
-        "max_leg_step_mm_per_cycle": round(float(step[:, :3].max()), 3),
-        "max_wrist_step_deg_per_cycle": round(float(step[:, 3:].max()), 3),
-        "max_deviation": {k: float(f"{v:.3g}") for k, v in dev.items()},
-        "linuxcnc_run_seconds": round(facts["seconds"], 2)})
+    _record(
+        name,
+        "linuxcnc_whole",
+        {
+            "samples": len(world),
+            "motion_seconds": round(prog["seconds"], 2),
+            "tool_length_mm": TOOL_LENGTH_MM,
+            "iterations_while_moving": {str(k): int(np.sum(it == k)) for k in range(it.max() + 1)},
+            "iterations_max": int(it.max()),
+            "iterations_mean": round(float(it.mean()), 3),
+            "singular_cycles": singular,
+            "inv_singular_pin": pins_end["inv-singular"],
+            "max_leg_step_mm_per_cycle": round(float(step[:, :3].max()), 3),
+            "max_wrist_step_deg_per_cycle": round(float(step[:, 3:].max()), 3),
+            "max_deviation": {k: float(f"{v:.3g}") for k, v in dev.items()},
+            "linuxcnc_run_seconds": round(facts["seconds"], 2),
+        },
+    )
 
 
 # --- a rigid tool: [tool] without [wrist] ---------------------------------------------------------
 
 RIGID = ROOT / "tests" / "geometries" / "rigid_tool.toml"
-RIGID_TOOL_LENGTH_MM = 10.0     # the headless run and part of the direct calls use this tool length
+RIGID_TOOL_LENGTH_MM = 10.0  # the headless run and part of the direct calls use this tool length
 
 
 def _rigid_T(points):
@@ -1100,9 +1263,11 @@ def _rigid_T(points):
 @pytest.fixture(scope="module")
 def rigid(tmp_path_factory):
     """OUT for tests/geometries/rigid_tool.toml (pipeline.generate, as regenerate does), once per session."""
+
     def make(folder):
         output.write_tree(pipeline.generate(geometry.load(RIGID)).files, folder / "out")
         return folder / "out"
+
     return Config(geometry.load(RIGID), shared(tmp_path_factory, "rigid", make))
 
 
@@ -1132,7 +1297,7 @@ def test_rigid_tool_configuration(rigid):
     assert "the leg lengths q1, q2, q3 in mm" in hp1 and "encoder reading" not in hp1
     lo, hi = cfg.axis_box()
     assert np.all(lo < cfg.home()) and np.all(cfg.home() < hi)
-    docs_facts.check("linuxcnc.rigid.x", [lo[0], hi[0]], "g")     # docs/linuxcnc.md quotes the box
+    docs_facts.check("linuxcnc.rigid.x", [lo[0], hi[0]], "g")  # docs/linuxcnc.md quotes the box
     docs_facts.check("linuxcnc.rigid.y", [lo[1], hi[1]], "g")
     docs_facts.check("linuxcnc.rigid.z", [lo[2], hi[2]], "g")
 
@@ -1159,8 +1324,9 @@ def test_rigid_tool_length_solve_converges(rigid):
     cfg = rigid
     geo, py = cfg.geo, cfg.py
     rng = np.random.default_rng(1)
-    x = np.column_stack([rng.uniform(*geo.r_range, 20000), rng.uniform(*geo.alpha_range, 20000),
-                         rng.uniform(*geo.beta_range, 20000)])
+    x = np.column_stack(
+        [rng.uniform(*geo.r_range, 20000), rng.uniform(*geo.alpha_range, 20000), rng.uniform(*geo.beta_range, 20000)]
+    )
     p_true = py.p_of_x(x)
     t0z = geo.tool.position[2]
     most = {}
@@ -1266,8 +1432,11 @@ def test_rigid_module_matches_the_python_kernels(rigid, rigid_installed, tmp_pat
     finally:
         length.value = 0.0
     assert max(worst.values()) <= TOL_MM, worst
-    _record("rigid", "direct_calls", {"poses": len(world),
-                                      "max_deviation": {k: float(f"{v:.3g}") for k, v in worst.items()}})
+    _record(
+        "rigid",
+        "direct_calls",
+        {"poses": len(world), "max_deviation": {k: float(f"{v:.3g}") for k, v in worst.items()}},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -1275,10 +1444,19 @@ def rigid_run(rigid, rigid_installed, tmp_path_factory):
     """One headless LinuxCNC run of the rigid tool: home, then the 3-axis test path, with the
     tool-length pin at RIGID_TOOL_LENGTH_MM."""
     scratch = tmp_path_factory.mktemp("run-rigid")
-    data, facts = lcnc.run(rigid.folder, rigid.name, [PATH_PROGRAM], scratch, rigid_installed,
-                           hal_lines=(f"setp {rigid.module}.tool-length {RIGID_TOOL_LENGTH_MM}",))
-    assert facts["returncode"] == 0 and "driver_error" not in data, \
-        (facts["stdout"][-3000:], facts["stderr"][-3000:], data.get("driver_error"))
+    data, facts = lcnc.run(
+        rigid.folder,
+        rigid.name,
+        [PATH_PROGRAM],
+        scratch,
+        rigid_installed,
+        hal_lines=(f"setp {rigid.module}.tool-length {RIGID_TOOL_LENGTH_MM}",),
+    )
+    assert facts["returncode"] == 0 and "driver_error" not in data, (
+        facts["stdout"][-3000:],
+        facts["stderr"][-3000:],
+        data.get("driver_error"),
+    )
     return data, facts
 
 
@@ -1303,9 +1481,12 @@ def test_headless_linuxcnc_drives_the_rigid_tool_along_the_path(rigid, rigid_run
     T = cfg.py.tool_pose(p)
     point = T[:, :3] + L * T[:, [5, 8, 11]]
     final = prog["final"]
-    dev = {"coarse_tool_point_vs_commanded_mm": float(np.max(np.abs(point - world))),
-           "reported_vs_commanded_at_rest": float(np.max(np.abs(np.subtract(final["actual_position"][:3],
-                                                                           final["position"][:3]))))}
+    dev = {
+        "coarse_tool_point_vs_commanded_mm": float(np.max(np.abs(point - world))),
+        "reported_vs_commanded_at_rest": float(
+            np.max(np.abs(np.subtract(final["actual_position"][:3], final["position"][:3])))
+        ),
+    }
     assert max(dev.values()) <= TOL_MM, dev
     pins_home, pins_end = data["home"]["after"]["pins"], final["pins"]
     assert pins_end["tool-length"] == L
@@ -1318,10 +1499,18 @@ def test_headless_linuxcnc_drives_the_rigid_tool_along_the_path(rigid, rigid_run
     moving = np.any(np.abs(np.diff(fb, axis=0)) > 0, axis=1)
     it = t[cfg.module + ".fwd-iterations"][1:][moving].astype(int)
     assert it.max() <= 4, np.unique(it, return_counts=True)
-    _record("rigid", "linuxcnc_rigid", {
-        "samples": len(world), "motion_seconds": round(prog["seconds"], 2), "tool_length_mm": L,
-        "iterations_while_moving": {str(k): int(np.sum(it == k)) for k in range(it.max() + 1)},
-        "iterations_max": int(it.max()), "iterations_mean": round(float(it.mean()), 3),
-        "inv_steps_max_pin": pins_end.get("inv-steps-max"),
-        "max_deviation": {k: float(f"{v:.3g}") for k, v in dev.items()},
-        "linuxcnc_run_seconds": round(facts["seconds"], 2)})
+    _record(
+        "rigid",
+        "linuxcnc_rigid",
+        {
+            "samples": len(world),
+            "motion_seconds": round(prog["seconds"], 2),
+            "tool_length_mm": L,
+            "iterations_while_moving": {str(k): int(np.sum(it == k)) for k in range(it.max() + 1)},
+            "iterations_max": int(it.max()),
+            "iterations_mean": round(float(it.mean()), 3),
+            "inv_steps_max_pin": pins_end.get("inv-steps-max"),
+            "max_deviation": {k: float(f"{v:.3g}") for k, v in dev.items()},
+            "linuxcnc_run_seconds": round(facts["seconds"], 2),
+        },
+    )

@@ -7,6 +7,7 @@ of a few hundred operations on lengths up to L = r_max + |wrist points| + |t0| (
 here); with the verifier's error-growth constant 2^7 (derive.verify) a position is held to
 2^7 u L and a rotation entry to 2^7 u.  Measured values are in the final report of the branch.
 """
+
 import math
 import tomllib
 from pathlib import Path
@@ -16,9 +17,10 @@ import numpy as np
 import pytest
 
 from derive import geometry
-from derive.conventions.status import Status
 from derive import machine as MM
-from tests.conftest import GENERATED, ROOT, machine_poses as _random_poses
+from derive.conventions.status import Status
+from tests.conftest import GENERATED, ROOT
+from tests.conftest import machine_poses as _random_poses
 
 U = 2.0**-53
 GROWTH = 2.0**7
@@ -65,8 +67,13 @@ def _geo(text):
 
 @pytest.fixture(scope="module")
 def geos():
-    return {"wrist": geometry.load(WRIST), "ac": geometry.load(AC_HEAD), "skew": _geo(HP1 + SKEW_WRIST),
-            "rigid": _geo(HP1 + RIGID_TOOL), "limited": _geo(HP1 + LIMITED_WRIST)}
+    return {
+        "wrist": geometry.load(WRIST),
+        "ac": geometry.load(AC_HEAD),
+        "skew": _geo(HP1 + SKEW_WRIST),
+        "rigid": _geo(HP1 + RIGID_TOOL),
+        "limited": _geo(HP1 + LIMITED_WRIST),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -92,10 +99,12 @@ def _pose_error(nm, T1, T2, axis_only=False):
 
 # --- geometry: the sections ------------------------------------------------------------------------
 
+
 def test_file_without_the_sections_hashes_as_before(hp1):
     """Nothing generated today changes: the default geometry's hash is the one recorded in the
     committed generated/manifest.json, and its canonical form has no wrist or tool entry."""
     import json
+
     manifest = json.loads((GENERATED / "manifest.json").read_text())
     assert hp1.wrist is None and hp1.tool is None
     assert hp1.sha256 == manifest["geometry"]["sha256"]
@@ -105,14 +114,18 @@ def test_file_without_the_sections_hashes_as_before(hp1):
 def test_sections_enter_the_canonical_form(geos, hp1):
     g = geos["ac"]
     canon = g.canonical()
-    assert canon["wrist"][1] == {"point": [0.0, 0.0, 120.0], "direction": [1.0, 0.0, 0.0],
-                                 "limits_deg": [-100.0, 100.0]}
+    assert canon["wrist"][1] == {
+        "point": [0.0, 0.0, 120.0],
+        "direction": [1.0, 0.0, 0.0],
+        "limits_deg": [-100.0, 100.0],
+    }
     assert canon["tool"]["rotation"] == [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # omitted: identity
     assert {k: v for k, v in canon.items() if k not in ("wrist", "tool")} == hp1.canonical()
     assert g.sha256 != hp1.sha256 != geos["wrist"].sha256 != g.sha256
     # the identity written out and left out are the same machine
-    text = AC_HEAD.read_text().replace("position = [0.0, 0.0, 420.0]",
-                                       "position = [0.0, 0.0, 420.0]\nrotation = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]")
+    text = AC_HEAD.read_text().replace(
+        "position = [0.0, 0.0, 420.0]", "position = [0.0, 0.0, 420.0]\nrotation = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]"
+    )
     assert _geo(text).sha256 == g.sha256
 
 
@@ -122,7 +135,7 @@ def test_shipped_examples(geos):
     assert geometry.wrist_centre(w.wrist)[0] == 150.0 and geometry.wrist_centre(ac.wrist)[0] == 120.0
     for path in (WRIST, AC_HEAD):
         text = path.read_text()
-        assert "ILLUSTRATIVE" in text and "gives" in text     # the paper gives no wrist dimensions
+        assert "ILLUSTRATIVE" in text and "gives" in text  # the paper gives no wrist dimensions
         assert geometry.load(path).name == "tricept"
 
 
@@ -151,8 +164,10 @@ axes = [
 [tool]
 position = [0.0, 0.0, 420.0]
 """
-AX = ["{ point = [0.0, 0.0, 150.0], direction = [0.0, 0.0, 1.0], limits_deg = [-180.0, 180.0] }",
-      "{ point = [0.0, 0.0, 150.0], direction = [0.0, 1.0, 0.0], limits_deg = [-110.0, 110.0] }"]
+AX = [
+    "{ point = [0.0, 0.0, 150.0], direction = [0.0, 0.0, 1.0], limits_deg = [-180.0, 180.0] }",
+    "{ point = [0.0, 0.0, 150.0], direction = [0.0, 1.0, 0.0], limits_deg = [-110.0, 110.0] }",
+]
 
 
 def _axis(j, old, new, text=W3):
@@ -170,57 +185,131 @@ BAD = [
     ("unknown top key beside them", "mass = 1\n" + W3, "mass", "unknown key"),
     ("axes missing", "[wrist]\n[tool]\nposition = [0.0, 0.0, 1.0]\n", "wrist.axes", "missing"),
     ("axes not a list", "[wrist]\naxes = 3\n[tool]\nposition = [0.0, 0.0, 1.0]\n", "wrist.axes", "must be a list"),
-    ("one axis", f"[wrist]\naxes = [{AX[0]}]\n[tool]\nposition = [0.0, 0.0, 400.0]\n",
-     "wrist.axes", "2 or 3 axes, got 1"),
-    ("four axes", f"[wrist]\naxes = [{AX[0]}, {AX[1]}, {AX[0]}, {AX[1]}]\n[tool]\nposition = [0.0, 0.0, 400.0]\n",
-     "wrist.axes", "2 or 3 axes, got 4"),
-    ("axis not a table", f"[wrist]\naxes = [{AX[0]}, 3]\n[tool]\nposition = [0.0, 0.0, 400.0]\n",
-     "wrist.axes[1]", "must be a table"),
+    (
+        "one axis",
+        f"[wrist]\naxes = [{AX[0]}]\n[tool]\nposition = [0.0, 0.0, 400.0]\n",
+        "wrist.axes",
+        "2 or 3 axes, got 1",
+    ),
+    (
+        "four axes",
+        f"[wrist]\naxes = [{AX[0]}, {AX[1]}, {AX[0]}, {AX[1]}]\n[tool]\nposition = [0.0, 0.0, 400.0]\n",
+        "wrist.axes",
+        "2 or 3 axes, got 4",
+    ),
+    (
+        "axis not a table",
+        f"[wrist]\naxes = [{AX[0]}, 3]\n[tool]\nposition = [0.0, 0.0, 400.0]\n",
+        "wrist.axes[1]",
+        "must be a table",
+    ),
     ("unknown axis key", _axis(0, "limits_deg", "colour = 1, limits_deg"), "wrist.axes[0].colour", "unknown key"),
     ("axis key missing", _axis(1, ", limits_deg = [-110.0, 110.0]", ""), "wrist.axes[1].limits_deg", "missing"),
-    ("zero direction", _axis(1, "direction = [0.0, 1.0, 0.0]", "direction = [0.0, 0.0, 0.0]"),
-     "wrist.axes[1].direction", "nonzero"),
+    (
+        "zero direction",
+        _axis(1, "direction = [0.0, 1.0, 0.0]", "direction = [0.0, 0.0, 0.0]"),
+        "wrist.axes[1].direction",
+        "nonzero",
+    ),
     ("nan point", _axis(0, "point = [0.0, 0.0, 150.0]", "point = [0.0, 0.0, nan]"), "wrist.axes[0].point[2]", "finite"),
-    ("inf direction", _axis(2, "direction = [0.0, 0.0, 1.0]", "direction = [inf, 0.0, 1.0]"),
-     "wrist.axes[2].direction[0]", "finite"),
-    ("bool point", _axis(0, "point = [0.0, 0.0, 150.0]", "point = [true, 0.0, 150.0]"),
-     "wrist.axes[0].point[0]", "must be a number"),
-    ("short direction", _axis(0, "direction = [0.0, 0.0, 1.0]", "direction = [0.0, 1.0]"),
-     "wrist.axes[0].direction", "three numbers"),
+    (
+        "inf direction",
+        _axis(2, "direction = [0.0, 0.0, 1.0]", "direction = [inf, 0.0, 1.0]"),
+        "wrist.axes[2].direction[0]",
+        "finite",
+    ),
+    (
+        "bool point",
+        _axis(0, "point = [0.0, 0.0, 150.0]", "point = [true, 0.0, 150.0]"),
+        "wrist.axes[0].point[0]",
+        "must be a number",
+    ),
+    (
+        "short direction",
+        _axis(0, "direction = [0.0, 0.0, 1.0]", "direction = [0.0, 1.0]"),
+        "wrist.axes[0].direction",
+        "three numbers",
+    ),
     ("reversed limits", _axis(1, "[-110.0, 110.0]", "[110.0, -110.0]"), "wrist.axes[1].limits_deg", "reversed"),
     ("empty limits", _axis(1, "[-110.0, 110.0]", "[20.0, 20.0]"), "wrist.axes[1].limits_deg", "reversed or empty"),
     ("nan limit", _axis(1, "[-110.0, 110.0]", "[-110.0, nan]"), "wrist.axes[1].limits_deg[1]", "finite"),
-    ("axes 1 and 2 parallel", _axis(1, "direction = [0.0, 1.0, 0.0]", "direction = [0.0, 0.0, -3.0]"),
-     "wrist.axes[1].direction", "parallel to wrist.axes[0]"),
-    ("axes 2 and 3 parallel", _axis(2, "direction = [0.0, 0.0, 1.0]", "direction = [0.0, 1.0, 1e-8]"),
-     "wrist.axes[2].direction", "parallel to wrist.axes[1]"),
-    ("axis misses the z axis", _axis(1, "point = [0.0, 0.0, 150.0]", "point = [5.0, 0.0, 150.0]"),
-     "wrist.axes[1].point", "misses the platform's z axis by 5 mm"),
-    ("axis misses the centre", _axis(2, "point = [0.0, 0.0, 150.0]", "point = [3.0, -4.0, 150.0]"),
-     "wrist.axes[2].point",
-     "misses the wrist centre (0, 0, 150) mm, where wrist.axes[1] meets the platform's z axis, by 5 mm"),
+    (
+        "axes 1 and 2 parallel",
+        _axis(1, "direction = [0.0, 1.0, 0.0]", "direction = [0.0, 0.0, -3.0]"),
+        "wrist.axes[1].direction",
+        "parallel to wrist.axes[0]",
+    ),
+    (
+        "axes 2 and 3 parallel",
+        _axis(2, "direction = [0.0, 0.0, 1.0]", "direction = [0.0, 1.0, 1e-8]"),
+        "wrist.axes[2].direction",
+        "parallel to wrist.axes[1]",
+    ),
+    (
+        "axis misses the z axis",
+        _axis(1, "point = [0.0, 0.0, 150.0]", "point = [5.0, 0.0, 150.0]"),
+        "wrist.axes[1].point",
+        "misses the platform's z axis by 5 mm",
+    ),
+    (
+        "axis misses the centre",
+        _axis(2, "point = [0.0, 0.0, 150.0]", "point = [3.0, -4.0, 150.0]"),
+        "wrist.axes[2].point",
+        "misses the wrist centre (0, 0, 150) mm, where wrist.axes[1] meets the platform's z axis, by 5 mm",
+    ),
     ("centre behind the base joint", W3.replace("150.0", "-1000.0"), "wrist.axes", "must have z > -r_min = -930 mm"),
     ("wrist without tool", W3.split("[tool]")[0], "tool", "a [wrist] needs a [tool]"),
     ("tool not a table", "tool = [1.0]\n", "tool", "must be a table"),
     ("unknown tool key", W3.replace("[tool]\n", "[tool]\nmass = 3.0\n"), "tool.mass", "unknown key"),
-    ("tool position missing",
-     W3.replace("position = [0.0, 0.0, 400.0]", "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]"),
-     "tool.position", "missing"),
-    ("tool position nan", W3.replace("position = [0.0, 0.0, 400.0]", "position = [0.0, nan, 400.0]"),
-     "tool.position[1]", "finite"),
+    (
+        "tool position missing",
+        W3.replace("position = [0.0, 0.0, 400.0]", "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]"),
+        "tool.position",
+        "missing",
+    ),
+    (
+        "tool position nan",
+        W3.replace("position = [0.0, 0.0, 400.0]", "position = [0.0, nan, 400.0]"),
+        "tool.position[1]",
+        "finite",
+    ),
     ("rotation not 3x3", W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]\n", "tool.rotation", "3x3"),
-    ("rotation short row", W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0], [0.0, 0.0, 1.0]]\n",
-     "tool.rotation[1]", "three numbers"),
-    ("rotation not orthonormal", W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.000001]]\n",
-     "tool.rotation", "not orthonormal"),
-    ("rotation a reflection", W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]\n",
-     "tool.rotation", "det = -1"),
-    ("rotation nan", W3 + "rotation = [[nan, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n",
-     "tool.rotation[0][0]", "finite"),
-    ("n = 2: tool off the line", W2.replace("position = [0.0, 0.0, 420.0]", "position = [0.0, 7.0, 420.0]"),
-     "tool.position", "misses it by 7 mm"),
-    ("n = 2: tool axis along axis 2", W2 + "rotation = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]\n",
-     "tool.rotation", "parallel to wrist.axes[1]"),
+    (
+        "rotation short row",
+        W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0], [0.0, 0.0, 1.0]]\n",
+        "tool.rotation[1]",
+        "three numbers",
+    ),
+    (
+        "rotation not orthonormal",
+        W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.000001]]\n",
+        "tool.rotation",
+        "not orthonormal",
+    ),
+    (
+        "rotation a reflection",
+        W3 + "rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]\n",
+        "tool.rotation",
+        "det = -1",
+    ),
+    (
+        "rotation nan",
+        W3 + "rotation = [[nan, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n",
+        "tool.rotation[0][0]",
+        "finite",
+    ),
+    (
+        "n = 2: tool off the line",
+        W2.replace("position = [0.0, 0.0, 420.0]", "position = [0.0, 7.0, 420.0]"),
+        "tool.position",
+        "misses it by 7 mm",
+    ),
+    (
+        "n = 2: tool axis along axis 2",
+        W2 + "rotation = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]\n",
+        "tool.rotation",
+        "parallel to wrist.axes[1]",
+    ),
 ]
 
 
@@ -264,6 +353,7 @@ def test_tolerances_of_the_checks():
 
 # --- the forward map against an independent product of exponentials ---------------------------------
 
+
 def _twist_exp(w, q, theta):
     """exp(theta [xi]) of the unit twist (w, -w x q) as a 4 x 4 matrix, by a Taylor series with
     scaling and squaring: independent of Rodrigues' formula (accurate to about 2^k u, k <= 4 squarings
@@ -272,7 +362,7 @@ def _twist_exp(w, q, theta):
     xi = np.zeros((4, 4))
     xi[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
     xi[:3, 3] = -np.cross(w, q)
-    k = max(0, int(np.ceil(np.log2(abs(theta) / 0.5 + 1e-300))))     # |A| <= 1/2: each squaring doubles the error
+    k = max(0, int(np.ceil(np.log2(abs(theta) / 0.5 + 1e-300))))  # |A| <= 1/2: each squaring doubles the error
     A = xi * theta / 2.0**k
     E, term = np.eye(4), np.eye(4)
     for i in range(1, 25):
@@ -287,14 +377,15 @@ def _platform_from_angles(p):
     al, be = math.atan2(p[0], p[2]), math.atan2(p[1], math.hypot(p[0], p[2]))
     ca, sa, cb, sb = math.cos(al), math.sin(al), math.cos(be), math.sin(be)
     Ry = np.array([[ca, 0, sa], [0, 1, 0], [-sa, 0, ca]])
-    Rx = np.array([[1, 0, 0], [0, cb, sb], [0, -sb, cb]])        # R_x(-beta)
+    Rx = np.array([[1, 0, 0], [0, cb, sb], [0, -sb, cb]])  # R_x(-beta)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = Ry @ Rx, p
     return T
 
 
-@pytest.mark.parametrize("which,path_or_text", [("wrist", WRIST), ("ac", AC_HEAD), ("skew", HP1 + SKEW_WRIST),
-                                                ("rigid", HP1 + RIGID_TOOL)])
+@pytest.mark.parametrize(
+    "which,path_or_text", [("wrist", WRIST), ("ac", AC_HEAD), ("skew", HP1 + SKEW_WRIST), ("rigid", HP1 + RIGID_TOOL)]
+)
 def test_tool_pose_is_the_product_of_exponentials(nms, which, path_or_text):
     """From the raw TOML numbers (not the Geometry): T_3(p) E_1 ... E_n T_tool0."""
     raw = tomllib.loads(path_or_text.read_text() if isinstance(path_or_text, Path) else path_or_text)
@@ -317,12 +408,13 @@ def test_tool_pose_is_the_product_of_exponentials(nms, which, path_or_text):
 
 def test_tool_pose_statuses(nms):
     nm = nms["wrist"]
-    p = np.array([[0.0, 0.0, 1200.0], [0.0, 0.0, 1700.0], [0.0, 0.0, 1200.0], [np.nan, 0.0, 1200.0],
-                  [0.0, 1000.0, 0.0]])
+    p = np.array(
+        [[0.0, 0.0, 1200.0], [0.0, 0.0, 1700.0], [0.0, 0.0, 1200.0], [np.nan, 0.0, 1200.0], [0.0, 1000.0, 0.0]]
+    )
     th = np.array([[0.1, 0.2, 0.3], [0.1, 0.2, 0.3], [0.1, 2.0, 0.3], [0.1, 0.2, 0.3], [0.1, 0.2, 0.3]])
     T, st = nm.tool_pose(p, th, return_status=True)
     assert st.tolist() == [MM.OK, MM.OUTSIDE_WORKSPACE, MM.OUTSIDE_WORKSPACE, MM.INVALID_INPUT, MM.INVALID_INPUT]
-    assert np.all(np.isfinite(T[:3])) and np.all(np.isnan(T[3:]))   # 2.0 rad > 110 deg: outside, computed
+    assert np.all(np.isfinite(T[:3])) and np.all(np.isnan(T[3:]))  # 2.0 rad > 110 deg: outside, computed
     with pytest.raises(ValueError, match=r"theta must have shape \(\.\.\., 3\)"):
         nm.tool_pose(p, th[:, :2])
 
@@ -330,19 +422,25 @@ def test_tool_pose_statuses(nms):
 def test_symbolic_pose_in_x_and_in_p_agree(refs, geos):
     """The SymPy T_tool in x (sines and cosines) and trig-free in p, at 40 digits."""
     import sympy as sp
+
     from derive.model import parallel as M
+
     m = refs["skew"].machine
     fx = sp.lambdify(list(M.X) + list(m.theta), list(m.tool_pose("x")), modules="mpmath")
     with mpmath.workdps(40):
         for p, th in [((100.0, -200.0, 1200.0), (0.3, -1.2, 2.0)), ((-500.0, 700.0, 600.0), (-2.5, 0.1, -0.4))]:
             ref = refs["skew"].tool_pose(p, th)
-            x = [mpmath.sqrt(sum(mpmath.mpf(c) ** 2 for c in p)), mpmath.atan2(p[0], p[2]),
-                 mpmath.atan2(p[1], mpmath.sqrt(mpmath.mpf(p[0]) ** 2 + mpmath.mpf(p[2]) ** 2))]
+            x = [
+                mpmath.sqrt(sum(mpmath.mpf(c) ** 2 for c in p)),
+                mpmath.atan2(p[0], p[2]),
+                mpmath.atan2(p[1], mpmath.sqrt(mpmath.mpf(p[0]) ** 2 + mpmath.mpf(p[2]) ** 2)),
+            ]
             got = fx(*x, *[mpmath.mpf(t) for t in th])
             assert max(abs(a - b) for a, b in zip(got, ref)) < mpmath.mpf(10) ** -30
 
 
 # --- the inverse kinematics: every branch round-trips -------------------------------------------------
+
 
 @pytest.mark.parametrize("which", ["wrist", "ac", "skew", "limited"])
 def test_every_branch_round_trips(nms, which):
@@ -361,12 +459,14 @@ def test_every_branch_round_trips(nms, which):
         T2 = nm.tool_pose(sol["p"], sol["theta"][:, k])
         e_pos, e_rot = _pose_error(nm, T, T2, axis_only=nm.n == 2)
         worst = [max(worst[0], e_pos), max(worst[1], e_rot)]
-    print(f"\n{which}: round trip on both branches, max |dP| = {worst[0]:.3g} mm ({worst[0] / (U * L):.2f} u L), "
-          f"max |dR| = {worst[1]:.3g} ({worst[1] / U:.2f} u)")
+    print(
+        f"\n{which}: round trip on both branches, max |dP| = {worst[0]:.3g} mm ({worst[0] / (U * L):.2f} u L), "
+        f"max |dR| = {worst[1]:.3g} ({worst[1] / U:.2f} u)"
+    )
     assert worst[0] <= GROWTH * U * L and worst[1] <= GROWTH * U
     d = np.abs(geometry.wrap(sol["theta"] - theta[:, None, :]))
     own = np.min(np.max(d, axis=-1), axis=-1)
-    assert np.all(own <= 1e-9), own.max()      # angles: rounding u / s with s >= ~1e-5 here
+    assert np.all(own <= 1e-9), own.max()  # angles: rounding u / s with s >= ~1e-5 here
 
 
 def test_round_trip_near_and_at_the_singularity(nms):
@@ -392,10 +492,11 @@ def test_round_trip_near_and_at_the_singularity(nms):
 
 # --- branch rules ------------------------------------------------------------------------------
 
+
 def test_nearest_ref_modulo_two_pi(nms):
     nm = nms["wrist"]
     p, theta = _random_poses(nm, 200, seed=21)
-    theta[:, 1] = np.where(np.abs(theta[:, 1]) < 0.05, 0.5, theta[:, 1])     # away from the singularity
+    theta[:, 1] = np.where(np.abs(theta[:, 1]) < 0.05, 0.5, theta[:, 1])  # away from the singularity
     T = nm.tool_pose(p, theta)
     sol = nm.tool_ik_branches(T)
     for k in range(2):
@@ -473,14 +574,18 @@ def test_represent_and_wrap():
     # 50 deg fits [-30, 30] at no shift: kept, and the vector does not fit
     np.testing.assert_allclose(np.degrees(rep), [179.0, 350.0, 50.0], atol=1e-9)
     assert not fits
-    rep, fits = MM.represent(np.radians([100.0, 10.0, 0.0]), None, lim)      # no ref: principal values
+    rep, fits = MM.represent(np.radians([100.0, 10.0, 0.0]), None, lim)  # no ref: principal values
     np.testing.assert_allclose(np.degrees(rep), [100.0, 10.0, 0.0], atol=1e-12)
     assert fits
-    np.testing.assert_allclose(geometry.wrap(np.array([np.pi, -np.pi, 2.5 * np.pi, 0.0, -0.1])),
-                               [-np.pi, -np.pi, 0.5 * np.pi, 0.0, -0.1], atol=1e-15)
+    np.testing.assert_allclose(
+        geometry.wrap(np.array([np.pi, -np.pi, 2.5 * np.pi, 0.0, -0.1])),
+        [-np.pi, -np.pi, 0.5 * np.pi, 0.0, -0.1],
+        atol=1e-15,
+    )
 
 
 # --- statuses --------------------------------------------------------------------------------------
+
 
 def test_singular_statuses(nms):
     """At theta_2 = 0 (z-y-z: first and last axes aligned; A/C head: spindle along C), and at
@@ -496,7 +601,7 @@ def test_singular_statuses(nms):
             for r in (ref, None):
                 j, st = nm.tool_ik(T, r, return_status=True)
                 assert st == MM.SINGULAR, (which, t2, r)
-                assert j[3] == (1.3 if r is not None else 0.0)        # ref's theta_1 kept, 0 without ref
+                assert j[3] == (1.3 if r is not None else 0.0)  # ref's theta_1 kept, 0 without ref
                 e_pos, e_rot = _pose_error(nm, T, nm.tool_pose(p, j[3:]), axis_only=nm.n == 2)
                 assert e_pos <= GROWTH * U * L and e_rot <= GROWTH * U
 
@@ -506,7 +611,7 @@ def test_invalid_and_outside_statuses(nms):
     p0, th0 = np.array([100.0, -100.0, 1200.0]), np.array([0.3, 0.8, -0.2])
     T0 = nm.tool_pose(p0, th0)
     R0 = T0[3:].reshape(3, 3)
-    d = R0 @ nm.d                                 # W = P - R_t d
+    d = R0 @ nm.d  # W = P - R_t d
 
     def pose_with_centre(W):
         return np.concatenate([W + d, T0[3:]])
@@ -538,7 +643,7 @@ def test_invalid_and_outside_statuses(nms):
     # (a target built from its wrist centre W and the wanted Q_d = R(W)^T R_t R0^T)
     sk = nms["skew"]
     W = np.array([100.0, -100.0, 1300.0])
-    Qd = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])      # R_y(-90 deg): e_x (w_3) to e_z (w_1)
+    Qd = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # R_y(-90 deg): e_x (w_3) to e_z (w_1)
     assert np.allclose(Qd @ sk.w[2], sk.w[0])
     for Q, want in ((Qd, MM.INVALID_INPUT), (np.eye(3), MM.OK)):
         Rt = geometry.rotation_of_p(W) @ Q @ sk.R0
@@ -551,7 +656,7 @@ def test_invalid_and_outside_statuses(nms):
 
 
 def test_statuses_are_the_kernels_codes():
-    assert (MM.OK, MM.OUTSIDE_WORKSPACE, MM.SINGULAR, MM.INVALID_INPUT, MM.NOT_CONVERGED) == tuple(Status)
+    assert tuple(Status) == (MM.OK, MM.OUTSIDE_WORKSPACE, MM.SINGULAR, MM.INVALID_INPUT, MM.NOT_CONVERGED)
     names = ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
     assert [getattr(MM, n) for n in names] == list(range(5))
 
@@ -571,6 +676,7 @@ def test_vectorised_shapes(nms):
 
 # --- the rigid tool ------------------------------------------------------------------------------
 
+
 def test_rigid_tool(nms, refs):
     nm, ref = nms["rigid"], refs["rigid"]
     p, _ = _random_poses(nm, 2000, seed=51)
@@ -580,7 +686,7 @@ def test_rigid_tool(nms, refs):
     np.testing.assert_allclose(T[:, 3:].reshape(-1, 3, 3), R @ nm.R0, atol=GROWTH * U)
     q, st = nm.tool_ik(T, return_status=True)
     assert np.all(st == MM.OK)
-    np.testing.assert_allclose(q, nm.legs(p), rtol=0, atol=1e-9)     # legs: cond of p -> q ~ 1, q ~ 2000 mm
+    np.testing.assert_allclose(q, nm.legs(p), rtol=0, atol=1e-9)  # legs: cond of p -> q ~ 1, q ~ 2000 mm
     # every branch in mpmath satisfies P = p + R(p) t0; only the principal one is physical here
     for i in range(0, 2000, 400):
         branches = ref.tool_ik_branches(T[i])
@@ -588,12 +694,12 @@ def test_rigid_tool(nms, refs):
         assert len(physical) == 1 and max(abs(float(a) - c) for a, c in zip(physical[0]["p"], p[i])) < 1e-9
         got = ref.tool_pose(physical[0]["p"])
         assert max(abs(got[k] - mpmath.mpf(float(T[i, k]))) for k in range(3)) < 1e-30 * 2000
-        for b in branches:     # exact on all four, at 40 digits
+        for b in branches:  # exact on all four, at 40 digits
             assert max(abs(b["P"][k] - mpmath.mpf(float(T[i, k]))) for k in range(3)) < 1e-30 * 2000
     # out of reach, on the y axis, NaN: INVALID; outside the box: OUTSIDE_WORKSPACE, written
     bad = np.zeros((4, 12))
     bad[:, 3:] = np.eye(3).ravel()
-    bad[0, :3] = [0.0, 0.0, 10.0]           # |P| < |(t_x, t_y)|
+    bad[0, :3] = [0.0, 0.0, 10.0]  # |P| < |(t_x, t_y)|
     bad[1, :3] = [0.0, 800.0, 0.0]
     bad[2, :3] = [np.nan, 0.0, 1000.0]
     bad[3, :3] = nm.tool_pose(np.array([0.0, 0.0, 1700.0]))[:3]
@@ -605,6 +711,7 @@ def test_rigid_tool(nms, refs):
 
 
 # --- the Jacobian ----------------------------------------------------------------------------------
+
 
 def _vee_rate(R_plus, R_minus, R, h):
     S = (R_plus - R_minus) / (2 * h) @ R.T
@@ -655,8 +762,9 @@ def test_jacobian_against_central_differences(nms, which):
             dt[j] = ht
             Tp, Tm = pose(p[i], th + dt), pose(p[i], th - dt)
             np.testing.assert_allclose(J[i][:3, 3 + j], (Tp[:3] - Tm[:3]) / (2 * ht), rtol=0, atol=2e-7)
-            np.testing.assert_allclose(J[i][3:, 3 + j], _vee_rate(Tp[3:].reshape(3, 3), Tm[3:].reshape(3, 3), R, ht),
-                                       rtol=0, atol=1e-9)
+            np.testing.assert_allclose(
+                J[i][3:, 3 + j], _vee_rate(Tp[3:].reshape(3, 3), Tm[3:].reshape(3, 3), R, ht), rtol=0, atol=1e-9
+            )
 
 
 def test_parallel_jacobian_matches_the_generated_kernels(nms, py_kernels):
@@ -671,18 +779,19 @@ def test_parallel_jacobian_matches_the_generated_kernels(nms, py_kernels):
 def test_jacobian_statuses(nms, monkeypatch):
     nm = nms["wrist"]
     p = np.array([[0.0, 0.0, 1200.0], [0.0, 0.0, 1700.0], [np.nan, 0.0, 1000.0]])
-    th = np.zeros((3, 3))                                    # the wrist singularity leaves J defined
+    th = np.zeros((3, 3))  # the wrist singularity leaves J defined
     J, st = nm.tool_jacobian(p, th, return_status=True)
     assert st.tolist() == [MM.OK, MM.OUTSIDE_WORKSPACE, MM.INVALID_INPUT]
     assert np.all(np.isfinite(J[:2])) and np.all(np.isnan(J[2]))
-    assert np.linalg.matrix_rank(J[0]) == 5                  # theta_2 = 0: one rank lost, the wrist's
+    assert np.linalg.matrix_rank(J[0]) == 5  # theta_2 = 0: one rank lost, the wrist's
     # a tolerance above the Hadamard bound makes every J^-1 singular: SINGULAR, NaN
-    monkeypatch.setattr(MM.numpy_reference, "JINV_SINGULAR_TOL", 2.0)   # where NumpyMachine reads it
+    monkeypatch.setattr(MM.numpy_reference, "JINV_SINGULAR_TOL", 2.0)  # where NumpyMachine reads it
     J, st = nm.tool_jacobian(p[:2], th[:2], return_status=True)
     assert st.tolist() == [MM.SINGULAR, MM.SINGULAR] and np.all(np.isnan(J))
 
 
 # --- tool_fk ------------------------------------------------------------------------------------
+
 
 def test_tool_fk(nms, py_kernels):
     """tool_fk = dk_newton then tool_pose.  dk_newton meets |q - q(p)| <= 1e-9 mm, so |dp| <= |J| 1e-9
@@ -697,8 +806,13 @@ def test_tool_fk(nms, py_kernels):
         e_pos, e_rot = _pose_error(nm, T, T2)
         assert e_pos < 1e-7 and e_rot < 1e-9, (e_pos, e_rot)
     nm = nms["wrist"]
-    bad = np.array([[100.0, 100.0, 100.0, 0.0, 0.0, 0.0], [1500.0, 1500.0, 1500.0, np.nan, 0.0, 0.0],
-                    [1500.0, 1500.0, 1500.0, 0.0, 3.0, 0.0]])
+    bad = np.array(
+        [
+            [100.0, 100.0, 100.0, 0.0, 0.0, 0.0],
+            [1500.0, 1500.0, 1500.0, np.nan, 0.0, 0.0],
+            [1500.0, 1500.0, 1500.0, 0.0, 3.0, 0.0],
+        ]
+    )
     T2, it, st = nm.tool_fk(bad, return_status=True)
     assert st.tolist() == [MM.NOT_CONVERGED, MM.INVALID_INPUT, MM.OUTSIDE_WORKSPACE]
     assert np.all(np.isnan(T2[:2])) and np.all(np.isfinite(T2[2]))
@@ -706,10 +820,12 @@ def test_tool_fk(nms, py_kernels):
 
 # --- the symbolic model and the mpmath reference -----------------------------------------------------
 
+
 def test_symbolic_ik_is_straight_line_and_trig_free(refs):
     """The regular branches call atan2 only (one per wrist angle); the singular one also sin and
     cos of the kept angle; every step reads only inputs and earlier steps."""
     import sympy as sp
+
     for which in ("wrist", "ac", "skew"):
         m = refs[which].machine
         ik = m.inverse_kinematics
@@ -733,7 +849,9 @@ def test_omega_and_jinv_of_the_symbolic_jacobian(refs):
     """Omega(p) (closed form) = vee(dR/dp_k R^T) (by definition), and MachineJacobian.jinv (the
     model's J_A^-1 T_A rewritten in p) = the reference's J^-1, at 40 digits."""
     import sympy as sp
+
     from derive.model import parallel as M
+
     ref = refs["wrist"]
     m = ref.machine
     f = sp.lambdify(list(M.P), [m.omega(), m.omega_from_rotation(), m.jacobian.jinv], modules="mpmath")
@@ -742,7 +860,6 @@ def test_omega_and_jinv_of_the_symbolic_jacobian(refs):
             a, b, ji = f(*[mpmath.mpf(c) for c in p])
             assert mpmath.mnorm(a - b, "inf") < mpmath.mpf(10) ** -35
             assert mpmath.mnorm(ji - ref.jinv(p), "inf") < mpmath.mpf(10) ** -35
-
 
 
 @pytest.mark.parametrize("which", ["wrist", "ac", "skew"])
@@ -758,12 +875,12 @@ def test_closed_form_is_exact_in_mpmath(refs, nms, which):
         return max(abs(T1[k] - T2[k]) for k in idx)
 
     for i in range(len(p)):
-        T = ref.tool_pose(p[i], theta[i])        # a pose exact to 40 digits (a float T is not orthonormal)
+        T = ref.tool_pose(p[i], theta[i])  # a pose exact to 40 digits (a float T is not orthonormal)
         pm = ref.platform_position(T)
         assert max(abs(pm[k] - p[i][k]) for k in range(3)) < tiny
         for br in ref.tool_ik_branches(T):
             assert gap(ref.tool_pose(pm, br[3:]), T) < tiny
-    if which != "skew":       # the skew wrist cannot align its last axis with the first
+    if which != "skew":  # the skew wrist cannot align its last axis with the first
         T = ref.tool_pose(p[0], [0.4, 0.0, -0.9][: nm.n])
         for free in (0.4, -2.0):
             got = ref.tool_pose(ref.platform_position(T), ref.tool_ik_singular(T, free)[3:])
@@ -801,11 +918,12 @@ def test_mpmath_reference_against_numpy_reference(refs, nms, which):
                 b = np.array([float(c) for c in br])
                 e = np.r_[np.abs(sol["q"][i] - b[:3]) / L, np.abs(geometry.wrap(sol["theta"][i, k] - b[3:]))]
                 worst["ik"] = max(worst["ik"], float(np.max(e)) / U)
-        else:     # the rigid tool: the legs of the one physical branch
+        else:  # the rigid tool: the legs of the one physical branch
             (b,) = [b for b in ref.tool_ik_branches(T[i]) if b["physical"]]
             q = nm.tool_ik(T[i])
-            worst["ik"] = max(worst["ik"],
-                              float(np.max(np.abs(q - np.array([float(c) for c in b["joints"]])))) / (U * L))
+            worst["ik"] = max(
+                worst["ik"], float(np.max(np.abs(q - np.array([float(c) for c in b["joints"]])))) / (U * L)
+            )
 
     print(f"\n{which}: numpy vs mpmath, in u: " + ", ".join(f"{k} {v:.2f}" for k, v in worst.items()))
     assert all(v <= GROWTH for v in worst.values()), worst
@@ -819,7 +937,7 @@ def test_mpmath_jacobian_against_mpmath_differences(refs):
     with mpmath.workdps(40):
         p = [mpmath.mpf(c) for c in (150.0, -250.0, 1150.0)]
         th = [mpmath.mpf(c) for c in (0.3, -0.7, 1.9)]
-        G, Wc = ref._G(*p, *th), ref._Wc(*p, *th)        # the lambdified MachineJacobian.platform, .wrist
+        G, Wc = ref._G(*p, *th), ref._Wc(*p, *th)  # the lambdified MachineJacobian.platform, .wrist
         h = mpmath.mpf(10) ** -12
         T = ref.tool_pose(p, th)
         R = mpmath.matrix(3, 3)
@@ -848,6 +966,7 @@ def test_expanded_branch_is_an_expression_of_T(refs, nms):
     """InverseKinematics.expanded substitutes the steps: the A/C head's A angle as one expression
     of T0..T11, evaluated directly, equals the reference's branch."""
     import sympy as sp
+
     ref, nm = refs["ac"], nms["ac"]
     ik = ref.machine.inverse_kinematics
     branch = ik.branches[0]
@@ -888,9 +1007,20 @@ def _random_rotations(rng, n):
     q = rng.normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q.T
-    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                     2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                     2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1).reshape(n, 3, 3)
+    return np.stack(
+        [
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
+        ],
+        -1,
+    ).reshape(n, 3, 3)
 
 
 @pytest.mark.parametrize("which", ["wrist", "ac", "skew", "limited"])
@@ -916,8 +1046,9 @@ def test_any_target_either_round_trips_or_is_invalid(nms, which):
     np.testing.assert_array_equal(st[good] == MM.OK, st_pose == MM.OK)
     np.testing.assert_allclose(j[good, :3], nm.legs(p), rtol=1e-13)
     # INVALID_INPUT: |W| <= max(h, 0) or, for the skew wrist, the orientation out of reach
-    W = T[:, :3] - (np.einsum("nij,j->ni", T[:, 3:].reshape(-1, 3, 3), nm.d) if nm.n == 3
-                    else nm.ell * T[:, [5, 8, 11]])
+    W = T[:, :3] - (
+        np.einsum("nij,j->ni", T[:, 3:].reshape(-1, 3, 3), nm.d) if nm.n == 3 else nm.ell * T[:, [5, 8, 11]]
+    )
     unreachable_centre = np.linalg.norm(W, axis=-1) <= max(nm.h, 0.0)
     if which == "skew":
         # u = w_3 = e_x is orthogonal to w_2 = (0, 1, 1)/sqrt(2), so z = Rot_2 u stays orthogonal to
@@ -948,6 +1079,7 @@ def test_wrist_singularity_in_the_joints(refs, nms):
     """Machine.wrist_singularity: sin^2 theta_2 for the shipped orthogonal wrists (symbolically), and
     for the skew wrist the tool_ik measure s^2 at the pose's own joints."""
     import sympy as sp
+
     t2 = MM.THETA[1]
     for which in ("wrist", "ac"):
         assert sp.simplify(refs[which].machine.wrist_singularity() - sp.sin(t2) ** 2) == 0

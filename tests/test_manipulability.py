@@ -7,20 +7,22 @@ error u q / h ~ 2e-10, so the finite-difference J^-1 is good to ~1e-9 relative; 
 through at most cond(J) ~ 30, to ~3e-8.  The tolerance 1e-6 leaves a thirtyfold margin and still
 catches any wrong formula (which shows as an O(1) difference).  Never the paper's numbers.
 """
+
 import json
 import math
 
 import numpy as np
 import pytest
 
-from derive.studies import manipulability as analysis
-from derive.studies import figures
 from derive.paper import equations as paper
 from derive.paper import table1
+from derive.studies import figures
+from derive.studies import manipulability as analysis
 from tests import docs_facts
-from tests.conftest import GENERATED, SKEWED as SKEWED_TOML, run_cli
+from tests.conftest import GENERATED, run_cli
+from tests.conftest import SKEWED as SKEWED_TOML
 
-FD_STEP = 1e-3      # mm
+FD_STEP = 1e-3  # mm
 FD_RTOL = 1e-6
 
 
@@ -48,7 +50,7 @@ def poses(hp1):
 
 def test_ratios_match_finite_differences(py_kernels, poses):
     rng = np.random.default_rng(4)
-    u = rng.normal(size=poses.shape) * 10.0 ** rng.uniform(-2, 2, (len(poses), 1))   # not unit
+    u = rng.normal(size=poses.shape) * 10.0 ** rng.uniform(-2, 2, (len(poses), 1))  # not unit
     ji = fd_jinv(py_kernels, poses)
     j = np.linalg.inv(ji)
     un = np.linalg.norm(u, axis=-1)
@@ -102,11 +104,12 @@ def test_ratios_reject_bad_directions(py_kernels, c_kernels):
         assert status == 3 and np.isnan(nu) and np.isnan(phi)
         for prec in ("double", "float"):
             st, outs = c_kernels[prec].call("ratios", {"p": p, "u": np.array(u)})
-            assert st == 3 and all(o[0] == 12345.0 for o in outs)   # outputs untouched
+            assert st == 3 and all(o[0] == 12345.0 for o in outs)  # outputs untouched
 
 
-@pytest.mark.parametrize("precision,scales", [("double", (1e-300, 1e-162, 1e160, 1e300)),
-                                              ("float", (1e-35, 1e-20, 1e20, 1e35))])
+@pytest.mark.parametrize(
+    "precision,scales", [("double", (1e-300, 1e-162, 1e160, 1e300)), ("float", (1e-35, 1e-20, 1e20, 1e35))]
+)
 def test_ratios_do_not_depend_on_the_length_of_u(c_kernels, precision, scales):
     """nu and phi are scale-invariant in u; the kernel scales u to max |u_i| = 1 before squaring,
     so lengths whose squares would underflow or overflow give the same ratios (review finding:
@@ -125,10 +128,13 @@ def test_ratios_do_not_depend_on_the_length_of_u(c_kernels, precision, scales):
 
 def test_scalar_outputs_in_the_c_api():
     header = (GENERATED / "c" / "tricept.h").read_text()
-    assert ("tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], "
-            "tricept_real *nu, tricept_real *phi);") in header
-    assert ("tricept_status tricept_manipulability(const tricept_real p[3], "
-            "tricept_real *w, tricept_real *inv_cond);") in header
+    assert (
+        "tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], "
+        "tricept_real *nu, tricept_real *phi);"
+    ) in header
+    assert (
+        "tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, tricept_real *inv_cond);"
+    ) in header
 
 
 def test_ellipsoid_axes(py_kernels, poses):
@@ -141,11 +147,13 @@ def test_ellipsoid_axes(py_kernels, poses):
         a = axes[..., k]
         # the end of each velocity semi-axis needs unit joint speed (13); each force semi-axis is
         # balanced by unit joint forces (15): |J^T f| = 1 with J^T = (J^-1)^-T
-        np.testing.assert_allclose(np.linalg.norm(np.einsum("nij,nj->ni", ji, vel[:, k, None] * a), axis=-1),
-                                   1, rtol=1e-10)
+        np.testing.assert_allclose(
+            np.linalg.norm(np.einsum("nij,nj->ni", ji, vel[:, k, None] * a), axis=-1), 1, rtol=1e-10
+        )
         f = force[:, k, None] * a
         np.testing.assert_allclose(
-            np.linalg.norm(np.linalg.solve(np.swapaxes(ji, 1, 2), f[..., None])[..., 0], axis=-1), 1, rtol=1e-10)
+            np.linalg.norm(np.linalg.solve(np.swapaxes(ji, 1, 2), f[..., None])[..., 0], axis=-1), 1, rtol=1e-10
+        )
     # the ratios along the axes are the semi-axis lengths
     nu, phi = py_kernels.ratios(poses, axes[..., 0])
     np.testing.assert_allclose(nu, vel[:, 0], rtol=1e-10)
@@ -153,6 +161,7 @@ def test_ellipsoid_axes(py_kernels, poses):
 
 
 # --- Table I ----------------------------------------------------------------------------------
+
 
 def test_table1_cells_come_from_the_kernels(py_kernels, hp1):
     rows = table1.compute(py_kernels, hp1)
@@ -186,6 +195,7 @@ def test_table1_cause_tests_are_honest():
 
 # --- the workspace sweep and the figures' data ------------------------------------------------
 
+
 def test_small_sweep(py_kernels, hp1):
     res = analysis.sweep(py_kernels, hp1, 4, 9, 9, progress=False)
     assert res["grid"]["points"] == 4 * 9 * 9
@@ -210,19 +220,30 @@ def test_whole_workspace_sweep_as_the_docs_quote_it(py_kernels, hp1):
     docs_facts.check("workspace.points", res["grid"]["points"], ",")
     f, claims = res["fields"], res["claims"]
     fmt = {"det_TA": ".2e", "det_JA_inv": ".2e", "phi_radial": ".3f"}
-    labels = {"det_TA": "\\|det T_A\\| (1/mm^2)", "det_JA_inv": "\\|det J_A^-1\\| (mm^2)",
-              "det_J_inv": "\\|det J^-1\\|", "w": "w = \\|det J\\|", "inv_cond": "1/cond(J)",
-              "phi_radial": "phi along the radial link"}
-    docs_facts.check_table("workspace.extremes", [[label, format(f[k]["min"], fmt.get(k, ".3g")),
-                                                   format(f[k]["max"], fmt.get(k, ".3g"))]
-                                                  for k, label in labels.items()])
+    labels = {
+        "det_TA": "\\|det T_A\\| (1/mm^2)",
+        "det_JA_inv": "\\|det J_A^-1\\| (mm^2)",
+        "det_J_inv": "\\|det J^-1\\|",
+        "w": "w = \\|det J\\|",
+        "inv_cond": "1/cond(J)",
+        "phi_radial": "phi along the radial link",
+    }
+    docs_facts.check_table(
+        "workspace.extremes",
+        [
+            [label, format(f[k]["min"], fmt.get(k, ".3g")), format(f[k]["max"], fmt.get(k, ".3g"))]
+            for k, label in labels.items()
+        ],
+    )
     assert claims["T_A nonsingular in the workspace"]["holds"]
     assert claims["J_A^-1 nonsingular in the workspace"]["holds"]
     z = next(b for b in res["bounds"] if b["axis"] == "z")
     assert z["grid"][0] == pytest.approx(z["exact"][0]) and z["printed_eq10"][0] == 382.5
     docs_facts.check("workspace.z_min", z["exact"][0], "g")
-    docs_facts.check_table("workspace.legs", [[k, f"{v['min']:.1f}", f"{v['max']:.1f}", f"{v['stroke']:.1f}"]
-                                              for k, v in res["legs"].items()])
+    docs_facts.check_table(
+        "workspace.legs",
+        [[k, f"{v['min']:.1f}", f"{v['max']:.1f}", f"{v['stroke']:.1f}"] for k, v in res["legs"].items()],
+    )
     radial = claims["largest force along the radial link (phi_radial >= phi_x, phi_y, phi_z)"]
     docs_facts.check("workspace.force_axis_deg", radial["max_angle_force_axis_to_radial_deg"], ".2f")
     docs_facts.check("workspace.radial_best_pct", 100 * radial["fraction_of_poses"], ".0f")
@@ -256,8 +277,9 @@ def test_fig5_data(py_kernels, hp1):
     inside = np.isfinite(d["det_TA"])
     r2 = X**2 + Y**2 + d["z"] ** 2
     # det T_A = 1/(r^2 cos beta) with cos beta = sqrt(x^2 + z^2)/r
-    np.testing.assert_allclose(d["det_TA"][inside], (1 / (np.sqrt(r2) * np.sqrt(X**2 + d["z"] ** 2)))[inside],
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        d["det_TA"][inside], (1 / (np.sqrt(r2) * np.sqrt(X**2 + d["z"] ** 2)))[inside], rtol=1e-12
+    )
     assert inside.any() and not inside.all()
     assert np.all(np.abs(d["det_JA_inv"]) > 0)
 
@@ -269,9 +291,9 @@ def test_fig6_sections_lie_on_the_ellipsoids(py_kernels, hp1):
         for name, pts in (("velocity", e["velocity"]), ("force", e["force"])):
             v = np.zeros((len(pts), 3))
             v[:, i], v[:, j] = pts[:, 0], pts[:, 1]
-            if name == "velocity":      # v^T (J J^T)^-1 v = |J^-1 v|^2 = 1
+            if name == "velocity":  # v^T (J J^T)^-1 v = |J^-1 v|^2 = 1
                 val = np.linalg.norm(v @ ji.T, axis=-1)
-            else:                       # f^T J J^T f = |J^T f|^2 = 1
+            else:  # f^T J J^T f = |J^T f|^2 = 1
                 val = np.linalg.norm(np.linalg.solve(ji.T, v.T).T, axis=-1)
             np.testing.assert_allclose(val, 1, rtol=FD_RTOL)
 
@@ -299,8 +321,11 @@ def test_reference_inverse_condition_against_mpmath_svd(py_kernels):
     from derive import verification
 
     rng = np.random.default_rng(8)
-    mats = [py_kernels.jinv([0.0, 0.0, 1530.0]), py_kernels.jinv([662.5, 1325.0, 382.5])] + \
-        list(rng.normal(size=(20, 3, 3))) + [np.diag([1.0, 1.0, 1.0]), np.diag([2.0, 1.0, 1.0])]
+    mats = (
+        [py_kernels.jinv([0.0, 0.0, 1530.0]), py_kernels.jinv([662.5, 1325.0, 382.5])]
+        + list(rng.normal(size=(20, 3, 3)))
+        + [np.diag([1.0, 1.0, 1.0]), np.diag([2.0, 1.0, 1.0])]
+    )
     with mpmath.workdps(40):
         for m in mats:
             mm = mpmath.matrix(m.tolist())
@@ -317,11 +342,12 @@ def test_fig2_data_spans_the_exact_extent(py_kernels, hp1):
     for i in range(3):
         assert d["p"][:, i].min() == pytest.approx(float(exact[i][0]), abs=1e-9)
         assert d["p"][:, i].max() == pytest.approx(float(exact[i][1]), abs=1e-9)
-    _, status = py_kernels.ik_x(d["x"], return_status=True)   # the box's own surface: inside (inclusive)
+    _, status = py_kernels.ik_x(d["x"], return_status=True)  # the box's own surface: inside (inclusive)
     assert np.all(status == 0)
 
 
 # --- every analysis belongs to the geometry it was given ----------------------------------------
+
 
 def _inside(kern, p):
     """The generated kernels' own verdict: status OK (0) for each pose."""
@@ -338,8 +364,9 @@ def test_figure_records_of_the_paper_robot_are_the_papers(hp1):
     rec = man["figures"]
     assert set(rec) == set(man["files"])
     assert rec["fig2_workspace.png"]["r_mm"] == list(hp1.r_range)
-    assert (rec["fig5_determinants.png"]["r_mm"] == [paper.FIG5_R]
-            and rec["fig5_determinants.png"]["z_mm"] == [paper.FIG5_Z])
+    assert rec["fig5_determinants.png"]["r_mm"] == [paper.FIG5_R] and rec["fig5_determinants.png"]["z_mm"] == [
+        paper.FIG5_Z
+    ]
     assert rec["fig6_ellipses.png"]["p_mm"] == [list(p) for p in paper.FIG6_POSES]
     for name in ("map_manipulability.png", "map_ratios.png"):
         assert rec[name]["r_mm"] == list(analysis.MAP_RADII)
@@ -355,12 +382,16 @@ def test_figures_of_another_geometry_lie_inside_its_workspace(skewed, skewed_out
 
     man = json.loads((skewed_out / "figures" / "manifest.json").read_text())
     rec = man["figures"]
-    assert set(rec) == set(man["files"]) and "cldk_inverse.png" not in rec     # Figs. 9, 10: the paper's robot only
+    assert set(rec) == set(man["files"]) and "cldk_inverse.png" not in rec  # Figs. 9, 10: the paper's robot only
     lo, hi = skewed.r_range
-    z_lo, z_hi = (float(v) for v in paper_check.workspace_extent(
-        {"r": skewed.r_range, "alpha": skewed.alpha_range, "beta": skewed.beta_range})[2])
+    z_lo, z_hi = (
+        float(v)
+        for v in paper_check.workspace_extent(
+            {"r": skewed.r_range, "alpha": skewed.alpha_range, "beta": skewed.beta_range}
+        )[2]
+    )
     poses = [p for r in rec.values() for p in r["p_mm"]]
-    assert len(poses) == 2                       # Fig. 6's
+    assert len(poses) == 2  # Fig. 6's
     assert np.all(_inside(skewed_kernels, poses))
     for name, r in rec.items():
         assert all(lo <= v <= hi for v in r["r_mm"]), name
@@ -370,9 +401,10 @@ def test_figures_of_another_geometry_lie_inside_its_workspace(skewed, skewed_out
     # the data behind the figures are taken at the recorded places
     d5 = analysis.fig5_dets(skewed_kernels, skewed, n=21)
     assert [d5["r"]] == rec["fig5_determinants.png"]["r_mm"] and [d5["z"]] == rec["fig5_determinants.png"]["z_mm"]
-    assert np.isfinite(d5["det_TA"]).sum() > 100          # the plane z cuts the workspace
-    assert ([list(e["p"]) for e in analysis.fig6_ellipses(skewed_kernels, skewed)[::2]]
-            == rec["fig6_ellipses.png"]["p_mm"])
+    assert np.isfinite(d5["det_TA"]).sum() > 100  # the plane z cuts the workspace
+    assert [list(e["p"]) for e in analysis.fig6_ellipses(skewed_kernels, skewed)[::2]] == rec["fig6_ellipses.png"][
+        "p_mm"
+    ]
     assert list(analysis.maps(skewed_kernels, skewed, n=5)["r"]) == rec["map_manipulability.png"]["r_mm"]
 
 
@@ -388,21 +420,27 @@ def test_table1_on_another_geometry_maps_the_configurations(skewed, skewed_out, 
     assert np.all(_inside(skewed_kernels, p)) and all(r["status"] == "OK" for r in rows)
     (_, r_hi), (a_lo, a_hi), (b_lo, b_hi) = skewed.r_range, skewed.alpha_deg, skewed.beta_deg
     x = [(r["x"]["r"], r["x"]["alpha_deg"], r["x"]["beta_deg"]) for r in rows]
-    for row, xi in zip(paper.TABLE1, x):     # the rule, written out: each coordinate at the same fraction
+    for row, xi in zip(paper.TABLE1, x):  # the rule, written out: each coordinate at the same fraction
         px, py, pz = row["p"]
         r = math.sqrt(px * px + py * py + pz * pz)
-        frac = ((r - 930.0) / 600.0, (math.degrees(math.atan2(px, pz)) + 60.0) / 120.0,
-                (math.degrees(math.asin(py / r)) + 60.0) / 120.0)
-        want = [lo + min(max(f, 0.0), 1.0) * (hi - lo)
-                for f, (lo, hi) in zip(frac, (skewed.r_range, (a_lo, a_hi), (b_lo, b_hi)))]
+        frac = (
+            (r - 930.0) / 600.0,
+            (math.degrees(math.atan2(px, pz)) + 60.0) / 120.0,
+            (math.degrees(math.asin(py / r)) + 60.0) / 120.0,
+        )
+        want = [
+            lo + min(max(f, 0.0), 1.0) * (hi - lo)
+            for f, (lo, hi) in zip(frac, (skewed.r_range, (a_lo, a_hi), (b_lo, b_hi)))
+        ]
         np.testing.assert_allclose(xi, want, rtol=1e-8, atol=1e-6)
     mid = ((a_lo + a_hi) / 2, (b_lo + b_hi) / 2)
-    np.testing.assert_allclose(x[0], (r_hi, *mid), atol=1e-5)             # the top of the workspace's axis
-    np.testing.assert_allclose(x[3], (r_hi, a_hi, b_hi), rtol=1e-4)        # next to the corner
+    np.testing.assert_allclose(x[0], (r_hi, *mid), atol=1e-5)  # the top of the workspace's axis
+    np.testing.assert_allclose(x[3], (r_hi, a_hi, b_hi), rtol=1e-4)  # next to the corner
     assert x[0][0] < r_hi and x[3][0] < r_hi and x[3][1] < a_hi and x[3][2] < b_hi
     u = np.array([r["u"] for r in rows])
-    assert (np.array_equal(u[[0, 2, 3]], np.tile([0.0, 0.0, 1.0], (3, 1)))
-            and np.array_equal(u[[1, 4]], np.tile([0.0, -1.0, 0.0], (2, 1))))
+    assert np.array_equal(u[[0, 2, 3]], np.tile([0.0, 0.0, 1.0], (3, 1))) and np.array_equal(
+        u[[1, 4]], np.tile([0.0, -1.0, 0.0], (2, 1))
+    )
     np.testing.assert_allclose(u[5], p[5] / np.linalg.norm(p[5]), rtol=1e-15)
     for r, pi, ui in zip(rows, p, u):
         ji = fd_jinv(skewed_kernels, pi)

@@ -1,5 +1,6 @@
 """Every C kernel refuses NaN and infinities in any input scalar with INVALID_INPUT and leaves its
 outputs untouched (the finiteness tests are printed as one sum of x - x; this pins them down)."""
+
 import numpy as np
 import pytest
 

@@ -7,6 +7,7 @@ machine's (tool_pose, tool_ik, tool_jacobian) over the shipped wrists, the narro
 the rigid tool (the budget of a name is the most any of them needs).  `make bench` measures what
 the counts cost.
 """
+
 import json
 from pathlib import Path
 
@@ -22,8 +23,11 @@ def _budgets():
 
 
 def _counts(ops: dict) -> dict:
-    return {"div": ops.get("div", 0), "sqrt": ops.get("sqrt", 0),
-            "libm": sum(n for op, n in ops.items() if op not in NOT_LIBM)}
+    return {
+        "div": ops.get("div", 0),
+        "sqrt": ops.get("sqrt", 0),
+        "libm": sum(n for op, n in ops.items() if op not in NOT_LIBM),
+    }
 
 
 @pytest.fixture(scope="module", params=["default", "wrist", "ac", "limited", "rigid"])

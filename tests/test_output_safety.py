@@ -1,6 +1,7 @@
 """A user's files are never at risk: every command writes only what it made, refuses anything else
 with exit 2 and one line naming the path, and a crash at any moment leaves the old tree or the new.
 """
+
 import json
 import os
 import random
@@ -20,8 +21,9 @@ from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
 
 def _snapshot(folder: Path) -> dict:
     """Every path under ``folder`` (hidden ones too) with its bytes or None for a folder."""
-    return {p.relative_to(folder).as_posix(): (p.read_bytes() if p.is_file() else None)
-            for p in sorted(folder.rglob("*"))}
+    return {
+        p.relative_to(folder).as_posix(): (p.read_bytes() if p.is_file() else None) for p in sorted(folder.rglob("*"))
+    }
 
 
 def _refused(res, *words):
@@ -59,15 +61,31 @@ def test_out_dot_in_a_clone_refuses_and_keeps_git_and_uncommitted_work(tmp_path)
     (clone / "README.md").write_text("edited\n")
     before = _snapshot(clone)
     # -P: this working tree's derive, not the clone's (which is the last commit's)
-    res = subprocess.run([sys.executable, "-P", "-m", "derive", "regenerate", "--out", "."], cwd=clone,
-                         capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    res = subprocess.run(
+        [sys.executable, "-P", "-m", "derive", "regenerate", "--out", "."],
+        cwd=clone,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     _refused(res, ".git")
     assert _snapshot(clone) == before
     assert subprocess.run(["git", "-C", str(clone), "fsck", "--no-progress"], capture_output=True).returncode == 0
 
 
-@pytest.mark.parametrize("case", ["user folder", "file", "below a file", "repository", "geometry's folder",
-                                  "geometry's grandparent", "the package", "symlink"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "user folder",
+        "file",
+        "below a file",
+        "repository",
+        "geometry's folder",
+        "geometry's grandparent",
+        "the package",
+        "symlink",
+    ],
+)
 def test_refused_paths_change_nothing(tmp_path, case):
     geo = SKEWED
     if case == "user folder":
@@ -141,7 +159,7 @@ def test_new_empty_and_own_folders_are_written(tmp_path, hp1_tree):
         output.write_tree(files, out)
         assert _snapshot(out) == hp1_tree
     assert json.loads((own / "manifest.json").read_text())["made_by"] == output.MARKER
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "new", "own"]   # nothing left beside
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "new", "own"]  # nothing left beside
 
 
 def test_default_out_is_generated_only_for_the_default_geometry(tmp_path):
@@ -149,10 +167,14 @@ def test_default_out_is_generated_only_for_the_default_geometry(tmp_path):
     name (the C prefix) but not its folder, and the command says where it wrote."""
     from derive.commands.common import default_out
 
-    (tmp_path / "skewed_calibrated.toml").write_bytes(SKEWED.read_bytes())           # name = "skewed"
-    res = subprocess.run([sys.executable, "-P", "-m", "derive", "regenerate", "--geometry", "skewed_calibrated.toml",
-                          "--no-figures"],
-                         cwd=tmp_path, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    (tmp_path / "skewed_calibrated.toml").write_bytes(SKEWED.read_bytes())  # name = "skewed"
+    res = subprocess.run(
+        [sys.executable, "-P", "-m", "derive", "regenerate", "--geometry", "skewed_calibrated.toml", "--no-figures"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["build", "skewed_calibrated.toml"]
     assert sorted(p.name for p in (tmp_path / "build").iterdir()) == ["skewed_calibrated"]
@@ -163,7 +185,7 @@ def test_default_out_is_generated_only_for_the_default_geometry(tmp_path):
     assert default_out(ROOT / "derive" / "geometries" / "tricept_hp1.toml") == Path("generated")
     make = subprocess.run(["make", "-n", "regenerate", f"GEOMETRY={SKEWED}"], cwd=ROOT, capture_output=True, text=True)
     line = next(li for li in make.stdout.splitlines() if "derive regenerate" in li)
-    assert "--out" not in line                    # the CLI's default: build/skewed
+    assert "--out" not in line  # the CLI's default: build/skewed
     make = subprocess.run(["make", "-n", "regenerate", "OUT=generated"], cwd=ROOT, capture_output=True, text=True)
     assert "--out generated" in make.stdout
     assert "build/<file stem>/" in subprocess.run(["make", "help"], cwd=ROOT, capture_output=True, text=True).stdout
@@ -228,13 +250,18 @@ def two_trees(hp1_generated, tmp_path_factory):
     old, new = folder / "old.py", folder / "new.py"
     old.write_text(repr({k: output.as_bytes(v) for k, v in skewed.items()}))
     new.write_text(repr({k: output.as_bytes(v) for k, v in hp1_generated.files.items()}))
-    return {"old": (old, {k: output.as_bytes(v) for k, v in skewed.items()}),
-            "new": (new, {k: output.as_bytes(v) for k, v in hp1_generated.files.items()})}
+    return {
+        "old": (old, {k: output.as_bytes(v) for k, v in skewed.items()}),
+        "new": (new, {k: output.as_bytes(v) for k, v in hp1_generated.files.items()}),
+    }
 
 
 def _kill_points(n_files):
-    return [f"write{k}" for k in (0, 1, n_files // 2, n_files - 1)] + \
-        ["before swap", "after swap", "while removing the old tree"]
+    return [f"write{k}" for k in (0, 1, n_files // 2, n_files - 1)] + [
+        "before swap",
+        "after swap",
+        "while removing the old tree",
+    ]
 
 
 def test_sigkill_at_every_stage_leaves_the_old_or_the_new_tree(tmp_path, two_trees):
@@ -263,8 +290,12 @@ def test_sigkill_at_random_moments_of_a_real_regenerate(tmp_path, hp1_tree, two_
     new = output.read_tree(out)
     for _ in range(3):
         output.write_tree(old, out)
-        proc = subprocess.Popen([sys.executable, "-m", "derive", "regenerate", "--out", str(out), "--no-figures"],
-                                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "derive", "regenerate", "--out", str(out), "--no-figures"],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         time.sleep(rng.uniform(0.7, 1.0) * span)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -275,11 +306,16 @@ def test_sigkill_at_random_moments_of_a_real_regenerate(tmp_path, hp1_tree, two_
 
 # --- single files and the other commands -------------------------------------------------------
 
+
 def test_single_file_options_refuse_a_users_file(tmp_path):
     mine = tmp_path / "mine.txt"
     mine.write_text("mine\n")
-    cases = [("simulate", "--t-end", "0.01", "--csv", mine), ("simulate", "--t-end", "0.01", "--plot", mine),
-             ("check", "--json", mine), ("optimize", "--toml", mine)]
+    cases = [
+        ("simulate", "--t-end", "0.01", "--csv", mine),
+        ("simulate", "--t-end", "0.01", "--plot", mine),
+        ("check", "--json", mine),
+        ("optimize", "--toml", mine),
+    ]
     for args in cases:
         res = run_cli(*args)
         _refused(res, str(mine), "not written by this command")

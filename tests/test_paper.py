@@ -1,4 +1,5 @@
 """The paper check: every printed entry is judged, the zero test can fail, errata are stable."""
+
 import json
 import re
 
@@ -7,8 +8,8 @@ import sympy as sp
 
 from derive.model import algebra
 from derive.model import parallel as M
-from derive.paper import equations as paper
 from derive.paper import check
+from derive.paper import equations as paper
 from tests import docs_facts
 from tests.conftest import GENERATED, SKEWED, run_cli
 
@@ -60,9 +61,14 @@ def test_zero_test_rejects_a_perturbed_entry(pe):
     """The check is not vacuous: a small change to any printed entry is found."""
     model = M.symbolic_equilateral()
     derived, radicals = check._derived_entry(model, pe)
-    bump = {"2": M.b * sp.sin(M.beta) / 7, "3": sp.sin(M.alpha) * sp.sin(M.beta) / 3, "4": M.a * M.b / 5,
-            "6": sp.cos(M.alpha) / (3 * paper.q1), "9": M.px / (M.px**2 + M.py**2 + M.pz**2),
-            "10": sp.Rational(1, 2)}[pe.equation]
+    bump = {
+        "2": M.b * sp.sin(M.beta) / 7,
+        "3": sp.sin(M.alpha) * sp.sin(M.beta) / 3,
+        "4": M.a * M.b / 5,
+        "6": sp.cos(M.alpha) / (3 * paper.q1),
+        "9": M.px / (M.px**2 + M.py**2 + M.pz**2),
+        "10": sp.Rational(1, 2),
+    }[pe.equation]
     assert algebra.is_zero(pe.expr - derived, radicals) == ((pe.equation, pe.entry) not in NOT_CONSISTENT)
     assert not algebra.is_zero(pe.expr + bump - derived, radicals)
 
@@ -111,8 +117,16 @@ def test_check_passes_and_writes_the_json_contract(check_json):
     assert {k["precision"] for k in data["kernels"]} == {"double", "float"}
     assert all(k["points"] >= 1000 for k in data["kernels"])
     # the saved CasADi functions, under their own key
-    assert {k["function"] for k in data["casadi"]} == {"ik_x", "ik_p", "ta", "jinv", "jacobian",
-                                                       "cldk_step_inverse", "cldk_step_transpose", "ratios"}
+    assert {k["function"] for k in data["casadi"]} == {
+        "ik_x",
+        "ik_p",
+        "ta",
+        "jinv",
+        "jacobian",
+        "cldk_step_inverse",
+        "cldk_step_transpose",
+        "ratios",
+    }
     assert all(k["status"] == "pass" and k["points"] >= 1000 for k in data["casadi"])
     _docs_quote_the_check(data)
 
@@ -120,35 +134,57 @@ def test_check_passes_and_writes_the_json_contract(check_json):
 def _docs_quote_the_check(data):
     """docs/derivation.md, docs/direct-kinematics.md and docs/firmware.md quote what this check
     printed (deterministic: fixed points, the installed compilers)."""
-    err = {(k["function"], k["language"], k["precision"]): k["max_error_ulps"]
-           for k in data["kernels"] + data["casadi"]}
+    err = {
+        (k["function"], k["language"], k["precision"]): k["max_error_ulps"] for k in data["kernels"] + data["casadi"]
+    }
     functions = list(dict.fromkeys(k["function"] for k in data["kernels"]))
 
     def cell(key):
         return f"{err[key]:.2f}" if key in err else "–"
-    docs_facts.check_table("accuracy", [[f"`{fn}`", *(cell((fn, lang, prec)) for lang, prec in (
-        ("c", "double"), ("c", "float"), ("python", "double"), ("casadi", "double")))] for fn in functions])
-    relative = next(k["max_relative_error"] for k in data["kernels"]
-                    if (k["function"], k["language"], k["precision"]) == ("ik_p", "c", "float"))
+
+    docs_facts.check_table(
+        "accuracy",
+        [
+            [
+                f"`{fn}`",
+                *(
+                    cell((fn, lang, prec))
+                    for lang, prec in (("c", "double"), ("c", "float"), ("python", "double"), ("casadi", "double"))
+                ),
+            ]
+            for fn in functions
+        ],
+    )
+    relative = next(
+        k["max_relative_error"]
+        for k in data["kernels"]
+        if (k["function"], k["language"], k["precision"]) == ("ik_p", "c", "float")
+    )
     docs_facts.check("firmware.ik_p.float_relative", relative, ".1e")
     rows = []
     for lang, label in (("c double", "C double"), ("c float", "C float"), ("python", "Python twin")):
         i = next(i for i in data["identities"] if i["name"].startswith(f"dk_newton ({lang}) converges"))
         assert i["status"] == "pass", i
         poses, tol = re.fullmatch(r"(\d+) poses, tol (\S+) mm", i["method"]).groups()
-        worst, mean, dp = re.search(r"worst (\d+) iterations, mean (\S+), .*max \|p - p_true\| (\S+) mm",
-                                    i["detail"]).groups()
+        worst, mean, dp = re.search(
+            r"worst (\d+) iterations, mean (\S+), .*max \|p - p_true\| (\S+) mm", i["detail"]
+        ).groups()
         rows.append([label, poses, tol, worst, mean, dp])
     docs_facts.check_table("dk_newton.grid", rows)
 
 
 # --- the paper's robot, and its poses in another workspace ---------------------------------------
 
+
 def _geo(**change):
     from derive import geometry
 
-    data = {"name": "g", "base": {"side": 600.0}, "platform": {"side": 173.0},
-            "workspace": {"r": [930.0, 1530.0], "alpha_deg": [-60.0, 60.0], "beta_deg": [-60.0, 60.0]}}
+    data = {
+        "name": "g",
+        "base": {"side": 600.0},
+        "platform": {"side": 173.0},
+        "workspace": {"r": [930.0, 1530.0], "alpha_deg": [-60.0, 60.0], "beta_deg": [-60.0, 60.0]},
+    }
     for key, value in change.items():
         section, field = key.split("__")
         data[section] = {**data[section], field: value} if field != "points" else {"points": value}
@@ -160,9 +196,14 @@ def test_is_paper_geometry_decides_in_one_place(hp1):
 
     assert paper.is_paper_geometry(hp1) and paper.is_paper_geometry(_geo())
     assert not paper.is_paper_geometry(geometry.load(SKEWED))
-    for change in ({"base__side": 601.0}, {"platform__side": 172.0}, {"workspace__r": [930.0, 1500.0]},
-                   {"workspace__alpha_deg": [-60.0, 55.0]}, {"workspace__beta_deg": [-59.0, 60.0]},
-                   {"base__points": [list(v) for v in geometry.equilateral_points(600.0)]}):
+    for change in (
+        {"base__side": 601.0},
+        {"platform__side": 172.0},
+        {"workspace__r": [930.0, 1500.0]},
+        {"workspace__alpha_deg": [-60.0, 55.0]},
+        {"workspace__beta_deg": [-59.0, 60.0]},
+        {"base__points": [list(v) for v in geometry.equilateral_points(600.0)]},
+    ):
         assert not paper.is_paper_geometry(_geo(**change)), change
 
 
@@ -179,8 +220,12 @@ def test_the_mapping_keeps_places_in_the_box(hp1):
     for xi in x:
         np.testing.assert_allclose(paper.map_x(hp1, xi), xi, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(paper.x_of(paper.p_of(xi)), xi, rtol=1e-12, atol=1e-12)
-    other = _geo(base__side=800.0, workspace__r=[1100.0, 1900.0], workspace__alpha_deg=[-20.0, 50.0],
-                 workspace__beta_deg=[-45.0, 15.0])
+    other = _geo(
+        base__side=800.0,
+        workspace__r=[1100.0, 1900.0],
+        workspace__alpha_deg=[-20.0, 50.0],
+        workspace__beta_deg=[-45.0, 15.0],
+    )
     lo = np.array([1100.0, deg(-20.0), deg(-45.0)])
     hi = np.array([1900.0, deg(50.0), deg(15.0)])
     np.testing.assert_allclose(paper.map_x(other, (930.0, -math.pi / 3, -math.pi / 3)), lo, rtol=1e-8)
@@ -188,7 +233,7 @@ def test_the_mapping_keeps_places_in_the_box(hp1):
     np.testing.assert_allclose(paper.map_x(other, (1230.0, 0.0, 0.0)), (lo + hi) / 2, rtol=1e-12)
     assert [paper.map_radius(other, r) for r in (930.0, 1230.0, 1530.0)] == [1100.0, 1500.0, 1900.0]
     mapped = np.array([paper.map_x(other, xi) for xi in x] + [paper.map_x(other, (2000.0, 1.2, -1.2))])
-    assert np.all(mapped > lo) and np.all(mapped < hi)          # strictly inside, also from outside (clamped)
+    assert np.all(mapped > lo) and np.all(mapped < hi)  # strictly inside, also from outside (clamped)
 
 
 def test_report_says_the_errata_concern_the_paper_on_another_robot(skewed_out):
@@ -205,5 +250,7 @@ def test_check_paper_section_says_whose_errata_they_are(findings, hp1):
     assert ours[0] == "Paper (printed beside derived):" and "36 of 39 entries consistent" in ours[-1]
     other = paper_section(geometry.load(SKEWED), findings)
     assert other[:-1] == ours
-    assert (other[-1].startswith("  These concern the printed paper, not 'skewed'")
-            and "not faults of 'skewed'" in other[-1])
+    assert (
+        other[-1].startswith("  These concern the printed paper, not 'skewed'")
+        and "not faults of 'skewed'" in other[-1]
+    )

@@ -8,6 +8,7 @@ the workspace analysis's (an SVD or a condition number per pose) run again in a 
 kernel other than the one this CPU gets, and must pass there too: they compare numbers with
 tolerances, never text or bits.
 """
+
 import ctypes
 import glob
 import os
@@ -49,8 +50,9 @@ def _core(kernel: str | None) -> str:
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
     if kernel is not None:
         env["OPENBLAS_CORETYPE"] = kernel
-    return subprocess.run([sys.executable, "-c", CORENAME], env=env, capture_output=True, text=True,
-                          check=True).stdout.strip()
+    return subprocess.run(
+        [sys.executable, "-c", CORENAME], env=env, capture_output=True, text=True, check=True
+    ).stdout.strip()
 
 
 def test_blas_dependent_tests_pass_on_another_openblas_kernel(tmp_path):
@@ -61,9 +63,28 @@ def test_blas_dependent_tests_pass_on_another_openblas_kernel(tmp_path):
     assert kernel is not None, f"OPENBLAS_CORETYPE is not honoured: every kernel reads {own}"
     forced = _core(kernel)
     env = {**os.environ, "OPENBLAS_CORETYPE": kernel}
-    res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider",
-                          "-m", "not thorough", "--basetemp", str(tmp_path / "t"), *BLAS_TESTS],
-                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-n",
+            "0",
+            "-p",
+            "no:cacheprovider",
+            "-m",
+            "not thorough",
+            "--basetemp",
+            str(tmp_path / "t"),
+            *BLAS_TESTS,
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=3600,
+    )
     tail = "\n".join(res.stdout.splitlines()[-15:])
     assert res.returncode == 0, f"with OPENBLAS_CORETYPE={kernel} (kernel {forced}, this CPU's: {own}):\n{tail}"
     assert " passed" in tail and " failed" not in tail, tail

@@ -1,4 +1,5 @@
 """Regeneration: deterministic, atomic, fresh, and for any geometry (not only the paper's)."""
+
 import json
 import os
 import shutil
@@ -9,7 +10,6 @@ import pytest
 from derive import output
 from derive.autodiff import sx as casadi_export
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli
-
 
 # an earlier output folder of ours: its manifest lists what it holds
 PREVIOUS = {"manifest.json": b'{"made_by": "tricept-derive", "files": {"old.txt": ""}}\n', "old.txt": b"previous"}
@@ -37,11 +37,20 @@ def test_regeneration_is_byte_identical_across_processes(tmp_path):
         res = run_cli("regenerate", "--out", out, env=env)
         assert res.returncode == 0, res.stderr
         outs.append(_tree(out))
-    assert outs[0] == outs[1]            # the figures too: their PNGs are byte-stable
+    assert outs[0] == outs[1]  # the figures too: their PNGs are byte-stable
     assert outs[0] == _tree(GENERATED)
     kernels = sorted(p for p in outs[0] if not p.startswith(("figures/", "linuxcnc/")))
-    assert kernels == sorted(["REPORT.md", "c/CMakeLists.txt", "c/tricept.c", "c/tricept.h", "manifest.json",
-                              "python/tricept.py", *_casadi_files("tricept")])
+    assert kernels == sorted(
+        [
+            "REPORT.md",
+            "c/CMakeLists.txt",
+            "c/tricept.c",
+            "c/tricept.h",
+            "manifest.json",
+            "python/tricept.py",
+            *_casadi_files("tricept"),
+        ]
+    )
     assert "linuxcnc/triceptkins.c" in outs[0] and "linuxcnc/manifest.json" in outs[0]
     assert "figures/manifest.json" in outs[0] and "figures/fig6_ellipses.png" in outs[0]
 
@@ -54,8 +63,11 @@ def test_freshness_names_what_is_stale(hp1_generated, tmp_path):
     path.write_text(path.read_text().replace("TRICEPT_R(1.0)", "TRICEPT_R(1.00)", 1))
     (out / "python" / "tricept.py").unlink()
     (out / "extra.txt").write_text("x")
-    assert (output.differences(hp1_generated.files, out, skip=("figures",))
-            == ["c/tricept.c", "extra.txt", "python/tricept.py"])
+    assert output.differences(hp1_generated.files, out, skip=("figures",)) == [
+        "c/tricept.c",
+        "extra.txt",
+        "python/tricept.py",
+    ]
 
 
 def test_hand_edited_files_are_those_whose_hash_the_manifests_do_not_record(tmp_path):
@@ -64,11 +76,11 @@ def test_hand_edited_files_are_those_whose_hash_the_manifests_do_not_record(tmp_
     assert output.edited_by_hand(out) == []
     for rel in ("c/tricept.c", "linuxcnc/tricept.ini", "figures/fig2_workspace.png"):
         (out / rel).write_bytes((out / rel).read_bytes() + b"\n")
-    (out / "python" / "tricept.py").unlink()                  # missing is not edited
+    (out / "python" / "tricept.py").unlink()  # missing is not edited
     assert output.edited_by_hand(out) == ["c/tricept.c", "figures/fig2_workspace.png", "linuxcnc/tricept.ini"]
     assert output.edited_by_hand(out, skip=("figures",)) == ["c/tricept.c", "linuxcnc/tricept.ini"]
     assert output.edited_by_hand(out / "linuxcnc") == ["tricept.ini"]
-    output.write_tree(PREVIOUS, tmp_path / "old")              # a manifest without hashes names nothing
+    output.write_tree(PREVIOUS, tmp_path / "old")  # a manifest without hashes names nothing
     assert output.edited_by_hand(tmp_path / "old") == [] and output.edited_by_hand(tmp_path) == []
 
 
@@ -77,15 +89,18 @@ def test_regenerate_names_each_hand_edited_file_it_replaces(tmp_path):
     neither named nor replaced."""
     out = tmp_path / "gen"
     shutil.copytree(GENERATED, out)
-    edited = {rel: (out / rel).read_bytes() + b"/* mine */\n" for rel in
-              ("c/tricept.c", "linuxcnc/tricept.hal", "figures/fig6_ellipses.png")}
+    edited = {
+        rel: (out / rel).read_bytes() + b"/* mine */\n"
+        for rel in ("c/tricept.c", "linuxcnc/tricept.hal", "figures/fig6_ellipses.png")
+    }
     for rel, data in edited.items():
         (out / rel).write_bytes(data)
     res = run_cli("regenerate", "--out", out, "--no-figures")
     assert res.returncode == 0, res.stderr
     notes = res.stderr.splitlines()
-    assert len(notes) == 2 and all(n.startswith("note: ") and "edited by hand" in n and "replaced" in n
-                                   for n in notes), res.stderr
+    assert len(notes) == 2 and all(
+        n.startswith("note: ") and "edited by hand" in n and "replaced" in n for n in notes
+    ), res.stderr
     assert str(out / "c" / "tricept.c") in notes[0] and str(out / "linuxcnc" / "tricept.hal") in notes[1]
     assert _tree(out) == {**_tree(GENERATED), "figures/fig6_ellipses.png": edited["figures/fig6_ellipses.png"]}
     assert output.edited_by_hand(out, skip=("figures",)) == []
@@ -108,7 +123,7 @@ def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_g
         output.write_tree(hp1_generated.files, out)
     monkeypatch.undo()
     assert _tree(out) == PREVIOUS
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]      # no temporary folders left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gen"]  # no temporary folders left
 
 
 def test_a_successful_write_replaces_the_folder_whole(tmp_path, hp1_generated):
@@ -121,16 +136,24 @@ def test_a_successful_write_replaces_the_folder_whole(tmp_path, hp1_generated):
 
 @pytest.mark.thorough
 def test_non_equilateral_geometry_regenerates_and_passes_the_check(skewed_out, tmp_path):
-    out = skewed_out          # `regenerate --geometry skewed.toml`, run once for the session (conftest.py)
-    assert sorted(output.read_tree(out, skip=("figures", "linuxcnc"))) == sorted([
-        "REPORT.md", "c/CMakeLists.txt", "c/skewed.c", "c/skewed.h", "manifest.json", "python/skewed.py",
-        *_casadi_files("skewed")])
+    out = skewed_out  # `regenerate --geometry skewed.toml`, run once for the session (conftest.py)
+    assert sorted(output.read_tree(out, skip=("figures", "linuxcnc"))) == sorted(
+        [
+            "REPORT.md",
+            "c/CMakeLists.txt",
+            "c/skewed.c",
+            "c/skewed.h",
+            "manifest.json",
+            "python/skewed.py",
+            *_casadi_files("skewed"),
+        ]
+    )
     header = (out / "c" / "skewed.h").read_text()
     assert "skewed_status skewed_jinv(" in header and "SKEWED_USE_FLOAT" in header
     res = run_cli("check", "--geometry", SKEWED, "--out", out, "--json", tmp_path / "skewed.json")
     assert res.returncode == 0, res.stdout + res.stderr
     assert "check: passed" in res.stdout
-    assert "These concern the printed paper, not 'skewed'" in res.stdout       # the errata are the paper's
+    assert "These concern the printed paper, not 'skewed'" in res.stdout  # the errata are the paper's
 
 
 def _regenerate_and_check_machine(tmp_path, toml: str):
@@ -146,10 +169,15 @@ def _regenerate_and_check_machine(tmp_path, toml: str):
     data = json.loads((tmp_path / "check.json").read_text())
     tool = [k for k in data["kernels"] if k["function"].startswith("tool_")]
     assert {(k["function"], k["language"], k["precision"]) for k in tool} == {
-        (f, lang, prec) for f in ("tool_pose", "tool_ik", "tool_jacobian")
-        for lang, prec in (("c", "double"), ("c", "float"), ("python", "double"))}
+        (f, lang, prec)
+        for f in ("tool_pose", "tool_ik", "tool_jacobian")
+        for lang, prec in (("c", "double"), ("c", "float"), ("python", "double"))
+    }
     assert all(k["status"] == "pass" for k in tool) and set(data["tool"]["round_trip"]) == {
-        "python double", "c double", "c float"}
+        "python double",
+        "c double",
+        "c float",
+    }
 
 
 @pytest.mark.thorough

@@ -9,6 +9,7 @@ operations on lengths up to L = r_max + |h| + |t0 - c| (about 1950 mm), so a pos
 bound is that of the differences themselves (see test_tool_jacobian_matches_finite_differences).
 Runs with 200 points; `pytest -m thorough` repeats the checks with 2000.
 """
+
 import math
 import re
 import subprocess
@@ -18,9 +19,10 @@ import numpy as np
 import pytest
 
 from derive import runtime, verification
-from derive.machine import represent
 from derive.conventions.status import Status
-from tests.conftest import ROOT, TOOL_GEOMETRIES, machine_poses as _poses
+from derive.machine import represent
+from tests.conftest import ROOT, TOOL_GEOMETRIES
+from tests.conftest import machine_poses as _poses
 from tests.test_machine import _platform_from_angles, _twist_exp
 
 OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = (int(s) for s in Status)
@@ -45,8 +47,10 @@ def _call(b, runner: str, fn: str, *args):
     lib = b.c[runner.split()[1]]
     k = b.kernels[fn]
     n = len(args[0])
-    rows = [lib.call(fn, {a.name: (None if v is None else v[i]) for a, v in zip(k.inputs, args)}, sentinel=SENTINEL)
-            for i in range(n)]
+    rows = [
+        lib.call(fn, {a.name: (None if v is None else v[i]) for a, v in zip(k.inputs, args)}, sentinel=SENTINEL)
+        for i in range(n)
+    ]
     outs = np.array([r[1][0] for r in rows])
     shape = k.outputs[0].shape
     return outs.reshape((n,) + shape), np.array([r[0] for r in rows])
@@ -68,20 +72,23 @@ def _pose_error(nm, T1, T2):
 
 # --- against the model in mpmath -------------------------------------------------------------------
 
+
 def _mpmath_check(b, n, seed):
     ks = [k for k in b.gen.kernels if k.name.startswith("tool_")]
     res = verification.verify(b.folder, b.gen.derivation, ks, n=n, seed=seed, languages=("c", "python", "casadi"))
     report = verification.main_report(res)
     print("\n" + report)
     assert {(r.function, r.language, r.precision) for r in res} >= {
-        (k.name, lang, prec) for k in ks for lang, prec in (("c", "double"), ("c", "float"), ("python", "double"))}
+        (k.name, lang, prec) for k in ks for lang, prec in (("c", "double"), ("c", "float"), ("python", "double"))
+    }
     assert all(r.passed for r in res), report
     # the points left unjudged (within rounding of one of tool_ik's choices) are few
     assert all(r.undecided <= max(3, n // 100) for r in res), report
 
 
-@pytest.mark.parametrize("key", [k if k in ("wrist", "rigid") else pytest.param(k, marks=pytest.mark.thorough)
-                                 for k in GEOMETRIES])
+@pytest.mark.parametrize(
+    "key", [k if k in ("wrist", "rigid") else pytest.param(k, marks=pytest.mark.thorough) for k in GEOMETRIES]
+)
 def test_tool_kernels_match_mpmath(tool_built, key):
     """200 points per geometry; the A/C head and the narrow-limits wrist in the thorough tier, where
     every geometry also gets 2000."""
@@ -95,6 +102,7 @@ def test_tool_kernels_match_mpmath_thoroughly(tool_built, key):
 
 
 # --- tool_pose: the product of exponentials ----------------------------------------------------------
+
 
 @pytest.mark.parametrize("runner", RUNNERS)
 @pytest.mark.parametrize("key", list(GEOMETRIES))
@@ -125,12 +133,13 @@ def test_tool_pose_is_the_product_of_exponentials(tool_built, key, runner):
 
 # --- tool_ik: the round trip on every branch ---------------------------------------------------------
 
+
 def _branch_round_trip(b, runner, n, seed):
     nm = b.nm
     p, theta = _poses(nm, n, seed)
     T = nm.tool_pose(p, theta)
     T, p = _cast(runner, T, p)
-    branches = nm.tool_ik_branches(T)["theta"]                    # (n, 2, nw), principal angles
+    branches = nm.tool_ik_branches(T)["theta"]  # (n, 2, nw), principal angles
     legs = nm.legs(p)
     L, u = _length(nm), _u(runner)
     for k in range(2):
@@ -190,7 +199,7 @@ def test_nearest_ref_modulo_two_pi(tool_built, runner):
     b = tool_built["ac"]
     p, theta = _poses(b.nm, 50, 8)
     theta[:, 0] = np.random.default_rng(8).uniform(-3.0, 3.0, 50)
-    theta[:, 1] = np.clip(theta[:, 1], 0.2, 1.5)              # away from the singularity
+    theta[:, 1] = np.clip(theta[:, 1], 0.2, 1.5)  # away from the singularity
     T = b.nm.tool_pose(p, theta)
     turn = np.where(theta[:, 0] < 0, 2 * np.pi, -2 * np.pi)
     ref = np.concatenate([b.nm.legs(p), np.stack([theta[:, 0] + turn + 0.01, theta[:, 1] - 0.01], -1)], -1)
@@ -202,6 +211,7 @@ def test_nearest_ref_modulo_two_pi(tool_built, runner):
 
 
 # --- tool_jacobian: against the derivative of the pose ---------------------------------------------
+
 
 def _vee(S):
     return np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]]) / 2
@@ -233,8 +243,9 @@ def test_tool_jacobian_matches_finite_differences(tool_built, key, runner):
             (dp if k < 3 else dth)[k if k < 3 else k - 3] = h
             Tp, Tm = b.py.tool_pose(p[i] + dp, theta[i] + dth), b.py.tool_pose(p[i] - dp, theta[i] - dth)
             R = b.py.tool_pose(p[i], theta[i])[3:].reshape(3, 3)
-            cols.append(np.concatenate([(Tp[:3] - Tm[:3]) / (2 * h),
-                                        _vee((Tp[3:] - Tm[3:]).reshape(3, 3) / (2 * h) @ R.T)]))
+            cols.append(
+                np.concatenate([(Tp[:3] - Tm[:3]) / (2 * h), _vee((Tp[3:] - Tm[3:]).reshape(3, 3) / (2 * h) @ R.T)])
+            )
         fd = np.stack(cols, -1)
         fd = np.concatenate([fd[:, :3] @ Jpar[i], fd[:, 3:]], -1)
         bound = 1e-7 + (GROWTH * _u(runner) * kappa[i] if runner == "c float" else 0.0)
@@ -247,6 +258,7 @@ def test_tool_jacobian_matches_finite_differences(tool_built, key, runner):
 
 
 # --- statuses: the wrist singularity, the limits, invalid input ----------------------------------------
+
 
 @pytest.mark.parametrize("runner", RUNNERS)
 @pytest.mark.parametrize("key", ("wrist", "ac"))
@@ -262,7 +274,7 @@ def test_wrist_singularity_is_singular_with_outputs_written(tool_built, key, run
     for r, want in ((ref, ref[:, 3]), (None, np.zeros(len(p)))):
         joints, st = _call(b, runner, "tool_ik", T, r)
         assert np.all(st == SINGULAR)
-        assert not np.any(joints == SENTINEL) and np.all(np.isfinite(joints))      # written
+        assert not np.any(joints == SENTINEL) and np.all(np.isfinite(joints))  # written
         np.testing.assert_array_equal(joints[:, 3], want)
         Tb, _ = _call(b, runner, "tool_pose", pc, joints[:, 3:])
         dP, dR = _pose_error(b.nm, Tb, T)
@@ -339,7 +351,7 @@ def test_tool_pose_and_jacobian_outside(tool_built, runner):
     """An angle beyond its limit or p beyond the box: OUTSIDE_WORKSPACE, outputs computed."""
     b = tool_built["wrist"]
     p = np.array([[0.0, 0.0, 1200.0], [0.0, 0.0, 1700.0]])
-    theta = np.array([[0.1, 2.0, 0.3], [0.1, 0.2, 0.3]])           # 2.0 rad > 110 deg
+    theta = np.array([[0.1, 2.0, 0.3], [0.1, 0.2, 0.3]])  # 2.0 rad > 110 deg
     for fn in ("tool_pose", "tool_jacobian"):
         out, st = _call(b, runner, fn, p, theta)
         assert np.all(st == OUTSIDE) and np.all(np.isfinite(out)), fn
@@ -381,7 +393,7 @@ def test_non_finite_input_is_invalid(tool_built, key, precision):
     inputs = verification.random_inputs(b.geo, 3, seed=11, spill=0.0)
     ik_q = b.py.ik_p(inputs["p"])
     if "ref_none" in inputs:
-        inputs["ref_none"][:] = False                  # ref given (NULL is not an entry to poison)
+        inputs["ref_none"][:] = False  # ref given (NULL is not an entry to poison)
     for name, k in b.kernels.items():
         if not name.startswith("tool_"):
             continue
@@ -418,8 +430,21 @@ def test_singular_tolerance_override(tool_built, tmp_path):
     SINGULAR with J untouched; tool_ik returns SINGULAR with its joints written."""
     b = tool_built["wrist"]
     lib = tmp_path / "libsing.so"
-    subprocess.run(["gcc", *runtime.STRICT_FLAGS, "-O2", "-fPIC", "-shared", "-DTRICEPT_SINGULAR_TOL=2.0",
-                    "-o", str(lib), str(b.folder / "c" / "tricept.c"), "-lm"], check=True)
+    subprocess.run(
+        [
+            "gcc",
+            *runtime.STRICT_FLAGS,
+            "-O2",
+            "-fPIC",
+            "-shared",
+            "-DTRICEPT_SINGULAR_TOL=2.0",
+            "-o",
+            str(lib),
+            str(b.folder / "c" / "tricept.c"),
+            "-lm",
+        ],
+        check=True,
+    )
     ck = runtime.CLibrary(lib, b.name, b.gen.kernels, "double")
     p, theta = _poses(b.nm, 5, 16)
     T = b.nm.tool_pose(p, theta)
@@ -431,6 +456,7 @@ def test_singular_tolerance_override(tool_built, tmp_path):
 
 
 # --- C against Python, tool_fk ---------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("key", list(GEOMETRIES))
 def test_c_and_python_agree(tool_built, key):
@@ -484,11 +510,11 @@ def test_tool_fk_statuses(tool_built):
     st, T, _ = c.tool_fk(bad_theta)
     assert st == INVALID and T is None
     far = joints.copy()
-    far[1] = far[0] + 5000.0                          # no pose has these legs
+    far[1] = far[0] + 5000.0  # no pose has these legs
     st, T, _ = c.tool_fk(far)
     assert st == NOT_CONVERGED and T is None
     outside = joints.copy()
-    outside[4] = math.radians(150.0)                  # theta_2 beyond 110 deg: the pose is computed
+    outside[4] = math.radians(150.0)  # theta_2 beyond 110 deg: the pose is computed
     st, T, _ = c.tool_fk(outside)
     assert st == OUTSIDE and T is not None
     Tp, _, stp = b.py.tool_fk(np.array([bad_theta, far, outside]), return_status=True)
@@ -496,6 +522,7 @@ def test_tool_fk_statuses(tool_built):
 
 
 # --- the rigid tool ---------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("runner", RUNNERS)
 def test_rigid_tool_pose_and_ik(tool_built, runner):
@@ -512,7 +539,7 @@ def test_rigid_tool_pose_and_ik(tool_built, runner):
     assert np.max(np.abs(T[:, :3] - (pc + R @ nm.t0))) <= GROWTH * u * L
     assert np.max(np.abs(T[:, 3:].reshape(-1, 3, 3) - R @ nm.R0)) <= GROWTH * u
     Tq = T.copy()
-    Tq[:, 3:] = 0.0                                    # the rotation is ignored (but must be finite)
+    Tq[:, 3:] = 0.0  # the rotation is ignored (but must be finite)
     q, st = _call(b, runner, "tool_ik", *_cast(runner, Tq))
     assert np.all(st == OK)
     assert np.max(np.abs(q - nm.legs(pc))) <= GROWTH * u * L * 10
@@ -521,15 +548,18 @@ def test_rigid_tool_pose_and_ik(tool_built, runner):
 def test_rigid_tool_statuses(tool_built):
     b = tool_built["rigid"]
     eye = np.eye(3).ravel()
-    for T, want in ((np.concatenate([[0.0, 0.0, 0.0], eye]), INVALID),          # out of reach
-                    (np.concatenate([[0.0, 900.0, 0.0], eye]), INVALID),        # on the y axis
-                    (np.concatenate([[0.0, 0.0, 2500.0], eye]), OUTSIDE)):      # r > r_max
+    for T, want in (
+        (np.concatenate([[0.0, 0.0, 0.0], eye]), INVALID),  # out of reach
+        (np.concatenate([[0.0, 900.0, 0.0], eye]), INVALID),  # on the y axis
+        (np.concatenate([[0.0, 0.0, 2500.0], eye]), OUTSIDE),
+    ):  # r > r_max
         for runner in RUNNERS:
             q, st = _call(b, runner, "tool_ik", T[None])
             assert st[0] == want, (runner, T[:3])
 
 
 # --- the generated files ----------------------------------------------------------------------------
+
 
 def test_header_declares_the_contract(tool_built):
     for key in WRISTS:
@@ -546,8 +576,11 @@ def test_header_declares_the_contract(tool_built):
             f"{P}_real J[6 * {M}_JOINTS]);",
         ):
             assert decl in h, decl
-        assert re.search(rf"{P}_status {P}_tool_fk\(const {P}_real joints\[{M}_JOINTS\], const {P}_real p_seed\[3\],"
-                         rf"\s+{P}_real T\[12\], int \*iterations\);", h)
+        assert re.search(
+            rf"{P}_status {P}_tool_fk\(const {P}_real joints\[{M}_JOINTS\], const {P}_real p_seed\[3\],"
+            rf"\s+{P}_real T\[12\], int \*iterations\);",
+            h,
+        )
         assert "tool_ik (the one function that writes" in h
     h = (tool_built["rigid"].folder / "c" / "rigid.h").read_text()
     assert "rigid_status rigid_tool_pose(const rigid_real p[3], rigid_real T[12]);" in h
@@ -560,8 +593,18 @@ def test_header_declares_the_contract(tool_built):
 @pytest.mark.parametrize("flags", [["-O0"], ["-O3"], ["-Os", "-DTRICEPT_USE_FLOAT"], ["-O2", "-DTRICEPT_USE_FLOAT"]])
 @pytest.mark.parametrize("cc", ["gcc", "clang"])
 def test_wrist_c_builds_warning_free(tool_built, tmp_path, flags, cc):
-    subprocess.run([cc, *runtime.STRICT_FLAGS, *flags, "-c", str(tool_built["wrist"].folder / "c" / "tricept.c"),
-                    "-o", str(tmp_path / "t.o")], check=True)
+    subprocess.run(
+        [
+            cc,
+            *runtime.STRICT_FLAGS,
+            *flags,
+            "-c",
+            str(tool_built["wrist"].folder / "c" / "tricept.c"),
+            "-o",
+            str(tmp_path / "t.o"),
+        ],
+        check=True,
+    )
 
 
 def test_wrist_c_calls_no_libm_beyond_sqrt_and_trig(tool_built):
@@ -575,14 +618,31 @@ def test_wrist_c_calls_no_libm_beyond_sqrt_and_trig(tool_built):
 
 def test_header_usable_from_cplusplus(tool_built, tmp_path):
     src = tmp_path / "use.cc"
-    src.write_text('extern "C" {\n#include "tricept.h"\n}\nint main() { tricept_real j[TRICEPT_JOINTS];\n'
-                   "  const tricept_real T[12] = {0, 0, 1600, 1, 0, 0, 0, 1, 0, 0, 0, 1};\n"
-                   "  return tricept_tool_ik(T, nullptr, j) == TRICEPT_OK ? 0 : 1; }\n")
-    subprocess.run(["g++", "-std=c++11", "-Wall", "-Wextra", "-Werror", "-I", str(tool_built["wrist"].folder / "c"),
-                    "-c", str(src), "-o", str(tmp_path / "use.o")], check=True)
+    src.write_text(
+        'extern "C" {\n#include "tricept.h"\n}\nint main() { tricept_real j[TRICEPT_JOINTS];\n'
+        "  const tricept_real T[12] = {0, 0, 1600, 1, 0, 0, 0, 1, 0, 0, 0, 1};\n"
+        "  return tricept_tool_ik(T, nullptr, j) == TRICEPT_OK ? 0 : 1; }\n"
+    )
+    subprocess.run(
+        [
+            "g++",
+            "-std=c++11",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-I",
+            str(tool_built["wrist"].folder / "c"),
+            "-c",
+            str(src),
+            "-o",
+            str(tmp_path / "use.o"),
+        ],
+        check=True,
+    )
 
 
 # --- hostile inputs: finite but extreme ---------------------------------------------------------------
+
 
 def _extreme_cases(precision):
     t, h = (1e-20, 1e37) if precision == "float" else (1e-160, 1e300)
@@ -613,14 +673,19 @@ def test_extreme_finite_inputs_keep_the_invariants(tool_built, key, precision):
     base = {}
     for k in b.kernels.values():
         ik_q = b.py.ik_p(inputs["p"])
-        base.update({n: np.asarray(v, dtype=float) for n, v in verification.kernel_inputs(k, inputs, 0, ik_q).items()
-                     if v is not None})
+        base.update(
+            {
+                n: np.asarray(v, dtype=float)
+                for n, v in verification.kernel_inputs(k, inputs, 0, ik_q).items()
+                if v is not None
+            }
+        )
     for label, change in _extreme_cases(precision):
         for name, k in b.kernels.items():
             names = {a.name for a in k.inputs}
             if not name.startswith("tool_") or not set(change) & names:
                 continue
-            args = {**base, **{n: v[:a.size] for n, v in change.items() for a in k.inputs if a.name == n}}
+            args = {**base, **{n: v[: a.size] for n, v in change.items() for a in k.inputs if a.name == n}}
             args = {a.name: args[a.name] for a in k.inputs}
             with np.errstate(all="ignore"):
                 st, outs = b.c[precision].call(name, args, sentinel=SENTINEL)
@@ -643,8 +708,11 @@ DOCS = ROOT / "docs" / "machine.md"
 
 
 def _table(text, first_cell_pattern):
-    return [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in text.splitlines()
-            if ln.startswith("| ") and re.match(first_cell_pattern, ln.strip("| "))]
+    return [
+        [c.strip() for c in ln.strip().strip("|").split("|")]
+        for ln in text.splitlines()
+        if ln.startswith("| ") and re.match(first_cell_pattern, ln.strip("| "))
+    ]
 
 
 def test_docs_numbers_are_the_checks():
@@ -653,24 +721,35 @@ def test_docs_numbers_are_the_checks():
     import json
 
     text = DOCS.read_text()
-    checks = {g: json.loads((ROOT / "docs" / "machine-check" / f"{g}.json").read_text())
-              for g in ("tricept_hp1_wrist", "tricept_hp1_ac_head")}
+    checks = {
+        g: json.loads((ROOT / "docs" / "machine-check" / f"{g}.json").read_text())
+        for g in ("tricept_hp1_wrist", "tricept_hp1_ac_head")
+    }
     for d in checks.values():
         assert d["made_by"] == "tricept-derive" and all(k["status"] == "pass" for k in d["kernels"] + d["casadi"])
         assert all(i["status"] == "pass" for i in d["identities"])
-    errors = {(k["function"], f"{k['language']} {k['precision']}", g): k for g, d in checks.items()
-              for k in d["kernels"] + d["casadi"]}
+    errors = {
+        (k["function"], f"{k['language']} {k['precision']}", g): k
+        for g, d in checks.items()
+        for k in d["kernels"] + d["casadi"]
+    }
     rows = _table(text, r"`tool_\w+` \| (c|python|casadi) ")
     assert len(rows) == 12
     for fn, lp, wrist, ac in rows:
         for g, cell in (("tricept_hp1_wrist", wrist), ("tricept_hp1_ac_head", ac)):
             assert cell == f"{errors[(fn.strip('`'), lp, g)]['max_error_ulps']:.2f}", (fn, lp, g)
     undecided = {g: errors[("tool_ik", "c float", g)]["undecided"] for g in checks}
-    assert f"In float {undecided['tricept_hp1_wrist']} (three-axis wrist) and {undecided['tricept_hp1_ac_head']} " \
-           "(A/C head) of the 1000 tool_ik points" in " ".join(text.split())
+    assert (
+        f"In float {undecided['tricept_hp1_wrist']} (three-axis wrist) and {undecided['tricept_hp1_ac_head']} "
+        "(A/C head) of the 1000 tool_ik points" in " ".join(text.split())
+    )
     assert all(errors[(f, lp, g)]["undecided"] == 0 for f, lp, g in errors if lp != "c float")
-    fmt = {"position (u L)": ("position_u_L", "{:.2f}"), "rotation (u)": ("rotation_u", "{:.2f}"),
-           "legs (u L)": ("legs_u_L", "{:.2f}"), "tool_fk position (mm)": ("tool_fk_position_mm", "{:.2e}")}
+    fmt = {
+        "position (u L)": ("position_u_L", "{:.2f}"),
+        "rotation (u)": ("rotation_u", "{:.2f}"),
+        "legs (u L)": ("legs_u_L", "{:.2f}"),
+        "tool_fk position (mm)": ("tool_fk_position_mm", "{:.2e}"),
+    }
     trips = _table(text, r"tricept_hp1_(wrist|ac_head) \| [a-z]")
     assert len(trips) == 8
     for g, what, *cells in trips:
@@ -678,8 +757,10 @@ def test_docs_numbers_are_the_checks():
         for runner, cell in zip(("python double", "c double", "c float"), cells):
             assert cell == f.format(checks[g]["tool"]["round_trip"][runner][key]), (g, what, runner)
     flat = " ".join(text.split())
-    assert (f"{checks['tricept_hp1_wrist']['tool']['jacobian_vs_differences']:.2e} (three-axis wrist) and "
-            f"{checks['tricept_hp1_ac_head']['tool']['jacobian_vs_differences']:.2e} (A/C head)") in flat
+    assert (
+        f"{checks['tricept_hp1_wrist']['tool']['jacobian_vs_differences']:.2e} (three-axis wrist) and "
+        f"{checks['tricept_hp1_ac_head']['tool']['jacobian_vs_differences']:.2e} (A/C head)"
+    ) in flat
 
 
 def test_docs_op_counts_are_the_manifests(tool_built):
@@ -690,5 +771,7 @@ def test_docs_op_counts_are_the_manifests(tool_built):
     key = {"tricept_hp1_wrist": "wrist", "tricept_hp1_ac_head": "ac", "rigid_tool": "rigid"}
     for g, fn, *counts in rows:
         ops = json.loads(tool_built[key[g]].gen.files["manifest.json"])["functions"][fn.strip("`")]
-        assert ([int(c) for c in counts]
-                == [ops[o] for o in ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")]), (g, fn)
+        assert [int(c) for c in counts] == [ops[o] for o in ("add", "mul", "div", "sqrt", "sin", "cos", "atan2")], (
+            g,
+            fn,
+        )

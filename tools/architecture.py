@@ -4,6 +4,7 @@ tests/test_architecture.py holds the code to and docs/architecture.md is drawn f
 A unit is a module at derive/'s top or a subpackage (all its modules).  ``python tools/architecture.py``
 prints the page's table; ``--write`` puts it into docs/architecture.md between its markers.
 """
+
 from __future__ import annotations
 
 import sys
@@ -17,39 +18,90 @@ BEGIN, END = "<!-- dependency table: begin (tools/architecture.py --write) -->",
 # package's __init__ (the version string).
 UNITS: list[tuple[str, str, set[str]]] = [
     ("derive", "the package: its version", set()),
-    ("conventions", "statuses, exit statuses and the error type, tolerances, the ranges of every input",
-     set()),
+    ("conventions", "statuses, exit statuses and the error type, tolerances, the ranges of every input", set()),
     ("geometry", "the geometry file, validated, and its plain-number API", {"conventions"}),
     ("output", "where every command writes, and nothing else", {"conventions"}),
     ("model", "the SymPy derivation of the parallel structure and its zero test", {"geometry"}),
-    ("machine", "the wrist and tool: model, closed-form inverse kinematics, references",
-     {"conventions", "geometry", "model"}),
-    ("kernels", "the kernels' IR, their builders, references and the registry",
-     {"conventions", "geometry", "machine", "model"}),
+    (
+        "machine",
+        "the wrist and tool: model, closed-form inverse kinematics, references",
+        {"conventions", "geometry", "model"},
+    ),
+    (
+        "kernels",
+        "the kernels' IR, their builders, references and the registry",
+        {"conventions", "geometry", "machine", "model"},
+    ),
     ("lowering", "one CSE per kernel, temporaries placed, operations counted", {"conventions", "kernels"}),
     ("autodiff", "the kernels as differentiable CasADi functions", {"kernels", "lowering", "model"}),
     ("paper", "the printed equations, their check against the model, Table I", {"model"}),
-    ("backends", "one printer and template folder per output (c, python, casadi, report, linuxcnc)",
-     {"autodiff", "conventions", "derive", "geometry", "kernels", "lowering", "model", "output", "paper",
-      "runtime"}),
-    ("pipeline", "every stage for one geometry, and the manifest",
-     {"backends", "derive", "geometry", "kernels", "lowering", "model", "output", "paper"}),
+    (
+        "backends",
+        "one printer and template folder per output (c, python, casadi, report, linuxcnc)",
+        {"autodiff", "conventions", "derive", "geometry", "kernels", "lowering", "model", "output", "paper", "runtime"},
+    ),
+    (
+        "pipeline",
+        "every stage for one geometry, and the manifest",
+        {"backends", "derive", "geometry", "kernels", "lowering", "model", "output", "paper"},
+    ),
     ("runtime", "builds and loads generated C and Python", {"backends", "conventions"}),
-    ("headless", "LinuxCNC run headless in a private world (its own namespaces, /tmp and module folder)",
-     {"conventions"}),
-    ("verification", "every generated function against the model in mpmath",
-     {"autodiff", "backends", "conventions", "geometry", "kernels", "machine", "model", "paper", "runtime"}),
-    ("studies", "manipulability, figures, simulation, tool paths, every-solution direct kinematics",
-     {"conventions", "geometry", "kernels", "model", "output", "paper", "runtime"}),
+    (
+        "headless",
+        "LinuxCNC run headless in a private world (its own namespaces, /tmp and module folder)",
+        {"conventions"},
+    ),
+    (
+        "verification",
+        "every generated function against the model in mpmath",
+        {"autodiff", "backends", "conventions", "geometry", "kernels", "machine", "model", "paper", "runtime"},
+    ),
+    (
+        "studies",
+        "manipulability, figures, simulation, tool paths, every-solution direct kinematics",
+        {"conventions", "geometry", "kernels", "model", "output", "paper", "runtime"},
+    ),
     ("optimize", "the design optimisation by IPOPT", {"autodiff", "geometry"}),
-    ("calibration", "identification of a built machine from measured poses",
-     {"autodiff", "conventions", "geometry", "model", "output"}),
-    ("bench", "make bench: our kernels against every rival formulation",
-     {"autodiff", "backends", "conventions", "geometry", "kernels", "lowering", "machine", "model", "output",
-      "runtime", "verification"}),
-    ("commands", "the command line: one module per command",
-     {"backends", "calibration", "conventions", "geometry", "headless", "optimize", "output", "paper", "pipeline",
-      "runtime", "studies", "verification"}),
+    (
+        "calibration",
+        "identification of a built machine from measured poses",
+        {"autodiff", "conventions", "geometry", "model", "output"},
+    ),
+    (
+        "bench",
+        "make bench: our kernels against every rival formulation",
+        {
+            "autodiff",
+            "backends",
+            "conventions",
+            "geometry",
+            "kernels",
+            "lowering",
+            "machine",
+            "model",
+            "output",
+            "runtime",
+            "verification",
+        },
+    ),
+    (
+        "commands",
+        "the command line: one module per command",
+        {
+            "backends",
+            "calibration",
+            "conventions",
+            "geometry",
+            "headless",
+            "optimize",
+            "output",
+            "paper",
+            "pipeline",
+            "runtime",
+            "studies",
+            "verification",
+        },
+    ),
     ("__main__", "python -m derive", {"commands"}),
 ]
 ALLOWED = {name: deps for name, _, deps in UNITS}
@@ -65,8 +117,13 @@ def table() -> str:
     """The page's table: each unit, what it is, what it may import."""
     rows = ["| unit | what | may import |", "| --- | --- | --- |"]
     for name, what, deps in UNITS:
-        shown = f"`{name}`" if name in ("derive", "__main__") else f"`{name}/`" if (ROOT / "derive" / name).is_dir() \
+        shown = (
+            f"`{name}`"
+            if name in ("derive", "__main__")
+            else f"`{name}/`"
+            if (ROOT / "derive" / name).is_dir()
             else f"`{name}.py`"
+        )
         rows.append(f"| {shown} | {what} | {', '.join(sorted(deps)) or '-'} |")
     return "\n".join(rows) + "\n"
 

@@ -30,16 +30,30 @@ workspace limits enter none of these functions (they only set the C API's OUTSID
 flag); they matter for the design problem of :mod:`derive.optimize.design`, which takes them as its own
 variables.
 """
+
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
 import sympy as sp
 
-from ..model import parallel as M
-from ..kernels import (BY_NAME, NEAREST, ORTHONORMAL_TOL, REACH_TOL, SINGULAR_TOL2, SPECS, TOLERANCES, Arg, Builder,
-                       Kernel, Let, present, specs)
+from ..kernels import (
+    BY_NAME,
+    NEAREST,
+    ORTHONORMAL_TOL,
+    REACH_TOL,
+    SINGULAR_TOL2,
+    SPECS,
+    TOLERANCES,
+    Arg,
+    Builder,
+    Kernel,
+    Let,
+    present,
+    specs,
+)
 from ..lowering import Lowered, lower
+from ..model import parallel as M
 
 # The exported functions of the parallel structure (every geometry), in the order of the C API.
 EXPORTED = tuple(s.name for s in SPECS if s.casadi and s.machine is False)
@@ -59,12 +73,23 @@ def build_kernel(builder: Builder, name: str) -> Kernel:
 
 # --- SymPy to SX ------------------------------------------------------------------------------
 
-_FUNCTIONS = {sp.sin: ca.sin, sp.cos: ca.cos, sp.atan2: ca.atan2, sp.tan: ca.tan,
-              NEAREST: lambda x: ca.floor(x + 0.5)}    # ties differ from the C's (to even): measure zero
+_FUNCTIONS = {
+    sp.sin: ca.sin,
+    sp.cos: ca.cos,
+    sp.atan2: ca.atan2,
+    sp.tan: ca.tan,
+    NEAREST: lambda x: ca.floor(x + 0.5),
+}  # ties differ from the C's (to even): measure zero
 
 
-_RELATIONS = {">=": lambda a, b: a >= b, "<=": lambda a, b: a <= b, ">": lambda a, b: a > b,
-              "<": lambda a, b: a < b, "!=": lambda a, b: a != b, "==": lambda a, b: a == b}
+_RELATIONS = {
+    ">=": lambda a, b: a >= b,
+    "<=": lambda a, b: a <= b,
+    ">": lambda a, b: a > b,
+    "<": lambda a, b: a < b,
+    "!=": lambda a, b: a != b,
+    "==": lambda a, b: a == b,
+}
 
 
 def _fold(join, parts):
@@ -141,8 +166,6 @@ def matrix_to_sx(mat: sp.Matrix, env: dict) -> ca.SX:
     return ca.vertcat(*[ca.horzcat(*row) for row in rows])
 
 
-
-
 def _symbolic_input(arg: Arg):
     """An SX input of the argument's shape, and its entries in the kernel's (row-major) order."""
     if arg.shape == (3, 3):
@@ -155,7 +178,7 @@ def _symbolic_input(arg: Arg):
 def _shaped(entries, shape):
     if len(shape) == 2:
         rows, cols = shape
-        return ca.vertcat(*[ca.horzcat(*entries[cols * i:cols * i + cols]) for i in range(rows)])
+        return ca.vertcat(*[ca.horzcat(*entries[cols * i : cols * i + cols]) for i in range(rows)])
     return ca.vertcat(*entries)
 
 
@@ -163,13 +186,16 @@ def to_function(low: Lowered, name: str, params: list[tuple[str, ca.SX, dict]] =
     """The lowered kernel as an SX function; ``params`` adds (input name, SX, {sympy symbol: SX
     entry}) inputs after the kernel's own, for the geometry symbols the expressions contain."""
     tol = {k: float(v) for k, v in TOLERANCES["double"].items()}
-    env = {SINGULAR_TOL2: ca.SX(tol["SINGULAR_TOL"] ** 2), ORTHONORMAL_TOL: ca.SX(tol["ORTHONORMAL_TOL"]),
-           REACH_TOL: ca.SX(tol["REACH_TOL"])}          # tool_ik's selects read them (double's values)
+    env = {
+        SINGULAR_TOL2: ca.SX(tol["SINGULAR_TOL"] ** 2),
+        ORTHONORMAL_TOL: ca.SX(tol["ORTHONORMAL_TOL"]),
+        REACH_TOL: ca.SX(tol["REACH_TOL"]),
+    }  # tool_ik's selects read them (double's values)
     inputs, names = [], []
     for arg in low.kernel.inputs:
         sx, entries = _symbolic_input(arg)
         env.update(zip(arg.symbols, entries))
-        if arg.optional:                 # always given here: the choice without it is the C API's
+        if arg.optional:  # always given here: the choice without it is the C API's
             env[present(arg.name)] = ca.SX(1.0)
         inputs.append(sx)
         names.append(arg.name)
@@ -178,7 +204,7 @@ def to_function(low: Lowered, name: str, params: list[tuple[str, ca.SX, dict]] =
         inputs.append(sx)
         names.append(pname)
     for st in low.statements:
-        if isinstance(st, Let):          # Require and Workspace: no status here (see the module doc)
+        if isinstance(st, Let):  # Require and Workspace: no status here (see the module doc)
             env[st.sym] = to_sx(st.expr, env)
     values = {}
     for arg_name, _, expr in low.stores:
@@ -201,10 +227,13 @@ def functions(deriv: M.Derivation, lowered: dict[str, Lowered] | None = None) ->
 
 # --- the geometry as an input ---------------------------------------------------------------
 
+
 def symbolic_points():
     """Six symbolic attachment points: a_i = (a{i}x, a{i}y, a{i}z), b_i likewise (mm)."""
+
     def three(c):
         return tuple(sp.Matrix(sp.symbols(f"{c}{i}x {c}{i}y {c}{i}z", real=True)) for i in range(1, 4))
+
     return three("a"), three("b")
 
 
@@ -233,7 +262,6 @@ def geometry_functions(geo, kind: str = "sides", names=EXPORTED) -> dict[str, ca
     for name in names:
         out[name] = to_function(lower(build_kernel(builder, name)), f"{geo.name}_{name}_{kind}", params)
     return out
-
 
 
 def call_flat(f: ca.Function, args: dict) -> list:

@@ -7,6 +7,7 @@ one touches only its module and its template folder.  A backend that cannot serv
 raises :class:`NotServed` (naming the key): the default render leaves its files out, a render of
 that backend alone (its own command) fails with the message.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -33,7 +34,7 @@ def render(ctx: RenderContext, only: Collection[str] | None = None) -> dict[str,
             try:
                 files.update(backend.render(ctx))
             except NotServed:
-                if only is not None:         # its own command says why (exit 2, naming the key)
+                if only is not None:  # its own command says why (exit 2, naming the key)
                     raise
     return files
 

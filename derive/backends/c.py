@@ -1,5 +1,6 @@
 """The C backend: C99 firmware kernels (``c/<name>.h``, ``c/<name>.c``) from
 ``templates/c/``, printed by :class:`CPrinter`."""
+
 from __future__ import annotations
 
 from typing import Any
@@ -7,8 +8,8 @@ from typing import Any
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-from .common import RenderContext, environment, kernel_views
 from ..kernels.ir import float_text
+from .common import RenderContext, environment, kernel_views
 from .printing import StatementPrinting, power, select
 
 NAME = "c"
@@ -91,8 +92,9 @@ class CPrinter(StatementPrinting, C99CodePrinter):
         otherwise, so a pairwise sum of those is 0 only when all are (one branch, no libm)."""
         terms = [f"({self._print(e)} - {self._print(e)})" for e in exprs]
         while len(terms) > 1:
-            terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
-                     for i in range(0, len(terms), 2)]
+            terms = [
+                f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i] for i in range(0, len(terms), 2)
+            ]
         return f"{terms[0]} == {self._lit(0)}"
 
     def _print_nearest(self, expr: Any) -> str:
@@ -102,8 +104,10 @@ class CPrinter(StatementPrinting, C99CodePrinter):
         if not x.is_Symbol:
             raise ValueError(f"nearest() of an expression: name it first ({expr})")
         x, m, zero = self._print(x), f"{self.macro}_ROUND_MAGIC", self._lit(0.0)
-        return (f"(({x} >= {zero}) ? (({x} < {m}) ? (({x} + {m}) - {m}) : {x}) : "
-                f"(({x} > -{m}) ? (({x} - {m}) + {m}) : {x}))")
+        return (
+            f"(({x} >= {zero}) ? (({x} < {m}) ? (({x} + {m}) - {m}) : {x}) : "
+            f"(({x} > -{m}) ? (({x} - {m}) + {m}) : {x}))"
+        )
 
     def _print_Function(self, expr: Any) -> str:
         name = type(expr).__name__

@@ -1,6 +1,7 @@
 """The CasADi backend: a geometry's exported kernels as differentiable CasADi functions
 (:mod:`derive.autodiff.sx`), saved with ``Function.save`` as ``casadi/<name>_<function>.casadi``,
 and :func:`load_saved`, which reads them back (the verification calls them)."""
+
 from __future__ import annotations
 
 import os
@@ -10,9 +11,9 @@ from pathlib import Path
 import casadi as ca
 
 from ..autodiff.sx import EXPORTED, exported, functions
-from ..model import parallel as M
 from ..geometry import Geometry
 from ..lowering import Lowered
+from ..model import parallel as M
 from .common import RenderContext
 
 NAME = "casadi"
@@ -39,5 +40,6 @@ def load_saved(out_dir: str | Path, name: str, geo: Geometry | None = None) -> d
     """The saved functions of an output folder, by function name (for derive.verification): those
     of ``geo`` (default: the parallel structure's)."""
     folder = Path(out_dir) / "casadi"
-    return {fn: ca.Function.load(str(folder / f"{name}_{fn}.casadi"))
-            for fn in (EXPORTED if geo is None else exported(geo))}
+    return {
+        fn: ca.Function.load(str(folder / f"{name}_{fn}.casadi")) for fn in (EXPORTED if geo is None else exported(geo))
+    }

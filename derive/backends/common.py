@@ -1,5 +1,6 @@
 """What every backend shares: the render context, the templates and the printed view of a
 lowered kernel that the templates read."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -9,14 +10,15 @@ import jinja2
 import sympy as sp
 
 from .. import __version__
+from ..conventions.status import Status
 from ..geometry import Geometry, GeometryError
 from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated
 from ..lowering import OPS_COLUMNS, Lowered
-from ..conventions.status import Status
 
 
 class NotServed(GeometryError):
     """A geometry a backend cannot serve; ``key`` names the reason (see backends.render)."""
+
 
 # the top-level templates/ folder, shipped inside the package as derive/templates
 TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
@@ -42,13 +44,20 @@ class RenderContext:
         table when a backend prints no kernel)."""
         geo = self.geo
         return {
-            "name": geo.name, "NAME": geo.name.upper(), "version": __version__, "geometry": geo,
-            "geometry_hash": geo.sha256, "geometry_file": Path(geo.source).name if geo.source else "(inline)",
-            "statuses": list(Status), "ops_columns": OPS_COLUMNS,
+            "name": geo.name,
+            "NAME": geo.name.upper(),
+            "version": __version__,
+            "geometry": geo,
+            "geometry_hash": geo.sha256,
+            "geometry_file": Path(geo.source).name if geo.source else "(inline)",
+            "statuses": list(Status),
+            "ops_columns": OPS_COLUMNS,
             "geometry_py": repr(geo.canonical()),
             "dk": dk_newton.template_context(geo, geo.name.upper()),
             "kernels": kernels if kernels is not None else ops_table(self.lowered),
-            "machine": machine_context(geo), "tolerances": TOLERANCES, "templated": templated(geo),
+            "machine": machine_context(geo),
+            "tolerances": TOLERANCES,
+            "templated": templated(geo),
         }
 
 
@@ -87,12 +96,14 @@ def kernel_view(low: Lowered, pr) -> dict:
             stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
         else:
             kind = "require" if isinstance(st, Require) else "flag" if isinstance(st, Flag) else "workspace"
-            stmts.append({
-                "kind": kind,
-                "cond": pr.conditions(st.conds),
-                "status": st.status.name if kind != "workspace" else "",
-                "why": getattr(st, "why", ""),
-            })
+            stmts.append(
+                {
+                    "kind": kind,
+                    "cond": pr.conditions(st.conds),
+                    "status": st.status.name if kind != "workspace" else "",
+                    "why": getattr(st, "why", ""),
+                }
+            )
     k = low.kernel
     used = set()
     for st in low.statements:
@@ -106,8 +117,16 @@ def kernel_view(low: Lowered, pr) -> dict:
     shaped = {a.name: bool(a.shape) for a in k.outputs}
     stores = [{"arg": a, "index": j, "array": shaped[a], "expr": pr.doprint(e)} for a, j, e in low.stores]
     return {
-        "name": k.name, "summary": k.summary, "equation": k.equation,
-        "inputs": k.inputs, "outputs": k.outputs, "statements": stmts, "stores": stores, "used": used,
-        "ops": low.op_counts(), "notes": k.notes, "flags": any(st["kind"] == "flag" for st in stmts),
+        "name": k.name,
+        "summary": k.summary,
+        "equation": k.equation,
+        "inputs": k.inputs,
+        "outputs": k.outputs,
+        "statements": stmts,
+        "stores": stores,
+        "used": used,
+        "ops": low.op_counts(),
+        "notes": k.notes,
+        "flags": any(st["kind"] == "flag" for st in stmts),
         "written_on": [s.name for s in k.written_on],
     }

@@ -1,6 +1,7 @@
 """What the expression printers of the backends share: literals, powers without pow(), and the
 two-way selections the kernels build.  Each backend's printer is a SymPy printer class
 (``_print_X`` methods) in the backend's own module."""
+
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
@@ -9,7 +10,6 @@ from typing import Any
 import sympy as sp
 
 from ..kernels.ir import Cond
-
 
 MAX_INLINE_POWER = 8
 
@@ -56,7 +56,7 @@ class StatementPrinting:
     joiner = " && "
     wrap_conditions = "joined"
 
-    doprint: Callable[[Any], str]      # the SymPy printer's (every backend's printer is one)
+    doprint: Callable[[Any], str]  # the SymPy printer's (every backend's printer is one)
 
     def operand(self, expr: Any) -> str:
         return self.doprint(expr)

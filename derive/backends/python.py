@@ -1,5 +1,6 @@
 """The Python backend: one numpy module (``python/<name>.py``), vectorised, the C API's twin,
 from ``templates/python/``, printed by :class:`PythonPrinter`."""
+
 from __future__ import annotations
 
 from typing import Any
@@ -7,8 +8,8 @@ from typing import Any
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
-from .common import RenderContext, environment, kernel_views
 from ..kernels.ir import float_text
+from .common import RenderContext, environment, kernel_views
 from .printing import StatementPrinting, power, select
 
 NAME = "python"

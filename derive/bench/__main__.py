@@ -1,4 +1,5 @@
 """python -m derive.bench: run the benchmark (see derive.bench.run)."""
+
 import sys
 
 from .run import main

@@ -20,6 +20,7 @@ The critical path (an estimate, shown beside it) is the longest chain of depende
 the lowered kernel, each at its measured latency: what one isolated call takes at least, which
 back-to-back calls can hide by overlapping.
 """
+
 from __future__ import annotations
 
 import json
@@ -42,8 +43,19 @@ def run_ops(folder: Path, flags: str, passes: int) -> dict:
     src.write_text(harness.environment().get_template("ops.c.j2").render(streams=STREAMS, iterations=ITERATIONS))
     tag = flags.replace(" ", "").replace("-", "_").strip("_")
     exe = folder / f"ops_{tag}"
-    cmd = ["gcc", *harness.C_FLAGS, *harness.COMMON_FLAGS, *harness.FLAG_SETS[flags], "-fno-tree-vectorize",
-           "-fno-math-errno", "-D_POSIX_C_SOURCE=199309L", str(src), "-o", str(exe), "-lm"]
+    cmd = [
+        "gcc",
+        *harness.C_FLAGS,
+        *harness.COMMON_FLAGS,
+        *harness.FLAG_SETS[flags],
+        "-fno-tree-vectorize",
+        "-fno-math-errno",
+        "-D_POSIX_C_SOURCE=199309L",
+        str(src),
+        "-o",
+        str(exe),
+        "-lm",
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr}")
@@ -59,8 +71,14 @@ def bound(counts: dict, ops: dict) -> dict:
     n_flop = counts.get("add", 0) + counts.get("mul", 0) - counts.get("fma", 0)
     divider = n_div * t["thr_div"] + n_sqrt * t["thr_sqrt"]
     flops = n_flop * t["thr_addmul"]
-    return {"ns": max(divider, flops), "divider_ns": divider, "flop_ns": flops,
-            "n_div": n_div, "n_sqrt": n_sqrt, "n_flop": n_flop}
+    return {
+        "ns": max(divider, flops),
+        "divider_ns": divider,
+        "flop_ns": flops,
+        "n_div": n_div,
+        "n_sqrt": n_sqrt,
+        "n_flop": n_flop,
+    }
 
 
 def critical_path(low, ops: dict) -> float:

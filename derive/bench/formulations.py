@@ -30,10 +30,11 @@ Nothing is typed twice: R(p) comes from :mod:`derive.model.parallel` through the
 points from the geometry; each tool then does the vector algebra, the differentiation and the
 solve in its own API (:mod:`derive.bench.rivals`, :mod:`derive.bench.symforce_rival`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import sympy as sp
 
@@ -52,21 +53,21 @@ MACHINE_FUNCTIONS = ("tool_pose", "tool_jacobian")
 # rivals that cannot be built for a function, and why (the page says so)
 NOT_BUILT: dict = {
     ("wrenfold", "tool_ik"): "wrenfold 0.5.3's transpile of the closed form (our IR, its selections as `sym.where`, "
-                             "its default options) grew past 22 GB of memory (of 23 GB) when tried and was killed by "
-                             "the system",
+    "its default options) grew past 22 GB of memory (of 23 GB) when tried and was killed by "
+    "the system",
 }
 FORMS = ("expanded", "sincos")
 
 
 @dataclass(frozen=True)
 class TrigFree:
-    p: tuple                 # the SymPy symbols p0, p1, p2
-    lets: tuple              # (symbol, expression) in order: rho2, r2, rho, r (functions of p)
-    R: sp.Matrix             # R(p) in p, rho, r ("expanded")
-    R_sincos: sp.Matrix      # R in the symbols of the sines and cosines ("sincos")
-    sincos: tuple            # (symbol, expression in p, rho, r) of sin/cos of alpha and beta
-    base: tuple              # a_i as float triples (frame 0)
-    platform: tuple          # b_i as float triples (frame 3)
+    p: tuple  # the SymPy symbols p0, p1, p2
+    lets: tuple  # (symbol, expression) in order: rho2, r2, rho, r (functions of p)
+    R: sp.Matrix  # R(p) in p, rho, r ("expanded")
+    R_sincos: sp.Matrix  # R in the symbols of the sines and cosines ("sincos")
+    sincos: tuple  # (symbol, expression in p, rho, r) of sin/cos of alpha and beta
+    base: tuple  # a_i as float triples (frame 0)
+    platform: tuple  # b_i as float triples (frame 3)
 
     @property
     def in_plane(self) -> bool:
@@ -89,25 +90,36 @@ def trig_free(deriv) -> TrigFree:
     trig = pa.model.TRIG
     R_sincos = deriv.numeric.R.xreplace(trig)
     sincos = tuple((s, sph.subs[s]) for s in trig.values() if s in R_sincos.free_symbols)
-    return TrigFree(ps, tuple((s, e) for s, e in order if s in keep), R, R_sincos, sincos,
-                    points(deriv.numeric.base), points(deriv.numeric.platform))
+    return TrigFree(
+        ps,
+        tuple((s, e) for s, e in order if s in keep),
+        R,
+        R_sincos,
+        sincos,
+        points(deriv.numeric.base),
+        points(deriv.numeric.platform),
+    )
 
 
 @dataclass(frozen=True)
 class Wrist:
     """The wrist and tool of a geometry with a [wrist], as float data a user types in."""
 
-    axes: tuple              # w_j, unit directions (frame 3 at zero angles)
-    points: tuple            # c_j, a point of each axis
-    t0: tuple                # the tool point at zero angles (frame 3)
-    R0: tuple                # the tool's rotation at zero angles, rows
+    axes: tuple  # w_j, unit directions (frame 3 at zero angles)
+    points: tuple  # c_j, a point of each axis
+    t0: tuple  # the tool point at zero angles (frame 3)
+    R0: tuple  # the tool's rotation at zero angles, rows
 
 
 def wrist(geo) -> Wrist:
     m = pa.Machine(geo)
     vec = lambda v: tuple(float(c) for c in v)  # noqa: E731
-    return Wrist(tuple(vec(w) for w in m.w), tuple(vec(c) for c in m.points), vec(m.t0),
-                 tuple(tuple(float(m.R0[i, j]) for j in range(3)) for i in range(3)))
+    return Wrist(
+        tuple(vec(w) for w in m.w),
+        tuple(vec(c) for c in m.points),
+        vec(m.t0),
+        tuple(tuple(float(m.R0[i, j]) for j in range(3)) for i in range(3)),
+    )
 
 
 def rotation(tf: TrigFree, form: str, env: dict, translate) -> list:
@@ -124,10 +136,10 @@ def rotation(tf: TrigFree, form: str, env: dict, translate) -> list:
 
 
 class Formulation(NamedTuple):
-    key: str                 # the variant's name; its C symbol is <key>_<function>
-    form: str                # R(p)'s form (FORMS), "" for our IR
-    inverse: str             # the way J is formed (WAYS), "rot3", "ir", or "" where no J is needed
-    plane: bool = False      # q(p) by the plane identity
+    key: str  # the variant's name; its C symbol is <key>_<function>
+    form: str  # R(p)'s form (FORMS), "" for our IR
+    inverse: str  # the way J is formed (WAYS), "rot3", "ir", or "" where no J is needed
+    plane: bool = False  # q(p) by the plane identity
 
 
 def variants(fn: str, tool: str, plane: bool = False) -> list[Formulation]:
@@ -137,26 +149,39 @@ def variants(fn: str, tool: str, plane: bool = False) -> list[Formulation]:
     functions that read q (READS_LEGS)."""
     ways = WAYS[tool] if fn in NEEDS_INVERSE else ("",)
     base = BASES[tool]
-    if fn == "tool_ik":            # the closed form: our IR with its selections as each tool writes them
+    if fn == "tool_ik":  # the closed form: our IR with its selections as each tool writes them
         return [Formulation("symforce_ir", "", "ir")] if tool == "symforce" else []
     if fn in MACHINE_FUNCTIONS:
         base += "_poe"
     elif fn not in FUNCTIONS:
         return []
     identities = (False, True) if plane and fn in READS_LEGS else (False,)
-    made = [Formulation(base + ("_sc" if form == "sincos" else "") + ("_pl" if pl else "") + (f"_{way}" if way else ""),
-                        form, way, pl)
-            for pl in identities for form in FORMS for way in ways]
+    made = [
+        Formulation(
+            base + ("_sc" if form == "sincos" else "") + ("_pl" if pl else "") + (f"_{way}" if way else ""),
+            form,
+            way,
+            pl,
+        )
+        for pl in identities
+        for form in FORMS
+        for way in ways
+    ]
     if tool == "symforce" and fn == "tool_pose":
-        made.append(Formulation("symforce_rot3", "expanded", "rot3"))     # sf.Rot3.from_angle_axis compositions
+        made.append(Formulation("symforce_rot3", "expanded", "rot3"))  # sf.Rot3.from_angle_axis compositions
     return made
 
 
 def adjugate3(m) -> list:
     """The adjugate of a 3x3 matrix (the transposed cofactors) as rows, for any tool whose matrix is
     indexed ``m[i, j]``; det(m) = sum_j m[0, j] adj[j][0]."""
-    c = lambda i, j: (m[(i + 1) % 3, (j + 1) % 3] * m[(i + 2) % 3, (j + 2) % 3]  # noqa: E731
-                      - m[(i + 1) % 3, (j + 2) % 3] * m[(i + 2) % 3, (j + 1) % 3])
+
+    def c(i: int, j: int) -> Any:
+        return (
+            m[(i + 1) % 3, (j + 1) % 3] * m[(i + 2) % 3, (j + 2) % 3]
+            - m[(i + 1) % 3, (j + 2) % 3] * m[(i + 2) % 3, (j + 1) % 3]
+        )
+
     return [[c(j, i) for j in range(3)] for i in range(3)]
 
 
@@ -180,7 +205,7 @@ def plane_leg_lengths(tf: TrigFree, p, R, r2, sqrt) -> list:
             if a[k] == 0.0:
                 continue
             term = p[k]
-            for j in range(2):                      # b_z = 0
+            for j in range(2):  # b_z = 0
                 if b[j] != 0.0:
                     term = term + R[k][j] * b[j]
             term = a[k] * term

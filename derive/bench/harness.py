@@ -6,6 +6,7 @@ are rendered for the functions under test; every generator's code is its own tra
 into one executable per flag set (timing) and one shared library (batches and agreement,
 through ctypes).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -30,17 +31,22 @@ EIGEN_INCLUDE = Path("/usr/include/eigen3")
 
 
 def environment() -> jinja2.Environment:
-    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(pa.TEMPLATES)), undefined=jinja2.StrictUndefined,
-                              trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(pa.TEMPLATES)),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
 
 
 @dataclass
 class Variant:
     """One thing the harness times for one function."""
 
-    key: str                  # ours, ours_nochecks, casadi, casadi_ad_adj, symforce_inv, sympy, empty, ...
-    conv: str                 # ours (status), plain (int, our argument order), casadi (arg, res, iw, w, mem)
-    unit: str | None = None   # the unit (a key of Sources.units) that defines it; None for the floors
+    key: str  # ours, ours_nochecks, casadi, casadi_ad_adj, symforce_inv, sympy, empty, ...
+    conv: str  # ours (status), plain (int, our argument order), casadi (arg, res, iw, w, mem)
+    unit: str | None = None  # the unit (a key of Sources.units) that defines it; None for the floors
     sizes: dict = field(default_factory=dict)
 
     @property
@@ -53,8 +59,8 @@ class Sources:
     """The source files of one benchmark build, in ``folder``."""
 
     folder: Path
-    units: dict               # unit name -> list of source files (.c or .cc)
-    variants: dict            # function -> [Variant]
+    units: dict  # unit name -> list of source files (.c or .cc)
+    variants: dict  # function -> [Variant]
     harness: Path
     support: Path
     inputs: Path
@@ -71,13 +77,27 @@ def _function_view(k: pa.Kernel, variants: list) -> dict:
     params += [f"double {a.name}[{a.size}]" for a in k.outputs]
     call = [f"in_{a.name} + {a.size} * i" if a.shape else f"in_{a.name}[i]" for a in k.inputs]
     call += [a.name for a in k.outputs]
-    return {"name": k.name, "inputs": inputs, "outputs": outputs, "out_size": offset,
-            "params": ", ".join(params), "call_args": ", ".join(call),
-            "variants": [{"key": v.key, "conv": v.conv, "sizes": v.sizes} for v in variants]}
+    return {
+        "name": k.name,
+        "inputs": inputs,
+        "outputs": outputs,
+        "out_size": offset,
+        "params": ", ".join(params),
+        "call_args": ", ".join(call),
+        "variants": [{"key": v.key, "conv": v.conv, "sizes": v.sizes} for v in variants],
+    }
 
 
-def write_sources(folder: Path, prefix: str, generated_c: Path, kernels: list, rivals: dict, nochecks: str,
-                  symforce: dict | None, inputs: dict) -> Sources:
+def write_sources(
+    folder: Path,
+    prefix: str,
+    generated_c: Path,
+    kernels: list,
+    rivals: dict,
+    nochecks: str,
+    symforce: dict | None,
+    inputs: dict,
+) -> Sources:
     """rivals: {function: [Rival]} (CasADi, SymPy, wrenfold; each its own unit but SymPy's plain route,
     with the headers it includes put in the include folder); nochecks: the C of ours without checks;
     symforce: the summary of :mod:`derive.bench.symforce_rival` (its unit, variants per function)
@@ -114,8 +134,10 @@ def write_sources(folder: Path, prefix: str, generated_c: Path, kernels: list, r
         vs += [Variant("empty", "ours"), Variant("empty_casadi", "casadi", None, casadi_sizes)]
         variants[k.name] = vs
     sym = folder / "sympy_kernels.c"
-    sym.write_text("/* SymPy's plain route: cse + ccode, assembled by derive/bench/rivals.py */\n"
-                   "#include <math.h>\n\n" + "\n".join(sympy_parts))
+    sym.write_text(
+        "/* SymPy's plain route: cse + ccode, assembled by derive/bench/rivals.py */\n"
+        "#include <math.h>\n\n" + "\n".join(sympy_parts)
+    )
     units["sympy"] = [sym]
     if symforce:
         units["symforce"] = [Path(symforce["unit"])]
@@ -143,8 +165,17 @@ def write_sources(folder: Path, prefix: str, generated_c: Path, kernels: list, r
 
 def compile_unit(source: Path, obj: Path, flags: list, include: list, cwd: Path) -> None:
     cxx = source.suffix == ".cc"
-    cmd = ["g++" if cxx else "gcc", *(CXX_FLAGS if cxx else C_FLAGS), *COMMON_FLAGS, *flags,
-           *[f"-I{d}" for d in include], "-c", str(source), "-o", str(obj)]
+    cmd = [
+        "g++" if cxx else "gcc",
+        *(CXX_FLAGS if cxx else C_FLAGS),
+        *COMMON_FLAGS,
+        *flags,
+        *[f"-I{d}" for d in include],
+        "-c",
+        str(source),
+        "-o",
+        str(obj),
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
     if res.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr}")
@@ -160,7 +191,7 @@ def _link(args, cwd):
 class Build:
     flags: str
     executable: Path
-    objects: dict             # unit name -> list of object files
+    objects: dict  # unit name -> list of object files
 
 
 def build(src: Sources, flags: str, shared: bool = False) -> Build:
@@ -199,8 +230,9 @@ def object_of(b: Build, src: Sources, variant: Variant, fn: str) -> Path:
 
 
 def run_timing(b: Build, inputs: Path, passes: int, target_ms: float) -> dict:
-    res = subprocess.run([str(b.executable), str(inputs), str(passes), str(target_ms)], capture_output=True,
-                         text=True, check=True)
+    res = subprocess.run(
+        [str(b.executable), str(inputs), str(passes), str(target_ms)], capture_output=True, text=True, check=True
+    )
     return json.loads(res.stdout)
 
 
@@ -219,6 +251,9 @@ class BatchLibrary:
         outs = [np.empty((n, a.size)) for a in k.outputs]
         status = np.empty(n, dtype=np.int8)
         f = getattr(self.lib, f"batch_{variant}_{fn}")
-        f(ctypes.c_size_t(n), *[x.ctypes.data_as(ctypes.c_void_p) for x in ins + outs],
-          status.ctypes.data_as(ctypes.c_void_p))
+        f(
+            ctypes.c_size_t(n),
+            *[x.ctypes.data_as(ctypes.c_void_p) for x in ins + outs],
+            status.ctypes.data_as(ctypes.c_void_p),
+        )
         return outs, status

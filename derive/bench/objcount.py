@@ -7,6 +7,7 @@ number of instructions).  A function's count includes the local functions it cal
 (CasADi's static helpers); calls to anything outside the object (sqrt's errno fallback, pow,
 sin, ...) are the libm calls left in it.  x86-64 only (SSE/AVX mnemonics, ELF relocations).
 """
+
 from __future__ import annotations
 
 import re
@@ -28,8 +29,9 @@ _KINDS = (
 
 def disassemble(obj: Path) -> dict[str, list[str]]:
     """{symbol: [instruction lines, relocation lines]} of an object file's text."""
-    text = subprocess.run(["objdump", "-d", "-r", "--no-show-raw-insn", str(obj)], capture_output=True,
-                          text=True, check=True).stdout
+    text = subprocess.run(
+        ["objdump", "-d", "-r", "--no-show-raw-insn", str(obj)], capture_output=True, text=True, check=True
+    ).stdout
     out, cur = {}, None
     for line in text.splitlines():
         m = _SYMBOL.match(line.strip())

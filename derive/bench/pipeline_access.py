@@ -17,23 +17,37 @@ build_c               compile a generated C file into a shared library
 to_sx                 SymPy expression -> CasADi SX
 check_folder, ...     the output-safety rule of ``derive.output``; UsageError, EXIT_BAD_INPUT
 """
+
 from __future__ import annotations
 
 from pathlib import Path
 
 from .. import geometry  # noqa: F401  (re-exported)
-from ..model import parallel as model  # noqa: F401  (re-exported)
-from ..backends.c import CPrinter
 from ..autodiff.sx import to_sx  # noqa: F401
+from ..backends.c import CPrinter
 from ..backends.common import TEMPLATES as _TEMPLATES
 from ..backends.common import kernel_view
 from ..conventions.errors import EXIT_BAD_INPUT, UsageError  # noqa: F401
-from ..kernels import Arg, Builder, Kernel, Let, Require, Workspace  # noqa: F401
-from ..kernels import ATAN2, NEAREST, ORTHONORMAL_TOL, REACH_TOL, SINGULAR_TOL2, TOLERANCES, present  # noqa: F401
+from ..kernels import (  # noqa: F401  # noqa: F401
+    ATAN2,
+    NEAREST,
+    ORTHONORMAL_TOL,
+    REACH_TOL,
+    SINGULAR_TOL2,
+    TOLERANCES,
+    Arg,
+    Builder,
+    Kernel,
+    Let,
+    Require,
+    Workspace,
+    present,
+)
 from ..kernels import build as build_kernels  # noqa: F401
 from ..kernels.builder import Spherical  # noqa: F401
 from ..lowering import lower  # noqa: F401
 from ..machine.model import Machine  # noqa: F401
+from ..model import parallel as model  # noqa: F401  (re-exported)
 from ..output import MARKER, check_file, check_folder, read_tree, write_file, write_tree  # noqa: F401
 from ..runtime import compile_library as build_c  # noqa: F401
 from ..runtime import import_python  # noqa: F401
@@ -61,7 +75,10 @@ def constants(k: Kernel) -> dict:
     """{symbol: number} of what a kernel reads besides its inputs: the tolerance macros (double's
     values) and ``has_<arg>`` = 1 of each optional input (the rivals are always given it)."""
     tol = {n: float(v) for n, v in TOLERANCES["double"].items()}
-    out = {SINGULAR_TOL2: tol["SINGULAR_TOL"] ** 2, ORTHONORMAL_TOL: tol["ORTHONORMAL_TOL"],
-           REACH_TOL: tol["REACH_TOL"]}
+    out = {
+        SINGULAR_TOL2: tol["SINGULAR_TOL"] ** 2,
+        ORTHONORMAL_TOL: tol["ORTHONORMAL_TOL"],
+        REACH_TOL: tol["REACH_TOL"],
+    }
     out.update({present(a.name): 1.0 for a in k.inputs if getattr(a, "optional", False)})
     return out

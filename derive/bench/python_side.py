@@ -5,6 +5,7 @@ whole arrays (one call per batch), CasADi's ``Function.map`` and SymPy's ``lambd
 the same inputs, interleaved pass by pass.  Conversions a caller must do (numpy to CasADi's DM
 and back) are part of the time.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -13,8 +14,8 @@ import time
 
 import numpy as np
 
-from . import pipeline_access as pa
 from . import formulations, rivals
+from . import pipeline_access as pa
 
 
 def batch_inputs(k: pa.Kernel, inputs: dict, n: int) -> dict:
@@ -29,12 +30,17 @@ def batch_methods(k: pa.Kernel, reference: pa.Kernel, py_module, lib, args: dict
     n = next(iter(args.values())).shape[0]
     names = [a.name for a in k.inputs]
     py_fn = getattr(py_module, k.name)
-    maps = {"CasADi Function.map": rivals.casadi_function(reference).map(n),
-            "CasADi Function.map (our IR)": rivals.casadi_function(k).map(n)}
+    maps = {
+        "CasADi Function.map": rivals.casadi_function(reference).map(n),
+        "CasADi Function.map (our IR)": rivals.casadi_function(k).map(n),
+    }
     if trig_free is not None:
         for v in formulations.variants(k.name, "casadi", trig_free.in_plane):
-            label = f"CasADi Function.map (AD, R {v.form}" + (", p . R b_i = 0" if v.plane else "") \
+            label = (
+                f"CasADi Function.map (AD, R {v.form}"
+                + (", p . R b_i = 0" if v.plane else "")
                 + (f", {v.inverse})" if v.inverse else ")")
+            )
             maps[label] = rivals.casadi_ad_function(trig_free, k, v.form, v.inverse, plane=v.plane).map(n)
     lam = rivals.lambdified(reference)
     columns = []
@@ -57,6 +63,7 @@ def batch_methods(k: pa.Kernel, reference: pa.Kernel, py_module, lib, args: dict
             res = cas(*cas_args)
             res = res if isinstance(res, (list, tuple)) else [res]
             return [np.asarray(r).T.reshape(n, -1) for r in res]
+
         return call
 
     def sympy_lambdify():
@@ -67,8 +74,12 @@ def batch_methods(k: pa.Kernel, reference: pa.Kernel, py_module, lib, args: dict
             i += s
         return out
 
-    return {"ours (numpy)": ours_numpy, "ours (C via ctypes)": ours_c,
-            **{name: casadi_map(f) for name, f in maps.items()}, "SymPy lambdify": sympy_lambdify}
+    return {
+        "ours (numpy)": ours_numpy,
+        "ours (C via ctypes)": ours_c,
+        **{name: casadi_map(f) for name, f in maps.items()},
+        "SymPy lambdify": sympy_lambdify,
+    }
 
 
 def time_batches(methods: dict, passes: int) -> dict:
@@ -79,7 +90,7 @@ def time_batches(methods: dict, passes: int) -> dict:
     outputs = {}
     order = list(methods)
     for p in range(passes):
-        for m in order[p % len(order):] + order[:p % len(order)]:
+        for m in order[p % len(order) :] + order[: p % len(order)]:
             t0 = time.thread_time()
             outputs[m] = methods[m]()
             times[m].append(time.thread_time() - t0)
@@ -87,6 +98,7 @@ def time_batches(methods: dict, passes: int) -> dict:
 
 
 # --- the case study of the paper (Section 6) ------------------------------------------------
+
 
 def desired_legs(t):
     """q_d(t) and its derivative as printed, the cubic held at its t = 2 s value afterwards (mm, mm/s)."""

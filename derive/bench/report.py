@@ -3,6 +3,7 @@
 The same rendering gives build/bench/results.md and docs/benchmarks.md (from docs/benchmarks.json,
 the results file of the run that wrote it); every number on the page comes from that file.
 """
+
 from __future__ import annotations
 
 import json
@@ -14,8 +15,13 @@ PAGE_HEADER = "<!-- Written by `make bench` (python -m derive.bench) from {sourc
 DOCS_SOURCE, BUILD_SOURCE = "docs/benchmarks.json", "results.json"
 
 TITLES = {
-    "ours": "ours", "ours_nochecks": "ours, no checks", "casadi": "CasADi, model", "casadi_ir": "CasADi, our IR",
-    "sympy": "SymPy cse+ccode, model", "empty": "empty (ours)", "empty_casadi": "empty (CasADi)",
+    "ours": "ours",
+    "ours_nochecks": "ours, no checks",
+    "casadi": "CasADi, model",
+    "casadi_ir": "CasADi, our IR",
+    "sympy": "SymPy cse+ccode, model",
+    "empty": "empty (ours)",
+    "empty_casadi": "empty (CasADi)",
     "sympy_pl": "SymPy cse+ccode, trig-free, p . R b_i = 0",
 }
 WAYS = {"solve": "J by solve", "inv": "J by inv()", "adj": "J by adjugate"}
@@ -33,7 +39,7 @@ def title(key: str) -> str:
     if key == "symforce_rot3":
         return "SymForce, product of exponentials, sf.Rot3.from_angle_axis"
     prefix, tool = next((p, t) for p, t in TOOLS if key == p or key.startswith(p + "_"))
-    rest = key[len(prefix):].split("_")[1:]
+    rest = key[len(prefix) :].split("_")[1:]
     if rest[:1] == ["poe"]:
         tool = ("CasADi" if tool == "CasADi AD" else tool) + ", product of exponentials"
         rest = rest[1:]
@@ -76,10 +82,15 @@ def render(results: dict, where: str) -> str:
     header = PAGE_HEADER.format(source=DOCS_SOURCE if where == "docs" else BUILD_SOURCE)
     machine = results.get("whole_machine", {})
     return env.get_template("benchmarks.md.j2").render(
-        r=results, header=header, has_wrenfold=any(k.startswith("wrenfold") for k in _keys(results)),
-        has_plane=any(is_plane(k) for k in _keys(results)), machine_has_plane=any(is_plane(k) for k in _keys(machine)),
-        options=options_kept(results), machine_has_wrenfold=any(k.startswith("wrenfold") for k in _keys(machine)),
-        machine_options=options_kept(machine))
+        r=results,
+        header=header,
+        has_wrenfold=any(k.startswith("wrenfold") for k in _keys(results)),
+        has_plane=any(is_plane(k) for k in _keys(results)),
+        machine_has_plane=any(is_plane(k) for k in _keys(machine)),
+        options=options_kept(results),
+        machine_has_wrenfold=any(k.startswith("wrenfold") for k in _keys(machine)),
+        machine_options=options_kept(machine),
+    )
 
 
 def is_plane(key: str) -> bool:
@@ -97,8 +108,13 @@ def options_kept(results: dict) -> list:
     for name, o in results.get("rival_options", {}).items():
         key, fn = name.split("/")
         passes = o["factorization_passes"]
-        label = (f"{passes} factorisation pass{'' if passes == 1 else 'es'}, "
-                 + ("binary" if o["binarize_operations"] else "n-ary") + " operations")
+        label = (
+            f"{passes} factorisation pass{'' if passes == 1 else 'es'}, "
+            + ("binary" if o["binarize_operations"] else "n-ary")
+            + " operations"
+        )
         groups.setdefault(label, {}).setdefault(fn, []).append(title(key).split(", ", 1)[1])
-    return [(label, ", ".join(f"`{fn}` ({'; '.join(ts)})" for fn, ts in fns.items()))
-            for label, fns in sorted(groups.items())]
+    return [
+        (label, ", ".join(f"`{fn}` ({'; '.join(ts)})" for fn, ts in fns.items()))
+        for label, fns in sorted(groups.items())
+    ]

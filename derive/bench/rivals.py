@@ -21,6 +21,7 @@ formulations.
 The checks of our kernels (``Require``/``Workspace``, the outputs' finiteness) have no
 counterpart in the rivals, which only compute the outputs.
 """
+
 from __future__ import annotations
 
 import time
@@ -39,13 +40,13 @@ from . import pipeline_access as pa
 class Rival:
     """One function as one rival generator produced it."""
 
-    variant: str              # e.g. casadi_ad_adj; the C symbol is <variant>_<function>
+    variant: str  # e.g. casadi_ad_adj; the C symbol is <variant>_<function>
     function: str
-    source: str               # C (or C++) text; "" for Python-only rivals
-    seconds: float            # generation time, from the expressions to the source text
+    source: str  # C (or C++) text; "" for Python-only rivals
+    seconds: float  # generation time, from the expressions to the source text
     convention: str = "plain"  # plain: int f(inputs..., outputs...) like ours; casadi: f(arg, res, iw, w, mem)
-    sizes: dict = field(default_factory=dict)   # CasADi's work sizes
-    suffix: str = ".c"        # the unit's language: ".c" or ".cc" (C++)
+    sizes: dict = field(default_factory=dict)  # CasADi's work sizes
+    suffix: str = ".c"  # the unit's language: ".c" or ".cc" (C++)
     headers: dict = field(default_factory=dict)  # {path under the include folder: text} the unit includes
     options: dict = field(default_factory=dict)  # the generator's options kept (wrenfold's best)
 
@@ -65,6 +66,7 @@ def input_symbols(k: pa.Kernel) -> list:
 
 # --- CasADi -------------------------------------------------------------------------------
 
+
 def casadi_function(k: pa.Kernel, name: str | None = None) -> ca.Function:
     """The kernel as a CasADi SX Function: one SX input and one output per argument.
 
@@ -77,8 +79,9 @@ def casadi_function(k: pa.Kernel, name: str | None = None) -> ca.Function:
         if isinstance(st, pa.Let):
             env[st.sym] = pa.to_sx(st.expr, env)
     outs = [ca.vertcat(*[pa.to_sx(e, env) for e in a.symbols]) for a in k.outputs]
-    return ca.Function(name or k.name, ins, outs, [a.name for a in k.inputs], [a.name for a in k.outputs],
-                       {"cse": True})
+    return ca.Function(
+        name or k.name, ins, outs, [a.name for a in k.inputs], [a.name for a in k.outputs], {"cse": True}
+    )
 
 
 def _row_major(m: ca.SX) -> ca.SX:
@@ -91,14 +94,16 @@ def casadi_legs(tf: formulations.TrigFree, p: ca.SX, form: str, plane: bool = Fa
     env = {s: p[i] for i, s in enumerate(tf.p)}
     R = formulations.rotation(tf, form, env, pa.to_sx)
     if plane:
-        return ca.vertcat(*formulations.plane_leg_lengths(tf, [p[i] for i in range(3)], R,
-                                                          formulations.r2_of(tf, env), ca.sqrt))
+        return ca.vertcat(
+            *formulations.plane_leg_lengths(tf, [p[i] for i in range(3)], R, formulations.r2_of(tf, env), ca.sqrt)
+        )
     R = ca.vertcat(*[ca.horzcat(*row) for row in R])
     return ca.vertcat(*[ca.norm_2(p + R @ ca.DM(b) - ca.DM(a)) for a, b in zip(tf.base, tf.platform)])
 
 
-def casadi_ad_function(tf: formulations.TrigFree, k: pa.Kernel, form: str, inverse: str,
-                       name: str | None = None, plane: bool = False) -> ca.Function:
+def casadi_ad_function(
+    tf: formulations.TrigFree, k: pa.Kernel, form: str, inverse: str, name: str | None = None, plane: bool = False
+) -> ca.Function:
     """The trig-free formulation in CasADi: R(p) in ``form`` ("expanded" or "sincos"), q(p) from the
     attachment points (with ``plane``, by the plane identity), J^-1 = ca.jacobian(q, p), J by
     ``ca.solve`` (inverse="solve") or by ``ca.adj`` times 1/``ca.det`` (inverse="adj").  Inputs and
@@ -123,7 +128,7 @@ def casadi_ad_function(tf: formulations.TrigFree, k: pa.Kernel, form: str, inver
             outs["J"] = _row_major(solve(ca.SX.eye(3)))
         elif k.name in ("cldk_step_inverse", "cldk_step_transpose"):
             e = ins["qd"] - q
-            K = ca.reshape(ins["K"], 3, 3).T                 # row-major input
+            K = ca.reshape(ins["K"], 3, 3).T  # row-major input
             if k.name == "cldk_step_inverse":
                 v = solve(ins["qd_dot"] + ca.mtimes(K, e))
             else:
@@ -131,8 +136,14 @@ def casadi_ad_function(tf: formulations.TrigFree, k: pa.Kernel, form: str, inver
             outs.update({"p_next": p + ins["dt"] * v, "v": v, "e": e})
         else:
             raise ValueError(f"the trig-free formulation has no {k.name}")
-    return ca.Function(name or k.name, list(ins.values()), [outs[a.name] for a in k.outputs],
-                       list(ins), [a.name for a in k.outputs], {"cse": True})
+    return ca.Function(
+        name or k.name,
+        list(ins.values()),
+        [outs[a.name] for a in k.outputs],
+        list(ins),
+        [a.name for a in k.outputs],
+        {"cse": True},
+    )
 
 
 def _rodrigues(w, c, s, eye, cross_matrix):
@@ -163,8 +174,15 @@ def casadi_poe(tf: formulations.TrigFree, wr: formulations.Wrist, p: ca.SX, thet
     return T[0:3, 3], T[0:3, 0:3]
 
 
-def casadi_machine_function(tf: formulations.TrigFree, wr: formulations.Wrist, k: pa.Kernel, form: str,
-                            inverse: str, name: str | None = None, plane: bool = False) -> ca.Function:
+def casadi_machine_function(
+    tf: formulations.TrigFree,
+    wr: formulations.Wrist,
+    k: pa.Kernel,
+    form: str,
+    inverse: str,
+    name: str | None = None,
+    plane: bool = False,
+) -> ca.Function:
     """tool_pose or tool_jacobian from the product of exponentials (:func:`casadi_poe`); the Jacobian as
     a CasADi user writes it: d(P, omega)/d(p, theta) by ``ca.jacobian`` (omega_k = vee(dR_tool/dx_k
     R_tool^T)) times blockdiag(J, I), J of the legs by ``ca.solve`` or the adjugate of ``ca.jacobian(q, p)``."""
@@ -175,7 +193,7 @@ def casadi_machine_function(tf: formulations.TrigFree, wr: formulations.Wrist, k
     elif k.name == "tool_jacobian":
         x = ca.vertcat(p, theta)
         dP = ca.jacobian(P, x)
-        dR = ca.jacobian(ca.vec(Rt), x)           # column-major vec: entry (i, j) at 3 j + i
+        dR = ca.jacobian(ca.vec(Rt), x)  # column-major vec: entry (i, j) at 3 j + i
         cols = []
         for c in range(x.shape[0]):
             S = ca.reshape(dR[:, c], 3, 3) @ Rt.T
@@ -184,12 +202,13 @@ def casadi_machine_function(tf: formulations.TrigFree, wr: formulations.Wrist, k
         Ji = ca.jacobian(casadi_legs(tf, p, form, plane), p)
         J = ca.solve(Ji, ca.SX.eye(3)) if inverse == "solve" else ca.adj(Ji) * (1 / ca.det(Ji))
         n = len(wr.axes)
-        out = _row_major(ca.horzcat(D[:, 0:3] @ J, D[:, 3:3 + n]))
+        out = _row_major(ca.horzcat(D[:, 0:3] @ J, D[:, 3 : 3 + n]))
     else:
         raise ValueError(f"the product of exponentials has no {k.name}")
     # dense: the C API's layout (structural zeros of the wrist's columns are written, as ours writes them)
-    return ca.Function(name or k.name, [p, theta], [ca.densify(out)], ["p", "theta"], [k.outputs[0].name],
-                       {"cse": True})
+    return ca.Function(
+        name or k.name, [p, theta], [ca.densify(out)], ["p", "theta"], [k.outputs[0].name], {"cse": True}
+    )
 
 
 def casadi_c(f: ca.Function) -> tuple[str, dict]:
@@ -218,14 +237,16 @@ def casadi_ad_function_of(tf, k, form, inverse, name=None, wr=None, plane=False)
     return casadi_ad_function(tf, k, form, inverse, name, plane)
 
 
-def casadi_ad_rival(tf: formulations.TrigFree, k: pa.Kernel, v: formulations.Formulation,
-                    wr: formulations.Wrist | None = None) -> Rival:
+def casadi_ad_rival(
+    tf: formulations.TrigFree, k: pa.Kernel, v: formulations.Formulation, wr: formulations.Wrist | None = None
+) -> Rival:
     t0 = time.perf_counter()
     text, sizes = casadi_c(casadi_ad_function_of(tf, k, v.form, v.inverse, f"{v.key}_{k.name}", wr, v.plane))
     return Rival(v.key, k.name, text, time.perf_counter() - t0, "casadi", sizes)
 
 
 # --- SymPy's plain route -----------------------------------------------------------------
+
 
 def c_params(k: pa.Kernel, real: str = "double") -> str:
     params = [f"const {real} {a.name}[{a.size}]" if a.shape else f"{real} {a.name}" for a in k.inputs]
@@ -257,7 +278,7 @@ def sympy_plane_outputs(tf: formulations.TrigFree, k: pa.Kernel) -> list:
     else:
         Ji = q.jacobian(p)
 
-        def solve(rhs):         # the cofactors typed out: SymPy's adjugate() and det() expand for minutes
+        def solve(rhs):  # the cofactors typed out: SymPy's adjugate() and det() expand for minutes
             adj = sp.Matrix(formulations.adjugate3(Ji))
             return adj * rhs * (1 / sum(Ji[0, j] * adj[j, 0] for j in range(3)))
 
@@ -267,12 +288,12 @@ def sympy_plane_outputs(tf: formulations.TrigFree, k: pa.Kernel) -> list:
             outs["J"] = solve(sp.eye(3))
         elif k.name in ("cldk_step_inverse", "cldk_step_transpose"):
             e = sp.Matrix(ins["qd"]) - q
-            K = sp.Matrix(3, 3, ins["K"])                     # row-major input
+            K = sp.Matrix(3, 3, ins["K"])  # row-major input
             v = solve(sp.Matrix(ins["qd_dot"]) + K * e) if k.name == "cldk_step_inverse" else Ji.T * (K * e)
             outs.update({"p_next": p + ins["dt"][0] * v, "v": v, "e": e})
         else:
             raise ValueError(f"the trig-free formulation has no {k.name}")
-    return [x for a in k.outputs for x in outs[a.name]]      # sp.Matrix iterates row-major
+    return [x for a in k.outputs for x in outs[a.name]]  # sp.Matrix iterates row-major
 
 
 def sympy_plane_rival(tf: formulations.TrigFree, k: pa.Kernel) -> Rival:
@@ -308,10 +329,13 @@ def sympy_steps_rival(k: pa.Kernel) -> Rival:
     t0 = time.perf_counter()
     env = {s: sp.Float(v, 17) for s, v in pa.constants(k).items()}
     nearest = {pa.NEAREST: lambda x: sp.floor(x + sp.Rational(1, 2))}
-    lets = [(st.sym, st.expr.xreplace(env).replace(pa.NEAREST, nearest[pa.NEAREST]))
-            for st in k.body if isinstance(st, pa.Let)]
+    lets = [
+        (st.sym, st.expr.xreplace(env).replace(pa.NEAREST, nearest[pa.NEAREST]))
+        for st in k.body
+        if isinstance(st, pa.Let)
+    ]
     outs = [e.xreplace(env) for a in k.outputs for e in a.symbols]
-    live = set().union(*(e.free_symbols for e in outs))      # only what the outputs read (the checks' values go)
+    live = set().union(*(e.free_symbols for e in outs))  # only what the outputs read (the checks' values go)
     for sym, e in reversed(lets):
         if sym in live:
             live |= e.free_symbols
@@ -325,7 +349,7 @@ def sympy_steps_rival(k: pa.Kernel) -> Rival:
         if a.shape:
             lines += [f"    const double {s.name} = {a.name}[{j}];" for j, s in enumerate(a.symbols) if s in used]
 
-    def need(expr):                 # the common subexpressions expr reads, each once, dependencies first
+    def need(expr):  # the common subexpressions expr reads, each once, dependencies first
         for s in sorted(expr.free_symbols, key=lambda x: x.name):
             if s in rep_of and s not in emitted:
                 need(rep_of[s])
@@ -336,7 +360,7 @@ def sympy_steps_rival(k: pa.Kernel) -> Rival:
         need(e)
         lines.append(f"    const double {sym.name} = {pr.doprint(e)};")
     flat_outputs = [(a.name, j) for a in k.outputs for j in range(a.size)]
-    for (name, j), e in zip(flat_outputs, reduced[len(lets):]):
+    for (name, j), e in zip(flat_outputs, reduced[len(lets) :]):
         need(e)
         lines.append(f"    {name}[{j}] = {pr.doprint(e)};")
     lines += ["    return 0;", "}", ""]
@@ -350,10 +374,12 @@ def lambdified(k: pa.Kernel):
 
 # --- ours without the checks (measured, never shipped) -----------------------------------------
 
+
 def stripped(k: pa.Kernel) -> pa.Kernel:
     """Kernel ``k`` with its checks (Require, Workspace) dropped: only the assignments and outputs."""
-    return pa.Kernel(k.name, k.summary, k.equation, list(k.inputs), list(k.outputs),
-                     [st for st in k.body if isinstance(st, pa.Let)])
+    return pa.Kernel(
+        k.name, k.summary, k.equation, list(k.inputs), list(k.outputs), [st for st in k.body if isinstance(st, pa.Let)]
+    )
 
 
 def ours_nochecks_view(k: pa.Kernel, prefix: str) -> dict:

@@ -17,6 +17,7 @@ in a temporary folder beside it, then swapped in), and only when it is new, empt
 this generator (it carries a manifest.json of ours); with ``--docs DIR``, DIR/benchmarks.json and
 DIR/benchmarks.md, each only when new or written by this command.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,62 +39,115 @@ import numpy as np
 from . import bounds, formulations, harness, objcount, python_side, report, rivals, wrenfold_rival
 from . import pipeline_access as pa
 
-DEFAULT_FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose",
-                     "tool_ik", "tool_pose", "tool_jacobian")
+DEFAULT_FUNCTIONS = (
+    "ik_p",
+    "jinv",
+    "jacobian",
+    "cldk_step_inverse",
+    "cldk_step_transpose",
+    "tool_ik",
+    "tool_pose",
+    "tool_jacobian",
+)
 BATCH_FUNCTIONS = ("jinv", "ik_p")
 # Ratio of ours (with its checks) to the fastest rival at -O2, upper bounds, from the issue.  The
 # whole-machine kernels apply when the geometry's kernels have them.
-TARGETS = {"cldk_step_inverse": 0.70, "cldk_step_transpose": 0.75, "jinv": 0.70, "ik_p": 0.90,
-           "tool_ik": 0.8, "tool_pose": 0.8, "tool_jacobian": 0.8}
+TARGETS = {
+    "cldk_step_inverse": 0.70,
+    "cldk_step_transpose": 0.75,
+    "jinv": 0.70,
+    "ik_p": 0.90,
+    "tool_ik": 0.8,
+    "tool_pose": 0.8,
+    "tool_jacobian": 0.8,
+}
 TARGET_FLAGS = "-O2"
 REGENERATE_LIMIT_S, CASE_STUDY_LIMIT_MS = 10.0, 20.0
 NOT_RIVALS = ("ours", "ours_nochecks", "empty", "empty_casadi")
 
 
 def _parser():
-    ap = argparse.ArgumentParser(prog="python -m derive.bench", description=(
-        "Time our generated C against every rival formulation (CasADi: the model's, our IR, automatic "
-        "differentiation of the trig-free q(p); SymForce's and wrenfold's C++; SymPy cse+ccode; where every "
-        "platform point has z = 0 also q(p) by the plane identity p . R b_i = 0) on the same random workspace "
-        "inputs, with the lower bound of each kernel from a micro-benchmark of this CPU; batches of poses from "
-        "Python, the paper's 4001-step case study through C, and make regenerate; check the targets."))
+    ap = argparse.ArgumentParser(
+        prog="python -m derive.bench",
+        description=(
+            "Time our generated C against every rival formulation (CasADi: the model's, our IR, automatic "
+            "differentiation of the trig-free q(p); SymForce's and wrenfold's C++; SymPy cse+ccode; where every "
+            "platform point has z = 0 also q(p) by the plane identity p . R b_i = 0) on the same random workspace "
+            "inputs, with the lower bound of each kernel from a micro-benchmark of this CPU; batches of poses from "
+            "Python, the paper's 4001-step case study through C, and make regenerate; check the targets."
+        ),
+    )
     ap.add_argument("--geometry", type=Path, default=pa.geometry.DEFAULT_GEOMETRY, metavar="FILE")
-    ap.add_argument("--generated", type=Path, default=pa.ROOT / "generated", metavar="DIR",
-                    help="the generated folder to time (default: generated)")
-    ap.add_argument("--out", type=Path, default=pa.ROOT / "build" / "bench", metavar="DIR",
-                    help="build folder; results.md and results.json are written there (default: build/bench; "
-                         "written only when new, empty or made by this generator)")
-    ap.add_argument("--docs", type=Path, default=None, metavar="DIR",
-                    help="also write DIR/benchmarks.json and DIR/benchmarks.md (the docs page) from this run "
-                         "(make bench: docs)")
-    ap.add_argument("--functions", nargs="+", default=list(DEFAULT_FUNCTIONS), metavar="NAME",
-                    help="functions to time; those the geometry's kernels lack are skipped")
+    ap.add_argument(
+        "--generated",
+        type=Path,
+        default=pa.ROOT / "generated",
+        metavar="DIR",
+        help="the generated folder to time (default: generated)",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=pa.ROOT / "build" / "bench",
+        metavar="DIR",
+        help="build folder; results.md and results.json are written there (default: build/bench; "
+        "written only when new, empty or made by this generator)",
+    )
+    ap.add_argument(
+        "--docs",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also write DIR/benchmarks.json and DIR/benchmarks.md (the docs page) from this run (make bench: docs)",
+    )
+    ap.add_argument(
+        "--functions",
+        nargs="+",
+        default=list(DEFAULT_FUNCTIONS),
+        metavar="NAME",
+        help="functions to time; those the geometry's kernels lack are skipped",
+    )
     ap.add_argument("--points", type=int, default=1024, help="input poses in the C harness (default: 1024)")
     ap.add_argument("--passes", type=int, default=31, help="interleaved C timing passes (default: 31, at least 5)")
     ap.add_argument("--target-ms", type=float, default=2.0, help="length of one C timing (default: 2 ms)")
     ap.add_argument("--batch", type=int, default=10**6, help="poses per Python batch (default: 10^6)")
     ap.add_argument("--batch-passes", type=int, default=5, help="interleaved Python batch passes (default: 5)")
     ap.add_argument("--seed", type=int, default=20261213)
-    ap.add_argument("--machine", type=Path, default=DEFAULT_MACHINE, metavar="FILE",
-                    help="a geometry with a [wrist] (a rigid [tool] is not timed) on which the whole machine's "
-                         "functions (tool_ik, tool_pose, tool_jacobian) are timed when --geometry has none "
-                         "(default: derive/geometries/tricept_hp1_wrist.toml)")
-    ap.add_argument("--no-machine", dest="machine", action="store_const", const=None,
-                    help="no whole-machine section")
-    ap.add_argument("--c-only", action="store_true",
-                    help="only the C timings, bounds, op counts and agreement (no batches, case study or regenerate)")
-    ap.add_argument("--render", type=Path, default=None, metavar="DIR",
-                    help="only render DIR/benchmarks.md again from DIR/benchmarks.json (after a change of the page's "
-                         "template); runs nothing")
-    ap.add_argument("--quick", action="store_true",
-                    help="a smoke run: --c-only, 5 passes of 0.3 ms, -O2 only (the numbers are not for reading)")
+    ap.add_argument(
+        "--machine",
+        type=Path,
+        default=DEFAULT_MACHINE,
+        metavar="FILE",
+        help="a geometry with a [wrist] (a rigid [tool] is not timed) on which the whole machine's "
+        "functions (tool_ik, tool_pose, tool_jacobian) are timed when --geometry has none "
+        "(default: derive/geometries/tricept_hp1_wrist.toml)",
+    )
+    ap.add_argument("--no-machine", dest="machine", action="store_const", const=None, help="no whole-machine section")
+    ap.add_argument(
+        "--c-only",
+        action="store_true",
+        help="only the C timings, bounds, op counts and agreement (no batches, case study or regenerate)",
+    )
+    ap.add_argument(
+        "--render",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="only render DIR/benchmarks.md again from DIR/benchmarks.json (after a change of the page's "
+        "template); runs nothing",
+    )
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smoke run: --c-only, 5 passes of 0.3 ms, -O2 only (the numbers are not for reading)",
+    )
     return ap
 
 
 def main(argv=None) -> int:
     try:
         return _main(argv)
-    except pa.UsageError as exc:            # e.g. an --out folder that is not ours
+    except pa.UsageError as exc:  # e.g. an --out folder that is not ours
         print(f"error: {exc}", file=sys.stderr)
         return pa.EXIT_BAD_INPUT
 
@@ -113,11 +167,13 @@ def _main(argv=None) -> int:
     if args.machine is not None and pa.geometry.load(args.machine).wrist is None:
         print(f"error: --machine {args.machine} has no [wrist]", file=sys.stderr)
         return 2
-    out = pa.check_folder(args.out, "--out")          # refuse before any work
+    out = pa.check_folder(args.out, "--out")  # refuse before any work
     docs = None
     if args.docs is not None:
-        docs = (pa.check_file(args.docs / "benchmarks.json", "--docs", report.is_ours_json),
-                pa.check_file(args.docs / "benchmarks.md", "--docs", report.is_ours_page))
+        docs = (
+            pa.check_file(args.docs / "benchmarks.json", "--docs", report.is_ours_json),
+            pa.check_file(args.docs / "benchmarks.md", "--docs", report.is_ours_page),
+        )
     t_start = time.perf_counter()
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.derive-tmp-", dir=out.parent))
@@ -131,12 +187,20 @@ def _main(argv=None) -> int:
         try:
             text = report.render(results, "build")
             (work / "results.md").write_text(text)
-        except Exception as exc:        # keep the measurements (results.json) even so
+        except Exception as exc:  # keep the measurements (results.json) even so
             failure = exc
         files = pa.read_tree(work)
-        files["manifest.json"] = json.dumps({
-            "made_by": pa.MARKER, "generator": "derive.bench",
-            "files": {p: hashlib.sha256(b).hexdigest() for p, b in sorted(files.items())}}, indent=2) + "\n"
+        files["manifest.json"] = (
+            json.dumps(
+                {
+                    "made_by": pa.MARKER,
+                    "generator": "derive.bench",
+                    "files": {p: hashlib.sha256(b).hexdigest() for p, b in sorted(files.items())},
+                },
+                indent=2,
+            )
+            + "\n"
+        )
         pa.write_tree(files, out, option="--out")
         if failure is not None:
             raise failure
@@ -144,11 +208,13 @@ def _main(argv=None) -> int:
         shutil.rmtree(work, ignore_errors=True)
     if docs is not None:
         pa.write_file(docs[0], report.docs_json(results), "--docs", report.is_ours_json)
-        pa.write_file(docs[1], report.render(results, "docs"), "--docs",
-                      report.is_ours_page)
+        pa.write_file(docs[1], report.render(results, "docs"), "--docs", report.is_ours_page)
     print(text)
-    print(f"(bench took {time.perf_counter() - t_start:.0f} s; written to {args.out}/results.md and results.json"
-          + (f", {args.docs}/benchmarks.md and benchmarks.json" if docs else "") + ")")
+    print(
+        f"(bench took {time.perf_counter() - t_start:.0f} s; written to {args.out}/results.md and results.json"
+        + (f", {args.docs}/benchmarks.md and benchmarks.json" if docs else "")
+        + ")"
+    )
     return 0
 
 
@@ -163,13 +229,21 @@ def log(msg):
 WRIST_MARGIN, WRIST_MIN_S2, WRIST_REF_NOISE = 0.05, 0.05, 0.1
 WRIST_INPUTS = {"margin": WRIST_MARGIN, "min_s2": WRIST_MIN_S2, "ref_noise_rad": WRIST_REF_NOISE}
 
+
 def make_inputs(geo, py_module, n: int, seed: int, wrist: bool = False) -> dict:
     """Random poses inside the workspace with CLDK and statics inputs: q_d = q(p) + offset; with
     ``wrist``, also theta, the tool pose T and ref (see WRIST_INPUTS)."""
     raw = pa.random_inputs(geo, n, seed, spill=0.0)
     q = py_module.ik_p(raw["p"])
-    out = {"x": raw["x"], "p": raw["p"], "tau": raw["tau"], "qd": q + raw["qd_offset"], "qd_dot": raw["qd_dot"],
-           "K": raw["K"], "dt": raw["dt"]}
+    out = {
+        "x": raw["x"],
+        "p": raw["p"],
+        "tau": raw["tau"],
+        "qd": q + raw["qd_offset"],
+        "qd_dot": raw["qd_dot"],
+        "K": raw["K"],
+        "dt": raw["dt"],
+    }
     if wrist:
         out.update(wrist_inputs(geo, py_module, raw["p"], q, seed))
     return out
@@ -205,10 +279,17 @@ def wrenfold_rivals(tf: formulations.TrigFree, k, wr) -> list:
 
 
 def symforce_spec(geometry_file: Path, ks: list) -> dict:
-    return {"geometry": str(geometry_file), "functions": {
-        k.name: {"inputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.inputs],
-                 "outputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.outputs]}
-        for k in ks if k.name in formulations.FUNCTIONS + formulations.MACHINE_FUNCTIONS + ("tool_ik",)}}
+    return {
+        "geometry": str(geometry_file),
+        "functions": {
+            k.name: {
+                "inputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.inputs],
+                "outputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.outputs],
+            }
+            for k in ks
+            if k.name in formulations.FUNCTIONS + formulations.MACHINE_FUNCTIONS + ("tool_ik",)
+        },
+    }
 
 
 def symforce_rivals(geometry_file: Path, ks: list, folder: Path) -> dict:
@@ -216,19 +297,37 @@ def symforce_rivals(geometry_file: Path, ks: list, folder: Path) -> dict:
     folder.mkdir(parents=True, exist_ok=True)
     spec = folder / "spec.json"
     spec.write_text(json.dumps(symforce_spec(geometry_file, ks), indent=1))
-    res = subprocess.run([sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(folder)],
-                         capture_output=True, text=True, cwd=pa.ROOT)
+    res = subprocess.run(
+        [sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(folder)],
+        capture_output=True,
+        text=True,
+        cwd=pa.ROOT,
+    )
     if res.returncode != 0:
-        raise SystemExit(f"error: SymForce's code generation failed (is the test extra installed? make venv):\n"
-                         f"{res.stderr[-3000:]}")
+        raise SystemExit(
+            f"error: SymForce's code generation failed (is the test extra installed? make venv):\n{res.stderr[-3000:]}"
+        )
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 MACHINE_FUNCTIONS = ("tool_ik", "tool_pose", "tool_jacobian")
 DEFAULT_MACHINE = pa.ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
 # what the whole-machine section keeps of its own run (the machine and the targets are the main run's)
-MACHINE_KEYS = ("geometry", "functions", "variants", "timing", "ops", "lower_bound", "ir_ops", "object_ops",
-                "generation_s", "agreement", "not_built", "rival_options", "wrist_inputs")
+MACHINE_KEYS = (
+    "geometry",
+    "functions",
+    "variants",
+    "timing",
+    "ops",
+    "lower_bound",
+    "ir_ops",
+    "object_ops",
+    "generation_s",
+    "agreement",
+    "not_built",
+    "rival_options",
+    "wrist_inputs",
+)
 
 
 def run(args, work: Path) -> dict:
@@ -240,8 +339,22 @@ def run(args, work: Path) -> dict:
     if args.machine is not None and wanted:
         log(f"the whole machine on {os.path.relpath(args.machine, pa.ROOT)}: generating its kernels")
         gen = work / "machine" / "generated"
-        res = subprocess.run([sys.executable, "-m", "derive", "regenerate", "--geometry", str(args.machine),
-                              "--out", str(gen), "--no-figures"], capture_output=True, text=True, cwd=pa.ROOT)
+        res = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "derive",
+                "regenerate",
+                "--geometry",
+                str(args.machine),
+                "--out",
+                str(gen),
+                "--no-figures",
+            ],
+            capture_output=True,
+            text=True,
+            cwd=pa.ROOT,
+        )
         if res.returncode != 0:
             raise SystemExit(f"error: regenerating {args.machine} failed:\n{res.stderr[-3000:]}")
         m = measure(args, work / "machine", args.machine, gen, wanted, python=False)
@@ -254,7 +367,7 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
     prefix = geo.name
     deriv = pa.model.derive(geo)
     all_kernels = {k.name: k for k in pa.build_kernels(deriv)}
-    if geo.wrist is None:               # a rigid [tool]: its tool kernels have no wrist inputs to time here
+    if geo.wrist is None:  # a rigid [tool]: its tool kernels have no wrist inputs to time here
         all_kernels = {n: k for n, k in all_kernels.items() if n not in MACHINE_FUNCTIONS}
     absent = [f for f in functions if f not in all_kernels]
     if absent:
@@ -262,8 +375,9 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
     ks = [all_kernels[f] for f in functions if f in all_kernels]
     manifest = json.loads((generated / "manifest.json").read_text())
     if manifest["geometry"]["sha256"] != geo.sha256:
-        raise SystemExit(f"error: {generated}/ was generated from another geometry than {geometry_file} "
-                         "(run make regenerate first)")
+        raise SystemExit(
+            f"error: {generated}/ was generated from another geometry than {geometry_file} (run make regenerate first)"
+        )
     py_module = pa.import_python(generated / "python" / f"{prefix}.py")
 
     log("generating the rivals (CasADi: model, our IR, AD; wrenfold; SymPy; SymForce in a child process)")
@@ -289,7 +403,7 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
             made[k.name].append(rivals.sympy_plane_rival(tf, k))
         if ("sympy", k.name) in formulations.NOT_BUILT:
             not_built[f"sympy/{k.name}"] = formulations.NOT_BUILT[("sympy", k.name)]
-        elif k.name == "tool_ik":       # substituted, its selections defeat SymPy: cse over its steps
+        elif k.name == "tool_ik":  # substituted, its selections defeat SymPy: cse over its steps
             made[k.name].append(rivals.sympy_steps_rival(reference[k.name]))
         else:
             made[k.name].append(rivals.sympy_rival(reference[k.name]))
@@ -332,7 +446,8 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
                 obj_ops[flags][f"{v.key}/{k.name}"] = dict(objcount.count(obj, _object_symbol(obj, symbol)))
             lower_bound[flags][k.name] = {
                 **bounds.bound(obj_ops[flags][f"ours_nochecks/{k.name}"], ops[flags]),
-                "critical_path_ns": bounds.critical_path(lowered[k.name], ops[flags])}
+                "critical_path_ns": bounds.critical_path(lowered[k.name], ops[flags]),
+            }
     lib = harness.BatchLibrary(shared.executable, ks)
     agreement = {}
     for k in ks:
@@ -347,19 +462,39 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
     if python:
         batches, case, regen = python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, work, tf)
     return {
-        "made_by": pa.MARKER, "command": "python -m derive.bench " + " ".join(sys.argv[1:]),
-        "machine": host_info(sf["version"]), "geometry": os.path.relpath(geometry_file, pa.ROOT),
-        "points": args.points, "passes": args.passes, "target_ms": args.target_ms,
-        "batch": args.batch, "batch_passes": args.batch_passes, "c_only": args.c_only, "quick": args.quick,
-        "functions": [k.name for k in ks], "absent": absent,
+        "made_by": pa.MARKER,
+        "command": "python -m derive.bench " + " ".join(sys.argv[1:]),
+        "machine": host_info(sf["version"]),
+        "geometry": os.path.relpath(geometry_file, pa.ROOT),
+        "points": args.points,
+        "passes": args.passes,
+        "target_ms": args.target_ms,
+        "batch": args.batch,
+        "batch_passes": args.batch_passes,
+        "c_only": args.c_only,
+        "quick": args.quick,
+        "functions": [k.name for k in ks],
+        "absent": absent,
         "variants": {k.name: [{"key": v.key, "conv": v.conv} for v in src.variants[k.name]] for k in ks},
-        "targets": {fn: lim for fn, lim in TARGETS.items()}, "target_flags": TARGET_FLAGS,
-        "timing": timing, "ops": ops, "lower_bound": lower_bound, "ir_ops": ir_ops,
-        "object_ops": obj_ops, "generation_s": gen_time, "agreement": agreement, "not_built": not_built,
-        "rival_options": options, "wrist_inputs": WRIST_INPUTS if wr is not None else None,
-        "batches": batches, "case_study": case,
-        "regenerate_s": {"cpu": statistics.median(r[0] for r in regen), "wall": statistics.median(r[1] for r in regen),
-                         "all": regen},
+        "targets": {fn: lim for fn, lim in TARGETS.items()},
+        "target_flags": TARGET_FLAGS,
+        "timing": timing,
+        "ops": ops,
+        "lower_bound": lower_bound,
+        "ir_ops": ir_ops,
+        "object_ops": obj_ops,
+        "generation_s": gen_time,
+        "agreement": agreement,
+        "not_built": not_built,
+        "rival_options": options,
+        "wrist_inputs": WRIST_INPUTS if wr is not None else None,
+        "batches": batches,
+        "case_study": case,
+        "regenerate_s": {
+            "cpu": statistics.median(r[0] for r in regen),
+            "wall": statistics.median(r[1] for r in regen),
+            "all": regen,
+        },
         "limits": {"regenerate_s": REGENERATE_LIMIT_S, "case_study_ms": CASE_STUDY_LIMIT_MS},
     }
 
@@ -378,12 +513,14 @@ def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, w
             continue
         k = all_kernels[fn]
         log(f"Python batches of {args.batch} {fn}: {args.batch_passes} interleaved passes")
-        methods = python_side.batch_methods(k, reference[fn], py_module, lib,
-                                            python_side.batch_inputs(k, big, args.batch), tf)
+        methods = python_side.batch_methods(
+            k, reference[fn], py_module, lib, python_side.batch_inputs(k, big, args.batch), tf
+        )
         med, all_times, outs = python_side.time_batches(methods, args.batch_passes)
         ref = outs["ours (C via ctypes)"]
-        batches[fn] = {m: {"seconds": med[m], "all": all_times[m], "max_difference": max_difference(ref, outs[m])}
-                       for m in methods}
+        batches[fn] = {
+            m: {"seconds": med[m], "all": all_times[m], "max_difference": max_difference(ref, outs[m])} for m in methods
+        }
     del big
 
     log("the 4001-step case study through C (ctypes, one call per step)")
@@ -392,9 +529,13 @@ def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, w
     for law in ("inverse", "transpose"):
         if f"cldk_step_{law}" in all_kernels:
             runs = [python_side.case_study(case_lib, prefix, law) for _ in range(5)]
-            case[law] = {"ms": statistics.median(r[0] for r in runs) * 1e3,
-                         "wall_ms": statistics.median(r[1] for r in runs) * 1e3,
-                         "all_ms": [r[0] * 1e3 for r in runs], "final_error_mm": runs[0][2], "worst_status": runs[0][3]}
+            case[law] = {
+                "ms": statistics.median(r[0] for r in runs) * 1e3,
+                "wall_ms": statistics.median(r[1] for r in runs) * 1e3,
+                "all_ms": [r[0] * 1e3 for r in runs],
+                "final_error_mm": runs[0][2],
+                "worst_status": runs[0][3],
+            }
 
     log("make regenerate (python -m derive regenerate into the build folder), 3 runs")
     regen = [time_regenerate(args.geometry, work / "regenerated") for _ in range(3)]
@@ -413,7 +554,8 @@ def summarise(raw: dict) -> dict:
         rivals_ = [name for name in v if name not in NOT_RIVALS]
         fastest = min(rivals_, key=lambda name: ns[name])
         out[fn] = {
-            "ns": ns, "fastest": fastest,
+            "ns": ns,
+            "fastest": fastest,
             "ratio": {name: statistics.median(a / c for a, c in zip(t, v[fastest])) for name, t in v.items()},
             "passes": v,
         }
@@ -434,8 +576,12 @@ def time_regenerate(geometry_file: Path, out: Path) -> tuple[float, float]:
     """(CPU seconds, wall seconds) of `make regenerate GEOMETRY=... OUT=...`."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run(["make", "-s", "regenerate", f"GEOMETRY={geometry_file}", f"OUT={out}"],
-                   check=True, capture_output=True, cwd=pa.ROOT)
+    subprocess.run(
+        ["make", "-s", "regenerate", f"GEOMETRY={geometry_file}", f"OUT={out}"],
+        check=True,
+        capture_output=True,
+        cwd=pa.ROOT,
+    )
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, wall
@@ -453,12 +599,23 @@ def host_info(symforce_version: str) -> dict:
     first = lambda cmd: subprocess.run(cmd, capture_output=True, text=True).stdout.splitlines()[0]  # noqa: E731
     import casadi
     import sympy
-    return {"cpu": cpu, "cores": os.cpu_count(), "load_average": os.getloadavg(), "gcc": first(["gcc", "--version"]),
-            "gxx": first(["g++", "--version"]), "python": platform.python_version(), "numpy": np.__version__,
-            "casadi": casadi.__version__, "sympy": sympy.__version__, "symforce": symforce_version,
-            "wrenfold": wrenfold_rival.version(),
-            "eigen": _eigen_version(), "kernel": platform.release(),
-            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "load_average": os.getloadavg(),
+        "gcc": first(["gcc", "--version"]),
+        "gxx": first(["g++", "--version"]),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "casadi": casadi.__version__,
+        "sympy": sympy.__version__,
+        "symforce": symforce_version,
+        "wrenfold": wrenfold_rival.version(),
+        "eigen": _eigen_version(),
+        "kernel": platform.release(),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+    }
 
 
 def _eigen_version() -> str:

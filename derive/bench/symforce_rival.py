@@ -32,6 +32,7 @@ blockdiag(J, I), J by ``inv()`` or the adjugate (``symforce_poe[_sc]_inv|_adj``)
 selections written as SymForce writes them (``symforce.logic``'s 0/1 conditions and blends, see
 :func:`_to_sf`), atan2 by ``sf.atan2``, the nearest integer by ``sf.floor``.
 """
+
 from __future__ import annotations
 
 import json
@@ -68,8 +69,12 @@ def _to_sf(expr, env, sf, selects: bool = False):
             out = c * walk(a) + (1 - c) * walk(b)
         elif selects and type(e).__name__ in ("sin", "cos", "atan2", "nearest"):
             args = [walk(a) for a in e.args]
-            out = {"sin": lambda x: sf.sin(x), "cos": lambda x: sf.cos(x), "atan2": lambda y, x: sf.atan2(y, x),
-                   "nearest": lambda x: sf.floor(x + sf.S(1) / 2)}[type(e).__name__](*args)
+            out = {
+                "sin": lambda x: sf.sin(x),
+                "cos": lambda x: sf.cos(x),
+                "atan2": lambda y, x: sf.atan2(y, x),
+                "nearest": lambda x: sf.floor(x + sf.S(1) / 2),
+            }[type(e).__name__](*args)
         elif e.is_Symbol:
             out = env[e]
         elif e.is_Number:
@@ -213,8 +218,9 @@ def _legs(tf, p, form, sf, plane: bool = False):
     env = {s: p[i] for i, s in enumerate(tf.p)}
     rows = formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf))
     if plane:
-        return sf.V3(formulations.plane_leg_lengths(tf, [p[i] for i in range(3)], rows, formulations.r2_of(tf, env),
-                                                    sf.sqrt))
+        return sf.V3(
+            formulations.plane_leg_lengths(tf, [p[i] for i in range(3)], rows, formulations.r2_of(tf, env), sf.sqrt)
+        )
     R = sf.Matrix33(rows)
     return sf.V3([(p + R * sf.V3(b) - sf.V3(a)).norm() for a, b in zip(tf.base, tf.platform)])
 
@@ -259,15 +265,31 @@ def generate(spec: dict, out_dir: Path) -> dict:
                 outs = outputs(tf, fn, given, form, inverse, sf, plane)
             name = f"{variant}_{fn}"
             config = codegen.CppConfig(zero_epsilon_behavior=ZeroEpsilonBehavior.ALLOW)
-            cg = codegen.Codegen(inputs=ins, outputs=Values(**{o["name"]: outs[o["name"]] for o in f["outputs"]}),
-                                 config=config, name=name)
+            cg = codegen.Codegen(
+                inputs=ins,
+                outputs=Values(**{o["name"]: outs[o["name"]] for o in f["outputs"]}),
+                config=config,
+                name=name,
+            )
             cg.generate_function(output_dir=out_dir, skip_directory_nesting=True)
             made.setdefault(fn, []).append({"variant": variant, "seconds": time.perf_counter() - t0})
-            wrappers.append({"function": fn, "variant": variant, "header": f"{name}.h",
-                             "cpp_name": python_util.snakecase_to_camelcase(name),
-                             "inputs": f["inputs"], "outputs": f["outputs"]})
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(pa.TEMPLATES)), undefined=jinja2.StrictUndefined,
-                             trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
+            wrappers.append(
+                {
+                    "function": fn,
+                    "variant": variant,
+                    "header": f"{name}.h",
+                    "cpp_name": python_util.snakecase_to_camelcase(name),
+                    "inputs": f["inputs"],
+                    "outputs": f["outputs"],
+                }
+            )
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(pa.TEMPLATES)),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
     (out_dir / "symforce_kernels.cc").write_text(env.get_template("symforce_wrappers.cc.j2").render(wrappers=wrappers))
     return {"version": symforce.__version__, "functions": made, "unit": str(out_dir / "symforce_kernels.cc")}
 

@@ -24,6 +24,7 @@ wrenfold at its best:
 
 wrenfold is imported in the bench's process (a compiled extension that changes nothing of SymPy's).
 """
+
 from __future__ import annotations
 
 import importlib.metadata
@@ -95,8 +96,9 @@ def _legs(tf: formulations.TrigFree, p, form: str, plane: bool):
     env = {s: p[i] for i, s in enumerate(tf.p)}
     rows = formulations.rotation(tf, form, env, to_wf)
     if plane:
-        return sym.vector(*formulations.plane_leg_lengths(tf, [p[i] for i in range(3)], rows,
-                                                          formulations.r2_of(tf, env), sym.sqrt))
+        return sym.vector(
+            *formulations.plane_leg_lengths(tf, [p[i] for i in range(3)], rows, formulations.r2_of(tf, env), sym.sqrt)
+        )
     R = sym.matrix(rows)
     return sym.vector(*[(p + R * sym.vector(*b) - sym.vector(*a)).norm() for a, b in zip(tf.base, tf.platform)])
 
@@ -217,24 +219,41 @@ def generate(tf, k: pa.Kernel, v: formulations.Formulation, wr=None) -> tuple[st
 
 def _span(a) -> str:
     rows, cols = (tuple(a.shape) + (1,))[:2]
-    return (f"wf::make_span({a.name}, wf::make_constant_value_pack<{rows}, {cols}>(), "
-            f"wf::make_constant_value_pack<{cols}, 1>())")
+    return (
+        f"wf::make_span({a.name}, wf::make_constant_value_pack<{rows}, {cols}>(), "
+        f"wf::make_constant_value_pack<{cols}, 1>())"
+    )
 
 
 def unit(k: pa.Kernel, key: str, code: str) -> str:
     """One C++ translation unit: the generated function in a namespace of its own and the
     ``extern "C" int <key>_<name>(inputs..., outputs...)`` wrapper that calls it on spans."""
-    params = ", ".join([f"const double {a.name}[{a.size}]" if a.shape else f"double {a.name}" for a in k.inputs]
-                       + [f"double {a.name}[{a.size}]" for a in k.outputs])
+    params = ", ".join(
+        [f"const double {a.name}[{a.size}]" if a.shape else f"double {a.name}" for a in k.inputs]
+        + [f"double {a.name}[{a.size}]" for a in k.outputs]
+    )
     args = [_span(a) if a.shape else a.name for a in k.inputs] + [_span(a) for a in k.outputs]
     name = f"{key}_{k.name}"
-    return "\n".join([
-        f"// wrenfold {version()}'s C++ of {name} (rendered by derive/bench/wrenfold_rival.py; benchmark only).",
-        "#include <cmath>", "", '#include "wrenfold/span.h"', "",
-        f"namespace {name}_gen {{", code.rstrip(), "}", "",
-        f'extern "C" int {name}({params});',
-        f'extern "C" int {name}({params})', "{",
-        f"    {name}_gen::{name}_impl<double>({', '.join(args)});", "    return 0;", "}", ""])
+    return "\n".join(
+        [
+            f"// wrenfold {version()}'s C++ of {name} (rendered by derive/bench/wrenfold_rival.py; benchmark only).",
+            "#include <cmath>",
+            "",
+            '#include "wrenfold/span.h"',
+            "",
+            f"namespace {name}_gen {{",
+            code.rstrip(),
+            "}",
+            "",
+            f'extern "C" int {name}({params});',
+            f'extern "C" int {name}({params})',
+            "{",
+            f"    {name}_gen::{name}_impl<double>({', '.join(args)});",
+            "    return 0;",
+            "}",
+            "",
+        ]
+    )
 
 
 def rivals(tf: formulations.TrigFree, k: pa.Kernel, wr: formulations.Wrist | None = None) -> list[Rival]:
@@ -247,6 +266,9 @@ def rivals(tf: formulations.TrigFree, k: pa.Kernel, wr: formulations.Wrist | Non
         t0 = time.perf_counter()
         code, options = generate(tf, k, v, wr)
         text = unit(k, v.key, code)
-        made.append(Rival(v.key, k.name, text, time.perf_counter() - t0, "plain", suffix=".cc",
-                          headers=headers(), options=options))
+        made.append(
+            Rival(
+                v.key, k.name, text, time.perf_counter() - t0, "plain", suffix=".cc", headers=headers(), options=options
+            )
+        )
     return made

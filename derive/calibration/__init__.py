@@ -36,6 +36,7 @@ derivative is the implicit function theorem's (see :mod:`derive.calibration.meas
 The calibrated file's ``[legs] offset`` is honoured by every generated kernel: their joint values
 are the encoder readings q_i = |d_i| - o_i.
 """
+
 from __future__ import annotations
 
 import hashlib

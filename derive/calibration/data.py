@@ -5,6 +5,7 @@ then one pose per line: the three encoder readings (mm) and the measured positio
 of the target.  Blank lines are skipped.  Each problem raises :class:`derive.conventions.errors.UsageError`
 with one line naming the file, the line and the column.
 """
+
 from __future__ import annotations
 
 import csv
@@ -57,8 +58,10 @@ def read_csv(path: Path, target: np.ndarray) -> ms.Data:
         raise UsageError(f"{src}: line {line}: column {', '.join(dup)} appears twice")
     missing = [c for c in COLUMNS if c not in names]
     if missing:
-        raise UsageError(f"{src}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
-                         f"(the header must name {','.join(COLUMNS)})")
+        raise UsageError(
+            f"{src}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+            f"(the header must name {','.join(COLUMNS)})"
+        )
     extra = [h for h in names if h not in COLUMNS]
     if extra:
         raise UsageError(f"{src}: line {line}: unknown column {extra[0]!r} (allowed: {','.join(COLUMNS)})")
@@ -93,6 +96,7 @@ def to_csv(q: np.ndarray, m: np.ndarray) -> str:
 
 # --- synthetic data -----------------------------------------------------------------------------
 
+
 def random_poses(geo, n: int, rng: np.random.Generator) -> np.ndarray:
     """n poses p (mm) uniform in the (r, alpha, beta) box of the workspace."""
     r = rng.uniform(*geo.r_range, n)
@@ -107,8 +111,9 @@ def perturbed_theta(geo, sigma: float, rng: np.random.Generator) -> np.ndarray:
     return digits.lengths(ms.theta_of(geo) + rng.normal(0.0, sigma, ms.N_PARAMS))
 
 
-def synthesise(model: ms.MeasurementModel, theta_true: np.ndarray, n: int, noise: float, target,
-               rng: np.random.Generator):
+def synthesise(
+    model: ms.MeasurementModel, theta_true: np.ndarray, n: int, noise: float, target, rng: np.random.Generator
+):
     """(q, m, p): exact readings of the machine theta_true at n random poses p, and the target's
     positions with N(0, noise^2) added to each coordinate."""
     P = random_poses(model.geo, n, rng)

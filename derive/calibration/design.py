@@ -14,6 +14,7 @@ value of the stacked, scaled Jacobian).  Then exchange passes: a selected pose i
 unselected candidate whenever that raises the smallest eigenvalue, until a pass changes nothing
 (at most EXCHANGE_PASSES).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,8 +30,10 @@ def candidates(geo, grid=GRID, inset: float = INSET) -> np.ndarray:
     def span(lo, hi, n):
         w = (hi - lo) * inset
         return np.linspace(lo + w, hi - w, n)
-    r, al, be = np.meshgrid(span(*geo.r_range, grid[0]), span(*geo.alpha_range, grid[1]),
-                            span(*geo.beta_range, grid[2]), indexing="ij")
+
+    r, al, be = np.meshgrid(
+        span(*geo.r_range, grid[0]), span(*geo.alpha_range, grid[1]), span(*geo.beta_range, grid[2]), indexing="ij"
+    )
     r, al, be = r.ravel(), al.ravel(), be.ravel()
     return np.stack([r * np.sin(al) * np.cos(be), r * np.sin(be), r * np.cos(al) * np.cos(be)], axis=1)
 
@@ -52,17 +55,15 @@ def suggest(model: ms.MeasurementModel, n: int, t) -> tuple[np.ndarray, dict]:
     J = blocks(model, P, t)
     D = np.linalg.norm(J.reshape(-1, ms.N_PARAMS), axis=0) / np.sqrt(len(P))
     B = J / D
-    G = np.einsum("cki,ckj->cij", B, B)             # each candidate's information (c, 21, 21)
+    G = np.einsum("cki,ckj->cij", B, B)  # each candidate's information (c, 21, 21)
     eps = 1e-9 * float(np.trace(G.sum(axis=0))) / ms.N_PARAMS / len(P)
     chosen: list[int] = []
     M = np.zeros((ms.N_PARAMS, ms.N_PARAMS))
     free = np.ones(len(P), dtype=bool)
     for _ in range(min(n, len(P))):
         trial = M[None] + G
-        if len(chosen) < 7:
-            score = np.linalg.slogdet(trial + eps * np.eye(ms.N_PARAMS))[1]
-        else:
-            score = _lambda_min(trial)
+        # the log-determinant while fewer poses than would make it finite, then the smallest eigenvalue
+        score = np.linalg.slogdet(trial + eps * np.eye(ms.N_PARAMS))[1] if len(chosen) < 7 else _lambda_min(trial)
         score[~free] = -np.inf
         c = int(np.argmax(score))
         chosen.append(c)
@@ -82,5 +83,4 @@ def suggest(model: ms.MeasurementModel, n: int, t) -> tuple[np.ndarray, dict]:
                 M, best, changed = base + G[c], float(score[c]), True
         if not changed:
             break
-    return P[chosen], {"candidates": len(P), "grid": list(GRID), "inset": INSET,
-                       "smallest_eigenvalue": float(best)}
+    return P[chosen], {"candidates": len(P), "grid": list(GRID), "inset": INSET, "smallest_eigenvalue": float(best)}

@@ -24,6 +24,7 @@ The calibration rounds its estimate before it evaluates the residuals it reports
 report describes the file it wrote.  Python's ``round`` and ``format`` round correctly (exact
 decimal conversion), the same on every platform.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,8 +34,9 @@ import numpy as np
 LENGTH_DECIMALS = 6
 REPORT_DIGITS = 6
 # the keys of a calibration result below which every number is a length of the geometry
-LENGTH_KEYS = frozenset({"theta", "target", "nominal", "estimate", "change", "parameter_error",
-                         "nominal_parameter_error"})
+LENGTH_KEYS = frozenset(
+    {"theta", "target", "nominal", "estimate", "change", "parameter_error", "nominal_parameter_error"}
+)
 
 
 def length(value) -> float:

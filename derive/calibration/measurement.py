@@ -28,6 +28,7 @@ Jacobian) and Jth = d reading / d theta,
 
     dp_k/dtheta = -Jq^-1 Jth,      de_k/dtheta = (dm/dp) Jq^-1 Jth.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -36,15 +37,16 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..model import parallel as M
 from ..autodiff import sx as casadi_export
-from ..conventions.tolerances import CALIBRATION_POSE_TOL
 from ..autodiff.sx import matrix_to_sx
+from ..conventions.tolerances import CALIBRATION_POSE_TOL
 from ..geometry import Geometry
+from ..model import parallel as M
 
 N_PARAMS = 21
-NAMES = tuple([f"a{i}{c}" for i in (1, 2, 3) for c in "xyz"] + [f"b{i}{c}" for i in (1, 2, 3) for c in "xyz"]
-              + ["o1", "o2", "o3"])
+NAMES = tuple(
+    [f"a{i}{c}" for i in (1, 2, 3) for c in "xyz"] + [f"b{i}{c}" for i in (1, 2, 3) for c in "xyz"] + ["o1", "o2", "o3"]
+)
 DK_MAX_ITER = 50
 
 
@@ -70,14 +72,18 @@ def _functions(name: str, geo: Geometry):
     p, theta, t = ca.SX.sym("p", 3), ca.SX.sym("theta", N_PARAMS), ca.SX.sym("t", 3)
     reading = ik_p(p, _rows(theta[0:9]), _rows(theta[9:18])) - theta[18:21]
     sym = M.Model((), ())
-    R_x = sym.R                                       # R(alpha, beta), eq. (3)
-    x_p = sym.x_of_p                                  # x(p)
+    R_x = sym.R  # R(alpha, beta), eq. (3)
+    x_p = sym.x_of_p  # x(p)
     R_p = R_x.subs(dict(zip(M.X, x_p)), simultaneous=True)
     R = matrix_to_sx(R_p, {M.px: p[0], M.py: p[1], M.pz: p[2]})
     m = p + ca.mtimes(R, t)
-    pose = ca.Function("calibration_pose", [p, theta, t],
-                       [reading, ca.jacobian(reading, p), ca.jacobian(reading, theta), m, ca.jacobian(m, p)],
-                       ["p", "theta", "t"], ["reading", "dreading_dp", "dreading_dtheta", "m", "dm_dp"])
+    pose = ca.Function(
+        "calibration_pose",
+        [p, theta, t],
+        [reading, ca.jacobian(reading, p), ca.jacobian(reading, theta), m, ca.jacobian(m, p)],
+        ["p", "theta", "t"],
+        ["reading", "dreading_dp", "dreading_dtheta", "m", "dm_dp"],
+    )
     return pose
 
 
@@ -104,8 +110,14 @@ class MeasurementModel:
 
         def blocks(a, cols):
             return a.reshape(3, n, cols).transpose(1, 0, 2)
-        return {"reading": reading.T, "Jq": blocks(jq, 3), "Jth": blocks(jth, N_PARAMS), "m": m.T,
-                "dm_dp": blocks(dm, 3)}
+
+        return {
+            "reading": reading.T,
+            "Jq": blocks(jq, 3),
+            "Jth": blocks(jth, N_PARAMS),
+            "m": m.T,
+            "dm_dp": blocks(dm, 3),
+        }
 
     def readings(self, P, theta) -> np.ndarray:
         return self.evaluate(P, theta, np.zeros(3))["reading"]
@@ -150,7 +162,7 @@ class MeasurementModel:
                 accepted[todo[ok]] = True
                 lam[todo[~ok]] *= 0.5
             stuck = idx[~accepted]
-            err[stuck] = np.nan            # no decrease along the Newton direction: give up on these
+            err[stuck] = np.nan  # no decrease along the Newton direction: give up on these
             done = err <= tol
         return p, np.asarray(err <= tol)
 
@@ -163,7 +175,7 @@ class MeasurementModel:
         norm = np.linalg.norm(m, axis=1)
         with np.errstate(all="ignore"):
             # |m| = |t + r e_z| gives r exactly; the direction of m is a first guess of p's
-            r = -t[2] + np.sqrt(np.maximum(t[2] ** 2 - t @ t + norm ** 2, 0.0))
+            r = -t[2] + np.sqrt(np.maximum(t[2] ** 2 - t @ t + norm**2, 0.0))
             p = m * (r / norm)[:, None]
         ok = np.zeros(len(m), dtype=bool)
         for _ in range(max_iter):
@@ -186,7 +198,7 @@ class Data:
     m: np.ndarray
     t: np.ndarray
     source: str = ""
-    lines: np.ndarray | None = None     # the CSV line of each pose, for messages
+    lines: np.ndarray | None = None  # the CSV line of each pose, for messages
 
     def __len__(self) -> int:
         return len(self.q)
@@ -194,9 +206,8 @@ class Data:
     def line(self, k: int) -> int:
         return int(self.lines[k]) if self.lines is not None else k + 2
 
-    def subset(self, idx) -> "Data":
-        return Data(self.q[idx], self.m[idx], self.t, self.source,
-                    None if self.lines is None else self.lines[idx])
+    def subset(self, idx) -> Data:
+        return Data(self.q[idx], self.m[idx], self.t, self.source, None if self.lines is None else self.lines[idx])
 
 
 def residuals(model: MeasurementModel, data: Data, theta, seeds, jacobian: bool = True):

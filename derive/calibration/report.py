@@ -1,12 +1,12 @@
 """What `calibrate` writes: the calibrated geometry (TOML), the report (Markdown), the JSON, and
 the text it prints.  Each file starts with a line by which a later run recognises it as its own
 (derive.output writes only new files or files of this command)."""
+
 from __future__ import annotations
 
 import json
 import tomllib
 from pathlib import Path
-
 
 from .. import output
 from ..geometry import Geometry, from_dict
@@ -42,27 +42,30 @@ def geometry_toml(geo: Geometry, theta, header: list[str]) -> str:
 
     def pts(rows):
         return "[" + ", ".join("[" + ", ".join(repr(digits.length(c)) for c in row) + "]" for row in rows) + "]"
-    text = "\n".join([
-        *header,
-        "# Lengths in mm, angles in degrees (keys ending in _deg).",
-        f'name = "{geo.name}"',
-        "",
-        "[base]          # fixed-base leg joints (Cardan), frame 0",
-        f"points = {pts(base)}",
-        "",
-        "[platform]      # mobile-base leg joints (spherical), frame 3",
-        f"points = {pts(plat)}",
-        "",
-        "[legs]          # encoder zero offsets: the joint value is the reading q_i = |d_i| - o_i",
-        f"offset = [{', '.join(repr(digits.length(o)) for o in off)}]",
-        "",
-        "[workspace]",
-        f"r = [{geo.r_range[0]!r}, {geo.r_range[1]!r}]",
-        f"alpha_deg = [{geo.alpha_deg[0]!r}, {geo.alpha_deg[1]!r}]",
-        f"beta_deg = [{geo.beta_deg[0]!r}, {geo.beta_deg[1]!r}]",
-        "",
-    ])
-    from_dict(tomllib.loads(text), "calibrated geometry")     # raises GeometryError naming the key
+
+    text = "\n".join(
+        [
+            *header,
+            "# Lengths in mm, angles in degrees (keys ending in _deg).",
+            f'name = "{geo.name}"',
+            "",
+            "[base]          # fixed-base leg joints (Cardan), frame 0",
+            f"points = {pts(base)}",
+            "",
+            "[platform]      # mobile-base leg joints (spherical), frame 3",
+            f"points = {pts(plat)}",
+            "",
+            "[legs]          # encoder zero offsets: the joint value is the reading q_i = |d_i| - o_i",
+            f"offset = [{', '.join(repr(digits.length(o)) for o in off)}]",
+            "",
+            "[workspace]",
+            f"r = [{geo.r_range[0]!r}, {geo.r_range[1]!r}]",
+            f"alpha_deg = [{geo.alpha_deg[0]!r}, {geo.alpha_deg[1]!r}]",
+            f"beta_deg = [{geo.beta_deg[0]!r}, {geo.beta_deg[1]!r}]",
+            "",
+        ]
+    )
+    from_dict(tomllib.loads(text), "calibrated geometry")  # raises GeometryError naming the key
     return text
 
 
@@ -74,9 +77,14 @@ def calibrated_toml(geo: Geometry, res: dict, geometry_file, data_file) -> str:
         f"# {res['poses_used']} of {res['poses']} poses, target {res['target']} mm in frame 3; "
         f"{idn['identified']} of {idn['parameters']} parameter combinations identified "
         f"(threshold {idn['threshold']:g}, condition number {idn['condition_number_identified']:.4g});",
-        *([f"# PARTIAL (--allow-partial): {idn['identified']} of the {idn['identifiable']} combinations this target "
-           f"can identify; {len(idn['unidentified'])} kept at their nominal values (listed in the report)."]
-          if idn["partial"] else []),
+        *(
+            [
+                f"# PARTIAL (--allow-partial): {idn['identified']} of the {idn['identifiable']} combinations this "
+                f"target can identify; {len(idn['unidentified'])} kept at their nominal values (listed in the report)."
+            ]
+            if idn["partial"]
+            else []
+        ),
         f"# residual RMS {r['before']['rms']:.4g} mm before, {r['after']['rms']:.4g} mm after "
         f"(max {r['before']['max']:.4g} -> {r['after']['max']:.4g} mm); "
         f"{res['cross_validation']['folds']}-fold prediction RMS {res['cross_validation']['rms']:.4g} mm.",
@@ -86,10 +94,15 @@ def calibrated_toml(geo: Geometry, res: dict, geometry_file, data_file) -> str:
 
 
 def truth_toml(geo: Geometry, theta, perturb: float, seed) -> str:
-    return geometry_toml(geo, theta, [
-        f"{TRUTH_HEADER}: the nominal {geo.name}",
-        f"# with N(0, {perturb:g}^2) mm added to every base and platform coordinate and encoder offset (seed {seed}).",
-    ])
+    return geometry_toml(
+        geo,
+        theta,
+        [
+            f"{TRUTH_HEADER}: the nominal {geo.name}",
+            f"# with N(0, {perturb:g}^2) mm added to every base and platform coordinate and encoder offset "
+            f"(seed {seed}).",
+        ],
+    )
 
 
 def as_json(res: dict, inputs: dict, files: dict) -> str:
@@ -132,8 +145,9 @@ def markdown(res: dict, inputs: dict) -> str:
     ]
     if res["outliers"]:
         lines += ["| pose | line | residual (mm) | sigmas |", "| ---: | ---: | ---: | ---: |"]
-        lines += [f"| {o['pose']} | {o['line']} | {_f(o['residual'])} | {_f(o['sigmas'], 3)} |"
-                  for o in res["outliers"]]
+        lines += [
+            f"| {o['pose']} | {o['line']} | {_f(o['residual'])} | {_f(o['sigmas'], 3)} |" for o in res["outliers"]
+        ]
     else:
         lines.append("None.")
     lines += [
@@ -148,21 +162,29 @@ def markdown(res: dict, inputs: dict) -> str:
         "",
     ]
     if idn["partial"]:
-        lines += [f"**Partial calibration** (--allow-partial): the data identify {idn['identified']} of the "
-                  f"{idn['identifiable']} combinations this target can identify on this geometry; every combination "
-                  "below stayed at its nominal value.", ""]
+        lines += [
+            f"**Partial calibration** (--allow-partial): the data identify {idn['identified']} of the "
+            f"{idn['identifiable']} combinations this target can identify on this geometry; every combination "
+            "below stayed at its nominal value.",
+            "",
+        ]
     if idn["unidentified"]:
         lines += ["Kept at their nominal values (changes of the parameters, in mm, that the data do not see):", ""]
         lines += [f"* {u['relative_singular_value']:.3g}: {u['text']}" for u in idn["unidentified"]]
         lines.append("")
     if idn["unidentified"]:
-        lines += ["Share of each named combination that lies in the unidentified subspace (scaled coordinates): " +
-                  "; ".join(f"{k} {v:.3f}" for k, v in idn["unidentified_share_of"].items()) + ".", ""]
+        lines += [
+            "Share of each named combination that lies in the unidentified subspace (scaled coordinates): "
+            + "; ".join(f"{k} {v:.3f}" for k, v in idn["unidentified_share_of"].items())
+            + ".",
+            "",
+        ]
     if idn["weakest_identified"]:
         w = idn["weakest_identified"]
         lines += [f"Weakest identified: {w['relative_singular_value']:.3g}: {w['text']}.", ""]
-    leg_angles = "; ".join(f"leg {i + 1} {lo:.2f} to {hi:.2f}"
-                           for i, (lo, hi) in enumerate(idn["leg_angle_to_radial_link_deg"]))
+    leg_angles = "; ".join(
+        f"leg {i + 1} {lo:.2f} to {hi:.2f}" for i, (lo, hi) in enumerate(idn["leg_angle_to_radial_link_deg"])
+    )
     lines += ["Angle between each leg and the radial link over the poses (deg): " + leg_angles + ".", ""]
     lines += [
         "## Parameters",
@@ -196,9 +218,13 @@ def markdown(res: dict, inputs: dict) -> str:
             f"(nominal: RMS {t['nominal_grid_rms']:.4g} mm, max {t['nominal_grid_max']:.4g} mm).",
         ]
     s = res["solver"]
-    lines += ["", "## Solver", "",
-              f"{s['method']}: {s['iterations']} iterations, {'converged' if s['converged'] else 'NOT converged'}; "
-              f"cost {s['cost_before']:.4g} -> {s['cost_after']:.4g} mm^2."]
+    lines += [
+        "",
+        "## Solver",
+        "",
+        f"{s['method']}: {s['iterations']} iterations, {'converged' if s['converged'] else 'NOT converged'}; "
+        f"cost {s['cost_before']:.4g} -> {s['cost_after']:.4g} mm^2.",
+    ]
     if res["warnings"]:
         lines += ["", "## Warnings", ""] + [f"* {w}" for w in res["warnings"]]
     return "\n".join(lines) + "\n"
@@ -216,17 +242,22 @@ def text(res: dict) -> str:
         f"(nominal {cv['nominal_rms']:.4g} mm)",
     ]
     if idn["partial"]:
-        out.append(f"  PARTIAL (--allow-partial): {idn['identified']} of the {idn['identifiable']} combinations this "
-                   f"target can identify; {len(idn['unidentified'])} kept at their nominal values:")
+        out.append(
+            f"  PARTIAL (--allow-partial): {idn['identified']} of the {idn['identifiable']} combinations this "
+            f"target can identify; {len(idn['unidentified'])} kept at their nominal values:"
+        )
     for u in idn["unidentified"]:
         out.append(f"  kept at nominal ({u['relative_singular_value']:.2g}): {u['text']}")
     for o in res["outliers"]:
-        out.append(f"  outlier: pose {o['pose']} (line {o['line']}), |e| = {_f(o['residual'])} mm = "
-                   f"{_f(o['sigmas'], 3)} sigma")
+        out.append(
+            f"  outlier: pose {o['pose']} (line {o['line']}), |e| = {_f(o['residual'])} mm = {_f(o['sigmas'], 3)} sigma"
+        )
     for w in res["warnings"]:
         out.append(f"  warning: {w}")
     if "truth" in res:
         t = res["truth"]
-        out.append(f"  against the truth: parameter error max {t['max_parameter_error']:.4g} mm; grid prediction RMS "
-                   f"{t['calibrated_grid_rms']:.4g} mm (nominal {t['nominal_grid_rms']:.4g} mm)")
+        out.append(
+            f"  against the truth: parameter error max {t['max_parameter_error']:.4g} mm; grid prediction RMS "
+            f"{t['calibrated_grid_rms']:.4g} mm (nominal {t['nominal_grid_rms']:.4g} mm)"
+        )
     return "\n".join(out)

@@ -3,6 +3,7 @@ cross-validation.  Everything that can be wrong with the data is found here befo
 solved, and raised as :class:`derive.conventions.errors.UsageError` (one line); data that cannot identify
 what this target can identify on this geometry raise :class:`NotIdentified` (one line) unless a
 partial calibration is asked for."""
+
 from __future__ import annotations
 
 import math
@@ -11,13 +12,12 @@ import numpy as np
 
 from ..conventions.errors import UsageError
 from ..geometry import Geometry
-from . import MIN_POSES, SAME_POSE_MM
-from . import design, digits
+from . import MIN_POSES, SAME_POSE_MM, design, digits
 from . import measurement as ms
 from . import solve as sv
 
-REACH_MARGIN = 0.05     # the workspace box widened by 5 % of each range on each side
-GRID = (5, 6, 6)        # the workspace grid on which a known truth is compared (as derive.optimize.design)
+REACH_MARGIN = 0.05  # the workspace box widened by 5 % of each range on each side
+GRID = (5, 6, 6)  # the workspace grid on which a known truth is compared (as derive.optimize.design)
 
 
 def spherical(P: np.ndarray) -> np.ndarray:
@@ -66,9 +66,11 @@ def refuse_repeated_poses(data: ms.Data) -> None:
     shown_pairs = ", ".join(f"line {data.line(k)} repeats line {data.line(j)}" for k, j in pairs[:3])
     more = f" and {len(pairs) - 3} more" if len(pairs) > 3 else ""
     rows = f"{len(pairs)} rows repeat" if len(pairs) > 1 else "1 row repeats"
-    raise UsageError(f"--data {data.source}: {rows} an earlier pose (all three readings within {SAME_POSE_MM:g} mm): "
-                     f"{shown_pairs}{more}; keep one row per pose (average repeated measurements of a pose "
-                     "into one row)")
+    raise UsageError(
+        f"--data {data.source}: {rows} an earlier pose (all three readings within {SAME_POSE_MM:g} mm): "
+        f"{shown_pairs}{more}; keep one row per pose (average repeated measurements of a pose "
+        "into one row)"
+    )
 
 
 def identifiable(model: ms.MeasurementModel, t) -> int:
@@ -90,7 +92,7 @@ def reach(model: ms.MeasurementModel, data: ms.Data) -> np.ndarray:
     start = np.where(inside_m[:, None], seeds, spherical_to_p(_centre(geo)))
     p_q, ok_q = model.direct(data.q, theta0, start)
     retry = ~ok_q
-    if retry.any():                       # from the workspace centre, as the generated dk_newton does
+    if retry.any():  # from the workspace centre, as the generated dk_newton does
         p2, ok2 = model.direct(data.q[retry], theta0, np.repeat(spherical_to_p(_centre(geo)), retry.sum(), 0))
         p_q[retry], ok_q[retry] = p2, ok2
     inside_q = ok_q & in_reach(geo, p_q)
@@ -99,21 +101,28 @@ def reach(model: ms.MeasurementModel, data: ms.Data) -> np.ndarray:
         why = []
         for k in bad[:3]:
             if not inside_m[k]:
-                x = spherical(seeds[k:k + 1])[0] if ok_m[k] else None
-                where = (f"the measured position is at r = {x[0]:.1f} mm, alpha = {math.degrees(x[1]):.1f} deg, "
-                         f"beta = {math.degrees(x[2]):.1f} deg" if x is not None and np.all(np.isfinite(x))
-                         else "the measured position is no position of the target")
+                x = spherical(seeds[k : k + 1])[0] if ok_m[k] else None
+                where = (
+                    f"the measured position is at r = {x[0]:.1f} mm, alpha = {math.degrees(x[1]):.1f} deg, "
+                    f"beta = {math.degrees(x[2]):.1f} deg"
+                    if x is not None and np.all(np.isfinite(x))
+                    else "the measured position is no position of the target"
+                )
             elif not ok_q[k]:
                 where = "no pose of the nominal geometry has these readings"
             else:
-                x = spherical(p_q[k:k + 1])[0]
-                where = (f"the readings put O_3 at r = {x[0]:.1f} mm, alpha = {math.degrees(x[1]):.1f} deg, "
-                         f"beta = {math.degrees(x[2]):.1f} deg")
+                x = spherical(p_q[k : k + 1])[0]
+                where = (
+                    f"the readings put O_3 at r = {x[0]:.1f} mm, alpha = {math.degrees(x[1]):.1f} deg, "
+                    f"beta = {math.degrees(x[2]):.1f} deg"
+                )
             why.append(f"line {data.line(k)} ({where})")
         more = f" and {bad.size - 3} more" if bad.size > 3 else ""
-        raise UsageError(f"--data {data.source}: {bad.size} pose{'s' if bad.size > 1 else ''} outside the reach of "
-                         f"the nominal geometry (its workspace widened by {REACH_MARGIN:.0%}): "
-                         f"{'; '.join(why)}{more}")
+        raise UsageError(
+            f"--data {data.source}: {bad.size} pose{'s' if bad.size > 1 else ''} outside the reach of "
+            f"the nominal geometry (its workspace widened by {REACH_MARGIN:.0%}): "
+            f"{'; '.join(why)}{more}"
+        )
     return seeds
 
 
@@ -138,7 +147,7 @@ def leg_angles(model: ms.MeasurementModel, theta, P) -> list[list[float]]:
         # leg i's vector d_i = p + R b_i - a_i: R b_i = m(p; t = b_i) - p
         mi = model.evaluate(P, theta, plat[i])["m"]
         d = mi - base[i]
-        z3 = ev["m"] / np.linalg.norm(ev["m"], axis=1)[:, None]     # R e_z = p / |p|
+        z3 = ev["m"] / np.linalg.norm(ev["m"], axis=1)[:, None]  # R e_z = p / |p|
         cos = np.sum(d * z3, axis=1) / np.linalg.norm(d, axis=1)
         ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
         out.append([float(ang.min()), float(ang.max())])
@@ -153,8 +162,11 @@ def combination_text(w: np.ndarray, cut: float = 0.1) -> str:
 
 def _combo(idn: sv.Identification, j: int) -> dict:
     w = idn.direction(j)
-    return {"relative_singular_value": float(idn.relative[j]), "text": combination_text(w),
-            "combination": {n: round(float(c), 4) for n, c in zip(ms.NAMES, w) if abs(c) >= 1e-3}}
+    return {
+        "relative_singular_value": float(idn.relative[j]),
+        "text": combination_text(w),
+        "combination": {n: round(float(c), 4) for n, c in zip(ms.NAMES, w) if abs(c) >= 1e-3},
+    }
 
 
 # the weak combinations this structure is expected to have (docs/calibration.md): platform point i
@@ -169,7 +181,7 @@ def named_shares(idn: sv.Identification) -> dict:
     for label, coefs in NAMED.items():
         c = np.array([coefs.get(n, 0.0) for n in ms.NAMES])
         zeta = idn.scale * c
-        un = idn.V[idn.k:]
+        un = idn.V[idn.k :]
         out[label] = float(np.linalg.norm(un @ zeta) / np.linalg.norm(zeta)) if len(un) else 0.0
     return out
 
@@ -185,8 +197,10 @@ def _involved(idn: sv.Identification, cut: float = 0.1) -> np.ndarray:
 def _identify(model, data, theta0, seeds):
     e, J, p, ok = ms.residuals(model, data, theta0, seeds)
     if not ok.all():
-        raise UsageError(f"--data {data.source}: the nominal direct kinematics failed at line "
-                         f"{data.line(int(np.flatnonzero(~ok)[0]))}")
+        raise UsageError(
+            f"--data {data.source}: the nominal direct kinematics failed at line "
+            f"{data.line(int(np.flatnonzero(~ok)[0]))}"
+        )
     return e, J, p, sv.identify(J)
 
 
@@ -211,12 +225,19 @@ def cross_validate(model, data, theta0, seeds, folds: int = sv.FOLDS) -> dict:
         err[test] = np.where(ok[:, None], e, np.nan)
     e_nom, _, _, _ = ms.residuals(model, data, theta0, seeds, jacobian=False)
     good = np.all(np.isfinite(err), axis=1)
-    return {"folds": folds, "rms": sv.rms(err[good]), "max": sv.max_norm(err[good]),
-            "failed": int((~good).sum()), "nominal_rms": sv.rms(e_nom), "nominal_max": sv.max_norm(e_nom)}
+    return {
+        "folds": folds,
+        "rms": sv.rms(err[good]),
+        "max": sv.max_norm(err[good]),
+        "failed": int((~good).sum()),
+        "nominal_rms": sv.rms(e_nom),
+        "nominal_max": sv.max_norm(e_nom),
+    }
 
 
-def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds: int = sv.FOLDS,
-              allow_partial: bool = False) -> dict:
+def calibrate(
+    geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds: int = sv.FOLDS, allow_partial: bool = False
+) -> dict:
     """The whole calibration; returns the result (plain data, see derive.calibration.report), its
     numbers rounded as the files write them (derive.calibration.digits)."""
     model = ms.MeasurementModel(geo)
@@ -224,8 +245,10 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
     refuse_repeated_poses(data)
     n = len(data)
     if n < MIN_POSES:
-        raise UsageError(f"--data {data.source}: {n} distinct pose{'s' if n != 1 else ''}, fewer than the {MIN_POSES} "
-                         f"that calibrate needs; `calibrate --suggest {MIN_POSES}` proposes poses")
+        raise UsageError(
+            f"--data {data.source}: {n} distinct pose{'s' if n != 1 else ''}, fewer than the {MIN_POSES} "
+            f"that calibrate needs; `calibrate --suggest {MIN_POSES}` proposes poses"
+        )
     seeds = reach(model, data)
     target_k = identifiable(model, data.t)
     e_nom, J0, _, idn_all = _identify(model, data, theta0, seeds)
@@ -242,8 +265,10 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
         if np.array_equal(new, flagged):
             break
         if n - new.sum() < max(MIN_POSES, (n + 1) // 2):
-            warnings.append(f"{int(new.sum())} of {n} poses exceed {sv.K_OUTLIER:g} sigma: too many to drop; "
-                            "the fit keeps every pose (is the data consistent with the geometry?)")
+            warnings.append(
+                f"{int(new.sum())} of {n} poses exceed {sv.K_OUTLIER:g} sigma: too many to drop; "
+                "the fit keeps every pose (is the data consistent with the geometry?)"
+            )
             use[:] = True
             fit, idn, _ = _fit(model, data, theta0, seeds)
             e_all, _, _, ok_all = ms.residuals(model, data, fit.theta, seeds, jacobian=False)
@@ -252,11 +277,11 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
             break
         flagged = new
         use = ~flagged
-    else:                                   # the flags kept changing: the fit of the last flags
+    else:  # the flags kept changing: the fit of the last flags
         fit, idn, _ = _fit(model, data.subset(use), theta0, seeds[use])
         e_all, _, _, _ = ms.residuals(model, data, fit.theta, seeds, jacobian=False)
     _require(idn.k, target_k, int(use.sum()), allow_partial)
-    theta = digits.lengths(fit.theta)        # the report describes the file that is written
+    theta = digits.lengths(fit.theta)  # the report describes the file that is written
     e_all, _, _, _ = ms.residuals(model, data, theta, seeds, jacobian=False)
     used = data.subset(use)
     e_fit, J_fit, _, _ = ms.residuals(model, used, theta, seeds[use])
@@ -265,7 +290,7 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
     cov = sv.covariance(J_fit, idn.basis, sigma)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     cv = cross_validate(model, used, theta0, seeds[use], folds)
-    finite = np.all(np.isfinite(e_all), axis=1)       # False where the calibrated kinematics failed
+    finite = np.all(np.isfinite(e_all), axis=1)  # False where the calibrated kinematics failed
     result = {
         "poses": n,
         "poses_used": int(use.sum()),
@@ -288,25 +313,46 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
         "residuals": {
             "before": {"rms": sv.rms(e_nom), "max": sv.max_norm(e_nom)},
             "after": {"rms": sv.rms(e_fit), "max": sv.max_norm(e_fit)},
-            "after_all_poses": {"rms": sv.rms(e_all[finite]), "max": sv.max_norm(e_all[finite]),
-                                "failed": int((~finite).sum())},
+            "after_all_poses": {
+                "rms": sv.rms(e_all[finite]),
+                "max": sv.max_norm(e_all[finite]),
+                "failed": int((~finite).sum()),
+            },
             "sigma": sigma,
             "sigma_robust": sigma_r,
             "definition": "|e_k| = |m_k - m(p(q_k))| in mm; rms = sqrt(mean |e_k|^2) (per coordinate: / sqrt 3)",
         },
-        "parameters": [{"name": nm, "nominal": float(a), "estimate": float(b), "change": float(b - a),
-                        "std": float(s), "in_unidentified": bool(u)}
-                       for nm, a, b, s, u in zip(ms.NAMES, theta0, theta, std, _involved(idn))],
+        "parameters": [
+            {
+                "name": nm,
+                "nominal": float(a),
+                "estimate": float(b),
+                "change": float(b - a),
+                "std": float(s),
+                "in_unidentified": bool(u),
+            }
+            for nm, a, b, s, u in zip(ms.NAMES, theta0, theta, std, _involved(idn))
+        ],
         "cross_validation": cv,
-        "outliers": [{"pose": int(k) + 1, "line": data.line(int(k)),
-                      "residual": float(np.linalg.norm(e_all[k])) if np.all(np.isfinite(e_all[k])) else None,
-                      "sigmas": float(np.linalg.norm(e_all[k]) / sigma_r) if np.all(np.isfinite(e_all[k])) else None}
-                     for k in np.flatnonzero(flagged)],
+        "outliers": [
+            {
+                "pose": int(k) + 1,
+                "line": data.line(int(k)),
+                "residual": float(np.linalg.norm(e_all[k])) if np.all(np.isfinite(e_all[k])) else None,
+                "sigmas": float(np.linalg.norm(e_all[k]) / sigma_r) if np.all(np.isfinite(e_all[k])) else None,
+            }
+            for k in np.flatnonzero(flagged)
+        ],
         "outlier_rule": f"|e_k| > {sv.K_OUTLIER:g} sigma_robust, sigma_robust = median |e_k| / {sv.CHI3_MEDIAN:.4f} "
-                        "* sqrt(3n / (3n - k)) over the poses used",
-        "solver": {"method": "Levenberg-Marquardt in the identified subspace, CasADi AD Jacobians through the "
-                             "implicit function theorem", "iterations": fit.iterations, "converged": fit.converged,
-                   "cost_before": float(np.sum(e_nom * e_nom)), "cost_after": float(np.sum(e_fit * e_fit))},
+        "* sqrt(3n / (3n - k)) over the poses used",
+        "solver": {
+            "method": "Levenberg-Marquardt in the identified subspace, CasADi AD Jacobians through the "
+            "implicit function theorem",
+            "iterations": fit.iterations,
+            "converged": fit.converged,
+            "cost_before": float(np.sum(e_nom * e_nom)),
+            "cost_after": float(np.sum(e_fit * e_fit)),
+        },
         "warnings": warnings,
         "theta": [float(v) for v in theta],
     }
@@ -317,9 +363,11 @@ def calibrate(geo: Geometry, data: ms.Data, truth: Geometry | None = None, folds
 
 def _require(k: int, target_k: int, n: int, allow_partial: bool) -> None:
     if k < target_k and not allow_partial:
-        raise NotIdentified(f"{n} distinct pose{'s' if n != 1 else ''} identif{'y' if n != 1 else 'ies'} {k} of "
-                            f"{target_k} combinations; `calibrate --suggest` proposes poses "
-                            "(or --allow-partial keeps the others at their nominal values)")
+        raise NotIdentified(
+            f"{n} distinct pose{'s' if n != 1 else ''} identif{'y' if n != 1 else 'ies'} {k} of "
+            f"{target_k} combinations; `calibrate --suggest` proposes poses "
+            "(or --allow-partial keeps the others at their nominal values)"
+        )
 
 
 def compare_truth(model, theta0, theta, truth: Geometry, t, idn: sv.Identification) -> dict:
@@ -333,9 +381,11 @@ def compare_truth(model, theta0, theta, truth: Geometry, t, idn: sv.Identificati
     P = candidates(truth, GRID)
     q = model.readings(P, theta_t)
     m_true = model.evaluate(P, theta_t, t)["m"]
-    out = {"parameter_error": {nm: float(v) for nm, v in zip(ms.NAMES, theta - theta_t)},
-           "nominal_parameter_error": {nm: float(v) for nm, v in zip(ms.NAMES, theta0 - theta_t)},
-           "grid": list(GRID)}
+    out = {
+        "parameter_error": {nm: float(v) for nm, v in zip(ms.NAMES, theta - theta_t)},
+        "nominal_parameter_error": {nm: float(v) for nm, v in zip(ms.NAMES, theta0 - theta_t)},
+        "grid": list(GRID),
+    }
     for label, th in (("calibrated", theta), ("nominal", theta0)):
         p, ok = model.direct(q, th, P)
         e = model.evaluate(p, th, t)["m"] - m_true
@@ -343,7 +393,7 @@ def compare_truth(model, theta0, theta, truth: Geometry, t, idn: sv.Identificati
         out[f"{label}_grid_max"] = sv.max_norm(e[ok])
     err = theta - theta_t
     zeta = idn.scale * err
-    ident = (idn.V[:idn.k].T @ (idn.V[:idn.k] @ zeta)) / idn.scale
+    ident = (idn.V[: idn.k].T @ (idn.V[: idn.k] @ zeta)) / idn.scale
     out["max_parameter_error_identified_part"] = float(np.max(np.abs(ident)))
     out["max_parameter_error_unidentified_part"] = float(np.max(np.abs(err - ident)))
     out["max_parameter_error"] = float(np.max(np.abs(err)))

@@ -35,6 +35,7 @@ Uncertainty.  sigma^2 = RSS / (3 n - k) over the poses used; Cov(theta) = sigma^
 with S = D^-1 V_k and Jz = J S at the solution: the covariance with the unidentified
 combinations held at their nominal values (their own uncertainty is not in the data).
 """
+
 from __future__ import annotations
 
 import math
@@ -46,19 +47,19 @@ from . import measurement as ms
 
 TAU = 3e-3
 K_OUTLIER = 5.0
-CHI3_MEDIAN = 1.5381722544550522      # median of the chi distribution with 3 degrees of freedom
-SIGMA_FLOOR = 1e-9                    # mm: noise-free data do not flag rounding as outliers
+CHI3_MEDIAN = 1.5381722544550522  # median of the chi distribution with 3 degrees of freedom
+SIGMA_FLOOR = 1e-9  # mm: noise-free data do not flag rounding as outliers
 FOLDS = 5
 MAX_ITER = 100
 
 
 @dataclass
 class Identification:
-    singular_values: np.ndarray       # of J_s, descending (absolute; divide by [0] for relative)
-    V: np.ndarray                     # rows: right singular vectors (scaled coordinates)
-    scale: np.ndarray                 # D: column norms of J
-    k: int                            # identified combinations
-    basis: np.ndarray                 # S = D^-1 V_k^T, 21 x k
+    singular_values: np.ndarray  # of J_s, descending (absolute; divide by [0] for relative)
+    V: np.ndarray  # rows: right singular vectors (scaled coordinates)
+    scale: np.ndarray  # D: column norms of J
+    k: int  # identified combinations
+    basis: np.ndarray  # S = D^-1 V_k^T, 21 x k
 
     @property
     def relative(self) -> np.ndarray:
@@ -88,18 +89,18 @@ def identify(jac: np.ndarray, tau: float = TAU) -> Identification:
     D = np.linalg.norm(J, axis=0)
     D = np.where(D > 0, D, 1.0)
     _, S, Vt = np.linalg.svd(J / D, full_matrices=False)
-    if len(S) < ms.N_PARAMS:               # fewer equations than parameters: the rest is null
+    if len(S) < ms.N_PARAMS:  # fewer equations than parameters: the rest is null
         S = np.concatenate([S, np.zeros(ms.N_PARAMS - len(S))])
         _, _, Vt = np.linalg.svd(np.vstack([J / D, np.zeros((ms.N_PARAMS - J.shape[0], ms.N_PARAMS))]))
-    k = int(np.sum(S > tau * S[0])) if S[0] > 0 else 0
+    k = int(np.sum(tau * S[0] < S)) if S[0] > 0 else 0
     return Identification(S, Vt, D, k, (Vt[:k] / D).T)
 
 
 @dataclass
 class Fit:
     theta: np.ndarray
-    residuals: np.ndarray             # (n, 3) at theta
-    poses: np.ndarray                 # (n, 3) solved p
+    residuals: np.ndarray  # (n, 3) at theta
+    poses: np.ndarray  # (n, 3) solved p
     iterations: int
     converged: bool
     cost_history: list = field(default_factory=list)
@@ -123,7 +124,7 @@ def fit(model: ms.MeasurementModel, data: ms.Data, theta0: np.ndarray, basis: np
     lam, nu = None, 2.0
     converged = False
     it = 0
-    for it in range(1, MAX_ITER + 1):
+    for it in range(1, MAX_ITER + 1):  # noqa: B007  (the iterations done, read after the loop)
         Jz = J.reshape(-1, ms.N_PARAMS) @ basis
         g = Jz.T @ e.ravel()
         H = Jz.T @ Jz
@@ -147,7 +148,7 @@ def fit(model: ms.MeasurementModel, data: ms.Data, theta0: np.ndarray, basis: np
                 if lam > 1e20:
                     break
         if not step_ok:
-            converged = True            # no decrease possible: at the minimum to rounding
+            converged = True  # no decrease possible: at the minimum to rounding
             break
         change = float(np.max(np.abs(trial - theta)))
         rel = (cost - ct) / max(cost, 1e-300)

@@ -1,5 +1,6 @@
 """python -m derive check: the paper beside the derivation, the identities, every kernel against
 the model in mpmath, the start-up direct kinematics, and the output folder's freshness."""
+
 from __future__ import annotations
 
 import json
@@ -7,25 +8,33 @@ from pathlib import Path
 
 from .. import output
 from ..conventions.errors import EXIT_FAILED, EXIT_OK, UsageError
-from ..output import manifest_of
 from ..conventions.ranges import count
+from ..output import manifest_of
 from .common import geometry_option, out_option
 
 NAME = "check"
 MIN_POINTS = 1000
-MAX_POINTS = 1_000_000          # the mpmath reference takes about a millisecond a point
+MAX_POINTS = 1_000_000  # the mpmath reference takes about a millisecond a point
 
 
 def parser(sub):
-    p = sub.add_parser(NAME, help="compare the paper with the derivation, check identities, kernels, freshness",
-                       description="Paper discrepancies are reported and never fail; a failed identity, a kernel "
-                                   "out of tolerance or a stale output folder exits 1.  Each line is printed as "
-                                   "soon as it is known.")
+    p = sub.add_parser(
+        NAME,
+        help="compare the paper with the derivation, check identities, kernels, freshness",
+        description="Paper discrepancies are reported and never fail; a failed identity, a kernel "
+        "out of tolerance or a stale output folder exits 1.  Each line is printed as "
+        "soon as it is known.",
+    )
     geometry_option(p)
     out_option(p)
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON to PATH")
-    p.add_argument("--points", type=int, default=MIN_POINTS, metavar="N",
-                   help=f"random workspace points for the kernel check (default: {MIN_POINTS}, at least {MIN_POINTS})")
+    p.add_argument(
+        "--points",
+        type=int,
+        default=MIN_POINTS,
+        metavar="N",
+        help=f"random workspace points for the kernel check (default: {MIN_POINTS}, at least {MIN_POINTS})",
+    )
     return p
 
 
@@ -49,9 +58,11 @@ def paper_section(geo, findings) -> list[str]:
     n_ok = sum(f.status == "consistent" for f in findings)
     lines.append(f"  {n_ok} of {len(findings)} entries consistent (discrepancies are the paper's and do not fail)")
     if not paper.is_paper_geometry(geo):
-        lines.append(f"  These concern the printed paper, not '{geo.name}': they are found on the paper's equilateral "
-                     "layout with symbolic sides a, b (its robot, the Comau Tricept HP1), whatever the geometry; "
-                     f"they are not faults of '{geo.name}', whose kernels are checked below.")
+        lines.append(
+            f"  These concern the printed paper, not '{geo.name}': they are found on the paper's equilateral "
+            "layout with symbolic sides a, b (its robot, the Comau Tricept HP1), whatever the geometry; "
+            f"they are not faults of '{geo.name}', whose kernels are checked below."
+        )
     return lines
 
 
@@ -65,9 +76,9 @@ def _identity_line(i) -> str:
 
 def run(args, geo) -> int:
     from .. import verification
-    from ..studies import figures
     from ..paper.check import Identity
     from ..pipeline import generate
+    from ..studies import figures
     from ..verification import dk_newton
     from ..verification import identities as numeric
 
@@ -75,8 +86,10 @@ def run(args, geo) -> int:
         raise UsageError(f"--points: at least {MIN_POINTS} points are checked")
     count(args.points, "--points", MIN_POINTS, MAX_POINTS)
     if not args.out.is_dir() or manifest_of(args.out) is None:
-        raise UsageError(f"--out {args.out}: no generated output here to check; "
-                         f"run: make regenerate GEOMETRY={args.geometry} OUT={args.out}")
+        raise UsageError(
+            f"--out {args.out}: no generated output here to check; "
+            f"run: make regenerate GEOMETRY={args.geometry} OUT={args.out}"
+        )
     if args.json is not None:
         output.check_file(args.json, "--json", our_json)
     gen = generate(geo)
@@ -84,8 +97,11 @@ def run(args, geo) -> int:
 
     _say("Identities:")
     identities = list(gen.identities)
-    for batch in (gen.identities, numeric.numeric_identities(gen.derivation.numeric, geo),
-                  numeric.casadi_identities(gen.derivation.numeric, geo)):
+    for batch in (
+        gen.identities,
+        numeric.numeric_identities(gen.derivation.numeric, geo),
+        numeric.casadi_identities(gen.derivation.numeric, geo),
+    ):
         if batch is not gen.identities:
             identities += batch
         for i in batch:
@@ -96,15 +112,22 @@ def run(args, geo) -> int:
     if stale:
         _say(f"  stale, missing or extra: {', '.join(stale)} (run: make regenerate)")
     figure_problems = figures.stale(args.out, geo, gen.files[f"python/{geo.name}.py"])
-    _say(f"Figures: {args.out}/{figures.FOLDER}/ " + ("drawn from these kernels" if not figure_problems else
-         f"STALE: {'; '.join(figure_problems)} (run: make figures)"))
+    _say(
+        f"Figures: {args.out}/{figures.FOLDER}/ "
+        + (
+            "drawn from these kernels"
+            if not figure_problems
+            else f"STALE: {'; '.join(figure_problems)} (run: make figures)"
+        )
+    )
     fresh = not stale and not figure_problems
 
     _say(f"Kernels against the model in mpmath ({args.points} random points):")
     kernels = []
     try:
-        for r in verification.results(args.out, gen.derivation, gen.kernels, n=args.points,
-                                      languages=("c", "python", "casadi")):
+        for r in verification.results(
+            args.out, gen.derivation, gen.kernels, n=args.points, languages=("c", "python", "casadi")
+        ):
             kernels.append(r)
             _say("  " + verification.report_line(r))
     except (OSError, RuntimeError) as exc:
@@ -122,6 +145,7 @@ def run(args, geo) -> int:
     tool_numbers = None
     if geo.wrist is not None:
         from ..verification import tool
+
         _say("The whole machine (round trips, Jacobian against differences, the wrist singularity):")
         try:
             tool_results, tool_numbers = tool.verify(args.out, geo, gen.kernels)
@@ -136,9 +160,14 @@ def run(args, geo) -> int:
     exports = [k for k in kernels if k.language == "casadi"]
     kernels = [k for k in kernels if k.language != "casadi"]
     if args.json:
-        result = {"made_by": output.MARKER, "paper": [f.as_json() for f in gen.findings],
-                  "identities": [i.as_json() for i in identities], "kernels": [k.as_json() for k in kernels],
-                  "casadi": [k.as_json() for k in exports], "fresh": fresh}
+        result = {
+            "made_by": output.MARKER,
+            "paper": [f.as_json() for f in gen.findings],
+            "identities": [i.as_json() for i in identities],
+            "kernels": [k.as_json() for k in kernels],
+            "casadi": [k.as_json() for k in exports],
+            "fresh": fresh,
+        }
         if tool_numbers is not None:
             result["tool"] = tool_numbers
         output.write_file(args.json, json.dumps(result, indent=2) + "\n", "--json", our_json)

@@ -4,15 +4,16 @@ Loads the geometry, fills in the default output folder, runs the command and tur
 :class:`derive.conventions.errors.UsageError` (a bad geometry, option or output path) into one line on stderr
 and exit status 2.
 """
+
 from __future__ import annotations
 
 import argparse
 import sys
 
-from . import COMMANDS
-from .common import default_out
 from ..conventions.errors import EXIT_BAD_INPUT, UsageError
 from ..geometry import load
+from . import COMMANDS
+from .common import default_out
 
 # options whose value is a comma list of numbers: '--q -5,1,2' must not be read as an option
 NUMBER_LISTS = ("--q", "--p0", "--stroke", "--side-bounds", "--grid", "--target")
@@ -30,8 +31,9 @@ def parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="python -m derive",
         description="Derive the Tricept kinematics from a geometry file, check them against the paper, "
-                    "and generate verified C and Python kernels.",
-        epilog="Exit status: 0 success, 1 a check failed, 2 bad input (the message names it).")
+        "and generate verified C and Python kernels.",
+        epilog="Exit status: 0 success, 1 a check failed, 2 bad input (the message names it).",
+    )
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
         command.parser(sub).set_defaults(run=command.run)
@@ -42,8 +44,12 @@ def joined_number_lists(argv: list[str]) -> list[str]:
     """'--q', '-5,1500,1500' -> '--q=-5,1500,1500' (argparse takes a leading '-' for an option)."""
     out, i = [], 0
     while i < len(argv):
-        if (argv[i] in NUMBER_LISTS and i + 1 < len(argv)
-                and argv[i + 1][:1] == "-" and argv[i + 1][1:2] in ".0123456789"):
+        if (
+            argv[i] in NUMBER_LISTS
+            and i + 1 < len(argv)
+            and argv[i + 1][:1] == "-"
+            and argv[i + 1][1:2] in ".0123456789"
+        ):
             out.append(f"{argv[i]}={argv[i + 1]}")
             i += 2
         else:

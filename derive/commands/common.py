@@ -1,6 +1,7 @@
 """What the commands share: the geometry and output options, the default output folder, the
 check that an output folder holds this generator's output, the note on hand-edited files it
 replaces, and number lists."""
+
 from __future__ import annotations
 
 import math
@@ -12,8 +13,10 @@ from ..geometry import DEFAULT_GEOMETRY
 from ..output import manifest_of
 
 DEFAULT_OUT = Path("generated")
-OUT_HELP = ("output folder (default: generated for the default geometry, build/STEM for any other, STEM the "
-            "geometry file's name without .toml; written only when new, empty or made by this generator)")
+OUT_HELP = (
+    "output folder (default: generated for the default geometry, build/STEM for any other, STEM the "
+    "geometry file's name without .toml; written only when new, empty or made by this generator)"
+)
 
 
 def default_out(geometry_file: Path) -> Path:
@@ -42,16 +45,21 @@ def require_generated(out: Path, geo, geometry_file: Path) -> None:
     if man is None:
         raise UsageError(f"--out {out}: no generated output here (no manifest.json of this generator); {hint}")
     if man.get("geometry", {}).get("sha256") != geo.sha256:
-        raise UsageError(f"--out {out}: generated from another geometry than {geometry_file} "
-                         f"('{man.get('geometry', {}).get('name')}'); {hint}")
+        raise UsageError(
+            f"--out {out}: generated from another geometry than {geometry_file} "
+            f"('{man.get('geometry', {}).get('name')}'); {hint}"
+        )
 
 
 def say_hand_edits(folder: Path, edited: list[str]) -> None:
     """One line on stderr for each file of ``folder`` (:func:`derive.output.edited_by_hand`) that
     the command is about to replace."""
     for rel in edited:
-        print(f"note: {Path(folder) / rel} was edited by hand (its SHA-256 is not the one its manifest.json "
-              f"records); replaced by the generated file", file=sys.stderr)
+        print(
+            f"note: {Path(folder) / rel} was edited by hand (its SHA-256 is not the one its manifest.json "
+            f"records); replaced by the generated file",
+            file=sys.stderr,
+        )
 
 
 def numbers(text: str, option: str, count: int, kind=float, what: str = "numbers") -> tuple:

@@ -1,4 +1,5 @@
 """python -m derive optimize: choose the sides a, b (and optionally the radial range) for isotropy."""
+
 from __future__ import annotations
 
 import json
@@ -21,27 +22,52 @@ MAX_GRID = 2000
 
 
 def parser(sub):
-    p = sub.add_parser(NAME, help="choose the sides a, b (and optionally the radial range) for isotropy",
-                       description="Maximise the inverse condition number of J over a grid of the workspace with "
-                                   "IPOPT, seeded from the geometry, within leg-stroke limits and a minimum force "
-                                   "ratio along the radial link; write the optimum as a geometry TOML (only when "
-                                   "the solver succeeded, the optimality checks passed and the optimum is better "
-                                   "than its seed).",
-                       epilog="Exit status: 0 solved and checked, 1 the solver or a check failed or no design beat "
-                              "the seed (no file written), 2 bad input.")
+    p = sub.add_parser(
+        NAME,
+        help="choose the sides a, b (and optionally the radial range) for isotropy",
+        description="Maximise the inverse condition number of J over a grid of the workspace with "
+        "IPOPT, seeded from the geometry, within leg-stroke limits and a minimum force "
+        "ratio along the radial link; write the optimum as a geometry TOML (only when "
+        "the solver succeeded, the optimality checks passed and the optimum is better "
+        "than its seed).",
+        epilog="Exit status: 0 solved and checked, 1 the solver or a check failed or no design beat "
+        "the seed (no file written), 2 bad input.",
+    )
     geometry_option(p, "the seed, an equilateral geometry TOML (default: the HP1)")
-    p.add_argument("--objective", choices=OBJECTIVES, default=OBJECTIVES[0],
-                   help="the worst (default) or the mean of 1/kappa over the grid")
-    p.add_argument("--stroke", metavar="QMIN,QMAX", help="leg length limits in mm "
-                   "(default: the seed's shortest and longest leg over the grid)")
-    p.add_argument("--min-radial-force-ratio", type=float, metavar="PHI",
-                   help="lower bound on phi along the radial link (default: the seed's minimum over the grid)")
-    p.add_argument("--free-radial-range", action="store_true",
-                   help="also choose r_min and r_max (keeping at least the seed's radial travel)")
-    p.add_argument("--side-bounds", metavar="LO,HI", default="0.25,4",
-                   help="each design variable within these multiples of the seed (default: 0.25,4)")
-    p.add_argument("--grid", metavar="NR,NA,NB", default="5,6,6",
-                   help="workspace grid: radii, alpha and beta values (default: 5,6,6; NA and NB even)")
+    p.add_argument(
+        "--objective",
+        choices=OBJECTIVES,
+        default=OBJECTIVES[0],
+        help="the worst (default) or the mean of 1/kappa over the grid",
+    )
+    p.add_argument(
+        "--stroke",
+        metavar="QMIN,QMAX",
+        help="leg length limits in mm (default: the seed's shortest and longest leg over the grid)",
+    )
+    p.add_argument(
+        "--min-radial-force-ratio",
+        type=float,
+        metavar="PHI",
+        help="lower bound on phi along the radial link (default: the seed's minimum over the grid)",
+    )
+    p.add_argument(
+        "--free-radial-range",
+        action="store_true",
+        help="also choose r_min and r_max (keeping at least the seed's radial travel)",
+    )
+    p.add_argument(
+        "--side-bounds",
+        metavar="LO,HI",
+        default="0.25,4",
+        help="each design variable within these multiples of the seed (default: 0.25,4)",
+    )
+    p.add_argument(
+        "--grid",
+        metavar="NR,NA,NB",
+        default="5,6,6",
+        help="workspace grid: radii, alpha and beta values (default: 5,6,6; NA and NB even)",
+    )
     p.add_argument("--name", help="name of the optimised geometry (default: the seed's name + '_opt')")
     p.add_argument("--toml", type=Path, metavar="FILE", help="where to write it (default: build/NAME.toml)")
     p.add_argument("--json", action="store_true", help="print the result as JSON instead of the text report")
@@ -64,16 +90,23 @@ def settings(args):
     bounds = tuple(ranges.check(v, "side_bound", "--side-bounds") for v in bounds)
     grid = numbers(args.grid, "--grid", 3, int)
     if min(grid) < 2 or grid[1] % 2 or grid[2] % 2:
-        raise UsageError(f"--grid: need NR, NA, NB >= 2 with NA and NB even (no point at alpha = beta = 0), "
-                         f"got {args.grid!r}")
+        raise UsageError(
+            f"--grid: need NR, NA, NB >= 2 with NA and NB even (no point at alpha = beta = 0), got {args.grid!r}"
+        )
     ranges.count(grid[0] * grid[1] * grid[2], "--grid: NR * NA * NB", 8, MAX_GRID)
     phi = args.min_radial_force_ratio
     if phi is not None and not (math.isfinite(phi) and phi > 0):
         raise UsageError(f"--min-radial-force-ratio: must be > 0, got {phi}")
     if phi is not None:
         ranges.check(phi, "ratio", "--min-radial-force-ratio")
-    return Settings(objective=args.objective, stroke=stroke, min_radial_force_ratio=phi,
-                    free_radial_range=args.free_radial_range, grid=grid, side_bounds=bounds)
+    return Settings(
+        objective=args.objective,
+        stroke=stroke,
+        min_radial_force_ratio=phi,
+        free_radial_range=args.free_radial_range,
+        grid=grid,
+        side_bounds=bounds,
+    )
 
 
 def _given_by_points(geo) -> str:
@@ -94,22 +127,24 @@ def _our_toml(data: bytes) -> bool:
 def run(args, seed) -> int:
     """0 solved and checked, 1 failed, 2 bad input."""
     if not seed.equilateral:
-        raise UsageError(f"--geometry: {seed.source}: optimize varies the sides a, b of equilateral triangles, and "
-                         f"this geometry gives {_given_by_points(seed)} by 'points'; to optimise it, seed a copy "
-                         f"whose [base] and [platform] say side = {_mean_side(seed.base_points):.6g} and side = "
-                         f"{_mean_side(seed.platform_points):.6g} (its triangles' mean sides, mm) instead of "
-                         f"points, then carry the optimum's scale a/a0, b/b0 over to the points")
+        raise UsageError(
+            f"--geometry: {seed.source}: optimize varies the sides a, b of equilateral triangles, and "
+            f"this geometry gives {_given_by_points(seed)} by 'points'; to optimise it, seed a copy "
+            f"whose [base] and [platform] say side = {_mean_side(seed.base_points):.6g} and side = "
+            f"{_mean_side(seed.platform_points):.6g} (its triangles' mean sides, mm) instead of "
+            f"points, then carry the optimum's scale a/a0, b/b0 over to the points"
+        )
     name = args.name or f"{seed.name}_opt"
     chosen = settings(args)
     path = args.toml or Path("build") / f"{name}.toml"
-    output.check_file(path, "--toml", _our_toml)          # refuse before solving
+    output.check_file(path, "--toml", _our_toml)  # refuse before solving
     from ..optimize import design
 
     result = design.Problem(seed, chosen).solve()
     written = None
     if result.passed:
         text = design.geometry_toml(result, seed, name)
-        from_dict(tomllib.loads(text), str(path))          # the optimum is a valid geometry, or GeometryError
+        from_dict(tomllib.loads(text), str(path))  # the optimum is a valid geometry, or GeometryError
         output.write_file(path, text, "--toml", _our_toml)
         written = str(path)
     if args.json:
@@ -118,4 +153,3 @@ def run(args, seed) -> int:
         print(design.report(result))
         print(f"wrote {written}" if written else f"no geometry written: {result.verdict}")
     return 0 if written else 1
-

@@ -30,6 +30,7 @@ Why these ranges:
   Euler step's own instability, which the run then shows; larger K has no meaning).
 * Counts: grid sizes and pose counts bounded so that one call stays within memory and minutes.
 """
+
 from __future__ import annotations
 
 import math
@@ -37,8 +38,8 @@ from dataclasses import dataclass
 
 from .errors import UsageError
 
-RESOLUTION = 1e-6          # smallest triangle side / largest length of the geometry
-MAX_STEPS = 1_000_000      # simulate: samples of a run (t_end / dt + 1)
+RESOLUTION = 1e-6  # smallest triangle side / largest length of the geometry
+MAX_STEPS = 1_000_000  # simulate: samples of a run (t_end / dt + 1)
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,7 @@ RANGES = {
 USES = {
     "length": "`side`, `r`, `dk --q` (the legs q_i + o_i), `optimize --stroke`, a trajectory's q1..q3",
     "coordinate": "`points`, `[legs] offset`, a wrist axis' `point`, `[tool] position`, `simulate --p0`, "
-                  "`calibrate --target`",
+    "`calibrate --target`",
     "direction": "a wrist axis' `direction`",
     "angle_deg": "`alpha_deg`, `beta_deg` (and |angle| < 90 deg)",
     "rotation": "`[tool] rotation` (to its orthonormality test's 1e-9)",

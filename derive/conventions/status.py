@@ -1,5 +1,6 @@
 """The status every generated function returns: one enum, rendered into the C header's enum and
 the Python module's ``Status``, and used by every check, analysis and command."""
+
 from __future__ import annotations
 
 import enum
@@ -22,7 +23,7 @@ MEANINGS = {
     Status.OUTSIDE_WORKSPACE: "outputs written; the pose is outside the geometry's workspace",
     Status.SINGULAR: "outputs untouched: a matrix to invert is singular here",
     Status.INVALID_INPUT: "outputs untouched: NaN/inf, a pose the parametrisation excludes, or a result "
-                          "that would overflow",
+    "that would overflow",
     Status.NOT_CONVERGED: "iterative solvers",
 }
 

@@ -17,6 +17,7 @@ Kernel tolerances:
 * ``DK_TOL``: dk_newton's default tolerance on the leg readings (mm): met by double at the
   rounding of q(p) of a metre-sized machine, by float at its 1e-3 mm.
 """
+
 from __future__ import annotations
 
 # The generated kernels' defaults, as printed (C: the macros' defaults; Python: double).
@@ -38,9 +39,9 @@ UNIT_ROUNDOFF = {"double": 2.0**-53, "float": 2.0**-24}
 REFERENCE_DIGITS = 40
 
 # The geometry file's own checks (relative to the geometry's size where the loader says so):
-GEOMETRY_PARALLEL_TOL = 1e-6       # wrist axes counted parallel (sine of their angle)
-GEOMETRY_MEET_TOL = 1e-9           # wrist axes counted as meeting in one point (mm per mm of size)
-GEOMETRY_ORTHONORMAL_TOL = 1e-9    # [tool] rotation: max |R^T R - I| accepted in the file
+GEOMETRY_PARALLEL_TOL = 1e-6  # wrist axes counted parallel (sine of their angle)
+GEOMETRY_MEET_TOL = 1e-9  # wrist axes counted as meeting in one point (mm per mm of size)
+GEOMETRY_ORTHONORMAL_TOL = 1e-9  # [tool] rotation: max |R^T R - I| accepted in the file
 
 # Calibration: |reading(p) - q| (mm) at which the per-pose Newton of the measurement model stops.
 CALIBRATION_POSE_TOL = 1e-10

@@ -8,6 +8,7 @@ the display program given, or the INI's own display on the user's X display.  Th
 LinuxCNC's (its display program's); 2 with one line for bad input or a machine that cannot make
 the world.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,7 +22,7 @@ from pathlib import Path
 from ..conventions.errors import EXIT_BAD_INPUT, EXIT_FAILED, UsageError
 from . import world
 
-X11 = Path("/tmp/.X11-unix")        # the X server's sockets: shared into the world for a GUI
+X11 = Path("/tmp/.X11-unix")  # the X server's sockets: shared into the world for a GUI
 GCODE = Path(__file__).with_name("gcode.py")
 
 
@@ -29,25 +30,39 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m derive.headless",
         description="Run a LinuxCNC configuration (e.g. OUT/linuxcnc/NAME.ini) in a private world: its own PID, "
-                    "IPC, mount and network namespaces, its own /tmp (LinuxCNC's lock file) and its own view of "
-                    "the module folder holding the configuration's kinematics module, built with halcompile "
-                    "--compile. Nothing outside changes: not /usr/lib/linuxcnc/modules, not another LinuxCNC "
-                    "running on the machine. Runs on a scratch copy of the INI's folder. Needs root "
-                    "(rtapi_app then runs as nobody).",
+        "IPC, mount and network namespaces, its own /tmp (LinuxCNC's lock file) and its own view of "
+        "the module folder holding the configuration's kinematics module, built with halcompile "
+        "--compile. Nothing outside changes: not /usr/lib/linuxcnc/modules, not another LinuxCNC "
+        "running on the machine. Runs on a scratch copy of the INI's folder. Needs root "
+        "(rtapi_app then runs as nobody).",
         epilog="Inside, /tmp is the world's own: files the display program reads must lie outside /tmp, in the "
-               "configuration's folder (copied) or in the current folder (shared). Exit status: LinuxCNC's "
-               "(its display program's); 2 bad input or a machine without what the world needs.")
+        "configuration's folder (copied) or in the current folder (shared). Exit status: LinuxCNC's "
+        "(its display program's); 2 bad input or a machine without what the world needs.",
+    )
     ap.add_argument("ini", metavar="INI", type=Path, help="the configuration's INI file")
-    ap.add_argument("--display", metavar="PROGRAM",
-                    help="run PROGRAM as [DISPLAY] DISPLAY instead of the INI's (a command line, absolute or relative "
-                         "to the INI's folder; LinuxCNC runs 'PROGRAM -ini FILE ARGS' and shuts down when it exits): "
-                         "headless. Without it, the INI's display (AXIS) "
-                         "on $DISPLAY, which then shares the machine's network")
-    ap.add_argument("--gcode", metavar="FILE", type=Path, nargs="+",
-                    help="headless: home, run each G-code FILE to its end and print where the machine stopped and "
-                         "LinuxCNC's error messages (derive/headless/gcode.py as the display; exit 1 on an error)")
-    ap.add_argument("--timeout", metavar="S", type=float, default=None,
-                    help="kill the whole run after S seconds (default: no limit)")
+    ap.add_argument(
+        "--display",
+        metavar="PROGRAM",
+        help="run PROGRAM as [DISPLAY] DISPLAY instead of the INI's (a command line, absolute or relative "
+        "to the INI's folder; LinuxCNC runs 'PROGRAM -ini FILE ARGS' and shuts down when it exits): "
+        "headless. Without it, the INI's display (AXIS) "
+        "on $DISPLAY, which then shares the machine's network",
+    )
+    ap.add_argument(
+        "--gcode",
+        metavar="FILE",
+        type=Path,
+        nargs="+",
+        help="headless: home, run each G-code FILE to its end and print where the machine stopped and "
+        "LinuxCNC's error messages (derive/headless/gcode.py as the display; exit 1 on an error)",
+    )
+    ap.add_argument(
+        "--timeout",
+        metavar="S",
+        type=float,
+        default=None,
+        help="kill the whole run after S seconds (default: no limit)",
+    )
     return ap
 
 
@@ -70,7 +85,7 @@ def main(argv=None) -> int:
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:           # the world dies with its first process (unshare --kill-child)
+    except KeyboardInterrupt:  # the world dies with its first process (unshare --kill-child)
         print("interrupted: the LinuxCNC run was stopped", file=sys.stderr)
         return 130
 
@@ -88,7 +103,7 @@ def _run(args) -> int:
             raise UsageError(f"--gcode {g}: no such file")
     display = args.display
     if args.gcode:
-        display = " ".join([str(GCODE), *(str(g.resolve()) for g in args.gcode)])     # LinuxCNC puts -ini second
+        display = " ".join([str(GCODE), *(str(g.resolve()) for g in args.gcode)])  # LinuxCNC puts -ini second
     gui = display is None
     if gui and not os.environ.get("DISPLAY"):
         raise UsageError("no X display ($DISPLAY unset): give --display PROGRAM for a headless run")
@@ -110,9 +125,15 @@ def _run(args) -> int:
             modules.append(built.so)
         copy = work / ini.name
         env = world.environment()
-        share = [scratch, *[p for p in (Path.cwd(), *(g.resolve().parent for g in args.gcode or ()))
-                            if p.is_relative_to("/tmp") and p != Path("/tmp")]]
-        if gui:                    # the X display: its sockets, and a copy of the cookie where the world sees it
+        share = [
+            scratch,
+            *[
+                p
+                for p in (Path.cwd(), *(g.resolve().parent for g in args.gcode or ()))
+                if p.is_relative_to("/tmp") and p != Path("/tmp")
+            ],
+        ]
+        if gui:  # the X display: its sockets, and a copy of the cookie where the world sees it
             env["DISPLAY"] = os.environ["DISPLAY"]
             share += [X11] if X11.is_dir() else []
             if os.path.isfile(os.environ.get("XAUTHORITY", "")):
@@ -120,6 +141,14 @@ def _run(args) -> int:
         else:
             copy.write_text(world.with_display(copy.read_text(encoding="utf-8"), display), encoding="utf-8")
         os.chmod(scratch, 0o755)
-        res = world.run(["linuxcnc", "-r", str(copy)], share=share, modules=modules, timeout=args.timeout,
-                        cwd=work, env=env, network=not gui, capture=False)
+        res = world.run(
+            ["linuxcnc", "-r", str(copy)],
+            share=share,
+            modules=modules,
+            timeout=args.timeout,
+            cwd=work,
+            env=env,
+            network=not gui,
+            capture=False,
+        )
         return res.returncode

@@ -9,23 +9,24 @@ after it.  Exit 0 when every file ran without an error message, 1 otherwise, 2 w
 could not be brought up.  It runs under the Debian python (/usr/bin/python3), which has
 LinuxCNC's ``linuxcnc`` module; only the standard library otherwise.
 """
+
 import sys
 import time
 
 import linuxcnc
 
-STEP_TIMEOUT = 30.0          # s for the machine to come on and to home
-PROGRAM_TIMEOUT = 3600.0     # s for one program
+STEP_TIMEOUT = 30.0  # s for the machine to come on and to home
+PROGRAM_TIMEOUT = 3600.0  # s for one program
 
 
 def _connect():
     last = None
-    for _ in range(100):                            # linuxcnc.stat() can fail once right at start-up
+    for _ in range(100):  # linuxcnc.stat() can fail once right at start-up
         try:
             stat = linuxcnc.stat()
             stat.poll()
             return stat
-        except Exception as exc:                    # noqa: BLE001 (linuxcnc raises SystemError)
+        except Exception as exc:  # noqa: BLE001 (linuxcnc raises SystemError)
             last = exc
             time.sleep(0.05)
     raise RuntimeError(f"cannot connect to LinuxCNC: {last}")
@@ -61,7 +62,7 @@ def main(argv):
     cmd.mode(linuxcnc.MODE_MANUAL)
     cmd.wait_complete()
     cmd.home(-1)
-    if not until(lambda: all(stat.homed[:stat.joints]), STEP_TIMEOUT):
+    if not until(lambda: all(stat.homed[: stat.joints]), STEP_TIMEOUT):
         print(f"error: homing did not finish; {errors}", file=sys.stderr)
         return 2
     letters = [a for a in "XYZABCUVW" if stat.axis_mask & (1 << "XYZABCUVW".index(a))]
@@ -75,9 +76,10 @@ def main(argv):
         t0 = time.monotonic()
         cmd.auto(linuxcnc.AUTO_RUN, 0)
         until(lambda: stat.interp_state != linuxcnc.INTERP_IDLE, 1.0)
-        done = until(lambda: stat.interp_state == linuxcnc.INTERP_IDLE and stat.queue == 0 and stat.inpos,
-                     PROGRAM_TIMEOUT)
-        until(lambda: False, 0.05)                 # messages that follow the end
+        done = until(
+            lambda: stat.interp_state == linuxcnc.INTERP_IDLE and stat.queue == 0 and stat.inpos, PROGRAM_TIMEOUT
+        )
+        until(lambda: False, 0.05)  # messages that follow the end
         at = " ".join(f"{a}{round(stat.position['XYZABCUVW'.index(a)], 6) + 0.0:.6f}" for a in letters)
         state = "done" if done else f"still running after {PROGRAM_TIMEOUT:g} s"
         print(f"{path}: {state} in {time.monotonic() - t0:.2f} s, at {at}; {len(errors)} error(s)", flush=True)

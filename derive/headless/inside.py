@@ -21,11 +21,13 @@ when we are root, "network": true when the network namespace is new}.
 Nothing here outlives the world: the mounts belong to its mount namespace and go with it.
 Only the standard library (it runs before anything else, under any python3).
 """
+
 import json
 import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 
 def _mount(*args: str, fds: tuple[int, ...] = ()) -> None:
@@ -39,7 +41,7 @@ def main() -> None:
     command = sys.argv[2:]
     # read before the tmpfs may hide them
     shared = [(path, os.open(path, os.O_RDONLY | os.O_DIRECTORY)) for path in spec["share"]]
-    extra = {os.path.basename(so): open(so, "rb").read() for so in spec["modules"]}
+    extra = {os.path.basename(so): Path(so).read_bytes() for so in spec["modules"]}
     _mount("-t", "tmpfs", "-o", "mode=1777", "derive-world", "/tmp")
     _mount("-t", "tmpfs", "-o", "mode=1777", "derive-world", "/dev/shm")
     for path, fd in shared:

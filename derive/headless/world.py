@@ -21,6 +21,7 @@ run at once.  :func:`build` compiles a module with ``halcompile --compile`` into
 caller's, never into the system's.  Needs root (new mount namespaces), ``unshare`` and ``mount``
 (util-linux) and LinuxCNC 2.9 (uspace); :func:`missing` says what is lacking.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -35,12 +36,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-SYSTEM_MODULES = Path("/usr/lib/linuxcnc/modules")     # the only folder rtapi_app loads modules from
-SYSTEM_PYTHON = "/usr/bin/python3"                     # the Debian python, with LinuxCNC's linuxcnc and hal
-NOBODY = 65534                                         # rtapi_app's fallback uid when we are root
+SYSTEM_MODULES = Path("/usr/lib/linuxcnc/modules")  # the only folder rtapi_app loads modules from
+SYSTEM_PYTHON = "/usr/bin/python3"  # the Debian python, with LinuxCNC's linuxcnc and hal
+NOBODY = 65534  # rtapi_app's fallback uid when we are root
 INSIDE = Path(__file__).with_name("inside.py")
-PRIVATE = (Path("/tmp"), Path("/dev/shm"))              # the world's own (tmpfs)
-KILL_AFTER = 10                                        # s after the timeout's SIGTERM, SIGKILL
+PRIVATE = (Path("/tmp"), Path("/dev/shm"))  # the world's own (tmpfs)
+KILL_AFTER = 10  # s after the timeout's SIGTERM, SIGKILL
 # what a LinuxCNC run must not inherit: a display (the runs are headless), another Python's paths
 # (the [DISPLAY] program runs under the system python)
 UNINHERITED = ("DISPLAY", "PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")
@@ -65,6 +66,7 @@ def missing() -> str | None:
 @dataclass
 class Built:
     """A module compiled by :func:`build`: halcompile's output, its seconds, the .so (None on failure)."""
+
     process: subprocess.CompletedProcess
     seconds: float
     so: Path | None
@@ -102,12 +104,22 @@ def environment(base: dict | None = None) -> dict:
     return env
 
 
-def command(argv: list[str], share: list[Path] = (), modules: list[Path] = (), timeout: float | None = 120.0,
-            network: bool = True) -> list[str]:
+def command(
+    argv: list[str],
+    share: list[Path] = (),
+    modules: list[Path] = (),
+    timeout: float | None = 120.0,
+    network: bool = True,
+) -> list[str]:
     """The argv that runs ``argv`` in a private world (see the module's docstring); ``network``
     False keeps the machine's network namespace (an X display over TCP needs it)."""
-    spec = {"share": [str(p) for p in hidden(share)], "modules": [str(Path(m).resolve()) for m in modules],
-            "system_modules": str(SYSTEM_MODULES), "nobody": NOBODY, "network": network}
+    spec = {
+        "share": [str(p) for p in hidden(share)],
+        "modules": [str(Path(m).resolve()) for m in modules],
+        "system_modules": str(SYSTEM_MODULES),
+        "nobody": NOBODY,
+        "network": network,
+    }
     ns = ["--pid", "--ipc", "--mount", *(["--net"] if network else []), "--fork", "--mount-proc", "--kill-child"]
     limit = ["timeout", "-k", str(KILL_AFTER), str(timeout)] if timeout is not None else []
     return [*limit, "unshare", *ns, sys.executable, str(INSIDE), json.dumps(spec), *map(str, argv)]
@@ -126,14 +138,26 @@ def hidden(share: list[Path]) -> list[Path]:
     return out
 
 
-def run(argv: list[str], share: list[Path] = (), modules: list[Path] = (), timeout: float | None = 120.0,
-        cwd: Path | None = None, env: dict | None = None, network: bool = True,
-        capture: bool = True) -> subprocess.CompletedProcess:
+def run(
+    argv: list[str],
+    share: list[Path] = (),
+    modules: list[Path] = (),
+    timeout: float | None = 120.0,
+    cwd: Path | None = None,
+    env: dict | None = None,
+    network: bool = True,
+    capture: bool = True,
+) -> subprocess.CompletedProcess:
     """Run ``argv`` (e.g. ``["linuxcnc", "-r", ini]``) in a private world and wait for it: the
     folders ``share`` visible at their own paths, the ``modules`` (.so files) loadable by rtapi_app
     beside the system's, killed whole after ``timeout`` s (exit status 124; None: no limit)."""
-    return subprocess.run(command(argv, share, modules, timeout, network), cwd=cwd,
-                          env=environment() if env is None else env, capture_output=capture, text=True)
+    return subprocess.run(
+        command(argv, share, modules, timeout, network),
+        cwd=cwd,
+        env=environment() if env is None else env,
+        capture_output=capture,
+        text=True,
+    )
 
 
 def with_display(ini_text: str, display: str) -> str:

@@ -11,6 +11,7 @@ computing:
   J = M^-1 diag(q) needs no reciprocal of a leg length and M is ready before the q_i are;
 * the 3x3 inverse is the adjugate times one reciprocal of the determinant.
 """
+
 from __future__ import annotations
 
 import functools
@@ -20,25 +21,41 @@ from typing import Any
 
 import sympy as sp
 
-from ..model import parallel as M
-from ..model.algebra import name_radicals
+from ..conventions.status import Status
 from ..geometry import Geometry
 from ..machine.model import Machine
-from ..conventions.status import Status
-from .ir import (ATAN2, F_DOC, P_DOC, Q_DOC, SINGULAR_TOL2, TAU_DOC, X_DOC, Arg, Cond, Kernel, Let, Workspace,
-                 symbols_of, finite, select)
+from ..model import parallel as M
+from ..model.algebra import name_radicals
+from .ir import (
+    ATAN2,
+    F_DOC,
+    P_DOC,
+    Q_DOC,
+    SINGULAR_TOL2,
+    TAU_DOC,
+    X_DOC,
+    Arg,
+    Cond,
+    Kernel,
+    Let,
+    Workspace,
+    finite,
+    select,
+    symbols_of,
+)
 from .ops import count_ops
 
 # --- rewriting the model's expressions --------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Spherical:
     """The symbols standing for r, sin/cos of alpha and beta inside one kernel."""
 
-    subs: dict[Any, Any]       # model symbol or trig call -> kernel expression
-    powers: dict[Any, Any]     # base symbol -> (square symbol or None, reciprocal symbol or None)
+    subs: dict[Any, Any]  # model symbol or trig call -> kernel expression
+    powers: dict[Any, Any]  # base symbol -> (square symbol or None, reciprocal symbol or None)
 
-    def __call__(self, expr: Any, powers: Any=None) -> Any:
+    def __call__(self, expr: Any, powers: Any = None) -> Any:
         e = sp.sympify(expr).xreplace(M.TRIG).xreplace(self.subs)
         left = e.free_symbols & {M.alpha, M.beta, M.px, M.py, M.pz}
         if left:
@@ -93,8 +110,11 @@ class Builder:
         k.require(finite(X, Y, Z), Status.INVALID_INPUT, "p must be finite")
         rho2 = k.let("rho2", X**2 + Z**2, nonnegative=True)
         r2 = k.let("r2", rho2 + Y**2, nonnegative=True)
-        k.require([Cond(rho2, ">"), Cond(r2, "finite")], Status.INVALID_INPUT,
-                  "p on the y axis (alpha undefined) or too large")
+        k.require(
+            [Cond(rho2, ">"), Cond(r2, "finite")],
+            Status.INVALID_INPUT,
+            "p on the y axis (alpha undefined) or too large",
+        )
         rho = k.let("rho", sp.sqrt(rho2), positive=True)
         r = k.let("r", sp.sqrt(r2), positive=True)
         irho = k.let("irho", 1 / rho, positive=True)
@@ -102,11 +122,19 @@ class Builder:
         g = self.geo
         ta_lo, ta_hi = (sp.Float(math.tan(v), 17) for v in g.alpha_range)
         tb_lo, tb_hi = (sp.Float(math.tan(v), 17) for v in g.beta_range)
-        k.body.append(Workspace((
-            Cond(r2, ">=", _f(g.r_range[0] ** 2)), Cond(r2, "<=", _f(g.r_range[1] ** 2)),
-            Cond(Z, ">"), Cond(X, ">=", ta_lo * Z), Cond(X, "<=", ta_hi * Z),
-            Cond(Y, ">=", tb_lo * rho), Cond(Y, "<=", tb_hi * rho),
-        )))
+        k.body.append(
+            Workspace(
+                (
+                    Cond(r2, ">=", _f(g.r_range[0] ** 2)),
+                    Cond(r2, "<=", _f(g.r_range[1] ** 2)),
+                    Cond(Z, ">"),
+                    Cond(X, ">=", ta_lo * Z),
+                    Cond(X, "<=", ta_hi * Z),
+                    Cond(Y, ">=", tb_lo * rho),
+                    Cond(Y, "<=", tb_hi * rho),
+                )
+            )
+        )
         subs = {M.r: r, M.sa: X / rho, M.ca: Z / rho, M.sb: Y / r, M.cb: rho / r}
         return Spherical(subs, {r: (r2, ir), rho: (rho2, irho)})
 
@@ -119,11 +147,18 @@ class Builder:
         s_b, c_b = k.let("sb", sp.sin(B)), k.let("cb", sp.cos(B), positive=True)
         k.require([Cond(c_b, ">")], Status.INVALID_INPUT, "cos(beta) must be > 0 (|beta| < 90 deg)")
         g = self.geo
-        k.body.append(Workspace((
-            Cond(R, ">=", _f(g.r_range[0])), Cond(R, "<=", _f(g.r_range[1])),
-            Cond(A, ">=", _f(g.alpha_range[0])), Cond(A, "<=", _f(g.alpha_range[1])),
-            Cond(B, ">=", _f(g.beta_range[0])), Cond(B, "<=", _f(g.beta_range[1])),
-        )))
+        k.body.append(
+            Workspace(
+                (
+                    Cond(R, ">=", _f(g.r_range[0])),
+                    Cond(R, "<=", _f(g.r_range[1])),
+                    Cond(A, ">=", _f(g.alpha_range[0])),
+                    Cond(A, "<=", _f(g.alpha_range[1])),
+                    Cond(B, ">=", _f(g.beta_range[0])),
+                    Cond(B, "<=", _f(g.beta_range[1])),
+                )
+            )
+        )
         return Spherical({M.r: R, M.sa: s_a, M.ca: c_a, M.sb: s_b, M.cb: c_b}, {})
 
     def legs(self, k: Kernel, sph: Spherical, reciprocal: bool = True) -> Any:
@@ -148,7 +183,7 @@ class Builder:
         q_i = |d_i| - o_i of the geometry's [legs] offset (the lengths themselves when o_i = 0)."""
         return [q - M.exact(o) if o else q for q, o in zip(qs, self.geo.leg_offsets)]
 
-    def half_dq_dp(self, k: Kernel, sph: Spherical, ps: Any, prefix: Any="M") -> Any:
+    def half_dq_dp(self, k: Kernel, sph: Spherical, ps: Any, prefix: Any = "M") -> Any:
         """Lets of M = diag(q) J^-1 = (1/2) dQ/dp.  J^-1 = diag(1/q) M and J = M^-1 diag(q): the leg
         lengths' reciprocals enter only as one factor per row, or not at all, and M is ready as
         soon as the prelude is, while the square roots of Q_i run.
@@ -173,12 +208,12 @@ class Builder:
             return self.half_dq_dp(k, sph, ps), _legs_reciprocals(k), [_sym(k, f"q{i}") for i in range(3)]
         return self.jinv_lets(k, rewrite), [1] * 3, [1] * 3
 
-    def jinv_matrix(self, k: Kernel, sph: Spherical, ps: Any, rewrite: Any, prefix: Any="Ji") -> Any:
+    def jinv_matrix(self, k: Kernel, sph: Spherical, ps: Any, rewrite: Any, prefix: Any = "Ji") -> Any:
         """Lets of the entries of J^-1 = diag(d) m, in the formulation of ``jinv_factors``."""
         m, d, _ = self.jinv_factors(k, sph, ps, rewrite)
         return [[k.let(f"{prefix}{3 * i + j}", d[i] * m[i][j]) for j in range(3)] for i in range(3)]
 
-    def jinv_lets(self, k: Kernel, rewrite: Any, prefix: Any="Ji") -> Any:
+    def jinv_lets(self, k: Kernel, rewrite: Any, prefix: Any = "Ji") -> Any:
         return [[k.let(f"{prefix}{3 * i + j}", rewrite(self.model.jinv[i, j])) for j in range(3)] for i in range(3)]
 
     def inverse(self, k: Kernel, m: Any) -> Any:
@@ -187,8 +222,11 @@ class Builder:
         det = k.let("det", sum(m[0][j] * adj[j, 0] for j in range(3)))
         norms = [k.let(f"n{i}", sum(e**2 for e in m[i]), nonnegative=True) for i in range(3)]
         # Hadamard: |det| <= n0 n1 n2 (row norms); the ratio is 0 when singular, 1 when orthogonal
-        k.require([Cond(det**2, ">", SINGULAR_TOL2 * norms[0] * norms[1] * norms[2])], Status.SINGULAR,
-                  "J^-1 is singular here (|det| below the tolerance times the product of row norms)")
+        k.require(
+            [Cond(det**2, ">", SINGULAR_TOL2 * norms[0] * norms[1] * norms[2])],
+            Status.SINGULAR,
+            "J^-1 is singular here (|det| below the tolerance times the product of row norms)",
+        )
         idet = k.let("idet", 1 / det)
         return [[adj[i, j] * idet for j in range(3)] for i in range(3)]
 
@@ -203,8 +241,9 @@ class Builder:
 
     def x_of_p(self) -> Kernel:
         ps = symbols_of("p")
-        k = Kernel("x_of_p", "Spherical coordinates from the position (the inverse of p_of_x)", "2",
-                   [Arg("p", ps, P_DOC)])
+        k = Kernel(
+            "x_of_p", "Spherical coordinates from the position (the inverse of p_of_x)", "2", [Arg("p", ps, P_DOC)]
+        )
         self.from_p(k, ps)
         r, rho = _sym(k, "r"), _sym(k, "rho")
         k.output("x", [r, ATAN2(ps[0], ps[2]), ATAN2(ps[1], rho)], X_DOC)
@@ -278,12 +317,18 @@ class Builder:
         dt = sp.Symbol("dt", real=True)
         eq = "20" if law == "inverse" else "22"
         how = "v = J (qd_dot + K e)" if law == "inverse" else "v = J^-T K e"
-        k = Kernel(f"cldk_step_{law}", f"One CLDK step, {how}, then p_next = p + dt v", eq, [
-            Arg("p", ps, P_DOC), Arg("qd", qd, "desired leg lengths q_d (mm)"),
-            Arg("qd_dot", qdd, "desired leg velocities (mm/s)"),
-            Arg("K", K, "gain matrix (1/s), row-major; positive definite for convergence", (3, 3)),
-            Arg("dt", (dt,), "integration step (s), > 0", ()),
-        ])
+        k = Kernel(
+            f"cldk_step_{law}",
+            f"One CLDK step, {how}, then p_next = p + dt v",
+            eq,
+            [
+                Arg("p", ps, P_DOC),
+                Arg("qd", qd, "desired leg lengths q_d (mm)"),
+                Arg("qd_dot", qdd, "desired leg velocities (mm/s)"),
+                Arg("K", K, "gain matrix (1/s), row-major; positive definite for convergence", (3, 3)),
+                Arg("dt", (dt,), "integration step (s), > 0", ()),
+            ],
+        )
         sph = self.from_p(k, ps)
         # after the checks of p (the same status), so that qd, K, ... are loaded where they are used
         k.require(finite(*qd, *qdd, *K, dt), Status.INVALID_INPUT, "qd, qd_dot, K and dt must be finite")
@@ -307,14 +352,19 @@ class Builder:
         k.output("e", e, "the tracking error q_d - q(p) (mm)")
         return k
 
-
     # -- manipulability (Section 3: eqs. (13)-(17)) -----------------------------------
 
     def ratios(self) -> Kernel:
         ps, us = symbols_of("p"), symbols_of("u")
-        k = Kernel("ratios", "Transformation ratios nu (velocity) and phi (force) along u", "16, 17",
-                   [Arg("p", ps, P_DOC),
-                    Arg("u", us, "direction {ux, uy, uz}; need not be unit, must be nonzero (and not subnormal)")])
+        k = Kernel(
+            "ratios",
+            "Transformation ratios nu (velocity) and phi (force) along u",
+            "16, 17",
+            [
+                Arg("p", ps, P_DOC),
+                Arg("u", us, "direction {ux, uy, uz}; need not be unit, must be nonzero (and not subnormal)"),
+            ],
+        )
         # (J J^T)^-1 = J^-T J^-1, so u^T (J J^T)^-1 u = |J^-1 u|^2 and u^T J J^T u = |J^T u|^2:
         # nu = |u| / |J^-1 u| needs no inverse, phi = |u| / |J^T u| needs J.
         # nu and phi do not change with |u|: scale u to max |u_i| = 1 first, so that no square of a
@@ -333,22 +383,38 @@ class Builder:
         jac = self.inverse(k, m)
         ji_u = [k.let(f"Jiu{i}", sum(m[i][j] * ws[j] for j in range(3))) for i in range(3)]
         jt_u = [k.let(f"Jtu{j}", sum(jac[i][j] * ws[i] for i in range(3))) for j in range(3)]
-        k.output("nu", [sp.sqrt(uu / sum(c**2 for c in ji_u))],
-                 "velocity transformation ratio (u^T (J J^T)^-1 u / |u|^2)^-1/2, eq. (16)", ())
-        k.output("phi", [sp.sqrt(uu / sum(c**2 for c in jt_u))],
-                 "force transformation ratio (u^T J J^T u / |u|^2)^-1/2, eq. (17)", ())
+        k.output(
+            "nu",
+            [sp.sqrt(uu / sum(c**2 for c in ji_u))],
+            "velocity transformation ratio (u^T (J J^T)^-1 u / |u|^2)^-1/2, eq. (16)",
+            (),
+        )
+        k.output(
+            "phi",
+            [sp.sqrt(uu / sum(c**2 for c in jt_u))],
+            "force transformation ratio (u^T J J^T u / |u|^2)^-1/2, eq. (17)",
+            (),
+        )
         return k
 
     def manipulability(self) -> Kernel:
         ps = symbols_of("p")
-        k = Kernel("manipulability", "Yoshikawa index |det J| and inverse condition number 1/cond_2(J)", "13",
-                   [Arg("p", ps, P_DOC)])
+        k = Kernel(
+            "manipulability",
+            "Yoshikawa index |det J| and inverse condition number 1/cond_2(J)",
+            "13",
+            [Arg("p", ps, P_DOC)],
+        )
         sph = self.from_p(k, ps)
         m = self.jinv_matrix(k, sph, ps, self.legs(k, sph)[1])
         self.inverse(k, m)
         idet = _sym(k, "idet")
-        k.output("w", [select(sp.Ge(idet, 0), idet, -idet)],
-                 "Yoshikawa manipulability w = sqrt(det(J J^T)) = |det J| = 1/|det J^-1|", ())
+        k.output(
+            "w",
+            [select(sp.Ge(idet, 0), idet, -idet)],
+            "Yoshikawa manipulability w = sqrt(det(J J^T)) = |det J| = 1/|det J^-1|",
+            (),
+        )
         # cond_2(J) = cond_2(J^-1) = sqrt(lmax / lmin), l the eigenvalues of the Gram matrix
         # J^-1 J^-T (its entries are dot products of the rows of J^-1).
         gram = [[sum(m[i][c] * m[j][c] for c in range(3)) for j in range(3)] for i in range(3)]
@@ -357,8 +423,12 @@ class Builder:
         hi = k.let("lmax01", select(sp.Ge(lam[0], lam[1]), lam[0], lam[1]))
         lmin = k.let("lmin", select(sp.Le(lo, lam[2]), lo, lam[2]))
         lmax = k.let("lmax", select(sp.Ge(hi, lam[2]), hi, lam[2]))
-        k.output("inv_cond", [sp.sqrt(lmin / lmax)],
-                 "inverse condition number 1/cond_2(J) = sigma_min / sigma_max, in (0, 1]", ())
+        k.output(
+            "inv_cond",
+            [sp.sqrt(lmin / lmax)],
+            "inverse condition number 1/cond_2(J) = sigma_min / sigma_max, in (0, 1]",
+            (),
+        )
         return k
 
 

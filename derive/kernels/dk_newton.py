@@ -11,13 +11,14 @@ from the geometry:
   (and jump to another solution branch) even when J is poorly conditioned;
 * the bounds of the loops: Newton steps (default) and step halvings per step.
 """
+
 from __future__ import annotations
 
 from ..geometry import Geometry, p_of_x
 from .ir import float_text
 
-HALVINGS = 30          # the step shrinks at most to 2^-30 of the Newton step
-MAX_ITER = 50          # default bound; the measured worst case on a dense grid is in the README
+HALVINGS = 30  # the step shrinks at most to 2^-30 of the Newton step
+MAX_ITER = 50  # default bound; the measured worst case on a dense grid is in the README
 
 
 def centre(geo: Geometry) -> tuple[float, float, float]:

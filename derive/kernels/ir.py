@@ -9,6 +9,7 @@ An input ``Arg`` may be ``optional``: a pointer that may be NULL in C (None in P
 entries then read as 0, and the kernel's symbol :func:`present` (``has_<name>``) is 0, else 1;
 the kernel's expressions choose with it (tool_ik without ``ref``).
 """
+
 from __future__ import annotations
 
 import math
@@ -22,6 +23,7 @@ from ..conventions.status import Status
 from ..conventions.tolerances import KERNEL as KERNEL_TOLERANCES
 
 # --- the intermediate representation ---------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Cond:
@@ -68,7 +70,7 @@ class Arg:
     doc: str
     shape: tuple[int, ...] = (3,)  # () scalar, (3,) vector, (3, 3) row-major matrix
     optional: bool = False  # an input that may be NULL (C) / None (Python): entries read as 0
-    size_text: str = ""     # the C declaration's size when not a number: "6 * {NAME}_JOINTS"
+    size_text: str = ""  # the C declaration's size when not a number: "6 * {NAME}_JOINTS"
 
     @property
     def size(self) -> int:
@@ -99,8 +101,9 @@ class Kernel:
     def require(self, conds: Iterable[Cond], status: Status, why: str) -> None:
         self.body.append(Require(tuple(conds), status, why))
 
-    def output(self, name: str, exprs: Iterable[Any], doc: str, shape: tuple[int, ...] = (3,),
-               size_text: str = "") -> None:
+    def output(
+        self, name: str, exprs: Iterable[Any], doc: str, shape: tuple[int, ...] = (3,), size_text: str = ""
+    ) -> None:
         self.outputs.append(Arg(name, tuple(sp.sympify(e) for e in exprs), doc, shape, size_text=size_text))
 
     def flag(self, conds: Iterable[Cond], status: Status, why: str) -> None:
@@ -152,6 +155,7 @@ def float_text(value: float | sp.Expr) -> str:
 def present(name: str) -> sp.Symbol:
     """1 when the optional input ``name`` was given, 0 when it is NULL (C) or None (Python)."""
     return sp.Symbol(f"has_{name}", real=True)
+
 
 X_DOC = "spherical coordinates {r (mm), alpha (rad), beta (rad)}"
 P_DOC = "position {x, y, z} of O_3 in frame 0 (mm)"

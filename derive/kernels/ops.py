@@ -1,5 +1,6 @@
 """Operations of an expression as the backends print it: the counts in every banner, the
 manifest and the op budget."""
+
 from __future__ import annotations
 
 from collections import Counter
@@ -41,7 +42,7 @@ def _node(e: sp.Basic, c: Ops) -> list[Any]:
     elif e.is_Pow:
         _pow(e, c)
     elif isinstance(e, sp.Function) and type(e).__name__ == "nearest":
-        c["add"] += 2          # (x + 2^52) - 2^52 and its selects: no libm
+        c["add"] += 2  # (x + 2^52) - 2^52 and its selects: no libm
     elif isinstance(e, sp.Function):
         c[type(e).__name__] += 1
     return list(e.args)

@@ -9,6 +9,7 @@ mpmath column vectors), and returns ``(outputs, scales, kappa)``: one flat list 
 per output argument.  ``scale`` is the size of what is summed, not of the result: for
 e = q_d - q it is |q|, for v and p_next it includes the terms that form them.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
@@ -16,8 +17,8 @@ from typing import Any
 
 import mpmath
 
-Values = Mapping[str, Any]                       # the model's values, or the call's arguments
-Result = tuple[list[Any], list[Any], Any]        # (outputs, scales, kappa)
+Values = Mapping[str, Any]  # the model's values, or the call's arguments
+Result = tuple[list[Any], list[Any], Any]  # (outputs, scales, kappa)
 
 
 def norm(v: Sequence[Any]) -> Any:
@@ -30,9 +31,11 @@ def flat(m: Any) -> list[Any]:
 
 def model_value(key: str) -> Callable[[Values, Values], Result]:
     """A kernel that evaluates one of the model's quantities directly (kappa 1)."""
+
     def reference(m: Values, args: Values) -> Result:
         out = m[key]
         return [out], [norm(out)], 1.0
+
     reference.__doc__ = f"the model's {key}"
     return reference
 

@@ -11,13 +11,14 @@ geometry with a ``[wrist]`` (or a rigid ``[tool]``), so the 3-dof geometries' fi
 were.  :data:`TEMPLATED` lists the public functions written in templates instead (an iteration
 does not fit a straight-line kernel): ``dk_newton`` always, ``tool_fk`` with a wrist.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..model import parallel as M
 from ..geometry import Geometry
+from ..model import parallel as M
 from . import references as ref
 from . import tool
 from . import tool_references as tref
@@ -33,12 +34,12 @@ def _always(geo: Geometry) -> bool:
 class KernelSpec:
     name: str
     build: Callable[[Builder], Kernel]
-    reference: Callable                 # (model values, args) -> (outputs, scales, kappa); machine:
-                                        # (machine reference, args, precision) -> tool_references.Outcome
-    casadi: bool = False                # exported as a saved CasADi function
-    bench: bool = False                 # timed by `make bench`
-    applies: Callable[[Geometry], bool] = _always   # generated for this geometry
-    machine: bool = False               # the reference reads the whole machine's model
+    reference: Callable  # (model values, args) -> (outputs, scales, kappa); machine:
+    # (machine reference, args, precision) -> tool_references.Outcome
+    casadi: bool = False  # exported as a saved CasADi function
+    bench: bool = False  # timed by `make bench`
+    applies: Callable[[Geometry], bool] = _always  # generated for this geometry
+    machine: bool = False  # the reference reads the whole machine's model
 
 
 SPECS = (
@@ -52,16 +53,17 @@ SPECS = (
     KernelSpec("jinv", Builder.jinv, ref.jinv, casadi=True, bench=True),
     KernelSpec("jacobian", Builder.jacobian, ref.jacobian, casadi=True, bench=True),
     KernelSpec("statics", Builder.statics, ref.statics),
-    KernelSpec("cldk_step_inverse", lambda b: b.cldk_step("inverse"), ref.cldk_step_inverse, casadi=True,
-               bench=True),
-    KernelSpec("cldk_step_transpose", lambda b: b.cldk_step("transpose"), ref.cldk_step_transpose, casadi=True,
-               bench=True),
+    KernelSpec("cldk_step_inverse", lambda b: b.cldk_step("inverse"), ref.cldk_step_inverse, casadi=True, bench=True),
+    KernelSpec(
+        "cldk_step_transpose", lambda b: b.cldk_step("transpose"), ref.cldk_step_transpose, casadi=True, bench=True
+    ),
     KernelSpec("ratios", Builder.ratios, ref.ratios, casadi=True),
     KernelSpec("manipulability", Builder.manipulability, ref.manipulability),
     KernelSpec("tool_pose", tool.tool_pose, tref.tool_pose, casadi=True, applies=tool.applies, machine=True),
     KernelSpec("tool_ik", tool.tool_ik, tref.tool_ik, casadi=True, applies=tool.applies, machine=True),
-    KernelSpec("tool_jacobian", tool.tool_jacobian, tref.tool_jacobian, casadi=True, applies=tool.has_wrist,
-               machine=True),
+    KernelSpec(
+        "tool_jacobian", tool.tool_jacobian, tref.tool_jacobian, casadi=True, applies=tool.has_wrist, machine=True
+    ),
 )
 BY_NAME = {s.name: s for s in SPECS}
 

@@ -16,21 +16,35 @@ the expressions of :mod:`derive.machine`.
 * tool_jacobian: G J for the legs (J = (J^-1)^-1 by the parallel kernels' machinery, with their
   singularity test) and [omega_j x (P - W); omega_j] for the wrist.
 """
+
 from __future__ import annotations
 
 import math
 
 import sympy as sp
 
-from ..model import parallel as M
+from ..conventions.status import Status
 from ..geometry import Geometry
 from ..machine import common as MC
 from ..machine.ik import box_conditions
 from ..machine.model import Machine
-from ..conventions.status import Status
+from ..model import parallel as M
 from .builder import Builder
-from .ir import (NEAREST, ORTHONORMAL_TOL, P_DOC, REACH_TOL, SINGULAR_TOL2, Arg, Cond, Kernel, Workspace,
-                 symbols_of, finite, present, select)
+from .ir import (
+    NEAREST,
+    ORTHONORMAL_TOL,
+    P_DOC,
+    REACH_TOL,
+    SINGULAR_TOL2,
+    Arg,
+    Cond,
+    Kernel,
+    Workspace,
+    finite,
+    present,
+    select,
+    symbols_of,
+)
 
 TWO_PI = sp.Float(2.0 * math.pi, 17)
 INV_TWO_PI = sp.Float(1.0 / (2.0 * math.pi), 17)
@@ -39,10 +53,11 @@ PI = sp.Float(math.pi, 17)
 T_DOC = "tool pose: tool point {x, y, z} (mm, frame 0), then the tool's rotation matrix row-major"
 THETA_DOC = "wrist angles {theta_1 .. theta_n} (rad)"
 JOINTS_DOC = "joints {q1, q2, q3, theta_1 .. theta_n} (mm, rad)"
-REF_DOC = ("joints to stay near (mm, rad), or NULL; the legs' entries are not used but must be "
-           "finite")
-J_DOC = ("6 x N, row-major: rows v (mm/s) then omega (rad/s) of the tool frame in frame 0, columns "
-         "per unit joint rate (legs mm/s, wrist rad/s)")
+REF_DOC = "joints to stay near (mm, rad), or NULL; the legs' entries are not used but must be finite"
+J_DOC = (
+    "6 x N, row-major: rows v (mm/s) then omega (rad/s) of the tool frame in frame 0, columns "
+    "per unit joint rate (legs mm/s, wrist rad/s)"
+)
 
 
 def applies(geo: Geometry) -> bool:
@@ -55,6 +70,7 @@ def has_wrist(geo) -> bool:
 
 
 # --- the forward map -------------------------------------------------------------------------
+
 
 def _theta_arg(m: Machine) -> Arg:
     return Arg("theta", symbols_of("theta", m.n), THETA_DOC, (m.n,), size_text="{NAME}_WRIST_AXES")
@@ -72,8 +88,15 @@ def _angles(k: Kernel, m: Machine, th) -> list:
 
 
 def _lets(k: Kernel, name: str, mat: sp.Matrix) -> sp.Matrix:
-    return sp.Matrix(mat.rows, mat.cols, [k.let(f"{name}{i}{j}", mat[i, j]) if not mat[i, j].is_number else mat[i, j]
-                                          for i in range(mat.rows) for j in range(mat.cols)])
+    return sp.Matrix(
+        mat.rows,
+        mat.cols,
+        [
+            k.let(f"{name}{i}{j}", mat[i, j]) if not mat[i, j].is_number else mat[i, j]
+            for i in range(mat.rows)
+            for j in range(mat.cols)
+        ],
+    )
 
 
 def _frames(k: Kernel, b: Builder, m: Machine, sph, cs):
@@ -95,11 +118,18 @@ def tool_pose(b: Builder) -> Kernel:
     ps = symbols_of("p")
     ins = [Arg("p", ps, P_DOC)] + ([_theta_arg(m)] if m.n else [])
     form = "T_3(p) E_1 .. E_n T_tool0" if m.n else "T_3(p) T_tool0 (a tool rigidly on the platform)"
-    k = Kernel("tool_pose", f"Tool pose T = {form}", "", ins, notes=(
-        "T[12]: the tool point (mm, frame 0), then R_tool row-major.",
-        "OUTSIDE_WORKSPACE: p outside the box" + (" or a wrist angle outside its limits (as given)." if m.n else "."),
-        "INVALID_INPUT: NaN/inf, or p on the y axis.",
-    ))
+    k = Kernel(
+        "tool_pose",
+        f"Tool pose T = {form}",
+        "",
+        ins,
+        notes=(
+            "T[12]: the tool point (mm, frame 0), then R_tool row-major.",
+            "OUTSIDE_WORKSPACE: p outside the box"
+            + (" or a wrist angle outside its limits (as given)." if m.n else "."),
+            "INVALID_INPUT: NaN/inf, or p on the y axis.",
+        ),
+    )
     sph = b.from_p(k, ps)
     cs = _angles(k, m, ins[1].symbols) if m.n else []
     _, _, _, Pd, Rt = _frames(k, b, m, sph, cs)
@@ -111,15 +141,20 @@ def tool_jacobian(b: Builder) -> Kernel:
     m = b.machine
     ps = symbols_of("p")
     th = _theta_arg(m)
-    k = Kernel("tool_jacobian", "Tool Jacobian: the tool's twist per unit joint rate", "", [Arg("p", ps, P_DOC), th],
-               notes=(
-                   "J[6 * N]: row i, column j at J[i * N + j]; rows v_x, v_y, v_z (of the tool point, mm/s),",
-                   "omega_x, omega_y, omega_z (rad/s), both in frame 0; columns q1, q2, q3 (per mm/s), then",
-                   "theta_1 .. theta_n (per rad/s).  Legs: G J with G = [I - [P - p]x Omega; Omega], J = dp/dq;",
-                   "wrist: [omega_j x (P - W); omega_j].  A wrist singularity leaves J defined (rank 5).",
-                   "SINGULAR (untouched): J^-1 singular, as for jacobian.  OUTSIDE_WORKSPACE: p outside the box",
-                   "or an angle outside its limits.  INVALID_INPUT: NaN/inf, p on the y axis.",
-               ))
+    k = Kernel(
+        "tool_jacobian",
+        "Tool Jacobian: the tool's twist per unit joint rate",
+        "",
+        [Arg("p", ps, P_DOC), th],
+        notes=(
+            "J[6 * N]: row i, column j at J[i * N + j]; rows v_x, v_y, v_z (of the tool point, mm/s),",
+            "omega_x, omega_y, omega_z (rad/s), both in frame 0; columns q1, q2, q3 (per mm/s), then",
+            "theta_1 .. theta_n (per rad/s).  Legs: G J with G = [I - [P - p]x Omega; Omega], J = dp/dq;",
+            "wrist: [omega_j x (P - W); omega_j].  A wrist singularity leaves J defined (rank 5).",
+            "SINGULAR (untouched): J^-1 singular, as for jacobian.  OUTSIDE_WORKSPACE: p outside the box",
+            "or an angle outside its limits.  INVALID_INPUT: NaN/inf, p on the y axis.",
+        ),
+    )
     sph = b.from_p(k, ps)
     cs = _angles(k, m, th.symbols)
     mm, _, dinv = b.jinv_factors(k, sph, ps, b.legs(k, sph)[1])
@@ -137,18 +172,27 @@ def tool_jacobian(b: Builder) -> Kernel:
         om = sp.Matrix([k.let(f"om{j}_{i}", e) for i, e in enumerate(R * partial[j] * m.w[j])])
         cols.append(sp.Matrix.vstack(om.cross(Pw), om))
     full = sp.Matrix.hstack(legs, *cols)
-    k.output("J", [full[i, j] for i in range(6) for j in range(m.joints)], J_DOC, (6, m.joints),
-             size_text="6 * {NAME}_JOINTS")
+    k.output(
+        "J",
+        [full[i, j] for i in range(6) for j in range(m.joints)],
+        J_DOC,
+        (6, m.joints),
+        size_text="6 * {NAME}_JOINTS",
+    )
     return k
 
 
 # --- the inverse kinematics ------------------------------------------------------------------
 
+
 def _renamed(ik):
     """The machine's step symbols prefixed with ik_ (they would clash with the builder's own)."""
     names = {}
-    for st in list(ik.steps) + [st for br in ik.branches for st in br.steps] + \
-            (list(ik.singular.steps) if ik.singular else []):
+    for st in (
+        list(ik.steps)
+        + [st for br in ik.branches for st in br.steps]
+        + (list(ik.singular.steps) if ik.singular else [])
+    ):
         names[st.sym] = sp.Symbol(f"ik_{st.sym.name}", real=True)
     return names
 
@@ -218,7 +262,7 @@ def _candidate(k: Kernel, tag: str, principal, refs, has_ref, limits, keep_first
     all fit their limits (1/0) and its squared distance from ref modulo 2 pi."""
     outs, fits, dist = [], [], 0
     for j, th in enumerate(principal):
-        if keep_first and j == 0:          # the singular branch's theta_1 is ref's, never shifted
+        if keep_first and j == 0:  # the singular branch's theta_1 is ref's, never shifted
             lo, hi = (_f(v) for v in limits[0])
             outs.append(th)
             fits.append(k.let(f"{tag}0_fit", select(sp.And(th >= lo, th <= hi), 1, 0)))
@@ -240,10 +284,16 @@ def _wrist_ik(b: Builder, m: Machine) -> Kernel:
     n, N = m.n, m.joints
     refs = symbols_of("ref", N)
     has_ref = present("ref")
-    k = Kernel("tool_ik", "Inverse kinematics of the whole machine: joints from the tool pose", "", [
-        Arg("T", ik.inputs, T_DOC, (12,)),
-        Arg("ref", refs, REF_DOC, (N,), optional=True, size_text="{NAME}_JOINTS"),
-    ], notes=_ik_notes(m))
+    k = Kernel(
+        "tool_ik",
+        "Inverse kinematics of the whole machine: joints from the tool pose",
+        "",
+        [
+            Arg("T", ik.inputs, T_DOC, (12,)),
+            Arg("ref", refs, REF_DOC, (N,), optional=True, size_text="{NAME}_JOINTS"),
+        ],
+        notes=_ik_notes(m),
+    )
     names = _renamed(ik)
     k.require(finite(*ik.inputs), Status.INVALID_INPUT, "T must be finite")
     k.require(finite(*refs), Status.INVALID_INPUT, "ref must be finite (NULL reads as zeros)")
@@ -282,8 +332,11 @@ def _wrist_ik(b: Builder, m: Machine) -> Kernel:
     sym = lambda name: names[sp.Symbol(name, real=True)]  # noqa: E731
     box = box_conditions(m.geo, [sym(f"W{i}") for i in range(3)], sym("Wrho"), sym("r"))
     k.body.append(Workspace(tuple(Cond(c.lhs, c.rel_op, c.rhs) for c in box) + (Cond(fit, ">", 0),)))
-    k.flag([Cond(s2, ">", SINGULAR_TOL2)], Status.SINGULAR,
-           "wrist singular: the first and last (tool) axes aligned; theta_1 kept from ref, outputs written")
+    k.flag(
+        [Cond(s2, ">", SINGULAR_TOL2)],
+        Status.SINGULAR,
+        "wrist singular: the first and last (tool) axes aligned; theta_1 kept from ref, outputs written",
+    )
     qs = [names[q] for q in ik.branches[0].joints[:3]]
     k.output("joints", b.readings(qs) + theta, _joints_doc(b), (N,), size_text="{NAME}_JOINTS")
     return k
@@ -297,10 +350,16 @@ def _joints_doc(b: Builder) -> str:
 
 def _ik_notes(m: Machine) -> tuple:
     n = m.n
-    matched = ("the tool point and the tool's z axis only (the turn about the tool axis is free and ignored)"
-               if n == 2 else "the whole pose")
-    undetermined = ("the tool axis along the first axis (theta_1 undetermined)" if n == 2 else
-                    "the first and last axes aligned (only theta_1 + theta_3 is determined)")
+    matched = (
+        "the tool point and the tool's z axis only (the turn about the tool axis is free and ignored)"
+        if n == 2
+        else "the whole pose"
+    )
+    undetermined = (
+        "the tool axis along the first axis (theta_1 undetermined)"
+        if n == 2
+        else "the first and last axes aligned (only theta_1 + theta_3 is determined)"
+    )
     return (
         f"Matches {matched}.",
         "Of the two branches the one whose angles fit their limits, then the one nearest ref (angles",
@@ -320,14 +379,19 @@ def _ik_notes(m: Machine) -> tuple:
 
 def _rigid_ik(b: Builder, m: Machine) -> Kernel:
     ik = m.inverse_kinematics
-    k = Kernel("tool_ik", "Inverse kinematics of a rigid tool: leg lengths from the tool point", "", [
-        Arg("T", ik.inputs, T_DOC, (12,))], notes=(
-        "Matches the tool point only (the orientation is the platform's, T's rotation is ignored but",
-        "must be finite).  Of the physical branches (r > 0, |alpha|, |beta| < 90 deg) the first inside",
-        "the workspace box, else the first, in the order (r + t_z > 0, the continuation of the",
-        "tool-less solution) first.  OUTSIDE_WORKSPACE: the pose returned is outside the box.",
-        "INVALID_INPUT: NaN/inf, the point out of reach or on the y axis, or no physical branch.",
-    ))
+    k = Kernel(
+        "tool_ik",
+        "Inverse kinematics of a rigid tool: leg lengths from the tool point",
+        "",
+        [Arg("T", ik.inputs, T_DOC, (12,))],
+        notes=(
+            "Matches the tool point only (the orientation is the platform's, T's rotation is ignored but",
+            "must be finite).  Of the physical branches (r > 0, |alpha|, |beta| < 90 deg) the first inside",
+            "the workspace box, else the first, in the order (r + t_z > 0, the continuation of the",
+            "tool-less solution) first.  OUTSIDE_WORKSPACE: the pose returned is outside the box.",
+            "INVALID_INPUT: NaN/inf, the point out of reach or on the y axis, or no physical branch.",
+        ),
+    )
     names = _renamed(ik)
     k.require(finite(*ik.inputs), Status.INVALID_INPUT, "T must be finite")
     _checks(k, ik.steps, ik.checks, names)

@@ -20,6 +20,7 @@ precision, and returns an :class:`Outcome`.  The rules are those of the generate
   |P| + |q| (the legs from the tool point); angles of the size pi + |angle| (a reported angle is
   ref + wrap(...) + 2 pi k); rotation entries and Jacobian blocks their own size.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -27,22 +28,22 @@ from typing import Any
 
 import mpmath
 
-from ..geometry import Geometry
 from ..conventions.status import Status
 from ..conventions.tolerances import UNIT_ROUNDOFF
+from ..geometry import Geometry
 from .ir import TOLERANCES
 
-AMBIGUOUS = 2.0**7        # decisions within the error bound (u kappa, scaled) of a threshold: not judged
+AMBIGUOUS = 2.0**7  # decisions within the error bound (u kappa, scaled) of a threshold: not judged
 
 
 @dataclass
 class Outcome:
-    refs: list[Any] | None           # one flat list per output argument (None: outputs untouched)
+    refs: list[Any] | None  # one flat list per output argument (None: outputs untouched)
     scales: list[Any] | None
     kappa: float
     status: int
-    strict: bool                # the status is decided beyond rounding
-    decided: bool = True        # the values are decided (tool_ik: every choice beyond rounding)
+    strict: bool  # the status is decided beyond rounding
+    decided: bool = True  # the values are decided (tool_ik: every choice beyond rounding)
 
 
 def _tol(precision: str, key: str) -> float:
@@ -60,8 +61,11 @@ def box_margin(geo: Geometry, p: Any) -> tuple[bool, float]:
     rho = mpmath.sqrt(X * X + Z * Z)
     x = (mpmath.sqrt(X * X + Y * Y + Z * Z), mpmath.atan2(X, Z), mpmath.atan2(Y, rho))
     margins = []
-    for v, (lo, hi), s in ((x[0], geo.r_range, geo.r_range[1]), (x[1], geo.alpha_range, 1.0),
-                           (x[2], geo.beta_range, 1.0)):
+    for v, (lo, hi), s in (
+        (x[0], geo.r_range, geo.r_range[1]),
+        (x[1], geo.alpha_range, 1.0),
+        (x[2], geo.beta_range, 1.0),
+    ):
         margins.append(min(float(v - lo), float(hi - v)) / s)
     return min(margins) >= 0, min(abs(m) for m in margins)
 
@@ -103,7 +107,7 @@ def tool_jacobian(mref: Any, args: Any, precision: str) -> Outcome:
     inside, margin = box_margin(m.geo, p)
     fits, lim = limit_margin(m.geo, theta)
     T = mref.tool_pose(p, theta)
-    lever = max(abs(T[i] - mpmath.mpf(p[i])) for i in range(3))      # |P - p|
+    lever = max(abs(T[i] - mpmath.mpf(p[i])) for i in range(3))  # |P - p|
     N = m.joints
 
     def block(rows: range, cols: range) -> Any:
@@ -111,8 +115,12 @@ def tool_jacobian(mref: Any, args: Any, precision: str) -> Outcome:
 
     legs_v, legs_w = block(range(3), range(3)), block(range(3, 6), range(3))
     # v of the legs is J - [P - p]x (Omega J): the second term's size is |P - p| |Omega J|
-    scale = {(0, 0): legs_v + 3 * lever * legs_w, (1, 0): legs_w,
-             (0, 1): block(range(3), range(3, N)), (1, 1): block(range(3, 6), range(3, N))}
+    scale = {
+        (0, 0): legs_v + 3 * lever * legs_w,
+        (1, 0): legs_w,
+        (0, 1): block(range(3), range(3, N)),
+        (1, 1): block(range(3, 6), range(3, N)),
+    }
     scales = [[float(scale[(i // 3, 0 if j < 3 else 1)]) for i in range(6) for j in range(N)]]
     status = Status.SINGULAR if singular else (Status.OK if inside and fits else Status.OUTSIDE_WORKSPACE)
     strict = margin > 1e3 * u and lim > 1e3 * u and abs(float(ratio) - _tol(precision, "SINGULAR_TOL")) > 1e3 * u
@@ -143,7 +151,7 @@ def _represent(th: Any, ref: Any, limits: Any) -> tuple[Any, ...]:
     th - ref, atan2's cut without ref, the turns into the limits), the fit's margin the distance of
     th, modulo 2 pi, to a limit (the fit does not depend on the turns)."""
     if ref is None:
-        rep, near = th, mpmath.pi - abs(th)                       # atan2's cut at +-pi
+        rep, near = th, mpmath.pi - abs(th)  # atan2's cut at +-pi
     else:
         d, near = wrap_with_margin(th - ref)
         rep = ref + d
@@ -234,9 +242,9 @@ def _wrist_ik(mref: Any, args: Any, precision: str) -> Outcome:
                 fits.append(fit)
                 value_margin, fit_margin = min(value_margin, near_j), min(fit_margin, near_fit)
                 if wref is not None:
-                    dist += wrap_with_margin(br[3 + j] - wref[j])[0] ** 2    # wrap's +-pi ambiguity leaves d^2 alike
+                    dist += wrap_with_margin(br[3 + j] - wref[j])[0] ** 2  # wrap's +-pi ambiguity leaves d^2 alike
             key = dist if wref is not None else -br[4]
-            cut = mpmath.inf if wref is not None else mpmath.pi - abs(br[4])   # -theta_2 jumps at the cut
+            cut = mpmath.inf if wref is not None else mpmath.pi - abs(br[4])  # -theta_2 jumps at the cut
             cands.append((outs, all(fits), value_margin, min(fit_margin, cut), key))
         (op, fp, vp, fmp, kp), (om, fm, vm, fmm, km) = cands
         if fp != fm:

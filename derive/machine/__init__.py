@@ -148,14 +148,51 @@ values (see :class:`NumpyMachine`, which is the executable specification).
 """
 
 from __future__ import annotations
-from .common import (DIGITS, INVALID_INPUT, JINV_SINGULAR_TOL, NOT_CONVERGED, OK, ORTHONORMAL_TOL, OUTSIDE_WORKSPACE,
-                     REACH_TOL, SINGULAR, SINGULAR_TOL, T_IN, THETA, THETA_FREE, TWO_PI)
+
+from .common import (
+    DIGITS,
+    INVALID_INPUT,
+    JINV_SINGULAR_TOL,
+    NOT_CONVERGED,
+    OK,
+    ORTHONORMAL_TOL,
+    OUTSIDE_WORKSPACE,
+    REACH_TOL,
+    SINGULAR,
+    SINGULAR_TOL,
+    T_IN,
+    THETA,
+    THETA_FREE,
+    TWO_PI,
+)
 from .model import Machine, parallel_geometry
 from .numpy_reference import NumpyMachine, represent
 from .program import Branch, Check, InverseKinematics, MachineJacobian, Step
 from .reference import MachineReference
 
-__all__ = ["DIGITS", "INVALID_INPUT", "JINV_SINGULAR_TOL", "NOT_CONVERGED", "OK", "ORTHONORMAL_TOL",
-           "OUTSIDE_WORKSPACE", "REACH_TOL", "SINGULAR", "SINGULAR_TOL", "THETA", "THETA_FREE", "TWO_PI", "T_IN",
-           "Branch", "Check", "InverseKinematics", "Machine", "MachineJacobian", "MachineReference", "NumpyMachine",
-           "Step", "parallel_geometry", "represent"]
+__all__ = [
+    "DIGITS",
+    "INVALID_INPUT",
+    "JINV_SINGULAR_TOL",
+    "NOT_CONVERGED",
+    "OK",
+    "ORTHONORMAL_TOL",
+    "OUTSIDE_WORKSPACE",
+    "REACH_TOL",
+    "SINGULAR",
+    "SINGULAR_TOL",
+    "THETA",
+    "THETA_FREE",
+    "TWO_PI",
+    "T_IN",
+    "Branch",
+    "Check",
+    "InverseKinematics",
+    "Machine",
+    "MachineJacobian",
+    "MachineReference",
+    "NumpyMachine",
+    "Step",
+    "parallel_geometry",
+    "represent",
+]

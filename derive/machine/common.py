@@ -1,23 +1,24 @@
 """What every part of the machine shares: the tolerances, the symbols, and the small symbolic
 helpers (skew matrices, Rodrigues' formula, Paden-Kahan subproblem 1, the platform rotation)."""
+
 from __future__ import annotations
 
 import math
 
 import sympy as sp
 
-from ..model import parallel as M
-from ..geometry import wrist_centre
 from ..conventions.status import Status
 from ..conventions.tolerances import REFERENCE_DIGITS, kernel
+from ..geometry import wrist_centre
+from ..model import parallel as M
 
 OK, OUTSIDE_WORKSPACE, SINGULAR, INVALID_INPUT, NOT_CONVERGED = tuple(Status)
 
 # The generated kernels' tolerances in double (derive.conventions.tolerances), as the references apply them:
-ORTHONORMAL_TOL = kernel("ORTHONORMAL_TOL")   # tool_ik: max |R_t^T R_t - I| accepted in the target's rotation
-SINGULAR_TOL = kernel("SINGULAR_TOL")         # wrist: SINGULAR when |w_1 x v| / |v| <= this (sine of an angle)
-REACH_TOL = kernel("REACH_TOL")               # wrist: N >= -REACH_TOL counts as reachable
-JINV_SINGULAR_TOL = kernel("SINGULAR_TOL")    # J^-1: |det| <= this times the product of its row norms
+ORTHONORMAL_TOL = kernel("ORTHONORMAL_TOL")  # tool_ik: max |R_t^T R_t - I| accepted in the target's rotation
+SINGULAR_TOL = kernel("SINGULAR_TOL")  # wrist: SINGULAR when |w_1 x v| / |v| <= this (sine of an angle)
+REACH_TOL = kernel("REACH_TOL")  # wrist: N >= -REACH_TOL counts as reachable
+JINV_SINGULAR_TOL = kernel("SINGULAR_TOL")  # J^-1: |det| <= this times the product of its row norms
 DIGITS = REFERENCE_DIGITS
 
 THETA = sp.symbols("theta_1:4", real=True)
@@ -27,6 +28,7 @@ TWO_PI = 2.0 * math.pi
 
 
 # --- symbolic helpers -----------------------------------------------------------------------------
+
 
 def skew(w) -> sp.Matrix:
     return sp.Matrix([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
@@ -69,7 +71,6 @@ def exact_centre(axes) -> sp.Rational:
     q, d = exact_vector(axes[k].point), exact_vector(axes[k].direction)
     t = (d[2] * q[2] - d.dot(q)) / (d.dot(d) - d[2] ** 2)
     return q[2] + t * d[2]
-
 
 
 def unit(v: sp.Matrix) -> sp.Matrix:

@@ -2,6 +2,7 @@
 the wrist centre, the platform position from it, the legs, and the wrist angles by Paden-Kahan
 subproblems, every branch explicit; and the rigid tool's four branches.  ``m`` is the
 :class:`derive.machine.model.Machine`."""
+
 from __future__ import annotations
 
 import math
@@ -9,9 +10,21 @@ import math
 import sympy as sp
 
 from ..model import parallel as M
-from .common import (INVALID_INPUT, ORTHONORMAL_TOL, REACH_TOL, SINGULAR, SINGULAR_TOL, T_IN, THETA_FREE,
-                     rodrigues, rotation_of, subproblem1, unit)
+from .common import (
+    INVALID_INPUT,
+    ORTHONORMAL_TOL,
+    REACH_TOL,
+    SINGULAR,
+    SINGULAR_TOL,
+    T_IN,
+    THETA_FREE,
+    rodrigues,
+    rotation_of,
+    subproblem1,
+    unit,
+)
 from .program import Branch, Check, InverseKinematics, Step
+
 
 class _Steps:
     """The straight-line program being written: ``let`` appends a named step and returns its symbol."""
@@ -36,8 +49,16 @@ def _target_checks(Rt) -> list[Check]:
     gram = Rt.T * Rt - sp.eye(3)
     for i in range(3):
         for j in range(i, 3):
-            checks.append(Check(f"orthonormal{i}{j}", gram[i, j], "abs<=", ORTHONORMAL_TOL, INVALID_INPUT,
-                                "the rotation of T is not orthonormal"))
+            checks.append(
+                Check(
+                    f"orthonormal{i}{j}",
+                    gram[i, j],
+                    "abs<=",
+                    ORTHONORMAL_TOL,
+                    INVALID_INPUT,
+                    "the rotation of T is not orthonormal",
+                )
+            )
     checks.append(Check("det", Rt.det(), ">", 0, INVALID_INPUT, "the rotation of T is a reflection"))
     return checks
 
@@ -67,8 +88,7 @@ def _platform(m, prog: _Steps, P, Rt, checks: list):
     p = (r * sa * cb, r * sb, r * ca * cb)
     R = rotation_of(sa, ca, sb, cb)
     Rs = sp.Matrix(3, 3, [let(f"R{i}{j}", R[i, j]) for i in range(3) for j in range(3)])
-    legs = [m.model.Q[i].xreplace(M.TRIG).xreplace({M.r: r, M.sa: sa, M.ca: ca, M.sb: sb, M.cb: cb})
-            for i in range(3)]
+    legs = [m.model.Q[i].xreplace(M.TRIG).xreplace({M.r: r, M.sa: sa, M.ca: ca, M.sb: sb, M.cb: cb}) for i in range(3)]
     qs = [let(f"q{i}", sp.sqrt(nonnegative(let(f"Q{i}", Q))), "leg length (mm)") for i, Q in enumerate(legs)]
     return u, W, rho, r, p, Rs, qs
 
@@ -84,8 +104,9 @@ def _reach(m, prog: _Steps, u, Rs, Rt, checks: list):
     else:
         Qd = None
         vv = Rs.T * Rt[:, 2]
-    v = sp.Matrix([let(f"v{i}", vv[i], "the last axis (n = 3) or tool axis (n = 2) wanted in frame 3")
-                   for i in range(3)])
+    v = sp.Matrix(
+        [let(f"v{i}", vv[i], "the last axis (n = 3) or tool axis (n = 2) wanted in frame 3") for i in range(3)]
+    )
     c12 = w[0].dot(w[1])
     den = 1 - c12**2
     bu = w[1].dot(u)
@@ -100,8 +121,16 @@ def _reach(m, prog: _Steps, u, Rs, Rt, checks: list):
     N = let("N", x2 - (bu - c12 * av) ** 2 / den, "reach: N >= 0")
     checks.append(Check("reach", N, ">=", -REACH_TOL, INVALID_INPUT, "the orientation is out of the wrist's reach"))
     s2 = let("s2", x2 / v.dot(v), "singularity: sin^2 of the angle between w_1 and v")
-    checks.append(Check("singular", s2, ">", SINGULAR_TOL**2, SINGULAR,
-                        "the first axis and the last (tool) axis are aligned: theta_1 undetermined"))
+    checks.append(
+        Check(
+            "singular",
+            s2,
+            ">",
+            SINGULAR_TOL**2,
+            SINGULAR,
+            "the first axis and the last (tool) axis are aligned: theta_1 undetermined",
+        )
+    )
     g = let("g", sp.sqrt(nonnegative(N) / den))
     return v, Qd, a, b, g
 
@@ -182,9 +211,16 @@ def box_conditions(geo, direction, rho, r):
     g = geo
     X, Y, Z = direction
     tan = lambda v: sp.Float(math.tan(v), 17)  # noqa: E731
-    return (sp.Ge(r, sp.Float(g.r_range[0], 17)), sp.Le(r, sp.Float(g.r_range[1], 17)), sp.Gt(Z, 0),
-            sp.Ge(X, tan(g.alpha_range[0]) * Z), sp.Le(X, tan(g.alpha_range[1]) * Z),
-            sp.Ge(Y, tan(g.beta_range[0]) * rho), sp.Le(Y, tan(g.beta_range[1]) * rho))
+    return (
+        sp.Ge(r, sp.Float(g.r_range[0], 17)),
+        sp.Le(r, sp.Float(g.r_range[1], 17)),
+        sp.Gt(Z, 0),
+        sp.Ge(X, tan(g.alpha_range[0]) * Z),
+        sp.Le(X, tan(g.alpha_range[1]) * Z),
+        sp.Ge(Y, tan(g.beta_range[0]) * rho),
+        sp.Le(Y, tan(g.beta_range[1]) * rho),
+    )
+
 
 def rigid_ik(m) -> InverseKinematics:
     """tool_ik of a tool rigidly on the platform ([tool] without [wrist]): four branches."""
@@ -201,9 +237,11 @@ def rigid_ik(m) -> InverseKinematics:
     S = let("S", Px**2 + Py**2 + Pz**2 - tx**2 - ty**2, "(r + t_z)^2")
     D = let("D", Px**2 + Pz**2 - tx**2)
     rhoP2 = let("rhoP2", Px**2 + Pz**2)
-    checks += [Check("reach_r", S, ">=", 0, INVALID_INPUT, "|P|^2 < t_x^2 + t_y^2: out of reach"),
-               Check("reach_beta", D, ">=", 0, INVALID_INPUT, "P_x^2 + P_z^2 < t_x^2: out of reach"),
-               Check("axis", rhoP2, ">", 0, INVALID_INPUT, "P on the y axis")]
+    checks += [
+        Check("reach_r", S, ">=", 0, INVALID_INPUT, "|P|^2 < t_x^2 + t_y^2: out of reach"),
+        Check("reach_beta", D, ">=", 0, INVALID_INPUT, "P_x^2 + P_z^2 < t_x^2: out of reach"),
+        Check("axis", rhoP2, ">", 0, INVALID_INPUT, "P on the y axis"),
+    ]
     rS, rD = let("rS", sp.sqrt(S)), let("rD", sp.sqrt(D))
     L = let("L", ty**2 + S, "t_y^2 + (r + t_z)^2")
     checks.append(Check("reach_L", L, ">", 0, INVALID_INPUT, "|P| = |t_x| with t_y = 0: beta undefined"))
@@ -221,13 +259,18 @@ def rigid_ik(m) -> InverseKinematics:
             u3 = let(f"u3_{tag}", cb * s - sb * ty)
             ca = let(f"ca_{tag}", (Px * tx + Pz * u3) / rhoP2)
             sa = let(f"sa_{tag}", (Px * u3 - Pz * tx) / rhoP2)
-            legs = [m.model.Q[i].xreplace(M.TRIG).xreplace({M.r: r, M.sa: sa, M.ca: ca, M.sb: sb, M.cb: cb})
-                    for i in range(3)]
+            legs = [
+                m.model.Q[i].xreplace(M.TRIG).xreplace({M.r: r, M.sa: sa, M.ca: ca, M.sb: sb, M.cb: cb})
+                for i in range(3)
+            ]
             qs = [let(f"q{i}_{tag}", sp.sqrt(nonnegative(let(f"Q{i}_{tag}", Q)))) for i, Q in enumerate(legs)]
-            adm = (Check("r", r, ">", 0, INVALID_INPUT, "r > 0"),
-                   Check("cb", cb, ">", 0, INVALID_INPUT, "|beta| < 90 deg"),
-                   Check("ca", ca, ">", 0, INVALID_INPUT, "|alpha| < 90 deg"))
+            adm = (
+                Check("r", r, ">", 0, INVALID_INPUT, "r > 0"),
+                Check("cb", cb, ">", 0, INVALID_INPUT, "|beta| < 90 deg"),
+                Check("ca", ca, ">", 0, INVALID_INPUT, "|alpha| < 90 deg"),
+            )
             p = (r * sa * cb, r * sb, r * ca * cb)
-            branches.append(Branch(f"eps={eps:+d},kappa={kap:+d}", tuple(steps), tuple(qs), None, adm, p,
-                                   (r, sa, ca, sb, cb)))
+            branches.append(
+                Branch(f"eps={eps:+d},kappa={kap:+d}", tuple(steps), tuple(qs), None, adm, p, (r, sa, ca, sb, cb))
+            )
     return InverseKinematics(T_IN, tuple(base), tuple(checks), None, (), tuple(branches), None, 0)

@@ -1,5 +1,6 @@
 """The SymPy model of the whole machine: the platform's frame, the wrist's exponentials, the tool
 pose T_tool(p, theta), the inverse kinematics (built by :mod:`.ik`) and the 6 x N Jacobian."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -7,8 +8,8 @@ from functools import cached_property
 
 import sympy as sp
 
-from ..model import parallel as M
 from ..geometry import Geometry, Tool
+from ..model import parallel as M
 from .common import THETA, exact_centre, exact_vector, homogeneous, rodrigues, skew, to_p, unit
 from .ik import rigid_ik, wrist_ik
 from .program import InverseKinematics, MachineJacobian
@@ -87,7 +88,6 @@ class Machine:
         return x.dot(x) / u.dot(u)
 
     # -- the Jacobian -------------------------------------------------------------------------
-
 
     @cached_property
     def jacobian(self) -> MachineJacobian:

@@ -1,14 +1,24 @@
 """The numpy reference implementation of tool_pose, tool_ik, tool_jacobian and tool_fk:
 vectorised, with the statuses and branch rules of the C API (the package docstring's
 conventions); the executable specification the generated kernels are tested against."""
-from __future__ import annotations
 
+from __future__ import annotations
 
 import numpy as np
 
 from ..geometry import Geometry, Tool, rotation_of_p, wrap, wrist_centre
-from .common import (INVALID_INPUT, JINV_SINGULAR_TOL, OK, ORTHONORMAL_TOL, OUTSIDE_WORKSPACE, REACH_TOL, SINGULAR,
-                     SINGULAR_TOL, TWO_PI)
+from .common import (
+    INVALID_INPUT,
+    JINV_SINGULAR_TOL,
+    OK,
+    ORTHONORMAL_TOL,
+    OUTSIDE_WORKSPACE,
+    REACH_TOL,
+    SINGULAR,
+    SINGULAR_TOL,
+    TWO_PI,
+)
+
 
 def represent(theta, ref, limits):
     """The reported value of each angle (see the module's conventions) and whether it fits its
@@ -16,8 +26,8 @@ def represent(theta, ref, limits):
     rep = np.array(theta, dtype=float) if ref is None else ref + wrap(theta - ref)
     lo, hi = limits[:, 0], limits[:, 1]
     # the smallest |k| with lo <= rep + 2 pi k <= hi, when there is one
-    up = np.ceil((lo - rep) / TWO_PI)          # > 0 where rep < lo
-    down = np.floor((hi - rep) / TWO_PI)       # < 0 where rep > hi
+    up = np.ceil((lo - rep) / TWO_PI)  # > 0 where rep < lo
+    down = np.floor((hi - rep) / TWO_PI)  # < 0 where rep > hi
     k = np.where(rep < lo, up, np.where(rep > hi, down, 0.0))
     shifted = rep + TWO_PI * k
     fits = (shifted >= lo) & (shifted <= hi)
@@ -34,8 +44,14 @@ def _vec(value, size, name):
 def _skew(w):
     w = np.asarray(w, dtype=float)
     z = np.zeros(w.shape[:-1])
-    return np.stack([np.stack([z, -w[..., 2], w[..., 1]], -1), np.stack([w[..., 2], z, -w[..., 0]], -1),
-                     np.stack([-w[..., 1], w[..., 0], z], -1)], -2)
+    return np.stack(
+        [
+            np.stack([z, -w[..., 2], w[..., 1]], -1),
+            np.stack([w[..., 2], z, -w[..., 0]], -1),
+            np.stack([-w[..., 1], w[..., 0], z], -1),
+        ],
+        -2,
+    )
 
 
 def _rodrigues(w, c, s):
@@ -107,8 +123,14 @@ class NumpyMachine:
         r = np.linalg.norm(p, axis=-1)
         al = np.arctan2(p[..., 0], p[..., 2])
         be = np.arctan2(p[..., 1], np.hypot(p[..., 0], p[..., 2]))
-        return ((r >= g.r_range[0]) & (r <= g.r_range[1]) & (al >= g.alpha_range[0]) & (al <= g.alpha_range[1])
-                & (be >= g.beta_range[0]) & (be <= g.beta_range[1]))
+        return (
+            (r >= g.r_range[0])
+            & (r <= g.r_range[1])
+            & (al >= g.alpha_range[0])
+            & (al <= g.alpha_range[1])
+            & (be >= g.beta_range[0])
+            & (be <= g.beta_range[1])
+        )
 
     def legs(self, p):
         """The legs' joint values at p as every kernel gives them: the encoder readings
@@ -135,7 +157,7 @@ class NumpyMachine:
         Rb = np.einsum("...ij,kj->...ki", R, self.b)
         d = p[..., None, :] + Rb - self.a
         q = np.linalg.norm(d, axis=-1)
-        dRb = -_skew(Rb) @ Om[..., None, :, :]                  # d(R b_i)/dp, (..., 3, 3, 3)
+        dRb = -_skew(Rb) @ Om[..., None, :, :]  # d(R b_i)/dp, (..., 3, 3, 3)
         return np.einsum("...ki,...kij->...kj", d, np.eye(3) + dRb) / q[..., None]
 
     def jacobian_parallel(self, p):
@@ -175,8 +197,9 @@ class NumpyMachine:
         p = np.broadcast_to(p, shape + (3,))
         theta = np.broadcast_to(theta, shape + (self.n,))
         with np.errstate(all="ignore"):
-            invalid = (~(np.all(np.isfinite(p), -1) & np.all(np.isfinite(theta), -1))
-                       | (np.hypot(p[..., 0], p[..., 2]) == 0))
+            invalid = ~(np.all(np.isfinite(p), -1) & np.all(np.isfinite(theta), -1)) | (
+                np.hypot(p[..., 0], p[..., 2]) == 0
+            )
         p = np.where(invalid[..., None], [0.0, 0.0, 1.0], p)
         theta = np.where(invalid[..., None], 0.0, theta)
         outside = ~self.in_box(p)
@@ -254,7 +277,7 @@ class NumpyMachine:
             a = (av - c12 * bu) / den
             b = (bu - c12 * av) / den
             x = np.linalg.norm(np.cross(w1, v), axis=-1)
-            N = x * x - (bu - c12 * av) ** 2 / den          # see Machine._wrist_ik
+            N = x * x - (bu - c12 * av) ** 2 / den  # see Machine._wrist_ik
             invalid |= ~(N >= -REACH_TOL)
             g = np.sqrt(np.maximum(N, 0.0) / den)
             s = x / np.linalg.norm(v, axis=-1)
@@ -267,8 +290,7 @@ class NumpyMachine:
                 if self.n == 3:
                     th.append(self._theta3(_unit_cs(Y1, X1), _unit_cs(Y2, X2), Qd))
                 thetas.append(np.stack(th, -1))
-        return {"p": p, "q": self.legs(p), "theta": np.stack(thetas, 1), "s": s, "invalid": invalid,
-                "v": v, "Qd": Qd}
+        return {"p": p, "q": self.legs(p), "theta": np.stack(thetas, 1), "s": s, "invalid": invalid, "v": v, "Qd": Qd}
 
     def _theta3(self, cs1, cs2, Qd):
         rot1 = _rodrigues(self.w[0], *cs1)
@@ -300,19 +322,20 @@ class NumpyMachine:
         if ref is not None:
             invalid = invalid | ~np.all(np.isfinite(ref), -1)
             rw = np.where(np.isfinite(ref[:, 3:]), ref[:, 3:], 0.0)
-        th = sol["theta"]                                       # (m, 2, n)
+        th = sol["theta"]  # (m, 2, n)
         reps, fits = [], []
         for k in range(2):
             rep, fit = represent(th[:, k], None if ref is None else rw, self.limits)
             reps.append(rep)
             fits.append(fit)
         if ref is None:
-            key = [-th[:, k, 1] for k in range(2)]              # smaller is better: the larger theta_2
+            key = [-th[:, k, 1] for k in range(2)]  # smaller is better: the larger theta_2
         else:
             key = [np.sum(wrap(th[:, k] - rw) ** 2, -1) for k in range(2)]
         # prefer a branch that fits the limits; then the key; ties: the larger principal theta_2
-        take_minus = np.where(fits[0] != fits[1], fits[1],
-                              (key[1] < key[0]) | ((key[1] == key[0]) & (th[:, 1, 1] > th[:, 0, 1])))
+        take_minus = np.where(
+            fits[0] != fits[1], fits[1], (key[1] < key[0]) | ((key[1] == key[0]) & (th[:, 1, 1] > th[:, 0, 1]))
+        )
         theta = np.where(take_minus[:, None], reps[1], reps[0])
         fit = np.where(take_minus, fits[1], fits[0])
         # the singular branch: theta_1 kept from ref (0 without ref)
@@ -321,13 +344,14 @@ class NumpyMachine:
             free = np.zeros(len(T)) if ref is None else rw[:, 0]
             ths = self.tool_ik_singular(sol, free)
             rep, fit_s = represent(ths[:, 1:], None if ref is None else rw[:, 1:], self.limits[1:])
-            rep = np.concatenate([free[:, None], rep], -1)       # theta_1 kept exactly, never shifted
+            rep = np.concatenate([free[:, None], rep], -1)  # theta_1 kept exactly, never shifted
             fit_s &= (free >= self.limits[0, 0]) & (free <= self.limits[0, 1])
             theta = np.where(singular[:, None], rep, theta)
             fit = np.where(singular, fit_s, fit)
         outside = ~self.in_box(sol["p"]) | ~fit
-        status = np.where(invalid, INVALID_INPUT,
-                          np.where(singular, SINGULAR, np.where(outside, OUTSIDE_WORKSPACE, OK)))
+        status = np.where(
+            invalid, INVALID_INPUT, np.where(singular, SINGULAR, np.where(outside, OUTSIDE_WORKSPACE, OK))
+        )
         joints = np.concatenate([sol["q"], theta], -1)
         joints[invalid] = np.nan
         joints = joints.reshape(shape + (self.N,))

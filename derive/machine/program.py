@@ -1,6 +1,7 @@
 """The closed-form inverse kinematics as data: a straight-line program of steps (each one kernel
 ``Let``), the checks placed after the steps they read, and the solution branches; and the parts
 of the 6 x N Jacobian."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -10,6 +11,7 @@ import sympy as sp
 
 from ..model import parallel as M
 from .common import to_p
+
 
 @dataclass(frozen=True)
 class Step:
@@ -46,8 +48,8 @@ class Branch:
     joints: tuple
     free: sp.Symbol | None = None
     admissible: tuple = ()
-    p: tuple | None = None       # rigid tool: the platform position of this branch
-    spherical: tuple | None = None   # rigid tool: (r, s_alpha, c_alpha, s_beta, c_beta) of this branch
+    p: tuple | None = None  # rigid tool: the platform position of this branch
+    spherical: tuple | None = None  # rigid tool: (r, s_alpha, c_alpha, s_beta, c_beta) of this branch
 
 
 @dataclass(frozen=True)
@@ -89,13 +91,12 @@ class MachineJacobian:
     """The 6 x N Jacobian's parts, as expressions of p (M.px, M.py, M.pz) and theta:
     full = [platform * jinv^-1 | wrist]; ``omega`` is the platform's angular velocity per p_dot."""
 
-    platform: sp.Matrix     # 6 x 3, per unit p_dot
-    wrist: sp.Matrix        # 6 x n
-    omega: sp.Matrix        # 3 x 3
+    platform: sp.Matrix  # 6 x 3, per unit p_dot
+    wrist: sp.Matrix  # 6 x n
+    omega: sp.Matrix  # 3 x 3
     model: M.Model
 
     @cached_property
     def jinv(self) -> sp.Matrix:
         """J^-1 = J_A^-1 T_A = dq/dp of the parallel structure (derive.model.parallel), trig-free in p."""
         return self.model.jinv.applyfunc(to_p)
-

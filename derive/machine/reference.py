@@ -1,5 +1,6 @@
 """The machine's SymPy expressions evaluated in mpmath at DIGITS significant digits: the reference
 the generated tool kernels are held to."""
+
 from __future__ import annotations
 
 import mpmath
@@ -9,6 +10,7 @@ import sympy as sp
 from ..model import parallel as M
 from .common import DIGITS, T_IN, rotation_of
 from .model import Machine
+
 
 class MachineReference:
     """The machine's SymPy expressions evaluated with mpmath at DIGITS significant digits, at the
@@ -73,8 +75,7 @@ class MachineReference:
         parts = self._ik_parts(T)
         if self.machine.n:
             return parts[2:]
-        return [{"joints": v[:3], "physical": all(c > 0 for c in v[3:6]), "p": v[6:9], "P": v[9:12]}
-                for v in parts[1:]]
+        return [{"joints": v[:3], "physical": all(c > 0 for c in v[3:6]), "p": v[6:9], "P": v[9:12]} for v in parts[1:]]
 
     def tool_ik_singular(self, T, free):
         with mpmath.workdps(DIGITS):
@@ -91,8 +92,9 @@ class MachineReference:
         if self.machine.n:
             out["p"], out["branches"] = parts[1], parts[2:]
         else:
-            out["branches"] = [{"joints": v[:3], "physical": all(c > 0 for c in v[3:6]), "p": v[6:9], "P": v[9:12]}
-                               for v in parts[1:]]
+            out["branches"] = [
+                {"joints": v[:3], "physical": all(c > 0 for c in v[3:6]), "p": v[6:9], "P": v[9:12]} for v in parts[1:]
+            ]
         return out
 
     def jinv(self, p):
@@ -120,4 +122,3 @@ class MachineReference:
                         full[i, 3 + j] = wc[i, j]
             kappa = mpmath.mnorm(Ji, "inf") * mpmath.mnorm(J, "inf")
             return full, kappa
-

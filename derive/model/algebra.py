@@ -12,6 +12,7 @@ What is left is a polynomial in the radical symbols of degree <= 1 in each, with
 coefficients over Q(sqrt(3)); it is zero exactly when its expansion is (assuming, as holds for
 the model's radicands, that no radicand is a perfect square).
 """
+
 from __future__ import annotations
 
 import random

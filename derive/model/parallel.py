@@ -13,6 +13,7 @@ coordinates (mm, rad), p = (p_x, p_y, p_z) the position of O_3 in frame 0 (mm).
     Jinv   = JAinv TA                           geometric inverse Jacobian, eq. (8)
     J      = Jinv^-1,  f = Jinv^T tau           statics, eq. (11)
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -73,8 +74,8 @@ def numeric_points(points):
 class Model:
     """Derived kinematics for attachment points a_i (frame 0) and b_i (frame 3)."""
 
-    base: tuple          # three sympy 3-vectors a_i
-    platform: tuple      # three sympy 3-vectors b_i
+    base: tuple  # three sympy 3-vectors a_i
+    platform: tuple  # three sympy 3-vectors b_i
 
     @cached_property
     def R(self) -> sp.Matrix:
@@ -137,7 +138,7 @@ class Model:
         """dq/dp differentiated directly, to be set against J_A^-1 T_A."""
         return self.q_p.jacobian(P)
 
-    def substitute(self, values: dict) -> "Model":
+    def substitute(self, values: dict) -> Model:
         return Model(tuple(v.subs(values) for v in self.base), tuple(v.subs(values) for v in self.platform))
 
 

@@ -49,6 +49,7 @@ constraints) the command says so, exits 1 and writes nothing.  A seed that viola
 the user set (``--stroke``, ``--min-radial-force-ratio``) is not a candidate: the report names
 its violations and the optimum is not compared with it.
 """
+
 from __future__ import annotations
 
 import math
@@ -63,29 +64,33 @@ from ..autodiff import sx as casadi_export
 from ..geometry import Geometry
 
 OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
-TOML_HEADER = "# Optimised by `python -m derive optimize`"   # the first line of every geometry it writes
-DEFAULT_GRID = (5, 6, 6)            # n_r, n_alpha, n_beta
-VALIDATION_GRID = (9, 14, 14)       # a finer grid for the report, also without alpha = beta = 0
-SCALE_BOUNDS = (0.25, 4.0)          # default: each design variable within these multiples of the seed
-FD_STEP = 1e-6                      # central differences in the scaled variables (O(1))
-IMPROVEMENT_TOL = 1e-8              # relative: an optimum must beat the seed by more than this (IPOPT tol 1e-10)
-RESTART_MU_INIT = 1e-6              # IPOPT's initial barrier parameter for the restart next to the seed
-FEASIBILITY_RTOL = 1e-9             # the seed's constraints are checked to this relative tolerance
+TOML_HEADER = "# Optimised by `python -m derive optimize`"  # the first line of every geometry it writes
+DEFAULT_GRID = (5, 6, 6)  # n_r, n_alpha, n_beta
+VALIDATION_GRID = (9, 14, 14)  # a finer grid for the report, also without alpha = beta = 0
+SCALE_BOUNDS = (0.25, 4.0)  # default: each design variable within these multiples of the seed
+FD_STEP = 1e-6  # central differences in the scaled variables (O(1))
+IMPROVEMENT_TOL = 1e-8  # relative: an optimum must beat the seed by more than this (IPOPT tol 1e-10)
+RESTART_MU_INIT = 1e-6  # IPOPT's initial barrier parameter for the restart next to the seed
+FEASIBILITY_RTOL = 1e-9  # the seed's constraints are checked to this relative tolerance
 
 
 # --- the workspace grid and the measures ----------------------------------------------------
 
+
 @dataclass(frozen=True)
 class Grid:
-    directions: np.ndarray          # (n_dir, 3) unit vectors R(alpha, beta) e_z
-    fractions: np.ndarray           # (n_r,) positions in [0, 1] along [r_min, r_max]
+    directions: np.ndarray  # (n_dir, 3) unit vectors R(alpha, beta) e_z
+    fractions: np.ndarray  # (n_r,) positions in [0, 1] along [r_min, r_max]
     shape: tuple
 
     @classmethod
-    def over(cls, geo: Geometry, shape=DEFAULT_GRID) -> "Grid":
+    def over(cls, geo: Geometry, shape=DEFAULT_GRID) -> Grid:
         n_r, n_a, n_b = shape
-        dirs = [(math.sin(al) * math.cos(be), math.sin(be), math.cos(al) * math.cos(be))
-                for al in np.linspace(*geo.alpha_range, n_a) for be in np.linspace(*geo.beta_range, n_b)]
+        dirs = [
+            (math.sin(al) * math.cos(be), math.sin(be), math.cos(al) * math.cos(be))
+            for al in np.linspace(*geo.alpha_range, n_a)
+            for be in np.linspace(*geo.beta_range, n_b)
+        ]
         return cls(np.array(dirs), np.linspace(0.0, 1.0, n_r), tuple(shape))
 
     def points(self, r_range) -> np.ndarray:
@@ -100,9 +105,9 @@ class Grid:
 
 @dataclass
 class Design:
-    a: float                        # base side (mm)
-    b: float                        # platform side (mm)
-    r_range: tuple                  # (r_min, r_max) (mm)
+    a: float  # base side (mm)
+    b: float  # platform side (mm)
+    r_range: tuple  # (r_min, r_max) (mm)
 
 
 @dataclass
@@ -130,8 +135,15 @@ def measures(fns, design: Design, grid: Grid) -> Measures:
     _, phi = fns["ratios"].map(n)(P.T, P.T, design.a, design.b)
     sv = np.linalg.svd(ji, compute_uv=False)
     ic = sv[:, -1] / sv[:, 0]
-    return Measures(float(ic.min()), float(ic.mean()), float(np.array(phi).min()), float(qm.min()), float(qm.max()),
-                    tuple(grid.shape), n)
+    return Measures(
+        float(ic.min()),
+        float(ic.mean()),
+        float(np.array(phi).min()),
+        float(qm.min()),
+        float(qm.max()),
+        tuple(grid.shape),
+        n,
+    )
 
 
 def psd_minors(A) -> list:
@@ -142,28 +154,34 @@ def psd_minors(A) -> list:
 
 # --- the problem ----------------------------------------------------------------------------
 
+
 @dataclass
 class Settings:
     objective: str = OBJECTIVES[0]
-    stroke: tuple | None = None             # (q_min, q_max) mm; None: the seed's extremes on the grid
-    min_radial_force_ratio: float | None = None   # None: the seed's minimum on the grid
+    stroke: tuple | None = None  # (q_min, q_max) mm; None: the seed's extremes on the grid
+    min_radial_force_ratio: float | None = None  # None: the seed's minimum on the grid
     free_radial_range: bool = False
     grid: tuple = DEFAULT_GRID
-    side_bounds: tuple = SCALE_BOUNDS       # each design variable within these multiples of the seed
+    side_bounds: tuple = SCALE_BOUNDS  # each design variable within these multiples of the seed
 
 
 @dataclass
 class Checks:
-    gradient_max_rel_error: float           # AD gradient of f and Jacobian of g against differences
-    stationarity: float                     # |grad f + J_g^T lam_g + lam_x|_inf, scaled by |grad f|_inf
-    primal_infeasibility: float             # largest bound violation of g and x
-    complementarity: float                  # largest |lam| * distance to its bound
-    epigraph_gap: float                     # objective from t against the measure computed by SVD
+    gradient_max_rel_error: float  # AD gradient of f and Jacobian of g against differences
+    stationarity: float  # |grad f + J_g^T lam_g + lam_x|_inf, scaled by |grad f|_inf
+    primal_infeasibility: float  # largest bound violation of g and x
+    complementarity: float  # largest |lam| * distance to its bound
+    epigraph_gap: float  # objective from t against the measure computed by SVD
 
     @property
     def passed(self) -> bool:
-        return (self.gradient_max_rel_error <= 1e-5 and self.stationarity <= 1e-6
-                and self.primal_infeasibility <= 1e-6 and self.complementarity <= 1e-6 and self.epigraph_gap <= 1e-6)
+        return (
+            self.gradient_max_rel_error <= 1e-5
+            and self.stationarity <= 1e-6
+            and self.primal_infeasibility <= 1e-6
+            and self.complementarity <= 1e-6
+            and self.epigraph_gap <= 1e-6
+        )
 
 
 @dataclass
@@ -182,12 +200,12 @@ class Result:
     objective_value: float
     checks: Checks
     constraints: dict = field(default_factory=dict)
-    active: list = field(default_factory=list)      # bounds and constraint families that hold with equality
-    objective_measure: str = ""                     # the Measures field the objective maximises
-    improvement: float = 0.0                        # (optimum - seed) / seed of it, on the design grid
-    validation_improvement: float = 0.0             # the same on the validation grid
-    seed_violations: list = field(default_factory=list)   # the constraints the seed violates (none by default)
-    attempts: list = field(default_factory=list)    # each IPOPT run: start, status, iterations, design, measure
+    active: list = field(default_factory=list)  # bounds and constraint families that hold with equality
+    objective_measure: str = ""  # the Measures field the objective maximises
+    improvement: float = 0.0  # (optimum - seed) / seed of it, on the design grid
+    validation_improvement: float = 0.0  # the same on the validation grid
+    seed_violations: list = field(default_factory=list)  # the constraints the seed violates (none by default)
+    attempts: list = field(default_factory=list)  # each IPOPT run: start, status, iterations, design, measure
 
     def as_json(self) -> dict:
         out = asdict(self)
@@ -208,19 +226,29 @@ class Result:
         if not self.checks.passed:
             return "an optimality check failed"
         name = self.objective_measure.replace("_", " ").replace("inverse condition", "1/kappa")
-        seed, opt = getattr(self.seed_measures, self.objective_measure), getattr(self.optimum_measures,
-                                                                                 self.objective_measure)
+        seed, opt = (
+            getattr(self.seed_measures, self.objective_measure),
+            getattr(self.optimum_measures, self.objective_measure),
+        )
         if self.seed_feasible and self.improvement <= IMPROVEMENT_TOL:
             restarted = len(self.attempts) > 1
-            return (f"no design better than the seed found: {name} {opt:.6g} against the seed's {seed:.6g} on the "
-                    f"{'x'.join(map(str, self.settings['grid']))} grid ({self.improvement:+.2e} relative)"
-                    + (f", also after a restart from the seed with mu_init = {RESTART_MU_INIT:g}: the seed is a local "
-                       "optimum under these constraints" if restarted else ""))
+            return (
+                f"no design better than the seed found: {name} {opt:.6g} against the seed's {seed:.6g} on the "
+                f"{'x'.join(map(str, self.settings['grid']))} grid ({self.improvement:+.2e} relative)"
+                + (
+                    f", also after a restart from the seed with mu_init = {RESTART_MU_INIT:g}: the seed is a local "
+                    "optimum under these constraints"
+                    if restarted
+                    else ""
+                )
+            )
         if self.seed_feasible and self.validation_improvement < -IMPROVEMENT_TOL:
             vs = getattr(self.seed_validation, self.objective_measure)
             vo = getattr(self.optimum_validation, self.objective_measure)
-            return (f"better than the seed on the design grid but worse on the validation grid "
-                    f"{'x'.join(map(str, VALIDATION_GRID))} ({name} {vo:.6g} against {vs:.6g}): use a finer --grid")
+            return (
+                f"better than the seed on the design grid but worse on the validation grid "
+                f"{'x'.join(map(str, VALIDATION_GRID))} ({name} {vo:.6g} against {vs:.6g}): use a finer --grid"
+            )
         return ""
 
     @property
@@ -244,10 +272,14 @@ class Problem:
         self.seed_measures = measures(self.fns, self.seed, self.grid)
         sm = self.seed_measures
         self.stroke = tuple(settings.stroke) if settings.stroke else (sm.q_min, sm.q_max)
-        self.phi_min = settings.min_radial_force_ratio if settings.min_radial_force_ratio is not None \
+        self.phi_min = (
+            settings.min_radial_force_ratio
+            if settings.min_radial_force_ratio is not None
             else sm.min_radial_force_ratio
-        self.scale = np.array([seed.base_side, seed.platform_side] +
-                              ([seed.r_range[1]] * 2 if settings.free_radial_range else []))
+        )
+        self.scale = np.array(
+            [seed.base_side, seed.platform_side] + ([seed.r_range[1]] * 2 if settings.free_radial_range else [])
+        )
         self._build()
 
     # the design variables, unscaled, from the scaled vector (numeric or symbolic)
@@ -262,7 +294,7 @@ class Problem:
         worst = self.settings.objective == OBJECTIVES[0]
         n_t = 1 if worst else n
         w = ca.SX.sym("w", n_design + n_t + n)
-        y, t, s = w[:n_design], w[n_design:n_design + n_t], w[n_design + n_t:]
+        y, t, s = w[:n_design], w[n_design : n_design + n_t], w[n_design + n_t :]
         a, b, (r_lo, r_hi) = self.design_of(y)
         # one grid point as a function, mapped over the grid
         d, frac, tk, sk = ca.SX.sym("d", 3), ca.SX.sym("frac"), ca.SX.sym("t"), ca.SX.sym("s")
@@ -272,8 +304,12 @@ class Problem:
         ji = self.fns["jinv"](p, av, bv)
         _, phi = self.fns["ratios"](p, p, av, bv)
         M = ji.T @ ji
-        g_point = ca.vertcat(q / self.stroke[1], phi / self.phi_min,
-                             *psd_minors(sk * M - tk * ca.SX.eye(3)), *psd_minors(ca.SX.eye(3) - sk * M))
+        g_point = ca.vertcat(
+            q / self.stroke[1],
+            phi / self.phi_min,
+            *psd_minors(sk * M - tk * ca.SX.eye(3)),
+            *psd_minors(ca.SX.eye(3) - sk * M),
+        )
         point = ca.Function("point", [d, frac, av, bv, rl, rh, tk, sk], [g_point])
         dirs = np.tile(self.grid.directions.T, (1, len(self.grid.fractions)))
         fracs = np.repeat(self.grid.fractions, len(self.grid.directions))[None, :]
@@ -284,15 +320,14 @@ class Problem:
         lo_pt = [self.stroke[0] / self.stroke[1]] * 3 + [1.0] + [0.0] * 14
         hi_pt = [1.0] * 3 + [ca.inf] * 15
         lbg, ubg = lo_pt * n, hi_pt * n
-        if self.settings.free_radial_range:      # keep at least the seed's radial travel
+        if self.settings.free_radial_range:  # keep at least the seed's radial travel
             span0 = (self.seed.r_range[1] - self.seed.r_range[0]) / self.scale[2]
             g.append(y[3] - y[2])
             lbg.append(span0)
             ubg.append(ca.inf)
         assert per_point == len(lo_pt)
         seed = self.seed_measures
-        f = -t[0] / seed.worst_inverse_condition**2 if worst else \
-            -ca.sum1(ca.sqrt(t)) / n / seed.mean_inverse_condition
+        f = -t[0] / seed.worst_inverse_condition**2 if worst else -ca.sum1(ca.sqrt(t)) / n / seed.mean_inverse_condition
         self.nlp = {"x": w, "f": f, "g": ca.vertcat(*g)}
         self.lbg, self.ubg = np.array(lbg, dtype=float), np.array(ubg, dtype=float)
         lo, hi = self.settings.side_bounds
@@ -322,8 +357,15 @@ class Problem:
         return np.array(y)
 
     def _ipopt(self, extra: dict | None = None):
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-                "ipopt.max_iter": 500, "ipopt.bound_relax_factor": 0.0, **(extra or {})}
+        opts = {
+            "ipopt.print_level": 0,
+            "print_time": False,
+            "ipopt.sb": "yes",
+            "ipopt.tol": 1e-10,
+            "ipopt.max_iter": 500,
+            "ipopt.bound_relax_factor": 0.0,
+            **(extra or {}),
+        }
         solver = ca.nlpsol("design", "ipopt", self.nlp, opts)
         t0 = time.perf_counter()
         sol = solver(x0=self.initial_guess(), lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
@@ -331,8 +373,14 @@ class Problem:
         w = np.ravel(np.array(sol["x"]))
         a, b, r = self.design_of(w)
         design = Design(float(a), float(b), (float(r[0]), float(r[1])))
-        return {"sol": sol, "stats": solver.stats(), "seconds": seconds, "w": w, "design": design,
-                "measures": measures(self.fns, design, self.grid)}
+        return {
+            "sol": sol,
+            "stats": solver.stats(),
+            "seconds": seconds,
+            "w": w,
+            "design": design,
+            "measures": measures(self.fns, design, self.grid),
+        }
 
     @property
     def objective_measure(self) -> str:
@@ -361,41 +409,68 @@ class Problem:
         violations = self.seed_violations()
         runs = [dict(self._ipopt(), start="the seed (IPOPT's default mu_init = 0.1)")]
         if not violations and self._improvement(runs[0]["measures"], self.seed_measures) <= IMPROVEMENT_TOL:
-            runs.append(dict(self._ipopt({"ipopt.mu_init": RESTART_MU_INIT}),
-                             start=f"the seed, restarted with mu_init = {RESTART_MU_INIT:g}"))
+            runs.append(
+                dict(
+                    self._ipopt({"ipopt.mu_init": RESTART_MU_INIT}),
+                    start=f"the seed, restarted with mu_init = {RESTART_MU_INIT:g}",
+                )
+            )
         ok = [r for r in runs if r["stats"]["success"]] or runs
         best = max(ok, key=lambda r: getattr(r["measures"], self.objective_measure))
         sol, stats, w, optimum, opt_measures = best["sol"], best["stats"], best["w"], best["design"], best["measures"]
-        value = -float(sol["f"]) * (self.seed_measures.worst_inverse_condition**2 if self.worst
-                                    else self.seed_measures.mean_inverse_condition)
+        value = -float(sol["f"]) * (
+            self.seed_measures.worst_inverse_condition**2 if self.worst else self.seed_measures.mean_inverse_condition
+        )
         measured = getattr(opt_measures, self.objective_measure)
         reported = math.sqrt(value) if self.worst else value
         checks = Checks(
             gradient_max_rel_error=self.derivative_check(w),
-            **kkt_residuals(self, w, np.ravel(np.array(sol["g"])), np.ravel(np.array(sol["lam_g"])),
-                            np.ravel(np.array(sol["lam_x"]))),
+            **kkt_residuals(
+                self,
+                w,
+                np.ravel(np.array(sol["g"])),
+                np.ravel(np.array(sol["lam_g"])),
+                np.ravel(np.array(sol["lam_x"])),
+            ),
             epigraph_gap=abs(reported - measured) / measured,
         )
         validation = Grid.over(self.seed_geo, VALIDATION_GRID)
         seed_validation = measures(self.fns, self.seed, validation)
         optimum_validation = measures(self.fns, optimum, validation)
-        attempts = [{"start": r["start"], "solver_status": r["stats"]["return_status"],
-                     "success": bool(r["stats"]["success"]), "iterations": int(r["stats"]["iter_count"]),
-                     "seconds": r["seconds"], "design": asdict(r["design"]),
-                     self.objective_measure: getattr(r["measures"], self.objective_measure),
-                     "chosen": r is best} for r in runs]
+        attempts = [
+            {
+                "start": r["start"],
+                "solver_status": r["stats"]["return_status"],
+                "success": bool(r["stats"]["success"]),
+                "iterations": int(r["stats"]["iter_count"]),
+                "seconds": r["seconds"],
+                "design": asdict(r["design"]),
+                self.objective_measure: getattr(r["measures"], self.objective_measure),
+                "chosen": r is best,
+            }
+            for r in runs
+        ]
         return Result(
             settings={**asdict(self.settings), "stroke": list(self.stroke), "min_radial_force_ratio": self.phi_min},
-            seed=self.seed, optimum=optimum, seed_measures=self.seed_measures, optimum_measures=opt_measures,
-            seed_validation=seed_validation, optimum_validation=optimum_validation,
-            solver_status=stats["return_status"], success=bool(stats["success"]), iterations=int(stats["iter_count"]),
-            seconds=sum(r["seconds"] for r in runs), objective_value=reported, checks=checks,
+            seed=self.seed,
+            optimum=optimum,
+            seed_measures=self.seed_measures,
+            optimum_measures=opt_measures,
+            seed_validation=seed_validation,
+            optimum_validation=optimum_validation,
+            solver_status=stats["return_status"],
+            success=bool(stats["success"]),
+            iterations=int(stats["iter_count"]),
+            seconds=sum(r["seconds"] for r in runs),
+            objective_value=reported,
+            checks=checks,
             constraints={"variables": int(w.size), "constraints": int(self.lbg.size), "grid_points": self.grid.size},
             active=self.active_set(w, np.ravel(np.array(sol["g"]))),
             objective_measure=self.objective_measure,
             improvement=self._improvement(opt_measures, self.seed_measures),
             validation_improvement=self._improvement(optimum_validation, seed_validation),
-            seed_violations=violations, attempts=attempts,
+            seed_violations=violations,
+            attempts=attempts,
         )
 
     def active_set(self, w, g, tol: float = 1e-7) -> list[str]:
@@ -403,11 +478,11 @@ class Problem:
         out = []
         names = ["a", "b"] + (["r_min", "r_max"] if self.settings.free_radial_range else [])
         lo, hi = self.settings.side_bounds
-        for name, y in zip(names, w[:self.n_design]):
+        for name, y in zip(names, w[: self.n_design]):
             for side, bound in (("lower", lo), ("upper", hi)):
                 if abs(y - bound) <= tol:
                     out.append(f"{name} at its {side} bound ({bound:g} x seed)")
-        per_point = g[:18 * self.grid.size].reshape(self.grid.size, 18)
+        per_point = g[: 18 * self.grid.size].reshape(self.grid.size, 18)
         q_lo = self.stroke[0] / self.stroke[1]
         if np.any(np.abs(per_point[:, :3] - q_lo) <= tol):
             out.append(f"shortest leg at the stroke's minimum {self.stroke[0]:.6g} mm")
@@ -468,34 +543,36 @@ def optimise(seed: Geometry, settings: Settings) -> Result:
 
 # --- output -----------------------------------------------------------------------------------
 
+
 def geometry_toml(result: Result, seed: Geometry, name: str) -> str:
     """The optimum as a geometry file that `make regenerate GEOMETRY=...` accepts."""
     o, m = result.optimum, result.optimum_measures
     s = result.settings
-    return "\n".join([
-        f"{TOML_HEADER} from {seed.name} "
-        f"({Path(seed.source).name if seed.source else 'inline'}):",
-        f"# objective {s['objective']}, leg stroke [{s['stroke'][0]:.6g}, {s['stroke'][1]:.6g}] mm,",
-        f"# radial force ratio >= {s['min_radial_force_ratio']:.6g}, grid {tuple(s['grid'])};",
-        f"# worst 1/kappa {m.worst_inverse_condition:.4f}, mean {m.mean_inverse_condition:.4f} "
-        f"(seed {result.seed_measures.worst_inverse_condition:.4f}, "
-        f"{result.seed_measures.mean_inverse_condition:.4f}).",
-        "# Lengths in mm, angles in degrees (keys ending in _deg).",
-        f'name = "{name}"',
-        "",
-        "[base]",
-        f"side = {o.a!r}",
-        "",
-        "[platform]",
-        f"side = {o.b!r}",
-        "",
-        "[workspace]",
-        f"r = [{float(o.r_range[0])!r}, {float(o.r_range[1])!r}]",
-        f"alpha_deg = [{seed.alpha_deg[0]!r}, {seed.alpha_deg[1]!r}]",
-        f"beta_deg = [{seed.beta_deg[0]!r}, {seed.beta_deg[1]!r}]",
-        "",
-        *kept_sections(seed),
-    ])
+    return "\n".join(
+        [
+            f"{TOML_HEADER} from {seed.name} ({Path(seed.source).name if seed.source else 'inline'}):",
+            f"# objective {s['objective']}, leg stroke [{s['stroke'][0]:.6g}, {s['stroke'][1]:.6g}] mm,",
+            f"# radial force ratio >= {s['min_radial_force_ratio']:.6g}, grid {tuple(s['grid'])};",
+            f"# worst 1/kappa {m.worst_inverse_condition:.4f}, mean {m.mean_inverse_condition:.4f} "
+            f"(seed {result.seed_measures.worst_inverse_condition:.4f}, "
+            f"{result.seed_measures.mean_inverse_condition:.4f}).",
+            "# Lengths in mm, angles in degrees (keys ending in _deg).",
+            f'name = "{name}"',
+            "",
+            "[base]",
+            f"side = {o.a!r}",
+            "",
+            "[platform]",
+            f"side = {o.b!r}",
+            "",
+            "[workspace]",
+            f"r = [{float(o.r_range[0])!r}, {float(o.r_range[1])!r}]",
+            f"alpha_deg = [{seed.alpha_deg[0]!r}, {seed.alpha_deg[1]!r}]",
+            f"beta_deg = [{seed.beta_deg[0]!r}, {seed.beta_deg[1]!r}]",
+            "",
+            *kept_sections(seed),
+        ]
+    )
 
 
 def _list(values) -> str:
@@ -510,12 +587,18 @@ def kept_sections(seed: Geometry) -> list[str]:
         lines += ["[legs]", f"offset = {_list(seed.leg_offsets)}", ""]
     if seed.wrist is not None:
         lines += ["[wrist]", "axes = ["]
-        lines += [f"  {{ point = {_list(a.point)}, direction = {_list(a.direction)}, "
-                  f"limits_deg = {_list(a.limits_deg)} }}," for a in seed.wrist]
+        lines += [
+            f"  {{ point = {_list(a.point)}, direction = {_list(a.direction)}, limits_deg = {_list(a.limits_deg)} }},"
+            for a in seed.wrist
+        ]
         lines += ["]", ""]
     if seed.tool is not None:
-        lines += ["[tool]", f"position = {_list(seed.tool.position)}",
-                  f"rotation = [{', '.join(_list(row) for row in seed.tool.rotation)}]", ""]
+        lines += [
+            "[tool]",
+            f"position = {_list(seed.tool.position)}",
+            f"rotation = [{', '.join(_list(row) for row in seed.tool.rotation)}]",
+            "",
+        ]
     return lines
 
 
@@ -528,19 +611,35 @@ def report(result: Result) -> str:
         ("r_min (mm)", result.seed.r_range[0], result.optimum.r_range[0]),
         ("r_max (mm)", result.seed.r_range[1], result.optimum.r_range[1]),
     ]
-    for label, key in (("worst 1/kappa", "worst_inverse_condition"), ("mean 1/kappa", "mean_inverse_condition"),
-                       ("min radial force ratio phi", "min_radial_force_ratio"),
-                       ("shortest leg q_min (mm)", "q_min"), ("longest leg q_max (mm)", "q_max")):
-        rows.append((f"{label}, grid {'x'.join(map(str, s['grid']))}", getattr(result.seed_measures, key),
-                     getattr(result.optimum_measures, key)))
-        rows.append((f"{label}, grid {'x'.join(map(str, VALIDATION_GRID))}", getattr(result.seed_validation, key),
-                     getattr(result.optimum_validation, key)))
+    for label, key in (
+        ("worst 1/kappa", "worst_inverse_condition"),
+        ("mean 1/kappa", "mean_inverse_condition"),
+        ("min radial force ratio phi", "min_radial_force_ratio"),
+        ("shortest leg q_min (mm)", "q_min"),
+        ("longest leg q_max (mm)", "q_max"),
+    ):
+        rows.append(
+            (
+                f"{label}, grid {'x'.join(map(str, s['grid']))}",
+                getattr(result.seed_measures, key),
+                getattr(result.optimum_measures, key),
+            )
+        )
+        rows.append(
+            (
+                f"{label}, grid {'x'.join(map(str, VALIDATION_GRID))}",
+                getattr(result.seed_validation, key),
+                getattr(result.optimum_validation, key),
+            )
+        )
     width = max(len(r[0]) for r in rows)
-    lines = [f"Design optimisation: {s['objective']}",
-             f"  constraints: leg stroke {s['stroke'][0]:.6g} <= q <= {s['stroke'][1]:.6g} mm, "
-             f"radial force ratio phi >= {s['min_radial_force_ratio']:.6g}, "
-             f"radial range {'free (length >= seed)' if s['free_radial_range'] else 'fixed'}",
-             f"  {'':{width}s}  {'seed':>12s}  {'optimum' if result.passed else 'result':>12s}"]
+    lines = [
+        f"Design optimisation: {s['objective']}",
+        f"  constraints: leg stroke {s['stroke'][0]:.6g} <= q <= {s['stroke'][1]:.6g} mm, "
+        f"radial force ratio phi >= {s['min_radial_force_ratio']:.6g}, "
+        f"radial range {'free (length >= seed)' if s['free_radial_range'] else 'fixed'}",
+        f"  {'':{width}s}  {'seed':>12s}  {'optimum' if result.passed else 'result':>12s}",
+    ]
     lines += [f"  {label:{width}s}  {a:12.6g}  {b:12.6g}" for label, a, b in rows]
     lines.append(f"  active at the optimum: {'; '.join(result.active) if result.active else 'none'}")
     lines += [
@@ -551,16 +650,21 @@ def report(result: Result) -> str:
     label = key.replace("_", " ").replace("inverse condition", "1/kappa")
     for run in result.attempts:
         d = run["design"]
-        lines.append(f"  from {run['start']}: {run['solver_status']}, {run['iterations']} iterations, {label} "
-                     f"{run[key]:.6g} (a = {d['a']:.6g}, b = {d['b']:.6g}, r = {d['r_range'][0]:.6g} .. "
-                     f"{d['r_range'][1]:.6g} mm){' <- taken' if run['chosen'] and len(result.attempts) > 1 else ''}")
+        lines.append(
+            f"  from {run['start']}: {run['solver_status']}, {run['iterations']} iterations, {label} "
+            f"{run[key]:.6g} (a = {d['a']:.6g}, b = {d['b']:.6g}, r = {d['r_range'][0]:.6g} .. "
+            f"{d['r_range'][1]:.6g} mm){' <- taken' if run['chosen'] and len(result.attempts) > 1 else ''}"
+        )
     if result.seed_feasible:
-        lines.append(f"Against the seed: {label} {100 * result.improvement:+.4g} % on the "
-                     f"{'x'.join(map(str, s['grid']))} grid, {100 * result.validation_improvement:+.4g} % on "
-                     f"{'x'.join(map(str, VALIDATION_GRID))}")
+        lines.append(
+            f"Against the seed: {label} {100 * result.improvement:+.4g} % on the "
+            f"{'x'.join(map(str, s['grid']))} grid, {100 * result.validation_improvement:+.4g} % on "
+            f"{'x'.join(map(str, VALIDATION_GRID))}"
+        )
     else:
-        lines.append("Against the seed: not compared, the seed violates the constraints "
-                     f"({'; '.join(result.seed_violations)})")
+        lines.append(
+            f"Against the seed: not compared, the seed violates the constraints ({'; '.join(result.seed_violations)})"
+        )
     lines += [
         "Optimality checks:",
         f"  AD gradient and constraint Jacobian vs central differences: max rel. error {c.gradient_max_rel_error:.2e}",
@@ -571,4 +675,3 @@ def report(result: Result) -> str:
         f"Outcome: {'accepted' if result.passed else 'not accepted: ' + result.verdict}",
     ]
     return "\n".join(lines)
-

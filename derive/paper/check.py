@@ -5,6 +5,7 @@ Paper discrepancies are findings about the paper and never fail the check; a fai
 does.  The numerical checks (identities in mpmath and CasADi, the kernels, freshness) are in
 :mod:`derive.verification`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -12,8 +13,8 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from ..model import parallel as M
-from . import equations as paper
 from ..model.algebra import decide, is_zero, name_radicals, witness
+from . import equations as paper
 
 R1, R2 = sp.symbols("R_1 R_2", positive=True)
 P_RADICALS = [(R1, M.px**2 + M.py**2 + M.pz**2), (R2, M.px**2 + M.pz**2)]
@@ -23,9 +24,9 @@ P_RADICALS = [(R1, M.px**2 + M.py**2 + M.pz**2), (R2, M.px**2 + M.pz**2)]
 class Finding:
     equation: str
     entry: tuple | None
-    status: str                 # consistent | inconsistent | unreadable
-    printed: str                # LaTeX as in the source text
-    derived: str                # LaTeX of the derivation
+    status: str  # consistent | inconsistent | unreadable
+    printed: str  # LaTeX as in the source text
+    derived: str  # LaTeX of the derivation
     printed_expr: str = ""
     derived_expr: str = ""
     note: str = ""
@@ -45,10 +46,16 @@ class Finding:
 
     def as_json(self):
         return {
-            "equation": self.equation, "entry": list(self.entry) if self.entry else None,
-            "status": self.status, "printed": self.printed, "derived": self.derived,
-            "printed_sympy": self.printed_expr, "derived_sympy": self.derived_expr,
-            "note": self.note, "method": self.method, **({"witness": self.witness} if self.witness else {}),
+            "equation": self.equation,
+            "entry": list(self.entry) if self.entry else None,
+            "status": self.status,
+            "printed": self.printed,
+            "derived": self.derived,
+            "printed_sympy": self.printed_expr,
+            "derived_sympy": self.derived_expr,
+            "note": self.note,
+            "method": self.method,
+            **({"witness": self.witness} if self.witness else {}),
         }
 
 
@@ -111,14 +118,26 @@ def compare_paper(model: M.Model | None = None) -> list[Finding]:
                 note = pe.note
                 if pe.reading is not None:
                     agrees = is_zero(pe.reading - derived, radicals)
-                    note += (f"; read as ${sp.latex(_tidy(pe.reading))}$ it "
-                             f"{'agrees' if agrees else 'disagrees'} with the derivation")
-                out.append(Finding(pe.equation, pe.entry, "unreadable", pe.latex, dtex,
-                                   derived_expr=str(derived), note=note))
+                    note += (
+                        f"; read as ${sp.latex(_tidy(pe.reading))}$ it "
+                        f"{'agrees' if agrees else 'disagrees'} with the derivation"
+                    )
+                out.append(
+                    Finding(pe.equation, pe.entry, "unreadable", pe.latex, dtex, derived_expr=str(derived), note=note)
+                )
                 continue
             ok, method = decide(pe.expr - derived, radicals)
-            f = Finding(pe.equation, pe.entry, "consistent" if ok else "inconsistent", pe.latex, dtex,
-                        str(pe.expr), str(derived), pe.note, method=method)
+            f = Finding(
+                pe.equation,
+                pe.entry,
+                "consistent" if ok else "inconsistent",
+                pe.latex,
+                dtex,
+                str(pe.expr),
+                str(derived),
+                pe.note,
+                method=method,
+            )
             if not ok:
                 f.witness = _extent_witness(pe) if pe.equation == "10" else _witness(pe.expr, derived, radicals)
             out.append(f)
@@ -131,8 +150,10 @@ def _extent_witness(pe: paper.Printed):
     pts, coords = _extent_candidates(paper.EQ10_WORKSPACE)
     pick = (min if j == 0 else max)(range(len(pts)), key=lambda k: float(coords[i][k]))
     at_printed = [pts[k] for k in range(len(pts)) if sp.simplify(coords[i][k] - pe.expr) == 0]
-    show = lambda pt: {"r": float(pt[0]), "alpha_deg": float(pt[1] * 180 / sp.pi),  # noqa: E731
-                       "beta_deg": float(pt[2] * 180 / sp.pi)}
+
+    def show(pt):
+        return {"r": float(pt[0]), "alpha_deg": float(pt[1] * 180 / sp.pi), "beta_deg": float(pt[2] * 180 / sp.pi)}
+
     out = {"at": show(pts[pick]), "derived": float(coords[i][pick]), "printed": float(pe.expr)}
     if at_printed:
         out["printed_value_is_attained_at"] = show(at_printed[0])
@@ -140,8 +161,14 @@ def _extent_witness(pe: paper.Printed):
 
 
 def _tidy(expr):
-    return expr.subs({sp.sin(M.alpha): sp.Symbol("s_alpha"), sp.cos(M.alpha): sp.Symbol("c_alpha"),
-                      sp.sin(M.beta): sp.Symbol("s_beta"), sp.cos(M.beta): sp.Symbol("c_beta")})
+    return expr.subs(
+        {
+            sp.sin(M.alpha): sp.Symbol("s_alpha"),
+            sp.cos(M.alpha): sp.Symbol("c_alpha"),
+            sp.sin(M.beta): sp.Symbol("s_beta"),
+            sp.cos(M.beta): sp.Symbol("c_beta"),
+        }
+    )
 
 
 def _witness(printed, derived, radicals):
@@ -158,6 +185,7 @@ def _witness(printed, derived, radicals):
 
 # --- identities ---------------------------------------------------------------------------
 
+
 @dataclass
 class Identity:
     name: str
@@ -166,8 +194,12 @@ class Identity:
     detail: str = ""
 
     def as_json(self):
-        return {"name": self.name, "status": "pass" if self.passed else "fail", "method": self.method,
-                "detail": self.detail}
+        return {
+            "name": self.name,
+            "status": "pass" if self.passed else "fail",
+            "method": self.method,
+            "detail": self.detail,
+        }
 
 
 def symbolic_identities(model: M.Model) -> list[Identity]:

@@ -19,6 +19,7 @@ stay; row 6's direction, printed as p/|p| to three digits, is the mapped pose's 
 direction.  The ratios are computed with the geometry's kernels; ``printed_nu``, ``printed_phi``
 and ``cells`` are null (nothing is compared), and ``paper_row`` names the row mapped.
 """
+
 from __future__ import annotations
 
 import math
@@ -45,8 +46,11 @@ def _truncates_to(value: float, text: str) -> bool:
 
 def _one_digit_off(value: float, text: str) -> bool:
     shown = f"{value:.{_decimals(text)}f}"
-    return len(shown) == len(text) and sum(a != b for a, b in zip(shown, text)) == 1 \
+    return (
+        len(shown) == len(text)
+        and sum(a != b for a, b in zip(shown, text)) == 1
         and abs(float(shown) - float(text)) > 1.5 * 10.0 ** -_decimals(text)
+    )
 
 
 def _ratios(kern, p, u):
@@ -57,8 +61,9 @@ def _ratios(kern, p, u):
 def _snapped_pose(kern, p):
     """The pose the printed p rounds: x(p) with r to 10 mm and the angles to whole degrees."""
     x = kern.x_of_p(np.asarray(p, float))
-    snapped = np.array([round(x[0], -1), math.radians(round(math.degrees(x[1]))),
-                        math.radians(round(math.degrees(x[2])))])
+    snapped = np.array(
+        [round(x[0], -1), math.radians(round(math.degrees(x[1]))), math.radians(round(math.degrees(x[2])))]
+    )
     return kern.p_of_x(snapped), snapped
 
 
@@ -92,10 +97,14 @@ def _alternatives(kern, row_index: int, rows):
     for j, other in enumerate(rows):
         if j == row_index:
             continue
-        for what, pp, uu in (("pose", other["p"], row["u"]), ("direction", row["p"], other["u"]),
-                             ("pose and direction", other["p"], other["u"])):
-            if ((what == "pose" and tuple(pp) == tuple(row["p"]))
-                    or (what == "direction" and tuple(uu) == tuple(row["u"]))):
+        for what, pp, uu in (
+            ("pose", other["p"], row["u"]),
+            ("direction", row["p"], other["u"]),
+            ("pose and direction", other["p"], other["u"]),
+        ):
+            if (what == "pose" and tuple(pp) == tuple(row["p"])) or (
+                what == "direction" and tuple(uu) == tuple(row["u"])
+            ):
                 continue
             alt[f"row {j + 1}'s {what}"] = _ratios(kern, pp, uu)[:2]
     return alt
@@ -143,9 +152,20 @@ def compute_mapped(kern, geo) -> list[dict]:
     out = []
     for i, (p, u) in enumerate(mapped_configurations(geo)):
         nu, phi, status = _ratios(kern, p, u)
-        out.append({"p": [float(c) for c in p], "u": [float(c) for c in u], "nu": nu, "phi": phi,
-                    "printed_nu": None, "printed_phi": None, "status": _STATUS[status], "x": _x_json(kern, p),
-                    "cells": None, "paper_row": i + 1})
+        out.append(
+            {
+                "p": [float(c) for c in p],
+                "u": [float(c) for c in u],
+                "nu": nu,
+                "phi": phi,
+                "printed_nu": None,
+                "printed_phi": None,
+                "status": _STATUS[status],
+                "x": _x_json(kern, p),
+                "cells": None,
+                "paper_row": i + 1,
+            }
+        )
     return out
 
 
@@ -163,55 +183,75 @@ def compute(kern, geo) -> list[dict]:
         nu, phi, status = _ratios(kern, row["p"], row["u"])
         alternatives = _alternatives(kern, i, rows)
         x = kern.x_of_p(np.array(row["p"], float))
-        out.append({
-            "p": list(row["p"]), "u": list(row["u"]), "nu": nu, "phi": phi,
-            "printed_nu": float(row["nu"]), "printed_phi": float(row["phi"]),
-            "status": ["OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED"][status],
-            "x": {"r": float(x[0]), "alpha_deg": math.degrees(x[1]), "beta_deg": math.degrees(x[2])},
-            "cells": {"nu": _cell(kern, "nu", nu, row["nu"], alternatives),
-                      "phi": _cell(kern, "phi", phi, row["phi"], alternatives)},
-        })
+        out.append(
+            {
+                "p": list(row["p"]),
+                "u": list(row["u"]),
+                "nu": nu,
+                "phi": phi,
+                "printed_nu": float(row["nu"]),
+                "printed_phi": float(row["phi"]),
+                "status": ["OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED"][status],
+                "x": {"r": float(x[0]), "alpha_deg": math.degrees(x[1]), "beta_deg": math.degrees(x[2])},
+                "cells": {
+                    "nu": _cell(kern, "nu", nu, row["nu"], alternatives),
+                    "phi": _cell(kern, "phi", phi, row["phi"], alternatives),
+                },
+            }
+        )
     return out
 
 
 def text_mapped(rows, geo) -> str:
-    lines = [f"Table I's configurations mapped into the workspace of '{geo.name}' (r, alpha, beta at the same "
-             "places relative to its box; row 6's u is its pose's radial direction), from its generated kernels.",
-             "The printed nu and phi belong to the paper's robot (the Comau Tricept HP1: a = 600 mm, b = 173 mm, "
-             "workspace (1)); they are not this robot's and are not compared.",
-             f"{'row':>3s} {'p (mm)':>28s} {'u':>24s} | {'r (mm)':>8s} {'alpha':>7s} {'beta':>7s} | "
-             f"{'nu':>7s} {'phi':>7s}  status"]
+    lines = [
+        f"Table I's configurations mapped into the workspace of '{geo.name}' (r, alpha, beta at the same "
+        "places relative to its box; row 6's u is its pose's radial direction), from its generated kernels.",
+        "The printed nu and phi belong to the paper's robot (the Comau Tricept HP1: a = 600 mm, b = 173 mm, "
+        "workspace (1)); they are not this robot's and are not compared.",
+        f"{'row':>3s} {'p (mm)':>28s} {'u':>24s} | {'r (mm)':>8s} {'alpha':>7s} {'beta':>7s} | "
+        f"{'nu':>7s} {'phi':>7s}  status",
+    ]
     for r in rows:
         p = "[" + " ".join(f"{c:.1f}" for c in r["p"]) + "]"
         u = "[" + " ".join(f"{c:.3g}" for c in r["u"]) + "]"
         x = r["x"]
-        lines.append(f"{r['paper_row']:3d} {p:>28s} {u:>24s} | "
-                     f"{x['r']:8.1f} {x['alpha_deg']:7.2f} {x['beta_deg']:7.2f} | "
-                     f"{r['nu']:7.4f} {r['phi']:7.4f}  {r['status']}")
+        lines.append(
+            f"{r['paper_row']:3d} {p:>28s} {u:>24s} | "
+            f"{x['r']:8.1f} {x['alpha_deg']:7.2f} {x['beta_deg']:7.2f} | "
+            f"{r['nu']:7.4f} {r['phi']:7.4f}  {r['status']}"
+        )
     return "\n".join(lines)
 
 
 def text(rows, geo=None) -> str:
     if rows and rows[0]["printed_nu"] is None:
         return text_mapped(rows, geo)
-    lines = ["Table I: transformation ratios, computed by the generated kernels beside the printed values",
-             f"{'p (mm)':>24s} {'u':>20s} | {'nu':>7s} {'printed':>7s} {'verdict':>10s} | "
-             f"{'phi':>7s} {'printed':>7s} {'verdict':>10s}"]
+    lines = [
+        "Table I: transformation ratios, computed by the generated kernels beside the printed values",
+        f"{'p (mm)':>24s} {'u':>20s} | {'nu':>7s} {'printed':>7s} {'verdict':>10s} | "
+        f"{'phi':>7s} {'printed':>7s} {'verdict':>10s}",
+    ]
     causes = []
     for i, r in enumerate(rows, 1):
         p = "[" + " ".join(f"{c:g}" for c in r["p"]) + "]"
         u = "[" + " ".join(f"{c:g}" for c in r["u"]) + "]"
         cn, cp = r["cells"]["nu"], r["cells"]["phi"]
-        lines.append(f"{p:>24s} {u:>20s} | {r['nu']:7.4f} {cn['printed']:>7s} {cn['verdict']:>10s} | "
-                     f"{r['phi']:7.4f} {cp['printed']:>7s} {cp['verdict']:>10s}")
+        lines.append(
+            f"{p:>24s} {u:>20s} | {r['nu']:7.4f} {cn['printed']:>7s} {cn['verdict']:>10s} | "
+            f"{r['phi']:7.4f} {cp['printed']:>7s} {cp['verdict']:>10s}"
+        )
         for name, c in (("nu", cn), ("phi", cp)):
             if c["verdict"] != "agrees":
-                causes.append(f"  row {i} {name}: computed {c['computed']:.5f}, printed {c['printed']} "
-                              f"(difference {c['difference']:+.5f}): {c['cause']}")
+                causes.append(
+                    f"  row {i} {name}: computed {c['computed']:.5f}, printed {c['printed']} "
+                    f"(difference {c['difference']:+.5f}): {c['cause']}"
+                )
     agree = sum(c["verdict"] == "agrees" for r in rows for c in r["cells"].values())
     lines.append(f"{agree} of {2 * len(rows)} cells agree to the printed precision.")
     if causes:
-        lines.append("Disagreements (alternatives tested for each: truncation, exact pose, u normalisation, "
-                     "u radial, nu/phi swapped, other rows' poses and directions, J_A for J, one-digit misprint):")
+        lines.append(
+            "Disagreements (alternatives tested for each: truncation, exact pose, u normalisation, "
+            "u radial, nu/phi swapped, other rows' poses and directions, J_A for J, one-digit misprint):"
+        )
         lines.extend(causes)
     return "\n".join(lines)

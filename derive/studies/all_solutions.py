@@ -28,6 +28,7 @@ the degree drop that a solution at alpha' = pi would cause is checked), and the 
 all found.  The count of real ones is what the command reports; the
 paper's "up to eight" is set against it in the README.
 """
+
 from __future__ import annotations
 
 import math
@@ -37,14 +38,14 @@ from functools import lru_cache
 import numpy as np
 import sympy as sp
 
-from ..model import parallel as M
 from ..geometry import Geometry, wrap
+from ..model import parallel as M
 
 TA, TB = sp.symbols("t_a t_b")
-QSQ = sp.symbols("Q1:4")                              # q_i^2, the parameters
-SHIFT_A = (sp.Rational(3, 5), sp.Rational(4, 5))      # cos, sin of delta_a
-SHIFT_B = (sp.Rational(5, 13), sp.Rational(12, 13))   # cos, sin of delta_b
-ACCEPT = 1e-6                                         # mm: residual of a solution after Newton
+QSQ = sp.symbols("Q1:4")  # q_i^2, the parameters
+SHIFT_A = (sp.Rational(3, 5), sp.Rational(4, 5))  # cos, sin of delta_a
+SHIFT_B = (sp.Rational(5, 13), sp.Rational(12, 13))  # cos, sin of delta_b
+ACCEPT = 1e-6  # mm: residual of a solution after Newton
 
 
 def _half_angle(t, shift):
@@ -72,13 +73,13 @@ def _rationalise(expr):
 class Elimination:
     """The eliminated system of one geometry, with q_i^2 as parameters (built once)."""
 
-    F: object          # flint fmpq_mpoly in (t_a, t_b, Q1, Q2, Q3)
+    F: object  # flint fmpq_mpoly in (t_a, t_b, Q1, Q2, Q3)
     G: object
     L2: object
     N2: object
-    bezout: int        # the resultant's degree in t_a for generic q
+    bezout: int  # the resultant's degree in t_a for generic q
     ctx: object
-    Q: object          # lambdified Q(x) and its Jacobian, for Newton
+    Q: object  # lambdified Q(x) and its Jacobian, for Newton
     dQ: object
     p_of_x: object
 
@@ -109,9 +110,16 @@ def elimination(geo: Geometry) -> Elimination:
     subs = dict(zip(M.X, x))
     Qx = model.Q.subs(subs)
     return Elimination(
-        to_flint(F), to_flint(G), to_flint(l2), to_flint(n2), 4 * (fa * gb + ga * fb), ctx,
-        sp.lambdify([x], list(Qx), "numpy"), sp.lambdify([x], Qx.jacobian(sp.Matrix(x)).tolist(), "numpy"),
-        sp.lambdify([x], list(model.p.subs(subs)), "numpy"))
+        to_flint(F),
+        to_flint(G),
+        to_flint(l2),
+        to_flint(n2),
+        4 * (fa * gb + ga * fb),
+        ctx,
+        sp.lambdify([x], list(Qx), "numpy"),
+        sp.lambdify([x], Qx.jacobian(sp.Matrix(x)).tolist(), "numpy"),
+        sp.lambdify([x], list(model.p.subs(subs)), "numpy"),
+    )
 
 
 @dataclass
@@ -131,7 +139,7 @@ class Solutions:
     solutions: list
     resultant_degree: int
     bezout: int
-    factors: list            # (degree, multiplicity, real roots, spurious)
+    factors: list  # (degree, multiplicity, real roots, spurious)
 
     @property
     def eliminant_degree(self) -> int:
@@ -210,9 +218,9 @@ def _candidate_tb(el: Elimination, Fq, Gq, ta: float):
         if scale == 0 or np.all(np.abs(c) <= 1e-12 * scale):
             continue
         nz = np.flatnonzero(np.abs(c) > 1e-13 * scale)
-        if nz[0] > 0:                        # leading coefficients vanish: t_b = infinity (beta' = pi)
+        if nz[0] > 0:  # leading coefficients vanish: t_b = infinity (beta' = pi)
             out.append(math.inf)
-        roots = np.roots(c[nz[0]:])
+        roots = np.roots(c[nz[0] :])
         out += [float(z.real) for z in roots if abs(z.imag) <= 1e-6 * (1 + abs(z))]
         if out:
             break
@@ -230,7 +238,7 @@ def solve(geo: Geometry, readings) -> Solutions:
     if len(q) != 3 or not all(math.isfinite(v) and v > 0 for v in q):
         raise ValueError(f"--q: expected three finite leg lengths > 0 mm, got {q}")
     el = elimination(geo)
-    qsq_exact = [flint.fmpq(int(r.p), int(r.q)) for r in (e ** 2 for e in exact)]
+    qsq_exact = [flint.fmpq(int(r.p), int(r.q)) for r in (e**2 for e in exact)]
     sub = dict(zip(("Q1", "Q2", "Q3"), qsq_exact))
     Fq, Gq = el.F.subs(sub), el.G.subs(sub)
     res = _univariate(Fq.resultant(Gq, "t_b"), el.ctx)
@@ -245,7 +253,7 @@ def solve(geo: Geometry, readings) -> Solutions:
         info.append((f.degree(), mult, len(roots), bool(spurious)))
         ta_roots += roots
     if res.degree() < el.bezout:
-        ta_roots.append(math.inf)            # the degree dropped: check alpha' = pi as well
+        ta_roots.append(math.inf)  # the degree dropped: check alpha' = pi as well
     qsq = np.array([v * v for v in q])
     found: list[Solution] = []
     for ta in ta_roots:
@@ -276,7 +284,7 @@ def _r_candidates(el: Elimination, al: float, be: float, qsq) -> list[float]:
     x0 = np.array([0.0, al, be])
     x1 = np.array([1.0, al, be])
     e0, e1 = np.array(el.Q(x0)) - qsq, np.array(el.Q(x1)) - qsq
-    lin = (e1 - e0) - 1.0                    # B_i (since E_i(1) - E_i(0) = 1 + B_i)
+    lin = (e1 - e0) - 1.0  # B_i (since E_i(1) - E_i(0) = 1 + B_i)
     out = []
     for i in (1, 2):
         L, N = lin[i] - lin[0], e0[i] - e0[0]

@@ -15,6 +15,7 @@ paper's; on another they are taken at the same place relative to its workspace (
 paper's robot only; on another robot ``python -m derive simulate --plot FILE.png`` draws the
 case study mapped into its workspace (:func:`derive.studies.simulate.mapped_case_study`).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -25,9 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import runtime
-from . import manipulability as analysis
-from ..paper import equations as paper
 from ..output import MARKER, write_tree
+from ..paper import equations as paper
+from . import manipulability as analysis
 
 FOLDER = "figures"
 DPI = 100
@@ -89,7 +90,7 @@ def fig5(plt, kern, geo) -> bytes:
     return _png(fig)
 
 
-ELLIPSE_SCALE = 100.0   # mm of the drawing per unit of transformation ratio
+ELLIPSE_SCALE = 100.0  # mm of the drawing per unit of transformation ratio
 
 
 def fig6(plt, kern, geo) -> bytes:
@@ -104,8 +105,13 @@ def fig6(plt, kern, geo) -> bytes:
             ax.plot(v[:, 0], v[:, 1], color="tab:blue", lw=1.2)
             ax.plot(f[:, 0], f[:, 1], color="tab:red", lw=1.2, ls="--")
             ax.plot(*c, "k.", ms=4)
-            ax.annotate(f"p = [{' '.join(f'{x:g}' for x in e['p'])}]", c, textcoords="offset points",
-                        xytext=(6, -12), fontsize=7)
+            ax.annotate(
+                f"p = [{' '.join(f'{x:g}' for x in e['p'])}]",
+                c,
+                textcoords="offset points",
+                xytext=(6, -12),
+                fontsize=7,
+            )
         ax.plot([], [], color="tab:blue", label="velocity (13)")
         ax.plot([], [], color="tab:red", ls="--", label="force (15)")
         ax.set_aspect("equal")
@@ -118,8 +124,9 @@ def fig6(plt, kern, geo) -> bytes:
 
 
 def _map_grid(plt, d, rows, title):
-    fig, axes = plt.subplots(len(rows), len(d["r"]), figsize=(4.0 * len(d["r"]), 3.3 * len(rows)),
-                             layout="constrained", squeeze=False)
+    fig, axes = plt.subplots(
+        len(rows), len(d["r"]), figsize=(4.0 * len(d["r"]), 3.3 * len(rows)), layout="constrained", squeeze=False
+    )
     al, be = np.degrees(d["alpha"]), np.degrees(d["beta"])
     for row, (key, label) in zip(axes, rows):
         values = d[key]
@@ -139,12 +146,20 @@ def _map_grid(plt, d, rows, title):
 def maps(plt, kern, geo) -> dict[str, bytes]:
     d = analysis.maps(kern, geo)
     return {
-        "map_manipulability.png": _map_grid(plt, d, (("inv_cond", "1/cond(J)"), ("w", "Yoshikawa w = |det J|")),
-                                            "Manipulability over the workspace"),
-        "map_ratios.png": _map_grid(plt, d, (
-            ("nu_vertical", "nu along z"), ("phi_vertical", "phi along z"),
-            ("nu_radial", "nu along the radial link"), ("phi_radial", "phi along the radial link")),
-            "Transformation ratios (16), (17) along the vertical and along the radial link"),
+        "map_manipulability.png": _map_grid(
+            plt, d, (("inv_cond", "1/cond(J)"), ("w", "Yoshikawa w = |det J|")), "Manipulability over the workspace"
+        ),
+        "map_ratios.png": _map_grid(
+            plt,
+            d,
+            (
+                ("nu_vertical", "nu along z"),
+                ("phi_vertical", "phi along z"),
+                ("nu_radial", "nu along the radial link"),
+                ("phi_radial", "phi along the radial link"),
+            ),
+            "Transformation ratios (16), (17) along the vertical and along the radial link",
+        ),
     }
 
 
@@ -167,8 +182,11 @@ def cldk(kern, geo) -> tuple[dict[str, bytes], list]:
 def render(kern, geo) -> tuple[dict[str, bytes], dict]:
     """Every figure's PNG, and per figure the radii and poses it is drawn at."""
     plt = _pyplot()
-    files = {"fig2_workspace.png": fig2(plt, kern, geo), "fig5_determinants.png": fig5(plt, kern, geo),
-             "fig6_ellipses.png": fig6(plt, kern, geo)}
+    files = {
+        "fig2_workspace.png": fig2(plt, kern, geo),
+        "fig5_determinants.png": fig5(plt, kern, geo),
+        "fig6_ellipses.png": fig6(plt, kern, geo),
+    }
     files.update(maps(plt, kern, geo))
     drawn, poses = cldk(kern, geo)
     files.update(drawn)
@@ -186,16 +204,32 @@ def drawn_from(geo, module_text: str) -> dict:
     from . import simulate
 
     package = Path(__file__).resolve().parents[1]
-    sources = {f"derive/{Path(f).resolve().relative_to(package).as_posix()}": _sha(Path(f).read_bytes())
-               for f in (analysis.__file__, simulate.__file__, __file__)}
-    return {f"python/{geo.name}.py": _sha(module_text), "geometry_sha256": geo.sha256,
-            "matplotlib": matplotlib.__version__, **sources}
+    sources = {
+        f"derive/{Path(f).resolve().relative_to(package).as_posix()}": _sha(Path(f).read_bytes())
+        for f in (analysis.__file__, simulate.__file__, __file__)
+    }
+    return {
+        f"python/{geo.name}.py": _sha(module_text),
+        "geometry_sha256": geo.sha256,
+        "matplotlib": matplotlib.__version__,
+        **sources,
+    }
 
 
 def manifest(geo, module_text: str, files: dict, records: dict) -> str:
-    return json.dumps({"made_by": MARKER, "drawn_from": drawn_from(geo, module_text),
-                       "files": {k: _sha(v) for k, v in sorted(files.items())},
-                       "figures": records}, indent=2, sort_keys=True) + "\n"
+    return (
+        json.dumps(
+            {
+                "made_by": MARKER,
+                "drawn_from": drawn_from(geo, module_text),
+                "files": {k: _sha(v) for k, v in sorted(files.items())},
+                "figures": records,
+            },
+            indent=2,
+            sort_keys=True,
+        )
+        + "\n"
+    )
 
 
 def tree(geo, module_text: str) -> dict[str, bytes | str]:

@@ -8,6 +8,7 @@ path's first row (docs/machine.png is that command's output for the shipped thre
 see docs/machine.md).  matplotlib Agg, fixed size and dpi, no timestamp: byte-stable for the
 pinned matplotlib and pillow.
 """
+
 from __future__ import annotations
 
 import io
@@ -18,7 +19,7 @@ from .. import output
 from ..geometry import wrist_centre
 
 PNG_SOFTWARE = f"{output.MARKER} simulate --machine-plot"
-AXIS_LENGTH = 200.0      # mm: how long each wrist axis and tool-frame axis is drawn
+AXIS_LENGTH = 200.0  # mm: how long each wrist axis and tool-frame axis is drawn
 
 
 def _ours(data: bytes) -> bool:
@@ -37,10 +38,10 @@ def geometry_of_pose(kern, geo, joints) -> dict:
     theta = joints[3:]
     T = kern.tool_pose(p, theta)
     J = kern.tool_jacobian(p, theta)
-    omegas = J[3:, 3:].T                                     # column j: omega_j in frame 0
+    omegas = J[3:, 3:].T  # column j: omega_j in frame 0
     a = np.array(geo.base_points, dtype=float)
     b = p + np.array(geo.platform_points, dtype=float) @ R.T
-    W = p + R[:, 2] * wrist_centre(geo.wrist)[0]             # the wrist centre (0, 0, h) of frame 3
+    W = p + R[:, 2] * wrist_centre(geo.wrist)[0]  # the wrist centre (0, 0, h) of frame 3
     return {"p": p, "R": R, "a": a, "b": b, "W": W, "P": T[:3], "R_tool": T[3:].reshape(3, 3), "omegas": omegas}
 
 
@@ -69,8 +70,10 @@ def draw(kern, geo, joints, path_points=None, title: str | None = None) -> bytes
         ax.plot(*np.stack([g["P"], g["P"] + AXIS_LENGTH * g["R_tool"][:, k]]).T, color=c, lw=1.0)
     if path_points is not None:
         ax.plot(*np.asarray(path_points).T, color="k", lw=0.8, label="tool path")
-    pts = np.vstack([g["a"], g["b"], g["P"], g["W"], np.zeros((1, 3))] +
-                    ([np.asarray(path_points)] if path_points is not None else []))
+    pts = np.vstack(
+        [g["a"], g["b"], g["P"], g["W"], np.zeros((1, 3))]
+        + ([np.asarray(path_points)] if path_points is not None else [])
+    )
     centre, span = (pts.max(0) + pts.min(0)) / 2, float(np.max(pts.max(0) - pts.min(0))) / 2 + 50.0
     for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
         setter(c - span, c + span)
@@ -81,8 +84,9 @@ def draw(kern, geo, joints, path_points=None, title: str | None = None) -> bytes
     ax.view_init(elev=18, azim=-60)
     ax.legend(loc="upper left", fontsize=7)
     deg = ", ".join(f"{np.degrees(v):.1f}" for v in np.asarray(joints)[3:])
-    ax.set_title(title or f"'{geo.name}': q = {np.round(np.asarray(joints)[:3], 1).tolist()} mm, "
-                          f"theta = [{deg}] deg", fontsize=9)
+    ax.set_title(
+        title or f"'{geo.name}': q = {np.round(np.asarray(joints)[:3], 1).tolist()} mm, theta = [{deg}] deg", fontsize=9
+    )
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100, metadata={"Software": PNG_SOFTWARE})
     plt.close(fig)

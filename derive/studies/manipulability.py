@@ -16,6 +16,7 @@ r = 1000 mm, Fig. 6 at p = [0 0 1530] and [0 -930 600] mm, the maps at r = 930, 
 z = 1000 mm affinely from the exact z extent of the paper's box, [232.5, 1530] mm, to the
 geometry's.  :func:`figure_records` lists them per figure for ``figures/manifest.json``.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..paper import equations as paper
-from ..paper import check as paper_check
 from ..conventions.status import Status
+from ..paper import check as paper_check
+from ..paper import equations as paper
 
 E_X, E_Y, E_Z = np.eye(3)
 
@@ -45,6 +46,7 @@ def radial(p):
 
 
 # --- the sweep --------------------------------------------------------------------------------
+
 
 @dataclass
 class Extreme:
@@ -67,8 +69,14 @@ class Extreme:
             self.hi, self.x_hi = float(values[j]), tuple(map(float, xs[j]))
 
     def as_json(self):
-        return {"name": self.name, "unit": self.unit, "min": self.lo, "max": self.hi,
-                "min_at": _where(self.x_lo), "max_at": _where(self.x_hi)}
+        return {
+            "name": self.name,
+            "unit": self.unit,
+            "min": self.lo,
+            "max": self.hi,
+            "min_at": _where(self.x_lo),
+            "max_at": _where(self.x_hi),
+        }
 
 
 def _where(x):
@@ -80,10 +88,24 @@ def _where(x):
 TILT_BINS_DEG = (0, 10, 20, 30, 40, 50, 60, 70, 80)
 
 
-FIELDS = (("det_TA", "1/mm^2"), ("det_JA_inv", "mm^2"), ("det_J_inv", "1"), ("w", "1"), ("inv_cond", "1"),
-          ("q1", "mm"), ("q2", "mm"), ("q3", "mm"), ("x", "mm"), ("y", "mm"), ("z", "mm"),
-          ("phi_radial", "1"), ("nu_radial", "1"), ("phi_vertical", "1"), ("nu_vertical", "1"),
-          ("force_axis_to_radial_deg", "deg"))
+FIELDS = (
+    ("det_TA", "1/mm^2"),
+    ("det_JA_inv", "mm^2"),
+    ("det_J_inv", "1"),
+    ("w", "1"),
+    ("inv_cond", "1"),
+    ("q1", "mm"),
+    ("q2", "mm"),
+    ("q3", "mm"),
+    ("x", "mm"),
+    ("y", "mm"),
+    ("z", "mm"),
+    ("phi_radial", "1"),
+    ("nu_radial", "1"),
+    ("phi_vertical", "1"),
+    ("nu_vertical", "1"),
+    ("force_axis_to_radial_deg", "deg"),
+)
 STATUS_NAMES = ("OK", "OUTSIDE_WORKSPACE", "SINGULAR", "INVALID_INPUT", "NOT_CONVERGED")
 
 
@@ -95,11 +117,11 @@ class _Sweep:
         self.fields = {k: Extreme(k, u) for k, u in FIELDS}
         self.statuses = np.zeros(5, dtype=np.int64)
         self.horizontal_faster = self.horizontal_points = 0
-        self.radial_best = 0                  # phi along the radial link >= phi along x, y and z
+        self.radial_best = 0  # phi along the radial link >= phi along x, y and z
         bins = len(TILT_BINS_DEG)
         self.tilt_sum, self.tilt_min, self.tilt_n = np.zeros(bins), np.full(bins, np.inf), np.zeros(bins)
         self.tilt_at_rmax = None
-        self.prev = None                      # nu_z, phi_z at the previous r, for the trend in r
+        self.prev = None  # nu_z, phi_z at the previous r, for the trend in r
         self.trend = {"nu_z_up_as_r_down": 0, "phi_z_down_as_r_down": 0, "pairs": 0}
 
     def add(self, k: int, x) -> None:
@@ -122,11 +144,11 @@ class _Sweep:
         ur = radial(p)
         phi_r, nu_z, phi_z = self.add_ratios(p, ur, x)
         _, _, axes = kern.ellipsoids(p)
-        strongest = axes[..., :, 2]                     # the force ellipsoid's major axis
+        strongest = axes[..., :, 2]  # the force ellipsoid's major axis
         angle = np.degrees(np.arccos(np.clip(np.abs(np.sum(strongest * ur, axis=-1)), 0, 1)))
         fields["force_axis_to_radial_deg"].update(angle, x)
         self.add_tilt(k, p, phi_r)
-        if self.prev is not None:   # r grows with k: compare this r with the previous, smaller one
+        if self.prev is not None:  # r grows with k: compare this r with the previous, smaller one
             self.trend["nu_z_up_as_r_down"] += int(np.sum(self.prev[0] > nu_z))
             self.trend["phi_z_down_as_r_down"] += int(np.sum(self.prev[1] < phi_z))
             self.trend["pairs"] += nu_z.size
@@ -164,23 +186,29 @@ class _Sweep:
         fields, trend = self.fields, self.trend
         return {
             "T_A nonsingular in the workspace": {"holds": fields["det_TA"].lo > 0, "min_abs_det": fields["det_TA"].lo},
-            "J_A^-1 nonsingular in the workspace": {"holds": fields["det_JA_inv"].lo > 0,
-                                                  "min_abs_det": fields["det_JA_inv"].lo},
+            "J_A^-1 nonsingular in the workspace": {
+                "holds": fields["det_JA_inv"].lo > 0,
+                "min_abs_det": fields["det_JA_inv"].lo,
+            },
             "faster horizontally than vertically (nu_x, nu_y > nu_z)": {
-                "fraction_of_poses": self.horizontal_faster / self.horizontal_points},
+                "fraction_of_poses": self.horizontal_faster / self.horizontal_points
+            },
             "largest force along the radial link (phi_radial >= phi_x, phi_y, phi_z)": {
                 "fraction_of_poses": self.radial_best / self.horizontal_points,
-                "max_angle_force_axis_to_radial_deg": fields["force_axis_to_radial_deg"].hi},
+                "max_angle_force_axis_to_radial_deg": fields["force_axis_to_radial_deg"].hi,
+            },
             "radial force capability improves as the link turns vertical": {
                 "tilt_bins_deg": list(TILT_BINS_DEG),
                 "phi_radial_mean": [float(s / c) if c else None for s, c in zip(self.tilt_sum, self.tilt_n)],
                 "phi_radial_min": [float(m) if np.isfinite(m) else None for m in self.tilt_min],
                 "phi_radial_mean_at_r_max": self.tilt_at_rmax,
-                "points": [int(c) for c in self.tilt_n]},
+                "points": [int(c) for c in self.tilt_n],
+            },
             "as z decreases nu_z increases and phi_z decreases (along each radial line, r decreasing)": {
                 "fraction_nu_z_increases": trend["nu_z_up_as_r_down"] / trend["pairs"],
                 "fraction_phi_z_decreases": trend["phi_z_down_as_r_down"] / trend["pairs"],
-                "axis": axis_trend(kern, geo)},
+                "axis": axis_trend(kern, geo),
+            },
         }
 
 
@@ -197,19 +225,37 @@ def sweep(kern, geo, n_r: int = 61, n_alpha: int = 121, n_beta: int = 121, progr
     elapsed = time.perf_counter() - t0
     fields = acc.fields
     exact = paper_check.workspace_extent({"r": geo.r_range, "alpha": geo.alpha_range, "beta": geo.beta_range})
-    printed = [[float(e.expr) for e in paper.EQ10[2 * i:2 * i + 2]] for i in range(3)]
-    legs = {f"q{i + 1}": {"min": fields[f"q{i + 1}"].lo, "max": fields[f"q{i + 1}"].hi,
-                          "stroke": fields[f"q{i + 1}"].hi - fields[f"q{i + 1}"].lo} for i in range(3)}
+    printed = [[float(e.expr) for e in paper.EQ10[2 * i : 2 * i + 2]] for i in range(3)]
+    legs = {
+        f"q{i + 1}": {
+            "min": fields[f"q{i + 1}"].lo,
+            "max": fields[f"q{i + 1}"].hi,
+            "stroke": fields[f"q{i + 1}"].hi - fields[f"q{i + 1}"].lo,
+        }
+        for i in range(3)
+    }
     return {
-        "grid": {"r": [*geo.r_range, n_r], "alpha_deg": [*geo.alpha_deg, n_alpha], "beta_deg": [*geo.beta_deg, n_beta],
-                 "points": n_r * n_alpha * n_beta, "step_r_mm": float(rs[1] - rs[0]),
-                 "step_alpha_deg": (geo.alpha_deg[1] - geo.alpha_deg[0]) / (n_alpha - 1),
-                 "step_beta_deg": (geo.beta_deg[1] - geo.beta_deg[0]) / (n_beta - 1),
-                 "seconds": elapsed, "statuses": {s: int(c) for s, c in zip(STATUS_NAMES, acc.statuses)}},
+        "grid": {
+            "r": [*geo.r_range, n_r],
+            "alpha_deg": [*geo.alpha_deg, n_alpha],
+            "beta_deg": [*geo.beta_deg, n_beta],
+            "points": n_r * n_alpha * n_beta,
+            "step_r_mm": float(rs[1] - rs[0]),
+            "step_alpha_deg": (geo.alpha_deg[1] - geo.alpha_deg[0]) / (n_alpha - 1),
+            "step_beta_deg": (geo.beta_deg[1] - geo.beta_deg[0]) / (n_beta - 1),
+            "seconds": elapsed,
+            "statuses": {s: int(c) for s, c in zip(STATUS_NAMES, acc.statuses)},
+        },
         "fields": {k: f.as_json() for k, f in fields.items()},
-        "bounds": [{"axis": ax, "printed_eq10": printed[i] if paper.is_paper_geometry(geo) else None,
-                    "exact": [float(v) for v in exact[i]], "grid": [fields[ax].lo, fields[ax].hi]}
-                   for i, ax in enumerate("xyz")],
+        "bounds": [
+            {
+                "axis": ax,
+                "printed_eq10": printed[i] if paper.is_paper_geometry(geo) else None,
+                "exact": [float(v) for v in exact[i]],
+                "grid": [fields[ax].lo, fields[ax].hi],
+            }
+            for i, ax in enumerate("xyz")
+        ],
         "legs": legs,
         "claims": acc.claims(kern, geo),
     }
@@ -223,17 +269,21 @@ def axis_trend(kern, geo, n: int = 601) -> dict:
     p = np.linspace(*geo.r_range, n)[:, None] * d
     z = p[:, 2]
     nu, phi = kern.ratios(p, E_Z)
-    return {"z_mm": [float(z[0]), float(z[-1])], "nu_z": [float(nu[0]), float(nu[-1])],
-            "phi_z": [float(phi[0]), float(phi[-1])],
-            "nu_z_decreasing_in_z": bool(np.all(np.diff(nu) < 0)),
-            "phi_z_increasing_in_z": bool(np.all(np.diff(phi) > 0))}
+    return {
+        "z_mm": [float(z[0]), float(z[-1])],
+        "nu_z": [float(nu[0]), float(nu[-1])],
+        "phi_z": [float(phi[0]), float(phi[-1])],
+        "nu_z_decreasing_in_z": bool(np.all(np.diff(nu) < 0)),
+        "phi_z_increasing_in_z": bool(np.all(np.diff(phi) > 0)),
+    }
 
 
 def _progress(done: int, total: int, t0: float) -> None:
     width = 30
     filled = int(width * done / total)
-    sys.stderr.write(f"\rsweep [{'#' * filled}{'.' * (width - filled)}] {done}/{total} r-slices "
-                     f"{time.perf_counter() - t0:5.1f} s")
+    sys.stderr.write(
+        f"\rsweep [{'#' * filled}{'.' * (width - filled)}] {done}/{total} r-slices {time.perf_counter() - t0:5.1f} s"
+    )
     if done == total:
         sys.stderr.write("\n")
     sys.stderr.flush()
@@ -241,25 +291,34 @@ def _progress(done: int, total: int, t0: float) -> None:
 
 def text(res: dict) -> str:
     g = res["grid"]
-    lines = [f"Workspace grid: r {g['r'][0]:g}..{g['r'][1]:g} mm x {g['r'][2]}, "
-             f"alpha {g['alpha_deg'][0]:g}..{g['alpha_deg'][1]:g} deg x {g['alpha_deg'][2]}, "
-             f"beta {g['beta_deg'][0]:g}..{g['beta_deg'][1]:g} deg x {g['beta_deg'][2]} = {g['points']} poses "
-             f"(steps {g['step_r_mm']:g} mm, {g['step_alpha_deg']:g} deg, {g['step_beta_deg']:g} deg) "
-             f"in {g['seconds']:.1f} s"]
+    lines = [
+        f"Workspace grid: r {g['r'][0]:g}..{g['r'][1]:g} mm x {g['r'][2]}, "
+        f"alpha {g['alpha_deg'][0]:g}..{g['alpha_deg'][1]:g} deg x {g['alpha_deg'][2]}, "
+        f"beta {g['beta_deg'][0]:g}..{g['beta_deg'][1]:g} deg x {g['beta_deg'][2]} = {g['points']} poses "
+        f"(steps {g['step_r_mm']:g} mm, {g['step_alpha_deg']:g} deg, {g['step_beta_deg']:g} deg) "
+        f"in {g['seconds']:.1f} s"
+    ]
     lines.append("Extremes (|det| of the kernels' matrices; where: r mm, alpha deg, beta deg):")
     for f in res["fields"].values():
         at = lambda w: f"r {w['r']:.0f}, alpha {w['alpha_deg']:+.0f}, beta {w['beta_deg']:+.0f}"  # noqa: E731
-        lines.append(f"  {f['name']:26s} min {f['min']:11.5g} at ({at(f['min_at'])})   "
-                     f"max {f['max']:11.5g} at ({at(f['max_at'])}) {f['unit']}")
+        lines.append(
+            f"  {f['name']:26s} min {f['min']:11.5g} at ({at(f['min_at'])})   "
+            f"max {f['max']:11.5g} at ({at(f['max_at'])}) {f['unit']}"
+        )
     lines.append("Cartesian bounds (mm): printed eq. (10) | exact over the box | grid")
     for b in res["bounds"]:
-        pr = (f"[{b['printed_eq10'][0]:.1f}, {b['printed_eq10'][1]:.1f}]" if b["printed_eq10"]
-              else "(not the paper's robot)")
+        pr = (
+            f"[{b['printed_eq10'][0]:.1f}, {b['printed_eq10'][1]:.1f}]"
+            if b["printed_eq10"]
+            else "(not the paper's robot)"
+        )
         flag = ""
         if b["printed_eq10"] and any(abs(x - y) > 1e-6 for x, y in zip(b["printed_eq10"], b["exact"])):
             flag = "  <- printed bound is wrong"
-        lines.append(f"  {b['axis']}: {pr:>22s} | [{b['exact'][0]:.1f}, {b['exact'][1]:.1f}] | "
-                     f"[{b['grid'][0]:.1f}, {b['grid'][1]:.1f}]{flag}")
+        lines.append(
+            f"  {b['axis']}: {pr:>22s} | [{b['exact'][0]:.1f}, {b['exact'][1]:.1f}] | "
+            f"[{b['grid'][0]:.1f}, {b['grid'][1]:.1f}]{flag}"
+        )
     lines.append("Leg lengths over the workspace (mm; grid values):")
     for name, leg in res["legs"].items():
         lines.append(f"  {name}: {leg['min']:.1f} .. {leg['max']:.1f}, stroke {leg['stroke']:.1f}")
@@ -282,6 +341,7 @@ def _fmt(val):
 
 
 # --- the data behind the figures ------------------------------------------------------------
+
 
 def fig2_workspace(kern, geo, n: int = 61) -> dict:
     """Points on the six faces of the (r, alpha, beta) box, in Cartesian coordinates (mm)."""
@@ -329,8 +389,7 @@ def fig5_dets(kern, geo, n: int = 161) -> dict:
     det_ta = np.where(st == Status.OK, np.linalg.det(ta), np.nan)
     x, al, be = grid_x(geo, r, n, n)
     det_ja = np.linalg.det(kern.jinv_analytic(x[0]))
-    return {"x": xs, "y": ys, "z": z, "det_TA": det_ta,
-            "alpha": al, "beta": be, "r": r, "det_JA_inv": det_ja}
+    return {"x": xs, "y": ys, "z": z, "det_TA": det_ta, "alpha": al, "beta": be, "r": r, "det_JA_inv": det_ja}
 
 
 PLANES = {"yz": (1, 2), "xz": (0, 2)}
@@ -360,11 +419,10 @@ def fig6_poses(geo) -> list[np.ndarray]:
 
 
 def fig6_ellipses(kern, geo) -> list[dict]:
-    return [{"p": p, "plane": plane, **ellipse_sections(kern, p, plane)}
-            for p in fig6_poses(geo) for plane in PLANES]
+    return [{"p": p, "plane": plane, **ellipse_sections(kern, p, plane)} for p in fig6_poses(geo) for plane in PLANES]
 
 
-MAP_RADII = (930.0, 1230.0, 1530.0)     # the paper's r_min, middle and r_max
+MAP_RADII = (930.0, 1230.0, 1530.0)  # the paper's r_min, middle and r_max
 
 
 def map_radii(geo) -> tuple[float, ...]:
@@ -383,8 +441,17 @@ def maps(kern, geo, n: int = 121) -> dict:
     w, inv_cond = kern.manipulability(p)
     nu_z, phi_z = kern.ratios(p, E_Z)
     nu_r, phi_r = kern.ratios(p, radial(p))
-    return {"r": radii, "alpha": al, "beta": be, "w": w, "inv_cond": inv_cond,
-            "nu_vertical": nu_z, "phi_vertical": phi_z, "nu_radial": nu_r, "phi_radial": phi_r}
+    return {
+        "r": radii,
+        "alpha": al,
+        "beta": be,
+        "w": w,
+        "inv_cond": inv_cond,
+        "nu_vertical": nu_z,
+        "phi_vertical": phi_z,
+        "nu_radial": nu_r,
+        "phi_radial": phi_r,
+    }
 
 
 def _record(r=(), p=(), z=()) -> dict:
@@ -396,8 +463,11 @@ def figure_records(geo, cldk_poses=()) -> dict:
     Fig. 2 draws the box's surface, recorded by the radii of its two spherical faces; ``cldk_poses``
     are the start poses of Figs. 9 and 10 (drawn for the paper's robot only)."""
     z, r = fig5_slices(geo)
-    out = {"fig2_workspace.png": _record(r=geo.r_range), "fig5_determinants.png": _record(r=[r], z=[z]),
-           "fig6_ellipses.png": _record(p=fig6_poses(geo))}
+    out = {
+        "fig2_workspace.png": _record(r=geo.r_range),
+        "fig5_determinants.png": _record(r=[r], z=[z]),
+        "fig6_ellipses.png": _record(p=fig6_poses(geo)),
+    }
     for name in ("map_manipulability.png", "map_ratios.png"):
         out[name] = _record(r=map_radii(geo))
     for name in ("cldk_inverse.png", "cldk_transpose.png"):

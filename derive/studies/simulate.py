@@ -21,6 +21,7 @@ compiled next to the generated C (see :mod:`derive.runtime`).
 Row k of the result holds t_k = k dt, the pose p_k and the v_k and e_k that the step computes
 from p_k before updating it, for k = 0 .. t_end/dt.
 """
+
 from __future__ import annotations
 
 import csv
@@ -33,19 +34,23 @@ import numpy as np
 
 from .. import output, runtime
 from ..conventions import ranges
-from ..paper import equations as paper
 from ..conventions.errors import UsageError
 from ..conventions.status import DEFINED, Status
 from ..conventions.status import name as status_name
+from ..paper import equations as paper
 
 # --- the case study as printed (Section 4) -----------------------------------------------
-CASE_CUBICS = np.array([[152.0, -456.0, 0.0, 1500.0],      # q_d,i(t) = c3 t^3 + c2 t^2 + c1 t + c0, mm
-                        [165.0, -495.0, 0.0, 1500.0],
-                        [41.0, -123.0, 0.0, 1500.0]])
-CASE_SWITCH = 2.0                                           # s: the cubics hold for 0 <= t <= 2
-CASE_HOLD = np.array([891.0, 838.0, 1337.0])               # mm, for t > 2
-CASE_P0 = np.array([0.0, 0.0, 1479.6])                     # mm, "corresponding to q = [1500 1500 1500]"
-CASE_GAIN, CASE_DT, CASE_T_END = 500.0, 1e-3, 4.0          # 1/s, s, s
+CASE_CUBICS = np.array(
+    [
+        [152.0, -456.0, 0.0, 1500.0],  # q_d,i(t) = c3 t^3 + c2 t^2 + c1 t + c0, mm
+        [165.0, -495.0, 0.0, 1500.0],
+        [41.0, -123.0, 0.0, 1500.0],
+    ]
+)
+CASE_SWITCH = 2.0  # s: the cubics hold for 0 <= t <= 2
+CASE_HOLD = np.array([891.0, 838.0, 1337.0])  # mm, for t > 2
+CASE_P0 = np.array([0.0, 0.0, 1479.6])  # mm, "corresponding to q = [1500 1500 1500]"
+CASE_GAIN, CASE_DT, CASE_T_END = 500.0, 1e-3, 4.0  # 1/s, s, s
 # The pose where the printed cubics end, q_d(2 s) = [892, 840, 1336] mm, on the paper's robot, as
 # x = (r, alpha, beta) (mm, rad; alpha = 58.44 deg, beta = 59.57 deg): dk_newton on the generated
 # kernels of the HP1 (tests/test_direct_kinematics.py checks q(x) against the cubics' end).
@@ -53,19 +58,16 @@ CASE_END_X = (1000.5211833266715, 1.0199745991329623, 1.0397361234319409)
 
 # A step of q_d that its velocity does not explain by more than this is reported as a jump (mm).
 JUMP_TOL = 1e-2
-CONVERGED = 1e-3                                           # mm: "below 1 um"
-PNG_SOFTWARE = f"{output.MARKER} simulate"      # the PNG's Software text: how a later run knows its plot
+CONVERGED = 1e-3  # mm: "below 1 um"
+PNG_SOFTWARE = f"{output.MARKER} simulate"  # the PNG's Software text: how a later run knows its plot
 CSV_COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "e1", "e2", "e3", "e_norm")
-
-
-
 
 
 @dataclass
 class Trajectory:
-    t: np.ndarray          # (n,) s
-    qd: np.ndarray         # (n, 3) mm
-    qd_dot: np.ndarray     # (n, 3) mm/s
+    t: np.ndarray  # (n,) s
+    qd: np.ndarray  # (n, 3) mm
+    qd_dot: np.ndarray  # (n, 3) mm/s
     source: str
 
 
@@ -81,7 +83,7 @@ class Run:
     v: np.ndarray
     e: np.ndarray
     status: np.ndarray
-    rows: int                       # rows computed; < len(t) when a step failed
+    rows: int  # rows computed; < len(t) when a step failed
     warnings: list = field(default_factory=list)
 
     @property
@@ -124,14 +126,20 @@ def mapped_case_study(module, geo, t: np.ndarray) -> tuple[Trajectory, np.ndarra
     p1 = paper.p_of(paper.map_x(geo, CASE_END_X))
     q, status = module.ik_p(np.stack([p0, p1]), return_status=True)
     if np.any(status != Status.OK):
-        raise RuntimeError(f"the mapped case study's poses {vec_text(p0)}, {vec_text(p1)} mm are not inside the "
-                           f"workspace of '{geo.name}' (status {[status_name(v) for v in status]})")
+        raise RuntimeError(
+            f"the mapped case study's poses {vec_text(p0)}, {vec_text(p1)} mm are not inside the "
+            f"workspace of '{geo.name}' (status {[status_name(v) for v in status]})"
+        )
     s = np.clip(t / CASE_SWITCH, 0.0, 1.0)
     shape = (3.0 - 2.0 * s) * s * s
     slope = 6.0 * (1.0 - s) * s / CASE_SWITCH
     dq = q[1] - q[0]
-    traj = Trajectory(t, q[0] + shape[:, None] * dq, slope[:, None] * dq,
-                      f"the paper's case study mapped into the workspace of '{geo.name}'")
+    traj = Trajectory(
+        t,
+        q[0] + shape[:, None] * dq,
+        slope[:, None] * dq,
+        f"the paper's case study mapped into the workspace of '{geo.name}'",
+    )
     return traj, p0, p1
 
 
@@ -167,9 +175,12 @@ def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
             raise UsageError(f"--trajectory: {path} line {line}: values must be finite")
         for name, v in zip(cols, vals):
             if name != "t" and v <= 0 and not name.startswith("qd"):
-                continue                     # the message below names the leg lengths' rule
-            ranges.check(v, "log_time" if name == "t" else "speed" if name.startswith("qd") else "length",
-                         f"--trajectory: {path} line {line}: {name}")
+                continue  # the message below names the leg lengths' rule
+            ranges.check(
+                v,
+                "log_time" if name == "t" else "speed" if name.startswith("qd") else "length",
+                f"--trajectory: {path} line {line}: {name}",
+            )
         data.append(vals)
     if len(data) < 2:
         raise UsageError(f"--trajectory: {path}: needs at least two samples")
@@ -184,7 +195,7 @@ def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
     if t_end > span * (1 + 1e-12):
         raise UsageError(f"--t-end: {t_end} s runs past the end of {path} ({span:g} s of data)")
     t = sample_times(dt, t_end)
-    if len(t) > 1 and t[-1] > span:          # rounding of the last sample
+    if len(t) > 1 and t[-1] > span:  # rounding of the last sample
         t[-1] = span
     q = data[:, 1:4]
     v = data[:, 4:7] if data.shape[1] == 7 else np.gradient(q, tl, axis=0)
@@ -195,6 +206,7 @@ def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
 
 
 # --- running ----------------------------------------------------------------------------
+
 
 def python_run(module, law: str, p0, traj: Trajectory, K, dt: float):
     """The run through the generated Python kernels, one call per step."""
@@ -213,8 +225,9 @@ def python_run(module, law: str, p0, traj: Trajectory, K, dt: float):
     return n, p, v, e, status
 
 
-def simulate(traj: Trajectory, p0, gain: float, law: str, backend: str, generated: Path, name: str,
-             module=None, c=None) -> Run:
+def simulate(
+    traj: Trajectory, p0, gain: float, law: str, backend: str, generated: Path, name: str, module=None, c=None
+) -> Run:
     K = gain * np.eye(3)
     dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else CASE_DT
     if backend == "c":
@@ -228,6 +241,7 @@ def simulate(traj: Trajectory, p0, gain: float, law: str, backend: str, generate
 
 # --- what the run reveals ---------------------------------------------------------------
 
+
 def impossible(traj: Trajectory, geo) -> str | None:
     """One line when some set-point q_d(t_k) belongs to no pose (derive.geometry.unassemblable, on
     the legs q_d + o): how many, and the first, with the reason; None when all pass that test."""
@@ -238,8 +252,10 @@ def impossible(traj: Trajectory, geo) -> str | None:
     if not bad.size:
         return None
     k = bad[0]
-    return (f"q_d is impossible at {bad.size} of {len(traj.t)} samples, first at t = {traj.t[k]:.6g} s "
-            f"(q_d = {vec_text(traj.qd[k])} mm): {assembly_problem(geo, legs[k])}; nothing was simulated")
+    return (
+        f"q_d is impossible at {bad.size} of {len(traj.t)} samples, first at t = {traj.t[k]:.6g} s "
+        f"(q_d = {vec_text(traj.qd[k])} mm): {assembly_problem(geo, legs[k])}; nothing was simulated"
+    )
 
 
 def jumps(traj: Trajectory, tol: float = JUMP_TOL):
@@ -278,37 +294,58 @@ def diagnose(run: Run, module) -> list[str]:
     outside = np.flatnonzero(run.status[:n] == Status.OUTSIDE_WORKSPACE)
     if outside.size:
         k = outside[0]
-        out.append(f"the estimate is outside the workspace at {outside.size} of {n} steps, "
-                   f"first at t = {t[k]:.6g} s (p = {vec_text(run.p[k])} mm)")
+        out.append(
+            f"the estimate is outside the workspace at {outside.size} of {n} steps, "
+            f"first at t = {t[k]:.6g} s (p = {vec_text(run.p[k])} mm)"
+        )
     found = jumps(run.trajectory)
-    if found:                                # one line however many: the largest, the count and the first
+    if found:  # one line however many: the largest, the count and the first
         k, dq = max(found, key=lambda f: float(np.max(np.abs(f[1]))))
-        more = (f"; the largest of {len(found)} such steps, the first between t = {t[found[0][0]]:.6g} s and "
-                f"{t[found[0][0] + 1]:.6g} s" if len(found) > 1 else "")
-        out.append(f"q_d jumps by {vec_text(dq)} mm between t = {t[k]:.6g} s and {t[k + 1]:.6g} s "
-                   f"(more than its velocity explains; the tracking error jumps with it){more}")
+        more = (
+            f"; the largest of {len(found)} such steps, the first between t = {t[found[0][0]]:.6g} s and "
+            f"{t[found[0][0] + 1]:.6g} s"
+            if len(found) > 1
+            else ""
+        )
+        out.append(
+            f"q_d jumps by {vec_text(dq)} mm between t = {t[k]:.6g} s and {t[k + 1]:.6g} s "
+            f"(more than its velocity explains; the tracking error jumps with it){more}"
+        )
     cond = conditioning(module, run.p[:n])
     limit = workspace_worst_conditioning(module)
     bad = np.flatnonzero(cond > limit)
     if bad.size:
         k = bad[0]
-        out.append(f"cond(J^-1) reaches {np.max(cond):.4g} (worst on the workspace box: {limit:.4g}), "
-                   f"first above it at t = {t[k]:.6g} s")
+        out.append(
+            f"cond(J^-1) reaches {np.max(cond):.4g} (worst on the workspace box: {limit:.4g}), "
+            f"first above it at t = {t[k]:.6g} s"
+        )
     if not run.complete:
-        out.append(f"the run stopped at t = {t[n]:.6g} s: status {status_name(run.status[n])} "
-                   f"at p = {vec_text(run.p[n])} mm")
+        out.append(
+            f"the run stopped at t = {t[n]:.6g} s: status {status_name(run.status[n])} at p = {vec_text(run.p[n])} mm"
+        )
     return out
 
 
 def summary(run: Run) -> dict:
     en = run.e_norm
     t = run.t[: run.rows]
-    out = {"law": run.law, "backend": run.backend, "gain": run.gain, "dt": run.dt,
-           "steps": int(run.rows), "complete": run.complete}
+    out = {
+        "law": run.law,
+        "backend": run.backend,
+        "gain": run.gain,
+        "dt": run.dt,
+        "steps": int(run.rows),
+        "complete": run.complete,
+    }
     if run.rows == 0:
         return out
-    out |= {"e_max": float(en.max()), "t_e_max": float(t[np.argmax(en)]), "e_final": float(en[-1]),
-           "p_final": run.p[run.rows - 1].tolist()}
+    out |= {
+        "e_max": float(en.max()),
+        "t_e_max": float(t[np.argmax(en)]),
+        "e_final": float(en[-1]),
+        "p_final": run.p[run.rows - 1].tolist(),
+    }
     for when in (2.0, 4.0):
         k = int(round(when / run.dt))
         if k < run.rows:
@@ -318,8 +355,9 @@ def summary(run: Run) -> dict:
     out["t_first_below_1um"] = float(t[np.argmax(below)]) if below.any() else None
     # from when on it stays below 1 um to the end of the run
     above = np.flatnonzero(~below)
-    out["t_settled_below_1um"] = (float(t[0]) if above.size == 0 else
-                                  float(t[above[-1] + 1]) if above[-1] + 1 < len(t) else None)
+    out["t_settled_below_1um"] = (
+        float(t[0]) if above.size == 0 else float(t[above[-1] + 1]) if above[-1] + 1 < len(t) else None
+    )
     return out
 
 
@@ -395,6 +433,7 @@ def solve_p0(traj: Trajectory, backend: str, module, c) -> tuple[np.ndarray, int
         p, iters, status = module.dk_newton(q0, return_status=True)
         status, iters = int(status), int(iters)
     if status not in DEFINED:
-        raise RuntimeError(f"--p0 dk: dk_newton found no pose for q_d(0) = {vec_text(q0)} mm: "
-                           f"status {status_name(status)}")
+        raise RuntimeError(
+            f"--p0 dk: dk_newton found no pose for q_d(0) = {vec_text(q0)} mm: status {status_name(status)}"
+        )
     return np.asarray(p, dtype=np.float64), iters

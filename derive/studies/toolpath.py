@@ -17,6 +17,7 @@ margin to its limits, and the legs' range.  ``--plot`` draws them against t, ``-
 joints row by row, ``--json`` prints the summary, ``--machine-plot`` draws the machine at the
 first row with the path (:mod:`derive.studies.machine_figure`).
 """
+
 from __future__ import annotations
 
 import io
@@ -30,9 +31,9 @@ import numpy as np
 
 from .. import output, runtime
 from ..conventions import ranges
-from . import machine_figure
 from ..conventions.errors import EXIT_FAILED, EXIT_OK, UsageError
 from ..conventions.status import DEFINED, Status
+from . import machine_figure
 
 ROTATION = ("r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22")
 AXIS = ("ax", "ay", "az")
@@ -42,9 +43,9 @@ CSV_HEAD = "t,q1,q2,q3"
 
 @dataclass
 class ToolPath:
-    t: np.ndarray            # (n,) s
-    T: np.ndarray            # (n, 12) the targets: tool point, then the rotation row-major
-    form: str                # "rotation" or "axis"
+    t: np.ndarray  # (n,) s
+    T: np.ndarray  # (n, 12) the targets: tool point, then the rotation row-major
+    form: str  # "rotation" or "axis"
     source: str
 
 
@@ -59,8 +60,10 @@ def load(path: Path) -> ToolPath:
         raise UsageError(f"--tool-path {path}: empty")
     head = [c.strip() for c in lines[0].split(",")]
     if head[:4] != ["t", "x", "y", "z"] or tuple(head[4:]) not in (ROTATION, AXIS):
-        raise UsageError(f"--tool-path {path}: the header must be t,x,y,z then {','.join(ROTATION)} or "
-                         f"{','.join(AXIS)}; got {lines[0].strip()!r}")
+        raise UsageError(
+            f"--tool-path {path}: the header must be t,x,y,z then {','.join(ROTATION)} or "
+            f"{','.join(AXIS)}; got {lines[0].strip()!r}"
+        )
     rows = []
     for i, ln in enumerate(lines[1:], start=2):
         try:
@@ -114,9 +117,9 @@ def transported_frames(axes) -> np.ndarray:
 @dataclass
 class Replay:
     path: ToolPath
-    joints: np.ndarray       # (n, N), NaN where no solution
-    status: np.ndarray       # (n,)
-    s: np.ndarray            # (n,) the wrist singularity distance at the joints returned
+    joints: np.ndarray  # (n, N), NaN where no solution
+    status: np.ndarray  # (n,)
+    s: np.ndarray  # (n,) the wrist singularity distance at the joints returned
     backend: str
 
 
@@ -134,6 +137,7 @@ def solver(out: Path, geo, backend: str):
     def call(T, ref):
         status, (joints,) = c.call("tool_ik", {"T": T, "ref": ref}, sentinel=float("nan"))
         return joints, int(status)
+
     return call
 
 
@@ -166,12 +170,20 @@ def summary(run: Replay, geo) -> dict:
     t, q = run.path.t, run.joints
     good = np.all(np.isfinite(q), -1)
     names = ["q1", "q2", "q3"] + [f"theta_{j + 1}" for j in range(len(geo.wrist))]
-    out = {"source": run.path.source, "form": run.path.form, "backend": run.backend, "rows": int(len(t)),
-           "duration_s": float(t[-1] - t[0]),
-           "statuses": {s.name: int(np.sum(run.status == s)) for s in Status if np.any(run.status == s)}}
+    out = {
+        "source": run.path.source,
+        "form": run.path.form,
+        "backend": run.backend,
+        "rows": int(len(t)),
+        "duration_s": float(t[-1] - t[0]),
+        "statuses": {s.name: int(np.sum(run.status == s)) for s in Status if np.any(run.status == s)},
+    }
     bad = np.flatnonzero(run.status != Status.OK)
-    out["first_not_ok"] = None if bad.size == 0 else {"row": int(bad[0]) + 2, "t": float(t[bad[0]]),
-                                                      "status": Status(int(run.status[bad[0]])).name}
+    out["first_not_ok"] = (
+        None
+        if bad.size == 0
+        else {"row": int(bad[0]) + 2, "t": float(t[bad[0]]), "status": Status(int(run.status[bad[0]])).name}
+    )
     speeds = {}
     if good.sum() >= 2:
         v = np.gradient(q[good], t[good], axis=0)
@@ -182,26 +194,35 @@ def summary(run: Replay, geo) -> dict:
     out["speed"] = speeds
     s = run.s[good]
     k = int(np.argmin(s)) if s.size else 0
-    out["singularity"] = {"min_s": float(s[k]) if s.size else None, "t": float(t[good][k]) if s.size else None,
-                          "theta_2_deg_there": float(np.degrees(q[good][k, 4])) if s.size else None}
+    out["singularity"] = {
+        "min_s": float(s[k]) if s.size else None,
+        "t": float(t[good][k]) if s.size else None,
+        "theta_2_deg_there": float(np.degrees(q[good][k, 4])) if s.size else None,
+    }
     margins = {}
     for j, a in enumerate(geo.wrist):
         lo, hi = a.limits
         m = np.minimum(q[good, 3 + j] - lo, hi - q[good, 3 + j])
         if m.size:
             i = int(np.argmin(m))
-            margins[names[3 + j]] = {"min_deg": float(np.degrees(m[i])), "t": float(t[good][i]),
-                                     "limits_deg": list(a.limits_deg)}
+            margins[names[3 + j]] = {
+                "min_deg": float(np.degrees(m[i])),
+                "t": float(t[good][i]),
+                "limits_deg": list(a.limits_deg),
+            }
     out["limit_margin"] = margins
-    out["legs_mm"] = {names[j]: [float(np.min(q[good, j])), float(np.max(q[good, j]))] for j in range(3)} \
-        if good.any() else {}
+    out["legs_mm"] = (
+        {names[j]: [float(np.min(q[good, j])), float(np.max(q[good, j]))] for j in range(3)} if good.any() else {}
+    )
     return out
 
 
 def text(s: dict) -> str:
-    lines = [f"tool path {s['source']} ({s['form']} form), {s['rows']} rows over {s['duration_s']:.6g} s, "
-             f"tool_ik on the {s['backend']} backend",
-             "  statuses: " + ", ".join(f"{k} {v}" for k, v in s["statuses"].items())]
+    lines = [
+        f"tool path {s['source']} ({s['form']} form), {s['rows']} rows over {s['duration_s']:.6g} s, "
+        f"tool_ik on the {s['backend']} backend",
+        "  statuses: " + ", ".join(f"{k} {v}" for k, v in s["statuses"].items()),
+    ]
     if s["first_not_ok"]:
         f = s["first_not_ok"]
         lines.append(f"  first not OK: row {f['row']} (t = {f['t']:.6g} s): {f['status']}")
@@ -209,11 +230,15 @@ def text(s: dict) -> str:
         lines.append(f"  max speed {name:8s} {v['max']:12.6g} {v['unit']:5s} at t = {v['t']:.6g} s")
     sing = s["singularity"]
     if sing["min_s"] is not None:
-        lines.append(f"  wrist singularity distance: min s = {sing['min_s']:.6g} at t = {sing['t']:.6g} s "
-                     f"(theta_2 = {sing['theta_2_deg_there']:.6g} deg)")
+        lines.append(
+            f"  wrist singularity distance: min s = {sing['min_s']:.6g} at t = {sing['t']:.6g} s "
+            f"(theta_2 = {sing['theta_2_deg_there']:.6g} deg)"
+        )
     for name, m in s["limit_margin"].items():
-        lines.append(f"  least limit margin {name}: {m['min_deg']:.6g} deg at t = {m['t']:.6g} s "
-                     f"(limits {m['limits_deg'][0]:g} .. {m['limits_deg'][1]:g} deg)")
+        lines.append(
+            f"  least limit margin {name}: {m['min_deg']:.6g} deg at t = {m['t']:.6g} s "
+            f"(limits {m['limits_deg'][0]:g} .. {m['limits_deg'][1]:g} deg)"
+        )
     for name, (lo, hi) in s["legs_mm"].items():
         lines.append(f"  {name} range {lo:.6g} .. {hi:.6g} mm")
     return "\n".join(lines)
@@ -238,7 +263,7 @@ def figure(run: Replay, geo):
     for j in range(3):
         ax[0].plot(t, q[:, j], label=f"q{j + 1}")
     ax[0].set_ylabel("legs (mm)")
-    for j, a in enumerate(geo.wrist):
+    for j in range(len(geo.wrist)):
         ax[1].plot(t, np.degrees(q[:, 3 + j]), label=f"theta_{j + 1}")
     ax[1].set_ylabel("wrist (deg)")
     good = np.all(np.isfinite(q), -1)
@@ -289,10 +314,12 @@ def main(args, geo) -> int:
         raise UsageError(f"--tool-path: the geometry '{geo.name}' has no [wrist] (tool_ik of a five-axis path)")
     man = output.manifest_of(args.out)
     if man is None or man.get("geometry", {}).get("sha256") != geo.sha256:
-        raise UsageError(f"--out {args.out}: no generated output of this geometry here; run: python -m derive "
-                         f"regenerate --geometry {args.geometry} --out {args.out}")
+        raise UsageError(
+            f"--out {args.out}: no generated output of this geometry here; run: python -m derive "
+            f"regenerate --geometry {args.geometry} --out {args.out}"
+        )
     if args.plot:
-        output.check_file(args.plot, "--plot", _our_png)           # refused before any work
+        output.check_file(args.plot, "--plot", _our_png)  # refused before any work
     if args.csv:
         output.check_file(args.csv, "--csv", _our_csv)
     if args.machine_plot:

@@ -1,6 +1,7 @@
 """The start-up direct kinematics (``<name>_dk_newton`` in C, float and double, and its Python
 twin) checked for `make check`: convergence from the default seed over a grid of the workspace
 box, its statuses on bad and unreachable leg lengths, and the twin step for step."""
+
 from __future__ import annotations
 
 import ctypes
@@ -10,10 +11,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import runtime
+from ..conventions.status import DEFINED, Status
 from ..geometry import Geometry, p_of_x
 from ..kernels.dk_newton import MAX_ITER
 from ..paper.check import Identity
-from ..conventions.status import DEFINED, Status
 
 
 def _float_residual(c, name: str, poses, q) -> float:
@@ -43,17 +44,20 @@ def verify(out_dir, geo: Geometry, n: int = 21) -> list:
     default seed, and its statuses on bad and unreachable q.  Returns Identity results."""
     py = runtime.load_python(out_dir, geo.name)
     span = lambda lo, hi: np.linspace(lo, hi, n)  # noqa: E731
-    x = np.stack(np.meshgrid(span(*geo.r_range), span(*geo.alpha_range), span(*geo.beta_range), indexing="ij"),
-                 axis=-1).reshape(-1, 3)
+    x = np.stack(
+        np.meshgrid(span(*geo.r_range), span(*geo.alpha_range), span(*geo.beta_range), indexing="ij"), axis=-1
+    ).reshape(-1, 3)
     p = p_of_x(x)
     q = py.ik_p(p)
     invalid, not_converged = Status.INVALID_INPUT, Status.NOT_CONVERGED
     good = [float(v) for v in py.ik_p(p_of_x(geo.centre_x))]
-    o = geo.leg_offsets         # a reading q_i stands for the length q_i + o_i
-    bad_q = {"NaN": ([good[0], float("nan"), good[2]], invalid),
-             "a negative length": ([good[0], -good[1] - 2.0 * o[1], good[2]], invalid),
-             "a zero length": ([-o[0], good[1], good[2]], invalid),
-             "unreachable legs": (unreachable_legs(geo, good), not_converged)}
+    o = geo.leg_offsets  # a reading q_i stands for the length q_i + o_i
+    bad_q = {
+        "NaN": ([good[0], float("nan"), good[2]], invalid),
+        "a negative length": ([good[0], -good[1] - 2.0 * o[1], good[2]], invalid),
+        "a zero length": ([-o[0], good[1], good[2]], invalid),
+        "unreachable legs": (unreachable_legs(geo, good), not_converged),
+    }
     out = []
     py_p, py_it, py_st = py.dk_newton(q, return_status=True)
     with tempfile.TemporaryDirectory(prefix="derive-dk-") as tmp:
@@ -61,8 +65,12 @@ def verify(out_dir, geo: Geometry, n: int = 21) -> list:
         for prec, tol in (("double", 1e-9), ("float", 1e-3)):
             c = runtime.load_c(Path(out_dir), geo.name, prec, cache=Path(tmp))
             res = [c.dk_newton(qi, None, MAX_ITER, tol) for qi in q]
-            runs[f"c {prec}"] = (np.array([r[0] for r in res]), np.array([r[2] for r in res]),
-                                 np.array([r[1] if r[1] is not None else [np.nan] * 3 for r in res]), tol)
+            runs[f"c {prec}"] = (
+                np.array([r[0] for r in res]),
+                np.array([r[2] for r in res]),
+                np.array([r[1] if r[1] is not None else [np.nan] * 3 for r in res]),
+                tol,
+            )
             runs[f"c {prec}"] += (c,)
         for lang, (st, it, got, tol, *c) in runs.items():
             conv = np.isin(st, DEFINED)
@@ -74,11 +82,16 @@ def verify(out_dir, geo: Geometry, n: int = 21) -> list:
             else:
                 resid = float(np.max(np.abs(py.ik_p(got[conv]) - q[conv])))
             ok = bool(conv.all()) and resid <= tol
-            out.append(Identity(f"dk_newton ({lang}) converges from the default seed on the {n}^3 workspace grid",
-                                ok, f"{len(q)} poses, tol {tol:g} mm",
-                                f"worst {int(it.max())} iterations, mean {float(it.mean()):.2f}, "
-                                f"max |q - q(p)| {resid:.2g} mm, "
-                                f"max |p - p_true| {float(np.nanmax(np.abs(got - p))):.2g} mm"))
+            out.append(
+                Identity(
+                    f"dk_newton ({lang}) converges from the default seed on the {n}^3 workspace grid",
+                    ok,
+                    f"{len(q)} poses, tol {tol:g} mm",
+                    f"worst {int(it.max())} iterations, mean {float(it.mean()):.2f}, "
+                    f"max |q - q(p)| {resid:.2g} mm, "
+                    f"max |p - p_true| {float(np.nanmax(np.abs(got - p))):.2g} mm",
+                )
+            )
             statuses = {}
             for what, (qb, want) in bad_q.items():
                 if lang == "python":
@@ -87,13 +100,21 @@ def verify(out_dir, geo: Geometry, n: int = 21) -> list:
                 else:
                     sb, pb, _ = c[0].dk_newton(qb, None, MAX_ITER, tol)
                     statuses[what] = (sb, want, pb is None)
-            out.append(Identity(f"dk_newton ({lang}) fails with the right status",
-                                all(s == w and untouched for s, w, untouched in statuses.values()),
-                                "INVALID_INPUT / NOT_CONVERGED, no pose",
-                                "; ".join(f"{k}: {s}" for k, (s, _w, _u) in statuses.items())))
+            out.append(
+                Identity(
+                    f"dk_newton ({lang}) fails with the right status",
+                    all(s == w and untouched for s, w, untouched in statuses.values()),
+                    "INVALID_INPUT / NOT_CONVERGED, no pose",
+                    "; ".join(f"{k}: {s}" for k, (s, _w, _u) in statuses.items()),
+                )
+            )
         st, it, got, _tol, _c = runs["c double"]
-        same = bool(np.array_equal(st, py_st) and np.array_equal(it, py_it)
-                    and np.nanmax(np.abs(got - py_p)) <= 1e-9)
-        out.append(Identity("dk_newton: the Python twin matches the C (double) step for step", same,
-                            "same statuses and iteration counts, poses within 1e-9 mm"))
+        same = bool(np.array_equal(st, py_st) and np.array_equal(it, py_it) and np.nanmax(np.abs(got - py_p)) <= 1e-9)
+        out.append(
+            Identity(
+                "dk_newton: the Python twin matches the C (double) step for step",
+                same,
+                "same statuses and iteration counts, poses within 1e-9 mm",
+            )
+        )
     return out

@@ -1,6 +1,7 @@
 """Identities of the derivation whose symbolic test would nest radicals, checked numerically:
 in mpmath at random workspace points, and SymPy's Jacobians against CasADi's automatic
 differentiation of the same expressions."""
+
 from __future__ import annotations
 
 import random
@@ -10,9 +11,9 @@ import mpmath
 import numpy as np
 import sympy as sp
 
-from ..model import parallel as M
 from ..autodiff.sx import matrix_to_sx
 from ..geometry import p_of_x
+from ..model import parallel as M
 from ..paper.check import Identity
 
 
@@ -25,18 +26,29 @@ def numeric_identities(model: M.Model, geo, n: int = 100, digits: int = 50, seed
     worst = {"jinv": mpmath.mpf(0), "ta": mpmath.mpf(0)}
     with mpmath.workdps(digits):
         for _ in range(n):
-            x = [mpmath.mpf(rng.uniform(*geo.r_range)), mpmath.mpf(rng.uniform(*geo.alpha_range)),
-                 mpmath.mpf(rng.uniform(*geo.beta_range))]
+            x = [
+                mpmath.mpf(rng.uniform(*geo.r_range)),
+                mpmath.mpf(rng.uniform(*geo.alpha_range)),
+                mpmath.mpf(rng.uniform(*geo.beta_range)),
+            ]
             p = list(p_of_x(*x))
             for key, lhs, rhs in (("jinv", jinv(*x), direct(*p)), ("ta", ta_x(*x), ta_p(*p))):
                 worst[key] = max(worst[key], mpmath.mnorm(lhs - rhs, "inf") / mpmath.mnorm(rhs, "inf"))
     limit = mpmath.mpf(10) ** (-(digits - 10))
     method = f"mpmath at {digits} digits, {n} random workspace points, relative error < 1e-{digits - 10}"
     return [
-        Identity("J_A^-1 T_A = dq/dp (eq. (8) against direct differentiation)", worst["jinv"] < limit, method,
-                 f"max relative difference {mpmath.nstr(worst['jinv'], 3)}"),
-        Identity("T_A(x) = T_A(p(x)) (both derivations of eq. (9))", worst["ta"] < limit, method,
-                 f"max relative difference {mpmath.nstr(worst['ta'], 3)}"),
+        Identity(
+            "J_A^-1 T_A = dq/dp (eq. (8) against direct differentiation)",
+            worst["jinv"] < limit,
+            method,
+            f"max relative difference {mpmath.nstr(worst['jinv'], 3)}",
+        ),
+        Identity(
+            "T_A(x) = T_A(p(x)) (both derivations of eq. (9))",
+            worst["ta"] < limit,
+            method,
+            f"max relative difference {mpmath.nstr(worst['ta'], 3)}",
+        ),
     ]
 
 

@@ -1,6 +1,7 @@
 """The test points of the verification: random poses over the workspace box and the arguments
 of every kernel there, drawn per argument name (so a new kernel needs nothing here unless it has
 an argument of a new kind)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -25,14 +26,16 @@ def random_inputs(geo, n: int, seed: int = 20261213, spill: float = 0.05) -> dic
     x = np.stack([r, al, be], axis=-1)
     p = p_of_x(x)
     A = rng.normal(size=(n, 3, 3)) * 0.2
-    K = 500.0 * (np.eye(3) + A @ np.swapaxes(A, 1, 2))      # symmetric positive definite, 1/s
+    K = 500.0 * (np.eye(3) + A @ np.swapaxes(A, 1, 2))  # symmetric positive definite, 1/s
     machine = machine_inputs(geo, p, seed, spill) if geo.has_machine else {}
     return machine | {
-        "x": x, "p": p,
-        "tau": rng.uniform(-1000.0, 1000.0, (n, 3)),          # N
-        "qd_offset": rng.uniform(-20.0, 20.0, (n, 3)),        # mm, added to q(p)
-        "qd_dot": rng.uniform(-200.0, 200.0, (n, 3)),         # mm/s
-        "K": K, "dt": np.full(n, 1e-3),
+        "x": x,
+        "p": p,
+        "tau": rng.uniform(-1000.0, 1000.0, (n, 3)),  # N
+        "qd_offset": rng.uniform(-20.0, 20.0, (n, 3)),  # mm, added to q(p)
+        "qd_dot": rng.uniform(-200.0, 200.0, (n, 3)),  # mm/s
+        "K": K,
+        "dt": np.full(n, 1e-3),
         # directions of random length 1e-3 .. 1e3 (the ratios normalise u themselves)
         "u": rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-3, 3, (n, 1)),
     }
@@ -57,14 +60,26 @@ def machine_inputs(geo, p, seed: int, spill: float) -> dict:
         theta = rng.uniform(lo - w, hi + w, (n, nm.n))
         out["theta"] = theta
         out["T"] = nm.tool_pose(p, theta)
-        branches = nm.tool_ik_branches(out["T"])["theta"]                    # (n, 2, nw) principal
-        gen = np.argmin(np.sum(np.abs(np.cos(branches) - np.cos(theta)[:, None])
-                               + np.abs(np.sin(branches) - np.sin(theta)[:, None]), -1), -1)
+        branches = nm.tool_ik_branches(out["T"])["theta"]  # (n, 2, nw) principal
+        gen = np.argmin(
+            np.sum(
+                np.abs(np.cos(branches) - np.cos(theta)[:, None]) + np.abs(np.sin(branches) - np.sin(theta)[:, None]),
+                -1,
+            ),
+            -1,
+        )
         other = branches[np.arange(n), 1 - gen]
         kind = np.arange(n) % len(REF_KINDS)
         near = theta + rng.normal(0.0, 0.05, theta.shape) + 2 * np.pi * rng.integers(-1, 2, theta.shape)
-        angles = np.where((kind == 1)[:, None], near, np.where((kind == 2)[:, None],
-                          other + rng.normal(0.0, 0.05, theta.shape), rng.uniform(lo - 1.0, hi + 1.0, theta.shape)))
+        angles = np.where(
+            (kind == 1)[:, None],
+            near,
+            np.where(
+                (kind == 2)[:, None],
+                other + rng.normal(0.0, 0.05, theta.shape),
+                rng.uniform(lo - 1.0, hi + 1.0, theta.shape),
+            ),
+        )
         out["ref"] = np.concatenate([rng.uniform(500.0, 2000.0, (n, 3)), angles], -1)
         out["ref_none"] = kind == 0
     else:
@@ -73,8 +88,10 @@ def machine_inputs(geo, p, seed: int, spill: float) -> dict:
 
 
 # arguments drawn relative to the pose's leg lengths rather than on their own
-DERIVED = {"qd": lambda inputs, i, ik_q: ik_q[i] + inputs["qd_offset"][i],
-           "ref": lambda inputs, i, ik_q: None if inputs["ref_none"][i] else inputs["ref"][i]}
+DERIVED = {
+    "qd": lambda inputs, i, ik_q: ik_q[i] + inputs["qd_offset"][i],
+    "ref": lambda inputs, i, ik_q: None if inputs["ref_none"][i] else inputs["ref"][i],
+}
 
 
 def kernel_inputs(k: Kernel, inputs: dict, i: int, ik_q) -> dict:

@@ -15,6 +15,7 @@ dependency chain, under 60 here, and a factor 2 for the rounding of the input-in
 constants).  ``scale`` is the size of what is summed, not of the result: for e = q_d - q it is
 |q|, for v and p_next it includes the terms that form them.
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -23,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model import parallel as M
 from .. import runtime
 from ..autodiff import sx as casadi_sx
 from ..backends import casadi as casadi_backend
-from ..kernels import BY_NAME, Kernel
 from ..conventions.status import DEFINED, Status
 from ..conventions.tolerances import UNIT_ROUNDOFF
+from ..kernels import BY_NAME, Kernel
+from ..model import parallel as M
 from .inputs import kernel_inputs, random_inputs
 from .reference import DIGITS, Reference  # noqa: F401  (DIGITS: part of this module's interface)
 
@@ -37,6 +38,7 @@ ERROR_GROWTH = 2.0**7
 
 
 # --- calling the kernels ----------------------------------------------------------------------
+
 
 def reference_ik_q(ref: Reference, inputs: dict, cast) -> np.ndarray:
     """q(p) at each point (at p rounded by ``cast``), for q_d = q(p) + offset."""
@@ -46,8 +48,10 @@ def reference_ik_q(ref: Reference, inputs: dict, cast) -> np.ndarray:
 
 def point_calls(k: Kernel, inputs: dict, ik_q, cast) -> list[dict]:
     """The arguments of ``k`` at every test point, rounded to the precision by ``cast``."""
-    return [{key: None if v is None else cast(v) for key, v in kernel_inputs(k, inputs, i, ik_q).items()}
-            for i in range(len(ik_q))]
+    return [
+        {key: None if v is None else cast(v) for key, v in kernel_inputs(k, inputs, i, ik_q).items()}
+        for i in range(len(ik_q))
+    ]
 
 
 @dataclass
@@ -61,7 +65,7 @@ class Expected:
     kappa: float
     status: int
     strict: bool
-    decided: bool = True      # the values are decided beyond rounding (tool_ik: the branch, the turns)
+    decided: bool = True  # the values are decided beyond rounding (tool_ik: the branch, the turns)
 
 
 PRECISION = {u: p for p, u in UNIT_ROUNDOFF.items()}
@@ -71,14 +75,18 @@ def expected(ref: Reference, k: Kernel, args: dict, u: float) -> Expected:
     if BY_NAME[k.name].machine:
         o = ref.evaluate_tool(k.name, args, PRECISION[u])
         rv = [np.array([float(c) for c in r], dtype=np.float64) for r in (o.refs or [])]
-        sc = [np.broadcast_to(np.array([float(s) for s in np.ravel([s_])]), r.shape).astype(np.float64)
-              for s_, r in zip(o.scales or [], rv)]
+        sc = [
+            np.broadcast_to(np.array([float(s) for s in np.ravel([s_])]), r.shape).astype(np.float64)
+            for s_, r in zip(o.scales or [], rv)
+        ]
         return Expected(rv, sc, float(o.kappa), o.status, o.strict, o.decided)
     refs, scales, kappa, x = ref.evaluate(k.name, args)
     inside, margin = ref.inside(x)
     rv = [np.array([float(c) for c in r], dtype=np.float64) for r in refs]
-    sc = [np.broadcast_to(np.array([float(s) for s in np.ravel([s_])]), r.shape).astype(np.float64)
-          for s_, r in zip(scales, rv)]
+    sc = [
+        np.broadcast_to(np.array([float(s) for s in np.ravel([s_])]), r.shape).astype(np.float64)
+        for s_, r in zip(scales, rv)
+    ]
     return Expected(rv, sc, float(kappa), Status.OK if inside else Status.OUTSIDE_WORKSPACE, margin > 1e3 * u)
 
 
@@ -88,30 +96,52 @@ class KernelResult:
     language: str
     precision: str
     points: int
-    max_error: float          # in units of the tolerance's u * kappa * scale, i.e. err / (u kappa)
-    tolerance: float          # ERROR_GROWTH: the bound on max_error
+    max_error: float  # in units of the tolerance's u * kappa * scale, i.e. err / (u kappa)
+    tolerance: float  # ERROR_GROWTH: the bound on max_error
     status_mismatches: int
-    max_relative_error: float = 0.0   # max err itself (normwise, relative to scale)
-    undecided: int = 0                # points within rounding of a choice (tool_ik): not judged
+    max_relative_error: float = 0.0  # max err itself (normwise, relative to scale)
+    undecided: int = 0  # points within rounding of a choice (tool_ik): not judged
 
     @property
     def passed(self) -> bool:
         return self.max_error <= self.tolerance and self.status_mismatches == 0
 
     def as_json(self):
-        return {"function": self.function, "language": self.language, "precision": self.precision,
-                "points": self.points, "max_error_ulps": self.max_error, "tolerance_ulps": self.tolerance,
-                "status_mismatches": self.status_mismatches, "max_relative_error": self.max_relative_error,
-                "undecided": self.undecided, "status": "pass" if self.passed else "fail"}
+        return {
+            "function": self.function,
+            "language": self.language,
+            "precision": self.precision,
+            "points": self.points,
+            "max_error_ulps": self.max_error,
+            "tolerance_ulps": self.tolerance,
+            "status_mismatches": self.status_mismatches,
+            "max_relative_error": self.max_relative_error,
+            "undecided": self.undecided,
+            "status": "pass" if self.passed else "fail",
+        }
 
 
-def verify(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1000, seed: int = 20261213,
-           languages=("c", "python"), precisions=("double", "float")) -> list[KernelResult]:
+def verify(
+    out_dir: Path,
+    deriv: M.Derivation,
+    kernels: list[Kernel],
+    n: int = 1000,
+    seed: int = 20261213,
+    languages=("c", "python"),
+    precisions=("double", "float"),
+) -> list[KernelResult]:
     return list(results(out_dir, deriv, kernels, n, seed, languages, precisions))
 
 
-def results(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 1000, seed: int = 20261213,
-            languages=("c", "python"), precisions=("double", "float")):
+def results(
+    out_dir: Path,
+    deriv: M.Derivation,
+    kernels: list[Kernel],
+    n: int = 1000,
+    seed: int = 20261213,
+    languages=("c", "python"),
+    precisions=("double", "float"),
+):
     """Each kernel of ``out_dir`` against the model at ``n`` random points, one
     :class:`KernelResult` per kernel, language and precision, yielded as soon as it is known."""
     geo = deriv.geometry
@@ -126,7 +156,7 @@ def results(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 
                 runners.append(("c", prec, runtime.CLibrary(lib, name, kernels, prec)))
         if "python" in languages:
             runners.append(("python", "double", runtime.load_python(out_dir, name)))
-        if "casadi" in languages:     # the saved CasADi functions: no status, only some kernels
+        if "casadi" in languages:  # the saved CasADi functions: no status, only some kernels
             runners.append(("casadi", "double", casadi_backend.load_saved(out_dir, name, geo)))
         for lang, prec, runner in runners:
             u = UNIT_ROUNDOFF[prec]
@@ -141,7 +171,7 @@ def results(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 
                 written = DEFINED + k.written_on
                 for i, args in enumerate(calls):
                     status, got = got_all[i]
-                    if got is None:          # CasADi without an optional argument: not exported
+                    if got is None:  # CasADi without an optional argument: not exported
                         continue
                     want = expected(ref, k, args, u)
                     if status is not None and want.strict and status != want.status:
@@ -162,8 +192,10 @@ def _run(lang, runner, k: Kernel, calls):
     if lang == "c":
         return [runner.call(k.name, args) for args in calls]
     if lang == "casadi":
-        return [(None, None) if any(v is None for v in args.values()) else
-                (None, casadi_sx.call_flat(runner[k.name], args)) for args in calls]
+        return [
+            (None, None) if any(v is None for v in args.values()) else (None, casadi_sx.call_flat(runner[k.name], args))
+            for args in calls
+        ]
     # vectorised, one call per pattern of optional arguments left out (None)
     fn = getattr(runner, k.name)
     out = [None] * len(calls)
@@ -171,9 +203,10 @@ def _run(lang, runner, k: Kernel, calls):
     for i, c in enumerate(calls):
         groups.setdefault(tuple(c[a.name] is None for a in k.inputs), []).append(i)
     for absent, idx in groups.items():
-        args = [None if gone else
-                np.array([calls[i][a.name] for i in idx], dtype=np.float64).reshape((len(idx),) + a.shape)
-                for a, gone in zip(k.inputs, absent)]
+        args = [
+            None if gone else np.array([calls[i][a.name] for i in idx], dtype=np.float64).reshape((len(idx),) + a.shape)
+            for a, gone in zip(k.inputs, absent)
+        ]
         res = fn(*args, return_status=True)
         *outs, status = res if isinstance(res, tuple) else (res,)
         for j, i in enumerate(idx):
@@ -182,11 +215,13 @@ def _run(lang, runner, k: Kernel, calls):
 
 
 def report_line(r) -> str:
-    return (f"{r.function:22s} {r.language:6s} {r.precision:6s} n={r.points:<6d} "
-            f"max err {r.max_error:8.2f} u*kappa (limit {r.tolerance:.0f})"
-            f"{'' if r.status_mismatches == 0 else f'  status mismatches {r.status_mismatches}'}"
-            f"{'' if not r.undecided else f'  ({r.undecided} within rounding of a choice)'}"
-            f"  {'ok' if r.passed else 'FAIL'}")
+    return (
+        f"{r.function:22s} {r.language:6s} {r.precision:6s} n={r.points:<6d} "
+        f"max err {r.max_error:8.2f} u*kappa (limit {r.tolerance:.0f})"
+        f"{'' if r.status_mismatches == 0 else f'  status mismatches {r.status_mismatches}'}"
+        f"{'' if not r.undecided else f'  ({r.undecided} within rounding of a choice)'}"
+        f"  {'ok' if r.passed else 'FAIL'}"
+    )
 
 
 def main_report(results) -> str:

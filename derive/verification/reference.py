@@ -5,18 +5,18 @@ printing) at 40 significant digits, at the very inputs the kernel received (alre
 the kernel's precision); what each kernel must compute from those values is its spec's
 reference (:mod:`derive.kernels.references`).
 """
+
 from __future__ import annotations
 
 import mpmath
 import numpy as np
 import sympy as sp
 
-from ..model import parallel as M
+from ..conventions.tolerances import REFERENCE_DIGITS
 from ..kernels import BY_NAME
 from ..kernels.references import flat as _flat
-from ..conventions.tolerances import REFERENCE_DIGITS
-from ..machine import Machine
-from ..machine import MachineReference
+from ..machine import Machine, MachineReference
+from ..model import parallel as M
 
 DIGITS = REFERENCE_DIGITS
 
@@ -64,14 +64,23 @@ class Reference:
                 kind, vals = key
                 x = [mpmath.mpf(v) for v in vals] if kind == "x" else self.x_of_p(vals)
                 Ji = self._Ji(*x)
-                J = Ji ** -1
-                self._cache[key] = ModelValues({
-                    # q: the joint values, encoder readings |d_i| - o_i (the lengths when o_i = 0)
-                    "x": x, "p": list(self._p(*x)), "R": _flat(self._R(*x)),
-                    "q": [qi - mpmath.mpf(repr(float(o))) for qi, o in zip(_flat(self._q(*x)), self.geo.leg_offsets)],
-                    "JA": _flat(self._JA(*x)), "TA": _flat(self._TA(*x)), "Ji": Ji, "J": J,
-                    "kappa": float(mpmath.mnorm(Ji, "inf") * mpmath.mnorm(J, "inf")),
-                })
+                J = Ji**-1
+                self._cache[key] = ModelValues(
+                    {
+                        # q: the joint values, encoder readings |d_i| - o_i (the lengths when o_i = 0)
+                        "x": x,
+                        "p": list(self._p(*x)),
+                        "R": _flat(self._R(*x)),
+                        "q": [
+                            qi - mpmath.mpf(repr(float(o))) for qi, o in zip(_flat(self._q(*x)), self.geo.leg_offsets)
+                        ],
+                        "JA": _flat(self._JA(*x)),
+                        "TA": _flat(self._TA(*x)),
+                        "Ji": Ji,
+                        "J": J,
+                        "kappa": float(mpmath.mnorm(Ji, "inf") * mpmath.mnorm(J, "inf")),
+                    }
+                )
         return self._cache[key]
 
     def evaluate(self, fn: str, inp: dict):
@@ -111,5 +120,3 @@ class ModelValues(dict):
             raise KeyError(key)
         self[key] = inverse_condition(self["Ji"])
         return self[key]
-
-

@@ -14,6 +14,7 @@ Errors are in units of u (2^-53 double, 2^-24 float): positions relative to L = 
 |t0 - c| (the longest lever), rotation entries absolute; each is held to 2^7 u, the kernels' bound.
 Returns Identity results and the measured numbers (for the check's JSON and docs/machine.md).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -21,22 +22,21 @@ from pathlib import Path
 import numpy as np
 
 from .. import runtime
+from ..conventions.status import DEFINED, Status
 from ..geometry import Geometry, p_of_x
 from ..machine import NumpyMachine
 from ..paper.check import Identity
-from ..conventions.status import DEFINED, Status
 from .kernels import ERROR_GROWTH, UNIT_ROUNDOFF
 
-FD_STEP_P = 1e-3       # mm
-FD_STEP_THETA = 1e-6   # rad
+FD_STEP_P = 1e-3  # mm
+FD_STEP_THETA = 1e-6  # rad
 
 
 def random_targets(geo: Geometry, n: int, seed: int = 2026):
     """p inside the workspace box, wrist angles inside the limits, and T = tool_pose(p, theta)."""
     nm = NumpyMachine(geo)
     rng = np.random.default_rng(seed)
-    x = np.stack([rng.uniform(*geo.r_range, n), rng.uniform(*geo.alpha_range, n),
-                  rng.uniform(*geo.beta_range, n)], -1)
+    x = np.stack([rng.uniform(*geo.r_range, n), rng.uniform(*geo.alpha_range, n), rng.uniform(*geo.beta_range, n)], -1)
     p = p_of_x(x)
     theta = rng.uniform(nm.limits[:, 0], nm.limits[:, 1], (n, nm.n))
     return p, theta, nm.tool_pose(p, theta)
@@ -49,21 +49,37 @@ def length_scale(nm: NumpyMachine) -> float:
 def pose_error(nm: NumpyMachine, T1, T2) -> tuple[float, float]:
     """(max |dP| in mm, max rotation-entry error): for a two-axis wrist only the tool's z axis."""
     rot = [5, 8, 11] if nm.n == 2 else list(range(3, 12))
-    return float(np.max(np.abs(T1[..., :3] - T2[..., :3]), initial=0.0)), \
-        float(np.max(np.abs(T1[..., rot] - T2[..., rot]), initial=0.0))
+    return float(np.max(np.abs(T1[..., :3] - T2[..., :3]), initial=0.0)), float(
+        np.max(np.abs(T1[..., rot] - T2[..., rot]), initial=0.0)
+    )
 
 
 def _runners(out_dir: Path, geo: Geometry, kernels):
     """(language, precision, tool_ik(T, ref), tool_pose(p, theta), ik_p(p), tool_fk(joints)), the
     C built into (or taken from) the build cache."""
     py = runtime.load_python(out_dir, geo.name)
-    out = [("python", "double", lambda T, ref: py.tool_ik(T, ref, return_status=True),
-            lambda p, th: py.tool_pose(p, th), lambda p: py.ik_p(p),
-            lambda j: py.tool_fk(j, return_status=True))]
+    out = [
+        (
+            "python",
+            "double",
+            lambda T, ref: py.tool_ik(T, ref, return_status=True),
+            lambda p, th: py.tool_pose(p, th),
+            lambda p: py.ik_p(p),
+            lambda j: py.tool_fk(j, return_status=True),
+        )
+    ]
     for prec in ("double", "float"):
         c = runtime.load_c(Path(out_dir), geo.name, prec, kernels)
-        out.append(("c", prec, _vectorised_ik(c), _vectorised(c, "tool_pose", ("p", "theta")),
-                    _vectorised(c, "ik_p", ("p",)), _vectorised_fk(c)))
+        out.append(
+            (
+                "c",
+                prec,
+                _vectorised_ik(c),
+                _vectorised(c, "tool_pose", ("p", "theta")),
+                _vectorised(c, "ik_p", ("p",)),
+                _vectorised_fk(c),
+            )
+        )
     return out
 
 
@@ -71,14 +87,18 @@ def _vectorised(c, fn, names):
     def call(*arrays):
         rows = [c.call(fn, dict(zip(names, args)))[1][0] for args in zip(*arrays)]
         return np.array(rows)
+
     return call
 
 
 def _vectorised_ik(c):
     def call(T, ref):
-        res = [c.call("tool_ik", {"T": t, "ref": None if ref is None else r})
-               for t, r in zip(T, ref if ref is not None else [None] * len(T))]
+        res = [
+            c.call("tool_ik", {"T": t, "ref": None if ref is None else r})
+            for t, r in zip(T, ref if ref is not None else [None] * len(T))
+        ]
         return np.array([o[0] for _, o in res]), np.array([s for s, _ in res])
+
     return call
 
 
@@ -87,6 +107,7 @@ def _vectorised_fk(c):
         res = [c.tool_fk(j) for j in joints]
         T = np.array([t if t is not None else np.full(12, np.nan) for _, t, _ in res])
         return T, np.array([it for _, _, it in res]), np.array([s for s, _, _ in res])
+
     return call
 
 
@@ -96,7 +117,7 @@ def round_trips(out_dir: Path, geo: Geometry, kernels, n: int = 200, seed: int =
     nm = NumpyMachine(geo)
     p, theta, T = random_targets(geo, n, seed)
     L = length_scale(nm)
-    branches = nm.tool_ik_branches(T)["theta"]                      # (n, 2, nw) principal angles
+    branches = nm.tool_ik_branches(T)["theta"]  # (n, 2, nw) principal angles
     legs = nm.legs(p)
     results, numbers = [], {}
     for lang, prec, ik, pose, ik_p, fk in _runners(out_dir, geo, kernels):
@@ -126,15 +147,24 @@ def round_trips(out_dir: Path, geo: Geometry, kernels, n: int = 200, seed: int =
         dP, dR = pose_error(nm, pose(pc, joints[:, 3:]), Tc)
         worst["position_u_L"] = max(worst["position_u_L"], dP / (u * L))
         worst["rotation_u"] = max(worst["rotation_u"], dR / u)
-        ok = (max(worst.values()) <= ERROR_GROWTH and wrong_branch == 0 and bad_status == 0 and null_ok
-              and bool(np.all(np.isin(status, DEFINED))))
-        results.append(Identity(
-            f"tool_pose(p, tool_ik(T)) = T on both branches and with ref NULL ({lang} {prec})", ok,
-            f"{n} random targets inside the workspace and the wrist limits, ref on each branch; "
-            f"bound {ERROR_GROWTH:.0f} u (positions in u L, L = {L:.0f} mm)",
-            f"max |dP| {worst['position_u_L']:.2f} u L, max |dR| {worst['rotation_u']:.2f} u, legs "
-            f"{worst['legs_u_L']:.2f} u L; wrong branch {wrong_branch}, other status {bad_status}, "
-            f"ref NULL gives the larger theta_2: {null_ok} (its least {null_min:.3g} rad)"))
+        ok = (
+            max(worst.values()) <= ERROR_GROWTH
+            and wrong_branch == 0
+            and bad_status == 0
+            and null_ok
+            and bool(np.all(np.isin(status, DEFINED)))
+        )
+        results.append(
+            Identity(
+                f"tool_pose(p, tool_ik(T)) = T on both branches and with ref NULL ({lang} {prec})",
+                ok,
+                f"{n} random targets inside the workspace and the wrist limits, ref on each branch; "
+                f"bound {ERROR_GROWTH:.0f} u (positions in u L, L = {L:.0f} mm)",
+                f"max |dP| {worst['position_u_L']:.2f} u L, max |dR| {worst['rotation_u']:.2f} u, legs "
+                f"{worst['legs_u_L']:.2f} u L; wrong branch {wrong_branch}, other status {bad_status}, "
+                f"ref NULL gives the larger theta_2: {null_ok} (its least {null_min:.3g} rad)",
+            )
+        )
         # tool_fk after tool_ik: dk_newton meets tol on the legs, so |dP| <= |J_tool| (tol + 2^7 u |q|)
         joints, _ = ik(Tc, None)
         Tf, iters, st = fk(joints)
@@ -146,14 +176,24 @@ def round_trips(out_dir: Path, geo: Geometry, kernels, n: int = 200, seed: int =
         q_err = tol + ERROR_GROWTH * u * float(np.max(legs))
         bound_P, bound_R = lever * q_err + ERROR_GROWTH * u * L, turn * q_err + ERROR_GROWTH * u
         fk_ok = bool(np.all(np.isin(st, DEFINED))) and dP <= bound_P and dR <= bound_R
-        results.append(Identity(f"tool_fk(tool_ik(T)) = T ({lang} {prec})", fk_ok,
-                                f"{n} targets, dk_newton from the default seed to tol {tol:g} mm",
-                                f"max |dP| {dP:.2e} mm (bound {bound_P:.2e}), max |dR| {dR:.2e} "
-                                f"(bound {bound_R:.2e}), at most {int(np.max(iters))} iterations"))
-        numbers[f"{lang} {prec}"] = {**worst, "wrong_branch": wrong_branch, "null_ref_theta2_min": null_min,
-                                     "tool_fk_position_mm": dP,
-                                     "tool_fk_rotation": dR, "tool_fk_iterations_max": int(np.max(iters)),
-                                     "points": n}
+        results.append(
+            Identity(
+                f"tool_fk(tool_ik(T)) = T ({lang} {prec})",
+                fk_ok,
+                f"{n} targets, dk_newton from the default seed to tol {tol:g} mm",
+                f"max |dP| {dP:.2e} mm (bound {bound_P:.2e}), max |dR| {dR:.2e} "
+                f"(bound {bound_R:.2e}), at most {int(np.max(iters))} iterations",
+            )
+        )
+        numbers[f"{lang} {prec}"] = {
+            **worst,
+            "wrong_branch": wrong_branch,
+            "null_ref_theta2_min": null_min,
+            "tool_fk_position_mm": dP,
+            "tool_fk_rotation": dR,
+            "tool_fk_iterations_max": int(np.max(iters)),
+            "points": n,
+        }
     return results, numbers
 
 
@@ -185,17 +225,22 @@ def jacobian_differences(out_dir: Path, geo: Geometry, n: int = 200, seed: int =
             R = py.tool_pose(p[i], theta[i])[3:].reshape(3, 3)
             dR = (Tp[3:] - Tm[3:]).reshape(3, 3) / (2 * h)
             cols.append(np.concatenate([(Tp[:3] - Tm[:3]) / (2 * h), _vee(dR @ R.T)]))
-        fd = np.stack(cols, -1)                                  # (6, 3 + n): per unit p, then theta
+        fd = np.stack(cols, -1)  # (6, 3 + n): per unit p, then theta
         fd = np.concatenate([fd[:, :3] @ Jpar[i], fd[:, 3:]], -1)
         for rows in (slice(0, 3), slice(3, 6)):
             for cs in (slice(0, 3), slice(3, None)):
                 size = max(float(np.max(np.abs(J[i][rows, cs]))), 1e-300)
                 worst = max(worst, float(np.max(np.abs(J[i][rows, cs] - fd[rows, cs]))) / size)
     ok = worst <= 1e-7
-    return [Identity("tool_jacobian = central differences of tool_pose (Python double)", ok,
-                     f"{n} random poses inside the workspace and the wrist limits, h = {FD_STEP_P:g} mm and "
-                     f"{FD_STEP_THETA:g} rad, per block relative to its size, bound 1e-7",
-                     f"max {worst:.2e}")], {"jacobian_vs_differences": worst, "points": n}
+    return [
+        Identity(
+            "tool_jacobian = central differences of tool_pose (Python double)",
+            ok,
+            f"{n} random poses inside the workspace and the wrist limits, h = {FD_STEP_P:g} mm and "
+            f"{FD_STEP_THETA:g} rad, per block relative to its size, bound 1e-7",
+            f"max {worst:.2e}",
+        )
+    ], {"jacobian_vs_differences": worst, "points": n}
 
 
 def singular_statuses(out_dir: Path, geo: Geometry, kernels):
@@ -215,15 +260,25 @@ def singular_statuses(out_dir: Path, geo: Geometry, kernels):
             joints, status = ik(Tc, r)
             want1 = np.zeros(len(T)) if r is None else r[:, 3].astype(cast).astype(np.float64)
             dP, dR = pose_error(nm, pose(pc, joints[:, 3:]), Tc)
-            good = (bool(np.all(status == Status.SINGULAR)) and bool(np.all(joints[:, 3] == want1))
-                    and dP <= ERROR_GROWTH * u * length_scale(nm) + 1e-9 * length_scale(nm)
-                    and dR <= ERROR_GROWTH * u + 1e-9)
+            good = (
+                bool(np.all(status == Status.SINGULAR))
+                and bool(np.all(joints[:, 3] == want1))
+                and dP <= ERROR_GROWTH * u * length_scale(nm) + 1e-9 * length_scale(nm)
+                and dR <= ERROR_GROWTH * u + 1e-9
+            )
             ok &= good
-            lines.append(f"{lang} {prec} ref {'NULL' if r is None else 'given'}: "
-                         f"{'ok' if good else 'FAIL'} (|dP| {dP:.1e} mm, |dR| {dR:.1e})")
-    return [Identity("tool_ik at the wrist singularity: SINGULAR, outputs written, theta_1 from ref (0 for NULL)",
-                     ok, "20 targets with theta_2 = 0; the pose reproduced to 2^7 u plus O(s) = 1e-9",
-                     "; ".join(lines))]
+            lines.append(
+                f"{lang} {prec} ref {'NULL' if r is None else 'given'}: "
+                f"{'ok' if good else 'FAIL'} (|dP| {dP:.1e} mm, |dR| {dR:.1e})"
+            )
+    return [
+        Identity(
+            "tool_ik at the wrist singularity: SINGULAR, outputs written, theta_1 from ref (0 for NULL)",
+            ok,
+            "20 targets with theta_2 = 0; the pose reproduced to 2^7 u plus O(s) = 1e-9",
+            "; ".join(lines),
+        )
+    ]
 
 
 def verify(out_dir: Path, geo: Geometry, kernels, n: int = 200) -> tuple[list[Identity], dict]:
@@ -232,6 +287,6 @@ def verify(out_dir: Path, geo: Geometry, kernels, n: int = 200) -> tuple[list[Id
     jac, jac_numbers = jacobian_differences(out_dir, geo, n)
     results = trips + jac
     nm = NumpyMachine(geo)
-    if np.linalg.norm(np.cross(nm.w[0], nm.u)) < 1e-12:      # singular at theta_2 = 0 (the shipped wrists)
+    if np.linalg.norm(np.cross(nm.w[0], nm.u)) < 1e-12:  # singular at theta_2 = 0 (the shipped wrists)
         results += singular_statuses(out_dir, geo, kernels)
     return results, {"round_trip": numbers, **jac_numbers}

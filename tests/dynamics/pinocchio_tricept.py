@@ -36,6 +36,7 @@ units: s = (p in mm, theta in rad), s_dot in mm/s and rad/s, s_ddot in mm/s^2 an
 (legs) and N m (wrist).  The `[dynamics]` table is read here with tomllib (the format of
 docs/dynamics.md); the kinematic part through derive.geometry.
 """
+
 from __future__ import annotations
 
 import functools
@@ -49,12 +50,13 @@ import pinocchio as pin
 
 from derive import geometry
 
-MM = 1e-3                       # m per mm
+MM = 1e-3  # m per mm
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 _E_X, _E_Y = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
 
 
 # --- the [dynamics] table ----------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class RigidBody:
@@ -84,12 +86,12 @@ class LegBody:
 
 @dataclass(frozen=True)
 class Dynamics:
-    gravity: tuple              # m/s^2, frame 0
-    moving: RigidBody           # frame 3
-    tube: RigidBody             # com from O_0 in frame 3 axes
-    cylinder: LegBody           # com from a_i along the leg
-    piston: LegBody             # com from B_i back along the leg
-    wrist: tuple                # RigidBody per wrist axis, frame 3 at zero angles
+    gravity: tuple  # m/s^2, frame 0
+    moving: RigidBody  # frame 3
+    tube: RigidBody  # com from O_0 in frame 3 axes
+    cylinder: LegBody  # com from a_i along the leg
+    piston: LegBody  # com from B_i back along the leg
+    wrist: tuple  # RigidBody per wrist axis, frame 3 at zero angles
 
 
 def _rigid(table: dict, key: str) -> RigidBody:
@@ -117,8 +119,14 @@ def dynamics_of(table: dict) -> Dynamics:
     if len(gravity) != 3:
         raise ValueError("dynamics.gravity: must be 3 numbers")
     wrist = tuple(_rigid(w, f"wrist[{j}]") for j, w in enumerate(table.get("wrist", [])))
-    return Dynamics(gravity, _rigid(table["moving"], "moving"), _rigid(table["tube"], "tube"),
-                    _leg(table["cylinder"], "cylinder"), _leg(table["piston"], "piston"), wrist)
+    return Dynamics(
+        gravity,
+        _rigid(table["moving"], "moving"),
+        _rigid(table["tube"], "tube"),
+        _leg(table["cylinder"], "cylinder"),
+        _leg(table["piston"], "piston"),
+        wrist,
+    )
 
 
 def load(path) -> tuple[geometry.Geometry, Dynamics]:
@@ -137,6 +145,7 @@ def load(path) -> tuple[geometry.Geometry, Dynamics]:
 
 
 # --- the model ---------------------------------------------------------------------------------
+
 
 def _translation(t) -> pin.SE3:
     return pin.SE3(np.eye(3), np.array(t, dtype=float))
@@ -173,8 +182,12 @@ class TriceptEngine:
         parent, previous = self.rod, np.zeros(3)
         for axis, body in zip(geo.wrist or (), dyn.wrist):
             c = np.array(axis.point) * MM
-            jid = m.addJoint(parent, pin.JointModelRevoluteUnaligned(np.array(axis.unit)),
-                             _translation(c - previous), f"wrist{len(self.wrist) + 1}")
+            jid = m.addJoint(
+                parent,
+                pin.JointModelRevoluteUnaligned(np.array(axis.unit)),
+                _translation(c - previous),
+                f"wrist{len(self.wrist) + 1}",
+            )
             m.appendBodyToJoint(jid, body.pinocchio(offset=c), pin.SE3.Identity())
             self.wrist.append(jid)
             parent, previous = jid, c
@@ -190,22 +203,32 @@ class TriceptEngine:
             m.appendBodyToJoint(pis, _leg_inertia(dyn.piston, -dyn.piston.com), pin.SE3.Identity())
             self.cylinders.append(cyl)
             self.pistons.append(pis)
-            self.tip_frames.append(m.addFrame(pin.Frame(f"tip{i + 1}", pis, pin.SE3.Identity(),
-                                                        pin.FrameType.OP_FRAME)))
-            self.anchor_frames.append(m.addFrame(pin.Frame(f"B{i + 1}", self.rod, _translation(self.b[i]),
-                                                           pin.FrameType.OP_FRAME)))
+            self.tip_frames.append(
+                m.addFrame(pin.Frame(f"tip{i + 1}", pis, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+            )
+            self.anchor_frames.append(
+                m.addFrame(pin.Frame(f"B{i + 1}", self.rod, _translation(self.b[i]), pin.FrameType.OP_FRAME))
+            )
         self.model = m
         self.data = m.createData()
         self.constraints = pin.StdVec_RigidConstraintModel()
         for i in range(3):
-            self.constraints.append(pin.RigidConstraintModel(
-                pin.ContactType.CONTACT_3D, m, self.pistons[i], pin.SE3.Identity(), self.rod,
-                _translation(self.b[i]), pin.LOCAL))
+            self.constraints.append(
+                pin.RigidConstraintModel(
+                    pin.ContactType.CONTACT_3D,
+                    m,
+                    self.pistons[i],
+                    pin.SE3.Identity(),
+                    self.rod,
+                    _translation(self.b[i]),
+                    pin.LOCAL,
+                )
+            )
         self.constraint_data = pin.StdVec_RigidConstraintData()
         for c in self.constraints:
             self.constraint_data.append(c.createData())
         pin.initConstraintDynamics(m, self.data, self.constraints, self.constraint_data)
-        self.prox = pin.ProximalSettings(1e-14, 0.0, 1)     # mu = 0, one step: the exact KKT solve
+        self.prox = pin.ProximalSettings(1e-14, 0.0, 1)  # mu = 0, one step: the exact KKT solve
         iq, iv = m.idx_qs, m.idx_vs
         self.leg_v = [iv[j] for j in self.pistons]
         self.wrist_v = [iv[j] for j in self.wrist]
@@ -221,15 +244,17 @@ class TriceptEngine:
         R = geometry.rotation([r, al, be])
         q = np.zeros(self.model.nq)
         iq = self._iq
-        q[iq[self.tube]:iq[self.tube] + 2] = (al, be)
+        q[iq[self.tube] : iq[self.tube] + 2] = (al, be)
         q[iq[self.rod]] = r
         for i in range(3):
             d = p + R @ self.b[i] - self.a[i]
             length = float(np.linalg.norm(d))
             u = d / length
             # u = R_y(gamma) R_x(delta) e_z = (sin(gamma) cos(delta), -sin(delta), cos(gamma) cos(delta))
-            q[iq[self.cylinders[i]]:iq[self.cylinders[i]] + 2] = (math.atan2(u[0], u[2]),
-                                                                  math.atan2(-u[1], math.hypot(u[0], u[2])))
+            q[iq[self.cylinders[i]] : iq[self.cylinders[i]] + 2] = (
+                math.atan2(u[0], u[2]),
+                math.atan2(-u[1], math.hypot(u[0], u[2])),
+            )
             q[iq[self.pistons[i]]] = length
         for j, jid in enumerate(self.wrist):
             q[iq[jid]] = s[3 + j]
@@ -252,8 +277,9 @@ class TriceptEngine:
     def loop_rows(self) -> np.ndarray:
         """(9, nv): the velocity of each piston's end minus that of B_i, frame 0 (after
         ``_kinematics``)."""
-        return np.vstack([self._frame_jacobian(t) - self._frame_jacobian(b)
-                          for t, b in zip(self.tip_frames, self.anchor_frames)])
+        return np.vstack(
+            [self._frame_jacobian(t) - self._frame_jacobian(b) for t, b in zip(self.tip_frames, self.anchor_frames)]
+        )
 
     def _state_rows(self) -> np.ndarray:
         """(nv, nv): the loop rows, then p_dot's and theta_dot's rows (after ``_kinematics``)."""
@@ -287,11 +313,19 @@ class TriceptEngine:
         """The largest gap (m), relative velocity (m/s) and relative classical acceleration (m/s^2)
         between a piston's end and its platform point B_i."""
         self._kinematics(q, v, a)
-        gap = max(np.linalg.norm(self.data.oMf[t].translation - self.data.oMf[b].translation)
-                  for t, b in zip(self.tip_frames, self.anchor_frames))
+        gap = max(
+            np.linalg.norm(self.data.oMf[t].translation - self.data.oMf[b].translation)
+            for t, b in zip(self.tip_frames, self.anchor_frames)
+        )
         vel = 0.0 if v is None else float(np.max(np.abs(self.loop_rows() @ v)))
-        acc = 0.0 if a is None else max(np.linalg.norm(self._classical(t) - self._classical(b))
-                                        for t, b in zip(self.tip_frames, self.anchor_frames))
+        acc = (
+            0.0
+            if a is None
+            else max(
+                np.linalg.norm(self._classical(t) - self._classical(b))
+                for t, b in zip(self.tip_frames, self.anchor_frames)
+            )
+        )
         return float(gap), vel, float(acc)
 
     def generalized_forces(self, tau) -> np.ndarray:
@@ -308,11 +342,14 @@ class TriceptEngine:
         """Pinocchio's constraint dynamics: the joints' accelerations (SI).  Its factorisation needs
         a positive-definite joint-space mass matrix: with a massless body (a leg, the tube) it gives
         NaN, refused here (``inverse_dynamics`` inverts no mass matrix and takes massless bodies)."""
-        a = pin.constraintDynamics(self.model, self.data, q, v, self.generalized_forces(tau),
-                                   self.constraints, self.constraint_data, self.prox)
+        a = pin.constraintDynamics(
+            self.model, self.data, q, v, self.generalized_forces(tau), self.constraints, self.constraint_data, self.prox
+        )
         if not np.all(np.isfinite(a)):
-            raise ValueError("Pinocchio's constraint dynamics gave a non-finite acceleration: a massless body "
-                             "makes the joint-space mass matrix singular")
+            raise ValueError(
+                "Pinocchio's constraint dynamics gave a non-finite acceleration: a massless body "
+                "makes the joint-space mass matrix singular"
+            )
         return a
 
     def energy(self, q, v) -> float:
@@ -336,11 +373,17 @@ class TriceptEngine:
         s_ddot = np.asarray(s_ddot, dtype=float)
         q = self.configuration(s)
         v = self.velocity(q, s_dot)
-        self._kinematics(q, v)                      # a = 0: the rows' drift terms
+        self._kinematics(q, v)  # a = 0: the rows' drift terms
         rows = self._state_rows()
-        drift = np.concatenate([np.concatenate([self._classical(t) - self._classical(b)
-                                                for t, b in zip(self.tip_frames, self.anchor_frames)]),
-                                self._classical(self.platform_frame), np.zeros(self.n)])
+        drift = np.concatenate(
+            [
+                np.concatenate(
+                    [self._classical(t) - self._classical(b) for t, b in zip(self.tip_frames, self.anchor_frames)]
+                ),
+                self._classical(self.platform_frame),
+                np.zeros(self.n),
+            ]
+        )
         target = np.concatenate([np.zeros(9), s_ddot[:3] * MM, s_ddot[3:]])
         a = np.linalg.solve(rows, target - drift)
         effort = pin.rnea(self.model, self.data, q, v, a)
@@ -349,7 +392,7 @@ class TriceptEngine:
         for col, k in enumerate(self.leg_v + self.wrist_v):
             actuated[k, col] = 1.0
         split = np.linalg.solve(np.hstack([actuated, self.loop_rows().T]), effort)
-        return split[:self.dof]
+        return split[: self.dof]
 
     def inertia_matrix(self, s) -> np.ndarray:
         """M(s) of the Lagrangian in s, in SI (kg, kg m, kg m^2: the kinetic energy is

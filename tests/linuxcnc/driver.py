@@ -15,7 +15,9 @@ only while the program runs), every message of the error channel, and the status
 Everything goes into RESULT.json; a failure of the driver itself is recorded there too
 ("driver_error") and makes it exit 1.
 """
+
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -26,7 +28,7 @@ import linuxcnc
 
 HOME_TIMEOUT = 10.0
 PROGRAM_TIMEOUT = 30.0
-SETTLE = 0.05          # s recorded at rest after the program ended
+SETTLE = 0.05  # s recorded at rest after the program ended
 
 
 def connect():
@@ -37,7 +39,7 @@ def connect():
             stat = linuxcnc.stat()
             stat.poll()
             return stat
-        except Exception as exc:                  # noqa: BLE001 (linuxcnc raises SystemError)
+        except Exception as exc:  # noqa: BLE001 (linuxcnc raises SystemError)
             last = exc
             time.sleep(0.05)
     raise RuntimeError(f"cannot connect to LinuxCNC: {last}")
@@ -66,28 +68,39 @@ class Run:
             self.errors.append(msg[1])
 
     def pins(self):
-        names = ("fwd-calls", "fwd-failures", "fwd-fallbacks", "fwd-iterations-max", "fwd-status",
-                 "inv-failures", "inv-status")
+        names = (
+            "fwd-calls",
+            "fwd-failures",
+            "fwd-fallbacks",
+            "fwd-iterations-max",
+            "fwd-status",
+            "inv-failures",
+            "inv-status",
+        )
         if self.joints > 3:
             names += ("inv-singular", "inv-turns", "tool-length")
         got = {n: hal.get_value(f"{self.kins}.{n}") for n in names}
-        for n in ("tool-length", "inv-steps-max"):    # a rigid tool's module has these, the 3-axis one not
+        for n in ("tool-length", "inv-steps-max"):  # a rigid tool's module has these, the 3-axis one not
             if n not in got:
-                try:
+                with contextlib.suppress(Exception):  # hal raises a plain exception for a missing pin
                     got[n] = hal.get_value(f"{self.kins}.{n}")
-                except Exception:   # noqa: BLE001  (hal raises a plain exception for a missing pin)
-                    pass
         return got
 
     def status(self):
         s = self.stat
         s.poll()
         n, j = self.axes, self.joints
-        return {"position": list(s.position[:n]), "actual_position": list(s.actual_position[:n]),
-                "joint_position": list(s.joint_position[:j]),
-                "joint_actual_position": list(s.joint_actual_position[:j]),
-                "homed": list(s.homed[:j]), "task_state": s.task_state, "interp_state": s.interp_state,
-                "motion_mode": s.motion_mode, "pins": self.pins()}
+        return {
+            "position": list(s.position[:n]),
+            "actual_position": list(s.actual_position[:n]),
+            "joint_position": list(s.joint_position[:j]),
+            "joint_actual_position": list(s.joint_actual_position[:j]),
+            "homed": list(s.homed[:j]),
+            "task_state": s.task_state,
+            "interp_state": s.interp_state,
+            "motion_mode": s.motion_mode,
+            "pins": self.pins(),
+        }
 
     def wait(self, cond, timeout, what):
         t0 = time.monotonic()
@@ -110,7 +123,7 @@ class Run:
         self.cmd.wait_complete()
         self.cmd.home(-1)
         self.cmd.wait_complete()
-        self.wait(lambda s: all(s.homed[:self.joints]), HOME_TIMEOUT, "homing")
+        self.wait(lambda s: all(s.homed[: self.joints]), HOME_TIMEOUT, "homing")
         time.sleep(0.1)
         self.drain_errors()
         return {"before": before, "after": self.status(), "errors": list(self.errors)}
@@ -129,7 +142,7 @@ class Run:
         self.cmd.program_open(path)
         self.cmd.wait_complete()
         rows = []
-        self.read_samples([])                          # anything left from before
+        self.read_samples([])  # anything left from before
         hal.set_p("sampler.0.enable", "1")
         t0 = time.monotonic()
         self.cmd.auto(linuxcnc.AUTO_RUN, 0)
@@ -154,9 +167,15 @@ class Run:
         time.sleep(0.01)
         self.read_samples(rows)
         self.drain_errors()
-        return {"file": path, "columns": ["sampleno"] + self.columns, "samples": rows,
-                "overruns": hal.get_value("sampler.0.overruns"), "seconds": elapsed,
-                "errors": list(self.errors), "final": self.status()}
+        return {
+            "file": path,
+            "columns": ["sampleno"] + self.columns,
+            "samples": rows,
+            "overruns": hal.get_value("sampler.0.overruns"),
+            "seconds": elapsed,
+            "errors": list(self.errors),
+            "final": self.status(),
+        }
 
 
 def main():
@@ -174,7 +193,7 @@ def main():
         for path in args.programs:
             result["programs"].append(run.program(path))
         result["end"] = run.status()
-    except Exception:                                  # noqa: BLE001 (recorded for the test)
+    except Exception:  # noqa: BLE001 (recorded for the test)
         result["driver_error"] = traceback.format_exc()
         code = 1
     with open(args.out, "w", encoding="utf-8") as fh:

@@ -11,6 +11,7 @@ on the package's private worlds (derive/headless/world.py).
 * :class:`Bystander` is a LinuxCNC started beside them as a user's session is: on the machine's
   /tmp, SysV IPC, network and module folder.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,7 +27,7 @@ from derive.headless import world
 HERE = Path(__file__).resolve().parent
 DRIVER = HERE / "driver.py"
 BYSTANDER = HERE / "bystander"
-RUN_TIMEOUT = 120                         # s, the whole LinuxCNC run (then killed whole)
+RUN_TIMEOUT = 120  # s, the whole LinuxCNC run (then killed whole)
 MACHINE_LOCK = Path("/tmp/linuxcnc.lock")  # LinuxCNC's own lock file: a LinuxCNC runs on the machine
 
 
@@ -47,12 +48,14 @@ def modinc_flags(scratch: Path) -> list[str]:
     modinc = subprocess.run(["halcompile", "--print-modinc"], capture_output=True, text=True, check=True).stdout.strip()
     mk = scratch / "flags.mk"
     mk.write_text(f"include {modinc}\nprint-flags:\n\t@echo $(EXTRA_CFLAGS)\n")
-    out = subprocess.run(["make", "-s", "-f", str(mk), "print-flags"], cwd=scratch, capture_output=True, text=True,
-                         check=True).stdout
+    out = subprocess.run(
+        ["make", "-s", "-f", str(mk), "print-flags"], cwd=scratch, capture_output=True, text=True, check=True
+    ).stdout
     return out.split()
 
 
 # --- running LinuxCNC ---------------------------------------------------------------------------
+
 
 def columns(module: str, joints: int = 3, axes: str = "xyz") -> list[tuple[str, str]]:
     """(pin, sampler type) recorded every servo cycle: at most 20, sampler's limit.  The whole
@@ -71,16 +74,24 @@ def columns(module: str, joints: int = 3, axes: str = "xyz") -> list[tuple[str, 
     cols += [(f"joint.{j}.pos-fb", "f") for j in range(3)]
     cols += [(f"axis.{a}.pos-cmd", "f") for a in "xyz"]
     cols += [(f"{module}.fwd-{a}", "f") for a in "xyz"]
-    cols += [(f"{module}.fwd-iterations", "s"), (f"{module}.fwd-status", "s"), (f"{module}.fwd-calls", "u"),
-             (f"{module}.fwd-failures", "u"), ("motion.program-line", "s")]
+    cols += [
+        (f"{module}.fwd-iterations", "s"),
+        (f"{module}.fwd-status", "s"),
+        (f"{module}.fwd-calls", "u"),
+        (f"{module}.fwd-failures", "u"),
+        ("motion.program-line", "s"),
+    ]
     return cols
 
 
 def _sampler_hal(cols, depth: int) -> str:
     cfg = "".join(t for _, t in cols)
-    lines = ["# written by tests/linuxcnc/lcnc.py: every servo cycle of these pins into the sampler FIFO",
-             f"loadrt sampler depth={depth} cfg={cfg}", "addf sampler.0 servo-thread",
-             "setp sampler.0.enable 0"]
+    lines = [
+        "# written by tests/linuxcnc/lcnc.py: every servo cycle of these pins into the sampler FIFO",
+        f"loadrt sampler depth={depth} cfg={cfg}",
+        "addf sampler.0 servo-thread",
+        "setp sampler.0.enable 0",
+    ]
     lines += [f"net smp-{i} {pin} => sampler.0.pin.{i}" for i, (pin, _) in enumerate(cols)]
     return "\n".join(lines) + "\n"
 
@@ -95,8 +106,17 @@ def _ini_for_test(text: str, name: str, display: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def run(config: Path, name: str, programs: list[Path], scratch: Path, so: Path, depth: int = 4000,
-        joints: int = 3, axes: str = "xyz", hal_lines: tuple[str, ...] = ()) -> tuple[dict, dict]:
+def run(
+    config: Path,
+    name: str,
+    programs: list[Path],
+    scratch: Path,
+    so: Path,
+    depth: int = 4000,
+    joints: int = 3,
+    axes: str = "xyz",
+    hal_lines: tuple[str, ...] = (),
+) -> tuple[dict, dict]:
     """Run LinuxCNC on a copy of ``config`` with the driver executing ``programs``, the module ``so``
     (from :func:`build`) loadable in its world.  Returns (the driver's result, facts about the run:
     exit code, seconds, output).  ``hal_lines`` are added to the sampler's HAL file (e.g. a setp)."""
@@ -109,9 +129,19 @@ def run(config: Path, name: str, programs: list[Path], scratch: Path, so: Path, 
         shutil.copy(p, work / p.name)
     result = scratch / "result.json"
     spec = scratch / "driver.json"
-    spec.write_text(json.dumps({"out": str(result), "kins": module, "cfg": "".join(t for _, t in cols),
-                                "columns": [pin for pin, _ in cols], "programs": [str(work / p.name) for p in programs],
-                                "joints": joints, "axes": len(axes)}))
+    spec.write_text(
+        json.dumps(
+            {
+                "out": str(result),
+                "kins": module,
+                "cfg": "".join(t for _, t in cols),
+                "columns": [pin for pin, _ in cols],
+                "programs": [str(work / p.name) for p in programs],
+                "joints": joints,
+                "axes": len(axes),
+            }
+        )
+    )
     display = f"{DRIVER} {spec}"
     ini = work / f"{name}.ini"
     ini.write_text(_ini_for_test(ini.read_text(), name, display))
@@ -145,9 +175,27 @@ class Bystander:
         os.chown(self.fifo, world.NOBODY, -1)
         env = world.environment()
         env.update(RTAPI_UID=str(world.NOBODY), RTAPI_FIFO_PATH=str(self.fifo / "rtapi_fifo"))
-        self.proc = subprocess.Popen(["timeout", "-k", "10", "600", "unshare", "--pid", "--fork", "--mount-proc",
-                                      "--kill-child", "linuxcnc", "-r", str(ini)], cwd=self.work, env=env,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.proc = subprocess.Popen(
+            [
+                "timeout",
+                "-k",
+                "10",
+                "600",
+                "unshare",
+                "--pid",
+                "--fork",
+                "--mount-proc",
+                "--kill-child",
+                "linuxcnc",
+                "-r",
+                str(ini),
+            ],
+            cwd=self.work,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
 
     def read(self) -> dict:
         try:

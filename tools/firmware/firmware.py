@@ -15,6 +15,7 @@ paper's trajectory, run for the paper's geometry only; for another one they are 
 --build DIR); the numbers of the last run are collected in results.json there (docs/firmware.md quotes
 them).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,6 +35,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 import harness  # noqa: E402
+
 from derive import geometry, runtime, verification  # noqa: E402
 from derive.commands.common import default_out  # noqa: E402
 
@@ -50,8 +52,15 @@ STACK_BUDGET = {"m4f": 384, "m7": 768}
 # -fno-math-errno lets sqrtf/sqrt become one vsqrt instruction (the kernels test the argument
 # before every square root, so errno could never be set anyway).  No loops today, but a zeroing
 # loop must never turn into a memset call.
-FIRMWARE_FLAGS = ["-O2", "-fno-math-errno", "-fno-tree-loop-distribute-patterns", "-ffunction-sections",
-                  "-fdata-sections", "-fstack-usage", "-fcallgraph-info=su"]
+FIRMWARE_FLAGS = [
+    "-O2",
+    "-fno-math-errno",
+    "-fno-tree-loop-distribute-patterns",
+    "-ffunction-sections",
+    "-fdata-sections",
+    "-fstack-usage",
+    "-fcallgraph-info=su",
+]
 # The only library calls a kernel object may make: trig where the formulation needs it (x-kernels).
 ALLOWED_CALLS = {"float": {"sinf", "cosf", "atan2f"}, "double": {"sin", "cos", "atan2"}}
 
@@ -66,10 +75,16 @@ class Target:
 
 
 TARGETS = {
-    "m4f": Target("m4f", "Cortex-M4F", "float",
-                  ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"), "mps2-an386"),
-    "m7": Target("m7", "Cortex-M7", "double",
-                 ("-mcpu=cortex-m7", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv5-d16"), "mps2-an500"),
+    "m4f": Target(
+        "m4f",
+        "Cortex-M4F",
+        "float",
+        ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"),
+        "mps2-an386",
+    ),
+    "m7": Target(
+        "m7", "Cortex-M7", "double", ("-mcpu=cortex-m7", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv5-d16"), "mps2-an500"
+    ),
 }
 
 
@@ -109,7 +124,7 @@ class Setup:
     geometry: Path
     out: Path
     name: str
-    paper: bool              # the paper's machine: its case study and the servo example apply
+    paper: bool  # the paper's machine: its case study and the servo example apply
     build_dir: Path | None = None
 
     @property
@@ -130,14 +145,19 @@ class Setup:
         return self.build_dir or BUILD_ROOT / self.name
 
 
-def configure(geometry_file: Path = geometry.DEFAULT_GEOMETRY, out: Path = ROOT / "generated",
-              validate: bool = True, build: Path | None = None) -> Setup:
+def configure(
+    geometry_file: Path = geometry.DEFAULT_GEOMETRY,
+    out: Path = ROOT / "generated",
+    validate: bool = True,
+    build: Path | None = None,
+) -> Setup:
     """The setup for ``out`` generated from ``geometry_file``; with ``validate``, refuses a folder
     that lacks the C or was generated from another geometry (its manifest says which)."""
     geo = geometry.load(geometry_file)
     paper = geo.sha256 == geometry.load(geometry.DEFAULT_GEOMETRY).sha256
-    setup = Setup(Path(geometry_file).resolve(), Path(out).resolve(), geo.name, paper,
-                  Path(build).resolve() if build else None)
+    setup = Setup(
+        Path(geometry_file).resolve(), Path(out).resolve(), geo.name, paper, Path(build).resolve() if build else None
+    )
     if validate:
         regen = f"python -m derive regenerate --geometry {geometry_file} --out {out}"
         if not setup.source.is_file() or not setup.header.is_file():
@@ -145,12 +165,14 @@ def configure(geometry_file: Path = geometry.DEFAULT_GEOMETRY, out: Path = ROOT 
         manifest = setup.out / "manifest.json"
         made = json.loads(manifest.read_text()).get("geometry", {}) if manifest.is_file() else {}
         if made.get("sha256") != geo.sha256:
-            raise CheckFailed(f"{setup.out} was not generated from {geometry_file} "
-                              f"(manifest.json: {made.get('file', 'missing')}): run {regen}")
+            raise CheckFailed(
+                f"{setup.out} was not generated from {geometry_file} "
+                f"(manifest.json: {made.get('file', 'missing')}): run {regen}"
+            )
     return setup
 
 
-S = configure(validate=False)        # the paper's geometry in generated/; main() sets the one asked for
+S = configure(validate=False)  # the paper's geometry in generated/; main() sets the one asked for
 
 
 def precision_define(precision: str) -> list[str]:
@@ -182,9 +204,24 @@ def record(key: str, value) -> None:
 
 # --- cross-builds, binary check, size and stack table ---------------------------------------
 
+
 def cross_compile(t: Target, src: Path, out: Path, extra=()) -> None:
-    must(["arm-none-eabi-gcc", *t.flags, *STRICT, *FIRMWARE_FLAGS, *precision_define(t.precision), *extra,
-          "-c", src, "-o", out], f"{t.cpu} build of {src.name}", cwd=out.parent)
+    must(
+        [
+            "arm-none-eabi-gcc",
+            *t.flags,
+            *STRICT,
+            *FIRMWARE_FLAGS,
+            *precision_define(t.precision),
+            *extra,
+            "-c",
+            src,
+            "-o",
+            out,
+        ],
+        f"{t.cpu} build of {src.name}",
+        cwd=out.parent,
+    )
 
 
 def undefined_symbols(obj: Path) -> set[str]:
@@ -201,8 +238,10 @@ def binary_problems(t: Target, obj: Path) -> list[str]:
         elif sym.startswith("__aeabi_f") or sym.startswith("__aeabi_"):
             problems.append(f"{sym}: soft-float or runtime helper")
         elif sym not in ALLOWED_CALLS[t.precision]:
-            problems.append(f"{sym}: call not allowed in a {t.precision} kernel (expected one of "
-                            f"{', '.join(sorted(ALLOWED_CALLS[t.precision]))})")
+            problems.append(
+                f"{sym}: call not allowed in a {t.precision} kernel (expected one of "
+                f"{', '.join(sorted(ALLOWED_CALLS[t.precision]))})"
+            )
     return problems
 
 
@@ -212,7 +251,7 @@ def function_sizes(obj: Path, prefix: str) -> dict[str, int]:
     for line in res.stdout.splitlines():
         parts = line.split()
         if len(parts) >= 2 and parts[0].startswith(f".text.{prefix}_"):
-            sizes[parts[0][len(".text."):]] = int(parts[1])
+            sizes[parts[0][len(".text.") :]] = int(parts[1])
     return sizes
 
 
@@ -258,14 +297,25 @@ def build() -> bool:
         ok &= not problems
         sizes, stack = function_sizes(obj, prefix), stack_usage(obj.with_suffix(".su"))
         graph = call_graph(obj.with_suffix(".ci"))
-        table[t.key] = {"cpu": t.cpu, "precision": t.precision, "calls": calls, "problems": problems,
-                        "budget": STACK_BUDGET[t.key], "functions": {}}
+        table[t.key] = {
+            "cpu": t.cpu,
+            "precision": t.precision,
+            "calls": calls,
+            "problems": problems,
+            "budget": STACK_BUDGET[t.key],
+            "functions": {},
+        }
         for fn in sorted(set(sizes) | set(stack), key=lambda f: list(stack).index(f) if f in stack else 99):
             st, kind = stack.get(fn, (-1, "missing"))
             chain = chain_stack(fn, stack, graph) if fn in stack else -1
             over = chain > STACK_BUDGET[t.key] or kind != "static"
-            table[t.key]["functions"][fn] = {"text": sizes.get(fn, 0), "stack": st, "kind": kind, "chain": chain,
-                                             "calls": sorted(set(graph.get(fn, [])))}
+            table[t.key]["functions"][fn] = {
+                "text": sizes.get(fn, 0),
+                "stack": st,
+                "kind": kind,
+                "chain": chain,
+                "calls": sorted(set(graph.get(fn, []))),
+            }
             ok &= not over
     print_table(table)
     record("firmware", table)
@@ -275,8 +325,11 @@ def build() -> bool:
 def print_table(table: dict) -> None:
     keys = list(table)
     fns = list(next(iter(table.values()))["functions"])
-    head = "| function | " + " | ".join(f"{table[k]['cpu']} {table[k]['precision']}: text (B) | frame (B) | "
-                                     f"worst chain (B)" for k in keys) + " |"
+    head = (
+        "| function | "
+        + " | ".join(f"{table[k]['cpu']} {table[k]['precision']}: text (B) | frame (B) | worst chain (B)" for k in keys)
+        + " |"
+    )
     print(head)
     print("|" + "---|" * (1 + 3 * len(keys)))
     for fn in fns:
@@ -292,18 +345,55 @@ def print_table(table: dict) -> None:
 
 # --- on-target tests under QEMU --------------------------------------------------------------
 
+
 def target_image(t: Target, program: Path, out: Path, extra=()) -> Path:
     ensure_harness()
-    must(["arm-none-eabi-gcc", *t.flags, *STRICT, *FIRMWARE_FLAGS, *precision_define(t.precision),
-          f"-I{S.build}", f"-I{S.c_dir}", f"-I{HERE}", *extra, program, HERE / "startup.c", S.source,
-          "--specs=rdimon.specs", "-nostartfiles", "-T", HERE / "link.ld", "-Wl,--gc-sections", "-lm", "-o", out],
-         f"{t.cpu} image {out.name}", cwd=S.build)
+    must(
+        [
+            "arm-none-eabi-gcc",
+            *t.flags,
+            *STRICT,
+            *FIRMWARE_FLAGS,
+            *precision_define(t.precision),
+            f"-I{S.build}",
+            f"-I{S.c_dir}",
+            f"-I{HERE}",
+            *extra,
+            program,
+            HERE / "startup.c",
+            S.source,
+            "--specs=rdimon.specs",
+            "-nostartfiles",
+            "-T",
+            HERE / "link.ld",
+            "-Wl,--gc-sections",
+            "-lm",
+            "-o",
+            out,
+        ],
+        f"{t.cpu} image {out.name}",
+        cwd=S.build,
+    )
     return out
 
 
 def qemu(t: Target, elf: Path, args=()) -> subprocess.CompletedProcess:
-    cmd = ["timeout", str(QEMU_TIMEOUT_S), "qemu-system-arm", "-M", t.machine, "-nographic", "-monitor", "none",
-           "-serial", "none", "-semihosting-config", "enable=on,target=native", "-kernel", elf]
+    cmd = [
+        "timeout",
+        str(QEMU_TIMEOUT_S),
+        "qemu-system-arm",
+        "-M",
+        t.machine,
+        "-nographic",
+        "-monitor",
+        "none",
+        "-serial",
+        "none",
+        "-semihosting-config",
+        "enable=on,target=native",
+        "-kernel",
+        elf,
+    ]
     if args:
         cmd += ["-append", " ".join(args)]
     return run(cmd)
@@ -313,8 +403,9 @@ def emulate() -> bool:
     need("arm-none-eabi-gcc", "qemu-system-arm", "timeout")
     ok, summary = True, {}
     for t in TARGETS.values():
-        elf = target_image(t, HERE / "target_test.c", S.build / f"target_test_{t.key}.elf",
-                           [f'-DVECTORS="vectors_{t.precision}.h"'])
+        elf = target_image(
+            t, HERE / "target_test.c", S.build / f"target_test_{t.key}.elf", [f'-DVECTORS="vectors_{t.precision}.h"']
+        )
         res = qemu(t, elf)
         print(f"== {t.cpu} ({t.precision}) under qemu-system-arm -M {t.machine}: exit {res.returncode}")
         print(res.stdout + res.stderr)
@@ -331,8 +422,7 @@ def parse_target_output(text: str) -> dict:
         if m:
             worst[m.group(1)] = float(m.group(3))
     m = re.search(r"(\d+) vectors, (\d+) failures", text)
-    return {"max_err_u_kappa": worst, "vectors": int(m.group(1)) if m else 0,
-            "failures": int(m.group(2)) if m else -1}
+    return {"max_err_u_kappa": worst, "vectors": int(m.group(1)) if m else 0, "failures": int(m.group(2)) if m else -1}
 
 
 # --- host builds: sanitizers -------------------------------------------------------------------
@@ -342,13 +432,30 @@ SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-o
 
 def host_program(program: Path, precision: str, out: Path, extra=(), cc="gcc", flags=()) -> Path:
     ensure_harness()
-    must([cc, *STRICT, *flags, *precision_define(precision), f"-I{S.build}", f"-I{S.c_dir}", f"-I{HERE}", *extra,
-          program, S.source, "-lm", "-o", out], f"host build {out.name}")
+    must(
+        [
+            cc,
+            *STRICT,
+            *flags,
+            *precision_define(precision),
+            f"-I{S.build}",
+            f"-I{S.c_dir}",
+            f"-I{HERE}",
+            *extra,
+            program,
+            S.source,
+            "-lm",
+            "-o",
+            out,
+        ],
+        f"host build {out.name}",
+    )
     return out
 
 
-PAPER_ONLY = ("the paper's case study (its trajectory, and the prefix tricept_ in the C): "
-              "run for the paper's geometry only")
+PAPER_ONLY = (
+    "the paper's case study (its trajectory, and the prefix tricept_ in the C): run for the paper's geometry only"
+)
 
 
 def paper_only(step: str) -> None:
@@ -380,6 +487,7 @@ def sanitize() -> bool:
 
 # --- libFuzzer ---------------------------------------------------------------------------------
 
+
 def fuzz(seconds: float) -> bool:
     need("clang")
     ensure_harness()
@@ -388,8 +496,13 @@ def fuzz(seconds: float) -> bool:
     for prec in ("double", "float"):
         exe = S.build / f"fuzz_{prec}"
         try:
-            host_program(HERE / "fuzz_target.c", prec, exe, cc="clang",
-                         flags=["-g", "-O1", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all"])
+            host_program(
+                HERE / "fuzz_target.c",
+                prec,
+                exe,
+                cc="clang",
+                flags=["-g", "-O1", "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all"],
+            )
         except CheckFailed as exc:
             if "libclang_rt" in str(exc) or "cannot find" in str(exc):
                 raise ToolMissing(f"clang cannot link libFuzzer (install libclang-rt-14-dev): {exc}") from exc
@@ -400,23 +513,42 @@ def fuzz(seconds: float) -> bool:
         artifacts = S.build / f"fuzz_artifacts_{prec}"
         shutil.rmtree(artifacts, ignore_errors=True)
         artifacts.mkdir()
-        res = run(["timeout", str(per + 60), exe, f"-max_total_time={per}", "-print_final_stats=1",
-                   f"-dict={S.build / f'fuzz_{prec}.dict'}", f"-artifact_prefix={artifacts}/", "-seed=1",
-                   corpus, S.build / f"seed_{prec}"])
+        res = run(
+            [
+                "timeout",
+                str(per + 60),
+                exe,
+                f"-max_total_time={per}",
+                "-print_final_stats=1",
+                f"-dict={S.build / f'fuzz_{prec}.dict'}",
+                f"-artifact_prefix={artifacts}/",
+                "-seed=1",
+                corpus,
+                S.build / f"seed_{prec}",
+            ]
+        )
         log = res.stdout + res.stderr
         execs = re.search(r"stat::number_of_executed_units:\s*(\d+)", log)
         corp = re.findall(r"corp: (\d+)/", log)
         cov = re.findall(r"cov: (\d+)", log)
         crashes = sorted(p.name for p in artifacts.iterdir())
-        s = {"seconds": per, "executions": int(execs.group(1)) if execs else 0,
-             "corpus_units": int(corp[-1]) if corp else 0, "coverage_edges": int(cov[-1]) if cov else 0,
-             "seeds": len(list((S.build / f"seed_{prec}").iterdir())),
-             "new_units_written": len(list(corpus.iterdir())), "findings": crashes, "exit": res.returncode}
+        s = {
+            "seconds": per,
+            "executions": int(execs.group(1)) if execs else 0,
+            "corpus_units": int(corp[-1]) if corp else 0,
+            "coverage_edges": int(cov[-1]) if cov else 0,
+            "seeds": len(list((S.build / f"seed_{prec}").iterdir())),
+            "new_units_written": len(list(corpus.iterdir())),
+            "findings": crashes,
+            "exit": res.returncode,
+        }
         stats[prec] = s
-        print(f"{'ok' if res.returncode == 0 and not crashes else 'FAIL'}  libFuzzer {prec}: "
-              f"{s['executions']} executions in {per} s, corpus {s['corpus_units']} units at the end "
-              f"({s['seeds']} seeds in, {s['new_units_written']} new inputs written), "
-              f"{s['coverage_edges']} edges covered, findings: {', '.join(crashes) or 'none'}")
+        print(
+            f"{'ok' if res.returncode == 0 and not crashes else 'FAIL'}  libFuzzer {prec}: "
+            f"{s['executions']} executions in {per} s, corpus {s['corpus_units']} units at the end "
+            f"({s['seeds']} seeds in, {s['new_units_written']} new inputs written), "
+            f"{s['coverage_edges']} edges covered, findings: {', '.join(crashes) or 'none'}"
+        )
         if res.returncode != 0 or crashes:
             print("\n".join(line for line in log.splitlines() if not line.startswith("#"))[-4000:])
             ok = False
@@ -429,18 +561,89 @@ def fuzz(seconds: float) -> bool:
 # The category of every MISRA C:2012 rule (first edition, with the rules of Amendments 1 and 2);
 # Debian's cppcheck ships no rule texts, so its addon reports only the numbers.  A finding under a
 # mandatory or required rule fails the step, and so does one under a rule missing here.
-MISRA_MANDATORY = {"9.1", "12.5", "13.6", "17.3", "17.4", "17.6", "19.1", "21.13", "21.17", "21.18",
-                   "21.19", "21.20", "22.2", "22.4", "22.5", "22.6"}
-MISRA_ADVISORY = {"1.2", "2.3", "2.4", "2.5", "2.6", "2.7", "4.2", "5.9", "8.7", "8.9", "8.11", "8.13",
-                  "10.5", "11.4", "11.5", "12.1", "12.3", "12.4", "13.3", "13.4", "15.1", "15.4", "15.5",
-                  "17.5", "17.8", "18.4", "18.5", "19.2", "20.1", "20.5", "20.10", "21.12"}
+MISRA_MANDATORY = {
+    "9.1",
+    "12.5",
+    "13.6",
+    "17.3",
+    "17.4",
+    "17.6",
+    "19.1",
+    "21.13",
+    "21.17",
+    "21.18",
+    "21.19",
+    "21.20",
+    "22.2",
+    "22.4",
+    "22.5",
+    "22.6",
+}
+MISRA_ADVISORY = {
+    "1.2",
+    "2.3",
+    "2.4",
+    "2.5",
+    "2.6",
+    "2.7",
+    "4.2",
+    "5.9",
+    "8.7",
+    "8.9",
+    "8.11",
+    "8.13",
+    "10.5",
+    "11.4",
+    "11.5",
+    "12.1",
+    "12.3",
+    "12.4",
+    "13.3",
+    "13.4",
+    "15.1",
+    "15.4",
+    "15.5",
+    "17.5",
+    "17.8",
+    "18.4",
+    "18.5",
+    "19.2",
+    "20.1",
+    "20.5",
+    "20.10",
+    "21.12",
+}
 MISRA_RULES = {
-    1: 4, 2: 7, 3: 2, 4: 2, 5: 9, 6: 2, 7: 4, 8: 14, 9: 5, 10: 8, 11: 9, 12: 5, 13: 6, 14: 4, 15: 7,
-    16: 7, 17: 8, 18: 8, 19: 2, 20: 14, 21: 21, 22: 10,
-}   # rules per section; every rule neither mandatory nor advisory is required
-MISRA_CATEGORY = {f"{sec}.{n}": ("mandatory" if f"{sec}.{n}" in MISRA_MANDATORY else
-                                 "advisory" if f"{sec}.{n}" in MISRA_ADVISORY else "required")
-                  for sec, count in MISRA_RULES.items() for n in range(1, count + 1)}
+    1: 4,
+    2: 7,
+    3: 2,
+    4: 2,
+    5: 9,
+    6: 2,
+    7: 4,
+    8: 14,
+    9: 5,
+    10: 8,
+    11: 9,
+    12: 5,
+    13: 6,
+    14: 4,
+    15: 7,
+    16: 7,
+    17: 8,
+    18: 8,
+    19: 2,
+    20: 14,
+    21: 21,
+    22: 10,
+}  # rules per section; every rule neither mandatory nor advisory is required
+MISRA_CATEGORY = {
+    f"{sec}.{n}": (
+        "mandatory" if f"{sec}.{n}" in MISRA_MANDATORY else "advisory" if f"{sec}.{n}" in MISRA_ADVISORY else "required"
+    )
+    for sec, count in MISRA_RULES.items()
+    for n in range(1, count + 1)
+}
 CPPCHECK_TEMPLATE = "{file}:{line}:{column}:{severity}:{id}:{message}"
 
 
@@ -460,8 +663,18 @@ def cppcheck() -> bool:
     work.mkdir(parents=True, exist_ok=True)
     for f in (S.source, S.header):
         shutil.copyfile(f, work / f.name)
-    res = run(["cppcheck", "--std=c99", "--enable=warning,portability", "--addon=misra", "--quiet",
-               f"--template={CPPCHECK_TEMPLATE}", f"-I{work}", work / S.source.name])
+    res = run(
+        [
+            "cppcheck",
+            "--std=c99",
+            "--enable=warning,portability",
+            "--addon=misra",
+            "--quiet",
+            f"--template={CPPCHECK_TEMPLATE}",
+            f"-I{work}",
+            work / S.source.name,
+        ]
+    )
     warnings, rules, failing, other = [], {}, [], []
     for line in (res.stdout + res.stderr).splitlines():
         parts = line.split(":", 5)
@@ -478,17 +691,27 @@ def cppcheck() -> bool:
         if misra_category(rule) != "advisory":
             failing.append(f"{line} [rule {rule}: {misra_category(rule)}]")
     ok = not warnings and not failing and not other and res.returncode == 0
-    print(f"{'ok' if not warnings else 'FAIL'}  cppcheck --enable=warning,portability (double and float)"
-          + "".join(f"\n  {w}" for w in warnings))
+    print(
+        f"{'ok' if not warnings else 'FAIL'}  cppcheck --enable=warning,portability (double and float)"
+        + "".join(f"\n  {w}" for w in warnings)
+    )
     order = sorted(rules, key=lambda r: tuple(int(x) for x in r.split(".")))
-    by_cat = {c: {r: rules[r] for r in order if misra_category(r) == c}
-              for c in ("mandatory", "required", "advisory", "unknown")}
-    print(f"{'ok' if not failing else 'FAIL'}  MISRA C:2012 addon, mandatory and required rules: "
-          + (", ".join(f"rule {r}: {n}" for c in ("mandatory", "required", "unknown")
-                       for r, n in by_cat[c].items()) or "no findings")
-          + "".join(f"\n  {f}" for f in failing[:40]))
-    print("MISRA C:2012 addon, advisory rules: "
-          + (", ".join(f"rule {r}: {n}" for r, n in by_cat["advisory"].items()) or "no findings"))
+    by_cat = {
+        c: {r: rules[r] for r in order if misra_category(r) == c}
+        for c in ("mandatory", "required", "advisory", "unknown")
+    }
+    print(
+        f"{'ok' if not failing else 'FAIL'}  MISRA C:2012 addon, mandatory and required rules: "
+        + (
+            ", ".join(f"rule {r}: {n}" for c in ("mandatory", "required", "unknown") for r, n in by_cat[c].items())
+            or "no findings"
+        )
+        + "".join(f"\n  {f}" for f in failing[:40])
+    )
+    print(
+        "MISRA C:2012 addon, advisory rules: "
+        + (", ".join(f"rule {r}: {n}" for r, n in by_cat["advisory"].items()) or "no findings")
+    )
     if other or res.returncode != 0:
         print(f"FAIL  cppcheck exit {res.returncode}, unexpected output:\n" + "\n".join(other[-20:]))
     record("cppcheck", {"warnings": warnings, "misra": {c: by_cat[c] for c in by_cat if by_cat[c]}})
@@ -496,6 +719,7 @@ def cppcheck() -> bool:
 
 
 # --- the CLDK case study in float and double -------------------------------------------------
+
 
 def cldk() -> bool:
     """Final pose error float vs double at 4 s, and the steady-state floor (run to 30 s)."""
@@ -518,7 +742,7 @@ def cldk() -> bool:
     qd_final = np.array([891.0, 838.0, 1337.0])
     out, ok = {}, True
     for law in ("inverse", "transpose"):
-        exact = np.array(runs[("double", "30", "inverse")][-1][1:])      # converged: |e| ~ 1e-13 mm
+        exact = np.array(runs[("double", "30", "inverse")][-1][1:])  # converged: |e| ~ 1e-13 mm
         row = {}
         for prec in ("double", "float"):
             p4 = np.array(runs[(prec, "4", law)][-1][1:])
@@ -544,31 +768,40 @@ def cldk() -> bool:
     u = verification.UNIT_ROUNDOFF["float"]
     leg_bound = verification.ERROR_GROWTH * u * float(np.max(qd_final))
     out["float_leg_floor_bound_mm"] = leg_bound
-    print("| law | precision | pose at 4 s (mm) | leg error at 4 s (mm) | pose error vs exact at 4 s (mm) "
-          "| steady-state leg error floor (mm) | steady-state pose error vs exact (mm) |")
+    print(
+        "| law | precision | pose at 4 s (mm) | leg error at 4 s (mm) | pose error vs exact at 4 s (mm) "
+        "| steady-state leg error floor (mm) | steady-state pose error vs exact (mm) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for law in ("inverse", "transpose"):
         for prec in ("double", "float"):
             r = out[law][prec]
-            print(f"| {law} | {prec} | {', '.join(f'{v:.5f}' for v in r['p_4s'])} | {r['leg_error_4s_mm']:.2e} | "
-                  f"{r['pose_error_4s_vs_exact_mm']:.2e} | {r['floor_leg_error_mm']:.2e} | "
-                  f"{r['floor_pose_error_vs_exact_mm']:.2e} |")
+            print(
+                f"| {law} | {prec} | {', '.join(f'{v:.5f}' for v in r['p_4s'])} | {r['leg_error_4s_mm']:.2e} | "
+                f"{r['pose_error_4s_vs_exact_mm']:.2e} | {r['floor_leg_error_mm']:.2e} | "
+                f"{r['floor_pose_error_vs_exact_mm']:.2e} |"
+            )
         f, d = out[law]["float"], out[law]["double"]
-        print(f"float vs double pose at 4 s, {law}: {out[law]['float_vs_double_4s_mm']:.2e} mm; largest |e| while "
-              f"q_d moves (t < 2 s) {f['max_tracking_error_moving_mm']:.3g} mm float, "
-              f"{d['max_tracking_error_moving_mm']:.3g} mm double; from the jump at 2 s on "
-              f"{f['max_tracking_error_after_2s_mm']:.3g} / {d['max_tracking_error_after_2s_mm']:.3g} mm; "
-              f"steps flagged OUTSIDE_WORKSPACE {f['steps_outside_workspace']} of 4000")
+        print(
+            f"float vs double pose at 4 s, {law}: {out[law]['float_vs_double_4s_mm']:.2e} mm; largest |e| while "
+            f"q_d moves (t < 2 s) {f['max_tracking_error_moving_mm']:.3g} mm float, "
+            f"{d['max_tracking_error_moving_mm']:.3g} mm double; from the jump at 2 s on "
+            f"{f['max_tracking_error_after_2s_mm']:.3g} / {d['max_tracking_error_after_2s_mm']:.3g} mm; "
+            f"steps flagged OUTSIDE_WORKSPACE {f['steps_outside_workspace']} of 4000"
+        )
         fl = out[law]["float"]
         ok &= fl["floor_leg_error_mm"] <= leg_bound
-    print(f"exact final pose (double, inverse law, 30 s): {out['exact_final_pose_mm']}; "
-          f"float leg floor bound {leg_bound:.2e} mm; ||J||_inf there {float(np.max(np.sum(np.abs(J), axis=-1))):.3f}")
+    print(
+        f"exact final pose (double, inverse law, 30 s): {out['exact_final_pose_mm']}; "
+        f"float leg floor bound {leg_bound:.2e} mm; ||J||_inf there {float(np.max(np.sum(np.abs(J), axis=-1))):.3f}"
+    )
     ok &= out["inverse"]["double"]["floor_leg_error_mm"] < 1e-9
     record("cldk", out)
     return ok
 
 
 # --- float accuracy per kernel -----------------------------------------------------------------
+
 
 def accuracy(points: int = 1000) -> bool:
     """The host check's comparison with mpmath (derive/verification.py), C in float and double, plus the
@@ -578,6 +811,7 @@ def accuracy(points: int = 1000) -> bool:
 
     from derive import kernels as K
     from derive.model import parallel as model
+
     geo = geometry.load(S.geometry)
     deriv = model.derive(geo)
     ks = K.build(deriv)
@@ -589,21 +823,35 @@ def accuracy(points: int = 1000) -> bool:
     table = {}
     for r in results:
         table.setdefault(r.function, {})[r.precision] = {
-            "u_kappa": r.max_error, "relative": r.max_relative_error, "passed": r.passed}
-    print(f"{points} random points over the workspace widened by 5 %; kappa = cond_inf(J^-1) in "
-          f"[{kappa.min():.2f}, {kappa.max():.2f}] (median {np.median(kappa):.2f})")
-    print("| function | float: max err (u kappa) | float: max normwise relative error | "
-          "double: max err (u kappa) | double: max normwise relative error |")
+            "u_kappa": r.max_error,
+            "relative": r.max_relative_error,
+            "passed": r.passed,
+        }
+    print(
+        f"{points} random points over the workspace widened by 5 %; kappa = cond_inf(J^-1) in "
+        f"[{kappa.min():.2f}, {kappa.max():.2f}] (median {np.median(kappa):.2f})"
+    )
+    print(
+        "| function | float: max err (u kappa) | float: max normwise relative error | "
+        "double: max err (u kappa) | double: max normwise relative error |"
+    )
     print("|---|---|---|---|---|")
     for fn, row in table.items():
         f, d = row["float"], row["double"]
         print(f"| `{fn}` | {f['u_kappa']:.2f} | {f['relative']:.1e} | {d['u_kappa']:.2f} | {d['relative']:.1e} |")
-    record("accuracy", {"points": points, "kappa": [float(kappa.min()), float(np.median(kappa)), float(kappa.max())],
-                        "functions": table})
+    record(
+        "accuracy",
+        {
+            "points": points,
+            "kappa": [float(kappa.min()), float(np.median(kappa)), float(kappa.max())],
+            "functions": table,
+        },
+    )
     return all(r.passed for r in results)
 
 
 # --- the servo-loop example ------------------------------------------------------------------
+
 
 def servo() -> bool:
     """The 1 kHz example of docs/firmware.md: strict-flag builds for both targets, then run under QEMU."""
@@ -614,8 +862,10 @@ def servo() -> bool:
         cross_compile(t, HERE / "servo_loop.c", S.build / f"servo_loop_{t.key}.o", [f"-I{S.c_dir}"])
         elf = target_image(t, HERE / "servo_sim.c", S.build / f"servo_{t.key}.elf", [HERE / "servo_loop.c"])
         res = qemu(t, elf)
-        print(f"{'ok' if res.returncode == 0 else 'FAIL'}  servo loop example on {t.cpu} ({t.precision}): "
-              f"exit {res.returncode}\n{res.stdout.strip()}")
+        print(
+            f"{'ok' if res.returncode == 0 else 'FAIL'}  servo loop example on {t.cpu} ({t.precision}): "
+            f"exit {res.returncode}\n{res.stdout.strip()}"
+        )
         ok &= res.returncode == 0
     return ok
 
@@ -638,8 +888,22 @@ def cxx() -> bool:
         c_obj = S.build / f"cxx_{S.name}_{prec}.o"
         must(["gcc", *STRICT, "-O2", *precision_define(prec), "-c", S.source, "-o", c_obj], f"gcc {S.source.name}")
         cxx_obj = S.build / f"cxx_consumer_{prec}.o"
-        must(["g++", *CXX_FLAGS, "-O2", *precision_define(prec), f'-DVECTORS="vectors_{prec}.h"', f"-I{S.build}",
-              f"-I{S.c_dir}", "-c", HERE / "cxx_consumer.cpp", "-o", cxx_obj], "g++ -std=c++17 cxx_consumer.cpp")
+        must(
+            [
+                "g++",
+                *CXX_FLAGS,
+                "-O2",
+                *precision_define(prec),
+                f'-DVECTORS="vectors_{prec}.h"',
+                f"-I{S.build}",
+                f"-I{S.c_dir}",
+                "-c",
+                HERE / "cxx_consumer.cpp",
+                "-o",
+                cxx_obj,
+            ],
+            "g++ -std=c++17 cxx_consumer.cpp",
+        )
         exe = S.build / f"cxx_consumer_{prec}"
         must(["g++", cxx_obj, c_obj, "-lm", "-o", exe], "g++ link against the C object")
         res = run([exe])
@@ -652,8 +916,10 @@ def cmake_build(name: str, defines: dict, toolchain: Path | None = None) -> Path
     """Configure and build tests/cmake_consumer (add_subdirectory of S.c_dir) in a fresh folder."""
     folder = S.build / f"cmake_{name}"
     shutil.rmtree(folder, ignore_errors=True)
-    args = [f"-D{k}={v}" for k, v in {"KINEMATICS_DIR": S.c_dir, "KINEMATICS_NAME": S.name,
-                                       "HARNESS_DIR": S.build, **defines}.items()]
+    args = [
+        f"-D{k}={v}"
+        for k, v in {"KINEMATICS_DIR": S.c_dir, "KINEMATICS_NAME": S.name, "HARNESS_DIR": S.build, **defines}.items()
+    ]
     if toolchain is not None:
         args.append(f"-DCMAKE_TOOLCHAIN_FILE={toolchain}")
     must(["cmake", "-S", CMAKE_CONSUMER, "-B", folder, *args], f"cmake configure ({name})")
@@ -671,10 +937,16 @@ def cmake() -> bool:
     ensure_harness()
     ok = True
     upper = S.name.upper()
-    strict = ";".join(STRICT)                     # the strict warnings and -Werror, for every C file
+    strict = ";".join(STRICT)  # the strict warnings and -Werror, for every C file
     for prec in ("double", "float"):
-        folder = cmake_build(f"host_{prec}", {f"{upper}_USE_FLOAT": "ON" if prec == "float" else "OFF",
-                                              "CONSUMER_CXX": "ON", "CONSUMER_C_FLAGS": strict})
+        folder = cmake_build(
+            f"host_{prec}",
+            {
+                f"{upper}_USE_FLOAT": "ON" if prec == "float" else "OFF",
+                "CONSUMER_CXX": "ON",
+                "CONSUMER_C_FLAGS": strict,
+            },
+        )
         for exe in ("vector_test", "cxx_consumer"):
             res = run([folder / exe])
             last = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else res.stderr.strip()[-300:]
@@ -685,31 +957,55 @@ def cmake() -> bool:
     folder = cmake_build("m4f", {f"{upper}_USE_FLOAT": "ON", "CONSUMER_C_FLAGS": strict}, ARM_TOOLCHAIN)
     elf = folder / "vector_test"
     attrs = must(["arm-none-eabi-readelf", "-h", "-A", elf], "readelf").stdout
-    want = ('Machine:                           ARM', 'Tag_CPU_name: "7E-M"', "Tag_FP_arch: VFPv4-D16",
-            "Tag_ABI_VFP_args: VFP registers")
+    want = (
+        "Machine:                           ARM",
+        'Tag_CPU_name: "7E-M"',
+        "Tag_FP_arch: VFPv4-D16",
+        "Tag_ABI_VFP_args: VFP registers",
+    )
     arm = all(w in attrs for w in want)
-    print(f"{'ok' if arm else 'FAIL'}  CMake consumer cross-built for the {t.cpu} ({t.precision}) with "
-          f"{ARM_TOOLCHAIN.name}: {elf.name} is an ARMv7E-M executable with VFPv4-D16 hard-float calls"
-          + ("" if arm else f"\n{attrs}"))
+    print(
+        f"{'ok' if arm else 'FAIL'}  CMake consumer cross-built for the {t.cpu} ({t.precision}) with "
+        f"{ARM_TOOLCHAIN.name}: {elf.name} is an ARMv7E-M executable with VFPv4-D16 hard-float calls"
+        + ("" if arm else f"\n{attrs}")
+    )
     return ok and arm
 
 
-STEPS = {"build": build, "emulate": emulate, "sanitize": sanitize, "cppcheck": cppcheck, "cxx": cxx,
-         "cmake": cmake, "cldk": cldk, "servo": servo, "accuracy": accuracy}
+STEPS = {
+    "build": build,
+    "emulate": emulate,
+    "sanitize": sanitize,
+    "cppcheck": cppcheck,
+    "cxx": cxx,
+    "cmake": cmake,
+    "cldk": cldk,
+    "servo": servo,
+    "accuracy": accuracy,
+}
 
 
 def main(argv=None) -> int:
     global S
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("step", choices=[*STEPS, "fuzz", "all"])
-    ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE",
-                    help="the geometry DIR was generated from (default: the paper's HP1)")
-    ap.add_argument("--out", type=Path, default=None, metavar="DIR",
-                    help="the generated folder to test: DIR/c/<name>.c (default: generated for the default "
-                         "geometry, build/STEM for any other (the file's name without .toml), as make regenerate "
-                         "writes)")
-    ap.add_argument("--build", type=Path, metavar="DIR",
-                    help="where the step writes (default: build/firmware/<name>)")
+    ap.add_argument(
+        "--geometry",
+        type=Path,
+        default=geometry.DEFAULT_GEOMETRY,
+        metavar="FILE",
+        help="the geometry DIR was generated from (default: the paper's HP1)",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="the generated folder to test: DIR/c/<name>.c (default: generated for the default "
+        "geometry, build/STEM for any other (the file's name without .toml), as make regenerate "
+        "writes)",
+    )
+    ap.add_argument("--build", type=Path, metavar="DIR", help="where the step writes (default: build/firmware/<name>)")
     ap.add_argument("--seconds", type=float, default=60.0, help="total libFuzzer time, split over float and double")
     args = ap.parse_args(argv)
     try:

@@ -18,6 +18,7 @@ A kernel with an optional input (tool_ik's ref) gets a second entry that passes 
 (``tool_ik_null_ref``); the whole machine's tool_fk, written in a template like dk_newton, gets
 hand-written entries as dk_newton does.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,10 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
-from derive import geometry, kernels as K, verification
-from derive.model import parallel as model
-from derive.kernels import dk_newton
+from derive import geometry, verification
+from derive import kernels as K
 from derive.conventions.status import Status
+from derive.kernels import dk_newton
+from derive.model import parallel as model
 
 ROOT = Path(__file__).resolve().parents[2]
 OK, OUTSIDE, SINGULAR, INVALID, NOT_CONVERGED = tuple(Status)
@@ -77,8 +79,8 @@ class Entry:
     name: str
     n_in: int
     n_out: int
-    code: str                    # h_call_<name> and h_call_aliased_<name>
-    alias: list                  # per output element: the input index it is written over, or -1
+    code: str  # h_call_<name> and h_call_aliased_<name>
+    alias: list  # per output element: the input index it is written over, or -1
     untouched: tuple = UNTOUCHED  # statuses after which the guarded outputs are untouched
     n_guarded: int | None = None  # the leading outputs that promise holds for (default: all)
 
@@ -99,11 +101,13 @@ def kernel_entry(name: str, k: K.Kernel, null: bool = False) -> Entry:
     io_args = [io_place.get(a.name, "NULL") for a in k.inputs]
     out_args = [f"io + {t}" if t is not None else f"out + {o}" for (_, o), t in zip(outs, targets)]
     fn = null_entry_name(k) if null else k.name
-    code = (f"static h_status h_call_{fn}(const h_real *in, h_real *out)\n"
-            f"{{\n    return {name}_{k.name}({', '.join(args)});\n}}\n"
-            f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
-            f"{{\n    (void)out;\n    return {name}_{k.name}({', '.join(io_args + out_args)});\n}}")
-    written = set(k.written_on)       # tool_ik writes its outputs on SINGULAR
+    code = (
+        f"static h_status h_call_{fn}(const h_real *in, h_real *out)\n"
+        f"{{\n    return {name}_{k.name}({', '.join(args)});\n}}\n"
+        f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
+        f"{{\n    (void)out;\n    return {name}_{k.name}({', '.join(io_args + out_args)});\n}}"
+    )
+    written = set(k.written_on)  # tool_ik writes its outputs on SINGULAR
     return Entry(fn, n_in, n_out, code, alias, tuple(s for s in UNTOUCHED if s not in written))
 
 
@@ -119,14 +123,20 @@ def dk_newton_entries(name: str) -> list[Entry]:
     entries = []
     for fn, seed in DK_SEEDS.items():
         k = 3 if seed == "0" else 6
-        call = lambda src, p: (f"{name}_dk_newton({src}, {seed.replace('in', src)}, h_dk_iter({src}[{k}]), "  # noqa: E731
-                               f"{src}[{k + 1}], {p}, &it)")
-        code = (f"static h_status h_call_{fn}(const h_real *in, h_real *out)\n"
-                f"{{\n    int it = -7;\n    const h_status st = {call('in', 'out')};\n"
-                f"    out[3] = (h_real)it;\n    return st;\n}}\n"
-                f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
-                f"{{\n    int it = -7;\n    const h_status st = {call('io', 'io')}; /* p over q */\n"
-                f"    out[3] = (h_real)it;\n    return st;\n}}")
+
+        def call(src: str, p: str, seed: str = seed, k: int = k) -> str:
+            return (
+                f"{name}_dk_newton({src}, {seed.replace('in', src)}, h_dk_iter({src}[{k}]), {src}[{k + 1}], {p}, &it)"
+            )
+
+        code = (
+            f"static h_status h_call_{fn}(const h_real *in, h_real *out)\n"
+            f"{{\n    int it = -7;\n    const h_status st = {call('in', 'out')};\n"
+            f"    out[3] = (h_real)it;\n    return st;\n}}\n"
+            f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
+            f"{{\n    int it = -7;\n    const h_status st = {call('io', 'io')}; /* p over q */\n"
+            f"    out[3] = (h_real)it;\n    return st;\n}}"
+        )
         entries.append(Entry(fn, k + 2, 4, code, [0, 1, 2, -1], (SINGULAR, INVALID, NOT_CONVERGED), 3))
     return entries
 
@@ -143,13 +153,15 @@ def tool_fk_entries(name: str, joints: int) -> list[Entry]:
     for fn, seed in TOOL_FK_SEEDS.items():
         seed = seed.replace("J", str(joints))
         n_in = joints + (0 if seed == "NULL" else 3)
-        code = (f"static h_status h_call_{fn}(const h_real *in, h_real *out)\n"
-                f"{{\n    int it = -7;\n    const h_status st = {name}_tool_fk(in, {seed}, out, &it);\n"
-                f"    out[12] = (h_real)it;\n    return st;\n}}\n"
-                f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
-                f"{{\n    int it = -7;\n"
-                f"    const h_status st = {name}_tool_fk(io, {seed.replace('in', 'io')}, out, &it);\n"
-                f"    out[12] = (h_real)it;\n    return st;\n}}")
+        code = (
+            f"static h_status h_call_{fn}(const h_real *in, h_real *out)\n"
+            f"{{\n    int it = -7;\n    const h_status st = {name}_tool_fk(in, {seed}, out, &it);\n"
+            f"    out[12] = (h_real)it;\n    return st;\n}}\n"
+            f"static h_status h_call_aliased_{fn}(h_real *io, h_real *out)\n"
+            f"{{\n    int it = -7;\n"
+            f"    const h_status st = {name}_tool_fk(io, {seed.replace('in', 'io')}, out, &it);\n"
+            f"    out[12] = (h_real)it;\n    return st;\n}}"
+        )
         entries.append(Entry(fn, n_in, 13, code, [-1] * 13, (SINGULAR, INVALID, NOT_CONVERGED), 12))
     return entries
 
@@ -176,8 +188,11 @@ def calls_header(name: str, ks: list[K.Kernel], header_text: str = "") -> str:
     es = entries(name, ks, header_text)
     lines = [
         "/* Generated by tools/firmware/harness.py from the kernel list: DO NOT EDIT. */",
-        "#ifndef HARNESS_CALLS_H", "#define HARNESS_CALLS_H",
-        f'#include "{name}.h"', "#include <stddef.h>", "",
+        "#ifndef HARNESS_CALLS_H",
+        "#define HARNESS_CALLS_H",
+        f'#include "{name}.h"',
+        "#include <stddef.h>",
+        "",
         f"typedef {name}_real h_real;",
         f"typedef {name}_status h_status;",
     ]
@@ -196,27 +211,38 @@ def calls_header(name: str, ks: list[K.Kernel], header_text: str = "") -> str:
         "    const signed char *alias;",
         "    const unsigned char *untouched; /* per status: 1 when the guarded outputs stay untouched */",
         "    unsigned n_in, n_out, n_guarded;",
-        "} h_fn;", "",
+        "} h_fn;",
+        "",
         "static int h_dk_iter(h_real m)",
         "{",
         "    return m >= (h_real)64 ? 64 : (m >= (h_real)-1 ? (int)m : -1); /* NaN: -1 */",
-        "}", "",
+        "}",
+        "",
     ]
     for e in es:
         lines.append(e.code)
         lines.append(f"static const signed char h_alias_{e.name}[] = {{{', '.join(map(str, e.alias))}}};")
-        lines.append(f"static const unsigned char h_untouched_{e.name}[H_N_STATUS] = {{"
-                     + ", ".join("1" if s in e.untouched else "0" for s in Status) + "};")
+        lines.append(
+            f"static const unsigned char h_untouched_{e.name}[H_N_STATUS] = {{"
+            + ", ".join("1" if s in e.untouched else "0" for s in Status)
+            + "};"
+        )
     lines += ["", "static const h_fn h_fns[] = {"]
     for e in es:
         guarded = e.n_out if e.n_guarded is None else e.n_guarded
-        lines.append(f'    {{"{e.name}", h_call_{e.name}, h_call_aliased_{e.name}, h_alias_{e.name}, '
-                     f'h_untouched_{e.name}, {e.n_in}u, {e.n_out}u, {guarded}u}},')
-    lines += ["};",
-              f"#define H_N_FNS {len(es)}u",
-              f"#define H_MAX_IN {max(e.n_in for e in es)}u",
-              f"#define H_MAX_OUT {max(e.n_out for e in es)}u",
-              "", "#endif", ""]
+        lines.append(
+            f'    {{"{e.name}", h_call_{e.name}, h_call_aliased_{e.name}, h_alias_{e.name}, '
+            f"h_untouched_{e.name}, {e.n_in}u, {e.n_out}u, {guarded}u}},"
+        )
+    lines += [
+        "};",
+        f"#define H_N_FNS {len(es)}u",
+        f"#define H_MAX_IN {max(e.n_in for e in es)}u",
+        f"#define H_MAX_OUT {max(e.n_out for e in es)}u",
+        "",
+        "#endif",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -262,8 +288,7 @@ def cases(deriv, ks: list[K.Kernel], es: list[Entry], precision: str, n: int, se
             size = sum(a.size for a in k.outputs)
             refs = np.concatenate(want.refs) if want.refs else np.zeros(size)
             scales = np.concatenate(want.scales) if want.scales else np.ones(size)
-            out.append(Case(index[fn], f"{fn}_{i}", flat_in, refs, scales, want.kappa, int(want.status),
-                            want.strict))
+            out.append(Case(index[fn], f"{fn}_{i}", flat_in, refs, scales, want.kappa, int(want.status), want.strict))
     for name in DK_SEEDS:
         if name in index:
             out += _dk_cases(ref, inputs, index[name], name, precision, cast)
@@ -280,7 +305,7 @@ def _dk_cases(ref, inputs, fi, name, precision, cast) -> list[Case]:
     verified bound of ik_p), mapped through J.  As a case: kappa 1, and the scale chosen so that
     err <= 2^7 u is that inequality.  The iteration count is not compared (scale 1e300)."""
     u = verification.UNIT_ROUNDOFF[precision]
-    tol = 1e-3 if precision == "float" else 1e-9           # TRICEPT_DK_TOL, templates/c/dk_newton.h.j2
+    tol = 1e-3 if precision == "float" else 1e-9  # TRICEPT_DK_TOL, templates/c/dk_newton.h.j2
     centre = dk_newton.centre(ref.geo)
     out = []
     for i, p in enumerate(inputs["p"]):
@@ -294,8 +319,18 @@ def _dk_cases(ref, inputs, fi, name, precision, cast) -> list[Case]:
         seed_part = [] if name == "dk_newton_default_seed" else list(centre)
         flat_in = np.array([*q_in, *seed_part, float(dk_newton.MAX_ITER), tol])
         scale = np.array([bound / (verification.ERROR_GROWTH * u)] * 3 + [1e300])
-        out.append(Case(fi, f"{name}_{i}", flat_in, np.array([*map(float, p), 0.0]), scale, 1.0,
-                        (OK if inside else OUTSIDE), margin > 1e-4))
+        out.append(
+            Case(
+                fi,
+                f"{name}_{i}",
+                flat_in,
+                np.array([*map(float, p), 0.0]),
+                scale,
+                1.0,
+                (OK if inside else OUTSIDE),
+                margin > 1e-4,
+            )
+        )
     return out
 
 
@@ -305,7 +340,7 @@ def _tool_fk_cases(ref, inputs, fi, name, precision, cast) -> list[Case]:
     tool_pose's own 2^7 u L, J_tool the tool Jacobian's leg columns; the scale is chosen so that
     err <= 2^7 u is that inequality.  The iteration count is not compared (scale 1e300)."""
     u = verification.UNIT_ROUNDOFF[precision]
-    tol = 1e-3 if precision == "float" else 1e-9           # TRICEPT_DK_TOL, templates/c/dk_newton.h.j2
+    tol = 1e-3 if precision == "float" else 1e-9  # TRICEPT_DK_TOL, templates/c/dk_newton.h.j2
     mref = ref.tool
     centre = dk_newton.centre(ref.geo)
     out = []
@@ -322,12 +357,26 @@ def _tool_fk_cases(ref, inputs, fi, name, precision, cast) -> list[Case]:
         fits = all(lo <= t <= hi for t, (lo, hi) in zip(th_in, (a.limits for a in ref.geo.wrist)))
         seed_part = [] if name == "tool_fk_default_seed" else list(centre)
         flat_in = np.array([*q.astype(cast).astype(np.float64), *th_in, *seed_part])
-        scale = np.array([(bound + verification.ERROR_GROWTH * u * L) / (verification.ERROR_GROWTH * u)] * 3
-                         + [(bound + verification.ERROR_GROWTH * u) / (verification.ERROR_GROWTH * u)] * 9 + [1e300])
-        limit_margin = min(min(abs(t - lo), abs(hi - t))
-                           for t, (lo, hi) in zip(th_in, (a.limits for a in ref.geo.wrist)))
-        out.append(Case(fi, f"{name}_{i}", flat_in, np.array([*T, 0.0]), scale, 1.0,
-                        (OK if inside and fits else OUTSIDE), margin > 1e-4 and limit_margin > 1e-4))
+        scale = np.array(
+            [(bound + verification.ERROR_GROWTH * u * L) / (verification.ERROR_GROWTH * u)] * 3
+            + [(bound + verification.ERROR_GROWTH * u) / (verification.ERROR_GROWTH * u)] * 9
+            + [1e300]
+        )
+        limit_margin = min(
+            min(abs(t - lo), abs(hi - t)) for t, (lo, hi) in zip(th_in, (a.limits for a in ref.geo.wrist))
+        )
+        out.append(
+            Case(
+                fi,
+                f"{name}_{i}",
+                flat_in,
+                np.array([*T, 0.0]),
+                scale,
+                1.0,
+                (OK if inside and fits else OUTSIDE),
+                margin > 1e-4 and limit_margin > 1e-4,
+            )
+        )
     return out
 
 
@@ -338,13 +387,16 @@ def vectors_header(all_cases: list[Case], precision: str, n: int, seed: int = 20
     lines = [
         f"/* Generated by tools/firmware/harness.py ({precision}, {n} points per function, seed {seed}):"
         " DO NOT EDIT. */",
-        "#ifndef HARNESS_VECTORS_H", "#define HARNESS_VECTORS_H",
-        '#include "harness_calls.h"', "",
-        f"#define H_PRECISION \"{precision}\"",
+        "#ifndef HARNESS_VECTORS_H",
+        "#define HARNESS_VECTORS_H",
+        '#include "harness_calls.h"',
+        "",
+        f'#define H_PRECISION "{precision}"',
         f"#define H_UNIT_ROUNDOFF {u!r} /* u of {precision} */",
         f"#define H_ERROR_GROWTH {verification.ERROR_GROWTH!r} "
         "/* the bound on err / (u kappa), derive/verification.py */",
-        f"#define H_POINTS {n}u", "",
+        f"#define H_POINTS {n}u",
+        "",
         "typedef struct {",
         "    unsigned fn;                 /* index into h_fns */",
         "    unsigned char status;        /* expected status */",
@@ -352,17 +404,27 @@ def vectors_header(all_cases: list[Case], precision: str, n: int, seed: int = 20
         "    double kappa;",
         "    const h_real *in;",
         "    const double *ref, *scale;   /* per output element */",
-        "} h_vector;", "",
+        "} h_vector;",
+        "",
     ]
     table = []
     for c in all_cases:
         lines.append(f"static const h_real in_{c.tag}[] = {{{', '.join(_hex(v, suffix) for v in c.inputs)}}};")
         lines.append(f"static const double ref_{c.tag}[] = {{{', '.join(_hex(v, '') for v in c.ref)}}};")
         lines.append(f"static const double sc_{c.tag}[] = {{{', '.join(_hex(v, '') for v in c.scale)}}};")
-        table.append(f"    {{{c.fn}u, {c.status}u, {int(c.strict)}u, {_hex(c.kappa, '')}, "
-                     f"in_{c.tag}, ref_{c.tag}, sc_{c.tag}}},")
-    lines += ["", "static const h_vector h_vectors[] = {", *table, "};",
-              f"#define H_N_VECTORS {len(table)}u", "", "#endif", ""]
+        table.append(
+            f"    {{{c.fn}u, {c.status}u, {int(c.strict)}u, {_hex(c.kappa, '')}, in_{c.tag}, ref_{c.tag}, sc_{c.tag}}},"
+        )
+    lines += [
+        "",
+        "static const h_vector h_vectors[] = {",
+        *table,
+        "};",
+        f"#define H_N_VECTORS {len(table)}u",
+        "",
+        "#endif",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -388,8 +450,24 @@ def fuzz_dictionary(precision: str, workspace: list[float]) -> str:
     gains of both signs, and the sizes of the geometry's workspace (``workspace_values``)."""
     cast = np.float32 if precision == "float" else np.float64
     info = np.finfo(cast)
-    values = [np.nan, np.inf, -np.inf, 0.0, -0.0, info.smallest_subnormal, info.tiny, info.max, -info.max,
-              info.eps, 1.0, -1.0, 1e-3, 500.0, -500.0, *workspace]
+    values = [
+        np.nan,
+        np.inf,
+        -np.inf,
+        0.0,
+        -0.0,
+        info.smallest_subnormal,
+        info.tiny,
+        info.max,
+        -info.max,
+        info.eps,
+        1.0,
+        -1.0,
+        1e-3,
+        500.0,
+        -500.0,
+        *workspace,
+    ]
     lines = [f"# special values and workspace sizes, {precision}"]
     for v in values:
         raw = np.array([v], dtype=cast).tobytes()
@@ -397,8 +475,13 @@ def fuzz_dictionary(precision: str, workspace: list[float]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: int = DEFAULT_POINTS,
-          precisions=("double", "float"), c_dir: Path = ROOT / "generated" / "c") -> dict:
+def write(
+    out: Path,
+    geometry_file: Path = geometry.DEFAULT_GEOMETRY,
+    points: int = DEFAULT_POINTS,
+    precisions=("double", "float"),
+    c_dir: Path = ROOT / "generated" / "c",
+) -> dict:
     """Write harness_calls.h, vectors_<precision>.h, fuzz_<precision>.dict and the seed corpora
     seed_<precision>/ under ``out``, for the header <name>.h in ``c_dir``; returns {name: path}."""
     geo = geometry.load(geometry_file)
@@ -420,7 +503,7 @@ def write(out: Path, geometry_file: Path = geometry.DEFAULT_GEOMETRY, points: in
         paths[rel] = path
     for prec in precisions:
         folder = out / f"seed_{prec}"
-        shutil.rmtree(folder, ignore_errors=True)         # no seeds left from an earlier kernel list
+        shutil.rmtree(folder, ignore_errors=True)  # no seeds left from an earlier kernel list
         folder.mkdir()
         for stem, data in seed_corpus(all_cases[prec], prec).items():
             (folder / stem).write_bytes(data)
@@ -432,11 +515,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Write the C harness (call table, test vectors) under OUT.")
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "firmware" / "tricept", metavar="DIR")
     ap.add_argument("--geometry", type=Path, default=geometry.DEFAULT_GEOMETRY, metavar="FILE")
-    ap.add_argument("--c-dir", type=Path, default=ROOT / "generated" / "c", metavar="DIR",
-                    help="the generated C folder whose header the call table follows (OUT/c)")
+    ap.add_argument(
+        "--c-dir",
+        type=Path,
+        default=ROOT / "generated" / "c",
+        metavar="DIR",
+        help="the generated C folder whose header the call table follows (OUT/c)",
+    )
     ap.add_argument("--points", type=int, default=DEFAULT_POINTS, metavar="N", help="points per function")
     args = ap.parse_args(argv)
-    for rel, path in write(args.out, args.geometry, args.points, c_dir=args.c_dir).items():
+    for path in write(args.out, args.geometry, args.points, c_dir=args.c_dir).values():
         print(f"wrote {path}")
     return 0
 

@@ -28,6 +28,7 @@ configure (a three-axis wrist whose first or last axis cannot turn a full circle
 the home pose) raises :class:`~derive.backends.common.NotServed` naming the key: ``regenerate`` leaves
 ``linuxcnc/`` out, ``python -m derive linuxcnc`` exits 2.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -38,12 +39,23 @@ from pathlib import Path
 
 from ... import __version__, runtime
 from ...kernels import dk_newton
-from ...output import MARKER, MANIFEST, as_bytes
+from ...output import MANIFEST, MARKER, as_bytes
 from .. import c, python
 from ..common import RenderContext, environment
 from . import whole
-from .limits import (AXIS_CHECK_MM, AXIS_MARGIN_MM, AXIS_ROUND_MM, HOME_CLEARANCE_MM, JOINT_MARGIN_MM,  # noqa: F401
-                     SIM_SERVO_PERIOD_NS, Axis, Joint, Machine, box_inside, machine)
+from .limits import (  # noqa: F401
+    AXIS_CHECK_MM,
+    AXIS_MARGIN_MM,
+    AXIS_ROUND_MM,
+    HOME_CLEARANCE_MM,
+    JOINT_MARGIN_MM,
+    SIM_SERVO_PERIOD_NS,
+    Axis,
+    Joint,
+    Machine,
+    box_inside,
+    machine,
+)
 
 NAME = FOLDER = "linuxcnc"
 TEMPLATES = "linuxcnc"
@@ -54,6 +66,7 @@ TEMPLATES = "linuxcnc"
 FORWARD_MAX_ITER = dk_newton.MAX_ITER
 
 # --- rendering ------------------------------------------------------------------------------------
+
 
 def _num(v: float, digits: int = 3) -> str:
     """A limit for the INI file: fixed decimals, no negative zero."""
@@ -85,22 +98,41 @@ def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, b
     header, source = f"c/{name}.h", f"c/{name}.c"
     mach = machine(geo, kernels) if not geo.has_machine else whole.machine(geo, kernels)
     env = environment()
-    ctx = dict(banner, machine=mach, num=_num, exact=_exact,
-               module=f"{name}kins", max_iter=FORWARD_MAX_ITER,
-               servo_period=SIM_SERVO_PERIOD_NS, joint_margin=JOINT_MARGIN_MM, axis_margin=AXIS_MARGIN_MM,
-               axis_round=AXIS_ROUND_MM, axis_check=AXIS_CHECK_MM, home_clearance=HOME_CLEARANCE_MM,
-               c_sha={p: hashlib.sha256(c_files[p]).hexdigest() for p in (header, source)}, w=mach.whole,
-               w_angular_velocity=whole.SIM_ANGULAR_VELOCITY, w_angular_acceleration=whole.SIM_ANGULAR_ACCELERATION,
-               turn_deg=whole.TURN_LIMIT_DEG, turn_rad=math.radians(whole.TURN_LIMIT_DEG),
-               fp_max_iter=whole.RIGID_FP_MAX_ITER, fp_tol=whole.RIGID_FP_TOL)
+    ctx = dict(
+        banner,
+        machine=mach,
+        num=_num,
+        exact=_exact,
+        module=f"{name}kins",
+        max_iter=FORWARD_MAX_ITER,
+        servo_period=SIM_SERVO_PERIOD_NS,
+        joint_margin=JOINT_MARGIN_MM,
+        axis_margin=AXIS_MARGIN_MM,
+        axis_round=AXIS_ROUND_MM,
+        axis_check=AXIS_CHECK_MM,
+        home_clearance=HOME_CLEARANCE_MM,
+        c_sha={p: hashlib.sha256(c_files[p]).hexdigest() for p in (header, source)},
+        w=mach.whole,
+        w_angular_velocity=whole.SIM_ANGULAR_VELOCITY,
+        w_angular_acceleration=whole.SIM_ANGULAR_ACCELERATION,
+        turn_deg=whole.TURN_LIMIT_DEG,
+        turn_rad=math.radians(whole.TURN_LIMIT_DEG),
+        fp_max_iter=whole.RIGID_FP_MAX_ITER,
+        fp_tol=whole.RIGID_FP_TOL,
+    )
     files: dict[str, bytes] = {
         f"{name}.h": c_files[header],
         f"{name}.c": c_files[source],
     }
     kins = "kins.c.j2" if mach.whole is None else "kins_machine.c.j2"
-    for template, target in ((kins, f"{name}kins.c"), ("machine.ini.j2", f"{name}.ini"),
-                             ("machine.hal.j2", f"{name}.hal"), ("tool.tbl.j2", f"{name}.tbl"),
-                             ("machine.var.j2", f"{name}.var"), ("README.md.j2", "README.md")):
+    for template, target in (
+        (kins, f"{name}kins.c"),
+        ("machine.ini.j2", f"{name}.ini"),
+        ("machine.hal.j2", f"{name}.hal"),
+        ("tool.tbl.j2", f"{name}.tbl"),
+        ("machine.var.j2", f"{name}.var"),
+        ("README.md.j2", "README.md"),
+    ):
         files[target] = as_bytes(env.get_template(f"{TEMPLATES}/{template}").render(**ctx))
     manifest = {
         "made_by": MARKER,

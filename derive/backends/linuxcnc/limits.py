@@ -1,6 +1,7 @@
 """What the LinuxCNC configuration needs of a geometry: its joints, axes and home pose, with the
 limits computed from the generated Python kernels (:func:`machine`, the 3-axis machine; the whole
 machine's are in :mod:`.whole`, which builds on the box search here)."""
+
 from __future__ import annotations
 
 import math
@@ -11,10 +12,10 @@ import numpy as np
 from ...conventions.errors import UsageError
 from ...kernels import dk_newton
 
-JOINT_MARGIN_MM = 1.0     # joint soft limits: the leg lengths' extremes over the workspace box, +- this
-AXIS_MARGIN_MM = 1.0      # axis limits: the largest box found, shrunk by this on every side, then
-AXIS_ROUND_MM = 1.0       # rounded inward to whole multiples of this
-AXIS_CHECK_MM = 0.5       # the final box grown by this must still lie inside the workspace
+JOINT_MARGIN_MM = 1.0  # joint soft limits: the leg lengths' extremes over the workspace box, +- this
+AXIS_MARGIN_MM = 1.0  # axis limits: the largest box found, shrunk by this on every side, then
+AXIS_ROUND_MM = 1.0  # rounded inward to whole multiples of this
+AXIS_CHECK_MM = 0.5  # the final box grown by this must still lie inside the workspace
 HOME_CLEARANCE_MM = 10.0  # the home pose lies at least this far inside every face of the axis box
 
 # Simulation values (mm, s), not the HP1's: set the real machine's in the INI file.
@@ -32,14 +33,14 @@ BOX_BISECTIONS = 40
 @dataclass(frozen=True)
 class Joint:
     number: int
-    name: str             # what it is, for comments: "leg 1 length q1"
-    kind: str             # LinuxCNC TYPE: LINEAR (mm) or ANGULAR (degrees)
+    name: str  # what it is, for comments: "leg 1 length q1"
+    kind: str  # LinuxCNC TYPE: LINEAR (mm) or ANGULAR (degrees)
     min_limit: float
     max_limit: float
-    home: float           # the joint value at the home pose (HOME = HOME_OFFSET)
+    home: float  # the joint value at the home pose (HOME = HOME_OFFSET)
     max_velocity: float
     max_acceleration: float
-    extremes: tuple       # legs: (q_min, x at q_min, q_max, x at q_max) over the workspace box; wrist: ()
+    extremes: tuple  # legs: (q_min, x at q_min, q_max, x at q_max) over the workspace box; wrist: ()
 
 
 @dataclass(frozen=True)
@@ -48,7 +49,7 @@ class Axis:
     min_limit: float
     max_limit: float
     home: float
-    angular: bool = False     # A, B, C: degrees
+    angular: bool = False  # A, B, C: degrees
 
 
 @dataclass(frozen=True)
@@ -57,11 +58,11 @@ class Machine:
 
     joints: tuple[Joint, ...]
     axes: tuple[Axis, ...]
-    home_pose: tuple[float, float, float]    # p (mm)
-    home_x: tuple[float, float, float]       # (r mm, alpha deg, beta deg)
+    home_pose: tuple[float, float, float]  # p (mm)
+    home_x: tuple[float, float, float]  # (r mm, alpha deg, beta deg)
     velocity: float
     acceleration: float
-    whole: object = None                     # the whole machine's facts (whole.Whole), None for the 3-axis one
+    whole: object = None  # the whole machine's facts (whole.Whole), None for the 3-axis one
 
     @property
     def coordinates(self) -> str:
@@ -69,6 +70,7 @@ class Machine:
 
 
 # --- the machine: limits from the generated kernels ------------------------------------------------
+
 
 def _box_grid(geo, n):
     lo = (geo.r_range[0], geo.alpha_range[0], geo.beta_range[0])
@@ -92,8 +94,9 @@ def _leg_extremes(geo, py):
             best_x, best = x[k], float(q[k, leg])
             step = step0.copy()
             for _ in range(12):
-                ax = [np.clip(np.linspace(best_x[i] - step[i], best_x[i] + step[i], 11), lo[i], hi[i])
-                      for i in range(3)]
+                ax = [
+                    np.clip(np.linspace(best_x[i] - step[i], best_x[i] + step[i], 11), lo[i], hi[i]) for i in range(3)
+                ]
                 y = np.stack(np.meshgrid(*ax, indexing="ij"), axis=-1).reshape(-1, 3)
                 qy = py.ik_x(y)[:, leg]
                 j = int(np.argmax(sign * qy))
@@ -115,9 +118,9 @@ def _candidates(lo, hi):
     points clamped towards 0."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     near = np.clip(0.0, lo, hi)
-    opts = np.stack([lo, hi, near], axis=-2)                      # (..., 3 choices, 3 coords)
+    opts = np.stack([lo, hi, near], axis=-2)  # (..., 3 choices, 3 coords)
     pick = np.array(np.meshgrid([0, 1, 2], [0, 1, 2], [0, 1, 2], indexing="ij")).reshape(3, -1).T
-    return np.stack([opts[..., pick[:, k], k] for k in range(3)], axis=-1)   # (..., 27, 3)
+    return np.stack([opts[..., pick[:, k], k] for k in range(3)], axis=-1)  # (..., 27, 3)
 
 
 def box_inside(py, lo, hi) -> np.ndarray:
@@ -143,7 +146,7 @@ def largest_box(geo, py, centre, inside=None, radial=0.0, shrink=None):
     z_floor = r_lo * min(math.cos(a) for a in geo.alpha_range) * min(math.cos(b) for b in geo.beta_range)
     z_ceil = r_hi
     cx, cy, cz = centre
-    keep = HOME_CLEARANCE_MM + AXIS_MARGIN_MM + AXIS_ROUND_MM    # the home pose stays inside after rounding
+    keep = HOME_CLEARANCE_MM + AXIS_MARGIN_MM + AXIS_ROUND_MM  # the home pose stays inside after rounding
     z_below, z_above = cz - keep, cz + keep
     if shrink is not None:
         z_below, z_above = z_below - shrink[0][2], z_above + shrink[1][2]
@@ -173,16 +176,18 @@ def largest_box(geo, py, centre, inside=None, radial=0.0, shrink=None):
         dzl = (spans[0][1] - spans[0][0]) / (BOX_GRID_Z - 1)
         dzh = (spans[1][1] - spans[1][0]) / (BOX_GRID_Z - 1)
         dth = (spans[2][1] - spans[2][0]) / (BOX_GRID_ASPECT - 1)
-        spans = ((max(z_floor, zl_k - dzl), min(z_below, zl_k + dzl)),
-                 (max(z_above, zh_k - dzh), min(z_ceil, zh_k + dzh)),
-                 (max(0.02, th_k - dth), min(math.pi / 2 - 0.02, th_k + dth)))
+        spans = (
+            (max(z_floor, zl_k - dzl), min(z_below, zl_k + dzl)),
+            (max(z_above, zh_k - dzh), min(z_ceil, zh_k + dzh)),
+            (max(0.02, th_k - dth), min(math.pi / 2 - 0.02, th_k + dth)),
+        )
     return best[1], best[2]
 
 
 def inward(lo, hi):
     lo = np.ceil((np.asarray(lo) + AXIS_MARGIN_MM) / AXIS_ROUND_MM) * AXIS_ROUND_MM
     hi = np.floor((np.asarray(hi) - AXIS_MARGIN_MM) / AXIS_ROUND_MM) * AXIS_ROUND_MM
-    return lo + 0.0, hi + 0.0        # + 0.0: no negative zeros in the files
+    return lo + 0.0, hi + 0.0  # + 0.0: no negative zeros in the files
 
 
 def _ceil_to(v, unit):
@@ -200,8 +205,9 @@ def machine(geo, py) -> Machine:
     lo, hi = inward(box_lo, box_hi)
     inside = box_inside(py, lo - AXIS_CHECK_MM, hi + AXIS_CHECK_MM)
     if not (inside and np.all(lo + HOME_CLEARANCE_MM <= home) and np.all(np.array(home) <= hi - HOME_CLEARANCE_MM)):
-        raise UsageError(f"geometry '{geo.name}': no axis box with {AXIS_MARGIN_MM} mm margin fits around the "
-                         "home pose")
+        raise UsageError(
+            f"geometry '{geo.name}': no axis box with {AXIS_MARGIN_MM} mm margin fits around the home pose"
+        )
 
     joints = leg_joints(geo, py, q_home)
     axes = tuple(Axis(letter, float(lo[k]), float(hi[k]), home[k]) for k, letter in enumerate("XYZ"))
@@ -217,18 +223,21 @@ def leg_joints(geo, py, q_home) -> list[Joint]:
     extremes = _leg_extremes(geo, py)
     joints = []
     for i, (qmin, xmin, qmax, xmax) in enumerate(extremes):
-        joints.append(Joint(
-            number=i, name=f"leg {i + 1} length q{i + 1}", kind="LINEAR",
-            min_limit=math.floor((qmin - JOINT_MARGIN_MM) * 1000.0) / 1000.0,
-            max_limit=math.ceil((qmax + JOINT_MARGIN_MM) * 1000.0) / 1000.0,
-            home=float(q_home[i]),
-            max_velocity=_ceil_to(1.2 * SIM_VELOCITY * rows[i], 10.0),
-            max_acceleration=_ceil_to(1.2 * SIM_ACCELERATION * rows[i], 100.0),
-            extremes=(qmin, _deg(xmin), qmax, _deg(xmax))))
+        joints.append(
+            Joint(
+                number=i,
+                name=f"leg {i + 1} length q{i + 1}",
+                kind="LINEAR",
+                min_limit=math.floor((qmin - JOINT_MARGIN_MM) * 1000.0) / 1000.0,
+                max_limit=math.ceil((qmax + JOINT_MARGIN_MM) * 1000.0) / 1000.0,
+                home=float(q_home[i]),
+                max_velocity=_ceil_to(1.2 * SIM_VELOCITY * rows[i], 10.0),
+                max_acceleration=_ceil_to(1.2 * SIM_ACCELERATION * rows[i], 100.0),
+                extremes=(qmin, _deg(xmin), qmax, _deg(xmax)),
+            )
+        )
     return joints
 
 
 def _deg(x):
     return (float(x[0]), math.degrees(float(x[1])), math.degrees(float(x[2])))
-
-

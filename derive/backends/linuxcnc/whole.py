@@ -19,6 +19,7 @@ box when [P - max R d, P - min R d] (componentwise, over the orientations) lies 
 wrist's own limits are then checked with the generated tool_ik at points and orientations of the
 box (:func:`_check_reach`).
 """
+
 from __future__ import annotations
 
 import math
@@ -29,50 +30,65 @@ import numpy as np
 from ...geometry import wrist_centre
 from ...kernels import dk_newton
 from ..common import NotServed
-from .limits import (AXIS_CHECK_MM, AXIS_MARGIN_MM, HOME_CLEARANCE_MM, SIM_ACCELERATION, SIM_VELOCITY, Axis, Joint,
-                     Machine, _candidates, _deg, inward, largest_box, leg_joints)
+from .limits import (
+    AXIS_CHECK_MM,
+    AXIS_MARGIN_MM,
+    HOME_CLEARANCE_MM,
+    SIM_ACCELERATION,
+    SIM_VELOCITY,
+    Axis,
+    Joint,
+    Machine,
+    _candidates,
+    _deg,
+    inward,
+    largest_box,
+    leg_joints,
+)
 
-CONE_DEG = 30.0                # A and B limits: -+ this (the tool axis within about 41 deg of frame 0's z)
+CONE_DEG = 30.0  # A and B limits: -+ this (the tool axis within about 41 deg of frame 0's z)
 C_LIMITS_DEG = (-180.0, 180.0)  # C limits (three-axis wrist): one turn, no wrap
-ORIENT_GRID = (25, 25, 73)     # A, B, C samples (bounds included) for the extent of R d
-SHIFT_PAD_MM = 0.5             # the sampled extent of R d widened by this (|d| (2.5 deg)^2 / 2 < 0.5 mm)
-CHECK_ORIENT = (5, 5, 9)       # the wrist check: A, B, C samples at each point
-CHECK_FACE = 5                 # and points per edge on each face of the box
-TURN_LIMIT_DEG = 181.0         # kinematicsInverse refuses a wrist joint's move beyond this from ref (deg)
-SIM_ANGULAR_VELOCITY = 360.0   # deg/s, axes A, B, C (simulation values)
+ORIENT_GRID = (25, 25, 73)  # A, B, C samples (bounds included) for the extent of R d
+SHIFT_PAD_MM = 0.5  # the sampled extent of R d widened by this (|d| (2.5 deg)^2 / 2 < 0.5 mm)
+CHECK_ORIENT = (5, 5, 9)  # the wrist check: A, B, C samples at each point
+CHECK_FACE = 5  # and points per edge on each face of the box
+TURN_LIMIT_DEG = 181.0  # kinematicsInverse refuses a wrist joint's move beyond this from ref (deg)
+SIM_ANGULAR_VELOCITY = 360.0  # deg/s, axes A, B, C (simulation values)
 SIM_ANGULAR_ACCELERATION = 3600.0
-SIM_WRIST_VELOCITY = 1440.0    # deg/s, wrist joints
+SIM_WRIST_VELOCITY = 1440.0  # deg/s, wrist joints
 SIM_WRIST_ACCELERATION = 14400.0
-RIGID_CHECK_FACE = 21          # a rigid tool: face points per edge in the check of the box found
-RIGID_FP_MAX_ITER = 100        # a rigid tool with a tool length L != 0: fixed-point steps for p (at most)
-RIGID_FP_TOL = "1e-9"          # and their tolerance on the tool point (mm), as written in the C source
+RIGID_CHECK_FACE = 21  # a rigid tool: face points per edge in the check of the box found
+RIGID_FP_MAX_ITER = 100  # a rigid tool with a tool length L != 0: fixed-point steps for p (at most)
+RIGID_FP_TOL = "1e-9"  # and their tolerance on the tool point (mm), as written in the C source
 
 
 @dataclass(frozen=True)
 class Whole:
     """The whole machine's facts for the templates."""
 
-    n: int                           # wrist axes: 2 or 3; 0 for a rigid tool (no [wrist])
-    letters: str                     # the orientation axes: "ABC" or "AB"
-    h: float                         # the wrist centre (0, 0, h) in frame 3 (mm)
-    d: tuple[float, float, float]    # the tool point from the wrist centre, in the tool frame (mm);
-                                     # for a rigid tool the [tool] position t0 in frame 3
+    n: int  # wrist axes: 2 or 3; 0 for a rigid tool (no [wrist])
+    letters: str  # the orientation axes: "ABC" or "AB"
+    h: float  # the wrist centre (0, 0, h) in frame 3 (mm)
+    d: tuple[float, float, float]  # the tool point from the wrist centre, in the tool frame (mm);
+    # for a rigid tool the [tool] position t0 in frame 3
     cone_deg: float
     c_limits: tuple[float, float] | None
-    shift: tuple[tuple, tuple]       # componentwise min and max of R d over the orientations (mm)
-    wrist_box: tuple[tuple, tuple]   # the wrist centre's box the tool-point box comes from (mm)
-    home_joints: tuple               # legs (mm), wrist (deg)
-    home_world: tuple                # X, Y, Z (mm), A, B[, C] (deg)
-    reach_checks: int                # tool_ik calls of the wrist check
+    shift: tuple[tuple, tuple]  # componentwise min and max of R d over the orientations (mm)
+    wrist_box: tuple[tuple, tuple]  # the wrist centre's box the tool-point box comes from (mm)
+    home_joints: tuple  # legs (mm), wrist (deg)
+    home_world: tuple  # X, Y, Z (mm), A, B[, C] (deg)
+    reach_checks: int  # tool_ik calls of the wrist check
 
 
 def rotation(a, b, c):
     """Rz(c) Ry(b) Rx(a) (angles in degrees, arrays broadcast), shape (..., 3, 3)."""
     a, b, c = np.broadcast_arrays(*(np.radians(np.asarray(v, float)) for v in (a, b, c)))
     sa, ca, sb, cb, sc, cc = np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.sin(c), np.cos(c)
-    rows = [[cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa],
-            [sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa],
-            [-sb, cb * sa, cb * ca]]
+    rows = [
+        [cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa],
+        [sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa],
+        [-sb, cb * sa, cb * ca],
+    ]
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
@@ -94,11 +110,13 @@ def tool_offset(geo) -> tuple[float, np.ndarray]:
 
 def _inside_w(py, h):
     """The 27-point box test in the wrist centre's space: W -> p = W (|W| - h) / |W|, then ik_p."""
+
     def inside(lo, hi):
         w = _candidates(lo, hi)
         n = np.linalg.norm(w, axis=-1, keepdims=True)
         _, status = py.ik_p(w * (n - h) / n, return_status=True)
         return np.all(status == 0, axis=-1)
+
     return inside
 
 
@@ -128,24 +146,34 @@ def box_points(lo, hi, k: int) -> np.ndarray:
 def _check_reach(geo, py, n, points, what):
     rots = orientations(n, CHECK_ORIENT)
     status = reach(py, points, rots, n)
-    bad = ~np.isin(status, (0, 2))            # SINGULAR is accepted: tool_ik writes a pose-exact result
+    bad = ~np.isin(status, (0, 2))  # SINGULAR is accepted: tool_ik writes a pose-exact result
     if np.any(bad):
         i, k = np.argwhere(bad)[0]
-        raise NotServed("wrist.axes", f"the LinuxCNC configuration needs every orientation with A, B within -+"
-                        f"{CONE_DEG:g} deg{' and any C' if n == 3 else ''} at every tool point of its box, but "
-                        f"tool_ik gives status {int(status[i, k])} at {what} {points[i].round(3).tolist()}: "
-                        "the wrist's limits are too narrow", geo.source)
+        raise NotServed(
+            "wrist.axes",
+            f"the LinuxCNC configuration needs every orientation with A, B within -+"
+            f"{CONE_DEG:g} deg{' and any C' if n == 3 else ''} at every tool point of its box, but "
+            f"tool_ik gives status {int(status[i, k])} at {what} {points[i].round(3).tolist()}: "
+            "the wrist's limits are too narrow",
+            geo.source,
+        )
     return status.size
 
 
 def _home_joints(geo, py, q_home):
-    angles = [0.0 if a.limits_deg[0] <= 0.0 <= a.limits_deg[1] else 0.5 * (a.limits_deg[0] + a.limits_deg[1])
-              for a in geo.wrist]
+    angles = [
+        0.0 if a.limits_deg[0] <= 0.0 <= a.limits_deg[1] else 0.5 * (a.limits_deg[0] + a.limits_deg[1])
+        for a in geo.wrist
+    ]
     joints = np.r_[q_home, np.radians(angles)]
     T, _, status = py.tool_fk(joints, return_status=True)
     if int(status) != 0:
-        raise NotServed("wrist.axes", f"the home pose (legs at the workspace centre, wrist angles {angles} deg) "
-                        f"gives tool_fk status {int(status)}", geo.source)
+        raise NotServed(
+            "wrist.axes",
+            f"the home pose (legs at the workspace centre, wrist angles {angles} deg) "
+            f"gives tool_fk status {int(status)}",
+            geo.source,
+        )
     return [float(v) for v in q_home] + angles, T
 
 
@@ -154,9 +182,11 @@ def euler(R, n: int):
     if n == 2:
         a = R[:, 2]
         return (math.degrees(math.atan2(-a[1], math.hypot(a[0], a[2]))), math.degrees(math.atan2(a[0], a[2])), 0.0)
-    return (math.degrees(math.atan2(R[2, 1], R[2, 2])),
-            math.degrees(math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))),
-            math.degrees(math.atan2(R[1, 0], R[0, 0])))
+    return (
+        math.degrees(math.atan2(R[2, 1], R[2, 2])),
+        math.degrees(math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))),
+        math.degrees(math.atan2(R[1, 0], R[0, 0])),
+    )
 
 
 def precheck(geo) -> None:
@@ -168,9 +198,13 @@ def precheck(geo) -> None:
         for k in (0, 2):
             lo, hi = geo.wrist[k].limits_deg
             if hi - lo < 360.0:
-                raise NotServed(f"wrist.axes[{k}].limits_deg", "the LinuxCNC configuration needs the first and last "
-                                "wrist axes to turn a full circle (limits spanning >= 360 deg), so that every C and "
-                                f"every tilt direction is reachable; got {[lo, hi]}", geo.source)
+                raise NotServed(
+                    f"wrist.axes[{k}].limits_deg",
+                    "the LinuxCNC configuration needs the first and last "
+                    "wrist axes to turn a full circle (limits spanning >= 360 deg), so that every C and "
+                    f"every tilt direction is reachable; got {[lo, hi]}",
+                    geo.source,
+                )
 
 
 def _rigid_ok(py, points):
@@ -193,24 +227,43 @@ def rigid_machine(geo, py) -> Machine:
         raise NotServed("workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source)
     P_home = py.tool_pose(centre)[:3]
     t0 = np.array(geo.tool.position, float)
-    w_lo, w_hi = largest_box(geo, py, P_home, inside=lambda lo, hi: _rigid_ok(py, _candidates(lo, hi)),
-                             radial=float(t0[2]))
+    w_lo, w_hi = largest_box(
+        geo, py, P_home, inside=lambda lo, hi: _rigid_ok(py, _candidates(lo, hi)), radial=float(t0[2])
+    )
     lo, hi = inward(w_lo, w_hi)
     points = box_points(lo, hi, RIGID_CHECK_FACE)
     wide = box_points(lo - AXIS_CHECK_MM, hi + AXIS_CHECK_MM, RIGID_CHECK_FACE)
-    if not (_rigid_ok(py, points) and _rigid_ok(py, wide) and np.all(lo + HOME_CLEARANCE_MM <= P_home)
-            and np.all(P_home <= hi - HOME_CLEARANCE_MM)):
-        raise NotServed("workspace", f"no tool-point box with {AXIS_MARGIN_MM} mm margin fits around the home tool "
-                        f"point {P_home.round(3).tolist()}", geo.source)
+    if not (
+        _rigid_ok(py, points)
+        and _rigid_ok(py, wide)
+        and np.all(lo + HOME_CLEARANCE_MM <= P_home)
+        and np.all(P_home <= hi - HOME_CLEARANCE_MM)
+    ):
+        raise NotServed(
+            "workspace",
+            f"no tool-point box with {AXIS_MARGIN_MM} mm margin fits around the home tool "
+            f"point {P_home.round(3).tolist()}",
+            geo.source,
+        )
     joints = leg_joints(geo, py, q_home)
     axes = [Axis(letter, float(lo[k]), float(hi[k]), float(P_home[k])) for k, letter in enumerate("XYZ")]
-    facts = Whole(n=0, letters="", h=0.0, d=tuple(float(v) for v in t0), cone_deg=0.0, c_limits=None,
-                  shift=((0.0,) * 3, (0.0,) * 3), wrist_box=(tuple(float(v) for v in lo), tuple(float(v) for v in hi)),
-                  home_joints=tuple(float(v) for v in q_home), home_world=tuple(a.home for a in axes),
-                  reach_checks=int(2 * len(points)))
+    facts = Whole(
+        n=0,
+        letters="",
+        h=0.0,
+        d=tuple(float(v) for v in t0),
+        cone_deg=0.0,
+        c_limits=None,
+        shift=((0.0,) * 3, (0.0,) * 3),
+        wrist_box=(tuple(float(v) for v in lo), tuple(float(v) for v in hi)),
+        home_joints=tuple(float(v) for v in q_home),
+        home_world=tuple(a.home for a in axes),
+        reach_checks=int(2 * len(points)),
+    )
     home = tuple(float(v) for v in centre)
-    return Machine(tuple(joints), tuple(axes), home, _deg(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
-                   whole=facts)
+    return Machine(
+        tuple(joints), tuple(axes), home, _deg(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION, whole=facts
+    )
 
 
 def machine(geo, py) -> Machine:
@@ -228,8 +281,11 @@ def machine(geo, py) -> Machine:
     R_home = T_home[3:].reshape(3, 3)
     abc_home = euler(R_home, n)
     if max(abs(abc_home[0]), abs(abc_home[1])) > CONE_DEG:
-        raise NotServed("tool.rotation", f"the home orientation A, B = {abc_home[:2]} deg lies outside "
-                        f"-+{CONE_DEG:g} deg", geo.source)
+        raise NotServed(
+            "tool.rotation",
+            f"the home orientation A, B = {abc_home[:2]} deg lies outside -+{CONE_DEG:g} deg",
+            geo.source,
+        )
     P_home = T_home[:3]
     _check_reach(geo, py, n, P_home[None], "the home tool point")
     rots = orientations(n, ORIENT_GRID)
@@ -242,25 +298,49 @@ def machine(geo, py) -> Machine:
     lo, hi = inward(w_lo + s_hi, w_hi + s_lo)
     ok = inside(lo - s_hi - AXIS_CHECK_MM, hi - s_lo + AXIS_CHECK_MM)
     if not (ok and np.all(lo + HOME_CLEARANCE_MM <= P_home) and np.all(P_home <= hi - HOME_CLEARANCE_MM)):
-        raise NotServed("workspace", f"no tool-point box with {AXIS_MARGIN_MM} mm margin fits around the home tool "
-                        f"point {P_home.round(3).tolist()} for A, B within -+{CONE_DEG:g} deg", geo.source)
+        raise NotServed(
+            "workspace",
+            f"no tool-point box with {AXIS_MARGIN_MM} mm margin fits around the home tool "
+            f"point {P_home.round(3).tolist()} for A, B within -+{CONE_DEG:g} deg",
+            geo.source,
+        )
     checks = _check_reach(geo, py, n, box_points(lo, hi, CHECK_FACE), "the box point")
     joints = leg_joints(geo, py, q_home)
     for k, ax in enumerate(geo.wrist):
-        joints.append(Joint(number=3 + k, name=f"wrist axis {k + 1} angle theta_{k + 1}", kind="ANGULAR",
-                            min_limit=float(ax.limits_deg[0]), max_limit=float(ax.limits_deg[1]),
-                            home=home_joints[3 + k], max_velocity=SIM_WRIST_VELOCITY,
-                            max_acceleration=SIM_WRIST_ACCELERATION, extremes=()))
+        joints.append(
+            Joint(
+                number=3 + k,
+                name=f"wrist axis {k + 1} angle theta_{k + 1}",
+                kind="ANGULAR",
+                min_limit=float(ax.limits_deg[0]),
+                max_limit=float(ax.limits_deg[1]),
+                home=home_joints[3 + k],
+                max_velocity=SIM_WRIST_VELOCITY,
+                max_acceleration=SIM_WRIST_ACCELERATION,
+                extremes=(),
+            )
+        )
     axes = [Axis(letter, float(lo[k]), float(hi[k]), float(P_home[k])) for k, letter in enumerate("XYZ")]
-    axes += [Axis("A", -CONE_DEG, CONE_DEG, abc_home[0] + 0.0, angular=True),
-             Axis("B", -CONE_DEG, CONE_DEG, abc_home[1] + 0.0, angular=True)]
+    axes += [
+        Axis("A", -CONE_DEG, CONE_DEG, abc_home[0] + 0.0, angular=True),
+        Axis("B", -CONE_DEG, CONE_DEG, abc_home[1] + 0.0, angular=True),
+    ]
     if n == 3:
         axes.append(Axis("C", *C_LIMITS_DEG, abc_home[2] + 0.0, angular=True))
-    facts = Whole(n=n, letters="ABC" if n == 3 else "AB", h=float(h), d=tuple(float(v) for v in d), cone_deg=CONE_DEG,
-                  c_limits=C_LIMITS_DEG if n == 3 else None,
-                  shift=(tuple(float(v) for v in s_lo), tuple(float(v) for v in s_hi)),
-                  wrist_box=(tuple(float(v) for v in lo - s_hi), tuple(float(v) for v in hi - s_lo)),
-                  home_joints=tuple(home_joints), home_world=tuple(a.home for a in axes), reach_checks=int(checks))
+    facts = Whole(
+        n=n,
+        letters="ABC" if n == 3 else "AB",
+        h=float(h),
+        d=tuple(float(v) for v in d),
+        cone_deg=CONE_DEG,
+        c_limits=C_LIMITS_DEG if n == 3 else None,
+        shift=(tuple(float(v) for v in s_lo), tuple(float(v) for v in s_hi)),
+        wrist_box=(tuple(float(v) for v in lo - s_hi), tuple(float(v) for v in hi - s_lo)),
+        home_joints=tuple(home_joints),
+        home_world=tuple(a.home for a in axes),
+        reach_checks=int(checks),
+    )
     home = tuple(float(v) for v in centre)
-    return Machine(tuple(joints), tuple(axes), home, _deg(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
-                   whole=facts)
+    return Machine(
+        tuple(joints), tuple(axes), home, _deg(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION, whole=facts
+    )

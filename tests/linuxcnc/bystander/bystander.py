@@ -9,6 +9,7 @@ forth by MDI between -50 and 50 mm until the file STOP exists.  After every move
 STATE.json: the moves completed, the task state, whether all joints are homed, the position and
 every error-channel message; on a failure of its own, "failure" (and exit 1).
 """
+
 import json
 import os
 import sys
@@ -17,7 +18,7 @@ import traceback
 
 import linuxcnc
 
-TIMEOUT = 30.0           # s for one step (machine on, homing, one move); the test waits longer
+TIMEOUT = 30.0  # s for one step (machine on, homing, one move); the test waits longer
 
 
 def write(path, state):
@@ -35,12 +36,12 @@ def main():
     state = {"ini": ini, "moves": 0, "errors": [], "pid": os.getpid()}
     code = 0
     try:
-        for _ in range(100):                       # linuxcnc.stat() can fail once at start-up
+        for _ in range(100):  # linuxcnc.stat() can fail once at start-up
             try:
                 stat = linuxcnc.stat()
                 stat.poll()
                 break
-            except Exception:                      # noqa: BLE001
+            except Exception:  # noqa: BLE001
                 time.sleep(0.05)
         cmd, err = linuxcnc.command(), linuxcnc.error_channel()
 
@@ -69,13 +70,21 @@ def main():
         while not os.path.exists(stop):
             cmd.mdi(f"G1 X{x:.1f} F6000")
             cmd.wait_complete()
-            until(lambda: stat.interp_state == linuxcnc.INTERP_IDLE and stat.inpos
-                  and abs(stat.position[0] - x) < 1e-9, f"the move to X{x}")
-            state.update(moves=state["moves"] + 1, task_state=stat.task_state, homed=list(stat.homed[:3]),
-                         position=list(stat.position[:3]))
+            until(
+                lambda x=x: (
+                    stat.interp_state == linuxcnc.INTERP_IDLE and stat.inpos and abs(stat.position[0] - x) < 1e-9
+                ),
+                f"the move to X{x}",
+            )
+            state.update(
+                moves=state["moves"] + 1,
+                task_state=stat.task_state,
+                homed=list(stat.homed[:3]),
+                position=list(stat.position[:3]),
+            )
             write(state_path, state)
             x = -x
-    except Exception:                              # noqa: BLE001 (recorded for the test)
+    except Exception:  # noqa: BLE001 (recorded for the test)
         state["failure"] = traceback.format_exc()
         code = 1
     write(state_path, state)
