@@ -38,8 +38,8 @@ def parse_target(text: str | None) -> np.ndarray:
     return np.array(values)
 
 
-def read_csv(path: Path, target: np.ndarray) -> ms.Data:
-    src = f"--data {path}"
+def _rows(path: Path, src: str) -> list[tuple[int, list[str]]]:
+    """The file's non-blank CSV rows with their line numbers."""
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
@@ -51,7 +51,11 @@ def read_csv(path: Path, target: np.ndarray) -> ms.Data:
     rows = [(n, row) for n, row in enumerate(csv.reader(io.StringIO(text)), start=1) if any(c.strip() for c in row)]
     if not rows:
         raise UsageError(f"{src}: empty (expected the header {','.join(COLUMNS)})")
-    line, header = rows[0]
+    return rows
+
+
+def _column_order(src: str, line: int, header: list[str]) -> list[int]:
+    """Where each of COLUMNS stands in the header (which names each once and nothing else)."""
     names = [h.strip() for h in header]
     dup = sorted({h for h in names if names.count(h) > 1})
     if dup:
@@ -65,27 +69,37 @@ def read_csv(path: Path, target: np.ndarray) -> ms.Data:
     extra = [h for h in names if h not in COLUMNS]
     if extra:
         raise UsageError(f"{src}: line {line}: unknown column {extra[0]!r} (allowed: {','.join(COLUMNS)})")
-    order = [names.index(c) for c in COLUMNS]
-    values, lines = [], []
-    for n, row in rows[1:]:
-        if len(row) != len(names):
-            raise UsageError(f"{src}: line {n}: expected {len(names)} values, got {len(row)}")
-        vals = []
-        for col, j in zip(COLUMNS, order):
-            cell = row[j].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise UsageError(f"{src}: line {n}, column {col}: not a number: {cell!r}") from None
-            if not math.isfinite(v):
-                raise UsageError(f"{src}: line {n}, column {col}: not finite: {cell!r}")
-            vals.append(v)
-        values.append(vals)
-        lines.append(n)
+    return [names.index(c) for c in COLUMNS]
+
+
+def _values(src: str, n: int, row: list[str], width: int, order: list[int]) -> list[float]:
+    """One data row's numbers in the order of COLUMNS, each finite."""
+    if len(row) != width:
+        raise UsageError(f"{src}: line {n}: expected {width} values, got {len(row)}")
+    vals = []
+    for col, j in zip(COLUMNS, order):
+        cell = row[j].strip()
+        try:
+            v = float(cell)
+        except ValueError:
+            raise UsageError(f"{src}: line {n}, column {col}: not a number: {cell!r}") from None
+        if not math.isfinite(v):
+            raise UsageError(f"{src}: line {n}, column {col}: not finite: {cell!r}")
+        vals.append(v)
+    return vals
+
+
+def read_csv(path: Path, target: np.ndarray) -> ms.Data:
+    src = f"--data {path}"
+    rows = _rows(path, src)
+    line, header = rows[0]
+    order = _column_order(src, line, header)
+    values = [_values(src, n, row, len(header), order) for n, row in rows[1:]]
     if not values:
         raise UsageError(f"{src}: no poses (only the header)")
     arr = np.array(values)
-    return ms.Data(arr[:, :3], arr[:, 3:], np.asarray(target, dtype=float), str(path), np.array(lines))
+    lines = np.array([n for n, _ in rows[1:]])
+    return ms.Data(arr[:, :3], arr[:, 3:], np.asarray(target, dtype=float), str(path), lines)
 
 
 def to_csv(q: np.ndarray, m: np.ndarray) -> str:
