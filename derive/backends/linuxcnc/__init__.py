@@ -11,16 +11,16 @@ derive linuxcnc`` rewrites it alone.  The folder has its own ``manifest.json``:
   from the workspace centre if that fails, each attempt at most :data:`FORWARD_MAX_ITER` steps.
 * ``<name>.ini``, ``<name>.hal``, ``<name>.tbl``, ``<name>.var``: a simulation configuration
   (simulated motors: each joint's command loops back as its feedback), with the limits
-  :func:`machine` computes from the geometry with the generated Python kernels.
+  :func:`.limits.configuration` computes from the geometry with the generated Python kernels.
 * ``README.md``: installing the module into one's own LinuxCNC and adapting the configuration.
 
 For a geometry with a ``[wrist]`` the folder configures the whole machine (:mod:`.whole`: joints,
-axes, home and the tool-point box; ``templates/linuxcnc/kins_machine.c.j2``: the module on
+axes, home and the tool-point box; ``templates/linuxcnc/kins_wrist.c.j2``: the module on
 ``tool_ik`` and ``tool_fk``): X, Y, Z the tool point (moved by the ``<name>kins.tool-length`` pin
 along the tool axis), A, B, C in degrees with R_tool = Rz(C) Ry(B) Rx(A) for a three-axis wrist,
 A, B the tool axis Ry(B) Rx(A) e_z for a two-axis head, joints 3.. the wrist angles in degrees.
 For a rigid tool (a ``[tool]`` without a ``[wrist]``) the same module template serves with no
-wrist (:func:`.whole.rigid_machine`): X, Y, Z the tool point (the pin as above), three joints the
+wrist (:func:`.whole.rigid_configuration`): X, Y, Z the tool point (the pin as above), three joints the
 leg readings, kinematicsInverse ``<name>_tool_ik`` (at a tool length L != 0 a fixed-point solve
 for the platform position, then ``<name>_ik_p``), kinematicsForward ``<name>_dk_newton`` then
 ``<name>_tool_pose``.  The 3-axis machine's limits are in :mod:`.limits`.  A geometry it cannot
@@ -41,9 +41,11 @@ from ...kernels import dk_newton
 from ...output import MARKER, MANIFEST, as_bytes
 from .. import c, python
 from ..common import RenderContext, environment
+from ...status import DEFINED
 from . import whole
 from .limits import (AXIS_CHECK_MM, AXIS_MARGIN_MM, AXIS_ROUND_MM, HOME_CLEARANCE_MM, JOINT_MARGIN_MM,  # noqa: F401
-                     SIM_SERVO_PERIOD_NS, Axis, Joint, Machine, box_inside, machine)
+                     SIM_SERVO_PERIOD_NS, Axis, Configuration, Joint, box_inside, configuration)
+from .pins import MachineKind, pins
 
 NAME = FOLDER = "linuxcnc"
 TEMPLATES = "linuxcnc"
@@ -83,9 +85,11 @@ def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, b
     """The files of the folder, from the generated C (``c_files``) and Python module (``kernels``)."""
     name = geo.name
     header, source = f"c/{name}.h", f"c/{name}.c"
-    mach = machine(geo, kernels) if geo.wrist is None and geo.tool is None else whole.machine(geo, kernels)
+    kind = MachineKind.of(geo)
+    mach = configuration(geo, kernels) if kind is MachineKind.PARALLEL else whole.configuration(geo, kernels)
     env = environment()
-    ctx = dict(banner, machine=mach, num=_num, exact=_exact,
+    ctx = dict(banner, machine=mach, kind=kind, Kind=MachineKind, pins=pins(kind, name.upper(), whole.TURN_LIMIT_DEG), defined=DEFINED,
+               joints_c="3" if kind in (MachineKind.PARALLEL, MachineKind.RIGID_TOOL) else f"{name.upper()}_JOINTS", num=_num, exact=_exact,
                module=f"{name}kins", max_iter=FORWARD_MAX_ITER,
                servo_period=SIM_SERVO_PERIOD_NS, joint_margin=JOINT_MARGIN_MM, axis_margin=AXIS_MARGIN_MM,
                axis_round=AXIS_ROUND_MM, axis_check=AXIS_CHECK_MM, home_clearance=HOME_CLEARANCE_MM,
@@ -97,7 +101,7 @@ def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, b
         f"{name}.h": c_files[header],
         f"{name}.c": c_files[source],
     }
-    kins = "kins.c.j2" if mach.whole is None else "kins_machine.c.j2"
+    kins = kind.template
     for template, target in ((kins, f"{name}kins.c"), ("machine.ini.j2", f"{name}.ini"),
                              ("machine.hal.j2", f"{name}.hal"), ("tool.tbl.j2", f"{name}.tbl"),
                              ("machine.var.j2", f"{name}.var"), ("README.md.j2", "README.md")):

@@ -1,5 +1,5 @@
 """What the LinuxCNC configuration needs of a geometry: its joints, axes and home pose, with the
-limits computed from the generated Python kernels (:func:`machine`, the 3-axis machine; the whole
+limits computed from the generated Python kernels (:func:`configuration`, the 3-axis machine; the whole
 machine's are in :mod:`.whole`, which builds on the box search here)."""
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ class Axis:
 
 
 @dataclass(frozen=True)
-class Machine:
+class Configuration:
     """What the configuration needs of the geometry: joints, axes, the home pose."""
 
     joints: tuple[Joint, ...]
@@ -105,7 +105,7 @@ def _leg_extremes(geo, py):
     return out
 
 
-def _candidates(lo, hi):
+def box_candidates(lo, hi):
     """The 27 points of each box whose coordinates are each the lower bound, the upper bound or
     the bound nearest to 0.  The box lies in the workspace exactly when all of them do: the
     constraints that are convex in p (r <= r_max, the alpha wedge, beta >= beta_min >= 0, ...)
@@ -122,8 +122,8 @@ def _candidates(lo, hi):
 
 def box_inside(py, lo, hi) -> np.ndarray:
     """True where the box [lo, hi] lies in the workspace (the generated ik_p says OK at the 27
-    points of :func:`_candidates`)."""
-    _, status = py.ik_p(_candidates(lo, hi), return_status=True)
+    points of :func:`box_candidates`)."""
+    _, status = py.ik_p(box_candidates(lo, hi), return_status=True)
     return np.all(status == 0, axis=-1)
 
 
@@ -189,7 +189,7 @@ def _ceil_to(v, unit):
     return math.ceil(v / unit) * unit
 
 
-def machine(geo, py) -> Machine:
+def configuration(geo, py) -> Configuration:
     """Joints, axes and home of the simulation configuration, from the generated Python
     kernels ``py`` of the geometry ``geo``."""
     home = tuple(float(v) for v in dk_newton.centre(geo))
@@ -206,7 +206,7 @@ def machine(geo, py) -> Machine:
     joints = leg_joints(geo, py, q_home)
     axes = tuple(Axis(letter, float(lo[k]), float(hi[k]), home[k]) for k, letter in enumerate("XYZ"))
     x_home = py.x_of_p(np.array(home))
-    return Machine(tuple(joints), axes, home, _deg(x_home), SIM_VELOCITY, SIM_ACCELERATION)
+    return Configuration(tuple(joints), axes, home, degrees_x(x_home), SIM_VELOCITY, SIM_ACCELERATION)
 
 
 def leg_joints(geo, py, q_home) -> list[Joint]:
@@ -224,11 +224,11 @@ def leg_joints(geo, py, q_home) -> list[Joint]:
             home=float(q_home[i]),
             max_velocity=_ceil_to(1.2 * SIM_VELOCITY * rows[i], 10.0),
             max_acceleration=_ceil_to(1.2 * SIM_ACCELERATION * rows[i], 100.0),
-            extremes=(qmin, _deg(xmin), qmax, _deg(xmax))))
+            extremes=(qmin, degrees_x(xmin), qmax, degrees_x(xmax))))
     return joints
 
 
-def _deg(x):
+def degrees_x(x):
     return (float(x[0]), math.degrees(float(x[1])), math.degrees(float(x[2])))
 
 

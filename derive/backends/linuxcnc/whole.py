@@ -1,5 +1,5 @@
 """The whole machine in LinuxCNC (a geometry with a ``[wrist]``, or a rigid tool: ``[tool]``
-without ``[wrist]``, :func:`rigid_machine`): coordinates, joints, axes, home pose and the
+without ``[wrist]``, :func:`rigid_configuration`): coordinates, joints, axes, home pose and the
 tool-point box, from the generated Python kernels.
 
 Conventions (repeated in the module's header comment, the folder's README and docs/linuxcnc.md):
@@ -30,7 +30,7 @@ from ...geometry import wrist_centre
 from ...kernels import dk_newton
 from ..common import NotServed
 from .limits import (AXIS_CHECK_MM, AXIS_MARGIN_MM, HOME_CLEARANCE_MM, SIM_ACCELERATION, SIM_VELOCITY, Axis, Joint,
-                     Machine, _candidates, _deg, inward, largest_box, leg_joints)
+                     Configuration, box_candidates, degrees_x, inward, largest_box, leg_joints)
 
 CONE_DEG = 30.0                # A and B limits: -+ this (the tool axis within about 41 deg of frame 0's z)
 C_LIMITS_DEG = (-180.0, 180.0)  # C limits (three-axis wrist): one turn, no wrap
@@ -95,7 +95,7 @@ def tool_offset(geo) -> tuple[float, np.ndarray]:
 def _inside_w(py, h):
     """The 27-point box test in the wrist centre's space: W -> p = W (|W| - h) / |W|, then ik_p."""
     def inside(lo, hi):
-        w = _candidates(lo, hi)
+        w = box_candidates(lo, hi)
         n = np.linalg.norm(w, axis=-1, keepdims=True)
         _, status = py.ik_p(w * (n - h) / n, return_status=True)
         return np.all(status == 0, axis=-1)
@@ -115,7 +115,7 @@ def box_points(lo, hi, k: int) -> np.ndarray:
     """The 27 candidate points of the box and k x k points on each face."""
     t = np.linspace(0.0, 1.0, k)
     u, v = (g.ravel() for g in np.meshgrid(t, t, indexing="ij"))
-    pts = [_candidates(lo, hi)]
+    pts = [box_candidates(lo, hi)]
     for ax in range(3):
         i, j = [a for a in range(3) if a != ax]
         for side in (lo[ax], hi[ax]):
@@ -180,7 +180,7 @@ def _rigid_ok(py, points):
     return np.all(status == 0, axis=-1)
 
 
-def rigid_machine(geo, py) -> Machine:
+def rigid_configuration(geo, py) -> Configuration:
     """Joints, axes and home of a rigid tool's configuration ([tool] without [wrist]): X, Y, Z the
     tool point, joints the legs.  The box is the largest found (:func:`limits.largest_box`, the r
     range shifted by the tool's z offset) whose 27 candidate points the rigid tool_ik reaches
@@ -193,7 +193,7 @@ def rigid_machine(geo, py) -> Machine:
         raise NotServed("workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source)
     P_home = py.tool_pose(centre)[:3]
     t0 = np.array(geo.tool.position, float)
-    w_lo, w_hi = largest_box(geo, py, P_home, inside=lambda lo, hi: _rigid_ok(py, _candidates(lo, hi)),
+    w_lo, w_hi = largest_box(geo, py, P_home, inside=lambda lo, hi: _rigid_ok(py, box_candidates(lo, hi)),
                              radial=float(t0[2]))
     lo, hi = inward(w_lo, w_hi)
     points = box_points(lo, hi, RIGID_CHECK_FACE)
@@ -209,15 +209,15 @@ def rigid_machine(geo, py) -> Machine:
                   home_joints=tuple(float(v) for v in q_home), home_world=tuple(a.home for a in axes),
                   reach_checks=int(2 * len(points)))
     home = tuple(float(v) for v in centre)
-    return Machine(tuple(joints), tuple(axes), home, _deg(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
+    return Configuration(tuple(joints), tuple(axes), home, degrees_x(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
                    whole=facts)
 
 
-def machine(geo, py) -> Machine:
-    """Joints, axes and home of the whole machine's configuration (a rigid tool: :func:`rigid_machine`)."""
+def configuration(geo, py) -> Configuration:
+    """Joints, axes and home of the whole machine's configuration (a rigid tool: :func:`rigid_configuration`)."""
     precheck(geo)
     if geo.wrist is None:
-        return rigid_machine(geo, py)
+        return rigid_configuration(geo, py)
     n = len(geo.wrist)
     h, d = tool_offset(geo)
     centre = np.array(dk_newton.centre(geo))
@@ -262,5 +262,5 @@ def machine(geo, py) -> Machine:
                   wrist_box=(tuple(float(v) for v in lo - s_hi), tuple(float(v) for v in hi - s_lo)),
                   home_joints=tuple(home_joints), home_world=tuple(a.home for a in axes), reach_checks=int(checks))
     home = tuple(float(v) for v in centre)
-    return Machine(tuple(joints), tuple(axes), home, _deg(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
+    return Configuration(tuple(joints), tuple(axes), home, degrees_x(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
                    whole=facts)
