@@ -88,8 +88,10 @@ def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, b
     kind = MachineKind.of(geo)
     mach = configuration(geo, kernels) if kind is MachineKind.PARALLEL else whole.configuration(geo, kernels)
     env = environment()
-    ctx = dict(banner, machine=mach, kind=kind, Kind=MachineKind, pins=pins(kind, name.upper(), whole.TURN_LIMIT_DEG), defined=DEFINED,
-               joints_c="3" if kind in (MachineKind.PARALLEL, MachineKind.RIGID_TOOL) else f"{name.upper()}_JOINTS", num=_num, exact=_exact,
+    ctx = dict(banner, machine=mach, kind=kind, Kind=MachineKind, defined=DEFINED,
+               pins=pins(kind, name.upper(), whole.TURN_LIMIT_DEG),
+               joints_c="3" if kind in (MachineKind.PARALLEL, MachineKind.RIGID_TOOL) else f"{name.upper()}_JOINTS",
+               num=_num, exact=_exact,
                module=f"{name}kins", max_iter=FORWARD_MAX_ITER,
                servo_period=SIM_SERVO_PERIOD_NS, joint_margin=JOINT_MARGIN_MM, axis_margin=AXIS_MARGIN_MM,
                axis_round=AXIS_ROUND_MM, axis_check=AXIS_CHECK_MM, home_clearance=HOME_CLEARANCE_MM,

@@ -93,7 +93,8 @@ def pins(kind: MachineKind, macro: str, turn_limit_deg: float) -> tuple[Pin, ...
         rows.append(Pin("inv-steps-max", "s32", "out", "the most fixed-point steps an inverse call took (L != 0)"))
     if kind in (MachineKind.HEAD, MachineKind.WRIST):
         rows += [Pin("inv-singular", "u32", "out", "inverse calls that accepted a wrist singularity"),
-                 Pin("inv-turns", "u32", "out", f"inverse calls refused for a joint's move of more than {turn_limit_deg:g} deg")]
+                 Pin("inv-turns", "u32", "out",
+                     f"inverse calls refused for a joint's move of more than {turn_limit_deg:g} deg")]
     if kind.has_tool:
         rows.append(Pin("tool-length", "float", "in", "L (mm): the controlled point lies L beyond the [tool] position "
                         "along the tool z axis (0 when unconnected)"))
