@@ -582,9 +582,7 @@ class WholeConfig(Config):
 
     def rotation(self, angles):
         """R of world angles (..., n) in degrees: Rz(C) Ry(B) Rx(A), or Ry(B) Rx(A) for the head."""
-        angles = np.asarray(angles, float)
-        c = angles[..., 2] if self.n == 3 else 0.0
-        return linuxcnc.whole.rotation(angles[..., 0], angles[..., 1], c)
+        return self.py.world_rotation(np.asarray(angles, float))
 
     def tool_pose(self, world, length=0.0):
         """tool_ik's T of world poses (..., 3 + n): the tool point less length along the tool axis."""

@@ -21,6 +21,8 @@ from ..geometry import Geometry
 from . import references as ref
 from . import tool
 from . import tool_references as tref
+from . import world
+from . import world_references as wref
 from .builder import Builder
 from .ir import Kernel
 
@@ -62,6 +64,8 @@ SPECS = (
     KernelSpec("tool_ik", tool.tool_ik, tref.tool_ik, casadi=True, applies=tool.applies, machine=True),
     KernelSpec("tool_jacobian", tool.tool_jacobian, tref.tool_jacobian, casadi=True, applies=tool.has_wrist,
                machine=True),
+    KernelSpec("world_rotation", world.world_rotation, wref.world_rotation, applies=world.applies, machine=True),
+    KernelSpec("world_angles", world.world_angles, wref.world_angles, applies=world.applies, machine=True),
 )
 BY_NAME = {s.name: s for s in SPECS}
 

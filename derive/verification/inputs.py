@@ -67,14 +67,49 @@ def machine_inputs(geo, p, seed: int, spill: float) -> dict:
                           other + rng.normal(0.0, 0.05, theta.shape), rng.uniform(lo - 1.0, hi + 1.0, theta.shape)))
         out["ref"] = np.concatenate([rng.uniform(500.0, 2000.0, (n, 3)), angles], -1)
         out["ref_none"] = kind == 0
+        out |= world_inputs(nm.n, n, seed)
     else:
         out["T"] = nm.tool_pose(p)
     return out
 
 
+def _rotation_deg(angles) -> np.ndarray:
+    """Rz(C) Ry(B) Rx(A) of angles (..., 3) in degrees (test data for world_angles)."""
+    a, b, c = (np.radians(angles[..., i]) for i in range(3))
+    sa, ca, sb, cb, sc, cc = np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.sin(c), np.cos(c)
+    rows = [[cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa],
+            [sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa], [-sb, cb * sa, cb * ca]]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def world_inputs(axes: int, n: int, seed: int) -> dict:
+    """The world-angle kernels' arguments (their own generator): ``angles`` over several turns;
+    ``R`` the rotation of random angles, one in eight at the degenerate pose (a wrist's B = -+90,
+    a head's A = -+90); ``prev`` of one of four kinds in turn: none (NULL), near the generating
+    angles give or take turns, near the other solution, anywhere."""
+    rng = np.random.default_rng(seed + 13)
+    angles = rng.uniform(-400.0, 400.0, (n, axes))
+    gen = np.column_stack([rng.uniform(-180.0, 180.0, n), rng.uniform(-90.0, 90.0, n), rng.uniform(-180.0, 180.0, n)])
+    if axes == 2:
+        gen[:, [0, 1]] = gen[:, [1, 0]] * [1.0, 2.0]      # a head: A within -+90, B within -+180
+        gen[:, 2] = 0.0
+    degenerate = np.arange(n) % 8 == 3
+    gen[degenerate, 1 if axes == 3 else 0] = rng.choice([-90.0, 90.0], int(degenerate.sum()))
+    R = _rotation_deg(gen).reshape(n, 9)
+    other = np.column_stack([gen[:, 0] + 180.0, 180.0 - gen[:, 1], gen[:, 2] + 180.0]) if axes == 3 else \
+        np.column_stack([180.0 - gen[:, 0], gen[:, 1] + 180.0])
+    kind = np.arange(n) % len(REF_KINDS)
+    turns = 360.0 * rng.integers(-2, 3, (n, axes))
+    near = gen[:, :axes] + rng.normal(0.0, 3.0, (n, axes)) + turns
+    prev = np.where((kind == 1)[:, None], near, np.where((kind == 2)[:, None],
+                    other + rng.normal(0.0, 3.0, (n, axes)) + turns, rng.uniform(-720.0, 720.0, (n, axes))))
+    return {"angles": angles, "R": R, "prev": prev, "prev_none": kind == 0}
+
+
 # arguments drawn relative to the pose's leg lengths rather than on their own
 DERIVED = {"qd": lambda inputs, i, ik_q: ik_q[i] + inputs["qd_offset"][i],
-           "ref": lambda inputs, i, ik_q: None if inputs["ref_none"][i] else inputs["ref"][i]}
+           "ref": lambda inputs, i, ik_q: None if inputs["ref_none"][i] else inputs["ref"][i],
+           "prev": lambda inputs, i, ik_q: None if inputs["prev_none"][i] else inputs["prev"][i]}
 
 
 def kernel_inputs(k: Kernel, inputs: dict, i: int, ik_q) -> dict:

@@ -66,22 +66,13 @@ class Whole:
     reach_checks: int                # tool_ik calls of the wrist check
 
 
-def rotation(a, b, c):
-    """Rz(c) Ry(b) Rx(a) (angles in degrees, arrays broadcast), shape (..., 3, 3)."""
-    a, b, c = np.broadcast_arrays(*(np.radians(np.asarray(v, float)) for v in (a, b, c)))
-    sa, ca, sb, cb, sc, cc = np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.sin(c), np.cos(c)
-    rows = [[cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa],
-            [sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa],
-            [-sb, cb * sa, cb * ca]]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
-
-
-def orientations(n: int, grid) -> np.ndarray:
-    """Rotations on an (A, B, C) grid over the axis limits (C = 0 for a two-axis head), (k, 3, 3)."""
+def orientations(py, n: int, grid) -> np.ndarray:
+    """Rotations on an (A, B, C) grid over the axis limits (a two-axis head: (A, B)), (k, 3, 3), by
+    the generated world_rotation."""
     ab = np.linspace(-CONE_DEG, CONE_DEG, grid[0])
     cs = np.linspace(*C_LIMITS_DEG, grid[2]) if n == 3 else np.zeros(1)
     A, B, C = (g.ravel() for g in np.meshgrid(ab, np.linspace(-CONE_DEG, CONE_DEG, grid[1]), cs, indexing="ij"))
-    return rotation(A, B, C)
+    return py.world_rotation(np.stack([A, B, C] if n == 3 else [A, B], axis=-1))
 
 
 def tool_offset(geo) -> tuple[float, np.ndarray]:
@@ -126,7 +117,7 @@ def box_points(lo, hi, k: int) -> np.ndarray:
 
 
 def _check_reach(geo, py, n, points, what):
-    rots = orientations(n, CHECK_ORIENT)
+    rots = orientations(py, n, CHECK_ORIENT)
     status = reach(py, points, rots, n)
     bad = ~np.isin(status, (0, 2))            # SINGULAR is accepted: tool_ik writes a pose-exact result
     if np.any(bad):
@@ -147,16 +138,6 @@ def _home_joints(geo, py, q_home):
         raise NotServed("wrist.axes", f"the home pose (legs at the workspace centre, wrist angles {angles} deg) "
                         f"gives tool_fk status {int(status)}", geo.source)
     return [float(v) for v in q_home] + angles, T
-
-
-def euler(R, n: int):
-    """(A, B, C) deg of R = Rz(C) Ry(B) Rx(A), principal values (C = 0 for a head: A, B of R e_z)."""
-    if n == 2:
-        a = R[:, 2]
-        return (math.degrees(math.atan2(-a[1], math.hypot(a[0], a[2]))), math.degrees(math.atan2(a[0], a[2])), 0.0)
-    return (math.degrees(math.atan2(R[2, 1], R[2, 2])),
-            math.degrees(math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))),
-            math.degrees(math.atan2(R[1, 0], R[0, 0])))
 
 
 def precheck(geo) -> None:
@@ -226,13 +207,13 @@ def configuration(geo, py) -> Configuration:
         raise NotServed("workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source)
     home_joints, T_home = _home_joints(geo, py, q_home)
     R_home = T_home[3:].reshape(3, 3)
-    abc_home = euler(R_home, n)
+    abc_home = tuple(float(v) for v in py.world_angles(R_home, None)) + ((0.0,) if n == 2 else ())
     if max(abs(abc_home[0]), abs(abc_home[1])) > CONE_DEG:
         raise NotServed("tool.rotation", f"the home orientation A, B = {abc_home[:2]} deg lies outside "
                         f"-+{CONE_DEG:g} deg", geo.source)
     P_home = T_home[:3]
     _check_reach(geo, py, n, P_home[None], "the home tool point")
-    rots = orientations(n, ORIENT_GRID)
+    rots = orientations(py, n, ORIENT_GRID)
     s = rots @ d
     s_lo, s_hi = s.min(axis=0) - SHIFT_PAD_MM, s.max(axis=0) + SHIFT_PAD_MM
     s_home = R_home @ d
