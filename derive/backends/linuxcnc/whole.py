@@ -21,7 +21,6 @@ box (:func:`_check_reach`).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
