@@ -64,6 +64,7 @@ SPECS = (
     KernelSpec("tool_ik", tool.tool_ik, tref.tool_ik, casadi=True, applies=tool.applies, machine=True),
     KernelSpec("tool_jacobian", tool.tool_jacobian, tref.tool_jacobian, casadi=True, applies=tool.has_wrist,
                machine=True),
+    KernelSpec("p_of_pose", tool.p_of_pose, tref.p_of_pose, applies=tool.has_wrist, machine=True),
     KernelSpec("world_rotation", world.world_rotation, wref.world_rotation, applies=world.applies, machine=True),
     KernelSpec("world_angles", world.world_angles, wref.world_angles, applies=world.applies, machine=True),
 )

@@ -364,3 +364,28 @@ def _rigid_ik(b: Builder, m: Machine) -> Kernel:
 
 def _f(value: float):
     return sp.Float(value, 17)
+
+
+# --- the platform of a tool pose ---------------------------------------------------------------
+
+def p_of_pose(b: Builder) -> Kernel:
+    """p from a tool pose T of a spherical wrist: the wrist centre W = P - R_tool d (d = R0^T (t0 -
+    c), the tool point seen from the centre in the tool frame) lies on the radial link's axis, h
+    beyond O_3, so p = W (|W| - h) / |W|."""
+    m = machine(b)
+    ts = _vec("T", 12)
+    k = Kernel("p_of_pose", "Platform position of a tool pose: p = W (|W| - h) / |W|, W = P - R_tool d", "",
+               [Arg("T", ts, T_DOC, (12,))], notes=(
+                   "The wrist centre W = P - R_tool d, d the tool point seen from the centre in the tool",
+                   "frame; W lies on the radial link's axis, h beyond O_3.  Any pose of the wrist's reach",
+                   "has one p, which need not be in the workspace box (tool_pose's status tells).",
+                   "INVALID_INPUT: NaN/inf, or |W| <= max(h, 0) (no platform position along W).",
+               ))
+    k.require(finite(*ts), Status.INVALID_INPUT, "T must be finite")
+    d = list(m.R0.T * (m.t0 - m.c))
+    W = [k.let(f"W{i}", ts[i] - sum(ts[3 + 3 * i + j] * d[j] for j in range(3))) for i in range(3)]
+    w = k.let("w", sp.sqrt(sum(e**2 for e in W)))
+    k.require([Cond(w, ">", sp.Max(m.h, 0))], Status.INVALID_INPUT, "|W| <= max(h, 0): no platform position")
+    s = k.let("s", (w - m.h) / w)
+    k.output("p", [e * s for e in W], P_DOC)
+    return k

@@ -115,6 +115,25 @@ def tool_jacobian(mref, args, precision):
     return Outcome(refs, None if singular else scales, float(kappa), status, strict)
 
 
+def p_of_pose(mref, args, precision):
+    """p = W (|W| - h) / |W|, W = P - R_tool d; INVALID_INPUT where |W| <= max(h, 0).  Scale: the
+    sizes summed into W (|P| + |d|) and h."""
+    m = mref.machine
+    u = UNIT_ROUNDOFF[precision]
+    with mpmath.workdps(40):
+        T = [mpmath.mpf(v) for v in args["T"]]
+        h = mpmath.mpf(str(m.h.evalf(50)))
+        d = [mpmath.mpf(str(e.evalf(50))) for e in m.R0.T * (m.t0 - m.c)]
+        W = [T[i] - sum(T[3 + 3 * i + j] * d[j] for j in range(3)) for i in range(3)]
+        w = mpmath.sqrt(sum(e * e for e in W))
+        bound = max(h, 0)
+        size = float(_norm(T[:3]) + _norm(d) + abs(h))
+        strict = abs(w - bound) > AMBIGUOUS * u * size
+        if w <= bound:
+            return Outcome(None, None, 1.0, Status.INVALID_INPUT, strict)
+        return Outcome([[e * (w - h) / w for e in W]], [[size] * 3], 1.0, Status.OK, strict)
+
+
 # --- tool_ik ----------------------------------------------------------------------------------
 
 TWO_PI = 2 * mpmath.pi
