@@ -10,7 +10,7 @@ import sympy as sp
 
 from .. import __version__
 from ..geometry import Geometry, GeometryError
-from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated
+from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated, tool_point
 from ..lowering import OPS_COLUMNS, Lowered
 from ..status import Status
 
@@ -46,7 +46,7 @@ class RenderContext:
             "geometry_hash": geo.sha256, "geometry_file": Path(geo.source).name if geo.source else "(inline)",
             "statuses": list(Status), "ops_columns": OPS_COLUMNS,
             "geometry_py": repr(geo.canonical()),
-            "dk": dk_newton.template_context(geo, geo.name.upper()),
+            "dk": dk_newton.template_context(geo, geo.name.upper()), "fp": tool_point.template_context(geo),
             "kernels": kernels if kernels is not None else ops_table(self.lowered),
             "machine": machine_context(geo), "tolerances": TOLERANCES, "templated": templated(geo),
         }

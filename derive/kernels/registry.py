@@ -9,7 +9,8 @@ the backends, the verification, the harnesses and the benchmark all take the lis
 A row may apply to some geometries only (``applies``): the whole machine's kernels exist for a
 geometry with a ``[wrist]`` (or a rigid ``[tool]``), so the 3-dof geometries' files are as they
 were.  :data:`TEMPLATED` lists the public functions written in templates instead (an iteration
-does not fit a straight-line kernel): ``dk_newton`` always, ``tool_fk`` with a wrist.
+does not fit a straight-line kernel): ``dk_newton`` always, ``tool_fk`` with a wrist,
+``p_of_tool_point`` for a rigid tool.
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from .. import model as M
 from ..geometry import Geometry
 from . import references as ref
 from . import tool
+from . import tool_point
 from . import tool_references as tref
 from . import world
 from . import world_references as wref
@@ -85,6 +87,8 @@ class TemplatedSpec:
 TEMPLATED = (
     TemplatedSpec("dk_newton", "c/dk_newton.h.j2", "c/dk_newton.c.j2", "python/dk_newton.py.j2"),
     TemplatedSpec("tool_fk", "c/tool_fk.h.j2", "c/tool_fk.c.j2", "python/tool_fk.py.j2", tool.has_wrist),
+    TemplatedSpec("p_of_tool_point", "c/tool_point.h.j2", "c/tool_point.c.j2", "python/tool_point.py.j2",
+                  tool_point.applies),
 )
 
 

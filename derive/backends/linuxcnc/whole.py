@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...geometry import wrist_centre
-from ...kernels import dk_newton
+from ...kernels import dk_newton, tool_point
 from ..common import NotServed
 from .limits import (AXIS_CHECK_MM, AXIS_MARGIN_MM, HOME_CLEARANCE_MM, SIM_ACCELERATION, SIM_VELOCITY, Axis, Joint,
                      Configuration, box_candidates, degrees_x, inward, largest_box, leg_joints)
@@ -43,8 +43,8 @@ SIM_ANGULAR_ACCELERATION = 3600.0
 SIM_WRIST_VELOCITY = 1440.0    # deg/s, wrist joints
 SIM_WRIST_ACCELERATION = 14400.0
 RIGID_CHECK_FACE = 21          # a rigid tool: face points per edge in the check of the box found
-RIGID_FP_MAX_ITER = 100        # a rigid tool with a tool length L != 0: fixed-point steps for p (at most)
-RIGID_FP_TOL = "1e-9"          # and their tolerance on the tool point (mm), as written in the C source
+RIGID_FP_MAX_ITER = tool_point.MAX_ITER     # a rigid tool with a tool length L != 0: p_of_tool_point's steps
+RIGID_FP_TOL = tool_point.TOL["double"]     # and its tolerance on the tool point (mm), as the C header writes it
 
 
 @dataclass(frozen=True)
