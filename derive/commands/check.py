@@ -115,6 +115,16 @@ def run(args, geo) -> int:
     for i in dk_results:
         _say(_identity_line(i))
     identities += dk_results
+    if geo.tool is not None and geo.wrist is None:
+        from ..verification import tool_point
+        _say("A rigid tool's point solve (p_of_tool_point):")
+        try:
+            fp_results = tool_point.verify(args.out, geo)
+        except (OSError, RuntimeError, AttributeError) as exc:
+            fp_results = [Identity("p_of_tool_point builds and runs", False, "gcc + ctypes", str(exc))]
+        for i in fp_results:
+            _say(_identity_line(i))
+        identities += fp_results
     tool_numbers = None
     if geo.wrist is not None:
         from ..verification import tool
