@@ -35,16 +35,18 @@
  *                    else -1 with the pose untouched, never a pose that does not reproduce the
  *                    joints.
  *
- * HAL pins (out), updated by every call of their function (fwd-x, -y, -z when it succeeds):
- *   triceptkins.fwd-status          s32   status of the last forward call (TRICEPT_OK = 0, ...)
- *   triceptkins.fwd-iterations      s32   Newton steps of the last forward call, over its attempts
- *   triceptkins.fwd-iterations-max  s32   the most Newton steps any forward call took
- *   triceptkins.fwd-calls           u32   forward calls
- *   triceptkins.fwd-fallbacks       u32   forward calls that needed the workspace-centre attempt
- *   triceptkins.fwd-failures        u32   forward calls that returned -1
- *   triceptkins.fwd-x, -y, -z       float the pose the last successful forward call returned (mm)
- *   triceptkins.inv-status          s32   status of the last inverse call
- *   triceptkins.inv-failures        u32   inverse calls that returned -1
+ * HAL pins, updated by every call of their function (fwd-x .. when it succeeds):
+ *   triceptkins.fwd-status          s32   out  status of the last forward call (TRICEPT_OK = 0, ...)
+ *   triceptkins.fwd-iterations      s32   out  Newton steps of the last forward call, over its attempts
+ *   triceptkins.fwd-iterations-max  s32   out  the most Newton steps any forward call took
+ *   triceptkins.fwd-calls           u32   out  forward calls
+ *   triceptkins.fwd-fallbacks       u32   out  forward calls that needed the workspace-centre attempt
+ *   triceptkins.fwd-failures        u32   out  forward calls that returned -1
+ *   triceptkins.fwd-x               float out  O_3's X from the last successful forward call (mm)
+ *   triceptkins.fwd-y               float out  O_3's Y from the last successful forward call (mm)
+ *   triceptkins.fwd-z               float out  O_3's Z from the last successful forward call (mm)
+ *   triceptkins.inv-status          s32   out  status of the last inverse call
+ *   triceptkins.inv-failures        u32   out  inverse calls that returned -1
  * The functions touch HAL only through these pins, and only once rtapi_app_main has made them,
  * so the built module can also be called directly (tests load it with ctypes).
  */
@@ -83,7 +85,8 @@ struct tricept_kins_pins {
 static int comp_id = -1;
 static struct tricept_kins_pins *tricept_pins; /* 0 until rtapi_app_main has made every pin */
 
-static int tricept_kins_converged(tricept_status status)
+/* the statuses after which a kernel's outputs are defined (written and finite) */
+static int tricept_kins_defined(tricept_status status)
 {
     return status == TRICEPT_OK || status == TRICEPT_OUTSIDE_WORKSPACE;
 }
@@ -113,7 +116,7 @@ int kinematicsForward(const double *joint, EmcPose *world, const KINEMATICS_FORW
     if (q_valid) {
         status = tricept_dk_newton(q, seed, TRICEPT_KINS_MAX_ITER, TRICEPT_DK_TOL, p, &steps);
         total = steps;
-        if (!tricept_kins_converged(status)) {
+        if (!tricept_kins_defined(status)) {
             fallback = 1; /* an unusable seed, or no convergence from it: the workspace centre */
             status = tricept_dk_newton(q, 0, TRICEPT_KINS_MAX_ITER, TRICEPT_DK_TOL, p, &steps);
             total += steps;
@@ -130,7 +133,7 @@ int kinematicsForward(const double *joint, EmcPose *world, const KINEMATICS_FORW
             *pins->fwd_fallbacks += 1u;
         }
     }
-    if (!tricept_kins_converged(status)) {
+    if (!tricept_kins_defined(status)) {
         if (pins != 0) {
             *pins->fwd_failures += 1u;
         }
