@@ -1,5 +1,5 @@
 """The whole machine in LinuxCNC (a geometry with a ``[wrist]``, or a rigid tool: ``[tool]``
-without ``[wrist]``, :func:`rigid_machine`): coordinates, joints, axes, home pose and the
+without ``[wrist]``, :func:`rigid_configuration`): coordinates, joints, axes, home pose and the
 tool-point box, from the generated Python kernels.
 
 Conventions (repeated in the module's header comment, the folder's README and docs/linuxcnc.md):
@@ -21,16 +21,15 @@ box (:func:`_check_reach`).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ...geometry import wrist_centre
-from ...kernels import dk_newton
+from ...kernels import dk_newton, tool_point
 from ..common import NotServed
 from .limits import (AXIS_CHECK_MM, AXIS_MARGIN_MM, HOME_CLEARANCE_MM, SIM_ACCELERATION, SIM_VELOCITY, Axis, Joint,
-                     Machine, _candidates, _deg, inward, largest_box, leg_joints)
+                     Configuration, box_candidates, degrees_x, inward, largest_box, leg_joints)
 
 CONE_DEG = 30.0                # A and B limits: -+ this (the tool axis within about 41 deg of frame 0's z)
 C_LIMITS_DEG = (-180.0, 180.0)  # C limits (three-axis wrist): one turn, no wrap
@@ -44,8 +43,8 @@ SIM_ANGULAR_ACCELERATION = 3600.0
 SIM_WRIST_VELOCITY = 1440.0    # deg/s, wrist joints
 SIM_WRIST_ACCELERATION = 14400.0
 RIGID_CHECK_FACE = 21          # a rigid tool: face points per edge in the check of the box found
-RIGID_FP_MAX_ITER = 100        # a rigid tool with a tool length L != 0: fixed-point steps for p (at most)
-RIGID_FP_TOL = "1e-9"          # and their tolerance on the tool point (mm), as written in the C source
+RIGID_FP_MAX_ITER = tool_point.MAX_ITER     # a rigid tool with a tool length L != 0: p_of_tool_point's steps
+RIGID_FP_TOL = tool_point.TOL["double"]     # and its tolerance on the tool point (mm), as the C header writes it
 
 
 @dataclass(frozen=True)
@@ -66,22 +65,13 @@ class Whole:
     reach_checks: int                # tool_ik calls of the wrist check
 
 
-def rotation(a, b, c):
-    """Rz(c) Ry(b) Rx(a) (angles in degrees, arrays broadcast), shape (..., 3, 3)."""
-    a, b, c = np.broadcast_arrays(*(np.radians(np.asarray(v, float)) for v in (a, b, c)))
-    sa, ca, sb, cb, sc, cc = np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.sin(c), np.cos(c)
-    rows = [[cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa],
-            [sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa],
-            [-sb, cb * sa, cb * ca]]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
-
-
-def orientations(n: int, grid) -> np.ndarray:
-    """Rotations on an (A, B, C) grid over the axis limits (C = 0 for a two-axis head), (k, 3, 3)."""
+def orientations(py, n: int, grid) -> np.ndarray:
+    """Rotations on an (A, B, C) grid over the axis limits (a two-axis head: (A, B)), (k, 3, 3), by
+    the generated world_rotation."""
     ab = np.linspace(-CONE_DEG, CONE_DEG, grid[0])
     cs = np.linspace(*C_LIMITS_DEG, grid[2]) if n == 3 else np.zeros(1)
     A, B, C = (g.ravel() for g in np.meshgrid(ab, np.linspace(-CONE_DEG, CONE_DEG, grid[1]), cs, indexing="ij"))
-    return rotation(A, B, C)
+    return py.world_rotation(np.stack([A, B, C] if n == 3 else [A, B], axis=-1))
 
 
 def tool_offset(geo) -> tuple[float, np.ndarray]:
@@ -95,7 +85,7 @@ def tool_offset(geo) -> tuple[float, np.ndarray]:
 def _inside_w(py, h):
     """The 27-point box test in the wrist centre's space: W -> p = W (|W| - h) / |W|, then ik_p."""
     def inside(lo, hi):
-        w = _candidates(lo, hi)
+        w = box_candidates(lo, hi)
         n = np.linalg.norm(w, axis=-1, keepdims=True)
         _, status = py.ik_p(w * (n - h) / n, return_status=True)
         return np.all(status == 0, axis=-1)
@@ -115,7 +105,7 @@ def box_points(lo, hi, k: int) -> np.ndarray:
     """The 27 candidate points of the box and k x k points on each face."""
     t = np.linspace(0.0, 1.0, k)
     u, v = (g.ravel() for g in np.meshgrid(t, t, indexing="ij"))
-    pts = [_candidates(lo, hi)]
+    pts = [box_candidates(lo, hi)]
     for ax in range(3):
         i, j = [a for a in range(3) if a != ax]
         for side in (lo[ax], hi[ax]):
@@ -126,7 +116,7 @@ def box_points(lo, hi, k: int) -> np.ndarray:
 
 
 def _check_reach(geo, py, n, points, what):
-    rots = orientations(n, CHECK_ORIENT)
+    rots = orientations(py, n, CHECK_ORIENT)
     status = reach(py, points, rots, n)
     bad = ~np.isin(status, (0, 2))            # SINGULAR is accepted: tool_ik writes a pose-exact result
     if np.any(bad):
@@ -147,16 +137,6 @@ def _home_joints(geo, py, q_home):
         raise NotServed("wrist.axes", f"the home pose (legs at the workspace centre, wrist angles {angles} deg) "
                         f"gives tool_fk status {int(status)}", geo.source)
     return [float(v) for v in q_home] + angles, T
-
-
-def euler(R, n: int):
-    """(A, B, C) deg of R = Rz(C) Ry(B) Rx(A), principal values (C = 0 for a head: A, B of R e_z)."""
-    if n == 2:
-        a = R[:, 2]
-        return (math.degrees(math.atan2(-a[1], math.hypot(a[0], a[2]))), math.degrees(math.atan2(a[0], a[2])), 0.0)
-    return (math.degrees(math.atan2(R[2, 1], R[2, 2])),
-            math.degrees(math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))),
-            math.degrees(math.atan2(R[1, 0], R[0, 0])))
 
 
 def precheck(geo) -> None:
@@ -180,7 +160,7 @@ def _rigid_ok(py, points):
     return np.all(status == 0, axis=-1)
 
 
-def rigid_machine(geo, py) -> Machine:
+def rigid_configuration(geo, py) -> Configuration:
     """Joints, axes and home of a rigid tool's configuration ([tool] without [wrist]): X, Y, Z the
     tool point, joints the legs.  The box is the largest found (:func:`limits.largest_box`, the r
     range shifted by the tool's z offset) whose 27 candidate points the rigid tool_ik reaches
@@ -193,7 +173,7 @@ def rigid_machine(geo, py) -> Machine:
         raise NotServed("workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source)
     P_home = py.tool_pose(centre)[:3]
     t0 = np.array(geo.tool.position, float)
-    w_lo, w_hi = largest_box(geo, py, P_home, inside=lambda lo, hi: _rigid_ok(py, _candidates(lo, hi)),
+    w_lo, w_hi = largest_box(geo, py, P_home, inside=lambda lo, hi: _rigid_ok(py, box_candidates(lo, hi)),
                              radial=float(t0[2]))
     lo, hi = inward(w_lo, w_hi)
     points = box_points(lo, hi, RIGID_CHECK_FACE)
@@ -209,15 +189,15 @@ def rigid_machine(geo, py) -> Machine:
                   home_joints=tuple(float(v) for v in q_home), home_world=tuple(a.home for a in axes),
                   reach_checks=int(2 * len(points)))
     home = tuple(float(v) for v in centre)
-    return Machine(tuple(joints), tuple(axes), home, _deg(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
+    return Configuration(tuple(joints), tuple(axes), home, degrees_x(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
                    whole=facts)
 
 
-def machine(geo, py) -> Machine:
-    """Joints, axes and home of the whole machine's configuration (a rigid tool: :func:`rigid_machine`)."""
+def configuration(geo, py) -> Configuration:
+    """Joints, axes and home of the whole machine's configuration (a rigid tool: :func:`rigid_configuration`)."""
     precheck(geo)
     if geo.wrist is None:
-        return rigid_machine(geo, py)
+        return rigid_configuration(geo, py)
     n = len(geo.wrist)
     h, d = tool_offset(geo)
     centre = np.array(dk_newton.centre(geo))
@@ -226,13 +206,13 @@ def machine(geo, py) -> Machine:
         raise NotServed("workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source)
     home_joints, T_home = _home_joints(geo, py, q_home)
     R_home = T_home[3:].reshape(3, 3)
-    abc_home = euler(R_home, n)
+    abc_home = tuple(float(v) for v in py.world_angles(R_home, None)) + ((0.0,) if n == 2 else ())
     if max(abs(abc_home[0]), abs(abc_home[1])) > CONE_DEG:
         raise NotServed("tool.rotation", f"the home orientation A, B = {abc_home[:2]} deg lies outside "
                         f"-+{CONE_DEG:g} deg", geo.source)
     P_home = T_home[:3]
     _check_reach(geo, py, n, P_home[None], "the home tool point")
-    rots = orientations(n, ORIENT_GRID)
+    rots = orientations(py, n, ORIENT_GRID)
     s = rots @ d
     s_lo, s_hi = s.min(axis=0) - SHIFT_PAD_MM, s.max(axis=0) + SHIFT_PAD_MM
     s_home = R_home @ d
@@ -262,5 +242,5 @@ def machine(geo, py) -> Machine:
                   wrist_box=(tuple(float(v) for v in lo - s_hi), tuple(float(v) for v in hi - s_lo)),
                   home_joints=tuple(home_joints), home_world=tuple(a.home for a in axes), reach_checks=int(checks))
     home = tuple(float(v) for v in centre)
-    return Machine(tuple(joints), tuple(axes), home, _deg(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
+    return Configuration(tuple(joints), tuple(axes), home, degrees_x(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION,
                    whole=facts)
