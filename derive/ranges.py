@@ -19,12 +19,15 @@ Why these ranges:
   keep at least 10 significant digits of it (double's 2.2e-16 / 1e-6); a point at 1e12 mm beside
   points 1000 mm apart is refused by the length range before any such judgement.
 * Angles (deg): the workspace's |alpha|, |beta| < 90 (the geometry's own rule), wrist limits within
-  +-3600 (ten turns: their representation theta + 2 pi k keeps 1e-14 rad).  Rotation entries within
-  [-1, 1] (an orthonormal matrix's, to its test's 1e-9; larger ones overflow that test's products),
-  and 0 or at least 1e-20 in magnitude (rounding's 6e-17 in a cos(90 deg) stays valid; smaller
-  ones are zero for every purpose and would only lengthen the exact rationals).
-  A direction's components are lengths in the above sense (nonzero norm >= 1e-6, so that its unit
-  vector keeps full precision).
+  +-3600 (ten turns: their representation theta + 2 pi k keeps 1e-14 rad).  Rotation entries at
+  most 10 in magnitude (an orthonormal matrix's are within 1: the orthonormality test that follows
+  then names what is wrong with a rotation that is not one, and its products stay far from
+  overflow), and 0 or at least 1e-20 (rounding's 6e-17 in a cos(90 deg) stays valid; smaller ones
+  are zero for every purpose and would only lengthen the exact rationals).
+* Coordinates and a direction's components: 0 or a magnitude in [1e-12, 1e6] (a component or an
+  offset may be tiny beside the others, as an axis a nanometre off its centre is; below 1e-12 mm
+  it is zero for every purpose and would only lengthen the exact rationals); a direction must
+  also be nonzero.
 * Time and gains (simulate): dt in [1e-6, 1] s, t_end in [0, 1e4] s with at most MAX_STEPS steps
   (the arrays of a run stay below 100 MB), the gain K in [1e-6, 1e6] 1/s (K dt > 2 is the explicit
   Euler step's own instability, which the run then shows; larger K has no meaning).
@@ -71,10 +74,10 @@ class Range:
 # kind -> (range, what takes it): the table (docs/geometry.md shows it; a test keeps them equal)
 RANGES = {
     "length": Range(1e-6, 1e6, "mm"),
-    "coordinate": Range(1e-6, 1e6, "mm", signed=True, zero=True),
-    "direction": Range(1e-6, 1e6, "", signed=True, zero=True),
+    "coordinate": Range(1e-12, 1e6, "mm", signed=True, zero=True),
+    "direction": Range(1e-12, 1e6, "", signed=True, zero=True),
     "angle_deg": Range(1e-6, 90.0, "deg", signed=True, zero=True),
-    "rotation": Range(1e-20, 1.0 + 1e-9, "", signed=True, zero=True),
+    "rotation": Range(1e-20, 10.0, "", signed=True, zero=True),
     "joint_limit_deg": Range(1e-6, 3600.0, "deg", signed=True, zero=True),
     "noise": Range(0.0, 1e6, "mm"),
     "gain": Range(1e-6, 1e6, "1/s"),
@@ -92,7 +95,7 @@ USES = {
                   "`calibrate --target`",
     "direction": "a wrist axis' `direction`",
     "angle_deg": "`alpha_deg`, `beta_deg` (and |angle| < 90 deg)",
-    "rotation": "`[tool] rotation` (to its orthonormality test's 1e-9)",
+    "rotation": "`[tool] rotation` (then its orthonormality test, to 1e-9)",
     "joint_limit_deg": "a wrist axis' `limits_deg`",
     "noise": "`calibrate --perturb`, `--noise`",
     "gain": "`simulate --gain`",

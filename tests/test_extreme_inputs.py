@@ -178,7 +178,7 @@ def test_geometry_file_through_the_command_line(tmp_path, path, value):
 
 @pytest.mark.parametrize("value, key", [
     (1e300, "workspace.r[1]"), (1e12, "base.points[0][0]"), (1e-300, "legs.offset[0]"), (1e7, "tool.position[2]"),
-    (4000.0, "wrist.axes[0].limits_deg[1]"), (1.5, "tool.rotation[0][0]"), (1e-30, "wrist.axes[1].direction[0]")])
+    (4000.0, "wrist.axes[0].limits_deg[1]"), (15.0, "tool.rotation[0][0]"), (1e-30, "wrist.axes[1].direction[0]")])
 def test_the_message_names_the_key_and_the_range(value, key):
     path = {"workspace.r[1]": ("workspace", "r", 1), "base.points[0][0]": ("base", "points", 0, 0),
             "legs.offset[0]": ("legs", "offset", 0), "tool.position[2]": ("tool", "position", 2),

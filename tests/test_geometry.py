@@ -80,8 +80,8 @@ BAD = [
     # the ranges where double is meaningful (derive/ranges.py): the error states the range
     ("r huge", GOOD.replace("r = [930.0, 1530.0]", "r = [1000.0, 1e300]"), "workspace.r[1]", "1e-06 .. 1e+06 mm"),
     ("point far", GOOD.replace("side = 600.0", "points = [[1e12,0,0],[-300,519.6,0],[-300,-519.6,0]]"),
-     "base.points[0][0]", "1e-06 <= |value| <= 1e+06 mm"),
-    ("offset tiny", GOOD + "[legs]\noffset = [1e-300, 0.0, 0.0]\n", "legs.offset[0]", "0 or 1e-06"),
+     "base.points[0][0]", "1e-12 <= |value| <= 1e+06 mm"),
+    ("offset tiny", GOOD + "[legs]\noffset = [1e-300, 0.0, 0.0]\n", "legs.offset[0]", "0 or 1e-12"),
     ("side tiny", GOOD.replace("side = 173.0", "side = 1e-9"), "platform.side", "1e-06 .. 1e+06 mm"),
     ("integer beyond double", GOOD.replace("side = 600.0", "side = 9" + "9" * 400), "base.side", "finite"),
     ("sliver", GOOD.replace("side = 173.0", "side = 1e-3"), "platform.side", "10 significant digits"),
