@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .dynamics import data as dynamics_data
 from .errors import UsageError
 
 DEFAULT_GEOMETRY = Path(__file__).parent / "geometries" / "tricept_hp1.toml"
@@ -32,7 +33,7 @@ _C_KEYWORDS = frozenset(
 )
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _TOP_KEYS = {"name", "base", "platform", "workspace"}
-_MACHINE_KEYS = {"wrist", "tool"}      # optional: the whole machine, see "the wrist and the tool" below
+_MACHINE_KEYS = {"wrist", "tool", "dynamics"}   # optional: the whole machine (below); [dynamics]: derive.dynamics.data
 _LEGS_KEYS = {"offset"}                # optional [legs]: encoder zero offsets
 _TRIANGLE_KEYS = {"side", "points"}
 _WORKSPACE_KEYS = {"r", "alpha_deg", "beta_deg"}
@@ -69,6 +70,7 @@ class Geometry:
     # the optional [wrist] and [tool] sections (None: the 3-dof parallel machine)
     wrist: tuple[WristAxis, ...] | None = field(default=None, kw_only=True)
     tool: Tool | None = field(default=None, kw_only=True)
+    dynamics: dynamics_data.Dynamics | None = field(default=None, kw_only=True)   # the optional [dynamics]
 
     @property
     def equilateral(self) -> bool:
@@ -113,6 +115,8 @@ class Geometry:
         }
         if any(self.leg_offsets):
             out["leg_offsets"] = [float(o) for o in self.leg_offsets]
+        if self.dynamics is not None:
+            out["dynamics"] = self.dynamics.canonical()
         return out
 
     @property
@@ -216,6 +220,7 @@ def from_dict(data: dict, source: str = "") -> Geometry:
         leg_offsets=_leg_offsets(data.get("legs", {}), fail),
         wrist=wrist,
         tool=tool,
+        dynamics=dynamics_data.parse(data["dynamics"], len(wrist or ()), fail) if "dynamics" in data else None,
     )
     hit = vanishing_leg(geo)
     if hit is not None:

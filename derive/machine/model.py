@@ -141,4 +141,4 @@ def _parallel_model(geo: Geometry) -> M.Model:
 
 def parallel_geometry(geo: Geometry) -> Geometry:
     """The geometry without its [wrist] and [tool]: the parallel structure alone."""
-    return dataclasses.replace(geo, wrist=None, tool=None)
+    return dataclasses.replace(geo, wrist=None, tool=None, dynamics=None)
