@@ -48,7 +48,8 @@ class RenderContext:
             "geometry_py": repr(geo.canonical()),
             "dk": dk_newton.template_context(geo, geo.name.upper()),
             "kernels": kernels if kernels is not None else ops_table(self.lowered),
-            "machine": machine_context(geo), "tolerances": TOLERANCES, "templated": templated(geo),
+            "machine": machine_context(geo), "dynamics": dynamics_context(geo), "tolerances": TOLERANCES,
+            "templated": templated(geo),
         }
 
 
@@ -59,6 +60,13 @@ def machine_context(geo: Geometry) -> dict | None:
         return None
     n = len(geo.wrist) if geo.wrist is not None else 0
     return {"wrist_axes": n, "joints": 3 + n}
+
+
+def dynamics_context(geo: Geometry) -> dict | None:
+    """What the templates print for the dynamics (None without a [dynamics]): the state's size."""
+    if geo.dynamics is None:
+        return None
+    return {"dof": 3 + len(geo.wrist or ())}
 
 
 def environment(root: Path = TEMPLATES) -> jinja2.Environment:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from .. import model as M
 from ..geometry import Geometry
 from . import references as ref
-from . import tool
+from . import dynamics, tool
 from . import tool_references as tref
 from .builder import Builder
 from .ir import Kernel
@@ -39,6 +39,7 @@ class KernelSpec:
     bench: bool = False                 # timed by `make bench`
     applies: Callable[[Geometry], bool] = _always   # generated for this geometry
     machine: bool = False               # the reference reads the whole machine's model
+    dynamics: bool = False              # verified by derive.verification.dynamics (its own references)
 
 
 SPECS = (
@@ -62,6 +63,14 @@ SPECS = (
     KernelSpec("tool_ik", tool.tool_ik, tref.tool_ik, casadi=True, applies=tool.applies, machine=True),
     KernelSpec("tool_jacobian", tool.tool_jacobian, tref.tool_jacobian, casadi=True, applies=tool.has_wrist,
                machine=True),
+    KernelSpec("inverse_dynamics", dynamics.inverse_dynamics, None, casadi=True, applies=dynamics.applies,
+               dynamics=True),
+    KernelSpec("forward_dynamics", dynamics.forward_dynamics, None, casadi=True, applies=dynamics.applies,
+               dynamics=True),
+    KernelSpec("gravity_forces", dynamics.gravity_forces, None, casadi=True, applies=dynamics.applies,
+               dynamics=True),
+    KernelSpec("inertia_matrix", dynamics.inertia_matrix, None, casadi=True, applies=dynamics.applies,
+               dynamics=True),
 )
 BY_NAME = {s.name: s for s in SPECS}
 

@@ -27,6 +27,8 @@ def random_inputs(geo, n: int, seed: int = 20261213, spill: float = 0.05) -> dic
     A = rng.normal(size=(n, 3, 3)) * 0.2
     K = 500.0 * (np.eye(3) + A @ np.swapaxes(A, 1, 2))      # symmetric positive definite, 1/s
     machine = machine_inputs(geo, p, seed, spill) if geo.wrist is not None or geo.tool is not None else {}
+    if geo.dynamics is not None:
+        machine |= dynamics_inputs(geo, p, machine.get("theta"), seed)
     return machine | {
         "x": x, "p": p,
         "tau": rng.uniform(-1000.0, 1000.0, (n, 3)),          # N
@@ -72,9 +74,25 @@ def machine_inputs(geo, p, seed: int, spill: float) -> dict:
     return out
 
 
+def dynamics_inputs(geo, p, theta, seed: int) -> dict:
+    """The dynamics kernels' arguments at the poses p and wrist angles theta (from a generator of
+    their own): rates up to 500 mm/s and 2 rad/s, accelerations up to 5 m/s^2 and 20 rad/s^2, efforts
+    up to 3 kN and 30 N m."""
+    rng = np.random.default_rng(seed + 20)
+    n, nw = len(p), len(geo.wrist or ())
+    s = np.concatenate([p, theta if nw else np.zeros((n, 0))], -1)
+
+    def draw(legs, wrist):
+        return np.concatenate([rng.uniform(-legs, legs, (n, 3)), rng.uniform(-wrist, wrist, (n, nw))], -1)
+
+    return {"s": s, "s_dot": draw(500.0, 2.0), "s_ddot": draw(5000.0, 20.0), "tau_dynamics": draw(3000.0, 30.0)}
+
+
 # arguments drawn relative to the pose's leg lengths rather than on their own
 DERIVED = {"qd": lambda inputs, i, ik_q: ik_q[i] + inputs["qd_offset"][i],
            "ref": lambda inputs, i, ik_q: None if inputs["ref_none"][i] else inputs["ref"][i]}
+# an argument whose name means another thing in one kernel: (kernel, argument) -> input
+RENAMED = {("forward_dynamics", "tau"): "tau_dynamics"}
 
 
 def kernel_inputs(k: Kernel, inputs: dict, i: int, ik_q) -> dict:
@@ -82,6 +100,7 @@ def kernel_inputs(k: Kernel, inputs: dict, i: int, ik_q) -> dict:
     optional argument left out: NULL)."""
     out = {}
     for a in k.inputs:
-        v = DERIVED[a.name](inputs, i, ik_q) if a.name in DERIVED else inputs[a.name][i]
+        key = RENAMED.get((k.name, a.name), a.name)
+        v = DERIVED[key](inputs, i, ik_q) if key in DERIVED else inputs[key][i]
         out[a.name] = None if v is None else np.reshape(v, a.size) if a.shape else v
     return out

@@ -114,6 +114,7 @@ def results(out_dir: Path, deriv: M.Derivation, kernels: list[Kernel], n: int = 
     """Each kernel of ``out_dir`` against the model at ``n`` random points, one
     :class:`KernelResult` per kernel, language and precision, yielded as soon as it is known."""
     geo = deriv.geometry
+    kernels = [k for k in kernels if not BY_NAME[k.name].dynamics]     # derive.verification.dynamics
     ref = Reference(deriv.numeric, geo)
     inputs = random_inputs(geo, n, seed)
     name = geo.name
