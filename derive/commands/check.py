@@ -127,6 +127,16 @@ def run(args, geo) -> int:
             _say(_identity_line(i))
         identities += tool_results
 
+    if geo.dynamics is not None:
+        from ..verification import dynamics
+        _say(f"The dynamics against the second formulation (d'Alembert in mpmath, {dynamics.POINTS} random states):")
+        try:
+            for r in dynamics.results(args.out, geo, gen.kernels):
+                kernels.append(r)
+                _say("  " + verification.report_line(r))
+        except (OSError, RuntimeError) as exc:
+            _say(f"  FAIL  could not build or load the dynamics kernels: {exc}")
+            kernels = []
     ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
     # the saved CasADi functions are reported under their own key: "kernels" keeps C and Python only
     exports = [k for k in kernels if k.language == "casadi"]

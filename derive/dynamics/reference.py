@@ -118,7 +118,9 @@ class DynamicsReference:
 
     @staticmethod
     def _si(v, n):
-        return [mpmath.mpf(float(c)) / 1000 for c in v[:3]] + [mpmath.mpf(float(c)) for c in v[3:3 + n]]
+        def mp(c):
+            return c if isinstance(c, mpmath.mpf) else mpmath.mpf(float(c))
+        return [mp(c) / 1000 for c in v[:3]] + [mp(c) for c in v[3:3 + n]]
 
     def _state(self, s, s_dot, s_ddot):
         """Per body (J_v columns, J_w columns, v, w, a, alpha, mass, inertia in frame 0), the leg
@@ -170,6 +172,12 @@ class DynamicsReference:
                 Q = [Q[k] + t[0] + t[1] for k, t in enumerate(terms)]
                 self.last_magnitude = [m + abs(t[0]) + abs(t[1]) for m, t in zip(self.last_magnitude, terms)]
             return Q, jinv, qdot
+
+    def joint_rates(self, s, s_dot):
+        """(qdot: the legs' rates J^-1 p_dot (m/s), then the wrist's (rad/s); J^-1)."""
+        with mpmath.workdps(DIGITS):
+            _, jinv, qdot = self._state(s, s_dot, [0.0] * (3 + self.n))
+            return qdot, jinv
 
     def friction(self, qdot):
         return [self.viscous[i] * v + self.coulomb[i] * mpmath.sign(v) for i, v in enumerate(qdot)]

@@ -28,6 +28,7 @@ from .. import runtime
 from ..backends import casadi as casadi_backend
 from ..kernels import BY_NAME, Kernel
 from ..status import DEFINED, Status
+from . import dynamics_reference
 from .inputs import kernel_inputs, random_inputs
 from .reference import DIGITS, Reference  # noqa: F401  (DIGITS: part of this module's interface)
 
@@ -67,6 +68,11 @@ PRECISION = {u: p for p, u in UNIT_ROUNDOFF.items()}
 
 
 def expected(ref: Reference, k: Kernel, args: dict, u: float) -> Expected:
+    if BY_NAME[k.name].dynamics:
+        refs, scales, kappa = dynamics_reference.expected(dynamics_reference.reference(ref.geo), k.name, args)
+        st, strict = dynamics_reference.status(ref.geo, [float(c) for c in np.ravel(args["s"])], u)
+        return Expected([np.array([float(c) for c in refs])], [np.array([float(c) for c in scales])], float(kappa),
+                        st, strict)
     if BY_NAME[k.name].machine:
         o = ref.evaluate_tool(k.name, args, PRECISION[u])
         rv = [np.array([float(c) for c in r], dtype=np.float64) for r in (o.refs or [])]
