@@ -78,6 +78,7 @@ def _groupwise(scales, n):
     """The legs' entries scaled by the largest of them, the wrist's likewise (an entry whose terms
     vanish, as a torque about an axis through a body's centre of mass, still rounds like its group)."""
     legs, wrist = max(scales[:3]), max(scales[3:], default=0)
-    return [legs] * 3 + [wrist] * n
+    # nothing summed (no gravity, at rest): the result is 0, and the error absolute
+    return [legs or 1] * 3 + [wrist or 1] * n
 
 
