@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from .. import model as M
 from ..geometry import Geometry
 from . import references as ref
-from . import tool
+from . import dynamics, tool
 from . import tool_point
 from . import tool_references as tref
 from . import world
@@ -43,6 +43,7 @@ class KernelSpec:
     bench: bool = False                 # timed by `make bench`
     applies: Callable[[Geometry], bool] = _always   # generated for this geometry
     machine: bool = False               # the reference reads the whole machine's model
+    dynamics: bool = False              # verified by derive.verification.dynamics (its own references)
 
 
 SPECS = (
@@ -69,6 +70,14 @@ SPECS = (
     KernelSpec("p_of_pose", tool.p_of_pose, tref.p_of_pose, applies=tool.has_wrist, machine=True),
     KernelSpec("world_rotation", world.world_rotation, wref.world_rotation, applies=world.applies, machine=True),
     KernelSpec("world_angles", world.world_angles, wref.world_angles, applies=world.applies, machine=True),
+    KernelSpec("inverse_dynamics", dynamics.inverse_dynamics, None, casadi=True, applies=dynamics.applies,
+               dynamics=True),
+    KernelSpec("forward_dynamics", dynamics.forward_dynamics, None, casadi=True, applies=dynamics.applies,
+               dynamics=True),
+    KernelSpec("gravity_forces", dynamics.gravity_forces, None, casadi=True, applies=dynamics.applies,
+               dynamics=True),
+    KernelSpec("inertia_matrix", dynamics.inertia_matrix, None, casadi=True, applies=dynamics.applies,
+               dynamics=True),
 )
 BY_NAME = {s.name: s for s in SPECS}
 
