@@ -219,7 +219,7 @@ def test_geometry_file_through_the_command_line(tmp_path, path, value):
         (1e-300, "legs.offset[0]"),
         (1e7, "tool.position[2]"),
         (4000.0, "wrist.axes[0].limits_deg[1]"),
-        (1.5, "tool.rotation[0][0]"),
+        (15.0, "tool.rotation[0][0]"),
         (1e-30, "wrist.axes[1].direction[0]"),
     ],
 )

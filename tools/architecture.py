@@ -19,7 +19,12 @@ BEGIN, END = "<!-- dependency table: begin (tools/architecture.py --write) -->",
 UNITS: list[tuple[str, str, set[str]]] = [
     ("derive", "the package: its version", set()),
     ("conventions", "statuses, exit statuses and the error type, tolerances, the ranges of every input", set()),
-    ("geometry", "the geometry file, validated, and its plain-number API", {"conventions"}),
+    (
+        "inertial",
+        "the geometry file's [dynamics] section: the bodies' inertial data, gravity, friction",
+        {"conventions"},
+    ),
+    ("geometry", "the geometry file, validated, and its plain-number API", {"conventions", "inertial"}),
     ("output", "where every command writes, and nothing else", {"conventions"}),
     ("model", "the SymPy derivation of the parallel structure and its zero test", {"geometry"}),
     (
@@ -28,9 +33,14 @@ UNITS: list[tuple[str, str, set[str]]] = [
         {"conventions", "geometry", "model"},
     ),
     (
+        "dynamics",
+        "the SymPy derivation of the whole machine's dynamics and its second formulation",
+        {"conventions", "geometry", "machine", "model"},
+    ),
+    (
         "kernels",
         "the kernels' IR, their builders, references and the registry",
-        {"conventions", "geometry", "machine", "model"},
+        {"conventions", "dynamics", "geometry", "machine", "model"},
     ),
     ("lowering", "one CSE per kernel, temporaries placed, operations counted", {"conventions", "kernels"}),
     ("autodiff", "the kernels as differentiable CasADi functions", {"kernels", "lowering", "model"}),
@@ -54,7 +64,18 @@ UNITS: list[tuple[str, str, set[str]]] = [
     (
         "verification",
         "every generated function against the model in mpmath",
-        {"autodiff", "backends", "conventions", "geometry", "kernels", "machine", "model", "paper", "runtime"},
+        {
+            "autodiff",
+            "backends",
+            "conventions",
+            "dynamics",
+            "geometry",
+            "kernels",
+            "machine",
+            "model",
+            "paper",
+            "runtime",
+        },
     ),
     (
         "studies",

@@ -12,7 +12,7 @@ import sympy as sp
 from .. import __version__
 from ..conventions.status import Status
 from ..geometry import Geometry, GeometryError
-from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated
+from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated, tool_point
 from ..lowering import OPS_COLUMNS, Lowered
 
 
@@ -54,8 +54,10 @@ class RenderContext:
             "ops_columns": OPS_COLUMNS,
             "geometry_py": repr(geo.canonical()),
             "dk": dk_newton.template_context(geo, geo.name.upper()),
+            "fp": tool_point.template_context(geo),
             "kernels": kernels if kernels is not None else ops_table(self.lowered),
             "machine": machine_context(geo),
+            "dynamics": dynamics_context(geo),
             "tolerances": TOLERANCES,
             "templated": templated(geo),
         }
@@ -68,6 +70,13 @@ def machine_context(geo: Geometry) -> dict | None:
         return None
     n = len(geo.wrist) if geo.wrist is not None else 0
     return {"wrist_axes": n, "joints": 3 + n}
+
+
+def dynamics_context(geo: Geometry) -> dict | None:
+    """What the templates print for the dynamics (None without a [dynamics]): the state's size."""
+    if geo.dynamics is None:
+        return None
+    return {"dof": 3 + len(geo.wrist or ())}
 
 
 def environment(root: Path = TEMPLATES) -> jinja2.Environment:

@@ -142,6 +142,17 @@ def run(args, geo) -> int:
     for i in dk_results:
         _say(_identity_line(i))
     identities += dk_results
+    if geo.tool is not None and geo.wrist is None:
+        from ..verification import tool_point
+
+        _say("A rigid tool's point solve (p_of_tool_point):")
+        try:
+            fp_results = tool_point.verify(args.out, geo)
+        except (OSError, RuntimeError, AttributeError) as exc:
+            fp_results = [Identity("p_of_tool_point builds and runs", False, "gcc + ctypes", str(exc))]
+        for i in fp_results:
+            _say(_identity_line(i))
+        identities += fp_results
     tool_numbers = None
     if geo.wrist is not None:
         from ..verification import tool
@@ -155,6 +166,17 @@ def run(args, geo) -> int:
             _say(_identity_line(i))
         identities += tool_results
 
+    if geo.dynamics is not None:
+        from ..verification import dynamics
+
+        _say(f"The dynamics against the second formulation (d'Alembert in mpmath, {dynamics.POINTS} random states):")
+        try:
+            for r in dynamics.results(args.out, geo, gen.kernels):
+                kernels.append(r)
+                _say("  " + verification.report_line(r))
+        except (OSError, RuntimeError) as exc:
+            _say(f"  FAIL  could not build or load the dynamics kernels: {exc}")
+            kernels = []
     ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
     # the saved CasADi functions are reported under their own key: "kernels" keeps C and Python only
     exports = [k for k in kernels if k.language == "casadi"]

@@ -45,3 +45,9 @@ GEOMETRY_ORTHONORMAL_TOL = 1e-9  # [tool] rotation: max |R^T R - I| accepted in 
 
 # Calibration: |reading(p) - q| (mm) at which the per-pose Newton of the measurement model stops.
 CALIBRATION_POSE_TOL = 1e-10
+
+# The dynamics: mpmath's working precision of its second formulation (it differentiates by central
+# differences of step H, so it carries more digits than the other references), and the [dynamics]
+# inertias' own test (symmetry and the triangle inequality, relative to the largest entry).
+DYNAMICS_REFERENCE_DIGITS = 60
+GEOMETRY_INERTIA_TOL = 1e-9

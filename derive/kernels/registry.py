@@ -9,7 +9,8 @@ the backends, the verification, the harnesses and the benchmark all take the lis
 A row may apply to some geometries only (``applies``): the whole machine's kernels exist for a
 geometry with a ``[wrist]`` (or a rigid ``[tool]``), so the 3-dof geometries' files are as they
 were.  :data:`TEMPLATED` lists the public functions written in templates instead (an iteration
-does not fit a straight-line kernel): ``dk_newton`` always, ``tool_fk`` with a wrist.
+does not fit a straight-line kernel): ``dk_newton`` always, ``tool_fk`` with a wrist,
+``p_of_tool_point`` for a rigid tool.
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ from dataclasses import dataclass
 
 from ..geometry import Geometry
 from ..model import parallel as M
+from . import dynamics, tool, tool_point, world
 from . import references as ref
-from . import tool
 from . import tool_references as tref
+from . import world_references as wref
 from .builder import Builder
 from .ir import Kernel
 
@@ -40,6 +42,7 @@ class KernelSpec:
     bench: bool = False  # timed by `make bench`
     applies: Callable[[Geometry], bool] = _always  # generated for this geometry
     machine: bool = False  # the reference reads the whole machine's model
+    dynamics: bool = False  # verified by derive.verification.dynamics (its own references)
 
 
 SPECS = (
@@ -64,6 +67,17 @@ SPECS = (
     KernelSpec(
         "tool_jacobian", tool.tool_jacobian, tref.tool_jacobian, casadi=True, applies=tool.has_wrist, machine=True
     ),
+    KernelSpec("p_of_pose", tool.p_of_pose, tref.p_of_pose, applies=tool.has_wrist, machine=True),
+    KernelSpec("world_rotation", world.world_rotation, wref.world_rotation, applies=world.applies, machine=True),
+    KernelSpec("world_angles", world.world_angles, wref.world_angles, applies=world.applies, machine=True),
+    KernelSpec(
+        "inverse_dynamics", dynamics.inverse_dynamics, None, casadi=True, applies=dynamics.applies, dynamics=True
+    ),
+    KernelSpec(
+        "forward_dynamics", dynamics.forward_dynamics, None, casadi=True, applies=dynamics.applies, dynamics=True
+    ),
+    KernelSpec("gravity_forces", dynamics.gravity_forces, None, casadi=True, applies=dynamics.applies, dynamics=True),
+    KernelSpec("inertia_matrix", dynamics.inertia_matrix, None, casadi=True, applies=dynamics.applies, dynamics=True),
 )
 BY_NAME = {s.name: s for s in SPECS}
 
@@ -82,6 +96,9 @@ class TemplatedSpec:
 TEMPLATED = (
     TemplatedSpec("dk_newton", "c/dk_newton.h.j2", "c/dk_newton.c.j2", "python/dk_newton.py.j2"),
     TemplatedSpec("tool_fk", "c/tool_fk.h.j2", "c/tool_fk.c.j2", "python/tool_fk.py.j2", tool.has_wrist),
+    TemplatedSpec(
+        "p_of_tool_point", "c/tool_point.h.j2", "c/tool_point.c.j2", "python/tool_point.py.j2", tool_point.applies
+    ),
 )
 
 

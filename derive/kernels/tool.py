@@ -76,7 +76,7 @@ def _theta_arg(m: Machine) -> Arg:
     return Arg("theta", symbols_of("theta", m.n), THETA_DOC, (m.n,), size_text="{NAME}_WRIST_AXES")
 
 
-def _angles(k: Kernel, m: Machine, th) -> list:
+def wrist_angle_lets(k: Kernel, m: Machine, th) -> list:
     """Validate the wrist angles, flag those outside their limits; (cos, sin) of each."""
     k.require(finite(*th), Status.INVALID_INPUT, "theta must be finite")
     conds = []
@@ -87,7 +87,7 @@ def _angles(k: Kernel, m: Machine, th) -> list:
     return [(k.let(f"c{j}", sp.cos(t)), k.let(f"s{j}", sp.sin(t))) for j, t in enumerate(th)]
 
 
-def _lets(k: Kernel, name: str, mat: sp.Matrix) -> sp.Matrix:
+def matrix_lets(k: Kernel, name: str, mat: sp.Matrix) -> sp.Matrix:
     return sp.Matrix(
         mat.rows,
         mat.cols,
@@ -99,13 +99,13 @@ def _lets(k: Kernel, name: str, mat: sp.Matrix) -> sp.Matrix:
     )
 
 
-def _frames(k: Kernel, b: Builder, m: Machine, sph, cs):
+def wrist_frames(k: Kernel, b: Builder, m: Machine, sph, cs):
     """R (platform), the partial wrist rotations Rot_1 ... Rot_j (j = 0 .. n; the last is Q), and
     P - W, P - p (frame 0) and R_tool, for a spherical wrist: P = p + R (c + Q (t0 - c))."""
-    R = _lets(k, "R", sp.Matrix(3, 3, [sph(e) for e in b.model.R]))
+    R = matrix_lets(k, "R", sp.Matrix(3, 3, [sph(e) for e in b.model.R]))
     partial = [sp.eye(3)]
     for j, (c, s) in enumerate(cs):
-        partial.append(_lets(k, f"Rw{j + 1}_", partial[-1] * MC.rodrigues(m.w[j], c, s)))
+        partial.append(matrix_lets(k, f"Rw{j + 1}_", partial[-1] * MC.rodrigues(m.w[j], c, s)))
     Q = partial[-1]
     centre = m.c if m.n else sp.zeros(3, 1)
     Pw = sp.Matrix([k.let(f"Pw{i}", e) for i, e in enumerate(R * (Q * (m.t0 - centre)))])
@@ -131,8 +131,8 @@ def tool_pose(b: Builder) -> Kernel:
         ),
     )
     sph = b.from_p(k, ps)
-    cs = _angles(k, m, ins[1].symbols) if m.n else []
-    _, _, _, Pd, Rt = _frames(k, b, m, sph, cs)
+    cs = wrist_angle_lets(k, m, ins[1].symbols) if m.n else []
+    _, _, _, Pd, Rt = wrist_frames(k, b, m, sph, cs)
     k.output("T", [ps[i] + Pd[i] for i in range(3)] + list(Rt), T_DOC, (12,))
     return k
 
@@ -156,7 +156,7 @@ def tool_jacobian(b: Builder) -> Kernel:
         ),
     )
     sph = b.from_p(k, ps)
-    cs = _angles(k, m, th.symbols)
+    cs = wrist_angle_lets(k, m, th.symbols)
     mm, _, dinv = b.jinv_factors(k, sph, ps, b.legs(k, sph)[1])
     inv = b.inverse(k, mm)
     J = sp.Matrix(3, 3, [k.let(f"Jp{i}{j}", inv[i][j] * dinv[j]) for i in range(3) for j in range(3)])
@@ -164,8 +164,8 @@ def tool_jacobian(b: Builder) -> Kernel:
     ta = [[sph(b.model.ta[i, j]) for j in range(3)] for i in range(3)]
     sa, ca = sph(sp.sin(M.alpha)), sph(sp.cos(M.alpha))
     Om = sp.Matrix([0, 1, 0]) * sp.Matrix([ta[1]]) + sp.Matrix([-ca, 0, sa]) * sp.Matrix([ta[2]])
-    OmJ = _lets(k, "OmJ", Om * J)
-    R, partial, Pw, Pd, _ = _frames(k, b, m, sph, cs)
+    OmJ = matrix_lets(k, "OmJ", Om * J)
+    R, partial, Pw, Pd, _ = wrist_frames(k, b, m, sph, cs)
     legs = sp.Matrix.vstack(J - MC.skew(Pd) * OmJ, OmJ)
     cols = []
     for j in range(m.n):
@@ -422,3 +422,34 @@ def _rigid_ik(b: Builder, m: Machine) -> Kernel:
 
 def _f(value: float):
     return sp.Float(value, 17)
+
+
+# --- the platform of a tool pose ---------------------------------------------------------------
+
+
+def p_of_pose(b: Builder) -> Kernel:
+    """p from a tool pose T of a spherical wrist: the wrist centre W = P - R_tool d (d = R0^T (t0 -
+    c), the tool point seen from the centre in the tool frame) lies on the radial link's axis, h
+    beyond O_3, so p = W (|W| - h) / |W|."""
+    m = b.machine
+    ts = symbols_of("T", 12)
+    k = Kernel(
+        "p_of_pose",
+        "Platform position of a tool pose: p = W (|W| - h) / |W|, W = P - R_tool d",
+        "",
+        [Arg("T", ts, T_DOC, (12,))],
+        notes=(
+            "The wrist centre W = P - R_tool d, d the tool point seen from the centre in the tool",
+            "frame; W lies on the radial link's axis, h beyond O_3.  Any pose of the wrist's reach",
+            "has one p, which need not be in the workspace box (tool_pose's status tells).",
+            "INVALID_INPUT: NaN/inf, or |W| <= max(h, 0) (no platform position along W).",
+        ),
+    )
+    k.require(finite(*ts), Status.INVALID_INPUT, "T must be finite")
+    d = list(m.R0.T * (m.t0 - m.c))
+    W = [k.let(f"W{i}", ts[i] - sum(ts[3 + 3 * i + j] * d[j] for j in range(3))) for i in range(3)]
+    w = k.let("w", sp.sqrt(sum(e**2 for e in W)))
+    k.require([Cond(w, ">", sp.Max(m.h, 0))], Status.INVALID_INPUT, "|W| <= max(h, 0): no platform position")
+    s = k.let("s", (w - m.h) / w)
+    k.output("p", [e * s for e in W], P_DOC)
+    return k

@@ -31,6 +31,7 @@ from ..conventions.status import DEFINED, Status
 from ..conventions.tolerances import UNIT_ROUNDOFF
 from ..kernels import BY_NAME, Kernel
 from ..model import parallel as M
+from . import dynamics_reference
 from .inputs import kernel_inputs, random_inputs
 from .reference import DIGITS, Reference  # noqa: F401  (DIGITS: part of this module's interface)
 
@@ -72,6 +73,12 @@ PRECISION = {u: p for p, u in UNIT_ROUNDOFF.items()}
 
 
 def expected(ref: Reference, k: Kernel, args: dict, u: float) -> Expected:
+    if BY_NAME[k.name].dynamics:
+        refs, scales, kappa = dynamics_reference.expected(dynamics_reference.reference(ref.geo), k.name, args)
+        st, strict = dynamics_reference.status(ref.geo, [float(c) for c in np.ravel(args["s"])], u)
+        return Expected(
+            [np.array([float(c) for c in refs])], [np.array([float(c) for c in scales])], float(kappa), st, strict
+        )
     if BY_NAME[k.name].machine:
         o = ref.evaluate_tool(k.name, args, PRECISION[u])
         rv = [np.array([float(c) for c in r], dtype=np.float64) for r in (o.refs or [])]
@@ -145,6 +152,7 @@ def results(
     """Each kernel of ``out_dir`` against the model at ``n`` random points, one
     :class:`KernelResult` per kernel, language and precision, yielded as soon as it is known."""
     geo = deriv.geometry
+    kernels = [k for k in kernels if not BY_NAME[k.name].dynamics]  # derive.verification.dynamics
     ref = Reference(deriv.numeric, geo)
     inputs = random_inputs(geo, n, seed)
     name = geo.name
