@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import __version__, backends, kernels
+from . import __version__, backends, kernels, runtime
+from .backends import python
 from .geometry import Geometry
 from .lowering import Lowered, lower
 from .model import parallel as model
@@ -40,10 +42,21 @@ def generate(geo: Geometry, only=None) -> Generated:
         paper_check.compare_paper() if report else [],
         paper_check.symbolic_identities(deriv.numeric) if report else [],
     )
+    if only is None or "linuxcnc" in only:
+        ctx.numeric = numeric_kernels(ctx)
     files = backends.render(ctx, only)
     if only is None:
         files[MANIFEST] = manifest(geo, lowered, files)
     return Generated(deriv, ks, lowered, ctx.findings, ctx.identities, files)
+
+
+def numeric_kernels(ctx: backends.RenderContext):
+    """The geometry's generated Python kernels, rendered and imported, for the backends that
+    evaluate them (the LinuxCNC configuration's joint limits, home pose and axis box)."""
+    with tempfile.TemporaryDirectory(prefix="derive-numeric-") as tmp:
+        path = Path(tmp) / f"{ctx.geo.name}.py"
+        path.write_text(python.render(ctx)[f"python/{ctx.geo.name}.py"], encoding="utf-8")
+        return runtime.import_python(path)
 
 
 def manifest(geo: Geometry, lowered: list[Lowered], files: dict) -> str:

@@ -48,12 +48,12 @@ UNITS: list[tuple[str, str, set[str]]] = [
     (
         "backends",
         "one printer and template folder per output (c, python, casadi, report, linuxcnc)",
-        {"autodiff", "conventions", "derive", "geometry", "kernels", "lowering", "model", "output", "paper", "runtime"},
+        {"autodiff", "conventions", "derive", "geometry", "kernels", "lowering", "model", "output", "paper"},
     ),
     (
         "pipeline",
         "every stage for one geometry, and the manifest",
-        {"backends", "derive", "geometry", "kernels", "lowering", "model", "output", "paper"},
+        {"backends", "derive", "geometry", "kernels", "lowering", "model", "output", "paper", "runtime"},
     ),
     ("runtime", "builds and loads generated C and Python", {"backends", "conventions"}),
     (

@@ -34,6 +34,9 @@ class RenderContext:
     derivation: object = None
     findings: list = field(default_factory=list)
     identities: list = field(default_factory=list)
+    # the generated Python kernels, imported, for a backend that evaluates them (LinuxCNC's limits
+    # and axis box): the pipeline supplies them, so that no backend runs another's output itself
+    numeric: object = None
 
     @property
     def by_name(self) -> dict[str, Lowered]:

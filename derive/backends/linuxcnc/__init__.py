@@ -34,14 +34,12 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tempfile
-from pathlib import Path
 
-from ... import __version__, runtime
+from ... import __version__
 from ...conventions.status import DEFINED
 from ...kernels import dk_newton
 from ...output import MANIFEST, MARKER, as_bytes
-from .. import c, python
+from .. import c
 from ..common import RenderContext, environment
 from . import whole
 from .limits import (  # noqa: F401
@@ -83,14 +81,13 @@ def _exact(v: float) -> str:
 
 def render(ctx: RenderContext) -> dict[str, bytes]:
     """Every file of ``linuxcnc/``: the module and the configuration, on the C backend's kernels
-    (copied beside the module unchanged), with limits computed by the Python backend's module.
+    (copied beside the module unchanged), with limits computed from the generated Python kernels
+    that the pipeline supplies (``ctx.numeric``).
     Raises :class:`whole.NotServed` (naming the key) for a geometry it cannot configure."""
     whole.precheck(ctx.geo)
-    with tempfile.TemporaryDirectory(prefix="derive-linuxcnc-") as tmp:
-        path = Path(tmp) / f"{ctx.geo.name}.py"
-        path.write_text(python.render(ctx)[f"python/{ctx.geo.name}.py"], encoding="utf-8")
-        kernels = runtime.import_python(path)
-    files = folder(ctx.geo, {k: as_bytes(v) for k, v in c.render(ctx).items()}, kernels, ctx.template_context([]))
+    if ctx.numeric is None:
+        raise ValueError("the LinuxCNC backend reads the generated Python kernels from the render context")
+    files = folder(ctx.geo, {k: as_bytes(v) for k, v in c.render(ctx).items()}, ctx.numeric, ctx.template_context([]))
     return {f"{FOLDER}/{rel}": data for rel, data in files.items()}
 
 

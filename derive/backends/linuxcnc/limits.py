@@ -158,7 +158,7 @@ def largest_box(geo, py, centre, inside=None, radial=0.0, shrink=None):
         th = np.linspace(spans[2][0], spans[2][1], BOX_GRID_ASPECT)
         ZL, ZH, TH = (g.ravel() for g in np.meshgrid(zl, zh, th, indexing="ij"))
 
-        def box(s):
+        def box(s, TH=TH, ZL=ZL, ZH=ZH):  # this iteration's grid
             X, Y = s * np.cos(TH), s * np.sin(TH)
             return (np.stack([cx - X, cy - Y, ZL], axis=-1), np.stack([cx + X, cy + Y, ZH], axis=-1))
 
