@@ -36,8 +36,10 @@ selections written as SymForce writes them (``symforce.logic``'s 0/1 conditions 
 from __future__ import annotations
 
 import json
+import operator
 import sys
 import time
+from functools import reduce
 from pathlib import Path
 
 import jinja2
@@ -49,60 +51,81 @@ def _to_sf(expr, env, sf, selects: bool = False):
     ``sf.sign``/``sf.Max``, ``select(c, a, b)`` the blend c a + (1 - c) b, exact for 0/1 and finite a, b:
     every branch of our kernels is finite by construction), sin, cos, atan2, and the nearest integer
     as ``sf.floor(x + 1/2)``."""
-    from symforce import logic
+    return _SF(env, sf, selects).walk(expr)
 
-    memo = {}
-    relations = {">": logic.greater, ">=": logic.greater_equal, "<": logic.less, "<=": logic.less_equal}
 
-    def walk(e):
-        if e in memo:
-            return memo[e]
-        if selects and e is sp_true():
-            out = sf.S(1)
-        elif selects and e.is_Relational:
-            out = relations[e.rel_op](walk(e.lhs), walk(e.rhs))
-        elif selects and type(e).__name__ == "And":
-            out = logic.logical_and(*[walk(a) for a in e.args], unsafe=True)
-        elif selects and type(e).__name__ == "Piecewise":
+_SELECTION_KINDS = ("And", "Piecewise", "sin", "cos", "atan2", "nearest")
+
+
+class _SF:
+    """One translation into SymForce: each SymPy node kind by its own method, every subexpression
+    once (the shape of :class:`derive.autodiff.sx._SX`, the translation into CasADi)."""
+
+    def __init__(self, env: dict, sf, selects: bool):
+        from symforce import logic
+
+        self.env, self.sf, self.selects, self.logic, self.memo = env, sf, selects, logic, {}
+        self.relations = {">": logic.greater, ">=": logic.greater_equal, "<": logic.less, "<=": logic.less_equal}
+
+    def walk(self, e):
+        if e not in self.memo:
+            self.memo[e] = self.node(e)
+        return self.memo[e]
+
+    def args(self, e) -> list:
+        return [self.walk(a) for a in e.args]
+
+    def node(self, e):
+        if self.selects and (e is sp_true() or e.is_Relational or type(e).__name__ in _SELECTION_KINDS):
+            return self.selection(e)
+        if e.is_Symbol:
+            return self.env[e]
+        if e.is_Number:
+            return self.sf.S(float(e)) if not e.is_Integer else self.sf.S(int(e))
+        if e.is_Add:
+            return reduce(operator.add, self.args(e))
+        if e.is_Mul:
+            return reduce(operator.mul, self.args(e))
+        if e.is_Pow:
+            return self.power(e)
+        raise ValueError(f"no SymForce translation for {e.func}")
+
+    def power(self, e):
+        """Square roots and their reciprocals as ``sf.sqrt``, integer powers as powers; nothing else
+        occurs in our kernels, so anything else is refused rather than guessed."""
+        base = self.walk(e.base)
+        if e.exp == 0.5 or (e.exp.is_Rational and e.exp.p == 1 and e.exp.q == 2):
+            return self.sf.sqrt(base)
+        if e.exp.is_Rational and e.exp.p == -1 and e.exp.q == 2:
+            return 1 / self.sf.sqrt(base)
+        if e.exp.is_Integer:
+            return base ** int(e.exp)
+        raise ValueError(f"no SymForce translation for {e}")
+
+    def selection(self, e):
+        """True, comparisons, conjunctions and selections as ``symforce.logic``'s 0/1 scalars and
+        blends; sin, cos, atan2 and the nearest integer by SymForce's functions."""
+        kind = type(e).__name__
+        if e is sp_true():
+            return self.sf.S(1)
+        if e.is_Relational:
+            return self.relations[e.rel_op](self.walk(e.lhs), self.walk(e.rhs))
+        if kind == "And":
+            return self.logic.logical_and(*self.args(e), unsafe=True)
+        if kind == "Piecewise":
             (a, cond), (b, _) = e.args
-            c = walk(cond)
-            out = c * walk(a) + (1 - c) * walk(b)
-        elif selects and type(e).__name__ in ("sin", "cos", "atan2", "nearest"):
-            args = [walk(a) for a in e.args]
-            out = {
-                "sin": lambda x: sf.sin(x),
-                "cos": lambda x: sf.cos(x),
-                "atan2": lambda y, x: sf.atan2(y, x),
-                "nearest": lambda x: sf.floor(x + sf.S(1) / 2),
-            }[type(e).__name__](*args)
-        elif e.is_Symbol:
-            out = env[e]
-        elif e.is_Number:
-            out = sf.S(float(e)) if not e.is_Integer else sf.S(int(e))
-        elif e.is_Add:
-            out = walk(e.args[0])
-            for a in e.args[1:]:
-                out = out + walk(a)
-        elif e.is_Mul:
-            out = walk(e.args[0])
-            for a in e.args[1:]:
-                out = out * walk(a)
-        elif e.is_Pow:
-            base = walk(e.base)
-            if e.exp == 0.5 or (e.exp.is_Rational and e.exp.p == 1 and e.exp.q == 2):
-                out = sf.sqrt(base)
-            elif e.exp.is_Rational and e.exp.p == -1 and e.exp.q == 2:
-                out = 1 / sf.sqrt(base)
-            elif e.exp.is_Integer:
-                out = base ** int(e.exp)
-            else:
-                raise ValueError(f"no SymForce translation for {e}")
-        else:
-            raise ValueError(f"no SymForce translation for {e.func}")
-        memo[e] = out
-        return out
+            c = self.walk(cond)
+            return c * self.walk(a) + (1 - c) * self.walk(b)
+        return self.function(kind, self.args(e))
 
-    return walk(expr)
+    def function(self, kind: str, args: list):
+        sf = self.sf
+        return {
+            "sin": sf.sin,
+            "cos": sf.cos,
+            "atan2": sf.atan2,
+            "nearest": lambda x: sf.floor(x + sf.S(1) / 2),
+        }[kind](*args)
 
 
 def sp_true():
