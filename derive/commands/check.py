@@ -75,13 +75,29 @@ def _identity_line(i) -> str:
 
 
 def run(args, geo) -> int:
-    from .. import verification
-    from ..paper.check import Identity
     from ..pipeline import generate
-    from ..studies import figures
-    from ..verification import dk_newton
-    from ..verification import identities as numeric
 
+    _check_arguments(args)
+    gen = generate(geo)
+    _say("\n".join(paper_section(geo, gen.findings)))
+    identities = _identities(gen, geo)
+    fresh = _freshness(args, geo, gen)
+    kernels = _kernel_results(args, gen)
+    identities += _dk_newton(args, geo)
+    tool_numbers = None
+    if geo.wrist is not None:
+        tool_results, tool_numbers = _whole_machine(args, geo, gen)
+        identities += tool_results
+
+    ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
+    if args.json:
+        _write_json(args, gen, identities, kernels, fresh, tool_numbers)
+    _say("check: " + ("passed" if ok else "FAILED"))
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def _check_arguments(args) -> None:
+    """Refuse a bad request before the derivation's minute is spent on it."""
     if args.points < MIN_POINTS:
         raise UsageError(f"--points: at least {MIN_POINTS} points are checked")
     count(args.points, "--points", MIN_POINTS, MAX_POINTS)
@@ -92,8 +108,11 @@ def run(args, geo) -> int:
         )
     if args.json is not None:
         output.check_file(args.json, "--json", our_json)
-    gen = generate(geo)
-    _say("\n".join(paper_section(geo, gen.findings)))
+
+
+def _identities(gen, geo) -> list:
+    """The derivation's own identities, then the numeric and CasADi ones, each printed as found."""
+    from ..verification import identities as numeric
 
     _say("Identities:")
     identities = list(gen.identities)
@@ -106,6 +125,12 @@ def run(args, geo) -> int:
             identities += batch
         for i in batch:
             _say(_identity_line(i))
+    return identities
+
+
+def _freshness(args, geo, gen) -> bool:
+    """Whether --out equals a fresh regeneration and its figures were drawn from these kernels."""
+    from ..studies import figures
 
     stale = output.differences(gen.files, args.out, skip=(figures.FOLDER,))
     _say(f"Freshness: {args.out}/ {'equals' if not stale else 'DIFFERS FROM'} a fresh regeneration")
@@ -120,7 +145,13 @@ def run(args, geo) -> int:
             else f"STALE: {'; '.join(figure_problems)} (run: make figures)"
         )
     )
-    fresh = not stale and not figure_problems
+    return not stale and not figure_problems
+
+
+def _kernel_results(args, gen) -> list:
+    """The kernels of --out against the model in mpmath; none (a failure) when they cannot be built
+    or loaded."""
+    from .. import verification
 
     _say(f"Kernels against the model in mpmath ({args.points} random points):")
     kernels = []
@@ -133,6 +164,13 @@ def run(args, geo) -> int:
     except (OSError, RuntimeError) as exc:
         _say(f"  FAIL  could not build or load the kernels: {exc}")
         kernels = []
+    return kernels
+
+
+def _dk_newton(args, geo) -> list:
+    """The start-up direct kinematics' checks; a build or load failure is itself a failed check."""
+    from ..paper.check import Identity
+    from ..verification import dk_newton
 
     _say("Start-up direct kinematics (dk_newton):")
     try:
@@ -141,35 +179,37 @@ def run(args, geo) -> int:
         dk_results = [Identity("dk_newton builds and runs", False, "gcc + ctypes", str(exc))]
     for i in dk_results:
         _say(_identity_line(i))
-    identities += dk_results
+    return dk_results
+
+
+def _whole_machine(args, geo, gen) -> tuple[list, dict | None]:
+    """The tool kernels' checks (a geometry with a [wrist]) and the numbers --json keeps of them."""
+    from ..paper.check import Identity
+    from ..verification import tool
+
+    _say("The whole machine (round trips, Jacobian against differences, the wrist singularity):")
     tool_numbers = None
-    if geo.wrist is not None:
-        from ..verification import tool
+    try:
+        tool_results, tool_numbers = tool.verify(args.out, geo, gen.kernels)
+    except (OSError, RuntimeError, AttributeError) as exc:
+        tool_results = [Identity("the tool kernels build and run", False, "gcc + ctypes", str(exc))]
+    for i in tool_results:
+        _say(_identity_line(i))
+    return tool_results, tool_numbers
 
-        _say("The whole machine (round trips, Jacobian against differences, the wrist singularity):")
-        try:
-            tool_results, tool_numbers = tool.verify(args.out, geo, gen.kernels)
-        except (OSError, RuntimeError, AttributeError) as exc:
-            tool_results = [Identity("the tool kernels build and run", False, "gcc + ctypes", str(exc))]
-        for i in tool_results:
-            _say(_identity_line(i))
-        identities += tool_results
 
-    ok = all(i.passed for i in identities) and fresh and kernels and all(k.passed for k in kernels)
+def _write_json(args, gen, identities, kernels, fresh, tool_numbers) -> None:
     # the saved CasADi functions are reported under their own key: "kernels" keeps C and Python only
     exports = [k for k in kernels if k.language == "casadi"]
     kernels = [k for k in kernels if k.language != "casadi"]
-    if args.json:
-        result = {
-            "made_by": output.MARKER,
-            "paper": [f.as_json() for f in gen.findings],
-            "identities": [i.as_json() for i in identities],
-            "kernels": [k.as_json() for k in kernels],
-            "casadi": [k.as_json() for k in exports],
-            "fresh": fresh,
-        }
-        if tool_numbers is not None:
-            result["tool"] = tool_numbers
-        output.write_file(args.json, json.dumps(result, indent=2) + "\n", "--json", our_json)
-    _say("check: " + ("passed" if ok else "FAILED"))
-    return EXIT_OK if ok else EXIT_FAILED
+    result = {
+        "made_by": output.MARKER,
+        "paper": [f.as_json() for f in gen.findings],
+        "identities": [i.as_json() for i in identities],
+        "kernels": [k.as_json() for k in kernels],
+        "casadi": [k.as_json() for k in exports],
+        "fresh": fresh,
+    }
+    if tool_numbers is not None:
+        result["tool"] = tool_numbers
+    output.write_file(args.json, json.dumps(result, indent=2) + "\n", "--json", our_json)
