@@ -131,43 +131,22 @@ def run(args, geo) -> int:
     ours = paper.is_paper_geometry(geo)
     require_generated(generated, geo, args.geometry)
     try:
-        if args.csv:
-            output.check_file(args.csv, "--csv", sim.is_our_csv)  # refuse before running
-        if args.plot:
-            output.check_file(args.plot, "--plot", sim.is_our_png)
-        module = runtime.load_python(generated, name)
-        if args.trajectory is not None:
-            traj = sim.load_trajectory(args.trajectory, args.dt, args.t_end)
-            default_p0 = sim.CASE_P0 if ours else "dk"
-        elif ours:
-            traj = sim.case_study(sim.sample_times(args.dt, sim.CASE_T_END if args.t_end is None else args.t_end))
-            default_p0 = sim.CASE_P0
-        else:
-            traj, default_p0, _ = sim.mapped_case_study(
-                module, geo, sim.sample_times(args.dt, sim.CASE_T_END if args.t_end is None else args.t_end)
-            )
-        positive(args.gain, "--gain", "(1/s)")
-        ranges.check(args.gain, "gain", "--gain")
-        p0 = default_p0 if args.p0 is None else parse_p0(args.p0)
+        module, traj, p0 = _inputs(args, geo, generated, ours)
     except RuntimeError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return _error(str(exc))
     problem = sim.impossible(traj, geo)
     if problem is not None:  # stop before the first impossible set-point: one line
-        print(f"error: {problem}", file=sys.stderr)
-        return 1
+        return _error(problem)
     try:
         c = runtime.load_c(generated, name) if args.backend == "c" else None
     except (OSError, RuntimeError) as exc:
-        print(f"error: cannot build or load the C backend ({exc}); --backend python needs no compiler", file=sys.stderr)
-        return 1
+        return _error(f"cannot build or load the C backend ({exc}); --backend python needs no compiler")
     iters = None
     if isinstance(p0, str):
         try:
             p0, iters = sim.solve_p0(traj, args.backend, module, c)
         except RuntimeError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
+            return _error(str(exc))
     run = sim.simulate(traj, p0, args.gain, args.law, args.backend, generated, name, module=module, c=c)
     run.warnings = sim.diagnose(run, module)
     for w in run.warnings:
@@ -182,20 +161,65 @@ def run(args, geo) -> int:
     if args.json:
         print(json.dumps(s, indent=2))
     else:
-        print(
-            f"CLDK eq. ({'20' if run.law == 'inverse' else '22'}), {traj.source}, K = {run.gain:g} I, "
-            f"dt = {run.dt:g} s, {run.rows} steps, {args.backend} backend"
-        )
-        how = "as given" if iters is None else f"from dk_newton on q_d(0), {iters} iterations"
-        if iters is None and args.p0 is None and args.trajectory is None and not ours:
-            how = "the mapped case study's start pose, q(p0) = q_d(0)"
-        print(f"  {'p0':22s} {sim.vec_text(p0, 10)} mm ({how})")
-        for key in ("p_at_2s", "p_at_4s", "p_final"):
-            if key in s:
-                print(f"  {key:22s} {sim.vec_text(s[key])} mm")
-        if run.rows:
-            print(f"  {'max |e|':22s} {s['e_max']:.6g} mm at t = {s['t_e_max']:.6g} s")
-            print(f"  {'final |e|':22s} {s['e_final']:.6g} mm")
-            for key in ("t_first_below_1um", "t_settled_below_1um"):
-                print(f"  {key:22s} {'never' if s[key] is None else f'{s[key]:.6g} s'}")
+        _print_summary(args, run, s, traj, p0, iters, ours)
     return 0 if run.complete else 1
+
+
+def _error(message: str) -> int:
+    """A failed run: its one line on stderr, exit 1."""
+    print(f"error: {message}", file=sys.stderr)
+    return 1
+
+
+def _inputs(args, geo, generated: Path, ours: bool):
+    """The generated module, the trajectory and the start pose (or 'dk'), every option checked and
+    the output files refused before anything runs."""
+    from .. import runtime
+    from ..studies import simulate as sim
+
+    if args.csv:
+        output.check_file(args.csv, "--csv", sim.is_our_csv)  # refuse before running
+    if args.plot:
+        output.check_file(args.plot, "--plot", sim.is_our_png)
+    module = runtime.load_python(generated, geo.name)
+    traj, default_p0 = _trajectory(args, geo, module, ours)
+    positive(args.gain, "--gain", "(1/s)")
+    ranges.check(args.gain, "gain", "--gain")
+    p0 = default_p0 if args.p0 is None else parse_p0(args.p0)
+    return module, traj, p0
+
+
+def _trajectory(args, geo, module, ours: bool):
+    """The set-points and the start pose that goes with them: a logged --trajectory, the printed case
+    study on the paper's robot, or the case study mapped into another robot's workspace."""
+    from ..studies import simulate as sim
+
+    if args.trajectory is not None:
+        return sim.load_trajectory(args.trajectory, args.dt, args.t_end), (sim.CASE_P0 if ours else "dk")
+    times = sim.sample_times(args.dt, sim.CASE_T_END if args.t_end is None else args.t_end)
+    if ours:
+        return sim.case_study(times), sim.CASE_P0
+    traj, default_p0, _ = sim.mapped_case_study(module, geo, times)
+    return traj, default_p0
+
+
+def _print_summary(args, run, s: dict, traj, p0, iters, ours: bool) -> None:
+    """The summary as text: the law, the start pose and where it came from, the poses and errors."""
+    from ..studies import simulate as sim
+
+    print(
+        f"CLDK eq. ({'20' if run.law == 'inverse' else '22'}), {traj.source}, K = {run.gain:g} I, "
+        f"dt = {run.dt:g} s, {run.rows} steps, {args.backend} backend"
+    )
+    how = "as given" if iters is None else f"from dk_newton on q_d(0), {iters} iterations"
+    if iters is None and args.p0 is None and args.trajectory is None and not ours:
+        how = "the mapped case study's start pose, q(p0) = q_d(0)"
+    print(f"  {'p0':22s} {sim.vec_text(p0, 10)} mm ({how})")
+    for key in ("p_at_2s", "p_at_4s", "p_final"):
+        if key in s:
+            print(f"  {key:22s} {sim.vec_text(s[key])} mm")
+    if run.rows:
+        print(f"  {'max |e|':22s} {s['e_max']:.6g} mm at t = {s['t_e_max']:.6g} s")
+        print(f"  {'final |e|':22s} {s['e_final']:.6g} mm")
+        for key in ("t_first_below_1um", "t_settled_below_1um"):
+            print(f"  {key:22s} {'never' if s[key] is None else f'{s[key]:.6g} s'}")
