@@ -618,18 +618,33 @@ def _wrist(table, r_range, fail) -> tuple[WristAxis, ...]:
         fail("wrist.axes", f"must be a list of axis tables, got {_kind(raw)}")
     if len(raw) not in WRIST_AXES:
         fail("wrist.axes", f"needs 2 or 3 axes, got {len(raw)}")
-    axes = []
-    for j, ax in enumerate(raw):
-        key = f"wrist.axes[{j}]"
-        if not isinstance(ax, dict):
-            fail(key, f"must be a table {{point, direction, limits_deg}}, got {_kind(ax)}")
-        _check_keys(ax, _AXIS_KEYS, key + ".", fail)
-        point = _vector3(ax["point"], f"{key}.point", fail, "coordinate")
-        direction = _vector3(ax["direction"], f"{key}.direction", fail, "direction")
-        if math.hypot(*direction) == 0.0:
-            fail(f"{key}.direction", "must be nonzero")
-        limits = _interval(ax["limits_deg"], f"{key}.limits_deg", fail, "joint_limit_deg")
-        axes.append(WristAxis(point, direction, limits))
+    axes = [_wrist_axis(ax, f"wrist.axes[{j}]", fail) for j, ax in enumerate(raw)]
+    _check_consecutive_axes_apart(axes, fail)
+    h = _spherical_wrist_centre(axes, fail)
+    if not h > -r_range[0]:
+        fail(
+            "wrist.axes",
+            f"the wrist centre (0, 0, {h:.6g}) mm must have z > -r_min = {-r_range[0]:.6g} mm: else the "
+            f"centre W = p (1 + z/r) reaches the base joint inside the workspace and does not determine p",
+        )
+    return tuple(axes)
+
+
+def _wrist_axis(ax, key: str, fail) -> WristAxis:
+    """One [[wrist.axes]] table: its point, nonzero direction and limits, each checked by name."""
+    if not isinstance(ax, dict):
+        fail(key, f"must be a table {{point, direction, limits_deg}}, got {_kind(ax)}")
+    _check_keys(ax, _AXIS_KEYS, key + ".", fail)
+    point = _vector3(ax["point"], f"{key}.point", fail, "coordinate")
+    direction = _vector3(ax["direction"], f"{key}.direction", fail, "direction")
+    if math.hypot(*direction) == 0.0:
+        fail(f"{key}.direction", "must be nonzero")
+    limits = _interval(ax["limits_deg"], f"{key}.limits_deg", fail, "joint_limit_deg")
+    return WristAxis(point, direction, limits)
+
+
+def _check_consecutive_axes_apart(axes, fail) -> None:
+    """The closed form divides by the sine between consecutive axes: parallel ones are refused."""
     for j in range(1, len(axes)):
         sine = math.hypot(*_cross(axes[j - 1].unit, axes[j].unit))
         if sine < GEOMETRY_PARALLEL_TOL:
@@ -638,6 +653,11 @@ def _wrist(table, r_range, fail) -> tuple[WristAxis, ...]:
                 f"parallel to wrist.axes[{j - 1}] (sine of the angle {sine:.3g}): the closed form needs "
                 f"consecutive axes at least {GEOMETRY_PARALLEL_TOL:g} rad apart",
             )
+
+
+def _spherical_wrist_centre(axes, fail) -> float:
+    """The height h of the wrist centre (0, 0, h), where the axes must all meet (the closed-form
+    inverse kinematics needs a spherical wrist); an axis that misses it is refused by name."""
     scale = max([1.0] + [abs(c) for ax in axes for c in ax.point])
     h, k = wrist_centre(axes)
     centre = (0.0, 0.0, h)
@@ -656,13 +676,7 @@ def _wrist(table, r_range, fail) -> tuple[WristAxis, ...]:
                 f"the axis misses the wrist centre (0, 0, {h:.6g}) mm, where wrist.axes[{k}] meets the "
                 f"platform's z axis, by {gap:.6g} mm: the axes of a spherical wrist meet at one point",
             )
-    if not h > -r_range[0]:
-        fail(
-            "wrist.axes",
-            f"the wrist centre (0, 0, {h:.6g}) mm must have z > -r_min = {-r_range[0]:.6g} mm: else the "
-            f"centre W = p (1 + z/r) reaches the base joint inside the workspace and does not determine p",
-        )
-    return tuple(axes)
+    return h
 
 
 def _tool(table, fail) -> Tool:
