@@ -92,15 +92,7 @@ def main(argv=None) -> int:
 
 def _run(args) -> int:
     ini = args.ini.resolve()
-    if not ini.is_file():
-        raise UsageError(f"{args.ini}: no such INI file")
-    if args.timeout is not None and not 0 < args.timeout < 1e7:
-        raise UsageError(f"--timeout {args.timeout:g}: must be between 0 and 1e7 s")
-    if args.display is not None and args.gcode:
-        raise UsageError("--display and --gcode: give one")
-    for g in args.gcode or ():
-        if not g.is_file():
-            raise UsageError(f"--gcode {g}: no such file")
+    _check_arguments(args)
     display = args.display
     if args.gcode:
         display = " ".join([str(GCODE), *(str(g.resolve()) for g in args.gcode)])  # LinuxCNC puts -ini second
@@ -115,29 +107,14 @@ def _run(args) -> int:
         scratch = Path(tmp)
         work = scratch / ini.parent.name
         shutil.copytree(ini.parent, work, ignore=shutil.ignore_patterns("*.so", "*.o"))
-        modules = []
-        if (work / f"{kins}.c").is_file():
-            built = world.build(work / f"{kins}.c", scratch / "modules")
-            if built.so is None:
-                print(built.output, end="", file=sys.stderr)
-                print(f"error: halcompile --compile {kins}.c failed", file=sys.stderr)
-                return EXIT_FAILED
-            modules.append(built.so)
+        modules = _modules(work, scratch, kins)
+        if modules is None:
+            return EXIT_FAILED
         copy = work / ini.name
         env = world.environment()
-        share = [
-            scratch,
-            *[
-                p
-                for p in (Path.cwd(), *(g.resolve().parent for g in args.gcode or ()))
-                if p.is_relative_to("/tmp") and p != Path("/tmp")
-            ],
-        ]
-        if gui:  # the X display: its sockets, and a copy of the cookie where the world sees it
-            env["DISPLAY"] = os.environ["DISPLAY"]
-            share += [X11] if X11.is_dir() else []
-            if os.path.isfile(os.environ.get("XAUTHORITY", "")):
-                env["XAUTHORITY"] = str(shutil.copy(os.environ["XAUTHORITY"], scratch / "Xauthority"))
+        share = _shared_folders(scratch, args)
+        if gui:
+            share += _give_x_display(env, scratch)
         else:
             copy.write_text(world.with_display(copy.read_text(encoding="utf-8"), display), encoding="utf-8")
         os.chmod(scratch, 0o755)
@@ -152,3 +129,53 @@ def _run(args) -> int:
             capture=False,
         )
         return res.returncode
+
+
+def _check_arguments(args) -> None:
+    """Refuse a missing INI or G-code file, an absurd timeout or both --display and --gcode, by name,
+    before the world is entered."""
+    if not args.ini.resolve().is_file():
+        raise UsageError(f"{args.ini}: no such INI file")
+    if args.timeout is not None and not 0 < args.timeout < 1e7:
+        raise UsageError(f"--timeout {args.timeout:g}: must be between 0 and 1e7 s")
+    if args.display is not None and args.gcode:
+        raise UsageError("--display and --gcode: give one")
+    for g in args.gcode or ():
+        if not g.is_file():
+            raise UsageError(f"--gcode {g}: no such file")
+
+
+def _modules(work: Path, scratch: Path, kins: str) -> list | None:
+    """The configuration's own kinematics module compiled into the scratch folder (none when it ships
+    no source); None, with halcompile's output on stderr, when it does not compile."""
+    modules = []
+    if (work / f"{kins}.c").is_file():
+        built = world.build(work / f"{kins}.c", scratch / "modules")
+        if built.so is None:
+            print(built.output, end="", file=sys.stderr)
+            print(f"error: halcompile --compile {kins}.c failed", file=sys.stderr)
+            return None
+        modules.append(built.so)
+    return modules
+
+
+def _shared_folders(scratch: Path, args) -> list:
+    """The folders the world sees: the scratch copy, and the working folder and the G-code's folders
+    when they are under /tmp (the rest of the file system is the world's own)."""
+    return [
+        scratch,
+        *[
+            p
+            for p in (Path.cwd(), *(g.resolve().parent for g in args.gcode or ()))
+            if p.is_relative_to("/tmp") and p != Path("/tmp")
+        ],
+    ]
+
+
+def _give_x_display(env: dict, scratch: Path) -> list:
+    """The X display for a GUI run: $DISPLAY and a copy of the cookie where the world sees it set in
+    ``env``; the folders of its sockets returned, to be shared."""
+    env["DISPLAY"] = os.environ["DISPLAY"]
+    if os.path.isfile(os.environ.get("XAUTHORITY", "")):
+        env["XAUTHORITY"] = str(shutil.copy(os.environ["XAUTHORITY"], scratch / "Xauthority"))
+    return [X11] if X11.is_dir() else []
