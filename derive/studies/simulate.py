@@ -146,42 +146,15 @@ def mapped_case_study(module, geo, t: np.ndarray) -> tuple[Trajectory, np.ndarra
 def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
     """A logged joint trajectory (CSV with a header t,q1,q2,q3[,qd1,qd2,qd3]; s, mm, mm/s),
     sampled at k dt by linear interpolation; velocities differentiated when absent."""
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise UsageError(f"--trajectory: cannot read {path}: {exc.strerror}") from None
-    if not rows:
-        raise UsageError(f"--trajectory: {path} is empty")
+    rows = _csv_rows(path)
     header = [h.strip() for h in rows[0]]
-    need, optional = ["t", "q1", "q2", "q3"], ["qd1", "qd2", "qd3"]
-    missing = [c for c in need if c not in header]
-    if missing:
-        raise UsageError(f"--trajectory: {path}: missing column(s) {', '.join(missing)} (header: {','.join(header)})")
-    has_v = [c in header for c in optional]
-    if any(has_v) and not all(has_v):
-        raise UsageError(f"--trajectory: {path}: give all of qd1,qd2,qd3 or none")
-    cols = need + (optional if all(has_v) else [])
+    cols = _trajectory_columns(header, path)
     idx = [header.index(c) for c in cols]
-    data = []
-    for line, row in enumerate(rows[1:], start=2):
-        if not row or all(not c.strip() for c in row):
-            continue
-        try:
-            vals = [float(row[i]) for i in idx]
-        except (ValueError, IndexError):
-            raise UsageError(f"--trajectory: {path} line {line}: expected numbers in {','.join(cols)}") from None
-        if not all(math.isfinite(v) for v in vals):
-            raise UsageError(f"--trajectory: {path} line {line}: values must be finite")
-        for name, v in zip(cols, vals):
-            if name != "t" and v <= 0 and not name.startswith("qd"):
-                continue  # the message below names the leg lengths' rule
-            ranges.check(
-                v,
-                "log_time" if name == "t" else "speed" if name.startswith("qd") else "length",
-                f"--trajectory: {path} line {line}: {name}",
-            )
-        data.append(vals)
+    data = [
+        _logged_sample(row, idx, cols, f"{path} line {line}")
+        for line, row in enumerate(rows[1:], start=2)
+        if row and not all(not c.strip() for c in row)
+    ]
     if len(data) < 2:
         raise UsageError(f"--trajectory: {path}: needs at least two samples")
     data = np.array(data)
@@ -203,6 +176,50 @@ def load_trajectory(path: Path, dt: float, t_end: float | None) -> Trajectory:
     qd = np.stack([np.interp(ts, tl, q[:, i]) for i in range(3)], axis=-1)
     qdd = np.stack([np.interp(ts, tl, v[:, i]) for i in range(3)], axis=-1)
     return Trajectory(t, qd, qdd, str(path))
+
+
+def _csv_rows(path: Path) -> list:
+    """The log's rows; an unreadable or empty file refused in one line."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise UsageError(f"--trajectory: cannot read {path}: {exc.strerror}") from None
+    if not rows:
+        raise UsageError(f"--trajectory: {path} is empty")
+    return rows
+
+
+def _trajectory_columns(header: list, path: Path) -> list:
+    """The columns read, t,q1,q2,q3 and qd1,qd2,qd3 when the log has all three (a part is refused)."""
+    need, optional = ["t", "q1", "q2", "q3"], ["qd1", "qd2", "qd3"]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise UsageError(f"--trajectory: {path}: missing column(s) {', '.join(missing)} (header: {','.join(header)})")
+    has_v = [c in header for c in optional]
+    if any(has_v) and not all(has_v):
+        raise UsageError(f"--trajectory: {path}: give all of qd1,qd2,qd3 or none")
+    return need + (optional if all(has_v) else [])
+
+
+def _logged_sample(row: list, idx: list, cols: list, where: str) -> list:
+    """One row's values in the order of ``cols``, each a finite number in its range (``where`` names
+    the file and line in the message)."""
+    try:
+        vals = [float(row[i]) for i in idx]
+    except (ValueError, IndexError):
+        raise UsageError(f"--trajectory: {where}: expected numbers in {','.join(cols)}") from None
+    if not all(math.isfinite(v) for v in vals):
+        raise UsageError(f"--trajectory: {where}: values must be finite")
+    for name, v in zip(cols, vals):
+        if name != "t" and v <= 0 and not name.startswith("qd"):
+            continue  # the message below names the leg lengths' rule
+        ranges.check(
+            v,
+            "log_time" if name == "t" else "speed" if name.startswith("qd") else "length",
+            f"--trajectory: {where}: {name}",
+        )
+    return vals
 
 
 # --- running ----------------------------------------------------------------------------
