@@ -147,45 +147,57 @@ def results(
     geo = deriv.geometry
     ref = Reference(deriv.numeric, geo)
     inputs = random_inputs(geo, n, seed)
-    name = geo.name
     with tempfile.TemporaryDirectory(prefix="derive-verify-") as tmp:
-        runners = []
-        if "c" in languages:
-            for prec in precisions:
-                lib = runtime.compile_library(Path(out_dir) / "c" / f"{name}.c", prec, Path(tmp))
-                runners.append(("c", prec, runtime.CLibrary(lib, name, kernels, prec)))
-        if "python" in languages:
-            runners.append(("python", "double", runtime.load_python(out_dir, name)))
-        if "casadi" in languages:  # the saved CasADi functions: no status, only some kernels
-            runners.append(("casadi", "double", casadi_backend.load_saved(out_dir, name, geo)))
-        for lang, prec, runner in runners:
+        for lang, prec, runner in _runners(Path(out_dir), geo, kernels, languages, precisions, Path(tmp)):
             u = UNIT_ROUNDOFF[prec]
             cast = np.float32 if prec == "float" else np.float64
             ik_q = reference_ik_q(ref, inputs, cast)
             for k in kernels:
                 if lang == "casadi" and k.name not in runner:
                     continue
-                worst, worst_rel, mismatches, undecided = 0.0, 0.0, 0, 0
                 calls = point_calls(k, inputs, ik_q, cast)
-                got_all = _run(lang, runner, k, calls)
-                written = DEFINED + k.written_on
-                for i, args in enumerate(calls):
-                    status, got = got_all[i]
-                    if got is None:  # CasADi without an optional argument: not exported
-                        continue
-                    want = expected(ref, k, args, u)
-                    if status is not None and want.strict and status != want.status:
-                        mismatches += 1
-                    if status is not None and status not in written:
-                        continue
-                    if not want.decided:
-                        undecided += 1
-                        continue
-                    for g, rv, sc in zip(got, want.refs, want.scales):
-                        err = np.max(np.abs(g - rv) / sc)
-                        worst = max(worst, float(err) / (u * want.kappa))
-                        worst_rel = max(worst_rel, float(err))
+                worst, worst_rel, mismatches, undecided = _errors(ref, k, calls, _run(lang, runner, k, calls), u)
                 yield KernelResult(k.name, lang, prec, n, worst, ERROR_GROWTH, mismatches, worst_rel, undecided)
+
+
+def _runners(out_dir: Path, geo, kernels: list[Kernel], languages, precisions, tmp: Path) -> list:
+    """(language, precision, runner) for each backend asked for: the C built in ``tmp`` at each
+    precision, the Python module, the saved CasADi functions."""
+    name = geo.name
+    runners = []
+    if "c" in languages:
+        for prec in precisions:
+            lib = runtime.compile_library(out_dir / "c" / f"{name}.c", prec, tmp)
+            runners.append(("c", prec, runtime.CLibrary(lib, name, kernels, prec)))
+    if "python" in languages:
+        runners.append(("python", "double", runtime.load_python(out_dir, name)))
+    if "casadi" in languages:  # the saved CasADi functions: no status, only some kernels
+        runners.append(("casadi", "double", casadi_backend.load_saved(out_dir, name, geo)))
+    return runners
+
+
+def _errors(ref: Reference, k: Kernel, calls: list, got_all: list, u: float) -> tuple[float, float, int, int]:
+    """(worst error in units of u kappa, worst scaled error, status mismatches, undecided points) of
+    one kernel's results ``got_all`` at ``calls`` against the reference; a point whose status says its
+    outputs are not written is compared for its status only."""
+    worst, worst_rel, mismatches, undecided = 0.0, 0.0, 0, 0
+    written = DEFINED + k.written_on
+    for args, (status, got) in zip(calls, got_all):
+        if got is None:  # CasADi without an optional argument: not exported
+            continue
+        want = expected(ref, k, args, u)
+        if status is not None and want.strict and status != want.status:
+            mismatches += 1
+        if status is not None and status not in written:
+            continue
+        if not want.decided:
+            undecided += 1
+            continue
+        for g, rv, sc in zip(got, want.refs, want.scales):
+            err = np.max(np.abs(g - rv) / sc)
+            worst = max(worst, float(err) / (u * want.kappa))
+            worst_rel = max(worst_rel, float(err))
+    return worst, worst_rel, mismatches, undecided
 
 
 def _run(lang, runner, k: Kernel, calls):
