@@ -363,54 +363,27 @@ def run(args, work: Path) -> dict:
 
 
 def measure(args, work: Path, geometry_file: Path, generated: Path, functions: list, python: bool) -> dict:
+    """Everything ``make bench`` records for ``functions`` on one geometry: generation times, the C
+    timings at each flag set, op counts and lower bounds, agreement between generators, and (with
+    ``python``) the Python batches, the case study and make regenerate."""
     geo = pa.geometry.load(geometry_file)
     prefix = geo.name
     deriv = pa.model.derive(geo)
-    all_kernels = {k.name: k for k in pa.build_kernels(deriv)}
-    if geo.wrist is None:  # a rigid [tool]: its tool kernels have no wrist inputs to time here
-        all_kernels = {n: k for n, k in all_kernels.items() if n not in MACHINE_FUNCTIONS}
-    absent = [f for f in functions if f not in all_kernels]
-    if absent:
-        log(f"skipping functions the kernels of {geo.name} do not have: {', '.join(absent)}")
-    ks = [all_kernels[f] for f in functions if f in all_kernels]
-    manifest = json.loads((generated / "manifest.json").read_text())
-    if manifest["geometry"]["sha256"] != geo.sha256:
-        raise SystemExit(
-            f"error: {generated}/ was generated from another geometry than {geometry_file} (run make regenerate first)"
-        )
+    all_kernels, ks, absent = _kernels_to_time(geo, deriv, functions)
+    _require_generated_from(generated, geo, geometry_file)
     py_module = pa.import_python(generated / "python" / f"{prefix}.py")
 
     log("generating the rivals (CasADi: model, our IR, AD; wrenfold; SymPy; SymForce in a child process)")
     reference = {k.name: k for k in pa.build_kernels(deriv, structured=False)}
     tf = formulations.trig_free(deriv)
     wr = formulations.wrist(geo) if geo.wrist is not None else None
-    gen_time, ir_ops, lowered, not_built, options = {}, {}, {}, {}, {}
-    made = {}
-    for k in ks:
-        t0 = time.perf_counter()
-        low = pa.lower(k)
-        pa.c_view(low, prefix)
-        gen_time[f"ours/{k.name}"] = time.perf_counter() - t0
-        ir_ops[k.name] = dict(low.ops)
-        lowered[k.name] = pa.lower(rivals.stripped(k))
-        made[k.name] = [rivals.casadi_rival(reference[k.name], "casadi"), rivals.casadi_rival(k, "casadi_ir")]
-        if k.name in formulations.FUNCTIONS or (wr is not None and k.name in formulations.MACHINE_FUNCTIONS):
-            made[k.name] += rivals.casadi_ad_rivals(tf, k, wr)
-        made[k.name] += wrenfold_rivals(tf, k, wr)
-        if ("wrenfold", k.name) in formulations.NOT_BUILT:
-            not_built[f"wrenfold/{k.name}"] = formulations.NOT_BUILT[("wrenfold", k.name)]
-        if tf.in_plane and k.name in formulations.FUNCTIONS:
-            made[k.name].append(rivals.sympy_plane_rival(tf, k))
-        if ("sympy", k.name) in formulations.NOT_BUILT:
-            not_built[f"sympy/{k.name}"] = formulations.NOT_BUILT[("sympy", k.name)]
-        elif k.name == "tool_ik":  # substituted, its selections defeat SymPy: cse over its steps
-            made[k.name].append(rivals.sympy_steps_rival(reference[k.name]))
-        else:
-            made[k.name].append(rivals.sympy_rival(reference[k.name]))
-        for rv in made[k.name]:
-            gen_time[f"{rv.variant}/{k.name}"] = rv.seconds
-            if rv.options:
-                options[f"{rv.variant}/{k.name}"] = rv.options
+    gen_time, ir_ops, lowered, options, made = _generate(ks, prefix, reference, tf, wr)
+    not_built = {
+        f"{tool}/{k.name}": formulations.NOT_BUILT[(tool, k.name)]
+        for k in ks
+        for tool in ("wrenfold", "sympy")
+        if (tool, k.name) in formulations.NOT_BUILT
+    }
     nochecks, nochecks_s = rivals.ours_nochecks_source(ks, prefix, harness.environment())
     for fn, s in nochecks_s.items():
         gen_time[f"ours_nochecks/{fn}"] = s
@@ -421,42 +394,13 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
 
     inputs = make_inputs(geo, py_module, args.points, args.seed, wrist=wr is not None)
     src = harness.write_sources(work / "src", prefix, generated / "c", ks, made, nochecks, sf, inputs)
-    flag_sets = ["-O2"] if args.quick else list(harness.FLAG_SETS)
-    log(f"compiling ({', '.join(flag_sets)}, shared -O2)")
-    builds = {flags: harness.build(src, flags) for flags in flag_sets}
-    shared = harness.build(src, "-O2", shared=True)
-
-    timing, ops = {}, {}
-    for flags, b in builds.items():
-        n_var = sum(len(v) for v in src.variants.values())
-        log(f"timing C at {flags}: {args.passes} interleaved passes of {n_var} timings; the operation micro-benchmark")
-        timing[flags] = summarise(harness.run_timing(b, src.inputs, args.passes, args.target_ms))
-        ops[flags] = bounds.run_ops(work / "ops", flags, 5 if args.quick else 11)
+    builds, shared = _compile(args, src)
+    timing, ops = _time_c(args, builds, src, work)
 
     log("op counts from the objects; lower bounds; agreement between generators")
-    obj_ops, lower_bound = {}, {}
-    for flags, b in builds.items():
-        obj_ops[flags], lower_bound[flags] = {}, {}
-        for k in ks:
-            for v in src.variants[k.name]:
-                if v.unit is None:
-                    continue
-                symbol = f"{prefix}_{k.name}" if v.key == "ours" else f"{v.key}_{k.name}"
-                obj = harness.object_of(b, src, v, k.name)
-                obj_ops[flags][f"{v.key}/{k.name}"] = dict(objcount.count(obj, _object_symbol(obj, symbol)))
-            lower_bound[flags][k.name] = {
-                **bounds.bound(obj_ops[flags][f"ours_nochecks/{k.name}"], ops[flags]),
-                "critical_path_ns": bounds.critical_path(lowered[k.name], ops[flags]),
-            }
+    obj_ops, lower_bound = _object_ops_and_bounds(builds, src, ks, prefix, ops, lowered)
     lib = harness.BatchLibrary(shared.executable, ks)
-    agreement = {}
-    for k in ks:
-        args_k = {a.name: inputs[a.name].reshape(args.points, -1) for a in k.inputs}
-        ref, status = lib("ours", k.name, args_k)
-        assert np.all(status <= 1), f"{k.name}: our kernel refused a workspace input"
-        for v in src.variants[k.name]:
-            if v.unit is not None and v.key != "ours":
-                agreement[f"{v.key}/{k.name}"] = max_difference(ref, lib(v.key, k.name, args_k)[0])
+    agreement = _agreement(lib, src, ks, inputs, args.points)
 
     batches, case, regen = {}, {}, [(float("nan"), float("nan"))]
     if python:
@@ -502,6 +446,119 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
 def _object_symbol(obj: Path, symbol: str) -> str:
     """C symbols are as named; SymForce's extern "C" wrappers too (they inline SymForce's template)."""
     return symbol
+
+
+def _kernels_to_time(geo, deriv, functions: list) -> tuple[dict, list, list]:
+    """(every kernel of the geometry by name, the kernels of ``functions`` it has, the names it has
+    not); a rigid [tool]'s tool kernels have no wrist inputs to time, so they count as absent."""
+    all_kernels = {k.name: k for k in pa.build_kernels(deriv)}
+    if geo.wrist is None:  # a rigid [tool]: its tool kernels have no wrist inputs to time here
+        all_kernels = {n: k for n, k in all_kernels.items() if n not in MACHINE_FUNCTIONS}
+    absent = [f for f in functions if f not in all_kernels]
+    if absent:
+        log(f"skipping functions the kernels of {geo.name} do not have: {', '.join(absent)}")
+    return all_kernels, [all_kernels[f] for f in functions if f in all_kernels], absent
+
+
+def _require_generated_from(generated: Path, geo, geometry_file: Path) -> None:
+    """Refuse to time kernels generated from another geometry: the rivals are built from this one."""
+    manifest = json.loads((generated / "manifest.json").read_text())
+    if manifest["geometry"]["sha256"] != geo.sha256:
+        raise SystemExit(
+            f"error: {generated}/ was generated from another geometry than {geometry_file} (run make regenerate first)"
+        )
+
+
+def _generate(ks: list, prefix: str, reference: dict, tf, wr) -> tuple[dict, dict, dict, dict, dict]:
+    """Our generation and every rival's, kernel by kernel: (generation seconds, our IR's op counts,
+    our kernels lowered without their checks (for the critical path), the rivals' options, the rivals
+    made for each kernel)."""
+    gen_time, ir_ops, lowered, options, made = {}, {}, {}, {}, {}
+    for k in ks:
+        t0 = time.perf_counter()
+        low = pa.lower(k)
+        pa.c_view(low, prefix)
+        gen_time[f"ours/{k.name}"] = time.perf_counter() - t0
+        ir_ops[k.name] = dict(low.ops)
+        lowered[k.name] = pa.lower(rivals.stripped(k))
+        made[k.name] = _rivals_of(k, reference, tf, wr)
+        for rv in made[k.name]:
+            gen_time[f"{rv.variant}/{k.name}"] = rv.seconds
+            if rv.options:
+                options[f"{rv.variant}/{k.name}"] = rv.options
+    return gen_time, ir_ops, lowered, options, made
+
+
+def _rivals_of(k, reference: dict, tf, wr) -> list:
+    """One kernel's rivals in process: CasADi from the model and from our IR, CasADi's AD where the
+    trig-free model has the function, wrenfold, SymPy (on the plane identity too where it holds);
+    SymForce runs in a child process, elsewhere."""
+    made = [rivals.casadi_rival(reference[k.name], "casadi"), rivals.casadi_rival(k, "casadi_ir")]
+    if k.name in formulations.FUNCTIONS or (wr is not None and k.name in formulations.MACHINE_FUNCTIONS):
+        made += rivals.casadi_ad_rivals(tf, k, wr)
+    made += wrenfold_rivals(tf, k, wr)
+    if tf.in_plane and k.name in formulations.FUNCTIONS:
+        made.append(rivals.sympy_plane_rival(tf, k))
+    if ("sympy", k.name) not in formulations.NOT_BUILT:
+        # tool_ik, substituted: its selections defeat SymPy, so cse over its steps
+        sympy_rival = rivals.sympy_steps_rival if k.name == "tool_ik" else rivals.sympy_rival
+        made.append(sympy_rival(reference[k.name]))
+    return made
+
+
+def _compile(args, src) -> tuple[dict, object]:
+    """The timing executable at each flag set (-O2 only with --quick) and the shared -O2 library the
+    agreement and the Python batches call."""
+    flag_sets = ["-O2"] if args.quick else list(harness.FLAG_SETS)
+    log(f"compiling ({', '.join(flag_sets)}, shared -O2)")
+    builds = {flags: harness.build(src, flags) for flags in flag_sets}
+    return builds, harness.build(src, "-O2", shared=True)
+
+
+def _time_c(args, builds: dict, src, work: Path) -> tuple[dict, dict]:
+    """Per flag set, the summarised interleaved timings of every variant and the operation
+    micro-benchmark the lower bounds are priced with."""
+    timing, ops = {}, {}
+    for flags, b in builds.items():
+        n_var = sum(len(v) for v in src.variants.values())
+        log(f"timing C at {flags}: {args.passes} interleaved passes of {n_var} timings; the operation micro-benchmark")
+        timing[flags] = summarise(harness.run_timing(b, src.inputs, args.passes, args.target_ms))
+        ops[flags] = bounds.run_ops(work / "ops", flags, 5 if args.quick else 11)
+    return timing, ops
+
+
+def _object_ops_and_bounds(builds: dict, src, ks: list, prefix: str, ops: dict, lowered: dict) -> tuple[dict, dict]:
+    """Per flag set, the operations counted in each variant's object code, and our kernels' lower
+    bounds (from our kernel without checks, and the critical path of its lowered IR)."""
+    obj_ops, lower_bound = {}, {}
+    for flags, b in builds.items():
+        obj_ops[flags], lower_bound[flags] = {}, {}
+        for k in ks:
+            for v in src.variants[k.name]:
+                if v.unit is None:
+                    continue
+                symbol = f"{prefix}_{k.name}" if v.key == "ours" else f"{v.key}_{k.name}"
+                obj = harness.object_of(b, src, v, k.name)
+                obj_ops[flags][f"{v.key}/{k.name}"] = dict(objcount.count(obj, _object_symbol(obj, symbol)))
+            lower_bound[flags][k.name] = {
+                **bounds.bound(obj_ops[flags][f"ours_nochecks/{k.name}"], ops[flags]),
+                "critical_path_ns": bounds.critical_path(lowered[k.name], ops[flags]),
+            }
+    return obj_ops, lower_bound
+
+
+def _agreement(lib, src, ks: list, inputs: dict, points: int) -> dict:
+    """The largest difference of each rival from our kernel over the workspace inputs (every one of
+    which our kernel must accept)."""
+    agreement = {}
+    for k in ks:
+        args_k = {a.name: inputs[a.name].reshape(points, -1) for a in k.inputs}
+        ref, status = lib("ours", k.name, args_k)
+        assert np.all(status <= 1), f"{k.name}: our kernel refused a workspace input"
+        for v in src.variants[k.name]:
+            if v.unit is not None and v.key != "ours":
+                agreement[f"{v.key}/{k.name}"] = max_difference(ref, lib(v.key, k.name, args_k)[0])
+    return agreement
 
 
 def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, work, tf):
