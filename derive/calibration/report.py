@@ -115,8 +115,19 @@ def _f(v, digits=4):
 
 
 def markdown(res: dict, inputs: dict) -> str:
-    r, idn, cv = res["residuals"], res["identifiability"], res["cross_validation"]
-    lines = [
+    """The report as Markdown, section by section."""
+    lines = _md_residuals(res, inputs) + _md_outliers(res) + _md_identifiability(res["identifiability"])
+    lines += _md_parameters(res)
+    if "truth" in res:
+        lines += _md_truth(res["truth"])
+    lines += _md_solver(res)
+    return "\n".join(lines) + "\n"
+
+
+def _md_residuals(res: dict, inputs: dict) -> list:
+    """The header, what was calibrated on what, and the residuals before, after and predicted."""
+    r, cv = res["residuals"], res["cross_validation"]
+    return [
         REPORT_HEADER,
         "# Calibration report",
         "",
@@ -138,6 +149,12 @@ def markdown(res: dict, inputs: dict) -> str:
         f"Noise estimate sigma = {_f(r['sigma'])} mm per coordinate (RSS / (3n - k)); robust "
         f"{_f(r['sigma_robust'])} mm.",
         "",
+    ]
+
+
+def _md_outliers(res: dict) -> list:
+    """The rule poses were dropped by, and the poses it dropped."""
+    lines = [
         "## Outliers",
         "",
         f"Rule: {res['outlier_rule']}.",
@@ -150,7 +167,12 @@ def markdown(res: dict, inputs: dict) -> str:
         ]
     else:
         lines.append("None.")
-    lines += [
+    return lines
+
+
+def _md_identifiability(idn: dict) -> list:
+    """What the data identify, what they leave at nominal values and why, the weakest direction."""
+    lines = [
         "",
         "## Identifiability",
         "",
@@ -186,7 +208,12 @@ def markdown(res: dict, inputs: dict) -> str:
         f"leg {i + 1} {lo:.2f} to {hi:.2f}" for i, (lo, hi) in enumerate(idn["leg_angle_to_radial_link_deg"])
     )
     lines += ["Angle between each leg and the radial link over the poses (deg): " + leg_angles + ".", ""]
-    lines += [
+    return lines
+
+
+def _md_parameters(res: dict) -> list:
+    """The parameter table: nominal, estimate, change, std, and the error against the truth when known."""
+    lines = [
         "## Parameters",
         "",
         "Standard deviations from sigma^2 (J^T J)^-1 in the identified subspace, with the unidentified combinations",
@@ -203,22 +230,29 @@ def markdown(res: dict, inputs: dict) -> str:
         if "truth" in res:
             row += f" {res['truth']['parameter_error'][p['name']]:+.4f} |"
         lines.append(row)
-    if "truth" in res:
-        t = res["truth"]
-        lines += [
-            "",
-            "## Against the truth",
-            "",
-            f"Parameter error: max {t['max_parameter_error']:.4g} mm, RMS {t['rms_parameter_error']:.4g} mm "
-            f"(nominal: max {t['max_nominal_parameter_error']:.4g} mm); of the error, the part in the identified "
-            f"subspace is at most {t['max_parameter_error_identified_part']:.4g} mm, the part along the unidentified "
-            f"combinations at most {t['max_parameter_error_unidentified_part']:.4g} mm.",
-            f"Target position predicted from the true readings on a {'x'.join(map(str, t['grid']))} workspace grid: "
-            f"RMS {t['calibrated_grid_rms']:.4g} mm, max {t['calibrated_grid_max']:.4g} mm "
-            f"(nominal: RMS {t['nominal_grid_rms']:.4g} mm, max {t['nominal_grid_max']:.4g} mm).",
-        ]
+    return lines
+
+
+def _md_truth(t: dict) -> list:
+    """Against the truth (synthetic data): the parameter error and the target's error over a grid."""
+    return [
+        "",
+        "## Against the truth",
+        "",
+        f"Parameter error: max {t['max_parameter_error']:.4g} mm, RMS {t['rms_parameter_error']:.4g} mm "
+        f"(nominal: max {t['max_nominal_parameter_error']:.4g} mm); of the error, the part in the identified "
+        f"subspace is at most {t['max_parameter_error_identified_part']:.4g} mm, the part along the unidentified "
+        f"combinations at most {t['max_parameter_error_unidentified_part']:.4g} mm.",
+        f"Target position predicted from the true readings on a {'x'.join(map(str, t['grid']))} workspace grid: "
+        f"RMS {t['calibrated_grid_rms']:.4g} mm, max {t['calibrated_grid_max']:.4g} mm "
+        f"(nominal: RMS {t['nominal_grid_rms']:.4g} mm, max {t['nominal_grid_max']:.4g} mm).",
+    ]
+
+
+def _md_solver(res: dict) -> list:
+    """How the least squares ended, and the warnings of the run."""
     s = res["solver"]
-    lines += [
+    lines = [
         "",
         "## Solver",
         "",
@@ -227,7 +261,7 @@ def markdown(res: dict, inputs: dict) -> str:
     ]
     if res["warnings"]:
         lines += ["", "## Warnings", ""] + [f"* {w}" for w in res["warnings"]]
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def text(res: dict) -> str:
