@@ -242,6 +242,63 @@ def calibrate(
     numbers rounded as the files write them (derive.calibration.digits)."""
     model = ms.MeasurementModel(geo)
     theta0 = ms.theta_of(geo)
+    n = _require_poses(data)
+    seeds = reach(model, data)
+    target_k = identifiable(model, data.t)
+    e_nom, J0, _, idn_all = _identify(model, data, theta0, seeds)
+    _require(idn_all.k, target_k, n, allow_partial)
+    fit, idn, use, flagged, sigma_r, warnings = _robust_fit(model, data, theta0, seeds)
+    _require(idn.k, target_k, int(use.sum()), allow_partial)
+    theta = digits.lengths(fit.theta)  # the report describes the file that is written
+    e_all, _, _, _ = ms.residuals(model, data, theta, seeds, jacobian=False)
+    used = data.subset(use)
+    e_fit, J_fit, _, _ = ms.residuals(model, used, theta, seeds[use])
+    dof = 3 * int(use.sum()) - idn.k
+    sigma = float(np.sqrt(np.sum(e_fit * e_fit) / dof)) if dof > 0 else float("nan")
+    cov = sv.covariance(J_fit, idn.basis, sigma)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    cv = cross_validate(model, used, theta0, seeds[use], folds)
+    finite = np.all(np.isfinite(e_all), axis=1)  # False where the calibrated kinematics failed
+    result = {
+        "poses": n,
+        "poses_used": int(use.sum()),
+        "target": [float(v) for v in data.t],
+        "identifiability": _identifiability(model, idn, target_k, theta0, seeds[use]),
+        "residuals": {
+            "before": {"rms": sv.rms(e_nom), "max": sv.max_norm(e_nom)},
+            "after": {"rms": sv.rms(e_fit), "max": sv.max_norm(e_fit)},
+            "after_all_poses": {
+                "rms": sv.rms(e_all[finite]),
+                "max": sv.max_norm(e_all[finite]),
+                "failed": int((~finite).sum()),
+            },
+            "sigma": sigma,
+            "sigma_robust": sigma_r,
+            "definition": "|e_k| = |m_k - m(p(q_k))| in mm; rms = sqrt(mean |e_k|^2) (per coordinate: / sqrt 3)",
+        },
+        "parameters": _parameters(theta0, theta, std, idn),
+        "cross_validation": cv,
+        "outliers": _outliers(data, e_all, flagged, sigma_r),
+        "outlier_rule": f"|e_k| > {sv.K_OUTLIER:g} sigma_robust, sigma_robust = median |e_k| / {sv.CHI3_MEDIAN:.4f} "
+        "* sqrt(3n / (3n - k)) over the poses used",
+        "solver": {
+            "method": "Levenberg-Marquardt in the identified subspace, CasADi AD Jacobians through the "
+            "implicit function theorem",
+            "iterations": fit.iterations,
+            "converged": fit.converged,
+            "cost_before": float(np.sum(e_nom * e_nom)),
+            "cost_after": float(np.sum(e_fit * e_fit)),
+        },
+        "warnings": warnings,
+        "theta": [float(v) for v in theta],
+    }
+    if truth is not None:
+        result["truth"] = compare_truth(model, theta0, theta, truth, data.t, idn)
+    return digits.rounded(result)
+
+
+def _require_poses(data: ms.Data) -> int:
+    """The number of distinct poses; repeated poses, or fewer than calibrate needs, refused."""
     refuse_repeated_poses(data)
     n = len(data)
     if n < MIN_POSES:
@@ -249,11 +306,14 @@ def calibrate(
             f"--data {data.source}: {n} distinct pose{'s' if n != 1 else ''}, fewer than the {MIN_POSES} "
             f"that calibrate needs; `calibrate --suggest {MIN_POSES}` proposes poses"
         )
-    seeds = reach(model, data)
-    target_k = identifiable(model, data.t)
-    e_nom, J0, _, idn_all = _identify(model, data, theta0, seeds)
-    _require(idn_all.k, target_k, n, allow_partial)
-    # robust loop: fit, flag |e_k| > K sigma_robust, refit without the flagged, until stable
+    return n
+
+
+def _robust_fit(model, data: ms.Data, theta0, seeds):
+    """The robust loop: fit, flag |e_k| > K sigma_robust, refit without the flagged, until the flags
+    are stable; every pose kept (with a warning) when too many would be dropped.  Returns the fit, its
+    identifiability, the poses used, the flagged, sigma_robust and the warnings."""
+    n = len(data)
     use = np.ones(n, dtype=bool)
     flagged = np.zeros(n, dtype=bool)
     warnings = []
@@ -280,85 +340,55 @@ def calibrate(
     else:  # the flags kept changing: the fit of the last flags
         fit, idn, _ = _fit(model, data.subset(use), theta0, seeds[use])
         e_all, _, _, _ = ms.residuals(model, data, fit.theta, seeds, jacobian=False)
-    _require(idn.k, target_k, int(use.sum()), allow_partial)
-    theta = digits.lengths(fit.theta)  # the report describes the file that is written
-    e_all, _, _, _ = ms.residuals(model, data, theta, seeds, jacobian=False)
-    used = data.subset(use)
-    e_fit, J_fit, _, _ = ms.residuals(model, used, theta, seeds[use])
-    dof = 3 * int(use.sum()) - idn.k
-    sigma = float(np.sqrt(np.sum(e_fit * e_fit) / dof)) if dof > 0 else float("nan")
-    cov = sv.covariance(J_fit, idn.basis, sigma)
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    cv = cross_validate(model, used, theta0, seeds[use], folds)
-    finite = np.all(np.isfinite(e_all), axis=1)  # False where the calibrated kinematics failed
-    result = {
-        "poses": n,
-        "poses_used": int(use.sum()),
-        "target": [float(v) for v in data.t],
-        "identifiability": {
-            "column_scaling": "unit 2-norm columns (J D^-1, D = column norms at the nominal parameters)",
-            "threshold": sv.TAU,
-            "identified": idn.k,
-            "identifiable": target_k,
-            "partial": idn.k < target_k,
-            "parameters": ms.N_PARAMS,
-            "singular_values_relative": [float(s) for s in idn.relative],
-            "condition_number": idn.condition_all,
-            "condition_number_identified": idn.condition_identified,
-            "unidentified": [_combo(idn, j) for j in idn.unidentified()],
-            "weakest_identified": _combo(idn, idn.k - 1) if idn.k else None,
-            "unidentified_share_of": named_shares(idn),
-            "leg_angle_to_radial_link_deg": leg_angles(model, theta0, seeds[use]),
-        },
-        "residuals": {
-            "before": {"rms": sv.rms(e_nom), "max": sv.max_norm(e_nom)},
-            "after": {"rms": sv.rms(e_fit), "max": sv.max_norm(e_fit)},
-            "after_all_poses": {
-                "rms": sv.rms(e_all[finite]),
-                "max": sv.max_norm(e_all[finite]),
-                "failed": int((~finite).sum()),
-            },
-            "sigma": sigma,
-            "sigma_robust": sigma_r,
-            "definition": "|e_k| = |m_k - m(p(q_k))| in mm; rms = sqrt(mean |e_k|^2) (per coordinate: / sqrt 3)",
-        },
-        "parameters": [
-            {
-                "name": nm,
-                "nominal": float(a),
-                "estimate": float(b),
-                "change": float(b - a),
-                "std": float(s),
-                "in_unidentified": bool(u),
-            }
-            for nm, a, b, s, u in zip(ms.NAMES, theta0, theta, std, _involved(idn))
-        ],
-        "cross_validation": cv,
-        "outliers": [
-            {
-                "pose": int(k) + 1,
-                "line": data.line(int(k)),
-                "residual": float(np.linalg.norm(e_all[k])) if np.all(np.isfinite(e_all[k])) else None,
-                "sigmas": float(np.linalg.norm(e_all[k]) / sigma_r) if np.all(np.isfinite(e_all[k])) else None,
-            }
-            for k in np.flatnonzero(flagged)
-        ],
-        "outlier_rule": f"|e_k| > {sv.K_OUTLIER:g} sigma_robust, sigma_robust = median |e_k| / {sv.CHI3_MEDIAN:.4f} "
-        "* sqrt(3n / (3n - k)) over the poses used",
-        "solver": {
-            "method": "Levenberg-Marquardt in the identified subspace, CasADi AD Jacobians through the "
-            "implicit function theorem",
-            "iterations": fit.iterations,
-            "converged": fit.converged,
-            "cost_before": float(np.sum(e_nom * e_nom)),
-            "cost_after": float(np.sum(e_fit * e_fit)),
-        },
-        "warnings": warnings,
-        "theta": [float(v) for v in theta],
+    return fit, idn, use, flagged, sigma_r, warnings
+
+
+def _identifiability(model, idn, target_k: int, theta0, seeds_used) -> dict:
+    """What the data identify (the report's Identifiability section)."""
+    return {
+        "column_scaling": "unit 2-norm columns (J D^-1, D = column norms at the nominal parameters)",
+        "threshold": sv.TAU,
+        "identified": idn.k,
+        "identifiable": target_k,
+        "partial": idn.k < target_k,
+        "parameters": ms.N_PARAMS,
+        "singular_values_relative": [float(s) for s in idn.relative],
+        "condition_number": idn.condition_all,
+        "condition_number_identified": idn.condition_identified,
+        "unidentified": [_combo(idn, j) for j in idn.unidentified()],
+        "weakest_identified": _combo(idn, idn.k - 1) if idn.k else None,
+        "unidentified_share_of": named_shares(idn),
+        "leg_angle_to_radial_link_deg": leg_angles(model, theta0, seeds_used),
     }
-    if truth is not None:
-        result["truth"] = compare_truth(model, theta0, theta, truth, data.t, idn)
-    return digits.rounded(result)
+
+
+def _parameters(theta0, theta, std, idn) -> list:
+    """Each parameter: nominal, estimate, change, std, and whether it takes part in an unidentified
+    combination."""
+    return [
+        {
+            "name": nm,
+            "nominal": float(a),
+            "estimate": float(b),
+            "change": float(b - a),
+            "std": float(s),
+            "in_unidentified": bool(u),
+        }
+        for nm, a, b, s, u in zip(ms.NAMES, theta0, theta, std, _involved(idn))
+    ]
+
+
+def _outliers(data: ms.Data, e_all, flagged, sigma_r: float) -> list:
+    """The flagged poses with their line in the data and residual (None where the kinematics failed)."""
+    return [
+        {
+            "pose": int(k) + 1,
+            "line": data.line(int(k)),
+            "residual": float(np.linalg.norm(e_all[k])) if np.all(np.isfinite(e_all[k])) else None,
+            "sigmas": float(np.linalg.norm(e_all[k]) / sigma_r) if np.all(np.isfinite(e_all[k])) else None,
+        }
+        for k in np.flatnonzero(flagged)
+    ]
 
 
 def _require(k: int, target_k: int, n: int, allow_partial: bool) -> None:
