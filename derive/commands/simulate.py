@@ -34,6 +34,13 @@ def parser(sub):
     )
     geometry_option(p)
     out_option(p)
+    _control_options(p)
+    _file_options(p)
+    return p
+
+
+def _control_options(p) -> None:
+    """The control law, its backend, gain, step, duration and start pose."""
     p.add_argument(
         "--law",
         choices=("inverse", "transpose"),
@@ -63,6 +70,10 @@ def parser(sub):
         "(default: the printed [0,0,1479.6] on the paper's robot; on another robot the mapped case "
         "study's start pose, or dk with --trajectory)",
     )
+
+
+def _file_options(p) -> None:
+    """What is read (a logged trajectory, a five-axis tool path) and what is written."""
     p.add_argument(
         "--trajectory",
         type=Path,
@@ -103,7 +114,6 @@ def parser(sub):
         metavar="FILE.png",
         help="with --tool-path: draw the machine in 3-D at the path's first row, with the path",
     )
-    return p
 
 
 def parse_p0(text: str):
