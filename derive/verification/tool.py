@@ -124,77 +124,87 @@ def round_trips(out_dir: Path, geo: Geometry, kernels, n: int = 200, seed: int =
         u = UNIT_ROUNDOFF[prec]
         cast = np.float32 if prec == "float" else np.float64
         Tc, pc = T.astype(cast).astype(np.float64), p.astype(cast).astype(np.float64)
-        worst = {"position_u_L": 0.0, "rotation_u": 0.0, "legs_u_L": 0.0}
-        wrong_branch, bad_status = 0, 0
-        for b in range(2):
-            ref = np.concatenate([legs, branches[:, b]], -1)
-            joints, status = ik(Tc, ref)
-            bad_status += int(np.sum(~np.isin(status, DEFINED)))
-            got = joints[:, 3:]
-            # the branch returned is the one asked for: nearer it than the other, modulo 2 pi
-            d_own = np.sum(np.abs(np.angle(np.exp(1j * (got - branches[:, b])))), -1)
-            d_other = np.sum(np.abs(np.angle(np.exp(1j * (got - branches[:, 1 - b])))), -1)
-            wrong_branch += int(np.sum(d_own >= d_other))
-            dP, dR = pose_error(nm, pose(pc, got), Tc)
-            worst["position_u_L"] = max(worst["position_u_L"], dP / (u * L))
-            worst["rotation_u"] = max(worst["rotation_u"], dR / u)
-            worst["legs_u_L"] = max(worst["legs_u_L"], float(np.max(np.abs(joints[:, :3] - ik_p(pc)))) / (u * L))
-        joints, status = ik(Tc, None)
-        # ref NULL: the branch with the larger principal theta_2 (>= 0 for the orthogonal wrists)
-        larger = np.max(branches[:, :, 1], -1)
-        null_ok = bool(np.all(np.abs(np.angle(np.exp(1j * (joints[:, 4] - larger)))) < 1e-3))
-        null_min = float(np.min(joints[:, 4]))
-        dP, dR = pose_error(nm, pose(pc, joints[:, 3:]), Tc)
+        trip_identity, trip = _ik_round_trip(nm, (ik, pose, ik_p), Tc, pc, branches, legs, u, L, f"{lang} {prec}")
+        fk_identity, after_ik = _fk_after_ik(nm, ik, fk, Tc, pc, legs, u, L, prec, f"{lang} {prec}")
+        results += [trip_identity, fk_identity]
+        numbers[f"{lang} {prec}"] = {**trip, **after_ik, "points": n}
+    return results, numbers
+
+
+def _ik_round_trip(nm, kernels, Tc, pc, branches, legs, u: float, L: float, label: str):
+    """tool_pose(p, tool_ik(T)) = T with ref on each branch (the branch asked for returned) and with
+    ref NULL (the larger principal theta_2), for one language and precision: (Identity, numbers)."""
+    ik, pose, ik_p = kernels
+    n = len(Tc)
+    worst = {"position_u_L": 0.0, "rotation_u": 0.0, "legs_u_L": 0.0}
+    wrong_branch, bad_status = 0, 0
+    for b in range(2):
+        ref = np.concatenate([legs, branches[:, b]], -1)
+        joints, status = ik(Tc, ref)
+        bad_status += int(np.sum(~np.isin(status, DEFINED)))
+        got = joints[:, 3:]
+        # the branch returned is the one asked for: nearer it than the other, modulo 2 pi
+        d_own = np.sum(np.abs(np.angle(np.exp(1j * (got - branches[:, b])))), -1)
+        d_other = np.sum(np.abs(np.angle(np.exp(1j * (got - branches[:, 1 - b])))), -1)
+        wrong_branch += int(np.sum(d_own >= d_other))
+        dP, dR = pose_error(nm, pose(pc, got), Tc)
         worst["position_u_L"] = max(worst["position_u_L"], dP / (u * L))
         worst["rotation_u"] = max(worst["rotation_u"], dR / u)
-        ok = (
-            max(worst.values()) <= ERROR_GROWTH
-            and wrong_branch == 0
-            and bad_status == 0
-            and null_ok
-            and bool(np.all(np.isin(status, DEFINED)))
-        )
-        results.append(
-            Identity(
-                f"tool_pose(p, tool_ik(T)) = T on both branches and with ref NULL ({lang} {prec})",
-                ok,
-                f"{n} random targets inside the workspace and the wrist limits, ref on each branch; "
-                f"bound {ERROR_GROWTH:.0f} u (positions in u L, L = {L:.0f} mm)",
-                f"max |dP| {worst['position_u_L']:.2f} u L, max |dR| {worst['rotation_u']:.2f} u, legs "
-                f"{worst['legs_u_L']:.2f} u L; wrong branch {wrong_branch}, other status {bad_status}, "
-                f"ref NULL gives the larger theta_2: {null_ok} (its least {null_min:.3g} rad)",
-            )
-        )
-        # tool_fk after tool_ik: dk_newton meets tol on the legs, so |dP| <= |J_tool| (tol + 2^7 u |q|)
-        joints, _ = ik(Tc, None)
-        Tf, iters, st = fk(joints)
-        tol = 1e-3 if prec == "float" else 1e-9
-        dP, dR = pose_error(nm, Tf, Tc)
-        Jt = nm.tool_jacobian(pc, joints[:, 3:])
-        lever = float(np.max(np.sum(np.abs(Jt[:, :3, :3]), -1)))
-        turn = float(np.max(np.sum(np.abs(Jt[:, 3:, :3]), -1)))
-        q_err = tol + ERROR_GROWTH * u * float(np.max(legs))
-        bound_P, bound_R = lever * q_err + ERROR_GROWTH * u * L, turn * q_err + ERROR_GROWTH * u
-        fk_ok = bool(np.all(np.isin(st, DEFINED))) and dP <= bound_P and dR <= bound_R
-        results.append(
-            Identity(
-                f"tool_fk(tool_ik(T)) = T ({lang} {prec})",
-                fk_ok,
-                f"{n} targets, dk_newton from the default seed to tol {tol:g} mm",
-                f"max |dP| {dP:.2e} mm (bound {bound_P:.2e}), max |dR| {dR:.2e} "
-                f"(bound {bound_R:.2e}), at most {int(np.max(iters))} iterations",
-            )
-        )
-        numbers[f"{lang} {prec}"] = {
-            **worst,
-            "wrong_branch": wrong_branch,
-            "null_ref_theta2_min": null_min,
-            "tool_fk_position_mm": dP,
-            "tool_fk_rotation": dR,
-            "tool_fk_iterations_max": int(np.max(iters)),
-            "points": n,
-        }
-    return results, numbers
+        worst["legs_u_L"] = max(worst["legs_u_L"], float(np.max(np.abs(joints[:, :3] - ik_p(pc)))) / (u * L))
+    joints, status = ik(Tc, None)
+    # ref NULL: the branch with the larger principal theta_2 (>= 0 for the orthogonal wrists)
+    larger = np.max(branches[:, :, 1], -1)
+    null_ok = bool(np.all(np.abs(np.angle(np.exp(1j * (joints[:, 4] - larger)))) < 1e-3))
+    null_min = float(np.min(joints[:, 4]))
+    dP, dR = pose_error(nm, pose(pc, joints[:, 3:]), Tc)
+    worst["position_u_L"] = max(worst["position_u_L"], dP / (u * L))
+    worst["rotation_u"] = max(worst["rotation_u"], dR / u)
+    ok = (
+        max(worst.values()) <= ERROR_GROWTH
+        and wrong_branch == 0
+        and bad_status == 0
+        and null_ok
+        and bool(np.all(np.isin(status, DEFINED)))
+    )
+    identity = Identity(
+        f"tool_pose(p, tool_ik(T)) = T on both branches and with ref NULL ({label})",
+        ok,
+        f"{n} random targets inside the workspace and the wrist limits, ref on each branch; "
+        f"bound {ERROR_GROWTH:.0f} u (positions in u L, L = {L:.0f} mm)",
+        f"max |dP| {worst['position_u_L']:.2f} u L, max |dR| {worst['rotation_u']:.2f} u, legs "
+        f"{worst['legs_u_L']:.2f} u L; wrong branch {wrong_branch}, other status {bad_status}, "
+        f"ref NULL gives the larger theta_2: {null_ok} (its least {null_min:.3g} rad)",
+    )
+    return identity, {**worst, "wrong_branch": wrong_branch, "null_ref_theta2_min": null_min}
+
+
+def _fk_after_ik(nm, ik, fk, Tc, pc, legs, u: float, L: float, prec: str, label: str):
+    """tool_fk(tool_ik(T)) = T within the bound dk_newton's tolerance on the legs allows, for one
+    language and precision: (Identity, numbers)."""
+    n = len(Tc)
+    # tool_fk after tool_ik: dk_newton meets tol on the legs, so |dP| <= |J_tool| (tol + 2^7 u |q|)
+    joints, _ = ik(Tc, None)
+    Tf, iters, st = fk(joints)
+    tol = 1e-3 if prec == "float" else 1e-9
+    dP, dR = pose_error(nm, Tf, Tc)
+    Jt = nm.tool_jacobian(pc, joints[:, 3:])
+    lever = float(np.max(np.sum(np.abs(Jt[:, :3, :3]), -1)))
+    turn = float(np.max(np.sum(np.abs(Jt[:, 3:, :3]), -1)))
+    q_err = tol + ERROR_GROWTH * u * float(np.max(legs))
+    bound_P, bound_R = lever * q_err + ERROR_GROWTH * u * L, turn * q_err + ERROR_GROWTH * u
+    fk_ok = bool(np.all(np.isin(st, DEFINED))) and dP <= bound_P and dR <= bound_R
+    identity = Identity(
+        f"tool_fk(tool_ik(T)) = T ({label})",
+        fk_ok,
+        f"{n} targets, dk_newton from the default seed to tol {tol:g} mm",
+        f"max |dP| {dP:.2e} mm (bound {bound_P:.2e}), max |dR| {dR:.2e} "
+        f"(bound {bound_R:.2e}), at most {int(np.max(iters))} iterations",
+    )
+    return identity, {
+        "tool_fk_position_mm": dP,
+        "tool_fk_rotation": dR,
+        "tool_fk_iterations_max": int(np.max(iters)),
+    }
 
 
 def _vee(S):
