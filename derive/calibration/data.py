@@ -39,7 +39,26 @@ def parse_target(text: str | None) -> np.ndarray:
 
 
 def read_csv(path: Path, target: np.ndarray) -> ms.Data:
+    """measured.csv as the poses' readings and measured positions (see the module's docstring)."""
     src = f"--data {path}"
+    rows = _nonblank_rows(path, src)
+    line, header = rows[0]
+    names = [h.strip() for h in header]
+    order = _column_order(names, line, src)
+    values, lines = [], []
+    for n, row in rows[1:]:
+        if len(row) != len(names):
+            raise UsageError(f"{src}: line {n}: expected {len(names)} values, got {len(row)}")
+        values.append(_pose_values(row, order, f"{src}: line {n}"))
+        lines.append(n)
+    if not values:
+        raise UsageError(f"{src}: no poses (only the header)")
+    arr = np.array(values)
+    return ms.Data(arr[:, :3], arr[:, 3:], np.asarray(target, dtype=float), str(path), np.array(lines))
+
+
+def _nonblank_rows(path: Path, src: str) -> list:
+    """(line number, row) of each nonblank line; an unreadable, non-UTF-8 or empty file refused."""
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
@@ -51,8 +70,12 @@ def read_csv(path: Path, target: np.ndarray) -> ms.Data:
     rows = [(n, row) for n, row in enumerate(csv.reader(io.StringIO(text)), start=1) if any(c.strip() for c in row)]
     if not rows:
         raise UsageError(f"{src}: empty (expected the header {','.join(COLUMNS)})")
-    line, header = rows[0]
-    names = [h.strip() for h in header]
+    return rows
+
+
+def _column_order(names: list, line: int, src: str) -> list:
+    """The index in a row of each of COLUMNS; a header with a repeated, missing or unknown column
+    refused."""
     dup = sorted({h for h in names if names.count(h) > 1})
     if dup:
         raise UsageError(f"{src}: line {line}: column {', '.join(dup)} appears twice")
@@ -65,27 +88,22 @@ def read_csv(path: Path, target: np.ndarray) -> ms.Data:
     extra = [h for h in names if h not in COLUMNS]
     if extra:
         raise UsageError(f"{src}: line {line}: unknown column {extra[0]!r} (allowed: {','.join(COLUMNS)})")
-    order = [names.index(c) for c in COLUMNS]
-    values, lines = [], []
-    for n, row in rows[1:]:
-        if len(row) != len(names):
-            raise UsageError(f"{src}: line {n}: expected {len(names)} values, got {len(row)}")
-        vals = []
-        for col, j in zip(COLUMNS, order):
-            cell = row[j].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise UsageError(f"{src}: line {n}, column {col}: not a number: {cell!r}") from None
-            if not math.isfinite(v):
-                raise UsageError(f"{src}: line {n}, column {col}: not finite: {cell!r}")
-            vals.append(v)
-        values.append(vals)
-        lines.append(n)
-    if not values:
-        raise UsageError(f"{src}: no poses (only the header)")
-    arr = np.array(values)
-    return ms.Data(arr[:, :3], arr[:, 3:], np.asarray(target, dtype=float), str(path), np.array(lines))
+    return [names.index(c) for c in COLUMNS]
+
+
+def _pose_values(row: list, order: list, where: str) -> list:
+    """One pose's q1, q2, q3, x, y, z, each a finite number (``where`` names the file and line)."""
+    vals = []
+    for col, j in zip(COLUMNS, order):
+        cell = row[j].strip()
+        try:
+            v = float(cell)
+        except ValueError:
+            raise UsageError(f"{where}, column {col}: not a number: {cell!r}") from None
+        if not math.isfinite(v):
+            raise UsageError(f"{where}, column {col}: not finite: {cell!r}")
+        vals.append(v)
+    return vals
 
 
 def to_csv(q: np.ndarray, m: np.ndarray) -> str:
