@@ -201,7 +201,7 @@ def _simulate(args, geo) -> int:
     output.check_folder(args.out_path, protected=protected)  # refuse before any work
     target = _target(args.target)
     rng = np.random.default_rng(seed)
-    model = ms.Model(geo)
+    model = ms.MeasurementModel(geo)
     theta = D.perturbed_theta(geo, perturb, rng)
     truth = rep.truth_toml(geo, theta, perturb, seed)
     q, m, _ = D.synthesise(model, theta, n, noise, target, rng)
@@ -243,7 +243,7 @@ def _suggest(args, geo) -> int:
             f"(the candidate grid) poses, got {n}"
         )
     target = _target(args.target)
-    model = ms.Model(geo)
+    model = ms.MeasurementModel(geo)
     P, info = design.suggest(model, n, target)
     q = model.readings(P, ms.theta_of(geo))
     idn = sv.identify(design.blocks(model, P, target))
