@@ -360,7 +360,7 @@ def test_dk_agrees_with_a_dense_multistart(hp1, hp1_solutions):
         x = allsolutions._newton(el, x0, q * q)
         if x is None or not np.all(np.isfinite(x)):
             continue
-        x = (x[0], allsolutions._wrap(x[1]), allsolutions._wrap(x[2]))
+        x = (x[0], allsolutions._wrapped(x[1]), allsolutions._wrapped(x[2]))
         if np.max(np.abs(np.array(el.Q(np.array(x))) - q * q)) < 1e-6:
             assert any(allsolutions._same(x, s.x) for s in sols), x
 
