@@ -38,8 +38,27 @@ def parse_target(text: str | None) -> np.ndarray:
     return np.array(values)
 
 
-def _rows(path: Path, src: str) -> list[tuple[int, list[str]]]:
-    """The file's non-blank CSV rows with their line numbers."""
+def read_csv(path: Path, target: np.ndarray) -> ms.Data:
+    """measured.csv as the poses' readings and measured positions (see the module's docstring)."""
+    src = f"--data {path}"
+    rows = _nonblank_rows(path, src)
+    line, header = rows[0]
+    names = [h.strip() for h in header]
+    order = _column_order(names, line, src)
+    values, lines = [], []
+    for n, row in rows[1:]:
+        if len(row) != len(names):
+            raise UsageError(f"{src}: line {n}: expected {len(names)} values, got {len(row)}")
+        values.append(_pose_values(row, order, f"{src}: line {n}"))
+        lines.append(n)
+    if not values:
+        raise UsageError(f"{src}: no poses (only the header)")
+    arr = np.array(values)
+    return ms.Data(arr[:, :3], arr[:, 3:], np.asarray(target, dtype=float), str(path), np.array(lines))
+
+
+def _nonblank_rows(path: Path, src: str) -> list:
+    """(line number, row) of each nonblank line; an unreadable, non-UTF-8 or empty file refused."""
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
@@ -54,9 +73,9 @@ def _rows(path: Path, src: str) -> list[tuple[int, list[str]]]:
     return rows
 
 
-def _column_order(src: str, line: int, header: list[str]) -> list[int]:
-    """Where each of COLUMNS stands in the header (which names each once and nothing else)."""
-    names = [h.strip() for h in header]
+def _column_order(names: list, line: int, src: str) -> list:
+    """The index in a row of each of COLUMNS; a header with a repeated, missing or unknown column
+    refused."""
     dup = sorted({h for h in names if names.count(h) > 1})
     if dup:
         raise UsageError(f"{src}: line {line}: column {', '.join(dup)} appears twice")
@@ -72,34 +91,19 @@ def _column_order(src: str, line: int, header: list[str]) -> list[int]:
     return [names.index(c) for c in COLUMNS]
 
 
-def _values(src: str, n: int, row: list[str], width: int, order: list[int]) -> list[float]:
-    """One data row's numbers in the order of COLUMNS, each finite."""
-    if len(row) != width:
-        raise UsageError(f"{src}: line {n}: expected {width} values, got {len(row)}")
+def _pose_values(row: list, order: list, where: str) -> list:
+    """One pose's q1, q2, q3, x, y, z, each a finite number (``where`` names the file and line)."""
     vals = []
     for col, j in zip(COLUMNS, order):
         cell = row[j].strip()
         try:
             v = float(cell)
         except ValueError:
-            raise UsageError(f"{src}: line {n}, column {col}: not a number: {cell!r}") from None
+            raise UsageError(f"{where}, column {col}: not a number: {cell!r}") from None
         if not math.isfinite(v):
-            raise UsageError(f"{src}: line {n}, column {col}: not finite: {cell!r}")
+            raise UsageError(f"{where}, column {col}: not finite: {cell!r}")
         vals.append(v)
     return vals
-
-
-def read_csv(path: Path, target: np.ndarray) -> ms.Data:
-    src = f"--data {path}"
-    rows = _rows(path, src)
-    line, header = rows[0]
-    order = _column_order(src, line, header)
-    values = [_values(src, n, row, len(header), order) for n, row in rows[1:]]
-    if not values:
-        raise UsageError(f"{src}: no poses (only the header)")
-    arr = np.array(values)
-    lines = np.array([n for n, _ in rows[1:]])
-    return ms.Data(arr[:, :3], arr[:, 3:], np.asarray(target, dtype=float), str(path), lines)
 
 
 def to_csv(q: np.ndarray, m: np.ndarray) -> str:
