@@ -8,7 +8,7 @@ OUT      ?=
 OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check lint test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine
+.PHONY: help regenerate figures table1 workspace simulate check lint test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine verify
 FIRMWARE     := $(PY) tests/firmware/firmware.py --geometry $(GEOMETRY) $(OUTOPT)
 FUZZ_SECONDS ?= 60
 
@@ -35,6 +35,8 @@ help: ## list the targets
 	@echo "make cppcheck [GEOMETRY=...] [OUT=...]         cppcheck at warning level and MISRA C:2012 (fails on a required rule)"
 	@echo "make consumers [GEOMETRY=...] [OUT=...]        OUT/c from C++17, and through OUT/c/CMakeLists.txt (host, Cortex-M4F)"
 	@echo "make linuxcnc [GEOMETRY=...] [OUT=...]         rewrite OUT/linuxcnc: LinuxCNC kinematics module and simulation config"
+	@echo "make verify PROGRAM=f.ngc [GEOMETRY=...] [OUT=...]  run a G-code program in the headless LinuxCNC"
+	@echo "                                               simulation: joint ranges, speeds, singularities, stops"
 	@echo "make machine                                   the whole machine: both shipped wrist geometries regenerated into"
 	@echo "                                               build/<file stem>/ and checked (docs/machine.md)"
 
@@ -83,6 +85,10 @@ simulate: $(VENV)/.installed
 
 linuxcnc: $(VENV)/.installed
 	$(PY) -m derive linuxcnc --geometry $(GEOMETRY) $(OUTOPT)
+
+verify: $(VENV)/.installed
+	@test -n "$(PROGRAM)" || { echo "make verify: give PROGRAM=file.ngc"; exit 2; }
+	$(PY) -m derive verify --geometry $(GEOMETRY) $(OUTOPT) $(PROGRAM)
 
 MACHINES := tricept_hp1_wrist tricept_hp1_ac_head
 machine: $(VENV)/.installed

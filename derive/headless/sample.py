@@ -1,0 +1,127 @@
+#!/usr/bin/python3
+"""A headless display program that records one G-code program's run, servo cycle by servo cycle:
+LinuxCNC runs it last (``sample.py SPEC.json -ini FILE.ini``) and shuts down when it exits.
+:mod:`derive.headless.verify` makes it the [DISPLAY] program.
+
+SPEC.json: {"out": RESULT.json, "program": the G-code file, "cfg": the sampler's type string,
+"columns": [the sampled pins], "joints": how many joints, "timeout": s for the program}.
+
+It turns the machine on, homes all joints (no switches: they home at once), switches to AUTO,
+enables the HAL ``sampler`` (fed by the HAL file :mod:`derive.headless.verify` adds, one row per
+servo cycle) and runs the program to its end or until LinuxCNC stops it.  RESULT.json holds the
+rows (full double precision through hal.stream), the sampler's overruns, every message of the
+error channel with the number of rows read when it arrived and the status's motion line then,
+and the seconds the program ran.  A failure of this program is recorded as "driver_error" (exit 1).
+Runs under the Debian python (/usr/bin/python3), which has LinuxCNC's ``linuxcnc`` and ``hal``.
+"""
+import json
+import sys
+import time
+import traceback
+
+import hal
+import linuxcnc
+
+STEP_TIMEOUT = 30.0         # s for the machine to come on and to home
+SETTLE = 0.05               # s recorded at rest after the program ended
+
+
+def _connect():
+    last = None
+    for _ in range(100):                            # linuxcnc.stat() can fail once right at start-up
+        try:
+            stat = linuxcnc.stat()
+            stat.poll()
+            return stat
+        except Exception as exc:                    # noqa: BLE001 (linuxcnc raises SystemError)
+            last = exc
+            time.sleep(0.05)
+    raise RuntimeError(f"cannot connect to LinuxCNC: {last}")
+
+
+def record(spec):
+    stat, cmd, err = _connect(), linuxcnc.command(), linuxcnc.error_channel()
+    comp = hal.component("derive-verify")
+    comp.ready()
+    stream = hal.stream(comp, hal.sampler_base, spec["cfg"])
+    rows, errors = [], []
+
+    def drain():
+        while True:
+            row = stream.read()
+            if row is None:
+                break
+            rows.append(list(row))
+        while True:
+            msg = err.poll()
+            if not msg:
+                break
+            stat.poll()
+            errors.append({"message": msg[1], "rows": len(rows), "motion_line": stat.motion_line})
+
+    def until(cond, timeout, what):
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            stat.poll()
+            drain()
+            if cond():
+                return
+            time.sleep(0.002)
+        raise RuntimeError(f"timeout waiting for {what}; errors: {[e['message'] for e in errors]}")
+
+    cmd.state(linuxcnc.STATE_ESTOP_RESET)
+    cmd.state(linuxcnc.STATE_ON)
+    until(lambda: stat.task_state == linuxcnc.STATE_ON, STEP_TIMEOUT, "the machine to come on")
+    cmd.mode(linuxcnc.MODE_MANUAL)
+    cmd.wait_complete()
+    cmd.home(-1)
+    until(lambda: all(stat.homed[:spec["joints"]]), STEP_TIMEOUT, "homing")
+    cmd.mode(linuxcnc.MODE_AUTO)
+    cmd.wait_complete()
+    cmd.program_open(spec["program"])
+    cmd.wait_complete()
+    drain()
+    rows.clear()
+    homing_errors = list(errors)
+    errors.clear()
+    hal.set_p("sampler.0.enable", "1")
+    t0 = time.monotonic()
+    cmd.auto(linuxcnc.AUTO_RUN, 0)
+    started = False
+    done = False
+    while time.monotonic() - t0 < spec["timeout"]:
+        stat.poll()
+        drain()
+        if stat.interp_state != linuxcnc.INTERP_IDLE:
+            started = True
+        elif (started or time.monotonic() - t0 > 1.0) and stat.queue == 0 and stat.inpos:
+            done = True
+            break
+        time.sleep(0.001)
+    seconds = time.monotonic() - t0
+    settle = time.monotonic()
+    while time.monotonic() - settle < SETTLE:
+        drain()
+        time.sleep(0.001)
+    hal.set_p("sampler.0.enable", "0")
+    time.sleep(0.01)
+    drain()
+    return {"rows": rows, "errors": errors, "homing_errors": homing_errors, "seconds": seconds, "done": done,
+            "overruns": hal.get_value("sampler.0.overruns")}
+
+
+def main(argv):
+    spec_path = next(a for i, a in enumerate(argv) if a != "-ini" and (i == 0 or argv[i - 1] != "-ini"))
+    with open(spec_path, encoding="utf-8") as fh:
+        spec = json.load(fh)
+    try:
+        result, code = record(spec), 0
+    except Exception:                                  # noqa: BLE001 (recorded for the caller)
+        result, code = {"driver_error": traceback.format_exc()}, 1
+    with open(spec["out"], "w", encoding="utf-8") as fh:
+        json.dump(result, fh)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
