@@ -33,7 +33,9 @@ _C_KEYWORDS = frozenset(
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _TOP_KEYS = {"name", "base", "platform", "workspace"}
 _MACHINE_KEYS = {"wrist", "tool"}      # optional: the whole machine, see "the wrist and the tool" below
-_LEGS_KEYS = {"offset"}                # optional [legs]: encoder zero offsets
+# optional [legs]: encoder zero offsets; the drives' limits for the LinuxCNC configuration (mm/s, mm/s^2)
+_LEGS_KEYS = {"offset", "max_velocity", "max_acceleration"}
+_DRIVE_KEYS = ("max_velocity", "max_acceleration")
 _TRIANGLE_KEYS = {"side", "points"}
 _WORKSPACE_KEYS = {"r", "alpha_deg", "beta_deg"}
 # Relative size below which two points coincide or three are collinear.
@@ -66,6 +68,9 @@ class Geometry:
     source: str = ""
     # [legs] offset: encoder zero offsets o_i (mm); the joint value is the reading q_i = |d_i| - o_i
     leg_offsets: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # [legs] max_velocity (mm/s), max_acceleration (mm/s^2): the drives' limits, None when not given
+    leg_max_velocity: float | None = None
+    leg_max_acceleration: float | None = None
     # the optional [wrist] and [tool] sections (None: the 3-dof parallel machine)
     wrist: tuple[WristAxis, ...] | None = field(default=None, kw_only=True)
     tool: Tool | None = field(default=None, kw_only=True)
@@ -113,6 +118,9 @@ class Geometry:
         }
         if any(self.leg_offsets):
             out["leg_offsets"] = [float(o) for o in self.leg_offsets]
+        for key in _DRIVE_KEYS:             # only when given: every geometry without them keeps its hash
+            if getattr(self, f"leg_{key}") is not None:
+                out[f"leg_{key}"] = getattr(self, f"leg_{key}")
         return out
 
     @property
@@ -214,6 +222,7 @@ def from_dict(data: dict, source: str = "") -> Geometry:
         beta_deg=b_deg,
         source=source,
         leg_offsets=_leg_offsets(data.get("legs", {}), fail),
+        **{f"leg_{key}": _positive_option(data.get("legs", {}), key, "legs.", fail) for key in _DRIVE_KEYS},
         wrist=wrist,
         tool=tool,
     )
@@ -256,6 +265,16 @@ def _interval(value, key: str, fail) -> tuple[float, float]:
     if not lo < hi:
         fail(key, f"bounds reversed or empty: min {lo} must be < max {hi}")
     return lo, hi
+
+
+def _positive_option(table: dict, key: str, prefix: str, fail) -> float | None:
+    """An optional drive limit: a positive finite number, or None when not given."""
+    if key not in table:
+        return None
+    value = _number(table[key], prefix + key, fail)
+    if not value > 0:
+        fail(prefix + key, f"must be > 0, got {value}")
+    return value
 
 
 def _leg_offsets(table, fail) -> tuple[float, float, float]:
@@ -379,7 +398,10 @@ PARALLEL_TOL = 1e-6
 MEET_TOL = 1e-9
 ORTHONORMAL_TOL = 1e-9
 _WRIST_KEYS = {"axes"}
-_AXIS_KEYS = {"point", "direction", "limits_deg"}
+_AXIS_REQUIRED = {"point", "direction", "limits_deg"}
+# optional per axis: the drive's limits for the LinuxCNC configuration (deg/s, deg/s^2)
+_AXIS_DRIVE_KEYS = ("max_velocity_deg", "max_acceleration_deg")
+_AXIS_KEYS = _AXIS_REQUIRED | set(_AXIS_DRIVE_KEYS)
 _TOOL_KEYS = {"position", "rotation"}
 _IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
@@ -392,6 +414,8 @@ class WristAxis:
     point: tuple[float, float, float]        # mm
     direction: tuple[float, float, float]
     limits_deg: tuple[float, float]
+    max_velocity_deg: float | None = None        # the drive's limits (deg/s, deg/s^2), None when not given
+    max_acceleration_deg: float | None = None
 
     @property
     def unit(self) -> tuple[float, float, float]:
@@ -420,7 +444,8 @@ def machine_canonical(geo) -> dict:
     (so that a file without them hashes as before)."""
     out = {}
     if geo.wrist is not None:
-        out["wrist"] = [{"point": list(a.point), "direction": list(a.direction), "limits_deg": list(a.limits_deg)}
+        out["wrist"] = [{"point": list(a.point), "direction": list(a.direction), "limits_deg": list(a.limits_deg),
+                         **{k: getattr(a, k) for k in _AXIS_DRIVE_KEYS if getattr(a, k) is not None}}
                         for a in geo.wrist]
     if geo.tool is not None:
         out["tool"] = {"position": list(geo.tool.position), "rotation": [list(row) for row in geo.tool.rotation]}
@@ -482,13 +507,14 @@ def _wrist(table, r_range, fail) -> tuple[WristAxis, ...]:
         key = f"wrist.axes[{j}]"
         if not isinstance(ax, dict):
             fail(key, f"must be a table {{point, direction, limits_deg}}, got {_kind(ax)}")
-        _check_keys(ax, _AXIS_KEYS, key + ".", fail)
+        _check_keys(ax, _AXIS_KEYS, key + ".", fail, required=_AXIS_REQUIRED)
         point = _vector3(ax["point"], f"{key}.point", fail)
         direction = _vector3(ax["direction"], f"{key}.direction", fail)
         if math.hypot(*direction) == 0.0:
             fail(f"{key}.direction", "must be nonzero")
         limits = _interval(ax["limits_deg"], f"{key}.limits_deg", fail)
-        axes.append(WristAxis(point, direction, limits))
+        axes.append(WristAxis(point, direction, limits,
+                              *(_positive_option(ax, k, key + ".", fail) for k in _AXIS_DRIVE_KEYS)))
     for j in range(1, len(axes)):
         sine = math.hypot(*_cross(axes[j - 1].unit, axes[j].unit))
         if sine < PARALLEL_TOL:

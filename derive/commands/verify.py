@@ -26,9 +26,9 @@ def parser(sub):
                     "Every servo cycle is sampled; the report gives per joint the range used, the peak velocity "
                     "and acceleration against the configuration's limits and the line of the peak, the closest "
                     "approach to each singularity, every line at which LinuxCNC stops with its message, and a feed "
-                    "scale that keeps every joint within its velocity limit.  OUT/verify/ gets report.json and "
-                    "joints.png (positions and velocities with their limits).  OUT holding this geometry's "
-                    "generated output is reused; a new or empty OUT is generated first (as regenerate, without "
+                    "scale that keeps every joint within its velocity limit.  OUT/verify/ gets report.json, "
+                    "run.json (cycles, seconds) and joints.png (positions and velocities with their limits).  "
+                    "OUT holding this geometry's generated output is reused; a new or empty OUT is generated first (as regenerate, without "
                     "figures).  Needs root and LinuxCNC 2.9 (docs/linuxcnc.md).",
         epilog="Exit status: 0 the program runs clean, 1 a problem found, 2 bad input (no such file, a program "
                "LinuxCNC's interpreter rejects, a geometry LinuxCNC cannot be configured for, an OUT of another "
@@ -100,6 +100,10 @@ def run(args, geo) -> int:
     report = verify.analyse(data, joints, geo, runtime.load_python(out, geo.name), program.name)
     files = {"report.json": (json.dumps(report, indent=2) + "\n").encode(),
              "joints.png": verify.figure_png(data, joints, f"{program.name} on '{geo.name}' (LinuxCNC, headless)")}
+    files["run.json"] = (json.dumps({"cycles": report["cycles"], "program_seconds": round(data["seconds"], 3),
+                                     "run_seconds": round(data["run_seconds"], 3),
+                                     "cycles_per_second": round(report["cycles"] / data["run_seconds"], 1)},
+                                    indent=2) + "\n").encode()
     files["manifest.json"] = _manifest(files)
     output.write_tree(files, out / FOLDER)
     if args.json:

@@ -305,8 +305,13 @@ def analyse(data: dict, joints: list[Joint], geo, py, program: str) -> dict:
                              "limit": near, "message": f"the path passes the {kind} singularity at "
                                                        f"{'s' if kind == 'wrist' else '1/cond(J)'} = "
                                                        f"{values[r]:.3g} (near below {near:.3g})"})
+    previous = None
     for err in data["errors"]:
-        problems.append(_error_problem(tr, err))
+        problem = _error_problem(tr, err)
+        if problem["line"] is None and previous is not None and previous[0] == err["rows"]:
+            problem["line"] = previous[1]          # a consequence of the error just before, at the same cycle
+        previous = (err["rows"], problem["line"])
+        problems.append(problem)
     if not data.get("done", True):
         problems.append({"line": _line(tr, len(tr.t) - 1), "kind": "linuxcnc_error", "joint": None, "value": None,
                          "limit": None, "message": "the program did not end within the time allowed"})

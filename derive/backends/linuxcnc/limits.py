@@ -222,8 +222,9 @@ def leg_joints(geo, py, q_home) -> list[Joint]:
             min_limit=math.floor((qmin - JOINT_MARGIN_MM) * 1000.0) / 1000.0,
             max_limit=math.ceil((qmax + JOINT_MARGIN_MM) * 1000.0) / 1000.0,
             home=float(q_home[i]),
-            max_velocity=_ceil_to(1.2 * SIM_VELOCITY * rows[i], 10.0),
-            max_acceleration=_ceil_to(1.2 * SIM_ACCELERATION * rows[i], 100.0),
+            # the [legs] drive limits where given
+            max_velocity=geo.leg_max_velocity or _ceil_to(1.2 * SIM_VELOCITY * rows[i], 10.0),
+            max_acceleration=geo.leg_max_acceleration or _ceil_to(1.2 * SIM_ACCELERATION * rows[i], 100.0),
             extremes=(qmin, _deg(xmin), qmax, _deg(xmax))))
     return joints
 

@@ -249,8 +249,8 @@ def machine(geo, py) -> Machine:
     for k, ax in enumerate(geo.wrist):
         joints.append(Joint(number=3 + k, name=f"wrist axis {k + 1} angle theta_{k + 1}", kind="ANGULAR",
                             min_limit=float(ax.limits_deg[0]), max_limit=float(ax.limits_deg[1]),
-                            home=home_joints[3 + k], max_velocity=SIM_WRIST_VELOCITY,
-                            max_acceleration=SIM_WRIST_ACCELERATION, extremes=()))
+                            home=home_joints[3 + k], max_velocity=ax.max_velocity_deg or SIM_WRIST_VELOCITY,
+                            max_acceleration=ax.max_acceleration_deg or SIM_WRIST_ACCELERATION, extremes=()))
     axes = [Axis(letter, float(lo[k]), float(hi[k]), float(P_home[k])) for k, letter in enumerate("XYZ")]
     axes += [Axis("A", -CONE_DEG, CONE_DEG, abc_home[0] + 0.0, angular=True),
              Axis("B", -CONE_DEG, CONE_DEG, abc_home[1] + 0.0, angular=True)]
