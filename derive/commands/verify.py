@@ -28,8 +28,8 @@ def parser(sub):
                     "approach to each singularity, every line at which LinuxCNC stops with its message, and a feed "
                     "scale that keeps every joint within its velocity limit.  OUT/verify/ gets report.json, "
                     "run.json (cycles, seconds) and joints.png (positions and velocities with their limits).  "
-                    "OUT holding this geometry's generated output is reused; a new or empty OUT is generated first (as regenerate, without "
-                    "figures).  Needs root and LinuxCNC 2.9 (docs/linuxcnc.md).",
+                    "OUT holding this geometry's generated output is reused; a new or empty OUT is generated "
+                    "first (as regenerate, without figures).  Needs root and LinuxCNC 2.9 (docs/linuxcnc.md).",
         epilog="Exit status: 0 the program runs clean, 1 a problem found, 2 bad input (no such file, a program "
                "LinuxCNC's interpreter rejects, a geometry LinuxCNC cannot be configured for, an OUT of another "
                "geometry) or a machine without LinuxCNC.")
