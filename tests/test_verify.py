@@ -40,10 +40,11 @@ def _need_linuxcnc():
         pytest.skip(reason)
 
 
-def _line_of(program: Path, start: str) -> int:
-    """The 1-based line (as an editor shows it) of the only line of ``program`` starting with ``start``."""
+def _line_of(program: Path, start: str, first: bool = False) -> int:
+    """The 1-based line (as an editor shows it) of the only line of ``program`` starting with
+    ``start`` (with ``first``, of the first such line)."""
     lines = [k + 1 for k, text in enumerate(program.read_text().splitlines()) if text.startswith(start)]
-    assert len(lines) == 1, (program, start, lines)
+    assert lines and (first or len(lines) == 1), (program, start, lines)
     return lines[0]
 
 
@@ -193,7 +194,10 @@ def test_axis_limit_refusal_is_linuxcnc_error_at_its_line(hp1_out):
     assert res.returncode == 1, res.stderr
     _shape(report)
     errors = [p for p in report["problems"] if p["kind"] == "linuxcnc_error"]
-    assert [p["line"] for p in errors] == [_line_of(program, "G1 Z")]
+    # LinuxCNC refuses the move with two messages ("... would exceed Z's positive limit", "invalid
+    # params in linear command"), both of that line
+    assert errors and {p["line"] for p in errors} == {_line_of(program, "G1 Z")}
+    assert any("would exceed" in p["message"] for p in errors)
 
 
 @pytest.mark.thorough
@@ -219,15 +223,15 @@ def test_planted_joint_limit_is_found_at_its_line(hp1_out, tmp_path):
     _shape(report)
     hits = [p for p in report["problems"] if p["kind"] == "joint_limit"]
     assert hits, report["problems"]
-    assert {p["line"] for p in hits} == {_line_of(program, "G0 X")}
+    assert {p["line"] for p in hits} == {_line_of(program, "G0 X", first=True)}
     assert any(data["errors"]), "LinuxCNC itself must have stopped"
 
 
 @pytest.mark.thorough
 def test_drive_limits_set_the_joint_limits_and_are_found(tmp_path_factory, tmp_path):
     """The HP1 with [legs] max_velocity 400 mm/s, max_acceleration 4000 mm/s^2: the INI's leg joints
-    carry them, path.ngc (planned for the axes' 1500 mm/s) exceeds both on its first move, and the
-    feed scale brings the peak within the limit."""
+    carry them, path.ngc (planned for the axes' 1500 mm/s) exceeds both, and the feed scale brings
+    the fastest joint's peak within its limit."""
     _need_linuxcnc()
     toml = tmp_path / "drive.toml"
     toml.write_text((ROOT / "derive" / "geometries" / "tricept_hp1.toml").read_text()
@@ -243,8 +247,11 @@ def test_drive_limits_set_the_joint_limits_and_are_found(tmp_path_factory, tmp_p
         assert float(ini[f"JOINT_{j}"]["MAX_ACCELERATION"]) == 4000.0
     kinds = {p["kind"] for p in report["problems"]}
     assert {"joint_velocity", "joint_acceleration"} <= kinds
-    first = _line_of(program, "G0 X")
-    assert min(p["line"] for p in report["problems"] if p["kind"] == "joint_velocity") == first
+    # one joint_velocity problem per leg (each peaks above 400 mm/s), at the line of its peak
+    peaks = {j["name"]: j["line_of_peak_velocity"] for j in report["joints"]}
+    fast = [p for p in report["problems"] if p["kind"] == "joint_velocity"]
+    assert sorted(p["joint"] for p in fast) == ["q1", "q2", "q3"]
+    assert all(p["line"] == peaks[p["joint"]] and p["value"] > p["limit"] == 400.0 for p in fast)
     peak = max(j["peak_velocity"] / j["velocity_limit"] for j in report["joints"])
     assert 0 < report["feed_scale"] <= 1.0 / peak < report["feed_scale"] + 1e-3
 
@@ -264,8 +271,10 @@ def test_three_axis_wrist_clean_and_through_its_singularity(tmp_path_factory, tm
     line = _line_of(program, "G1 A-10")
     sing = [p for p in report["problems"] if p["kind"] == "singularity"]
     assert [p["line"] for p in sing] == [line]
-    wrist = next(s for s in report["singularities"] if s["kind"] == "wrist")
-    assert wrist["line"] == line and wrist["closest"] < verify.WRIST_NEAR
+    assert sing[0]["value"] < verify.WRIST_NEAR
+    # passing the vertical, theta_1 turns by half a turn: far beyond its speed limit on that line
+    assert any(p["kind"] == "joint_velocity" and p["joint"] == "theta1" and p["line"] == line
+               for p in report["problems"])
 
 
 @pytest.mark.thorough
@@ -279,5 +288,5 @@ def test_ac_head_leaving_home_exceeds_the_c_joints_speed(tmp_path_factory, tmp_p
     assert res.returncode == 1, res.stderr
     _shape(report)
     fast = [p for p in report["problems"] if p["kind"] == "joint_velocity"]
-    assert fast and fast[0]["line"] == _line_of(program, "G0 X")
+    assert fast and fast[0]["line"] == _line_of(program, "G0 X", first=True)
     assert report["feed_scale"] < 1.0

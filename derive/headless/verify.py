@@ -308,8 +308,9 @@ def analyse(data: dict, joints: list[Joint], geo, py, program: str) -> dict:
     previous = None
     for err in data["errors"]:
         problem = _error_problem(tr, err)
-        if problem["line"] is None and previous is not None and previous[0] == err["rows"]:
-            problem["line"] = previous[1]          # a consequence of the error just before, at the same cycle
+        if problem["line"] is None and previous is not None and previous[1] is not None \
+                and np.all(np.isin(tr.line[previous[0]:err["rows"]], (0, previous[1]))):
+            problem["line"] = previous[1]          # a consequence of the error before it, nothing run between
         previous = (err["rows"], problem["line"])
         problems.append(problem)
     if not data.get("done", True):
