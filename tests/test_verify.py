@@ -272,9 +272,11 @@ def test_three_axis_wrist_clean_and_through_its_singularity(tmp_path_factory, tm
     sing = [p for p in report["problems"] if p["kind"] == "singularity"]
     assert [p["line"] for p in sing] == [line]
     assert sing[0]["value"] < verify.WRIST_NEAR
-    # passing the vertical, theta_1 turns by half a turn: far beyond its speed limit on that line
-    assert any(p["kind"] == "joint_velocity" and p["joint"] == "theta1" and p["line"] == line
-               for p in report["problems"])
+    # leaving the singular home pose tilting about X, theta_1 and theta_3 step by 90 deg (the first
+    # line's problem); passing the vertical in theta_1's plane, theta_2 changes sign and nothing steps
+    leave = _line_of(program, "G0 A10")
+    fast = {(p["joint"], p["line"]) for p in report["problems"] if p["kind"] == "joint_velocity"}
+    assert fast == {("theta1", leave), ("theta3", leave)}
 
 
 @pytest.mark.thorough
