@@ -79,6 +79,7 @@ def run(args, geo) -> int:
     from .. import runtime
     from ..headless import verify, world
 
+    t0 = time.perf_counter()
     program = args.program
     if not program.is_file():
         raise UsageError(f"{program}: no such G-code file")
@@ -102,7 +103,9 @@ def run(args, geo) -> int:
              "joints.png": verify.figure_png(data, joints, f"{program.name} on '{geo.name}' (LinuxCNC, headless)")}
     files["run.json"] = (json.dumps({"cycles": report["cycles"], "program_seconds": round(data["seconds"], 3),
                                      "run_seconds": round(data["run_seconds"], 3),
-                                     "cycles_per_second": round(report["cycles"] / data["run_seconds"], 1)},
+                                     "cycles_per_second": round(report["cycles"] / data["run_seconds"], 1),
+                                     # the whole command: configuration, interpreter, build, run, report, plot
+                                     "command_seconds": round(time.perf_counter() - t0, 3)},
                                     indent=2) + "\n").encode()
     files["manifest.json"] = _manifest(files)
     output.write_tree(files, out / FOLDER)
