@@ -84,6 +84,12 @@ def test_missing_program_is_bad_input(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_committed_generated_folder_is_refused():
+    res = run_cli("verify", PROGRAMS / "path.ngc", "--out", GENERATED)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "generated" in res.stderr
+    assert not (GENERATED / "verify").exists()
+
+
 def test_rejected_program_is_bad_input_with_the_interpreters_message(hp1_out):
     _need_linuxcnc()
     res, _ = _verify(hp1_out, PROGRAMS / "verify_bad.ngc")

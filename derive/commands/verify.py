@@ -14,6 +14,7 @@ from .common import geometry_option
 
 NAME = "verify"
 FOLDER = "verify"
+COMMITTED = Path(__file__).resolve().parents[2] / "generated"    # the repository's committed output
 
 
 def parser(sub):
@@ -84,6 +85,9 @@ def run(args, geo) -> int:
     if not program.is_file():
         raise UsageError(f"{program}: no such G-code file")
     out = args.verify_out if args.verify_out is not None else Path("build") / geo.name
+    if out.resolve() == COMMITTED.resolve():
+        raise UsageError(f"--out {out}: the repository's generated/ holds exactly what make regenerate writes; "
+                         "choose another folder")
     reason = world.missing()
     if reason:
         raise UsageError(f"verify needs a LinuxCNC world: {reason}")

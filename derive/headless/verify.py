@@ -252,7 +252,6 @@ def _near_passes(values: np.ndarray, near: float) -> list[int]:
 def analyse(data: dict, joints: list[Joint], geo, py, program: str) -> dict:
     """The report (the shape of ``python -m derive verify --json``), from :func:`record`'s data."""
     tr = trace(data)
-    n = len(joints)
     report = {"ok": True, "program": program, "geometry": geo.name, "cycles": int(len(tr.t)), "feed_scale": 1.0,
               "joints": [], "singularities": [], "problems": []}
     problems = report["problems"]
@@ -318,7 +317,6 @@ def analyse(data: dict, joints: list[Joint], geo, py, program: str) -> dict:
                          "limit": None, "message": "the program did not end within the time allowed"})
     problems.sort(key=lambda p: (p["line"] is None, p["line"] or 0, KINDS.index(p["kind"])))
     report["ok"] = not problems
-    assert n == tr.q.shape[1]
     return report
 
 
