@@ -230,6 +230,8 @@ def test_planted_joint_limit_is_found_at_its_line(hp1_out, tmp_path):
     hits = [p for p in report["problems"] if p["kind"] == "joint_limit"]
     assert hits, report["problems"]
     assert {p["line"] for p in hits} == {_line_of(program, "G0 X", first=True)}
+    # LinuxCNC refuses the move before it starts, naming joint 2 (from 0): the third leg
+    assert {p["joint"] for p in hits} == {"q3"}
     assert any(data["errors"]), "LinuxCNC itself must have stopped"
 
 

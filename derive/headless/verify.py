@@ -217,7 +217,7 @@ def _line(tr: Trace, row: int) -> int | None:
     return line if line > 0 else None
 
 
-def _error_problem(tr: Trace, err: dict) -> dict:
+def _error_problem(tr: Trace, err: dict, joints: list[Joint]) -> dict:
     msg = err["message"].strip()
     said = re.search(r"\bline (\d+)", msg)
     line = int(said.group(1)) if said else _line(tr, err["rows"] - 1) or (err["motion_line"] or None)
@@ -225,8 +225,9 @@ def _error_problem(tr: Trace, err: dict) -> dict:
     if "kinematicsinverse" in msg.lower():
         kind = "unreachable"
     m = re.search(r"soft limit.*joint (\d+)|joint (\d+).*limit", msg, re.IGNORECASE)
-    if m:
-        kind, joint = "joint_limit", int(m.group(1) or m.group(2))
+    if m:                       # LinuxCNC numbers the joints from 0: "... would exceed joint 2's positive limit"
+        number = int(m.group(1) or m.group(2))
+        kind, joint = "joint_limit", joints[number].name if number < len(joints) else str(number)
     return {"line": line, "kind": kind, "joint": joint, "value": None, "limit": None, "message": msg}
 
 
@@ -306,7 +307,7 @@ def analyse(data: dict, joints: list[Joint], geo, py, program: str) -> dict:
                                                        f"{values[r]:.3g} (near below {near:.3g})"})
     previous = None
     for err in data["errors"]:
-        problem = _error_problem(tr, err)
+        problem = _error_problem(tr, err, joints)
         if problem["line"] is None and previous is not None and previous[1] is not None \
                 and np.all(np.isin(tr.line[previous[0]:err["rows"]], (0, previous[1]))):
             problem["line"] = previous[1]          # a consequence of the error before it, nothing run between
