@@ -153,7 +153,7 @@ def test_leaving_the_workspace_is_unreachable_at_its_line(hp1_out):
 def test_drive_limits_are_validated_naming_the_key():
     base = {"name": "t", "base": {"side": 600.0}, "platform": {"side": 173.0},
             "workspace": {"r": [930.0, 1530.0], "alpha_deg": [-60.0, 60.0], "beta_deg": [-60.0, 60.0]}}
-    for bad in (0.0, -1.0, float("inf"), float("nan"), "fast", True):
+    for bad in (0.0, -1.0, 1e300, float("inf"), float("nan"), "fast", True):
         for key in ("max_velocity", "max_acceleration"):
             with pytest.raises(geometry.GeometryError) as err:
                 geometry.from_dict({**base, "legs": {key: bad}})
