@@ -59,7 +59,7 @@ UNITS: list[tuple[str, str, set[str]]] = [
     (
         "headless",
         "LinuxCNC run headless in a private world (its own namespaces, /tmp and module folder)",
-        {"conventions"},
+        {"conventions", "studies"},
     ),
     (
         "verification",

@@ -89,6 +89,7 @@ RANGES = {
     "path": Range(0.0, 1e6, "", signed=True),
     "ratio": Range(1e-6, 1e6),
     "side_bound": Range(1e-3, 1e3),
+    "drive_limit": Range(1e-6, 1e9),
 }
 USES = {
     "length": "`side`, `r`, `dk --q` (the legs q_i + o_i), `optimize --stroke`, a trajectory's q1..q3",
@@ -107,6 +108,8 @@ USES = {
     "path": "a tool path's x, y, z (mm) and its axis or rotation entries",
     "ratio": "`optimize --min-radial-force-ratio`",
     "side_bound": "`optimize --side-bounds`",
+    "drive_limit": "`[legs] max_velocity`, `max_acceleration` (mm/s, mm/s^2), a wrist axis' `max_velocity_deg`, "
+    "`max_acceleration_deg` (deg/s, deg/s^2)",
 }
 
 

@@ -291,8 +291,8 @@ def configuration(geo, py) -> Configuration:
                 min_limit=float(ax.limits_deg[0]),
                 max_limit=float(ax.limits_deg[1]),
                 home=home_joints[3 + k],
-                max_velocity=SIM_WRIST_VELOCITY,
-                max_acceleration=SIM_WRIST_ACCELERATION,
+                max_velocity=ax.max_velocity_deg or SIM_WRIST_VELOCITY,
+                max_acceleration=ax.max_acceleration_deg or SIM_WRIST_ACCELERATION,
                 extremes=(),
             )
         )
