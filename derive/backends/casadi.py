@@ -33,6 +33,8 @@ def files(deriv: M.Derivation, lowered: dict[str, Lowered] | None = None) -> dic
 
 
 def render(ctx: RenderContext) -> dict[str, bytes]:
+    if ctx.derivation is None:
+        raise ValueError("the CasADi backend saves the derivation's functions: the render context has none")
     return files(ctx.derivation, ctx.by_name)
 
 

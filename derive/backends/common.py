@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import jinja2
 import sympy as sp
@@ -12,8 +13,9 @@ import sympy as sp
 from .. import __version__
 from ..conventions.status import Status
 from ..geometry import Geometry, GeometryError
-from ..kernels import TOLERANCES, Flag, Let, Require, dk_newton, templated, tool_point
+from ..kernels import TOLERANCES, Flag, Let, Require, Workspace, dk_newton, templated, tool_point
 from ..lowering import OPS_COLUMNS, Lowered
+from ..model.parallel import Derivation
 
 
 class NotServed(GeometryError):
@@ -31,9 +33,9 @@ class RenderContext:
 
     geo: Geometry
     lowered: list[Lowered]
-    derivation: object = None
-    findings: list = field(default_factory=list)
-    identities: list = field(default_factory=list)
+    derivation: Derivation | None = None
+    findings: list[Any] = field(default_factory=list)
+    identities: list[Any] = field(default_factory=list)
     # the generated Python kernels, imported, for a backend that evaluates them (LinuxCNC's limits
     # and axis box): the pipeline supplies them, so that no backend runs another's output itself
     numeric: object = None
@@ -42,7 +44,7 @@ class RenderContext:
     def by_name(self) -> dict[str, Lowered]:
         return {low.kernel.name: low for low in self.lowered}
 
-    def template_context(self, kernels: list[dict] | None = None) -> dict:
+    def template_context(self, kernels: list[dict[str, Any]] | None = None) -> dict[str, Any]:
         """The banner's and headers' values, plus ``kernels`` (printed views, or the operation
         table when a backend prints no kernel)."""
         geo = self.geo
@@ -53,7 +55,7 @@ class RenderContext:
             "geometry": geo,
             "geometry_hash": geo.sha256,
             "geometry_file": Path(geo.source).name if geo.source else "(inline)",
-            "statuses": list(Status),
+            "statuses": list[Any](Status),
             "ops_columns": OPS_COLUMNS,
             "geometry_py": repr(geo.canonical()),
             "dk": dk_newton.template_context(geo, geo.name.upper()),
@@ -66,7 +68,7 @@ class RenderContext:
         }
 
 
-def machine_context(geo: Geometry) -> dict | None:
+def machine_context(geo: Geometry) -> dict[str, Any] | None:
     """What the templates print for the whole machine (None for the 3-dof parallel machine, whose
     files stay as they were): the number of wrist axes and of joints."""
     if not geo.has_machine:
@@ -75,7 +77,7 @@ def machine_context(geo: Geometry) -> dict | None:
     return {"wrist_axes": n, "joints": 3 + n}
 
 
-def dynamics_context(geo: Geometry) -> dict | None:
+def dynamics_context(geo: Geometry) -> dict[str, Any] | None:
     """What the templates print for the dynamics (None without a [dynamics]): the state's size."""
     if geo.dynamics is None:
         return None
@@ -92,15 +94,15 @@ def environment(root: Path = TEMPLATES) -> jinja2.Environment:
     )
 
 
-def ops_table(lowered: list[Lowered]) -> list[dict]:
+def ops_table(lowered: list[Lowered]) -> list[dict[str, Any]]:
     return [{"name": low.kernel.name, "ops": low.op_counts()} for low in lowered]
 
 
-def kernel_views(lowered: list[Lowered], printer) -> list[dict]:
+def kernel_views(lowered: list[Lowered], printer: Any) -> list[dict[str, Any]]:
     return [kernel_view(low, printer) for low in lowered]
 
 
-def kernel_view(low: Lowered, pr) -> dict:
+def kernel_view(low: Lowered, pr: Any) -> dict[str, Any]:
     """What a template needs of one lowered kernel, printed by ``pr``."""
     stmts = []
     for st in low.statements:
@@ -112,7 +114,7 @@ def kernel_view(low: Lowered, pr) -> dict:
                 {
                     "kind": kind,
                     "cond": pr.conditions(st.conds),
-                    "status": st.status.name if kind != "workspace" else "",
+                    "status": st.status.name if not isinstance(st, Workspace) else "",
                     "why": getattr(st, "why", ""),
                 }
             )

@@ -17,6 +17,8 @@ wrist's rotations) and the mechanics of :mod:`derive.dynamics.model`.
 
 from __future__ import annotations
 
+from typing import Any
+
 import sympy as sp
 
 from ..conventions.status import Status
@@ -39,22 +41,22 @@ STATUS_NOTES = (
 KILO = sp.Integer(1000)
 
 
-def applies(geo) -> bool:
+def applies(geo: Any) -> bool:
     return geo.dynamics is not None
 
 
-def dof(geo) -> int:
+def dof(geo: Any) -> int:
     return 3 + len(geo.wrist or ())
 
 
-def _arg(name, prefix, doc, n) -> Arg:
+def _arg(name: Any, prefix: Any, doc: Any, n: Any) -> Arg:
     return Arg(name, symbols_of(prefix, n), doc, (n,), size_text="{NAME}_DOF")
 
 
 class _State:
     """The position-level kinematics of one kernel's state s: R, Omega, the legs, the wrist."""
 
-    def __init__(self, k: Kernel, b: Builder, s):
+    def __init__(self, k: Kernel, b: Builder, s: Any) -> None:
         geo = b.geo
         self.k, self.b, self.n = k, b, len(geo.wrist or ())
         self.bodies = Bodies.of(geo)
@@ -89,11 +91,11 @@ class _State:
         Om = sp.Matrix([0, 1, 0]) * sp.Matrix([ta[1]]) + sp.Matrix([-ca, 0, sa]) * sp.Matrix([ta[2]])
         self.Om = tool.matrix_lets(k, "Om", Om)
 
-    def jinv_check(self):
+    def jinv_check(self) -> Any:
         """The adjugate of M (J^-1 = diag(1/q) M) after the singularity test; returns M^-1's entries."""
         return self.b.inverse(self.k, self.mb)
 
-    def motion(self, em: Emitter, pd, pdd, td, tdd, omega_dot: bool) -> Motion:
+    def motion(self, em: Emitter, pd: Any, pdd: Any, td: Any, tdd: Any, omega_dot: bool) -> Motion:
         """The platform's motion for rates pd (mm/s) and accelerations pdd (mm/s^2)."""
         zero = all(sp.sympify(e).is_zero for e in pd)
         om = sp.zeros(3, 1) if zero else em.vec("om", self.Om * sp.Matrix(pd))
@@ -122,19 +124,19 @@ class _State:
             tuple(tdd),
         )
 
-    def generalized(self, em: Emitter, mo: Motion, gravity: bool) -> list:
+    def generalized(self, em: Emitter, mo: Motion, gravity: bool) -> list[Any]:
         """Q = (Q_p (N), Q_theta (N m)) of the bodies' inertia and weight."""
         ld = loads(em, mo, self.bodies, gravity)
         Qp = ld.force + KILO * self.Om.T * ld.moment
         return [em(f"Qg{i}", Qp[i]) for i in range(3)] + [em(f"Qg{3 + j}", e) for j, e in enumerate(ld.wrist)]
 
-    def joint_rates(self, pd, td) -> list:
+    def joint_rates(self, pd: Any, td: Any) -> list[Any]:
         """qdot: the legs' rates J^-1 p_dot (m/s), then the wrist's (rad/s)."""
         return [
             self.k.let(f"qd{i}", MM * self.d[i] * sum(self.mb[i][j] * pd[j] for j in range(3))) for i in range(3)
         ] + list(td)
 
-    def friction(self, qdot) -> list:
+    def friction(self, qdot: Any) -> list[Any]:
         """b qdot + c sign(qdot) per joint (N, N m); sign(0) = 0."""
         bo = self.bodies
         out = []
@@ -143,7 +145,7 @@ class _State:
             out.append(bo.viscous[i] * v + bo.coulomb[i] * sign)
         return out
 
-    def mass_matrix(self) -> list:
+    def mass_matrix(self) -> list[Any]:
         """M(s) (SI), symmetric by construction: column c is Q_inertia at s_ddot = e_c, no rates or weight."""
         N = 3 + self.n
         cols = []
@@ -155,14 +157,15 @@ class _State:
         return [[self.k.let(f"M{i}_{j}", cols[min(i, j)][max(i, j)]) for j in range(N)] for i in range(N)]
 
 
-def _finite(k: Kernel, *args: Arg):
+def _finite(k: Kernel, *args: Arg) -> Any:
     syms = [s for a in args for s in a.symbols]
     k.require(finite(*syms), Status.INVALID_INPUT, " and ".join(a.name for a in args) + " must be finite")
 
 
-def _efforts(st: _State, inv, Q) -> list:
+def _efforts(st: _State, inv: Any, Q: Any) -> list[Any]:
     """f = J^T Q_p = diag(q) M^-T Q_p (N), then Q_theta (N m)."""
-    return [st.k.let(f"f{i}", st.q[i] * sum(inv[j][i] * Q[j] for j in range(3))) for i in range(3)] + Q[3:]
+    legs = [st.k.let(f"f{i}", st.q[i] * sum(inv[j][i] * Q[j] for j in range(3))) for i in range(3)]
+    return legs + list(Q[3:])
 
 
 def inverse_dynamics(b: Builder) -> Kernel:
@@ -271,13 +274,14 @@ def forward_dynamics(b: Builder) -> Kernel:
     return k
 
 
-def ldlt_solve(k: Kernel, M, rhs) -> list:
+def ldlt_solve(k: Kernel, M: Any, rhs: Any) -> list[Any]:
     """x with M x = rhs for a symmetric positive definite M, by M = L D L^T unrolled; SINGULAR where
     a pivot D_j is not above SINGULAR_TOL times M_jj (the ratio does not change when a row and
     its column are scaled, so the test does not depend on the units of s)."""
     N = len(rhs)
-    L = [[None] * N for _ in range(N)]
-    D, iD = [None] * N, [None] * N
+    L: list[list[Any]] = [[None] * N for _ in range(N)]
+    D: list[Any] = [None] * N
+    iD: list[Any] = [None] * N
     for j in range(N):
         E = {i: M[i][j] - sum(L[i][c] * L[j][c] * D[c] for c in range(j)) for i in range(j, N)}
         D[j] = k.let(f"D{j}", E[j])
@@ -289,10 +293,10 @@ def ldlt_solve(k: Kernel, M, rhs) -> list:
         iD[j] = k.let(f"iD{j}", 1 / D[j])
         for i in range(j + 1, N):
             L[i][j] = k.let(f"L{i}_{j}", E[i] * iD[j])
-    y = []
+    y: list[Any] = []
     for i in range(N):
         y.append(k.let(f"y{i}", rhs[i] - sum(L[i][c] * y[c] for c in range(i))))
-    x = [None] * N
+    x: list[Any] = [None] * N
     for i in reversed(range(N)):
         x[i] = k.let(f"x{i}", y[i] * iD[i] - sum(L[c][i] * x[c] for c in range(i + 1, N)))
     return x

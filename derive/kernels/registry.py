@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from ..geometry import Geometry
 from ..model import parallel as M
@@ -36,7 +37,7 @@ def _always(geo: Geometry) -> bool:
 class KernelSpec:
     name: str
     build: Callable[[Builder], Kernel]
-    reference: Callable  # (model values, args) -> (outputs, scales, kappa); machine:
+    reference: Callable[..., Any] | None  # (model values, args) -> (outputs, scales, kappa); machine:
     # (machine reference, args, precision) -> tool_references.Outcome
     casadi: bool = False  # exported as a saved CasADi function
     bench: bool = False  # timed by `make bench`
@@ -111,7 +112,7 @@ def templated(geo: Geometry) -> list[TemplatedSpec]:
     return [t for t in TEMPLATED if t.applies(geo)]
 
 
-def build(deriv: M.Derivation, structured: bool = True, names=None) -> list[Kernel]:
+def build(deriv: M.Derivation, structured: bool = True, names: Any = None) -> list[Kernel]:
     """The kernels of one geometry, in the order of the C API (``names``: only those)."""
     builder = Builder(deriv, structured)
     return [s.build(builder) for s in specs(deriv.geometry) if names is None or s.name in names]

@@ -20,6 +20,7 @@ the expressions of :mod:`derive.machine`.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import sympy as sp
 
@@ -65,7 +66,7 @@ def applies(geo: Geometry) -> bool:
     return geo.has_machine
 
 
-def has_wrist(geo) -> bool:
+def has_wrist(geo: Any) -> bool:
     return geo.wrist is not None
 
 
@@ -76,11 +77,11 @@ def _theta_arg(m: Machine) -> Arg:
     return Arg("theta", symbols_of("theta", m.n), THETA_DOC, (m.n,), size_text="{NAME}_WRIST_AXES")
 
 
-def wrist_angle_lets(k: Kernel, m: Machine, th) -> list:
+def wrist_angle_lets(k: Kernel, m: Machine, th: Any) -> list[Any]:
     """Validate the wrist angles, flag those outside their limits; (cos, sin) of each."""
     k.require(finite(*th), Status.INVALID_INPUT, "theta must be finite")
     conds = []
-    for a, t in zip(m.geo.wrist, th):
+    for a, t in zip(m.geo.wrist or (), th):
         lo, hi = a.limits
         conds += [Cond(t, ">=", _f(lo)), Cond(t, "<=", _f(hi))]
     k.body.append(Workspace(tuple(conds)))
@@ -99,7 +100,7 @@ def matrix_lets(k: Kernel, name: str, mat: sp.Matrix) -> sp.Matrix:
     )
 
 
-def wrist_frames(k: Kernel, b: Builder, m: Machine, sph, cs):
+def wrist_frames(k: Kernel, b: Builder, m: Machine, sph: Any, cs: Any) -> Any:
     """R (platform), the partial wrist rotations Rot_1 ... Rot_j (j = 0 .. n; the last is Q), and
     P - W, P - p (frame 0) and R_tool, for a spherical wrist: P = p + R (c + Q (t0 - c))."""
     R = matrix_lets(k, "R", sp.Matrix(3, 3, [sph(e) for e in b.model.R]))
@@ -185,7 +186,7 @@ def tool_jacobian(b: Builder) -> Kernel:
 # --- the inverse kinematics ------------------------------------------------------------------
 
 
-def _renamed(ik):
+def _renamed(ik: Any) -> Any:
     """The machine's step symbols prefixed with ik_ (they would clash with the builder's own)."""
     names = {}
     for st in (
@@ -197,13 +198,14 @@ def _renamed(ik):
     return names
 
 
-def _checks(k: Kernel, steps, checks, names):
+def _checks(k: Kernel, steps: Any, checks: Any, names: Any) -> Any:
     """Lets of ``steps``, each check (but the finiteness of T, tested first, and the singularity,
     a Flag) as a Require right after the last step it reads."""
     pending = [c for c in checks if c.name not in ("finite", "singular")]
-    defined, placed = set(), set()
+    defined: set[Any] = set()
+    placed: set[Any] = set()
 
-    def place():
+    def place() -> Any:
         for c in pending:
             expr = sp.sympify(c.expr).xreplace(names)
             if c.name not in placed and expr.free_symbols & set(names.values()) <= defined:
@@ -221,7 +223,7 @@ def _checks(k: Kernel, steps, checks, names):
         raise ValueError(f"tool_ik: checks {missing} read symbols no step defines")
 
 
-def _conds(c, expr):
+def _conds(c: Any, expr: Any) -> Any:
     """A machine check as conditions, its tolerances as the per-precision macros."""
     if c.op == "abs<=":
         tol = ORTHONORMAL_TOL if c.name.startswith("orthonormal") else sp.sympify(c.bound)
@@ -229,14 +231,14 @@ def _conds(c, expr):
     return [Cond(expr, c.op, -REACH_TOL if c.name == "reach" else sp.sympify(c.bound))]
 
 
-def _floor(k: Kernel, name: str, x):
+def _floor(k: Kernel, name: str, x: Any) -> Any:
     """floor(x) = n - (n > x), n the nearest integer (the C computes it without libm)."""
     y = k.let(f"{name}_y", x)
     n = k.let(f"{name}_n", NEAREST(y))
     return k.let(f"{name}_f", n - select(n > y, 1, 0))
 
 
-def _represent(k: Kernel, tag: str, th, ref, has_ref, limits):
+def _represent(k: Kernel, tag: str, th: Any, ref: Any, has_ref: Any, limits: Any) -> Any:
     """(reported angle, fits its limits as 1/0, wrap(theta - ref)) of one principal angle ``th``:
     ref + wrap(th - ref) with a ref (wrap into [-pi, pi)), else th; then shifted by the smallest
     multiple of 2 pi that brings it into the limits, when one does (NumpyMachine's represent)."""
@@ -257,7 +259,9 @@ def _represent(k: Kernel, tag: str, th, ref, has_ref, limits):
     return k.let(f"{tag}_out", select(fit > 0, shifted, rep)), fit, d
 
 
-def _candidate(k: Kernel, tag: str, principal, refs, has_ref, limits, keep_first=False):
+def _candidate(
+    k: Kernel, tag: str, principal: Any, refs: Any, has_ref: Any, limits: Any, keep_first: Any = False
+) -> Any:
     """The reported angles of one branch (``principal``: symbols of its principal angles), whether
     all fit their limits (1/0) and its squared distance from ref modulo 2 pi."""
     outs, fits, dist = [], [], 0
@@ -298,7 +302,7 @@ def _wrist_ik(b: Builder, m: Machine) -> Kernel:
     k.require(finite(*ik.inputs), Status.INVALID_INPUT, "T must be finite")
     k.require(finite(*refs), Status.INVALID_INPUT, "ref must be finite (NULL reads as zeros)")
     _checks(k, ik.steps, ik.checks, names)
-    limits = [a.limits for a in m.geo.wrist]
+    limits = [a.limits for a in m.geo.wrist or ()]
     wref = refs[3:]
     cands = []
     for br, tag in zip(ik.branches, ("bp", "bm")):
@@ -316,6 +320,7 @@ def _wrist_ik(b: Builder, m: Machine) -> Kernel:
     minus = k.let("minus", select(fitm > fitp, 1, k.let("minus2", select(fitp > fitm, 0, by_key))))
     # the singular branch: theta_1 kept from ref (0 without ref: NULL reads as 0)
     free = {MC.THETA_FREE: wref[0]}
+    assert ik.singular is not None  # a wrist's closed form always has its singular branch
     for st in ik.singular.steps:
         k.let(names[st.sym].name, st.expr.xreplace(names).xreplace(free))
     sing = [sp.sympify(e).xreplace(names).xreplace(free) for e in ik.singular.joints[3:]]
@@ -329,7 +334,10 @@ def _wrist_ik(b: Builder, m: Machine) -> Kernel:
         theta.append(k.let(f"th{j}", select(singular > 0, outs[j], regular)))
     fit_reg = k.let("fit_reg", select(minus > 0, fitm, fitp))
     fit = k.let("fit", select(singular > 0, fits, fit_reg))
-    sym = lambda name: names[sp.Symbol(name, real=True)]  # noqa: E731
+
+    def sym(name: str) -> Any:
+        return names[sp.Symbol(name, real=True)]
+
     box = box_conditions(m.geo, [sym(f"W{i}") for i in range(3)], sym("Wrho"), sym("r"))
     k.body.append(Workspace(tuple(Cond(c.lhs, c.rel_op, c.rhs) for c in box) + (Cond(fit, ">", 0),)))
     k.flag(
@@ -348,7 +356,7 @@ def _joints_doc(b: Builder) -> str:
     return JOINTS_DOC
 
 
-def _ik_notes(m: Machine) -> tuple:
+def _ik_notes(m: Machine) -> tuple[Any, ...]:
     n = m.n
     matched = (
         "the tool point and the tool's z axis only (the turn about the tool axis is free and ignored)"
@@ -395,7 +403,7 @@ def _rigid_ik(b: Builder, m: Machine) -> Kernel:
     names = _renamed(ik)
     k.require(finite(*ik.inputs), Status.INVALID_INPUT, "T must be finite")
     _checks(k, ik.steps, ik.checks, names)
-    picks = []
+    picks: list[tuple[Any, Any, list[Any]]] = []  # (physical, inside the box, joints) per branch
     for i, br in enumerate(ik.branches):
         for st in br.steps:
             k.let(names[st.sym].name, st.expr.xreplace(names))
@@ -407,10 +415,11 @@ def _rigid_ik(b: Builder, m: Machine) -> Kernel:
         inside = k.let(f"box{i}", select(sp.And(phys > 0, *box), 1, 0))
         picks.append((phys, inside, [names[q] for q in br.joints]))
     # the first physical branch inside the box, else the first physical one (later selects win)
-    q = list(picks[-1][2])
+    q: list[Any] = list(picks[-1][2])
     for key in (0, 1):
         for i in reversed(range(len(picks))):
-            flag, legs = picks[i][key], picks[i][2]
+            flag: Any = picks[i][key]
+            legs = picks[i][2]
             q = [k.let(f"q{j}_{key}{i}", select(flag > 0, legs[j], q[j])) for j in range(3)]
     physical = k.let("physical", sum(pk[0] for pk in picks))
     inside = k.let("inside", sum(pk[1] for pk in picks))
@@ -420,7 +429,7 @@ def _rigid_ik(b: Builder, m: Machine) -> Kernel:
     return k
 
 
-def _f(value: float):
+def _f(value: float) -> Any:
     return sp.Float(value, 17)
 
 

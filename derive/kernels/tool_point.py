@@ -12,15 +12,17 @@ as dk_newton is, on the generated ``tool_pose``.
 
 from __future__ import annotations
 
+from typing import Any
+
 MAX_ITER = 100  # fixed-point steps at most
 TOL = {"double": "1e-9", "float": "1e-3"}  # mm, max |P - T(p) - L a(p)| to reach (float: rounding of ~1e3 mm)
 
 
-def applies(geo) -> bool:
+def applies(geo: Any) -> bool:
     """A rigid tool: a [tool] without a [wrist]."""
     return geo.tool is not None and geo.wrist is None
 
 
-def template_context(geo) -> dict:
+def template_context(geo: Any) -> dict[str, Any]:
     """What the templates print (``tool_z``: t0_z, None without a rigid tool)."""
     return {"max_iter": MAX_ITER, "tol": TOL, "tool_z": repr(float(geo.tool.position[2])) if applies(geo) else None}

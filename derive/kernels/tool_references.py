@@ -128,7 +128,7 @@ def tool_jacobian(mref: Any, args: Any, precision: str) -> Outcome:
     return Outcome(refs, None if singular else scales, float(kappa), status, strict)
 
 
-def p_of_pose(mref, args, precision):
+def p_of_pose(mref: Any, args: Any, precision: Any) -> Outcome:
     """p = W (|W| - h) / |W|, W = P - R_tool d; INVALID_INPUT where |W| <= max(h, 0).  Scale: the
     sizes summed into W (|P| + |d|) and h."""
     m = mref.machine

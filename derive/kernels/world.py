@@ -19,6 +19,7 @@ programs for a geometry with a ``[wrist]``.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import sympy as sp
 
@@ -36,13 +37,13 @@ INV_TURN = sp.Float(1.0 / 360.0, 17)
 R_DOC = "rotation matrix, row-major (frame 0)"
 
 
-def applies(geo) -> bool:
+def applies(geo: Any) -> bool:
     """The world angles exist for a [wrist] (a three-axis wrist: A, B, C; a two-axis head: A, B)."""
     return geo.wrist is not None
 
 
 def _letters(b: Builder) -> str:
-    return "ABC" if len(b.geo.wrist) == 3 else "AB"
+    return "ABC" if len(b.geo.wrist or ()) == 3 else "AB"
 
 
 def _angles_doc(letters: str) -> str:
@@ -77,7 +78,7 @@ def world_rotation(b: Builder) -> Kernel:
     return k
 
 
-def _near(k: Kernel, tag: str, angle, prev, has_prev):
+def _near(k: Kernel, tag: str, angle: Any, prev: Any, has_prev: Any) -> Any:
     """angle plus the multiple of 360 nearest prev: prev + (angle - prev) - 360 nearest((angle -
     prev) / 360); angle itself without prev."""
     x = k.let(f"{tag}_x", angle - prev)
@@ -86,7 +87,7 @@ def _near(k: Kernel, tag: str, angle, prev, has_prev):
     return k.let(f"{tag}_r", select(has_prev > 0, prev + (x - TURN * m), angle))
 
 
-def _pick(k: Kernel, one, two, prev, has_prev):
+def _pick(k: Kernel, one: Any, two: Any, prev: Any, has_prev: Any) -> Any:
     """1 where ``two`` lies nearer prev than ``one`` (sum of squares), 0 on a tie or without prev."""
     d1 = k.let("dist1", sum((u - p) ** 2 for u, p in zip(one, prev)))
     d2 = k.let("dist2", sum((u - p) ** 2 for u, p in zip(two, prev)))
@@ -139,7 +140,7 @@ def world_angles(b: Builder) -> Kernel:
     return k
 
 
-def _wrist_angles(k: Kernel, R, prev, has_prev):
+def _wrist_angles(k: Kernel, R: Any, prev: Any, has_prev: Any) -> Any:
     cb = k.let("cb", sp.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2))
     a = k.let("a", ATAN2(R[2, 1], R[2, 2]) * DEG_PER_RAD)
     b = k.let("b", ATAN2(-R[2, 0], cb) * DEG_PER_RAD)
@@ -160,7 +161,7 @@ def _wrist_angles(k: Kernel, R, prev, has_prev):
     ]
 
 
-def _head_angles(k: Kernel, R, prev, has_prev):
+def _head_angles(k: Kernel, R: Any, prev: Any, has_prev: Any) -> Any:
     ch = k.let("ch", sp.sqrt(R[0, 2] ** 2 + R[2, 2] ** 2))  # the tool axis is R's last column
     a = k.let("a", ATAN2(-R[1, 2], ch) * DEG_PER_RAD)
     b = k.let("b", ATAN2(R[0, 2], R[2, 2]) * DEG_PER_RAD)

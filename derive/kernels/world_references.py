@@ -17,20 +17,23 @@ the precision, and returns a :class:`derive.kernels.tool_references.Outcome`.
 
 from __future__ import annotations
 
+from typing import Any
+
 import mpmath
 
 from ..conventions.status import Status
+from ..conventions.tolerances import UNIT_ROUNDOFF
 from .ir import TOLERANCES
-from .tool_references import AMBIGUOUS, UNIT_ROUNDOFF, Outcome
+from .tool_references import AMBIGUOUS, Outcome
 
 GIMBAL = mpmath.mpf("1e-9")  # as world.GIMBAL
 
 
-def _axes(mref) -> int:
+def _axes(mref: Any) -> int:
     return 3 if len(mref.machine.geo.wrist) == 3 else 2
 
 
-def rotation_of(angles_deg):
+def rotation_of(angles_deg: Any) -> Any:
     """Rz(C) Ry(B) Rx(A) (C = 0 for two angles) in mpmath, row-major."""
     a, b = (mpmath.radians(mpmath.mpf(v)) for v in angles_deg[:2])
     c = mpmath.radians(mpmath.mpf(angles_deg[2])) if len(angles_deg) == 3 else mpmath.mpf(0)
@@ -48,7 +51,7 @@ def rotation_of(angles_deg):
     ]
 
 
-def world_rotation(mref, args, precision):
+def world_rotation(mref: Any, args: Any, precision: Any) -> Any:
     with mpmath.workdps(40):
         ang = args["angles"]
         R = rotation_of(ang)
@@ -56,7 +59,7 @@ def world_rotation(mref, args, precision):
         return Outcome([R], [[scale] * 9], 1.0, Status.OK, True)
 
 
-def _near(angle, prev):
+def _near(angle: Any, prev: Any) -> Any:
     """(angle + the multiple of 360 nearest prev, the distance (deg) of angle - prev from a tie)."""
     if prev is None:
         return angle, mpmath.inf
@@ -65,7 +68,7 @@ def _near(angle, prev):
     return angle - 360 * m, 360 * abs(abs(y - m) - mpmath.mpf(0.5))
 
 
-def _orthonormal(R, tol):
+def _orthonormal(R: Any, tol: Any) -> Any:
     """(orthonormal with det > 0, the distance of max |R^T R - I| from tol)."""
     M = mpmath.matrix([R[0:3], R[3:6], R[6:9]])
     G = M.T * M - mpmath.eye(3)
@@ -73,7 +76,7 @@ def _orthonormal(R, tol):
     return worst <= tol and mpmath.det(M) > 0, abs(worst - tol)
 
 
-def world_angles(mref, args, precision):
+def world_angles(mref: Any, args: Any, precision: Any) -> Any:
     u = UNIT_ROUNDOFF[precision]
     n = _axes(mref)
     with mpmath.workdps(40):
@@ -89,8 +92,8 @@ def world_angles(mref, args, precision):
             other = (principal[0] + 180, 180 - principal[1], principal[2] + 180)
         else:
             g = mpmath.sqrt(R[2] ** 2 + R[8] ** 2)
-            principal = (deg(mpmath.atan2(-R[5], g)), deg(mpmath.atan2(R[2], R[8])))
-            other = (180 - principal[0], principal[1] + 180)
+            principal = (deg(mpmath.atan2(-R[5], g)), deg(mpmath.atan2(R[2], R[8])))  # type: ignore[assignment]
+            other = (180 - principal[0], principal[1] + 180)  # type: ignore[assignment]
         ties = []  # (distance from a decision's threshold, its scale in units of size)
         gimbal = abs(g - GIMBAL)
         if g > GIMBAL:

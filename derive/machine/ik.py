@@ -6,6 +6,7 @@ subproblems, every branch explicit; and the rigid tool's four branches.  ``m`` i
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import sympy as sp
 
@@ -206,7 +207,7 @@ def nonnegative(x):
     return sp.Piecewise((x, x > 0), (0, True))
 
 
-def box_conditions(geo, direction, rho, r):
+def box_conditions(geo: Any, direction: Any, rho: Any, r: Any) -> tuple[Any, ...]:
     """The (r, alpha, beta) box as conditions on r and on a vector along p."""
     g = geo
     X, Y, Z = direction

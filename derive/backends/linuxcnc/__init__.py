@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from typing import Any
 
 from ... import __version__
 from ...conventions.status import DEFINED
@@ -91,14 +92,14 @@ def render(ctx: RenderContext) -> dict[str, bytes]:
     return {f"{FOLDER}/{rel}": data for rel, data in files.items()}
 
 
-def folder(geo, c_files: dict[str, bytes], kernels, banner: dict) -> dict[str, bytes]:
+def folder(geo: Any, c_files: dict[str, bytes], kernels: Any, banner: dict[str, Any]) -> dict[str, bytes]:
     """The files of the folder, from the generated C (``c_files``) and Python module (``kernels``)."""
     name = geo.name
     header, source = f"c/{name}.h", f"c/{name}.c"
     kind = MachineKind.of(geo)
     mach = configuration(geo, kernels) if kind is MachineKind.PARALLEL else whole.configuration(geo, kernels)
     env = environment()
-    ctx = dict(
+    ctx: dict[str, Any] = dict(
         banner,
         machine=mach,
         kind=kind,

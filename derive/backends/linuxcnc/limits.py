@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ...conventions.errors import UsageError
+from ...conventions.status import Status
 from ...kernels import dk_newton
 
 JOINT_MARGIN_MM = 1.0  # joint soft limits: the leg lengths' extremes over the workspace box, +- this
@@ -40,7 +42,7 @@ class Joint:
     home: float  # the joint value at the home pose (HOME = HOME_OFFSET)
     max_velocity: float
     max_acceleration: float
-    extremes: tuple  # legs: (q_min, x at q_min, q_max, x at q_max) over the workspace box; wrist: ()
+    extremes: tuple[Any, ...]  # legs: (q_min, x at q_min, q_max, x at q_max) over the workspace box; wrist: ()
 
 
 @dataclass(frozen=True)
@@ -72,14 +74,14 @@ class Configuration:
 # --- the machine: limits from the generated kernels ------------------------------------------------
 
 
-def _box_grid(geo, n):
+def _box_grid(geo: Any, n: Any) -> Any:
     lo = (geo.r_range[0], geo.alpha_range[0], geo.beta_range[0])
     hi = (geo.r_range[1], geo.alpha_range[1], geo.beta_range[1])
     axes = [np.linspace(lo[i], hi[i], n[i]) for i in range(3)]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3), np.array(lo), np.array(hi)
 
 
-def _leg_extremes(geo, py):
+def _leg_extremes(geo: Any, py: Any) -> Any:
     """Per leg (q_min, x_min, q_max, x_max) over the (r, alpha, beta) box: the grid's best point,
     then a zooming local search around it (the extremes sit on faces, edges or corners, where a
     grid with the bounds finds them to second order; the zoom removes most of what is left)."""
@@ -108,7 +110,7 @@ def _leg_extremes(geo, py):
     return out
 
 
-def box_candidates(lo, hi):
+def box_candidates(lo: Any, hi: Any) -> Any:
     """The 27 points of each box whose coordinates are each the lower bound, the upper bound or
     the bound nearest to 0.  The box lies in the workspace exactly when all of them do: the
     constraints that are convex in p (r <= r_max, the alpha wedge, beta >= beta_min >= 0, ...)
@@ -123,14 +125,14 @@ def box_candidates(lo, hi):
     return np.stack([opts[..., pick[:, k], k] for k in range(3)], axis=-1)  # (..., 27, 3)
 
 
-def box_inside(py, lo, hi) -> np.ndarray:
+def box_inside(py: Any, lo: Any, hi: Any) -> np.ndarray:
     """True where the box [lo, hi] lies in the workspace (the generated ik_p says OK at the 27
     points of :func:`box_candidates`)."""
     _, status = py.ik_p(box_candidates(lo, hi), return_status=True)
-    return np.all(status == 0, axis=-1)
+    return np.asarray(np.all(status == Status.OK, axis=-1))
 
 
-def largest_box(geo, py, centre, inside=None, radial=0.0, shrink=None):
+def largest_box(geo: Any, py: Any, centre: Any, inside: Any = None, radial: Any = 0.0, shrink: Any = None) -> Any:
     """The largest axis-aligned box found of the form [cx -+ X] x [cy -+ Y] x [z_lo, z_hi] with the
     home pose c at least HOME_CLEARANCE_MM inside it after the margin and the rounding: a grid
     over z_lo, z_hi and the aspect X : Y, bisection on the size for each, then the same on a
@@ -158,7 +160,7 @@ def largest_box(geo, py, centre, inside=None, radial=0.0, shrink=None):
         th = np.linspace(spans[2][0], spans[2][1], BOX_GRID_ASPECT)
         ZL, ZH, TH = (g.ravel() for g in np.meshgrid(zl, zh, th, indexing="ij"))
 
-        def box(s, TH=TH, ZL=ZL, ZH=ZH):  # this iteration's grid
+        def box(s: Any, TH: Any = TH, ZL: Any = ZL, ZH: Any = ZH) -> Any:  # this iteration's grid
             X, Y = s * np.cos(TH), s * np.sin(TH)
             return (np.stack([cx - X, cy - Y, ZL], axis=-1), np.stack([cx + X, cy + Y, ZH], axis=-1))
 
@@ -181,20 +183,21 @@ def largest_box(geo, py, centre, inside=None, radial=0.0, shrink=None):
             (max(z_above, zh_k - dzh), min(z_ceil, zh_k + dzh)),
             (max(0.02, th_k - dth), min(math.pi / 2 - 0.02, th_k + dth)),
         )
+    assert best is not None  # the search runs at least once
     return best[1], best[2]
 
 
-def inward(lo, hi):
+def inward(lo: Any, hi: Any) -> Any:
     lo = np.ceil((np.asarray(lo) + AXIS_MARGIN_MM) / AXIS_ROUND_MM) * AXIS_ROUND_MM
     hi = np.floor((np.asarray(hi) - AXIS_MARGIN_MM) / AXIS_ROUND_MM) * AXIS_ROUND_MM
     return lo + 0.0, hi + 0.0  # + 0.0: no negative zeros in the files
 
 
-def _ceil_to(v, unit):
+def _ceil_to(v: Any, unit: Any) -> Any:
     return math.ceil(v / unit) * unit
 
 
-def configuration(geo, py) -> Configuration:
+def configuration(geo: Any, py: Any) -> Configuration:
     """Joints, axes and home of the simulation configuration, from the generated Python
     kernels ``py`` of the geometry ``geo``."""
     home = tuple(float(v) for v in dk_newton.centre(geo))
@@ -212,10 +215,11 @@ def configuration(geo, py) -> Configuration:
     joints = leg_joints(geo, py, q_home)
     axes = tuple(Axis(letter, float(lo[k]), float(hi[k]), home[k]) for k, letter in enumerate("XYZ"))
     x_home = py.x_of_p(np.array(home))
-    return Configuration(tuple(joints), axes, home, degrees_x(x_home), SIM_VELOCITY, SIM_ACCELERATION)
+    home_p = (float(home[0]), float(home[1]), float(home[2]))
+    return Configuration(tuple(joints), axes, home_p, degrees_x(x_home), SIM_VELOCITY, SIM_ACCELERATION)
 
 
-def leg_joints(geo, py, q_home) -> list[Joint]:
+def leg_joints(geo: Any, py: Any, q_home: Any) -> list[Joint]:
     """Joints 0, 1, 2: the legs, with limits holding every leg length of the workspace box."""
     # joint speed: |dq_i/dt| <= |row i of J^-1| |v|; the rows' largest norm over the box
     x, _, _ = _box_grid(geo, (11, 21, 21))
@@ -240,5 +244,5 @@ def leg_joints(geo, py, q_home) -> list[Joint]:
     return joints
 
 
-def degrees_x(x):
+def degrees_x(x: Any) -> Any:
     return (float(x[0]), math.degrees(float(x[1])), math.degrees(float(x[2])))

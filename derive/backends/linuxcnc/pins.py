@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 
 class MachineKind(Enum):
@@ -17,7 +18,7 @@ class MachineKind(Enum):
     WRIST = "wrist"  # a three-axis wrist: A, B, C
 
     @classmethod
-    def of(cls, geo) -> MachineKind:
+    def of(cls, geo: Any) -> MachineKind:
         if geo.wrist is not None:
             return cls.WRIST if len(geo.wrist) == 3 else cls.HEAD
         return cls.RIGID_TOOL if geo.tool is not None else cls.PARALLEL

@@ -23,6 +23,7 @@ box (:func:`_check_reach`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -72,23 +73,23 @@ class Whole:
     # for a rigid tool the [tool] position t0 in frame 3
     cone_deg: float
     c_limits: tuple[float, float] | None
-    shift: tuple[tuple, tuple]  # componentwise min and max of R d over the orientations (mm)
-    wrist_box: tuple[tuple, tuple]  # the wrist centre's box the tool-point box comes from (mm)
-    home_joints: tuple  # legs (mm), wrist (deg)
-    home_world: tuple  # X, Y, Z (mm), A, B[, C] (deg)
+    shift: tuple[tuple[float, ...], tuple[float, ...]]  # componentwise min and max of R d over the orientations (mm)
+    wrist_box: tuple[tuple[float, ...], tuple[float, ...]]  # the wrist centre's box the tool-point box comes from (mm)
+    home_joints: tuple[Any, ...]  # legs (mm), wrist (deg)
+    home_world: tuple[Any, ...]  # X, Y, Z (mm), A, B[, C] (deg)
     reach_checks: int  # tool_ik calls of the wrist check
 
 
-def orientations(py, n: int, grid) -> np.ndarray:
+def orientations(py: Any, n: int, grid: Any) -> np.ndarray:
     """Rotations on an (A, B, C) grid over the axis limits (a two-axis head: (A, B)), (k, 3, 3), by
     the generated world_rotation."""
     ab = np.linspace(-CONE_DEG, CONE_DEG, grid[0])
     cs = np.linspace(*C_LIMITS_DEG, grid[2]) if n == 3 else np.zeros(1)
     A, B, C = (g.ravel() for g in np.meshgrid(ab, np.linspace(-CONE_DEG, CONE_DEG, grid[1]), cs, indexing="ij"))
-    return py.world_rotation(np.stack([A, B, C] if n == 3 else [A, B], axis=-1))
+    return np.asarray(py.world_rotation(np.stack([A, B, C] if n == 3 else [A, B], axis=-1)))
 
 
-def tool_offset(geo) -> tuple[float, np.ndarray]:
+def tool_offset(geo: Any) -> tuple[float, np.ndarray]:
     """(h, d): the wrist centre's height on the platform's z axis, and the tool point seen from it
     in the tool frame (constant: P - W = R_tool R_tool0^T (t - c))."""
     h, _ = wrist_centre(geo.wrist)
@@ -96,10 +97,10 @@ def tool_offset(geo) -> tuple[float, np.ndarray]:
     return h, np.array(geo.tool.rotation).T @ t
 
 
-def _inside_w(py, h):
+def _inside_w(py: Any, h: Any) -> Any:
     """The 27-point box test in the wrist centre's space: W -> p = W (|W| - h) / |W|, then ik_p."""
 
-    def inside(lo, hi):
+    def inside(lo: Any, hi: Any) -> Any:
         w = box_candidates(lo, hi)
         n = np.linalg.norm(w, axis=-1, keepdims=True)
         _, status = py.ik_p(w * (n - h) / n, return_status=True)
@@ -108,7 +109,7 @@ def _inside_w(py, h):
     return inside
 
 
-def reach(py, points, rots, n: int):
+def reach(py: Any, points: Any, rots: Any, n: int) -> Any:
     """tool_ik's status at every point with every rotation, (m, k)."""
     P = np.broadcast_to(points[:, None, :], (len(points), len(rots), 3))
     R = np.broadcast_to(rots[None], (len(points),) + rots.shape)
@@ -117,7 +118,7 @@ def reach(py, points, rots, n: int):
     return status
 
 
-def box_points(lo, hi, k: int) -> np.ndarray:
+def box_points(lo: Any, hi: Any, k: int) -> np.ndarray:
     """The 27 candidate points of the box and k x k points on each face."""
     t = np.linspace(0.0, 1.0, k)
     u, v = (g.ravel() for g in np.meshgrid(t, t, indexing="ij"))
@@ -131,7 +132,7 @@ def box_points(lo, hi, k: int) -> np.ndarray:
     return np.vstack(pts)
 
 
-def _check_reach(geo, py, n, points, what):
+def _check_reach(geo: Any, py: Any, n: Any, points: Any, what: Any) -> Any:
     rots = orientations(py, n, CHECK_ORIENT)
     status = reach(py, points, rots, n)
     bad = ~np.isin(status, (0, 2))  # SINGULAR is accepted: tool_ik writes a pose-exact result
@@ -148,7 +149,7 @@ def _check_reach(geo, py, n, points, what):
     return status.size
 
 
-def _home_joints(geo, py, q_home):
+def _home_joints(geo: Any, py: Any, q_home: Any) -> Any:
     angles = [
         0.0 if a.limits_deg[0] <= 0.0 <= a.limits_deg[1] else 0.5 * (a.limits_deg[0] + a.limits_deg[1])
         for a in geo.wrist
@@ -165,7 +166,7 @@ def _home_joints(geo, py, q_home):
     return [float(v) for v in q_home] + angles, T
 
 
-def precheck(geo) -> None:
+def precheck(geo: Any) -> None:
     """What can be refused before any kernel is rendered: a three-axis wrist whose first or last
     axis cannot turn a full circle."""
     if geo.wrist is None:
@@ -183,14 +184,14 @@ def precheck(geo) -> None:
                 )
 
 
-def _rigid_ok(py, points):
+def _rigid_ok(py: Any, points: Any) -> Any:
     """The rigid tool_ik's status is OK at every point (..., m, 3) (T's rotation: the identity)."""
     T = np.concatenate([points, np.broadcast_to(np.eye(3).ravel(), points.shape[:-1] + (9,))], axis=-1)
     _, status = py.tool_ik(T, return_status=True)
     return np.all(status == 0, axis=-1)
 
 
-def rigid_configuration(geo, py) -> Configuration:
+def rigid_configuration(geo: Any, py: Any) -> Configuration:
     """Joints, axes and home of a rigid tool's configuration ([tool] without [wrist]): X, Y, Z the
     tool point, joints the legs.  The box is the largest found (:func:`limits.largest_box`, the r
     range shifted by the tool's z offset) whose 27 candidate points the rigid tool_ik reaches
@@ -227,7 +228,7 @@ def rigid_configuration(geo, py) -> Configuration:
         n=0,
         letters="",
         h=0.0,
-        d=tuple(float(v) for v in t0),
+        d=(float(t0[0]), float(t0[1]), float(t0[2])),
         cone_deg=0.0,
         c_limits=None,
         shift=((0.0,) * 3, (0.0,) * 3),
@@ -236,13 +237,13 @@ def rigid_configuration(geo, py) -> Configuration:
         home_world=tuple(a.home for a in axes),
         reach_checks=int(2 * len(points)),
     )
-    home = tuple(float(v) for v in centre)
+    home = (float(centre[0]), float(centre[1]), float(centre[2]))
     return Configuration(
         tuple(joints), tuple(axes), home, degrees_x(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION, whole=facts
     )
 
 
-def configuration(geo, py) -> Configuration:
+def configuration(geo: Any, py: Any) -> Configuration:
     """Joints, axes and home of the whole machine's configuration (a rigid tool: :func:`rigid_configuration`)."""
     precheck(geo)
     if geo.wrist is None:
@@ -307,7 +308,7 @@ def configuration(geo, py) -> Configuration:
         n=n,
         letters="ABC" if n == 3 else "AB",
         h=float(h),
-        d=tuple(float(v) for v in d),
+        d=(float(d[0]), float(d[1]), float(d[2])),
         cone_deg=CONE_DEG,
         c_limits=C_LIMITS_DEG if n == 3 else None,
         shift=(tuple(float(v) for v in s_lo), tuple(float(v) for v in s_hi)),
@@ -316,7 +317,7 @@ def configuration(geo, py) -> Configuration:
         home_world=tuple(a.home for a in axes),
         reach_checks=int(checks),
     )
-    home = tuple(float(v) for v in centre)
+    home = (float(centre[0]), float(centre[1]), float(centre[2]))
     return Configuration(
         tuple(joints), tuple(axes), home, degrees_x(py.x_of_p(centre)), SIM_VELOCITY, SIM_ACCELERATION, whole=facts
     )
