@@ -28,6 +28,7 @@ import pytest
 
 from derive import geometry, output, pipeline, runtime
 from derive.backends import linuxcnc
+from derive.envelope import whole as envelope
 from derive.headless import world
 from tests import docs_facts
 from tests.conftest import GENERATED, ROOT, SKEWED, run_cli, shared
@@ -837,7 +838,7 @@ class WholeConfig(Config):
     def accepted(self, T, q, status):
         """Where the module accepts tool_ik's result: OK, or SINGULAR with the joints written giving
         an OK tool_pose (tool_ik reports SINGULAR before OUTSIDE_WORKSPACE)."""
-        h, d = linuxcnc.whole.tool_offset(self.geo)
+        h, d = envelope.tool_offset(self.geo)
         W = T[..., :3] - np.einsum("...ij,j->...i", T[..., 3:].reshape(T.shape[:-1] + (3, 3)), d)
         n = np.linalg.norm(W, axis=-1, keepdims=True)
         _, pose = self.py.tool_pose(W * (n - h) / n, q[..., 3:], return_status=True)
@@ -895,12 +896,12 @@ def test_whole_machine_configuration(name, whole):
             assert sec["TYPE"] == "ANGULAR" and float(sec["HOME"]) == 0.0
             assert (float(sec["MIN_LIMIT"]), float(sec["MAX_LIMIT"])) == tuple(axis.limits_deg)
         assert sec["HOME"] == sec["HOME_OFFSET"] and sec["HOME_SEARCH_VEL"] == "0.0"
-    cone = linuxcnc.whole.CONE_DEG
+    cone = envelope.CONE_DEG
     for letter in "AB":
         assert (float(ini[f"AXIS_{letter}"]["MIN_LIMIT"]), float(ini[f"AXIS_{letter}"]["MAX_LIMIT"])) == (-cone, cone)
     assert ("AXIS_C" in ini) == (n == 3)
     if n == 3:
-        assert (float(ini["AXIS_C"]["MIN_LIMIT"]), float(ini["AXIS_C"]["MAX_LIMIT"])) == linuxcnc.whole.C_LIMITS_DEG
+        assert (float(ini["AXIS_C"]["MIN_LIMIT"]), float(ini["AXIS_C"]["MAX_LIMIT"])) == envelope.C_LIMITS_DEG
     T, _, st = cfg.py.tool_fk(np.r_[q_home, np.zeros(n)], return_status=True)
     assert st == 0
     home = cfg.home()
@@ -923,8 +924,8 @@ def test_whole_machine_configuration(name, whole):
 
 
 def _orientations(n, k_ab, k_c):
-    ab = np.linspace(-linuxcnc.whole.CONE_DEG, linuxcnc.whole.CONE_DEG, k_ab)
-    c = np.linspace(*linuxcnc.whole.C_LIMITS_DEG, k_c) if n == 3 else np.zeros(1)
+    ab = np.linspace(-envelope.CONE_DEG, envelope.CONE_DEG, k_ab)
+    c = np.linspace(*envelope.C_LIMITS_DEG, k_c) if n == 3 else np.zeros(1)
     A, B, C = (g.ravel() for g in np.meshgrid(ab, ab, c, indexing="ij"))
     return np.stack([A, B, C][:n], axis=-1)
 
@@ -942,7 +943,7 @@ def test_whole_machine_box_is_reachable_with_every_orientation(name, whole):
     rng = np.random.default_rng(8)
     pts = np.vstack([_faces(lo, hi, 9), lo + (hi - lo) * rng.random((600, 3))])
     R = cfg.rotation(_orientations(cfg.n, 7, 13))
-    st = linuxcnc.whole.reach(cfg.py, pts, R, cfg.n)
+    st = envelope.reach(cfg.py, pts, R, cfg.n)
     assert np.all(np.isin(st, (0, 2))), np.unique(st, return_counts=True)
     corners = cfg.rotation(_orientations(cfg.n, 2, 73))
     slack = {}
@@ -955,7 +956,7 @@ def test_whole_machine_box_is_reachable_with_every_orientation(name, whole):
                 moved[k] += sign * (grow + 10.0)
                 face = _faces(g_lo, g_hi, 5)
                 face = face[np.isclose(face[:, k], moved[k])]
-                if not np.all(np.isin(linuxcnc.whole.reach(cfg.py, face, corners, cfg.n), (0, 2))):
+                if not np.all(np.isin(envelope.reach(cfg.py, face, corners, cfg.n), (0, 2))):
                     break
                 grow += 10.0
             slack[f"{axis}_{side}"] = grow
@@ -1031,8 +1032,8 @@ class WholeModule(Module):
 
 def _random_world(cfg, m, rng):
     lo, hi = cfg.axis_box()
-    cone = linuxcnc.whole.CONE_DEG
-    ang = np.column_stack([rng.uniform(-cone, cone, (m, 2)), rng.uniform(*linuxcnc.whole.C_LIMITS_DEG, m)])
+    cone = envelope.CONE_DEG
+    ang = np.column_stack([rng.uniform(-cone, cone, (m, 2)), rng.uniform(*envelope.C_LIMITS_DEG, m)])
     return np.column_stack([lo + (hi - lo) * rng.random((m, 3)), ang[:, : cfg.n]])
 
 
@@ -1057,7 +1058,7 @@ def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, t
     q_py, st = cfg.py.tool_ik(T, cfg.to_kernel(ref), return_status=True)
     q_py_deg = q_py.copy()
     q_py_deg[:, 3:] = np.degrees(q_py[:, 3:])
-    turned = np.any(np.abs(q_py_deg[:, 3:] - ref[:, 3:]) > linuxcnc.whole.TURN_LIMIT_DEG, axis=1)
+    turned = np.any(np.abs(q_py_deg[:, 3:] - ref[:, 3:]) > envelope.TURN_LIMIT_DEG, axis=1)
     accept = cfg.accepted(T, q_py, st) & ~turned
     worst = {"inverse_mm": 0.0, "inverse_deg": 0.0}
     got_joints = []
@@ -1216,7 +1217,7 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
     assert np.all(world[:, :3] >= lo - 1e-9) and np.all(world[:, :3] <= hi + 1e-9)
     jlo, jhi = cfg.joint_limits()
     assert np.all(coarse >= jlo) and np.all(coarse <= jhi)
-    cone = linuxcnc.whole.CONE_DEG
+    cone = envelope.CONE_DEG
     assert np.all(np.abs(world[:, 3:5]) <= cone + 1e-9)
     spread = (world[:, :3].max(axis=0) - world[:, :3].min(axis=0)) / (hi - lo)
     assert np.all(spread >= 0.75), spread
@@ -1281,7 +1282,7 @@ def test_rigid_tool_configuration(rigid):
     assert all(ini[f"JOINT_{j}"]["TYPE"] == "LINEAR" for j in range(3))
     assert "rigid_tool_ik(T, out)" in kins and '"%s.tool-length"' in kins and "rigid_tool_fk" not in kins
     assert "inv-singular" not in kins and "fwd-a" not in kins
-    centre = np.array(linuxcnc.whole.dk_newton.centre(cfg.geo))
+    centre = np.array(envelope.dk_newton.centre(cfg.geo))
     T_home = cfg.py.tool_pose(centre)
     np.testing.assert_allclose(cfg.home(), T_home[:3], atol=1e-12)
     q_home = [float(ini[f"JOINT_{j}"]["HOME"]) for j in range(3)]
@@ -1306,11 +1307,11 @@ def test_rigid_tool_box_is_reachable(rigid):
     cfg = rigid
     lo, hi = cfg.axis_box()
     rng = np.random.default_rng(7)
-    pts = np.vstack([linuxcnc.whole.box_points(lo, hi, 41), lo + (hi - lo) * rng.random((20000, 3))])
+    pts = np.vstack([envelope.box_points(lo, hi, 41), lo + (hi - lo) * rng.random((20000, 3))])
     _, st = cfg.py.tool_ik(_rigid_T(pts), return_status=True)
     assert np.all(st == 0), pts[st != 0][:5]
     # and the box is not needlessly small: 5 mm beyond it some face point is not reached
-    _, st = cfg.py.tool_ik(_rigid_T(linuxcnc.whole.box_points(lo - 5.0, hi + 5.0, 41)), return_status=True)
+    _, st = cfg.py.tool_ik(_rigid_T(envelope.box_points(lo - 5.0, hi + 5.0, 41)), return_status=True)
     assert np.any(st != 0)
 
 
@@ -1334,10 +1335,10 @@ def test_rigid_tool_length_solve_converges(rigid):
         n = np.linalg.norm(P, axis=1, keepdims=True)
         p = P * (n - t0z - L) / n
         steps = np.full(len(p), -1)
-        for i in range(linuxcnc.whole.RIGID_FP_MAX_ITER + 1):
+        for i in range(envelope.RIGID_FP_MAX_ITER + 1):
             T = py.tool_pose(p)
             Q = T[:, :3] + L * T[:, [5, 8, 11]]
-            done = (np.max(np.abs(P - Q), axis=1) <= float(linuxcnc.whole.RIGID_FP_TOL)) & (steps < 0)
+            done = (np.max(np.abs(P - Q), axis=1) <= float(envelope.RIGID_FP_TOL)) & (steps < 0)
             steps[done] = i
             p = p + (P - Q)
         assert np.all(steps >= 0) and np.max(np.abs(p - p_true)) < 1e-9, L

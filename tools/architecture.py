@@ -46,9 +46,25 @@ UNITS: list[tuple[str, str, set[str]]] = [
     ("autodiff", "the kernels as differentiable CasADi functions", {"kernels", "lowering", "model"}),
     ("paper", "the printed equations, their check against the model, Table I", {"model"}),
     (
+        "envelope",
+        "the machine's joint ranges, home pose and axis box for a controller, from its kernels",
+        {"conventions", "geometry", "kernels"},
+    ),
+    (
         "backends",
         "one printer and template folder per output (c, python, casadi, report, linuxcnc)",
-        {"autodiff", "conventions", "derive", "geometry", "kernels", "lowering", "model", "output", "paper"},
+        {
+            "autodiff",
+            "conventions",
+            "derive",
+            "envelope",
+            "geometry",
+            "kernels",
+            "lowering",
+            "model",
+            "output",
+            "paper",
+        },
     ),
     (
         "pipeline",

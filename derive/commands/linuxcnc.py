@@ -26,7 +26,8 @@ def parser(sub):
 
 
 def run(args, geo) -> int:
-    from ..backends.linuxcnc import FOLDER, whole
+    from ..backends.linuxcnc import FOLDER
+    from ..envelope import whole
     from ..pipeline import generate
 
     whole.precheck(geo)  # a geometry it cannot configure: exit 2, naming the key

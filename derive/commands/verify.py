@@ -56,7 +56,7 @@ def _configuration(out: Path, geo, geometry_file: Path) -> Path:
     """OUT/linuxcnc of this geometry: reused when OUT holds it, else generated (OUT new or empty,
     or OUT ours of this geometry without linuxcnc/)."""
     from ..backends.linuxcnc import FOLDER as LCNC
-    from ..backends.linuxcnc import whole
+    from ..envelope import whole
     from ..pipeline import generate
 
     whole.precheck(geo)

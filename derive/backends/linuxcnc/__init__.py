@@ -11,10 +11,10 @@ derive linuxcnc`` rewrites it alone.  The folder has its own ``manifest.json``:
   from the workspace centre if that fails, each attempt at most :data:`FORWARD_MAX_ITER` steps.
 * ``<name>.ini``, ``<name>.hal``, ``<name>.tbl``, ``<name>.var``: a simulation configuration
   (simulated motors: each joint's command loops back as its feedback), with the limits
-  :func:`.limits.configuration` computes from the geometry with the generated Python kernels.
+  :func:`derive.envelope.parallel.configuration` computes from the geometry with the generated Python kernels.
 * ``README.md``: installing the module into one's own LinuxCNC and adapting the configuration.
 
-For a geometry with a ``[wrist]`` the folder configures the whole machine (:mod:`.whole`: joints,
+For a geometry with a ``[wrist]`` the folder configures the whole machine (:mod:`derive.envelope.whole`: joints,
 axes, home and the tool-point box; ``templates/linuxcnc/kins_wrist.c.j2``: the module on
 ``tool_ik`` and ``tool_fk``): X, Y, Z the tool point (moved by the ``<name>kins.tool-length`` pin
 along the tool axis), A, B, C in degrees with R_tool = Rz(C) Ry(B) Rx(A) for a three-axis wrist,
@@ -23,7 +23,7 @@ For a rigid tool (a ``[tool]`` without a ``[wrist]``) the same module template s
 wrist (:func:`.whole.rigid_configuration`): X, Y, Z the tool point (the pin as above), three joints the
 leg readings, kinematicsInverse ``<name>_tool_ik`` (at a tool length L != 0 a fixed-point solve
 for the platform position, then ``<name>_ik_p``), kinematicsForward ``<name>_dk_newton`` then
-``<name>_tool_pose``.  The 3-axis machine's limits are in :mod:`.limits`.  A geometry it cannot
+``<name>_tool_pose``.  The 3-axis machine's limits are in :mod:`derive.envelope.parallel`.  A geometry it cannot
 configure (a three-axis wrist whose first or last axis cannot turn a full circle, no box around
 the home pose) raises :class:`~derive.backends.common.NotServed` naming the key: ``regenerate`` leaves
 ``linuxcnc/`` out, ``python -m derive linuxcnc`` exits 2.
@@ -38,12 +38,8 @@ from typing import Any
 
 from ... import __version__
 from ...conventions.status import DEFINED
-from ...kernels import dk_newton
-from ...output import MANIFEST, MARKER, as_bytes
-from .. import c
-from ..common import RenderContext, environment
-from . import whole
-from .limits import (  # noqa: F401
+from ...envelope import whole
+from ...envelope.parallel import (  # noqa: F401
     AXIS_CHECK_MM,
     AXIS_MARGIN_MM,
     AXIS_ROUND_MM,
@@ -56,6 +52,10 @@ from .limits import (  # noqa: F401
     box_inside,
     configuration,
 )
+from ...kernels import dk_newton
+from ...output import MANIFEST, MARKER, as_bytes
+from .. import c
+from ..common import NotServed, RenderContext, environment
 from .pins import MachineKind, pins
 
 NAME = FOLDER = "linuxcnc"
@@ -83,12 +83,17 @@ def _exact(v: float) -> str:
 def render(ctx: RenderContext) -> dict[str, bytes]:
     """Every file of ``linuxcnc/``: the module and the configuration, on the C backend's kernels
     (copied beside the module unchanged), with limits computed from the generated Python kernels
-    that the pipeline supplies (``ctx.numeric``).
-    Raises :class:`whole.NotServed` (naming the key) for a geometry it cannot configure."""
-    whole.precheck(ctx.geo)
+    that the pipeline supplies (``ctx.numeric``), by the machine's envelope (:mod:`derive.envelope`).
+    Raises :class:`NotServed` (naming the key) for a geometry it cannot configure."""
     if ctx.numeric is None:
         raise ValueError("the LinuxCNC backend reads the generated Python kernels from the render context")
-    files = folder(ctx.geo, {k: as_bytes(v) for k, v in c.render(ctx).items()}, ctx.numeric, ctx.template_context([]))
+    try:
+        whole.precheck(ctx.geo)
+        files = folder(
+            ctx.geo, {k: as_bytes(v) for k, v in c.render(ctx).items()}, ctx.numeric, ctx.template_context([])
+        )
+    except whole.NotConfigurable as exc:
+        raise NotServed(exc.key, exc.problem, exc.source) from None
     return {f"{FOLDER}/{rel}": data for rel, data in files.items()}
 
 

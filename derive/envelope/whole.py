@@ -14,7 +14,7 @@ The tool-point box: every tool point P in it, with every orientation R that the 
 limits allow, is reachable.  The wrist centre is W = P - R d (d: the tool point seen from the wrist
 centre, in the tool frame), and p = W (|W| - h) / |W| (the wrist centre lies on the radial link's
 axis, h beyond O_3).  So W ranges over the workspace box with r shifted by h, which has the same
-kind of bounds as p's (the 27-point test of :func:`limits.box_inside` applies), and P lies in the
+kind of bounds as p's (the 27-point test of :func:`.parallel.box_inside` applies), and P lies in the
 box when [P - max R d, P - min R d] (componentwise, over the orientations) lies in W's box.  The
 wrist's own limits are then checked with the generated tool_ik at points and orientations of the
 box (:func:`_check_reach`).
@@ -27,10 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from ...geometry import wrist_centre
-from ...kernels import dk_newton, tool_point
-from ..common import NotServed
-from .limits import (
+from ..geometry import GeometryError, wrist_centre
+from ..kernels import dk_newton, tool_point
+from .parallel import (
     AXIS_CHECK_MM,
     AXIS_MARGIN_MM,
     HOME_CLEARANCE_MM,
@@ -45,6 +44,12 @@ from .limits import (
     largest_box,
     leg_joints,
 )
+
+
+class NotConfigurable(GeometryError):
+    """A geometry the envelope cannot be computed for (the message names the key): no controller
+    configuration of it can be made."""
+
 
 CONE_DEG = 30.0  # A and B limits: -+ this (the tool axis within about 41 deg of frame 0's z)
 C_LIMITS_DEG = (-180.0, 180.0)  # C limits (three-axis wrist): one turn, no wrap
@@ -138,7 +143,7 @@ def _check_reach(geo: Any, py: Any, n: Any, points: Any, what: Any) -> Any:
     bad = ~np.isin(status, (0, 2))  # SINGULAR is accepted: tool_ik writes a pose-exact result
     if np.any(bad):
         i, k = np.argwhere(bad)[0]
-        raise NotServed(
+        raise NotConfigurable(
             "wrist.axes",
             f"the LinuxCNC configuration needs every orientation with A, B within -+"
             f"{CONE_DEG:g} deg{' and any C' if n == 3 else ''} at every tool point of its box, but "
@@ -157,7 +162,7 @@ def _home_joints(geo: Any, py: Any, q_home: Any) -> Any:
     joints = np.r_[q_home, np.radians(angles)]
     T, _, status = py.tool_fk(joints, return_status=True)
     if int(status) != 0:
-        raise NotServed(
+        raise NotConfigurable(
             "wrist.axes",
             f"the home pose (legs at the workspace centre, wrist angles {angles} deg) "
             f"gives tool_fk status {int(status)}",
@@ -175,7 +180,7 @@ def precheck(geo: Any) -> None:
         for k in (0, 2):
             lo, hi = geo.wrist[k].limits_deg
             if hi - lo < 360.0:
-                raise NotServed(
+                raise NotConfigurable(
                     f"wrist.axes[{k}].limits_deg",
                     "the LinuxCNC configuration needs the first and last "
                     "wrist axes to turn a full circle (limits spanning >= 360 deg), so that every C and "
@@ -193,7 +198,7 @@ def _rigid_ok(py: Any, points: Any) -> Any:
 
 def rigid_configuration(geo: Any, py: Any) -> Configuration:
     """Joints, axes and home of a rigid tool's configuration ([tool] without [wrist]): X, Y, Z the
-    tool point, joints the legs.  The box is the largest found (:func:`limits.largest_box`, the r
+    tool point, joints the legs.  The box is the largest found (:func:`.parallel.largest_box`, the r
     range shifted by the tool's z offset) whose 27 candidate points the rigid tool_ik reaches
     (status OK), shrunk and rounded inward, then checked with tool_ik at the candidates and
     RIGID_CHECK_FACE x RIGID_CHECK_FACE points on each face, of the box and of the box grown by
@@ -201,7 +206,9 @@ def rigid_configuration(geo: Any, py: Any) -> Configuration:
     centre = np.array(dk_newton.centre(geo))
     q_home, st = py.ik_p(centre, return_status=True)
     if int(st) != 0:
-        raise NotServed("workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source)
+        raise NotConfigurable(
+            "workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source
+        )
     P_home = py.tool_pose(centre)[:3]
     t0 = np.array(geo.tool.position, float)
     w_lo, w_hi = largest_box(
@@ -216,7 +223,7 @@ def rigid_configuration(geo: Any, py: Any) -> Configuration:
         and np.all(lo + HOME_CLEARANCE_MM <= P_home)
         and np.all(P_home <= hi - HOME_CLEARANCE_MM)
     ):
-        raise NotServed(
+        raise NotConfigurable(
             "workspace",
             f"no tool-point box with {AXIS_MARGIN_MM} mm margin fits around the home tool "
             f"point {P_home.round(3).tolist()}",
@@ -253,12 +260,14 @@ def configuration(geo: Any, py: Any) -> Configuration:
     centre = np.array(dk_newton.centre(geo))
     q_home, st = py.ik_p(centre, return_status=True)
     if int(st) != 0:
-        raise NotServed("workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source)
+        raise NotConfigurable(
+            "workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source
+        )
     home_joints, T_home = _home_joints(geo, py, q_home)
     R_home = T_home[3:].reshape(3, 3)
     abc_home = tuple(float(v) for v in py.world_angles(R_home, None)) + ((0.0,) if n == 2 else ())
     if max(abs(abc_home[0]), abs(abc_home[1])) > CONE_DEG:
-        raise NotServed(
+        raise NotConfigurable(
             "tool.rotation",
             f"the home orientation A, B = {abc_home[:2]} deg lies outside -+{CONE_DEG:g} deg",
             geo.source,
@@ -275,7 +284,7 @@ def configuration(geo: Any, py: Any) -> Configuration:
     lo, hi = inward(w_lo + s_hi, w_hi + s_lo)
     ok = inside(lo - s_hi - AXIS_CHECK_MM, hi - s_lo + AXIS_CHECK_MM)
     if not (ok and np.all(lo + HOME_CLEARANCE_MM <= P_home) and np.all(P_home <= hi - HOME_CLEARANCE_MM)):
-        raise NotServed(
+        raise NotConfigurable(
             "workspace",
             f"no tool-point box with {AXIS_MARGIN_MM} mm margin fits around the home tool "
             f"point {P_home.round(3).tolist()} for A, B within -+{CONE_DEG:g} deg",

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from ...conventions.errors import UsageError
-from ...conventions.status import Status
-from ...kernels import dk_newton
+from ..conventions.errors import UsageError
+from ..conventions.status import Status
+from ..kernels import dk_newton
 
 JOINT_MARGIN_MM = 1.0  # joint soft limits: the leg lengths' extremes over the workspace box, +- this
 AXIS_MARGIN_MM = 1.0  # axis limits: the largest box found, shrunk by this on every side, then
