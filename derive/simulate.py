@@ -65,6 +65,7 @@ class Trajectory:
     qd: np.ndarray         # (n, 3) mm
     qd_dot: np.ndarray     # (n, 3) mm/s
     source: str
+    qd_ddot: np.ndarray | None = None   # (n, 3) mm/s^2 where known exactly (the case studies' cubics)
 
 
 @dataclass
@@ -107,8 +108,10 @@ def case_study(t: np.ndarray) -> Trajectory:
     c = CASE_CUBICS
     cubic = np.stack([((c[i, 0] * t + c[i, 1]) * t + c[i, 2]) * t + c[i, 3] for i in range(3)], axis=-1)
     slope = np.stack([(3 * c[i, 0] * t + 2 * c[i, 1]) * t + c[i, 2] for i in range(3)], axis=-1)
+    curve = np.stack([6 * c[i, 0] * t + 2 * c[i, 1] for i in range(3)], axis=-1)
     late = (t > CASE_SWITCH)[:, None]
-    return Trajectory(t, np.where(late, CASE_HOLD, cubic), np.where(late, 0.0, slope), "paper case study")
+    return Trajectory(t, np.where(late, CASE_HOLD, cubic), np.where(late, 0.0, slope), "paper case study",
+                      np.where(late, 0.0, curve))
 
 
 def mapped_case_study(module, geo, t: np.ndarray) -> tuple[Trajectory, np.ndarray, np.ndarray]:
@@ -123,9 +126,10 @@ def mapped_case_study(module, geo, t: np.ndarray) -> tuple[Trajectory, np.ndarra
     s = np.clip(t / CASE_SWITCH, 0.0, 1.0)
     shape = (3.0 - 2.0 * s) * s * s
     slope = 6.0 * (1.0 - s) * s / CASE_SWITCH
+    curve = np.where(t <= CASE_SWITCH, (6.0 - 12.0 * s) / CASE_SWITCH ** 2, 0.0)
     dq = q[1] - q[0]
     traj = Trajectory(t, q[0] + shape[:, None] * dq, slope[:, None] * dq,
-                      f"the paper's case study mapped into the workspace of '{geo.name}'")
+                      f"the paper's case study mapped into the workspace of '{geo.name}'", curve[:, None] * dq)
     return traj, p0, p1
 
 
