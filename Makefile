@@ -8,7 +8,7 @@ OUT      ?=
 OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check lint test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine
+.PHONY: help regenerate figures table1 workspace simulate check lint test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine dynamics
 FIRMWARE     := $(PY) tests/firmware/firmware.py --geometry $(GEOMETRY) $(OUTOPT)
 FUZZ_SECONDS ?= 60
 
@@ -35,6 +35,8 @@ help: ## list the targets
 	@echo "make cppcheck [GEOMETRY=...] [OUT=...]         cppcheck at warning level and MISRA C:2012 (fails on a required rule)"
 	@echo "make consumers [GEOMETRY=...] [OUT=...]        OUT/c from C++17, and through OUT/c/CMakeLists.txt (host, Cortex-M4F)"
 	@echo "make linuxcnc [GEOMETRY=...] [OUT=...]         rewrite OUT/linuxcnc: LinuxCNC kinematics module and simulation config"
+	@echo "make dynamics GEOMETRY=... [OUT=...] [TOOL_PATH=file.csv]  drive sizing with maps into OUT/dynamics (a geometry"
+	@echo "                                               with [dynamics]; the case study unless TOOL_PATH)"
 	@echo "make machine                                   the whole machine: both shipped wrist geometries regenerated into"
 	@echo "                                               build/<file stem>/ and checked (docs/machine.md)"
 
@@ -83,6 +85,9 @@ simulate: $(VENV)/.installed
 
 linuxcnc: $(VENV)/.installed
 	$(PY) -m derive linuxcnc --geometry $(GEOMETRY) $(OUTOPT)
+
+dynamics: $(VENV)/.installed
+	$(PY) -m derive dynamics --geometry $(GEOMETRY) $(OUTOPT) --map $(if $(TOOL_PATH),--tool-path $(TOOL_PATH))
 
 MACHINES := tricept_hp1_wrist tricept_hp1_ac_head
 machine: $(VENV)/.installed

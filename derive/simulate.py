@@ -104,7 +104,7 @@ def sample_times(dt: float, t_end: float) -> np.ndarray:
 
 
 def case_study(t: np.ndarray) -> Trajectory:
-    """q_d and its derivative at the times t, as printed."""
+    """q_d and its first two derivatives at the times t, as printed."""
     c = CASE_CUBICS
     cubic = np.stack([((c[i, 0] * t + c[i, 1]) * t + c[i, 2]) * t + c[i, 3] for i in range(3)], axis=-1)
     slope = np.stack([(3 * c[i, 0] * t + 2 * c[i, 1]) * t + c[i, 2] for i in range(3)], axis=-1)

@@ -176,11 +176,29 @@ def test_the_fit_errs_on_a_polynomial_by_the_stated_constants(window):
     assert np.allclose(d1[inner, 0] - 5 * t[inner] ** 4, c1 * h ** 4 * 120, rtol=1e-5, atol=1e-14)
 
 
+def test_the_fit_errs_at_the_ends_within_the_stated_constants():
+    """y = t^4 on even spacing: the end samples' errors are at most e1 h^3 y'''' (rate) and
+    e2 h^2 y'''' (acceleration), and reach them (at the first and the last sample)."""
+    h, window = 2e-3, mo.DEFAULT_WINDOW
+    t = np.arange(60) * h
+    e1, e2 = mo.end_error_constants(window)
+    d1, d2 = mo.smoothed_derivatives(t, (t ** 4)[:, None], window)
+    for ends in (slice(0, window // 2), slice(-(window // 2), None)):
+        rate_err = np.abs(d1[ends, 0] - 4 * t[ends] ** 3) / (24 * h ** 3)
+        accel_err = np.abs(d2[ends, 0] - 12 * t[ends] ** 2) / (24 * h ** 2)
+        # rounding of t^4 (~1e-5) over h^3 and h^2: far below 1e-6 of the constants
+        assert np.all(rate_err <= e1 * (1 + 1e-6)) and np.all(accel_err <= e2 * (1 + 1e-6))
+        assert np.isclose(rate_err.max(), e1, rtol=1e-6) and np.isclose(accel_err.max(), e2, rtol=1e-6)
+
+
 def test_the_docs_state_the_default_windows_error_constants():
     c1, c2 = mo.error_constants(mo.DEFAULT_WINDOW)
+    e1, e2 = mo.end_error_constants(mo.DEFAULT_WINDOW)
     docs_facts.check("sizing.window", mo.DEFAULT_WINDOW, "d")
     docs_facts.check("sizing.c1", abs(c1), ".3f")
     docs_facts.check("sizing.c2", abs(c2), ".3f")
+    docs_facts.check("sizing.e1", e1, ".3f")
+    docs_facts.check("sizing.e2", e2, ".3f")
 
 
 def test_the_case_studys_derivatives_are_those_of_its_poses(wrist):
@@ -304,3 +322,19 @@ def test_a_tool_path_is_sized_through_tool_ik(capsys, wrist_out):
     rows = [ln for ln in TOOL_PATH.read_text().splitlines()[1:] if ln.strip() and not ln.startswith("#")]
     assert doc["samples"] == len(rows) - 1                              # less the header
     assert all(a["peak"] > 0 and a["peak_speed"] > 0 for a in doc["actuators"][:3])
+
+
+def test_the_docs_table_is_the_shipped_wrist_machines_tool_path(capsys, tmp_path_factory, tmp_path):
+    """docs/dynamics-sizing.md's table: the example tool path on the shipped wrist machine (its own,
+    illustrative [dynamics] with friction), 4 significant digits."""
+    shipped = ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
+    geo, folder = _generated(tmp_path_factory, shipped, "dynamics-shipped-wrist")
+    out = Path(shutil.copytree(folder, tmp_path / "out"))
+    code, stdout, err = derive_dynamics(capsys, shipped, out, "--tool-path", TOOL_PATH, "--json")
+    assert code == 0, err
+    doc = json.loads(stdout)
+    docs_facts.check("sizing.shipped_samples", doc["samples"], "d")
+    rows = [[a["name"], f"{a['peak']:.4g}", f"{a['rms']:.4g}", a["unit"],
+             f"{a['peak_speed']:.4g} {'mm/s' if a['unit'] == 'N' else 'deg/s'}", f"{a['peak_power']:.4g}"]
+            for a in doc["actuators"]]
+    docs_facts.check_table("sizing.shipped_tool_path", rows)

@@ -77,12 +77,16 @@ def run(args, geo) -> int:
             motion = mo.tool_path(Path(args.out), geo, module, args.tool_path, args.window)
         else:
             motion = mo.case_study(Path(args.out), geo, module)
+        mo.progress(f"inverse_dynamics on {len(motion.t)} samples")
         result = sizing.efforts(module, motion)
+        if args.map:
+            mo.progress(f"the maps: {3 * sizing.MAP_N ** 2} poses")
         map_data = sizing.maps(module, geo, accel) if args.map else None
     except (mo.Impossible, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_FAILED
     doc = sizing.summary(result, geo)
+    mo.progress("drawing the plots")
     files = sizing.tree(result, geo, doc, map_data)
     output.write_tree(files, folder, protected=protected)
     for w in result.warnings:

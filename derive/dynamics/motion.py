@@ -48,7 +48,8 @@ class Motion:
     warnings: list = field(default_factory=list)
 
 
-def _progress(text: str) -> None:
+def progress(text: str) -> None:
+    """A stage of a slow run on stderr, when it is a terminal."""
     if sys.stderr.isatty():
         sys.stderr.write(f"dynamics: {text}\n")
         sys.stderr.flush()
@@ -60,7 +61,8 @@ def smoothed_derivatives(t: np.ndarray, y: np.ndarray, window: int = DEFAULT_WIN
     """(y_dot, y_ddot) at every sample: the first and second derivatives at t_k of the cubic fitted
     by least squares to the W = ``window`` samples centred on k (the first or last W at the ends).
     Exact for a cubic; on even spacing h the interior error is ``error_constants(W)`` times
-    h^4 y^(5) (rate) and h^2 y^(4) (acceleration), to leading order."""
+    h^4 y^(5) (rate) and h^2 y^(4) (acceleration), to leading order, and at the ends within
+    ``end_error_constants(W)`` times h^3 |y^(4)| and h^2 |y^(4)|."""
     t = np.asarray(t, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     K, m = len(t), window // 2
@@ -81,6 +83,17 @@ def error_constants(window: int = DEFAULT_WINDOW) -> tuple[float, float]:
     _, d2 = smoothed_derivatives(t, (t ** 4 / 24.0)[:, None], window)
     centre = len(t) // 2
     return float(d1[centre, 0]), float(d2[centre, 0])
+
+
+def end_error_constants(window: int = DEFAULT_WINDOW) -> tuple[float, float]:
+    """(e1, e2): on even spacing h, at the first and last window // 2 samples (whose window is
+    off-centre) the rate's error is at most e1 h^3 |y''''| and the acceleration's e2 h^2 |y''''|, to
+    leading order (the fit applied to t^4 / 24)."""
+    t = np.arange(2 * window, dtype=np.float64)
+    d1, d2 = smoothed_derivatives(t, (t ** 4 / 24.0)[:, None], window)
+    ends = slice(0, window // 2)
+    return (float(np.max(np.abs(d1[ends, 0] - t[ends] ** 3 / 6.0))),
+            float(np.max(np.abs(d2[ends, 0] - t[ends] ** 2 / 2.0))))
 
 
 def sampled(t: np.ndarray, s: np.ndarray, source: str, window: int, unwrap_from: int = 3) -> Motion:
@@ -160,7 +173,7 @@ def tool_path(out: Path, geo, module, path: Path, window: int) -> Motion:
     if geo.wrist is None:
         raise UsageError(f"--tool-path: the geometry '{geo.name}' has no [wrist] (tool_ik of a five-axis path)")
     targets = toolpath.load(path)
-    _progress(f"tool_ik on {len(targets.t)} rows")
+    progress(f"tool_ik on {len(targets.t)} rows")
     run = toolpath.replay(targets, toolpath.solver(out, geo, "python"), geo, "python")
     refused = np.flatnonzero(~np.isin(run.status, DEFINED) & (run.status != Status.SINGULAR))
     if refused.size:
@@ -206,13 +219,13 @@ def case_study(out: Path, geo, module) -> Motion:
         traj, seed = sim.case_study(t), sim.CASE_P0
     else:
         traj, seed, _ = sim.mapped_case_study(module, geo, t)
-    _progress(f"dk_newton on {len(t)} samples of the case study")
+    progress(f"dk_newton on {len(t)} samples of the case study")
     p = legs_to_platform(module, traj.qd, seed)
     J, status = module.jacobian(p, return_status=True)
     if np.any(status == Status.SINGULAR):
         raise Impossible("the case study passes a singular pose of J^-1")
     p_dot = np.einsum("kij,kj->ki", J, traj.qd_dot)
-    _progress("the Hessian of ik_p by CasADi")
+    progress("the Hessian of ik_p by CasADi")
     curvature = ik_hessian(out, geo.name)(p, p_dot)
     p_ddot = np.einsum("kij,kj->ki", J, traj.qd_ddot - curvature)
     n = len(geo.wrist or ())
