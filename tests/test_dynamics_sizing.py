@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -201,17 +202,23 @@ def test_the_docs_state_the_default_windows_error_constants():
     docs_facts.check("sizing.e2", e2, ".3f")
 
 
-def test_the_case_studys_derivatives_are_those_of_its_poses(wrist):
+@pytest.mark.parametrize("machine", ["wrist", "point"])
+def test_the_case_studys_derivatives_are_those_of_its_poses(request, machine):
     """The exact route (p_dot = J q_dot, p_ddot = J (q_ddot - H[p_dot, p_dot])) against central
-    differences of p(t) = dk(q(t)) at t +- 1 ms, on the cubics' open interval."""
-    geo, out = wrist
+    differences of p(t) = dk(q(t)) at t +- 1 ms, on the cubics' open interval: the printed case
+    study on the paper's robot (the wrist machine), the mapped one on the point-mass machine."""
+    geo, out = request.getfixturevalue(machine)
     module = runtime.load_python(out, geo.name)
+    from derive import paper
     from derive import simulate as sim
+
+    def legs(t):
+        return (sim.case_study(t) if paper.is_paper_geometry(geo) else sim.mapped_case_study(module, geo, t)[0]).qd
 
     m = mo.case_study(out, geo, module)
     k = np.arange(100, 1900, 97)
     d = 1e-3
-    p = [mo.legs_to_platform(module, sim.case_study(m.t[k] + e).qd, m.s[k, :3]) for e in (-d, 0.0, d)]
+    p = [mo.legs_to_platform(module, legs(m.t[k] + e), m.s[k, :3]) for e in (-d, 0.0, d)]
     rate = (p[2] - p[0]) / (2 * d)
     accel = (p[2] - 2 * p[1] + p[0]) / d ** 2
     # truncation d^2/6 p''' and d^2/12 p'''' (p's derivatives ~1e3 mm/s^n here: ~1e-3), and
@@ -219,6 +226,51 @@ def test_the_case_studys_derivatives_are_those_of_its_poses(wrist):
     assert np.allclose(m.s_dot[k, :3], rate, rtol=0, atol=1e-2)
     assert np.allclose(m.s_ddot[k, :3], accel, rtol=0, atol=1e-1)
     assert np.all(m.s_dot[:, 3:] == 0.0) and np.all(m.s_ddot[:, 3:] == 0.0)
+    assert np.max(np.abs(m.s_ddot[k, :3])) > 10.0          # a motion that accelerates (mm/s^2)
+
+
+def test_the_case_study_on_a_point_mass_needs_the_statics_of_its_weight_and_inertia(capsys, point_out):
+    """The default motion (the mapped case study) end to end: J^-T f = m (p_ddot - g) at every sample
+    of series.csv, the efforts' peaks those of the series."""
+    geo, out = point_out
+    module = runtime.load_python(out, geo.name)
+    code, stdout, err = derive_dynamics(capsys, POINT, out, "--json")
+    assert code == 0, err
+    with open(out / sizing.FOLDER / "series.csv") as fh:
+        head = fh.readline().strip().split(",")
+    table = np.loadtxt(out / sizing.FOLDER / "series.csv", delimiter=",", skiprows=1)
+    col = {name: i for i, name in enumerate(head)}
+    p = table[:, [col["x"], col["y"], col["z"]]]
+    a = table[:, [col["x_ddot"], col["y_ddot"], col["z_ddot"]]] / 1000.0                     # m/s^2
+    f = table[:, [col["effort_q1"], col["effort_q2"], col["effort_q3"]]]
+    m, g = geo.dynamics.moving.mass, np.array(geo.dynamics.gravity)
+    # the CSV's 17 digits round-trip every double: the kernels' rounding only
+    assert np.allclose(module.statics(p, f), m * (a - g), rtol=0.0, atol=1e-9 * m * np.linalg.norm(g))
+    doc = json.loads(stdout)
+    assert doc["samples"] == len(table) == 4001
+    assert np.allclose([x["peak"] for x in doc["actuators"]], np.max(np.abs(f), axis=0), rtol=1e-12)
+
+
+@pytest.mark.parametrize("options, word", [
+    (["--accel", "3"], "--accel"),                   # without --map
+    (["--map", "--accel", "-1"], "--accel"),
+    (["--map", "--accel", "nan"], "--accel"),
+    (["--window", "9"], "--window"),                 # the case study is differentiated exactly
+])
+def test_bad_options_exit_2_in_one_line(capsys, point_out, options, word):
+    geo, out = point_out
+    code, stdout, err = derive_dynamics(capsys, POINT, out, *options)
+    assert code == 2 and word in err and len(err.strip().splitlines()) == 1
+    assert not (out / sizing.FOLDER).exists()
+
+
+@pytest.mark.parametrize("window", ["4", "6"])
+def test_a_bad_window_exits_2(capsys, point_out, tmp_path, window):
+    geo, out = point_out
+    t = np.linspace(0.0, 1.0, 11)
+    traj = write_trajectory(tmp_path / "rest.csv", t, np.tile([50.0, 30.0, 1000.0], (len(t), 1)))
+    code, stdout, err = derive_dynamics(capsys, POINT, out, "--trajectory", traj, "--window", window)
+    assert code == 2 and "--window" in err and len(err.strip().splitlines()) == 1
 
 
 # --- the maps ----------------------------------------------------------------------------------
@@ -311,6 +363,22 @@ def test_a_set_point_the_kernels_refuse_exits_1_in_one_line(capsys, point_out, t
     traj = write_trajectory(tmp_path / "y_axis.csv", t, s)
     code, stdout, err = derive_dynamics(capsys, POINT, out, "--trajectory", traj)
     assert code == 1 and "sample 5" in err and len(err.strip().splitlines()) == 1
+    assert not (out / sizing.FOLDER).exists()
+
+
+@pytest.mark.parametrize("value", ["1e300", "1e-300"])
+def test_extreme_positions_exit_1_in_one_line_without_a_warning(capsys, point_out, tmp_path, value):
+    """A sample at 1e300 mm (its differences overflow) or a platform at 1e-300 mm from O_0: the
+    kernels refuse them, one line, no numpy warning."""
+    geo, out = point_out
+    t = np.linspace(0.0, 1.0, 9)
+    s = np.tile([50.0, 30.0, 1000.0], (len(t), 1))
+    s[4] = float(value)
+    traj = write_trajectory(tmp_path / "extreme.csv", t, s)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")              # a numpy warning would raise here
+        code, stdout, err = derive_dynamics(capsys, POINT, out, "--trajectory", traj)
+    assert code == 1 and "sample 5" in err and len(err.strip().splitlines()) == 1, err
     assert not (out / sizing.FOLDER).exists()
 
 

@@ -87,7 +87,9 @@ def run(args, geo) -> int:
         for i in batch:
             _say(_identity_line(i))
 
-    stale = output.differences(gen.files, args.out, skip=(figures.FOLDER,))
+    from ..dynamics import sizing      # OUT/dynamics/ is the dynamics command's, not regenerate's
+
+    stale = output.differences(gen.files, args.out, skip=(figures.FOLDER, sizing.FOLDER))
     _say(f"Freshness: {args.out}/ {'equals' if not stale else 'DIFFERS FROM'} a fresh regeneration")
     if stale:
         _say(f"  stale, missing or extra: {', '.join(stale)} (run: make regenerate)")

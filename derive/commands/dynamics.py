@@ -37,8 +37,9 @@ def parser(sub):
                           "increasing")
     src.add_argument("--tool-path", type=Path, default=None, metavar="FILE.csv",
                      help="a five-axis tool path in the simulate --tool-path format, solved row by row by tool_ik")
-    p.add_argument("--window", type=int, default=7, metavar="W",
-                   help="samples in each local cubic fit that differentiates sampled data (odd, >= 5)")
+    p.add_argument("--window", type=int, default=None, metavar="W",
+                   help="with --trajectory or --tool-path: samples in each local cubic fit that differentiates "
+                        "them (odd, >= 5; default 7)")
     p.add_argument("--json", action="store_true", help="print the per-actuator summary as JSON")
     p.add_argument("--map", action="store_true",
                    help="also draw workspace maps of the gravity holding forces and of the largest leg force for "
@@ -58,6 +59,9 @@ def run(args, geo) -> int:
 
     if args.accel is not None and not args.map:
         raise UsageError("--accel: only with --map")
+    if args.window is not None and args.trajectory is None and args.tool_path is None:
+        raise UsageError("--window: only with --trajectory or --tool-path (the case study's derivatives are exact)")
+    window = mo.DEFAULT_WINDOW if args.window is None else args.window
     accel = positive(sizing.DEFAULT_ACCEL if args.accel is None else args.accel, "--accel", "m/s^2")
     require_generated(args.out, geo, args.geometry)
     folder = Path(args.out) / sizing.FOLDER
@@ -72,9 +76,9 @@ def run(args, geo) -> int:
     try:
         if args.trajectory is not None:
             t, s = mo.read_trajectory(args.trajectory, len(geo.wrist or ()))
-            motion = mo.sampled(t, s, str(args.trajectory), args.window)
+            motion = mo.sampled(t, s, str(args.trajectory), window)
         elif args.tool_path is not None:
-            motion = mo.tool_path(Path(args.out), geo, module, args.tool_path, args.window)
+            motion = mo.tool_path(Path(args.out), geo, module, args.tool_path, window)
         else:
             motion = mo.case_study(Path(args.out), geo, module)
         mo.progress(f"inverse_dynamics on {len(motion.t)} samples")

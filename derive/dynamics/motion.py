@@ -71,8 +71,9 @@ def smoothed_derivatives(t: np.ndarray, y: np.ndarray, window: int = DEFAULT_WIN
     h = float(np.median(np.diff(t)))
     tau = (t[idx] - t[:, None]) / h                              # scaled for conditioning
     V = tau[..., None] ** np.arange(DEGREE + 1)                  # (K, W, 4)
-    coef = np.linalg.pinv(V) @ y[idx]                            # (K, 4, D)
-    return coef[:, 1] / h, 2.0 * coef[:, 2] / h ** 2
+    with np.errstate(all="ignore"):       # data too large or too fine to differentiate: inf, which the kernels refuse
+        coef = np.linalg.pinv(V) @ y[idx]                        # (K, 4, D)
+        return coef[:, 1] / h, 2.0 * coef[:, 2] / h ** 2
 
 
 def error_constants(window: int = DEFAULT_WINDOW) -> tuple[float, float]:

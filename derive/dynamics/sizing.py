@@ -68,7 +68,12 @@ def efforts(module, motion: Motion) -> Sizing:
     if refused.size:
         k = int(refused[0])
         raise Impossible(f"inverse_dynamics refuses sample {k + 1} (t = {m.t[k]:g} s, s = {_vec(m.s[k])}): "
-                         f"status {status_name(int(status[k]))} ({refused.size} such samples)")
+                         f"status {status_name(int(status[k]))} ({refused.size} of {len(m.t)} samples refused)")
+    broken = np.flatnonzero(~np.all(np.isfinite(tau), axis=-1))
+    if broken.size:
+        k = int(broken[0])
+        raise Impossible(f"inverse_dynamics gives no finite efforts at sample {k + 1} (t = {m.t[k]:g} s, "
+                         f"s = {_vec(m.s[k])})")
     jinv = module.jinv(m.s[:, :3])
     q_dot = np.einsum("kij,kj->ki", jinv, m.s_dot[:, :3])
     rates = np.concatenate([q_dot, m.s_dot[:, 3:]], -1)
