@@ -103,7 +103,7 @@ def sampled(t: np.ndarray, s: np.ndarray, source: str, window: int, unwrap_from:
     if window < 5 or window % 2 == 0:
         raise UsageError(f"--window: an odd number of samples >= 5, got {window}")
     if len(t) < window:
-        raise UsageError(f"{source}: {len(t)} samples, fewer than the smoothing window's {window}")
+        raise UsageError(f"{source}: {len(t)} samples, fewer than the smoothing fit needs (--window {window})")
     smooth = np.array(s, dtype=np.float64)
     if s.shape[1] > unwrap_from:
         smooth[:, unwrap_from:] = np.unwrap(smooth[:, unwrap_from:], axis=0)
