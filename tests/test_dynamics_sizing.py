@@ -247,7 +247,9 @@ def test_the_case_study_on_a_point_mass_needs_the_statics_of_its_weight_and_iner
     # the CSV's 17 digits round-trip every double: the kernels' rounding only
     assert np.allclose(module.statics(p, f), m * (a - g), rtol=0.0, atol=1e-9 * m * np.linalg.norm(g))
     doc = json.loads(stdout)
-    assert doc["samples"] == len(table) == 4001
+    from derive import simulate as sim
+
+    assert doc["samples"] == len(table) == len(sim.sample_times(sim.CASE_DT, sim.CASE_T_END))
     assert np.allclose([x["peak"] for x in doc["actuators"]], np.max(np.abs(f), axis=0), rtol=1e-12)
 
 
@@ -402,7 +404,12 @@ def test_the_docs_table_is_the_shipped_wrist_machines_tool_path(capsys, tmp_path
     assert code == 0, err
     doc = json.loads(stdout)
     docs_facts.check("sizing.shipped_samples", doc["samples"], "d")
-    rows = [[a["name"], f"{a['peak']:.4g}", f"{a['rms']:.4g}", a["unit"],
-             f"{a['peak_speed']:.4g} {'mm/s' if a['unit'] == 'N' else 'deg/s'}", f"{a['peak_power']:.4g}"]
-            for a in doc["actuators"]]
-    docs_facts.check_table("sizing.shipped_tool_path", rows)
+    table = docs_facts.table("sizing.shipped_tool_path")
+    assert [r[0] for r in table.rows] == [a["name"] for a in doc["actuators"]]
+    for row, a in zip(table.rows, doc["actuators"]):
+        speed, speed_unit = row[4].split()
+        assert row[3] == a["unit"] and speed_unit == ("mm/s" if a["unit"] == "N" else "deg/s")
+        written = [float(row[1]), float(row[2]), float(speed), float(row[5])]
+        computed = [a["peak"], a["rms"], a["peak_speed"], a["peak_power"]]
+        # the page gives 4 significant digits: half a unit of the 4th digit is at most 5e-4 relative
+        assert np.allclose(written, computed, rtol=5e-4, atol=0.0), (row, computed)
