@@ -1,7 +1,6 @@
 """python -m derive dynamics: size the drives of a program through the generated inverse dynamics."""
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -25,8 +24,7 @@ def parser(sub):
                     "paper's case study (printed on the paper's robot, else mapped into the workspace; the wrist "
                     "held at its limits' middle) with exact rates and accelerations through the kinematics; "
                     "sampled data are differentiated by a local cubic least-squares fit (docs/dynamics-sizing.md). "
-                    "Exit 0 done, 1 a set-point the kinematics or the kernels refuse, 2 bad input.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "Exit 0 done, 1 a set-point the kinematics or the kernels refuse, 2 bad input.")
     geometry_option(p)
     out_option(p, "the geometry's generated output (default: generated for the default geometry, build/NAME for "
                   "any other); the results go to OUT/dynamics/, written only when new, empty or made by this "
