@@ -8,7 +8,7 @@ OUT      ?=
 OUTOPT   := $(if $(OUT),--out $(OUT))
 
 .DEFAULT_GOAL := help
-.PHONY: help regenerate figures table1 workspace simulate check lint mypy test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine verify
+.PHONY: help regenerate figures table1 workspace simulate check lint mypy test test-thorough bench clean venv firmware emulate sanitize fuzz cppcheck consumers linuxcnc machine verify dynamics
 FIRMWARE     := $(PY) tools/firmware/firmware.py --geometry $(GEOMETRY) $(OUTOPT)
 FUZZ_SECONDS ?= 60
 
@@ -38,6 +38,8 @@ help: ## list the targets
 	@echo "make linuxcnc [GEOMETRY=...] [OUT=...]         rewrite OUT/linuxcnc: LinuxCNC kinematics module and simulation config"
 	@echo "make verify PROGRAM=f.ngc [GEOMETRY=...] [OUT=...]  run a G-code program in the headless LinuxCNC"
 	@echo "                                               simulation: joint ranges, speeds, singularities, stops"
+	@echo "make dynamics GEOMETRY=... [OUT=...] [TOOL_PATH=file.csv]  drive sizing with maps into OUT/dynamics (a geometry"
+	@echo "                                               with [dynamics]; the case study unless TOOL_PATH)"
 	@echo "make machine                                   the whole machine: both shipped wrist geometries regenerated into"
 	@echo "                                               build/<file stem>/ and checked (docs/machine.md)"
 
@@ -98,6 +100,9 @@ linuxcnc: $(VENV)/.installed
 verify: $(VENV)/.installed
 	@test -n "$(PROGRAM)" || { echo "make verify: give PROGRAM=file.ngc"; exit 2; }
 	$(PY) -m derive verify --geometry $(GEOMETRY) $(OUTOPT) $(PROGRAM)
+
+dynamics: $(VENV)/.installed
+	$(PY) -m derive dynamics --geometry $(GEOMETRY) $(OUTOPT) --map $(if $(TOOL_PATH),--tool-path $(TOOL_PATH))
 
 MACHINES := tricept_hp1_wrist tricept_hp1_ac_head
 machine: $(VENV)/.installed

@@ -128,6 +128,7 @@ UNITS: list[tuple[str, str, set[str]]] = [
             "backends",
             "calibration",
             "conventions",
+            "envelope",
             "geometry",
             "headless",
             "optimize",

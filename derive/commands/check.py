@@ -135,9 +135,10 @@ def _identities(gen, geo) -> list:
 
 def _freshness(args, geo, gen) -> bool:
     """Whether --out equals a fresh regeneration and its figures were drawn from these kernels."""
+    from ..studies import drive_sizing as sizing  # OUT/dynamics/ is the dynamics command's, not regenerate's
     from ..studies import figures
 
-    stale = output.differences(gen.files, args.out, skip=(figures.FOLDER,))
+    stale = output.differences(gen.files, args.out, skip=(figures.FOLDER, sizing.FOLDER))
     _say(f"Freshness: {args.out}/ {'equals' if not stale else 'DIFFERS FROM'} a fresh regeneration")
     if stale:
         _say(f"  stale, missing or extra: {', '.join(stale)} (run: make regenerate)")

@@ -34,7 +34,7 @@ FOLDER = "figures"
 DPI = 100
 
 
-def _pyplot():
+def pyplot_agg():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,10 +44,10 @@ def _pyplot():
     return plt
 
 
-def _png(fig) -> bytes:
+def png_bytes(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
-    _pyplot().close(fig)
+    pyplot_agg().close(fig)
     return buf.getvalue()
 
 
@@ -69,7 +69,7 @@ def fig2(plt, kern, geo) -> bytes:
                 ax.axhline(float(paper.EQ10[4].expr), color="tab:red", lw=0.8, ls="--", label="eq. (10): z min = 382.5")
             ax.legend(loc="upper right", fontsize=7)
     fig.suptitle(f"Fig. 2: workspace of '{geo.name}' (surface of the r, alpha, beta box), projected")
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def fig5(plt, kern, geo) -> bytes:
@@ -87,7 +87,7 @@ def fig5(plt, kern, geo) -> bytes:
     b.set_xlabel("alpha (deg)")
     b.set_ylabel("beta (deg)")
     fig.suptitle("Fig. 5: neither determinant vanishes")
-    return _png(fig)
+    return png_bytes(fig)
 
 
 ELLIPSE_SCALE = 100.0  # mm of the drawing per unit of transformation ratio
@@ -120,10 +120,10 @@ def fig6(plt, kern, geo) -> bytes:
         ax.set_title(f"in plane {plane} ({ELLIPSE_SCALE:g} mm per unit ratio)")
         ax.legend(loc="upper right", fontsize=7)
     fig.suptitle("Fig. 6: sections of the force and velocity manipulability ellipsoids")
-    return _png(fig)
+    return png_bytes(fig)
 
 
-def _map_grid(plt, d, rows, title):
+def map_grid(plt, d, rows, title):
     fig, axes = plt.subplots(
         len(rows), len(d["r"]), figsize=(4.0 * len(d["r"]), 3.3 * len(rows)), layout="constrained", squeeze=False
     )
@@ -140,16 +140,16 @@ def _map_grid(plt, d, rows, title):
             ax.set_ylabel("beta (deg)")
         fig.colorbar(m, ax=row, label=label)
     fig.suptitle(title)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def maps(plt, kern, geo) -> dict[str, bytes]:
     d = analysis.maps(kern, geo)
     return {
-        "map_manipulability.png": _map_grid(
+        "map_manipulability.png": map_grid(
             plt, d, (("inv_cond", "1/cond(J)"), ("w", "Yoshikawa w = |det J|")), "Manipulability over the workspace"
         ),
-        "map_ratios.png": _map_grid(
+        "map_ratios.png": map_grid(
             plt,
             d,
             (
@@ -175,13 +175,13 @@ def cldk(kern, geo) -> tuple[dict[str, bytes], list]:
     out = {}
     for law in ("inverse", "transpose"):
         run = simulate.simulate(traj, simulate.CASE_P0, simulate.CASE_GAIN, law, "python", None, geo.name, module=kern)
-        out[f"cldk_{law}.png"] = _png(simulate.figure(run))
+        out[f"cldk_{law}.png"] = png_bytes(simulate.figure(run))
     return out, [simulate.CASE_P0]
 
 
 def render(kern, geo) -> tuple[dict[str, bytes], dict]:
     """Every figure's PNG, and per figure the radii and poses it is drawn at."""
-    plt = _pyplot()
+    plt = pyplot_agg()
     files = {
         "fig2_workspace.png": fig2(plt, kern, geo),
         "fig5_determinants.png": fig5(plt, kern, geo),
