@@ -85,10 +85,10 @@ def render(ctx: RenderContext) -> dict[str, bytes]:
     (copied beside the module unchanged), with limits computed from the generated Python kernels
     that the pipeline supplies (``ctx.numeric``), by the machine's envelope (:mod:`derive.envelope`).
     Raises :class:`NotServed` (naming the key) for a geometry it cannot configure."""
-    if ctx.numeric is None:
-        raise ValueError("the LinuxCNC backend reads the generated Python kernels from the render context")
     try:
         whole.precheck(ctx.geo)
+        if ctx.numeric is None:
+            raise ValueError("the LinuxCNC backend reads the generated Python kernels from the render context")
         files = folder(
             ctx.geo, {k: as_bytes(v) for k, v in c.render(ctx).items()}, ctx.numeric, ctx.template_context([])
         )
