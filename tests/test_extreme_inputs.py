@@ -166,7 +166,7 @@ def test_the_seed_is_valid_and_its_paths_cover_every_section(tmp_path):
     write_geometry(SEED, tmp_path / "seed.toml")
     geo = geometry.load(tmp_path / "seed.toml")
     assert geo.wrist is not None and geo.tool is not None and any(geo.leg_offsets) and not geo.equilateral
-    assert {p[0] for p in PATHS} == {"base", "platform", "workspace", "legs", "wrist", "tool"}
+    assert {p[0] for p in PATHS} == {"base", "platform", "workspace", "legs", "wrist", "tool", "dynamics"}
 
 
 def _loader_property(path, value):

@@ -56,7 +56,7 @@ from ..lowering import Lowered, lower
 from ..model import parallel as M
 
 # The exported functions of the parallel structure (every geometry), in the order of the C API.
-EXPORTED = tuple(s.name for s in SPECS if s.casadi and s.machine is False)
+EXPORTED = tuple(s.name for s in SPECS if s.casadi and not s.machine and not s.dynamics)
 GEOMETRY_KINDS = ("sides", "points")
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import runtime
+from ..autodiff import sx as casadi_sx
 from ..backends import casadi as casadi_backend
 from ..kernels import BY_NAME, Kernel
 from .dynamics_reference import expected, reference, status
@@ -93,6 +94,6 @@ def _call(lang, runner, k: Kernel, args: dict):
         status, outs = runner.call(k.name, args)
         return status, np.ravel(outs[0])
     if lang == "casadi":
-        return None, np.ravel(casadi_backend.call_flat(runner[k.name], args)[0])
+        return None, np.ravel(casadi_sx.call_flat(runner[k.name], args)[0])
     res = getattr(runner, k.name)(*[args[a.name] for a in k.inputs], return_status=True)
     return int(res[-1]), np.ravel(res[0])

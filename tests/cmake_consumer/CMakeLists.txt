@@ -26,7 +26,7 @@ if(${upper}_USE_FLOAT)
 else()
   set(precision double)
 endif()
-set(firmware "${CMAKE_CURRENT_SOURCE_DIR}/../firmware")
+set(firmware "${CMAKE_CURRENT_SOURCE_DIR}/../../tools/firmware")
 
 add_executable(vector_test "${firmware}/target_test.c")
 set_target_properties(vector_test PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
