@@ -21,11 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-<<<<<<< HEAD
 from . import ranges
-=======
 from .dynamics import data as dynamics_data
->>>>>>> i20-dyn
 from .errors import UsageError
 
 DEFAULT_GEOMETRY = Path(__file__).parent / "geometries" / "tricept_hp1.toml"
