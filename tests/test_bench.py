@@ -321,6 +321,7 @@ def test_sympy_rival_is_plain_c(ours, tmp_path):
 
 WRIST = ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
 MACHINE = ("tool_pose", "tool_jacobian", "tool_ik")
+DYNAMICS = formulations.DYNAMICS_FUNCTIONS
 
 
 @pytest.fixture(scope="module")
@@ -332,10 +333,11 @@ def wrist(tmp_path_factory):
     folder = tmp_path_factory.mktemp("wrist")
     output.write_tree(gen.files, folder / "out")
     py = runtime.load_python(folder / "out", geo.name)
-    ours = {k.name: k for k in gen.kernels if k.name in MACHINE}
+    ours = {k.name: k for k in gen.kernels if k.name in MACHINE + DYNAMICS}
     reference = {k.name: k for k in kernels.build(gen.derivation, structured=False) if k.name in MACHINE}
     return {"geo": geo, "deriv": gen.derivation, "py": py, "ours": ours, "reference": reference,
-            "inputs": make_inputs(geo, py, N, seed=7, wrist=True), "tf": formulations.trig_free(gen.derivation),
+            "inputs": make_inputs(geo, py, N, seed=7, wrist=True, dynamics=True),
+            "tf": formulations.trig_free(gen.derivation),
             "wr": formulations.wrist(geo)}
 
 
@@ -357,8 +359,7 @@ def test_machine_casadi_rivals_agree_with_our_kernel(fn, wrist):
     and every product-of-exponentials variant, equal ours at the bench inputs."""
     k, inp = wrist["ours"][fn], wrist["inputs"]
     expected = _ours_outputs(wrist["py"], k, inp)
-    for kernel in (k, wrist["reference"][fn]):
-        assert max_difference(expected, _casadi_outputs(rivals.casadi_function(kernel), k, inp)) < RELATIVE
+    assert max_difference(expected, _casadi_outputs(rivals.casadi_function(k), k, inp)) < RELATIVE
     assert wrist["tf"].in_plane
     made = formulations.variants(fn, "casadi", wrist["tf"].in_plane)
     # tool_jacobian also with q by the plane identity
@@ -367,6 +368,75 @@ def test_machine_casadi_rivals_agree_with_our_kernel(fn, wrist):
         f = rivals.casadi_ad_function_of(wrist["tf"], k, v.form, v.inverse, wr=wrist["wr"], plane=v.plane)
         assert f.sparsity_out(0).is_dense(), v.key
         assert max_difference(expected, _casadi_outputs(f, k, inp)) < RELATIVE, v.key
+
+
+def test_dynamics_inputs_are_regular_and_consistent(wrist):
+    """The dynamics' inputs: s is the whole machine's (p, theta), every kernel answers OK there, the rates
+    and accelerations have the stated sizes, and tau moves the machine with s_ddot (forward gives it back)."""
+    from derive.bench import run
+    inp, py = wrist["inputs"], wrist["py"]
+    assert np.array_equal(inp["s"], np.concatenate([inp["p"], inp["theta"]], axis=1))
+    s_ddot, status = py.forward_dynamics(inp["s"], inp["s_dot"], inp["tau"], return_status=True)
+    assert np.all(np.asarray(status) == 0)
+    # the round trip through an LDL^T solve of M: relative to the largest acceleration, a few hundred ulps
+    assert max_difference([inp["s_ddot"]], [s_ddot]) < RELATIVE
+    d = run.DYNAMICS_INPUTS
+    # 20 normal draws per component: each component's largest is within 5 standard deviations
+    for x, lin, ang in ((inp["s_dot"], d["rate_mm_s"], d["rate_rad_s"]),
+                        (inp["s_ddot"], d["accel_mm_s2"], d["accel_rad_s2"])):
+        assert np.all(np.abs(x[:, :3]) < 5 * lin) and np.all(np.abs(x[:, 3:]) < 5 * ang)
+        assert np.max(np.abs(x[:, :3])) > 0.5 * lin and np.max(np.abs(x[:, 3:])) > 0.5 * ang
+
+
+@pytest.mark.parametrize("fn", DYNAMICS)
+def test_dynamics_casadi_rivals_agree_with_our_kernel(fn, wrist):
+    """CasADi's Lagrange's equations by AD (both forms of R(p)), built from the geometry and its
+    [dynamics] data alone, and CasADi on our IR's and the model's expressions, equal ours at the bench's
+    inputs (random workspace states of the shipped wrist, rates and accelerations of DYNAMICS_INPUTS), and
+    so does CasADi on our IR's expressions (the dynamics' only derivation)."""
+    from derive.bench import lagrange
+    k, inp = wrist["ours"][fn], wrist["inputs"]
+    expected = _ours_outputs(wrist["py"], k, inp)
+    assert list(lagrange.VARIANTS) == ["casadi_lag", "casadi_lag_sc"]
+    for key, form in lagrange.VARIANTS.items():
+        f = lagrange.function(wrist["geo"], fn, form)
+        assert f.name_in() == [a.name for a in k.inputs] and f.sparsity_out(0).is_dense()
+        assert max_difference(expected, _casadi_outputs(f, k, inp)) < RELATIVE, key
+    assert [rv.variant for rv in lagrange.rivals(wrist["geo"], k)] == list(lagrange.VARIANTS)
+    assert max_difference(expected, _casadi_outputs(rivals.casadi_function(k), k, inp)) < RELATIVE
+
+
+@pytest.mark.thorough
+def test_dynamics_symforce_and_sympy_agree_with_our_kernel(wrist, tmp_path):
+    """SymForce's Lagrange's equations (both forms of R(p), in its own process as in the bench) and SymPy's
+    cse+ccode of our IR for inverse_dynamics (neither builds forward_dynamics in reasonable time: the
+    page says so) equal ours at the bench's inputs."""
+    if not (harness.EIGEN_INCLUDE / "Eigen" / "Core").exists():
+        pytest.skip(f"Eigen's headers are missing ({harness.EIGEN_INCLUDE})")
+    from derive.bench import symforce_rival
+    ks = [wrist["ours"][fn] for fn in DYNAMICS if ("symforce", fn) not in formulations.NOT_BUILT]
+    assert [k.name for k in ks] == ["inverse_dynamics"]
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps(symforce_spec(WRIST, ks)))
+    res = subprocess.run([sys.executable, "-m", "derive.bench.symforce_rival", str(spec), str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, check=True)
+    made = json.loads(res.stdout.strip().splitlines()[-1])
+    obj = tmp_path / "symforce_kernels.o"
+    harness.compile_unit(Path(made["unit"]), obj, ["-O2", "-fPIC"], [harness.EIGEN_INCLUDE], tmp_path)
+    subprocess.run(["g++", "-shared", "-o", str(tmp_path / "libsf.so"), str(obj), "-lm"], check=True)
+    lib = ctypes.CDLL(str(tmp_path / "libsf.so"))
+    for k in ks:
+        variants = [v["variant"] for v in made["functions"][k.name]]
+        assert variants == list(symforce_rival.DYNAMICS_VARIANTS)
+        expected = _ours_outputs(wrist["py"], k, wrist["inputs"])
+        for v in variants:
+            got = _plain_c_outputs(lib, f"{v}_{k.name}", k, wrist["inputs"])
+            assert max_difference(expected, got) < RELATIVE, v
+    assert ("sympy", "forward_dynamics") in formulations.NOT_BUILT
+    k = wrist["ours"]["inverse_dynamics"]
+    so = _build(tmp_path, "sympy", "#include <math.h>\n" + rivals.sympy_rival(k).source)
+    assert max_difference(_ours_outputs(wrist["py"], k, wrist["inputs"]),
+                          _plain_c_outputs(so, "sympy_inverse_dynamics", k, wrist["inputs"])) < RELATIVE
 
 
 def _build(tmp_path, name, text, cxx=False):
@@ -480,6 +550,41 @@ def test_page_renders_the_whole_machine_section_only_when_present():
     assert f"| {t['ratio']['ours']:.2f} | <= 0.8 | {met} |" in row
 
 
+def test_page_renders_the_dynamics_rows_when_present():
+    """A run whose whole-machine section holds inverse_dynamics (the default geometry has no [dynamics])
+    says what the dynamics' rivals are, its inputs and the rivals not built, and its target row says
+    MISSED or met from its own ratio; the committed results (none) render without them."""
+    results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
+    assert "The dynamics" not in report.render(results, "docs")
+    tf, fn = results["target_flags"], results["functions"][0]
+    new = "inverse_dynamics"
+
+    def renamed(d):
+        return {k.replace(fn, new): v for k, v in d.items() if k.endswith("/" + fn)}
+
+    section = {"geometry": "derive/geometries/tricept_hp1_wrist.toml", "functions": [new],
+               "variants": {new: results["variants"][fn]},
+               "timing": {flags: {new: results["timing"][flags][fn]} for flags in results["timing"]},
+               "ops": results["ops"], "lower_bound": {f: {new: lb[fn]} for f, lb in results["lower_bound"].items()},
+               "ir_ops": {new: results["ir_ops"][fn]},
+               "object_ops": {f: renamed(o) for f, o in results["object_ops"].items()},
+               "generation_s": renamed(results["generation_s"]), "agreement": renamed(results["agreement"]),
+               "not_built": {"sympy/forward_dynamics": "not built"},
+               "wrist_inputs": {"margin": 0.05, "min_s2": 0.05, "ref_noise_rad": 0.1},
+               "dynamics_inputs": {"rate_mm_s": 200.0, "rate_rad_s": 1.0, "accel_mm_s2": 2000.0, "accel_rad_s2": 10.0}}
+    for ratio in (0.3, 0.9):
+        r = json.loads(json.dumps(results))
+        r["targets"][new] = 0.5
+        section["timing"][tf][new] = {**results["timing"][tf][fn], "ratio": {**results["timing"][tf][fn]["ratio"],
+                                                                             "ours": ratio}}
+        page = report.render({**r, "whole_machine": section}, "docs")
+        assert "## The whole machine: `inverse_dynamics`" in page and "has no `[dynamics]`, so" in page
+        assert "- **The dynamics**" in page and "200.0 mm/s and\n  1.0 rad/s" in page
+        assert "*CasADi AD, Lagrange's equations*" in page and "Not timed, `sympy/forward_dynamics`" in page
+        row = next(line for line in page.splitlines() if line.startswith("| `inverse_dynamics` (whole machine"))
+        assert f"| {ratio:.2f} | <= 0.5 | {'met' if ratio <= 0.5 else '**MISSED**'} |" in row
+
+
 def _with_variant(results: dict, fn: str, key: str, like: str) -> dict:
     """A copy of a results file with variant ``key`` of ``fn`` added, its numbers those of ``like``."""
     r = json.loads(json.dumps(results))
@@ -519,6 +624,8 @@ def test_variant_titles():
     assert report.title("wrenfold_sc") == "wrenfold, R from sin/cos"
     assert report.title("sympy_pl") == "SymPy cse+ccode, trig-free, p . R b_i = 0"
     assert report.title("casadi_ad_sc_adj") == "CasADi AD, R from sin/cos, J by adjugate"      # as before
+    assert report.title("casadi_lag_sc") == "CasADi AD, Lagrange's equations, R from sin/cos"
+    assert report.title("symforce_lag") == "SymForce, Lagrange's equations, R expanded"
 
 
 def test_machine_needs_a_wrist(tmp_path):

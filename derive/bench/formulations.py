@@ -49,11 +49,24 @@ WAYS = {"casadi": ("solve", "adj"), "symforce": ("inv", "adj"), "wrenfold": ("ad
 BASES = {"casadi": "casadi_ad", "symforce": "symforce", "wrenfold": "wrenfold"}
 # the whole machine's functions the product of exponentials defines (tool_ik: the closed form only)
 MACHINE_FUNCTIONS = ("tool_pose", "tool_jacobian")
+# the dynamics (a geometry with [dynamics]): Lagrange's equations by each tool's differentiation
+# (derive.bench.lagrange for CasADi, derive.bench.symforce_rival for SymForce)
+DYNAMICS_FUNCTIONS = ("inverse_dynamics", "forward_dynamics")
 # rivals that cannot be built for a function, and why (the page says so)
 NOT_BUILT: dict = {
     ("wrenfold", "tool_ik"): "wrenfold 0.5.3's transpile of the closed form (our IR, its selections as `sym.where`, "
                              "its default options) grew past 22 GB of memory (of 23 GB) when tried and was killed by "
                              "the system",
+    ("sympy", "forward_dynamics"): "SymPy's plain route (the kernel's outputs substituted into functions of the "
+                                   "inputs, `sympy.cse`, `ccode`) had not finished after 8 minutes when tried",
+    ("symforce", "forward_dynamics"): "SymForce's code generation (`CppConfig()` defaults) of Lagrange's equations "
+                                      "solved for the accelerations (the 6 x 6 M by `Matrix.solve`, SymEngine's LU) "
+                                      "had not finished after 7 minutes when tried (its `inverse_dynamics` takes "
+                                      "about 45 s per variant)",
+    ("wrenfold", "inverse_dynamics"): "no Lagrangian formulation is written for wrenfold (the rivals of the dynamics "
+                                      "are CasADi's and SymForce's)",
+    ("wrenfold", "forward_dynamics"): "no Lagrangian formulation is written for wrenfold (the rivals of the dynamics "
+                                      "are CasADi's and SymForce's)",
 }
 FORMS = ("expanded", "sincos")
 

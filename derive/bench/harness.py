@@ -110,7 +110,7 @@ def write_sources(folder: Path, prefix: str, generated_c: Path, kernels: list, r
         if symforce:
             for made in symforce["functions"].get(k.name, []):
                 vs.append(Variant(made["variant"], "plain", "symforce"))
-        casadi_sizes = next(v.sizes for v in vs if v.key == "casadi")
+        casadi_sizes = next(v.sizes for v in vs if v.conv == "casadi")
         vs += [Variant("empty", "ours"), Variant("empty_casadi", "casadi", None, casadi_sizes)]
         variants[k.name] = vs
     sym = folder / "sympy_kernels.c"

@@ -17,6 +17,10 @@ TITLES = {
     "ours": "ours", "ours_nochecks": "ours, no checks", "casadi": "CasADi, model", "casadi_ir": "CasADi, our IR",
     "sympy": "SymPy cse+ccode, model", "empty": "empty (ours)", "empty_casadi": "empty (CasADi)",
     "sympy_pl": "SymPy cse+ccode, trig-free, p . R b_i = 0",
+    "casadi_lag": "CasADi AD, Lagrange's equations, R expanded",
+    "casadi_lag_sc": "CasADi AD, Lagrange's equations, R from sin/cos",
+    "symforce_lag": "SymForce, Lagrange's equations, R expanded",
+    "symforce_lag_sc": "SymForce, Lagrange's equations, R from sin/cos",
 }
 WAYS = {"solve": "J by solve", "inv": "J by inv()", "adj": "J by adjugate"}
 TOOLS = (("casadi_ad", "CasADi AD"), ("symforce", "SymForce"), ("wrenfold", "wrenfold"))

@@ -5,7 +5,10 @@ asked for that its kernels lack (tool_ik, tool_pose, tool_jacobian) are timed on
 (default: the shipped derive/geometries/tricept_hp1_wrist.toml, regenerated into the build folder in
 the same run) with the same flags and harness, and kept under ``whole_machine`` in the results (the
 page's section "The whole machine" and its rows of the targets table); with ``--geometry`` a wrist
-geometry they are in the main tables.  ``--no-machine`` leaves the section out.
+geometry they are in the main tables.  ``--no-machine`` leaves the section out.  The dynamics
+(inverse_dynamics, forward_dynamics; their rivals Lagrange's equations by CasADi's AD,
+:mod:`derive.bench.lagrange`, and by SymForce) go the same way when ``--geometry`` has no
+``[dynamics]`` and ``--machine`` has one.
 
 Everything is measured in this one run on the same inputs; ratios are taken within a run,
 pass by pass (the median of the per-pass ratios), so a machine shared with other work shifts
@@ -35,16 +38,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bounds, formulations, harness, objcount, python_side, report, rivals, wrenfold_rival
+from . import bounds, formulations, harness, lagrange, objcount, python_side, report, rivals, wrenfold_rival
 from . import pipeline_access as pa
 
 DEFAULT_FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose",
-                     "tool_ik", "tool_pose", "tool_jacobian")
+                     "tool_ik", "tool_pose", "tool_jacobian", "inverse_dynamics", "forward_dynamics")
 BATCH_FUNCTIONS = ("jinv", "ik_p")
 # Ratio of ours (with its checks) to the fastest rival at -O2, upper bounds, from the issue.  The
 # whole-machine kernels apply when the geometry's kernels have them.
 TARGETS = {"cldk_step_inverse": 0.70, "cldk_step_transpose": 0.75, "jinv": 0.70, "ik_p": 0.90,
-           "tool_ik": 0.8, "tool_pose": 0.8, "tool_jacobian": 0.8}
+           "tool_ik": 0.8, "tool_pose": 0.8, "tool_jacobian": 0.8, "inverse_dynamics": 0.5}
 TARGET_FLAGS = "-O2"
 REGENERATE_LIMIT_S, CASE_STUDY_LIMIT_MS = 10.0, 20.0
 NOT_RIVALS = ("ours", "ours_nochecks", "empty", "empty_casadi")
@@ -163,16 +166,36 @@ def log(msg):
 WRIST_MARGIN, WRIST_MIN_S2, WRIST_REF_NOISE = 0.05, 0.05, 0.1
 WRIST_INPUTS = {"margin": WRIST_MARGIN, "min_s2": WRIST_MIN_S2, "ref_noise_rad": WRIST_REF_NOISE}
 
-def make_inputs(geo, py_module, n: int, seed: int, wrist: bool = False) -> dict:
+# The dynamics' inputs (a geometry with [dynamics]): s = (p, theta) as above (theta only with a
+# wrist), rates and accelerations normal with these standard deviations per component, tau =
+# inverse_dynamics(s, s_dot, s_ddot) by our generated Python (efforts that move the machine so).
+DYNAMICS_INPUTS = {"rate_mm_s": 200.0, "rate_rad_s": 1.0, "accel_mm_s2": 2000.0, "accel_rad_s2": 10.0}
+
+
+def make_inputs(geo, py_module, n: int, seed: int, wrist: bool = False, dynamics: bool = False) -> dict:
     """Random poses inside the workspace with CLDK and statics inputs: q_d = q(p) + offset; with
-    ``wrist``, also theta, the tool pose T and ref (see WRIST_INPUTS)."""
+    ``wrist``, also theta, the tool pose T and ref (see WRIST_INPUTS); with ``dynamics``, s, s_dot,
+    s_ddot and tau (see DYNAMICS_INPUTS; tau then replaces the statics' leg forces)."""
     raw = pa.random_inputs(geo, n, seed, spill=0.0)
     q = py_module.ik_p(raw["p"])
     out = {"x": raw["x"], "p": raw["p"], "tau": raw["tau"], "qd": q + raw["qd_offset"], "qd_dot": raw["qd_dot"],
            "K": raw["K"], "dt": raw["dt"]}
     if wrist:
         out.update(wrist_inputs(geo, py_module, raw["p"], q, seed))
+    if dynamics:
+        out.update(dynamics_inputs(py_module, raw["p"], out.get("theta"), seed))
     return out
+
+
+def dynamics_inputs(py_module, p, theta, seed: int) -> dict:
+    rng = np.random.default_rng(seed + 131)
+    n = 0 if theta is None else theta.shape[1]
+    s = p if theta is None else np.concatenate([p, theta], axis=1)
+    sizes = lambda lin, ang: np.array([lin] * 3 + [ang] * n)  # noqa: E731
+    d = DYNAMICS_INPUTS
+    s_dot = rng.normal(0.0, 1.0, s.shape) * sizes(d["rate_mm_s"], d["rate_rad_s"])
+    s_ddot = rng.normal(0.0, 1.0, s.shape) * sizes(d["accel_mm_s2"], d["accel_rad_s2"])
+    return {"s": s, "s_dot": s_dot, "s_ddot": s_ddot, "tau": py_module.inverse_dynamics(s, s_dot, s_ddot)}
 
 
 def wrist_inputs(geo, py_module, p, q, seed: int) -> dict:
@@ -208,7 +231,8 @@ def symforce_spec(geometry_file: Path, ks: list) -> dict:
     return {"geometry": str(geometry_file), "functions": {
         k.name: {"inputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.inputs],
                  "outputs": [{"name": a.name, "size": a.size, "shape": list(a.shape)} for a in k.outputs]}
-        for k in ks if k.name in formulations.FUNCTIONS + formulations.MACHINE_FUNCTIONS + ("tool_ik",)}}
+        for k in ks if k.name in formulations.FUNCTIONS + formulations.MACHINE_FUNCTIONS + ("tool_ik",)
+        or (k.name in formulations.DYNAMICS_FUNCTIONS and ("symforce", k.name) not in formulations.NOT_BUILT)}}
 
 
 def symforce_rivals(geometry_file: Path, ks: list, folder: Path) -> dict:
@@ -225,10 +249,12 @@ def symforce_rivals(geometry_file: Path, ks: list, folder: Path) -> dict:
 
 
 MACHINE_FUNCTIONS = ("tool_ik", "tool_pose", "tool_jacobian")
+# timed on --machine too when --geometry has no [dynamics] and --machine has one
+DYNAMICS_FUNCTIONS = lagrange.FUNCTIONS
 DEFAULT_MACHINE = pa.ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
 # what the whole-machine section keeps of its own run (the machine and the targets are the main run's)
 MACHINE_KEYS = ("geometry", "functions", "variants", "timing", "ops", "lower_bound", "ir_ops", "object_ops",
-                "generation_s", "agreement", "not_built", "rival_options", "wrist_inputs")
+                "generation_s", "agreement", "not_built", "rival_options", "wrist_inputs", "dynamics_inputs")
 
 
 def run(args, work: Path) -> dict:
@@ -237,6 +263,8 @@ def run(args, work: Path) -> dict:
     geometry too, generated into the build folder, and kept under ``whole_machine``."""
     results = measure(args, work, args.geometry, args.generated, args.functions, python=not args.c_only)
     wanted = [f for f in results["absent"] if f in MACHINE_FUNCTIONS]
+    if args.machine is not None and pa.geometry.load(args.machine).dynamics is not None:
+        wanted += [f for f in results["absent"] if f in DYNAMICS_FUNCTIONS]
     if args.machine is not None and wanted:
         log(f"the whole machine on {os.path.relpath(args.machine, pa.ROOT)}: generating its kernels")
         gen = work / "machine" / "generated"
@@ -279,10 +307,18 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         gen_time[f"ours/{k.name}"] = time.perf_counter() - t0
         ir_ops[k.name] = dict(low.ops)
         lowered[k.name] = pa.lower(rivals.stripped(k))
-        made[k.name] = [rivals.casadi_rival(reference[k.name], "casadi"), rivals.casadi_rival(k, "casadi_ir")]
+        # the dynamics has one derivation, ours (the model's formulation does not carry it): CasADi and
+        # SymPy start from our IR's expressions there
+        start = k if k.name in DYNAMICS_FUNCTIONS else reference[k.name]
+        made[k.name] = [rivals.casadi_rival(k, "casadi_ir")]
+        if k.name not in DYNAMICS_FUNCTIONS:
+            made[k.name].insert(0, rivals.casadi_rival(reference[k.name], "casadi"))
         if k.name in formulations.FUNCTIONS or (wr is not None and k.name in formulations.MACHINE_FUNCTIONS):
             made[k.name] += rivals.casadi_ad_rivals(tf, k, wr)
         made[k.name] += wrenfold_rivals(tf, k, wr)
+        made[k.name] += lagrange.rivals(geo, k)
+        if ("symforce", k.name) in formulations.NOT_BUILT:
+            not_built[f"symforce/{k.name}"] = formulations.NOT_BUILT[("symforce", k.name)]
         if ("wrenfold", k.name) in formulations.NOT_BUILT:
             not_built[f"wrenfold/{k.name}"] = formulations.NOT_BUILT[("wrenfold", k.name)]
         if tf.in_plane and k.name in formulations.FUNCTIONS:
@@ -292,7 +328,7 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         elif k.name == "tool_ik":       # substituted, its selections defeat SymPy: cse over its steps
             made[k.name].append(rivals.sympy_steps_rival(reference[k.name]))
         else:
-            made[k.name].append(rivals.sympy_rival(reference[k.name]))
+            made[k.name].append(rivals.sympy_rival(start))
         for rv in made[k.name]:
             gen_time[f"{rv.variant}/{k.name}"] = rv.seconds
             if rv.options:
@@ -305,7 +341,8 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         for v in variants:
             gen_time[f"{v['variant']}/{fn}"] = v["seconds"]
 
-    inputs = make_inputs(geo, py_module, args.points, args.seed, wrist=wr is not None)
+    dyn = any(k.name in DYNAMICS_FUNCTIONS for k in ks)
+    inputs = make_inputs(geo, py_module, args.points, args.seed, wrist=wr is not None, dynamics=dyn)
     src = harness.write_sources(work / "src", prefix, generated / "c", ks, made, nochecks, sf, inputs)
     flag_sets = ["-O2"] if args.quick else list(harness.FLAG_SETS)
     log(f"compiling ({', '.join(flag_sets)}, shared -O2)")
@@ -357,6 +394,7 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         "timing": timing, "ops": ops, "lower_bound": lower_bound, "ir_ops": ir_ops,
         "object_ops": obj_ops, "generation_s": gen_time, "agreement": agreement, "not_built": not_built,
         "rival_options": options, "wrist_inputs": WRIST_INPUTS if wr is not None else None,
+        "dynamics_inputs": DYNAMICS_INPUTS if dyn else None,
         "batches": batches, "case_study": case,
         "regenerate_s": {"cpu": statistics.median(r[0] for r in regen), "wall": statistics.median(r[1] for r in regen),
                          "all": regen},

@@ -42,6 +42,10 @@ from pathlib import Path
 import jinja2
 
 
+# the dynamics by Lagrange's equations (:func:`dynamics_outputs`): variant -> R(p)'s form
+DYNAMICS_VARIANTS = {"symforce_lag": "expanded", "symforce_lag_sc": "sincos"}
+
+
 def _to_sf(expr, env, sf, selects: bool = False):
     """A SymPy expression as a SymForce (SymEngine) expression.  With ``selects``, also the IR's
     selections as SymForce writes them (``symforce.logic``: a condition is a 0/1 scalar from
@@ -205,6 +209,96 @@ def machine_outputs(tf, wr, fn: str, ins: dict, form: str, inverse: str, sf, pla
     return {"J": sf.Matrix([[legs[i, j] for j in range(3)] + [D[i, 3 + j] for j in range(n)] for i in range(6)])}
 
 
+def dynamics_outputs(geo, tf, wr, fn: str, ins: dict, form: str, sf) -> dict:
+    """inverse_dynamics or forward_dynamics by Lagrange's equations, as :mod:`derive.bench.lagrange`
+    writes them in CasADi, in SymForce: the bodies' positions from the geometry and its [dynamics]
+    data in SI symbols x = (p in m, theta), velocities ``pos.jacobian(x) * x_dot``, T and V,
+    Q = d/dt dT/dx_dot - dT/dx + dV/dx by ``jacobian``/``diff``, f = ``Jinv.T.solve(Q_p)``, friction with
+    ``sf.sign``; forward: M = ``dT/dx_dot.jacobian(x_dot)``, x_ddot = ``M.solve(Q(tau) - h)``; then x =
+    (s's p / 1000, theta) substituted (our kernels' units outside)."""
+    dyn = geo.dynamics
+    n = len(geo.wrist or ())
+    N = 3 + n
+    x = sf.Matrix(N, 1).symbolic("x")
+    xd = sf.Matrix(N, 1).symbolic("xd")
+    p = sf.V3([x[i] for i in range(3)])
+    mm = 1e-3
+    env = {s: p[i] for i, s in enumerate(tf.p)}
+    R = sf.Matrix33(formulations_rotation(tf, form, env, sf))
+    g = sf.V3(list(dyn.gravity))
+    vec = lambda v: sf.V3([float(c) * mm for c in v])  # noqa: E731
+    mat = lambda rows: sf.Matrix33([[float(c) for c in r] for r in rows])  # noqa: E731
+
+    def rate(e):
+        return e.jacobian(x) * xd
+
+    T, V = sf.S(0), sf.S(0)
+
+    def rigid(pos, Q, body):
+        v = rate(pos)
+        Qd = sf.Matrix33([[sum(Q[i, j].diff(x[k]) * xd[k] for k in range(N)) for j in range(3)] for i in range(3)])
+        S = Q.T * Qd
+        w = sf.V3([S[2, 1], S[0, 2], S[1, 0]])
+        return (0.5 * float(body.mass) * v.dot(v) + 0.5 * w.dot(mat(body.inertia) * w),
+                -float(body.mass) * g.dot(pos))
+
+    parts = [rigid(p + R * vec(dyn.moving.com), R, dyn.moving), rigid(R * vec(dyn.tube.com), R, dyn.tube)]
+    legs = []
+    cy, ps = dyn.cylinder, dyn.piston
+    for a, b in zip(tf.base, tf.platform):
+        a = vec(a)
+        d = p + R * vec(b) - a
+        L = d.norm()
+        legs.append(L)
+        u = d / L
+        ud = rate(u)
+        w = u.cross(ud)
+        for pos, body in ((a + float(cy.com) * mm * u, cy), (a + d - float(ps.com) * mm * u, ps)):
+            v = rate(pos)
+            parts.append((0.5 * float(body.mass) * v.dot(v) + 0.5 * float(body.inertia) * w.dot(w),
+                          -float(body.mass) * g.dot(pos)))
+    if n:
+        Q, t = R, p
+        for j, (w, c, body) in enumerate(zip(wr.axes, wr.points, dyn.wrist)):
+            rot = _rodrigues(w, sf.cos(x[3 + j]), sf.sin(x[3 + j]), sf)
+            t = t + Q * ((sf.Matrix33.eye() - rot) * sf.V3(c) * mm)
+            Q = Q * rot
+            parts.append(rigid(t + Q * vec(body.com), Q, body))
+    for dT, dV in parts:
+        T, V = T + dT, V + dV
+    Tm = sf.Matrix([[T]])
+    dT = Tm.jacobian(xd).T
+    dTdx, dVdx = Tm.jacobian(x).T, sf.Matrix([[V]]).jacobian(x).T
+    h = dT.jacobian(x) * xd - dTdx + dVdx
+    q = sf.V3(legs)
+    Jinv = q.jacobian(p)
+    qdot = sf.Matrix([*(Jinv * sf.V3([xd[i] for i in range(3)])), *[xd[3 + j] for j in range(n)]])
+    fric = sf.Matrix([float(dyn.viscous[i]) * qdot[i] + float(dyn.coulomb[i]) * sf.sign(qdot[i]) for i in range(N)])
+    scale = [mm] * 3 + [1.0] * n
+    subs = {x[i]: scale[i] * ins["s"][i] for i in range(N)}
+    subs.update({xd[i]: scale[i] * ins["s_dot"][i] for i in range(N)})
+    if fn == "inverse_dynamics":
+        Qg = dT.jacobian(xd) * sf.Matrix([scale[i] * ins["s_ddot"][i] for i in range(N)]) + h
+        f = _solve(Jinv.T, sf.V3([Qg[i] for i in range(3)]), sf)
+        tau = sf.Matrix([*f, *[Qg[3 + j] for j in range(n)]]) + fric
+        return {"tau": tau.subs(subs)}
+    eff = sf.Matrix([ins["tau"][i] for i in range(N)]) - fric
+    rhs = sf.Matrix([*(Jinv.T * sf.V3([eff[i] for i in range(3)])), *[eff[3 + j] for j in range(n)]]) - h
+    xdd = _solve(dT.jacobian(xd), rhs, sf)
+    return {"s_ddot": sf.Matrix([xdd[i] / scale[i] for i in range(N)]).subs(subs)}
+
+
+def _solve(A, b, sf):
+    """A^-1 b by ``Matrix.solve`` (SymEngine's LU) of SymForce's matrices."""
+    return sf.Matrix(A.mat.solve(b.mat))
+
+
+def formulations_rotation(tf, form, env, sf):
+    from . import formulations
+
+    return formulations.rotation(tf, form, env, lambda e, en: _to_sf(e, en, sf))
+
+
 def _legs(tf, p, form, sf, plane: bool = False):
     """q(p): ``(p + R b_i - a_i).norm()``, or with ``plane`` the plane identity
     (:func:`formulations.plane_leg_lengths`, r^2 the value R's r is the root of)."""
@@ -239,7 +333,10 @@ def generate(spec: dict, out_dir: Path) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     made, wrappers = {}, []
     for fn, f in spec["functions"].items():
-        for variant, form, inverse, plane in formulations.variants(fn, "symforce", tf.in_plane):
+        ways = formulations.variants(fn, "symforce", tf.in_plane)
+        if fn in formulations.DYNAMICS_FUNCTIONS:
+            ways = [formulations.Formulation(key, form, "lagrange") for key, form in DYNAMICS_VARIANTS.items()]
+        for variant, form, inverse, plane in ways:
             t0 = time.perf_counter()
             ins = Values()
             for a in f["inputs"]:
@@ -251,7 +348,9 @@ def generate(spec: dict, out_dir: Path) -> dict:
                 else:
                     ins[a["name"]] = sf.Matrix33.symbolic(a["name"])
             given = {a["name"]: ins[a["name"]] for a in f["inputs"]}
-            if inverse == "ir":
+            if inverse == "lagrange":
+                outs = dynamics_outputs(geo, tf, wr, fn, given, form, sf)
+            elif inverse == "ir":
                 outs = ir_outputs(kernels[fn], given, sf)
             elif fn in formulations.MACHINE_FUNCTIONS:
                 outs = machine_outputs(tf, wr, fn, given, form, inverse, sf, plane)
