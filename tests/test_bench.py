@@ -643,7 +643,9 @@ def test_docs_page_is_the_rendering_of_its_results_file():
     assert report.render(results, "docs") == page
     # a full run: every default function that exists, both flag sets, the Python side
     assert not results["c_only"] and not results["quick"] and set(results["timing"]) == set(harness.FLAG_SETS)
-    assert results["absent"] == [f for f in results["targets"] if f not in results["functions"]]
+    # every target's function is timed or listed absent (forward_dynamics, absent too, has no target)
+    assert [f for f in results["absent"] if f in results["targets"]] == \
+        [f for f in results["targets"] if f not in results["functions"]]
 
 
 @pytest.mark.thorough
