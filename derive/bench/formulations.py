@@ -58,7 +58,7 @@ NOT_BUILT: dict = {
                              "its default options) grew past 22 GB of memory (of 23 GB) when tried and was killed by "
                              "the system",
     ("sympy", "forward_dynamics"): "SymPy's plain route (the kernel's outputs substituted into functions of the "
-                                   "inputs, `sympy.cse`, `ccode`) had not finished after 8 minutes when tried",
+                                   "inputs, `sympy.cse`, `ccode`) had not finished after 7 minutes when tried",
     ("symforce", "forward_dynamics"): "SymForce's code generation (`CppConfig()` defaults) of Lagrange's equations "
                                       "solved for the accelerations (the 6 x 6 M by `Matrix.solve`, SymEngine's LU) "
                                       "had not finished after 7 minutes when tried (its `inverse_dynamics` takes "
