@@ -286,6 +286,13 @@ def test_object_counter(tmp_path):
     subprocess.run(["gcc", "-O2", "-mfma", "-ffp-contract=fast", "-c", str(c), "-o", str(obj)], check=True)
     got = objcount.count(obj, "g")
     assert (got["mul"], got["add"], got["fma"]) == (1, 1, 1)  # one instruction: add + mul - fma = 1
+    # a wrapper the compiler makes a tail jump to a local function (CasADi's f0, SymForce's template)
+    c.write_text("static __attribute__((noinline)) double work(double x, double y) { return x / y + x * y; }\n"
+                 "double wrap(double x, double y) { return work(x, y); }\n")
+    subprocess.run(["gcc", "-O2", "-c", str(c), "-o", str(obj)], check=True)
+    assert any("jmp" in line and "<work" in line for line in objcount.disassemble(obj)["wrap"])
+    got = objcount.count(obj, "wrap")
+    assert (got["div"], got["mul"], got["add"]) == (1, 1, 1)
 
 
 def test_lower_bound_is_the_larger_of_divider_and_flops():

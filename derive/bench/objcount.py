@@ -3,8 +3,8 @@
 Counts are of instructions in the disassembly (objdump), so every generator is measured the
 same way, after the compiler: scalar and packed forms count once each, a fused multiply-add
 counts as one multiply and one add (and once under ``fma``, so that add + mul - fma is the
-number of instructions).  A function's count includes the local functions it calls
-(CasADi's static helpers); calls to anything outside the object (sqrt's errno fallback, pow,
+number of instructions).  A function's count includes the local functions it calls or jumps to
+(CasADi's static helpers; a wrapper the compiler ends by a tail jump); calls to anything outside the object (sqrt's errno fallback, pow,
 sin, ...) are the libm calls left in it.  x86-64 only (SSE/AVX mnemonics, ELF relocations).
 """
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 
 _SYMBOL = re.compile(r"^[0-9a-f]+ <([^>]+)>:$")
 _CALL = re.compile(r"\bcall\w*\s+\S+\s+<([^>+]+)")
+_TAIL_CALL = re.compile(r"\bjmp\w*\s+\S+\s+<([^>+]+)>")     # a jump to another symbol's start
 _RELOC_CALL = re.compile(r"R_X86_64_PLT32\s+([A-Za-z_][\w.]*)")
 _KINDS = (
     ("div", re.compile(r"^v?div[sp][sd]\b")),
@@ -64,7 +65,7 @@ def count(obj: Path, symbol: str) -> Counter:
             if len(parts) < 2:
                 continue
             insn = parts[-1].strip()
-            call = _CALL.search(insn)
+            call = _CALL.search(insn) or _TAIL_CALL.search(insn)
             if call and call.group(1) in dis:
                 todo.append(call.group(1))
                 continue
