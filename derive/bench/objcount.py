@@ -4,8 +4,9 @@ Counts are of instructions in the disassembly (objdump), so every generator is m
 same way, after the compiler: scalar and packed forms count once each, a fused multiply-add
 counts as one multiply and one add (and once under ``fma``, so that add + mul - fma is the
 number of instructions).  A function's count includes the local functions it calls or jumps to
-(CasADi's static helpers; a wrapper the compiler ends by a tail jump); calls to anything outside the object (sqrt's errno fallback, pow,
-sin, ...) are the libm calls left in it.  x86-64 only (SSE/AVX mnemonics, ELF relocations).
+(CasADi's static helpers; a wrapper the compiler ends by a tail jump); calls to anything outside
+the object (sqrt's errno fallback, pow, sin, ...) are the libm calls left in it.  x86-64 only
+(SSE/AVX mnemonics, ELF relocations).
 """
 from __future__ import annotations
 
