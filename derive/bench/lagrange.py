@@ -60,9 +60,8 @@ def _vec_m(v):
 class Lagrangian:
     """T(x, x_dot), V(x) and the legs' lengths q(x) of the geometry's bodies, in CasADi SX."""
 
-    def __init__(self, geo, form: str):
-        deriv = pa.model.derive(geo)
-        tf = formulations.trig_free(deriv)
+    def __init__(self, geo, form: str, tf: formulations.TrigFree | None = None):
+        tf = tf or formulations.trig_free(pa.model.derive(geo))
         dyn = geo.dynamics
         self.n = len(geo.wrist or ())
         N = 3 + self.n
@@ -128,10 +127,11 @@ class Lagrangian:
         return self.viscous * qdot + self.coulomb * ca.sign(qdot)
 
 
-def function(geo, fn: str, form: str, name: str | None = None) -> ca.Function:
+def function(geo, fn: str, form: str, name: str | None = None, tf: formulations.TrigFree | None = None) -> ca.Function:
     """``fn`` (inverse_dynamics or forward_dynamics) by Lagrange's equations in CasADi, with our kernel's
-    arguments and units: s, s_dot (mm, mm/s; rad, rad/s), s_ddot (mm/s^2, rad/s^2), tau (N, N m)."""
-    lag = Lagrangian(geo, form)
+    arguments and units: s, s_dot (mm, mm/s; rad, rad/s), s_ddot (mm/s^2, rad/s^2), tau (N, N m); ``tf``:
+    the geometry's trig-free model, when the caller has it."""
+    lag = Lagrangian(geo, form, tf)
     N = 3 + lag.n
     scale = ca.DM([MM] * 3 + [1.0] * lag.n)
     s, sd = ca.SX.sym("s", N), ca.SX.sym("s_dot", N)
@@ -158,7 +158,7 @@ def function(geo, fn: str, form: str, name: str | None = None) -> ca.Function:
     return ca.Function(name or fn, [s, sd, other], outs, *names, {"cse": True})
 
 
-def rivals(geo, k: pa.Kernel) -> list[Rival]:
+def rivals(geo, k: pa.Kernel, tf: formulations.TrigFree | None = None) -> list[Rival]:
     """CasADi's generated C of Lagrange's equations for kernel ``k``'s function, each form of R(p)."""
     from .rivals import casadi_c
 
@@ -167,6 +167,6 @@ def rivals(geo, k: pa.Kernel) -> list[Rival]:
     made = []
     for key, form in VARIANTS.items():
         t0 = time.perf_counter()
-        text, sizes = casadi_c(function(geo, k.name, form, f"{key}_{k.name}"))
+        text, sizes = casadi_c(function(geo, k.name, form, f"{key}_{k.name}", tf))
         made.append(Rival(key, k.name, text, time.perf_counter() - t0, "casadi", sizes))
     return made

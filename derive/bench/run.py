@@ -316,7 +316,7 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         if k.name in formulations.FUNCTIONS or (wr is not None and k.name in formulations.MACHINE_FUNCTIONS):
             made[k.name] += rivals.casadi_ad_rivals(tf, k, wr)
         made[k.name] += wrenfold_rivals(tf, k, wr)
-        made[k.name] += lagrange.rivals(geo, k)
+        made[k.name] += lagrange.rivals(geo, k, tf)
         if ("symforce", k.name) in formulations.NOT_BUILT:
             not_built[f"symforce/{k.name}"] = formulations.NOT_BUILT[("symforce", k.name)]
         if ("wrenfold", k.name) in formulations.NOT_BUILT:
