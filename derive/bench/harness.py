@@ -130,7 +130,7 @@ def write_sources(
         if symforce:
             for made in symforce["functions"].get(k.name, []):
                 vs.append(Variant(made["variant"], "plain", "symforce"))
-        casadi_sizes = next(v.sizes for v in vs if v.key == "casadi")
+        casadi_sizes = next(v.sizes for v in vs if v.conv == "casadi")
         vs += [Variant("empty", "ours"), Variant("empty_casadi", "casadi", None, casadi_sizes)]
         variants[k.name] = vs
     sym = folder / "sympy_kernels.c"
