@@ -23,6 +23,7 @@ form, :mod:`derive.bench.formulations`, which every rival of the bench shares), 
 Code generation: ``ca.Function`` with ``cse: True`` and CasADi's C code generator, as for every
 CasADi rival (:func:`derive.bench.rivals.casadi_c`).
 """
+
 from __future__ import annotations
 
 import time
@@ -34,7 +35,7 @@ from . import pipeline_access as pa
 from .rivals import Rival
 
 FUNCTIONS = formulations.DYNAMICS_FUNCTIONS
-MM = 1e-3                   # m per mm
+MM = 1e-3  # m per mm
 # the variants: R(p) in each form of the trig-free model (formulations.FORMS)
 VARIANTS = {"casadi_lag": "expanded", "casadi_lag_sc": "sincos"}
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 _SYMBOL = re.compile(r"^[0-9a-f]+ <([^>]+)>:$")
 _CALL = re.compile(r"\bcall\w*\s+\S+\s+<([^>+]+)")
-_TAIL_CALL = re.compile(r"\bjmp\w*\s+\S+\s+<([^>+]+)>")     # a jump to another symbol's start
+_TAIL_CALL = re.compile(r"\bjmp\w*\s+\S+\s+<([^>+]+)>")  # a jump to another symbol's start
 _RELOC_CALL = re.compile(r"R_X86_64_PLT32\s+([A-Za-z_][\w.]*)")
 _KINDS = (
     ("div", re.compile(r"^v?div[sp][sd]\b")),

@@ -44,7 +44,6 @@ from pathlib import Path
 
 import jinja2
 
-
 # the dynamics by Lagrange's equations (:func:`dynamics_outputs`): variant -> R(p)'s form
 DYNAMICS_VARIANTS = {"symforce_lag": "expanded", "symforce_lag_sc": "sincos"}
 
@@ -267,8 +266,7 @@ def dynamics_outputs(geo, tf, wr, fn: str, ins: dict, form: str, sf) -> dict:
         Qd = sf.Matrix33([[sum(Q[i, j].diff(x[k]) * xd[k] for k in range(N)) for j in range(3)] for i in range(3)])
         S = Q.T * Qd
         w = sf.V3([S[2, 1], S[0, 2], S[1, 0]])
-        return (0.5 * float(body.mass) * v.dot(v) + 0.5 * w.dot(mat(body.inertia) * w),
-                -float(body.mass) * g.dot(pos))
+        return (0.5 * float(body.mass) * v.dot(v) + 0.5 * w.dot(mat(body.inertia) * w), -float(body.mass) * g.dot(pos))
 
     parts = [rigid(p + R * vec(dyn.moving.com), R, dyn.moving), rigid(R * vec(dyn.tube.com), R, dyn.tube)]
     legs = []
@@ -283,8 +281,12 @@ def dynamics_outputs(geo, tf, wr, fn: str, ins: dict, form: str, sf) -> dict:
         w = u.cross(ud)
         for pos, body in ((a + float(cy.com) * mm * u, cy), (a + d - float(ps.com) * mm * u, ps)):
             v = rate(pos)
-            parts.append((0.5 * float(body.mass) * v.dot(v) + 0.5 * float(body.inertia) * w.dot(w),
-                          -float(body.mass) * g.dot(pos)))
+            parts.append(
+                (
+                    0.5 * float(body.mass) * v.dot(v) + 0.5 * float(body.inertia) * w.dot(w),
+                    -float(body.mass) * g.dot(pos),
+                )
+            )
     if n:
         Q, t = R, p
         for j, (w, c, body) in enumerate(zip(wr.axes, wr.points, dyn.wrist)):
