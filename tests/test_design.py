@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from derive import geometry, output, pipeline, runtime, verification
-from derive.optimize import design
+from derive.optimize import problem, report, solve
 from tests import docs_facts
 from tests.conftest import COMPACT, LARGE, ROOT, SKEWED, run_cli
 
@@ -27,7 +27,7 @@ def test_principal_minors_characterise_semidefiniteness():
             continue
         A = Q @ np.diag(lam) @ Q.T
         psd = bool(lam.min() > 0)
-        assert (min(float(m) for m in design.psd_minors(A)) >= 0) == psd, lam
+        assert (min(float(m) for m in problem.psd_minors(A)) >= 0) == psd, lam
         seen[psd] += 1
     assert min(seen.values()) > 100
 
@@ -51,7 +51,7 @@ def test_optimize_solves_and_its_checks_pass(cli_run):
     # the seed is feasible, so the optimum must beat it on the objective's own grid and the finer one
     assert result["seed_violations"] == [] and result["verdict"] == ""
     assert result["optimum_measures"]["worst_inverse_condition"] > result["seed_measures"]["worst_inverse_condition"]
-    assert result["improvement"] > design.IMPROVEMENT_TOL and result["validation_improvement"] > 0
+    assert result["improvement"] > solve.IMPROVEMENT_TOL and result["validation_improvement"] > 0
     assert len(result["attempts"]) == 1 and result["attempts"][0]["chosen"]
     assert result["geometry_file"] == str(toml) and toml.exists()
 
@@ -116,7 +116,7 @@ def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
     assert checked and all(r.passed for r in checked), verification.main_report(checked)
 
     py = runtime.import_python(out / "python" / "tricept_opt.py")
-    grid = design.Grid.over(geo, tuple(result["settings"]["grid"]))
+    grid = problem.Grid.over(geo, tuple(result["settings"]["grid"]))
     P = grid.points(geo.r_range)
     q, st = py.ik_p(P, return_status=True)
     assert np.all(st <= 1)  # OK, or OUTSIDE_WORKSPACE by rounding on the grid's boundary points
@@ -132,14 +132,14 @@ def test_the_written_geometry_regenerates_into_working_kernels(cli_run):
 
 @pytest.mark.thorough
 def test_mean_objective_with_a_free_radial_range(hp1):
-    settings = design.Settings(objective="mean-inverse-condition", stroke=(450.0, 2000.0), free_radial_range=True)
-    res = design.optimise(hp1, settings)
-    assert res.passed, design.report(res)
+    settings = problem.Settings(objective="mean-inverse-condition", stroke=(450.0, 2000.0), free_radial_range=True)
+    res = solve.optimise(hp1, settings)
+    assert res.passed, report.report(res)
     assert res.optimum_measures.mean_inverse_condition > res.seed_measures.mean_inverse_condition
     lo, hi = res.optimum.r_range
     assert hi - lo >= (hp1.r_range[1] - hp1.r_range[0]) * (1 - 1e-9)
     assert res.optimum_validation.q_min >= 450.0 * (1 - 1e-9) and res.optimum_validation.q_max <= 2000.0 * (1 + 1e-9)
-    assert "mean 1/kappa" in design.report(res)
+    assert "mean 1/kappa" in report.report(res)
     # docs/casadi.md quotes this run
     docs_facts.check("optimize.mean.seed", res.seed_measures.mean_inverse_condition, ".5f")
     docs_facts.check("optimize.mean.optimum", res.optimum_measures.mean_inverse_condition, ".5f")
@@ -180,7 +180,7 @@ def test_a_seed_that_is_already_optimal_is_not_reported_as_an_optimum(tmp_path, 
     assert r["passed"] is False and r["geometry_file"] is None and r["seed_violations"] == []
     assert "no design better than the seed" in r["verdict"] and "local optimum" in r["verdict"]
     assert len(r["attempts"]) == 2 and all(a["success"] for a in r["attempts"])
-    assert all(a["worst_inverse_condition"] <= seed * (1 + design.IMPROVEMENT_TOL) for a in r["attempts"])
+    assert all(a["worst_inverse_condition"] <= seed * (1 + solve.IMPROVEMENT_TOL) for a in r["attempts"])
     taken = next(a for a in r["attempts"] if a["chosen"])
     assert taken["worst_inverse_condition"] == max(a["worst_inverse_condition"] for a in r["attempts"])
     assert r["optimum_measures"]["worst_inverse_condition"] == taken["worst_inverse_condition"]
@@ -200,11 +200,11 @@ def compact():
 def test_another_geometry_improves_on_its_seed(compact):
     """An asymmetric workspace box with a longer stroke than the seed's own: the optimum beats the
     seed on both grids and is accepted; were it worse on the validation grid, it would not be."""
-    res = design.optimise(compact, design.Settings(stroke=(400.0, 2000.0)))
-    assert res.passed, design.report(res)
+    res = solve.optimise(compact, problem.Settings(stroke=(400.0, 2000.0)))
+    assert res.passed, report.report(res)
     assert res.seed_violations == [] and res.improvement > 0.01 and res.validation_improvement > 0.01
     assert res.optimum_measures.worst_inverse_condition > res.seed_measures.worst_inverse_condition
-    assert "Outcome: accepted" in design.report(res)
+    assert "Outcome: accepted" in report.report(res)
     docs_facts.check("optimize.compact.seed", res.seed_measures.worst_inverse_condition, ".6f")
     docs_facts.check("optimize.compact.optimum", res.optimum_measures.worst_inverse_condition, ".6f")
     # a worse result on the validation grid is refused too
@@ -218,17 +218,17 @@ def test_another_geometry_improves_on_its_seed(compact):
         validation_improvement=-1e-3,
     )
     assert not worse.passed and "worse on the validation grid" in worse.verdict
-    assert "Outcome: not accepted: better than the seed on the design grid but worse" in design.report(worse)
+    assert "Outcome: not accepted: better than the seed on the design grid but worse" in report.report(worse)
 
 
 def test_a_seed_outside_the_given_stroke_is_not_compared(compact):
     """--stroke 450,2000 excludes the seed (its shortest leg is 435 mm): the report says so, and the
     optimum, feasible, is accepted without a comparison with the infeasible seed."""
-    res = design.optimise(compact, design.Settings(stroke=(450.0, 2000.0)))
+    res = solve.optimise(compact, problem.Settings(stroke=(450.0, 2000.0)))
     assert res.seed_violations and "shortest leg" in res.seed_violations[0]
-    assert res.passed, design.report(res)
+    assert res.passed, report.report(res)
     assert res.optimum_validation.q_min >= 450.0 * (1 - 1e-9)
-    assert "not compared, the seed violates the constraints" in design.report(res)
+    assert "not compared, the seed violates the constraints" in report.report(res)
     docs_facts.check("optimize.compact.seed_q_min", res.seed_measures.q_min, ".1f")
     docs_facts.check("optimize.compact.stroke450", res.optimum_measures.worst_inverse_condition, ".6f")
 
@@ -260,7 +260,7 @@ def test_optimize_help():
 def test_cli_lists_the_same_objectives():
     from derive.commands import optimize
 
-    assert optimize.OBJECTIVES == design.OBJECTIVES  # repeated there so that --help needs no CasADi
+    assert optimize.OBJECTIVES == problem.OBJECTIVES  # repeated there so that --help needs no CasADi
 
 
 WRIST_SEED = ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml"
@@ -274,10 +274,10 @@ def test_the_written_geometry_keeps_every_section_optimize_does_not_change(tmp_p
     text = WRIST_SEED.read_text().replace("[wrist]", "[legs]\noffset = [1.5, -2.25, 0.75]\n\n[wrist]")
     seed = geometry.from_dict(tomllib.loads(text))
     head = text.split("[wrist]")[0].split("[legs]")[0]
-    again = geometry.from_dict(tomllib.loads(head + "\n".join(design.kept_sections(seed))))
+    again = geometry.from_dict(tomllib.loads(head + "\n".join(report.kept_sections(seed))))
     assert again.leg_offsets == seed.leg_offsets == (1.5, -2.25, 0.75)
     assert again.wrist == seed.wrist and again.tool == seed.tool
-    assert design.kept_sections(geometry.load(geometry.DEFAULT_GEOMETRY)) == []
+    assert report.kept_sections(geometry.load(geometry.DEFAULT_GEOMETRY)) == []
 
 
 @pytest.mark.thorough

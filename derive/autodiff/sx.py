@@ -4,7 +4,7 @@ translated node by node into a ``ca.Function`` (the ordered ``Let`` statements, 
 so it computes what the C computes, in the same order); :func:`functions`, a geometry's exported
 functions (saved by the CasADi backend, :mod:`derive.backends.casadi`); and
 :func:`geometry_functions`, the same kernels with the geometry as an input, which design
-optimisation (:mod:`derive.optimize.design`) and calibration differentiate.
+optimisation (:mod:`derive.optimize.problem`) and calibration differentiate.
 
 What differs from the C API:
 
@@ -27,7 +27,7 @@ Geometry as an input (:func:`geometry_functions`): the same kernels built from a
 the equilateral layout (inputs ``a``, ``b`` in mm) or all six points (inputs ``base`` and
 ``platform``, 3x3 matrices whose row i is the point a_i or b_i in mm, 18 numbers).  The
 workspace limits enter none of these functions (they only set the C API's OUTSIDE_WORKSPACE
-flag); they matter for the design problem of :mod:`derive.optimize.design`, which takes them as its own
+flag); they matter for the design problem of :mod:`derive.optimize.problem`, which takes them as its own
 variables.
 """
 

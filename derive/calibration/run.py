@@ -17,7 +17,7 @@ from . import measurement as ms
 from . import solve as sv
 
 REACH_MARGIN = 0.05  # the workspace box widened by 5 % of each range on each side
-GRID = (5, 6, 6)  # the workspace grid on which a known truth is compared (as derive.optimize.design)
+GRID = (5, 6, 6)  # the workspace grid on which a known truth is compared (as derive.optimize.problem)
 
 
 def spherical(P: np.ndarray) -> np.ndarray:

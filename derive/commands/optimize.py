@@ -14,7 +14,7 @@ from ..geometry import from_dict
 from .common import geometry_option, numbers
 
 NAME = "optimize"
-# as derive.optimize.design.OBJECTIVES (repeated so that parsing imports no CasADi; a test keeps them equal)
+# as derive.optimize.problem.OBJECTIVES (repeated so that parsing imports no CasADi; a test keeps them equal)
 OBJECTIVES = ("worst-inverse-condition", "mean-inverse-condition")
 # grid points of one problem at most (one auxiliary variable and seven minors each): the validation
 # grid's 1764 and some room; beyond it IPOPT's problem grows past minutes
@@ -75,8 +75,8 @@ def parser(sub):
 
 
 def settings(args):
-    """The typed settings of derive.optimize.design from the options."""
-    from ..optimize.design import Settings
+    """The typed settings of derive.optimize.problem from the options."""
+    from ..optimize.problem import Settings
 
     stroke = None
     if args.stroke is not None:
@@ -119,7 +119,7 @@ def _mean_side(points) -> float:
 
 
 def _our_toml(data: bytes) -> bool:
-    from ..optimize.design import TOML_HEADER
+    from ..optimize.report import TOML_HEADER
 
     return data.startswith(TOML_HEADER.encode())
 
@@ -138,18 +138,19 @@ def run(args, seed) -> int:
     chosen = settings(args)
     path = args.toml or Path("build") / f"{name}.toml"
     output.check_file(path, "--toml", _our_toml)  # refuse before solving
-    from ..optimize import design
+    from ..optimize import report, solve
+    from ..optimize.problem import Problem
 
-    result = design.Problem(seed, chosen).solve()
+    result = solve.solve(Problem(seed, chosen))
     written = None
     if result.passed:
-        text = design.geometry_toml(result, seed, name)
+        text = report.geometry_toml(result, seed, name)
         from_dict(tomllib.loads(text), str(path))  # the optimum is a valid geometry, or GeometryError
         output.write_file(path, text, "--toml", _our_toml)
         written = str(path)
     if args.json:
         print(json.dumps({**result.as_json(), "geometry_file": written}, indent=2))
     else:
-        print(design.report(result))
+        print(report.report(result))
         print(f"wrote {written}" if written else f"no geometry written: {result.verdict}")
     return 0 if written else 1
