@@ -31,7 +31,7 @@ def parser(sub):
     geometry_option(p)
     out_option(
         p,
-        "the geometry's generated output (default: generated for the default geometry, build/NAME for "
+        "the geometry's generated output (default: generated for the default geometry, build/<geometry file stem> for "
         "any other); the results go to OUT/dynamics/, written only when new, empty or made by this "
         "command",
     )

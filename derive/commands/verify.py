@@ -45,7 +45,7 @@ def parser(sub):
         type=Path,
         default=None,
         metavar="DIR",
-        help="output folder with the generated configuration (default build/NAME; generated first when "
+        help="output folder with the generated configuration (default build/<geometry file stem>; generated first when "
         "new or empty, written only when made by this generator); the report goes to DIR/verify/",
     )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -98,7 +98,7 @@ def run(args, geo) -> int:
     program = args.program
     if not program.is_file():
         raise UsageError(f"{program}: no such G-code file")
-    out = args.verify_out if args.verify_out is not None else Path("build") / geo.name
+    out = args.verify_out if args.verify_out is not None else Path("build") / Path(args.geometry).stem
     if out.resolve() == COMMITTED.resolve():
         raise UsageError(
             f"--out {out}: the repository's generated/ holds exactly what make regenerate writes; choose another folder"

@@ -1,6 +1,6 @@
 /*
  * A C++17 user of the generated C.  It includes the generated header (through the call table of
- * tests/firmware/harness.py, which calls every public function) and is linked against the object
+ * tools/firmware/harness.py, which calls every public function) and is linked against the object
  * that the C compiler made of <name>.c: it links only if the header's extern "C" guards give the
  * functions C linkage.  Every test vector is then called from C++: the status must be the
  * expected one (away from a workspace bound) and the outputs of OK and OUTSIDE_WORKSPACE within
