@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .conventions import ranges
 from .conventions.tolerances import GEOMETRY_INERTIA_TOL
 
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
@@ -122,7 +123,7 @@ def _number(value, key: str, fail) -> float:
     value = float(value)
     if not math.isfinite(value):
         fail(key, f"must be finite, got {value}")
-    return value + 0.0
+    return ranges.check(value, "dynamics", key, fail)
 
 
 def _nonnegative(value, key: str, fail, unit: str) -> float:

@@ -28,6 +28,9 @@ Why these ranges:
   offset may be tiny beside the others, as an axis a nanometre off its centre is; below 1e-12 mm
   it is zero for every purpose and would only lengthen the exact rationals); a direction must
   also be nonzero.
+* The [dynamics] section's numbers (masses, centres of mass, inertias, gravity, friction): 0 or
+  a magnitude in [1e-12, 1e6] in their units, so that the kinetic energy's products of masses,
+  lengths and rates (squared) stay far inside double.
 * Time and gains (simulate): dt in [1e-6, 1] s, t_end in [0, 1e4] s with at most MAX_STEPS steps
   (the arrays of a run stay below 100 MB), the gain K in [1e-6, 1e6] 1/s (K dt > 2 is the explicit
   Euler step's own instability, which the run then shows; larger K has no meaning).
@@ -77,6 +80,7 @@ RANGES = {
     "length": Range(1e-6, 1e6, "mm"),
     "coordinate": Range(1e-12, 1e6, "mm", signed=True, zero=True),
     "direction": Range(1e-12, 1e6, "", signed=True, zero=True),
+    "dynamics": Range(1e-12, 1e6, "", signed=True, zero=True),
     "angle_deg": Range(1e-6, 90.0, "deg", signed=True, zero=True),
     "rotation": Range(1e-20, 10.0, "", signed=True, zero=True),
     "joint_limit_deg": Range(1e-6, 3600.0, "deg", signed=True, zero=True),
@@ -96,6 +100,7 @@ USES = {
     "coordinate": "`points`, `[legs] offset`, a wrist axis' `point`, `[tool] position`, `simulate --p0`, "
     "`calibrate --target`",
     "direction": "a wrist axis' `direction`",
+    "dynamics": "every number of `[dynamics]` (kg, mm, kg m^2, m/s^2, N s/m, N m s/rad, N, N m)",
     "angle_deg": "`alpha_deg`, `beta_deg` (and |angle| < 90 deg)",
     "rotation": "`[tool] rotation` (then its orthonormality test, to 1e-9)",
     "joint_limit_deg": "a wrist axis' `limits_deg`",
