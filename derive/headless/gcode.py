@@ -14,28 +14,16 @@ import sys
 import time
 
 import linuxcnc
+from display import connect  # this folder's (the script's own)
 
 STEP_TIMEOUT = 30.0  # s for the machine to come on and to home
 PROGRAM_TIMEOUT = 3600.0  # s for one program
 
 
-def _connect():
-    last = None
-    for _ in range(100):  # linuxcnc.stat() can fail once right at start-up
-        try:
-            stat = linuxcnc.stat()
-            stat.poll()
-            return stat
-        except Exception as exc:  # noqa: BLE001 (linuxcnc raises SystemError)
-            last = exc
-            time.sleep(0.05)
-    raise RuntimeError(f"cannot connect to LinuxCNC: {last}")
-
-
 def main(argv):
     files = [a for i, a in enumerate(argv) if a != "-ini" and (i == 0 or argv[i - 1] != "-ini")]
     try:
-        stat = _connect()
+        stat = connect()
     except RuntimeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -22,29 +22,17 @@ import traceback
 
 import hal
 import linuxcnc
+from display import connect  # this folder's (the script's own)
 
 STEP_TIMEOUT = 30.0  # s for the machine to come on and to home
 SETTLE = 0.05  # s recorded at rest after the program ended
-
-
-def _connect():
-    last = None
-    for _ in range(100):  # linuxcnc.stat() can fail once right at start-up
-        try:
-            stat = linuxcnc.stat()
-            stat.poll()
-            return stat
-        except Exception as exc:  # noqa: BLE001 (linuxcnc raises SystemError)
-            last = exc
-            time.sleep(0.05)
-    raise RuntimeError(f"cannot connect to LinuxCNC: {last}")
 
 
 class _Session:
     """LinuxCNC's status, command and error channels and the sampler's stream, drained together."""
 
     def __init__(self, spec):
-        self.stat, self.cmd, self.err = _connect(), linuxcnc.command(), linuxcnc.error_channel()
+        self.stat, self.cmd, self.err = connect(), linuxcnc.command(), linuxcnc.error_channel()
         comp = hal.component("derive-verify")
         comp.ready()
         self.comp = comp
