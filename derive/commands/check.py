@@ -173,34 +173,35 @@ def _kernel_results(args, gen) -> list:
     return kernels
 
 
-def _dk_newton(args, geo) -> list:
-    """The start-up direct kinematics' checks; a build or load failure is itself a failed check."""
+def _built_identities(title: str, name: str, verify, args, geo) -> list:
+    """One section of identities computed by generated code (``verify(out, geo)``); a build or
+    load failure is itself a failed identity."""
     from ..paper.check import Identity
+
+    _say(title)
+    try:
+        results = verify(args.out, geo)
+    except (OSError, RuntimeError, AttributeError) as exc:
+        results = [Identity(f"{name} builds and runs", False, "gcc + ctypes", str(exc))]
+    for i in results:
+        _say(_identity_line(i))
+    return results
+
+
+def _dk_newton(args, geo) -> list:
+    """The start-up direct kinematics' checks."""
     from ..verification import dk_newton
 
-    _say("Start-up direct kinematics (dk_newton):")
-    try:
-        dk_results = dk_newton.verify(args.out, geo)
-    except (OSError, RuntimeError, AttributeError) as exc:
-        dk_results = [Identity("dk_newton builds and runs", False, "gcc + ctypes", str(exc))]
-    for i in dk_results:
-        _say(_identity_line(i))
-    return dk_results
+    return _built_identities("Start-up direct kinematics (dk_newton):", "dk_newton", dk_newton.verify, args, geo)
 
 
 def _rigid_tool_point(args, geo) -> list:
     """A rigid tool's point solve (p_of_tool_point) against the machine's mpmath tool_pose."""
-    from ..paper.check import Identity
     from ..verification import tool_point
 
-    _say("A rigid tool's point solve (p_of_tool_point):")
-    try:
-        fp_results = tool_point.verify(args.out, geo)
-    except (OSError, RuntimeError, AttributeError) as exc:
-        fp_results = [Identity("p_of_tool_point builds and runs", False, "gcc + ctypes", str(exc))]
-    for i in fp_results:
-        _say(_identity_line(i))
-    return fp_results
+    return _built_identities(
+        "A rigid tool's point solve (p_of_tool_point):", "p_of_tool_point", tool_point.verify, args, geo
+    )
 
 
 def _dynamics(args, gen, geo) -> list | None:
