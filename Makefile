@@ -85,10 +85,10 @@ WORKERS  ?= $(shell $(PYTHON) -c "import os; print(len(os.sched_getaffinity(0)) 
 
 # lint and the check, then the suite; the expensive sweeps are in test-thorough
 test: $(VENV)/.installed lint check
-	$(PY) -m pytest -q -n $(WORKERS) --dist worksteal -m "not thorough"
+	$(PY) -m pytest -q -n $(WORKERS) --dist worksteal --durations=12 -m "not thorough"
 
 test-thorough: $(VENV)/.installed
-	$(PY) -m pytest -q -n $(WORKERS) --dist worksteal -m thorough
+	$(PY) -m pytest -q -n $(WORKERS) --dist worksteal --durations=12 -m thorough
 
 simulate: $(VENV)/.installed
 	$(PY) -m derive simulate --geometry $(GEOMETRY) $(OUTOPT) --law inverse
