@@ -182,6 +182,27 @@ class DynamicsReference:
             _, jinv, qdot = self._state(s, s_dot, [0.0] * (3 + self.n))
             return qdot, jinv
 
+    def p_motion(self, p, q_dot, q_ddot):
+        """The platform's velocity (mm/s) and acceleration (mm/s^2) for the legs' rates q_dot (mm/s)
+        and accelerations q_ddot (mm/s^2) at p (mm): p_dot = J q_dot, p_ddot = J (q_ddot - a), a the
+        legs' second difference along p + p_dot t; with J^-1 and a (m/s^2)."""
+        N = 3 + self.n
+        zero = [0.0] * N
+        with mpmath.workdps(DIGITS):
+            _, jinv, _ = self._state(list(p) + zero[3:], zero, zero)
+            J = mpmath.inverse(jinv)
+            pd = J * mpmath.matrix(self._si(q_dot, 0))
+            s = self._si(p, 0) + [mpmath.mpf(0)] * self.n
+            L = [self._eval([s[i] + (pd[i] * t if i < 3 else 0) for i in range(N)])[1] for t in (H, 0, -H)]
+            a = mpmath.matrix([(L[0][i] - 2 * L[1][i] + L[2][i]) / (H * H) for i in range(3)])
+            pdd = J * (mpmath.matrix(self._si(q_ddot, 0)) - a)
+            return [1000 * c for c in pd], [1000 * c for c in pdd], jinv, a
+
+    def leg_lengths(self, p) -> list:
+        """The legs' lengths |B_i - a_i| (mm) at p (mm)."""
+        with mpmath.workdps(DIGITS):
+            return [1000 * c for c in self._eval(self._si(p, 0) + [mpmath.mpf(0)] * self.n)[1]]
+
     def friction(self, qdot):
         return [self.viscous[i] * v + self.coulomb[i] * mpmath.sign(v) for i, v in enumerate(qdot)]
 

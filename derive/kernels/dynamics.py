@@ -26,12 +26,16 @@ from ..dynamics.model import MM, Bodies, Emitter, Motion, loads
 from ..model import parallel as M
 from . import tool
 from .builder import Builder, total_derivative
-from .ir import SINGULAR_TOL2, Arg, Cond, Kernel, Let, finite, select, symbols_of
+from .ir import P_DOC, SINGULAR_TOL2, Arg, Cond, Kernel, Let, finite, select, symbols_of
 
 S_DOC = "state {x, y, z (mm: O_3 in frame 0), theta_1 .. theta_n (rad)}"
 SD_DOC = "rates {mm/s, rad/s}"
 SDD_DOC = "accelerations {mm/s^2, rad/s^2}"
 TAU_DOC = "efforts {f1, f2, f3 (N, along the legs, positive extending), tau_1 .. tau_n (N m)}"
+QD_DOC = "the legs' rates {q1_dot, q2_dot, q3_dot} (mm/s)"
+QDD_DOC = "the legs' accelerations {q1_ddot, q2_ddot, q3_ddot} (mm/s^2)"
+PD_DOC = "the platform's velocity p_dot (mm/s)"
+PDD_DOC = "the platform's acceleration p_ddot (mm/s^2)"
 M_DOC = "inertia matrix in s (SI: p in m, theta in rad; entries kg, kg m, kg m^2), row-major"
 STATUS_NOTES = (
     "INVALID_INPUT: NaN/inf, or p on the y axis.  SINGULAR (outputs untouched): a leg of zero length,",
@@ -272,6 +276,64 @@ def forward_dynamics(b: Builder) -> Kernel:
     x = ldlt_solve(k, M, rhs)
     k.output("s_ddot", [KILO * v for v in x[:3]] + x[3:], SDD_DOC, (N,), size_text="{NAME}_DOF")
     return k
+
+
+def p_motion(b: Builder) -> Kernel:
+    """p_dot = J q_dot and p_ddot = J (q_ddot - a), a = (d J^-1 / dt) p_dot the legs' accelerations at
+    p_ddot = 0.  With M = diag(q) J^-1 = (1/2) dQ/dp (Q_i = q_i^2), q_i q_dot_i = M_i p_dot gives
+    q_dot_i^2 + q_i q_ddot_i = M_i p_ddot + p_dot^T H_i p_dot, H_i = dM_i/dp, so that
+    p_ddot = M^-1 (q o q_ddot + q_dot o q_dot - p_dot^T H p_dot) and p_dot = M^-1 (q o q_dot):
+    p_dot^T H_i p_dot is the derivative of M_i v (v held) taken symbolically through the kernel's
+    own assignments (the chain rule of :func:`total_derivative`), contracted with v = p_dot."""
+    ps = symbols_of("p")
+    qd, qdd = Arg("q_dot", symbols_of("qv"), QD_DOC), Arg("q_ddot", symbols_of("qa"), QDD_DOC)
+    k = Kernel(
+        "p_motion",
+        "The platform's velocity and acceleration from the legs' (ik_p differentiated, inverted)",
+        "",
+        [Arg("p", ps, P_DOC), qd, qdd],
+        notes=(
+            "p_dot = J q_dot, p_ddot = J (q_ddot - (d J^-1 / dt) p_dot): a controller's commanded leg",
+            "motion as the dynamics' state rates.  INVALID_INPUT: NaN/inf, or p on the y axis.  SINGULAR",
+            "(outputs untouched): a leg of zero length, J^-1 singular.  OUTSIDE_WORKSPACE (outputs",
+            "written): p outside the box.",
+        ),
+    )
+    sph = b.from_p(k, ps)
+    _, rewrite = b.legs(k, sph, reciprocal=False)
+    m = b.half_dq_dp(k, sph, ps)
+    q = [_sym_of(k, f"q{i}") for i in range(3)]
+    _finite(k, qd, qdd)
+    inv = b.inverse(k, m)
+    lets = {st.sym: st.expr for st in k.body if isinstance(st, Let)}
+    roots = {e.base: r for r, e in lets.items() if isinstance(e, sp.Pow) and e.exp == sp.Rational(1, 2)}
+    v = symbols_of("v_held")
+    vel = [k.let(f"qq{i}", q[i] * qd.symbols[i]) for i in range(3)]
+    pd = [k.let(f"pd{i}", sum(inv[i][j] * vel[j] for j in range(3))) for i in range(3)]
+    held = {v[j]: pd[j] for j in range(3)}
+    rhs = []
+    for i in range(3):
+        rate = sum(m[i][j] * v[j] for j in range(3))  # M_i v
+        curv = sum(total_derivative(rate, ps[c], lets) * v[c] for c in range(3))  # v^T H_i v
+        curv = k.let(f"pHp{i}", rewrite(_named_roots(curv, roots)).xreplace(held))
+        rhs.append(k.let(f"qa_net{i}", q[i] * qdd.symbols[i] + qd.symbols[i] ** 2 - curv))
+    k.output("p_dot", pd, PD_DOC)
+    k.output("p_ddot", [sum(inv[i][j] * rhs[j] for j in range(3)) for i in range(3)], PDD_DOC)
+    return k
+
+
+def _sym_of(k: Kernel, name: str) -> Any:
+    return next(st.sym for st in k.body if isinstance(st, Let) and st.sym.name == name)
+
+
+def _named_roots(expr: Any, roots: dict) -> Any:
+    """Every power radicand**(n/2) of a kernel's square root written as root**n (the derivative of
+    a root brings radicand**(-1/2), which must reuse the root already computed)."""
+
+    def match(e: Any) -> bool:
+        return e.is_Pow and e.base in roots and e.exp.is_Rational and e.exp.q == 2
+
+    return expr.replace(match, lambda e: roots[e.base] ** int(2 * e.exp))
 
 
 def ldlt_solve(k: Kernel, M: Any, rhs: Any) -> list[Any]:

@@ -79,6 +79,7 @@ SPECS = (
     ),
     KernelSpec("gravity_forces", dynamics.gravity_forces, None, casadi=True, applies=dynamics.applies, dynamics=True),
     KernelSpec("inertia_matrix", dynamics.inertia_matrix, None, casadi=True, applies=dynamics.applies, dynamics=True),
+    KernelSpec("p_motion", dynamics.p_motion, None, applies=dynamics.applies, dynamics=True),
 )
 BY_NAME = {s.name: s for s in SPECS}
 

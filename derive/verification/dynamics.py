@@ -27,7 +27,7 @@ from .. import runtime
 from ..autodiff import sx as casadi_sx
 from ..backends import casadi as casadi_backend
 from ..kernels import BY_NAME, Kernel
-from .dynamics_reference import expected, reference, status
+from .dynamics_reference import expected, reference, state, status
 from .inputs import kernel_inputs, random_inputs
 from .kernels import ERROR_GROWTH, UNIT_ROUNDOFF, KernelResult
 
@@ -79,7 +79,7 @@ def results(
                     if key not in cache:
                         cache[key] = expected(ref, k.name, args)
                     out, scales, kappa = cache[key]
-                    want, strict = status(geo, args["s"], u)
+                    want, strict = status(geo, state(args), u)
                     if got_status is not None and strict and got_status != want:
                         mismatches += 1
                         continue
@@ -92,8 +92,8 @@ def results(
 def _call(lang, runner, k: Kernel, args: dict):
     if lang == "c":
         status, outs = runner.call(k.name, args)
-        return status, np.ravel(outs[0])
+        return status, np.concatenate([np.ravel(o) for o in outs])
     if lang == "casadi":
-        return None, np.ravel(casadi_sx.call_flat(runner[k.name], args)[0])
+        return None, np.concatenate([np.ravel(o) for o in casadi_sx.call_flat(runner[k.name], args)])
     res = getattr(runner, k.name)(*[args[a.name] for a in k.inputs], return_status=True)
-    return int(res[-1]), np.ravel(res[0])
+    return int(res[-1]), np.concatenate([np.ravel(o) for o in res[:-1]])

@@ -24,7 +24,7 @@ def reference(geo) -> DynamicsReference:
 def status(geo, s, u: float) -> tuple[int, bool]:
     """(the status a correct kernel returns at state s, whether it is decided beyond rounding)."""
     inside, margin = box_margin(geo, s[:3])
-    if geo.wrist:
+    if geo.wrist and len(s) > 3:
         ok, gap = limit_margin(geo, s[3:])
         inside, margin = inside and ok, min(margin, gap)
     return (Status.OK if inside else Status.OUTSIDE_WORKSPACE), margin > 1e3 * u
@@ -34,8 +34,15 @@ def _cond(A) -> mpmath.mpf:
     return mpmath.mnorm(A, "inf") * mpmath.mnorm(mpmath.inverse(A), "inf")
 
 
+def state(args: dict) -> list:
+    """The state a call's status depends on: s, or p for p_motion."""
+    return [float(c) for c in (args["s"] if "s" in args else args["p"])]
+
+
 def expected(ref: DynamicsReference, name: str, args: dict):
-    """(flat reference outputs, elementwise scales, kappa) of one call."""
+    """(flat reference outputs, elementwise scales, kappa) of one call (p_motion: p_dot, then p_ddot)."""
+    if name == "p_motion":
+        return _p_motion(ref, args)
     s = [float(c) for c in args["s"]]
     n = ref.n
     with mpmath.workdps(DIGITS):
@@ -78,6 +85,21 @@ def expected(ref: DynamicsReference, name: str, args: dict):
             mag[3 + j] + abs(fr[3 + j]) for j in range(n)
         ]
         return out, _groupwise(scales, n), _cond(jinv)
+
+
+def _p_motion(ref: DynamicsReference, args: dict):
+    """p_dot = J q_dot: scale |J| |q_dot|; p_ddot = M^-1 (q o q_ddot + q_dot o q_dot - p_dot^T H p_dot)
+    (the kernel's sum): scale |J| (|q_ddot| + q_dot^2 / q + |a|), a the legs' accelerations at
+    p_ddot = 0; normwise over the three, kappa cond_inf(J^-1) (both solve with J^-1)."""
+    p, qd, qdd = ([float(c) for c in args[key]] for key in ("p", "q_dot", "q_ddot"))
+    with mpmath.workdps(DIGITS):
+        pd, pdd, jinv, a = ref.p_motion(p, qd, qdd)
+        J = mpmath.inverse(jinv)
+        q = ref.leg_lengths(p)
+        terms = [abs(qdd[j]) + qd[j] ** 2 / q[j] + 1000 * abs(a[j]) for j in range(3)]
+        s_pd = max(sum(abs(J[i, j]) * abs(qd[j]) for j in range(3)) for i in range(3))
+        s_pdd = max(sum(abs(J[i, j]) * terms[j] for j in range(3)) for i in range(3))
+        return pd + pdd, [s_pd or 1] * 3 + [s_pdd or 1] * 3, _cond(jinv)
 
 
 def _groupwise(scales, n):

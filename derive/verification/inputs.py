@@ -137,7 +137,7 @@ def world_inputs(axes: int, n: int, seed: int) -> dict:
 def dynamics_inputs(geo, p, theta, seed: int) -> dict:
     """The dynamics kernels' arguments at the poses p and wrist angles theta (from a generator of
     their own): rates up to 500 mm/s and 2 rad/s, accelerations up to 5 m/s^2 and 20 rad/s^2, efforts
-    up to 3 kN and 30 N m."""
+    up to 3 kN and 30 N m; the legs' rates up to 500 mm/s and accelerations up to 5 m/s^2 (p_motion)."""
     rng = np.random.default_rng(seed + 20)
     n, nw = len(p), len(geo.wrist or ())
     s = np.concatenate([p, theta if nw else np.zeros((n, 0))], -1)
@@ -145,7 +145,14 @@ def dynamics_inputs(geo, p, theta, seed: int) -> dict:
     def draw(legs, wrist):
         return np.concatenate([rng.uniform(-legs, legs, (n, 3)), rng.uniform(-wrist, wrist, (n, nw))], -1)
 
-    return {"s": s, "s_dot": draw(500.0, 2.0), "s_ddot": draw(5000.0, 20.0), "tau_dynamics": draw(3000.0, 30.0)}
+    return {
+        "s": s,
+        "s_dot": draw(500.0, 2.0),
+        "s_ddot": draw(5000.0, 20.0),
+        "tau_dynamics": draw(3000.0, 30.0),
+        "q_dot": rng.uniform(-500.0, 500.0, (n, 3)),
+        "q_ddot": rng.uniform(-5000.0, 5000.0, (n, 3)),
+    }
 
 
 # arguments drawn relative to the pose's leg lengths rather than on their own

@@ -75,9 +75,14 @@ PRECISION = {u: p for p, u in UNIT_ROUNDOFF.items()}
 def expected(ref: Reference, k: Kernel, args: dict, u: float) -> Expected:
     if BY_NAME[k.name].dynamics:
         refs, scales, kappa = dynamics_reference.expected(dynamics_reference.reference(ref.geo), k.name, args)
-        st, strict = dynamics_reference.status(ref.geo, [float(c) for c in np.ravel(args["s"])], u)
+        st, strict = dynamics_reference.status(ref.geo, dynamics_reference.state(args), u)
+        at = np.cumsum([a.size for a in k.outputs])[:-1]
         return Expected(
-            [np.array([float(c) for c in refs])], [np.array([float(c) for c in scales])], float(kappa), st, strict
+            np.split(np.array([float(c) for c in refs]), at),
+            np.split(np.array([float(c) for c in scales]), at),
+            float(kappa),
+            st,
+            strict,
         )
     if BY_NAME[k.name].machine:
         o = ref.evaluate_tool(k.name, args, PRECISION[u])
