@@ -71,7 +71,7 @@ def test_the_kernels_agree_with_the_second_formulation(built, key):
     statuses of the workspace test, at random states (2 % of the box beyond its bounds)."""
     geo, gen, folder, _, _ = built[key]
     results = list(verify.results(folder, geo, gen.kernels, n=12, seed=5))
-    assert len(results) == 4 * 4
+    assert len(results) == 4 * 4 + 3  # p_motion: C double and float, Python (no CasADi export)
     bad = [(r.function, r.language, r.precision, r.max_error, r.status_mismatches) for r in results if not r.passed]
     assert not bad, bad
 

@@ -817,6 +817,7 @@ class WholeConfig(Config):
         super().__init__(geo, out)
         self.n = len(geo.wrist)
         self.joints = 3 + self.n
+        self.dyn_module = f"{geo.name}dyn"
         self.letters = "xyzabc"[: self.joints]
 
     def joint_limits(self):
@@ -1155,6 +1156,23 @@ def whole_runs(whole, whole_installed, tmp_path_factory):
         if name not in done:
             cfg = whole(name)
             scratch = tmp_path_factory.mktemp(f"run-{name}")
+            more_columns, more_modules, signals = (), (), {}
+            if cfg.geo.dynamics is not None:  # the effort feed-forward component: its inputs and outputs
+                res, _, dyn = lcnc.build(cfg.folder, cfg.dyn_module, scratch / "so")
+                text = res.stdout + res.stderr
+                assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
+                more_modules = (dyn,)
+                more_columns = tuple(
+                    (f"joint.{j}.{c}-cmd", "f") for c in ("pos", "vel", "acc") for j in range(cfg.joints)
+                )
+                more_columns += tuple((f"{cfg.dyn_module}.ff-effort.{j}", "f") for j in range(cfg.joints))
+                more_columns += ((f"{cfg.dyn_module}.status", "s"), (f"{cfg.dyn_module}.fk-iterations", "s"))
+                # the generated HAL file's nets of the commands into the component (templates/linuxcnc/machine.hal.j2)
+                signals = {
+                    f"joint.{j}.{c}-cmd": f"{name}-q{j + 1}-{c}-cmd"
+                    for c in ("pos", "vel", "acc")
+                    for j in range(cfg.joints)
+                }
             data, facts = lcnc.run(
                 cfg.folder,
                 name,
@@ -1164,6 +1182,9 @@ def whole_runs(whole, whole_installed, tmp_path_factory):
                 joints=cfg.joints,
                 axes=cfg.letters,
                 hal_lines=(f"setp {cfg.module}.tool-length {TOOL_LENGTH_MM}",),
+                more_columns=more_columns,
+                more_modules=more_modules,
+                signals=signals,
             )
             assert facts["returncode"] == 0 and "driver_error" not in data, (
                 facts["stdout"][-3000:],
@@ -1243,6 +1264,61 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
             "max_wrist_step_deg_per_cycle": round(float(step[:, 3:].max()), 3),
             "max_deviation": {k: float(f"{v:.3g}") for k, v in dev.items()},
             "linuxcnc_run_seconds": round(facts["seconds"], 2),
+        },
+    )
+
+
+FF_REL_TOL = 1e-6  # the issue's bound; see the test for the norm and the rounding it must allow
+
+
+def test_headless_effort_feed_forward_matches_the_python_inverse_dynamics(whole, whole_runs):
+    """The shipped wrist machine's [dynamics]: every servo cycle of the program's run, the
+    <name>dyn component's ff-effort.N equal the generated Python inverse_dynamics at the state of
+    the same cycle's joint commands (p = dk_newton of the legs' pos-cmd from the workspace centre,
+    p_dot and p_ddot = p_motion of their vel-cmd and acc-cmd, the wrist's commands in rad), and
+    its status pin the worst of those calls' statuses (OK or OUTSIDE_WORKSPACE: the efforts are
+    defined on every cycle of the program).
+
+    The norm: each joint's difference relative to the largest |effort| of that joint over the run.
+    Both sides sum the same terms in double (the C kernels and their numpy twin, from one lowered
+    program; the two dk_newton solutions agree to the 1e-9 mm of DK_TOL, which moves an effort by
+    about 1e-12 of its size), so the difference is rounding relative to the size of the terms,
+    which is the efforts' size over the motion, not each cycle's value: an effort crossing zero
+    (a wrist torque, a leg force as the load turns) has no relative error of its own there."""
+    name = "hp1wrist"
+    cfg = whole(name)
+    assert cfg.geo.dynamics is not None
+    data, _ = whole_runs(name)
+    prog = data["programs"][0]
+    assert prog["errors"] == [] and prog["overruns"] == 0, prog["errors"]
+    t = _table(prog)
+    N, dyn = cfg.joints, cfg.dyn_module
+    pos, vel, acc = (_stack(t, f"joint.{{}}.{c}-cmd", range(N)) for c in ("pos", "vel", "acc"))
+    ff = _stack(t, dyn + ".ff-effort.{}", range(N))
+    py = cfg.py
+    p, _, st_fk = py.dk_newton(pos[:, :3], return_status=True)
+    pd, pdd, st_motion = py.p_motion(p, vel[:, :3], acc[:, :3], return_status=True)
+    s, sd, sdd = (np.concatenate([a, np.radians(w[:, 3:])], -1) for a, w in ((p, pos), (pd, vel), (pdd, acc)))
+    tau, st_dyn = py.inverse_dynamics(s, sd, sdd, return_status=True)
+    want_status = np.maximum.reduce([st_fk, st_motion, st_dyn])  # OK < OUTSIDE_WORKSPACE, all defined here
+    assert np.all(np.isin(want_status, (0, 1))), np.unique(want_status, return_counts=True)
+    np.testing.assert_array_equal(t[dyn + ".status"].astype(int), want_status)
+    moving = np.abs(acc).max(axis=0) > 0
+    assert moving.all(), "every joint accelerates somewhere in the program"
+    size = np.abs(tau).max(axis=0)
+    rel = np.abs(ff - tau) / size
+    worst = float(rel.max())
+    assert worst <= FF_REL_TOL, (worst, np.unravel_index(np.argmax(rel), rel.shape))
+    it = t[dyn + ".fk-iterations"].astype(int)
+    _record(
+        name,
+        "linuxcnc_feed_forward",
+        {
+            "samples": len(ff),
+            "max_relative_difference": float(f"{worst:.3g}"),
+            "max_effort": [float(f"{v:.4g}") for v in size],
+            "fk_iterations_max": int(it.max()),
+            "outside_workspace_cycles": int(np.sum(want_status == 1)),
         },
     )
 

@@ -146,14 +146,16 @@ def _check_arguments(args) -> None:
 
 
 def _modules(work: Path, scratch: Path, kins: str) -> list | None:
-    """The configuration's own kinematics module compiled into the scratch folder (none when it ships
-    no source); None, with halcompile's output on stderr, when it does not compile."""
+    """The configuration's own kinematics module and the modules its HAL files load whose sources lie
+    beside them (the effort feed-forward) compiled into the scratch folder (none when it ships no
+    source); None, with halcompile's output on stderr, when it does not compile."""
     modules = []
-    if (work / f"{kins}.c").is_file():
-        built = world.build(work / f"{kins}.c", scratch / "modules")
+    sources = [work / f"{kins}.c"] if (work / f"{kins}.c").is_file() else []
+    for source in sources + world.hal_sources(work):
+        built = world.build(source, scratch / "modules")
         if built.so is None:
             print(built.output, end="", file=sys.stderr)
-            print(f"error: halcompile --compile {kins}.c failed", file=sys.stderr)
+            print(f"error: halcompile --compile {source.name} failed", file=sys.stderr)
             return None
         modules.append(built.so)
     return modules

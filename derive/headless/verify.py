@@ -160,9 +160,12 @@ def record(folder: Path, name: str, program: Path, timeout: float = PROGRAM_TIME
     with tempfile.TemporaryDirectory(prefix="derive-verify-") as tmp:
         scratch = Path(tmp)
         work = _scratch_config(folder, scratch)
-        built = world.build(work / f"{module}.c", scratch / "modules")
-        if built.so is None:
-            raise VerifyError(f"halcompile --compile {module}.c failed: {built.output.strip()[-300:]}")
+        so = []
+        for source in [work / f"{module}.c", *world.hal_sources(work)]:
+            built = world.build(source, scratch / "modules")
+            if built.so is None:
+                raise VerifyError(f"halcompile --compile {source.name} failed: {built.output.strip()[-300:]}")
+            so.append(built.so)
         cfg = "".join(t for _, t in cols)
         hal = [
             f"loadrt sampler depth={SAMPLER_DEPTH} cfg={cfg}",
@@ -192,7 +195,7 @@ def record(folder: Path, name: str, program: Path, timeout: float = PROGRAM_TIME
         proc = world.run(
             ["linuxcnc", "-r", str(ini_path)],
             share=[scratch],
-            modules=[built.so],
+            modules=so,
             timeout=timeout + RUN_TIMEOUT_PAD,
             cwd=work,
         )

@@ -18,7 +18,8 @@ first process (derive/headless/inside.py) gives it
 Outside, nothing changes: no lock file, no shared memory, no module, no process is left, and
 every process of the world dies with it (a hung run is killed whole).  Any number of worlds can
 run at once.  :func:`build` compiles a module with ``halcompile --compile`` into a folder of the
-caller's, never into the system's.  Needs root (new mount namespaces), ``unshare`` and ``mount``
+caller's, never into the system's (:func:`hal_sources`: the configuration's other modules to
+build).  Needs root (new mount namespaces), ``unshare`` and ``mount``
 (util-linux) and LinuxCNC 2.9 (uspace); :func:`missing` says what is lacking.
 """
 
@@ -94,6 +95,17 @@ def build(source: Path, dest: Path) -> Built:
         target = dest / so.name
         shutil.move(so, target)
     return Built(res, seconds, target)
+
+
+LOADRT = re.compile(r"^[ \t]*loadrt[ \t]+([A-Za-z0-9_-]+)", re.MULTILINE)
+
+
+def hal_sources(folder: Path) -> list[Path]:
+    """The sources NAME.c lying in ``folder`` of the modules its HAL files load by name
+    (``loadrt NAME``; the kinematics module, loaded as ``[KINS]KINEMATICS``, is not among them):
+    a generated configuration's effort feed-forward component, for :func:`build`."""
+    names = sorted({m for hal in Path(folder).glob("*.hal") for m in LOADRT.findall(hal.read_text(encoding="utf-8"))})
+    return [Path(folder) / f"{m}.c" for m in names if (Path(folder) / f"{m}.c").is_file()]
 
 
 def environment(base: dict | None = None) -> dict:

@@ -5,8 +5,9 @@
 
 SPEC.json: {"out": RESULT.json, "kins": module name, "cfg": the sampler's type string,
 "columns": [the sampled pins], "programs": [G-code files], optionally "joints" and "axes": how
-many joints and world axes the status reports, 3 and 3 unless given} (a file, since LinuxCNC cuts long
-INI values).
+many joints and world axes the status reports, 3 and 3 unless given, and "more": [{"cfg", "columns"}]
+of the further samplers (sampler.1, ..), whose rows are joined to the first's} (a file, since
+LinuxCNC cuts long INI values).
 It runs under the Debian python (/usr/bin/python3), which has LinuxCNC's `linuxcnc` and `hal`
 modules.  It turns the machine on, homes all joints (no switches: they home at once), then for
 each program: switches to AUTO, opens and runs it, and records every servo cycle of the run
@@ -52,9 +53,19 @@ class Run:
         self.cmd = linuxcnc.command()
         self.err = linuxcnc.error_channel()
         self.comp = hal.component("derive-driver")
+        self.more = list(getattr(args, "more", []))
+        if self.more:
+            self.comp.newpin("enable", hal.HAL_BIT, hal.HAL_OUT)
         self.comp.ready()
         self.stream = hal.stream(self.comp, hal.sampler_base, args.cfg)
-        self.columns = list(args.columns)
+        self.streams = [hal.stream(self.comp, hal.sampler_base + 1 + k, g["cfg"]) for k, g in enumerate(self.more)]
+        if self.more:
+            # one signal enables every sampler: they start and stop in the same servo cycle
+            hal.new_sig("derive-sampling", hal.HAL_BIT)
+            hal.connect("derive-driver.enable", "derive-sampling")
+            for k in range(1 + len(self.more)):
+                hal.connect(f"sampler.{k}.enable", "derive-sampling")
+        self.columns = list(args.columns) + [c for g in self.more for c in g["columns"]]
         self.kins = args.kins
         self.joints = getattr(args, "joints", 3)
         self.axes = getattr(args, "axes", 3)
@@ -128,12 +139,33 @@ class Run:
         self.drain_errors()
         return {"before": before, "after": self.status(), "errors": list(self.errors)}
 
-    def read_samples(self, rows):
+    def read_samples(self, rows, more=None):
+        """Append the first sampler's rows to ``rows`` and each further one's to ``more[k]``."""
         while True:
             row = self.stream.read()
             if row is None:
-                return
+                break
             rows.append((self.stream.sampleno,) + tuple(row))
+        for k, stream in enumerate(self.streams):
+            while True:
+                row = stream.read()
+                if row is None:
+                    break
+                if more is not None:
+                    more[k].append((stream.sampleno,) + tuple(row))
+
+    def enable(self, on):
+        if self.more:
+            self.comp["enable"] = on
+        else:
+            hal.set_p("sampler.0.enable", "1" if on else "0")
+
+    def joined(self, rows, more):
+        """Each row of the first sampler with the further samplers' rows of the same cycle."""
+        for k, extra in enumerate(more):
+            if [r[0] for r in extra] != [r[0] for r in rows]:
+                raise RuntimeError(f"sampler {k + 1}: {len(extra)} rows, the first {len(rows)}, or numbered apart")
+        return [row + tuple(v for extra in more for v in extra[i][1:]) for i, row in enumerate(rows)]
 
     def program(self, path):
         self.errors = []
@@ -141,14 +173,14 @@ class Run:
         self.cmd.wait_complete()
         self.cmd.program_open(path)
         self.cmd.wait_complete()
-        rows = []
+        rows, more = [], [[] for _ in self.streams]
         self.read_samples([])  # anything left from before
-        hal.set_p("sampler.0.enable", "1")
+        self.enable(True)
         t0 = time.monotonic()
         self.cmd.auto(linuxcnc.AUTO_RUN, 0)
         started = False
         while time.monotonic() - t0 < PROGRAM_TIMEOUT:
-            self.read_samples(rows)
+            self.read_samples(rows, more)
             self.stat.poll()
             self.drain_errors()
             if self.stat.interp_state != linuxcnc.INTERP_IDLE:
@@ -161,17 +193,17 @@ class Run:
         elapsed = time.monotonic() - t0
         settle = time.monotonic()
         while time.monotonic() - settle < SETTLE:
-            self.read_samples(rows)
+            self.read_samples(rows, more)
             time.sleep(0.001)
-        hal.set_p("sampler.0.enable", "0")
+        self.enable(False)
         time.sleep(0.01)
-        self.read_samples(rows)
+        self.read_samples(rows, more)
         self.drain_errors()
         return {
             "file": path,
             "columns": ["sampleno"] + self.columns,
-            "samples": rows,
-            "overruns": hal.get_value("sampler.0.overruns"),
+            "samples": self.joined(rows, more),
+            "overruns": sum(hal.get_value(f"sampler.{k}.overruns") for k in range(1 + len(self.streams))),
             "seconds": elapsed,
             "errors": list(self.errors),
             "final": self.status(),

@@ -84,16 +84,30 @@ def columns(module: str, joints: int = 3, axes: str = "xyz") -> list[tuple[str, 
     return cols
 
 
-def _sampler_hal(cols, depth: int) -> str:
-    cfg = "".join(t for _, t in cols)
+SAMPLER_PINS = 21  # HAL_STREAM_MAX_PINS of LinuxCNC 2.9's hal.h: the most pins one sampler records
+
+
+def _sampler_hal(groups, depth: int, signals=None) -> str:
+    """One sampler per group of (pin, type), all in the servo thread after everything else (the
+    driver enables them in the same cycle, through one signal when there are several).  A pin
+    that the configuration already links to a signal (``signals``: pin -> its signal) is sampled
+    through that signal (HAL links a pin to one signal only)."""
+    signals = signals or {}
     lines = [
-        "# written by tests/linuxcnc/lcnc.py: every servo cycle of these pins into the sampler FIFO",
-        f"loadrt sampler depth={depth} cfg={cfg}",
-        "addf sampler.0 servo-thread",
-        "setp sampler.0.enable 0",
+        "# written by tests/linuxcnc/lcnc.py: every servo cycle of these pins into the sampler FIFOs",
+        f"loadrt sampler depth={','.join([str(depth)] * len(groups))} cfg={','.join(_cfg(g) for g in groups)}",
     ]
-    lines += [f"net smp-{i} {pin} => sampler.0.pin.{i}" for i, (pin, _) in enumerate(cols)]
+    for k, cols in enumerate(groups):
+        assert len(cols) <= SAMPLER_PINS, len(cols)
+        lines += [f"addf sampler.{k} servo-thread", f"setp sampler.{k}.enable 0"]
+        lines += [
+            f"net {signals.get(pin, f'smp-{k}-{i} {pin}')} => sampler.{k}.pin.{i}" for i, (pin, _) in enumerate(cols)
+        ]
     return "\n".join(lines) + "\n"
+
+
+def _cfg(cols) -> str:
+    return "".join(t for _, t in cols)
 
 
 def _ini_for_test(text: str, name: str, display: str) -> str:
@@ -116,15 +130,24 @@ def run(
     joints: int = 3,
     axes: str = "xyz",
     hal_lines: tuple[str, ...] = (),
+    more_columns: tuple[tuple[str, str], ...] = (),
+    more_modules: tuple[Path, ...] = (),
+    signals: dict | None = None,
 ) -> tuple[dict, dict]:
     """Run LinuxCNC on a copy of ``config`` with the driver executing ``programs``, the module ``so``
-    (from :func:`build`) loadable in its world.  Returns (the driver's result, facts about the run:
-    exit code, seconds, output).  ``hal_lines`` are added to the sampler's HAL file (e.g. a setp)."""
+    (from :func:`build`) and ``more_modules`` loadable in its world.  Returns (the driver's result,
+    facts about the run: exit code, seconds, output).  ``hal_lines`` are added to the sampler's HAL
+    file (e.g. a setp); ``more_columns`` (pin, sampler type) are recorded besides :func:`columns`,
+    by further samplers of at most :data:`SAMPLER_PINS` pins each, each row joined to the first's;
+    ``signals`` (pin -> signal) names the signals of those pins the configuration links already."""
     module = f"{name}kins"
     work = scratch / "config"
     shutil.copytree(config, work)
     cols = columns(module, joints, axes)
-    (work / "sampler.hal").write_text(_sampler_hal(cols, depth) + "".join(line + "\n" for line in hal_lines))
+    more = [list(more_columns[i : i + SAMPLER_PINS]) for i in range(0, len(more_columns), SAMPLER_PINS)]
+    (work / "sampler.hal").write_text(
+        _sampler_hal([cols, *more], depth, signals) + "".join(line + "\n" for line in hal_lines)
+    )
     for p in programs:
         shutil.copy(p, work / p.name)
     result = scratch / "result.json"
@@ -134,8 +157,9 @@ def run(
             {
                 "out": str(result),
                 "kins": module,
-                "cfg": "".join(t for _, t in cols),
+                "cfg": _cfg(cols),
                 "columns": [pin for pin, _ in cols],
+                "more": [{"cfg": _cfg(g), "columns": [pin for pin, _ in g]} for g in more],
                 "programs": [str(work / p.name) for p in programs],
                 "joints": joints,
                 "axes": len(axes),
@@ -146,7 +170,9 @@ def run(
     ini = work / f"{name}.ini"
     ini.write_text(_ini_for_test(ini.read_text(), name, display))
     t0 = time.perf_counter()
-    proc = world.run(["linuxcnc", "-r", str(ini)], share=[scratch], modules=[so], timeout=RUN_TIMEOUT, cwd=work)
+    proc = world.run(
+        ["linuxcnc", "-r", str(ini)], share=[scratch], modules=[so, *more_modules], timeout=RUN_TIMEOUT, cwd=work
+    )
     seconds = time.perf_counter() - t0
     facts = {"returncode": proc.returncode, "seconds": seconds, "stdout": proc.stdout, "stderr": proc.stderr}
     try:

@@ -13,6 +13,10 @@ derive linuxcnc`` rewrites it alone.  The folder has its own ``manifest.json``:
   (simulated motors: each joint's command loops back as its feedback), with the limits
   :func:`derive.envelope.parallel.configuration` computes from the geometry with the generated Python kernels.
 * ``README.md``: installing the module into one's own LinuxCNC and adapting the configuration.
+* ``<name>dyn.c`` (a geometry with ``[dynamics]`` only): a realtime HAL component computing every
+  joint's effort feed-forward from the joints' commanded position, velocity and acceleration each
+  servo cycle (``templates/linuxcnc/dynamics.c.j2``: dk_newton seeded by its last p, p_motion,
+  inverse_dynamics), loaded and fed by the ``.hal`` file.
 
 For a geometry with a ``[wrist]`` the folder configures the whole machine (:mod:`derive.envelope.whole`: joints,
 axes, home and the tool-point box; ``templates/linuxcnc/kins_wrist.c.j2``: the module on
@@ -130,6 +134,9 @@ def folder(geo: Any, c_files: dict[str, bytes], kernels: Any, banner: dict[str, 
         turn_rad=math.radians(whole.TURN_LIMIT_DEG),
         fp_max_iter=whole.RIGID_FP_MAX_ITER,
         fp_tol=whole.RIGID_FP_TOL,
+        dynamics=geo.dynamics is not None,
+        dyn_module=f"{name}dyn",
+        dyn_n=len(geo.wrist or ()),
     )
     files: dict[str, bytes] = {
         f"{name}.h": c_files[header],
@@ -143,6 +150,7 @@ def folder(geo: Any, c_files: dict[str, bytes], kernels: Any, banner: dict[str, 
         ("tool.tbl.j2", f"{name}.tbl"),
         ("machine.var.j2", f"{name}.var"),
         ("README.md.j2", "README.md"),
+        *((("dynamics.c.j2", f"{name}dyn.c"),) if geo.dynamics is not None else ()),
     ):
         files[target] = as_bytes(env.get_template(f"{TEMPLATES}/{template}").render(**ctx))
     manifest = {
