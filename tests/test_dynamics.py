@@ -227,6 +227,6 @@ def test_docs_quote_the_operation_counts(built):
     ops = json.loads(gen.files["manifest.json"])["functions"]
     rows = [
         [fn] + [str(ops[fn][c]) for c in ("add", "mul", "div", "sqrt", "sin", "cos")]
-        for fn in ("inverse_dynamics", "forward_dynamics", "gravity_forces", "inertia_matrix")
+        for fn in ("inverse_dynamics", "forward_dynamics", "gravity_forces", "inertia_matrix", "p_motion")
     ]
     docs_facts.check_table("dynamics.ops", rows)

@@ -1309,6 +1309,7 @@ def test_headless_effort_feed_forward_matches_the_python_inverse_dynamics(whole,
     rel = np.abs(ff - tau) / size
     worst = float(rel.max())
     assert worst <= FF_REL_TOL, (worst, np.unravel_index(np.argmax(rel), rel.shape))
+    docs_facts.check("linuxcnc.ff.tolerance", FF_REL_TOL, "g")
     it = t[dyn + ".fk-iterations"].astype(int)
     _record(
         name,
