@@ -92,6 +92,8 @@ def test_header_declares_the_contract(built):
         "tricept_status tricept_forward_dynamics(const tricept_real s[TRICEPT_DOF], const tricept_real "
         "s_dot[TRICEPT_DOF], const tricept_real tau[TRICEPT_DOF], tricept_real s_ddot[TRICEPT_DOF]);",
         "tricept_status tricept_gravity_forces(const tricept_real s[TRICEPT_DOF], tricept_real tau[TRICEPT_DOF]);",
+        "tricept_status tricept_p_motion(const tricept_real p[3], const tricept_real q_dot[3], const tricept_real "
+        "q_ddot[3], tricept_real p_dot[3], tricept_real p_ddot[3]);",
     ):
         assert decl in h, decl
 

@@ -326,7 +326,7 @@ def _sym_of(k: Kernel, name: str) -> Any:
     return next(st.sym for st in k.body if isinstance(st, Let) and st.sym.name == name)
 
 
-def _named_roots(expr: Any, roots: dict) -> Any:
+def _named_roots(expr: Any, roots: dict[Any, Any]) -> Any:
     """Every power radicand**(n/2) of a kernel's square root written as root**n (the derivative of
     a root brings radicand**(-1/2), which must reuse the root already computed)."""
 
