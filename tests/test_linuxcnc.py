@@ -1158,21 +1158,8 @@ def whole_runs(whole, whole_installed, tmp_path_factory):
             scratch = tmp_path_factory.mktemp(f"run-{name}")
             more_columns, more_modules, signals = (), (), {}
             if cfg.geo.dynamics is not None:  # the effort feed-forward component: its inputs and outputs
-                res, _, dyn = lcnc.build(cfg.folder, cfg.dyn_module, scratch / "so")
-                text = res.stdout + res.stderr
-                assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
-                more_modules = (dyn,)
-                more_columns = tuple(
-                    (f"joint.{j}.{c}-cmd", "f") for c in ("pos", "vel", "acc") for j in range(cfg.joints)
-                )
-                more_columns += tuple((f"{cfg.dyn_module}.ff-effort.{j}", "f") for j in range(cfg.joints))
-                more_columns += ((f"{cfg.dyn_module}.status", "s"), (f"{cfg.dyn_module}.fk-iterations", "s"))
-                # the generated HAL file's nets of the commands into the component (templates/linuxcnc/machine.hal.j2)
-                signals = {
-                    f"joint.{j}.{c}-cmd": f"{name}-q{j + 1}-{c}-cmd"
-                    for c in ("pos", "vel", "acc")
-                    for j in range(cfg.joints)
-                }
+                more_modules = (build_clean(cfg.folder, cfg.dyn_module, scratch / "so", strict=True),)
+                more_columns, signals = feed_forward_columns(cfg.dyn_module, name, cfg.joints)
             data, facts = lcnc.run(
                 cfg.folder,
                 name,
@@ -1269,6 +1256,58 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
 
 
 FF_REL_TOL = 1e-6  # the issue's bound; see the test for the norm and the rounding it must allow
+FF_COMMANDS = ("pos", "vel", "acc")
+
+
+def feed_forward_columns(dyn_module: str, name: str, joints: int):
+    """(the further sampled columns, the signals of those the generated HAL file links already)
+    that record the effort feed-forward component's inputs and outputs every servo cycle."""
+    cols = tuple((f"joint.{j}.{c}-cmd", "f") for c in FF_COMMANDS for j in range(joints))
+    cols += tuple((f"{dyn_module}.ff-effort.{j}", "f") for j in range(joints))
+    cols += ((f"{dyn_module}.status", "s"), (f"{dyn_module}.fk-iterations", "s"))
+    # the generated HAL file's nets of the commands into the component (templates/linuxcnc/machine.hal.j2)
+    signals = {f"joint.{j}.{c}-cmd": f"{name}-q{j + 1}-{c}-cmd" for c in FF_COMMANDS for j in range(joints)}
+    return cols, signals
+
+
+def build_clean(folder: Path, module: str, dest: Path, strict: bool = False) -> Path:
+    """folder/<module>.c built with halcompile --compile into dest without a warning (and, strict,
+    with the strict warning set on top of halcompile's flags too); the .so."""
+    res, _, so = lcnc.build(folder, module, dest)
+    text = res.stdout + res.stderr
+    assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
+    if strict:
+        _builds_strictly(folder, module, dest)
+    return so
+
+
+def _feed_forward_check(py, prog: dict, dyn: str, joints: int) -> dict:
+    """The component's pins at every sampled cycle against the generated Python kernels at the
+    same commands (see the test below); returns what was measured."""
+    assert prog["errors"] == [] and prog["overruns"] == 0, prog["errors"]
+    t = _table(prog)
+    assert np.all(np.diff(t["sampleno"]) == 1), "samples lost"
+    pos, vel, acc = (_stack(t, f"joint.{{}}.{c}-cmd", range(joints)) for c in FF_COMMANDS)
+    ff = _stack(t, dyn + ".ff-effort.{}", range(joints))
+    p, _, st_fk = py.dk_newton(pos[:, :3], return_status=True)
+    pd, pdd, st_motion = py.p_motion(p, vel[:, :3], acc[:, :3], return_status=True)
+    s, sd, sdd = (np.concatenate([a, np.radians(w[:, 3:])], -1) for a, w in ((p, pos), (pd, vel), (pdd, acc)))
+    tau, st_dyn = py.inverse_dynamics(s, sd, sdd, return_status=True)
+    want_status = np.maximum.reduce([st_fk, st_motion, st_dyn])  # OK < OUTSIDE_WORKSPACE, all defined here
+    assert np.all(np.isin(want_status, (0, 1))), np.unique(want_status, return_counts=True)
+    np.testing.assert_array_equal(t[dyn + ".status"].astype(int), want_status)
+    assert np.all(np.abs(acc).max(axis=0) > 0), "every joint accelerates somewhere in the program"
+    size = np.abs(tau).max(axis=0)
+    rel = np.abs(ff - tau) / size
+    worst = float(rel.max())
+    assert worst <= FF_REL_TOL, (worst, np.unravel_index(np.argmax(rel), rel.shape))
+    return {
+        "samples": len(ff),
+        "max_relative_difference": float(f"{worst:.3g}"),
+        "max_effort": [float(f"{v:.4g}") for v in size],
+        "fk_iterations_max": int(t[dyn + ".fk-iterations"].max()),
+        "outside_workspace_cycles": int(np.sum(want_status == 1)),
+    }
 
 
 def test_headless_effort_feed_forward_matches_the_python_inverse_dynamics(whole, whole_runs):
@@ -1289,39 +1328,45 @@ def test_headless_effort_feed_forward_matches_the_python_inverse_dynamics(whole,
     cfg = whole(name)
     assert cfg.geo.dynamics is not None
     data, _ = whole_runs(name)
-    prog = data["programs"][0]
-    assert prog["errors"] == [] and prog["overruns"] == 0, prog["errors"]
-    t = _table(prog)
-    N, dyn = cfg.joints, cfg.dyn_module
-    pos, vel, acc = (_stack(t, f"joint.{{}}.{c}-cmd", range(N)) for c in ("pos", "vel", "acc"))
-    ff = _stack(t, dyn + ".ff-effort.{}", range(N))
-    py = cfg.py
-    p, _, st_fk = py.dk_newton(pos[:, :3], return_status=True)
-    pd, pdd, st_motion = py.p_motion(p, vel[:, :3], acc[:, :3], return_status=True)
-    s, sd, sdd = (np.concatenate([a, np.radians(w[:, 3:])], -1) for a, w in ((p, pos), (pd, vel), (pdd, acc)))
-    tau, st_dyn = py.inverse_dynamics(s, sd, sdd, return_status=True)
-    want_status = np.maximum.reduce([st_fk, st_motion, st_dyn])  # OK < OUTSIDE_WORKSPACE, all defined here
-    assert np.all(np.isin(want_status, (0, 1))), np.unique(want_status, return_counts=True)
-    np.testing.assert_array_equal(t[dyn + ".status"].astype(int), want_status)
-    moving = np.abs(acc).max(axis=0) > 0
-    assert moving.all(), "every joint accelerates somewhere in the program"
-    size = np.abs(tau).max(axis=0)
-    rel = np.abs(ff - tau) / size
-    worst = float(rel.max())
-    assert worst <= FF_REL_TOL, (worst, np.unravel_index(np.argmax(rel), rel.shape))
+    measured = _feed_forward_check(cfg.py, data["programs"][0], cfg.dyn_module, cfg.joints)
     docs_facts.check("linuxcnc.ff.tolerance", FF_REL_TOL, "g")
-    it = t[dyn + ".fk-iterations"].astype(int)
-    _record(
-        name,
-        "linuxcnc_feed_forward",
-        {
-            "samples": len(ff),
-            "max_relative_difference": float(f"{worst:.3g}"),
-            "max_effort": [float(f"{v:.4g}") for v in size],
-            "fk_iterations_max": int(it.max()),
-            "outside_workspace_cycles": int(np.sum(want_status == 1)),
-        },
+    _record(name, "linuxcnc_feed_forward", measured)
+
+
+@pytest.mark.thorough
+def test_headless_effort_feed_forward_of_a_3dof_machine(tmp_path_factory):
+    """The same for a 3-dof geometry with [dynamics] (scalene, leg offsets, a tilted gravity,
+    friction, no wrist or tool): its configuration generated, both modules built, LinuxCNC run
+    headless along path.ngc."""
+    _need_linuxcnc()
+    path = ROOT / "tests" / "geometries" / "dynamics_skewed_friction.toml"
+
+    def make(folder):
+        output.write_tree(pipeline.generate(geometry.load(path)).files, folder / "out")
+        return folder
+
+    folder = shared(tmp_path_factory, "ff-3dof", make)
+    cfg = Config(geometry.load(path), folder / "out")
+    dyn = f"{cfg.name}dyn"
+    scratch = tmp_path_factory.mktemp("run-ff-3dof")
+    kins = build_clean(cfg.folder, cfg.module, scratch / "so")
+    cols, signals = feed_forward_columns(dyn, cfg.name, 3)
+    data, facts = lcnc.run(
+        cfg.folder,
+        cfg.name,
+        [PATH_PROGRAM],
+        scratch,
+        kins,
+        more_columns=cols,
+        more_modules=(build_clean(cfg.folder, dyn, scratch / "so", strict=True),),
+        signals=signals,
     )
+    assert facts["returncode"] == 0 and "driver_error" not in data, (
+        facts["stdout"][-3000:],
+        facts["stderr"][-3000:],
+        data.get("driver_error"),
+    )
+    _record(cfg.name, "linuxcnc_feed_forward", _feed_forward_check(cfg.py, data["programs"][0], dyn, 3))
 
 
 # --- a rigid tool: [tool] without [wrist] ---------------------------------------------------------
