@@ -1327,10 +1327,22 @@ def test_headless_effort_feed_forward_matches_the_python_inverse_dynamics(whole,
     name = "hp1wrist"
     cfg = whole(name)
     assert cfg.geo.dynamics is not None
+    # what the headless runs and `derive verify` build beside the kinematics module
+    assert world.hal_sources(cfg.folder) == [cfg.folder / f"{cfg.dyn_module}.c"]
     data, _ = whole_runs(name)
     measured = _feed_forward_check(cfg.py, data["programs"][0], cfg.dyn_module, cfg.joints)
     docs_facts.check("linuxcnc.ff.tolerance", FF_REL_TOL, "g")
     _record(name, "linuxcnc_feed_forward", measured)
+
+
+def test_hal_sources_are_the_loaded_modules_lying_beside(tmp_path):
+    """world.hal_sources: the NAME.c of the folder that a HAL file loads by name; not a module
+    loaded from an INI variable, not one without its source there, not a source nothing loads."""
+    (tmp_path / "a.hal").write_text("loadrt [KINS]KINEMATICS\n  loadrt ffdyn\nloadrt sampler cfg=ff\n")
+    (tmp_path / "b.hal").write_text("# loadrt other\nloadrt ffdyn\n")
+    for source in ("ffdyn.c", "other.c", "KINEMATICS.c", "unloaded.c"):
+        (tmp_path / source).write_text("")
+    assert world.hal_sources(tmp_path) == [tmp_path / "ffdyn.c"]
 
 
 @pytest.mark.thorough
