@@ -71,7 +71,7 @@ def test_the_kernels_agree_with_the_second_formulation(built, key):
     statuses of the workspace test, at random states (2 % of the box beyond its bounds)."""
     geo, gen, folder, _, _ = built[key]
     results = list(verify.results(folder, geo, gen.kernels, n=12, seed=5))
-    assert len(results) == 4 * 4
+    assert len(results) == 4 * 4 + 3  # p_motion: C double and float, Python (no CasADi export)
     bad = [(r.function, r.language, r.precision, r.max_error, r.status_mismatches) for r in results if not r.passed]
     assert not bad, bad
 
@@ -92,6 +92,8 @@ def test_header_declares_the_contract(built):
         "tricept_status tricept_forward_dynamics(const tricept_real s[TRICEPT_DOF], const tricept_real "
         "s_dot[TRICEPT_DOF], const tricept_real tau[TRICEPT_DOF], tricept_real s_ddot[TRICEPT_DOF]);",
         "tricept_status tricept_gravity_forces(const tricept_real s[TRICEPT_DOF], tricept_real tau[TRICEPT_DOF]);",
+        "tricept_status tricept_p_motion(const tricept_real p[3], const tricept_real q_dot[3], const tricept_real "
+        "q_ddot[3], tricept_real p_dot[3], tricept_real p_ddot[3]);",
     ):
         assert decl in h, decl
 
@@ -227,6 +229,6 @@ def test_docs_quote_the_operation_counts(built):
     ops = json.loads(gen.files["manifest.json"])["functions"]
     rows = [
         [fn] + [str(ops[fn][c]) for c in ("add", "mul", "div", "sqrt", "sin", "cos")]
-        for fn in ("inverse_dynamics", "forward_dynamics", "gravity_forces", "inertia_matrix")
+        for fn in ("inverse_dynamics", "forward_dynamics", "gravity_forces", "inertia_matrix", "p_motion")
     ]
     docs_facts.check_table("dynamics.ops", rows)

@@ -817,6 +817,7 @@ class WholeConfig(Config):
         super().__init__(geo, out)
         self.n = len(geo.wrist)
         self.joints = 3 + self.n
+        self.dyn_module = f"{geo.name}dyn"
         self.letters = "xyzabc"[: self.joints]
 
     def joint_limits(self):
@@ -1155,6 +1156,10 @@ def whole_runs(whole, whole_installed, tmp_path_factory):
         if name not in done:
             cfg = whole(name)
             scratch = tmp_path_factory.mktemp(f"run-{name}")
+            more_columns, more_modules, signals = (), (), {}
+            if cfg.geo.dynamics is not None:  # the effort feed-forward component: its inputs and outputs
+                more_modules = (build_clean(cfg.folder, cfg.dyn_module, scratch / "so", strict=True),)
+                more_columns, signals = feed_forward_columns(cfg.dyn_module, name, cfg.joints)
             data, facts = lcnc.run(
                 cfg.folder,
                 name,
@@ -1164,6 +1169,9 @@ def whole_runs(whole, whole_installed, tmp_path_factory):
                 joints=cfg.joints,
                 axes=cfg.letters,
                 hal_lines=(f"setp {cfg.module}.tool-length {TOOL_LENGTH_MM}",),
+                more_columns=more_columns,
+                more_modules=more_modules,
+                signals=signals,
             )
             assert facts["returncode"] == 0 and "driver_error" not in data, (
                 facts["stdout"][-3000:],
@@ -1245,6 +1253,132 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
             "linuxcnc_run_seconds": round(facts["seconds"], 2),
         },
     )
+
+
+FF_REL_TOL = 1e-6  # the issue's bound; see the test for the norm and the rounding it must allow
+FF_COMMANDS = ("pos", "vel", "acc")
+
+
+def feed_forward_columns(dyn_module: str, name: str, joints: int):
+    """(the further sampled columns, the signals of those the generated HAL file links already)
+    that record the effort feed-forward component's inputs and outputs every servo cycle."""
+    cols = tuple((f"joint.{j}.{c}-cmd", "f") for c in FF_COMMANDS for j in range(joints))
+    cols += tuple((f"{dyn_module}.ff-effort.{j}", "f") for j in range(joints))
+    cols += ((f"{dyn_module}.status", "s"), (f"{dyn_module}.fk-iterations", "s"))
+    # the generated HAL file's nets of the commands into the component (templates/linuxcnc/machine.hal.j2)
+    signals = {f"joint.{j}.{c}-cmd": f"{name}-q{j + 1}-{c}-cmd" for c in FF_COMMANDS for j in range(joints)}
+    return cols, signals
+
+
+def build_clean(folder: Path, module: str, dest: Path, strict: bool = False) -> Path:
+    """folder/<module>.c built with halcompile --compile into dest without a warning (and, strict,
+    with the strict warning set on top of halcompile's flags too); the .so."""
+    res, _, so = lcnc.build(folder, module, dest)
+    text = res.stdout + res.stderr
+    assert res.returncode == 0 and "warning" not in text.lower() and "error" not in text.lower(), text
+    if strict:
+        _builds_strictly(folder, module, dest)
+    return so
+
+
+def _feed_forward_check(py, prog: dict, dyn: str, joints: int) -> dict:
+    """The component's pins at every sampled cycle against the generated Python kernels at the
+    same commands (see the test below); returns what was measured."""
+    assert prog["errors"] == [] and prog["overruns"] == 0, prog["errors"]
+    t = _table(prog)
+    assert np.all(np.diff(t["sampleno"]) == 1), "samples lost"
+    pos, vel, acc = (_stack(t, f"joint.{{}}.{c}-cmd", range(joints)) for c in FF_COMMANDS)
+    ff = _stack(t, dyn + ".ff-effort.{}", range(joints))
+    p, _, st_fk = py.dk_newton(pos[:, :3], return_status=True)
+    pd, pdd, st_motion = py.p_motion(p, vel[:, :3], acc[:, :3], return_status=True)
+    s, sd, sdd = (np.concatenate([a, np.radians(w[:, 3:])], -1) for a, w in ((p, pos), (pd, vel), (pdd, acc)))
+    tau, st_dyn = py.inverse_dynamics(s, sd, sdd, return_status=True)
+    want_status = np.maximum.reduce([st_fk, st_motion, st_dyn])  # OK < OUTSIDE_WORKSPACE, all defined here
+    assert np.all(np.isin(want_status, (0, 1))), np.unique(want_status, return_counts=True)
+    np.testing.assert_array_equal(t[dyn + ".status"].astype(int), want_status)
+    assert np.all(np.abs(acc).max(axis=0) > 0), "every joint accelerates somewhere in the program"
+    size = np.abs(tau).max(axis=0)
+    rel = np.abs(ff - tau) / size
+    worst = float(rel.max())
+    assert worst <= FF_REL_TOL, (worst, np.unravel_index(np.argmax(rel), rel.shape))
+    return {
+        "samples": len(ff),
+        "max_relative_difference": float(f"{worst:.3g}"),
+        "max_effort": [float(f"{v:.4g}") for v in size],
+        "fk_iterations_max": int(t[dyn + ".fk-iterations"].max()),
+        "outside_workspace_cycles": int(np.sum(want_status == 1)),
+    }
+
+
+def test_headless_effort_feed_forward_matches_the_python_inverse_dynamics(whole, whole_runs):
+    """The shipped wrist machine's [dynamics]: every servo cycle of the program's run, the
+    <name>dyn component's ff-effort.N equal the generated Python inverse_dynamics at the state of
+    the same cycle's joint commands (p = dk_newton of the legs' pos-cmd from the workspace centre,
+    p_dot and p_ddot = p_motion of their vel-cmd and acc-cmd, the wrist's commands in rad), and
+    its status pin the worst of those calls' statuses (OK or OUTSIDE_WORKSPACE: the efforts are
+    defined on every cycle of the program).
+
+    The norm: each joint's difference relative to the largest |effort| of that joint over the run.
+    Both sides sum the same terms in double (the C kernels and their numpy twin, from one lowered
+    program; the two dk_newton solutions agree to the 1e-9 mm of DK_TOL, which moves an effort by
+    about 1e-12 of its size), so the difference is rounding relative to the size of the terms,
+    which is the efforts' size over the motion, not each cycle's value: an effort crossing zero
+    (a wrist torque, a leg force as the load turns) has no relative error of its own there."""
+    name = "hp1wrist"
+    cfg = whole(name)
+    assert cfg.geo.dynamics is not None
+    # what the headless runs and `derive verify` build beside the kinematics module
+    assert world.hal_sources(cfg.folder) == [cfg.folder / f"{cfg.dyn_module}.c"]
+    data, _ = whole_runs(name)
+    measured = _feed_forward_check(cfg.py, data["programs"][0], cfg.dyn_module, cfg.joints)
+    docs_facts.check("linuxcnc.ff.tolerance", FF_REL_TOL, "g")
+    _record(name, "linuxcnc_feed_forward", measured)
+
+
+def test_hal_sources_are_the_loaded_modules_lying_beside(tmp_path):
+    """world.hal_sources: the NAME.c of the folder that a HAL file loads by name; not a module
+    loaded from an INI variable, not one without its source there, not a source nothing loads."""
+    (tmp_path / "a.hal").write_text("loadrt [KINS]KINEMATICS\n  loadrt ffdyn\nloadrt sampler cfg=ff\n")
+    (tmp_path / "b.hal").write_text("# loadrt other\nloadrt ffdyn\n")
+    for source in ("ffdyn.c", "other.c", "KINEMATICS.c", "unloaded.c"):
+        (tmp_path / source).write_text("")
+    assert world.hal_sources(tmp_path) == [tmp_path / "ffdyn.c"]
+
+
+@pytest.mark.thorough
+def test_headless_effort_feed_forward_of_a_3dof_machine(tmp_path_factory):
+    """The same for a 3-dof geometry with [dynamics] (scalene, leg offsets, a tilted gravity,
+    friction, no wrist or tool): its configuration generated, both modules built, LinuxCNC run
+    headless along path.ngc."""
+    _need_linuxcnc()
+    path = ROOT / "tests" / "geometries" / "dynamics_skewed_friction.toml"
+
+    def make(folder):
+        output.write_tree(pipeline.generate(geometry.load(path)).files, folder / "out")
+        return folder
+
+    folder = shared(tmp_path_factory, "ff-3dof", make)
+    cfg = Config(geometry.load(path), folder / "out")
+    dyn = f"{cfg.name}dyn"
+    scratch = tmp_path_factory.mktemp("run-ff-3dof")
+    kins = build_clean(cfg.folder, cfg.module, scratch / "so")
+    cols, signals = feed_forward_columns(dyn, cfg.name, 3)
+    data, facts = lcnc.run(
+        cfg.folder,
+        cfg.name,
+        [PATH_PROGRAM],
+        scratch,
+        kins,
+        more_columns=cols,
+        more_modules=(build_clean(cfg.folder, dyn, scratch / "so", strict=True),),
+        signals=signals,
+    )
+    assert facts["returncode"] == 0 and "driver_error" not in data, (
+        facts["stdout"][-3000:],
+        facts["stderr"][-3000:],
+        data.get("driver_error"),
+    )
+    _record(cfg.name, "linuxcnc_feed_forward", _feed_forward_check(cfg.py, data["programs"][0], dyn, 3))
 
 
 # --- a rigid tool: [tool] without [wrist] ---------------------------------------------------------
