@@ -28,6 +28,7 @@ import pytest
 
 from derive import geometry, output, pipeline, runtime
 from derive.backends import linuxcnc
+from derive.envelope import parallel as envelope_parallel
 from derive.envelope import whole as envelope
 from derive.headless import world
 from tests import docs_facts
@@ -70,6 +71,17 @@ class Config:
 
     def home(self):
         return np.array([float(v) for v in self.ini["TRAJ"]["HOME"].split()])
+
+
+# a joint's step in one servo cycle may exceed MAX_VELOCITY x SERVO_PERIOD by no more than this
+# fraction: none (1e-9 covers the rounding of the difference of two joint commands, ~1e-13 mm, deg)
+STEP_MARGIN = 1e-9
+
+
+def _step_limits(ini, joints):
+    """Each joint's MAX_VELOCITY x the servo period: its largest step in one servo cycle."""
+    period = float(ini["EMCMOT"]["SERVO_PERIOD"]) * 1e-9
+    return np.array([float(ini[f"JOINT_{j}"]["MAX_VELOCITY"]) * period for j in range(joints)])
 
 
 def _ini(path):
@@ -572,10 +584,19 @@ def test_headless_linuxcnc_follows_the_inverse_kinematics_along_the_path(name, r
     it = t[kins + ".fwd-iterations"][1:][moving].astype(int)
     assert it.max() <= 3, np.unique(it, return_counts=True)  # as the module's documentation says
     speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / 1e-3
+    # every program of the run (the path, the refused line, the arc stopped at the workspace's
+    # boundary): no leg steps by more than MAX_VELOCITY x the servo period in one cycle
+    limit = _step_limits(cfg.ini, 3)
+    worst = np.zeros(3)
+    for run in data["programs"]:
+        c = _stack(_table(run), "joint.{}.coarse-pos-cmd", range(3))
+        worst = np.maximum(worst, np.abs(np.diff(c, axis=0)).max(axis=0, initial=0.0))
+    assert np.all(worst <= limit * (1.0 + STEP_MARGIN)), (worst, limit)
     _record(
         name,
         "linuxcnc_path",
         {
+            "step_per_cycle_over_limit": [round(float(v), 3) for v in worst / limit],
             "samples": len(p),
             "motion_seconds": round(prog["seconds"], 2),
             "max_speed_mm_s": round(float(speed.max()), 1),
@@ -801,6 +822,7 @@ def test_headless_command_runs_gcode_and_leaves_everything_as_it_was(configs, tm
 
 # --- the whole machine: a geometry with a [wrist] ------------------------------------------------
 
+
 WHOLE = {
     "hp1wrist": ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml",
     "hp1head": ROOT / "derive" / "geometries" / "tricept_hp1_ac_head.toml",
@@ -836,13 +858,9 @@ class WholeConfig(Config):
         return np.concatenate([point, R.reshape(R.shape[:-2] + (9,))], axis=-1)
 
     def accepted(self, T, q, status):
-        """Where the module accepts tool_ik's result: OK, or SINGULAR with the joints written giving
-        an OK tool_pose (tool_ik reports SINGULAR before OUTSIDE_WORKSPACE)."""
-        h, d = envelope.tool_offset(self.geo)
-        W = T[..., :3] - np.einsum("...ij,j->...i", T[..., 3:].reshape(T.shape[:-1] + (3, 3)), d)
-        n = np.linalg.norm(W, axis=-1, keepdims=True)
-        _, pose = self.py.tool_pose(W * (n - h) / n, q[..., 3:], return_status=True)
-        return (status == 0) | ((status == 2) & (pose == 0))
+        """Where the module accepts tool_ik's result: OK, at least WRIST_NEAR_DEG from the wrist
+        singularity (the envelope's module_status)."""
+        return envelope.module_status(self.geo, q, status) == 0
 
     def to_kernel(self, joints):
         """LinuxCNC joints (mm, deg) -> the kernels' (mm, rad)."""
@@ -887,13 +905,27 @@ def test_whole_machine_configuration(name, whole):
     assert ini["TRAJ"]["COORDINATES"] == " ".join(cfg.letters.upper()) and ini["TRAJ"]["ANGULAR_UNITS"] == "degree"
     centre = np.array(linuxcnc.dk_newton.centre(cfg.geo))
     q_home = cfg.py.ik_p(centre)
+    # home: the wrist angles 0 but theta_2, the first half degree with the tool at least
+    # home_wrist_distance_deg from the first wrist axis (the shipped wrists: asin(360 / 1440))
+    distance = envelope.home_wrist_distance_deg(cfg.geo)
+    assert distance == pytest.approx(math.degrees(math.asin(envelope.SIM_ANGULAR_VELOCITY / 1440.0)), abs=1e-12)
+    home_wrist = [0.0, math.ceil(distance / envelope.HOME_STEP_DEG) * envelope.HOME_STEP_DEG, 0.0][:n]
+    s_home = envelope.wrist_distance(cfg.geo, math.radians(home_wrist[1]))
+    assert (
+        s_home >= math.sin(math.radians(distance)) > envelope.wrist_distance(cfg.geo, math.radians(home_wrist[1] - 0.5))
+    )
+    assert abs(np.sin(np.radians(home_wrist[1])) - s_home) < 1e-15  # s = |sin theta_2| for these wrists
+    _, inv_cond, _ = cfg.py.manipulability(centre, return_status=True)
+    assert inv_cond >= envelope_parallel.HOME_PARALLEL_MIN
+    docs_facts.check("linuxcnc.home_theta2", home_wrist[1], "g")
+    docs_facts.check("linuxcnc.home_distance", distance, ".4g")
     for j in range(cfg.joints):
         sec = ini[f"JOINT_{j}"]
         if j < 3:
             assert sec["TYPE"] == "LINEAR" and float(sec["HOME"]) == q_home[j]
         else:
             axis = cfg.geo.wrist[j - 3]
-            assert sec["TYPE"] == "ANGULAR" and float(sec["HOME"]) == 0.0
+            assert sec["TYPE"] == "ANGULAR" and float(sec["HOME"]) == home_wrist[j - 3]
             assert (float(sec["MIN_LIMIT"]), float(sec["MAX_LIMIT"])) == tuple(axis.limits_deg)
         assert sec["HOME"] == sec["HOME_OFFSET"] and sec["HOME_SEARCH_VEL"] == "0.0"
     cone = envelope.CONE_DEG
@@ -902,7 +934,7 @@ def test_whole_machine_configuration(name, whole):
     assert ("AXIS_C" in ini) == (n == 3)
     if n == 3:
         assert (float(ini["AXIS_C"]["MIN_LIMIT"]), float(ini["AXIS_C"]["MAX_LIMIT"])) == envelope.C_LIMITS_DEG
-    T, _, st = cfg.py.tool_fk(np.r_[q_home, np.zeros(n)], return_status=True)
+    T, _, st = cfg.py.tool_fk(np.r_[q_home, np.radians(home_wrist)], return_status=True)
     assert st == 0
     home = cfg.home()
     np.testing.assert_allclose(home[:3], T[:3], atol=1e-9)
@@ -933,8 +965,9 @@ def _orientations(n, k_ab, k_c):
 @pytest.mark.parametrize("name", WHOLE_NAMES)
 def test_whole_machine_box_is_reachable_with_every_orientation(name, whole):
     """The generated Python tool_ik at 6 x 9 x 9 points on the faces of the X, Y, Z box and 600
-    within, each with 7 x 7 (A, B) x 13 C orientations over the axis limits: OK, or SINGULAR (written
-    and accepted by the module).  The box is conservative (W's box is one inscribed in the
+    within, each with 7 x 7 (A, B) x 13 C orientations over the axis limits: OK, or within
+    WRIST_NEAR_DEG of the wrist singularity (refused by the module: SINGULAR).  The box is
+    conservative (W's box is one inscribed in the
     workspace, and the shifts R d are bounded componentwise): how far each face may move out
     before the check (A, B at -+30 deg, C in 5 deg steps, 5 x 5 points on the moved face) fails,
     in 10 mm steps, is recorded."""
@@ -943,7 +976,7 @@ def test_whole_machine_box_is_reachable_with_every_orientation(name, whole):
     rng = np.random.default_rng(8)
     pts = np.vstack([_faces(lo, hi, 9), lo + (hi - lo) * rng.random((600, 3))])
     R = cfg.rotation(_orientations(cfg.n, 7, 13))
-    st = envelope.reach(cfg.py, pts, R, cfg.n)
+    st = envelope.reach(cfg.geo, cfg.py, pts, R)
     assert np.all(np.isin(st, (0, 2))), np.unique(st, return_counts=True)
     corners = cfg.rotation(_orientations(cfg.n, 2, 73))
     slack = {}
@@ -956,7 +989,7 @@ def test_whole_machine_box_is_reachable_with_every_orientation(name, whole):
                 moved[k] += sign * (grow + 10.0)
                 face = _faces(g_lo, g_hi, 5)
                 face = face[np.isclose(face[:, k], moved[k])]
-                if not np.all(np.isin(envelope.reach(cfg.py, face, corners, cfg.n), (0, 2))):
+                if not np.all(np.isin(envelope.reach(cfg.geo, cfg.py, face, corners), (0, 2))):
                     break
                 grow += 10.0
             slack[f"{axis}_{side}"] = grow
@@ -1042,7 +1075,9 @@ def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, t
     """The built module through ctypes (pins NULL: tool length 0) at 1000 random poses of the
     axis limits with random previous joints: kinematicsInverse = the Python tool_ik with ref = those
     joints (degrees converted) wherever the module accepts, -1 with the joints untouched where
-    tool_ik's status is neither OK nor SINGULAR or a wrist joint would move over 181 deg;
+    tool_ik's status is not OK, the pose lies within WRIST_NEAR_DEG of the wrist singularity, or a
+    wrist joint would move over 181 deg (and next to the home pose: theta_2 at 0.5 deg refused,
+    at 1.5 deg taken);
     kinematicsForward from the pose itself, from an all-zero pose and from another pose gives the
     pose back, A, B, C continuous with the pose passed in (here shifted by whole turns)."""
     cfg = whole(name)
@@ -1072,6 +1107,15 @@ def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, t
         else:
             assert r == -1 and np.all(q == ref[i]), (name, world[i], st[i])
     assert len(got_joints) > 500 and np.sum(turned) > 0
+    centre = np.array(linuxcnc.dk_newton.centre(cfg.geo))
+    legs = list(cfg.py.ik_p(centre))
+    for theta_2, taken in ((0.5, False), (1.5, True)):
+        theta = np.radians([0.0, theta_2, 0.0][:n])
+        Th, _, st_h = cfg.py.tool_fk(np.r_[legs, theta], return_status=True)
+        assert st_h == 0
+        pose = np.r_[Th[:3], cfg.py.world_angles(Th[3:].reshape(3, 3), None)]
+        r, q = mod.inverse(pose, legs + [0.0, 2.0 * theta_2, 0.0][:n])
+        assert (r == 0) == taken, (name, theta_2, r)
     for kind in ("warm", "cold", "far", "turns"):
         dev_mm = dev_deg = 0.0
         for k, (i, q) in enumerate(got_joints):
@@ -1110,7 +1154,7 @@ def test_whole_module_matches_the_python_kernels(name, whole, whole_installed, t
             "poses": len(world),
             "accepted": len(got_joints),
             "refused_turns": int(np.sum(turned)),
-            "singular": int(np.sum(st == 2)),
+            "refused_near_singularity": int(np.sum(envelope.module_status(cfg.geo, q_py, st) == 2)),
             "max_deviation": {k: float(f"{v:.3g}") for k, v in worst.items()},
         },
     )
@@ -1204,7 +1248,7 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
     }
     final = prog["final"]
     lo, hi = cfg.axis_box()
-    end = np.r_[(lo + hi) / 2, np.zeros(n)]
+    end = np.r_[(lo + hi) / 2, 0.0, 0.5 * envelope.CONE_DEG, 0.0][: 3 + n]
     at_rest = np.subtract(final["actual_position"], final["position"])
     dev["reported_vs_commanded_at_rest"] = float(np.max(np.abs(at_rest)))
     dev["commanded_vs_program_end"] = float(np.max(np.abs(np.subtract(final["position"], end))))
@@ -1224,9 +1268,13 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
     moving = np.any(np.abs(np.diff(fb, axis=0)) > 0, axis=1)
     it = t[kins + ".fwd-iterations"][1:][moving].astype(int)
     assert it.max() <= 4, np.unique(it, return_counts=True)
+    # no joint steps by more than MAX_VELOCITY x the servo period in one cycle (STEP_MARGIN), leaving
+    # home included; the path keeps WRIST_NEAR_DEG from the wrist singularity (the module refuses there)
     step = np.abs(np.diff(coarse, axis=0))
-    singular = int(np.sum(st == 2))
-    assert singular > 0, "the program starts at a singular pose"
+    limit = _step_limits(cfg.ini, N)
+    assert np.all(step <= limit * (1.0 + STEP_MARGIN)), (step.max(axis=0), limit)
+    singular = int(np.sum(envelope.module_status(cfg.geo, q, st) == 2))
+    assert singular == 0 and pins_end["inv-singular"] == pins_home["inv-singular"]
     _record(
         name,
         "linuxcnc_whole",
@@ -1241,6 +1289,10 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
             "inv_singular_pin": pins_end["inv-singular"],
             "max_leg_step_mm_per_cycle": round(float(step[:, :3].max()), 3),
             "max_wrist_step_deg_per_cycle": round(float(step[:, 3:].max()), 3),
+            "step_per_cycle_over_limit": [round(float(v), 3) for v in step.max(axis=0) / limit],
+            "home_wrist_distance": round(
+                float(np.degrees(np.arcsin(envelope.wrist_distance(cfg.geo, cfg.to_kernel(coarse[:1])[0, 4])))), 3
+            ),
             "max_deviation": {k: float(f"{v:.3g}") for k, v in dev.items()},
             "linuxcnc_run_seconds": round(facts["seconds"], 2),
         },
@@ -1498,10 +1550,13 @@ def test_headless_linuxcnc_drives_the_rigid_tool_along_the_path(rigid, rigid_run
     moving = np.any(np.abs(np.diff(fb, axis=0)) > 0, axis=1)
     it = t[cfg.module + ".fwd-iterations"][1:][moving].astype(int)
     assert it.max() <= 4, np.unique(it, return_counts=True)
+    step, limit = np.abs(np.diff(coarse, axis=0)).max(axis=0), _step_limits(cfg.ini, 3)
+    assert np.all(step <= limit * (1.0 + STEP_MARGIN)), (step, limit)
     _record(
         "rigid",
         "linuxcnc_rigid",
         {
+            "step_per_cycle_over_limit": [round(float(v), 3) for v in step / limit],
             "samples": len(world),
             "motion_seconds": round(prog["seconds"], 2),
             "tool_length_mm": L,

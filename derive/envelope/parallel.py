@@ -19,6 +19,10 @@ AXIS_MARGIN_MM = 1.0  # axis limits: the largest box found, shrunk by this on ev
 AXIS_ROUND_MM = 1.0  # rounded inward to whole multiples of this
 AXIS_CHECK_MM = 0.5  # the final box grown by this must still lie inside the workspace
 HOME_CLEARANCE_MM = 10.0  # the home pose lies at least this far inside every face of the axis box
+# near the parallel part's singularity: 1/cond(J) (the generated manipulability) below this
+PARALLEL_NEAR = 1e-3
+# the home pose's 1/cond(J) is at least this, 50 times PARALLEL_NEAR (the HP1's workspace centre: 0.199)
+HOME_PARALLEL_MIN = 0.05
 
 # Simulation values (mm, s), not the HP1's: set the real machine's in the INI file.
 SIM_VELOCITY = 1500.0
@@ -197,6 +201,29 @@ def _ceil_to(v: Any, unit: Any) -> Any:
     return math.ceil(v / unit) * unit
 
 
+def home_measure_problem(py: Any, p: Any) -> str | None:
+    """Why the platform position p cannot be the home pose (its 1/cond(J) below HOME_PARALLEL_MIN,
+    or not defined), or None."""
+    _, inv_cond, st = py.manipulability(np.asarray(p, float), return_status=True)
+    if int(st) != 0 or not float(inv_cond) >= HOME_PARALLEL_MIN:
+        return (
+            f"the home pose p = {np.round(p, 3).tolist()} lies too near the parallel singularity: "
+            f"1/cond(J) = {float(inv_cond):.3g} (status {int(st)}), below {HOME_PARALLEL_MIN:g}"
+        )
+    return None
+
+
+def check_home_measure(geo: Any, py: Any, p: Any, error: Any = None) -> None:
+    """Refuse the home pose p by :func:`home_measure_problem` (``error``: an exception class taking
+    (key, problem, source); a UsageError naming the geometry without it)."""
+    problem = home_measure_problem(py, p)
+    if problem is None:
+        return
+    if error is None:
+        raise UsageError(f"geometry '{geo.name}': {problem}")
+    raise error("workspace", problem, geo.source)
+
+
 def configuration(geo: Any, py: Any) -> Configuration:
     """Joints, axes and home of the simulation configuration, from the generated Python
     kernels ``py`` of the geometry ``geo``."""
@@ -204,6 +231,7 @@ def configuration(geo: Any, py: Any) -> Configuration:
     q_home, st = py.ik_p(np.array(home), return_status=True)
     if int(st) != 0:
         raise UsageError(f"geometry '{geo.name}': the workspace centre {home} is not inside the workspace")
+    check_home_measure(geo, py, home)
     box_lo, box_hi = largest_box(geo, py, home)
     lo, hi = inward(box_lo, box_hi)
     inside = box_inside(py, lo - AXIS_CHECK_MM, hi + AXIS_CHECK_MM)

@@ -18,10 +18,23 @@ kind of bounds as p's (the 27-point test of :func:`.parallel.box_inside` applies
 box when [P - max R d, P - min R d] (componentwise, over the orientations) lies in W's box.  The
 wrist's own limits are then checked with the generated tool_ik at points and orientations of the
 box (:func:`_check_reach`).
+
+Singularities.  The wrist is singular where its first axis w_1 and v = Rot_2(theta_2) u (u the
+last axis, three axes, or the tool axis, two) are parallel; its measure is s = |w_1 x v| / |u|, the
+sine of the angle between them (:func:`wrist_distance`, the kernels' SINGULAR measure).  Turning
+the tool at angular speed w at angle delta from w_1 turns theta_1 (and theta_3) at up to
+w / sin delta.  So:
+
+* the generated module refuses every pose with s < WRIST_NEAR (WRIST_NEAR_DEG from w_1): there
+  theta_1 is all but undetermined and tool_ik would flip it (:func:`module_status` says which);
+* the home pose has s >= sin HOME_DISTANCE (:func:`home_wrist_distance_deg`: leaving it at an
+  axis' top speed keeps theta_1 within its MAX_VELOCITY), and the parallel part's 1/cond(J) at
+  home is at least HOME_PARALLEL_MIN (:func:`.parallel.check_home_measure`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +52,7 @@ from .parallel import (
     Configuration,
     Joint,
     box_candidates,
+    check_home_measure,
     degrees_x,
     inward,
     largest_box,
@@ -62,6 +76,13 @@ SIM_ANGULAR_VELOCITY = 360.0  # deg/s, axes A, B, C (simulation values)
 SIM_ANGULAR_ACCELERATION = 3600.0
 SIM_WRIST_VELOCITY = 1440.0  # deg/s, wrist joints
 SIM_WRIST_ACCELERATION = 14400.0
+# kinematicsInverse refuses a pose whose tool axis (two axes) or last axis (three) lies within this
+# angle of the first wrist axis: at 1 deg theta_1 turns 57 times as fast as the tool, so a program
+# there must turn the tool at no more than MAX_VELOCITY sin 1 deg (25 deg/s at 1440 deg/s); nearer,
+# that speed falls to 0, and at the axis tool_ik keeps theta_1 and the pose asks for any value
+WRIST_NEAR_DEG = 1.0
+WRIST_NEAR = math.sin(math.radians(WRIST_NEAR_DEG))  # the same as s, the sine of that angle
+HOME_STEP_DEG = 0.5  # the home theta_2 is searched in these steps from 0 (the middle of its limits)
 RIGID_CHECK_FACE = 21  # a rigid tool: face points per edge in the check of the box found
 RIGID_FP_MAX_ITER = tool_point.MAX_ITER  # a rigid tool with a tool length L != 0: p_of_tool_point's steps
 RIGID_FP_TOL = tool_point.TOL["double"]  # and its tolerance on the tool point (mm), as the C header writes it
@@ -83,6 +104,52 @@ class Whole:
     home_joints: tuple[Any, ...]  # legs (mm), wrist (deg)
     home_world: tuple[Any, ...]  # X, Y, Z (mm), A, B[, C] (deg)
     reach_checks: int  # tool_ik calls of the wrist check
+
+
+def singular_terms(geo: Any) -> np.ndarray:
+    """(3, 3): rows a, b, c with w_1 x Rot_2(theta_2) u / |u| = a cos theta_2 + b sin theta_2 +
+    c (1 - cos theta_2) (Rodrigues' formula for Rot_2 about the unit w_2): a = w_1 x u,
+    b = w_1 x (w_2 x u), c = (w_1 x w_2)(w_2 . u), each over |u|.  The module's test and
+    :func:`wrist_distance` use these."""
+    w = [np.array(a.unit, float) for a in geo.wrist]
+    u = w[2] if len(w) == 3 else np.array(geo.tool.z_axis, float)
+    rows = np.array([np.cross(w[0], u), np.cross(w[0], np.cross(w[1], u)), np.cross(w[0], w[1]) * (w[1] @ u)])
+    return rows / np.linalg.norm(u)
+
+
+def wrist_distance(geo: Any, theta_2: Any) -> np.ndarray:
+    """s at each theta_2 (rad): the sine of the angle between the first wrist axis and the last
+    (three axes) or the tool axis (two); Rot_1 and Rot_3 leave it alone."""
+    a, b, c = singular_terms(geo)
+    th = np.asarray(theta_2, float)[..., None]
+    return np.linalg.norm(a * np.cos(th) + b * np.sin(th) + c * (1.0 - np.cos(th)), axis=-1)
+
+
+def module_status(geo: Any, q: Any, status: Any) -> np.ndarray:
+    """The generated module's status of tool_ik's result (q, status): SINGULAR also where tool_ik
+    says OK but s < WRIST_NEAR (the module refuses these); only OK is accepted."""
+    status = np.asarray(status)
+    near = ~(wrist_distance(geo, np.asarray(q)[..., 4]) >= WRIST_NEAR)
+    return np.where((status == 0) & near, 2, status).astype(status.dtype)
+
+
+def home_wrist_distance_deg(geo: Any) -> float:
+    """The home pose's least angle from the first wrist axis (deg): delta with sin delta = (an
+    orientation axis' top speed) / (the slowest of theta_1 and the last wrist joint's
+    MAX_VELOCITY), so that leaving home with the tool turning at up to that speed keeps theta_1 (and
+    theta_3) within theta's MAX_VELOCITY while the tool stays that far from the axis."""
+    turning = [geo.wrist[0]] + ([geo.wrist[-1]] if len(geo.wrist) == 3 else [])
+    v = min(ax.max_velocity_deg or SIM_WRIST_VELOCITY for ax in turning)
+    ratio = SIM_ANGULAR_VELOCITY / v
+    if ratio >= 1.0:
+        raise NotConfigurable(
+            "wrist.axes[0].max_velocity_deg",
+            f"the wrist's first (and last) joints turn at {v:g} deg/s, no faster than the orientation "
+            f"axes' {SIM_ANGULAR_VELOCITY:g} deg/s: no pose away from the wrist singularity lets the "
+            "tool turn at that speed within the joints' limit",
+            geo.source,
+        )
+    return math.degrees(math.asin(ratio))
 
 
 def orientations(py: Any, n: int, grid: Any) -> np.ndarray:
@@ -114,13 +181,13 @@ def _inside_w(py: Any, h: Any) -> Any:
     return inside
 
 
-def reach(py: Any, points: Any, rots: Any, n: int) -> Any:
-    """tool_ik's status at every point with every rotation, (m, k)."""
+def reach(geo: Any, py: Any, points: Any, rots: Any) -> Any:
+    """The module's status (:func:`module_status` of tool_ik's) at every point with every rotation, (m, k)."""
     P = np.broadcast_to(points[:, None, :], (len(points), len(rots), 3))
     R = np.broadcast_to(rots[None], (len(points),) + rots.shape)
     T = np.concatenate([P, R.reshape(R.shape[:2] + (9,))], axis=-1)
-    _, status = py.tool_ik(T, None, return_status=True)
-    return status
+    q, status = py.tool_ik(T, None, return_status=True)
+    return module_status(geo, q, status)
 
 
 def box_points(lo: Any, hi: Any, k: int) -> np.ndarray:
@@ -139,14 +206,15 @@ def box_points(lo: Any, hi: Any, k: int) -> np.ndarray:
 
 def _check_reach(geo: Any, py: Any, n: Any, points: Any, what: Any) -> Any:
     rots = orientations(py, n, CHECK_ORIENT)
-    status = reach(py, points, rots, n)
-    bad = ~np.isin(status, (0, 2))  # SINGULAR is accepted: tool_ik writes a pose-exact result
+    status = reach(geo, py, points, rots)
+    bad = ~np.isin(status, (0, 2))  # SINGULAR: within WRIST_NEAR_DEG of the singularity, which programs avoid
     if np.any(bad):
         i, k = np.argwhere(bad)[0]
         raise NotConfigurable(
             "wrist.axes",
             f"the LinuxCNC configuration needs every orientation with A, B within -+"
-            f"{CONE_DEG:g} deg{' and any C' if n == 3 else ''} at every tool point of its box, but "
+            f"{CONE_DEG:g} deg{' and any C' if n == 3 else ''} (but those within {WRIST_NEAR_DEG:g} deg of "
+            f"the wrist singularity) at every tool point of its box, but "
             f"tool_ik gives status {int(status[i, k])} at {what} {points[i].round(3).tolist()}: "
             "the wrist's limits are too narrow",
             geo.source,
@@ -155,10 +223,29 @@ def _check_reach(geo: Any, py: Any, n: Any, points: Any, what: Any) -> Any:
 
 
 def _home_joints(geo: Any, py: Any, q_home: Any) -> Any:
+    """The legs at the workspace centre; each wrist angle 0 (the middle of its limits where 0 lies
+    outside them) but theta_2: the nearest to that, in HOME_STEP_DEG steps (the positive side
+    first) within its limits, with the tool at least :func:`home_wrist_distance_deg` from the
+    first wrist axis."""
     angles = [
         0.0 if a.limits_deg[0] <= 0.0 <= a.limits_deg[1] else 0.5 * (a.limits_deg[0] + a.limits_deg[1])
         for a in geo.wrist
     ]
+    distance = home_wrist_distance_deg(geo)
+    lo, hi = geo.wrist[1].limits_deg
+    span = int(math.ceil((hi - lo) / HOME_STEP_DEG)) + 1
+    steps = [angles[1] + sign * k * HOME_STEP_DEG for k in range(span) for sign in (1.0, -1.0)]
+    fits = [
+        t for t in steps if lo <= t <= hi and wrist_distance(geo, math.radians(t)) >= math.sin(math.radians(distance))
+    ]
+    if not fits:
+        raise NotConfigurable(
+            "wrist.axes[1].limits_deg",
+            f"no theta_2 within {[lo, hi]} deg puts the tool {distance:.4g} deg from the first wrist axis "
+            "(the home pose must lie that far from the wrist singularity)",
+            geo.source,
+        )
+    angles[1] = fits[0]
     joints = np.r_[q_home, np.radians(angles)]
     T, _, status = py.tool_fk(joints, return_status=True)
     if int(status) != 0:
@@ -209,6 +296,7 @@ def rigid_configuration(geo: Any, py: Any) -> Configuration:
         raise NotConfigurable(
             "workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source
         )
+    check_home_measure(geo, py, centre, NotConfigurable)
     P_home = py.tool_pose(centre)[:3]
     t0 = np.array(geo.tool.position, float)
     w_lo, w_hi = largest_box(
@@ -263,6 +351,7 @@ def configuration(geo: Any, py: Any) -> Configuration:
         raise NotConfigurable(
             "workspace", f"the workspace centre {centre.tolist()} is not inside the workspace", geo.source
         )
+    check_home_measure(geo, py, centre, NotConfigurable)
     home_joints, T_home = _home_joints(geo, py, q_home)
     R_home = T_home[3:].reshape(3, 3)
     abc_home = tuple(float(v) for v in py.world_angles(R_home, None)) + ((0.0,) if n == 2 else ())

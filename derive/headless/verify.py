@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..envelope import parallel, whole
 from . import world
 
 SAMPLE = Path(__file__).with_name("sample.py")
@@ -45,9 +46,12 @@ LIMIT_TOL = 1e-9
 # only to its arithmetic; 1e-6 relative is far above both and far below a real excess
 RATE_TOL = 1e-6
 # near a singularity: the wrist's s (the sine of the angle between its first and last axes)
-# below sin 1 deg, the parallel part's inverse condition number 1/cond(J) below 1e-3
-WRIST_NEAR = math.sin(math.radians(1.0))
-PARALLEL_NEAR = 1e-3
+# below the generated module's refusal threshold (sin 1 deg), the parallel part's inverse
+# condition number 1/cond(J) below 1e-3; both from derive.envelope, which the configuration uses
+WRIST_NEAR = whole.WRIST_NEAR
+PARALLEL_NEAR = parallel.PARALLEL_NEAR
+ERROR_WINDOW = 200  # rows either side of where an error was read in which its inv-status is looked for
+SINGULAR_STATUS = 2  # the inv-status pin's value where the module refused a pose near the wrist singularity
 KINDS = ("joint_limit", "joint_velocity", "joint_acceleration", "singularity", "unreachable", "linuxcnc_error")
 
 
@@ -271,7 +275,12 @@ def _error_problem(tr: Trace, err: dict, joints: list[Joint]) -> dict:
     line = int(said.group(1)) if said else _line(tr, err["rows"] - 1) or (err["motion_line"] or None)
     kind, joint = "linuxcnc_error", None
     if "kinematicsinverse" in msg.lower():
-        kind = "unreachable"
+        # the module says why on its inv-status pin: SINGULAR where it refused a pose within
+        # WRIST_NEAR of the wrist singularity, anything else (outside the workspace or the limits)
+        # (the pin is sampled every cycle; the error is read a few cycles after the refused call)
+        k = int(err["rows"])
+        window = tr.inv_status[max(k - ERROR_WINDOW, 0) : k + ERROR_WINDOW]
+        kind = "singularity" if np.any(window == SINGULAR_STATUS) else "unreachable"
     m = re.search(r"soft limit.*joint (\d+)|joint (\d+).*limit", msg, re.IGNORECASE)
     if m:  # LinuxCNC numbers the joints from 0: "... would exceed joint 2's positive limit"
         number = int(m.group(1) or m.group(2))

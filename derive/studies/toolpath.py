@@ -155,14 +155,11 @@ def replay(path: ToolPath, ik, geo, backend: str) -> Replay:
 
 
 def singularity_distance(geo, joints) -> np.ndarray:
-    """s = |w_1 x Rot_2(theta_2) u| / |u| at each row: the sine of the angle between the first axis
-    and the last (three axes) or the tool axis (two), which Rot_1 and Rot_3 leave alone."""
-    w = [np.array(a.unit) for a in geo.wrist]
-    u = w[2] if len(w) == 3 else np.array(geo.tool.z_axis)
-    th = joints[:, 4]
-    K = np.array([[0.0, -w[1][2], w[1][1]], [w[1][2], 0.0, -w[1][0]], [-w[1][1], w[1][0], 0.0]])
-    rot = np.eye(3) + np.sin(th)[:, None, None] * K + (1 - np.cos(th))[:, None, None] * (K @ K)
-    return np.linalg.norm(np.cross(w[0], rot @ u), axis=-1) / np.linalg.norm(u)
+    """s at each row (joints in rad): the sine of the angle between the first wrist axis and the
+    last (three axes) or the tool axis (two) (:func:`derive.envelope.whole.wrist_distance`)."""
+    from ..envelope.whole import wrist_distance
+
+    return wrist_distance(geo, joints[:, 4])
 
 
 def summary(run: Replay, geo) -> dict:

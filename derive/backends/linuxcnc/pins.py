@@ -105,7 +105,7 @@ def pins(kind: MachineKind, macro: str, turn_limit_deg: float) -> tuple[Pin, ...
         rows.append(Pin("inv-steps-max", "s32", "out", "the most fixed-point steps an inverse call took (L != 0)"))
     if kind in (MachineKind.HEAD, MachineKind.WRIST):
         rows += [
-            Pin("inv-singular", "u32", "out", "inverse calls that accepted a wrist singularity"),
+            Pin("inv-singular", "u32", "out", "inverse calls refused near the wrist singularity (inv-status SINGULAR)"),
             Pin(
                 "inv-turns",
                 "u32",
