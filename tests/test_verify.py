@@ -293,30 +293,27 @@ def test_three_axis_wrist_clean_and_through_its_singularity(tmp_path_factory, tm
     _shape(report)
     assert [j["unit"] for j in report["joints"]] == ["mm"] * 3 + ["deg"] * 3
     assert {s["kind"] for s in report["singularities"]} == {"parallel", "wrist"}
+    assert report["joints"] and all(j["peak_velocity"] <= j["velocity_limit"] for j in report["joints"])
     program = PROGRAMS / "verify_singular.ngc"
     res, report = _verify(out, program, WRIST)
     assert res.returncode == 1, res.stderr
-    line = _line_of(program, "G1 A-10")
-    sing = [p for p in report["problems"] if p["kind"] == "singularity"]
-    assert [p["line"] for p in sing] == [line]
-    assert sing[0]["value"] < verify.WRIST_NEAR
-    # leaving the singular home pose tilting about X, theta_1 and theta_3 step by 90 deg (the first
-    # line's problem); passing the vertical in theta_1's plane, theta_2 changes sign and nothing steps
-    leave = _line_of(program, "G0 A10")
-    fast = {(p["joint"], p["line"]) for p in report["problems"] if p["kind"] == "joint_velocity"}
-    assert fast == {("theta1", leave), ("theta3", leave)}
+    # the tool tilted back through the first wrist axis: the module refuses the pose 1 deg from it
+    # (inv-status SINGULAR) and LinuxCNC stops on that line; no joint went faster than its limit
+    line = _line_of(program, "G1 A0 B-10")
+    assert [(p["kind"], p["line"]) for p in report["problems"]] == [("singularity", line)], report["problems"]
+    assert "kinematicsInverse" in report["problems"][0]["message"]
+    wrist = [s for s in report["singularities"] if s["kind"] == "wrist"][0]
+    assert verify.WRIST_NEAR <= wrist["closest"] < 1.5 * verify.WRIST_NEAR
 
 
 @pytest.mark.thorough
-def test_ac_head_leaving_home_exceeds_the_c_joints_speed(tmp_path_factory, tmp_path):
-    """The A/C head's home is its singular pose: leaving it, the C joint turns 90 deg in one servo
-    cycle (docs/linuxcnc.md), far beyond its MAX_VELOCITY: a joint_velocity problem on the first move."""
+def test_ac_head_leaves_home_within_the_c_joints_speed(tmp_path_factory, tmp_path):
+    """The A/C head's home is tilted off its singularity (docs/linuxcnc.md): leaving it and along
+    the whole program no joint exceeds its MAX_VELOCITY, and the program runs clean."""
     _need_linuxcnc()
     out = _copy(_generated(tmp_path_factory, "head", HEAD), tmp_path)
-    program = PROGRAMS / "whole_head.ngc"
-    res, report = _verify(out, program, HEAD)
-    assert res.returncode == 1, res.stderr
+    res, report = _verify(out, PROGRAMS / "whole_head.ngc", HEAD)
+    assert res.returncode == 0, (res.stderr, report and report["problems"])
     _shape(report)
-    fast = [p for p in report["problems"] if p["kind"] == "joint_velocity"]
-    assert fast and fast[0]["line"] == _line_of(program, "G0 X", first=True)
-    assert report["feed_scale"] < 1.0
+    assert all(j["peak_velocity"] <= j["velocity_limit"] for j in report["joints"])
+    assert report["feed_scale"] == 1.0

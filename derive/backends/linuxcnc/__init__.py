@@ -131,6 +131,7 @@ def folder(geo: Any, c_files: dict[str, bytes], kernels: Any, banner: dict[str, 
         near=whole.WRIST_NEAR,
         near_deg=whole.WRIST_NEAR_DEG,
         singular_terms=whole.singular_terms(geo).tolist() if geo.wrist is not None else None,
+        home_distance_deg=whole.home_wrist_distance_deg(geo) if geo.wrist is not None else None,
         fp_max_iter=whole.RIGID_FP_MAX_ITER,
         fp_tol=whole.RIGID_FP_TOL,
     )
