@@ -225,6 +225,12 @@ def test_ini_and_hal_agree_with_the_machine(configs):
             sec = ini[f"JOINT_{j}"]
             assert float(sec["HOME"]) == float(sec["HOME_OFFSET"]) == q_home[j]  # exactly
             assert sec["HOME_SEARCH_VEL"] == "0.0" and lo[j] < q_home[j] < hi[j]
+        # the home pose is away from the parallel singularity (the configuration refuses it else)
+        _, inv_cond, st = cfg.py.manipulability(home, return_status=True)
+        assert st == 0 and inv_cond >= envelope_parallel.HOME_PARALLEL_MIN
+        if n == "tricept":
+            docs_facts.check("linuxcnc.hp1_home_inv_cond", float(inv_cond), ".3g")
+            docs_facts.check("linuxcnc.home_parallel_min", envelope_parallel.HOME_PARALLEL_MIN, "g")
         hal = (cfg.folder / f"{n}.hal").read_text()
         assert "loadrt [KINS]KINEMATICS" in hal
         for j in range(3):
@@ -919,6 +925,7 @@ def test_whole_machine_configuration(name, whole):
     assert inv_cond >= envelope_parallel.HOME_PARALLEL_MIN
     docs_facts.check("linuxcnc.home_theta2", home_wrist[1], "g")
     docs_facts.check("linuxcnc.home_distance", distance, ".4g")
+    docs_facts.check("linuxcnc.near_deg", envelope.WRIST_NEAR_DEG, "g")
     for j in range(cfg.joints):
         sec = ini[f"JOINT_{j}"]
         if j < 3:

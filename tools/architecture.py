@@ -75,7 +75,7 @@ UNITS: list[tuple[str, str, set[str]]] = [
     (
         "headless",
         "LinuxCNC run headless in a private world (its own namespaces, /tmp and module folder)",
-        {"conventions", "studies"},
+        {"conventions", "envelope", "studies"},
     ),
     (
         "verification",
@@ -96,7 +96,7 @@ UNITS: list[tuple[str, str, set[str]]] = [
     (
         "studies",
         "manipulability, figures, simulation, tool paths, every-solution direct kinematics",
-        {"conventions", "geometry", "kernels", "model", "output", "paper", "runtime"},
+        {"conventions", "envelope", "geometry", "kernels", "model", "output", "paper", "runtime"},
     ),
     ("optimize", "the design optimisation by IPOPT", {"autodiff", "geometry"}),
     (
