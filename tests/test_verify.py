@@ -15,13 +15,14 @@ import json
 import math
 import os
 import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from derive import geometry, runtime
-from derive.headless import verify
+from derive import geometry, output, runtime
+from derive.headless import verify, world
 from tests.conftest import GENERATED, ROOT, run_cli, shared
 from tests.linuxcnc import lcnc
 
@@ -59,9 +60,9 @@ def _line_of(program: Path, start: str, first: bool = False) -> int:
     return lines[0]
 
 
-def _verify(out: Path, program: Path, geometry_file: Path | None = None):
+def _verify(out: Path, program: Path, geometry_file: Path | None = None, **where):
     args = ["verify", *(["--geometry", geometry_file] if geometry_file else []), program, "--out", out, "--json"]
-    res = run_cli(*args)
+    res = run_cli(*args, **where)
     report = json.loads(res.stdout) if res.returncode in (0, 1) and res.stdout.strip() else None
     return res, report
 
@@ -89,6 +90,30 @@ def hp1_out(tmp_path):
 # --- default tier -------------------------------------------------------------------------------
 
 
+def test_help_and_make_target():
+    """--help names the command line of docs/verify.md and the exit statuses; make verify passes
+    GEOMETRY, OUT and PROGRAM on and, without PROGRAM, says so and exits 2."""
+    res = run_cli("verify", "--help")
+    assert res.returncode == 0, res.stderr
+    words = " ".join(res.stdout.split())
+    for part in (
+        "--geometry",
+        "PROGRAM.ngc",
+        "--out DIR",
+        "--json",
+        "Exit status: 0",
+        ", 1 a problem",
+        ", 2 bad input",
+    ):
+        assert part in words, (part, res.stdout)
+    make = subprocess.run(
+        ["make", "-n", "verify", "PROGRAM=p.ngc", "GEOMETRY=g.toml", "OUT=o"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert make.returncode == 0 and "-m derive verify --geometry g.toml --out o p.ngc" in make.stdout, make.stdout
+    make = subprocess.run(["make", "-s", "verify"], cwd=ROOT, capture_output=True, text=True)
+    assert make.returncode == 2 and "give PROGRAM=file.ngc" in make.stdout + make.stderr
+
+
 def test_missing_program_is_bad_input(tmp_path):
     res = run_cli("verify", tmp_path / "nothing.ngc", "--out", tmp_path / "out")
     assert res.returncode == 2
@@ -113,11 +138,25 @@ def test_rejected_program_is_bad_input_with_the_interpreters_message(hp1_out):
 
 def test_clean_program_matches_an_independent_headless_run(hp1_out, tmp_path):
     """path.ngc on the HP1 runs clean; the report's ranges and peak speeds are those of
-    tests/linuxcnc/driver.py's own run of the same configuration and program."""
+    tests/linuxcnc/driver.py's own run of the same configuration and program.  The command writes
+    nothing outside OUT's verify/: not in its working folder, not in $HOME (LinuxCNC's interpreter
+    writes the tool table's memory map .tool.mmap into $HOME, where a running LinuxCNC keeps its
+    own), not in the system's module folder.  matplotlib keeps its font cache where MPLCONFIGDIR
+    says: here the test process's own cache, which already holds it."""
     _need_linuxcnc()
+    import matplotlib
+
     program = PROGRAMS / "path.ngc"
-    res, report = _verify(hp1_out, program)
+    home, cwd = tmp_path / "home", tmp_path / "cwd"
+    home.mkdir()
+    cwd.mkdir()
+    env = {**os.environ, "HOME": str(home), "MPLCONFIGDIR": matplotlib.get_cachedir()}
+    modules, before = world.folder_digest(), output.read_tree(hp1_out)
+    res, report = _verify(hp1_out, program, cwd=cwd, env=env)
     assert res.returncode == 0, res.stderr
+    assert list(home.iterdir()) == [] and list(cwd.iterdir()) == [] and world.folder_digest() == modules
+    assert output.read_tree(hp1_out, skip=("verify",)) == before
+    assert sorted(output.read_tree(hp1_out / "verify")) == ["joints.png", "manifest.json", "report.json", "run.json"]
     _shape(report)
     assert report["ok"] and report["feed_scale"] == 1.0 and report["problems"] == []
     assert [j["name"] for j in report["joints"]] == ["q1", "q2", "q3"]

@@ -21,6 +21,7 @@ from __future__ import annotations
 import configparser
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -111,7 +112,9 @@ def _scratch_config(folder: Path, scratch: Path) -> Path:
 def interpreter_error(folder: Path, name: str, program: Path) -> str | None:
     """LinuxCNC's standalone interpreter (rs274) over ``program`` with the configuration's INI,
     tool table and parameter file (in a scratch copy: it rewrites the parameter file): its
-    message in one line when it rejects the program, else None."""
+    message in one line when it rejects the program, else None.  Its HOME is the scratch folder:
+    rs274 writes the tool table's memory map there (``.tool.mmap``), the file a LinuxCNC the user
+    runs keeps in the user's home, which must not be touched."""
     text = program.read_text(encoding="utf-8", errors="replace").splitlines()
     with tempfile.TemporaryDirectory(prefix="derive-verify-rs274-") as tmp:
         work = _scratch_config(folder, Path(tmp))
@@ -129,6 +132,7 @@ def interpreter_error(folder: Path, name: str, program: Path) -> str | None:
                 str(Path(tmp) / "canon.txt"),
             ],
             cwd=work,
+            env={**os.environ, "HOME": tmp},
             stdin=subprocess.DEVNULL,
             capture_output=True,
             text=True,
