@@ -9,6 +9,7 @@ build/linuxcnc/results.json, which docs/linuxcnc.md quotes.
 """
 
 import configparser
+import copy
 import ctypes
 import fcntl
 import hashlib
@@ -21,6 +22,7 @@ import shutil
 import subprocess
 import sys
 import threading
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -73,9 +75,10 @@ class Config:
         return np.array([float(v) for v in self.ini["TRAJ"]["HOME"].split()])
 
 
-# a joint's step in one servo cycle may exceed MAX_VELOCITY x SERVO_PERIOD by no more than this
-# fraction: none (1e-9 covers the rounding of the difference of two joint commands, ~1e-13 mm, deg)
-STEP_MARGIN = 1e-9
+# the margin every joint keeps from its speed limit: its step in one servo cycle is at most
+# (1 - STEP_MARGIN) x MAX_VELOCITY x SERVO_PERIOD in every program the LinuxCNC runs command (the
+# rounding of the difference of two joint commands, ~1e-13 mm or deg, is far below it)
+STEP_MARGIN = 0.1
 
 
 def _step_limits(ini, joints):
@@ -591,13 +594,13 @@ def test_headless_linuxcnc_follows_the_inverse_kinematics_along_the_path(name, r
     assert it.max() <= 3, np.unique(it, return_counts=True)  # as the module's documentation says
     speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / 1e-3
     # every program of the run (the path, the refused line, the arc stopped at the workspace's
-    # boundary): no leg steps by more than MAX_VELOCITY x the servo period in one cycle
+    # boundary): no leg steps by more than (1 - STEP_MARGIN) x MAX_VELOCITY x the servo period in one cycle
     limit = _step_limits(cfg.ini, 3)
     worst = np.zeros(3)
     for run in data["programs"]:
         c = _stack(_table(run), "joint.{}.coarse-pos-cmd", range(3))
         worst = np.maximum(worst, np.abs(np.diff(c, axis=0)).max(axis=0, initial=0.0))
-    assert np.all(worst <= limit * (1.0 + STEP_MARGIN)), (worst, limit)
+    assert np.all(worst <= limit * (1.0 - STEP_MARGIN)), (worst, limit)
     _record(
         name,
         "linuxcnc_path",
@@ -962,6 +965,58 @@ def test_whole_machine_configuration(name, whole):
         docs_facts.check("linuxcnc.head.z", [lo[2], hi[2]], "g")
 
 
+def test_wrist_drive_limits_set_the_wrist_joints_limits_and_the_home(whole):
+    """A wrist axis' max_velocity_deg and max_acceleration_deg become its joint's MAX_VELOCITY and
+    MAX_ACCELERATION (the INI writes the envelope's joints' values: checked on the shipped wrist,
+    which gives none and gets the simulation values), and the slower of theta_1 and theta_3 sets
+    the home's distance from the wrist singularity: asin(360 / 1000) deg, home theta_2 the next
+    half degree, 21.5 deg.  The legs keep theirs."""
+    cfg = whole("hp1wrist")
+    default = envelope.configuration(cfg.geo, cfg.py)
+    for j in default.joints:
+        sec = cfg.ini[f"JOINT_{j.number}"]
+        assert (float(sec["MAX_VELOCITY"]), float(sec["MAX_ACCELERATION"])) == (j.max_velocity, j.max_acceleration)
+    assert [(j.max_velocity, j.max_acceleration) for j in default.joints[3:]] == [
+        (envelope.SIM_WRIST_VELOCITY, envelope.SIM_WRIST_ACCELERATION)
+    ] * 3
+    data = tomllib.loads(Path(cfg.geo.source).read_text())
+    for axis, v in zip(data["wrist"]["axes"], (1000.0, 500.0, 1200.0)):
+        axis.update(max_velocity_deg=v, max_acceleration_deg=10.0 * v)
+    geo = geometry.from_dict(data)
+    mach = envelope.configuration(geo, cfg.py)
+    assert [(j.max_velocity, j.max_acceleration) for j in mach.joints[3:]] == [
+        (1000.0, 10000.0),
+        (500.0, 5000.0),
+        (1200.0, 12000.0),
+    ]
+    assert [(j.max_velocity, j.max_acceleration) for j in mach.joints[:3]] == [
+        (j.max_velocity, j.max_acceleration) for j in default.joints[:3]
+    ]
+    assert envelope.home_wrist_distance_deg(geo) == pytest.approx(math.degrees(math.asin(360.0 / 1000.0)), abs=1e-12)
+    assert [j.home for j in mach.joints[3:]] == [0.0, 21.5, 0.0]
+
+
+def test_home_pose_too_near_a_singularity_is_refused_naming_the_key(whole, monkeypatch):
+    """No home pose: wrist joints no faster than the orientation axes (refused before any kernel
+    is rendered), theta_2 limits within delta_home of 0, or the parallel part's 1/cond(J) at the
+    workspace centre below HOME_PARALLEL_MIN (here raised above the HP1's 0.199): each refused
+    naming its key."""
+    cfg = whole("hp1wrist")
+    data = tomllib.loads(Path(cfg.geo.source).read_text())
+    slow = copy.deepcopy(data)
+    slow["wrist"]["axes"][0]["max_velocity_deg"] = envelope.SIM_ANGULAR_VELOCITY
+    with pytest.raises(envelope.NotConfigurable, match=re.escape("wrist.axes[0].max_velocity_deg")):
+        envelope.precheck(geometry.from_dict(slow))
+    narrow = copy.deepcopy(data)
+    narrow["wrist"]["axes"][1]["limits_deg"] = [-10.0, 10.0]
+    with pytest.raises(envelope.NotConfigurable, match=re.escape("wrist.axes[1].limits_deg")):
+        envelope.configuration(geometry.from_dict(narrow), cfg.py)
+    monkeypatch.setattr(envelope_parallel, "HOME_PARALLEL_MIN", 0.3)
+    with pytest.raises(envelope.NotConfigurable, match="parallel singularity") as err:
+        envelope.configuration(cfg.geo, cfg.py)
+    assert err.value.key == "workspace"
+
+
 def _orientations(n, k_ab, k_c):
     ab = np.linspace(-envelope.CONE_DEG, envelope.CONE_DEG, k_ab)
     c = np.linspace(*envelope.C_LIMITS_DEG, k_c) if n == 3 else np.zeros(1)
@@ -1275,11 +1330,13 @@ def test_headless_linuxcnc_drives_the_whole_machine_along_the_program(name, whol
     moving = np.any(np.abs(np.diff(fb, axis=0)) > 0, axis=1)
     it = t[kins + ".fwd-iterations"][1:][moving].astype(int)
     assert it.max() <= 4, np.unique(it, return_counts=True)
-    # no joint steps by more than MAX_VELOCITY x the servo period in one cycle (STEP_MARGIN), leaving
-    # home included; the path keeps WRIST_NEAR_DEG from the wrist singularity (the module refuses there)
+    # no joint steps by more than (1 - STEP_MARGIN) x MAX_VELOCITY x the servo period in one cycle,
+    # leaving home included; the path keeps WRIST_NEAR_DEG from the wrist singularity (the module
+    # refuses there)
     step = np.abs(np.diff(coarse, axis=0))
     limit = _step_limits(cfg.ini, N)
-    assert np.all(step <= limit * (1.0 + STEP_MARGIN)), (step.max(axis=0), limit)
+    assert np.all(step <= limit * (1.0 - STEP_MARGIN)), (step.max(axis=0), limit)
+    docs_facts.check("linuxcnc.step_share", 1.0 - STEP_MARGIN, "g")
     singular = int(np.sum(envelope.module_status(cfg.geo, q, st) == 2))
     assert singular == 0 and pins_end["inv-singular"] == pins_home["inv-singular"]
     _record(
@@ -1332,7 +1389,8 @@ def rigid(tmp_path_factory):
 def test_rigid_tool_configuration(rigid):
     """A rigid tool: XYZ = the tool point, three LINEAR joints (the leg readings, [legs] offsets
     included), no A, B, C; kinematicsInverse on tool_ik, the tool-length pin; the home pose the
-    workspace centre, [TRAJ] HOME its tool point, each joint's HOME its reading there."""
+    workspace centre (its 1/cond(J) at least HOME_PARALLEL_MIN), [TRAJ] HOME its tool point, each
+    joint's HOME its reading there."""
     cfg = rigid
     assert set(cfg.files) >= {"rigidkins.c", "rigid.h", "rigid.c", "rigid.ini", "rigid.hal", "rigid.tbl", "README.md"}
     ini, kins = cfg.ini, cfg.files["rigidkins.c"].decode()
@@ -1347,6 +1405,8 @@ def test_rigid_tool_configuration(rigid):
     q_home = [float(ini[f"JOINT_{j}"]["HOME"]) for j in range(3)]
     np.testing.assert_allclose(q_home, cfg.py.ik_p(centre), atol=1e-12)
     np.testing.assert_allclose(q_home, cfg.py.tool_ik(_rigid_T(cfg.home())), atol=1e-9)
+    _, inv_cond, st = cfg.py.manipulability(centre, return_status=True)  # away from the parallel singularity
+    assert st == 0 and inv_cond >= envelope_parallel.HOME_PARALLEL_MIN
     assert not np.allclose(cfg.py.LEG_OFFSETS, 0.0)
     # the README calls the joints what they are: encoder readings (the HP1's, without offsets, leg lengths)
     readme = cfg.files["README.md"].decode()
@@ -1558,7 +1618,7 @@ def test_headless_linuxcnc_drives_the_rigid_tool_along_the_path(rigid, rigid_run
     it = t[cfg.module + ".fwd-iterations"][1:][moving].astype(int)
     assert it.max() <= 4, np.unique(it, return_counts=True)
     step, limit = np.abs(np.diff(coarse, axis=0)).max(axis=0), _step_limits(cfg.ini, 3)
-    assert np.all(step <= limit * (1.0 + STEP_MARGIN)), (step, limit)
+    assert np.all(step <= limit * (1.0 - STEP_MARGIN)), (step, limit)
     _record(
         "rigid",
         "linuxcnc_rigid",

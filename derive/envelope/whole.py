@@ -114,7 +114,7 @@ def singular_terms(geo: Any) -> np.ndarray:
     w = [np.array(a.unit, float) for a in geo.wrist]
     u = w[2] if len(w) == 3 else np.array(geo.tool.z_axis, float)
     rows = np.array([np.cross(w[0], u), np.cross(w[0], np.cross(w[1], u)), np.cross(w[0], w[1]) * (w[1] @ u)])
-    return rows / np.linalg.norm(u)
+    return np.asarray(rows / np.linalg.norm(u), float)
 
 
 def wrist_distance(geo: Any, theta_2: Any) -> np.ndarray:
@@ -122,7 +122,7 @@ def wrist_distance(geo: Any, theta_2: Any) -> np.ndarray:
     (three axes) or the tool axis (two); Rot_1 and Rot_3 leave it alone."""
     a, b, c = singular_terms(geo)
     th = np.asarray(theta_2, float)[..., None]
-    return np.linalg.norm(a * np.cos(th) + b * np.sin(th) + c * (1.0 - np.cos(th)), axis=-1)
+    return np.asarray(np.linalg.norm(a * np.cos(th) + b * np.sin(th) + c * (1.0 - np.cos(th)), axis=-1), float)
 
 
 def module_status(geo: Any, q: Any, status: Any) -> np.ndarray:
@@ -260,9 +260,11 @@ def _home_joints(geo: Any, py: Any, q_home: Any) -> Any:
 
 def precheck(geo: Any) -> None:
     """What can be refused before any kernel is rendered: a three-axis wrist whose first or last
-    axis cannot turn a full circle."""
+    axis cannot turn a full circle, a wrist whose joints are too slow for a home pose
+    (:func:`home_wrist_distance_deg`)."""
     if geo.wrist is None:
         return
+    home_wrist_distance_deg(geo)
     if len(geo.wrist) == 3:
         for k in (0, 2):
             lo, hi = geo.wrist[k].limits_deg
