@@ -21,6 +21,7 @@ from __future__ import annotations
 import configparser
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -31,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..envelope import parallel, whole
 from . import world
 
 SAMPLE = Path(__file__).with_name("sample.py")
@@ -45,9 +47,12 @@ LIMIT_TOL = 1e-9
 # only to its arithmetic; 1e-6 relative is far above both and far below a real excess
 RATE_TOL = 1e-6
 # near a singularity: the wrist's s (the sine of the angle between its first and last axes)
-# below sin 1 deg, the parallel part's inverse condition number 1/cond(J) below 1e-3
-WRIST_NEAR = math.sin(math.radians(1.0))
-PARALLEL_NEAR = 1e-3
+# below the generated module's refusal threshold (sin 1 deg), the parallel part's inverse
+# condition number 1/cond(J) below 1e-3; both from derive.envelope, which the configuration uses
+WRIST_NEAR = whole.WRIST_NEAR
+PARALLEL_NEAR = parallel.PARALLEL_NEAR
+ERROR_WINDOW = 200  # rows either side of where an error was read in which its inv-status is looked for
+SINGULAR_STATUS = 2  # the inv-status pin's value where the module refused a pose near the wrist singularity
 KINDS = ("joint_limit", "joint_velocity", "joint_acceleration", "singularity", "unreachable", "linuxcnc_error")
 
 
@@ -107,7 +112,9 @@ def _scratch_config(folder: Path, scratch: Path) -> Path:
 def interpreter_error(folder: Path, name: str, program: Path) -> str | None:
     """LinuxCNC's standalone interpreter (rs274) over ``program`` with the configuration's INI,
     tool table and parameter file (in a scratch copy: it rewrites the parameter file): its
-    message in one line when it rejects the program, else None."""
+    message in one line when it rejects the program, else None.  Its HOME is the scratch folder:
+    rs274 writes the tool table's memory map there (``.tool.mmap``), the file a LinuxCNC the user
+    runs keeps in the user's home, which must not be touched."""
     text = program.read_text(encoding="utf-8", errors="replace").splitlines()
     with tempfile.TemporaryDirectory(prefix="derive-verify-rs274-") as tmp:
         work = _scratch_config(folder, Path(tmp))
@@ -125,6 +132,7 @@ def interpreter_error(folder: Path, name: str, program: Path) -> str | None:
                 str(Path(tmp) / "canon.txt"),
             ],
             cwd=work,
+            env={**os.environ, "HOME": tmp},
             stdin=subprocess.DEVNULL,
             capture_output=True,
             text=True,
@@ -274,7 +282,12 @@ def _error_problem(tr: Trace, err: dict, joints: list[Joint]) -> dict:
     line = int(said.group(1)) if said else _line(tr, err["rows"] - 1) or (err["motion_line"] or None)
     kind, joint = "linuxcnc_error", None
     if "kinematicsinverse" in msg.lower():
-        kind = "unreachable"
+        # the module says why on its inv-status pin: SINGULAR where it refused a pose within
+        # WRIST_NEAR of the wrist singularity, anything else (outside the workspace or the limits)
+        # (the pin is sampled every cycle; the error is read a few cycles after the refused call)
+        k = int(err["rows"])
+        window = tr.inv_status[max(k - ERROR_WINDOW, 0) : k + ERROR_WINDOW]
+        kind = "singularity" if np.any(window == SINGULAR_STATUS) else "unreachable"
     m = re.search(r"soft limit.*joint (\d+)|joint (\d+).*limit", msg, re.IGNORECASE)
     if m:  # LinuxCNC numbers the joints from 0: "... would exceed joint 2's positive limit"
         number = int(m.group(1) or m.group(2))
