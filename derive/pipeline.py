@@ -9,7 +9,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import __version__, backends, kernels, runtime
+from . import __version__, backends, box_proof, kernels, runtime
 from .backends import python
 from .geometry import Geometry
 from .lowering import Lowered, lower
@@ -34,6 +34,7 @@ def generate(geo: Geometry, only=None) -> Generated:
     deriv = model.derive(geo)
     ks = kernels.build(deriv)
     lowered = [lower(k) for k in ks]
+    box_proof.prove_all(geo, lowered)
     report = only is None or "report" in only
     ctx = backends.RenderContext(
         geo,
@@ -70,6 +71,7 @@ def manifest(geo: Geometry, lowered: list[Lowered], files: dict) -> str:
             "file": Path(geo.source).name if geo.source else "(inline)",
         },
         "functions": {low.kernel.name: low.op_counts() for low in lowered},
+        "paths": {low.kernel.name: low.box.summary() for low in lowered if low.box is not None},
         "files": {p: hashlib.sha256(as_bytes(t)).hexdigest() for p, t in sorted(files.items())},
     }
     return json.dumps(data, indent=2, sort_keys=True) + "\n"

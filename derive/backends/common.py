@@ -102,10 +102,10 @@ def kernel_views(lowered: list[Lowered], printer: Any) -> list[dict[str, Any]]:
     return [kernel_view(low, printer) for low in lowered]
 
 
-def kernel_view(low: Lowered, pr: Any) -> dict[str, Any]:
-    """What a template needs of one lowered kernel, printed by ``pr``."""
+def statement_views(statements: list[Any], pr: Any) -> list[dict[str, Any]]:
+    """Assignments and checks printed by ``pr``, in order."""
     stmts = []
-    for st in low.statements:
+    for st in statements:
         if isinstance(st, Let):
             stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
         else:
@@ -118,18 +118,51 @@ def kernel_view(low: Lowered, pr: Any) -> dict[str, Any]:
                     "why": getattr(st, "why", ""),
                 }
             )
-    k = low.kernel
+    return stmts
+
+
+def _used(statements: list[Any], stores: list[Any]) -> set[str]:
+    """The names the statements and stores read."""
     used = set()
-    for st in low.statements:
+    for st in statements:
         if isinstance(st, Let):
             free = st.expr.free_symbols
         else:
             free = set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds))
         used |= {x.name for x in free}
-    for _, _, e in low.stores:
+    for _, _, e in stores:
         used |= {x.name for x in e.free_symbols}
-    shaped = {a.name: bool(a.shape) for a in k.outputs}
-    stores = [{"arg": a, "index": j, "array": shaped[a], "expr": pr.doprint(e)} for a, j, e in low.stores]
+    return used
+
+
+def _store_views(low: Lowered, stores: list[Any], pr: Any) -> list[dict[str, Any]]:
+    shaped = {a.name: bool(a.shape) for a in low.kernel.outputs}
+    return [{"arg": a, "index": j, "array": shaped[a], "expr": pr.doprint(e)} for a, j, e in stores]
+
+
+def box_view(low: Lowered, pr: Any) -> dict[str, Any] | None:
+    """The box path of a kernel whose checks of p are proven in the box (derive.box_proof), printed
+    by ``pr``: the assignments the box test reads, the test, then the rest; None without a proof."""
+    box = low.box
+    if box is None or not box.proven:
+        return None
+    after = statement_views(box.statements, pr)
+    return {
+        "prelude": statement_views(box.prelude, pr),
+        "gate": pr.conditions(box.gate),
+        "statements": after,
+        "stores": _store_views(low, box.stores, pr),
+        "used": _used(box.prelude + box.statements + [Workspace(box.gate)], box.stores),
+        "tolerance": box.uses_tolerance,
+    }
+
+
+def kernel_view(low: Lowered, pr: Any) -> dict[str, Any]:
+    """What a template needs of one lowered kernel, printed by ``pr``."""
+    k = low.kernel
+    stmts = statement_views(low.statements, pr)
+    used = _used(low.statements, low.stores)
+    stores = _store_views(low, low.stores, pr)
     return {
         "name": k.name,
         "summary": k.summary,
@@ -143,4 +176,5 @@ def kernel_view(low: Lowered, pr: Any) -> dict[str, Any]:
         "notes": k.notes,
         "flags": any(st["kind"] == "flag" for st in stmts),
         "written_on": [s.name for s in k.written_on],
+        "box": box_view(low, pr),
     }

@@ -132,7 +132,8 @@ class Builder:
                     Cond(X, "<=", ta_hi * Z),
                     Cond(Y, ">=", tb_lo * rho),
                     Cond(Y, "<=", tb_hi * rho),
-                )
+                ),
+                domain="p",
             )
         )
         subs = {M.r: r, M.sa: X / rho, M.ca: Z / rho, M.sb: Y / r, M.cb: rho / r}

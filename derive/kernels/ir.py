@@ -50,6 +50,7 @@ class Require:
 @dataclass(frozen=True)
 class Workspace:
     conds: tuple[Cond, ...]
+    domain: str = ""  # "p": the box test of p (the box path's proof covers it: derive.box_proof)
 
 
 @dataclass(frozen=True)

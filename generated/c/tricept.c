@@ -48,6 +48,12 @@
  * which would drop this test as they drop isfinite). */
 /* J^-1 counts as singular when |det J^-1| <= TOL * (product of its row norms). */
 #define TRICEPT_SINGULAR_TOL2 (TRICEPT_SINGULAR_TOL * TRICEPT_SINGULAR_TOL)
+/* The box paths: inside the workspace box a kernel whose checks of p are proven to pass there
+ * (REPORT.md, manifest.json "paths") makes none of them; -DTRICEPT_FULL_CHECKS makes every
+ * kernel take its full path. */
+#ifndef TRICEPT_FULL_CHECKS
+#define TRICEPT_BOX_PATHS
+#endif
 
 /* Position of O_3 from the spherical coordinates, eq. (2). */
 tricept_status tricept_p_of_x(const tricept_real x[3], tricept_real p[3])
@@ -85,8 +91,8 @@ tricept_status tricept_p_of_x(const tricept_real x[3], tricept_real p[3])
     return status;
 }
 
-/* Spherical coordinates from the position (the inverse of p_of_x), eq. (2). */
-tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
+/* x_of_p with every check: the path outside the box. */
+static tricept_status tricept_x_of_p_checked(const tricept_real p[3], tricept_real x[3])
 {
     tricept_status status = TRICEPT_OK;
     const tricept_real p0 = p[0];
@@ -114,6 +120,31 @@ tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
     x[1] = out_x1;
     x[2] = out_x2;
     return status;
+}
+
+/* Spherical coordinates from the position (the inverse of p_of_x), eq. (2). */
+tricept_status tricept_x_of_p(const tricept_real p[3], tricept_real x[3])
+{
+#ifdef TRICEPT_BOX_PATHS
+    const tricept_real p0 = p[0];
+    const tricept_real p1 = p[1];
+    const tricept_real p2 = p[2];
+    const tricept_real rho2 = (p0*p0) + (p2*p2);
+    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real rho = TRICEPT_SQRT(rho2);
+    /* the box test (NaN and inf fail it): inside the box every check of p is proven to pass, at
+     * generation time by interval arithmetic with float's rounding (REPORT.md), so none is made */
+    if ((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho))) {
+        const tricept_real r = TRICEPT_SQRT(r2);
+        const tricept_real out_x1 = TRICEPT_ATAN2(p0, p2);
+        const tricept_real out_x2 = TRICEPT_ATAN2(p1, rho);
+        x[0] = r;
+        x[1] = out_x1;
+        x[2] = out_x2;
+        return TRICEPT_OK;
+    }
+#endif
+    return tricept_x_of_p_checked(p, x);
 }
 
 /* Orientation R_3^0 of the mobile base, eq. (3). */
@@ -206,8 +237,8 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     return status;
 }
 
-/* Inverse kinematics: leg lengths from p, eq. (4). */
-tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
+/* ik_p with every check: the path outside the box. */
+static tricept_status tricept_ik_p_checked(const tricept_real p[3], tricept_real q[3])
 {
     tricept_status status = TRICEPT_OK;
     const tricept_real p0 = p[0];
@@ -249,6 +280,42 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
     q[1] = q1;
     q[2] = q2;
     return status;
+}
+
+/* Inverse kinematics: leg lengths from p, eq. (4). */
+tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
+{
+#ifdef TRICEPT_BOX_PATHS
+    const tricept_real p0 = p[0];
+    const tricept_real p1 = p[1];
+    const tricept_real p2 = p[2];
+    const tricept_real rho2 = (p0*p0) + (p2*p2);
+    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real rho = TRICEPT_SQRT(rho2);
+    /* the box test (NaN and inf fail it): inside the box every check of p is proven to pass, at
+     * generation time by interval arithmetic with float's rounding (REPORT.md), so none is made */
+    if ((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho))) {
+        const tricept_real r = TRICEPT_SQRT(r2);
+        const tricept_real irho = TRICEPT_R(1.0)/rho;
+        const tricept_real ir = TRICEPT_R(1.0)/r;
+        const tricept_real t0 = irho*p2;
+        const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
+        const tricept_real t2 = TRICEPT_R(17300.0)*t0;
+        const tricept_real t3 = TRICEPT_R(51900.0)*ir*rho;
+        const tricept_real t4 = (TRICEPT_R(29964.478970941578)*ir*irho*p0*p1) + (TRICEPT_R(600.0)*p1);
+        const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
+        const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t3 - t4;
+        const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+        const tricept_real q0 = TRICEPT_SQRT(Q0);
+        const tricept_real q1 = TRICEPT_SQRT(Q1);
+        const tricept_real q2 = TRICEPT_SQRT(Q2);
+        q[0] = q0;
+        q[1] = q1;
+        q[2] = q2;
+        return TRICEPT_OK;
+    }
+#endif
+    return tricept_ik_p_checked(p, q);
 }
 
 /* Analytic inverse Jacobian J_A^-1 = dq/dx, eq. (6). */
@@ -327,8 +394,8 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     return status;
 }
 
-/* Transformation T_A = dx/dp, eq. (9). */
-tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
+/* ta with every check: the path outside the box. */
+static tricept_status tricept_ta_checked(const tricept_real p[3], tricept_real TA[9])
 {
     tricept_status status = TRICEPT_OK;
     const tricept_real p0 = p[0];
@@ -375,8 +442,50 @@ tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
     return status;
 }
 
-/* Geometric inverse Jacobian J^-1 = J_A^-1 T_A = dq/dp, eq. (8). */
-tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
+/* Transformation T_A = dx/dp, eq. (9). */
+tricept_status tricept_ta(const tricept_real p[3], tricept_real TA[9])
+{
+#ifdef TRICEPT_BOX_PATHS
+    const tricept_real p0 = p[0];
+    const tricept_real p1 = p[1];
+    const tricept_real p2 = p[2];
+    const tricept_real rho2 = (p0*p0) + (p2*p2);
+    const tricept_real r2 = (p1*p1) + rho2;
+    const tricept_real rho = TRICEPT_SQRT(rho2);
+    /* the box test (NaN and inf fail it): inside the box every check of p is proven to pass, at
+     * generation time by interval arithmetic with float's rounding (REPORT.md), so none is made */
+    if ((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho))) {
+        const tricept_real r = TRICEPT_SQRT(r2);
+        const tricept_real irho = TRICEPT_R(1.0)/rho;
+        const tricept_real ir = TRICEPT_R(1.0)/r;
+        const tricept_real t0 = (irho*irho);
+        const tricept_real t1 = (ir*ir);
+        const tricept_real t2 = irho*p1*t1;
+        const tricept_real out_TA0 = ir*p0;
+        const tricept_real out_TA1 = ir*p1;
+        const tricept_real out_TA2 = ir*p2;
+        const tricept_real out_TA3 = p2*t0;
+        const tricept_real out_TA5 = -p0*t0;
+        const tricept_real out_TA6 = -p0*t2;
+        const tricept_real out_TA7 = rho*t1;
+        const tricept_real out_TA8 = -p2*t2;
+        TA[0] = out_TA0;
+        TA[1] = out_TA1;
+        TA[2] = out_TA2;
+        TA[3] = out_TA3;
+        TA[4] = TRICEPT_R(0.0);
+        TA[5] = out_TA5;
+        TA[6] = out_TA6;
+        TA[7] = out_TA7;
+        TA[8] = out_TA8;
+        return TRICEPT_OK;
+    }
+#endif
+    return tricept_ta_checked(p, TA);
+}
+
+/* jinv with every check: the path outside the box. */
+static tricept_status tricept_jinv_checked(const tricept_real p[3], tricept_real Jinv[9])
 {
     tricept_status status = TRICEPT_OK;
     const tricept_real p0 = p[0];
@@ -470,6 +579,94 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     Jinv[7] = out_Jinv7;
     Jinv[8] = out_Jinv8;
     return status;
+}
+
+/* Geometric inverse Jacobian J^-1 = J_A^-1 T_A = dq/dp, eq. (8). */
+tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
+{
+#ifdef TRICEPT_BOX_PATHS
+    const tricept_real p0 = p[0];
+    const tricept_real p1 = p[1];
+    const tricept_real p2 = p[2];
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
+    const tricept_real rho = TRICEPT_SQRT(rho2);
+    /* the box test (NaN and inf fail it): inside the box every check of p is proven to pass, at
+     * generation time by interval arithmetic with float's rounding (REPORT.md), so none is made */
+    if ((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho))) {
+        const tricept_real r = TRICEPT_SQRT(r2);
+        const tricept_real irho = TRICEPT_R(1.0)/rho;
+        const tricept_real ir = TRICEPT_R(1.0)/r;
+        const tricept_real t3 = irho*p2;
+        const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+        const tricept_real t5 = TRICEPT_R(17300.0)*t3;
+        const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
+        const tricept_real t7 = ir*irho;
+        const tricept_real t8 = p0*p1;
+        const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+        const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+        const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+        const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+        const tricept_real t10 = (irho*irho*irho);
+        const tricept_real t11 = p0*p2*t10;
+        const tricept_real t12 = t1*t10;
+        const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+        const tricept_real t14 = p1*t13;
+        const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+        const tricept_real t16 = ir*t10*t15;
+        const tricept_real t17 = (ir*ir*ir);
+        const tricept_real t18 = irho*t17;
+        const tricept_real t19 = t15*t18;
+        const tricept_real t20 = TRICEPT_R(25950.0)*p0;
+        const tricept_real t21 = rho*t17;
+        const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
+        const tricept_real t23 = p0*t13;
+        const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+        const tricept_real t25 = TRICEPT_R(25950.0)*t21;
+        const tricept_real t26 = (p1*t25) + p1;
+        const tricept_real t27 = TRICEPT_R(8650.0)*irho;
+        const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
+        const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
+        const tricept_real q0 = TRICEPT_SQRT(Q0);
+        const tricept_real q1 = TRICEPT_SQRT(Q1);
+        const tricept_real q2 = TRICEPT_SQRT(Q2);
+        const tricept_real iq0 = TRICEPT_R(1.0)/q0;
+        const tricept_real iq1 = TRICEPT_R(1.0)/q1;
+        const tricept_real iq2 = TRICEPT_R(1.0)/q2;
+        const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
+        const tricept_real M1 = p1;
+        const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
+        const tricept_real M3 = -t14 + t16 + t19 + t22;
+        const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
+        const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
+        const tricept_real M6 = t14 - t16 - t19 + t22;
+        const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
+        const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
+        const tricept_real out_Jinv0 = M0*iq0;
+        const tricept_real out_Jinv1 = M1*iq0;
+        const tricept_real out_Jinv2 = M2*iq0;
+        const tricept_real out_Jinv3 = M3*iq1;
+        const tricept_real out_Jinv4 = M4*iq1;
+        const tricept_real out_Jinv5 = M5*iq1;
+        const tricept_real out_Jinv6 = M6*iq2;
+        const tricept_real out_Jinv7 = M7*iq2;
+        const tricept_real out_Jinv8 = M8*iq2;
+        Jinv[0] = out_Jinv0;
+        Jinv[1] = out_Jinv1;
+        Jinv[2] = out_Jinv2;
+        Jinv[3] = out_Jinv3;
+        Jinv[4] = out_Jinv4;
+        Jinv[5] = out_Jinv5;
+        Jinv[6] = out_Jinv6;
+        Jinv[7] = out_Jinv7;
+        Jinv[8] = out_Jinv8;
+        return TRICEPT_OK;
+    }
+#endif
+    return tricept_jinv_checked(p, Jinv);
 }
 
 /* Geometric Jacobian J = (J^-1)^-1, eq. (8). */
@@ -580,8 +777,8 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     return status;
 }
 
-/* Statics f = J^-T tau, eq. (11). */
-tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3], tricept_real f[3])
+/* statics with every check: the path outside the box. */
+static tricept_status tricept_statics_checked(const tricept_real p[3], const tricept_real tau[3], tricept_real f[3])
 {
     tricept_status status = TRICEPT_OK;
     const tricept_real p0 = p[0];
@@ -672,6 +869,94 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     f[1] = out_f1;
     f[2] = out_f2;
     return status;
+}
+
+/* Statics f = J^-T tau, eq. (11). */
+tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3], tricept_real f[3])
+{
+#ifdef TRICEPT_BOX_PATHS
+    const tricept_real p0 = p[0];
+    const tricept_real p1 = p[1];
+    const tricept_real p2 = p[2];
+    const tricept_real tau0 = tau[0];
+    const tricept_real tau1 = tau[1];
+    const tricept_real tau2 = tau[2];
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
+    const tricept_real rho = TRICEPT_SQRT(rho2);
+    /* the box test (NaN and inf fail it): inside the box every check of p is proven to pass, at
+     * generation time by interval arithmetic with float's rounding (REPORT.md), so none is made */
+    if ((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho))) {
+        if (!((((tau0 - tau0) + (tau1 - tau1)) + (tau2 - tau2)) == TRICEPT_R(0.0))) {
+            return TRICEPT_INVALID_INPUT; /* tau must be finite */
+        }
+        const tricept_real r = TRICEPT_SQRT(r2);
+        const tricept_real irho = TRICEPT_R(1.0)/rho;
+        const tricept_real ir = TRICEPT_R(1.0)/r;
+        const tricept_real t3 = irho*p2;
+        const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+        const tricept_real t5 = TRICEPT_R(17300.0)*t3;
+        const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
+        const tricept_real t7 = ir*irho;
+        const tricept_real t8 = p0*p1;
+        const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+        const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+        const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+        const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+        const tricept_real t10 = (irho*irho*irho);
+        const tricept_real t11 = p0*p2*t10;
+        const tricept_real t12 = t1*t10;
+        const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+        const tricept_real t14 = p1*t13;
+        const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+        const tricept_real t16 = ir*t10*t15;
+        const tricept_real t17 = (ir*ir*ir);
+        const tricept_real t18 = irho*t17;
+        const tricept_real t19 = t15*t18;
+        const tricept_real t20 = TRICEPT_R(25950.0)*p0;
+        const tricept_real t21 = rho*t17;
+        const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
+        const tricept_real t23 = p0*t13;
+        const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+        const tricept_real t25 = TRICEPT_R(25950.0)*t21;
+        const tricept_real t26 = (p1*t25) + p1;
+        const tricept_real t27 = TRICEPT_R(8650.0)*irho;
+        const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
+        const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
+        const tricept_real q0 = TRICEPT_SQRT(Q0);
+        const tricept_real q1 = TRICEPT_SQRT(Q1);
+        const tricept_real q2 = TRICEPT_SQRT(Q2);
+        const tricept_real iq0 = TRICEPT_R(1.0)/q0;
+        const tricept_real iq1 = TRICEPT_R(1.0)/q1;
+        const tricept_real iq2 = TRICEPT_R(1.0)/q2;
+        const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
+        const tricept_real M1 = p1;
+        const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
+        const tricept_real M3 = -t14 + t16 + t19 + t22;
+        const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
+        const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
+        const tricept_real M6 = t14 - t16 - t19 + t22;
+        const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
+        const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
+        const tricept_real tq0 = iq0*tau0;
+        const tricept_real tq1 = iq1*tau1;
+        const tricept_real tq2 = iq2*tau2;
+        const tricept_real out_f0 = (M0*tq0) + (M3*tq1) + (M6*tq2);
+        const tricept_real out_f1 = (M1*tq0) + (M4*tq1) + (M7*tq2);
+        const tricept_real out_f2 = (M2*tq0) + (M5*tq1) + (M8*tq2);
+        if (!((((out_f0 - out_f0) + (out_f1 - out_f1)) + (out_f2 - out_f2)) == TRICEPT_R(0.0))) {
+            return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+        }
+        f[0] = out_f0;
+        f[1] = out_f1;
+        f[2] = out_f2;
+        return TRICEPT_OK;
+    }
+#endif
+    return tricept_statics_checked(p, tau, f);
 }
 
 /* One CLDK step, v = J (qd_dot + K e), then p_next = p + dt v, eq. (20). */
@@ -806,8 +1091,8 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     return status;
 }
 
-/* One CLDK step, v = J^-T K e, then p_next = p + dt v, eq. (22). */
-tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricept_real qd[3], const tricept_real qd_dot[3], const tricept_real K[9], tricept_real dt, tricept_real p_next[3], tricept_real v[3], tricept_real e[3])
+/* cldk_step_transpose with every check: the path outside the box. */
+static tricept_status tricept_cldk_step_transpose_checked(const tricept_real p[3], const tricept_real qd[3], const tricept_real qd_dot[3], const tricept_real K[9], tricept_real dt, tricept_real p_next[3], tricept_real v[3], tricept_real e[3])
 {
     tricept_status status = TRICEPT_OK;
     const tricept_real p0 = p[0];
@@ -925,6 +1210,121 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     e[1] = e1;
     e[2] = e2;
     return status;
+}
+
+/* One CLDK step, v = J^-T K e, then p_next = p + dt v, eq. (22). */
+tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricept_real qd[3], const tricept_real qd_dot[3], const tricept_real K[9], tricept_real dt, tricept_real p_next[3], tricept_real v[3], tricept_real e[3])
+{
+#ifdef TRICEPT_BOX_PATHS
+    const tricept_real p0 = p[0];
+    const tricept_real p1 = p[1];
+    const tricept_real p2 = p[2];
+    const tricept_real qd0 = qd[0];
+    const tricept_real qd1 = qd[1];
+    const tricept_real qd2 = qd[2];
+    const tricept_real qd_dot0 = qd_dot[0];
+    const tricept_real qd_dot1 = qd_dot[1];
+    const tricept_real qd_dot2 = qd_dot[2];
+    const tricept_real K0 = K[0];
+    const tricept_real K1 = K[1];
+    const tricept_real K2 = K[2];
+    const tricept_real K3 = K[3];
+    const tricept_real K4 = K[4];
+    const tricept_real K5 = K[5];
+    const tricept_real K6 = K[6];
+    const tricept_real K7 = K[7];
+    const tricept_real K8 = K[8];
+    const tricept_real t0 = (p0*p0);
+    const tricept_real t1 = (p2*p2);
+    const tricept_real t2 = (p1*p1);
+    const tricept_real rho2 = t0 + t1;
+    const tricept_real r2 = rho2 + t2;
+    const tricept_real rho = TRICEPT_SQRT(rho2);
+    /* the box test (NaN and inf fail it): inside the box every check of p is proven to pass, at
+     * generation time by interval arithmetic with float's rounding (REPORT.md), so none is made */
+    if ((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho))) {
+        const tricept_real r = TRICEPT_SQRT(r2);
+        const tricept_real irho = TRICEPT_R(1.0)/rho;
+        const tricept_real ir = TRICEPT_R(1.0)/r;
+        if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
+            return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
+        }
+        if (!(dt > TRICEPT_R(0.0))) {
+            return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
+        }
+        const tricept_real t3 = irho*p2;
+        const tricept_real t4 = -r2 + TRICEPT_R(-129976.33333333333);
+        const tricept_real t5 = TRICEPT_R(17300.0)*t3;
+        const tricept_real t6 = TRICEPT_R(51900.0)*ir*rho;
+        const tricept_real t7 = ir*irho;
+        const tricept_real t8 = p0*p1;
+        const tricept_real t9 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t7*t8);
+        const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t3) - t4;
+        const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t4 - t5 - t6 - t9;
+        const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t5 - t6 + t9 + TRICEPT_R(129976.33333333333);
+        const tricept_real t10 = (irho*irho*irho);
+        const tricept_real t11 = p0*p2*t10;
+        const tricept_real t12 = t1*t10;
+        const tricept_real t13 = TRICEPT_R(14982.239485470789)*t7;
+        const tricept_real t14 = p1*t13;
+        const tricept_real t15 = TRICEPT_R(14982.239485470789)*p1*t0;
+        const tricept_real t16 = ir*t10*t15;
+        const tricept_real t17 = (ir*ir*ir);
+        const tricept_real t18 = irho*t17;
+        const tricept_real t19 = t15*t18;
+        const tricept_real t20 = TRICEPT_R(25950.0)*p0;
+        const tricept_real t21 = rho*t17;
+        const tricept_real t22 = p0 + (TRICEPT_R(8650.0)*t11) + (t20*t21) - (t20*t7) + TRICEPT_R(173.20508075688772);
+        const tricept_real t23 = p0*t13;
+        const tricept_real t24 = TRICEPT_R(14982.239485470789)*p0*t18*t2;
+        const tricept_real t25 = TRICEPT_R(25950.0)*t21;
+        const tricept_real t26 = (p1*t25) + p1;
+        const tricept_real t27 = TRICEPT_R(8650.0)*irho;
+        const tricept_real t28 = TRICEPT_R(25950.0)*ir*t3;
+        const tricept_real t29 = (TRICEPT_R(14982.239485470789)*ir*p1*t11) + (TRICEPT_R(14982.239485470789)*t17*t3*t8);
+        const tricept_real q0 = TRICEPT_SQRT(Q0);
+        const tricept_real q1 = TRICEPT_SQRT(Q1);
+        const tricept_real q2 = TRICEPT_SQRT(Q2);
+        const tricept_real iq0 = TRICEPT_R(1.0)/q0;
+        const tricept_real iq1 = TRICEPT_R(1.0)/q1;
+        const tricept_real iq2 = TRICEPT_R(1.0)/q2;
+        const tricept_real e0 = -q0 + qd0;
+        const tricept_real e1 = -q1 + qd1;
+        const tricept_real e2 = -q2 + qd2;
+        const tricept_real M0 = p0 + (TRICEPT_R(34600.0)*t11) + TRICEPT_R(-346.41016151377545);
+        const tricept_real M1 = p1;
+        const tricept_real M2 = (-TRICEPT_R(34600.0)*irho) + p2 + (TRICEPT_R(34600.0)*t12);
+        const tricept_real M3 = -t14 + t16 + t19 + t22;
+        const tricept_real M4 = -t23 + t24 + t26 + TRICEPT_R(-300.0);
+        const tricept_real M5 = (p2*t25) + p2 + (TRICEPT_R(8650.0)*t12) - t27 - t28 + t29;
+        const tricept_real M6 = t14 - t16 - t19 + t22;
+        const tricept_real M7 = t23 - t24 + t26 + TRICEPT_R(300.0);
+        const tricept_real M8 = (TRICEPT_R(25950.0)*p2*rho*t17) + p2 + (TRICEPT_R(8650.0)*t1*t10) - t27 - t28 - t29;
+        const tricept_real Ke0 = iq0*((K0*e0) + (K1*e1) + (K2*e2));
+        const tricept_real Ke1 = iq1*((K3*e0) + (K4*e1) + (K5*e2));
+        const tricept_real Ke2 = iq2*((K6*e0) + (K7*e1) + (K8*e2));
+        const tricept_real v0 = (Ke0*M0) + (Ke1*M3) + (Ke2*M6);
+        const tricept_real v1 = (Ke0*M1) + (Ke1*M4) + (Ke2*M7);
+        const tricept_real v2 = (Ke0*M2) + (Ke1*M5) + (Ke2*M8);
+        const tricept_real out_p_next0 = (dt*v0) + p0;
+        const tricept_real out_p_next1 = (dt*v1) + p1;
+        const tricept_real out_p_next2 = (dt*v2) + p2;
+        if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
+            return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+        }
+        p_next[0] = out_p_next0;
+        p_next[1] = out_p_next1;
+        p_next[2] = out_p_next2;
+        v[0] = v0;
+        v[1] = v1;
+        v[2] = v2;
+        e[0] = e0;
+        e[1] = e1;
+        e[2] = e2;
+        return TRICEPT_OK;
+    }
+#endif
+    return tricept_cldk_step_transpose_checked(p, qd, qd_dot, K, dt, p_next, v, e);
 }
 
 /* Transformation ratios nu (velocity) and phi (force) along u, eq. (16, 17). */
