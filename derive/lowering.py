@@ -34,7 +34,7 @@ class Lowered:
     kernel: Kernel
     statements: list[Statement]
     stores: list[Store]
-    box: Any = None  # the box path's proof (derive.box_proof.BoxPath), attached by the pipeline
+    box: Any = None  # the box path's proof (derive.envelope.box_proof.BoxPath), attached by the pipeline
 
     @property
     def ops(self) -> Ops:

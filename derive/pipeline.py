@@ -9,8 +9,9 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import __version__, backends, box_proof, kernels, runtime
+from . import __version__, backends, kernels, runtime
 from .backends import python
+from .envelope import box_proof
 from .geometry import Geometry
 from .lowering import Lowered, lower
 from .model import parallel as model

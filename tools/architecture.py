@@ -47,8 +47,9 @@ UNITS: list[tuple[str, str, set[str]]] = [
     ("paper", "the printed equations, their check against the model, Table I", {"model"}),
     (
         "envelope",
-        "the machine's joint ranges, home pose and axis box for a controller, from its kernels",
-        {"conventions", "geometry", "kernels"},
+        "the machine's joint ranges, home pose and axis box for a controller, from its kernels; "
+        "the proof of the checks that pass in the workspace box",
+        {"conventions", "geometry", "kernels", "lowering"},
     ),
     (
         "backends",
@@ -69,7 +70,7 @@ UNITS: list[tuple[str, str, set[str]]] = [
     (
         "pipeline",
         "every stage for one geometry, and the manifest",
-        {"backends", "derive", "geometry", "kernels", "lowering", "model", "output", "paper", "runtime"},
+        {"backends", "derive", "envelope", "geometry", "kernels", "lowering", "model", "output", "paper", "runtime"},
     ),
     ("runtime", "builds and loads generated C and Python", {"backends", "conventions"}),
     (

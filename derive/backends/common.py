@@ -141,7 +141,7 @@ def _store_views(low: Lowered, stores: list[Any], pr: Any) -> list[dict[str, Any
 
 
 def box_view(low: Lowered, pr: Any) -> dict[str, Any] | None:
-    """The box path of a kernel whose checks of p are proven in the box (derive.box_proof), printed
+    """The box path of a kernel whose checks of p are proven in the box (derive.envelope.box_proof), printed
     by ``pr``: the assignments the box test reads, the test, then the rest; None without a proof."""
     box = low.box
     if box is None or not box.proven:

@@ -50,7 +50,7 @@ class Require:
 @dataclass(frozen=True)
 class Workspace:
     conds: tuple[Cond, ...]
-    domain: str = ""  # "p": the box test of p (the box path's proof covers it: derive.box_proof)
+    domain: str = ""  # "p": the box test of p (the box path's proof covers it: derive.envelope.box_proof)
 
 
 @dataclass(frozen=True)

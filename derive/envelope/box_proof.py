@@ -30,7 +30,8 @@ within +-1e30 (float's largest is 3.4e38).  J^-1's test reads the tolerance: the
 larger default (float's), and a C build that sets another tolerance takes the full path
 (templates/c/source.c.j2).  A sub-box left undecided is halved along its widest side (relative to
 the domain) until every check is proven, a check is seen to fail at a sub-box's centre (refuted:
-the kernel is singular or undefined inside the box), or :data:`MAX_BOXES` sub-boxes were
+the kernel is singular or undefined inside the box; the centre and two opposite corners of each are
+tried), or :data:`MAX_BOXES` sub-boxes were
 evaluated (undecided).
 """
 
@@ -44,11 +45,11 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from .conventions.tolerances import KERNEL as KERNEL_TOLERANCES
-from .geometry import Geometry
-from .kernels import Flag, Let, Require, Workspace
-from .kernels.ir import SINGULAR_TOL2, Cond, Statement
-from .lowering import Lowered, Store
+from ..conventions.tolerances import KERNEL as KERNEL_TOLERANCES
+from ..geometry import Geometry
+from ..kernels import Flag, Let, Require, Workspace
+from ..kernels.ir import SINGULAR_TOL2, Cond, Statement
+from ..lowering import Lowered, Store
 
 U_FLOAT = 2.0**-24  # the unit roundoff of float, the coarser of the two precisions
 SLACK = 2.0**-40  # relative: the double arithmetic of the enclosures' own bounds
@@ -80,7 +81,7 @@ class BoxPath:
     prelude: list[Let] = field(default_factory=list)  # what the box test reads
     statements: list[Statement] = field(default_factory=list)  # after the box test
     stores: list[Store] = field(default_factory=list)
-    lower_bounds: dict[str, float] = field(default_factory=dict)  # check -> smallest margin proven
+    lower_bounds: dict[str, float] = field(default_factory=dict)  # comparison -> least lhs - rhs proven
 
     @property
     def proven(self) -> bool:
@@ -117,9 +118,9 @@ def _const(value: float, n: int) -> Interval:
 
 
 def _add(terms: list[Interval]) -> Interval:
-    lo = sum(t[0] for t in terms)
-    hi = sum(t[1] for t in terms)
-    mag = sum(_mag(t) for t in terms)
+    lo = np.sum([t[0] for t in terms], axis=0)
+    hi = np.sum([t[1] for t in terms], axis=0)
+    mag = np.sum([_mag(t) for t in terms], axis=0)
     return _widen(lo, hi, mag, _gamma(len(terms) - 1), len(terms))
 
 
@@ -260,7 +261,9 @@ def prove(geo: Geometry, low: Lowered) -> BoxPath:
         return BoxPath(k.name, "not applicable", why)
     if any(isinstance(st, Flag) for st in low.statements):
         return BoxPath(k.name, "not applicable", "it writes its outputs on a flagged status")
-    p_arg = next(a for a in k.inputs if a.name == "p")
+    p_arg = next((a for a in k.inputs if a.name == "p"), None)
+    if p_arg is None:
+        return BoxPath(k.name, "not applicable", "its box test reads a p it computes, not an input")
     p_syms = set(p_arg.symbols)
     # what reads only p: p itself and the assignments over it (the tolerance is a constant)
     of_p = set(p_syms) | {SINGULAR_TOL2}
@@ -270,6 +273,8 @@ def prove(geo: Geometry, low: Lowered) -> BoxPath:
             lets[st.sym] = st
             if st.expr.free_symbols <= of_p:
                 of_p.add(st.sym)
+    if not _reads(space) <= of_p:
+        return BoxPath(k.name, "not applicable", "its box test reads more than the input p")
     checks = [st for st in low.statements if isinstance(st, Require) and _reads(st) <= of_p]
     try:
         result = _subdivide(geo, p_arg.symbols, lets, checks)
@@ -315,7 +320,15 @@ def _split(path: BoxPath, low: Lowered, space: Workspace, dropped: set[int], let
 def _subdivide(geo: Geometry, p_syms: Any, lets: dict[Any, Let], checks: list[Require]) -> Any:
     conds = [c for st in checks for c in st.conds]
     needed = _closure(set().union(*(_reads(st) for st in checks)) if checks else set(), lets)
-    program = [(s, compile_enclosure(lt.expr)) for s, lt in lets.items() if s in needed]
+    prelude = _prelude(p_syms)
+
+    def direct_ops(sym: Any, expr: Any) -> int | None:
+        form = prelude.get(sym.name)
+        return (
+            form[1] if form is not None and str(expr) == str(form[0]) else None
+        )  # by name: the symbols carry assumptions
+
+    program = [(s, compile_enclosure(lt.expr), direct_ops(s, lt.expr)) for s, lt in lets.items() if s in needed]
     tests = [(c, compile_enclosure(c.lhs), compile_enclosure(c.rhs)) for c in conds]
     # a selection's enclosure is both branches' hull, even at a point: no refutation through one
     refutable = not any(lets[s].expr.has(sp.Piecewise) for s in needed if s in lets)
@@ -326,20 +339,23 @@ def _subdivide(geo: Geometry, p_syms: Any, lets: dict[Any, Let], checks: list[Re
     lo = np.stack([axes[i][grid[:, i]] for i in range(3)], axis=1)
     hi = np.stack([axes[i][grid[:, i] + 1] for i in range(3)], axis=1)
     evaluated = 0
-    bounds = {_label(c): math.inf for c in conds}
+    bounds = {_label(c): math.inf for c in conds if c.op != "finite"}
+    open_checks: list[Cond] = []
+    why = {c: st.why for st in checks for c in st.conds}
     while len(lo):
         evaluated += len(lo)
-        decided = _decide(program, tests, p_syms, lo, hi, bounds)
+        decided = _decide(program, tests, p_syms, lo, hi, bounds, open_checks)
         if refutable and not decided.all():
-            mid = (lo[~decided] + hi[~decided]) / 2
-            failed = _fails_at(program, tests, p_syms, mid)
+            points = np.concatenate([(lo[~decided] + hi[~decided]) / 2, lo[~decided], hi[~decided]])
+            failed = _fails_at(program, tests, p_syms, points)
             if failed is not None:
                 c, point = failed
-                where = f"at r, tan alpha, tan beta = {point}"
-                return "refuted", f"{_label(c)} fails inside the box ({where})", evaluated, {}
+                where = f"r, tan alpha, tan beta = {point}"
+                return "refuted", f"{_label(c)} fails in the box (at {where})", evaluated, {}
         lo, hi = lo[~decided], hi[~decided]
         if evaluated + 2 * len(lo) > MAX_BOXES:
-            return "undecided", f"{len(lo)} sub-boxes left undecided after {evaluated}", evaluated, {}
+            left = "; ".join(dict.fromkeys(why[c] for c in open_checks))
+            return "undecided", f"not decided within {evaluated} sub-boxes ({len(lo)} left): {left}", evaluated, {}
         axis = np.argmax((hi - lo) / widths, axis=1)
         split = (lo[np.arange(len(lo)), axis] + hi[np.arange(len(lo)), axis]) / 2
         lo2, hi1 = lo.copy(), hi.copy()
@@ -349,41 +365,90 @@ def _subdivide(geo: Geometry, p_syms: Any, lets: dict[Any, Let], checks: list[Re
     return "proven", "", evaluated, bounds
 
 
-def _env(program: Any, p_syms: Any, p: list[Interval], n: int) -> Env:
+def _prelude(p_syms: Any) -> dict[str, tuple[Any, int]]:
+    """from_p's assignments, as the kernel computes them, and the roundings each carries (relative
+    to its value: every term is nonnegative, so no cancellation)."""
+    x, y, z = p_syms
+    rho2, r2, rho, r = (sp.Symbol(n, real=True) for n in ("rho2", "r2", "rho", "r"))
+    return {
+        "rho2": (x**2 + z**2, 3),
+        "r2": (rho2 + y**2, 5),
+        "rho": (sp.sqrt(rho2), 4),
+        "r": (sp.sqrt(r2), 5),
+        "irho": (1 / rho, 5),
+        "ir": (1 / r, 6),
+    }
+
+
+def _direct(ruv: list[Interval]) -> dict[str, Interval]:
+    """Enclosures of rho^2, r^2, rho, r, 1/rho, 1/r straight from (r, u, v): r^2 = r r and rho =
+    r / sqrt(1 + v^2) (the same quantities through x, y, z lose that they belong together)."""
+    r, _, v = ruv
+    n = len(r[0])
+    rho = _mul([r, _reciprocal(_sqrt(_add([_const(1.0, n), _power(v, 2)])))])
+    return {
+        "rho2": _power(rho, 2),
+        "r2": _power(r, 2),
+        "rho": rho,
+        "r": r,
+        "irho": _reciprocal(rho),
+        "ir": _reciprocal(r),
+    }
+
+
+def _env(program: Any, p_syms: Any, p: list[Interval], n: int, ruv: list[Interval] | None = None) -> Env:
+    """Every assignment's enclosure; from_p's prelude also straight from (r, u, v), intersected."""
     env: Env = dict(zip(p_syms, p))
+    direct = _direct(ruv) if ruv is not None else {}
     with np.errstate(all="ignore"):  # inf - inf, 0 * inf: NaN, an undecided enclosure
-        for sym, f in program:
-            env[sym] = f(env, n)
+        for sym, f, ops in program:
+            lo, hi = f(env, n)
+            if ops is not None and direct:
+                d_lo, d_hi = direct[sym.name]
+                d_lo, d_hi = _widen(d_lo, d_hi, _mag((d_lo, d_hi)), _gamma(ops), ops)
+                lo, hi = np.maximum(lo, d_lo), np.minimum(hi, d_hi)
+            env[sym] = (lo, hi)
     return env
 
 
-def _decide(program: Any, tests: Any, p_syms: Any, lo: np.ndarray, hi: np.ndarray, bounds: dict) -> np.ndarray:
+def _decide(
+    program: Any,
+    tests: Any,
+    p_syms: Any,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    bounds: dict[str, float],
+    open_checks: list[Cond],
+) -> np.ndarray:
     n = len(lo)
-    env = _env(program, p_syms, _p_of(lo, hi), n)
+    ruv = [(lo[:, i], hi[:, i]) for i in range(3)]
+    env = _env(program, p_syms, _p_of(lo, hi), n, ruv)
     ok = np.ones(n, dtype=bool)
+    open_checks.clear()
     for c, lhs, rhs in tests:
         with np.errstate(all="ignore"):
             held, margin = _holds(c, lhs(env, n), rhs(env, n))
         ok &= held
-        if held.any():
+        if not held.all():
+            open_checks.append(c)
+        if held.any() and c.op != "finite":
             bounds[_label(c)] = min(bounds[_label(c)], float(margin[held].min()))
     return ok
 
 
 def _holds(c: Cond, a: Interval, b: Interval) -> tuple[np.ndarray, np.ndarray]:
-    """Where the enclosures decide ``c`` true, and its margin there (relative for a comparison)."""
+    """Where the enclosures decide ``c`` true, and its margin there (a comparison: the least
+    lhs - rhs, or rhs - lhs; finite: the largest magnitude, as a negative margin)."""
     if c.op == "finite":
         held = (a[0] > -FINITE_BOUND) & (a[1] < FINITE_BOUND)
-        return held, FINITE_BOUND - _mag(a)
+        return held, -_mag(a)
     if c.op in (">", ">="):
-        gap, scale = a[0] - b[1], np.maximum(_mag(a), _mag(b))
+        gap = a[0] - b[1]
     elif c.op in ("<", "<="):
-        gap, scale = b[0] - a[1], np.maximum(_mag(a), _mag(b))
+        gap = b[0] - a[1]
     else:
         raise NoEnclosure(f"no proof for the comparison {c.op}")
-    with np.errstate(all="ignore"):
-        margin = np.where(scale > 0, gap / scale, gap)
-    return gap > 0, margin
+    return gap > 0, gap
 
 
 def _fails_at(program: Any, tests: Any, p_syms: Any, mid: np.ndarray) -> Any:
