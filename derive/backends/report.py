@@ -25,6 +25,7 @@ def render(ctx: RenderContext) -> dict[str, str]:
             titles=list(paper.TITLES.items()),
             identities=ctx.identities,
             paper_geometry=paper.is_paper_geometry(ctx.geo),
+            paths=[low.box for low in ctx.lowered if low.box is not None],
         )
     )
     return {"REPORT.md": text}
