@@ -6,6 +6,7 @@ and the proof refutes a check that fails in the box and covers every p the box t
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from derive.kernels import Arg, Kernel
 from derive.kernels.builder import Builder
 from derive.kernels.ir import Cond, symbols_of
 from derive.lowering import lower
-from tests.conftest import GENERATED
+from tests.conftest import GENERATED, ROOT, SKEWED, TOOL_GEOMETRIES
 
 SENTINEL = 12345.0
 BAD = (float("nan"), float("inf"), -float("inf"))
@@ -207,26 +208,30 @@ def test_the_proof_is_deterministic(hp1, hp1_generated):
     assert (one.verdict, one.boxes, one.lower_bounds) == (two.verdict, two.boxes, two.lower_bounds)
 
 
-def _docs_row(geometry: str) -> str:
-    from tools.box_paths import BEGIN, END, PAGE
+def _docs_verdicts(geometry: Path) -> dict[str, str]:
+    """The docs' row of tools/box_paths.py for this geometry file: kernel -> verdict."""
+    from tools.box_paths import BEGIN, END, PAGE, ROOT
 
     table = PAGE.read_text().split(BEGIN, 1)[1].split(END, 1)[0]
-    return next(line for line in table.splitlines() if line.startswith(f"| `{geometry}` |"))
+    line = next(ln for ln in table.splitlines() if ln.startswith(f"| `{geometry.relative_to(ROOT)}` |"))
+    _, box, other = line.strip("| ").split(" | ")
+    out = {n.strip("`"): "proven" for n in box.split(", ") if n != "-"}
+    for part in other.split("), ") if other != "-" else []:
+        name, rest = part.split(" (", 1)
+        out[name.strip("`")] = rest.split(",")[0]
+    return out
 
 
-def test_the_docs_list_the_default_geometrys_box_paths_as_its_manifest_does():
-    manifest = json.loads((GENERATED / "manifest.json").read_text())
-    _, box, other = _docs_row("derive/geometries/tricept_hp1.toml").strip("| ").split(" | ")
-    boxed = {n for n, row in manifest["paths"].items() if row["path"] == "box"}
-    assert set(box.replace("`", "").split(", ")) == boxed
-    incomplete = {n for n, row in manifest["paths"].items() if row["proof"] in ("undecided", "refuted")}
-    assert {part.split("`")[1] for part in other.split("), ")} == incomplete
+def _manifest_verdicts(folder: Path) -> dict[str, str]:
+    paths = json.loads((folder / "manifest.json").read_text())["paths"]
+    return {n: row["proof"] for n, row in paths.items() if row["proof"] != "not applicable"}
 
 
-@pytest.mark.thorough
-def test_the_docs_list_every_shipped_and_test_geometrys_proof():
-    """tools/box_paths.py's table, proven afresh for every geometry (about a minute of CPU: each
-    geometry's derivation, the wrist's and the dynamics' several seconds)."""
-    from tools.box_paths import BEGIN, END, PAGE, table
-
-    assert PAGE.read_text().split(BEGIN, 1)[1].split(END, 1)[0] == "\n" + table(), "python tools/box_paths.py --write"
+def test_the_docs_list_each_geometrys_proof_as_its_manifest_does(skewed_out, tool_built):
+    """tools/box_paths.py's table against the manifests of the geometries the suite generates
+    anyway (the default, the skewed one and the four tool geometries); the table's other rows
+    come from the same proof (python tools/box_paths.py --write)."""
+    assert _docs_verdicts(ROOT / "derive" / "geometries" / "tricept_hp1.toml") == _manifest_verdicts(GENERATED)
+    assert _docs_verdicts(SKEWED) == _manifest_verdicts(skewed_out)
+    for key, path in TOOL_GEOMETRIES.items():
+        assert _docs_verdicts(path) == _manifest_verdicts(tool_built[key].folder), key
