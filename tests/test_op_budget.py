@@ -53,13 +53,17 @@ def test_counts_within_budget(functions):
 
 
 def test_tool_ik_libm_is_one_atan2_per_wrist_angle_per_branch(tool_built):
-    """tool_ik: atan2 once per wrist angle on each regular branch and on the singular branch's
-    computed angles, sin and cos once (of ref's theta_1, the singular branch's); the rigid form
-    none.  tool_pose and tool_jacobian: sin and cos of the wrist angles they need, nothing else."""
+    """tool_ik: atan2 once per wrist angle on the plus branch, on the minus branch's angles that
+    do not mirror the plus branch's (derive.machine.mirror) and on the singular branch's computed
+    angles, sin and cos once (of ref's theta_1, the singular branch's); the rigid form none.
+    tool_pose and tool_jacobian: sin and cos of the wrist angles they need, nothing else."""
+    from derive.machine.model import Machine
+
     for key, b in tool_built.items():
         ops = json.loads(b.gen.files["manifest.json"])["functions"]
         n = b.nm.n
-        assert ops["tool_ik"]["atan2"] == (3 * n - 1 if n else 0), key
+        mirrored = len(Machine(b.geo).mirrors) if n else 0
+        assert ops["tool_ik"]["atan2"] == (3 * n - 1 - mirrored if n else 0), key
         assert ops["tool_ik"]["sin"] == ops["tool_ik"]["cos"] == (1 if n else 0), key
         assert ops["tool_pose"]["sin"] == ops["tool_pose"]["cos"] == n and ops["tool_pose"]["atan2"] == 0, key
 

@@ -608,12 +608,14 @@ def test_wrist_c_builds_warning_free(tool_built, tmp_path, flags, cc):
 
 
 def test_wrist_c_calls_no_libm_beyond_sqrt_and_trig(tool_built):
-    """tool_ik's reduction modulo 2 pi has no floor or fmod: the only libm calls are sqrt, sin, cos, atan2."""
+    """tool_ik's reduction modulo 2 pi has no floor or fmod: the only libm calls are sqrt, sin, cos, atan2
+    (atan2 for the plus branch's three angles and the singular branch's two: the minus branch's
+    mirror the plus branch's, derive.machine.mirror)."""
     text = (tool_built["wrist"].folder / "c" / "tricept.c").read_text()
     calls = set(re.findall(r"\b(floor|ceil|fmod|remainder|rint|round|nearbyint|pow|exp|log)[fl]?\s*\(", text))
     assert not calls, calls
     body = text.split("tricept_status tricept_tool_ik(")[1].split("\n}\n")[0]
-    assert body.count("TRICEPT_ATAN2(") == 8 and body.count("TRICEPT_SIN(") == 1 and body.count("TRICEPT_COS(") == 1
+    assert body.count("TRICEPT_ATAN2(") == 5 and body.count("TRICEPT_SIN(") == 1 and body.count("TRICEPT_COS(") == 1
 
 
 def test_header_usable_from_cplusplus(tool_built, tmp_path):

@@ -116,13 +116,16 @@ def _check_arguments(args) -> None:
 
 
 def _identities(gen, geo) -> list:
-    """The derivation's own identities, then the numeric and CasADi ones, each printed as found."""
+    """The derivation's own identities, those of the structure the kernels use, then the numeric
+    and CasADi ones, each printed as found."""
     from ..verification import identities as numeric
+    from ..verification.structure import structure_identities
 
     _say("Identities:")
     identities = list(gen.identities)
     for batch in (
         gen.identities,
+        structure_identities(gen.derivation),
         numeric.numeric_identities(gen.derivation.numeric, geo),
         numeric.casadi_identities(gen.derivation.numeric, geo),
     ):

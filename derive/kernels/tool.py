@@ -28,6 +28,7 @@ from ..conventions.status import Status
 from ..geometry import Geometry
 from ..machine import common as MC
 from ..machine.ik import box_conditions
+from ..machine.mirror import mirrored
 from ..machine.model import Machine
 from ..model import parallel as M
 from .builder import Builder
@@ -89,11 +90,13 @@ def wrist_angle_lets(k: Kernel, m: Machine, th: Any) -> list[Any]:
 
 
 def matrix_lets(k: Kernel, name: str, mat: sp.Matrix) -> sp.Matrix:
+    """Lets of a matrix's entries; a number or a bare symbol stays as it is (a copy under a new
+    name would hide from CSE the products that read it)."""
     return sp.Matrix(
         mat.rows,
         mat.cols,
         [
-            k.let(f"{name}{i}{j}", mat[i, j]) if not mat[i, j].is_number else mat[i, j]
+            k.let(f"{name}{i}{j}", mat[i, j]) if not (mat[i, j].is_number or mat[i, j].is_Symbol) else mat[i, j]
             for i in range(mat.rows)
             for j in range(mat.cols)
         ],
@@ -102,16 +105,24 @@ def matrix_lets(k: Kernel, name: str, mat: sp.Matrix) -> sp.Matrix:
 
 def wrist_frames(k: Kernel, b: Builder, m: Machine, sph: Any, cs: Any) -> Any:
     """R (platform), the partial wrist rotations Rot_1 ... Rot_j (j = 0 .. n; the last is Q), and
-    P - W, P - p (frame 0) and R_tool, for a spherical wrist: P = p + R (c + Q (t0 - c))."""
+    P - W, P - p (frame 0), R_tool and the last axis in frame 0 (``None`` unless the tool point is
+    on it), for a spherical wrist: P = p + R (c + Q (t0 - c)).  With the tool point on the last axis
+    (:attr:`Machine.lever_on_last_axis`) P - W = L R Rot_1 .. Rot_{n-1} w_n, the last axis scaled."""
     R = matrix_lets(k, "R", sp.Matrix(3, 3, [sph(e) for e in b.model.R]))
     partial = [sp.eye(3)]
     for j, (c, s) in enumerate(cs):
         partial.append(matrix_lets(k, f"Rw{j + 1}_", partial[-1] * MC.rodrigues(m.w[j], c, s)))
     Q = partial[-1]
     centre = m.c if m.n else sp.zeros(3, 1)
-    Pw = sp.Matrix([k.let(f"Pw{i}", e) for i, e in enumerate(R * (Q * (m.t0 - centre)))])
+    L, last = m.lever_on_last_axis, None
+    if L is not None:
+        last = sp.Matrix([k.let(f"om{m.n - 1}_{i}", e) for i, e in enumerate(R * partial[m.n - 1] * m.w[-1])])
+        pw = L * last
+    else:
+        pw = R * (Q * (m.t0 - centre))
+    Pw = sp.Matrix([k.let(f"Pw{i}", e) for i, e in enumerate(pw)])
     Pd = sp.Matrix([k.let(f"Pd{i}", e) for i, e in enumerate(R * centre + Pw)])
-    return R, partial, Pw, Pd, R * Q * m.R0
+    return R, partial, Pw, Pd, R * Q * m.R0, last
 
 
 def tool_pose(b: Builder) -> Kernel:
@@ -133,7 +144,7 @@ def tool_pose(b: Builder) -> Kernel:
     )
     sph = b.from_p(k, ps)
     cs = wrist_angle_lets(k, m, ins[1].symbols) if m.n else []
-    _, _, _, Pd, Rt = wrist_frames(k, b, m, sph, cs)
+    _, _, _, Pd, Rt, _ = wrist_frames(k, b, m, sph, cs)
     k.output("T", [ps[i] + Pd[i] for i in range(3)] + list(Rt), T_DOC, (12,))
     return k
 
@@ -166,12 +177,18 @@ def tool_jacobian(b: Builder) -> Kernel:
     sa, ca = sph(sp.sin(M.alpha)), sph(sp.cos(M.alpha))
     Om = sp.Matrix([0, 1, 0]) * sp.Matrix([ta[1]]) + sp.Matrix([-ca, 0, sa]) * sp.Matrix([ta[2]])
     OmJ = matrix_lets(k, "OmJ", Om * J)
-    R, partial, Pw, Pd, _ = wrist_frames(k, b, m, sph, cs)
+    R, partial, Pw, Pd, _, last = wrist_frames(k, b, m, sph, cs)
     legs = sp.Matrix.vstack(J - MC.skew(Pd) * OmJ, OmJ)
+    # with the tool point on the last axis, P - W = L w_n (frame 0): the last column's velocity
+    # w_n x (P - W) vanishes, and the others read w_n
+    lever = Pw if last is None else m.lever_on_last_axis * last
     cols = []
     for j in range(m.n):
-        om = sp.Matrix([k.let(f"om{j}_{i}", e) for i, e in enumerate(R * partial[j] * m.w[j])])
-        cols.append(sp.Matrix.vstack(om.cross(Pw), om))
+        if last is not None and j == m.n - 1:
+            om = last
+        else:
+            om = sp.Matrix([k.let(f"om{j}_{i}", e) for i, e in enumerate(R * partial[j] * m.w[j])])
+        cols.append(sp.Matrix.vstack(om.cross(lever), om))
     full = sp.Matrix.hstack(legs, *cols)
     k.output(
         "J",
@@ -278,6 +295,11 @@ def _candidate(
     return outs, k.let(f"{tag}_fits", sp.Mul(*fits)), dist
 
 
+def mirror(theta: Any, mr: Any) -> Any:
+    """The minus branch's principal angle from the plus branch's (derive.machine.mirror)."""
+    return mirrored(theta, mr, select, PI)
+
+
 def tool_ik(b: Builder) -> Kernel:
     m = b.machine
     return _wrist_ik(b, m) if m.n else _rigid_ik(b, m)
@@ -304,11 +326,19 @@ def _wrist_ik(b: Builder, m: Machine) -> Kernel:
     _checks(k, ik.steps, ik.checks, names)
     limits = [a.limits for a in m.geo.wrist or ()]
     wref = refs[3:]
-    cands = []
+    cands: list[Any] = []
+    # the minus branch's angles that mirror the plus branch's (derive.machine.mirror): from those,
+    # without the minus branch's own steps where every angle does
+    mirrors = {mr.joint: mr for mr in m.mirrors}
     for br, tag in zip(ik.branches, ("bp", "bm")):
-        for st in br.steps:
-            k.let(names[st.sym].name, st.expr.xreplace(names))
-        principal = [k.let(f"{tag}{j}_p", sp.sympify(e).xreplace(names)) for j, e in enumerate(br.joints[3:])]
+        own = [j for j in range(n) if not (cands and j in mirrors)]
+        if own:
+            for st in br.steps:
+                k.let(names[st.sym].name, st.expr.xreplace(names))
+        principal = [
+            k.let(f"{tag}{j}_p", sp.sympify(e).xreplace(names) if j in own else mirror(cands[0][0][j], mirrors[j]))
+            for j, e in enumerate(br.joints[3:])
+        ]
         cands.append((principal, *_candidate(k, tag, principal, wref, has_ref, limits)))
     (pp, outp, fitp, distp), (pm, outm, fitm, distm) = cands
     # without ref the key is -theta_2 (the larger principal theta_2 wins)

@@ -12,6 +12,7 @@ from ..geometry import Geometry, Tool
 from ..model import parallel as M
 from .common import THETA, exact_centre, exact_vector, homogeneous, rodrigues, skew, to_p, unit
 from .ik import rigid_ik, wrist_ik
+from .mirror import Mirror, mirrored_angles
 from .program import InverseKinematics, MachineJacobian
 
 
@@ -74,6 +75,24 @@ class Machine:
     @cached_property
     def inverse_kinematics(self) -> InverseKinematics:
         return rigid_ik(self) if self.n == 0 else wrist_ik(self)
+
+    @cached_property
+    def lever_on_last_axis(self) -> sp.Expr | None:
+        """L where the tool point lies on the last wrist axis, t0 - c = L w_n (exactly, from the
+        file's numbers): Rot_n(theta_n) then fixes t0 - c, so the tool point does not depend on
+        theta_n and P - W = L R Rot_1 .. Rot_{n-1} w_n, L times the last axis in frame 0.  None
+        otherwise (or without a wrist)."""
+        if not self.n:
+            return None
+        lever = self.t0 - self.c
+        if any(sp.simplify(e) != 0 for e in lever.cross(self.w[-1])):
+            return None
+        return sp.nsimplify(lever.dot(self.w[-1]))
+
+    @cached_property
+    def mirrors(self) -> list[Mirror]:
+        """The minus branch's wrist angles that mirror the plus branch's (:mod:`.mirror`)."""
+        return mirrored_angles(self.inverse_kinematics)
 
     def wrist_singularity(self) -> sp.Expr:
         """s^2 as a function of the joints: sin^2 of the angle between the first axis and the last
