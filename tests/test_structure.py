@@ -9,7 +9,13 @@ from derive import geometry
 from derive.machine.mirror import SIGNS, Mirror, mirrored_angles
 from derive.machine.model import Machine
 from derive.model import parallel as M
-from derive.verification.structure import leg_length_identity, lever_identity, mirror_identity, structure_identities
+from derive.verification.structure import (
+    gradient_identity,
+    leg_length_identity,
+    lever_identity,
+    mirror_identity,
+    structure_identities,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,12 +59,25 @@ def test_leg_length_form_holds_where_chosen_and_fails_planar_on_a_raised_platfor
     assert not leg_length_identity(skewed, planar=True).passed
 
 
+def test_factored_half_dq_dp_holds_on_planar_and_raised_platforms_and_a_wrong_sign_fails():
+    """M = (1/2) dQ/dp in the factored form the kernels take (Model.leg_turns): on the HP1 (every
+    b_iz = 0) and on a platform with points off z = 0 (the b_iz R e_z term); with the sign of the
+    beta term flipped the zero test says no."""
+    hp1 = M.derive(geometry.load(ROOT / "derive/geometries/tricept_hp1.toml")).numeric
+    skewed = M.derive(geometry.load(ROOT / "tests/geometries/skewed.toml")).numeric
+    assert gradient_identity(hp1).passed and gradient_identity(skewed).passed
+    broken = M.Model(hp1.base, hp1.platform)
+    broken.__dict__["leg_turns"] = [(ga, -gb) for ga, gb in hp1.leg_turns]
+    assert any(gb != 0 for _, gb in hp1.leg_turns)
+    assert not gradient_identity(broken).passed
+
+
 def test_orthogonal_wrists_mirror_every_angle():
     """(theta_1 + pi, -theta_2, theta_3 + pi): the roll-pitch-roll wrist's two branches."""
     m = Machine(geometry.load(ROOT / "derive/geometries/tricept_hp1_wrist.toml"))
     assert m.mirrors == [Mirror(0, -1, -1), Mirror(1, -1, 1), Mirror(2, -1, -1)]
     found = structure_identities(M.derive(m.geo))
-    assert len(found) == 3 and all(i.passed for i in found)
+    assert len(found) == 4 and all(i.passed for i in found)
 
 
 def test_skewed_wrist_mirrors_only_theta_2_and_a_forced_mirror_fails(skewed_wrist):

@@ -7,7 +7,7 @@ computing:
 * functions of p are trig-free: with rho = sqrt(p_x^2 + p_z^2) and r = |p|,
   sin(alpha) = p_x/rho, cos(alpha) = p_z/rho, sin(beta) = p_y/r, cos(beta) = rho/r;
 * each leg length is one square root and its reciprocal one division, shared by all entries;
-* J^-1 = diag(1/q) M with M = (1/2) dQ/dp, by the chain rule through rho, r, 1/rho, 1/r, so
+* J^-1 = diag(1/q) M with M = (1/2) dQ/dp, factored by p . R b_i = r b_iz (``half_dq_dp``), so
   J = M^-1 diag(q) needs no reciprocal of a leg length and M is ready before the q_i are;
 * the 3x3 inverse is the adjugate times one reciprocal of the determinant.
 """
@@ -43,7 +43,6 @@ from .ir import (
     select,
     symbols_of,
 )
-from .ops import count_ops
 
 # --- rewriting the model's expressions --------------------------------------------------
 
@@ -188,18 +187,42 @@ class Builder:
         lengths' reciprocals enter only as one factor per row, or not at all, and M is ready as
         soon as the prelude is, while the square roots of Q_i run.
 
-        Two derivations of M, whichever is cheaper after CSE for this geometry: the chain rule
-        on Q_i(p) through the kernel's own assignments (rho, r, 1/rho, 1/r; compact when the
-        attachment points are planar and p . R b_i = 0 leaves few terms), or the model's
-        (1/2) dQ/dx T_A rewritten in p (compact for general points)."""
-        lets = {st.sym: st.expr for st in k.body if isinstance(st, Let)}
-        radicals = [(_sym(k, "rho"), _sym(k, "rho2")), (_sym(k, "r"), _sym(k, "r2"))]
-        Qs = [lets[_sym(k, f"Q{i}")] for i in range(3)]
-        chain = [[sph(name_radicals(sp.expand(total_derivative(Q, p, lets) / 2), radicals)) for p in ps] for Q in Qs]
-        half_dq_dx_ta = self.model.Q.jacobian(M.X) * self.model.ta / 2
-        direct = [[sph(half_dq_dx_ta[i, j]) for j in range(3)] for i in range(3)]
-        best = min((chain, direct), key=_cse_cost)
-        return [[k.let(f"{prefix}{3 * i + j}", best[i][j]) for j in range(3)] for i in range(3)]
+        M is kept factored by the structure (:attr:`derive.model.parallel.Model.leg_turns`): p is r
+        times the z axis of frame 3, so p . R b_i = r b_iz and each row is p + b_iz R e_z - a_i
+        minus two scalars per leg, (dg_i/dalpha) / rho and (dg_i/dbeta) / r with g_i = a_i . R b_i,
+        times the columns R e_x and R e_y, which all legs share.  On every shipped and test
+        geometry this leaves fewer operations after CSE than either expanded derivation (the
+        chain rule on Q_i(p) through rho, r, 1/rho, 1/r, or (1/2) dQ/dx T_A rewritten in p):
+        jinv of the HP1 54 multiplications against 74."""
+        rows, scalars = self._half_dq_dp_turns(k, sph, ps)
+        for sym, e in scalars:
+            k.body.append(Let(sym, e))
+        return [[k.let(f"{prefix}{3 * i + j}", rows[i][j]) for j in range(3)] for i in range(3)]
+
+    def _half_dq_dp_turns(self, k: Kernel, sph: Spherical, ps: Any) -> Any:
+        """M in the factored form of ``leg_turns``, and the per-leg scalars it names (symbol,
+        expression): (dg_i/dalpha) / rho and (dg_i/dbeta) / r, expanded so that legs mirrored in
+        the layout share their terms, each left out where it is zero.  The sines and cosines of
+        alpha and beta are named first, so that the columns of R and the scalars are products of
+        them and CSE finds the products the legs share."""
+        irho, ir = _sym(k, "irho"), _sym(k, "ir")
+        names = ((M.sa, "sin_a"), (M.ca, "cos_a"), (M.sb, "sin_b"), (M.cb, "cos_b"))
+        trig = Spherical({**sph.subs, **{s: k.let(name, sph(s)) for s, name in names}}, sph.powers)
+        cols = [[trig(self.model.R[j, c]) for j in range(3)] for c in range(3)]
+        rows: list[list[Any]] = []
+        scalars: list[tuple[sp.Symbol, Any]] = []
+        for i, ((d_a, d_b), a, b) in enumerate(zip(self.model.leg_turns, self.model.base, self.model.platform)):
+            named: list[Any] = []
+            for name, e in ((f"ga{i}", sp.expand(trig(d_a) * irho)), (f"gb{i}", sp.expand(trig(d_b) * ir))):
+                if e == 0:
+                    named.append(sp.Integer(0))
+                    continue
+                sym = sp.Symbol(name, real=True)
+                scalars.append((sym, e))
+                named.append(sym)
+            ga, gb = named
+            rows.append([ps[j] + b[2] * cols[2][j] - a[j] - ga * cols[0][j] - gb * cols[1][j] for j in range(3)])
+        return rows, scalars
 
     def jinv_factors(self, k: Kernel, sph: Spherical, ps: Any, rewrite: Any) -> Any:
         """J^-1 = diag(d) m and J = m^-1 diag(1/d), after ``legs`` (which gave ``rewrite``):
@@ -495,12 +518,6 @@ def _f(value: float) -> Any:
 
 def _sym(k: Kernel, name: str) -> sp.Symbol:
     return next(s.sym for s in k.body if isinstance(s, Let) and s.sym.name == name)
-
-
-def _cse_cost(rows: Any) -> int:
-    """Operations left in a matrix of expressions after CSE (to choose between derivations)."""
-    reps, reduced = sp.cse([e for row in rows for e in row], order="canonical")
-    return sum(sum(count_ops(e).values()) for e in [e for _, e in reps] + list(reduced))
 
 
 def _legs_reciprocals(k: Kernel) -> list[Any]:

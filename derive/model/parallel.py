@@ -95,6 +95,30 @@ class Model:
         return sp.Matrix([pythagorean_reduce(d.dot(d)) for d in self.legs])
 
     @cached_property
+    def leg_turns(self) -> list[tuple[sp.Expr, sp.Expr]]:
+        """(dg_i/dalpha, dg_i/dbeta) of g_i = a_i . R b_i, per leg.  With p . R b_i = r b_iz (p is r
+        times the z axis of frame 3), Q_i = r^2 + |a_i|^2 + |b_i|^2 + 2 r b_iz - 2 a_i . p - 2 g_i, and
+        since grad r = R e_z, grad alpha = R e_x / rho, grad beta = R e_y / r (rho = r cos beta):
+
+            (1/2) dQ_i/dp = p + b_iz R e_z - a_i - (dg_i/dalpha) R e_x / rho - (dg_i/dbeta) R e_y / r
+
+        (:meth:`half_dq_dp_turns`; ``make check`` sets it against (1/2) dQ/dx T_A)."""
+        out = []
+        for ai, bi in zip(self.base, self.platform):
+            g = ai.dot(self.R * bi)
+            out.append((sp.diff(g, alpha), sp.diff(g, beta)))
+        return out
+
+    def half_dq_dp_turns(self) -> sp.Matrix:
+        """(1/2) dQ/dp in the form of :attr:`leg_turns`, as a function of x."""
+        rho = r * sp.cos(beta)
+        rows = []
+        for (ga, gb), ai, bi in zip(self.leg_turns, self.base, self.platform):
+            row = self.p + bi[2] * self.R[:, 2] - ai - ga / rho * self.R[:, 0] - gb / r * self.R[:, 1]
+            rows.append(row.T)
+        return sp.Matrix.vstack(*rows)
+
+    @cached_property
     def q(self) -> sp.Matrix:
         return self.Q.applyfunc(sp.sqrt)
 

@@ -7,6 +7,11 @@ geometry where it does not hold).
   plane z = 0 of frame 3 (every ``side`` geometry) the term in r b_iz drops out and Q_i needs no
   rotation entry beyond a_i . R b_i.  The derivation's Q_i (reduced with sin^2 + cos^2 = 1) is
   set against that form.
+* J^-1 = diag(1/q) M with M = (1/2) dQ/dp kept factored by the same p . R b_i = r b_iz: with
+  g_i = a_i . R b_i, grad alpha = R e_x / rho and grad beta = R e_y / r,
+  M_i = p + b_iz R e_z - a_i - (dg_i/dalpha) R e_x / rho - (dg_i/dbeta) R e_y / r, set against the
+  derivation's (1/2) dQ/dx T_A (jinv, jacobian, statics, both CLDK steps, ratios, manipulability,
+  the dynamics and tool_jacobian take it).
 * The tool point on the last wrist axis (t0 - c = L w_n): Rot_n fixes it, so tool_pose and
   tool_jacobian take P - W as L times the last axis in frame 0.
 * tool_ik's two regular branches: the minus branch's wrist angles that the kernel takes from the
@@ -47,6 +52,18 @@ def leg_length_identity(model: M.Model, planar: bool | None = None) -> Identity:
     return Identity(name, ok, METHOD)
 
 
+def gradient_identity(model: M.Model) -> Identity:
+    """(1/2) dQ/dp in the factored form of :attr:`derive.model.parallel.Model.leg_turns` against
+    the derivation's (1/2) dQ/dx T_A, entry by entry."""
+    diffs = model.half_dq_dp_turns() - model.Q.jacobian(M.X) * model.ta / 2
+    return Identity(
+        "M = (1/2) dQ/dp: row i = p + b_iz R e_z - a_i - (dg_i/dalpha) R e_x / rho - (dg_i/dbeta) R e_y / r, "
+        "g_i = a_i . R b_i (p . R b_i = r b_iz)",
+        all(is_zero(e) for e in diffs),
+        METHOD,
+    )
+
+
 def mirror_identity(ik: Any, mirrors: list[Mirror]) -> Identity:
     """The minus branch's atan2 arguments against the plus branch's, for the angles mirrored."""
     pairs = mirror_differences(ik, mirrors)
@@ -77,7 +94,7 @@ def lever_identity(m: Any, lever: Any = None) -> Identity:
 
 def structure_identities(deriv: M.Derivation) -> list[Identity]:
     """Every identity of the module docstring that this geometry's kernels use."""
-    out = [leg_length_identity(deriv.numeric)]
+    out = [leg_length_identity(deriv.numeric), gradient_identity(deriv.numeric)]
     geo = deriv.geometry
     if geo.has_machine and geo.wrist is not None:
         from ..machine.model import Machine

@@ -12,13 +12,13 @@
  *   ik_p                   15   20    2    5    0    0    0
  *   jinv_analytic          26   42    3    3    2    2    0
  *   ta                      2   19    2    2    0    0    0
- *   jinv                   47   74    5    5    0    0    0
- *   jacobian               64  111    3    5    0    0    0
- *   statics                53   77    5    5    0    0    0
- *   cldk_step_inverse      85  126    3    5    0    0    0
- *   cldk_step_transpose    65   89    5    5    0    0    0
- *   ratios                 82  141    9    8    0    0    0
- *   manipulability        137  221   30   29    0    0    0
+ *   jinv                   35   54    5    5    0    0    0
+ *   jacobian               52   91    3    5    0    0    0
+ *   statics                41   57    5    5    0    0    0
+ *   cldk_step_inverse      73  106    3    5    0    0    0
+ *   cldk_step_transpose    53   69    5    5    0    0    0
+ *   ratios                 70  121    9    8    0    0    0
+ *   manipulability        125  201   30   29    0    0    0
  */
 #ifndef TRICEPT_H
 #define TRICEPT_H
