@@ -14,6 +14,7 @@ from derive.verification.structure import (
     leg_length_identity,
     lever_identity,
     mirror_identity,
+    mirror_layout_identity,
     structure_identities,
 )
 
@@ -72,12 +73,22 @@ def test_factored_half_dq_dp_holds_on_planar_and_raised_platforms_and_a_wrong_si
     assert not gradient_identity(broken).passed
 
 
+def test_equilateral_layout_mirrors_legs_2_and_3_only():
+    """The HP1's legs 2 and 3 are mirror images in y (the kernels split their Q into E +- O);
+    forced on legs 1 and 2 the zero test says no; the skewed layout mirrors no pair."""
+    hp1 = M.derive(geometry.load(ROOT / "derive/geometries/tricept_hp1.toml")).numeric
+    skewed = M.derive(geometry.load(ROOT / "tests/geometries/skewed.toml")).numeric
+    assert hp1.mirrored_legs == (1, 2) and mirror_layout_identity(hp1, (1, 2)).passed
+    assert not mirror_layout_identity(hp1, (0, 1)).passed
+    assert skewed.mirrored_legs is None
+
+
 def test_orthogonal_wrists_mirror_every_angle():
     """(theta_1 + pi, -theta_2, theta_3 + pi): the roll-pitch-roll wrist's two branches."""
     m = Machine(geometry.load(ROOT / "derive/geometries/tricept_hp1_wrist.toml"))
     assert m.mirrors == [Mirror(0, -1, -1), Mirror(1, -1, 1), Mirror(2, -1, -1)]
     found = structure_identities(M.derive(m.geo))
-    assert len(found) == 4 and all(i.passed for i in found)
+    assert len(found) == 5 and all(i.passed for i in found)
 
 
 def test_skewed_wrist_mirrors_only_theta_2_and_a_forced_mirror_fails(skewed_wrist):

@@ -7,6 +7,7 @@ computing:
 * functions of p are trig-free: with rho = sqrt(p_x^2 + p_z^2) and r = |p|,
   sin(alpha) = p_x/rho, cos(alpha) = p_z/rho, sin(beta) = p_y/r, cos(beta) = rho/r;
 * each leg length is one square root and its reciprocal one division, shared by all entries;
+  two legs the layout mirrors in y share the even part of Q_i (``Model.mirrored_legs``);
 * J^-1 = diag(1/q) M with M = (1/2) dQ/dp, factored by p . R b_i = r b_iz (``half_dq_dp``), so
   J = M^-1 diag(q) needs no reciprocal of a leg length and M is ready before the q_i are;
 * the 3x3 inverse is the adjugate times one reciprocal of the determinant.
@@ -162,7 +163,16 @@ class Builder:
 
     def legs(self, k: Kernel, sph: Spherical, reciprocal: bool = True) -> Any:
         """Leg lengths q_i = sqrt(Q_i), with 1/q_i; returns the rewriter extended by them."""
-        Qs = [k.let(f"Q{i}", sph(self.model.Q[i])) for i in range(3)]
+        exprs = [sph(self.model.Q[i]) for i in range(3)]
+        pair = self.model.mirrored_legs
+        if pair is not None:
+            # legs the layout mirrors in y: Q_i = E + O and Q_j = E - O share their even part E
+            # (exactly, for any pair; the mirror leaves O only the terms odd in p_y)
+            i, j = pair
+            e = k.let("Qe", sp.expand((exprs[i] + exprs[j]) / 2))
+            o = k.let("Qo", sp.expand((exprs[i] - exprs[j]) / 2))
+            exprs[i], exprs[j] = e + o, e - o
+        Qs = [k.let(f"Q{i}", exprs[i]) for i in range(3)]
         op = ">" if reciprocal else ">="
         k.require([Cond(Q, op) for Q in Qs] + finite(*Qs), Status.SINGULAR, "a leg length is zero")
         qs = [k.let(f"q{i}", sp.sqrt(Q), positive=True) for i, Q in enumerate(Qs)]
@@ -192,8 +202,7 @@ class Builder:
         minus two scalars per leg, (dg_i/dalpha) / rho and (dg_i/dbeta) / r with g_i = a_i . R b_i,
         times the columns R e_x and R e_y, which all legs share.  On every shipped and test
         geometry this leaves fewer operations after CSE than either expanded derivation (the
-        chain rule on Q_i(p) through rho, r, 1/rho, 1/r, or (1/2) dQ/dx T_A rewritten in p):
-        jinv of the HP1 54 multiplications against 74."""
+        chain rule on Q_i(p) through rho, r, 1/rho, 1/r, or (1/2) dQ/dx T_A rewritten in p)."""
         rows, scalars = self._half_dq_dp_turns(k, sph, ps)
         for sym, e in scalars:
             k.body.append(Let(sym, e))

@@ -95,6 +95,19 @@ class Model:
         return sp.Matrix([pythagorean_reduce(d.dot(d)) for d in self.legs])
 
     @cached_property
+    def mirrored_legs(self) -> tuple[int, int] | None:
+        """The first pair of legs (i, j) that the layout mirrors in y (as the equilateral one does):
+        Q_j(r, alpha, beta) = Q_i(r, alpha, -beta), p_y = r sin(beta) changing sign and p_x, p_z
+        not.  Exact: both sides are the canonical polynomials of :func:`pythagorean_reduce`.
+        The kernels then take Q_i, Q_j = E +- O with O the terms odd in p_y; ``make check`` states
+        the symmetry as a zero test.  None where no pair is mirrored."""
+        for i in range(3):
+            for j in range(i + 1, 3):
+                if sp.expand(self.Q[j] - self.Q[i].subs(beta, -beta)) == 0:
+                    return (i, j)
+        return None
+
+    @cached_property
     def leg_turns(self) -> list[tuple[sp.Expr, sp.Expr]]:
         """(dg_i/dalpha, dg_i/dbeta) of g_i = a_i . R b_i, per leg.  With p . R b_i = r b_iz (p is r
         times the z axis of frame 3), Q_i = r^2 + |a_i|^2 + |b_i|^2 + 2 r b_iz - 2 a_i . p - 2 g_i, and

@@ -12,6 +12,9 @@ geometry where it does not hold).
   M_i = p + b_iz R e_z - a_i - (dg_i/dalpha) R e_x / rho - (dg_i/dbeta) R e_y / r, set against the
   derivation's (1/2) dQ/dx T_A (jinv, jacobian, statics, both CLDK steps, ratios, manipulability,
   the dynamics and tool_jacobian take it).
+* The equilateral layout's mirror: where legs i and j are mirror images in y,
+  Q_j(p_x, p_y, p_z) = Q_i(p_x, -p_y, p_z), and the kernels take Q_i, Q_j = E +- O, O the terms
+  odd in p_y.
 * The tool point on the last wrist axis (t0 - c = L w_n): Rot_n fixes it, so tool_pose and
   tool_jacobian take P - W as L times the last axis in frame 0.
 * tool_ik's two regular branches: the minus branch's wrist angles that the kernel takes from the
@@ -50,6 +53,18 @@ def leg_length_identity(model: M.Model, planar: bool | None = None) -> Identity:
     else:
         name = "Q_i = r^2 + |a_i|^2 + |b_i|^2 + 2 r b_iz - 2 a_i . (p + R b_i) (p . R b_i = r b_iz; some b_iz != 0)"
     return Identity(name, ok, METHOD)
+
+
+def mirror_layout_identity(model: M.Model, pair: tuple[int, int]) -> Identity:
+    """Q_j(r, alpha, beta) = Q_i(r, alpha, -beta) for the legs (i, j) the kernels take as mirror
+    images (:attr:`derive.model.parallel.Model.mirrored_legs`)."""
+    i, j = pair
+    return Identity(
+        f"legs {i + 1} and {j + 1} mirrored in y: Q_{j + 1}(p_x, p_y, p_z) = Q_{i + 1}(p_x, -p_y, p_z), "
+        f"so Q_{i + 1}, Q_{j + 1} = E +- O with O odd in p_y",
+        is_zero(model.Q[j] - model.Q[i].subs(M.beta, -M.beta)),
+        METHOD,
+    )
 
 
 def gradient_identity(model: M.Model) -> Identity:
@@ -95,6 +110,8 @@ def lever_identity(m: Any, lever: Any = None) -> Identity:
 def structure_identities(deriv: M.Derivation) -> list[Identity]:
     """Every identity of the module docstring that this geometry's kernels use."""
     out = [leg_length_identity(deriv.numeric), gradient_identity(deriv.numeric)]
+    if deriv.numeric.mirrored_legs is not None:
+        out.append(mirror_layout_identity(deriv.numeric, deriv.numeric.mirrored_legs))
     geo = deriv.geometry
     if geo.has_machine and geo.wrist is not None:
         from ..machine.model import Machine

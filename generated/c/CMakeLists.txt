@@ -7,17 +7,17 @@
 #   p_of_x                  0    4    0    0    2    2    0
 #   x_of_p                  2    7    0    2    0    0    2
 #   rotation                0    4    0    0    2    2    0
-#   ik_x                   13   15    0    3    2    2    0
-#   ik_p                   15   20    2    5    0    0    0
-#   jinv_analytic          26   42    3    3    2    2    0
+#   ik_x                   10   12    0    3    2    2    0
+#   ik_p                   12   19    2    5    0    0    0
+#   jinv_analytic          23   39    3    3    2    2    0
 #   ta                      2   19    2    2    0    0    0
-#   jinv                   35   54    5    5    0    0    0
-#   jacobian               52   91    3    5    0    0    0
-#   statics                41   57    5    5    0    0    0
-#   cldk_step_inverse      73  106    3    5    0    0    0
-#   cldk_step_transpose    53   69    5    5    0    0    0
-#   ratios                 70  121    9    8    0    0    0
-#   manipulability        125  201   30   29    0    0    0
+#   jinv                   32   53    5    5    0    0    0
+#   jacobian               49   90    3    5    0    0    0
+#   statics                38   56    5    5    0    0    0
+#   cldk_step_inverse      70  105    3    5    0    0    0
+#   cldk_step_transpose    50   68    5    5    0    0    0
+#   ratios                 67  120    9    8    0    0    0
+#   manipulability        122  200   30   29    0    0    0
 #
 # The kinematics of the geometry "tricept" as a static library target `tricept`, for
 #   add_subdirectory(path/to/this/folder)

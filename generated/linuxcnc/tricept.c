@@ -8,17 +8,17 @@
  *   p_of_x                  0    4    0    0    2    2    0
  *   x_of_p                  2    7    0    2    0    0    2
  *   rotation                0    4    0    0    2    2    0
- *   ik_x                   13   15    0    3    2    2    0
- *   ik_p                   15   20    2    5    0    0    0
- *   jinv_analytic          26   42    3    3    2    2    0
+ *   ik_x                   10   12    0    3    2    2    0
+ *   ik_p                   12   19    2    5    0    0    0
+ *   jinv_analytic          23   39    3    3    2    2    0
  *   ta                      2   19    2    2    0    0    0
- *   jinv                   35   54    5    5    0    0    0
- *   jacobian               52   91    3    5    0    0    0
- *   statics                41   57    5    5    0    0    0
- *   cldk_step_inverse      73  106    3    5    0    0    0
- *   cldk_step_transpose    53   69    5    5    0    0    0
- *   ratios                 70  121    9    8    0    0    0
- *   manipulability        125  201   30   29    0    0    0
+ *   jinv                   32   53    5    5    0    0    0
+ *   jacobian               49   90    3    5    0    0    0
+ *   statics                38   56    5    5    0    0    0
+ *   cldk_step_inverse      70  105    3    5    0    0    0
+ *   cldk_step_transpose    50   68    5    5    0    0    0
+ *   ratios                 67  120    9    8    0    0    0
+ *   manipulability        122  200   30   29    0    0    0
  */
 #include "tricept.h"
 
@@ -182,15 +182,13 @@ tricept_status tricept_ik_x(const tricept_real x[3], tricept_real q[3])
     if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = cb*sa*x0;
-    const tricept_real t1 = (x0*x0);
-    const tricept_real t2 = -t1 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t3 = TRICEPT_R(17300.0)*ca;
-    const tricept_real t4 = TRICEPT_R(51900.0)*cb;
-    const tricept_real t5 = (TRICEPT_R(29964.478970941578)*sa*sb) + (TRICEPT_R(600.0)*sb*x0);
-    const tricept_real Q0 = (-TRICEPT_R(69200.0)*ca) - (TRICEPT_R(692.8203230275509)*t0) - t2;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*cb*sa*x0) - t2 - t3 - t4 - t5;
-    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*t0) + t1 - t3 - t4 + t5 + TRICEPT_R(129976.33333333333);
+    const tricept_real t0 = (x0*x0);
+    const tricept_real t1 = cb*sa*x0;
+    const tricept_real Qe = (-TRICEPT_R(17300.0)*ca) - (TRICEPT_R(51900.0)*cb) + t0 + (TRICEPT_R(346.41016151377545)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(29964.478970941578)*sa*sb) - (TRICEPT_R(600.0)*sb*x0);
+    const tricept_real Q0 = (-TRICEPT_R(69200.0)*ca) + t0 - (TRICEPT_R(692.8203230275509)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 >= TRICEPT_R(0.0)) && (Q1 >= TRICEPT_R(0.0)) && (Q2 >= TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
@@ -229,13 +227,11 @@ tricept_status tricept_ik_p(const tricept_real p[3], tricept_real q[3])
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
     const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = TRICEPT_R(17300.0)*t0;
-    const tricept_real t3 = TRICEPT_R(51900.0)*ir*rho;
-    const tricept_real t4 = (TRICEPT_R(29964.478970941578)*ir*irho*p0*p1) + (TRICEPT_R(600.0)*p1);
-    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t3 - t4;
-    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t3 + t4 + TRICEPT_R(129976.33333333333);
+    const tricept_real Qe = (-TRICEPT_R(51900.0)*ir*rho) + (TRICEPT_R(346.41016151377545)*p0) + r2 - (TRICEPT_R(17300.0)*t0) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(29964.478970941578)*ir*irho*p0*p1) - (TRICEPT_R(600.0)*p1);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) + r2 - (TRICEPT_R(69200.0)*t0) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 >= TRICEPT_R(0.0)) && (Q1 >= TRICEPT_R(0.0)) && (Q2 >= TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
@@ -274,44 +270,42 @@ tricept_status tricept_jinv_analytic(const tricept_real x[3], tricept_real JAinv
     if (!((x0 >= TRICEPT_R(930.0)) && (x0 <= TRICEPT_R(1530.0)) && (x1 >= TRICEPT_R(-1.0471975511965976)) && (x1 <= TRICEPT_R(1.0471975511965976)) && (x2 >= TRICEPT_R(-1.0471975511965976)) && (x2 <= TRICEPT_R(1.0471975511965976)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = cb*sa;
-    const tricept_real t1 = (x0*x0);
-    const tricept_real t2 = -t1 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t3 = TRICEPT_R(17300.0)*ca;
-    const tricept_real t4 = TRICEPT_R(51900.0)*cb;
-    const tricept_real t5 = sb*x0;
-    const tricept_real t6 = (TRICEPT_R(29964.478970941578)*sa*sb) + (TRICEPT_R(600.0)*t5);
-    const tricept_real t7 = TRICEPT_R(346.41016151377545)*t0;
-    const tricept_real Q0 = (-TRICEPT_R(69200.0)*ca) - (TRICEPT_R(692.8203230275509)*t0*x0) - t2;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*cb*sa*x0) - t2 - t3 - t4 - t6;
-    const tricept_real Q2 = t1 - t3 - t4 + t6 + (t7*x0) + TRICEPT_R(129976.33333333333);
+    const tricept_real t0 = (x0*x0);
+    const tricept_real t1 = cb*sa;
+    const tricept_real t2 = TRICEPT_R(346.41016151377545)*t1;
+    const tricept_real t3 = sb*x0;
+    const tricept_real Qe = (-TRICEPT_R(17300.0)*ca) - (TRICEPT_R(51900.0)*cb) + t0 + (t2*x0) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(29964.478970941578)*sa*sb) - (TRICEPT_R(600.0)*t3);
+    const tricept_real Q0 = (-TRICEPT_R(69200.0)*ca) + t0 - (TRICEPT_R(692.8203230275509)*t1*x0) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t8 = cb*x0;
-    const tricept_real t9 = ca*t8;
-    const tricept_real t10 = sa*t5;
-    const tricept_real t11 = TRICEPT_R(300.0)*sb;
-    const tricept_real t12 = (TRICEPT_R(173.20508075688772)*t0) + x0;
-    const tricept_real t13 = TRICEPT_R(14982.239485470789)*ca*sb;
-    const tricept_real t14 = (TRICEPT_R(8650.0)*sa) + (TRICEPT_R(173.20508075688772)*t9);
-    const tricept_real t15 = TRICEPT_R(173.20508075688772)*t10;
-    const tricept_real t16 = (TRICEPT_R(14982.239485470789)*t0) + (TRICEPT_R(300.0)*t8);
+    const tricept_real t4 = cb*x0;
+    const tricept_real t5 = ca*t4;
+    const tricept_real t6 = sa*t3;
+    const tricept_real t7 = TRICEPT_R(300.0)*sb;
+    const tricept_real t8 = (TRICEPT_R(173.20508075688772)*t1) + x0;
+    const tricept_real t9 = TRICEPT_R(14982.239485470789)*ca*sb;
+    const tricept_real t10 = (TRICEPT_R(8650.0)*sa) + (TRICEPT_R(173.20508075688772)*t5);
+    const tricept_real t11 = TRICEPT_R(173.20508075688772)*t6;
+    const tricept_real t12 = (TRICEPT_R(14982.239485470789)*t1) + (TRICEPT_R(300.0)*t4);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real out_JAinv0 = iq0*(-t7 + x0);
-    const tricept_real out_JAinv1 = iq0*((TRICEPT_R(34600.0)*sa) - (TRICEPT_R(346.41016151377545)*t9));
-    const tricept_real out_JAinv2 = TRICEPT_R(346.41016151377545)*iq0*t10;
-    const tricept_real out_JAinv3 = iq1*(-t11 + t12);
-    const tricept_real out_JAinv4 = iq1*(-t13 + t14);
-    const tricept_real out_JAinv5 = iq1*((TRICEPT_R(25950.0)*sb) - t15 - t16);
-    const tricept_real out_JAinv6 = iq2*(t11 + t12);
-    const tricept_real out_JAinv7 = iq2*(t13 + t14);
-    const tricept_real out_JAinv8 = iq2*((TRICEPT_R(25950.0)*sb) - t15 + t16);
+    const tricept_real out_JAinv0 = iq0*(-t2 + x0);
+    const tricept_real out_JAinv1 = iq0*((TRICEPT_R(34600.0)*sa) - (TRICEPT_R(346.41016151377545)*t5));
+    const tricept_real out_JAinv2 = TRICEPT_R(346.41016151377545)*iq0*t6;
+    const tricept_real out_JAinv3 = iq1*(-t7 + t8);
+    const tricept_real out_JAinv4 = iq1*(t10 - t9);
+    const tricept_real out_JAinv5 = iq1*((TRICEPT_R(25950.0)*sb) - t11 - t12);
+    const tricept_real out_JAinv6 = iq2*(t7 + t8);
+    const tricept_real out_JAinv7 = iq2*(t10 + t9);
+    const tricept_real out_JAinv8 = iq2*((TRICEPT_R(25950.0)*sb) - t11 + t12);
     if (!((((((out_JAinv0 - out_JAinv0) + (out_JAinv1 - out_JAinv1)) + ((out_JAinv2 - out_JAinv2) + (out_JAinv3 - out_JAinv3))) + (((out_JAinv4 - out_JAinv4) + (out_JAinv5 - out_JAinv5)) + ((out_JAinv6 - out_JAinv6) + (out_JAinv7 - out_JAinv7)))) + (out_JAinv8 - out_JAinv8)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
@@ -397,52 +391,50 @@ tricept_status tricept_jinv(const tricept_real p[3], tricept_real Jinv[9])
     if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = TRICEPT_R(17300.0)*t0;
-    const tricept_real t3 = ir*rho;
-    const tricept_real t4 = TRICEPT_R(51900.0)*t3;
-    const tricept_real t5 = irho*p0;
-    const tricept_real t6 = ir*p1;
-    const tricept_real t7 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t5*t6);
-    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t4 - t7;
-    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t4 + t7 + TRICEPT_R(129976.33333333333);
+    const tricept_real t0 = ir*rho;
+    const tricept_real t1 = irho*p2;
+    const tricept_real t2 = irho*p0;
+    const tricept_real t3 = ir*p1;
+    const tricept_real Qe = (TRICEPT_R(346.41016151377545)*p0) + r2 - (TRICEPT_R(51900.0)*t0) - (TRICEPT_R(17300.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(600.0)*p1) - (TRICEPT_R(29964.478970941578)*t2*t3);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) + r2 - (TRICEPT_R(69200.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t14 = p0 + TRICEPT_R(173.20508075688772);
+    const tricept_real t10 = p0 + TRICEPT_R(173.20508075688772);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real sin_a = t5;
-    const tricept_real t8 = irho*sin_a;
-    const tricept_real t9 = TRICEPT_R(8650.0)*t8;
-    const tricept_real cos_a = t0;
-    const tricept_real sin_b = t6;
-    const tricept_real t10 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
-    const tricept_real t11 = TRICEPT_R(25950.0)*ir*sin_b;
-    const tricept_real cos_b = t3;
-    const tricept_real t12 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
-    const tricept_real ga0 = -TRICEPT_R(34600.0)*t8;
-    const tricept_real ga1 = t10 - t9;
-    const tricept_real gb1 = -t11 + t12;
-    const tricept_real t13 = gb1*sin_b;
-    const tricept_real ga2 = -t10 - t9;
-    const tricept_real gb2 = -t11 - t12;
-    const tricept_real t15 = gb2*sin_b;
+    const tricept_real sin_a = t2;
+    const tricept_real t4 = irho*sin_a;
+    const tricept_real t5 = TRICEPT_R(8650.0)*t4;
+    const tricept_real cos_a = t1;
+    const tricept_real sin_b = t3;
+    const tricept_real t6 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
+    const tricept_real t7 = TRICEPT_R(25950.0)*ir*sin_b;
+    const tricept_real cos_b = t0;
+    const tricept_real t8 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
+    const tricept_real ga0 = -TRICEPT_R(34600.0)*t4;
+    const tricept_real ga1 = -t5 + t6;
+    const tricept_real gb1 = -t7 + t8;
+    const tricept_real t9 = gb1*sin_b;
+    const tricept_real ga2 = -t5 - t6;
+    const tricept_real gb2 = -t7 - t8;
+    const tricept_real t11 = gb2*sin_b;
     const tricept_real M0 = (-cos_a*ga0) + p0 + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
     const tricept_real M2 = (ga0*sin_a) + p2;
-    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t13) + t14;
+    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t9) + t10;
     const tricept_real M4 = (-cos_b*gb1) + p1 + TRICEPT_R(-300.0);
-    const tricept_real M5 = (cos_a*t13) + (ga1*sin_a) + p2;
-    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t15) + t14;
+    const tricept_real M5 = (cos_a*t9) + (ga1*sin_a) + p2;
+    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t11) + t10;
     const tricept_real M7 = (-cos_b*gb2) + p1 + TRICEPT_R(300.0);
-    const tricept_real M8 = (cos_a*t15) + (ga2*sin_a) + p2;
+    const tricept_real M8 = (cos_a*t11) + (ga2*sin_a) + p2;
     const tricept_real out_Jinv0 = M0*iq0;
     const tricept_real out_Jinv1 = M1*iq0;
     const tricept_real out_Jinv2 = M2*iq0;
@@ -489,53 +481,51 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
     if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = TRICEPT_R(17300.0)*t0;
-    const tricept_real t3 = ir*rho;
-    const tricept_real t4 = TRICEPT_R(51900.0)*t3;
-    const tricept_real t5 = irho*p0;
-    const tricept_real t6 = ir*p1;
-    const tricept_real t7 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t5*t6);
-    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t4 - t7;
-    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t4 + t7 + TRICEPT_R(129976.33333333333);
+    const tricept_real t0 = ir*rho;
+    const tricept_real t1 = irho*p2;
+    const tricept_real t2 = irho*p0;
+    const tricept_real t3 = ir*p1;
+    const tricept_real Qe = (TRICEPT_R(346.41016151377545)*p0) + r2 - (TRICEPT_R(51900.0)*t0) - (TRICEPT_R(17300.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(600.0)*p1) - (TRICEPT_R(29964.478970941578)*t2*t3);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) + r2 - (TRICEPT_R(69200.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t14 = p0 + TRICEPT_R(173.20508075688772);
+    const tricept_real t10 = p0 + TRICEPT_R(173.20508075688772);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
-    const tricept_real sin_a = t5;
-    const tricept_real t8 = irho*sin_a;
-    const tricept_real t9 = TRICEPT_R(8650.0)*t8;
-    const tricept_real cos_a = t0;
-    const tricept_real sin_b = t6;
-    const tricept_real t10 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
-    const tricept_real t11 = TRICEPT_R(25950.0)*ir*sin_b;
-    const tricept_real cos_b = t3;
-    const tricept_real t12 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
-    const tricept_real ga0 = -TRICEPT_R(34600.0)*t8;
-    const tricept_real ga1 = t10 - t9;
-    const tricept_real gb1 = -t11 + t12;
-    const tricept_real t13 = gb1*sin_b;
-    const tricept_real ga2 = -t10 - t9;
-    const tricept_real gb2 = -t11 - t12;
-    const tricept_real t15 = gb2*sin_b;
+    const tricept_real sin_a = t2;
+    const tricept_real t4 = irho*sin_a;
+    const tricept_real t5 = TRICEPT_R(8650.0)*t4;
+    const tricept_real cos_a = t1;
+    const tricept_real sin_b = t3;
+    const tricept_real t6 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
+    const tricept_real t7 = TRICEPT_R(25950.0)*ir*sin_b;
+    const tricept_real cos_b = t0;
+    const tricept_real t8 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
+    const tricept_real ga0 = -TRICEPT_R(34600.0)*t4;
+    const tricept_real ga1 = -t5 + t6;
+    const tricept_real gb1 = -t7 + t8;
+    const tricept_real t9 = gb1*sin_b;
+    const tricept_real ga2 = -t5 - t6;
+    const tricept_real gb2 = -t7 - t8;
+    const tricept_real t11 = gb2*sin_b;
     const tricept_real M0 = (-cos_a*ga0) + p0 + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
     const tricept_real M2 = (ga0*sin_a) + p2;
-    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t13) + t14;
+    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t9) + t10;
     const tricept_real M4 = (-cos_b*gb1) + p1 + TRICEPT_R(-300.0);
-    const tricept_real M5 = (cos_a*t13) + (ga1*sin_a) + p2;
-    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t15) + t14;
+    const tricept_real M5 = (cos_a*t9) + (ga1*sin_a) + p2;
+    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t11) + t10;
     const tricept_real M7 = (-cos_b*gb2) + p1 + TRICEPT_R(300.0);
-    const tricept_real t18 = (M3*M7) - (M4*M6);
-    const tricept_real M8 = (cos_a*t15) + (ga2*sin_a) + p2;
-    const tricept_real t16 = (M4*M8) - (M5*M7);
-    const tricept_real t17 = (-M3*M8) + (M5*M6);
-    const tricept_real det = (M0*t16) + (M1*t17) + (M2*t18);
+    const tricept_real t14 = (M3*M7) - (M4*M6);
+    const tricept_real M8 = (cos_a*t11) + (ga2*sin_a) + p2;
+    const tricept_real t12 = (M4*M8) - (M5*M7);
+    const tricept_real t13 = (-M3*M8) + (M5*M6);
+    const tricept_real det = (M0*t12) + (M1*t13) + (M2*t14);
     const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
     const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
     const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
@@ -543,18 +533,18 @@ tricept_status tricept_jacobian(const tricept_real p[3], tricept_real J[9])
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real t19 = idet*q0;
-    const tricept_real t20 = idet*q1;
-    const tricept_real t21 = idet*q2;
-    const tricept_real out_J0 = t16*t19;
-    const tricept_real out_J1 = t20*((-M1*M8) + (M2*M7));
-    const tricept_real out_J2 = t21*((M1*M5) - (M2*M4));
-    const tricept_real out_J3 = t17*t19;
-    const tricept_real out_J4 = t20*((M0*M8) - (M2*M6));
-    const tricept_real out_J5 = t21*((-M0*M5) + (M2*M3));
-    const tricept_real out_J6 = t18*t19;
-    const tricept_real out_J7 = t20*((-M0*M7) + (M1*M6));
-    const tricept_real out_J8 = t21*((M0*M4) - (M1*M3));
+    const tricept_real t15 = idet*q0;
+    const tricept_real t16 = idet*q1;
+    const tricept_real t17 = idet*q2;
+    const tricept_real out_J0 = t12*t15;
+    const tricept_real out_J1 = t16*((-M1*M8) + (M2*M7));
+    const tricept_real out_J2 = t17*((M1*M5) - (M2*M4));
+    const tricept_real out_J3 = t13*t15;
+    const tricept_real out_J4 = t16*((M0*M8) - (M2*M6));
+    const tricept_real out_J5 = t17*((-M0*M5) + (M2*M3));
+    const tricept_real out_J6 = t14*t15;
+    const tricept_real out_J7 = t16*((-M0*M7) + (M1*M6));
+    const tricept_real out_J8 = t17*((M0*M4) - (M1*M3));
     if (!((((((out_J0 - out_J0) + (out_J1 - out_J1)) + ((out_J2 - out_J2) + (out_J3 - out_J3))) + (((out_J4 - out_J4) + (out_J5 - out_J5)) + ((out_J6 - out_J6) + (out_J7 - out_J7)))) + (out_J8 - out_J8)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
@@ -598,52 +588,50 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = TRICEPT_R(17300.0)*t0;
-    const tricept_real t3 = ir*rho;
-    const tricept_real t4 = TRICEPT_R(51900.0)*t3;
-    const tricept_real t5 = irho*p0;
-    const tricept_real t6 = ir*p1;
-    const tricept_real t7 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t5*t6);
-    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t4 - t7;
-    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t4 + t7 + TRICEPT_R(129976.33333333333);
+    const tricept_real t0 = ir*rho;
+    const tricept_real t1 = irho*p2;
+    const tricept_real t2 = irho*p0;
+    const tricept_real t3 = ir*p1;
+    const tricept_real Qe = (TRICEPT_R(346.41016151377545)*p0) + r2 - (TRICEPT_R(51900.0)*t0) - (TRICEPT_R(17300.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(600.0)*p1) - (TRICEPT_R(29964.478970941578)*t2*t3);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) + r2 - (TRICEPT_R(69200.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t14 = p0 + TRICEPT_R(173.20508075688772);
+    const tricept_real t10 = p0 + TRICEPT_R(173.20508075688772);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real sin_a = t5;
-    const tricept_real t8 = irho*sin_a;
-    const tricept_real t9 = TRICEPT_R(8650.0)*t8;
-    const tricept_real cos_a = t0;
-    const tricept_real sin_b = t6;
-    const tricept_real t10 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
-    const tricept_real t11 = TRICEPT_R(25950.0)*ir*sin_b;
-    const tricept_real cos_b = t3;
-    const tricept_real t12 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
-    const tricept_real ga0 = -TRICEPT_R(34600.0)*t8;
-    const tricept_real ga1 = t10 - t9;
-    const tricept_real gb1 = -t11 + t12;
-    const tricept_real t13 = gb1*sin_b;
-    const tricept_real ga2 = -t10 - t9;
-    const tricept_real gb2 = -t11 - t12;
-    const tricept_real t15 = gb2*sin_b;
+    const tricept_real sin_a = t2;
+    const tricept_real t4 = irho*sin_a;
+    const tricept_real t5 = TRICEPT_R(8650.0)*t4;
+    const tricept_real cos_a = t1;
+    const tricept_real sin_b = t3;
+    const tricept_real t6 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
+    const tricept_real t7 = TRICEPT_R(25950.0)*ir*sin_b;
+    const tricept_real cos_b = t0;
+    const tricept_real t8 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
+    const tricept_real ga0 = -TRICEPT_R(34600.0)*t4;
+    const tricept_real ga1 = -t5 + t6;
+    const tricept_real gb1 = -t7 + t8;
+    const tricept_real t9 = gb1*sin_b;
+    const tricept_real ga2 = -t5 - t6;
+    const tricept_real gb2 = -t7 - t8;
+    const tricept_real t11 = gb2*sin_b;
     const tricept_real M0 = (-cos_a*ga0) + p0 + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
     const tricept_real M2 = (ga0*sin_a) + p2;
-    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t13) + t14;
+    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t9) + t10;
     const tricept_real M4 = (-cos_b*gb1) + p1 + TRICEPT_R(-300.0);
-    const tricept_real M5 = (cos_a*t13) + (ga1*sin_a) + p2;
-    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t15) + t14;
+    const tricept_real M5 = (cos_a*t9) + (ga1*sin_a) + p2;
+    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t11) + t10;
     const tricept_real M7 = (-cos_b*gb2) + p1 + TRICEPT_R(300.0);
-    const tricept_real M8 = (cos_a*t15) + (ga2*sin_a) + p2;
+    const tricept_real M8 = (cos_a*t11) + (ga2*sin_a) + p2;
     const tricept_real tq0 = iq0*tau0;
     const tricept_real tq1 = iq1*tau1;
     const tricept_real tq2 = iq2*tau2;
@@ -702,56 +690,54 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     if (!(dt > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = TRICEPT_R(17300.0)*t0;
-    const tricept_real t3 = ir*rho;
-    const tricept_real t4 = TRICEPT_R(51900.0)*t3;
-    const tricept_real t5 = irho*p0;
-    const tricept_real t6 = ir*p1;
-    const tricept_real t7 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t5*t6);
-    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t4 - t7;
-    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t4 + t7 + TRICEPT_R(129976.33333333333);
+    const tricept_real t0 = ir*rho;
+    const tricept_real t1 = irho*p2;
+    const tricept_real t2 = irho*p0;
+    const tricept_real t3 = ir*p1;
+    const tricept_real Qe = (TRICEPT_R(346.41016151377545)*p0) + r2 - (TRICEPT_R(51900.0)*t0) - (TRICEPT_R(17300.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(600.0)*p1) - (TRICEPT_R(29964.478970941578)*t2*t3);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) + r2 - (TRICEPT_R(69200.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t14 = p0 + TRICEPT_R(173.20508075688772);
+    const tricept_real t10 = p0 + TRICEPT_R(173.20508075688772);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real sin_a = t5;
-    const tricept_real t8 = irho*sin_a;
-    const tricept_real t9 = TRICEPT_R(8650.0)*t8;
-    const tricept_real cos_a = t0;
-    const tricept_real sin_b = t6;
-    const tricept_real t10 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
-    const tricept_real t11 = TRICEPT_R(25950.0)*ir*sin_b;
-    const tricept_real cos_b = t3;
-    const tricept_real t12 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
-    const tricept_real ga0 = -TRICEPT_R(34600.0)*t8;
-    const tricept_real ga1 = t10 - t9;
-    const tricept_real gb1 = -t11 + t12;
-    const tricept_real t13 = gb1*sin_b;
-    const tricept_real ga2 = -t10 - t9;
-    const tricept_real gb2 = -t11 - t12;
-    const tricept_real t15 = gb2*sin_b;
+    const tricept_real sin_a = t2;
+    const tricept_real t4 = irho*sin_a;
+    const tricept_real t5 = TRICEPT_R(8650.0)*t4;
+    const tricept_real cos_a = t1;
+    const tricept_real sin_b = t3;
+    const tricept_real t6 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
+    const tricept_real t7 = TRICEPT_R(25950.0)*ir*sin_b;
+    const tricept_real cos_b = t0;
+    const tricept_real t8 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
+    const tricept_real ga0 = -TRICEPT_R(34600.0)*t4;
+    const tricept_real ga1 = -t5 + t6;
+    const tricept_real gb1 = -t7 + t8;
+    const tricept_real t9 = gb1*sin_b;
+    const tricept_real ga2 = -t5 - t6;
+    const tricept_real gb2 = -t7 - t8;
+    const tricept_real t11 = gb2*sin_b;
     const tricept_real M0 = (-cos_a*ga0) + p0 + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
     const tricept_real M2 = (ga0*sin_a) + p2;
-    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t13) + t14;
+    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t9) + t10;
     const tricept_real M4 = (-cos_b*gb1) + p1 + TRICEPT_R(-300.0);
-    const tricept_real M5 = (cos_a*t13) + (ga1*sin_a) + p2;
-    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t15) + t14;
+    const tricept_real M5 = (cos_a*t9) + (ga1*sin_a) + p2;
+    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t11) + t10;
     const tricept_real M7 = (-cos_b*gb2) + p1 + TRICEPT_R(300.0);
-    const tricept_real t18 = (M3*M7) - (M4*M6);
-    const tricept_real M8 = (cos_a*t15) + (ga2*sin_a) + p2;
-    const tricept_real t16 = (M4*M8) - (M5*M7);
-    const tricept_real t17 = (-M3*M8) + (M5*M6);
-    const tricept_real det = (M0*t16) + (M1*t17) + (M2*t18);
+    const tricept_real t14 = (M3*M7) - (M4*M6);
+    const tricept_real M8 = (cos_a*t11) + (ga2*sin_a) + p2;
+    const tricept_real t12 = (M4*M8) - (M5*M7);
+    const tricept_real t13 = (-M3*M8) + (M5*M6);
+    const tricept_real det = (M0*t12) + (M1*t13) + (M2*t14);
     const tricept_real n0 = (M0*M0) + (M1*M1) + (M2*M2);
     const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
     const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
@@ -760,14 +746,14 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
     const tricept_real qw0 = q0*((K0*e0) + (K1*e1) + (K2*e2) + qd_dot0);
-    const tricept_real t19 = idet*qw0;
+    const tricept_real t15 = idet*qw0;
     const tricept_real qw1 = q1*((K3*e0) + (K4*e1) + (K5*e2) + qd_dot1);
-    const tricept_real t20 = idet*qw1;
+    const tricept_real t16 = idet*qw1;
     const tricept_real qw2 = q2*((K6*e0) + (K7*e1) + (K8*e2) + qd_dot2);
-    const tricept_real t21 = idet*qw2;
-    const tricept_real v0 = (t16*t19) + (t20*((-M1*M8) + (M2*M7))) + (t21*((M1*M5) - (M2*M4)));
-    const tricept_real v1 = (t17*t19) + (t20*((M0*M8) - (M2*M6))) + (t21*((-M0*M5) + (M2*M3)));
-    const tricept_real v2 = (t18*t19) + (t20*((-M0*M7) + (M1*M6))) + (t21*((M0*M4) - (M1*M3)));
+    const tricept_real t17 = idet*qw2;
+    const tricept_real v0 = (t12*t15) + (t16*((-M1*M8) + (M2*M7))) + (t17*((M1*M5) - (M2*M4)));
+    const tricept_real v1 = (t13*t15) + (t16*((M0*M8) - (M2*M6))) + (t17*((-M0*M5) + (M2*M3)));
+    const tricept_real v2 = (t14*t15) + (t16*((-M0*M7) + (M1*M6))) + (t17*((M0*M4) - (M1*M3)));
     const tricept_real out_p_next0 = (dt*v0) + p0;
     const tricept_real out_p_next1 = (dt*v1) + p1;
     const tricept_real out_p_next2 = (dt*v2) + p2;
@@ -829,21 +815,19 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     if (!(dt > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = TRICEPT_R(17300.0)*t0;
-    const tricept_real t3 = ir*rho;
-    const tricept_real t4 = TRICEPT_R(51900.0)*t3;
-    const tricept_real t5 = irho*p0;
-    const tricept_real t6 = ir*p1;
-    const tricept_real t7 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t5*t6);
-    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t4 - t7;
-    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t4 + t7 + TRICEPT_R(129976.33333333333);
+    const tricept_real t0 = ir*rho;
+    const tricept_real t1 = irho*p2;
+    const tricept_real t2 = irho*p0;
+    const tricept_real t3 = ir*p1;
+    const tricept_real Qe = (TRICEPT_R(346.41016151377545)*p0) + r2 - (TRICEPT_R(51900.0)*t0) - (TRICEPT_R(17300.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(600.0)*p1) - (TRICEPT_R(29964.478970941578)*t2*t3);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) + r2 - (TRICEPT_R(69200.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t14 = p0 + TRICEPT_R(173.20508075688772);
+    const tricept_real t10 = p0 + TRICEPT_R(173.20508075688772);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
@@ -853,31 +837,31 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
     const tricept_real e0 = -q0 + qd0;
     const tricept_real e1 = -q1 + qd1;
     const tricept_real e2 = -q2 + qd2;
-    const tricept_real sin_a = t5;
-    const tricept_real t8 = irho*sin_a;
-    const tricept_real t9 = TRICEPT_R(8650.0)*t8;
-    const tricept_real cos_a = t0;
-    const tricept_real sin_b = t6;
-    const tricept_real t10 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
-    const tricept_real t11 = TRICEPT_R(25950.0)*ir*sin_b;
-    const tricept_real cos_b = t3;
-    const tricept_real t12 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
-    const tricept_real ga0 = -TRICEPT_R(34600.0)*t8;
-    const tricept_real ga1 = t10 - t9;
-    const tricept_real gb1 = -t11 + t12;
-    const tricept_real t13 = gb1*sin_b;
-    const tricept_real ga2 = -t10 - t9;
-    const tricept_real gb2 = -t11 - t12;
-    const tricept_real t15 = gb2*sin_b;
+    const tricept_real sin_a = t2;
+    const tricept_real t4 = irho*sin_a;
+    const tricept_real t5 = TRICEPT_R(8650.0)*t4;
+    const tricept_real cos_a = t1;
+    const tricept_real sin_b = t3;
+    const tricept_real t6 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
+    const tricept_real t7 = TRICEPT_R(25950.0)*ir*sin_b;
+    const tricept_real cos_b = t0;
+    const tricept_real t8 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
+    const tricept_real ga0 = -TRICEPT_R(34600.0)*t4;
+    const tricept_real ga1 = -t5 + t6;
+    const tricept_real gb1 = -t7 + t8;
+    const tricept_real t9 = gb1*sin_b;
+    const tricept_real ga2 = -t5 - t6;
+    const tricept_real gb2 = -t7 - t8;
+    const tricept_real t11 = gb2*sin_b;
     const tricept_real M0 = (-cos_a*ga0) + p0 + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
     const tricept_real M2 = (ga0*sin_a) + p2;
-    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t13) + t14;
+    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t9) + t10;
     const tricept_real M4 = (-cos_b*gb1) + p1 + TRICEPT_R(-300.0);
-    const tricept_real M5 = (cos_a*t13) + (ga1*sin_a) + p2;
-    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t15) + t14;
+    const tricept_real M5 = (cos_a*t9) + (ga1*sin_a) + p2;
+    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t11) + t10;
     const tricept_real M7 = (-cos_b*gb2) + p1 + TRICEPT_R(300.0);
-    const tricept_real M8 = (cos_a*t15) + (ga2*sin_a) + p2;
+    const tricept_real M8 = (cos_a*t11) + (ga2*sin_a) + p2;
     const tricept_real Ke0 = iq0*((K0*e0) + (K1*e1) + (K2*e2));
     const tricept_real Ke1 = iq1*((K3*e0) + (K4*e1) + (K5*e2));
     const tricept_real Ke2 = iq2*((K6*e0) + (K7*e1) + (K8*e2));
@@ -943,52 +927,50 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t1 = irho*p2;
-    const tricept_real t2 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t3 = TRICEPT_R(17300.0)*t1;
-    const tricept_real t4 = ir*rho;
-    const tricept_real t5 = TRICEPT_R(51900.0)*t4;
-    const tricept_real t6 = irho*p0;
-    const tricept_real t7 = ir*p1;
-    const tricept_real t8 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t6*t7);
-    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t1) - t2;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t2 - t3 - t5 - t8;
-    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t3 - t5 + t8 + TRICEPT_R(129976.33333333333);
+    const tricept_real t1 = ir*rho;
+    const tricept_real t2 = irho*p2;
+    const tricept_real t3 = irho*p0;
+    const tricept_real t4 = ir*p1;
+    const tricept_real Qe = (TRICEPT_R(346.41016151377545)*p0) + r2 - (TRICEPT_R(51900.0)*t1) - (TRICEPT_R(17300.0)*t2) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(600.0)*p1) - (TRICEPT_R(29964.478970941578)*t3*t4);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) + r2 - (TRICEPT_R(69200.0)*t2) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t15 = p0 + TRICEPT_R(173.20508075688772);
+    const tricept_real t11 = p0 + TRICEPT_R(173.20508075688772);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real sin_a = t6;
-    const tricept_real t9 = irho*sin_a;
-    const tricept_real t10 = TRICEPT_R(8650.0)*t9;
-    const tricept_real cos_a = t1;
-    const tricept_real sin_b = t7;
-    const tricept_real t11 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
-    const tricept_real t12 = TRICEPT_R(25950.0)*ir*sin_b;
-    const tricept_real cos_b = t4;
-    const tricept_real t13 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
-    const tricept_real ga0 = -TRICEPT_R(34600.0)*t9;
-    const tricept_real ga1 = -t10 + t11;
-    const tricept_real gb1 = -t12 + t13;
-    const tricept_real t14 = gb1*sin_b;
-    const tricept_real ga2 = -t10 - t11;
-    const tricept_real gb2 = -t12 - t13;
-    const tricept_real t16 = gb2*sin_b;
+    const tricept_real sin_a = t3;
+    const tricept_real t5 = irho*sin_a;
+    const tricept_real t6 = TRICEPT_R(8650.0)*t5;
+    const tricept_real cos_a = t2;
+    const tricept_real sin_b = t4;
+    const tricept_real t7 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
+    const tricept_real t8 = TRICEPT_R(25950.0)*ir*sin_b;
+    const tricept_real cos_b = t1;
+    const tricept_real t9 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
+    const tricept_real ga0 = -TRICEPT_R(34600.0)*t5;
+    const tricept_real ga1 = -t6 + t7;
+    const tricept_real gb1 = -t8 + t9;
+    const tricept_real t10 = gb1*sin_b;
+    const tricept_real ga2 = -t6 - t7;
+    const tricept_real gb2 = -t8 - t9;
+    const tricept_real t12 = gb2*sin_b;
     const tricept_real M0 = (-cos_a*ga0) + p0 + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
     const tricept_real M2 = (ga0*sin_a) + p2;
-    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t14) + t15;
+    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t10) + t11;
     const tricept_real M4 = (-cos_b*gb1) + p1 + TRICEPT_R(-300.0);
-    const tricept_real M5 = (cos_a*t14) + (ga1*sin_a) + p2;
-    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t16) + t15;
+    const tricept_real M5 = (cos_a*t10) + (ga1*sin_a) + p2;
+    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t12) + t11;
     const tricept_real M7 = (-cos_b*gb2) + p1 + TRICEPT_R(300.0);
-    const tricept_real M8 = (cos_a*t16) + (ga2*sin_a) + p2;
+    const tricept_real M8 = (cos_a*t12) + (ga2*sin_a) + p2;
     const tricept_real Ji0 = M0*iq0;
     const tricept_real Ji1 = M1*iq0;
     const tricept_real Ji2 = M2*iq0;
@@ -997,30 +979,30 @@ tricept_status tricept_ratios(const tricept_real p[3], const tricept_real u[3], 
     const tricept_real Ji5 = M5*iq1;
     const tricept_real Ji6 = M6*iq2;
     const tricept_real Ji7 = M7*iq2;
-    const tricept_real t19 = (Ji3*Ji7) - (Ji4*Ji6);
+    const tricept_real t15 = (Ji3*Ji7) - (Ji4*Ji6);
     const tricept_real Ji8 = M8*iq2;
-    const tricept_real t17 = (Ji4*Ji8) - (Ji5*Ji7);
-    const tricept_real t18 = (-Ji3*Ji8) + (Ji5*Ji6);
-    const tricept_real det = (Ji0*t17) + (Ji1*t18) + (Ji2*t19);
+    const tricept_real t13 = (Ji4*Ji8) - (Ji5*Ji7);
+    const tricept_real t14 = (-Ji3*Ji8) + (Ji5*Ji6);
+    const tricept_real det = (Ji0*t13) + (Ji1*t14) + (Ji2*t15);
     const tricept_real n0 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
     const tricept_real n1 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
     const tricept_real n2 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
     if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
-    const tricept_real t23 = TRICEPT_SQRT(uu);
+    const tricept_real t19 = TRICEPT_SQRT(uu);
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real t20 = idet*w0;
-    const tricept_real t21 = idet*w1;
-    const tricept_real t22 = idet*w2;
+    const tricept_real t16 = idet*w0;
+    const tricept_real t17 = idet*w1;
+    const tricept_real t18 = idet*w2;
     const tricept_real Jiu0 = (Ji0*w0) + (Ji1*w1) + (Ji2*w2);
     const tricept_real Jiu1 = (Ji3*w0) + (Ji4*w1) + (Ji5*w2);
     const tricept_real Jiu2 = (Ji6*w0) + (Ji7*w1) + (Ji8*w2);
-    const tricept_real Jtu0 = (t17*t20) + (t18*t21) + (t19*t22);
-    const tricept_real Jtu1 = (t20*((-Ji1*Ji8) + (Ji2*Ji7))) + (t21*((Ji0*Ji8) - (Ji2*Ji6))) + (t22*((-Ji0*Ji7) + (Ji1*Ji6)));
-    const tricept_real Jtu2 = (t20*((Ji1*Ji5) - (Ji2*Ji4))) + (t21*((-Ji0*Ji5) + (Ji2*Ji3))) + (t22*((Ji0*Ji4) - (Ji1*Ji3)));
-    const tricept_real out_nu0 = t23/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
-    const tricept_real out_phi0 = t23/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
+    const tricept_real Jtu0 = (t13*t16) + (t14*t17) + (t15*t18);
+    const tricept_real Jtu1 = (t16*((-Ji1*Ji8) + (Ji2*Ji7))) + (t17*((Ji0*Ji8) - (Ji2*Ji6))) + (t18*((-Ji0*Ji7) + (Ji1*Ji6)));
+    const tricept_real Jtu2 = (t16*((Ji1*Ji5) - (Ji2*Ji4))) + (t17*((-Ji0*Ji5) + (Ji2*Ji3))) + (t18*((Ji0*Ji4) - (Ji1*Ji3)));
+    const tricept_real out_nu0 = t19/TRICEPT_SQRT((Jiu0*Jiu0) + (Jiu1*Jiu1) + (Jiu2*Jiu2));
+    const tricept_real out_phi0 = t19/TRICEPT_SQRT((Jtu0*Jtu0) + (Jtu1*Jtu1) + (Jtu2*Jtu2));
     if (!(((out_nu0 - out_nu0) + (out_phi0 - out_phi0)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
@@ -1051,204 +1033,202 @@ tricept_status tricept_manipulability(const tricept_real p[3], tricept_real *w, 
     if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    const tricept_real t0 = irho*p2;
-    const tricept_real t1 = -r2 + TRICEPT_R(-129976.33333333333);
-    const tricept_real t2 = TRICEPT_R(17300.0)*t0;
-    const tricept_real t3 = ir*rho;
-    const tricept_real t4 = TRICEPT_R(51900.0)*t3;
-    const tricept_real t5 = irho*p0;
-    const tricept_real t6 = ir*p1;
-    const tricept_real t7 = (TRICEPT_R(600.0)*p1) + (TRICEPT_R(29964.478970941578)*t5*t6);
-    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) - (TRICEPT_R(69200.0)*t0) - t1;
-    const tricept_real Q1 = (TRICEPT_R(346.41016151377545)*p0) - t1 - t2 - t4 - t7;
-    const tricept_real Q2 = (TRICEPT_R(346.41016151377545)*p0) + r2 - t2 - t4 + t7 + TRICEPT_R(129976.33333333333);
+    const tricept_real t0 = ir*rho;
+    const tricept_real t1 = irho*p2;
+    const tricept_real t2 = irho*p0;
+    const tricept_real t3 = ir*p1;
+    const tricept_real Qe = (TRICEPT_R(346.41016151377545)*p0) + r2 - (TRICEPT_R(51900.0)*t0) - (TRICEPT_R(17300.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Qo = (-TRICEPT_R(600.0)*p1) - (TRICEPT_R(29964.478970941578)*t2*t3);
+    const tricept_real Q0 = (-TRICEPT_R(692.8203230275509)*p0) + r2 - (TRICEPT_R(69200.0)*t1) + TRICEPT_R(129976.33333333333);
+    const tricept_real Q1 = Qe + Qo;
+    const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
-    const tricept_real t14 = p0 + TRICEPT_R(173.20508075688772);
+    const tricept_real t10 = p0 + TRICEPT_R(173.20508075688772);
     const tricept_real q0 = TRICEPT_SQRT(Q0);
     const tricept_real q1 = TRICEPT_SQRT(Q1);
     const tricept_real q2 = TRICEPT_SQRT(Q2);
     const tricept_real iq0 = TRICEPT_R(1.0)/q0;
     const tricept_real iq1 = TRICEPT_R(1.0)/q1;
     const tricept_real iq2 = TRICEPT_R(1.0)/q2;
-    const tricept_real sin_a = t5;
-    const tricept_real t8 = irho*sin_a;
-    const tricept_real t9 = TRICEPT_R(8650.0)*t8;
-    const tricept_real cos_a = t0;
-    const tricept_real sin_b = t6;
-    const tricept_real t10 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
-    const tricept_real t11 = TRICEPT_R(25950.0)*ir*sin_b;
-    const tricept_real cos_b = t3;
-    const tricept_real t12 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
-    const tricept_real ga0 = -TRICEPT_R(34600.0)*t8;
-    const tricept_real ga1 = t10 - t9;
-    const tricept_real gb1 = -t11 + t12;
-    const tricept_real t13 = gb1*sin_b;
-    const tricept_real ga2 = -t10 - t9;
-    const tricept_real gb2 = -t11 - t12;
-    const tricept_real t15 = gb2*sin_b;
+    const tricept_real sin_a = t2;
+    const tricept_real t4 = irho*sin_a;
+    const tricept_real t5 = TRICEPT_R(8650.0)*t4;
+    const tricept_real cos_a = t1;
+    const tricept_real sin_b = t3;
+    const tricept_real t6 = TRICEPT_R(14982.239485470789)*cos_a*irho*sin_b;
+    const tricept_real t7 = TRICEPT_R(25950.0)*ir*sin_b;
+    const tricept_real cos_b = t0;
+    const tricept_real t8 = TRICEPT_R(14982.239485470789)*cos_b*ir*sin_a;
+    const tricept_real ga0 = -TRICEPT_R(34600.0)*t4;
+    const tricept_real ga1 = -t5 + t6;
+    const tricept_real gb1 = -t7 + t8;
+    const tricept_real t9 = gb1*sin_b;
+    const tricept_real ga2 = -t5 - t6;
+    const tricept_real gb2 = -t7 - t8;
+    const tricept_real t11 = gb2*sin_b;
     const tricept_real M0 = (-cos_a*ga0) + p0 + TRICEPT_R(-346.41016151377545);
     const tricept_real M1 = p1;
     const tricept_real M2 = (ga0*sin_a) + p2;
-    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t13) + t14;
+    const tricept_real M3 = (-cos_a*ga1) + (sin_a*t9) + t10;
     const tricept_real M4 = (-cos_b*gb1) + p1 + TRICEPT_R(-300.0);
-    const tricept_real M5 = (cos_a*t13) + (ga1*sin_a) + p2;
-    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t15) + t14;
+    const tricept_real M5 = (cos_a*t9) + (ga1*sin_a) + p2;
+    const tricept_real M6 = (-cos_a*ga2) + (sin_a*t11) + t10;
     const tricept_real M7 = (-cos_b*gb2) + p1 + TRICEPT_R(300.0);
-    const tricept_real M8 = (cos_a*t15) + (ga2*sin_a) + p2;
+    const tricept_real M8 = (cos_a*t11) + (ga2*sin_a) + p2;
     const tricept_real Ji0 = M0*iq0;
     const tricept_real Ji1 = M1*iq0;
     const tricept_real Ji2 = M2*iq0;
-    const tricept_real t16 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
+    const tricept_real t12 = (Ji0*Ji0) + (Ji1*Ji1) + (Ji2*Ji2);
     const tricept_real Ji3 = M3*iq1;
     const tricept_real Ji4 = M4*iq1;
     const tricept_real Ji5 = M5*iq1;
-    const tricept_real t17 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
+    const tricept_real t13 = (Ji3*Ji3) + (Ji4*Ji4) + (Ji5*Ji5);
     const tricept_real Ji6 = M6*iq2;
     const tricept_real Ji7 = M7*iq2;
     const tricept_real Ji8 = M8*iq2;
-    const tricept_real t18 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
+    const tricept_real t14 = (Ji6*Ji6) + (Ji7*Ji7) + (Ji8*Ji8);
     const tricept_real det = (Ji0*((Ji4*Ji8) - (Ji5*Ji7))) + (Ji1*((-Ji3*Ji8) + (Ji5*Ji6))) + (Ji2*((Ji3*Ji7) - (Ji4*Ji6)));
-    const tricept_real n0 = t16;
-    const tricept_real n1 = t17;
-    const tricept_real n2 = t18;
+    const tricept_real n0 = t12;
+    const tricept_real n1 = t13;
+    const tricept_real n2 = t14;
     if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
-    const tricept_real g00 = t16;
+    const tricept_real g00 = t12;
     const tricept_real g01 = (Ji0*Ji3) + (Ji1*Ji4) + (Ji2*Ji5);
     const tricept_real g02 = (Ji0*Ji6) + (Ji1*Ji7) + (Ji2*Ji8);
-    const tricept_real g11 = t17;
+    const tricept_real g11 = t13;
     const tricept_real g12 = (Ji3*Ji6) + (Ji4*Ji7) + (Ji5*Ji8);
-    const tricept_real g22 = t18;
+    const tricept_real g22 = t14;
     const tricept_real jd001 = -g00 + g11;
     const tricept_real jh001 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01*g01)) + (jd001*jd001));
     const tricept_real jden001 = jd001 + ((jd001 >= TRICEPT_R(0.0)) ? (jh001) : (-jh001));
     const tricept_real jt001 = TRICEPT_R(2.0)*g01*((jden001 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden001) : (TRICEPT_R(1.0)));
-    const tricept_real t19 = g01*jt001;
+    const tricept_real t15 = g01*jt001;
     const tricept_real jc001 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt001*jt001) + TRICEPT_R(1.0));
     const tricept_real js001 = jc001*jt001;
-    const tricept_real g00_001 = g00 - t19;
-    const tricept_real g11_001 = g11 + t19;
+    const tricept_real g00_001 = g00 - t15;
+    const tricept_real g11_001 = g11 + t15;
     const tricept_real g02_001 = (g02*jc001) - (g12*js001);
     const tricept_real g12_001 = (g02*js001) + (g12*jc001);
     const tricept_real jd002 = -g00_001 + g22;
     const tricept_real jh002 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_001*g02_001)) + (jd002*jd002));
     const tricept_real jden002 = jd002 + ((jd002 >= TRICEPT_R(0.0)) ? (jh002) : (-jh002));
     const tricept_real jt002 = TRICEPT_R(2.0)*g02_001*((jden002 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden002) : (TRICEPT_R(1.0)));
-    const tricept_real t20 = g02_001*jt002;
+    const tricept_real t16 = g02_001*jt002;
     const tricept_real jc002 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt002*jt002) + TRICEPT_R(1.0));
     const tricept_real js002 = jc002*jt002;
-    const tricept_real g00_002 = g00_001 - t20;
-    const tricept_real g22_002 = g22 + t20;
+    const tricept_real g00_002 = g00_001 - t16;
+    const tricept_real g22_002 = g22 + t16;
     const tricept_real g01_002 = -g12_001*js002;
     const tricept_real g12_002 = g12_001*jc002;
     const tricept_real jd012 = -g11_001 + g22_002;
     const tricept_real jh012 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_002*g12_002)) + (jd012*jd012));
     const tricept_real jden012 = jd012 + ((jd012 >= TRICEPT_R(0.0)) ? (jh012) : (-jh012));
     const tricept_real jt012 = TRICEPT_R(2.0)*g12_002*((jden012 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden012) : (TRICEPT_R(1.0)));
-    const tricept_real t21 = g12_002*jt012;
+    const tricept_real t17 = g12_002*jt012;
     const tricept_real jc012 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt012*jt012) + TRICEPT_R(1.0));
     const tricept_real js012 = jc012*jt012;
-    const tricept_real g11_012 = g11_001 - t21;
-    const tricept_real g22_012 = g22_002 + t21;
+    const tricept_real g11_012 = g11_001 - t17;
+    const tricept_real g22_012 = g22_002 + t17;
     const tricept_real g01_012 = g01_002*jc012;
     const tricept_real g02_012 = g01_002*js012;
     const tricept_real jd101 = -g00_002 + g11_012;
     const tricept_real jh101 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01_012*g01_012)) + (jd101*jd101));
     const tricept_real jden101 = jd101 + ((jd101 >= TRICEPT_R(0.0)) ? (jh101) : (-jh101));
     const tricept_real jt101 = TRICEPT_R(2.0)*g01_012*((jden101 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden101) : (TRICEPT_R(1.0)));
-    const tricept_real t22 = g01_012*jt101;
+    const tricept_real t18 = g01_012*jt101;
     const tricept_real jc101 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt101*jt101) + TRICEPT_R(1.0));
     const tricept_real js101 = jc101*jt101;
-    const tricept_real g00_101 = g00_002 - t22;
-    const tricept_real g11_101 = g11_012 + t22;
+    const tricept_real g00_101 = g00_002 - t18;
+    const tricept_real g11_101 = g11_012 + t18;
     const tricept_real g02_101 = g02_012*jc101;
     const tricept_real g12_101 = g02_012*js101;
     const tricept_real jd102 = -g00_101 + g22_012;
     const tricept_real jh102 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_101*g02_101)) + (jd102*jd102));
     const tricept_real jden102 = jd102 + ((jd102 >= TRICEPT_R(0.0)) ? (jh102) : (-jh102));
     const tricept_real jt102 = TRICEPT_R(2.0)*g02_101*((jden102 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden102) : (TRICEPT_R(1.0)));
-    const tricept_real t23 = g02_101*jt102;
+    const tricept_real t19 = g02_101*jt102;
     const tricept_real jc102 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt102*jt102) + TRICEPT_R(1.0));
     const tricept_real js102 = jc102*jt102;
-    const tricept_real g00_102 = g00_101 - t23;
-    const tricept_real g22_102 = g22_012 + t23;
+    const tricept_real g00_102 = g00_101 - t19;
+    const tricept_real g22_102 = g22_012 + t19;
     const tricept_real g01_102 = -g12_101*js102;
     const tricept_real g12_102 = g12_101*jc102;
     const tricept_real jd112 = -g11_101 + g22_102;
     const tricept_real jh112 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_102*g12_102)) + (jd112*jd112));
     const tricept_real jden112 = jd112 + ((jd112 >= TRICEPT_R(0.0)) ? (jh112) : (-jh112));
     const tricept_real jt112 = TRICEPT_R(2.0)*g12_102*((jden112 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden112) : (TRICEPT_R(1.0)));
-    const tricept_real t24 = g12_102*jt112;
+    const tricept_real t20 = g12_102*jt112;
     const tricept_real jc112 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt112*jt112) + TRICEPT_R(1.0));
     const tricept_real js112 = jc112*jt112;
-    const tricept_real g11_112 = g11_101 - t24;
-    const tricept_real g22_112 = g22_102 + t24;
+    const tricept_real g11_112 = g11_101 - t20;
+    const tricept_real g22_112 = g22_102 + t20;
     const tricept_real g01_112 = g01_102*jc112;
     const tricept_real g02_112 = g01_102*js112;
     const tricept_real jd201 = -g00_102 + g11_112;
     const tricept_real jh201 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01_112*g01_112)) + (jd201*jd201));
     const tricept_real jden201 = jd201 + ((jd201 >= TRICEPT_R(0.0)) ? (jh201) : (-jh201));
     const tricept_real jt201 = TRICEPT_R(2.0)*g01_112*((jden201 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden201) : (TRICEPT_R(1.0)));
-    const tricept_real t25 = g01_112*jt201;
+    const tricept_real t21 = g01_112*jt201;
     const tricept_real jc201 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt201*jt201) + TRICEPT_R(1.0));
     const tricept_real js201 = jc201*jt201;
-    const tricept_real g00_201 = g00_102 - t25;
-    const tricept_real g11_201 = g11_112 + t25;
+    const tricept_real g00_201 = g00_102 - t21;
+    const tricept_real g11_201 = g11_112 + t21;
     const tricept_real g02_201 = g02_112*jc201;
     const tricept_real g12_201 = g02_112*js201;
     const tricept_real jd202 = -g00_201 + g22_112;
     const tricept_real jh202 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_201*g02_201)) + (jd202*jd202));
     const tricept_real jden202 = jd202 + ((jd202 >= TRICEPT_R(0.0)) ? (jh202) : (-jh202));
     const tricept_real jt202 = TRICEPT_R(2.0)*g02_201*((jden202 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden202) : (TRICEPT_R(1.0)));
-    const tricept_real t26 = g02_201*jt202;
+    const tricept_real t22 = g02_201*jt202;
     const tricept_real jc202 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt202*jt202) + TRICEPT_R(1.0));
     const tricept_real js202 = jc202*jt202;
-    const tricept_real g00_202 = g00_201 - t26;
-    const tricept_real g22_202 = g22_112 + t26;
+    const tricept_real g00_202 = g00_201 - t22;
+    const tricept_real g22_202 = g22_112 + t22;
     const tricept_real g01_202 = -g12_201*js202;
     const tricept_real g12_202 = g12_201*jc202;
     const tricept_real jd212 = -g11_201 + g22_202;
     const tricept_real jh212 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_202*g12_202)) + (jd212*jd212));
     const tricept_real jden212 = jd212 + ((jd212 >= TRICEPT_R(0.0)) ? (jh212) : (-jh212));
     const tricept_real jt212 = TRICEPT_R(2.0)*g12_202*((jden212 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden212) : (TRICEPT_R(1.0)));
-    const tricept_real t27 = g12_202*jt212;
+    const tricept_real t23 = g12_202*jt212;
     const tricept_real jc212 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt212*jt212) + TRICEPT_R(1.0));
     const tricept_real js212 = jc212*jt212;
-    const tricept_real g11_212 = g11_201 - t27;
-    const tricept_real g22_212 = g22_202 + t27;
+    const tricept_real g11_212 = g11_201 - t23;
+    const tricept_real g22_212 = g22_202 + t23;
     const tricept_real g01_212 = g01_202*jc212;
     const tricept_real g02_212 = g01_202*js212;
     const tricept_real jd301 = -g00_202 + g11_212;
     const tricept_real jh301 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g01_212*g01_212)) + (jd301*jd301));
     const tricept_real jden301 = jd301 + ((jd301 >= TRICEPT_R(0.0)) ? (jh301) : (-jh301));
     const tricept_real jt301 = TRICEPT_R(2.0)*g01_212*((jden301 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden301) : (TRICEPT_R(1.0)));
-    const tricept_real t28 = g01_212*jt301;
+    const tricept_real t24 = g01_212*jt301;
     const tricept_real jc301 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt301*jt301) + TRICEPT_R(1.0));
     const tricept_real js301 = jc301*jt301;
-    const tricept_real g00_301 = g00_202 - t28;
-    const tricept_real g11_301 = g11_212 + t28;
+    const tricept_real g00_301 = g00_202 - t24;
+    const tricept_real g11_301 = g11_212 + t24;
     const tricept_real g02_301 = g02_212*jc301;
     const tricept_real g12_301 = g02_212*js301;
     const tricept_real jd302 = -g00_301 + g22_212;
     const tricept_real jh302 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g02_301*g02_301)) + (jd302*jd302));
     const tricept_real jden302 = jd302 + ((jd302 >= TRICEPT_R(0.0)) ? (jh302) : (-jh302));
     const tricept_real jt302 = TRICEPT_R(2.0)*g02_301*((jden302 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden302) : (TRICEPT_R(1.0)));
-    const tricept_real t29 = g02_301*jt302;
+    const tricept_real t25 = g02_301*jt302;
     const tricept_real jc302 = TRICEPT_R(1.0)/TRICEPT_SQRT((jt302*jt302) + TRICEPT_R(1.0));
-    const tricept_real g00_302 = g00_301 - t29;
-    const tricept_real g22_302 = g22_212 + t29;
+    const tricept_real g00_302 = g00_301 - t25;
+    const tricept_real g22_302 = g22_212 + t25;
     const tricept_real g12_302 = g12_301*jc302;
     const tricept_real jd312 = -g11_301 + g22_302;
     const tricept_real jh312 = TRICEPT_SQRT((TRICEPT_R(4.0)*(g12_302*g12_302)) + (jd312*jd312));
     const tricept_real jden312 = jd312 + ((jd312 >= TRICEPT_R(0.0)) ? (jh312) : (-jh312));
     const tricept_real jt312 = TRICEPT_R(2.0)*g12_302*((jden312 != TRICEPT_R(0.0)) ? (TRICEPT_R(1.0)/jden312) : (TRICEPT_R(1.0)));
-    const tricept_real t30 = g12_302*jt312;
-    const tricept_real g11_312 = g11_301 - t30;
-    const tricept_real g22_312 = g22_302 + t30;
+    const tricept_real t26 = g12_302*jt312;
+    const tricept_real g11_312 = g11_301 - t26;
+    const tricept_real g22_312 = g22_302 + t26;
     const tricept_real lmin01 = ((g00_302 <= g11_312) ? (g00_302) : (g11_312));
     const tricept_real lmax01 = ((g00_302 >= g11_312) ? (g00_302) : (g11_312));
     const tricept_real lmin = ((g22_312 >= lmin01) ? (lmin01) : (g22_312));
