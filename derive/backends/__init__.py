@@ -32,7 +32,7 @@ def render(ctx: RenderContext, only: Collection[str] | None = None) -> dict[str,
     for backend in discover():
         if (only is None and getattr(backend, "DEFAULT", True)) or (only is not None and backend.NAME in only):
             try:
-                files.update(backend.render(ctx))
+                files.update(ctx.files_of(backend))
             except NotServed:
                 if only is not None:  # its own command says why (exit 2, naming the key)
                     raise

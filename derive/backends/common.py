@@ -3,6 +3,7 @@ lowered kernel that the templates read."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,18 @@ class RenderContext:
     # the generated Python kernels, imported, for a backend that evaluates them (LinuxCNC's limits
     # and axis box): the pipeline supplies them, so that no backend runs another's output itself
     numeric: object = None
+    # each backend's files, rendered once per context (the LinuxCNC backend copies the C backend's
+    # files, the pipeline imports the Python backend's module), and the CPU seconds each render took
+    rendered: dict[str, dict[str, str | bytes]] = field(default_factory=dict, repr=False)
+    seconds: dict[str, float] = field(default_factory=dict, repr=False)
+
+    def files_of(self, backend: Any) -> dict[str, str | bytes]:
+        """``backend.render(self)``, rendered on the first call and remembered (a copy each time)."""
+        if backend.NAME not in self.rendered:
+            t0 = time.process_time()
+            self.rendered[backend.NAME] = backend.render(self)
+            self.seconds[backend.NAME] = time.process_time() - t0
+        return dict(self.rendered[backend.NAME])
 
     @property
     def by_name(self) -> dict[str, Lowered]:

@@ -90,7 +90,7 @@ def render(ctx: RenderContext) -> dict[str, bytes]:
         if ctx.numeric is None:
             raise ValueError("the LinuxCNC backend reads the generated Python kernels from the render context")
         files = folder(
-            ctx.geo, {k: as_bytes(v) for k, v in c.render(ctx).items()}, ctx.numeric, ctx.template_context([])
+            ctx.geo, {k: as_bytes(v) for k, v in ctx.files_of(c).items()}, ctx.numeric, ctx.template_context([])
         )
     except whole.NotConfigurable as exc:
         raise NotServed(exc.key, exc.problem, exc.source) from None
