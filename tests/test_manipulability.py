@@ -313,6 +313,32 @@ def test_committed_figures_belong_to_the_committed_kernels(hp1):
     assert figures.stale(GENERATED, hp1, module + "# changed\n") != []
 
 
+def test_regenerate_carries_over_only_the_figures_a_fresh_drawing_would_write(hp1, tmp_path):
+    """up_to_date hands regenerate the folder's files only when they are the committed figures of
+    exactly these kernels: another kernel module, a changed, missing or extra file, or a manifest
+    not byte for byte the one drawing writes, and they are drawn again."""
+    import shutil
+
+    module = (GENERATED / "python" / "tricept.py").read_text(encoding="utf-8")
+    folder = tmp_path / "figures"
+    shutil.copytree(GENERATED / "figures", folder)
+    kept = figures.up_to_date(tmp_path, hp1, module)
+    assert kept is not None and kept == {p.name: p.read_bytes() for p in (GENERATED / "figures").iterdir()}
+    assert figures.up_to_date(tmp_path, hp1, module + "# changed\n") is None
+    png = folder / "fig2_workspace.png"
+    (folder / "extra.png").write_bytes(png.read_bytes())
+    assert figures.up_to_date(tmp_path, hp1, module) is None
+    (folder / "extra.png").unlink()
+    png.write_bytes(png.read_bytes() + b"\0")
+    assert figures.up_to_date(tmp_path, hp1, module) is None
+    shutil.copy(GENERATED / "figures" / png.name, png)
+    man = folder / "manifest.json"
+    man.write_text(json.dumps(json.loads(man.read_text(encoding="utf-8"))) + "\n", encoding="utf-8")
+    assert figures.up_to_date(tmp_path, hp1, module) is None  # same content, other bytes
+    man.unlink()
+    assert figures.up_to_date(tmp_path, hp1, module) is None
+
+
 def test_reference_inverse_condition_against_mpmath_svd(py_kernels):
     """verify's closed-form reference for 1/cond against mpmath's SVD, on the axis (two equal
     singular values), at a corner and at random matrices; both at 40 digits."""

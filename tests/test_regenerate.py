@@ -95,7 +95,9 @@ def test_regenerate_names_each_hand_edited_file_it_replaces(tmp_path):
     }
     for rel, data in edited.items():
         (out / rel).write_bytes(data)
-    res = run_cli("regenerate", "--out", out, "--no-figures")
+    phases = tmp_path / "phases.json"
+    assert run_cli("regenerate", "--out", out, "--phases", out / "phases.json").returncode == 2  # OUT is replaced
+    res = run_cli("regenerate", "--out", out, "--no-figures", "--phases", phases)
     assert res.returncode == 0, res.stderr
     notes = res.stderr.splitlines()
     assert len(notes) == 2 and all(
@@ -104,6 +106,12 @@ def test_regenerate_names_each_hand_edited_file_it_replaces(tmp_path):
     assert str(out / "c" / "tricept.c") in notes[0] and str(out / "linuxcnc" / "tricept.hal") in notes[1]
     assert _tree(out) == {**_tree(GENERATED), "figures/fig6_ellipses.png": edited["figures/fig6_ellipses.png"]}
     assert output.edited_by_hand(out, skip=("figures",)) == []
+    # --phases: the CPU seconds of each stage of this run, which add up to at most the whole
+    record = json.loads(phases.read_text(encoding="utf-8"))
+    assert record["made_by"] == output.MARKER and record["figures"] == "kept"
+    cpu = record["cpu_s"]
+    assert {"derivation and the kernels' IR", "lowering (CSE, scheduling)", "backend c", "backend linuxcnc"} <= set(cpu)
+    assert all(s >= 0 for s in cpu.values()) and 0 < sum(cpu.values()) <= record["total_cpu_s"] + 0.01
 
 
 def test_a_failed_write_leaves_the_folder_as_it_was(tmp_path, monkeypatch, hp1_generated):

@@ -2,12 +2,14 @@
 Python kernels into ``<out>/figures/`` (matplotlib, Agg, fixed dpi, no timestamps: the PNGs are
 byte-stable for the pinned matplotlib and pillow).
 
-The folder belongs to this module: ``python -m derive regenerate`` keeps it when it swaps the
-kernels in and then redraws it; ``python -m derive figures`` redraws it alone.  Its
-``manifest.json`` names the sha256 of the kernel module the figures were drawn from, so that
-``check`` can tell stale figures without drawing them, and records per figure the radii
-(``r_mm``), fixed poses (``p_mm``) and planes z (``z_mm``) it was drawn at.  The data are in
-:mod:`derive.studies.manipulability`.
+The folder belongs to this module: ``python -m derive regenerate`` draws it from the new kernels
+before it swaps them in, unless the folder it replaces holds figures drawn from exactly these
+kernels (:func:`up_to_date`), which it carries over; ``python -m derive figures`` redraws it
+alone.  Its ``manifest.json`` names everything the figures are drawn from (:func:`drawn_from`:
+the sha256 of the kernel module, the geometry, the modules that compute and draw them, and the
+versions of the libraries they call), so that ``check`` can tell stale figures without drawing
+them, and records per figure the radii (``r_mm``), fixed poses (``p_mm``) and planes z
+(``z_mm``) it was drawn at.  The data are in :mod:`derive.studies.manipulability`.
 
 Every figure belongs to the geometry drawn: on the paper's robot its slices and poses are the
 paper's; on another they are taken at the same place relative to its workspace (the rule in
@@ -26,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import runtime
-from ..output import MARKER, write_tree
+from ..output import MARKER, read_tree, write_tree
 from ..paper import equations as paper
 from . import manipulability as analysis
 
@@ -163,20 +165,27 @@ def maps(plt, kern, geo) -> dict[str, bytes]:
     }
 
 
-def cldk(kern, geo) -> tuple[dict[str, bytes], list]:
-    """Figs. 9 and 10: the paper's CLDK case study with both laws, through the Python kernels, and
-    the poses it is drawn at (its start pose).  Drawn only for the paper's robot: the printed
-    trajectory and start pose belong to it (``simulate`` maps them into another workspace)."""
+def cldk_poses(geo) -> list:
+    """The start poses Figs. 9 and 10 are drawn at: the case study's, on the paper's robot only."""
+    from . import simulate
+
+    return [simulate.CASE_P0] if paper.is_paper_geometry(geo) else []
+
+
+def cldk(kern, geo) -> dict[str, bytes]:
+    """Figs. 9 and 10: the paper's CLDK case study with both laws, through the Python kernels.
+    Drawn only for the paper's robot: the printed trajectory and start pose belong to it
+    (``simulate`` maps them into another workspace)."""
     from . import simulate
 
     if not paper.is_paper_geometry(geo):
-        return {}, []
+        return {}
     traj = simulate.case_study(simulate.sample_times(simulate.CASE_DT, simulate.CASE_T_END))
     out = {}
     for law in ("inverse", "transpose"):
         run = simulate.simulate(traj, simulate.CASE_P0, simulate.CASE_GAIN, law, "python", None, geo.name, module=kern)
         out[f"cldk_{law}.png"] = png_bytes(simulate.figure(run))
-    return out, [simulate.CASE_P0]
+    return out
 
 
 def render(kern, geo) -> tuple[dict[str, bytes], dict]:
@@ -188,9 +197,8 @@ def render(kern, geo) -> tuple[dict[str, bytes], dict]:
         "fig6_ellipses.png": fig6(plt, kern, geo),
     }
     files.update(maps(plt, kern, geo))
-    drawn, poses = cldk(kern, geo)
-    files.update(drawn)
-    return files, analysis.figure_records(geo, poses)
+    files.update(cldk(kern, geo))
+    return files, analysis.figure_records(geo, cldk_poses(geo))
 
 
 def _sha(data) -> str:
@@ -198,20 +206,26 @@ def _sha(data) -> str:
 
 
 def drawn_from(geo, module_text: str) -> dict:
-    """What the figures depend on: the kernels, the geometry, the drawing code and matplotlib."""
-    import matplotlib
+    """What the figures depend on: the kernels, the geometry, the modules that compute and draw
+    them (this one, the studies' data and the case study, and the paper's slices, poses and exact
+    workspace extent they are placed by), and the libraries that compute, draw and encode them."""
+    from importlib.metadata import version
 
+    from ..paper import check as paper_check
     from . import simulate
 
     package = Path(__file__).resolve().parents[1]
     sources = {
         f"derive/{Path(f).resolve().relative_to(package).as_posix()}": _sha(Path(f).read_bytes())
-        for f in (analysis.__file__, simulate.__file__, __file__)
+        for f in (analysis.__file__, simulate.__file__, __file__, paper.__file__, paper_check.__file__)
     }
     return {
         f"python/{geo.name}.py": _sha(module_text),
         "geometry_sha256": geo.sha256,
-        "matplotlib": matplotlib.__version__,
+        # the installed distributions' versions (read without importing matplotlib): matplotlib
+        # draws (its layout solved by kiwisolver, its contours traced by contourpy), pillow
+        # encodes, numpy and sympy compute
+        **{lib: version(lib) for lib in ("contourpy", "kiwisolver", "matplotlib", "numpy", "pillow", "sympy")},
         **sources,
     }
 
@@ -232,15 +246,33 @@ def manifest(geo, module_text: str, files: dict, records: dict) -> str:
     )
 
 
-def tree(geo, module_text: str) -> dict[str, bytes | str]:
-    """Every figure and the manifest, drawn from the kernel module's text (not yet on disk)."""
+def tree(geo, module_text: str, module=None) -> dict[str, bytes | str]:
+    """Every figure and the manifest, drawn from the kernel module's text (not yet on disk);
+    ``module``, when given, is that text already imported."""
     import tempfile
 
-    with tempfile.TemporaryDirectory(prefix="derive-figures-") as tmp:
-        path = Path(tmp) / f"{geo.name}.py"
-        path.write_text(module_text, encoding="utf-8")
-        files, records = render(runtime.import_python(path), geo)
+    if module is None:
+        with tempfile.TemporaryDirectory(prefix="derive-figures-") as tmp:
+            path = Path(tmp) / f"{geo.name}.py"
+            path.write_text(module_text, encoding="utf-8")
+            module = runtime.import_python(path)
+    files, records = render(module, geo)
     files["manifest.json"] = manifest(geo, module_text, files, records)
+    return files
+
+
+def up_to_date(out: Path, geo, module_text: str) -> dict[str, bytes] | None:
+    """``out/figures``'s files when they are exactly what :func:`tree` would draw from
+    ``module_text`` (not :func:`stale`, no other file, and a manifest that is the one drawing
+    writes, byte for byte), for ``regenerate`` to carry over; None when they must be drawn."""
+    folder = Path(out) / FOLDER
+    if stale(out, geo, module_text):
+        return None
+    files = read_tree(folder)
+    pngs = {rel: data for rel, data in files.items() if rel != "manifest.json"}
+    records = analysis.figure_records(geo, cldk_poses(geo))
+    if files.get("manifest.json") != manifest(geo, module_text, pngs, records).encode("utf-8"):
+        return None
     return files
 
 
@@ -261,7 +293,7 @@ def stale(out: Path, geo, module_text: str) -> list[str]:
         return [f"{folder}/manifest.json missing or unreadable"]
     problems = []
     if man.get("drawn_from") != drawn_from(geo, module_text):
-        problems.append("drawn from other kernels, another geometry, other drawing code or another matplotlib")
+        problems.append("drawn from other kernels, another geometry, other drawing code or other libraries")
     on_disk = {p.name: _sha(p.read_bytes()) for p in folder.iterdir() if p.is_file() and p.name != "manifest.json"}
     if on_disk != man.get("files"):
         problems.append("files differ from the manifest")
