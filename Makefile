@@ -16,8 +16,9 @@ help: ## list the targets
 	@echo "make regenerate [GEOMETRY=file.toml] [OUT=dir]  derive and write the kernels; OUT defaults to generated/"
 	@echo "                                               for the default geometry and to build/<file stem>/ for any"
 	@echo "                                               other (build/robot/ for robot.toml); a folder is written"
-	@echo "                                               only when new, empty or made by derive"
-	@echo "make figures [GEOMETRY=...] [OUT=...]          draw OUT/figures (regenerate also redraws them)"
+	@echo "                                               only when new, empty or made by derive; PHASES=file.json"
+	@echo "                                               writes the CPU seconds of each phase of the run"
+	@echo "make figures [GEOMETRY=...] [OUT=...]          draw OUT/figures (regenerate draws them too, unless up to date)"
 	@echo "make table1 / make workspace                   Table I recomputed; the whole-workspace sweep"
 	@echo "make check [GEOMETRY=...] [OUT=...]            paper vs derivation, identities, kernels, freshness"
 	@echo "make lint                                      ruff (rules and format) and mypy on the core (make test runs it first)"
@@ -55,7 +56,7 @@ $(VENV)/.installed: pyproject.toml .ci/constraints.txt
 	touch $@
 
 regenerate: $(VENV)/.installed
-	$(PY) -m derive regenerate --geometry $(GEOMETRY) $(OUTOPT)
+	$(PY) -m derive regenerate --geometry $(GEOMETRY) $(OUTOPT) $(if $(PHASES),--phases $(PHASES))
 
 figures: $(VENV)/.installed
 	$(PY) -m derive figures --geometry $(GEOMETRY) $(OUTOPT)

@@ -666,6 +666,26 @@ def test_page_renders_the_dynamics_rows_when_present():
         assert f"| {ratio:.2f} | <= 0.5 | {'met' if ratio <= 0.5 else '**MISSED**'} |" in row
 
 
+def test_page_renders_where_regenerate_spends_its_time_when_measured():
+    """A run that timed regenerate both ways has a row for each, MISSED or met from its own CPU
+    seconds, and the table of its phases; the committed results (before either) render without them."""
+    results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
+    assert "Where `make regenerate`" not in report.render(results, "docs")
+    r = json.loads(json.dumps(results))
+    drawn = {"start-up (Python, imports, the geometry file)": 0.5, "figures": 7.25, "backend c": 0.25}
+    r["regenerate_s"] = {"cpu": 11.5, "wall": 12.0, "all": [], "figures": "drawn", "phases": drawn}
+    carried = {**drawn, "figures": 0.03}
+    r["regenerate_over_s"] = {"cpu": 3.5, "wall": 4.0, "all": [], "figures": "carried over", "phases": carried}
+    page = report.render(r, "docs")
+    lines = page.splitlines()
+    drawn_row = next(line for line in lines if line.startswith("| `make regenerate`, the figures drawn"))
+    over_row = next(line for line in lines if line.startswith("| `make regenerate` over its own output"))
+    assert "| 11.5 |" in drawn_row and "**MISSED**" in drawn_row
+    assert "| 3.5 |" in over_row and "| met |" in over_row
+    assert "## Where `make regenerate`'s CPU time goes" in page
+    assert "| figures | 7.25 | 0.03 |" in lines and "| the whole `make regenerate` | 11.50 | 3.50 |" in lines
+
+
 def _with_variant(results: dict, fn: str, key: str, like: str) -> dict:
     """A copy of a results file with variant ``key`` of ``fn`` added, its numbers those of ``like``."""
     r = json.loads(json.dumps(results))

@@ -434,7 +434,7 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
     lib = harness.BatchLibrary(shared.executable, ks)
     agreement = _agreement(lib, src, ks, inputs, args.points)
 
-    batches, case, regen = {}, {}, [(float("nan"), float("nan"))]
+    batches, case, regen = {}, {}, None
     if python:
         batches, case, regen = python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, work, tf)
     return {
@@ -467,11 +467,9 @@ def measure(args, work: Path, geometry_file: Path, generated: Path, functions: l
         "dynamics_inputs": DYNAMICS_INPUTS if dyn else None,
         "batches": batches,
         "case_study": case,
-        "regenerate_s": {
-            "cpu": statistics.median(r[0] for r in regen),
-            "wall": statistics.median(r[1] for r in regen),
-            "all": regen,
-        },
+        # into an empty folder (the figures drawn), and over its own output (carried over)
+        "regenerate_s": regenerate_runs(regen[0]) if regen else {"cpu": float("nan"), "wall": float("nan"), "all": []},
+        **({"regenerate_over_s": regenerate_runs(regen[1])} if regen else {}),
         "limits": {"regenerate_s": REGENERATE_LIMIT_S, "case_study_ms": CASE_STUDY_LIMIT_MS},
     }
 
@@ -633,9 +631,15 @@ def python_runs(args, geo, prefix, all_kernels, reference, ks, py_module, lib, w
                 "worst_status": runs[0][3],
             }
 
-    log("make regenerate (python -m derive regenerate into the build folder), 3 runs")
-    regen = [time_regenerate(args.geometry, work / "regenerated") for _ in range(3)]
-    return batches, case, regen
+    log("make regenerate (python -m derive regenerate into the build folder): 3 runs into an empty folder")
+    out = work / "regenerated"
+    cold = []
+    for _ in range(3):  # the figures drawn
+        shutil.rmtree(out, ignore_errors=True)
+        cold.append(time_regenerate(args.geometry, out, work / "phases-drawn.json"))
+    log("make regenerate: 3 runs over its own output (the figures carried over)")
+    warm = [time_regenerate(args.geometry, out, work / "phases-carried.json") for _ in range(3)]
+    return batches, case, (cold, warm)
 
 
 def summarise(raw: dict) -> dict:
@@ -668,19 +672,35 @@ def max_difference(ref: list, other: list) -> float:
     return worst
 
 
-def time_regenerate(geometry_file: Path, out: Path) -> tuple[float, float]:
-    """(CPU seconds, wall seconds) of `make regenerate GEOMETRY=... OUT=...`."""
+def time_regenerate(geometry_file: Path, out: Path, phases: Path) -> tuple[float, float, dict]:
+    """(CPU seconds, wall seconds, the CPU seconds of each phase as ``--phases`` writes them) of
+    `make regenerate GEOMETRY=... OUT=... PHASES=...`."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(
-        ["make", "-s", "regenerate", f"GEOMETRY={geometry_file}", f"OUT={out}"],
+        ["make", "-s", "regenerate", f"GEOMETRY={geometry_file}", f"OUT={out}", f"PHASES={phases}"],
         check=True,
         capture_output=True,
         cwd=pa.ROOT,
     )
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, wall
+    record = json.loads(phases.read_text(encoding="utf-8"))
+    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, wall, record
+
+
+def regenerate_runs(runs: list) -> dict:
+    """The median CPU and wall seconds of ``time_regenerate`` runs, every run, and the phases of the
+    run whose CPU seconds are the median."""
+    cpu = statistics.median(r[0] for r in runs)
+    middle = min(runs, key=lambda r: abs(r[0] - cpu))
+    return {
+        "cpu": cpu,
+        "wall": statistics.median(r[1] for r in runs),
+        "all": [r[:2] for r in runs],
+        "figures": middle[2]["figures"],
+        "phases": middle[2]["cpu_s"],
+    }
 
 
 def host_info(symforce_version: str) -> dict:
