@@ -207,17 +207,19 @@ def _sha(data) -> str:
 
 def drawn_from(geo, module_text: str) -> dict:
     """What the figures depend on: the kernels, the geometry, the modules that compute and draw
-    them (this one, the studies' data and the case study, and the paper's slices, poses and exact
-    workspace extent they are placed by), and the libraries that compute, draw and encode them."""
+    them (this one, the studies' data and the case study, the statuses that mask their data and
+    stop the case study, and the paper's slices, poses and exact workspace extent they are placed
+    by), and the libraries that compute, draw and encode them."""
     from importlib.metadata import version
 
+    from ..conventions import status
     from ..paper import check as paper_check
     from . import simulate
 
     package = Path(__file__).resolve().parents[1]
     sources = {
         f"derive/{Path(f).resolve().relative_to(package).as_posix()}": _sha(Path(f).read_bytes())
-        for f in (analysis.__file__, simulate.__file__, __file__, paper.__file__, paper_check.__file__)
+        for f in (analysis.__file__, simulate.__file__, __file__, status.__file__, paper.__file__, paper_check.__file__)
     }
     return {
         f"python/{geo.name}.py": _sha(module_text),
