@@ -9,6 +9,7 @@ does.  The numerical checks (identities in mpmath and CasADi, the kernels, fresh
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 
 import sympy as sp
 
@@ -78,8 +79,15 @@ def _derived_entry(model: M.Model, pe: paper.Printed):
     if pe.equation == "9":
         return model.ta_p[i, j], P_RADICALS
     if pe.equation == "10":
-        return workspace_extent(paper.EQ10_WORKSPACE)[i][j], []
+        return _paper_extent()[i][j], []
     raise KeyError(pe.equation)
+
+
+@cache
+def _paper_extent() -> list[list]:
+    """:func:`workspace_extent` of the paper's box (a constant), computed once for its six entries
+    (each nsimplify is a PSLQ search: 0.1 s a call)."""
+    return workspace_extent(paper.EQ10_WORKSPACE)
 
 
 def workspace_extent(ws) -> list[list]:
