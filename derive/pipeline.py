@@ -36,6 +36,11 @@ class Generated:
     # CPU seconds (time.process_time) of each stage, in the order they ran
     phases: dict[str, float] = field(default_factory=dict)
 
+    def __getstate__(self) -> dict:
+        """A pickled result leaves the imported module out (a module cannot be pickled; the
+        generated Python file is in ``files`` and :mod:`derive.runtime` loads it again)."""
+        return {**self.__dict__, "numeric": None}
+
 
 @contextmanager
 def timed(phases: dict[str, float], name: str) -> Iterator[None]:

@@ -1,8 +1,8 @@
 """Regression tests for what the fuzzer found (tools/firmware/fuzz_target.c), C and Python.
 
 Before the fix, finite inputs far outside any machine gave inf or NaN outputs with status OK or
-OUTSIDE_WORKSPACE: p with tiny x and z (1/rho^2 overflows) in ta and jinv, huge tau in statics,
-huge K, dt or qd in both CLDK steps.  Every kernel now ends with INVALID_INPUT, outputs untouched,
+OUTSIDE_WORKSPACE: p with tiny x and z (1/rho^2 overflows) in ta, huge tau in statics, huge K,
+dt or qd in both CLDK steps (jinv, whose rows carry 1/rho once, stays finite there: see below).  Every kernel now ends with INVALID_INPUT, outputs untouched,
 unless all of its outputs are finite.  The invariants checked here are the fuzz target's.
 """
 
@@ -88,11 +88,18 @@ def test_python_kernels_keep_the_invariants_on_extreme_inputs(py_kernels, hp1_ge
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_found_by_fuzzing_overflow_is_invalid_input(c_kernels, base, precision):
+def test_found_by_fuzzing_overflow_is_invalid_input(c_kernels, py_kernels, base, precision):
     ck = c_kernels[precision]
     t = TINY[precision]
     assert ck.call("ta", {"p": [t, 0.0, t]}, sentinel=SENTINEL)[0] == INVALID
-    assert ck.call("jinv", {"p": [t, -1000.0, t]}, sentinel=SENTINEL)[0] == INVALID
+    # jinv's rows carry 1/rho once (the factored M rows, docs/derivation.md), so near the y axis
+    # J^-1 grows like 1/rho and stays finite here: written with OUTSIDE_WORKSPACE, the same values
+    # as the Python kernel in double (rounding relative to the size of the terms)
+    st, (jinv,) = ck.call("jinv", {"p": [t, -1000.0, t]}, sentinel=SENTINEL)
+    want, st_py = py_kernels.jinv(np.array([t, -1000.0, t]), return_status=True)
+    assert st == OUTSIDE == st_py and np.all(np.isfinite(jinv)), (st, jinv)
+    assert np.abs(want).max() > 1.0 / t  # the 1/rho growth, not a bounded value
+    np.testing.assert_allclose(jinv, np.ravel(want), rtol=1e-5 if precision == "float" else 1e-12, atol=0)
     big = float(np.finfo(np.float32 if precision == "float" else np.float64).max) / 2  # f sums three of them
     assert ck.call("statics", {"p": base["p"], "tau": [big, big, big]}, sentinel=SENTINEL)[0] == INVALID
     for law in ("inverse", "transpose"):
