@@ -2,8 +2,9 @@
 
 Before the fix, finite inputs far outside any machine gave inf or NaN outputs with status OK or
 OUTSIDE_WORKSPACE: p with tiny x and z (1/rho^2 overflows) in ta, huge tau in statics, huge K,
-dt or qd in both CLDK steps (jinv, whose rows carry 1/rho once, stays finite there: see below).  Every kernel now ends with INVALID_INPUT, outputs untouched,
-unless all of its outputs are finite.  The invariants checked here are the fuzz target's.
+dt or qd in both CLDK steps (jinv, whose rows carry 1/rho once, stays finite there: see below).
+Every kernel now ends with INVALID_INPUT, outputs untouched, unless all of its outputs are finite.
+The invariants checked here are the fuzz target's.
 """
 
 import numpy as np
