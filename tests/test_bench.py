@@ -14,7 +14,7 @@ import pytest
 
 from derive import kernels
 from derive.bench import bounds, formulations, harness, objcount, report, rivals
-from derive.bench.run import make_inputs, max_difference, symforce_spec
+from derive.bench.run import make_inputs, max_difference, summarise, symforce_spec
 
 ROOT = Path(__file__).resolve().parent.parent
 FUNCTIONS = ("ik_p", "jinv", "jacobian", "cldk_step_inverse", "cldk_step_transpose")
@@ -624,11 +624,41 @@ def test_page_renders_the_whole_machine_section_only_when_present():
     assert f"| {t['ratio']['ours']:.2f} | <= 0.8 | {met} |" in row
 
 
+def _an_earlier_run(results: dict) -> dict:
+    """The committed results as a run without wrenfold, the plane identity, the dynamics and
+    regenerate's phases: those variants left out (each function's fastest rival and ratios
+    summarised again from the passes kept, as the bench does), no whole-machine section, and
+    regenerate timed one way only."""
+
+    def kept(key: str) -> bool:
+        return not key.startswith("wrenfold") and not report.is_plane(key.split("/")[0])
+
+    r = json.loads(json.dumps(results))
+    r["variants"] = {fn: [v for v in vs if kept(v["key"])] for fn, vs in r["variants"].items()}
+    for flags, timing in r["timing"].items():
+        benches = [
+            {"function": fn, "variant": k, "ns": p}
+            for fn, d in timing.items()
+            for k, p in d["passes"].items()
+            if kept(k)
+        ]
+        r["timing"][flags] = summarise({"benches": benches})
+    r["object_ops"] = {f: {k: v for k, v in o.items() if kept(k)} for f, o in r["object_ops"].items()}
+    for part in ("generation_s", "agreement", "rival_options"):
+        if part in r:
+            r[part] = {k: v for k, v in r[part].items() if kept(k)}
+    r["machine"].pop("wrenfold", None)
+    r.pop("whole_machine", None)
+    r["regenerate_s"].pop("phases", None)
+    r.pop("regenerate_over_s", None)
+    return r
+
+
 def test_page_renders_the_dynamics_rows_when_present():
     """A run whose whole-machine section holds inverse_dynamics (the default geometry has no [dynamics])
     says what the dynamics' rivals are, its inputs and the rivals not built, and its target row says
-    MISSED or met from its own ratio; the committed results (none) render without them."""
-    results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
+    MISSED or met from its own ratio; a run without them renders without them."""
+    results = _an_earlier_run(json.loads((ROOT / "docs" / "benchmarks.json").read_text()))
     assert "The dynamics" not in report.render(results, "docs")
     tf, fn = results["target_flags"], results["functions"][0]
     new = "inverse_dynamics"
@@ -668,8 +698,8 @@ def test_page_renders_the_dynamics_rows_when_present():
 
 def test_page_renders_where_regenerate_spends_its_time_when_measured():
     """A run that timed regenerate both ways has a row for each, MISSED or met from its own CPU
-    seconds, and the table of its phases; the committed results (before either) render without them."""
-    results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
+    seconds, and the table of its phases; a run without them renders without them."""
+    results = _an_earlier_run(json.loads((ROOT / "docs" / "benchmarks.json").read_text()))
     assert "Where `make regenerate`" not in report.render(results, "docs")
     r = json.loads(json.dumps(results))
     drawn = {"start-up (Python, imports, the geometry file)": 0.5, "figures": 7.25, "backend c": 0.25}
@@ -700,9 +730,9 @@ def _with_variant(results: dict, fn: str, key: str, like: str) -> dict:
 
 
 def test_page_lists_wrenfold_and_the_plane_identity_only_when_a_run_has_them():
-    """The committed results (no wrenfold, no plane identity) render without their bullets; a run with a
+    """A run without wrenfold and the plane identity renders without their bullets; a run with a
     wrenfold variant by the identity names both, its version, its row and the options it kept."""
-    results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
+    results = _an_earlier_run(json.loads((ROOT / "docs" / "benchmarks.json").read_text()))
     old = report.render(results, "docs")
     assert "**wrenfold**" not in old and "**p . R b_i = 0**" not in old and "wrenfold" not in old
     r = _with_variant(results, "jinv", "wrenfold_pl", "casadi_ir")
