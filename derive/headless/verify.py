@@ -157,6 +157,16 @@ def _ini_for_run(text: str, name: str, display: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def _netted_pins(hal: Path) -> dict[str, str]:
+    """{pin: its signal} of every ``net`` line of a HAL file."""
+    out: dict[str, str] = {}
+    for line in hal.read_text(encoding="utf-8").splitlines() if hal.exists() else []:
+        words = line.split("#")[0].split()
+        if len(words) >= 3 and words[0] == "net":
+            out.update({w: words[1] for w in words[2:] if w not in ("=>", "<=", "<=>")})
+    return out
+
+
 def record(folder: Path, name: str, program: Path, timeout: float = PROGRAM_TIMEOUT) -> dict:
     """Run ``program`` on the configuration in ``folder`` (``name``.ini, its module's .c beside it)
     headless in a private world and return what :mod:`derive.headless.sample` recorded, with
@@ -180,7 +190,13 @@ def record(folder: Path, name: str, program: Path, timeout: float = PROGRAM_TIME
             "addf sampler.0 servo-thread",
             "setp sampler.0.enable 0",
         ]
-        hal += [f"net verify-{i} {pin} => sampler.0.pin.{i}" for i, (pin, _) in enumerate(cols)]
+        # a pin the configuration's HAL already nets (the effort feed-forward's joint commands) can
+        # be on one signal only: the sampler joins that signal
+        netted = _netted_pins(work / f"{name}.hal")
+        hal += [
+            f"net {netted[pin]} => sampler.0.pin.{i}" if pin in netted else f"net verify-{i} {pin} => sampler.0.pin.{i}"
+            for i, (pin, _) in enumerate(cols)
+        ]
         (work / "verify-sampler.hal").write_text("\n".join(hal) + "\n")
         shutil.copy(program, work / "program.ngc")
         result = scratch / "result.json"
