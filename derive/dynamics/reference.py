@@ -51,6 +51,9 @@ def _mp(e):
     return mpmath.mpf(sp.Rational(e).p) / sp.Rational(e).q
 
 
+_EVALUATED = 4096  # positions kept per reference (a state and its 2 (3 + n) + 2 neighbours, many states)
+
+
 class DynamicsReference:
     """The machine's dynamics in mpmath, from the bodies' positions alone."""
 
@@ -61,6 +64,9 @@ class DynamicsReference:
         self.s = list(P_SI) + list(THETA[: self.n])
         self._layout, flat = self._positions()
         self._f = sp.lambdify(self.s, flat, modules="mpmath", cse=True)
+        # the positions at a state, by (working precision, state): the central differences of the
+        # Jacobians at s are the same for every kernel called at s, whatever its velocities
+        self._evaluated: dict = {}
         bo = self.bodies
         with mpmath.workdps(DIGITS):
             self.g = mpmath.matrix([_mp(c) for c in bo.gravity])
@@ -106,6 +112,14 @@ class DynamicsReference:
         return layout, flat + lengths
 
     def _eval(self, s):
+        key = (mpmath.mp.dps, *s)
+        if key not in self._evaluated:
+            if len(self._evaluated) >= _EVALUATED:
+                self._evaluated.clear()
+            self._evaluated[key] = self._positions_at(s)
+        return self._evaluated[key]
+
+    def _positions_at(self, s):
         vals = self._f(*s)
         out, at = [], 0
         for kind, _, _ in self._layout:
@@ -127,9 +141,18 @@ class DynamicsReference:
 
     def _state(self, s, s_dot, s_ddot):
         """Per body (J_v columns, J_w columns, v, w, a, alpha, mass, inertia in frame 0), the leg
-        lengths' Jacobian J^-1 and q_dot (SI)."""
-        N = 3 + self.n
+        lengths' Jacobian J^-1 and q_dot (SI); kept by state, as forward_dynamics and the inertia
+        matrix at one s share it."""
         s, sd, sdd = self._si(s, self.n), self._si(s_dot, self.n), self._si(s_ddot, self.n)
+        key = ("state", mpmath.mp.dps, *s, *sd, *sdd)
+        if key not in self._evaluated:
+            if len(self._evaluated) >= _EVALUATED:
+                self._evaluated.clear()
+            self._evaluated[key] = self._state_at(s, sd, sdd)
+        return self._evaluated[key]
+
+    def _state_at(self, s, sd, sdd):
+        N = 3 + self.n
         at = lambda t: [s[i] + sd[i] * t + sdd[i] * t * t / 2 for i in range(N)]  # noqa: E731
         (b0, _), (bp, _), (bm, _) = self._eval(at(0)), self._eval(at(H)), self._eval(at(-H))
         cols = []

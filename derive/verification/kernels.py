@@ -161,15 +161,21 @@ def results(
     ref = Reference(deriv.numeric, geo)
     inputs = random_inputs(geo, n, seed)
     with tempfile.TemporaryDirectory(prefix="derive-verify-") as tmp:
+        # the runners of one precision call with the same inputs: the reference is evaluated once
+        # for them all (the runners come ordered by precision, and the memo holds one precision's)
+        memo: dict = {}
         for lang, prec, runner in _runners(Path(out_dir), geo, kernels, languages, precisions, Path(tmp)):
             u = UNIT_ROUNDOFF[prec]
             cast = np.float32 if prec == "float" else np.float64
-            ik_q = reference_ik_q(ref, inputs, cast)
+            if memo.get("precision") != prec:
+                memo = {"precision": prec, "ik_q": reference_ik_q(ref, inputs, cast)}
             for k in kernels:
                 if lang == "casadi" and k.name not in runner:
                     continue
-                calls = point_calls(k, inputs, ik_q, cast)
-                worst, worst_rel, mismatches, undecided = _errors(ref, k, calls, _run(lang, runner, k, calls), u)
+                calls = point_calls(k, inputs, memo["ik_q"], cast)
+                if k.name not in memo:
+                    memo[k.name] = [expected(ref, k, args, u) for args in calls]
+                worst, worst_rel, mismatches, undecided = _errors(k, memo[k.name], _run(lang, runner, k, calls), u)
                 yield KernelResult(k.name, lang, prec, n, worst, ERROR_GROWTH, mismatches, worst_rel, undecided)
 
 
@@ -186,19 +192,19 @@ def _runners(out_dir: Path, geo, kernels: list[Kernel], languages, precisions, t
         runners.append(("python", "double", runtime.load_python(out_dir, name)))
     if "casadi" in languages:  # the saved CasADi functions: no status, only some kernels
         runners.append(("casadi", "double", casadi_backend.load_saved(out_dir, name, geo)))
-    return runners
+    return sorted(runners, key=lambda r: r[1] != "double")
 
 
-def _errors(ref: Reference, k: Kernel, calls: list, got_all: list, u: float) -> tuple[float, float, int, int]:
+def _errors(k: Kernel, wanted: list, got_all: list, u: float) -> tuple[float, float, int, int]:
     """(worst error in units of u kappa, worst scaled error, status mismatches, undecided points) of
-    one kernel's results ``got_all`` at ``calls`` against the reference; a point whose status says its
-    outputs are not written is compared for its status only."""
+    one kernel's results ``got_all`` against what a correct kernel returns (``wanted``, one
+    :class:`Expected` per call); a point whose status says its outputs are not written is compared
+    for its status only."""
     worst, worst_rel, mismatches, undecided = 0.0, 0.0, 0, 0
     written = DEFINED + k.written_on
-    for args, (status, got) in zip(calls, got_all):
+    for want, (status, got) in zip(wanted, got_all):
         if got is None:  # CasADi without an optional argument: not exported
             continue
-        want = expected(ref, k, args, u)
         if status is not None and want.strict and status != want.status:
             mismatches += 1
         if status is not None and status not in written:
