@@ -41,8 +41,9 @@ help: ## list the targets
 	@echo "                                               simulation: joint ranges, speeds, singularities, stops"
 	@echo "make dynamics GEOMETRY=... [OUT=...] [TOOL_PATH=file.csv]  drive sizing with maps into OUT/dynamics (a geometry"
 	@echo "                                               with [dynamics]; the case study unless TOOL_PATH)"
-	@echo "make machine                                   the whole machine: both shipped wrist geometries regenerated into"
-	@echo "                                               build/<file stem>/ and checked (docs/machine.md)"
+	@echo "make machine [CHECK_JSON=DIR]                  the whole machine: both shipped wrist geometries regenerated into"
+	@echo "                                               build/<file stem>/ and checked (docs/machine.md); with CHECK_JSON"
+	@echo "                                               the check's JSON is written to DIR/<file stem>.json"
 
 venv: $(VENV)/.installed
 
@@ -109,7 +110,8 @@ MACHINES := tricept_hp1_wrist tricept_hp1_ac_head
 machine: $(VENV)/.installed
 	@for g in $(MACHINES); do \
 	  $(PY) -m derive regenerate --geometry derive/geometries/$$g.toml --out build/$$g && \
-	  $(PY) -m derive check --geometry derive/geometries/$$g.toml --out build/$$g || exit 1; \
+	  $(PY) -m derive check --geometry derive/geometries/$$g.toml --out build/$$g \
+	    $(if $(CHECK_JSON),--json $(CHECK_JSON)/$$g.json) || exit 1; \
 	done
 
 # the default geometry's full run also writes the docs page (docs/benchmarks.md, from docs/benchmarks.json)

@@ -3,7 +3,6 @@
 import json
 import os
 import shutil
-from pathlib import Path
 
 import pytest
 
@@ -162,40 +161,6 @@ def test_non_equilateral_geometry_regenerates_and_passes_the_check(skewed_out, t
     assert res.returncode == 0, res.stdout + res.stderr
     assert "check: passed" in res.stdout
     assert "These concern the printed paper, not 'skewed'" in res.stdout  # the errata are the paper's
-
-
-def _regenerate_and_check_machine(tmp_path, toml: str):
-    geometry_file = ROOT / "derive" / "geometries" / toml
-    out = tmp_path / Path(toml).stem
-    res = run_cli("regenerate", "--geometry", geometry_file, "--out", out)
-    assert res.returncode == 0, res.stderr
-    files = output.read_tree(out, skip=("figures", "linuxcnc"))
-    assert {f"casadi/tricept_{fn}.casadi" for fn in ("tool_pose", "tool_ik", "tool_jacobian")} <= set(files)
-    res = run_cli("check", "--geometry", geometry_file, "--out", out, "--json", tmp_path / "check.json")
-    assert res.returncode == 0, res.stdout[-4000:] + res.stderr
-    assert "check: passed" in res.stdout
-    data = json.loads((tmp_path / "check.json").read_text())
-    tool = [k for k in data["kernels"] if k["function"].startswith("tool_")]
-    assert {(k["function"], k["language"], k["precision"]) for k in tool} == {
-        (f, lang, prec)
-        for f in ("tool_pose", "tool_ik", "tool_jacobian")
-        for lang, prec in (("c", "double"), ("c", "float"), ("python", "double"))
-    }
-    assert all(k["status"] == "pass" for k in tool) and set(data["tool"]["round_trip"]) == {
-        "python double",
-        "c double",
-        "c float",
-    }
-
-
-@pytest.mark.thorough
-def test_the_shipped_three_axis_wrist_regenerates_and_passes_the_check(tmp_path):
-    _regenerate_and_check_machine(tmp_path, "tricept_hp1_wrist.toml")
-
-
-@pytest.mark.thorough
-def test_the_shipped_ac_head_regenerates_and_passes_the_check(tmp_path):
-    _regenerate_and_check_machine(tmp_path, "tricept_hp1_ac_head.toml")
 
 
 @pytest.mark.thorough

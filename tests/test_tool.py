@@ -719,7 +719,8 @@ def _table(text, first_cell_pattern):
 
 def test_docs_numbers_are_the_checks():
     """Every number of docs/machine.md's "Measured" tables is the one in the check's JSON that the
-    page names (written by python -m derive check ... --json), to the digits printed."""
+    page names (written by make machine CHECK_JSON=docs/machine-check, which the page runs in the
+    thorough tier), to the digits printed; each JSON covers every tool kernel in each language."""
     import json
 
     text = DOCS.read_text()
@@ -730,6 +731,16 @@ def test_docs_numbers_are_the_checks():
     for d in checks.values():
         assert d["made_by"] == "tricept-derive" and all(k["status"] == "pass" for k in d["kernels"] + d["casadi"])
         assert all(i["status"] == "pass" for i in d["identities"])
+        tool = {
+            (k["function"], k["language"], k["precision"]) for k in d["kernels"] if k["function"].startswith("tool_")
+        }
+        assert tool == {
+            (f, lang, prec)
+            for f in ("tool_pose", "tool_ik", "tool_jacobian")
+            for lang, prec in (("c", "double"), ("c", "float"), ("python", "double"))
+        }
+        assert {"tool_pose", "tool_ik", "tool_jacobian"} <= {k["function"] for k in d["casadi"]}
+        assert set(d["tool"]["round_trip"]) == {"python double", "c double", "c float"}
     errors = {
         (k["function"], f"{k['language']} {k['precision']}", g): k
         for g, d in checks.items()
