@@ -17,6 +17,17 @@ GENERATED = ROOT / "generated"
 SKEWED = Path(__file__).parent / "geometries" / "skewed.toml"
 LARGE = Path(__file__).parent / "geometries" / "large.toml"  # equilateral, a = 800, b = 250 mm
 COMPACT = Path(__file__).parent / "geometries" / "compact.toml"  # equilateral, asymmetric angle ranges
+# the HP1's parallel part as the least geometry file says it, for tests that edit the text
+HP1_TOML = """name = "tricept"
+[base]
+side = 600.0
+[platform]
+side = 173.0
+[workspace]
+r = [930.0, 1530.0]
+alpha_deg = [-60.0, 60.0]
+beta_deg = [-60.0, 60.0]
+"""
 # the whole machine: the two shipped wrists, a wrist with narrow limits, a rigid tool
 TOOL_GEOMETRIES = {
     "wrist": ROOT / "derive" / "geometries" / "tricept_hp1_wrist.toml",

@@ -4,18 +4,9 @@ exit status 2 and one line naming the key, the output folder untouched."""
 import pytest
 
 from derive import geometry
-from tests.conftest import run_cli
+from tests.conftest import HP1_TOML, run_cli
 
-PARALLEL = """name = "tricept"
-[base]
-side = 600.0
-[platform]
-side = 173.0
-[workspace]
-r = [930.0, 1530.0]
-alpha_deg = [-60.0, 60.0]
-beta_deg = [-60.0, 60.0]
-"""
+PARALLEL = HP1_TOML
 WRIST = (
     PARALLEL
     + """[wrist]

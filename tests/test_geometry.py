@@ -6,18 +6,9 @@ from pathlib import Path
 import pytest
 
 from derive import geometry
-from tests.conftest import run_cli
+from tests.conftest import HP1_TOML, run_cli
 
-GOOD = """name = "tricept"
-[base]
-side = 600.0
-[platform]
-side = 173.0
-[workspace]
-r = [930.0, 1530.0]
-alpha_deg = [-60.0, 60.0]
-beta_deg = [-60.0, 60.0]
-"""
+GOOD = HP1_TOML
 
 
 def test_default_geometry_is_the_papers(hp1):

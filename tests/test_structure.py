@@ -17,23 +17,16 @@ from derive.verification.structure import (
     mirror_layout_identity,
     structure_identities,
 )
+from tests.conftest import HP1_TOML
 
 ROOT = Path(__file__).resolve().parents[1]
 
 # the HP1 wrist with its pitch axis tilted 30 deg towards the roll axis: a w_1 + b w_2 has b != 0,
 # so theta_1 and theta_3 of the two regular branches are no mirror images (theta_2 still is: its
 # subproblem turns u = w_1 about w_2, where the common part a w_1 drops out of Y and X alike)
-SKEWED_WRIST = """
-name = "skewed_wrist"
-[base]
-side = 600.0
-[platform]
-side = 173.0
-[workspace]
-r = [930.0, 1530.0]
-alpha_deg = [-60.0, 60.0]
-beta_deg = [-60.0, 60.0]
-[wrist]
+SKEWED_WRIST = (
+    HP1_TOML.replace('name = "tricept"', 'name = "skewed_wrist"')
+    + """[wrist]
 axes = [
   { point = [0.0, 0.0, 150.0], direction = [0.0, 0.0, 1.0], limits_deg = [-180.0, 180.0] },
   { point = [0.0, 0.0, 150.0], direction = [0.0, 0.8660254037844386, 0.5], limits_deg = [-110.0, 110.0] },
@@ -42,6 +35,7 @@ axes = [
 [tool]
 position = [0.0, 0.0, 400.0]
 """
+)
 
 
 @pytest.fixture(scope="module")
