@@ -34,8 +34,9 @@ SETTLE = 0.05  # s recorded at rest after the program ended
 
 def connect():
     """linuxcnc.stat() can fail once right at start-up: retry for a while.  (derive/headless/
-    display.py has the same loop; the driver keeps its own, as tests/test_verify.py holds verify's
-    run against this one, which must not share verify's code.)"""
+    display.py has the same loop.  The driver runs under the Debian python from this folder, where
+    ``derive`` is not importable, and tests/test_verify.py holds verify's run against this one, so
+    it keeps its own.)"""
     last = None
     for _ in range(100):
         try:
