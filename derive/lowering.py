@@ -1,6 +1,7 @@
 """Lowering a kernel for the backends: one common-subexpression elimination over the whole
 kernel, each temporary placed between the checks where it is first read, unread assignments
-dropped, and every output named and tested finite before it is stored.
+dropped, every output named and tested finite before it is stored, and the finiteness tests of
+inputs that test finds taken off the common path (:func:`defer_finiteness`).
 
 The result (:class:`Lowered`) is what every backend prints; its operation counts are those of
 the banners, the manifest and the op budget.
@@ -10,7 +11,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import sympy as sp
@@ -43,7 +44,7 @@ class Lowered:
             if isinstance(st, Let):
                 total += count_ops(st.expr)
             elif isinstance(st, (Require, Workspace, Flag)):
-                for c in st.conds:
+                for c in _conditions(st):
                     total += count_ops(c.lhs) + count_ops(c.rhs)
         for _, _, e in self.stores:
             total += count_ops(e)
@@ -83,7 +84,7 @@ def lower(k: Kernel) -> Lowered:
     out.extend(_in_dependency_order(runs[last]))
     outs = iter(_require_finite_outputs(k, reduced[len(lets) :], out))
     stores = [(arg.name, j, next(outs)) for arg in k.outputs for j in range(arg.size)]
-    return Lowered(k, _drop_unused(out, stores), stores)
+    return Lowered(k, _drop_unused(defer_finiteness(k, out), stores), stores)
 
 
 def _runs_of_lets(k: Kernel) -> list[int]:
@@ -157,14 +158,86 @@ def _require_finite_outputs(k: Kernel, reduced: Sequence[Any], out: list[Stateme
             named.append(e)
             checked.append(e)
     if checked:
-        out.append(
-            Require(
-                tuple(finite(*checked)),
-                Status.INVALID_INPUT,
-                "the inputs are finite but so large (or small) that a result overflows",
-            )
-        )
+        out.append(Require(tuple(finite(*checked)), Status.INVALID_INPUT, OVERFLOW))
     return named
+
+
+OVERFLOW = "the inputs are finite but so large (or small) that a result overflows"
+
+
+def defer_finiteness(k: Kernel, statements: list[Statement]) -> list[Statement]:
+    """Each ``deferrable`` finiteness test of inputs taken off the common path: the outputs'
+    finiteness test (the last statement) finds a NaN or an infinity of those inputs, as each
+    reaches a checked output through additions, subtractions, products, square roots and
+    numerators alone (IEEE 754: an inf or NaN operand of +, -, * gives inf or NaN, 0 * inf
+    included; only a denominator, a comparison or a selection can lose one), which is proven here
+    on the lowered statements; an input no output reaches so (cldk_step_transpose's qd_dot, which
+    it does not read) keeps its test in place.  A later check with another status (SINGULAR) tests
+    the deferred conditions first where it fails, so INVALID_INPUT keeps its precedence: statuses
+    and outputs are exactly those of the tests in place."""
+    last = statements[-1] if statements else None
+    if not (isinstance(last, Require) and last.why == OVERFLOW):
+        return statements  # no outputs' test to find them: every test stays in place
+    defs = {st.sym: st.expr for st in statements if isinstance(st, Let)}
+    reach = _Reach(defs, [c.lhs for c in last.conds])
+    kept: list[Statement] = []
+    deferred: list[Require] = []
+    for st in statements[:-1]:
+        if isinstance(st, Require) and st.deferrable:
+            found = tuple(c for c in st.conds if c.op == "finite" and reach.any_output(c.lhs))
+            kept_here = tuple(c for c in st.conds if c not in found)
+            if found:
+                deferred.append(replace(st, conds=found))
+            if kept_here:
+                kept.append(replace(st, conds=kept_here, deferrable=False))
+            continue
+        if deferred and isinstance(st, Require) and st.status != Status.INVALID_INPUT:
+            st = replace(st, first=tuple(c for d in deferred for c in d.conds), first_why=_joined(deferred))
+        kept.append(st)
+    if not deferred:
+        return [*kept, last]
+    syms = {c.lhs for d in deferred for c in d.conds}
+    names = ", ".join(a.name for a in k.inputs if syms & set(a.symbols))
+    return [*kept, replace(last, why=f"a NaN or inf in {names} makes an output non-finite; or {OVERFLOW}")]
+
+
+def _joined(checks: list[Require]) -> str:
+    return "; ".join(st.why for st in checks)
+
+
+class _Reach:
+    """Whether a non-finite value of a symbol makes an expression non-finite: through Add, Mul
+    (a factor) and a positive power (a square root included), and the assignments read."""
+
+    def __init__(self, defs: dict[Any, Any], outputs: list[Any]):
+        self.defs, self.outputs = defs, outputs
+        self.memo: dict[tuple[Any, Any], bool] = {}
+
+    def any_output(self, x: Any) -> bool:
+        return any(self.reaches(e, x) for e in self.outputs)
+
+    def reaches(self, e: Any, x: Any) -> bool:
+        key = (e, x)
+        if key not in self.memo:
+            self.memo[key] = False  # an assignment never reads itself; a cycle proves nothing
+            self.memo[key] = self._reaches(e, x)
+        return bool(self.memo[key])
+
+    def _reaches(self, e: Any, x: Any) -> bool:
+        if e == x:
+            return True
+        if e.is_Symbol:
+            return e in self.defs and self.reaches(self.defs[e], x)
+        if e.is_Add or e.is_Mul:
+            return any(self.reaches(a, x) for a in e.args)
+        if e.is_Pow and e.exp.is_positive and (e.exp.is_Integer or e.exp == sp.Rational(1, 2)):
+            return self.reaches(e.base, x)
+        return False
+
+
+def _conditions(st: Any) -> tuple[Any, ...]:
+    """Every condition a check prints: its own, then (a Require) those it tests first."""
+    return tuple(st.conds) + tuple(getattr(st, "first", ()))
 
 
 def _numeric_constants(expr: Any) -> Any:
@@ -203,7 +276,7 @@ def _drop_unused(statements: list[Statement], stores: list[Store]) -> list[State
                 continue
             needed |= st.expr.free_symbols
         else:
-            for c in st.conds:
+            for c in _conditions(st):
                 needed |= c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols
         kept.append(st)
     return kept[::-1]

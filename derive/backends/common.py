@@ -123,12 +123,16 @@ def statement_views(statements: list[Any], pr: Any) -> list[dict[str, Any]]:
             stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
         else:
             kind = "require" if isinstance(st, Require) else "flag" if isinstance(st, Flag) else "workspace"
+            first = getattr(st, "first", ())
             stmts.append(
                 {
                     "kind": kind,
                     "cond": pr.conditions(st.conds),
                     "status": st.status.name if not isinstance(st, Workspace) else "",
                     "why": getattr(st, "why", ""),
+                    # the conditions of a finiteness test taken off the common path (derive.lowering)
+                    "first": pr.conditions(first) if first else "",
+                    "first_why": getattr(st, "first_why", ""),
                 }
             )
     return stmts
@@ -141,7 +145,8 @@ def _used(statements: list[Any], stores: list[Any]) -> set[str]:
         if isinstance(st, Let):
             free = st.expr.free_symbols
         else:
-            free = set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in st.conds))
+            conds = tuple(st.conds) + tuple(getattr(st, "first", ()))
+            free = set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in conds))
         used |= {x.name for x in free}
     for _, _, e in stores:
         used |= {x.name for x in e.free_symbols}

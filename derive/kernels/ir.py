@@ -42,9 +42,20 @@ class Let:
 
 @dataclass(frozen=True)
 class Require:
+    """Where a condition fails the call ends with ``status``, the outputs untouched.
+
+    ``deferrable`` (an INVALID_INPUT test of inputs' finiteness): the lowering may take it off the
+    common path (:func:`derive.lowering.defer_finiteness`), where it proves that a non-finite value
+    of each input reaches a checked output.  ``first`` (set by the lowering, never by a builder):
+    conditions tested before ``status`` is given, where ``conds`` fail, giving INVALID_INPUT
+    (``first_why``) instead, so that the deferred test keeps its precedence."""
+
     conds: tuple[Cond, ...]
     status: Status
     why: str
+    deferrable: bool = False
+    first: tuple[Cond, ...] = ()
+    first_why: str = ""
 
 
 @dataclass(frozen=True)
@@ -99,8 +110,8 @@ class Kernel:
         self.body.append(Let(sym, sp.sympify(expr)))
         return sym
 
-    def require(self, conds: Iterable[Cond], status: Status, why: str) -> None:
-        self.body.append(Require(tuple(conds), status, why))
+    def require(self, conds: Iterable[Cond], status: Status, why: str, deferrable: bool = False) -> None:
+        self.body.append(Require(tuple(conds), status, why, deferrable))
 
     def output(
         self, name: str, exprs: Iterable[Any], doc: str, shape: tuple[int, ...] = (3,), size_text: str = ""
