@@ -27,7 +27,7 @@ SKIPPED = 77
 # What the MISRA C:2012 addon still reports on the generated C, all under advisory rules
 # (docs/firmware.md gives the reasons); a finding under any other rule, or one more or
 # one less of these, fails the test so that it is looked at.
-MISRA_ADVISORY = {"2.5": 2, "8.7": 1, "12.1": 12, "15.5": 85, "20.10": 1}
+MISRA_ADVISORY = {"2.5": 2, "8.7": 1, "12.1": 12, "15.5": 86, "20.10": 1}
 
 
 def _driver(*args, geometry=None, out=None):

@@ -265,9 +265,9 @@ def test_python_reports_status_and_nan(py_kernels):
     assert py_kernels.GEOMETRY["name"] == "tricept" and py_kernels.Status.SINGULAR == SINGULAR
 
 
-def test_singular_status_leaves_outputs_untouched(hp1_generated, tmp_path):
-    """With the tolerance set to 2 (above the Hadamard bound of 1) every J^-1 counts as singular:
-    the functions that invert it must return SINGULAR and leave their outputs alone."""
+def _everything_singular(hp1_generated, tmp_path):
+    """The C with the tolerance set to 2 (above the Hadamard bound of 1): every J^-1 counts as
+    singular."""
     lib = tmp_path / "libtricept_sing.so"
     subprocess.run(
         [
@@ -284,13 +284,44 @@ def test_singular_status_leaves_outputs_untouched(hp1_generated, tmp_path):
         ],
         check=True,
     )
-    ck = runtime.CLibrary(lib, "tricept", hp1_generated.kernels, "double")
+    return runtime.CLibrary(lib, "tricept", hp1_generated.kernels, "double")
+
+
+def test_singular_status_leaves_outputs_untouched(hp1_generated, tmp_path):
+    """Where every J^-1 counts as singular the functions that invert it must return SINGULAR and
+    leave their outputs alone."""
+    ck = _everything_singular(hp1_generated, tmp_path)
     res = _call_all(ck, _good_args())
     for name, (st, outs) in res.items():
         inverts = name in ("jacobian", "cldk_step_inverse", "ratios", "manipulability")
         assert st == (SINGULAR if inverts else OK), name
         if inverts:
             assert all(np.all(o == SENTINEL) for o in outs)
+
+
+def test_invalid_input_keeps_its_precedence_where_the_finiteness_test_is_deferred(
+    hp1_generated, py_kernels, tmp_path, monkeypatch
+):
+    """cldk_step_inverse tests qd, qd_dot, K and dt for NaN and inf only where a check fails or on
+    its outputs (derive.lowering.defer_finiteness): where J^-1 is singular as well, a non-finite
+    entry of each still gives INVALID_INPUT, not SINGULAR (INVALID_INPUT > SINGULAR), in C and in
+    Python, the outputs untouched."""
+    ck = _everything_singular(hp1_generated, tmp_path)
+    monkeypatch.setattr(py_kernels, "SINGULAR_TOL2", 4.0)  # the Python twin's tolerance, squared
+    k = next(k for k in hp1_generated.kernels if k.name == "cldk_step_inverse")
+    good = {a.name: _good_args()[a.name] for a in k.inputs}
+    assert ck.call(k.name, good)[0] == SINGULAR
+    py_good = {**good, "K": np.reshape(good["K"], (3, 3))}
+    assert py_kernels.cldk_step_inverse(*py_good.values(), return_status=True)[-1] == SINGULAR
+    for name in ("qd", "qd_dot", "K", "dt"):
+        for j in range(np.size(good[name])):
+            for bad in (math.nan, math.inf, -math.inf):
+                args = {n: np.array(v, dtype=np.float64, copy=True) for n, v in good.items()}
+                args[name].reshape(-1)[j] = bad
+                st, outs = ck.call(k.name, args, sentinel=SENTINEL)
+                assert st == INVALID and all(np.all(o == SENTINEL) for o in outs), (name, j, bad, st)
+                py = {**args, "K": np.reshape(args["K"], (3, 3))}
+                assert py_kernels.cldk_step_inverse(*py.values(), return_status=True)[-1] == INVALID, (name, j, bad)
 
 
 # --- the C as firmware C -----------------------------------------------------------------------------

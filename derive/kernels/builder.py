@@ -338,7 +338,7 @@ class Builder:
     def statics(self) -> Kernel:
         ps, taus = symbols_of("p"), symbols_of("tau")
         k = Kernel("statics", "Statics f = J^-T tau", "11", [Arg("p", ps, P_DOC), Arg("tau", taus, TAU_DOC)])
-        k.require(finite(*taus), Status.INVALID_INPUT, "tau must be finite")
+        k.require(finite(*taus), Status.INVALID_INPUT, "tau must be finite", deferrable=True)
         sph = self.from_p(k, ps)
         m, d, _ = self.jinv_factors(k, sph, ps, self.legs(k, sph)[1])
         t = [k.let(f"tq{i}", taus[i] * d[i]) for i in range(3)]
@@ -363,8 +363,11 @@ class Builder:
             ],
         )
         sph = self.from_p(k, ps)
-        # after the checks of p (the same status), so that qd, K, ... are loaded where they are used
-        k.require(finite(*qd, *qdd, *K, dt), Status.INVALID_INPUT, "qd, qd_dot, K and dt must be finite")
+        # after the checks of p (the same status), so that qd, K, ... are loaded where they are used;
+        # off the common path, as the outputs' finiteness test finds them (derive.lowering)
+        k.require(
+            finite(*qd, *qdd, *K, dt), Status.INVALID_INPUT, "qd, qd_dot, K and dt must be finite", deferrable=True
+        )
         k.require([Cond(dt, ">")], Status.INVALID_INPUT, "dt must be > 0")
         qs, rw = self.legs(k, sph)
         e = [k.let(f"e{i}", qd[i] - q) for i, q in enumerate(self.readings(qs))]

@@ -758,9 +758,6 @@ static tricept_status tricept_statics_checked(const tricept_real p[3], const tri
     const tricept_real tau0 = tau[0];
     const tricept_real tau1 = tau[1];
     const tricept_real tau2 = tau[2];
-    if (!((((tau0 - tau0) + (tau1 - tau1)) + (tau2 - tau2)) == TRICEPT_R(0.0))) {
-        return TRICEPT_INVALID_INPUT; /* tau must be finite */
-    }
     if (!((((p0 - p0) + (p1 - p1)) + (p2 - p2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* p must be finite */
     }
@@ -786,6 +783,9 @@ static tricept_status tricept_statics_checked(const tricept_real p[3], const tri
     const tricept_real Q1 = Qe + Qo;
     const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
+        if (!((((tau0 - tau0) + (tau1 - tau1)) + (tau2 - tau2)) == TRICEPT_R(0.0))) {
+            return TRICEPT_INVALID_INPUT; /* tau must be finite */
+        }
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = p0 + TRICEPT_R(173.20508075688772);
@@ -827,7 +827,7 @@ static tricept_status tricept_statics_checked(const tricept_real p[3], const tri
     const tricept_real out_f1 = (M1*tq0) + (M4*tq1) + (M7*tq2);
     const tricept_real out_f2 = (M2*tq0) + (M5*tq1) + (M8*tq2);
     if (!((((out_f0 - out_f0) + (out_f1 - out_f1)) + (out_f2 - out_f2)) == TRICEPT_R(0.0))) {
-        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+        return TRICEPT_INVALID_INPUT; /* a NaN or inf in tau makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows */
     }
     f[0] = out_f0;
     f[1] = out_f1;
@@ -851,9 +851,6 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
     /* the box test (NaN and inf fail it): inside the box every check of p is proven to pass, at
      * generation time by interval arithmetic with float's rounding (REPORT.md), so none is made */
     if ((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho))) {
-        if (!((((tau0 - tau0) + (tau1 - tau1)) + (tau2 - tau2)) == TRICEPT_R(0.0))) {
-            return TRICEPT_INVALID_INPUT; /* tau must be finite */
-        }
         const tricept_real r = TRICEPT_SQRT(r2);
         const tricept_real irho = TRICEPT_R(1.0)/rho;
         const tricept_real ir = TRICEPT_R(1.0)/r;
@@ -905,7 +902,7 @@ tricept_status tricept_statics(const tricept_real p[3], const tricept_real tau[3
         const tricept_real out_f1 = (M1*tq0) + (M4*tq1) + (M7*tq2);
         const tricept_real out_f2 = (M2*tq0) + (M5*tq1) + (M8*tq2);
         if (!((((out_f0 - out_f0) + (out_f1 - out_f1)) + (out_f2 - out_f2)) == TRICEPT_R(0.0))) {
-            return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+            return TRICEPT_INVALID_INPUT; /* a NaN or inf in tau makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows */
         }
         f[0] = out_f0;
         f[1] = out_f1;
@@ -953,9 +950,6 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
-        return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
-    }
     if (!(dt > TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* dt must be > 0 */
     }
@@ -969,6 +963,9 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real Q1 = Qe + Qo;
     const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
+        if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
+            return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
+        }
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = p0 + TRICEPT_R(173.20508075688772);
@@ -1011,6 +1008,9 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real n1 = (M3*M3) + (M4*M4) + (M5*M5);
     const tricept_real n2 = (M6*M6) + (M7*M7) + (M8*M8);
     if (!((det*det) > (TRICEPT_SINGULAR_TOL2*n0*n1*n2))) {
+        if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
+            return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
+        }
         return TRICEPT_SINGULAR; /* J^-1 is singular here (|det| below the tolerance times the product of row norms) */
     }
     const tricept_real idet = TRICEPT_R(1.0)/det;
@@ -1027,7 +1027,7 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real out_p_next1 = (dt*v1) + p1;
     const tricept_real out_p_next2 = (dt*v2) + p2;
     if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
-        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+        return TRICEPT_INVALID_INPUT; /* a NaN or inf in qd, qd_dot, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows */
     }
     p_next[0] = out_p_next0;
     p_next[1] = out_p_next1;
@@ -1078,7 +1078,7 @@ static tricept_status tricept_cldk_step_transpose_checked(const tricept_real p[3
     if (!((r2 >= TRICEPT_R(864900.0)) && (r2 <= TRICEPT_R(2340900.0)) && (p2 > TRICEPT_R(0.0)) && (p0 >= (-TRICEPT_R(1.7320508075688767)*p2)) && (p0 <= (TRICEPT_R(1.7320508075688767)*p2)) && (p1 >= (-TRICEPT_R(1.7320508075688767)*rho)) && (p1 <= (TRICEPT_R(1.7320508075688767)*rho)))) {
         status = TRICEPT_OUTSIDE_WORKSPACE;
     }
-    if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
+    if (!((((qd_dot0 - qd_dot0) + (qd_dot1 - qd_dot1)) + (qd_dot2 - qd_dot2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
     }
     if (!(dt > TRICEPT_R(0.0))) {
@@ -1094,6 +1094,9 @@ static tricept_status tricept_cldk_step_transpose_checked(const tricept_real p[3
     const tricept_real Q1 = Qe + Qo;
     const tricept_real Q2 = Qe - Qo;
     if (!((Q0 > TRICEPT_R(0.0)) && (Q1 > TRICEPT_R(0.0)) && (Q2 > TRICEPT_R(0.0)) && ((((Q0 - Q0) + (Q1 - Q1)) + (Q2 - Q2)) == TRICEPT_R(0.0)))) {
+        if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (K0 - K0))) + (((K1 - K1) + (K2 - K2)) + ((K3 - K3) + (K4 - K4)))) + ((((K5 - K5) + (K6 - K6)) + ((K7 - K7) + (K8 - K8))) + (dt - dt))) == TRICEPT_R(0.0))) {
+            return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
+        }
         return TRICEPT_SINGULAR; /* a leg length is zero */
     }
     const tricept_real t10 = p0 + TRICEPT_R(173.20508075688772);
@@ -1141,7 +1144,7 @@ static tricept_status tricept_cldk_step_transpose_checked(const tricept_real p[3
     const tricept_real out_p_next1 = (dt*v1) + p1;
     const tricept_real out_p_next2 = (dt*v2) + p2;
     if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
-        return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+        return TRICEPT_INVALID_INPUT; /* a NaN or inf in qd, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows */
     }
     p_next[0] = out_p_next0;
     p_next[1] = out_p_next1;
@@ -1186,7 +1189,7 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
         const tricept_real r = TRICEPT_SQRT(r2);
         const tricept_real irho = TRICEPT_R(1.0)/rho;
         const tricept_real ir = TRICEPT_R(1.0)/r;
-        if (!((((((qd0 - qd0) + (qd1 - qd1)) + ((qd2 - qd2) + (qd_dot0 - qd_dot0))) + (((qd_dot1 - qd_dot1) + (qd_dot2 - qd_dot2)) + ((K0 - K0) + (K1 - K1)))) + ((((K2 - K2) + (K3 - K3)) + ((K4 - K4) + (K5 - K5))) + (((K6 - K6) + (K7 - K7)) + ((K8 - K8) + (dt - dt))))) == TRICEPT_R(0.0))) {
+        if (!((((qd_dot0 - qd_dot0) + (qd_dot1 - qd_dot1)) + (qd_dot2 - qd_dot2)) == TRICEPT_R(0.0))) {
             return TRICEPT_INVALID_INPUT; /* qd, qd_dot, K and dt must be finite */
         }
         if (!(dt > TRICEPT_R(0.0))) {
@@ -1246,7 +1249,7 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
         const tricept_real out_p_next1 = (dt*v1) + p1;
         const tricept_real out_p_next2 = (dt*v2) + p2;
         if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
-            return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
+            return TRICEPT_INVALID_INPUT; /* a NaN or inf in qd, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows */
         }
         p_next[0] = out_p_next0;
         p_next[1] = out_p_next1;

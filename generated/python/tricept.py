@@ -586,8 +586,6 @@ def statics(p, tau, return_status=False):
     status = np.zeros(shape, dtype=np.int8)
     outside = np.zeros(shape, dtype=bool)
     with np.errstate(all="ignore"):
-        # tau must be finite
-        status = np.where((status == Status.OK) & ~((np.isfinite(tau0)) & (np.isfinite(tau1)) & (np.isfinite(tau2))), np.int8(Status.INVALID_INPUT), status)
         # p must be finite
         status = np.where((status == Status.OK) & ~((np.isfinite(p0)) & (np.isfinite(p1)) & (np.isfinite(p2))), np.int8(Status.INVALID_INPUT), status)
         rho2 = (p0*p0) + (p2*p2)
@@ -609,7 +607,12 @@ def statics(p, tau, return_status=False):
         Q1 = Qe + Qo
         Q2 = Qe - Qo
         # a leg length is zero
-        status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
+        # where it fails, first: tau must be finite
+        status = np.where(
+            (status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))),
+            np.where((np.isfinite(tau0)) & (np.isfinite(tau1)) & (np.isfinite(tau2)), np.int8(Status.SINGULAR), np.int8(Status.INVALID_INPUT)),
+            status,
+        )
         t10 = p0 + 173.20508075688772
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
@@ -648,7 +651,7 @@ def statics(p, tau, return_status=False):
         out_f0 = M0*tq0 + M3*tq1 + M6*tq2
         out_f1 = M1*tq0 + M4*tq1 + M7*tq2
         out_f2 = M2*tq0 + M5*tq1 + M8*tq2
-        # the inputs are finite but so large (or small) that a result overflows
+        # a NaN or inf in tau makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows
         status = np.where((status == Status.OK) & ~((np.isfinite(out_f0)) & (np.isfinite(out_f1)) & (np.isfinite(out_f2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (out_f0, out_f1, out_f2, ),
@@ -704,8 +707,6 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         irho = 1.0/rho
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
-        # qd, qd_dot, K and dt must be finite
-        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
         # dt must be > 0
         status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         t0 = ir*rho
@@ -718,7 +719,12 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         Q1 = Qe + Qo
         Q2 = Qe - Qo
         # a leg length is zero
-        status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
+        # where it fails, first: qd, qd_dot, K and dt must be finite
+        status = np.where(
+            (status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))),
+            np.where((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt)), np.int8(Status.SINGULAR), np.int8(Status.INVALID_INPUT)),
+            status,
+        )
         t10 = p0 + 173.20508075688772
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
@@ -759,7 +765,12 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         n1 = (M3*M3) + (M4*M4) + (M5*M5)
         n2 = (M6*M6) + (M7*M7) + (M8*M8)
         # J^-1 is singular here (|det| below the tolerance times the product of row norms)
-        status = np.where((status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)), np.int8(Status.SINGULAR), status)
+        # where it fails, first: qd, qd_dot, K and dt must be finite
+        status = np.where(
+            (status == Status.OK) & ~(((det*det) > SINGULAR_TOL2*n0*n1*n2)),
+            np.where((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt)), np.int8(Status.SINGULAR), np.int8(Status.INVALID_INPUT)),
+            status,
+        )
         idet = 1.0/det
         qw0 = q0*(K0*e0 + K1*e1 + K2*e2 + qd_dot0)
         t15 = idet*qw0
@@ -773,7 +784,7 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         out_p_next0 = dt*v0 + p0
         out_p_next1 = dt*v1 + p1
         out_p_next2 = dt*v2 + p2
-        # the inputs are finite but so large (or small) that a result overflows
+        # a NaN or inf in qd, qd_dot, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows
         status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2)) & (np.isfinite(v0)) & (np.isfinite(v1)) & (np.isfinite(v2)) & (np.isfinite(e0)) & (np.isfinite(e1)) & (np.isfinite(e2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (out_p_next0, out_p_next1, out_p_next2, ),
@@ -832,7 +843,7 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         ir = 1.0/r
         outside = outside | ~((r2 >= 864900.0) & (r2 <= 2340900.0) & (p2 > 0) & (p0 >= -1.7320508075688767*p2) & (p0 <= 1.7320508075688767*p2) & (p1 >= -1.7320508075688767*rho) & (p1 <= 1.7320508075688767*rho))
         # qd, qd_dot, K and dt must be finite
-        status = np.where((status == Status.OK) & ~((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt))), np.int8(Status.INVALID_INPUT), status)
+        status = np.where((status == Status.OK) & ~((np.isfinite(qd_dot0)) & (np.isfinite(qd_dot1)) & (np.isfinite(qd_dot2))), np.int8(Status.INVALID_INPUT), status)
         # dt must be > 0
         status = np.where((status == Status.OK) & ~((dt > 0)), np.int8(Status.INVALID_INPUT), status)
         t0 = ir*rho
@@ -845,7 +856,12 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         Q1 = Qe + Qo
         Q2 = Qe - Qo
         # a leg length is zero
-        status = np.where((status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))), np.int8(Status.SINGULAR), status)
+        # where it fails, first: qd, qd_dot, K and dt must be finite
+        status = np.where(
+            (status == Status.OK) & ~((Q0 > 0) & (Q1 > 0) & (Q2 > 0) & (np.isfinite(Q0)) & (np.isfinite(Q1)) & (np.isfinite(Q2))),
+            np.where((np.isfinite(qd0)) & (np.isfinite(qd1)) & (np.isfinite(qd2)) & (np.isfinite(K0)) & (np.isfinite(K1)) & (np.isfinite(K2)) & (np.isfinite(K3)) & (np.isfinite(K4)) & (np.isfinite(K5)) & (np.isfinite(K6)) & (np.isfinite(K7)) & (np.isfinite(K8)) & (np.isfinite(dt)), np.int8(Status.SINGULAR), np.int8(Status.INVALID_INPUT)),
+            status,
+        )
         t10 = p0 + 173.20508075688772
         q0 = np.sqrt(Q0)
         q1 = np.sqrt(Q1)
@@ -890,7 +906,7 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         out_p_next0 = dt*v0 + p0
         out_p_next1 = dt*v1 + p1
         out_p_next2 = dt*v2 + p2
-        # the inputs are finite but so large (or small) that a result overflows
+        # a NaN or inf in qd, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows
         status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2)) & (np.isfinite(v0)) & (np.isfinite(v1)) & (np.isfinite(v2)) & (np.isfinite(e0)) & (np.isfinite(e1)) & (np.isfinite(e2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (out_p_next0, out_p_next1, out_p_next2, ),
