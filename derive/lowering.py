@@ -84,7 +84,7 @@ def lower(k: Kernel) -> Lowered:
     out.extend(_in_dependency_order(runs[last]))
     outs = iter(_require_finite_outputs(k, reduced[len(lets) :], out))
     stores = [(arg.name, j, next(outs)) for arg in k.outputs for j in range(arg.size)]
-    return Lowered(k, _drop_unused(defer_finiteness(k, out), stores), stores)
+    return Lowered(k, _drop_unused(implied_outputs(defer_finiteness(k, out)), stores), stores)
 
 
 def _runs_of_lets(k: Kernel) -> list[int]:
@@ -199,6 +199,24 @@ def defer_finiteness(k: Kernel, statements: list[Statement]) -> list[Statement]:
     syms = {c.lhs for d in deferred for c in d.conds}
     names = ", ".join(a.name for a in k.inputs if syms & set(a.symbols))
     return [*kept, replace(last, why=f"a NaN or inf in {names} makes an output non-finite; or {OVERFLOW}")]
+
+
+def implied_outputs(statements: list[Statement]) -> list[Statement]:
+    """The outputs' finiteness test without the outputs whose NaN or inf another tested output
+    would carry (cldk's v, as p_next = p + dt v): by the rule of :func:`defer_finiteness`, the
+    test still fails exactly when some output is not finite."""
+    last = statements[-1] if statements else None
+    if not (isinstance(last, Require) and OVERFLOW in last.why):
+        return statements
+    defs = {st.sym: st.expr for st in statements if isinstance(st, Let)}
+    reach = _Reach(defs, [])
+    kept = [c.lhs for c in last.conds]
+    for o in list(kept):
+        if any(other != o and reach.reaches(other, o) for other in kept):
+            kept.remove(o)
+    if len(kept) == len(last.conds):
+        return statements
+    return [*statements[:-1], replace(last, conds=tuple(finite(*kept)))]
 
 
 def _joined(checks: list[Require]) -> str:

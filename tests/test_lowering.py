@@ -42,3 +42,14 @@ def test_a_later_check_with_another_status_tests_the_deferred_inputs_first():
     checks = _requires(_kernel(X * Y * Z, extra_check=True))
     singular = next(st for st in checks if st.status == Status.SINGULAR)
     assert {c.lhs for c in singular.first} == {X, Y, Z} and singular.first_why == "u must be finite"
+
+
+def test_an_output_another_tested_output_carries_is_not_tested_itself():
+    k = Kernel("probe", "a probe", "-", [Arg("u", (X, Y, Z), "u")])
+    v = k.let("v", 1 / X)  # a division: v can be inf for a finite x
+    k.output("v", [v], "v", shape=())
+    k.output("w", [Y + 2 * v], "w", shape=())  # a NaN or inf of v makes w one
+    k.output("z", [1 / Z], "z", shape=())  # carried by no other output
+    final = _requires(k)[-1]
+    tested = {str(c.lhs) for c in final.conds}
+    assert tested == {"out_w0", "out_z0"}, tested

@@ -175,7 +175,7 @@ tricept_status tricept_rotation(const tricept_real x[3], tricept_real R[9])
     const tricept_real out_R6 = -sa;
     const tricept_real out_R7 = -ca*sb;
     const tricept_real out_R8 = ca*cb;
-    if (!(((((ca - ca) + (out_R1 - out_R1)) + ((out_R2 - out_R2) + (cb - cb))) + (((sb - sb) + (out_R6 - out_R6)) + ((out_R7 - out_R7) + (out_R8 - out_R8)))) == TRICEPT_R(0.0))) {
+    if (!(((((out_R1 - out_R1) + (out_R2 - out_R2)) + ((out_R6 - out_R6) + (out_R7 - out_R7))) + (out_R8 - out_R8)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* the inputs are finite but so large (or small) that a result overflows */
     }
     R[0] = ca;
@@ -1026,7 +1026,7 @@ tricept_status tricept_cldk_step_inverse(const tricept_real p[3], const tricept_
     const tricept_real out_p_next0 = (dt*v0) + p0;
     const tricept_real out_p_next1 = (dt*v1) + p1;
     const tricept_real out_p_next2 = (dt*v2) + p2;
-    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
+    if (!((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + (out_p_next2 - out_p_next2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* a NaN or inf in qd, qd_dot, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows */
     }
     p_next[0] = out_p_next0;
@@ -1143,7 +1143,7 @@ static tricept_status tricept_cldk_step_transpose_checked(const tricept_real p[3
     const tricept_real out_p_next0 = (dt*v0) + p0;
     const tricept_real out_p_next1 = (dt*v1) + p1;
     const tricept_real out_p_next2 = (dt*v2) + p2;
-    if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
+    if (!((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + (out_p_next2 - out_p_next2)) == TRICEPT_R(0.0))) {
         return TRICEPT_INVALID_INPUT; /* a NaN or inf in qd, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows */
     }
     p_next[0] = out_p_next0;
@@ -1248,7 +1248,7 @@ tricept_status tricept_cldk_step_transpose(const tricept_real p[3], const tricep
         const tricept_real out_p_next0 = (dt*v0) + p0;
         const tricept_real out_p_next1 = (dt*v1) + p1;
         const tricept_real out_p_next2 = (dt*v2) + p2;
-        if (!((((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + ((out_p_next2 - out_p_next2) + (v0 - v0))) + (((v1 - v1) + (v2 - v2)) + ((e0 - e0) + (e1 - e1)))) + (e2 - e2)) == TRICEPT_R(0.0))) {
+        if (!((((out_p_next0 - out_p_next0) + (out_p_next1 - out_p_next1)) + (out_p_next2 - out_p_next2)) == TRICEPT_R(0.0))) {
             return TRICEPT_INVALID_INPUT; /* a NaN or inf in qd, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows */
         }
         p_next[0] = out_p_next0;

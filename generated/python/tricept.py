@@ -179,7 +179,7 @@ def rotation(x, return_status=False):
         out_R7 = -ca*sb
         out_R8 = ca*cb
         # the inputs are finite but so large (or small) that a result overflows
-        status = np.where((status == Status.OK) & ~((np.isfinite(ca)) & (np.isfinite(out_R1)) & (np.isfinite(out_R2)) & (np.isfinite(cb)) & (np.isfinite(sb)) & (np.isfinite(out_R6)) & (np.isfinite(out_R7)) & (np.isfinite(out_R8))), np.int8(Status.INVALID_INPUT), status)
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_R1)) & (np.isfinite(out_R2)) & (np.isfinite(out_R6)) & (np.isfinite(out_R7)) & (np.isfinite(out_R8))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (ca, out_R1, out_R2, 0, cb, sb, out_R6, out_R7, out_R8, ),
         )
@@ -785,7 +785,7 @@ def cldk_step_inverse(p, qd, qd_dot, K, dt, return_status=False):
         out_p_next1 = dt*v1 + p1
         out_p_next2 = dt*v2 + p2
         # a NaN or inf in qd, qd_dot, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows
-        status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2)) & (np.isfinite(v0)) & (np.isfinite(v1)) & (np.isfinite(v2)) & (np.isfinite(e0)) & (np.isfinite(e1)) & (np.isfinite(e2))), np.int8(Status.INVALID_INPUT), status)
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (out_p_next0, out_p_next1, out_p_next2, ),
             (v0, v1, v2, ),
@@ -907,7 +907,7 @@ def cldk_step_transpose(p, qd, qd_dot, K, dt, return_status=False):
         out_p_next1 = dt*v1 + p1
         out_p_next2 = dt*v2 + p2
         # a NaN or inf in qd, K, dt makes an output non-finite; or the inputs are finite but so large (or small) that a result overflows
-        status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2)) & (np.isfinite(v0)) & (np.isfinite(v1)) & (np.isfinite(v2)) & (np.isfinite(e0)) & (np.isfinite(e1)) & (np.isfinite(e2))), np.int8(Status.INVALID_INPUT), status)
+        status = np.where((status == Status.OK) & ~((np.isfinite(out_p_next0)) & (np.isfinite(out_p_next1)) & (np.isfinite(out_p_next2))), np.int8(Status.INVALID_INPUT), status)
         outputs = (
             (out_p_next0, out_p_next1, out_p_next2, ),
             (v0, v1, v2, ),
