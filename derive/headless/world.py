@@ -41,6 +41,9 @@ SYSTEM_MODULES = Path("/usr/lib/linuxcnc/modules")  # the only folder rtapi_app 
 SYSTEM_PYTHON = "/usr/bin/python3"  # the Debian python, with LinuxCNC's linuxcnc and hal
 NOBODY = 65534  # rtapi_app's fallback uid when we are root
 INSIDE = Path(__file__).with_name("inside.py")
+# this package's display programs (gcode.py, sample.py), which LinuxCNC runs from here: always
+# shared, as the world's /tmp hides them when the package itself lies under /tmp (a clone there)
+HEADLESS = Path(__file__).resolve().parent
 PRIVATE = (Path("/tmp"), Path("/dev/shm"))  # the world's own (tmpfs)
 KILL_AFTER = 10  # s after the timeout's SIGTERM, SIGKILL
 # what a LinuxCNC run must not inherit: a display (the runs are headless), another Python's paths
@@ -126,7 +129,7 @@ def command(
     """The argv that runs ``argv`` in a private world (see the module's docstring); ``network``
     False keeps the machine's network namespace (an X display over TCP needs it)."""
     spec = {
-        "share": [str(p) for p in hidden(share)],
+        "share": [str(p) for p in dict.fromkeys(hidden([*share, HEADLESS]))],
         "modules": [str(Path(m).resolve()) for m in modules],
         "system_modules": str(SYSTEM_MODULES),
         "nobody": NOBODY,

@@ -170,8 +170,9 @@ def run(
     ini = work / f"{name}.ini"
     ini.write_text(_ini_for_test(ini.read_text(), name, display))
     t0 = time.perf_counter()
+    # HERE: the driver and the programs, which the world's /tmp hides in a clone under /tmp
     proc = world.run(
-        ["linuxcnc", "-r", str(ini)], share=[scratch], modules=[so, *more_modules], timeout=RUN_TIMEOUT, cwd=work
+        ["linuxcnc", "-r", str(ini)], share=[scratch, HERE], modules=[so, *more_modules], timeout=RUN_TIMEOUT, cwd=work
     )
     seconds = time.perf_counter() - t0
     facts = {"returncode": proc.returncode, "seconds": seconds, "stdout": proc.stdout, "stderr": proc.stderr}
