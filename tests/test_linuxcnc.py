@@ -692,7 +692,8 @@ def test_a_private_world_has_its_own_tmp_and_module_folder(installed, tmp_path):
     res = world.run(["sh", "-c", script, "sh", str(share)], share=[share], modules=[so], timeout=60)
     assert res.returncode == 0, res.stderr
     inside_tmp = set((share / "tmp.txt").read_text().split())
-    top = {share.parts[2]} if share.parts[1] == "tmp" else set()  # the shared folder's way in
+    # the ways in of the shared folder and of the package's display programs (a clone under /tmp)
+    top = {p.parts[2] for p in (share, world.HEADLESS) if p.parts[1] == "tmp"}
     assert inside_tmp == {".derive-modules", ".derive-rtapi", ".derive-home"} | top, inside_tmp
     assert set((share / "modules.txt").read_text().split()) == {k for k in before if "/" not in k} | {so.name}
     assert (share / "seen.txt").read_text() == "from outside"
