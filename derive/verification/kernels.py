@@ -32,6 +32,7 @@ from ..conventions.tolerances import UNIT_ROUNDOFF
 from ..kernels import BY_NAME, Kernel
 from ..model import parallel as M
 from . import dynamics_reference
+from .beside import Beside
 from .inputs import kernel_inputs, random_inputs
 from .reference import DIGITS, Reference  # noqa: F401  (DIGITS: part of this module's interface)
 
@@ -160,23 +161,35 @@ def results(
     kernels = [k for k in kernels if not BY_NAME[k.name].dynamics]  # derive.verification.dynamics
     ref = Reference(deriv.numeric, geo)
     inputs = random_inputs(geo, n, seed)
+    # the precisions hold to the reference independently: float's half runs beside double's
+    groups = [p for p in ("double", "float") if p in precisions or (p == "double" and set(languages) - {"c"})]
+    later = [
+        Beside(lambda prec=prec: list(_precision_results(Path(out_dir), geo, ref, kernels, inputs, languages, prec)))
+        for prec in groups[1:]
+    ]
+    if groups:
+        yield from _precision_results(Path(out_dir), geo, ref, kernels, inputs, languages, groups[0])
+    for job in later:
+        yield from job.result()
+
+
+def _precision_results(out_dir: Path, geo, ref: Reference, kernels: list[Kernel], inputs: dict, languages, prec: str):
+    """The results of every runner of precision ``prec``: the reference is evaluated once for them
+    all (they call with the same inputs)."""
+    cast = np.float32 if prec == "float" else np.float64
+    u = UNIT_ROUNDOFF[prec]
     with tempfile.TemporaryDirectory(prefix="derive-verify-") as tmp:
-        # the runners of one precision call with the same inputs: the reference is evaluated once
-        # for them all (the runners come ordered by precision, and the memo holds one precision's)
+        ik_q = reference_ik_q(ref, inputs, cast)
         memo: dict = {}
-        for lang, prec, runner in _runners(Path(out_dir), geo, kernels, languages, precisions, Path(tmp)):
-            u = UNIT_ROUNDOFF[prec]
-            cast = np.float32 if prec == "float" else np.float64
-            if memo.get("precision") != prec:
-                memo = {"precision": prec, "ik_q": reference_ik_q(ref, inputs, cast)}
+        for lang, _, runner in _runners(out_dir, geo, kernels, languages, (prec,), Path(tmp)):
             for k in kernels:
                 if lang == "casadi" and k.name not in runner:
                     continue
-                calls = point_calls(k, inputs, memo["ik_q"], cast)
+                calls = point_calls(k, inputs, ik_q, cast)
                 if k.name not in memo:
                     memo[k.name] = [expected(ref, k, args, u) for args in calls]
                 worst, worst_rel, mismatches, undecided = _errors(k, memo[k.name], _run(lang, runner, k, calls), u)
-                yield KernelResult(k.name, lang, prec, n, worst, ERROR_GROWTH, mismatches, worst_rel, undecided)
+                yield KernelResult(k.name, lang, prec, len(ik_q), worst, ERROR_GROWTH, mismatches, worst_rel, undecided)
 
 
 def _runners(out_dir: Path, geo, kernels: list[Kernel], languages, precisions, tmp: Path) -> list:
@@ -188,11 +201,11 @@ def _runners(out_dir: Path, geo, kernels: list[Kernel], languages, precisions, t
         for prec in precisions:
             lib = runtime.compile_library(out_dir / "c" / f"{name}.c", prec, tmp)
             runners.append(("c", prec, runtime.CLibrary(lib, name, kernels, prec)))
-    if "python" in languages:
+    if "python" in languages and "double" in precisions:
         runners.append(("python", "double", runtime.load_python(out_dir, name)))
-    if "casadi" in languages:  # the saved CasADi functions: no status, only some kernels
+    if "casadi" in languages and "double" in precisions:  # the saved CasADi functions: no status, only some kernels
         runners.append(("casadi", "double", casadi_backend.load_saved(out_dir, name, geo)))
-    return sorted(runners, key=lambda r: r[1] != "double")
+    return runners
 
 
 def _errors(k: Kernel, wanted: list, got_all: list, u: float) -> tuple[float, float, int, int]:
