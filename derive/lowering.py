@@ -18,7 +18,7 @@ import sympy as sp
 
 from .conventions.status import Status
 from .kernels import Flag, Kernel, Let, Require, Workspace, finite
-from .kernels.ir import Statement
+from .kernels.ir import Statement, printed_conditions
 from .kernels.ops import Ops, count_ops
 
 # the operations every banner and the manifest count, in their column order
@@ -44,7 +44,7 @@ class Lowered:
             if isinstance(st, Let):
                 total += count_ops(st.expr)
             elif isinstance(st, (Require, Workspace, Flag)):
-                for c in _conditions(st):
+                for c in printed_conditions(st):
                     total += count_ops(c.lhs) + count_ops(c.rhs)
         for _, _, e in self.stores:
             total += count_ops(e)
@@ -175,11 +175,10 @@ def defer_finiteness(k: Kernel, statements: list[Statement]) -> list[Statement]:
     it does not read) keeps its test in place.  A later check with another status (SINGULAR) tests
     the deferred conditions first where it fails, so INVALID_INPUT keeps its precedence: statuses
     and outputs are exactly those of the tests in place."""
-    last = statements[-1] if statements else None
-    if not (isinstance(last, Require) and last.why == OVERFLOW):
+    last = _outputs_test(statements)
+    if last is None:
         return statements  # no outputs' test to find them: every test stays in place
-    defs = {st.sym: st.expr for st in statements if isinstance(st, Let)}
-    reach = _Reach(defs, [c.lhs for c in last.conds])
+    reach = _Reach(statements, [c.lhs for c in last.conds])
     kept: list[Statement] = []
     deferred: list[Require] = []
     for st in statements[:-1]:
@@ -205,11 +204,10 @@ def implied_outputs(statements: list[Statement]) -> list[Statement]:
     """The outputs' finiteness test without the outputs whose NaN or inf another tested output
     would carry (cldk's v, as p_next = p + dt v): by the rule of :func:`defer_finiteness`, the
     test still fails exactly when some output is not finite."""
-    last = statements[-1] if statements else None
-    if not (isinstance(last, Require) and OVERFLOW in last.why):
+    last = _outputs_test(statements)
+    if last is None:
         return statements
-    defs = {st.sym: st.expr for st in statements if isinstance(st, Let)}
-    reach = _Reach(defs, [])
+    reach = _Reach(statements, [])
     kept = [c.lhs for c in last.conds]
     for o in list(kept):
         if any(other != o and reach.reaches(other, o) for other in kept):
@@ -217,6 +215,12 @@ def implied_outputs(statements: list[Statement]) -> list[Statement]:
     if len(kept) == len(last.conds):
         return statements
     return [*statements[:-1], replace(last, conds=tuple(finite(*kept)))]
+
+
+def _outputs_test(statements: list[Statement]) -> Require | None:
+    """The outputs' finiteness test, the last statement (:func:`_require_finite_outputs`), if any."""
+    last = statements[-1] if statements else None
+    return last if isinstance(last, Require) and OVERFLOW in last.why else None
 
 
 def _joined(checks: list[Require]) -> str:
@@ -227,8 +231,9 @@ class _Reach:
     """Whether a non-finite value of a symbol makes an expression non-finite: through Add, Mul
     (a factor) and a positive power (a square root included), and the assignments read."""
 
-    def __init__(self, defs: dict[Any, Any], outputs: list[Any]):
-        self.defs, self.outputs = defs, outputs
+    def __init__(self, statements: list[Statement], outputs: list[Any]):
+        self.defs = {st.sym: st.expr for st in statements if isinstance(st, Let)}
+        self.outputs = outputs
         self.memo: dict[tuple[Any, Any], bool] = {}
 
     def any_output(self, x: Any) -> bool:
@@ -251,11 +256,6 @@ class _Reach:
         if e.is_Pow and e.exp.is_positive and (e.exp.is_Integer or e.exp == sp.Rational(1, 2)):
             return self.reaches(e.base, x)
         return False
-
-
-def _conditions(st: Any) -> tuple[Any, ...]:
-    """Every condition a check prints: its own, then (a Require) those it tests first."""
-    return tuple(st.conds) + tuple(getattr(st, "first", ()))
 
 
 def _numeric_constants(expr: Any) -> Any:
@@ -294,7 +294,7 @@ def _drop_unused(statements: list[Statement], stores: list[Store]) -> list[State
                 continue
             needed |= st.expr.free_symbols
         else:
-            for c in _conditions(st):
+            for c in printed_conditions(st):
                 needed |= c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols
         kept.append(st)
     return kept[::-1]

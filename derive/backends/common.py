@@ -15,6 +15,7 @@ from .. import __version__
 from ..conventions.status import Status
 from ..geometry import Geometry, GeometryError
 from ..kernels import TOLERANCES, Flag, Let, Require, Workspace, dk_newton, templated, tool_point
+from ..kernels.ir import printed_conditions
 from ..lowering import OPS_COLUMNS, Lowered
 from ..model.parallel import Derivation
 
@@ -123,7 +124,7 @@ def statement_views(statements: list[Any], pr: Any) -> list[dict[str, Any]]:
             stmts.append({"kind": "let", "name": st.sym.name, "expr": pr.doprint(st.expr)})
         else:
             kind = "require" if isinstance(st, Require) else "flag" if isinstance(st, Flag) else "workspace"
-            first = getattr(st, "first", ())
+            first = st.first if isinstance(st, Require) else ()
             stmts.append(
                 {
                     "kind": kind,
@@ -145,8 +146,7 @@ def _used(statements: list[Any], stores: list[Any]) -> set[str]:
         if isinstance(st, Let):
             free = st.expr.free_symbols
         else:
-            conds = tuple(st.conds) + tuple(getattr(st, "first", ()))
-            free = set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in conds))
+            free = set().union(*(c.lhs.free_symbols | sp.sympify(c.rhs).free_symbols for c in printed_conditions(st)))
         used |= {x.name for x in free}
     for _, _, e in stores:
         used |= {x.name for x in e.free_symbols}

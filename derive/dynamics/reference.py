@@ -111,13 +111,17 @@ class DynamicsReference:
             rigid(body.mass, T[:3, :3] * body.com + T[:3, 3], T[:3, :3], body.inertia)
         return layout, flat + lengths
 
-    def _eval(self, s):
-        key = (mpmath.mp.dps, *s)
+    def _kept(self, key, make):
+        """The value kept under ``key`` (with the working precision), made by ``make()`` once."""
+        key = (mpmath.mp.dps, *key)
         if key not in self._evaluated:
             if len(self._evaluated) >= _EVALUATED:
                 self._evaluated.clear()
-            self._evaluated[key] = self._positions_at(s)
+            self._evaluated[key] = make()
         return self._evaluated[key]
+
+    def _eval(self, s):
+        return self._kept(("positions", *s), lambda: self._positions_at(s))
 
     def _positions_at(self, s):
         vals = self._f(*s)
@@ -144,12 +148,7 @@ class DynamicsReference:
         lengths' Jacobian J^-1 and q_dot (SI); kept by state, as forward_dynamics and the inertia
         matrix at one s share it."""
         s, sd, sdd = self._si(s, self.n), self._si(s_dot, self.n), self._si(s_ddot, self.n)
-        key = ("state", mpmath.mp.dps, *s, *sd, *sdd)
-        if key not in self._evaluated:
-            if len(self._evaluated) >= _EVALUATED:
-                self._evaluated.clear()
-            self._evaluated[key] = self._state_at(s, sd, sdd)
-        return self._evaluated[key]
+        return self._kept(("state", *s, *sd, *sdd), lambda: self._state_at(s, sd, sdd))
 
     def _state_at(self, s, sd, sdd):
         N = 3 + self.n

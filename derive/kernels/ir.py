@@ -127,6 +127,11 @@ class Kernel:
         return tuple(sorted({st.status for st in self.body if isinstance(st, Flag)}))
 
 
+def printed_conditions(st: Require | Workspace | Flag) -> tuple[Cond, ...]:
+    """Every condition a check prints: its own, then (a Require) those it tests first."""
+    return tuple(st.conds) + (st.first if isinstance(st, Require) else ())
+
+
 def symbols_of(prefix: str, n: int = 3) -> tuple[sp.Symbol, ...]:
     return tuple(sp.Symbol(f"{prefix}{i}", real=True) for i in range(n))
 
